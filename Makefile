@@ -1,0 +1,80 @@
+# libcgp developer entry points. `make demo` and `make test` set up everything that is missing first.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV      := .venv
+PY        := $(VENV)/bin/python
+BUILD     := build
+ASAN      := build-asan
+BENCHB    := build-bench
+STAMPS    := .stamps
+JOBS      ?= 2
+CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
+
+APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
+                libopenblas-dev clang libomp-14-dev
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+# Every file the Python package is built from: a change makes `make setup` reinstall it.
+PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
+
+.PHONY: help setup demo test test-c test-asan test-python bench clean
+
+help:
+	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
+	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
+	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
+	@echo "make bench  run the benchmarks under bench/"
+
+setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install
+
+$(STAMPS)/apt: Makefile
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
+	fi
+	@python3 -c "import venv, ensurepip" 2>/dev/null || { $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq python3-venv python3-dev; }
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/venv: requirements-dev.txt $(STAMPS)/apt
+	@[ -x $(PY) ] || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-dev.txt
+	@touch $@
+
+# Editable install that rebuilds the C extension on import when a source changed.
+$(STAMPS)/install: $(STAMPS)/venv $(PKG_SOURCES)
+	$(PY) -m pip install -q --no-build-isolation -e . -Ceditable.rebuild=true
+	@touch $@
+
+demo: setup
+	$(PY) examples/gp_demo.py
+
+$(BUILD)/build.ninja $(BUILD)/Makefile: CMakeLists.txt | $(STAMPS)/apt
+	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
+
+test-c: setup
+	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
+	cmake --build $(BUILD) -j $(JOBS)
+	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
+
+test-asan: setup
+	cmake -S . -B $(ASAN) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Debug -DCGP_BUILD_TESTS=ON -DCGP_SANITIZE=ON
+	cmake --build $(ASAN) -j $(JOBS)
+	ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 \
+	  ctest --test-dir $(ASAN) --output-on-failure -j $(JOBS)
+
+test-python: setup
+	$(PY) -m pytest tests/python -q
+
+test: test-c test-asan test-python
+
+bench: setup
+	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
+	cmake --build $(BENCHB) -j $(JOBS)
+	@set -e; for b in $(BENCHB)/bench/bench_*; do [ -x "$$b" ] && { echo "== $$b"; "$$b"; }; done; \
+	for s in bench/bench_*.py; do [ -f "$$s" ] && { echo "== $$s"; $(PY) "$$s"; }; done; true
+
+clean:
+	rm -rf $(BUILD) $(ASAN) $(BENCHB) build-py $(STAMPS)

@@ -1,0 +1,5 @@
+# Benchmarks: each prints one line per case (median, p99) and the peer's figure where one runs in C.
+function(cgp_add_bench name)
+  add_executable(${name} ${name}.c)
+  target_link_libraries(${name} PRIVATE cgp::cgp m)
+endfunction()

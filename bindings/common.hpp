@@ -1,0 +1,49 @@
+// Shared helpers of the binding files: argument conversion that names the argument, status -> exception.
+#pragma once
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <initializer_list>
+#include <memory>
+#include <string>
+
+#include "cgp/cgp.h"
+
+namespace py = pybind11;
+
+namespace cgp_py {
+
+using darray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using farray = py::array_t<float, py::array::c_style | py::array::forcecast>;
+using iarray = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
+
+// Raises the cgp.errors class for err.status (a ValueError subclass for bad input) with err.msg.
+[[noreturn]] void raise_error(const cgp_error &err);
+
+inline void check(cgp_status status, const cgp_error &err) {
+    if (status != CGP_OK) raise_error(err);
+}
+
+// Converts obj to a C-contiguous float64 array; TypeError naming `name` when it is not numeric.
+darray to_darray(const py::handle &obj, const char *name);
+farray to_farray(const py::handle &obj, const char *name);
+// Converts obj to int64 indices; TypeError when it is not integral (floats are refused, not truncated).
+iarray to_iarray(const py::handle &obj, const char *name);
+
+// ValueError naming `name` unless a.ndim() is one of the allowed and each dim matches (-1 = any).
+void require_shape(const py::array &a, const char *name, std::initializer_list<py::ssize_t> shape);
+[[noreturn]] void value_error(const std::string &msg);
+[[noreturn]] void type_error(const std::string &msg);
+
+// Holds a C handle and destroys it with its cgp_*_destroy.
+template <class T, void (*Destroy)(T *)> struct handle_deleter {
+    void operator()(T *p) const { Destroy(p); }
+};
+template <class T, void (*Destroy)(T *)> using unique_handle = std::unique_ptr<T, handle_deleter<T, Destroy>>;
+
+// One function per concept registers its classes and functions on the module.
+void bind_core(py::module_ &m);
+
+}  // namespace cgp_py

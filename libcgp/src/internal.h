@@ -1,0 +1,96 @@
+/* Internal helpers shared by the libcgp sources: error reporting, allocation, validation, BLAS/LAPACK. */
+#ifndef CGP_INTERNAL_H
+#define CGP_INTERNAL_H
+
+#include "cgp/cgp.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdbool.h>
+#include <stddef.h>
+
+/* ---- errors (status.c) ---- */
+
+/* Fills err (if non-NULL) with status and a printf-style message; returns status so callers can
+ * `return cgp_fail(err, CGP_ERR_INVALID_ARG, "x: expected %d columns", d);`. */
+cgp_status cgp_fail(cgp_error *err, cgp_status status, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
+/* Marks err as CGP_OK with an empty message. */
+void cgp_ok(cgp_error *err);
+
+#define CGP_TRY(expr)                                                                                    \
+    do {                                                                                                 \
+        cgp_status cgp_try_status_ = (expr);                                                             \
+        if (cgp_try_status_ != CGP_OK) return cgp_try_status_;                                           \
+    } while (0)
+
+/* ---- memory (alloc.c) ---- */
+
+/* Allocation through an optional per-object allocator (NULL or all-NULL fields: malloc/free).
+ * cgp_alloc_array checks count*size for overflow. Both return NULL on failure. */
+void *cgp_alloc(const cgp_allocator *a, size_t size);
+void *cgp_alloc_array(const cgp_allocator *a, size_t count, size_t size);
+void *cgp_calloc_array(const cgp_allocator *a, size_t count, size_t size);
+void cgp_free(const cgp_allocator *a, void *ptr);
+/* Copies an allocator struct, treating NULL as the default allocator. */
+cgp_allocator cgp_allocator_or_default(const cgp_allocator *a);
+
+/* ---- validation (validate.c) ---- */
+
+#define CGP_CHECK_NOT_NULL(err, ptr, name)                                                               \
+    do {                                                                                                 \
+        if ((ptr) == NULL) return cgp_fail((err), CGP_ERR_INVALID_ARG, "%s must not be NULL", (name));   \
+    } while (0)
+
+/* CGP_ERR_NONFINITE naming the array and the first bad element when x[0..n) has a NaN or Inf. */
+cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_error *err);
+cgp_status cgp_check_finite_f(const float *x, size_t n, const char *name, cgp_error *err);
+/* CGP_ERR_UNINITIALIZED_OPTS unless guard == CGP_OPTS_GUARD. */
+cgp_status cgp_check_guard(uint32_t guard, const char *name, cgp_error *err);
+/* CGP_ERR_INVALID_ARG unless 0 <= idx[i] < bound for all i. */
+cgp_status cgp_check_indices(const int64_t *idx, size_t n, int64_t bound, const char *name, cgp_error *err);
+/* CGP_ERR_INVALID_ARG when count * size overflows size_t (stores the product otherwise). */
+cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *what, cgp_error *err);
+
+/* ---- threads (threads.c) ---- */
+
+/* The number of threads to use for `tasks` independent tasks when the caller asked for `requested`
+ * (0 = all cores). Always >= 1 and <= max(tasks, 1). */
+int cgp_thread_count(int requested, size_t tasks);
+
+/* ---- BLAS / LAPACK (Fortran interface; hidden string-length arguments declared, as gfortran passes them) ---- */
+
+void dgemm_(const char *transa, const char *transb, const int *m, const int *n, const int *k,
+            const double *alpha, const double *a, const int *lda, const double *b, const int *ldb,
+            const double *beta, double *c, const int *ldc, size_t transa_len, size_t transb_len);
+void dgemv_(const char *trans, const int *m, const int *n, const double *alpha, const double *a,
+            const int *lda, const double *x, const int *incx, const double *beta, double *y,
+            const int *incy, size_t trans_len);
+void dsyrk_(const char *uplo, const char *trans, const int *n, const int *k, const double *alpha,
+            const double *a, const int *lda, const double *beta, double *c, const int *ldc,
+            size_t uplo_len, size_t trans_len);
+void dpotrf_(const char *uplo, const int *n, double *a, const int *lda, int *info, size_t uplo_len);
+void dpotrs_(const char *uplo, const int *n, const int *nrhs, const double *a, const int *lda, double *b,
+             const int *ldb, int *info, size_t uplo_len);
+void dpotri_(const char *uplo, const int *n, double *a, const int *lda, int *info, size_t uplo_len);
+void dtrsm_(const char *side, const char *uplo, const char *transa, const char *diag, const int *m,
+            const int *n, const double *alpha, const double *a, const int *lda, double *b, const int *ldb,
+            size_t side_len, size_t uplo_len, size_t transa_len, size_t diag_len);
+void dtrsv_(const char *uplo, const char *trans, const char *diag, const int *n, const double *a,
+            const int *lda, double *x, const int *incx, size_t uplo_len, size_t trans_len, size_t diag_len);
+void dsyevd_(const char *jobz, const char *uplo, const int *n, double *a, const int *lda, double *w,
+             double *work, const int *lwork, int *iwork, const int *liwork, int *info, size_t jobz_len,
+             size_t uplo_len);
+void dgesvd_(const char *jobu, const char *jobvt, const int *m, const int *n, double *a, const int *lda,
+             double *s, double *u, const int *ldu, double *vt, const int *ldvt, double *work,
+             const int *lwork, int *info, size_t jobu_len, size_t jobvt_len);
+void dgesv_(const int *n, const int *nrhs, double *a, const int *lda, int *ipiv, double *b, const int *ldb,
+            int *info);
+void sgemm_(const char *transa, const char *transb, const int *m, const int *n, const int *k,
+            const float *alpha, const float *a, const int *lda, const float *b, const int *ldb,
+            const float *beta, float *c, const int *ldc, size_t transa_len, size_t transb_len);
+
+#endif /* CGP_INTERNAL_H */

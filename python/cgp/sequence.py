@@ -1,0 +1,138 @@
+"""A facial animation: markers over time, their layout and, optionally, the face mesh they sit on."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InvalidArgumentError, NonFiniteError
+from .layout import MarkerLayout
+
+
+def _float_array(value, name: str, ndim: int) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be a numeric array")
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a numeric array") from None
+    if a.ndim != ndim:
+        raise InvalidArgumentError(f"{name} must have {ndim} dimensions, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise NonFiniteError(f"{name}{list(bad)} is not finite")
+    return a
+
+
+class Sequence:
+    """Markers (F, M, 3) in the order of `layout`, sampled at `fps`.
+
+    Parameters
+    ----------
+    markers : array (F, M, 3)
+    layout : MarkerLayout with M markers
+    fps : frame rate, > 0
+    mesh : optional; either (V, faces) with V (n, 3) a rest mesh, or (V, faces) with V (F, n, 3) a mesh
+        sequence (one mesh per frame); faces (m, 3) integer triangles.
+    marker_vertices : optional (M,) mesh vertex of each marker; required with a mesh.
+    neutral : index of the neutral (rest) frame, used to express motion relative to the face at rest.
+    """
+
+    def __init__(self, markers, layout: MarkerLayout, fps: float, mesh=None, marker_vertices=None,
+                 neutral: int = 0):
+        if not isinstance(layout, MarkerLayout):
+            raise TypeError("layout must be a cgp.MarkerLayout")
+        m = _float_array(markers, "markers", 3)
+        if m.shape[0] < 1 or m.shape[2] != 3:
+            raise InvalidArgumentError(f"markers must have shape (F >= 1, M, 3), got {m.shape}")
+        if m.shape[1] != len(layout):
+            raise InvalidArgumentError(
+                f"markers has {m.shape[1]} markers per frame but the layout has {len(layout)}")
+        try:
+            fps = float(fps)
+        except (TypeError, ValueError):
+            raise TypeError("fps must be a number") from None
+        if not np.isfinite(fps) or fps <= 0:
+            raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+        if isinstance(neutral, bool) or not isinstance(neutral, (int, np.integer)):
+            raise TypeError("neutral must be a frame index")
+        if not 0 <= int(neutral) < m.shape[0]:
+            raise InvalidArgumentError(f"neutral = {neutral} is outside the {m.shape[0]} frames")
+        self.markers = m
+        self.layout = layout
+        self.fps = fps
+        self.neutral = int(neutral)
+        self.mesh_vertices = None
+        self.faces = None
+        self.marker_vertices = None
+        if mesh is not None:
+            if not isinstance(mesh, (tuple, list)) or len(mesh) != 2:
+                raise TypeError("mesh must be a pair (vertices, faces)")
+            verts = np.asarray(mesh[0], dtype=np.float64)
+            if verts.ndim == 2:
+                verts = _float_array(verts, "mesh vertices", 2)
+            elif verts.ndim == 3:
+                verts = _float_array(verts, "mesh vertices", 3)
+                if verts.shape[0] != m.shape[0]:
+                    raise InvalidArgumentError(
+                        f"a mesh sequence needs one mesh per frame: {verts.shape[0]} meshes, {m.shape[0]} frames")
+            else:
+                raise InvalidArgumentError(f"mesh vertices must be (n, 3) or (F, n, 3), got {verts.shape}")
+            if verts.shape[-1] != 3:
+                raise InvalidArgumentError(f"mesh vertices must have 3 coordinates, got shape {verts.shape}")
+            faces = np.asarray(mesh[1])
+            if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+                raise InvalidArgumentError(f"mesh faces must be an integer array (m, 3), got {faces.dtype} "
+                                           f"{faces.shape}")
+            n = verts.shape[-2]
+            if faces.size and (faces.min() < 0 or faces.max() >= n):
+                raise InvalidArgumentError(f"mesh faces index vertices outside [0, {n})")
+            if marker_vertices is None:
+                raise InvalidArgumentError("marker_vertices (the mesh vertex of each marker) is required with a mesh")
+            mv = np.asarray(marker_vertices)
+            if mv.shape != (len(layout),) or not np.issubdtype(mv.dtype, np.integer):
+                raise InvalidArgumentError(f"marker_vertices must be {len(layout)} integer vertex indices, "
+                                           f"got {mv.dtype} {mv.shape}")
+            if mv.min() < 0 or mv.max() >= n:
+                raise InvalidArgumentError(f"marker_vertices index vertices outside [0, {n})")
+            self.mesh_vertices = verts
+            self.faces = faces.astype(np.int64)
+            self.marker_vertices = mv.astype(np.int64)
+        elif marker_vertices is not None:
+            raise InvalidArgumentError("marker_vertices given without a mesh")
+
+    @property
+    def n_frames(self) -> int:
+        return self.markers.shape[0]
+
+    @property
+    def n_markers(self) -> int:
+        return self.markers.shape[1]
+
+    @property
+    def has_mesh(self) -> bool:
+        return self.mesh_vertices is not None
+
+    @property
+    def is_mesh_sequence(self) -> bool:
+        """True when the mesh is given per frame (F, n, 3) rather than as one rest mesh."""
+        return self.has_mesh and self.mesh_vertices.ndim == 3
+
+    @property
+    def rest_vertices(self) -> np.ndarray | None:
+        """The rest mesh: the mesh itself, or the neutral frame's mesh of a mesh sequence."""
+        if not self.has_mesh:
+            return None
+        return self.mesh_vertices[self.neutral] if self.is_mesh_sequence else self.mesh_vertices
+
+    @property
+    def mesh(self):
+        return None if not self.has_mesh else (self.mesh_vertices, self.faces)
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def __repr__(self) -> str:
+        mesh = ""
+        if self.has_mesh:
+            mesh = f", mesh {self.mesh_vertices.shape[-2]} vertices" + (" per frame" if self.is_mesh_sequence else "")
+        return f"Sequence({self.n_frames} frames x {self.n_markers} markers at {self.fps:g} fps{mesh})"

@@ -1,0 +1,17 @@
+# C tests: one executable per concept, each a ctest.
+function(cgp_add_c_test name)
+  add_executable(${name} c/${name}.c)
+  target_link_libraries(${name} PRIVATE cgp::cgp m)
+  target_compile_options(${name} PRIVATE -Wall -Wextra -Wno-unused-function)
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES ENVIRONMENT "OPENBLAS_NUM_THREADS=1")
+endfunction()
+
+cgp_add_c_test(test_status)
+
+# The public header, compiled as strict ISO C99 with nothing else.
+add_executable(test_api_c99 c/test_api_c99.c)
+set_target_properties(test_api_c99 PROPERTIES C_STANDARD 99 C_EXTENSIONS OFF)
+target_compile_options(test_api_c99 PRIVATE -Wall -Wextra -Wpedantic -Werror)
+target_link_libraries(test_api_c99 PRIVATE cgp::cgp)
+add_test(NAME test_api_c99 COMMAND test_api_c99)
