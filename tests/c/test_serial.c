@@ -1,0 +1,149 @@
+/* The file container: round trip, and every way a file can be refused (truncated, damaged, newer, wrong kind). */
+#define _POSIX_C_SOURCE 200809L
+#include "cgp/cgp.h"
+#include "../../libcgp/src/serial.h"
+#include "test_macros.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <unistd.h>
+
+#define KIND CGP_FOURCC('T', 'E', 'S', 'T')
+
+static void build_file(cgp_writer *w) {
+    cgp_writer a, b;
+    cgp_writer_init(&a, NULL);
+    cgp_writer_init(&b, NULL);
+    double v[3] = {1.5, -2.25, 1e-300};
+    cgp_write_f64s(&a, v, 3);
+    cgp_write_string(&a, "mouth");
+    int64_t idx[2] = {-7, 1LL << 40};
+    cgp_write_i64s(&b, idx, 2);
+    cgp_section s[2] = {{CGP_FOURCC('A', 'A', 'A', 'A'), 1, a.data, a.size},
+                        {CGP_FOURCC('B', 'B', 'B', 'B'), 3, b.data, b.size}};
+    cgp_writer_init(w, NULL);
+    cgp_container_write(w, KIND, s, 2);
+    cgp_writer_free(&a);
+    cgp_writer_free(&b);
+}
+
+TEST(crc32_matches_the_standard_check_value) {
+    /* The CRC-32/IEEE check value of "123456789" is 0xCBF43926. */
+    CHECK(cgp_crc32("123456789", 9) == 0xCBF43926u);
+    CHECK(cgp_crc32("", 0) == 0u);
+}
+
+TEST(round_trip_in_memory) {
+    cgp_writer w;
+    build_file(&w);
+    CHECK(!w.failed);
+    cgp_section s[4];
+    size_t n = 0;
+    cgp_error e;
+    CHECK_STATUS(cgp_container_parse(w.data, w.size, KIND, s, 4, &n, &e), CGP_OK, e);
+    CHECK(n == 2);
+    const cgp_section *a = cgp_find_section(s, n, CGP_FOURCC('A', 'A', 'A', 'A'));
+    CHECK(a != NULL && a->version == 1);
+    cgp_reader r;
+    cgp_reader_init(&r, a->data, a->size, "section AAAA");
+    double v[3];
+    cgp_read_f64s(&r, v, 3);
+    char name[16];
+    cgp_read_string(&r, name, sizeof name);
+    CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+    CHECK(v[0] == 1.5 && v[1] == -2.25 && v[2] == 1e-300);
+    CHECK(strcmp(name, "mouth") == 0);
+    const cgp_section *b = cgp_find_section(s, n, CGP_FOURCC('B', 'B', 'B', 'B'));
+    cgp_reader_init(&r, b->data, b->size, "section BBBB");
+    CHECK(cgp_read_i64(&r) == -7);
+    CHECK(cgp_read_i64(&r) == (1LL << 40));
+    CHECK(cgp_read_u32(&r) == 0); /* past the end */
+    CHECK_STATUS(cgp_reader_status(&r, &e), CGP_ERR_BAD_FORMAT, e);
+    CHECK(cgp_find_section(s, n, CGP_FOURCC('Z', 'Z', 'Z', 'Z')) == NULL);
+    cgp_writer_free(&w);
+}
+
+TEST(every_truncation_and_every_flipped_byte_is_refused) {
+    cgp_writer w;
+    build_file(&w);
+    cgp_section s[4];
+    size_t n;
+    cgp_error e;
+    for (size_t len = 0; len < w.size; ++len) {
+        cgp_status st = cgp_container_parse(w.data, len, KIND, s, 4, &n, &e);
+        CHECK(st == CGP_ERR_BAD_FORMAT || st == CGP_ERR_UNSUPPORTED_VERSION);
+    }
+    for (size_t i = 0; i < w.size; ++i) {
+        w.data[i] ^= 0x10;
+        cgp_status st = cgp_container_parse(w.data, w.size, KIND, s, 4, &n, &e);
+        CHECK(st == CGP_ERR_BAD_FORMAT || st == CGP_ERR_UNSUPPORTED_VERSION);
+        w.data[i] ^= 0x10;
+    }
+    CHECK_STATUS(cgp_container_parse(w.data, w.size, CGP_FOURCC('S', 'T', 'Y', 'L'), s, 4, &n, &e),
+                 CGP_ERR_BAD_FORMAT, e);
+    CHECK(strstr(e.msg, "expected a 'STYL'") != NULL);
+    CHECK_STATUS(cgp_container_parse(w.data, w.size, KIND, s, 1, &n, &e), CGP_ERR_BAD_FORMAT, e);
+    cgp_writer_free(&w);
+}
+
+TEST(newer_version_is_refused_with_its_own_status) {
+    cgp_writer w;
+    build_file(&w);
+    w.data[4] = 2; /* container version 2; fix the checksum so only the version is wrong */
+    uint32_t crc = cgp_crc32(w.data, w.size - 4);
+    for (int i = 0; i < 4; ++i) w.data[w.size - 4 + i] = (unsigned char)(crc >> (8 * i));
+    cgp_section s[4];
+    size_t n;
+    cgp_error e;
+    CHECK_STATUS(cgp_container_parse(w.data, w.size, KIND, s, 4, &n, &e), CGP_ERR_UNSUPPORTED_VERSION, e);
+    CHECK(strstr(e.msg, "newer") != NULL);
+    cgp_writer_free(&w);
+}
+
+TEST(counts_from_files_are_bounded_by_the_bytes_left) {
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    cgp_write_u64(&w, 1000000000ull);
+    cgp_write_f64(&w, 1.0);
+    cgp_reader r;
+    cgp_reader_init(&r, w.data, w.size, "counts");
+    CHECK(cgp_read_count(&r, UINT64_MAX, sizeof(double)) == 0);
+    CHECK(r.failed);
+    cgp_writer_free(&w);
+}
+
+TEST(atomic_file_write_and_read) {
+    char dir[] = "/tmp/cgp_serial_XXXXXX";
+    CHECK(mkdtemp(dir) != NULL);
+    char path[256];
+    snprintf(path, sizeof path, "%s/model.bin", dir);
+    unsigned char payload[5] = {1, 2, 3, 4, 5};
+    cgp_section s = {CGP_FOURCC('D', 'A', 'T', 'A'), 1, payload, 5};
+    cgp_error e;
+    CHECK_STATUS(cgp_container_write_file(path, KIND, &s, 1, &e), CGP_OK, e);
+    unsigned char *buf = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_read_file(path, NULL, &buf, &size, &e), CGP_OK, e);
+    cgp_section out[2];
+    size_t n;
+    CHECK_STATUS(cgp_container_parse(buf, size, KIND, out, 2, &n, &e), CGP_OK, e);
+    CHECK(n == 1 && out[0].size == 5 && memcmp(out[0].data, payload, 5) == 0);
+    cgp_free(NULL, buf);
+    /* a failing write (directory does not exist) reports CGP_ERR_IO and leaves nothing behind */
+    char bad[300];
+    snprintf(bad, sizeof bad, "%s/missing/model.bin", dir);
+    CHECK_STATUS(cgp_container_write_file(bad, KIND, &s, 1, &e), CGP_ERR_IO, e);
+    CHECK_STATUS(cgp_read_file(bad, NULL, &buf, &size, &e), CGP_ERR_IO, e);
+    unlink(path);
+    rmdir(dir);
+}
+
+int main(void) {
+    RUN(crc32_matches_the_standard_check_value);
+    RUN(round_trip_in_memory);
+    RUN(every_truncation_and_every_flipped_byte_is_refused);
+    RUN(newer_version_is_refused_with_its_own_status);
+    RUN(counts_from_files_are_bounded_by_the_bytes_left);
+    RUN(atomic_file_write_and_read);
+    return test_summary();
+}
