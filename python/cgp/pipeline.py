@@ -1,0 +1,341 @@
+"""The paper's whole pipeline (Fig. 1): key-frame edits -> region features -> GP style -> constrained solve.
+
+    seq = cgp.Sequence(markers, layout, fps, mesh=(V, faces), marker_vertices=mv)
+    session = cgp.EditSession(seq)
+    session.drag(120, {"mouth_corner_L": (0, -2, 0)}, follow="region")
+    ...
+    style = session.learn()
+    result = session.apply([cgp.KeepSpeech()])
+    result.markers, result.mesh, result.confidence
+
+Choices that differ from the paper's literal model, each measured on real face tracks (see the issues):
+- the GP learns the edit (identity mean), so a frame unlike every edited one keeps its own pose;
+- the prediction is decoded as a delta on the original markers, so what the basis does not represent is kept;
+- the region basis is augmented with the edited frames, so an edit the sequence never shows is representable;
+- `guard` shrinks the predicted edit as the GP variance rises (on by default for transfer).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .errors import InvalidArgumentError, StateError
+from .sequence import Sequence
+
+#: Residual (in the data's units, mm for the sample) above which an edited frame adds a basis direction.
+AUGMENT_THRESHOLD = 0.05
+
+
+@dataclass
+class EditResult:
+    """One edited frame: its markers (M, 3) and, when the sequence has a mesh, its mesh vertices (n, 3)."""
+
+    frame: int
+    markers: np.ndarray
+    mesh: np.ndarray | None = None
+
+
+@dataclass
+class Result:
+    """A whole edited sequence.
+
+    markers (F, M, 3); mesh (F, n, 3) or None; confidence (F,) in [0, 1] (1 = like an edited frame, toward 0
+    = unlike any); report: per-frame constraint reports (or None without constraints) and timings in seconds.
+    """
+
+    markers: np.ndarray
+    mesh: np.ndarray | None
+    confidence: np.ndarray
+    report: dict = field(default_factory=dict)
+
+
+def _frame_index(frame, n_frames: int, name: str = "frame") -> int:
+    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer frame index, got {type(frame).__name__}")
+    f = int(frame)
+    if not 0 <= f < n_frames:
+        raise InvalidArgumentError(f"{name} = {f} is outside the sequence's {n_frames} frames")
+    return f
+
+
+def _markers_array(markers, n_markers: int, name: str) -> np.ndarray:
+    try:
+        m = np.asarray(markers, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a numeric (M, 3) array") from None
+    if m.shape != (n_markers, 3):
+        raise InvalidArgumentError(f"{name} must have shape ({n_markers}, 3), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise InvalidArgumentError(f"{name} holds NaN or Inf")
+    return m
+
+
+class EditSession:
+    """Key-frame editing of one sequence, and learning its editing style.
+
+    Parameters
+    ----------
+    sequence : cgp.Sequence
+    region_model : cgp.RegionModel, optional
+        A model fitted elsewhere (e.g. on more of the same actor's data); by default one is fitted on the
+        sequence by `learn`. It is never modified: learning augments a copy.
+    """
+
+    def __init__(self, sequence: Sequence, region_model=None, *, stretch: float = 1.0, bend: float = 1.0):
+        if not isinstance(sequence, Sequence):
+            raise TypeError("sequence must be a cgp.Sequence")
+        self.sequence = sequence
+        self._base_model = region_model
+        self._edits: dict[int, np.ndarray] = {}
+        self._deformers: dict[tuple, object] = {}
+        self._stretch, self._bend = float(stretch), float(bend)
+        self._style = None
+        self._features = None  # cache: (model id, X) of the unedited sequence
+
+    # ---------------------------------------------------------------- editing
+
+    @property
+    def edits(self) -> dict[int, np.ndarray]:
+        """The editing pairs' 'after' side: frame -> edited markers (M, 3), in frame order (copies)."""
+        return {f: self._edits[f].copy() for f in sorted(self._edits)}
+
+    def edit(self, frame: int, markers) -> EditResult:
+        """Record frame `frame` edited to `markers` (M, 3); the 'before' side is the sequence's own frame."""
+        f = _frame_index(frame, self.sequence.n_frames)
+        m = _markers_array(markers, self.sequence.n_markers, "markers")
+        self._edits[f] = m.copy()
+        self._style = None
+        return EditResult(f, m.copy(), self._frame_mesh(f, m))
+
+    def drag(self, frame: int, offsets: Mapping, follow: str | None = None) -> EditResult:
+        """Drag markers of a frame by offsets {marker name or index: (dx, dy, dz)}, on top of that frame's
+        current edit. follow=None moves only the dragged markers; "region" lets the other markers of the
+        dragged markers' regions follow the thin-shell deformation of the mesh (markers of other regions stay
+        as handles); "face" lets every marker follow except the layout's stabilisers (which anchor the head).
+        """
+        seq = self.sequence
+        f = _frame_index(frame, seq.n_frames)
+        if not isinstance(offsets, Mapping) or not offsets:
+            raise InvalidArgumentError("offsets must be a non-empty mapping {marker: (dx, dy, dz)}")
+        if follow not in (None, "region", "face"):
+            raise InvalidArgumentError(f"follow must be None, 'region' or 'face', got {follow!r}")
+        dragged = {}
+        for key, off in offsets.items():
+            i = seq.layout.index(key)
+            o = np.asarray(off, dtype=np.float64)
+            if o.shape != (3,) or not np.all(np.isfinite(o)):
+                raise InvalidArgumentError(f"offsets[{key!r}] must be 3 finite numbers, got {off!r}")
+            dragged[i] = o
+        current = self._edits.get(f, seq.markers[f]).copy()
+        if follow is None:
+            for i, o in dragged.items():
+                current[i] += o
+        else:
+            if not seq.has_mesh:
+                raise InvalidArgumentError(f"follow={follow!r} needs a sequence with a mesh (the markers follow "
+                                           "its thin-shell deformation)")
+            current += self._follow_offsets(dragged, follow)
+        self._edits[f] = current
+        self._style = None
+        return EditResult(f, current.copy(), self._frame_mesh(f, current))
+
+    def remove(self, frame: int) -> None:
+        f = _frame_index(frame, self.sequence.n_frames)
+        if f not in self._edits:
+            raise InvalidArgumentError(f"frame {f} has no edit to remove")
+        del self._edits[f]
+        self._style = None
+
+    # ---------------------------------------------------------------- deformation helpers
+
+    def _deformer(self, handles: np.ndarray):
+        from .deformer import ThinShellDeformer
+        key = tuple(int(h) for h in handles)
+        d = self._deformers.get(key)
+        if d is None:
+            d = ThinShellDeformer(self.sequence.rest_vertices, self.sequence.faces, np.asarray(key),
+                                  stretch=self._stretch, bend=self._bend)
+            self._deformers[key] = d
+        return d
+
+    def _follow_offsets(self, dragged: dict[int, np.ndarray], follow: str) -> np.ndarray:
+        """Marker offsets (M, 3) when the dragged markers move and the others follow the mesh."""
+        seq, lay = self.sequence, self.sequence.layout
+        M = seq.n_markers
+        if follow == "region":
+            regions = {lay.regions[i] for i in dragged}
+            fixed = [i for i in range(M) if i not in dragged and lay.regions[i] not in regions]
+        else:
+            fixed = [lay.index(s) for s in lay.stabilizers if lay.index(s) not in dragged]
+        handle_markers = np.array(sorted(set(dragged) | set(fixed)), dtype=np.int64)
+        mv = seq.marker_vertices
+        d = self._deformer(mv[handle_markers])
+        rest_handles = seq.rest_vertices[mv[handle_markers]]
+        offsets = np.zeros((len(handle_markers), 3))
+        for k, i in enumerate(handle_markers):
+            if i in dragged:
+                offsets[k] = dragged[i]
+        displaced = d.deform(rest_handles + offsets) - seq.rest_vertices
+        out = displaced[mv]
+        out[handle_markers] = offsets  # handles land exactly
+        return out
+
+    def _marker_deformer(self):
+        return self._deformer(self.sequence.marker_vertices)
+
+    def _frame_mesh(self, f: int, markers: np.ndarray):
+        seq = self.sequence
+        if not seq.has_mesh:
+            return None
+        d = self._marker_deformer()
+        if seq.is_mesh_sequence:
+            rest_h = seq.rest_vertices[seq.marker_vertices]
+            disp = d.deform(rest_h + (markers - seq.markers[f])) - seq.rest_vertices
+            return seq.mesh_vertices[f] + disp
+        return d.deform(markers)
+
+    # ---------------------------------------------------------------- learning and applying
+
+    def _fit_region_model(self):
+        from .region_model import RegionModel
+        seq = self.sequence
+        if not seq.layout.has_regions:
+            raise InvalidArgumentError("the sequence's marker layout has no regions assigned: give a layout "
+                                       "with regions (e.g. MarkerLayout.with_regions or --layout)")
+        if self._base_model is not None:
+            return self._base_model
+        return RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
+
+    def learn(self, max_iter: int = 100, *, noise: float = 0.01, mean: str = "identity", ard: bool = False,
+              augment_threshold: float = AUGMENT_THRESHOLD, **gp_options):
+        """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
+        spans the edits, then the GP from the before to the after features of the editing pairs."""
+        from .gp import GaussianProcess
+        from .style import StyleModel
+        if not self._edits:
+            raise StateError("the session has no edits to learn from: edit or drag at least one frame")
+        seq = self.sequence
+        t0 = time.perf_counter()
+        base = self._fit_region_model()
+        frames = np.array(sorted(self._edits))
+        after = np.stack([self._edits[f] for f in frames])
+        model = base.augmented(after, threshold=augment_threshold)
+        t1 = time.perf_counter()
+        S = model.encode(seq.markers[frames])
+        T = model.encode(after)
+        gp = GaussianProcess(noise=noise, mean=mean, ard=ard, **gp_options).fit(S, T, max_iter=max_iter)
+        t2 = time.perf_counter()
+        self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
+                                 edited_frames=frames,
+                                 timings={"region_model": t1 - t0, "gp": t2 - t1})
+        return self._style
+
+    @property
+    def style(self):
+        """The style learnt by the last `learn` (None before, or after a later edit)."""
+        return self._style
+
+    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None) -> Result:
+        """Predict and solve every frame with the constraints; edited frames reproduce their edits."""
+        style = self._style if self._style is not None else self.learn()
+        t0 = time.perf_counter()
+        result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
+                                       retarget=None, mesh_fn=self._sequence_mesh)
+        for f, m in self._edits.items():
+            result.markers[f] = m
+            if result.mesh is not None:
+                result.mesh[f] = self._frame_mesh(f, m)
+        result.report.setdefault("timings", {})["total"] = time.perf_counter() - t0
+        return result
+
+    def _sequence_mesh(self, markers: np.ndarray) -> np.ndarray | None:
+        seq = self.sequence
+        if not seq.has_mesh:
+            return None
+        d = self._marker_deformer()
+        if seq.is_mesh_sequence:
+            rest_h = seq.rest_vertices[seq.marker_vertices]
+            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers)) - seq.rest_vertices[None]
+            return seq.mesh_vertices + disp
+        return d.deform_sequence(markers)
+
+    # ---------------------------------------------------------------- key-frame recommendation
+
+    def recommend_keyframes(self, k: int, *, exclude_edited: bool = True) -> np.ndarray:
+        """The k frames whose editing would most help: greedy maximisation of the total reduction of GP
+        posterior variance over the whole sequence (coverage of feature space weighted by how many frames
+        each choice explains), given the frames already edited. Uses the learnt GP's kernel when there is
+        one, else the kernel with the median-distance length-scale. Returns frame indices in choice order."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise InvalidArgumentError(f"k must be a positive integer, got {k!r}")
+        seq = self.sequence
+        model = self._style.region_model if self._style is not None else self._fit_region_model()
+        X = model.encode(seq.markers)
+        if self._style is not None:
+            gp = self._style.gp
+            lengthscale, magnitude, noise = gp.lengthscale, gp.magnitude, gp.noise
+        else:
+            lengthscale, magnitude, noise = None, 1.0, 0.01
+        chosen = list(self._edits) if exclude_edited else []
+        return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+
+
+def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitude: float = 1.0,
+                     noise: float = 0.01, max_frames: int = 4000) -> np.ndarray:
+    """Greedy total-variance-reduction selection of k rows of X (F, d) given rows already `chosen`."""
+    X = np.asarray(X, dtype=np.float64)
+    F = len(X)
+    k = min(int(k), F - len(set(chosen)))
+    if k <= 0:
+        return np.zeros(0, dtype=np.int64)
+    # Very long sequences: score on an even subsample (the kernel matrix is F x F).
+    cand = np.arange(F) if F <= max_frames else np.unique(np.linspace(0, F - 1, max_frames).astype(np.int64))
+    Xc = X[cand]
+    sq = (Xc * Xc).sum(1)
+    D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xc @ Xc.T, 0.0)
+    if lengthscale is None:
+        iu = np.triu_indices(len(Xc), 1)
+        med = np.median(np.sqrt(D2[iu])) if len(iu[0]) else 1.0
+        lengthscale = med if med > 0 else 1.0
+    ell = np.atleast_1d(np.asarray(lengthscale, dtype=np.float64))
+    if ell.size > 1:  # ARD: rescale the features
+        Xs = Xc / ell
+        sq = (Xs * Xs).sum(1)
+        D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xs @ Xs.T, 0.0)
+        K = magnitude * np.exp(-0.5 * D2)
+    else:
+        K = magnitude * np.exp(-D2 / (2 * float(ell[0]) ** 2))
+    C = K.copy()  # posterior covariance among candidates
+    pos = {int(f): i for i, f in enumerate(cand)}
+
+    def condition(i):
+        nonlocal C
+        c = C[:, i].copy()
+        C -= np.outer(c, c) / (C[i, i] + noise)
+
+    for f in chosen:
+        f = int(f)
+        if f in pos:
+            condition(pos[f])
+        else:  # an edited frame off the subsample: condition through its own kernel row
+            x = X[f] / (ell if ell.size > 1 else float(ell[0]))
+            xs = Xc / (ell if ell.size > 1 else float(ell[0]))
+            kx = magnitude * np.exp(-0.5 * ((xs - x) ** 2).sum(1))
+            C -= np.outer(kx, kx) / (magnitude + noise)
+    taken = np.zeros(len(cand), dtype=bool)
+    for f in chosen:
+        if int(f) in pos:
+            taken[pos[int(f)]] = True
+    picks = []
+    for _ in range(k):
+        gain = (C * C).sum(0) / (np.diag(C) + noise)
+        gain[taken] = -np.inf
+        i = int(np.argmax(gain))
+        picks.append(int(cand[i]))
+        taken[i] = True
+        condition(i)
+    return np.array(picks, dtype=np.int64)
