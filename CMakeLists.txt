@@ -28,9 +28,13 @@ find_package(NLopt 2.7 CONFIG REQUIRED)   # NLopt::nlopt ("nlopt" in lower case 
 find_package(CHOLMOD REQUIRED)            # cmake/FindCHOLMOD.cmake -> SuiteSparse::CHOLMOD
 find_package(OpenMP COMPONENTS C REQUIRED)
 
-if(CGP_SANITIZE)
+if(CGP_SANITIZE OR CGP_BUILD_FUZZ)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(CGP_BUILD_FUZZ)
+  # Coverage instrumentation everywhere; the fuzzer's main() only on the fuzz targets.
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 
 configure_file(cmake/cgp_version.h.in "${CMAKE_CURRENT_BINARY_DIR}/include/cgp/cgp_version.h" @ONLY)
@@ -40,6 +44,9 @@ add_subdirectory(libcgp)
 if(CGP_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(CGP_BUILD_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
 if(CGP_BUILD_BENCH)
   add_subdirectory(bench)

@@ -6,6 +6,8 @@ VENV      := .venv
 PY        := $(VENV)/bin/python
 BUILD     := build
 ASAN      := build-asan
+FUZZB     := build-fuzz
+FUZZ_SECONDS ?= 20
 BENCHB    := build-bench
 STAMPS    := .stamps
 JOBS      ?= 2
@@ -17,7 +19,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
 
-.PHONY: help setup demo test test-c test-asan test-python bench clean
+.PHONY: help setup demo test test-c test-asan test-fuzz test-python bench clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -65,10 +67,24 @@ test-asan: setup
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 \
 	  ctest --test-dir $(ASAN) --output-on-failure -j $(JOBS)
 
+# Every libFuzzer target for a fixed time from a seed corpus made by the library's own writers.
+test-fuzz: setup
+	CC=clang cmake -S . -B $(FUZZB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_FUZZ=ON
+	cmake --build $(FUZZB) -j $(JOBS)
+	@set -e; rm -rf $(FUZZB)/corpus && mkdir -p $(FUZZB)/corpus && $(FUZZB)/tests/fuzz/fuzz_seeds $(FUZZB)/corpus; \
+	for f in $(FUZZB)/tests/fuzz/fuzz_*; do \
+	  case "$$f" in *fuzz_seeds) continue;; esac; [ -x "$$f" ] || continue; \
+	  mkdir -p "$$f.corpus" && cp $(FUZZB)/corpus/* "$$f.corpus/"; \
+	  echo "== $$f for $(FUZZ_SECONDS) s"; \
+	  ASAN_OPTIONS=detect_leaks=1 "$$f" -max_total_time=$(FUZZ_SECONDS) -seed=1 -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZB)/ "$$f.corpus" 2>&1 | grep -E "^(stat::number_of_executed_runs|Done|==[0-9]+==ERROR|SUMMARY)" ; \
+	  test $${PIPESTATUS[0]} -eq 0; \
+	done
+
 test-python: setup
 	$(PY) -m pytest tests/python -q
 
-test: test-c test-asan test-python
+test: test-c test-asan test-fuzz test-python
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
@@ -77,4 +93,4 @@ bench: setup
 	for s in bench/bench_*.py; do [ -f "$$s" ] && { echo "== $$s"; $(PY) "$$s"; }; done; true
 
 clean:
-	rm -rf $(BUILD) $(ASAN) $(BENCHB) build-py $(STAMPS)
+	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)

@@ -1,0 +1,12 @@
+# libFuzzer targets (clang only). `make test` builds them in build-fuzz/ and runs each for a fixed time.
+if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "CGP_BUILD_FUZZ needs clang (gcc has no -fsanitize=fuzzer): configure with CC=clang")
+endif()
+add_executable(fuzz_seeds fuzz_seeds.c)
+target_link_libraries(fuzz_seeds PRIVATE cgp::cgp)
+function(cgp_add_fuzzer name)
+  add_executable(${name} ${name}.c)
+  target_link_libraries(${name} PRIVATE cgp::cgp m)
+  target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+endfunction()
+cgp_add_fuzzer(fuzz_container)

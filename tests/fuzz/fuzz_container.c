@@ -1,0 +1,46 @@
+/* libFuzzer target: the file container parser and every section reader it leads to must never crash, leak
+ * or read out of bounds, whatever the bytes. The first input byte chooses whether the trailing CRC is patched
+ * to match (so the fuzzer gets past the checksum into the section parsers) or left as given. */
+#include "cgp/cgp.h"
+#include "../../libcgp/src/serial.h"
+
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+    if (size < 1) return 0;
+    int patch_crc = data[0] & 1;
+    size -= 1;
+    unsigned char *buf = malloc(size ? size : 1);
+    if (!buf) return 0;
+    memcpy(buf, data + 1, size);
+    if (patch_crc && size >= 8) {
+        uint32_t crc = cgp_crc32(buf, size - 4);
+        for (int i = 0; i < 4; ++i) buf[size - 4 + i] = (unsigned char)(crc >> (8 * i));
+    }
+    cgp_section sections[CGP_MAX_SECTIONS];
+    size_t n = 0;
+    cgp_error err;
+    static const uint32_t kinds[] = {CGP_FOURCC('T', 'E', 'S', 'T'), CGP_FOURCC('R', 'E', 'G', 'M'),
+                                     CGP_FOURCC('S', 'T', 'Y', 'L')};
+    for (size_t k = 0; k < sizeof kinds / sizeof kinds[0]; ++k) {
+        if (cgp_container_parse(buf, size, kinds[k], sections, CGP_MAX_SECTIONS, &n, &err) != CGP_OK) continue;
+        for (size_t i = 0; i < n; ++i) {
+            /* Walk every section with the generic reader the model loaders use. */
+            cgp_reader r;
+            cgp_reader_init(&r, sections[i].data, sections[i].size, "fuzzed section");
+            size_t count = cgp_read_count(&r, 1u << 20, sizeof(double));
+            double *v = malloc((count ? count : 1) * sizeof *v);
+            if (v) {
+                cgp_read_f64s(&r, v, count);
+                free(v);
+            }
+            char name[64];
+            cgp_read_string(&r, name, sizeof name);
+            (void)cgp_reader_finish(&r, &err);
+        }
+    }
+    free(buf);
+    return 0;
+}
