@@ -19,7 +19,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
 
-.PHONY: help setup demo test test-c test-asan test-fuzz test-python bench clean
+.PHONY: help setup demo test test-c test-asan test-fuzz test-embed test-python bench clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -67,6 +67,13 @@ test-asan: setup
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 \
 	  ctest --test-dir $(ASAN) --output-on-failure -j $(JOBS)
 
+# The C example of examples/embed, built by CMake against the installed library through find_package(cgp).
+test-embed: test-c
+	cmake --install $(BUILD) --prefix $(BUILD)/install >/dev/null
+	cmake -S examples/embed -B $(BUILD)/embed $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH=$(CURDIR)/$(BUILD)/install
+	cmake --build $(BUILD)/embed
+	$(BUILD)/embed/embed_example
+
 # Every libFuzzer target for a fixed time from a seed corpus made by the library's own writers.
 test-fuzz: setup
 	CC=clang cmake -S . -B $(FUZZB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_FUZZ=ON
@@ -84,7 +91,7 @@ test-fuzz: setup
 test-python: setup
 	$(PY) -m pytest tests/python -q
 
-test: test-c test-asan test-fuzz test-python
+test: test-c test-asan test-fuzz test-embed test-python
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
