@@ -1,0 +1,352 @@
+"""The `cgp` command: libcgp for animators and pipeline TDs who never write code.
+
+Exit codes: 0 success, 1 a user error (one line naming the file and field), 2 bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import Error
+
+EXAMPLES = {
+    "demo": "cgp demo --out demo-out",
+    "edit": "cgp edit talk.npz --edits edits.json --constraints keep_speech.json -o edited.npz",
+    "transfer": "cgp transfer sadder.cgp other_take.c3d -o other_take_sadder.npz",
+    "recommend": "cgp recommend talk.npz -k 6",
+    "render": "cgp render edited.npz --compare talk.npz -o compare.mp4",
+    "convert": "cgp convert take.c3d take.npz --layout layout.json",
+    "info": "cgp info sadder.cgp",
+}
+
+
+class UserError(Exception):
+    """A problem with the user's files or arguments: printed as one line, exit code 1."""
+
+
+def _progress(iterable, total=None, desc="", quiet=False):
+    if quiet or not sys.stderr.isatty():
+        return iterable
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return iterable
+    return tqdm(iterable, total=total, desc=desc, leave=False)
+
+
+def _say(args, *parts):
+    if not getattr(args, "quiet", False):
+        print(*parts)
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+
+def _load_sequence(path, layout=None):
+    from .formats import load_sequence
+    from .layout import MarkerLayout
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{path}: no such file")
+    seq = load_sequence(p)
+    if layout:
+        lp = Path(layout)
+        if not lp.exists():
+            raise UserError(f"{layout}: no such layout file")
+        try:
+            lay = MarkerLayout.from_json(lp.read_text())
+        except ValueError as e:
+            raise UserError(f"{layout}: {e}") from None
+        seq = _with_layout(seq, lay, path)
+    return seq
+
+
+def _with_layout(seq, layout, path):
+    from .sequence import Sequence
+    if layout.names != seq.layout.names:
+        missing = [n for n in seq.layout.names if n not in layout.names]
+        if missing:
+            raise UserError(f"{path}: markers {missing[:3]} are not in the layout file")
+        order = layout.indices(seq.layout.names)
+        inv = np.argsort(order)
+        markers = seq.markers[:, inv] if len(order) == len(layout) else None
+        if markers is None:
+            raise UserError(f"{path}: the layout file has {len(layout)} markers, the sequence {seq.n_markers}")
+        seq = Sequence(markers, layout, seq.fps, neutral=seq.neutral)
+    else:
+        seq = Sequence(seq.markers, layout, seq.fps, mesh=seq.mesh, marker_vertices=seq.marker_vertices,
+                       neutral=seq.neutral)
+    return seq
+
+
+def _load_constraints(path):
+    from .constraints import constraints_from_json
+    if not path:
+        return []
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{path}: no such constraints file")
+    try:
+        return constraints_from_json(p.read_text())
+    except ValueError as e:
+        raise UserError(f"{path}: {e}") from None
+
+
+def _apply_edits_file(session, path):
+    """EDITS: a JSON file {frame: {marker: [dx, dy, dz], ...}, ...} of drags (optionally
+    {"follow": "region", "drags": {...}}), or a sequence file whose frames listed in its `frames` array
+    (npz) hold edited markers."""
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{path}: no such edits file")
+    if p.suffix.lower() == ".json":
+        try:
+            doc = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise UserError(f"{path}: malformed JSON ({e})") from None
+        follow = None
+        drags = doc
+        if isinstance(doc, dict) and "drags" in doc:
+            follow = doc.get("follow")
+            drags = doc["drags"]
+        if not isinstance(drags, dict) or not drags:
+            raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}}")
+        for frame, offsets in drags.items():
+            try:
+                f = int(frame)
+            except ValueError:
+                raise UserError(f"{path}: frame key {frame!r} is not an integer") from None
+            try:
+                session.drag(f, offsets, follow=follow)
+            except (ValueError, TypeError) as e:
+                raise UserError(f"{path}: frame {f}: {e}") from None
+        return
+    with np.load(p, allow_pickle=False) as z:
+        if "frames" not in z or "markers" not in z:
+            raise UserError(f"{path}: an edits .npz needs 'frames' (K,) and 'markers' (K, M, 3)")
+        frames, markers = z["frames"], z["markers"]
+    if len(frames) != len(markers):
+        raise UserError(f"{path}: 'frames' has {len(frames)} entries, 'markers' {len(markers)}")
+    for f, m in zip(frames, markers):
+        try:
+            session.edit(int(f), m)
+        except ValueError as e:
+            raise UserError(f"{path}: frame {int(f)}: {e}") from None
+
+
+def _result_sequence(seq, result):
+    from .sequence import Sequence
+    mesh = None
+    if result.mesh is not None:
+        mesh = (result.mesh, seq.faces)
+    return Sequence(result.markers, seq.layout, seq.fps, mesh=mesh,
+                    marker_vertices=seq.marker_vertices if mesh is not None else None, neutral=seq.neutral)
+
+
+# ------------------------------------------------------------------------------------------------ commands
+
+def cmd_demo(args):
+    from .demo import run_demo
+    summary = run_demo(Path(args.out), seed=args.seed, frames=args.frames, quiet=args.quiet,
+                       render=not args.no_render)
+    _say(args, summary.text())
+    return 0
+
+
+def cmd_edit(args):
+    from .pipeline import EditSession
+    seq = _load_sequence(args.sequence, args.layout)
+    constraints = _load_constraints(args.constraints)
+    session = EditSession(seq)
+    _apply_edits_file(session, args.edits)
+    t0 = time.perf_counter()
+    style = session.learn()
+    result = session.apply(constraints, guard=args.guard)
+    t1 = time.perf_counter()
+    _result_sequence(seq, result).save(args.output)
+    if args.style:
+        style.save(args.style)
+    _say(args, f"edited {seq.n_frames} frames from {len(session.edits)} edits in {1000 * (t1 - t0):.1f} ms "
+               f"-> {args.output}" + (f", style -> {args.style}" if args.style else ""))
+    return 0
+
+
+def cmd_transfer(args):
+    from .style import StyleModel
+    if not Path(args.style).exists():
+        raise UserError(f"{args.style}: no such style file")
+    style = StyleModel.load(args.style)
+    seq = _load_sequence(args.sequence, args.layout)
+    constraints = _load_constraints(args.constraints)
+    t0 = time.perf_counter()
+    result = style.apply(seq, constraints, guard=not args.no_guard)
+    t1 = time.perf_counter()
+    _result_sequence(seq, result).save(args.output)
+    low = int(np.sum(result.confidence < 0.2))
+    _say(args, f"transferred {args.style} to {seq.n_frames} frames in {1000 * (t1 - t0):.1f} ms -> {args.output}"
+               f" ({low} frames with confidence < 0.2)")
+    return 0
+
+
+def cmd_recommend(args):
+    from .pipeline import EditSession
+    seq = _load_sequence(args.sequence, args.layout)
+    frames = EditSession(seq).recommend_keyframes(args.k)
+    print(" ".join(str(int(f)) for f in frames))
+    return 0
+
+
+def cmd_render(args):
+    from . import render
+    seq = _load_sequence(args.sequence)
+    if not seq.has_mesh:
+        raise UserError(f"{args.sequence}: rendering needs a sequence with a mesh")
+    compare = None
+    if args.compare:
+        other = _load_sequence(args.compare)
+        if not other.has_mesh or other.n_frames != seq.n_frames:
+            raise UserError(f"{args.compare}: --compare needs a mesh sequence with {seq.n_frames} frames")
+        compare = (_frames_mesh(other), other.markers)
+    render.render_frames(_frames_mesh(seq), seq.faces, seq.markers, compare=compare,
+                         regions=_region_ids(seq), fps=seq.fps, out=args.output,
+                         labels=("edited", "original") if compare is not None else ("",))
+    _say(args, f"rendered {seq.n_frames} frames -> {args.output}")
+    return 0
+
+
+def _frames_mesh(seq):
+    from .pipeline import EditSession
+    if seq.is_mesh_sequence:
+        return seq.mesh_vertices
+    return EditSession(seq)._sequence_mesh(seq.markers)
+
+
+def _region_ids(seq):
+    names = seq.layout.region_names
+    return np.array([names.index(r) if r in names else -1 for r in seq.layout.regions])
+
+
+def cmd_convert(args):
+    seq = _load_sequence(args.input, args.layout)
+    seq.save(args.output)
+    _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")
+    return 0
+
+
+def cmd_info(args):
+    p = Path(args.file)
+    if not p.exists():
+        raise UserError(f"{args.file}: no such file")
+    if p.suffix.lower() == ".cgp":
+        from .style import StyleModel
+        style = StyleModel.load(p)
+        rm = style.region_model
+        print(f"{p}: style model, {style.n_edits} editing pairs, {len(style.layout)} markers")
+        print(f"  region features: {rm.n_features} ({', '.join(f'{r} {n}' for r, n in rm.n_components.items())})")
+        print(f"  GP: theta {np.array2string(np.asarray(style.gp.theta), precision=4)}, noise {style.gp.noise:g}")
+        return 0
+    seq = _load_sequence(p)
+    lay = seq.layout
+    print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
+          f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
+    print(f"  regions: {', '.join(f'{r} {len(lay.region_indices(r))}' for r in lay.region_names) or 'unassigned'}")
+    if seq.has_mesh:
+        kind = "per-frame mesh" if seq.is_mesh_sequence else "rest mesh"
+        print(f"  {kind}: {seq.mesh_vertices.shape[-2]} vertices, {len(seq.faces)} triangles")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------ parser
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    parser = argparse.ArgumentParser(prog="cgp", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES.values()))
+    parser.add_argument("--version", action="version", version=f"cgp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name, help_text, fn):
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog=f"example:\n  {EXAMPLES[name]}",
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summary")
+        p.set_defaults(fn=fn)
+        return p
+
+    p = add("demo", "the main job on the built-in sample: edit four key frames, learn, propagate, transfer",
+            cmd_demo)
+    p.add_argument("--out", default="cgp-demo", help="output folder (default: cgp-demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=500)
+    p.add_argument("--no-render", action="store_true", help="skip the video and images")
+
+    p = add("edit", "learn a style from edited frames of a sequence and apply it to the whole sequence", cmd_edit)
+    p.add_argument("sequence")
+    p.add_argument("--edits", required=True, help="drags (.json) or edited frames (.npz with frames, markers)")
+    p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
+    p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
+    p.add_argument("--style", help="also save the learnt style model (.cgp)")
+    p.add_argument("--guard", action="store_true", help="shrink edits on frames unlike every edited one")
+    p.add_argument("-o", "--output", required=True)
+
+    p = add("transfer", "apply a saved style to another sequence (same face or another face)", cmd_transfer)
+    p.add_argument("style")
+    p.add_argument("sequence")
+    p.add_argument("--constraints")
+    p.add_argument("--layout")
+    p.add_argument("--no-guard", action="store_true", help="keep full edits even on unfamiliar frames")
+    p.add_argument("-o", "--output", required=True)
+
+    p = add("recommend", "the frames whose editing would most help", cmd_recommend)
+    p.add_argument("sequence")
+    p.add_argument("-k", type=int, default=6)
+    p.add_argument("--layout")
+
+    p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
+    p.add_argument("sequence")
+    p.add_argument("--compare")
+    p.add_argument("-o", "--output", required=True)
+
+    p = add("convert", "convert a sequence between formats (.npz .c3d .csv)", cmd_convert)
+    p.add_argument("input")
+    p.add_argument("output")
+    p.add_argument("--layout")
+
+    p = add("info", "describe a sequence or style file", cmd_info)
+    p.add_argument("file")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: 2 on bad usage, 0 for --help
+        return int(e.code or 0)
+    if not getattr(args, "fn", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.fn(args)
+    except UserError as e:
+        print(f"cgp {args.command}: {e}", file=sys.stderr)
+        return 1
+    except (Error, ValueError, TypeError, OSError, KeyError) as e:
+        if os.environ.get("CGP_DEBUG"):
+            raise
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"cgp {args.command}: {msg}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"cgp {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

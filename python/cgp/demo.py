@@ -1,0 +1,116 @@
+"""The main job on the built-in sample (what `cgp demo` and `make demo` run).
+
+Four key frames, chosen by `recommend_keyframes`, are edited by a scripted "sadder" drag (inner brows up,
+mouth corners down, the neighbouring markers of each region following the thin-shell deformation); the style
+is learnt and propagated over the whole sequence with keep-speech, then transferred to a second generated face
+with another mesh. Every output is written atomically into the output folder.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: The scripted drag, in mm: (marker, offset).
+SADDER_DRAG = {
+    "brow_inner_L": (0.0, 3.0, 0.0), "brow_inner_R": (0.0, 3.0, 0.0),
+    "mouth_corner_L": (0.0, -2.5, 0.0), "mouth_corner_R": (0.0, -2.5, 0.0),
+}
+
+
+@dataclass
+class DemoSummary:
+    out: Path
+    files: dict = field(default_factory=dict)       # what -> path
+    timings: dict = field(default_factory=dict)     # step -> seconds
+    figures: dict = field(default_factory=dict)     # name -> value
+
+    def text(self) -> str:
+        lines = [f"cgp demo -> {self.out}"]
+        for k, v in self.figures.items():
+            lines.append(f"  {k}: {v}")
+        lines.append("  timings:")
+        for k, v in self.timings.items():
+            lines.append(f"    {k:<22s} {1000 * v:9.1f} ms")
+        lines.append("  files:")
+        for k, v in self.files.items():
+            lines.append(f"    {k:<22s} {v}")
+        return "\n".join(lines)
+
+
+def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, render: bool = True) -> DemoSummary:
+    from . import sample
+    from .constraints import KeepSpeech
+    from .pipeline import EditSession
+    from .sequence import Sequence
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    s = DemoSummary(out)
+    t = time.perf_counter()
+
+    def lap(name):
+        nonlocal t
+        now = time.perf_counter()
+        s.timings[name] = now - t
+        t = now
+
+    face = sample.face(seed)
+    seq = sample.sequence(seed, frames, face_=face)
+    lap("sample face + sequence")
+
+    session = EditSession(seq)
+    keys = session.recommend_keyframes(4)
+    for f in keys:
+        session.drag(int(f), {k: v for k, v in SADDER_DRAG.items() if k.startswith("brow")}, follow="region")
+        session.drag(int(f), {k: v for k, v in SADDER_DRAG.items() if k.startswith("mouth")}, follow="region")
+    lap("key-frame drags")
+    style = session.learn()
+    lap("learn")
+    result = session.apply([KeepSpeech()])
+    lap("apply (keep speech) + mesh")
+
+    other = sample.face(seed + 1)
+    seq2 = sample.sequence(seed + 1, frames, face_=other)
+    transferred = style.apply(seq2)
+    lap("transfer to second face")
+
+    edited = Sequence(result.markers, seq.layout, seq.fps, mesh=(result.mesh, seq.faces),
+                      marker_vertices=seq.marker_vertices, neutral=seq.neutral)
+    s.files["edited sequence"] = out / "edited.npz"
+    edited.save(s.files["edited sequence"])
+    s.files["style model"] = out / "sadder.cgp"
+    style.save(s.files["style model"])
+    from .formats import save_glb
+    s.files["edited mesh (glTF)"] = out / "edited.glb"
+    save_glb(s.files["edited mesh (glTF)"], result.mesh, seq.faces, fps=seq.fps)
+    s.files["transferred sequence"] = out / "transferred.npz"
+    Sequence(transferred.markers, seq2.layout, seq2.fps, neutral=seq2.neutral).save(s.files["transferred sequence"])
+    lap("write")
+
+    if render:
+        from . import render as rendering
+        original_mesh = session._sequence_mesh(seq.markers)
+        regions = np.array([seq.layout.region_names.index(r) for r in seq.layout.regions])
+        s.files["side-by-side video"] = out / "side_by_side.mp4"
+        rendering.render_frames(original_mesh, seq.faces, seq.markers, compare=(result.mesh, result.markers),
+                                regions=regions, labels=("original", "edited"), fps=seq.fps,
+                                out=str(s.files["side-by-side video"]))
+        s.files["key-frame images"] = out / "keyframe_{:04d}.png"
+        for f in keys:
+            rendering.render_frames(original_mesh[f:f + 1], seq.faces, seq.markers[f:f + 1],
+                                    compare=(result.mesh[f:f + 1], result.markers[f:f + 1]), regions=regions,
+                                    labels=("original", "edited"), fps=seq.fps,
+                                    out=str(out / f"keyframe_{int(f):04d}.png"))
+        lap("render")
+
+    s.figures["key frames"] = " ".join(str(int(f)) for f in keys)
+    s.figures["frames / markers / vertices"] = f"{seq.n_frames} / {seq.n_markers} / {face.n_vertices}"
+    edit = np.linalg.norm(result.markers - seq.markers, axis=-1)
+    s.figures["mean edit (mm)"] = f"{edit.mean():.3f} (max {edit.max():.2f})"
+    s.figures["confidence (median / min)"] = f"{np.median(result.confidence):.3f} / {result.confidence.min():.3f}"
+    s.timings["total"] = sum(s.timings.values())
+    return s
