@@ -8,5 +8,7 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from .formats import load_rig, load_sequence, load_weights, save_sequence
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence",
+           "load_sequence", "save_sequence", "load_rig", "load_weights"]

@@ -35,10 +35,11 @@ class Sequence:
         sequence (one mesh per frame); faces (m, 3) integer triangles.
     marker_vertices : optional (M,) mesh vertex of each marker; required with a mesh.
     neutral : index of the neutral (rest) frame, used to express motion relative to the face at rest.
+    units : length unit of markers and mesh ("mm", "cm", "m", ...), kept by the file formats; default "mm".
     """
 
     def __init__(self, markers, layout: MarkerLayout, fps: float, mesh=None, marker_vertices=None,
-                 neutral: int = 0):
+                 neutral: int = 0, units: str = "mm"):
         if not isinstance(layout, MarkerLayout):
             raise TypeError("layout must be a cgp.MarkerLayout")
         m = _float_array(markers, "markers", 3)
@@ -57,8 +58,13 @@ class Sequence:
             raise TypeError("neutral must be a frame index")
         if not 0 <= int(neutral) < m.shape[0]:
             raise InvalidArgumentError(f"neutral = {neutral} is outside the {m.shape[0]} frames")
+        if not isinstance(units, str):
+            raise TypeError("units must be a string such as 'mm'")
+        if not units.strip():
+            raise InvalidArgumentError("units must not be empty (e.g. 'mm')")
         self.markers = m
         self.layout = layout
+        self.units = units.strip()
         self.fps = fps
         self.neutral = int(neutral)
         self.mesh_vertices = None
@@ -130,6 +136,11 @@ class Sequence:
 
     def __len__(self) -> int:
         return self.n_frames
+
+    def save(self, path, **options) -> None:
+        """Write to `path`, the format chosen by its extension (see cgp.formats.save_sequence)."""
+        from .formats import save_sequence
+        save_sequence(self, path, **options)
 
     def __repr__(self) -> str:
         mesh = ""

@@ -1,0 +1,131 @@
+"""File formats: load and save sequences by extension, blendshape rigs and weight tracks, meshes.
+
+==========  ==================================================  =======================================
+extension   load_sequence                                      save_sequence
+==========  ==================================================  =======================================
+``.npz``    native sequence file (npz.py); or a weight track   native sequence file
+            (``weights``, ``names``, ``fps``) with ``rig=``
+``.c3d``    C3D markers via ezc3d (c3d.py)                     C3D markers
+``.csv``    marker CSV (markers_csv.py); or a Live Link Face   marker CSV
+            / ARKit CSV (``Timecode,...``) with ``rig=``
+``.glb``    --                                                 glTF 2.0 mesh animation (gltf.py)
+``.obj``    --                                                 the mesh: one OBJ, or one per frame with a
+                                                               ``{}`` / ``%d`` pattern (obj.py)
+==========  ==================================================  =======================================
+
+Every write goes to a temporary file in the same folder and is renamed over the target (os.replace), so a
+failed write leaves an existing file untouched. Damaged files raise cgp.errors.FileFormatError (a ValueError)
+naming the file and the field or line.
+"""
+
+from __future__ import annotations
+
+import os
+
+from ..errors import InvalidArgumentError
+from ..sequence import Sequence
+from ._io import atomic_open, atomic_path, fspath
+from .blendshapes import (ARKIT_POSE_COLUMNS, arkit_csv_name, canonical_shape_name, fps_from_timecodes,
+                          is_arkit_csv, load_rig, load_weights, map_weights, mapping_matrix, parse_timecode,
+                          read_arkit_csv, read_shapes, read_weights_npz)
+from .c3d import load_c3d, save_c3d
+from .gltf import load_glb, pca_morph_encoding, save_glb
+from .markers_csv import load_markers_csv, save_markers_csv
+from .npz import FORMAT_VERSION, is_sequence_npz, load_npz, save_npz, with_layout
+from .obj import mesh_sequence_paths, read_obj, save_mesh_sequence, write_obj
+
+SEQUENCE_READ_EXTENSIONS = (".npz", ".c3d", ".csv")
+SEQUENCE_WRITE_EXTENSIONS = (".npz", ".c3d", ".csv", ".glb", ".obj")
+
+_WEIGHT_OPTIONS = ("rig", "mapping", "fps", "clip", "strict", "mesh", "neutral", "units")
+
+
+def _ext(path: str) -> str:
+    return os.path.splitext(path)[1].lower()
+
+
+def _weights_sequence(path: str, options: dict) -> Sequence:
+    unknown = set(options) - set(_WEIGHT_OPTIONS)
+    if unknown:
+        raise TypeError(f"unknown option(s) {sorted(unknown)} for a weight track; expected {list(_WEIGHT_OPTIONS)}")
+    rig = options.get("rig")
+    if rig is None:
+        raise InvalidArgumentError(f"{path} is a blendshape weight track: pass rig=cgp.load_rig(...) to turn it "
+                                   "into a sequence")
+    _, W, fps = load_weights(path, rig.names, options.get("mapping"), options.get("fps"), options.get("clip"),
+                             options.get("strict", False))
+    seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
+    seq.units = str(options.get("units") or getattr(rig, "units", None) or seq.units)
+    return seq
+
+
+def load_sequence(path, **options) -> Sequence:
+    """Read a sequence, the format chosen by the extension (see the table in the module doc).
+
+    Options by format: ``.npz`` native: layout. ``.c3d``: layout, units, missing, neutral. Marker ``.csv``:
+    layout, units, fps, missing, neutral. Weight tracks (ARKit ``.csv``, weights ``.npz``): rig (required),
+    mapping, fps, clip, strict, mesh ("rest" | "frames" | None, as Rig.sequence), neutral, units.
+    """
+    p = fspath(path)
+    ext = _ext(p)
+    if ext == ".npz":
+        if not is_sequence_npz(p) and os.path.isfile(p) and "rig" in options:
+            return _weights_sequence(p, options)
+        return load_npz(p, **options)
+    if ext == ".c3d":
+        return load_c3d(p, **options)
+    if ext == ".csv":
+        if is_arkit_csv(p):
+            return _weights_sequence(p, options)
+        return load_markers_csv(p, **options)
+    raise InvalidArgumentError(f"{p}: unknown sequence extension '{ext}'; expected one of "
+                               f"{list(SEQUENCE_READ_EXTENSIONS)}")
+
+
+def save_sequence(seq: Sequence, path, **options) -> None:
+    """Write a sequence, the format chosen by the extension (see the table in the module doc); atomic.
+
+    Options: ``.npz`` compress. ``.csv`` precision. ``.glb`` max_targets, tol, name (needs a mesh sequence
+    (F, n, 3), e.g. from the deformer; the key times are frame / seq.fps, the rest frame is seq.neutral).
+    ``.obj`` start, precision (a rest mesh gives one OBJ; a mesh sequence needs a ``{}``/``%d`` pattern).
+    """
+    if not isinstance(seq, Sequence):
+        raise TypeError("seq must be a cgp.Sequence")
+    p = fspath(path)
+    ext = _ext(p)
+    if ext == ".npz":
+        return save_npz(seq, p, **options)
+    if ext == ".c3d":
+        return save_c3d(seq, p, **options)
+    if ext == ".csv":
+        return save_markers_csv(seq, p, **options)
+    if ext in (".glb", ".obj"):
+        if not seq.has_mesh:
+            raise InvalidArgumentError(f"{p}: the sequence has no mesh to write as '{ext}'")
+        if ext == ".glb":
+            if not seq.is_mesh_sequence:
+                raise InvalidArgumentError(f"{p}: the sequence has only a rest mesh; a .glb animation needs one "
+                                           "mesh per frame (F, n, 3)")
+            save_glb(p, seq.mesh_vertices, seq.faces, fps=seq.fps, rest_frame=seq.neutral, **options)
+            return None
+        if seq.is_mesh_sequence:
+            if "{" not in p and "%" not in p:
+                raise InvalidArgumentError(f"{p}: a mesh sequence writes one OBJ per frame; give a pattern such "
+                                           "as 'out/frame_{:04d}.obj'")
+            save_mesh_sequence(p, seq.mesh_vertices, seq.faces, **options)
+            return None
+        return write_obj(p, seq.mesh_vertices, seq.faces, **options)
+    raise InvalidArgumentError(f"{p}: unknown sequence extension '{ext}'; expected one of "
+                               f"{list(SEQUENCE_WRITE_EXTENSIONS)}")
+
+
+__all__ = [
+    "load_sequence", "save_sequence", "SEQUENCE_READ_EXTENSIONS", "SEQUENCE_WRITE_EXTENSIONS",
+    "load_npz", "save_npz", "is_sequence_npz", "with_layout", "FORMAT_VERSION",
+    "load_c3d", "save_c3d", "load_markers_csv", "save_markers_csv",
+    "read_obj", "write_obj", "save_mesh_sequence", "mesh_sequence_paths",
+    "save_glb", "load_glb", "pca_morph_encoding",
+    "load_rig", "read_shapes", "read_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
+    "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
+    "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",
+]

@@ -1,0 +1,80 @@
+"""Shared helpers of the file formats: atomic writes and error messages naming the file."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+
+from ..errors import FileError, FileFormatError
+
+
+def fspath(path, name: str = "path") -> str:
+    """`path` as a str (str or os.PathLike), a TypeError naming the argument otherwise."""
+    try:
+        p = os.fspath(path)
+    except TypeError:
+        raise TypeError(f"{name} must be a str or os.PathLike, got {type(path).__name__}") from None
+    if isinstance(p, bytes):
+        p = os.fsdecode(p)
+    if not p:
+        raise TypeError(f"{name} must not be empty")
+    return p
+
+
+def format_error(path, msg: str) -> FileFormatError:
+    return FileFormatError(f"{path}: {msg}")
+
+
+def require_file(path: str) -> None:
+    """A FileError naming the file when it does not exist or is not a regular file."""
+    if not os.path.exists(path):
+        raise FileError(f"{path}: no such file")
+    if not os.path.isfile(path):
+        raise FileError(f"{path}: not a regular file")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """Yield a temporary path in the folder of `path` (same extension); on success it replaces `path` with
+    os.replace, so readers see either the old file or the complete new one. On any exception the temporary
+    file is removed and an existing `path` is left untouched."""
+    path = fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise FileError(f"{path}: the folder {folder} does not exist")
+    base = os.path.basename(path)
+    _, ext = os.path.splitext(base)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=folder)
+    except OSError as e:
+        raise FileError(f"{path}: cannot create a temporary file in {folder}: {e.strerror or e}") from None
+    os.close(fd)
+    try:
+        yield tmp
+        try:
+            if os.path.exists(path):  # keep the permissions of the file being replaced
+                os.chmod(tmp, os.stat(path).st_mode & 0o7777)
+            else:
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(tmp, 0o666 & ~umask)
+            os.replace(tmp, path)
+        except OSError as e:
+            raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: str, mode: str = "w", **kwargs):
+    """Open a temporary file for writing that replaces `path` atomically when the block succeeds."""
+    with atomic_path(path) as tmp:
+        try:
+            f = open(tmp, mode, **kwargs)
+        except OSError as e:
+            raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
+        with f:
+            yield f

@@ -1,0 +1,154 @@
+"""C3D marker files (the motion-capture standard), through the optional `ezc3d` package.
+
+Reading keeps the marker names (POINT:LABELS, continued in LABELS2, LABELS3, ... when there are more than 255
+markers), the units (POINT:UNITS, kept in Sequence.units) and the frame rate (POINT:RATE). Writing stores the
+same fields; the regions of the layout, when assigned, go into POINT:DESCRIPTIONS (one region name per marker)
+and are read back only when every description is one of cgp.REGIONS. Roles, stabilisers and a mesh are not
+stored in a C3D file (use the native .npz for a lossless copy). C3D stores 32-bit floats: values come back to
+about 6e-8 relative precision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InvalidArgumentError
+from ..layout import REGIONS, MarkerLayout
+from ..sequence import Sequence
+from ._io import atomic_path, format_error, fspath, require_file
+
+
+def _ezc3d():
+    try:
+        import ezc3d
+    except ImportError:
+        raise ImportError("reading and writing C3D files needs the 'ezc3d' package: "
+                          "pip install ezc3d (or pip install 'cgp[files]')") from None
+    return ezc3d
+
+
+def _param(group: dict, name: str):
+    p = group.get(name)
+    if p is None:
+        return None
+    return p.get("value")
+
+
+def _strings(group: dict, stem: str, count: int) -> list[str] | None:
+    """stem, stem2, stem3, ... concatenated (C3D's continuation of string arrays past 255 entries)."""
+    out: list[str] = []
+    k = 1
+    while len(out) < count:
+        v = _param(group, stem if k == 1 else f"{stem}{k}")
+        if v is None:
+            break
+        out += [str(s).strip() for s in v]
+        k += 1
+    if len(out) < count:
+        return None
+    return out[:count]
+
+
+def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None, missing: str = "error",
+             neutral: int = 0) -> Sequence:
+    """Read the markers of a C3D file into a Sequence (regions unassigned unless stored by libcgp or given).
+
+    layout : optional MarkerLayout with the same marker names (markers reordered to it), to assign regions.
+    units : used only when the file has no POINT:UNITS; a file without units and no `units` is refused.
+    missing : "error" (default) refuses a file with gaps (residual < 0 / NaN), naming the marker and frame;
+        "interpolate" fills gaps linearly in time per marker (held constant at the ends).
+    neutral : index of the neutral frame.
+    """
+    path = fspath(path)
+    if missing not in ("error", "interpolate"):
+        raise InvalidArgumentError(f"missing must be 'error' or 'interpolate', got {missing!r}")
+    require_file(path)
+    ezc3d = _ezc3d()
+    try:
+        c = ezc3d.c3d(path, extract_forceplat_data=False)
+    except Exception as e:
+        raise format_error(path, f"not a readable C3D file ({e})") from None
+    try:
+        point = c["parameters"]["POINT"]
+        pts = np.asarray(c["data"]["points"], dtype=np.float64)
+    except (KeyError, TypeError):
+        raise format_error(path, "C3D file has no POINT group / point data") from None
+    if pts.ndim != 3 or pts.shape[0] < 3:
+        raise format_error(path, f"point data has shape {pts.shape}, expected (4, markers, frames)")
+    n_markers, n_frames = pts.shape[1], pts.shape[2]
+    if n_markers == 0 or n_frames == 0:
+        raise format_error(path, f"C3D file has {n_markers} markers and {n_frames} frames; need at least one each")
+    names = _strings(point, "LABELS", n_markers)
+    if names is None:
+        raise format_error(path, f"POINT:LABELS (with LABELS2, ...) names fewer than the {n_markers} markers")
+    rate = _param(point, "RATE")
+    try:
+        fps = float(np.asarray(rate, dtype=np.float64).ravel()[0])
+    except (TypeError, ValueError, IndexError):
+        raise format_error(path, "POINT:RATE (the frame rate) is missing") from None
+    if not np.isfinite(fps) or fps <= 0:
+        raise format_error(path, f"POINT:RATE = {fps} is not a positive frame rate")
+    u = _param(point, "UNITS")
+    file_units = str(u[0]).strip() if u is not None and len(u) and str(u[0]).strip() else None
+    if file_units is None:
+        if units is None:
+            raise format_error(path, "POINT:UNITS is missing; pass units='mm' (or the right unit) to load it")
+        file_units = units
+    X = np.ascontiguousarray(np.transpose(pts[:3], (2, 1, 0)))  # (F, M, 3)
+    bad = ~np.all(np.isfinite(X), axis=2)
+    try:
+        res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)  # (1, M, F)
+        if res.shape == (1, n_markers, n_frames):
+            bad |= (res[0].T < 0)
+    except (KeyError, TypeError):
+        pass
+    if bad.any():
+        if missing == "error":
+            f, m = np.argwhere(bad)[0]
+            raise format_error(path, f"marker '{names[m]}' is missing at frame {f} ({int(bad.sum())} gaps in "
+                                     "all); pass missing='interpolate' to fill gaps")
+        t = np.arange(n_frames, dtype=np.float64)
+        for m in np.flatnonzero(bad.any(axis=0)):
+            ok = ~bad[:, m]
+            if not ok.any():
+                raise format_error(path, f"marker '{names[m]}' is missing in every frame")
+            for d in range(3):
+                X[:, m, d] = np.interp(t, t[ok], X[ok, m, d])
+    regions = None
+    desc = _strings(point, "DESCRIPTIONS", n_markers)
+    if desc is not None and all(d in REGIONS for d in desc):
+        regions = desc
+    try:
+        lay = MarkerLayout(names, regions)
+        seq = Sequence(X, lay, fps, neutral=neutral, units=file_units)
+    except (InvalidArgumentError, TypeError) as e:
+        raise format_error(path, f"POINT:LABELS: {e}") from None
+    if layout is not None:
+        from .npz import with_layout
+        seq = with_layout(seq, layout, path)
+    return seq
+
+
+def save_c3d(seq: Sequence, path) -> None:
+    """Write the markers of `seq` as a C3D file (float storage), atomically: POINT:LABELS (+LABELS2... past
+    255 markers), POINT:UNITS, POINT:RATE, and the regions in POINT:DESCRIPTIONS when assigned."""
+    if not isinstance(seq, Sequence):
+        raise TypeError("seq must be a cgp.Sequence")
+    path = fspath(path)
+    ezc3d = _ezc3d()
+    c = ezc3d.c3d()
+    point = c["parameters"]["POINT"]
+    point["RATE"]["value"] = np.array([seq.fps], dtype=np.float64)
+    point["LABELS"]["value"] = list(seq.layout.names)
+    if seq.layout.has_regions:
+        point["DESCRIPTIONS"]["value"] = list(seq.layout.regions)
+    F, M, _ = seq.markers.shape
+    pts = np.ones((4, M, F), dtype=np.float64)
+    pts[:3] = np.transpose(seq.markers, (2, 1, 0))
+    c["data"]["points"] = pts
+    c.add_parameter("POINT", "UNITS", [seq.units])
+    with atomic_path(path) as tmp:
+        try:
+            c.write(tmp)
+        except Exception as e:
+            raise format_error(path, f"ezc3d could not write the file ({e})") from None

@@ -1,0 +1,223 @@
+"""glTF 2.0 binary (.glb) of an animated mesh, written and read with the optional `pygltflib` package.
+
+Encoding (chosen for Blender and three.js, which both import morph targets with a weights animation):
+the frames V (F, n, 3) are compressed by PCA. With the mean frame m, the centred frames' SVD gives K
+components (K = the numerical rank by default: the encoding is then exact up to float32 rounding; fewer
+with `max_targets` or `tol`). Each component k becomes one morph target, scaled so that its weight runs over
+[0, 1] across the frames (importers clamp shape-key sliders to [0, 1] by default):
+
+    frame_f = base + sum_k w[f, k] * target_k,   base = m + sum_k cmin_k * b_k,
+    target_k = (cmax_k - cmin_k) * b_k,          w[f, k] = (c[f, k] - cmin_k) / (cmax_k - cmin_k).
+
+The weights animation has one key per frame at t = f / fps with LINEAR interpolation (linear in the weights
+is linear between the two frames, so in-between times blend neighbouring frames). The mesh's default
+weights are those of `rest_frame`, so a viewer that does not play the animation shows that frame. Targets
+are named ``pca_000`` ... in ``mesh.extras.targetNames`` (what three.js and Blender read). No normals are
+written: Blender recomputes them and three.js's GLTFLoader falls back to flat shading. three.js before r133
+applies at most 8 morph targets at once; keep `max_targets` <= 8 for such players.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InvalidArgumentError
+from ._io import atomic_path, format_error, fspath, require_file
+from .obj import _check_mesh
+
+_FLOAT, _UINT = 5126, 5125
+_ARRAY, _ELEMENTS = 34962, 34963
+
+
+def _pygltflib():
+    try:
+        import pygltflib
+    except ImportError:
+        raise ImportError("writing and reading .glb files needs the 'pygltflib' package: pip install pygltflib "
+                          "(or pip install 'cgp[files]')") from None
+    return pygltflib
+
+
+def pca_morph_encoding(vertices, max_targets: int | None = None, tol: float | None = None):
+    """The morph-target encoding of a mesh sequence (see the module doc) in float64:
+    (base (n, 3), targets (K, n, 3), weights (F, K)) with frames = base + weights @ targets."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F, n, _ = V.shape
+    X = V.reshape(F, -1)
+    mean = X.mean(axis=0)
+    Xc = X - mean
+    if F > 1:
+        U, S, Vt = np.linalg.svd(Xc, full_matrices=False)
+    else:
+        U, S, Vt = np.zeros((1, 0)), np.zeros(0), np.zeros((0, X.shape[1]))
+    K = int(np.sum(S > (S[0] if S.size else 0) * max(Xc.shape) * np.finfo(np.float64).eps)) if S.size and S[0] > 0 \
+        else 0
+    if tol is not None and K:
+        # smallest K whose residual (Frobenius) is <= tol * ||Xc||
+        tail = np.sqrt(np.maximum(np.cumsum((S ** 2)[::-1])[::-1], 0.0))  # tail[k] = ||residual with k comps||
+        total = tail[0]
+        ok = [k for k in range(1, K + 1) if (tail[k] if k < S.size else 0.0) <= tol * total]
+        K = min(K, ok[0] if ok else K)
+    if max_targets is not None:
+        K = min(K, int(max_targets))
+    if K == 0:
+        return mean.reshape(n, 3), np.zeros((1, n, 3)), np.zeros((F, 1))
+    C = U[:, :K] * S[:K]
+    B = Vt[:K]
+    cmin, cmax = C.min(axis=0), C.max(axis=0)
+    r = cmax - cmin
+    r[r <= 0] = 1.0
+    base = mean + cmin @ B
+    targets = r[:, None] * B
+    W = (C - cmin) / r
+    return base.reshape(n, 3), targets.reshape(K, n, 3), W
+
+
+def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_targets: int | None = None,
+             tol: float | None = None, name: str = "face") -> int:
+    """Write the mesh animation V (F, n, 3) with triangles `faces` (m, 3) as a .glb (atomically).
+
+    fps : frame rate of the key times. rest_frame : the frame shown without the animation.
+    max_targets / tol : limit the PCA morph targets (count, or relative Frobenius residual); default exact.
+    Returns the number of morph targets written.
+    """
+    path = fspath(path)
+    V, Fc = _check_mesh(vertices, faces)
+    if V.ndim == 2:
+        V = V[None]
+    if V.ndim != 3 or V.shape[2] != 3 or V.shape[0] < 1 or V.shape[1] < 1:
+        raise InvalidArgumentError(f"vertices must have shape (F, n, 3), got {V.shape}")
+    if Fc.shape[0] == 0:
+        raise InvalidArgumentError("faces: a .glb mesh needs at least one triangle")
+    try:
+        fps = float(fps)
+    except (TypeError, ValueError):
+        raise TypeError("fps must be a number") from None
+    if not np.isfinite(fps) or fps <= 0:
+        raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+    if not 0 <= int(rest_frame) < V.shape[0]:
+        raise InvalidArgumentError(f"rest_frame = {rest_frame} is outside the {V.shape[0]} frames")
+    if max_targets is not None and int(max_targets) < 1:
+        raise InvalidArgumentError(f"max_targets must be >= 1, got {max_targets}")
+    if tol is not None and not (np.isfinite(tol) and tol >= 0):
+        raise InvalidArgumentError(f"tol must be finite and >= 0, got {tol}")
+    g = _pygltflib()
+    base, targets, W = pca_morph_encoding(V, max_targets, tol)
+    nF, K = W.shape
+
+    blob = bytearray()
+    views, accessors = [], []
+
+    def add(arr: np.ndarray, typ: str, target=None, minmax=False) -> int:
+        data = np.ascontiguousarray(arr).tobytes()
+        while len(blob) % 4:
+            blob.append(0)
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob.extend(data)
+        comp = _UINT if arr.dtype == np.uint32 else _FLOAT
+        count = arr.shape[0]
+        acc = g.Accessor(bufferView=len(views) - 1, byteOffset=0, componentType=comp, count=count, type=typ)
+        if minmax:
+            a2 = arr.reshape(count, -1)
+            acc.min = [float(x) for x in a2.min(axis=0)]
+            acc.max = [float(x) for x in a2.max(axis=0)]
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    i_idx = add(Fc.astype(np.uint32).reshape(-1), "SCALAR", _ELEMENTS, minmax=False)
+    i_pos = add(base.astype(np.float32), "VEC3", _ARRAY, minmax=True)
+    i_tg = [add(t.astype(np.float32), "VEC3", _ARRAY, minmax=True) for t in targets]
+    times = (np.arange(nF, dtype=np.float64) / fps).astype(np.float32)
+    i_t = add(times, "SCALAR", None, minmax=True)
+    i_w = add(W.astype(np.float32).reshape(-1), "SCALAR", None)
+    names = [f"pca_{k:03d}" for k in range(K)]
+    prim = g.Primitive(attributes=g.Attributes(POSITION=i_pos), indices=i_idx, mode=4,
+                       targets=[{"POSITION": i} for i in i_tg])
+    mesh = g.Mesh(name=name, primitives=[prim], weights=[float(x) for x in W[int(rest_frame)]],
+                  extras={"targetNames": names})
+    anim = g.Animation(name=f"{name}_animation",
+                       samplers=[g.AnimationSampler(input=i_t, output=i_w, interpolation="LINEAR")],
+                       channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0,
+                                                                                               path="weights"))])
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="libcgp"), scene=0, scenes=[g.Scene(nodes=[0])],
+                   nodes=[g.Node(name=name, mesh=0)], meshes=[mesh], accessors=accessors, bufferViews=views,
+                   buffers=[g.Buffer(byteLength=len(blob))], animations=[anim],
+                   extras={"cgp": {"fps": fps, "frames": int(nF), "encoding": "pca-morph-targets"}})
+    gltf.set_binary_blob(bytes(blob))
+    with atomic_path(path) as tmp:
+        if not gltf.save_binary(tmp):
+            raise format_error(path, "pygltflib could not write the file")
+    return K
+
+
+def _read_accessor(gltf, blob: bytes, index: int, path: str) -> np.ndarray:
+    try:
+        acc = gltf.accessors[index]
+        view = gltf.bufferViews[acc.bufferView]
+    except (IndexError, TypeError):
+        raise format_error(path, f"accessor {index} or its bufferView is missing") from None
+    ncomp = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}.get(acc.type)
+    dtype = {_FLOAT: np.float32, _UINT: np.uint32, 5123: np.uint16, 5121: np.uint8}.get(acc.componentType)
+    if ncomp is None or dtype is None or acc.sparse is not None or getattr(acc, "normalized", False):
+        raise format_error(path, f"accessor {index}: unsupported type {acc.type}/{acc.componentType}")
+    itemsize = np.dtype(dtype).itemsize * ncomp
+    stride = view.byteStride or itemsize
+    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+    end = start + stride * (acc.count - 1) + itemsize if acc.count else start
+    if end > len(blob) or end > (view.byteOffset or 0) + view.byteLength:
+        raise format_error(path, f"accessor {index} runs past the end of its buffer (truncated file?)")
+    raw = np.frombuffer(blob, dtype=np.uint8, count=end - start, offset=start) if acc.count else np.zeros(0, np.uint8)
+    if stride == itemsize:
+        out = raw.view(dtype).reshape(acc.count, ncomp)
+    else:
+        out = np.lib.stride_tricks.as_strided(raw, (acc.count, itemsize), (stride, 1)).copy().view(dtype)
+        out = out.reshape(acc.count, ncomp)
+    return out.astype(np.float64) if dtype == np.float32 else out.astype(np.int64)
+
+
+def load_glb(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read the first mesh's morph-target animation of a .glb -> (V (F, n, 3), faces (m, 3), times (F,)).
+
+    The frames are ``base + weights(t_f) @ targets`` at the key times of the first weights animation of
+    the mesh's node; a mesh without one gives one frame with its default weights.
+    """
+    path = fspath(path)
+    require_file(path)
+    g = _pygltflib()
+    try:
+        gltf = g.GLTF2().load_binary(path)
+    except Exception as e:
+        raise format_error(path, f"not a readable .glb file ({e})") from None
+    if gltf is None:
+        raise format_error(path, "not a readable .glb file")
+    blob = gltf.binary_blob()
+    if blob is None or not gltf.meshes or not gltf.meshes[0].primitives:
+        raise format_error(path, "no mesh or binary chunk")
+    prim = gltf.meshes[0].primitives[0]
+    if prim.attributes.POSITION is None or prim.indices is None:
+        raise format_error(path, "the first primitive has no POSITION or indices")
+    base = _read_accessor(gltf, blob, prim.attributes.POSITION, path)
+    faces = _read_accessor(gltf, blob, prim.indices, path).reshape(-1, 3)
+    targets = np.stack([_read_accessor(gltf, blob, t["POSITION"], path) for t in (prim.targets or [])]) \
+        if prim.targets else np.zeros((0,) + base.shape)
+    K = targets.shape[0]
+    node = next((i for i, nd in enumerate(gltf.nodes or []) if nd.mesh == 0), None)
+    times = None
+    for a in gltf.animations or []:
+        for ch in a.channels:
+            if ch.target.path == "weights" and ch.target.node == node:
+                s = a.samplers[ch.sampler]
+                times = _read_accessor(gltf, blob, s.input, path).ravel()
+                W = _read_accessor(gltf, blob, s.output, path).ravel()
+                if W.size != times.size * K:
+                    raise format_error(path, f"weights animation has {W.size} values for {times.size} keys x "
+                                             f"{K} targets")
+                W = W.reshape(times.size, K)
+                break
+        if times is not None:
+            break
+    if times is None:
+        W = np.array([gltf.meshes[0].weights or [0.0] * K], dtype=np.float64)
+        times = np.zeros(1)
+    V = base[None] + np.einsum("fk,knc->fnc", W, targets)
+    return V, faces, times

@@ -1,0 +1,190 @@
+"""CSV marker files: one row per frame, columns ``name_x,name_y,name_z`` per marker.
+
+Written as::
+
+    # cgp markers
+    # units: mm
+    # fps: 30
+    frame,brow_inner_L_x,brow_inner_L_y,brow_inner_L_z,...
+    0,12.5,40.25,88.0,...
+
+Reading accepts the header with or without a leading ``frame`` or ``time`` column (a time column in seconds
+gives the frame rate), comment lines (``#``) anywhere before the header, of which ``# units: U`` and
+``# fps: R`` are understood, and the options `units=` / `fps=` for files without them. Names are kept; regions
+are not stored (give a `layout=` to assign them).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+
+from ..errors import InvalidArgumentError
+from ..layout import MarkerLayout
+from ..sequence import Sequence
+from ._io import atomic_open, format_error, fspath, require_file
+
+_LEAD = {"frame": "frame", "frames": "frame", "index": "frame", "time": "time", "t": "time", "time_s": "time",
+         "seconds": "time", "timestamp": "time"}
+
+
+def save_markers_csv(seq: Sequence, path, precision: int = 17) -> None:
+    """Write the markers of `seq` as CSV (with units and fps comment lines and a frame column), atomically.
+    precision : significant digits (17 keeps float64 values exactly)."""
+    if not isinstance(seq, Sequence):
+        raise TypeError("seq must be a cgp.Sequence")
+    path = fspath(path)
+    if not isinstance(precision, int) or not 1 <= precision <= 17:
+        raise InvalidArgumentError(f"precision must be an int in [1, 17], got {precision!r}")
+    for n in seq.layout.names:
+        if any(ch in n for ch in "\r\n"):
+            raise InvalidArgumentError(f"marker name {n!r} holds a line break and cannot be written to CSV")
+    fmt = f"%.{precision}g"
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:
+        f.write("# cgp markers\n")
+        f.write(f"# units: {seq.units}\n")
+        f.write(f"# fps: {seq.fps!r}\n")
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["frame"] + [f"{n}_{a}" for n in seq.layout.names for a in "xyz"])
+        flat = seq.markers.reshape(seq.n_frames, -1)
+        for i, row in enumerate(flat):
+            f.write(str(i) + "," + ",".join(fmt % v for v in row) + "\n")
+
+
+def _comment(line: str, meta: dict) -> None:
+    body = line.lstrip("#").strip()
+    if ":" in body:
+        k, v = body.split(":", 1)
+        k = k.strip().lower()
+        if k in ("units", "unit", "fps", "rate", "frame_rate"):
+            meta["fps" if k in ("fps", "rate", "frame_rate") else "units"] = v.strip()
+
+
+def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None = None,
+                     fps: float | None = None, missing: str = "error", neutral: int = 0) -> Sequence:
+    """Read a CSV marker file into a Sequence (regions unassigned unless `layout` is given).
+
+    units : the unit when the file has no ``# units:`` line (default "mm"); a different value from the file's
+        is refused. fps : the frame rate when the file has neither ``# fps:`` nor a time column.
+    missing : "error" refuses empty/NaN cells naming line and column; "interpolate" fills them linearly.
+    """
+    path = fspath(path)
+    if missing not in ("error", "interpolate"):
+        raise InvalidArgumentError(f"missing must be 'error' or 'interpolate', got {missing!r}")
+    require_file(path)
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            text = f.read()
+    except UnicodeDecodeError as e:
+        raise format_error(path, f"not a UTF-8 text file ({e})") from None
+    lines = text.splitlines()
+    meta: dict = {}
+    k = 0
+    while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
+        if lines[k].lstrip().startswith("#"):
+            _comment(lines[k], meta)
+        k += 1
+    if k == len(lines):
+        raise format_error(path, "no header line (expected 'frame,name_x,name_y,name_z,...')")
+    header_line = k + 1
+    header = [h.strip() for h in next(csv.reader([lines[k]]))]
+    lead = _LEAD.get(header[0].lower()) if header else None
+    cols = header[1:] if lead else header
+    if len(cols) == 0 or len(cols) % 3:
+        raise format_error(path, f"line {header_line}: header has {len(cols)} coordinate columns; expected "
+                                 "three per marker (name_x,name_y,name_z)")
+    names = []
+    for j in range(0, len(cols), 3):
+        trio = cols[j:j + 3]
+        stems = [c[:-2] for c in trio]
+        sfx = [c[-2:].lower() for c in trio]
+        if sfx != ["_x", "_y", "_z"] or len(set(stems)) != 1 or not stems[0]:
+            col = j + (2 if lead else 1)
+            raise format_error(path, f"line {header_line}, column {col}: expected 'name_x,name_y,name_z', "
+                                     f"got {','.join(trio)}")
+        names.append(stems[0])
+    ncol = len(header)
+    rows, times = [], []
+    reader = csv.reader(io.StringIO("\n".join(lines[k + 1:])))
+    for i, rec in enumerate(reader):
+        lineno = header_line + 1 + i
+        if not rec or (len(rec) == 1 and not rec[0].strip()):
+            continue
+        if rec[0].lstrip().startswith("#"):
+            continue
+        if len(rec) != ncol:
+            raise format_error(path, f"line {lineno}: {len(rec)} fields, the header has {ncol} "
+                                     "(truncated or malformed row)")
+        vals = np.empty(len(cols))
+        for j, cell in enumerate(rec[1:] if lead else rec):
+            cell = cell.strip()
+            if cell == "" or cell.lower() in ("nan", "na"):
+                vals[j] = np.nan
+                continue
+            try:
+                vals[j] = float(cell)
+            except ValueError:
+                col = j + (2 if lead else 1)
+                raise format_error(path, f"line {lineno}, column {col} ({cols[j]}): {cell!r} is not a number") \
+                    from None
+            if not np.isfinite(vals[j]):
+                raise format_error(path, f"line {lineno}, column {j + (2 if lead else 1)} ({cols[j]}): "
+                                         f"{cell!r} is not finite")
+        if lead == "time":
+            try:
+                times.append(float(rec[0]))
+            except ValueError:
+                raise format_error(path, f"line {lineno}, column 1 (time): {rec[0]!r} is not a number") from None
+        rows.append(vals)
+    if not rows:
+        raise format_error(path, "no data rows after the header")
+    X = np.array(rows).reshape(len(rows), len(names), 3)
+    bad = np.isnan(X).any(axis=2)
+    if bad.any():
+        if missing == "error":
+            f_, m = np.argwhere(bad)[0]
+            raise format_error(path, f"marker '{names[m]}' has an empty or NaN value in data row {f_} "
+                                     f"({int(bad.sum())} gaps in all); pass missing='interpolate' to fill gaps")
+        t = np.arange(X.shape[0], dtype=np.float64)
+        for m in np.flatnonzero(bad.any(axis=0)):
+            ok = ~bad[:, m]
+            if not ok.any():
+                raise format_error(path, f"marker '{names[m]}' is empty in every row")
+            for d in range(3):
+                X[:, m, d] = np.interp(t, t[ok], X[ok, m, d])
+    file_units = meta.get("units") or None
+    if file_units and units is not None and units != file_units:
+        raise InvalidArgumentError(f"{path}: the file says '# units: {file_units}' but units={units!r} was given")
+    file_units = file_units or units or "mm"
+    rate = None
+    if "fps" in meta:
+        try:
+            rate = float(meta["fps"])
+        except ValueError:
+            raise format_error(path, f"'# fps: {meta['fps']}' is not a number") from None
+    elif fps is not None:
+        rate = fps
+    elif len(times) >= 2:
+        dt = np.diff(times)
+        if not np.all(dt > 0):
+            raise format_error(path, "the time column does not increase")
+        rate = 1.0 / float(np.median(dt))
+    if rate is None:
+        raise InvalidArgumentError(f"{path}: no frame rate in the file (no '# fps:' line or time column); "
+                                   "pass fps=")
+    try:
+        seq = Sequence(X, MarkerLayout(names), rate, neutral=neutral, units=file_units)
+    except (InvalidArgumentError, TypeError) as e:
+        raise format_error(path, f"line {header_line}: {e}") from None
+    if layout is not None:
+        from .npz import with_layout
+        seq = with_layout(seq, layout, path)
+    return seq
+
+
+def is_markers_csv_header(first_line: str) -> bool:
+    """True when a CSV header line looks like a marker file (coordinate triples), not an ARKit weight file."""
+    cells = [c.strip() for c in first_line.split(",")]
+    return len(cells) >= 3 and cells[-1].lower().endswith("_z")

@@ -1,0 +1,155 @@
+"""The native sequence file: a numpy `.npz` (uncompressed zip of .npy arrays, no pickles).
+
+Fields (format version 1):
+
+==================  ===========  =========================================================
+``format``          str          "cgp.sequence"
+``version``         int64 ()     1; a file with a newer version is refused (FileVersionError)
+``markers``         f8 (F,M,3)   marker positions in `units`
+``layout``          str          MarkerLayout.to_json() (names, regions or null, roles, stabilizers)
+``fps``             f8 ()        frames per second
+``units``           str          length unit, e.g. "mm"
+``neutral``         int64 ()     neutral frame index
+``mesh_vertices``   f8           optional: rest mesh (n,3) or mesh sequence (F,n,3)
+``faces``           int64 (m,3)  with mesh_vertices
+``marker_vertices`` int64 (M,)   with mesh_vertices
+==================  ===========  =========================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FileFormatError, FileVersionError, InvalidArgumentError
+from ..layout import MarkerLayout
+from ..sequence import Sequence
+from ._io import atomic_open, format_error, fspath, require_file
+
+FORMAT_NAME = "cgp.sequence"
+FORMAT_VERSION = 1
+_REQUIRED = ("format", "version", "markers", "layout", "fps", "units", "neutral")
+
+
+def save_npz(seq: Sequence, path, compress: bool = False) -> None:
+    """Write `seq` as a native `.npz` sequence file, atomically. `compress` uses zip deflate."""
+    if not isinstance(seq, Sequence):
+        raise TypeError("seq must be a cgp.Sequence")
+    path = fspath(path)
+    fields = {
+        "format": np.array(FORMAT_NAME), "version": np.array(FORMAT_VERSION, dtype=np.int64),
+        "markers": np.asarray(seq.markers, dtype=np.float64), "layout": np.array(seq.layout.to_json()),
+        "fps": np.array(seq.fps, dtype=np.float64), "units": np.array(getattr(seq, "units", "mm")),
+        "neutral": np.array(seq.neutral, dtype=np.int64),
+    }
+    if seq.has_mesh:
+        fields["mesh_vertices"] = np.asarray(seq.mesh_vertices, dtype=np.float64)
+        fields["faces"] = np.asarray(seq.faces, dtype=np.int64)
+        fields["marker_vertices"] = np.asarray(seq.marker_vertices, dtype=np.int64)
+    with atomic_open(path, "wb") as f:
+        (np.savez_compressed if compress else np.savez)(f, **fields)
+
+
+def _scalar(z, key, path, kind):
+    a = z[key]
+    if a.shape != ():
+        raise format_error(path, f"field '{key}' must be a scalar, got shape {a.shape}")
+    try:
+        return kind(a[()])
+    except (TypeError, ValueError):
+        raise format_error(path, f"field '{key}' is not a {kind.__name__}: {a[()]!r}") from None
+
+
+def is_sequence_npz(path) -> bool:
+    """True when `path` is an npz with a 'format' field (a native sequence file, maybe of another version)."""
+    try:
+        with np.load(fspath(path), allow_pickle=False) as z:
+            return "format" in z.files
+    except Exception:
+        return False
+
+
+def load_npz(path, layout: MarkerLayout | None = None) -> Sequence:
+    """Read a native `.npz` sequence file.
+
+    layout : optional MarkerLayout replacing the stored one (same marker names; markers are reordered to its
+        order), e.g. to assign regions to a sequence converted from C3D/CSV.
+    Raises FileFormatError naming the file and field for a damaged file or a missing field, FileVersionError
+    for a file written by a newer libcgp.
+    """
+    path = fspath(path)
+    require_file(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except Exception as e:
+        raise format_error(path, f"not a readable .npz file ({e})") from None
+    try:
+        with z:
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise format_error(path, "not an .npz archive (a single .npy array)")
+            missing = [k for k in _REQUIRED if k not in z.files]
+            if "format" in missing:
+                raise format_error(path, "field 'format' is missing: not a cgp sequence file "
+                                         f"(it holds {sorted(z.files)[:8]})")
+            fmt = _scalar(z, "format", path, str)
+            if fmt != FORMAT_NAME:
+                raise format_error(path, f"field 'format' is '{fmt}', expected '{FORMAT_NAME}'")
+            if "version" in missing:
+                raise format_error(path, "field 'version' is missing")
+            version = _scalar(z, "version", path, int)
+            if version > FORMAT_VERSION:
+                raise FileVersionError(f"{path}: sequence file version {version} is newer than this libcgp "
+                                       f"supports ({FORMAT_VERSION}); upgrade libcgp")
+            if version < 1:
+                raise format_error(path, f"field 'version' = {version} is invalid")
+            if missing:
+                raise format_error(path, f"field '{missing[0]}' is missing")
+            markers = z["markers"]
+            try:
+                lay = MarkerLayout.from_json(_scalar(z, "layout", path, str))
+            except InvalidArgumentError as e:
+                raise format_error(path, f"field 'layout': {e}") from None
+            fps = _scalar(z, "fps", path, float)
+            units = _scalar(z, "units", path, str)
+            neutral = _scalar(z, "neutral", path, int)
+            mesh = mv = None
+            if "mesh_vertices" in z.files:
+                for k in ("faces", "marker_vertices"):
+                    if k not in z.files:
+                        raise format_error(path, f"field '{k}' is missing (required with 'mesh_vertices')")
+                mesh = (z["mesh_vertices"], z["faces"])
+                mv = z["marker_vertices"]
+    except FileFormatError:
+        raise
+    except Exception as e:  # zipfile, zlib, numpy header errors of a damaged member
+        raise format_error(path, f"damaged or truncated .npz file ({e})") from None
+    try:
+        seq = Sequence(markers, lay, fps, mesh=mesh, marker_vertices=mv, neutral=neutral, units=units)
+    except (InvalidArgumentError, TypeError) as e:
+        raise format_error(path, f"inconsistent fields: {e}") from None
+    if layout is not None:
+        seq = with_layout(seq, layout)
+    return seq
+
+
+def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequence:
+    """`seq` with its layout replaced by `layout` (the same marker names, possibly in another order; the
+    markers are reordered to `layout`). Used to assign regions to a sequence read from C3D or CSV."""
+    if isinstance(layout, dict):
+        layout = MarkerLayout.from_dict(layout)
+    elif isinstance(layout, str):
+        with open(layout, encoding="utf-8") as f:
+            layout = MarkerLayout.from_json(f.read())
+    if not isinstance(layout, MarkerLayout):
+        raise TypeError("layout must be a cgp.MarkerLayout, a dict or the path of a layout JSON file")
+    names = seq.layout.names
+    missing = [n for n in layout.names if n not in names]
+    extra = [n for n in names if n not in layout.names]
+    where = f"{source}: " if source else ""
+    if missing or extra:
+        raise InvalidArgumentError(
+            f"{where}layout does not match the file's markers: missing in the file {missing[:5]}, "
+            f"not in the layout {extra[:5]}")
+    order = seq.layout.indices(layout.names)
+    mv = None if seq.marker_vertices is None else seq.marker_vertices[order]
+    return Sequence(seq.markers[:, order], layout, seq.fps, mesh=seq.mesh, marker_vertices=mv,
+                    neutral=seq.neutral, units=seq.units)
