@@ -10,5 +10,5 @@ from .sequence import Sequence
 # @@exports: one import line per concept, below.
 from .formats import load_rig, load_sequence, load_weights, save_sequence
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence",
-           "load_sequence", "save_sequence", "load_rig", "load_weights"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ += ["load_sequence", "save_sequence", "load_rig", "load_weights"]  # formats

@@ -49,6 +49,35 @@ def _strings(group: dict, stem: str, count: int) -> list[str] | None:
     return out[:count]
 
 
+def _check_length(path: str, scale) -> None:
+    """ezc3d silently reads a truncated file as fewer frames: compare the file size with what the raw header
+    (points, analog samples per frame, first/last frame, data start block) promises."""
+    import os
+    import struct
+    with open(path, "rb") as f:
+        head = f.read(512)
+        if len(head) < 512:
+            raise format_error(path, f"truncated C3D header ({len(head)} of 512 bytes)")
+        f.seek((head[0] - 1) * 512 + 3 if head[0] >= 1 else 3)
+        proc = f.read(1)
+    big = proc == bytes([86])  # 84 Intel, 85 DEC (little-endian words), 86 MIPS (big-endian)
+    words = struct.unpack((">" if big else "<") + "256H", head)
+    n_points, n_analog, first, last, data_start = words[1], words[2], words[3], words[4], words[8]
+    if last == 0xFFFF or data_start == 0:  # frame count overflows the 16-bit header field: nothing to check
+        return
+    n_frames = last - first + 1
+    try:
+        is_float = float(np.asarray(scale, dtype=np.float64).ravel()[0]) < 0
+    except (TypeError, ValueError, IndexError):
+        is_float = True
+    word = 4 if is_float else 2
+    need = (data_start - 1) * 512 + n_frames * (4 * n_points + n_analog) * word
+    size = os.path.getsize(path)
+    if size < need:
+        raise format_error(path, f"truncated: the header promises {n_frames} frames of {n_points} markers "
+                                 f"({need} bytes) but the file has {size} bytes")
+
+
 def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None, missing: str = "error",
              neutral: int = 0) -> Sequence:
     """Read the markers of a C3D file into a Sequence (regions unassigned unless stored by libcgp or given).
@@ -73,6 +102,7 @@ def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None,
         pts = np.asarray(c["data"]["points"], dtype=np.float64)
     except (KeyError, TypeError):
         raise format_error(path, "C3D file has no POINT group / point data") from None
+    _check_length(path, _param(point, "SCALE"))
     if pts.ndim != 3 or pts.shape[0] < 3:
         raise format_error(path, f"point data has shape {pts.shape}, expected (4, markers, frames)")
     n_markers, n_frames = pts.shape[1], pts.shape[2]

@@ -10,7 +10,7 @@ Written as::
 
 Reading accepts the header with or without a leading ``frame`` or ``time`` column (a time column in seconds
 gives the frame rate), comment lines (``#``) anywhere before the header, of which ``# units: U`` and
-``# fps: R`` are understood, and the options `units=` / `fps=` for files without them. Names are kept; regions
+``# fps: R`` are understood (and ``# frames: F``, which libcgp writes to detect a truncated file), and the options `units=` / `fps=` for files without them. Names are kept; regions
 are not stored (give a `layout=` to assign them).
 """
 
@@ -46,6 +46,7 @@ def save_markers_csv(seq: Sequence, path, precision: int = 17) -> None:
         f.write("# cgp markers\n")
         f.write(f"# units: {seq.units}\n")
         f.write(f"# fps: {seq.fps!r}\n")
+        f.write(f"# frames: {seq.n_frames}\n")
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["frame"] + [f"{n}_{a}" for n in seq.layout.names for a in "xyz"])
         flat = seq.markers.reshape(seq.n_frames, -1)
@@ -58,8 +59,8 @@ def _comment(line: str, meta: dict) -> None:
     if ":" in body:
         k, v = body.split(":", 1)
         k = k.strip().lower()
-        if k in ("units", "unit", "fps", "rate", "frame_rate"):
-            meta["fps" if k in ("fps", "rate", "frame_rate") else "units"] = v.strip()
+        if k in ("units", "unit", "fps", "rate", "frame_rate", "frames"):
+            meta[{"unit": "units", "rate": "fps", "frame_rate": "fps"}.get(k, k)] = v.strip()
 
 
 def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None = None,
@@ -140,6 +141,14 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
         rows.append(vals)
     if not rows:
         raise format_error(path, "no data rows after the header")
+    if "frames" in meta:
+        try:
+            expected = int(meta["frames"])
+        except ValueError:
+            raise format_error(path, f"'# frames: {meta['frames']}' is not an integer") from None
+        if expected != len(rows) or not text.endswith(("\n", "\r")):
+            raise format_error(path, f"truncated: '# frames: {expected}' but {len(rows)} data rows"
+                                     + ("" if expected != len(rows) else ", the last one incomplete"))
     X = np.array(rows).reshape(len(rows), len(names), 3)
     bad = np.isnan(X).any(axis=2)
     if bad.any():
