@@ -289,15 +289,20 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
         if tc is None:
             raise format_error(path, f"line {lineno}, column 1 (Timecode): {cells[0]!r} is not a timecode "
                                      "like 01:02:03:04.567")
-        vals = np.empty(len(names))
-        for j, cell in enumerate(cells[first:]):
-            try:
-                vals[j] = float(cell)
-            except ValueError:
-                raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): {cell!r} is "
-                                         "not a number") from None
-            if not np.isfinite(vals[j]):
-                raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): not finite")
+        try:
+            vals = np.array(cells[first:], dtype=np.float64)  # fast path; the loop below explains a failure
+            if not np.all(np.isfinite(vals)):
+                raise ValueError
+        except ValueError:
+            vals = np.empty(len(names))
+            for j, cell in enumerate(cells[first:]):
+                try:
+                    vals[j] = float(cell)
+                except ValueError:
+                    raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): {cell!r} "
+                                             "is not a number") from None
+                if not np.isfinite(vals[j]):
+                    raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): not finite")
         codes.append(tc)
         rows.append(vals)
     if not rows:

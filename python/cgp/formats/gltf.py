@@ -1,8 +1,8 @@
 """glTF 2.0 binary (.glb) of an animated mesh, written and read with the optional `pygltflib` package.
 
 Encoding (chosen for Blender and three.js, which both import morph targets with a weights animation):
-the frames V (F, n, 3) are compressed by PCA. With the mean frame m, the centred frames' SVD gives K
-components (K = the numerical rank by default: the encoding is then exact up to float32 rounding; fewer
+the frames V (F, n, 3) are compressed by PCA. With the mean frame m, the centred frames' principal
+components give K components (K = the numerical rank by default: the encoding is then exact up to float32 rounding; fewer
 with `max_targets` or `tol`). Each component k becomes one morph target, scaled so that its weight runs over
 [0, 1] across the frames (importers clamp shape-key sliders to [0, 1] by default):
 
@@ -40,30 +40,35 @@ def _pygltflib():
 
 def pca_morph_encoding(vertices, max_targets: int | None = None, tol: float | None = None):
     """The morph-target encoding of a mesh sequence (see the module doc) in float64:
-    (base (n, 3), targets (K, n, 3), weights (F, K)) with frames = base + weights @ targets."""
+    (base (n, 3), targets (K, n, 3), weights (F, K)) with frames = base + weights @ targets.
+
+    The components come from the eigenvectors U (F, K) of the frames' Gram matrix Xc Xc^T (cheaper than an
+    SVD of Xc when F << 3n); the targets are U^T Xc, so the reconstruction is the projection U U^T Xc and
+    stays exact whatever the conditioning of the kept components.
+    """
     V = np.asarray(vertices, dtype=np.float64)
     F, n, _ = V.shape
     X = V.reshape(F, -1)
     mean = X.mean(axis=0)
     Xc = X - mean
     if F > 1:
-        U, S, Vt = np.linalg.svd(Xc, full_matrices=False)
+        lam, U = np.linalg.eigh(Xc @ Xc.T)
+        lam, U = lam[::-1], U[:, ::-1]
+        lam = np.maximum(lam, 0.0)
     else:
-        U, S, Vt = np.zeros((1, 0)), np.zeros(0), np.zeros((0, X.shape[1]))
-    K = int(np.sum(S > (S[0] if S.size else 0) * max(Xc.shape) * np.finfo(np.float64).eps)) if S.size and S[0] > 0 \
-        else 0
+        lam, U = np.zeros(0), np.zeros((1, 0))
+    K = int(np.sum(lam > lam[0] * F * 64 * np.finfo(np.float64).eps)) if lam.size and lam[0] > 0 else 0
     if tol is not None and K:
         # smallest K whose residual (Frobenius) is <= tol * ||Xc||
-        tail = np.sqrt(np.maximum(np.cumsum((S ** 2)[::-1])[::-1], 0.0))  # tail[k] = ||residual with k comps||
-        total = tail[0]
-        ok = [k for k in range(1, K + 1) if (tail[k] if k < S.size else 0.0) <= tol * total]
+        tail = np.sqrt(np.concatenate([np.cumsum(lam[::-1])[::-1], [0.0]]))  # tail[k]: residual with k comps
+        ok = [k for k in range(1, K + 1) if tail[k] <= tol * tail[0]]
         K = min(K, ok[0] if ok else K)
     if max_targets is not None:
         K = min(K, int(max_targets))
     if K == 0:
         return mean.reshape(n, 3), np.zeros((1, n, 3)), np.zeros((F, 1))
-    C = U[:, :K] * S[:K]
-    B = Vt[:K]
+    C = U[:, :K]                      # coefficients (F, K), orthonormal columns
+    B = C.T @ Xc                      # directions (K, 3n)
     cmin, cmax = C.min(axis=0), C.max(axis=0)
     r = cmax - cmin
     r[r <= 0] = 1.0

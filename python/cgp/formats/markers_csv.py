@@ -50,8 +50,9 @@ def save_markers_csv(seq: Sequence, path, precision: int = 17) -> None:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["frame"] + [f"{n}_{a}" for n in seq.layout.names for a in "xyz"])
         flat = seq.markers.reshape(seq.n_frames, -1)
+        row_fmt = "%d," + ",".join([fmt] * flat.shape[1]) + "\n"
         for i, row in enumerate(flat):
-            f.write(str(i) + "," + ",".join(fmt % v for v in row) + "\n")
+            f.write(row_fmt % ((i,) + tuple(row.tolist())))
 
 
 def _comment(line: str, meta: dict) -> None:
@@ -61,6 +62,23 @@ def _comment(line: str, meta: dict) -> None:
         k = k.strip().lower()
         if k in ("units", "unit", "fps", "rate", "frame_rate", "frames"):
             meta[{"unit": "units", "rate": "fps", "frame_rate": "fps"}.get(k, k)] = v.strip()
+
+
+def _parse_cells(path, lineno, cells, cols, first_col):
+    vals = np.empty(len(cells))
+    for j, cell in enumerate(cells):
+        cell = cell.strip()
+        if cell == "" or cell.lower() in ("nan", "na"):
+            vals[j] = np.nan
+            continue
+        try:
+            vals[j] = float(cell)
+        except ValueError:
+            raise format_error(path, f"line {lineno}, column {j + first_col} ({cols[j]}): {cell!r} is not a "
+                                     "number") from None
+        if not np.isfinite(vals[j]):
+            raise format_error(path, f"line {lineno}, column {j + first_col} ({cols[j]}): {cell!r} is not finite")
+    return vals
 
 
 def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None = None,
@@ -118,21 +136,13 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
         if len(rec) != ncol:
             raise format_error(path, f"line {lineno}: {len(rec)} fields, the header has {ncol} "
                                      "(truncated or malformed row)")
-        vals = np.empty(len(cols))
-        for j, cell in enumerate(rec[1:] if lead else rec):
-            cell = cell.strip()
-            if cell == "" or cell.lower() in ("nan", "na"):
-                vals[j] = np.nan
-                continue
-            try:
-                vals[j] = float(cell)
-            except ValueError:
-                col = j + (2 if lead else 1)
-                raise format_error(path, f"line {lineno}, column {col} ({cols[j]}): {cell!r} is not a number") \
-                    from None
-            if not np.isfinite(vals[j]):
-                raise format_error(path, f"line {lineno}, column {j + (2 if lead else 1)} ({cols[j]}): "
-                                         f"{cell!r} is not finite")
+        cells = rec[1:] if lead else rec
+        try:
+            vals = np.array(cells, dtype=np.float64)  # fast path; the loop below explains a failure
+            if not np.all(np.isfinite(vals)):
+                raise ValueError
+        except ValueError:
+            vals = _parse_cells(path, lineno, cells, cols, 2 if lead else 1)
         if lead == "time":
             try:
                 times.append(float(rec[0]))

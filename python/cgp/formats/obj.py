@@ -81,10 +81,14 @@ def _check_mesh(V, faces, name="vertices"):
     return V, F.astype(np.int64)
 
 
-def _write(f, V, F, precision):
+def _face_lines(F) -> str:
+    return ("f %d %d %d\n" * F.shape[0]) % tuple((F + 1).ravel().tolist())
+
+
+def _write(f, V, F, precision, face_lines=None):
     fmt = f"v %.{precision}g %.{precision}g %.{precision}g\n"
-    f.write("".join(fmt % tuple(v) for v in V))
-    f.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    f.write((fmt * V.shape[0]) % tuple(V.ravel().tolist()))
+    f.write(_face_lines(F) if face_lines is None else face_lines)
 
 
 def write_obj(path, vertices, faces, precision: int = 9) -> None:
@@ -133,8 +137,9 @@ def save_mesh_sequence(dir_or_pattern, vertices, faces, start: int = 0, precisio
     p = fspath(dir_or_pattern, "dir_or_pattern")
     if "{" not in p and "%" not in p:
         os.makedirs(p, exist_ok=True)
+    faces_text = _face_lines(F)  # the same in every frame
     for path, frame in zip(paths, V):
         with atomic_open(path, "w", encoding="utf-8") as f:
             f.write("# written by libcgp\n")
-            _write(f, frame, F, precision)
+            _write(f, frame, F, precision, faces_text)
     return paths
