@@ -356,10 +356,11 @@ def test_glb_round_trip_exact(tmp_path, rng):
     V += 1e-3 * rng.normal(size=V.shape)
     faces = rng.integers(0, n, size=(100, 3))
     seq = cgp.Sequence(V[:, :2], cgp.MarkerLayout(["a", "b"]), 24.0, mesh=(V, faces),
-                       marker_vertices=[0, 1], neutral=3)
+                       marker_vertices=[0, 1], neutral=3, units="m")
     p = tmp_path / "anim.glb"
     seq.save(p)
     frames, fr, times, g = _pyglb_frames(p)
+    assert g.extras["cgp"]["scale"] == 1.0 and g.extras["cgp"]["source_units"] == "m"
     assert frames.shape == (F, n, 3)
     np.testing.assert_allclose(frames, V, atol=1e-5)
     np.testing.assert_array_equal(fr, faces)
@@ -372,6 +373,19 @@ def test_glb_round_trip_exact(tmp_path, rng):
     V2, f2, t2 = fm.load_glb(p)
     np.testing.assert_allclose(V2, V, atol=1e-5)
     np.testing.assert_array_equal(f2, faces)
+
+
+def test_glb_converts_units_to_metres(tmp_path, rng):
+    V = rng.normal(size=(5, 30, 3)) * 50.0  # mm
+    faces = rng.integers(0, 30, size=(20, 3))
+    seq = cgp.Sequence(V[:, :2], cgp.MarkerLayout(["a", "b"]), 30.0, mesh=(V, faces), marker_vertices=[0, 1],
+                       units="mm")
+    seq.save(tmp_path / "mm.glb")
+    frames, _, _, g = _pyglb_frames(tmp_path / "mm.glb")
+    np.testing.assert_allclose(frames, V * 1e-3, atol=1e-6)
+    assert g.extras["cgp"]["source_units"] == "mm" and g.extras["cgp"]["scale"] == 1e-3
+    seq.save(tmp_path / "raw.glb", scale=1.0)
+    np.testing.assert_allclose(_pyglb_frames(tmp_path / "raw.glb")[0], V, atol=1e-5 * np.abs(V).max())
 
 
 def test_glb_truncated_pca_matches_svd(tmp_path, rng):
@@ -471,3 +485,22 @@ def test_failed_write_keeps_old_file(tmp_path, rng, monkeypatch, ext):
     # and a successful write replaces it
     other.save(p)
     assert p.read_bytes() != old
+
+
+def test_optional_dependencies_missing(tmp_path, rng, monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "ezc3d", None)
+    monkeypatch.setitem(sys.modules, "pygltflib", None)
+    seq = make_seq(rng, n=10, per_frame=True)
+    with pytest.raises(ImportError, match="pip install ezc3d"):
+        seq.save(tmp_path / "x.c3d")
+    with pytest.raises(ImportError, match="pip install pygltflib"):
+        seq.save(tmp_path / "x.glb")
+    assert files_in(tmp_path) == []
+
+
+def test_weight_npz_without_rig_asks_for_it(tmp_path):
+    p = tmp_path / "track.npz"
+    np.savez(p, weights=np.zeros((3, 2)), names=np.array(["a", "b"]), fps=np.array(30.0))
+    with pytest.raises(InvalidArgumentError, match="weight track: pass rig="):
+        cgp.load_sequence(p)

@@ -37,6 +37,9 @@ from .obj import mesh_sequence_paths, read_obj, save_mesh_sequence, write_obj
 SEQUENCE_READ_EXTENSIONS = (".npz", ".c3d", ".csv")
 SEQUENCE_WRITE_EXTENSIONS = (".npz", ".c3d", ".csv", ".glb", ".obj")
 
+#: glTF positions are in metres: Sequence.save(".glb") scales by this factor from Sequence.units (1 if unknown).
+METRES_PER_UNIT = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
+
 _WEIGHT_OPTIONS = ("rig", "mapping", "fps", "clip", "strict", "mesh", "neutral", "units")
 
 
@@ -59,6 +62,15 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
     return seq
 
 
+def _has_weights(path: str) -> bool:
+    import numpy as np
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "weights" in z.files and "names" in z.files
+    except Exception:
+        return False
+
+
 def load_sequence(path, **options) -> Sequence:
     """Read a sequence, the format chosen by the extension (see the table in the module doc).
 
@@ -69,7 +81,7 @@ def load_sequence(path, **options) -> Sequence:
     p = fspath(path)
     ext = _ext(p)
     if ext == ".npz":
-        if not is_sequence_npz(p) and os.path.isfile(p) and "rig" in options:
+        if not is_sequence_npz(p) and os.path.isfile(p) and ("rig" in options or _has_weights(p)):
             return _weights_sequence(p, options)
         return load_npz(p, **options)
     if ext == ".c3d":
@@ -85,8 +97,9 @@ def load_sequence(path, **options) -> Sequence:
 def save_sequence(seq: Sequence, path, **options) -> None:
     """Write a sequence, the format chosen by the extension (see the table in the module doc); atomic.
 
-    Options: ``.npz`` compress. ``.csv`` precision. ``.glb`` max_targets, tol, name (needs a mesh sequence
-    (F, n, 3), e.g. from the deformer; the key times are frame / seq.fps, the rest frame is seq.neutral).
+    Options: ``.npz`` compress. ``.csv`` precision. ``.glb`` max_targets, tol, name, scale (needs a mesh
+    sequence (F, n, 3), e.g. from the deformer; the key times are frame / seq.fps, the rest frame is
+    seq.neutral, positions are converted to metres from seq.units unless `scale` is given).
     ``.obj`` start, precision (a rest mesh gives one OBJ; a mesh sequence needs a ``{}``/``%d`` pattern).
     """
     if not isinstance(seq, Sequence):
@@ -106,7 +119,10 @@ def save_sequence(seq: Sequence, path, **options) -> None:
             if not seq.is_mesh_sequence:
                 raise InvalidArgumentError(f"{p}: the sequence has only a rest mesh; a .glb animation needs one "
                                            "mesh per frame (F, n, 3)")
-            save_glb(p, seq.mesh_vertices, seq.faces, fps=seq.fps, rest_frame=seq.neutral, **options)
+            opts = dict(options)
+            opts.setdefault("scale", METRES_PER_UNIT.get(seq.units, 1.0))
+            save_glb(p, seq.mesh_vertices, seq.faces, fps=seq.fps, rest_frame=seq.neutral, units=seq.units,
+                     **opts)
             return None
         if seq.is_mesh_sequence:
             if "{" not in p and "%" not in p:
@@ -124,7 +140,7 @@ __all__ = [
     "load_npz", "save_npz", "is_sequence_npz", "with_layout", "FORMAT_VERSION",
     "load_c3d", "save_c3d", "load_markers_csv", "save_markers_csv",
     "read_obj", "write_obj", "save_mesh_sequence", "mesh_sequence_paths",
-    "save_glb", "load_glb", "pca_morph_encoding",
+    "save_glb", "load_glb", "pca_morph_encoding", "METRES_PER_UNIT",
     "load_rig", "read_shapes", "read_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
     "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
     "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",

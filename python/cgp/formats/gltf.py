@@ -10,8 +10,9 @@ with `max_targets` or `tol`). Each component k becomes one morph target, scaled 
     target_k = (cmax_k - cmin_k) * b_k,          w[f, k] = (c[f, k] - cmin_k) / (cmax_k - cmin_k).
 
 The weights animation has one key per frame at t = f / fps with LINEAR interpolation (linear in the weights
-is linear between the two frames, so in-between times blend neighbouring frames). The mesh's default
-weights are those of `rest_frame`, so a viewer that does not play the animation shows that frame. Targets
+is linear between the two frames, so in-between times blend neighbouring frames). Positions are
+multiplied by `scale` (glTF's unit is the metre; Sequence.save converts from Sequence.units, so a face in mm
+imports at its real size in Blender and three.js). The mesh's default weights are those of `rest_frame`, so a viewer that does not play the animation shows that frame. Targets
 are named ``pca_000`` ... in ``mesh.extras.targetNames`` (what three.js and Blender read). No normals are
 written: Blender recomputes them and three.js's GLTFLoader falls back to flat shading. three.js before r133
 applies at most 8 morph targets at once; keep `max_targets` <= 8 for such players.
@@ -79,11 +80,13 @@ def pca_morph_encoding(vertices, max_targets: int | None = None, tol: float | No
 
 
 def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_targets: int | None = None,
-             tol: float | None = None, name: str = "face") -> int:
+             tol: float | None = None, name: str = "face", scale: float = 1.0, units: str | None = None) -> int:
     """Write the mesh animation V (F, n, 3) with triangles `faces` (m, 3) as a .glb (atomically).
 
     fps : frame rate of the key times. rest_frame : the frame shown without the animation.
     max_targets / tol : limit the PCA morph targets (count, or relative Frobenius residual); default exact.
+    scale : factor applied to the positions (glTF's unit is the metre: 0.001 for mm data, 0.01 for cm);
+        units : the unit of `vertices`, recorded in the file's extras with the scale.
     Returns the number of morph targets written.
     """
     path = fspath(path)
@@ -106,6 +109,14 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
         raise InvalidArgumentError(f"max_targets must be >= 1, got {max_targets}")
     if tol is not None and not (np.isfinite(tol) and tol >= 0):
         raise InvalidArgumentError(f"tol must be finite and >= 0, got {tol}")
+    try:
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise TypeError("scale must be a number") from None
+    if not np.isfinite(scale) or scale <= 0:
+        raise InvalidArgumentError(f"scale must be positive and finite, got {scale}")
+    if scale != 1.0:
+        V = V * scale
     g = _pygltflib()
     base, targets, W = pca_morph_encoding(V, max_targets, tol)
     nF, K = W.shape
@@ -147,7 +158,8 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
     gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="libcgp"), scene=0, scenes=[g.Scene(nodes=[0])],
                    nodes=[g.Node(name=name, mesh=0)], meshes=[mesh], accessors=accessors, bufferViews=views,
                    buffers=[g.Buffer(byteLength=len(blob))], animations=[anim],
-                   extras={"cgp": {"fps": fps, "frames": int(nF), "encoding": "pca-morph-targets"}})
+                   extras={"cgp": {"fps": fps, "frames": int(nF), "encoding": "pca-morph-targets",
+                                    "scale": scale, "source_units": units}})
     gltf.set_binary_blob(bytes(blob))
     with atomic_path(path) as tmp:
         if not gltf.save_binary(tmp):
