@@ -65,7 +65,7 @@ def main():
             line("c3d load 500x90", lambda: cgp.load_sequence(p), "ezc3d.c3d(path)", lambda: ezc3d.c3d(p))
 
         p = os.path.join(d, "take.csv")
-        names = ["EyeBlinkLeft"] * 0 + [f"Shape{k}" for k in range(61)]
+        names = [f"Shape{k}" for k in range(61)]
         rows = [f"00:00:{i // 60:02d}:{i % 60:02d}.000,61," + ",".join("%.6f" % v for v in rng.uniform(size=61))
                 for i in range(F)]
         with open(p, "w") as f:

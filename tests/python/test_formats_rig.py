@@ -77,11 +77,30 @@ def test_read_arkit_csv_real_layout(tmp_path, rng):
     assert fm.load_weights(p, fps=60)[2] == 60
 
 
+@pytest.mark.parametrize("fps", [60.0, 30.0, 29.97])
+def test_arkit_csv_round_trip(tmp_path, rng, fps):
+    names = list(ICT_NAMES[:6]) + ["jawLeft", "browInnerUp"]
+    W = rng.uniform(0, 1, size=(75, len(names)))
+    p = tmp_path / "out.csv"
+    fm.write_arkit_csv(p, names, W, fps, start=3723.5)
+    header = p.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["Timecode", "BlendShapeCount", "BrowDownLeft", "BrowDownRight"]
+    assert header[-2:] == ["JawLeft", "BrowInnerUp"]
+    got_names, Wr, got_fps = fm.read_arkit_csv(p)
+    np.testing.assert_allclose(Wr, W, atol=1e-9)
+    assert got_fps == pytest.approx(fps, rel=1e-4)
+    assert [fm.canonical_shape_name(n) for n in got_names] == names
+    np.testing.assert_array_equal(fm.map_weights(got_names, Wr, names), Wr)
+
+
 def test_timecode_parsing():
     assert fm.parse_timecode("01:02:03:04.567") == (3723, 4.567)
     assert fm.parse_timecode("00:00:01.250") == (1.25, None)
     assert fm.parse_timecode("garbage") is None
     assert fm.fps_from_timecodes(["00:00:00.000", "00:00:00.040", "00:00:00.080"]) == 25.0
+    codes = timecodes(150, 60)
+    del codes[70]  # a dropped row
+    assert fm.fps_from_timecodes(codes) == 60.0
 
 
 @pytest.mark.parametrize("body,match", [

@@ -27,7 +27,7 @@ from ..sequence import Sequence
 from ._io import atomic_open, atomic_path, fspath
 from .blendshapes import (ARKIT_POSE_COLUMNS, arkit_csv_name, canonical_shape_name, fps_from_timecodes,
                           is_arkit_csv, load_rig, load_weights, map_weights, mapping_matrix, parse_timecode,
-                          read_arkit_csv, read_shapes, read_weights_npz)
+                          read_arkit_csv, read_shapes, read_weights_npz, write_arkit_csv)
 from .c3d import load_c3d, save_c3d
 from .gltf import load_glb, pca_morph_encoding, save_glb
 from .markers_csv import load_markers_csv, save_markers_csv
@@ -141,7 +141,7 @@ __all__ = [
     "load_c3d", "save_c3d", "load_markers_csv", "save_markers_csv",
     "read_obj", "write_obj", "save_mesh_sequence", "mesh_sequence_paths",
     "save_glb", "load_glb", "pca_morph_encoding", "METRES_PER_UNIT",
-    "load_rig", "read_shapes", "read_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
+    "load_rig", "read_shapes", "read_arkit_csv", "write_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
     "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
     "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",
 ]

@@ -209,7 +209,8 @@ def fps_from_timecodes(codes) -> float | None:
 
     With ``HH:MM:SS:FF(.fff)`` the timecode rate R follows from a second boundary (the frame number wraps:
     ``R = last + step - first``); the times are then ``seconds + frame / R`` and the fps is one over their
-    median step, snapped to an integer when within 0.1 %.
+    median step (or of their whole span when no row is dropped or repeated), snapped to an integer when
+    within 0.01 %.
     """
     parsed = [c if isinstance(c, tuple) else parse_timecode(c) for c in codes]
     if len(parsed) < 2 or any(p is None for p in parsed):
@@ -236,11 +237,13 @@ def fps_from_timecodes(codes) -> float | None:
             return None
         t = s + f / R
     dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
+    if not np.any(dt > 0):
         return None
-    fps = 1.0 / float(np.median(dt))
-    if abs(fps - round(fps)) <= 1e-3 * fps:
+    med = float(np.median(dt[dt > 0]))
+    if np.all(np.abs(dt - med) < 0.5 * med):  # no dropped or repeated rows: the whole span is more precise
+        med = float(t[-1] - t[0]) / (t.size - 1)
+    fps = 1.0 / med
+    if abs(fps - round(fps)) <= 1e-4 * fps:
         fps = float(round(fps))
     return fps
 
@@ -308,6 +311,37 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
     if not rows:
         raise format_error(path, "no data rows after the header")
     return names, np.array(rows), fps_from_timecodes(codes)
+
+
+def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precision: int = 9) -> None:
+    """Write a weight track (F, K) as a Live Link Face style CSV (atomically): header
+    ``Timecode,BlendShapeCount,<names in Live Link spelling>`` (see arkit_csv_name), one row per frame with a
+    ``HH:MM:SS:FF.fff`` timecode at round(fps) timecode frames per second, starting `start` seconds in."""
+    from ._io import atomic_open
+    p = fspath(path)
+    names = [str(n) for n in names]
+    W = np.asarray(weights, dtype=np.float64)
+    if W.ndim != 2 or W.shape[1] != len(names):
+        raise InvalidArgumentError(f"weights must have shape (F, K={len(names)}), got {W.shape}")
+    if not np.all(np.isfinite(W)):
+        raise InvalidArgumentError(f"weights{list(np.argwhere(~np.isfinite(W))[0])} is not finite")
+    fps = float(fps)
+    if not np.isfinite(fps) or fps <= 0:
+        raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+    cols = [arkit_csv_name(n) if n not in ARKIT_POSE_COLUMNS else n for n in names]
+    if len(set(cols)) != len(cols):
+        raise InvalidArgumentError("names: two shapes have the same Live Link spelling")
+    rate = max(1, round(fps))
+    fmt = ",".join([f"%.{precision}g"] * len(names))
+    with atomic_open(p, "w", encoding="utf-8", newline="") as f:
+        f.write("Timecode,BlendShapeCount," + ",".join(cols) + "\n")
+        for i, row in enumerate(W):
+            t = start + i / fps
+            whole = int(np.floor(t + 1e-9))
+            frame = (t - whole) * rate
+            h, rem = divmod(whole, 3600)
+            m, sec = divmod(rem, 60)
+            f.write(f"{h:02d}:{m:02d}:{sec:02d}:{frame:06.3f},{len(names)}," + fmt % tuple(row.tolist()) + "\n")
 
 
 def read_weights_npz(path) -> tuple[list[str], np.ndarray, float | None]:
