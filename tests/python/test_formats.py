@@ -71,6 +71,12 @@ def test_npz_unassigned_regions_and_layout_option(tmp_path, rng):
     back = cgp.load_sequence(p, layout=lay)
     assert back.layout == lay
     np.testing.assert_array_equal(back.markers, seq.markers[:, ::-1])
+    lp = tmp_path / "layout.json"
+    lp.write_text(lay.to_json())
+    assert cgp.load_sequence(p, layout=lp).layout == lay  # a layout file, as a CLI --layout gives
+    lp.write_text('{"names": ["a", "a"]}')
+    with pytest.raises(FileFormatError, match="layout.json: names: marker 'a' appears twice"):
+        cgp.load_sequence(p, layout=lp)
     with pytest.raises(InvalidArgumentError, match="missing in the file"):
         cgp.load_sequence(p, layout=cgp.MarkerLayout(["a", "b", "c", "d", "e"]))
 
@@ -235,6 +241,11 @@ def test_csv_without_lead_column_and_with_time(tmp_path):
                  + "\n".join(f"{f / 50!r}," + rows[f] for f in range(2)) + "\n")
     s = cgp.load_sequence(q)
     assert s.fps == pytest.approx(50.0) and s.units == "mm"
+    r = tmp_path / "fps.csv"
+    r.write_text("# fps: 30\n" + p.read_text())
+    assert cgp.load_sequence(r).fps == 30.0
+    with pytest.raises(InvalidArgumentError, match="fps=25"):
+        cgp.load_sequence(r, fps=25)
     with pytest.raises(InvalidArgumentError, match="units"):
         cgp.load_sequence(q, units="cm")
 
@@ -424,6 +435,11 @@ def test_glb_static_and_errors(tmp_path, rng):
 
 
 # ------------------------------------------------------------------ dispatch and atomicity
+
+def test_write_into_missing_folder(tmp_path, rng):
+    with pytest.raises(cgp.errors.FileError, match="does not exist"):
+        make_seq(rng).save(tmp_path / "no" / "such" / "s.npz")
+
 
 def test_unknown_extension(tmp_path, rng):
     with pytest.raises(InvalidArgumentError, match="unknown sequence extension"):

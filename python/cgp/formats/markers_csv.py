@@ -86,7 +86,8 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     """Read a CSV marker file into a Sequence (regions unassigned unless `layout` is given).
 
     units : the unit when the file has no ``# units:`` line (default "mm"); a different value from the file's
-        is refused. fps : the frame rate when the file has neither ``# fps:`` nor a time column.
+        is refused. fps : the frame rate when the file has no ``# fps:`` line (a different value is refused);
+        without either, a time column (seconds) gives it.
     missing : "error" refuses empty/NaN cells naming line and column; "interpolate" fills them linearly.
     """
     path = fspath(path)
@@ -183,6 +184,8 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
             rate = float(meta["fps"])
         except ValueError:
             raise format_error(path, f"'# fps: {meta['fps']}' is not a number") from None
+        if fps is not None and float(fps) != rate:
+            raise InvalidArgumentError(f"{path}: the file says '# fps: {meta['fps']}' but fps={fps!r} was given")
     elif fps is not None:
         rate = fps
     elif len(times) >= 2:

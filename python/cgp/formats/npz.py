@@ -18,6 +18,8 @@ Fields (format version 1):
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..errors import FileFormatError, FileVersionError, InvalidArgumentError
@@ -136,9 +138,14 @@ def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequen
     markers are reordered to `layout`). Used to assign regions to a sequence read from C3D or CSV."""
     if isinstance(layout, dict):
         layout = MarkerLayout.from_dict(layout)
-    elif isinstance(layout, str):
-        with open(layout, encoding="utf-8") as f:
-            layout = MarkerLayout.from_json(f.read())
+    elif isinstance(layout, (str, os.PathLike)):
+        lp = fspath(layout, "layout")
+        require_file(lp)
+        with open(lp, encoding="utf-8") as f:
+            try:
+                layout = MarkerLayout.from_json(f.read())
+            except InvalidArgumentError as e:
+                raise format_error(lp, str(e)) from None
     if not isinstance(layout, MarkerLayout):
         raise TypeError("layout must be a cgp.MarkerLayout, a dict or the path of a layout JSON file")
     names = seq.layout.names
