@@ -5,6 +5,7 @@ add_library(cgp
   src/validate.c
   src/threads.c
   src/serial.c
+  src/region_model.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

@@ -8,5 +8,7 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from .region_model import RegionModel
+from .stabilize import stabilize, unstabilize
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence", "RegionModel", "stabilize", "unstabilize"]

@@ -112,6 +112,137 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 /* ================================================================================================ */
 
 /* @@section region_model: begin */
+/* A fitted region-based PCA + ICA face model (paper section 3.2). Markers are partitioned into R regions;
+ * region r (m_r markers, n_r = 3 m_r coordinates) has a mean E_r, an orthonormal PCA basis P_r (n_r x k_r) and
+ * an ICA mixing A_r (k_r x k_r). The features of a frame are the concatenated, physically scaled ICA
+ * coefficients y = [y_0; ...; y_{R-1}] (d = sum k_r), region 0 first. Decoding is affine:
+ *     x_r = E_r + B_r y_r,   B_r = P_r A_r diag(1 / |P_r A_r e_j|)                                   (Eq. 1)
+ * so every column of B_r has unit Euclidean norm in marker space: one feature unit moves the region's markers
+ * by one data unit (e.g. 1 mm) in total. Encoding is y_r = U_r (x_r - E_r) with U_r = pinv(B_r), i.e. the
+ * orthogonal projection onto span(P_r) followed by the ICA unmixing; decode(encode(x)) = E_r + P_r P_r^T (x_r - E_r)
+ * exactly (the PCA truncation). Features of one region depend only on that region's markers.
+ * ICA: symmetric ("parallel") FastICA with the logcosh contrast (G(u) = log cosh u, g = tanh), on the whitened
+ * PCA coefficients, started from a Gaussian random matrix drawn from `seed` (splitmix64 + Box-Muller, one
+ * stream per region), so fits are deterministic. Components are ordered by decreasing energy in marker space
+ * and signed so that the largest-magnitude entry of each column of B_r is positive.
+ * Thread-safety: calls taking `const cgp_region_model*` may run concurrently; the others (augment, set_*)
+ * need exclusive access. */
+typedef struct cgp_region_model cgp_region_model;
+
+/* ICA algorithms (only one for now). */
+#define CGP_ICA_SYMMETRIC_LOGCOSH 0
+
+/* Speech/expression labels of features. */
+#define CGP_LABEL_EXPRESSION 0
+#define CGP_LABEL_SPEECH 1
+
+typedef struct cgp_region_model_opts {
+    uint32_t guard;            /* CGP_OPTS_GUARD, set by cgp_region_model_opts_default */
+    double variance;           /* keep >= this share of each region's variance, in (0, 1]; default 0.95 */
+    const int64_t *components; /* NULL (use `variance`), or one entry per region: a fixed count >= 0, or -1
+                                  for "by variance" in that region (paper: 4/8/3/3/6/3) */
+    uint64_t seed;             /* ICA start; default 0 */
+    int ica_algorithm;         /* CGP_ICA_SYMMETRIC_LOGCOSH (default; the only one) */
+    int ica_max_iter;          /* default 200; not converging is not an error (see cgp_region_info) */
+    double ica_tol;            /* default 1e-4: stop when max_i | |<w_i new, w_i old>| - 1 | < tol */
+    double static_tol;         /* default 1e-9 (data units): a region whose RMS marker motion about its mean
+                                  is <= static_tol does not move and gets 0 components (not an error) */
+    int threads;               /* ICA threads over regions; 0 = all cores. Results never depend on it */
+    cgp_allocator allocator;   /* all-NULL: malloc/free */
+} cgp_region_model_opts;
+
+/* Per-region facts of a fitted model. */
+typedef struct cgp_region_info {
+    size_t n_markers;          /* m_r */
+    size_t n_components;       /* k_r, including components added by augment */
+    size_t n_fitted;           /* components from the fit (the first n_fitted of the region's block) */
+    size_t feature_offset;     /* the region's features are [feature_offset, feature_offset + k_r) */
+    double total_variance;     /* training variance of the region (sum over its 3 m_r coordinates) */
+    double explained_variance; /* share of total_variance kept by the fitted PCA basis (1 for a static region) */
+    int ica_iterations;        /* FastICA iterations used */
+    int ica_converged;         /* 1 when the tolerance was reached within ica_max_iter */
+} cgp_region_info;
+
+/* Defaults listed in cgp_region_model_opts. Never fails. */
+CGP_API cgp_region_model_opts cgp_region_model_opts_default(void);
+
+/* Fits the model to n_frames x n_markers x 3 markers (row-major) with marker_regions[i] in [0, n_regions)
+ * (every region needs >= 1 marker). Preconditions: n_frames >= 2; finite markers; a fixed count k for a region
+ * needs k <= 3 m_r, k <= n_frames - 1 and k <= the number of non-degenerate directions the region moves in.
+ * On success *out is a new model (free with cgp_region_model_destroy); on failure *out is NULL.
+ * Eq. 1 (PCA per region), then FastICA per region (threaded over regions). Reentrant. */
+CGP_API cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
+                                        const int64_t *marker_regions, size_t n_regions,
+                                        const cgp_region_model_opts *opts, cgp_region_model **out,
+                                        cgp_error *err);
+
+/* Frees a model; NULL is fine. */
+CGP_API void cgp_region_model_destroy(cgp_region_model *model);
+
+/* A deep copy of a model (same allocator) in *out; free it with cgp_region_model_destroy. */
+CGP_API cgp_status cgp_region_model_copy(const cgp_region_model *model, cgp_region_model **out, cgp_error *err);
+
+/* Sizes: markers M, regions R, features d. Any pointer may be NULL. */
+CGP_API cgp_status cgp_region_model_shape(const cgp_region_model *model, size_t *n_markers, size_t *n_regions,
+                                          size_t *n_features, cgp_error *err);
+/* Facts of region r in [0, R). */
+CGP_API cgp_status cgp_region_model_region(const cgp_region_model *model, size_t r, cgp_region_info *info,
+                                           cgp_error *err);
+/* The region index of each marker (n_markers entries, must equal M) and of each feature (n_features = d).
+ * Either output may be NULL. */
+CGP_API cgp_status cgp_region_model_regions(const cgp_region_model *model, int64_t *marker_regions,
+                                            size_t n_markers, int64_t *feature_regions, size_t n_features,
+                                            cgp_error *err);
+
+/* Encodes n_frames frames of markers (n_frames x n_markers x 3; n_markers must equal M) into features
+ * (n_frames x d). Only region r's markers enter region r's features. No allocation; frames are independent
+ * and threaded (threads: 0 = all cores; results are bit-identical for any thread count). n_frames may be 0. */
+CGP_API cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *markers,
+                                           size_t n_frames, size_t n_markers, double *features, int threads,
+                                           cgp_error *err);
+/* Decodes n_frames x d features (n_features must equal d) into n_frames x M x 3 markers: Eq. 1 per region.
+ * No allocation; threaded like encode. */
+CGP_API cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *features,
+                                           size_t n_frames, size_t n_features, double *markers, int threads,
+                                           cgp_error *err);
+/* The constant Jacobian of decode, J (3M x d, row-major; J[3i+c][j] = d x_{i,c} / d y_j, zero outside each
+ * region's block), and the offset (3M; the decoded markers of y = 0, i.e. the means), so that
+ * decode(y) = offset + J y. Either output may be NULL. */
+CGP_API cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *model, double *jacobian,
+                                                    double *offset, cgp_error *err);
+
+/* Adds, per region, the directions of the given frames' residual outside the region's current basis:
+ * the residuals r_t = (I - P_r P_r^T)(x_{t,r} - E_r) of the n_frames x M x 3 frames are decomposed (SVD) and
+ * every direction whose singular value (for one frame: the residual's norm) exceeds `threshold` (data units,
+ * >= 0) becomes a new unit-norm component, orthonormal to the existing ones, appended at the end of that
+ * region's block (label expression, score 0). Existing features keep their exact meaning: encode/decode of
+ * them is unchanged, only the indices of later regions' features shift (see cgp_region_info). A static region
+ * can gain components this way. added_per_region (R entries) may be NULL. On failure the model is unchanged. */
+CGP_API cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frames, size_t n_frames,
+                                            size_t n_markers, double threshold, int64_t *added_per_region,
+                                            cgp_error *err);
+
+/* Labels (CGP_LABEL_*) and scores (any finite value; the Python layer stores its speech scores) of the d
+ * features. Fitted models start with all-expression labels and zero scores. Outputs may be NULL. */
+CGP_API cgp_status cgp_region_model_labels(const cgp_region_model *model, int32_t *labels, double *scores,
+                                           size_t n_features, cgp_error *err);
+/* Sets labels (each CGP_LABEL_EXPRESSION or CGP_LABEL_SPEECH) and/or scores (finite); either may be NULL. */
+CGP_API cgp_status cgp_region_model_set_labels(cgp_region_model *model, const int32_t *labels,
+                                               const double *scores, size_t n_features, cgp_error *err);
+
+/* Opaque user metadata saved with the model (the Python layer keeps the marker layout there as JSON).
+ * set copies `size` bytes; get returns a pointer valid until the next set or destroy. */
+CGP_API cgp_status cgp_region_model_set_metadata(cgp_region_model *model, const char *data, size_t size,
+                                                 cgp_error *err);
+CGP_API cgp_status cgp_region_model_metadata(const cgp_region_model *model, const char **data, size_t *size,
+                                             cgp_error *err);
+
+/* Saves to a versioned, CRC-checked container file of kind 'REGM' (written atomically). */
+CGP_API cgp_status cgp_region_model_save(const cgp_region_model *model, const char *path, cgp_error *err);
+/* Loads a model; newer versions give CGP_ERR_UNSUPPORTED_VERSION, damaged or truncated files
+ * CGP_ERR_BAD_FORMAT. allocator may be NULL. */
+CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *allocator,
+                                         cgp_region_model **out, cgp_error *err);
 /* @@section region_model: end */
 
 /* ================================================================================================ */

@@ -1,0 +1,1137 @@
+/* Region-based PCA + ICA face model (paper section 3.2): per-region mean, PCA basis and FastICA mixing,
+ * physically scaled features, affine decode with a constant Jacobian, augmentation, labels, save/load. */
+#include "region_model.h"
+
+#include <float.h>
+#include <string.h>
+
+typedef struct region {
+    size_t m, n, k, k_fit;  /* markers, coordinates (3m), components, of which fitted */
+    int64_t *idx;           /* m marker indices */
+    double *mean;           /* n */
+    double *P;              /* n x k row-major, orthonormal columns */
+    double *B;              /* n x k row-major, decode matrix (unit-norm columns) */
+    double *U;              /* k x n row-major, encode matrix (pinv of B) */
+    double total_var, explained;
+    int iters, converged;
+} region;
+
+struct cgp_region_model {
+    cgp_allocator alloc;
+    size_t M, R, d;
+    int64_t *marker_regions; /* M */
+    size_t *offset;          /* R + 1 feature offsets */
+    region *reg;             /* R */
+    int32_t *labels;         /* d */
+    double *scores;          /* d */
+    char *meta;
+    size_t meta_size;
+};
+
+/* ---------------------------------------------------------------------------------------------- */
+/* allocation helpers                                                                             */
+/* ---------------------------------------------------------------------------------------------- */
+
+static void region_free(const cgp_allocator *a, region *g) {
+    cgp_free(a, g->idx);
+    cgp_free(a, g->mean);
+    cgp_free(a, g->P);
+    cgp_free(a, g->B);
+    cgp_free(a, g->U);
+    memset(g, 0, sizeof *g);
+}
+
+/* Allocates the arrays of a region with m markers and k components (idx and mean included). */
+static int region_alloc(const cgp_allocator *a, region *g, size_t m, size_t k) {
+    g->m = m;
+    g->n = 3 * m;
+    g->k = k;
+    g->idx = cgp_alloc_array(a, m, sizeof(int64_t));
+    g->mean = cgp_calloc_array(a, g->n, sizeof(double));
+    g->P = cgp_calloc_array(a, g->n * k, sizeof(double));
+    g->B = cgp_calloc_array(a, g->n * k, sizeof(double));
+    g->U = cgp_calloc_array(a, g->n * k, sizeof(double));
+    return g->idx && g->mean && g->P && g->B && g->U;
+}
+
+void cgp_region_model_destroy(cgp_region_model *model) {
+    if (!model) return;
+    cgp_allocator a = model->alloc;
+    if (model->reg)
+        for (size_t r = 0; r < model->R; ++r) region_free(&a, &model->reg[r]);
+    cgp_free(&a, model->reg);
+    cgp_free(&a, model->marker_regions);
+    cgp_free(&a, model->offset);
+    cgp_free(&a, model->labels);
+    cgp_free(&a, model->scores);
+    cgp_free(&a, model->meta);
+    cgp_free(&a, model);
+}
+
+/* A model shell with M markers and R regions (regions zeroed, labels not yet allocated). */
+static cgp_region_model *model_new(const cgp_allocator *alloc, size_t M, size_t R) {
+    cgp_allocator a = cgp_allocator_or_default(alloc);
+    cgp_region_model *m = cgp_alloc(&a, sizeof *m);
+    if (!m) return NULL;
+    memset(m, 0, sizeof *m);
+    m->alloc = a;
+    m->M = M;
+    m->R = R;
+    m->marker_regions = cgp_alloc_array(&a, M, sizeof(int64_t));
+    m->offset = cgp_calloc_array(&a, R + 1, sizeof(size_t));
+    m->reg = cgp_calloc_array(&a, R, sizeof(region));
+    if (!m->marker_regions || !m->offset || !m->reg) {
+        cgp_region_model_destroy(m);
+        return NULL;
+    }
+    return m;
+}
+
+/* Recomputes offsets and d from the regions and allocates labels/scores (zeroed). */
+static int model_finish_layout(cgp_region_model *m) {
+    size_t off = 0;
+    for (size_t r = 0; r < m->R; ++r) {
+        m->offset[r] = off;
+        off += m->reg[r].k;
+    }
+    m->offset[m->R] = off;
+    m->d = off;
+    cgp_free(&m->alloc, m->labels);
+    cgp_free(&m->alloc, m->scores);
+    m->labels = cgp_calloc_array(&m->alloc, off, sizeof(int32_t));
+    m->scores = cgp_calloc_array(&m->alloc, off, sizeof(double));
+    return m->labels && m->scores;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* small dense linear algebra (own loops: used inside parallel regions, deterministic)            */
+/* ---------------------------------------------------------------------------------------------- */
+
+/* Cyclic Jacobi eigen-decomposition of a symmetric n x n matrix A (row-major, destroyed): eigenvalues in w,
+ * eigenvectors in the columns of V (row-major). */
+static void jacobi_eig(double *A, size_t n, double *w, double *V) {
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < n; ++j) V[i * n + j] = (i == j);
+    for (int sweep = 0; sweep < 100; ++sweep) {
+        double off = 0, diag = 0;
+        for (size_t i = 0; i < n; ++i) {
+            diag += A[i * n + i] * A[i * n + i];
+            for (size_t j = i + 1; j < n; ++j) off += A[i * n + j] * A[i * n + j];
+        }
+        if (off <= 1e-30 * diag || off == 0) break;
+        for (size_t p = 0; p < n; ++p)
+            for (size_t q = p + 1; q < n; ++q) {
+                double apq = A[p * n + q];
+                if (apq == 0) continue;
+                double theta = (A[q * n + q] - A[p * n + p]) / (2 * apq);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1));
+                double c = 1 / sqrt(t * t + 1), s = t * c;
+                for (size_t k = 0; k < n; ++k) { /* columns p, q */
+                    double akp = A[k * n + p], akq = A[k * n + q];
+                    A[k * n + p] = c * akp - s * akq;
+                    A[k * n + q] = s * akp + c * akq;
+                }
+                for (size_t k = 0; k < n; ++k) { /* rows p, q */
+                    double apk = A[p * n + k], aqk = A[q * n + k];
+                    A[p * n + k] = c * apk - s * aqk;
+                    A[q * n + k] = s * apk + c * aqk;
+                }
+                for (size_t k = 0; k < n; ++k) {
+                    double vkp = V[k * n + p], vkq = V[k * n + q];
+                    V[k * n + p] = c * vkp - s * vkq;
+                    V[k * n + q] = s * vkp + c * vkq;
+                }
+            }
+    }
+    for (size_t i = 0; i < n; ++i) w[i] = A[i * n + i];
+}
+
+/* Symmetric decorrelation W <- (W W^T)^{-1/2} W (k x k); scratch holds 4 k^2 + k doubles. */
+static void sym_decorrelate(double *W, size_t k, double *scratch) {
+    double *M = scratch, *V = M + k * k, *T = V + k * k, *W2 = T + k * k, *w = W2 + k * k;
+    for (size_t i = 0; i < k; ++i)
+        for (size_t j = 0; j < k; ++j) {
+            double s = 0;
+            for (size_t l = 0; l < k; ++l) s += W[i * k + l] * W[j * k + l];
+            M[i * k + j] = s;
+        }
+    jacobi_eig(M, k, w, V);
+    for (size_t i = 0; i < k; ++i) w[i] = 1.0 / sqrt(fmax(w[i], DBL_MIN));
+    /* T = V diag(w) V^T */
+    for (size_t i = 0; i < k; ++i)
+        for (size_t j = 0; j < k; ++j) {
+            double s = 0;
+            for (size_t l = 0; l < k; ++l) s += V[i * k + l] * w[l] * V[j * k + l];
+            T[i * k + j] = s;
+        }
+    for (size_t i = 0; i < k; ++i)
+        for (size_t j = 0; j < k; ++j) {
+            double s = 0;
+            for (size_t l = 0; l < k; ++l) s += T[i * k + l] * W[l * k + j];
+            W2[i * k + j] = s;
+        }
+    memcpy(W, W2, k * k * sizeof(double));
+}
+
+static uint64_t splitmix64(uint64_t *s) {
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+static double gauss(uint64_t *s) {
+    double u1 = ((double)(splitmix64(s) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+    double u2 = (double)(splitmix64(s) >> 11) * (1.0 / 9007199254740992.0);
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+}
+
+/* Symmetric FastICA with logcosh (g = tanh) on whitened data Z (F columns of k contiguous values).
+ * W (k x k) receives the unmixing matrix (rows orthonormal); scratch: 6 k^2 + 3 k doubles. */
+static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol, double *W,
+                    double *scratch, int *iters, int *converged) {
+    double *W1 = scratch, *GZ = W1 + k * k, *gp = GZ + k * k, *u = gp + k, *dec = u + k;
+    uint64_t st = seed;
+    for (size_t i = 0; i < k * k; ++i) W[i] = gauss(&st);
+    sym_decorrelate(W, k, dec);
+    *iters = 0;
+    *converged = 0;
+    for (int it = 0; it < max_iter; ++it) {
+        memset(GZ, 0, k * k * sizeof(double));
+        memset(gp, 0, k * sizeof(double));
+        for (size_t t = 0; t < F; ++t) {
+            const double *z = Z + t * k;
+            for (size_t a = 0; a < k; ++a) {
+                double s = 0;
+                const double *wa = W + a * k;
+                for (size_t b = 0; b < k; ++b) s += wa[b] * z[b];
+                u[a] = tanh(s);
+            }
+            for (size_t a = 0; a < k; ++a) {
+                double g = u[a];
+                gp[a] += 1.0 - g * g;
+                double *ga = GZ + a * k;
+                for (size_t b = 0; b < k; ++b) ga[b] += g * z[b];
+            }
+        }
+        double invF = 1.0 / (double)F;
+        for (size_t a = 0; a < k; ++a)
+            for (size_t b = 0; b < k; ++b) W1[a * k + b] = GZ[a * k + b] * invF - gp[a] * invF * W[a * k + b];
+        sym_decorrelate(W1, k, dec);
+        double lim = 0;
+        for (size_t a = 0; a < k; ++a) {
+            double s = 0;
+            for (size_t b = 0; b < k; ++b) s += W1[a * k + b] * W[a * k + b];
+            lim = fmax(lim, fabs(fabs(s) - 1.0));
+        }
+        memcpy(W, W1, k * k * sizeof(double));
+        *iters = it + 1;
+        if (lim < tol) {
+            *converged = 1;
+            break;
+        }
+    }
+}
+
+/* Flips column j of the n x k matrices so the largest-magnitude entry of B's column is positive; the
+ * matching row of U flips too. */
+static void canonical_sign(double *B, double *U, double *P_or_null, size_t n, size_t k, size_t j) {
+    size_t best = 0;
+    for (size_t i = 1; i < n; ++i)
+        if (fabs(B[i * k + j]) > fabs(B[best * k + j])) best = i;
+    if (B[best * k + j] < 0) {
+        for (size_t i = 0; i < n; ++i) {
+            B[i * k + j] = -B[i * k + j];
+            U[j * n + i] = -U[j * n + i];
+            if (P_or_null) P_or_null[i * k + j] = -P_or_null[i * k + j];
+        }
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* opts, validation                                                                               */
+/* ---------------------------------------------------------------------------------------------- */
+
+cgp_region_model_opts cgp_region_model_opts_default(void) {
+    cgp_region_model_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    o.variance = 0.95;
+    o.components = NULL;
+    o.seed = 0;
+    o.ica_algorithm = CGP_ICA_SYMMETRIC_LOGCOSH;
+    o.ica_max_iter = 200;
+    o.ica_tol = 1e-4;
+    o.static_tol = 1e-9;
+    o.threads = 0;
+    return o;
+}
+
+static cgp_status check_model(const cgp_region_model *m, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, m, "model");
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* fit                                                                                            */
+/* ---------------------------------------------------------------------------------------------- */
+
+cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
+                                const int64_t *marker_regions, size_t n_regions,
+                                const cgp_region_model_opts *opts, cgp_region_model **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, marker_regions, "marker_regions");
+    cgp_region_model_opts o = opts ? *opts : cgp_region_model_opts_default();
+    CGP_TRY(cgp_check_guard(o.guard, "opts", err));
+    if (n_frames < 2)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 2 frames to fit, got %zu", n_frames);
+    if (n_markers == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 1 marker");
+    if (n_regions == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions must be >= 1");
+    if (n_regions > n_markers)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions = %zu exceeds the %zu markers", n_regions,
+                        n_markers);
+    if (!(o.variance > 0 && o.variance <= 1))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.variance = %g must be in (0, 1]", o.variance);
+    if (o.ica_algorithm != CGP_ICA_SYMMETRIC_LOGCOSH)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_algorithm = %d is unknown", o.ica_algorithm);
+    if (o.ica_max_iter < 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_max_iter = %d must be >= 1", o.ica_max_iter);
+    if (!(o.ica_tol > 0) || !isfinite(o.ica_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_tol = %g must be positive and finite", o.ica_tol);
+    if (!(o.static_tol >= 0) || !isfinite(o.static_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.static_tol = %g must be >= 0 and finite", o.static_tol);
+    size_t total;
+    CGP_TRY(cgp_check_mul(n_frames, n_markers, &total, "markers", err));
+    CGP_TRY(cgp_check_mul(total, 3, &total, "markers", err));
+    CGP_TRY(cgp_check_indices(marker_regions, n_markers, (int64_t)n_regions, "marker_regions", err));
+    CGP_TRY(cgp_check_finite(markers, total, "markers", err));
+
+    cgp_region_model *m = model_new(&o.allocator, n_markers, n_regions);
+    if (!m) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model: out of memory");
+    cgp_allocator *A = &m->alloc;
+    memcpy(m->marker_regions, marker_regions, n_markers * sizeof(int64_t));
+    size_t *count = cgp_calloc_array(A, n_regions, sizeof(size_t));
+    if (!count) goto oom;
+    for (size_t i = 0; i < n_markers; ++i) count[marker_regions[i]]++;
+    for (size_t r = 0; r < n_regions; ++r)
+        if (count[r] == 0) {
+            cgp_free(A, count);
+            cgp_region_model_destroy(m);
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "region %zu has no markers (marker_regions never names it)",
+                            r);
+        }
+    if (o.components)
+        for (size_t r = 0; r < n_regions; ++r) {
+            int64_t k = o.components[r];
+            const char *why = NULL;
+            size_t lim = 0;
+            if (k < -1) why = "must be >= 0 or -1 (by variance)";
+            else if (k > (int64_t)(3 * count[r])) why = "exceeds 3 x the region's markers", lim = 3 * count[r];
+            else if (k > (int64_t)(n_frames - 1)) why = "exceeds the frames - 1", lim = n_frames - 1;
+            if (why) {
+                cgp_free(A, count);
+                cgp_region_model_destroy(m);
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.components[%zu] = %lld %s (%zu)", r,
+                                (long long)k, why, lim);
+            }
+        }
+    size_t nmax = 0;
+    for (size_t r = 0; r < n_regions; ++r) nmax = count[r] * 3 > nmax ? count[r] * 3 : nmax;
+
+    /* Per-region scratch for the PCA stage (sequential, BLAS/LAPACK). */
+    const int F = (int)n_frames;
+    double *X = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
+    double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
+    double *ev = cgp_alloc_array(A, nmax, sizeof(double));
+    double **Z = cgp_calloc_array(A, n_regions, sizeof(double *));
+    double **lam = cgp_calloc_array(A, n_regions, sizeof(double *));
+    double **Pfull = cgp_calloc_array(A, n_regions, sizeof(double *));
+    double **Wm = cgp_calloc_array(A, n_regions, sizeof(double *));
+    double *work = NULL;
+    int *iwork = NULL;
+    if (!X || !C || !ev || !Z || !lam || !Pfull || !Wm) goto oom_scratch;
+    {
+        int nn = (int)nmax, lwork = -1, liwork = -1, info = 0, iw = 0;
+        double wq = 0;
+        dsyevd_("V", "U", &nn, C, &nn, ev, &wq, &lwork, &iw, &liwork, &info, 1, 1);
+        lwork = (int)wq + 1;
+        liwork = iw + 1;
+        work = cgp_alloc_array(A, (size_t)lwork, sizeof(double));
+        iwork = cgp_alloc_array(A, (size_t)liwork, sizeof(int));
+        if (!work || !iwork) goto oom_scratch;
+        for (size_t r = 0; r < n_regions; ++r) {
+            region *g = &m->reg[r];
+            size_t mr = count[r], n = 3 * mr;
+            /* gather the region's markers */
+            int64_t *idx = cgp_alloc_array(A, mr, sizeof(int64_t));
+            if (!idx) goto oom_scratch;
+            for (size_t i = 0, j = 0; i < n_markers; ++i)
+                if ((size_t)marker_regions[i] == r) idx[j++] = (int64_t)i;
+            double *mean = cgp_calloc_array(A, n, sizeof(double));
+            if (!mean) {
+                cgp_free(A, idx);
+                goto oom_scratch;
+            }
+            for (size_t t = 0; t < n_frames; ++t)
+                for (size_t i = 0; i < mr; ++i)
+                    for (int c = 0; c < 3; ++c) {
+                        double v = markers[(t * n_markers + (size_t)idx[i]) * 3 + c];
+                        X[t * n + 3 * i + c] = v;
+                        mean[3 * i + c] += v;
+                    }
+            for (size_t i = 0; i < n; ++i) mean[i] /= (double)n_frames;
+            for (size_t t = 0; t < n_frames; ++t)
+                for (size_t i = 0; i < n; ++i) X[t * n + i] -= mean[i];
+            /* covariance (column-major n x n, upper): C = X^T X / F with X viewed as n x F column-major */
+            int ni = (int)n;
+            double alpha = 1.0 / (double)n_frames, beta = 0.0;
+            dsyrk_("U", "N", &ni, &F, &alpha, X, &ni, &beta, C, &ni, 1, 1);
+            double tv = 0;
+            for (size_t i = 0; i < n; ++i) tv += C[i * n + i];
+            dsyevd_("V", "U", &ni, C, &ni, ev, work, &lwork, iwork, &liwork, &info, 1, 1);
+            if (info != 0) {
+                cgp_free(A, idx);
+                cgp_free(A, mean);
+                cgp_free(A, count);
+                cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
+                for (size_t q = 0; q < n_regions; ++q) {
+                    cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
+                }
+                cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
+                cgp_region_model_destroy(m);
+                return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "PCA of region %zu: dsyevd failed (info %d)", r,
+                                info);
+            }
+            /* eigenvalues descending: index i <-> ev[n-1-i] */
+            double lmax = fmax(ev[n - 1], 0.0);
+            size_t rank = 0;
+            for (size_t i = 0; i < n; ++i)
+                if (ev[n - 1 - i] > 1e-12 * lmax && ev[n - 1 - i] > 0) rank++;
+            int is_static = sqrt(fmax(tv, 0.0) / (double)mr) <= o.static_tol || rank == 0;
+            size_t k = 0;
+            int64_t fixed = o.components ? o.components[r] : -1;
+            if (is_static) {
+                k = 0;
+            } else if (fixed >= 0) {
+                k = (size_t)fixed;
+                if (k > rank) {
+                    cgp_free(A, idx);
+                    cgp_free(A, mean);
+                    cgp_free(A, count);
+                    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
+                    for (size_t q = 0; q < n_regions; ++q) {
+                        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
+                    }
+                    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
+                    cgp_region_model_destroy(m);
+                    return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                    "opts.components[%zu] = %zu, but region %zu moves in only %zu independent "
+                                    "directions in the training frames",
+                                    r, k, r, rank);
+                }
+            } else {
+                double tot = 0, cum = 0;
+                for (size_t i = 0; i < rank; ++i) tot += ev[n - 1 - i];
+                while (k < rank) {
+                    cum += ev[n - 1 - k];
+                    ++k;
+                    if (cum >= o.variance * tot * (1 - 1e-12)) break;
+                }
+            }
+            region_free(A, g); /* nothing yet */
+            if (!region_alloc(A, g, mr, k)) {
+                cgp_free(A, idx);
+                cgp_free(A, mean);
+                goto oom_scratch;
+            }
+            memcpy(g->idx, idx, mr * sizeof(int64_t));
+            memcpy(g->mean, mean, n * sizeof(double));
+            cgp_free(A, idx);
+            cgp_free(A, mean);
+            g->k_fit = k;
+            g->total_var = fmax(tv, 0.0);
+            double kept = 0;
+            for (size_t i = 0; i < k; ++i) kept += fmax(ev[n - 1 - i], 0.0);
+            g->explained = tv > 0 && !is_static ? fmin(1.0, kept / tv) : 1.0;
+            g->converged = 1;
+            if (k == 0) continue;
+            lam[r] = cgp_alloc_array(A, k, sizeof(double));
+            Pfull[r] = cgp_alloc_array(A, n * k, sizeof(double)); /* column-major n x k */
+            Z[r] = cgp_alloc_array(A, n_frames * k, sizeof(double));
+            Wm[r] = cgp_alloc_array(A, k * k, sizeof(double));
+            if (!lam[r] || !Pfull[r] || !Z[r] || !Wm[r]) goto oom_scratch;
+            for (size_t j = 0; j < k; ++j) {
+                lam[r][j] = ev[n - 1 - j];
+                const double *v = C + (n - 1 - j) * n;
+                /* deterministic eigenvector sign: largest-magnitude entry positive */
+                size_t best = 0;
+                for (size_t i = 1; i < n; ++i)
+                    if (fabs(v[i]) > fabs(v[best])) best = i;
+                double sg = v[best] < 0 ? -1.0 : 1.0;
+                for (size_t i = 0; i < n; ++i) Pfull[r][j * n + i] = sg * v[i];
+            }
+            /* Z (k x F column-major) = P^T X; then whiten rows by 1/sqrt(lambda) */
+            int ki = (int)k;
+            double one = 1.0, zero = 0.0;
+            dgemm_("T", "N", &ki, &F, &ni, &one, Pfull[r], &ni, X, &ni, &zero, Z[r], &ki, 1, 1);
+            for (size_t t = 0; t < n_frames; ++t)
+                for (size_t j = 0; j < k; ++j) Z[r][t * k + j] /= sqrt(lam[r][j]);
+        }
+    }
+
+    /* ICA stage: regions are independent, own loops only (no BLAS in the parallel region). */
+    {
+        int nth = cgp_thread_count(o.threads, n_regions);
+        int failed = 0;
+#pragma omp parallel for num_threads(nth) schedule(dynamic, 1) reduction(| : failed)
+        for (long rr = 0; rr < (long)n_regions; ++rr) {
+            size_t r = (size_t)rr;
+            region *g = &m->reg[r];
+            size_t k = g->k;
+            if (k == 0) continue;
+            double *scr = cgp_alloc_array(A, 6 * k * k + 3 * k + 8, sizeof(double));
+            if (!scr) {
+                failed = 1;
+                continue;
+            }
+            uint64_t seed = o.seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(r + 1));
+            fastica(Z[r], n_frames, k, seed, o.ica_max_iter, o.ica_tol, Wm[r], scr, &g->iters, &g->converged);
+            cgp_free(A, scr);
+        }
+        if (failed) goto oom_scratch;
+    }
+
+    /* Assemble B, U, P per region (Eq. 1), physical scale, order by energy, canonical sign. */
+    for (size_t r = 0; r < n_regions; ++r) {
+        region *g = &m->reg[r];
+        size_t k = g->k, n = g->n;
+        if (k == 0) continue;
+        const double *W = Wm[r], *l = lam[r], *Pc = Pfull[r];
+        double *nrm = cgp_alloc_array(A, k, sizeof(double));
+        size_t *ord = cgp_alloc_array(A, k, sizeof(size_t));
+        if (!nrm || !ord) {
+            cgp_free(A, nrm);
+            cgp_free(A, ord);
+            goto oom_scratch;
+        }
+        for (size_t j = 0; j < k; ++j) {
+            double s = 0;
+            for (size_t i = 0; i < k; ++i) s += l[i] * W[j * k + i] * W[j * k + i];
+            nrm[j] = sqrt(s);
+            ord[j] = j;
+        }
+        for (size_t a = 1; a < k; ++a) { /* insertion sort by decreasing energy (stable) */
+            size_t v = ord[a], b = a;
+            while (b > 0 && nrm[ord[b - 1]] < nrm[v]) {
+                ord[b] = ord[b - 1];
+                --b;
+            }
+            ord[b] = v;
+        }
+        for (size_t jj = 0; jj < k; ++jj) {
+            size_t j = ord[jj];
+            for (size_t i = 0; i < n; ++i) {
+                double b = 0, u = 0;
+                for (size_t q = 0; q < k; ++q) {
+                    double p = Pc[q * n + i];
+                    b += p * sqrt(l[q]) * W[j * k + q];
+                    u += W[j * k + q] / sqrt(l[q]) * p;
+                }
+                g->B[i * k + jj] = b / nrm[j];
+                g->U[jj * n + i] = u * nrm[j];
+            }
+            canonical_sign(g->B, g->U, NULL, n, k, jj);
+        }
+        for (size_t i = 0; i < n; ++i)
+            for (size_t q = 0; q < k; ++q) g->P[i * k + q] = Pc[q * n + i];
+        cgp_free(A, nrm);
+        cgp_free(A, ord);
+    }
+    if (!model_finish_layout(m)) goto oom_scratch;
+
+    cgp_free(A, count);
+    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
+    for (size_t q = 0; q < n_regions; ++q) {
+        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
+    }
+    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
+    *out = m;
+    cgp_ok(err);
+    return CGP_OK;
+
+oom_scratch:
+    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
+    for (size_t q = 0; Z && lam && Pfull && Wm && q < n_regions; ++q) {
+        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
+    }
+    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
+oom:
+    cgp_free(A, count);
+    cgp_region_model_destroy(m);
+    return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* queries                                                                                        */
+/* ---------------------------------------------------------------------------------------------- */
+
+cgp_status cgp_region_model_shape(const cgp_region_model *model, size_t *n_markers, size_t *n_regions,
+                                  size_t *n_features, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if (n_markers) *n_markers = model->M;
+    if (n_regions) *n_regions = model->R;
+    if (n_features) *n_features = model->d;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_region(const cgp_region_model *model, size_t r, cgp_region_info *info,
+                                   cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    CGP_CHECK_NOT_NULL(err, info, "info");
+    if (r >= model->R)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "region %zu is outside [0, %zu)", r, model->R);
+    const region *g = &model->reg[r];
+    info->n_markers = g->m;
+    info->n_components = g->k;
+    info->n_fitted = g->k_fit;
+    info->feature_offset = model->offset[r];
+    info->total_variance = g->total_var;
+    info->explained_variance = g->explained;
+    info->ica_iterations = g->iters;
+    info->ica_converged = g->converged;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_regions(const cgp_region_model *model, int64_t *marker_regions, size_t n_markers,
+                                    int64_t *feature_regions, size_t n_features, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if (marker_regions) {
+        if (n_markers != model->M)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "marker_regions: the model has %zu markers, got room for %zu",
+                            model->M, n_markers);
+        memcpy(marker_regions, model->marker_regions, model->M * sizeof(int64_t));
+    }
+    if (feature_regions) {
+        if (n_features != model->d)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                            "feature_regions: the model has %zu features, got room for %zu", model->d, n_features);
+        for (size_t r = 0; r < model->R; ++r)
+            for (size_t j = model->offset[r]; j < model->offset[r + 1]; ++j) feature_regions[j] = (int64_t)r;
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* encode / decode                                                                                */
+/* ---------------------------------------------------------------------------------------------- */
+
+static void encode_frame(const cgp_region_model *m, const double *x, double *y) {
+    for (size_t r = 0; r < m->R; ++r) {
+        const region *g = &m->reg[r];
+        double *yr = y + m->offset[r];
+        size_t k = g->k, n = g->n;
+        for (size_t j = 0; j < k; ++j) yr[j] = 0;
+        for (size_t i = 0; i < g->m; ++i) {
+            const double *xi = x + 3 * (size_t)g->idx[i];
+            double d0 = xi[0] - g->mean[3 * i], d1 = xi[1] - g->mean[3 * i + 1], d2 = xi[2] - g->mean[3 * i + 2];
+            for (size_t j = 0; j < k; ++j) {
+                const double *u = g->U + j * n + 3 * i;
+                yr[j] += u[0] * d0 + u[1] * d1 + u[2] * d2;
+            }
+        }
+    }
+}
+
+static void decode_frame(const cgp_region_model *m, const double *y, double *x) {
+    for (size_t r = 0; r < m->R; ++r) {
+        const region *g = &m->reg[r];
+        const double *yr = y + m->offset[r];
+        size_t k = g->k;
+        for (size_t i = 0; i < g->n; ++i) {
+            double s = g->mean[i];
+            const double *b = g->B + i * k;
+            for (size_t j = 0; j < k; ++j) s += b[j] * yr[j];
+            x[3 * (size_t)g->idx[i / 3] + i % 3] = s;
+        }
+    }
+}
+
+cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *markers, size_t n_frames,
+                                   size_t n_markers, double *features, int threads, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if (n_frames == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, features, "features");
+    if (n_markers != model->M)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: the model has %zu markers, got %zu", model->M,
+                        n_markers);
+    size_t total;
+    CGP_TRY(cgp_check_mul(n_frames, 3 * n_markers, &total, "markers", err));
+    CGP_TRY(cgp_check_finite(markers, total, "markers", err));
+    size_t M3 = 3 * model->M, d = model->d;
+    if (n_frames == 1) {
+        encode_frame(model, markers, features);
+    } else {
+        int nth = cgp_thread_count(threads, n_frames / 64 + 1);
+#pragma omp parallel for num_threads(nth) schedule(static)
+        for (long t = 0; t < (long)n_frames; ++t) encode_frame(model, markers + (size_t)t * M3, features + (size_t)t * d);
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *features, size_t n_frames,
+                                   size_t n_features, double *markers, int threads, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if (n_frames == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    CGP_CHECK_NOT_NULL(err, features, "features");
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    if (n_features != model->d)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "features: the model has %zu features, got %zu", model->d,
+                        n_features);
+    size_t total;
+    CGP_TRY(cgp_check_mul(n_frames, n_features, &total, "features", err));
+    CGP_TRY(cgp_check_finite(features, total, "features", err));
+    size_t M3 = 3 * model->M, d = model->d;
+    if (n_frames == 1) {
+        decode_frame(model, features, markers);
+    } else {
+        int nth = cgp_thread_count(threads, n_frames / 64 + 1);
+#pragma omp parallel for num_threads(nth) schedule(static)
+        for (long t = 0; t < (long)n_frames; ++t) decode_frame(model, features + (size_t)t * d, markers + (size_t)t * M3);
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *model, double *jacobian, double *offset,
+                                            cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    size_t d = model->d;
+    if (jacobian) memset(jacobian, 0, 3 * model->M * d * sizeof(double));
+    for (size_t r = 0; r < model->R; ++r) {
+        const region *g = &model->reg[r];
+        for (size_t i = 0; i < g->n; ++i) {
+            size_t row = 3 * (size_t)g->idx[i / 3] + i % 3;
+            if (offset) offset[row] = g->mean[i];
+            if (jacobian)
+                for (size_t j = 0; j < g->k; ++j) jacobian[row * d + model->offset[r] + j] = g->B[i * g->k + j];
+        }
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* augment                                                                                        */
+/* ---------------------------------------------------------------------------------------------- */
+
+cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frames, size_t n_frames,
+                                    size_t n_markers, double threshold, int64_t *added_per_region,
+                                    cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    CGP_CHECK_NOT_NULL(err, frames, "frames");
+    if (n_frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames: need at least 1 frame");
+    if (n_markers != model->M)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames: the model has %zu markers, got %zu", model->M,
+                        n_markers);
+    if (!(threshold >= 0) || !isfinite(threshold))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "threshold = %g must be >= 0 and finite", threshold);
+    size_t total;
+    CGP_TRY(cgp_check_mul(n_frames, 3 * n_markers, &total, "frames", err));
+    CGP_TRY(cgp_check_finite(frames, total, "frames", err));
+    cgp_allocator *A = &model->alloc;
+    size_t R = model->R;
+    region *nr = cgp_calloc_array(A, R, sizeof(region));
+    size_t nmax = 0;
+    for (size_t r = 0; r < R; ++r) nmax = model->reg[r].n > nmax ? model->reg[r].n : nmax;
+    double *Res = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
+    double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
+    double *V = cgp_alloc_array(A, nmax * nmax, sizeof(double));
+    double *w = cgp_alloc_array(A, nmax, sizeof(double));
+    double *newdir = cgp_alloc_array(A, nmax * nmax, sizeof(double));
+    int32_t *lab = NULL;
+    double *sco = NULL;
+    size_t *noff = cgp_alloc_array(A, R + 1, sizeof(size_t));
+    if (!nr || !Res || !C || !V || !w || !newdir || !noff) goto oom;
+    for (size_t r = 0; r < R; ++r) {
+        const region *g = &model->reg[r];
+        size_t n = g->n, k = g->k;
+        /* residuals outside span(P) */
+        for (size_t t = 0; t < n_frames; ++t) {
+            double *res = Res + t * n;
+            for (size_t i = 0; i < n; ++i)
+                res[i] = frames[(t * model->M + (size_t)g->idx[i / 3]) * 3 + i % 3] - g->mean[i];
+            for (int pass = 0; pass < 2; ++pass)
+                for (size_t j = 0; j < k; ++j) {
+                    double s = 0;
+                    for (size_t i = 0; i < n; ++i) s += g->P[i * k + j] * res[i];
+                    for (size_t i = 0; i < n; ++i) res[i] -= s * g->P[i * k + j];
+                }
+        }
+        /* C = Res^T Res (n x n); its eigenvalues are the squared singular values of Res */
+        for (size_t a = 0; a < n; ++a)
+            for (size_t b = a; b < n; ++b) {
+                double s = 0;
+                for (size_t t = 0; t < n_frames; ++t) s += Res[t * n + a] * Res[t * n + b];
+                C[a * n + b] = C[b * n + a] = s;
+            }
+        jacobi_eig(C, n, w, V);
+        size_t added = 0;
+        for (;;) { /* take eigenvectors in decreasing order while sigma > threshold */
+            size_t best = n;
+            for (size_t i = 0; i < n; ++i)
+                if (w[i] > -1 && (best == n || w[i] > w[best])) best = i;
+            if (best == n || !(sqrt(fmax(w[best], 0.0)) > threshold) || k + added >= n) break;
+            double *v = newdir + added * n;
+            for (size_t i = 0; i < n; ++i) v[i] = V[i * n + best];
+            w[best] = -2; /* used */
+            for (int pass = 0; pass < 2; ++pass) {
+                for (size_t j = 0; j < k; ++j) {
+                    double s = 0;
+                    for (size_t i = 0; i < n; ++i) s += g->P[i * k + j] * v[i];
+                    for (size_t i = 0; i < n; ++i) v[i] -= s * g->P[i * k + j];
+                }
+                for (size_t j = 0; j < added; ++j) {
+                    const double *u = newdir + j * n;
+                    double s = 0;
+                    for (size_t i = 0; i < n; ++i) s += u[i] * v[i];
+                    for (size_t i = 0; i < n; ++i) v[i] -= s * u[i];
+                }
+            }
+            double nv = 0;
+            for (size_t i = 0; i < n; ++i) nv += v[i] * v[i];
+            nv = sqrt(nv);
+            if (nv < 0.5) continue; /* numerically inside the span already */
+            for (size_t i = 0; i < n; ++i) v[i] /= nv;
+            ++added;
+        }
+        region *h = &nr[r];
+        if (!region_alloc(A, h, g->m, k + added)) goto oom;
+        size_t k2 = k + added;
+        memcpy(h->idx, g->idx, g->m * sizeof(int64_t));
+        memcpy(h->mean, g->mean, n * sizeof(double));
+        for (size_t i = 0; i < n; ++i) {
+            for (size_t j = 0; j < k; ++j) {
+                h->P[i * k2 + j] = g->P[i * k + j];
+                h->B[i * k2 + j] = g->B[i * k + j];
+            }
+            for (size_t j = 0; j < added; ++j) h->P[i * k2 + k + j] = h->B[i * k2 + k + j] = newdir[j * n + i];
+        }
+        for (size_t j = 0; j < k; ++j) memcpy(h->U + j * n, g->U + j * n, n * sizeof(double));
+        for (size_t j = 0; j < added; ++j) memcpy(h->U + (k + j) * n, newdir + j * n, n * sizeof(double));
+        for (size_t j = k; j < k2; ++j) canonical_sign(h->B, h->U, h->P, n, k2, j);
+        h->k_fit = g->k_fit;
+        h->total_var = g->total_var;
+        h->explained = g->explained;
+        h->iters = g->iters;
+        h->converged = g->converged;
+    }
+    /* new offsets, labels and scores (existing entries carried over) */
+    {
+        size_t off = 0;
+        for (size_t r = 0; r < R; ++r) {
+            noff[r] = off;
+            off += nr[r].k;
+        }
+        noff[R] = off;
+        lab = cgp_calloc_array(A, off, sizeof(int32_t));
+        sco = cgp_calloc_array(A, off, sizeof(double));
+        if (!lab || !sco) goto oom;
+        for (size_t r = 0; r < R; ++r)
+            for (size_t j = 0; j < model->reg[r].k; ++j) {
+                lab[noff[r] + j] = model->labels[model->offset[r] + j];
+                sco[noff[r] + j] = model->scores[model->offset[r] + j];
+            }
+        /* commit */
+        for (size_t r = 0; r < R; ++r) {
+            if (added_per_region) added_per_region[r] = (int64_t)(nr[r].k - model->reg[r].k);
+            region_free(A, &model->reg[r]);
+            model->reg[r] = nr[r];
+        }
+        memcpy(model->offset, noff, (R + 1) * sizeof(size_t));
+        model->d = off;
+        cgp_free(A, model->labels);
+        cgp_free(A, model->scores);
+        model->labels = lab;
+        model->scores = sco;
+    }
+    cgp_free(A, nr);
+    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, V), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_ok(err);
+    return CGP_OK;
+oom:
+    if (nr)
+        for (size_t r = 0; r < R; ++r) region_free(A, &nr[r]);
+    cgp_free(A, nr);
+    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, V), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_free(A, lab), cgp_free(A, sco);
+    return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model augment: out of memory");
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* labels, metadata                                                                               */
+/* ---------------------------------------------------------------------------------------------- */
+
+cgp_status cgp_region_model_labels(const cgp_region_model *model, int32_t *labels, double *scores,
+                                   size_t n_features, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if ((labels || scores) && n_features != model->d)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "labels: the model has %zu features, got %zu", model->d,
+                        n_features);
+    if (labels) memcpy(labels, model->labels, model->d * sizeof(int32_t));
+    if (scores) memcpy(scores, model->scores, model->d * sizeof(double));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_set_labels(cgp_region_model *model, const int32_t *labels, const double *scores,
+                                       size_t n_features, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if ((labels || scores) && n_features != model->d)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "labels: the model has %zu features, got %zu", model->d,
+                        n_features);
+    if (labels)
+        for (size_t j = 0; j < model->d; ++j)
+            if (labels[j] != CGP_LABEL_EXPRESSION && labels[j] != CGP_LABEL_SPEECH)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "labels[%zu] = %d is neither CGP_LABEL_EXPRESSION (0) "
+                                "nor CGP_LABEL_SPEECH (1)", j, (int)labels[j]);
+    if (scores) CGP_TRY(cgp_check_finite(scores, model->d, "scores", err));
+    if (labels) memcpy(model->labels, labels, model->d * sizeof(int32_t));
+    if (scores) memcpy(model->scores, scores, model->d * sizeof(double));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_set_metadata(cgp_region_model *model, const char *data, size_t size,
+                                         cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    if (size > 0) CGP_CHECK_NOT_NULL(err, data, "data");
+    if (size > ((size_t)1 << 30)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "metadata: %zu bytes is too big", size);
+    char *copy = cgp_alloc(&model->alloc, size + 1);
+    if (!copy) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "metadata: out of memory");
+    if (size) memcpy(copy, data, size);
+    copy[size] = '\0';
+    cgp_free(&model->alloc, model->meta);
+    model->meta = copy;
+    model->meta_size = size;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_region_model_metadata(const cgp_region_model *model, const char **data, size_t *size,
+                                     cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    CGP_CHECK_NOT_NULL(err, data, "data");
+    CGP_CHECK_NOT_NULL(err, size, "size");
+    *data = model->meta ? model->meta : "";
+    *size = model->meta_size;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* serialisation                                                                                  */
+/* ---------------------------------------------------------------------------------------------- */
+
+/* Section RMOD v1: u64 M, u64 R, i64 marker_regions[M]; per region: u64 k, u64 k_fit, f64 total_var,
+ * f64 explained, i64 iters, i64 converged, f64 mean[n], P[n k], B[n k], U[k n]; u64 d, i32 labels[d],
+ * f64 scores[d]; u64 meta_size, bytes. Region marker lists follow from marker_regions. */
+void cgp_region_model_write(const cgp_region_model *m, cgp_writer *w) {
+    cgp_write_u64(w, m->M);
+    cgp_write_u64(w, m->R);
+    cgp_write_i64s(w, m->marker_regions, m->M);
+    for (size_t r = 0; r < m->R; ++r) {
+        const region *g = &m->reg[r];
+        cgp_write_u64(w, g->k);
+        cgp_write_u64(w, g->k_fit);
+        cgp_write_f64(w, g->total_var);
+        cgp_write_f64(w, g->explained);
+        cgp_write_i64(w, g->iters);
+        cgp_write_i64(w, g->converged);
+        cgp_write_f64s(w, g->mean, g->n);
+        cgp_write_f64s(w, g->P, g->n * g->k);
+        cgp_write_f64s(w, g->B, g->n * g->k);
+        cgp_write_f64s(w, g->U, g->n * g->k);
+    }
+    cgp_write_u64(w, m->d);
+    cgp_write_i32s(w, m->labels, m->d);
+    cgp_write_f64s(w, m->scores, m->d);
+    cgp_write_u64(w, m->meta_size);
+    if (m->meta_size) cgp_write_bytes(w, m->meta, m->meta_size);
+}
+
+static int all_finite(const double *x, size_t n) {
+    for (size_t i = 0; i < n; ++i)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_allocator *allocator,
+                                 cgp_region_model **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    if (version > CGP_REGION_MODEL_VERSION)
+        return cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION,
+                        "%s has version %u, newer than this libcgp reads (%u): upgrade libcgp", rd->what,
+                        (unsigned)version, (unsigned)CGP_REGION_MODEL_VERSION);
+    if (version == 0) return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s has version 0", rd->what);
+    size_t M = cgp_read_count(rd, (uint64_t)1 << 32, sizeof(int64_t));
+    size_t R = cgp_read_count(rd, M, 0);
+    CGP_TRY(cgp_reader_status(rd, err));
+    if (M == 0 || R == 0) return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: no markers or no regions", rd->what);
+    cgp_region_model *m = model_new(allocator, M, R);
+    if (!m) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model load: out of memory");
+    cgp_allocator *A = &m->alloc;
+    const char *bad = NULL;
+    cgp_read_i64s(rd, m->marker_regions, M);
+    size_t *count = cgp_calloc_array(A, R, sizeof(size_t));
+    if (!count) goto oom;
+    if (!rd->failed)
+        for (size_t i = 0; i < M && !bad; ++i) {
+            if (m->marker_regions[i] < 0 || m->marker_regions[i] >= (int64_t)R) bad = "a marker region is out of range";
+            else count[m->marker_regions[i]]++;
+        }
+    for (size_t r = 0; r < R && !bad && !rd->failed; ++r) {
+        region *g = &m->reg[r];
+        if (count[r] == 0) {
+            bad = "a region has no markers";
+            break;
+        }
+        size_t n = 3 * count[r];
+        size_t k = cgp_read_count(rd, n, 0);
+        size_t kf = cgp_read_count(rd, k, 0);
+        if (rd->failed) break;
+        if ((rd->size - rd->pos) / sizeof(double) / 3 < n * k) {
+            rd->failed = 1;
+            break;
+        }
+        if (!region_alloc(A, g, count[r], k)) goto oom;
+        g->k_fit = kf;
+        for (size_t i = 0, j = 0; i < M; ++i)
+            if ((size_t)m->marker_regions[i] == r) g->idx[j++] = (int64_t)i;
+        g->total_var = cgp_read_f64(rd);
+        g->explained = cgp_read_f64(rd);
+        g->iters = (int)cgp_read_i64(rd);
+        g->converged = (int)cgp_read_i64(rd);
+        cgp_read_f64s(rd, g->mean, n);
+        cgp_read_f64s(rd, g->P, n * k);
+        cgp_read_f64s(rd, g->B, n * k);
+        cgp_read_f64s(rd, g->U, n * k);
+        if (!rd->failed && (!all_finite(g->mean, n) || !all_finite(g->P, n * k) || !all_finite(g->B, n * k) ||
+                            !all_finite(g->U, n * k) || !isfinite(g->total_var) || !isfinite(g->explained)))
+            bad = "non-finite model values";
+    }
+    if (!bad && !rd->failed) {
+        if (!model_finish_layout(m)) goto oom;
+        size_t d = cgp_read_count(rd, m->d, 0);
+        if (!rd->failed && d != m->d) bad = "the feature count does not match the regions";
+        cgp_read_i32s(rd, m->labels, m->d);
+        cgp_read_f64s(rd, m->scores, m->d);
+        for (size_t j = 0; j < m->d && !bad && !rd->failed; ++j)
+            if ((m->labels[j] != 0 && m->labels[j] != 1) || !isfinite(m->scores[j])) bad = "a bad label or score";
+        size_t ms = cgp_read_count(rd, (uint64_t)1 << 30, 1);
+        if (!rd->failed && !bad) {
+            m->meta = cgp_alloc(A, ms + 1);
+            if (!m->meta) goto oom;
+            cgp_read_bytes(rd, m->meta, ms);
+            m->meta[ms] = '\0';
+            m->meta_size = ms;
+        }
+    }
+    cgp_free(A, count);
+    count = NULL;
+    if (bad) {
+        cgp_region_model_destroy(m);
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s is damaged: %s", rd->what, bad);
+    }
+    cgp_status st = cgp_reader_status(rd, err);
+    if (st != CGP_OK) {
+        cgp_region_model_destroy(m);
+        return st;
+    }
+    *out = m;
+    return CGP_OK;
+oom:
+    cgp_free(A, count);
+    cgp_region_model_destroy(m);
+    return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model load: out of memory");
+}
+
+cgp_status cgp_region_model_save(const cgp_region_model *model, const char *path, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    CGP_CHECK_NOT_NULL(err, path, "path");
+    cgp_writer w;
+    cgp_writer_init(&w, &model->alloc);
+    cgp_region_model_write(model, &w);
+    cgp_status st = cgp_writer_status(&w, err);
+    if (st == CGP_OK) {
+        cgp_section s = {CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, w.data, w.size};
+        st = cgp_container_write_file(path, CGP_REGION_MODEL_KIND, &s, 1, err);
+    }
+    cgp_writer_free(&w);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
+
+cgp_status cgp_region_model_load(const char *path, const cgp_allocator *allocator, cgp_region_model **out,
+                                 cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, path, "path");
+    unsigned char *buf = NULL;
+    size_t size = 0;
+    CGP_TRY(cgp_read_file(path, allocator, &buf, &size, err));
+    cgp_section sec[CGP_MAX_SECTIONS];
+    size_t ns = 0;
+    cgp_status st = cgp_container_parse(buf, size, CGP_REGION_MODEL_KIND, sec, CGP_MAX_SECTIONS, &ns, err);
+    if (st == CGP_OK) {
+        const cgp_section *s = cgp_find_section(sec, ns, CGP_REGION_MODEL_TAG);
+        if (!s) {
+            st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: no region model section 'RMOD'", path);
+        } else {
+            cgp_reader r;
+            cgp_reader_init(&r, s->data, s->size, "region model section RMOD");
+            st = cgp_region_model_read(&r, s->version, allocator, out, err);
+            if (st == CGP_OK) {
+                st = cgp_reader_finish(&r, err);
+                if (st != CGP_OK) {
+                    cgp_region_model_destroy(*out);
+                    *out = NULL;
+                }
+            }
+        }
+    }
+    cgp_free(allocator, buf);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
+
+cgp_status cgp_region_model_copy(const cgp_region_model *model, cgp_region_model **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_TRY(check_model(model, err));
+    cgp_writer w;
+    cgp_writer_init(&w, &model->alloc);
+    cgp_region_model_write(model, &w);
+    cgp_status st = cgp_writer_status(&w, err);
+    if (st == CGP_OK) {
+        cgp_reader r;
+        cgp_reader_init(&r, w.data, w.size, "region model copy");
+        st = cgp_region_model_read(&r, CGP_REGION_MODEL_VERSION, &model->alloc, out, err);
+    }
+    cgp_writer_free(&w);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
