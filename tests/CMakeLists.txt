@@ -9,6 +9,7 @@ endfunction()
 
 cgp_add_c_test(test_status)
 cgp_add_c_test(test_serial)
+cgp_add_c_test(test_region)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)

@@ -15,14 +15,15 @@ Speech labels (after Cao et al. 2003, as in the paper)
 Only components of the `speech_regions` (default: "mouth"; "global" in global mode) can be speech. For each
 such component j with training series y_j (mean removed, Hann-windowed periodogram at `fps`):
 
-- ``syl_j`` = power in the syllable band 2-8 Hz;
-- ``rel_j = syl_j / max_i syl_i`` over the components of the same region (features are in physical units, so
-  this compares how much marker motion each one makes at speech rates: the strongest component of the region
-  gets 1; a fixed threshold on each component's own band share is fragile);
+- ``share_j = syl_j / (syl_j + low_j)``: the share of its power in the syllable band 2-8 Hz against the power
+  below 1 Hz (slow, held expressions);
+- ``rel_j = min(1, share_j / max(share_s, 0.1))`` where s is the region's strongest component (largest energy;
+  features are in physical units). A fixed threshold on share_j is fragile: on a real speech track (ICT face
+  driven by FACEGOOD 2_01) the jaw component had only 26 % of its power in 2-8 Hz, while a slow upper-lip
+  raise had 10 %. The 0.1 floor keeps a track without speech-rate motion from having speech components;
 - ``corr_j = |pearson(y_j, opening)|`` with the mouth opening ``|x[upper_lip_inner] - x[lower_lip_inner]|``
-  (roles; `upper_lip`/`lower_lip` as a fallback) when the layout has them;
-- ``score_j = (rel_j + corr_j) / 2`` (``rel_j`` alone without an opening), and the label is "speech" when
-  ``score_j >= 0.5``.
+  (roles; `upper_lip`/`lower_lip` as a fallback), 0 when the layout has neither pair;
+- ``score_j = max(rel_j, corr_j)``; the label is "speech" when ``score_j >= 0.5``.
 
 Components outside the speech regions score 0 and are "expression". `speech_scores` exposes the scores;
 `set_labels` / the `labels` setter override labels (they are saved with the model).
@@ -47,6 +48,8 @@ _LABELS = (EXPRESSION, SPEECH)
 
 #: The syllable band and the speech threshold of the labelling rule (see the module docstring).
 SYLLABLE_BAND_HZ = (2.0, 8.0)
+SLOW_BAND_HZ = 1.0
+SHARE_FLOOR = 0.1
 SPEECH_THRESHOLD = 0.5
 
 
@@ -85,20 +88,23 @@ def speech_scores(features: np.ndarray, feature_regions: np.ndarray, eligible_re
     y = features - features.mean(axis=0)
     spec = np.abs(np.fft.rfft(y * np.hanning(F)[:, None], axis=0)) ** 2
     freq = np.fft.rfftfreq(F, d=1.0 / fps)
-    band = (freq >= SYLLABLE_BAND_HZ[0]) & (freq <= SYLLABLE_BAND_HZ[1])
-    syl = spec[band].sum(axis=0)
-    corr = None
+    syl = spec[(freq >= SYLLABLE_BAND_HZ[0]) & (freq <= SYLLABLE_BAND_HZ[1])].sum(axis=0)
+    low = spec[(freq > 0) & (freq < SLOW_BAND_HZ)].sum(axis=0)
+    tot = syl + low
+    share = np.where(tot > 0, syl / np.where(tot > 0, tot, 1.0), 0.0)
+    corr = np.zeros(d)
     if opening is not None and np.std(opening) > 0:
         o = opening - opening.mean()
         sd = np.sqrt((y ** 2).sum(axis=0) * (o ** 2).sum())
         corr = np.where(sd > 0, np.abs(o @ y) / np.where(sd > 0, sd, 1.0), 0.0)
+    energy = (y ** 2).sum(axis=0)
     for r in eligible_regions:
         sel = np.flatnonzero(feature_regions == r)
         if sel.size == 0:
             continue
-        top = syl[sel].max()
-        rel = syl[sel] / top if top > 0 else np.zeros(sel.size)
-        scores[sel] = rel if corr is None else 0.5 * (rel + corr[sel])
+        ref = max(share[sel[int(np.argmax(energy[sel]))]], SHARE_FLOOR)
+        rel = np.minimum(1.0, share[sel] / ref)
+        scores[sel] = np.maximum(rel, corr[sel])
     return scores
 
 
