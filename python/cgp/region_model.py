@@ -235,6 +235,9 @@ class RegionModel:
     def encode(self, markers, threads: int = 0) -> np.ndarray:
         """Features of markers: (M, 3) -> (d,), (F, M, 3) -> (F, d)."""
         x = _markers_array(markers)
+        M = self.n_markers
+        if x.ndim not in (2, 3) or x.shape[-2:] != (M, 3):
+            raise InvalidArgumentError(f"markers must have shape ({M}, 3) or (F, {M}, 3), got {x.shape}")
         if x.ndim == 2:
             return self._h.encode(x[None], threads)[0]
         return self._h.encode(x, threads)
@@ -242,6 +245,9 @@ class RegionModel:
     def decode(self, features, threads: int = 0) -> np.ndarray:
         """Markers of features: (d,) -> (M, 3), (F, d) -> (F, M, 3). Eq. 1: E_r + P_r A_r y_r per region."""
         y = _markers_array(features, "features")
+        d = self.n_features
+        if y.ndim not in (1, 2) or y.shape[-1] != d:
+            raise InvalidArgumentError(f"features must have shape ({d},) or (F, {d}), got {y.shape}")
         if y.ndim == 1:
             return self._h.decode(y[None], threads)[0]
         return self._h.decode(y, threads)
@@ -265,6 +271,9 @@ class RegionModel:
         x = _markers_array(frames, "frames")
         if x.ndim == 2:
             x = x[None]
+        M = self.n_markers
+        if x.ndim != 3 or x.shape[1:] != (M, 3):
+            raise InvalidArgumentError(f"frames must have shape (K, {M}, 3) or ({M}, 3), got {x.shape}")
         try:
             threshold = float(threshold)
         except (TypeError, ValueError):
