@@ -5,6 +5,8 @@
 #include <float.h>
 #include <string.h>
 
+#define CHUNK 128 /* frames per BLAS call in the fit */
+
 typedef struct region {
     size_t m, n, k, k_fit;  /* markers, coordinates (3m), components, of which fitted */
     int64_t *idx;           /* m marker indices */
@@ -186,6 +188,13 @@ static double gauss(uint64_t *s) {
     return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
 }
 
+/* tanh through one exp (glibc's tanh is several times slower; the error is a few ulps). */
+static inline double fast_tanh(double x) {
+    double e = exp(-2.0 * fabs(x));
+    double t = (1.0 - e) / (1.0 + e);
+    return x < 0 ? -t : t;
+}
+
 /* Symmetric FastICA with logcosh (g = tanh) on whitened data Z (F columns of k contiguous values).
  * W (k x k) receives the unmixing matrix (rows orthonormal); scratch: 6 k^2 + 3 k doubles. */
 static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol, double *W,
@@ -205,7 +214,7 @@ static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_
                 double s = 0;
                 const double *wa = W + a * k;
                 for (size_t b = 0; b < k; ++b) s += wa[b] * z[b];
-                u[a] = tanh(s);
+                u[a] = fast_tanh(s);
             }
             for (size_t a = 0; a < k; ++a) {
                 double g = u[a];
@@ -341,7 +350,6 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
     for (size_t r = 0; r < n_regions; ++r) nmax = count[r] * 3 > nmax ? count[r] * 3 : nmax;
 
     /* Per-region scratch for the PCA stage (sequential, BLAS/LAPACK). */
-    const int F = (int)n_frames;
     double *X = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
     double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
     double *ev = cgp_alloc_array(A, nmax, sizeof(double));
@@ -385,9 +393,16 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
             for (size_t t = 0; t < n_frames; ++t)
                 for (size_t i = 0; i < n; ++i) X[t * n + i] -= mean[i];
             /* covariance (column-major n x n, upper): C = X^T X / F with X viewed as n x F column-major */
+            /* In chunks of CHUNK frames: small calls keep OpenBLAS single-threaded (its threads fight the
+             * ICA threads and cost more than they save at these sizes); the chunking is fixed, so results
+             * do not depend on any thread count. */
             int ni = (int)n;
-            double alpha = 1.0 / (double)n_frames, beta = 0.0;
-            dsyrk_("U", "N", &ni, &F, &alpha, X, &ni, &beta, C, &ni, 1, 1);
+            double alpha = 1.0 / (double)n_frames;
+            for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
+                int kc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
+                double beta = t0 == 0 ? 0.0 : 1.0;
+                dsyrk_("U", "N", &ni, &kc, &alpha, X + t0 * n, &ni, &beta, C, &ni, 1, 1);
+            }
             double tv = 0;
             for (size_t i = 0; i < n; ++i) tv += C[i * n + i];
             dsyevd_("V", "U", &ni, C, &ni, ev, work, &lwork, iwork, &liwork, &info, 1, 1);
@@ -475,7 +490,11 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
             /* Z (k x F column-major) = P^T X; then whiten rows by 1/sqrt(lambda) */
             int ki = (int)k;
             double one = 1.0, zero = 0.0;
-            dgemm_("T", "N", &ki, &F, &ni, &one, Pfull[r], &ni, X, &ni, &zero, Z[r], &ki, 1, 1);
+            for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
+                int fc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
+                dgemm_("T", "N", &ki, &fc, &ni, &one, Pfull[r], &ni, X + t0 * n, &ni, &zero, Z[r] + t0 * k, &ki,
+                       1, 1);
+            }
             for (size_t t = 0; t < n_frames; ++t)
                 for (size_t j = 0; j < k; ++j) Z[r][t * k + j] /= sqrt(lam[r][j]);
         }
@@ -483,7 +502,11 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
 
     /* ICA stage: regions are independent, own loops only (no BLAS in the parallel region). */
     {
-        int nth = cgp_thread_count(o.threads, n_regions);
+        /* Threads only pay off for big problems: waking a second thread on a loaded machine costs
+         * milliseconds, more than the whole ICA of a 5000-frame, 90-marker face (about 1e6 work units). */
+        double ica_work = 0;
+        for (size_t r = 0; r < n_regions; ++r) ica_work += (double)n_frames * (double)(m->reg[r].k * m->reg[r].k);
+        int nth = ica_work < 4e6 ? 1 : cgp_thread_count(o.threads, n_regions);
         int failed = 0;
 #pragma omp parallel for num_threads(nth) schedule(dynamic, 1) reduction(| : failed)
         for (long rr = 0; rr < (long)n_regions; ++rr) {
