@@ -71,7 +71,7 @@ void bind_region_model(py::module_ &m) {
     py::class_<RegionModel>(m, "RegionModel", "Handle of a cgp_region_model (use cgp.RegionModel)")
         .def_static("fit", &fit, py::arg("markers"), py::arg("marker_regions"), py::arg("n_regions"),
                     py::arg("variance") = 0.95, py::arg("components") = py::none(), py::arg("seed") = 0,
-                    py::arg("max_iter") = 200, py::arg("tol") = 1e-4, py::arg("static_tol") = 1e-9,
+                    py::arg("max_iter") = 200, py::arg("tol") = 1e-4, py::arg("static_tol") = 1e-6,
                     py::arg("threads") = 0)
         .def_static("load", &load, py::arg("path"))
         .def("save",

@@ -271,7 +271,7 @@ cgp_region_model_opts cgp_region_model_opts_default(void) {
     o.ica_algorithm = CGP_ICA_SYMMETRIC_LOGCOSH;
     o.ica_max_iter = 200;
     o.ica_tol = 1e-4;
-    o.static_tol = 1e-9;
+    o.static_tol = 1e-6;
     o.threads = 0;
     return o;
 }
@@ -349,6 +349,17 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
     size_t nmax = 0;
     for (size_t r = 0; r < n_regions; ++r) nmax = count[r] * 3 > nmax ? count[r] * 3 : nmax;
 
+    /* Face size for the static test: RMS distance of the first frame's markers from their centroid. */
+    double face_size = 0;
+    {
+        double cen[3] = {0, 0, 0};
+        for (size_t i = 0; i < n_markers; ++i)
+            for (int c = 0; c < 3; ++c) cen[c] += markers[3 * i + c] / (double)n_markers;
+        for (size_t i = 0; i < n_markers; ++i)
+            for (int c = 0; c < 3; ++c) face_size += (markers[3 * i + c] - cen[c]) * (markers[3 * i + c] - cen[c]);
+        face_size = sqrt(face_size / (double)n_markers);
+    }
+
     /* Per-region scratch for the PCA stage (sequential, BLAS/LAPACK). */
     double *X = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
     double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
@@ -424,7 +435,7 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
             size_t rank = 0;
             for (size_t i = 0; i < n; ++i)
                 if (ev[n - 1 - i] > 1e-12 * lmax && ev[n - 1 - i] > 0) rank++;
-            int is_static = sqrt(fmax(tv, 0.0) / (double)mr) <= o.static_tol || rank == 0;
+            int is_static = sqrt(fmax(tv, 0.0) / (double)mr) <= o.static_tol * face_size || rank == 0;
             size_t k = 0;
             int64_t fixed = o.components ? o.components[r] : -1;
             if (is_static) {
@@ -526,7 +537,7 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
         if (failed) goto oom_scratch;
     }
 
-    /* Assemble B, U, P per region (Eq. 1), physical scale, order by energy, canonical sign. */
+    /* Assemble B, U, P per region (section 3.2), physical scale, order by energy, canonical sign. */
     for (size_t r = 0; r < n_regions; ++r) {
         region *g = &m->reg[r];
         size_t k = g->k, n = g->n;
@@ -1036,7 +1047,7 @@ cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_all
         size_t k = cgp_read_count(rd, n, 0);
         size_t kf = cgp_read_count(rd, k, 0);
         if (rd->failed) break;
-        if ((rd->size - rd->pos) / sizeof(double) / 3 < n * k) {
+        if (k > 0 && n > (rd->size - rd->pos) / sizeof(double) / 3 / k) { /* P, B, U must fit in what is left */
             rd->failed = 1;
             break;
         }

@@ -124,7 +124,7 @@ class RegionModel:
     @classmethod
     def fit(cls, markers, layout: MarkerLayout, variance: float = 0.95, components=None, seed: int = 0,
             mode: str = "regions", fps: float = 30.0, speech_regions=None, max_iter: int = 200,
-            tol: float = 1e-4, static_tol: float = 1e-9, threads: int = 0) -> "RegionModel":
+            tol: float = 1e-4, static_tol: float = 1e-6, threads: int = 0) -> "RegionModel":
         """Fits the model to training markers (F, M, 3) (F >= 2) in the marker order of `layout`.
 
         components: None (keep >= `variance` per region), an int (the same count in every region), a dict
@@ -133,7 +133,7 @@ class RegionModel:
         per layout region) or "global" (one region, "global", holding every marker: the paper's Fig. 3
         comparison). fps: the frame rate of `markers`, used by the speech labels. speech_regions: the regions
         whose components may be speech (default ("mouth",), or ("global",) in global mode). A region that does
-        not move (RMS motion <= static_tol) gets no components and a warning; `augment` can give it some.
+        not move (RMS motion <= static_tol x the face size) gets no components and a warning; `augment` can give it some.
         """
         if not isinstance(layout, MarkerLayout):
             raise TypeError("layout must be a cgp.MarkerLayout")
@@ -177,7 +177,7 @@ class RegionModel:
         model = cls(h, layout, names, mode, fps, speech_regions)
         for r, name in enumerate(names):
             info = h.region_info(r)
-            if info["n_components"] == 0:
+            if info["n_components"] == 0 and (comps is None or comps[r] != 0):
                 warnings.warn(f"region '{name}' does not move in the training frames: it gets no components "
                               f"(model.augment can add some)", stacklevel=2)
             elif not info["ica_converged"]:
@@ -243,7 +243,7 @@ class RegionModel:
         return self._h.encode(x, threads)
 
     def decode(self, features, threads: int = 0) -> np.ndarray:
-        """Markers of features: (d,) -> (M, 3), (F, d) -> (F, M, 3). Eq. 1: E_r + P_r A_r y_r per region."""
+        """Markers of features: (d,) -> (M, 3), (F, d) -> (F, M, 3). E_r + P_r A_r y_r per region (scaled)."""
         y = _markers_array(features, "features")
         d = self.n_features
         if y.ndim not in (1, 2) or y.shape[-1] != d:

@@ -429,6 +429,48 @@ TEST(bad_input_is_refused_with_a_message) {
     free(x);
 }
 
+TEST(section_parser_survives_every_truncation_and_corruption_of_a_valid_payload) {
+    double *x = make_data(F, 9);
+    cgp_region_model *m = fit_default(x), *m2 = NULL;
+    cgp_error e;
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    cgp_region_model_write(m, &w);
+    CHECK(!w.failed);
+    for (size_t len = 0; len < w.size; ++len) {
+        cgp_reader r;
+        cgp_reader_init(&r, w.data, len, "payload");
+        cgp_status st = cgp_region_model_read(&r, CGP_REGION_MODEL_VERSION, NULL, &m2, &e);
+        if (st == CGP_OK) st = cgp_reader_finish(&r, &e), cgp_region_model_destroy(m2);
+        CHECK(st == CGP_ERR_BAD_FORMAT);
+    }
+    unsigned char *copy = malloc(w.size);
+    for (size_t i = 0; i < w.size; i += 3) {
+        memcpy(copy, w.data, w.size);
+        copy[i] ^= 0xA5;
+        cgp_reader r;
+        cgp_reader_init(&r, copy, w.size, "payload");
+        m2 = NULL;
+        cgp_status st = cgp_region_model_read(&r, CGP_REGION_MODEL_VERSION, NULL, &m2, &e);
+        CHECK(st == CGP_OK || st == CGP_ERR_BAD_FORMAT || st == CGP_ERR_OUT_OF_MEMORY);
+        if (st == CGP_OK) {
+            size_t d;
+            CHECK_STATUS(cgp_region_model_shape(m2, NULL, NULL, &d, &e), CGP_OK, e);
+            cgp_region_model_destroy(m2);
+        } else {
+            CHECK(m2 == NULL);
+        }
+    }
+    cgp_reader r;
+    cgp_reader_init(&r, w.data, w.size, "payload");
+    CHECK_STATUS(cgp_region_model_read(&r, CGP_REGION_MODEL_VERSION + 1, NULL, &m2, &e), CGP_ERR_UNSUPPORTED_VERSION,
+                 e);
+    free(copy);
+    cgp_writer_free(&w);
+    free(x);
+    cgp_region_model_destroy(m);
+}
+
 int main(void) {
     RUN(exact_low_rank_data_round_trips_and_counts_match_the_rank);
     RUN(jacobian_matches_finite_differences_and_offset_is_decode_of_zero);
@@ -436,6 +478,7 @@ int main(void) {
     RUN(batch_results_identical_for_any_thread_count_and_fit_is_deterministic);
     RUN(static_region_gets_no_components_and_augment_adds_unseen_motion);
     RUN(save_load_bit_identical_and_bad_files_refused);
+    RUN(section_parser_survives_every_truncation_and_corruption_of_a_valid_payload);
     RUN(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks);
     RUN(bad_input_is_refused_with_a_message);
     return test_summary();

@@ -362,3 +362,28 @@ def test_real_speech_track_puts_jaw_and_lip_opening_on_the_speech_side(shared_da
     assert corr.max() > 0.9  # the jaw/lip-opening component exists and tracks the opening
     assert np.all(model.labels[~np.isin(np.arange(model.n_features), np.arange(sl.start, sl.stop))]
                   == "expression")
+
+
+def test_fit_and_batches_are_bit_identical_for_any_thread_count(rng):
+    # big enough (frames x sum k^2 >= 4e6) that the fit runs FastICA on several threads
+    X, layout = synthetic(rng, F=2000, ranks={r: 20 for r in cgp.REGIONS}, noise=0.001)
+    m1 = cgp.RegionModel.fit(X, layout, components=20, threads=1)
+    m2 = cgp.RegionModel.fit(X, layout, components=20, threads=2)
+    assert 2000 * 6 * 20 ** 2 >= 4e6
+    y1 = m1.encode(X, threads=1)
+    np.testing.assert_array_equal(y1, m2.encode(X, threads=2))
+    np.testing.assert_array_equal(m1.decode(y1, threads=1), m1.decode(y1, threads=2))
+
+
+def test_tiny_float_noise_counts_as_static(rng):
+    X, layout = synthetic(rng, static=("forehead",))
+    brows = layout.region_indices("forehead")
+    X[:, brows] = X[:, brows].astype(np.float32).astype(np.float64) \
+        + 1e-7 * np.abs(X[:, brows]).max() * rng.normal(size=X[:, brows].shape) * 1e-1
+    with pytest.warns(UserWarning, match="forehead"):
+        model = cgp.RegionModel.fit(X, layout)
+    assert model.n_components["forehead"] == 0
+    # a requested count of 0 is not warned about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cgp.RegionModel.fit(X, layout, components={"forehead": 0})

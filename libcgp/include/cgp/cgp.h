@@ -116,7 +116,7 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * region r (m_r markers, n_r = 3 m_r coordinates) has a mean E_r, an orthonormal PCA basis P_r (n_r x k_r) and
  * an ICA mixing A_r (k_r x k_r). The features of a frame are the concatenated, physically scaled ICA
  * coefficients y = [y_0; ...; y_{R-1}] (d = sum k_r), region 0 first. Decoding is affine:
- *     x_r = E_r + B_r y_r,   B_r = P_r A_r diag(1 / |P_r A_r e_j|)                                   (Eq. 1)
+ *     x_r = E_r + B_r y_r,   B_r = P_r A_r diag(1 / |P_r A_r e_j|)                  (paper section 3.2)
  * so every column of B_r has unit Euclidean norm in marker space: one feature unit moves the region's markers
  * by one data unit (e.g. 1 mm) in total. Encoding is y_r = U_r (x_r - E_r) with U_r = pinv(B_r), i.e. the
  * orthogonal projection onto span(P_r) followed by the ICA unmixing; decode(encode(x)) = E_r + P_r P_r^T (x_r - E_r)
@@ -145,8 +145,9 @@ typedef struct cgp_region_model_opts {
     int ica_algorithm;         /* CGP_ICA_SYMMETRIC_LOGCOSH (default; the only one) */
     int ica_max_iter;          /* default 200; not converging is not an error (see cgp_region_info) */
     double ica_tol;            /* default 1e-4: stop when max_i | |<w_i new, w_i old>| - 1 | < tol */
-    double static_tol;         /* default 1e-9 (data units): a region whose RMS marker motion about its mean
-                                  is <= static_tol does not move and gets 0 components (not an error) */
+    double static_tol;         /* default 1e-6 (relative): a region whose RMS marker motion about its mean is
+                                  <= static_tol x the face size (RMS distance of the first frame's markers from
+                                  their centroid) does not move and gets 0 components (not an error) */
     int threads;               /* ICA threads over regions; 0 = all cores. Results never depend on it */
     cgp_allocator allocator;   /* all-NULL: malloc/free */
 } cgp_region_model_opts;
@@ -170,7 +171,8 @@ CGP_API cgp_region_model_opts cgp_region_model_opts_default(void);
  * (every region needs >= 1 marker). Preconditions: n_frames >= 2; finite markers; a fixed count k for a region
  * needs k <= 3 m_r, k <= n_frames - 1 and k <= the number of non-degenerate directions the region moves in.
  * On success *out is a new model (free with cgp_region_model_destroy); on failure *out is NULL.
- * Eq. 1 (PCA per region), then FastICA per region (threaded over regions). Reentrant. */
+ * PCA per region (dsyevd on the 3m_r x 3m_r covariance), then FastICA per region (threaded over regions
+ * for big problems only). Reentrant. */
 CGP_API cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
                                         const int64_t *marker_regions, size_t n_regions,
                                         const cgp_region_model_opts *opts, cgp_region_model **out,
@@ -200,7 +202,7 @@ CGP_API cgp_status cgp_region_model_regions(const cgp_region_model *model, int64
 CGP_API cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *markers,
                                            size_t n_frames, size_t n_markers, double *features, int threads,
                                            cgp_error *err);
-/* Decodes n_frames x d features (n_features must equal d) into n_frames x M x 3 markers: Eq. 1 per region.
+/* Decodes n_frames x d features (n_features must equal d) into n_frames x M x 3 markers: E_r + B_r y_r per region.
  * No allocation; threaded like encode. */
 CGP_API cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *features,
                                            size_t n_frames, size_t n_features, double *markers, int threads,
