@@ -17,6 +17,13 @@ void dgemv_(const char *trans, const int *m, const int *n, const double *alpha, 
 #define R 6
 static const int region_size[R] = {14, 16, 14, 14, 20, 12}; /* the default layout's regions */
 
+/* CPU time of the whole process (all threads): less sensitive than wall time to other jobs on the machine. */
+static double cpu_now_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec * 1e6 + (double)ts.tv_nsec * 1e-3;
+}
+
 static unsigned long long rng_state = 42;
 static double uniform(void) {
     unsigned long long z = (rng_state += 0x9E3779B97F4A7C15ull);
@@ -63,13 +70,14 @@ static void bench_fit(const double *x, size_t F, const int64_t *regions, const i
     cgp_region_model_opts o = cgp_region_model_opts_default();
     o.components = comps;
     if (getenv("CGP_BENCH_THREADS")) o.threads = atoi(getenv("CGP_BENCH_THREADS"));
-    double *t = malloc((size_t)runs * sizeof(double));
+    double *t = malloc((size_t)runs * sizeof(double)), *cpu = malloc((size_t)runs * sizeof(double));
     size_t d = 0;
     for (int i = 0; i < runs; ++i) {
         cgp_region_model *m = NULL;
-        double t0 = bench_now_us();
+        double c0 = cpu_now_us(), t0 = bench_now_us();
         cgp_status st = cgp_region_model_fit(x, F, M, regions, R, &o, &m, NULL);
         t[i] = bench_now_us() - t0;
+        cpu[i] = cpu_now_us() - c0;
         if (st != CGP_OK) {
             printf("fit failed: %s\n", cgp_status_string(st));
             exit(1);
@@ -84,10 +92,11 @@ static void bench_fit(const double *x, size_t F, const int64_t *regions, const i
             }
         cgp_region_model_destroy(m);
     }
-    bench_stats s = bench_summarise(t, (size_t)runs);
-    printf("fit %-10s F=%-5zu d=%-3zu median %8.2f ms  p99 %8.2f ms  (peer: scikit-learn, bench_region.py)\n", what,
-           F, d, s.median / 1e3, s.p99 / 1e3);
+    bench_stats s = bench_summarise(t, (size_t)runs), c = bench_summarise(cpu, (size_t)runs);
+    printf("fit %-11s F=%-5zu d=%-3zu median %7.2f ms  p99 %7.2f ms  (process CPU median %7.2f ms; peer: "
+           "scikit-learn, bench_region.py)\n", what, F, d, s.median / 1e3, s.p99 / 1e3, c.median / 1e3);
     free(t);
+    free(cpu);
 }
 
 #define REPS 2000

@@ -1,9 +1,11 @@
 """Region model fit and per-frame encode/decode against scikit-learn's PCA + FastICA pipeline, same data, same
-run (runs interleaved so both see the same machine load). One line per case: median, p99, peer, ratio."""
+run (runs interleaved so both see the same machine load; one BLAS thread each). One line per case: median,
+p99, peer, ratio, and process CPU time (less sensitive to other jobs on the machine)."""
 import time
 import warnings
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from sklearn.decomposition import PCA, FastICA
 
 import cgp
@@ -48,6 +50,13 @@ def stats(t):
 
 
 def main():
+    # One BLAS thread for everybody (numpy's, scikit-learn's and libcgp's OpenBLAS): on this shared 2-core
+    # machine idle-spinning BLAS threads of one library otherwise steal the cores of the next measurement.
+    with threadpool_limits(limits=1):
+        run()
+
+
+def run():
     rng = np.random.default_rng(0)
     X5000, layout = face_like(5000, rng)
     region_of = {r: i for i, r in enumerate(layout.region_names)}
@@ -55,21 +64,25 @@ def main():
     warnings.simplefilter("ignore")
     for F, runs in ((500, 15), (5000, 7)):
         X = X5000[:F]
-        ours, full, peer = [], [], []
+        ours, full, peer, ours_cpu, peer_cpu = [], [], [], [], []
         for _ in range(runs):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             _cgp.RegionModel.fit(X, marker_regions, 6, components=np.array(PAPER))
             ours.append(time.perf_counter() - t0)
+            ours_cpu.append(time.process_time() - c0)
             t0 = time.perf_counter()
             cgp.RegionModel.fit(X, layout, components=PAPER)
             full.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             sklearn_fit(X, layout, PAPER)
             peer.append(time.perf_counter() - t0)
+            peer_cpu.append(time.process_time() - c0)
         (om, op), (fm, fp), (pm, pp) = stats(ours), stats(full), stats(peer)
+        oc, pc = np.median(ours_cpu), np.median(peer_cpu)
         print(f"fit F={F:<5} 4/8/3/3/6/3  C median {om * 1e3:7.2f} ms p99 {op * 1e3:7.2f} ms | "
               f"cgp.RegionModel.fit (with labels) median {fm * 1e3:7.2f} ms | "
-              f"scikit-learn median {pm * 1e3:7.2f} ms p99 {pp * 1e3:7.2f} ms | ratio C/sklearn {om / pm:.3f}")
+              f"scikit-learn median {pm * 1e3:7.2f} ms p99 {pp * 1e3:7.2f} ms | ratio C/sklearn {om / pm:.3f} | "
+              f"process CPU: C {oc * 1e3:.2f} ms, sklearn {pc * 1e3:.2f} ms, ratio {oc / pc:.3f}")
     model = cgp.RegionModel.fit(X5000, layout, components=PAPER)
     sk = sklearn_fit(X5000, layout, PAPER)
     x = X5000[123]

@@ -393,13 +393,18 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
                 cgp_free(A, idx);
                 goto oom_scratch;
             }
-            for (size_t t = 0; t < n_frames; ++t)
-                for (size_t i = 0; i < mr; ++i)
-                    for (int c = 0; c < 3; ++c) {
-                        double v = markers[(t * n_markers + (size_t)idx[i]) * 3 + c];
-                        X[t * n + 3 * i + c] = v;
-                        mean[3 * i + c] += v;
-                    }
+            /* copy runs of consecutive markers (a layout's regions usually are one or a few runs) */
+            for (size_t t = 0; t < n_frames; ++t) {
+                const double *src = markers + t * n_markers * 3;
+                double *dst = X + t * n;
+                for (size_t i = 0; i < mr;) {
+                    size_t j = i + 1;
+                    while (j < mr && idx[j] == idx[j - 1] + 1) ++j;
+                    memcpy(dst + 3 * i, src + 3 * (size_t)idx[i], 3 * (j - i) * sizeof(double));
+                    i = j;
+                }
+                for (size_t i = 0; i < n; ++i) mean[i] += dst[i];
+            }
             for (size_t i = 0; i < n; ++i) mean[i] /= (double)n_frames;
             for (size_t t = 0; t < n_frames; ++t)
                 for (size_t i = 0; i < n; ++i) X[t * n + i] -= mean[i];
@@ -506,8 +511,10 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
                 dgemm_("T", "N", &ki, &fc, &ni, &one, Pfull[r], &ni, X + t0 * n, &ni, &zero, Z[r] + t0 * k, &ki,
                        1, 1);
             }
-            for (size_t t = 0; t < n_frames; ++t)
-                for (size_t j = 0; j < k; ++j) Z[r][t * k + j] /= sqrt(lam[r][j]);
+            for (size_t j = 0; j < k; ++j) {
+                double isl = 1.0 / sqrt(lam[r][j]);
+                for (size_t t = 0; t < n_frames; ++t) Z[r][t * k + j] *= isl;
+            }
         }
     }
 
