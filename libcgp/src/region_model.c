@@ -799,13 +799,25 @@ cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frame
     for (size_t r = 0; r < R; ++r) nmax = model->reg[r].n > nmax ? model->reg[r].n : nmax;
     double *Res = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
     double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
-    double *V = cgp_alloc_array(A, nmax * nmax, sizeof(double));
     double *w = cgp_alloc_array(A, nmax, sizeof(double));
     double *newdir = cgp_alloc_array(A, nmax * nmax, sizeof(double));
+    double *work = NULL;
+    int *iwork = NULL;
+    int lwork = -1, liwork = -1;
+    cgp_status st = CGP_ERR_OUT_OF_MEMORY;
+    {
+        int nn = (int)nmax, info = 0, iw = 0;
+        double wq = 0;
+        dsyevd_("V", "U", &nn, C ? C : &wq, &nn, w ? w : &wq, &wq, &lwork, &iw, &liwork, &info, 1, 1);
+        lwork = (int)wq + 1;
+        liwork = iw + 1;
+        work = cgp_alloc_array(A, (size_t)lwork, sizeof(double));
+        iwork = cgp_alloc_array(A, (size_t)liwork, sizeof(int));
+    }
     int32_t *lab = NULL;
     double *sco = NULL;
     size_t *noff = cgp_alloc_array(A, R + 1, sizeof(size_t));
-    if (!nr || !Res || !C || !V || !w || !newdir || !noff) goto oom;
+    if (!nr || !Res || !C || !w || !newdir || !noff || !work || !iwork) goto oom;
     for (size_t r = 0; r < R; ++r) {
         const region *g = &model->reg[r];
         size_t n = g->n, k = g->k;
@@ -821,23 +833,33 @@ cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frame
                     for (size_t i = 0; i < n; ++i) res[i] -= s * g->P[i * k + j];
                 }
         }
-        /* C = Res^T Res (n x n); its eigenvalues are the squared singular values of Res */
+        /* C = Res^T Res (n x n): its eigenvectors are the residual's principal directions */
         for (size_t a = 0; a < n; ++a)
             for (size_t b = a; b < n; ++b) {
                 double s = 0;
                 for (size_t t = 0; t < n_frames; ++t) s += Res[t * n + a] * Res[t * n + b];
                 C[a * n + b] = C[b * n + a] = s;
             }
-        jacobi_eig(C, n, w, V);
+        int ni = (int)n, info = 0;
+        dsyevd_("V", "U", &ni, C, &ni, w, work, &lwork, iwork, &liwork, &info, 1, 1);
+        if (info != 0) {
+            st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "augment: eigen-decomposition of region %zu failed", r);
+            goto fail;
+        }
         size_t added = 0;
-        for (;;) { /* take eigenvectors in decreasing order while sigma > threshold */
-            size_t best = n;
-            for (size_t i = 0; i < n; ++i)
-                if (w[i] > -1 && (best == n || w[i] > w[best])) best = i;
-            if (best == n || !(sqrt(fmax(w[best], 0.0)) > threshold) || k + added >= n) break;
+        double wmax = n ? fmax(w[n - 1], 0.0) : 0.0;
+        /* eigenvectors in decreasing order; keep those along which some frame's residual exceeds threshold */
+        for (size_t q = n; q-- > 0 && k + added < n;) {
+            if (!(w[q] > 1e-24 * wmax) || w[q] <= 0) break;
             double *v = newdir + added * n;
-            for (size_t i = 0; i < n; ++i) v[i] = V[i * n + best];
-            w[best] = -2; /* used */
+            memcpy(v, C + q * n, n * sizeof(double));
+            double amp = 0;
+            for (size_t t = 0; t < n_frames; ++t) {
+                double s = 0;
+                for (size_t i = 0; i < n; ++i) s += Res[t * n + i] * v[i];
+                amp = fmax(amp, fabs(s));
+            }
+            if (!(amp > threshold)) continue;
             for (int pass = 0; pass < 2; ++pass) {
                 for (size_t j = 0; j < k; ++j) {
                     double s = 0;
@@ -909,16 +931,20 @@ cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frame
         model->scores = sco;
     }
     cgp_free(A, nr);
-    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, V), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_free(A, work), cgp_free(A, iwork);
     cgp_ok(err);
     return CGP_OK;
 oom:
+    st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model augment: out of memory");
+fail:
     if (nr)
         for (size_t r = 0; r < R; ++r) region_free(A, &nr[r]);
     cgp_free(A, nr);
-    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, V), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_free(A, Res), cgp_free(A, C), cgp_free(A, w), cgp_free(A, newdir), cgp_free(A, noff);
+    cgp_free(A, work), cgp_free(A, iwork);
     cgp_free(A, lab), cgp_free(A, sco);
-    return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model augment: out of memory");
+    return st;
 }
 
 /* ---------------------------------------------------------------------------------------------- */

@@ -261,9 +261,9 @@ class RegionModel:
     def augment(self, frames, threshold: float = 0.05) -> "RegionModel":
         """A NEW model (self is unchanged) whose regions also span the given frames (K, M, 3).
 
-        Per region, the frames' residual outside the current basis is decomposed and every direction with a
-        singular value above `threshold` (data units; for one frame, the residual's norm) becomes a new
-        unit-norm component appended at the end of that region's block, labelled "expression". Existing
+        Per region, the frames' residual outside the current basis is decomposed into principal directions and
+        every direction along which some frame's residual exceeds `threshold` (data units; for one frame, the
+        residual's norm) becomes a new unit-norm component appended at the end of that region's block, labelled "expression". Existing
         features keep their exact meaning (their encode/decode is unchanged), so a GP trained on old features
         can be refit after re-encoding; only the indices of later regions shift (see `slices`).
         `added` of the new model holds the count per region.

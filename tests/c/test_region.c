@@ -360,7 +360,31 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
         live_allocs = 0;
     }
     CHECK(ok_seen);
+    /* augment: every failure leaves the model as it was */
     fail_after = -1;
+    CHECK_STATUS(cgp_region_model_fit(x, 60, M, regions, R, &o, &m, &e), CGP_OK, e);
+    size_t d0, d1;
+    cgp_region_model_shape(m, NULL, NULL, &d0, &e);
+    size_t base = live_allocs;
+    double edit[M * 3];
+    for (int i = 0; i < M * 3; ++i) edit[i] = x[i] + 0.5 * (double)(i % 7);
+    ok_seen = 0;
+    for (int k = 0; k < 200 && !ok_seen; ++k) {
+        fail_after = k;
+        cgp_status st = cgp_region_model_augment(m, edit, 1, M, 0.01, NULL, &e);
+        CHECK(st == CGP_OK || st == CGP_ERR_OUT_OF_MEMORY);
+        cgp_region_model_shape(m, NULL, NULL, &d1, &e);
+        if (st == CGP_OK) {
+            ok_seen = 1;
+            CHECK(d1 > d0);
+        } else {
+            CHECK(d1 == d0 && live_allocs == base);
+        }
+    }
+    CHECK(ok_seen);
+    fail_after = -1;
+    cgp_region_model_destroy(m);
+    CHECK(live_allocs == 0);
     free(x);
 }
 

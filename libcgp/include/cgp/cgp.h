@@ -214,10 +214,11 @@ CGP_API cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *mode
                                                     double *offset, cgp_error *err);
 
 /* Adds, per region, the directions of the given frames' residual outside the region's current basis:
- * the residuals r_t = (I - P_r P_r^T)(x_{t,r} - E_r) of the n_frames x M x 3 frames are decomposed (SVD) and
- * every direction whose singular value (for one frame: the residual's norm) exceeds `threshold` (data units,
- * >= 0) becomes a new unit-norm component, orthonormal to the existing ones, appended at the end of that
- * region's block (label expression, score 0). Existing features keep their exact meaning: encode/decode of
+ * the residuals r_t = (I - P_r P_r^T)(x_{t,r} - E_r) of the n_frames x M x 3 frames are decomposed (principal
+ * directions v of sum_t r_t r_t^T) and every direction along which some frame's residual exceeds `threshold`
+ * (max_t |r_t . v| > threshold, data units, >= 0; for one frame: the residual's norm) becomes a new unit-norm
+ * component, orthonormal to the existing ones, appended at the end of that region's block (label expression,
+ * score 0). Existing features keep their exact meaning: encode/decode of
  * them is unchanged, only the indices of later regions' features shift (see cgp_region_info). A static region
  * can gain components this way. added_per_region (R entries) may be NULL. On failure the model is unchanged. */
 CGP_API cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frames, size_t n_frames,
