@@ -525,23 +525,24 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
         double ica_work = 0;
         for (size_t r = 0; r < n_regions; ++r) ica_work += (double)n_frames * (double)(m->reg[r].k * m->reg[r].k);
         int nth = ica_work < 4e6 ? 1 : cgp_thread_count(o.threads, n_regions);
-        int failed = 0;
-#pragma omp parallel for num_threads(nth) schedule(dynamic, 1) reduction(| : failed)
+        /* scratch for every region allocated up front: the allocator is never called from worker threads */
+        size_t scr_total = 0;
+        for (size_t r = 0; r < n_regions; ++r) scr_total += 6 * m->reg[r].k * m->reg[r].k + 3 * m->reg[r].k + 8;
+        double *scr_all = cgp_alloc_array(A, scr_total, sizeof(double));
+        if (!scr_all) goto oom_scratch;
+#pragma omp parallel for num_threads(nth) schedule(dynamic, 1)
         for (long rr = 0; rr < (long)n_regions; ++rr) {
             size_t r = (size_t)rr;
             region *g = &m->reg[r];
             size_t k = g->k;
             if (k == 0) continue;
-            double *scr = cgp_alloc_array(A, 6 * k * k + 3 * k + 8, sizeof(double));
-            if (!scr) {
-                failed = 1;
-                continue;
-            }
+            size_t at = 0;
+            for (size_t q = 0; q < r; ++q) at += 6 * m->reg[q].k * m->reg[q].k + 3 * m->reg[q].k + 8;
             uint64_t seed = o.seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(r + 1));
-            fastica(Z[r], n_frames, k, seed, o.ica_max_iter, o.ica_tol, Wm[r], scr, &g->iters, &g->converged);
-            cgp_free(A, scr);
+            fastica(Z[r], n_frames, k, seed, o.ica_max_iter, o.ica_tol, Wm[r], scr_all + at, &g->iters,
+                    &g->converged);
         }
-        if (failed) goto oom_scratch;
+        cgp_free(A, scr_all);
     }
 
     /* Assemble B, U, P per region (section 3.2), physical scale, order by energy, canonical sign. */

@@ -340,7 +340,7 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
     cgp_region_model_opts o = cgp_region_model_opts_default();
     o.allocator.alloc = count_alloc;
     o.allocator.free = count_free;
-    o.threads = 1; /* the counting allocator is not thread-safe */
+    o.threads = 2; /* the allocator is never called from worker threads */
     cgp_error e;
     cgp_region_model *m = NULL;
     int ok_seen = 0;

@@ -149,7 +149,7 @@ typedef struct cgp_region_model_opts {
                                   <= static_tol x the face size (RMS distance of the first frame's markers from
                                   their centroid) does not move and gets 0 components (not an error) */
     int threads;               /* ICA threads over regions; 0 = all cores. Results never depend on it */
-    cgp_allocator allocator;   /* all-NULL: malloc/free */
+    cgp_allocator allocator;   /* all-NULL: malloc/free; only ever called from the calling thread */
 } cgp_region_model_opts;
 
 /* Per-region facts of a fitted model. */
