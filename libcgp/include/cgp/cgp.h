@@ -148,7 +148,8 @@ typedef struct cgp_region_model_opts {
     double static_tol;         /* default 1e-6 (relative): a region whose RMS marker motion about its mean is
                                   <= static_tol x the face size (RMS distance of the first frame's markers from
                                   their centroid) does not move and gets 0 components (not an error) */
-    int threads;               /* ICA threads over regions; 0 = all cores. Results never depend on it */
+    int threads;               /* FastICA threads over regions (0 = all cores), used only for big problems
+                                  (frames x sum k_r^2 >= 4e6). Results never depend on it */
     cgp_allocator allocator;   /* all-NULL: malloc/free; only ever called from the calling thread */
 } cgp_region_model_opts;
 
