@@ -80,7 +80,7 @@ test-fuzz: setup
 	cmake --build $(FUZZB) -j $(JOBS)
 	@set -e; rm -rf $(FUZZB)/corpus && mkdir -p $(FUZZB)/corpus && $(FUZZB)/tests/fuzz/fuzz_seeds $(FUZZB)/corpus; \
 	for f in $(FUZZB)/tests/fuzz/fuzz_*; do \
-	  case "$$f" in *fuzz_seeds) continue;; esac; [ -x "$$f" ] || continue; \
+	  case "$$f" in *fuzz_seeds|*.corpus) continue;; esac; [ -f "$$f" ] && [ -x "$$f" ] || continue; \
 	  mkdir -p "$$f.corpus" && cp $(FUZZB)/corpus/* "$$f.corpus/"; \
 	  echo "== $$f for $(FUZZ_SECONDS) s"; \
 	  ASAN_OPTIONS=detect_leaks=1 "$$f" -max_total_time=$(FUZZ_SECONDS) -seed=1 -print_final_stats=1 \

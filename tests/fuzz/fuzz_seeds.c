@@ -1,7 +1,10 @@
 /* Writes a seed corpus for the fuzz targets: valid files made by the library's own writers. */
 #define _POSIX_C_SOURCE 200809L
 #include "cgp/cgp.h"
+#include "../../libcgp/src/region_model.h"
 #include "../../libcgp/src/serial.h"
+
+#include <math.h>
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -41,5 +44,32 @@ int main(int argc, char **argv) {
         cgp_writer_free(&file);
     }
     cgp_writer_free(&body);
+
+    /* A real region model: 12 markers in 3 regions moving along a few smooth curves over 60 frames. */
+    enum { F = 60, M = 12 };
+    double markers[F * M * 3];
+    int64_t regions[M];
+    for (int i = 0; i < M; ++i) regions[i] = i / 4;
+    for (int f = 0; f < F; ++f)
+        for (int i = 0; i < M; ++i)
+            for (int c = 0; c < 3; ++c)
+                markers[(f * M + i) * 3 + c] = i + 0.1 * c + sin(0.3 * f * (1 + i % 3) + c) * (1 + 0.2 * i) +
+                                               0.3 * cos(0.11 * f * (c + 1));
+    cgp_region_model *model = NULL;
+    cgp_error err;
+    if (cgp_region_model_fit(markers, F, M, regions, 3, NULL, &model, &err) != CGP_OK) {
+        fprintf(stderr, "fuzz_seeds: region model fit failed: %s\n", err.msg);
+        return 1;
+    }
+    cgp_writer rm;
+    cgp_writer_init(&rm, NULL);
+    cgp_region_model_write(model, &rm);
+    cgp_section rs = {CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, rm.data, rm.size};
+    cgp_writer_init(&file, NULL);
+    cgp_container_write(&file, CGP_REGION_MODEL_KIND, &rs, 1);
+    bad |= write_seed(argv[1], "region_model", 1, &file);
+    cgp_writer_free(&file);
+    cgp_writer_free(&rm);
+    cgp_region_model_destroy(model);
     return bad;
 }
