@@ -12,7 +12,8 @@ JOBS      ?= 2
 CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
 APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
-                libopenblas-dev clang libomp-14-dev
+                libopenblas-dev clang libomp-14-dev \
+                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
