@@ -18,7 +18,8 @@ Conventions:
   vertex normals (area-weighted) and two-sided lighting. Markers are round dots with a dark rim, depth-tested
   against the face (a marker behind the face is hidden), coloured per region.
 - Output frames are ``(H, W, 3)`` uint8 RGB arrays, row 0 at the top.
-- A `Renderer` holds one OpenGL context: use it from one thread at a time. The output for the same input on
+- A `Renderer` holds its own OpenGL context, made current around each call, so several renderers can be
+  used in turn; use each from one thread at a time (the thread that made it). The output for the same input on
   the same machine and Mesa version is the same, byte for byte.
 """
 
@@ -329,7 +330,8 @@ class Renderer:
 
         self._ctx = _create_context(backend)
         try:
-            self._setup_gl(int(samples))
+            with self._ctx:
+                self._setup_gl(int(samples))
         except Exception:
             self._ctx.release()
             self._ctx = None
@@ -391,9 +393,17 @@ class Renderer:
     # -- lifetime
     def close(self) -> None:
         """Free the OpenGL context (idempotent). The renderer cannot render afterwards."""
-        if getattr(self, "_ctx", None) is not None:
-            self._ctx.release()
+        ctx = getattr(self, "_ctx", None)
+        if ctx is not None:
             self._ctx = None
+            with ctx:   # free this context's objects while it is current, then the context
+                for name in ("_vao", "_vbo", "_mvao", "_mbo", "_ibo", "_fbo_ms", "_fbo", "_mesh_prog",
+                             "_marker_prog"):
+                    obj = getattr(self, name, None)
+                    if obj is not None:
+                        obj.release()
+                        setattr(self, name, None)
+            ctx.release()
 
     def __enter__(self):
         return self
@@ -411,7 +421,8 @@ class Renderer:
     def gl_renderer(self) -> str:
         """The OpenGL renderer string, e.g. ``llvmpipe (LLVM 15.0.6, 256 bits)``."""
         self._check_open()
-        return self._ctx.info["GL_RENDERER"]
+        with self._ctx as ctx:
+            return ctx.info["GL_RENDERER"]
 
     def _check_open(self):
         if self._ctx is None:
@@ -452,10 +463,11 @@ class Renderer:
         self._proj = _perspective(self.fov, self.width / self.height, near, far)
         # Lift = the dot's diameter in world units at its depth (covers slopes up to ~60 degrees).
         self._lift = self.marker_size * 2.0 * np.tan(np.radians(self.fov) / 2.0) / self.height
-        for prog in (self._mesh_prog, self._marker_prog):
-            prog["u_view"].write(self._view.T.astype(np.float32).tobytes())
-            prog["u_proj"].write(self._proj.T.astype(np.float32).tobytes())
-        self._marker_prog["u_lift"].value = self._lift
+        with self._ctx:
+            for prog in (self._mesh_prog, self._marker_prog):
+                prog["u_view"].write(self._view.T.astype(np.float32).tobytes())
+                prog["u_proj"].write(self._proj.T.astype(np.float32).tobytes())
+            self._marker_prog["u_lift"].value = self._lift
 
     def project(self, points) -> np.ndarray:
         """Pixel coordinates ``(n, 2)`` (x right, y down, as image column and row) of 3-D points under the
@@ -498,31 +510,33 @@ class Renderer:
 
         if self._view is None:
             self.frame(v)
-        self._upload_mesh(v)
-        if cols is not None:
-            self._upload_markers(m, cols)
-
-        ctx = self._ctx
-        target = self._fbo_ms if self._fbo_ms is not None else self._fbo
-        target.use()
-        ctx.enable_only(self._moderngl.DEPTH_TEST | self._moderngl.PROGRAM_POINT_SIZE)
-        target.clear(*_BACKGROUND, 1.0, depth=1.0)
-        self._vao.render(self._moderngl.TRIANGLES)
-        if cols is not None:
-            self._mvao.render(self._moderngl.POINTS, vertices=len(m))
-        if self._fbo_ms is not None:
-            ctx.copy_framebuffer(self._fbo, self._fbo_ms)
-        raw = self._fbo.read(components=3, alignment=1)
+        normals = _vertex_normals(v, self._faces)
+        mg = self._moderngl
+        # Make this renderer's context current for the GL calls (another Renderer may be current).
+        with self._ctx as ctx:
+            self._upload_mesh(v, normals)
+            if cols is not None:
+                self._upload_markers(m, cols)
+            target = self._fbo_ms if self._fbo_ms is not None else self._fbo
+            target.use()
+            ctx.enable_only(mg.DEPTH_TEST | mg.PROGRAM_POINT_SIZE)
+            target.clear(*_BACKGROUND, 1.0, depth=1.0)
+            self._vao.render(mg.TRIANGLES)
+            if cols is not None:
+                self._mvao.render(mg.POINTS, vertices=len(m))
+            if self._fbo_ms is not None:
+                ctx.copy_framebuffer(self._fbo, self._fbo_ms)
+            raw = self._fbo.read(components=3, alignment=1)
         img = np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
         if label:
             self._draw_text(img, [(label, (0.5, 0.4), "la")])
         return img
 
-    def _upload_mesh(self, v: np.ndarray) -> None:
+    def _upload_mesh(self, v: np.ndarray, normals: np.ndarray) -> None:
         n = v.shape[0]
         data = np.empty((n, 6), dtype=np.float32)
         data[:, :3] = v
-        data[:, 3:] = _vertex_normals(v, self._faces)
+        data[:, 3:] = normals
         if n != self._n_alloc:
             if self._vao is not None:
                 self._vao.release()
@@ -634,8 +648,8 @@ def _sequence(x, name: str, shape_desc: str, n_frames: Optional[int], n_points: 
 def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regions=None,
                   labels: Optional[_Seq[str]] = _DEFAULT_LABELS, fps: float = 30, out: str = "x.mp4",
                   progress: Optional[Callable[[int, int], object]] = None, *, width: int = 640,
-                  height: int = 480, yaw: float = 0.0, renderer: Optional[Renderer] = None,
-                  quality: float = 7) -> list:
+                  height: int = 480, yaw: float = 0.0, samples: int = 4,
+                  renderer: Optional[Renderer] = None, quality: float = 7) -> list:
     """Render a mesh sequence (optionally next to a second one) to an MP4 file or a PNG sequence.
 
     V : (F, n, 3) vertex positions per frame; faces : (T, 3) triangles.
@@ -652,8 +666,10 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         written to a temporary name and renamed at the end, so a failed run leaves existing files alone.
     progress : optional ``callable(done, total)`` after each frame; returning ``False`` stops the run with
         `cgp.errors.CancelledError` (nothing is written then).
-    width, height, yaw : per-panel size and camera yaw (see `Renderer`); MP4 needs an even total size.
-    renderer : optional `Renderer` to reuse (its faces must be these; its size and yaw then apply).
+    width, height, yaw, samples : per-panel size, camera yaw and MSAA samples (see `Renderer`); MP4 needs
+        an even total size. On llvmpipe ``samples=0`` renders about twice as fast, with jagged edges.
+    renderer : optional `Renderer` to reuse (its faces must be these; its size, yaw and samples then apply;
+        it is reframed on these sequences).
     quality : MP4 quality 1..10 (imageio-ffmpeg's scale).
 
     Every frame shows a counter ``frame i/F  t s`` at the bottom left. The camera is framed once on the
@@ -714,7 +730,7 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         raise InvalidArgumentError(f"out: directory {parent!r} does not exist")
 
     own = renderer is None
-    r = Renderer(f, width, height, yaw=yaw) if own else renderer
+    r = Renderer(f, width, height, yaw=yaw, samples=samples) if own else renderer
     if not own:
         if not isinstance(renderer, Renderer):
             raise TypeError("renderer: expected a cgp.render.Renderer")

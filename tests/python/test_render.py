@@ -145,6 +145,24 @@ def test_deterministic(mesh):
     assert np.array_equal(out[0], out[1])
 
 
+def test_two_renderers_in_turn(mesh):
+    """Each renderer makes its own context current: interleaved calls give what each gives alone."""
+    V, F = mesh
+    a = render.Renderer(F, W, H)
+    ref_a = a.render(V, V[:3])
+    b = render.Renderer(F[: len(F) // 2], 200, 100, yaw=20.0)
+    ref_b = b.render(V)
+    assert ref_b.shape == (100, 200, 3)
+    assert np.array_equal(a.render(V, V[:3]), ref_a)
+    assert np.array_equal(b.render(V), ref_b)
+    b.close()
+    b.close()                                            # idempotent
+    assert np.array_equal(a.render(V, V[:3]), ref_a)
+    with pytest.raises(InvalidArgumentError, match="closed"):
+        b.render(V)
+    a.close()
+
+
 def test_side_by_side(mesh, renderer):
     a = renderer.render(mesh[0])
     b = np.zeros((H, 100, 3), np.uint8)
