@@ -29,7 +29,7 @@ import os
 import pathlib
 import re
 import tempfile
-from typing import Callable, Optional, Sequence as _Seq, Tuple, Union
+from typing import Callable, Optional, Sequence as _Seq, Tuple
 
 import numpy as np
 
@@ -305,7 +305,9 @@ class Renderer:
         display).
 
     Raises `HeadlessGLError` when no OpenGL context can be made, ValueError subclasses on bad arguments.
-    Use it from one thread at a time; `close` (or a ``with`` block) frees the context.
+    Use it from one thread at a time (the one that made it); `close` (or a ``with`` block) frees the
+    context. Cost on llvmpipe (2 cores): about 15 ms per 640x480 frame of a 10k-vertex face without MSAA,
+    about 2.5 times that with ``samples=4``.
     """
 
     def __init__(self, faces, width: int = 640, height: int = 480, *, yaw: float = 0.0, fov: float = 22.0,
@@ -484,6 +486,8 @@ class Renderer:
     def render(self, vertices, markers=None, marker_colors=None, label: Optional[str] = None) -> np.ndarray:
         """Render one frame and return it as ``(height, width, 3)`` uint8 RGB (row 0 at the top).
 
+        The first call frames the camera on these vertices if `frame` was not called; later calls keep it.
+
         vertices : (n, 3) vertex positions, n > max(faces); finite.
         markers : optional (M, 3) marker positions, drawn as dots.
         marker_colors : optional (3,) or (M, 3) RGB, uint8 0..255 or float 0..1 (default red); see
@@ -582,8 +586,8 @@ class Renderer:
             try:
                 from PIL import ImageFont
             except ImportError as exc:
-                raise HeadlessGLError(f"cgp.render needs Pillow to draw text ({exc}); "
-                                      "install it with `pip install cgp[render]`") from None
+                raise ImportError(f"cgp.render needs Pillow to draw text ({exc}); "
+                                  "install it with `pip install cgp[render]`") from None
             self._font_size = max(10, int(round(self.height / 24)))
             try:
                 self._font = ImageFont.load_default(size=self._font_size)   # Pillow >= 10.1, FreeType
@@ -705,7 +709,8 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     labels_defaulted = labels is _DEFAULT_LABELS
     cap1 = cap2 = None
     if labels is not None:
-        if isinstance(labels, str) or not all(isinstance(s, str) for s in labels):
+        if isinstance(labels, str) or not isinstance(labels, (tuple, list)) or \
+                not all(isinstance(s, str) for s in labels):
             raise TypeError("labels: expected a sequence of str (or None)")
         labels = list(labels)
         if len(labels) < (2 if compare is not None else 1):
@@ -729,18 +734,27 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     if not os.path.isdir(parent):
         raise InvalidArgumentError(f"out: directory {parent!r} does not exist")
 
+    try:
+        from PIL import Image
+        if is_mp4:
+            import imageio_ffmpeg
+    except ImportError as exc:
+        raise ImportError(f"cgp.render.render_frames needs Pillow and, for MP4, imageio-ffmpeg ({exc}); "
+                          "install them with `pip install cgp[render]`") from None
+
     own = renderer is None
-    r = Renderer(f, width, height, yaw=yaw, samples=samples) if own else renderer
     if not own:
         if not isinstance(renderer, Renderer):
             raise TypeError("renderer: expected a cgp.render.Renderer")
+        renderer._check_open()
         if renderer._faces.shape != f.shape or not np.array_equal(renderer._faces, f):
             raise InvalidArgumentError("renderer: was made for other faces")
-    total_w = r.width * (2 if compare is not None else 1)
-    if is_mp4 and (total_w % 2 or r.height % 2):
-        if own:
-            r.close()
-        raise InvalidArgumentError(f"width/height: MP4 (yuv420p) needs an even frame size, got {total_w}x{r.height}")
+        width, height = renderer.width, renderer.height
+    total_w = width * (2 if compare is not None else 1)
+    if is_mp4 and isinstance(width, int) and isinstance(height, int) and (total_w % 2 or height % 2):
+        raise InvalidArgumentError(f"width/height: MP4 (yuv420p) needs an even frame size, got "
+                                   f"{total_w}x{height}")
+    r = Renderer(f, width, height, yaw=yaw, samples=samples) if own else renderer
 
     writer = tmp_mp4 = None
     written_tmp = []
@@ -748,8 +762,6 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         r.frame(np.stack([v.min(axis=(0, 1)), v.max(axis=(0, 1))] +
                          ([v2.min(axis=(0, 1)), v2.max(axis=(0, 1))] if v2 is not None else [])))
         if is_mp4:
-            import imageio_ffmpeg
-
             fd, tmp_mp4 = tempfile.mkstemp(prefix=".tmp-", suffix=".mp4", dir=parent)
             os.close(fd)
             writer = imageio_ffmpeg.write_frames(tmp_mp4, (total_w, r.height), fps=fps, quality=quality,
@@ -771,7 +783,6 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
                 fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=d)
                 os.close(fd)
                 written_tmp.append(tmp)
-                from PIL import Image
                 Image.fromarray(img).save(tmp, format="PNG", compress_level=1)
             if progress is not None and progress(i + 1, n_frames) is False:
                 raise CancelledError(f"progress: stopped the rendering after frame {i + 1} of {n_frames}")
