@@ -11,9 +11,10 @@ Conventions:
 - The face looks along +z with +y up (the ICT frame). The camera looks at the face from the front, from +z.
   ``yaw`` (degrees) turns the camera about the vertical axis through the centre of the bounds; a positive
   yaw moves the camera towards +x, the subject's left.
-- Framing is automatic from the mesh bounds. A `Renderer` frames its camera from the first vertices it
-  renders and keeps that camera afterwards, so a sequence does not jitter; call `Renderer.frame` to reframe.
-  `render_frames` frames once on the bounds of every frame of both sequences.
+- Framing is automatic from the mesh: the camera moves back until every vertex is in view (with a margin)
+  and sideways so that the face is centred. A `Renderer` frames its camera on the first vertices it renders
+  and keeps that camera afterwards, so a sequence does not jitter; call `Renderer.frame` to reframe.
+  `render_frames` frames once on every frame of both sequences.
 - Shading is Phong with a warm key light (upper left) and a cool, weaker fill light (right), with smooth
   vertex normals (area-weighted) and two-sided lighting. Markers are round dots with a dark rim, depth-tested
   against the face (a marker behind the face is hidden), coloured per region.
@@ -300,7 +301,7 @@ class Renderer:
     fov : vertical field of view in degrees.
     samples : multisample anti-aliasing samples (0 turns it off; 4 is the default).
     marker_size : marker dot diameter in pixels; default ``height / 55``.
-    margin : fraction of the view left free around the framed bounds.
+    margin : fraction of the half-width and half-height of the view left free around the framed points.
     backend : ``"egl"`` (headless, default) or ``"auto"`` (moderngl's platform default, e.g. GLX with a
         display).
 
@@ -311,7 +312,7 @@ class Renderer:
     """
 
     def __init__(self, faces, width: int = 640, height: int = 480, *, yaw: float = 0.0, fov: float = 22.0,
-                 samples: int = 4, marker_size: Optional[float] = None, margin: float = 0.06,
+                 samples: int = 4, marker_size: Optional[float] = None, margin: float = 0.08,
                  backend: str = "egl"):
         self._faces = _check_faces(faces)
         self._n_min = int(self._faces.max()) + 1
@@ -432,36 +433,55 @@ class Renderer:
 
     # -- camera
     def frame(self, points) -> None:
-        """Frame the camera on the bounding box of ``points`` ((n, 3), or (..., 3) such as a whole
-        sequence (F, n, 3), or a (2, 3) box [min, max]). The camera stays there until the next call."""
+        """Frame the camera on ``points``: (n, 3), or (..., 3) such as a whole sequence (F, n, 3). The view
+        direction is fixed (front, turned by the yaw); the camera is moved sideways, up and back so that
+        every point is in view with the margin left free and the points are centred in the binding
+        direction. The camera stays until the next call (`render` frames on its first vertices when this
+        was never called)."""
+        self._check_open()
         p = _as_float_array(points, "points", "(..., 3)", np.ndim(points)) if np.ndim(points) >= 2 else None
         if p is None or p.size == 0:
             raise InvalidArgumentError(f"points: expected shape (..., 3) with at least one point, "
                                        f"got {np.shape(points)}")
-        p = p.reshape(-1, 3).astype(np.float64)
-        lo, hi = p.min(axis=0), p.max(axis=0)
+        self._frame_arrays([p.reshape(-1, 3)])
+
+    def _frame_arrays(self, arrays) -> None:
+        """`frame` on the union of validated (k, 3) float arrays, in chunks (no copy of a whole sequence)."""
+        lo = np.min([arr.min(axis=0) for arr in arrays], axis=0).astype(np.float64)
+        hi = np.max([arr.max(axis=0) for arr in arrays], axis=0).astype(np.float64)
         center = 0.5 * (lo + hi)
-        half = 0.5 * (hi - lo)
-        extent = float(np.linalg.norm(half))
-        if extent == 0.0:
-            half = np.full(3, 1.0)
+        extent = float(np.linalg.norm(0.5 * (hi - lo)))
+        if extent == 0.0:                       # a single point: look at it from a unit box around it
+            arrays = [np.array([lo - 1.0, lo + 1.0])]
             extent = float(np.sqrt(3.0))
         yaw = np.radians(self.yaw)
-        # Camera basis: it orbits the centre by the yaw, looking at the centre, +y up.
+        # Camera basis: view direction -direction, +y up, turned about +y by the yaw.
         direction = np.array([np.sin(yaw), 0.0, np.cos(yaw)])
         right = np.array([np.cos(yaw), 0.0, -np.sin(yaw)])
         up = np.array([0.0, 1.0, 0.0])
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
-        x, y, z = corners @ right, corners @ up, corners @ direction
         t_y = np.tan(np.radians(self.fov) / 2.0) * (1.0 - self.margin)
         t_x = t_y * self.width / self.height
-        # Each corner at view depth (dist - z) must satisfy |x| <= (dist - z) t_x and |y| <= (dist - z) t_y.
-        dist = float(max(np.max(z + np.abs(x) / t_x), np.max(z + np.abs(y) / t_y), 1e-6))
-        dist = max(dist, 1.05 * extent)  # keep the camera outside the bounds
-        eye = center + direction * dist
-        self._view = _look_at(eye, center, up)
-        near = max(dist - 1.5 * extent, dist * 1e-3)
-        far = dist + 1.5 * extent
+        # Eye at center + a right + b up + dist direction. A point (x, y, z in that basis, relative to the
+        # centre) is in view when |x - a| <= (dist - z) t_x and |y - b| <= (dist - z) t_y. For x:
+        # dist >= u+ - a / t_x and dist >= u- + a / t_x with u+- = max(z +- x / t_x); the smallest dist has
+        # a / t_x = (u+ - u-) / 2, which also centres the points in x.
+        basis = np.stack([right, up, direction], axis=1)
+        m = np.full(6, -np.inf)                 # max of z + x/t_x, z - x/t_x, z + y/t_y, z - y/t_y, z, -z
+        for arr in arrays:
+            for start in range(0, len(arr), 500_000):
+                x, y, z = ((arr[start:start + 500_000] - center) @ basis).T
+                m = np.maximum(m, [np.max(z + x / t_x), np.max(z - x / t_x), np.max(z + y / t_y),
+                                   np.max(z - y / t_y), z.max(), -z.min()])
+        up_x, um_x, up_y, um_y, z_max, z_min = m[0], m[1], m[2], m[3], m[4], -m[5]
+        a, b = t_x * (up_x - um_x) / 2.0, t_y * (up_y - um_y) / 2.0
+        dist = float(max((up_x + um_x) / 2.0, (up_y + um_y) / 2.0))
+        dist = max(dist, z_max + 0.05 * extent)     # keep the camera in front of every point
+        target = center + a * right + b * up
+        eye = target + direction * dist
+        self._view = _look_at(eye, target, up)
+        d_min, d_max = dist - z_max, dist - z_min
+        near = max(d_min - 0.5 * extent, 0.05 * d_min)
+        far = d_max + 0.5 * extent
         self._proj = _perspective(self.fov, self.width / self.height, near, far)
         # Lift = the dot's diameter in world units at its depth (covers slopes up to ~60 degrees).
         self._lift = self.marker_size * 2.0 * np.tan(np.radians(self.fov) / 2.0) / self.height
@@ -676,8 +696,8 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         it is reframed on these sequences).
     quality : MP4 quality 1..10 (imageio-ffmpeg's scale).
 
-    Every frame shows a counter ``frame i/F  t s`` at the bottom left. The camera is framed once on the
-    bounds of all frames of both sequences. Returns the list of files written.
+    Every frame shows a counter ``frame i/F  t s`` at the bottom left. The camera is framed once on all
+    frames of both sequences (see `Renderer.frame`). Returns the list of files written.
     """
     v = _sequence(V, "V", "(F, n, 3)", None, None)
     n_frames, n = v.shape[0], v.shape[1]
@@ -759,8 +779,7 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     writer = tmp_mp4 = None
     written_tmp = []
     try:
-        r.frame(np.stack([v.min(axis=(0, 1)), v.max(axis=(0, 1))] +
-                         ([v2.min(axis=(0, 1)), v2.max(axis=(0, 1))] if v2 is not None else [])))
+        r._frame_arrays([v.reshape(-1, 3)] + ([] if v2 is None else [v2.reshape(-1, 3)]))
         if is_mp4:
             fd, tmp_mp4 = tempfile.mkstemp(prefix=".tmp-", suffix=".mp4", dir=parent)
             os.close(fd)

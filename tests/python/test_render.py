@@ -135,6 +135,25 @@ def test_yaw_moves_the_front_to_the_left(mesh):
     assert abs(xs[1] - W / 2) < 2
 
 
+@pytest.mark.parametrize("yaw", [0.0, 35.0, -60.0])
+def test_framing_fits_and_centres(mesh, yaw):
+    """Every vertex is in view with the margin left free, and the silhouette is centred in the image."""
+    V, F = mesh
+    with render.Renderer(F, W, H, yaw=yaw, samples=0, margin=0.1) as r:
+        img = r.render(V)
+        px = r.project(V)
+    # independent check of project(): the projected vertices span the rendered silhouette
+    rows, cols = np.nonzero(foreground(img))
+    assert abs(px[:, 0].min() - cols.min()) < 2 and abs(px[:, 0].max() - cols.max() - 1) < 2
+    assert abs(px[:, 1].min() - rows.min()) < 2 and abs(px[:, 1].max() - rows.max() - 1) < 2
+    # margins: 10 % of the half-size free on every side, and exactly that on the two binding sides
+    free = np.array([px[:, 0].min(), W - px[:, 0].max(), px[:, 1].min(), H - px[:, 1].max()])
+    need = np.array([0.1 * W / 2, 0.1 * W / 2, 0.1 * H / 2, 0.1 * H / 2])
+    assert (free >= need - 0.5).all()
+    assert np.isclose(free[:2], need[:2], atol=0.5).all() or np.isclose(free[2:], need[2:], atol=0.5).all()
+    assert abs(free[0] - free[1]) < 1.0 or abs(free[2] - free[3]) < 1.0
+
+
 def test_deterministic(mesh):
     V, F = mesh
     m = V[::997]
