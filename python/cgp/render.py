@@ -123,21 +123,68 @@ void main() {
 }
 """
 
+# A lit sphere-like dot with a dark rim; its edge coverage is computed analytically (alpha over about one
+# pixel), so the dots are smooth in every anti-aliasing mode.
 _MARKER_FS = """
 #version 330
 uniform vec3 u_key_dir;
+uniform float u_size;
 in vec3 v_col;
 out vec4 f_color;
 void main() {
     vec2 d = gl_PointCoord * 2.0 - 1.0;
-    float r2 = dot(d, d);
-    if (r2 > 1.0) discard;
-    vec3 n = vec3(d.x, -d.y, sqrt(1.0 - r2));
+    float r = length(d);
+    float half_px = 0.5 * u_size;
+    float alpha = clamp((1.0 - r) * half_px + 0.5, 0.0, 1.0);
+    if (alpha <= 0.0) discard;
+    float rr = min(r, 1.0);
+    vec3 n = vec3(d.x, -d.y, sqrt(1.0 - rr * rr));
     float l = 0.45 + 0.55 * max(dot(n, u_key_dir), 0.0);
-    vec3 c = r2 > 0.62 ? vec3(0.05) : v_col * l;
-    f_color = vec4(c, 1.0);
+    float rim = clamp((r - 0.78) * half_px + 0.5, 0.0, 1.0);
+    f_color = vec4(mix(v_col * l, vec3(0.05), rim), alpha);
 }
 """
+
+
+# Post pass: FXAA (T. Lottes' fast approximate anti-aliasing, the compact "FXAA 3.11 console" form), on a
+# full-screen triangle. On llvmpipe it costs a fraction of what 4x multisampling costs.
+_POST_VS = """
+#version 330
+void main() {
+    vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+
+_FXAA_FS = """
+#version 330
+uniform sampler2D u_tex;
+uniform vec2 u_inv;
+out vec4 f_color;
+const vec3 LUMA = vec3(0.299, 0.587, 0.114);
+void main() {
+    vec2 uv = gl_FragCoord.xy * u_inv;
+    vec3 m = texture(u_tex, uv).rgb;
+    float lnw = dot(texture(u_tex, uv + vec2(-1.0, -1.0) * u_inv).rgb, LUMA);
+    float lne = dot(texture(u_tex, uv + vec2( 1.0, -1.0) * u_inv).rgb, LUMA);
+    float lsw = dot(texture(u_tex, uv + vec2(-1.0,  1.0) * u_inv).rgb, LUMA);
+    float lse = dot(texture(u_tex, uv + vec2( 1.0,  1.0) * u_inv).rgb, LUMA);
+    float lm = dot(m, LUMA);
+    float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
+    float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
+    vec2 dir = vec2(-((lnw + lne) - (lsw + lse)), (lnw + lsw) - (lne + lse));
+    float reduce = max((lnw + lne + lsw + lse) * (0.25 / 8.0), 1.0 / 128.0);
+    float rcp = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
+    dir = clamp(dir * rcp, vec2(-8.0), vec2(8.0)) * u_inv;
+    vec3 a = 0.5 * (texture(u_tex, uv + dir * (1.0 / 3.0 - 0.5)).rgb +
+                    texture(u_tex, uv + dir * (2.0 / 3.0 - 0.5)).rgb);
+    vec3 b = a * 0.5 + 0.25 * (texture(u_tex, uv - dir * 0.5).rgb + texture(u_tex, uv + dir * 0.5).rgb);
+    float lb = dot(b, LUMA);
+    f_color = vec4((lb < lmin || lb > lmax) ? a : b, 1.0);
+}
+"""
+
+_ANTIALIAS = ("fxaa", "msaa", "none")
 
 
 # ----------------------------------------------------------------------------------------------- validation
@@ -299,7 +346,8 @@ class Renderer:
     width, height : image size in pixels (each 16..8192).
     yaw : camera turn about the vertical axis in degrees (see the module doc), -180..180.
     fov : vertical field of view in degrees.
-    samples : multisample anti-aliasing samples (0 turns it off; 4 is the default).
+    antialias : ``"fxaa"`` (default: a fast post-pass, FXAA), ``"msaa"`` (4x multisampling: cleaner edges,
+        about 2.5 times the cost on llvmpipe) or ``"none"``.
     marker_size : marker dot diameter in pixels; default ``height / 55``.
     margin : fraction of the half-width and half-height of the view left free around the framed points.
     backend : ``"egl"`` (headless, default) or ``"auto"`` (moderngl's platform default, e.g. GLX with a
@@ -307,12 +355,12 @@ class Renderer:
 
     Raises `HeadlessGLError` when no OpenGL context can be made, ValueError subclasses on bad arguments.
     Use it from one thread at a time (the one that made it); `close` (or a ``with`` block) frees the
-    context. Cost on llvmpipe (2 cores): about 15 ms per 640x480 frame of a 10k-vertex face without MSAA,
-    about 2.5 times that with ``samples=4``.
+    context. Cost on llvmpipe (2 idle cores): about 15 ms per 640x480 frame of a 10k-vertex face with
+    ``"none"``, a few ms more with ``"fxaa"``, about 2.5 times as much with ``"msaa"``.
     """
 
     def __init__(self, faces, width: int = 640, height: int = 480, *, yaw: float = 0.0, fov: float = 22.0,
-                 samples: int = 4, marker_size: Optional[float] = None, margin: float = 0.08,
+                 antialias: str = "fxaa", marker_size: Optional[float] = None, margin: float = 0.08,
                  backend: str = "egl"):
         self._faces = _check_faces(faces)
         self._n_min = int(self._faces.max()) + 1
@@ -323,8 +371,8 @@ class Renderer:
         self.yaw = self._check_real(yaw, "yaw", -180.0, 180.0)
         self.fov = self._check_real(fov, "fov", 1.0, 120.0)
         self.margin = self._check_real(margin, "margin", 0.0, 0.9)
-        if not isinstance(samples, (int, np.integer)) or samples not in (0, 1, 2, 4, 8):
-            raise InvalidArgumentError(f"samples: expected 0, 1, 2, 4 or 8, got {samples!r}")
+        if antialias not in _ANTIALIAS:
+            raise InvalidArgumentError(f"antialias: expected one of {_ANTIALIAS}, got {antialias!r}")
         if marker_size is None:
             marker_size = max(4.0, self.height / 55.0)
         self.marker_size = self._check_real(marker_size, "marker_size", 1.0, 64.0)
@@ -334,7 +382,7 @@ class Renderer:
         self._ctx = _create_context(backend)
         try:
             with self._ctx:
-                self._setup_gl(int(samples))
+                self._setup_gl(antialias)
         except Exception:
             self._ctx.release()
             self._ctx = None
@@ -355,7 +403,7 @@ class Renderer:
             raise InvalidArgumentError(f"{name}: expected a value in [{lo}, {hi}], got {x}")
         return x
 
-    def _setup_gl(self, samples: int) -> None:
+    def _setup_gl(self, antialias: str) -> None:
         moderngl = _import_moderngl()
         ctx = self._ctx
         self._mesh_prog = ctx.program(vertex_shader=_MESH_VS, fragment_shader=_MESH_FS)
@@ -380,17 +428,28 @@ class Renderer:
         self._m_alloc = 0
 
         size = (self.width, self.height)
-        samples = samples if samples > 1 else 0
-        max_samples = ctx.max_samples
-        if samples > max_samples:
-            samples = max_samples if max_samples > 1 else 0
-        self.samples = samples
-        self._fbo_ms = None
-        if samples:
+        self.antialias = antialias
+        self._fbo_ms = self._fbo_scene = self._post_vao = self._post_prog = self._scene_tex = None
+        if antialias == "msaa":
+            samples = min(4, ctx.max_samples)
+            if samples < 2:
+                raise HeadlessGLError("antialias: this OpenGL has no multisampling; use 'fxaa'")
             self._fbo_ms = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=samples)],
                                            depth_attachment=ctx.depth_renderbuffer(size, samples=samples))
+        elif antialias == "fxaa":
+            self._scene_tex = ctx.texture(size, 4)
+            self._scene_tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            self._scene_tex.repeat_x = self._scene_tex.repeat_y = False
+            depth = ctx.depth_renderbuffer(size)
+            self._fbo_scene = ctx.framebuffer(color_attachments=[self._scene_tex], depth_attachment=depth)
+            self._post_prog = ctx.program(vertex_shader=_POST_VS, fragment_shader=_FXAA_FS)
+            self._post_prog["u_tex"].value = 0
+            self._post_prog["u_inv"].value = (1.0 / self.width, 1.0 / self.height)
+            self._post_vao = ctx.vertex_array(self._post_prog, [])
+        # With FXAA the output shares the scene's depth buffer: the mesh is smoothed by the post pass, then
+        # the dots are drawn on top, depth-tested against the mesh (they smooth their own edges).
         self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)],
-                                    depth_attachment=ctx.depth_renderbuffer(size))
+                                    depth_attachment=depth if antialias == "fxaa" else ctx.depth_renderbuffer(size))
         self._moderngl = moderngl
 
     # -- lifetime
@@ -400,8 +459,8 @@ class Renderer:
         if ctx is not None:
             self._ctx = None
             with ctx:   # free this context's objects while it is current, then the context
-                for name in ("_vao", "_vbo", "_mvao", "_mbo", "_ibo", "_fbo_ms", "_fbo", "_mesh_prog",
-                             "_marker_prog"):
+                for name in ("_vao", "_vbo", "_mvao", "_mbo", "_ibo", "_fbo_ms", "_fbo", "_fbo_scene",
+                             "_scene_tex", "_post_vao", "_post_prog", "_mesh_prog", "_marker_prog"):
                     obj = getattr(self, name, None)
                     if obj is not None:
                         obj.release()
@@ -541,12 +600,19 @@ class Renderer:
             self._upload_mesh(v, normals)
             if cols is not None:
                 self._upload_markers(m, cols)
-            target = self._fbo_ms if self._fbo_ms is not None else self._fbo
+            target = next(fb for fb in (self._fbo_ms, self._fbo_scene, self._fbo) if fb is not None)
             target.use()
-            ctx.enable_only(mg.DEPTH_TEST | mg.PROGRAM_POINT_SIZE)
+            ctx.enable_only(mg.DEPTH_TEST)
             target.clear(*_BACKGROUND, 1.0, depth=1.0)
             self._vao.render(mg.TRIANGLES)
+            if self._fbo_scene is not None:        # FXAA the mesh into the output, keep the mesh's depth
+                self._fbo.use()
+                ctx.enable_only(mg.NOTHING)
+                self._scene_tex.use(0)
+                self._post_vao.render(mg.TRIANGLES, vertices=3)
             if cols is not None:
+                ctx.enable_only(mg.DEPTH_TEST | mg.PROGRAM_POINT_SIZE | mg.BLEND)
+                ctx.blend_func = mg.SRC_ALPHA, mg.ONE_MINUS_SRC_ALPHA
                 self._mvao.render(mg.POINTS, vertices=len(m))
             if self._fbo_ms is not None:
                 ctx.copy_framebuffer(self._fbo, self._fbo_ms)
@@ -672,7 +738,7 @@ def _sequence(x, name: str, shape_desc: str, n_frames: Optional[int], n_points: 
 def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regions=None,
                   labels: Optional[_Seq[str]] = _DEFAULT_LABELS, fps: float = 30, out: str = "x.mp4",
                   progress: Optional[Callable[[int, int], object]] = None, *, width: int = 640,
-                  height: int = 480, yaw: float = 0.0, samples: int = 4,
+                  height: int = 480, yaw: float = 0.0, antialias: str = "fxaa",
                   renderer: Optional[Renderer] = None, quality: float = 7) -> list:
     """Render a mesh sequence (optionally next to a second one) to an MP4 file or a PNG sequence.
 
@@ -690,9 +756,9 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         written to a temporary name and renamed at the end, so a failed run leaves existing files alone.
     progress : optional ``callable(done, total)`` after each frame; returning ``False`` stops the run with
         `cgp.errors.CancelledError` (nothing is written then).
-    width, height, yaw, samples : per-panel size, camera yaw and MSAA samples (see `Renderer`); MP4 needs
-        an even total size. On llvmpipe ``samples=0`` renders about twice as fast, with jagged edges.
-    renderer : optional `Renderer` to reuse (its faces must be these; its size, yaw and samples then apply;
+    width, height, yaw, antialias : per-panel size, camera yaw and anti-aliasing (see `Renderer`); MP4
+        needs an even total size.
+    renderer : optional `Renderer` to reuse (its faces must be these; its size, yaw and antialias apply;
         it is reframed on these sequences).
     quality : MP4 quality 1..10 (imageio-ffmpeg's scale).
 
@@ -774,7 +840,7 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     if is_mp4 and isinstance(width, int) and isinstance(height, int) and (total_w % 2 or height % 2):
         raise InvalidArgumentError(f"width/height: MP4 (yuv420p) needs an even frame size, got "
                                    f"{total_w}x{height}")
-    r = Renderer(f, width, height, yaw=yaw, samples=samples) if own else renderer
+    r = Renderer(f, width, height, yaw=yaw, antialias=antialias) if own else renderer
 
     writer = tmp_mp4 = None
     written_tmp = []

@@ -126,7 +126,7 @@ def test_yaw_moves_the_front_to_the_left(mesh):
     apex = V[[50 * 100 + 50]]
     xs = []
     for yaw in (-30.0, 0.0, 30.0):
-        with render.Renderer(F, W, H, yaw=yaw, samples=0) as r:
+        with render.Renderer(F, W, H, yaw=yaw, antialias="none") as r:
             img = r.render(V, apex, (255, 0, 0))
             red = (img[:, :, 0] > 150) & (img[:, :, 1] < 80)
             xs.append(np.nonzero(red)[1].mean())
@@ -139,7 +139,7 @@ def test_yaw_moves_the_front_to_the_left(mesh):
 def test_framing_fits_and_centres(mesh, yaw):
     """Every vertex is in view with the margin left free, and the silhouette is centred in the image."""
     V, F = mesh
-    with render.Renderer(F, W, H, yaw=yaw, samples=0, margin=0.1) as r:
+    with render.Renderer(F, W, H, yaw=yaw, antialias="none", margin=0.1) as r:
         img = r.render(V)
         px = r.project(V)
     # independent check of project(): the projected vertices span the rendered silhouette
@@ -152,6 +152,25 @@ def test_framing_fits_and_centres(mesh, yaw):
     assert (free >= need - 0.5).all()
     assert np.isclose(free[:2], need[:2], atol=0.5).all() or np.isclose(free[2:], need[2:], atol=0.5).all()
     assert abs(free[0] - free[1]) < 1.0 or abs(free[2] - free[3]) < 1.0
+
+
+def test_antialias_modes(mesh):
+    """All modes show the same picture; fxaa and msaa blend the silhouette into the background (pixels
+    outside the aliased silhouette that are no longer pure background), "none" does not."""
+    V, F = mesh
+    imgs = {}
+    for mode in ("none", "fxaa", "msaa"):
+        with render.Renderer(F, W, H, antialias=mode) as r:
+            imgs[mode] = r.render(V, V[::1500], (0, 200, 255)).astype(int)
+    hard = foreground(imgs["none"].astype(np.uint8))
+    rows, cols = np.nonzero(hard)
+    perimeter = 2 * (rows.max() - rows.min() + cols.max() - cols.min())
+    for mode in ("fxaa", "msaa"):
+        assert np.abs(imgs[mode] - imgs["none"]).mean() < 2.0
+        blended = foreground(imgs[mode].astype(np.uint8)) & ~hard
+        assert blended.sum() > 0.2 * perimeter, mode
+    with pytest.raises(InvalidArgumentError, match="antialias"):
+        render.Renderer(F, antialias="ssaa")
 
 
 def test_deterministic(mesh):
