@@ -12,8 +12,8 @@ Conventions:
   ``yaw`` (degrees) turns the camera about the vertical axis through the centre of the bounds; a positive
   yaw moves the camera towards +x, the subject's left.
 - Framing is automatic from the mesh: the camera moves back until every vertex is in view (with a margin)
-  and sideways so that the face is centred. A `Renderer` frames its camera on the first vertices it renders
-  and keeps that camera afterwards, so a sequence does not jitter; call `Renderer.frame` to reframe.
+  and sideways so that the face is centred (vertices that no face uses are left out). A `Renderer` frames
+  its camera on the first vertices it renders and keeps that camera afterwards, so a sequence does not jitter; call `Renderer.frame` to reframe.
   `render_frames` frames once on every frame of both sequences.
 - Shading is Phong with a warm key light (upper left) and a cool, weaker fill light (right), with smooth
   vertex normals (area-weighted) and two-sided lighting. Markers are round dots with a dark rim, depth-tested
@@ -364,6 +364,9 @@ class Renderer:
                  backend: str = "egl"):
         self._faces = _check_faces(faces)
         self._n_min = int(self._faces.max()) + 1
+        used = np.unique(self._faces)
+        # Framing looks at the vertices the faces use (None: all of 0 .. n_min - 1 are used).
+        self._used = None if len(used) == self._n_min else used
         for name, val in (("width", width), ("height", height)):
             if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or not 16 <= val <= 8192:
                 raise InvalidArgumentError(f"{name}: expected an integer in 16..8192, got {val!r}")
@@ -504,6 +507,14 @@ class Renderer:
                                        f"got {np.shape(points)}")
         self._frame_arrays([p.reshape(-1, 3)])
 
+    def _framed_part(self, v: np.ndarray) -> np.ndarray:
+        """The vertices of v ((..., n, 3)) that the faces use, as (k, 3)."""
+        if self._used is None:
+            v = v[..., : self._n_min, :]
+        else:
+            v = v[..., self._used, :]
+        return v.reshape(-1, 3)
+
     def _frame_arrays(self, arrays) -> None:
         """`frame` on the union of validated (k, 3) float arrays, in chunks (no copy of a whole sequence)."""
         lo = np.min([arr.min(axis=0) for arr in arrays], axis=0).astype(np.float64)
@@ -592,7 +603,7 @@ class Renderer:
             raise TypeError(f"label: expected str or None, got {type(label).__name__}")
 
         if self._view is None:
-            self.frame(v)
+            self._frame_arrays([self._framed_part(v)])
         normals = _vertex_normals(v, self._faces)
         mg = self._moderngl
         # Make this renderer's context current for the GL calls (another Renderer may be current).
@@ -845,7 +856,7 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     writer = tmp_mp4 = None
     written_tmp = []
     try:
-        r._frame_arrays([v.reshape(-1, 3)] + ([] if v2 is None else [v2.reshape(-1, 3)]))
+        r._frame_arrays([r._framed_part(v)] + ([] if v2 is None else [r._framed_part(v2)]))
         if is_mp4:
             fd, tmp_mp4 = tempfile.mkstemp(prefix=".tmp-", suffix=".mp4", dir=parent)
             os.close(fd)

@@ -154,6 +154,20 @@ def test_framing_fits_and_centres(mesh, yaw):
     assert abs(free[0] - free[1]) < 1.0 or abs(free[2] - free[3]) < 1.0
 
 
+def test_unused_vertices_do_not_move_the_camera(mesh):
+    V, F = mesh
+    with render.Renderer(F, W, H) as r:
+        ref = r.render(V)
+    far = np.r_[V, [[50.0, -80.0, 9.0]]]                  # an extra vertex that no face uses
+    with render.Renderer(F, W, H) as r:
+        assert np.array_equal(r.render(far), ref)
+    # a vertex in the middle that no face uses (faces renumbered around it)
+    V2 = np.r_[V[:10], [[-40.0, 0.0, 0.0]], V[10:]]
+    F2 = np.where(F >= 10, F + 1, F)
+    with render.Renderer(F2, W, H) as r:
+        assert np.array_equal(r.render(V2), ref)
+
+
 def test_antialias_modes(mesh):
     """All modes show the same picture; fxaa and msaa blend the silhouette into the background (pixels
     outside the aliased silhouette that are no longer pure background), "none" does not."""
