@@ -8,20 +8,21 @@ Rendering is done by OpenGL 3.3 through moderngl on a headless EGL context. With
 software rasteriser runs it on the CPU, so it works on CI machines with no display and no GPU.
 
 Conventions:
-- The face looks along +z with +y up (the ICT frame). The camera looks at the face from the front, from +z.
-  ``yaw`` (degrees) turns the camera about the vertical axis through the centre of the bounds; a positive
-  yaw moves the camera towards +x, the subject's left.
+- The face looks along +z with +y up (the ICT frame). The camera looks at the face from the front, from +z,
+  with a perspective projection. ``yaw`` (degrees) turns the view direction about the vertical axis; a
+  positive yaw moves the camera towards +x, the subject's left.
 - Framing is automatic from the mesh: the camera moves back until every vertex is in view (with a margin)
   and sideways so that the face is centred (vertices that no face uses are left out). A `Renderer` frames
-  its camera on the first vertices it renders and keeps that camera afterwards, so a sequence does not jitter; call `Renderer.frame` to reframe.
-  `render_frames` frames once on every frame of both sequences.
+  its camera on the first vertices it renders and keeps that camera afterwards, so a sequence does not
+  jitter; call `Renderer.frame` to reframe. `render_frames` frames once on every frame of both sequences.
 - Shading is Phong with a warm key light (upper left) and a cool, weaker fill light (right), with smooth
   vertex normals (area-weighted) and two-sided lighting. Markers are round dots with a dark rim, depth-tested
-  against the face (a marker behind the face is hidden), coloured per region.
+  against the face (a marker behind the face is hidden), coloured per region. Edges are smoothed by FXAA
+  by default (``antialias="msaa"`` for 4x multisampling).
 - Output frames are ``(H, W, 3)`` uint8 RGB arrays, row 0 at the top.
 - A `Renderer` holds its own OpenGL context, made current around each call, so several renderers can be
-  used in turn; use each from one thread at a time (the thread that made it). The output for the same input on
-  the same machine and Mesa version is the same, byte for byte.
+  used in turn; use each from one thread at a time (the thread that made it). The output for the same
+  input on the same machine and Mesa version is the same, byte for byte.
 """
 
 from __future__ import annotations

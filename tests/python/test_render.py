@@ -292,6 +292,20 @@ def test_png_patterns(mesh, tmp_path):
     assert all(os.path.isfile(x) for x in p)
 
 
+def test_captions(mesh, tmp_path):
+    """With no compare, a caption is drawn only when labels are given; it sits at the top left."""
+    from PIL import Image
+
+    Vs = sequence(mesh, 1)[0]
+    plain = render.render_frames(Vs, mesh[1], out=str(tmp_path / "a.png"), width=W, height=H)
+    named = render.render_frames(Vs, mesh[1], labels=("mine",), out=str(tmp_path / "b.png"), width=W, height=H)
+    none = render.render_frames(Vs, mesh[1], labels=None, out=str(tmp_path / "c.png"), width=W, height=H)
+    a, b, c = (np.asarray(Image.open(p[0]).convert("RGB")) for p in (plain, named, none))
+    assert np.array_equal(a, c)
+    rows, cols = np.nonzero(np.any(a != b, axis=2))
+    assert len(rows) > 20 and rows.max() < 0.15 * H and cols.max() < 0.4 * W
+
+
 def test_mp4_written_and_read_back(mesh, tmp_path):
     imageio = pytest.importorskip("imageio.v2")
     from PIL import Image
