@@ -663,8 +663,8 @@ class Renderer:
         self._mbo.write(data.tobytes())
 
     def _draw_text(self, img: np.ndarray, items) -> None:
-        """Draw text items ``(text, (x, y) in units of the line height, PIL anchor)`` onto img in place.
-        Negative x or y count from the right or bottom edge."""
+        """Draw text items ``(text, (x, y) in units of the line height, PIL anchor[, x offset in px])`` onto
+        img in place, in one Pillow pass. Negative x or y count from the right or bottom edge."""
         from PIL import Image, ImageDraw
 
         font = self._get_font()
@@ -672,8 +672,8 @@ class Renderer:
         draw = ImageDraw.Draw(pil)
         size = self._font_size
         h, w = img.shape[:2]
-        for text, (x, y), anchor in items:
-            px = x * size if x >= 0 else w + x * size
+        for text, (x, y), anchor, *offset in items:
+            px = (x * size if x >= 0 else w + x * size) + (offset[0] if offset else 0)
             py = y * size if y >= 0 else h + y * size
             draw.text((px, py), text, font=font, anchor=anchor, fill=(245, 245, 245),
                       stroke_width=max(1, size // 9), stroke_fill=(0, 0, 0))
@@ -867,12 +867,17 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
             writer.send(None)
         digits = len(str(n_frames))
         for i in range(n_frames):
-            img = r.render(v[i], None if mk is None else mk[i], colors if mk is not None else None, cap1)
+            img = r.render(v[i], None if mk is None else mk[i], colors if mk is not None else None)
             if compare is not None:
-                img2 = r.render(v2[i], None if mk2 is None else mk2[i], colors if mk2 is not None else None,
-                                cap2)
+                img2 = r.render(v2[i], None if mk2 is None else mk2[i], colors if mk2 is not None else None)
                 img = side_by_side(img, img2)
-            r._draw_text(img, [(f"frame {i + 1:>{digits}d}/{n_frames}  {i / fps:6.2f} s", (0.5, -0.4), "ld")])
+            # all text in one pass: the captions, then the counter
+            texts = [(f"frame {i + 1:>{digits}d}/{n_frames}  {i / fps:6.2f} s", (0.5, -0.4), "ld")]
+            if cap1:
+                texts.append((cap1, (0.5, 0.4), "la"))
+            if cap2:
+                texts.append((cap2, (0.5, 0.4), "la", r.width))
+            r._draw_text(img, texts)
             if is_mp4:
                 writer.send(np.ascontiguousarray(img))
             else:
