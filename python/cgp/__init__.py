@@ -8,5 +8,8 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from . import sample
+from .rig import Rig
+from .placement import PlacedMarkers, place_markers
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence", "sample", "Rig", "place_markers", "PlacedMarkers"]

@@ -1,0 +1,582 @@
+"""Marker placement on any face mesh: region masks -> farthest-point sampling -> names, regions and roles.
+
+`place_markers(V, faces, regions=..., count=90)` spreads `count` markers over the face regions in proportion to
+their surface area (the default layout's counts when count=90 and the six default regions are given), by
+farthest-point sampling with Euclidean distances between surface vertices inside each region, kept away from
+the region borders. Markers with a geometric role (mouth corners, lip centres, eye corners and lids, brows,
+nose tip...) are placed first, at the extremes of the mouth / eye openings or at landmarks, and sampling
+continues from them.
+
+Region masks come either from the caller (per-vertex labels or a dict region -> vertex mask) or from the 68
+Multi-PIE landmarks (the ICT-FaceKit `landmarks`), by this rule:
+
+* face frame: x from the centre of landmarks 36-41 to that of 42-47 (subject's right eye -> left eye),
+  up from the mouth centre (48-67) to the eyes' midpoint, made orthogonal to x; IOD = distance between the eye
+  centres.
+* anchors: brows 17-26 -> forehead, plus each brow landmark moved up by 0.45, 0.9 and 1.35 IOD (forehead);
+  eyes 36-47 -> eyes; nose 27-35 -> nose; lips 48-67 and chin contour 6-10 -> mouth; the other contour points
+  0-5 and 11-16, and the points 1/3 and 2/3 of the way from each of them to the nearest eye-lower-lid
+  (40, 41, 46, 47), nostril (31-35) or mouth-corner (48, 54) landmark -> left_cheek / right_cheek by the side
+  of the face (x > 0 in the face frame is the subject's left).
+* each vertex takes the region of its nearest anchor; vertices farther than 0.45 IOD from every anchor (scalp,
+  neck, ears, back of the head) get no region.
+
+Without landmarks, the mesh must follow the library convention (+x subject's left, +y up, face along +z) or
+`frame` must give the rotation into it.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+from .errors import InvalidArgumentError, NonFiniteError
+from .layout import REGIONS, MarkerLayout
+
+_DEFAULT_COUNTS = {"forehead": 14, "eyes": 16, "left_cheek": 14, "right_cheek": 14, "mouth": 20, "nose": 12}
+
+
+class PlacedMarkers(NamedTuple):
+    """The result of place_markers: `vertices` (M,) mesh vertex of each marker and `layout` (names, regions,
+    roles). Unpacks as ``vertices, layout = cgp.place_markers(...)``."""
+    vertices: np.ndarray
+    layout: MarkerLayout
+
+    @property
+    def names(self):
+        return self.layout.names
+
+    @property
+    def regions(self):
+        return self.layout.regions
+
+    @property
+    def roles(self):
+        return self.layout.roles
+
+
+# ------------------------------------------------------------------------------------------------------
+# validation and helpers
+# ------------------------------------------------------------------------------------------------------
+
+def _check_mesh(V, faces):
+    if isinstance(V, (str, bytes)) or V is None:
+        raise TypeError("V must be a numeric array (n, 3)")
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 3:
+        raise InvalidArgumentError(f"V must have shape (n >= 3, 3), got {V.shape}")
+    if not np.all(np.isfinite(V)):
+        raise NonFiniteError(f"V{list(np.argwhere(~np.isfinite(V))[0])} is not finite")
+    F = np.asarray(faces)
+    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] < 1 or not np.issubdtype(F.dtype, np.integer):
+        raise InvalidArgumentError(f"faces must be an integer array (m >= 1, 3), got {F.dtype} {F.shape}")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        raise InvalidArgumentError(f"faces index vertices outside [0, {V.shape[0]})")
+    return V, F.astype(np.int64)
+
+
+def _vertex_areas(V, F):
+    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    out = np.zeros(V.shape[0])
+    for k in range(3):
+        np.add.at(out, F[:, k], a / 3.0)
+    return out
+
+
+def _boundary_loops(F, n):
+    """Closed boundary loops (lists of vertex ids) of a manifold triangle mesh."""
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    uniq, cnt = np.unique(key, return_counts=True)
+    bset = set(uniq[cnt == 1].tolist())
+    nxt = {}
+    for a, b in e:
+        if min(a, b) * n + max(a, b) in bset:
+            nxt[int(a)] = int(b)
+    loops, seen = [], set()
+    for s in list(nxt):
+        if s in seen:
+            continue
+        loop, v = [], s
+        while v not in seen and v in nxt:
+            seen.add(v)
+            loop.append(v)
+            v = nxt[v]
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+def _masks_from_regions(regions, n):
+    """dict region -> bool (n,) mask, from labels (ints into REGIONS or strings) or a mapping."""
+    masks = {}
+    if isinstance(regions, Mapping):
+        for r, m in regions.items():
+            m = np.asarray(m)
+            if m.dtype == bool:
+                if m.shape != (n,):
+                    raise InvalidArgumentError(f"regions['{r}'] must be a boolean mask of shape ({n},), got {m.shape}")
+                masks[str(r)] = m.copy()
+            elif np.issubdtype(m.dtype, np.integer) and m.ndim == 1:
+                if m.size and (m.min() < 0 or m.max() >= n):
+                    raise InvalidArgumentError(f"regions['{r}'] holds vertex indices outside [0, {n})")
+                mm = np.zeros(n, dtype=bool)
+                mm[m] = True
+                masks[str(r)] = mm
+            else:
+                raise InvalidArgumentError(f"regions['{r}'] must be a boolean mask or vertex indices")
+        total = sum(m.astype(np.int64) for m in masks.values())
+        if np.any(total > 1):
+            raise InvalidArgumentError(f"regions: vertex {int(np.argmax(total > 1))} is in more than one region")
+    else:
+        if isinstance(regions, (str, bytes)):
+            raise TypeError("regions must be per-vertex labels or a mapping region -> vertex mask")
+        lab = np.asarray(regions)
+        if lab.shape != (n,):
+            raise InvalidArgumentError(f"regions must have one label per vertex, shape ({n},), got {lab.shape}")
+        if np.issubdtype(lab.dtype, np.integer):
+            if lab.max() >= len(REGIONS):
+                raise InvalidArgumentError(f"regions: integer labels index cgp.REGIONS (0..{len(REGIONS) - 1}, "
+                                           f"negative = none), got {lab.max()}")
+            for i, r in enumerate(REGIONS):
+                if np.any(lab == i):
+                    masks[r] = lab == i
+        elif lab.dtype.kind in "US":
+            for r in dict.fromkeys(lab.tolist()):
+                if r:
+                    masks[str(r)] = lab == r
+        else:
+            raise InvalidArgumentError(f"regions: labels must be integers or strings, got {lab.dtype}")
+    masks = {r: m for r, m in masks.items() if m.any()}
+    if not masks:
+        raise InvalidArgumentError("regions: no vertex is in any region")
+    return masks
+
+
+def _check_landmarks(landmarks, n):
+    lm = np.asarray(landmarks)
+    if lm.shape != (68,) or not np.issubdtype(lm.dtype, np.integer):
+        raise InvalidArgumentError(f"landmarks must be 68 integer vertex indices (Multi-PIE order), got "
+                                   f"{lm.dtype} {lm.shape}")
+    if lm.min() < 0 or lm.max() >= n:
+        raise InvalidArgumentError(f"landmarks index vertices outside [0, {n})")
+    return lm.astype(np.int64)
+
+
+def _landmark_frame(V, lm):
+    P = V[lm]
+    cr, cl = P[36:42].mean(0), P[42:48].mean(0)
+    x = cl - cr
+    iod = float(np.linalg.norm(x))
+    if iod <= 0:
+        raise InvalidArgumentError("landmarks: the two eye centres coincide")
+    x /= iod
+    mid = 0.5 * (cl + cr)
+    up = mid - P[48:68].mean(0)
+    up -= x * (up @ x)
+    nu = np.linalg.norm(up)
+    if nu <= 0:
+        raise InvalidArgumentError("landmarks: the mouth lies on the eye line")
+    up /= nu
+    fwd = np.cross(x, up)
+    return np.stack([x, up, fwd]), mid, iod
+
+
+def regions_from_landmarks(V, faces, landmarks):
+    """Per-vertex region labels (index into cgp.REGIONS, -1 = none) derived from 68 Multi-PIE landmark vertices
+    by the rule in this module's docstring. V (n, 3), faces (m, 3), landmarks (68,) vertex indices."""
+    V, F = _check_mesh(V, faces)
+    lm = _check_landmarks(landmarks, V.shape[0])
+    R, origin, iod = _landmark_frame(V, lm)
+    Q = (V - origin) @ R.T
+    P = Q[lm]
+    anchors, lab = [], []
+
+    def add(pts, region):
+        pts = np.atleast_2d(pts)
+        anchors.append(pts)
+        lab.extend([region] * len(pts))
+
+    brows = P[17:27]
+    add(brows, "forehead")
+    for k in (0.45, 0.9, 1.35):
+        add(brows + np.array([0.0, k * iod, 0.0]), "forehead")
+    add(P[36:48], "eyes")
+    add(P[27:36], "nose")
+    add(P[48:68], "mouth")
+    add(P[6:11], "mouth")
+    inner = P[[40, 41, 46, 47, 31, 32, 33, 34, 35, 48, 54]]
+    for k in list(range(0, 6)) + list(range(11, 17)):
+        c = P[k]
+        near = inner[np.argmin(np.linalg.norm(inner - c, axis=1))]
+        side = "left_cheek" if c[0] > 0 else "right_cheek"
+        add(c, side)
+        add(c + (near - c) / 3.0, side)
+        add(c + 2.0 * (near - c) / 3.0, side)
+    A = np.concatenate(anchors)
+    lab = np.array([REGIONS.index(r) for r in lab])
+    best = np.full(V.shape[0], np.inf)
+    out = np.full(V.shape[0], -1, dtype=np.int64)
+    for i in range(A.shape[0]):
+        d = np.sum((Q - A[i]) ** 2, axis=1)
+        closer = d < best
+        best[closer] = d[closer]
+        out[closer] = lab[i]
+    out[best > (0.45 * iod) ** 2] = -1
+    return out
+
+
+def _allocate(masks, areas, count):
+    names = [r for r in REGIONS if r in masks] + [r for r in masks if r not in REGIONS]
+    if count == 90 and set(masks) == set(REGIONS):
+        return dict(_DEFAULT_COUNTS)
+    if count < len(names):
+        raise InvalidArgumentError(f"count = {count} is smaller than the number of regions ({len(names)})")
+    a = np.array([areas[masks[r]].sum() for r in names])
+    if "left_cheek" in masks and "right_cheek" in masks:      # symmetric counts for the two cheeks
+        i, j = names.index("left_cheek"), names.index("right_cheek")
+        a[i] = a[j] = 0.5 * (a[i] + a[j])
+    extra = count - len(names)
+    q = a / a.sum() * extra
+    c = np.floor(q).astype(int)
+    order = np.argsort(-(q - c), kind="stable")
+    c[order[:extra - c.sum()]] += 1
+    out = {r: int(c[k]) + 1 for k, r in enumerate(names)}
+    if "left_cheek" in out and "right_cheek" in out and out["left_cheek"] != out["right_cheek"]:
+        hi = max(("left_cheek", "right_cheek"), key=lambda r: out[r])
+        lo = "right_cheek" if hi == "left_cheek" else "left_cheek"
+        # give the odd marker to the largest other region, or move it across when there is none
+        others = [r for r in names if r not in ("left_cheek", "right_cheek")]
+        if others:
+            out[hi] -= 1
+            out[max(others, key=lambda r: a[names.index(r)])] += 1
+        else:
+            out[hi] -= 1
+            out[lo] += 1
+    return out
+
+
+def _hungarian(C):
+    """Minimum-cost perfect assignment for a square cost matrix (O(n^3)); returns col index per row."""
+    n = C.shape[0]
+    u, v = np.zeros(n + 1), np.zeros(n + 1)
+    p = np.zeros(n + 1, dtype=np.int64)
+    way = np.zeros(n + 1, dtype=np.int64)
+    for i in range(1, n + 1):
+        p[0] = i
+        j0 = 0
+        minv = np.full(n + 1, np.inf)
+        used = np.zeros(n + 1, dtype=bool)
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            cur = C[i0 - 1, :] - u[i0] - v[1:]
+            free = ~used[1:]
+            upd = free & (cur < minv[1:])
+            minv[1:][upd] = cur[upd]
+            way[1:][upd] = j0
+            cand = np.where(free, minv[1:], np.inf)
+            j1 = int(np.argmin(cand)) + 1
+            delta = cand[j1 - 1]
+            u[p[used]] += delta
+            v[used] -= delta
+            minv[1:][free] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    col = np.empty(n, dtype=np.int64)
+    col[p[1:] - 1] = np.arange(n)
+    return col
+
+
+@functools.lru_cache(maxsize=1)
+def _template():
+    """Default-layout marker positions on the sample face (seed 0), as a read-only (90, 3) array."""
+    from . import sample
+    f = sample.face(0)
+    m = f.markers.copy()
+    m.flags.writeable = False
+    return m
+
+
+def _fps(Q, cand, k, seeds, border_d):
+    """Farthest-point sampling of k points among vertex ids `cand` (positions Q), continuing from `seeds`."""
+    P = Q[cand]
+    mind = 1.5 * border_d.copy() if border_d is not None else np.full(cand.size, np.inf)
+    chosen = []
+    for s in seeds:
+        mind = np.minimum(mind, np.sum((P - Q[s]) ** 2, axis=1) ** 0.5)
+    for _ in range(k):
+        i = int(np.argmax(mind))
+        chosen.append(int(cand[i]))
+        mind = np.minimum(mind, np.sum((P - P[i]) ** 2, axis=1) ** 0.5)
+        mind[i] = -1.0
+    return chosen
+
+
+def _border_distance(Q, F, mask):
+    """Euclidean distance of each vertex of `mask` to the nearest vertex on the region's border with other
+    vertices (not to the open mesh boundary)."""
+    inside = mask[F]
+    mixed = inside.any(1) & ~inside.all(1)
+    border = np.unique(F[mixed][~inside[mixed]])     # outside vertices that touch the region
+    cand = np.flatnonzero(mask)
+    if border.size == 0:
+        return None
+    d = np.full(cand.size, np.inf)
+    B = Q[border]
+    for s in range(0, B.shape[0], 256):
+        dd = np.min(np.sum((Q[cand][:, None, :] - B[None, s:s + 256, :]) ** 2, axis=2), axis=1)
+        d = np.minimum(d, dd)
+    return np.sqrt(d)
+
+
+def _nearest_in(Q, cand, point):
+    return int(cand[int(np.argmin(np.sum((Q[cand] - point) ** 2, axis=1)))])
+
+
+def _role_seeds(Q, F, masks, lm):
+    """Default-layout marker name -> vertex for the markers with a geometric role."""
+    seeds = {}
+    cands = {r: np.flatnonzero(m) for r, m in masks.items()}
+
+    def put(name, region, point):
+        if region in cands:
+            seeds[name] = _nearest_in(Q, cands[region], point)
+
+    if lm is not None:
+        P = Q[lm]
+        L = P[:, 0] > 0
+
+        def side_pair(a, b):                  # (left, right) of two landmark ids by x
+            return (a, b) if P[a, 0] > P[b, 0] else (b, a)
+        cl, cr = side_pair(48, 54)
+        put("mouth_corner_L", "mouth", P[cl])
+        put("mouth_corner_R", "mouth", P[cr])
+        put("lip_upper_inner_C", "mouth", P[62])
+        put("lip_lower_inner_C", "mouth", P[66])
+        put("lip_upper_outer_C", "mouth", P[51])
+        put("lip_lower_outer_C", "mouth", P[57])
+        put("chin_C", "mouth", P[8])
+        for eye in (range(36, 42), range(42, 48)):
+            e = np.array(eye)
+            S = "L" if L[e].mean() > 0.5 else "R"
+            corners = e[[0, 3]]
+            inner, outer = sorted(corners, key=lambda k: abs(P[k, 0]))
+            put(f"eye_corner_inner_{S}", "eyes", P[inner])
+            put(f"eye_corner_outer_{S}", "eyes", P[outer])
+            put(f"lid_upper_mid_{S}", "eyes", P[e[[1, 2]]].mean(0))
+            put(f"lid_lower_mid_{S}", "eyes", P[e[[4, 5]]].mean(0))
+        for brow in (range(17, 22), range(22, 27)):
+            b = np.array(brow)
+            S = "L" if L[b].mean() > 0.5 else "R"
+            inner, outer = sorted(b[[0, 4]], key=lambda k: abs(P[k, 0]))
+            put(f"brow_inner_{S}", "forehead", P[inner])
+            put(f"brow_outer_{S}", "forehead", P[outer])
+            put(f"brow_mid_{S}", "forehead", P[b[2]])
+        put("nose_tip", "nose", P[30])
+        put("nose_bridge_upper", "nose", P[27])
+        put("subnasale", "nose", P[33])
+        return seeds
+
+    # no landmarks: use the mesh openings (boundary loops) that lie in the mouth / eye regions
+    loops = _boundary_loops(F, Q.shape[0])
+    for loop in loops:
+        for region in ("mouth", "eyes"):
+            if region not in masks or masks[region][loop].mean() < 0.8:
+                continue
+            P = Q[loop]
+            c = P.mean(0)
+            S = "L" if c[0] > 0 else "R"
+            i_max, i_min = loop[np.argmax(P[:, 0])], loop[np.argmin(P[:, 0])]
+            near_c = np.abs(P[:, 0] - c[0]) < 0.15 * (P[:, 0].max() - P[:, 0].min())
+            top = loop[near_c][np.argmax(P[near_c, 1])]
+            bot = loop[near_c][np.argmin(P[near_c, 1])]
+            if region == "mouth":
+                seeds.update(mouth_corner_L=int(i_max), mouth_corner_R=int(i_min),
+                             lip_upper_inner_C=int(top), lip_lower_inner_C=int(bot))
+            else:
+                inner, outer = (i_min, i_max) if S == "L" else (i_max, i_min)
+                seeds.update({f"eye_corner_inner_{S}": int(inner), f"eye_corner_outer_{S}": int(outer),
+                              f"lid_upper_mid_{S}": int(top), f"lid_lower_mid_{S}": int(bot)})
+    # markers at typical proportions from the openings: outer lip borders and chin below / above the inner lip
+    # points (fractions of the half mouth width), brows above the eye corners and lids (fractions of the eye width)
+    if "mouth_corner_L" in seeds and "lip_upper_inner_C" in seeds:
+        hw = 0.5 * (Q[seeds["mouth_corner_L"], 0] - Q[seeds["mouth_corner_R"], 0])
+        top, bot = Q[seeds["lip_upper_inner_C"]], Q[seeds["lip_lower_inner_C"]]
+        put("lip_upper_outer_C", "mouth", top + [0.0, 0.34 * hw, 0.0])
+        put("lip_lower_outer_C", "mouth", bot - [0.0, 0.38 * hw, 0.0])
+        put("chin_C", "mouth", bot - [0.0, 1.45 * hw, 0.0])
+    for S in ("L", "R"):
+        if f"eye_corner_inner_{S}" in seeds and f"lid_upper_mid_{S}" in seeds:
+            ci, co = Q[seeds[f"eye_corner_inner_{S}"]], Q[seeds[f"eye_corner_outer_{S}"]]
+            w = float(np.linalg.norm(co - ci))
+            put(f"brow_inner_{S}", "forehead", ci + [0.0, 0.55 * w, 0.0])
+            put(f"brow_mid_{S}", "forehead", Q[seeds[f"lid_upper_mid_{S}"]] + [0.0, 0.5 * w, 0.0])
+            put(f"brow_outer_{S}", "forehead", co + [0.0, 0.55 * w, 0.0])
+    if "nose" in cands:
+        seeds["nose_tip"] = int(cands["nose"][np.argmax(Q[cands["nose"], 2])])
+    return seeds
+
+
+def _generic_roles(Q, mv, names, regions):
+    """Roles of a generic layout, assigned from the marker positions (face frame Q)."""
+    roles = {}
+    idx = {r: [i for i, g in enumerate(regions) if g == r] for r in set(regions)}
+    P = Q[mv]
+    if len(idx.get("mouth", [])) >= 2:
+        m = np.array(idx["mouth"])
+        roles["mouth_corner_left"] = names[m[np.argmax(P[m, 0])]]
+        roles["mouth_corner_right"] = names[m[np.argmin(P[m, 0])]]
+        cx = P[m, 0].mean()
+        span = np.ptp(P[m, 0])
+        mid = m[np.abs(P[m, 0] - cx) <= 0.25 * span]
+        if mid.size >= 2:
+            roles["upper_lip"] = names[mid[np.argmax(P[mid, 1])]]
+            roles["lower_lip"] = names[mid[np.argmin(P[mid, 1])]]
+    if len(idx.get("nose", [])) >= 1:
+        m = np.array(idx["nose"])
+        roles["nose_tip"] = names[m[np.argmax(P[m, 2])]]
+    if len(idx.get("forehead", [])) >= 1:
+        m = np.array(idx["forehead"])
+        roles["forehead_center"] = names[m[np.argmax(P[m, 1] - np.abs(P[m, 0]))]]
+    if len(idx.get("eyes", [])) >= 4:
+        m = np.array(idx["eyes"])
+        for S, sel in (("left", P[m, 0] > 0), ("right", P[m, 0] <= 0)):
+            e = m[sel]
+            if e.size >= 4:
+                roles[f"eye_upper_{S}"] = names[e[np.argmax(P[e, 1])]]
+                roles[f"eye_lower_{S}"] = names[e[np.argmin(P[e, 1])]]
+                ax = np.abs(P[e, 0])
+                roles[f"eye_inner_{S}"] = names[e[np.argmin(ax)]]
+                roles[f"eye_outer_{S}"] = names[e[np.argmax(ax)]]
+    return roles
+
+
+# ------------------------------------------------------------------------------------------------------
+# public
+# ------------------------------------------------------------------------------------------------------
+
+def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame=None) -> PlacedMarkers:
+    """Place a marker layout on a face mesh.
+
+    Parameters
+    ----------
+    V : (n, 3) vertex positions (any unit); faces : (m, 3) integer triangles.
+    regions : per-vertex labels ((n,) ints indexing cgp.REGIONS with negative = none, or (n,) strings with
+        "" = none) or a mapping region -> boolean (n,) mask or vertex indices. None derives them from
+        `landmarks` (see the module docstring for the rule).
+    count : number of markers. With count=90 and exactly the six default regions the result uses the
+        default layout (MarkerLayout.default(): its names, regions, counts, roles and stabilisers); otherwise
+        the counts follow region area (at least one per region, equal counts for the two cheeks), the names
+        are ``<region>_<k>`` and the roles are assigned geometrically from the marker positions.
+    landmarks : optional (68,) vertex indices of the Multi-PIE landmarks (as in the ICT data); they give the
+        face frame, the region masks when `regions` is None, and the vertices of the role markers.
+    frame : optional (3, 3) rotation whose rows are the subject's left, up and forward directions in the
+        mesh's coordinates (default: from landmarks, else the identity, i.e. the library convention).
+
+    Returns
+    -------
+    PlacedMarkers(vertices (count,) distinct vertex ids, layout MarkerLayout).
+
+    Deterministic; pure numpy; a few tens of milliseconds for a 10k-vertex face.
+    """
+    V, F = _check_mesh(V, faces)
+    n = V.shape[0]
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise InvalidArgumentError(f"count must be a positive integer, got {count!r}")
+    lm = None if landmarks is None else _check_landmarks(landmarks, n)
+    if frame is not None:
+        Rf = np.asarray(frame, dtype=np.float64)
+        if Rf.shape != (3, 3) or not np.all(np.isfinite(Rf)):
+            raise InvalidArgumentError(f"frame must be a finite (3, 3) rotation, got shape {Rf.shape}")
+        if not np.allclose(Rf @ Rf.T, np.eye(3), atol=1e-6) or np.linalg.det(Rf) < 0:
+            raise InvalidArgumentError("frame must be a proper rotation (orthonormal rows, determinant +1)")
+        origin = V.mean(0)
+    elif lm is not None:
+        Rf, origin, _ = _landmark_frame(V, lm)
+    else:
+        Rf, origin = np.eye(3), V.mean(0)
+    if regions is None:
+        if lm is None:
+            raise InvalidArgumentError("place_markers needs regions= (labels or masks) or landmarks=")
+        regions = regions_from_landmarks(V, F, lm)
+    masks = _masks_from_regions(regions, n)
+    Q = (V - origin) @ Rf.T
+    areas = _vertex_areas(V, F)
+    counts = _allocate(masks, areas, int(count))
+    for r, c in counts.items():
+        if c > masks[r].sum():
+            raise InvalidArgumentError(f"region '{r}' has {int(masks[r].sum())} vertices, fewer than the {c} "
+                                       f"markers it needs")
+    default = counts == _DEFAULT_COUNTS and int(count) == 90
+    if default:
+        layout0 = MarkerLayout.default()
+        seeds = _role_seeds(Q, F, masks, lm)
+        # keep seeds inside their own region and distinct
+        used = set()
+        for name in list(seeds):
+            r = layout0.regions[layout0.index(name)]
+            if not masks[r][seeds[name]] or seeds[name] in used:
+                del seeds[name]
+            else:
+                used.add(seeds[name])
+        T = _template()
+        mv = np.full(len(layout0), -1, dtype=np.int64)
+        for name, v in seeds.items():
+            mv[layout0.index(name)] = v
+        # map the template face onto this one with a 2-D affine fit on the seeded role markers (front view of
+        # the face frame); the names of the sampled markers then follow the nearest mapped template markers
+        fixed_all = np.flatnonzero(mv >= 0)
+        Tm = None
+        if fixed_all.size >= 3:
+            X = np.c_[T[fixed_all, :2], np.ones(fixed_all.size)]
+            Aff, *_ = np.linalg.lstsq(X, Q[mv[fixed_all], :2], rcond=None)
+            if np.linalg.matrix_rank(X) == 3:
+                Tm = np.c_[T[:, :2], np.ones(T.shape[0])] @ Aff
+        for r in REGIONS:
+            cand = np.flatnonzero(masks[r])
+            cand = cand[~np.isin(cand, mv[mv >= 0])]
+            slots = layout0.region_indices(r)
+            fixed = [int(s) for s in slots if mv[s] >= 0]
+            free = [int(s) for s in slots if mv[s] < 0]
+            bd = _border_distance(Q, F, masks[r] & np.isin(np.arange(n), cand))
+            pts = _fps(Q, cand, len(free), [int(mv[s]) for s in fixed], bd)
+            if not free:
+                continue
+            a = Q[np.array(pts)][:, :2]
+            if Tm is not None:
+                b = Tm[np.array(free)]
+            else:   # no usable seeds: normalise both point sets by their centroid and spread
+                allp = np.array([int(mv[s]) for s in fixed] + pts)
+                tgt, tmpl = Q[allp][:, :2], T[np.array(fixed + free)][:, :2]
+                mu_t, sd_t = tgt.mean(0), tgt.std(0) + 1e-12
+                mu_m, sd_m = tmpl.mean(0), tmpl.std(0) + 1e-12
+                a = (a - mu_t) / sd_t
+                b = (tmpl[len(fixed):] - mu_m) / sd_m
+            C = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
+            col = _hungarian(C)
+            for i, j in enumerate(col):
+                mv[free[j]] = pts[i]
+        return PlacedMarkers(mv, layout0)
+    names, regs, mv = [], [], []
+    for r, c in counts.items():
+        cand = np.flatnonzero(masks[r])
+        bd = _border_distance(Q, F, masks[r])
+        pts = _fps(Q, cand, c, [], bd)
+        # order each region's markers top-to-bottom, then by x, so names are stable and readable
+        pts = sorted(pts, key=lambda v: (-round(float(Q[v, 1]), 6), float(Q[v, 0])))
+        for k, v in enumerate(pts):
+            names.append(f"{r}_{k:02d}")
+            regs.append(r)
+            mv.append(v)
+    mv = np.array(mv, dtype=np.int64)
+    roles = _generic_roles(Q, mv, names, regs)
+    return PlacedMarkers(mv, MarkerLayout(names, regs, roles))

@@ -1,0 +1,191 @@
+"""Linear blendshape rigs: a neutral mesh plus one vertex-delta field per named shape.
+
+A frame of the rig is ``neutral + sum_k w_k * deltas[k]`` (weights usually in [0, 1], not clipped here).
+Names follow the ARKit convention with ``_L`` / ``_R`` for the subject's own left / right (+x / -x when the face
+looks along +z with +y up). Units are those of the neutral mesh (millimetres for `cgp.sample`).
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence as _Seq
+
+import numpy as np
+
+from .errors import InvalidArgumentError, NonFiniteError
+from .layout import MarkerLayout
+from .sequence import Sequence
+
+
+def _finite(a: np.ndarray, name: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise NonFiniteError(f"{name}{list(bad)} is not finite")
+    return a
+
+
+class Rig:
+    """A linear blendshape rig.
+
+    Parameters
+    ----------
+    neutral : array (n, 3), the rest mesh.
+    faces : integer array (m, 3), triangles indexing `neutral`.
+    names : K unique shape names (ARKit style, e.g. ``jawOpen``, ``eyeBlink_L``).
+    deltas : array (K, n, 3), shape minus neutral, in the units of `neutral`.
+    marker_vertices : optional (M,) integer vertex of each marker (needed by `markers` and `sequence`).
+    layout : optional MarkerLayout with M markers (needed by `sequence`).
+
+    The arrays are copied and made read-only; a Rig is immutable and safe to share between threads.
+    """
+
+    def __init__(self, neutral, faces, names: _Seq[str], deltas, marker_vertices=None,
+                 layout: MarkerLayout | None = None):
+        V = np.array(neutral, dtype=np.float64)
+        if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 1:
+            raise InvalidArgumentError(f"neutral must have shape (n, 3), got {V.shape}")
+        _finite(V, "neutral")
+        F = np.array(faces)
+        if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
+            raise InvalidArgumentError(f"faces must be an integer array (m, 3), got {F.dtype} {F.shape}")
+        if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
+            raise InvalidArgumentError(f"faces index vertices outside [0, {V.shape[0]})")
+        if isinstance(names, str):
+            raise TypeError("names must be a sequence of shape names, not a single string")
+        names = tuple(str(n) for n in names)
+        if len(set(names)) != len(names):
+            dup = [n for n in names if names.count(n) > 1][0]
+            raise InvalidArgumentError(f"names: shape '{dup}' appears twice")
+        D = np.array(deltas, dtype=np.float64)
+        if D.shape != (len(names),) + V.shape:
+            raise InvalidArgumentError(f"deltas must have shape (K={len(names)}, n={V.shape[0]}, 3), got {D.shape}")
+        _finite(D, "deltas")
+        mv = None
+        if marker_vertices is not None:
+            mv = np.array(marker_vertices)
+            if mv.ndim != 1 or not np.issubdtype(mv.dtype, np.integer):
+                raise InvalidArgumentError(f"marker_vertices must be a 1-D integer array, got {mv.dtype} {mv.shape}")
+            if mv.size and (mv.min() < 0 or mv.max() >= V.shape[0]):
+                raise InvalidArgumentError(f"marker_vertices index vertices outside [0, {V.shape[0]})")
+            mv = mv.astype(np.int64)
+        if layout is not None:
+            if not isinstance(layout, MarkerLayout):
+                raise TypeError("layout must be a cgp.MarkerLayout")
+            if mv is None or len(layout) != mv.shape[0]:
+                raise InvalidArgumentError("layout needs marker_vertices with one vertex per layout marker")
+        for a in (V, F, D) + ((mv,) if mv is not None else ()):
+            a.flags.writeable = False
+        self._neutral, self._faces, self._names, self._deltas = V, F.astype(np.int64), names, D
+        self._faces.flags.writeable = False
+        self._mv, self._layout = mv, layout
+        self._index = {n: k for k, n in enumerate(names)}
+
+    # ---- properties ----
+    @property
+    def neutral(self) -> np.ndarray:
+        return self._neutral
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self._faces
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def deltas(self) -> np.ndarray:
+        return self._deltas
+
+    @property
+    def marker_vertices(self) -> np.ndarray | None:
+        return self._mv
+
+    @property
+    def layout(self) -> MarkerLayout | None:
+        return self._layout
+
+    @property
+    def n_shapes(self) -> int:
+        return len(self._names)
+
+    @property
+    def n_vertices(self) -> int:
+        return self._neutral.shape[0]
+
+    def index(self, name: str) -> int:
+        """The index of a shape by name."""
+        try:
+            return self._index[name]
+        except KeyError:
+            raise InvalidArgumentError(f"unknown shape '{name}'; the rig has {list(self._names)}") from None
+
+    # ---- evaluation ----
+    def weights(self, weights) -> np.ndarray:
+        """Weights as a float array (K,) or (F, K): from an array in shape order, or a mapping name -> weight
+        (a number or an (F,) track; shapes not named get 0)."""
+        K = self.n_shapes
+        if isinstance(weights, Mapping):
+            tracks = {}
+            for name, w in weights.items():
+                k = self.index(name)
+                tracks[k] = np.asarray(w, dtype=np.float64)
+                if tracks[k].ndim > 1:
+                    raise InvalidArgumentError(f"weights['{name}'] must be a number or a 1-D track")
+            lens = {t.shape[0] for t in tracks.values() if t.ndim == 1}
+            if len(lens) > 1:
+                raise InvalidArgumentError(f"weights: tracks have different lengths {sorted(lens)}")
+            W = np.zeros((lens.pop(), K) if lens else (K,))
+            for k, t in tracks.items():
+                W[..., k] = t
+        else:
+            if isinstance(weights, (str, bytes)) or weights is None:
+                raise TypeError("weights must be a numeric array or a mapping shape name -> weight")
+            try:
+                W = np.asarray(weights, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise TypeError("weights must be a numeric array or a mapping shape name -> weight") from None
+            if W.ndim not in (1, 2) or W.shape[-1] != K:
+                raise InvalidArgumentError(f"weights must have shape (K={K},) or (F, K={K}), got {W.shape}")
+        return _finite(W, "weights")
+
+    def mesh(self, weights) -> np.ndarray:
+        """The mesh for weights (K,) -> (n, 3), or for a weight track (F, K) -> (F, n, 3)."""
+        W = self.weights(weights)
+        flat = self._deltas.reshape(self.n_shapes, -1)
+        return (W @ flat).reshape(W.shape[:-1] + self._neutral.shape) + self._neutral
+
+    def markers(self, weights) -> np.ndarray:
+        """The mesh at the marker vertices: (M, 3) for weights (K,), (F, M, 3) for a track (F, K).
+        Computes only the marker vertices (cheap for long tracks)."""
+        if self._mv is None:
+            raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
+        W = self.weights(weights)
+        sub = self._deltas[:, self._mv, :].reshape(self.n_shapes, -1)
+        return (W @ sub).reshape(W.shape[:-1] + (self._mv.shape[0], 3)) + self._neutral[self._mv]
+
+    def sequence(self, weights, fps: float, mesh: str | None = "rest", neutral: int = 0) -> Sequence:
+        """A cgp.Sequence driven by a weight track (F, K) at `fps` frames per second.
+
+        mesh : "rest" attaches the neutral mesh and marker vertices (light); "frames" attaches the full (F, n, 3)
+            mesh sequence (F * n * 24 bytes); None attaches no mesh.
+        neutral : the neutral frame index stored in the sequence (frame 0 by default; make it a frame whose
+            weights are all zero if the rest mesh should match it).
+        """
+        if self._layout is None or self._mv is None:
+            raise InvalidArgumentError("rig.sequence needs a rig with a layout and marker_vertices")
+        W = self.weights(weights)
+        if W.ndim == 1:
+            W = W[None, :]
+        markers = self.markers(W)
+        if mesh is None:
+            return Sequence(markers, self._layout, fps, neutral=neutral)
+        if mesh == "rest":
+            return Sequence(markers, self._layout, fps, mesh=(self._neutral, self._faces),
+                            marker_vertices=self._mv, neutral=neutral)
+        if mesh == "frames":
+            return Sequence(markers, self._layout, fps, mesh=(self.mesh(W), self._faces),
+                            marker_vertices=self._mv, neutral=neutral)
+        raise InvalidArgumentError(f"mesh must be 'rest', 'frames' or None, got {mesh!r}")
+
+    def __repr__(self) -> str:
+        return f"Rig({self.n_shapes} shapes on {self.n_vertices} vertices)"
