@@ -13,7 +13,7 @@ Multi-PIE landmarks (the ICT-FaceKit `landmarks`), by this rule:
 * face frame: x from the centre of landmarks 36-41 to that of 42-47 (subject's right eye -> left eye),
   up from the mouth centre (48-67) to the eyes' midpoint, made orthogonal to x; IOD = distance between the eye
   centres.
-* anchors: brows 17-26 -> forehead, plus each brow landmark moved up by 0.45, 0.9 and 1.35 IOD (forehead);
+* anchors: brows 17-26 -> forehead, plus each brow landmark moved up by 0.4, 0.8 and 1.15 IOD (forehead);
   eyes 36-47 -> eyes; nose 27-35 -> nose; lips 48-67 and chin contour 6-10 -> mouth; the other contour points
   0-5 and 11-16, and the points 1/3 and 2/3 of the way from each of them to the nearest eye-lower-lid
   (40, 41, 46, 47), nostril (31-35) or mouth-corner (48, 54) landmark -> left_cheek / right_cheek by the side
@@ -200,7 +200,7 @@ def regions_from_landmarks(V, faces, landmarks):
 
     brows = P[17:27]
     add(brows, "forehead")
-    for k in (0.45, 0.9, 1.35):
+    for k in (0.4, 0.8, 1.15):
         add(brows + np.array([0.0, k * iod, 0.0]), "forehead")
     add(P[36:48], "eyes")
     add(P[27:36], "nose")
@@ -321,12 +321,14 @@ def _fps(Q, cand, k, seeds, border_d):
     return chosen
 
 
-def _border_distance(Q, F, mask):
+def _border_distance(Q, F, mask, rim=None):
     """Euclidean distance of each vertex of `mask` to the nearest vertex on the region's border with other
-    vertices (not to the open mesh boundary)."""
+    vertices or on the outer rim `rim` (the openings of eyes and mouth do not repel)."""
     inside = mask[F]
     mixed = inside.any(1) & ~inside.all(1)
     border = np.unique(F[mixed][~inside[mixed]])     # outside vertices that touch the region
+    if rim is not None:
+        border = np.union1d(border, rim)
     cand = np.flatnonzero(mask)
     if border.size == 0:
         return None
@@ -512,6 +514,8 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
     Q = (V - origin) @ Rf.T
     areas = _vertex_areas(V, F)
     counts = _allocate(masks, areas, int(count))
+    loops = _boundary_loops(F, n)
+    rim = max(loops, key=len) if loops else None      # the outer rim: the longest boundary loop
     for r, c in counts.items():
         if c > masks[r].sum():
             raise InvalidArgumentError(f"region '{r}' has {int(masks[r].sum())} vertices, fewer than the {c} "
@@ -547,7 +551,7 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
             slots = layout0.region_indices(r)
             fixed = [int(s) for s in slots if mv[s] >= 0]
             free = [int(s) for s in slots if mv[s] < 0]
-            bd = _border_distance(Q, F, masks[r] & np.isin(np.arange(n), cand))
+            bd = _border_distance(Q, F, masks[r] & np.isin(np.arange(n), cand), rim)
             pts = _fps(Q, cand, len(free), [int(mv[s]) for s in fixed], bd)
             if not free:
                 continue
@@ -569,7 +573,7 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
     names, regs, mv = [], [], []
     for r, c in counts.items():
         cand = np.flatnonzero(masks[r])
-        bd = _border_distance(Q, F, masks[r])
+        bd = _border_distance(Q, F, masks[r], rim)
         pts = _fps(Q, cand, c, [], bd)
         # order each region's markers top-to-bottom, then by x, so names are stable and readable
         pts = sorted(pts, key=lambda v: (-round(float(Q[v, 1]), 6), float(Q[v, 0])))

@@ -106,7 +106,7 @@ def _build_topology(p):
     U, Vv = np.meshgrid(u, v)                     # (ny, nx)
     W, H = p["W"], p["H"]
     neg = np.maximum(0.0, -Vv)
-    X0 = W * U * (1.0 - 0.15 * Vv ** 4) * (1.0 - 0.38 * neg ** 2)
+    X0 = W * U * (1.0 - 0.15 * Vv ** 4) * (1.0 - 0.30 * neg ** 2)
     Y0 = p["yc"] + H * Vv * (1.0 - 0.12 * U ** 4)
 
     def col_of(x, j):
@@ -132,7 +132,14 @@ def _build_topology(p):
     I, J = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1))
     I, J = I.ravel(), J.ravel()
     a_, b_, c_, d_ = ids[J, I], ids[J, I + 1], ids[J + 1, I + 1], ids[J + 1, I]
+    # diagonal: the shorter one on the lifted (unopened) surface; ties (flat, symmetric cells) mirrored about
+    # x = 0 so the mesh is left/right symmetric
+    P = _lift(X0.ravel(), Y0.ravel(), p)
+    lac = np.linalg.norm(P[a_] - P[c_], axis=1)
+    lbd = np.linalg.norm(P[b_] - P[d_], axis=1)
     right = (I + 0.5) > (nx - 1) / 2.0
+    tie = np.abs(lac - lbd) <= 1e-9 * (lac + lbd)
+    right = np.where(tie, right, lac < lbd)
     t1 = np.where(right[:, None], np.stack([a_, b_, c_], 1), np.stack([a_, b_, d_], 1))
     t2 = np.where(right[:, None], np.stack([a_, c_, d_], 1), np.stack([b_, c_, d_], 1))
     faces = np.concatenate([t1, t2])
@@ -213,7 +220,7 @@ def _height(X, Y, p):
     ax = np.abs(X)
     h = -np.maximum(0.0, Y - 35.0) ** 2 / (2 * 110.0)            # forehead slopes back
     h -= np.maximum(0.0, -Y - 10.0) ** 2 / (2 * 260.0)           # lower face recedes
-    h -= np.maximum(0.0, -88.0 - Y) ** 2 / (2 * 7.0)             # under the chin
+    h -= np.maximum(0.0, -88.0 - Y) ** 2 / (2 * 12.0)             # under the chin
     # nose: bridge -> tip profile A(Y), width s(Y)
     ty, nh = p["nose_tip_y"], p["nose_h"]
     top = p["eye_y"] + 2.0
@@ -304,7 +311,7 @@ def _marker_targets(p):
         t[f"brow_mid_{S}"] = (s * ex, by + 2.0)
         t[f"brow_outer_{S}"] = (s * (ex + hw + 1.0), by - 1.0)
         t[f"forehead_low_{S}"] = (s * 28.0, by + 15.0)
-        t[f"forehead_high_{S}"] = (s * 28.0, by + 35.0)
+        t[f"forehead_high_{S}"] = (s * 28.0, by + 31.0)
         t[f"temple_{S}"] = (s * (ex + hw + 17.0), by - 4.0)
         c = {"cheekbone_inner": (ex - 7.0, ey - 20.0), "cheekbone_mid": (ex + 8.0, ey - 18.0),
              "cheekbone_outer": (ex + 23.0, ey - 16.0), "cheek_upper_inner": (mw + 3.0, ty - 2.0),
@@ -324,7 +331,7 @@ def _marker_targets(p):
         t[f"nose_side_upper_{S}"] = (s * 8.5 * nw, ey - 8.0)
         t[f"nose_side_lower_{S}"] = (s * 12.0 * nw, ty + 8.0)
     t["forehead_center_low"] = (0.0, by + 13.0)
-    t["forehead_center_high"] = (0.0, by + 33.0)
+    t["forehead_center_high"] = (0.0, by + 34.0)
     t["lip_upper_outer_C"] = (0.0, my + 8.0)
     t["lip_lower_outer_C"] = (0.0, my - 10.0)
     t["chin_upper_C"] = (0.0, my - 19.0)
@@ -423,13 +430,13 @@ def _rig_deltas(topo, p, V, F, lift):
         D[f"mouthFrown_{S}"] = np.stack([s * 1.5 * Wk, -5.0 * Wk, -1.0 * Wk], 1)
 
     by, ex = p["brow_y"], p["eye_x"]
-    Wi = _gauss(X0, Y0, 0, by, 22.0, 5.0, 18.0)
+    Wi = _gauss(X0, Y0, 0, by, 22.0, 7.0, 18.0)
     D["browInnerUp"] = np.stack([0.0 * Wi, 7.0 * Wi, 0.5 * Wi], 1)
     for S, s in (("L", 1.0), ("R", -1.0)):
         side = sideL if s > 0 else 1.0 - sideL
-        Wo = _gauss(X0, Y0, s * (ex + 10.0), by, 13.0, 5.0, 16.0) * side
+        Wo = _gauss(X0, Y0, s * (ex + 10.0), by, 13.0, 7.0, 16.0) * side
         D[f"browOuterUp_{S}"] = np.stack([0.0 * Wo, 7.0 * Wo, 0.3 * Wo], 1)
-        Wd = _gauss(X0, Y0, s * (ex - 6.0), by, 14.0, 5.0, 12.0) * side
+        Wd = _gauss(X0, Y0, s * (ex - 6.0), by, 14.0, 6.0, 12.0) * side
         D[f"browDown_{S}"] = np.stack([-s * 3.0 * Wd, -5.0 * Wd, 1.5 * Wd], 1)
 
     # blinks: re-open the domain with the upper lid on the lower one (slides over the eyeball surface)
@@ -561,8 +568,16 @@ def performance(seed: int = 0, frames: int = 500, fps: float = 30.0) -> Performa
 
     tt = rng.uniform(0.5, 2.0)
     kinds = ("smile", "frown", "browUp", "browDown", "puff")
+    # every expression once per cycle, in a random order; each cycle starts with a brow movement
+    schedule = []
+    while len(schedule) < 4 + int(T):
+        brow = ["browUp", "browDown"][int(rng.integers(2))]
+        rest = [kinds[i] for i in rng.permutation(len(kinds)) if kinds[i] != brow]
+        schedule += [brow] + rest
+    ev = 0
     while tt < T:
-        kind = kinds[int(rng.integers(len(kinds)))]
+        kind = schedule[ev]
+        ev += 1
         rise, hold, fall = rng.uniform(0.4, 1.0), rng.uniform(0.8, 2.5), rng.uniform(0.5, 1.2)
         env = plateau(tt, rise, hold, fall)
         a = rng.uniform(0.35, 0.85)
