@@ -68,7 +68,7 @@ def _check_mesh(V, faces):
     if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 3:
         raise InvalidArgumentError(f"V must have shape (n >= 3, 3), got {V.shape}")
     if not np.all(np.isfinite(V)):
-        raise NonFiniteError(f"V{list(np.argwhere(~np.isfinite(V))[0])} is not finite")
+        raise NonFiniteError(f"V{[int(i) for i in np.argwhere(~np.isfinite(V))[0]]} is not finite")
     F = np.asarray(faces)
     if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] < 1 or not np.issubdtype(F.dtype, np.integer):
         raise InvalidArgumentError(f"faces must be an integer array (m >= 1, 3), got {F.dtype} {F.shape}")
@@ -86,17 +86,14 @@ def _vertex_areas(V, F):
 
 
 def _boundary_loops(F, n):
-    """Closed boundary loops (lists of vertex ids) of a manifold triangle mesh."""
+    """Closed boundary loops (arrays of vertex ids) of a manifold triangle mesh."""
     e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
     uniq, cnt = np.unique(key, return_counts=True)
-    bset = set(uniq[cnt == 1].tolist())
-    nxt = {}
-    for a, b in e:
-        if min(a, b) * n + max(a, b) in bset:
-            nxt[int(a)] = int(b)
+    be = e[np.isin(key, uniq[cnt == 1])]
+    nxt = dict(zip(be[:, 0].tolist(), be[:, 1].tolist()))
     loops, seen = [], set()
-    for s in list(nxt):
+    for s in be[:, 0].tolist():
         if s in seen:
             continue
         loop, v = [], s
@@ -306,17 +303,19 @@ def _template():
     return m
 
 
-def _fps(Q, cand, k, seeds, border_d):
-    """Farthest-point sampling of k points among vertex ids `cand` (positions Q), continuing from `seeds`."""
+def _fps(Q, cand, k, seed_points, border_d):
+    """Farthest-point sampling of k vertex ids among `cand` (positions Q), continuing from the points
+    `seed_points` (an (s, 3) array of positions already taken) and kept away from the region border by the
+    per-candidate border distances `border_d` (None = no border)."""
     P = Q[cand]
     mind = 1.5 * border_d.copy() if border_d is not None else np.full(cand.size, np.inf)
+    for s in np.asarray(seed_points, dtype=np.float64).reshape(-1, 3):
+        mind = np.minimum(mind, np.sqrt(np.sum((P - s) ** 2, axis=1)))
     chosen = []
-    for s in seeds:
-        mind = np.minimum(mind, np.sum((P - Q[s]) ** 2, axis=1) ** 0.5)
-    for _ in range(k):
+    for _ in range(min(k, cand.size)):
         i = int(np.argmax(mind))
         chosen.append(int(cand[i]))
-        mind = np.minimum(mind, np.sum((P - P[i]) ** 2, axis=1) ** 0.5)
+        mind = np.minimum(mind, np.sqrt(np.sum((P - P[i]) ** 2, axis=1)))
         mind[i] = -1.0
     return chosen
 
@@ -332,19 +331,16 @@ def _border_distance(Q, F, mask, rim=None):
     cand = np.flatnonzero(mask)
     if border.size == 0:
         return None
-    d = np.full(cand.size, np.inf)
-    B = Q[border]
-    for s in range(0, B.shape[0], 256):
-        dd = np.min(np.sum((Q[cand][:, None, :] - B[None, s:s + 256, :]) ** 2, axis=2), axis=1)
-        d = np.minimum(d, dd)
-    return np.sqrt(d)
+    A, B = Q[cand], Q[border]
+    d2 = np.sum(A * A, 1)[:, None] + np.sum(B * B, 1)[None, :] - 2.0 * (A @ B.T)
+    return np.sqrt(np.maximum(d2.min(axis=1), 0.0))
 
 
 def _nearest_in(Q, cand, point):
     return int(cand[int(np.argmin(np.sum((Q[cand] - point) ** 2, axis=1)))])
 
 
-def _role_seeds(Q, F, masks, lm):
+def _role_seeds(Q, F, masks, lm, loops):
     """Default-layout marker name -> vertex for the markers with a geometric role."""
     seeds = {}
     cands = {r: np.flatnonzero(m) for r, m in masks.items()}
@@ -367,6 +363,18 @@ def _role_seeds(Q, F, masks, lm):
         put("lip_upper_outer_C", "mouth", P[51])
         put("lip_lower_outer_C", "mouth", P[57])
         put("chin_C", "mouth", P[8])
+        # the other lip landmarks: inner 61/63 (upper), 65/67 (lower); outer 49-50/52-53, 55-56/58-59
+        for a, b, stem in ((63, 61, "lip_upper_inner"), (65, 67, "lip_lower_inner")):
+            l_, r_ = side_pair(a, b)
+            put(f"{stem}_L", "mouth", P[l_])
+            put(f"{stem}_R", "mouth", P[r_])
+        for (a1, a2, b1, b2), stem in (((53, 52, 49, 50), "lip_upper_outer"), ((55, 56, 59, 58), "lip_lower_outer")):
+            if P[a1, 0] < P[b1, 0]:
+                a1, a2, b1, b2 = b1, b2, a1, a2
+            put(f"{stem}_L2", "mouth", P[a1])
+            put(f"{stem}_L1", "mouth", P[a2])
+            put(f"{stem}_R2", "mouth", P[b1])
+            put(f"{stem}_R1", "mouth", P[b2])
         for eye in (range(36, 42), range(42, 48)):
             e = np.array(eye)
             S = "L" if L[e].mean() > 0.5 else "R"
@@ -389,7 +397,6 @@ def _role_seeds(Q, F, masks, lm):
         return seeds
 
     # no landmarks: use the mesh openings (boundary loops) that lie in the mouth / eye regions
-    loops = _boundary_loops(F, Q.shape[0])
     for loop in loops:
         for region in ("mouth", "eyes"):
             if region not in masks or masks[region][loop].mean() < 0.8:
@@ -404,6 +411,12 @@ def _role_seeds(Q, F, masks, lm):
             if region == "mouth":
                 seeds.update(mouth_corner_L=int(i_max), mouth_corner_R=int(i_min),
                              lip_upper_inner_C=int(top), lip_lower_inner_C=int(bot))
+                hw = 0.5 * (P[:, 0].max() - P[:, 0].min())
+                upper = P[:, 1] >= 0.5 * (Q[top, 1] + Q[bot, 1])
+                for S, sg in (("L", 1.0), ("R", -1.0)):
+                    for stem, part in (("lip_upper_inner", upper), ("lip_lower_inner", ~upper)):
+                        k = np.argmin(np.abs(P[part, 0] - (c[0] + sg * 0.5 * hw)))
+                        seeds[f"{stem}_{S}"] = int(loop[part][k])
             else:
                 inner, outer = (i_min, i_max) if S == "L" else (i_max, i_min)
                 seeds.update({f"eye_corner_inner_{S}": int(inner), f"eye_corner_outer_{S}": int(outer),
@@ -460,6 +473,108 @@ def _generic_roles(Q, mv, names, regions):
                 roles[f"eye_inner_{S}"] = names[e[np.argmin(ax)]]
                 roles[f"eye_outer_{S}"] = names[e[np.argmax(ax)]]
     return roles
+
+
+def _side(name: str) -> int:
+    """+1 for a subject's-left marker name (``..._L``, ``..._L1``), -1 for right, 0 for a central one."""
+    if name.endswith("_L") or (len(name) > 3 and name[-3:-1] == "_L" and name[-1].isdigit()):
+        return 1
+    if name.endswith("_R") or (len(name) > 3 and name[-3:-1] == "_R" and name[-1].isdigit()):
+        return -1
+    return 0
+
+
+def _partner(name: str) -> str:
+    if name.endswith(("_L", "_R")):
+        return name[:-1] + ("R" if name[-1] == "L" else "L")
+    return name[:-2] + ("R" if name[-2] == "L" else "L") + name[-1]
+
+
+def _match(points, slots, Q, T, Tm, fixed_slots, mv):
+    """Names for sampled vertices `points`: minimum-cost matching to the template markers of `slots`."""
+    if not points:
+        return
+    a = Q[np.array(points)][:, :2]
+    if Tm is not None:
+        b = Tm[np.array(slots)]
+    else:   # no usable seeds: normalise both point sets by their centroid and spread
+        allp = np.array([int(mv[s]) for s in fixed_slots] + list(points))
+        tgt, tmpl = Q[allp][:, :2], T[np.array(list(fixed_slots) + list(slots))][:, :2]
+        mu_t, sd_t = tgt.mean(0), tgt.std(0) + 1e-12
+        mu_m, sd_m = tmpl.mean(0), tmpl.std(0) + 1e-12
+        a = (a - mu_t) / sd_t
+        b = (tmpl[len(fixed_slots):] - mu_m) / sd_m
+    C = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
+    col = _hungarian(C)
+    for i, j in enumerate(col):
+        mv[slots[j]] = points[i]
+
+
+def _place_region_symmetric(r, layout0, masks, Q, F, mv, T, Tm, rim, areas, mirror):
+    """Fill the free default-layout slots of region r: central names by FPS near the midline, left names by
+    FPS on the left half (kept away from the mirror images of what is placed), right names as the mirror
+    images of their left partners (nearest free vertex)."""
+    mask = masks[r]
+    slots = [int(s) for s in layout0.region_indices(r)]
+    names = layout0.names
+
+    def mirror_into(t, point):
+        """The free vertex of slot t's region nearest to `point`, on t's side of the midline if possible."""
+        used = set(int(v) for v in mv[mv >= 0])
+        c = np.array([v for v in np.flatnonzero(masks[layout0.regions[t]]) if v not in used], dtype=np.int64)
+        side = np.sign(Q[c, 0]) == _side(names[t])
+        return _nearest_in(Q, c[side] if side.any() else c, point)
+    taken = set(int(v) for v in mv[mv >= 0])
+    cand_all = np.array([v for v in np.flatnonzero(mask) if v not in taken], dtype=np.int64)
+    bd_all = _border_distance(Q, F, mask, rim)
+    region_ids = np.flatnonzero(mask)
+    pos = {int(v): i for i, v in enumerate(region_ids)}
+    bd_c = None if bd_all is None else bd_all[[pos[int(v)] for v in cand_all]]
+    h = np.sqrt(areas[mask].sum() / len(slots))
+    band = 0.25 * h
+    fixed = [s for s in slots if mv[s] >= 0]
+
+    def placed_points():
+        ids = [int(mv[s]) for s in slots if mv[s] >= 0]
+        P = Q[ids] if ids else np.zeros((0, 3))
+        return np.concatenate([P, P * mirror])
+
+    def free_cands(sel):
+        used = set(int(v) for v in mv[mv >= 0])
+        keep = np.array([v not in used for v in cand_all], dtype=bool) & sel
+        return cand_all[keep], (None if bd_c is None else bd_c[keep])
+
+    # one side fixed: the other is its mirror image
+    for s in slots:
+        if _side(names[s]) != 0 and mv[s] < 0:
+            t = layout0.index(_partner(names[s]))
+            if mv[t] >= 0:
+                mv[s] = mirror_into(s, Q[mv[t]] * mirror)
+    central = [s for s in slots if _side(names[s]) == 0 and mv[s] < 0]
+    if central:
+        sel = np.abs(Q[cand_all, 0]) <= band
+        if sel.sum() < len(central):
+            sel = np.abs(Q[cand_all, 0]) <= np.sort(np.abs(Q[cand_all, 0]))[min(cand_all.size - 1,
+                                                                                 4 * len(central))]
+        c, b = free_cands(sel)
+        pts = _fps(Q, c, len(central), placed_points(), b)
+        _match(pts, central, Q, T, Tm, fixed, mv)
+    left = [s for s in slots if _side(names[s]) > 0 and mv[s] < 0]
+    if left:
+        c, b = free_cands(Q[cand_all, 0] > band)
+        if c.size < len(left):
+            c, b = free_cands(Q[cand_all, 0] > 0)
+        pts = _fps(Q, c, len(left), placed_points(), b)
+        _match(pts, left, Q, T, Tm, fixed, mv)
+        for s in left:
+            t = layout0.index(_partner(names[s]))
+            mv[t] = mirror_into(t, Q[mv[s]] * mirror)
+    # anything left (a region without a usable side): plain FPS and matching
+    rest = [s for s in slots if mv[s] < 0]
+    if rest:
+        c, b = free_cands(np.ones(cand_all.size, dtype=bool))
+        pts = _fps(Q, c, len(rest), placed_points(), b)
+        _match(pts, rest, Q, T, Tm, fixed, mv)
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -523,7 +638,7 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
     default = counts == _DEFAULT_COUNTS and int(count) == 90
     if default:
         layout0 = MarkerLayout.default()
-        seeds = _role_seeds(Q, F, masks, lm)
+        seeds = _role_seeds(Q, F, masks, lm, loops)
         # keep seeds inside their own region and distinct
         used = set()
         for name in list(seeds):
@@ -545,36 +660,24 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
             Aff, *_ = np.linalg.lstsq(X, Q[mv[fixed_all], :2], rcond=None)
             if np.linalg.matrix_rank(X) == 3:
                 Tm = np.c_[T[:, :2], np.ones(T.shape[0])] @ Aff
-        for r in REGIONS:
-            cand = np.flatnonzero(masks[r])
-            cand = cand[~np.isin(cand, mv[mv >= 0])]
-            slots = layout0.region_indices(r)
-            fixed = [int(s) for s in slots if mv[s] >= 0]
-            free = [int(s) for s in slots if mv[s] < 0]
-            bd = _border_distance(Q, F, masks[r] & np.isin(np.arange(n), cand), rim)
-            pts = _fps(Q, cand, len(free), [int(mv[s]) for s in fixed], bd)
-            if not free:
-                continue
-            a = Q[np.array(pts)][:, :2]
+        # the midline: x = 0 of the face frame, moved to the middle of the seeded left/right pairs
+        pairs = [(mv[layout0.index(a)], mv[layout0.index(_partner(a))]) for a in layout0.names
+                 if _side(a) > 0 and mv[layout0.index(a)] >= 0 and mv[layout0.index(_partner(a))] >= 0]
+        if pairs:
+            Q = Q - [np.mean([0.5 * (Q[a, 0] + Q[b, 0]) for a, b in pairs]), 0.0, 0.0]
             if Tm is not None:
-                b = Tm[np.array(free)]
-            else:   # no usable seeds: normalise both point sets by their centroid and spread
-                allp = np.array([int(mv[s]) for s in fixed] + pts)
-                tgt, tmpl = Q[allp][:, :2], T[np.array(fixed + free)][:, :2]
-                mu_t, sd_t = tgt.mean(0), tgt.std(0) + 1e-12
-                mu_m, sd_m = tmpl.mean(0), tmpl.std(0) + 1e-12
-                a = (a - mu_t) / sd_t
-                b = (tmpl[len(fixed):] - mu_m) / sd_m
-            C = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
-            col = _hungarian(C)
-            for i, j in enumerate(col):
-                mv[free[j]] = pts[i]
+                X = np.c_[T[fixed_all, :2], np.ones(fixed_all.size)]
+                Aff, *_ = np.linalg.lstsq(X, Q[mv[fixed_all], :2], rcond=None)
+                Tm = np.c_[T[:, :2], np.ones(T.shape[0])] @ Aff
+        mirror = np.array([-1.0, 1.0, 1.0])
+        for r in REGIONS:
+            _place_region_symmetric(r, layout0, masks, Q, F, mv, T, Tm, rim, areas, mirror)
         return PlacedMarkers(mv, layout0)
     names, regs, mv = [], [], []
     for r, c in counts.items():
         cand = np.flatnonzero(masks[r])
         bd = _border_distance(Q, F, masks[r], rim)
-        pts = _fps(Q, cand, c, [], bd)
+        pts = _fps(Q, cand, c, np.zeros((0, 3)), bd)
         # order each region's markers top-to-bottom, then by x, so names are stable and readable
         pts = sorted(pts, key=lambda v: (-round(float(Q[v, 1]), 6), float(Q[v, 0])))
         for k, v in enumerate(pts):

@@ -19,7 +19,7 @@ from .sequence import Sequence
 def _finite(a: np.ndarray, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[0]
-        raise NonFiniteError(f"{name}{list(bad)} is not finite")
+        raise NonFiniteError(f"{name}{[int(i) for i in bad]} is not finite")
     return a
 
 
