@@ -2,13 +2,27 @@
 
 `place_markers(V, faces, regions=..., count=90)` spreads `count` markers over the face regions in proportion to
 their surface area (the default layout's counts when count=90 and the six default regions are given), by
-farthest-point sampling with Euclidean distances between surface vertices inside each region, kept away from
-the region borders. Markers with a geometric role (mouth corners, lip centres, eye corners and lids, brows,
-nose tip...) are placed first, at the extremes of the mouth / eye openings or at landmarks, and sampling
-continues from them.
+farthest-point sampling (FPS) with Euclidean distances between surface vertices inside each region, kept away
+from the region borders and the outer rim (distance to them counts 1.5x as a sample). Vertices used by no
+triangle are never chosen.
 
-Region masks come either from the caller (per-vertex labels or a dict region -> vertex mask) or from the 68
-Multi-PIE landmarks (the ICT-FaceKit `landmarks`), by this rule:
+With the default layout:
+1. markers with a geometric role are placed first: at landmarks when given, else at the extremes of the mesh
+   openings that lie in the mouth / eye regions (mouth corners = extreme-x vertices of the mouth opening, inner
+   lips = its top / bottom near the centre, eye corners and mid lids likewise), then outer lip centres, chin
+   and brows at typical proportions of those (fractions of the mouth / eye width);
+2. the template (the sample face's markers) is mapped onto the mesh by a 2-D affine fit on those markers;
+3. per region, the central names are sampled by FPS in a band around the midline, the subject's-left names by
+   FPS on the left half (also kept away from the mirror images of what is placed), and each right name is the
+   free vertex nearest to the mirror image of its left partner; the sampled points get their names by a
+   minimum-cost matching to the mapped template markers. Mouth markers stay between the mouth corners.
+Otherwise (another count or other regions) the names are ``<region>_<k>`` (top to bottom) and the roles are
+assigned from the positions (mouth corners = extreme-x mouth markers, lips = top / bottom of the mouth centre,
+eye markers by side, nose tip = most forward nose marker, ...).
+
+Region masks come from the caller (per-vertex labels or a dict region -> vertex mask), from the openings
+(`regions="openings"`, see regions_from_openings), or from the 68 Multi-PIE landmarks (the ICT-FaceKit
+`landmarks`), by this rule:
 
 * face frame: x from the centre of landmarks 36-41 to that of 42-47 (subject's right eye -> left eye),
   up from the mouth centre (48-67) to the eyes' midpoint, made orthogonal to x; IOD = distance between the eye
@@ -221,6 +235,75 @@ def regions_from_landmarks(V, faces, landmarks):
         best[closer] = d[closer]
         out[closer] = lab[i]
     out[best > (0.45 * iod) ** 2] = -1
+    return out
+
+
+def _frame_rotation(frame):
+    Rf = np.asarray(frame, dtype=np.float64)
+    if Rf.shape != (3, 3) or not np.all(np.isfinite(Rf)):
+        raise InvalidArgumentError(f"frame must be a finite (3, 3) rotation, got shape {Rf.shape}")
+    if not np.allclose(Rf @ Rf.T, np.eye(3), atol=1e-6) or np.linalg.det(Rf) < 0:
+        raise InvalidArgumentError("frame must be a proper rotation (orthonormal rows, determinant +1)")
+    return Rf
+
+
+def regions_from_openings(V, faces, frame=None):
+    """Per-vertex region labels (index into cgp.REGIONS, -1 = none) of a face mesh with eye and mouth
+    openings (like the sample face, the ICT crop and the facecap skin), without landmarks.
+
+    Rule: in the face frame (`frame` rows = subject's left, up, forward; default identity), the outer rim is
+    the longest boundary loop, the mouth the lowest of the next three and the eyes the other two. With the eye
+    centres e_L, e_R, their midpoint o, IOD = |e_L - e_R| and the mouth centre m, anchors are: the eye rims
+    -> eyes; the mouth rim and m moved down by 0.3, 0.6 and 0.85 IOD -> mouth; o + t (m - o) for t = 0.15 ..
+    0.65 -> nose; the eye rims moved up by 0.35, 0.7 and 1.05 IOD -> forehead; and on each side the points
+    e + IOD (s dx, dy) for (dx, dy) in (0.1, -0.55), (0.35, -0.45), (0.5, -0.1), (0.3, -0.95), (0.6, -0.75),
+    (0.55, -1.25) -> that side's cheek. Each vertex used by a triangle takes the region of its nearest anchor,
+    or none when it is farther than 0.45 IOD from every anchor.
+    """
+    V, F = _check_mesh(V, faces)
+    n = V.shape[0]
+    Rf = np.eye(3) if frame is None else _frame_rotation(frame)
+    Q = V @ Rf.T
+    loops = sorted(_boundary_loops(F, n), key=len, reverse=True)
+    if len(loops) < 4:
+        raise InvalidArgumentError(f"faces: the mesh has {len(loops)} boundary loops; regions_from_openings needs "
+                                   f"the outer rim and three openings (two eyes, the mouth)")
+    holes = loops[1:4]
+    c = [Q[h].mean(0) for h in holes]
+    k_m = int(np.argmin([p[1] for p in c]))
+    mouth = holes[k_m]
+    eyes = [h for i, h in enumerate(holes) if i != k_m]
+    eyes.sort(key=lambda h: -Q[h, 0].mean())              # left (+x) first
+    eL, eR, m = Q[eyes[0]].mean(0), Q[eyes[1]].mean(0), Q[mouth].mean(0)
+    o = 0.5 * (eL + eR)
+    iod = float(np.linalg.norm(eL - eR))
+    up = np.array([0.0, 1.0, 0.0])
+    anchors, lab = [], []
+
+    def add(pts, region):
+        pts = np.atleast_2d(pts)
+        anchors.append(pts)
+        lab.extend([region] * len(pts))
+
+    add(Q[np.concatenate(eyes)], "eyes")
+    add(Q[mouth], "mouth")
+    for k in (0.3, 0.6, 0.85):
+        add(m - k * iod * up, "mouth")
+    for t in np.linspace(0.15, 0.65, 6):
+        add(o + t * (m - o), "nose")
+    for k in (0.35, 0.7, 1.05):
+        add(Q[np.concatenate(eyes)] + k * iod * up, "forehead")
+    for e, s, region in ((eL, 1.0, "left_cheek"), (eR, -1.0, "right_cheek")):
+        for dx, dy in ((0.1, -0.55), (0.35, -0.45), (0.5, -0.1), (0.3, -0.95), (0.6, -0.75), (0.55, -1.25)):
+            add(e + iod * np.array([s * dx, dy, 0.0]), region)
+    A = np.concatenate(anchors)
+    lab = np.array([REGIONS.index(r) for r in lab])
+    A2 = np.sum(A * A, 1)
+    d2 = np.sum(Q * Q, 1)[:, None] + A2[None, :] - 2.0 * (Q @ A.T)
+    near = np.argmin(d2, axis=1)
+    out = lab[near]
+    out[d2[np.arange(n), near] > (0.45 * iod) ** 2] = -1
+    out[~np.isin(np.arange(n), F)] = -1
     return out
 
 
@@ -526,6 +609,14 @@ def _place_region_symmetric(r, layout0, masks, Q, F, mv, T, Tm, rim, areas, mirr
         return _nearest_in(Q, c[side] if side.any() else c, point)
     taken = set(int(v) for v in mv[mv >= 0])
     cand_all = np.array([v for v in np.flatnonzero(mask) if v not in taken], dtype=np.int64)
+    if r == "mouth":
+        # the default layout's mouth markers (lips, chin) lie between the mouth corners, which stay the
+        # extreme-x mouth markers
+        cl, cr = mv[layout0.index("mouth_corner_L")], mv[layout0.index("mouth_corner_R")]
+        if cl >= 0 and cr >= 0:
+            inside = (Q[cand_all, 0] < 0.95 * Q[cl, 0]) & (Q[cand_all, 0] > 0.95 * Q[cr, 0])
+            if inside.sum() >= len(slots):
+                cand_all = cand_all[inside]
     bd_all = _border_distance(Q, F, mask, rim)
     region_ids = np.flatnonzero(mask)
     pos = {int(v): i for i, v in enumerate(region_ids)}
@@ -588,8 +679,9 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
     ----------
     V : (n, 3) vertex positions (any unit); faces : (m, 3) integer triangles.
     regions : per-vertex labels ((n,) ints indexing cgp.REGIONS with negative = none, or (n,) strings with
-        "" = none) or a mapping region -> boolean (n,) mask or vertex indices. None derives them from
-        `landmarks` (see the module docstring for the rule).
+        "" = none) or a mapping region -> boolean (n,) mask or vertex indices; or "openings" to derive them
+        from the eye and mouth openings (regions_from_openings). None derives them from `landmarks` (see the
+        module docstring for the rule). Vertices used by no triangle are never chosen.
     count : number of markers. With count=90 and exactly the six default regions the result uses the
         default layout (MarkerLayout.default(): its names, regions, counts, roles and stabilisers); otherwise
         the counts follow region area (at least one per region, equal counts for the two cheeks), the names
@@ -611,21 +703,22 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
         raise InvalidArgumentError(f"count must be a positive integer, got {count!r}")
     lm = None if landmarks is None else _check_landmarks(landmarks, n)
     if frame is not None:
-        Rf = np.asarray(frame, dtype=np.float64)
-        if Rf.shape != (3, 3) or not np.all(np.isfinite(Rf)):
-            raise InvalidArgumentError(f"frame must be a finite (3, 3) rotation, got shape {Rf.shape}")
-        if not np.allclose(Rf @ Rf.T, np.eye(3), atol=1e-6) or np.linalg.det(Rf) < 0:
-            raise InvalidArgumentError("frame must be a proper rotation (orthonormal rows, determinant +1)")
-        origin = V.mean(0)
+        Rf = _frame_rotation(frame)
+        origin = V[np.unique(F)].mean(0)
     elif lm is not None:
         Rf, origin, _ = _landmark_frame(V, lm)
     else:
-        Rf, origin = np.eye(3), V.mean(0)
+        Rf, origin = np.eye(3), V[np.unique(F)].mean(0)
+    if isinstance(regions, str) and regions == "openings":
+        regions = regions_from_openings(V, F, Rf)
     if regions is None:
         if lm is None:
-            raise InvalidArgumentError("place_markers needs regions= (labels or masks) or landmarks=")
+            raise InvalidArgumentError("place_markers needs regions= (labels, masks or 'openings') or landmarks=")
         regions = regions_from_landmarks(V, F, lm)
     masks = _masks_from_regions(regions, n)
+    referenced = np.zeros(n, dtype=bool)
+    referenced[F.ravel()] = True
+    masks = {r: m & referenced for r, m in masks.items() if (m & referenced).any()}   # only vertices in use
     Q = (V - origin) @ Rf.T
     areas = _vertex_areas(V, F)
     counts = _allocate(masks, areas, int(count))

@@ -215,3 +215,53 @@ def test_generic_count_on_the_ict_face(ict):
     R = {r: P[lay.role(r)] for r in lay.roles}
     assert R["mouth_corner_left"][0] > 0 > R["mouth_corner_right"][0]
     assert R["upper_lip"][1] > R["lower_lip"][1]
+
+
+def test_regions_from_openings_agree_with_the_generator_and_the_landmarks(face, ict):
+    from cgp.placement import regions_from_openings
+    lab = regions_from_openings(face.vertices, face.faces)
+    assert set(np.unique(lab)) <= set(range(-1, 6))
+    assert np.mean(lab == face.region_of_vertex) > 0.6
+    # the openings themselves are labelled: eye rims -> eyes, mouth rim -> mouth
+    assert np.all(lab[face.boundary["eye_L"]] == cgp.REGIONS.index("eyes"))
+    assert np.all(lab[face.boundary["mouth"]] == cgp.REGIONS.index("mouth"))
+    V, F, lm = ict
+    a, b = regions_from_openings(V, F), regions_from_landmarks(V, F, lm)
+    both = (a >= 0) & (b >= 0)
+    assert np.mean(a[both] == b[both]) > 0.6
+
+
+@pytest.fixture(scope="module")
+def facecap(ict):
+    import pathlib
+    path = pathlib.Path(*pathlib.Path(__file__).resolve().parents[3].parts) / "shared" / "data" / "facecap" / \
+        "facecap.npz"
+    import os
+    if "CGP_SHARED_DATA" in os.environ:
+        path = pathlib.Path(os.environ["CGP_SHARED_DATA"]) / "facecap" / "facecap.npz"
+    if not path.is_file():
+        pytest.skip(f"facecap data not found at {path}")
+    d = np.load(path)
+    F = d["weld_index"][d["faces"]]
+    F = F[d["component"][d["faces"][:, 0]] == 0]        # the welded skin part
+    return d["neutral"].astype(np.float64), F
+
+
+def test_place_markers_on_the_facecap_head_by_its_openings(facecap):
+    V, F = facecap
+    # mesh-local frame of facecap: +x subject's left, -z up, +y out of the face
+    frame = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    mv, lay = place_markers(V, F, regions="openings", frame=frame)
+    assert lay == cgp.MarkerLayout.default()
+    assert len(np.unique(mv)) == 90 and np.all(np.isin(mv, F))   # distinct skin vertices
+    Q = V[mv] @ frame.T
+    _check_roles(Q, lay, min_lid_gap=0.05)
+    for n, p in zip(lay.names, Q):
+        if n.endswith("_L"):
+            assert p[0] > 0, n
+        if n.endswith("_R"):
+            assert p[0] < 0, n
+    from cgp.placement import _boundary_loops
+    loops = sorted(_boundary_loops(F, len(V)), key=len)
+    mouth = max(loops[:3], key=lambda l: -np.mean(V[l] @ frame[1]))      # the lowest opening
+    assert mv[lay.index("mouth_corner_L")] in mouth and mv[lay.index("lip_upper_inner_C")] in mouth
