@@ -77,6 +77,8 @@ class Rig:
         self._neutral, self._faces, self._names, self._deltas = V, F.astype(np.int64), names, D
         self._faces.flags.writeable = False
         self._mv, self._layout = mv, layout
+        # the deltas at the marker vertices, flattened (K, M*3): markers() never touches the full mesh
+        self._mdeltas = None if mv is None else np.ascontiguousarray(D[:, mv, :].reshape(len(names), -1))
         self._index = {n: k for k, n in enumerate(names)}
 
     # ---- properties ----
@@ -160,8 +162,7 @@ class Rig:
         if self._mv is None:
             raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
         W = self.weights(weights)
-        sub = self._deltas[:, self._mv, :].reshape(self.n_shapes, -1)
-        return (W @ sub).reshape(W.shape[:-1] + (self._mv.shape[0], 3)) + self._neutral[self._mv]
+        return (W @ self._mdeltas).reshape(W.shape[:-1] + (self._mv.shape[0], 3)) + self._neutral[self._mv]
 
     def sequence(self, weights, fps: float, mesh: str | None = "rest", neutral: int = 0) -> Sequence:
         """A cgp.Sequence driven by a weight track (F, K) at `fps` frames per second.

@@ -509,7 +509,8 @@ def face(seed: int = 0) -> SampleFace:
     rig = Rig(V, F, SHAPES, deltas, marker_vertices=mv, layout=layout)
     boundary = {s.name: np.concatenate([[s.ends[0]], s.upper, [s.ends[1]], s.lower[::-1]])
                 for s in topo["slits"]}
-    V.flags.writeable = False
+    for arr in [labels] + list(boundary.values()):
+        arr.flags.writeable = False
     return SampleFace(rig.neutral, rig.faces, rig.marker_vertices, layout, rig, labels, seed, boundary)
 
 
@@ -623,14 +624,18 @@ def performance(seed: int = 0, frames: int = 500, fps: float = 30.0) -> Performa
     return Performance(Wt, SHAPES, fps)
 
 
-def sequence(seed: int = 0, frames: int = 500, fps: float = 30.0, face_: SampleFace | None = None,
+_make_face = face
+
+
+def sequence(seed: int = 0, frames: int = 500, fps: float = 30.0, face: SampleFace | None = None,
              mesh: str | None = "rest") -> Sequence:
-    """The sample performance `performance(seed, frames, fps)` on `face(seed)` (or on the given `face_`, e.g. a
-    second generated face for transfer tests) as a cgp.Sequence in millimetres: markers (frames, 90, 3), the
-    default layout, the rest mesh and marker vertices (mesh="frames" attaches the full mesh per frame instead,
-    None none), neutral frame 0. The ground-truth weights are `performance(seed, frames, fps).weights`."""
-    f = face(seed) if face_ is None else face_
+    """The sample performance `performance(seed, frames, fps)` on `face(seed)` (or on the given `face`, e.g. a
+    second generated face for transfer tests: ``sequence(0, face=cgp.sample.face(1))``) as a cgp.Sequence in
+    millimetres: markers (frames, 90, 3), the default layout, the rest mesh and marker vertices (mesh="frames"
+    attaches the full mesh per frame instead, None none), neutral frame 0. The ground-truth weights are
+    `performance(seed, frames, fps).weights` (columns SHAPES)."""
+    f = _make_face(seed) if face is None else face
     if not isinstance(f, SampleFace):
-        raise TypeError("face_ must be a cgp.sample.SampleFace")
+        raise TypeError("face must be a cgp.sample.SampleFace")
     perf = performance(seed, frames, fps)
     return f.rig.sequence(perf.weights, fps, mesh=mesh, neutral=0)

@@ -329,7 +329,7 @@ def test_performance_and_sequence_basics(face0, perf):
                                                            face0.rig.deltas[:, face0.marker_vertices])
     np.testing.assert_allclose(seq.markers, ref, atol=1e-9)
     # the same performance drives a second face
-    s1 = sample.sequence(0, frames=50, face_=sample.face(1))
+    s1 = sample.sequence(0, frames=50, face=sample.face(1))
     assert s1.rest_vertices.shape[0] == sample.face(1).n_vertices
     with pytest.raises(cgp.errors.InvalidArgumentError, match="frames"):
         sample.performance(0, frames=0)
