@@ -145,7 +145,7 @@ def _build_topology(p):
     faces = np.concatenate([t1, t2])
     cell_row = np.concatenate([J, J])
 
-    col = np.concatenate([np.tile(np.arange(nx), ny)])
+    col = np.tile(np.arange(nx), ny)
     row = np.repeat(np.arange(ny), nx)
     X0f, Y0f = X0.ravel(), Y0.ravel()
     dup_cols, dup_rows, dup_src = [], [], []
@@ -217,7 +217,6 @@ def _open(topo, p, lids=None):
 
 def _height(X, Y, p):
     """Height field (mm, along the cylinder normal) of the face over the domain."""
-    ax = np.abs(X)
     h = -np.maximum(0.0, Y - 35.0) ** 2 / (2 * 110.0)            # forehead slopes back
     h -= np.maximum(0.0, -Y - 10.0) ** 2 / (2 * 260.0)           # lower face recedes
     h -= np.maximum(0.0, -88.0 - Y) ** 2 / (2 * 12.0)             # under the chin
@@ -254,7 +253,6 @@ def _height(X, Y, p):
     h -= 1.0 * _gauss(X, Y, 0, my + 13.0, 3.0, 5.0)                 # philtrum
     h -= 3.0 * _gauss(X, Y, 0, my - 19.0, 15.0, 4.0)                # mentolabial sulcus
     h += p["chin"] * _gauss(X, Y, 0, my - 39.0, 17.0, 11.0)         # chin
-    del ax
     return h
 
 

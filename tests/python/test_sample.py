@@ -367,3 +367,20 @@ def test_sequence_has_syllable_rate_mouth_and_slow_brows(seed):
     jaw = perf.weights[:, sample.SHAPES.index("jawOpen")]
     quiet = np.convolve((jaw < 0.05).astype(float), np.ones(9), "valid") == 9
     assert quiet.sum() > 0
+
+
+@pytest.mark.parametrize("seed", [2, 5, 14])
+def test_other_seeds_give_valid_faces_markers_and_shapes(seed):
+    f = sample.face(seed)
+    V, F = f.vertices, f.faces
+    _, cu = np.unique(np.sort(_edges(F), axis=1), axis=0, return_counts=True)
+    assert cu.max() == 2
+    _, cd = np.unique(_edges(F), axis=0, return_counts=True)
+    assert cd.max() == 1
+    assert len(np.unique(f.marker_vertices)) == 90
+    assert [cgp.REGIONS[i] for i in f.region_of_vertex[f.marker_vertices]] == list(f.layout.regions)
+    n0 = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    for k in range(f.rig.n_shapes):
+        W = V + f.rig.deltas[k]
+        n1 = np.cross(W[F[:, 1]] - W[F[:, 0]], W[F[:, 2]] - W[F[:, 0]])
+        assert np.all(np.sum(n0 * n1, 1) > 0), f.rig.names[k]
