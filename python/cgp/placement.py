@@ -445,7 +445,10 @@ def _role_seeds(Q, F, masks, lm, loops):
         put("lip_lower_inner_C", "mouth", P[66])
         put("lip_upper_outer_C", "mouth", P[51])
         put("lip_lower_outer_C", "mouth", P[57])
-        put("chin_C", "mouth", P[8])
+        # chin: landmark 8 is the menton (under the chin); the layout's chin_C is the chin prominence and
+        # chin_upper_C the mentolabial sulcus, taken 75 % and 40 % of the way from the lower lip (57) to 8
+        put("chin_upper_C", "mouth", P[57] + 0.4 * (P[8] - P[57]))
+        put("chin_C", "mouth", P[57] + 0.75 * (P[8] - P[57]))
         # the other lip landmarks: inner 61/63 (upper), 65/67 (lower); outer 49-50/52-53, 55-56/58-59
         for a, b, stem in ((63, 61, "lip_upper_inner"), (65, 67, "lip_lower_inner")):
             l_, r_ = side_pair(a, b)
@@ -476,6 +479,7 @@ def _role_seeds(Q, F, masks, lm, loops):
             put(f"brow_mid_{S}", "forehead", P[b[2]])
         put("nose_tip", "nose", P[30])
         put("nose_bridge_upper", "nose", P[27])
+        put("nose_bridge_lower", "nose", 0.5 * (P[28] + P[29]))
         put("subnasale", "nose", P[33])
         return seeds
 
@@ -511,6 +515,7 @@ def _role_seeds(Q, F, masks, lm, loops):
         top, bot = Q[seeds["lip_upper_inner_C"]], Q[seeds["lip_lower_inner_C"]]
         put("lip_upper_outer_C", "mouth", top + [0.0, 0.34 * hw, 0.0])
         put("lip_lower_outer_C", "mouth", bot - [0.0, 0.38 * hw, 0.0])
+        put("chin_upper_C", "mouth", bot - [0.0, 0.75 * hw, 0.0])
         put("chin_C", "mouth", bot - [0.0, 1.45 * hw, 0.0])
     for S in ("L", "R"):
         if f"eye_corner_inner_{S}" in seeds and f"lid_upper_mid_{S}" in seeds:

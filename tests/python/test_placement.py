@@ -30,6 +30,12 @@ def _check_roles(P, lay, min_lid_gap):
         assert R[f"eye_upper_{S}"][1] > R[f"eye_lower_{S}"][1] + min_lid_gap
         sg = 1 if S == "left" else -1
         assert sg * R[f"eye_outer_{S}"][0] > sg * R[f"eye_inner_{S}"][0]
+    # anatomical order down the midline
+    y = {n: P[lay.index(n), 1] for n in ("nose_bridge_upper", "nose_bridge_lower", "nose_tip", "subnasale",
+                                         "lip_upper_outer_C", "lip_lower_outer_C", "chin_upper_C", "chin_C")}
+    assert y["nose_bridge_upper"] > y["nose_bridge_lower"] > y["subnasale"]
+    assert y["nose_tip"] > y["subnasale"] > y["lip_upper_outer_C"]
+    assert y["lip_lower_outer_C"] > y["chin_upper_C"] > y["chin_C"]
     mouth = lay.region_indices("mouth")
     # the corners are the extreme-x mouth markers
     assert lay.role("mouth_corner_left") == mouth[np.argmax(P[mouth, 0])]
