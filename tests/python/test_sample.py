@@ -343,7 +343,7 @@ def _band_fraction(x, fps, lo, hi):
     x = x - x.mean()
     p = np.abs(np.fft.rfft(x * np.hanning(len(x)))) ** 2
     f = np.fft.rfftfreq(len(x), 1.0 / fps)
-    return p[(f >= lo) & (f <= hi)].sum() / p[f > 0].sum()
+    return p[(f > 0) & (f >= lo) & (f <= hi)].sum() / p[f > 0].sum()
 
 
 @pytest.mark.parametrize("seed", [0, 3])
