@@ -78,8 +78,8 @@ def _params(seed: int) -> dict:
         eye_x=vary(32.0, 0.04), eye_y=vary(32.0, 0.05), eye_hw=vary(14.0, 0.05),
         eye_up=vary(6.0, 0.08), eye_lo=vary(4.0, 0.08),
         mouth_y=vary(-30.0, 0.06), mouth_hw=vary(25.0, 0.05), lip_up=1.0, lip_lo=1.0,
-        nose_tip_y=vary(-2.0, 0.5), nose_h=vary(19.0, 0.07), nose_w=vary(1.0, 0.06),
-        brow_y=vary(48.0, 0.03), chin=vary(8.0, 0.12), cheekbone=vary(6.0, 0.12), lips=vary(1.0, 0.1),
+        nose_tip_y=vary(-2.0, 0.5), nose_h=vary(16.5, 0.07), nose_w=vary(1.0, 0.06),
+        brow_y=vary(48.0, 0.03), chin=vary(10.0, 0.12), cheekbone=vary(6.0, 0.12), lips=vary(1.0, 0.1),
     )
     return p
 
@@ -218,7 +218,7 @@ def _open(topo, p, lids=None):
 def _height(X, Y, p):
     """Height field (mm, along the cylinder normal) of the face over the domain."""
     h = -np.maximum(0.0, Y - 35.0) ** 2 / (2 * 110.0)            # forehead slopes back
-    h -= np.maximum(0.0, -Y - 10.0) ** 2 / (2 * 260.0)           # lower face recedes
+    h -= np.maximum(0.0, -Y - 10.0) ** 2 / (2 * 320.0)           # lower face recedes
     h -= np.maximum(0.0, -88.0 - Y) ** 2 / (2 * 12.0)             # under the chin
     # nose: bridge -> tip profile A(Y), width s(Y)
     ty, nh = p["nose_tip_y"], p["nose_h"]
@@ -226,10 +226,10 @@ def _height(X, Y, p):
     L = top - ty
     r = np.clip((top - Y) / L, 0.0, None)
     A = np.where(Y > top, 6.0 * np.exp(-((Y - top) / 9.0) ** 2),
-                 np.where(Y >= ty, 6.0 + (nh - 6.0) * r ** 1.6, nh * np.exp(-((Y - ty) / 5.0) ** 2)))
+                 np.where(Y >= ty, 6.0 + (nh - 6.0) * r ** 1.6, nh * np.exp(-((Y - ty) / 6.0) ** 2)))
     sw = p["nose_w"] * (4.5 + 3.0 * np.clip(r, 0.0, 1.1))
     h += A * np.exp(-0.5 * (X / sw) ** 2)
-    h += 3.0 * _gauss(X, Y, 0, ty + 1.0, 5.0 * p["nose_w"], 5.0)      # rounded tip
+    h += 4.0 * _gauss(X, Y, 0, ty + 0.5, 5.5 * p["nose_w"], 5.5)      # rounded tip
     for s in (1, -1):
         h += 7.0 * _gauss(X, Y, s * 11.5 * p["nose_w"], ty - 4.0, 4.0, 4.5)    # alae
         h -= 2.0 * _gauss(X, Y, s * 15.5 * p["nose_w"], ty - 4.0, 2.0, 4.0)    # alar groove
