@@ -525,7 +525,24 @@ def _role_seeds(Q, F, masks, lm, loops):
             put(f"brow_mid_{S}", "forehead", Q[seeds[f"lid_upper_mid_{S}"]] + [0.0, 0.5 * w, 0.0])
             put(f"brow_outer_{S}", "forehead", co + [0.0, 0.55 * w, 0.0])
     if "nose" in cands:
-        seeds["nose_tip"] = int(cands["nose"][np.argmax(Q[cands["nose"], 2])])
+        nose = cands["nose"]
+        tip = int(nose[np.argmax(Q[nose, 2])])
+        seeds["nose_tip"] = tip
+        corners = [seeds[k] for k in ("eye_corner_inner_L", "eye_corner_inner_R") if k in seeds]
+        if len(corners) == 2:
+            # the midline of the nose: bridge at the eye line and halfway down to the tip, subnasale at the
+            # bottom of the nose region (its border with the upper lip)
+            w = abs(Q[corners[0], 0] - Q[corners[1], 0])
+            mid = nose[np.abs(Q[nose, 0] - Q[tip, 0]) <= 0.12 * w]
+            if mid.size >= 4:
+                y_eye = Q[corners, 1].mean()
+                top = int(mid[np.argmin(np.abs(Q[mid, 1] - y_eye) - 1e-6 * Q[mid, 2])])
+                below = mid[Q[mid, 1] < Q[tip, 1]]
+                seeds["nose_bridge_upper"] = top
+                y_half = 0.5 * (Q[top, 1] + Q[tip, 1])
+                seeds["nose_bridge_lower"] = int(mid[np.argmin(np.abs(Q[mid, 1] - y_half) - 1e-6 * Q[mid, 2])])
+                if below.size:
+                    seeds["subnasale"] = int(below[np.argmin(Q[below, 1])])
     return seeds
 
 
