@@ -610,8 +610,10 @@ def _match(points, slots, Q, T, Tm, fixed_slots, mv):
         a = (a - mu_t) / sd_t
         b = (tmpl[len(fixed_slots):] - mu_m) / sd_m
     C = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
+    if C.shape[0] < C.shape[1]:       # fewer points than names: dummy rows leave some names for later
+        C = np.vstack([C, np.zeros((C.shape[1] - C.shape[0], C.shape[1]))])
     col = _hungarian(C)
-    for i, j in enumerate(col):
+    for i, j in enumerate(col[:len(points)]):
         mv[slots[j]] = points[i]
 
 
@@ -717,7 +719,7 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
     -------
     PlacedMarkers(vertices (count,) distinct vertex ids, layout MarkerLayout).
 
-    Deterministic; pure numpy; a few tens of milliseconds for a 10k-vertex face.
+    Deterministic; pure numpy; about 0.2-0.3 s for a 10k-vertex face.
     """
     V, F = _check_mesh(V, faces)
     n = V.shape[0]
@@ -787,6 +789,10 @@ def place_markers(V, faces, regions=None, count: int = 90, landmarks=None, frame
         mirror = np.array([-1.0, 1.0, 1.0])
         for r in REGIONS:
             _place_region_symmetric(r, layout0, masks, Q, F, mv, T, Tm, rim, areas, mirror)
+        if np.any(mv < 0) or len(np.unique(mv)) != len(mv):
+            bad = [layout0.names[i] for i in np.flatnonzero(mv < 0)]
+            raise InvalidArgumentError(f"regions: could not place distinct vertices for {bad[:5] or 'all markers'}; "
+                                       f"a region is too small or too thin")
         return PlacedMarkers(mv, layout0)
     names, regs, mv = [], [], []
     for r, c in counts.items():

@@ -128,7 +128,7 @@ def _build_topology(p):
 
     n0 = nx * ny
     ids = np.arange(n0).reshape(ny, nx)
-    # cells -> two triangles, diagonal mirrored about x = 0 so the mesh is left/right symmetric
+    # cells -> two triangles
     I, J = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1))
     I, J = I.ravel(), J.ravel()
     a_, b_, c_, d_ = ids[J, I], ids[J, I + 1], ids[J + 1, I + 1], ids[J + 1, I]

@@ -271,3 +271,23 @@ def test_place_markers_on_the_facecap_head_by_its_openings(facecap):
     loops = sorted(_boundary_loops(F, len(V)), key=len)
     mouth = max(loops[:3], key=lambda l: -np.mean(V[l] @ frame[1]))      # the lowest opening
     assert mv[lay.index("mouth_corner_L")] in mouth and mv[lay.index("lip_upper_inner_C")] in mouth
+
+
+def test_name_matching_is_a_minimum_cost_assignment():
+    from scipy.optimize import linear_sum_assignment
+    from cgp.placement import _hungarian
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 20):
+        C = rng.random((n, n))
+        col = _hungarian(C)
+        assert sorted(col) == list(range(n))
+        r, c = linear_sum_assignment(C)
+        assert np.isclose(C[np.arange(n), col].sum(), C[r, c].sum())
+
+
+def test_a_region_too_small_for_its_markers_is_reported(face):
+    lab = face.region_of_vertex.copy()
+    nose = np.flatnonzero(lab == cgp.REGIONS.index("nose"))
+    lab[nose[5:]] = cgp.REGIONS.index("left_cheek")          # 5 nose vertices for 12 nose markers
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="region 'nose' has 5 vertices"):
+        place_markers(face.vertices, face.faces, regions=lab)
