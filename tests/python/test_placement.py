@@ -1,4 +1,7 @@
 """Marker placement on any mesh: region masks, farthest-point sampling, names and geometric roles."""
+import os
+import pathlib
+
 import numpy as np
 import pytest
 
@@ -165,16 +168,19 @@ def test_bad_input_is_rejected_with_the_argument_named(face):
 
 # ---------------------------------------------------------------------------------------------------- ICT
 
+def _shared_file(rel):
+    """A file of ../shared/data (or $CGP_SHARED_DATA), read in place; the test skips when it is absent."""
+    root = pathlib.Path(os.environ.get("CGP_SHARED_DATA",
+                                       pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"))
+    path = root / rel
+    if not path.is_file():
+        pytest.skip(f"real face data not found at {path} (a fresh checkout has no ../shared)")
+    return path
+
+
 @pytest.fixture(scope="module")
 def ict():
-    import pathlib
-    import os
-    root = pathlib.Path(os.environ.get("CGP_SHARED_DATA", pathlib.Path(__file__).resolve().parents[3]
-                                       / "shared" / "data"))
-    path = root / "ict" / "blendshapes.npz"
-    if not path.is_file():
-        pytest.skip(f"ICT data not found at {path} (a fresh checkout has no ../shared)")
-    d = np.load(path)
+    d = np.load(_shared_file("ict/blendshapes.npz"))
     return d["neutral"].astype(np.float64), d["faces"], d["landmarks"]
 
 
@@ -223,7 +229,7 @@ def test_generic_count_on_the_ict_face(ict):
     assert R["upper_lip"][1] > R["lower_lip"][1]
 
 
-def test_regions_from_openings_agree_with_the_generator_and_the_landmarks(face, ict):
+def test_regions_from_openings_agree_with_the_generator(face):
     from cgp.placement import regions_from_openings
     lab = regions_from_openings(face.vertices, face.faces)
     assert set(np.unique(lab)) <= set(range(-1, 6))
@@ -231,6 +237,10 @@ def test_regions_from_openings_agree_with_the_generator_and_the_landmarks(face, 
     # the openings themselves are labelled: eye rims -> eyes, mouth rim -> mouth
     assert np.all(lab[face.boundary["eye_L"]] == cgp.REGIONS.index("eyes"))
     assert np.all(lab[face.boundary["mouth"]] == cgp.REGIONS.index("mouth"))
+
+
+def test_regions_from_openings_agree_with_the_landmark_rule_on_ict(ict):
+    from cgp.placement import regions_from_openings
     V, F, lm = ict
     a, b = regions_from_openings(V, F), regions_from_landmarks(V, F, lm)
     both = (a >= 0) & (b >= 0)
@@ -238,16 +248,8 @@ def test_regions_from_openings_agree_with_the_generator_and_the_landmarks(face, 
 
 
 @pytest.fixture(scope="module")
-def facecap(ict):
-    import pathlib
-    path = pathlib.Path(*pathlib.Path(__file__).resolve().parents[3].parts) / "shared" / "data" / "facecap" / \
-        "facecap.npz"
-    import os
-    if "CGP_SHARED_DATA" in os.environ:
-        path = pathlib.Path(os.environ["CGP_SHARED_DATA"]) / "facecap" / "facecap.npz"
-    if not path.is_file():
-        pytest.skip(f"facecap data not found at {path}")
-    d = np.load(path)
+def facecap():
+    d = np.load(_shared_file("facecap/facecap.npz"))
     F = d["weld_index"][d["faces"]]
     F = F[d["component"][d["faces"][:, 0]] == 0]        # the welded skin part
     return d["neutral"].astype(np.float64), F
