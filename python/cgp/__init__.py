@@ -15,3 +15,7 @@ __all__ += ["load_sequence", "save_sequence", "load_rig", "load_weights"]
 from .region_model import RegionModel
 from .stabilize import stabilize, unstabilize
 __all__ += ["RegionModel", "stabilize", "unstabilize"]
+from . import sample
+from .rig import Rig
+from .placement import PlacedMarkers, place_markers
+__all__ += ["sample", "Rig", "place_markers", "PlacedMarkers"]

@@ -59,7 +59,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
         t = now
 
     face = sample.face(seed)
-    seq = sample.sequence(seed, frames, face_=face)
+    seq = sample.sequence(seed, frames, face=face)
     lap("sample face + sequence")
 
     session = EditSession(seq)
@@ -74,7 +74,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     lap("apply (keep speech) + mesh")
 
     other = sample.face(seed + 1)
-    seq2 = sample.sequence(seed + 1, frames, face_=other)
+    seq2 = sample.sequence(seed + 1, frames, face=other)
     transferred = style.apply(seq2)
     lap("transfer to second face")
 
