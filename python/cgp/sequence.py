@@ -19,7 +19,7 @@ def _float_array(value, name: str, ndim: int) -> np.ndarray:
         raise InvalidArgumentError(f"{name} must have {ndim} dimensions, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[0]
-        raise NonFiniteError(f"{name}{list(bad)} is not finite")
+        raise NonFiniteError(f"{name}{[int(i) for i in bad]} is not finite")
     return a
 
 
