@@ -4,6 +4,8 @@ add_library(cgp
   src/alloc.c
   src/validate.c
   src/threads.c
+  src/constraints.c
+  src/solver.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

@@ -119,6 +119,203 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 /* ================================================================================================ */
 
 /* @@section solver: begin */
+/*
+ * Per frame, the solver minimises Eq. 6 over the feature vector y (d values):
+ *     L(y) = L_S(y|x) + sum_i w_i |C_i(y)|^2,
+ *     L_S(y|x) = |y - U(x)|^2 / (2 V(x)) + (d/2) log V(x)            (Eq. 3; U, V from the GP)
+ * on plain arrays (it does not depend on the GP or region-model handles). Markers are decoded through an
+ * affine map, markers.reshape(-1) = offset + J y, so marker constraints are affine (positions) or smooth
+ * (distances) in y. Constraint kinds (paper section 3.3):
+ *   KeepSpeech / KeepExpression: C = y_s - x_s on the features labelled speech / expression   (Eq. 5)
+ *   Regions(mask):  C = y_r - x_r on the features of the regions NOT allowed to change
+ *   Timeline(start, end, ease): not a residual; outside [start, end) y = x, inside the edit y* - x is scaled
+ *                   by a smoothstep blend that ramps over `ease` frames at both borders (no pop).
+ *   MarkerDistance(a, b): C = |p_a(y) - p_b(y)| - target, target absolute or relative to the input frame x
+ *   MarkerPosition(m, t) and MarkerTrajectory(m, start, count, T): C = p_m(y) - t (or T[f - start])
+ *
+ * Weights (Eq. 7, P = opts.penalty = 50). Our reading of the heuristic: w_i starts at u_i * P (u_i the
+ * user weight); between rounds, each unmet constraint's weight is multiplied by the Eq. 7 factor
+ *     g_i = 1 / (1 - q_i),  q_i = min(|C_i|^2 / s_i^2, 1 - 1/cap)   (so P * g_i = P / (1 - |C~_i|^2))
+ * with C~_i = C_i / s_i normalised by the constraint's scale s_i (default 2 * its tolerance), and w_i is
+ * capped at u_i * P * cap (cap = opts.weight_cap). The clamp keeps the factor finite and positive where the
+ * literal formula diverges (|C~|^2 -> 1) or turns negative (|C~|^2 > 1). With s = 2 tol and a residual
+ * that falls as 1/w, one extra round meets any unmet constraint that the cap allows. Rounds stop when
+ * every constraint is met (|C_i| <= tolerance), when no weight changes, or at opts.max_rounds.
+ * Conflicting soft constraints all end at their caps, so the compromise is ordered by the user weights;
+ * the report lists which were not met. This is never an error.
+ *
+ * Exact fixing: a feature held by KeepSpeech / KeepExpression / Regions that no active marker constraint
+ * depends on (through a non-zero column of J) is fixed to x exactly rather than penalised (opts.exact_fixing).
+ * In CGP_SOLVER_HARD mode every active constraint is an equality; contradictory or infeasible hard
+ * constraints return CGP_ERR_INVALID_ARG naming the first violated constraint.
+ *
+ * Frames: every constraint has an optional half-open frame range [frame_begin, frame_end). A frame index < 0
+ * passed to cgp_solver_solve means "no frame": constraints with a frame range (and trajectories) are then
+ * inactive and timelines are ignored (blend 1).
+ */
+
+#define CGP_LABEL_SPEECH 0
+#define CGP_LABEL_EXPRESSION 1
+/* The most constraints a cgp_constraints list holds (the report's arrays have this size). */
+#define CGP_SOLVER_MAX_CONSTRAINTS 64
+/* frame_end value meaning "to the end of the sequence" (the default range is every frame). */
+#define CGP_FRAME_END INT64_MAX
+
+typedef enum cgp_solver_method {
+    CGP_SOLVER_LM = 0,          /* damped Newton / Levenberg-Marquardt on Eq. 6 (default) */
+    CGP_SOLVER_SLSQP = 1,       /* nlopt NLOPT_LD_SLSQP on Eq. 6 with analytic gradients, as in the paper */
+    CGP_SOLVER_HARD = 2,        /* nlopt SLSQP on Eq. 3 with every constraint an equality (for comparison) */
+    CGP_SOLVER_CLOSED_FORM = 3, /* report only: all active constraints linear, solved by one linear solve */
+    CGP_SOLVER_NONE = 4         /* report only: nothing to optimise (y = U on the free features, or y = x) */
+} cgp_solver_method;
+
+typedef enum cgp_constraint_kind {
+    CGP_CONSTRAINT_KEEP_SPEECH = 0,
+    CGP_CONSTRAINT_KEEP_EXPRESSION = 1,
+    CGP_CONSTRAINT_REGIONS = 2,
+    CGP_CONSTRAINT_TIMELINE = 3,
+    CGP_CONSTRAINT_MARKER_DISTANCE = 4,
+    CGP_CONSTRAINT_MARKER_POSITION = 5,
+    CGP_CONSTRAINT_MARKER_TRAJECTORY = 6
+} cgp_constraint_kind;
+
+typedef enum cgp_distance_mode {
+    CGP_DISTANCE_ABSOLUTE = 0, /* target = value */
+    CGP_DISTANCE_RELATIVE = 1  /* target = value * |p_a(x) - p_b(x)| (the input frame's distance) */
+} cgp_distance_mode;
+
+typedef struct cgp_solver_opts {
+    uint32_t guard;
+    cgp_solver_method method;  /* CGP_SOLVER_LM (default), CGP_SOLVER_SLSQP or CGP_SOLVER_HARD */
+    double penalty;            /* P of Eq. 7 (default 50), > 0 */
+    double weight_cap;         /* cap of Eq. 7: w_i <= u_i * P * weight_cap (default 1e6), >= 1 */
+    int max_rounds;            /* weight-update rounds (default 8), >= 1; 1 = fixed weights u_i * P */
+    int max_iterations;        /* per round: LM steps or nlopt evaluations (default 200), >= 1 */
+    double marker_tolerance;   /* met when |C| <= this, marker units (default 0.01, i.e. 0.01 mm) */
+    double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance, this * target) (1e-4) */
+    double feature_tolerance;  /* Keep / Regions residual norm tolerance, feature units (default 1e-8) */
+    int exact_fixing;          /* fix Keep / Regions features exactly when nothing else needs them (1) */
+    int closed_form_linear;    /* LM / SLSQP: solve frames with only linear constraints in closed form (1) */
+    int precondition;          /* SLSQP: work in variables scaled by the Cholesky factor of the initial
+                                  Gauss-Newton Hessian, which cuts SLSQP's iterations (default 1) */
+    cgp_allocator allocator;
+} cgp_solver_opts;
+
+/* Per-constraint parameters of the cgp_constraints_add_* calls; NULL means the defaults. */
+typedef struct cgp_constraint_params {
+    uint32_t guard;
+    double weight;       /* user weight u_i >= 0 (default 1); 0 disables the constraint */
+    int64_t frame_begin; /* first frame the constraint applies to (default 0), >= 0 */
+    int64_t frame_end;   /* one past the last (default CGP_FRAME_END: every frame), > frame_begin */
+    double tolerance;    /* met when |C| <= tolerance; 0 = the solver's default for the kind */
+    double scale;        /* Eq. 7 normalisation scale s_i; 0 = 2 * tolerance */
+} cgp_constraint_params;
+
+/* Per-frame report. Arrays are indexed like the constraint list (entries >= n_constraints are zero). */
+typedef struct cgp_solve_report {
+    cgp_solver_method method; /* what actually ran (CLOSED_FORM / NONE when no iterative solve was needed) */
+    int iterations;           /* LM steps or nlopt evaluations, summed over rounds */
+    int rounds;               /* Eq. 7 rounds run (0 when nothing was optimised) */
+    int n_constraints;        /* constraints in the list */
+    int n_fixed;              /* features fixed exactly to x */
+    int all_met;              /* 1 when every active constraint is met */
+    double blend;             /* Timeline blend in [0, 1] applied to the edit (1 without timelines) */
+    double objective;         /* Eq. 6 at the unblended solution y*, with the final weights */
+    double weight[CGP_SOLVER_MAX_CONSTRAINTS];   /* final w_i (0 when inactive or fixed exactly) */
+    double residual[CGP_SOLVER_MAX_CONSTRAINTS]; /* |C_i(y*)| (norm over the constraint's components) */
+    double tolerance[CGP_SOLVER_MAX_CONSTRAINTS];/* the tolerance each residual was checked against */
+    int active[CGP_SOLVER_MAX_CONSTRAINTS];      /* 1 when the constraint applied at this frame */
+    int exact[CGP_SOLVER_MAX_CONSTRAINTS];       /* 1 when it was met by fixing features exactly */
+    int met[CGP_SOLVER_MAX_CONSTRAINTS];         /* 1 when active and |C_i| <= tolerance (timelines: 1) */
+} cgp_solve_report;
+
+typedef struct cgp_solver cgp_solver;
+typedef struct cgp_constraints cgp_constraints;
+
+/* Fills opts with the defaults above and sets its guard. opts must not be NULL. */
+CGP_API void cgp_solver_opts_default(cgp_solver_opts *opts);
+/* Fills params with the defaults above and sets its guard. params must not be NULL. */
+CGP_API void cgp_constraint_params_default(cgp_constraint_params *params);
+
+/* Creates a solver for a face with d features and n_markers markers.
+ * decode_offset: 3*n_markers values; decode_jacobian: (3*n_markers) x d row-major, so that
+ * markers.reshape(-1) = offset + J y. The solver exploits J's sparsity: each marker uses only its non-zero
+ * columns (for a region model, the features of its own region).
+ * feature_label: d values, CGP_LABEL_SPEECH or CGP_LABEL_EXPRESSION. feature_region: d values in
+ * [0, n_regions); marker_region: n_markers values in [0, n_regions). Arrays are copied. opts may be NULL.
+ * Thread-safety: the returned solver is immutable; solve calls on it may run from many threads at once. */
+CGP_API cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_offset,
+                                     const double *decode_jacobian, const int *feature_label,
+                                     const int *feature_region, const int *marker_region, size_t n_regions,
+                                     const cgp_solver_opts *opts, cgp_solver **out, cgp_error *err);
+/* Frees a solver (NULL is fine). */
+CGP_API void cgp_solver_destroy(cgp_solver *solver);
+
+/* Creates an empty constraint list. allocator may be NULL (malloc/free). Not thread-safe to modify; a list
+ * that is no longer modified may be read by many solve calls at once. */
+CGP_API cgp_status cgp_constraints_create(const cgp_allocator *allocator, cgp_constraints **out,
+                                          cgp_error *err);
+CGP_API void cgp_constraints_destroy(cgp_constraints *constraints);
+/* The number of constraints in the list (0 for NULL). */
+CGP_API size_t cgp_constraints_count(const cgp_constraints *constraints);
+
+/* Each add call validates its arguments (weight >= 0 and finite, 0 <= frame_begin < frame_end, finite
+ * targets, ...) and appends one constraint, or returns an error and leaves the list unchanged. Marker and
+ * region indices are checked against the solver at solve time. At most CGP_SOLVER_MAX_CONSTRAINTS. */
+CGP_API cgp_status cgp_constraints_add_keep_speech(cgp_constraints *c, const cgp_constraint_params *params,
+                                                   cgp_error *err);
+CGP_API cgp_status cgp_constraints_add_keep_expression(cgp_constraints *c,
+                                                       const cgp_constraint_params *params, cgp_error *err);
+/* allowed: n_regions flags; the features of regions with allowed[r] == 0 keep their input values. */
+CGP_API cgp_status cgp_constraints_add_regions(cgp_constraints *c, const int *allowed, size_t n_regions,
+                                               const cgp_constraint_params *params, cgp_error *err);
+/* The edit acts on frames [start, end) only, blended in over the first `ease` frames and out over the
+ * last `ease` (smoothstep of min(1, (f - start + 1) / (ease + 1), (end - f) / (ease + 1))). Several
+ * timelines: the blend is their maximum (union of the ranges). 0 <= start < end, ease >= 0. */
+CGP_API cgp_status cgp_constraints_add_timeline(cgp_constraints *c, int64_t start, int64_t end, int64_t ease,
+                                                cgp_error *err);
+/* Distance between markers a != b: target = value (ABSOLUTE, value >= 0) or value * the input frame's
+ * distance (RELATIVE, value >= 0). */
+CGP_API cgp_status cgp_constraints_add_marker_distance(cgp_constraints *c, size_t a, size_t b, double value,
+                                                       cgp_distance_mode mode,
+                                                       const cgp_constraint_params *params, cgp_error *err);
+/* Position of a marker: target holds 3 values (x, y, z). */
+CGP_API cgp_status cgp_constraints_add_marker_position(cgp_constraints *c, size_t marker,
+                                                       const double *target,
+                                                       const cgp_constraint_params *params, cgp_error *err);
+/* Trajectory of a marker over frames [start, start + count): targets is count x 3 row-major. The frame
+ * range of params must be left at its default (the trajectory sets its own). */
+CGP_API cgp_status cgp_constraints_add_marker_trajectory(cgp_constraints *c, size_t marker, int64_t start,
+                                                         size_t count, const double *targets,
+                                                         const cgp_constraint_params *params,
+                                                         cgp_error *err);
+
+/* Solves Eq. 6 for one frame. U: d (GP mean), V > 0 (GP variance), x: d (input features), y_out: d.
+ * frame < 0: no frame index (see above). report_out may be NULL. With no active constraint y_out = U
+ * exactly. Errors: bad input (CGP_ERR_INVALID_ARG / CGP_ERR_NONFINITE), contradictory hard constraints
+ * (CGP_ERR_INVALID_ARG), an nlopt failure (CGP_ERR_NO_CONVERGENCE). Thread-safe on a const solver and list. */
+CGP_API cgp_status cgp_solver_solve(const cgp_solver *solver, const cgp_constraints *constraints, int64_t frame,
+                                    const double *U, double V, const double *x, double *y_out,
+                                    cgp_solve_report *report_out, cgp_error *err);
+/* Solves frames 0..frames-1 independently: U, X, Y_out are frames x d, V has frames values, reports_or_NULL
+ * has frames entries. Every constraint's frame range must lie inside [0, frames). Uses up to `threads`
+ * OpenMP threads (0 = all cores); each thread owns its scratch and nlopt objects, and the results are
+ * bit-identical for any thread count. On a per-frame failure the lowest failing frame's error is returned. */
+CGP_API cgp_status cgp_solver_solve_sequence(const cgp_solver *solver, const cgp_constraints *constraints,
+                                             size_t frames, const double *U, const double *V, const double *X,
+                                             double *Y_out, cgp_solve_report *reports_or_NULL, int threads,
+                                             cgp_error *err);
+/* Evaluates Eq. 6 (every active constraint as a penalty, no exact fixing, timelines ignored) at y:
+ * value_out = |y-U|^2/(2V) + (d/2) log V + sum_i w_i |C_i(y)|^2 and grad_out (d, may be NULL) its gradient.
+ * weights: one per constraint of the list (NULL = u_i * P). For tests and external optimisers. */
+CGP_API cgp_status cgp_solver_objective(const cgp_solver *solver, const cgp_constraints *constraints,
+                                        int64_t frame, const double *U, double V, const double *x,
+                                        const double *weights, const double *y, double *value_out,
+                                        double *grad_out, cgp_error *err);
+/* Eq. 7 with the clamp described above: *w_out = P / (1 - min(q, 1 - 1/cap)) with q = |C~|^2 =
+ * normalized_residual_sq >= 0 (Inf allowed: capped), P > 0, cap >= 1. So 0 -> P, -> 1 and beyond -> P*cap. */
+CGP_API cgp_status cgp_solver_eq7_weight(double P, double normalized_residual_sq, double cap, double *w_out,
+                                         cgp_error *err);
 /* @@section solver: end */
 
 /* ================================================================================================ */

@@ -1,0 +1,1158 @@
+/* The soft-constrained per-frame solver (paper section 3.5): Eq. 6 minimised over the feature vector with
+ * Eq. 7 weight rounds, by damped Newton / Levenberg-Marquardt (default), nlopt SLSQP, or nlopt SLSQP with
+ * hard equality constraints. Works on plain arrays (decode offset and Jacobian), not on GP handles. */
+#include "solver_internal.h"
+
+#include <nlopt.h>
+#include <omp.h>
+#include <string.h>
+
+struct cgp_solver {
+    cgp_allocator alloc;
+    cgp_solver_opts opts;
+    size_t d, M, R;
+    double *offset;     /* 3M */
+    int *label;         /* d */
+    int *fregion;       /* d */
+    int *mregion;       /* M */
+    size_t *col_start;  /* M + 1: marker m uses columns cols[col_start[m] .. col_start[m + 1]) */
+    int *cols;
+    double *mJ;         /* for marker m: 3 rows x ncols at mJ + 3 * col_start[m], row-major */
+};
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* options                                                                                              */
+
+void cgp_solver_opts_default(cgp_solver_opts *opts) {
+    if (opts == NULL) return;
+    memset(opts, 0, sizeof *opts);
+    opts->guard = CGP_OPTS_GUARD;
+    opts->method = CGP_SOLVER_LM;
+    opts->penalty = 50.0; /* Eq. 7: P = 50 */
+    opts->weight_cap = 1e6;
+    opts->max_rounds = 8;
+    opts->max_iterations = 200;
+    opts->marker_tolerance = 0.01;
+    opts->relative_tolerance = 1e-4;
+    opts->feature_tolerance = 1e-8;
+    opts->exact_fixing = 1;
+    opts->closed_form_linear = 1;
+    opts->precondition = 1;
+}
+
+static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
+    CGP_TRY(cgp_check_guard(o->guard, "opts", err));
+    if (o->method != CGP_SOLVER_LM && o->method != CGP_SOLVER_SLSQP && o->method != CGP_SOLVER_HARD)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.method = %d: use CGP_SOLVER_LM, _SLSQP or _HARD", (int)o->method);
+    if (!(isfinite(o->penalty) && o->penalty > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.penalty = %g must be finite and > 0", o->penalty);
+    if (!(isfinite(o->weight_cap) && o->weight_cap >= 1))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.weight_cap = %g must be finite and >= 1", o->weight_cap);
+    if (o->max_rounds < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_rounds = %d must be >= 1", o->max_rounds);
+    if (o->max_iterations < 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_iterations = %d must be >= 1", o->max_iterations);
+    if (!(isfinite(o->marker_tolerance) && o->marker_tolerance > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.marker_tolerance = %g must be finite and > 0", o->marker_tolerance);
+    if (!(isfinite(o->relative_tolerance) && o->relative_tolerance >= 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.relative_tolerance = %g must be finite and >= 0",
+                        o->relative_tolerance);
+    if (!(isfinite(o->feature_tolerance) && o->feature_tolerance > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.feature_tolerance = %g must be finite and > 0", o->feature_tolerance);
+    return CGP_OK;
+}
+
+/* Eq. 7: w = P / (1 - |C~|^2), clamped so that w <= P * cap (finite and positive where the formula diverges
+ * at |C~|^2 -> 1 or turns negative beyond). */
+static double eq7_weight(double P, double q, double cap) {
+    double qmax = 1.0 - 1.0 / cap;
+    if (!(q < qmax)) q = qmax; /* also catches Inf */
+    return P / (1.0 - q);
+}
+
+cgp_status cgp_solver_eq7_weight(double P, double normalized_residual_sq, double cap, double *w_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, w_out, "w_out");
+    if (!(isfinite(P) && P > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "P = %g must be finite and > 0", P);
+    if (!(isfinite(cap) && cap >= 1)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cap = %g must be finite and >= 1", cap);
+    if (isnan(normalized_residual_sq)) return cgp_fail(err, CGP_ERR_NONFINITE, "normalized_residual_sq is NaN");
+    if (normalized_residual_sq < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "normalized_residual_sq = %g is negative", normalized_residual_sq);
+    *w_out = eq7_weight(P, normalized_residual_sq, cap);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* solver handle                                                                                        */
+
+void cgp_solver_destroy(cgp_solver *s) {
+    if (s == NULL) return;
+    cgp_allocator a = s->alloc;
+    cgp_free(&a, s->offset);
+    cgp_free(&a, s->label);
+    cgp_free(&a, s->fregion);
+    cgp_free(&a, s->mregion);
+    cgp_free(&a, s->col_start);
+    cgp_free(&a, s->cols);
+    cgp_free(&a, s->mJ);
+    cgp_free(&a, s);
+}
+
+cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_offset, const double *decode_jacobian,
+                             const int *feature_label, const int *feature_region, const int *marker_region,
+                             size_t n_regions, const cgp_solver_opts *opts, cgp_solver **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, decode_offset, "decode_offset");
+    CGP_CHECK_NOT_NULL(err, decode_jacobian, "decode_jacobian");
+    CGP_CHECK_NOT_NULL(err, feature_label, "feature_label");
+    CGP_CHECK_NOT_NULL(err, feature_region, "feature_region");
+    CGP_CHECK_NOT_NULL(err, marker_region, "marker_region");
+    if (d == 0 || d > 4096) return cgp_fail(err, CGP_ERR_INVALID_ARG, "d = %zu must be in [1, 4096]", d);
+    if (n_markers == 0 || n_markers > ((size_t)1 << 24))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_markers = %zu must be in [1, 2^24]", n_markers);
+    if (n_regions == 0 || n_regions > 4096)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions = %zu must be in [1, 4096]", n_regions);
+    cgp_solver_opts o;
+    if (opts == NULL) cgp_solver_opts_default(&o); else o = *opts;
+    CGP_TRY(check_opts(&o, err));
+    size_t nJ;
+    CGP_TRY(cgp_check_mul(3 * n_markers, d, &nJ, "decode_jacobian", err));
+    CGP_TRY(cgp_check_finite(decode_offset, 3 * n_markers, "decode_offset", err));
+    CGP_TRY(cgp_check_finite(decode_jacobian, nJ, "decode_jacobian", err));
+    for (size_t j = 0; j < d; ++j) {
+        if (feature_label[j] != CGP_LABEL_SPEECH && feature_label[j] != CGP_LABEL_EXPRESSION)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                            "feature_label[%zu] = %d: use CGP_LABEL_SPEECH (0) or CGP_LABEL_EXPRESSION (1)", j,
+                            feature_label[j]);
+        if (feature_region[j] < 0 || (size_t)feature_region[j] >= n_regions)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "feature_region[%zu] = %d is outside [0, %zu)", j,
+                            feature_region[j], n_regions);
+    }
+    for (size_t m = 0; m < n_markers; ++m)
+        if (marker_region[m] < 0 || (size_t)marker_region[m] >= n_regions)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "marker_region[%zu] = %d is outside [0, %zu)", m,
+                            marker_region[m], n_regions);
+    /* count the non-zero columns of each marker's three rows */
+    size_t total = 0;
+    for (size_t m = 0; m < n_markers; ++m)
+        for (size_t j = 0; j < d; ++j) {
+            const double *r = decode_jacobian + 3 * m * d + j;
+            if (r[0] != 0.0 || r[d] != 0.0 || r[2 * d] != 0.0) ++total;
+        }
+    cgp_allocator a = cgp_allocator_or_default(o.allocator.alloc ? &o.allocator : NULL);
+    cgp_solver *s = cgp_calloc_array(&a, 1, sizeof *s);
+    if (s == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_solver_create: out of memory");
+    s->alloc = a;
+    s->opts = o;
+    s->d = d;
+    s->M = n_markers;
+    s->R = n_regions;
+    s->offset = cgp_alloc_array(&a, 3 * n_markers, sizeof(double));
+    s->label = cgp_alloc_array(&a, d, sizeof(int));
+    s->fregion = cgp_alloc_array(&a, d, sizeof(int));
+    s->mregion = cgp_alloc_array(&a, n_markers, sizeof(int));
+    s->col_start = cgp_alloc_array(&a, n_markers + 1, sizeof(size_t));
+    s->cols = cgp_alloc_array(&a, total ? total : 1, sizeof(int));
+    s->mJ = cgp_alloc_array(&a, 3 * (total ? total : 1), sizeof(double));
+    if (!s->offset || !s->label || !s->fregion || !s->mregion || !s->col_start || !s->cols || !s->mJ) {
+        cgp_solver_destroy(s);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_solver_create: out of memory");
+    }
+    memcpy(s->offset, decode_offset, 3 * n_markers * sizeof(double));
+    memcpy(s->label, feature_label, d * sizeof(int));
+    memcpy(s->fregion, feature_region, d * sizeof(int));
+    memcpy(s->mregion, marker_region, n_markers * sizeof(int));
+    size_t k = 0;
+    for (size_t m = 0; m < n_markers; ++m) {
+        s->col_start[m] = k;
+        size_t k0 = k;
+        for (size_t j = 0; j < d; ++j) {
+            const double *r = decode_jacobian + 3 * m * d + j;
+            if (r[0] != 0.0 || r[d] != 0.0 || r[2 * d] != 0.0) s->cols[k++] = (int)j;
+        }
+        size_t nc = k - k0;
+        double *dst = s->mJ + 3 * k0;
+        for (size_t row = 0; row < 3; ++row)
+            for (size_t c = 0; c < nc; ++c) dst[row * nc + c] = decode_jacobian[(3 * m + row) * d + (size_t)s->cols[k0 + c]];
+    }
+    s->col_start[n_markers] = k;
+    *out = s;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* p = offset_m + J_m y */
+static void marker_position(const cgp_solver *s, size_t m, const double *y, double p[3]) {
+    size_t c0 = s->col_start[m], nc = s->col_start[m + 1] - c0;
+    const double *J = s->mJ + 3 * c0;
+    const int *cols = s->cols + c0;
+    for (int r = 0; r < 3; ++r) {
+        double acc = s->offset[3 * m + (size_t)r];
+        for (size_t c = 0; c < nc; ++c) acc += J[(size_t)r * nc + c] * y[cols[c]];
+        p[r] = acc;
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* per-thread workspace                                                                                 */
+
+enum { BLK_DIAG = 0, BLK_LINEAR = 1, BLK_DIST = 2 };
+
+typedef struct block {
+    int kind, ci;   /* ci: index of the constraint in the list */
+    int nrows, ncols;
+    int *cols;      /* free-variable indices */
+    double *A;      /* nrows x ncols (LINEAR, DIST) */
+    double *b;      /* nrows: residual (or difference vector) = A z + b; DIAG: z[cols] + b */
+    double target;  /* DIST */
+    double w;
+} block;
+
+typedef struct workspace {
+    const cgp_solver *s;
+    size_t d, nc;
+    /* per frame */
+    int nf, nb;
+    int *free_idx, *pos_of; /* d each */
+    unsigned char *fixed, *touched, *mark;
+    double *G; /* d: scratch of evaluate */
+    double *Uf, V;
+    block blocks[CGP_SOLVER_MAX_CONSTRAINTS];
+    int *col_pool;
+    double *A_pool, *b_pool;
+    double *z, *zt, *g, *H, *Hc, *step, *tmp3; /* tmp3: 3 x d */
+    double *Lpre, *z0, *zz;                    /* SLSQP preconditioning */
+    double *cres;                               /* residual per constraint */
+    int n_evals;
+    nlopt_opt *slsqp; /* by dimension, created on first use */
+} workspace;
+
+static void ws_free(const cgp_allocator *a, workspace *w) {
+    if (w == NULL) return;
+    if (w->slsqp)
+        for (size_t n = 0; n <= w->d; ++n)
+            if (w->slsqp[n]) nlopt_destroy(w->slsqp[n]);
+    cgp_free(a, w->slsqp);
+    cgp_free(a, w->free_idx);
+    cgp_free(a, w->pos_of);
+    cgp_free(a, w->fixed);
+    cgp_free(a, w->touched);
+    cgp_free(a, w->mark);
+    cgp_free(a, w->G);
+    cgp_free(a, w->Uf);
+    cgp_free(a, w->col_pool);
+    cgp_free(a, w->A_pool);
+    cgp_free(a, w->b_pool);
+    cgp_free(a, w->z);
+    cgp_free(a, w->zt);
+    cgp_free(a, w->g);
+    cgp_free(a, w->H);
+    cgp_free(a, w->Hc);
+    cgp_free(a, w->step);
+    cgp_free(a, w->tmp3);
+    cgp_free(a, w->Lpre);
+    cgp_free(a, w->z0);
+    cgp_free(a, w->zz);
+    cgp_free(a, w->cres);
+    memset(w, 0, sizeof *w);
+}
+
+static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_error *err) {
+    const cgp_allocator *a = &s->alloc;
+    size_t d = s->d, n = nc ? nc : 1;
+    memset(w, 0, sizeof *w);
+    w->s = s;
+    w->d = d;
+    w->nc = nc;
+    w->slsqp = cgp_calloc_array(a, d + 1, sizeof(nlopt_opt));
+    w->free_idx = cgp_alloc_array(a, d, sizeof(int));
+    w->pos_of = cgp_alloc_array(a, d, sizeof(int));
+    w->fixed = cgp_alloc_array(a, d, 1);
+    w->touched = cgp_alloc_array(a, d, 1);
+    w->mark = cgp_alloc_array(a, d, 1);
+    w->G = cgp_alloc_array(a, d, sizeof(double));
+    w->Uf = cgp_alloc_array(a, d, sizeof(double));
+    w->col_pool = cgp_alloc_array(a, n * d, sizeof(int));
+    w->A_pool = cgp_alloc_array(a, n * 3 * d, sizeof(double));
+    w->b_pool = cgp_alloc_array(a, n * (d > 3 ? d : 3), sizeof(double));
+    w->z = cgp_alloc_array(a, d, sizeof(double));
+    w->zt = cgp_alloc_array(a, d, sizeof(double));
+    w->g = cgp_alloc_array(a, d, sizeof(double));
+    w->H = cgp_alloc_array(a, d * d, sizeof(double));
+    w->Hc = cgp_alloc_array(a, d * d, sizeof(double));
+    w->step = cgp_alloc_array(a, d, sizeof(double));
+    w->tmp3 = cgp_alloc_array(a, 3 * d, sizeof(double));
+    w->Lpre = cgp_alloc_array(a, d * d, sizeof(double));
+    w->z0 = cgp_alloc_array(a, d, sizeof(double));
+    w->zz = cgp_alloc_array(a, d, sizeof(double));
+    w->cres = cgp_alloc_array(a, n, sizeof(double));
+    if (!w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
+        !w->b_pool || !w->z || !w->zt || !w->g || !w->H || !w->Hc || !w->step || !w->tmp3 || !w->Lpre || !w->z0 ||
+        !w->zz || !w->cres) {
+        ws_free(a, w);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: out of memory for the workspace");
+    }
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* validation of a list against a solver                                                                */
+
+static const char *kind_name(cgp_constraint_kind k) {
+    switch (k) {
+    case CGP_CONSTRAINT_KEEP_SPEECH: return "keep_speech";
+    case CGP_CONSTRAINT_KEEP_EXPRESSION: return "keep_expression";
+    case CGP_CONSTRAINT_REGIONS: return "regions";
+    case CGP_CONSTRAINT_TIMELINE: return "timeline";
+    case CGP_CONSTRAINT_MARKER_DISTANCE: return "marker_distance";
+    case CGP_CONSTRAINT_MARKER_POSITION: return "marker_position";
+    case CGP_CONSTRAINT_MARKER_TRAJECTORY: return "marker_trajectory";
+    }
+    return "?";
+}
+
+static cgp_status check_list(const cgp_solver *s, const cgp_constraints *c, cgp_error *err) {
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        const char *nm = kind_name(k->kind);
+        switch (k->kind) {
+        case CGP_CONSTRAINT_REGIONS:
+            if (k->n_mask != s->R)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "constraint %zu (%s): mask has %zu regions, the solver %zu", i,
+                                nm, k->n_mask, s->R);
+            break;
+        case CGP_CONSTRAINT_MARKER_DISTANCE:
+            if (k->b >= s->M)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "constraint %zu (%s): marker b = %zu is outside [0, %zu)", i,
+                                nm, k->b, s->M);
+            /* fall through */
+        case CGP_CONSTRAINT_MARKER_POSITION:
+        case CGP_CONSTRAINT_MARKER_TRAJECTORY:
+            if (k->a >= s->M)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "constraint %zu (%s): marker %zu is outside [0, %zu)", i, nm,
+                                k->a, s->M);
+            break;
+        default: break;
+        }
+    }
+    return CGP_OK;
+}
+
+static cgp_status check_frame_inputs(const cgp_solver *s, const double *U, double V, const double *x, cgp_error *err) {
+    CGP_TRY(cgp_check_finite(U, s->d, "U", err));
+    CGP_TRY(cgp_check_finite(x, s->d, "x", err));
+    if (!isfinite(V)) return cgp_fail(err, CGP_ERR_NONFINITE, "V is %s", isnan(V) ? "NaN" : "Inf");
+    if (!(V > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "V = %g must be > 0 (a GP variance)", V);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* frame setup                                                                                          */
+
+static int is_feature_kind(cgp_constraint_kind k) {
+    return k == CGP_CONSTRAINT_KEEP_SPEECH || k == CGP_CONSTRAINT_KEEP_EXPRESSION || k == CGP_CONSTRAINT_REGIONS;
+}
+static int is_marker_kind(cgp_constraint_kind k) {
+    return k == CGP_CONSTRAINT_MARKER_DISTANCE || k == CGP_CONSTRAINT_MARKER_POSITION ||
+           k == CGP_CONSTRAINT_MARKER_TRAJECTORY;
+}
+
+/* Whether constraint k holds feature j (feature kinds only). */
+static int holds_feature(const cgp_solver *s, const cgp_constraint *k, size_t j) {
+    switch (k->kind) {
+    case CGP_CONSTRAINT_KEEP_SPEECH: return s->label[j] == CGP_LABEL_SPEECH;
+    case CGP_CONSTRAINT_KEEP_EXPRESSION: return s->label[j] == CGP_LABEL_EXPRESSION;
+    case CGP_CONSTRAINT_REGIONS: return k->mask[s->fregion[j]] == 0;
+    default: return 0;
+    }
+}
+
+static int is_active(const cgp_constraint *k, int64_t frame) {
+    if (k->kind == CGP_CONSTRAINT_TIMELINE || !(k->weight > 0)) return 0;
+    if (frame < 0) return k->kind != CGP_CONSTRAINT_MARKER_TRAJECTORY && k->frame_begin == 0 &&
+                          k->frame_end == CGP_FRAME_END;
+    return frame >= k->frame_begin && frame < k->frame_end;
+}
+
+/* Timeline blend at a frame: the maximum over the list's timelines (1 when there is none or frame < 0). */
+static double timeline_blend(const cgp_constraints *c, int64_t frame) {
+    int any = 0;
+    double best = 0.0;
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        if (k->kind != CGP_CONSTRAINT_TIMELINE) continue;
+        any = 1;
+        if (frame < 0) return 1.0;
+        if (frame < k->frame_begin || frame >= k->frame_end) continue;
+        double e1 = (double)k->ease + 1.0;
+        double t = fmin(1.0, fmin((double)(frame - k->frame_begin + 1) / e1, (double)(k->frame_end - frame) / e1));
+        double sm = t >= 1.0 ? 1.0 : t * t * (3.0 - 2.0 * t);
+        if (sm > best) best = sm;
+    }
+    return any ? best : 1.0;
+}
+
+static double constraint_tolerance(const cgp_solver_opts *o, const cgp_constraint *k, double target) {
+    if (k->tolerance > 0) return k->tolerance;
+    if (is_feature_kind(k->kind)) return o->feature_tolerance;
+    if (k->kind == CGP_CONSTRAINT_MARKER_DISTANCE) return fmax(o->marker_tolerance, o->relative_tolerance * target);
+    return o->marker_tolerance;
+}
+
+/* Adds marker m's Jacobian (times sign) into the dense 3 x d buffer tmp3 and marks its columns. */
+static void add_marker_rows(const cgp_solver *s, size_t m, double sign, double *tmp3, unsigned char *mark) {
+    size_t c0 = s->col_start[m], nc = s->col_start[m + 1] - c0, d = s->d;
+    const double *J = s->mJ + 3 * c0;
+    const int *cols = s->cols + c0;
+    for (size_t c = 0; c < nc; ++c) {
+        size_t j = (size_t)cols[c];
+        mark[j] = 1;
+        for (int r = 0; r < 3; ++r) tmp3[(size_t)r * d + j] += sign * J[(size_t)r * nc + c];
+    }
+}
+
+typedef struct frame_info {
+    int active[CGP_SOLVER_MAX_CONSTRAINTS];
+    int exact[CGP_SOLVER_MAX_CONSTRAINTS];
+    int block_of[CGP_SOLVER_MAX_CONSTRAINTS]; /* -1: none */
+    double tol[CGP_SOLVER_MAX_CONSTRAINTS];
+    double scale[CGP_SOLVER_MAX_CONSTRAINTS];
+    double target[CGP_SOLVER_MAX_CONSTRAINTS];
+    int n_active, n_fixed, all_linear;
+} frame_info;
+
+/* Decides the active constraints, the exactly fixed features and the free variables, and builds one residual
+ * block per active, not exactly met constraint. y_fixed (d) receives x on fixed features. allow_fixing = 0
+ * keeps every feature free (for cgp_solver_objective). */
+static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, const double *U, double V,
+                        const double *x, int allow_fixing, frame_info *fi) {
+    const cgp_solver *s = w->s;
+    const cgp_solver_opts *o = &s->opts;
+    size_t d = s->d;
+    int hard = o->method == CGP_SOLVER_HARD;
+    memset(fi, 0, sizeof *fi);
+    memset(w->touched, 0, d);
+    memset(w->fixed, 0, d);
+    fi->all_linear = 1;
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        fi->block_of[i] = -1;
+        fi->active[i] = is_active(k, frame);
+        if (!fi->active[i]) continue;
+        ++fi->n_active;
+        if (!is_marker_kind(k->kind)) continue;
+        size_t ms[2] = {k->a, k->b};
+        int nm = k->kind == CGP_CONSTRAINT_MARKER_DISTANCE ? 2 : 1;
+        for (int q = 0; q < nm; ++q) {
+            size_t m = ms[q];
+            for (size_t cc = s->col_start[m]; cc < s->col_start[m + 1]; ++cc) w->touched[s->cols[cc]] = 1;
+        }
+    }
+    if (allow_fixing && (hard || o->exact_fixing)) {
+        for (size_t i = 0; i < c->n; ++i) {
+            const cgp_constraint *k = &c->items[i];
+            if (!fi->active[i] || !is_feature_kind(k->kind)) continue;
+            for (size_t j = 0; j < d; ++j)
+                if (holds_feature(s, k, j) && (hard || !w->touched[j])) w->fixed[j] = 1;
+        }
+    }
+    w->nf = 0;
+    for (size_t j = 0; j < d; ++j) {
+        if (w->fixed[j]) {
+            w->pos_of[j] = -1;
+            ++fi->n_fixed;
+        } else {
+            w->pos_of[j] = w->nf;
+            w->free_idx[w->nf] = (int)j;
+            w->Uf[w->nf] = U[j];
+            ++w->nf;
+        }
+    }
+    w->V = V;
+    /* blocks */
+    int nb = 0;
+    size_t col_used = 0, A_used = 0, b_used = 0;
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        if (!fi->active[i]) continue;
+        block *B = &w->blocks[nb];
+        memset(B, 0, sizeof *B);
+        B->ci = (int)i;
+        B->cols = w->col_pool + col_used;
+        B->b = w->b_pool + b_used;
+        B->A = w->A_pool + A_used;
+        double target = 0;
+        if (is_feature_kind(k->kind)) {
+            B->kind = BLK_DIAG;
+            for (size_t j = 0; j < d; ++j)
+                if (holds_feature(s, k, j) && !w->fixed[j]) {
+                    B->cols[B->ncols] = w->pos_of[j];
+                    B->b[B->ncols] = -x[j];
+                    ++B->ncols;
+                }
+            B->nrows = B->ncols;
+            if (B->ncols == 0) fi->exact[i] = 1;
+        } else {
+            /* marker kinds: build the dense 3 x d Jacobian of the difference vector, then compress */
+            memset(w->tmp3, 0, 3 * d * sizeof(double));
+            unsigned char *mark = w->mark;
+            memset(mark, 0, d);
+            double bb[3];
+            if (k->kind == CGP_CONSTRAINT_MARKER_DISTANCE) {
+                add_marker_rows(s, k->a, 1.0, w->tmp3, mark);
+                add_marker_rows(s, k->b, -1.0, w->tmp3, mark);
+                for (int r = 0; r < 3; ++r) bb[r] = s->offset[3 * k->a + (size_t)r] - s->offset[3 * k->b + (size_t)r];
+                if (k->mode == CGP_DISTANCE_ABSOLUTE) {
+                    target = k->value;
+                } else {
+                    double pa[3], pb[3];
+                    marker_position(s, k->a, x, pa);
+                    marker_position(s, k->b, x, pb);
+                    target = k->value * sqrt((pa[0] - pb[0]) * (pa[0] - pb[0]) + (pa[1] - pb[1]) * (pa[1] - pb[1]) +
+                                             (pa[2] - pb[2]) * (pa[2] - pb[2]));
+                }
+                B->kind = BLK_DIST;
+                fi->all_linear = 0;
+            } else {
+                add_marker_rows(s, k->a, 1.0, w->tmp3, mark);
+                const double *t = k->target;
+                if (k->kind == CGP_CONSTRAINT_MARKER_TRAJECTORY) t = k->targets + 3 * (size_t)(frame - k->frame_begin);
+                for (int r = 0; r < 3; ++r) bb[r] = s->offset[3 * k->a + (size_t)r] - t[r];
+                B->kind = BLK_LINEAR;
+            }
+            int nc = 0;
+            for (size_t j = 0; j < d; ++j) {
+                if (!mark[j]) continue;
+                if (w->fixed[j]) {
+                    for (int r = 0; r < 3; ++r) bb[r] += w->tmp3[(size_t)r * d + j] * x[j];
+                } else {
+                    B->cols[nc++] = w->pos_of[j];
+                }
+            }
+            B->ncols = nc;
+            B->nrows = 3;
+            int q = 0;
+            for (size_t j = 0; j < d; ++j) {
+                if (!mark[j] || w->fixed[j]) continue;
+                for (int r = 0; r < 3; ++r) B->A[(size_t)r * (size_t)nc + (size_t)q] = w->tmp3[(size_t)r * d + j];
+                ++q;
+            }
+            for (int r = 0; r < 3; ++r) B->b[r] = bb[r];
+            B->target = target;
+            A_used += 3 * (size_t)nc;
+        }
+        col_used += (size_t)B->ncols;
+        b_used += (size_t)(B->nrows > 3 ? B->nrows : 3);
+        fi->target[i] = target;
+        fi->tol[i] = constraint_tolerance(o, k, target);
+        fi->scale[i] = k->scale > 0 ? k->scale : 2.0 * fi->tol[i];
+        if (fi->exact[i]) continue;
+        fi->block_of[i] = nb;
+        ++nb;
+    }
+    w->nb = nb;
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* objective, gradient, Hessian (Eq. 6 over the free variables; the Eq. 3 constant (d/2) log V left out)  */
+
+/* hess: 0 none, 1 Gauss-Newton, 2 full (adds the distance curvature). H is nf x nf, full storage. */
+static double evaluate(workspace *w, const double *z, double *g, double *H, int hess) {
+    int nf = w->nf;
+    double iv = 1.0 / w->V, L = 0.0;
+    if (g) memset(g, 0, (size_t)nf * sizeof(double));
+    if (H) memset(H, 0, (size_t)nf * (size_t)nf * sizeof(double));
+    for (int k = 0; k < nf; ++k) { /* Eq. 3 */
+        double r = z[k] - w->Uf[k];
+        L += 0.5 * r * r * iv;
+        if (g) g[k] = r * iv;
+        if (H) H[(size_t)k * (size_t)nf + (size_t)k] = iv;
+    }
+    for (int bi = 0; bi < w->nb; ++bi) { /* Eq. 6 penalties */
+        const block *B = &w->blocks[bi];
+        double wt = B->w, tw = 2.0 * wt;
+        int nc = B->ncols;
+        if (B->kind == BLK_DIAG) {
+            for (int q = 0; q < nc; ++q) {
+                int k = B->cols[q];
+                double r = z[k] + B->b[q];
+                L += wt * r * r;
+                if (g) g[k] += tw * r;
+                if (H) H[(size_t)k * (size_t)nf + (size_t)k] += tw;
+            }
+            continue;
+        }
+        double r[3];
+        for (int row = 0; row < 3; ++row) {
+            double acc = B->b[row];
+            const double *Ar = B->A + (size_t)row * (size_t)nc;
+            for (int q = 0; q < nc; ++q) acc += Ar[q] * z[B->cols[q]];
+            r[row] = acc;
+        }
+        if (B->kind == BLK_LINEAR) { /* C = A z + b */
+            L += wt * (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+            if (g)
+                for (int q = 0; q < nc; ++q)
+                    g[B->cols[q]] += tw * (B->A[q] * r[0] + B->A[nc + q] * r[1] + B->A[2 * nc + q] * r[2]);
+            if (H)
+                for (int q = 0; q < nc; ++q)
+                    for (int p = 0; p < nc; ++p)
+                        H[(size_t)B->cols[q] * (size_t)nf + (size_t)B->cols[p]] +=
+                            tw * (B->A[q] * B->A[p] + B->A[nc + q] * B->A[nc + p] + B->A[2 * nc + q] * B->A[2 * nc + p]);
+        } else { /* C = |A z + b| - target */
+            double dist = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+            double C = dist - B->target;
+            L += wt * C * C;
+            if (dist <= 0 || (!g && !H)) continue; /* gradient undefined at coincident markers: use 0 */
+            double n[3] = {r[0] / dist, r[1] / dist, r[2] / dist};
+            double *G = w->G;
+            for (int q = 0; q < nc; ++q) G[q] = n[0] * B->A[q] + n[1] * B->A[nc + q] + n[2] * B->A[2 * nc + q];
+            if (g)
+                for (int q = 0; q < nc; ++q) g[B->cols[q]] += tw * C * G[q];
+            if (H) {
+                double curv = hess == 2 ? tw * C / dist : 0.0;
+                for (int q = 0; q < nc; ++q)
+                    for (int p = 0; p < nc; ++p) {
+                        double AtA = B->A[q] * B->A[p] + B->A[nc + q] * B->A[nc + p] + B->A[2 * nc + q] * B->A[2 * nc + p];
+                        H[(size_t)B->cols[q] * (size_t)nf + (size_t)B->cols[p]] +=
+                            tw * G[q] * G[p] + curv * (AtA - G[q] * G[p]);
+                    }
+            }
+        }
+    }
+    ++w->n_evals;
+    return L;
+}
+
+/* Residual norm of block bi at z (unweighted). */
+static double block_residual(const workspace *w, const block *B, const double *z) {
+    int nc = B->ncols;
+    if (B->kind == BLK_DIAG) {
+        double acc = 0;
+        for (int q = 0; q < nc; ++q) {
+            double r = z[B->cols[q]] + B->b[q];
+            acc += r * r;
+        }
+        return sqrt(acc);
+    }
+    double r[3];
+    for (int row = 0; row < 3; ++row) {
+        double acc = B->b[row];
+        for (int q = 0; q < nc; ++q) acc += B->A[(size_t)row * (size_t)nc + (size_t)q] * z[B->cols[q]];
+        r[row] = acc;
+    }
+    double nrm = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    return B->kind == BLK_LINEAR ? nrm : fabs(nrm - B->target);
+}
+
+/* In-place Cholesky of the n x n matrix A (lower triangle used, full storage). 0 on success. */
+static int cholesky(double *A, int n) {
+    for (int j = 0; j < n; ++j) {
+        double *Aj = A + (size_t)j * (size_t)n;
+        double s = Aj[j];
+        for (int k = 0; k < j; ++k) s -= Aj[k] * Aj[k];
+        if (!(s > 0) || !isfinite(s)) return -1;
+        double l = sqrt(s);
+        Aj[j] = l;
+        for (int i = j + 1; i < n; ++i) {
+            double *Ai = A + (size_t)i * (size_t)n;
+            double t = Ai[j];
+            for (int k = 0; k < j; ++k) t -= Ai[k] * Aj[k];
+            Ai[j] = t / l;
+        }
+    }
+    return 0;
+}
+/* Solves L y = b in place (L lower, from cholesky). */
+static void forward_subst(const double *L, int n, double *b) {
+    for (int i = 0; i < n; ++i) {
+        const double *Li = L + (size_t)i * (size_t)n;
+        double t = b[i];
+        for (int k = 0; k < i; ++k) t -= Li[k] * b[k];
+        b[i] = t / Li[i];
+    }
+}
+/* Solves L^T x = b in place. */
+static void back_subst(const double *L, int n, double *b) {
+    for (int i = n - 1; i >= 0; --i) {
+        double t = b[i];
+        for (int k = i + 1; k < n; ++k) t -= L[(size_t)k * (size_t)n + (size_t)i] * b[k];
+        b[i] = t / L[(size_t)i * (size_t)n + (size_t)i];
+    }
+}
+
+static double inf_norm(const double *v, int n) {
+    double m = 0;
+    for (int i = 0; i < n; ++i) m = fmax(m, fabs(v[i]));
+    return m;
+}
+
+/* One exact Newton step from z (all blocks linear: the objective is quadratic, so this is the minimum). */
+static int solve_closed_form(workspace *w, double *z) {
+    int nf = w->nf;
+    evaluate(w, z, w->g, w->Hc, 1);
+    if (cholesky(w->Hc, nf) != 0) return -1;
+    for (int k = 0; k < nf; ++k) w->step[k] = -w->g[k];
+    forward_subst(w->Hc, nf, w->step);
+    back_subst(w->Hc, nf, w->step);
+    for (int k = 0; k < nf; ++k) z[k] += w->step[k];
+    return 1;
+}
+
+/* Damped Newton (Levenberg-Marquardt on the full Hessian, GN fallback) from z. Returns the step count. */
+static int solve_lm(workspace *w, double *z, int max_it) {
+    int nf = w->nf, it = 0;
+    double lambda = 0.0;
+    double L = evaluate(w, z, w->g, w->H, 2);
+    while (it < max_it) {
+        ++it;
+        double diag_max = 0;
+        for (int k = 0; k < nf; ++k) diag_max = fmax(diag_max, w->H[(size_t)k * (size_t)nf + (size_t)k]);
+        memcpy(w->Hc, w->H, (size_t)nf * (size_t)nf * sizeof(double));
+        for (int k = 0; k < nf; ++k) w->Hc[(size_t)k * (size_t)nf + (size_t)k] += lambda * diag_max;
+        if (cholesky(w->Hc, nf) != 0) {
+            lambda = lambda == 0 ? 1e-8 : lambda * 10;
+            if (lambda > 1e8) break;
+            continue;
+        }
+        for (int k = 0; k < nf; ++k) w->step[k] = -w->g[k];
+        forward_subst(w->Hc, nf, w->step);
+        back_subst(w->Hc, nf, w->step);
+        double sn = inf_norm(w->step, nf), zn = inf_norm(z, nf);
+        for (int k = 0; k < nf; ++k) w->zt[k] = z[k] + w->step[k];
+        double Lt = evaluate(w, w->zt, NULL, NULL, 0);
+        if (Lt <= L) {
+            memcpy(z, w->zt, (size_t)nf * sizeof(double));
+            if (sn <= 1e-14 * (1.0 + zn)) break;
+            L = evaluate(w, z, w->g, w->H, 2);
+            lambda = lambda > 1e-10 ? lambda * 0.1 : 0.0;
+            if (sn <= 1e-11 * (1.0 + zn) && lambda == 0.0) break; /* quadratic convergence: the next is tiny */
+        } else {
+            if (sn <= 1e-12 * (1.0 + zn)) break; /* rounding-limited at the optimum */
+            lambda = lambda == 0 ? 1e-6 : lambda * 10;
+            if (lambda > 1e8) break;
+        }
+    }
+    return it;
+}
+
+/* ---- nlopt SLSQP (soft, Eq. 6) ---- */
+
+static double slsqp_objective(unsigned n, const double *u, double *grad, void *data) {
+    workspace *w = data;
+    int nf = (int)n;
+    const cgp_solver_opts *o = &w->s->opts;
+    double *z = w->zz;
+    if (o->precondition) { /* z = z0 + L^-T u */
+        memcpy(z, u, n * sizeof(double));
+        back_subst(w->Lpre, nf, z);
+        for (int k = 0; k < nf; ++k) z[k] += w->z0[k];
+    } else {
+        memcpy(z, u, n * sizeof(double));
+    }
+    double L = evaluate(w, z, grad ? w->g : NULL, NULL, 0);
+    if (grad) {
+        memcpy(grad, w->g, n * sizeof(double));
+        if (o->precondition) forward_subst(w->Lpre, nf, grad); /* dL/du = L^-1 dL/dz */
+    }
+    return L;
+}
+
+static nlopt_opt get_slsqp(workspace *w, int nf) {
+    if (w->slsqp[nf] == NULL) w->slsqp[nf] = nlopt_create(NLOPT_LD_SLSQP, (unsigned)nf);
+    return w->slsqp[nf];
+}
+
+static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, cgp_error *err) {
+    int nf = w->nf;
+    const cgp_solver_opts *o = &w->s->opts;
+    nlopt_opt opt = get_slsqp(w, nf);
+    if (opt == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt_create failed");
+    double *u = w->zt;
+    if (o->precondition) {
+        memcpy(w->z0, z, (size_t)nf * sizeof(double));
+        evaluate(w, z, NULL, w->Lpre, 1); /* Gauss-Newton Hessian at the start: positive definite */
+        if (cholesky(w->Lpre, nf) != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: singular Gauss-Newton Hessian");
+        memset(u, 0, (size_t)nf * sizeof(double));
+    } else {
+        memcpy(u, z, (size_t)nf * sizeof(double));
+    }
+    nlopt_set_min_objective(opt, slsqp_objective, w);
+    nlopt_set_maxeval(opt, max_it);
+    nlopt_set_ftol_rel(opt, 1e-15);
+    nlopt_set_ftol_abs(opt, 0.0);
+    if (o->precondition) {
+        nlopt_set_xtol_abs1(opt, 1e-11);
+        nlopt_set_xtol_rel(opt, 0.0);
+    } else {
+        nlopt_set_xtol_rel(opt, 1e-12);
+    }
+    double fmin = 0;
+    int e0 = w->n_evals;
+    nlopt_result res = nlopt_optimize(opt, u, &fmin);
+    *iters += w->n_evals - e0;
+    if (res < 0 && res != NLOPT_ROUNDOFF_LIMITED && res != NLOPT_FORCED_STOP)
+        return cgp_fail(err, res == NLOPT_OUT_OF_MEMORY ? CGP_ERR_OUT_OF_MEMORY : CGP_ERR_NO_CONVERGENCE,
+                        "solver: nlopt SLSQP failed (nlopt code %d)", (int)res);
+    if (o->precondition) {
+        memcpy(z, u, (size_t)nf * sizeof(double));
+        back_subst(w->Lpre, nf, z);
+        for (int k = 0; k < nf; ++k) z[k] += w->z0[k];
+    } else {
+        memcpy(z, u, (size_t)nf * sizeof(double));
+    }
+    return CGP_OK;
+}
+
+/* ---- nlopt SLSQP with equality constraints (hard mode) ---- */
+
+static double hard_objective(unsigned n, const double *z, double *grad, void *data) {
+    workspace *w = data;
+    double iv = 1.0 / w->V, L = 0;
+    for (unsigned k = 0; k < n; ++k) { /* Eq. 3 */
+        double r = z[k] - w->Uf[k];
+        L += 0.5 * r * r * iv;
+        if (grad) grad[k] = r * iv;
+    }
+    ++w->n_evals;
+    return L;
+}
+
+static void hard_constraints(unsigned m, double *result, unsigned n, const double *z, double *grad, void *data) {
+    workspace *w = data;
+    unsigned row = 0;
+    if (grad) memset(grad, 0, (size_t)m * n * sizeof(double));
+    for (int bi = 0; bi < w->nb; ++bi) {
+        const block *B = &w->blocks[bi];
+        int nc = B->ncols;
+        if (B->kind == BLK_DIAG) {
+            for (int q = 0; q < nc; ++q, ++row) {
+                result[row] = z[B->cols[q]] + B->b[q];
+                if (grad) grad[(size_t)row * n + (size_t)B->cols[q]] = 1.0;
+            }
+            continue;
+        }
+        double r[3];
+        for (int rr = 0; rr < 3; ++rr) {
+            double acc = B->b[rr];
+            for (int q = 0; q < nc; ++q) acc += B->A[(size_t)rr * (size_t)nc + (size_t)q] * z[B->cols[q]];
+            r[rr] = acc;
+        }
+        if (B->kind == BLK_LINEAR) {
+            for (int rr = 0; rr < 3; ++rr, ++row) {
+                result[row] = r[rr];
+                if (grad)
+                    for (int q = 0; q < nc; ++q) grad[(size_t)row * n + (size_t)B->cols[q]] = B->A[(size_t)rr * (size_t)nc + (size_t)q];
+            }
+        } else {
+            double dist = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+            result[row] = dist - B->target;
+            if (grad && dist > 0)
+                for (int q = 0; q < nc; ++q)
+                    grad[(size_t)row * n + (size_t)B->cols[q]] =
+                        (r[0] * B->A[q] + r[1] * B->A[nc + q] + r[2] * B->A[2 * nc + q]) / dist;
+            ++row;
+        }
+    }
+}
+
+static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int max_it, int *iters, cgp_error *err) {
+    int nf = w->nf;
+    unsigned m = 0;
+    for (int bi = 0; bi < w->nb; ++bi) m += w->blocks[bi].kind == BLK_DIST ? 1u : (unsigned)w->blocks[bi].nrows;
+    nlopt_opt opt = nlopt_create(NLOPT_LD_SLSQP, (unsigned)nf);
+    if (opt == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt_create failed");
+    double tol[CGP_SOLVER_MAX_CONSTRAINTS * 3];
+    double *tolp = NULL;
+    double *tol_heap = NULL;
+    if (m <= CGP_SOLVER_MAX_CONSTRAINTS * 3) {
+        tolp = tol;
+    } else {
+        tol_heap = cgp_alloc_array(&w->s->alloc, m, sizeof(double));
+        if (tol_heap == NULL) { nlopt_destroy(opt); return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: out of memory"); }
+        tolp = tol_heap;
+    }
+    unsigned row = 0;
+    for (int bi = 0; bi < w->nb; ++bi) {
+        const block *B = &w->blocks[bi];
+        unsigned nr = B->kind == BLK_DIST ? 1u : (unsigned)B->nrows;
+        for (unsigned q = 0; q < nr; ++q) tolp[row++] = 1e-3 * fi->tol[B->ci];
+    }
+    nlopt_set_min_objective(opt, hard_objective, w);
+    nlopt_result res = m ? nlopt_add_equality_mconstraint(opt, m, hard_constraints, w, tolp) : NLOPT_SUCCESS;
+    cgp_free(&w->s->alloc, tol_heap);
+    if (res < 0) { nlopt_destroy(opt); return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt constraint setup failed"); }
+    nlopt_set_maxeval(opt, max_it);
+    nlopt_set_ftol_rel(opt, 1e-15);
+    nlopt_set_xtol_rel(opt, 1e-12);
+    double fmin = 0;
+    int e0 = w->n_evals;
+    res = nlopt_optimize(opt, z, &fmin);
+    *iters += w->n_evals - e0;
+    nlopt_destroy(opt);
+    if (res == NLOPT_OUT_OF_MEMORY) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt out of memory");
+    return CGP_OK; /* feasibility is checked by the caller */
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* one frame                                                                                            */
+
+static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t frame, const double *U, double V,
+                              const double *x, double *y, cgp_solve_report *rep, cgp_error *err) {
+    const cgp_solver *s = w->s;
+    const cgp_solver_opts *o = &s->opts;
+    size_t d = s->d;
+    memset(rep, 0, sizeof *rep);
+    rep->n_constraints = (int)c->n;
+    rep->method = CGP_SOLVER_NONE;
+    rep->all_met = 1;
+    double blend = timeline_blend(c, frame);
+    rep->blend = blend;
+    for (size_t i = 0; i < c->n; ++i)
+        if (c->items[i].kind == CGP_CONSTRAINT_TIMELINE) {
+            rep->active[i] = frame < 0 || (frame >= c->items[i].frame_begin && frame < c->items[i].frame_end);
+            rep->met[i] = 1;
+        }
+    if (blend == 0.0) { /* outside every timeline: no edit */
+        memcpy(y, x, d * sizeof(double));
+        double obj = 0;
+        for (size_t j = 0; j < d; ++j) obj += 0.5 * (x[j] - U[j]) * (x[j] - U[j]) / V;
+        rep->objective = obj + 0.5 * (double)d * log(V);
+        return CGP_OK;
+    }
+    frame_info fi;
+    setup_frame(w, c, frame, U, V, x, 1, &fi);
+    int nf = w->nf;
+    double *z = w->z;
+    memcpy(z, w->Uf, (size_t)nf * sizeof(double)); /* warm start from the GP mean */
+    for (int bi = 0; bi < w->nb; ++bi) w->blocks[bi].w = c->items[w->blocks[bi].ci].weight * o->penalty;
+    int rounds = 0, iters = 0;
+    w->n_evals = 0;
+    if (w->nb > 0 && nf > 0) {
+        cgp_solver_method used = o->method;
+        if (o->method != CGP_SOLVER_HARD && fi.all_linear && o->closed_form_linear) used = CGP_SOLVER_CLOSED_FORM;
+        rep->method = used;
+        for (;;) {
+            ++rounds;
+            if (used == CGP_SOLVER_CLOSED_FORM) {
+                if (solve_closed_form(w, z) < 0)
+                    return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: frame %lld: singular normal equations", (long long)frame);
+                iters += 1;
+            } else if (used == CGP_SOLVER_LM) {
+                iters += solve_lm(w, z, o->max_iterations);
+            } else if (used == CGP_SOLVER_SLSQP) {
+                CGP_TRY(solve_slsqp(w, z, o->max_iterations, &iters, err));
+            } else {
+                CGP_TRY(solve_hard(w, z, &fi, o->max_iterations, &iters, err));
+                break;
+            }
+            if (rounds >= o->max_rounds) break;
+            /* Eq. 7 weight update for the unmet constraints */
+            int changed = 0, all = 1;
+            for (int bi = 0; bi < w->nb; ++bi) {
+                block *B = &w->blocks[bi];
+                double r = block_residual(w, B, z);
+                if (r <= fi.tol[B->ci]) continue;
+                all = 0;
+                double q = (r / fi.scale[B->ci]) * (r / fi.scale[B->ci]);
+                double u = c->items[B->ci].weight * o->penalty;
+                double wn = fmin(B->w * eq7_weight(o->penalty, q, o->weight_cap) / o->penalty, u * o->weight_cap);
+                if (wn > B->w) {
+                    B->w = wn;
+                    changed = 1;
+                }
+            }
+            if (all || !changed) break;
+        }
+    } else if (w->nb > 0) {
+        rep->method = CGP_SOLVER_NONE; /* every feature fixed: nothing left to optimise */
+    }
+    /* y* */
+    for (size_t j = 0; j < d; ++j) y[j] = x[j];
+    for (int k = 0; k < nf; ++k) y[w->free_idx[k]] = z[k];
+    /* report */
+    rep->iterations = iters;
+    rep->rounds = rounds;
+    rep->n_fixed = fi.n_fixed;
+    double obj = w->nb > 0 || nf > 0 ? evaluate(w, z, NULL, NULL, 0) : 0.0;
+    for (size_t j = 0; j < d; ++j)
+        if (w->fixed[j]) obj += 0.5 * (x[j] - U[j]) * (x[j] - U[j]) / V;
+    rep->objective = obj + 0.5 * (double)d * log(V);
+    for (size_t i = 0; i < c->n; ++i) {
+        if (c->items[i].kind == CGP_CONSTRAINT_TIMELINE) continue;
+        rep->active[i] = fi.active[i];
+        if (!fi.active[i]) continue;
+        rep->tolerance[i] = fi.tol[i];
+        if (fi.exact[i]) {
+            rep->exact[i] = 1;
+            rep->met[i] = 1;
+            continue;
+        }
+        const block *B = &w->blocks[fi.block_of[i]];
+        rep->weight[i] = B->w;
+        rep->residual[i] = block_residual(w, B, z);
+        rep->met[i] = rep->residual[i] <= fi.tol[i];
+        if (!rep->met[i]) rep->all_met = 0;
+    }
+    if (o->method == CGP_SOLVER_HARD && !rep->all_met) {
+        for (size_t i = 0; i < c->n; ++i)
+            if (rep->active[i] && !rep->met[i])
+                return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                "hard constraints are contradictory or infeasible at frame %lld: constraint %zu (%s) "
+                                "has residual %g > tolerance %g",
+                                (long long)frame, i, kind_name(c->items[i].kind), rep->residual[i], rep->tolerance[i]);
+    }
+    /* Timeline: blend the edit y* - x */
+    if (blend < 1.0)
+        for (size_t j = 0; j < d; ++j) y[j] = x[j] + blend * (y[j] - x[j]);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------- */
+/* public entry points                                                                                  */
+
+cgp_status cgp_solver_solve(const cgp_solver *s, const cgp_constraints *c, int64_t frame, const double *U, double V,
+                            const double *x, double *y_out, cgp_solve_report *report_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    CGP_CHECK_NOT_NULL(err, c, "constraints");
+    CGP_CHECK_NOT_NULL(err, U, "U");
+    CGP_CHECK_NOT_NULL(err, x, "x");
+    CGP_CHECK_NOT_NULL(err, y_out, "y_out");
+    CGP_TRY(check_frame_inputs(s, U, V, x, err));
+    CGP_TRY(check_list(s, c, err));
+    workspace w;
+    CGP_TRY(ws_init(s, c->n, &w, err));
+    cgp_solve_report rep;
+    /* solve into a scratch copy so that a failure leaves y_out unchanged */
+    double *ytmp = cgp_alloc_array(&s->alloc, s->d, sizeof(double));
+    if (ytmp == NULL) {
+        ws_free(&s->alloc, &w);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: out of memory");
+    }
+    cgp_status st = solve_frame(&w, c, frame, U, V, x, ytmp, &rep, err);
+    if (st == CGP_OK) {
+        memcpy(y_out, ytmp, s->d * sizeof(double));
+        if (report_out) *report_out = rep;
+        cgp_ok(err);
+    }
+    cgp_free(&s->alloc, ytmp);
+    ws_free(&s->alloc, &w);
+    return st;
+}
+
+cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints *c, size_t frames, const double *U,
+                                     const double *V, const double *X, double *Y_out, cgp_solve_report *reports,
+                                     int threads, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    CGP_CHECK_NOT_NULL(err, c, "constraints");
+    CGP_CHECK_NOT_NULL(err, U, "U");
+    CGP_CHECK_NOT_NULL(err, V, "V");
+    CGP_CHECK_NOT_NULL(err, X, "X");
+    CGP_CHECK_NOT_NULL(err, Y_out, "Y_out");
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    size_t d = s->d, n;
+    CGP_TRY(cgp_check_mul(frames, d, &n, "U", err));
+    if (frames > (size_t)INT64_MAX / 2) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
+    CGP_TRY(cgp_check_finite(U, n, "U", err));
+    CGP_TRY(cgp_check_finite(X, n, "X", err));
+    CGP_TRY(cgp_check_finite(V, frames, "V", err));
+    for (size_t f = 0; f < frames; ++f)
+        if (!(V[f] > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "V[%zu] = %g must be > 0 (a GP variance)", f, V[f]);
+    CGP_TRY(check_list(s, c, err));
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        if (k->frame_end == CGP_FRAME_END && k->frame_begin == 0) continue;
+        int64_t end = k->frame_end == CGP_FRAME_END ? (int64_t)frames : k->frame_end;
+        if (k->frame_begin >= (int64_t)frames || end > (int64_t)frames)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                            "constraint %zu (%s): frames [%lld, %lld) reach outside the sequence [0, %zu)", i,
+                            kind_name(k->kind), (long long)k->frame_begin,
+                            k->frame_end == CGP_FRAME_END ? (long long)frames : (long long)k->frame_end, frames);
+    }
+    int nt = cgp_thread_count(threads, frames);
+    workspace *ws = cgp_calloc_array(&s->alloc, (size_t)nt, sizeof *ws);
+    double *Y = cgp_alloc_array(&s->alloc, n, sizeof(double));
+    cgp_status *fst = cgp_calloc_array(&s->alloc, frames, sizeof *fst);
+    cgp_error *ferr = cgp_calloc_array(&s->alloc, (size_t)nt, sizeof *ferr);
+    int64_t *ffirst = cgp_alloc_array(&s->alloc, (size_t)nt, sizeof *ffirst);
+    cgp_status st = CGP_OK;
+    int ninit = 0;
+    if (!ws || !Y || !fst || !ferr || !ffirst) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solve_sequence: out of memory");
+    } else {
+        for (; ninit < nt; ++ninit) {
+            st = ws_init(s, c->n, &ws[ninit], err);
+            if (st != CGP_OK) break;
+        }
+    }
+    if (st == CGP_OK) {
+        for (int t = 0; t < nt; ++t) ffirst[t] = -1;
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 8)
+        for (long long f = 0; f < (long long)frames; ++f) {
+            int t = omp_get_thread_num();
+            cgp_solve_report rep;
+            cgp_error e;
+            cgp_status fs = solve_frame(&ws[t], c, (int64_t)f, U + (size_t)f * d, V[f], X + (size_t)f * d,
+                                        Y + (size_t)f * d, &rep, &e);
+            fst[f] = fs;
+            if (fs != CGP_OK && (ffirst[t] < 0 || f < ffirst[t])) {
+                ffirst[t] = f;
+                ferr[t] = e;
+            }
+            if (reports && fs == CGP_OK) reports[f] = rep;
+        }
+        int64_t worst = -1;
+        int wt = -1;
+        for (int t = 0; t < nt; ++t)
+            if (ffirst[t] >= 0 && (worst < 0 || ffirst[t] < worst)) { worst = ffirst[t]; wt = t; }
+        if (wt >= 0) {
+            st = ferr[wt].status;
+            if (err) *err = ferr[wt];
+        } else {
+            memcpy(Y_out, Y, n * sizeof(double));
+            cgp_ok(err);
+        }
+    }
+    if (ws)
+        for (int t = 0; t < ninit; ++t) ws_free(&s->alloc, &ws[t]);
+    cgp_free(&s->alloc, ws);
+    cgp_free(&s->alloc, Y);
+    cgp_free(&s->alloc, fst);
+    cgp_free(&s->alloc, ferr);
+    cgp_free(&s->alloc, ffirst);
+    return st;
+}
+
+cgp_status cgp_solver_objective(const cgp_solver *s, const cgp_constraints *c, int64_t frame, const double *U, double V,
+                                const double *x, const double *weights, const double *y, double *value_out,
+                                double *grad_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    CGP_CHECK_NOT_NULL(err, c, "constraints");
+    CGP_CHECK_NOT_NULL(err, U, "U");
+    CGP_CHECK_NOT_NULL(err, x, "x");
+    CGP_CHECK_NOT_NULL(err, y, "y");
+    CGP_CHECK_NOT_NULL(err, value_out, "value_out");
+    CGP_TRY(check_frame_inputs(s, U, V, x, err));
+    CGP_TRY(cgp_check_finite(y, s->d, "y", err));
+    CGP_TRY(check_list(s, c, err));
+    if (weights) {
+        CGP_TRY(cgp_check_finite(weights, c->n, "weights", err));
+        for (size_t i = 0; i < c->n; ++i)
+            if (weights[i] < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "weights[%zu] = %g is negative", i, weights[i]);
+    }
+    workspace w;
+    CGP_TRY(ws_init(s, c->n, &w, err));
+    frame_info fi;
+    setup_frame(&w, c, frame, U, V, x, 0, &fi);
+    for (int bi = 0; bi < w.nb; ++bi) {
+        block *B = &w.blocks[bi];
+        B->w = weights ? weights[B->ci] : c->items[B->ci].weight * s->opts.penalty;
+    }
+    double L = evaluate(&w, y, grad_out ? w.g : NULL, NULL, 0); /* nothing fixed: z = y */
+    *value_out = L + 0.5 * (double)s->d * log(V);
+    if (grad_out) memcpy(grad_out, w.g, s->d * sizeof(double));
+    ws_free(&s->alloc, &w);
+    cgp_ok(err);
+    return CGP_OK;
+}

@@ -1,0 +1,530 @@
+/* Tests of the constraint lists and the soft-constrained solver on a small random block-structured face. */
+#include "cgp/cgp.h"
+#include "test_macros.h"
+
+#include <stdlib.h>
+
+#define D 27
+#define R 6
+#define MPR 4
+#define M (R * MPR)
+
+static const int region_sizes[R] = {5, 4, 5, 5, 4, 4};
+
+typedef struct face {
+    double offset[3 * M];
+    double J[3 * M * D];
+    int label[D], fregion[D], mregion[M];
+    double U[D], x[D], V;
+} face;
+
+static void make_face(face *f, unsigned long long seed) {
+    unsigned long long st = seed;
+    int j = 0;
+    for (int r = 0; r < R; ++r)
+        for (int k = 0; k < region_sizes[r]; ++k, ++j) {
+            f->fregion[j] = r;
+            f->label[j] = (j % 3 == 0) ? CGP_LABEL_SPEECH : CGP_LABEL_EXPRESSION;
+        }
+    memset(f->J, 0, sizeof f->J);
+    for (int m = 0; m < M; ++m) {
+        f->mregion[m] = m / MPR;
+        for (int c = 0; c < 3; ++c) {
+            f->offset[3 * m + c] = 20.0 * test_normal(&st);
+            for (int q = 0; q < D; ++q)
+                if (f->fregion[q] == f->mregion[m]) f->J[(3 * m + c) * D + q] = 2.0 * test_normal(&st);
+        }
+    }
+    for (int q = 0; q < D; ++q) {
+        f->x[q] = test_normal(&st);
+        f->U[q] = f->x[q] + 0.5 * test_normal(&st);
+    }
+    f->V = 0.3;
+}
+
+static cgp_solver *make_solver(const face *f, cgp_solver_method method, int rounds, int closed_form) {
+    cgp_solver_opts o;
+    cgp_solver_opts_default(&o);
+    o.method = method;
+    if (rounds > 0) o.max_rounds = rounds;
+    o.closed_form_linear = closed_form;
+    cgp_solver *s = NULL;
+    cgp_error e;
+    if (cgp_solver_create(D, M, f->offset, f->J, f->label, f->fregion, f->mregion, R, &o, &s, &e) != CGP_OK) {
+        fprintf(stderr, "solver_create: %s\n", e.msg);
+        return NULL;
+    }
+    return s;
+}
+
+/* Plain full decode of marker m (all columns, as a reference). */
+static void decode(const face *f, const double *y, int m, double p[3]) {
+    for (int c = 0; c < 3; ++c) {
+        double acc = f->offset[3 * m + c];
+        for (int q = 0; q < D; ++q) acc += f->J[(3 * m + c) * D + q] * y[q];
+        p[c] = acc;
+    }
+}
+static double dist3(const double *a, const double *b) {
+    return sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
+}
+
+TEST(no_constraints_gives_gp_mean_exactly) {
+    face f;
+    make_face(&f, 1);
+    for (int meth = 0; meth < 3; ++meth) {
+        cgp_solver *s = make_solver(&f, (cgp_solver_method)meth, 0, 1);
+        cgp_constraints *c = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_constraints_create(NULL, &c, &e), CGP_OK, e);
+        double y[D];
+        cgp_solve_report rep;
+        CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+        CHECK(memcmp(y, f.U, sizeof y) == 0);
+        CHECK(rep.method == CGP_SOLVER_NONE && rep.all_met == 1 && rep.blend == 1.0);
+        cgp_constraints_destroy(c);
+        cgp_solver_destroy(s);
+    }
+}
+
+TEST(keep_speech_and_regions_fix_exactly) {
+    face f;
+    make_face(&f, 2);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    CHECK_STATUS(cgp_constraints_add_keep_speech(c, NULL, &e), CGP_OK, e);
+    double y[D];
+    cgp_solve_report rep;
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+    for (int q = 0; q < D; ++q) {
+        if (f.label[q] == CGP_LABEL_SPEECH) CHECK(y[q] == f.x[q]);
+        else CHECK(y[q] == f.U[q]);
+    }
+    CHECK(rep.exact[0] == 1 && rep.met[0] == 1 && rep.n_fixed == 9);
+    cgp_constraints_destroy(c);
+
+    /* Regions: only regions 1 and 4 may change, with a position constraint on a marker of region 4 */
+    cgp_constraints_create(NULL, &c, &e);
+    int allowed[R] = {0, 1, 0, 0, 1, 0};
+    CHECK_STATUS(cgp_constraints_add_regions(c, allowed, R, NULL, &e), CGP_OK, e);
+    double p0[3];
+    decode(&f, f.U, 4 * MPR + 1, p0);
+    double t[3] = {p0[0] + 1.0, p0[1] - 0.5, p0[2] + 0.25};
+    CHECK_STATUS(cgp_constraints_add_marker_position(c, 4 * MPR + 1, t, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+    for (int m = 0; m < M; ++m) {
+        double py[3], px[3];
+        decode(&f, y, m, py);
+        decode(&f, f.x, m, px);
+        if (!allowed[f.mregion[m]]) CHECK(memcmp(py, px, sizeof py) == 0);
+    }
+    double py[3];
+    decode(&f, y, 4 * MPR + 1, py);
+    CHECK(dist3(py, t) <= 0.01);
+    CHECK(rep.met[1] && rep.exact[0] && rep.all_met);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+/* Each marker constraint alone is met, by every method. */
+TEST(marker_constraints_met_by_each_method) {
+    face f;
+    make_face(&f, 3);
+    for (int meth = 0; meth < 3; ++meth) {
+        cgp_solver *s = make_solver(&f, (cgp_solver_method)meth, 0, 1);
+        cgp_error e;
+        double y[D];
+        cgp_solve_report rep;
+        /* distance, absolute */
+        cgp_constraints *c = NULL;
+        cgp_constraints_create(NULL, &c, &e);
+        int a = 4 * MPR, b = 4 * MPR + 2;
+        double pa[3], pb[3];
+        decode(&f, f.U, a, pa);
+        decode(&f, f.U, b, pb);
+        double target = dist3(pa, pb) * 1.2 + 1.0;
+        CHECK_STATUS(cgp_constraints_add_marker_distance(c, (size_t)a, (size_t)b, target, CGP_DISTANCE_ABSOLUTE, NULL, &e),
+                     CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+        decode(&f, y, a, pa);
+        decode(&f, y, b, pb);
+        CHECK(fabs(dist3(pa, pb) - target) <= fmax(0.01, 1e-4 * target));
+        CHECK(rep.all_met && rep.met[0]);
+        CHECK_NEAR(rep.residual[0], fabs(dist3(pa, pb) - target), 1e-9);
+        cgp_constraints_destroy(c);
+        /* distance relative to the input frame, across two regions */
+        cgp_constraints_create(NULL, &c, &e);
+        a = 0;
+        b = 2 * MPR + 3;
+        double xa[3], xb[3];
+        decode(&f, f.x, a, xa);
+        decode(&f, f.x, b, xb);
+        CHECK_STATUS(cgp_constraints_add_marker_distance(c, (size_t)a, (size_t)b, 0.9, CGP_DISTANCE_RELATIVE, NULL, &e),
+                     CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+        decode(&f, y, a, pa);
+        decode(&f, y, b, pb);
+        double tr = 0.9 * dist3(xa, xb);
+        CHECK(fabs(dist3(pa, pb) - tr) <= fmax(0.01, 1e-4 * tr));
+        cgp_constraints_destroy(c);
+        /* position */
+        cgp_constraints_create(NULL, &c, &e);
+        decode(&f, f.U, 5, pa);
+        double t[3] = {pa[0] + 2, pa[1] - 1, pa[2] + 3};
+        CHECK_STATUS(cgp_constraints_add_marker_position(c, 5, t, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+        decode(&f, y, 5, pa);
+        CHECK(dist3(pa, t) <= 0.01);
+        CHECK(rep.met[0]);
+        if (meth != CGP_SOLVER_HARD) CHECK(rep.method == CGP_SOLVER_CLOSED_FORM);
+        cgp_constraints_destroy(c);
+        cgp_solver_destroy(s);
+    }
+}
+
+/* The objective's gradient against central finite differences. */
+TEST(objective_gradient_matches_finite_differences) {
+    face f;
+    make_face(&f, 4);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    double t[3] = {1, 2, 3};
+    cgp_constraints_add_marker_distance(c, 1, 9, 7.0, CGP_DISTANCE_ABSOLUTE, NULL, &e);
+    cgp_constraints_add_marker_position(c, 13, t, NULL, &e);
+    cgp_constraints_add_keep_speech(c, NULL, &e);
+    cgp_constraints_add_marker_distance(c, 17, 18, 1.1, CGP_DISTANCE_RELATIVE, NULL, &e);
+    double wts[4] = {3.0, 0.7, 11.0, 2.0};
+    double y[D], g[D], val;
+    unsigned long long st = 99;
+    for (int q = 0; q < D; ++q) y[q] = f.U[q] + 0.3 * test_normal(&st);
+    CHECK_STATUS(cgp_solver_objective(s, c, -1, f.U, f.V, f.x, wts, y, &val, g, &e), CGP_OK, e);
+    double maxrel = 0;
+    for (int q = 0; q < D; ++q) {
+        double yp[D], ym[D], vp, vm, h = 1e-6;
+        memcpy(yp, y, sizeof y);
+        memcpy(ym, y, sizeof y);
+        yp[q] += h;
+        ym[q] -= h;
+        cgp_solver_objective(s, c, -1, f.U, f.V, f.x, wts, yp, &vp, NULL, &e);
+        cgp_solver_objective(s, c, -1, f.U, f.V, f.x, wts, ym, &vm, NULL, &e);
+        double fd = (vp - vm) / (2 * h);
+        maxrel = fmax(maxrel, fabs(fd - g[q]) / fmax(1.0, fabs(g[q])));
+    }
+    CHECK(maxrel < 1e-6);
+    /* the value against a direct formula */
+    double ref = 0.5 * D * log(f.V);
+    for (int q = 0; q < D; ++q) ref += (y[q] - f.U[q]) * (y[q] - f.U[q]) / (2 * f.V);
+    double pa[3], pb[3];
+    decode(&f, y, 1, pa);
+    decode(&f, y, 9, pb);
+    ref += wts[0] * (dist3(pa, pb) - 7.0) * (dist3(pa, pb) - 7.0);
+    decode(&f, y, 13, pa);
+    ref += wts[1] * (dist3(pa, t) * dist3(pa, t));
+    for (int q = 0; q < D; ++q)
+        if (f.label[q] == CGP_LABEL_SPEECH) ref += wts[2] * (y[q] - f.x[q]) * (y[q] - f.x[q]);
+    double xa[3], xb[3];
+    decode(&f, f.x, 17, xa);
+    decode(&f, f.x, 18, xb);
+    decode(&f, y, 17, pa);
+    decode(&f, y, 18, pb);
+    double tr = 1.1 * dist3(xa, xb);
+    ref += wts[3] * (dist3(pa, pb) - tr) * (dist3(pa, pb) - tr);
+    CHECK_NEAR(val, ref, 1e-10);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+/* LM and SLSQP reach the same optimum; at it the gradient (final weights) vanishes. */
+TEST(lm_and_slsqp_agree) {
+    face f;
+    make_face(&f, 5);
+    for (int rounds = 1; rounds <= 8; rounds += 7) {
+        cgp_solver *lm = make_solver(&f, CGP_SOLVER_LM, rounds, 1);
+        cgp_solver *sq = make_solver(&f, CGP_SOLVER_SLSQP, rounds, 1);
+        cgp_constraints *c = NULL;
+        cgp_error e;
+        cgp_constraints_create(NULL, &c, &e);
+        double pa[3];
+        decode(&f, f.U, 13, pa);
+        double t[3] = {pa[0] + 1, pa[1], pa[2] - 1};
+        cgp_constraints_add_marker_distance(c, 1, 9, 9.0, CGP_DISTANCE_ABSOLUTE, NULL, &e);
+        cgp_constraints_add_marker_position(c, 13, t, NULL, &e);
+        cgp_constraints_add_marker_distance(c, 17, 18, 1.2, CGP_DISTANCE_RELATIVE, NULL, &e);
+        double y1[D], y2[D];
+        cgp_solve_report r1, r2;
+        CHECK_STATUS(cgp_solver_solve(lm, c, -1, f.U, f.V, f.x, y1, &r1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve(sq, c, -1, f.U, f.V, f.x, y2, &r2, &e), CGP_OK, e);
+        CHECK(r1.method == CGP_SOLVER_LM && r2.method == CGP_SOLVER_SLSQP);
+        double md = 0;
+        for (int q = 0; q < D; ++q) md = fmax(md, fabs(y1[q] - y2[q]));
+        CHECK(md < 1e-6);
+        if (!(md < 1e-6)) fprintf(stderr, "rounds %d: max |y_lm - y_slsqp| = %g\n", rounds, md);
+        double val, g[D];
+        cgp_solver_objective(lm, c, -1, f.U, f.V, f.x, r1.weight, y1, &val, g, &e);
+        double gmax = 0, wmax = 0;
+        for (int q = 0; q < D; ++q) gmax = fmax(gmax, fabs(g[q]));
+        for (int i = 0; i < 3; ++i) wmax = fmax(wmax, r1.weight[i]);
+        CHECK(gmax < 1e-8 * fmax(1.0, wmax));
+        if (rounds > 1) CHECK(r1.all_met && r2.all_met);
+        cgp_constraints_destroy(c);
+        cgp_solver_destroy(lm);
+        cgp_solver_destroy(sq);
+    }
+}
+
+TEST(conflicting_soft_constraints_compromise_by_weight) {
+    face f;
+    make_face(&f, 6);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    double p[3];
+    decode(&f, f.U, 6, p);
+    double A[3] = {p[0] + 5, p[1], p[2]}, B[3] = {p[0] - 5, p[1] + 2, p[2]};
+    cgp_constraint_params pa, pb;
+    cgp_constraint_params_default(&pa);
+    cgp_constraint_params_default(&pb);
+    pa.weight = 1.0;
+    pb.weight = 3.0;
+    CHECK_STATUS(cgp_constraints_add_marker_position(c, 6, A, &pa, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_constraints_add_marker_position(c, 6, B, &pb, &e), CGP_OK, e);
+    double y[D];
+    cgp_solve_report rep;
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+    decode(&f, y, 6, p);
+    /* weighted mean of the targets, (1 A + 3 B) / 4 */
+    for (int k = 0; k < 3; ++k) CHECK(fabs(p[k] - (A[k] + 3 * B[k]) / 4) < 1e-3);
+    CHECK_NEAR(dist3(p, A) / dist3(p, B), 3.0, 1e-3);
+    CHECK(!rep.met[0] && !rep.met[1] && !rep.all_met);
+    CHECK_NEAR(rep.weight[1] / rep.weight[0], 3.0, 1e-12);
+    CHECK_NEAR(rep.residual[0], dist3(p, A), 1e-9);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+TEST(timeline_blends_the_edit) {
+    face f;
+    make_face(&f, 7);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    CHECK_STATUS(cgp_constraints_add_timeline(c, 5, 15, 3, &e), CGP_OK, e);
+    double yfull[D], y[D];
+    cgp_solve_report rep;
+    /* the unblended edit (no constraints besides the timeline: y* = U) */
+    for (int64_t fr = 0; fr < 20; ++fr) {
+        CHECK_STATUS(cgp_solver_solve(s, c, fr, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+        double sref = 0;
+        if (fr >= 5 && fr < 15) {
+            double t = fmin(1.0, fmin((double)(fr - 5 + 1) / 4.0, (double)(15 - fr) / 4.0));
+            sref = t * t * (3 - 2 * t);
+        }
+        CHECK_NEAR(rep.blend, sref, 1e-15);
+        for (int q = 0; q < D; ++q) CHECK_NEAR(y[q], f.x[q] + sref * (f.U[q] - f.x[q]), 1e-14);
+        if (fr < 5 || fr >= 15) CHECK(memcmp(y, f.x, sizeof y) == 0);
+    }
+    (void)yfull;
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+TEST(sequence_is_thread_invariant_and_matches_single_frames) {
+    face f;
+    make_face(&f, 8);
+    enum { F = 40 };
+    double *U = malloc(sizeof(double) * F * D), *X = malloc(sizeof(double) * F * D), V[F];
+    double *Y1 = malloc(sizeof(double) * F * D), *Y2 = malloc(sizeof(double) * F * D);
+    unsigned long long st = 5;
+    for (int fr = 0; fr < F; ++fr) {
+        for (int q = 0; q < D; ++q) {
+            X[fr * D + q] = f.x[q] + 0.1 * test_normal(&st);
+            U[fr * D + q] = X[fr * D + q] + 0.3 * test_normal(&st);
+        }
+        V[fr] = 0.2 + 0.1 * test_uniform(&st);
+    }
+    for (int meth = 0; meth < 2; ++meth) {
+        cgp_solver *s = make_solver(&f, (cgp_solver_method)meth, 0, 1);
+        cgp_constraints *c = NULL;
+        cgp_error e;
+        cgp_constraints_create(NULL, &c, &e);
+        cgp_constraint_params p;
+        cgp_constraint_params_default(&p);
+        p.frame_begin = 10;
+        p.frame_end = 30;
+        cgp_constraints_add_marker_distance(c, 16, 18, 6.0, CGP_DISTANCE_ABSOLUTE, &p, &e);
+        cgp_constraints_add_keep_speech(c, NULL, &e);
+        double traj[5 * 3];
+        for (int k = 0; k < 15; ++k) traj[k] = 10.0 * test_normal(&st);
+        cgp_constraints_add_marker_trajectory(c, 2, 20, 5, traj, NULL, &e);
+        cgp_constraints_add_timeline(c, 5, 35, 4, &e);
+        cgp_solve_report *reps = malloc(sizeof(cgp_solve_report) * F);
+        CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y1, reps, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 2, &e), CGP_OK, e);
+        CHECK(memcmp(Y1, Y2, sizeof(double) * F * D) == 0);
+        for (int fr = 0; fr < F; fr += 7) {
+            double y[D];
+            cgp_solve_report rep;
+            cgp_solver_solve(s, c, fr, U + fr * D, V[fr], X + fr * D, y, &rep, &e);
+            CHECK(memcmp(y, Y1 + fr * D, sizeof y) == 0);
+            CHECK(rep.active[0] == reps[fr].active[0] && rep.iterations == reps[fr].iterations);
+        }
+        CHECK(reps[22].active[2] == 1 && reps[19].active[2] == 0 && reps[22].met[2] == 1);
+        double p2[3];
+        decode(&f, Y1 + 22 * D, 2, p2);
+        CHECK(dist3(p2, traj + 6) <= 0.01);
+        free(reps);
+        cgp_constraints_destroy(c);
+        cgp_solver_destroy(s);
+    }
+    free(U); free(X); free(Y1); free(Y2);
+}
+
+TEST(eq7_weight_edges) {
+    cgp_error e;
+    double w;
+    CHECK_STATUS(cgp_solver_eq7_weight(50, 0.0, 1e6, &w, &e), CGP_OK, e);
+    CHECK(w == 50.0);
+    cgp_solver_eq7_weight(50, 0.5, 1e6, &w, &e);
+    CHECK_NEAR(w, 100.0, 1e-12);
+    cgp_solver_eq7_weight(50, 1.0 - 1e-12, 1e6, &w, &e); /* -> 1: capped, finite */
+    CHECK_NEAR(w, 50.0 * 1e6, 1e-9);
+    cgp_solver_eq7_weight(50, 1.0, 1e6, &w, &e);
+    CHECK_NEAR(w, 50.0 * 1e6, 1e-9);
+    cgp_solver_eq7_weight(50, 7.0, 1e6, &w, &e); /* beyond 1: the literal formula is negative */
+    CHECK(w > 0);
+    CHECK_NEAR(w, 50.0 * 1e6, 1e-9);
+    cgp_solver_eq7_weight(50, INFINITY, 1e6, &w, &e);
+    CHECK_NEAR(w, 50.0 * 1e6, 1e-9);
+    CHECK_STATUS(cgp_solver_eq7_weight(50, NAN, 1e6, &w, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_solver_eq7_weight(50, -1, 1e6, &w, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_solver_eq7_weight(0, 0.1, 1e6, &w, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_solver_eq7_weight(50, 0.1, 0.5, &w, &e), CGP_ERR_INVALID_ARG, e);
+}
+
+TEST(bad_input) {
+    face f;
+    make_face(&f, 9);
+    cgp_error e;
+    cgp_solver *s = NULL;
+    cgp_solver_opts o;
+    memset(&o, 0, sizeof o);
+    CHECK_STATUS(cgp_solver_create(D, M, f.offset, f.J, f.label, f.fregion, f.mregion, R, &o, &s, &e),
+                 CGP_ERR_UNINITIALIZED_OPTS, e);
+    int badlab[D];
+    memcpy(badlab, f.label, sizeof badlab);
+    badlab[3] = 7;
+    CHECK_STATUS(cgp_solver_create(D, M, f.offset, f.J, badlab, f.fregion, f.mregion, R, NULL, &s, &e),
+                 CGP_ERR_INVALID_ARG, e);
+    double Jn[3 * M * D];
+    memcpy(Jn, f.J, sizeof Jn);
+    Jn[5] = NAN;
+    CHECK_STATUS(cgp_solver_create(D, M, f.offset, Jn, f.label, f.fregion, f.mregion, R, NULL, &s, &e),
+                 CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_solver_create(D, M, NULL, f.J, f.label, f.fregion, f.mregion, R, NULL, &s, &e),
+                 CGP_ERR_INVALID_ARG, e);
+    CHECK(s == NULL);
+    s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_constraints_create(NULL, &c, &e);
+    cgp_constraint_params p;
+    cgp_constraint_params_default(&p);
+    p.weight = -1;
+    CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "weight") != NULL);
+    p.weight = NAN;
+    CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_NONFINITE, e);
+    cgp_constraint_params_default(&p);
+    p.frame_begin = 5;
+    p.frame_end = 5;
+    CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_INVALID_ARG, e);
+    p.guard = 0;
+    CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_UNINITIALIZED_OPTS, e);
+    double tn[3] = {1, NAN, 2};
+    CHECK_STATUS(cgp_constraints_add_marker_position(c, 0, tn, NULL, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_constraints_add_marker_distance(c, 3, 3, 1.0, CGP_DISTANCE_ABSOLUTE, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_constraints_add_marker_distance(c, 3, 4, -1.0, CGP_DISTANCE_ABSOLUTE, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_constraints_add_timeline(c, 10, 5, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_constraints_add_timeline(c, 0, 5, -1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(cgp_constraints_count(c) == 0);
+    /* unknown marker: checked against the solver */
+    double t[3] = {0, 0, 0};
+    CHECK_STATUS(cgp_constraints_add_marker_position(c, M + 3, t, NULL, &e), CGP_OK, e);
+    double y[D], y0[D];
+    for (int q = 0; q < D; ++q) y[q] = y0[q] = -7.0;
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "marker") != NULL);
+    CHECK(memcmp(y, y0, sizeof y) == 0);
+    cgp_constraints_destroy(c);
+    cgp_constraints_create(NULL, &c, &e);
+    int mask[R - 1] = {1, 1, 1, 1, 1};
+    cgp_constraints_add_regions(c, mask, R - 1, NULL, &e);
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_constraints_destroy(c);
+    /* frame ranges outside the sequence; bad V; NaN U */
+    cgp_constraints_create(NULL, &c, &e);
+    cgp_constraint_params_default(&p);
+    p.frame_begin = 3;
+    p.frame_end = 12;
+    cgp_constraints_add_keep_speech(c, &p, &e);
+    double U[10 * D], X[10 * D], V[10], Y[10 * D];
+    for (int k = 0; k < 10 * D; ++k) U[k] = X[k] = 0.1 * (k % 7);
+    for (int k = 0; k < 10; ++k) V[k] = 1.0;
+    CHECK_STATUS(cgp_solver_solve_sequence(s, c, 10, U, V, X, Y, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "outside the sequence") != NULL);
+    CHECK_STATUS(cgp_solver_solve_sequence(s, c, 12, U, V, X, NULL, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_solver_solve(s, c, 4, f.U, 0.0, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    double Un[D];
+    memcpy(Un, f.U, sizeof Un);
+    Un[2] = INFINITY;
+    CHECK_STATUS(cgp_solver_solve(s, c, 4, Un, 1.0, f.x, y, NULL, &e), CGP_ERR_NONFINITE, e);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+TEST(contradictory_hard_constraints_are_an_error) {
+    face f;
+    make_face(&f, 10);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_HARD, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    double p[3];
+    decode(&f, f.U, 6, p);
+    double A[3] = {p[0] + 5, p[1], p[2]}, B[3] = {p[0] - 5, p[1], p[2]};
+    cgp_constraints_add_marker_position(c, 6, A, NULL, &e);
+    double y[D];
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_OK, e);
+    cgp_constraints_add_marker_position(c, 6, B, NULL, &e);
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "contradictory") != NULL);
+    cgp_constraints_destroy(c);
+    /* a marker constraint on a region that Regions freezes: infeasible when hard */
+    cgp_constraints_create(NULL, &c, &e);
+    int allowed[R] = {1, 0, 1, 1, 1, 1};
+    cgp_constraints_add_regions(c, allowed, R, NULL, &e);
+    cgp_constraints_add_marker_position(c, MPR + 1, A, NULL, &e);
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
+int main(void) {
+    RUN(no_constraints_gives_gp_mean_exactly);
+    RUN(keep_speech_and_regions_fix_exactly);
+    RUN(marker_constraints_met_by_each_method);
+    RUN(objective_gradient_matches_finite_differences);
+    RUN(lm_and_slsqp_agree);
+    RUN(conflicting_soft_constraints_compromise_by_weight);
+    RUN(timeline_blends_the_edit);
+    RUN(sequence_is_thread_invariant_and_matches_single_frames);
+    RUN(eq7_weight_edges);
+    RUN(bad_input);
+    RUN(contradictory_hard_constraints_are_an_error);
+    return test_summary();
+}
