@@ -56,6 +56,8 @@ static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
     if (!(isfinite(o->relative_tolerance) && o->relative_tolerance >= 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.relative_tolerance = %g must be finite and >= 0",
                         o->relative_tolerance);
+    if (o->exact_fixing < 0 || o->exact_fixing > 2)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.exact_fixing = %d must be 0, 1 or 2", o->exact_fixing);
     if (!(isfinite(o->feature_tolerance) && o->feature_tolerance > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.feature_tolerance = %g must be finite and > 0", o->feature_tolerance);
     return CGP_OK;
@@ -453,7 +455,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             const cgp_constraint *k = &c->items[i];
             if (!fi->active[i] || !is_feature_kind(k->kind)) continue;
             for (size_t j = 0; j < d; ++j)
-                if (holds_feature(s, k, j) && (hard || !w->touched[j])) w->fixed[j] = 1;
+                if (holds_feature(s, k, j) && (hard || o->exact_fixing == 2 || !w->touched[j])) w->fixed[j] = 1;
         }
     }
     w->nf = 0;

@@ -8,5 +8,13 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from .constraints import (BrowHeight, Constraint, EyeOpenness, KeepExpression, KeepSpeech, MarkerDistance,
+                          MarkerPosition, MouthHeight, MouthWidth, Regions, Timeline, constraints_from_json,
+                          constraints_to_json)
+from .solver import SolveReport, solve, solve_features, solve_features_sequence, solve_sequence
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence",
+           "Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions", "MarkerDistance", "MouthWidth",
+           "MouthHeight", "EyeOpenness", "BrowHeight", "MarkerPosition", "constraints_to_json",
+           "constraints_from_json", "SolveReport", "solve", "solve_sequence", "solve_features",
+           "solve_features_sequence"]

@@ -145,7 +145,8 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * the report lists which were not met. This is never an error.
  *
  * Exact fixing: a feature held by KeepSpeech / KeepExpression / Regions that no active marker constraint
- * depends on (through a non-zero column of J) is fixed to x exactly rather than penalised (opts.exact_fixing).
+ * depends on (through a non-zero column of J) is fixed to x exactly rather than penalised (opts.exact_fixing;
+ * with exact_fixing = 2 they are always fixed and take priority over marker constraints).
  * In CGP_SOLVER_HARD mode every active constraint is an equality; contradictory or infeasible hard
  * constraints return CGP_ERR_INVALID_ARG naming the first violated constraint.
  *
@@ -194,7 +195,10 @@ typedef struct cgp_solver_opts {
     double marker_tolerance;   /* met when |C| <= this, marker units (default 0.01, i.e. 0.01 mm) */
     double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance, this * target) (1e-4) */
     double feature_tolerance;  /* Keep / Regions residual norm tolerance, feature units (default 1e-8) */
-    int exact_fixing;          /* fix Keep / Regions features exactly when nothing else needs them (1) */
+    int exact_fixing;          /* 1 (default): fix Keep / Regions features exactly when no active marker
+                                  constraint depends on them, penalise them otherwise; 2 ("priority"): always
+                                  fix them, marker constraints then act through the remaining features;
+                                  0: penalise them like every other constraint (plain Eq. 6) */
     int closed_form_linear;    /* LM / SLSQP: solve frames with only linear constraints in closed form (1) */
     int precondition;          /* SLSQP: work in variables scaled by the Cholesky factor of the initial
                                   Gauss-Newton Hessian, which cuts SLSQP's iterations (default 1) */

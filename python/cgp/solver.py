@@ -1,0 +1,189 @@
+"""Per-frame soft-constrained editing (paper section 3.5): Eq. 6 with Eq. 7 weights, solved in C.
+
+``y, report = cgp.solve(gp, model, x, constraints, frame=None)`` and
+``Y, reports = cgp.solve_sequence(gp, model, X, constraints, threads=None)`` call ``gp.predict`` for the GP mean
+U and variance V, then `solve_features` / `solve_features_sequence`, which take U and V directly.
+
+From `model` only this protocol is read: ``model.decode_affine()`` -> (offset (3M,), J (3M, d)) with
+``markers.reshape(-1) = offset + J @ y``; ``model.labels`` (d,) of "speech"/"expression";
+``model.feature_regions`` (d,) ints; ``model.marker_regions`` (M,) ints; ``model.region_names``;
+``model.layout`` (a `cgp.MarkerLayout`); ``model.n_features``.
+
+Methods: "lm" (default; damped Newton / Levenberg-Marquardt), "slsqp" (nlopt SLSQP, as in the paper) and
+"hard" (nlopt SLSQP with every constraint an equality; contradictory constraints raise). Frames whose
+constraints are all linear in y (Keep*, Regions, MarkerPosition) are solved in closed form with "lm"/"slsqp".
+Keyword options (``penalty=50``, ``weight_cap=1e6``, ``max_rounds=8``, ``max_iterations=200``,
+``marker_tolerance=0.01``, ``relative_tolerance=1e-4``, ``feature_tolerance=1e-8``, ``exact_fixing=True``
+(fix Keep*/Regions features exactly when no marker constraint depends on them; "priority": always fix them,
+marker constraints then act through the remaining features; False: penalise them, plain Eq. 6),
+``closed_form_linear=True``, ``precondition=True``) are those of the C `cgp_solver_opts`.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from . import _cgp
+from .constraints import Constraint, build_c_list
+from .errors import InvalidArgumentError
+
+__all__ = ["SolveReport", "solve", "solve_sequence", "solve_features", "solve_features_sequence"]
+
+_LABELS = {"speech": 0, "expression": 1}
+
+
+@dataclass(frozen=True)
+class SolveReport:
+    """What the solver did for one frame. Arrays have one entry per constraint, in list order."""
+
+    constraints: tuple
+    method: str            # "lm", "slsqp", "hard", "closed_form" or "none"
+    iterations: int        # LM steps or nlopt evaluations, summed over the Eq. 7 rounds
+    rounds: int
+    n_fixed: int           # features fixed exactly to the input
+    all_met: bool
+    blend: float           # Timeline blend applied to the edit (1 without timelines)
+    objective: float       # Eq. 6 at the unblended solution, final weights
+    weight: np.ndarray = field(repr=False)     # final w_i (0 when inactive or met by fixing)
+    residual: np.ndarray = field(repr=False)   # |C_i| at the unblended solution
+    tolerance: np.ndarray = field(repr=False)
+    active: np.ndarray = field(repr=False)
+    exact: np.ndarray = field(repr=False)
+    met: np.ndarray = field(repr=False)
+
+    @property
+    def unmet(self) -> list:
+        """The active constraints that were not met (conflicts resolve to a compromise ordered by weight)."""
+        return [c for c, a, m in zip(self.constraints, self.active, self.met) if a and not m]
+
+
+def _model_arrays(model):
+    try:
+        offset, J = model.decode_affine()
+    except AttributeError:
+        raise TypeError("model must implement decode_affine() -> (offset (3M,), J (3M, d))") from None
+    offset = np.ascontiguousarray(offset, dtype=np.float64)
+    J = np.ascontiguousarray(J, dtype=np.float64)
+    d = int(model.n_features)
+    if J.ndim != 2 or J.shape[1] != d or J.shape[0] % 3 or offset.shape != (J.shape[0],):
+        raise InvalidArgumentError(
+            f"model.decode_affine(): expected offset (3M,) and J (3M, {d}), got {offset.shape} and {J.shape}")
+    labels = []
+    for i, lab in enumerate(model.labels):
+        if lab not in _LABELS:
+            raise InvalidArgumentError(f"model.labels[{i}] = {lab!r}: expected 'speech' or 'expression'")
+        labels.append(_LABELS[lab])
+    return offset, J, np.asarray(labels, dtype=np.int64)
+
+
+def _make_solver(model, method: str, opts: dict):
+    if method not in ("lm", "slsqp", "hard"):
+        raise InvalidArgumentError(f"method must be 'lm', 'slsqp' or 'hard', got {method!r}")
+    if "exact_fixing" in opts:
+        ef = opts["exact_fixing"]
+        if ef not in (True, False, "priority"):
+            raise InvalidArgumentError(f"exact_fixing must be True, False or 'priority', got {ef!r}")
+        opts = dict(opts, exact_fixing=2 if ef == "priority" else int(bool(ef)))
+    offset, J, labels = _model_arrays(model)
+    return _cgp.Solver(offset, J, labels, np.asarray(model.feature_regions, dtype=np.int64),
+                       np.asarray(model.marker_regions, dtype=np.int64), len(model.region_names),
+                       method=method, **opts)
+
+
+def _array(a, name: str, shape: tuple) -> np.ndarray:
+    """float64 C-contiguous array of the given shape (-1: any), InvalidArgumentError naming `name`."""
+    try:
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a numeric array") from None
+    if arr.ndim != len(shape) or any(w >= 0 and g != w for g, w in zip(arr.shape, shape)):
+        want = "(" + ", ".join("*" if w < 0 else str(w) for w in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise InvalidArgumentError(f"{name} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+def _check_constraints(constraints) -> tuple:
+    if isinstance(constraints, Constraint):
+        constraints = [constraints]
+    if constraints is None:
+        constraints = []
+    return tuple(constraints)
+
+
+def _report(constraints: tuple, d: dict, f: int | None = None) -> SolveReport:
+    pick = (lambda a: a) if f is None else (lambda a: a[f])
+    return SolveReport(constraints=constraints, method=pick(d["method"]), iterations=int(pick(d["iterations"])),
+                       rounds=int(pick(d["rounds"])), n_fixed=int(pick(d["n_fixed"])),
+                       all_met=bool(pick(d["all_met"])), blend=float(pick(d["blend"])),
+                       objective=float(pick(d["objective"])), weight=pick(d["weight"]),
+                       residual=pick(d["residual"]), tolerance=pick(d["tolerance"]), active=pick(d["active"]),
+                       exact=pick(d["exact"]), met=pick(d["met"]))
+
+
+def solve_features(model, x, U, V, constraints: Sequence[Constraint] = (), frame: int | None = None,
+                   method: str = "lm", **opts):
+    """Edited features y (d,) for input features x (d,), GP mean U (d,) and variance V (scalar > 0).
+
+    ``frame``: the frame index for constraints with a frame range and for Timelines (None: only the
+    constraints without a range apply, timelines are ignored). Returns (y, SolveReport)."""
+    constraints = _check_constraints(constraints)
+    if frame is None:
+        fr = -1
+    else:
+        if isinstance(frame, bool) or not isinstance(frame, (numbers.Integral, np.integer)):
+            raise TypeError(f"frame must be an int or None, got {type(frame).__name__}")
+        fr = int(frame)
+        if fr < 0:
+            raise InvalidArgumentError(f"frame = {fr} is negative")
+    V = np.asarray(V, dtype=np.float64)
+    if V.size != 1:
+        raise InvalidArgumentError(f"V must be a scalar variance, got shape {V.shape}")
+    d_ = int(model.n_features)
+    x = _array(x, "x", (d_,))
+    U = _array(U, "U", (d_,))
+    solver = _make_solver(model, method, opts)
+    clist = build_c_list(constraints, model)
+    y, d = solver.solve(clist, fr, U, float(V.reshape(-1)[0]), x)
+    return y, _report(constraints, d)
+
+
+def solve_features_sequence(model, X, U, V, constraints: Sequence[Constraint] = (), threads: int | None = None,
+                            method: str = "lm", **opts):
+    """Edited features Y (F, d) for inputs X (F, d), GP means U (F, d) and variances V (F,). Frames are
+    solved independently over `threads` threads (None: all cores); the result does not depend on it.
+    Returns (Y, list of SolveReport)."""
+    constraints = _check_constraints(constraints)
+    if threads is None:
+        threads = 0
+    if isinstance(threads, bool) or not isinstance(threads, (numbers.Integral, np.integer)) or threads < 0:
+        raise InvalidArgumentError(f"threads must be None or an int >= 0, got {threads!r}")
+    d_ = int(model.n_features)
+    X = _array(X, "X", (-1, d_))
+    U = _array(U, "U", (X.shape[0], d_))
+    V = _array(np.asarray(V, dtype=np.float64).reshape(-1), "V", (X.shape[0],))
+    solver = _make_solver(model, method, opts)
+    clist = build_c_list(constraints, model)
+    Y, d = solver.solve_sequence(clist, U, V, X, int(threads))
+    return Y, [_report(constraints, d, f) for f in range(Y.shape[0])]
+
+
+def solve(gp, model, x, constraints: Sequence[Constraint] = (), frame: int | None = None, **kw):
+    """One frame: U, V = gp.predict(x[None]) then `solve_features`. Returns (y, SolveReport)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 1:
+        raise InvalidArgumentError(f"x must have shape (d,), got {x.shape}")
+    U, V = gp.predict(x[None, :])
+    return solve_features(model, x, np.asarray(U)[0], np.asarray(V).reshape(-1)[0], constraints, frame, **kw)
+
+
+def solve_sequence(gp, model, X, constraints: Sequence[Constraint] = (), threads: int | None = None, **kw):
+    """Every frame of X (F, d): U, V = gp.predict(X) then `solve_features_sequence`. Returns (Y, reports)."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2:
+        raise InvalidArgumentError(f"X must have shape (F, d), got {X.shape}")
+    U, V = gp.predict(X)
+    return solve_features_sequence(model, X, U, V, constraints, threads, **kw)

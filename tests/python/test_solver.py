@@ -1,0 +1,362 @@
+"""cgp.solve / cgp.solve_sequence on a small random affine face model (block-structured J by region).
+
+The GP is stood in for by a few lines of numpy (U, V); every number is checked against a plain numpy formula,
+finite differences, or scipy.optimize.minimize(method="SLSQP") on the same objective."""
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+import cgp
+from cgp import _cgp
+from cgp.constraints import build_c_list
+
+
+class AffineModel:
+    """Implements exactly the protocol cgp.solve reads: decode_affine, labels, feature_regions,
+    marker_regions, region_names, layout, n_features."""
+
+    def __init__(self, rng, layout=None, sizes=(5, 4, 4, 4, 6, 4)):
+        self.layout = layout or cgp.MarkerLayout.default()
+        self.region_names = self.layout.region_names
+        self.feature_regions = np.repeat(np.arange(len(sizes)), sizes)
+        self.n_features = int(sum(sizes))
+        self.labels = np.array(["speech" if j % 3 == 0 else "expression" for j in range(self.n_features)])
+        self.marker_regions = np.array([self.region_names.index(r) for r in self.layout.regions])
+        M = self.layout.n_markers
+        self.J = np.zeros((3 * M, self.n_features))
+        for m in range(M):
+            cols = np.flatnonzero(self.feature_regions == self.marker_regions[m])
+            self.J[3 * m:3 * m + 3, cols] = 2.0 * rng.normal(size=(3, cols.size))
+        self.offset = 30.0 * rng.normal(size=3 * M)
+
+    def decode_affine(self):
+        return self.offset.copy(), self.J.copy()
+
+    def decode(self, y):
+        return (self.offset + self.J @ y).reshape(-1, 3)
+
+
+class FakeGP:
+    """U(x) = x + 0.4 tanh(A x) + b, V(x) = 0.2 + 0.05 |x|^2 / d: stands in for cgp.GaussianProcess."""
+
+    def __init__(self, rng, d):
+        self.A = rng.normal(size=(d, d)) / np.sqrt(d)
+        self.b = 0.3 * rng.normal(size=d)
+
+    def predict(self, X):
+        X = np.atleast_2d(X)
+        return X + 0.4 * np.tanh(X @ self.A.T) + self.b, 0.2 + 0.05 * np.sum(X * X, axis=1) / X.shape[1]
+
+
+@pytest.fixture
+def setup(rng):
+    model = AffineModel(rng)
+    gp = FakeGP(rng, model.n_features)
+    x = rng.normal(size=model.n_features)
+    U, V = gp.predict(x)
+    return model, gp, x, U[0], float(V[0])
+
+
+def dist(P, a, b):
+    return float(np.linalg.norm(P[a] - P[b]))
+
+
+def test_no_constraints_returns_gp_mean_exactly(setup):
+    model, gp, x, U, V = setup
+    for method in ("lm", "slsqp", "hard"):
+        y, rep = cgp.solve(gp, model, x, [], method=method)
+        assert np.array_equal(y, U)
+        assert rep.method == "none" and rep.all_met and rep.blend == 1.0
+
+
+@pytest.mark.parametrize("method", ["lm", "slsqp", "hard"])
+@pytest.mark.parametrize("make", [
+    lambda L: (cgp.MouthWidth(scale=1.15), ("mouth_corner_left", "mouth_corner_right"), "rel", 1.15),
+    lambda L: (cgp.MouthHeight(value=9.0), ("upper_lip_inner", "lower_lip_inner"), "abs", 9.0),
+    lambda L: (cgp.EyeOpenness("left", scale=0.7), ("eye_upper_left", "eye_lower_left"), "rel", 0.7),
+    lambda L: (cgp.BrowHeight("right", scale=1.3), ("brow_right", "eye_upper_right"), "rel", 1.3),
+    lambda L: (cgp.MarkerDistance("nose_tip", "chin_C", scale=0.95), None, "rel", 0.95),
+])
+def test_each_distance_constraint_alone_is_met(setup, method, make):
+    model, gp, x, U, V = setup
+    L = model.layout
+    c, roles, mode, v = make(L)
+    a, b = (L.role(roles[0]), L.role(roles[1])) if roles else (L.index("nose_tip"), L.index("chin_C"))
+    y, rep = cgp.solve_features(model, x, U, V, [c], method=method)
+    target = v * dist(model.decode(x), a, b) if mode == "rel" else v
+    got = dist(model.decode(y), a, b)
+    assert abs(got - target) <= max(0.01, 1e-4 * target)
+    assert rep.all_met and rep.met[0] and not rep.unmet
+    assert rep.residual[0] == pytest.approx(abs(got - target), abs=1e-9)
+
+
+@pytest.mark.parametrize("method", ["lm", "slsqp", "hard"])
+def test_marker_position_alone_is_met(setup, method):
+    model, gp, x, U, V = setup
+    m = model.layout.index("nose_tip")
+    target = model.decode(U)[m] + np.array([1.5, -2.0, 0.5])
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.MarkerPosition("nose_tip", target)], method=method)
+    assert np.linalg.norm(model.decode(y)[m] - target) <= 0.01
+    assert rep.all_met
+    if method != "hard":
+        assert rep.method == "closed_form"
+
+
+def test_linear_closed_form_equals_normal_equations(setup):
+    model, gp, x, U, V = setup
+    m = model.layout.index("nose_tip")
+    target = model.decode(U)[m] + np.array([1.5, -2.0, 0.5])
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.MarkerPosition(m, target)], max_rounds=1)
+    w = rep.weight[0]
+    A = model.J[3 * m:3 * m + 3]
+    bvec = model.offset[3 * m:3 * m + 3] - target
+    H = np.eye(model.n_features) / V + 2 * w * A.T @ A
+    ref = np.linalg.solve(H, U / V - 2 * w * A.T @ bvec)
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-10)
+
+
+def test_keep_speech_and_keep_expression(setup):
+    model, gp, x, U, V = setup
+    speech = model.labels == "speech"
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.KeepSpeech()])
+    assert np.array_equal(y[speech], x[speech]) and np.array_equal(y[~speech], U[~speech])
+    assert rep.exact[0] and rep.n_fixed == speech.sum()
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.KeepExpression()])
+    assert np.array_equal(y[~speech], x[~speech])
+    # with a mouth-width edit that needs mouth features: soft on the mouth's speech features by default,
+    # exact with exact_fixing="priority"; the mouth width is met either way
+    a, b = model.layout.role("mouth_corner_left"), model.layout.role("mouth_corner_right")
+    target = 1.1 * dist(model.decode(x), a, b)
+    cons = [cgp.KeepSpeech(), cgp.MouthWidth(scale=1.1)]
+    y, rep = cgp.solve_features(model, x, U, V, cons)
+    assert np.max(np.abs(y[speech] - x[speech])) <= 1e-6 and not rep.exact[0]
+    assert abs(dist(model.decode(y), a, b) - target) <= max(0.01, 1e-4 * target)
+    y, rep = cgp.solve_features(model, x, U, V, cons, exact_fixing="priority")
+    assert np.max(np.abs(y[speech] - x[speech])) <= 1e-9 and rep.exact[0]
+    assert abs(dist(model.decode(y), a, b) - target) <= max(0.01, 1e-4 * target)
+    assert rep.all_met
+
+
+def test_regions_leave_other_regions_bit_identical(setup):
+    model, gp, x, U, V = setup
+    L = model.layout
+    m = L.index("nose_tip")
+    cons = [cgp.Regions(["mouth", "nose"]), cgp.MouthWidth(scale=1.2),
+            cgp.MarkerPosition(m, model.decode(U)[m] + 1.0)]
+    y, rep = cgp.solve_features(model, x, U, V, cons)
+    frozen = ~np.isin(model.marker_regions, [L.region_names.index("mouth"), L.region_names.index("nose")])
+    assert np.array_equal(model.decode(y)[frozen], model.decode(x)[frozen])
+    fr = ~np.isin(model.feature_regions, [L.region_names.index("mouth"), L.region_names.index("nose")])
+    assert np.array_equal(y[fr], x[fr])
+    assert rep.exact[0] and rep.all_met
+
+
+def numpy_objective(model, x, U, V, y, w, parts):
+    """Eq. 6 written out in numpy: parts = list of ('dist', a, b, target) / ('pos', m, t)."""
+    P = model.decode(y)
+    L = np.sum((y - U) ** 2) / (2 * V) + 0.5 * len(y) * np.log(V)
+    for wi, p in zip(w, parts):
+        if p[0] == "dist":
+            L += wi * (np.linalg.norm(P[p[1]] - P[p[2]]) - p[3]) ** 2
+        else:
+            L += wi * np.sum((P[p[1]] - p[2]) ** 2)
+    return L
+
+
+def numpy_gradient(model, x, U, V, y, w, parts):
+    P = model.decode(y)
+    g = (y - U) / V
+    for wi, p in zip(w, parts):
+        if p[0] == "dist":
+            a, b, t = p[1], p[2], p[3]
+            dv = P[a] - P[b]
+            n = np.linalg.norm(dv)
+            Jd = model.J[3 * a:3 * a + 3] - model.J[3 * b:3 * b + 3]
+            g = g + 2 * wi * (n - t) * (dv / n) @ Jd
+        else:
+            m, t = p[1], p[2]
+            g = g + 2 * wi * (P[m] - t) @ model.J[3 * m:3 * m + 3]
+    return g
+
+
+def three_constraints(model, x, U):
+    L = model.layout
+    Px = model.decode(x)
+    a, b = L.role("mouth_corner_left"), L.role("mouth_corner_right")
+    c, e = L.role("brow_left"), L.role("eye_upper_left")
+    m = L.index("nose_tip")
+    t = model.decode(U)[m] + np.array([0.8, -0.5, 0.3])
+    cons = [cgp.MouthWidth(scale=1.2), cgp.BrowHeight("left", value=dist(Px, c, e) + 2.0),
+            cgp.MarkerPosition("nose_tip", t, weight=0.5)]
+    parts = [("dist", a, b, 1.2 * dist(Px, a, b)), ("dist", c, e, dist(Px, c, e) + 2.0), ("pos", m, t)]
+    return cons, parts
+
+
+def test_objective_and_gradient_against_numpy_and_finite_differences(setup, rng):
+    model, gp, x, U, V = setup
+    cons, parts = three_constraints(model, x, U)
+    solver = _cgp.Solver(*model.decode_affine(), (model.labels == "expression").astype(int),
+                         model.feature_regions, model.marker_regions, len(model.region_names))
+    clist = build_c_list(cons, model)
+    w = np.array([3.0, 0.7, 11.0])
+    y = U + 0.3 * rng.normal(size=U.size)
+    val, g = solver.objective(clist, -1, U, V, x, w, y)
+    assert val == pytest.approx(numpy_objective(model, x, U, V, y, w, parts), rel=1e-12)
+    np.testing.assert_allclose(g, numpy_gradient(model, x, U, V, y, w, parts), rtol=1e-9, atol=1e-9)
+    h = 1e-6
+    fd = np.array([(solver.objective(clist, -1, U, V, x, w, y + h * e)[0] -
+                    solver.objective(clist, -1, U, V, x, w, y - h * e)[0]) / (2 * h) for e in np.eye(U.size)])
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(g).max()))
+
+
+@pytest.mark.parametrize("method", ["lm", "slsqp"])
+def test_same_optimum_as_scipy_slsqp(setup, method):
+    model, gp, x, U, V = setup
+    cons, parts = three_constraints(model, x, U)
+    # fixed weights (one round): w = u * P
+    y, rep = cgp.solve_features(model, x, U, V, cons, method=method, max_rounds=1)
+    w = rep.weight
+    np.testing.assert_allclose(w, [50.0, 50.0, 25.0])
+    res = minimize(lambda v: numpy_objective(model, x, U, V, v, w, parts), U, method="SLSQP",
+                   jac=lambda v: numpy_gradient(model, x, U, V, v, w, parts),
+                   options={"ftol": 1e-15, "maxiter": 1000})
+    np.testing.assert_allclose(y, res.x, rtol=0, atol=1e-6)
+    assert rep.objective == pytest.approx(res.fun, rel=1e-10)
+
+
+def test_lm_and_slsqp_reach_the_same_optimum(setup):
+    model, gp, x, U, V = setup
+    cons, parts = three_constraints(model, x, U)
+    y1, r1 = cgp.solve_features(model, x, U, V, cons, method="lm")
+    y2, r2 = cgp.solve_features(model, x, U, V, cons, method="slsqp")
+    assert r1.method == "lm" and r2.method == "slsqp"
+    np.testing.assert_allclose(y1, y2, rtol=0, atol=1e-6)
+    assert r1.all_met and r2.all_met
+    # the result is a stationary point of Eq. 6 with the final weights
+    g = numpy_gradient(model, x, U, V, y1, r1.weight, parts)
+    assert np.abs(g).max() <= 1e-7 * r1.weight.max()
+
+
+def test_conflicting_constraints_compromise_by_weight(setup):
+    model, gp, x, U, V = setup
+    m = model.layout.index("nose_tip")
+    p0 = model.decode(U)[m]
+    A, B = p0 + [4.0, 0, 0], p0 + [-4.0, 1.0, 0]
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.MarkerPosition(m, A, weight=1.0),
+                                                 cgp.MarkerPosition(m, B, weight=3.0)])
+    p = model.decode(y)[m]
+    np.testing.assert_allclose(p, (A + 3 * B) / 4, atol=1e-3)
+    assert np.linalg.norm(p - A) / np.linalg.norm(p - B) == pytest.approx(3.0, rel=1e-3)
+    assert not rep.all_met and len(rep.unmet) == 2
+    assert rep.weight[1] / rep.weight[0] == pytest.approx(3.0)
+
+
+def test_timeline_ease_has_no_pop_at_the_borders(setup, rng):
+    model, gp, x, U, V = setup
+    F = 50
+    t = np.arange(F)[:, None]
+    X = x + 0.15 * np.sin(0.2 * t + rng.uniform(0, 6, size=x.size))
+    Ug, Vg = gp.predict(X)
+    Ug = X + 0.1 * (Ug - X)  # an edit of about a millimetre
+    Px = np.stack([model.decode(v) for v in X])
+    input_jump = np.max(np.linalg.norm(np.diff(Px, axis=0), axis=2))  # the input's own largest jump
+
+    def border_jump(ease):
+        """The largest frame-to-frame jump the edit adds, over the blend-in and blend-out windows."""
+        Y, reps = cgp.solve_features_sequence(model, X, Ug, Vg, [cgp.Timeline(10, 30, ease=ease),
+                                                                 cgp.MouthWidth(scale=1.02)])
+        assert np.array_equal(Y[:10], X[:10]) and np.array_equal(Y[30:], X[30:])
+        E = np.stack([model.decode(v) for v in Y]) - Px
+        jumps = np.max(np.linalg.norm(np.diff(E, axis=0), axis=2), axis=1)  # jumps[f]: f -> f + 1
+        window = list(range(9, 10 + ease + 1)) + list(range(29 - ease - 1, 30))
+        return jumps[window].max(), reps
+
+    popped, _ = border_jump(0)
+    assert popped > input_jump  # without ease the edit pops in
+    eased, reps = border_jump(10)
+    assert eased <= input_jump
+    s = np.array([r.blend for r in reps])
+    assert s[:10].max() == 0 and s[30:].max() == 0
+    assert np.all(np.diff(s[9:20]) > 0) and np.all(np.diff(s[20:31]) < 0)
+    np.testing.assert_array_equal(s[10:30], s[10:30][::-1])  # symmetric ramps
+    f = np.arange(10, 30)
+    tt = np.minimum(1, np.minimum((f - 9) / 11, (30 - f) / 11))
+    np.testing.assert_allclose(s[10:30], tt * tt * (3 - 2 * tt), rtol=1e-14)
+
+
+def test_sequence_thread_invariance_and_trajectory(setup, rng):
+    model, gp, x, U, V = setup
+    F = 60
+    X = x + 0.1 * rng.normal(size=(F, x.size))
+    m = model.layout.index("chin_C")
+    traj = model.decode(x)[m] + rng.normal(size=(10, 3))
+    cons = [cgp.MouthWidth(scale=1.1, frames=(5, 40)), cgp.KeepSpeech(frames=(0, 20)),
+            cgp.MarkerPosition("chin_C", traj, frames=30), cgp.Timeline(2, 58, ease=3)]
+    Y1, r1 = cgp.solve_sequence(gp, model, X, cons, threads=1)
+    Y2, r2 = cgp.solve_sequence(gp, model, X, cons, threads=2)
+    assert np.array_equal(Y1, Y2)
+    assert [r.iterations for r in r1] == [r.iterations for r in r2]
+    # single frames give the same bits
+    Ug, Vg = gp.predict(X)
+    for f in (0, 7, 33):
+        y, rep = cgp.solve_features(model, X[f], Ug[f], Vg[f], cons, frame=f)
+        assert np.array_equal(y, Y1[f])
+    for f in range(30, 40):
+        assert r1[f].active[2] and r1[f].met[2]
+        assert np.linalg.norm(model.decode(Y1[f])[m] - traj[f - 30]) <= 0.01
+    assert not r1[29].active[2] and not r1[40].active[2]
+
+
+def test_bad_input(setup):
+    model, gp, x, U, V = setup
+    E = cgp.errors
+    with pytest.raises(E.InvalidArgumentError, match="nose_tipp"):
+        cgp.solve_features(model, x, U, V, [cgp.MarkerPosition("nose_tipp", [0, 0, 0])])
+    bare = AffineModel(np.random.default_rng(1), layout=cgp.MarkerLayout(
+        model.layout.names, model.layout.regions, roles={}))
+    with pytest.raises(E.InvalidArgumentError, match="mouth_corner_left"):
+        cgp.solve_features(bare, x, U, V, [cgp.MouthWidth(scale=1.1)])
+    with pytest.raises(E.InvalidArgumentError, match="region 'lips'"):
+        cgp.solve_features(model, x, U, V, [cgp.Regions(["lips"])])
+    with pytest.raises(E.InvalidArgumentError, match="weight"):
+        cgp.KeepSpeech(weight=-1)
+    with pytest.raises(E.NonFiniteError, match="target"):
+        cgp.MarkerPosition(3, [0, np.nan, 0])
+    with pytest.raises(E.InvalidArgumentError, match="side"):
+        cgp.EyeOpenness("middle")
+    with pytest.raises(E.InvalidArgumentError, match="frames"):
+        cgp.KeepSpeech(frames=(5, 5))
+    X = np.tile(x, (10, 1))
+    with pytest.raises(E.InvalidArgumentError, match="outside the sequence"):
+        cgp.solve_sequence(gp, model, X, [cgp.MouthWidth(scale=1.1, frames=(5, 12))])
+    with pytest.raises(E.InvalidArgumentError, match="outside the sequence"):
+        cgp.solve_sequence(gp, model, X, [cgp.Timeline(3, 11)])
+    with pytest.raises(E.InvalidArgumentError, match="x must have shape"):
+        cgp.solve_features(model, x[:-1], U, V, [])
+    with pytest.raises(E.InvalidArgumentError, match="V"):
+        cgp.solve_features(model, x, U, -1.0, [])
+    with pytest.raises(E.NonFiniteError, match="U"):
+        cgp.solve_features(model, x, np.full_like(U, np.nan), V, [])
+    with pytest.raises(TypeError, match="constraints\\[0\\]"):
+        cgp.solve_features(model, x, U, V, ["KeepSpeech"])
+    with pytest.raises(E.InvalidArgumentError, match="method"):
+        cgp.solve_features(model, x, U, V, [], method="newton")
+    m = model.layout.index("nose_tip")
+    p0 = model.decode(U)[m]
+    # contradictory hard constraints: a clear error; the same as soft constraints: a compromise
+    cons = [cgp.MarkerPosition(m, p0 + 3), cgp.MarkerPosition(m, p0 - 3)]
+    with pytest.raises(E.InvalidArgumentError, match="contradictory"):
+        cgp.solve_features(model, x, U, V, cons, method="hard")
+    y, rep = cgp.solve_features(model, x, U, V, cons)
+    assert not rep.all_met
+
+
+def test_eq7_weight_edges():
+    assert _cgp.solver_eq7_weight(50, 0.0, 1e6) == 50.0
+    assert _cgp.solver_eq7_weight(50, 0.75, 1e6) == pytest.approx(200.0)
+    for q in (1 - 1e-13, 1.0, 2.5, np.inf):
+        assert _cgp.solver_eq7_weight(50, q, 1e6) == pytest.approx(50e6)
+    with pytest.raises(cgp.errors.NonFiniteError):
+        _cgp.solver_eq7_weight(50, np.nan, 1e6)
+    with pytest.raises(cgp.errors.InvalidArgumentError):
+        _cgp.solver_eq7_weight(50, -0.1, 1e6)
