@@ -225,6 +225,7 @@ typedef struct workspace {
     double *z, *zt, *g, *H, *Hc, *step, *tmp3; /* tmp3: 3 x d */
     double *Lpre, *z0, *zz;                    /* SLSQP preconditioning */
     double *cres;                               /* residual per constraint */
+    double *ybuf;                               /* d: the result before it is copied out */
     int n_evals;
     nlopt_opt *slsqp; /* by dimension, created on first use */
 } workspace;
@@ -256,6 +257,7 @@ static void ws_free(const cgp_allocator *a, workspace *w) {
     cgp_free(a, w->z0);
     cgp_free(a, w->zz);
     cgp_free(a, w->cres);
+    cgp_free(a, w->ybuf);
     memset(w, 0, sizeof *w);
 }
 
@@ -288,9 +290,10 @@ static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_erro
     w->z0 = cgp_alloc_array(a, d, sizeof(double));
     w->zz = cgp_alloc_array(a, d, sizeof(double));
     w->cres = cgp_alloc_array(a, n, sizeof(double));
+    w->ybuf = cgp_alloc_array(a, d, sizeof(double));
     if (!w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
         !w->b_pool || !w->z || !w->zt || !w->g || !w->H || !w->Hc || !w->step || !w->tmp3 || !w->Lpre || !w->z0 ||
-        !w->zz || !w->cres) {
+        !w->zz || !w->cres || !w->ybuf) {
         ws_free(a, w);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: out of memory for the workspace");
     }
@@ -1013,31 +1016,72 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
 /* ---------------------------------------------------------------------------------------------------- */
 /* public entry points                                                                                  */
 
-cgp_status cgp_solver_solve(const cgp_solver *s, const cgp_constraints *c, int64_t frame, const double *U, double V,
-                            const double *x, double *y_out, cgp_solve_report *report_out, cgp_error *err) {
+struct cgp_solver_scratch {
+    const cgp_solver *solver;
+    workspace w;
+};
+
+cgp_status cgp_solver_scratch_create(const cgp_solver *s, cgp_solver_scratch **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
     CGP_CHECK_NOT_NULL(err, s, "solver");
+    cgp_solver_scratch *sc = cgp_calloc_array(&s->alloc, 1, sizeof *sc);
+    if (sc == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_solver_scratch_create: out of memory");
+    cgp_status st = ws_init(s, CGP_SOLVER_MAX_CONSTRAINTS, &sc->w, err);
+    if (st != CGP_OK) {
+        cgp_free(&s->alloc, sc);
+        return st;
+    }
+    sc->solver = s;
+    *out = sc;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+void cgp_solver_scratch_destroy(cgp_solver_scratch *sc) {
+    if (sc == NULL) return;
+    cgp_allocator a = sc->solver->alloc;
+    ws_free(&a, &sc->w);
+    cgp_free(&a, sc);
+}
+
+static cgp_status solve_checked(const cgp_solver *s, workspace *w, const cgp_constraints *c, int64_t frame,
+                                const double *U, double V, const double *x, double *y_out,
+                                cgp_solve_report *report_out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, c, "constraints");
     CGP_CHECK_NOT_NULL(err, U, "U");
     CGP_CHECK_NOT_NULL(err, x, "x");
     CGP_CHECK_NOT_NULL(err, y_out, "y_out");
     CGP_TRY(check_frame_inputs(s, U, V, x, err));
     CGP_TRY(check_list(s, c, err));
-    workspace w;
-    CGP_TRY(ws_init(s, c->n, &w, err));
     cgp_solve_report rep;
-    /* solve into a scratch copy so that a failure leaves y_out unchanged */
-    double *ytmp = cgp_alloc_array(&s->alloc, s->d, sizeof(double));
-    if (ytmp == NULL) {
-        ws_free(&s->alloc, &w);
-        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: out of memory");
-    }
-    cgp_status st = solve_frame(&w, c, frame, U, V, x, ytmp, &rep, err);
+    /* solve into scratch so that a failure leaves y_out unchanged */
+    cgp_status st = solve_frame(w, c, frame, U, V, x, w->ybuf, &rep, err);
     if (st == CGP_OK) {
-        memcpy(y_out, ytmp, s->d * sizeof(double));
+        memcpy(y_out, w->ybuf, s->d * sizeof(double));
         if (report_out) *report_out = rep;
         cgp_ok(err);
     }
-    cgp_free(&s->alloc, ytmp);
+    return st;
+}
+
+cgp_status cgp_solver_solve_with(const cgp_solver *s, cgp_solver_scratch *scratch, const cgp_constraints *c,
+                                 int64_t frame, const double *U, double V, const double *x, double *y_out,
+                                 cgp_solve_report *report_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    CGP_CHECK_NOT_NULL(err, scratch, "scratch");
+    if (scratch->solver != s)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "scratch was created for another solver");
+    return solve_checked(s, &scratch->w, c, frame, U, V, x, y_out, report_out, err);
+}
+
+cgp_status cgp_solver_solve(const cgp_solver *s, const cgp_constraints *c, int64_t frame, const double *U, double V,
+                            const double *x, double *y_out, cgp_solve_report *report_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    CGP_CHECK_NOT_NULL(err, c, "constraints");
+    workspace w;
+    CGP_TRY(ws_init(s, c->n, &w, err));
+    cgp_status st = solve_checked(s, &w, c, frame, U, V, x, y_out, report_out, err);
     ws_free(&s->alloc, &w);
     return st;
 }

@@ -367,13 +367,22 @@ TEST(sequence_is_thread_invariant_and_matches_single_frames) {
         CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y1, reps, 1, &e), CGP_OK, e);
         CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 2, &e), CGP_OK, e);
         CHECK(memcmp(Y1, Y2, sizeof(double) * F * D) == 0);
+        cgp_solver_scratch *sc = NULL;
+        CHECK_STATUS(cgp_solver_scratch_create(s, &sc, &e), CGP_OK, e);
         for (int fr = 0; fr < F; fr += 7) {
-            double y[D];
-            cgp_solve_report rep;
+            double y[D], y2[D];
+            cgp_solve_report rep, rep2;
             cgp_solver_solve(s, c, fr, U + fr * D, V[fr], X + fr * D, y, &rep, &e);
             CHECK(memcmp(y, Y1 + fr * D, sizeof y) == 0);
             CHECK(rep.active[0] == reps[fr].active[0] && rep.iterations == reps[fr].iterations);
+            CHECK_STATUS(cgp_solver_solve_with(s, sc, c, fr, U + fr * D, V[fr], X + fr * D, y2, &rep2, &e), CGP_OK, e);
+            CHECK(memcmp(y, y2, sizeof y) == 0 && rep2.iterations == rep.iterations);
         }
+        cgp_solver *other = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+        double yy[D];
+        CHECK_STATUS(cgp_solver_solve_with(other, sc, c, 3, U, V[0], X, yy, NULL, &e), CGP_ERR_INVALID_ARG, e);
+        cgp_solver_destroy(other);
+        cgp_solver_scratch_destroy(sc);
         CHECK(reps[22].active[2] == 1 && reps[19].active[2] == 0 && reps[22].met[2] == 1);
         double p2[3];
         decode(&f, Y1 + 22 * D, 2, p2);

@@ -301,6 +301,17 @@ CGP_API cgp_status cgp_constraints_add_marker_trajectory(cgp_constraints *c, siz
 CGP_API cgp_status cgp_solver_solve(const cgp_solver *solver, const cgp_constraints *constraints, int64_t frame,
                                     const double *U, double V, const double *x, double *y_out,
                                     cgp_solve_report *report_out, cgp_error *err);
+/* Per-thread scratch for cgp_solver_solve_with: sized for CGP_SOLVER_MAX_CONSTRAINTS, so that solving a frame
+ * allocates nothing in libcgp (nlopt still allocates its own work arrays inside SLSQP). One thread at a time. */
+typedef struct cgp_solver_scratch cgp_solver_scratch;
+CGP_API cgp_status cgp_solver_scratch_create(const cgp_solver *solver, cgp_solver_scratch **out, cgp_error *err);
+CGP_API void cgp_solver_scratch_destroy(cgp_solver_scratch *scratch);
+/* cgp_solver_solve using `scratch` (created for this solver) instead of allocating a workspace per call; the
+ * results are bit-identical to cgp_solver_solve. */
+CGP_API cgp_status cgp_solver_solve_with(const cgp_solver *solver, cgp_solver_scratch *scratch,
+                                         const cgp_constraints *constraints, int64_t frame, const double *U,
+                                         double V, const double *x, double *y_out, cgp_solve_report *report_out,
+                                         cgp_error *err);
 /* Solves frames 0..frames-1 independently: U, X, Y_out are frames x d, V has frames values, reports_or_NULL
  * has frames entries. Every constraint's frame range must lie inside [0, frames). Uses up to `threads`
  * OpenMP threads (0 = all cores); each thread owns its scratch and nlopt objects, and the results are
