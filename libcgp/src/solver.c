@@ -561,7 +561,8 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
 /* ---------------------------------------------------------------------------------------------------- */
 /* objective, gradient, Hessian (Eq. 6 over the free variables; the Eq. 3 constant (d/2) log V left out)  */
 
-/* hess: 0 none, 1 Gauss-Newton, 2 full (adds the distance curvature). H is nf x nf, full storage. */
+/* hess: 0 none, 1 Gauss-Newton, 2 full (adds the distance curvature), 3 full where positive semi-definite
+ * (curvature of distances with C >= 0 only). H is nf x nf, full storage. */
 static double evaluate(workspace *w, const double *z, double *g, double *H, int hess) {
     int nf = w->nf;
     double iv = 1.0 / w->V, L = 0.0;
@@ -615,7 +616,7 @@ static double evaluate(workspace *w, const double *z, double *g, double *H, int 
             if (g)
                 for (int q = 0; q < nc; ++q) g[B->cols[q]] += tw * C * G[q];
             if (H) {
-                double curv = hess == 2 ? tw * C / dist : 0.0;
+                double curv = (hess == 2 || (hess == 3 && C > 0)) ? tw * C / dist : 0.0; /* 3: PSD part only */
                 for (int q = 0; q < nc; ++q)
                     for (int p = 0; p < nc; ++p) {
                         double AtA = B->A[q] * B->A[p] + B->A[nc + q] * B->A[nc + p] + B->A[2 * nc + q] * B->A[2 * nc + p];
@@ -704,11 +705,15 @@ static int solve_closed_form(workspace *w, double *z) {
     return 1;
 }
 
-/* Damped Newton (Levenberg-Marquardt on the full Hessian, GN fallback) from z. Returns the step count. */
+/* Damped Newton from z on the exact Hessian; where that is not positive definite, the Hessian with only the
+ * positive semi-definite curvature (Gauss-Newton-like), then a Levenberg-Marquardt shift. A backtracking line
+ * search guards large first steps; tiny Newton steps are taken without a decrease test (the objective's
+ * rounding hides them). Returns the number of Newton steps. */
 static int solve_lm(workspace *w, double *z, int max_it) {
     int nf = w->nf, it = 0;
     double lambda = 0.0;
     double L = evaluate(w, z, w->g, w->H, 2);
+    int mode = 2;
     while (it < max_it) {
         ++it;
         double diag_max = 0;
@@ -716,6 +721,12 @@ static int solve_lm(workspace *w, double *z, int max_it) {
         memcpy(w->Hc, w->H, (size_t)nf * (size_t)nf * sizeof(double));
         for (int k = 0; k < nf; ++k) w->Hc[(size_t)k * (size_t)nf + (size_t)k] += lambda * diag_max;
         if (cholesky(w->Hc, nf) != 0) {
+            if (mode == 2) { /* indefinite: drop the negative curvature */
+                mode = 3;
+                evaluate(w, z, w->g, w->H, 3);
+                --it;
+                continue;
+            }
             lambda = lambda == 0 ? 1e-8 : lambda * 10;
             if (lambda > 1e8) break;
             continue;
@@ -724,14 +735,26 @@ static int solve_lm(workspace *w, double *z, int max_it) {
         forward_subst(w->Hc, nf, w->step);
         back_subst(w->Hc, nf, w->step);
         double sn = inf_norm(w->step, nf), zn = inf_norm(z, nf);
-        for (int k = 0; k < nf; ++k) w->zt[k] = z[k] + w->step[k];
-        double Lt = evaluate(w, w->zt, NULL, NULL, 0);
-        if (Lt <= L) {
+        if (sn <= 1e-9 * (1.0 + zn) && lambda == 0.0) { /* converged: take the last Newton step */
+            for (int k = 0; k < nf; ++k) z[k] += w->step[k];
+            break;
+        }
+        double alpha = 1.0, Lt = L;
+        int accepted = 0;
+        for (int ls = 0; ls < 12; ++ls, alpha *= 0.5) { /* backtracking on the Newton direction */
+            for (int k = 0; k < nf; ++k) w->zt[k] = z[k] + alpha * w->step[k];
+            Lt = evaluate(w, w->zt, NULL, NULL, 0);
+            if (Lt <= L) {
+                accepted = 1;
+                break;
+            }
+        }
+        if (accepted) {
             memcpy(z, w->zt, (size_t)nf * sizeof(double));
-            if (sn <= 1e-14 * (1.0 + zn)) break;
+            L = Lt;
+            mode = 2;
             L = evaluate(w, z, w->g, w->H, 2);
             lambda = lambda > 1e-10 ? lambda * 0.1 : 0.0;
-            if (sn <= 1e-11 * (1.0 + zn) && lambda == 0.0) break; /* quadratic convergence: the next is tiny */
         } else {
             if (sn <= 1e-12 * (1.0 + zn)) break; /* rounding-limited at the optimum */
             lambda = lambda == 0 ? 1e-6 : lambda * 10;
@@ -784,10 +807,10 @@ static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, c
     }
     nlopt_set_min_objective(opt, slsqp_objective, w);
     nlopt_set_maxeval(opt, max_it);
-    nlopt_set_ftol_rel(opt, 1e-15);
+    nlopt_set_ftol_rel(opt, 1e-13);
     nlopt_set_ftol_abs(opt, 0.0);
     if (o->precondition) {
-        nlopt_set_xtol_abs1(opt, 1e-11);
+        nlopt_set_xtol_abs1(opt, 1e-9);
         nlopt_set_xtol_rel(opt, 0.0);
     } else {
         nlopt_set_xtol_rel(opt, 1e-12);
