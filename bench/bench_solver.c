@@ -163,22 +163,28 @@ int main(void) {
     struct { const char *name; cgp_solver_method m; int pre; int threads; } seq[] = {
         {"lm, 2 threads", CGP_SOLVER_LM, 1, 2}, {"lm, 1 thread", CGP_SOLVER_LM, 1, 1},
         {"slsqp, 2 threads", CGP_SOLVER_SLSQP, 1, 2}, {"slsqp-plain, 2 threads", CGP_SOLVER_SLSQP, 0, 2}};
-    bench_stats sst[4];
+    /* the four configurations interleaved, so that they see the same machine load */
+    static double seq_times[4][REP];
+    cgp_solver *ss[4];
     for (int k = 0; k < 4; ++k) {
-        cgp_solver *s = make_solver(seq[k].m, seq[k].pre);
-        cgp_error e;
-        cgp_solver_solve_sequence(s, c, F, U, V, X, Y, NULL, seq[k].threads, &e); /* warm-up */
-        for (int r = 0; r < REP; ++r) {
+        ss[k] = make_solver(seq[k].m, seq[k].pre);
+        cgp_solver_solve_sequence(ss[k], c, F, U, V, X, Y, NULL, seq[k].threads, NULL); /* warm-up */
+    }
+    for (int r = 0; r < REP; ++r)
+        for (int k = 0; k < 4; ++k) {
+            cgp_error e;
             double t0 = bench_now_us();
-            cgp_status stt = cgp_solver_solve_sequence(s, c, F, U, V, X, Y, NULL, seq[k].threads, &e);
-            times[r] = (bench_now_us() - t0) * 1e-3;
+            cgp_status stt = cgp_solver_solve_sequence(ss[k], c, F, U, V, X, Y, NULL, seq[k].threads, &e);
+            seq_times[k][r] = (bench_now_us() - t0) * 1e-3;
             if (stt != CGP_OK) {
                 fprintf(stderr, "sequence: %s\n", e.msg);
                 return 1;
             }
         }
-        sst[k] = bench_summarise(times, REP);
-        cgp_solver_destroy(s);
+    bench_stats sst[4];
+    for (int k = 0; k < 4; ++k) {
+        sst[k] = bench_summarise(seq_times[k], REP);
+        cgp_solver_destroy(ss[k]);
     }
     printf("%-34s %10s %10s %8s %14s %8s\n", "sequence (500 frames, 3 constraints)", "median_ms", "p99_ms", "", "peer_median_ms",
            "ratio");

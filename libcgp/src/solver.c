@@ -211,6 +211,7 @@ typedef struct block {
 } block;
 
 typedef struct workspace {
+    char pad_head_[128]; /* workspaces of different threads sit side by side: no false sharing */
     const cgp_solver *s;
     size_t d, nc;
     /* per frame */
@@ -228,6 +229,7 @@ typedef struct workspace {
     double *ybuf;                               /* d: the result before it is copied out */
     int n_evals;
     nlopt_opt *slsqp; /* by dimension, created on first use */
+    char pad_tail_[128];
 } workspace;
 
 static void ws_free(const cgp_allocator *a, workspace *w) {
@@ -791,22 +793,17 @@ static nlopt_opt get_slsqp(workspace *w, int nf) {
     return w->slsqp[nf];
 }
 
+/* SLSQP warm-started at z. With opts.precondition, in variables u with z = z0 + L^-T u, L L^T the Hessian
+ * (positive semi-definite curvature part) at z0, so that SLSQP's initial identity quasi-Newton matrix is a
+ * good model; the scaling is refreshed once after SLSQP's first step (its first step from the GP mean is a
+ * Gauss-Newton step, after which the local curvature of distance constraints differs). */
 static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, cgp_error *err) {
     int nf = w->nf;
     const cgp_solver_opts *o = &w->s->opts;
     nlopt_opt opt = get_slsqp(w, nf);
     if (opt == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt_create failed");
     double *u = w->zt;
-    if (o->precondition) {
-        memcpy(w->z0, z, (size_t)nf * sizeof(double));
-        evaluate(w, z, NULL, w->Lpre, 1); /* Gauss-Newton Hessian at the start: positive definite */
-        if (cholesky(w->Lpre, nf) != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: singular Gauss-Newton Hessian");
-        memset(u, 0, (size_t)nf * sizeof(double));
-    } else {
-        memcpy(u, z, (size_t)nf * sizeof(double));
-    }
     nlopt_set_min_objective(opt, slsqp_objective, w);
-    nlopt_set_maxeval(opt, max_it);
     nlopt_set_ftol_rel(opt, 1e-13);
     nlopt_set_ftol_abs(opt, 0.0);
     if (o->precondition) {
@@ -815,20 +812,37 @@ static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, c
     } else {
         nlopt_set_xtol_rel(opt, 1e-12);
     }
-    double fmin = 0;
-    int e0 = w->n_evals;
-    nlopt_result res = nlopt_optimize(opt, u, &fmin);
-    *iters += w->n_evals - e0;
-    if (res < 0 && res != NLOPT_ROUNDOFF_LIMITED && res != NLOPT_FORCED_STOP)
-        return cgp_fail(err, res == NLOPT_OUT_OF_MEMORY ? CGP_ERR_OUT_OF_MEMORY : CGP_ERR_NO_CONVERGENCE,
-                        "solver: nlopt SLSQP failed (nlopt code %d)", (int)res);
-    if (o->precondition) {
-        memcpy(z, u, (size_t)nf * sizeof(double));
-        back_subst(w->Lpre, nf, z);
-        for (int k = 0; k < nf; ++k) z[k] += w->z0[k];
-    } else {
-        memcpy(z, u, (size_t)nf * sizeof(double));
+    int used = 0, stages = o->precondition ? 3 : 1;
+    for (int stage = 0; stage < stages && used < max_it; ++stage) {
+        if (o->precondition) {
+            memcpy(w->z0, z, (size_t)nf * sizeof(double));
+            evaluate(w, z, NULL, w->Lpre, 3); /* positive definite: I/V + PSD terms */
+            if (cholesky(w->Lpre, nf) != 0)
+                return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: singular Hessian for the SLSQP scaling");
+            memset(u, 0, (size_t)nf * sizeof(double));
+        } else {
+            memcpy(u, z, (size_t)nf * sizeof(double));
+        }
+        int budget = max_it - used;
+        if (stage < stages - 1 && budget > 2 + stage) budget = 2 + stage; /* a step or two, then rescale */
+        nlopt_set_maxeval(opt, budget);
+        double fmin = 0;
+        int e0 = w->n_evals;
+        nlopt_result res = nlopt_optimize(opt, u, &fmin);
+        used += w->n_evals - e0;
+        if (res < 0 && res != NLOPT_ROUNDOFF_LIMITED && res != NLOPT_FORCED_STOP)
+            return cgp_fail(err, res == NLOPT_OUT_OF_MEMORY ? CGP_ERR_OUT_OF_MEMORY : CGP_ERR_NO_CONVERGENCE,
+                            "solver: nlopt SLSQP failed (nlopt code %d)", (int)res);
+        if (o->precondition) {
+            memcpy(z, u, (size_t)nf * sizeof(double));
+            back_subst(w->Lpre, nf, z);
+            for (int k = 0; k < nf; ++k) z[k] += w->z0[k];
+        } else {
+            memcpy(z, u, (size_t)nf * sizeof(double));
+        }
+        if (res != NLOPT_MAXEVAL_REACHED) break; /* converged in the first stage */
     }
+    *iters += used;
     return CGP_OK;
 }
 
@@ -1027,7 +1041,7 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
             if (rep->active[i] && !rep->met[i])
                 return cgp_fail(err, CGP_ERR_INVALID_ARG,
                                 "hard constraints are contradictory or infeasible at frame %lld: constraint %zu (%s) "
-                                "has residual %g > tolerance %g",
+                                "keeps residual %g > tolerance %g after SLSQP with equality constraints",
                                 (long long)frame, i, kind_name(c->items[i].kind), rep->residual[i], rep->tolerance[i]);
     }
     /* Timeline: blend the edit y* - x */

@@ -9,6 +9,12 @@ From `model` only this protocol is read: ``model.decode_affine()`` -> (offset (3
 ``model.feature_regions`` (d,) ints; ``model.marker_regions`` (M,) ints; ``model.region_names``;
 ``model.layout`` (a `cgp.MarkerLayout`); ``model.n_features``.
 
+Weights (Eq. 7, P = ``penalty`` = 50): w_i starts at weight_i * P; between rounds each unmet constraint's
+weight is multiplied by 1 / (1 - min(|C_i / s_i|^2, 1 - 1/weight_cap)), i.e. Eq. 7's P / (1 - |C~|^2) over P,
+on the residual normalised by s_i = 2 * tolerance_i and clamped where the literal formula diverges (-> 1) or
+turns negative (> 1); w_i <= weight_i * P * weight_cap. Conflicting soft constraints end at their caps, so the
+compromise is ordered by the user weights, and `SolveReport.unmet` lists them; this is never an error.
+
 Methods: "lm" (default; damped Newton / Levenberg-Marquardt), "slsqp" (nlopt SLSQP, as in the paper) and
 "hard" (nlopt SLSQP with every constraint an equality; contradictory constraints raise). Frames whose
 constraints are all linear in y (Keep*, Regions, MarkerPosition) are solved in closed form with "lm"/"slsqp".
