@@ -523,6 +523,50 @@ TEST(contradictory_hard_constraints_are_an_error) {
     cgp_solver_destroy(s);
 }
 
+/* An allocator that fails after `budget` allocations. */
+typedef struct fail_alloc { int budget, count; } fail_alloc;
+static void *fa_alloc(void *user, size_t size) {
+    fail_alloc *f = user;
+    if (f->count++ >= f->budget) return NULL;
+    return malloc(size);
+}
+static void fa_free(void *user, void *p) { (void)user; free(p); }
+
+TEST(allocation_failures_are_reported_and_leak_nothing) {
+    face f;
+    make_face(&f, 11);
+    enum { F = 6 };
+    double U[F * D], X[F * D], V[F], Y[F * D];
+    for (int k = 0; k < F * D; ++k) { U[k] = f.U[k % D]; X[k] = f.x[k % D]; }
+    for (int k = 0; k < F; ++k) V[k] = f.V;
+    int succeeded = 0;
+    for (int budget = 0; budget < 400 && !succeeded; ++budget) {
+        fail_alloc fa = {budget, 0};
+        cgp_solver_opts o;
+        cgp_solver_opts_default(&o);
+        o.allocator.alloc = fa_alloc;
+        o.allocator.free = fa_free;
+        o.allocator.user = &fa;
+        cgp_allocator ca = o.allocator;
+        cgp_solver *s = NULL;
+        cgp_constraints *c = NULL;
+        cgp_error e;
+        cgp_status st = cgp_solver_create(D, M, f.offset, f.J, f.label, f.fregion, f.mregion, R, &o, &s, &e);
+        if (st == CGP_OK) st = cgp_constraints_create(&ca, &c, &e);
+        double t[3 * 2] = {1, 2, 3, 4, 5, 6};
+        if (st == CGP_OK) st = cgp_constraints_add_marker_trajectory(c, 3, 1, 2, t, NULL, &e);
+        if (st == CGP_OK) st = cgp_constraints_add_marker_distance(c, 0, 1, 1.1, CGP_DISTANCE_RELATIVE, NULL, &e);
+        if (st == CGP_OK) st = cgp_solver_solve_sequence(s, c, F, U, V, X, Y, NULL, 2, &e);
+        double y[D];
+        if (st == CGP_OK) st = cgp_solver_solve(s, c, 2, U, V[0], X, y, NULL, &e);
+        if (st == CGP_OK) succeeded = 1;
+        else CHECK(st == CGP_ERR_OUT_OF_MEMORY && e.status == CGP_ERR_OUT_OF_MEMORY);
+        cgp_constraints_destroy(c);
+        cgp_solver_destroy(s);
+    }
+    CHECK(succeeded);
+}
+
 int main(void) {
     RUN(no_constraints_gives_gp_mean_exactly);
     RUN(keep_speech_and_regions_fix_exactly);
@@ -535,5 +579,6 @@ int main(void) {
     RUN(eq7_weight_edges);
     RUN(bad_input);
     RUN(contradictory_hard_constraints_are_an_error);
+    RUN(allocation_failures_are_reported_and_leak_nothing);
     return test_summary();
 }
