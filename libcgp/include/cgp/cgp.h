@@ -200,9 +200,10 @@ typedef struct cgp_solver_opts {
                                   fix them, marker constraints then act through the remaining features;
                                   0: penalise them like every other constraint (plain Eq. 6) */
     int closed_form_linear;    /* LM / SLSQP: solve frames with only linear constraints in closed form (1) */
-    int precondition;          /* SLSQP: work in variables scaled by the Cholesky factor of the initial
-                                  Gauss-Newton Hessian, which cuts SLSQP's iterations (default 1) */
-    cgp_allocator allocator;
+    int precondition;          /* SLSQP: work in variables scaled by the Cholesky factor of the Hessian's
+                                  positive semi-definite part, refreshed after SLSQP's first steps; cuts
+                                  SLSQP's evaluations about 4x (default 1). 0: plain SLSQP on y */
+    cgp_allocator allocator;   /* serves the solver, its scratch and workspaces; nlopt allocates on its own */
 } cgp_solver_opts;
 
 /* Per-constraint parameters of the cgp_constraints_add_* calls; NULL means the defaults. */
@@ -297,7 +298,8 @@ CGP_API cgp_status cgp_constraints_add_marker_trajectory(cgp_constraints *c, siz
 /* Solves Eq. 6 for one frame. U: d (GP mean), V > 0 (GP variance), x: d (input features), y_out: d.
  * frame < 0: no frame index (see above). report_out may be NULL. With no active constraint y_out = U
  * exactly. Errors: bad input (CGP_ERR_INVALID_ARG / CGP_ERR_NONFINITE), contradictory hard constraints
- * (CGP_ERR_INVALID_ARG), an nlopt failure (CGP_ERR_NO_CONVERGENCE). Thread-safe on a const solver and list. */
+ * (CGP_ERR_INVALID_ARG), an nlopt failure (CGP_ERR_NO_CONVERGENCE). Thread-safe on a const solver and list.
+ * Allocates its workspace per call (see cgp_solver_solve_with to avoid that). */
 CGP_API cgp_status cgp_solver_solve(const cgp_solver *solver, const cgp_constraints *constraints, int64_t frame,
                                     const double *U, double V, const double *x, double *y_out,
                                     cgp_solve_report *report_out, cgp_error *err);
