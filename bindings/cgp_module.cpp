@@ -116,4 +116,5 @@ PYBIND11_MODULE(_cgp, m) {
     cgp_py::bind_core(m);
     // @@bindings: one bind_<concept>(m) call per concept, below.
     cgp_py::bind_region_model(m);
+    cgp_py::bind_solver(m);
 }

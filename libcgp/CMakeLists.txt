@@ -6,6 +6,8 @@ add_library(cgp
   src/threads.c
   src/serial.c
   src/region_model.c
+  src/constraints.c
+  src/solver.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

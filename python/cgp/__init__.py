@@ -19,3 +19,11 @@ from . import sample
 from .rig import Rig
 from .placement import PlacedMarkers, place_markers
 __all__ += ["sample", "Rig", "place_markers", "PlacedMarkers"]
+from .constraints import (BrowHeight, Constraint, EyeOpenness, KeepExpression, KeepSpeech, MarkerDistance,
+                          MarkerPosition, MouthHeight, MouthWidth, Regions, Timeline, constraints_from_json,
+                          constraints_to_json)
+from .solver import SolveReport, solve, solve_features, solve_features_sequence, solve_sequence
+__all__ += ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions", "MarkerDistance", "MouthWidth",
+            "MouthHeight", "EyeOpenness", "BrowHeight", "MarkerPosition", "constraints_to_json",
+            "constraints_from_json", "SolveReport", "solve", "solve_sequence", "solve_features",
+            "solve_features_sequence"]
