@@ -104,6 +104,8 @@ void require_shape(const py::array &a, const char *name, std::initializer_list<p
 void bind_core(py::module_ &m) {
     m.def("version", &cgp_version, "The C library's version as (major << 16) | (minor << 8) | patch.");
     m.def("version_string", &cgp_version_string, "The C library's version string.");
+    m.attr("LABEL_SPEECH") = (int)CGP_LABEL_SPEECH;
+    m.attr("LABEL_EXPRESSION") = (int)CGP_LABEL_EXPRESSION;
     m.def("status_string", [](int s) { return std::string(cgp_status_string((cgp_status)s)); },
           py::arg("status"), "The C library's name for a cgp_status code.");
 }

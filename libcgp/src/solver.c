@@ -124,8 +124,8 @@ cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_of
     for (size_t j = 0; j < d; ++j) {
         if (feature_label[j] != CGP_LABEL_SPEECH && feature_label[j] != CGP_LABEL_EXPRESSION)
             return cgp_fail(err, CGP_ERR_INVALID_ARG,
-                            "feature_label[%zu] = %d: use CGP_LABEL_SPEECH (0) or CGP_LABEL_EXPRESSION (1)", j,
-                            feature_label[j]);
+                            "feature_label[%zu] = %d: use CGP_LABEL_SPEECH (%d) or CGP_LABEL_EXPRESSION (%d)", j,
+                            feature_label[j], CGP_LABEL_SPEECH, CGP_LABEL_EXPRESSION);
         if (feature_region[j] < 0 || (size_t)feature_region[j] >= n_regions)
             return cgp_fail(err, CGP_ERR_INVALID_ARG, "feature_region[%zu] = %d is outside [0, %zu)", j,
                             feature_region[j], n_regions);

@@ -39,7 +39,7 @@ from .errors import InvalidArgumentError
 
 __all__ = ["SolveReport", "solve", "solve_sequence", "solve_features", "solve_features_sequence"]
 
-_LABELS = {"speech": 0, "expression": 1}
+_LABELS = {"speech": _cgp.LABEL_SPEECH, "expression": _cgp.LABEL_EXPRESSION}  # cgp.h CGP_LABEL_*
 
 
 @dataclass(frozen=True)

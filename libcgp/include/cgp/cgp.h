@@ -290,8 +290,6 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  * inactive and timelines are ignored (blend 1).
  */
 
-#define CGP_LABEL_SPEECH 0
-#define CGP_LABEL_EXPRESSION 1
 /* The most constraints a cgp_constraints list holds (the report's arrays have this size). */
 #define CGP_SOLVER_MAX_CONSTRAINTS 64
 /* frame_end value meaning "to the end of the sequence" (the default range is every frame). */
