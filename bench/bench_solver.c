@@ -86,7 +86,7 @@ typedef struct cfg {
 
 static cgp_solver *make_solver(cgp_solver_method method, int precondition) {
     cgp_solver_opts o;
-    cgp_solver_opts_default(&o);
+    o = cgp_solver_opts_default();
     o.method = method;
     o.precondition = precondition;
     cgp_solver *s = NULL;

@@ -44,7 +44,7 @@ struct Constraints {
 cgp_constraint_params make_params(double weight, int64_t frame_begin, int64_t frame_end, double tolerance,
                                   double scale) {
     cgp_constraint_params p;
-    cgp_constraint_params_default(&p);
+    p = cgp_constraint_params_default();
     p.weight = weight;
     p.frame_begin = frame_begin;
     p.frame_end = frame_end < 0 ? CGP_FRAME_END : frame_end;
@@ -201,7 +201,7 @@ void bind_solver(py::module_ &m) {
                  std::vector<int> mr = to_int_vector(mregions, "marker_regions", M);
                  if (n_regions <= 0) value_error("n_regions must be > 0");
                  cgp_solver_opts o;
-                 cgp_solver_opts_default(&o);
+                 o = cgp_solver_opts_default();
                  o.method = parse_method(method);
                  o.penalty = penalty;
                  o.weight_cap = weight_cap;

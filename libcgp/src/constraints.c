@@ -3,15 +3,16 @@
 
 #include <string.h>
 
-void cgp_constraint_params_default(cgp_constraint_params *params) {
-    if (params == NULL) return;
-    memset(params, 0, sizeof *params);
-    params->guard = CGP_OPTS_GUARD;
-    params->weight = 1.0;
-    params->frame_begin = 0;
-    params->frame_end = CGP_FRAME_END;
-    params->tolerance = 0.0;
-    params->scale = 0.0;
+cgp_constraint_params cgp_constraint_params_default(void) {
+    cgp_constraint_params params;
+    memset(&params, 0, sizeof params);
+    params.guard = CGP_OPTS_GUARD;
+    params.weight = 1.0;
+    params.frame_begin = 0;
+    params.frame_end = CGP_FRAME_END;
+    params.tolerance = 0.0;
+    params.scale = 0.0;
+    return params;
 }
 
 cgp_status cgp_constraints_create(const cgp_allocator *allocator, cgp_constraints **out, cgp_error *err) {
@@ -47,7 +48,7 @@ static cgp_status begin_item(cgp_constraints *c, const cgp_constraint_params *pa
                         what, CGP_SOLVER_MAX_CONSTRAINTS);
     cgp_constraint_params p;
     if (params == NULL) {
-        cgp_constraint_params_default(&p);
+        p = cgp_constraint_params_default();
     } else {
         CGP_TRY(cgp_check_guard(params->guard, "params", err));
         p = *params;

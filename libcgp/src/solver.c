@@ -23,21 +23,22 @@ struct cgp_solver {
 /* ---------------------------------------------------------------------------------------------------- */
 /* options                                                                                              */
 
-void cgp_solver_opts_default(cgp_solver_opts *opts) {
-    if (opts == NULL) return;
-    memset(opts, 0, sizeof *opts);
-    opts->guard = CGP_OPTS_GUARD;
-    opts->method = CGP_SOLVER_LM;
-    opts->penalty = 50.0; /* Eq. 7: P = 50 */
-    opts->weight_cap = 1e6;
-    opts->max_rounds = 8;
-    opts->max_iterations = 200;
-    opts->marker_tolerance = 0.01;
-    opts->relative_tolerance = 1e-4;
-    opts->feature_tolerance = 1e-8;
-    opts->exact_fixing = 1;
-    opts->closed_form_linear = 1;
-    opts->precondition = 1;
+cgp_solver_opts cgp_solver_opts_default(void) {
+    cgp_solver_opts opts;
+    memset(&opts, 0, sizeof opts);
+    opts.guard = CGP_OPTS_GUARD;
+    opts.method = CGP_SOLVER_LM;
+    opts.penalty = 50.0; /* Eq. 7: P = 50 */
+    opts.weight_cap = 1e6;
+    opts.max_rounds = 8;
+    opts.max_iterations = 200;
+    opts.marker_tolerance = 0.01;
+    opts.relative_tolerance = 1e-4;
+    opts.feature_tolerance = 1e-8;
+    opts.exact_fixing = 1;
+    opts.closed_form_linear = 1;
+    opts.precondition = 1;
+    return opts;
 }
 
 static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
@@ -115,7 +116,7 @@ cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_of
     if (n_regions == 0 || n_regions > 4096)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions = %zu must be in [1, 4096]", n_regions);
     cgp_solver_opts o;
-    if (opts == NULL) cgp_solver_opts_default(&o); else o = *opts;
+    o = opts ? *opts : cgp_solver_opts_default();
     CGP_TRY(check_opts(&o, err));
     size_t nJ;
     CGP_TRY(cgp_check_mul(3 * n_markers, d, &nJ, "decode_jacobian", err));

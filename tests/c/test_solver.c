@@ -44,7 +44,7 @@ static void make_face(face *f, unsigned long long seed) {
 
 static cgp_solver *make_solver(const face *f, cgp_solver_method method, int rounds, int closed_form) {
     cgp_solver_opts o;
-    cgp_solver_opts_default(&o);
+    o = cgp_solver_opts_default();
     o.method = method;
     if (rounds > 0) o.max_rounds = rounds;
     o.closed_form_linear = closed_form;
@@ -287,8 +287,8 @@ TEST(conflicting_soft_constraints_compromise_by_weight) {
     decode(&f, f.U, 6, p);
     double A[3] = {p[0] + 5, p[1], p[2]}, B[3] = {p[0] - 5, p[1] + 2, p[2]};
     cgp_constraint_params pa, pb;
-    cgp_constraint_params_default(&pa);
-    cgp_constraint_params_default(&pb);
+    pa = cgp_constraint_params_default();
+    pb = cgp_constraint_params_default();
     pa.weight = 1.0;
     pb.weight = 3.0;
     CHECK_STATUS(cgp_constraints_add_marker_position(c, 6, A, &pa, &e), CGP_OK, e);
@@ -354,7 +354,7 @@ TEST(sequence_is_thread_invariant_and_matches_single_frames) {
         cgp_error e;
         cgp_constraints_create(NULL, &c, &e);
         cgp_constraint_params p;
-        cgp_constraint_params_default(&p);
+        p = cgp_constraint_params_default();
         p.frame_begin = 10;
         p.frame_end = 30;
         cgp_constraints_add_marker_distance(c, 16, 18, 6.0, CGP_DISTANCE_ABSOLUTE, &p, &e);
@@ -442,13 +442,13 @@ TEST(bad_input) {
     cgp_constraints *c = NULL;
     cgp_constraints_create(NULL, &c, &e);
     cgp_constraint_params p;
-    cgp_constraint_params_default(&p);
+    p = cgp_constraint_params_default();
     p.weight = -1;
     CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_INVALID_ARG, e);
     CHECK(strstr(e.msg, "weight") != NULL);
     p.weight = NAN;
     CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_NONFINITE, e);
-    cgp_constraint_params_default(&p);
+    p = cgp_constraint_params_default();
     p.frame_begin = 5;
     p.frame_end = 5;
     CHECK_STATUS(cgp_constraints_add_keep_speech(c, &p, &e), CGP_ERR_INVALID_ARG, e);
@@ -477,7 +477,7 @@ TEST(bad_input) {
     cgp_constraints_destroy(c);
     /* frame ranges outside the sequence; bad V; NaN U */
     cgp_constraints_create(NULL, &c, &e);
-    cgp_constraint_params_default(&p);
+    p = cgp_constraint_params_default();
     p.frame_begin = 3;
     p.frame_end = 12;
     cgp_constraints_add_keep_speech(c, &p, &e);
@@ -543,7 +543,7 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
     for (int budget = 0; budget < 400 && !succeeded; ++budget) {
         fail_alloc fa = {budget, 0};
         cgp_solver_opts o;
-        cgp_solver_opts_default(&o);
+        o = cgp_solver_opts_default();
         o.allocator.alloc = fa_alloc;
         o.allocator.free = fa_free;
         o.allocator.user = &fa;

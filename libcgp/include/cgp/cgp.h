@@ -370,10 +370,10 @@ typedef struct cgp_solve_report {
 typedef struct cgp_solver cgp_solver;
 typedef struct cgp_constraints cgp_constraints;
 
-/* Fills opts with the defaults above and sets its guard. opts must not be NULL. */
-CGP_API void cgp_solver_opts_default(cgp_solver_opts *opts);
-/* Fills params with the defaults above and sets its guard. params must not be NULL. */
-CGP_API void cgp_constraint_params_default(cgp_constraint_params *params);
+/* The defaults above, with the guard set. Never fails. */
+CGP_API cgp_solver_opts cgp_solver_opts_default(void);
+/* The defaults above (weight 1, every frame, kind-default tolerance and scale), with the guard set. */
+CGP_API cgp_constraint_params cgp_constraint_params_default(void);
 
 /* Creates a solver for a face with d features and n_markers markers.
  * decode_offset: 3*n_markers values; decode_jacobian: (3*n_markers) x d row-major, so that
