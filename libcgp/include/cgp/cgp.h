@@ -126,6 +126,122 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 /* ================================================================================================ */
 
 /* @@section deformer: begin */
+/*
+ * Linear thin-shell deformation (Botsch & Sorkine's linear variational deformation, as used by Bickel et
+ * al. 2008 and by the paper for single-frame editing): the displacements d (n x 3) of a triangle mesh minimise
+ *     E(d) = k_s * d^T (-L) d + k_b * d^T L M^-1 L d          (per coordinate)
+ * with d fixed at the handle vertices; L is the cotangent Laplacian (rows sum to zero, negative semi-definite),
+ * M the lumped mass matrix. Boundaries take natural boundary conditions. With A = k_s(-L) + k_b L M^-1 L the
+ * free displacements solve A_ff d_f = -A_fc d_c; A_ff is factorised once by CHOLMOD in cgp_deformer_create.
+ * Because d is linear in the handle offsets d_c, basis mode precomputes W (n x h) with d = W d_c, so a frame is
+ * one n x h times h x 3 product. Output vertices are rest + d; handle vertices are written exactly as given.
+ *
+ * A deformer is used by one thread at a time (it owns its CHOLMOD workspaces). CHOLMOD's allocations use
+ * SuiteSparse's process-global malloc hooks; the opts allocator serves everything else.
+ */
+typedef struct cgp_deformer cgp_deformer;
+
+typedef enum cgp_deformer_mass {
+    CGP_DEFORMER_MASS_BARYCENTRIC = 0, /* one third of each incident triangle's area (default) */
+    CGP_DEFORMER_MASS_VORONOI = 1      /* mixed Voronoi areas (Meyer et al. 2003; obtuse triangles split 1/2, 1/4) */
+} cgp_deformer_mass;
+
+typedef enum cgp_deformer_mode {
+    CGP_DEFORMER_MODE_AUTO = 0,  /* BASIS when n*h*sizeof(element) <= 256 MiB, else SOLVE */
+    CGP_DEFORMER_MODE_SOLVE = 1, /* one CHOLMOD solve (3 right-hand sides) per frame */
+    CGP_DEFORMER_MODE_BASIS = 2  /* precomputed n x h basis W; a frame is one small product */
+} cgp_deformer_mode;
+
+typedef enum cgp_deformer_precision {
+    CGP_DEFORMER_FLOAT32 = 0, /* basis stored and multiplied in float32 (default; ~1e-6 relative error) */
+    CGP_DEFORMER_FLOAT64 = 1
+} cgp_deformer_precision;
+
+typedef enum cgp_deformer_factor {
+    CGP_DEFORMER_FACTOR_AUTO = 0,       /* supernodal factorisation (BLAS-3) then simplicial per-frame solves */
+    CGP_DEFORMER_FACTOR_SIMPLICIAL = 1, /* simplicial LDL^T throughout */
+    CGP_DEFORMER_FACTOR_SUPERNODAL = 2  /* supernodal LL^T throughout */
+} cgp_deformer_factor;
+
+typedef struct cgp_deformer_opts {
+    uint32_t guard;              /* set by cgp_deformer_opts_default */
+    double stretch;              /* k_s >= 0 (default 1) */
+    double bend;                 /* k_b >= 0 (default 1); k_s + k_b > 0 */
+    int mass;                    /* cgp_deformer_mass */
+    int mode;                    /* cgp_deformer_mode */
+    int precision;               /* cgp_deformer_precision (basis mode) */
+    int factor;                  /* cgp_deformer_factor */
+    /* Degenerate triangles: a triangle is degenerate when its area <= 1e-14 * (longest edge)^2 (cotangents
+     * would overflow). With degenerate_area_tol < 0 (default -1) a degenerate triangle is an error naming it;
+     * with degenerate_area_tol >= 0 every triangle of area <= max(tol, that bound) is dropped and counted
+     * (cgp_deformer_dropped_faces). */
+    double degenerate_area_tol;
+    int threads;                 /* threads for deform / deform_batch and setup (0 = all cores) */
+    const cgp_allocator *allocator; /* NULL = malloc/free */
+} cgp_deformer_opts;
+
+/* Set-up timings of cgp_deformer_create, in seconds, and memory held by the deformer, in bytes. */
+typedef struct cgp_deformer_info {
+    double laplacian_seconds;    /* validation, L, M and A = k_s(-L) + k_b L M^-1 L */
+    double factor_seconds;       /* CHOLMOD analyse + factorise */
+    double basis_seconds;        /* the h-RHS solve for W (0 in solve mode) */
+    size_t factor_nnz;           /* entries of the Cholesky factor */
+    size_t factor_bytes;         /* approximate bytes of the factor */
+    size_t basis_bytes;          /* bytes of W (0 in solve mode) */
+    size_t total_bytes;          /* approximate bytes held in all (factor, basis, workspaces, copies) */
+    int supernodal;              /* 1 when the factor used for per-frame solves is supernodal */
+} cgp_deformer_info;
+
+/* Fills *opts with the defaults listed above. opts must not be NULL. */
+CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
+
+/* Builds L, M and A, validates the mesh and factorises A_ff once (and, in basis mode, computes W).
+ *   V: n_vertices x 3 rest positions (finite); F: n_faces x 3 vertex indices in [0, n_vertices), no repeated
+ *   index within a face; handles: n_handles distinct indices, 1 <= n_handles < n_vertices.
+ * Rejected with CGP_ERR_INVALID_ARG and a message naming the culprit: bad counts or indices, repeated
+ * handles, degenerate triangles (see opts), non-manifold edges (shared by more than two faces), a connected
+ * component (or a vertex in no face) without any handle; NaN/Inf positions give CGP_ERR_NONFINITE.
+ * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy. */
+CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
+                                       size_t n_handles, const int64_t *handles, const cgp_deformer_opts *opts,
+                                       cgp_deformer **out, cgp_error *err);
+
+/* Frees a deformer; NULL is accepted. */
+CGP_API void cgp_deformer_destroy(cgp_deformer *d);
+
+/* One frame: handle_positions (n_handles x 3, in the order of `handles`, finite) -> vertices_out
+ * (n_vertices x 3). Allocates nothing; uses up to opts.threads threads in basis mode, one in solve mode. */
+CGP_API cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
+                                       cgp_error *err);
+/* The same with float32 inputs and outputs (for game engines); arithmetic as in cgp_deformer_deform. */
+CGP_API cgp_status cgp_deformer_deform_f32(cgp_deformer *d, const float *handle_positions, float *vertices_out,
+                                           cgp_error *err);
+
+/* `frames` frames at once: H (frames x n_handles x 3) -> out (frames x n_vertices x 3). Threaded with up to
+ * `threads` threads (0 = opts.threads); results are bit-identical to cgp_deformer_deform frame by frame and
+ * for any thread count. Allocates nothing. In basis mode rows of W are blocked so W is read once per block. */
+CGP_API cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, const double *H, double *out,
+                                             int threads, cgp_error *err);
+/* float32 in and out; results equal cgp_deformer_deform_f32 frame by frame. */
+CGP_API cgp_status cgp_deformer_deform_batch_f32(cgp_deformer *d, size_t frames, const float *H, float *out,
+                                                 int threads, cgp_error *err);
+
+/* Accessors (d must not be NULL). */
+CGP_API size_t cgp_deformer_n_vertices(const cgp_deformer *d);
+CGP_API size_t cgp_deformer_n_handles(const cgp_deformer *d);
+/* The mode in use: CGP_DEFORMER_MODE_SOLVE or CGP_DEFORMER_MODE_BASIS (never AUTO). */
+CGP_API int cgp_deformer_mode_in_use(const cgp_deformer *d);
+CGP_API int cgp_deformer_precision_in_use(const cgp_deformer *d);
+/* Number of triangles dropped as degenerate (see cgp_deformer_opts.degenerate_area_tol). */
+CGP_API size_t cgp_deformer_dropped_faces(const cgp_deformer *d);
+/* Copies the handle indices (n_handles) into out. */
+CGP_API cgp_status cgp_deformer_handles(const cgp_deformer *d, int64_t *out, cgp_error *err);
+CGP_API cgp_status cgp_deformer_info_get(const cgp_deformer *d, cgp_deformer_info *info, cgp_error *err);
+/* Copies W (n_vertices x n_handles, row-major, float64) into out; CGP_ERR_BAD_STATE in solve mode. */
+CGP_API cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err);
+/* W in place (row-major n_vertices x n_handles, float or double per cgp_deformer_precision_in_use), valid until
+ * destroy; NULL in solve mode. */
+CGP_API const void *cgp_deformer_basis_data(const cgp_deformer *d);
 /* @@section deformer: end */
 
 #ifdef __cplusplus

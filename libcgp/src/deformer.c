@@ -1,0 +1,1072 @@
+/* Linear thin-shell deformer on CHOLMOD: cotangent Laplacian, lumped mass, the free-vertex system factorised
+ * once, per-frame solves (solve mode) or a precomputed linear basis (basis mode). See cgp.h, section deformer.
+ *
+ * Model (Botsch & Sorkine's linear variational deformation, the linear thin shell of Bickel et al. 2008 that
+ * the paper uses for single-frame editing): displacements d minimise
+ *     E(d) = k_s d^T (-L) d + k_b d^T L M^-1 L d,     d fixed at the handles,
+ * so with A = k_s(-L) + k_b L M^-1 L the free part solves A_ff d_f = -A_fc d_c (natural boundary conditions
+ * follow from minimising E over all free vertices, boundary ones included). */
+#include "internal.h"
+
+#include <cholmod.h>
+#include <omp.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+#  define CGP_DEF_X86 1
+#  include <immintrin.h>
+#else
+#  define CGP_DEF_X86 0
+#endif
+
+#define BLOCK_ROWS 128          /* rows of W per work item (46 KB of float32 W at h = 90) */
+#define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
+
+typedef struct slot {
+    cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
+    cholmod_dense *B, *X, *Y, *E;
+    double *D;                  /* h x 3 handle offsets (solve mode) */
+    void *Dt;                   /* 3 x hp offsets, transposed, zero padded (basis mode; float or double) */
+    int started;
+} slot;
+
+struct cgp_deformer {
+    cgp_allocator alloc;
+    size_t n, h, nf, hp;
+    int mode, precision, factor_kind, supernodal_solve, nslots, avx2;
+    int threads;
+    double *V;                  /* n x 3 rest positions */
+    int64_t *handles;           /* h */
+    double *rest_h;             /* h x 3 rest positions of the handles */
+    int64_t *free_vert;         /* nf: the free vertices, ascending */
+    int64_t *free_of;           /* n: index among the free vertices, or -1 for a handle */
+    int64_t *hs_vert, *hs_k;    /* handles sorted by vertex, and their index k */
+    size_t *block_h;            /* nblocks + 1: first entry of hs_* in each block */
+    size_t nblocks;
+    size_t dropped;
+    /* CHOLMOD */
+    cholmod_common cm;
+    int cm_started;
+    cholmod_factor *L;
+    cholmod_sparse *Afc;        /* nf x h, columns in handle order */
+    slot *slots;
+    /* basis: n x h row-major */
+    void *W;
+    cgp_deformer_info info;
+};
+
+/* ------------------------------------------------------------------------------------------------ */
+/* options                                                                                          */
+/* ------------------------------------------------------------------------------------------------ */
+
+void cgp_deformer_opts_default(cgp_deformer_opts *opts) {
+    if (!opts) return;
+    memset(opts, 0, sizeof *opts);
+    opts->guard = CGP_OPTS_GUARD;
+    opts->stretch = 1.0;
+    opts->bend = 1.0;
+    opts->mass = CGP_DEFORMER_MASS_BARYCENTRIC;
+    opts->mode = CGP_DEFORMER_MODE_AUTO;
+    opts->precision = CGP_DEFORMER_FLOAT32;
+    opts->factor = CGP_DEFORMER_FACTOR_AUTO;
+    opts->degenerate_area_tol = -1.0;
+    opts->threads = 0;
+    opts->allocator = NULL;
+}
+
+static cgp_status check_opts(const cgp_deformer_opts *o, cgp_error *err) {
+    CGP_TRY(cgp_check_guard(o->guard, "opts", err));
+    if (!isfinite(o->stretch) || o->stretch < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.stretch must be finite and >= 0 (got %g)", o->stretch);
+    if (!isfinite(o->bend) || o->bend < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.bend must be finite and >= 0 (got %g)", o->bend);
+    if (o->stretch + o->bend <= 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.stretch + opts.bend must be > 0");
+    if (o->mass != CGP_DEFORMER_MASS_BARYCENTRIC && o->mass != CGP_DEFORMER_MASS_VORONOI)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mass = %d is not a cgp_deformer_mass", o->mass);
+    if (o->mode < CGP_DEFORMER_MODE_AUTO || o->mode > CGP_DEFORMER_MODE_BASIS)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mode = %d is not a cgp_deformer_mode", o->mode);
+    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.precision = %d is not a cgp_deformer_precision",
+                        o->precision);
+    if (o->factor < CGP_DEFORMER_FACTOR_AUTO || o->factor > CGP_DEFORMER_FACTOR_SUPERNODAL)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.factor = %d is not a cgp_deformer_factor", o->factor);
+    if (isnan(o->degenerate_area_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.degenerate_area_tol must not be NaN");
+    if (o->threads < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads must be >= 0 (got %d)", o->threads);
+    return CGP_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* geometry helpers                                                                                 */
+/* ------------------------------------------------------------------------------------------------ */
+
+static void sub3(const double *a, const double *b, double *o) {
+    o[0] = a[0] - b[0];
+    o[1] = a[1] - b[1];
+    o[2] = a[2] - b[2];
+}
+static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static double cross_norm(const double *a, const double *b) {
+    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
+    return sqrt(x * x + y * y + z * z);
+}
+
+/* Twice the area and the squared longest edge of face f. */
+static void face_measure(const double *V, const int64_t *f, double *twice_area, double *max_e2) {
+    double e0[3], e1[3], e2[3];
+    sub3(V + 3 * f[1], V + 3 * f[0], e0);
+    sub3(V + 3 * f[2], V + 3 * f[0], e1);
+    sub3(V + 3 * f[2], V + 3 * f[1], e2);
+    *twice_area = cross_norm(e0, e1);
+    double a = dot3(e0, e0), b = dot3(e1, e1), c = dot3(e2, e2);
+    *max_e2 = fmax(a, fmax(b, c));
+}
+
+typedef struct edge_rec {
+    int64_t a, b, face;
+} edge_rec;
+
+static int cmp_edge(const void *x, const void *y) {
+    const edge_rec *p = x, *q = y;
+    if (p->a != q->a) return p->a < q->a ? -1 : 1;
+    if (p->b != q->b) return p->b < q->b ? -1 : 1;
+    return (p->face > q->face) - (p->face < q->face);
+}
+
+static int cmp_i64(const void *x, const void *y) {
+    int64_t p = *(const int64_t *)x, q = *(const int64_t *)y;
+    return (p > q) - (p < q);
+}
+
+static int64_t uf_find(int64_t *parent, int64_t v) {
+    while (parent[v] != v) {
+        parent[v] = parent[parent[v]];
+        v = parent[v];
+    }
+    return v;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* basis kernels: out row i = V_i + sum_j W[i,j] * Dt[:, j]. Each row's arithmetic is the same whatever   */
+/* rows are processed with it, so results do not depend on blocking or thread count.                  */
+/* ------------------------------------------------------------------------------------------------ */
+
+static inline float hsum8_generic(const float *a) {
+    float s0 = a[0] + a[4], s1 = a[1] + a[5], s2 = a[2] + a[6], s3 = a[3] + a[7];
+    return (s0 + s2) + (s1 + s3);
+}
+static inline double hsum4_generic(const double *a) { return (a[0] + a[2]) + (a[1] + a[3]); }
+
+static void kern_f32_generic(const float *W, size_t h, const float *Dt, size_t hp, size_t r0, size_t r1,
+                             const double *V, double *o64, float *o32) {
+    for (size_t i = r0; i < r1; ++i) {
+        const float *w = W + i * h;
+        float acc[3][8];
+        memset(acc, 0, sizeof acc);
+        for (size_t j = 0; j < h; j += 8)
+            for (size_t l = 0; l < 8 && j + l < h; ++l)
+                for (int c = 0; c < 3; ++c) acc[c][l] += w[j + l] * Dt[(size_t)c * hp + j + l];
+        for (int c = 0; c < 3; ++c) {
+            double v = V[3 * i + c] + (double)hsum8_generic(acc[c]);
+            if (o64) o64[3 * i + c] = v;
+            else o32[3 * i + c] = (float)v;
+        }
+    }
+}
+
+static void kern_f64_generic(const double *W, size_t h, const double *Dt, size_t hp, size_t r0, size_t r1,
+                             const double *V, double *o64, float *o32) {
+    for (size_t i = r0; i < r1; ++i) {
+        const double *w = W + i * h;
+        double acc[3][4];
+        memset(acc, 0, sizeof acc);
+        for (size_t j = 0; j < h; j += 4)
+            for (size_t l = 0; l < 4 && j + l < h; ++l)
+                for (int c = 0; c < 3; ++c) acc[c][l] += w[j + l] * Dt[(size_t)c * hp + j + l];
+        for (int c = 0; c < 3; ++c) {
+            double v = V[3 * i + c] + hsum4_generic(acc[c]);
+            if (o64) o64[3 * i + c] = v;
+            else o32[3 * i + c] = (float)v;
+        }
+    }
+}
+
+#if CGP_DEF_X86
+__attribute__((target("avx2,fma"))) static inline float hsum8_avx(__m256 v) {
+    __m128 lo = _mm256_castps256_ps128(v), hi = _mm256_extractf128_ps(v, 1);
+    lo = _mm_add_ps(lo, hi);
+    __m128 sh = _mm_movehl_ps(lo, lo);
+    lo = _mm_add_ps(lo, sh);
+    sh = _mm_shuffle_ps(lo, lo, 1);
+    lo = _mm_add_ss(lo, sh);
+    return _mm_cvtss_f32(lo);
+}
+
+__attribute__((target("avx2,fma"))) static inline double hsum4_avx(__m256d v) {
+    __m128d lo = _mm256_castpd256_pd128(v), hi = _mm256_extractf128_pd(v, 1);
+    lo = _mm_add_pd(lo, hi);
+    __m128d sh = _mm_unpackhi_pd(lo, lo);
+    return _mm_cvtsd_f64(_mm_add_sd(lo, sh));
+}
+
+#define ROWS_OUT(acc, i, c)                                                                              \
+    do {                                                                                                 \
+        double v_ = V[3 * (i) + (c)] + (double)(acc);                                                    \
+        if (o64) o64[3 * (i) + (c)] = v_;                                                                \
+        else o32[3 * (i) + (c)] = (float)v_;                                                             \
+    } while (0)
+
+__attribute__((target("avx2,fma"))) static void kern_f32_avx2(const float *W, size_t h, const float *Dt,
+                                                               size_t hp, size_t r0, size_t r1,
+                                                               const double *V, double *o64, float *o32) {
+    const size_t nv = h / 8, tail = h % 8;
+    int32_t mbits[8];
+    for (int l = 0; l < 8; ++l) mbits[l] = (size_t)l < tail ? -1 : 0;
+    const __m256i mask = _mm256_loadu_si256((const __m256i *)mbits);
+    const float *Dx = Dt, *Dy = Dt + hp, *Dz = Dt + 2 * hp;
+    size_t i = r0;
+    for (; i + 4 <= r1; i += 4) {
+        const float *w0 = W + i * h, *w1 = w0 + h, *w2 = w1 + h, *w3 = w2 + h;
+        __m256 a0x = _mm256_setzero_ps(), a0y = a0x, a0z = a0x, a1x = a0x, a1y = a0x, a1z = a0x;
+        __m256 a2x = a0x, a2y = a0x, a2z = a0x, a3x = a0x, a3y = a0x, a3z = a0x;
+        for (size_t v = 0; v < nv; ++v) {
+            const size_t j = 8 * v;
+            __m256 dx = _mm256_loadu_ps(Dx + j), dy = _mm256_loadu_ps(Dy + j), dz = _mm256_loadu_ps(Dz + j);
+            __m256 x0 = _mm256_loadu_ps(w0 + j), x1 = _mm256_loadu_ps(w1 + j);
+            __m256 x2 = _mm256_loadu_ps(w2 + j), x3 = _mm256_loadu_ps(w3 + j);
+            a0x = _mm256_fmadd_ps(x0, dx, a0x); a0y = _mm256_fmadd_ps(x0, dy, a0y); a0z = _mm256_fmadd_ps(x0, dz, a0z);
+            a1x = _mm256_fmadd_ps(x1, dx, a1x); a1y = _mm256_fmadd_ps(x1, dy, a1y); a1z = _mm256_fmadd_ps(x1, dz, a1z);
+            a2x = _mm256_fmadd_ps(x2, dx, a2x); a2y = _mm256_fmadd_ps(x2, dy, a2y); a2z = _mm256_fmadd_ps(x2, dz, a2z);
+            a3x = _mm256_fmadd_ps(x3, dx, a3x); a3y = _mm256_fmadd_ps(x3, dy, a3y); a3z = _mm256_fmadd_ps(x3, dz, a3z);
+        }
+        if (tail) {
+            const size_t j = 8 * nv;
+            __m256 dx = _mm256_loadu_ps(Dx + j), dy = _mm256_loadu_ps(Dy + j), dz = _mm256_loadu_ps(Dz + j);
+            __m256 x0 = _mm256_maskload_ps(w0 + j, mask), x1 = _mm256_maskload_ps(w1 + j, mask);
+            __m256 x2 = _mm256_maskload_ps(w2 + j, mask), x3 = _mm256_maskload_ps(w3 + j, mask);
+            a0x = _mm256_fmadd_ps(x0, dx, a0x); a0y = _mm256_fmadd_ps(x0, dy, a0y); a0z = _mm256_fmadd_ps(x0, dz, a0z);
+            a1x = _mm256_fmadd_ps(x1, dx, a1x); a1y = _mm256_fmadd_ps(x1, dy, a1y); a1z = _mm256_fmadd_ps(x1, dz, a1z);
+            a2x = _mm256_fmadd_ps(x2, dx, a2x); a2y = _mm256_fmadd_ps(x2, dy, a2y); a2z = _mm256_fmadd_ps(x2, dz, a2z);
+            a3x = _mm256_fmadd_ps(x3, dx, a3x); a3y = _mm256_fmadd_ps(x3, dy, a3y); a3z = _mm256_fmadd_ps(x3, dz, a3z);
+        }
+        ROWS_OUT(hsum8_avx(a0x), i, 0); ROWS_OUT(hsum8_avx(a0y), i, 1); ROWS_OUT(hsum8_avx(a0z), i, 2);
+        ROWS_OUT(hsum8_avx(a1x), i + 1, 0); ROWS_OUT(hsum8_avx(a1y), i + 1, 1); ROWS_OUT(hsum8_avx(a1z), i + 1, 2);
+        ROWS_OUT(hsum8_avx(a2x), i + 2, 0); ROWS_OUT(hsum8_avx(a2y), i + 2, 1); ROWS_OUT(hsum8_avx(a2z), i + 2, 2);
+        ROWS_OUT(hsum8_avx(a3x), i + 3, 0); ROWS_OUT(hsum8_avx(a3y), i + 3, 1); ROWS_OUT(hsum8_avx(a3z), i + 3, 2);
+    }
+    for (; i < r1; ++i) { /* same arithmetic per row as above */
+        const float *w0 = W + i * h;
+        __m256 a0x = _mm256_setzero_ps(), a0y = a0x, a0z = a0x;
+        for (size_t v = 0; v < nv; ++v) {
+            const size_t j = 8 * v;
+            __m256 x0 = _mm256_loadu_ps(w0 + j);
+            a0x = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dx + j), a0x);
+            a0y = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dy + j), a0y);
+            a0z = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dz + j), a0z);
+        }
+        if (tail) {
+            const size_t j = 8 * nv;
+            __m256 x0 = _mm256_maskload_ps(w0 + j, mask);
+            a0x = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dx + j), a0x);
+            a0y = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dy + j), a0y);
+            a0z = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dz + j), a0z);
+        }
+        ROWS_OUT(hsum8_avx(a0x), i, 0); ROWS_OUT(hsum8_avx(a0y), i, 1); ROWS_OUT(hsum8_avx(a0z), i, 2);
+    }
+}
+
+__attribute__((target("avx2,fma"))) static void kern_f64_avx2(const double *W, size_t h, const double *Dt,
+                                                               size_t hp, size_t r0, size_t r1,
+                                                               const double *V, double *o64, float *o32) {
+    const size_t nv = h / 4, tail = h % 4;
+    int64_t mbits[4];
+    for (int l = 0; l < 4; ++l) mbits[l] = (size_t)l < tail ? -1 : 0;
+    const __m256i mask = _mm256_loadu_si256((const __m256i *)mbits);
+    const double *Dx = Dt, *Dy = Dt + hp, *Dz = Dt + 2 * hp;
+    size_t i = r0;
+    for (; i + 2 <= r1; i += 2) {
+        const double *w0 = W + i * h, *w1 = w0 + h;
+        __m256d a0x = _mm256_setzero_pd(), a0y = a0x, a0z = a0x, a1x = a0x, a1y = a0x, a1z = a0x;
+        for (size_t v = 0; v < nv; ++v) {
+            const size_t j = 4 * v;
+            __m256d dx = _mm256_loadu_pd(Dx + j), dy = _mm256_loadu_pd(Dy + j), dz = _mm256_loadu_pd(Dz + j);
+            __m256d x0 = _mm256_loadu_pd(w0 + j), x1 = _mm256_loadu_pd(w1 + j);
+            a0x = _mm256_fmadd_pd(x0, dx, a0x); a0y = _mm256_fmadd_pd(x0, dy, a0y); a0z = _mm256_fmadd_pd(x0, dz, a0z);
+            a1x = _mm256_fmadd_pd(x1, dx, a1x); a1y = _mm256_fmadd_pd(x1, dy, a1y); a1z = _mm256_fmadd_pd(x1, dz, a1z);
+        }
+        if (tail) {
+            const size_t j = 4 * nv;
+            __m256d dx = _mm256_loadu_pd(Dx + j), dy = _mm256_loadu_pd(Dy + j), dz = _mm256_loadu_pd(Dz + j);
+            __m256d x0 = _mm256_maskload_pd(w0 + j, mask), x1 = _mm256_maskload_pd(w1 + j, mask);
+            a0x = _mm256_fmadd_pd(x0, dx, a0x); a0y = _mm256_fmadd_pd(x0, dy, a0y); a0z = _mm256_fmadd_pd(x0, dz, a0z);
+            a1x = _mm256_fmadd_pd(x1, dx, a1x); a1y = _mm256_fmadd_pd(x1, dy, a1y); a1z = _mm256_fmadd_pd(x1, dz, a1z);
+        }
+        ROWS_OUT(hsum4_avx(a0x), i, 0); ROWS_OUT(hsum4_avx(a0y), i, 1); ROWS_OUT(hsum4_avx(a0z), i, 2);
+        ROWS_OUT(hsum4_avx(a1x), i + 1, 0); ROWS_OUT(hsum4_avx(a1y), i + 1, 1); ROWS_OUT(hsum4_avx(a1z), i + 1, 2);
+    }
+    for (; i < r1; ++i) {
+        const double *w0 = W + i * h;
+        __m256d a0x = _mm256_setzero_pd(), a0y = a0x, a0z = a0x;
+        for (size_t v = 0; v < nv; ++v) {
+            const size_t j = 4 * v;
+            __m256d x0 = _mm256_loadu_pd(w0 + j);
+            a0x = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dx + j), a0x);
+            a0y = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dy + j), a0y);
+            a0z = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dz + j), a0z);
+        }
+        if (tail) {
+            const size_t j = 4 * nv;
+            __m256d x0 = _mm256_maskload_pd(w0 + j, mask);
+            a0x = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dx + j), a0x);
+            a0y = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dy + j), a0y);
+            a0z = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dz + j), a0z);
+        }
+        ROWS_OUT(hsum4_avx(a0x), i, 0); ROWS_OUT(hsum4_avx(a0y), i, 1); ROWS_OUT(hsum4_avx(a0z), i, 2);
+    }
+}
+#undef ROWS_OUT
+#endif
+
+/* ------------------------------------------------------------------------------------------------ */
+/* set-up                                                                                           */
+/* ------------------------------------------------------------------------------------------------ */
+
+static cgp_status cholmod_status(cholmod_common *cm, cgp_error *err, const char *what) {
+    if (cm->status == CHOLMOD_OUT_OF_MEMORY)
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "%s: CHOLMOD ran out of memory", what);
+    if (cm->status == CHOLMOD_NOT_POSDEF)
+        return cgp_fail(err, CGP_ERR_NOT_POSDEF, "%s: the free-vertex system is not positive definite", what);
+    return cgp_fail(err, CGP_ERR_INTERNAL, "%s: CHOLMOD failed (status %d)", what, cm->status);
+}
+
+static void setup_common(cholmod_common *cm) {
+    cholmod_l_start(cm);
+    cm->print = 0;
+    cm->error_handler = NULL;
+}
+
+void cgp_deformer_destroy(cgp_deformer *d) {
+    if (!d) return;
+    cgp_allocator a = d->alloc;
+    if (d->slots) {
+        for (int s = 0; s < d->nslots; ++s) {
+            slot *sl = &d->slots[s];
+            if (sl->started) {
+                cholmod_l_free_dense(&sl->B, &sl->cm);
+                cholmod_l_free_dense(&sl->X, &sl->cm);
+                cholmod_l_free_dense(&sl->Y, &sl->cm);
+                cholmod_l_free_dense(&sl->E, &sl->cm);
+                cholmod_l_finish(&sl->cm);
+            }
+            cgp_free(&a, sl->D);
+            cgp_free(&a, sl->Dt);
+        }
+        cgp_free(&a, d->slots);
+    }
+    if (d->cm_started) {
+        cholmod_l_free_factor(&d->L, &d->cm);
+        cholmod_l_free_sparse(&d->Afc, &d->cm);
+        cholmod_l_finish(&d->cm);
+    }
+    cgp_free(&a, d->W);
+    cgp_free(&a, d->V);
+    cgp_free(&a, d->handles);
+    cgp_free(&a, d->rest_h);
+    cgp_free(&a, d->free_vert);
+    cgp_free(&a, d->free_of);
+    cgp_free(&a, d->hs_vert);
+    cgp_free(&a, d->hs_k);
+    cgp_free(&a, d->block_h);
+    cgp_free(&a, d);
+}
+
+/* Validates the mesh and marks the faces to keep (keep[f] = 1). Topology checks are done on kept faces. */
+static cgp_status validate_mesh(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
+                                const int64_t *handles, const cgp_deformer_opts *o, const cgp_allocator *al,
+                                unsigned char *keep, size_t *dropped, cgp_error *err) {
+    CGP_TRY(cgp_check_finite(V, 3 * n, "V", err));
+    for (size_t f = 0; f < m; ++f) {
+        for (int c = 0; c < 3; ++c)
+            if (F[3 * f + c] < 0 || F[3 * f + c] >= (int64_t)n)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "F[%zu] = (%lld, %lld, %lld): index %lld is outside [0, %zu)",
+                                f, (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2],
+                                (long long)F[3 * f + c], n);
+        if (F[3 * f] == F[3 * f + 1] || F[3 * f] == F[3 * f + 2] || F[3 * f + 1] == F[3 * f + 2])
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "F[%zu] = (%lld, %lld, %lld) repeats a vertex", f,
+                            (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2]);
+    }
+    CGP_TRY(cgp_check_indices(handles, h, (int64_t)n, "handles", err));
+    {
+        int64_t *hs = cgp_alloc_array(al, h, sizeof *hs);
+        if (!hs) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+        memcpy(hs, handles, h * sizeof *hs);
+        qsort(hs, h, sizeof *hs, cmp_i64);
+        for (size_t k = 1; k < h; ++k)
+            if (hs[k] == hs[k - 1]) {
+                int64_t v = hs[k];
+                size_t first = 0, second = 0;
+                int seen = 0;
+                for (size_t q = 0; q < h; ++q)
+                    if (handles[q] == v) {
+                        if (!seen) first = q, seen = 1;
+                        else { second = q; break; }
+                    }
+                cgp_free(al, hs);
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "handles[%zu] and handles[%zu] are both vertex %lld",
+                                first, second, (long long)v);
+            }
+        cgp_free(al, hs);
+    }
+    /* degenerate triangles */
+    size_t nd = 0;
+    for (size_t f = 0; f < m; ++f) {
+        double a2, e2;
+        face_measure(V, F + 3 * f, &a2, &e2);
+        double area = 0.5 * a2;
+        int degenerate = !(a2 > 1e-14 * e2) || !(area > 0);
+        keep[f] = 1;
+        if (o->degenerate_area_tol < 0) {
+            if (degenerate)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                "F[%zu] = (%lld, %lld, %lld) is a degenerate triangle (area %g); set "
+                                "opts.degenerate_area_tol >= 0 to drop such triangles",
+                                f, (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2], area);
+        } else if (degenerate || area <= o->degenerate_area_tol) {
+            keep[f] = 0;
+            ++nd;
+        }
+    }
+    *dropped = nd;
+    /* non-manifold edges */
+    size_t ne = 0;
+    edge_rec *E = cgp_alloc_array(al, 3 * (m - nd) + 1, sizeof *E);
+    if (!E) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        for (int c = 0; c < 3; ++c) {
+            int64_t a = F[3 * f + c], b = F[3 * f + (c + 1) % 3];
+            E[ne].a = a < b ? a : b;
+            E[ne].b = a < b ? b : a;
+            E[ne].face = (int64_t)f;
+            ++ne;
+        }
+    }
+    qsort(E, ne, sizeof *E, cmp_edge);
+    for (size_t q = 0; q + 2 < ne; ++q)
+        if (E[q].a == E[q + 2].a && E[q].b == E[q + 2].b) {
+            cgp_status s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                    "non-manifold edge (%lld, %lld): shared by faces %lld, %lld and %lld (at least)",
+                                    (long long)E[q].a, (long long)E[q].b, (long long)E[q].face,
+                                    (long long)E[q + 1].face, (long long)E[q + 2].face);
+            cgp_free(al, E);
+            return s;
+        }
+    cgp_free(al, E);
+    /* connected components, each needs a handle */
+    int64_t *parent = cgp_alloc_array(al, n, sizeof *parent);
+    unsigned char *has = cgp_calloc_array(al, n, 1), *used = cgp_calloc_array(al, n, 1);
+    if (!parent || !has || !used) {
+        cgp_free(al, parent); cgp_free(al, has); cgp_free(al, used);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    }
+    for (size_t v = 0; v < n; ++v) parent[v] = (int64_t)v;
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        for (int c = 0; c < 3; ++c) used[F[3 * f + c]] = 1;
+        for (int c = 1; c < 3; ++c) {
+            int64_t ra = uf_find(parent, F[3 * f]), rb = uf_find(parent, F[3 * f + c]);
+            if (ra != rb) parent[ra < rb ? rb : ra] = ra < rb ? ra : rb;
+        }
+    }
+    for (size_t k = 0; k < h; ++k) has[uf_find(parent, handles[k])] = 1;
+    cgp_status s = CGP_OK;
+    size_t comp = 0;
+    for (size_t v = 0; v < n && s == CGP_OK; ++v) {
+        int64_t r = uf_find(parent, (int64_t)v);
+        if (r != (int64_t)v) continue; /* roots are the smallest vertex of their component */
+        if (!has[r]) {
+            if (!used[v]) {
+                s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                             "vertex %zu is in no triangle%s and is not a handle: its position is undetermined",
+                             v, nd ? " (after dropping degenerate triangles)" : "");
+            } else {
+                size_t cnt = 0;
+                for (size_t u = v; u < n; ++u) cnt += uf_find(parent, (int64_t)u) == r;
+                s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                             "connected component %zu (%zu vertices, lowest vertex %zu) has no handle: the "
+                             "system is singular there",
+                             comp, cnt, v);
+            }
+        }
+        ++comp;
+    }
+    cgp_free(al, parent);
+    cgp_free(al, has);
+    cgp_free(al, used);
+    return s;
+}
+
+/* Cotangent Laplacian L (n x n, symmetric, rows summing to zero) and lumped mass diagonal. */
+static cgp_status build_laplacian(size_t n, const double *V, size_t m, const int64_t *F,
+                                  const unsigned char *keep, int mass_kind, double *mass, cholmod_sparse **Lout,
+                                  cholmod_common *cm, cgp_error *err) {
+    size_t kept = 0;
+    for (size_t f = 0; f < m; ++f) kept += keep[f];
+    cholmod_triplet *T = cholmod_l_allocate_triplet(n, n, 12 * kept, 0, CHOLMOD_REAL, cm);
+    if (!T) return cholmod_status(cm, err, "Laplacian");
+    SuiteSparse_long *Ti = T->i, *Tj = T->j;
+    double *Tx = T->x;
+    size_t t = 0;
+    memset(mass, 0, n * sizeof *mass);
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        const int64_t *v = F + 3 * f;
+        double cot[3], a2 = 0, l2[3];
+        for (int c = 0; c < 3; ++c) { /* angle at corner c, opposite edge (c+1, c+2) */
+            int64_t p = v[c], q = v[(c + 1) % 3], r = v[(c + 2) % 3];
+            double u[3], w[3], e[3];
+            sub3(V + 3 * q, V + 3 * p, u);
+            sub3(V + 3 * r, V + 3 * p, w);
+            sub3(V + 3 * r, V + 3 * q, e);
+            double cr = cross_norm(u, w);
+            cot[c] = dot3(u, w) / cr;
+            l2[c] = dot3(e, e); /* squared length of the edge opposite corner c */
+            a2 = cr;
+        }
+        for (int c = 0; c < 3; ++c) {
+            SuiteSparse_long q = v[(c + 1) % 3], r = v[(c + 2) % 3];
+            double w = 0.5 * cot[c];
+            Ti[t] = q; Tj[t] = r; Tx[t++] = w;
+            Ti[t] = r; Tj[t] = q; Tx[t++] = w;
+            Ti[t] = q; Tj[t] = q; Tx[t++] = -w;
+            Ti[t] = r; Tj[t] = r; Tx[t++] = -w;
+        }
+        double area = 0.5 * a2;
+        if (mass_kind == CGP_DEFORMER_MASS_BARYCENTRIC) {
+            for (int c = 0; c < 3; ++c) mass[v[c]] += area / 3.0;
+        } else { /* mixed Voronoi (Meyer et al. 2003) */
+            int obtuse = -1;
+            for (int c = 0; c < 3; ++c)
+                if (cot[c] < 0) obtuse = c;
+            for (int c = 0; c < 3; ++c) {
+                if (obtuse < 0) {
+                    /* corner c touches the edges opposite c+1 and c+2 */
+                    mass[v[c]] += (l2[(c + 1) % 3] * cot[(c + 1) % 3] + l2[(c + 2) % 3] * cot[(c + 2) % 3]) / 8.0;
+                } else {
+                    mass[v[c]] += c == obtuse ? area / 2.0 : area / 4.0;
+                }
+            }
+        }
+    }
+    T->nnz = t;
+    cholmod_sparse *L = cholmod_l_triplet_to_sparse(T, t, cm);
+    cholmod_l_free_triplet(&T, cm);
+    if (!L) return cholmod_status(cm, err, "Laplacian");
+    *Lout = L;
+    return CGP_OK;
+}
+
+static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
+    d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
+    if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+    for (int s = 0; s < d->nslots; ++s) {
+        slot *sl = &d->slots[s];
+        sl->D = cgp_alloc_array(&d->alloc, 3 * d->h, sizeof(double));
+        sl->Dt = cgp_calloc_array(&d->alloc, 3 * d->hp, sizeof(double));
+        if (!sl->D || !sl->Dt) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+        if (d->mode == CGP_DEFORMER_MODE_SOLVE) {
+            setup_common(&sl->cm);
+            sl->started = 1;
+            sl->B = cholmod_l_zeros(d->nf, 3, CHOLMOD_REAL, &sl->cm);
+            if (!sl->B) return cholmod_status(&sl->cm, err, "workspaces");
+            /* one solve sizes X, Y and E, so per-frame solves reuse them and allocate nothing */
+            if (!cholmod_l_solve2(CHOLMOD_A, d->L, sl->B, NULL, &sl->X, NULL, &sl->Y, &sl->E, &sl->cm))
+                return cholmod_status(&sl->cm, err, "workspaces");
+        }
+    }
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
+                               const int64_t *handles, const cgp_deformer_opts *opts, cgp_deformer **out,
+                               cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    cgp_deformer_opts defaults;
+    cgp_deformer_opts_default(&defaults);
+    const cgp_deformer_opts *o = opts ? opts : &defaults;
+    CGP_TRY(check_opts(o, err));
+    CGP_CHECK_NOT_NULL(err, V, "V");
+    CGP_CHECK_NOT_NULL(err, F, "F");
+    CGP_CHECK_NOT_NULL(err, handles, "handles");
+    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices must be >= 3 (got %zu)", n);
+    if (m < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_faces must be >= 1 (got 0)");
+    if (h < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_handles must be >= 1 (got 0)");
+    if (h >= n)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_handles (%zu) must be < n_vertices (%zu): no free vertex", h, n);
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(n, 3 * sizeof(double), &tmp, "V", err));
+    CGP_TRY(cgp_check_mul(m, 12 * sizeof(double), &tmp, "F", err));
+    CGP_TRY(cgp_check_mul(n, h * sizeof(double), &tmp, "basis", err));
+    if (n > (size_t)INT32_MAX || h > (size_t)INT32_MAX)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices and n_handles must be < 2^31");
+
+    double t0 = omp_get_wtime();
+    cgp_allocator al = cgp_allocator_or_default(o->allocator);
+    unsigned char *keep = cgp_alloc_array(&al, m, 1);
+    if (!keep) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    size_t dropped = 0;
+    cgp_status s = validate_mesh(n, V, m, F, h, handles, o, &al, keep, &dropped, err);
+    if (s != CGP_OK) {
+        cgp_free(&al, keep);
+        return s;
+    }
+
+    cgp_deformer *d = cgp_calloc_array(&al, 1, sizeof *d);
+    if (!d) {
+        cgp_free(&al, keep);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    }
+    d->alloc = al;
+    d->n = n;
+    d->h = h;
+    d->nf = n - h;
+    d->hp = (h + 7) / 8 * 8;
+    d->precision = o->precision;
+    d->factor_kind = o->factor;
+    d->threads = o->threads;
+    d->dropped = dropped;
+    d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
+    size_t esize = o->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    if (o->mode == CGP_DEFORMER_MODE_AUTO)
+        d->mode = (double)n * (double)h * (double)esize <= (double)AUTO_BASIS_BYTES ? CGP_DEFORMER_MODE_BASIS
+                                                                                    : CGP_DEFORMER_MODE_SOLVE;
+    else
+        d->mode = o->mode;
+#if CGP_DEF_X86
+    __builtin_cpu_init();
+    d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#endif
+    d->nslots = cgp_thread_count(o->threads, (size_t)-1);
+
+    double *mass = NULL, *minv = NULL;
+    SuiteSparse_long *fset = NULL, *hset = NULL;
+    cholmod_sparse *Lap = NULL, *MinvL = NULL, *LML = NULL, *A = NULL, *Aff = NULL, *Affu = NULL;
+    cholmod_dense *Bh = NULL, *Xh = NULL;
+#define FAIL(expr)                                                                                       \
+    do {                                                                                                 \
+        s = (expr);                                                                                      \
+        goto done;                                                                                       \
+    } while (0)
+#define OOM() FAIL(cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory"))
+
+    d->V = cgp_alloc_array(&al, 3 * n, sizeof(double));
+    d->handles = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->rest_h = cgp_alloc_array(&al, 3 * h, sizeof(double));
+    d->free_vert = cgp_alloc_array(&al, d->nf, sizeof(int64_t));
+    d->free_of = cgp_alloc_array(&al, n, sizeof(int64_t));
+    d->hs_vert = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
+    mass = cgp_alloc_array(&al, n, sizeof(double));
+    fset = cgp_alloc_array(&al, d->nf, sizeof(SuiteSparse_long));
+    hset = cgp_alloc_array(&al, h, sizeof(SuiteSparse_long));
+    if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
+        !d->block_h || !mass || !fset || !hset)
+        OOM();
+    memcpy(d->V, V, 3 * n * sizeof(double));
+    memcpy(d->handles, handles, h * sizeof(int64_t));
+    for (size_t v = 0; v < n; ++v) d->free_of[v] = 0;
+    for (size_t k = 0; k < h; ++k) {
+        d->free_of[handles[k]] = -1;
+        memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
+        hset[k] = handles[k];
+    }
+    {
+        size_t q = 0, hk = 0;
+        for (size_t v = 0; v < n; ++v) {
+            if (d->free_of[v] < 0) {
+                d->hs_vert[hk++] = (int64_t)v;
+                continue;
+            }
+            d->free_of[v] = (int64_t)q;
+            d->free_vert[q] = (int64_t)v;
+            fset[q] = (SuiteSparse_long)v;
+            ++q;
+        }
+        for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
+        for (size_t j = 0; j < h; ++j) d->hs_k[j] = -1 - d->free_of[d->hs_vert[j]];
+        size_t j = 0;
+        for (size_t b = 0; b <= d->nblocks; ++b) {
+            size_t r0 = b * BLOCK_ROWS;
+            while (j < h && (size_t)d->hs_vert[j] < r0) ++j;
+            d->block_h[b] = j;
+        }
+        d->block_h[d->nblocks] = h;
+    }
+
+    setup_common(&d->cm);
+    d->cm_started = 1;
+    cholmod_common *cm = &d->cm;
+    s = build_laplacian(n, V, m, F, keep, o->mass, mass, &Lap, cm, err);
+    if (s != CGP_OK) goto done;
+
+    /* A = k_s (-L) + k_b L M^-1 L */
+    if (o->bend > 0) {
+        cholmod_dense *Mi = cholmod_l_zeros(n, 1, CHOLMOD_REAL, cm);
+        if (!Mi) FAIL(cholmod_status(cm, err, "mass"));
+        minv = Mi->x;
+        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? 1.0 / mass[v] : 0.0;
+        MinvL = cholmod_l_copy_sparse(Lap, cm);
+        if (!MinvL || !cholmod_l_scale(Mi, CHOLMOD_ROW, MinvL, cm)) {
+            cholmod_l_free_dense(&Mi, cm);
+            FAIL(cholmod_status(cm, err, "M^-1 L"));
+        }
+        cholmod_l_free_dense(&Mi, cm);
+        minv = NULL;
+        LML = cholmod_l_ssmult(Lap, MinvL, 0, 1, 1, cm);
+        if (!LML) FAIL(cholmod_status(cm, err, "L M^-1 L"));
+        double alpha[2] = {-o->stretch, 0}, beta[2] = {o->bend, 0};
+        A = cholmod_l_add(Lap, LML, alpha, beta, 1, 1, cm);
+    } else {
+        double alpha[2] = {-o->stretch, 0}, beta[2] = {0, 0};
+        A = cholmod_l_add(Lap, Lap, alpha, beta, 1, 1, cm);
+    }
+    if (!A) FAIL(cholmod_status(cm, err, "system matrix"));
+    Aff = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, fset, (SuiteSparse_long)d->nf, 1, 1, cm);
+    if (!Aff) FAIL(cholmod_status(cm, err, "A_ff"));
+    Affu = cholmod_l_copy(Aff, 1, 1, cm); /* symmetric, upper part */
+    if (!Affu) FAIL(cholmod_status(cm, err, "A_ff"));
+    d->Afc = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, hset, (SuiteSparse_long)h, 1, 1, cm);
+    if (!d->Afc) FAIL(cholmod_status(cm, err, "A_fc"));
+    double t1 = omp_get_wtime();
+    d->info.laplacian_seconds = t1 - t0;
+
+    /* factorise once */
+    cm->supernodal = d->factor_kind == CGP_DEFORMER_FACTOR_SIMPLICIAL ? CHOLMOD_SIMPLICIAL : CHOLMOD_SUPERNODAL;
+    d->L = cholmod_l_analyze(Affu, cm);
+    if (!d->L) FAIL(cholmod_status(cm, err, "analyse"));
+    cholmod_l_factorize(Affu, d->L, cm);
+    if (cm->status != CHOLMOD_OK || d->L->minor < d->L->n) {
+        if (cm->status == CHOLMOD_OK || cm->status == CHOLMOD_NOT_POSDEF)
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF,
+                          "the free-vertex system is not positive definite (CHOLMOD stopped at column %zu of "
+                          "%zu); is the mesh badly shaped?",
+                          (size_t)d->L->minor, (size_t)d->L->n));
+        FAIL(cholmod_status(cm, err, "factorise"));
+    }
+    double t2 = omp_get_wtime();
+    d->info.factor_seconds = t2 - t1;
+
+    /* basis: W_f = A_ff^-1 (-A_fc), one solve with h right-hand sides; W rows of handles are unit rows */
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        Bh = cholmod_l_sparse_to_dense(d->Afc, cm);
+        if (!Bh) FAIL(cholmod_status(cm, err, "basis"));
+        double *bx = Bh->x;
+        for (size_t q = 0; q < d->nf * h; ++q) bx[q] = -bx[q];
+        Xh = cholmod_l_solve(CHOLMOD_A, d->L, Bh, cm);
+        if (!Xh) FAIL(cholmod_status(cm, err, "basis"));
+        const double *xx = Xh->x;
+        size_t ld = Xh->d;
+        d->W = cgp_calloc_array(&al, n * h, esize);
+        if (!d->W) OOM();
+        for (size_t q = 0; q < d->nf * h; ++q)
+            if (!isfinite(xx[q])) FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+        if (d->precision == CGP_DEFORMER_FLOAT32) {
+            float *W = d->W;
+            for (size_t q = 0; q < d->nf; ++q) {
+                float *row = W + (size_t)d->free_vert[q] * h;
+                for (size_t k = 0; k < h; ++k) row[k] = (float)xx[q + k * ld];
+            }
+            for (size_t k = 0; k < h; ++k) W[(size_t)handles[k] * h + k] = 1.0f;
+        } else {
+            double *W = d->W;
+            for (size_t q = 0; q < d->nf; ++q) {
+                double *row = W + (size_t)d->free_vert[q] * h;
+                for (size_t k = 0; k < h; ++k) row[k] = xx[q + k * ld];
+            }
+            for (size_t k = 0; k < h; ++k) W[(size_t)handles[k] * h + k] = 1.0;
+        }
+        d->info.basis_seconds = omp_get_wtime() - t2;
+        d->info.basis_bytes = n * h * esize;
+    }
+    d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+    d->info.supernodal = d->L->is_super ? 1 : 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        cholmod_l_free_factor(&d->L, cm); /* W replaces the factor */
+    } else {
+        /* per-frame solves with 3 right-hand sides: simplicial is faster (see bench_deformer) */
+        if (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO && d->L->is_super &&
+            !cholmod_l_change_factor(CHOLMOD_REAL, 1, 0, 1, 1, d->L, cm))
+            FAIL(cholmod_status(cm, err, "change factor"));
+        d->supernodal_solve = d->L->is_super ? 1 : 0;
+        d->info.supernodal = d->supernodal_solve;
+        d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+        d->info.factor_bytes = d->info.factor_nnz * (sizeof(double) + sizeof(SuiteSparse_long));
+    }
+    s = alloc_slots(d, err);
+    if (s != CGP_OK) goto done;
+    d->info.total_bytes = d->info.factor_bytes + d->info.basis_bytes +
+                          (d->Afc ? (size_t)d->Afc->nzmax * (sizeof(double) + sizeof(SuiteSparse_long)) : 0) +
+                          n * (3 * sizeof(double) + sizeof(int64_t)) + h * 6 * sizeof(double) +
+                          (size_t)d->nslots * (d->mode == CGP_DEFORMER_MODE_SOLVE ? 4 * 3 * d->nf * sizeof(double) : 0);
+    s = CGP_OK;
+
+done:
+#undef FAIL
+#undef OOM
+    if (d->cm_started) {
+        cholmod_l_free_dense(&Bh, &d->cm);
+        cholmod_l_free_dense(&Xh, &d->cm);
+        cholmod_l_free_sparse(&Lap, &d->cm);
+        cholmod_l_free_sparse(&MinvL, &d->cm);
+        cholmod_l_free_sparse(&LML, &d->cm);
+        cholmod_l_free_sparse(&A, &d->cm);
+        cholmod_l_free_sparse(&Aff, &d->cm);
+        cholmod_l_free_sparse(&Affu, &d->cm);
+    }
+    cgp_free(&al, keep);
+    cgp_free(&al, mass);
+    cgp_free(&al, fset);
+    cgp_free(&al, hset);
+    if (s != CGP_OK) {
+        cgp_deformer_destroy(d);
+        return s;
+    }
+    *out = d;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* per-frame work                                                                                   */
+/* ------------------------------------------------------------------------------------------------ */
+
+/* Handle offsets of one frame, from double (P64) or float (P32) positions. */
+static void frame_offsets(const cgp_deformer *d, const double *P64, const float *P32, double *D) {
+    for (size_t q = 0; q < 3 * d->h; ++q) D[q] = (P64 ? P64[q] : (double)P32[q]) - d->rest_h[q];
+}
+
+static void frame_offsets_t(const cgp_deformer *d, const double *P64, const float *P32, void *Dt) {
+    const size_t h = d->h, hp = d->hp;
+    if (d->precision == CGP_DEFORMER_FLOAT32) {
+        float *t = Dt;
+        for (size_t k = 0; k < h; ++k)
+            for (int c = 0; c < 3; ++c)
+                t[(size_t)c * hp + k] = (float)((P64 ? P64[3 * k + c] : (double)P32[3 * k + c]) - d->rest_h[3 * k + c]);
+    } else {
+        double *t = Dt;
+        for (size_t k = 0; k < h; ++k)
+            for (int c = 0; c < 3; ++c)
+                t[(size_t)c * hp + k] = (P64 ? P64[3 * k + c] : (double)P32[3 * k + c]) - d->rest_h[3 * k + c];
+    }
+}
+
+/* Rows of block b for one frame, then the exact handle rows of that block. */
+static void basis_block(const cgp_deformer *d, size_t b, const void *Dt, const double *P64, const float *P32,
+                        double *o64, float *o32) {
+    size_t r0 = b * BLOCK_ROWS, r1 = r0 + BLOCK_ROWS;
+    if (r1 > d->n) r1 = d->n;
+    if (d->precision == CGP_DEFORMER_FLOAT32) {
+#if CGP_DEF_X86
+        if (d->avx2) kern_f32_avx2(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
+        else
+#endif
+            kern_f32_generic(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
+    } else {
+#if CGP_DEF_X86
+        if (d->avx2) kern_f64_avx2(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
+        else
+#endif
+            kern_f64_generic(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
+    }
+    for (size_t j = d->block_h[b]; j < d->block_h[b + 1]; ++j) {
+        size_t v = (size_t)d->hs_vert[j], k = (size_t)d->hs_k[j];
+        for (int c = 0; c < 3; ++c) {
+            if (o64) o64[3 * v + c] = P64 ? P64[3 * k + c] : (double)P32[3 * k + c];
+            else o32[3 * v + c] = P32 ? P32[3 * k + c] : (float)P64[3 * k + c];
+        }
+    }
+}
+
+/* One frame in solve mode with the workspaces of slot sl. */
+static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const float *P32, double *o64,
+                       float *o32) {
+    const size_t nf = d->nf, h = d->h;
+    double *D = sl->D;
+    frame_offsets(d, P64, P32, D);
+    double *B = sl->B->x;
+    memset(B, 0, 3 * nf * sizeof *B);
+    const SuiteSparse_long *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    for (size_t k = 0; k < h; ++k) { /* B = -A_fc d_c */
+        double dx = D[3 * k], dy = D[3 * k + 1], dz = D[3 * k + 2];
+        for (SuiteSparse_long p = Ap[k]; p < Ap[k + 1]; ++p) {
+            size_t i = (size_t)Ai[p];
+            B[i] -= Ax[p] * dx;
+            B[i + nf] -= Ax[p] * dy;
+            B[i + 2 * nf] -= Ax[p] * dz;
+        }
+    }
+    if (!cholmod_l_solve2(CHOLMOD_A, d->L, sl->B, NULL, &sl->X, NULL, &sl->Y, &sl->E, &sl->cm)) return 0;
+    const double *X = sl->X->x;
+    const size_t ld = sl->X->d;
+    for (size_t v = 0; v < d->n; ++v) {
+        int64_t q = d->free_of[v];
+        if (q >= 0) {
+            for (int c = 0; c < 3; ++c) {
+                double val = d->V[3 * v + c] + X[(size_t)q + (size_t)c * ld];
+                if (o64) o64[3 * v + c] = val;
+                else o32[3 * v + c] = (float)val;
+            }
+        } else {
+            size_t k = (size_t)(-1 - q);
+            for (int c = 0; c < 3; ++c) {
+                if (o64) o64[3 * v + c] = P64 ? P64[3 * k + c] : (double)P32[3 * k + c];
+                else o32[3 * v + c] = P32 ? P32[3 * k + c] : (float)P64[3 * k + c];
+            }
+        }
+    }
+    return 1;
+}
+
+static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+                             float *o32, int threads, int batch, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, (H64 ? (const void *)H64 : (const void *)H32), batch ? "H" : "handle_positions");
+    CGP_CHECK_NOT_NULL(err, (o64 ? (void *)o64 : (void *)o32), batch ? "out" : "vertices_out");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
+    const size_t h = d->h, n = d->n;
+    size_t total;
+    CGP_TRY(cgp_check_mul(frames, 3 * h, &total, batch ? "H" : "handle_positions", err));
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(frames, 3 * n, &tmp, batch ? "out" : "vertices_out", err));
+    if (H64) CGP_TRY(cgp_check_finite(H64, total, batch ? "H" : "handle_positions", err));
+    else CGP_TRY(cgp_check_finite_f(H32, total, batch ? "H" : "handle_positions", err));
+    if (frames == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    int req = threads > 0 ? threads : d->threads;
+    int failed = 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        if (frames == 1) {
+            void *Dt = d->slots[0].Dt;
+            frame_offsets_t(d, H64, H32, Dt);
+            int nt = cgp_thread_count(req, d->nblocks);
+            if (nt > d->nslots) nt = d->nslots;
+            if (nt == 1) {
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, Dt, H64, H32, o64, o32);
+            } else {
+#pragma omp parallel for num_threads(nt) schedule(static)
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, Dt, H64, H32, o64, o32);
+            }
+        } else {
+            int nt = cgp_thread_count(req, d->nblocks);
+            if (nt > d->nslots) nt = d->nslots;
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
+            for (size_t b = 0; b < d->nblocks; ++b) {
+                void *Dt = d->slots[omp_get_thread_num()].Dt;
+                for (size_t f = 0; f < frames; ++f) {
+                    const double *P64 = H64 ? H64 + f * 3 * h : NULL;
+                    const float *P32 = H32 ? H32 + f * 3 * h : NULL;
+                    frame_offsets_t(d, P64, P32, Dt);
+                    basis_block(d, b, Dt, P64, P32, o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
+                }
+            }
+        }
+    } else {
+        int nt = cgp_thread_count(req, frames);
+        if (nt > d->nslots) nt = d->nslots;
+        if (d->supernodal_solve) nt = 1; /* supernodal solves call BLAS: keep them out of parallel regions */
+        if (nt == 1) {
+            for (size_t f = 0; f < frames && !failed; ++f)
+                failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
+                                      o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
+        } else {
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 4) reduction(| : failed)
+            for (size_t f = 0; f < frames; ++f)
+                failed |= !solve_frame(d, &d->slots[omp_get_thread_num()], H64 ? H64 + f * 3 * h : NULL,
+                                       H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
+                                       o32 ? o32 + f * 3 * n : NULL);
+        }
+        if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
+                               cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, handle_positions, "handle_positions");
+    CGP_CHECK_NOT_NULL(err, vertices_out, "vertices_out");
+    return deform_any(d, 1, handle_positions, NULL, vertices_out, NULL, 0, 0, err);
+}
+
+cgp_status cgp_deformer_deform_f32(cgp_deformer *d, const float *handle_positions, float *vertices_out,
+                                   cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, handle_positions, "handle_positions");
+    CGP_CHECK_NOT_NULL(err, vertices_out, "vertices_out");
+    return deform_any(d, 1, NULL, handle_positions, NULL, vertices_out, 0, 0, err);
+}
+
+cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, const double *H, double *out, int threads,
+                                     cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, H, "H");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    return deform_any(d, frames, H, NULL, out, NULL, threads, 1, err);
+}
+
+cgp_status cgp_deformer_deform_batch_f32(cgp_deformer *d, size_t frames, const float *H, float *out, int threads,
+                                         cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, H, "H");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    return deform_any(d, frames, NULL, H, NULL, out, threads, 1, err);
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* accessors                                                                                        */
+/* ------------------------------------------------------------------------------------------------ */
+
+size_t cgp_deformer_n_vertices(const cgp_deformer *d) { return d ? d->n : 0; }
+size_t cgp_deformer_n_handles(const cgp_deformer *d) { return d ? d->h : 0; }
+int cgp_deformer_mode_in_use(const cgp_deformer *d) { return d ? d->mode : CGP_DEFORMER_MODE_AUTO; }
+int cgp_deformer_precision_in_use(const cgp_deformer *d) { return d ? d->precision : CGP_DEFORMER_FLOAT32; }
+size_t cgp_deformer_dropped_faces(const cgp_deformer *d) { return d ? d->dropped : 0; }
+
+cgp_status cgp_deformer_handles(const cgp_deformer *d, int64_t *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    memcpy(out, d->handles, d->h * sizeof *out);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_info_get(const cgp_deformer *d, cgp_deformer_info *info, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, info, "info");
+    *info = d->info;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!d->W) return cgp_fail(err, CGP_ERR_BAD_STATE, "basis: this deformer is in solve mode (no basis)");
+    size_t q = d->n * d->h;
+    if (d->precision == CGP_DEFORMER_FLOAT32) {
+        const float *W = d->W;
+        for (size_t i = 0; i < q; ++i) out[i] = (double)W[i];
+    } else {
+        memcpy(out, d->W, q * sizeof(double));
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+const void *cgp_deformer_basis_data(const cgp_deformer *d) { return d ? d->W : NULL; }
