@@ -8,5 +8,7 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from .deformer import ThinShellDeformer
+from .mesh_io import read_obj, write_obj
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence", "ThinShellDeformer", "read_obj", "write_obj"]

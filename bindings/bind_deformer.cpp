@@ -1,0 +1,189 @@
+// cgp._cgp.Deformer: thin wrapper over the cgp_deformer C ABI (deformer.c). cgp.ThinShellDeformer is the
+// Pythonic class on top (python/cgp/deformer.py).
+#include "common.hpp"
+
+#include <cstring>
+#include <string>
+
+namespace cgp_py {
+
+namespace {
+
+using deformer_ptr = unique_handle<cgp_deformer, cgp_deformer_destroy>;
+
+struct Deformer {
+    deformer_ptr d;
+    size_t n = 0, h = 0;
+};
+
+// A caller-supplied output array: C-contiguous, writable, float32 or float64, of the given shape.
+// Returns 32 or 64.
+int check_out(const py::array &out, const char *name, std::initializer_list<py::ssize_t> shape) {
+    if (!(out.flags() & py::array::c_style)) value_error(std::string(name) + " must be C-contiguous");
+    if (!out.writeable()) value_error(std::string(name) + " must be writable");
+    int bits = 0;
+    if (out.dtype().is(py::dtype::of<double>())) bits = 64;
+    else if (out.dtype().is(py::dtype::of<float>())) bits = 32;
+    else type_error(std::string(name) + " must have dtype float32 or float64");
+    require_shape(out, name, shape);
+    return bits;
+}
+
+py::array deform(Deformer &self, const py::handle &P_obj, const py::object &out_obj) {
+    const py::ssize_t n = (py::ssize_t)self.n, h = (py::ssize_t)self.h;
+    py::array out;
+    if (out_obj.is_none()) out = py::array_t<double>({n, (py::ssize_t)3});
+    else {
+        if (!py::isinstance<py::array>(out_obj)) type_error("out must be a numpy array");
+        out = py::reinterpret_borrow<py::array>(out_obj);
+    }
+    int bits = check_out(out, "out", {n, 3});
+    cgp_error err{};
+    cgp_status s;
+    if (bits == 32) {
+        farray P = to_farray(P_obj, "handle_positions");
+        require_shape(P, "handle_positions", {h, 3});
+        float *o = static_cast<float *>(out.mutable_data());
+        py::gil_scoped_release nogil;
+        s = cgp_deformer_deform_f32(self.d.get(), P.data(), o, &err);
+    } else {
+        darray P = to_darray(P_obj, "handle_positions");
+        require_shape(P, "handle_positions", {h, 3});
+        double *o = static_cast<double *>(out.mutable_data());
+        py::gil_scoped_release nogil;
+        s = cgp_deformer_deform(self.d.get(), P.data(), o, &err);
+    }
+    check(s, err);
+    return out;
+}
+
+py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object &out_obj, int threads,
+                       bool f32) {
+    const py::ssize_t n = (py::ssize_t)self.n, h = (py::ssize_t)self.h;
+    if (threads < 0) value_error("threads must be >= 0");
+    py::array probe = py::array::ensure(H_obj);
+    if (!probe) {
+        PyErr_Clear();
+        type_error("H must be a float array");
+    }
+    if (probe.ndim() != 3) require_shape(probe, "H", {-1, h, 3});
+    const py::ssize_t F = probe.shape(0);
+    py::array out;
+    if (out_obj.is_none()) {
+        if (f32) out = py::array_t<float>({F, n, (py::ssize_t)3});
+        else out = py::array_t<double>({F, n, (py::ssize_t)3});
+    } else {
+        if (!py::isinstance<py::array>(out_obj)) type_error("out must be a numpy array");
+        out = py::reinterpret_borrow<py::array>(out_obj);
+    }
+    int bits = check_out(out, "out", {F, n, 3});
+    cgp_error err{};
+    cgp_status s;
+    if (bits == 32) {
+        farray H = to_farray(H_obj, "H");
+        require_shape(H, "H", {F, h, 3});
+        float *o = static_cast<float *>(out.mutable_data());
+        py::gil_scoped_release nogil;
+        s = cgp_deformer_deform_batch_f32(self.d.get(), (size_t)F, H.data(), o, threads, &err);
+    } else {
+        darray H = to_darray(H_obj, "H");
+        require_shape(H, "H", {F, h, 3});
+        double *o = static_cast<double *>(out.mutable_data());
+        py::gil_scoped_release nogil;
+        s = cgp_deformer_deform_batch(self.d.get(), (size_t)F, H.data(), o, threads, &err);
+    }
+    check(s, err);
+    return out;
+}
+
+}  // namespace
+
+void bind_deformer(py::module_ &m) {
+    py::class_<Deformer>(m, "Deformer", "Linear thin-shell deformer (C: cgp_deformer); use cgp.ThinShellDeformer.")
+        .def(py::init([](const py::handle &V_obj, const py::handle &F_obj, const py::handle &h_obj, double stretch,
+                         double bend, int mass, int mode, int precision, int factor, double degenerate_area_tol,
+                         int threads) {
+                 darray V = to_darray(V_obj, "V");
+                 require_shape(V, "V", {-1, 3});
+                 iarray F = to_iarray(F_obj, "F");
+                 require_shape(F, "F", {-1, 3});
+                 iarray H = to_iarray(h_obj, "handles");
+                 require_shape(H, "handles", {-1});
+                 cgp_deformer_opts o;
+                 cgp_deformer_opts_default(&o);
+                 o.stretch = stretch;
+                 o.bend = bend;
+                 o.mass = mass;
+                 o.mode = mode;
+                 o.precision = precision;
+                 o.factor = factor;
+                 o.degenerate_area_tol = degenerate_area_tol;
+                 o.threads = threads;
+                 cgp_deformer *d = nullptr;
+                 cgp_error err{};
+                 cgp_status s;
+                 {
+                     py::gil_scoped_release nogil;
+                     s = cgp_deformer_create((size_t)V.shape(0), V.data(), (size_t)F.shape(0), F.data(),
+                                             (size_t)H.shape(0), H.data(), &o, &d, &err);
+                 }
+                 check(s, err);
+                 auto self = new Deformer();
+                 self->d.reset(d);
+                 self->n = cgp_deformer_n_vertices(d);
+                 self->h = cgp_deformer_n_handles(d);
+                 return self;
+             }),
+             py::arg("V"), py::arg("F"), py::arg("handles"), py::arg("stretch") = 1.0, py::arg("bend") = 1.0,
+             py::arg("mass") = 0, py::arg("mode") = 0, py::arg("precision") = 0, py::arg("factor") = 0,
+             py::arg("degenerate_area_tol") = -1.0, py::arg("threads") = 0)
+        .def("deform", &deform, py::arg("handle_positions"), py::arg("out") = py::none(),
+             "One frame: (h,3) handle positions -> (n,3) vertices (float64, or the dtype of `out`).")
+        .def("deform_batch", &deform_batch, py::arg("H"), py::arg("out") = py::none(), py::arg("threads") = 0,
+             py::arg("float32") = false, "Frames (F,h,3) -> (F,n,3).")
+        .def_property_readonly("n_vertices", [](const Deformer &s) { return s.n; })
+        .def_property_readonly("n_handles", [](const Deformer &s) { return s.h; })
+        .def_property_readonly("mode", [](const Deformer &s) { return cgp_deformer_mode_in_use(s.d.get()); })
+        .def_property_readonly("precision",
+                               [](const Deformer &s) { return cgp_deformer_precision_in_use(s.d.get()); })
+        .def_property_readonly("dropped_faces",
+                               [](const Deformer &s) { return cgp_deformer_dropped_faces(s.d.get()); })
+        .def_property_readonly("handles",
+                               [](const Deformer &s) {
+                                   py::array_t<int64_t> out((py::ssize_t)s.h);
+                                   cgp_error err{};
+                                   check(cgp_deformer_handles(s.d.get(), out.mutable_data(), &err), err);
+                                   return out;
+                               })
+        .def_property_readonly("basis",
+                               [](const Deformer &s) -> py::object {
+                                   const void *W = cgp_deformer_basis_data(s.d.get());
+                                   if (!W) return py::none();
+                                   py::ssize_t n = (py::ssize_t)s.n, h = (py::ssize_t)s.h;
+                                   if (cgp_deformer_precision_in_use(s.d.get()) == CGP_DEFORMER_FLOAT32) {
+                                       py::array_t<float> out({n, h});
+                                       std::memcpy(out.mutable_data(), W, sizeof(float) * (size_t)(n * h));
+                                       return out;
+                                   }
+                                   py::array_t<double> out({n, h});
+                                   std::memcpy(out.mutable_data(), W, sizeof(double) * (size_t)(n * h));
+                                   return out;
+                               })
+        .def_property_readonly("info", [](const Deformer &s) {
+            cgp_deformer_info i;
+            cgp_error err{};
+            check(cgp_deformer_info_get(s.d.get(), &i, &err), err);
+            py::dict d;
+            d["laplacian_seconds"] = i.laplacian_seconds;
+            d["factor_seconds"] = i.factor_seconds;
+            d["basis_seconds"] = i.basis_seconds;
+            d["factor_nnz"] = i.factor_nnz;
+            d["factor_bytes"] = i.factor_bytes;
+            d["basis_bytes"] = i.basis_bytes;
+            d["total_bytes"] = i.total_bytes;
+            d["supernodal"] = (bool)i.supernodal;
+            return d;
+        });
+}
+
+}  // namespace cgp_py
