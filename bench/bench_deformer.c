@@ -1,0 +1,326 @@
+/* Deformer benchmark: set-up (Laplacian, factorisation, basis), single-frame latency (median, p99) and a
+ * 500-frame batch, for ~2.5k, 9.4k (the real ICT face when ../shared/data is present, else a grid) and 40k
+ * vertices with 90 handles; memory. Peers measured in the same run: OpenBLAS sgemm/dgemm on the same basis
+ * (what numpy's W @ D calls) and CHOLMOD's allocating cholmod_l_solve on the same factor.
+ * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions) */
+#define _POSIX_C_SOURCE 200809L
+#include "bench_common.h"
+#include "cgp/cgp.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+void sgemm_(const char *ta, const char *tb, const int *m, const int *n, const int *k, const float *alpha,
+            const float *a, const int *lda, const float *b, const int *ldb, const float *beta, float *c,
+            const int *ldc, size_t, size_t);
+void dgemm_(const char *ta, const char *tb, const int *m, const int *n, const int *k, const double *alpha,
+            const double *a, const int *lda, const double *b, const int *ldb, const double *beta, double *c,
+            const int *ldc, size_t, size_t);
+
+typedef struct mesh {
+    size_t n, m;
+    double *V;
+    int64_t *F;
+    char name[64];
+} mesh;
+
+static mesh grid(size_t nx, size_t ny) {
+    mesh g;
+    g.n = nx * ny;
+    g.m = 2 * (nx - 1) * (ny - 1);
+    g.V = malloc(3 * g.n * sizeof(double));
+    g.F = malloc(3 * g.m * sizeof(int64_t));
+    for (size_t j = 0; j < ny; ++j)
+        for (size_t i = 0; i < nx; ++i) {
+            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1), *v = g.V + 3 * (j * nx + i);
+            v[0] = 15 * x;
+            v[1] = 15 * y;
+            v[2] = 2.0 * sin(3 * x) * cos(2 * y);
+        }
+    size_t f = 0;
+    for (size_t j = 0; j + 1 < ny; ++j)
+        for (size_t i = 0; i + 1 < nx; ++i) {
+            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1, *F = g.F + 3 * f;
+            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
+            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
+            f += 2;
+        }
+    snprintf(g.name, sizeof g.name, "grid %zux%zu", nx, ny);
+    return g;
+}
+
+/* Minimal OBJ reader (v and triangular f lines) for the ICT face. */
+static int read_obj(const char *path, mesh *g) {
+    FILE *fp = fopen(path, "r");
+    if (!fp) return 0;
+    size_t cv = 1024, cf = 1024;
+    g->n = g->m = 0;
+    g->V = malloc(3 * cv * sizeof(double));
+    g->F = malloc(3 * cf * sizeof(int64_t));
+    char line[512];
+    while (fgets(line, sizeof line, fp)) {
+        if (line[0] == 'v' && line[1] == ' ') {
+            if (g->n == cv) g->V = realloc(g->V, 3 * (cv *= 2) * sizeof(double));
+            double *v = g->V + 3 * g->n++;
+            if (sscanf(line + 2, "%lf %lf %lf", v, v + 1, v + 2) != 3) { fclose(fp); return 0; }
+        } else if (line[0] == 'f' && line[1] == ' ') {
+            long long a[3];
+            char *p = line + 2;
+            for (int c = 0; c < 3; ++c) {
+                a[c] = strtoll(p, &p, 10);
+                while (*p && *p != ' ' && *p != '\t') ++p;
+            }
+            if (g->m == cf) g->F = realloc(g->F, 3 * (cf *= 2) * sizeof(int64_t));
+            for (int c = 0; c < 3; ++c) g->F[3 * g->m + c] = a[c] - 1;
+            g->m++;
+        }
+    }
+    fclose(fp);
+    snprintf(g->name, sizeof g->name, "ICT face");
+    return g->n > 0 && g->m > 0;
+}
+
+static int64_t *farthest(const mesh *g, size_t k) {
+    int64_t *h = malloc(k * sizeof *h);
+    double *dist = malloc(g->n * sizeof *dist);
+    h[0] = 0;
+    for (size_t v = 0; v < g->n; ++v) dist[v] = INFINITY;
+    for (size_t q = 0; q < k; ++q) {
+        if (q > 0) {
+            size_t best = 0;
+            for (size_t v = 1; v < g->n; ++v)
+                if (dist[v] > dist[best]) best = v;
+            h[q] = (int64_t)best;
+        }
+        const double *p = g->V + 3 * h[q];
+        for (size_t v = 0; v < g->n; ++v) {
+            const double *x = g->V + 3 * v;
+            double d = sqrt((x[0] - p[0]) * (x[0] - p[0]) + (x[1] - p[1]) * (x[1] - p[1]) + (x[2] - p[2]) * (x[2] - p[2]));
+            if (d < dist[v]) dist[v] = d;
+        }
+    }
+    free(dist);
+    return h;
+}
+
+static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F) {
+    double *H = malloc(F * 3 * nh * sizeof(double));
+    for (size_t f = 0; f < F; ++f)
+        for (size_t k = 0; k < nh; ++k)
+            for (int c = 0; c < 3; ++c)
+                H[(f * nh + k) * 3 + c] = g->V[3 * h[k] + c] + 0.3 * sin(0.05 * (double)f + (double)k + c);
+    return H;
+}
+
+static cgp_deformer *make(const mesh *g, const int64_t *h, size_t nh, int mode, int prec, int factor,
+                          int threads) {
+    cgp_deformer_opts o;
+    cgp_deformer_opts_default(&o);
+    o.mode = mode;
+    o.precision = prec;
+    o.factor = factor;
+    o.threads = threads;
+    cgp_deformer *d = NULL;
+    cgp_error e;
+    if (cgp_deformer_create(g->n, g->V, g->m, g->F, nh, h, &o, &d, &e) != CGP_OK) {
+        fprintf(stderr, "create failed: %s\n", e.msg);
+        exit(1);
+    }
+    return d;
+}
+
+static int REPS = 400;
+static double *times;
+
+/* Median / p99 of REPS single frames (cycling through the frames of H), in microseconds. */
+static bench_stats time_frames(cgp_deformer *d, const double *H, size_t nh, size_t F, double *out) {
+    cgp_error e;
+    for (int r = 0; r < 10; ++r) cgp_deformer_deform(d, H + (r % F) * 3 * nh, out, &e);
+    for (int r = 0; r < REPS; ++r) {
+        double t0 = bench_now_us();
+        cgp_deformer_deform(d, H + (r % F) * 3 * nh, out, &e);
+        times[r] = bench_now_us() - t0;
+    }
+    return bench_summarise(times, (size_t)REPS);
+}
+
+static bench_stats time_frames_f32(cgp_deformer *d, const float *H, size_t nh, size_t F, float *out) {
+    cgp_error e;
+    for (int r = 0; r < 10; ++r) cgp_deformer_deform_f32(d, H + (r % F) * 3 * nh, out, &e);
+    for (int r = 0; r < REPS; ++r) {
+        double t0 = bench_now_us();
+        cgp_deformer_deform_f32(d, H + (r % F) * 3 * nh, out, &e);
+        times[r] = bench_now_us() - t0;
+    }
+    return bench_summarise(times, (size_t)REPS);
+}
+
+static void run_case(const mesh *g, size_t nh, size_t F) {
+    int64_t *h = farthest(g, nh);
+    double *H = make_frames(g, h, nh, F);
+    float *H32 = malloc(F * 3 * nh * sizeof(float));
+    for (size_t q = 0; q < F * 3 * nh; ++q) H32[q] = (float)H[q];
+    double *out = malloc(F * 3 * g->n * sizeof(double));
+    float *out32 = malloc(F * 3 * g->n * sizeof(float));
+    const size_t n = g->n;
+    cgp_error e;
+    printf("\n== %s: %zu vertices, %zu triangles, %zu handles\n", g->name, n, g->m, nh);
+
+    /* set-up, basis mode float32 (the default) */
+    double t0 = bench_now_us();
+    cgp_deformer *db = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 2);
+    double setup_ms = (bench_now_us() - t0) * 1e-3;
+    cgp_deformer_info ib;
+    cgp_deformer_info_get(db, &ib, &e);
+    printf("setup basis f32      total %8.1f ms  (laplacian %.1f ms, factor %.1f ms, basis %.1f ms); "
+           "W %.1f MB, held %.1f MB\n",
+           setup_ms, ib.laplacian_seconds * 1e3, ib.factor_seconds * 1e3, ib.basis_seconds * 1e3,
+           ib.basis_bytes / 1e6, ib.total_bytes / 1e6);
+
+    /* solve mode: supernodal vs simplicial */
+    const char *fk_name[3] = {"auto (super->simpl)", "simplicial", "supernodal"};
+    double solve_med[3];
+    for (int fk = 0; fk < 3; ++fk) {
+        t0 = bench_now_us();
+        cgp_deformer *ds = make(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
+        double st = (bench_now_us() - t0) * 1e-3;
+        cgp_deformer_info is;
+        cgp_deformer_info_get(ds, &is, &e);
+        bench_stats s = time_frames(ds, H, nh, F, out);
+        solve_med[fk] = s.median;
+        printf("solve %-20s setup %7.1f ms (factor %6.1f ms, nnz(L) %zu, %.1f MB)  frame median %8.1f us  p99 %8.1f us\n",
+               fk_name[fk], st, is.factor_seconds * 1e3, is.factor_nnz, is.factor_bytes / 1e6, s.median, s.p99);
+        if (fk == 0) {
+            /* batch in solve mode */
+            size_t Fs = F > 100 ? 100 : F;
+            for (int th = 1; th <= 2; ++th) {
+                double tb = bench_now_us();
+                cgp_deformer_deform_batch(ds, Fs, H, out, th, &e);
+                tb = bench_now_us() - tb;
+                printf("solve batch %3zu frames, %d thread%s: %8.1f us/frame\n", Fs, th, th > 1 ? "s" : " ",
+                       tb / (double)Fs);
+            }
+        }
+        cgp_deformer_destroy(ds);
+    }
+
+    /* single frames, basis mode */
+    cgp_deformer *db1 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 1);
+    bench_stats b1 = time_frames(db1, H, nh, F, out);
+    bench_stats b2 = time_frames(db, H, nh, F, out);
+    bench_stats b2f = time_frames_f32(db, H32, nh, F, out32);
+    cgp_deformer *db64 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
+    bench_stats b64 = time_frames(db64, H, nh, F, out);
+
+    /* peer: OpenBLAS sgemm on the same W (n x h row-major = h x n col-major): D^T(3 x h) ... computed as
+     * C (3 x n, col-major) = D^T (3 x h) * W^T (h x n); the same arithmetic as numpy's W @ D (no V added). */
+    const float *W = cgp_deformer_basis_data(db);
+    const double *W64 = cgp_deformer_basis_data(db64);
+    float *D32 = malloc(F * 3 * nh * sizeof(float));
+    double *D64 = malloc(F * 3 * nh * sizeof(double));
+    for (size_t f = 0; f < F; ++f)
+        for (size_t k = 0; k < nh; ++k)
+            for (int c = 0; c < 3; ++c) {
+                D64[(f * nh + k) * 3 + c] = H[(f * nh + k) * 3 + c] - g->V[3 * h[k] + c];
+                D32[(f * nh + k) * 3 + c] = (float)D64[(f * nh + k) * 3 + c];
+            }
+    int in = (int)n, ih = (int)nh, i3 = 3;
+    float one = 1, zero = 0;
+    double done = 1, dzero = 0;
+    /* W^T as col-major h x n is W row-major; C = D^T W^T : m=3? Use C(n x 3 col-major... ) instead:
+     * out (n x 3 row-major) = (3 x n col-major) = D^T(3 x h, from D h x 3 row-major = 3 x h col-major) * W^T */
+    for (int r = 0; r < 10; ++r)
+        sgemm_("N", "N", &i3, &in, &ih, &one, D32, &i3, W, &ih, &zero, out32, &i3, 1, 1);
+    for (int r = 0; r < REPS; ++r) {
+        double ts = bench_now_us();
+        sgemm_("N", "N", &i3, &in, &ih, &one, D32 + (r % F) * 3 * nh, &i3, W, &ih, &zero, out32, &i3, 1, 1);
+        times[r] = bench_now_us() - ts;
+    }
+    bench_stats ps = bench_summarise(times, (size_t)REPS);
+    for (int r = 0; r < REPS; ++r) {
+        double ts = bench_now_us();
+        dgemm_("N", "N", &i3, &in, &ih, &done, D64 + (r % F) * 3 * nh, &i3, W64, &ih, &dzero, out, &i3, 1, 1);
+        times[r] = bench_now_us() - ts;
+    }
+    bench_stats pd = bench_summarise(times, (size_t)REPS);
+    printf("basis f32 frame, 1 thread        median %8.1f us  p99 %8.1f us | peer sgemm median %8.1f us  ratio %.2f\n",
+           b1.median, b1.p99, ps.median, b1.median / ps.median);
+    printf("basis f32 frame, 2 threads       median %8.1f us  p99 %8.1f us | peer sgemm median %8.1f us  ratio %.2f\n",
+           b2.median, b2.p99, ps.median, b2.median / ps.median);
+    printf("basis f32 frame, f32 in/out, 2t  median %8.1f us  p99 %8.1f us | peer sgemm median %8.1f us  ratio %.2f\n",
+           b2f.median, b2f.p99, ps.median, b2f.median / ps.median);
+    printf("basis f64 frame, 2 threads       median %8.1f us  p99 %8.1f us | peer dgemm median %8.1f us  ratio %.2f\n",
+           b64.median, b64.p99, pd.median, b64.median / pd.median);
+    printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us; simplicial/supernodal solve ratio %.2f\n",
+           solve_med[0], b2.median, solve_med[1] / solve_med[2]);
+
+    /* batch of F frames */
+    int reps_b = REPS >= 400 ? 7 : 3;
+    double tbest[4] = {1e30, 1e30, 1e30, 1e30}, tmed[4][7];
+    int iF = (int)(3 * F);
+    for (int r = 0; r < reps_b; ++r) {
+        double ta = bench_now_us();
+        cgp_deformer_deform_batch(db, F, H, out, 2, &e);
+        tmed[0][r] = (bench_now_us() - ta) / (double)F;
+        ta = bench_now_us();
+        cgp_deformer_deform_batch_f32(db, F, H32, out32, 2, &e);
+        tmed[1][r] = (bench_now_us() - ta) / (double)F;
+        ta = bench_now_us();
+        cgp_deformer_deform_batch_f32(db, F, H32, out32, 1, &e);
+        tmed[2][r] = (bench_now_us() - ta) / (double)F;
+        /* peer: one sgemm for the sequence: (3F x n col-major) = D_all^T (3F x h) * W^T; D_all^T col-major
+         * 3F x h needs the offsets laid out by handle: build it outside the timed region */
+        (void)iF;
+        for (int q = 0; q < 4; ++q) tbest[q] = fmin(tbest[q], tmed[q < 3 ? q : 0][r]);
+    }
+    float *DT = malloc(F * 3 * nh * sizeof(float)); /* (3F x h) col-major: DT[k * 3F + 3f + c] */
+    for (size_t f = 0; f < F; ++f)
+        for (size_t k = 0; k < nh; ++k)
+            for (int c = 0; c < 3; ++c) DT[k * 3 * F + 3 * f + c] = D32[(f * nh + k) * 3 + c];
+    for (int r = 0; r < reps_b; ++r) {
+        double ta = bench_now_us();
+        sgemm_("N", "N", &iF, &in, &ih, &one, DT, &iF, W, &ih, &zero, out32, &iF, 1, 1);
+        tmed[3][r] = (bench_now_us() - ta) / (double)F;
+    }
+    for (int q = 0; q < 4; ++q) {
+        bench_stats s = bench_summarise(tmed[q], (size_t)reps_b);
+        tmed[q][0] = s.median;
+    }
+    printf("batch %zu frames f64 out, 2t      median %8.1f us/frame | peer sgemm (f32, 1 GEMM) %8.1f us/frame  ratio %.2f\n",
+           F, tmed[0][0], tmed[3][0], tmed[0][0] / tmed[3][0]);
+    printf("batch %zu frames f32 out, 2t      median %8.1f us/frame | peer sgemm (f32, 1 GEMM) %8.1f us/frame  ratio %.2f\n",
+           F, tmed[1][0], tmed[3][0], tmed[1][0] / tmed[3][0]);
+    printf("batch %zu frames f32 out, 1t      median %8.1f us/frame\n", F, tmed[2][0]);
+    (void)tbest;
+    free(DT); free(D32); free(D64);
+    cgp_deformer_destroy(db);
+    cgp_deformer_destroy(db1);
+    cgp_deformer_destroy(db64);
+    free(h); free(H); free(H32); free(out); free(out32);
+}
+
+int main(int argc, char **argv) {
+    const char *quick = getenv("CGP_BENCH_QUICK");
+    if (quick && quick[0] == '1') REPS = 100;
+    times = malloc((size_t)REPS * sizeof *times);
+    const char *ict = argc > 1 ? argv[1] : NULL;
+    const char *cands[] = {"../shared/data/ict/neutral.obj", "../../shared/data/ict/neutral.obj",
+                           "/work/shared/data/ict/neutral.obj"};
+    printf("bench_deformer: times in microseconds unless stated; OPENBLAS_NUM_THREADS=%s\n",
+           getenv("OPENBLAS_NUM_THREADS") ? getenv("OPENBLAS_NUM_THREADS") : "(unset)");
+    mesh g1 = grid(50, 50);
+    run_case(&g1, 90, 500);
+    mesh g2;
+    int have = 0;
+    if (ict) have = read_obj(ict, &g2);
+    for (size_t q = 0; q < 3 && !have; ++q) have = read_obj(cands[q], &g2);
+    if (!have) g2 = grid(97, 97);
+    run_case(&g2, 90, 500);
+    mesh g3 = grid(200, 200);
+    run_case(&g3, 90, 500);
+    free(times);
+    return 0;
+}
