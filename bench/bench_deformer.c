@@ -2,7 +2,8 @@
  * 500-frame batch, for ~2.5k, 9.4k (the real ICT face when ../shared/data is present, else a grid) and 40k
  * vertices with 90 handles; memory. Peers measured in the same run: OpenBLAS sgemm/dgemm on the same basis
  * (what numpy's W @ D calls) and CHOLMOD's allocating cholmod_l_solve on the same factor.
- * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions) */
+ * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions;
+ * CGP_BENCH_ONLY=1|2|3: only the 2.5k, 9.4k or 40k case) */
 #define _POSIX_C_SOURCE 200809L
 #include "bench_common.h"
 #include "cgp/cgp.h"
@@ -217,8 +218,10 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
 
     /* peer: OpenBLAS sgemm on the same W (n x h row-major = h x n col-major): D^T(3 x h) ... computed as
      * C (3 x n, col-major) = D^T (3 x h) * W^T (h x n); the same arithmetic as numpy's W @ D (no V added). */
-    const float *W = cgp_deformer_basis_data(db);
-    const double *W64 = cgp_deformer_basis_data(db64);
+    float *W = malloc(n * nh * sizeof(float));
+    double *W64 = malloc(n * nh * sizeof(double));
+    cgp_deformer_basis_f32(db, W, &e);
+    cgp_deformer_basis(db64, W64, &e);
     float *D32 = malloc(F * 3 * nh * sizeof(float));
     double *D64 = malloc(F * 3 * nh * sizeof(double));
     for (size_t f = 0; f < F; ++f)
@@ -295,7 +298,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            F, tmed[1][0], tmed[3][0], tmed[1][0] / tmed[3][0]);
     printf("batch %zu frames f32 out, 1t      median %8.1f us/frame\n", F, tmed[2][0]);
     (void)tbest;
-    free(DT); free(D32); free(D64);
+    free(DT); free(D32); free(D64); free(W); free(W64);
     cgp_deformer_destroy(db);
     cgp_deformer_destroy(db1);
     cgp_deformer_destroy(db64);
@@ -311,16 +314,18 @@ int main(int argc, char **argv) {
                            "/work/shared/data/ict/neutral.obj"};
     printf("bench_deformer: times in microseconds unless stated; OPENBLAS_NUM_THREADS=%s\n",
            getenv("OPENBLAS_NUM_THREADS") ? getenv("OPENBLAS_NUM_THREADS") : "(unset)");
+    const char *only = getenv("CGP_BENCH_ONLY"); /* "1", "2" or "3": one case */
+    int want = only ? atoi(only) : 0;
     mesh g1 = grid(50, 50);
-    run_case(&g1, 90, 500);
+    if (!want || want == 1) run_case(&g1, 90, 500);
     mesh g2;
     int have = 0;
     if (ict) have = read_obj(ict, &g2);
     for (size_t q = 0; q < 3 && !have; ++q) have = read_obj(cands[q], &g2);
     if (!have) g2 = grid(97, 97);
-    run_case(&g2, 90, 500);
+    if (!want || want == 2) run_case(&g2, 90, 500);
     mesh g3 = grid(200, 200);
-    run_case(&g3, 90, 500);
+    if (!want || want == 3) run_case(&g3, 90, 500);
     free(times);
     return 0;
 }

@@ -157,16 +157,17 @@ void bind_deformer(py::module_ &m) {
                                })
         .def_property_readonly("basis",
                                [](const Deformer &s) -> py::object {
-                                   const void *W = cgp_deformer_basis_data(s.d.get());
-                                   if (!W) return py::none();
                                    py::ssize_t n = (py::ssize_t)s.n, h = (py::ssize_t)s.h;
+                                   if (cgp_deformer_mode_in_use(s.d.get()) != CGP_DEFORMER_MODE_BASIS)
+                                       return py::none();
+                                   cgp_error err{};
                                    if (cgp_deformer_precision_in_use(s.d.get()) == CGP_DEFORMER_FLOAT32) {
                                        py::array_t<float> out({n, h});
-                                       std::memcpy(out.mutable_data(), W, sizeof(float) * (size_t)(n * h));
+                                       check(cgp_deformer_basis_f32(s.d.get(), out.mutable_data(), &err), err);
                                        return out;
                                    }
                                    py::array_t<double> out({n, h});
-                                   std::memcpy(out.mutable_data(), W, sizeof(double) * (size_t)(n * h));
+                                   check(cgp_deformer_basis(s.d.get(), out.mutable_data(), &err), err);
                                    return out;
                                })
         .def_property_readonly("info", [](const Deformer &s) {

@@ -21,20 +21,20 @@
 #  define CGP_DEF_X86 0
 #endif
 
-#define BLOCK_ROWS 128          /* rows of W per work item (46 KB of float32 W at h = 90) */
+#define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
 
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
     cholmod_dense *B, *X, *Y, *E;
     double *D;                  /* h x 3 handle offsets (solve mode) */
-    void *Dt;                   /* 3 x hp offsets, transposed, zero padded (basis mode; float or double) */
+    void *Dc;                   /* FRAME_CHUNK x h x 3 offsets in the basis precision (basis mode) */
     int started;
 } slot;
 
 struct cgp_deformer {
     cgp_allocator alloc;
-    size_t n, h, nf, hp;
+    size_t n, h, nf, R, npanels;
     int mode, precision, factor_kind, supernodal_solve, nslots, avx2;
     int threads;
     double *V;                  /* n x 3 rest positions */
@@ -52,7 +52,7 @@ struct cgp_deformer {
     cholmod_factor *L;
     cholmod_sparse *Afc;        /* nf x h, columns in handle order */
     slot *slots;
-    /* basis: n x h row-major */
+    /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
     cgp_deformer_info info;
 };
@@ -151,184 +151,82 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
 }
 
 /* ------------------------------------------------------------------------------------------------ */
-/* basis kernels: out row i = V_i + sum_j W[i,j] * Dt[:, j]. Each row's arithmetic is the same whatever   */
-/* rows are processed with it, so results do not depend on blocking or thread count.                  */
+/* basis kernels. W is stored in panels of R rows (R = 32 for float32, 16 for float64): panel t holds     */
+/* W[t*R + r, j] at [(t*h + j)*R + r], so a panel is one contiguous h x R block. Each output element is  */
+/* acc = 0; for j = 0..h-1: acc = fma(W[i,j], D[j,c], acc) -- one fixed sequence per element whatever   */
+/* the kernel, blocking, frame grouping or thread count, so all of them give bit-identical results.    */
 /* ------------------------------------------------------------------------------------------------ */
 
-static inline float hsum8_generic(const float *a) {
-    float s0 = a[0] + a[4], s1 = a[1] + a[5], s2 = a[2] + a[6], s3 = a[3] + a[7];
-    return (s0 + s2) + (s1 + s3);
-}
-static inline double hsum4_generic(const double *a) { return (a[0] + a[2]) + (a[1] + a[3]); }
+#define R32 32
+#define R64 16
+#define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
 
-static void kern_f32_generic(const float *W, size_t h, const float *Dt, size_t hp, size_t r0, size_t r1,
-                             const double *V, double *o64, float *o32) {
-    for (size_t i = r0; i < r1; ++i) {
-        const float *w = W + i * h;
-        float acc[3][8];
-        memset(acc, 0, sizeof acc);
-        for (size_t j = 0; j < h; j += 8)
-            for (size_t l = 0; l < 8 && j + l < h; ++l)
-                for (int c = 0; c < 3; ++c) acc[c][l] += w[j + l] * Dt[(size_t)c * hp + j + l];
-        for (int c = 0; c < 3; ++c) {
-            double v = V[3 * i + c] + (double)hsum8_generic(acc[c]);
-            if (o64) o64[3 * i + c] = v;
-            else o32[3 * i + c] = (float)v;
-        }
-    }
+static void panel_f32_generic(const float *Wt, size_t h, const float *D, float acc[3][R32]) {
+    memset(acc, 0, 3 * R32 * sizeof(float));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
 }
 
-static void kern_f64_generic(const double *W, size_t h, const double *Dt, size_t hp, size_t r0, size_t r1,
-                             const double *V, double *o64, float *o32) {
-    for (size_t i = r0; i < r1; ++i) {
-        const double *w = W + i * h;
-        double acc[3][4];
-        memset(acc, 0, sizeof acc);
-        for (size_t j = 0; j < h; j += 4)
-            for (size_t l = 0; l < 4 && j + l < h; ++l)
-                for (int c = 0; c < 3; ++c) acc[c][l] += w[j + l] * Dt[(size_t)c * hp + j + l];
-        for (int c = 0; c < 3; ++c) {
-            double v = V[3 * i + c] + hsum4_generic(acc[c]);
-            if (o64) o64[3 * i + c] = v;
-            else o32[3 * i + c] = (float)v;
-        }
-    }
+static void panel_f64_generic(const double *Wt, size_t h, const double *D, double acc[3][R64]) {
+    memset(acc, 0, 3 * R64 * sizeof(double));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R64; ++r) acc[c][r] = fma(Wt[j * R64 + r], D[3 * j + c], acc[c][r]);
 }
 
 #if CGP_DEF_X86
-__attribute__((target("avx2,fma"))) static inline float hsum8_avx(__m256 v) {
-    __m128 lo = _mm256_castps256_ps128(v), hi = _mm256_extractf128_ps(v, 1);
-    lo = _mm_add_ps(lo, hi);
-    __m128 sh = _mm_movehl_ps(lo, lo);
-    lo = _mm_add_ps(lo, sh);
-    sh = _mm_shuffle_ps(lo, lo, 1);
-    lo = _mm_add_ss(lo, sh);
-    return _mm_cvtss_f32(lo);
+__attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, size_t h, const float *D,
+                                                                float acc[3][R32]) {
+    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const float *w = Wt + j * R32;
+        __m256 w0 = _mm256_loadu_ps(w), w1 = _mm256_loadu_ps(w + 8), w2 = _mm256_loadu_ps(w + 16),
+               w3 = _mm256_loadu_ps(w + 24);
+        __m256 b = _mm256_broadcast_ss(D + 3 * j);
+        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
+        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
+        b = _mm256_broadcast_ss(D + 3 * j + 1);
+        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
+        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
+        b = _mm256_broadcast_ss(D + 3 * j + 2);
+        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
+        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+    }
+    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
+    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
+    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
+    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
+    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
+    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
 }
 
-__attribute__((target("avx2,fma"))) static inline double hsum4_avx(__m256d v) {
-    __m128d lo = _mm256_castpd256_pd128(v), hi = _mm256_extractf128_pd(v, 1);
-    lo = _mm_add_pd(lo, hi);
-    __m128d sh = _mm_unpackhi_pd(lo, lo);
-    return _mm_cvtsd_f64(_mm_add_sd(lo, sh));
+__attribute__((target("avx2,fma"))) static void panel_f64_avx2(const double *Wt, size_t h, const double *D,
+                                                                double acc[3][R64]) {
+    __m256d x0 = _mm256_setzero_pd(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256d z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const double *w = Wt + j * R64;
+        __m256d w0 = _mm256_loadu_pd(w), w1 = _mm256_loadu_pd(w + 4), w2 = _mm256_loadu_pd(w + 8),
+                w3 = _mm256_loadu_pd(w + 12);
+        __m256d b = _mm256_broadcast_sd(D + 3 * j);
+        x0 = _mm256_fmadd_pd(w0, b, x0); x1 = _mm256_fmadd_pd(w1, b, x1);
+        x2 = _mm256_fmadd_pd(w2, b, x2); x3 = _mm256_fmadd_pd(w3, b, x3);
+        b = _mm256_broadcast_sd(D + 3 * j + 1);
+        y0 = _mm256_fmadd_pd(w0, b, y0); y1 = _mm256_fmadd_pd(w1, b, y1);
+        y2 = _mm256_fmadd_pd(w2, b, y2); y3 = _mm256_fmadd_pd(w3, b, y3);
+        b = _mm256_broadcast_sd(D + 3 * j + 2);
+        z0 = _mm256_fmadd_pd(w0, b, z0); z1 = _mm256_fmadd_pd(w1, b, z1);
+        z2 = _mm256_fmadd_pd(w2, b, z2); z3 = _mm256_fmadd_pd(w3, b, z3);
+    }
+    _mm256_storeu_pd(acc[0], x0); _mm256_storeu_pd(acc[0] + 4, x1);
+    _mm256_storeu_pd(acc[0] + 8, x2); _mm256_storeu_pd(acc[0] + 12, x3);
+    _mm256_storeu_pd(acc[1], y0); _mm256_storeu_pd(acc[1] + 4, y1);
+    _mm256_storeu_pd(acc[1] + 8, y2); _mm256_storeu_pd(acc[1] + 12, y3);
+    _mm256_storeu_pd(acc[2], z0); _mm256_storeu_pd(acc[2] + 4, z1);
+    _mm256_storeu_pd(acc[2] + 8, z2); _mm256_storeu_pd(acc[2] + 12, z3);
 }
-
-#define ROWS_OUT(acc, i, c)                                                                              \
-    do {                                                                                                 \
-        double v_ = V[3 * (i) + (c)] + (double)(acc);                                                    \
-        if (o64) o64[3 * (i) + (c)] = v_;                                                                \
-        else o32[3 * (i) + (c)] = (float)v_;                                                             \
-    } while (0)
-
-__attribute__((target("avx2,fma"))) static void kern_f32_avx2(const float *W, size_t h, const float *Dt,
-                                                               size_t hp, size_t r0, size_t r1,
-                                                               const double *V, double *o64, float *o32) {
-    const size_t nv = h / 8, tail = h % 8;
-    int32_t mbits[8];
-    for (int l = 0; l < 8; ++l) mbits[l] = (size_t)l < tail ? -1 : 0;
-    const __m256i mask = _mm256_loadu_si256((const __m256i *)mbits);
-    const float *Dx = Dt, *Dy = Dt + hp, *Dz = Dt + 2 * hp;
-    size_t i = r0;
-    for (; i + 4 <= r1; i += 4) {
-        const float *w0 = W + i * h, *w1 = w0 + h, *w2 = w1 + h, *w3 = w2 + h;
-        __m256 a0x = _mm256_setzero_ps(), a0y = a0x, a0z = a0x, a1x = a0x, a1y = a0x, a1z = a0x;
-        __m256 a2x = a0x, a2y = a0x, a2z = a0x, a3x = a0x, a3y = a0x, a3z = a0x;
-        for (size_t v = 0; v < nv; ++v) {
-            const size_t j = 8 * v;
-            __m256 dx = _mm256_loadu_ps(Dx + j), dy = _mm256_loadu_ps(Dy + j), dz = _mm256_loadu_ps(Dz + j);
-            __m256 x0 = _mm256_loadu_ps(w0 + j), x1 = _mm256_loadu_ps(w1 + j);
-            __m256 x2 = _mm256_loadu_ps(w2 + j), x3 = _mm256_loadu_ps(w3 + j);
-            a0x = _mm256_fmadd_ps(x0, dx, a0x); a0y = _mm256_fmadd_ps(x0, dy, a0y); a0z = _mm256_fmadd_ps(x0, dz, a0z);
-            a1x = _mm256_fmadd_ps(x1, dx, a1x); a1y = _mm256_fmadd_ps(x1, dy, a1y); a1z = _mm256_fmadd_ps(x1, dz, a1z);
-            a2x = _mm256_fmadd_ps(x2, dx, a2x); a2y = _mm256_fmadd_ps(x2, dy, a2y); a2z = _mm256_fmadd_ps(x2, dz, a2z);
-            a3x = _mm256_fmadd_ps(x3, dx, a3x); a3y = _mm256_fmadd_ps(x3, dy, a3y); a3z = _mm256_fmadd_ps(x3, dz, a3z);
-        }
-        if (tail) {
-            const size_t j = 8 * nv;
-            __m256 dx = _mm256_loadu_ps(Dx + j), dy = _mm256_loadu_ps(Dy + j), dz = _mm256_loadu_ps(Dz + j);
-            __m256 x0 = _mm256_maskload_ps(w0 + j, mask), x1 = _mm256_maskload_ps(w1 + j, mask);
-            __m256 x2 = _mm256_maskload_ps(w2 + j, mask), x3 = _mm256_maskload_ps(w3 + j, mask);
-            a0x = _mm256_fmadd_ps(x0, dx, a0x); a0y = _mm256_fmadd_ps(x0, dy, a0y); a0z = _mm256_fmadd_ps(x0, dz, a0z);
-            a1x = _mm256_fmadd_ps(x1, dx, a1x); a1y = _mm256_fmadd_ps(x1, dy, a1y); a1z = _mm256_fmadd_ps(x1, dz, a1z);
-            a2x = _mm256_fmadd_ps(x2, dx, a2x); a2y = _mm256_fmadd_ps(x2, dy, a2y); a2z = _mm256_fmadd_ps(x2, dz, a2z);
-            a3x = _mm256_fmadd_ps(x3, dx, a3x); a3y = _mm256_fmadd_ps(x3, dy, a3y); a3z = _mm256_fmadd_ps(x3, dz, a3z);
-        }
-        ROWS_OUT(hsum8_avx(a0x), i, 0); ROWS_OUT(hsum8_avx(a0y), i, 1); ROWS_OUT(hsum8_avx(a0z), i, 2);
-        ROWS_OUT(hsum8_avx(a1x), i + 1, 0); ROWS_OUT(hsum8_avx(a1y), i + 1, 1); ROWS_OUT(hsum8_avx(a1z), i + 1, 2);
-        ROWS_OUT(hsum8_avx(a2x), i + 2, 0); ROWS_OUT(hsum8_avx(a2y), i + 2, 1); ROWS_OUT(hsum8_avx(a2z), i + 2, 2);
-        ROWS_OUT(hsum8_avx(a3x), i + 3, 0); ROWS_OUT(hsum8_avx(a3y), i + 3, 1); ROWS_OUT(hsum8_avx(a3z), i + 3, 2);
-    }
-    for (; i < r1; ++i) { /* same arithmetic per row as above */
-        const float *w0 = W + i * h;
-        __m256 a0x = _mm256_setzero_ps(), a0y = a0x, a0z = a0x;
-        for (size_t v = 0; v < nv; ++v) {
-            const size_t j = 8 * v;
-            __m256 x0 = _mm256_loadu_ps(w0 + j);
-            a0x = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dx + j), a0x);
-            a0y = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dy + j), a0y);
-            a0z = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dz + j), a0z);
-        }
-        if (tail) {
-            const size_t j = 8 * nv;
-            __m256 x0 = _mm256_maskload_ps(w0 + j, mask);
-            a0x = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dx + j), a0x);
-            a0y = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dy + j), a0y);
-            a0z = _mm256_fmadd_ps(x0, _mm256_loadu_ps(Dz + j), a0z);
-        }
-        ROWS_OUT(hsum8_avx(a0x), i, 0); ROWS_OUT(hsum8_avx(a0y), i, 1); ROWS_OUT(hsum8_avx(a0z), i, 2);
-    }
-}
-
-__attribute__((target("avx2,fma"))) static void kern_f64_avx2(const double *W, size_t h, const double *Dt,
-                                                               size_t hp, size_t r0, size_t r1,
-                                                               const double *V, double *o64, float *o32) {
-    const size_t nv = h / 4, tail = h % 4;
-    int64_t mbits[4];
-    for (int l = 0; l < 4; ++l) mbits[l] = (size_t)l < tail ? -1 : 0;
-    const __m256i mask = _mm256_loadu_si256((const __m256i *)mbits);
-    const double *Dx = Dt, *Dy = Dt + hp, *Dz = Dt + 2 * hp;
-    size_t i = r0;
-    for (; i + 2 <= r1; i += 2) {
-        const double *w0 = W + i * h, *w1 = w0 + h;
-        __m256d a0x = _mm256_setzero_pd(), a0y = a0x, a0z = a0x, a1x = a0x, a1y = a0x, a1z = a0x;
-        for (size_t v = 0; v < nv; ++v) {
-            const size_t j = 4 * v;
-            __m256d dx = _mm256_loadu_pd(Dx + j), dy = _mm256_loadu_pd(Dy + j), dz = _mm256_loadu_pd(Dz + j);
-            __m256d x0 = _mm256_loadu_pd(w0 + j), x1 = _mm256_loadu_pd(w1 + j);
-            a0x = _mm256_fmadd_pd(x0, dx, a0x); a0y = _mm256_fmadd_pd(x0, dy, a0y); a0z = _mm256_fmadd_pd(x0, dz, a0z);
-            a1x = _mm256_fmadd_pd(x1, dx, a1x); a1y = _mm256_fmadd_pd(x1, dy, a1y); a1z = _mm256_fmadd_pd(x1, dz, a1z);
-        }
-        if (tail) {
-            const size_t j = 4 * nv;
-            __m256d dx = _mm256_loadu_pd(Dx + j), dy = _mm256_loadu_pd(Dy + j), dz = _mm256_loadu_pd(Dz + j);
-            __m256d x0 = _mm256_maskload_pd(w0 + j, mask), x1 = _mm256_maskload_pd(w1 + j, mask);
-            a0x = _mm256_fmadd_pd(x0, dx, a0x); a0y = _mm256_fmadd_pd(x0, dy, a0y); a0z = _mm256_fmadd_pd(x0, dz, a0z);
-            a1x = _mm256_fmadd_pd(x1, dx, a1x); a1y = _mm256_fmadd_pd(x1, dy, a1y); a1z = _mm256_fmadd_pd(x1, dz, a1z);
-        }
-        ROWS_OUT(hsum4_avx(a0x), i, 0); ROWS_OUT(hsum4_avx(a0y), i, 1); ROWS_OUT(hsum4_avx(a0z), i, 2);
-        ROWS_OUT(hsum4_avx(a1x), i + 1, 0); ROWS_OUT(hsum4_avx(a1y), i + 1, 1); ROWS_OUT(hsum4_avx(a1z), i + 1, 2);
-    }
-    for (; i < r1; ++i) {
-        const double *w0 = W + i * h;
-        __m256d a0x = _mm256_setzero_pd(), a0y = a0x, a0z = a0x;
-        for (size_t v = 0; v < nv; ++v) {
-            const size_t j = 4 * v;
-            __m256d x0 = _mm256_loadu_pd(w0 + j);
-            a0x = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dx + j), a0x);
-            a0y = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dy + j), a0y);
-            a0z = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dz + j), a0z);
-        }
-        if (tail) {
-            const size_t j = 4 * nv;
-            __m256d x0 = _mm256_maskload_pd(w0 + j, mask);
-            a0x = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dx + j), a0x);
-            a0y = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dy + j), a0y);
-            a0z = _mm256_fmadd_pd(x0, _mm256_loadu_pd(Dz + j), a0z);
-        }
-        ROWS_OUT(hsum4_avx(a0x), i, 0); ROWS_OUT(hsum4_avx(a0y), i, 1); ROWS_OUT(hsum4_avx(a0z), i, 2);
-    }
-}
-#undef ROWS_OUT
 #endif
 
 /* ------------------------------------------------------------------------------------------------ */
@@ -363,7 +261,7 @@ void cgp_deformer_destroy(cgp_deformer *d) {
                 cholmod_l_finish(&sl->cm);
             }
             cgp_free(&a, sl->D);
-            cgp_free(&a, sl->Dt);
+            cgp_free(&a, sl->Dc);
         }
         cgp_free(&a, d->slots);
     }
@@ -576,8 +474,9 @@ static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
     for (int s = 0; s < d->nslots; ++s) {
         slot *sl = &d->slots[s];
         sl->D = cgp_alloc_array(&d->alloc, 3 * d->h, sizeof(double));
-        sl->Dt = cgp_calloc_array(&d->alloc, 3 * d->hp, sizeof(double));
-        if (!sl->D || !sl->Dt) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+        sl->Dc = d->mode == CGP_DEFORMER_MODE_BASIS ? cgp_calloc_array(&d->alloc, FRAME_CHUNK * 3 * d->h, sizeof(double))
+                                                    : cgp_alloc(&d->alloc, 1);
+        if (!sl->D || !sl->Dc) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
         if (d->mode == CGP_DEFORMER_MODE_SOLVE) {
             setup_common(&sl->cm);
             sl->started = 1;
@@ -635,7 +534,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->n = n;
     d->h = h;
     d->nf = n - h;
-    d->hp = (h + 7) / 8 * 8;
+    d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->npanels = (n + d->R - 1) / d->R;
     d->precision = o->precision;
     d->factor_kind = o->factor;
     d->threads = o->threads;
@@ -772,27 +672,25 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         if (!Xh) FAIL(cholmod_status(cm, err, "basis"));
         const double *xx = Xh->x;
         size_t ld = Xh->d;
-        d->W = cgp_calloc_array(&al, n * h, esize);
-        if (!d->W) OOM();
         for (size_t q = 0; q < d->nf * h; ++q)
             if (!isfinite(xx[q])) FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
-        if (d->precision == CGP_DEFORMER_FLOAT32) {
-            float *W = d->W;
-            for (size_t q = 0; q < d->nf; ++q) {
-                float *row = W + (size_t)d->free_vert[q] * h;
-                for (size_t k = 0; k < h; ++k) row[k] = (float)xx[q + k * ld];
-            }
-            for (size_t k = 0; k < h; ++k) W[(size_t)handles[k] * h + k] = 1.0f;
-        } else {
-            double *W = d->W;
-            for (size_t q = 0; q < d->nf; ++q) {
-                double *row = W + (size_t)d->free_vert[q] * h;
-                for (size_t k = 0; k < h; ++k) row[k] = xx[q + k * ld];
-            }
-            for (size_t k = 0; k < h; ++k) W[(size_t)handles[k] * h + k] = 1.0;
+        const size_t R = d->R;
+        d->W = cgp_calloc_array(&al, d->npanels * h * R, esize);
+        if (!d->W) OOM();
+        for (size_t q = 0; q < d->nf; ++q) {
+            size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
+            if (d->precision == CGP_DEFORMER_FLOAT32)
+                for (size_t k = 0; k < h; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + k * ld];
+            else
+                for (size_t k = 0; k < h; ++k) ((double *)d->W)[base + k * R] = xx[q + k * ld];
+        }
+        for (size_t k = 0; k < h; ++k) {
+            size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
+            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
+            else ((double *)d->W)[at] = 1.0;
         }
         d->info.basis_seconds = omp_get_wtime() - t2;
-        d->info.basis_bytes = n * h * esize;
+        d->info.basis_bytes = d->npanels * h * d->R * esize;
     }
     d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
     d->info.supernodal = d->L->is_super ? 1 : 0;
@@ -851,38 +749,55 @@ static void frame_offsets(const cgp_deformer *d, const double *P64, const float 
     for (size_t q = 0; q < 3 * d->h; ++q) D[q] = (P64 ? P64[q] : (double)P32[q]) - d->rest_h[q];
 }
 
-static void frame_offsets_t(const cgp_deformer *d, const double *P64, const float *P32, void *Dt) {
-    const size_t h = d->h, hp = d->hp;
-    if (d->precision == CGP_DEFORMER_FLOAT32) {
-        float *t = Dt;
-        for (size_t k = 0; k < h; ++k)
-            for (int c = 0; c < 3; ++c)
-                t[(size_t)c * hp + k] = (float)((P64 ? P64[3 * k + c] : (double)P32[3 * k + c]) - d->rest_h[3 * k + c]);
-    } else {
-        double *t = Dt;
-        for (size_t k = 0; k < h; ++k)
-            for (int c = 0; c < 3; ++c)
-                t[(size_t)c * hp + k] = (P64 ? P64[3 * k + c] : (double)P32[3 * k + c]) - d->rest_h[3 * k + c];
-    }
+/* Offsets of `count` frames (h x 3 each) in the basis precision into Dc. */
+static void frame_offsets_c(const cgp_deformer *d, const double *P64, const float *P32, size_t count, void *Dc) {
+    const size_t m = 3 * d->h;
+    for (size_t f = 0; f < count; ++f)
+        for (size_t q = 0; q < m; ++q) {
+            double v = (P64 ? P64[f * m + q] : (double)P32[f * m + q]) - d->rest_h[q];
+            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)Dc)[f * m + q] = (float)v;
+            else ((double *)Dc)[f * m + q] = v;
+        }
 }
 
-/* Rows of block b for one frame, then the exact handle rows of that block. */
-static void basis_block(const cgp_deformer *d, size_t b, const void *Dt, const double *P64, const float *P32,
+/* Rows of block b for one frame (offsets D in the basis precision), then the exact handle rows. */
+static void basis_block(const cgp_deformer *d, size_t b, const void *D, const double *P64, const float *P32,
                         double *o64, float *o32) {
-    size_t r0 = b * BLOCK_ROWS, r1 = r0 + BLOCK_ROWS;
-    if (r1 > d->n) r1 = d->n;
-    if (d->precision == CGP_DEFORMER_FLOAT32) {
+    const size_t R = d->R, h = d->h, n = d->n;
+    size_t p0 = b * (BLOCK_ROWS / R), p1 = p0 + BLOCK_ROWS / R;
+    if (p1 > d->npanels) p1 = d->npanels;
+    for (size_t p = p0; p < p1; ++p) {
+        size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
+        const double *V = d->V + 3 * i0;
+        if (d->precision == CGP_DEFORMER_FLOAT32) {
+            float acc[3][R32];
+            const float *Wt = (const float *)d->W + p * h * R;
 #if CGP_DEF_X86
-        if (d->avx2) kern_f32_avx2(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
-        else
+            if (d->avx2) panel_f32_avx2(Wt, h, D, acc);
+            else
 #endif
-            kern_f32_generic(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
-    } else {
+                panel_f32_generic(Wt, h, D, acc);
+            if (o64)
+                for (size_t r = 0; r < cnt; ++r)
+                    for (int c = 0; c < 3; ++c) o64[3 * (i0 + r) + c] = V[3 * r + c] + (double)acc[c][r];
+            else
+                for (size_t r = 0; r < cnt; ++r)
+                    for (int c = 0; c < 3; ++c) o32[3 * (i0 + r) + c] = (float)(V[3 * r + c] + (double)acc[c][r]);
+        } else {
+            double acc[3][R64];
+            const double *Wt = (const double *)d->W + p * h * R;
 #if CGP_DEF_X86
-        if (d->avx2) kern_f64_avx2(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
-        else
+            if (d->avx2) panel_f64_avx2(Wt, h, D, acc);
+            else
 #endif
-            kern_f64_generic(d->W, d->h, Dt, d->hp, r0, r1, d->V, o64, o32);
+                panel_f64_generic(Wt, h, D, acc);
+            if (o64)
+                for (size_t r = 0; r < cnt; ++r)
+                    for (int c = 0; c < 3; ++c) o64[3 * (i0 + r) + c] = V[3 * r + c] + acc[c][r];
+            else
+                for (size_t r = 0; r < cnt; ++r)
+                    for (int c = 0; c < 3; ++c) o32[3 * (i0 + r) + c] = (float)(V[3 * r + c] + acc[c][r]);
+        }
     }
     for (size_t j = d->block_h[b]; j < d->block_h[b + 1]; ++j) {
         size_t v = (size_t)d->hs_vert[j], k = (size_t)d->hs_k[j];
@@ -954,28 +869,30 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
     int req = threads > 0 ? threads : d->threads;
     int failed = 0;
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+        int nt = cgp_thread_count(req, d->nblocks);
+        if (nt > d->nslots) nt = d->nslots;
         if (frames == 1) {
-            void *Dt = d->slots[0].Dt;
-            frame_offsets_t(d, H64, H32, Dt);
-            int nt = cgp_thread_count(req, d->nblocks);
-            if (nt > d->nslots) nt = d->nslots;
+            void *D = d->slots[0].Dc;
+            frame_offsets_c(d, H64, H32, 1, D);
             if (nt == 1) {
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, Dt, H64, H32, o64, o32);
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, D, H64, H32, o64, o32);
             } else {
 #pragma omp parallel for num_threads(nt) schedule(static)
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, Dt, H64, H32, o64, o32);
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, D, H64, H32, o64, o32);
             }
         } else {
-            int nt = cgp_thread_count(req, d->nblocks);
-            if (nt > d->nslots) nt = d->nslots;
+            /* each thread takes whole row blocks (W read once per block and frame chunk, from cache) */
 #pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
             for (size_t b = 0; b < d->nblocks; ++b) {
-                void *Dt = d->slots[omp_get_thread_num()].Dt;
-                for (size_t f = 0; f < frames; ++f) {
-                    const double *P64 = H64 ? H64 + f * 3 * h : NULL;
-                    const float *P32 = H32 ? H32 + f * 3 * h : NULL;
-                    frame_offsets_t(d, P64, P32, Dt);
-                    basis_block(d, b, Dt, P64, P32, o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
+                char *Dc = d->slots[omp_get_thread_num()].Dc;
+                for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
+                    size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
+                    frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
+                    for (size_t f = f0; f < f0 + cnt; ++f)
+                        basis_block(d, b, Dc + (f - f0) * 3 * h * esz, H64 ? H64 + f * 3 * h : NULL,
+                                    H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
+                                    o32 ? o32 + f * 3 * n : NULL);
                 }
             }
         }
@@ -1058,15 +975,28 @@ cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err
     CGP_CHECK_NOT_NULL(err, d, "d");
     CGP_CHECK_NOT_NULL(err, out, "out");
     if (!d->W) return cgp_fail(err, CGP_ERR_BAD_STATE, "basis: this deformer is in solve mode (no basis)");
-    size_t q = d->n * d->h;
-    if (d->precision == CGP_DEFORMER_FLOAT32) {
-        const float *W = d->W;
-        for (size_t i = 0; i < q; ++i) out[i] = (double)W[i];
-    } else {
-        memcpy(out, d->W, q * sizeof(double));
+    const size_t R = d->R, h = d->h;
+    for (size_t i = 0; i < d->n; ++i) {
+        size_t base = (i / R) * h * R + i % R;
+        for (size_t k = 0; k < h; ++k)
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? (double)((const float *)d->W)[base + k * R]
+                                                                  : ((const double *)d->W)[base + k * R];
     }
     cgp_ok(err);
     return CGP_OK;
 }
 
-const void *cgp_deformer_basis_data(const cgp_deformer *d) { return d ? d->W : NULL; }
+cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!d->W) return cgp_fail(err, CGP_ERR_BAD_STATE, "basis: this deformer is in solve mode (no basis)");
+    const size_t R = d->R, h = d->h;
+    for (size_t i = 0; i < d->n; ++i) {
+        size_t base = (i / R) * h * R + i % R;
+        for (size_t k = 0; k < h; ++k)
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? ((const float *)d->W)[base + k * R]
+                                                                  : (float)((const double *)d->W)[base + k * R];
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}

@@ -281,7 +281,12 @@ TEST(basis_equals_solve_and_threads) {
         }
         CHECK(rs <= (p == 0 ? 1e-5 : 1e-10));
         CHECK(W[HANDLES[2] * NH + 2] == 1.0 && W[HANDLES[2] * NH + 3] == 0.0);
-        CHECK(cgp_deformer_basis_data(db) != NULL);
+        float *W32 = malloc(g.n * NH * sizeof(float));
+        CHECK_STATUS(cgp_deformer_basis_f32(db, W32, &e), CGP_OK, e);
+        int same = 1;
+        for (size_t q = 0; q < g.n * NH; ++q) same &= W32[q] == (float)W[q];
+        CHECK(same);
+        free(W32);
         free(W); free(H32); free(f1); free(f2);
         cgp_deformer_destroy(db);
     }

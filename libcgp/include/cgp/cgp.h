@@ -239,9 +239,8 @@ CGP_API cgp_status cgp_deformer_handles(const cgp_deformer *d, int64_t *out, cgp
 CGP_API cgp_status cgp_deformer_info_get(const cgp_deformer *d, cgp_deformer_info *info, cgp_error *err);
 /* Copies W (n_vertices x n_handles, row-major, float64) into out; CGP_ERR_BAD_STATE in solve mode. */
 CGP_API cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err);
-/* W in place (row-major n_vertices x n_handles, float or double per cgp_deformer_precision_in_use), valid until
- * destroy; NULL in solve mode. */
-CGP_API const void *cgp_deformer_basis_data(const cgp_deformer *d);
+/* The same as float32 (rounded when the basis is float64). */
+CGP_API cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *err);
 /* @@section deformer: end */
 
 #ifdef __cplusplus
