@@ -182,7 +182,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            ib.basis_bytes / 1e6, ib.total_bytes / 1e6);
 
     /* solve mode: supernodal vs simplicial */
-    const char *fk_name[3] = {"auto (super->simpl)", "simplicial", "supernodal"};
+    const char *fk_name[3] = {"auto", "simplicial", "supernodal"};
     double solve_med[3];
     for (int fk = 0; fk < 3; ++fk) {
         t0 = bench_now_us();

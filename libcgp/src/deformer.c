@@ -23,6 +23,7 @@
 
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
+#define AUTO_SIMPLICIAL_MAX 20000 /* free vertices up to which FACTOR_AUTO solves with simplicial LDL^T */
 
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
@@ -159,6 +160,7 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
 
 #define R32 32
 #define R64 16
+#define SERIAL_WORK 400000     /* basis products below this many multiply-adds per coordinate run serially */
 #define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
 
 static void panel_f32_generic(const float *Wt, size_t h, const float *D, float acc[3][R32]) {
@@ -647,7 +649,13 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->info.laplacian_seconds = t1 - t0;
 
     /* factorise once */
-    cm->supernodal = d->factor_kind == CGP_DEFORMER_FACTOR_SIMPLICIAL ? CHOLMOD_SIMPLICIAL : CHOLMOD_SUPERNODAL;
+    /* Measured (bench_deformer, 2 cores, OpenBLAS): supernodal factorises 2-5x faster and its h-RHS basis solve
+     * is BLAS-3; for 3-RHS per-frame solves simplicial LDL^T is ~5% faster at 9.4k vertices (and allows
+     * threaded batches) while supernodal wins above ~20k (1.6x at 40k). */
+    int super = d->factor_kind == CGP_DEFORMER_FACTOR_SUPERNODAL ||
+                (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
+                 (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
+    cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
     d->L = cholmod_l_analyze(Affu, cm);
     if (!d->L) FAIL(cholmod_status(cm, err, "analyse"));
     cholmod_l_factorize(Affu, d->L, cm);
@@ -697,10 +705,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
         cholmod_l_free_factor(&d->L, cm); /* W replaces the factor */
     } else {
-        /* per-frame solves with 3 right-hand sides: simplicial is faster (see bench_deformer) */
-        if (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO && d->L->is_super &&
-            !cholmod_l_change_factor(CHOLMOD_REAL, 1, 0, 1, 1, d->L, cm))
-            FAIL(cholmod_status(cm, err, "change factor"));
         d->supernodal_solve = d->L->is_super ? 1 : 0;
         d->info.supernodal = d->supernodal_solve;
         d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
@@ -872,6 +876,7 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
         int nt = cgp_thread_count(req, d->nblocks);
         if (nt > d->nslots) nt = d->nslots;
+        if (frames * d->n * d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
         if (frames == 1) {
             void *D = d->slots[0].Dc;
             frame_offsets_c(d, H64, H32, 1, D);

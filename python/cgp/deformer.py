@@ -32,7 +32,8 @@ class ThinShellDeformer:
     "float64"). mass: "barycentric" (default) or "voronoi". degenerate_area_tol: None (default) makes a
     degenerate triangle an error; a number >= 0 drops triangles of area <= it (see `dropped_faces`).
     threads: threads for deform/deform_sequence (0 = all cores); results do not depend on it.
-    factor: "auto" (supernodal factorisation, simplicial per-frame solves), "simplicial" or "supernodal".
+    factor: "auto" (basis mode: supernodal; solve mode: simplicial up to 20000 free vertices, else
+    supernodal), "simplicial" or "supernodal".
 
     Outputs are float64 unless a float32 `out` array (or dtype="float32" in deform_sequence) is given.
     One deformer is used by one thread at a time.

@@ -202,7 +202,8 @@ def test_gil_released_and_threads_independent(small, rng):
 def test_info_and_timings(small):
     V, F, handles = small
     info = cgp.ThinShellDeformer(V, F, handles, mode="basis").info
-    assert info["basis_bytes"] == len(V) * len(handles) * 4
+    panels = -(-len(V) // 32)  # float32 W is stored in panels of 32 rows (zero padded)
+    assert info["basis_bytes"] == panels * 32 * len(handles) * 4
     assert info["factor_seconds"] >= 0 and info["factor_nnz"] > 0
 
 

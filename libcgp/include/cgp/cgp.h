@@ -158,7 +158,8 @@ typedef enum cgp_deformer_precision {
 } cgp_deformer_precision;
 
 typedef enum cgp_deformer_factor {
-    CGP_DEFORMER_FACTOR_AUTO = 0,       /* supernodal factorisation (BLAS-3) then simplicial per-frame solves */
+    CGP_DEFORMER_FACTOR_AUTO = 0,       /* basis mode: supernodal; solve mode: simplicial up to 20000 free
+                                         * vertices, supernodal above (chosen by measurement, bench_deformer) */
     CGP_DEFORMER_FACTOR_SIMPLICIAL = 1, /* simplicial LDL^T throughout */
     CGP_DEFORMER_FACTOR_SUPERNODAL = 2  /* supernodal LL^T throughout */
 } cgp_deformer_factor;
@@ -189,7 +190,7 @@ typedef struct cgp_deformer_info {
     size_t factor_bytes;         /* approximate bytes of the factor */
     size_t basis_bytes;          /* bytes of W (0 in solve mode) */
     size_t total_bytes;          /* approximate bytes held in all (factor, basis, workspaces, copies) */
-    int supernodal;              /* 1 when the factor used for per-frame solves is supernodal */
+    int supernodal;              /* 1 when the factor is supernodal */
 } cgp_deformer_info;
 
 /* Fills *opts with the defaults listed above. opts must not be NULL. */
