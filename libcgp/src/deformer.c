@@ -36,7 +36,7 @@ typedef struct slot {
 struct cgp_deformer {
     cgp_allocator alloc;
     size_t n, h, nf, R, npanels;
-    int mode, precision, factor_kind, supernodal_solve, nslots, avx2;
+    int mode, precision, factor_kind, supernodal_solve, nslots, avx2, avx512;
     int threads;
     double *V;                  /* n x 3 rest positions */
     int64_t *handles;           /* h */
@@ -229,7 +229,68 @@ __attribute__((target("avx2,fma"))) static void panel_f64_avx2(const double *Wt,
     _mm256_storeu_pd(acc[2], z0); _mm256_storeu_pd(acc[2] + 4, z1);
     _mm256_storeu_pd(acc[2] + 8, z2); _mm256_storeu_pd(acc[2] + 12, z3);
 }
+
+/* AVX-512: two frames per pass over a panel (12 accumulators), the same per-element FMA sequence as above,
+ * so results equal the AVX2 and generic kernels bit for bit. */
+__attribute__((target("avx512f"))) static void panel2_f32_avx512(const float *Wt, size_t h, const float *D0,
+                                                                  const float *D1, float a0[3][R32],
+                                                                  float a1[3][R32]) {
+    __m512 x0 = _mm512_setzero_ps(), x1 = x0, y0 = x0, y1 = x0, z0 = x0, z1 = x0;
+    __m512 u0 = x0, u1 = x0, v0 = x0, v1 = x0, t0 = x0, t1 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const float *w = Wt + j * R32;
+        __m512 w0 = _mm512_loadu_ps(w), w1 = _mm512_loadu_ps(w + 16);
+        __m512 b = _mm512_set1_ps(D0[3 * j]);
+        x0 = _mm512_fmadd_ps(w0, b, x0); x1 = _mm512_fmadd_ps(w1, b, x1);
+        b = _mm512_set1_ps(D0[3 * j + 1]);
+        y0 = _mm512_fmadd_ps(w0, b, y0); y1 = _mm512_fmadd_ps(w1, b, y1);
+        b = _mm512_set1_ps(D0[3 * j + 2]);
+        z0 = _mm512_fmadd_ps(w0, b, z0); z1 = _mm512_fmadd_ps(w1, b, z1);
+        b = _mm512_set1_ps(D1[3 * j]);
+        u0 = _mm512_fmadd_ps(w0, b, u0); u1 = _mm512_fmadd_ps(w1, b, u1);
+        b = _mm512_set1_ps(D1[3 * j + 1]);
+        v0 = _mm512_fmadd_ps(w0, b, v0); v1 = _mm512_fmadd_ps(w1, b, v1);
+        b = _mm512_set1_ps(D1[3 * j + 2]);
+        t0 = _mm512_fmadd_ps(w0, b, t0); t1 = _mm512_fmadd_ps(w1, b, t1);
+    }
+    _mm512_storeu_ps(a0[0], x0); _mm512_storeu_ps(a0[0] + 16, x1);
+    _mm512_storeu_ps(a0[1], y0); _mm512_storeu_ps(a0[1] + 16, y1);
+    _mm512_storeu_ps(a0[2], z0); _mm512_storeu_ps(a0[2] + 16, z1);
+    _mm512_storeu_ps(a1[0], u0); _mm512_storeu_ps(a1[0] + 16, u1);
+    _mm512_storeu_ps(a1[1], v0); _mm512_storeu_ps(a1[1] + 16, v1);
+    _mm512_storeu_ps(a1[2], t0); _mm512_storeu_ps(a1[2] + 16, t1);
+}
+
+__attribute__((target("avx512f"))) static void panel2_f64_avx512(const double *Wt, size_t h, const double *D0,
+                                                                  const double *D1, double a0[3][R64],
+                                                                  double a1[3][R64]) {
+    __m512d x0 = _mm512_setzero_pd(), x1 = x0, y0 = x0, y1 = x0, z0 = x0, z1 = x0;
+    __m512d u0 = x0, u1 = x0, v0 = x0, v1 = x0, t0 = x0, t1 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const double *w = Wt + j * R64;
+        __m512d w0 = _mm512_loadu_pd(w), w1 = _mm512_loadu_pd(w + 8);
+        __m512d b = _mm512_set1_pd(D0[3 * j]);
+        x0 = _mm512_fmadd_pd(w0, b, x0); x1 = _mm512_fmadd_pd(w1, b, x1);
+        b = _mm512_set1_pd(D0[3 * j + 1]);
+        y0 = _mm512_fmadd_pd(w0, b, y0); y1 = _mm512_fmadd_pd(w1, b, y1);
+        b = _mm512_set1_pd(D0[3 * j + 2]);
+        z0 = _mm512_fmadd_pd(w0, b, z0); z1 = _mm512_fmadd_pd(w1, b, z1);
+        b = _mm512_set1_pd(D1[3 * j]);
+        u0 = _mm512_fmadd_pd(w0, b, u0); u1 = _mm512_fmadd_pd(w1, b, u1);
+        b = _mm512_set1_pd(D1[3 * j + 1]);
+        v0 = _mm512_fmadd_pd(w0, b, v0); v1 = _mm512_fmadd_pd(w1, b, v1);
+        b = _mm512_set1_pd(D1[3 * j + 2]);
+        t0 = _mm512_fmadd_pd(w0, b, t0); t1 = _mm512_fmadd_pd(w1, b, t1);
+    }
+    _mm512_storeu_pd(a0[0], x0); _mm512_storeu_pd(a0[0] + 8, x1);
+    _mm512_storeu_pd(a0[1], y0); _mm512_storeu_pd(a0[1] + 8, y1);
+    _mm512_storeu_pd(a0[2], z0); _mm512_storeu_pd(a0[2] + 8, z1);
+    _mm512_storeu_pd(a1[0], u0); _mm512_storeu_pd(a1[0] + 8, u1);
+    _mm512_storeu_pd(a1[1], v0); _mm512_storeu_pd(a1[1] + 8, v1);
+    _mm512_storeu_pd(a1[2], t0); _mm512_storeu_pd(a1[2] + 8, t1);
+}
 #endif
+
 
 /* ------------------------------------------------------------------------------------------------ */
 /* set-up                                                                                           */
@@ -552,6 +613,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 #if CGP_DEF_X86
     __builtin_cpu_init();
     d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
 #endif
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
 
@@ -764,45 +826,19 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
         }
 }
 
-/* Rows of block b for one frame (offsets D in the basis precision), then the exact handle rows. */
-static void basis_block(const cgp_deformer *d, size_t b, const void *D, const double *P64, const float *P32,
-                        double *o64, float *o32) {
-    const size_t R = d->R, h = d->h, n = d->n;
-    size_t p0 = b * (BLOCK_ROWS / R), p1 = p0 + BLOCK_ROWS / R;
-    if (p1 > d->npanels) p1 = d->npanels;
-    for (size_t p = p0; p < p1; ++p) {
-        size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
-        const double *V = d->V + 3 * i0;
-        if (d->precision == CGP_DEFORMER_FLOAT32) {
-            float acc[3][R32];
-            const float *Wt = (const float *)d->W + p * h * R;
-#if CGP_DEF_X86
-            if (d->avx2) panel_f32_avx2(Wt, h, D, acc);
-            else
-#endif
-                panel_f32_generic(Wt, h, D, acc);
-            if (o64)
-                for (size_t r = 0; r < cnt; ++r)
-                    for (int c = 0; c < 3; ++c) o64[3 * (i0 + r) + c] = V[3 * r + c] + (double)acc[c][r];
-            else
-                for (size_t r = 0; r < cnt; ++r)
-                    for (int c = 0; c < 3; ++c) o32[3 * (i0 + r) + c] = (float)(V[3 * r + c] + (double)acc[c][r]);
-        } else {
-            double acc[3][R64];
-            const double *Wt = (const double *)d->W + p * h * R;
-#if CGP_DEF_X86
-            if (d->avx2) panel_f64_avx2(Wt, h, D, acc);
-            else
-#endif
-                panel_f64_generic(Wt, h, D, acc);
-            if (o64)
-                for (size_t r = 0; r < cnt; ++r)
-                    for (int c = 0; c < 3; ++c) o64[3 * (i0 + r) + c] = V[3 * r + c] + acc[c][r];
-            else
-                for (size_t r = 0; r < cnt; ++r)
-                    for (int c = 0; c < 3; ++c) o32[3 * (i0 + r) + c] = (float)(V[3 * r + c] + acc[c][r]);
+static void write_rows(const cgp_deformer *d, size_t i0, size_t cnt, const float *a32, const double *a64,
+                       size_t R, double *o64, float *o32) {
+    const double *V = d->V + 3 * i0;
+    for (size_t r = 0; r < cnt; ++r)
+        for (int c = 0; c < 3; ++c) {
+            double v = V[3 * r + c] + (a32 ? (double)a32[(size_t)c * R + r] : a64[(size_t)c * R + r]);
+            if (o64) o64[3 * (i0 + r) + c] = v;
+            else o32[3 * (i0 + r) + c] = (float)v;
         }
-    }
+}
+
+static void write_handles(const cgp_deformer *d, size_t b, const double *P64, const float *P32, double *o64,
+                          float *o32) {
     for (size_t j = d->block_h[b]; j < d->block_h[b + 1]; ++j) {
         size_t v = (size_t)d->hs_vert[j], k = (size_t)d->hs_k[j];
         for (int c = 0; c < 3; ++c) {
@@ -810,6 +846,50 @@ static void basis_block(const cgp_deformer *d, size_t b, const void *D, const do
             else o32[3 * v + c] = P32 ? P32[3 * k + c] : (float)P64[3 * k + c];
         }
     }
+}
+
+/* Rows of block b for nfr (1 or 2) frames: offsets D[f] in the basis precision, positions P64/P32[f], outputs
+ * o64/o32[f]; then the exact handle rows. */
+static void basis_block(const cgp_deformer *d, size_t b, int nfr, const void *const *D, const double *const *P64,
+                        const float *const *P32, double *const *o64, float *const *o32) {
+    const size_t R = d->R, h = d->h, n = d->n;
+    size_t p0 = b * (BLOCK_ROWS / R), p1 = p0 + BLOCK_ROWS / R;
+    if (p1 > d->npanels) p1 = d->npanels;
+    for (size_t p = p0; p < p1; ++p) {
+        size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
+        if (d->precision == CGP_DEFORMER_FLOAT32) {
+            float acc[2][3][R32];
+            const float *Wt = (const float *)d->W + p * h * R;
+#if CGP_DEF_X86
+            if (nfr == 2 && d->avx512) panel2_f32_avx512(Wt, h, D[0], D[1], acc[0], acc[1]);
+            else
+#endif
+                for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                    if (d->avx2) panel_f32_avx2(Wt, h, D[f], acc[f]);
+                    else
+#endif
+                        panel_f32_generic(Wt, h, D[f], acc[f]);
+                }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, &acc[f][0][0], NULL, R, o64[f], o32[f]);
+        } else {
+            double acc[2][3][R64];
+            const double *Wt = (const double *)d->W + p * h * R;
+#if CGP_DEF_X86
+            if (nfr == 2 && d->avx512) panel2_f64_avx512(Wt, h, D[0], D[1], acc[0], acc[1]);
+            else
+#endif
+                for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                    if (d->avx2) panel_f64_avx2(Wt, h, D[f], acc[f]);
+                    else
+#endif
+                        panel_f64_generic(Wt, h, D[f], acc[f]);
+                }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, NULL, &acc[f][0][0], R, o64[f], o32[f]);
+        }
+    }
+    for (int f = 0; f < nfr; ++f) write_handles(d, b, P64[f], P32[f], o64[f], o32[f]);
 }
 
 /* One frame in solve mode with the workspaces of slot sl. */
@@ -878,13 +958,15 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         if (nt > d->nslots) nt = d->nslots;
         if (frames * d->n * d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
         if (frames == 1) {
-            void *D = d->slots[0].Dc;
-            frame_offsets_c(d, H64, H32, 1, D);
+            const void *D[1] = {d->slots[0].Dc};
+            double *O64[1] = {o64};
+            float *O32[1] = {o32};
+            frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
             if (nt == 1) {
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, D, H64, H32, o64, o32);
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
             } else {
 #pragma omp parallel for num_threads(nt) schedule(static)
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, D, H64, H32, o64, o32);
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
             }
         } else {
             /* each thread takes whole row blocks (W read once per block and frame chunk, from cache) */
@@ -894,10 +976,22 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
                 for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
                     size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
                     frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
-                    for (size_t f = f0; f < f0 + cnt; ++f)
-                        basis_block(d, b, Dc + (f - f0) * 3 * h * esz, H64 ? H64 + f * 3 * h : NULL,
-                                    H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
-                                    o32 ? o32 + f * 3 * n : NULL);
+                    for (size_t f = f0; f < f0 + cnt; f += 2) {
+                        int nfr = f + 1 < f0 + cnt ? 2 : 1;
+                        const void *D[2];
+                        const double *P64[2];
+                        const float *P32[2];
+                        double *O64[2];
+                        float *O32[2];
+                        for (int q = 0; q < nfr; ++q) {
+                            D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
+                            P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
+                            P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
+                            O64[q] = o64 ? o64 + (f + (size_t)q) * 3 * n : NULL;
+                            O32[q] = o32 ? o32 + (f + (size_t)q) * 3 * n : NULL;
+                        }
+                        basis_block(d, b, nfr, D, P64, P32, O64, O32);
+                    }
                 }
             }
         }
