@@ -116,6 +116,13 @@ static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F)
     return H;
 }
 
+/* OpenBLAS worker threads spin for ~0.1 s after a BLAS call (CHOLMOD supernodal set-up); let them sleep so
+ * that 2-thread frames are not measured against spinning threads of the same process. */
+static void settle(void) {
+    struct timespec ts = {0, 300 * 1000 * 1000};
+    nanosleep(&ts, NULL);
+}
+
 static cgp_deformer *make(const mesh *g, const int64_t *h, size_t nh, int mode, int prec, int factor,
                           int threads) {
     cgp_deformer_opts o;
@@ -130,6 +137,7 @@ static cgp_deformer *make(const mesh *g, const int64_t *h, size_t nh, int mode, 
         fprintf(stderr, "create failed: %s\n", e.msg);
         exit(1);
     }
+    settle();
     return d;
 }
 
@@ -210,6 +218,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
 
     /* single frames, basis mode */
     cgp_deformer *db1 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 1);
+    settle();
     bench_stats b1 = time_frames(db1, H, nh, F, out);
     bench_stats b2 = time_frames(db, H, nh, F, out);
     bench_stats b2f = time_frames_f32(db, H32, nh, F, out32);
@@ -243,12 +252,14 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
         times[r] = bench_now_us() - ts;
     }
     bench_stats ps = bench_summarise(times, (size_t)REPS);
+    settle();
     for (int r = 0; r < REPS; ++r) {
         double ts = bench_now_us();
         dgemm_("N", "N", &i3, &in, &ih, &done, D64 + (r % F) * 3 * nh, &i3, W64, &ih, &dzero, out, &i3, 1, 1);
         times[r] = bench_now_us() - ts;
     }
     bench_stats pd = bench_summarise(times, (size_t)REPS);
+    settle();
     printf("basis f32 frame, 1 thread        median %8.1f us  p99 %8.1f us | peer sgemm median %8.1f us  ratio %.2f\n",
            b1.median, b1.p99, ps.median, b1.median / ps.median);
     printf("basis f32 frame, 2 threads       median %8.1f us  p99 %8.1f us | peer sgemm median %8.1f us  ratio %.2f\n",

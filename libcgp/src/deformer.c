@@ -965,7 +965,7 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
             if (nt == 1) {
                 for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
             } else {
-#pragma omp parallel for num_threads(nt) schedule(static)
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
                 for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
             }
         } else {
