@@ -3,6 +3,7 @@
 #include "common.hpp"
 
 #include <cstring>
+#include <mutex>
 #include <string>
 
 namespace cgp_py {
@@ -11,9 +12,12 @@ namespace {
 
 using deformer_ptr = unique_handle<cgp_deformer, cgp_deformer_destroy>;
 
+// The C deformer is one-thread-at-a-time (it owns its workspaces); the GIL is released during calls, so a
+// mutex serialises calls from several Python threads on the same object.
 struct Deformer {
     deformer_ptr d;
     size_t n = 0, h = 0;
+    std::mutex mu;
 };
 
 // A caller-supplied output array: C-contiguous, writable, float32 or float64, of the given shape.
@@ -45,12 +49,14 @@ py::array deform(Deformer &self, const py::handle &P_obj, const py::object &out_
         require_shape(P, "handle_positions", {h, 3});
         float *o = static_cast<float *>(out.mutable_data());
         py::gil_scoped_release nogil;
+        std::lock_guard<std::mutex> lock(self.mu);
         s = cgp_deformer_deform_f32(self.d.get(), P.data(), o, &err);
     } else {
         darray P = to_darray(P_obj, "handle_positions");
         require_shape(P, "handle_positions", {h, 3});
         double *o = static_cast<double *>(out.mutable_data());
         py::gil_scoped_release nogil;
+        std::lock_guard<std::mutex> lock(self.mu);
         s = cgp_deformer_deform(self.d.get(), P.data(), o, &err);
     }
     check(s, err);
@@ -84,12 +90,14 @@ py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object
         require_shape(H, "H", {F, h, 3});
         float *o = static_cast<float *>(out.mutable_data());
         py::gil_scoped_release nogil;
+        std::lock_guard<std::mutex> lock(self.mu);
         s = cgp_deformer_deform_batch_f32(self.d.get(), (size_t)F, H.data(), o, threads, &err);
     } else {
         darray H = to_darray(H_obj, "H");
         require_shape(H, "H", {F, h, 3});
         double *o = static_cast<double *>(out.mutable_data());
         py::gil_scoped_release nogil;
+        std::lock_guard<std::mutex> lock(self.mu);
         s = cgp_deformer_deform_batch(self.d.get(), (size_t)F, H.data(), o, threads, &err);
     }
     check(s, err);

@@ -956,7 +956,7 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
         int nt = cgp_thread_count(req, d->nblocks);
         if (nt > d->nslots) nt = d->nslots;
-        if (frames * d->n * d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
+        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
         if (frames == 1) {
             const void *D[1] = {d->slots[0].Dc};
             double *O64[1] = {o64};

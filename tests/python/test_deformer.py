@@ -199,6 +199,25 @@ def test_gil_released_and_threads_independent(small, rng):
     np.testing.assert_array_equal(results["a"], results["b"])
 
 
+@pytest.mark.parametrize("mode", ["solve", "basis"])
+def test_one_deformer_from_several_threads(small, rng, mode):
+    V, F, handles = small
+    d = cgp.ThinShellDeformer(V, F, handles, mode=mode)
+    P = [offsets(rng, V, handles) for _ in range(4)]
+    expected = [d.deform(p) for p in P]
+    got = [None] * 4
+
+    def work(i):
+        for _ in range(50):
+            got[i] = d.deform(P[i])
+
+    ts = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    [t.start() for t in ts]
+    [t.join() for t in ts]
+    for g, e in zip(got, expected):
+        np.testing.assert_array_equal(g, e)
+
+
 def test_info_and_timings(small):
     V, F, handles = small
     info = cgp.ThinShellDeformer(V, F, handles, mode="basis").info

@@ -177,7 +177,8 @@ typedef struct cgp_deformer_opts {
      * with degenerate_area_tol >= 0 every triangle of area <= max(tol, that bound) is dropped and counted
      * (cgp_deformer_dropped_faces). */
     double degenerate_area_tol;
-    int threads;                 /* threads for deform / deform_batch and setup (0 = all cores) */
+    int threads;                 /* threads for deform / deform_batch (0 = all cores); workspaces are made
+                                  * for this many (CHOLMOD and OpenBLAS thread themselves in create) */
     const cgp_allocator *allocator; /* NULL = malloc/free */
 } cgp_deformer_opts;
 
@@ -211,7 +212,10 @@ CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_
 CGP_API void cgp_deformer_destroy(cgp_deformer *d);
 
 /* One frame: handle_positions (n_handles x 3, in the order of `handles`, finite) -> vertices_out
- * (n_vertices x 3). Allocates nothing; uses up to opts.threads threads in basis mode, one in solve mode. */
+ * (n_vertices x 3). Allocates nothing; uses up to opts.threads threads in basis mode (serially for small
+ * meshes), one in solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
+ * (AVX2, AVX-512 and the portable path agree bit for bit), so results never depend on threads or batching.
+ * Solve mode: cholmod_solve2 on preallocated X/Y/E workspaces. No alignment is required of any buffer. */
 CGP_API cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
                                        cgp_error *err);
 /* The same with float32 inputs and outputs (for game engines); arithmetic as in cgp_deformer_deform. */
@@ -219,8 +223,10 @@ CGP_API cgp_status cgp_deformer_deform_f32(cgp_deformer *d, const float *handle_
                                            cgp_error *err);
 
 /* `frames` frames at once: H (frames x n_handles x 3) -> out (frames x n_vertices x 3). Threaded with up to
- * `threads` threads (0 = opts.threads); results are bit-identical to cgp_deformer_deform frame by frame and
- * for any thread count. Allocates nothing. In basis mode rows of W are blocked so W is read once per block. */
+ * `threads` threads (0 = opts.threads, capped at opts.threads' workspaces); results are bit-identical to
+ * cgp_deformer_deform frame by frame and for any thread count. Allocates nothing. Basis mode: blocks of 256
+ * rows of W stay in cache while all frames pass over them (the whole sequence is one blocked GEMM); solve
+ * mode: frames are spread over threads (one thread when the factor is supernodal, whose solves call BLAS). */
 CGP_API cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, const double *H, double *out,
                                              int threads, cgp_error *err);
 /* float32 in and out; results equal cgp_deformer_deform_f32 frame by frame. */
