@@ -826,10 +826,57 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
         }
 }
 
+#if CGP_DEF_X86
+/* out rows r..r+3 = V + acc, interleaving x, y, z with permutes: the same double arithmetic as the scalar loop. */
+__attribute__((target("avx2,fma"))) static size_t write_rows_avx2(const double *V, size_t cnt, const float *a32,
+                                                                   const double *a64, size_t R, double *o64,
+                                                                   float *o32) {
+    size_t r = 0;
+    for (; r + 4 <= cnt; r += 4) {
+        __m256d X, Y, Z;
+        if (a32) {
+            X = _mm256_cvtps_pd(_mm_loadu_ps(a32 + r));
+            Y = _mm256_cvtps_pd(_mm_loadu_ps(a32 + R + r));
+            Z = _mm256_cvtps_pd(_mm_loadu_ps(a32 + 2 * R + r));
+        } else {
+            X = _mm256_loadu_pd(a64 + r);
+            Y = _mm256_loadu_pd(a64 + R + r);
+            Z = _mm256_loadu_pd(a64 + 2 * R + r);
+        }
+        /* (x0 y0 z0 x1) (y1 z1 x2 y2) (z2 x3 y3 z3) */
+        __m256d q0 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(X, 0x40), _mm256_permute4x64_pd(Y, 0x00), 0x2),
+                                     _mm256_permute4x64_pd(Z, 0x00), 0x4);
+        __m256d q1 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(Y, 0x81), _mm256_permute4x64_pd(Z, 0x04), 0x2),
+                                     _mm256_permute4x64_pd(X, 0x20), 0x4);
+        __m256d q2 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(Z, 0xC2), _mm256_permute4x64_pd(X, 0x0C), 0x2),
+                                     _mm256_permute4x64_pd(Y, 0x30), 0x4);
+        const double *v = V + 3 * r;
+        q0 = _mm256_add_pd(_mm256_loadu_pd(v), q0);
+        q1 = _mm256_add_pd(_mm256_loadu_pd(v + 4), q1);
+        q2 = _mm256_add_pd(_mm256_loadu_pd(v + 8), q2);
+        if (o64) {
+            _mm256_storeu_pd(o64 + 3 * r, q0);
+            _mm256_storeu_pd(o64 + 3 * r + 4, q1);
+            _mm256_storeu_pd(o64 + 3 * r + 8, q2);
+        } else {
+            _mm_storeu_ps(o32 + 3 * r, _mm256_cvtpd_ps(q0));
+            _mm_storeu_ps(o32 + 3 * r + 4, _mm256_cvtpd_ps(q1));
+            _mm_storeu_ps(o32 + 3 * r + 8, _mm256_cvtpd_ps(q2));
+        }
+    }
+    return r;
+}
+#endif
+
 static void write_rows(const cgp_deformer *d, size_t i0, size_t cnt, const float *a32, const double *a64,
                        size_t R, double *o64, float *o32) {
     const double *V = d->V + 3 * i0;
-    for (size_t r = 0; r < cnt; ++r)
+    size_t r0 = 0;
+#if CGP_DEF_X86
+    if (d->avx2)
+        r0 = write_rows_avx2(V, cnt, a32, a64, R, o64 ? o64 + 3 * i0 : NULL, o32 ? o32 + 3 * i0 : NULL);
+#endif
+    for (size_t r = r0; r < cnt; ++r)
         for (int c = 0; c < 3; ++c) {
             double v = V[3 * r + c] + (a32 ? (double)a32[(size_t)c * R + r] : a64[(size_t)c * R + r]);
             if (o64) o64[3 * (i0 + r) + c] = v;
