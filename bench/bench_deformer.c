@@ -1,7 +1,8 @@
 /* Deformer benchmark: set-up (Laplacian, factorisation, basis), single-frame latency (median, p99) and a
  * 500-frame batch, for ~2.5k, 9.4k (the real ICT face when ../shared/data is present, else a grid) and 40k
  * vertices with 90 handles; memory. Peers measured in the same run: OpenBLAS sgemm/dgemm on the same basis
- * (what numpy's W @ D calls) and CHOLMOD's allocating cholmod_l_solve on the same factor.
+ * (what numpy's W @ D calls; one sgemm for a whole sequence), and for solve mode the three factor kinds
+ * against each other (bench_deformer.py has scipy's splu as the sparse peer).
  * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions;
  * CGP_BENCH_ONLY=1|2|3: only the 2.5k, 9.4k or 40k case) */
 #define _POSIX_C_SOURCE 200809L
@@ -225,8 +226,9 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     cgp_deformer *db64 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
     bench_stats b64 = time_frames(db64, H, nh, F, out);
 
-    /* peer: OpenBLAS sgemm on the same W (n x h row-major = h x n col-major): D^T(3 x h) ... computed as
-     * C (3 x n, col-major) = D^T (3 x h) * W^T (h x n); the same arithmetic as numpy's W @ D (no V added). */
+    /* peer: OpenBLAS sgemm/dgemm on the same W, what numpy's W @ D runs (without adding V). Row-major W (n x h)
+     * is W^T (h x n) col-major and row-major D (h x 3) is D^T (3 x h) col-major, so the row-major n x 3
+     * product is C (3 x n col-major) = D^T W^T. */
     float *W = malloc(n * nh * sizeof(float));
     double *W64 = malloc(n * nh * sizeof(double));
     cgp_deformer_basis_f32(db, W, &e);
@@ -242,8 +244,6 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     int in = (int)n, ih = (int)nh, i3 = 3;
     float one = 1, zero = 0;
     double done = 1, dzero = 0;
-    /* W^T as col-major h x n is W row-major; C = D^T W^T : m=3? Use C(n x 3 col-major... ) instead:
-     * out (n x 3 row-major) = (3 x n col-major) = D^T(3 x h, from D h x 3 row-major = 3 x h col-major) * W^T */
     for (int r = 0; r < 10; ++r)
         sgemm_("N", "N", &i3, &in, &ih, &one, D32, &i3, W, &ih, &zero, out32, &i3, 1, 1);
     for (int r = 0; r < REPS; ++r) {
@@ -271,44 +271,38 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us; simplicial/supernodal solve ratio %.2f\n",
            solve_med[0], b2.median, solve_med[1] / solve_med[2]);
 
-    /* batch of F frames */
+    /* batch of F frames; peer: one sgemm for the whole sequence, (3F x n col-major) = D_all^T (3F x h) * W^T,
+     * with D_all^T laid out outside the timed region */
     int reps_b = REPS >= 400 ? 7 : 3;
-    double tbest[4] = {1e30, 1e30, 1e30, 1e30}, tmed[4][7];
+    double tb[4][7];
     int iF = (int)(3 * F);
-    for (int r = 0; r < reps_b; ++r) {
-        double ta = bench_now_us();
-        cgp_deformer_deform_batch(db, F, H, out, 2, &e);
-        tmed[0][r] = (bench_now_us() - ta) / (double)F;
-        ta = bench_now_us();
-        cgp_deformer_deform_batch_f32(db, F, H32, out32, 2, &e);
-        tmed[1][r] = (bench_now_us() - ta) / (double)F;
-        ta = bench_now_us();
-        cgp_deformer_deform_batch_f32(db, F, H32, out32, 1, &e);
-        tmed[2][r] = (bench_now_us() - ta) / (double)F;
-        /* peer: one sgemm for the sequence: (3F x n col-major) = D_all^T (3F x h) * W^T; D_all^T col-major
-         * 3F x h needs the offsets laid out by handle: build it outside the timed region */
-        (void)iF;
-        for (int q = 0; q < 4; ++q) tbest[q] = fmin(tbest[q], tmed[q < 3 ? q : 0][r]);
-    }
-    float *DT = malloc(F * 3 * nh * sizeof(float)); /* (3F x h) col-major: DT[k * 3F + 3f + c] */
+    float *DT = malloc(F * 3 * nh * sizeof(float)); /* DT[k * 3F + 3f + c] */
     for (size_t f = 0; f < F; ++f)
         for (size_t k = 0; k < nh; ++k)
             for (int c = 0; c < 3; ++c) DT[k * 3 * F + 3 * f + c] = D32[(f * nh + k) * 3 + c];
     for (int r = 0; r < reps_b; ++r) {
         double ta = bench_now_us();
+        cgp_deformer_deform_batch(db, F, H, out, 2, &e);
+        tb[0][r] = (bench_now_us() - ta) / (double)F;
+        ta = bench_now_us();
+        cgp_deformer_deform_batch_f32(db, F, H32, out32, 2, &e);
+        tb[1][r] = (bench_now_us() - ta) / (double)F;
+        ta = bench_now_us();
+        cgp_deformer_deform_batch_f32(db, F, H32, out32, 1, &e);
+        tb[2][r] = (bench_now_us() - ta) / (double)F;
+    }
+    settle();
+    for (int r = 0; r < reps_b; ++r) {
+        double ta = bench_now_us();
         sgemm_("N", "N", &iF, &in, &ih, &one, DT, &iF, W, &ih, &zero, out32, &iF, 1, 1);
-        tmed[3][r] = (bench_now_us() - ta) / (double)F;
+        tb[3][r] = (bench_now_us() - ta) / (double)F;
     }
-    for (int q = 0; q < 4; ++q) {
-        bench_stats s = bench_summarise(tmed[q], (size_t)reps_b);
-        tmed[q][0] = s.median;
-    }
-    printf("batch %zu frames f64 out, 2t      median %8.1f us/frame | peer sgemm (f32, 1 GEMM) %8.1f us/frame  ratio %.2f\n",
-           F, tmed[0][0], tmed[3][0], tmed[0][0] / tmed[3][0]);
-    printf("batch %zu frames f32 out, 2t      median %8.1f us/frame | peer sgemm (f32, 1 GEMM) %8.1f us/frame  ratio %.2f\n",
-           F, tmed[1][0], tmed[3][0], tmed[1][0] / tmed[3][0]);
-    printf("batch %zu frames f32 out, 1t      median %8.1f us/frame\n", F, tmed[2][0]);
-    (void)tbest;
+    bench_stats sb[4];
+    for (int q = 0; q < 4; ++q) sb[q] = bench_summarise(tb[q], (size_t)reps_b);
+    const char *lab[3] = {"f64 out, 2t", "f32 out, 2t", "f32 out, 1t"};
+    for (int q = 0; q < 3; ++q)
+        printf("batch %zu frames %s     median %8.1f us/frame  p99 %8.1f | peer sgemm (1 GEMM, f32) %8.1f us/frame  ratio %.2f\n",
+               F, lab[q], sb[q].median, sb[q].p99, sb[3].median, sb[q].median / sb[3].median);
     free(DT); free(D32); free(D64); free(W); free(W64);
     cgp_deformer_destroy(db);
     cgp_deformer_destroy(db1);
