@@ -138,7 +138,6 @@ static cgp_deformer *make(const mesh *g, const int64_t *h, size_t nh, int mode, 
         fprintf(stderr, "create failed: %s\n", e.msg);
         exit(1);
     }
-    settle();
     return d;
 }
 
@@ -183,6 +182,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     double t0 = bench_now_us();
     cgp_deformer *db = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 2);
     double setup_ms = (bench_now_us() - t0) * 1e-3;
+    settle();
     cgp_deformer_info ib;
     cgp_deformer_info_get(db, &ib, &e);
     printf("setup basis f32      total %8.1f ms  (laplacian %.1f ms, factor %.1f ms, basis %.1f ms); "
@@ -197,6 +197,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
         t0 = bench_now_us();
         cgp_deformer *ds = make(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
         double st = (bench_now_us() - t0) * 1e-3;
+        settle();
         cgp_deformer_info is;
         cgp_deformer_info_get(ds, &is, &e);
         bench_stats s = time_frames(ds, H, nh, F, out);

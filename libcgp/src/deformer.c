@@ -718,6 +718,11 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                 (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
                  (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
     cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
+    /* fill-reducing ordering: the better of AMD and METIS (METIS: ~8% less fill on the ICT face) */
+    cm->nmethods = 2;
+    cm->method[0].ordering = CHOLMOD_AMD;
+    cm->method[1].ordering = CHOLMOD_METIS;
+    cm->postorder = 1;
     d->L = cholmod_l_analyze(Affu, cm);
     if (!d->L) FAIL(cholmod_status(cm, err, "analyse"));
     cholmod_l_factorize(Affu, d->L, cm);
