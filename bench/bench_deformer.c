@@ -220,11 +220,11 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
 
     /* single frames, basis mode */
     cgp_deformer *db1 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 1);
+    cgp_deformer *db64 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
     settle();
     bench_stats b1 = time_frames(db1, H, nh, F, out);
     bench_stats b2 = time_frames(db, H, nh, F, out);
     bench_stats b2f = time_frames_f32(db, H32, nh, F, out32);
-    cgp_deformer *db64 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
     bench_stats b64 = time_frames(db64, H, nh, F, out);
 
     /* peer: OpenBLAS sgemm/dgemm on the same W, what numpy's W @ D runs (without adding V). Row-major W (n x h)
