@@ -188,7 +188,7 @@ typedef struct cgp_deformer_info {
     double factor_seconds;       /* CHOLMOD analyse + factorise */
     double basis_seconds;        /* the h-RHS solve for W (0 in solve mode) */
     size_t factor_nnz;           /* entries of the Cholesky factor */
-    size_t factor_bytes;         /* approximate bytes of the factor */
+    size_t factor_bytes;         /* approximate bytes of the factor held (0 in basis mode: freed) */
     size_t basis_bytes;          /* bytes of W (0 in solve mode) */
     size_t total_bytes;          /* approximate bytes held in all (factor, basis, workspaces, copies) */
     int supernodal;              /* 1 when the factor is supernodal */
@@ -203,7 +203,10 @@ CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
  * Rejected with CGP_ERR_INVALID_ARG and a message naming the culprit: bad counts or indices, repeated
  * handles, degenerate triangles (see opts), non-manifold edges (shared by more than two faces), a connected
  * component (or a vertex in no face) without any handle; NaN/Inf positions give CGP_ERR_NONFINITE.
- * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy. */
+ * CGP_ERR_NOT_POSDEF if CHOLMOD still finds A_ff not positive definite (badly shaped meshes). The ordering is
+ * the better of AMD and METIS. In basis mode the factor is freed once W is computed.
+ * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy.
+ * Thread-safety: creating deformers from several threads at once is safe (no global state is touched). */
 CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
                                        size_t n_handles, const int64_t *handles, const cgp_deformer_opts *opts,
                                        cgp_deformer **out, cgp_error *err);
