@@ -14,7 +14,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+/* CGP_DEFORMER_NO_SIMD: build only the portable kernels (they give the same results, with fmaf/fma). */
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(CGP_DEFORMER_NO_SIMD)
 #  define CGP_DEF_X86 1
 #  include <immintrin.h>
 #else
