@@ -720,8 +720,10 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                 (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
                  (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
     cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
-    /* fill-reducing ordering: the better of AMD and METIS (METIS: ~8% less fill on the ICT face) */
-    cm->nmethods = 2;
+    /* fill-reducing ordering. Solve mode: the better of AMD and METIS (METIS: 8% less fill on the ICT face,
+     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode: AMD (the factor is
+     * used once, for the h right-hand sides). */
+    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE ? 2 : 1;
     cm->method[0].ordering = CHOLMOD_AMD;
     cm->method[1].ordering = CHOLMOD_METIS;
     cm->postorder = 1;

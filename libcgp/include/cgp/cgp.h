@@ -204,7 +204,7 @@ CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
  * handles, degenerate triangles (see opts), non-manifold edges (shared by more than two faces), a connected
  * component (or a vertex in no face) without any handle; NaN/Inf positions give CGP_ERR_NONFINITE.
  * CGP_ERR_NOT_POSDEF if CHOLMOD still finds A_ff not positive definite (badly shaped meshes). The ordering is
- * the better of AMD and METIS. In basis mode the factor is freed once W is computed.
+ * the better of AMD and METIS in solve mode, AMD in basis mode, where the factor is freed once W is computed.
  * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy.
  * Thread-safety: creating deformers from several threads at once is safe (no global state is touched). */
 CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
