@@ -9,6 +9,7 @@ pybind11_add_module(_cgp
   cgp_module.cpp
   bind_region_model.cpp
   bind_solver.cpp
+  bind_deformer.cpp
 )
 target_link_libraries(_cgp PRIVATE cgp::cgp)
 target_compile_definitions(_cgp PRIVATE CGP_VERSION_INFO="${PROJECT_VERSION}")

@@ -119,4 +119,5 @@ PYBIND11_MODULE(_cgp, m) {
     // @@bindings: one bind_<concept>(m) call per concept, below.
     cgp_py::bind_region_model(m);
     cgp_py::bind_solver(m);
+    cgp_py::bind_deformer(m);
 }

@@ -47,5 +47,6 @@ template <class T, void (*Destroy)(T *)> using unique_handle = std::unique_ptr<T
 void bind_core(py::module_ &m);
 void bind_region_model(py::module_ &m);
 void bind_solver(py::module_ &m);
+void bind_deformer(py::module_ &m);
 
 }  // namespace cgp_py

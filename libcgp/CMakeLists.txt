@@ -8,6 +8,7 @@ add_library(cgp
   src/region_model.c
   src/constraints.c
   src/solver.c
+  src/deformer.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

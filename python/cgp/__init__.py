@@ -27,3 +27,6 @@ __all__ += ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions",
             "MouthHeight", "EyeOpenness", "BrowHeight", "MarkerPosition", "constraints_to_json",
             "constraints_from_json", "SolveReport", "solve", "solve_sequence", "solve_features",
             "solve_features_sequence"]
+from .deformer import ThinShellDeformer
+from .mesh_io import read_obj, write_obj
+__all__ += ["ThinShellDeformer", "read_obj", "write_obj"]

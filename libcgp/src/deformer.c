@@ -1,0 +1,1157 @@
+/* Linear thin-shell deformer on CHOLMOD: cotangent Laplacian, lumped mass, the free-vertex system factorised
+ * once, per-frame solves (solve mode) or a precomputed linear basis (basis mode). See cgp.h, section deformer.
+ *
+ * Model (Botsch & Sorkine's linear variational deformation, the linear thin shell of Bickel et al. 2008 that
+ * the paper uses for single-frame editing): displacements d minimise
+ *     E(d) = k_s d^T (-L) d + k_b d^T L M^-1 L d,     d fixed at the handles,
+ * so with A = k_s(-L) + k_b L M^-1 L the free part solves A_ff d_f = -A_fc d_c (natural boundary conditions
+ * follow from minimising E over all free vertices, boundary ones included). */
+#include "internal.h"
+
+#include <cholmod.h>
+#include <omp.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* CGP_DEFORMER_NO_SIMD: build only the portable kernels (they give the same results, with fmaf/fma). */
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(CGP_DEFORMER_NO_SIMD)
+#  define CGP_DEF_X86 1
+#  include <immintrin.h>
+#else
+#  define CGP_DEF_X86 0
+#endif
+
+#define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
+#define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
+#define AUTO_SIMPLICIAL_MAX 20000 /* free vertices up to which FACTOR_AUTO solves with simplicial LDL^T */
+
+typedef struct slot {
+    cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
+    cholmod_dense *B, *X, *Y, *E;
+    double *D;                  /* h x 3 handle offsets (solve mode) */
+    void *Dc;                   /* FRAME_CHUNK x h x 3 offsets in the basis precision (basis mode) */
+    int started;
+} slot;
+
+struct cgp_deformer {
+    cgp_allocator alloc;
+    size_t n, h, nf, R, npanels;
+    int mode, precision, factor_kind, supernodal_solve, nslots, avx2, avx512;
+    int threads;
+    double *V;                  /* n x 3 rest positions */
+    int64_t *handles;           /* h */
+    double *rest_h;             /* h x 3 rest positions of the handles */
+    int64_t *free_vert;         /* nf: the free vertices, ascending */
+    int64_t *free_of;           /* n: index among the free vertices, or -1 for a handle */
+    int64_t *hs_vert, *hs_k;    /* handles sorted by vertex, and their index k */
+    size_t *block_h;            /* nblocks + 1: first entry of hs_* in each block */
+    size_t nblocks;
+    size_t dropped;
+    /* CHOLMOD */
+    cholmod_common cm;
+    int cm_started;
+    cholmod_factor *L;
+    cholmod_sparse *Afc;        /* nf x h, columns in handle order */
+    slot *slots;
+    /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
+    void *W;
+    cgp_deformer_info info;
+};
+
+/* ------------------------------------------------------------------------------------------------ */
+/* options                                                                                          */
+/* ------------------------------------------------------------------------------------------------ */
+
+void cgp_deformer_opts_default(cgp_deformer_opts *opts) {
+    if (!opts) return;
+    memset(opts, 0, sizeof *opts);
+    opts->guard = CGP_OPTS_GUARD;
+    opts->stretch = 1.0;
+    opts->bend = 1.0;
+    opts->mass = CGP_DEFORMER_MASS_BARYCENTRIC;
+    opts->mode = CGP_DEFORMER_MODE_AUTO;
+    opts->precision = CGP_DEFORMER_FLOAT32;
+    opts->factor = CGP_DEFORMER_FACTOR_AUTO;
+    opts->degenerate_area_tol = -1.0;
+    opts->threads = 0;
+    opts->allocator = NULL;
+}
+
+static cgp_status check_opts(const cgp_deformer_opts *o, cgp_error *err) {
+    CGP_TRY(cgp_check_guard(o->guard, "opts", err));
+    if (!isfinite(o->stretch) || o->stretch < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.stretch must be finite and >= 0 (got %g)", o->stretch);
+    if (!isfinite(o->bend) || o->bend < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.bend must be finite and >= 0 (got %g)", o->bend);
+    if (o->stretch + o->bend <= 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.stretch + opts.bend must be > 0");
+    if (o->mass != CGP_DEFORMER_MASS_BARYCENTRIC && o->mass != CGP_DEFORMER_MASS_VORONOI)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mass = %d is not a cgp_deformer_mass", o->mass);
+    if (o->mode < CGP_DEFORMER_MODE_AUTO || o->mode > CGP_DEFORMER_MODE_BASIS)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mode = %d is not a cgp_deformer_mode", o->mode);
+    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.precision = %d is not a cgp_deformer_precision",
+                        o->precision);
+    if (o->factor < CGP_DEFORMER_FACTOR_AUTO || o->factor > CGP_DEFORMER_FACTOR_SUPERNODAL)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.factor = %d is not a cgp_deformer_factor", o->factor);
+    if (isnan(o->degenerate_area_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.degenerate_area_tol must not be NaN");
+    if (o->threads < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads must be >= 0 (got %d)", o->threads);
+    return CGP_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* geometry helpers                                                                                 */
+/* ------------------------------------------------------------------------------------------------ */
+
+static void sub3(const double *a, const double *b, double *o) {
+    o[0] = a[0] - b[0];
+    o[1] = a[1] - b[1];
+    o[2] = a[2] - b[2];
+}
+static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static double cross_norm(const double *a, const double *b) {
+    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
+    return sqrt(x * x + y * y + z * z);
+}
+
+/* Twice the area and the squared longest edge of face f. */
+static void face_measure(const double *V, const int64_t *f, double *twice_area, double *max_e2) {
+    double e0[3], e1[3], e2[3];
+    sub3(V + 3 * f[1], V + 3 * f[0], e0);
+    sub3(V + 3 * f[2], V + 3 * f[0], e1);
+    sub3(V + 3 * f[2], V + 3 * f[1], e2);
+    *twice_area = cross_norm(e0, e1);
+    double a = dot3(e0, e0), b = dot3(e1, e1), c = dot3(e2, e2);
+    *max_e2 = fmax(a, fmax(b, c));
+}
+
+typedef struct edge_rec {
+    int64_t a, b, face;
+} edge_rec;
+
+static int cmp_edge(const void *x, const void *y) {
+    const edge_rec *p = x, *q = y;
+    if (p->a != q->a) return p->a < q->a ? -1 : 1;
+    if (p->b != q->b) return p->b < q->b ? -1 : 1;
+    return (p->face > q->face) - (p->face < q->face);
+}
+
+static int cmp_i64(const void *x, const void *y) {
+    int64_t p = *(const int64_t *)x, q = *(const int64_t *)y;
+    return (p > q) - (p < q);
+}
+
+static int64_t uf_find(int64_t *parent, int64_t v) {
+    while (parent[v] != v) {
+        parent[v] = parent[parent[v]];
+        v = parent[v];
+    }
+    return v;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* basis kernels. W is stored in panels of R rows (R = 32 for float32, 16 for float64): panel t holds     */
+/* W[t*R + r, j] at [(t*h + j)*R + r], so a panel is one contiguous h x R block. Each output element is  */
+/* acc = 0; for j = 0..h-1: acc = fma(W[i,j], D[j,c], acc) -- one fixed sequence per element whatever   */
+/* the kernel, blocking, frame grouping or thread count, so all of them give bit-identical results.    */
+/* ------------------------------------------------------------------------------------------------ */
+
+#define R32 32
+#define R64 16
+#define SERIAL_WORK 400000     /* basis products below this many multiply-adds per coordinate run serially */
+#define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
+
+static void panel_f32_generic(const float *Wt, size_t h, const float *D, float acc[3][R32]) {
+    memset(acc, 0, 3 * R32 * sizeof(float));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
+}
+
+static void panel_f64_generic(const double *Wt, size_t h, const double *D, double acc[3][R64]) {
+    memset(acc, 0, 3 * R64 * sizeof(double));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R64; ++r) acc[c][r] = fma(Wt[j * R64 + r], D[3 * j + c], acc[c][r]);
+}
+
+#if CGP_DEF_X86
+__attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, size_t h, const float *D,
+                                                                float acc[3][R32]) {
+    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const float *w = Wt + j * R32;
+        __m256 w0 = _mm256_loadu_ps(w), w1 = _mm256_loadu_ps(w + 8), w2 = _mm256_loadu_ps(w + 16),
+               w3 = _mm256_loadu_ps(w + 24);
+        __m256 b = _mm256_broadcast_ss(D + 3 * j);
+        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
+        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
+        b = _mm256_broadcast_ss(D + 3 * j + 1);
+        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
+        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
+        b = _mm256_broadcast_ss(D + 3 * j + 2);
+        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
+        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+    }
+    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
+    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
+    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
+    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
+    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
+    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
+}
+
+__attribute__((target("avx2,fma"))) static void panel_f64_avx2(const double *Wt, size_t h, const double *D,
+                                                                double acc[3][R64]) {
+    __m256d x0 = _mm256_setzero_pd(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256d z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const double *w = Wt + j * R64;
+        __m256d w0 = _mm256_loadu_pd(w), w1 = _mm256_loadu_pd(w + 4), w2 = _mm256_loadu_pd(w + 8),
+                w3 = _mm256_loadu_pd(w + 12);
+        __m256d b = _mm256_broadcast_sd(D + 3 * j);
+        x0 = _mm256_fmadd_pd(w0, b, x0); x1 = _mm256_fmadd_pd(w1, b, x1);
+        x2 = _mm256_fmadd_pd(w2, b, x2); x3 = _mm256_fmadd_pd(w3, b, x3);
+        b = _mm256_broadcast_sd(D + 3 * j + 1);
+        y0 = _mm256_fmadd_pd(w0, b, y0); y1 = _mm256_fmadd_pd(w1, b, y1);
+        y2 = _mm256_fmadd_pd(w2, b, y2); y3 = _mm256_fmadd_pd(w3, b, y3);
+        b = _mm256_broadcast_sd(D + 3 * j + 2);
+        z0 = _mm256_fmadd_pd(w0, b, z0); z1 = _mm256_fmadd_pd(w1, b, z1);
+        z2 = _mm256_fmadd_pd(w2, b, z2); z3 = _mm256_fmadd_pd(w3, b, z3);
+    }
+    _mm256_storeu_pd(acc[0], x0); _mm256_storeu_pd(acc[0] + 4, x1);
+    _mm256_storeu_pd(acc[0] + 8, x2); _mm256_storeu_pd(acc[0] + 12, x3);
+    _mm256_storeu_pd(acc[1], y0); _mm256_storeu_pd(acc[1] + 4, y1);
+    _mm256_storeu_pd(acc[1] + 8, y2); _mm256_storeu_pd(acc[1] + 12, y3);
+    _mm256_storeu_pd(acc[2], z0); _mm256_storeu_pd(acc[2] + 4, z1);
+    _mm256_storeu_pd(acc[2] + 8, z2); _mm256_storeu_pd(acc[2] + 12, z3);
+}
+
+/* AVX-512: two frames per pass over a panel (12 accumulators), the same per-element FMA sequence as above,
+ * so results equal the AVX2 and generic kernels bit for bit. */
+__attribute__((target("avx512f"))) static void panel2_f32_avx512(const float *Wt, size_t h, const float *D0,
+                                                                  const float *D1, float a0[3][R32],
+                                                                  float a1[3][R32]) {
+    __m512 x0 = _mm512_setzero_ps(), x1 = x0, y0 = x0, y1 = x0, z0 = x0, z1 = x0;
+    __m512 u0 = x0, u1 = x0, v0 = x0, v1 = x0, t0 = x0, t1 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const float *w = Wt + j * R32;
+        __m512 w0 = _mm512_loadu_ps(w), w1 = _mm512_loadu_ps(w + 16);
+        __m512 b = _mm512_set1_ps(D0[3 * j]);
+        x0 = _mm512_fmadd_ps(w0, b, x0); x1 = _mm512_fmadd_ps(w1, b, x1);
+        b = _mm512_set1_ps(D0[3 * j + 1]);
+        y0 = _mm512_fmadd_ps(w0, b, y0); y1 = _mm512_fmadd_ps(w1, b, y1);
+        b = _mm512_set1_ps(D0[3 * j + 2]);
+        z0 = _mm512_fmadd_ps(w0, b, z0); z1 = _mm512_fmadd_ps(w1, b, z1);
+        b = _mm512_set1_ps(D1[3 * j]);
+        u0 = _mm512_fmadd_ps(w0, b, u0); u1 = _mm512_fmadd_ps(w1, b, u1);
+        b = _mm512_set1_ps(D1[3 * j + 1]);
+        v0 = _mm512_fmadd_ps(w0, b, v0); v1 = _mm512_fmadd_ps(w1, b, v1);
+        b = _mm512_set1_ps(D1[3 * j + 2]);
+        t0 = _mm512_fmadd_ps(w0, b, t0); t1 = _mm512_fmadd_ps(w1, b, t1);
+    }
+    _mm512_storeu_ps(a0[0], x0); _mm512_storeu_ps(a0[0] + 16, x1);
+    _mm512_storeu_ps(a0[1], y0); _mm512_storeu_ps(a0[1] + 16, y1);
+    _mm512_storeu_ps(a0[2], z0); _mm512_storeu_ps(a0[2] + 16, z1);
+    _mm512_storeu_ps(a1[0], u0); _mm512_storeu_ps(a1[0] + 16, u1);
+    _mm512_storeu_ps(a1[1], v0); _mm512_storeu_ps(a1[1] + 16, v1);
+    _mm512_storeu_ps(a1[2], t0); _mm512_storeu_ps(a1[2] + 16, t1);
+}
+
+__attribute__((target("avx512f"))) static void panel2_f64_avx512(const double *Wt, size_t h, const double *D0,
+                                                                  const double *D1, double a0[3][R64],
+                                                                  double a1[3][R64]) {
+    __m512d x0 = _mm512_setzero_pd(), x1 = x0, y0 = x0, y1 = x0, z0 = x0, z1 = x0;
+    __m512d u0 = x0, u1 = x0, v0 = x0, v1 = x0, t0 = x0, t1 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const double *w = Wt + j * R64;
+        __m512d w0 = _mm512_loadu_pd(w), w1 = _mm512_loadu_pd(w + 8);
+        __m512d b = _mm512_set1_pd(D0[3 * j]);
+        x0 = _mm512_fmadd_pd(w0, b, x0); x1 = _mm512_fmadd_pd(w1, b, x1);
+        b = _mm512_set1_pd(D0[3 * j + 1]);
+        y0 = _mm512_fmadd_pd(w0, b, y0); y1 = _mm512_fmadd_pd(w1, b, y1);
+        b = _mm512_set1_pd(D0[3 * j + 2]);
+        z0 = _mm512_fmadd_pd(w0, b, z0); z1 = _mm512_fmadd_pd(w1, b, z1);
+        b = _mm512_set1_pd(D1[3 * j]);
+        u0 = _mm512_fmadd_pd(w0, b, u0); u1 = _mm512_fmadd_pd(w1, b, u1);
+        b = _mm512_set1_pd(D1[3 * j + 1]);
+        v0 = _mm512_fmadd_pd(w0, b, v0); v1 = _mm512_fmadd_pd(w1, b, v1);
+        b = _mm512_set1_pd(D1[3 * j + 2]);
+        t0 = _mm512_fmadd_pd(w0, b, t0); t1 = _mm512_fmadd_pd(w1, b, t1);
+    }
+    _mm512_storeu_pd(a0[0], x0); _mm512_storeu_pd(a0[0] + 8, x1);
+    _mm512_storeu_pd(a0[1], y0); _mm512_storeu_pd(a0[1] + 8, y1);
+    _mm512_storeu_pd(a0[2], z0); _mm512_storeu_pd(a0[2] + 8, z1);
+    _mm512_storeu_pd(a1[0], u0); _mm512_storeu_pd(a1[0] + 8, u1);
+    _mm512_storeu_pd(a1[1], v0); _mm512_storeu_pd(a1[1] + 8, v1);
+    _mm512_storeu_pd(a1[2], t0); _mm512_storeu_pd(a1[2] + 8, t1);
+}
+#endif
+
+
+/* ------------------------------------------------------------------------------------------------ */
+/* set-up                                                                                           */
+/* ------------------------------------------------------------------------------------------------ */
+
+static cgp_status cholmod_status(cholmod_common *cm, cgp_error *err, const char *what) {
+    if (cm->status == CHOLMOD_OUT_OF_MEMORY)
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "%s: CHOLMOD ran out of memory", what);
+    if (cm->status == CHOLMOD_NOT_POSDEF)
+        return cgp_fail(err, CGP_ERR_NOT_POSDEF, "%s: the free-vertex system is not positive definite", what);
+    return cgp_fail(err, CGP_ERR_INTERNAL, "%s: CHOLMOD failed (status %d)", what, cm->status);
+}
+
+static void setup_common(cholmod_common *cm) {
+    cholmod_l_start(cm);
+    cm->print = 0;
+    cm->error_handler = NULL;
+}
+
+void cgp_deformer_destroy(cgp_deformer *d) {
+    if (!d) return;
+    cgp_allocator a = d->alloc;
+    if (d->slots) {
+        for (int s = 0; s < d->nslots; ++s) {
+            slot *sl = &d->slots[s];
+            if (sl->started) {
+                cholmod_l_free_dense(&sl->B, &sl->cm);
+                cholmod_l_free_dense(&sl->X, &sl->cm);
+                cholmod_l_free_dense(&sl->Y, &sl->cm);
+                cholmod_l_free_dense(&sl->E, &sl->cm);
+                cholmod_l_finish(&sl->cm);
+            }
+            cgp_free(&a, sl->D);
+            cgp_free(&a, sl->Dc);
+        }
+        cgp_free(&a, d->slots);
+    }
+    if (d->cm_started) {
+        cholmod_l_free_factor(&d->L, &d->cm);
+        cholmod_l_free_sparse(&d->Afc, &d->cm);
+        cholmod_l_finish(&d->cm);
+    }
+    cgp_free(&a, d->W);
+    cgp_free(&a, d->V);
+    cgp_free(&a, d->handles);
+    cgp_free(&a, d->rest_h);
+    cgp_free(&a, d->free_vert);
+    cgp_free(&a, d->free_of);
+    cgp_free(&a, d->hs_vert);
+    cgp_free(&a, d->hs_k);
+    cgp_free(&a, d->block_h);
+    cgp_free(&a, d);
+}
+
+/* Validates the mesh and marks the faces to keep (keep[f] = 1). Topology checks are done on kept faces. */
+static cgp_status validate_mesh(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
+                                const int64_t *handles, const cgp_deformer_opts *o, const cgp_allocator *al,
+                                unsigned char *keep, size_t *dropped, cgp_error *err) {
+    CGP_TRY(cgp_check_finite(V, 3 * n, "V", err));
+    for (size_t f = 0; f < m; ++f) {
+        for (int c = 0; c < 3; ++c)
+            if (F[3 * f + c] < 0 || F[3 * f + c] >= (int64_t)n)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "F[%zu] = (%lld, %lld, %lld): index %lld is outside [0, %zu)",
+                                f, (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2],
+                                (long long)F[3 * f + c], n);
+        if (F[3 * f] == F[3 * f + 1] || F[3 * f] == F[3 * f + 2] || F[3 * f + 1] == F[3 * f + 2])
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "F[%zu] = (%lld, %lld, %lld) repeats a vertex", f,
+                            (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2]);
+    }
+    CGP_TRY(cgp_check_indices(handles, h, (int64_t)n, "handles", err));
+    {
+        int64_t *hs = cgp_alloc_array(al, h, sizeof *hs);
+        if (!hs) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+        memcpy(hs, handles, h * sizeof *hs);
+        qsort(hs, h, sizeof *hs, cmp_i64);
+        for (size_t k = 1; k < h; ++k)
+            if (hs[k] == hs[k - 1]) {
+                int64_t v = hs[k];
+                size_t first = 0, second = 0;
+                int seen = 0;
+                for (size_t q = 0; q < h; ++q)
+                    if (handles[q] == v) {
+                        if (!seen) first = q, seen = 1;
+                        else { second = q; break; }
+                    }
+                cgp_free(al, hs);
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "handles[%zu] and handles[%zu] are both vertex %lld",
+                                first, second, (long long)v);
+            }
+        cgp_free(al, hs);
+    }
+    /* degenerate triangles */
+    size_t nd = 0;
+    for (size_t f = 0; f < m; ++f) {
+        double a2, e2;
+        face_measure(V, F + 3 * f, &a2, &e2);
+        double area = 0.5 * a2;
+        int degenerate = !(a2 > 1e-14 * e2) || !(area > 0);
+        keep[f] = 1;
+        if (o->degenerate_area_tol < 0) {
+            if (degenerate)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                "F[%zu] = (%lld, %lld, %lld) is a degenerate triangle (area %g); set "
+                                "opts.degenerate_area_tol >= 0 to drop such triangles",
+                                f, (long long)F[3 * f], (long long)F[3 * f + 1], (long long)F[3 * f + 2], area);
+        } else if (degenerate || area <= o->degenerate_area_tol) {
+            keep[f] = 0;
+            ++nd;
+        }
+    }
+    *dropped = nd;
+    /* non-manifold edges */
+    size_t ne = 0;
+    edge_rec *E = cgp_alloc_array(al, 3 * (m - nd) + 1, sizeof *E);
+    if (!E) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        for (int c = 0; c < 3; ++c) {
+            int64_t a = F[3 * f + c], b = F[3 * f + (c + 1) % 3];
+            E[ne].a = a < b ? a : b;
+            E[ne].b = a < b ? b : a;
+            E[ne].face = (int64_t)f;
+            ++ne;
+        }
+    }
+    qsort(E, ne, sizeof *E, cmp_edge);
+    for (size_t q = 0; q + 2 < ne; ++q)
+        if (E[q].a == E[q + 2].a && E[q].b == E[q + 2].b) {
+            cgp_status s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                                    "non-manifold edge (%lld, %lld): shared by faces %lld, %lld and %lld (at least)",
+                                    (long long)E[q].a, (long long)E[q].b, (long long)E[q].face,
+                                    (long long)E[q + 1].face, (long long)E[q + 2].face);
+            cgp_free(al, E);
+            return s;
+        }
+    cgp_free(al, E);
+    /* connected components, each needs a handle */
+    int64_t *parent = cgp_alloc_array(al, n, sizeof *parent);
+    unsigned char *has = cgp_calloc_array(al, n, 1), *used = cgp_calloc_array(al, n, 1);
+    if (!parent || !has || !used) {
+        cgp_free(al, parent); cgp_free(al, has); cgp_free(al, used);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    }
+    for (size_t v = 0; v < n; ++v) parent[v] = (int64_t)v;
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        for (int c = 0; c < 3; ++c) used[F[3 * f + c]] = 1;
+        for (int c = 1; c < 3; ++c) {
+            int64_t ra = uf_find(parent, F[3 * f]), rb = uf_find(parent, F[3 * f + c]);
+            if (ra != rb) parent[ra < rb ? rb : ra] = ra < rb ? ra : rb;
+        }
+    }
+    for (size_t k = 0; k < h; ++k) has[uf_find(parent, handles[k])] = 1;
+    cgp_status s = CGP_OK;
+    size_t comp = 0;
+    for (size_t v = 0; v < n && s == CGP_OK; ++v) {
+        int64_t r = uf_find(parent, (int64_t)v);
+        if (r != (int64_t)v) continue; /* roots are the smallest vertex of their component */
+        if (!has[r]) {
+            if (!used[v]) {
+                s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                             "vertex %zu is in no triangle%s and is not a handle: its position is undetermined",
+                             v, nd ? " (after dropping degenerate triangles)" : "");
+            } else {
+                size_t cnt = 0;
+                for (size_t u = v; u < n; ++u) cnt += uf_find(parent, (int64_t)u) == r;
+                s = cgp_fail(err, CGP_ERR_INVALID_ARG,
+                             "connected component %zu (%zu vertices, lowest vertex %zu) has no handle: the "
+                             "system is singular there",
+                             comp, cnt, v);
+            }
+        }
+        ++comp;
+    }
+    cgp_free(al, parent);
+    cgp_free(al, has);
+    cgp_free(al, used);
+    return s;
+}
+
+/* Cotangent Laplacian L (n x n, symmetric, rows summing to zero) and lumped mass diagonal. */
+static cgp_status build_laplacian(size_t n, const double *V, size_t m, const int64_t *F,
+                                  const unsigned char *keep, int mass_kind, double *mass, cholmod_sparse **Lout,
+                                  cholmod_common *cm, cgp_error *err) {
+    size_t kept = 0;
+    for (size_t f = 0; f < m; ++f) kept += keep[f];
+    cholmod_triplet *T = cholmod_l_allocate_triplet(n, n, 12 * kept, 0, CHOLMOD_REAL, cm);
+    if (!T) return cholmod_status(cm, err, "Laplacian");
+    SuiteSparse_long *Ti = T->i, *Tj = T->j;
+    double *Tx = T->x;
+    size_t t = 0;
+    memset(mass, 0, n * sizeof *mass);
+    for (size_t f = 0; f < m; ++f) {
+        if (!keep[f]) continue;
+        const int64_t *v = F + 3 * f;
+        double cot[3], a2 = 0, l2[3];
+        for (int c = 0; c < 3; ++c) { /* angle at corner c, opposite edge (c+1, c+2) */
+            int64_t p = v[c], q = v[(c + 1) % 3], r = v[(c + 2) % 3];
+            double u[3], w[3], e[3];
+            sub3(V + 3 * q, V + 3 * p, u);
+            sub3(V + 3 * r, V + 3 * p, w);
+            sub3(V + 3 * r, V + 3 * q, e);
+            double cr = cross_norm(u, w);
+            cot[c] = dot3(u, w) / cr;
+            l2[c] = dot3(e, e); /* squared length of the edge opposite corner c */
+            a2 = cr;
+        }
+        for (int c = 0; c < 3; ++c) {
+            SuiteSparse_long q = v[(c + 1) % 3], r = v[(c + 2) % 3];
+            double w = 0.5 * cot[c];
+            Ti[t] = q; Tj[t] = r; Tx[t++] = w;
+            Ti[t] = r; Tj[t] = q; Tx[t++] = w;
+            Ti[t] = q; Tj[t] = q; Tx[t++] = -w;
+            Ti[t] = r; Tj[t] = r; Tx[t++] = -w;
+        }
+        double area = 0.5 * a2;
+        if (mass_kind == CGP_DEFORMER_MASS_BARYCENTRIC) {
+            for (int c = 0; c < 3; ++c) mass[v[c]] += area / 3.0;
+        } else { /* mixed Voronoi (Meyer et al. 2003) */
+            int obtuse = -1;
+            for (int c = 0; c < 3; ++c)
+                if (cot[c] < 0) obtuse = c;
+            for (int c = 0; c < 3; ++c) {
+                if (obtuse < 0) {
+                    /* corner c touches the edges opposite c+1 and c+2 */
+                    mass[v[c]] += (l2[(c + 1) % 3] * cot[(c + 1) % 3] + l2[(c + 2) % 3] * cot[(c + 2) % 3]) / 8.0;
+                } else {
+                    mass[v[c]] += c == obtuse ? area / 2.0 : area / 4.0;
+                }
+            }
+        }
+    }
+    T->nnz = t;
+    cholmod_sparse *L = cholmod_l_triplet_to_sparse(T, t, cm);
+    cholmod_l_free_triplet(&T, cm);
+    if (!L) return cholmod_status(cm, err, "Laplacian");
+    *Lout = L;
+    return CGP_OK;
+}
+
+static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
+    d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
+    if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+    for (int s = 0; s < d->nslots; ++s) {
+        slot *sl = &d->slots[s];
+        sl->D = cgp_alloc_array(&d->alloc, 3 * d->h, sizeof(double));
+        sl->Dc = d->mode == CGP_DEFORMER_MODE_BASIS ? cgp_calloc_array(&d->alloc, FRAME_CHUNK * 3 * d->h, sizeof(double))
+                                                    : cgp_alloc(&d->alloc, 1);
+        if (!sl->D || !sl->Dc) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+        if (d->mode == CGP_DEFORMER_MODE_SOLVE) {
+            setup_common(&sl->cm);
+            sl->started = 1;
+            sl->B = cholmod_l_zeros(d->nf, 3, CHOLMOD_REAL, &sl->cm);
+            if (!sl->B) return cholmod_status(&sl->cm, err, "workspaces");
+            /* one solve sizes X, Y and E, so per-frame solves reuse them and allocate nothing */
+            if (!cholmod_l_solve2(CHOLMOD_A, d->L, sl->B, NULL, &sl->X, NULL, &sl->Y, &sl->E, &sl->cm))
+                return cholmod_status(&sl->cm, err, "workspaces");
+        }
+    }
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
+                               const int64_t *handles, const cgp_deformer_opts *opts, cgp_deformer **out,
+                               cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    cgp_deformer_opts defaults;
+    cgp_deformer_opts_default(&defaults);
+    const cgp_deformer_opts *o = opts ? opts : &defaults;
+    CGP_TRY(check_opts(o, err));
+    CGP_CHECK_NOT_NULL(err, V, "V");
+    CGP_CHECK_NOT_NULL(err, F, "F");
+    CGP_CHECK_NOT_NULL(err, handles, "handles");
+    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices must be >= 3 (got %zu)", n);
+    if (m < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_faces must be >= 1 (got 0)");
+    if (h < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_handles must be >= 1 (got 0)");
+    if (h >= n)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_handles (%zu) must be < n_vertices (%zu): no free vertex", h, n);
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(n, 3 * sizeof(double), &tmp, "V", err));
+    CGP_TRY(cgp_check_mul(m, 12 * sizeof(double), &tmp, "F", err));
+    CGP_TRY(cgp_check_mul(n, h * sizeof(double), &tmp, "basis", err));
+    if (n > (size_t)INT32_MAX || h > (size_t)INT32_MAX)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices and n_handles must be < 2^31");
+
+    double t0 = omp_get_wtime();
+    cgp_allocator al = cgp_allocator_or_default(o->allocator);
+    unsigned char *keep = cgp_alloc_array(&al, m, 1);
+    if (!keep) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    size_t dropped = 0;
+    cgp_status s = validate_mesh(n, V, m, F, h, handles, o, &al, keep, &dropped, err);
+    if (s != CGP_OK) {
+        cgp_free(&al, keep);
+        return s;
+    }
+
+    cgp_deformer *d = cgp_calloc_array(&al, 1, sizeof *d);
+    if (!d) {
+        cgp_free(&al, keep);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    }
+    d->alloc = al;
+    d->n = n;
+    d->h = h;
+    d->nf = n - h;
+    d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->npanels = (n + d->R - 1) / d->R;
+    d->precision = o->precision;
+    d->factor_kind = o->factor;
+    d->threads = o->threads;
+    d->dropped = dropped;
+    d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
+    size_t esize = o->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    if (o->mode == CGP_DEFORMER_MODE_AUTO)
+        d->mode = (double)n * (double)h * (double)esize <= (double)AUTO_BASIS_BYTES ? CGP_DEFORMER_MODE_BASIS
+                                                                                    : CGP_DEFORMER_MODE_SOLVE;
+    else
+        d->mode = o->mode;
+#if CGP_DEF_X86
+    __builtin_cpu_init();
+    d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
+#endif
+    d->nslots = cgp_thread_count(o->threads, (size_t)-1);
+
+    double *mass = NULL, *minv = NULL;
+    SuiteSparse_long *fset = NULL, *hset = NULL;
+    cholmod_sparse *Lap = NULL, *MinvL = NULL, *LML = NULL, *A = NULL, *Aff = NULL, *Affu = NULL;
+    cholmod_dense *Bh = NULL, *Xh = NULL;
+#define FAIL(expr)                                                                                       \
+    do {                                                                                                 \
+        s = (expr);                                                                                      \
+        goto done;                                                                                       \
+    } while (0)
+#define OOM() FAIL(cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory"))
+
+    d->V = cgp_alloc_array(&al, 3 * n, sizeof(double));
+    d->handles = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->rest_h = cgp_alloc_array(&al, 3 * h, sizeof(double));
+    d->free_vert = cgp_alloc_array(&al, d->nf, sizeof(int64_t));
+    d->free_of = cgp_alloc_array(&al, n, sizeof(int64_t));
+    d->hs_vert = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
+    mass = cgp_alloc_array(&al, n, sizeof(double));
+    fset = cgp_alloc_array(&al, d->nf, sizeof(SuiteSparse_long));
+    hset = cgp_alloc_array(&al, h, sizeof(SuiteSparse_long));
+    if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
+        !d->block_h || !mass || !fset || !hset)
+        OOM();
+    memcpy(d->V, V, 3 * n * sizeof(double));
+    memcpy(d->handles, handles, h * sizeof(int64_t));
+    for (size_t v = 0; v < n; ++v) d->free_of[v] = 0;
+    for (size_t k = 0; k < h; ++k) {
+        d->free_of[handles[k]] = -1;
+        memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
+        hset[k] = handles[k];
+    }
+    {
+        size_t q = 0, hk = 0;
+        for (size_t v = 0; v < n; ++v) {
+            if (d->free_of[v] < 0) {
+                d->hs_vert[hk++] = (int64_t)v;
+                continue;
+            }
+            d->free_of[v] = (int64_t)q;
+            d->free_vert[q] = (int64_t)v;
+            fset[q] = (SuiteSparse_long)v;
+            ++q;
+        }
+        for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
+        for (size_t j = 0; j < h; ++j) d->hs_k[j] = -1 - d->free_of[d->hs_vert[j]];
+        size_t j = 0;
+        for (size_t b = 0; b <= d->nblocks; ++b) {
+            size_t r0 = b * BLOCK_ROWS;
+            while (j < h && (size_t)d->hs_vert[j] < r0) ++j;
+            d->block_h[b] = j;
+        }
+        d->block_h[d->nblocks] = h;
+    }
+
+    setup_common(&d->cm);
+    d->cm_started = 1;
+    cholmod_common *cm = &d->cm;
+    s = build_laplacian(n, V, m, F, keep, o->mass, mass, &Lap, cm, err);
+    if (s != CGP_OK) goto done;
+
+    /* A = k_s (-L) + k_b L M^-1 L */
+    if (o->bend > 0) {
+        cholmod_dense *Mi = cholmod_l_zeros(n, 1, CHOLMOD_REAL, cm);
+        if (!Mi) FAIL(cholmod_status(cm, err, "mass"));
+        minv = Mi->x;
+        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? 1.0 / mass[v] : 0.0;
+        MinvL = cholmod_l_copy_sparse(Lap, cm);
+        if (!MinvL || !cholmod_l_scale(Mi, CHOLMOD_ROW, MinvL, cm)) {
+            cholmod_l_free_dense(&Mi, cm);
+            FAIL(cholmod_status(cm, err, "M^-1 L"));
+        }
+        cholmod_l_free_dense(&Mi, cm);
+        minv = NULL;
+        LML = cholmod_l_ssmult(Lap, MinvL, 0, 1, 1, cm);
+        if (!LML) FAIL(cholmod_status(cm, err, "L M^-1 L"));
+        double alpha[2] = {-o->stretch, 0}, beta[2] = {o->bend, 0};
+        A = cholmod_l_add(Lap, LML, alpha, beta, 1, 1, cm);
+    } else {
+        double alpha[2] = {-o->stretch, 0}, beta[2] = {0, 0};
+        A = cholmod_l_add(Lap, Lap, alpha, beta, 1, 1, cm);
+    }
+    if (!A) FAIL(cholmod_status(cm, err, "system matrix"));
+    Aff = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, fset, (SuiteSparse_long)d->nf, 1, 1, cm);
+    if (!Aff) FAIL(cholmod_status(cm, err, "A_ff"));
+    Affu = cholmod_l_copy(Aff, 1, 1, cm); /* symmetric, upper part */
+    if (!Affu) FAIL(cholmod_status(cm, err, "A_ff"));
+    d->Afc = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, hset, (SuiteSparse_long)h, 1, 1, cm);
+    if (!d->Afc) FAIL(cholmod_status(cm, err, "A_fc"));
+    double t1 = omp_get_wtime();
+    d->info.laplacian_seconds = t1 - t0;
+
+    /* factorise once */
+    /* Measured (bench_deformer, 2 cores, OpenBLAS): supernodal factorises 2-5x faster and its h-RHS basis solve
+     * is BLAS-3; for 3-RHS per-frame solves simplicial LDL^T is ~5% faster at 9.4k vertices (and allows
+     * threaded batches) while supernodal wins above ~20k (1.6x at 40k). */
+    int super = d->factor_kind == CGP_DEFORMER_FACTOR_SUPERNODAL ||
+                (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
+                 (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
+    cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
+    /* fill-reducing ordering. Solve mode: the better of AMD and METIS (METIS: 8% less fill on the ICT face,
+     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode: AMD (the factor is
+     * used once, for the h right-hand sides). */
+    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE ? 2 : 1;
+    cm->method[0].ordering = CHOLMOD_AMD;
+    cm->method[1].ordering = CHOLMOD_METIS;
+    cm->postorder = 1;
+    d->L = cholmod_l_analyze(Affu, cm);
+    if (!d->L) FAIL(cholmod_status(cm, err, "analyse"));
+    cholmod_l_factorize(Affu, d->L, cm);
+    if (cm->status != CHOLMOD_OK || d->L->minor < d->L->n) {
+        if (cm->status == CHOLMOD_OK || cm->status == CHOLMOD_NOT_POSDEF)
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF,
+                          "the free-vertex system is not positive definite (CHOLMOD stopped at column %zu of "
+                          "%zu); is the mesh badly shaped?",
+                          (size_t)d->L->minor, (size_t)d->L->n));
+        FAIL(cholmod_status(cm, err, "factorise"));
+    }
+    double t2 = omp_get_wtime();
+    d->info.factor_seconds = t2 - t1;
+
+    /* basis: W_f = A_ff^-1 (-A_fc), one solve with h right-hand sides; W rows of handles are unit rows */
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        Bh = cholmod_l_sparse_to_dense(d->Afc, cm);
+        if (!Bh) FAIL(cholmod_status(cm, err, "basis"));
+        double *bx = Bh->x;
+        for (size_t q = 0; q < d->nf * h; ++q) bx[q] = -bx[q];
+        Xh = cholmod_l_solve(CHOLMOD_A, d->L, Bh, cm);
+        if (!Xh) FAIL(cholmod_status(cm, err, "basis"));
+        const double *xx = Xh->x;
+        size_t ld = Xh->d;
+        for (size_t q = 0; q < d->nf * h; ++q)
+            if (!isfinite(xx[q])) FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+        const size_t R = d->R;
+        d->W = cgp_calloc_array(&al, d->npanels * h * R, esize);
+        if (!d->W) OOM();
+        for (size_t q = 0; q < d->nf; ++q) {
+            size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
+            if (d->precision == CGP_DEFORMER_FLOAT32)
+                for (size_t k = 0; k < h; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + k * ld];
+            else
+                for (size_t k = 0; k < h; ++k) ((double *)d->W)[base + k * R] = xx[q + k * ld];
+        }
+        for (size_t k = 0; k < h; ++k) {
+            size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
+            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
+            else ((double *)d->W)[at] = 1.0;
+        }
+        d->info.basis_seconds = omp_get_wtime() - t2;
+        d->info.basis_bytes = d->npanels * h * d->R * esize;
+    }
+    d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+    d->info.supernodal = d->L->is_super ? 1 : 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        cholmod_l_free_factor(&d->L, cm); /* W replaces the factor */
+    } else {
+        d->supernodal_solve = d->L->is_super ? 1 : 0;
+        d->info.supernodal = d->supernodal_solve;
+        d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+        d->info.factor_bytes = d->info.factor_nnz * (sizeof(double) + sizeof(SuiteSparse_long));
+    }
+    s = alloc_slots(d, err);
+    if (s != CGP_OK) goto done;
+    d->info.total_bytes = d->info.factor_bytes + d->info.basis_bytes +
+                          (d->Afc ? (size_t)d->Afc->nzmax * (sizeof(double) + sizeof(SuiteSparse_long)) : 0) +
+                          n * (3 * sizeof(double) + sizeof(int64_t)) + h * 6 * sizeof(double) +
+                          (size_t)d->nslots * (d->mode == CGP_DEFORMER_MODE_SOLVE ? 4 * 3 * d->nf * sizeof(double) : 0);
+    s = CGP_OK;
+
+done:
+#undef FAIL
+#undef OOM
+    if (d->cm_started) {
+        cholmod_l_free_dense(&Bh, &d->cm);
+        cholmod_l_free_dense(&Xh, &d->cm);
+        cholmod_l_free_sparse(&Lap, &d->cm);
+        cholmod_l_free_sparse(&MinvL, &d->cm);
+        cholmod_l_free_sparse(&LML, &d->cm);
+        cholmod_l_free_sparse(&A, &d->cm);
+        cholmod_l_free_sparse(&Aff, &d->cm);
+        cholmod_l_free_sparse(&Affu, &d->cm);
+    }
+    cgp_free(&al, keep);
+    cgp_free(&al, mass);
+    cgp_free(&al, fset);
+    cgp_free(&al, hset);
+    if (s != CGP_OK) {
+        cgp_deformer_destroy(d);
+        return s;
+    }
+    *out = d;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* per-frame work                                                                                   */
+/* ------------------------------------------------------------------------------------------------ */
+
+/* Handle offsets of one frame, from double (P64) or float (P32) positions. */
+static void frame_offsets(const cgp_deformer *d, const double *P64, const float *P32, double *D) {
+    for (size_t q = 0; q < 3 * d->h; ++q) D[q] = (P64 ? P64[q] : (double)P32[q]) - d->rest_h[q];
+}
+
+/* Offsets of `count` frames (h x 3 each) in the basis precision into Dc. */
+static void frame_offsets_c(const cgp_deformer *d, const double *P64, const float *P32, size_t count, void *Dc) {
+    const size_t m = 3 * d->h;
+    for (size_t f = 0; f < count; ++f)
+        for (size_t q = 0; q < m; ++q) {
+            double v = (P64 ? P64[f * m + q] : (double)P32[f * m + q]) - d->rest_h[q];
+            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)Dc)[f * m + q] = (float)v;
+            else ((double *)Dc)[f * m + q] = v;
+        }
+}
+
+#if CGP_DEF_X86
+/* out rows r..r+3 = V + acc, interleaving x, y, z with permutes: the same double arithmetic as the scalar loop. */
+__attribute__((target("avx2,fma"))) static size_t write_rows_avx2(const double *V, size_t cnt, const float *a32,
+                                                                   const double *a64, size_t R, double *o64,
+                                                                   float *o32) {
+    size_t r = 0;
+    for (; r + 4 <= cnt; r += 4) {
+        __m256d X, Y, Z;
+        if (a32) {
+            X = _mm256_cvtps_pd(_mm_loadu_ps(a32 + r));
+            Y = _mm256_cvtps_pd(_mm_loadu_ps(a32 + R + r));
+            Z = _mm256_cvtps_pd(_mm_loadu_ps(a32 + 2 * R + r));
+        } else {
+            X = _mm256_loadu_pd(a64 + r);
+            Y = _mm256_loadu_pd(a64 + R + r);
+            Z = _mm256_loadu_pd(a64 + 2 * R + r);
+        }
+        /* (x0 y0 z0 x1) (y1 z1 x2 y2) (z2 x3 y3 z3) */
+        __m256d q0 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(X, 0x40), _mm256_permute4x64_pd(Y, 0x00), 0x2),
+                                     _mm256_permute4x64_pd(Z, 0x00), 0x4);
+        __m256d q1 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(Y, 0x81), _mm256_permute4x64_pd(Z, 0x04), 0x2),
+                                     _mm256_permute4x64_pd(X, 0x20), 0x4);
+        __m256d q2 = _mm256_blend_pd(_mm256_blend_pd(_mm256_permute4x64_pd(Z, 0xC2), _mm256_permute4x64_pd(X, 0x0C), 0x2),
+                                     _mm256_permute4x64_pd(Y, 0x30), 0x4);
+        const double *v = V + 3 * r;
+        q0 = _mm256_add_pd(_mm256_loadu_pd(v), q0);
+        q1 = _mm256_add_pd(_mm256_loadu_pd(v + 4), q1);
+        q2 = _mm256_add_pd(_mm256_loadu_pd(v + 8), q2);
+        if (o64) {
+            _mm256_storeu_pd(o64 + 3 * r, q0);
+            _mm256_storeu_pd(o64 + 3 * r + 4, q1);
+            _mm256_storeu_pd(o64 + 3 * r + 8, q2);
+        } else {
+            _mm_storeu_ps(o32 + 3 * r, _mm256_cvtpd_ps(q0));
+            _mm_storeu_ps(o32 + 3 * r + 4, _mm256_cvtpd_ps(q1));
+            _mm_storeu_ps(o32 + 3 * r + 8, _mm256_cvtpd_ps(q2));
+        }
+    }
+    return r;
+}
+#endif
+
+static void write_rows(const cgp_deformer *d, size_t i0, size_t cnt, const float *a32, const double *a64,
+                       size_t R, double *o64, float *o32) {
+    const double *V = d->V + 3 * i0;
+    size_t r0 = 0;
+#if CGP_DEF_X86
+    if (d->avx2)
+        r0 = write_rows_avx2(V, cnt, a32, a64, R, o64 ? o64 + 3 * i0 : NULL, o32 ? o32 + 3 * i0 : NULL);
+#endif
+    for (size_t r = r0; r < cnt; ++r)
+        for (int c = 0; c < 3; ++c) {
+            double v = V[3 * r + c] + (a32 ? (double)a32[(size_t)c * R + r] : a64[(size_t)c * R + r]);
+            if (o64) o64[3 * (i0 + r) + c] = v;
+            else o32[3 * (i0 + r) + c] = (float)v;
+        }
+}
+
+static void write_handles(const cgp_deformer *d, size_t b, const double *P64, const float *P32, double *o64,
+                          float *o32) {
+    for (size_t j = d->block_h[b]; j < d->block_h[b + 1]; ++j) {
+        size_t v = (size_t)d->hs_vert[j], k = (size_t)d->hs_k[j];
+        for (int c = 0; c < 3; ++c) {
+            if (o64) o64[3 * v + c] = P64 ? P64[3 * k + c] : (double)P32[3 * k + c];
+            else o32[3 * v + c] = P32 ? P32[3 * k + c] : (float)P64[3 * k + c];
+        }
+    }
+}
+
+/* Rows of block b for nfr (1 or 2) frames: offsets D[f] in the basis precision, positions P64/P32[f], outputs
+ * o64/o32[f]; then the exact handle rows. */
+static void basis_block(const cgp_deformer *d, size_t b, int nfr, const void *const *D, const double *const *P64,
+                        const float *const *P32, double *const *o64, float *const *o32) {
+    const size_t R = d->R, h = d->h, n = d->n;
+    size_t p0 = b * (BLOCK_ROWS / R), p1 = p0 + BLOCK_ROWS / R;
+    if (p1 > d->npanels) p1 = d->npanels;
+    for (size_t p = p0; p < p1; ++p) {
+        size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
+        if (d->precision == CGP_DEFORMER_FLOAT32) {
+            float acc[2][3][R32];
+            const float *Wt = (const float *)d->W + p * h * R;
+#if CGP_DEF_X86
+            if (nfr == 2 && d->avx512) panel2_f32_avx512(Wt, h, D[0], D[1], acc[0], acc[1]);
+            else
+#endif
+                for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                    if (d->avx2) panel_f32_avx2(Wt, h, D[f], acc[f]);
+                    else
+#endif
+                        panel_f32_generic(Wt, h, D[f], acc[f]);
+                }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, &acc[f][0][0], NULL, R, o64[f], o32[f]);
+        } else {
+            double acc[2][3][R64];
+            const double *Wt = (const double *)d->W + p * h * R;
+#if CGP_DEF_X86
+            if (nfr == 2 && d->avx512) panel2_f64_avx512(Wt, h, D[0], D[1], acc[0], acc[1]);
+            else
+#endif
+                for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                    if (d->avx2) panel_f64_avx2(Wt, h, D[f], acc[f]);
+                    else
+#endif
+                        panel_f64_generic(Wt, h, D[f], acc[f]);
+                }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, NULL, &acc[f][0][0], R, o64[f], o32[f]);
+        }
+    }
+    for (int f = 0; f < nfr; ++f) write_handles(d, b, P64[f], P32[f], o64[f], o32[f]);
+}
+
+/* One frame in solve mode with the workspaces of slot sl. */
+static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const float *P32, double *o64,
+                       float *o32) {
+    const size_t nf = d->nf, h = d->h;
+    double *D = sl->D;
+    frame_offsets(d, P64, P32, D);
+    double *B = sl->B->x;
+    memset(B, 0, 3 * nf * sizeof *B);
+    const SuiteSparse_long *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    for (size_t k = 0; k < h; ++k) { /* B = -A_fc d_c */
+        double dx = D[3 * k], dy = D[3 * k + 1], dz = D[3 * k + 2];
+        for (SuiteSparse_long p = Ap[k]; p < Ap[k + 1]; ++p) {
+            size_t i = (size_t)Ai[p];
+            B[i] -= Ax[p] * dx;
+            B[i + nf] -= Ax[p] * dy;
+            B[i + 2 * nf] -= Ax[p] * dz;
+        }
+    }
+    if (!cholmod_l_solve2(CHOLMOD_A, d->L, sl->B, NULL, &sl->X, NULL, &sl->Y, &sl->E, &sl->cm)) return 0;
+    const double *X = sl->X->x;
+    const size_t ld = sl->X->d;
+    for (size_t v = 0; v < d->n; ++v) {
+        int64_t q = d->free_of[v];
+        if (q >= 0) {
+            for (int c = 0; c < 3; ++c) {
+                double val = d->V[3 * v + c] + X[(size_t)q + (size_t)c * ld];
+                if (o64) o64[3 * v + c] = val;
+                else o32[3 * v + c] = (float)val;
+            }
+        } else {
+            size_t k = (size_t)(-1 - q);
+            for (int c = 0; c < 3; ++c) {
+                if (o64) o64[3 * v + c] = P64 ? P64[3 * k + c] : (double)P32[3 * k + c];
+                else o32[3 * v + c] = P32 ? P32[3 * k + c] : (float)P64[3 * k + c];
+            }
+        }
+    }
+    return 1;
+}
+
+static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+                             float *o32, int threads, int batch, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, (H64 ? (const void *)H64 : (const void *)H32), batch ? "H" : "handle_positions");
+    CGP_CHECK_NOT_NULL(err, (o64 ? (void *)o64 : (void *)o32), batch ? "out" : "vertices_out");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
+    const size_t h = d->h, n = d->n;
+    size_t total;
+    CGP_TRY(cgp_check_mul(frames, 3 * h, &total, batch ? "H" : "handle_positions", err));
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(frames, 3 * n, &tmp, batch ? "out" : "vertices_out", err));
+    if (H64) CGP_TRY(cgp_check_finite(H64, total, batch ? "H" : "handle_positions", err));
+    else CGP_TRY(cgp_check_finite_f(H32, total, batch ? "H" : "handle_positions", err));
+    if (frames == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    int req = threads > 0 ? threads : d->threads;
+    int failed = 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+        const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+        int nt = cgp_thread_count(req, d->nblocks);
+        if (nt > d->nslots) nt = d->nslots;
+        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
+        if (frames == 1) {
+            const void *D[1] = {d->slots[0].Dc};
+            double *O64[1] = {o64};
+            float *O32[1] = {o32};
+            frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
+            if (nt == 1) {
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
+            } else {
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
+                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
+            }
+        } else {
+            /* each thread takes whole row blocks (W read once per block and frame chunk, from cache) */
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
+            for (size_t b = 0; b < d->nblocks; ++b) {
+                char *Dc = d->slots[omp_get_thread_num()].Dc;
+                for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
+                    size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
+                    frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
+                    for (size_t f = f0; f < f0 + cnt; f += 2) {
+                        int nfr = f + 1 < f0 + cnt ? 2 : 1;
+                        const void *D[2];
+                        const double *P64[2];
+                        const float *P32[2];
+                        double *O64[2];
+                        float *O32[2];
+                        for (int q = 0; q < nfr; ++q) {
+                            D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
+                            P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
+                            P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
+                            O64[q] = o64 ? o64 + (f + (size_t)q) * 3 * n : NULL;
+                            O32[q] = o32 ? o32 + (f + (size_t)q) * 3 * n : NULL;
+                        }
+                        basis_block(d, b, nfr, D, P64, P32, O64, O32);
+                    }
+                }
+            }
+        }
+    } else {
+        int nt = cgp_thread_count(req, frames);
+        if (nt > d->nslots) nt = d->nslots;
+        if (d->supernodal_solve) nt = 1; /* supernodal solves call BLAS: keep them out of parallel regions */
+        if (nt == 1) {
+            for (size_t f = 0; f < frames && !failed; ++f)
+                failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
+                                      o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
+        } else {
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 4) reduction(| : failed)
+            for (size_t f = 0; f < frames; ++f)
+                failed |= !solve_frame(d, &d->slots[omp_get_thread_num()], H64 ? H64 + f * 3 * h : NULL,
+                                       H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
+                                       o32 ? o32 + f * 3 * n : NULL);
+        }
+        if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
+                               cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, handle_positions, "handle_positions");
+    CGP_CHECK_NOT_NULL(err, vertices_out, "vertices_out");
+    return deform_any(d, 1, handle_positions, NULL, vertices_out, NULL, 0, 0, err);
+}
+
+cgp_status cgp_deformer_deform_f32(cgp_deformer *d, const float *handle_positions, float *vertices_out,
+                                   cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, handle_positions, "handle_positions");
+    CGP_CHECK_NOT_NULL(err, vertices_out, "vertices_out");
+    return deform_any(d, 1, NULL, handle_positions, NULL, vertices_out, 0, 0, err);
+}
+
+cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, const double *H, double *out, int threads,
+                                     cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, H, "H");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    return deform_any(d, frames, H, NULL, out, NULL, threads, 1, err);
+}
+
+cgp_status cgp_deformer_deform_batch_f32(cgp_deformer *d, size_t frames, const float *H, float *out, int threads,
+                                         cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, H, "H");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    return deform_any(d, frames, NULL, H, NULL, out, threads, 1, err);
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* accessors                                                                                        */
+/* ------------------------------------------------------------------------------------------------ */
+
+size_t cgp_deformer_n_vertices(const cgp_deformer *d) { return d ? d->n : 0; }
+size_t cgp_deformer_n_handles(const cgp_deformer *d) { return d ? d->h : 0; }
+int cgp_deformer_mode_in_use(const cgp_deformer *d) { return d ? d->mode : CGP_DEFORMER_MODE_AUTO; }
+int cgp_deformer_precision_in_use(const cgp_deformer *d) { return d ? d->precision : CGP_DEFORMER_FLOAT32; }
+size_t cgp_deformer_dropped_faces(const cgp_deformer *d) { return d ? d->dropped : 0; }
+
+cgp_status cgp_deformer_handles(const cgp_deformer *d, int64_t *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    memcpy(out, d->handles, d->h * sizeof *out);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_info_get(const cgp_deformer *d, cgp_deformer_info *info, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, info, "info");
+    *info = d->info;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!d->W) return cgp_fail(err, CGP_ERR_BAD_STATE, "basis: this deformer is in solve mode (no basis)");
+    const size_t R = d->R, h = d->h;
+    for (size_t i = 0; i < d->n; ++i) {
+        size_t base = (i / R) * h * R + i % R;
+        for (size_t k = 0; k < h; ++k)
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? (double)((const float *)d->W)[base + k * R]
+                                                                  : ((const double *)d->W)[base + k * R];
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!d->W) return cgp_fail(err, CGP_ERR_BAD_STATE, "basis: this deformer is in solve mode (no basis)");
+    const size_t R = d->R, h = d->h;
+    for (size_t i = 0; i < d->n; ++i) {
+        size_t base = (i / R) * h * R + i % R;
+        for (size_t k = 0; k < h; ++k)
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? ((const float *)d->W)[base + k * R]
+                                                                  : (float)((const double *)d->W)[base + k * R];
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
