@@ -28,5 +28,5 @@ __all__ += ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions",
             "constraints_from_json", "SolveReport", "solve", "solve_sequence", "solve_features",
             "solve_features_sequence"]
 from .deformer import ThinShellDeformer
-from .mesh_io import read_obj, write_obj
+from .formats import read_obj, write_obj
 __all__ += ["ThinShellDeformer", "read_obj", "write_obj"]

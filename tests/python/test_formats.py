@@ -321,12 +321,12 @@ def test_obj_reader_polygons_and_errors(tmp_path):
     V, F = fm.read_obj(p)
     np.testing.assert_array_equal(V, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     np.testing.assert_array_equal(F, [[0, 1, 2], [0, 2, 3], [0, 1, 2]])
-    for body, match in [("v 0 0\n", "line 1: a 'v' line needs 3"), ("v 0 0 0\nv 1 1 x\n", "line 2: bad vertex"),
-                        ("v 0 0 0\nf 1 2 3\n", "line 2: face index 2 refers"), ("f 1 2\n", "line 1: a face"),
-                        ("# nothing\n", "no vertices")]:
+    for body, match in [("v 0 0\n", ":1: a vertex needs 3"), ("v 0 0 0\nv 1 1 x\n", ":2: bad vertex"),
+                        ("v 0 0 0\nf 1 2 3\n", ":2: face index 2 refers"), ("f 1 2\n", ":1: a face"),
+                        ("# nothing\n", ": no vertices")]:
         b = tmp_path / "bad.obj"
         b.write_text(body)
-        with pytest.raises(FileFormatError, match="bad.obj: " + match):
+        with pytest.raises(FileFormatError, match="bad.obj" + match):
             fm.read_obj(b)
 
 

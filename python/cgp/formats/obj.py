@@ -3,68 +3,74 @@ sequence (one OBJ per frame)."""
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
 
-from ..errors import InvalidArgumentError, NonFiniteError
+from ..errors import FileError, FileFormatError, InvalidArgumentError, NonFiniteError
 from ._io import atomic_open, format_error, fspath, require_file
 
 
 def read_obj(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read the `v` and `f` lines of an OBJ file -> (vertices (n, 3) float64, faces (m, 3) int64, 0-based).
+    """Reads the vertices and faces of an OBJ file -> (V float64 (n,3), F int64 (m,3), 0-based).
 
-    Polygons are fan-triangulated; `f` entries may be `i`, `i/t`, `i//n`, `i/t/n` and negative (relative).
-    Other lines (vt, vn, g, o, s, usemtl, ...) are ignored. Errors name the file and the line.
-    """
-    path = fspath(path)
-    require_file(path)
-    verts: list = []
-    faces: list = []
+    Faces may use 1-based or negative (relative) indices and the v, v/vt, v//vn, v/vt/vn forms; polygons
+    with k > 3 corners become k - 2 triangles (a fan from the first corner). Texture coordinates, normals,
+    groups, materials and lines are ignored. Errors name the file and line (cgp.errors.FileFormatError);
+    a file that cannot be opened raises cgp.errors.FileError."""
+    path = os.fspath(path)
     try:
-        f = open(path, encoding="utf-8", errors="strict")
-        with f:
-            for lineno, line in enumerate(f, 1):
-                s = line.strip()
-                if not s or s[0] == "#":
-                    continue
-                parts = s.split()
-                tag = parts[0]
-                if tag == "v":
-                    if len(parts) < 4:
-                        raise format_error(path, f"line {lineno}: a 'v' line needs 3 coordinates: {s[:60]!r}")
-                    try:
-                        xyz = (float(parts[1]), float(parts[2]), float(parts[3]))
-                    except ValueError:
-                        raise format_error(path, f"line {lineno}: bad vertex coordinates {s[:60]!r}") from None
-                    verts.append(xyz)
-                elif tag == "f":
-                    if len(parts) < 4:
-                        raise format_error(path, f"line {lineno}: a face needs at least 3 vertices: {s[:60]!r}")
-                    idx = []
-                    for p in parts[1:]:
-                        try:
-                            i = int(p.split("/", 1)[0])
-                        except ValueError:
-                            raise format_error(path, f"line {lineno}: bad face index {p!r}") from None
-                        if i == 0:
-                            raise format_error(path, f"line {lineno}: face index 0 (OBJ indices start at 1)")
-                        i = i - 1 if i > 0 else len(verts) + i
-                        if not 0 <= i < len(verts):
-                            raise format_error(path, f"line {lineno}: face index {p} refers to a vertex not "
-                                                     f"defined before it ({len(verts)} so far)")
-                        idx.append(i)
-                    for j in range(1, len(idx) - 1):
-                        faces.append((idx[0], idx[j], idx[j + 1]))
-    except UnicodeDecodeError as e:
-        raise format_error(path, f"not a text OBJ file ({e})") from None
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            lines = fh.readlines()
+    except OSError as e:
+        raise FileError(f"{path}: cannot read: {e.strerror or e}") from e
+    verts = []
+    faces = []
+    for lineno, raw in enumerate(lines, 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        tag = parts[0]
+        if tag == "v":
+            if len(parts) < 4:
+                raise FileFormatError(f"{path}:{lineno}: a vertex needs 3 coordinates, got {len(parts) - 1}")
+            try:
+                xyz = (float(parts[1]), float(parts[2]), float(parts[3]))
+            except ValueError:
+                raise FileFormatError(f"{path}:{lineno}: bad vertex coordinate in {line!r}") from None
+            if not all(math.isfinite(c) for c in xyz):
+                raise FileFormatError(f"{path}:{lineno}: non-finite vertex coordinate in {line!r}")
+            verts.append(xyz)
+        elif tag == "f":
+            corners = parts[1:]
+            if len(corners) < 3:
+                raise FileFormatError(f"{path}:{lineno}: a face needs at least 3 vertices, got {len(corners)}")
+            idx = []
+            nv = len(verts)
+            for c in corners:
+                token = c.split("/", 1)[0]
+                try:
+                    k = int(token)
+                except ValueError:
+                    raise FileFormatError(f"{path}:{lineno}: bad face index {c!r}") from None
+                if k > 0:
+                    i = k - 1
+                elif k < 0:
+                    i = nv + k
+                else:
+                    raise FileFormatError(f"{path}:{lineno}: face index 0 (OBJ indices start at 1)")
+                if i < 0 or i >= nv:
+                    raise FileFormatError(
+                        f"{path}:{lineno}: face index {k} refers to a vertex not defined yet ({nv} so far)")
+                idx.append(i)
+            for j in range(1, len(idx) - 1):
+                faces.append((idx[0], idx[j], idx[j + 1]))
     if not verts:
-        raise format_error(path, "no vertices ('v' lines)")
-    V = np.array(verts, dtype=np.float64)
-    if not np.all(np.isfinite(V)):
-        bad = int(np.argwhere(~np.isfinite(V))[0][0])
-        raise format_error(path, f"vertex {bad} is not finite")
-    F = np.array(faces, dtype=np.int64).reshape(-1, 3)
+        raise FileFormatError(f"{path}: no vertices")
+    V = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     return V, F
 
 
@@ -91,15 +97,26 @@ def _write(f, V, F, precision, face_lines=None):
     f.write(_face_lines(F) if face_lines is None else face_lines)
 
 
-def write_obj(path, vertices, faces, precision: int = 9) -> None:
-    """Write one triangle mesh (n, 3) + faces (m, 3) as OBJ, atomically. precision: significant digits."""
-    path = fspath(path)
-    V, F = _check_mesh(vertices, faces)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise InvalidArgumentError(f"vertices must have shape (n, 3), got {V.shape}")
-    with atomic_open(path, "w", encoding="utf-8") as f:
+def write_obj(path, vertices, faces, precision: int = 17) -> None:
+    """Write one triangle mesh (n, 3) + faces (m, 3, 0-based) as OBJ, atomically (temp file + rename), so
+    readers never see half a file. precision: significant digits; the default 17 reads back as the same
+    float64 values."""
+    V = np.asarray(vertices)
+    F = np.asarray(faces)
+    if V.ndim != 2 or V.shape[1] != 3 or V.dtype.kind not in "fiu":
+        raise InvalidArgumentError(f"V must be a numeric array of shape (n, 3), got {V.dtype} {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or (F.size and F.dtype.kind not in "iu"):
+        raise InvalidArgumentError(f"F must be an integer array of shape (m, 3), got {F.dtype} {F.shape}")
+    V = V.astype(np.float64, copy=False)
+    if not np.isfinite(V).all():
+        bad = int(np.flatnonzero(~np.isfinite(V).all(axis=1))[0])
+        raise NonFiniteError(f"V[{bad}] is not finite")
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        bad = int(np.flatnonzero(((F < 0) | (F >= len(V))).any(axis=1))[0])
+        raise InvalidArgumentError(f"F[{bad}] = {F[bad].tolist()} has an index outside [0, {len(V)})")
+    with atomic_open(fspath(path), "w", encoding="utf-8") as f:
         f.write("# written by libcgp\n")
-        _write(f, V, F, precision)
+        _write(f, V, F.astype(np.int64), precision)
 
 
 def mesh_sequence_paths(dir_or_pattern, n_frames: int, start: int = 0) -> list[str]:

@@ -1,4 +1,4 @@
-"""cgp.read_obj / cgp.write_obj."""
+"""cgp.read_obj / cgp.write_obj (cgp.formats.obj): the one OBJ reader and writer of the package."""
 import os
 
 import numpy as np
