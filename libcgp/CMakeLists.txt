@@ -4,6 +4,7 @@ add_library(cgp
   src/alloc.c
   src/validate.c
   src/threads.c
+  src/gp.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

@@ -8,6 +8,7 @@ function(cgp_add_c_test name)
 endfunction()
 
 cgp_add_c_test(test_status)
+cgp_add_c_test(test_gp)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)

@@ -105,6 +105,126 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 /* ================================================================================================ */
 
 /* @@section gp: begin */
+/* A Gaussian process from "before" features S (N x D) to "after" features T (N x D'), all D' output columns
+ * sharing one set of hyper-parameters (paper section 3.4).
+ *
+ * Kernel (Eq. 2): k(a,b) = theta2 * exp(-|a-b|^2 / (2 theta1^2)); with opts.ard one length-scale per input
+ * dimension, k(a,b) = theta2 * exp(-sum_j (a_j-b_j)^2 / (2 l_j^2)).
+ * Mean: CGP_GP_MEAN_ZERO is the paper's model (T regressed directly); CGP_GP_MEAN_IDENTITY (the default)
+ * regresses the edit T - S and adds S back (needs D' == D), so a frame unlike every training frame keeps its
+ * own pose.  Below, Y = T - m(S) is the regressed target and Ky = K + (sigma^2 + jitter) I.
+ *
+ * Hyper-parameter vector theta ("natural" values, all > 0), in this order:
+ *   length-scale(s) (1, or D with ard), magnitude theta2, and the noise variance sigma^2 last if
+ *   opts.learn_noise. Gradients are taken with respect to log(theta), the optimiser's variables.
+ *
+ * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
+ * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
+ * distance of the rows of S; theta2 starts at mean(Y^2)); the start with the lowest NLML is kept. L-BFGS
+ * rather than Rasmussen's conjugate gradients: it is what nlopt ships, handles the bounds natively and
+ * needs fewer evaluations on these 2..D+2-parameter problems.  Bounds, in units of m (m = 1 if all rows are
+ * equal or N = 1):
+ *   length-scale(s) in [opts.min_lengthscale_rel * m, 1e3 * m]. The default lower bound 0.5 * m keeps the
+ *   kernel between two typical training frames at >= exp(-2) ~ 0.14: with ~12 edited frames plain maximum
+ *   likelihood drives the length-scale to ~0, which turns the model into a constant edit. Set
+ *   min_lengthscale_rel = 0 for the paper's unregularised form (a 1e-6 * m floor remains for numerics).
+ *   theta2 in [1e-8 s, 1e8 s], sigma^2 (learn_noise) in [1e-8 s, 1e2 s], s = max(mean(Y^2), 1e-12).
+ * Conditioning: Ky is Cholesky-factorised; when that fails or a pivot^2 falls below N * eps * max(diag Ky),
+ * a jitter 1e-10 * mean(diag K) (x10 per retry, up to opts.max_jitter * mean(diag K)) is added to the
+ * diagonal; if it still fails the call returns CGP_ERR_NOT_POSDEF. The jitter used is part of the noise of
+ * the fitted model (cgp_gp_jitter).
+ *
+ * Prediction (Eq. 3): U(x) = m(x) + k*^T Ky^-1 Y, and V(x) = k(x,x) - k*^T Ky^-1 k*, the LATENT variance
+ * (no sigma^2 added; this equals scikit-learn's return_std^2 with alpha = sigma^2), floored at 1e-12 theta2
+ * so that L_S stays finite.  L_S(y|x) = |y - U(x)|^2 / (2 V(x)) + (D'/2) log V(x) (Eq. 3, without constants),
+ * with gradient (y - U(x)) / V(x).
+ *
+ * Thread-safety: create/fit/destroy need exclusive use of the handle; every other function takes a const
+ * fitted handle and may be called from many threads at once. Batch calls are threaded over frames (OpenMP),
+ * each frame computed independently by the same code, so results are bit-identical for any thread count. */
+typedef struct cgp_gp cgp_gp;
+
+typedef enum cgp_gp_mean {
+    CGP_GP_MEAN_ZERO = 0,    /* the paper: T is regressed directly */
+    CGP_GP_MEAN_IDENTITY = 1 /* default: regress T - S, add S back (D' == D) */
+} cgp_gp_mean;
+
+typedef struct cgp_gp_opts {
+    uint32_t guard;             /* CGP_OPTS_GUARD, set by cgp_gp_opts_default() */
+    double noise;               /* sigma^2 (noise variance), >= 0; default 0.01; the start value if learn_noise */
+    cgp_gp_mean mean;           /* default CGP_GP_MEAN_IDENTITY */
+    int ard;                    /* non-zero: one length-scale per input dimension; default 0 */
+    int learn_noise;            /* non-zero: sigma^2 is a hyper-parameter (last in theta); default 0 */
+    int max_iter;               /* objective evaluations per start (>= 1); default 100 */
+    int n_starts;               /* starting length-scales (>= 1); default 3 */
+    double min_lengthscale_rel; /* lower length-scale bound / median pairwise distance, >= 0; default 0.5 */
+    double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
+    int threads;                /* reserved for fit (single-threaded today); >= 0 */
+    cgp_allocator allocator;    /* all-NULL: malloc/free */
+} cgp_gp_opts;
+
+/* Defaults as documented on each field. Never fails. */
+CGP_API cgp_gp_opts cgp_gp_opts_default(void);
+
+/* Makes an unfitted GP. opts: NULL for defaults, else from cgp_gp_opts_default() (checked). *out receives the
+ * handle (NULL on failure). Errors: INVALID_ARG (out NULL, a field out of range), UNINITIALIZED_OPTS,
+ * OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err);
+/* Frees the GP; accepts NULL. */
+CGP_API void cgp_gp_destroy(cgp_gp *gp);
+
+/* The length of theta for inputs of d_in dimensions with this GP's options: (ard ? d_in : 1) + 1 +
+ * (learn_noise ? 1 : 0). Returns 0 when gp is NULL or d_in is 0. */
+CGP_API size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in);
+
+/* Fits the GP to S (n x d_in) and T (n x d_out), row-major; n >= 1, d_in >= 1, d_out >= 1, d_out == d_in when
+ * mean is identity; all values finite. theta: NULL or cgp_gp_n_theta(gp, d_in) positive finite values.
+ *   optimize == 0: use theta as given (theta must not be NULL).
+ *   optimize != 0, theta NULL: multi-start maximum likelihood as described above.
+ *   optimize != 0, theta given: one L-BFGS run started from theta (clamped into the bounds).
+ * The inputs are copied. On failure the handle keeps its previous fit (or stays unfitted). Errors:
+ * INVALID_ARG, NONFINITE, NOT_POSDEF, NO_CONVERGENCE (no start gave a finite likelihood), OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
+                              const double *T, const double *theta, int optimize, cgp_error *err);
+
+/* 1 when gp has been fitted, 0 otherwise (also for NULL). */
+CGP_API int cgp_gp_is_fitted(const cgp_gp *gp);
+/* Training-set sizes of a fitted GP (0 when unfitted or NULL). */
+CGP_API size_t cgp_gp_n(const cgp_gp *gp);
+CGP_API size_t cgp_gp_d_in(const cgp_gp *gp);
+CGP_API size_t cgp_gp_d_out(const cgp_gp *gp);
+/* sigma^2 of the fitted model (learnt or as set; NaN when unfitted or NULL). */
+CGP_API double cgp_gp_noise(const cgp_gp *gp);
+/* Diagonal jitter that was added to Ky at the final fit (0 normally; NaN when unfitted or NULL). */
+CGP_API double cgp_gp_jitter(const cgp_gp *gp);
+/* Read-only view of the training inputs S (n x d_in, row-major) of a fitted GP, valid until the next fit or
+ * destroy; NULL when unfitted or NULL. */
+CGP_API const double *cgp_gp_train_inputs(const cgp_gp *gp);
+
+/* Copies the fitted theta (cgp_gp_n_theta(gp, d_in) values, natural scale) into theta_out[0..len).
+ * Errors: INVALID_ARG (NULL, len != n_theta), BAD_STATE (unfitted). */
+CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err);
+
+/* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
+ *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
+ * at theta (NULL: the fitted theta; else n_theta positive finite values), with the fitted jitter.
+ * grad: NULL or n_theta values, d NLML / d log(theta). Allocates O(N^2) scratch per call; const.
+ * Errors: INVALID_ARG, NONFINITE, BAD_STATE, NOT_POSDEF, OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, double *grad,
+                               cgp_error *err);
+
+/* Predicts m frames X (m x d_in) (Eq. 3): mean_out (m x d_out) and var_out (m), the latent variance V(x).
+ * Either output may be NULL (not both). m >= 1. threads: 0 = all cores. Does not allocate when N <= 512
+ * (stack scratch); otherwise one allocation per call. Const, thread-safe.
+ * Errors: INVALID_ARG (NULL, m = 0), NONFINITE (X), BAD_STATE (unfitted), OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_predict(const cgp_gp *gp, size_t m, const double *X, double *mean_out,
+                                  double *var_out, int threads, cgp_error *err);
+
+/* L_S(y|x) of Eq. 3 for m pairs (Y row i, X row i): out[i] = |y-U(x)|^2/(2V(x)) + (D'/2) log V(x).
+ * Y is m x d_out, X is m x d_in; out (m) required; grad_y NULL or m x d_out, receiving (y - U(x)) / V(x).
+ * Same allocation, threading and errors as cgp_gp_predict. */
+CGP_API cgp_status cgp_gp_neg_log_prob(const cgp_gp *gp, size_t m, const double *Y, const double *X,
+                                       double *out, double *grad_y, int threads, cgp_error *err);
 /* @@section gp: end */
 
 /* ================================================================================================ */

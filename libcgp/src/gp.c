@@ -1,0 +1,783 @@
+/* Gaussian process from "before" to "after" features: paper sections 3.4 (Eq. 1, 2) and 3.5.1 (Eq. 3).
+ * See the gp section of cgp.h for the model, the bounds and the conventions. */
+#include "internal.h"
+
+#include <float.h>
+#include <nlopt.h>
+#include <omp.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define GP_LOG_2PI 1.8378770664093454836
+#define GP_STACK_N 512       /* predict uses stack scratch up to this many training frames */
+#define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
+#define GP_JITTER_START 1e-10
+
+struct cgp_gp {
+    cgp_gp_opts opts;
+    cgp_allocator alloc;
+    int fitted;
+    size_t n, d_in, d_out, n_theta;
+    double *S;      /* n x d_in training inputs */
+    double *Y;      /* n x d_out regressed targets T - m(S) */
+    double *alphaT; /* d_out x n: column j of Ky^-1 Y stored contiguously */
+    double *L;      /* n x n row-major lower Cholesky factor of Ky */
+    double *theta;  /* n_theta natural values */
+    double *inv_l2; /* d_in values 1/l_j^2 (the same value repeated when isotropic) */
+    double theta2, noise, jitter;
+};
+
+/* ---- options, create, destroy, accessors ---- */
+
+cgp_gp_opts cgp_gp_opts_default(void) {
+    cgp_gp_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    o.noise = 0.01;
+    o.mean = CGP_GP_MEAN_IDENTITY;
+    o.ard = 0;
+    o.learn_noise = 0;
+    o.max_iter = 100;
+    o.n_starts = 3;
+    o.min_lengthscale_rel = 0.5;
+    o.max_jitter = 1e-6;
+    o.threads = 0;
+    return o;
+}
+
+static cgp_status check_opts(const cgp_gp_opts *o, cgp_error *err) {
+    CGP_TRY(cgp_check_guard(o->guard, "opts", err));
+    if (!isfinite(o->noise) || o->noise < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.noise must be finite and >= 0, got %g", o->noise);
+    if (o->learn_noise && !(o->noise > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.noise must be > 0 when opts.learn_noise is set");
+    if (o->mean != CGP_GP_MEAN_ZERO && o->mean != CGP_GP_MEAN_IDENTITY)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mean must be CGP_GP_MEAN_ZERO or CGP_GP_MEAN_IDENTITY");
+    if (o->max_iter < 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_iter must be >= 1, got %d", o->max_iter);
+    if (o->n_starts < 1 || o->n_starts > 64)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_starts must be in [1, 64], got %d", o->n_starts);
+    if (!isfinite(o->min_lengthscale_rel) || o->min_lengthscale_rel < 0 || o->min_lengthscale_rel >= 1e3)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.min_lengthscale_rel must be in [0, 1000), got %g",
+                        o->min_lengthscale_rel);
+    if (!isfinite(o->max_jitter) || o->max_jitter < 0 || o->max_jitter > 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_jitter must be in [0, 1], got %g", o->max_jitter);
+    if (o->threads < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads must be >= 0, got %d", o->threads);
+    return CGP_OK;
+}
+
+cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    cgp_gp_opts o = opts ? *opts : cgp_gp_opts_default();
+    CGP_TRY(check_opts(&o, err));
+    cgp_allocator a = cgp_allocator_or_default(&o.allocator);
+    cgp_gp *gp = cgp_alloc(&a, sizeof *gp);
+    if (!gp) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_create: out of memory");
+    memset(gp, 0, sizeof *gp);
+    gp->opts = o;
+    gp->alloc = a;
+    *out = gp;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+static void free_fit(const cgp_allocator *a, cgp_gp *g) {
+    cgp_free(a, g->S);
+    cgp_free(a, g->Y);
+    cgp_free(a, g->alphaT);
+    cgp_free(a, g->L);
+    cgp_free(a, g->theta);
+    cgp_free(a, g->inv_l2);
+    g->S = g->Y = g->alphaT = g->L = g->theta = g->inv_l2 = NULL;
+}
+
+void cgp_gp_destroy(cgp_gp *gp) {
+    if (!gp) return;
+    cgp_allocator a = gp->alloc;
+    free_fit(&a, gp);
+    cgp_free(&a, gp);
+}
+
+size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in) {
+    if (!gp || d_in == 0) return 0;
+    return (gp->opts.ard ? d_in : 1) + 1 + (gp->opts.learn_noise ? 1 : 0);
+}
+
+int cgp_gp_is_fitted(const cgp_gp *gp) { return gp && gp->fitted; }
+size_t cgp_gp_n(const cgp_gp *gp) { return gp && gp->fitted ? gp->n : 0; }
+size_t cgp_gp_d_in(const cgp_gp *gp) { return gp && gp->fitted ? gp->d_in : 0; }
+size_t cgp_gp_d_out(const cgp_gp *gp) { return gp && gp->fitted ? gp->d_out : 0; }
+double cgp_gp_noise(const cgp_gp *gp) { return gp && gp->fitted ? gp->noise : NAN; }
+double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : NAN; }
+const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
+
+cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, theta_out, "theta_out");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
+    if (len != gp->n_theta)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "theta_out: length %zu, expected %zu", len, gp->n_theta);
+    memcpy(theta_out, gp->theta, len * sizeof *theta_out);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---- the likelihood (Eq. 1) and its gradient ---- */
+
+/* Everything one likelihood evaluation needs: the data, the layout of theta and N^2 workspaces. */
+typedef struct gp_problem {
+    size_t n, d_in, d_out, n_l; /* n_l: number of length-scales */
+    int learn_noise;
+    double noise_fixed; /* sigma^2 when not learnt */
+    double max_jitter;  /* relative */
+    const double *S;    /* n x d_in */
+    const double *Y;    /* n x d_out regressed targets */
+    const double *D2;   /* n x n squared distances (isotropic only; NULL with ard) */
+    double *Kf;         /* n x n kernel without noise, row-major lower */
+    double *A;          /* n x n Ky, then its factor (row-major lower) */
+    double *W;          /* n x n workspace for the gradient */
+    double *alpha;      /* n x d_out column-major (= alphaT row-major) */
+    double *grad_l;     /* n_l scratch */
+    double jitter;      /* absolute jitter used by the last factorisation */
+    /* optimiser bookkeeping */
+    double best_f;
+    double *best_x;
+    int evals;
+} gp_problem;
+
+/* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */
+static void build_kernel(gp_problem *p, const double *lt) {
+    const size_t n = p->n, d = p->d_in;
+    const double theta2 = exp(lt[p->n_l]);
+    if (p->D2) {
+        const double s = exp(-2.0 * lt[0]);
+        for (size_t a = 0; a < n; ++a)
+            for (size_t b = 0; b <= a; ++b) p->Kf[a * n + b] = theta2 * exp(-0.5 * s * p->D2[a * n + b]);
+    } else {
+        double *il = p->grad_l; /* borrow as 1/l^2 scratch */
+        for (size_t j = 0; j < d; ++j) il[j] = exp(-2.0 * lt[j]);
+        for (size_t a = 0; a < n; ++a) {
+            const double *sa = p->S + a * d;
+            for (size_t b = 0; b <= a; ++b) {
+                const double *sb = p->S + b * d;
+                double r = 0;
+                for (size_t j = 0; j < d; ++j) {
+                    double t = sa[j] - sb[j];
+                    r += t * t * il[j];
+                }
+                p->Kf[a * n + b] = theta2 * exp(-0.5 * r);
+            }
+        }
+    }
+}
+
+/* Factorises A = Kf + (noise + jitter) I into A (row-major lower), escalating the jitter when the
+ * factorisation fails or is too badly conditioned. Sets p->jitter. */
+static cgp_status factorise(size_t n, const double *Kf, double noise, double max_jitter,
+                            double *A, double *jitter_out, cgp_error *err) {
+    double mean_diag = 0;
+    for (size_t i = 0; i < n; ++i) mean_diag += Kf[i * n + i];
+    mean_diag /= (double)n;
+    double jitter = 0;
+    const int ni = (int)n;
+    for (;;) {
+        double maxd = 0;
+        for (size_t a = 0; a < n; ++a) {
+            memcpy(A + a * n, Kf + a * n, (a + 1) * sizeof *A);
+            A[a * n + a] += noise + jitter;
+            if (A[a * n + a] > maxd) maxd = A[a * n + a];
+        }
+        int info = 0;
+        /* Row-major lower = column-major upper: LAPACK's U with K = U^T U is our L with K = L L^T. */
+        dpotrf_("U", &ni, A, &ni, &info, 1);
+        int ok = info == 0;
+        if (ok) {
+            double thr = (double)n * DBL_EPSILON * maxd;
+            for (size_t i = 0; i < n && ok; ++i) {
+                double l = A[i * n + i];
+                if (!(l * l > thr) || !isfinite(l)) ok = 0;
+            }
+        }
+        if (ok) {
+            *jitter_out = jitter;
+            return CGP_OK;
+        }
+        double next = jitter == 0 ? GP_JITTER_START * mean_diag : jitter * 10;
+        if (!(mean_diag > 0) || max_jitter <= 0 || next > max_jitter * mean_diag * (1 + 1e-9))
+            return cgp_fail(err, CGP_ERR_NOT_POSDEF,
+                            "kernel matrix K + sigma^2 I is not positive definite (or too badly conditioned) "
+                            "even with a diagonal jitter of %g (opts.max_jitter = %g relative)",
+                            jitter, max_jitter);
+        jitter = next;
+    }
+}
+
+/* NLML (Eq. 1) at log-theta lt; grad (n_theta, wrt log theta) when non-NULL. Uses p's workspaces.
+ * fixed_jitter >= 0: use exactly that jitter (no escalation); < 0: escalate as needed. */
+static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter, double *f, double *grad,
+                            cgp_error *err) {
+    const size_t n = p->n, dout = p->d_out, nl = p->n_l;
+    const int ni = (int)n, di = (int)dout;
+    const double noise = p->learn_noise ? exp(lt[nl + 1]) : p->noise_fixed;
+    build_kernel(p, lt);
+    if (fixed_jitter >= 0) {
+        for (size_t a = 0; a < n; ++a) {
+            memcpy(p->A + a * n, p->Kf + a * n, (a + 1) * sizeof *p->A);
+            p->A[a * n + a] += noise + fixed_jitter;
+        }
+        int info = 0;
+        dpotrf_("U", &ni, p->A, &ni, &info, 1);
+        if (info != 0)
+            return cgp_fail(err, CGP_ERR_NOT_POSDEF, "theta: K + sigma^2 I is not positive definite");
+        p->jitter = fixed_jitter;
+    } else {
+        CGP_TRY(factorise(n, p->Kf, noise, p->max_jitter, p->A, &p->jitter, err));
+    }
+    double logdet = 0;
+    for (size_t i = 0; i < n; ++i) logdet += log(p->A[i * n + i]);
+    logdet *= 2;
+    /* alpha = Ky^-1 Y, column-major n x d_out */
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < dout; ++j) p->alpha[j * n + i] = p->Y[i * dout + j];
+    int info = 0;
+    dpotrs_("U", &ni, &di, p->A, &ni, p->alpha, &ni, &info, 1);
+    if (info != 0) return cgp_fail(err, CGP_ERR_INTERNAL, "dpotrs failed (info %d)", info);
+    double quad = 0;
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < dout; ++j) quad += p->Y[i * dout + j] * p->alpha[j * n + i];
+    /* Eq. 1 summed over the D' output columns */
+    *f = 0.5 * (double)dout * logdet + 0.5 * quad + 0.5 * (double)(n * dout) * GP_LOG_2PI;
+    if (!grad) return CGP_OK;
+
+    /* W = D' Ky^-1 - alpha alpha^T; d NLML / d p = 1/2 sum(W o dK/dp). */
+    memcpy(p->W, p->A, n * n * sizeof *p->W);
+    dpotri_("U", &ni, p->W, &ni, &info, 1);
+    if (info != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "Ky is singular (dpotri info %d)", info);
+    {
+        const double dd = (double)dout;
+        for (size_t a = 0; a < n; ++a)
+            for (size_t b = 0; b <= a; ++b) p->W[a * n + b] *= dd;
+        const double one = 1.0, minus = -1.0;
+        dsyrk_("U", "N", &ni, &di, &minus, p->alpha, &ni, &one, p->W, &ni, 1, 1);
+        (void)one;
+    }
+    double g_mag = 0, g_noise = 0, g_iso = 0;
+    for (size_t j = 0; j < nl; ++j) p->grad_l[j] = 0;
+    const double *D2 = p->D2;
+    for (size_t a = 0; a < n; ++a) {
+        const double *wa = p->W + a * n, *ka = p->Kf + a * n;
+        g_noise += wa[a];
+        g_mag += wa[a] * ka[a];
+        for (size_t b = 0; b < a; ++b) {
+            double wk = 2.0 * wa[b] * ka[b];
+            g_mag += wk;
+            if (D2) {
+                g_iso += wk * D2[a * n + b];
+            } else {
+                const double *sa = p->S + a * p->d_in, *sb = p->S + b * p->d_in;
+                for (size_t j = 0; j < nl; ++j) {
+                    double t = sa[j] - sb[j];
+                    p->grad_l[j] += wk * t * t;
+                }
+            }
+        }
+    }
+    if (D2) {
+        grad[0] = 0.5 * g_iso * exp(-2.0 * lt[0]);
+    } else {
+        for (size_t j = 0; j < nl; ++j) grad[j] = 0.5 * p->grad_l[j] * exp(-2.0 * lt[j]);
+    }
+    grad[nl] = 0.5 * g_mag;
+    if (p->learn_noise) grad[nl + 1] = 0.5 * g_noise * noise;
+    return CGP_OK;
+}
+
+/* ---- helpers for fit ---- */
+
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* k-th smallest of v[0..m) (reorders v). */
+static double select_kth(double *v, size_t m, size_t k) {
+    size_t lo = 0, hi = m - 1;
+    while (hi > lo + 16) {
+        /* median of three pivot */
+        size_t mid = lo + (hi - lo) / 2;
+        double a = v[lo], b = v[mid], c = v[hi];
+        double piv = (a < b) ? ((b < c) ? b : (a < c ? c : a)) : ((a < c) ? a : (b < c ? c : b));
+        size_t i = lo, j = hi;
+        while (i <= j) {
+            while (v[i] < piv) ++i;
+            while (v[j] > piv) --j;
+            if (i <= j) {
+                double t = v[i];
+                v[i] = v[j];
+                v[j] = t;
+                ++i;
+                if (j == 0) break;
+                --j;
+            }
+        }
+        if (k <= j) hi = j;
+        else if (k >= i) lo = i;
+        else return v[k];
+    }
+    qsort(v + lo, hi - lo + 1, sizeof *v, cmp_double);
+    return v[k];
+}
+
+typedef struct gp_opt_ctx {
+    gp_problem *p;
+    size_t n_theta;
+} gp_opt_ctx;
+
+static double nlopt_objective(unsigned nx, const double *x, double *grad, void *data) {
+    gp_opt_ctx *c = data;
+    gp_problem *p = c->p;
+    double f = HUGE_VAL;
+    ++p->evals;
+    if (eval_nlml(p, x, -1.0, &f, grad, NULL) != CGP_OK || !isfinite(f)) {
+        if (grad)
+            for (unsigned i = 0; i < nx; ++i) grad[i] = 0;
+        return HUGE_VAL;
+    }
+    if (grad)
+        for (unsigned i = 0; i < nx; ++i)
+            if (!isfinite(grad[i])) grad[i] = 0;
+    if (f < p->best_f) {
+        p->best_f = f;
+        memcpy(p->best_x, x, nx * sizeof *x);
+    }
+    return f;
+}
+
+static cgp_status check_theta(const double *theta, size_t nt, const char *name, cgp_error *err) {
+    CGP_TRY(cgp_check_finite(theta, nt, name, err));
+    for (size_t i = 0; i < nt; ++i)
+        if (!(theta[i] > 0))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s[%zu] = %g: hyper-parameters must be > 0", name, i,
+                            theta[i]);
+    return CGP_OK;
+}
+
+/* ---- fit ---- */
+
+cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                      const double *theta, int optimize, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, S, "S");
+    CGP_CHECK_NOT_NULL(err, T, "T");
+    if (n == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: need at least one training frame (n = 0)");
+    if (d_in == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: d_in must be >= 1");
+    if (d_out == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "T: d_out must be >= 1");
+    if (gp->opts.mean == CGP_GP_MEAN_IDENTITY && d_out != d_in)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "T: d_out = %zu must equal d_in = %zu with the identity mean", d_out, d_in);
+    if (n > (size_t)INT32_MAX || d_in > (size_t)INT32_MAX || d_out > (size_t)INT32_MAX)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "S, T: sizes too large");
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(n, d_in, &tmp, "S", err));
+    CGP_TRY(cgp_check_mul(n, d_out, &tmp, "T", err));
+    CGP_TRY(cgp_check_mul(n, n * sizeof(double), &tmp, "kernel matrix", err));
+    CGP_TRY(cgp_check_finite(S, n * d_in, "S", err));
+    CGP_TRY(cgp_check_finite(T, n * d_out, "T", err));
+    const size_t nt = cgp_gp_n_theta(gp, d_in);
+    if (theta) CGP_TRY(check_theta(theta, nt, "theta", err));
+    else if (!optimize)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "theta must not be NULL when optimize is 0");
+
+    const cgp_allocator *al = &gp->alloc;
+    const int ard = gp->opts.ard != 0;
+    const size_t nl = ard ? d_in : 1;
+    cgp_gp nw;
+    memset(&nw, 0, sizeof nw);
+    gp_problem p;
+    memset(&p, 0, sizeof p);
+    double *D2 = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
+    cgp_status st = CGP_OK;
+
+    nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
+    nw.alphaT = cgp_alloc_array(al, n * d_out, sizeof(double));
+    nw.L = cgp_calloc_array(al, n * n, sizeof(double));
+    nw.theta = cgp_alloc_array(al, nt, sizeof(double));
+    nw.inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
+    nw.Y = cgp_alloc_array(al, n * d_out, sizeof(double));
+    double *Y = nw.Y;
+    D2 = cgp_calloc_array(al, n * n, sizeof(double));
+    p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
+    p.W = cgp_calloc_array(al, n * n, sizeof(double));
+    p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
+    p.best_x = cgp_alloc_array(al, nt, sizeof(double));
+    lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
+    dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
+    if (!nw.S || !nw.alphaT || !nw.L || !nw.theta || !nw.inv_l2 || !Y || !D2 || !p.Kf || !p.W || !p.grad_l ||
+        !p.best_x || !lt || !dist) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
+        goto done;
+    }
+    lb = lt + nt;
+    ub = lt + 2 * nt;
+    x0 = lt + 3 * nt;
+
+    memcpy(nw.S, S, n * d_in * sizeof(double));
+    for (size_t i = 0; i < n * d_out; ++i) Y[i] = T[i] - (gp->opts.mean == CGP_GP_MEAN_IDENTITY ? S[i] : 0.0);
+
+    /* squared distances and their median (the length-scale unit m) */
+    size_t np = 0;
+    for (size_t a = 0; a < n; ++a) {
+        D2[a * n + a] = 0;
+        for (size_t b = 0; b < a; ++b) {
+            double r = 0;
+            for (size_t j = 0; j < d_in; ++j) {
+                double t = S[a * d_in + j] - S[b * d_in + j];
+                r += t * t;
+            }
+            D2[a * n + b] = r;
+            dist[np++] = r;
+        }
+    }
+    double med = 0;
+    if (np > 0) {
+        /* median of the squared distances = square of the median distance */
+        med = select_kth(dist, np, np / 2);
+        if (np % 2 == 0) {
+            double lo = dist[0];
+            for (size_t i = 1; i < np / 2; ++i)
+                if (dist[i] > lo) lo = dist[i];
+            med = 0.5 * (sqrt(lo) + sqrt(med));
+        } else {
+            med = sqrt(med);
+        }
+    }
+    if (!(med > 0) || !isfinite(med)) med = 1.0;
+    double s2 = 0;
+    for (size_t i = 0; i < n * d_out; ++i) s2 += Y[i] * Y[i];
+    s2 /= (double)(n * d_out);
+    if (!(s2 > 1e-12)) s2 = 1e-12;
+
+    p.n = n;
+    p.d_in = d_in;
+    p.d_out = d_out;
+    p.n_l = nl;
+    p.learn_noise = gp->opts.learn_noise != 0;
+    p.noise_fixed = gp->opts.noise;
+    p.max_jitter = gp->opts.max_jitter;
+    p.S = nw.S;
+    p.Y = Y;
+    p.D2 = ard ? NULL : D2;
+    p.A = nw.L;
+    p.alpha = nw.alphaT;
+
+    if (!optimize) {
+        for (size_t i = 0; i < nt; ++i) lt[i] = log(theta[i]);
+    } else {
+        /* bounds in log space (see cgp.h) */
+        double lmin = gp->opts.min_lengthscale_rel > 1e-6 ? gp->opts.min_lengthscale_rel : 1e-6;
+        for (size_t j = 0; j < nl; ++j) {
+            lb[j] = log(lmin * med);
+            ub[j] = log(1e3 * med);
+        }
+        lb[nl] = log(1e-8 * s2);
+        ub[nl] = log(1e8 * s2);
+        if (p.learn_noise) {
+            lb[nl + 1] = log(1e-8 * s2);
+            ub[nl + 1] = log(1e2 * s2);
+        }
+        nlopt_opt opt = nlopt_create(NLOPT_LD_LBFGS, (unsigned)nt);
+        if (!opt) {
+            st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: nlopt_create failed");
+            goto done;
+        }
+        gp_opt_ctx ctx = {&p, nt};
+        nlopt_set_lower_bounds(opt, lb);
+        nlopt_set_upper_bounds(opt, ub);
+        nlopt_set_min_objective(opt, nlopt_objective, &ctx);
+        nlopt_set_maxeval(opt, gp->opts.max_iter);
+        nlopt_set_ftol_rel(opt, 1e-12);
+        nlopt_set_xtol_rel(opt, 1e-10);
+        p.best_f = HUGE_VAL;
+        const int starts = theta ? 1 : gp->opts.n_starts;
+        double overall_best = HUGE_VAL;
+        for (int s = 0; s < starts; ++s) {
+            if (theta) {
+                for (size_t i = 0; i < nt; ++i) x0[i] = log(theta[i]);
+            } else {
+                /* length-scale multiples 1, 2, 0.5, 4, 0.25, ... of the median distance */
+                double c = (s == 0) ? 1.0 : ((s % 2) ? pow(2.0, (s + 1) / 2) : pow(0.5, s / 2));
+                for (size_t j = 0; j < nl; ++j) x0[j] = log(c * med);
+                x0[nl] = log(s2);
+                if (p.learn_noise) x0[nl + 1] = log(gp->opts.noise);
+            }
+            for (size_t i = 0; i < nt; ++i) x0[i] = fmin(fmax(x0[i], lb[i]), ub[i]);
+            double fmin_ = HUGE_VAL;
+            p.best_f = HUGE_VAL;
+            (void)nlopt_optimize(opt, x0, &fmin_);
+            /* nlopt may stop with ROUNDOFF_LIMITED or FAILURE after a line-search stall; the best point
+             * evaluated so far is still a valid answer, so keep it whatever the return code. */
+            if (p.best_f < overall_best) {
+                overall_best = p.best_f;
+                memcpy(lt, p.best_x, nt * sizeof *lt);
+            }
+        }
+        nlopt_destroy(opt);
+        if (!isfinite(overall_best)) {
+            st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
+                          "cgp_gp_fit: no start gave a finite likelihood (check the scale of S and T)");
+            goto done;
+        }
+    }
+
+    /* final factorisation and alpha at the chosen theta */
+    {
+        double f = 0;
+        st = eval_nlml(&p, lt, -1.0, &f, NULL, err);
+        if (st != CGP_OK) goto done;
+        if (!isfinite(f)) {
+            st = cgp_fail(err, CGP_ERR_NOT_POSDEF, "theta: the likelihood is not finite");
+            goto done;
+        }
+    }
+    for (size_t i = 0; i < nt; ++i) nw.theta[i] = exp(lt[i]);
+    for (size_t j = 0; j < d_in; ++j) nw.inv_l2[j] = 1.0 / (nw.theta[ard ? j : 0] * nw.theta[ard ? j : 0]);
+    nw.theta2 = nw.theta[nl];
+    nw.noise = p.learn_noise ? nw.theta[nl + 1] : gp->opts.noise;
+    nw.jitter = p.jitter;
+    nw.n = n;
+    nw.d_in = d_in;
+    nw.d_out = d_out;
+    nw.n_theta = nt;
+    nw.fitted = 1;
+    /* zero the unused upper triangle of L (LAPACK leaves the input there) */
+    for (size_t a = 0; a < n; ++a)
+        for (size_t b = a + 1; b < n; ++b) nw.L[a * n + b] = 0;
+
+    free_fit(al, gp);
+    gp->S = nw.S;
+    gp->Y = nw.Y;
+    gp->alphaT = nw.alphaT;
+    gp->L = nw.L;
+    gp->theta = nw.theta;
+    gp->inv_l2 = nw.inv_l2;
+    gp->n = nw.n;
+    gp->d_in = nw.d_in;
+    gp->d_out = nw.d_out;
+    gp->n_theta = nw.n_theta;
+    gp->theta2 = nw.theta2;
+    gp->noise = nw.noise;
+    gp->jitter = nw.jitter;
+    gp->fitted = 1;
+    memset(&nw, 0, sizeof nw);
+    cgp_ok(err);
+
+done:
+    free_fit(al, &nw);
+    cgp_free(al, D2);
+    cgp_free(al, p.Kf);
+    cgp_free(al, p.W);
+    cgp_free(al, p.grad_l);
+    cgp_free(al, p.best_x);
+    cgp_free(al, lt);
+    cgp_free(al, dist);
+    return st;
+}
+
+/* ---- NLML of a fitted model ---- */
+
+cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, double *grad, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, value, "value");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
+    const size_t n = gp->n, nt = gp->n_theta, d_in = gp->d_in, d_out = gp->d_out;
+    const int ard = gp->opts.ard != 0;
+    if (theta) CGP_TRY(check_theta(theta, nt, "theta", err));
+    const cgp_allocator *al = &gp->alloc;
+    gp_problem p;
+    memset(&p, 0, sizeof p);
+    double *D2 = ard ? NULL : cgp_alloc_array(al, n * n, sizeof(double));
+    double *lt = cgp_alloc_array(al, nt, sizeof(double));
+    double *g = cgp_alloc_array(al, nt, sizeof(double));
+    p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
+    p.A = cgp_calloc_array(al, n * n, sizeof(double));
+    p.W = grad ? cgp_calloc_array(al, n * n, sizeof(double)) : NULL;
+    p.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
+    p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
+    cgp_status st = CGP_OK;
+    if ((!ard && !D2) || !lt || !g || !p.Kf || !p.A || (grad && !p.W) || !p.alpha || !p.grad_l) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_nlml: out of memory (n = %zu)", n);
+        goto done;
+    }
+    if (D2)
+        for (size_t a = 0; a < n; ++a)
+            for (size_t b = 0; b <= a; ++b) {
+                double r = 0;
+                for (size_t j = 0; j < d_in; ++j) {
+                    double t = gp->S[a * d_in + j] - gp->S[b * d_in + j];
+                    r += t * t;
+                }
+                D2[a * n + b] = r;
+            }
+    p.n = n;
+    p.d_in = d_in;
+    p.d_out = d_out;
+    p.n_l = ard ? d_in : 1;
+    p.learn_noise = gp->opts.learn_noise != 0;
+    p.noise_fixed = gp->noise;
+    p.max_jitter = gp->opts.max_jitter;
+    p.S = gp->S;
+    p.Y = gp->Y;
+    p.D2 = D2;
+    for (size_t i = 0; i < nt; ++i) lt[i] = log(theta ? theta[i] : gp->theta[i]);
+    st = eval_nlml(&p, lt, gp->jitter, value, grad ? g : NULL, err);
+    if (st == CGP_OK) {
+        if (grad) memcpy(grad, g, nt * sizeof *g);
+        cgp_ok(err);
+    }
+done:
+    cgp_free(al, D2);
+    cgp_free(al, lt);
+    cgp_free(al, g);
+    cgp_free(al, p.Kf);
+    cgp_free(al, p.A);
+    cgp_free(al, p.W);
+    cgp_free(al, p.alpha);
+    cgp_free(al, p.grad_l);
+    return st;
+}
+
+/* ---- prediction (Eq. 3) ---- */
+
+/* U(x) into u (d_out) and V(x) into *v for one frame; k and w are n-scratch. Same code for every frame. */
+static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k, double *w) {
+    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+    const double theta2 = gp->theta2;
+    const double *S = gp->S;
+    if (!gp->opts.ard) {
+        const double il = gp->inv_l2[0];
+        for (size_t i = 0; i < n; ++i) {
+            const double *si = S + i * d;
+            double r = 0;
+            for (size_t j = 0; j < d; ++j) {
+                double t = x[j] - si[j];
+                r += t * t;
+            }
+            k[i] = theta2 * exp(-0.5 * il * r); /* Eq. 2 */
+        }
+    } else {
+        const double *il = gp->inv_l2;
+        for (size_t i = 0; i < n; ++i) {
+            const double *si = S + i * d;
+            double r = 0;
+            for (size_t j = 0; j < d; ++j) {
+                double t = x[j] - si[j];
+                r += t * t * il[j];
+            }
+            k[i] = theta2 * exp(-0.5 * r);
+        }
+    }
+    if (u) {
+        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
+        for (size_t j = 0; j < dout; ++j) {
+            const double *aj = gp->alphaT + j * n;
+            double t = 0;
+            for (size_t i = 0; i < n; ++i) t += aj[i] * k[i];
+            u[j] = (ident ? x[j] : 0.0) + t; /* Eq. 3: U(x) */
+        }
+    }
+    if (v) {
+        /* w = L^-1 k (forward substitution), V = k(x,x) - |w|^2 (Eq. 3: V(x), latent) */
+        const double *L = gp->L;
+        double q = 0;
+        for (size_t i = 0; i < n; ++i) {
+            const double *li = L + i * n;
+            double t = k[i];
+            for (size_t j = 0; j < i; ++j) t -= li[j] * w[j];
+            t /= li[i];
+            w[i] = t;
+            q += t * t;
+        }
+        double var = theta2 - q;
+        double fl = GP_VAR_FLOOR * theta2;
+        *v = var > fl ? var : fl;
+    }
+}
+
+static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
+    CGP_CHECK_NOT_NULL(err, X, "X");
+    if (m == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "X: need at least one frame (m = 0)");
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(m, gp->d_in, &tmp, "X", err));
+    CGP_TRY(cgp_check_mul(m, gp->d_out, &tmp, "output", err));
+    CGP_TRY(cgp_check_finite(X, m * gp->d_in, "X", err));
+    return CGP_OK;
+}
+
+/* Runs predict_one (and optionally L_S) over m frames, threaded. Scratch lives on each thread's stack when
+ * n <= GP_STACK_N, else in one allocation per call. */
+static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
+                                double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
+    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
+    const int nth = cgp_thread_count(threads, m);
+    const int need_u = mean_out != NULL || Y != NULL;
+    const size_t per = 2 * n + (need_u && !mean_out ? dout : 0); /* per-thread doubles: k, w, [u] */
+    const int on_stack = per <= 2 * GP_STACK_N + 64;
+    double *heap = NULL;
+    if (!on_stack) {
+        heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
+        if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
+    }
+    const double half_dout = 0.5 * (double)dout;
+#pragma omp parallel num_threads(nth) if (nth > 1)
+    {
+        double local[2 * GP_STACK_N + 64];
+        double *base = on_stack ? local : heap + (size_t)omp_get_thread_num() * per;
+        double *k = base, *w = base + n;
+#pragma omp for schedule(static)
+        for (size_t i = 0; i < m; ++i) {
+            double *u = mean_out ? mean_out + i * dout : (need_u ? base + 2 * n : NULL);
+            double vv = 0;
+            predict_one(gp, X + i * din, u, &vv, k, w);
+            if (var_out) var_out[i] = vv;
+            if (Y) {
+                /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */
+                const double *y = Y + i * dout;
+                double r2 = 0;
+                const double iv = 1.0 / vv;
+                for (size_t j = 0; j < dout; ++j) {
+                    double t = y[j] - u[j];
+                    r2 += t * t;
+                    if (grad_y) grad_y[i * dout + j] = t * iv;
+                }
+                ls_out[i] = 0.5 * r2 * iv + half_dout * log(vv);
+            }
+        }
+    }
+    cgp_free(&gp->alloc, heap);
+    return CGP_OK;
+}
+
+cgp_status cgp_gp_predict(const cgp_gp *gp, size_t m, const double *X, double *mean_out, double *var_out,
+                          int threads, cgp_error *err) {
+    CGP_TRY(check_predict_args(gp, m, X, err));
+    if (!mean_out && !var_out)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "mean_out and var_out must not both be NULL");
+    CGP_TRY(predict_batch(gp, m, X, NULL, mean_out, var_out, NULL, NULL, threads, err));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_gp_neg_log_prob(const cgp_gp *gp, size_t m, const double *Y, const double *X, double *out,
+                               double *grad_y, int threads, cgp_error *err) {
+    CGP_TRY(check_predict_args(gp, m, X, err));
+    CGP_CHECK_NOT_NULL(err, Y, "Y");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    CGP_TRY(cgp_check_finite(Y, m * gp->d_out, "Y", err));
+    CGP_TRY(predict_batch(gp, m, X, Y, NULL, NULL, out, grad_y, threads, err));
+    cgp_ok(err);
+    return CGP_OK;
+}

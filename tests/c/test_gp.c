@@ -1,0 +1,576 @@
+/* Tests of the Gaussian process (gp.c): Eq. 1-3 against a naive reference written here, analytic gradients
+ * against central finite differences, thread-count invariance, the length-scale bound, bad input. */
+#include "cgp/cgp.h"
+#include "test_macros.h"
+
+#include <stdlib.h>
+
+#define LOG2PI 1.8378770664093454836
+
+/* ---- naive reference: dense kernel, Cholesky by the textbook loops ---- */
+
+static double ref_k(const double *a, const double *b, size_t d, const double *ls, int ard, double th2) {
+    double r = 0;
+    for (size_t j = 0; j < d; ++j) {
+        double l = ard ? ls[j] : ls[0];
+        r += (a[j] - b[j]) * (a[j] - b[j]) / (l * l);
+    }
+    return th2 * exp(-0.5 * r); /* Eq. 2 */
+}
+
+/* Cholesky of a (n x n, overwritten with L lower); returns 0 on failure. */
+static int ref_chol(double *a, size_t n) {
+    for (size_t j = 0; j < n; ++j) {
+        double s = a[j * n + j];
+        for (size_t k = 0; k < j; ++k) s -= a[j * n + k] * a[j * n + k];
+        if (s <= 0) return 0;
+        a[j * n + j] = sqrt(s);
+        for (size_t i = j + 1; i < n; ++i) {
+            double t = a[i * n + j];
+            for (size_t k = 0; k < j; ++k) t -= a[i * n + k] * a[j * n + k];
+            a[i * n + j] = t / a[j * n + j];
+        }
+    }
+    return 1;
+}
+/* Solves L L^T x = b in place. */
+static void ref_solve(const double *L, size_t n, double *b) {
+    for (size_t i = 0; i < n; ++i) {
+        for (size_t k = 0; k < i; ++k) b[i] -= L[i * n + k] * b[k];
+        b[i] /= L[i * n + i];
+    }
+    for (size_t i = n; i-- > 0;) {
+        for (size_t k = i + 1; k < n; ++k) b[i] -= L[k * n + i] * b[k];
+        b[i] /= L[i * n + i];
+    }
+}
+
+typedef struct ref_model {
+    size_t n, d, dout;
+    int ard, ident;
+    double ls[64], th2, noise;
+    const double *S, *T;
+} ref_model;
+
+static double ref_nlml(const ref_model *m) {
+    size_t n = m->n;
+    double *K = malloc(n * n * sizeof *K), *y = malloc(n * sizeof *y);
+    for (size_t a = 0; a < n; ++a)
+        for (size_t b = 0; b < n; ++b)
+            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2) +
+                           (a == b ? m->noise : 0);
+    if (!ref_chol(K, n)) return NAN;
+    double logdet = 0;
+    for (size_t i = 0; i < n; ++i) logdet += 2 * log(K[i * n + i]);
+    double quad = 0;
+    for (size_t j = 0; j < m->dout; ++j) {
+        for (size_t i = 0; i < n; ++i) y[i] = m->T[i * m->dout + j] - (m->ident ? m->S[i * m->d + j] : 0);
+        double *yc = malloc(n * sizeof *yc);
+        memcpy(yc, y, n * sizeof *y);
+        ref_solve(K, n, yc);
+        for (size_t i = 0; i < n; ++i) quad += y[i] * yc[i];
+        free(yc);
+    }
+    free(K);
+    free(y);
+    /* Eq. 1 summed over output columns */
+    return 0.5 * (double)m->dout * logdet + 0.5 * quad + 0.5 * (double)(n * m->dout) * LOG2PI;
+}
+
+/* U (dout) and V at x (Eq. 3). */
+static void ref_predict(const ref_model *m, const double *x, double *u, double *v) {
+    size_t n = m->n;
+    double *K = malloc(n * n * sizeof *K), *ks = malloc(n * sizeof *ks), *t = malloc(n * sizeof *t);
+    for (size_t a = 0; a < n; ++a)
+        for (size_t b = 0; b < n; ++b)
+            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2) +
+                           (a == b ? m->noise : 0);
+    ref_chol(K, n);
+    for (size_t i = 0; i < n; ++i) ks[i] = ref_k(x, m->S + i * m->d, m->d, m->ls, m->ard, m->th2);
+    for (size_t j = 0; j < m->dout; ++j) {
+        for (size_t i = 0; i < n; ++i) t[i] = m->T[i * m->dout + j] - (m->ident ? m->S[i * m->d + j] : 0);
+        ref_solve(K, n, t);
+        double s = m->ident ? x[j] : 0;
+        for (size_t i = 0; i < n; ++i) s += ks[i] * t[i];
+        u[j] = s;
+    }
+    memcpy(t, ks, n * sizeof *t);
+    ref_solve(K, n, t);
+    double q = 0;
+    for (size_t i = 0; i < n; ++i) q += ks[i] * t[i];
+    *v = m->th2 - q;
+    free(K);
+    free(ks);
+    free(t);
+}
+
+/* ---- data ---- */
+
+static unsigned long long seed_ = 42;
+
+static void make_data(size_t n, size_t d, size_t dout, double *S, double *T) {
+    for (size_t i = 0; i < n * d; ++i) S[i] = test_normal(&seed_);
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < dout; ++j) {
+            const double *s = S + i * d;
+            T[i * dout + j] = s[j % d] + 0.3 * sin(s[(j + 1) % d]) + 0.2 * s[(j + 2) % d] * s[j % d] +
+                              0.05 * test_normal(&seed_);
+        }
+}
+
+static cgp_gp *make_gp(cgp_gp_mean mean, int ard, int learn_noise) {
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.mean = mean;
+    o.ard = ard;
+    o.learn_noise = learn_noise;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    if (cgp_gp_create(&o, &gp, &e) != CGP_OK) return NULL;
+    return gp;
+}
+
+static double rel_err(double a, double b) { return fabs(a - b) / fmax(1e-300, fmax(fabs(a), fabs(b))); }
+
+/* ---- tests ---- */
+
+TEST(test_defaults) {
+    cgp_gp_opts o = cgp_gp_opts_default();
+    CHECK(o.guard == CGP_OPTS_GUARD);
+    CHECK(o.noise == 0.01);
+    CHECK(o.mean == CGP_GP_MEAN_IDENTITY);
+    CHECK(o.max_iter == 100);
+    CHECK(!o.ard && !o.learn_noise);
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
+    CHECK(gp != NULL);
+    CHECK(!cgp_gp_is_fitted(gp));
+    CHECK(cgp_gp_n_theta(gp, 5) == 2);
+    CHECK(cgp_gp_n(gp) == 0 && cgp_gp_train_inputs(gp) == NULL && isnan(cgp_gp_noise(gp)));
+    cgp_gp_destroy(gp);
+    cgp_gp_destroy(NULL);
+    gp = make_gp(CGP_GP_MEAN_ZERO, 1, 1);
+    CHECK(cgp_gp_n_theta(gp, 5) == 7);
+    CHECK(cgp_gp_n_theta(gp, 0) == 0);
+    cgp_gp_destroy(gp);
+}
+
+/* Eq. 1 and Eq. 3 at fixed theta against the naive reference, for each mean / ard combination. */
+TEST(test_fixed_theta_matches_reference) {
+    enum { N = 14, D = 4 };
+    double S[N * D], T[N * D], X[5 * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < 5 * D; ++i) X[i] = 1.2 * test_normal(&seed_);
+    for (int variant = 0; variant < 4; ++variant) {
+        int ard = variant & 1, ident = (variant >> 1) & 1;
+        cgp_gp *gp = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, ard, 0);
+        ref_model m = {N, D, D, ard, ident, {0}, 0.7, 0.01, S, T};
+        double theta[D + 1];
+        size_t nl = ard ? D : 1;
+        for (size_t j = 0; j < nl; ++j) theta[j] = m.ls[j] = 1.1 + 0.3 * (double)j;
+        theta[nl] = m.th2;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+        CHECK(cgp_gp_jitter(gp) == 0.0);
+        double f = 0;
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, NULL, &e), CGP_OK, e);
+        CHECK(rel_err(f, ref_nlml(&m)) <= 1e-10);
+        double U[5 * D], V[5];
+        CHECK_STATUS(cgp_gp_predict(gp, 5, X, U, V, 1, &e), CGP_OK, e);
+        for (int i = 0; i < 5; ++i) {
+            double u[D], v;
+            ref_predict(&m, X + i * D, u, &v);
+            for (int j = 0; j < D; ++j) CHECK_NEAR(U[i * D + j], u[j], 1e-10);
+            CHECK(rel_err(V[i], v) <= 1e-10);
+        }
+        /* L_S (Eq. 3) against its formula on the reference U, V */
+        double Y[5 * D], Ls[5];
+        for (int i = 0; i < 5 * D; ++i) Y[i] = U[i] + 0.1 * test_normal(&seed_);
+        CHECK_STATUS(cgp_gp_neg_log_prob(gp, 5, Y, X, Ls, NULL, 2, &e), CGP_OK, e);
+        for (int i = 0; i < 5; ++i) {
+            double u[D], v, r2 = 0;
+            ref_predict(&m, X + i * D, u, &v);
+            for (int j = 0; j < D; ++j) r2 += (Y[i * D + j] - u[j]) * (Y[i * D + j] - u[j]);
+            CHECK(rel_err(Ls[i], r2 / (2 * v) + 0.5 * D * log(v)) <= 1e-9);
+        }
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* d NLML / d log theta against central differences, for iso, ard and learnt noise. */
+TEST(test_nlml_gradient) {
+    enum { N = 12, D = 3, DO = 2 };
+    double S[N * D], T[N * DO];
+    make_data(N, D, DO, S, T);
+    for (int variant = 0; variant < 3; ++variant) {
+        int ard = variant == 1, ln = variant == 2;
+        cgp_gp *gp = make_gp(CGP_GP_MEAN_ZERO, ard, ln);
+        size_t nt = cgp_gp_n_theta(gp, D);
+        double theta[8] = {0}, g[8], tp[8];
+        for (size_t i = 0; i < nt; ++i) theta[i] = 0.8 + 0.25 * (double)i;
+        if (ln) theta[nt - 1] = 0.05;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, DO, T, theta, 0, &e), CGP_OK, e);
+        double f;
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
+        for (size_t i = 0; i < nt; ++i) {
+            const double h = 1e-5;
+            double fp, fm;
+            memcpy(tp, theta, sizeof tp);
+            tp[i] = theta[i] * exp(h);
+            cgp_gp_nlml(gp, tp, &fp, NULL, &e);
+            tp[i] = theta[i] * exp(-h);
+            cgp_gp_nlml(gp, tp, &fm, NULL, &e);
+            double fd = (fp - fm) / (2 * h);
+            CHECK(fabs(g[i] - fd) <= 1e-6 * fmax(1.0, fabs(fd)));
+        }
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* dL_S/dy against central differences. */
+TEST(test_neg_log_prob_gradient) {
+    enum { N = 10, D = 3 };
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    double x[D] = {0.3, -0.2, 0.5}, y[D] = {0.1, 0.4, -0.3}, g[D], f;
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, y, x, &f, g, 1, &e), CGP_OK, e);
+    for (int j = 0; j < D; ++j) {
+        double yp[D], fp, fm, h = 1e-6;
+        memcpy(yp, y, sizeof yp);
+        yp[j] = y[j] + h;
+        cgp_gp_neg_log_prob(gp, 1, yp, x, &fp, NULL, 1, &e);
+        yp[j] = y[j] - h;
+        cgp_gp_neg_log_prob(gp, 1, yp, x, &fm, NULL, 1, &e);
+        double fd = (fp - fm) / (2 * h);
+        CHECK(fabs(g[j] - fd) <= 1e-6 * fmax(1.0, fabs(fd)));
+    }
+    cgp_gp_destroy(gp);
+}
+
+/* After fit: the optimum is no worse than the starts and than perturbations around it, and its gradient
+ * vanishes on the free coordinates. */
+TEST(test_fit_optimum) {
+    enum { N = 30, D = 5 };
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    for (int variant = 0; variant < 3; ++variant) {
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.ard = variant == 1;
+        o.learn_noise = variant == 2;
+        o.min_lengthscale_rel = 0;
+        o.max_iter = 200;
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+        size_t nt = cgp_gp_n_theta(gp, D);
+        double th[8], g[8], f, tp[8];
+        CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
+        for (size_t i = 0; i < nt; ++i) {
+            CHECK(fabs(g[i]) <= 1e-3 * fmax(1.0, fabs(f)));
+            for (int sgn = -1; sgn <= 1; sgn += 2) {
+                memcpy(tp, th, sizeof tp);
+                tp[i] *= exp(0.05 * sgn);
+                double fp;
+                CHECK_STATUS(cgp_gp_nlml(gp, tp, &fp, NULL, &e), CGP_OK, e);
+                CHECK(fp >= f - 1e-9);
+            }
+        }
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* Few training frames, outputs unrelated to inputs: plain ML wants a tiny length-scale; the default bound
+ * stops it at 0.5 x the median pairwise distance, and min_lengthscale_rel = 0 lets it go below. */
+TEST(test_lengthscale_lower_bound) {
+    enum { N = 12, D = 6 };
+    double S[N * D], T[N * D];
+    for (int i = 0; i < N * D; ++i) S[i] = test_normal(&seed_);
+    for (int i = 0; i < N * D; ++i) T[i] = S[i] + 0.5 * test_normal(&seed_);
+    /* median pairwise distance, computed here by sorting */
+    double dist[N * (N - 1) / 2];
+    int np = 0;
+    for (int a = 0; a < N; ++a)
+        for (int b = 0; b < a; ++b) {
+            double r = 0;
+            for (int j = 0; j < D; ++j) r += (S[a * D + j] - S[b * D + j]) * (S[a * D + j] - S[b * D + j]);
+            dist[np++] = sqrt(r);
+        }
+    for (int i = 0; i < np; ++i)
+        for (int j = i + 1; j < np; ++j)
+            if (dist[j] < dist[i]) {
+                double t = dist[i];
+                dist[i] = dist[j];
+                dist[j] = t;
+            }
+    double med = (np % 2) ? dist[np / 2] : 0.5 * (dist[np / 2 - 1] + dist[np / 2]);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    cgp_error e;
+    double th[2], th0[2];
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    cgp_gp_get_theta(gp, th, 2, &e);
+    CHECK(rel_err(th[0], 0.5 * med) <= 1e-9);
+    cgp_gp_destroy(gp);
+
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.min_lengthscale_rel = 0;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    cgp_gp_get_theta(gp, th0, 2, &e);
+    CHECK(th0[0] < 0.45 * med);
+    /* and the unbounded optimum is at least as likely as the bounded one */
+    double f0, f1;
+    cgp_gp_nlml(gp, NULL, &f0, NULL, &e);
+    cgp_gp_nlml(gp, th, &f1, NULL, &e);
+    CHECK(f0 <= f1 + 1e-9);
+    cgp_gp_destroy(gp);
+}
+
+/* Batch prediction is bit-identical for 1, 2 and 3 threads and equals frame-by-frame calls; also with N above
+ * the stack-scratch limit. */
+TEST(test_thread_invariance) {
+    enum { D = 6, M = 301 };
+    static const size_t ns[2] = {40, 600};
+    for (int c = 0; c < 2; ++c) {
+        size_t N = ns[c];
+        double *S = malloc(N * D * sizeof *S), *T = malloc(N * D * sizeof *T);
+        make_data(N, D, D, S, T);
+        double X[M * D], Y[M * D];
+        for (int i = 0; i < M * D; ++i) X[i] = test_normal(&seed_), Y[i] = test_normal(&seed_);
+        cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 1, 0);
+        double theta[D + 1] = {1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 0.5};
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+        static double U1[M * D], U2[M * D], U3[M * D], V1[M], V2[M], V3[M], L1[M], L2[M], G1[M * D], G2[M * D];
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U1, V1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U3, V3, 3, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(U1, U3, sizeof U1) == 0);
+        CHECK(memcmp(V1, V2, sizeof V1) == 0 && memcmp(V1, V3, sizeof V1) == 0);
+        int same = 1;
+        for (int i = 0; i < M; ++i) {
+            double u[D], v;
+            cgp_gp_predict(gp, 1, X + i * D, u, &v, 1, &e);
+            same &= memcmp(u, U1 + i * D, sizeof u) == 0 && v == V1[i];
+        }
+        CHECK(same);
+        CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L1, G1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L2, G2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(L1, L2, sizeof L1) == 0 && memcmp(G1, G2, sizeof G1) == 0);
+        /* var only / mean only give the same numbers */
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, NULL, V2, 2, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, NULL, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        cgp_gp_destroy(gp);
+        free(S);
+        free(T);
+    }
+}
+
+/* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
+TEST(test_properties) {
+    enum { N = 8, D = 3 };
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = 1e-8;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    cgp_gp_create(&o, &gp, &e);
+    double theta[2] = {1.0, 1.0};
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    double U[N * D], V[N];
+    cgp_gp_predict(gp, N, S, U, V, 0, &e);
+    for (int i = 0; i < N * D; ++i) CHECK_NEAR(U[i], T[i], 1e-5);
+    for (int i = 0; i < N; ++i) CHECK(V[i] < 1e-6 && V[i] > 0);
+    double far[D] = {1e3, -1e3, 1e3}, u[D], v;
+    cgp_gp_predict(gp, 1, far, u, &v, 1, &e);
+    for (int j = 0; j < D; ++j) CHECK_NEAR(u[j], far[j], 1e-12);
+    CHECK_NEAR(v, 1.0, 1e-12);
+    const double *St = cgp_gp_train_inputs(gp);
+    CHECK(St != NULL && St != S && memcmp(St, S, sizeof S) == 0);
+    CHECK(cgp_gp_n(gp) == N && cgp_gp_d_in(gp) == D && cgp_gp_d_out(gp) == D && cgp_gp_noise(gp) == 1e-8);
+    cgp_gp_destroy(gp);
+}
+
+/* Duplicate frames with no noise: jitter escalation rescues it; without jitter it is NOT_POSDEF. */
+TEST(test_conditioning) {
+    enum { N = 6, D = 2 };
+    double S[N * D] = {0, 0, 0, 0, 1, 0, 1, 0, 0, 1, 0, 1}, T[N * D];
+    for (int i = 0; i < N * D; ++i) T[i] = S[i] + 0.1;
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = 0;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    cgp_gp_create(&o, &gp, &e);
+    double theta[2] = {1.0, 1.0};
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    CHECK(cgp_gp_jitter(gp) > 0 && cgp_gp_jitter(gp) <= 1e-6);
+    cgp_gp_destroy(gp);
+    o.max_jitter = 0;
+    cgp_gp_create(&o, &gp, &e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_ERR_NOT_POSDEF, e);
+    CHECK(!cgp_gp_is_fitted(gp));
+    cgp_gp_destroy(gp);
+}
+
+/* Every bad-input case returns its status with a message and leaves the handle as it was. */
+TEST(test_bad_input) {
+    enum { N = 5, D = 2 };
+    double S[N * D], T[N * D], T3[N * 3], theta[2] = {1, 1}, bad[2] = {1, -1}, nanv[2] = {1, NAN};
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < N * 3; ++i) T3[i] = 0.1 * i;
+    cgp_error e;
+    cgp_gp *gp = NULL;
+    cgp_gp_opts o = cgp_gp_opts_default();
+    CHECK_STATUS(cgp_gp_create(&o, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_gp_opts z;
+    memset(&z, 0, sizeof z);
+    CHECK_STATUS(cgp_gp_create(&z, &gp, &e), CGP_ERR_UNINITIALIZED_OPTS, e);
+    CHECK(gp == NULL);
+    o.noise = -1;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+    o = cgp_gp_opts_default();
+    o.max_iter = 0;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+    o = cgp_gp_opts_default();
+    o.n_starts = 0;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+    o = cgp_gp_opts_default();
+    o.mean = (cgp_gp_mean)7;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+    o = cgp_gp_opts_default();
+    o.min_lengthscale_rel = NAN;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+    o = cgp_gp_opts_default();
+    o.noise = 0;
+    o.learn_noise = 1;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+
+    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
+    double x[D] = {0, 0}, u[D], v, ls;
+    /* before fit */
+    CHECK_STATUS(cgp_gp_predict(gp, 1, x, u, &v, 1, &e), CGP_ERR_BAD_STATE, e);
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, x, x, &ls, NULL, 1, &e), CGP_ERR_BAD_STATE, e);
+    CHECK_STATUS(cgp_gp_nlml(gp, NULL, &v, NULL, &e), CGP_ERR_BAD_STATE, e);
+    CHECK_STATUS(cgp_gp_get_theta(gp, theta, 2, &e), CGP_ERR_BAD_STATE, e);
+    /* fit */
+    CHECK_STATUS(cgp_gp_fit(NULL, N, D, S, D, T, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, NULL, D, T, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, NULL, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, 0, D, S, D, T, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, 0, S, D, T, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, 0, T, theta, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, 3, T3, theta, 0, &e), CGP_ERR_INVALID_ARG, e); /* identity: D' != D */
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, bad, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "theta") != NULL);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, nanv, 1, &e), CGP_ERR_NONFINITE, e);
+    double Sn[N * D];
+    memcpy(Sn, S, sizeof Sn);
+    Sn[3] = INFINITY;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, Sn, D, T, theta, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "S") != NULL);
+    double Tn[N * D];
+    memcpy(Tn, T, sizeof Tn);
+    Tn[0] = NAN;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, Tn, theta, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK(!cgp_gp_is_fitted(gp));
+
+    /* a good fit, then failed calls leave it unchanged */
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    double u0[D], v0;
+    cgp_gp_predict(gp, 1, x, u0, &v0, 1, &e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, Sn, D, T, theta, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, bad, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(cgp_gp_is_fitted(gp) && cgp_gp_n(gp) == N);
+    cgp_gp_predict(gp, 1, x, u, &v, 1, &e);
+    CHECK(memcmp(u, u0, sizeof u) == 0 && v == v0);
+
+    /* predict / neg_log_prob / nlml / get_theta */
+    double xn[D] = {0, NAN};
+    CHECK_STATUS(cgp_gp_predict(NULL, 1, x, u, &v, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_predict(gp, 1, NULL, u, &v, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_predict(gp, 0, x, u, &v, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_predict(gp, 1, x, NULL, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_predict(gp, 1, xn, u, &v, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, NULL, x, &ls, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, x, x, NULL, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, xn, x, &ls, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "Y") != NULL);
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, 1, x, xn, &ls, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_gp_nlml(gp, NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_nlml(gp, bad, &v, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_nlml(gp, nanv, &v, NULL, &e), CGP_ERR_NONFINITE, e);
+    double th[3];
+    CHECK_STATUS(cgp_gp_get_theta(gp, th, 3, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_get_theta(gp, NULL, 2, &e), CGP_ERR_INVALID_ARG, e);
+    /* a NULL cgp_error is allowed */
+    CHECK(cgp_gp_predict(gp, 0, x, u, &v, 1, NULL) == CGP_ERR_INVALID_ARG);
+    cgp_gp_destroy(gp);
+}
+
+/* Allocation failure at every allocation of create and fit: OUT_OF_MEMORY, nothing leaked (ASan checks). */
+typedef struct fail_alloc {
+    int budget, live;
+} fail_alloc;
+static void *fa_alloc(void *user, size_t size) {
+    fail_alloc *f = user;
+    if (f->budget-- <= 0) return NULL;
+    f->live++;
+    return malloc(size);
+}
+static void fa_free(void *user, void *p) {
+    fail_alloc *f = user;
+    f->live--;
+    free(p);
+}
+
+TEST(test_alloc_failure) {
+    enum { N = 20, D = 3 };
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    int succeeded = 0;
+    for (int budget = 0; budget < 40 && !succeeded; ++budget) {
+        fail_alloc fa = {budget, 0};
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.allocator.alloc = fa_alloc;
+        o.allocator.free = fa_free;
+        o.allocator.user = &fa;
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        cgp_status st = cgp_gp_create(&o, &gp, &e);
+        if (st == CGP_OK) {
+            st = cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e);
+            if (st == CGP_OK) {
+                double f;
+                st = cgp_gp_nlml(gp, NULL, &f, NULL, &e);
+            }
+            if (st == CGP_OK) succeeded = 1;
+        }
+        CHECK(st == CGP_OK || st == CGP_ERR_OUT_OF_MEMORY);
+        cgp_gp_destroy(gp);
+        CHECK(fa.live == 0);
+    }
+    CHECK(succeeded);
+}
+
+int main(void) {
+    RUN(test_defaults);
+    RUN(test_fixed_theta_matches_reference);
+    RUN(test_nlml_gradient);
+    RUN(test_neg_log_prob_gradient);
+    RUN(test_fit_optimum);
+    RUN(test_lengthscale_lower_bound);
+    RUN(test_thread_invariance);
+    RUN(test_properties);
+    RUN(test_conditioning);
+    RUN(test_bad_input);
+    RUN(test_alloc_failure);
+    return test_summary();
+}
