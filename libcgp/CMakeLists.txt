@@ -5,6 +5,7 @@ add_library(cgp
   src/validate.c
   src/threads.c
   src/gp.c
+  src/serial.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp
