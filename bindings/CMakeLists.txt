@@ -7,6 +7,7 @@ find_package(pybind11 CONFIG REQUIRED)
 
 pybind11_add_module(_cgp
   cgp_module.cpp
+  bind_gp.cpp
 )
 target_link_libraries(_cgp PRIVATE cgp::cgp)
 target_compile_definitions(_cgp PRIVATE CGP_VERSION_INFO="${PROJECT_VERSION}")

@@ -115,4 +115,5 @@ PYBIND11_MODULE(_cgp, m) {
     m.attr("__version__") = cgp_version_string();
     cgp_py::bind_core(m);
     // @@bindings: one bind_<concept>(m) call per concept, below.
+    cgp_py::bind_gp(m);
 }

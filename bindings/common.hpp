@@ -45,5 +45,6 @@ template <class T, void (*Destroy)(T *)> using unique_handle = std::unique_ptr<T
 
 // One function per concept registers its classes and functions on the module.
 void bind_core(py::module_ &m);
+void bind_gp(py::module_ &m);
 
 }  // namespace cgp_py

@@ -541,7 +541,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
             goto done;
         }
     }
-    for (size_t i = 0; i < nt; ++i) nw.theta[i] = exp(lt[i]);
+    for (size_t i = 0; i < nt; ++i) nw.theta[i] = optimize ? exp(lt[i]) : theta[i];
     for (size_t j = 0; j < d_in; ++j) nw.inv_l2[j] = 1.0 / (nw.theta[ard ? j : 0] * nw.theta[ard ? j : 0]);
     nw.theta2 = nw.theta[nl];
     nw.noise = p.learn_noise ? nw.theta[nl + 1] : gp->opts.noise;

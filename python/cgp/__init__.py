@@ -8,5 +8,6 @@ from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
 # @@exports: one import line per concept, below.
+from .gp import GaussianProcess
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence", "GaussianProcess"]

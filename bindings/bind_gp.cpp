@@ -1,0 +1,184 @@
+// cgp._cgp.GP: thin wrapper over the gp section of cgp.h (the Pythonic class is cgp.GaussianProcess).
+#include "common.hpp"
+
+#include <vector>
+
+namespace cgp_py {
+
+namespace {
+
+using gp_handle = unique_handle<cgp_gp, cgp_gp_destroy>;
+
+struct GP {
+    gp_handle h;
+    cgp_gp_opts opts;
+
+    explicit GP(const cgp_gp_opts &o) : opts(o) {
+        cgp_gp *p = nullptr;
+        cgp_error err{};
+        check(cgp_gp_create(&opts, &p, &err), err);
+        h.reset(p);
+    }
+
+    const cgp_gp *get() const { return h.get(); }
+
+    void require_fitted() const {
+        if (!cgp_gp_is_fitted(get())) {
+            cgp_error err{};
+            err.status = CGP_ERR_BAD_STATE;
+            snprintf(err.msg, sizeof err.msg, "the GaussianProcess is not fitted: call fit(S, T) first");
+            raise_error(err);
+        }
+    }
+
+    // X as (m, d_in) rows; a 1-D X is one frame.
+    darray frames(const py::handle &obj, const char *name, size_t d) const {
+        darray a = to_darray(obj, name);
+        if (a.ndim() == 1) a = a.reshape({(py::ssize_t)1, a.shape(0)});
+        require_shape(a, name, {-1, (py::ssize_t)d});
+        if (a.shape(0) == 0) value_error(std::string(name) + " must hold at least one frame, got shape (0, " +
+                                         std::to_string(d) + ")");
+        return a;
+    }
+};
+
+}  // namespace
+
+void bind_gp(py::module_ &m) {
+    py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
+        .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,
+                         double min_lengthscale_rel, double max_jitter) {
+                 cgp_gp_opts o = cgp_gp_opts_default();
+                 o.noise = noise;
+                 o.mean = (cgp_gp_mean)mean;
+                 o.ard = ard;
+                 o.learn_noise = learn_noise;
+                 o.max_iter = max_iter;
+                 o.n_starts = n_starts;
+                 o.min_lengthscale_rel = min_lengthscale_rel;
+                 o.max_jitter = max_jitter;
+                 return new GP(o);
+             }),
+             py::arg("noise"), py::arg("mean"), py::arg("ard"), py::arg("learn_noise"), py::arg("max_iter"),
+             py::arg("n_starts"), py::arg("min_lengthscale_rel"), py::arg("max_jitter"))
+        .def("n_theta", [](const GP &g, size_t d_in) { return cgp_gp_n_theta(g.get(), d_in); })
+        .def("fit",
+             [](GP &g, const py::object &S_, const py::object &T_, const py::object &theta_, bool optimize) {
+                 darray S = to_darray(S_, "S"), T = to_darray(T_, "T");
+                 require_shape(S, "S", {-1, -1});
+                 require_shape(T, "T", {-1, -1});
+                 if (S.shape(0) != T.shape(0))
+                     value_error("S and T must have the same number of rows, got " + std::to_string(S.shape(0)) +
+                                 " and " + std::to_string(T.shape(0)));
+                 size_t n = (size_t)S.shape(0), d = (size_t)S.shape(1), dout = (size_t)T.shape(1);
+                 darray th;
+                 const double *thp = nullptr;
+                 if (!theta_.is_none()) {
+                     th = to_darray(theta_, "theta");
+                     size_t nt = cgp_gp_n_theta(g.get(), d);
+                     require_shape(th, "theta", {(py::ssize_t)nt});
+                     thp = th.data();
+                 }
+                 cgp_error err{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release rel;
+                     st = cgp_gp_fit(g.h.get(), n, d, S.data(), dout, T.data(), thp, optimize ? 1 : 0, &err);
+                 }
+                 check(st, err);
+             },
+             py::arg("S"), py::arg("T"), py::arg("theta") = py::none(), py::arg("optimize") = true)
+        .def_property_readonly("fitted", [](const GP &g) { return cgp_gp_is_fitted(g.get()) != 0; })
+        .def_property_readonly("n", [](const GP &g) { return cgp_gp_n(g.get()); })
+        .def_property_readonly("d_in", [](const GP &g) { return cgp_gp_d_in(g.get()); })
+        .def_property_readonly("d_out", [](const GP &g) { return cgp_gp_d_out(g.get()); })
+        .def_property_readonly("noise", [](const GP &g) { return cgp_gp_noise(g.get()); })
+        .def_property_readonly("jitter", [](const GP &g) { return cgp_gp_jitter(g.get()); })
+        .def_property_readonly("theta",
+                               [](const GP &g) {
+                                   g.require_fitted();
+                                   size_t nt = cgp_gp_n_theta(g.get(), cgp_gp_d_in(g.get()));
+                                   darray out((py::ssize_t)nt);
+                                   cgp_error err{};
+                                   check(cgp_gp_get_theta(g.get(), out.mutable_data(), nt, &err), err);
+                                   return out;
+                               })
+        .def_property_readonly("train_inputs",
+                               [](const GP &g) {
+                                   g.require_fitted();
+                                   size_t n = cgp_gp_n(g.get()), d = cgp_gp_d_in(g.get());
+                                   darray out({(py::ssize_t)n, (py::ssize_t)d});
+                                   std::copy(cgp_gp_train_inputs(g.get()), cgp_gp_train_inputs(g.get()) + n * d,
+                                             out.mutable_data());
+                                   return out;
+                               })
+        .def("nlml",
+             [](const GP &g, const py::object &theta_, bool want_grad) -> py::object {
+                 g.require_fitted();
+                 size_t nt = cgp_gp_n_theta(g.get(), cgp_gp_d_in(g.get()));
+                 darray th;
+                 const double *thp = nullptr;
+                 if (!theta_.is_none()) {
+                     th = to_darray(theta_, "theta");
+                     require_shape(th, "theta", {(py::ssize_t)nt});
+                     thp = th.data();
+                 }
+                 double v = 0;
+                 darray grad((py::ssize_t)nt);
+                 double *gp_ = want_grad ? grad.mutable_data() : nullptr;
+                 cgp_error err{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release rel;
+                     st = cgp_gp_nlml(g.get(), thp, &v, gp_, &err);
+                 }
+                 check(st, err);
+                 if (want_grad) return py::make_tuple(v, grad);
+                 return py::float_(v);
+             },
+             py::arg("theta") = py::none(), py::arg("grad") = false)
+        .def("predict",
+             [](const GP &g, const py::object &X_, int threads) {
+                 g.require_fitted();
+                 darray X = g.frames(X_, "X", cgp_gp_d_in(g.get()));
+                 size_t mm = (size_t)X.shape(0), dout = cgp_gp_d_out(g.get());
+                 darray U({(py::ssize_t)mm, (py::ssize_t)dout});
+                 darray V((py::ssize_t)mm);
+                 double *up = U.mutable_data(), *vp = V.mutable_data();
+                 cgp_error err{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release rel;
+                     st = cgp_gp_predict(g.get(), mm, X.data(), up, vp, threads, &err);
+                 }
+                 check(st, err);
+                 return py::make_tuple(U, V);
+             },
+             py::arg("X"), py::arg("threads") = 0)
+        .def("neg_log_prob",
+             [](const GP &g, const py::object &Y_, const py::object &X_, bool want_grad, int threads) -> py::object {
+                 g.require_fitted();
+                 darray X = g.frames(X_, "X", cgp_gp_d_in(g.get()));
+                 darray Y = g.frames(Y_, "Y", cgp_gp_d_out(g.get()));
+                 if (X.shape(0) != Y.shape(0))
+                     value_error("Y and X must have the same number of frames, got " + std::to_string(Y.shape(0)) +
+                                 " and " + std::to_string(X.shape(0)));
+                 size_t mm = (size_t)X.shape(0), dout = cgp_gp_d_out(g.get());
+                 darray out((py::ssize_t)mm);
+                 darray G(want_grad ? std::vector<py::ssize_t>{(py::ssize_t)mm, (py::ssize_t)dout}
+                                    : std::vector<py::ssize_t>{0, 0});
+                 double *op = out.mutable_data(), *gp_ = want_grad ? G.mutable_data() : nullptr;
+                 cgp_error err{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release rel;
+                     st = cgp_gp_neg_log_prob(g.get(), mm, Y.data(), X.data(), op, gp_, threads, &err);
+                 }
+                 check(st, err);
+                 if (want_grad) return py::make_tuple(out, G);
+                 return std::move(out);
+             },
+             py::arg("Y"), py::arg("X"), py::arg("grad") = false, py::arg("threads") = 0);
+}
+
+}  // namespace cgp_py

@@ -1,0 +1,166 @@
+"""Gaussian process from "before" to "after" features (paper sections 3.4 and 3.5.1; C: the gp section of
+cgp.h, which documents the model, the bounds and the optimiser in full)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _cgp
+from .errors import InvalidArgumentError, StateError
+
+_MEANS = {"zero": 0, "identity": 1}
+
+
+def _number(value, name: str, *, minimum=None, strict=False, integer=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__}")
+    if integer and not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    v = int(value) if integer else float(value)
+    if not integer and not np.isfinite(v):
+        raise InvalidArgumentError(f"{name} must be finite, got {v}")
+    if minimum is not None and (v <= minimum if strict else v < minimum):
+        raise InvalidArgumentError(f"{name} must be {'>' if strict else '>='} {minimum}, got {v}")
+    return v
+
+
+class GaussianProcess:
+    """Multi-output GP regression with the squared-exponential kernel of Eq. 2.
+
+    ``k(a, b) = theta2 * exp(-|a - b|^2 / (2 theta1^2))`` (with ``ard=True`` one length-scale per input
+    dimension), noise variance ``noise`` (sigma^2), all output columns sharing the hyper-parameters.
+
+    Parameters
+    ----------
+    noise : sigma^2, the noise variance (default 0.01, the paper's); the start value when ``learn_noise``.
+    mean : ``"identity"`` (default: regress the edit T - S and add S back; needs D' == D) or ``"zero"``
+        (the paper: regress T directly).
+    ard : one length-scale per input dimension.
+    learn_noise : also fit sigma^2 (it is then the last entry of ``theta``).
+    n_starts : starting length-scales for the fit, multiples 1, 2, 0.5, 4, ... of the median pairwise
+        distance m of the training inputs (default 3); the best likelihood is kept.
+    min_lengthscale_rel : lower bound of the length-scale(s) in units of m (default 0.5; 0 gives the
+        paper's unregularised maximum likelihood). With ~12 edited frames plain maximum likelihood drives the
+        length-scale to ~0, which reduces the model to a constant edit.
+    max_jitter : largest diagonal jitter, relative to mean(diag K), tried when K + sigma^2 I is not
+        numerically positive definite (default 1e-6; 0 disables it).
+    threads : threads for predict / neg_log_prob (0 = all cores); results do not depend on it.
+
+    The optimiser is nlopt's L-BFGS over log(theta) with analytic gradients and box bounds.
+    """
+
+    def __init__(self, noise: float = 0.01, mean: str = "identity", ard: bool = False, *,
+                 learn_noise: bool = False, n_starts: int = 3, min_lengthscale_rel: float = 0.5,
+                 max_jitter: float = 1e-6, threads: int = 0):
+        if mean not in _MEANS:
+            raise InvalidArgumentError(f"mean must be 'identity' or 'zero', got {mean!r}")
+        for flag, nm in ((ard, "ard"), (learn_noise, "learn_noise")):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise TypeError(f"{nm} must be a bool, got {type(flag).__name__}")
+        self._noise = _number(noise, "noise", minimum=0, strict=bool(learn_noise))
+        self.mean = mean
+        self.ard = bool(ard)
+        self.learn_noise = bool(learn_noise)
+        self.n_starts = _number(n_starts, "n_starts", minimum=1, integer=True)
+        self.min_lengthscale_rel = _number(min_lengthscale_rel, "min_lengthscale_rel", minimum=0)
+        self.max_jitter = _number(max_jitter, "max_jitter", minimum=0)
+        self.threads = _number(threads, "threads", minimum=0, integer=True)
+        self._gp = None
+
+    def _handle(self, max_iter: int):
+        return _cgp.GP(self._noise, _MEANS[self.mean], self.ard, self.learn_noise, max_iter, self.n_starts,
+                       self.min_lengthscale_rel, self.max_jitter)
+
+    def _fitted(self):
+        if self._gp is None:
+            raise StateError("the GaussianProcess is not fitted: call fit(S, T) first")
+        return self._gp
+
+    # ------------------------------------------------------------------ fitting
+
+    def fit(self, S, T, theta=None, optimize: bool = True, max_iter: int = 100) -> "GaussianProcess":
+        """Fit to before features S (N, D) and after features T (N, D').
+
+        theta: None, or the hyper-parameters (see ``theta``) to use as they are (``optimize=False``) or to
+        start a single optimisation from (``optimize=True``). max_iter: likelihood evaluations per start.
+        Returns self. A failed fit leaves a previous fit in place."""
+        if not isinstance(optimize, (bool, np.bool_)):
+            raise TypeError(f"optimize must be a bool, got {type(optimize).__name__}")
+        max_iter = _number(max_iter, "max_iter", minimum=1, integer=True)
+        if theta is None and not optimize:
+            raise InvalidArgumentError("theta must be given when optimize=False")
+        h = self._handle(max_iter)
+        h.fit(S, T, theta, bool(optimize))
+        self._gp = h
+        return self
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Fitted hyper-parameters (natural scale): the length-scale (D of them with ard), the magnitude
+        theta2, then sigma^2 if learn_noise."""
+        return self._fitted().theta
+
+    @property
+    def lengthscale(self):
+        """theta1: a float, or an array (D,) with ard."""
+        th = self.theta
+        return th[: self._fitted().d_in].copy() if self.ard else float(th[0])
+
+    @property
+    def magnitude(self) -> float:
+        """theta2, the kernel's magnitude (prior variance of each output)."""
+        return float(self.theta[self._fitted().d_in if self.ard else 1])
+
+    @property
+    def noise(self) -> float:
+        """sigma^2: the fitted value when learnt, else the one given."""
+        return float(self._gp.noise) if self._gp is not None else self._noise
+
+    @property
+    def jitter(self) -> float:
+        """Diagonal jitter added to K + sigma^2 I at the fit (0 unless it was badly conditioned)."""
+        return float(self._fitted().jitter)
+
+    @property
+    def n_train(self) -> int:
+        return int(self._fitted().n)
+
+    @property
+    def X_train(self) -> np.ndarray:
+        """The training inputs S (N, D) (a copy)."""
+        return self._fitted().train_inputs
+
+    def neg_log_marginal_likelihood(self, theta=None, eval_gradient: bool = False):
+        """Eq. 1 summed over the output columns, at theta (default: the fitted one):
+        D'/2 log|K + sigma^2 I| + 1/2 tr(Y^T (K + sigma^2 I)^-1 Y) + N D'/2 log 2 pi, Y = T - mean(S).
+        With eval_gradient, returns (value, d value / d log theta)."""
+        return self._fitted().nlml(theta, bool(eval_gradient))
+
+    # ------------------------------------------------------------------ prediction
+
+    def predict(self, X):
+        """Eq. 3: mean U and latent variance V (without sigma^2, as scikit-learn's return_std**2).
+
+        X (M, D) gives U (M, D') and V (M,); a single frame X (D,) gives U (D',) and V a float."""
+        h = self._fitted()
+        single = np.ndim(X) == 1
+        U, V = h.predict(X, self.threads)
+        if single:
+            return U[0], float(V[0])
+        return U, V
+
+    def neg_log_prob(self, Y, X, return_grad: bool = False):
+        """L_S(y|x) of Eq. 3, |y - U(x)|^2 / (2 V(x)) + (D'/2) log V(x), row by row: shape (M,) (a float for
+        1-D Y and X). With return_grad also dL_S/dy = (y - U(x)) / V(x), shaped like Y."""
+        h = self._fitted()
+        single = np.ndim(X) == 1 and np.ndim(Y) == 1
+        out = h.neg_log_prob(Y, X, bool(return_grad), self.threads)
+        if return_grad:
+            L, G = out
+            return (float(L[0]), G[0]) if single else (L, G)
+        return float(out[0]) if single else out
+
+    def __repr__(self) -> str:
+        state = f"fitted on {self.n_train} frames, theta={np.array2string(self.theta, precision=4)}" \
+            if self._gp is not None else "unfitted"
+        return f"GaussianProcess(noise={self._noise}, mean={self.mean!r}, ard={self.ard}; {state})"
