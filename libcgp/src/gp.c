@@ -3,6 +3,9 @@
 #include "internal.h"
 
 #include <float.h>
+#ifdef CGP_GP_TRACE
+#include <stdio.h>
+#endif
 #include <nlopt.h>
 #include <omp.h>
 #include <stdlib.h>
@@ -12,6 +15,7 @@
 #define GP_STACK_N 512       /* predict uses stack scratch up to this many training frames */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
+#define GP_COARSE_EVALS 10   /* evaluations of each start's coarse run (see cgp_gp_fit) */
 
 struct cgp_gp {
     cgp_gp_opts opts;
@@ -133,7 +137,7 @@ typedef struct gp_problem {
     double noise_fixed; /* sigma^2 when not learnt */
     double max_jitter;  /* relative */
     const double *S;    /* n x d_in */
-    const double *Y;    /* n x d_out regressed targets */
+    const double *Ycm;  /* n x d_out regressed targets, column-major */
     const double *D2;   /* n x n squared distances (isotropic only; NULL with ard) */
     double *Kf;         /* n x n kernel without noise, row-major lower */
     double *A;          /* n x n Ky, then its factor (row-major lower) */
@@ -238,23 +242,27 @@ static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter
     double logdet = 0;
     for (size_t i = 0; i < n; ++i) logdet += log(p->A[i * n + i]);
     logdet *= 2;
-    /* alpha = Ky^-1 Y, column-major n x d_out */
-    for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < dout; ++j) p->alpha[j * n + i] = p->Y[i * dout + j];
+    /* alpha = Ky^-1 Y, column-major n x d_out: by the factor for a value, or by the explicit inverse (which
+     * the gradient needs anyway, and a symmetric product is cheaper than two triangular solves). */
     int info = 0;
-    dpotrs_("U", &ni, &di, p->A, &ni, p->alpha, &ni, &info, 1);
-    if (info != 0) return cgp_fail(err, CGP_ERR_INTERNAL, "dpotrs failed (info %d)", info);
+    if (!grad) {
+        memcpy(p->alpha, p->Ycm, n * dout * sizeof *p->alpha);
+        dpotrs_("U", &ni, &di, p->A, &ni, p->alpha, &ni, &info, 1);
+        if (info != 0) return cgp_fail(err, CGP_ERR_INTERNAL, "dpotrs failed (info %d)", info);
+    } else {
+        memcpy(p->W, p->A, n * n * sizeof *p->W);
+        dpotri_("U", &ni, p->W, &ni, &info, 1);
+        if (info != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "Ky is singular (dpotri info %d)", info);
+        const double one = 1.0, zero = 0.0;
+        dsymm_("L", "U", &ni, &di, &one, p->W, &ni, p->Ycm, &ni, &zero, p->alpha, &ni, 1, 1);
+    }
     double quad = 0;
-    for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < dout; ++j) quad += p->Y[i * dout + j] * p->alpha[j * n + i];
+    for (size_t i = 0; i < n * dout; ++i) quad += p->Ycm[i] * p->alpha[i];
     /* Eq. 1 summed over the D' output columns */
     *f = 0.5 * (double)dout * logdet + 0.5 * quad + 0.5 * (double)(n * dout) * GP_LOG_2PI;
     if (!grad) return CGP_OK;
 
     /* W = D' Ky^-1 - alpha alpha^T; d NLML / d p = 1/2 sum(W o dK/dp). */
-    memcpy(p->W, p->A, n * n * sizeof *p->W);
-    dpotri_("U", &ni, p->W, &ni, &info, 1);
-    if (info != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "Ky is singular (dpotri info %d)", info);
     {
         const double dd = (double)dout;
         for (size_t a = 0; a < n; ++a)
@@ -397,7 +405,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     memset(&nw, 0, sizeof nw);
     gp_problem p;
     memset(&p, 0, sizeof p);
-    double *D2 = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
+    double *D2 = NULL, *Ycm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
@@ -408,13 +416,14 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     nw.Y = cgp_alloc_array(al, n * d_out, sizeof(double));
     double *Y = nw.Y;
     D2 = cgp_calloc_array(al, n * n, sizeof(double));
+    Ycm = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
     p.W = cgp_calloc_array(al, n * n, sizeof(double));
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     p.best_x = cgp_alloc_array(al, nt, sizeof(double));
     lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
     dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.alphaT || !nw.L || !nw.theta || !nw.inv_l2 || !Y || !D2 || !p.Kf || !p.W || !p.grad_l ||
+    if (!nw.S || !nw.alphaT || !nw.L || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || !p.grad_l ||
         !p.best_x || !lt || !dist) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
         goto done;
@@ -467,7 +476,9 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     p.noise_fixed = gp->opts.noise;
     p.max_jitter = gp->opts.max_jitter;
     p.S = nw.S;
-    p.Y = Y;
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < d_out; ++j) Ycm[j * n + i] = Y[i * d_out + j];
+    p.Ycm = Ycm;
     p.D2 = ard ? NULL : D2;
     p.A = nw.L;
     p.alpha = nw.alphaT;
@@ -496,26 +507,46 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
         nlopt_set_lower_bounds(opt, lb);
         nlopt_set_upper_bounds(opt, ub);
         nlopt_set_min_objective(opt, nlopt_objective, &ctx);
-        nlopt_set_maxeval(opt, gp->opts.max_iter);
-        nlopt_set_ftol_rel(opt, 1e-12);
-        nlopt_set_xtol_rel(opt, 1e-10);
-        p.best_f = HUGE_VAL;
+        /* Two phases: with several starts, a coarse L-BFGS run (ftol_rel 1e-5) from each; then the best point
+         * (or the single start) is polished with tight tolerances. Each run is capped at opts.max_iter
+         * evaluations. */
         const int starts = theta ? 1 : gp->opts.n_starts;
         double overall_best = HUGE_VAL;
-        for (int s = 0; s < starts; ++s) {
-            if (theta) {
-                for (size_t i = 0; i < nt; ++i) x0[i] = log(theta[i]);
+        for (int s = 0; s <= starts; ++s) {
+            const int polish = s == starts;
+            if (polish) {
+                if (starts > 1 && !isfinite(overall_best)) break;
+                memcpy(x0, lt, nt * sizeof *x0);
             } else {
-                /* length-scale multiples 1, 2, 0.5, 4, 0.25, ... of the median distance */
-                double c = (s == 0) ? 1.0 : ((s % 2) ? pow(2.0, (s + 1) / 2) : pow(0.5, s / 2));
-                for (size_t j = 0; j < nl; ++j) x0[j] = log(c * med);
-                x0[nl] = log(s2);
-                if (p.learn_noise) x0[nl + 1] = log(gp->opts.noise);
+                if (theta) {
+                    for (size_t i = 0; i < nt; ++i) x0[i] = log(theta[i]);
+                } else {
+                    /* length-scale multiples 1, 2, 0.5, 4, 0.25, ... of the median distance */
+                    double c = (s == 0) ? 1.0 : ((s % 2) ? pow(2.0, (s + 1) / 2) : pow(0.5, s / 2));
+                    for (size_t j = 0; j < nl; ++j) x0[j] = log(c * med);
+                    x0[nl] = log(s2);
+                    if (p.learn_noise) x0[nl + 1] = log(gp->opts.noise);
+                }
+                for (size_t i = 0; i < nt; ++i) x0[i] = fmin(fmax(x0[i], lb[i]), ub[i]);
+                if (starts == 1) { /* a single start goes straight to the tight run */
+                    memcpy(lt, x0, nt * sizeof *lt);
+                    continue;
+                }
             }
-            for (size_t i = 0; i < nt; ++i) x0[i] = fmin(fmax(x0[i], lb[i]), ub[i]);
+            nlopt_set_maxeval(opt, polish ? gp->opts.max_iter
+                                          : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter
+                                                                                  : GP_COARSE_EVALS));
+            nlopt_set_ftol_rel(opt, polish ? 1e-12 : 1e-4);
+            nlopt_set_xtol_rel(opt, polish ? 1e-10 : 1e-3);
             double fmin_ = HUGE_VAL;
             p.best_f = HUGE_VAL;
-            (void)nlopt_optimize(opt, x0, &fmin_);
+            p.evals = 0;
+            nlopt_result rc_ = nlopt_optimize(opt, x0, &fmin_);
+#ifdef CGP_GP_TRACE
+            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, p.evals, p.best_f,
+                    exp(p.best_x[0]));
+#endif
+            (void)rc_;
             /* nlopt may stop with ROUNDOFF_LIMITED or FAILURE after a line-search stall; the best point
              * evaluated so far is still a valid answer, so keep it whatever the return code. */
             if (p.best_f < overall_best) {
@@ -576,6 +607,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
 done:
     free_fit(al, &nw);
     cgp_free(al, D2);
+    cgp_free(al, Ycm);
     cgp_free(al, p.Kf);
     cgp_free(al, p.W);
     cgp_free(al, p.grad_l);
@@ -599,6 +631,7 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     memset(&p, 0, sizeof p);
     double *D2 = ard ? NULL : cgp_alloc_array(al, n * n, sizeof(double));
     double *lt = cgp_alloc_array(al, nt, sizeof(double));
+    double *Ycm = cgp_alloc_array(al, n * d_out, sizeof(double));
     double *g = cgp_alloc_array(al, nt, sizeof(double));
     p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
     p.A = cgp_calloc_array(al, n * n, sizeof(double));
@@ -606,7 +639,7 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     cgp_status st = CGP_OK;
-    if ((!ard && !D2) || !lt || !g || !p.Kf || !p.A || (grad && !p.W) || !p.alpha || !p.grad_l) {
+    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) || !p.alpha || !p.grad_l) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_nlml: out of memory (n = %zu)", n);
         goto done;
     }
@@ -628,7 +661,9 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.noise_fixed = gp->noise;
     p.max_jitter = gp->opts.max_jitter;
     p.S = gp->S;
-    p.Y = gp->Y;
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < d_out; ++j) Ycm[j * n + i] = gp->Y[i * d_out + j];
+    p.Ycm = Ycm;
     p.D2 = D2;
     for (size_t i = 0; i < nt; ++i) lt[i] = log(theta ? theta[i] : gp->theta[i]);
     st = eval_nlml(&p, lt, gp->jitter, value, grad ? g : NULL, err);
@@ -638,6 +673,7 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     }
 done:
     cgp_free(al, D2);
+    cgp_free(al, Ycm);
     cgp_free(al, lt);
     cgp_free(al, g);
     cgp_free(al, p.Kf);

@@ -89,6 +89,9 @@ void dgesvd_(const char *jobu, const char *jobvt, const int *m, const int *n, do
              const int *lwork, int *info, size_t jobu_len, size_t jobvt_len);
 void dgesv_(const int *n, const int *nrhs, double *a, const int *lda, int *ipiv, double *b, const int *ldb,
             int *info);
+void dsymm_(const char *side, const char *uplo, const int *m, const int *n, const double *alpha, const double *a,
+            const int *lda, const double *b, const int *ldb, const double *beta, double *c, const int *ldc,
+            size_t side_len, size_t uplo_len);
 void sgemm_(const char *transa, const char *transb, const int *m, const int *n, const int *k,
             const float *alpha, const float *a, const int *lda, const float *b, const int *ldb,
             const float *beta, float *c, const int *ldc, size_t transa_len, size_t transb_len);

@@ -1,0 +1,208 @@
+/* Gaussian-process benchmark (C level): fit for N = 10, 30, 100, 300 and predict 1 / 500 frames, D = D' = 27.
+ * Peers measured in the same run:
+ *   fit     - one factorisation at fixed theta (cgp_gp_fit with optimize = 0): the ratio is the fit's cost in
+ *             "likelihood evaluations";
+ *   predict - a plain BLAS implementation of Eq. 3 (dgemm for the cross kernel and the mean, dtrsm for the
+ *             variance) on the same fitted model, single-threaded.
+ * scikit-learn is the peer of bench/bench_gp.py. Nothing is allocated inside the timed loops. */
+#define _POSIX_C_SOURCE 200809L
+#include "cgp/cgp.h"
+#include "bench_common.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { D = 27 };
+
+void dgemm_(const char *, const char *, const int *, const int *, const int *, const double *, const double *,
+            const int *, const double *, const int *, const double *, double *, const int *, size_t, size_t);
+void dtrsm_(const char *, const char *, const char *, const char *, const int *, const int *, const double *,
+            const double *, const int *, double *, const int *, size_t, size_t, size_t, size_t);
+void dpotrf_(const char *, const int *, double *, const int *, int *, size_t);
+void dpotrs_(const char *, const int *, const int *, const double *, const int *, double *, const int *, int *,
+             size_t);
+
+static unsigned long long seed = 7;
+static double uniform(void) {
+    unsigned long long z = (seed += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
+}
+static double normal(void) {
+    double u1 = uniform(), u2 = uniform();
+    if (u1 < 1e-300) u1 = 1e-300;
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+}
+
+/* A smooth synthetic edit: T = S + 0.3 tanh(S W) + small noise. */
+static void make_data(size_t n, double *S, double *T, const double *W) {
+    for (size_t i = 0; i < n * D; ++i) S[i] = normal();
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < D; ++j) {
+            double t = 0;
+            for (size_t k = 0; k < D; ++k) t += S[i * D + k] * W[k * D + j];
+            T[i * D + j] = S[i * D + j] + 0.3 * tanh(t) + 0.01 * normal();
+        }
+}
+
+static void line(const char *name, bench_stats a, bench_stats peer, const char *peer_name) {
+    printf("%-26s median %10.2f us  p99 %10.2f us | %-22s median %10.2f us  p99 %10.2f us | ratio %6.2f\n", name,
+           a.median, a.p99, peer_name, peer.median, peer.p99, a.median / peer.median);
+}
+
+/* The BLAS peer's state: K^-1 Y and the factor, rebuilt here from the training data. */
+typedef struct peer {
+    int n;
+    double ls, th2;
+    const double *S;
+    double *L, *alpha, *Ks, *Xs, *Sq, *tmp;
+} peer;
+
+static void peer_init(peer *p, int n, const double *S, const double *T, double ls, double th2, double noise,
+                      int mmax) {
+    p->n = n;
+    p->ls = ls;
+    p->th2 = th2;
+    p->S = S;
+    p->L = malloc(sizeof(double) * n * n);
+    p->alpha = malloc(sizeof(double) * n * D);
+    p->Ks = malloc(sizeof(double) * n * mmax);
+    p->Sq = malloc(sizeof(double) * n);
+    p->tmp = malloc(sizeof(double) * mmax);
+    for (int a = 0; a < n; ++a) {
+        double s = 0;
+        for (int j = 0; j < D; ++j) s += S[a * D + j] * S[a * D + j];
+        p->Sq[a] = s;
+        for (int b = 0; b < n; ++b) {
+            double r = 0;
+            for (int j = 0; j < D; ++j) r += (S[a * D + j] - S[b * D + j]) * (S[a * D + j] - S[b * D + j]);
+            p->L[a * n + b] = th2 * exp(-0.5 * r / (ls * ls)) + (a == b ? noise : 0);
+        }
+    }
+    int info, d = D;
+    dpotrf_("L", &n, p->L, &n, &info, 1);
+    for (int i = 0; i < n; ++i)
+        for (int j = 0; j < D; ++j) p->alpha[j * n + i] = T[i * D + j] - S[i * D + j];
+    dpotrs_("L", &n, &d, p->L, &n, p->alpha, &n, &info, 1);
+}
+
+/* Eq. 3 for m frames X (m x D, row-major): U (m x D), V (m). Column-major BLAS on the transposed views. */
+static void peer_predict(peer *p, int m, const double *X, double *U, double *V) {
+    const int n = p->n, d = D;
+    const double m2 = -2.0, zero = 0.0, one = 1.0;
+    /* Ks (n x m, col-major) = -2 S X^T, then the kernel */
+    dgemm_("T", "N", &n, &m, &d, &m2, p->S, &d, X, &d, &zero, p->Ks, &n, 1, 1);
+    for (int i = 0; i < m; ++i) {
+        double xq = 0;
+        for (int j = 0; j < D; ++j) xq += X[i * D + j] * X[i * D + j];
+        double *k = p->Ks + (size_t)i * n;
+        for (int a = 0; a < n; ++a) k[a] = p->th2 * exp(-0.5 * (k[a] + xq + p->Sq[a]) / (p->ls * p->ls));
+    }
+    /* U^T (D x m) = alpha^T Ks + X^T */
+    for (int i = 0; i < m * D; ++i) U[i] = X[i];
+    dgemm_("T", "N", &d, &m, &n, &one, p->alpha, &n, p->Ks, &n, &one, U, &d, 1, 1);
+    /* V = th2 - |L^-1 k|^2 */
+    dtrsm_("L", "L", "N", "N", &n, &m, &one, p->L, &n, p->Ks, &n, 1, 1, 1, 1);
+    for (int i = 0; i < m; ++i) {
+        double q = 0;
+        const double *k = p->Ks + (size_t)i * n;
+        for (int a = 0; a < n; ++a) q += k[a] * k[a];
+        V[i] = p->th2 - q;
+    }
+}
+
+int main(void) {
+    static const int ns[4] = {10, 30, 100, 300};
+    static const int reps[4] = {200, 100, 20, 7};
+    double *W = malloc(sizeof(double) * D * D);
+    for (int i = 0; i < D * D; ++i) W[i] = normal() / sqrt((double)D);
+    double *times = malloc(sizeof(double) * 20000), *ptimes = malloc(sizeof(double) * 20000);
+    printf("bench_gp (C): D = D' = %d, default options (3 starts, max_iter 100), times per call\n", D);
+    for (int c = 0; c < 4; ++c) {
+        int n = ns[c];
+        double *S = malloc(sizeof(double) * n * D), *T = malloc(sizeof(double) * n * D);
+        make_data((size_t)n, S, T, W);
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        if (cgp_gp_create(NULL, &gp, &e) != CGP_OK) return 1;
+        double th[2];
+        for (int r = 0; r < reps[c]; ++r) {
+            double t0 = bench_now_us();
+            if (cgp_gp_fit(gp, (size_t)n, D, S, D, T, NULL, 1, &e) != CGP_OK) {
+                fprintf(stderr, "fit failed: %s\n", e.msg);
+                return 1;
+            }
+            times[r] = bench_now_us() - t0;
+        }
+        cgp_gp_get_theta(gp, th, 2, &e);
+        for (int r = 0; r < reps[c]; ++r) {
+            double t0 = bench_now_us();
+            cgp_gp_fit(gp, (size_t)n, D, S, D, T, th, 0, &e);
+            ptimes[r] = bench_now_us() - t0;
+        }
+        char name[64];
+        snprintf(name, sizeof name, "fit N=%d", n);
+        line(name, bench_summarise(times, (size_t)reps[c]), bench_summarise(ptimes, (size_t)reps[c]),
+             "fixed-theta fit");
+
+        if (n == 30 || n == 100) {
+            enum { M = 500 };
+            double *X = malloc(sizeof(double) * M * D), *U = malloc(sizeof(double) * M * D), *V = malloc(sizeof(double) * M);
+            for (int i = 0; i < M * D; ++i) X[i] = normal();
+            peer p;
+            peer_init(&p, n, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);
+            /* sanity: the peer agrees with libcgp */
+            double *U2 = malloc(sizeof(double) * M * D), *V2 = malloc(sizeof(double) * M), md = 0;
+            cgp_gp_predict(gp, M, X, U, V, 1, &e);
+            peer_predict(&p, M, X, U2, V2);
+            for (int i = 0; i < M * D; ++i) md = fmax(md, fabs(U[i] - U2[i]));
+            for (int i = 0; i < M; ++i) md = fmax(md, fabs(V[i] - V2[i]));
+            if (md > 1e-8) fprintf(stderr, "warning: BLAS peer differs from libcgp by %g\n", md);
+            const int R1 = 20000, RB = 1000;
+            for (int r = 0; r < R1; ++r) {
+                const double *x = X + (size_t)(r % M) * D;
+                double t0 = bench_now_us();
+                cgp_gp_predict(gp, 1, x, U, V, 1, &e);
+                times[r] = bench_now_us() - t0;
+                t0 = bench_now_us();
+                peer_predict(&p, 1, x, U2, V2);
+                ptimes[r] = bench_now_us() - t0;
+            }
+            snprintf(name, sizeof name, "predict 1 frame N=%d", n);
+            line(name, bench_summarise(times, R1), bench_summarise(ptimes, R1), "BLAS peer");
+            for (int th_ = 1; th_ <= 2; ++th_) {
+                for (int r = 0; r < RB; ++r) {
+                    double t0 = bench_now_us();
+                    cgp_gp_predict(gp, M, X, U, V, th_, &e);
+                    times[r] = bench_now_us() - t0;
+                    t0 = bench_now_us();
+                    peer_predict(&p, M, X, U2, V2);
+                    ptimes[r] = bench_now_us() - t0;
+                }
+                snprintf(name, sizeof name, "predict 500 N=%d %dthr", n, th_);
+                line(name, bench_summarise(times, RB), bench_summarise(ptimes, RB), "BLAS peer (1 thr)");
+            }
+            free(X);
+            free(U);
+            free(V);
+            free(U2);
+            free(V2);
+            free(p.L);
+            free(p.alpha);
+            free(p.Ks);
+            free(p.Sq);
+            free(p.tmp);
+        }
+        cgp_gp_destroy(gp);
+        free(S);
+        free(T);
+    }
+    free(W);
+    free(times);
+    free(ptimes);
+    return 0;
+}
