@@ -12,9 +12,10 @@
 #include <string.h>
 
 #define GP_LOG_2PI 1.8378770664093454836
-#define GP_STACK_N 512       /* predict uses stack scratch up to this many training frames */
+#define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
+#define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 10   /* evaluations of each start's coarse run (see cgp_gp_fit) */
 
 struct cgp_gp {
@@ -24,8 +25,10 @@ struct cgp_gp {
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
     double *Y;      /* n x d_out regressed targets T - m(S) */
-    double *alphaT; /* d_out x n: column j of Ky^-1 Y stored contiguously */
-    double *L;      /* n x n row-major lower Cholesky factor of Ky */
+    double *St;     /* d_in x n: S transposed, for the vectorised cross-kernel loop */
+    double *alpha;  /* n x d_out: Ky^-1 Y */
+    double *Lt;     /* n x n row-major: L(i, j) for j < i, L the lower Cholesky factor of Ky; the diagonal holds
+                     * 1 / L(i, i); zero above */
     double *theta;  /* n_theta natural values */
     double *inv_l2; /* d_in values 1/l_j^2 (the same value repeated when isotropic) */
     double theta2, noise, jitter;
@@ -90,11 +93,12 @@ cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) 
 static void free_fit(const cgp_allocator *a, cgp_gp *g) {
     cgp_free(a, g->S);
     cgp_free(a, g->Y);
-    cgp_free(a, g->alphaT);
-    cgp_free(a, g->L);
+    cgp_free(a, g->St);
+    cgp_free(a, g->alpha);
+    cgp_free(a, g->Lt);
     cgp_free(a, g->theta);
     cgp_free(a, g->inv_l2);
-    g->S = g->Y = g->alphaT = g->L = g->theta = g->inv_l2 = NULL;
+    g->S = g->Y = g->St = g->alpha = g->Lt = g->theta = g->inv_l2 = NULL;
 }
 
 void cgp_gp_destroy(cgp_gp *gp) {
@@ -269,7 +273,6 @@ static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter
             for (size_t b = 0; b <= a; ++b) p->W[a * n + b] *= dd;
         const double one = 1.0, minus = -1.0;
         dsyrk_("U", "N", &ni, &di, &minus, p->alpha, &ni, &one, p->W, &ni, 1, 1);
-        (void)one;
     }
     double g_mag = 0, g_noise = 0, g_iso = 0;
     for (size_t j = 0; j < nl; ++j) p->grad_l[j] = 0;
@@ -405,12 +408,15 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     memset(&nw, 0, sizeof nw);
     gp_problem p;
     memset(&p, 0, sizeof p);
-    double *D2 = NULL, *Ycm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
+    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw.alphaT = cgp_alloc_array(al, n * d_out, sizeof(double));
-    nw.L = cgp_calloc_array(al, n * n, sizeof(double));
+    nw.St = cgp_alloc_array(al, n * d_in, sizeof(double));
+    nw.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
+    nw.Lt = cgp_calloc_array(al, n * n, sizeof(double));
+    Awork = cgp_calloc_array(al, n * n, sizeof(double));
+    acm = cgp_alloc_array(al, n * d_out, sizeof(double));
     nw.theta = cgp_alloc_array(al, nt, sizeof(double));
     nw.inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
     nw.Y = cgp_alloc_array(al, n * d_out, sizeof(double));
@@ -423,7 +429,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     p.best_x = cgp_alloc_array(al, nt, sizeof(double));
     lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
     dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.alphaT || !nw.L || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || !p.grad_l ||
+    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || !p.grad_l ||
         !p.best_x || !lt || !dist) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
         goto done;
@@ -480,8 +486,8 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
         for (size_t j = 0; j < d_out; ++j) Ycm[j * n + i] = Y[i * d_out + j];
     p.Ycm = Ycm;
     p.D2 = ard ? NULL : D2;
-    p.A = nw.L;
-    p.alpha = nw.alphaT;
+    p.A = Awork;
+    p.alpha = acm;
 
     if (!optimize) {
         for (size_t i = 0; i < nt; ++i) lt[i] = log(theta[i]);
@@ -582,15 +588,20 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     nw.d_out = d_out;
     nw.n_theta = nt;
     nw.fitted = 1;
-    /* zero the unused upper triangle of L (LAPACK leaves the input there) */
-    for (size_t a = 0; a < n; ++a)
-        for (size_t b = a + 1; b < n; ++b) nw.L[a * n + b] = 0;
+    /* prediction layouts: alpha row-major, L by columns, S transposed */
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < d_out; ++j) nw.alpha[i * d_out + j] = acm[j * n + i];
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j <= i; ++j) nw.Lt[i * n + j] = i == j ? 1.0 / Awork[i * n + i] : Awork[i * n + j];
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < d_in; ++j) nw.St[j * n + i] = S[i * d_in + j];
 
     free_fit(al, gp);
     gp->S = nw.S;
     gp->Y = nw.Y;
-    gp->alphaT = nw.alphaT;
-    gp->L = nw.L;
+    gp->St = nw.St;
+    gp->alpha = nw.alpha;
+    gp->Lt = nw.Lt;
     gp->theta = nw.theta;
     gp->inv_l2 = nw.inv_l2;
     gp->n = nw.n;
@@ -608,6 +619,8 @@ done:
     free_fit(al, &nw);
     cgp_free(al, D2);
     cgp_free(al, Ycm);
+    cgp_free(al, Awork);
+    cgp_free(al, acm);
     cgp_free(al, p.Kf);
     cgp_free(al, p.W);
     cgp_free(al, p.grad_l);
@@ -686,54 +699,79 @@ done:
 
 /* ---- prediction (Eq. 3) ---- */
 
-/* U(x) into u (d_out) and V(x) into *v for one frame; k and w are n-scratch. Same code for every frame. */
-static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k, double *w) {
+/* U(x) into u (d_out, may be NULL) and V(x) into *v for one frame; k is n doubles of scratch. Every frame goes
+ * through this same code, so batches are bit-identical for any thread count. The loops run across training
+ * frames or output columns (never reductions), so `omp simd` vectorises them without reordering any sum. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+/* An AVX2 clone chosen at load time; it only widens the element-wise loops (no FMA contraction), so both
+ * clones give the same bits. */
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const double theta2 = gp->theta2;
-    const double *S = gp->S;
-    if (!gp->opts.ard) {
-        const double il = gp->inv_l2[0];
-        for (size_t i = 0; i < n; ++i) {
-            const double *si = S + i * d;
-            double r = 0;
-            for (size_t j = 0; j < d; ++j) {
-                double t = x[j] - si[j];
-                r += t * t;
+    const double *St = gp->St;
+    const int ard = gp->opts.ard != 0;
+    const double *il = gp->inv_l2;
+    /* squared (scaled) distances to the training frames, GP_BLOCK frames at a time in registers; each sum
+     * runs over the dimensions in order */
+    size_t i0 = 0;
+    for (; i0 + GP_BLOCK <= n; i0 += GP_BLOCK) {
+        double acc[GP_BLOCK] = {0};
+        for (size_t j = 0; j < d; ++j) {
+            const double xj = x[j], w = ard ? il[j] : 1.0, *sj = St + j * n + i0;
+#pragma omp simd
+            for (size_t b = 0; b < GP_BLOCK; ++b) {
+                double t = xj - sj[b];
+                acc[b] += t * t * w;
             }
-            k[i] = theta2 * exp(-0.5 * il * r); /* Eq. 2 */
         }
-    } else {
-        const double *il = gp->inv_l2;
-        for (size_t i = 0; i < n; ++i) {
-            const double *si = S + i * d;
-            double r = 0;
-            for (size_t j = 0; j < d; ++j) {
-                double t = x[j] - si[j];
-                r += t * t * il[j];
-            }
-            k[i] = theta2 * exp(-0.5 * r);
-        }
+        for (size_t b = 0; b < GP_BLOCK; ++b) k[i0 + b] = acc[b];
     }
+    for (size_t i = i0; i < n; ++i) {
+        double r = 0;
+        for (size_t j = 0; j < d; ++j) {
+            double t = x[j] - St[j * n + i];
+            r += t * t * (ard ? il[j] : 1.0);
+        }
+        k[i] = r;
+    }
+    const double h = ard ? -0.5 : -0.5 * il[0];
+    for (size_t i = 0; i < n; ++i) k[i] = theta2 * exp(h * k[i]); /* Eq. 2 */
     if (u) {
+        /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
         const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
-        for (size_t j = 0; j < dout; ++j) {
-            const double *aj = gp->alphaT + j * n;
-            double t = 0;
-            for (size_t i = 0; i < n; ++i) t += aj[i] * k[i];
-            u[j] = (ident ? x[j] : 0.0) + t; /* Eq. 3: U(x) */
+        const double *al = gp->alpha;
+        size_t j0 = 0;
+        for (; j0 + GP_BLOCK <= dout; j0 += GP_BLOCK) {
+            double acc[GP_BLOCK];
+            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = ident ? x[j0 + b] : 0.0;
+            for (size_t i = 0; i < n; ++i) {
+                const double ki = k[i], *ai = al + i * dout + j0;
+#pragma omp simd
+                for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += ai[b] * ki;
+            }
+            for (size_t b = 0; b < GP_BLOCK; ++b) u[j0 + b] = acc[b];
+        }
+        for (size_t j = j0; j < dout; ++j) {
+            double t = ident ? x[j] : 0.0;
+            for (size_t i = 0; i < n; ++i) t += al[i * dout + j] * k[i];
+            u[j] = t;
         }
     }
     if (v) {
-        /* w = L^-1 k (forward substitution), V = k(x,x) - |w|^2 (Eq. 3: V(x), latent) */
-        const double *L = gp->L;
+        /* w = L^-1 k* by forward substitution (in place; the dot products are vectorised, in a fixed order
+         * for a given build and CPU), V = k(x,x) - |w|^2 (Eq. 3, latent) */
+        const double *Lr = gp->Lt;
         double q = 0;
         for (size_t i = 0; i < n; ++i) {
-            const double *li = L + i * n;
-            double t = k[i];
-            for (size_t j = 0; j < i; ++j) t -= li[j] * w[j];
-            t /= li[i];
-            w[i] = t;
-            q += t * t;
+            const double *li = Lr + i * n;
+            double t = 0;
+#pragma omp simd reduction(+ : t)
+            for (size_t j = 0; j < i; ++j) t += li[j] * k[j];
+            const double w = (k[i] - t) * li[i]; /* li[i] = 1 / L(i, i) */
+            k[i] = w;
+            q += w * w;
         }
         double var = theta2 - q;
         double fl = GP_VAR_FLOOR * theta2;
@@ -754,14 +792,14 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
 }
 
 /* Runs predict_one (and optionally L_S) over m frames, threaded. Scratch lives on each thread's stack when
- * n <= GP_STACK_N, else in one allocation per call. */
+ * n + d_out <= GP_STACK_DOUBLES, else in one allocation per call. */
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
     const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
     const int nth = cgp_thread_count(threads, m);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t per = 2 * n + (need_u && !mean_out ? dout : 0); /* per-thread doubles: k, w, [u] */
-    const int on_stack = per <= 2 * GP_STACK_N + 64;
+    const size_t per = n + (need_u && !mean_out ? dout : 0); /* per-thread doubles: k, [u] */
+    const int on_stack = n + dout <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
@@ -770,14 +808,14 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     const double half_dout = 0.5 * (double)dout;
 #pragma omp parallel num_threads(nth) if (nth > 1)
     {
-        double local[2 * GP_STACK_N + 64];
+        double local[GP_STACK_DOUBLES];
         double *base = on_stack ? local : heap + (size_t)omp_get_thread_num() * per;
-        double *k = base, *w = base + n;
+        double *k = base;
 #pragma omp for schedule(static)
         for (size_t i = 0; i < m; ++i) {
-            double *u = mean_out ? mean_out + i * dout : (need_u ? base + 2 * n : NULL);
+            double *u = mean_out ? mean_out + i * dout : (need_u ? base + n : NULL);
             double vv = 0;
-            predict_one(gp, X + i * din, u, &vv, k, w);
+            predict_one(gp, X + i * din, u, &vv, k);
             if (var_out) var_out[i] = vv;
             if (Y) {
                 /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */

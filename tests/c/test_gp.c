@@ -335,7 +335,7 @@ TEST(test_lengthscale_lower_bound) {
  * the stack-scratch limit. */
 TEST(test_thread_invariance) {
     enum { D = 6, M = 301 };
-    static const size_t ns[2] = {40, 600};
+    static const size_t ns[2] = {40, 1030}; /* the second is above the stack-scratch limit */
     for (int c = 0; c < 2; ++c) {
         size_t N = ns[c];
         double *S = malloc(N * D * sizeof *S), *T = malloc(N * D * sizeof *T);
