@@ -1,6 +1,7 @@
 /* Gaussian process from "before" to "after" features: paper sections 3.4 (Eq. 1, 2) and 3.5.1 (Eq. 3).
  * See the gp section of cgp.h for the model, the bounds and the conventions. */
 #include "internal.h"
+#include "serial.h"
 
 #include <float.h>
 #ifdef CGP_GP_TRACE
@@ -854,4 +855,153 @@ cgp_status cgp_gp_neg_log_prob(const cgp_gp *gp, size_t m, const double *Y, cons
     CGP_TRY(predict_batch(gp, m, X, Y, NULL, NULL, out, grad_y, threads, err));
     cgp_ok(err);
     return CGP_OK;
+}
+
+/* ---- serialisation (serial.h) ---- */
+
+cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, w, "w");
+    const cgp_gp_opts *o = &gp->opts;
+    cgp_write_u32(w, CGP_GP_SECTION_VERSION);
+    cgp_write_f64(w, o->noise);
+    cgp_write_u32(w, (uint32_t)o->mean);
+    cgp_write_u32(w, o->ard ? 1u : 0u);
+    cgp_write_u32(w, o->learn_noise ? 1u : 0u);
+    cgp_write_u32(w, (uint32_t)o->max_iter);
+    cgp_write_u32(w, (uint32_t)o->n_starts);
+    cgp_write_f64(w, o->min_lengthscale_rel);
+    cgp_write_f64(w, o->max_jitter);
+    cgp_write_u32(w, (uint32_t)o->threads);
+    cgp_write_u32(w, gp->fitted ? 1u : 0u);
+    if (gp->fitted) {
+        const size_t n = gp->n;
+        cgp_write_u64(w, (uint64_t)n);
+        cgp_write_u64(w, (uint64_t)gp->d_in);
+        cgp_write_u64(w, (uint64_t)gp->d_out);
+        cgp_write_f64s(w, gp->theta, gp->n_theta);
+        cgp_write_f64(w, gp->noise);
+        cgp_write_f64(w, gp->jitter);
+        cgp_write_f64s(w, gp->S, n * gp->d_in);
+        cgp_write_f64s(w, gp->Y, n * gp->d_out);
+        cgp_write_f64s(w, gp->alpha, n * gp->d_out);
+        for (size_t i = 0; i < n; ++i) cgp_write_f64s(w, gp->Lt + i * n, i + 1); /* lower triangle by rows */
+    }
+    return cgp_writer_status(w, err);
+}
+
+static cgp_status read_fail(cgp_reader *r, cgp_error *err, const char *what) {
+    r->failed = 1;
+    return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: Gaussian process %s", r->what ? r->what : "input", what);
+}
+
+cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, r, "r");
+    uint32_t version = cgp_read_u32(r);
+    CGP_TRY(cgp_reader_status(r, err));
+    if (version != CGP_GP_SECTION_VERSION) {
+        if (version > CGP_GP_SECTION_VERSION)
+            return cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION, "%s: Gaussian process format %u is newer than %u",
+                            r->what ? r->what : "input", version, CGP_GP_SECTION_VERSION);
+        return read_fail(r, err, "format version is invalid");
+    }
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = cgp_read_f64(r);
+    uint32_t mean = cgp_read_u32(r), ard = cgp_read_u32(r), ln = cgp_read_u32(r);
+    uint32_t max_iter = cgp_read_u32(r), n_starts = cgp_read_u32(r);
+    o.min_lengthscale_rel = cgp_read_f64(r);
+    o.max_jitter = cgp_read_f64(r);
+    uint32_t threads = cgp_read_u32(r), fitted = cgp_read_u32(r);
+    CGP_TRY(cgp_reader_status(r, err));
+    if (mean > 1 || ard > 1 || ln > 1 || fitted > 1 || max_iter > INT32_MAX || n_starts > INT32_MAX ||
+        threads > INT32_MAX)
+        return read_fail(r, err, "options are out of range");
+    o.mean = (cgp_gp_mean)mean;
+    o.ard = (int)ard;
+    o.learn_noise = (int)ln;
+    o.max_iter = (int)max_iter;
+    o.n_starts = (int)n_starts;
+    o.threads = (int)threads;
+    if (allocator) o.allocator = *allocator;
+    cgp_error sub;
+    if (check_opts(&o, &sub) != CGP_OK) return read_fail(r, err, "options are invalid");
+    cgp_gp *gp = NULL;
+    CGP_TRY(cgp_gp_create(&o, &gp, err));
+    if (!fitted) {
+        *out = gp;
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    cgp_status st = CGP_OK;
+    const size_t n = cgp_read_count(r, (uint64_t)INT32_MAX, sizeof(double));
+    const size_t d_in = cgp_read_count(r, (uint64_t)INT32_MAX, sizeof(double));
+    const size_t d_out = cgp_read_count(r, (uint64_t)INT32_MAX, sizeof(double));
+    if ((st = cgp_reader_status(r, err)) != CGP_OK) goto fail;
+    if (n == 0 || d_in == 0 || d_out == 0 || (o.mean == CGP_GP_MEAN_IDENTITY && d_out != d_in)) {
+        st = read_fail(r, err, "sizes are inconsistent");
+        goto fail;
+    }
+    {
+        /* everything that follows must fit in what is left, before anything is allocated */
+        const size_t nt = cgp_gp_n_theta(gp, d_in), left = (r->size - r->pos) / sizeof(double);
+        size_t a, b, c;
+        if (cgp_check_mul(n, d_in, &a, "S", NULL) != CGP_OK || cgp_check_mul(n, d_out, &b, "Y", NULL) != CGP_OK ||
+            cgp_check_mul(n, n + 1, &c, "L", NULL) != CGP_OK || a > left || b > left || c / 2 > left ||
+            nt + 2 + a + 2 * b + c / 2 > left) {
+            st = read_fail(r, err, "is truncated");
+            goto fail;
+        }
+        const cgp_allocator *al = &gp->alloc;
+        gp->S = cgp_alloc_array(al, a, sizeof(double));
+        gp->Y = cgp_alloc_array(al, b, sizeof(double));
+        gp->St = cgp_alloc_array(al, a, sizeof(double));
+        gp->alpha = cgp_alloc_array(al, b, sizeof(double));
+        gp->Lt = cgp_calloc_array(al, n * n, sizeof(double));
+        gp->theta = cgp_alloc_array(al, nt, sizeof(double));
+        gp->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
+        if (!gp->S || !gp->Y || !gp->St || !gp->alpha || !gp->Lt || !gp->theta || !gp->inv_l2) {
+            st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_read: out of memory (n = %zu)", n);
+            goto fail;
+        }
+        cgp_read_f64s(r, gp->theta, nt);
+        gp->noise = cgp_read_f64(r);
+        gp->jitter = cgp_read_f64(r);
+        cgp_read_f64s(r, gp->S, a);
+        cgp_read_f64s(r, gp->Y, b);
+        cgp_read_f64s(r, gp->alpha, b);
+        for (size_t i = 0; i < n; ++i) cgp_read_f64s(r, gp->Lt + i * n, i + 1);
+        if ((st = cgp_reader_status(r, err)) != CGP_OK) goto fail;
+        int ok = isfinite(gp->noise) && gp->noise >= 0 && isfinite(gp->jitter) && gp->jitter >= 0;
+        for (size_t i = 0; i < nt && ok; ++i) ok = isfinite(gp->theta[i]) && gp->theta[i] > 0;
+        if (ok && o.learn_noise) ok = gp->noise == gp->theta[nt - 1];
+        for (size_t i = 0; i < a && ok; ++i) ok = isfinite(gp->S[i]);
+        for (size_t i = 0; i < b && ok; ++i) ok = isfinite(gp->Y[i]) && isfinite(gp->alpha[i]);
+        for (size_t i = 0; i < n && ok; ++i) {
+            for (size_t j = 0; j < i && ok; ++j) ok = isfinite(gp->Lt[i * n + j]);
+            ok = ok && isfinite(gp->Lt[i * n + i]) && gp->Lt[i * n + i] > 0;
+        }
+        if (!ok) {
+            st = read_fail(r, err, "holds non-finite or non-positive values");
+            goto fail;
+        }
+        const size_t nl = o.ard ? d_in : 1;
+        for (size_t j = 0; j < d_in; ++j)
+            gp->inv_l2[j] = 1.0 / (gp->theta[o.ard ? j : 0] * gp->theta[o.ard ? j : 0]);
+        for (size_t i = 0; i < n; ++i)
+            for (size_t j = 0; j < d_in; ++j) gp->St[j * n + i] = gp->S[i * d_in + j];
+        gp->theta2 = gp->theta[nl];
+        gp->n = n;
+        gp->d_in = d_in;
+        gp->d_out = d_out;
+        gp->n_theta = nt;
+        gp->fitted = 1;
+    }
+    *out = gp;
+    cgp_ok(err);
+    return CGP_OK;
+fail:
+    cgp_gp_destroy(gp);
+    return st;
 }

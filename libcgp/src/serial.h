@@ -95,4 +95,17 @@ cgp_status cgp_read_file(const char *path, const cgp_allocator *allocator, unsig
 /* The first section with this tag, or NULL. */
 const cgp_section *cgp_find_section(const cgp_section *sections, size_t n, uint32_t tag);
 
+/* ---- per-object payloads (each module writes / reads the body of its own section) ---- */
+
+/* The GP (gp.c) as a section body: options, and when fitted the training data, theta, the Cholesky factor
+ * and Ky^-1 Y, so a read model predicts bit-identically. Version 1. */
+#define CGP_GP_SECTION CGP_FOURCC('G', 'P', ' ', ' ')
+#define CGP_GP_SECTION_VERSION 1u
+cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err);
+/* Reads what cgp_gp_write wrote into a new handle (*out; NULL on failure) whose allocations use allocator
+ * (NULL: malloc/free). Everything is validated: counts, finiteness, positivity, the factor's diagonal.
+ * Reads from the current position and leaves the rest (call cgp_reader_finish for a whole section).
+ * Errors: BAD_FORMAT (truncated, damaged or inconsistent), OUT_OF_MEMORY, INVALID_ARG (NULL r or out). */
+cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err);
+
 #endif

@@ -1,6 +1,7 @@
 /* Tests of the Gaussian process (gp.c): Eq. 1-3 against a naive reference written here, analytic gradients
  * against central finite differences, thread-count invariance, the length-scale bound, bad input. */
 #include "cgp/cgp.h"
+#include "../../libcgp/src/serial.h"
 #include "test_macros.h"
 
 #include <stdlib.h>
@@ -560,6 +561,120 @@ TEST(test_alloc_failure) {
     CHECK(succeeded);
 }
 
+/* cgp_gp_write / cgp_gp_read: a read model predicts bit-identically; every truncation and damage is refused. */
+TEST(test_serial_round_trip) {
+    enum { N = 9, D = 3, M = 7 };
+    double S[N * D], T[N * D], X[M * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < M * D; ++i) X[i] = test_normal(&seed_);
+    for (int variant = 0; variant < 3; ++variant) {
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.ard = variant == 1;
+        o.learn_noise = variant == 1;
+        o.mean = variant == 2 ? CGP_GP_MEAN_ZERO : CGP_GP_MEAN_IDENTITY;
+        o.n_starts = 2;
+        cgp_gp *gp = NULL, *back = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+        cgp_writer w;
+        cgp_writer_init(&w, NULL);
+        CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+        /* through the file container, as a style file would */
+        cgp_section sec = {CGP_GP_SECTION, CGP_GP_SECTION_VERSION, w.data, w.size};
+        cgp_writer file;
+        cgp_writer_init(&file, NULL);
+        cgp_container_write(&file, CGP_FOURCC('T', 'E', 'S', 'T'), &sec, 1);
+        cgp_section got[4];
+        size_t ns = 0;
+        CHECK_STATUS(cgp_container_parse(file.data, file.size, CGP_FOURCC('T', 'E', 'S', 'T'), got, 4, &ns, &e),
+                     CGP_OK, e);
+        const cgp_section *gs = cgp_find_section(got, ns, CGP_GP_SECTION);
+        CHECK(gs != NULL);
+        cgp_reader r;
+        cgp_reader_init(&r, gs->data, gs->size, "GP section");
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+        CHECK(back != NULL && cgp_gp_is_fitted(back));
+        size_t nt = cgp_gp_n_theta(gp, D);
+        double th1[8], th2[8], U1[M * D], U2[M * D], V1[M], V2[M], f1, f2, g1[8], g2[8];
+        cgp_gp_get_theta(gp, th1, nt, &e);
+        CHECK_STATUS(cgp_gp_get_theta(back, th2, nt, &e), CGP_OK, e);
+        CHECK(memcmp(th1, th2, nt * sizeof *th1) == 0);
+        cgp_gp_predict(gp, M, X, U1, V1, 1, &e);
+        CHECK_STATUS(cgp_gp_predict(back, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        cgp_gp_nlml(gp, NULL, &f1, g1, &e);
+        CHECK_STATUS(cgp_gp_nlml(back, NULL, &f2, g2, &e), CGP_OK, e);
+        CHECK(f1 == f2 && memcmp(g1, g2, nt * sizeof *g1) == 0);
+        CHECK(memcmp(cgp_gp_train_inputs(back), S, sizeof S) == 0);
+        CHECK(cgp_gp_noise(back) == cgp_gp_noise(gp) && cgp_gp_jitter(back) == cgp_gp_jitter(gp));
+        cgp_gp_destroy(back);
+        back = NULL;
+
+        /* every truncation is refused, nothing leaks */
+        int refused = 1;
+        for (size_t len = 0; len < w.size; ++len) {
+            cgp_reader_init(&r, w.data, len, "GP section");
+            cgp_status st = cgp_gp_read(&r, NULL, &back, &e);
+            refused &= st == CGP_ERR_BAD_FORMAT && back == NULL;
+            cgp_gp_destroy(back);
+            back = NULL;
+        }
+        CHECK(refused);
+        if (variant == 0) {
+            /* damage: a negative factor diagonal (the last double), a NaN input, a newer version, bad options */
+            unsigned char *copy = malloc(w.size);
+            double bad = -1.0;
+            memcpy(copy, w.data, w.size);
+            memcpy(copy + w.size - 8, &bad, 8);
+            cgp_reader_init(&r, copy, w.size, "GP section");
+            CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+            memcpy(copy, w.data, w.size);
+            uint32_t v2 = CGP_GP_SECTION_VERSION + 1;
+            memcpy(copy, &v2, 4);
+            cgp_reader_init(&r, copy, w.size, "GP section");
+            CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_UNSUPPORTED_VERSION, e);
+            memcpy(copy, w.data, w.size);
+            copy[12] = 9; /* the mean enum */
+            cgp_reader_init(&r, copy, w.size, "GP section");
+            CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+            memcpy(copy, w.data, w.size);
+            double nanv = NAN;
+            /* header: u32 + f64 + 5 u32 + 2 f64 + 2 u32 = 56 bytes, then 3 u64 sizes, then theta (2) + 2 */
+            memcpy(copy + 56 + 24 + 4 * 8, &nanv, 8); /* S[0] */
+            cgp_reader_init(&r, copy, w.size, "GP section");
+            CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+            CHECK(back == NULL);
+            CHECK_STATUS(cgp_gp_read(NULL, NULL, &back, &e), CGP_ERR_INVALID_ARG, e);
+            free(copy);
+        }
+        cgp_writer_free(&w);
+        cgp_writer_free(&file);
+        cgp_gp_destroy(gp);
+    }
+    /* an unfitted GP round-trips as unfitted, with its options */
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = 0.5;
+    cgp_gp *gp = NULL, *back = NULL;
+    cgp_error e;
+    cgp_gp_create(&o, &gp, &e);
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+    cgp_reader r;
+    cgp_reader_init(&r, w.data, w.size, "GP section");
+    CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+    CHECK(back && !cgp_gp_is_fitted(back));
+    double th[2] = {1, 1};
+    CHECK_STATUS(cgp_gp_fit(back, N, D, S, D, T, th, 0, &e), CGP_OK, e);
+    CHECK(cgp_gp_noise(back) == 0.5);
+    cgp_gp_destroy(back);
+    cgp_gp_destroy(gp);
+    cgp_writer_free(&w);
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_fixed_theta_matches_reference);
@@ -572,5 +687,6 @@ int main(void) {
     RUN(test_conditioning);
     RUN(test_bad_input);
     RUN(test_alloc_failure);
+    RUN(test_serial_round_trip);
     return test_summary();
 }
