@@ -17,7 +17,7 @@
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
-#define GP_COARSE_EVALS 10   /* evaluations of each start's coarse run (see cgp_gp_fit) */
+#define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
 
 struct cgp_gp {
     cgp_gp_opts opts;

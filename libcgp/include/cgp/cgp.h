@@ -120,10 +120,16 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  *
  * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
  * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
- * distance of the rows of S; theta2 starts at mean(Y^2)); the start with the lowest NLML is kept. L-BFGS
- * rather than Rasmussen's conjugate gradients: it is what nlopt ships, handles the bounds natively and
- * needs fewer evaluations on these 2..D+2-parameter problems.  Bounds, in units of m (m = 1 if all rows are
- * equal or N = 1):
+ * distance of the rows of S; theta2 starts at mean(Y^2), sigma^2 at opts.noise). Each start gets a short
+ * coarse run (at most 5 evaluations); the start that reached the lowest NLML is then polished to
+ * convergence (relative tolerance 1e-12 on the NLML, at most opts.max_iter evaluations). With one start (or a
+ * theta given) there is only the polishing run. L-BFGS rather than Rasmussen's conjugate gradients: nlopt
+ * ships it, it handles the bounds natively and it needs few evaluations on these 2..D+2-parameter problems
+ * (each evaluation costs one Cholesky factorisation and one inverse of the N x N Ky).
+ * The fit runs on the calling thread; its N x N factorisations go through LAPACK/BLAS (OpenBLAS), whose own
+ * thread pool is slower than one thread for N below a few hundred on a busy machine: consider
+ * OPENBLAS_NUM_THREADS=1 (or threadpoolctl) when fitting small models.  Bounds, in units of m (m = 1 if all
+ * rows are equal or N = 1):
  *   length-scale(s) in [opts.min_lengthscale_rel * m, 1e3 * m]. The default lower bound 0.5 * m keeps the
  *   kernel between two typical training frames at >= exp(-2) ~ 0.14: with ~12 edited frames plain maximum
  *   likelihood drives the length-scale to ~0, which turns the model into a constant edit. Set
@@ -159,7 +165,7 @@ typedef struct cgp_gp_opts {
     int n_starts;               /* starting length-scales (>= 1); default 3 */
     double min_lengthscale_rel; /* lower length-scale bound / median pairwise distance, >= 0; default 0.5 */
     double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
-    int threads;                /* reserved for fit (single-threaded today); >= 0 */
+    int threads;                /* reserved: fit is single-threaded today (>= 0); predict takes its own count */
     cgp_allocator allocator;    /* all-NULL: malloc/free */
 } cgp_gp_opts;
 
@@ -182,6 +188,7 @@ CGP_API size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in);
  *   optimize == 0: use theta as given (theta must not be NULL).
  *   optimize != 0, theta NULL: multi-start maximum likelihood as described above.
  *   optimize != 0, theta given: one L-BFGS run started from theta (clamped into the bounds).
+ * opts.max_iter counts likelihood evaluations (each with its gradient), per run.
  * The inputs are copied. On failure the handle keeps its previous fit (or stays unfitted). Errors:
  * INVALID_ARG, NONFINITE, NOT_POSDEF, NO_CONVERGENCE (no start gave a finite likelihood), OUT_OF_MEMORY. */
 CGP_API cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
