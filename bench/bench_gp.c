@@ -4,7 +4,9 @@
  *             "likelihood evaluations";
  *   predict - a plain BLAS implementation of Eq. 3 (dgemm for the cross kernel and the mean, dtrsm for the
  *             variance) on the same fitted model, single-threaded.
- * scikit-learn is the peer of bench/bench_gp.py. Nothing is allocated inside the timed loops. */
+ * scikit-learn is the peer of bench/bench_gp.py. Nothing is allocated inside the timed loops.
+ * OpenBLAS runs single-threaded unless OPENBLAS_NUM_THREADS is set (the program re-executes itself with it):
+ * the fit is sequential by design, and on this shared 2-core machine OpenBLAS's pool only adds noise. */
 #define _POSIX_C_SOURCE 200809L
 #include "cgp/cgp.h"
 #include "bench_common.h"
@@ -13,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 enum { D = 27 };
 
@@ -115,13 +118,19 @@ static void peer_predict(peer *p, int m, const double *X, double *U, double *V) 
     }
 }
 
-int main(void) {
+int main(int argc, char **argv) {
+    (void)argc;
+    if (!getenv("OPENBLAS_NUM_THREADS")) {
+        setenv("OPENBLAS_NUM_THREADS", "1", 1);
+        execv("/proc/self/exe", argv);
+    }
     static const int ns[4] = {10, 30, 100, 300};
     static const int reps[4] = {200, 100, 20, 7};
     double *W = malloc(sizeof(double) * D * D);
     for (int i = 0; i < D * D; ++i) W[i] = normal() / sqrt((double)D);
     double *times = malloc(sizeof(double) * 20000), *ptimes = malloc(sizeof(double) * 20000);
-    printf("bench_gp (C): D = D' = %d, default options (3 starts, max_iter 100), times per call\n", D);
+    printf("bench_gp (C): D = D' = %d, default options (3 starts, max_iter 100), OPENBLAS_NUM_THREADS=%s, times "
+           "per call\n", D, getenv("OPENBLAS_NUM_THREADS"));
     for (int c = 0; c < 4; ++c) {
         int n = ns[c];
         double *S = malloc(sizeof(double) * n * D), *T = malloc(sizeof(double) * n * D);

@@ -394,3 +394,18 @@ def test_not_positive_definite():
     assert 0 < ok.jitter <= 1e-6
     U, V = ok.predict(S)
     np.testing.assert_allclose(U, T, atol=1e-4)
+
+
+def test_more_starts_never_worse_and_max_iter_is_respected(rng):
+    S, T = make_data(rng, n=25, d=4)
+    one = cgp.GaussianProcess(n_starts=1, min_lengthscale_rel=0).fit(S, T)
+    five = cgp.GaussianProcess(n_starts=5, min_lengthscale_rel=0).fit(S, T)
+    assert five.neg_log_marginal_likelihood() <= one.neg_log_marginal_likelihood() + 1e-9
+    # one evaluation per run: theta stays at the start (c = 1: the median distance, theta2 = mean(Y^2))
+    first = cgp.GaussianProcess(n_starts=1).fit(S, T, max_iter=1)
+    Y = T - S
+    np.testing.assert_allclose(first.theta, [np.median(pdist(S)), np.mean(Y ** 2)], rtol=1e-12)
+    # started from a given theta, one run goes downhill from there
+    start = np.array([3.0, 0.5])
+    g = cgp.GaussianProcess(min_lengthscale_rel=0).fit(S, T, theta=start)
+    assert g.neg_log_marginal_likelihood() < g.neg_log_marginal_likelihood(start)
