@@ -6,6 +6,7 @@ add_library(cgp
   src/threads.c
   src/gp.c
   src/serial.c
+  src/region_model.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

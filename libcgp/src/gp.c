@@ -1,7 +1,7 @@
 /* Gaussian process from "before" to "after" features: paper sections 3.4 (Eq. 1, 2) and 3.5.1 (Eq. 3).
  * See the gp section of cgp.h for the model, the bounds and the conventions. */
+#include "gp.h"
 #include "internal.h"
-#include "serial.h"
 
 #include <float.h>
 #ifdef CGP_GP_TRACE
@@ -857,7 +857,7 @@ cgp_status cgp_gp_neg_log_prob(const cgp_gp *gp, size_t m, const double *Y, cons
     return CGP_OK;
 }
 
-/* ---- serialisation (serial.h) ---- */
+/* ---- serialisation (gp.h) ---- */
 
 cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");

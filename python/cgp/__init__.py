@@ -7,7 +7,13 @@ from .errors import Error
 from .layout import REGIONS, MarkerLayout
 from .sequence import Sequence
 
-# @@exports: one import line per concept, below.
-from .gp import GaussianProcess
+__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
 
-__all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence", "GaussianProcess"]
+# @@exports: one import line per concept, and its names added to __all__ on the line after it.
+from .formats import load_rig, load_sequence, load_weights, save_sequence
+__all__ += ["load_sequence", "save_sequence", "load_rig", "load_weights"]
+from .region_model import RegionModel
+from .stabilize import stabilize, unstabilize
+__all__ += ["RegionModel", "stabilize", "unstabilize"]
+from .gp import GaussianProcess
+__all__ += ["GaussianProcess"]

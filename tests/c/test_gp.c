@@ -1,7 +1,7 @@
 /* Tests of the Gaussian process (gp.c): Eq. 1-3 against a naive reference written here, analytic gradients
  * against central finite differences, thread-count invariance, the length-scale bound, bad input. */
 #include "cgp/cgp.h"
-#include "../../libcgp/src/serial.h"
+#include "../../libcgp/src/gp.h"
 #include "test_macros.h"
 
 #include <stdlib.h>
