@@ -701,8 +701,8 @@ done:
 /* ---- prediction (Eq. 3) ---- */
 
 /* U(x) into u (d_out, may be NULL) and V(x) into *v for one frame; k is n doubles of scratch. Every frame goes
- * through this same code, so batches are bit-identical for any thread count. The loops run across training
- * frames or output columns (never reductions), so `omp simd` vectorises them without reordering any sum. */
+ * through this same code, so batches are bit-identical for any thread count. The `omp simd` loops run
+ * across training frames or output columns, never along a sum, so vectorising them reorders nothing. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 /* An AVX2 clone chosen at load time; it only widens the element-wise loops (no FMA contraction), so both
  * clones give the same bits. */
@@ -761,14 +761,12 @@ static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v,
         }
     }
     if (v) {
-        /* w = L^-1 k* by forward substitution (in place; the dot products are vectorised, in a fixed order
-         * for a given build and CPU), V = k(x,x) - |w|^2 (Eq. 3, latent) */
+        /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent) */
         const double *Lr = gp->Lt;
         double q = 0;
         for (size_t i = 0; i < n; ++i) {
             const double *li = Lr + i * n;
             double t = 0;
-#pragma omp simd reduction(+ : t)
             for (size_t j = 0; j < i; ++j) t += li[j] * k[j];
             const double w = (k[i] - t) * li[i]; /* li[i] = 1 / L(i, i) */
             k[i] = w;
