@@ -45,6 +45,7 @@ def main():
 
     t0 = time.perf_counter()
     gp = cgp.GaussianProcess(noise=1e-4).fit(S_all[keys], T_all[keys])
+    gp.predict(S_all[:2])  # start the thread pool outside the timing
     t1 = time.perf_counter()
     U, V = gp.predict(S_all)
     t2 = time.perf_counter()
@@ -63,11 +64,11 @@ def main():
     print(f"    GP, zero mean (the paper)    {rms(U0[held], T_all[held]):.4f}")
     print(f"    GP, identity mean (default)  {rms(U[held], T_all[held]):.4f}")
     far = np.full((1, D), 4.0)  # a pose unlike every key frame
-    u_far, v_far = gp.predict(far[0])
-    u0_far, _ = paper.predict(far[0])
-    print(f"  a pose far from every key frame: variance V = {v_far:.3g} (prior {gp.magnitude:.3g}); "
-          f"identity mean keeps it within {rms(u_far, far[0]):.3g} of itself, zero mean moves it "
-          f"{rms(u0_far, far[0]):.3g} (toward the average, the failure of the paper's Fig. 7)")
+    u_far, v_far = gp.predict(far)
+    u0_far, _ = paper.predict(far)
+    print(f"  a pose far from every key frame: variance V = {v_far[0]:.3g} (prior {gp.magnitude:.3g}); "
+          f"identity mean keeps it within {rms(u_far, far):.3g} of itself, zero mean moves it "
+          f"{rms(u0_far, far):.3g} (toward the average, the failure of the paper's Fig. 7)")
     Y = U[held[:5]] + 0.05
     print(f"  L_S(y|x) of a slightly perturbed prediction, 5 frames: "
           f"{np.array2string(gp.neg_log_prob(Y, S_all[held[:5]]), precision=2)}")

@@ -141,24 +141,13 @@ class GaussianProcess:
     def predict(self, X):
         """Eq. 3: mean U and latent variance V (without sigma^2, as scikit-learn's return_std**2).
 
-        X (M, D) gives U (M, D') and V (M,); a single frame X (D,) gives U (D',) and V a float."""
-        h = self._fitted()
-        single = np.ndim(X) == 1
-        U, V = h.predict(X, self.threads)
-        if single:
-            return U[0], float(V[0])
-        return U, V
+        X (M, D), or one frame (D,) taken as M = 1, gives U (M, D') and V (M,)."""
+        return self._fitted().predict(X, self.threads)
 
     def neg_log_prob(self, Y, X, return_grad: bool = False):
-        """L_S(y|x) of Eq. 3, |y - U(x)|^2 / (2 V(x)) + (D'/2) log V(x), row by row: shape (M,) (a float for
-        1-D Y and X). With return_grad also dL_S/dy = (y - U(x)) / V(x), shaped like Y."""
-        h = self._fitted()
-        single = np.ndim(X) == 1 and np.ndim(Y) == 1
-        out = h.neg_log_prob(Y, X, bool(return_grad), self.threads)
-        if return_grad:
-            L, G = out
-            return (float(L[0]), G[0]) if single else (L, G)
-        return float(out[0]) if single else out
+        """L_S(y|x) of Eq. 3, |y - U(x)|^2 / (2 V(x)) + (D'/2) log V(x), row by row: shape (M,) (1-D Y and X
+        are one frame). With return_grad also dL_S/dy = (y - U(x)) / V(x), shape (M, D')."""
+        return self._fitted().neg_log_prob(Y, X, bool(return_grad), self.threads)
 
     def __repr__(self) -> str:
         state = f"fitted on {self.n_train} frames, theta={np.array2string(self.theta, precision=4)}" \

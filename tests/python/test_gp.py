@@ -234,13 +234,13 @@ def test_single_frame_and_properties(rng):
     gp = cgp.GaussianProcess().fit(S, T)
     assert gp.n_train == 10
     np.testing.assert_array_equal(gp.X_train, S)
-    u, v = gp.predict(S[2])
+    u, v = gp.predict(S[2])  # one frame (D,) is M = 1
     U, V = gp.predict(S[2:3])
-    assert u.shape == (3,) and isinstance(v, float)
-    np.testing.assert_array_equal(u, U[0])
-    assert v == V[0]
+    assert u.shape == (1, 3) and v.shape == (1,)
+    np.testing.assert_array_equal(u, U)
+    np.testing.assert_array_equal(v, V)
     lp = gp.neg_log_prob(T[2], S[2])
-    assert isinstance(lp, float) and lp == gp.neg_log_prob(T[2:3], S[2:3])[0]
+    assert lp.shape == (1,) and lp[0] == gp.neg_log_prob(T[2:3], S[2:3])[0]
     assert gp.magnitude == gp.theta[1] and gp.lengthscale == gp.theta[0]
     assert gp.noise == 0.01 and gp.jitter == 0.0
     ard = cgp.GaussianProcess(ard=True).fit(S, T)
