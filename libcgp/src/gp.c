@@ -790,7 +790,9 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
     return CGP_OK;
 }
 
-/* Runs predict_one (and optionally L_S) over m frames, threaded. Scratch lives on each thread's stack when
+/* Runs predict_one (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16
+ * (dynamic schedule), so a thread the OS starts late on a busy machine finds less work instead of holding
+ * up the others; which thread computes a frame never changes its result. Scratch lives on each thread's stack when
  * n + d_out <= GP_STACK_DOUBLES, else in one allocation per call. */
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
@@ -810,7 +812,7 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
         double local[GP_STACK_DOUBLES];
         double *base = on_stack ? local : heap + (size_t)omp_get_thread_num() * per;
         double *k = base;
-#pragma omp for schedule(static)
+#pragma omp for schedule(dynamic, 16)
         for (size_t i = 0; i < m; ++i) {
             double *u = mean_out ? mean_out + i * dout : (need_u ? base + n : NULL);
             double vv = 0;
