@@ -130,7 +130,8 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * thread pool is slower than one thread for N below a few hundred on a busy machine: consider
  * OPENBLAS_NUM_THREADS=1 (or threadpoolctl) when fitting small models.  Bounds, in units of m (m = 1 if all
  * rows are equal or N = 1):
- *   length-scale(s) in [opts.min_lengthscale_rel * m, 1e3 * m]. The default lower bound 0.5 * m keeps the
+ *   length-scale(s) in [opts.min_lengthscale_rel * m, 1e3 * m] (with ard every l_j has these bounds, m
+ *   still the full-dimensional median distance). The default lower bound 0.5 * m keeps the
  *   kernel between two typical training frames at >= exp(-2) ~ 0.14: with ~12 edited frames plain maximum
  *   likelihood drives the length-scale to ~0, which turns the model into a constant edit. Set
  *   min_lengthscale_rel = 0 for the paper's unregularised form (a 1e-6 * m floor remains for numerics).
@@ -161,7 +162,8 @@ typedef struct cgp_gp_opts {
     cgp_gp_mean mean;           /* default CGP_GP_MEAN_IDENTITY */
     int ard;                    /* non-zero: one length-scale per input dimension; default 0 */
     int learn_noise;            /* non-zero: sigma^2 is a hyper-parameter (last in theta); default 0 */
-    int max_iter;               /* objective evaluations per start (>= 1); default 100 */
+    int max_iter;               /* likelihood evaluations of the polishing run (coarse runs: min(5, max_iter));
+                                 * >= 1; default 100 */
     int n_starts;               /* starting length-scales (>= 1); default 3 */
     double min_lengthscale_rel; /* lower length-scale bound / median pairwise distance, >= 0; default 0.5 */
     double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
