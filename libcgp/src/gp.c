@@ -16,6 +16,7 @@
 #define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
+#define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
 
@@ -147,6 +148,7 @@ typedef struct gp_problem {
     double *Kf;         /* n x n kernel without noise, row-major lower */
     double *A;          /* n x n Ky, then its factor (row-major lower) */
     double *W;          /* n x n workspace for the gradient */
+    double *Li;         /* n x n workspace for small_inverse (n <= GP_SMALL_INV only, else NULL) */
     double *alpha;      /* n x d_out column-major (= alphaT row-major) */
     double *grad_l;     /* n_l scratch */
     double jitter;      /* absolute jitter used by the last factorisation */
@@ -223,6 +225,28 @@ static cgp_status factorise(size_t n, const double *Kf, double noise, double max
     }
 }
 
+/* Ky^-1 from its row-major lower factor L (n <= GP_SMALL_INV): Li = L^-1, then W = Li^T Li, lower triangle.
+ * OpenBLAS's dpotri starts its thread pool even at these sizes, which costs several times the arithmetic. */
+static void small_inverse(size_t n, const double *L, double *Li, double *W) {
+    for (size_t i = 0; i < n; ++i) {
+        const double *li = L + i * n;
+        const double inv = 1.0 / li[i];
+        double *mi = Li + i * n;
+        for (size_t j = 0; j < i; ++j) {
+            double t = 0;
+            for (size_t k = j; k < i; ++k) t += li[k] * Li[k * n + j];
+            mi[j] = -t * inv;
+        }
+        mi[i] = inv;
+    }
+    for (size_t a = 0; a < n; ++a)
+        for (size_t b = 0; b <= a; ++b) {
+            double t = 0;
+            for (size_t k = a; k < n; ++k) t += Li[k * n + a] * Li[k * n + b];
+            W[a * n + b] = t;
+        }
+}
+
 /* NLML (Eq. 1) at log-theta lt; grad (n_theta, wrt log theta) when non-NULL. Uses p's workspaces.
  * fixed_jitter >= 0: use exactly that jitter (no escalation); < 0: escalate as needed. */
 static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter, double *f, double *grad,
@@ -255,11 +279,22 @@ static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter
         dpotrs_("U", &ni, &di, p->A, &ni, p->alpha, &ni, &info, 1);
         if (info != 0) return cgp_fail(err, CGP_ERR_INTERNAL, "dpotrs failed (info %d)", info);
     } else {
-        memcpy(p->W, p->A, n * n * sizeof *p->W);
-        dpotri_("U", &ni, p->W, &ni, &info, 1);
-        if (info != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "Ky is singular (dpotri info %d)", info);
+        if (n <= GP_SMALL_INV) {
+            small_inverse(n, p->A, p->Li, p->W);
+        } else {
+            memcpy(p->W, p->A, n * n * sizeof *p->W);
+            dpotri_("U", &ni, p->W, &ni, &info, 1);
+            if (info != 0) return cgp_fail(err, CGP_ERR_NOT_POSDEF, "Ky is singular (dpotri info %d)", info);
+        }
         const double one = 1.0, zero = 0.0;
-        dsymm_("L", "U", &ni, &di, &one, p->W, &ni, p->Ycm, &ni, &zero, p->alpha, &ni, 1, 1);
+        if (n <= GP_SMALL_INV) {
+            /* dgemm stays single-threaded at these sizes (dsymm does not): mirror W first */
+            for (size_t a = 0; a < n; ++a)
+                for (size_t b = a + 1; b < n; ++b) p->W[a * n + b] = p->W[b * n + a];
+            dgemm_("N", "N", &ni, &di, &ni, &one, p->W, &ni, p->Ycm, &ni, &zero, p->alpha, &ni, 1, 1);
+        } else {
+            dsymm_("L", "U", &ni, &di, &one, p->W, &ni, p->Ycm, &ni, &zero, p->alpha, &ni, 1, 1);
+        }
     }
     double quad = 0;
     for (size_t i = 0; i < n * dout; ++i) quad += p->Ycm[i] * p->alpha[i];
@@ -273,7 +308,10 @@ static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter
         for (size_t a = 0; a < n; ++a)
             for (size_t b = 0; b <= a; ++b) p->W[a * n + b] *= dd;
         const double one = 1.0, minus = -1.0;
-        dsyrk_("U", "N", &ni, &di, &minus, p->alpha, &ni, &one, p->W, &ni, 1, 1);
+        if (n <= GP_SMALL_INV) /* the full product, single-threaded at these sizes, unlike dsyrk */
+            dgemm_("N", "T", &ni, &ni, &di, &minus, p->alpha, &ni, p->alpha, &ni, &one, p->W, &ni, 1, 1);
+        else
+            dsyrk_("U", "N", &ni, &di, &minus, p->alpha, &ni, &one, p->W, &ni, 1, 1);
     }
     double g_mag = 0, g_noise = 0, g_iso = 0;
     for (size_t j = 0; j < nl; ++j) p->grad_l[j] = 0;
@@ -426,11 +464,12 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     Ycm = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
     p.W = cgp_calloc_array(al, n * n, sizeof(double));
+    p.Li = n <= GP_SMALL_INV ? cgp_calloc_array(al, n * n, sizeof(double)) : NULL;
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     p.best_x = cgp_alloc_array(al, nt, sizeof(double));
     lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
     dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || !p.grad_l ||
+    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l ||
         !p.best_x || !lt || !dist) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
         goto done;
@@ -624,6 +663,7 @@ done:
     cgp_free(al, acm);
     cgp_free(al, p.Kf);
     cgp_free(al, p.W);
+    cgp_free(al, p.Li);
     cgp_free(al, p.grad_l);
     cgp_free(al, p.best_x);
     cgp_free(al, lt);
@@ -650,10 +690,11 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
     p.A = cgp_calloc_array(al, n * n, sizeof(double));
     p.W = grad ? cgp_calloc_array(al, n * n, sizeof(double)) : NULL;
+    p.Li = grad && n <= GP_SMALL_INV ? cgp_calloc_array(al, n * n, sizeof(double)) : NULL;
     p.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     cgp_status st = CGP_OK;
-    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) || !p.alpha || !p.grad_l) {
+    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) || (grad && n <= GP_SMALL_INV && !p.Li) || !p.alpha || !p.grad_l) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_nlml: out of memory (n = %zu)", n);
         goto done;
     }
@@ -693,6 +734,7 @@ done:
     cgp_free(al, p.Kf);
     cgp_free(al, p.A);
     cgp_free(al, p.W);
+    cgp_free(al, p.Li);
     cgp_free(al, p.alpha);
     cgp_free(al, p.grad_l);
     return st;

@@ -200,11 +200,13 @@ TEST(test_fixed_theta_matches_reference) {
 
 /* d NLML / d log theta against central differences, for iso, ard and learnt noise. */
 TEST(test_nlml_gradient) {
-    enum { N = 12, D = 3, DO = 2 };
-    double S[N * D], T[N * DO];
-    make_data(N, D, DO, S, T);
-    for (int variant = 0; variant < 3; ++variant) {
-        int ard = variant == 1, ln = variant == 2;
+    enum { NMAX = 70, D = 3, DO = 2 };
+    double S[NMAX * D], T[NMAX * DO];
+    /* 12: Ky^-1 by the library's small-n loops; 70: by LAPACK's dpotri */
+    for (int variant = 0; variant < 6; ++variant) {
+        const size_t N = variant < 3 ? 12 : 70;
+        make_data(N, D, DO, S, T);
+        int ard = variant % 3 == 1, ln = variant % 3 == 2;
         cgp_gp *gp = make_gp(CGP_GP_MEAN_ZERO, ard, ln);
         size_t nt = cgp_gp_n_theta(gp, D);
         double theta[8] = {0}, g[8], tp[8];
