@@ -158,14 +158,67 @@ typedef struct gp_problem {
     int evals;
 } gp_problem;
 
+/* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0):
+ * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
+ * 2^k through the exponent bits. Within 2 ulp of libm's exp; plain IEEE operations only, so it vectorises
+ * under `omp simd` and gives the same bits in every vector width. */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline double gp_exp(double x) {
+    {   /* x = max(x, -708) without a branch, so that the loops calling this vectorise */
+        const double lo = -708.0;
+        uint64_t xb, lb;
+        memcpy(&xb, &x, sizeof xb);
+        memcpy(&lb, &lo, sizeof lb);
+        const uint64_t m = (uint64_t)0 - (uint64_t)(x < lo);
+        xb = (xb & ~m) | (lb & m);
+        memcpy(&x, &xb, sizeof x);
+    }
+    const double shifter = 0x1.8p52;
+    double kd = x * 1.4426950408889634 + shifter;
+    uint64_t ki;
+    memcpy(&ki, &kd, sizeof ki);
+    kd -= shifter;
+    const double r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10; /* fdlibm split */
+    double q = 1.0 / 6227020800.0;
+    q = q * r + 1.0 / 479001600.0;
+    q = q * r + 1.0 / 39916800.0;
+    q = q * r + 1.0 / 3628800.0;
+    q = q * r + 1.0 / 362880.0;
+    q = q * r + 1.0 / 40320.0;
+    q = q * r + 1.0 / 5040.0;
+    q = q * r + 1.0 / 720.0;
+    q = q * r + 1.0 / 120.0;
+    q = q * r + 1.0 / 24.0;
+    q = q * r + 1.0 / 6.0;
+    q = q * r + 0.5;
+    q = q * r + 1.0;
+    q = q * r + 1.0;
+    uint64_t qi;
+    memcpy(&qi, &q, sizeof qi);
+    qi += ki << 52;
+    memcpy(&q, &qi, sizeof q);
+    return q;
+}
+
 /* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+__attribute__((target_clones("avx2", "default"))) /* the exp loop vectorises with AVX2 (same bits) */
+#endif
 static void build_kernel(gp_problem *p, const double *lt) {
     const size_t n = p->n, d = p->d_in;
     const double theta2 = exp(lt[p->n_l]);
     if (p->D2) {
         const double s = exp(-2.0 * lt[0]);
-        for (size_t a = 0; a < n; ++a)
-            for (size_t b = 0; b <= a; ++b) p->Kf[a * n + b] = theta2 * exp(-0.5 * s * p->D2[a * n + b]);
+        const double h = -0.5 * s;
+        for (size_t a = 0; a < n; ++a) {
+            const double *d2 = p->D2 + a * n;
+            double *ka = p->Kf + a * n;
+            const size_t len = a + 1;
+#pragma omp simd
+            for (size_t b = 0; b < len; ++b) ka[b] = theta2 * gp_exp(h * d2[b]);
+        }
     } else {
         double *il = p->grad_l; /* borrow as 1/l^2 scratch */
         for (size_t j = 0; j < d; ++j) il[j] = exp(-2.0 * lt[j]);
@@ -178,7 +231,7 @@ static void build_kernel(gp_problem *p, const double *lt) {
                     double t = sa[j] - sb[j];
                     r += t * t * il[j];
                 }
-                p->Kf[a * n + b] = theta2 * exp(-0.5 * r);
+                p->Kf[a * n + b] = theta2 * gp_exp(-0.5 * r);
             }
         }
     }
@@ -780,7 +833,8 @@ static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v,
         k[i] = r;
     }
     const double h = ard ? -0.5 : -0.5 * il[0];
-    for (size_t i = 0; i < n; ++i) k[i] = theta2 * exp(h * k[i]); /* Eq. 2 */
+#pragma omp simd
+    for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(h * k[i]); /* Eq. 2 */
     if (u) {
         /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
         const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
