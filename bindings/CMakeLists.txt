@@ -7,6 +7,7 @@ find_package(pybind11 CONFIG REQUIRED)
 
 pybind11_add_module(_cgp
   cgp_module.cpp
+  bind_gp.cpp
   bind_region_model.cpp
   bind_solver.cpp
   bind_deformer.cpp

@@ -4,6 +4,7 @@ add_library(cgp
   src/alloc.c
   src/validate.c
   src/threads.c
+  src/gp.c
   src/serial.c
   src/region_model.c
   src/constraints.c

@@ -8,6 +8,7 @@ function(cgp_add_c_test name)
 endfunction()
 
 cgp_add_c_test(test_status)
+cgp_add_c_test(test_gp)
 cgp_add_c_test(test_serial)
 cgp_add_c_test(test_region)
 cgp_add_c_test(test_solver)

@@ -30,3 +30,5 @@ __all__ += ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions",
 from .deformer import ThinShellDeformer
 from .formats import read_obj, write_obj
 __all__ += ["ThinShellDeformer", "read_obj", "write_obj"]
+from .gp import GaussianProcess
+__all__ += ["GaussianProcess"]

@@ -1,0 +1,23 @@
+/* Internal serialisation of a Gaussian process, for files that embed one (e.g. style models). */
+#ifndef CGP_GP_INTERNAL_H
+#define CGP_GP_INTERNAL_H
+
+#include "serial.h"
+
+/* Tag and version of the section holding a GP. The payload starts with its own u32 format version (equal to
+ * CGP_GP_SECTION_VERSION), so cgp_gp_read needs nothing from the container. */
+#define CGP_GP_SECTION CGP_FOURCC('G', 'P', 'R', 'C')
+#define CGP_GP_SECTION_VERSION 1u
+
+/* Appends the GP as a section payload: options, and when fitted the training data, theta, noise, jitter,
+ * the Cholesky factor and Ky^-1 Y, so that a model read back predicts bit-identically.
+ * Errors: INVALID_ARG (NULL), OUT_OF_MEMORY (from the writer). */
+cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err);
+/* Reads what cgp_gp_write wrote into a new handle (*out; NULL on failure) whose allocations use allocator
+ * (NULL: malloc/free). Everything is validated before use: counts against the bytes left, options,
+ * finiteness, positivity of theta and of the factor's diagonal. Reads from the current position and leaves
+ * the rest (call cgp_reader_finish for a whole section). Errors: BAD_FORMAT (truncated, damaged or
+ * inconsistent), UNSUPPORTED_VERSION (a newer payload), OUT_OF_MEMORY, INVALID_ARG (NULL r or out). */
+cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err);
+
+#endif
