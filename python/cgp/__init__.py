@@ -32,3 +32,6 @@ from .formats import read_obj, write_obj
 __all__ += ["ThinShellDeformer", "read_obj", "write_obj"]
 from .gp import GaussianProcess
 __all__ += ["GaussianProcess"]
+from .pipeline import EditResult, EditSession, Result
+from .style import StyleModel
+__all__ += ["EditSession", "EditResult", "Result", "StyleModel"]

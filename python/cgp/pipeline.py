@@ -223,7 +223,7 @@ class EditSession:
         base = self._fit_region_model()
         frames = np.array(sorted(self._edits))
         after = np.stack([self._edits[f] for f in frames])
-        model = base.augmented(after, threshold=augment_threshold)
+        model = base.augment(after, threshold=augment_threshold)
         t1 = time.perf_counter()
         S = model.encode(seq.markers[frames])
         T = model.encode(after)

@@ -63,7 +63,7 @@ class StyleModel:
                                     mesh_fn=mesher)
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
-        from .solver import solve_sequence_features
+        from .solver import solve_features_sequence
         timings = {}
         t0 = time.perf_counter()
         source = sequence.markers if retarget is None else retarget.to_source(sequence.markers)
@@ -77,7 +77,7 @@ class StyleModel:
         reports = None
         constraints = list(constraints or ())
         if constraints:
-            Y, reports = solve_sequence_features(self.region_model, X, U, V, constraints, threads=threads)
+            Y, reports = solve_features_sequence(self.region_model, X, U, V, constraints, threads=threads)
         else:
             Y = U
         t2 = time.perf_counter()
