@@ -10,6 +10,8 @@ add_library(cgp
   src/constraints.c
   src/solver.c
   src/deformer.c
+  src/style_file.c
+  src/editor.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

@@ -729,6 +729,186 @@ CGP_API cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_er
 CGP_API cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *err);
 /* @@section deformer: end */
 
+/* ================================================================================================ */
+/* Style models (style_file.c): paper section 4.2, Fig. 6                                           */
+/* ================================================================================================ */
+
+/* @@section style: begin */
+/* A learnt editing style, self-contained for an engine: the (augmented) region model, the GP from before to
+ * after features (sections 3.4, 3.5.1), the marker count M, the source face's neutral markers (M x 3, what
+ * retargeting compares another face with), the marker layout as an opaque JSON string (names, regions,
+ * roles; engines may ignore it), the sequence's fps and the options that affect applying it (guard on/off).
+ *
+ * File: one libcgp container of kind 'STYL' (magic, container version, sections, CRC-32, atomic write; see
+ * serial.h) with the sections 'RMOD' (the region model), 'GPRC' (the GP) and 'META' (version 1: M, fps,
+ * guard flag, source neutral, layout JSON). A file of a newer version is refused with
+ * CGP_ERR_UNSUPPORTED_VERSION, a damaged or truncated one with CGP_ERR_BAD_FORMAT.
+ * A style is immutable after create/load: every accessor and cgp_editor_create may use it from many threads
+ * at once. */
+typedef struct cgp_style cgp_style;
+
+typedef struct cgp_style_opts {
+    uint32_t guard;          /* CGP_OPTS_GUARD, set by cgp_style_opts_default() */
+    int guard_enabled;       /* non-zero (default 1): editors made from this style shrink the predicted edit as
+                              * the GP variance rises (see cgp_editor_opts) */
+    const cgp_allocator *allocator; /* NULL = malloc/free; serves the style and the models it holds */
+} cgp_style_opts;
+
+/* Defaults as documented on each field. Never fails. */
+CGP_API cgp_style_opts cgp_style_opts_default(void);
+
+/* Makes a style from a region model and a fitted GP, copying both (and every other input).
+ * Preconditions: model and gp not NULL; gp fitted with d_in == d_out == the model's feature count d;
+ * n_markers == the model's marker count M; source_neutral M x 3 finite values; layout_json NULL (stored as
+ * "") or a NUL-terminated string (< 64 MiB); fps > 0 and finite. opts NULL = defaults.
+ * *out receives the new style (NULL on failure). Errors: INVALID_ARG, NONFINITE, BAD_STATE (unfitted GP),
+ * UNINITIALIZED_OPTS, OUT_OF_MEMORY. Reentrant. */
+CGP_API cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, size_t n_markers,
+                                    const double *source_neutral, const char *layout_json, double fps,
+                                    const cgp_style_opts *opts, cgp_style **out, cgp_error *err);
+/* Frees a style; NULL is fine. */
+CGP_API void cgp_style_destroy(cgp_style *style);
+
+/* Writes the style to `path` atomically (temp file + rename: a failed save never damages an existing file).
+ * Errors: INVALID_ARG, IO, OUT_OF_MEMORY. Const, thread-safe. */
+CGP_API cgp_status cgp_style_save(const cgp_style *style, const char *path, cgp_error *err);
+/* Serialises the style to memory: *data (allocated with the style's allocator; free it with
+ * cgp_style_free_buffer) and *size hold exactly what cgp_style_save writes. */
+CGP_API cgp_status cgp_style_save_memory(const cgp_style *style, unsigned char **data, size_t *size,
+                                         cgp_error *err);
+/* Frees a buffer from cgp_style_save_memory (NULL is fine). */
+CGP_API void cgp_style_free_buffer(const cgp_style *style, unsigned char *data);
+/* Loads a style file; allocator NULL = malloc/free. Everything is validated before use (counts against the
+ * bytes present, finiteness, shapes agreeing across sections). *out is NULL on failure.
+ * Errors: INVALID_ARG (NULL), IO, BAD_FORMAT, UNSUPPORTED_VERSION, OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_style_load(const char *path, const cgp_allocator *allocator, cgp_style **out,
+                                  cgp_error *err);
+/* The same from `size` bytes in memory (e.g. an engine's asset system). */
+CGP_API cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator,
+                                         cgp_style **out, cgp_error *err);
+
+/* Accessors of a style (NULL style: NULL / 0 / NaN). The pointers are valid until cgp_style_destroy; the
+ * models are the style's own (do not destroy or modify them). */
+CGP_API const cgp_region_model *cgp_style_region_model(const cgp_style *style);
+CGP_API const cgp_gp *cgp_style_gp(const cgp_style *style);
+CGP_API size_t cgp_style_n_markers(const cgp_style *style);
+/* M x 3 row-major. */
+CGP_API const double *cgp_style_source_neutral(const cgp_style *style);
+/* NUL-terminated; "" when none was given. */
+CGP_API const char *cgp_style_layout_json(const cgp_style *style);
+CGP_API double cgp_style_fps(const cgp_style *style);
+/* 1 when editors made from the style default to the guard (cgp_style_opts.guard_enabled), else 0. */
+CGP_API int cgp_style_guard_enabled(const cgp_style *style);
+/* @@section style: end */
+
+/* ================================================================================================ */
+/* The engine-facing editor (editor.c): the whole per-frame pipeline of Fig. 1                      */
+/* ================================================================================================ */
+
+/* @@section editor: begin */
+/* Applies a style to a stream of frames, as cgp.StyleModel.apply does in Python, allocating nothing per
+ * frame. Per frame f with input markers m (M x 3):
+ *   1. retarget to the style's source face (section 4.2; cgp.retarget documents it): with the target neutral
+ *      n_t aligned to the source neutral n_s by a similarity (R, s, t; Umeyama's fit, 3x3 SVD by dgesvd) and
+ *      per-region scales k_r (RMS radius on the source neutral over that on the aligned target neutral),
+ *      source = n_s + k_r s R (m - n_t). Identity when the target neutral is NULL or equal to n_s.
+ *   2. x = encode(source) (region PCA+ICA features, section 3.2);
+ *   3. U, V = the GP's mean and latent variance at x (Eq. 3); confidence c = clip(1 - V / theta2, 0, 1);
+ *   4. guard (when enabled): U = x + g(c) (U - x) with the smoothstep g(c) = c^2 (3 - 2c);
+ *   5. with constraints: y = argmin of Eq. 6 (cgp_solver_solve_with; Eq. 7 weights), else y = U;
+ *   6. delta = J (y - x) (the decode Jacobian: decode(y) - decode(x), so detail outside the basis is kept);
+ *   7. back to the target face: delta_t = R^T delta / (s k_r); markers_out = m + delta_t;
+ *   8. with a rest mesh: vertices_out = the linear thin-shell deformation of the rest mesh with its handle
+ *      vertices (one per marker) at markers_out (cgp_deformer basis mode).
+ * An editor is used by one thread at a time; cgp_editor_edit_sequence threads internally. Results of
+ * edit_sequence equal edit_frame frame by frame, bit for bit, for any thread count. */
+typedef struct cgp_editor cgp_editor;
+
+typedef enum cgp_vertex_type {
+    CGP_VERTEX_F64 = 0, /* vertices_out is double* (default) */
+    CGP_VERTEX_F32 = 1  /* vertices_out is float* (game engines) */
+} cgp_vertex_type;
+
+typedef struct cgp_editor_opts {
+    uint32_t guard;               /* CGP_OPTS_GUARD, set by cgp_editor_opts_default() */
+    int use_guard;                /* -1 (default): the style's guard_enabled; 0: off; 1: on */
+    cgp_solver_opts solver;       /* options of the constraint solver (cgp_solver_opts_default()) */
+    double stretch;               /* deformer k_s >= 0 (default 1) */
+    double bend;                  /* deformer k_b >= 0 (default 1) */
+    int deformer_mode;            /* cgp_deformer_mode (default CGP_DEFORMER_MODE_BASIS) */
+    int deformer_precision;       /* cgp_deformer_precision (default CGP_DEFORMER_FLOAT32, as cgp.ThinShellDeformer) */
+    int vertex_type;              /* cgp_vertex_type of vertices_out (default CGP_VERTEX_F64) */
+    int threads;                  /* threads of cgp_editor_edit_sequence (0 = all cores); per-thread scratch is
+                                   * made for this many at create */
+    const cgp_allocator *allocator; /* NULL = malloc/free */
+} cgp_editor_opts;
+
+/* Per-frame facts (optional output). */
+typedef struct cgp_editor_report {
+    double confidence;        /* c above */
+    double guard_factor;      /* g(c) applied (1 when the guard is off) */
+    double variance;          /* V(x) */
+    cgp_solve_report solve;   /* the solver's report (method NONE and zeros without constraints) */
+} cgp_editor_report;
+
+/* Defaults as documented on each field. Never fails. */
+CGP_API cgp_editor_opts cgp_editor_opts_default(void);
+
+/* Makes an editor for `style` (which must outlive the editor).
+ *   rest mesh (optional): n_vertices x 3 rest positions V, n_faces x 3 faces F, and marker_vertices (M
+ *   entries, distinct, in [0, n_vertices)): the handle vertex of each marker. All NULL / 0 for markers only.
+ *   target_neutral: M x 3 neutral markers of the face being edited; NULL = the style's own face (identity).
+ * Precomputes everything a frame needs (solver, per-thread solver scratch, retarget, deformer basis), so
+ * that frames allocate nothing. Errors: INVALID_ARG, NONFINITE, UNINITIALIZED_OPTS, OUT_OF_MEMORY, and the
+ * deformer's (bad mesh). */
+CGP_API cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+                                     const int64_t *F, const int64_t *marker_vertices,
+                                     const double *target_neutral, const cgp_editor_opts *opts,
+                                     cgp_editor **out, cgp_error *err);
+/* Frees an editor; NULL is fine. */
+CGP_API void cgp_editor_destroy(cgp_editor *editor);
+
+/* Sets the constraints applied to every later frame (NULL or an empty list: none). The list is validated
+ * against the style (marker and region indices) and copied (later changes to it do not matter). On failure
+ * the previous constraints stay. Frame ranges refer to the frame indices passed to edit_frame. */
+CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_constraints *constraints,
+                                              cgp_error *err);
+
+/* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
+ * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of
+ * opts.vertex_type, or NULL to skip the mesh (must be NULL without a rest mesh); confidence_out and
+ * report_out may be NULL. Allocates nothing in libcgp (nlopt allocates inside SLSQP when that method runs).
+ * On error the outputs are unspecified and the editor is unchanged. */
+CGP_API cgp_status cgp_editor_edit_frame(cgp_editor *editor, int64_t frame, const double *markers_in,
+                                         double *markers_out, void *vertices_out, double *confidence_out,
+                                         cgp_editor_report *report_out, cgp_error *err);
+
+/* `frames` frames at once: markers_in / markers_out frames x M x 3, vertices_out NULL or frames x n_vertices x
+ * 3, confidence_out NULL or `frames` values, reports_out NULL or `frames` entries; frame i has index
+ * first_frame + i (first_frame >= 0). Threaded over frames with up to `threads` threads (0 = opts.threads,
+ * capped at it); bit-identical to edit_frame frame by frame. On a per-frame failure the lowest failing
+ * frame's error is returned. Allocates nothing. */
+CGP_API cgp_status cgp_editor_edit_sequence(cgp_editor *editor, int64_t first_frame, size_t frames,
+                                            const double *markers_in, double *markers_out, void *vertices_out,
+                                            double *confidence_out, cgp_editor_report *reports_out, int threads,
+                                            cgp_error *err);
+
+/* Accessors (NULL editor: 0). */
+CGP_API size_t cgp_editor_n_markers(const cgp_editor *editor);
+CGP_API size_t cgp_editor_n_vertices(const cgp_editor *editor);
+CGP_API int cgp_editor_guard_in_use(const cgp_editor *editor);
+/* The retarget in use: rotation (3x3 row-major, target -> source), scale s and per-marker k (M). Any output
+ * may be NULL. */
+CGP_API cgp_status cgp_editor_retarget(const cgp_editor *editor, double *rotation, double *scale,
+                                       double *marker_scale, cgp_error *err);
+
+/* Umeyama's similarity fit (the retarget's step 1): R (3x3 row-major), s, t minimising
+ * sum_i |s R src_i + t - dst_i|^2 over n >= 3 points (n x 3 each). Errors: INVALID_ARG (n < 3, coincident
+ * source points), NONFINITE. Reentrant; allocates nothing. */
+CGP_API cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation,
+                                      double *scale, double *translation, cgp_error *err);
+/* @@section editor: end */
+
 #ifdef __cplusplus
 }
 #endif

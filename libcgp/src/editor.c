@@ -1,0 +1,574 @@
+/* The engine-facing editor: a style applied frame by frame (retarget -> encode -> GP -> guard -> solve ->
+ * delta decode -> back to the target face -> thin-shell mesh), with every buffer preallocated at create.
+ * The algorithm is exactly cgp.StyleModel.apply / EditSession.apply of the Python package. */
+#include "internal.h"
+
+#include <omp.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
+typedef struct editor_ws {
+    cgp_solver_scratch *scratch;
+    double *src, *delta; /* 3M */
+    double *x, *U, *y;   /* d */
+    float *hf;           /* 3M: float32 handle positions */
+    cgp_error err;
+} editor_ws;
+
+struct cgp_editor {
+    cgp_allocator alloc;
+    const cgp_style *style;
+    const cgp_region_model *model;
+    const cgp_gp *gp;
+    size_t M, d, R, n_vertices;
+    double magnitude; /* theta2 */
+    int use_guard;
+    cgp_solver *solver;
+    const cgp_constraints *constraints; /* NULL: none */
+    double *J;        /* 3M x d */
+    size_t *jlo, *jhi; /* per row of J: its non-zero columns lie in [jlo, jhi) */
+    int identity;     /* retarget */
+    double rot[9], scale;
+    double *k;        /* M: per-marker region scale */
+    const double *src_neutral;
+    double *tgt_neutral; /* 3M (identity: unused) */
+    cgp_deformer *deformer;
+    int vertex_type;
+    int n_ws;
+    editor_ws *ws;
+};
+
+cgp_editor_opts cgp_editor_opts_default(void) {
+    cgp_editor_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    o.use_guard = -1;
+    o.solver = cgp_solver_opts_default();
+    o.stretch = 1.0;
+    o.bend = 1.0;
+    o.deformer_mode = CGP_DEFORMER_MODE_BASIS;
+    o.deformer_precision = CGP_DEFORMER_FLOAT32;
+    o.vertex_type = CGP_VERTEX_F64;
+    o.threads = 0;
+    o.allocator = NULL;
+    return o;
+}
+
+/* ---------------------------------------------------------------- similarity fit (Umeyama 1991) */
+
+static double det3(const double *A) { /* row-major */
+    return A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
+           A[2] * (A[3] * A[7] - A[4] * A[6]);
+}
+
+cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation, double *scale,
+                              double *translation, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, src, "src");
+    CGP_CHECK_NOT_NULL(err, dst, "dst");
+    CGP_CHECK_NOT_NULL(err, rotation, "rotation");
+    CGP_CHECK_NOT_NULL(err, scale, "scale");
+    CGP_CHECK_NOT_NULL(err, translation, "translation");
+    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cgp_similarity_fit needs n >= 3 points, got %zu", n);
+    if (n > SIZE_MAX / 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n = %zu is too large", n);
+    CGP_TRY(cgp_check_finite(src, 3 * n, "src", err));
+    CGP_TRY(cgp_check_finite(dst, 3 * n, "dst", err));
+    double mu_s[3] = {0, 0, 0}, mu_t[3] = {0, 0, 0};
+    for (size_t i = 0; i < n; ++i)
+        for (int c = 0; c < 3; ++c) {
+            mu_s[c] += src[3 * i + c];
+            mu_t[c] += dst[3 * i + c];
+        }
+    for (int c = 0; c < 3; ++c) {
+        mu_s[c] /= (double)n;
+        mu_t[c] /= (double)n;
+    }
+    double var_s = 0, cov[9] = {0};
+    for (size_t i = 0; i < n; ++i) {
+        double a[3], b[3];
+        for (int c = 0; c < 3; ++c) {
+            a[c] = src[3 * i + c] - mu_s[c];
+            b[c] = dst[3 * i + c] - mu_t[c];
+            var_s += a[c] * a[c];
+        }
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) cov[3 * r + c] += b[r] * a[c];
+    }
+    var_s /= (double)n;
+    if (!(var_s > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cgp_similarity_fit: the source points all coincide");
+    /* cov = b^T a / n (row-major); LAPACK wants column-major. */
+    double A[9], S[3], Uc[9], VTc[9], work[64];
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) A[r + 3 * c] = cov[3 * r + c] / (double)n;
+    int three = 3, lwork = 64, info = 0;
+    dgesvd_("A", "A", &three, &three, A, &three, S, Uc, &three, VTc, &three, work, &lwork, &info, 1, 1);
+    if (info != 0) return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "cgp_similarity_fit: dgesvd failed (info %d)", info);
+    double U[9], VT[9];
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            U[3 * r + c] = Uc[r + 3 * c];
+            VT[3 * r + c] = VTc[r + 3 * c];
+        }
+    double D[3] = {1.0, 1.0, det3(U) * det3(VT) < 0 ? -1.0 : 1.0};
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            double v = 0;
+            for (int k = 0; k < 3; ++k) v += U[3 * r + k] * D[k] * VT[3 * k + c];
+            rotation[3 * r + c] = v;
+        }
+    double s = (S[0] * D[0] + S[1] * D[1] + S[2] * D[2]) / var_s;
+    *scale = s;
+    for (int r = 0; r < 3; ++r) {
+        double v = 0;
+        for (int c = 0; c < 3; ++c) v += rotation[3 * r + c] * mu_s[c];
+        translation[r] = mu_t[r] - s * v;
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------- create / destroy */
+
+void cgp_editor_destroy(cgp_editor *e) {
+    if (e == NULL) return;
+    cgp_allocator a = e->alloc;
+    if (e->ws) {
+        for (int t = 0; t < e->n_ws; ++t) {
+            editor_ws *w = &e->ws[t];
+            cgp_solver_scratch_destroy(w->scratch);
+            cgp_free(&a, w->src);
+            cgp_free(&a, w->delta);
+            cgp_free(&a, w->x);
+            cgp_free(&a, w->U);
+            cgp_free(&a, w->y);
+            cgp_free(&a, w->hf);
+        }
+        cgp_free(&a, e->ws);
+    }
+    cgp_solver_destroy(e->solver);
+    cgp_deformer_destroy(e->deformer);
+    cgp_free(&a, e->J);
+    cgp_free(&a, e->jlo);
+    cgp_free(&a, e->jhi);
+    cgp_free(&a, e->k);
+    cgp_free(&a, e->tgt_neutral);
+    cgp_free(&a, e);
+}
+
+#define OOM(what) cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_create: out of memory (%s)", what)
+
+/* Section 4.2: the target neutral aligned to the source neutral (R, s), then per-region scales k_r. */
+static cgp_status setup_retarget(cgp_editor *e, const double *target_neutral, cgp_error *err) {
+    size_t M = e->M;
+    for (size_t i = 0; i < M; ++i) e->k[i] = 1.0;
+    memset(e->rot, 0, sizeof e->rot);
+    e->rot[0] = e->rot[4] = e->rot[8] = 1.0;
+    e->scale = 1.0;
+    e->identity = 1;
+    if (target_neutral == NULL) return CGP_OK;
+    for (size_t i = 0; i < 3 * M; ++i)
+        if (target_neutral[i] != e->src_neutral[i]) e->identity = 0;
+    if (e->identity) return CGP_OK;
+    memcpy(e->tgt_neutral, target_neutral, 3 * M * sizeof(double));
+    double t[3];
+    CGP_TRY(cgp_similarity_fit(M, target_neutral, e->src_neutral, e->rot, &e->scale, t, err));
+    int64_t *mr = cgp_alloc_array(&e->alloc, M, sizeof *mr);
+    double *aligned = cgp_alloc_array(&e->alloc, 3 * M, sizeof *aligned);
+    if (!mr || !aligned) {
+        cgp_free(&e->alloc, mr);
+        cgp_free(&e->alloc, aligned);
+        return OOM("retarget");
+    }
+    cgp_status st = cgp_region_model_regions(e->model, mr, M, NULL, 0, err);
+    if (st == CGP_OK) {
+        for (size_t i = 0; i < M; ++i)
+            for (int r = 0; r < 3; ++r) {
+                double v = 0;
+                for (int c = 0; c < 3; ++c) v += e->scale * target_neutral[3 * i + c] * e->rot[3 * r + c];
+                aligned[3 * i + r] = v + t[r];
+            }
+        for (size_t reg = 0; reg < e->R; ++reg) {
+            size_t cnt = 0;
+            double ms[3] = {0, 0, 0}, mt[3] = {0, 0, 0};
+            for (size_t i = 0; i < M; ++i)
+                if ((size_t)mr[i] == reg) {
+                    ++cnt;
+                    for (int c = 0; c < 3; ++c) {
+                        ms[c] += e->src_neutral[3 * i + c];
+                        mt[c] += aligned[3 * i + c];
+                    }
+                }
+            if (cnt < 2) continue;
+            for (int c = 0; c < 3; ++c) {
+                ms[c] /= (double)cnt;
+                mt[c] /= (double)cnt;
+            }
+            double vs = 0, vt = 0;
+            for (size_t i = 0; i < M; ++i)
+                if ((size_t)mr[i] == reg) {
+                    double ds = 0, dt = 0;
+                    for (int c = 0; c < 3; ++c) {
+                        double a = e->src_neutral[3 * i + c] - ms[c], b = aligned[3 * i + c] - mt[c];
+                        ds += a * a;
+                        dt += b * b;
+                    }
+                    vs += ds;
+                    vt += dt;
+                }
+            double rs = sqrt(vs / (double)cnt), rt = sqrt(vt / (double)cnt);
+            if (rt > 0 && rs > 0)
+                for (size_t i = 0; i < M; ++i)
+                    if ((size_t)mr[i] == reg) e->k[i] = rs / rt;
+        }
+    }
+    cgp_free(&e->alloc, mr);
+    cgp_free(&e->alloc, aligned);
+    return st;
+}
+
+static cgp_status build_solver(cgp_editor *e, const cgp_solver_opts *sopts, cgp_error *err) {
+    size_t M = e->M, d = e->d;
+    double *offset = cgp_alloc_array(&e->alloc, 3 * M, sizeof *offset);
+    int32_t *lab32 = cgp_alloc_array(&e->alloc, d ? d : 1, sizeof *lab32);
+    int64_t *fr64 = cgp_alloc_array(&e->alloc, d ? d : 1, sizeof *fr64);
+    int64_t *mr64 = cgp_alloc_array(&e->alloc, M, sizeof *mr64);
+    int *lab = cgp_alloc_array(&e->alloc, d ? d : 1, sizeof *lab);
+    int *fr = cgp_alloc_array(&e->alloc, d ? d : 1, sizeof *fr);
+    int *mr = cgp_alloc_array(&e->alloc, M, sizeof *mr);
+    cgp_status st = CGP_OK;
+    if (!offset || !lab32 || !fr64 || !mr64 || !lab || !fr || !mr) st = OOM("solver set-up");
+    if (st == CGP_OK) st = cgp_region_model_decode_jacobian(e->model, e->J, offset, err);
+    if (st == CGP_OK) st = cgp_region_model_labels(e->model, lab32, NULL, d, err);
+    if (st == CGP_OK) st = cgp_region_model_regions(e->model, mr64, M, fr64, d, err);
+    if (st == CGP_OK) {
+        for (size_t j = 0; j < d; ++j) {
+            lab[j] = (int)lab32[j];
+            fr[j] = (int)fr64[j];
+        }
+        for (size_t i = 0; i < M; ++i) mr[i] = (int)mr64[i];
+        st = cgp_solver_create(d, M, offset, e->J, lab, fr, mr, e->R, sopts, &e->solver, err);
+    }
+    if (st == CGP_OK)
+        for (size_t r = 0; r < 3 * M; ++r) {
+            size_t lo = d, hi = 0;
+            for (size_t j = 0; j < d; ++j)
+                if (e->J[r * d + j] != 0.0) {
+                    if (lo == d) lo = j;
+                    hi = j + 1;
+                }
+            e->jlo[r] = lo < hi ? lo : 0;
+            e->jhi[r] = lo < hi ? hi : 0;
+        }
+    cgp_free(&e->alloc, offset);
+    cgp_free(&e->alloc, lab32);
+    cgp_free(&e->alloc, fr64);
+    cgp_free(&e->alloc, mr64);
+    cgp_free(&e->alloc, lab);
+    cgp_free(&e->alloc, fr);
+    cgp_free(&e->alloc, mr);
+    return st;
+}
+
+cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+                             const int64_t *F, const int64_t *marker_vertices, const double *target_neutral,
+                             const cgp_editor_opts *opts, cgp_editor **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, style, "style");
+    cgp_editor_opts o = cgp_editor_opts_default();
+    if (opts) {
+        CGP_TRY(cgp_check_guard(opts->guard, "opts", err));
+        CGP_TRY(cgp_check_guard(opts->solver.guard, "opts.solver", err));
+        o = *opts;
+    }
+    if (o.use_guard < -1 || o.use_guard > 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.use_guard = %d must be -1, 0 or 1", o.use_guard);
+    if (o.vertex_type != CGP_VERTEX_F64 && o.vertex_type != CGP_VERTEX_F32)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.vertex_type = %d is not a cgp_vertex_type", o.vertex_type);
+    if (o.threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads = %d must be >= 0", o.threads);
+    const cgp_region_model *model = cgp_style_region_model(style);
+    const cgp_gp *gp = cgp_style_gp(style);
+    size_t M = 0, R = 0, d = 0;
+    CGP_TRY(cgp_region_model_shape(model, &M, &R, &d, err));
+    int has_mesh = n_vertices > 0 || V != NULL || n_faces > 0 || F != NULL || marker_vertices != NULL;
+    if (has_mesh) {
+        CGP_CHECK_NOT_NULL(err, V, "V");
+        CGP_CHECK_NOT_NULL(err, F, "F");
+        CGP_CHECK_NOT_NULL(err, marker_vertices, "marker_vertices");
+        if (n_vertices == 0 || n_faces == 0)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "a rest mesh needs n_vertices > 0 and n_faces > 0 (got %zu, %zu)",
+                            n_vertices, n_faces);
+        CGP_TRY(cgp_check_indices(marker_vertices, M, (int64_t)n_vertices, "marker_vertices", err));
+    }
+    if (target_neutral) CGP_TRY(cgp_check_finite(target_neutral, 3 * M, "target_neutral", err));
+
+    cgp_allocator a = cgp_allocator_or_default(o.allocator);
+    cgp_editor *e = cgp_calloc_array(&a, 1, sizeof *e);
+    if (!e) return OOM("editor");
+    e->alloc = a;
+    e->style = style;
+    e->model = model;
+    e->gp = gp;
+    e->M = M;
+    e->R = R;
+    e->d = d;
+    e->src_neutral = cgp_style_source_neutral(style);
+    e->use_guard = o.use_guard < 0 ? cgp_style_guard_enabled(style) : o.use_guard;
+    e->vertex_type = o.vertex_type;
+    cgp_status st = CGP_OK;
+    size_t nth = cgp_gp_n_theta(gp, d);
+    double theta[4096];
+    if (nth == 0 || nth > sizeof theta / sizeof theta[0])
+        st = cgp_fail(err, CGP_ERR_INVALID_ARG, "style: the GP has %zu hyper-parameters", nth);
+    if (st == CGP_OK) st = cgp_gp_get_theta(gp, theta, nth, err);
+    if (st == CGP_OK) {
+        /* theta = (length-scale(s), theta2[, sigma^2]): with ARD one length-scale per input dimension, which
+         * shows as n_theta growing with d_in. */
+        size_t n_ls = cgp_gp_n_theta(gp, d + 1) > nth ? d : 1;
+        e->magnitude = theta[n_ls];
+    }
+    if (st == CGP_OK) {
+        e->J = cgp_alloc_array(&a, 3 * M * (d ? d : 1), sizeof(double));
+        e->jlo = cgp_alloc_array(&a, 3 * M, sizeof(size_t));
+        e->jhi = cgp_alloc_array(&a, 3 * M, sizeof(size_t));
+        e->k = cgp_alloc_array(&a, M, sizeof(double));
+        e->tgt_neutral = cgp_alloc_array(&a, 3 * M, sizeof(double));
+        if (!e->J || !e->jlo || !e->jhi || !e->k || !e->tgt_neutral) st = OOM("arrays");
+    }
+    if (st == CGP_OK) st = build_solver(e, &o.solver, err);
+    if (st == CGP_OK) st = setup_retarget(e, target_neutral, err);
+    if (st == CGP_OK && has_mesh) {
+        cgp_deformer_opts dopts;
+        cgp_deformer_opts_default(&dopts);
+        dopts.stretch = o.stretch;
+        dopts.bend = o.bend;
+        dopts.mode = o.deformer_mode;
+        dopts.precision = o.deformer_precision;
+        dopts.threads = o.threads;
+        dopts.allocator = o.allocator;
+        st = cgp_deformer_create(n_vertices, V, n_faces, F, M, marker_vertices, &dopts, &e->deformer, err);
+        if (st == CGP_OK) e->n_vertices = n_vertices;
+    }
+    if (st == CGP_OK) {
+        e->n_ws = cgp_thread_count(o.threads, SIZE_MAX);
+        e->ws = cgp_calloc_array(&a, (size_t)e->n_ws, sizeof *e->ws);
+        if (!e->ws) st = OOM("workspaces");
+        for (int t = 0; st == CGP_OK && t < e->n_ws; ++t) {
+            editor_ws *w = &e->ws[t];
+            w->src = cgp_alloc_array(&a, 3 * M, sizeof(double));
+            w->delta = cgp_alloc_array(&a, 3 * M, sizeof(double));
+            w->x = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
+            w->U = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
+            w->y = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
+            w->hf = cgp_alloc_array(&a, 3 * M, sizeof(float));
+            if (!w->src || !w->delta || !w->x || !w->U || !w->y || !w->hf) st = OOM("workspaces");
+            if (st == CGP_OK) st = cgp_solver_scratch_create(e->solver, &w->scratch, err);
+        }
+    }
+    if (st != CGP_OK) {
+        cgp_editor_destroy(e);
+        return st;
+    }
+    *out = e;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_editor_set_constraints(cgp_editor *e, const cgp_constraints *c, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (c == NULL || cgp_constraints_count(c) == 0) {
+        e->constraints = NULL;
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    /* Validate the list against the solver (marker and region indices) with one solve at the mean face. */
+    editor_ws *w = &e->ws[0];
+    for (size_t j = 0; j < e->d; ++j) w->x[j] = w->U[j] = 0.0;
+    CGP_TRY(cgp_solver_solve_with(e->solver, w->scratch, c, -1, w->U, 1.0, w->x, w->y, NULL, err));
+    e->constraints = c;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------- frames */
+
+/* Steps 1-7 of the header for one frame (no validation; no allocation). */
+static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame, const double *in, double *out,
+                               double *confidence_out, cgp_editor_report *rep) {
+    size_t M = e->M, d = e->d;
+    cgp_error *err = &w->err;
+    const double *src = in;
+    if (!e->identity) { /* source = n_s + k_r s R (m - n_t) */
+        for (size_t i = 0; i < M; ++i) {
+            double m[3];
+            for (int c = 0; c < 3; ++c) m[c] = in[3 * i + c] - e->tgt_neutral[3 * i + c];
+            double f = e->scale * e->k[i];
+            for (int r = 0; r < 3; ++r) {
+                double v = 0;
+                for (int c = 0; c < 3; ++c) v += m[c] * e->rot[3 * r + c];
+                w->src[3 * i + r] = e->src_neutral[3 * i + r] + f * v;
+            }
+        }
+        src = w->src;
+    }
+    CGP_TRY(cgp_region_model_encode(e->model, src, 1, M, w->x, 1, err));
+    double V = 0;
+    CGP_TRY(cgp_gp_predict(e->gp, 1, w->x, w->U, &V, 1, err)); /* Eq. 3 */
+    double conf = 1.0 - V / e->magnitude;
+    conf = conf < 0.0 ? 0.0 : (conf > 1.0 ? 1.0 : conf);
+    double g = 1.0;
+    if (e->use_guard) {
+        g = conf * conf * (3.0 - 2.0 * conf);
+        for (size_t j = 0; j < d; ++j) w->U[j] = w->x[j] + g * (w->U[j] - w->x[j]);
+    }
+    const double *y = w->U;
+    if (rep) memset(&rep->solve, 0, sizeof rep->solve);
+    if (e->constraints) { /* Eq. 6 with Eq. 7 weights */
+        CGP_TRY(cgp_solver_solve_with(e->solver, w->scratch, e->constraints, frame, w->U, V, w->x, w->y,
+                                      rep ? &rep->solve : NULL, err));
+        y = w->y;
+    } else if (rep) {
+        rep->solve.method = CGP_SOLVER_NONE;
+        rep->solve.blend = 1.0;
+        rep->solve.all_met = 1;
+    }
+    /* Delta decode: decode(y) - decode(x) = J (y - x). */
+    for (size_t r = 0; r < 3 * M; ++r) {
+        const double *Jr = e->J + r * d;
+        double v = 0;
+        for (size_t j = e->jlo[r]; j < e->jhi[r]; ++j) v += Jr[j] * (y[j] - w->x[j]);
+        w->delta[r] = v;
+    }
+    if (e->identity) {
+        for (size_t r = 0; r < 3 * M; ++r) out[r] = in[r] + w->delta[r];
+    } else { /* delta_t = R^T delta / (s k_r) */
+        for (size_t i = 0; i < M; ++i) {
+            double f = e->scale * e->k[i], q[3];
+            for (int c = 0; c < 3; ++c) q[c] = w->delta[3 * i + c] / f;
+            for (int j = 0; j < 3; ++j) {
+                double v = 0;
+                for (int c = 0; c < 3; ++c) v += q[c] * e->rot[3 * c + j];
+                out[3 * i + j] = in[3 * i + j] + v;
+            }
+        }
+    }
+    if (confidence_out) *confidence_out = conf;
+    if (rep) {
+        rep->confidence = conf;
+        rep->guard_factor = g;
+        rep->variance = V;
+    }
+    return CGP_OK;
+}
+
+static cgp_status check_frame_args(const cgp_editor *e, const double *in, size_t n_in, const double *out,
+                                   const void *vertices_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    CGP_CHECK_NOT_NULL(err, in, "markers_in");
+    CGP_CHECK_NOT_NULL(err, out, "markers_out");
+    if (vertices_out && !e->deformer)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out must be NULL: the editor has no rest mesh");
+    return cgp_check_finite(in, n_in, "markers_in", err);
+}
+
+static void copy_error(cgp_error *dst, const cgp_error *src) {
+    if (dst) *dst = *src;
+}
+
+static cgp_status deform_one(cgp_editor *e, editor_ws *w, const double *markers, void *vertices, cgp_error *err) {
+    if (e->vertex_type == CGP_VERTEX_F32) {
+        for (size_t r = 0; r < 3 * e->M; ++r) w->hf[r] = (float)markers[r];
+        return cgp_deformer_deform_f32(e->deformer, w->hf, vertices, err);
+    }
+    return cgp_deformer_deform(e->deformer, markers, vertices, err);
+}
+
+cgp_status cgp_editor_edit_frame(cgp_editor *e, int64_t frame, const double *markers_in, double *markers_out,
+                                 void *vertices_out, double *confidence_out, cgp_editor_report *report_out,
+                                 cgp_error *err) {
+    CGP_TRY(check_frame_args(e, markers_in, e ? 3 * e->M : 0, markers_out, vertices_out, err));
+    editor_ws *w = &e->ws[0];
+    cgp_status st = edit_markers(e, w, frame, markers_in, markers_out, confidence_out, report_out);
+    if (st != CGP_OK) {
+        copy_error(err, &w->err);
+        return st;
+    }
+    if (vertices_out) CGP_TRY(deform_one(e, w, markers_out, vertices_out, err)); /* step 8 */
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t frames, const double *markers_in,
+                                    double *markers_out, void *vertices_out, double *confidence_out,
+                                    cgp_editor_report *reports_out, int threads, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (first_frame < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
+    if (frames > (size_t)(INT64_MAX - first_frame))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    size_t n;
+    CGP_TRY(cgp_check_mul(frames, 3 * e->M, &n, "markers_in", err));
+    if (vertices_out) {
+        size_t nv;
+        CGP_TRY(cgp_check_mul(frames, 3 * e->n_vertices, &nv, "vertices_out", err));
+    }
+    CGP_TRY(check_frame_args(e, markers_in, n, markers_out, vertices_out, err));
+    int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
+    nt = cgp_thread_count(nt, frames);
+    size_t stride = 3 * e->M;
+    long long bad = -1;
+    cgp_error first_err;
+    memset(&first_err, 0, sizeof first_err);
+#pragma omp parallel for num_threads(nt) schedule(static)
+    for (long long i = 0; i < (long long)frames; ++i) {
+        editor_ws *w = &e->ws[omp_get_thread_num()];
+        cgp_status st = edit_markers(e, w, first_frame + i, markers_in + (size_t)i * stride,
+                                     markers_out + (size_t)i * stride, confidence_out ? confidence_out + i : NULL,
+                                     reports_out ? reports_out + i : NULL);
+        if (st != CGP_OK) {
+#pragma omp critical(cgp_editor_error)
+            {
+                if (bad < 0 || i < bad) {
+                    bad = i;
+                    first_err = w->err;
+                }
+            }
+        }
+    }
+    if (bad >= 0) {
+        if (err) {
+            *err = first_err;
+            char msg[CGP_ERROR_MSG_SIZE];
+            if (snprintf(msg, sizeof msg, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg) >= 0)
+                memcpy(err->msg, msg, sizeof msg);
+        }
+        return first_err.status;
+    }
+    if (vertices_out) { /* step 8 */
+        if (e->vertex_type == CGP_VERTEX_F64) {
+            CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));
+        } else {
+            float *vo = vertices_out;
+            for (size_t i = 0; i < frames; ++i)
+                CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * stride, vo + i * 3 * e->n_vertices, err));
+        }
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+size_t cgp_editor_n_markers(const cgp_editor *e) { return e ? e->M : 0; }
+size_t cgp_editor_n_vertices(const cgp_editor *e) { return e ? e->n_vertices : 0; }
+int cgp_editor_guard_in_use(const cgp_editor *e) { return e ? e->use_guard : 0; }
+
+cgp_status cgp_editor_retarget(const cgp_editor *e, double *rotation, double *scale, double *marker_scale,
+                               cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (rotation) memcpy(rotation, e->rot, sizeof e->rot);
+    if (scale) *scale = e->scale;
+    if (marker_scale) memcpy(marker_scale, e->k, e->M * sizeof(double));
+    cgp_ok(err);
+    return CGP_OK;
+}
