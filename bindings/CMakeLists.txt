@@ -11,6 +11,8 @@ pybind11_add_module(_cgp
   bind_region_model.cpp
   bind_solver.cpp
   bind_deformer.cpp
+  bind_style.cpp
+  bind_editor.cpp
 )
 target_link_libraries(_cgp PRIVATE cgp::cgp)
 target_compile_definitions(_cgp PRIVATE CGP_VERSION_INFO="${PROJECT_VERSION}")

@@ -121,4 +121,6 @@ PYBIND11_MODULE(_cgp, m) {
     cgp_py::bind_region_model(m);
     cgp_py::bind_solver(m);
     cgp_py::bind_deformer(m);
+    cgp_py::bind_style(m);
+    cgp_py::bind_editor(m);
 }

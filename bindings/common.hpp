@@ -49,5 +49,7 @@ void bind_gp(py::module_ &m);
 void bind_region_model(py::module_ &m);
 void bind_solver(py::module_ &m);
 void bind_deformer(py::module_ &m);
+void bind_style(py::module_ &m);
+void bind_editor(py::module_ &m);
 
 }  // namespace cgp_py

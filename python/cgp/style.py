@@ -1,12 +1,22 @@
 """A learnt editing style: the region model it lives in, the GP from before to after features, and what is
-needed to apply it to another sequence of the same face or of another face with the same layout."""
+needed to apply it to another sequence of the same face or of another face with the same layout.
+
+Applying goes through the C editor (cgp_editor, see cgp.h and `cgp.Editor`): per frame, retarget to the style's
+source face (cgp.retarget, the documented Python reference), encode, GP mean and variance, the guard, the
+constrained solve, the delta decode J (y - x) and the edit carried back to the target face. Files are written
+and read by the C library (cgp_style_save / cgp_style_load: container kind 'STYL', sections RMOD, GPRC, META),
+so an engine loads them without Python."""
 
 from __future__ import annotations
 
+import json
+import os
+import tempfile
 import time
 
 import numpy as np
 
+from . import _cgp
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .retarget import Retarget
@@ -33,6 +43,8 @@ class StyleModel:
         self.fps = float(fps)
         self.edited_frames = np.asarray(edited_frames, dtype=np.int64)
         self.timings = dict(timings or {})
+        self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
+        self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
 
     @property
     def n_edits(self) -> int:
@@ -63,51 +75,162 @@ class StyleModel:
                                     mesh_fn=mesher)
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
-        from .solver import solve_features_sequence
+        from .constraints import Constraint, build_c_list
+        from .solver import _report
+        if isinstance(constraints, Constraint):
+            constraints = [constraints]
+        constraints = tuple(constraints or ())
+        if threads is None:
+            threads = 0
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+            raise InvalidArgumentError(f"threads must be None or an int >= 0, got {threads!r}")
+        _check_frame_ranges(constraints, sequence.n_frames)
         timings = {}
         t0 = time.perf_counter()
-        source = sequence.markers if retarget is None else retarget.to_source(sequence.markers)
-        X = self.region_model.encode(source)
-        U, V = self.gp.predict(X)
-        confidence = self.confidence(V)
-        if guard:
-            U = X + guard_factor(confidence)[:, None] * (U - X)
+        target = None if retarget is None or retarget.is_identity else retarget.target_neutral
+        editor = self._editor(target, bool(guard))
+        editor.set_constraints(build_c_list(constraints, self.region_model) if constraints else None)
+        markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads))
+        reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
         t1 = time.perf_counter()
-        timings["predict"] = t1 - t0
-        reports = None
-        constraints = list(constraints or ())
-        if constraints:
-            Y, reports = solve_features_sequence(self.region_model, X, U, V, constraints, threads=threads)
-        else:
-            Y = U
-        t2 = time.perf_counter()
-        timings["solve"] = t2 - t1
-        # Delta decode: original + decode(y) - decode(x); decode is affine, so this is J (y - x).
-        offset, J = self.region_model.decode_affine()
-        delta = ((Y - X) @ J.T).reshape(sequence.n_frames, sequence.n_markers, 3)
-        if retarget is not None:
-            delta = retarget.edit_to_target(delta)
-        markers = sequence.markers + delta
-        t3 = time.perf_counter()
-        timings["decode"] = t3 - t2
+        timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
         mesh = mesh_fn(markers)
-        timings["mesh"] = time.perf_counter() - t3
+        timings["mesh"] = time.perf_counter() - t1
         return _result(markers, mesh, confidence, {"frames": reports, "timings": timings})
+
+    # ---------------------------------------------------------------- the C side
+
+    def _layout_json(self) -> str:
+        return json.dumps({"layout": self.layout.to_dict(),
+                           "edited_frames": [int(f) for f in self.edited_frames]})
+
+    def _c_style(self):
+        """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
+        if self._c is None:
+            self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
+                                        self._layout_json(), self.fps, True)
+        return self._c
+
+    def _editor(self, target_neutral, guard: bool):
+        key = (None if target_neutral is None else np.ascontiguousarray(target_neutral, np.float64).tobytes(),
+               guard)
+        ed = self._editors.get(key)
+        if ed is None:
+            if len(self._editors) >= 8:
+                self._editors.clear()
+            ed = _cgp.Editor(self._c_style(), target_neutral=target_neutral, guard=int(guard))
+            self._editors[key] = ed
+        return ed
 
     # ---------------------------------------------------------------- files
 
     def save(self, path) -> None:
-        from . import style_file
-        style_file.save(self, path)
+        """Writes the style with the C library (cgp_style_save: versioned, checksummed, atomic)."""
+        self._c_style().save(os.fspath(path))
+
+    def to_bytes(self) -> bytes:
+        """The file image `save` writes (cgp_style_save_memory)."""
+        return self._c_style().to_bytes()
 
     @classmethod
     def load(cls, path) -> "StyleModel":
-        from . import style_file
-        return style_file.load(path)
+        """Reads a file written by `save` (or by any libcgp cgp_style_save); damaged, truncated or newer files
+        raise cgp.errors.FileFormatError / FileVersionError."""
+        return cls._from_c(_cgp.Style.load(os.fspath(path)), os.fspath(path))
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "StyleModel":
+        return cls._from_c(_cgp.Style.from_bytes(bytes(data)), "style bytes")
+
+    @classmethod
+    def _from_c(cls, c, where: str) -> "StyleModel":
+        from .errors import FileFormatError
+        from .region_model import RegionModel
+        try:
+            meta = json.loads(c.layout_json)
+            layout = MarkerLayout.from_dict(meta["layout"])
+            edited = meta.get("edited_frames", [])
+        except (ValueError, KeyError, TypeError) as e:
+            raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
+        with tempfile.TemporaryDirectory(prefix="cgp-style-") as tmp:
+            rm_path = os.path.join(tmp, "region_model.cgpr")
+            c.save_region_model(rm_path)
+            model = RegionModel.load(rm_path)
+        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited)
+        style._c = c
+        return style
 
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "
                 f"{len(self.layout)} markers)")
+
+
+class _StyleGP:
+    """The read-only GP of a loaded style (the C style's own cgp_gp): what StyleModel and EditSession read of
+    a cgp.GaussianProcess."""
+
+    def __init__(self, c):
+        self._c = c
+
+    def _fitted(self):  # pragma: no cover - a loaded GP is always fitted; kept for protocol parity
+        raise TypeError("a loaded style's GP is read-only")
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self._c.gp_theta
+
+    @property
+    def ard(self) -> bool:
+        return bool(self._c.gp_ard)
+
+    @property
+    def lengthscale(self):
+        th = self.theta
+        return th[: self._c.n_features].copy() if self.ard else float(th[0])
+
+    @property
+    def magnitude(self) -> float:
+        return float(self.theta[self._c.n_features if self.ard else 1])
+
+    @property
+    def noise(self) -> float:
+        return float(self._c.gp_noise)
+
+    @property
+    def jitter(self) -> float:
+        return float(self._c.gp_jitter)
+
+    @property
+    def n_train(self) -> int:
+        return int(self._c.gp_n)
+
+    @property
+    def X_train(self) -> np.ndarray:
+        return self._c.gp_train_inputs
+
+    def predict(self, X):
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 1:
+            U, V = self._c.gp_predict(X[None], 0)
+            return U[0], V[0]
+        return self._c.gp_predict(X, 0)
+
+    def __repr__(self) -> str:
+        return f"GaussianProcess(loaded; {self.n_train} training frames)"
+
+
+def _check_frame_ranges(constraints, n_frames: int) -> None:
+    """As cgp_solver_solve_sequence: a constraint's frame range must lie inside the sequence."""
+    for i, c in enumerate(constraints):
+        frames = getattr(c, "frames", None)
+        rng = None
+        if frames is not None:
+            rng = (int(frames[0]), int(frames[1]))
+        elif hasattr(c, "start") and hasattr(c, "end"):
+            rng = (int(c.start), int(c.end))
+        if rng is not None and rng[1] > n_frames:
+            raise InvalidArgumentError(f"constraints[{i}] ({type(c).__name__}) covers frames {rng[0]}..{rng[1]} "
+                                       f"but the sequence has {n_frames} frames")
 
 
 def _result(markers, mesh, confidence, report):

@@ -1,0 +1,255 @@
+// cgp._cgp.Editor: thin wrapper over the editor section of cgp.h (the Pythonic class is cgp.Editor).
+#include "common.hpp"
+
+#include <cstring>
+#include <string>
+#include <vector>
+
+namespace cgp_py {
+
+// Defined in bind_style.cpp.
+const cgp_constraints *borrow_constraints(const py::handle &obj, const char *arg);
+const cgp_style *style_of(const py::handle &obj);
+
+namespace {
+
+using editor_handle = unique_handle<cgp_editor, cgp_editor_destroy>;
+
+const char *method_name(cgp_solver_method m) {
+    switch (m) {
+    case CGP_SOLVER_LM: return "lm";
+    case CGP_SOLVER_SLSQP: return "slsqp";
+    case CGP_SOLVER_HARD: return "hard";
+    case CGP_SOLVER_CLOSED_FORM: return "closed_form";
+    case CGP_SOLVER_NONE: return "none";
+    }
+    return "?";
+}
+
+struct Editor {
+    editor_handle h;
+    py::object style;       // keeps the cgp._cgp.Style alive (the editor borrows it)
+    py::object constraints; // keeps the constraint list alive (the editor borrows it)
+    size_t M = 0, n = 0, nc = 0;
+    bool f32 = false;
+};
+
+// Per-frame reports as the dict of stacked arrays that cgp._cgp.Solver.solve_sequence returns.
+py::dict reports_dict(const std::vector<cgp_editor_report> &r, size_t nc) {
+    py::ssize_t F = (py::ssize_t)r.size(), n = (py::ssize_t)nc;
+    py::list methods;
+    py::array_t<double> w({F, n}), res({F, n}), tol({F, n});
+    py::array_t<bool> act({F, n}), ex({F, n}), met({F, n});
+    py::array_t<int64_t> iters(F), rounds(F), nfixed(F);
+    py::array_t<double> blend(F), obj(F), conf(F), gf(F), var(F);
+    py::array_t<bool> all_met(F);
+    for (py::ssize_t f = 0; f < F; ++f) {
+        const cgp_solve_report &s = r[(size_t)f].solve;
+        methods.append(method_name(s.method));
+        iters.mutable_at(f) = s.iterations;
+        rounds.mutable_at(f) = s.rounds;
+        nfixed.mutable_at(f) = s.n_fixed;
+        all_met.mutable_at(f) = s.all_met != 0;
+        blend.mutable_at(f) = s.blend;
+        obj.mutable_at(f) = s.objective;
+        conf.mutable_at(f) = r[(size_t)f].confidence;
+        gf.mutable_at(f) = r[(size_t)f].guard_factor;
+        var.mutable_at(f) = r[(size_t)f].variance;
+        for (py::ssize_t i = 0; i < n; ++i) {
+            w.mutable_at(f, i) = s.weight[i];
+            res.mutable_at(f, i) = s.residual[i];
+            tol.mutable_at(f, i) = s.tolerance[i];
+            act.mutable_at(f, i) = s.active[i] != 0;
+            ex.mutable_at(f, i) = s.exact[i] != 0;
+            met.mutable_at(f, i) = s.met[i] != 0;
+        }
+    }
+    py::dict d;
+    d["method"] = methods;
+    d["iterations"] = iters;
+    d["rounds"] = rounds;
+    d["n_fixed"] = nfixed;
+    d["all_met"] = all_met;
+    d["blend"] = blend;
+    d["objective"] = obj;
+    d["weight"] = w;
+    d["residual"] = res;
+    d["tolerance"] = tol;
+    d["active"] = act;
+    d["exact"] = ex;
+    d["met"] = met;
+    d["confidence"] = conf;
+    d["guard_factor"] = gf;
+    d["variance"] = var;
+    return d;
+}
+
+}  // namespace
+
+void bind_editor(py::module_ &m) {
+    py::class_<Editor>(m, "Editor", "cgp_editor handle (use cgp.Editor)")
+        .def(py::init([](py::object style, py::object V_, py::object F_, py::object mv_, py::object tn_, int guard,
+                         double stretch, double bend, int precision, bool f32, int threads, const std::string &method) {
+                 const cgp_style *s = style_of(style);
+                 cgp_editor_opts o = cgp_editor_opts_default();
+                 o.use_guard = guard;
+                 o.stretch = stretch;
+                 o.bend = bend;
+                 o.deformer_precision = precision;
+                 o.vertex_type = f32 ? CGP_VERTEX_F32 : CGP_VERTEX_F64;
+                 o.threads = threads;
+                 if (method == "lm") o.solver.method = CGP_SOLVER_LM;
+                 else if (method == "slsqp") o.solver.method = CGP_SOLVER_SLSQP;
+                 else if (method == "hard") o.solver.method = CGP_SOLVER_HARD;
+                 else value_error("method must be 'lm', 'slsqp' or 'hard', got '" + method + "'");
+                 size_t M = cgp_style_n_markers(s);
+                 darray V, tn;
+                 iarray F, mv;
+                 bool mesh = !V_.is_none();
+                 if (mesh != !F_.is_none() || mesh != !mv_.is_none())
+                     value_error("V, faces and marker_vertices must be given together (or none of them)");
+                 if (mesh) {
+                     V = to_darray(V_, "V");
+                     require_shape(V, "V", {-1, 3});
+                     F = to_iarray(F_, "faces");
+                     require_shape(F, "faces", {-1, 3});
+                     mv = to_iarray(mv_, "marker_vertices");
+                     require_shape(mv, "marker_vertices", {(py::ssize_t)M});
+                 }
+                 if (!tn_.is_none()) {
+                     tn = to_darray(tn_, "target_neutral");
+                     require_shape(tn, "target_neutral", {(py::ssize_t)M, 3});
+                 }
+                 cgp_editor *out = nullptr;
+                 cgp_error e{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release nogil;
+                     st = cgp_editor_create(s, mesh ? (size_t)V.shape(0) : 0, mesh ? V.data() : nullptr,
+                                            mesh ? (size_t)F.shape(0) : 0, mesh ? F.data() : nullptr,
+                                            mesh ? mv.data() : nullptr, tn_.is_none() ? nullptr : tn.data(), &o, &out,
+                                            &e);
+                 }
+                 check(st, e);
+                 auto *ed = new Editor();
+                 ed->h.reset(out);
+                 ed->style = style;
+                 ed->M = M;
+                 ed->n = cgp_editor_n_vertices(out);
+                 ed->f32 = f32;
+                 return ed;
+             }),
+             py::arg("style"), py::arg("V") = py::none(), py::arg("faces") = py::none(),
+             py::arg("marker_vertices") = py::none(), py::arg("target_neutral") = py::none(), py::arg("guard") = -1,
+             py::arg("stretch") = 1.0, py::arg("bend") = 1.0, py::arg("precision") = 0, py::arg("float32") = false,
+             py::arg("threads") = 0, py::arg("method") = "lm")
+        .def(
+            "set_constraints",
+            [](Editor &ed, py::object clist) {
+                const cgp_constraints *c = clist.is_none() ? nullptr : borrow_constraints(clist, "constraints");
+                cgp_error e{};
+                check(cgp_editor_set_constraints(ed.h.get(), c, &e), e);
+                ed.constraints = clist;
+                ed.nc = cgp_constraints_count(c);
+            },
+            py::arg("constraints"))
+        .def_property_readonly("n_markers", [](const Editor &ed) { return ed.M; })
+        .def_property_readonly("n_vertices", [](const Editor &ed) { return ed.n; })
+        .def_property_readonly("guard", [](const Editor &ed) { return cgp_editor_guard_in_use(ed.h.get()) != 0; })
+        .def_property_readonly("retarget",
+                               [](const Editor &ed) {
+                                   py::array_t<double> R({3, 3}), k((py::ssize_t)ed.M);
+                                   double s = 0;
+                                   cgp_error e{};
+                                   check(cgp_editor_retarget(ed.h.get(), R.mutable_data(), &s, k.mutable_data(), &e), e);
+                                   return py::make_tuple(R, s, k);
+                               })
+        .def(
+            "edit_sequence",
+            [](Editor &ed, py::handle markers_obj, int64_t first_frame, bool mesh, int threads) {
+                darray x = to_darray(markers_obj, "markers");
+                require_shape(x, "markers", {-1, (py::ssize_t)ed.M, 3});
+                py::ssize_t F = x.shape(0);
+                if (F == 0) value_error("markers must hold at least one frame");
+                if (mesh && ed.n == 0) value_error("mesh=True needs an editor made with a rest mesh");
+                if (first_frame < 0) value_error("first_frame must be >= 0");
+                py::array_t<double> out({F, (py::ssize_t)ed.M, (py::ssize_t)3});
+                py::array_t<double> conf(F);
+                py::object verts = py::none();
+                void *vp = nullptr;
+                if (mesh) {
+                    if (ed.f32) {
+                        py::array_t<float> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    } else {
+                        py::array_t<double> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    }
+                }
+                std::vector<cgp_editor_report> reps((size_t)F);
+                double *op = out.mutable_data(), *cp = conf.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_editor_edit_sequence(ed.h.get(), first_frame, (size_t)F, x.data(), op, vp, cp,
+                                                  reps.data(), threads, &e);
+                }
+                check(st, e);
+                return py::make_tuple(out, verts, conf, reports_dict(reps, ed.nc));
+            },
+            py::arg("markers"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0)
+        .def(
+            "edit_frame",
+            [](Editor &ed, int64_t frame, py::handle markers_obj, bool mesh) {
+                darray x = to_darray(markers_obj, "markers");
+                require_shape(x, "markers", {(py::ssize_t)ed.M, 3});
+                if (mesh && ed.n == 0) value_error("mesh=True needs an editor made with a rest mesh");
+                py::array_t<double> out({(py::ssize_t)ed.M, (py::ssize_t)3});
+                py::object verts = py::none();
+                void *vp = nullptr;
+                if (mesh) {
+                    if (ed.f32) {
+                        py::array_t<float> v({(py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    } else {
+                        py::array_t<double> v({(py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    }
+                }
+                double conf = 0;
+                double *op = out.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_editor_edit_frame(ed.h.get(), frame, x.data(), op, vp, &conf, nullptr, &e);
+                }
+                check(st, e);
+                return py::make_tuple(out, verts, conf);
+            },
+            py::arg("frame"), py::arg("markers"), py::arg("mesh") = false);
+
+    m.def(
+        "similarity_fit",
+        [](py::handle src_, py::handle dst_) {
+            darray src = to_darray(src_, "source");
+            darray dst = to_darray(dst_, "target");
+            require_shape(src, "source", {-1, 3});
+            require_shape(dst, "target", {src.shape(0), 3});
+            py::array_t<double> R({3, 3}), t(3);
+            double s = 0;
+            cgp_error e{};
+            check(cgp_similarity_fit((size_t)src.shape(0), src.data(), dst.data(), R.mutable_data(), &s,
+                                     t.mutable_data(), &e),
+                  e);
+            return py::make_tuple(R, s, t);
+        },
+        py::arg("source"), py::arg("target"), "Umeyama similarity (R, s, t) minimising |s R source + t - target|^2.");
+}
+
+}  // namespace cgp_py

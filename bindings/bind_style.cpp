@@ -1,0 +1,228 @@
+// cgp._cgp.Style: thin wrapper over the style section of cgp.h (the Pythonic class is cgp.StyleModel).
+#include "common.hpp"
+
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <vector>
+
+namespace cgp_py {
+
+// The C handle inside a cgp._cgp.GP / RegionModel / Constraints instance. Those wrapper structs live in their
+// own binding files (anonymous namespaces), so they are reached through pybind11's registry: the instance's
+// value pointer, whose first member is the unique_handle owning the C object. The layout is checked against
+// a mirror of each struct (its size) so that a change there fails loudly here instead of misreading memory.
+namespace {
+struct GPMirror {
+    unique_handle<cgp_gp, cgp_gp_destroy> h;
+    cgp_gp_opts opts;
+};
+struct RegionModelMirror {
+    unique_handle<cgp_region_model, cgp_region_model_destroy> h;
+    size_t M, R, d;
+};
+struct ConstraintsMirror {
+    unique_handle<cgp_constraints, cgp_constraints_destroy> h;
+};
+static_assert(sizeof(unique_handle<cgp_gp, cgp_gp_destroy>) == sizeof(void *), "unique_handle is one pointer");
+}  // namespace
+
+void *borrow_c_handle(const py::handle &obj, const char *type_name, size_t mirror_size, const char *arg) {
+    py::object cls = py::module_::import("cgp._cgp").attr(type_name);
+    if (!py::isinstance(obj, cls))
+        type_error(std::string(arg) + " must be a cgp._cgp." + type_name + " handle, got " +
+                   std::string(py::str(py::type::of(obj).attr("__name__"))));
+    auto *tinfo = py::detail::get_type_info(reinterpret_cast<PyTypeObject *>(cls.ptr()));
+    if (tinfo == nullptr || tinfo->type_size != mirror_size)
+        throw std::runtime_error(std::string("cgp._cgp.") + type_name +
+                                 ": the binding's layout changed; update bind_style.cpp's mirror struct");
+    auto *inst = reinterpret_cast<py::detail::instance *>(obj.ptr());
+    void *value = inst->get_value_and_holder(tinfo).value_ptr();
+    if (value == nullptr) value_error(std::string(arg) + " is not initialised");
+    void *handle = *reinterpret_cast<void **>(value);
+    if (handle == nullptr) value_error(std::string(arg) + " holds no C object");
+    return handle;
+}
+
+const cgp_gp *borrow_gp(const py::handle &obj, const char *arg) {
+    return static_cast<const cgp_gp *>(borrow_c_handle(obj, "GP", sizeof(GPMirror), arg));
+}
+const cgp_region_model *borrow_region_model(const py::handle &obj, const char *arg) {
+    return static_cast<const cgp_region_model *>(
+        borrow_c_handle(obj, "RegionModel", sizeof(RegionModelMirror), arg));
+}
+const cgp_constraints *borrow_constraints(const py::handle &obj, const char *arg) {
+    return static_cast<const cgp_constraints *>(
+        borrow_c_handle(obj, "Constraints", sizeof(ConstraintsMirror), arg));
+}
+
+namespace {
+using style_handle = unique_handle<cgp_style, cgp_style_destroy>;
+
+struct Style {
+    style_handle h;
+    explicit Style(cgp_style *p) : h(p) {}
+    const cgp_style *get() const { return h.get(); }
+    size_t d() const {
+        size_t M = 0, R = 0, dd = 0;
+        cgp_error e{};
+        check(cgp_region_model_shape(cgp_style_region_model(get()), &M, &R, &dd, &e), e);
+        return dd;
+    }
+};
+}  // namespace
+
+void bind_style(py::module_ &m) {
+    py::class_<Style>(m, "Style", "cgp_style handle (use cgp.StyleModel)")
+        .def_static(
+            "create",
+            [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
+               bool guard_enabled) {
+                const cgp_region_model *rm = borrow_region_model(model, "region_model");
+                const cgp_gp *g = borrow_gp(gp, "gp");
+                darray neutral = to_darray(neutral_obj, "source_neutral");
+                require_shape(neutral, "source_neutral", {-1, 3});
+                cgp_style_opts o = cgp_style_opts_default();
+                o.guard_enabled = guard_enabled ? 1 : 0;
+                cgp_style *out = nullptr;
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_style_create(rm, g, (size_t)neutral.shape(0), neutral.data(), layout_json.c_str(), fps,
+                                          &o, &out, &e);
+                }
+                check(st, e);
+                return new Style(out);
+            },
+            py::arg("region_model"), py::arg("gp"), py::arg("source_neutral"), py::arg("layout_json"),
+            py::arg("fps"), py::arg("guard_enabled") = true)
+        .def_static(
+            "load",
+            [](const std::string &path) {
+                cgp_style *out = nullptr;
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_style_load(path.c_str(), nullptr, &out, &e);
+                }
+                check(st, e);
+                return new Style(out);
+            },
+            py::arg("path"))
+        .def_static(
+            "from_bytes",
+            [](py::bytes data) {
+                std::string s = data;
+                cgp_style *out = nullptr;
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_style_load_memory(s.data(), s.size(), nullptr, &out, &e);
+                }
+                check(st, e);
+                return new Style(out);
+            },
+            py::arg("data"))
+        .def(
+            "save",
+            [](const Style &s, const std::string &path) {
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_style_save(s.get(), path.c_str(), &e);
+                }
+                check(st, e);
+            },
+            py::arg("path"))
+        .def("to_bytes",
+             [](const Style &s) {
+                 unsigned char *data = nullptr;
+                 size_t size = 0;
+                 cgp_error e{};
+                 check(cgp_style_save_memory(s.get(), &data, &size, &e), e);
+                 py::bytes b(reinterpret_cast<const char *>(data), size);
+                 cgp_style_free_buffer(s.get(), data);
+                 return b;
+             })
+        .def(
+            "save_region_model",
+            [](const Style &s, const std::string &path) {
+                cgp_error e{};
+                check(cgp_region_model_save(cgp_style_region_model(s.get()), path.c_str(), &e), e);
+            },
+            py::arg("path"), "Writes the style's region model as a stand-alone 'REGM' file (for cgp.RegionModel.load).")
+        .def_property_readonly("n_markers", [](const Style &s) { return cgp_style_n_markers(s.get()); })
+        .def_property_readonly("n_features", [](const Style &s) { return s.d(); })
+        .def_property_readonly("fps", [](const Style &s) { return cgp_style_fps(s.get()); })
+        .def_property_readonly("guard_enabled", [](const Style &s) { return cgp_style_guard_enabled(s.get()) != 0; })
+        .def_property_readonly("layout_json", [](const Style &s) { return std::string(cgp_style_layout_json(s.get())); })
+        .def_property_readonly("source_neutral",
+                               [](const Style &s) {
+                                   size_t M = cgp_style_n_markers(s.get());
+                                   py::array_t<double> a({(py::ssize_t)M, (py::ssize_t)3});
+                                   std::memcpy(a.mutable_data(), cgp_style_source_neutral(s.get()),
+                                               3 * M * sizeof(double));
+                                   return a;
+                               })
+        // The style's own GP (read-only views for cgp.StyleModel.gp after a load).
+        .def_property_readonly("gp_theta",
+                               [](const Style &s) {
+                                   const cgp_gp *g = cgp_style_gp(s.get());
+                                   size_t nt = cgp_gp_n_theta(g, cgp_gp_d_in(g));
+                                   py::array_t<double> out(nt);
+                                   cgp_error e{};
+                                   check(cgp_gp_get_theta(g, out.mutable_data(), nt, &e), e);
+                                   return out;
+                               })
+        .def_property_readonly("gp_ard",
+                               [](const Style &s) {
+                                   const cgp_gp *g = cgp_style_gp(s.get());
+                                   size_t d = cgp_gp_d_in(g);
+                                   return cgp_gp_n_theta(g, d + 1) > cgp_gp_n_theta(g, d);
+                               })
+        .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_noise", [](const Style &s) { return cgp_gp_noise(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_jitter", [](const Style &s) { return cgp_gp_jitter(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_train_inputs",
+                               [](const Style &s) {
+                                   const cgp_gp *g = cgp_style_gp(s.get());
+                                   size_t n = cgp_gp_n(g), d = cgp_gp_d_in(g);
+                                   py::array_t<double> out({(py::ssize_t)n, (py::ssize_t)d});
+                                   std::memcpy(out.mutable_data(), cgp_gp_train_inputs(g), n * d * sizeof(double));
+                                   return out;
+                               })
+        .def(
+            "gp_predict",
+            [](const Style &s, py::handle X_, int threads) {
+                const cgp_gp *g = cgp_style_gp(s.get());
+                darray X = to_darray(X_, "X");
+                require_shape(X, "X", {-1, (py::ssize_t)cgp_gp_d_in(g)});
+                py::ssize_t mm = X.shape(0);
+                if (mm == 0) value_error("X must hold at least one frame");
+                py::array_t<double> U({mm, (py::ssize_t)cgp_gp_d_out(g)}), V(mm);
+                double *up = U.mutable_data(), *vp = V.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_gp_predict(g, (size_t)mm, X.data(), up, vp, threads, &e);
+                }
+                check(st, e);
+                return py::make_tuple(U, V);
+            },
+            py::arg("X"), py::arg("threads") = 0);
+}
+
+}  // namespace cgp_py
+
+namespace cgp_py {
+// For bind_editor.cpp: the C style inside a cgp._cgp.Style.
+const cgp_style *style_of(const py::handle &obj) {
+    if (!py::isinstance<Style>(obj)) type_error("style must be a cgp._cgp.Style");
+    return obj.cast<const Style &>().get();
+}
+}  // namespace cgp_py

@@ -1,0 +1,101 @@
+"""The engine-facing editor (cgp_editor of the C library) from Python: a style applied frame by frame.
+
+    style = cgp.StyleModel.load("walk.cgps")
+    ed = cgp.Editor(style, mesh=(V, faces), marker_vertices=mv, target_neutral=seq.markers[seq.neutral])
+    ed.set_constraints([cgp.KeepSpeech()])
+    markers, verts, confidence = ed.edit_frame(f, frame_markers, mesh=True)
+    markers, verts, confidence, reports = ed.edit_sequence(seq.markers, mesh=True)
+
+Per frame: retarget to the style's source face (see cgp.retarget), encode, GP mean and variance (Eq. 3), the
+guard (the edit scaled by a smoothstep of the confidence 1 - V/theta2), the constrained solve (Eq. 6 with
+Eq. 7 weights), the delta decode J (y - x), the edit carried back to the target face, and the rest mesh
+deformed with its handle vertices at the edited markers (linear thin shell, basis mode). Nothing is allocated
+per frame in C. `StyleModel.apply` and `EditSession.apply` run this same C code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _cgp
+from .errors import InvalidArgumentError
+
+__all__ = ["Editor"]
+
+_PRECISIONS = {"float32": 0, "float64": 1}
+
+
+class Editor:
+    """cgp_editor over a `cgp.StyleModel`.
+
+    mesh: None or (V (n, 3), faces (f, 3)) rest mesh; marker_vertices (M,) its handle vertex per marker.
+    target_neutral: (M, 3) neutral frame of the face being edited (None: the style's own face).
+    guard: None (the style's default, on), True or False. dtype: the deformer basis precision;
+    float32_output: vertices come back as float32 (the engine path, cgp_deformer_deform_f32).
+    """
+
+    def __init__(self, style, mesh=None, marker_vertices=None, target_neutral=None, *, guard=None,
+                 stretch: float = 1.0, bend: float = 1.0, dtype: str = "float32", float32_output: bool = False,
+                 threads: int = 0, method: str = "lm"):
+        from .style import StyleModel
+        if not isinstance(style, StyleModel):
+            raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
+        if dtype not in _PRECISIONS:
+            raise InvalidArgumentError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+        if guard not in (None, True, False):
+            raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
+        if (mesh is None) != (marker_vertices is None):
+            raise InvalidArgumentError("mesh and marker_vertices must be given together")
+        V = F = None
+        if mesh is not None:
+            try:
+                V, F = mesh
+            except (TypeError, ValueError):
+                raise TypeError("mesh must be a (V, faces) pair") from None
+        self.style = style
+        self._model = style.region_model
+        self._c = _cgp.Editor(style._c_style(), V, F, marker_vertices, target_neutral,
+                              -1 if guard is None else int(guard), float(stretch), float(bend),
+                              _PRECISIONS[dtype], bool(float32_output), int(threads), method)
+        self._constraints = ()
+
+    @property
+    def n_markers(self) -> int:
+        return self._c.n_markers
+
+    @property
+    def n_vertices(self) -> int:
+        return self._c.n_vertices
+
+    @property
+    def guard(self) -> bool:
+        return self._c.guard
+
+    @property
+    def retarget(self):
+        """(R (3, 3) target -> source, s, k (M,)) as in cgp.retarget.Retarget."""
+        return self._c.retarget
+
+    def set_constraints(self, constraints=()) -> None:
+        from .constraints import Constraint, build_c_list
+        if isinstance(constraints, Constraint):
+            constraints = [constraints]
+        constraints = tuple(constraints or ())
+        self._c.set_constraints(build_c_list(constraints, self._model) if constraints else None)
+        self._constraints = constraints
+
+    def edit_frame(self, frame: int, markers, mesh: bool = False):
+        """(edited markers (M, 3), vertices (n, 3) or None, confidence) for one frame."""
+        return self._c.edit_frame(int(frame), markers, bool(mesh))
+
+    def edit_sequence(self, markers, first_frame: int = 0, mesh: bool = False, threads: int = 0):
+        """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), list of SolveReport or None)."""
+        from .solver import _report
+        out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads))
+        reports = [_report(self._constraints, d, f) for f in range(len(out))] if self._constraints else None
+        return out, verts, conf, reports
+
+
+def similarity_fit(source, target):
+    """(R, s, t) minimising |s R source_i + t - target_i|^2, computed in C (cgp_similarity_fit)."""
+    return _cgp.similarity_fit(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64))
