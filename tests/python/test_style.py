@@ -1,0 +1,142 @@
+"""Style files: written and read by the C library (cgp_style_save / cgp_style_load), bit-identical results
+after a round trip, damaged / truncated / newer files refused with a message."""
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp import sample
+
+F = 40
+
+
+@pytest.fixture(scope="module")
+def learnt():
+    seq = sample.sequence(0, frames=F)
+    s = cgp.EditSession(seq)
+    for f in (0, 13, 26, 39):
+        e = seq.markers[f].copy()
+        e[:30, 1] += 0.8
+        s.edit(f, e)
+    return seq, s, s.learn(max_iter=40)
+
+
+def parse(blob: bytes):
+    """An independent reader of the container layout documented in serial.h."""
+    magic, version, kind, n = struct.unpack_from("<4sIII", blob, 0)
+    pos, sections = 16, []
+    for _ in range(n):
+        tag, sver, size = struct.unpack_from("<4sIQ", blob, pos)
+        sections.append((tag, sver, pos, size))
+        pos += 16 + size
+    return magic, version, kind, sections, pos
+
+
+def with_crc(body: bytes) -> bytes:
+    return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
+
+
+def test_round_trip_is_bit_identical(learnt, tmp_path):
+    seq, _, style = learnt
+    path = tmp_path / "style.cgps"
+    style.save(path)
+    loaded = cgp.StyleModel.load(path)
+    assert loaded.layout == style.layout and loaded.fps == style.fps and loaded.n_edits == style.n_edits
+    np.testing.assert_array_equal(loaded.source_neutral, style.source_neutral)
+    np.testing.assert_array_equal(loaded.edited_frames, style.edited_frames)
+    np.testing.assert_array_equal(loaded.gp.theta, style.gp.theta)
+    np.testing.assert_array_equal(loaded.gp.X_train, style.gp.X_train)
+    assert loaded.gp.magnitude == style.gp.magnitude and loaded.gp.lengthscale == style.gp.lengthscale
+    other = sample.sequence(1, frames=F)
+    cons = [cgp.KeepSpeech(), cgp.MarkerDistance(3, 40, scale=1.1)]
+    for s_ in (seq, other):
+        a, b = style.apply(s_, cons), loaded.apply(s_, cons)
+        np.testing.assert_array_equal(a.markers, b.markers)
+        np.testing.assert_array_equal(a.mesh, b.mesh)
+        np.testing.assert_array_equal(a.confidence, b.confidence)
+    X = style.region_model.encode(seq.markers)
+    for x, y in zip(style.gp.predict(X), loaded.gp.predict(X)):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(loaded.region_model.encode(seq.markers), X)
+    # the bytes in memory are the file's, and a second save is byte-identical
+    blob = path.read_bytes()
+    assert style.to_bytes() == blob and loaded.to_bytes() == blob
+    again = cgp.StyleModel.from_bytes(blob)
+    np.testing.assert_array_equal(again.apply(seq).markers, style.apply(seq).markers)
+
+
+def test_file_layout(learnt):
+    _, _, style = learnt
+    blob = style.to_bytes()
+    magic, version, kind, sections, end = parse(blob)
+    assert magic == b"CGPF" and version == 1 and kind == int.from_bytes(b"STYL", "little")
+    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META"]
+    assert end + 4 == len(blob)
+    assert struct.unpack_from("<I", blob, end)[0] == zlib.crc32(blob[:end]) & 0xFFFFFFFF
+    # META v1: u64 M, f64 fps, u32 guard, M*3 f64 neutral, u64 length + layout JSON
+    _, _, pos, size = sections[2]
+    M, fps, guard = struct.unpack_from("<QdI", blob, pos + 16)
+    assert M == 90 and fps == style.fps and guard == 1
+    neutral = np.frombuffer(blob, "<f8", 3 * M, pos + 16 + 20).reshape(M, 3)
+    np.testing.assert_array_equal(neutral, style.source_neutral)
+
+
+def test_damaged_truncated_newer_refused(learnt, tmp_path):
+    _, _, style = learnt
+    blob = style.to_bytes()
+    _, _, _, sections, end = parse(blob)
+    cases = {
+        "truncated": (blob[: len(blob) // 2], cgp.errors.FileFormatError, "truncated|short|size|length"),
+        "one byte short": (blob[:-1], cgp.errors.FileFormatError, None),
+        "flipped byte": (blob[:100] + bytes([blob[100] ^ 0x40]) + blob[101:], cgp.errors.FileFormatError,
+                         "checksum|CRC"),
+        "newer container": (with_crc(blob[:4] + struct.pack("<I", 99) + blob[8:end]), cgp.errors.FileVersionError,
+                            "version"),
+    }
+    # a newer META section (CRC fixed, so only the version is wrong)
+    _, _, pos, _ = sections[2]
+    body = bytearray(blob[:end])
+    struct.pack_into("<I", body, pos + 4, 2)
+    cases["newer META"] = (with_crc(bytes(body)), cgp.errors.FileVersionError, "META")
+    # a damaged META payload with a valid CRC: a NaN in the neutral
+    body = bytearray(blob[:end])
+    struct.pack_into("<d", body, pos + 16 + 20, float("nan"))
+    cases["NaN neutral"] = (with_crc(bytes(body)), cgp.errors.FileFormatError, "neutral")
+    # a region model file is not a style
+    rm = tmp_path / "rm.cgpr"
+    style.region_model.save(rm)
+    cases["wrong kind"] = (rm.read_bytes(), cgp.errors.FileFormatError, "kind|STYL|REGM")
+    for name, (data, exc, msg) in cases.items():
+        p = tmp_path / f"{name}.cgps"
+        p.write_bytes(data)
+        with pytest.raises(exc, match=msg) as info:
+            cgp.StyleModel.load(p)
+        assert str(p) in str(info.value), name
+        with pytest.raises(exc):
+            cgp.StyleModel.from_bytes(data)
+    with pytest.raises(cgp.errors.FileError):
+        cgp.StyleModel.load(tmp_path / "missing.cgps")
+
+
+def test_failed_save_keeps_existing_file(learnt, tmp_path):
+    _, _, style = learnt
+    p = tmp_path / "s.cgps"
+    style.save(p)
+    before = p.read_bytes()
+    with pytest.raises(cgp.errors.FileError):
+        style.save(tmp_path / "no-such-dir" / "s.cgps")
+    assert p.read_bytes() == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["s.cgps"]  # no temp file left behind
+
+
+def test_layout_mismatch_refused(learnt):
+    _, _, style = learnt
+    seq = sample.sequence(0, frames=5)
+    names = list(seq.layout.names)
+    names[0], names[1] = names[1], names[0]
+    lay = cgp.MarkerLayout(names, seq.layout.regions)
+    other = cgp.Sequence(seq.markers, lay, seq.fps)
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="layout"):
+        style.apply(other)
