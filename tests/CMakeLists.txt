@@ -13,6 +13,8 @@ cgp_add_c_test(test_serial)
 cgp_add_c_test(test_region)
 cgp_add_c_test(test_solver)
 cgp_add_c_test(test_deformer)
+cgp_add_c_test(test_style)
+cgp_add_c_test(test_editor)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)
