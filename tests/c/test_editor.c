@@ -1,1 +1,328 @@
-int main(void){return 0;}
+/* The C editor (editor.c): each frame against the pipeline recomputed through the public calls (decode(U) -
+ * decode(x) rather than the editor's J (y - x)), retargeting checked by a face that is an exact similarity
+ * transform of the source, thread independence, no allocation per frame, bad input. */
+#include "cgp/cgp.h"
+#include "test_macros.h"
+
+#include <stdint.h>
+#include <stdlib.h>
+
+enum { F = 60, M = 12, NE = 6, GW = 6, NV = GW * GW };
+static double markers[F * M * 3];
+static int64_t regions[M];
+static cgp_region_model *model;
+static cgp_gp *gp;
+static cgp_style *style;
+static size_t d;
+static double Vrest[NV * 3];
+static int64_t faces[2 * (GW - 1) * (GW - 1) * 3], mverts[M];
+static size_t n_faces;
+
+/* Counting allocator: the editor's and the style's allocations. */
+static long n_allocs = 0;
+static void *count_alloc(void *u, size_t n) {
+    (void)u;
+    ++n_allocs;
+    return malloc(n);
+}
+static void count_free(void *u, void *p) {
+    (void)u;
+    free(p);
+}
+static const cgp_allocator counting = {count_alloc, count_free, NULL};
+
+static void make_fixture(void) {
+    for (int i = 0; i < M; ++i) regions[i] = i / 4;
+    for (int f = 0; f < F; ++f)
+        for (int i = 0; i < M; ++i)
+            for (int c = 0; c < 3; ++c)
+                markers[(f * M + i) * 3 + c] = i + 0.1 * c + sin(0.3 * f * (1 + i % 3) + c) * (1 + 0.2 * i) +
+                                               0.3 * cos(0.11 * f * (c + 1)) + 2.0 * sin(1.7 * i * (c + 1));
+    cgp_error e;
+    if (cgp_region_model_fit(markers, F, M, regions, 3, NULL, &model, &e) != CGP_OK) exit(1);
+    cgp_region_model_shape(model, NULL, NULL, &d, &e);
+    double S[NE * 64], T[NE * 64], before[NE * M * 3], after[NE * M * 3];
+    for (int k = 0; k < NE; ++k)
+        for (int j = 0; j < M * 3; ++j) {
+            before[k * M * 3 + j] = markers[(k * 10) * M * 3 + j];
+            after[k * M * 3 + j] = before[k * M * 3 + j] + 0.2 * sin(0.5 * j + k);
+        }
+    cgp_region_model_encode(model, before, NE, M, S, 1, &e);
+    cgp_region_model_encode(model, after, NE, M, T, 1, &e);
+    cgp_gp_create(NULL, &gp, &e);
+    if (cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK) exit(1);
+    cgp_style_opts so = cgp_style_opts_default();
+    so.allocator = &counting;
+    if (cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &style, &e) != CGP_OK) exit(1);
+    /* A 6 x 6 grid sheet; the markers' handles are 12 of its vertices. */
+    for (int r = 0; r < GW; ++r)
+        for (int c = 0; c < GW; ++c) {
+            double *v = Vrest + 3 * (r * GW + c);
+            v[0] = c;
+            v[1] = r;
+            v[2] = 0.1 * sin(r + c);
+        }
+    n_faces = 0;
+    for (int r = 0; r + 1 < GW; ++r)
+        for (int c = 0; c + 1 < GW; ++c) {
+            int64_t a = r * GW + c, b = a + 1, cc = a + GW, dd = cc + 1;
+            int64_t *t = faces + 3 * n_faces;
+            t[0] = a, t[1] = b, t[2] = dd, t[3] = a, t[4] = dd, t[5] = cc;
+            n_faces += 2;
+        }
+    for (int i = 0; i < M; ++i) mverts[i] = 3 * i;
+}
+
+/* The pipeline through public calls: x = encode(m); U, V = GP(x); guard; out = m + decode(U) - decode(x). */
+static void reference_frame(const double *m, int guard, double *out, double *conf) {
+    cgp_error e;
+    double x[64], U[64], V, dx[M * 3], dU[M * 3], theta[8];
+    cgp_region_model_encode(model, m, 1, M, x, 1, &e);
+    cgp_gp_predict(gp, 1, x, U, &V, 1, &e);
+    cgp_gp_get_theta(gp, theta, cgp_gp_n_theta(gp, d), &e);
+    double c = fmin(1.0, fmax(0.0, 1.0 - V / theta[1]));
+    if (guard)
+        for (size_t j = 0; j < d; ++j) U[j] = x[j] + c * c * (3 - 2 * c) * (U[j] - x[j]);
+    cgp_region_model_decode(model, x, 1, d, dx, 1, &e);
+    cgp_region_model_decode(model, U, 1, d, dU, 1, &e);
+    for (int j = 0; j < M * 3; ++j) out[j] = m[j] + (dU[j] - dx[j]);
+    *conf = c;
+}
+
+TEST(similarity_fit_recovers_transform) {
+    /* R0 = rotation about (1, 2, 2)/3 by 0.7 rad, s0 = 1.3, t0 = (5, -2, 1). */
+    double ax[3] = {1.0 / 3, 2.0 / 3, 2.0 / 3}, th = 0.7, cs = cos(th), sn = sin(th), R0[9];
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c)
+            R0[3 * r + c] = (r == c ? cs : 0) + (1 - cs) * ax[r] * ax[c] +
+                            sn * (r == 0 ? (c == 1 ? -ax[2] : c == 2 ? ax[1] : 0)
+                                         : r == 1 ? (c == 0 ? ax[2] : c == 2 ? -ax[0] : 0)
+                                                  : (c == 0 ? -ax[1] : c == 1 ? ax[0] : 0));
+    double src[M * 3], dst[M * 3], t0[3] = {5, -2, 1};
+    memcpy(src, markers, sizeof src);
+    for (int i = 0; i < M; ++i)
+        for (int r = 0; r < 3; ++r) {
+            double v = 0;
+            for (int c = 0; c < 3; ++c) v += R0[3 * r + c] * src[3 * i + c];
+            dst[3 * i + r] = 1.3 * v + t0[r];
+        }
+    double R[9], s, t[3];
+    cgp_error e;
+    CHECK_STATUS(cgp_similarity_fit(M, src, dst, R, &s, t, &e), CGP_OK, e);
+    for (int k = 0; k < 9; ++k) CHECK_NEAR(R[k], R0[k], 1e-12);
+    CHECK_NEAR(s, 1.3, 1e-12);
+    for (int k = 0; k < 3; ++k) CHECK_NEAR(t[k], t0[k], 1e-11);
+    CHECK_STATUS(cgp_similarity_fit(2, src, dst, R, &s, t, &e), CGP_ERR_INVALID_ARG, e);
+    double same[M * 3];
+    for (int k = 0; k < M * 3; ++k) same[k] = 1.0;
+    CHECK_STATUS(cgp_similarity_fit(M, same, dst, R, &s, t, &e), CGP_ERR_INVALID_ARG, e);
+}
+
+TEST(frames_match_reference) {
+    cgp_error e;
+    for (int guard = 0; guard <= 1; ++guard) {
+        cgp_editor_opts o = cgp_editor_opts_default();
+        o.use_guard = guard;
+        cgp_editor *ed = NULL;
+        CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e), CGP_OK, e);
+        if (!ed) return;
+        CHECK(cgp_editor_guard_in_use(ed) == guard);
+        double maxdiff = 0, maxedit = 0;
+        for (int f = 0; f < F; f += 3) {
+            double out[M * 3], ref[M * 3], c = -1, cr;
+            cgp_editor_report rep;
+            CHECK_STATUS(cgp_editor_edit_frame(ed, f, markers + f * M * 3, out, NULL, &c, &rep, &e), CGP_OK, e);
+            reference_frame(markers + f * M * 3, guard, ref, &cr);
+            for (int j = 0; j < M * 3; ++j) {
+                maxdiff = fmax(maxdiff, fabs(out[j] - ref[j]));
+                maxedit = fmax(maxedit, fabs(out[j] - markers[f * M * 3 + j]));
+            }
+            CHECK_NEAR(c, cr, 1e-13);
+            CHECK(rep.confidence == c && rep.solve.method == CGP_SOLVER_NONE);
+        }
+        CHECK(maxdiff < 1e-10);
+        CHECK(maxedit > 0.05); /* the style really edits */
+        cgp_editor_destroy(ed);
+    }
+}
+
+TEST(retarget_similar_face) {
+    /* The target face is the source face moved by a similarity T0 (x -> 0.8 Rz x + t): the editor maps it to
+     * the source exactly, so its output must be T0 of the source's output, and k_r = 1. */
+    double th = 0.4, s0 = 0.8, t0[3] = {3, 1, -2};
+    double R0[9] = {cos(th), -sin(th), 0, sin(th), cos(th), 0, 0, 0, 1};
+    static double tgt[F * M * 3];
+    for (int k = 0; k < F * M; ++k)
+        for (int r = 0; r < 3; ++r) {
+            double v = 0;
+            for (int c = 0; c < 3; ++c) v += R0[3 * r + c] * markers[3 * k + c];
+            tgt[3 * k + r] = s0 * v + t0[r];
+        }
+    cgp_error e;
+    cgp_editor *src_ed = NULL, *tgt_ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &src_ed, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, tgt, NULL, &tgt_ed, &e), CGP_OK, e);
+    if (!src_ed || !tgt_ed) return;
+    double R[9], s, k[M];
+    CHECK_STATUS(cgp_editor_retarget(tgt_ed, R, &s, k, &e), CGP_OK, e);
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) CHECK_NEAR(R[3 * r + c], R0[3 * c + r], 1e-12); /* R = R0^T */
+    CHECK_NEAR(s, 1 / s0, 1e-12);
+    for (int i = 0; i < M; ++i) CHECK_NEAR(k[i], 1.0, 1e-12);
+    double maxdiff = 0;
+    for (int f = 1; f < F; f += 5) {
+        double a[M * 3], b[M * 3];
+        CHECK_STATUS(cgp_editor_edit_frame(src_ed, f, markers + f * M * 3, a, NULL, NULL, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_frame(tgt_ed, f, tgt + f * M * 3, b, NULL, NULL, NULL, &e), CGP_OK, e);
+        for (int i = 0; i < M; ++i)
+            for (int r = 0; r < 3; ++r) {
+                double v = 0;
+                for (int c = 0; c < 3; ++c) v += R0[3 * r + c] * a[3 * i + c];
+                maxdiff = fmax(maxdiff, fabs(s0 * v + t0[r] - b[3 * i + r]));
+            }
+    }
+    CHECK(maxdiff < 1e-9);
+    cgp_editor_destroy(src_ed);
+    cgp_editor_destroy(tgt_ed);
+}
+
+TEST(sequence_threads_mesh_no_alloc) {
+    cgp_error e;
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.threads = 2;
+    o.allocator = &counting;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK(cgp_editor_n_vertices(ed) == NV && cgp_editor_n_markers(ed) == M);
+    cgp_constraints *c = NULL;
+    cgp_constraints_create(NULL, &c, &e);
+    double target[3] = {markers[3 * 5] + 0.5, markers[3 * 5 + 1], markers[3 * 5 + 2]};
+    cgp_constraints_add_marker_position(c, 5, target, NULL, &e);
+    cgp_constraints_add_marker_distance(c, 0, 4, 1.05, CGP_DISTANCE_RELATIVE, NULL, &e);
+    cgp_constraints_add_keep_speech(c, NULL, &e);
+    CHECK_STATUS(cgp_editor_set_constraints(ed, c, &e), CGP_OK, e);
+    static double m1[F * M * 3], m2[F * M * 3], v1[F * NV * 3], v2[F * NV * 3], c1[F], c2[F];
+    static cgp_editor_report r1[F];
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, F, markers, m1, v1, c1, r1, 1, &e), CGP_OK, e);
+    long before = n_allocs;
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, F, markers, m2, v2, c2, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(m1, m2, sizeof m1) == 0 && memcmp(v1, v2, sizeof v1) == 0 && memcmp(c1, c2, sizeof c1) == 0);
+    int frames_ok = 1, met = 1;
+    for (int f = 0; f < F; ++f) {
+        double m[M * 3], v[NV * 3], cf;
+        cgp_editor_edit_frame(ed, f, markers + f * M * 3, m, v, &cf, NULL, &e);
+        if (memcmp(m, m1 + f * M * 3, sizeof m) || memcmp(v, v1 + f * NV * 3, sizeof v) || cf != c1[f]) frames_ok = 0;
+        if (!r1[f].solve.all_met || r1[f].solve.n_constraints != 3) met = 0;
+    }
+    CHECK(frames_ok);
+    CHECK(met);
+    CHECK(n_allocs == before); /* nothing allocated per frame (LM solver) */
+    /* The marker-position constraint holds on every frame within the solver's tolerance, on the decoded edited
+     * features: decode(y) = out - (in - decode(encode(in))) (the delta decode keeps the residual in - decode(x)). */
+    double worst = 0;
+    for (int f = 0; f < F; ++f) {
+        double x[64], dx[M * 3], dist = 0;
+        cgp_region_model_encode(model, markers + f * M * 3, 1, M, x, 1, &e);
+        cgp_region_model_decode(model, x, 1, d, dx, 1, &e);
+        for (int r = 0; r < 3; ++r) {
+            double p = m1[(f * M + 5) * 3 + r] - markers[(f * M + 5) * 3 + r] + dx[5 * 3 + r];
+            dist += pow(p - target[r], 2);
+        }
+        worst = fmax(worst, sqrt(dist));
+    }
+    CHECK(worst <= 0.0101);
+    /* The mesh is the deformer's, with the handles exactly at the edited markers. */
+    cgp_deformer *df = NULL;
+    cgp_deformer_opts dopts;
+    cgp_deformer_opts_default(&dopts);
+    dopts.mode = CGP_DEFORMER_MODE_BASIS;
+    CHECK_STATUS(cgp_deformer_create(NV, Vrest, n_faces, faces, M, mverts, &dopts, &df, &e), CGP_OK, e);
+    double vd[NV * 3];
+    cgp_deformer_deform(df, m1 + 7 * M * 3, vd, &e);
+    CHECK(memcmp(vd, v1 + 7 * NV * 3, sizeof vd) == 0);
+    for (int i = 0; i < M; ++i)
+        for (int r = 0; r < 3; ++r) CHECK(v1[(7 * NV + mverts[i]) * 3 + r] == m1[(7 * M + i) * 3 + r]);
+    cgp_deformer_destroy(df);
+    /* A bad list (marker 99) is refused and the previous one stays. */
+    cgp_constraints *bad = NULL;
+    cgp_constraints_create(NULL, &bad, &e);
+    cgp_constraints_add_marker_position(bad, 99, target, NULL, &e);
+    CHECK_STATUS(cgp_editor_set_constraints(ed, bad, &e), CGP_ERR_INVALID_ARG, e);
+    double m[M * 3];
+    cgp_editor_edit_frame(ed, 3, markers + 3 * M * 3, m, NULL, NULL, NULL, &e);
+    CHECK(memcmp(m, m1 + 3 * M * 3, sizeof m) == 0);
+    /* Bad input. */
+    double nanm[M * 3];
+    memcpy(nanm, markers, sizeof nanm);
+    nanm[4] = NAN;
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 0, nanm, m, NULL, NULL, NULL, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "markers_in") != NULL);
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 0, NULL, m, NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, -1, 2, markers, m1, NULL, NULL, NULL, 0, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, 0, markers, m1, NULL, NULL, NULL, 0, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_constraints_destroy(bad);
+    cgp_constraints_destroy(c);
+    cgp_editor_destroy(ed);
+}
+
+TEST(float32_and_create_errors) {
+    cgp_error e;
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.vertex_type = CGP_VERTEX_F32;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    if (ed) {
+        float v[NV * 3];
+        double m[M * 3], m64[M * 3], v64[NV * 3];
+        CHECK_STATUS(cgp_editor_edit_frame(ed, 2, markers + 2 * M * 3, m, v, NULL, NULL, &e), CGP_OK, e);
+        cgp_editor *e64 = NULL;
+        cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, NULL, &e64, &e);
+        cgp_editor_edit_frame(e64, 2, markers + 2 * M * 3, m64, v64, NULL, NULL, &e);
+        CHECK(memcmp(m, m64, sizeof m) == 0);
+        double md = 0;
+        for (int k = 0; k < NV * 3; ++k) md = fmax(md, fabs(v[k] - v64[k]));
+        CHECK(md < 1e-4);
+        cgp_editor_destroy(e64);
+        cgp_editor_destroy(ed);
+    }
+    cgp_editor *none = NULL;
+    double m[M * 3], v[NV * 3];
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &none, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(none, 0, markers, m, v, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "vertices_out") != NULL);
+    cgp_editor_destroy(none);
+    cgp_editor *x = (cgp_editor *)1;
+    CHECK_STATUS(cgp_editor_create(NULL, 0, NULL, 0, NULL, NULL, NULL, NULL, &x, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(x == NULL);
+    int64_t badmv[M];
+    memcpy(badmv, mverts, sizeof badmv);
+    badmv[3] = NV + 4;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, badmv, NULL, NULL, &x, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "marker_vertices") != NULL);
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, NULL, NULL, NULL, &x, &e), CGP_ERR_INVALID_ARG, e);
+    double tn[M * 3];
+    memcpy(tn, markers, sizeof tn);
+    tn[0] = INFINITY;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, tn, NULL, &x, &e), CGP_ERR_NONFINITE, e);
+    o = cgp_editor_opts_default();
+    o.guard = 0;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &x, &e), CGP_ERR_UNINITIALIZED_OPTS, e);
+    o = cgp_editor_opts_default();
+    o.use_guard = 3;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &x, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_editor_destroy(NULL);
+}
+
+int main(void) {
+    make_fixture();
+    RUN(similarity_fit_recovers_transform);
+    RUN(frames_match_reference);
+    RUN(retarget_similar_face);
+    RUN(sequence_threads_mesh_no_alloc);
+    RUN(float32_and_create_errors);
+    cgp_style_destroy(style);
+    cgp_gp_destroy(gp);
+    cgp_region_model_destroy(model);
+    return test_summary();
+}
