@@ -134,6 +134,8 @@ TEST(round_trip) {
     cgp_style *u = NULL;
     CHECK_STATUS(cgp_style_load_memory(buf, size, NULL, &u, &e), CGP_OK, e);
     if (u) check_same_models(u);
+    cgp_style_destroy(u);
+    u = NULL;
 
     /* Every truncation is refused (never a crash, never success). */
     int all_refused = 1;
