@@ -70,6 +70,41 @@ int main(int argc, char **argv) {
     bad |= write_seed(argv[1], "region_model", 1, &file);
     cgp_writer_free(&file);
     cgp_writer_free(&rm);
+
+    /* A real style file: that model and a GP fitted on 4 edited frames of it. */
+    size_t d = 0;
+    cgp_region_model_shape(model, NULL, NULL, &d, &err);
+    enum { NE = 4 };
+    double after[NE * M * 3];
+    double *S = malloc(NE * d * sizeof *S), *T = malloc(NE * d * sizeof *T);
+    for (int k = 0; k < NE; ++k)
+        for (int j = 0; j < M * 3; ++j) after[k * M * 3 + j] = markers[k * 15 * M * 3 + j] + 0.2 * sin(j + k);
+    double before[NE * M * 3];
+    for (int k = 0; k < NE; ++k)
+        for (int j = 0; j < M * 3; ++j) before[k * M * 3 + j] = markers[k * 15 * M * 3 + j];
+    cgp_gp *gp = NULL;
+    cgp_style *style = NULL;
+    unsigned char *img = NULL;
+    size_t img_size = 0;
+    if (!S || !T || cgp_region_model_encode(model, before, NE, M, S, 1, &err) != CGP_OK ||
+        cgp_region_model_encode(model, after, NE, M, T, 1, &err) != CGP_OK || cgp_gp_create(NULL, &gp, &err) != CGP_OK ||
+        cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &err) != CGP_OK ||
+        cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, NULL, &style, &err) != CGP_OK ||
+        cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
+        fprintf(stderr, "fuzz_seeds: style failed: %s\n", err.msg);
+        bad = 1;
+    } else {
+        cgp_writer sw = {0};
+        sw.data = img;
+        sw.size = img_size;
+        bad |= write_seed(argv[1], "style", 1, &sw);
+        bad |= write_seed(argv[1], "style_nocrc", 0, &sw);
+    }
+    cgp_style_free_buffer(style, img);
+    cgp_style_destroy(style);
+    cgp_gp_destroy(gp);
+    free(S);
+    free(T);
     cgp_region_model_destroy(model);
     return bad;
 }
