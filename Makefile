@@ -74,6 +74,7 @@ test-embed: test-c
 	cmake -S examples/embed -B $(BUILD)/embed $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH=$(CURDIR)/$(BUILD)/install
 	cmake --build $(BUILD)/embed
 	$(BUILD)/embed/embed_example
+	CGP_EMBED_EXAMPLE=$(CURDIR)/$(BUILD)/embed/embed_example $(PY) -m pytest tests/python/test_embed.py -q
 
 # Every libFuzzer target for a fixed time from a seed corpus made by the library's own writers.
 test-fuzz: setup

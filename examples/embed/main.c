@@ -1,16 +1,168 @@
-/* Embedding libcgp in an engine: only <cgp/cgp.h> and the installed library. */
+/* Embedding libcgp in an engine: only <cgp/cgp.h> and the installed library.
+ *
+ *   embed_example                                    version check only
+ *   embed_example STYLE MARKERS MESH OUT             edit a sequence frame by frame
+ *
+ * STYLE: a style file saved from Python (cgp.StyleModel.save). Input files are raw little-endian binaries
+ * (written by tests/python/test_embed.py's helper):
+ *   MARKERS: "CGPM" u32 frames F, u32 markers M, u32 has_neutral, [M*3 f64 target neutral], F*M*3 f64 markers
+ *   MESH:    "CGPR" u32 vertices n, u32 faces f, u32 markers M, n*3 f64 rest positions, f*3 i64 faces,
+ *            M i64 marker (handle) vertices            -- or "-" for markers only
+ *   OUT:     "CGPO" u32 F, u32 M, u32 n, F*M*3 f64 edited markers, F f64 confidence, F*n*3 f64 vertices
+ * Prints the per-frame latency of cgp_editor_edit_frame (median, p99), mesh included. */
+#define _POSIX_C_SOURCE 200809L
 #include <cgp/cgp.h>
 
+#include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <time.h>
+
+static int read_exact(FILE *f, void *dst, size_t n, const char *what) {
+    if (fread(dst, 1, n, f) != n) {
+        fprintf(stderr, "embed_example: %s is truncated\n", what);
+        return 0;
+    }
+    return 1;
+}
+
+static int read_header(FILE *f, const char *magic, uint32_t *v, int n, const char *what) {
+    char m[4];
+    if (!read_exact(f, m, 4, what) || memcmp(m, magic, 4) != 0) {
+        fprintf(stderr, "embed_example: %s is not a '%.4s' file\n", what, magic);
+        return 0;
+    }
+    return read_exact(f, v, (size_t)n * sizeof *v, what);
+}
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
 
 int main(int argc, char **argv) {
-    (void)argc;
-    (void)argv;
     if (cgp_version() != (uint32_t)CGP_VERSION) {
         fprintf(stderr, "header %s does not match library %s\n", CGP_VERSION_STRING, cgp_version_string());
         return 1;
     }
-    printf("libcgp %s linked through find_package(cgp)\n", cgp_version_string());
-    return 0;
+    if (argc == 1) {
+        printf("libcgp %s linked through find_package(cgp)\n", cgp_version_string());
+        return 0;
+    }
+    if (argc != 5) {
+        fprintf(stderr, "usage: %s [STYLE MARKERS MESH|- OUT]\n", argv[0]);
+        return 2;
+    }
+    int rc = 1;
+    cgp_error err;
+    cgp_style *style = NULL;
+    cgp_editor *editor = NULL;
+    double *neutral = NULL, *markers = NULL, *V = NULL, *out_m = NULL, *out_v = NULL, *conf = NULL, *lat = NULL;
+    int64_t *faces = NULL, *mverts = NULL;
+    FILE *f = NULL;
+    uint32_t hm[3], hr[3] = {0, 0, 0};
+
+    if (cgp_style_load(argv[1], NULL, &style, &err) != CGP_OK) {
+        fprintf(stderr, "embed_example: %s\n", err.msg);
+        goto done;
+    }
+    f = fopen(argv[2], "rb");
+    if (!f || !read_header(f, "CGPM", hm, 3, argv[2])) goto done;
+    size_t F = hm[0], M = hm[1];
+    if (M != cgp_style_n_markers(style) || F == 0) {
+        fprintf(stderr, "embed_example: %s has %zu markers x %zu frames; the style wants %zu markers\n", argv[2], M,
+                F, cgp_style_n_markers(style));
+        goto done;
+    }
+    markers = malloc(F * M * 3 * sizeof *markers);
+    if (hm[2]) neutral = malloc(M * 3 * sizeof *neutral);
+    if (!markers || (hm[2] && !neutral)) goto done;
+    if ((hm[2] && !read_exact(f, neutral, M * 3 * sizeof *neutral, argv[2])) ||
+        !read_exact(f, markers, F * M * 3 * sizeof *markers, argv[2]))
+        goto done;
+    fclose(f);
+    f = NULL;
+    if (strcmp(argv[3], "-") != 0) {
+        f = fopen(argv[3], "rb");
+        if (!f || !read_header(f, "CGPR", hr, 3, argv[3])) goto done;
+        if (hr[2] != M) {
+            fprintf(stderr, "embed_example: %s has %u handles for %zu markers\n", argv[3], hr[2], M);
+            goto done;
+        }
+        V = malloc((size_t)hr[0] * 3 * sizeof *V);
+        faces = malloc((size_t)hr[1] * 3 * sizeof *faces);
+        mverts = malloc(M * sizeof *mverts);
+        if (!V || !faces || !mverts || !read_exact(f, V, (size_t)hr[0] * 3 * sizeof *V, argv[3]) ||
+            !read_exact(f, faces, (size_t)hr[1] * 3 * sizeof *faces, argv[3]) ||
+            !read_exact(f, mverts, M * sizeof *mverts, argv[3]))
+            goto done;
+        fclose(f);
+        f = NULL;
+    }
+    size_t n = hr[0];
+    cgp_editor_opts opts = cgp_editor_opts_default();
+    opts.threads = 1; /* an engine's frame thread */
+    double t0 = now();
+    if (cgp_editor_create(style, n, V, hr[1], faces, mverts, neutral, &opts, &editor, &err) != CGP_OK) {
+        fprintf(stderr, "embed_example: %s\n", err.msg);
+        goto done;
+    }
+    double t_create = now() - t0;
+    out_m = malloc(F * M * 3 * sizeof *out_m);
+    conf = malloc(F * sizeof *conf);
+    lat = malloc(F * sizeof *lat);
+    if (n) out_v = malloc(F * n * 3 * sizeof *out_v);
+    if (!out_m || !conf || !lat || (n && !out_v)) goto done;
+    for (size_t i = 0; i < F; ++i) { /* the engine's per-frame call */
+        double t = now();
+        cgp_status st = cgp_editor_edit_frame(editor, (int64_t)i, markers + i * M * 3, out_m + i * M * 3,
+                                              n ? out_v + i * n * 3 : NULL, conf + i, NULL, &err);
+        lat[i] = now() - t;
+        if (st != CGP_OK) {
+            fprintf(stderr, "embed_example: frame %zu: %s\n", i, err.msg);
+            goto done;
+        }
+    }
+    qsort(lat, F, sizeof *lat, cmp_double);
+    size_t p99 = (size_t)(0.99 * (double)(F - 1) + 0.5);
+    printf("embed_example: %zu frames, %zu markers, %zu vertices: editor created in %.1f ms; per frame median "
+           "%.3f ms, p99 %.3f ms\n",
+           F, M, n, 1e3 * t_create, 1e3 * lat[(F - 1) / 2], 1e3 * lat[p99]);
+    f = fopen(argv[4], "wb");
+    if (!f) {
+        fprintf(stderr, "embed_example: cannot write %s\n", argv[4]);
+        goto done;
+    }
+    uint32_t ho[3] = {(uint32_t)F, (uint32_t)M, (uint32_t)n};
+    int ok = fwrite("CGPO", 1, 4, f) == 4 && fwrite(ho, sizeof ho, 1, f) == 1 &&
+             fwrite(out_m, sizeof *out_m, F * M * 3, f) == F * M * 3 && fwrite(conf, sizeof *conf, F, f) == F &&
+             (n == 0 || fwrite(out_v, sizeof *out_v, F * n * 3, f) == F * n * 3);
+    ok &= fclose(f) == 0;
+    f = NULL;
+    if (!ok) {
+        fprintf(stderr, "embed_example: writing %s failed\n", argv[4]);
+        goto done;
+    }
+    rc = 0;
+done:
+    if (f) fclose(f);
+    cgp_editor_destroy(editor);
+    cgp_style_destroy(style);
+    free(neutral);
+    free(markers);
+    free(V);
+    free(faces);
+    free(mverts);
+    free(out_m);
+    free(out_v);
+    free(conf);
+    free(lat);
+    return rc;
 }

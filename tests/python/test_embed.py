@@ -1,0 +1,86 @@
+"""The C example of examples/embed (built against the installed library by `make test-embed`) loads a style
+saved from Python, edits a sequence of another face frame by frame with cgp_editor, and must reproduce
+`StyleModel.apply` (markers, confidence and mesh) to 1e-6."""
+import os
+import pathlib
+import struct
+import subprocess
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp import sample
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def example_binary():
+    path = os.environ.get("CGP_EMBED_EXAMPLE") or str(REPO / "build" / "embed" / "embed_example")
+    if not os.path.isfile(path) or not os.access(path, os.X_OK):
+        pytest.skip(f"the embed example is not built ({path}): run `make test-embed`")
+    return path
+
+
+def write_markers(path, markers, neutral):
+    F, M, _ = markers.shape
+    with open(path, "wb") as f:
+        f.write(b"CGPM" + struct.pack("<III", F, M, neutral is not None))
+        if neutral is not None:
+            f.write(np.ascontiguousarray(neutral, "<f8").tobytes())
+        f.write(np.ascontiguousarray(markers, "<f8").tobytes())
+
+
+def write_mesh(path, V, faces, marker_vertices):
+    with open(path, "wb") as f:
+        f.write(b"CGPR" + struct.pack("<III", len(V), len(faces), len(marker_vertices)))
+        f.write(np.ascontiguousarray(V, "<f8").tobytes())
+        f.write(np.ascontiguousarray(faces, "<i8").tobytes())
+        f.write(np.ascontiguousarray(marker_vertices, "<i8").tobytes())
+
+
+def read_output(path):
+    blob = pathlib.Path(path).read_bytes()
+    assert blob[:4] == b"CGPO"
+    F, M, n = struct.unpack_from("<III", blob, 4)
+    a = np.frombuffer(blob, "<f8", offset=16)
+    markers = a[: F * M * 3].reshape(F, M, 3)
+    conf = a[F * M * 3: F * M * 3 + F]
+    verts = a[F * M * 3 + F:].reshape(F, n, 3)
+    return markers, conf, verts
+
+
+def test_embed_example_reproduces_python(tmp_path):
+    exe = example_binary()
+    seq = sample.sequence(0, frames=60)
+    s = cgp.EditSession(seq)
+    for f in range(0, 60, 12):
+        e = seq.markers[f].copy()
+        e[:40, 1] += 0.7
+        e[40:, 0] -= 0.4
+        s.edit(f, e)
+    style = s.learn(max_iter=50)
+    style.save(tmp_path / "style.cgps")
+    other = sample.sequence(1, frames=40)  # another face (other proportions and mesh topology), same layout
+    expected = style.apply(other)
+    assert np.abs(expected.markers - other.markers).max() > 0.05
+    write_markers(tmp_path / "markers.bin", other.markers, other.markers[other.neutral])
+    write_mesh(tmp_path / "mesh.bin", other.rest_vertices, other.faces, other.marker_vertices)
+    run = subprocess.run([exe, str(tmp_path / "style.cgps"), str(tmp_path / "markers.bin"),
+                          str(tmp_path / "mesh.bin"), str(tmp_path / "out.bin")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "per frame median" in run.stdout and "p99" in run.stdout
+    markers, conf, verts = read_output(tmp_path / "out.bin")
+    np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(verts, expected.mesh, rtol=0, atol=1e-6)
+
+
+def test_embed_example_refuses_bad_input(tmp_path):
+    exe = example_binary()
+    (tmp_path / "bad.cgps").write_bytes(b"CGPF" + b"\0" * 40)
+    write_markers(tmp_path / "m.bin", np.zeros((2, 90, 3)), None)
+    run = subprocess.run([exe, str(tmp_path / "bad.cgps"), str(tmp_path / "m.bin"), "-", str(tmp_path / "o.bin")],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode != 0 and "bad.cgps" in run.stderr
