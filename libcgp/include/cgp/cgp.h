@@ -868,16 +868,21 @@ CGP_API cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, 
 /* Frees an editor; NULL is fine. */
 CGP_API void cgp_editor_destroy(cgp_editor *editor);
 
-/* Sets the constraints applied to every later frame (NULL or an empty list: none). The list is validated
- * against the style (marker and region indices) and copied (later changes to it do not matter). On failure
- * the previous constraints stay. Frame ranges refer to the frame indices passed to edit_frame. */
+/* Sets the constraints applied to every later frame (NULL or an empty list: none), built with the
+ * cgp_constraints_* calls. The list is validated against the style (marker and region indices, by one solve
+ * at the mean face) and BORROWED, not copied: it must stay alive and unmodified until the editor is
+ * destroyed or another list is set. On failure the previous constraints stay. Frame ranges refer to the
+ * frame indices passed to edit_frame / edit_sequence. Allocates nothing (the solver scratch made at create
+ * is sized for CGP_SOLVER_MAX_CONSTRAINTS). */
 CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_constraints *constraints,
                                               cgp_error *err);
 
 /* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
  * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of
  * opts.vertex_type, or NULL to skip the mesh (must be NULL without a rest mesh); confidence_out and
- * report_out may be NULL. Allocates nothing in libcgp (nlopt allocates inside SLSQP when that method runs).
+ * report_out may be NULL. Allocates nothing in libcgp as long as the style's GP has N + d <= 1024 (training
+ * frames + features; above that cgp_gp_predict allocates its scratch per call), and nlopt allocates inside
+ * SLSQP when that solver method runs (the default LM does not).
  * On error the outputs are unspecified and the editor is unchanged. */
 CGP_API cgp_status cgp_editor_edit_frame(cgp_editor *editor, int64_t frame, const double *markers_in,
                                          double *markers_out, void *vertices_out, double *confidence_out,
@@ -887,7 +892,8 @@ CGP_API cgp_status cgp_editor_edit_frame(cgp_editor *editor, int64_t frame, cons
  * 3, confidence_out NULL or `frames` values, reports_out NULL or `frames` entries; frame i has index
  * first_frame + i (first_frame >= 0). Threaded over frames with up to `threads` threads (0 = opts.threads,
  * capped at it); bit-identical to edit_frame frame by frame. On a per-frame failure the lowest failing
- * frame's error is returned. Allocates nothing. */
+ * frame's error is returned (its message starts with "frame N:"). Allocates nothing in libcgp (nlopt still
+ * allocates inside SLSQP when opts.solver.method is SLSQP or HARD; the default LM does not use nlopt). */
 CGP_API cgp_status cgp_editor_edit_sequence(cgp_editor *editor, int64_t first_frame, size_t frames,
                                             const double *markers_in, double *markers_out, void *vertices_out,
                                             double *confidence_out, cgp_editor_report *reports_out, int threads,
