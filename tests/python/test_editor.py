@@ -169,3 +169,40 @@ def test_bad_input(learnt):
     with pytest.raises(cgp.errors.InvalidArgumentError, match="frames"):
         style._apply_features(seq, [cgp.KeepSpeech(frames=(0, F + 5))], guard=False, threads=None, retarget=None,
                               mesh_fn=lambda m: None)
+
+
+def test_real_face_matches_reference(shared_data):
+    """The ICT face driven by a real FACEGOOD speech track: the C path (EditSession.apply and a transfer of
+    the style to a second performance) against the numpy reference; the mesh against ThinShellDeformer."""
+    import cgp.formats as fm
+    ict = np.load(shared_data / "ict" / "blendshapes.npz")
+    names = [str(n) for n in ict["names"]]
+    V = ict["neutral"].astype(np.float64) * 10.0  # cm -> mm
+    faces = ict["faces"].astype(np.int64)
+    mv, layout = cgp.place_markers(V, faces, landmarks=ict["landmarks"].astype(np.int64))
+    rig = cgp.Rig(V, faces, names, ict["deltas"].astype(np.float64) * 10.0, marker_vertices=mv, layout=layout)
+    mapping = shared_data / "facegood" / "facs_to_arkit.json"
+    _, W, fps = fm.load_weights(shared_data / "facegood" / "track_2_01.npz", names, mapping=mapping)
+    _, W2, _ = fm.load_weights(shared_data / "facegood" / "track_2_02.npz", names, mapping=mapping)
+    seq = rig.sequence(np.vstack([np.zeros((1, len(names))), W[1000:1149]]), fps)
+    other = rig.sequence(np.vstack([np.zeros((1, len(names))), W2[500:579]]), fps)
+    s = cgp.EditSession(seq)
+    mouth = np.array([r == "mouth" for r in layout.regions])
+    for f in range(5, 150, 15):  # a real edit: the mouth's markers lifted 1.5 mm
+        e = seq.markers[f].copy()
+        e[mouth, 1] += 1.5
+        s.edit(f, e)
+    style = s.learn(max_iter=50)
+    out = style._apply_features(seq, (), guard=False, threads=None, retarget=None, mesh_fn=lambda m: None)
+    ref, conf = reference_apply(style, seq, (), False, None)
+    np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
+    assert np.abs(out.markers - seq.markers)[:, mouth, 1].max() > 0.5
+    tr = style.apply(other)
+    ref_rt = Retarget.between(style.source_neutral, other.markers[other.neutral], style.region_model.marker_regions)
+    ref, _ = reference_apply(style, other, (), True, ref_rt)
+    np.testing.assert_allclose(tr.markers, ref, rtol=0, atol=1e-10)
+    ed = cgp.Editor(style, mesh=(V, faces), marker_vertices=mv)
+    m, verts, _, _ = ed.edit_sequence(other.markers[:10], mesh=True)
+    d = cgp.ThinShellDeformer(V, faces, mv)
+    np.testing.assert_allclose(verts, d.deform_sequence(m), rtol=0, atol=1e-9)
