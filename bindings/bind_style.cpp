@@ -44,16 +44,35 @@ void *borrow_c_handle(const py::handle &obj, const char *type_name, size_t mirro
     return handle;
 }
 
+// Each borrow also cross-checks the handle against the wrapper's own Python-level view of it.
+[[noreturn]] static void layout_mismatch(const char *type_name) {
+    throw std::runtime_error(std::string("cgp._cgp.") + type_name +
+                             ": the borrowed C handle disagrees with the wrapper; update bind_style.cpp");
+}
+
 const cgp_gp *borrow_gp(const py::handle &obj, const char *arg) {
-    return static_cast<const cgp_gp *>(borrow_c_handle(obj, "GP", sizeof(GPMirror), arg));
+    auto *g = static_cast<const cgp_gp *>(borrow_c_handle(obj, "GP", sizeof(GPMirror), arg));
+    if (cgp_gp_is_fitted(g) != (int)obj.attr("fitted").cast<bool>()) layout_mismatch("GP");
+    if (cgp_gp_is_fitted(g) && (cgp_gp_n(g) != obj.attr("n").cast<size_t>() ||
+                                cgp_gp_d_in(g) != obj.attr("d_in").cast<size_t>()))
+        layout_mismatch("GP");
+    return g;
 }
 const cgp_region_model *borrow_region_model(const py::handle &obj, const char *arg) {
-    return static_cast<const cgp_region_model *>(
+    auto *rm = static_cast<const cgp_region_model *>(
         borrow_c_handle(obj, "RegionModel", sizeof(RegionModelMirror), arg));
+    size_t M = 0, R = 0, d = 0;
+    cgp_error e{};
+    if (cgp_region_model_shape(rm, &M, &R, &d, &e) != CGP_OK || M != obj.attr("n_markers").cast<size_t>() ||
+        d != obj.attr("n_features").cast<size_t>())
+        layout_mismatch("RegionModel");
+    return rm;
 }
 const cgp_constraints *borrow_constraints(const py::handle &obj, const char *arg) {
-    return static_cast<const cgp_constraints *>(
+    auto *c = static_cast<const cgp_constraints *>(
         borrow_c_handle(obj, "Constraints", sizeof(ConstraintsMirror), arg));
+    if (cgp_constraints_count(c) != py::len(obj)) layout_mismatch("Constraints");
+    return c;
 }
 
 namespace {
