@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -45,6 +46,7 @@ class StyleModel:
         self.timings = dict(timings or {})
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
+        self._lock = threading.Lock()  # a C editor is used by one thread at a time
 
     @property
     def n_edits(self) -> int:
@@ -88,9 +90,11 @@ class StyleModel:
         timings = {}
         t0 = time.perf_counter()
         target = None if retarget is None or retarget.is_identity else retarget.target_neutral
-        editor = self._editor(target, bool(guard))
-        editor.set_constraints(build_c_list(constraints, self.region_model) if constraints else None)
-        markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads))
+        clist = build_c_list(constraints, self.region_model) if constraints else None
+        with self._lock:
+            editor = self._editor(target, bool(guard))
+            editor.set_constraints(clist)
+            markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads))
         reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
         t1 = time.perf_counter()
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
