@@ -44,21 +44,23 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_free(&a, s);
 }
 
-/* Checks that the parts agree (shared by create and load). */
+/* Checks that the parts agree (shared by create and load; `bad` is the status for a disagreement:
+ * INVALID_ARG for create's arguments, BAD_FORMAT for a file). */
 static cgp_status check_parts(const cgp_region_model *model, const cgp_gp *gp, size_t n_markers, double fps,
-                              const char *what, cgp_error *err) {
+                              const char *what, cgp_status bad, cgp_error *err) {
     size_t M = 0, d = 0;
     CGP_TRY(cgp_region_model_shape(model, &M, NULL, &d, err));
-    if (!cgp_gp_is_fitted(gp)) return cgp_fail(err, CGP_ERR_BAD_STATE, "%s: the GP is not fitted", what);
+    if (!cgp_gp_is_fitted(gp))
+        return cgp_fail(err, bad == CGP_ERR_BAD_FORMAT ? bad : CGP_ERR_BAD_STATE, "%s: the GP is not fitted", what);
     if (cgp_gp_d_in(gp) != d || cgp_gp_d_out(gp) != d)
-        return cgp_fail(err, what[0] == 'c' ? CGP_ERR_INVALID_ARG : CGP_ERR_BAD_FORMAT,
+        return cgp_fail(err, bad,
                         "%s: the GP maps %zu -> %zu features but the region model has %zu", what, cgp_gp_d_in(gp),
                         cgp_gp_d_out(gp), d);
     if (n_markers != M)
-        return cgp_fail(err, what[0] == 'c' ? CGP_ERR_INVALID_ARG : CGP_ERR_BAD_FORMAT,
+        return cgp_fail(err, bad,
                         "%s: n_markers = %zu but the region model has %zu markers", what, n_markers, M);
     if (!isfinite(fps) || !(fps > 0))
-        return cgp_fail(err, what[0] == 'c' ? CGP_ERR_INVALID_ARG : CGP_ERR_BAD_FORMAT,
+        return cgp_fail(err, bad,
                         "%s: fps = %g must be positive and finite", what, fps);
     return CGP_OK;
 }
@@ -108,7 +110,7 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
     cgp_style_opts o = opts ? *opts : cgp_style_opts_default();
     if (opts) CGP_TRY(cgp_check_guard(opts->guard, "opts", err));
     if (n_markers == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_markers must be > 0");
-    CGP_TRY(check_parts(model, gp, n_markers, fps, "cgp_style_create", err));
+    CGP_TRY(check_parts(model, gp, n_markers, fps, "cgp_style_create", CGP_ERR_INVALID_ARG, err));
     CGP_TRY(cgp_check_finite(source_neutral, 3 * n_markers, "source_neutral", err));
     size_t len = layout_json ? strlen(layout_json) : 0;
     if (len >= STYLE_MAX_LAYOUT)
@@ -297,7 +299,7 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
         if (st == CGP_OK && cgp_check_finite(s->neutral, 3 * s->n_markers, "source neutral", err) != CGP_OK)
             st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section META: the source neutral holds NaN or Inf");
     }
-    if (st == CGP_OK) st = check_parts(s->model, s->gp, s->n_markers, s->fps, "style file", err);
+    if (st == CGP_OK) st = check_parts(s->model, s->gp, s->n_markers, s->fps, "style file", CGP_ERR_BAD_FORMAT, err);
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
