@@ -206,3 +206,18 @@ def test_real_face_matches_reference(shared_data):
     m, verts, _, _ = ed.edit_sequence(other.markers[:10], mesh=True)
     d = cgp.ThinShellDeformer(V, faces, mv)
     np.testing.assert_allclose(verts, d.deform_sequence(m), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("opts", [dict(ard=True), dict(learn_noise=True), dict(ard=True, learn_noise=True)])
+def test_gp_variants_confidence(opts):
+    """theta2 is found in theta whatever the GP's options (ARD length-scales, a learnt noise)."""
+    seq = sample.sequence(0, frames=30)
+    s = cgp.EditSession(seq)
+    for f in (0, 10, 20):
+        s.edit(f, seq.markers[f] + 0.3)
+    style = s.learn(max_iter=30, **opts)
+    out = style._apply_features(seq, (), guard=True, threads=None, retarget=None, mesh_fn=lambda m: None)
+    ref, conf = reference_apply(style, seq, (), True, None)
+    np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
+    assert conf.max() > 0.5
