@@ -1,0 +1,91 @@
+"""The `cgp` command: each subcommand end to end in a temporary folder, exit codes, one-line errors."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp.cli import main
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    seq = cgp.sample.sequence(0, 90)
+    seq.save(d / "talk.npz")
+    (d / "edits.json").write_text(json.dumps(
+        {"follow": "region", "drags": {str(f): {"brow_inner_L": [0, 3, 0], "brow_inner_R": [0, 3, 0]}
+                                       for f in (10, 45, 80)}}))
+    (d / "keep.json").write_text(cgp.constraints_to_json([cgp.KeepSpeech()]))
+    return d, seq
+
+
+def test_edit_learns_from_drags_and_writes_the_edited_sequence(files, capsys):
+    d, seq = files
+    out = d / "edited.npz"
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(d / "edits.json"), "--constraints",
+                 str(d / "keep.json"), "-o", str(out)]) == 0
+    edited = cgp.load_sequence(out)
+    assert edited.markers.shape == seq.markers.shape and edited.has_mesh
+    lay = seq.layout
+    brow = lay.index("brow_inner_L")
+    # the dragged frame carries the drag exactly; other frames are edited too, by the learnt style
+    np.testing.assert_allclose(edited.markers[10, brow] - seq.markers[10, brow], [0, 3, 0], atol=1e-9)
+    lift = edited.markers[:, brow, 1] - seq.markers[:, brow, 1]
+    assert np.median(lift) > 1.0  # the learnt "brows up" style reaches the unedited frames
+    assert "edited 90 frames from 3 edits" in capsys.readouterr().out
+
+
+def test_recommend_prints_k_distinct_frames(files, capsys):
+    d, seq = files
+    assert main(["recommend", str(d / "talk.npz"), "-k", "5"]) == 0
+    frames = [int(x) for x in capsys.readouterr().out.split()]
+    assert len(frames) == 5 and len(set(frames)) == 5 and all(0 <= f < 90 for f in frames)
+    np.testing.assert_array_equal(frames, cgp.EditSession(seq).recommend_keyframes(5))
+
+
+def test_convert_and_info(files, capsys):
+    d, seq = files
+    assert main(["convert", str(d / "talk.npz"), str(d / "talk.csv")]) == 0
+    back = cgp.load_sequence(d / "talk.csv")
+    np.testing.assert_allclose(back.markers, seq.markers, atol=1e-9)
+    assert back.layout.names == seq.layout.names
+    capsys.readouterr()
+    assert main(["info", str(d / "talk.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "90 frames x 90 markers at 30 fps" in text and "rest mesh: 9845 vertices" in text
+
+
+def test_render_writes_a_video(files):
+    pytest.importorskip("moderngl")
+    d, _ = files
+    out = d / "talk.mp4"
+    try:
+        code = main(["render", str(d / "talk.npz"), "-o", str(out), "-q"])
+    except cgp.Error as e:  # no headless GL here
+        pytest.skip(str(e))
+    assert code == 0 and out.stat().st_size > 1000
+
+
+def test_user_errors_exit_1_with_one_line_naming_the_file(files, capsys):
+    d, _ = files
+    assert main(["info", str(d / "missing.npz")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "missing.npz" in err
+    bad = d / "bad.json"
+    bad.write_text("{not json")
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(bad), "-o", str(d / "x.npz")]) == 1
+    assert "bad.json" in capsys.readouterr().err
+    (d / "badframe.json").write_text(json.dumps({"900": {"chin_C": [0, 1, 0]}}))
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(d / "badframe.json"), "-o", str(d / "x.npz")]) == 1
+    assert "frame 900" in capsys.readouterr().err
+    assert not (d / "x.npz").exists()  # a failed run writes nothing
+
+
+def test_bad_usage_exits_2(capsys):
+    assert main(["edit"]) == 2
+    assert main([]) == 2
+    assert main(["no-such-command"]) == 2
+    assert main(["--help"]) == 0
+    assert "examples:" in capsys.readouterr().out
