@@ -16,6 +16,7 @@
 #define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
+#define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
@@ -498,8 +499,10 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     const size_t nl = ard ? d_in : 1;
     cgp_gp nw;
     memset(&nw, 0, sizeof nw);
-    gp_problem p;
+    gp_problem p, q; /* q: the row subset the coarse runs use when n > GP_SUBSET_N */
     memset(&p, 0, sizeof p);
+    memset(&q, 0, sizeof q);
+    double *qbuf = NULL;
     double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
     cgp_status st = CGP_OK;
 
@@ -602,15 +605,50 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: nlopt_create failed");
             goto done;
         }
+        const int starts = theta ? 1 : gp->opts.n_starts;
+        const int use_sub = starts > 1 && n > GP_SUBSET_N;
+        if (use_sub) {
+            /* GP_SUBSET_N evenly spaced training frames for the coarse runs (cheaper by (n / GP_SUBSET_N)^3);
+             * the polishing run uses all of them */
+            const size_t m = GP_SUBSET_N;
+            const size_t need = m * d_in + m * d_out + 5 * m * m + m * d_out + d_in + nt;
+            qbuf = cgp_calloc_array(al, need, sizeof(double));
+            if (!qbuf) {
+                nlopt_destroy(opt);
+                st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
+                goto done;
+            }
+            double *b = qbuf, *Sq = b, *Yq = Sq + m * d_in, *D2q = Yq + m * d_out;
+            q = p;
+            q.n = m;
+            q.S = Sq;
+            q.Ycm = Yq;
+            q.D2 = ard ? NULL : D2q;
+            q.Kf = D2q + m * m;
+            q.A = q.Kf + m * m;
+            q.W = q.A + m * m;
+            q.Li = m <= GP_SMALL_INV ? q.W + m * m : NULL;
+            q.alpha = q.W + 2 * m * m;
+            q.grad_l = q.alpha + m * d_out;
+            q.best_x = q.grad_l + d_in;
+            for (size_t i = 0; i < m; ++i) {
+                const size_t r = i * n / m;
+                memcpy(Sq + i * d_in, nw.S + r * d_in, d_in * sizeof(double));
+                for (size_t j = 0; j < d_out; ++j) Yq[j * m + i] = Y[r * d_out + j];
+                for (size_t k = 0; k <= i; ++k) {
+                    const size_t c = k * n / m;
+                    D2q[i * m + k] = D2[r * n + c];
+                }
+            }
+        }
         gp_opt_ctx ctx = {&p, nt};
         nlopt_set_lower_bounds(opt, lb);
         nlopt_set_upper_bounds(opt, ub);
         nlopt_set_min_objective(opt, nlopt_objective, &ctx);
-        /* Two phases: with several starts, a coarse L-BFGS run (ftol_rel 1e-5) from each; then the best point
-         * (or the single start) is polished with tight tolerances. Each run is capped at opts.max_iter
-         * evaluations. */
-        const int starts = theta ? 1 : gp->opts.n_starts;
-        double overall_best = HUGE_VAL;
+        /* Two phases: with several starts, a coarse L-BFGS run (at most GP_COARSE_EVALS evaluations, on the
+         * subset q for large n) from each; then the best point (or the single start) is polished on all the
+         * data with tight tolerances, at most opts.max_iter evaluations. */
+        double overall_best = HUGE_VAL, coarse_best = HUGE_VAL;
         for (int s = 0; s <= starts; ++s) {
             const int polish = s == starts;
             if (polish) {
@@ -632,28 +670,35 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
                     continue;
                 }
             }
+            gp_problem *cur = (polish || !use_sub) ? &p : &q;
+            ctx.p = cur;
+            if (polish) { /* the polished point replaces the coarse one (kept if polishing finds nothing finite) */
+                coarse_best = overall_best;
+                overall_best = HUGE_VAL;
+            }
             nlopt_set_maxeval(opt, polish ? gp->opts.max_iter
                                           : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter
                                                                                   : GP_COARSE_EVALS));
             nlopt_set_ftol_rel(opt, polish ? 1e-12 : 1e-4);
             nlopt_set_xtol_rel(opt, polish ? 1e-10 : 1e-3);
             double fmin_ = HUGE_VAL;
-            p.best_f = HUGE_VAL;
-            p.evals = 0;
+            cur->best_f = HUGE_VAL;
+            cur->evals = 0;
             nlopt_result rc_ = nlopt_optimize(opt, x0, &fmin_);
 #ifdef CGP_GP_TRACE
-            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, p.evals, p.best_f,
-                    exp(p.best_x[0]));
+            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, cur->evals, cur->best_f,
+                    exp(cur->best_x[0]));
 #endif
             (void)rc_;
             /* nlopt may stop with ROUNDOFF_LIMITED or FAILURE after a line-search stall; the best point
              * evaluated so far is still a valid answer, so keep it whatever the return code. */
-            if (p.best_f < overall_best) {
-                overall_best = p.best_f;
-                memcpy(lt, p.best_x, nt * sizeof *lt);
+            if (cur->best_f < overall_best) {
+                overall_best = cur->best_f;
+                memcpy(lt, cur->best_x, nt * sizeof *lt);
             }
         }
         nlopt_destroy(opt);
+        if (!isfinite(overall_best)) overall_best = coarse_best;
         if (!isfinite(overall_best)) {
             st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
                           "cgp_gp_fit: no start gave a finite likelihood (check the scale of S and T)");
@@ -719,6 +764,7 @@ done:
     cgp_free(al, p.Li);
     cgp_free(al, p.grad_l);
     cgp_free(al, p.best_x);
+    cgp_free(al, qbuf);
     cgp_free(al, lt);
     cgp_free(al, dist);
     return st;

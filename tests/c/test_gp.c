@@ -257,12 +257,14 @@ TEST(test_neg_log_prob_gradient) {
 /* After fit: the optimum is no worse than the starts and than perturbations around it, and its gradient
  * vanishes on the free coordinates. */
 TEST(test_fit_optimum) {
-    enum { N = 30, D = 5 };
-    double S[N * D], T[N * D];
-    make_data(N, D, D, S, T);
-    for (int variant = 0; variant < 3; ++variant) {
+    enum { NMAX = 160, D = 5 };
+    static double S[NMAX * D], T[NMAX * D];
+    /* variants 0-2 at N = 30; 3-4 at N = 160, where the coarse runs use a subset of the frames */
+    for (int variant = 0; variant < 5; ++variant) {
+        const size_t N = variant < 3 ? 30 : 160;
+        make_data(N, D, D, S, T);
         cgp_gp_opts o = cgp_gp_opts_default();
-        o.ard = variant == 1;
+        o.ard = variant == 1 || variant == 4;
         o.learn_noise = variant == 2;
         o.min_lengthscale_rel = 0;
         o.max_iter = 200;

@@ -121,9 +121,11 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
  * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
  * distance of the rows of S; theta2 starts at mean(Y^2), sigma^2 at opts.noise). Each start gets a short
- * coarse run (at most 5 evaluations); the start that reached the lowest NLML is then polished to
+ * coarse run (at most 5 evaluations; when N > 128, on 128 evenly spaced training frames, which is
+ * (N/128)^3 times cheaper); the start that reached the lowest NLML is then polished on all the data to
  * convergence (relative tolerance 1e-12 on the NLML, at most opts.max_iter evaluations). With one start (or a
- * theta given) there is only the polishing run. L-BFGS rather than Rasmussen's conjugate gradients: nlopt
+ * theta given) there is only the polishing run. The result is a local optimum of the full likelihood; the
+ * coarse phase only chooses where to polish. L-BFGS rather than Rasmussen's conjugate gradients: nlopt
  * ships it, it handles the bounds natively and it needs few evaluations on these 2..D+2-parameter problems
  * (each evaluation costs one Cholesky factorisation and one inverse of the N x N Ky).
  * The fit runs on the calling thread; its N x N factorisations go through LAPACK/BLAS (OpenBLAS), whose own
