@@ -7,6 +7,9 @@ add_library(cgp
   src/gp.c
   src/serial.c
   src/region_model.c
+  src/constraints.c
+  src/solver.c
+  src/deformer.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

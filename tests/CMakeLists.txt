@@ -11,6 +11,8 @@ cgp_add_c_test(test_status)
 cgp_add_c_test(test_gp)
 cgp_add_c_test(test_serial)
 cgp_add_c_test(test_region)
+cgp_add_c_test(test_solver)
+cgp_add_c_test(test_deformer)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)
