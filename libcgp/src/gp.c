@@ -163,6 +163,12 @@ typedef struct gp_problem {
  * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
  * 2^k through the exponent bits. Within 2 ulp of libm's exp; plain IEEE operations only, so it vectorises
  * under `omp simd` and gives the same bits in every vector width. */
+/* `omp simd` for the loops over gp_exp: GCC vectorises them; clang cannot (it warns), so it gets none. */
+#if defined(__clang__)
+#define GP_SIMD_EXP
+#else
+#define GP_SIMD_EXP _Pragma("omp simd")
+#endif
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
@@ -217,7 +223,7 @@ static void build_kernel(gp_problem *p, const double *lt) {
             const double *d2 = p->D2 + a * n;
             double *ka = p->Kf + a * n;
             const size_t len = a + 1;
-#pragma omp simd
+GP_SIMD_EXP
             for (size_t b = 0; b < len; ++b) ka[b] = theta2 * gp_exp(h * d2[b]);
         }
     } else {
@@ -879,7 +885,7 @@ static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v,
         k[i] = r;
     }
     const double h = ard ? -0.5 : -0.5 * il[0];
-#pragma omp simd
+GP_SIMD_EXP
     for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(h * k[i]); /* Eq. 2 */
     if (u) {
         /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
