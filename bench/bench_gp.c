@@ -160,7 +160,8 @@ int main(int argc, char **argv) {
 
         if (n == 30 || n == 100) {
             enum { M = 500 };
-            double *X = malloc(sizeof(double) * M * D), *U = malloc(sizeof(double) * M * D), *V = malloc(sizeof(double) * M);
+            double *X = malloc(sizeof(double) * M * D), *U = malloc(sizeof(double) * M * D);
+            double *V = malloc(sizeof(double) * M);
             for (int i = 0; i < M * D; ++i) X[i] = normal();
             peer p;
             peer_init(&p, n, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);

@@ -150,7 +150,7 @@ typedef struct gp_problem {
     double *A;          /* n x n Ky, then its factor (row-major lower) */
     double *W;          /* n x n workspace for the gradient */
     double *Li;         /* n x n workspace for small_inverse (n <= GP_SMALL_INV only, else NULL) */
-    double *alpha;      /* n x d_out column-major (= alphaT row-major) */
+    double *alpha;      /* n x d_out column-major: Ky^-1 Y of the last evaluation */
     double *grad_l;     /* n_l scratch */
     double jitter;      /* absolute jitter used by the last factorisation */
     /* optimiser bookkeeping */
@@ -509,7 +509,8 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     memset(&p, 0, sizeof p);
     memset(&q, 0, sizeof q);
     double *qbuf = NULL;
-    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
+    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL;
+    double *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
@@ -531,8 +532,8 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     p.best_x = cgp_alloc_array(al, nt, sizeof(double));
     lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
     dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l ||
-        !p.best_x || !lt || !dist) {
+    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 ||
+        !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l || !p.best_x || !lt || !dist) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
         goto done;
     }
@@ -799,7 +800,8 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     cgp_status st = CGP_OK;
-    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) || (grad && n <= GP_SMALL_INV && !p.Li) || !p.alpha || !p.grad_l) {
+    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) ||
+        (grad && n <= GP_SMALL_INV && !p.Li) || !p.alpha || !p.grad_l) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_nlml: out of memory (n = %zu)", n);
         goto done;
     }

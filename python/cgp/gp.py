@@ -48,8 +48,9 @@ class GaussianProcess:
 
     The optimiser is nlopt's L-BFGS over log(theta) with analytic gradients and box bounds: a short run (5
     evaluations; on 128 evenly spaced frames when N > 128) from each start, then the best is polished on all
-    the data to convergence (at most ``max_iter`` evaluations). Fitting goes through OpenBLAS, whose thread pool is slower than one thread for small N on a
-    busy machine: ``threadpoolctl.threadpool_limits(1)`` or OPENBLAS_NUM_THREADS=1 help there.
+    the data to convergence (at most ``max_iter`` evaluations). Fitting goes through OpenBLAS, whose thread
+    pool is slower than one thread for small N on a busy machine: ``threadpoolctl.threadpool_limits(1)`` or
+    OPENBLAS_NUM_THREADS=1 help there.
     """
 
     def __init__(self, noise: float = 0.01, mean: str = "identity", ard: bool = False, *,

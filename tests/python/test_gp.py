@@ -164,7 +164,8 @@ def test_fixed_theta_equals_sklearn(rng, mean):
     assert abs(gp.neg_log_marginal_likelihood() + lml) <= 1e-10 * abs(lml)
 
 
-@pytest.mark.parametrize("mean,n", [("identity", 30), ("zero", 40), ("identity", 140)])  # 140 > 128: coarse runs on a subset
+# n = 140 > 128: the coarse runs use a subset of the frames
+@pytest.mark.parametrize("mean,n", [("identity", 30), ("zero", 40), ("identity", 140)])
 def test_fit_no_worse_than_sklearn_optimum(rng, mean, n):
     S, T = make_data(rng, n=n, d=4)
     Y = T - S if mean == "identity" else T
