@@ -43,12 +43,17 @@ def main():
     keys = np.linspace(0, F - 1, K).astype(int)  # the frames the animator edited
     held = np.setdiff1d(np.arange(F), keys)
 
-    t0 = time.perf_counter()
-    gp = cgp.GaussianProcess(noise=1e-4).fit(S_all[keys], T_all[keys])
-    gp.predict(S_all[:2])  # start the thread pool outside the timing
-    t1 = time.perf_counter()
-    U, V = gp.predict(S_all)
-    t2 = time.perf_counter()
+    # medians of repeated calls (the first ones also start the BLAS and OpenMP thread pools)
+    fit_times, pred_times = [], []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        gp = cgp.GaussianProcess(noise=1e-4).fit(S_all[keys], T_all[keys])
+        fit_times.append(time.perf_counter() - t0)
+    for _ in range(21):
+        t0 = time.perf_counter()
+        U, V = gp.predict(S_all)
+        pred_times.append(time.perf_counter() - t0)
+    t_fit, t_pred = float(np.median(fit_times)), float(np.median(pred_times))
 
     paper = cgp.GaussianProcess(noise=1e-4, mean="zero").fit(S_all[keys], T_all[keys])
     U0, _ = paper.predict(S_all)
@@ -56,8 +61,8 @@ def main():
     mean_edit = (T_all[keys] - S_all[keys]).mean(0)
     print(f"GP style transfer demo: {F} frames, D = {D} features, {K} edited key frames (libcgp {cgp.__version__})")
     print(f"  fitted theta (length-scale, magnitude): {np.array2string(gp.theta, precision=4)}")
-    print(f"  fit {1e3 * (t1 - t0):.2f} ms; predict all {F} frames {1e3 * (t2 - t1):.2f} ms "
-          f"({1e6 * (t2 - t1) / F:.2f} us per frame)")
+    print(f"  fit {1e3 * t_fit:.2f} ms; predict all {F} frames {1e3 * t_pred:.2f} ms "
+          f"({1e6 * t_pred / F:.2f} us per frame); medians of repeated calls")
     print("  held-out RMS error of the edited features (lower is better):")
     print(f"    unedited frames              {rms(S_all[held], T_all[held]):.4f}")
     print(f"    plus the mean key-frame edit {rms(S_all[held] + mean_edit, T_all[held]):.4f}")
