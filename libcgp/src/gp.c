@@ -16,6 +16,7 @@
 #define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
+#define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
@@ -149,7 +150,7 @@ typedef struct gp_problem {
     double *A;          /* n x n Ky, then its factor (row-major lower) */
     double *W;          /* n x n workspace for the gradient */
     double *Li;         /* n x n workspace for small_inverse (n <= GP_SMALL_INV only, else NULL) */
-    double *alpha;      /* n x d_out column-major (= alphaT row-major) */
+    double *alpha;      /* n x d_out column-major: Ky^-1 Y of the last evaluation */
     double *grad_l;     /* n_l scratch */
     double jitter;      /* absolute jitter used by the last factorisation */
     /* optimiser bookkeeping */
@@ -162,6 +163,12 @@ typedef struct gp_problem {
  * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
  * 2^k through the exponent bits. Within 2 ulp of libm's exp; plain IEEE operations only, so it vectorises
  * under `omp simd` and gives the same bits in every vector width. */
+/* `omp simd` for the loops over gp_exp: GCC vectorises them; clang cannot (it warns), so it gets none. */
+#if defined(__clang__)
+#define GP_SIMD_EXP
+#else
+#define GP_SIMD_EXP _Pragma("omp simd")
+#endif
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
@@ -216,7 +223,7 @@ static void build_kernel(gp_problem *p, const double *lt) {
             const double *d2 = p->D2 + a * n;
             double *ka = p->Kf + a * n;
             const size_t len = a + 1;
-#pragma omp simd
+GP_SIMD_EXP
             for (size_t b = 0; b < len; ++b) ka[b] = theta2 * gp_exp(h * d2[b]);
         }
     } else {
@@ -498,9 +505,12 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     const size_t nl = ard ? d_in : 1;
     cgp_gp nw;
     memset(&nw, 0, sizeof nw);
-    gp_problem p;
+    gp_problem p, q; /* q: the row subset the coarse runs use when n > GP_SUBSET_N */
     memset(&p, 0, sizeof p);
-    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL, *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
+    memset(&q, 0, sizeof q);
+    double *qbuf = NULL;
+    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL;
+    double *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
@@ -522,8 +532,8 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
     p.best_x = cgp_alloc_array(al, nt, sizeof(double));
     lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
     dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 || !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l ||
-        !p.best_x || !lt || !dist) {
+    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 ||
+        !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l || !p.best_x || !lt || !dist) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
         goto done;
     }
@@ -602,15 +612,50 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: nlopt_create failed");
             goto done;
         }
+        const int starts = theta ? 1 : gp->opts.n_starts;
+        const int use_sub = starts > 1 && n > GP_SUBSET_N;
+        if (use_sub) {
+            /* GP_SUBSET_N evenly spaced training frames for the coarse runs (cheaper by (n / GP_SUBSET_N)^3);
+             * the polishing run uses all of them */
+            const size_t m = GP_SUBSET_N;
+            const size_t need = m * d_in + m * d_out + 5 * m * m + m * d_out + d_in + nt;
+            qbuf = cgp_calloc_array(al, need, sizeof(double));
+            if (!qbuf) {
+                nlopt_destroy(opt);
+                st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
+                goto done;
+            }
+            double *b = qbuf, *Sq = b, *Yq = Sq + m * d_in, *D2q = Yq + m * d_out;
+            q = p;
+            q.n = m;
+            q.S = Sq;
+            q.Ycm = Yq;
+            q.D2 = ard ? NULL : D2q;
+            q.Kf = D2q + m * m;
+            q.A = q.Kf + m * m;
+            q.W = q.A + m * m;
+            q.Li = m <= GP_SMALL_INV ? q.W + m * m : NULL;
+            q.alpha = q.W + 2 * m * m;
+            q.grad_l = q.alpha + m * d_out;
+            q.best_x = q.grad_l + d_in;
+            for (size_t i = 0; i < m; ++i) {
+                const size_t r = i * n / m;
+                memcpy(Sq + i * d_in, nw.S + r * d_in, d_in * sizeof(double));
+                for (size_t j = 0; j < d_out; ++j) Yq[j * m + i] = Y[r * d_out + j];
+                for (size_t k = 0; k <= i; ++k) {
+                    const size_t c = k * n / m;
+                    D2q[i * m + k] = D2[r * n + c];
+                }
+            }
+        }
         gp_opt_ctx ctx = {&p, nt};
         nlopt_set_lower_bounds(opt, lb);
         nlopt_set_upper_bounds(opt, ub);
         nlopt_set_min_objective(opt, nlopt_objective, &ctx);
-        /* Two phases: with several starts, a coarse L-BFGS run (ftol_rel 1e-5) from each; then the best point
-         * (or the single start) is polished with tight tolerances. Each run is capped at opts.max_iter
-         * evaluations. */
-        const int starts = theta ? 1 : gp->opts.n_starts;
-        double overall_best = HUGE_VAL;
+        /* Two phases: with several starts, a coarse L-BFGS run (at most GP_COARSE_EVALS evaluations, on the
+         * subset q for large n) from each; then the best point (or the single start) is polished on all the
+         * data with tight tolerances, at most opts.max_iter evaluations. */
+        double overall_best = HUGE_VAL, coarse_best = HUGE_VAL;
         for (int s = 0; s <= starts; ++s) {
             const int polish = s == starts;
             if (polish) {
@@ -632,28 +677,35 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
                     continue;
                 }
             }
+            gp_problem *cur = (polish || !use_sub) ? &p : &q;
+            ctx.p = cur;
+            if (polish) { /* the polished point replaces the coarse one (kept if polishing finds nothing finite) */
+                coarse_best = overall_best;
+                overall_best = HUGE_VAL;
+            }
             nlopt_set_maxeval(opt, polish ? gp->opts.max_iter
                                           : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter
                                                                                   : GP_COARSE_EVALS));
             nlopt_set_ftol_rel(opt, polish ? 1e-12 : 1e-4);
             nlopt_set_xtol_rel(opt, polish ? 1e-10 : 1e-3);
             double fmin_ = HUGE_VAL;
-            p.best_f = HUGE_VAL;
-            p.evals = 0;
+            cur->best_f = HUGE_VAL;
+            cur->evals = 0;
             nlopt_result rc_ = nlopt_optimize(opt, x0, &fmin_);
 #ifdef CGP_GP_TRACE
-            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, p.evals, p.best_f,
-                    exp(p.best_x[0]));
+            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, cur->evals, cur->best_f,
+                    exp(cur->best_x[0]));
 #endif
             (void)rc_;
             /* nlopt may stop with ROUNDOFF_LIMITED or FAILURE after a line-search stall; the best point
              * evaluated so far is still a valid answer, so keep it whatever the return code. */
-            if (p.best_f < overall_best) {
-                overall_best = p.best_f;
-                memcpy(lt, p.best_x, nt * sizeof *lt);
+            if (cur->best_f < overall_best) {
+                overall_best = cur->best_f;
+                memcpy(lt, cur->best_x, nt * sizeof *lt);
             }
         }
         nlopt_destroy(opt);
+        if (!isfinite(overall_best)) overall_best = coarse_best;
         if (!isfinite(overall_best)) {
             st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
                           "cgp_gp_fit: no start gave a finite likelihood (check the scale of S and T)");
@@ -719,6 +771,7 @@ done:
     cgp_free(al, p.Li);
     cgp_free(al, p.grad_l);
     cgp_free(al, p.best_x);
+    cgp_free(al, qbuf);
     cgp_free(al, lt);
     cgp_free(al, dist);
     return st;
@@ -747,7 +800,8 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
     cgp_status st = CGP_OK;
-    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) || (grad && n <= GP_SMALL_INV && !p.Li) || !p.alpha || !p.grad_l) {
+    if ((!ard && !D2) || !lt || !Ycm || !g || !p.Kf || !p.A || (grad && !p.W) ||
+        (grad && n <= GP_SMALL_INV && !p.Li) || !p.alpha || !p.grad_l) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_nlml: out of memory (n = %zu)", n);
         goto done;
     }
@@ -833,7 +887,7 @@ static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v,
         k[i] = r;
     }
     const double h = ard ? -0.5 : -0.5 * il[0];
-#pragma omp simd
+GP_SIMD_EXP
     for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(h * k[i]); /* Eq. 2 */
     if (u) {
         /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
