@@ -188,15 +188,8 @@ class EditSession:
         return self._deformer(self.sequence.marker_vertices)
 
     def _frame_mesh(self, f: int, markers: np.ndarray):
-        seq = self.sequence
-        if not seq.has_mesh:
-            return None
-        d = self._marker_deformer()
-        if seq.is_mesh_sequence:
-            rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform(rest_h + (markers - seq.markers[f])) - seq.rest_vertices
-            return seq.mesh_vertices[f] + disp
-        return d.deform(markers)
+        mesh = self._meshes(markers[None], np.array([f]))
+        return None if mesh is None else mesh[0]
 
     # ---------------------------------------------------------------- learning and applying
 
@@ -268,14 +261,20 @@ class EditSession:
         return result
 
     def _sequence_mesh(self, markers: np.ndarray) -> np.ndarray | None:
+        return self._meshes(markers, slice(None))
+
+    def _meshes(self, markers: np.ndarray, frames) -> np.ndarray | None:
+        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames: from a rest mesh, the
+        thin-shell deformation that puts the handles on the markers; for a mesh sequence, each frame's own
+        mesh plus the deformation of the marker edit, so detail the markers never saw is kept."""
         seq = self.sequence
         if not seq.has_mesh:
             return None
         d = self._marker_deformer()
         if seq.is_mesh_sequence:
             rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers)) - seq.rest_vertices[None]
-            return seq.mesh_vertices + disp
+            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
+            return seq.mesh_vertices[frames] + disp
         return d.deform_sequence(markers)
 
     # ---------------------------------------------------------------- key-frame recommendation

@@ -39,6 +39,7 @@ from typing import Mapping
 import numpy as np
 
 from . import _cgp
+from ._arrays import float_array
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
@@ -56,13 +57,7 @@ SPEECH_THRESHOLD = 0.5
 def _markers_array(markers, name="markers"):
     if hasattr(markers, "markers") and not isinstance(markers, np.ndarray):  # a cgp.Sequence
         markers = markers.markers
-    if isinstance(markers, (str, bytes)) or markers is None:
-        raise TypeError(f"{name} must be a numeric array")
-    try:
-        a = np.asarray(markers, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array") from None
-    return a
+    return float_array(markers, name)
 
 
 def _mouth_opening(markers: np.ndarray, layout: MarkerLayout):

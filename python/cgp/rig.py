@@ -11,16 +11,12 @@ from typing import Mapping, Sequence as _Seq
 
 import numpy as np
 
-from .errors import InvalidArgumentError, NonFiniteError
+from ._arrays import check_finite
+from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .sequence import Sequence
 
 
-def _finite(a: np.ndarray, name: str) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise NonFiniteError(f"{name}{[int(i) for i in bad]} is not finite")
-    return a
 
 
 class Rig:
@@ -43,7 +39,7 @@ class Rig:
         V = np.array(neutral, dtype=np.float64)
         if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 1:
             raise InvalidArgumentError(f"neutral must have shape (n, 3), got {V.shape}")
-        _finite(V, "neutral")
+        check_finite(V, "neutral")
         F = np.array(faces)
         if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
             raise InvalidArgumentError(f"faces must be an integer array (m, 3), got {F.dtype} {F.shape}")
@@ -58,7 +54,7 @@ class Rig:
         D = np.array(deltas, dtype=np.float64)
         if D.shape != (len(names),) + V.shape:
             raise InvalidArgumentError(f"deltas must have shape (K={len(names)}, n={V.shape[0]}, 3), got {D.shape}")
-        _finite(D, "deltas")
+        check_finite(D, "deltas")
         mv = None
         if marker_vertices is not None:
             mv = np.array(marker_vertices)
@@ -148,7 +144,7 @@ class Rig:
                 raise TypeError("weights must be a numeric array or a mapping shape name -> weight") from None
             if W.ndim not in (1, 2) or W.shape[-1] != K:
                 raise InvalidArgumentError(f"weights must have shape (K={K},) or (F, K={K}), got {W.shape}")
-        return _finite(W, "weights")
+        return check_finite(W, "weights")
 
     def mesh(self, weights) -> np.ndarray:
         """The mesh for weights (K,) -> (n, 3), or for a weight track (F, K) -> (F, n, 3)."""

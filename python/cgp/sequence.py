@@ -4,23 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InvalidArgumentError, NonFiniteError
+from ._arrays import check_finite, float_array
+from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
 
 def _float_array(value, name: str, ndim: int) -> np.ndarray:
-    if isinstance(value, (str, bytes)) or value is None:
-        raise TypeError(f"{name} must be a numeric array")
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array") from None
-    if a.ndim != ndim:
-        raise InvalidArgumentError(f"{name} must have {ndim} dimensions, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise NonFiniteError(f"{name}{[int(i) for i in bad]} is not finite")
-    return a
+    return check_finite(float_array(value, name, ndim), name)
 
 
 class Sequence:

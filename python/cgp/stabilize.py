@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._arrays import check_finite, float_array
 from .errors import InvalidArgumentError, NonFiniteError
 from .layout import MarkerLayout
 
@@ -18,17 +19,10 @@ from .layout import MarkerLayout
 def _markers(markers, name):
     if hasattr(markers, "markers") and not isinstance(markers, np.ndarray):
         markers = markers.markers
-    if isinstance(markers, (str, bytes)) or markers is None:
-        raise TypeError(f"{name} must be a numeric array")
-    try:
-        a = np.asarray(markers, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array") from None
+    a = float_array(markers, name)
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1:
         raise InvalidArgumentError(f"{name} must have shape (F, M, 3), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"{name}{list(np.argwhere(~np.isfinite(a))[0])} is not finite")
-    return a
+    return check_finite(a, name)
 
 
 def _stabilizer_indices(stabilizers, layout, n_markers):
