@@ -482,7 +482,8 @@ def test_failed_write_keeps_old_file(tmp_path, rng, monkeypatch, ext):
         if hasattr(target, "write"):
             target.write(b"partial" if "b" in getattr(target, "mode", "b") else "partial")
         else:
-            open(target, "wb").write(b"partial")
+            with open(target, "wb") as fh:
+                fh.write(b"partial")
         raise Boom()
     if ext == "npz":
         monkeypatch.setattr(np, "savez", half)

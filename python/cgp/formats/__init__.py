@@ -24,7 +24,7 @@ import os
 
 from ..errors import InvalidArgumentError
 from ..sequence import Sequence
-from ._io import atomic_open, atomic_path, fspath
+from ._io import np_load, atomic_open, atomic_path, fspath
 from .blendshapes import (ARKIT_POSE_COLUMNS, arkit_csv_name, canonical_shape_name, fps_from_timecodes,
                           is_arkit_csv, load_rig, load_weights, map_weights, mapping_matrix, parse_timecode,
                           read_arkit_csv, read_shapes, read_weights_npz, write_arkit_csv)
@@ -65,7 +65,7 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
 def _has_weights(path: str) -> bool:
     import numpy as np
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np_load(path) as z:
             return "weights" in z.files and "names" in z.files
     except Exception:
         return False

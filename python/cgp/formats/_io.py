@@ -78,3 +78,13 @@ def atomic_open(path: str, mode: str = "w", **kwargs):
             raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
         with f:
             yield f
+
+
+def np_load(path: str):
+    """np.load of a file read into memory first, so a damaged file never leaves a handle open (numpy's own
+    np.load(path) leaks it when the archive fails to parse)."""
+    import io
+    import numpy as np
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return np.load(io.BytesIO(data), allow_pickle=False)

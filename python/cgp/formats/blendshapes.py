@@ -20,7 +20,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import InvalidArgumentError
-from ._io import format_error, fspath, require_file
+from ._io import np_load, format_error, fspath, require_file
 from .obj import read_obj
 
 #: ARKit shapes whose names end in Left/Right without being the left/right half of a pair.
@@ -349,7 +349,7 @@ def read_weights_npz(path) -> tuple[list[str], np.ndarray, float | None]:
     path = fspath(path)
     require_file(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np_load(path) as z:
             for key in ("weights", "names"):
                 if key not in z.files:
                     raise format_error(path, f"field '{key}' is missing (a weight track needs 'weights' and "
@@ -442,7 +442,7 @@ def read_shapes(neutral_obj=None, shapes=None) -> tuple[np.ndarray, np.ndarray, 
     if sp.lower().endswith(".npz"):
         require_file(sp)
         try:
-            with np.load(sp, allow_pickle=False) as z:
+            with np_load(sp) as z:
                 for key in ("names", "deltas"):
                     if key not in z.files:
                         raise format_error(sp, f"field '{key}' is missing (a shape npz needs 'names' and 'deltas')")

@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import FileFormatError, FileVersionError, InvalidArgumentError
 from ..layout import MarkerLayout
 from ..sequence import Sequence
-from ._io import atomic_open, format_error, fspath, require_file
+from ._io import np_load, atomic_open, format_error, fspath, require_file
 
 FORMAT_NAME = "cgp.sequence"
 FORMAT_VERSION = 1
@@ -64,7 +64,7 @@ def _scalar(z, key, path, kind):
 def is_sequence_npz(path) -> bool:
     """True when `path` is an npz with a 'format' field (a native sequence file, maybe of another version)."""
     try:
-        with np.load(fspath(path), allow_pickle=False) as z:
+        with np_load(fspath(path)) as z:
             return "format" in z.files
     except Exception:
         return False
@@ -81,7 +81,7 @@ def load_npz(path, layout: MarkerLayout | None = None) -> Sequence:
     path = fspath(path)
     require_file(path)
     try:
-        z = np.load(path, allow_pickle=False)
+        z = np_load(path)
     except Exception as e:
         raise format_error(path, f"not a readable .npz file ({e})") from None
     try:
