@@ -83,9 +83,12 @@ class EditSession:
     region_model : cgp.RegionModel, optional
         A model fitted elsewhere (e.g. on more of the same actor's data); by default one is fitted on the
         sequence by `learn`. It is never modified: learning augments a copy.
+    stretch, bend : thin-shell stiffness of the mesh deformation (drags and mesh output).
+    mesh_dtype : "float32" (default) or "float64", the dtype of result and edited-frame meshes.
     """
 
-    def __init__(self, sequence: Sequence, region_model=None, *, stretch: float = 1.0, bend: float = 1.0):
+    def __init__(self, sequence: Sequence, region_model=None, *, stretch: float = 1.0, bend: float = 1.0,
+                 mesh_dtype: str = "float32"):
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
         self.sequence = sequence
@@ -93,6 +96,9 @@ class EditSession:
         self._edits: dict[int, np.ndarray] = {}
         self._deformers: dict[tuple, object] = {}
         self._stretch, self._bend = float(stretch), float(bend)
+        if mesh_dtype not in ("float32", "float64"):
+            raise InvalidArgumentError(f"mesh_dtype must be 'float32' or 'float64', got {mesh_dtype!r}")
+        self.mesh_dtype = mesh_dtype  # of result meshes: float32 halves the memory traffic of a sequence
         self._style = None
         self._features = None  # cache: (model id, X) of the unedited sequence
 
@@ -252,12 +258,15 @@ class EditSession:
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=self._sequence_mesh)
+                                       retarget=None, mesh_fn=lambda markers: None)
         for f, m in self._edits.items():
             result.markers[f] = m
-            if result.mesh is not None:
-                result.mesh[f] = self._frame_mesh(f, m)
-        result.report.setdefault("timings", {})["total"] = time.perf_counter() - t0
+        # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).
+        t1 = time.perf_counter()
+        result.mesh = self._sequence_mesh(result.markers)
+        timings = result.report.setdefault("timings", {})
+        timings["mesh"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
         return result
 
     def _sequence_mesh(self, markers: np.ndarray) -> np.ndarray | None:
@@ -274,8 +283,8 @@ class EditSession:
         if seq.is_mesh_sequence:
             rest_h = seq.rest_vertices[seq.marker_vertices]
             disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
-            return seq.mesh_vertices[frames] + disp
-        return d.deform_sequence(markers)
+            return (seq.mesh_vertices[frames] + disp).astype(self.mesh_dtype, copy=False)
+        return d.deform_sequence(markers, dtype=self.mesh_dtype)
 
     # ---------------------------------------------------------------- key-frame recommendation
 
