@@ -41,6 +41,15 @@ class DemoSummary:
         return "\n".join(lines)
 
 
+def _write_png(path: str, image: np.ndarray) -> None:
+    """PNG through a temporary file and a rename, like every other output."""
+    import os
+    from PIL import Image
+    tmp = f"{path}.tmp.png"
+    Image.fromarray(image).save(tmp)
+    os.replace(tmp, path)
+
+
 def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, render: bool = True) -> DemoSummary:
     from . import sample
     from .constraints import KeepSpeech
@@ -78,7 +87,9 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     transferred = style.apply(seq2)
     lap("transfer to second face")
 
-    edited = Sequence(result.markers, seq.layout, seq.fps, mesh=(result.mesh, seq.faces),
+    # The edited sequence keeps the rest mesh (each frame's mesh follows from its markers, and the full
+    # per-frame animation goes into the .glb), so the file stays small.
+    edited = Sequence(result.markers, seq.layout, seq.fps, mesh=(seq.rest_vertices, seq.faces),
                       marker_vertices=seq.marker_vertices, neutral=seq.neutral)
     s.files["edited sequence"] = out / "edited.npz"
     edited.save(s.files["edited sequence"])
@@ -86,7 +97,10 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     style.save(s.files["style model"])
     from .formats import save_glb
     s.files["edited mesh (glTF)"] = out / "edited.glb"
-    save_glb(s.files["edited mesh (glTF)"], result.mesh, seq.faces, fps=seq.fps)
+    # glTF is in metres; PCA morph targets to 1e-4 relative residual keep the file small (the mesh is a
+    # linear function of the 90 markers, so the animation has low rank).
+    s.figures["glTF morph targets"] = save_glb(s.files["edited mesh (glTF)"], result.mesh, seq.faces, fps=seq.fps,
+                                               scale=0.001, units="mm", tol=1e-4)
     s.files["transferred sequence"] = out / "transferred.npz"
     Sequence(transferred.markers, seq2.layout, seq2.fps, neutral=seq2.neutral).save(s.files["transferred sequence"])
     lap("write")
@@ -100,11 +114,15 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
                                 regions=regions, labels=("original", "edited"), fps=seq.fps,
                                 out=str(s.files["side-by-side video"]))
         s.files["key-frame images"] = out / "keyframe_{:04d}.png"
-        for f in keys:
-            rendering.render_frames(original_mesh[f:f + 1], seq.faces, seq.markers[f:f + 1],
-                                    compare=(result.mesh[f:f + 1], result.markers[f:f + 1]), regions=regions,
-                                    labels=("original", "edited"), fps=seq.fps,
-                                    out=str(out / f"keyframe_{int(f):04d}.png"))
+        with rendering.Renderer(seq.faces) as r:
+            r.frame(np.concatenate([original_mesh[keys], result.mesh[keys]]).reshape(-1, 3))
+            colors = rendering.region_colors(list(seq.layout.regions))
+            for f in keys:
+                f = int(f)
+                image = rendering.side_by_side(
+                    r.render(original_mesh[f], seq.markers[f], colors, label=f"original, frame {f}"),
+                    r.render(result.mesh[f], result.markers[f], colors, label=f"edited, frame {f}"))
+                _write_png(str(s.files["key-frame images"]).format(f), image)
         lap("render")
 
     s.figures["key frames"] = " ".join(str(int(f)) for f in keys)
