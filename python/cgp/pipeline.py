@@ -83,9 +83,12 @@ class EditSession:
     region_model : cgp.RegionModel, optional
         A model fitted elsewhere (e.g. on more of the same actor's data); by default one is fitted on the
         sequence by `learn`. It is never modified: learning augments a copy.
+    stretch, bend : thin-shell stiffness of the mesh deformation (drags and mesh output).
+    mesh_dtype : "float32" (default) or "float64", the dtype of result and edited-frame meshes.
     """
 
-    def __init__(self, sequence: Sequence, region_model=None, *, stretch: float = 1.0, bend: float = 1.0):
+    def __init__(self, sequence: Sequence, region_model=None, *, stretch: float = 1.0, bend: float = 1.0,
+                 mesh_dtype: str = "float32"):
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
         self.sequence = sequence
@@ -93,6 +96,9 @@ class EditSession:
         self._edits: dict[int, np.ndarray] = {}
         self._deformers: dict[tuple, object] = {}
         self._stretch, self._bend = float(stretch), float(bend)
+        if mesh_dtype not in ("float32", "float64"):
+            raise InvalidArgumentError(f"mesh_dtype must be 'float32' or 'float64', got {mesh_dtype!r}")
+        self.mesh_dtype = mesh_dtype  # of result meshes: float32 halves the memory traffic of a sequence
         self._style = None
         self._features = None  # cache: (model id, X) of the unedited sequence
 
@@ -188,36 +194,38 @@ class EditSession:
         return self._deformer(self.sequence.marker_vertices)
 
     def _frame_mesh(self, f: int, markers: np.ndarray):
-        seq = self.sequence
-        if not seq.has_mesh:
-            return None
-        d = self._marker_deformer()
-        if seq.is_mesh_sequence:
-            rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform(rest_h + (markers - seq.markers[f])) - seq.rest_vertices
-            return seq.mesh_vertices[f] + disp
-        return d.deform(markers)
+        mesh = self._meshes(markers[None], np.array([f]))
+        return None if mesh is None else mesh[0]
 
     # ---------------------------------------------------------------- learning and applying
 
     def _fit_region_model(self):
+        """The region model of the unedited sequence: the one given, else fitted once and kept."""
         from .region_model import RegionModel
         seq = self.sequence
         if not seq.layout.has_regions:
             raise InvalidArgumentError("the sequence's marker layout has no regions assigned: give a layout "
                                        "with regions (e.g. MarkerLayout.with_regions or --layout)")
-        if self._base_model is not None:
-            return self._base_model
-        return RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
+        if self._base_model is None:
+            self._base_model = RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
+        return self._base_model
 
-    def learn(self, max_iter: int = 100, *, noise: float = 0.01, mean: str = "identity", ard: bool = False,
+    def learn(self, max_iter: int = 100, *, noise: float = 0.01, mean: str = "identity", ard="auto",
               augment_threshold: float = AUGMENT_THRESHOLD, **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
-        spans the edits, then the GP from the before to the after features of the editing pairs."""
+        spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
+
+        ard: False is the paper's isotropic kernel (Eq. 2); True one length-scale per feature; "auto" (the
+        default) fits both and keeps the one with the lower leave-one-out prediction error of the edits, which
+        only the held-out frame itself can tell apart. Measured on the built-in sample with a context-dependent
+        edit, ARD halved the held-out error with 8-20 recommended key frames, but lost with 4 evenly spaced
+        ones; the leave-one-out error picked the better of the two in those cases."""
         from .gp import GaussianProcess
         from .style import StyleModel
         if not self._edits:
             raise StateError("the session has no edits to learn from: edit or drag at least one frame")
+        if ard not in (True, False, "auto"):
+            raise InvalidArgumentError(f"ard must be True, False or 'auto', got {ard!r}")
         seq = self.sequence
         t0 = time.perf_counter()
         base = self._fit_region_model()
@@ -227,11 +235,17 @@ class EditSession:
         t1 = time.perf_counter()
         S = model.encode(seq.markers[frames])
         T = model.encode(after)
-        gp = GaussianProcess(noise=noise, mean=mean, ard=ard, **gp_options).fit(S, T, max_iter=max_iter)
+        choices = (False, True) if ard == "auto" else (ard,)
+        fits = []
+        for a in choices:
+            gp = GaussianProcess(noise=noise, mean=mean, ard=a, **gp_options).fit(S, T, max_iter=max_iter)
+            fits.append((loo_error(gp, S, T) if len(choices) > 1 else 0.0, a, gp))
+        loo, chosen_ard, gp = min(fits, key=lambda f: f[0])
         t2 = time.perf_counter()
         self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
                                  edited_frames=frames,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
+        self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
         return self._style
 
     @property
@@ -244,24 +258,33 @@ class EditSession:
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=self._sequence_mesh)
+                                       retarget=None, mesh_fn=lambda markers: None)
         for f, m in self._edits.items():
             result.markers[f] = m
-            if result.mesh is not None:
-                result.mesh[f] = self._frame_mesh(f, m)
-        result.report.setdefault("timings", {})["total"] = time.perf_counter() - t0
+        # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).
+        t1 = time.perf_counter()
+        result.mesh = self._sequence_mesh(result.markers)
+        timings = result.report.setdefault("timings", {})
+        timings["mesh"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
         return result
 
     def _sequence_mesh(self, markers: np.ndarray) -> np.ndarray | None:
+        return self._meshes(markers, slice(None))
+
+    def _meshes(self, markers: np.ndarray, frames) -> np.ndarray | None:
+        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames: from a rest mesh, the
+        thin-shell deformation that puts the handles on the markers; for a mesh sequence, each frame's own
+        mesh plus the deformation of the marker edit, so detail the markers never saw is kept."""
         seq = self.sequence
         if not seq.has_mesh:
             return None
         d = self._marker_deformer()
         if seq.is_mesh_sequence:
             rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers)) - seq.rest_vertices[None]
-            return seq.mesh_vertices + disp
-        return d.deform_sequence(markers)
+            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
+            return (seq.mesh_vertices[frames] + disp).astype(self.mesh_dtype, copy=False)
+        return d.deform_sequence(markers, dtype=self.mesh_dtype)
 
     # ---------------------------------------------------------------- key-frame recommendation
 
@@ -282,6 +305,22 @@ class EditSession:
             lengthscale, magnitude, noise = None, 1.0, 0.01
         chosen = list(self._edits) if exclude_edited else []
         return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+
+
+def loo_error(gp, S: np.ndarray, T: np.ndarray) -> float:
+    """Leave-one-out RMS prediction error of a fitted GP's training targets, in closed form (Rasmussen &
+    Williams 2006, Eq. 5.12): the residual of training pair i predicted from the others is
+    [Ky^-1 Y]_i / [Ky^-1]_ii, with Y the regressed targets (T - S for the identity mean)."""
+    S = np.asarray(S, dtype=np.float64)
+    Y = np.asarray(T, dtype=np.float64) - (S if gp.mean == "identity" else 0.0)
+    if len(S) < 2:
+        return 0.0
+    Z = S / np.asarray(gp.lengthscale, dtype=np.float64)
+    sq = (Z * Z).sum(1)
+    K = gp.magnitude * np.exp(-0.5 * np.maximum(sq[:, None] + sq[None, :] - 2.0 * Z @ Z.T, 0.0))
+    Ki = np.linalg.inv(K + (gp.noise + gp.jitter) * np.eye(len(S)))
+    r = (Ki @ Y) / np.diag(Ki)[:, None]
+    return float(np.sqrt((r * r).sum(1).mean()))
 
 
 def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitude: float = 1.0,
