@@ -74,7 +74,12 @@ def test_embed_example_reproduces_python(tmp_path):
     markers, conf, verts = read_output(tmp_path / "out.bin")
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(verts, expected.mesh, rtol=0, atol=1e-6)
+    # Python's result meshes are float32 (EditSession's mesh_dtype default); the example writes float64, so
+    # its mesh is checked against the same deformation in float64 to 1e-6 and against the result to float32
+    # rounding.
+    deformer = cgp.ThinShellDeformer(other.rest_vertices, other.faces, other.marker_vertices)
+    np.testing.assert_allclose(verts, deformer.deform_sequence(expected.markers, dtype="float64"), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(verts, expected.mesh, rtol=2e-7, atol=1e-6)
 
 
 def test_embed_example_refuses_bad_input(tmp_path):
