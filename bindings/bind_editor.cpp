@@ -7,10 +7,6 @@
 
 namespace cgp_py {
 
-// Defined in bind_style.cpp.
-const cgp_constraints *borrow_constraints(const py::handle &obj, const char *arg);
-const cgp_style *style_of(const py::handle &obj);
-
 namespace {
 
 using editor_handle = unique_handle<cgp_editor, cgp_editor_destroy>;
@@ -146,7 +142,7 @@ void bind_editor(py::module_ &m) {
         .def(
             "set_constraints",
             [](Editor &ed, py::object clist) {
-                const cgp_constraints *c = clist.is_none() ? nullptr : borrow_constraints(clist, "constraints");
+                const cgp_constraints *c = clist.is_none() ? nullptr : constraints_handle_of(clist, "constraints");
                 cgp_error e{};
                 check(cgp_editor_set_constraints(ed.h.get(), c, &e), e);
                 ed.constraints = clist;

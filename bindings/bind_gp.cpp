@@ -44,6 +44,15 @@ struct GP {
 
 }  // namespace
 
+const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
+    if (!py::isinstance<GP>(obj))
+        type_error(std::string(arg) + " must be a cgp._cgp.GP, got " +
+                   std::string(py::str(py::type::of(obj).attr("__name__"))));
+    const cgp_gp *g = obj.cast<const GP &>().get();
+    if (g == nullptr) value_error(std::string(arg) + " holds no GP");
+    return g;
+}
+
 void bind_gp(py::module_ &m) {
     py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
         .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,

@@ -67,6 +67,15 @@ std::unique_ptr<RegionModel> load(const std::string &path) {
 
 }  // namespace
 
+const cgp_region_model *region_model_handle_of(const py::handle &obj, const char *arg) {
+    if (!py::isinstance<RegionModel>(obj))
+        type_error(std::string(arg) + " must be a cgp._cgp.RegionModel, got " +
+                   std::string(py::str(py::type::of(obj).attr("__name__"))));
+    const cgp_region_model *m = obj.cast<const RegionModel &>().h.get();
+    if (m == nullptr) value_error(std::string(arg) + " holds no region model");
+    return m;
+}
+
 void bind_region_model(py::module_ &m) {
     py::class_<RegionModel>(m, "RegionModel", "Handle of a cgp_region_model (use cgp.RegionModel)")
         .def_static("fit", &fit, py::arg("markers"), py::arg("marker_regions"), py::arg("n_regions"),

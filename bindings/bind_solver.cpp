@@ -106,6 +106,15 @@ std::vector<int> to_int_vector(const py::handle &obj, const char *name, size_t n
 
 }  // namespace
 
+const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *arg) {
+    if (!py::isinstance<Constraints>(obj))
+        type_error(std::string(arg) + " must be a cgp._cgp.Constraints, got " +
+                   std::string(py::str(py::type::of(obj).attr("__name__"))));
+    const cgp_constraints *c = obj.cast<const Constraints &>().h.get();
+    if (c == nullptr) value_error(std::string(arg) + " holds no constraint list");
+    return c;
+}
+
 void bind_solver(py::module_ &m) {
     py::class_<Constraints>(m, "Constraints", "A C constraint list (cgp_constraints); see cgp.constraints.")
         .def(py::init<>())

@@ -8,73 +8,6 @@
 
 namespace cgp_py {
 
-// The C handle inside a cgp._cgp.GP / RegionModel / Constraints instance. Those wrapper structs live in their
-// own binding files (anonymous namespaces), so they are reached through pybind11's registry: the instance's
-// value pointer, whose first member is the unique_handle owning the C object. The layout is checked against
-// a mirror of each struct (its size) so that a change there fails loudly here instead of misreading memory.
-namespace {
-struct GPMirror {
-    unique_handle<cgp_gp, cgp_gp_destroy> h;
-    cgp_gp_opts opts;
-};
-struct RegionModelMirror {
-    unique_handle<cgp_region_model, cgp_region_model_destroy> h;
-    size_t M, R, d;
-};
-struct ConstraintsMirror {
-    unique_handle<cgp_constraints, cgp_constraints_destroy> h;
-};
-static_assert(sizeof(unique_handle<cgp_gp, cgp_gp_destroy>) == sizeof(void *), "unique_handle is one pointer");
-}  // namespace
-
-void *borrow_c_handle(const py::handle &obj, const char *type_name, size_t mirror_size, const char *arg) {
-    py::object cls = py::module_::import("cgp._cgp").attr(type_name);
-    if (!py::isinstance(obj, cls))
-        type_error(std::string(arg) + " must be a cgp._cgp." + type_name + " handle, got " +
-                   std::string(py::str(py::type::of(obj).attr("__name__"))));
-    auto *tinfo = py::detail::get_type_info(reinterpret_cast<PyTypeObject *>(cls.ptr()));
-    if (tinfo == nullptr || tinfo->type_size != mirror_size)
-        throw std::runtime_error(std::string("cgp._cgp.") + type_name +
-                                 ": the binding's layout changed; update bind_style.cpp's mirror struct");
-    auto *inst = reinterpret_cast<py::detail::instance *>(obj.ptr());
-    void *value = inst->get_value_and_holder(tinfo).value_ptr();
-    if (value == nullptr) value_error(std::string(arg) + " is not initialised");
-    void *handle = *reinterpret_cast<void **>(value);
-    if (handle == nullptr) value_error(std::string(arg) + " holds no C object");
-    return handle;
-}
-
-// Each borrow also cross-checks the handle against the wrapper's own Python-level view of it.
-[[noreturn]] static void layout_mismatch(const char *type_name) {
-    throw std::runtime_error(std::string("cgp._cgp.") + type_name +
-                             ": the borrowed C handle disagrees with the wrapper; update bind_style.cpp");
-}
-
-const cgp_gp *borrow_gp(const py::handle &obj, const char *arg) {
-    auto *g = static_cast<const cgp_gp *>(borrow_c_handle(obj, "GP", sizeof(GPMirror), arg));
-    if (cgp_gp_is_fitted(g) != (int)obj.attr("fitted").cast<bool>()) layout_mismatch("GP");
-    if (cgp_gp_is_fitted(g) && (cgp_gp_n(g) != obj.attr("n").cast<size_t>() ||
-                                cgp_gp_d_in(g) != obj.attr("d_in").cast<size_t>()))
-        layout_mismatch("GP");
-    return g;
-}
-const cgp_region_model *borrow_region_model(const py::handle &obj, const char *arg) {
-    auto *rm = static_cast<const cgp_region_model *>(
-        borrow_c_handle(obj, "RegionModel", sizeof(RegionModelMirror), arg));
-    size_t M = 0, R = 0, d = 0;
-    cgp_error e{};
-    if (cgp_region_model_shape(rm, &M, &R, &d, &e) != CGP_OK || M != obj.attr("n_markers").cast<size_t>() ||
-        d != obj.attr("n_features").cast<size_t>())
-        layout_mismatch("RegionModel");
-    return rm;
-}
-const cgp_constraints *borrow_constraints(const py::handle &obj, const char *arg) {
-    auto *c = static_cast<const cgp_constraints *>(
-        borrow_c_handle(obj, "Constraints", sizeof(ConstraintsMirror), arg));
-    if (cgp_constraints_count(c) != py::len(obj)) layout_mismatch("Constraints");
-    return c;
-}
-
 namespace {
 using style_handle = unique_handle<cgp_style, cgp_style_destroy>;
 
@@ -97,8 +30,8 @@ void bind_style(py::module_ &m) {
             "create",
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
                bool guard_enabled) {
-                const cgp_region_model *rm = borrow_region_model(model, "region_model");
-                const cgp_gp *g = borrow_gp(gp, "gp");
+                const cgp_region_model *rm = region_model_handle_of(model, "region_model");
+                const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
                 require_shape(neutral, "source_neutral", {-1, 3});
                 cgp_style_opts o = cgp_style_opts_default();

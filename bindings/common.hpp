@@ -43,6 +43,14 @@ template <class T, void (*Destroy)(T *)> struct handle_deleter {
 };
 template <class T, void (*Destroy)(T *)> using unique_handle = std::unique_ptr<T, handle_deleter<T, Destroy>>;
 
+// The C handle held by another concept's binding object, for bindings that combine concepts (the style
+// file and the editor). TypeError naming `arg` when obj is not of that class; ValueError when it holds none.
+// Each is defined next to the wrapper class it reads.
+const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg);
+const cgp_region_model *region_model_handle_of(const py::handle &obj, const char *arg);
+const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *arg);
+const cgp_style *style_of(const py::handle &obj);  // bind_style.cpp
+
 // One function per concept registers its classes and functions on the module.
 void bind_core(py::module_ &m);
 void bind_gp(py::module_ &m);
