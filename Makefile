@@ -51,8 +51,9 @@ $(STAMPS)/install: $(STAMPS)/venv $(PKG_SOURCES)
 	$(PY) -m pip install -q --no-build-isolation -e . -Ceditable.rebuild=true
 	@touch $@
 
+# The main job on the built-in sample: edit, learn, propagate, transfer; writes into demo-out/.
 demo: setup
-	$(PY) examples/gp_demo.py
+	$(VENV)/bin/cgp demo --out demo-out
 
 $(BUILD)/build.ninja $(BUILD)/Makefile: CMakeLists.txt | $(STAMPS)/apt
 	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON

@@ -35,5 +35,5 @@ __all__ += ["GaussianProcess"]
 from .pipeline import EditResult, EditSession, Result
 from .style import StyleModel
 __all__ += ["EditSession", "EditResult", "Result", "StyleModel"]
-from .editor import Editor, _style_file_ready
+from .editor import Editor
 __all__ += ["Editor"]

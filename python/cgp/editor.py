@@ -22,10 +22,6 @@ from .errors import InvalidArgumentError
 
 __all__ = ["Editor"]
 
-#: Style files are written and read by the C library (cgp_style_save/load); tests/python/test_pipeline.py
-#: enables its save/load test on this flag.
-_style_file_ready = True
-
 _PRECISIONS = {"float32": 0, "float64": 1}
 
 

@@ -139,7 +139,6 @@ def test_recommended_keyframes_lower_held_out_error_faster_than_even_spacing(fac
     assert errors["recommended", 12] < errors["recommended", 4], errors  # more edits help
 
 
-@pytest.mark.skipif(not hasattr(cgp, "_style_file_ready"), reason="style files land with the C editor")
 def test_saved_and_loaded_style_gives_bit_identical_results(face, perf, tmp_path):
     seq, truth, session = make_session(face, perf, sadder, EVEN20[:8])
     style = session.learn()
