@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 /* ---------------------------------------------------------------- writer */
@@ -269,6 +270,26 @@ const cgp_section *cgp_find_section(const cgp_section *sections, size_t n, uint3
     return NULL;
 }
 
+/* The mode a finished file gets: that of the file it replaces, else 0666 less the process umask (read from
+ * /proc, since umask(2) can only be read by changing it, which would race with other threads). mkstemp
+ * creates 0600 files. */
+static mode_t published_mode(const char *path) {
+    struct stat st;
+    if (stat(path, &st) == 0) return st.st_mode & 07777;
+    mode_t mask = 022;
+    FILE *f = fopen("/proc/self/status", "r");
+    if (f) {
+        char line[128];
+        while (fgets(line, sizeof line, f))
+            if (strncmp(line, "Umask:", 6) == 0) {
+                mask = (mode_t)strtoul(line + 6, NULL, 8) & 0777;
+                break;
+            }
+        fclose(f);
+    }
+    return 0666 & ~mask;
+}
+
 cgp_status cgp_container_write_file(const char *path, uint32_t kind, const cgp_section *sections, size_t n,
                                     cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, path, "path");
@@ -298,7 +319,7 @@ cgp_status cgp_container_write_file(const char *path, uint32_t kind, const cgp_s
         if (k <= 0) break;
         done += (size_t)k;
     }
-    int ok = done == w.size && fsync(fd) == 0;
+    int ok = done == w.size && fchmod(fd, published_mode(path)) == 0 && fsync(fd) == 0;
     int saved_errno = errno;
     if (close(fd) != 0) ok = 0;
     if (ok && rename(tmp, path) != 0) { ok = 0; saved_errno = errno; }

@@ -36,6 +36,7 @@ from typing import Callable, Optional, Sequence as _Seq, Tuple
 import numpy as np
 
 from .errors import CancelledError, Error, InvalidArgumentError, NonFiniteError
+from .formats._io import publish
 from .layout import REGIONS
 
 __all__ = ["HeadlessGLError", "Renderer", "render_frames", "side_by_side", "region_colors", "REGION_COLORS"]
@@ -891,11 +892,11 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         if is_mp4:
             writer.close()
             writer = None
-            os.replace(tmp_mp4, out)
+            publish(tmp_mp4, out)
             tmp_mp4 = None
             return [out]
         for tmp, path in zip(written_tmp, png_paths):
-            os.replace(tmp, path)
+            publish(tmp, path)
         written_tmp = []
         return list(png_paths)
     finally:

@@ -6,7 +6,14 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 #include <unistd.h>
+
+static mode_t current_umask(void) { /* single-threaded test: reading by setting is fine here */
+    mode_t m = umask(022);
+    umask(m);
+    return m;
+}
 
 #define KIND CGP_FOURCC('T', 'E', 'S', 'T')
 
@@ -121,6 +128,11 @@ TEST(atomic_file_write_and_read) {
     cgp_section s = {CGP_FOURCC('D', 'A', 'T', 'A'), 1, payload, 5};
     cgp_error e;
     CHECK_STATUS(cgp_container_write_file(path, KIND, &s, 1, &e), CGP_OK, e);
+    struct stat st;
+    CHECK(stat(path, &st) == 0 && (st.st_mode & 0777) == (0666 & ~current_umask()));
+    chmod(path, 0640); /* a rewrite keeps the mode of the file it replaces */
+    CHECK_STATUS(cgp_container_write_file(path, KIND, &s, 1, &e), CGP_OK, e);
+    CHECK(stat(path, &st) == 0 && (st.st_mode & 0777) == 0640);
     unsigned char *buf = NULL;
     size_t size = 0;
     CHECK_STATUS(cgp_read_file(path, NULL, &buf, &size, &e), CGP_OK, e);

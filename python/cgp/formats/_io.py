@@ -53,19 +53,25 @@ def atomic_path(path: str):
     try:
         yield tmp
         try:
-            if os.path.exists(path):  # keep the permissions of the file being replaced
-                os.chmod(tmp, os.stat(path).st_mode & 0o7777)
-            else:
-                umask = os.umask(0)
-                os.umask(umask)
-                os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
+            publish(tmp, path)
         except OSError as e:
             raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def publish(tmp: str, path: str) -> None:
+    """Give a finished temporary file the permissions `path` has (or a new file would get: 0666 less the
+    umask; mkstemp makes it 0600) and rename it over `path`."""
+    if os.path.exists(path):
+        os.chmod(tmp, os.stat(path).st_mode & 0o7777)
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+    os.replace(tmp, path)
 
 
 @contextlib.contextmanager
