@@ -24,6 +24,7 @@ EXAMPLES = {
     "render": "cgp render edited.npz --compare talk.npz -o compare.mp4",
     "convert": "cgp convert take.c3d take.npz --layout layout.json",
     "info": "cgp info sadder.cgp",
+    "studio": "cgp studio talk.npz --port 8765",
 }
 
 
@@ -262,6 +263,28 @@ def cmd_info(args):
     return 0
 
 
+def cmd_studio(args):
+    try:
+        from .studio import serve
+        import starlette  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError as e:
+        raise UserError(f"the studio needs the optional packages: pip install 'cgp[studio]' ({e})") from None
+    if args.sequence and not Path(args.sequence).exists():
+        raise UserError(f"{args.sequence}: no such file")
+    if args.mesh and not Path(args.mesh).exists():
+        raise UserError(f"{args.mesh}: no such mesh file")
+    folders = args.folder or None
+    for f in folders or ():
+        if not Path(f).is_dir():
+            raise UserError(f"{f}: no such folder")
+
+    def ready(url):
+        print(f"cgp studio: {url} (Ctrl-C to stop)", flush=True)
+    serve(args.sequence, mesh=args.mesh, port=args.port, folders=folders, ready=ready)
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------ parser
 
 def build_parser() -> argparse.ArgumentParser:
@@ -320,6 +343,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("info", "describe a sequence or style file", cmd_info)
     p.add_argument("file")
+
+    p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",
+            cmd_studio)
+    p.add_argument("sequence", nargs="?", help="sequence file (.npz .c3d .csv); default: the built-in sample")
+    p.add_argument("--mesh", help="rest mesh (.obj) for a marker-only sequence; markers attach to the nearest vertex")
+    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--folder", action="append", help="a folder the page may open and save files in "
+                   "(repeatable; default: the sequence's folder, else the current folder)")
     return parser
 
 

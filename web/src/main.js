@@ -1,0 +1,653 @@
+// cgp studio page: three.js viewer + marker dragging + timeline, talking to the server over one WebSocket.
+// Vertex and marker arrays travel as binary messages (see python/cgp/studio/protocol.py).
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+
+const $ = (id) => document.getElementById(id);
+const REGION_COLOURS = [0xe6554a, 0x4aa3e6, 0x5fc46a, 0xe6c14a, 0xc06ae6, 0x4ae6d2, 0xe68a4a, 0x9aa0aa];
+const DTYPES = { float32: Float32Array, int32: Int32Array, uint32: Uint32Array, uint8: Uint8Array };
+
+// ------------------------------------------------------------------------------------------ connection
+class Connection {
+  constructor(url) {
+    this.pending = new Map();
+    this.nextId = 1;
+    this.ws = new WebSocket(url);
+    this.ws.binaryType = "arraybuffer";
+    this.opened = new Promise((res, rej) => {
+      this.ws.onopen = () => res();
+      this.ws.onerror = () => rej(new Error("cannot connect to the studio server"));
+    });
+    this.ws.onmessage = (ev) => this.onMessage(ev.data);
+    this.ws.onclose = () => {
+      for (const p of this.pending.values()) p.reject(new Error("the connection to the server closed"));
+      this.pending.clear();
+      setStatus("disconnected from the server: reload the page after restarting `cgp studio`", true);
+    };
+  }
+  static parse(buf) {
+    const n = new DataView(buf).getUint32(0, true);
+    const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
+    const base = 4 + n;
+    const arrays = {};
+    for (const b of header.buffers || []) {
+      const T = DTYPES[b.dtype];
+      arrays[b.name] = new T(buf, base + b.offset, b.nbytes / T.BYTES_PER_ELEMENT);
+      arrays[b.name].shape = b.shape;
+    }
+    return { header, arrays };
+  }
+  onMessage(data) {
+    if (!(data instanceof ArrayBuffer)) return;
+    const msg = Connection.parse(data);
+    const h = msg.header;
+    const p = this.pending.get(h.id);
+    if (h.progress) { if (p && p.onProgress) p.onProgress(h.progress); return; }
+    if (!p) { if (h.error) setStatus(h.error, true); return; }
+    this.pending.delete(h.id);
+    if (h.error) { const e = new Error(h.error); e.kind = h.kind; p.reject(e); } else p.resolve(msg);
+  }
+  request(op, args = {}, onProgress = null) {
+    const id = this.nextId++;
+    return new Promise((resolve, reject) => {
+      this.pending.set(id, { resolve, reject, onProgress });
+      this.ws.send(JSON.stringify({ id, op, ...args }));
+    });
+  }
+  raw(text) { this.ws.send(text); }  // for the tests: a malformed message
+}
+
+// ------------------------------------------------------------------------------------------ state
+const S = {
+  scene: null, frame: 0, edits: new Map(), result: null, resultVersion: -1, confidence: null,
+  recommended: [], version: 0, canUndo: false, canRedo: false, playing: false, busy: false,
+  drag: null, lastDrag: null, timings: { local: [], server: [] }, errors: [], ready: false,
+};
+
+let conn, renderer, camera, controls, scene3, editedMesh, originalMesh, markerMesh, geomE, geomO;
+let restMarkers;            // Float32Array M*3: rest[mv]
+let shown;                  // Float32Array M*3: the markers shown for the current frame
+const tmpObj = new THREE.Object3D();
+
+function setStatus(text, error = false) {
+  const el = $("status");
+  el.textContent = text;
+  el.classList.toggle("error", error);
+  if (error) S.errors.push(text);
+}
+
+// ------------------------------------------------------------------------------------------ geometry
+function framesMarkers(f) {
+  const sc = S.scene, M = sc.n_markers;
+  if (S.edits.has(f)) return S.edits.get(f);
+  const src = S.result || sc.markers;
+  return src.subarray(f * M * 3, (f + 1) * M * 3);
+}
+function originalMarkers(f) {
+  const M = S.scene.n_markers;
+  return S.scene.markers.subarray(f * M * 3, (f + 1) * M * 3);
+}
+
+// vertices = rest + W (markers - rest[mv]): the marker deformer's basis, applied on the page.
+function meshFromMarkers(markers, out) {
+  const sc = S.scene, W = sc.basis, rest = sc.rest, M = sc.n_markers, n = rest.length / 3;
+  const d = new Float32Array(M * 3);
+  for (let j = 0; j < M * 3; j++) d[j] = markers[j] - restMarkers[j];
+  for (let k = 0; k < n; k++) {
+    let x = rest[3 * k], y = rest[3 * k + 1], z = rest[3 * k + 2];
+    const row = k * M;
+    for (let j = 0; j < M; j++) {
+      const w = W[row + j];
+      if (w !== 0) { x += w * d[3 * j]; y += w * d[3 * j + 1]; z += w * d[3 * j + 2]; }
+    }
+    out[3 * k] = x; out[3 * k + 1] = y; out[3 * k + 2] = z;
+  }
+  return out;
+}
+
+function makeMesh(colour, opts = {}) {
+  const sc = S.scene;
+  const g = new THREE.BufferGeometry();
+  g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(sc.rest), 3));
+  g.setIndex(new THREE.BufferAttribute(sc.faces, 1));
+  g.computeVertexNormals();
+  const m = new THREE.MeshStandardMaterial({ color: colour, roughness: 0.65, metalness: 0.0,
+    side: THREE.DoubleSide, ...opts });
+  return [new THREE.Mesh(g, m), g];
+}
+
+function buildScene(msg) {
+  const h = msg.header, a = msg.arrays;
+  if (scene3) { scene3.clear(); }
+  S.scene = { ...h, markers: a.markers, rest: a.rest, faces: a.faces, mv: a.marker_vertices, basis: a.basis,
+    regions: a.marker_regions };
+  S.edits = new Map();
+  h.edited.forEach((f, k) => S.edits.set(f, a.edit_markers.slice(k * h.n_markers * 3, (k + 1) * h.n_markers * 3)));
+  S.result = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
+  applyState(h);
+  const M = h.n_markers;
+  restMarkers = new Float32Array(M * 3);
+  if (h.has_mesh) {
+    for (let j = 0; j < M; j++) for (let c = 0; c < 3; c++) restMarkers[3 * j + c] = a.rest[3 * a.marker_vertices[j] + c];
+  }
+  scene3.add(new THREE.HemisphereLight(0xffffff, 0x404050, 1.6));
+  const key = new THREE.DirectionalLight(0xffffff, 1.6); key.position.set(80, 120, 200); scene3.add(key);
+  const fill = new THREE.DirectionalLight(0xbfd4ff, 0.6); fill.position.set(-150, -40, 80); scene3.add(fill);
+  if (h.has_mesh) {
+    [editedMesh, geomE] = makeMesh(0xd9b8a0);
+    [originalMesh, geomO] = makeMesh(0x9aa3ad);
+    scene3.add(editedMesh); scene3.add(originalMesh);
+  } else { editedMesh = originalMesh = null; }
+  const sphere = new THREE.SphereGeometry(1, 12, 8);
+  markerMesh = new THREE.InstancedMesh(sphere, new THREE.MeshBasicMaterial({ depthTest: false }), M);
+  markerMesh.renderOrder = 2;
+  for (let j = 0; j < M; j++) {
+    const r = a.marker_regions[j];
+    markerMesh.setColorAt(j, new THREE.Color(r >= 0 ? REGION_COLOURS[r % REGION_COLOURS.length] : 0xaaaaaa));
+  }
+  scene3.add(markerMesh);
+  // size markers and camera to the face
+  const box = new THREE.Box3().setFromArray(h.has_mesh ? a.rest : a.markers.subarray(0, M * 3));
+  S.bounds = box;
+  S.markerRadius = Math.max(box.getSize(new THREE.Vector3()).length() * 0.006, 1e-6);
+  resetView();
+  // legend, constraint panel
+  $("legend").innerHTML = h.region_names.map((r, k) =>
+    `<span><i style="background:#${REGION_COLOURS[k % REGION_COLOURS.length].toString(16).padStart(6, "0")}"></i>${r}</span>`).join("");
+  $("c-regions").innerHTML = h.region_names.map((r) => `<label><input type="checkbox" data-region="${r}"> ${r}</label>`).join("");
+  $("c-end").value = h.n_frames; $("c-start").max = h.n_frames - 1; $("c-end").max = h.n_frames;
+  buildSliders(h);
+  $("scrub").max = h.n_frames - 1;
+  $("name").textContent = `${h.name}: ${h.n_frames} frames, ${M} markers, ${h.fps} fps` +
+    (h.has_mesh ? "" : " (no mesh: markers only)");
+  showFrame(S.frame);
+}
+
+function applyState(h) {
+  if (h.version !== undefined) S.version = h.version;
+  if (h.can_undo !== undefined) { S.canUndo = h.can_undo; S.canRedo = h.can_redo; }
+  if (h.edited) {
+    for (const f of [...S.edits.keys()]) if (!h.edited.includes(f)) S.edits.delete(f);
+  }
+  $("undo").disabled = !S.canUndo; $("redo").disabled = !S.canRedo;
+}
+
+function setMarkers(markers) {
+  const M = S.scene.n_markers, r = S.markerRadius;
+  for (let j = 0; j < M; j++) {
+    tmpObj.position.set(markers[3 * j], markers[3 * j + 1], markers[3 * j + 2]);
+    tmpObj.scale.setScalar(S.drag && S.drag.marker === j ? 1.6 * r : r);
+    tmpObj.updateMatrix();
+    markerMesh.setMatrixAt(j, tmpObj.matrix);
+  }
+  markerMesh.instanceMatrix.needsUpdate = true;
+  markerMesh.computeBoundingSphere();
+}
+
+function setVertices(geom, verts) {
+  const pos = geom.attributes.position;
+  pos.array.set(verts);
+  pos.needsUpdate = true;
+  geom.computeVertexNormals();
+  geom.computeBoundingSphere();
+}
+
+function layoutMeshes() {
+  const mode = $("view-mode").value;
+  if (!editedMesh) return;
+  const width = S.bounds.max.x - S.bounds.min.x;
+  originalMesh.visible = mode !== "edited";
+  originalMesh.position.x = mode === "side" ? -1.1 * width : 0;
+  const om = originalMesh.material;
+  om.transparent = mode === "overlay"; om.opacity = mode === "overlay" ? 0.35 : 1.0;
+  om.wireframe = mode === "overlay"; om.depthWrite = mode !== "overlay";
+  om.needsUpdate = true;
+}
+
+function showFrame(f) {
+  const sc = S.scene;
+  S.frame = f;
+  shown = new Float32Array(framesMarkers(f));
+  setMarkers(shown);
+  if (sc.has_mesh && sc.basis) {
+    setVertices(geomE, meshFromMarkers(shown, geomE.attributes.position.array));
+    if ($("view-mode").value !== "edited") setVertices(geomO, meshFromMarkers(originalMarkers(f), geomO.attributes.position.array));
+  }
+  layoutMeshes();
+  $("scrub").value = f;
+  $("frame-label").textContent = `frame ${f} / ${sc.n_frames - 1}` + (S.edits.has(f) ? " (edited)" : "");
+  $("reset-frame").disabled = !S.edits.has(f);
+  updateSliderValues();
+  drawStrip();
+  requestRender();
+}
+
+// ------------------------------------------------------------------------------------------ rendering
+let renderQueued = false;
+function requestRender() {
+  if (renderQueued) return;
+  renderQueued = true;
+  requestAnimationFrame(() => { renderQueued = false; render(); });
+}
+function render() {
+  resize();
+  renderer.render(scene3, camera);
+  S.rendered = (S.rendered || 0) + 1;
+}
+function resize() {
+  const c = renderer.domElement, w = c.clientWidth, h = c.clientHeight;
+  if (c.width !== Math.floor(w * renderer.getPixelRatio()) || c.height !== Math.floor(h * renderer.getPixelRatio())) {
+    renderer.setSize(w, h, false);
+    camera.aspect = w / Math.max(h, 1);
+    camera.updateProjectionMatrix();
+  }
+}
+function resetView() {
+  const box = S.bounds, c = box.getCenter(new THREE.Vector3()), size = box.getSize(new THREE.Vector3());
+  const mode = $("view-mode").value;
+  const span = Math.max(size.y, size.x * (mode === "side" ? 2.2 : 1));
+  if (mode === "side") c.x -= 0.55 * size.x;
+  camera.near = span * 0.01; camera.far = span * 50;
+  camera.position.set(c.x, c.y, c.z + span * 1.9);
+  camera.updateProjectionMatrix();
+  controls.target.copy(c);
+  controls.update();
+  requestRender();
+}
+
+// ------------------------------------------------------------------------------------------ picking and dragging
+function markerScreen(j) {
+  const rect = renderer.domElement.getBoundingClientRect();
+  const v = new THREE.Vector3(shown[3 * j], shown[3 * j + 1], shown[3 * j + 2]).project(camera);
+  return { x: rect.left + (v.x + 1) / 2 * rect.width, y: rect.top + (1 - v.y) / 2 * rect.height, z: v.z };
+}
+function pick(ev) {
+  let best = -1, bestD = 14 * 14;
+  for (let j = 0; j < S.scene.n_markers; j++) {
+    const p = markerScreen(j);
+    if (p.z > 1) continue;
+    const d = (p.x - ev.clientX) ** 2 + (p.y - ev.clientY) ** 2;
+    if (d < bestD) { bestD = d; best = j; }
+  }
+  return best;
+}
+function rayAt(ev) {
+  const rect = renderer.domElement.getBoundingClientRect();
+  const ndc = new THREE.Vector2((ev.clientX - rect.left) / rect.width * 2 - 1, -((ev.clientY - rect.top) / rect.height) * 2 + 1);
+  const rc = new THREE.Raycaster();
+  rc.setFromCamera(ndc, camera);
+  return rc.ray;
+}
+
+async function onPointerDown(ev) {
+  if (ev.button !== 0 || !S.scene || S.busy) return;
+  const j = pick(ev);
+  if (j < 0) return;
+  ev.preventDefault(); ev.stopImmediatePropagation();
+  controls.enabled = false;
+  renderer.domElement.setPointerCapture(ev.pointerId);
+  const start = new THREE.Vector3(shown[3 * j], shown[3 * j + 1], shown[3 * j + 2]);
+  const normal = camera.getWorldDirection(new THREE.Vector3()).negate();
+  const follow = $("follow").value || null;
+  const drag = { marker: j, frame: S.frame, start, plane: new THREE.Plane().setFromNormalAndCoplanarPoint(normal, start),
+    follow, path: $("drag-path").value, offset: [0, 0, 0], baseMarkers: new Float32Array(shown),
+    baseVerts: S.scene.has_mesh ? new Float32Array(geomE.attributes.position.array) : null,
+    coeffs: null, dir: null, inflight: false, queued: null, moves: 0, ready: null };
+  S.drag = drag;
+  // the follow coefficients (one request per drag), then the vertex direction v = W c for the local path
+  drag.ready = conn.request("follow", { frame: drag.frame, marker: j, follow }).then((m) => {
+    drag.coeffs = m.arrays.coeffs;
+    if (S.scene.has_mesh && S.scene.basis) {
+      const W = S.scene.basis, M = S.scene.n_markers, n = W.length / M, c = drag.coeffs;
+      const v = new Float32Array(n);
+      for (let k = 0; k < n; k++) { let s = 0; const row = k * M; for (let i = 0; i < M; i++) s += W[row + i] * c[i]; v[k] = s; }
+      drag.dir = v;
+    }
+    if (drag.pendingMove) updateDrag(drag);
+  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; });
+  setMarkers(shown);
+  requestRender();
+}
+
+function onPointerMove(ev) {
+  const drag = S.drag;
+  if (!drag) return;
+  const hit = rayAt(ev).intersectPlane(drag.plane, new THREE.Vector3());
+  if (!hit) return;
+  hit.sub(drag.start);
+  drag.offset = [hit.x, hit.y, hit.z];
+  if (!drag.coeffs) { drag.pendingMove = true; return; }
+  updateDrag(drag);
+}
+
+function updateDrag(drag) {
+  drag.pendingMove = false;
+  drag.moves++;
+  if (drag.path === "local" || !S.scene.has_mesh) localUpdate(drag);
+  else serverUpdate(drag);
+}
+
+// Local path: markers = base + c (x) offset, vertices = base + (W c) (x) offset: O(n) per move.
+function localUpdate(drag) {
+  const t0 = performance.now();
+  const [ox, oy, oz] = drag.offset, c = drag.coeffs, M = S.scene.n_markers;
+  for (let j = 0; j < M; j++) {
+    shown[3 * j] = drag.baseMarkers[3 * j] + c[j] * ox;
+    shown[3 * j + 1] = drag.baseMarkers[3 * j + 1] + c[j] * oy;
+    shown[3 * j + 2] = drag.baseMarkers[3 * j + 2] + c[j] * oz;
+  }
+  setMarkers(shown);
+  if (drag.dir) {
+    const pos = geomE.attributes.position.array, b = drag.baseVerts, v = drag.dir, n = v.length;
+    for (let k = 0; k < n; k++) {
+      pos[3 * k] = b[3 * k] + v[k] * ox; pos[3 * k + 1] = b[3 * k + 1] + v[k] * oy; pos[3 * k + 2] = b[3 * k + 2] + v[k] * oz;
+    }
+    geomE.attributes.position.needsUpdate = true;
+    geomE.computeVertexNormals();
+  }
+  render();
+  S.timings.local.push(performance.now() - t0);
+}
+
+// Server path: one request per move (at most one in flight; the latest offset wins).
+function serverUpdate(drag) {
+  if (drag.inflight) { drag.queued = drag.offset.slice(); return; }
+  drag.inflight = true;
+  const t0 = performance.now();
+  const offset = drag.offset.slice();
+  drag.lastServer = conn.request("preview", { frame: drag.frame, marker: drag.marker, follow: drag.follow, offset })
+    .then((m) => {
+      if (S.drag !== drag && !drag.finishing) return;
+      shown.set(m.arrays.markers);
+      setMarkers(shown);
+      setVertices(geomE, m.arrays.vertices);
+      render();
+      S.timings.server.push(performance.now() - t0);
+    }).catch((e) => setStatus(e.message, true)).finally(() => {
+      drag.inflight = false;
+      if (drag.queued && S.drag === drag) { drag.offset = drag.queued; drag.queued = null; serverUpdate(drag); }
+    });
+}
+
+async function onPointerUp(ev) {
+  const drag = S.drag;
+  if (!drag) return;
+  S.drag = null;
+  drag.finishing = true;
+  controls.enabled = true;
+  try {
+    await drag.ready;
+    if (drag.lastServer) await drag.lastServer;
+    const [ox, oy, oz] = drag.offset;
+    if (ox === 0 && oy === 0 && oz === 0) { showFrame(drag.frame); return; }
+    const m = await conn.request("drag", { frame: drag.frame, marker: drag.marker, follow: drag.follow, offset: drag.offset });
+    S.edits.set(drag.frame, new Float32Array(m.arrays.markers));
+    applyState(m.header);
+    S.lastDrag = { marker: drag.marker, frame: drag.frame, follow: drag.follow, offset: drag.offset,
+      before: Array.from(drag.baseMarkers), beforeVerts: drag.baseVerts ? Array.from(drag.baseVerts) : null,
+      coeffs: Array.from(drag.coeffs), moves: drag.moves };
+    setStatus(`frame ${drag.frame}: ${S.scene.marker_names[drag.marker]} moved by ` +
+      `${Math.hypot(ox, oy, oz).toFixed(2)} ${S.scene.units}; ${S.edits.size} edited frame(s)`);
+  } catch (e) { setStatus(e.message, true); }
+  showFrame(drag.frame);
+  refreshRecommended();
+}
+
+// ------------------------------------------------------------------------------------------ timeline
+function drawStrip() {
+  const cv = $("strip"), sc = S.scene;
+  if (!sc) return;
+  const w = cv.clientWidth, h = cv.clientHeight;
+  if (cv.width !== w) cv.width = w;
+  cv.height = h;
+  const g = cv.getContext("2d"), F = sc.n_frames, x = (f) => (f + 0.5) / F * w;
+  g.fillStyle = "#1a1c20"; g.fillRect(0, 0, w, h);
+  if (S.confidence) {
+    for (let f = 0; f < F; f++) {
+      const c = S.confidence[f];
+      g.fillStyle = c < 0.5 ? `rgb(${230},${Math.round(90 + 200 * c)},${60})` : `rgb(${Math.round(230 - 300 * (c - 0.5))},${200},${90})`;
+      g.fillRect(Math.floor(f / F * w), 12, Math.ceil(w / F) + 1, 12);
+    }
+  } else {
+    g.fillStyle = "#555"; g.font = "10px sans-serif"; g.fillText("confidence: learn and apply to see it", 4, 22);
+  }
+  g.fillStyle = "#f0a030";
+  for (const f of S.recommended) g.fillRect(x(f) - 2, 0, 4, 10);
+  g.fillStyle = "#5aa0ff";
+  for (const f of S.edits.keys()) { g.beginPath(); g.moveTo(x(f) - 4, h); g.lineTo(x(f) + 4, h); g.lineTo(x(f), h - 9); g.fill(); }
+  g.fillStyle = "#fff"; g.fillRect(x(S.frame) - 1, 0, 2, h);
+}
+
+let playTimer = null;
+function togglePlay() {
+  S.playing = !S.playing;
+  $("play").textContent = S.playing ? "Pause" : "Play";
+  if (!S.playing) { if (playTimer) cancelAnimationFrame(playTimer); return; }
+  const t0 = performance.now(), f0 = S.frame, fps = S.scene.fps, F = S.scene.n_frames;
+  const step = (t) => {
+    if (!S.playing) return;
+    const f = (f0 + Math.floor((t - t0) / 1000 * fps)) % F;
+    if (f !== S.frame && !S.drag) showFrame(f);
+    playTimer = requestAnimationFrame(step);
+  };
+  playTimer = requestAnimationFrame(step);
+}
+
+async function refreshRecommended() {
+  try {
+    const m = await conn.request("recommend", { k: 4 });
+    S.recommended = m.header.frames;
+    drawStrip();
+  } catch (e) { setStatus(e.message, true); }
+}
+
+// ------------------------------------------------------------------------------------------ constraints
+const SLIDERS = [
+  { type: "MouthWidth", label: "mouth width", roles: ["mouth_corner_left", "mouth_corner_right"] },
+  { type: "MouthHeight", label: "mouth height", roles: ["upper_lip_inner", "lower_lip_inner"] },
+  { type: "EyeOpenness", side: "left", label: "left eye openness", roles: ["eye_upper_left", "eye_lower_left"] },
+  { type: "EyeOpenness", side: "right", label: "right eye openness", roles: ["eye_upper_right", "eye_lower_right"] },
+];
+function buildSliders(h) {
+  const names = h.marker_names;
+  const html = [];
+  SLIDERS.forEach((s, k) => {
+    s.idx = s.roles.map((r) => names.indexOf(h.roles[r]));
+    if (s.idx.some((i) => i < 0)) return;
+    html.push(`<div class="slider"><label><input type="checkbox" id="s-on-${k}"> ${s.label}</label>` +
+      `<input type="range" id="s-${k}" min="0.5" max="1.5" step="0.01" value="1">` +
+      `<output id="s-out-${k}"></output></div>`);
+  });
+  $("c-sliders").innerHTML = html.join("");
+  SLIDERS.forEach((s, k) => { const el = $(`s-${k}`); if (el) el.oninput = () => { $(`s-on-${k}`).checked = true; updateSliderValues(); }; });
+}
+function updateSliderValues() {
+  if (!shown) return;
+  SLIDERS.forEach((s, k) => {
+    const out = $(`s-out-${k}`);
+    if (!out) return;
+    const [a, b] = s.idx;
+    const d = Math.hypot(shown[3 * a] - shown[3 * b], shown[3 * a + 1] - shown[3 * b + 1], shown[3 * a + 2] - shown[3 * b + 2]);
+    const sc = parseFloat($(`s-${k}`).value);
+    out.textContent = `${d.toFixed(1)} ${S.scene.units} ×${sc.toFixed(2)}`;
+  });
+}
+function constraints() {
+  const out = [];
+  if ($("c-speech").checked) out.push({ type: "KeepSpeech" });
+  if ($("c-expression").checked) out.push({ type: "KeepExpression" });
+  const regions = [...document.querySelectorAll("#c-regions input:checked")].map((e) => e.dataset.region);
+  if (regions.length) out.push({ type: "Regions", regions });
+  if ($("c-timeline").checked) {
+    out.push({ type: "Timeline", start: parseInt($("c-start").value, 10), end: parseInt($("c-end").value, 10),
+      ease: parseInt($("c-ease").value, 10) });
+  }
+  SLIDERS.forEach((s, k) => {
+    const on = $(`s-on-${k}`);
+    if (!on || !on.checked) return;
+    const c = { type: s.type, scale: parseFloat($(`s-${k}`).value) };
+    if (s.side) c.side = s.side;
+    out.push(c);
+  });
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------ actions
+function progressUI(p) {
+  $("progress-bar").style.width = `${Math.round(100 * p.fraction)}%`;
+  $("progress-text").textContent = p.stage;
+}
+async function withBusy(fn) {
+  if (S.busy) return;
+  S.busy = true;
+  document.querySelectorAll("#panel button").forEach((b) => { b.dataset.was = b.disabled; b.disabled = true; });
+  try { return await fn(); } catch (e) { setStatus(e.message, true); } finally {
+    S.busy = false;
+    document.querySelectorAll("#panel button").forEach((b) => { b.disabled = b.dataset.was === "true"; });
+    applyState({});
+    $("reset-frame").disabled = !S.edits.has(S.frame);
+  }
+}
+function takeResult(m) {
+  S.result = new Float32Array(m.arrays.result);
+  S.confidence = new Float32Array(m.arrays.confidence);
+  S.resultVersion = m.header.version;
+  if (m.header.recommended) S.recommended = m.header.recommended;
+  applyState(m.header);
+}
+async function learnAndApply() {
+  return withBusy(async () => {
+    progressUI({ stage: "sending", fraction: 0.01 });
+    const t0 = performance.now();
+    const m = await conn.request("apply", { constraints: constraints() }, progressUI);
+    takeResult(m);
+    const s = m.header.seconds || {};
+    S.lastApplyMs = performance.now() - t0;
+    $("timings").textContent = `learn ${(1000 * s.learn).toFixed(0)} ms, apply ${(1000 * s.apply).toFixed(0)} ms, ` +
+      `round trip ${S.lastApplyMs.toFixed(0)} ms`;
+    if ($("view-mode").value === "edited") $("view-mode").value = "side";
+    resetView();
+    showFrame(S.frame);
+    setStatus(`applied to ${S.scene.n_frames} frames from ${S.edits.size} edited frames`);
+    return m.header;
+  });
+}
+async function frameOp(op, args) {
+  return withBusy(async () => {
+    const m = await conn.request(op, args);
+    const f = m.header.frame;
+    applyState(m.header);
+    if (m.header.edited.includes(f)) S.edits.set(f, new Float32Array(m.arrays.markers)); else S.edits.delete(f);
+    showFrame(f);
+    setStatus(`${op}: frame ${f}`);
+  });
+}
+async function fileOp(op, args) {
+  return withBusy(async () => {
+    const m = await conn.request(op, args);
+    setStatus(`${op === "export" ? "exported" : "saved"} ${m.header.path}`);
+    await refreshFiles();
+    return m.header.path;
+  });
+}
+async function refreshFiles() {
+  const m = await conn.request("files");
+  $("folders").textContent = `folders: ${m.header.folders.join(", ")}`;
+  $("seq-files").innerHTML = m.header.sequences.map((p) => `<option>${p}</option>`).join("");
+  $("style-files").innerHTML = `<option value="">(style learnt here)</option>` +
+    m.header.styles.map((p) => `<option>${p}</option>`).join("");
+}
+async function loadSequence(path) {
+  return withBusy(async () => {
+    const m = await conn.request("load", { path });
+    S.frame = 0;
+    buildScene(m);
+    await refreshRecommended();
+    setStatus(`opened ${m.header.name}`);
+  });
+}
+async function applyStyle(path) {
+  return withBusy(async () => {
+    const m = await conn.request("apply_style", { path: path || null, constraints: constraints() }, progressUI);
+    takeResult(m);
+    if ($("view-mode").value === "edited") $("view-mode").value = "side";
+    resetView();
+    showFrame(S.frame);
+    setStatus(`style applied to ${S.scene.n_frames} frames`);
+  });
+}
+
+// ------------------------------------------------------------------------------------------ start
+async function main() {
+  const canvas = $("gl");
+  renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+  renderer.setClearColor(0x2a2d33);
+  scene3 = new THREE.Scene();
+  camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1000);
+  controls = new OrbitControls(camera, canvas);
+  controls.addEventListener("change", requestRender);
+  canvas.addEventListener("pointerdown", onPointerDown, { capture: true });
+  canvas.addEventListener("pointermove", onPointerMove);
+  canvas.addEventListener("pointerup", onPointerUp);
+  canvas.addEventListener("pointercancel", onPointerUp);
+  window.addEventListener("resize", () => { requestRender(); drawStrip(); });
+
+  $("reset-view").onclick = resetView;
+  $("view-mode").onchange = () => { resetView(); showFrame(S.frame); };
+  $("scrub").oninput = (e) => showFrame(parseInt(e.target.value, 10));
+  $("strip").onclick = (e) => {
+    const r = e.target.getBoundingClientRect();
+    showFrame(Math.max(0, Math.min(S.scene.n_frames - 1, Math.floor((e.clientX - r.left) / r.width * S.scene.n_frames))));
+  };
+  $("play").onclick = togglePlay;
+  $("undo").onclick = () => frameOp("undo");
+  $("redo").onclick = () => frameOp("redo");
+  $("reset-frame").onclick = () => frameOp("reset", { frame: S.frame });
+  $("learn").onclick = learnAndApply;
+  $("export-npz").onclick = () => fileOp("export", { path: $("path").value.replace(/\.[^./]*$/, "") + ".npz" });
+  $("export-glb").onclick = () => fileOp("export", { path: $("path").value.replace(/\.[^./]*$/, "") + ".glb" });
+  $("save-style").onclick = () => fileOp("save_style", { path: $("path").value.replace(/\.[^./]*$/, "") + ".cgp" });
+  $("load-seq").onclick = () => loadSequence($("seq-files").value);
+  $("apply-style").onclick = () => applyStyle($("style-files").value);
+  window.addEventListener("keydown", (e) => {
+    if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
+    if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "z") { e.preventDefault(); frameOp(e.shiftKey ? "redo" : "undo"); }
+    else if (e.key === " ") { e.preventDefault(); togglePlay(); }
+    else if (e.key === "r" || e.key === "R") resetView();
+    else if (e.key === "ArrowRight") showFrame(Math.min(S.scene.n_frames - 1, S.frame + 1));
+    else if (e.key === "ArrowLeft") showFrame(Math.max(0, S.frame - 1));
+  });
+
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  conn = new Connection(`${proto}//${location.host}/ws`);
+  await conn.opened;
+  setStatus("loading the sequence…");
+  const m = await conn.request("scene");
+  buildScene(m);
+  await Promise.all([refreshRecommended(), refreshFiles()]);
+  setStatus(`ready: drag a marker to edit frame ${S.frame}`);
+  S.ready = true;
+}
+
+// Debug and test hooks: the page's state, read by tests/python/test_studio.py and bench/bench_studio.py.
+window.__studio = {
+  S,
+  get ready() { return S.ready; },
+  request: (op, args) => conn.request(op, args).then((m) => ({ header: m.header,
+    arrays: Object.fromEntries(Object.entries(m.arrays).map(([k, v]) => [k, Array.from(v)])) })),
+  raw: (text) => conn.raw(text),
+  showFrame, learnAndApply, loadSequence, applyStyle,
+  exportTo: (path) => fileOp("export", { path }),
+  saveStyle: (path) => fileOp("save_style", { path }),
+  markerScreen: (j) => markerScreen(j),
+  marker: (j) => Array.from(shown.subarray(3 * j, 3 * j + 3)),
+  vertices: () => (geomE ? Array.from(geomE.attributes.position.array) : null),
+  frameMarkers: (f) => Array.from(framesMarkers(f)),
+  setFollow: (v) => { $("follow").value = v || ""; },
+  setPath: (v) => { $("drag-path").value = v; },
+  setView: (v) => { $("view-mode").value = v; resetView(); showFrame(S.frame); },
+  resetView,
+};
+
+main().catch((e) => setStatus(`start-up failed: ${e.message}`, true));
