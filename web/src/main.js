@@ -580,7 +580,7 @@ async function applyStyle(path) {
 // ------------------------------------------------------------------------------------------ start
 async function main() {
   const canvas = $("gl");
-  renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+  renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
   renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
   renderer.setClearColor(0x2a2d33);
   scene3 = new THREE.Scene();
@@ -648,6 +648,8 @@ window.__studio = {
   setPath: (v) => { $("drag-path").value = v; },
   setView: (v) => { $("view-mode").value = v; resetView(); showFrame(S.frame); },
   resetView,
+  camera: () => ({ position: camera.position.toArray(), direction: camera.getWorldDirection(new THREE.Vector3()).toArray(),
+    fov: camera.fov, height: renderer.domElement.getBoundingClientRect().height }),
 };
 
 main().catch((e) => setStatus(`start-up failed: ${e.message}`, true));

@@ -1,0 +1,408 @@
+"""cgp studio: the server's session logic (no browser), then the real page in Debian's chromium driven by
+Playwright against the real server on a loopback port. Screenshots go to tests/output/studio/."""
+
+import importlib.util
+import json
+import os
+import pathlib
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp.errors import InvalidArgumentError, StateError
+
+pytest.importorskip("starlette", reason="the studio needs starlette (pip install 'cgp[studio]')")
+pytest.importorskip("uvicorn", reason="the studio needs uvicorn (pip install 'cgp[studio]')")
+from cgp.studio import Folders, StudioSession, create_app, sequence_factory  # noqa: E402
+from cgp.studio.protocol import pack, unpack  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+OUTPUT = REPO / "tests" / "output" / "studio"
+STATIC = REPO / "python" / "cgp" / "studio" / "static" / "app.js"
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+FRAMES = 200
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return cgp.sample.sequence(0, FRAMES)
+
+
+def _region_follow_reference(seq, base, i, offset):
+    """Independent reference of a region-follow drag: a thin-shell solve (mode="solve") with the dragged
+    marker and every marker of the other regions as handles, the dragged one moved by `offset`."""
+    lay = seq.layout
+    M = seq.n_markers
+    handles = sorted({i} | {j for j in range(M) if lay.regions[j] != lay.regions[i]})
+    mv = seq.marker_vertices
+    d = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, mv[handles], mode="solve")
+    off = np.zeros((len(handles), 3))
+    off[handles.index(i)] = offset
+    disp = d.deform(seq.rest_vertices[mv[handles]] + off) - seq.rest_vertices
+    out = base + disp[mv]
+    out[handles] = base[handles] + off
+    return out
+
+
+def _mesh_reference(seq, markers):
+    d = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices, mode="solve")
+    return d.deform(markers)
+
+
+# ------------------------------------------------------------------------------------------ without a browser
+
+def test_protocol_round_trip(rng):
+    a = rng.standard_normal((7, 3)).astype(np.float32)
+    b = np.arange(5, dtype=np.uint32)
+    msg = pack({"id": 3, "op": "x"}, {"a": a, "b": b})
+    n = int.from_bytes(msg[:4], "little")
+    assert (4 + n) % 8 == 0
+    h, arrs = unpack(msg)
+    assert h["id"] == 3 and h["op"] == "x"
+    np.testing.assert_array_equal(arrs["a"], a)
+    np.testing.assert_array_equal(arrs["b"], b)
+    assert all(buf["offset"] % 8 == 0 for buf in h["buffers"])
+
+
+def test_session_drag_undo_redo_and_bad_input(seq, tmp_path):
+    s = StudioSession(seq, Folders([tmp_path]))
+    i = seq.layout.index("mouth_corner_L")
+    off = np.array([1.5, -0.5, 0.25])
+    h, bufs = s.handle({"op": "drag", "frame": 10, "marker": i, "offset": off.tolist(), "follow": "region"})
+    expected = _region_follow_reference(seq, seq.markers[10], i, off)
+    np.testing.assert_allclose(s.edit_session.edits[10], expected, atol=1e-6)
+    np.testing.assert_allclose(bufs["markers"], expected, atol=1e-4)
+    # the server preview equals the committed drag, and its mesh the marker deformer's mesh
+    _, pv = s.handle({"op": "preview", "frame": 11, "marker": i, "offset": off.tolist(), "follow": "region"})
+    np.testing.assert_allclose(pv["markers"], _region_follow_reference(seq, seq.markers[11], i, off), atol=1e-4)
+    np.testing.assert_allclose(pv["vertices"], _mesh_reference(seq, pv["markers"].astype(np.float64)), atol=1e-3)
+    assert 11 not in s.edit_session.edits  # a preview records nothing
+    s.handle({"op": "reset", "frame": 10})
+    assert s.edit_session.edits == {}
+    s.handle({"op": "undo"})
+    np.testing.assert_allclose(s.edit_session.edits[10], expected)
+    s.handle({"op": "undo"})
+    assert s.edit_session.edits == {}
+    with pytest.raises(StateError, match="undo"):
+        s.handle({"op": "undo"})
+    s.handle({"op": "redo"})
+    assert list(s.edit_session.edits) == [10]
+    before = s.edit_session.edits
+    bad = [({"op": "nope"}, "op"), ({"op": "drag", "frame": FRAMES, "marker": 0, "offset": [0, 0, 0]}, "frame"),
+           ({"op": "drag", "frame": 0, "marker": -1, "offset": [0, 0, 0]}, "marker"),
+           ({"op": "drag", "frame": 0, "marker": 0, "offset": [0, "a", 0]}, "offset"),
+           ({"op": "drag", "frame": 0, "marker": 0, "offset": [0, float("nan"), 0]}, "offset"),
+           ({"op": "drag", "frame": 0, "marker": 0, "offset": [0, 0, 0], "follow": "x"}, "follow"),
+           ({"op": "apply", "constraints": [{"type": "Nope"}]}, "type"), ("[]", "object")]
+    for msg, word in bad:
+        with pytest.raises(InvalidArgumentError, match=word):
+            s.handle(msg)
+    assert {f: m.tolist() for f, m in s.edit_session.edits.items()} == {f: m.tolist() for f, m in before.items()}
+
+
+def test_session_refuses_files_outside_the_folders(seq, tmp_path):
+    inside = tmp_path / "in"
+    inside.mkdir()
+    s = StudioSession(seq, Folders([inside]))
+    for path in ("../out.npz", str(tmp_path / "out.npz"), "/etc/passwd.npz"):
+        with pytest.raises(PermissionError, match="outside"):
+            s.handle({"op": "export", "path": path})
+    os.symlink(tmp_path, inside / "link")
+    with pytest.raises(PermissionError, match="outside"):
+        s.handle({"op": "export", "path": "link/out.npz"})
+    with pytest.raises(InvalidArgumentError, match="expected one of"):
+        s.handle({"op": "export", "path": "out.txt"})
+    assert not list(tmp_path.glob("*.npz"))
+
+
+# ------------------------------------------------------------------------------------------ the real page
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    import uvicorn
+    folder = tmp_path_factory.mktemp("studio")
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    sock.close()
+    app = create_app(sequence_factory(None, None, FRAMES), [folder], "sample")
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    th = threading.Thread(target=srv.run, daemon=True)
+    th.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        assert th.is_alive() and time.monotonic() < deadline, "the studio server did not start"
+        time.sleep(0.02)
+    yield {"url": f"http://127.0.0.1:{port}/", "app": app, "folder": folder}
+    srv.should_exit = True
+    th.join(10)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (requirements-dev)")
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"{CHROMIUM} not found: install Debian's chromium package (make setup does)")
+    if not STATIC.exists():
+        pytest.skip("the studio page is not built: run make setup (npm ci && npm run build in web/)")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+class Page:
+    def __init__(self, browser, server):
+        self.server = server
+        self.page = browser.new_page(viewport={"width": 1200, "height": 800})
+        self.console = []
+        self.page.on("console", lambda m: self.console.append((m.type, m.text)))
+        self.page.on("pageerror", lambda e: self.console.append(("pageerror", str(e))))
+        self.page.goto(server["url"])
+        self.page.wait_for_function("window.__studio && window.__studio.ready", timeout=30000)
+
+    def js(self, expr, arg=None):
+        return self.page.evaluate(expr, arg)
+
+    def session(self) -> StudioSession:
+        sessions = list(self.server["app"].state.registry.sessions.values())
+        return sessions
+
+    def errors(self):
+        return [c for c in self.console if c[0] in ("error", "pageerror")]
+
+    def drag_marker(self, j, dx_px, dy_px, steps=8):
+        p = self.js(f"__studio.markerScreen({j})")
+        n = self.js("__studio.S.lastDragCount || 0")
+        self.js("__studio.S.lastDrag = null")
+        self.page.mouse.move(p["x"], p["y"])
+        self.page.mouse.down()
+        for k in range(1, steps + 1):
+            self.page.mouse.move(p["x"] + dx_px * k / steps, p["y"] + dy_px * k / steps)
+        self.page.mouse.up()
+        self.page.wait_for_function("__studio.S.lastDrag !== null")
+        return self.js("__studio.S.lastDrag"), n
+
+    def shot(self, name):
+        OUTPUT.mkdir(parents=True, exist_ok=True)
+        path = OUTPUT / name
+        self.page.screenshot(path=str(path))
+        return path
+
+    def close(self):
+        self.page.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    p = Page(browser, server)
+    yield p
+    p.close()
+
+
+def _session_of(server, before: set):
+    """The StudioSession the page opened (the one not in `before`)."""
+    sessions = server["app"].state.registry.sessions
+    new = [s for k, s in sessions.items() if k not in before]
+    assert len(new) == 1
+    return new[0]
+
+
+def test_page_loads_and_draws_the_mesh(page):
+    from PIL import Image
+    path = page.shot("loaded.png")
+    assert page.errors() == []
+    img = np.asarray(Image.open(path).convert("RGB"), dtype=np.int32)
+    view = img[60:700, 0:890]  # the 3-D view (the panel is on the right, the timeline below)
+    background = np.array([0x2a, 0x2d, 0x33])
+    differs = np.abs(view - background).sum(-1) > 30
+    assert differs.mean() > 0.15, f"only {differs.mean():.1%} of the view is not background"
+    # a shaded mesh, not a flat silhouette: many grey levels
+    assert len(np.unique(view[differs].sum(-1) // 8)) > 20
+    s = page.js("({F: __studio.S.scene.n_frames, M: __studio.S.scene.n_markers, basis: __studio.S.scene.basis.length,"
+                " n: __studio.S.scene.rest.length})")
+    assert s == {"F": FRAMES, "M": 90, "basis": s["n"] // 3 * 90, "n": s["n"]}
+
+
+@pytest.mark.parametrize("path", ["local", "server"])
+def test_mouse_drag_moves_marker_and_neighbours(browser, server, seq, path):
+    before = set(server["app"].state.registry.sessions)
+    page = Page(browser, server)
+    try:
+        session = _session_of(server, before)
+        i = seq.layout.index("mouth_corner_L")
+        page.js(f"__studio.setPath('{path}'); __studio.setFollow('region'); __studio.showFrame(30)")
+        cam = page.js("__studio.camera()")
+        marker0 = np.array(page.js(f"__studio.marker({i})"))
+        np.testing.assert_allclose(marker0, seq.markers[30, i], atol=1e-4)
+        d, _ = page.drag_marker(i, 0, -40)
+        page.shot(f"drag_{path}.png")
+        off = np.array(d["offset"])
+        # the offset: 40 px up on the plane through the marker facing the camera
+        depth = np.dot(marker0 - np.array(cam["position"]), np.array(cam["direction"]))
+        mm_per_px = 2 * depth * np.tan(np.radians(cam["fov"]) / 2) / cam["height"]
+        assert off[1] == pytest.approx(40 * mm_per_px, rel=0.03)
+        assert abs(off[0]) < 0.02 * off[1] and abs(off[2]) < 0.02 * off[1]
+        expected = _region_follow_reference(seq, seq.markers[30], i, off)
+        # the page shows the marker moved by the offset, its region following, others still
+        shown = np.array(page.js("__studio.frameMarkers(30)")).reshape(-1, 3)
+        np.testing.assert_allclose(shown, expected, atol=2e-3)
+        np.testing.assert_allclose(shown[i] - marker0, off, atol=2e-3)
+        # the mesh: the thin-shell deformation of the edited markers (independent solve)
+        verts = np.array(page.js("__studio.vertices()")).reshape(-1, 3)
+        ref = _mesh_reference(seq, expected)
+        np.testing.assert_allclose(verts, ref, atol=5e-3)
+        moved = np.linalg.norm(ref - _mesh_reference(seq, seq.markers[30]), axis=1)
+        near = np.linalg.norm(seq.rest_vertices - seq.rest_vertices[seq.marker_vertices[i]], axis=1) < 3.0
+        assert moved[near].min() > 0.3 * np.linalg.norm(off)
+        # the server recorded the editing pair
+        assert list(session.edit_session.edits) == [30]
+        np.testing.assert_allclose(session.edit_session.edits[30], expected, atol=2e-3)
+        assert page.errors() == []
+        key = "local" if path == "local" else "server"
+        assert len(page.js(f"__studio.S.timings.{key}")) >= 1
+    finally:
+        page.close()
+
+
+def test_learn_and_apply_changes_other_frames(browser, server, seq):
+    before = set(server["app"].state.registry.sessions)
+    page = Page(browser, server)
+    try:
+        session = _session_of(server, before)
+        page.js("__studio.setFollow('region')")
+        brow = seq.layout.index("brow_inner_L")
+        for f in (40, 150):
+            page.js(f"__studio.showFrame({f})")
+            page.drag_marker(brow, 0, -30)
+        assert sorted(session.edit_session.edits) == [40, 150]
+        page.page.click("#learn")
+        page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
+        page.js("__studio.showFrame(100)")
+        page.shot("applied_side_by_side.png")
+        result = np.array(page.js("Array.from(__studio.S.result)")).reshape(FRAMES, -1, 3)
+        conf = np.array(page.js("Array.from(__studio.S.confidence)"))
+        rec = page.js("__studio.S.recommended")
+        # other frames changed (brows raised), by what the library computes for the same editing pairs
+        others = [f for f in range(FRAMES) if f not in (40, 150)]
+        change = np.linalg.norm(result[others] - seq.markers[others], axis=2).max(axis=1)
+        assert (change > 0.1).mean() > 0.5
+        ref = cgp.EditSession(seq)
+        for f, m in session.edit_session.edits.items():
+            ref.edit(f, m)
+        r = ref.apply([])
+        np.testing.assert_allclose(result, r.markers, atol=1e-3)
+        np.testing.assert_allclose(conf, r.confidence, atol=1e-5)
+        assert conf.shape == (FRAMES,) and conf.min() >= 0 and conf.max() <= 1
+        assert conf[40] > 0.9 and conf[150] > 0.9
+        assert len(rec) == 4 and not set(rec) & {40, 150}
+        np.testing.assert_array_equal(rec, ref.recommend_keyframes(4))
+        # the strip shows the confidence (colours over many columns) and the recommended frames (orange)
+        strip = page.page.locator("#strip").screenshot()
+        from io import BytesIO
+
+        from PIL import Image
+        img = np.asarray(Image.open(BytesIO(strip)).convert("RGB"), dtype=np.int32)
+        band = img[img.shape[0] // 2]
+        assert len(np.unique(band // 16, axis=0)) >= 2
+        top = img[2]
+        orange = (np.abs(top - np.array([0xf0, 0xa0, 0x30])).sum(-1) < 60).sum()
+        assert orange >= 4
+        # undo/redo through the buttons
+        page.page.click("#undo")
+        page.page.wait_for_function("__studio.S.canRedo && !__studio.S.busy")
+        assert sorted(session.edit_session.edits) == [40]
+        page.page.click("#redo")
+        page.page.wait_for_function("!__studio.S.canRedo && !__studio.S.busy")
+        assert sorted(session.edit_session.edits) == [40, 150]
+        assert page.errors() == []
+    finally:
+        page.close()
+
+
+def test_export_load_and_bad_messages(browser, server, seq):
+    before = set(server["app"].state.registry.sessions)
+    page = Page(browser, server)
+    folder = server["folder"]
+    try:
+        session = _session_of(server, before)
+        page.js("__studio.setFollow(''); __studio.showFrame(12)")
+        page.drag_marker(seq.layout.index("chin_C"), 25, 0)
+        path = page.js("__studio.exportTo('take_edited.npz')")
+        assert path == str(folder / "take_edited.npz")
+        out = cgp.load_sequence(path)
+        assert out.n_frames == FRAMES and out.layout.names == seq.layout.names
+        np.testing.assert_allclose(out.markers[12], session.edit_session.edits[12])
+        np.testing.assert_array_equal(out.markers[:12], seq.markers[:12])
+        glb = page.js("__studio.exportTo('take_edited.glb')")
+        assert os.path.getsize(glb) > 1000
+        # refused: a file outside the opened folder; a malformed message; an unknown op. The page stays up.
+        page.js("__studio.exportTo('../escape.npz')")
+        page.page.wait_for_function("document.getElementById('status').textContent.includes('outside')")
+        assert not (folder.parent / "escape.npz").exists()
+        page.js("__studio.raw('this is not json')")
+        page.page.wait_for_function("document.getElementById('status').textContent.includes('malformed')")
+        err = page.js("__studio.request('frobnicate').then(() => 'ok', (e) => e.message)")
+        assert "unknown operation" in err
+        page.js("__studio.raw(JSON.stringify({id: 99, op: 'drag', frame: 'x'}))")
+        state = page.js("__studio.request('state')")
+        assert state["header"]["edited"] == [12]
+        # load another sequence (another face, same layout) and apply the style learnt here
+        page.page.click("#learn")
+        page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
+        other = cgp.sample.sequence(0, 120, face=cgp.sample.face(1))
+        other.save(folder / "other_face.npz")
+        page.js(f"__studio.loadSequence({json.dumps(str(folder / 'other_face.npz'))})")
+        page.page.wait_for_function("__studio.S.scene.n_frames === 120 && !__studio.S.busy")
+        page.js("__studio.applyStyle('')")
+        page.page.wait_for_function("__studio.S.result !== null && !__studio.S.busy", timeout=60000)
+        res = np.array(page.js("Array.from(__studio.S.result)")).reshape(120, -1, 3)
+        assert np.abs(res - other.markers).max() > 0.05
+        page.shot("other_face_styled.png")
+        assert page.errors() == []
+    finally:
+        page.close()
+
+
+def test_save_style(browser, server):
+    if importlib.util.find_spec("cgp.style_file") is None:
+        pytest.skip("StyleModel.save/load (cgp.style_file, moved into C on another branch) is not on this branch "
+                    "yet")
+    page = Page(browser, server)
+    try:
+        page.js("__studio.showFrame(5)")
+        page.drag_marker(0, 0, -20)
+        page.page.click("#learn")
+        page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
+        path = page.js("__studio.saveStyle('mine.cgp')")
+        style = cgp.StyleModel.load(path)
+        assert style.n_edits == 1
+    finally:
+        page.close()
+
+
+def test_pages_have_separate_sessions_freed_on_close(browser, server):
+    import urllib.request
+    health = server["url"] + "api/health"
+
+    def count():
+        return json.loads(urllib.request.urlopen(health).read())["sessions"]
+
+    a, b = Page(browser, server), Page(browser, server)
+    assert count() >= 2
+    a.js("__studio.setFollow(''); __studio.showFrame(3)")
+    a.drag_marker(5, 10, 0)
+    assert a.js("__studio.request('state')")["header"]["edited"] == [3]
+    assert b.js("__studio.request('state')")["header"]["edited"] == []
+    a.close()
+    b.close()
+    deadline = time.monotonic() + 10
+    while count() != 0:
+        assert time.monotonic() < deadline, "closing the pages did not free their sessions"
+        time.sleep(0.05)
