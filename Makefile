@@ -15,20 +15,34 @@ CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
 APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
                 libopenblas-dev clang libomp-14-dev \
-                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri
+                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
-PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
+PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'python/cgp/studio/static/*' 2>/dev/null) \
+               CMakeLists.txt pyproject.toml
+# The studio page: web/ bundled into python/cgp/studio/static/ (git-ignored), rebuilt when a source changed.
+WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
+WEB_OUT     := python/cgp/studio/static/app.js
 
-.PHONY: help setup demo test test-c test-asan test-fuzz test-embed test-python bench clean
+.PHONY: help setup demo studio test test-c test-asan test-fuzz test-embed test-python bench clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
 	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
 	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
 	@echo "make bench  run the benchmarks under bench/"
+	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
 
-setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install
+setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
+
+# npm ci && npm run build in web/, when a source changed or the bundle is missing.
+$(STAMPS)/web: $(WEB_SOURCES) $(if $(wildcard $(WEB_OUT)),,FORCE) | $(STAMPS)/apt
+	@command -v npm >/dev/null 2>&1 || { $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq nodejs npm; }
+	cd web && npm ci --no-audit --no-fund --loglevel=error && npm run build --silent
+	@mkdir -p $(STAMPS) && touch $@
+
+FORCE:
 
 $(STAMPS)/apt: Makefile
 	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
@@ -53,6 +67,9 @@ $(STAMPS)/install: $(STAMPS)/venv $(PKG_SOURCES)
 
 demo: setup
 	$(PY) examples/gp_demo.py
+
+studio: setup
+	$(VENV)/bin/cgp studio $(SEQ)
 
 $(BUILD)/build.ninja $(BUILD)/Makefile: CMakeLists.txt | $(STAMPS)/apt
 	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
