@@ -5,6 +5,8 @@ import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 
 const $ = (id) => document.getElementById(id);
 const REGION_COLOURS = [0xe6554a, 0x4aa3e6, 0x5fc46a, 0xe6c14a, 0xc06ae6, 0x4ae6d2, 0xe68a4a, 0x9aa0aa];
+// ?fast: no multisampling, half resolution, Lambert shading (for machines rendering WebGL in software).
+const FAST = new URLSearchParams(location.search).has("fast");
 const DTYPES = { float32: Float32Array, int32: Int32Array, uint32: Uint32Array, uint8: Uint8Array };
 
 // ------------------------------------------------------------------------------------------ connection
@@ -61,13 +63,14 @@ class Connection {
 const S = {
   scene: null, frame: 0, edits: new Map(), result: null, resultVersion: -1, confidence: null,
   recommended: [], version: 0, canUndo: false, canRedo: false, playing: false, busy: false,
-  drag: null, lastDrag: null, timings: { local: [], server: [] }, errors: [], ready: false,
+  drag: null, lastDrag: null, timings: { local: [], server: [], localUpdate: [], render: [] }, errors: [], ready: false,
 };
 
 let conn, renderer, camera, controls, scene3, editedMesh, originalMesh, markerMesh, geomE, geomO;
 let restMarkers;            // Float32Array M*3: rest[mv]
 let shown;                  // Float32Array M*3: the markers shown for the current frame
 const tmpObj = new THREE.Object3D();
+const syncPixel = new Uint8Array(4);
 
 function setStatus(text, error = false) {
   const el = $("status");
@@ -111,8 +114,8 @@ function makeMesh(colour, opts = {}) {
   g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(sc.rest), 3));
   g.setIndex(new THREE.BufferAttribute(sc.faces, 1));
   g.computeVertexNormals();
-  const m = new THREE.MeshStandardMaterial({ color: colour, roughness: 0.65, metalness: 0.0,
-    side: THREE.DoubleSide, ...opts });
+  const m = FAST ? new THREE.MeshLambertMaterial({ color: colour, side: THREE.DoubleSide, ...opts })
+    : new THREE.MeshStandardMaterial({ color: colour, roughness: 0.65, metalness: 0.0, side: THREE.DoubleSide, ...opts });
   return [new THREE.Mesh(g, m), g];
 }
 
@@ -230,9 +233,15 @@ function requestRender() {
   requestAnimationFrame(() => { renderQueued = false; render(); });
 }
 function render() {
+  const t0 = performance.now();
   resize();
   renderer.render(scene3, camera);
   S.rendered = (S.rendered || 0) + 1;
+  if (S.syncRender) {  // the benchmark: wait until the frame is drawn (a 1-pixel read-back)
+    const gl = renderer.getContext();
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, syncPixel);
+    S.timings.render.push(performance.now() - t0);
+  }
 }
 function resize() {
   const c = renderer.domElement, w = c.clientWidth, h = c.clientHeight;
@@ -345,6 +354,7 @@ function localUpdate(drag) {
     geomE.attributes.position.needsUpdate = true;
     geomE.computeVertexNormals();
   }
+  S.timings.localUpdate.push(performance.now() - t0);
   render();
   S.timings.local.push(performance.now() - t0);
 }
@@ -580,8 +590,8 @@ async function applyStyle(path) {
 // ------------------------------------------------------------------------------------------ start
 async function main() {
   const canvas = $("gl");
-  renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
-  renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+  renderer = new THREE.WebGLRenderer({ canvas, antialias: !FAST });
+  renderer.setPixelRatio(FAST ? 0.5 : Math.min(window.devicePixelRatio, 2));
   renderer.setClearColor(0x2a2d33);
   scene3 = new THREE.Scene();
   camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1000);
