@@ -406,3 +406,35 @@ def test_pages_have_separate_sessions_freed_on_close(browser, server):
     while count() != 0:
         assert time.monotonic() < deadline, "closing the pages did not free their sessions"
         time.sleep(0.05)
+
+
+def test_cli_studio_serves_the_page_on_loopback(tmp_path):
+    import subprocess
+    import sys
+    import urllib.error
+    import urllib.request
+    bad = subprocess.run([sys.executable, "-m", "cgp.cli", "studio", str(tmp_path / "missing.npz")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and "missing.npz: no such file" in bad.stderr
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    sock.close()
+    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-m", "cgp.cli", "studio", "--port", str(port),
+                             "--folder", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith(f"cgp studio: http://127.0.0.1:{port}/"), (line, proc.stderr.read())
+        base = f"http://127.0.0.1:{port}"
+        html = urllib.request.urlopen(base + "/").read().decode()
+        assert "<title>cgp studio</title>" in html and "http" not in html.replace(base, "")  # no CDN
+        assert json.loads(urllib.request.urlopen(base + "/api/health").read()) == {"sessions": 0}
+        if STATIC.exists():
+            js = urllib.request.urlopen(base + "/static/app.js").read()
+            assert len(js) > 100_000 and b"fonts.googleapis" not in js
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(base + "/static/../session.py")
+        assert e.value.code == 404
+    finally:
+        proc.terminate()
+        proc.wait(10)
