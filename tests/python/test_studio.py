@@ -170,9 +170,6 @@ class Page:
     def js(self, expr, arg=None):
         return self.page.evaluate(expr, arg)
 
-    def session(self) -> StudioSession:
-        sessions = list(self.server["app"].state.registry.sessions.values())
-        return sessions
 
     def errors(self):
         return [c for c in self.console if c[0] in ("error", "pageerror")]
@@ -438,3 +435,20 @@ def test_cli_studio_serves_the_page_on_loopback(tmp_path):
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_websocket_from_another_origin_is_refused(server):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+    url = server["url"].replace("http://", "ws://") + "ws"
+    with pytest.raises(InvalidStatus) as e:
+        connect(url, origin="http://evil.example", open_timeout=10)
+    assert e.value.response.status_code == 403
+    own = server["url"].rstrip("/")
+    with connect(url, origin=own, open_timeout=10) as ws:
+        ws.send(json.dumps({"id": 1, "op": "state"}))
+        header, _ = unpack(ws.recv(timeout=30))
+        assert header["id"] == 1 and header["edited"] == []
+        ws.send("{not json")
+        header, _ = unpack(ws.recv(timeout=30))
+        assert "malformed JSON" in header["error"]

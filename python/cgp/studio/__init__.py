@@ -44,7 +44,7 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
     if folders is None:
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
     name = os.path.basename(path) if path else "built-in sample"
-    app = create_app(sequence_factory(path, mesh, frames), folders, name)
+    app = create_app(sequence_factory(path, mesh, frames), folders, name, hosts=(host, "127.0.0.1", "localhost"))
     config = uvicorn.Config(app, host=host, port=port, log_level=log_level, ws_max_size=1 << 20)
     server = uvicorn.Server(config)
     if ready is not None:

@@ -13,6 +13,7 @@ import json
 import logging
 import threading
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from starlette.applications import Starlette
 from starlette.responses import FileResponse, JSONResponse, PlainTextResponse
@@ -48,10 +49,23 @@ class Registry:
             return len(self.sessions)
 
 
-def create_app(make_sequence, folders, name: str = "sequence") -> Starlette:
+def _local_origin(headers, hosts) -> bool:
+    """The request comes to one of our host names (no DNS rebinding) and, from a browser, from our own page:
+    another site open in the user's browser may not drive the studio (WebSockets are not covered by CORS)."""
+    host = headers.get("host", "")
+    hostname = host.rsplit(":", 1)[0] if not host.startswith("[") else host.split("]")[0] + "]"
+    if hostname not in hosts:
+        return False
+    origin = headers.get("origin")
+    return origin is None or urlsplit(origin).netloc == host
+
+
+def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1", "localhost")) -> Starlette:
     """make_sequence(): the cgp.Sequence a new page opens (called once; shared read-only by the pages).
-    folders: the folders files may be read from and written to."""
+    folders: the folders files may be read from and written to. hosts: the host names the server answers to
+    (requests with another Host header, or WebSockets opened from another origin, are refused)."""
     folders = Folders(folders)
+    hosts = set(hosts)
     registry = Registry()
     lock = threading.Lock()
     cache = {}
@@ -63,6 +77,8 @@ def create_app(make_sequence, folders, name: str = "sequence") -> Starlette:
             return cache["seq"]
 
     async def index(request):
+        if not _local_origin(request.headers, hosts):
+            return PlainTextResponse("forbidden host", status_code=403)
         page = STATIC / "index.html"
         if not page.is_file():
             return PlainTextResponse("the studio page is not built: run `make setup` (npm ci && npm run build in "
@@ -70,9 +86,14 @@ def create_app(make_sequence, folders, name: str = "sequence") -> Starlette:
         return FileResponse(page, headers={"Cache-Control": "no-store"})
 
     async def health(request):
+        if not _local_origin(request.headers, hosts):
+            return PlainTextResponse("forbidden host", status_code=403)
         return JSONResponse({"sessions": len(registry)})
 
     async def ws_endpoint(ws: WebSocket):
+        if not _local_origin(ws.headers, hosts):
+            await ws.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
+            return
         await ws.accept()
         key = id(ws)
         loop = asyncio.get_running_loop()
