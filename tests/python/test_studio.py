@@ -452,3 +452,19 @@ def test_websocket_from_another_origin_is_refused(server):
         ws.send("{not json")
         header, _ = unpack(ws.recv(timeout=30))
         assert "malformed JSON" in header["error"]
+
+
+def test_mesh_option_attaches_markers_to_the_nearest_vertices(seq, tmp_path):
+    from cgp.studio import attach_mesh
+    cgp.write_obj(tmp_path / "face.obj", seq.rest_vertices, seq.faces)
+    bare = cgp.Sequence(seq.markers, seq.layout, seq.fps)
+    out = attach_mesh(bare, tmp_path / "face.obj")
+    assert out.has_mesh and out.n_frames == seq.n_frames
+    V = out.rest_vertices
+    # each marker sits on its vertex, and no other vertex is nearer (brute force)
+    d = np.linalg.norm(V[out.marker_vertices] - seq.markers[0], axis=1)
+    nearest = np.min(np.linalg.norm(V[None, :, :] - seq.markers[0][:, None, :], axis=2), axis=1)
+    np.testing.assert_allclose(d, nearest, atol=1e-9)
+    assert d.max() < 1e-6
+    with pytest.raises(InvalidArgumentError, match="same mesh vertex"):
+        attach_mesh(cgp.Sequence(seq.markers * 0.001, seq.layout, seq.fps), tmp_path / "face.obj")

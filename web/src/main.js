@@ -202,8 +202,8 @@ function layoutMeshes() {
   originalMesh.visible = mode !== "edited";
   originalMesh.position.x = mode === "side" ? -1.1 * width : 0;
   const om = originalMesh.material;
-  om.transparent = mode === "overlay"; om.opacity = mode === "overlay" ? 0.35 : 1.0;
-  om.wireframe = mode === "overlay"; om.depthWrite = mode !== "overlay";
+  om.transparent = mode === "overlay"; om.opacity = mode === "overlay" ? 0.45 : 1.0;
+  om.depthWrite = mode !== "overlay";
   om.needsUpdate = true;
 }
 
