@@ -106,6 +106,22 @@ def test_session_drag_undo_redo_and_bad_input(seq, tmp_path):
     assert {f: m.tolist() for f, m in s.edit_session.edits.items()} == {f: m.tolist() for f, m in before.items()}
 
 
+@pytest.mark.parametrize("follow", [None, "region", "face"])
+def test_session_drag_equals_edit_session_drag(seq, tmp_path, follow):
+    s = StudioSession(seq, Folders([tmp_path]))
+    ref = cgp.EditSession(seq)
+    for f, name, off in ((7, "brow_inner_R", (0.3, 2.0, -0.4)), (7, "chin_C", (-1.0, 0.0, 0.5)),
+                         (9, "nose_tip", (0.0, 0.0, 1.5))):
+        i = seq.layout.index(name)
+        s.handle({"op": "drag", "frame": f, "marker": i, "offset": list(off), "follow": follow})
+        ref.drag(f, {name: off}, follow=follow)
+    assert sorted(s.edit_session.edits) == sorted(ref.edits) == [7, 9]
+    for f in (7, 9):
+        np.testing.assert_allclose(s.edit_session.edits[f], ref.edits[f], atol=1e-4)
+    # no per-marker basis kept: at most the marker deformer (handles = every marker's vertex)
+    assert set(s.edit_session._deformers) <= {tuple(int(v) for v in seq.marker_vertices)}
+
+
 def test_session_refuses_files_outside_the_folders(seq, tmp_path):
     inside = tmp_path / "in"
     inside.mkdir()

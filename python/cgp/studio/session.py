@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidArgumentError, StateError
+from ..deformer import ThinShellDeformer
 from ..pipeline import EditSession
 from ..sequence import Sequence
 
@@ -188,15 +189,33 @@ class StudioSession:
 
     def coefficients(self, i: int, follow) -> np.ndarray:
         """How much every marker moves (M,) per unit of drag of marker i: the drag is linear in the offset
-        and the thin-shell model is isotropic, so one column of the follow map is exact for any offset."""
+        and the thin-shell model is isotropic, so one column of the follow map is exact for any offset.
+
+        The handles are EditSession.drag's (follow="region": the dragged marker and every marker of the other
+        regions; "face": the dragged marker and the stabilisers); the solve uses a solve-mode deformer that
+        is dropped afterwards, so a session that grabs many markers keeps 90 numbers per marker, not one
+        n x h basis each (tests check the result equals EditSession.drag)."""
         key = (i, follow)
         c = self._coeffs.get(key)
         if c is None:
-            if follow is None:
-                c = np.zeros(self.sequence.n_markers)
+            seq, lay = self.sequence, self.sequence.layout
+            M = seq.n_markers
+            c = np.zeros(M)
+            c[i] = 1.0
+            if follow is not None:
+                if follow == "region":
+                    fixed = [j for j in range(M) if lay.regions[j] != lay.regions[i]]
+                else:
+                    fixed = [lay.index(n) for n in lay.stabilizers if lay.index(n) != i]
+                handles = np.array(sorted({i} | set(fixed)), dtype=np.int64)
+                mv = seq.marker_vertices
+                d = ThinShellDeformer(seq.rest_vertices, seq.faces, mv[handles], stretch=self.edit_session._stretch,
+                                      bend=self.edit_session._bend, mode="solve")
+                H = seq.rest_vertices[mv[handles]].copy()
+                H[np.searchsorted(handles, i), 0] += 1.0
+                c = (d.deform(H) - seq.rest_vertices)[mv, 0]
+                c[handles] = 0.0
                 c[i] = 1.0
-            else:
-                c = self.edit_session._follow_offsets({i: np.array([1.0, 0.0, 0.0])}, follow)[:, 0].copy()
             self._coeffs[key] = c
         return c
 
@@ -247,16 +266,10 @@ class StudioSession:
                 {"markers": np.asarray(self._current(f), dtype=np.float32)})
 
     def op_drag(self, msg):
-        """Commit a drag: an editing pair on the server (EditSession.drag), undoable."""
+        """Commit a drag: an editing pair on the server (the markers of EditSession.drag), undoable."""
         f, i, follow = self._drag_args(msg)
         off = _vec3(msg, "offset")
-        before = self.edit_session._edits.get(f)
-        before = None if before is None else before.copy()
-        self.edit_session.drag(f, {i: off}, follow=follow)
-        self.version += 1
-        self.undo_stack.append((f, before, self.edit_session._edits[f].copy()))
-        del self.undo_stack[:-MAX_UNDO]
-        self.redo_stack.clear()
+        self._record(f, self._current(f) + self.coefficients(i, follow)[:, None] * off[None, :])
         return self._frame_reply("drag", f)
 
     def op_reset(self, msg):
