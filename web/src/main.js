@@ -173,6 +173,8 @@ function applyState(h) {
     for (const f of [...S.edits.keys()]) if (!h.edited.includes(f)) S.edits.delete(f);
   }
   $("undo").disabled = !S.canUndo; $("redo").disabled = !S.canRedo;
+  $("stale").textContent = S.result && S.resultVersion !== S.version
+    ? "the edits changed since the last learn: press Learn and apply again" : "";
 }
 
 function setMarkers(markers) {
