@@ -154,13 +154,15 @@ def apply_case(page, seq):
              for f, m in page.evaluate("Array.from(__studio.S.edits.entries()).map(([f, m]) => [f, Array.from(m)])")}
     assert sorted(edits) == sorted(EDITS)
     page.check("#c-speech")
-    studio_ms = []
+    studio_ms, server_ms = [], []
     for _ in range(APPLY_REPS):
         page.evaluate("__studio.S.confidence = null")
         t = time.perf_counter()
         page.click("#learn")
         page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=120000)
         studio_ms.append(1000 * (time.perf_counter() - t))
+        sec = page.evaluate("__studio.S.lastApplySeconds")
+        server_ms.append(1000 * (sec["learn"] + sec["apply"]))
     direct_ms = []
     model = None
     for _ in range(APPLY_REPS):
@@ -177,6 +179,8 @@ def apply_case(page, seq):
     dm, _ = stats(direct_ms)
     line(f"learn and apply, {FRAMES} frames, 4 edits, KeepSpeech (click to strip)", am, ap,
          "EditSession.learn+apply in-process", dm)
+    sm, sp = stats(server_ms)
+    line("  server share: learn + apply in the studio's session", sm, sp, "EditSession.learn+apply in-process", dm)
 
 
 def server_share(seq, folder):

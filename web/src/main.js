@@ -535,6 +535,7 @@ async function learnAndApply() {
     takeResult(m);
     const s = m.header.seconds || {};
     S.lastApplyMs = performance.now() - t0;
+    S.lastApplySeconds = s;
     $("timings").textContent = `learn ${(1000 * s.learn).toFixed(0)} ms, apply ${(1000 * s.apply).toFixed(0)} ms, ` +
       `round trip ${S.lastApplyMs.toFixed(0)} ms`;
     if ($("view-mode").value === "edited") $("view-mode").value = "side";
