@@ -337,7 +337,11 @@ class StudioSession:
                 raise StateError("no style yet: learn one, or give the path of a saved style")
             style = self.style
         else:
-            style = StyleModel.load(self.folders.resolve(path, STYLE_EXTENSIONS, must_exist=True))
+            try:
+                style = StyleModel.load(self.folders.resolve(path, STYLE_EXTENSIONS, must_exist=True))
+            except ImportError:
+                raise StateError("loading a style needs StyleModel.load, which this build of cgp does not have "
+                                 "yet") from None
         progress("applying the style", 0.3)
         result = style.apply(self.sequence, constraints)
         self.style = style
@@ -358,7 +362,11 @@ class StudioSession:
         if self.style is None:
             raise StateError("no style to save yet: press 'learn and apply' first")
         p = self.folders.resolve(msg.get("path"), STYLE_EXTENSIONS, must_exist=False)
-        self.style.save(p)
+        try:
+            self.style.save(p)
+        except ImportError:
+            raise StateError("saving a style needs StyleModel.save, which this build of cgp does not have yet") \
+                from None
         return {"op": "save_style", "path": str(p)}, {}
 
     def edited_markers(self) -> np.ndarray:
