@@ -484,3 +484,30 @@ def test_mesh_option_attaches_markers_to_the_nearest_vertices(seq, tmp_path):
     assert d.max() < 1e-6
     with pytest.raises(InvalidArgumentError, match="same mesh vertex"):
         attach_mesh(cgp.Sequence(seq.markers * 0.001, seq.layout, seq.fps), tmp_path / "face.obj")
+
+
+def test_mesh_sequence_draws_each_frames_own_mesh(browser, server):
+    folder = server["folder"]
+    mseq = cgp.sample.sequence(0, 40, mesh="frames")
+    mseq.save(folder / "mesh_take.npz")
+    page = Page(browser, server)
+    try:
+        page.js(f"__studio.loadSequence({json.dumps(str(folder / 'mesh_take.npz'))})")
+        page.page.wait_for_function("__studio.S.scene.n_frames === 40 && __studio.S.scene.mesh_sequence "
+                                    "&& !__studio.S.busy")
+        page.js("__studio.showFrame(25)")
+        page.page.wait_for_function("__studio.S.frameMeshes.has(25) && __studio.S.frame === 25")
+        page.page.wait_for_function("__studio.S.rendered > 0")
+        verts = np.array(page.js("__studio.vertices()")).reshape(-1, 3)
+        np.testing.assert_allclose(verts, mseq.mesh_vertices[25], atol=2e-3)
+        page.js("__studio.setFollow(''); __studio.setPath('local')")
+        i = mseq.layout.index("mouth_corner_R")
+        page.drag_marker(i, -30, 0)
+        edited = np.array(page.js("__studio.frameMarkers(25)")).reshape(-1, 3)
+        ref = cgp.EditSession(mseq).edit(25, edited).mesh  # the frame's mesh + the marker edit's deformation
+        verts = np.array(page.js("__studio.vertices()")).reshape(-1, 3)
+        np.testing.assert_allclose(verts, ref, atol=5e-3)
+        assert np.abs(verts - mseq.mesh_vertices[25]).max() > 1.0
+        assert page.errors() == []
+    finally:
+        page.close()

@@ -91,11 +91,15 @@ function originalMarkers(f) {
   return S.scene.markers.subarray(f * M * 3, (f + 1) * M * 3);
 }
 
-// vertices = rest + W (markers - rest[mv]): the marker deformer's basis, applied on the page.
-function meshFromMarkers(markers, out) {
-  const sc = S.scene, W = sc.basis, rest = sc.rest, M = sc.n_markers, n = rest.length / 3;
+// vertices = rest + W (markers - rest[mv]): the marker deformer's basis, applied on the page. For a mesh
+// sequence: the frame's own mesh + W (markers - the frame's original markers).
+function meshFromMarkers(markers, out, f = null) {
+  const sc = S.scene, W = sc.basis, M = sc.n_markers;
+  let rest = sc.rest, ref = restMarkers;
+  if (sc.mesh_sequence && f !== null) { rest = S.frameMeshes.get(f); ref = originalMarkers(f); }
+  const n = rest.length / 3;
   const d = new Float32Array(M * 3);
-  for (let j = 0; j < M * 3; j++) d[j] = markers[j] - restMarkers[j];
+  for (let j = 0; j < M * 3; j++) d[j] = markers[j] - ref[j];
   for (let k = 0; k < n; k++) {
     let x = rest[3 * k], y = rest[3 * k + 1], z = rest[3 * k + 2];
     const row = k * M;
@@ -127,6 +131,7 @@ function buildScene(msg) {
   S.edits = new Map();
   h.edited.forEach((f, k) => S.edits.set(f, a.edit_markers.slice(k * h.n_markers * 3, (k + 1) * h.n_markers * 3)));
   S.result = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
+  S.frameMeshes = new Map();
   applyState(h);
   const M = h.n_markers;
   restMarkers = new Float32Array(M * 3);
@@ -211,12 +216,21 @@ function layoutMeshes() {
 
 function showFrame(f) {
   const sc = S.scene;
+  if (sc.mesh_sequence && !S.frameMeshes.has(f)) {  // fetch the frame's own mesh once, then show it
+    S.frame = f;
+    conn.request("frame_mesh", { frame: f }).then((m) => {
+      S.frameMeshes.set(f, new Float32Array(m.arrays.vertices));
+      if (S.frameMeshes.size > 600) S.frameMeshes.delete(S.frameMeshes.keys().next().value);
+      if (S.frame === f) showFrame(f);
+    }).catch((e) => setStatus(e.message, true));
+    return;
+  }
   S.frame = f;
   shown = new Float32Array(framesMarkers(f));
   setMarkers(shown);
   if (sc.has_mesh && sc.basis) {
-    setVertices(geomE, meshFromMarkers(shown, geomE.attributes.position.array));
-    if ($("view-mode").value !== "edited") setVertices(geomO, meshFromMarkers(originalMarkers(f), geomO.attributes.position.array));
+    setVertices(geomE, meshFromMarkers(shown, geomE.attributes.position.array, f));
+    if ($("view-mode").value !== "edited") setVertices(geomO, meshFromMarkers(originalMarkers(f), geomO.attributes.position.array, f));
   }
   layoutMeshes();
   $("scrub").value = f;

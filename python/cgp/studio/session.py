@@ -170,6 +170,15 @@ class StudioSession:
         return {"edited": sorted(int(f) for f in self.edit_session._edits), "can_undo": bool(self.undo_stack),
                 "can_redo": bool(self.redo_stack), "version": self.version}
 
+    def op_frame_mesh(self, msg):
+        """A mesh sequence's own mesh of one frame (the page adds the marker edit through the basis:
+        vertices = mesh[f] + W (markers - markers[f]), as EditSession does)."""
+        seq = self.sequence
+        if not seq.is_mesh_sequence:
+            raise InvalidArgumentError("frame_mesh: the sequence has no per-frame mesh")
+        f = _int(msg, "frame", 0, seq.n_frames)
+        return {"op": "frame_mesh", "frame": f}, {"vertices": seq.mesh_vertices[f].astype(np.float32)}
+
     def op_state(self, msg):
         return {"op": "state", **self._state()}, {}
 
