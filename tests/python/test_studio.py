@@ -511,3 +511,30 @@ def test_mesh_sequence_draws_each_frames_own_mesh(browser, server):
         assert page.errors() == []
     finally:
         page.close()
+
+
+def test_markers_only_sequence(browser, server, seq):
+    folder = server["folder"]
+    bare = cgp.Sequence(seq.markers[:30], seq.layout, seq.fps)
+    bare.save(folder / "markers_only.npz")
+    page = Page(browser, server)
+    try:
+        page.js(f"__studio.loadSequence({json.dumps(str(folder / 'markers_only.npz'))})")
+        page.page.wait_for_function("__studio.S.scene.n_frames === 30 && !__studio.S.busy")
+        assert page.js("__studio.S.scene.has_mesh") is False
+        page.js("__studio.setFollow('region'); __studio.showFrame(4)")
+        assert page.js("[document.getElementById('follow').disabled, document.getElementById('follow').value]") \
+            == [True, ""]
+        i = seq.layout.index("nose_tip")
+        err = page.js(f"__studio.request('follow', {{frame: 4, marker: {i}, follow: 'region'}})"
+                      ".then(() => 'ok', (e) => e.message)")
+        assert "needs a sequence with a mesh" in err
+        d, _ = page.drag_marker(i, 20, 0)
+        shown = np.array(page.js("__studio.frameMarkers(4)")).reshape(-1, 3)
+        expected = seq.markers[4].copy()
+        expected[i] += d["offset"]
+        np.testing.assert_allclose(shown, expected, atol=1e-4)
+        page.shot("markers_only.png")
+        assert page.errors() == []
+    finally:
+        page.close()

@@ -166,6 +166,8 @@ function buildScene(msg) {
   $("c-end").value = h.n_frames; $("c-start").max = h.n_frames - 1; $("c-end").max = h.n_frames;
   buildSliders(h);
   $("scrub").max = h.n_frames - 1;
+  $("follow").disabled = !h.has_mesh;  // following needs the mesh's thin-shell deformation
+  if (!h.has_mesh) $("follow").value = "";
   $("name").textContent = `${h.name}: ${h.n_frames} frames, ${M} markers, ${h.fps} fps` +
     (h.has_mesh ? "" : " (no mesh: markers only)");
   showFrame(S.frame);
@@ -270,7 +272,7 @@ function resize() {
 function resetView() {
   const box = S.bounds, c = box.getCenter(new THREE.Vector3()), size = box.getSize(new THREE.Vector3());
   const mode = $("view-mode").value;
-  const span = Math.max(size.y, size.x * (mode === "side" ? 2.2 : 1));
+  const span = Math.max(size.y, size.x * (mode === "side" ? 2.2 : 1)) * (S.scene.has_mesh ? 1 : 1.35);
   if (mode === "side") c.x -= 0.55 * size.x;
   camera.near = span * 0.01; camera.far = span * 50;
   camera.position.set(c.x, c.y, c.z + span * 1.9);
@@ -671,7 +673,7 @@ window.__studio = {
   marker: (j) => Array.from(shown.subarray(3 * j, 3 * j + 3)),
   vertices: () => (geomE ? Array.from(geomE.attributes.position.array) : null),
   frameMarkers: (f) => Array.from(framesMarkers(f)),
-  setFollow: (v) => { $("follow").value = v || ""; },
+  setFollow: (v) => { if (!$("follow").disabled) $("follow").value = v || ""; },
   setPath: (v) => { $("drag-path").value = v; },
   setView: (v) => { $("view-mode").value = v; resetView(); showFrame(S.frame); },
   resetView,
