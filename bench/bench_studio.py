@@ -11,7 +11,6 @@ machine. Env CGP_BENCH_QUICK=1: fewer repetitions. Skips with a message when chr
 """
 import os
 import socket
-import threading
 import time
 import warnings
 
@@ -58,12 +57,11 @@ def start_server(folder):
 
 
 def main():
+    import importlib
     try:
+        for mod in ("starlette", "uvicorn", "cgp.studio.app"):
+            importlib.import_module(mod)
         from playwright.sync_api import sync_playwright
-        import starlette  # noqa: F401
-        import uvicorn  # noqa: F401
-        from cgp.studio import Folders, StudioSession
-        from cgp.studio.protocol import pack
     except ImportError as e:
         print(f"bench_studio: skipped ({e}); pip install -r requirements-dev.txt")
         return

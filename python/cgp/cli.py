@@ -264,10 +264,11 @@ def cmd_info(args):
 
 
 def cmd_studio(args):
+    import importlib
     try:
+        for mod in ("starlette", "uvicorn"):
+            importlib.import_module(mod)
         from .studio import serve
-        import starlette  # noqa: F401
-        import uvicorn  # noqa: F401
     except ImportError as e:
         raise UserError(f"the studio needs the optional packages: pip install 'cgp[studio]' ({e})") from None
     if args.sequence and not Path(args.sequence).exists():
