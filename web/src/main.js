@@ -642,7 +642,7 @@ async function main() {
   window.addEventListener("keydown", (e) => {
     if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
     if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "z") { e.preventDefault(); frameOp(e.shiftKey ? "redo" : "undo"); }
-    else if (e.key === " ") { e.preventDefault(); togglePlay(); }
+    else if (e.key === " " && !["BUTTON", "SELECT"].includes(e.target.tagName)) { e.preventDefault(); togglePlay(); }
     else if (e.key === "r" || e.key === "R") resetView();
     else if (e.key === "ArrowRight") showFrame(Math.min(S.scene.n_frames - 1, S.frame + 1));
     else if (e.key === "ArrowLeft") showFrame(Math.max(0, S.frame - 1));
