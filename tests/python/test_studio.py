@@ -1,7 +1,6 @@
 """cgp studio: the server's session logic (no browser), then the real page in Debian's chromium driven by
 Playwright against the real server on a loopback port. Screenshots go to tests/output/studio/."""
 
-import importlib.util
 import json
 import os
 import pathlib
@@ -384,9 +383,6 @@ def test_export_load_and_bad_messages(browser, server, seq):
 
 
 def test_save_style(browser, server):
-    if importlib.util.find_spec("cgp.style_file") is None:
-        pytest.skip("StyleModel.save/load (cgp.style_file, moved into C on another branch) is not on this branch "
-                    "yet")
     page = Page(browser, server)
     try:
         page.js("__studio.showFrame(5)")

@@ -371,11 +371,7 @@ class StudioSession:
         if self.style is None:
             raise StateError("no style to save yet: press 'learn and apply' first")
         p = self.folders.resolve(msg.get("path"), STYLE_EXTENSIONS, must_exist=False)
-        try:
-            self.style.save(p)
-        except ImportError:
-            raise StateError("saving a style needs StyleModel.save, which this build of cgp does not have yet") \
-                from None
+        self.style.save(p)
         return {"op": "save_style", "path": str(p)}, {}
 
     def edited_markers(self) -> np.ndarray:
