@@ -32,14 +32,25 @@ class UserError(Exception):
     """A problem with the user's files or arguments: printed as one line, exit code 1."""
 
 
-def _progress(iterable, total=None, desc="", quiet=False):
+def progress_bar(desc: str, quiet: bool = False):
+    """A progress(done, total) callback drawing a tqdm bar on a terminal; None when quiet, when stderr is
+    not a terminal or without tqdm (the work then runs silently)."""
     if quiet or not sys.stderr.isatty():
-        return iterable
+        return None
     try:
         from tqdm import tqdm
     except ImportError:
-        return iterable
-    return tqdm(iterable, total=total, desc=desc, leave=False)
+        return None
+    state = {}
+
+    def update(done, total):
+        bar = state.get("bar")
+        if bar is None:
+            bar = state["bar"] = tqdm(total=total, desc=desc, leave=False, unit="frame")
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+    return update
 
 
 def _say(args, *parts):
@@ -216,7 +227,8 @@ def cmd_render(args):
         compare = (_frames_mesh(other), other.markers)
     render.render_frames(_frames_mesh(seq), seq.faces, seq.markers, compare=compare,
                          regions=_region_ids(seq), fps=seq.fps, out=args.output,
-                         labels=("edited", "original") if compare is not None else ("",))
+                         labels=("edited", "original") if compare is not None else ("",),
+                         progress=progress_bar("render", args.quiet))
     _say(args, f"rendered {seq.n_frames} frames -> {args.output}")
     return 0
 

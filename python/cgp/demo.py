@@ -56,6 +56,8 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     from .pipeline import EditSession
     from .sequence import Sequence
 
+    from .cli import progress_bar
+    progress = progress_bar("render", quiet)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     s = DemoSummary(out)
@@ -112,7 +114,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
         s.files["side-by-side video"] = out / "side_by_side.mp4"
         rendering.render_frames(original_mesh, seq.faces, seq.markers, compare=(result.mesh, result.markers),
                                 regions=regions, labels=("original", "edited"), fps=seq.fps,
-                                out=str(s.files["side-by-side video"]))
+                                out=str(s.files["side-by-side video"]), progress=progress)
         s.files["key-frame images"] = out / "keyframe_{:04d}.png"
         with rendering.Renderer(seq.faces) as r:
             r.frame(np.concatenate([original_mesh[keys], result.mesh[keys]]).reshape(-1, 3))
