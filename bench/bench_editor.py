@@ -57,7 +57,7 @@ def main():
     wave = 0.8 * np.sin(np.arange(seq.n_markers) * 0.37)[:, None] * np.array([0.4, 1.0, 0.3])
     for f in frames:
         session.edit(int(f), seq.markers[f] + wave)
-    t_learn, style = median(lambda: (session._edits.__len__(), session.learn())[1], 1)
+    t_learn, style = median(lambda: (len(session.edited_frames), session.learn())[1], 1)
     print(f"sample: {FRAMES} frames, {seq.n_markers} markers, {seq.rest_vertices.shape[0]} vertices, "
           f"{EDITS} edits; learn {1e3 * t_learn:.1f} ms")
     with tempfile.TemporaryDirectory(prefix="cgp-bench-editor-") as tmp:

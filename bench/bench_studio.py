@@ -194,7 +194,7 @@ def server_share(seq, folder):
         pack(*s.handle(req))
         ts.append(1000 * (time.perf_counter() - t))
     pm, pp = stats(ts)
-    d = s.edit_session._marker_deformer()
+    d = s.edit_session.marker_deformer
     W = np.ascontiguousarray(d.basis, dtype=np.float32)
     rest = seq.rest_vertices.astype(np.float32)
     dH = (seq.markers[100] - seq.rest_vertices[seq.marker_vertices]).astype(np.float32)

@@ -237,7 +237,7 @@ def _frames_mesh(seq):
     from .pipeline import EditSession
     if seq.is_mesh_sequence:
         return seq.mesh_vertices
-    return EditSession(seq)._sequence_mesh(seq.markers)
+    return EditSession(seq).mesh_of(seq.markers)
 
 
 def _region_ids(seq):

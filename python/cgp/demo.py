@@ -109,7 +109,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
 
     if render:
         from . import render as rendering
-        original_mesh = session._sequence_mesh(seq.markers)
+        original_mesh = session.mesh_of(seq.markers)
         regions = np.array([seq.layout.region_names.index(r) for r in seq.layout.regions])
         s.files["side-by-side video"] = out / "side_by_side.mp4"
         rendering.render_frames(original_mesh, seq.faces, seq.markers, compare=(result.mesh, result.markers),

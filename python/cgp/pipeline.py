@@ -109,6 +109,20 @@ class EditSession:
         """The editing pairs' 'after' side: frame -> edited markers (M, 3), in frame order (copies)."""
         return {f: self._edits[f].copy() for f in sorted(self._edits)}
 
+    @property
+    def edited_frames(self) -> list[int]:
+        """The edited frames, in order."""
+        return sorted(self._edits)
+
+    def edit_of(self, frame: int, default=None):
+        """The edited markers (M, 3) of a frame (read-only), or `default` when it has no edit."""
+        m = self._edits.get(int(frame))
+        if m is None:
+            return default
+        view = m.view()
+        view.flags.writeable = False
+        return view
+
     def edit(self, frame: int, markers) -> EditResult:
         """Record frame `frame` edited to `markers` (M, 3); the 'before' side is the sequence's own frame."""
         f = _frame_index(frame, self.sequence.n_frames)
@@ -190,7 +204,9 @@ class EditSession:
         out[handle_markers] = offsets  # handles land exactly
         return out
 
-    def _marker_deformer(self):
+    @property
+    def marker_deformer(self):
+        """The thin-shell deformer of the rest mesh with every marker as a handle (made once, on first use)."""
         return self._deformer(self.sequence.marker_vertices)
 
     def _frame_mesh(self, f: int, markers: np.ndarray):
@@ -263,13 +279,14 @@ class EditSession:
             result.markers[f] = m
         # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).
         t1 = time.perf_counter()
-        result.mesh = self._sequence_mesh(result.markers)
+        result.mesh = self.mesh_of(result.markers)
         timings = result.report.setdefault("timings", {})
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         return result
 
-    def _sequence_mesh(self, markers: np.ndarray) -> np.ndarray | None:
+    def mesh_of(self, markers: np.ndarray) -> np.ndarray | None:
+        """The meshes (F, n, 3) of markers (F, M, 3) for the whole sequence (None without a mesh)."""
         return self._meshes(markers, slice(None))
 
     def _meshes(self, markers: np.ndarray, frames) -> np.ndarray | None:
@@ -279,7 +296,7 @@ class EditSession:
         seq = self.sequence
         if not seq.has_mesh:
             return None
-        d = self._marker_deformer()
+        d = self.marker_deformer
         if seq.is_mesh_sequence:
             rest_h = seq.rest_vertices[seq.marker_vertices]
             disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]

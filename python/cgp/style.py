@@ -72,7 +72,7 @@ class StyleModel:
                 f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
-        mesher = EditSession(sequence)._sequence_mesh
+        mesher = EditSession(sequence).mesh_of
         return self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
                                     mesh_fn=mesher)
 

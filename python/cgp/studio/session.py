@@ -138,7 +138,7 @@ class StudioSession:
 
     @property
     def has_basis(self) -> bool:
-        return self.sequence.has_mesh and self.edit_session._marker_deformer().mode == "basis"
+        return self.sequence.has_mesh and self.edit_session.marker_deformer.mode == "basis"
 
     def op_scene(self, msg=None):
         seq, lay = self.sequence, self.sequence.layout
@@ -156,18 +156,18 @@ class StudioSession:
             bufs["rest"] = seq.rest_vertices.astype(np.float32)
             bufs["faces"] = seq.faces.astype(np.uint32)
             bufs["marker_vertices"] = seq.marker_vertices.astype(np.int32)
-            d = self.edit_session._marker_deformer()
+            d = self.edit_session.marker_deformer
             header["basis"] = d.mode == "basis"
             if d.mode == "basis":
                 bufs["basis"] = np.asarray(d.basis, dtype=np.float32)
         header.update(self._state())
-        ef = sorted(self.edit_session._edits)
-        bufs["edit_markers"] = (np.stack([self.edit_session._edits[f] for f in ef]).astype(np.float32) if ef
+        ef = self.edit_session.edited_frames
+        bufs["edit_markers"] = (np.stack([self.edit_session.edit_of(f) for f in ef]).astype(np.float32) if ef
                                 else np.zeros((0, seq.n_markers, 3), np.float32))
         return header, bufs
 
     def _state(self) -> dict:
-        return {"edited": sorted(int(f) for f in self.edit_session._edits), "can_undo": bool(self.undo_stack),
+        return {"edited": list(self.edit_session.edited_frames), "can_undo": bool(self.undo_stack),
                 "can_redo": bool(self.redo_stack), "version": self.version}
 
     def op_frame_mesh(self, msg):
@@ -185,7 +185,7 @@ class StudioSession:
     # ------------------------------------------------------------------ dragging
 
     def _current(self, f: int) -> np.ndarray:
-        return self.edit_session._edits.get(f, self.sequence.markers[f])
+        return self.edit_session.edit_of(f, self.sequence.markers[f])
 
     def _drag_args(self, msg):
         seq = self.sequence
@@ -238,7 +238,7 @@ class StudioSession:
         markers = self._current(f) + self.coefficients(i, follow)[:, None] * offset[None, :]
         if not self.sequence.has_mesh:
             return markers, None
-        d = self.edit_session._marker_deformer()
+        d = self.edit_session.marker_deformer
         return markers, d.deform(markers, out)
 
     def op_preview(self, msg):
@@ -256,14 +256,14 @@ class StudioSession:
 
     def _set(self, f: int, markers: np.ndarray | None):
         if markers is None:
-            if f in self.edit_session._edits:
+            if f in self.edit_session.edited_frames:
                 self.edit_session.remove(f)
         else:
             self.edit_session.edit(f, markers)
         self.version += 1
 
     def _record(self, f: int, after: np.ndarray | None):
-        before = self.edit_session._edits.get(f)
+        before = self.edit_session.edit_of(f)
         before = None if before is None else before.copy()
         self._set(f, after)
         self.undo_stack.append((f, before, None if after is None else np.array(after)))
@@ -283,7 +283,7 @@ class StudioSession:
 
     def op_reset(self, msg):
         f = _int(msg, "frame", 0, self.sequence.n_frames)
-        if f not in self.edit_session._edits:
+        if f not in self.edit_session.edited_frames:
             raise InvalidArgumentError(f"frame {f} has no edit to reset")
         self._record(f, None)
         return self._frame_reply("reset", f)
@@ -315,7 +315,7 @@ class StudioSession:
         """Learn and apply: region model + GP on the editing pairs, then every frame solved with the
         constraints. Progress is reported by stage (learn, apply, done)."""
         constraints = _constraints(msg)
-        if not self.edit_session._edits:
+        if not self.edit_session.edited_frames:
             raise StateError("edit at least one frame before learning (drag a marker)")
         progress = progress or (lambda *a: None)
         t0 = time.perf_counter()
@@ -328,8 +328,8 @@ class StudioSession:
         self.style = style
         self.result = (self.version, result)
         progress("done", 1.0)
-        rec = self.edit_session.recommend_keyframes(min(4, self.sequence.n_frames - len(self.edit_session._edits))) \
-            if len(self.edit_session._edits) < self.sequence.n_frames else []
+        rec = self.edit_session.recommend_keyframes(min(4, self.sequence.n_frames - len(self.edit_session.edited_frames))) \
+            if len(self.edit_session.edited_frames) < self.sequence.n_frames else []
         header = {"op": "apply", "seconds": {"learn": t1 - t0, "apply": t2 - t1},
                   "recommended": [int(f) for f in rec], **self._state()}
         return header, {"result": result.markers.astype(np.float32),
@@ -379,7 +379,7 @@ class StudioSession:
         if self.result is not None and self.result[0] == self.version:
             return self.result[1].markers
         m = self.sequence.markers.copy()
-        for f, e in self.edit_session._edits.items():
+        for f, e in ((f, self.edit_session.edit_of(f)) for f in self.edit_session.edited_frames):
             m[f] = e
         return m
 
@@ -391,14 +391,14 @@ class StudioSession:
         if p.suffix.lower() == ".npz":
             mesh = (seq.mesh_vertices, seq.faces) if seq.has_mesh and not seq.is_mesh_sequence else None
             if seq.is_mesh_sequence:
-                mesh = (self.edit_session._sequence_mesh(markers), seq.faces)
+                mesh = (self.edit_session.mesh_of(markers), seq.faces)
             out = Sequence(markers, seq.layout, seq.fps, mesh=mesh,
                            marker_vertices=seq.marker_vertices if mesh is not None else None,
                            neutral=seq.neutral, units=seq.units)
         else:
             if not seq.has_mesh:
                 raise InvalidArgumentError("a .glb export needs a sequence with a mesh")
-            out = Sequence(markers, seq.layout, seq.fps, mesh=(self.edit_session._sequence_mesh(markers), seq.faces),
+            out = Sequence(markers, seq.layout, seq.fps, mesh=(self.edit_session.mesh_of(markers), seq.faces),
                            marker_vertices=seq.marker_vertices, neutral=seq.neutral, units=seq.units)
         out.save(p)
         return {"op": "export", "path": str(p)}, {}
