@@ -1,8 +1,9 @@
 """Baseline 3: a plain GP on global features, without constraints (Ikemoto, Arikan & Forsyth 2009,
 "Generalizing motion edits with Gaussian processes").
 
-Features: global PCA of the original sequence's markers (one region, every marker; `variance` of the motion
-kept). The GP maps a frame's features x to its edited features y: zero mean after removing the training
+Features: global PCA (one region, every marker; `variance` = 99% of the variance kept) of the original
+sequence's markers together with the edited key frames, so the basis can represent the edit (a plain PCA of
+the original alone cannot represent an edit the sequence never shows, e.g. brows that never move). The GP maps a frame's features x to its edited features y: zero mean after removing the training
 targets' mean, isotropic squared-exponential kernel k(a, b) = s2 exp(-|a - b|^2 / (2 l^2)) plus noise n2 on
 the diagonal, hyper-parameters (l, s2, n2) by maximising the log marginal likelihood (L-BFGS on log-params,
 one start at the median distance). The prediction is decoded directly (mean + P y): what the PCA basis does
@@ -16,7 +17,7 @@ from scipy.optimize import minimize
 
 
 class GlobalPCA:
-    def __init__(self, X: np.ndarray, variance: float = 0.95):
+    def __init__(self, X: np.ndarray, variance: float = 0.99):
         X = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
         self.mean = X.mean(0)
         _, s, Vt = np.linalg.svd(X - self.mean, full_matrices=False)
@@ -76,11 +77,11 @@ class PlainGP:
         return self.mu + Ks @ self.alpha
 
 
-def predict(original: np.ndarray, keys, edited: np.ndarray, variance: float = 0.95) -> np.ndarray:
+def predict(original: np.ndarray, keys, edited: np.ndarray, variance: float = 0.99) -> np.ndarray:
     """original (F, M, 3), keys (N,), edited (N, M, 3) -> (F, M, 3)."""
     original = np.asarray(original, dtype=np.float64)
     keys = np.asarray(keys, dtype=np.int64)
-    pca = GlobalPCA(original, variance)
+    pca = GlobalPCA(np.concatenate([original, np.asarray(edited, dtype=np.float64)]), variance)
     X = pca.encode(original)
     gp = PlainGP().fit(X[keys], pca.encode(edited))
     out = pca.decode(gp.predict(X), original.shape[1:])
