@@ -20,7 +20,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
 
-.PHONY: help setup demo test test-c test-asan test-fuzz test-embed test-python bench clean
+.PHONY: help setup demo test test-c test-asan test-fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -99,6 +99,10 @@ bench: setup
 	cmake --build $(BENCHB) -j $(JOBS)
 	@set -e; for b in $(BENCHB)/bench/bench_*; do [ -x "$$b" ] && { echo "== $$b"; "$$b"; }; done; \
 	for s in bench/bench_*.py; do [ -f "$$s" ] && { echo "== $$s"; $(PY) "$$s"; }; done; true
+
+# Quality against the paper's comparisons on the real faces of ../shared/data (issue 8): bench/results/quality.md
+quality: setup
+	$(PY) -m bench.quality
 
 clean:
 	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)

@@ -8,7 +8,8 @@ trend), each next level halves the spacing and fits the residual left at the key
 
     phi_j = sum_k w_kj^2 phi_kj / sum_k w_kj^2,   phi_kj = w_kj r_k / sum_l w_kl^2
 
-(w_kj the cubic B-spline weight of control point j at key k), down to a spacing of `finest` frames. Coarse
+(w_kj the cubic B-spline weight of control point j at key k), down to a spacing of `finest` frames (that
+level is repeated on the residual until the keys are met, for keys closer than the B-spline support). Coarse
 levels give a smooth propagation between far-apart keys, fine levels make the keys exact. Nothing of the face
 is used: only time. `constant_offset` adds the mean key displacement to every frame.
 """
@@ -50,7 +51,7 @@ def _evaluate(ctrl: np.ndarray, t: np.ndarray, h: float) -> np.ndarray:
     return sum(w[:, a:a + 1] * ctrl[i + a] for a in range(4))
 
 
-def interpolate(keys, values: np.ndarray, n_frames: int, finest: float = 1.0) -> np.ndarray:
+def interpolate(keys, values: np.ndarray, n_frames: int, finest: float = 1.0, max_repeats: int = 200) -> np.ndarray:
     """Multilevel B-spline interpolation of values (N, C) at integer frames keys (N,) onto 0..n_frames-1."""
     t_keys = np.asarray(keys, dtype=np.float64)
     vals = np.asarray(values, dtype=np.float64).reshape(len(t_keys), -1)
@@ -58,12 +59,18 @@ def interpolate(keys, values: np.ndarray, n_frames: int, finest: float = 1.0) ->
     out = np.zeros((n_frames, vals.shape[1]))
     at_keys = np.zeros_like(vals)
     h = float(max(n_frames - 1, 1))
+    scale = max(float(np.abs(vals).max()), 1e-300)
+    repeats = 0
     while True:
         ctrl = _level(t_keys, vals - at_keys, h, n_frames)
         out += _evaluate(ctrl, t_all, h)
         at_keys += _evaluate(ctrl, t_keys, h)
         if h <= finest:
-            break
+            # keys closer than 4 control spacings share control points, so one MBA pass at the finest level
+            # leaves a residual there: repeat that level on the residual until the keys are met
+            repeats += 1
+            if np.abs(vals - at_keys).max() <= 1e-10 * scale or repeats >= max_repeats:
+                break
         h = max(h / 2.0, finest)
     return out
 
