@@ -65,3 +65,18 @@ def rig_residual(markers, rig) -> float:
     W, *_ = np.linalg.lstsq(B, R.T, rcond=None)
     res = R.T - B @ W
     return float(np.sqrt(np.mean(res.reshape(len(mv), 3, -1).transpose(2, 0, 1).__pow__(2).sum(-1))))
+
+
+def local_stretch(pred, ref, markers, rest, k: int = 4) -> float:
+    """RMS change (mm) of the distances from each of `markers` to its k nearest other markers (in `rest`
+    (M, 3)), pred against ref (F, M, 3): how much the constrained markers pull away from their neighbours."""
+    rest = np.asarray(rest)
+    out = []
+    for a in markers:
+        d = np.linalg.norm(rest - rest[a], axis=1)
+        d[a] = np.inf
+        nb = np.argsort(d)[:k]
+        dp = np.linalg.norm(pred[:, nb] - pred[:, [a]], axis=-1)
+        dr = np.linalg.norm(ref[:, nb] - ref[:, [a]], axis=-1)
+        out.append((dp - dr) ** 2)
+    return float(np.sqrt(np.mean(out)))

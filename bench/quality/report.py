@@ -86,7 +86,12 @@ def plots(blob, out: pathlib.Path):
                     y = [ix[(ds, st, sel, n, m)]["rel"] for n in NS]
                     ax.plot(NS, y, ls, marker="o", ms=3, color=colors[m],
                             label=(LABELS[m] if sel == "recommended" else None))
+            if (ds, st, "recommended", NS[0], "libcgp_no_keep_speech") in ix:
+                ax.plot(NS, [ix[(ds, st, "recommended", n, "libcgp_no_keep_speech")]["rel"] for n in NS], "--",
+                        marker="x", ms=4, color="tab:pink", label=LABELS["libcgp_no_keep_speech"])
             ax.set_yscale("log")
+            lo, hi = ax.get_ylim()
+            ax.set_ylim(max(lo, 1e-3), hi)
             ax.axhline(1.0, color="k", lw=0.5)
             ax.set_title(f"{ds} / {st}", fontsize=9)
             ax.set_xticks(NS)
@@ -152,6 +157,10 @@ def write(blob, out: pathlib.Path) -> str:
                 v["region_features"], v["global_features"]] for k, v in meta["datasets"].items()]
     md.append(_table(["data (face+motion)", "frames", "source frames", "markers", "region features",
                       "global features"], ds_rows) + "\n")
+    md.append("Key frames that catch the mouth open (inner-lip gap in the top 20% of the sequence's frames):\n")
+    md.append(_table(["data"] + [f"{s} N={n}" for s in ("recommended", "even") for n in NS],
+                     [[k] + [v["open_hits"][f"{s}_{n}"] for s in ("recommended", "even") for n in NS]
+                      for k, v in meta["datasets"].items()]) + "\n")
     md.append("## Summary: held-out relative marker RMSE at N = 12 recommended key frames\n")
     md.append("rel = RMSE(prediction - truth) / RMSE(truth - original) over the frames that were not edited "
               "(0 perfect, 1 = as bad as no edit). `sadder` runs with KeepSpeech for every libcgp-based "
@@ -210,10 +219,13 @@ def write(blob, out: pathlib.Path) -> str:
               "rig residual = RMS distance of the markers from the nearest face the blendshape rig can make "
               "(unbounded least squares; 0 for any blend of its shapes); jitter relative to the unconstrained "
               "prediction's.\n")
+    md.append("local stretch = RMS change of the distances from each mouth corner to its 4 nearest markers, "
+              "against the unconstrained prediction (how far the corners pull away from their neighbours).\n")
     md.append(_table(["data", "method", "residual mm", "residual / requested", "from unconstrained mm",
-                      "from original mm", "rig residual mm", "jitter ratio", "s"],
+                      "from original mm", "local stretch mm", "rig residual mm", "jitter ratio", "s"],
                      [[r["dataset"], SHORT[r["method"]], _f(r["residual_mm"]), _f(r["residual_rel"]),
-                       _f(r["from_unconstrained_mm"]), _f(r["from_original_mm"]), _f(r["rig_residual_mm"]),
+                       _f(r["from_unconstrained_mm"]), _f(r["from_original_mm"]), _f(r["local_stretch_mm"]),
+                       _f(r["rig_residual_mm"]),
                        _f(r["jitter"], 2), _f(r["seconds"], 3)] for r in blob["constraint"]]) + "\n")
     md.append("## Temporal jitter (mean squared second difference / the truth's), N = 12 recommended\n")
     md.append(summary_table(blob, key="jitter") + "\n")
@@ -266,7 +278,11 @@ def expectations(blob) -> str:
     body = []
 
     def claim(text, proto, measured, ok):
-        body.append([text, proto, measured, "met" if ok else "**not met**"])
+        if isinstance(ok, (list, tuple)):   # several cases: met, partly (some) or not met
+            v = "met" if all(ok) else ("partly (%d of %d)" % (sum(ok), len(ok)) if any(ok) else "**not met**")
+        else:
+            v = "met" if ok else "**not met**"
+        body.append([text, proto, measured, v])
 
     for st, n, pa, pb in (("sadder", 12, 0.095, 0.010), ("sadder", 30, 0.05, 0.01),
                           ("brows_with_jaw", 12, 0.47, 0.09), ("exaggerate_open", 12, 0.48, 0.26)):
@@ -283,10 +299,10 @@ def expectations(blob) -> str:
                       f"{t['rel']:.3f} vs {w:.3f} ({t['rel'] / w:.2f}x)", t["rel"] <= 1.3 * w)
     co = [R(ds, st, 12, "constant_offset") for ds in (A, B) for st in ("exaggerate_open", "brows_with_jaw")]
     claim("constant offset, context styles, N = 12", "about 0.98", ", ".join(f"{c:.2f}" for c in co),
-          all(0.7 < c < 1.3 for c in co))
+          [0.7 < c < 1.3 for c in co])
     ti = [R(ds, st, 12, "time_interp") for ds in (A, B) for st in ("sadder", "exaggerate_open", "brows_with_jaw")]
     claim("time interpolation, N = 12 (all styles)", "0.5 - 2.4", f"{min(ti):.3f} - {max(ti):.2f}",
-          min(ti) >= 0.4 and max(ti) <= 2.5)
+          [0.4 <= t <= 2.5 for t in ti])
     ev = [R(ds, st, n, "libcgp", "even") for ds in (A, B) for st in ("exaggerate_open", "brows_with_jaw")
           for n in (3, 12)]
     rc = [R(ds, st, n, "libcgp") for ds in (A, B) for st in ("exaggerate_open", "brows_with_jaw") for n in (3, 12)]
@@ -303,7 +319,8 @@ def expectations(blob) -> str:
               f"cgp + Regions {lk[(ds, 'libcgp_regions')]:.3f}, global ICA {lk[(ds, 'global_ica')]:.3f}, "
               f"truth {lk[(ds, 'truth')]:.3f}", lk[(ds, "libcgp_regions")] < 0.5 * lk[(ds, "global_ica")])
     z3 = [R(ds, st, 3, "libcgp_zero_mean") for ds in (A, B) for st in ("sadder", "exaggerate_open", "brows_with_jaw")]
-    claim("zero-mean GP poor at N = 3", "rel > 1", ", ".join(f"{z:.2f}" for z in z3), min(z3) > 1)
+    claim("zero-mean GP poor at N = 3 (3 styles x 2 data)", "rel > 1", ", ".join(f"{z:.2f}" for z in z3),
+          [z > 1 for z in z3])
     fn = [r["far_mm"] / r["near_mm"] for r in rows if r["method"] == "libcgp_zero_mean" and r["N"] == 12
           and r["selection"] == "recommended" and r["near_mm"] > 0]
     fi = [r["far_mm"] / r["near_mm"] for r in rows if r["method"] == "libcgp" and r["N"] == 12

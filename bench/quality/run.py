@@ -54,6 +54,10 @@ class Context:
             self.keys[("recommended", n)] = np.sort(rec[:n])
             self.keys[("even", n)] = np.unique(np.round(np.linspace(0, F - 1, n)).astype(np.int64))
         self.X = self.model.encode(self.orig)
+        # which key frames catch the mouth open (the top 20% of the inner-lip gap)
+        gap = metrics.lip_gap(self.orig, self.layout)
+        self.open_frames = gap >= np.quantile(gap, 0.8)
+        self.open_hits = {f"{s}_{n}": int(self.open_frames[k].sum()) for (s, n), k in self.keys.items()}
         self.mesher = None
         if with_mesh:
             mv = self.rig.marker_vertices
@@ -194,6 +198,7 @@ def constraint_experiment(ctx: Context, con_rows: list, n: int = 12, scale: floa
                              residual_rel=float(np.sqrt(np.mean(resid ** 2)) / np.sqrt(np.mean(want ** 2))),
                              from_unconstrained_mm=metrics.rmse(P, P0), from_original_mm=metrics.rmse(P, ctx.orig),
                              rig_residual_mm=metrics.rig_residual(P, ctx.rig),
+                             local_stretch_mm=metrics.local_stretch(P, P0, (a, b), ctx.orig[ctx.seq.neutral]),
                              jitter=metrics.jitter_ratio(P, P0)))
 
 
@@ -261,6 +266,7 @@ def main():
             "datasets": {k: {"frames": len(c.orig), "source_frames": [int(c.ds.frames[0]), int(c.ds.frames[-1])],
                              "markers": int(c.orig.shape[1]), "region_features": int(c.model.n_features),
                              "global_features": int(c.gmodel.n_features), "fit_seconds": c.fit_times,
+                             "open_hits": c.open_hits,
                              "keys": {f"{s}_{n}": c.keys[(s, n)].tolist() for s, n in c.keys}}
                          for k, c in list(ctxs.items()) + [(dst.ds.name, dst)]}}
     blob = {"meta": meta, "rows": rows, "leak": leak_rows, "constraint": con_rows, "transfer": tr_rows,
