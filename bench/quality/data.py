@@ -35,8 +35,14 @@ class Dataset:
     def names(self):
         return list(self.rig.names)
 
+    @property
+    def neutral(self) -> int:
+        """The least-active frame (smallest total weight): the sequence's neutral frame, which the transfer's
+        retargeting measures motion from."""
+        return int(np.argmin(self.W.sum(1)))
+
     def sequence(self, W=None, mesh=None):
-        return self.rig.sequence(self.W if W is None else W, self.fps, mesh=mesh)
+        return self.rig.sequence(self.W if W is None else W, self.fps, mesh=mesh, neutral=self.neutral)
 
 
 _cache = {}
@@ -87,7 +93,7 @@ def facegood_weights(track, target_names):
 
 def subsample(W, max_frames, start=0):
     """A contiguous window of at most max_frames frames (keeps the temporal structure the jitter and the
-    time-interpolation baseline need)."""
+    time-interpolation baseline need). The default cap (3300) keeps every frame of the tracks used."""
     idx = np.arange(start, min(len(W), start + max_frames))
     return W[idx], idx
 
@@ -99,7 +105,6 @@ def load(face: str, motion: str, max_frames: int = 900) -> Dataset:
     else:
         W, fps = facegood_weights(motion.split("_", 1)[1], rig.names)
     W, idx = subsample(W, max_frames)
-    # frame 0 as the neutral frame: make it the least-active frame so the retarget/neutral is sensible
     return Dataset(f"{face}+{motion}", face, motion, rig, W, fps, idx)
 
 

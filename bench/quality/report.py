@@ -362,25 +362,47 @@ edited ("held out").
 """
 
 NOTES = """
-## Notes on the results
+## Notes on the results, and why claims fail where they do
 
-- **KeepSpeech costs accuracy on `sadder` and does not improve the lip gap here.** mouthFrown moves the lips:
-  part of the truth's edit lies along the mouth components labelled as speech, which KeepSpeech holds at their
-  input values. libcgp without KeepSpeech meets the prototype's sadder figures; with it, it does not, and
-  the lip-gap error against the original is *larger* with KeepSpeech than without (the held speech
-  components are not the lip gap alone; the rest of the edit is re-expressed by the other components).
-  This is a property of the speech labelling / KeepSpeech constraint worth an issue, not of this bench.
-- **Time interpolation is excellent for a constant edit of a speech track** (FACEGOOD: the brows never move,
-  so the displacement is the same at every key frame and any interpolation reproduces it) and fails on the
-  context-dependent styles (rel ~1 or worse), as the paper's Fig. 5 argument says.
+- **KeepSpeech costs accuracy on `sadder`.** mouthFrown moves the lips, and part of the true edit lies along
+  the two mouth components labelled as speech (on ict+facegood_2_01 the truth changes them about as much as
+  the other mouth components), which KeepSpeech holds at their input values. So about a quarter of the edit
+  cannot be made there (rel ~0.23 on FACEGOOD at every N, flat in N). libcgp without KeepSpeech meets the
+  prototype's sadder figures at N = 12 and 30 on both motions; with it, it does not. The lip opening is kept
+  about as well either way on the speech track (the style's own change of the gap, ~0.22 mm, is what both
+  show); on the facecap take (an expression / range-of-motion performance, not speech) KeepSpeech makes the
+  lip-gap error *larger* (~0.4 vs ~0.25 mm), because there the components it holds are not speech at all.
+  Worth a library issue (speech labelling on non-speech takes; KeepSpeech against edits that touch the lips),
+  not something this bench should hide.
+- **Constant offset / time interpolation outside the prototype's ranges:** the constant `sadder` edit on a
+  speech track is literally the same displacement on every frame (FACEGOOD never moves the upper face), so
+  both reproduce it almost exactly (rel 0.000 / 0.004); the prototype's 0.5-2.4 and ~0.98 describe the
+  context-dependent styles, where the measured figures are in or near those ranges (constant offset is
+  lower, ~0.7, for brows-with-jaw on the facecap take, whose jaw is open on many frames, so the mean edit is a
+  fair guess there).
+- **Zero-mean GP at N = 3:** worse than no edit (rel 2.7-9) on the facecap take, as the prototype said, but not
+  on FACEGOOD (0.3-1.2): the speech track stays close to its mean face (mouth-only motion, 2 global / 13 region
+  features), so regressing to the zero (mean) features far from the key frames costs little there. Its error
+  far from every key frame is many times that near one (Fig. 7), and so is the identity-mean default's for the
+  context styles: far frames are where the context (mouth open) was never shown.
+- **Evenly spaced key frames fail at small N** on the context styles: 3 or 12 even frames catch the open mouth
+  0-2 times (table above), so exaggerate-while-open / brows-with-jaw are barely learnt (rel ~1 on FACEGOOD
+  at N = 3); recommend_keyframes catches it more often and wins on average.
 - **Global ICA is about as accurate as region ICA**, as the prototype found; the value of regions is locality:
-  with Regions(['mouth']) nothing outside the mouth moves, which a global model cannot offer. The price is
-  that the mouth-only edit's true motion outside the mouth region (cheeks, chin of mouthFrown) is lost, so its
-  relative error rises.
-- **Space-time (Eq. 8-11) meets the mouth-width constraint more closely** than libcgp's soft constraint (whose
-  weight trades it against the GP prediction), but it moves only the two corner markers: the rest of the mouth
-  does not follow. The rig-residual column shows both leave the rig's span by a similar amount at this
-  constraint (a 20% wider mouth on every frame is not a rig face either way); global ICA stays in the span
-  because its basis is a linear projection of rig faces.
-- Run times are medians over the runs of one `make quality` on 2 shared cores: noisy, compare within a row.
+  with Regions(['mouth']) nothing outside the mouth moves (leak 0), which a global model cannot offer. The
+  price is that the mouth-only edit's true motion outside the mouth region (mouthFrown also moves cheek and
+  chin markers) is lost, so that run's relative error rises to ~0.54. Without Regions the region model
+  reproduces the truth's own spread (leak 0.339 = the truth's); the plain global-PCA GP adds spurious motion
+  elsewhere on the facecap take (leak 0.50, rel 1.3; see the picture).
+- **Space-time (Eq. 8-11) meets the mouth-width constraint more closely** than libcgp's soft constraint (which
+  leaves ~15% of the requested change unmet, the same for the region and the global model, so set by the
+  constraint weight against the GP term rather than by the basis), and moves the face less, because it moves
+  only the two corner markers: their distances to the neighbouring markers change more (local stretch) than
+  with libcgp, where the mouth region follows. Global ICA stays in the rig's span (rig residual 0) because its
+  basis is a linear projection of rig faces, but it moves the whole face most.
+- **Transfer 2_01 -> 2_02** is within 1.3x of the within-sequence figures for libcgp (often better: 2_02 is
+  the same performer and the figures are over all its frames); `guard` changes little here because 2_02's
+  frames are close to 2_01's.
+- Run times are medians over the runs of one `make quality` on 2 shared cores: noisy; compare within a row.
+  The libcgp figures include learning (two GP fits for ARD="auto") and applying to every frame.
 """

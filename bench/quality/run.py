@@ -66,7 +66,8 @@ class Context:
 
     def mesh(self, markers):
         """The edited mesh of a marker prediction: each frame's own mesh plus the thin-shell deformation of the
-        marker edit (the path cgp.EditSession uses for a mesh sequence), the same for every method."""
+        marker edit (the path cgp.EditSession uses for a mesh sequence, with the rig's neutral face as the rest
+        mesh), the same for every method."""
         mv = self.rig.marker_vertices
         rest_h = self.rig.neutral[mv]
         disp = self.mesher.deform_sequence(rest_h[None] + (markers - self.orig)) - self.rig.neutral[None]
