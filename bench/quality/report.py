@@ -13,7 +13,8 @@ CORE = ("constant_offset", "time_interp", "ikemoto_gp", "global_ica", "libcgp_ze
 SHORT = {"no_edit": "none", "constant_offset": "const", "time_interp": "time-interp", "ikemoto_gp": "Ikemoto GP",
          "global_ica": "global ICA", "libcgp_zero_mean": "cgp zero-mean", "libcgp": "cgp default",
          "libcgp_no_keep_speech": "cgp default, no KeepSpeech", "spacetime": "space-time",
-         "libcgp_regions": "cgp + Regions", "truth": "truth", "unconstrained": "cgp, no constraint"}
+         "libcgp_regions": "cgp + Regions", "truth": "truth", "unconstrained": "cgp, no constraint",
+         "mesh_floor": "mesh floor"}
 
 
 def _f(v, d=3):
@@ -57,11 +58,11 @@ def summary_table(blob, sel="recommended", n=12, key="rel"):
     return _table(["data", "style", "edit RMS mm"] + [SHORT[m] for m in methods], body)
 
 
-def vs_n_table(blob, ds, key="rel"):
+def vs_n_table(blob, ds, key="rel", extra=()):
     rows, ix = blob["rows"], _index(blob["rows"])
     body = []
     for st in _styles(rows):
-        for m in METHODS + ("libcgp_no_keep_speech",):
+        for m in METHODS + ("libcgp_no_keep_speech",) + tuple(extra):
             if (ds, st, "even", 3, m) not in ix:
                 continue
             body.append([st, SHORT[m]] + [_f(ix[(ds, st, sel, n, m)][key]) for sel in ("recommended", "even")
@@ -114,6 +115,9 @@ def plots(blob, out: pathlib.Path):
             ax.axvline(f, color="k", lw=0.4, alpha=0.5)
         ax.set_title(f"{k.replace('|', ' / ')}: per-frame marker RMSE (mm) to the truth, N = 12 recommended "
                      "key frames (vertical lines)", fontsize=9)
+        if len(c["per_frame"]["libcgp"]) > 1200:
+            ax.set_xlim(0, 1200)
+            ax.set_title(ax.get_title() + " (first 1200 frames)", fontsize=9)
         ax.set_xlabel("frame")
         ax.set_ylabel("mm")
     axes[0][0].legend(fontsize=7, ncol=5, loc="upper right")
@@ -185,7 +189,10 @@ def write(blob, out: pathlib.Path) -> str:
         md.append("Every method's markers are turned into a mesh the same way as cgp.EditSession does for a mesh "
                   "sequence (each frame's own rig mesh plus the thin-shell deformation of the marker edit, "
                   "1,919 welded skin vertices); error against the rig's edited mesh on the held-out frames.\n")
-        md.append(vs_n_table(blob, ds, "mesh_rmse_mm") + "\n")
+        md.append("`mesh floor` = the true markers put through the same mesh path: the error no marker "
+                  "prediction can go below with 90 markers and this deformer (the blendshapes' dense detail "
+                  "between markers is not in the markers).\n")
+        md.append(vs_n_table(blob, ds, "mesh_rmse_mm", extra=("mesh_floor",)) + "\n")
     md.append("## Lip sync (sadder, KeepSpeech on for the libcgp-based methods)\n")
     md.append("RMS difference (mm) of the inner-lip opening from the original's, held-out frames. The truth "
               "column is the style's own change of the opening (mouthFrown moves the lips a little), i.e. the "
@@ -234,8 +241,11 @@ def write(blob, out: pathlib.Path) -> str:
     for r in rows:
         tt[(r["dataset"], r["method"])].append(r["seconds"])
     ms = list(METHODS) + ["libcgp_no_keep_speech"]
-    md.append(_table(["data"] + [SHORT[m] for m in ms],
-                     [[ds] + [_f(float(np.median(tt[(ds, m)])), 3) if tt[(ds, m)] else "-" for m in ms]
+    md.append("The peer is the plain numpy/scipy GP (Ikemoto) measured in the same run; ratio = cgp default / "
+              "peer (medians).\n")
+    md.append(_table(["data"] + [SHORT[m] for m in ms] + ["ratio cgp default / Ikemoto GP"],
+                     [[ds] + [_f(float(np.median(tt[(ds, m)])), 3) if tt[(ds, m)] else "-" for m in ms] +
+                      [_f(float(np.median(tt[(ds, "libcgp")]) / np.median(tt[(ds, "ikemoto_gp")])), 2)]
                       for ds in _datasets(rows)]) + "\n")
     md.append("Fits once per sequence (s): " + "; ".join(
         f"{k}: region model {v['fit_seconds']['region_model']:.2f}, global {v['fit_seconds']['global_model']:.2f}"
@@ -403,6 +413,11 @@ NOTES = """
 - **Transfer 2_01 -> 2_02** is within 1.3x of the within-sequence figures for libcgp (often better: 2_02 is
   the same performer and the figures are over all its frames); `guard` changes little here because 2_02's
   frames are close to 2_01's.
+- **The plain GP (Ikemoto) predicts the edited pose, not the edit**: far from the key frames it regresses to
+  the key frames' mean pose, so on a long varied take it is worse than no edit for a small constant edit
+  (rel > 1); the identity mean of libcgp's default exists for exactly this.
+- **Mesh error has a floor** (`mesh floor` rows): 90 markers and a thin-shell deformer do not carry the
+  blendshapes' dense detail, so even a perfect marker prediction leaves ~0.5 mm on the facecap head.
 - Run times are medians over the runs of one `make quality` on 2 shared cores: noisy; compare within a row.
   The libcgp figures include learning (two GP fits for ARD="auto") and applying to every frame.
 """

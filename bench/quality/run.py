@@ -29,7 +29,8 @@ LABELS = {"no_edit": "no edit", "constant_offset": "constant offset",
           "ikemoto_gp": "plain GP, global PCA (Ikemoto 2009)", "global_ica": "global ICA + GP + constraints",
           "libcgp_zero_mean": "libcgp, zero-mean GP (paper)", "libcgp": "libcgp default (identity mean)",
           "libcgp_no_keep_speech": "libcgp default without KeepSpeech", "spacetime": "space-time Eq. 8-11",
-          "libcgp_regions": "libcgp + Regions(['mouth'])", "truth": "ground truth"}
+          "libcgp_regions": "libcgp + Regions(['mouth'])", "truth": "ground truth",
+          "mesh_floor": "true markers through the mesh path"}
 
 
 class Context:
@@ -137,13 +138,19 @@ def main_experiment(ctx: Context, rows: list, curves: dict):
                     elif truth_mesh is not None:
                         row["mesh_rmse_mm"] = metrics.rmse(ctx.orig_mesh[held], truth_mesh[held])
                     rows.append(row)
+                if truth_mesh is not None:   # a perfect marker prediction through the same mesh path
+                    rows.append(dict(dataset=ds.name, style=sname, selection=sel, N=int(n), method="mesh_floor",
+                                     seconds=0.0, rel=0.0, mesh_rmse_mm=metrics.rmse(ctx.mesh(truth)[held],
+                                                                                    truth_mesh[held])))
                 if sel == "recommended" and n == 12:
                     curves[(ds.name, sname)] = {
                         "keys": keys.tolist(),
                         "per_frame": {m: metrics.per_frame_rmse(P, truth).tolist() for m, (P, _) in preds.items()}}
+                rel = {r["method"]: r["rel"] for r in rows if r["dataset"] == ds.name and r["style"] == sname
+                       and r["selection"] == sel and r["N"] == n}
                 print(f"  {ds.name:22s} {sname:16s} {sel:11s} N={n:2d}  " + "  ".join(
-                    f"{m}={r['rel']:.3f}" for r in rows[-len(preds):] for m in [r["method"]]
-                    if m in ("time_interp", "ikemoto_gp", "global_ica", "libcgp_zero_mean", "libcgp")), flush=True)
+                    f"{m}={rel[m]:.3f}" for m in ("time_interp", "ikemoto_gp", "global_ica", "libcgp_zero_mean",
+                                                  "libcgp")), flush=True)
 
 
 def leak_experiment(ctx: Context, leak_rows: list, pictures: dict, n: int = 12):
