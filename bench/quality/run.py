@@ -145,7 +145,8 @@ def main_experiment(ctx: Context, rows: list, curves: dict):
                 if sel == "recommended" and n == 12:
                     curves[(ds.name, sname)] = {
                         "keys": keys.tolist(),
-                        "per_frame": {m: metrics.per_frame_rmse(P, truth).tolist() for m, (P, _) in preds.items()}}
+                        "per_frame": {m: np.round(metrics.per_frame_rmse(P, truth), 3).tolist()
+                                      for m, (P, _) in preds.items()}}
                 rel = {r["method"]: r["rel"] for r in rows if r["dataset"] == ds.name and r["style"] == sname
                        and r["selection"] == sel and r["N"] == n}
                 print(f"  {ds.name:22s} {sname:16s} {sel:11s} N={n:2d}  " + "  ".join(
@@ -174,8 +175,8 @@ def leak_experiment(ctx: Context, leak_rows: list, pictures: dict, n: int = 12):
                               if m != "truth" else 0.0))
     # the held-out frame with the largest true edit, for the picture
     f = int(held[np.argmax(metrics.per_frame_rmse(truth[held], ctx.orig[held]))])
-    pictures[ds.name] = {"frame": f, "rest": ctx.orig[f].tolist(), "inside": inside.tolist(),
-                         "disp": {m: np.linalg.norm(preds[m][0][f] - ctx.orig[f], axis=-1).tolist()
+    pictures[ds.name] = {"frame": f, "rest": np.round(ctx.orig[f], 3).tolist(), "inside": inside.tolist(),
+                         "disp": {m: np.round(np.linalg.norm(preds[m][0][f] - ctx.orig[f], axis=-1), 4).tolist()
                                   for m in ("truth", "libcgp_regions", "libcgp", "global_ica", "ikemoto_gp")}}
 
 
@@ -279,7 +280,7 @@ def main():
                          for k, c in list(ctxs.items()) + [(dst.ds.name, dst)]}}
     blob = {"meta": meta, "rows": rows, "leak": leak_rows, "constraint": con_rows, "transfer": tr_rows,
             "curves": {f"{a}|{b}": v for (a, b), v in curves.items()}, "pictures": pictures}
-    (RESULTS / "quality.json").write_text(json.dumps(blob, indent=0))
+    (RESULTS / "quality.json").write_text(json.dumps(blob, separators=(",", ":")))
     from . import report
     summary = report.write(blob, RESULTS)
     print(summary)
