@@ -302,11 +302,12 @@ def expectations(blob) -> str:
                   a <= pa * 1.05 and b <= pb * 1.05)
     tr = blob["transfer"]
     for st in ("sadder", "exaggerate_open", "brows_with_jaw"):
-        for t in tr:
-            if t["style"] == st and t["N"] == 12 and t["method"] == "libcgp" and t["guard"]:
-                w = R(B, st, 12, "libcgp")
-                claim(f"transfer 2_01 -> 2_02, {st}, N = 12 (guard on)", "within 1.3x of within-sequence",
-                      f"{t['rel']:.3f} vs {w:.3f} ({t['rel'] / w:.2f}x)", t["rel"] <= 1.3 * w)
+        got = {t["N"]: t["rel"] for t in tr if t["style"] == st and t["method"] == "libcgp" and t["guard"]}
+        ratios = [got[n] / R(B, st, n, "libcgp") for n in NS]
+        claim(f"transfer 2_01 -> 2_02, {st}, N = {', '.join(map(str, NS))} (guard on)",
+              "within 1.3x of within-sequence",
+              "ratios " + ", ".join(f"{r:.2f}" for r in ratios) + f" (N = 12: {got[12]:.3f} vs "
+              f"{R(B, st, 12, 'libcgp'):.3f})", [r <= 1.3 for r in ratios])
     co = [R(ds, st, 12, "constant_offset") for ds in (A, B) for st in ("exaggerate_open", "brows_with_jaw")]
     claim("constant offset, context styles, N = 12", "about 0.98", ", ".join(f"{c:.2f}" for c in co),
           [0.7 < c < 1.3 for c in co])
@@ -404,15 +405,20 @@ NOTES = """
   chin markers) is lost, so that run's relative error rises to ~0.54. Without Regions the region model
   reproduces the truth's own spread (leak 0.339 = the truth's); the plain global-PCA GP adds spurious motion
   elsewhere on the facecap take (leak 0.50, rel 1.3; see the picture).
-- **Space-time (Eq. 8-11) meets the mouth-width constraint more closely** than libcgp's soft constraint (which
-  leaves ~15% of the requested change unmet, the same for the region and the global model, so set by the
-  constraint weight against the GP term rather than by the basis), and moves the face less, because it moves
-  only the two corner markers: their distances to the neighbouring markers change more (local stretch) than
-  with libcgp, where the mouth region follows. Global ICA stays in the rig's span (rig residual 0) because its
-  basis is a linear projection of rig faces, but it moves the whole face most.
-- **Transfer 2_01 -> 2_02** is within 1.3x of the within-sequence figures for libcgp (often better: 2_02 is
-  the same performer and the figures are over all its frames); `guard` changes little here because 2_02's
-  frames are close to 2_01's.
+- **Space-time (Eq. 8-11) meets the mouth-width constraint more closely** (about 4% of the requested change
+  left) than libcgp's soft constraint (5-15% left, the same for the region and the global model, so it is
+  set by the constraint weight against the GP term rather than by the basis), and it moves the face less,
+  because it moves only the two corner markers. The paper's Fig. 4 point (space-time distorts, the feature
+  space keeps the face plausible) is **not clearly shown** by these measures: the corners' local stretch
+  against their neighbours is lower with libcgp on the two facecap-motion sets but higher on FACEGOOD (where
+  the soft solve meets the constraint more fully by moving more), and both leave the rig's span by a similar
+  amount (a 20% wider mouth on every frame is not a rig face either way). Global ICA stays in the span (rig
+  residual 0: its basis is a linear projection of rig faces) but moves the whole face most.
+- **Transfer 2_01 -> 2_02** is mostly within 1.3x of the within-sequence figures for libcgp, often better
+  (2_02 is the same performer); the one miss (brows-with-jaw, N = 20: 1.65x) is
+  between two small errors (rel ~0.06 within, ~0.09 transferred), and the transferred error is not monotone in
+  N there (0.022 at N = 12). `guard` changes little here because
+  2_02's frames are close to 2_01's.
 - **The plain GP (Ikemoto) predicts the edited pose, not the edit**: far from the key frames it regresses to
   the key frames' mean pose, so on a long varied take it is worse than no edit for a small constant edit
   (rel > 1); the identity mean of libcgp's default exists for exactly this.
