@@ -24,7 +24,7 @@ PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'pyt
 WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
-.PHONY: help setup demo studio test test-c test-asan test-fuzz test-embed test-python bench clean
+.PHONY: help setup demo studio test test-c test-asan test-fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -118,6 +118,10 @@ bench: setup
 	cmake --build $(BENCHB) -j $(JOBS)
 	@set -e; for b in $(BENCHB)/bench/bench_*; do [ -x "$$b" ] && { echo "== $$b"; "$$b"; }; done; \
 	for s in bench/bench_*.py; do [ -f "$$s" ] && { echo "== $$s"; $(PY) "$$s"; }; done; true
+
+# Quality against the paper's comparisons on the real faces of ../shared/data (issue 8): bench/results/quality.md
+quality: setup
+	$(PY) -m bench.quality
 
 clean:
 	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)
