@@ -31,6 +31,8 @@ help:
 	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
 	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
 	@echo "make bench  run the benchmarks under bench/"
+	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
+	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
 
 setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
@@ -71,9 +73,6 @@ demo: setup
 
 studio: setup
 	$(VENV)/bin/cgp studio $(SEQ)
-
-$(BUILD)/build.ninja $(BUILD)/Makefile: CMakeLists.txt | $(STAMPS)/apt
-	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
 
 test-c: setup
 	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
