@@ -11,17 +11,6 @@ namespace {
 
 using editor_handle = unique_handle<cgp_editor, cgp_editor_destroy>;
 
-const char *method_name(cgp_solver_method m) {
-    switch (m) {
-    case CGP_SOLVER_LM: return "lm";
-    case CGP_SOLVER_SLSQP: return "slsqp";
-    case CGP_SOLVER_HARD: return "hard";
-    case CGP_SOLVER_CLOSED_FORM: return "closed_form";
-    case CGP_SOLVER_NONE: return "none";
-    }
-    return "?";
-}
-
 struct Editor {
     editor_handle h;
     py::object style;       // keeps the cgp._cgp.Style alive (the editor borrows it)
@@ -30,50 +19,17 @@ struct Editor {
     bool f32 = false;
 };
 
-// Per-frame reports as the dict of stacked arrays that cgp._cgp.Solver.solve_sequence returns.
+// Per-frame reports: the solver's stacked arrays (as cgp._cgp.Solver.solve_sequence returns them) plus the
+// editor's confidence, guard factor and GP variance per frame.
 py::dict reports_dict(const std::vector<cgp_editor_report> &r, size_t nc) {
-    py::ssize_t F = (py::ssize_t)r.size(), n = (py::ssize_t)nc;
-    py::list methods;
-    py::array_t<double> w({F, n}), res({F, n}), tol({F, n});
-    py::array_t<bool> act({F, n}), ex({F, n}), met({F, n});
-    py::array_t<int64_t> iters(F), rounds(F), nfixed(F);
-    py::array_t<double> blend(F), obj(F), conf(F), gf(F), var(F);
-    py::array_t<bool> all_met(F);
+    py::dict d = solve_reports_dict(r.size(), nc, [&](size_t f) -> const cgp_solve_report & { return r[f].solve; });
+    py::ssize_t F = (py::ssize_t)r.size();
+    py::array_t<double> conf(F), gf(F), var(F);
     for (py::ssize_t f = 0; f < F; ++f) {
-        const cgp_solve_report &s = r[(size_t)f].solve;
-        methods.append(method_name(s.method));
-        iters.mutable_at(f) = s.iterations;
-        rounds.mutable_at(f) = s.rounds;
-        nfixed.mutable_at(f) = s.n_fixed;
-        all_met.mutable_at(f) = s.all_met != 0;
-        blend.mutable_at(f) = s.blend;
-        obj.mutable_at(f) = s.objective;
         conf.mutable_at(f) = r[(size_t)f].confidence;
         gf.mutable_at(f) = r[(size_t)f].guard_factor;
         var.mutable_at(f) = r[(size_t)f].variance;
-        for (py::ssize_t i = 0; i < n; ++i) {
-            w.mutable_at(f, i) = s.weight[i];
-            res.mutable_at(f, i) = s.residual[i];
-            tol.mutable_at(f, i) = s.tolerance[i];
-            act.mutable_at(f, i) = s.active[i] != 0;
-            ex.mutable_at(f, i) = s.exact[i] != 0;
-            met.mutable_at(f, i) = s.met[i] != 0;
-        }
     }
-    py::dict d;
-    d["method"] = methods;
-    d["iterations"] = iters;
-    d["rounds"] = rounds;
-    d["n_fixed"] = nfixed;
-    d["all_met"] = all_met;
-    d["blend"] = blend;
-    d["objective"] = obj;
-    d["weight"] = w;
-    d["residual"] = res;
-    d["tolerance"] = tol;
-    d["active"] = act;
-    d["exact"] = ex;
-    d["met"] = met;
     d["confidence"] = conf;
     d["guard_factor"] = gf;
     d["variance"] = var;

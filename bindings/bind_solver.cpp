@@ -13,17 +13,6 @@ namespace {
 using constraints_handle = unique_handle<cgp_constraints, cgp_constraints_destroy>;
 using solver_handle = unique_handle<cgp_solver, cgp_solver_destroy>;
 
-const char *method_name(cgp_solver_method m) {
-    switch (m) {
-    case CGP_SOLVER_LM: return "lm";
-    case CGP_SOLVER_SLSQP: return "slsqp";
-    case CGP_SOLVER_HARD: return "hard";
-    case CGP_SOLVER_CLOSED_FORM: return "closed_form";
-    case CGP_SOLVER_NONE: return "none";
-    }
-    return "?";
-}
-
 cgp_solver_method parse_method(const std::string &s) {
     if (s == "lm") return CGP_SOLVER_LM;
     if (s == "slsqp") return CGP_SOLVER_SLSQP;
@@ -61,7 +50,7 @@ size_t to_index(int64_t v, const char *name) {
 py::dict report_dict(const cgp_solve_report &r) {
     py::dict d;
     size_t n = (size_t)r.n_constraints;
-    d["method"] = method_name(r.method);
+    d["method"] = solver_method_name(r.method);
     d["iterations"] = r.iterations;
     d["rounds"] = r.rounds;
     d["n_fixed"] = r.n_fixed;
@@ -113,6 +102,61 @@ const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *
     const cgp_constraints *c = obj.cast<const Constraints &>().h.get();
     if (c == nullptr) value_error(std::string(arg) + " holds no constraint list");
     return c;
+}
+
+const char *solver_method_name(cgp_solver_method m) {
+    switch (m) {
+    case CGP_SOLVER_LM: return "lm";
+    case CGP_SOLVER_SLSQP: return "slsqp";
+    case CGP_SOLVER_HARD: return "hard";
+    case CGP_SOLVER_CLOSED_FORM: return "closed_form";
+    case CGP_SOLVER_NONE: return "none";
+    }
+    return "?";
+}
+
+py::dict solve_reports_dict(size_t frames, size_t n_constraints,
+                            const std::function<const cgp_solve_report &(size_t)> &at) {
+    py::ssize_t F = (py::ssize_t)frames, n = (py::ssize_t)n_constraints;
+    py::array_t<double> w({F, n}), res({F, n}), tol({F, n});
+    py::array_t<bool> act({F, n}), ex({F, n}), met({F, n});
+    py::array_t<int64_t> iters(F), rounds(F), nfixed(F);
+    py::array_t<double> blend(F), obj(F);
+    py::array_t<bool> all_met(F);
+    py::list methods;
+    for (py::ssize_t f = 0; f < F; ++f) {
+        const cgp_solve_report &r = at((size_t)f);
+        for (py::ssize_t i = 0; i < n; ++i) {
+            w.mutable_at(f, i) = r.weight[i];
+            res.mutable_at(f, i) = r.residual[i];
+            tol.mutable_at(f, i) = r.tolerance[i];
+            act.mutable_at(f, i) = r.active[i] != 0;
+            ex.mutable_at(f, i) = r.exact[i] != 0;
+            met.mutable_at(f, i) = r.met[i] != 0;
+        }
+        iters.mutable_at(f) = r.iterations;
+        rounds.mutable_at(f) = r.rounds;
+        nfixed.mutable_at(f) = r.n_fixed;
+        blend.mutable_at(f) = r.blend;
+        obj.mutable_at(f) = r.objective;
+        all_met.mutable_at(f) = r.all_met != 0;
+        methods.append(solver_method_name(r.method));
+    }
+    py::dict d;
+    d["method"] = methods;
+    d["iterations"] = iters;
+    d["rounds"] = rounds;
+    d["n_fixed"] = nfixed;
+    d["all_met"] = all_met;
+    d["blend"] = blend;
+    d["objective"] = obj;
+    d["weight"] = w;
+    d["residual"] = res;
+    d["tolerance"] = tol;
+    d["active"] = act;
+    d["exact"] = ex;
+    d["met"] = met;
+    return d;
 }
 
 void bind_solver(py::module_ &m) {
@@ -277,46 +321,10 @@ void bind_solver(py::module_ &m) {
                                                     Y.mutable_data(), reps.data(), threads, &err);
                  }
                  check(st, err);
-                 // stacked report arrays (F, n)
                  size_t n = cgp_constraints_count(c.h.get());
-                 py::array_t<double> w({F, (py::ssize_t)n}), res({F, (py::ssize_t)n}), tol({F, (py::ssize_t)n});
-                 py::array_t<bool> act({F, (py::ssize_t)n}), ex({F, (py::ssize_t)n}), met({F, (py::ssize_t)n});
-                 py::array_t<int64_t> iters(F), rounds(F), nfixed(F);
-                 py::array_t<double> blend(F), obj(F);
-                 py::array_t<bool> all_met(F);
-                 py::list methods;
-                 for (py::ssize_t f = 0; f < F; ++f) {
-                     const cgp_solve_report &r = reps[(size_t)f];
-                     for (size_t i = 0; i < n; ++i) {
-                         w.mutable_at(f, i) = r.weight[i];
-                         res.mutable_at(f, i) = r.residual[i];
-                         tol.mutable_at(f, i) = r.tolerance[i];
-                         act.mutable_at(f, i) = r.active[i] != 0;
-                         ex.mutable_at(f, i) = r.exact[i] != 0;
-                         met.mutable_at(f, i) = r.met[i] != 0;
-                     }
-                     iters.mutable_at(f) = r.iterations;
-                     rounds.mutable_at(f) = r.rounds;
-                     nfixed.mutable_at(f) = r.n_fixed;
-                     blend.mutable_at(f) = r.blend;
-                     obj.mutable_at(f) = r.objective;
-                     all_met.mutable_at(f) = r.all_met != 0;
-                     methods.append(method_name(r.method));
-                 }
-                 py::dict d;
-                 d["method"] = methods;
-                 d["iterations"] = iters;
-                 d["rounds"] = rounds;
-                 d["n_fixed"] = nfixed;
-                 d["all_met"] = all_met;
-                 d["blend"] = blend;
-                 d["objective"] = obj;
-                 d["weight"] = w;
-                 d["residual"] = res;
-                 d["tolerance"] = tol;
-                 d["active"] = act;
-                 d["exact"] = ex;
-                 d["met"] = met;
+                 py::dict d = solve_reports_dict((size_t)F, n, [&](size_t f) -> const cgp_solve_report & {
+                     return reps[f];
+                 });
                  return py::make_tuple(Y, d);
              },
              py::arg("constraints"), py::arg("U"), py::arg("V"), py::arg("X"), py::arg("threads") = 0)

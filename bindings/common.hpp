@@ -5,6 +5,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <functional>
 #include <initializer_list>
 #include <memory>
 #include <string>
@@ -50,6 +51,12 @@ const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg);
 const cgp_region_model *region_model_handle_of(const py::handle &obj, const char *arg);
 const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *arg);
 const cgp_style *style_of(const py::handle &obj);  // bind_style.cpp
+
+// Solver reports (bind_solver.cpp): the method's name, and per-frame reports as a dict of stacked arrays
+// ((F,) per frame, (F, n_constraints) per constraint); at(f) is frame f's report.
+const char *solver_method_name(cgp_solver_method m);
+py::dict solve_reports_dict(size_t frames, size_t n_constraints,
+                            const std::function<const cgp_solve_report &(size_t)> &at);
 
 // One function per concept registers its classes and functions on the module.
 void bind_core(py::module_ &m);
