@@ -3,22 +3,15 @@
  * chooses whether the trailing CRC is patched to match (so the fuzzer reaches the section readers). */
 #include "cgp/cgp.h"
 #include "../../libcgp/src/serial.h"
+#include "fuzz_input.h"
 
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
-    if (size < 1) return 0;
-    int patch_crc = data[0] & 1;
-    size -= 1;
-    unsigned char *buf = malloc(size ? size : 1);
+    unsigned char *buf = fuzz_file_bytes(data, size, &size);
     if (!buf) return 0;
-    memcpy(buf, data + 1, size);
-    if (patch_crc && size >= 8) {
-        uint32_t crc = cgp_crc32(buf, size - 4);
-        for (int i = 0; i < 4; ++i) buf[size - 4 + i] = (unsigned char)(crc >> (8 * i));
-    }
     cgp_style *style = NULL;
     cgp_error err;
     if (cgp_style_load_memory(buf, size, NULL, &style, &err) == CGP_OK) {
