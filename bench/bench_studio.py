@@ -79,12 +79,13 @@ def main():
             print(f"bench_studio: built-in sample, {FRAMES} frames, {seq.n_markers} markers, "
                   f"{seq.rest_vertices.shape[0]} vertices; chromium {b.version} with --disable-gpu (SwiftShader "
                   f"software GL), {MOVES} pointer moves per path, server in its own process")
-            for quality in ("", "fast"):
+            # default: what a user gets (fast rendering on software WebGL); full: ?full, the GPU-quality path
+            for quality in ("default", "full"):
                 page = b.new_page(viewport={"width": 1200, "height": 800})
-                page.goto(url + ("?fast" if quality else ""))
+                page.goto(url + ("?full" if quality == "full" else ""))
                 page.wait_for_function("window.__studio && window.__studio.ready", timeout=60000)
-                drag_cases(page, seq, quality or "default")
-                if not quality:
+                drag_cases(page, seq, quality)
+                if quality == "default":
                     apply_case(page, seq)
                 page.close()
             server_share(seq, folder)

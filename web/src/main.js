@@ -5,8 +5,26 @@ import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 
 const $ = (id) => document.getElementById(id);
 const REGION_COLOURS = [0xe6554a, 0x4aa3e6, 0x5fc46a, 0xe6c14a, 0xc06ae6, 0x4ae6d2, 0xe68a4a, 0x9aa0aa];
-// ?fast: no multisampling, half resolution, Lambert shading (for machines rendering WebGL in software).
-const FAST = new URLSearchParams(location.search).has("fast");
+// Software WebGL (no GPU: SwiftShader, llvmpipe) draws every pixel on the CPU.
+function softwareGL() {
+  try {
+    const gl = document.createElement("canvas").getContext("webgl2") || document.createElement("canvas").getContext("webgl");
+    const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+    const name = gl ? String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER)) : "";
+    return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+  } catch (e) { return false; }
+}
+const PARAMS = new URLSearchParams(location.search);
+// fast: no multisampling, half resolution, Lambert shading. On by default with software WebGL (?full turns it
+// off), and on request with ?fast.
+const FAST = PARAMS.has("fast") || (!PARAMS.has("full") && softwareGL());
+// While a marker is being dragged, frames are drawn at this fraction of the normal resolution, and at the full
+// one again on release, so the face follows the pointer at interactive rates even without a GPU.
+const DRAG_RESOLUTION = 0.5;
+let basePixelRatio = 1;
+function setDragResolution(dragging) {
+  renderer.setPixelRatio(dragging ? basePixelRatio * DRAG_RESOLUTION : basePixelRatio);
+}
 const DTYPES = { float32: Float32Array, int32: Int32Array, uint32: Uint32Array, uint8: Uint8Array };
 
 // ------------------------------------------------------------------------------------------ connection
@@ -321,6 +339,7 @@ async function onPointerDown(ev) {
     baseVerts: S.scene.has_mesh ? new Float32Array(geomE.attributes.position.array) : null,
     coeffs: null, dir: null, inflight: false, queued: null, moves: 0, ready: null };
   S.drag = drag;
+  setDragResolution(true);
   // the follow coefficients (one request per drag), then the vertex direction v = W c for the local path
   drag.ready = conn.request("follow", { frame: drag.frame, marker: j, follow }).then((m) => {
     drag.coeffs = m.arrays.coeffs;
@@ -331,7 +350,7 @@ async function onPointerDown(ev) {
       drag.dir = v;
     }
     if (drag.pendingMove) updateDrag(drag);
-  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; });
+  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragResolution(false); });
   setMarkers(shown);
   requestRender();
 }
@@ -403,6 +422,8 @@ async function onPointerUp(ev) {
   S.drag = null;
   drag.finishing = true;
   controls.enabled = true;
+  setDragResolution(false);
+  requestRender();
   try {
     await drag.ready;
     if (drag.lastServer) await drag.lastServer;
@@ -610,7 +631,8 @@ async function applyStyle(path) {
 async function main() {
   const canvas = $("gl");
   renderer = new THREE.WebGLRenderer({ canvas, antialias: !FAST });
-  renderer.setPixelRatio(FAST ? 0.5 : Math.min(window.devicePixelRatio, 2));
+  basePixelRatio = FAST ? 0.5 : Math.min(window.devicePixelRatio, 2);
+  renderer.setPixelRatio(basePixelRatio);
   renderer.setClearColor(0x2a2d33);
   scene3 = new THREE.Scene();
   camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1000);
