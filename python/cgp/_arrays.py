@@ -35,3 +35,15 @@ def check_finite(a: np.ndarray, name: str, error=NonFiniteError) -> np.ndarray:
     if bad is not None:
         raise error(f"{name}{bad} is not finite")
     return a
+
+
+def positive_number(value, name: str) -> float:
+    """value as a float; TypeError naming `name` when it is not a number, InvalidArgumentError unless it is
+    positive and finite."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number") from None
+    if not np.isfinite(x) or x <= 0:
+        raise InvalidArgumentError(f"{name} must be positive and finite, got {x}")
+    return x

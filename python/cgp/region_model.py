@@ -39,7 +39,7 @@ from typing import Mapping
 import numpy as np
 
 from . import _cgp
-from ._arrays import float_array
+from ._arrays import float_array, positive_number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
@@ -140,12 +140,7 @@ class RegionModel:
                 f"markers has {x.shape[1]} markers per frame but the layout has {len(layout)}")
         if mode not in ("regions", "global"):
             raise InvalidArgumentError(f"mode must be 'regions' or 'global', got {mode!r}")
-        try:
-            fps = float(fps)
-        except (TypeError, ValueError):
-            raise TypeError("fps must be a number") from None
-        if not np.isfinite(fps) or fps <= 0:
-            raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+        fps = positive_number(fps, "fps")
         if mode == "regions":
             if not layout.has_regions:
                 raise InvalidArgumentError("layout: every marker needs a region (use layout.with_regions)")

@@ -30,6 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._arrays import positive_number
 from .errors import InvalidArgumentError
 from .layout import REGIONS, MarkerLayout
 from .rig import Rig
@@ -531,9 +532,7 @@ def performance(seed: int = 0, frames: int = 500, fps: float = 30.0) -> Performa
     seed = _seed_int(seed)
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
         raise InvalidArgumentError(f"frames must be a positive integer, got {frames!r}")
-    fps = float(fps)
-    if not np.isfinite(fps) or fps <= 0:
-        raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+    fps = positive_number(fps, "fps")
     rng = np.random.default_rng([seed, 0x7E11])
     F, K = int(frames), len(SHAPES)
     t = np.arange(F) / fps

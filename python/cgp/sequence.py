@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._arrays import check_finite, float_array
+from ._arrays import check_finite, float_array, positive_number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
@@ -38,12 +38,7 @@ class Sequence:
         if m.shape[1] != len(layout):
             raise InvalidArgumentError(
                 f"markers has {m.shape[1]} markers per frame but the layout has {len(layout)}")
-        try:
-            fps = float(fps)
-        except (TypeError, ValueError):
-            raise TypeError("fps must be a number") from None
-        if not np.isfinite(fps) or fps <= 0:
-            raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+        fps = positive_number(fps, "fps")
         if isinstance(neutral, bool) or not isinstance(neutral, (int, np.integer)):
             raise TypeError("neutral must be a frame index")
         if not 0 <= int(neutral) < m.shape[0]:

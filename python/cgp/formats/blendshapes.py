@@ -19,6 +19,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .._arrays import positive_number
 from ..errors import InvalidArgumentError
 from ._io import np_load, format_error, fspath, require_file
 from .obj import read_obj
@@ -325,9 +326,7 @@ def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precis
         raise InvalidArgumentError(f"weights must have shape (F, K={len(names)}), got {W.shape}")
     if not np.all(np.isfinite(W)):
         raise InvalidArgumentError(f"weights{list(np.argwhere(~np.isfinite(W))[0])} is not finite")
-    fps = float(fps)
-    if not np.isfinite(fps) or fps <= 0:
-        raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+    fps = positive_number(fps, "fps")
     cols = [arkit_csv_name(n) if n not in ARKIT_POSE_COLUMNS else n for n in names]
     if len(set(cols)) != len(cols):
         raise InvalidArgumentError("names: two shapes have the same Live Link spelling")

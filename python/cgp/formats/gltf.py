@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._arrays import positive_number
 from ..errors import InvalidArgumentError
 from ._io import atomic_path, format_error, fspath, require_file
 from .obj import _check_mesh
@@ -97,24 +98,14 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
         raise InvalidArgumentError(f"vertices must have shape (F, n, 3), got {V.shape}")
     if Fc.shape[0] == 0:
         raise InvalidArgumentError("faces: a .glb mesh needs at least one triangle")
-    try:
-        fps = float(fps)
-    except (TypeError, ValueError):
-        raise TypeError("fps must be a number") from None
-    if not np.isfinite(fps) or fps <= 0:
-        raise InvalidArgumentError(f"fps must be positive and finite, got {fps}")
+    fps = positive_number(fps, "fps")
     if not 0 <= int(rest_frame) < V.shape[0]:
         raise InvalidArgumentError(f"rest_frame = {rest_frame} is outside the {V.shape[0]} frames")
     if max_targets is not None and int(max_targets) < 1:
         raise InvalidArgumentError(f"max_targets must be >= 1, got {max_targets}")
     if tol is not None and not (np.isfinite(tol) and tol >= 0):
         raise InvalidArgumentError(f"tol must be finite and >= 0, got {tol}")
-    try:
-        scale = float(scale)
-    except (TypeError, ValueError):
-        raise TypeError("scale must be a number") from None
-    if not np.isfinite(scale) or scale <= 0:
-        raise InvalidArgumentError(f"scale must be positive and finite, got {scale}")
+    scale = positive_number(scale, "scale")
     if scale != 1.0:
         V = V * scale
     g = _pygltflib()
