@@ -61,40 +61,14 @@ def _say(args, *parts):
 # ------------------------------------------------------------------------------------------------ helpers
 
 def _load_sequence(path, layout=None):
+    """The sequence file, with its layout replaced by a layout JSON file when one is given (cgp.formats
+    reorders the markers to it and checks that the names agree)."""
     from .formats import load_sequence
-    from .layout import MarkerLayout
-    p = Path(path)
-    if not p.exists():
+    if not Path(path).exists():
         raise UserError(f"{path}: no such file")
-    seq = load_sequence(p)
-    if layout:
-        lp = Path(layout)
-        if not lp.exists():
-            raise UserError(f"{layout}: no such layout file")
-        try:
-            lay = MarkerLayout.from_json(lp.read_text())
-        except ValueError as e:
-            raise UserError(f"{layout}: {e}") from None
-        seq = _with_layout(seq, lay, path)
-    return seq
-
-
-def _with_layout(seq, layout, path):
-    from .sequence import Sequence
-    if layout.names != seq.layout.names:
-        missing = [n for n in seq.layout.names if n not in layout.names]
-        if missing:
-            raise UserError(f"{path}: markers {missing[:3]} are not in the layout file")
-        order = layout.indices(seq.layout.names)
-        inv = np.argsort(order)
-        markers = seq.markers[:, inv] if len(order) == len(layout) else None
-        if markers is None:
-            raise UserError(f"{path}: the layout file has {len(layout)} markers, the sequence {seq.n_markers}")
-        seq = Sequence(markers, layout, seq.fps, neutral=seq.neutral)
-    else:
-        seq = Sequence(seq.markers, layout, seq.fps, mesh=seq.mesh, marker_vertices=seq.marker_vertices,
-                       neutral=seq.neutral)
-    return seq
+    if layout and not Path(layout).exists():
+        raise UserError(f"{layout}: no such layout file")
+    return load_sequence(Path(path), **({"layout": layout} if layout else {}))
 
 
 def _load_constraints(path):
