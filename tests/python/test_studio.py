@@ -240,6 +240,15 @@ def test_page_loads_and_draws_the_mesh(page):
     s = page.js("({F: __studio.S.scene.n_frames, M: __studio.S.scene.n_markers, basis: __studio.S.scene.basis.length,"
                 " n: __studio.S.scene.rest.length})")
     assert s == {"F": FRAMES, "M": 90, "basis": s["n"] // 3 * 90, "n": s["n"]}
+    # the markers are drawn on top, each in its region's colour (the centre of its disc)
+    names = page.js("__studio.S.scene.marker_names")
+    for name in ("brow_mid_L", "nose_tip", "chin_C", "cheek_mid_outer_L", "cheek_mid_outer_R", "forehead_high_R"):
+        j = names.index(name)
+        p = page.js(f"__studio.markerScreen({j})")
+        colour = page.js(f"__studio.markerColour({j})")
+        expected = np.array([(colour >> 16) & 255, (colour >> 8) & 255, colour & 255])
+        centre = img[int(round(p["y"])), int(round(p["x"]))]
+        assert np.abs(centre - expected).max() < 40, (name, centre, expected)
 
 
 @pytest.mark.parametrize("path", ["local", "server"])
@@ -279,6 +288,60 @@ def test_mouse_drag_moves_marker_and_neighbours(browser, server, seq, path):
         assert page.errors() == []
         key = "local" if path == "local" else "server"
         assert len(page.js(f"__studio.S.timings.{key}")) >= 1
+    finally:
+        page.close()
+
+
+def _edges(faces):
+    f = np.asarray(faces)
+    return np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+
+
+def _area(faces, v):
+    a, b, c = (v[faces[:, k]] for k in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum()
+
+
+def test_drag_draws_a_simplified_mesh_over_the_same_vertices(browser, server, seq):
+    """With software WebGL the page draws a simplified index of the mesh while a marker is dragged (the cost of
+    software rendering is per triangle): the same vertices, the markers' vertices and the borders kept, the same
+    surface; the full mesh comes back on release."""
+    page = Page(browser, server)
+    try:
+        still = page.js("__studio.drawn()")
+        if not still["lightDrag"]:
+            pytest.skip("hardware WebGL: the full mesh is drawn while dragging")
+        faces = np.asarray(seq.faces)
+        assert still["indexCount"] == faces.size and still["sharesBuffers"]
+        lod = np.array(page.js("__studio.dragIndex()"), dtype=np.int64).reshape(-1, 3)
+        assert 0.15 * len(faces) <= len(lod) <= 0.4 * len(faces)
+        assert lod.min() >= 0 and lod.max() < len(seq.rest_vertices)
+        assert (lod[:, 0] != lod[:, 1]).all() and (lod[:, 1] != lod[:, 2]).all() and (lod[:, 0] != lod[:, 2]).all()
+        assert set(np.asarray(seq.marker_vertices).tolist()) <= set(np.unique(lod).tolist())
+        edges, counts = np.unique(_edges(faces), axis=0, return_counts=True)
+        kept = {tuple(e) for e in _edges(lod).tolist()}
+        border = edges[counts == 1]
+        assert len(border) > 100 and all(tuple(e) in kept for e in border.tolist())  # lips, eyelids, outline
+        v = np.asarray(seq.rest_vertices, dtype=np.float64)
+        assert _area(lod, v) == pytest.approx(_area(faces, v), rel=0.03)
+        # while dragging: the simplified index over the full mesh's buffers, at a lower resolution
+        i = seq.layout.index("brow_inner_L")
+        page.js("__studio.setPath('local'); __studio.setFollow('region'); __studio.showFrame(12)")
+        p = page.js(f"__studio.markerScreen({i})")
+        page.js("__studio.S.lastDrag = null")
+        page.page.mouse.move(p["x"], p["y"])
+        page.page.mouse.down()
+        page.page.mouse.move(p["x"], p["y"] - 10)
+        page.page.mouse.move(p["x"], p["y"] - 20)
+        page.page.wait_for_function("__studio.S.timings.local.length > 0")
+        during = page.js("__studio.drawn()")
+        assert during["indexCount"] == lod.size and during["sharesBuffers"]
+        assert during["pixelRatio"] < still["pixelRatio"]
+        page.shot("dragging.png")
+        page.page.mouse.up()
+        page.page.wait_for_function("__studio.S.lastDrag !== null")
+        assert page.js("__studio.drawn()") == still
+        assert page.errors() == []
     finally:
         page.close()
 
@@ -415,6 +478,17 @@ def test_pages_have_separate_sessions_freed_on_close(browser, server):
     while count() != 0:
         assert time.monotonic() < deadline, "closing the pages did not free their sessions"
         time.sleep(0.05)
+
+
+def test_studio_server_runs_blas_on_one_thread():
+    """serve() limits the BLAS pools of its process to one thread (they only compete with libcgp's OpenMP
+    threads); checked through threadpoolctl, the process's limits restored afterwards."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from cgp.studio import _one_blas_thread
+    with threadpoolctl.threadpool_limits(limits=None):  # restores the current limits on exit
+        _one_blas_thread()
+        blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+        assert blas and all(i["num_threads"] == 1 for i in blas)
 
 
 def test_cli_studio_serves_the_page_on_loopback(tmp_path):

@@ -2,9 +2,11 @@
 // Vertex and marker arrays travel as binary messages (see python/cgp/studio/protocol.py).
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { MeshoptSimplifier } from "meshoptimizer/simplifier";
 
 const $ = (id) => document.getElementById(id);
 const REGION_COLOURS = [0xe6554a, 0x4aa3e6, 0x5fc46a, 0xe6c14a, 0xc06ae6, 0x4ae6d2, 0xe68a4a, 0x9aa0aa];
+const regionColour = (r) => (r >= 0 ? REGION_COLOURS[r % REGION_COLOURS.length] : 0xaaaaaa);  // -1: no region
 // Software WebGL (no GPU: SwiftShader, llvmpipe) draws every pixel on the CPU.
 function softwareGL() {
   try {
@@ -17,13 +19,24 @@ function softwareGL() {
 const PARAMS = new URLSearchParams(location.search);
 // fast: no multisampling, half resolution, Lambert shading. On by default with software WebGL (?full turns it
 // off), and on request with ?fast.
-const FAST = PARAMS.has("fast") || (!PARAMS.has("full") && softwareGL());
-// While a marker is being dragged, frames are drawn at this fraction of the normal resolution, and at the full
-// one again on release, so the face follows the pointer at interactive rates even without a GPU.
+const SOFTWARE_GL = softwareGL();
+const FAST = PARAMS.has("fast") || (!PARAMS.has("full") && SOFTWARE_GL);
+// With software WebGL, while a marker is being dragged, the meshes are drawn from a simplified index over the
+// same vertices (positions and normals are shared, so the drag deforms both at once) at a fraction of the normal
+// resolution; the full mesh and resolution come back on release. Software WebGL spends its time per triangle
+// (measured: ~0.23 us each with SwiftShader, whatever the resolution), so this keeps the face following the
+// pointer well within a 60 Hz frame without a GPU. With a GPU nothing changes while dragging.
+const LIGHT_DRAG = SOFTWARE_GL || PARAMS.has("fast");
 const DRAG_RESOLUTION = 0.5;
+const DRAG_TRIANGLES = 0.25;  // the simplified mesh's share of the triangles
 let basePixelRatio = 1;
-function setDragResolution(dragging) {
+function setDragging(dragging) {
+  if (!LIGHT_DRAG) return;
   renderer.setPixelRatio(dragging ? basePixelRatio * DRAG_RESOLUTION : basePixelRatio);
+  if (editedMesh && S.lod) {
+    editedMesh.geometry = dragging ? S.lod.edited : geomE;
+    originalMesh.geometry = dragging ? S.lod.original : geomO;
+  }
 }
 const DTYPES = { float32: Float32Array, int32: Int32Array, uint32: Uint32Array, uint8: Uint8Array };
 
@@ -87,7 +100,6 @@ const S = {
 let conn, renderer, camera, controls, scene3, editedMesh, originalMesh, markerMesh, geomE, geomO;
 let restMarkers;            // Float32Array M*3: rest[mv]
 let shown;                  // Float32Array M*3: the markers shown for the current frame
-const tmpObj = new THREE.Object3D();
 const syncPixel = new Uint8Array(4);
 
 function setStatus(text, error = false) {
@@ -130,6 +142,78 @@ function meshFromMarkers(markers, out, f = null) {
   return out;
 }
 
+// The drag-time level of detail: an index over a subset of the mesh's own vertices (meshoptimizer's quadric
+// simplifier), keeping the markers' vertices and the borders (lips, eyelids, outline) exactly.
+function simplifiedIndex(faces, positions, markerVertices) {
+  if (!MeshoptSimplifier.supported || faces.length < 3000) return null;
+  const n = positions.length / 3, lock = new Uint8Array(n);
+  for (const v of markerVertices) if (v >= 0 && v < n) lock[v] = 1;
+  const target = Math.floor(faces.length * DRAG_TRIANGLES / 3) * 3;
+  const [index] = MeshoptSimplifier.simplifyWithAttributes(new Uint32Array(faces), new Float32Array(positions), 3,
+    new Float32Array(0), 0, [], lock, target, 0.02, ["LockBorder"]);
+  return index.length > 0 && index.length < faces.length ? index : null;
+}
+function lodGeometry(geom, index) {  // shares geom's position and normal buffers: one upload serves both
+  const g = new THREE.BufferGeometry();
+  g.setAttribute("position", geom.attributes.position);
+  g.setAttribute("normal", geom.attributes.normal);
+  g.setIndex(new THREE.BufferAttribute(index, 1));
+  g.boundingSphere = geom.boundingSphere;  // the same object, kept current by setVertices
+  return g;
+}
+
+// Markers: one point each (a disc drawn by the fragment shader, sized in world units), in a single draw call;
+// instanced spheres cost as much as the face in software WebGL.
+function makeMarkers(regions) {
+  const M = regions.length, g = new THREE.BufferGeometry();
+  const colours = new Float32Array(M * 3), c = new THREE.Color();
+  for (let j = 0; j < M; j++) {
+    c.setHex(regionColour(regions[j]));
+    c.toArray(colours, 3 * j);
+  }
+  g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(M * 3), 3));
+  g.setAttribute("markerColour", new THREE.BufferAttribute(colours, 3));
+  g.setAttribute("diameter", new THREE.BufferAttribute(new Float32Array(M), 1));
+  const material = new THREE.ShaderMaterial({
+    uniforms: { pixelsPerUnit: { value: 1 } },
+    vertexShader: `
+      attribute vec3 markerColour;
+      attribute float diameter;
+      uniform float pixelsPerUnit;
+      varying vec3 vColour;
+      varying float vPixels;
+      void main() {
+        vColour = markerColour;
+        vec4 mv = modelViewMatrix * vec4(position, 1.0);
+        gl_Position = projectionMatrix * mv;
+        vPixels = max(3.0, diameter * pixelsPerUnit / -mv.z);
+        gl_PointSize = vPixels;
+      }`,
+    fragmentShader: `
+      varying vec3 vColour;
+      varying float vPixels;
+      void main() {
+        float r = length(2.0 * gl_PointCoord - 1.0), px = 2.0 / vPixels;  // one pixel, in disc radii
+        float alpha = clamp((1.0 - r) / px, 0.0, 1.0);  // a soft edge
+        if (alpha <= 0.0) discard;
+        // a dark one-pixel rim shows larger discs on skin of a similar colour
+        float rim = vPixels < 7.0 ? 0.0 : clamp((r - 1.0 + 2.0 * px) / px, 0.0, 1.0);
+        gl_FragColor = vec4(mix(vColour, 0.3 * vColour, rim), alpha);
+        #include <colorspace_fragment>
+      }`,
+    depthTest: false,
+    transparent: true,
+  });
+  const points = new THREE.Points(g, material);
+  points.frustumCulled = false;
+  points.renderOrder = 2;
+  points.onBeforeRender = (r, scene, cam) => {  // gl_PointSize is in drawing-buffer pixels
+    const h = r.getDrawingBufferSize(new THREE.Vector2()).y;
+    material.uniforms.pixelsPerUnit.value = h / (2 * Math.tan(THREE.MathUtils.degToRad(cam.fov) / 2));
+  };
+  return points;
+}
+
 function makeMesh(colour, opts = {}) {
   const sc = S.scene;
   const g = new THREE.BufferGeometry();
@@ -163,14 +247,12 @@ function buildScene(msg) {
     [editedMesh, geomE] = makeMesh(0xd9b8a0);
     [originalMesh, geomO] = makeMesh(0x9aa3ad);
     scene3.add(editedMesh); scene3.add(originalMesh);
-  } else { editedMesh = originalMesh = null; }
-  const sphere = new THREE.SphereGeometry(1, 12, 8);
-  markerMesh = new THREE.InstancedMesh(sphere, new THREE.MeshBasicMaterial({ depthTest: false }), M);
-  markerMesh.renderOrder = 2;
-  for (let j = 0; j < M; j++) {
-    const r = a.marker_regions[j];
-    markerMesh.setColorAt(j, new THREE.Color(r >= 0 ? REGION_COLOURS[r % REGION_COLOURS.length] : 0xaaaaaa));
-  }
+    geomE.computeBoundingSphere(); geomO.computeBoundingSphere();
+    const index = LIGHT_DRAG ? simplifiedIndex(a.faces, a.rest, a.marker_vertices) : null;
+    S.lod = index ? { edited: lodGeometry(geomE, index), original: lodGeometry(geomO, index),
+      triangles: [a.faces.length / 3, index.length / 3] } : null;
+  } else { editedMesh = originalMesh = null; S.lod = null; }
+  markerMesh = makeMarkers(a.marker_regions);
   scene3.add(markerMesh);
   // size markers and camera to the face
   const box = new THREE.Box3().setFromArray(h.has_mesh ? a.rest : a.markers.subarray(0, M * 3));
@@ -179,7 +261,7 @@ function buildScene(msg) {
   resetView();
   // legend, constraint panel
   $("legend").innerHTML = h.region_names.map((r, k) =>
-    `<span><i style="background:#${REGION_COLOURS[k % REGION_COLOURS.length].toString(16).padStart(6, "0")}"></i>${r}</span>`).join("");
+    `<span><i style="background:#${regionColour(k).toString(16).padStart(6, "0")}"></i>${r}</span>`).join("");
   $("c-regions").innerHTML = h.region_names.map((r) => `<label><input type="checkbox" data-region="${r}"> ${r}</label>`).join("");
   $("c-end").value = h.n_frames; $("c-start").max = h.n_frames - 1; $("c-end").max = h.n_frames;
   buildSliders(h);
@@ -203,15 +285,12 @@ function applyState(h) {
 }
 
 function setMarkers(markers) {
-  const M = S.scene.n_markers, r = S.markerRadius;
-  for (let j = 0; j < M; j++) {
-    tmpObj.position.set(markers[3 * j], markers[3 * j + 1], markers[3 * j + 2]);
-    tmpObj.scale.setScalar(S.drag && S.drag.marker === j ? 1.6 * r : r);
-    tmpObj.updateMatrix();
-    markerMesh.setMatrixAt(j, tmpObj.matrix);
-  }
-  markerMesh.instanceMatrix.needsUpdate = true;
-  markerMesh.computeBoundingSphere();
+  const M = S.scene.n_markers, r = S.markerRadius, g = markerMesh.geometry;
+  g.attributes.position.array.set(markers.subarray ? markers.subarray(0, M * 3) : markers);
+  const d = g.attributes.diameter.array;
+  for (let j = 0; j < M; j++) d[j] = (S.drag && S.drag.marker === j ? 3.2 : 2) * r;
+  g.attributes.position.needsUpdate = true;
+  g.attributes.diameter.needsUpdate = true;
 }
 
 function setVertices(geom, verts) {
@@ -339,7 +418,7 @@ async function onPointerDown(ev) {
     baseVerts: S.scene.has_mesh ? new Float32Array(geomE.attributes.position.array) : null,
     coeffs: null, dir: null, inflight: false, queued: null, moves: 0, ready: null };
   S.drag = drag;
-  setDragResolution(true);
+  setDragging(true);
   // the follow coefficients (one request per drag), then the vertex direction v = W c for the local path
   drag.ready = conn.request("follow", { frame: drag.frame, marker: j, follow }).then((m) => {
     drag.coeffs = m.arrays.coeffs;
@@ -350,7 +429,7 @@ async function onPointerDown(ev) {
       drag.dir = v;
     }
     if (drag.pendingMove) updateDrag(drag);
-  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragResolution(false); });
+  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragging(false); });
   setMarkers(shown);
   requestRender();
 }
@@ -422,7 +501,7 @@ async function onPointerUp(ev) {
   S.drag = null;
   drag.finishing = true;
   controls.enabled = true;
-  setDragResolution(false);
+  setDragging(false);
   requestRender();
   try {
     await drag.ready;
@@ -630,6 +709,7 @@ async function applyStyle(path) {
 // ------------------------------------------------------------------------------------------ start
 async function main() {
   const canvas = $("gl");
+  await MeshoptSimplifier.ready.catch(() => {});  // without WebAssembly: no drag-time simplification
   renderer = new THREE.WebGLRenderer({ canvas, antialias: !FAST });
   basePixelRatio = FAST ? 0.5 : Math.min(window.devicePixelRatio, 2);
   renderer.setPixelRatio(basePixelRatio);
@@ -699,6 +779,12 @@ window.__studio = {
   setPath: (v) => { $("drag-path").value = v; },
   setView: (v) => { $("view-mode").value = v; resetView(); showFrame(S.frame); },
   resetView,
+  // what the view draws now: the edited mesh's index size, whether it shares the full mesh's vertex buffers
+  drawn: () => ({ indexCount: editedMesh ? editedMesh.geometry.index.count : 0, lightDrag: LIGHT_DRAG,
+    sharesBuffers: editedMesh ? editedMesh.geometry.attributes.position === geomE.attributes.position : null,
+    pixelRatio: renderer.getPixelRatio() }),
+  dragIndex: () => (S.lod ? Array.from(S.lod.edited.index.array) : null),
+  markerColour: (j) => regionColour(S.scene.regions[j]),
   camera: () => ({ position: camera.position.toArray(), direction: camera.getWorldDirection(new THREE.Vector3()).toArray(),
     fov: camera.fov, height: renderer.domElement.getBoundingClientRect().height }),
 };

@@ -1,8 +1,9 @@
 """The studio's web app (Starlette): the page's static files and one WebSocket per page.
 
 Each WebSocket connection owns one StudioSession (one cgp.EditSession); it is dropped when the page closes.
-Requests are handled one at a time per page, in a worker thread, so a long "learn and apply" never blocks
-other pages; its progress messages are sent while it runs. A malformed or failing request gets an error reply
+Requests are handled one at a time per page, on the page's own worker thread (always the same one, so
+libcgp's OpenMP threads are made once per page), so a long "learn and apply" never blocks other pages; its
+progress messages are sent while it runs. A malformed or failing request gets an error reply
 naming the problem; the connection stays open.
 """
 
@@ -12,6 +13,7 @@ import asyncio
 import json
 import logging
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -97,9 +99,11 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
         await ws.accept()
         key = id(ws)
         loop = asyncio.get_running_loop()
+        worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cgp-studio-page")
         try:
-            session = await asyncio.to_thread(StudioSession, sequence(), folders, name)
+            session = await loop.run_in_executor(worker, StudioSession, sequence(), folders, name)
         except Exception as e:  # noqa: BLE001 - reported to the page
+            worker.shutdown(wait=False)
             await ws.send_bytes(pack({"id": None, "error": f"cannot open the sequence: {e}"}))
             await ws.close()
             return
@@ -129,7 +133,7 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
                             ws.send_bytes(pack({"id": rid, "progress": {"stage": stage, "fraction": fraction}})),
                             loop)
 
-                    header, bufs = await asyncio.to_thread(session.handle, req, progress)
+                    header, bufs = await loop.run_in_executor(worker, session.handle, req, progress)
                     header["id"] = rid
                     await ws.send_bytes(pack(header, bufs))
                 except WebSocketDisconnect:
@@ -141,6 +145,7 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
             pass
         finally:
             registry.remove(key)
+            worker.shutdown(wait=False)
 
     routes = [Route("/", index), Route("/api/health", health), WebSocketRoute("/ws", ws_endpoint)]
     if STATIC.is_dir():
