@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._threads import one_blas_thread
 from .errors import Error
 
 EXAMPLES = {
@@ -350,6 +351,7 @@ def main(argv=None) -> int:
     if not getattr(args, "fn", None):
         parser.print_help()
         return 2
+    one_blas_thread()  # cgp's own process: libcgp's threads, not the BLAS pools (see cgp._threads)
     try:
         return args.fn(args)
     except UserError as e:

@@ -89,3 +89,20 @@ def test_bad_usage_exits_2(capsys):
     assert main(["no-such-command"]) == 2
     assert main(["--help"]) == 0
     assert "examples:" in capsys.readouterr().out
+
+
+def test_cgp_command_runs_blas_on_one_thread(tmp_path, capsys):
+    """The cgp command (and the studio's serve()) limit the BLAS pools of their process to one thread: they only
+    compete with libcgp's OpenMP threads. Checked through threadpoolctl; the test process's limits are restored."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    path = tmp_path / "take.npz"
+    cgp.sample.sequence(0, 10).save(path)
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+    with threadpoolctl.threadpool_limits(limits=None):  # restores the current limits on exit
+        threadpoolctl.threadpool_limits(limits=2, user_api="blas")
+        assert blas_threads() and set(blas_threads()) == {2}
+        assert main(["info", str(path)]) == 0
+        assert set(blas_threads()) == {1}
+    capsys.readouterr()

@@ -480,17 +480,6 @@ def test_pages_have_separate_sessions_freed_on_close(browser, server):
         time.sleep(0.05)
 
 
-def test_studio_server_runs_blas_on_one_thread():
-    """serve() limits the BLAS pools of its process to one thread (they only compete with libcgp's OpenMP
-    threads); checked through threadpoolctl, the process's limits restored afterwards."""
-    threadpoolctl = pytest.importorskip("threadpoolctl")
-    from cgp.studio import _one_blas_thread
-    with threadpoolctl.threadpool_limits(limits=None):  # restores the current limits on exit
-        _one_blas_thread()
-        blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
-        assert blas and all(i["num_threads"] == 1 for i in blas)
-
-
 def test_cli_studio_serves_the_page_on_loopback(tmp_path):
     import subprocess
     import sys

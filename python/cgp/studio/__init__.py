@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from .._threads import one_blas_thread
 from .session import Folders, StudioSession, attach_mesh
 
 __all__ = ["serve", "create_app", "StudioSession", "Folders", "attach_mesh", "sequence_factory"]
@@ -41,7 +42,7 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
     """Run the studio until interrupted. folders: where the page may read and write files (default: the
     sequence's folder, else the current folder). `ready(url)` is called once the server listens."""
     import uvicorn
-    _one_blas_thread()
+    one_blas_thread()  # see cgp._threads
     if folders is None:
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
     name = os.path.basename(path) if path else "built-in sample"
@@ -57,14 +58,3 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
         server.startup = startup
     server.run()
 
-
-def _one_blas_thread():
-    """The server process runs many small linear-algebra calls and parallelises frames with libcgp's own OpenMP
-    threads; the BLAS thread pools (numpy's and the system OpenBLAS, pthreads, spinning after each call) then
-    only compete with them for the cores: "learn and apply" measured 3.4x slower on 2 cores with them
-    (bench_studio). One BLAS thread for this process, through threadpoolctl when it is installed."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return
-    threadpool_limits(limits=1, user_api="blas")
