@@ -195,16 +195,20 @@ static inline double fast_tanh(double x) {
     return x < 0 ? -t : t;
 }
 
-/* Symmetric FastICA with logcosh (g = tanh) on whitened data Z (F columns of k contiguous values).
- * W (k x k) receives the unmixing matrix (rows orthonormal); scratch: 6 k^2 + 3 k doubles. */
-static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol, double *W,
-                    double *scratch, int *iters, int *converged) {
+/* Symmetric FastICA with logcosh (g = tanh) on whitened data Z (F columns of k contiguous values), from a
+ * random start. W (k x k) receives the unmixing matrix (rows orthonormal); scratch: 6 k^2 + 3 k doubles.
+ * damped: Hyvarinen's stabilised variant, W <- W + mu (W_fixed_point - W) with the rows' signs aligned and
+ * mu halved (down to 0.05) whenever a step is not 10 % smaller than the one before. Returns the last step's
+ * max_i | |<w_i new, w_i old>| - 1 |. */
+static double fastica_start(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol,
+                            int damped, double *W, double *scratch, int *iters, int *converged) {
     double *W1 = scratch, *GZ = W1 + k * k, *gp = GZ + k * k, *u = gp + k, *dec = u + k;
     uint64_t st = seed;
     for (size_t i = 0; i < k * k; ++i) W[i] = gauss(&st);
     sym_decorrelate(W, k, dec);
     *iters = 0;
     *converged = 0;
+    double last = INFINITY, mu = 1.0;
     for (int it = 0; it < max_iter; ++it) {
         memset(GZ, 0, k * k * sizeof(double));
         memset(gp, 0, k * sizeof(double));
@@ -227,6 +231,16 @@ static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_
         for (size_t a = 0; a < k; ++a)
             for (size_t b = 0; b < k; ++b) W1[a * k + b] = GZ[a * k + b] * invF - gp[a] * invF * W[a * k + b];
         sym_decorrelate(W1, k, dec);
+        if (damped) {
+            for (size_t a = 0; a < k; ++a) {
+                double s = 0;
+                for (size_t b = 0; b < k; ++b) s += W1[a * k + b] * W[a * k + b];
+                double sg = s < 0 ? -1.0 : 1.0;
+                for (size_t b = 0; b < k; ++b)
+                    W1[a * k + b] = W[a * k + b] + mu * (sg * W1[a * k + b] - W[a * k + b]);
+            }
+            sym_decorrelate(W1, k, dec);
+        }
         double lim = 0;
         for (size_t a = 0; a < k; ++a) {
             double s = 0;
@@ -235,11 +249,27 @@ static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_
         }
         memcpy(W, W1, k * k * sizeof(double));
         *iters = it + 1;
+        if (damped && lim > 0.9 * last) mu = fmax(0.5 * mu, 0.05);
+        last = lim;
         if (lim < tol) {
             *converged = 1;
             break;
         }
     }
+    return last;
+}
+
+/* FastICA: the plain fixed-point iteration first; from some starts it never converges (on the built-in
+ * sample's nose region 8 of 20 random starts wander at a step of ~0.04 for good, for seed 2 98 of 100, in
+ * numpy as in scikit-learn's algorithm), and then the stabilised variant from the same start, which
+ * converged from all 100 there (median 6 iterations). Regions that converge plainly are unchanged by the
+ * fallback. If neither converges, the run whose last step was smaller is kept (re-run: no extra memory). */
+static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol, double *W,
+                    double *scratch, int *iters, int *converged) {
+    double plain = fastica_start(Z, F, k, seed, max_iter, tol, 0, W, scratch, iters, converged);
+    if (*converged) return;
+    double damped = fastica_start(Z, F, k, seed, max_iter, tol, 1, W, scratch, iters, converged);
+    if (!*converged && plain < damped) fastica_start(Z, F, k, seed, max_iter, tol, 0, W, scratch, iters, converged);
 }
 
 /* Flips column j of the n x k matrices so the largest-magnitude entry of B's column is positive; the

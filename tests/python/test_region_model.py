@@ -148,6 +148,36 @@ def test_ica_recovers_known_sources_and_matches_sklearn(rng):
                                   .encode(X), Y)
 
 
+@pytest.mark.parametrize("seed", [0, 2])
+def test_ica_converges_where_the_plain_fixed_point_wanders(seed):
+    """The built-in sample's nose region (seeds 0 and 2): the plain symmetric fixed-point iteration wanders
+    from most random starts (numpy, as scikit-learn's algorithm); the fit falls back on the stabilised one and
+    converges. Checked independently: the sources are a fixed point of the FastICA update, in numpy."""
+    import warnings
+    seq = cgp.sample.sequence(seed, 500)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "did not converge" warning
+        model = cgp.RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
+    info = model.region_info("nose")
+    assert info["ica_converged"] and info["n_components"] >= 2
+    X = seq.markers[:, seq.layout.region_indices("nose")].reshape(len(seq.markers), -1)
+    Xc = X - X.mean(0)
+    ev, V = np.linalg.eigh(Xc.T @ Xc / len(Xc))
+    k = info["n_components"]
+    Z = Xc @ V[:, ::-1][:, :k] / np.sqrt(ev[::-1][:k])  # whitened PCA coefficients
+    Y = model.encode(seq.markers)[:, model.slices["nose"]]
+    W, *_ = np.linalg.lstsq(Z, Y - Y.mean(0), rcond=None)  # Y = Z W: the unmixing, up to scale
+    W = (W / np.linalg.norm(W, axis=0)).T
+    np.testing.assert_allclose(W @ W.T, np.eye(k), atol=1e-6)
+
+    def sym(M):
+        s, u = np.linalg.eigh(M @ M.T)
+        return (u / np.sqrt(s)) @ u.T @ M
+    G = np.tanh(Z @ W.T)
+    W1 = sym(G.T @ Z / len(Z) - (1 - G ** 2).mean(0)[:, None] * W)
+    assert np.max(np.abs(np.abs(np.sum(W1 * W, 1)) - 1)) < 1e-3
+
+
 def test_static_region_warns_and_augment_makes_an_unseen_edit_representable(rng):
     X, layout = synthetic(rng, static=("forehead",))
     with pytest.warns(UserWarning, match="forehead"):

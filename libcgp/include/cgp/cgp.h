@@ -274,7 +274,9 @@ typedef struct cgp_region_model_opts {
                                   for "by variance" in that region (paper: 4/8/3/3/6/3) */
     uint64_t seed;             /* ICA start; default 0 */
     int ica_algorithm;         /* CGP_ICA_SYMMETRIC_LOGCOSH (default; the only one) */
-    int ica_max_iter;          /* default 200; not converging is not an error (see cgp_region_info) */
+    int ica_max_iter;          /* default 200, for the fixed-point iteration and, if that does not converge,
+                                  again for the stabilised one; not converging is not an error (see
+                                  cgp_region_info) */
     double ica_tol;            /* default 1e-4: stop when max_i | |<w_i new, w_i old>| - 1 | < tol */
     double static_tol;         /* default 1e-6 (relative): a region whose RMS marker motion about its mean is
                                   <= static_tol x the face size (RMS distance of the first frame's markers from
@@ -292,8 +294,8 @@ typedef struct cgp_region_info {
     size_t feature_offset;     /* the region's features are [feature_offset, feature_offset + k_r) */
     double total_variance;     /* training variance of the region (sum over its 3 m_r coordinates) */
     double explained_variance; /* share of total_variance kept by the fitted PCA basis (1 for a static region) */
-    int ica_iterations;        /* FastICA iterations used */
-    int ica_converged;         /* 1 when the tolerance was reached within ica_max_iter */
+    int ica_iterations;        /* FastICA iterations of the run kept (plain or stabilised) */
+    int ica_converged;         /* 1 when it reached the tolerance within ica_max_iter */
 } cgp_region_info;
 
 /* Defaults listed in cgp_region_model_opts. Never fails. */
