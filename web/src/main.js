@@ -227,7 +227,12 @@ function makeMesh(colour, opts = {}) {
 
 function buildScene(msg) {
   const h = msg.header, a = msg.arrays;
-  if (scene3) { scene3.clear(); }
+  if (scene3) {  // free the previous sequence's GPU buffers and programs (loading another sequence)
+    for (const o of [editedMesh, originalMesh, markerMesh]) if (o) o.material.dispose();
+    for (const g of [geomE, geomO, markerMesh && markerMesh.geometry, S.lod && S.lod.edited, S.lod && S.lod.original])
+      if (g) g.dispose();
+    scene3.clear();
+  }
   S.scene = { ...h, markers: a.markers, rest: a.rest, faces: a.faces, mv: a.marker_vertices, basis: a.basis,
     regions: a.marker_regions };
   S.edits = new Map();
