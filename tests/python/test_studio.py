@@ -329,7 +329,10 @@ def test_drag_draws_a_simplified_mesh_over_the_same_vertices(browser, server, se
         page.js("__studio.setPath('local'); __studio.setFollow('region'); __studio.showFrame(12)")
         p = page.js(f"__studio.markerScreen({i})")
         page.js("__studio.S.lastDrag = null")
-        page.page.mouse.move(p["x"], p["y"])
+        page.page.mouse.move(p["x"] + 200, p["y"] + 200)
+        page.page.mouse.move(p["x"], p["y"])  # hovering names the marker under the pointer
+        assert page.js("__studio.hoverTip()") == "brow_inner_L · forehead"
+        assert "over-marker" in page.js("document.getElementById('gl').className")
         page.page.mouse.down()
         page.page.mouse.move(p["x"], p["y"] - 10)
         page.page.mouse.move(p["x"], p["y"] - 20)

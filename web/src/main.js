@@ -423,6 +423,8 @@ async function onPointerDown(ev) {
     baseVerts: S.scene.has_mesh ? new Float32Array(geomE.attributes.position.array) : null,
     coeffs: null, dir: null, inflight: false, queued: null, moves: 0, ready: null };
   S.drag = drag;
+  $("marker-tip").hidden = true;
+  renderer.domElement.classList.add("dragging");
   setDragging(true);
   // the follow coefficients (one request per drag), then the vertex direction v = W c for the local path
   drag.ready = conn.request("follow", { frame: drag.frame, marker: j, follow }).then((m) => {
@@ -434,14 +436,30 @@ async function onPointerDown(ev) {
       drag.dir = v;
     }
     if (drag.pendingMove) updateDrag(drag);
-  }).catch((e) => { setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragging(false); });
+  }).catch((e) => {
+    setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragging(false);
+    renderer.domElement.classList.remove("dragging");
+  });
   setMarkers(shown);
   requestRender();
 }
 
+// Hovering: the marker under the pointer gets a grab cursor and a label (its name and region).
+function hover(ev) {
+  const canvas = renderer.domElement, tip = $("marker-tip");
+  const j = S.scene && !S.busy && ev.buttons === 0 ? pick(ev) : -1;
+  canvas.classList.toggle("over-marker", j >= 0);
+  tip.hidden = j < 0;
+  if (j < 0) return;
+  const r = S.scene.regions[j], rect = canvas.getBoundingClientRect();
+  tip.textContent = `${S.scene.marker_names[j]}` + (r >= 0 ? ` · ${S.scene.region_names[r]}` : "");
+  tip.style.left = `${ev.clientX - rect.left}px`;
+  tip.style.top = `${ev.clientY - rect.top}px`;
+}
+
 function onPointerMove(ev) {
   const drag = S.drag;
-  if (!drag) return;
+  if (!drag) { hover(ev); return; }
   const hit = rayAt(ev).intersectPlane(drag.plane, new THREE.Vector3());
   if (!hit) return;
   hit.sub(drag.start);
@@ -505,6 +523,7 @@ async function onPointerUp(ev) {
   if (!drag) return;
   S.drag = null;
   drag.finishing = true;
+  renderer.domElement.classList.remove("dragging");
   controls.enabled = true;
   setDragging(false);
   requestRender();
@@ -727,6 +746,7 @@ async function main() {
   canvas.addEventListener("pointermove", onPointerMove);
   canvas.addEventListener("pointerup", onPointerUp);
   canvas.addEventListener("pointercancel", onPointerUp);
+  canvas.addEventListener("pointerleave", () => { $("marker-tip").hidden = true; canvas.classList.remove("over-marker"); });
   window.addEventListener("resize", () => { requestRender(); drawStrip(); });
 
   $("reset-view").onclick = resetView;
@@ -790,6 +810,7 @@ window.__studio = {
     pixelRatio: renderer.getPixelRatio() }),
   dragIndex: () => (S.lod ? Array.from(S.lod.edited.index.array) : null),
   markerColour: (j) => regionColour(S.scene.regions[j]),
+  hoverTip: () => ($("marker-tip").hidden ? null : $("marker-tip").textContent),
   camera: () => ({ position: camera.position.toArray(), direction: camera.getWorldDirection(new THREE.Vector3()).toArray(),
     fov: camera.fov, height: renderer.domElement.getBoundingClientRect().height }),
 };
