@@ -10,8 +10,8 @@ from .sequence import Sequence
 __all__ = ["__version__", "errors", "Error", "MarkerLayout", "REGIONS", "Sequence"]
 
 # @@exports: one import line per concept, and its names added to __all__ on the line after it.
-from .formats import load_rig, load_sequence, load_weights, save_sequence
-__all__ += ["load_sequence", "save_sequence", "load_rig", "load_weights"]
+from .formats import load_edits, load_rig, load_sequence, load_weights, save_edits, save_sequence
+__all__ += ["load_sequence", "save_sequence", "load_rig", "load_weights", "load_edits", "save_edits"]
 from .region_model import RegionModel
 from .stabilize import stabilize, unstabilize
 __all__ += ["RegionModel", "stabilize", "unstabilize"]

@@ -87,8 +87,8 @@ def _load_constraints(path):
 
 def _apply_edits_file(session, path):
     """EDITS: a JSON file {frame: {marker: [dx, dy, dz], ...}, ...} of drags (optionally
-    {"follow": "region", "drags": {...}}), or a sequence file whose frames listed in its `frames` array
-    (npz) hold edited markers."""
+    {"follow": "region", "drags": {...}}), or an edits .npz (frames, markers: cgp.formats.edits; the studio's
+    "Save edits" writes one)."""
     p = Path(path)
     if not p.exists():
         raise UserError(f"{path}: no such edits file")
@@ -114,17 +114,10 @@ def _apply_edits_file(session, path):
             except (ValueError, TypeError) as e:
                 raise UserError(f"{path}: frame {f}: {e}") from None
         return
-    with np.load(p, allow_pickle=False) as z:
-        if "frames" not in z or "markers" not in z:
-            raise UserError(f"{path}: an edits .npz needs 'frames' (K,) and 'markers' (K, M, 3)")
-        frames, markers = z["frames"], z["markers"]
-    if len(frames) != len(markers):
-        raise UserError(f"{path}: 'frames' has {len(frames)} entries, 'markers' {len(markers)}")
-    for f, m in zip(frames, markers):
-        try:
-            session.edit(int(f), m)
-        except ValueError as e:
-            raise UserError(f"{path}: frame {int(f)}: {e}") from None
+    try:
+        session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _result_sequence(seq, result):

@@ -170,6 +170,26 @@ class EditSession:
         del self._edits[f]
         self._style = None
 
+    def save_edits(self, path) -> None:
+        """Write the edits to an edits file (cgp.formats.edits, atomically): `load_edits`, the studio's
+        "Load edits" and `cgp edit --edits` read it back."""
+        from .formats.edits import save_edits
+        if not self._edits:
+            raise StateError("no edits to save: edit or drag a frame first")
+        save_edits(path, self._edits, self.sequence.layout)
+
+    def load_edits(self, path, replace: bool = True) -> list[int]:
+        """Record the edits of an edits file (checked against this sequence's layout and frames before any is
+        recorded); replace=True first drops the current edits, False keeps those of other frames. Returns
+        the frames read."""
+        from .formats.edits import load_edits
+        edits = load_edits(path, self.sequence.layout, self.sequence.n_frames)
+        if replace:
+            self._edits.clear()
+        self._edits.update(edits)
+        self._style = None
+        return list(edits)
+
     # ---------------------------------------------------------------- deformation helpers
 
     def _deformer(self, handles: np.ndarray):

@@ -37,6 +37,30 @@ def test_edit_learns_from_drags_and_writes_the_edited_sequence(files, capsys):
     assert "edited 90 frames from 3 edits" in capsys.readouterr().out
 
 
+def test_edit_runs_an_edits_file_as_the_session_that_saved_it(files, capsys):
+    """An edits file saved by EditSession.save_edits (the studio's "Save edits") runs in `cgp edit` to the
+    same result as that session's learn + apply; one of another layout is refused in one line."""
+    d, seq = files
+    s = cgp.EditSession(seq)
+    for f in (12, 50, 77):
+        s.drag(f, {"mouth_corner_L": (0, -2, 0), "mouth_corner_R": (0, -2, 0)}, follow="region")
+    s.save_edits(d / "keys.edits.npz")
+    s.learn()
+    expected = s.apply([cgp.KeepSpeech()]).markers
+    out = d / "keys_out.npz"
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(d / "keys.edits.npz"), "--constraints",
+                 str(d / "keep.json"), "-o", str(out)]) == 0
+    np.testing.assert_allclose(cgp.load_sequence(out).markers, expected, atol=1e-9)
+    with np.load(d / "keys.edits.npz") as z:
+        fields = dict(z)
+    fields["marker_names"] = np.array([f"x{i}" for i in range(seq.n_markers)])
+    np.savez(d / "other.edits.npz", **fields)
+    capsys.readouterr()
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(d / "other.edits.npz"), "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "another marker layout" in err and "other.edits.npz" in err
+
+
 def test_recommend_prints_k_distinct_frames(files, capsys):
     d, seq = files
     assert main(["recommend", str(d / "talk.npz"), "-k", "5"]) == 0

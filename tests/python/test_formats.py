@@ -521,3 +521,53 @@ def test_weight_npz_without_rig_asks_for_it(tmp_path):
     np.savez(p, weights=np.zeros((3, 2)), names=np.array(["a", "b"]), fps=np.array(30.0))
     with pytest.raises(InvalidArgumentError, match="weight track: pass rig="):
         cgp.load_sequence(p)
+
+
+def test_edits_round_trip_and_bad_files(tmp_path, rng):
+    seq = cgp.sample.sequence(0, 30)
+    s = cgp.EditSession(seq)
+    s.drag(4, {"brow_inner_L": (0, 2.5, 0)})
+    s.edit(17, seq.markers[17] + rng.normal(scale=0.5, size=(seq.n_markers, 3)))
+    path = tmp_path / "take.edits.npz"
+    s.save_edits(path)
+    with np.load(path, allow_pickle=False) as z:  # the documented fields, read with plain numpy
+        assert str(z["format"]) == "cgp.edits" and int(z["version"]) == 1
+        np.testing.assert_array_equal(z["frames"], [4, 17])
+        np.testing.assert_array_equal(z["markers"], np.stack([s.edits[4], s.edits[17]]))
+        assert list(z["marker_names"]) == list(seq.layout.names)
+    t = cgp.EditSession(seq)
+    t.edit(9, seq.markers[9] + 1.0)
+    assert t.load_edits(path, replace=False) == [4, 17]
+    assert t.edited_frames == [4, 9, 17]
+    for f in (4, 17):
+        np.testing.assert_array_equal(t.edits[f], s.edits[f])
+    assert t.load_edits(path) == [4, 17] and t.edited_frames == [4, 17]
+    assert fm.load_edits(path).keys() == {4, 17}
+    with pytest.raises(cgp.errors.StateError, match="no edits"):
+        cgp.EditSession(seq).save_edits(tmp_path / "none.edits.npz")
+    # another layout, too few frames, damaged and newer files: refused, nothing recorded
+    other = cgp.MarkerLayout([f"m{i}" for i in range(seq.n_markers)], list(seq.layout.regions))
+    good = dict(format=np.array("cgp.edits"), version=np.array(1), frames=np.array([4, 17]),
+                markers=np.stack([s.edits[4], s.edits[17]]), marker_names=np.array(list(seq.layout.names)))
+    cases = [(dict(good, marker_names=np.array(list(other.names))), "another marker layout"),
+             (dict(good, version=np.array(2)), "newer"),
+             (dict(good, frames=np.array([4, 4])), "twice"),
+             (dict(good, frames=np.array([4, 30])), "frame 30 is outside"),
+             (dict(good, markers=good["markers"][:, :5]), "5 markers"),
+             (dict(good, markers=np.where(good["markers"] > 0, np.nan, 0.0)), "NaN"),
+             ({k: v for k, v in good.items() if k != "markers"}, "needs 'frames'"),
+             (dict(good, format=np.array("cgp.sequence")), "format")]
+    for k, (fields, match) in enumerate(cases):
+        p = tmp_path / f"bad{k}.edits.npz"
+        np.savez(p, **fields)
+        u = cgp.EditSession(seq)
+        with pytest.raises((FileFormatError, FileVersionError), match=match):
+            u.load_edits(p)
+        assert u.edited_frames == []
+    p = tmp_path / "cut.edits.npz"
+    p.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(FileFormatError, match="cut.edits.npz"):
+        cgp.EditSession(seq).load_edits(p)
+    # the older bare format of the CLI (frames + markers) still reads
+    np.savez(tmp_path / "bare.npz", frames=np.array([17]), markers=s.edits[17][None])
+    assert list(fm.load_edits(tmp_path / "bare.npz", seq.layout, seq.n_frames)) == [17]

@@ -105,6 +105,36 @@ def test_session_drag_undo_redo_and_bad_input(seq, tmp_path):
     assert {f: m.tolist() for f, m in s.edit_session.edits.items()} == {f: m.tolist() for f, m in before.items()}
 
 
+def test_session_saves_and_loads_edits(seq, tmp_path):
+    s = StudioSession(seq, Folders([tmp_path]))
+    i = seq.layout.index("brow_inner_R")
+    with pytest.raises(StateError, match="no edits"):
+        s.handle({"op": "save_edits", "path": "keys.edits.npz"})
+    for f in (5, 40):
+        s.handle({"op": "drag", "frame": f, "marker": i, "offset": [0, 2, 0], "follow": "region"})
+    h, bufs = s.handle({"op": "save_edits", "path": "keys.edits.npz"})
+    assert h["frames"] == [5, 40] and h["path"] == str(tmp_path / "keys.edits.npz")
+    saved = cgp.load_edits(tmp_path / "keys.edits.npz", seq.layout, seq.n_frames)
+    for f in (5, 40):
+        np.testing.assert_array_equal(saved[f], s.edit_session.edits[f])
+    listing = s.handle({"op": "files"})[0]
+    assert listing["edits"] == [str(tmp_path / "keys.edits.npz")]
+    assert str(tmp_path / "keys.edits.npz") not in listing["sequences"]
+    # another page: loading keeps its own other edits, each loaded frame one undoable step
+    t = StudioSession(seq, Folders([tmp_path]))
+    t.handle({"op": "drag", "frame": 7, "marker": i, "offset": [0, -1, 0], "follow": None})
+    h, bufs = t.handle({"op": "load_edits", "path": "keys.edits.npz"})
+    assert h["frames"] == [5, 40] and h["edited"] == [5, 7, 40] and bufs["edit_markers"].shape == (3, 90, 3)
+    np.testing.assert_allclose(bufs["edit_markers"][2], s.edit_session.edits[40], atol=1e-4)
+    t.handle({"op": "undo"})
+    assert t.edit_session.edited_frames == [5, 7]
+    for path, err in (("keys.npz", InvalidArgumentError), ("../x.edits.npz", PermissionError),
+                      ("missing.edits.npz", InvalidArgumentError)):
+        with pytest.raises(err):
+            t.handle({"op": "load_edits", "path": path})
+    assert t.edit_session.edited_frames == [5, 7]
+
+
 @pytest.mark.parametrize("follow", [None, "region", "face"])
 def test_session_drag_equals_edit_session_drag(seq, tmp_path, follow):
     s = StudioSession(seq, Folders([tmp_path]))
@@ -443,6 +473,40 @@ def test_export_load_and_bad_messages(browser, server, seq):
         res = np.array(page.js("Array.from(__studio.S.result)")).reshape(120, -1, 3)
         assert np.abs(res - other.markers).max() > 0.05
         page.shot("other_face_styled.png")
+        assert page.errors() == []
+    finally:
+        page.close()
+
+
+def test_save_and_load_edits_on_the_page(browser, server, seq):
+    """"Save edits" writes the edited frames to <file>.edits.npz; "Load edits" on another page brings them back
+    (the page's own state and the server's)."""
+    folder = server["folder"]
+    page = Page(browser, server)
+    try:
+        i = seq.layout.index("mouth_corner_R")
+        page.js("__studio.setPath('local'); __studio.setFollow('region'); __studio.showFrame(33)")
+        page.drag_marker(i, 25, 10)
+        edited = np.array(page.js("__studio.frameMarkers(33)")).reshape(-1, 3)
+        page.page.fill("#path", "session1.npz")
+        page.page.click("#save-edits")
+        page.page.wait_for_function("document.getElementById('status').textContent.includes('saved 1 edited')")
+        saved = cgp.load_edits(folder / "session1.edits.npz", seq.layout, FRAMES)
+        assert list(saved) == [33]
+        np.testing.assert_allclose(saved[33], edited, atol=1e-4)
+        assert page.errors() == []
+    finally:
+        page.close()
+    before = set(server["app"].state.registry.sessions)
+    page = Page(browser, server)
+    try:
+        session = _session_of(server, before)
+        page.page.wait_for_function("!document.getElementById('load-edits').disabled")
+        page.page.select_option("#edits-files", str(folder / "session1.edits.npz"))
+        page.page.click("#load-edits")
+        page.page.wait_for_function("__studio.S.edits.has(33) && __studio.S.frame === 33 && !__studio.S.busy")
+        np.testing.assert_allclose(np.array(page.js("__studio.frameMarkers(33)")).reshape(-1, 3), edited, atol=1e-4)
+        assert session.edit_session.edited_frames == [33]
         assert page.errors() == []
     finally:
         page.close()

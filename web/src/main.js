@@ -658,6 +658,7 @@ async function withBusy(fn) {
     document.querySelectorAll("#panel button").forEach((b) => { b.disabled = b.dataset.was === "true"; });
     applyState({});
     $("reset-frame").disabled = !S.edits.has(S.frame);
+    $("load-edits").disabled = !S.nEditsFiles;
   }
 }
 function takeResult(m) {
@@ -707,8 +708,36 @@ async function refreshFiles() {
   const m = await conn.request("files");
   $("folders").textContent = `folders: ${m.header.folders.join(", ")}`;
   $("seq-files").innerHTML = m.header.sequences.map((p) => `<option>${p}</option>`).join("");
+  $("edits-files").innerHTML = m.header.edits.map((p) => `<option>${p}</option>`).join("");
+  S.nEditsFiles = m.header.edits.length;
+  $("load-edits").disabled = S.nEditsFiles === 0;
   $("style-files").innerHTML = `<option value="">(style learnt here)</option>` +
     m.header.styles.map((p) => `<option>${p}</option>`).join("");
+}
+// The edits file of the path field: "take.npz" -> "take.edits.npz".
+const editsPath = () => $("path").value.replace(/(\.edits)?\.[^./]*$/, "") + ".edits.npz";
+function takeEdits(m) {  // the server's edited frames after an edits file was saved or loaded
+  const M = S.scene.n_markers, a = m.arrays.edit_markers;
+  S.edits = new Map(m.header.edited.map((f, k) => [f, new Float32Array(a.subarray(k * M * 3, (k + 1) * M * 3))]));
+  applyState(m.header);
+}
+async function saveEdits(path = editsPath()) {
+  return withBusy(async () => {
+    const m = await conn.request("save_edits", { path });
+    setStatus(`saved ${m.header.frames.length} edited frame(s) to ${m.header.path}`);
+    await refreshFiles();
+    return m.header.path;
+  });
+}
+async function loadEdits(path) {
+  return withBusy(async () => {
+    const m = await conn.request("load_edits", { path });
+    takeEdits(m);
+    showFrame(m.header.frames.length ? m.header.frames[0] : S.frame);
+    refreshRecommended();
+    setStatus(`loaded ${m.header.frames.length} edited frame(s) from ${m.header.path}; ${S.edits.size} edited in all`);
+    return m.header.frames;
+  });
 }
 async function loadSequence(path) {
   return withBusy(async () => {
@@ -765,6 +794,8 @@ async function main() {
   $("export-glb").onclick = () => fileOp("export", { path: $("path").value.replace(/\.[^./]*$/, "") + ".glb" });
   $("save-style").onclick = () => fileOp("save_style", { path: $("path").value.replace(/\.[^./]*$/, "") + ".cgp" });
   $("load-seq").onclick = () => loadSequence($("seq-files").value);
+  $("save-edits").onclick = () => saveEdits();
+  $("load-edits").onclick = () => loadEdits($("edits-files").value);
   $("apply-style").onclick = () => applyStyle($("style-files").value);
   window.addEventListener("keydown", (e) => {
     if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
@@ -795,6 +826,7 @@ window.__studio = {
   raw: (text) => conn.raw(text),
   showFrame, learnAndApply, loadSequence, applyStyle,
   exportTo: (path) => fileOp("export", { path }),
+  saveEdits, loadEdits,
   saveStyle: (path) => fileOp("save_style", { path }),
   markerScreen: (j) => markerScreen(j),
   marker: (j) => Array.from(shown.subarray(3 * j, 3 * j + 3)),

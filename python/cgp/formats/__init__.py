@@ -13,6 +13,9 @@ extension   load_sequence                                      save_sequence
                                                                ``{}`` / ``%d`` pattern (obj.py)
 ==========  ==================================================  =======================================
 
+Key-frame edits (frames and their edited markers) have a file of their own, ``*.edits.npz``: load_edits /
+save_edits (edits.py; EditSession.save_edits / load_edits, the studio's Save / Load edits, `cgp edit --edits`).
+
 Every write goes to a temporary file in the same folder and is renamed over the target (os.replace), so a
 failed write leaves an existing file untouched. Damaged files raise cgp.errors.FileFormatError (a ValueError)
 naming the file and the field or line.
@@ -29,6 +32,7 @@ from .blendshapes import (ARKIT_POSE_COLUMNS, arkit_csv_name, canonical_shape_na
                           is_arkit_csv, load_rig, load_weights, map_weights, mapping_matrix, parse_timecode,
                           read_arkit_csv, read_shapes, read_weights_npz, write_arkit_csv)
 from .c3d import load_c3d, save_c3d
+from .edits import load_edits, save_edits
 from .gltf import load_glb, pca_morph_encoding, save_glb
 from .markers_csv import load_markers_csv, save_markers_csv
 from .npz import FORMAT_VERSION, is_sequence_npz, load_npz, save_npz, with_layout

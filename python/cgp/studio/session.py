@@ -19,6 +19,7 @@ from ..sequence import Sequence
 
 FOLLOW = (None, "region", "face")
 SEQUENCE_EXTENSIONS = (".npz", ".c3d", ".csv")
+EDITS_SUFFIX = ".edits.npz"  # edits files (cgp.formats.edits): told apart from sequence .npz files by name
 STYLE_EXTENSIONS = (".cgp",)
 EXPORT_EXTENSIONS = (".npz", ".glb")
 MAX_UNDO = 200
@@ -363,9 +364,39 @@ class StudioSession:
     # ------------------------------------------------------------------ files
 
     def op_files(self, msg):
+        npz = self.folders.listing(SEQUENCE_EXTENSIONS)
         return {"op": "files", "folders": [str(r) for r in self.folders.roots],
-                "sequences": self.folders.listing(SEQUENCE_EXTENSIONS),
+                "sequences": [p for p in npz if not p.lower().endswith(EDITS_SUFFIX)],
+                "edits": [p for p in npz if p.lower().endswith(EDITS_SUFFIX)],
                 "styles": self.folders.listing(STYLE_EXTENSIONS)}, {}
+
+    def _edits_path(self, msg, must_exist: bool) -> Path:
+        p = self.folders.resolve(msg.get("path"), (".npz",), must_exist=must_exist)
+        if not p.name.lower().endswith(EDITS_SUFFIX):
+            raise InvalidArgumentError(f"path {msg.get('path')!r}: edits files are named *{EDITS_SUFFIX}")
+        return p
+
+    def _edits_reply(self, op: str, path: Path, frames: list[int]):
+        ef = self.edit_session.edited_frames
+        return ({"op": op, "path": str(path), "frames": frames, **self._state()},
+                {"edit_markers": (np.stack([self.edit_session.edit_of(f) for f in ef]).astype(np.float32) if ef
+                                  else np.zeros((0, self.sequence.n_markers, 3), np.float32))})
+
+    def op_save_edits(self, msg):
+        """The edited frames to an edits file (resume later with load_edits, or batch with `cgp edit`)."""
+        p = self._edits_path(msg, must_exist=False)
+        self.edit_session.save_edits(p)
+        return self._edits_reply("save_edits", p, list(self.edit_session.edited_frames))
+
+    def op_load_edits(self, msg):
+        """The edits of an edits file, each frame's as one undoable edit; other edited frames are kept.
+        The whole file is checked (layout, frames) before anything changes."""
+        from ..formats.edits import load_edits
+        p = self._edits_path(msg, must_exist=True)
+        edits = load_edits(p, self.sequence.layout, self.sequence.n_frames)
+        for f, m in edits.items():
+            self._record(f, m)
+        return self._edits_reply("load_edits", p, list(edits))
 
     def op_save_style(self, msg):
         if self.style is None:
