@@ -292,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("edit", "learn a style from edited frames of a sequence and apply it to the whole sequence", cmd_edit)
     p.add_argument("sequence")
-    p.add_argument("--edits", required=True, help="drags (.json) or an edits file (.edits.npz, e.g. saved by the studio)")
+    p.add_argument("--edits", required=True,
+                   help="drags (.json) or an edits file (.edits.npz, e.g. saved by the studio)")
     p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
     p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
     p.add_argument("--style", help="also save the learnt style model (.cgp)")
