@@ -121,6 +121,14 @@ void bind_gp(py::module_ &m) {
                                              out.mutable_data());
                                    return out;
                                })
+        .def("mean_edit",
+             [](const GP &g) {
+                 g.require_fitted();
+                 darray out({(py::ssize_t)cgp_gp_d_out(g.get())});
+                 cgp_error err;
+                 check(cgp_gp_mean_edit(g.get(), out.mutable_data(), (size_t)out.shape(0), &err), err);
+                 return out;
+             })
         .def("nlml",
              [](const GP &g, const py::object &theta_, bool want_grad) -> py::object {
                  g.require_fitted();

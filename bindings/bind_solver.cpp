@@ -171,6 +171,22 @@ void bind_solver(py::module_ &m) {
              },
              py::arg("weight") = 1.0, py::arg("frame_begin") = 0, py::arg("frame_end") = -1,
              py::arg("tolerance") = 0.0, py::arg("scale") = 0.0)
+        .def("add_keep_offset",
+             [](Constraints &c, const std::string &kind, const py::object &offset_, double weight, int64_t fb,
+                int64_t fe, double tol, double scale) {
+                 cgp_constraint_kind k;
+                 if (kind == "speech") k = CGP_CONSTRAINT_KEEP_SPEECH;
+                 else if (kind == "expression") k = CGP_CONSTRAINT_KEEP_EXPRESSION;
+                 else throw py::value_error("kind must be 'speech' or 'expression', got '" + kind + "'");
+                 darray off = to_darray(offset_, "offset");
+                 require_shape(off, "offset", {-1});
+                 cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);
+                 cgp_error err;
+                 check(cgp_constraints_add_keep_offset(c.h.get(), k, off.data(), (size_t)off.shape(0), &p, &err),
+                       err);
+             },
+             py::arg("kind"), py::arg("offset"), py::arg("weight") = 1.0, py::arg("frame_begin") = 0,
+             py::arg("frame_end") = -1, py::arg("tolerance") = 0.0, py::arg("scale") = 0.0)
         .def("add_keep_expression",
              [](Constraints &c, double weight, int64_t fb, int64_t fe, double tol, double scale) {
                  cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);

@@ -137,6 +137,14 @@ void bind_style(py::module_ &m) {
                                    return cgp_gp_n_theta(g, d + 1) > cgp_gp_n_theta(g, d);
                                })
         .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_mean_edit",
+                               [](const Style &s) {
+                                   const cgp_gp *g = cgp_style_gp(s.get());
+                                   py::array_t<double> out((py::ssize_t)cgp_gp_d_out(g));
+                                   cgp_error e{};
+                                   check(cgp_gp_mean_edit(g, out.mutable_data(), cgp_gp_d_out(g), &e), e);
+                                   return out;
+                               })
         .def_property_readonly("gp_noise", [](const Style &s) { return cgp_gp_noise(cgp_style_gp(s.get())); })
         .def_property_readonly("gp_jitter", [](const Style &s) { return cgp_gp_jitter(cgp_style_gp(s.get())); })
         .def_property_readonly("gp_train_inputs",

@@ -32,6 +32,7 @@ void cgp_constraints_destroy(cgp_constraints *c) {
     for (size_t i = 0; i < c->n; ++i) {
         cgp_free(&c->alloc, c->items[i].targets);
         cgp_free(&c->alloc, c->items[i].mask);
+        cgp_free(&c->alloc, c->items[i].offset);
     }
     cgp_allocator a = c->alloc;
     cgp_free(&a, c);
@@ -96,6 +97,24 @@ cgp_status cgp_constraints_add_keep_expression(cgp_constraints *c, const cgp_con
     cgp_constraint it;
     CGP_TRY(begin_item(c, params, "keep_expression", &it, err));
     it.kind = CGP_CONSTRAINT_KEEP_EXPRESSION;
+    return push(c, &it, err);
+}
+
+cgp_status cgp_constraints_add_keep_offset(cgp_constraints *c, cgp_constraint_kind kind, const double *offset,
+                                          size_t n_features, const cgp_constraint_params *params, cgp_error *err) {
+    cgp_constraint it;
+    CGP_TRY(begin_item(c, params, "keep_offset", &it, err));
+    if (kind != CGP_CONSTRAINT_KEEP_SPEECH && kind != CGP_CONSTRAINT_KEEP_EXPRESSION)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "keep_offset: kind = %d is not CGP_CONSTRAINT_KEEP_SPEECH or "
+                        "CGP_CONSTRAINT_KEEP_EXPRESSION", (int)kind);
+    CGP_CHECK_NOT_NULL(err, offset, "offset");
+    if (n_features == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "keep_offset: n_features must be > 0");
+    CGP_TRY(cgp_check_finite(offset, n_features, "offset", err));
+    it.kind = kind;
+    it.offset = cgp_alloc_array(&c->alloc, n_features, sizeof *it.offset);
+    if (it.offset == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "keep_offset: out of memory");
+    memcpy(it.offset, offset, n_features * sizeof *it.offset);
+    it.n_offset = n_features;
     return push(c, &it, err);
 }
 

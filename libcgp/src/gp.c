@@ -124,6 +124,26 @@ double cgp_gp_noise(const cgp_gp *gp) { return gp && gp->fitted ? gp->noise : NA
 double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : NAN; }
 const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
 
+cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
+    if (gp->d_in != gp->d_out)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "gp: the mean edit needs d_in == d_out (%zu, %zu)", gp->d_in,
+                        gp->d_out);
+    if (len != gp->d_out)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "gp: len = %zu, expected d_out = %zu", len, gp->d_out);
+    /* Y holds T - m(S): the edit itself with the identity mean, T with the zero mean */
+    int identity = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
+    for (size_t j = 0; j < len; ++j) out[j] = 0.0;
+    for (size_t i = 0; i < gp->n; ++i)
+        for (size_t j = 0; j < len; ++j)
+            out[j] += gp->Y[i * gp->d_out + j] - (identity ? 0.0 : gp->S[i * gp->d_in + j]);
+    for (size_t j = 0; j < len; ++j) out[j] /= (double)gp->n;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
 cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
     CGP_CHECK_NOT_NULL(err, theta_out, "theta_out");

@@ -228,6 +228,7 @@ typedef struct workspace {
     double *Lpre, *z0, *zz;                    /* SLSQP preconditioning */
     double *cres;                               /* residual per constraint */
     double *ybuf;                               /* d: the result before it is copied out */
+    double *ref;                                /* d: the value a held feature is fixed to (x, or x + offset) */
     int n_evals;
     nlopt_opt *slsqp; /* by dimension, created on first use */
     char pad_tail_[128];
@@ -261,6 +262,7 @@ static void ws_free(const cgp_allocator *a, workspace *w) {
     cgp_free(a, w->zz);
     cgp_free(a, w->cres);
     cgp_free(a, w->ybuf);
+    cgp_free(a, w->ref);
     memset(w, 0, sizeof *w);
 }
 
@@ -294,7 +296,8 @@ static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_erro
     w->zz = cgp_alloc_array(a, d, sizeof(double));
     w->cres = cgp_alloc_array(a, n, sizeof(double));
     w->ybuf = cgp_alloc_array(a, d, sizeof(double));
-    if (!w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
+    w->ref = cgp_alloc_array(a, d, sizeof(double));
+    if (!w->ref || !w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
         !w->b_pool || !w->z || !w->zt || !w->g || !w->H || !w->Hc || !w->step || !w->tmp3 || !w->Lpre || !w->z0 ||
         !w->zz || !w->cres || !w->ybuf) {
         ws_free(a, w);
@@ -324,6 +327,12 @@ static cgp_status check_list(const cgp_solver *s, const cgp_constraints *c, cgp_
         const cgp_constraint *k = &c->items[i];
         const char *nm = kind_name(k->kind);
         switch (k->kind) {
+        case CGP_CONSTRAINT_KEEP_SPEECH:
+        case CGP_CONSTRAINT_KEEP_EXPRESSION:
+            if (k->offset && k->n_offset != s->d)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "constraint %zu (%s): offset has %zu features, the solver %zu",
+                                i, nm, k->n_offset, s->d);
+            break;
         case CGP_CONSTRAINT_REGIONS:
             if (k->n_mask != s->R)
                 return cgp_fail(err, CGP_ERR_INVALID_ARG, "constraint %zu (%s): mask has %zu regions, the solver %zu", i,
@@ -456,6 +465,15 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             for (size_t cc = s->col_start[m]; cc < s->col_start[m + 1]; ++cc) w->touched[s->cols[cc]] = 1;
         }
     }
+    /* what a held feature is fixed to: x, or x + offset for a keep with an offset (the last active feature
+     * constraint holding it decides) */
+    memcpy(w->ref, x, d * sizeof(double));
+    for (size_t i = 0; i < c->n; ++i) {
+        const cgp_constraint *k = &c->items[i];
+        if (!fi->active[i] || !is_feature_kind(k->kind)) continue;
+        for (size_t j = 0; j < d; ++j)
+            if (holds_feature(s, k, j)) w->ref[j] = x[j] + (k->offset ? k->offset[j] : 0.0);
+    }
     if (allow_fixing && (hard || o->exact_fixing)) {
         for (size_t i = 0; i < c->n; ++i) {
             const cgp_constraint *k = &c->items[i];
@@ -495,7 +513,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             for (size_t j = 0; j < d; ++j)
                 if (holds_feature(s, k, j) && !w->fixed[j]) {
                     B->cols[B->ncols] = w->pos_of[j];
-                    B->b[B->ncols] = -x[j];
+                    B->b[B->ncols] = -(x[j] + (k->offset ? k->offset[j] : 0.0));
                     ++B->ncols;
                 }
             B->nrows = B->ncols;
@@ -532,7 +550,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             for (size_t j = 0; j < d; ++j) {
                 if (!mark[j]) continue;
                 if (w->fixed[j]) {
-                    for (int r = 0; r < 3; ++r) bb[r] += w->tmp3[(size_t)r * d + j] * x[j];
+                    for (int r = 0; r < 3; ++r) bb[r] += w->tmp3[(size_t)r * d + j] * w->ref[j];
                 } else {
                     B->cols[nc++] = w->pos_of[j];
                 }
@@ -1010,8 +1028,8 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     } else if (w->nb > 0) {
         rep->method = CGP_SOLVER_NONE; /* every feature fixed: nothing left to optimise */
     }
-    /* y* */
-    for (size_t j = 0; j < d; ++j) y[j] = x[j];
+    /* y*: the held features at their reference (x, or x + offset), the rest from the solve */
+    for (size_t j = 0; j < d; ++j) y[j] = w->ref[j];
     for (int k = 0; k < nf; ++k) y[w->free_idx[k]] = z[k];
     /* report */
     rep->iterations = iters;
@@ -1019,7 +1037,7 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     rep->n_fixed = fi.n_fixed;
     double obj = w->nb > 0 || nf > 0 ? evaluate(w, z, NULL, NULL, 0) : 0.0;
     for (size_t j = 0; j < d; ++j)
-        if (w->fixed[j]) obj += 0.5 * (x[j] - U[j]) * (x[j] - U[j]) / V;
+        if (w->fixed[j]) obj += 0.5 * (w->ref[j] - U[j]) * (w->ref[j] - U[j]) / V;
     rep->objective = obj + 0.5 * (double)d * log(V);
     for (size_t i = 0; i < c->n; ++i) {
         if (c->items[i].kind == CGP_CONSTRAINT_TIMELINE) continue;

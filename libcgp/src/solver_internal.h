@@ -17,6 +17,8 @@ typedef struct cgp_constraint {
     double *targets;                /* trajectory, count x 3 */
     int *mask;                      /* regions: allowed flags */
     size_t n_mask;
+    double *offset;                 /* keep with an offset: the held features go to x + offset (NULL: x) */
+    size_t n_offset;
 } cgp_constraint;
 
 struct cgp_constraints {

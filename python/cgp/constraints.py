@@ -136,18 +136,66 @@ class Constraint:
         return f"{type(self).__name__}({args})"
 
 
-class KeepSpeech(Constraint):
-    """The speech-labelled feature components stay at their input values (Eq. 5: C = y_s - x_s)."""
+class _Keep(Constraint):
+    _fields = ("offset",)
+    _kind = ""
 
-    def _add(self, clist, model):
-        clist.add_keep_speech(**self._range())
+    def __init__(self, weight: float = 1.0, frames=None, offset=None):
+        super().__init__(weight, frames)
+        if offset is None or (isinstance(offset, str) and offset == "style"):
+            self.offset = offset
+        elif isinstance(offset, str):
+            raise InvalidArgumentError(f"offset must be None, 'style' or an array of feature values, got {offset!r}")
+        else:
+            try:
+                o = np.array(offset, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise TypeError(f"offset must be None, 'style' or an array of numbers, got "
+                                f"{type(offset).__name__}") from None
+            if o.ndim != 1 or o.size == 0:
+                raise InvalidArgumentError(f"offset must be a 1-D array of feature values, got shape {o.shape}")
+            if not np.all(np.isfinite(o)):
+                raise NonFiniteError("offset holds NaN or Inf")
+            self.offset = o
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        if self.offset is None:
+            del d["offset"]  # Eq. 5 as written: the JSON of earlier versions
+        return d
+
+    def _add(self, clist, model, mean_edit=None):
+        if self.offset is None:
+            getattr(clist, f"add_keep_{self._kind}")(**self._range())
+            return
+        offset = self.offset
+        if isinstance(offset, str):  # "style": the mean edit of the style's editing pairs
+            if mean_edit is None:
+                raise InvalidArgumentError("offset='style' needs a learnt style: use it in EditSession.apply, "
+                                           "StyleModel.apply or cgp.Editor, or give the offset array")
+            offset = mean_edit
+        if len(offset) != model.n_features:
+            raise InvalidArgumentError(f"offset has {len(offset)} values; the region model has "
+                                       f"{model.n_features} features")
+        clist.add_keep_offset(self._kind, offset, **self._range())
 
 
-class KeepExpression(Constraint):
-    """The expression-labelled feature components stay at their input values (C = y_e - x_e)."""
+class KeepSpeech(_Keep):
+    """The speech-labelled feature components stay at their input values (Eq. 5: C = y_s - x_s).
 
-    def _add(self, clist, model):
-        clist.add_keep_expression(**self._range())
+    offset: None (Eq. 5 as written); "style", the mean edit of the style's editing pairs on those components
+    (C = y_s - (x_s + mean edit_s)): the lips keep their input motion, so the lip-sync, while a change of
+    mood, such as sadder, still moves their rest pose; or an array of d feature values. The offset is the same
+    on every frame (the guard does not shrink it)."""
+
+    _kind = "speech"
+
+
+class KeepExpression(_Keep):
+    """The expression-labelled feature components stay at their input values (C = y_e - x_e); offset as in
+    KeepSpeech."""
+
+    _kind = "expression"
 
 
 class Timeline(Constraint):
@@ -334,8 +382,8 @@ _TYPES = {cls.__name__: cls for cls in (KeepSpeech, KeepExpression, Timeline, Re
                                         MouthHeight, EyeOpenness, BrowHeight, MarkerPosition)}
 # JSON fields of each type: required and optional (besides "type").
 _SCHEMA = {
-    "KeepSpeech": ((), ("weight", "frames")),
-    "KeepExpression": ((), ("weight", "frames")),
+    "KeepSpeech": ((), ("weight", "frames", "offset")),
+    "KeepExpression": ((), ("weight", "frames", "offset")),
     "Timeline": (("start", "end"), ("ease",)),
     "Regions": (("regions",), ("weight", "frames")),
     "MarkerDistance": (("a", "b"), ("value", "scale", "weight", "frames")),
@@ -347,15 +395,19 @@ _SCHEMA = {
 }
 
 
-def build_c_list(constraints: Sequence[Constraint], model):
-    """The C constraint list (cgp._cgp.Constraints) for `constraints` on `model` (one C entry each)."""
+def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
+    """The C constraint list (cgp._cgp.Constraints) for `constraints` on `model` (one C entry each).
+    mean_edit: the style's mean edit (d,), for KeepSpeech / KeepExpression with offset="style"."""
     from . import _cgp
     clist = _cgp.Constraints()
     for i, c in enumerate(constraints):
         if not isinstance(c, Constraint):
             raise TypeError(f"constraints[{i}] is a {type(c).__name__}, not a cgp constraint")
         try:
-            c._add(clist, model)
+            if isinstance(c, _Keep):
+                c._add(clist, model, mean_edit)
+            else:
+                c._add(clist, model)
         except InvalidArgumentError as e:
             raise type(e)(f"constraints[{i}] ({type(c).__name__}): {e}") from None
     return clist

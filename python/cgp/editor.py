@@ -81,7 +81,8 @@ class Editor:
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
-        self._c.set_constraints(build_c_list(constraints, self._model) if constraints else None)
+        self._c.set_constraints(build_c_list(constraints, self._model, self.style.gp.mean_edit())
+                                if constraints else None)
         self._constraints = constraints
 
     def edit_frame(self, frame: int, markers, mesh: bool = False):

@@ -134,6 +134,10 @@ class GaussianProcess:
         """The training inputs S (N, D) (a copy)."""
         return self._fitted().train_inputs
 
+    def mean_edit(self) -> np.ndarray:
+        """The mean edit of the training pairs, mean_i (T_i - S_i) (D,) (cgp_gp_mean_edit; needs D' == D)."""
+        return self._fitted().mean_edit()
+
     def neg_log_marginal_likelihood(self, theta=None, eval_gradient: bool = False):
         """Eq. 1 summed over the output columns, at theta (default: the fitted one):
         D'/2 log|K + sigma^2 I| + 1/2 tr(Y^T (K + sigma^2 I)^-1 Y) + N D'/2 log 2 pi, Y = T - mean(S).

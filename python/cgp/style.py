@@ -90,7 +90,7 @@ class StyleModel:
         timings = {}
         t0 = time.perf_counter()
         target = None if retarget is None or retarget.is_identity else retarget.target_neutral
-        clist = build_c_list(constraints, self.region_model) if constraints else None
+        clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
         with self._lock:
             editor = self._editor(target, bool(guard))
             editor.set_constraints(clist)
@@ -199,6 +199,9 @@ class _StyleGP:
     @property
     def noise(self) -> float:
         return float(self._c.gp_noise)
+
+    def mean_edit(self) -> np.ndarray:
+        return self._c.gp_mean_edit
 
     @property
     def jitter(self) -> float:

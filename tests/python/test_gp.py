@@ -95,6 +95,16 @@ def test_nlml_and_predict_match_numpy(rng, mean, ard, learn_noise):
     np.testing.assert_allclose(L, Lr, rtol=1e-10)
 
 
+@pytest.mark.parametrize("mean", ["identity", "zero"])
+def test_mean_edit_is_the_mean_of_the_training_edits(rng, mean):
+    S = rng.normal(size=(9, 4))
+    T = S + np.array([0.5, -1.0, 0.0, 2.0]) + 0.1 * rng.normal(size=(9, 4))
+    gp = cgp.GaussianProcess(mean=mean).fit(S, T)
+    np.testing.assert_allclose(gp.mean_edit(), (T - S).mean(0), rtol=0, atol=1e-12)
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="d_in == d_out"):
+        cgp.GaussianProcess(mean="zero").fit(S, T[:, :2]).mean_edit()
+
+
 def test_different_output_dimension_with_zero_mean(rng):
     S, T = make_data(rng, n=15, d=3, dout=5)
     gp = cgp.GaussianProcess(mean="zero").fit(S, T, theta=[1.1, 0.9], optimize=False)

@@ -79,6 +79,33 @@ def test_constant_edit_is_recovered_on_every_other_frame(face, perf):
     assert rel < 0.05, rel  # the numpy prototype measured 0.01-0.095 on real tracks
 
 
+def test_keep_speech_with_the_style_offset_keeps_lip_motion_and_the_mood(face, perf):
+    """'Sadder' with KeepSpeech: Eq. 5 as written holds the speech components at their input values, so the
+    part of the frown that lies on them is lost; offset="style" holds them at the input plus the style's mean
+    edit: their motion (the lip-sync) is the input's exactly, and the frown comes through."""
+    seq, truth, session = make_session(face, perf, sadder, EVEN20)
+    session.learn()
+    held = np.setdiff1d(np.arange(FRAMES), EVEN20)
+    base = rmse(seq.markers[held], truth[held])
+    plain = session.apply([cgp.KeepSpeech()])
+    shifted = session.apply([cgp.KeepSpeech(offset="style")])
+    free = session.apply()
+    model = session.style.region_model
+    speech = model.labels == "speech"
+    assert speech.any()
+    X, Ys = model.encode(seq.markers), model.encode(shifted.markers)
+    c = session.style.gp.mean_edit()
+    # on the unedited frames (edited ones reproduce their edits) the speech components move with the input,
+    # shifted by the style's mean edit on them
+    np.testing.assert_allclose((Ys - X)[held][:, speech], np.broadcast_to(c[speech], (len(held), speech.sum())),
+                               atol=1e-6)
+    np.testing.assert_allclose((model.encode(plain.markers) - X)[held][:, speech], 0, atol=1e-6)
+    rel = {k: rmse(r.markers[held], truth[held]) / base for k, r in
+           (("plain", plain), ("shifted", shifted), ("free", free))}
+    # measured: plain 0.52, shifted 0.015, no KeepSpeech 0.015 (relative held-out error)
+    assert rel["shifted"] < 0.1 * rel["plain"] and rel["shifted"] < 1.2 * rel["free"] + 0.005, rel
+
+
 @pytest.mark.parametrize("frames", ["even", "recommended"])
 def test_context_dependent_edit_beats_no_edit_and_time_interpolation(face, perf, frames):
     """A known edit on 20 of 500 frames: exaggerate mouth and jaw only while the mouth is open."""

@@ -137,6 +137,54 @@ def test_keep_speech_and_keep_expression(setup):
     assert rep.all_met
 
 
+def test_keep_with_an_offset(setup, rng):
+    """KeepSpeech(offset=o): C = y_s - (x_s + o_s). Fixed exactly when no marker constraint needs those
+    features; with a marker position on them it is penalised: the normal equations in numpy, at the weights
+    the solver reports."""
+    model, gp, x, U, V = setup
+    speech = model.labels == "speech"
+    o = rng.normal(size=model.n_features)
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.KeepSpeech(offset=o)])
+    np.testing.assert_array_equal(y[speech], x[speech] + o[speech])
+    np.testing.assert_array_equal(y[~speech], U[~speech])
+    assert rep.exact[0] and rep.n_fixed == speech.sum()
+    y, _ = cgp.solve_features(model, x, U, V, [cgp.KeepExpression(offset=o)])
+    np.testing.assert_array_equal(y[~speech], x[~speech] + o[~speech])
+    # penalised: one marker whose features include speech ones, one round of fixed weights
+    m = model.layout.index("nose_tip")
+    A = model.J[3 * m:3 * m + 3]
+    assert np.any(A[:, speech] != 0)
+    target = model.decode(U)[m] + np.array([1.0, -0.5, 0.75])
+    y, rep = cgp.solve_features(model, x, U, V, [cgp.KeepSpeech(offset=o), cgp.MarkerPosition(m, target)],
+                                max_rounds=1)
+    wk, wm = rep.weight
+    held = speech & np.any(A != 0, axis=0)  # the speech features the marker depends on: penalised
+    fixed = speech & ~held                  # the others: fixed at x + o
+    free = ~fixed
+    ref = np.where(fixed, x + o, 0.0)
+    Af = A[:, free]
+    bvec = model.offset[3 * m:3 * m + 3] + A[:, fixed] @ ref[fixed] - target
+    S = np.diag(held[free].astype(float))
+    H = np.eye(free.sum()) / V + 2 * wk * S + 2 * wm * Af.T @ Af
+    rhs = U[free] / V + 2 * wk * S @ (x + o)[free] - 2 * wm * Af.T @ bvec
+    np.testing.assert_allclose(y[free], np.linalg.solve(H, rhs), atol=1e-8)
+    np.testing.assert_array_equal(y[fixed], (x + o)[fixed])
+    # bad offsets
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="offset"):
+        cgp.solve_features(model, x, U, V, [cgp.KeepSpeech(offset=o[:-1])])
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="needs a learnt style"):
+        cgp.solve_features(model, x, U, V, [cgp.KeepSpeech(offset="style")])
+    for bad, err in ((np.r_[o[:-1], np.nan], cgp.errors.NonFiniteError), ("mean", cgp.errors.InvalidArgumentError),
+                     ([[1.0]], cgp.errors.InvalidArgumentError), (object(), TypeError)):
+        with pytest.raises(err):
+            cgp.KeepSpeech(offset=bad)
+    # JSON round trip keeps the offset; without one the JSON is as before
+    cons = [cgp.KeepSpeech(offset="style"), cgp.KeepExpression(offset=o), cgp.KeepSpeech()]
+    back = cgp.constraints_from_json(cgp.constraints_to_json(cons))
+    assert back == cons and "offset" not in cgp.KeepSpeech().to_dict()
+    np.testing.assert_array_equal(back[1].offset, o)
+
+
 def test_regions_leave_other_regions_bit_identical(setup):
     model, gp, x, U, V = setup
     L = model.layout

@@ -211,6 +211,10 @@ CGP_API double cgp_gp_jitter(const cgp_gp *gp);
 /* Read-only view of the training inputs S (n x d_in, row-major) of a fitted GP, valid until the next fit or
  * destroy; NULL when unfitted or NULL. */
 CGP_API const double *cgp_gp_train_inputs(const cgp_gp *gp);
+/* The mean edit of the training pairs, mean_i (T_i - S_i) (d_out values; needs d_in == d_out), e.g. the
+ * offset of cgp_constraints_add_keep_offset. Errors: INVALID_ARG (NULL, len != d_out, d_in != d_out),
+ * BAD_STATE (unfitted). */
+CGP_API cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
 
 /* Copies the fitted theta (cgp_gp_n_theta(gp, d_in) values, natural scale) into theta_out[0..len).
  * Errors: INVALID_ARG (NULL, len != n_theta), BAD_STATE (unfitted). */
@@ -394,7 +398,8 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  * on plain arrays (it does not depend on the GP or region-model handles). Markers are decoded through an
  * affine map, markers.reshape(-1) = offset + J y, so marker constraints are affine (positions) or smooth
  * (distances) in y. Constraint kinds (paper section 3.3):
- *   KeepSpeech / KeepExpression: C = y_s - x_s on the features labelled speech / expression   (Eq. 5)
+ *   KeepSpeech / KeepExpression: C = y_s - x_s on the features labelled speech / expression   (Eq. 5);
+ *                   with an offset o (cgp_constraints_add_keep_offset): C = y_s - (x_s + o_s)
  *   Regions(mask):  C = y_r - x_r on the features of the regions NOT allowed to change
  *   Timeline(start, end, ease): not a residual; outside [start, end) y = x, inside the edit y* - x is scaled
  *                   by a smoothstep blend that ramps over `ease` frames at both borders (no pop).
@@ -537,6 +542,15 @@ CGP_API cgp_status cgp_constraints_add_keep_speech(cgp_constraints *c, const cgp
                                                    cgp_error *err);
 CGP_API cgp_status cgp_constraints_add_keep_expression(cgp_constraints *c,
                                                        const cgp_constraint_params *params, cgp_error *err);
+/* KeepSpeech or KeepExpression (kind) holding its features at x + offset instead of x: C = y_s - (x_s + o_s).
+ * The input's motion on those features is kept exactly and shifted by a constant, e.g. the style's mean edit
+ * on them (cgp_gp_mean_edit of the style's GP), so a change of mood moves the lips' rest pose without touching the lip-sync.
+ * offset: n_features values, one per feature (only the held ones are read); n_features must equal the
+ * solver's d (checked at solve time). When several active constraints hold a feature that is fixed exactly,
+ * the last in the list sets its value. */
+CGP_API cgp_status cgp_constraints_add_keep_offset(cgp_constraints *c, cgp_constraint_kind kind,
+                                                  const double *offset, size_t n_features,
+                                                  const cgp_constraint_params *params, cgp_error *err);
 /* allowed: n_regions flags; the features of regions with allowed[r] == 0 keep their input values. */
 CGP_API cgp_status cgp_constraints_add_regions(cgp_constraints *c, const int *allowed, size_t n_regions,
                                                const cgp_constraint_params *params, cgp_error *err);
