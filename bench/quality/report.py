@@ -9,10 +9,15 @@ import numpy as np
 
 from .run import LABELS, METHODS, NS
 
+# the sadder-only variants of libcgp (KeepSpeech left out, or holding the speech features at input + the
+# style's mean edit)
+KEEP_VARIANTS = ("libcgp_no_keep_speech", "libcgp_keep_offset")
+
 CORE = ("constant_offset", "time_interp", "ikemoto_gp", "global_ica", "libcgp_zero_mean", "libcgp")
 SHORT = {"no_edit": "none", "constant_offset": "const", "time_interp": "time-interp", "ikemoto_gp": "Ikemoto GP",
          "global_ica": "global ICA", "libcgp_zero_mean": "cgp zero-mean", "libcgp": "cgp default",
-         "libcgp_no_keep_speech": "cgp default, no KeepSpeech", "spacetime": "space-time",
+         "libcgp_no_keep_speech": "cgp default, no KeepSpeech", "libcgp_keep_offset": "cgp, KeepSpeech+offset",
+         "spacetime": "space-time",
          "libcgp_regions": "cgp + Regions", "truth": "truth", "unconstrained": "cgp, no constraint",
          "mesh_floor": "mesh floor"}
 
@@ -46,7 +51,7 @@ def _styles(rows):
 
 def summary_table(blob, sel="recommended", n=12, key="rel"):
     rows, ix = blob["rows"], _index(blob["rows"])
-    methods = [m for m in METHODS if m != "no_edit"] + ["libcgp_no_keep_speech"]
+    methods = [m for m in METHODS if m != "no_edit"] + list(KEEP_VARIANTS)
     body = []
     for ds in _datasets(rows):
         for st in _styles(rows):
@@ -62,7 +67,7 @@ def vs_n_table(blob, ds, key="rel", extra=()):
     rows, ix = blob["rows"], _index(blob["rows"])
     body = []
     for st in _styles(rows):
-        for m in METHODS + ("libcgp_no_keep_speech",) + tuple(extra):
+        for m in METHODS + KEEP_VARIANTS + tuple(extra):
             if (ds, st, "even", 3, m) not in ix:
                 continue
             body.append([st, SHORT[m]] + [_f(ix[(ds, st, sel, n, m)][key]) for sel in ("recommended", "even")
@@ -77,7 +82,7 @@ def plots(blob, out: pathlib.Path):
     import matplotlib.pyplot as plt
     rows, ix = blob["rows"], _index(blob["rows"])
     dss, sts = _datasets(rows), _styles(rows)
-    colors = dict(zip(METHODS + ("libcgp_no_keep_speech",), plt.cm.tab10.colors))
+    colors = dict(zip(METHODS + KEEP_VARIANTS, plt.cm.tab10.colors))
     fig, axes = plt.subplots(len(dss), len(sts), figsize=(5 * len(sts), 3.6 * len(dss)), squeeze=False)
     for i, ds in enumerate(dss):
         for j, st in enumerate(sts):
@@ -87,9 +92,10 @@ def plots(blob, out: pathlib.Path):
                     y = [ix[(ds, st, sel, n, m)]["rel"] for n in NS]
                     ax.plot(NS, y, ls, marker="o", ms=3, color=colors[m],
                             label=(LABELS[m] if sel == "recommended" else None))
-            if (ds, st, "recommended", NS[0], "libcgp_no_keep_speech") in ix:
-                ax.plot(NS, [ix[(ds, st, "recommended", n, "libcgp_no_keep_speech")]["rel"] for n in NS], "--",
-                        marker="x", ms=4, color="tab:pink", label=LABELS["libcgp_no_keep_speech"])
+            for m, col in zip(KEEP_VARIANTS, ("tab:pink", "tab:olive")):
+                if (ds, st, "recommended", NS[0], m) in ix:
+                    ax.plot(NS, [ix[(ds, st, "recommended", n, m)]["rel"] for n in NS], "--",
+                            marker="x", ms=4, color=col, label=LABELS[m])
             ax.set_yscale("log")
             lo, hi = ax.get_ylim()
             ax.set_ylim(max(lo, 1e-3), hi)
@@ -168,7 +174,9 @@ def write(blob, out: pathlib.Path) -> str:
     md.append("## Summary: held-out relative marker RMSE at N = 12 recommended key frames\n")
     md.append("rel = RMSE(prediction - truth) / RMSE(truth - original) over the frames that were not edited "
               "(0 perfect, 1 = as bad as no edit). `sadder` runs with KeepSpeech for every libcgp-based "
-              "method (global ICA included); the last column is libcgp without it.\n")
+              "method (global ICA included); the last two columns are libcgp without it, and with "
+              "KeepSpeech(offset='style') (the speech components keep the input's motion, shifted by the style's "
+              "mean edit).\n")
     summ = summary_table(blob)
     md.append(summ + "\n")
     md.append("Same, evenly spaced key frames:\n")
@@ -206,9 +214,9 @@ def write(blob, out: pathlib.Path) -> str:
                 body.append([ds, sel, n, _f(r0["truth_lipsync_mm"])] +
                             [_f(ix[(ds, "sadder", sel, n, m)]["lipsync_mm"])
                              for m in ("time_interp", "global_ica", "libcgp_zero_mean", "libcgp",
-                                       "libcgp_no_keep_speech")])
+                                       "libcgp_no_keep_speech", "libcgp_keep_offset")])
     md.append(_table(["data", "keys", "N", "truth", "time-interp", "global ICA", "cgp zero-mean", "cgp default",
-                      "cgp default, no KeepSpeech"], body) + "\n")
+                      "cgp default, no KeepSpeech", "cgp, KeepSpeech(offset='style')"], body) + "\n")
     md.append("## Leakage outside an edit restricted with `Regions` (Fig. 3)\n")
     md.append("A mouth-only edit (mouthFrown +0.6) learnt from N = 12 recommended key frames. leak = RMS marker "
               "change outside the mouth region / inside it, held-out frames (the truth's own ratio is not 0: "
@@ -240,7 +248,7 @@ def write(blob, out: pathlib.Path) -> str:
     tt = defaultdict(list)
     for r in rows:
         tt[(r["dataset"], r["method"])].append(r["seconds"])
-    ms = list(METHODS) + ["libcgp_no_keep_speech"]
+    ms = list(METHODS) + list(KEEP_VARIANTS)
     md.append("The peer is the plain numpy/scipy GP (Ikemoto) measured in the same run; ratio = cgp default / "
               "peer (medians).\n")
     md.append(_table(["data"] + [SHORT[m] for m in ms] + ["ratio cgp default / Ikemoto GP"],
@@ -296,7 +304,7 @@ def expectations(blob) -> str:
 
     for st, n, pa, pb in (("sadder", 12, 0.095, 0.010), ("sadder", 30, 0.05, 0.01),
                           ("brows_with_jaw", 12, 0.47, 0.09), ("exaggerate_open", 12, 0.48, 0.26)):
-        for m in (("libcgp", "libcgp_no_keep_speech") if st == "sadder" else ("libcgp",)):
+        for m in (("libcgp",) + KEEP_VARIANTS if st == "sadder" else ("libcgp",)):
             a, b = R(A, st, n, m), R(B, st, n, m)
             claim(f"{st}, N = {n}, {SHORT[m]}", f"{pa} / {pb}", f"{a:.3f} / {b:.3f}",
                   a <= pa * 1.05 and b <= pb * 1.05)
@@ -375,16 +383,17 @@ edited ("held out").
 NOTES = """
 ## Notes on the results, and why claims fail where they do
 
-- **KeepSpeech costs accuracy on `sadder`.** mouthFrown moves the lips, and part of the true edit lies along
-  the two mouth components labelled as speech (on ict+facegood_2_01 the truth changes them about as much as
-  the other mouth components), which KeepSpeech holds at their input values. So about a quarter of the edit
-  cannot be made there (rel ~0.23 on FACEGOOD at every N, flat in N). libcgp without KeepSpeech meets the
-  prototype's sadder figures at N = 12 and 30 on both motions; with it, it does not. The lip opening is kept
-  about as well either way on the speech track (the style's own change of the gap, ~0.22 mm, is what both
-  show); on the facecap take (an expression / range-of-motion performance, not speech) KeepSpeech makes the
-  lip-gap error *larger* (~0.4 vs ~0.25 mm), because there the components it holds are not speech at all.
-  Worth a library issue (speech labelling on non-speech takes; KeepSpeech against edits that touch the lips),
-  not something this bench should hide.
+- **KeepSpeech as written (Eq. 5) costs accuracy on `sadder`; with the style's offset it does not.**
+  mouthFrown moves the lips, and part of the true edit lies along the mouth components labelled as speech
+  (on ict+facegood_2_01 the truth changes them about as much as the other mouth components), which Eq. 5
+  holds at their input values. So about a quarter of the edit cannot be made there (rel ~0.23 on FACEGOOD at
+  every N, flat in N), and on the facecap take (an expression / range-of-motion performance, not speech) it
+  makes the lip-gap error *larger* (~0.4 vs ~0.25 mm). `KeepSpeech(offset="style")` holds those components
+  at the input plus the style's mean edit instead: their motion, so the lip-sync, is the input's exactly, and
+  the constant frown comes through. It meets the prototype's sadder figures wherever libcgp without
+  KeepSpeech does (0.075 / 0.004 at N = 12) and its lip-gap error is the truth's own (~0.22 mm). For a style
+  whose edit of the lips depends on what they do (exaggerate-while-open) a constant offset is the wrong
+  model, and plain KeepSpeech, or none, is the right choice.
 - **Constant offset / time interpolation outside the prototype's ranges:** the constant `sadder` edit on a
   speech track is literally the same displacement on every frame (FACEGOOD never moves the upper face), so
   both reproduce it almost exactly (rel 0.000 / 0.004); the prototype's 0.5-2.4 and ~0.98 describe the

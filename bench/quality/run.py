@@ -28,7 +28,8 @@ LABELS = {"no_edit": "no edit", "constant_offset": "constant offset",
           "time_interp": "key-frame propagation (multires. time interp.)",
           "ikemoto_gp": "plain GP, global PCA (Ikemoto 2009)", "global_ica": "global ICA + GP + constraints",
           "libcgp_zero_mean": "libcgp, zero-mean GP (paper)", "libcgp": "libcgp default (identity mean)",
-          "libcgp_no_keep_speech": "libcgp default without KeepSpeech", "spacetime": "space-time Eq. 8-11",
+          "libcgp_no_keep_speech": "libcgp default without KeepSpeech",
+          "libcgp_keep_offset": "libcgp default, KeepSpeech(offset='style')", "spacetime": "space-time Eq. 8-11",
           "libcgp_regions": "libcgp + Regions(['mouth'])", "truth": "ground truth",
           "mesh_floor": "true markers through the mesh path"}
 
@@ -96,6 +97,9 @@ def predict_all(ctx: Context, keys, edited, constraints, with_extra=True):
     if with_extra and constraints:
         r, _, t = libcgp_method.run(ctx.seq, keys, edited, (), model=ctx.model)
         out["libcgp_no_keep_speech"] = (r.markers, t)
+        shifted = [cgp.KeepSpeech(offset="style") if type(c) is cgp.KeepSpeech else c for c in constraints]
+        r, _, t = libcgp_method.run(ctx.seq, keys, edited, shifted, model=ctx.model)
+        out["libcgp_keep_offset"] = (r.markers, t)
     return out, style
 
 

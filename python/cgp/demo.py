@@ -81,7 +81,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     lap("key-frame drags")
     style = session.learn()
     lap("learn")
-    result = session.apply([KeepSpeech()])
+    result = session.apply([KeepSpeech(offset="style")])  # keep the lip motion; the frown still lowers the corners
     lap("apply (keep speech) + mesh")
 
     other = sample.face(seed + 1)

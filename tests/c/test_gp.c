@@ -400,6 +400,17 @@ TEST(test_properties) {
     const double *St = cgp_gp_train_inputs(gp);
     CHECK(St != NULL && St != S && memcmp(St, S, sizeof S) == 0);
     CHECK(cgp_gp_n(gp) == N && cgp_gp_d_in(gp) == D && cgp_gp_d_out(gp) == D && cgp_gp_noise(gp) == 1e-8);
+    /* the mean edit of the training pairs, against a plain loop */
+    double me[D], ref[D] = {0, 0, 0};
+    for (int i = 0; i < N; ++i)
+        for (int j = 0; j < D; ++j) ref[j] += (T[i * D + j] - S[i * D + j]) / N;
+    CHECK_STATUS(cgp_gp_mean_edit(gp, me, D, &e), CGP_OK, e);
+    for (int j = 0; j < D; ++j) CHECK_NEAR(me[j], ref[j], 1e-12);
+    CHECK_STATUS(cgp_gp_mean_edit(gp, me, D - 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_mean_edit(gp, NULL, D, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_gp_destroy(gp);
+    cgp_gp_create(&o, &gp, &e);
+    CHECK_STATUS(cgp_gp_mean_edit(gp, me, D, &e), CGP_ERR_BAD_STATE, e);
     cgp_gp_destroy(gp);
 }
 

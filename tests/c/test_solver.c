@@ -129,6 +129,45 @@ TEST(keep_speech_and_regions_fix_exactly) {
 }
 
 /* Each marker constraint alone is met, by every method. */
+TEST(keep_offset_holds_features_at_x_plus_offset) {
+    face f;
+    make_face(&f, 12);
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    double off[D];
+    for (int q = 0; q < D; ++q) off[q] = 0.25 * (q + 1);
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_KEEP_EXPRESSION, off, D, NULL, &e), CGP_OK, e);
+    double y[D];
+    cgp_solve_report rep;
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+    for (int q = 0; q < D; ++q) {
+        if (f.label[q] == CGP_LABEL_EXPRESSION) CHECK(y[q] == f.x[q] + off[q]);
+        else CHECK(y[q] == f.U[q]);
+    }
+    CHECK(rep.exact[0] == 1 && rep.met[0] == 1);
+    cgp_constraints_destroy(c);
+    /* bad input: kind, NULL, NaN, empty; a length other than the solver's d is refused at solve time */
+    cgp_constraints_create(NULL, &c, &e);
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_REGIONS, off, D, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_KEEP_SPEECH, NULL, D, NULL, &e),
+                 CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_KEEP_SPEECH, off, 0, NULL, &e),
+                 CGP_ERR_INVALID_ARG, e);
+    off[4] = NAN;
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_KEEP_SPEECH, off, D, NULL, &e),
+                 CGP_ERR_NONFINITE, e);
+    off[4] = 0;
+    CHECK(cgp_constraints_count(c) == 0);
+    CHECK_STATUS(cgp_constraints_add_keep_offset(c, CGP_CONSTRAINT_KEEP_SPEECH, off, D - 1, NULL, &e), CGP_OK, e);
+    for (int q = 0; q < D; ++q) y[q] = -7.0;
+    CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "offset") != NULL && y[0] == -7.0);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+}
+
 TEST(marker_constraints_met_by_each_method) {
     face f;
     make_face(&f, 3);
@@ -570,6 +609,7 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
 int main(void) {
     RUN(no_constraints_gives_gp_mean_exactly);
     RUN(keep_speech_and_regions_fix_exactly);
+    RUN(keep_offset_holds_features_at_x_plus_offset);
     RUN(marker_constraints_met_by_each_method);
     RUN(objective_gradient_matches_finite_differences);
     RUN(lm_and_slsqp_agree);

@@ -105,6 +105,30 @@ def test_session_drag_undo_redo_and_bad_input(seq, tmp_path):
     assert {f: m.tolist() for f, m in s.edit_session.edits.items()} == {f: m.tolist() for f, m in before.items()}
 
 
+def test_session_keep_speech_modes(seq, tmp_path):
+    """The constraint panel's "keep speech: its motion" sends KeepSpeech with offset "style": the speech
+    components follow the input shifted by the style's mean edit (exactly: they stay at the input)."""
+    s = StudioSession(seq, Folders([tmp_path]))
+    for f, name in ((20, "mouth_corner_L"), (120, "mouth_corner_R")):
+        s.handle({"op": "drag", "frame": f, "marker": seq.layout.index(name), "offset": [0, -2, 0],
+                  "follow": "region"})
+    _, exact = s.handle({"op": "apply", "constraints": [{"type": "KeepSpeech"}]})
+    _, shifted = s.handle({"op": "apply", "constraints": [{"type": "KeepSpeech", "offset": "style"}]})
+    model, gp = s.style.region_model, s.style.gp
+    speech = model.labels == "speech"
+    assert speech.any()
+    X = model.encode(seq.markers)
+    held = np.setdiff1d(np.arange(FRAMES), [20, 120])
+    de = model.encode(exact["result"].astype(np.float64)) - X
+    ds = model.encode(shifted["result"].astype(np.float64)) - X
+    np.testing.assert_allclose(de[held][:, speech], 0, atol=1e-3)  # float32 markers on the wire
+    np.testing.assert_allclose(ds[held][:, speech], np.broadcast_to(gp.mean_edit()[speech],
+                                                                    (len(held), speech.sum())), atol=1e-3)
+    assert np.abs(gp.mean_edit()[speech]).max() > 0.05
+    with pytest.raises(InvalidArgumentError, match="offset"):
+        s.handle({"op": "apply", "constraints": [{"type": "KeepSpeech", "offset": "mean"}]})
+
+
 def test_session_saves_and_loads_edits(seq, tmp_path):
     s = StudioSession(seq, Folders([tmp_path]))
     i = seq.layout.index("brow_inner_R")

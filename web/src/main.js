@@ -626,7 +626,9 @@ function updateSliderValues() {
 }
 function constraints() {
   const out = [];
-  if ($("c-speech").checked) out.push({ type: "KeepSpeech" });
+  if ($("c-speech").checked) {
+    out.push($("c-speech-mode").value === "style" ? { type: "KeepSpeech", offset: "style" } : { type: "KeepSpeech" });
+  }
   if ($("c-expression").checked) out.push({ type: "KeepExpression" });
   const regions = [...document.querySelectorAll("#c-regions input:checked")].map((e) => e.dataset.region);
   if (regions.length) out.push({ type: "Regions", regions });
