@@ -1,7 +1,9 @@
 /* Embedding libcgp in an engine: only <cgp/cgp.h> and the installed library.
  *
  *   embed_example                                    version check only
- *   embed_example STYLE MARKERS MESH OUT             edit a sequence frame by frame
+ *   embed_example STYLE MARKERS MESH OUT [--keep-speech-motion]
+ *                                                    edit a sequence frame by frame (optionally keeping the
+ *                                                    lips' motion: KeepSpeech shifted by the style's mean edit)
  *
  * STYLE: a style file saved from Python (cgp.StyleModel.save). Input files are raw little-endian binaries
  * (written by tests/python/test_embed.py's helper):
@@ -56,14 +58,17 @@ int main(int argc, char **argv) {
         printf("libcgp %s linked through find_package(cgp)\n", cgp_version_string());
         return 0;
     }
-    if (argc != 5) {
-        fprintf(stderr, "usage: %s [STYLE MARKERS MESH|- OUT]\n", argv[0]);
+    int keep_speech_motion = argc == 6 && strcmp(argv[5], "--keep-speech-motion") == 0;
+    if (argc != 5 && !keep_speech_motion) {
+        fprintf(stderr, "usage: %s [STYLE MARKERS MESH|- OUT [--keep-speech-motion]]\n", argv[0]);
         return 2;
     }
     int rc = 1;
     cgp_error err;
     cgp_style *style = NULL;
     cgp_editor *editor = NULL;
+    cgp_constraints *constraints = NULL;
+    double *offset = NULL;
     double *neutral = NULL, *markers = NULL, *V = NULL, *out_m = NULL, *out_v = NULL, *conf = NULL, *lat = NULL;
     int64_t *faces = NULL, *mverts = NULL;
     FILE *f = NULL;
@@ -115,6 +120,18 @@ int main(int argc, char **argv) {
         goto done;
     }
     double t_create = now() - t0;
+    if (keep_speech_motion) { /* the speech components follow the input, shifted by the style's mean edit */
+        const cgp_gp *gp = cgp_style_gp(style);
+        size_t d = cgp_gp_d_out(gp);
+        offset = malloc(d * sizeof *offset);
+        if (!offset || cgp_gp_mean_edit(gp, offset, d, &err) != CGP_OK ||
+            cgp_constraints_create(NULL, &constraints, &err) != CGP_OK ||
+            cgp_constraints_add_keep_offset(constraints, CGP_CONSTRAINT_KEEP_SPEECH, offset, d, NULL, &err) != CGP_OK ||
+            cgp_editor_set_constraints(editor, constraints, &err) != CGP_OK) {
+            fprintf(stderr, "embed_example: constraints: %s\n", offset ? err.msg : "out of memory");
+            goto done;
+        }
+    }
     out_m = malloc(F * M * 3 * sizeof *out_m);
     conf = malloc(F * sizeof *conf);
     lat = malloc(F * sizeof *lat);
@@ -154,7 +171,9 @@ int main(int argc, char **argv) {
 done:
     if (f) fclose(f);
     cgp_editor_destroy(editor);
+    cgp_constraints_destroy(constraints); /* after the editor, which refers to it */
     cgp_style_destroy(style);
+    free(offset);
     free(neutral);
     free(markers);
     free(V);

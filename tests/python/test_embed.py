@@ -82,6 +82,30 @@ def test_embed_example_reproduces_python(tmp_path):
     np.testing.assert_allclose(verts, expected.mesh, rtol=2e-7, atol=1e-6)
 
 
+def test_embed_example_with_keep_speech_motion_reproduces_python(tmp_path):
+    """The engine path with a constraint: KeepSpeech shifted by the style's mean edit (cgp_gp_mean_edit +
+    cgp_constraints_add_keep_offset), against StyleModel.apply with KeepSpeech(offset="style")."""
+    exe = example_binary()
+    seq = sample.sequence(0, frames=60)
+    s = cgp.EditSession(seq)
+    for f in range(0, 60, 12):
+        s.drag(f, {"mouth_corner_L": (0, -2, 0), "mouth_corner_R": (0, -2, 0)}, follow="region")
+    style = s.learn(max_iter=50)
+    style.save(tmp_path / "style.cgps")
+    other = sample.sequence(1, frames=40)
+    expected = style.apply(other, [cgp.KeepSpeech(offset="style")])
+    assert np.abs(expected.markers - style.apply(other, [cgp.KeepSpeech()]).markers).max() > 0.05
+    write_markers(tmp_path / "markers.bin", other.markers, other.markers[other.neutral])
+    write_mesh(tmp_path / "mesh.bin", other.rest_vertices, other.faces, other.marker_vertices)
+    run = subprocess.run([exe, str(tmp_path / "style.cgps"), str(tmp_path / "markers.bin"),
+                          str(tmp_path / "mesh.bin"), str(tmp_path / "out.bin"), "--keep-speech-motion"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    markers, conf, _ = read_output(tmp_path / "out.bin")
+    np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+
+
 def test_embed_example_refuses_bad_input(tmp_path):
     exe = example_binary()
     (tmp_path / "bad.cgps").write_bytes(b"CGPF" + b"\0" * 40)
