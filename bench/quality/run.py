@@ -238,6 +238,15 @@ def transfer_experiment(src: Context, dst: Context, tr_rows: list):
                                             guard=guard, seconds=time.perf_counter() - t0,
                                             rel=metrics.relative(P, truth, dst.orig),
                                             rmse_mm=metrics.rmse(P, truth)))
+                    if mean == "identity" and constraints:  # KeepSpeech holding the input + the style's offset
+                        shifted = [cgp.KeepSpeech(offset="style") if type(c) is cgp.KeepSpeech else c
+                                   for c in constraints]
+                        t0 = time.perf_counter()
+                        P = style.apply(dst.seq, shifted, guard=True).markers
+                        tr_rows.append(dict(source=src.ds.name, target=dst.ds.name, style=sname, N=int(n),
+                                            method="libcgp_keep_offset", guard=True,
+                                            seconds=time.perf_counter() - t0,
+                                            rel=metrics.relative(P, truth, dst.orig), rmse_mm=metrics.rmse(P, truth)))
             P = ikemoto_transfer(src, dst, keys, truth_src[keys])
             tr_rows.append(dict(source=src.ds.name, target=dst.ds.name, style=sname, N=int(n), method="ikemoto_gp",
                                 guard=False, seconds=0.0, rel=metrics.relative(P, truth, dst.orig),
