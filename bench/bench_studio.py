@@ -100,7 +100,8 @@ def drag_cases(page, seq, quality):
 
     def drag(marker, path, moves):
         page.evaluate(f"__studio.setPath('{path}'); __studio.S.timings.{path} = []; "
-                      "__studio.S.timings.localUpdate = []; __studio.S.lastDrag = null")
+                      "__studio.S.timings.localUpdate = []; __studio.S.timings.serverReply = []; "
+                      "__studio.S.lastDrag = null")
         pt = page.evaluate(f"__studio.markerScreen({marker})")
         page.mouse.move(pt["x"], pt["y"])
         page.mouse.down()
@@ -110,14 +111,15 @@ def drag_cases(page, seq, quality):
                 page.wait_for_function(f"__studio.S.timings.server.length >= {k}")
         page.mouse.up()
         page.wait_for_function("__studio.S.lastDrag !== null")
-        t = page.evaluate(f"[__studio.S.timings.{path}, __studio.S.timings.localUpdate]")
+        t = page.evaluate(f"[__studio.S.timings.{path}, __studio.S.timings.localUpdate, "
+                          "__studio.S.timings.serverReply]")
         page.evaluate("__studio.request('undo')")
         return t
 
     i = seq.layout.index("mouth_corner_L")
     drag(i, "local", 5)  # warm: the follow coefficients of this marker (one factorisation) are cached
-    local, update = drag(i, "local", MOVES)
-    server, _ = drag(i, "server", MOVES)
+    local, update, _ = drag(i, "local", MOVES)
+    server, _, reply = drag(i, "server", MOVES)
     lm, lp = stats(local)
     sm, sp = stats(server)
     um, up = stats(update)
@@ -125,6 +127,8 @@ def drag_cases(page, seq, quality):
     line(f"drag-to-redraw, local path (basis on the page) {q}", lm, lp, "server path", sm)
     line(f"drag-to-redraw, server path (WebSocket round trip) {q}", sm, sp, "local path", lm)
     line(f"  local path without the redraw (markers+vertices+normals) {q}", um, up, "with redraw", lm)
+    rm, rp = stats(reply)
+    line(f"  server path: the round trip alone (request to reply) {q}", rm, rp, "with redraw", sm)
     if quality == "default":
         chin = seq.layout.index("chin_C")
         t = time.perf_counter()

@@ -94,7 +94,8 @@ class Connection {
 const S = {
   scene: null, frame: 0, edits: new Map(), result: null, resultVersion: -1, confidence: null,
   recommended: [], version: 0, canUndo: false, canRedo: false, playing: false, busy: false,
-  drag: null, lastDrag: null, timings: { local: [], server: [], localUpdate: [], render: [] }, errors: [], ready: false,
+  drag: null, lastDrag: null, timings: { local: [], server: [], serverReply: [], localUpdate: [], render: [] },
+  errors: [], ready: false,
 };
 
 let conn, renderer, camera, controls, scene3, editedMesh, originalMesh, markerMesh, geomE, geomO;
@@ -507,6 +508,7 @@ function serverUpdate(drag) {
   drag.lastServer = conn.request("preview", { frame: drag.frame, marker: drag.marker, follow: drag.follow, offset })
     .then((m) => {
       if (S.drag !== drag && !drag.finishing) return;
+      S.timings.serverReply.push(performance.now() - t0);  // the round trip alone (the benchmark's breakdown)
       shown.set(m.arrays.markers);
       setMarkers(shown);
       setVertices(geomE, m.arrays.vertices);

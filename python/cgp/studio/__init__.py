@@ -47,7 +47,10 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
     name = os.path.basename(path) if path else "built-in sample"
     app = create_app(sequence_factory(path, mesh, frames), folders, name, hosts=(host, "127.0.0.1", "localhost"))
-    config = uvicorn.Config(app, host=host, port=port, log_level=log_level, ws_max_size=1 << 20)
+    # no permessage-deflate: the replies are float arrays, which barely compress, and deflating a 118 KB mesh
+    # took 6 ms of the server path's round trip (bench_studio)
+    config = uvicorn.Config(app, host=host, port=port, log_level=log_level, ws_max_size=1 << 20,
+                            ws_per_message_deflate=False)
     server = uvicorn.Server(config)
     if ready is not None:
         orig = server.startup
