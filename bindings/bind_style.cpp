@@ -29,13 +29,27 @@ void bind_style(py::module_ &m) {
         .def_static(
             "create",
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
-               bool guard_enabled) {
+               bool guard_enabled, py::object source_obj) {
                 const cgp_region_model *rm = region_model_handle_of(model, "region_model");
                 const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
                 require_shape(neutral, "source_neutral", {-1, 3});
                 cgp_style_opts o = cgp_style_opts_default();
                 o.guard_enabled = guard_enabled ? 1 : 0;
+                darray source;
+                if (!source_obj.is_none()) {
+                    source = to_darray(source_obj, "source_features");
+                    require_shape(source, "source_features", {-1, -1});
+                    o.source_features = source.data();
+                    o.n_source_frames = (size_t)source.shape(0);
+                    size_t dm = 0;
+                    cgp_error e0{};
+                    check(cgp_region_model_shape(rm, nullptr, nullptr, &dm, &e0), e0);
+                    if ((size_t)source.shape(1) != dm)
+                        value_error("source_features must have " + std::to_string(dm) +
+                                              " columns (the model's features), got " +
+                                              std::to_string(source.shape(1)));
+                }
                 cgp_style *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
@@ -48,7 +62,7 @@ void bind_style(py::module_ &m) {
                 return new Style(out);
             },
             py::arg("region_model"), py::arg("gp"), py::arg("source_neutral"), py::arg("layout_json"),
-            py::arg("fps"), py::arg("guard_enabled") = true)
+            py::arg("fps"), py::arg("guard_enabled") = true, py::arg("source_features") = py::none())
         .def_static(
             "load",
             [](const std::string &path) {
@@ -137,6 +151,7 @@ void bind_style(py::module_ &m) {
                                    return cgp_gp_n_theta(g, d + 1) > cgp_gp_n_theta(g, d);
                                })
         .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
+        .def_property_readonly("n_source_frames", [](const Style &s) { return cgp_style_n_source_frames(s.get()); })
         .def_property_readonly("gp_mean_edit",
                                [](const Style &s) {
                                    const cgp_gp *g = cgp_style_gp(s.get());

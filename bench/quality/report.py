@@ -259,7 +259,7 @@ def write(blob, out: pathlib.Path) -> str:
         f"{k}: region model {v['fit_seconds']['region_model']:.2f}, global {v['fit_seconds']['global_model']:.2f}"
         for k, v in meta["datasets"].items()) + ".\n")
     md.append("## Transfer 2_01 -> 2_02 (same performer)\n")
-    tr = blob["transfer"]
+    tr = [r for r in blob["transfer"] if r.get("target", "ict+facegood_2_02") == "ict+facegood_2_02"]
     md.append("Style learnt on ict+facegood_2_01 (recommended key frames) and applied with StyleModel.apply to "
               "every frame of ict+facegood_2_02 (none of which was edited). `ratio` = transfer rel / the "
               "within-sequence held-out rel of the same method, style and N.\n")
@@ -270,6 +270,18 @@ def write(blob, out: pathlib.Path) -> str:
         body.append([r["style"], r["N"], SHORT[m], "on" if r["guard"] else "off", _f(r["rel"]),
                      _f(w["rel"]) if w else "-", _f(r["rel"] / w["rel"], 2) if w and w["rel"] > 0 else "-"])
     md.append(_table(["style", "N", "method", "guard", "transfer rel", "within rel", "ratio"], body) + "\n")
+    other = [r for r in blob["transfer"] if r.get("target") == "ict+facecap"]
+    if other:
+        md.append("## Transfer to another kind of motion: 2_01 -> facecap\n")
+        md.append("The same styles (learnt on the FACEGOOD speech track 2_01) applied to the facecap take on the "
+                  "same face: an expression / range-of-motion performance, so most frames are unlike anything the "
+                  "style was learnt on (brows, eyes and cheeks move, which they never do in 2_01). The guard "
+                  "(on by default for transfer) shrinks the edit there toward the style's constant part: toward "
+                  "the mean edit when the training edits are nearly constant (sadder), toward no edit otherwise. "
+                  "rel 1 = as bad as no edit.\n")
+        body = [[r["style"], r["N"], SHORT[r["method"]], "on" if r["guard"] else "off", _f(r["rel"])]
+                for r in other]
+        md.append(_table(["style", "N", "method", "guard", "transfer rel"], body) + "\n")
     md.append("## Near and far frames (Fig. 7)\n")
     md.append("Mean held-out per-frame marker RMSE (mm) on the third of frames nearest to a key frame in "
               "region-feature space and on the farthest third, recommended key frames.\n")
@@ -308,7 +320,7 @@ def expectations(blob) -> str:
             a, b = R(A, st, n, m), R(B, st, n, m)
             claim(f"{st}, N = {n}, {SHORT[m]}", f"{pa} / {pb}", f"{a:.3f} / {b:.3f}",
                   a <= pa * 1.05 and b <= pb * 1.05)
-    tr = blob["transfer"]
+    tr = [r for r in blob["transfer"] if r.get("target", "ict+facegood_2_02") == "ict+facegood_2_02"]
     for st in ("sadder", "exaggerate_open", "brows_with_jaw"):
         got = {t["N"]: t["rel"] for t in tr if t["style"] == st and t["method"] == "libcgp" and t["guard"]}
         ratios = [got[n] / R(B, st, n, "libcgp") for n in NS]
@@ -316,6 +328,13 @@ def expectations(blob) -> str:
               "within 1.3x of within-sequence",
               "ratios " + ", ".join(f"{r:.2f}" for r in ratios) + f" (N = 12: {got[12]:.3f} vs "
               f"{R(B, st, 12, 'libcgp'):.3f})", [r <= 1.3 for r in ratios])
+    other = [r for r in blob["transfer"] if r.get("target") == "ict+facecap" and r["method"] == "libcgp"]
+    if other:
+        on = [r["rel"] for r in other if r["guard"]]
+        off = [r["rel"] for r in other if not r["guard"]]
+        claim("transfer 2_01 -> facecap (unfamiliar content), every style and N, guard on",
+              "no worse than no edit (rel <= 1)", f"max {max(on):.3f} (guard off: max {max(off):.3f})",
+              [x <= 1.01 for x in on])
     co = [R(ds, st, 12, "constant_offset") for ds in (A, B) for st in ("exaggerate_open", "brows_with_jaw")]
     claim("constant offset, context styles, N = 12", "about 0.98", ", ".join(f"{c:.2f}" for c in co),
           [0.7 < c < 1.3 for c in co])

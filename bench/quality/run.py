@@ -283,6 +283,10 @@ def main():
     dst = Context(data.load("ict", "facegood_2_02", max_frames), with_mesh=False)
     print(f"== transfer {ctxs['ict+facegood_2_01'].ds.name} -> {dst.ds.name} ({len(dst.orig)} frames)", flush=True)
     transfer_experiment(ctxs["ict+facegood_2_01"], dst, tr_rows)
+    # and to another kind of motion on the same face: a speech track's style on an expression take, whose
+    # frames are mostly unlike anything the style was learnt on (the guard's case)
+    print(f"== transfer ict+facegood_2_01 -> ict+facecap", flush=True)
+    transfer_experiment(ctxs["ict+facegood_2_01"], ctxs["ict+facecap"], tr_rows)
     total = time.perf_counter() - t_start
     meta = {"max_frames": max_frames, "seconds": total,
             "datasets": {k: {"frames": len(c.orig), "source_frames": [int(c.ds.frames[0]), int(c.ds.frames[-1])],

@@ -3,6 +3,7 @@
  * The algorithm is exactly cgp.StyleModel.apply / EditSession.apply of the Python package. */
 #include "internal.h"
 
+#include <math.h>
 #include <omp.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -12,6 +13,7 @@ typedef struct editor_ws {
     cgp_solver_scratch *scratch;
     double *src, *delta; /* 3M */
     double *x, *U, *y;   /* d */
+    double *inv_s;       /* d: the novelty metric's 1 / s_j */
     float *hf;           /* 3M: float32 handle positions */
     cgp_error err;
 } editor_ws;
@@ -24,6 +26,7 @@ struct cgp_editor {
     size_t M, d, R, n_vertices;
     double magnitude; /* theta2 */
     int use_guard;
+    const cgp_style_novelty *novelty; /* the style's source performance (NULL: none, or the guard off) */
     cgp_solver *solver;
     const cgp_constraints *constraints; /* NULL: none */
     double *J;        /* 3M x d */
@@ -142,6 +145,7 @@ void cgp_editor_destroy(cgp_editor *e) {
             cgp_free(&a, w->U);
             cgp_free(&a, w->y);
             cgp_free(&a, w->hf);
+            cgp_free(&a, w->inv_s);
         }
         cgp_free(&a, e->ws);
     }
@@ -314,6 +318,7 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
     e->d = d;
     e->src_neutral = cgp_style_source_neutral(style);
     e->use_guard = o.use_guard < 0 ? cgp_style_guard_enabled(style) : o.use_guard;
+    e->novelty = e->use_guard ? cgp_style_novelty_of(style) : NULL;
     e->vertex_type = o.vertex_type;
     cgp_status st = CGP_OK;
     size_t nth = cgp_gp_n_theta(gp, d);
@@ -361,7 +366,8 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
             w->U = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
             w->y = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
             w->hf = cgp_alloc_array(&a, 3 * M, sizeof(float));
-            if (!w->src || !w->delta || !w->x || !w->U || !w->y || !w->hf) st = OOM("workspaces");
+            w->inv_s = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
+            if (!w->src || !w->delta || !w->x || !w->U || !w->y || !w->hf || !w->inv_s) st = OOM("workspaces");
             if (st == CGP_OK) st = cgp_solver_scratch_create(e->solver, &w->scratch, err);
         }
     }
@@ -416,10 +422,22 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
     CGP_TRY(cgp_gp_predict(e->gp, 1, w->x, w->U, &V, 1, err)); /* Eq. 3 */
     double conf = 1.0 - V / e->magnitude;
     conf = conf < 0.0 ? 0.0 : (conf > 1.0 ? 1.0 : conf);
-    double g = 1.0;
-    if (e->use_guard) {
-        g = conf * conf * (3.0 - 2.0 * conf);
-        for (size_t j = 0; j < d; ++j) w->U[j] = w->x[j] + g * (w->U[j] - w->x[j]);
+    double g = 1.0, cn = 1.0;
+    if (e->use_guard) { /* step 4: shrink toward x + b on unfamiliar frames */
+        const double *b = NULL;
+        double c = conf;
+        if (e->novelty) {
+            const cgp_style_novelty *nv = e->novelty;
+            double over = cgp_style_novelty_distance(nv, w->x, w->inv_s) - nv->radius;
+            if (over > 0) cn = exp(-over * over / (2.0 * nv->radius * nv->radius));
+            if (cn < c) c = cn;
+            b = nv->fallback;
+        }
+        g = c * c * (3.0 - 2.0 * c);
+        for (size_t j = 0; j < d; ++j) {
+            double bj = b ? b[j] : 0.0;
+            w->U[j] = w->x[j] + bj + g * (w->U[j] - w->x[j] - bj);
+        }
     }
     const double *y = w->U;
     if (rep) memset(&rep->solve, 0, sizeof rep->solve);
@@ -457,6 +475,7 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
         rep->confidence = conf;
         rep->guard_factor = g;
         rep->variance = V;
+        rep->novelty = cn;
     }
     return CGP_OK;
 }

@@ -125,6 +125,10 @@ double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : 
 const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
 
 cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
+    return cgp_gp_edit_moments(gp, out, len, NULL, err);
+}
+
+cgp_status cgp_gp_edit_moments(const cgp_gp *gp, double *out, size_t len, double *mean_sq_norm, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
     CGP_CHECK_NOT_NULL(err, out, "out");
     if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
@@ -135,11 +139,16 @@ cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "gp: len = %zu, expected d_out = %zu", len, gp->d_out);
     /* Y holds T - m(S): the edit itself with the identity mean, T with the zero mean */
     int identity = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
+    double sq = 0.0;
     for (size_t j = 0; j < len; ++j) out[j] = 0.0;
     for (size_t i = 0; i < gp->n; ++i)
-        for (size_t j = 0; j < len; ++j)
-            out[j] += gp->Y[i * gp->d_out + j] - (identity ? 0.0 : gp->S[i * gp->d_in + j]);
+        for (size_t j = 0; j < len; ++j) {
+            double e = gp->Y[i * gp->d_out + j] - (identity ? 0.0 : gp->S[i * gp->d_in + j]);
+            out[j] += e;
+            sq += e * e;
+        }
     for (size_t j = 0; j < len; ++j) out[j] /= (double)gp->n;
+    if (mean_sq_norm) *mean_sq_norm = sq / (double)gp->n;
     cgp_ok(err);
     return CGP_OK;
 }

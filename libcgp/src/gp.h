@@ -19,5 +19,8 @@ cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err);
  * the rest (call cgp_reader_finish for a whole section). Errors: BAD_FORMAT (truncated, damaged or
  * inconsistent), UNSUPPORTED_VERSION (a newer payload), OUT_OF_MEMORY, INVALID_ARG (NULL r or out). */
 cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err);
+/* The training edits e_i = T_i - S_i of a fitted GP with d_in == d_out: their mean (d_out values, as
+ * cgp_gp_mean_edit) and mean_i |e_i|^2. */
+cgp_status cgp_gp_edit_moments(const cgp_gp *gp, double *mean, size_t len, double *mean_sq_norm, cgp_error *err);
 
 #endif

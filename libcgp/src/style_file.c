@@ -4,6 +4,8 @@
 #include "region_model.h"
 #include "serial.h"
 
+#include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -12,6 +14,8 @@
 #define STYLE_META_VERSION 1u
 #define STYLE_MAX_LAYOUT ((size_t)64 << 20)
 #define STYLE_MAX_MARKERS ((uint64_t)1 << 24)
+#define STYLE_NOVELTY CGP_FOURCC('N', 'O', 'V', 'L')
+#define STYLE_NOVELTY_VERSION 1u
 
 struct cgp_style {
     cgp_allocator alloc;
@@ -23,6 +27,7 @@ struct cgp_style {
     size_t layout_len;
     double fps;
     int guard_enabled;
+    cgp_style_novelty nov; /* the source performance, for the editor's guard (n = 0: none) */
 };
 
 cgp_style_opts cgp_style_opts_default(void) {
@@ -41,6 +46,9 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_gp_destroy(s->gp);
     cgp_free(&a, s->neutral);
     cgp_free(&a, s->layout);
+    cgp_free(&a, (double *)s->nov.features);
+    cgp_free(&a, (double *)s->nov.scale);
+    cgp_free(&a, (double *)s->nov.fallback);
     cgp_free(&a, s);
 }
 
@@ -99,6 +107,92 @@ static cgp_status set_layout(cgp_style *s, const char *text, size_t len, cgp_err
     return CGP_OK;
 }
 
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, double *inv_s_scratch) {
+    size_t d = nv->d;
+    for (size_t j = 0; j < d; ++j) inv_s_scratch[j] = 1.0 / nv->scale[j];
+    double bound = INFINITY; /* the best squared sum so far: a row stops early once it is beaten */
+    for (size_t f = 0; f < nv->n; ++f) {
+        const double *row = nv->features + f * d;
+        double acc = 0.0;
+        size_t j = 0;
+        for (; j < d && acc < bound; ++j) {
+            double t = (x[j] - row[j]) * inv_s_scratch[j];
+            acc += t * t;
+        }
+        if (j == d && acc < bound) bound = acc;
+    }
+    return sqrt(bound / (double)d);
+}
+
+/* The novelty data of a style from its source performance (n_src x d features; section 4.2's transfer):
+ * up to CGP_STYLE_MAX_SOURCE rows kept (every stride-th), per-feature scales s_j = max(std_j, 0.01 RMS std),
+ * the radius R = the largest distance from a kept frame to its nearest kept frame at least one second away
+ * (how far apart the source's own content gets), and the fallback the guard shrinks toward: the mean
+ * training edit when the edits are nearly constant (|mean|^2 >= 0.9 mean |e_i|^2), else none. */
+static cgp_status make_novelty(cgp_style *s, const double *src, size_t n_src, size_t d, cgp_error *err) {
+    cgp_allocator *a = &s->alloc;
+    size_t stride = (n_src + CGP_STYLE_MAX_SOURCE - 1) / CGP_STYLE_MAX_SOURCE, n = (n_src + stride - 1) / stride;
+    double *F = cgp_alloc_array(a, n * d, sizeof(double));
+    double *sc = cgp_alloc_array(a, d, sizeof(double)), *fb = cgp_alloc_array(a, d, sizeof(double));
+    double *inv = cgp_alloc_array(a, d, sizeof(double));
+    if (!F || !sc || !fb || !inv) {
+        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory for the source features");
+    }
+    for (size_t f = 0; f < n; ++f) memcpy(F + f * d, src + f * stride * d, d * sizeof(double));
+    double ms = 0.0;
+    for (size_t j = 0; j < d; ++j) {
+        double m = 0.0, v = 0.0;
+        for (size_t f = 0; f < n; ++f) m += F[f * d + j];
+        m /= (double)n;
+        for (size_t f = 0; f < n; ++f) v += (F[f * d + j] - m) * (F[f * d + j] - m);
+        sc[j] = sqrt(v / (double)n);
+        ms += sc[j] * sc[j];
+    }
+    double floor_s = 0.01 * sqrt(ms / (double)d);
+    if (!(floor_s > 0)) floor_s = 1e-12; /* a still source: every change is new */
+    for (size_t j = 0; j < d; ++j) {
+        if (sc[j] < floor_s) sc[j] = floor_s;
+        inv[j] = 1.0 / sc[j];
+    }
+    /* frames at least one second apart, in kept rows; a short source compares every other frame */
+    size_t gap = (size_t)ceil(s->fps / (double)stride);
+    if (gap >= n) gap = 1;
+    double R2 = 0.0; /* in squared sums: R = sqrt(R2 / d) */
+    for (size_t f = 0; f < n; ++f) {
+        double best = INFINITY;
+        const double *a_row = F + f * d;
+        for (size_t g = 0; g < n; ++g) {
+            if ((f > g ? f - g : g - f) < gap) continue;
+            const double *b_row = F + g * d;
+            double acc = 0.0;
+            size_t j = 0;
+            for (; j < d && acc < best; ++j) {
+                double t = (a_row[j] - b_row[j]) * inv[j];
+                acc += t * t;
+            }
+            if (j == d && acc < best) best = acc;
+        }
+        if (isfinite(best) && best > R2) R2 = best;
+    }
+    double R = sqrt(R2 / (double)d);
+    if (!(R > 1e-6)) R = 1e-6;
+    double msq = 0.0;
+    cgp_status st = cgp_gp_edit_moments(s->gp, fb, d, &msq, err);
+    if (st == CGP_OK) {
+        double mn = 0.0;
+        for (size_t j = 0; j < d; ++j) mn += fb[j] * fb[j];
+        if (!(mn >= 0.9 * msq)) memset(fb, 0, d * sizeof(double));
+    }
+    cgp_free(a, inv);
+    if (st != CGP_OK) {
+        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb);
+        return st;
+    }
+    s->nov = (cgp_style_novelty){n, d, F, sc, fb, R};
+    return CGP_OK;
+}
+
 cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, size_t n_markers,
                             const double *source_neutral, const char *layout_json, double fps,
                             const cgp_style_opts *opts, cgp_style **out, cgp_error *err) {
@@ -116,6 +210,15 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
     if (len >= STYLE_MAX_LAYOUT)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "layout_json is %zu bytes, more than the %zu allowed", len,
                         STYLE_MAX_LAYOUT - 1);
+    size_t d = 0;
+    CGP_TRY(cgp_region_model_shape(model, NULL, NULL, &d, err));
+    if (o.source_features) {
+        if (o.n_source_frames == 0)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_source_frames must be > 0 with source_features");
+        if (o.n_source_frames > SIZE_MAX / d / sizeof(double))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_source_frames = %zu is too large", o.n_source_frames);
+        CGP_TRY(cgp_check_finite(o.source_features, o.n_source_frames * d, "opts.source_features", err));
+    }
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
@@ -130,6 +233,7 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         if (!s->neutral) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
         else memcpy(s->neutral, source_neutral, 3 * n_markers * sizeof(double));
     }
+    if (st == CGP_OK && o.source_features) st = make_novelty(s, o.source_features, o.n_source_frames, d, err);
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -141,20 +245,24 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
 
 /* The three sections of a style file; the writers hold their payloads (free them with free_parts). */
 typedef struct parts {
-    cgp_writer rm, gp, meta;
-    cgp_section sec[3];
+    cgp_writer rm, gp, meta, nov;
+    cgp_section sec[4];
+    size_t n; /* 3, or 4 with the novelty section */
 } parts;
 
 static void free_parts(parts *p) {
     cgp_writer_free(&p->rm);
     cgp_writer_free(&p->gp);
     cgp_writer_free(&p->meta);
+    cgp_writer_free(&p->nov);
 }
 
 static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     cgp_writer_init(&p->rm, &s->alloc);
     cgp_writer_init(&p->gp, &s->alloc);
     cgp_writer_init(&p->meta, &s->alloc);
+    cgp_writer_init(&p->nov, &s->alloc);
+    p->n = 3;
     cgp_region_model_write(s->model, &p->rm);
     CGP_TRY(cgp_writer_status(&p->rm, err));
     CGP_TRY(cgp_gp_write(s->gp, &p->gp, err));
@@ -169,6 +277,17 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     p->sec[0] = (cgp_section){CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, p->rm.data, p->rm.size};
     p->sec[1] = (cgp_section){CGP_GP_SECTION, CGP_GP_SECTION_VERSION, p->gp.data, p->gp.size};
     p->sec[2] = (cgp_section){STYLE_META, STYLE_META_VERSION, p->meta.data, p->meta.size};
+    if (s->nov.n) { /* NOVL v1: n, d, radius, scale[d], fallback[d], features[n x d] */
+        cgp_write_u64(&p->nov, s->nov.n);
+        cgp_write_u64(&p->nov, s->nov.d);
+        cgp_write_f64(&p->nov, s->nov.radius);
+        cgp_write_f64s(&p->nov, s->nov.scale, s->nov.d);
+        cgp_write_f64s(&p->nov, s->nov.fallback, s->nov.d);
+        cgp_write_f64s(&p->nov, s->nov.features, s->nov.n * s->nov.d);
+        CGP_TRY(cgp_writer_status(&p->nov, err));
+        p->sec[3] = (cgp_section){STYLE_NOVELTY, STYLE_NOVELTY_VERSION, p->nov.data, p->nov.size};
+        p->n = 4;
+    }
     return CGP_OK;
 }
 
@@ -183,7 +302,7 @@ cgp_status cgp_style_save_memory(const cgp_style *s, unsigned char **data, size_
     cgp_writer w;
     cgp_writer_init(&w, &s->alloc);
     if (st == CGP_OK) {
-        cgp_container_write(&w, STYLE_KIND, p.sec, 3);
+        cgp_container_write(&w, STYLE_KIND, p.sec, p.n);
         st = cgp_writer_status(&w, err);
     }
     free_parts(&p);
@@ -209,7 +328,7 @@ cgp_status cgp_style_save(const cgp_style *s, const char *path, cgp_error *err) 
     parts p;
     cgp_status st = build_parts(s, &p, err);
     /* The container writer does the atomic temp file + fsync + rename. */
-    if (st == CGP_OK) st = cgp_container_write_file(path, STYLE_KIND, p.sec, 3, err);
+    if (st == CGP_OK) st = cgp_container_write_file(path, STYLE_KIND, p.sec, p.n, err);
     free_parts(&p);
     if (st == CGP_OK) cgp_ok(err);
     return st;
@@ -235,6 +354,40 @@ static const cgp_section *need_section(const cgp_section *sec, size_t n, uint32_
         return NULL;
     }
     return s;
+}
+
+static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *err) {
+    cgp_reader r;
+    cgp_reader_init(&r, sec->data, sec->size, "style file section NOVL");
+    uint64_t n = cgp_read_u64(&r), d = cgp_read_u64(&r);
+    double R = cgp_read_f64(&r);
+    CGP_TRY(cgp_reader_status(&r, err));
+    size_t dm = 0;
+    CGP_TRY(cgp_region_model_shape(s->model, NULL, NULL, &dm, err));
+    if (d != dm || n == 0 || n > CGP_STYLE_MAX_SOURCE || (n + 2) * d * sizeof(double) != r.size - r.pos)
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: %llu frames x %llu features do not fit "
+                        "the model (%zu features) or the section's size", (unsigned long long)n,
+                        (unsigned long long)d, dm);
+    if (!isfinite(R) || !(R > 0))
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive", R);
+    double *sc = cgp_alloc_array(&s->alloc, d, sizeof(double)), *fb = cgp_alloc_array(&s->alloc, d, sizeof(double));
+    double *F = cgp_alloc_array(&s->alloc, (size_t)(n * d), sizeof(double));
+    if (!sc || !fb || !F) {
+        cgp_free(&s->alloc, sc), cgp_free(&s->alloc, fb), cgp_free(&s->alloc, F);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
+    }
+    s->nov = (cgp_style_novelty){(size_t)n, (size_t)d, F, sc, fb, R};
+    cgp_read_f64s(&r, sc, (size_t)d);
+    cgp_read_f64s(&r, fb, (size_t)d);
+    cgp_read_f64s(&r, F, (size_t)(n * d));
+    CGP_TRY(cgp_reader_finish(&r, err));
+    if (cgp_check_finite(sc, (size_t)d, "scale", err) != CGP_OK || cgp_check_finite(fb, (size_t)d, "fallback", err) != CGP_OK ||
+        cgp_check_finite(F, (size_t)(n * d), "features", err) != CGP_OK)
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: NaN or Inf");
+    for (size_t j = 0; j < d; ++j)
+        if (!(sc[j] > 0))
+            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive", j);
+    return CGP_OK;
 }
 
 cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator, cgp_style **out,
@@ -300,6 +453,11 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
             st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section META: the source neutral holds NaN or Inf");
     }
     if (st == CGP_OK) st = check_parts(s->model, s->gp, s->n_markers, s->fps, "style file", CGP_ERR_BAD_FORMAT, err);
+    const cgp_section *snov = st == CGP_OK ? cgp_find_section(sec, ns, STYLE_NOVELTY) : NULL;
+    if (snov) { /* optional (files from before it have none: no novelty guard) */
+        snov = need_section(sec, ns, STYLE_NOVELTY, STYLE_NOVELTY_VERSION, &st, err);
+        if (snov) st = read_novelty(s, snov, err);
+    }
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -335,3 +493,5 @@ const double *cgp_style_source_neutral(const cgp_style *s) { return s ? s->neutr
 const char *cgp_style_layout_json(const cgp_style *s) { return s ? s->layout : NULL; }
 double cgp_style_fps(const cgp_style *s) { return s ? s->fps : NAN; }
 int cgp_style_guard_enabled(const cgp_style *s) { return s ? s->guard_enabled : 0; }
+size_t cgp_style_n_source_frames(const cgp_style *s) { return s ? s->nov.n : 0; }
+const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *s) { return s && s->nov.n ? &s->nov : NULL; }

@@ -279,7 +279,7 @@ class EditSession:
         loo, chosen_ard, gp = min(fits, key=lambda f: f[0])
         t2 = time.perf_counter()
         self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
-                                 edited_frames=frames,
+                                 edited_frames=frames, source_features=model.encode(seq.markers),
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
         self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
         return self._style

@@ -36,13 +36,15 @@ class StyleModel:
     """Made by `EditSession.learn`, or `StyleModel.load(path)`."""
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
-                 edited_frames=(), timings=None):
+                 edited_frames=(), timings=None, source_features=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
         self.source_neutral = np.asarray(source_neutral, dtype=np.float64)
         self.fps = float(fps)
         self.edited_frames = np.asarray(edited_frames, dtype=np.int64)
+        # the features of the sequence learnt on (F, d): the guard's novelty reference (cgp_style_opts)
+        self.source_features = None if source_features is None else np.asarray(source_features, np.float64)
         self.timings = dict(timings or {})
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
@@ -112,7 +114,7 @@ class StyleModel:
         """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
         if self._c is None:
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
-                                        self._layout_json(), self.fps, True)
+                                        self._layout_json(), self.fps, True, self.source_features)
         return self._c
 
     def _editor(self, target_neutral, guard: bool):

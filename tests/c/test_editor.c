@@ -4,6 +4,7 @@
 #include "cgp/cgp.h"
 #include "test_macros.h"
 
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 
@@ -314,6 +315,55 @@ TEST(float32_and_create_errors) {
     cgp_editor_destroy(NULL);
 }
 
+/* The novelty guard: a style made with its source performance keeps it through save/load; on a source frame
+ * the novelty confidence is 1 (the plain guard), on a frame far outside the source it is ~0 and the edit
+ * falls back to the constant part b (here the edits vary, so b = 0: no edit). */
+TEST(novelty_guard) {
+    cgp_error e;
+    double X[F * 64];
+    CHECK_STATUS(cgp_region_model_encode(model, markers, F, M, X, 1, &e), CGP_OK, e);
+    cgp_style_opts so = cgp_style_opts_default();
+    so.source_features = X;
+    so.n_source_frames = F;
+    cgp_style *sv = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &sv, &e), CGP_OK, e);
+    CHECK(cgp_style_n_source_frames(sv) == F && cgp_style_n_source_frames(style) == 0);
+    unsigned char *buf = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_style_save_memory(sv, &buf, &size, &e), CGP_OK, e);
+    cgp_style *back = NULL;
+    CHECK_STATUS(cgp_style_load_memory(buf, size, NULL, &back, &e), CGP_OK, e);
+    cgp_style_free_buffer(sv, buf);
+    CHECK(cgp_style_n_source_frames(back) == F);
+    so.n_source_frames = 0;
+    cgp_style *bad = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &bad, &e), CGP_ERR_INVALID_ARG, e);
+    so.n_source_frames = F;
+    X[7] = NAN;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &bad, &e), CGP_ERR_NONFINITE, e);
+    CHECK(bad == NULL);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.use_guard = 1;
+    cgp_editor *plain = NULL, *nov = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &plain, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(back, 0, NULL, 0, NULL, NULL, NULL, &o, &nov, &e), CGP_OK, e);
+    double out1[M * 3], out2[M * 3], far[M * 3], c1, c2;
+    cgp_editor_report r1, r2;
+    const double *m = markers + 25 * M * 3; /* a source frame: the plain guard */
+    CHECK_STATUS(cgp_editor_edit_frame(plain, 25, m, out1, NULL, &c1, &r1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(nov, 25, m, out2, NULL, &c2, &r2, &e), CGP_OK, e);
+    CHECK(r2.novelty == 1.0 && r1.novelty == 1.0 && c1 == c2);
+    for (int j = 0; j < M * 3; ++j) CHECK_NEAR(out2[j], out1[j], 1e-12);
+    for (int j = 0; j < M * 3; ++j) far[j] = markers[j] + 12.0 * (m[j] - markers[j]); /* far beyond the source */
+    CHECK_STATUS(cgp_editor_edit_frame(nov, 25, far, out2, NULL, &c2, &r2, &e), CGP_OK, e);
+    CHECK(r2.novelty < 1e-3 && r2.guard_factor < 1e-5);
+    for (int j = 0; j < M * 3; ++j) CHECK_NEAR(out2[j], far[j], 1e-3);
+    cgp_editor_destroy(plain);
+    cgp_editor_destroy(nov);
+    cgp_style_destroy(back);
+    cgp_style_destroy(sv);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -321,6 +371,7 @@ int main(void) {
     RUN(retarget_similar_face);
     RUN(sequence_threads_mesh_no_alloc);
     RUN(float32_and_create_errors);
+    RUN(novelty_guard);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);
     cgp_region_model_destroy(model);

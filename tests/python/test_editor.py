@@ -28,14 +28,46 @@ def other_face():
     return sample.sequence(1, frames=F)
 
 
-def reference_apply(style, sequence, constraints, guard, retarget):
-    """The Python algorithm StyleModel used before it called C (cgp.retarget + numpy)."""
+def novelty_reference(style):
+    """The guard's novelty data in numpy (cgp_style_opts.source_features in cgp.h): kept source rows, scales,
+    radius (nearest kept frame at least one second away) and the fallback (the mean edit if nearly constant)."""
+    Xs = style.source_features
+    stride = -(-len(Xs) // 512)
+    F = Xs[::stride]
+    sd = F.std(axis=0)
+    s = np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2)))
+    D = np.sqrt((((F[:, None, :] - F[None, :, :]) / s) ** 2).mean(-1))
+    gap = int(np.ceil(style.fps / stride))
+    gap = 1 if gap >= len(F) else gap
+    idx = np.arange(len(F))
+    D[np.abs(idx[:, None] - idx[None, :]) < gap] = np.inf
+    R = max(float(D.min(axis=1).max()), 1e-6)
+    return F, s, R
+
+
+def training_edits(session, style):
+    """The editing pairs' T - S in the style's features."""
+    frames = sorted(session.edits)
+    T = style.region_model.encode(np.stack([session.edits[f] for f in frames]))
+    return T - style.region_model.encode(session.sequence.markers[frames])
+
+
+def reference_apply(style, sequence, constraints, guard, retarget, edits=None):
+    """The Python algorithm StyleModel used before it called C (cgp.retarget + numpy), with the novelty
+    guard (edits: the training edits T - S, for the fallback)."""
     source = sequence.markers if retarget is None else retarget.to_source(sequence.markers)
     X = style.region_model.encode(source)
     U, V = style.gp.predict(X)
     conf = np.clip(1.0 - V / style.gp.magnitude, 0.0, 1.0)
     if guard:
-        U = X + guard_factor(conf)[:, None] * (U - X)
+        F, sc, R = novelty_reference(style)
+        dist = np.sqrt((((X[:, None, :] - F[None, :, :]) / sc) ** 2).mean(-1)).min(axis=1)
+        over = np.maximum(dist - R, 0.0)
+        cn = np.exp(-over ** 2 / (2 * R ** 2))
+        mean = edits.mean(axis=0)
+        b = mean if mean @ mean >= 0.9 * np.mean(np.sum(edits ** 2, axis=1)) else np.zeros_like(mean)
+        g = guard_factor(np.minimum(conf, cn))[:, None]
+        U = X + b + g * (U - X - b)
     Y = cgp.solve_features_sequence(style.region_model, X, U, V, constraints)[0] if constraints else U
     _, J = style.region_model.decode_affine()
     delta = ((Y - X) @ J.T).reshape(sequence.n_frames, sequence.n_markers, 3)
@@ -82,7 +114,7 @@ def test_session_apply_matches_reference(learnt, guard, n_constraints):
     seq, s, style = learnt
     cons = three_constraints(seq)[:n_constraints]
     out = style._apply_features(seq, cons, guard=guard, threads=None, retarget=None, mesh_fn=lambda m: None)
-    ref, conf = reference_apply(style, seq, cons, guard, None)
+    ref, conf = reference_apply(style, seq, cons, guard, None, training_edits(s, style))
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
     np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
     assert np.abs(out.markers - seq.markers).max() > 0.05  # the style really edits
@@ -92,12 +124,12 @@ def test_session_apply_matches_reference(learnt, guard, n_constraints):
 
 @pytest.mark.parametrize("n_constraints", [0, 3])
 def test_transfer_matches_reference(learnt, other_face, n_constraints):
-    _, _, style = learnt
+    _, s, style = learnt
     cons = three_constraints(other_face)[:n_constraints]
     out = style.apply(other_face, cons)
     ref_rt = Retarget.between(style.source_neutral, other_face.markers[other_face.neutral],
                               style.region_model.marker_regions)
-    ref, conf = reference_apply(style, other_face, cons, True, ref_rt)
+    ref, conf = reference_apply(style, other_face, cons, True, ref_rt, training_edits(s, style))
     # Without constraints (and with the session's identity retarget) C and numpy agree to rounding. With a
     # nonlinear constraint (MarkerDistance) the iterative solve stops once the constraints are met within
     # their tolerance, so the ~1e-14 differences of the retargeted input can move where it stops by ~1e-7.
@@ -200,7 +232,7 @@ def test_real_face_matches_reference(shared_data):
     assert np.abs(out.markers - seq.markers)[:, mouth, 1].max() > 0.5
     tr = style.apply(other)
     ref_rt = Retarget.between(style.source_neutral, other.markers[other.neutral], style.region_model.marker_regions)
-    ref, _ = reference_apply(style, other, (), True, ref_rt)
+    ref, _ = reference_apply(style, other, (), True, ref_rt, training_edits(s, style))
     np.testing.assert_allclose(tr.markers, ref, rtol=0, atol=1e-10)
     ed = cgp.Editor(style, mesh=(V, faces), marker_vertices=mv)
     m, verts, _, _ = ed.edit_sequence(other.markers[:10], mesh=True)
@@ -217,7 +249,7 @@ def test_gp_variants_confidence(opts):
         s.edit(f, seq.markers[f] + 0.3)
     style = s.learn(max_iter=30, **opts)
     out = style._apply_features(seq, (), guard=True, threads=None, retarget=None, mesh_fn=lambda m: None)
-    ref, conf = reference_apply(style, seq, (), True, None)
+    ref, conf = reference_apply(style, seq, (), True, None, training_edits(s, style))
     np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
     assert conf.max() > 0.5

@@ -72,7 +72,7 @@ def test_file_layout(learnt):
     blob = style.to_bytes()
     magic, version, kind, sections, end = parse(blob)
     assert magic == b"CGPF" and version == 1 and kind == int.from_bytes(b"STYL", "little")
-    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META"]
+    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL"]
     assert end + 4 == len(blob)
     assert struct.unpack_from("<I", blob, end)[0] == zlib.crc32(blob[:end]) & 0xFFFFFFFF
     # META v1: u64 M, f64 fps, u32 guard, M*3 f64 neutral, u64 length + layout JSON
@@ -81,6 +81,18 @@ def test_file_layout(learnt):
     assert M == 90 and fps == style.fps and guard == 1
     neutral = np.frombuffer(blob, "<f8", 3 * M, pos + 16 + 20).reshape(M, 3)
     np.testing.assert_array_equal(neutral, style.source_neutral)
+    # NOVL v1: u64 n, u64 d, f64 radius, d f64 scale, d f64 fallback, n*d f64 source features (every k-th
+    # frame of the sequence learnt on, at most 512)
+    _, _, pos, size = sections[3]
+    n, d, radius = struct.unpack_from("<QQd", blob, pos + 16)
+    X = style.source_features
+    stride = -(-len(X) // 512)
+    assert (n, d) == (len(X[::stride]), style.region_model.n_features) and radius > 0
+    rows = np.frombuffer(blob, "<f8", n * d, pos + 16 + 24 + 16 * d).reshape(n, d)
+    np.testing.assert_array_equal(rows, X[::stride])
+    scale = np.frombuffer(blob, "<f8", d, pos + 16 + 24)
+    sd = X[::stride].std(axis=0)
+    np.testing.assert_allclose(scale, np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2))), rtol=1e-12)
 
 
 def test_damaged_truncated_newer_refused(learnt, tmp_path):
@@ -104,6 +116,14 @@ def test_damaged_truncated_newer_refused(learnt, tmp_path):
     body = bytearray(blob[:end])
     struct.pack_into("<d", body, pos + 16 + 20, float("nan"))
     cases["NaN neutral"] = (with_crc(bytes(body)), cgp.errors.FileFormatError, "neutral")
+    # the optional NOVL section: damaged or newer is refused like the others
+    _, _, npos, _ = sections[3]
+    body = bytearray(blob[:end])
+    struct.pack_into("<d", body, npos + 16 + 16, float("nan"))  # the radius
+    cases["NaN radius"] = (with_crc(bytes(body)), cgp.errors.FileFormatError, "NOVL")
+    body = bytearray(blob[:end])
+    struct.pack_into("<I", body, npos + 4, 2)
+    cases["newer NOVL"] = (with_crc(bytes(body)), cgp.errors.FileVersionError, "NOVL")
     # a region model file is not a style
     rm = tmp_path / "rm.cgpr"
     style.region_model.save(rm)
@@ -140,3 +160,22 @@ def test_layout_mismatch_refused(learnt):
     other = cgp.Sequence(seq.markers, lay, seq.fps)
     with pytest.raises(cgp.errors.InvalidArgumentError, match="layout"):
         style.apply(other)
+
+
+def test_style_without_source_frames_keeps_the_plain_guard(learnt):
+    """A style made without its source performance (as files written before the novelty guard) has no NOVL
+    section and guards with the GP variance alone, toward no edit."""
+    seq, _, style = learnt
+    bare = cgp.StyleModel(style.region_model, style.gp, style.layout, style.source_neutral, fps=style.fps,
+                          edited_frames=style.edited_frames)
+    blob = bare.to_bytes()
+    assert [t for t, *_ in parse(blob)[3]] == [b"RMOD", b"GPRC", b"META"]
+    loaded = cgp.StyleModel.from_bytes(blob)
+    assert loaded._c_style().n_source_frames == 0 and style._c_style().n_source_frames > 0
+    out = loaded.apply(seq)
+    X = style.region_model.encode(seq.markers)
+    U, V = style.gp.predict(X)
+    g = cgp.style.guard_factor(np.clip(1.0 - V / style.gp.magnitude, 0, 1))[:, None]
+    _, J = style.region_model.decode_affine()
+    ref = seq.markers + (g * (U - X) @ J.T).reshape(seq.markers.shape)
+    np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)

@@ -758,18 +758,31 @@ CGP_API cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp
  * roles; engines may ignore it), the sequence's fps and the options that affect applying it (guard on/off).
  *
  * File: one libcgp container of kind 'STYL' (magic, container version, sections, CRC-32, atomic write; see
- * serial.h) with the sections 'RMOD' (the region model), 'GPRC' (the GP) and 'META' (version 1: M, fps,
- * guard flag, source neutral, layout JSON). A file of a newer version is refused with
+ * serial.h) with the sections 'RMOD' (the region model), 'GPRC' (the GP), 'META' (version 1: M, fps,
+ * guard flag, source neutral, layout JSON) and, optional, 'NOVL' (version 1: the novelty guard's source
+ * frames, scales, radius and fallback; files without it load with no novelty guard). A file of a newer version is refused with
  * CGP_ERR_UNSUPPORTED_VERSION, a damaged or truncated one with CGP_ERR_BAD_FORMAT.
  * A style is immutable after create/load: every accessor and cgp_editor_create may use it from many threads
  * at once. */
 typedef struct cgp_style cgp_style;
+
+/* The most source frames a style keeps for its novelty guard (evenly subsampled beyond). */
+#define CGP_STYLE_MAX_SOURCE 512
 
 typedef struct cgp_style_opts {
     uint32_t guard;          /* CGP_OPTS_GUARD, set by cgp_style_opts_default() */
     int guard_enabled;       /* non-zero (default 1): editors made from this style shrink the predicted edit as
                               * the GP variance rises (see cgp_editor_opts) */
     const cgp_allocator *allocator; /* NULL = malloc/free; serves the style and the models it holds */
+    /* The source performance, for the novelty guard (NULL, the default: none): n_source_frames x d features
+     * of the sequence the style was learnt on, encoded with `model`, in frame order at the style's fps. The
+     * style keeps at most CGP_STYLE_MAX_SOURCE of them (every k-th), per-feature scales
+     * s_j = max(std_j, 0.01 RMS_j std_j), the radius R = the largest distance from a kept frame to its
+     * nearest kept frame at least one second away (distances: sqrt(mean_j ((a_j - b_j) / s_j)^2)), and the
+     * fallback b = the mean training edit when the edits are nearly constant (|mean|^2 >= 0.9 mean |e_i|^2),
+     * else 0. See step 4 of the editor. */
+    const double *source_features;
+    size_t n_source_frames;
 } cgp_style_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -817,6 +830,9 @@ CGP_API const char *cgp_style_layout_json(const cgp_style *style);
 CGP_API double cgp_style_fps(const cgp_style *style);
 /* 1 when editors made from the style default to the guard (cgp_style_opts.guard_enabled), else 0. */
 CGP_API int cgp_style_guard_enabled(const cgp_style *style);
+/* Source frames kept for the novelty guard (0: none, e.g. a file written before it; the guard is then the GP
+ * variance's alone). */
+CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
 /* @@section style: end */
 
 /* ================================================================================================ */
@@ -832,7 +848,11 @@ CGP_API int cgp_style_guard_enabled(const cgp_style *style);
  *      source = n_s + k_r s R (m - n_t). Identity when the target neutral is NULL or equal to n_s.
  *   2. x = encode(source) (region PCA+ICA features, section 3.2);
  *   3. U, V = the GP's mean and latent variance at x (Eq. 3); confidence c = clip(1 - V / theta2, 0, 1);
- *   4. guard (when enabled): U = x + g(c) (U - x) with the smoothstep g(c) = c^2 (3 - 2c);
+ *   4. guard (when enabled): U = x + b + g(c~) (U - x - b) with the smoothstep g(c) = c^2 (3 - 2c), where
+ *      c~ = min(c, c_n) and, for a style with a source performance (cgp_style_opts.source_features), the
+ *      novelty confidence c_n = exp(-max(0, dist - R)^2 / (2 R^2)), dist the distance from x to the nearest
+ *      source frame, and b its fallback: a frame unlike anything the style was learnt on keeps only the
+ *      style's constant part (b), not a GP extrapolation; without a source performance c_n = 1, b = 0;
  *   5. with constraints: y = argmin of Eq. 6 (cgp_solver_solve_with; Eq. 7 weights), else y = U;
  *   6. delta = J (y - x) (the decode Jacobian: decode(y) - decode(x), so detail outside the basis is kept);
  *   7. back to the target face: delta_t = R^T delta / (s k_r); markers_out = m + delta_t;
@@ -864,9 +884,10 @@ typedef struct cgp_editor_opts {
 /* Per-frame facts (optional output). */
 typedef struct cgp_editor_report {
     double confidence;        /* c above */
-    double guard_factor;      /* g(c) applied (1 when the guard is off) */
+    double guard_factor;      /* g(c~) applied (1 when the guard is off) */
     double variance;          /* V(x) */
     cgp_solve_report solve;   /* the solver's report (method NONE and zeros without constraints) */
+    double novelty;           /* c_n of step 4 (1 without a source performance or with the guard off) */
 } cgp_editor_report;
 
 /* Defaults as documented on each field. Never fails. */
