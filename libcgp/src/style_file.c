@@ -107,21 +107,28 @@ static cgp_status set_layout(cgp_style *s, const char *text, size_t len, cgp_err
     return CGP_OK;
 }
 
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, double *inv_s_scratch) {
-    size_t d = nv->d;
-    for (size_t j = 0; j < d; ++j) inv_s_scratch[j] = 1.0 / nv->scale[j];
-    double bound = INFINITY; /* the best squared sum so far: a row stops early once it is beaten */
-    for (size_t f = 0; f < nv->n; ++f) {
-        const double *row = nv->features + f * d;
+/* The smallest sum_j ((x_j - row_j) inv_j)^2 over rows [0, n) except [skip_lo, skip_hi); a row stops early
+ * once it is beaten. INFINITY when every row is skipped. */
+static double nearest_sq(const double *x, const double *rows, size_t n, size_t d, const double *inv,
+                         size_t skip_lo, size_t skip_hi) {
+    double best = INFINITY;
+    for (size_t f = 0; f < n; ++f) {
+        if (f >= skip_lo && f < skip_hi) continue;
+        const double *row = rows + f * d;
         double acc = 0.0;
         size_t j = 0;
-        for (; j < d && acc < bound; ++j) {
-            double t = (x[j] - row[j]) * inv_s_scratch[j];
+        for (; j < d && acc < best; ++j) {
+            double t = (x[j] - row[j]) * inv[j];
             acc += t * t;
         }
-        if (j == d && acc < bound) bound = acc;
+        if (j == d && acc < best) best = acc;
     }
-    return sqrt(bound / (double)d);
+    return best;
+}
+
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, double *inv_s_scratch) {
+    for (size_t j = 0; j < nv->d; ++j) inv_s_scratch[j] = 1.0 / nv->scale[j];
+    return sqrt(nearest_sq(x, nv->features, nv->n, nv->d, inv_s_scratch, 0, 0) / (double)nv->d);
 }
 
 /* The novelty data of a style from its source performance (n_src x d features; section 4.2's transfer):
@@ -160,19 +167,7 @@ static cgp_status make_novelty(cgp_style *s, const double *src, size_t n_src, si
     if (gap >= n) gap = 1;
     double R2 = 0.0; /* in squared sums: R = sqrt(R2 / d) */
     for (size_t f = 0; f < n; ++f) {
-        double best = INFINITY;
-        const double *a_row = F + f * d;
-        for (size_t g = 0; g < n; ++g) {
-            if ((f > g ? f - g : g - f) < gap) continue;
-            const double *b_row = F + g * d;
-            double acc = 0.0;
-            size_t j = 0;
-            for (; j < d && acc < best; ++j) {
-                double t = (a_row[j] - b_row[j]) * inv[j];
-                acc += t * t;
-            }
-            if (j == d && acc < best) best = acc;
-        }
+        double best = nearest_sq(F + f * d, F, n, d, inv, f + 1 > gap ? f + 1 - gap : 0, f + gap);
         if (isfinite(best) && best > R2) R2 = best;
     }
     double R = sqrt(R2 / (double)d);
