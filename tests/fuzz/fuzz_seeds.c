@@ -86,10 +86,16 @@ int main(int argc, char **argv) {
     cgp_style *style = NULL;
     unsigned char *img = NULL;
     size_t img_size = 0;
-    if (!S || !T || cgp_region_model_encode(model, before, NE, M, S, 1, &err) != CGP_OK ||
-        cgp_region_model_encode(model, after, NE, M, T, 1, &err) != CGP_OK || cgp_gp_create(NULL, &gp, &err) != CGP_OK ||
+    /* with the source performance, so the seed holds the optional NOVL section too */
+    double *Xs = malloc((size_t)F * d * sizeof *Xs);
+    cgp_style_opts so = cgp_style_opts_default();
+    so.source_features = Xs;
+    so.n_source_frames = F;
+    if (!S || !T || !Xs || cgp_region_model_encode(model, before, NE, M, S, 1, &err) != CGP_OK ||
+        cgp_region_model_encode(model, after, NE, M, T, 1, &err) != CGP_OK ||
+        cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK || cgp_gp_create(NULL, &gp, &err) != CGP_OK ||
         cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &err) != CGP_OK ||
-        cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, NULL, &style, &err) != CGP_OK ||
+        cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, &so, &style, &err) != CGP_OK ||
         cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
         fprintf(stderr, "fuzz_seeds: style failed: %s\n", err.msg);
         bad = 1;
@@ -105,6 +111,7 @@ int main(int argc, char **argv) {
     cgp_gp_destroy(gp);
     free(S);
     free(T);
+    free(Xs);
     cgp_region_model_destroy(model);
     return bad;
 }
