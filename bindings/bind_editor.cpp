@@ -24,15 +24,17 @@ struct Editor {
 py::dict reports_dict(const std::vector<cgp_editor_report> &r, size_t nc) {
     py::dict d = solve_reports_dict(r.size(), nc, [&](size_t f) -> const cgp_solve_report & { return r[f].solve; });
     py::ssize_t F = (py::ssize_t)r.size();
-    py::array_t<double> conf(F), gf(F), var(F);
+    py::array_t<double> conf(F), gf(F), var(F), nov(F);
     for (py::ssize_t f = 0; f < F; ++f) {
         conf.mutable_at(f) = r[(size_t)f].confidence;
         gf.mutable_at(f) = r[(size_t)f].guard_factor;
         var.mutable_at(f) = r[(size_t)f].variance;
+        nov.mutable_at(f) = r[(size_t)f].novelty;
     }
     d["confidence"] = conf;
     d["guard_factor"] = gf;
     d["variance"] = var;
+    d["novelty"] = nov;
     return d;
 }
 

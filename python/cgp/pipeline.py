@@ -44,7 +44,10 @@ class Result:
     """A whole edited sequence.
 
     markers (F, M, 3); mesh (F, n, 3) or None; confidence (F,) in [0, 1] (1 = like an edited frame, toward 0
-    = unlike any); report: per-frame constraint reports (or None without constraints) and timings in seconds.
+    = unlike any); report: "frames", per-frame constraint reports (or None without constraints), "timings" in
+    seconds, and per frame (F,) "guard_factor" (the share of the predicted edit kept: 1 with the guard off) and
+    "novelty" (1 on frames like the sequence the style was learnt on, toward 0 on frames unlike all of it; 1 with
+    the guard off).
     """
 
     markers: np.ndarray

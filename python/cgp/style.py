@@ -102,7 +102,10 @@ class StyleModel:
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
         mesh = mesh_fn(markers)
         timings["mesh"] = time.perf_counter() - t1
-        return _result(markers, mesh, confidence, {"frames": reports, "timings": timings})
+        # guard_factor: how much of the predicted edit each frame kept; novelty: 1 on frames like the sequence
+        # the style was learnt on, toward 0 on unlike ones (1 with the guard off)
+        return _result(markers, mesh, confidence, {"frames": reports, "timings": timings,
+                                                   "guard_factor": d["guard_factor"], "novelty": d["novelty"]})
 
     # ---------------------------------------------------------------- the C side
 

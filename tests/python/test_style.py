@@ -179,3 +179,19 @@ def test_style_without_source_frames_keeps_the_plain_guard(learnt):
     _, J = style.region_model.decode_affine()
     ref = seq.markers + (g * (U - X) @ J.T).reshape(seq.markers.shape)
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
+
+
+def test_report_has_guard_factor_and_novelty(learnt):
+    """On the sequence learnt on the novelty is 1; on an exaggerated copy, far outside it, it is ~0 and the
+    guard keeps next to none of the GP's extrapolation."""
+    seq, _, style = learnt
+    r = style.apply(seq)
+    assert r.report["novelty"].shape == (seq.n_frames,) and np.all(r.report["novelty"] == 1.0)
+    assert np.all((r.report["guard_factor"] >= 0) & (r.report["guard_factor"] <= 1))
+    n0 = seq.markers[seq.neutral]
+    wild = cgp.Sequence(n0 + 20.0 * (seq.markers - n0), seq.layout, seq.fps)
+    w = style.apply(wild)
+    far = w.report["novelty"] < 1e-3
+    assert far.mean() > 0.5 and np.all(w.report["guard_factor"][far] < 1e-5)
+    off = style.apply(wild, guard=False)
+    assert np.all(off.report["novelty"] == 1.0) and np.all(off.report["guard_factor"] == 1.0)

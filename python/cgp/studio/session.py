@@ -357,9 +357,10 @@ class StudioSession:
         self.style = style
         self.result = (self.version, result)
         progress("done", 1.0)
+        # the strip: low where the GP is unsure *or* the frame is unlike the sequence the style was learnt on
+        confidence = np.minimum(result.confidence, result.report.get("novelty", 1.0))
         return ({"op": "apply", "recommended": [], **self._state()},
-                {"result": result.markers.astype(np.float32),
-                 "confidence": np.asarray(result.confidence, dtype=np.float32)})
+                {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32)})
 
     # ------------------------------------------------------------------ files
 
