@@ -564,6 +564,11 @@ def test_edits_round_trip_and_bad_files(tmp_path, rng):
         with pytest.raises((FileFormatError, FileVersionError), match=match):
             u.load_edits(p)
         assert u.edited_frames == []
+    p = tmp_path / "array.edits.npz"  # a single .npy array under an .npz name
+    with open(p, "wb") as fh:
+        np.save(fh, np.zeros(3))
+    with pytest.raises(FileFormatError, match="single .npy"):
+        cgp.EditSession(seq).load_edits(p)
     p = tmp_path / "cut.edits.npz"
     p.write_bytes(path.read_bytes()[:200])
     with pytest.raises(FileFormatError, match="cut.edits.npz"):

@@ -6,7 +6,7 @@ import contextlib
 import os
 import tempfile
 
-from ..errors import FileError, FileFormatError
+from ..errors import FileError, FileFormatError, FileVersionError
 
 
 def fspath(path, name: str = "path") -> str:
@@ -94,3 +94,45 @@ def np_load(path: str):
     with open(path, "rb") as fh:
         data = fh.read()
     return np.load(io.BytesIO(data), allow_pickle=False)
+
+
+def open_npz(path: str):
+    """The npz archive at `path` (an existing file), read into memory: FileFormatError naming the file when it
+    is not a readable .npz archive (e.g. a single .npy array)."""
+    import numpy as np
+    require_file(path)
+    try:
+        z = np_load(path)
+    except Exception as e:  # noqa: BLE001 - any parse failure is a damaged file
+        raise format_error(path, f"not a readable .npz file ({e})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise format_error(path, "not an .npz archive (a single .npy array)")
+    return z
+
+
+def npz_scalar(z, key: str, path, kind):
+    """Field `key` of an npz archive as a `kind` scalar; FileFormatError naming the file and field."""
+    a = z[key]
+    if a.shape != ():
+        raise format_error(path, f"field '{key}' must be a scalar, got shape {a.shape}")
+    try:
+        return kind(a[()])
+    except (TypeError, ValueError):
+        raise format_error(path, f"field '{key}' is not a {kind.__name__}: {a[()]!r}") from None
+
+
+def check_npz_format(z, path, name: str, max_version: int, what: str) -> int:
+    """The 'format' field of a cgp npz file equals `name` and its 'version' is 1..max_version (a newer one is
+    a FileVersionError); returns the version. `what` names the kind of file in the messages."""
+    fmt = npz_scalar(z, "format", path, str)
+    if fmt != name:
+        raise format_error(path, f"field 'format' is '{fmt}', expected '{name}'")
+    if "version" not in z.files:
+        raise format_error(path, "field 'version' is missing")
+    version = npz_scalar(z, "version", path, int)
+    if version > max_version:
+        raise FileVersionError(f"{path}: {what} version {version} is newer than this libcgp supports "
+                               f"({max_version}); upgrade libcgp")
+    if version < 1:
+        raise format_error(path, f"field 'version' = {version} is invalid")
+    return version

@@ -20,9 +20,8 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import FileVersionError
 from ..layout import MarkerLayout
-from ._io import atomic_open, format_error, fspath, np_load, require_file
+from ._io import atomic_open, check_npz_format, format_error, fspath, open_npz
 
 FORMAT_NAME = "cgp.edits"
 FORMAT_VERSION = 1
@@ -59,23 +58,11 @@ def load_edits(path, layout: MarkerLayout | None = None, n_frames: int | None = 
         field, FileVersionError for a file from a newer libcgp.
     """
     path = fspath(path)
-    require_file(path)
-    try:
-        z = np_load(path)
-    except Exception as e:  # noqa: BLE001 - any parse failure is a damaged file
-        raise format_error(path, f"not a readable .npz ({type(e).__name__}: {e})") from None
-    with z:
+    with open_npz(path) as z:
         if "frames" not in z.files or "markers" not in z.files:
             raise format_error(path, "an edits file needs 'frames' (K,) and 'markers' (K, M, 3)")
-        if "format" in z.files:
-            if str(z["format"][()]) != FORMAT_NAME:
-                raise format_error(path, f"field 'format' is {str(z['format'][()])!r}, not {FORMAT_NAME!r}")
-            version = int(z["version"][()]) if "version" in z.files else -1
-            if version > FORMAT_VERSION:
-                raise FileVersionError(f"{path}: edits file version {version} is newer than this libcgp "
-                                       f"reads ({FORMAT_VERSION}); update cgp")
-            if version < 1:
-                raise format_error(path, f"field 'version' must be 1..{FORMAT_VERSION}, got {version}")
+        if "format" in z.files:  # the bare older CLI format has none
+            check_npz_format(z, path, FORMAT_NAME, FORMAT_VERSION, "edits file")
         frames, markers = z["frames"], z["markers"]
         names = [str(n) for n in z["marker_names"]] if "marker_names" in z.files else None
     if frames.ndim != 1 or frames.dtype.kind not in "iu":

@@ -22,10 +22,11 @@ import os
 
 import numpy as np
 
-from ..errors import FileFormatError, FileVersionError, InvalidArgumentError
+from ..errors import FileFormatError, InvalidArgumentError
 from ..layout import MarkerLayout
 from ..sequence import Sequence
-from ._io import np_load, atomic_open, format_error, fspath, require_file
+from ._io import (atomic_open, check_npz_format, format_error, fspath, np_load, npz_scalar, open_npz,
+                  require_file)
 
 FORMAT_NAME = "cgp.sequence"
 FORMAT_VERSION = 1
@@ -51,16 +52,6 @@ def save_npz(seq: Sequence, path, compress: bool = False) -> None:
         (np.savez_compressed if compress else np.savez)(f, **fields)
 
 
-def _scalar(z, key, path, kind):
-    a = z[key]
-    if a.shape != ():
-        raise format_error(path, f"field '{key}' must be a scalar, got shape {a.shape}")
-    try:
-        return kind(a[()])
-    except (TypeError, ValueError):
-        raise format_error(path, f"field '{key}' is not a {kind.__name__}: {a[()]!r}") from None
-
-
 def is_sequence_npz(path) -> bool:
     """True when `path` is an npz with a 'format' field (a native sequence file, maybe of another version)."""
     try:
@@ -79,40 +70,24 @@ def load_npz(path, layout: MarkerLayout | None = None) -> Sequence:
     for a file written by a newer libcgp.
     """
     path = fspath(path)
-    require_file(path)
-    try:
-        z = np_load(path)
-    except Exception as e:
-        raise format_error(path, f"not a readable .npz file ({e})") from None
+    z = open_npz(path)
     try:
         with z:
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise format_error(path, "not an .npz archive (a single .npy array)")
             missing = [k for k in _REQUIRED if k not in z.files]
             if "format" in missing:
                 raise format_error(path, "field 'format' is missing: not a cgp sequence file "
                                          f"(it holds {sorted(z.files)[:8]})")
-            fmt = _scalar(z, "format", path, str)
-            if fmt != FORMAT_NAME:
-                raise format_error(path, f"field 'format' is '{fmt}', expected '{FORMAT_NAME}'")
-            if "version" in missing:
-                raise format_error(path, "field 'version' is missing")
-            version = _scalar(z, "version", path, int)
-            if version > FORMAT_VERSION:
-                raise FileVersionError(f"{path}: sequence file version {version} is newer than this libcgp "
-                                       f"supports ({FORMAT_VERSION}); upgrade libcgp")
-            if version < 1:
-                raise format_error(path, f"field 'version' = {version} is invalid")
+            check_npz_format(z, path, FORMAT_NAME, FORMAT_VERSION, "sequence file")
             if missing:
                 raise format_error(path, f"field '{missing[0]}' is missing")
             markers = z["markers"]
             try:
-                lay = MarkerLayout.from_json(_scalar(z, "layout", path, str))
+                lay = MarkerLayout.from_json(npz_scalar(z, "layout", path, str))
             except InvalidArgumentError as e:
                 raise format_error(path, f"field 'layout': {e}") from None
-            fps = _scalar(z, "fps", path, float)
-            units = _scalar(z, "units", path, str)
-            neutral = _scalar(z, "neutral", path, int)
+            fps = npz_scalar(z, "fps", path, float)
+            units = npz_scalar(z, "units", path, str)
+            neutral = npz_scalar(z, "neutral", path, int)
             mesh = mv = None
             if "mesh_vertices" in z.files:
                 for k in ("faces", "marker_vertices"):
