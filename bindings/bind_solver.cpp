@@ -163,38 +163,28 @@ void bind_solver(py::module_ &m) {
     py::class_<Constraints>(m, "Constraints", "A C constraint list (cgp_constraints); see cgp.constraints.")
         .def(py::init<>())
         .def("__len__", [](const Constraints &c) { return cgp_constraints_count(c.h.get()); })
-        .def("add_keep_speech",
-             [](Constraints &c, double weight, int64_t fb, int64_t fe, double tol, double scale) {
-                 cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);
-                 cgp_error err;
-                 check(cgp_constraints_add_keep_speech(c.h.get(), &p, &err), err);
-             },
-             py::arg("weight") = 1.0, py::arg("frame_begin") = 0, py::arg("frame_end") = -1,
-             py::arg("tolerance") = 0.0, py::arg("scale") = 0.0)
-        .def("add_keep_offset",
+        .def("add_keep",
              [](Constraints &c, const std::string &kind, const py::object &offset_, double weight, int64_t fb,
                 int64_t fe, double tol, double scale) {
                  cgp_constraint_kind k;
                  if (kind == "speech") k = CGP_CONSTRAINT_KEEP_SPEECH;
                  else if (kind == "expression") k = CGP_CONSTRAINT_KEEP_EXPRESSION;
                  else throw py::value_error("kind must be 'speech' or 'expression', got '" + kind + "'");
-                 darray off = to_darray(offset_, "offset");
-                 require_shape(off, "offset", {-1});
                  cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);
                  cgp_error err;
+                 if (offset_.is_none()) { /* Eq. 5 as written */
+                     check(k == CGP_CONSTRAINT_KEEP_SPEECH ? cgp_constraints_add_keep_speech(c.h.get(), &p, &err)
+                                                           : cgp_constraints_add_keep_expression(c.h.get(), &p, &err),
+                           err);
+                     return;
+                 }
+                 darray off = to_darray(offset_, "offset");
+                 require_shape(off, "offset", {-1});
                  check(cgp_constraints_add_keep_offset(c.h.get(), k, off.data(), (size_t)off.shape(0), &p, &err),
                        err);
              },
-             py::arg("kind"), py::arg("offset"), py::arg("weight") = 1.0, py::arg("frame_begin") = 0,
+             py::arg("kind"), py::arg("offset") = py::none(), py::arg("weight") = 1.0, py::arg("frame_begin") = 0,
              py::arg("frame_end") = -1, py::arg("tolerance") = 0.0, py::arg("scale") = 0.0)
-        .def("add_keep_expression",
-             [](Constraints &c, double weight, int64_t fb, int64_t fe, double tol, double scale) {
-                 cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);
-                 cgp_error err;
-                 check(cgp_constraints_add_keep_expression(c.h.get(), &p, &err), err);
-             },
-             py::arg("weight") = 1.0, py::arg("frame_begin") = 0, py::arg("frame_end") = -1,
-             py::arg("tolerance") = 0.0, py::arg("scale") = 0.0)
         .def("add_regions",
              [](Constraints &c, py::object allowed, double weight, int64_t fb, int64_t fe, double tol, double scale) {
                  iarray a = to_iarray(allowed, "allowed");

@@ -384,6 +384,11 @@ static int holds_feature(const cgp_solver *s, const cgp_constraint *k, size_t j)
     }
 }
 
+/* The value a feature held by feature constraint k is kept at: the input x_j, plus the keep's offset if any. */
+static double held_value(const cgp_constraint *k, const double *x, size_t j) {
+    return x[j] + (k->offset ? k->offset[j] : 0.0);
+}
+
 static int is_active(const cgp_constraint *k, int64_t frame) {
     if (k->kind == CGP_CONSTRAINT_TIMELINE || !(k->weight > 0)) return 0;
     if (frame < 0) return k->kind != CGP_CONSTRAINT_MARKER_TRAJECTORY && k->frame_begin == 0 &&
@@ -472,7 +477,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
         const cgp_constraint *k = &c->items[i];
         if (!fi->active[i] || !is_feature_kind(k->kind)) continue;
         for (size_t j = 0; j < d; ++j)
-            if (holds_feature(s, k, j)) w->ref[j] = x[j] + (k->offset ? k->offset[j] : 0.0);
+            if (holds_feature(s, k, j)) w->ref[j] = held_value(k, x, j);
     }
     if (allow_fixing && (hard || o->exact_fixing)) {
         for (size_t i = 0; i < c->n; ++i) {
@@ -513,7 +518,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             for (size_t j = 0; j < d; ++j)
                 if (holds_feature(s, k, j) && !w->fixed[j]) {
                     B->cols[B->ncols] = w->pos_of[j];
-                    B->b[B->ncols] = -(x[j] + (k->offset ? k->offset[j] : 0.0));
+                    B->b[B->ncols] = -held_value(k, x, j);
                     ++B->ncols;
                 }
             B->nrows = B->ncols;

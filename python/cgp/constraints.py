@@ -26,6 +26,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from ._arrays import check_finite, float_array
 from .errors import InvalidArgumentError, NonFiniteError
 
 __all__ = ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions", "MarkerDistance", "MouthWidth",
@@ -106,7 +107,8 @@ class Constraint:
         start, end = self.frames if self.frames is not None else (0, -1)
         return {"weight": self.weight, "frame_begin": start, "frame_end": end}
 
-    def _add(self, clist, model) -> None:  # pragma: no cover - abstract
+    def _add(self, clist, model, mean_edit=None) -> None:  # pragma: no cover - abstract
+        """Appends this constraint to the C list; mean_edit: the style's mean edit (d,) when one is known."""
         raise NotImplementedError
 
     # ---- JSON ----
@@ -147,16 +149,10 @@ class _Keep(Constraint):
         elif isinstance(offset, str):
             raise InvalidArgumentError(f"offset must be None, 'style' or an array of feature values, got {offset!r}")
         else:
-            try:
-                o = np.array(offset, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise TypeError(f"offset must be None, 'style' or an array of numbers, got "
-                                f"{type(offset).__name__}") from None
-            if o.ndim != 1 or o.size == 0:
-                raise InvalidArgumentError(f"offset must be a 1-D array of feature values, got shape {o.shape}")
-            if not np.all(np.isfinite(o)):
-                raise NonFiniteError("offset holds NaN or Inf")
-            self.offset = o
+            o = float_array(offset, "offset", ndim=1).copy()
+            if o.size == 0:
+                raise InvalidArgumentError("offset must hold one value per feature, got none")
+            self.offset = check_finite(o, "offset")
 
     def to_dict(self) -> dict:
         d = super().to_dict()
@@ -165,19 +161,16 @@ class _Keep(Constraint):
         return d
 
     def _add(self, clist, model, mean_edit=None):
-        if self.offset is None:
-            getattr(clist, f"add_keep_{self._kind}")(**self._range())
-            return
         offset = self.offset
         if isinstance(offset, str):  # "style": the mean edit of the style's editing pairs
             if mean_edit is None:
                 raise InvalidArgumentError("offset='style' needs a learnt style: use it in EditSession.apply, "
                                            "StyleModel.apply or cgp.Editor, or give the offset array")
             offset = mean_edit
-        if len(offset) != model.n_features:
+        if offset is not None and len(offset) != model.n_features:
             raise InvalidArgumentError(f"offset has {len(offset)} values; the region model has "
                                        f"{model.n_features} features")
-        clist.add_keep_offset(self._kind, offset, **self._range())
+        clist.add_keep(self._kind, offset, **self._range())
 
 
 class KeepSpeech(_Keep):
@@ -217,7 +210,7 @@ class Timeline(Constraint):
         if self.ease < 0:
             raise InvalidArgumentError(f"ease = {self.ease} is negative")
 
-    def _add(self, clist, model):
+    def _add(self, clist, model, mean_edit=None):
         clist.add_timeline(self.start, self.end, self.ease)
 
 
@@ -237,7 +230,7 @@ class Regions(Constraint):
                 raise TypeError(f"regions[{i}] must be a region name, got {type(r).__name__}")
         self.regions = regions
 
-    def _add(self, clist, model):
+    def _add(self, clist, model, mean_edit=None):
         names = tuple(model.region_names)
         for r in self.regions:
             if r not in names:
@@ -276,7 +269,7 @@ class MarkerDistance(Constraint):
     def _markers(self, layout) -> tuple[int, int]:
         return layout.index(self.a), layout.index(self.b)
 
-    def _add(self, clist, model):
+    def _add(self, clist, model, mean_edit=None):
         a, b = self._markers(model.layout)
         if a == b:
             raise InvalidArgumentError(f"{type(self).__name__}: both ends are marker {a}")
@@ -370,7 +363,7 @@ class MarkerPosition(Constraint):
     def is_trajectory(self) -> bool:
         return self.target.ndim == 2
 
-    def _add(self, clist, model):
+    def _add(self, clist, model, mean_edit=None):
         m = model.layout.index(self.marker)
         if self.is_trajectory:
             clist.add_marker_trajectory(m, self.frames[0], self.target, weight=self.weight)
@@ -404,10 +397,7 @@ def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
         if not isinstance(c, Constraint):
             raise TypeError(f"constraints[{i}] is a {type(c).__name__}, not a cgp constraint")
         try:
-            if isinstance(c, _Keep):
-                c._add(clist, model, mean_edit)
-            else:
-                c._add(clist, model)
+            c._add(clist, model, mean_edit)
         except InvalidArgumentError as e:
             raise type(e)(f"constraints[{i}] ({type(c).__name__}): {e}") from None
     return clist
