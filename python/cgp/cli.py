@@ -169,7 +169,7 @@ def cmd_transfer(args):
     t1 = time.perf_counter()
     _result_sequence(seq, result).save(args.output)
     low = int(np.sum(result.confidence < 0.2))
-    novel = int(np.sum(np.asarray(result.report.get("novelty", 1.0)) < 0.5))
+    novel = int(np.sum(result.report["novelty"] < 0.5))
     _say(args, f"transferred {args.style} to {seq.n_frames} frames in {1000 * (t1 - t0):.1f} ms -> {args.output}"
                f" ({low} frames with confidence < 0.2, {novel} unlike the style's own sequence: edit shrunk)")
     return 0

@@ -31,6 +31,8 @@ const DRAG_RESOLUTION = 0.5;
 const DRAG_TRIANGLES = 0.25;  // the simplified mesh's share of the triangles
 let basePixelRatio = 1;
 function setDragging(dragging) {
+  renderer.domElement.classList.toggle("dragging", dragging);
+  if (dragging) $("marker-tip").hidden = true;
   if (!LIGHT_DRAG) return;
   renderer.setPixelRatio(dragging ? basePixelRatio * DRAG_RESOLUTION : basePixelRatio);
   if (editedMesh && S.lod) {
@@ -236,8 +238,7 @@ function buildScene(msg) {
   }
   S.scene = { ...h, markers: a.markers, rest: a.rest, faces: a.faces, mv: a.marker_vertices, basis: a.basis,
     regions: a.marker_regions };
-  S.edits = new Map();
-  h.edited.forEach((f, k) => S.edits.set(f, a.edit_markers.slice(k * h.n_markers * 3, (k + 1) * h.n_markers * 3)));
+  S.edits = editsOf(h, a, h.n_markers);
   S.result = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
   S.frameMeshes = new Map();
   applyState(h);
@@ -277,6 +278,12 @@ function buildScene(msg) {
   $("name").textContent = `${h.name}: ${h.n_frames} frames, ${M} markers, ${h.fps} fps` +
     (h.has_mesh ? "" : " (no mesh: markers only)");
   showFrame(S.frame);
+}
+
+// The server's edited frames: header.edited (K frames) with arrays.edit_markers (K x M x 3), as a Map.
+function editsOf(header, arrays, M) {
+  const a = arrays.edit_markers;
+  return new Map(header.edited.map((f, k) => [f, a.slice(k * M * 3, (k + 1) * M * 3)]));
 }
 
 function applyState(h) {
@@ -424,8 +431,6 @@ async function onPointerDown(ev) {
     baseVerts: S.scene.has_mesh ? new Float32Array(geomE.attributes.position.array) : null,
     coeffs: null, dir: null, inflight: false, queued: null, moves: 0, ready: null };
   S.drag = drag;
-  $("marker-tip").hidden = true;
-  renderer.domElement.classList.add("dragging");
   setDragging(true);
   // the follow coefficients (one request per drag), then the vertex direction v = W c for the local path
   drag.ready = conn.request("follow", { frame: drag.frame, marker: j, follow }).then((m) => {
@@ -439,7 +444,6 @@ async function onPointerDown(ev) {
     if (drag.pendingMove) updateDrag(drag);
   }).catch((e) => {
     setStatus(e.message, true); S.drag = null; controls.enabled = true; setDragging(false);
-    renderer.domElement.classList.remove("dragging");
   });
   setMarkers(shown);
   requestRender();
@@ -525,7 +529,6 @@ async function onPointerUp(ev) {
   if (!drag) return;
   S.drag = null;
   drag.finishing = true;
-  renderer.domElement.classList.remove("dragging");
   controls.enabled = true;
   setDragging(false);
   requestRender();
@@ -718,13 +721,10 @@ async function refreshFiles() {
   $("style-files").innerHTML = `<option value="">(style learnt here)</option>` +
     m.header.styles.map((p) => `<option>${p}</option>`).join("");
 }
-// The edits file of the path field: "take.npz" -> "take.edits.npz".
-const editsPath = () => $("path").value.replace(/(\.edits)?\.[^./]*$/, "") + ".edits.npz";
-function takeEdits(m) {  // the server's edited frames after an edits file was saved or loaded
-  const M = S.scene.n_markers, a = m.arrays.edit_markers;
-  S.edits = new Map(m.header.edited.map((f, k) => [f, new Float32Array(a.subarray(k * M * 3, (k + 1) * M * 3))]));
-  applyState(m.header);
-}
+// The path field with another extension ("take.npz" -> "take.glb"); edits files: "take.npz" -> "take.edits.npz".
+const pathWith = (ext) => $("path").value.replace(/\.[^./]*$/, "") + ext;
+const editsPath = () => pathWith("").replace(/\.edits$/, "") + ".edits.npz";
+
 async function saveEdits(path = editsPath()) {
   return withBusy(async () => {
     const m = await conn.request("save_edits", { path });
@@ -736,7 +736,8 @@ async function saveEdits(path = editsPath()) {
 async function loadEdits(path) {
   return withBusy(async () => {
     const m = await conn.request("load_edits", { path });
-    takeEdits(m);
+    S.edits = editsOf(m.header, m.arrays, S.scene.n_markers);
+    applyState(m.header);
     showFrame(m.header.frames.length ? m.header.frames[0] : S.frame);
     refreshRecommended();
     setStatus(`loaded ${m.header.frames.length} edited frame(s) from ${m.header.path}; ${S.edits.size} edited in all`);
@@ -794,9 +795,9 @@ async function main() {
   $("redo").onclick = () => frameOp("redo");
   $("reset-frame").onclick = () => frameOp("reset", { frame: S.frame });
   $("learn").onclick = learnAndApply;
-  $("export-npz").onclick = () => fileOp("export", { path: $("path").value.replace(/\.[^./]*$/, "") + ".npz" });
-  $("export-glb").onclick = () => fileOp("export", { path: $("path").value.replace(/\.[^./]*$/, "") + ".glb" });
-  $("save-style").onclick = () => fileOp("save_style", { path: $("path").value.replace(/\.[^./]*$/, "") + ".cgp" });
+  $("export-npz").onclick = () => fileOp("export", { path: pathWith(".npz") });
+  $("export-glb").onclick = () => fileOp("export", { path: pathWith(".glb") });
+  $("save-style").onclick = () => fileOp("save_style", { path: pathWith(".cgp") });
   $("load-seq").onclick = () => loadSequence($("seq-files").value);
   $("save-edits").onclick = () => saveEdits();
   $("load-edits").onclick = () => loadEdits($("edits-files").value);

@@ -60,4 +60,3 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
             ready(f"http://{host}:{port}/")
         server.startup = startup
     server.run()
-

@@ -162,10 +162,14 @@ class StudioSession:
             if d.mode == "basis":
                 bufs["basis"] = np.asarray(d.basis, dtype=np.float32)
         header.update(self._state())
-        ef = self.edit_session.edited_frames
-        bufs["edit_markers"] = (np.stack([self.edit_session.edit_of(f) for f in ef]).astype(np.float32) if ef
-                                else np.zeros((0, seq.n_markers, 3), np.float32))
+        bufs["edit_markers"] = self._edit_markers()
         return header, bufs
+
+    def _edit_markers(self) -> np.ndarray:
+        """The edited frames' markers (K, M, 3) float32, in the order of _state()'s "edited"."""
+        ef = self.edit_session.edited_frames
+        return (np.stack([self.edit_session.edit_of(f) for f in ef]).astype(np.float32) if ef
+                else np.zeros((0, self.sequence.n_markers, 3), np.float32))
 
     def _state(self) -> dict:
         return {"edited": list(self.edit_session.edited_frames), "can_undo": bool(self.undo_stack),
@@ -358,7 +362,7 @@ class StudioSession:
         self.result = (self.version, result)
         progress("done", 1.0)
         # the strip: low where the GP is unsure *or* the frame is unlike the sequence the style was learnt on
-        confidence = np.minimum(result.confidence, result.report.get("novelty", 1.0))
+        confidence = np.minimum(result.confidence, result.report["novelty"])
         return ({"op": "apply", "recommended": [], **self._state()},
                 {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32)})
 
@@ -378,10 +382,8 @@ class StudioSession:
         return p
 
     def _edits_reply(self, op: str, path: Path, frames: list[int]):
-        ef = self.edit_session.edited_frames
         return ({"op": op, "path": str(path), "frames": frames, **self._state()},
-                {"edit_markers": (np.stack([self.edit_session.edit_of(f) for f in ef]).astype(np.float32) if ef
-                                  else np.zeros((0, self.sequence.n_markers, 3), np.float32))})
+                {"edit_markers": self._edit_markers()})
 
     def op_save_edits(self, msg):
         """The edited frames to an edits file (resume later with load_edits, or batch with `cgp edit`)."""
