@@ -13,7 +13,6 @@ typedef struct editor_ws {
     cgp_solver_scratch *scratch;
     double *src, *delta; /* 3M */
     double *x, *U, *y;   /* d */
-    double *inv_s;       /* d: the novelty metric's 1 / s_j */
     float *hf;           /* 3M: float32 handle positions */
     cgp_error err;
 } editor_ws;
@@ -145,7 +144,6 @@ void cgp_editor_destroy(cgp_editor *e) {
             cgp_free(&a, w->U);
             cgp_free(&a, w->y);
             cgp_free(&a, w->hf);
-            cgp_free(&a, w->inv_s);
         }
         cgp_free(&a, e->ws);
     }
@@ -366,8 +364,7 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
             w->U = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
             w->y = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
             w->hf = cgp_alloc_array(&a, 3 * M, sizeof(float));
-            w->inv_s = cgp_alloc_array(&a, d ? d : 1, sizeof(double));
-            if (!w->src || !w->delta || !w->x || !w->U || !w->y || !w->hf || !w->inv_s) st = OOM("workspaces");
+            if (!w->src || !w->delta || !w->x || !w->U || !w->y || !w->hf) st = OOM("workspaces");
             if (st == CGP_OK) st = cgp_solver_scratch_create(e->solver, &w->scratch, err);
         }
     }
@@ -428,7 +425,7 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
         double c = conf;
         if (e->novelty) {
             const cgp_style_novelty *nv = e->novelty;
-            double over = cgp_style_novelty_distance(nv, w->x, w->inv_s) - nv->radius;
+            double over = cgp_style_novelty_distance(nv, w->x) - nv->radius;
             if (over > 0) cn = exp(-over * over / (2.0 * nv->radius * nv->radius));
             if (cn < c) c = cn;
             b = nv->fallback;

@@ -103,13 +103,14 @@ typedef struct cgp_style_novelty {
     size_t n, d;             /* kept source frames (<= CGP_STYLE_MAX_SOURCE), features */
     const double *features;  /* n x d */
     const double *scale;     /* d: per-feature scales s_j */
+    const double *inv_scale; /* d: 1 / s_j (what the distance multiplies by) */
     const double *fallback;  /* d: what the guard shrinks toward (the mean training edit, or zeros) */
     double radius;           /* R: the source's own largest nearest-neighbour distance (one second apart) */
 } cgp_style_novelty;
 
 /* NULL when the style has no source performance (made without one, or a file from before it). */
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *style);
-/* min over the source frames of the scaled RMS distance to x (d values); inv_s_scratch: d doubles. */
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, double *inv_s_scratch);
+/* min over the source frames of the scaled RMS distance to x (d values). */
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x);
 
 #endif /* CGP_INTERNAL_H */

@@ -48,6 +48,7 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_free(&a, s->layout);
     cgp_free(&a, (double *)s->nov.features);
     cgp_free(&a, (double *)s->nov.scale);
+    cgp_free(&a, (double *)s->nov.inv_scale);
     cgp_free(&a, (double *)s->nov.fallback);
     cgp_free(&a, s);
 }
@@ -126,9 +127,8 @@ static double nearest_sq(const double *x, const double *rows, size_t n, size_t d
     return best;
 }
 
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, double *inv_s_scratch) {
-    for (size_t j = 0; j < nv->d; ++j) inv_s_scratch[j] = 1.0 / nv->scale[j];
-    return sqrt(nearest_sq(x, nv->features, nv->n, nv->d, inv_s_scratch, 0, 0) / (double)nv->d);
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x) {
+    return sqrt(nearest_sq(x, nv->features, nv->n, nv->d, nv->inv_scale, 0, 0) / (double)nv->d);
 }
 
 /* The novelty data of a style from its source performance (n_src x d features; section 4.2's transfer):
@@ -179,12 +179,11 @@ static cgp_status make_novelty(cgp_style *s, const double *src, size_t n_src, si
         for (size_t j = 0; j < d; ++j) mn += fb[j] * fb[j];
         if (!(mn >= 0.9 * msq)) memset(fb, 0, d * sizeof(double));
     }
-    cgp_free(a, inv);
     if (st != CGP_OK) {
-        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb);
+        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
         return st;
     }
-    s->nov = (cgp_style_novelty){n, d, F, sc, fb, R};
+    s->nov = (cgp_style_novelty){n, d, F, sc, inv, fb, R};
     return CGP_OK;
 }
 
@@ -366,12 +365,13 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
     if (!isfinite(R) || !(R > 0))
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive", R);
     double *sc = cgp_alloc_array(&s->alloc, d, sizeof(double)), *fb = cgp_alloc_array(&s->alloc, d, sizeof(double));
+    double *inv = cgp_alloc_array(&s->alloc, d, sizeof(double));
     double *F = cgp_alloc_array(&s->alloc, (size_t)(n * d), sizeof(double));
-    if (!sc || !fb || !F) {
-        cgp_free(&s->alloc, sc), cgp_free(&s->alloc, fb), cgp_free(&s->alloc, F);
+    if (!sc || !fb || !inv || !F) {
+        cgp_free(&s->alloc, sc), cgp_free(&s->alloc, fb), cgp_free(&s->alloc, inv), cgp_free(&s->alloc, F);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
     }
-    s->nov = (cgp_style_novelty){(size_t)n, (size_t)d, F, sc, fb, R};
+    s->nov = (cgp_style_novelty){(size_t)n, (size_t)d, F, sc, inv, fb, R};
     cgp_read_f64s(&r, sc, (size_t)d);
     cgp_read_f64s(&r, fb, (size_t)d);
     cgp_read_f64s(&r, F, (size_t)(n * d));
@@ -379,9 +379,11 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
     if (cgp_check_finite(sc, (size_t)d, "scale", err) != CGP_OK || cgp_check_finite(fb, (size_t)d, "fallback", err) != CGP_OK ||
         cgp_check_finite(F, (size_t)(n * d), "features", err) != CGP_OK)
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: NaN or Inf");
-    for (size_t j = 0; j < d; ++j)
+    for (size_t j = 0; j < d; ++j) {
         if (!(sc[j] > 0))
             return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive", j);
+        inv[j] = 1.0 / sc[j];
+    }
     return CGP_OK;
 }
 
