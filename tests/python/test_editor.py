@@ -29,8 +29,8 @@ def other_face():
 
 
 def novelty_reference(style):
-    """The guard's novelty data in numpy (cgp_style_opts.source_features in cgp.h): kept source rows, scales,
-    radius (nearest kept frame at least one second away) and the fallback (the mean edit if nearly constant)."""
+    """The guard's novelty data in numpy (cgp_style_opts.source_features in cgp.h): kept source rows, scales and
+    the radius (nearest kept frame at least one second away); reference_apply adds the fallback."""
     Xs = style.source_features
     stride = -(-len(Xs) // 512)
     F = Xs[::stride]
