@@ -20,6 +20,10 @@
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
+/* sigma^2 / L^2: with L the face size (~50 mm on a human face, the editing session's scale) this is the
+ * 0.01 mm^2 the paper's setting and every measurement before unit-free constants used. */
+#define GP_DEFAULT_NOISE_REL 4e-6
+#define GP_MAX_NONFINITE_EVALS 8 /* fit: consecutive non-finite likelihoods before a run is stopped */
 
 struct cgp_gp {
     cgp_gp_opts opts;
@@ -35,6 +39,7 @@ struct cgp_gp {
     double *theta;  /* n_theta natural values */
     double *inv_l2; /* d_in values 1/l_j^2 (the same value repeated when isotropic) */
     double theta2, noise, jitter;
+    double length_scale; /* L of the fit: theta, noise and jitter are in data units, the fit ran on data / L */
 };
 
 /* ---- options, create, destroy, accessors ---- */
@@ -43,7 +48,8 @@ cgp_gp_opts cgp_gp_opts_default(void) {
     cgp_gp_opts o;
     memset(&o, 0, sizeof o);
     o.guard = CGP_OPTS_GUARD;
-    o.noise = 0.01;
+    o.noise = GP_DEFAULT_NOISE_REL;
+    o.length_scale = 0.0;
     o.mean = CGP_GP_MEAN_IDENTITY;
     o.ard = 0;
     o.learn_noise = 0;
@@ -59,6 +65,9 @@ static cgp_status check_opts(const cgp_gp_opts *o, cgp_error *err) {
     CGP_TRY(cgp_check_guard(o->guard, "opts", err));
     if (!isfinite(o->noise) || o->noise < 0)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.noise must be finite and >= 0, got %g", o->noise);
+    if (!isfinite(o->length_scale) || o->length_scale < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.length_scale must be finite and >= 0 (0: from the data), got %g",
+                        o->length_scale);
     if (o->learn_noise && !(o->noise > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.noise must be > 0 when opts.learn_noise is set");
     if (o->mean != CGP_GP_MEAN_ZERO && o->mean != CGP_GP_MEAN_IDENTITY)
@@ -122,6 +131,7 @@ size_t cgp_gp_d_in(const cgp_gp *gp) { return gp && gp->fitted ? gp->d_in : 0; }
 size_t cgp_gp_d_out(const cgp_gp *gp) { return gp && gp->fitted ? gp->d_out : 0; }
 double cgp_gp_noise(const cgp_gp *gp) { return gp && gp->fitted ? gp->noise : NAN; }
 double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : NAN; }
+double cgp_gp_length_scale(const cgp_gp *gp) { return gp && gp->fitted ? gp->length_scale : NAN; }
 const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
 
 cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
@@ -472,6 +482,8 @@ static double select_kth(double *v, size_t m, size_t k) {
 typedef struct gp_opt_ctx {
     gp_problem *p;
     size_t n_theta;
+    nlopt_opt opt;
+    int nonfinite_run; /* consecutive evaluations without a finite likelihood */
 } gp_opt_ctx;
 
 static double nlopt_objective(unsigned nx, const double *x, double *grad, void *data) {
@@ -482,8 +494,12 @@ static double nlopt_objective(unsigned nx, const double *x, double *grad, void *
     if (eval_nlml(p, x, -1.0, &f, grad, NULL) != CGP_OK || !isfinite(f)) {
         if (grad)
             for (unsigned i = 0; i < nx; ++i) grad[i] = 0;
+        /* a flat, infinite objective gives L-BFGS nothing to follow: stop the run rather than let its line
+         * search spin (the best finite point so far, if any, is kept) */
+        if (++c->nonfinite_run >= GP_MAX_NONFINITE_EVALS) nlopt_force_stop(c->opt);
         return HUGE_VAL;
     }
+    c->nonfinite_run = 0;
     if (grad)
         for (unsigned i = 0; i < nx; ++i)
             if (!isfinite(grad[i])) grad[i] = 0;
@@ -505,30 +521,12 @@ static cgp_status check_theta(const double *theta, size_t nt, const char *name, 
 
 /* ---- fit ---- */
 
-cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
-                      const double *theta, int optimize, cgp_error *err) {
-    CGP_CHECK_NOT_NULL(err, gp, "gp");
-    CGP_CHECK_NOT_NULL(err, S, "S");
-    CGP_CHECK_NOT_NULL(err, T, "T");
-    if (n == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: need at least one training frame (n = 0)");
-    if (d_in == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: d_in must be >= 1");
-    if (d_out == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "T: d_out must be >= 1");
-    if (gp->opts.mean == CGP_GP_MEAN_IDENTITY && d_out != d_in)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG,
-                        "T: d_out = %zu must equal d_in = %zu with the identity mean", d_out, d_in);
-    if (n > (size_t)INT32_MAX || d_in > (size_t)INT32_MAX || d_out > (size_t)INT32_MAX)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "S, T: sizes too large");
-    size_t tmp;
-    CGP_TRY(cgp_check_mul(n, d_in, &tmp, "S", err));
-    CGP_TRY(cgp_check_mul(n, d_out, &tmp, "T", err));
-    CGP_TRY(cgp_check_mul(n, n * sizeof(double), &tmp, "kernel matrix", err));
-    CGP_TRY(cgp_check_finite(S, n * d_in, "S", err));
-    CGP_TRY(cgp_check_finite(T, n * d_out, "T", err));
+/* The maximum-likelihood fit proper, on data already divided by the length scale L (so that every constant
+ * and tolerance below is unit-free); theta, when given, is in the same units. Arguments are validated by
+ * cgp_gp_fit. On success the handle holds the fit in those normalised units (see rescale_fit). */
+static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                                 const double *theta, int optimize, cgp_error *err) {
     const size_t nt = cgp_gp_n_theta(gp, d_in);
-    if (theta) CGP_TRY(check_theta(theta, nt, "theta", err));
-    else if (!optimize)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "theta must not be NULL when optimize is 0");
-
     const cgp_allocator *al = &gp->alloc;
     const int ard = gp->opts.ard != 0;
     const size_t nl = ard ? d_in : 1;
@@ -677,7 +675,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
                 }
             }
         }
-        gp_opt_ctx ctx = {&p, nt};
+        gp_opt_ctx ctx = {&p, nt, opt, 0};
         nlopt_set_lower_bounds(opt, lb);
         nlopt_set_upper_bounds(opt, ub);
         nlopt_set_min_objective(opt, nlopt_objective, &ctx);
@@ -720,6 +718,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
             double fmin_ = HUGE_VAL;
             cur->best_f = HUGE_VAL;
             cur->evals = 0;
+            ctx.nonfinite_run = 0;
             nlopt_result rc_ = nlopt_optimize(opt, x0, &fmin_);
 #ifdef CGP_GP_TRACE
             fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, cur->evals, cur->best_f,
@@ -803,6 +802,128 @@ done:
     cgp_free(al, qbuf);
     cgp_free(al, lt);
     cgp_free(al, dist);
+    return st;
+}
+
+/* RMS of the rows' distance from their mean, sqrt(mean_i |A_i - mean(A)|^2), or with centre = 0 the rows' RMS
+ * norm; computed on A / max|A| so that values near the double range do not overflow when squared. */
+static double rms_row_spread(const double *A, size_t n, size_t d, int centre) {
+    double mx = 0.0;
+    for (size_t i = 0; i < n * d; ++i) mx = fmax(mx, fabs(A[i]));
+    if (!(mx > 0.0)) return 0.0;
+    double acc = 0.0;
+    for (size_t j = 0; j < d; ++j) {
+        double mean = 0.0;
+        if (centre) {
+            for (size_t i = 0; i < n; ++i) mean += A[i * d + j] / mx;
+            mean /= (double)n;
+        }
+        for (size_t i = 0; i < n; ++i) {
+            double t = A[i * d + j] / mx - mean;
+            acc += t * t;
+        }
+    }
+    return mx * sqrt(acc / (double)n);
+}
+
+/* The length scale L of a fit: opts.length_scale, else the spread of the training inputs (their rows' RMS
+ * distance from their mean), else their RMS norm, else that of T, else 1. Every input length is divided by it
+ * before the fit, which makes the fit unit-free: S and T scaled by s give theta scaled by (s, s^2, s^2). */
+static double fit_length_scale(const cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
+                               const double *T) {
+    if (gp->opts.length_scale > 0) return gp->opts.length_scale;
+    double L = n > 1 ? rms_row_spread(S, n, d_in, 1) : 0.0;
+    if (!(L > 0) || !isfinite(L)) L = rms_row_spread(S, n, d_in, 0);
+    if (!(L > 0) || !isfinite(L)) L = rms_row_spread(T, n, d_out, 0);
+    return L > 0 && isfinite(L) ? L : 1.0;
+}
+
+/* Turns a fit made on S / L, T / L into the same model in data units: lengths x L, variances x L^2, so that
+ * prediction needs no rescaling. S and its transpose are taken from the caller's data as given. */
+static void rescale_fit(cgp_gp *gp, double L, const double *S) {
+    const size_t n = gp->n, d_in = gp->d_in, d_out = gp->d_out, nl = gp->opts.ard ? d_in : 1;
+    const double L2 = L * L;
+    memcpy(gp->S, S, n * d_in * sizeof(double));
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < d_in; ++j) gp->St[j * n + i] = S[i * d_in + j];
+    for (size_t i = 0; i < n * d_out; ++i) {
+        gp->Y[i] *= L;     /* Y = T - m(S) */
+        gp->alpha[i] /= L; /* Ky^-1 Y: Ky ~ L^2, Y ~ L */
+    }
+    for (size_t i = 0; i < n; ++i) {
+        for (size_t j = 0; j < i; ++j) gp->Lt[i * n + j] *= L; /* chol(Ky) ~ L */
+        gp->Lt[i * n + i] /= L;                                /* stored as 1 / L(i, i) */
+    }
+    for (size_t j = 0; j < nl; ++j) gp->theta[j] *= L;
+    for (size_t j = nl; j < gp->n_theta; ++j) gp->theta[j] *= L2; /* theta2, and sigma^2 when learnt */
+    /* as cgp_gp_read computes them, so that a saved model predicts bit-identically */
+    for (size_t j = 0; j < d_in; ++j) gp->inv_l2[j] = 1.0 / (gp->theta[gp->opts.ard ? j : 0] * gp->theta[gp->opts.ard ? j : 0]);
+    gp->theta2 *= L2;
+    gp->noise *= L2;
+    gp->jitter *= L2;
+    gp->length_scale = L;
+}
+
+cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                      const double *theta, int optimize, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, S, "S");
+    CGP_CHECK_NOT_NULL(err, T, "T");
+    if (n == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: need at least one training frame (n = 0)");
+    if (d_in == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: d_in must be >= 1");
+    if (d_out == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "T: d_out must be >= 1");
+    if (gp->opts.mean == CGP_GP_MEAN_IDENTITY && d_out != d_in)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "T: d_out = %zu must equal d_in = %zu with the identity mean", d_out, d_in);
+    if (n > (size_t)INT32_MAX || d_in > (size_t)INT32_MAX || d_out > (size_t)INT32_MAX)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "S, T: sizes too large");
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(n, d_in, &tmp, "S", err));
+    CGP_TRY(cgp_check_mul(n, d_out, &tmp, "T", err));
+    CGP_TRY(cgp_check_mul(n, n * sizeof(double), &tmp, "kernel matrix", err));
+    CGP_TRY(cgp_check_finite(S, n * d_in, "S", err));
+    CGP_TRY(cgp_check_finite(T, n * d_out, "T", err));
+    const size_t nt = cgp_gp_n_theta(gp, d_in);
+    if (theta) CGP_TRY(check_theta(theta, nt, "theta", err));
+    else if (!optimize)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "theta must not be NULL when optimize is 0");
+
+    /* Step 1: divide every length by L (theta: length-scales by L, variances by L^2). */
+    const double L = fit_length_scale(gp, n, d_in, S, d_out, T), L2 = L * L;
+    const size_t nl = gp->opts.ard ? d_in : 1;
+    const cgp_allocator *al = &gp->alloc;
+    double *Sn = cgp_alloc_array(al, n * d_in, sizeof(double));
+    double *Tn = cgp_alloc_array(al, n * d_out, sizeof(double));
+    double *thn = theta ? cgp_alloc_array(al, nt, sizeof(double)) : NULL;
+    cgp_status st = CGP_OK;
+    if (!Sn || !Tn || (theta && !thn)) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
+        goto done;
+    }
+    for (size_t i = 0; i < n * d_in; ++i) Sn[i] = S[i] / L;
+    for (size_t i = 0; i < n * d_out; ++i) Tn[i] = T[i] / L;
+    if (theta) {
+        for (size_t j = 0; j < nt; ++j) thn[j] = theta[j] / (j < nl ? L : L2);
+        if (check_theta(thn, nt, "theta / length_scale", err) != CGP_OK) {
+            st = cgp_fail(err, CGP_ERR_INVALID_ARG, "theta: out of range once divided by the length scale %g", L);
+            goto done;
+        }
+    }
+    /* Step 2: the fit on unit-free data; step 3: back to data units. */
+    st = fit_normalised(gp, n, d_in, Sn, d_out, Tn, thn, optimize, err);
+    if (st == CGP_OK) {
+        rescale_fit(gp, L, S);
+        if (!optimize) { /* keep the caller's theta exactly, not theta / L * L */
+            memcpy(gp->theta, theta, nt * sizeof *theta);
+            for (size_t j = 0; j < d_in; ++j) gp->inv_l2[j] = 1.0 / (theta[gp->opts.ard ? j : 0] * theta[gp->opts.ard ? j : 0]);
+            gp->theta2 = theta[nl];
+            if (gp->opts.learn_noise) gp->noise = theta[nl + 1];
+        }
+    }
+done:
+    cgp_free(al, Sn);
+    cgp_free(al, Tn);
+    cgp_free(al, thn);
     return st;
 }
 
@@ -1044,6 +1165,7 @@ cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
     const cgp_gp_opts *o = &gp->opts;
     cgp_write_u32(w, CGP_GP_SECTION_VERSION);
     cgp_write_f64(w, o->noise);
+    cgp_write_f64(w, o->length_scale); /* version 2 */
     cgp_write_u32(w, (uint32_t)o->mean);
     cgp_write_u32(w, o->ard ? 1u : 0u);
     cgp_write_u32(w, o->learn_noise ? 1u : 0u);
@@ -1061,6 +1183,7 @@ cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
         cgp_write_f64s(w, gp->theta, gp->n_theta);
         cgp_write_f64(w, gp->noise);
         cgp_write_f64(w, gp->jitter);
+        cgp_write_f64(w, gp->length_scale); /* version 2 */
         cgp_write_f64s(w, gp->S, n * gp->d_in);
         cgp_write_f64s(w, gp->Y, n * gp->d_out);
         cgp_write_f64s(w, gp->alpha, n * gp->d_out);
@@ -1080,7 +1203,7 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
     CGP_CHECK_NOT_NULL(err, r, "r");
     uint32_t version = cgp_read_u32(r);
     CGP_TRY(cgp_reader_status(r, err));
-    if (version != CGP_GP_SECTION_VERSION) {
+    if (version == 0 || version > CGP_GP_SECTION_VERSION) {
         if (version > CGP_GP_SECTION_VERSION)
             return cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION, "%s: Gaussian process format %u is newer than %u",
                             r->what ? r->what : "input", version, CGP_GP_SECTION_VERSION);
@@ -1088,6 +1211,8 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
     }
     cgp_gp_opts o = cgp_gp_opts_default();
     o.noise = cgp_read_f64(r);
+    /* version 1 (before unit-free constants): noise was sigma^2 itself, i.e. relative to a length scale of 1 */
+    o.length_scale = version >= 2 ? cgp_read_f64(r) : 1.0;
     uint32_t mean = cgp_read_u32(r), ard = cgp_read_u32(r), ln = cgp_read_u32(r);
     uint32_t max_iter = cgp_read_u32(r), n_starts = cgp_read_u32(r);
     o.min_lengthscale_rel = cgp_read_f64(r);
@@ -1128,7 +1253,7 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         size_t a, b, c;
         if (cgp_check_mul(n, d_in, &a, "S", NULL) != CGP_OK || cgp_check_mul(n, d_out, &b, "Y", NULL) != CGP_OK ||
             cgp_check_mul(n, n + 1, &c, "L", NULL) != CGP_OK || a > left || b > left || c / 2 > left ||
-            nt + 2 + a + 2 * b + c / 2 > left) {
+            nt + (version >= 2 ? 3u : 2u) + a + 2 * b + c / 2 > left) {
             st = read_fail(r, err, "is truncated");
             goto fail;
         }
@@ -1147,12 +1272,14 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         cgp_read_f64s(r, gp->theta, nt);
         gp->noise = cgp_read_f64(r);
         gp->jitter = cgp_read_f64(r);
+        gp->length_scale = version >= 2 ? cgp_read_f64(r) : 1.0;
         cgp_read_f64s(r, gp->S, a);
         cgp_read_f64s(r, gp->Y, b);
         cgp_read_f64s(r, gp->alpha, b);
         for (size_t i = 0; i < n; ++i) cgp_read_f64s(r, gp->Lt + i * n, i + 1);
         if ((st = cgp_reader_status(r, err)) != CGP_OK) goto fail;
-        int ok = isfinite(gp->noise) && gp->noise >= 0 && isfinite(gp->jitter) && gp->jitter >= 0;
+        int ok = isfinite(gp->noise) && gp->noise >= 0 && isfinite(gp->jitter) && gp->jitter >= 0 &&
+                 isfinite(gp->length_scale) && gp->length_scale > 0;
         for (size_t i = 0; i < nt && ok; ++i) ok = isfinite(gp->theta[i]) && gp->theta[i] > 0;
         if (ok && o.learn_noise) ok = gp->noise == gp->theta[nt - 1];
         for (size_t i = 0; i < a && ok; ++i) ok = isfinite(gp->S[i]);

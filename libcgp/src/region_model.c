@@ -659,6 +659,37 @@ cgp_status cgp_region_model_shape(const cgp_region_model *model, size_t *n_marke
     return CGP_OK;
 }
 
+/* The face size of the mean face: RMS distance of the region means' markers from their centroid (two passes,
+ * on coordinates divided by the largest, so that no square overflows). */
+cgp_status cgp_region_model_length_scale(const cgp_region_model *model, double *length_scale, cgp_error *err) {
+    CGP_TRY(check_model(model, err));
+    CGP_CHECK_NOT_NULL(err, length_scale, "length_scale");
+    double cen[3] = {0, 0, 0}, mx = 0.0, acc = 0.0, var = 0.0;
+    for (size_t r = 0; r < model->R; ++r)
+        for (size_t i = 0; i < model->reg[r].n; ++i) mx = fmax(mx, fabs(model->reg[r].mean[i]));
+    for (size_t r = 0; r < model->R; ++r) {
+        const region *g = &model->reg[r];
+        for (size_t i = 0; i < g->m; ++i)
+            for (int c = 0; c < 3; ++c) cen[c] += mx > 0 ? g->mean[3 * i + (size_t)c] / mx : 0.0;
+        var += g->total_var;
+    }
+    for (int c = 0; c < 3; ++c) cen[c] /= (double)model->M;
+    for (size_t r = 0; r < model->R && mx > 0; ++r) {
+        const region *g = &model->reg[r];
+        for (size_t i = 0; i < g->m; ++i)
+            for (int c = 0; c < 3; ++c) {
+                double t = g->mean[3 * i + (size_t)c] / mx - cen[c];
+                acc += t * t;
+            }
+    }
+    double L = mx * sqrt(acc / (double)model->M);
+    /* a face of one marker (or coincident ones) has no size: fall back on the RMS motion, then on 1 */
+    if (!(L > 0) || !isfinite(L)) L = sqrt(var / (double)model->M);
+    *length_scale = L > 0 && isfinite(L) ? L : 1.0;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
 cgp_status cgp_region_model_region(const cgp_region_model *model, size_t r, cgp_region_info *info,
                                    cgp_error *err) {
     CGP_TRY(check_model(model, err));

@@ -11,6 +11,7 @@ struct cgp_solver {
     cgp_allocator alloc;
     cgp_solver_opts opts;
     size_t d, M, R;
+    double L;           /* length scale: opts.length_scale or the decode offset's face size */
     double *offset;     /* 3M */
     int *label;         /* d */
     int *fregion;       /* d */
@@ -32,9 +33,10 @@ cgp_solver_opts cgp_solver_opts_default(void) {
     opts.weight_cap = 1e6;
     opts.max_rounds = 8;
     opts.max_iterations = 200;
-    opts.marker_tolerance = 0.01;
+    opts.length_scale = 0.0;
+    opts.marker_tolerance = 2e-4;  /* x L: 0.01 mm on a 50 mm face */
     opts.relative_tolerance = 1e-4;
-    opts.feature_tolerance = 1e-8;
+    opts.feature_tolerance = 2e-10; /* x L */
     opts.exact_fixing = 1;
     opts.closed_form_linear = 1;
     opts.precondition = 1;
@@ -52,6 +54,9 @@ static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
     if (o->max_rounds < 1) return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_rounds = %d must be >= 1", o->max_rounds);
     if (o->max_iterations < 1)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_iterations = %d must be >= 1", o->max_iterations);
+    if (!(isfinite(o->length_scale) && o->length_scale >= 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.length_scale = %g must be finite and >= 0 (0: from the decode offset)",
+                        o->length_scale);
     if (!(isfinite(o->marker_tolerance) && o->marker_tolerance > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.marker_tolerance = %g must be finite and > 0", o->marker_tolerance);
     if (!(isfinite(o->relative_tolerance) && o->relative_tolerance >= 0))
@@ -86,6 +91,23 @@ cgp_status cgp_solver_eq7_weight(double P, double normalized_residual_sq, double
 
 /* ---------------------------------------------------------------------------------------------------- */
 /* solver handle                                                                                        */
+
+/* The face size of the decode offset (the model's mean face): RMS distance of its markers from their centroid,
+ * on coordinates divided by the largest so that nothing overflows; 1 for a degenerate face. */
+static double offset_length_scale(const double *offset, size_t M) {
+    double mx = 0.0, cen[3] = {0, 0, 0}, acc = 0.0;
+    for (size_t i = 0; i < 3 * M; ++i) mx = fmax(mx, fabs(offset[i]));
+    if (!(mx > 0)) return 1.0;
+    for (size_t m = 0; m < M; ++m)
+        for (int c = 0; c < 3; ++c) cen[c] += offset[3 * m + (size_t)c] / mx / (double)M;
+    for (size_t m = 0; m < M; ++m)
+        for (int c = 0; c < 3; ++c) {
+            double t = offset[3 * m + (size_t)c] / mx - cen[c];
+            acc += t * t;
+        }
+    double L = mx * sqrt(acc / (double)M);
+    return L > 0 && isfinite(L) ? L : 1.0;
+}
 
 void cgp_solver_destroy(cgp_solver *s) {
     if (s == NULL) return;
@@ -150,6 +172,7 @@ cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_of
     s->d = d;
     s->M = n_markers;
     s->R = n_regions;
+    s->L = o.length_scale > 0 ? o.length_scale : offset_length_scale(decode_offset, n_markers);
     s->offset = cgp_alloc_array(&a, 3 * n_markers, sizeof(double));
     s->label = cgp_alloc_array(&a, d, sizeof(int));
     s->fregion = cgp_alloc_array(&a, d, sizeof(int));
@@ -208,7 +231,8 @@ typedef struct block {
     double *A;      /* nrows x ncols (LINEAR, DIST) */
     double *b;      /* nrows: residual (or difference vector) = A z + b; DIAG: z[cols] + b */
     double target;  /* DIST */
-    double w;
+    double w;       /* the Eq. 7 weight (unitless) */
+    double curv;    /* 1 / (V g^2): what turns w into the penalty's coefficient (see setup_frame) */
 } block;
 
 typedef struct workspace {
@@ -414,11 +438,14 @@ static double timeline_blend(const cgp_constraints *c, int64_t frame) {
     return any ? best : 1.0;
 }
 
-static double constraint_tolerance(const cgp_solver_opts *o, const cgp_constraint *k, double target) {
+/* Tolerances are relative to the solver's length scale L (opts), so "met" means the same in any unit. */
+static double constraint_tolerance(const cgp_solver *s, const cgp_constraint *k, double target) {
+    const cgp_solver_opts *o = &s->opts;
     if (k->tolerance > 0) return k->tolerance;
-    if (is_feature_kind(k->kind)) return o->feature_tolerance;
-    if (k->kind == CGP_CONSTRAINT_MARKER_DISTANCE) return fmax(o->marker_tolerance, o->relative_tolerance * target);
-    return o->marker_tolerance;
+    if (is_feature_kind(k->kind)) return o->feature_tolerance * s->L;
+    if (k->kind == CGP_CONSTRAINT_MARKER_DISTANCE)
+        return fmax(o->marker_tolerance * s->L, o->relative_tolerance * target);
+    return o->marker_tolerance * s->L;
 }
 
 /* Adds marker m's Jacobian (times sign) into the dense 3 x d buffer tmp3 and marks its columns. */
@@ -440,8 +467,51 @@ typedef struct frame_info {
     double tol[CGP_SOLVER_MAX_CONSTRAINTS];
     double scale[CGP_SOLVER_MAX_CONSTRAINTS];
     double target[CGP_SOLVER_MAX_CONSTRAINTS];
+    double requested[CGP_SOLVER_MAX_CONSTRAINTS]; /* |C_i| at the GP mean: the change the constraint asks for */
     int n_active, n_fixed, all_linear;
 } frame_info;
+
+/* Residual vector of a LINEAR / DIST block at z (3 values). */
+static void block_vector(const block *B, const double *z, double r[3]) {
+    int nc = B->ncols;
+    for (int row = 0; row < 3; ++row) {
+        double acc = B->b[row];
+        const double *Ar = B->A + (size_t)row * (size_t)nc;
+        for (int q = 0; q < nc; ++q) acc += Ar[q] * z[B->cols[q]];
+        r[row] = acc;
+    }
+}
+
+/* Eq. 7 as read here: the paper's weight w_i = P / (1 - |C~_i|^2) is relative to the prior it competes with.
+ * The penalty's coefficient is w_i / (V g_i^2), with 1 / V the curvature of L_S (Eq. 3) and g_i^2 the squared
+ * gradient of C_i with respect to the free features at the GP mean (mean over a position's 3 rows), so that
+ * one Eq. 7 weight means the same pull whatever the unit, the GP variance or the constraint's leverage: a lone
+ * linear constraint keeps 1 / (1 + 2 w_i) of its requested change (P = 50: 1 %), and the Eq. 7 rounds raise
+ * w_i until it is met. */
+static double block_curvature(const block *B, const double *z, double V) {
+    double g2 = 0.0;
+    int nc = B->ncols;
+    if (B->kind == BLK_DIAG) {
+        g2 = 1.0;
+    } else {
+        for (int q = 0; q < 3 * nc; ++q) g2 += B->A[q] * B->A[q];
+        g2 /= 3.0;
+        if (B->kind == BLK_DIST) {
+            double r[3];
+            block_vector(B, z, r);
+            double dist = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+            if (dist > 0) {
+                double gd = 0.0;
+                for (int q = 0; q < nc; ++q) {
+                    double G = (r[0] * B->A[q] + r[1] * B->A[nc + q] + r[2] * B->A[2 * nc + q]) / dist;
+                    gd += G * G;
+                }
+                if (gd > 0) g2 = gd;
+            }
+        }
+    }
+    return g2 > 0 ? 1.0 / (V * g2) : 1.0 / V; /* g = 0: no free feature moves C, the weight is moot */
+}
 
 /* Decides the active constraints, the exactly fixed features and the free variables, and builds one residual
  * block per active, not exactly met constraint. y_fixed (d) receives x on fixed features. allow_fixing = 0
@@ -575,7 +645,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
         col_used += (size_t)B->ncols;
         b_used += (size_t)(B->nrows > 3 ? B->nrows : 3);
         fi->target[i] = target;
-        fi->tol[i] = constraint_tolerance(o, k, target);
+        fi->tol[i] = constraint_tolerance(s, k, target);
         fi->scale[i] = k->scale > 0 ? k->scale : 2.0 * fi->tol[i];
         if (fi->exact[i]) continue;
         fi->block_of[i] = nb;
@@ -602,7 +672,7 @@ static double evaluate(workspace *w, const double *z, double *g, double *H, int 
     }
     for (int bi = 0; bi < w->nb; ++bi) { /* Eq. 6 penalties */
         const block *B = &w->blocks[bi];
-        double wt = B->w, tw = 2.0 * wt;
+        double wt = B->w * B->curv, tw = 2.0 * wt; /* Eq. 7 weight x prior curvature (block_curvature) */
         int nc = B->ncols;
         if (B->kind == BLK_DIAG) {
             for (int q = 0; q < nc; ++q) {
@@ -675,6 +745,18 @@ static double block_residual(const workspace *w, const block *B, const double *z
     }
     double nrm = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
     return B->kind == BLK_LINEAR ? nrm : fabs(nrm - B->target);
+}
+
+/* Starting weights (u_i P, or the given Eq. 7 weights), the curvature normaliser of each block and the
+ * change each constraint asks for, all at the GP mean (the solve's warm start). */
+static void init_block_weights(workspace *w, const cgp_constraints *c, const double *weights, frame_info *fi) {
+    const double P = w->s->opts.penalty;
+    for (int bi = 0; bi < w->nb; ++bi) {
+        block *B = &w->blocks[bi];
+        B->w = weights ? weights[B->ci] : c->items[B->ci].weight * P;
+        B->curv = block_curvature(B, w->Uf, w->V);
+        fi->requested[B->ci] = block_residual(w, B, w->Uf);
+    }
 }
 
 /* In-place Cholesky of the n x n matrix A (lower triangle used, full storage). 0 on success. */
@@ -761,7 +843,7 @@ static int solve_lm(workspace *w, double *z, int max_it) {
         forward_subst(w->Hc, nf, w->step);
         back_subst(w->Hc, nf, w->step);
         double sn = inf_norm(w->step, nf), zn = inf_norm(z, nf);
-        if (sn <= 1e-9 * (1.0 + zn) && lambda == 0.0) { /* converged: take the last Newton step */
+        if (sn <= 1e-9 * (w->s->L + zn) && lambda == 0.0) { /* converged: take the last Newton step */
             for (int k = 0; k < nf; ++k) z[k] += w->step[k];
             break;
         }
@@ -782,7 +864,7 @@ static int solve_lm(workspace *w, double *z, int max_it) {
             L = evaluate(w, z, w->g, w->H, 2);
             lambda = lambda > 1e-10 ? lambda * 0.1 : 0.0;
         } else {
-            if (sn <= 1e-12 * (1.0 + zn)) break; /* rounding-limited at the optimum */
+            if (sn <= 1e-12 * (w->s->L + zn)) break; /* rounding-limited at the optimum */
             lambda = lambda == 0 ? 1e-6 : lambda * 10;
             if (lambda > 1e8) break;
         }
@@ -872,20 +954,27 @@ static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, c
 
 /* ---- nlopt SLSQP with equality constraints (hard mode) ---- */
 
-static double hard_objective(unsigned n, const double *z, double *grad, void *data) {
+/* Hard mode runs SLSQP on u = z / L (L the solver's length scale) with the constraints divided by L, so that
+ * its merit function and internal tolerances, which mix the unitless objective with constraint values, see
+ * the same numbers in any unit. */
+static double hard_objective(unsigned n, const double *u, double *grad, void *data) {
     workspace *w = data;
+    const double Ls = w->s->L;
     double iv = 1.0 / w->V, L = 0;
     for (unsigned k = 0; k < n; ++k) { /* Eq. 3 */
-        double r = z[k] - w->Uf[k];
+        double r = u[k] * Ls - w->Uf[k];
         L += 0.5 * r * r * iv;
-        if (grad) grad[k] = r * iv;
+        if (grad) grad[k] = r * iv * Ls;
     }
     ++w->n_evals;
     return L;
 }
 
-static void hard_constraints(unsigned m, double *result, unsigned n, const double *z, double *grad, void *data) {
+static void hard_constraints(unsigned m, double *result, unsigned n, const double *u, double *grad, void *data) {
     workspace *w = data;
+    const double Ls = w->s->L;
+    double *z = w->zz;
+    for (unsigned k = 0; k < n; ++k) z[k] = u[k] * Ls;
     unsigned row = 0;
     if (grad) memset(grad, 0, (size_t)m * n * sizeof(double));
     for (int bi = 0; bi < w->nb; ++bi) {
@@ -920,6 +1009,7 @@ static void hard_constraints(unsigned m, double *result, unsigned n, const doubl
             ++row;
         }
     }
+    for (unsigned k = 0; k < m; ++k) result[k] /= Ls; /* dC/du = dC/dz: the gradients stay */
 }
 
 static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int max_it, int *iters, cgp_error *err) {
@@ -942,7 +1032,7 @@ static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int 
     for (int bi = 0; bi < w->nb; ++bi) {
         const block *B = &w->blocks[bi];
         unsigned nr = B->kind == BLK_DIST ? 1u : (unsigned)B->nrows;
-        for (unsigned q = 0; q < nr; ++q) tolp[row++] = 1e-3 * fi->tol[B->ci];
+        for (unsigned q = 0; q < nr; ++q) tolp[row++] = 1e-3 * fi->tol[B->ci] / w->s->L;
     }
     nlopt_set_min_objective(opt, hard_objective, w);
     nlopt_result res = m ? nlopt_add_equality_mconstraint(opt, m, hard_constraints, w, tolp) : NLOPT_SUCCESS;
@@ -953,7 +1043,9 @@ static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int 
     nlopt_set_xtol_rel(opt, 1e-12);
     double fmin = 0;
     int e0 = w->n_evals;
+    for (int k = 0; k < nf; ++k) z[k] /= w->s->L;
     res = nlopt_optimize(opt, z, &fmin);
+    for (int k = 0; k < nf; ++k) z[k] *= w->s->L;
     *iters += w->n_evals - e0;
     nlopt_destroy(opt);
     if (res == NLOPT_OUT_OF_MEMORY) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt out of memory");
@@ -991,7 +1083,7 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     int nf = w->nf;
     double *z = w->z;
     memcpy(z, w->Uf, (size_t)nf * sizeof(double)); /* warm start from the GP mean */
-    for (int bi = 0; bi < w->nb; ++bi) w->blocks[bi].w = c->items[w->blocks[bi].ci].weight * o->penalty;
+    init_block_weights(w, c, NULL, &fi);
     int rounds = 0, iters = 0;
     w->n_evals = 0;
     if (w->nb > 0 && nf > 0) {
@@ -1049,7 +1141,12 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
         rep->active[i] = fi.active[i];
         if (!fi.active[i]) continue;
         rep->tolerance[i] = fi.tol[i];
+        rep->requested[i] = fi.requested[i];
         if (fi.exact[i]) {
+            double acc = 0.0; /* held exactly: what it asked for is the distance of U from the held values */
+            for (size_t j = 0; j < d; ++j)
+                if (holds_feature(s, &c->items[i], j)) acc += (U[j] - w->ref[j]) * (U[j] - w->ref[j]);
+            rep->requested[i] = sqrt(acc);
             rep->exact[i] = 1;
             rep->met[i] = 1;
             continue;
@@ -1252,10 +1349,7 @@ cgp_status cgp_solver_objective(const cgp_solver *s, const cgp_constraints *c, i
     CGP_TRY(ws_init(s, c->n, &w, err));
     frame_info fi;
     setup_frame(&w, c, frame, U, V, x, 0, &fi);
-    for (int bi = 0; bi < w.nb; ++bi) {
-        block *B = &w.blocks[bi];
-        B->w = weights ? weights[B->ci] : c->items[B->ci].weight * s->opts.penalty;
-    }
+    init_block_weights(&w, c, weights, &fi);
     double L = evaluate(&w, y, grad_out ? w.g : NULL, NULL, 0); /* nothing fixed: z = y */
     *value_out = L + 0.5 * (double)s->d * log(V);
     if (grad_out) memcpy(grad_out, w.g, s->d * sizeof(double));

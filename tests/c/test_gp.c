@@ -119,8 +119,11 @@ static void make_data(size_t n, size_t d, size_t dout, double *S, double *T) {
         }
 }
 
+/* The references take sigma^2 = 0.01 absolute: a length scale of 1 makes opts.noise exactly that. */
 static cgp_gp *make_gp(cgp_gp_mean mean, int ard, int learn_noise) {
     cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = 0.01;
+    o.length_scale = 1.0;
     o.mean = mean;
     o.ard = ard;
     o.learn_noise = learn_noise;
@@ -137,7 +140,7 @@ static double rel_err(double a, double b) { return fabs(a - b) / fmax(1e-300, fm
 TEST(test_defaults) {
     cgp_gp_opts o = cgp_gp_opts_default();
     CHECK(o.guard == CGP_OPTS_GUARD);
-    CHECK(o.noise == 0.01);
+    CHECK(o.noise == 4e-6 && o.length_scale == 0.0);
     CHECK(o.mean == CGP_GP_MEAN_IDENTITY);
     CHECK(o.max_iter == 100);
     CHECK(!o.ard && !o.learn_noise);
@@ -384,6 +387,7 @@ TEST(test_properties) {
     make_data(N, D, D, S, T);
     cgp_gp_opts o = cgp_gp_opts_default();
     o.noise = 1e-8;
+    o.length_scale = 1.0;
     cgp_gp *gp = NULL;
     cgp_error e;
     cgp_gp_create(&o, &gp, &e);
@@ -651,13 +655,13 @@ TEST(test_serial_round_trip) {
             cgp_reader_init(&r, copy, w.size, "GP section");
             CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_UNSUPPORTED_VERSION, e);
             memcpy(copy, w.data, w.size);
-            copy[12] = 9; /* the mean enum */
+            copy[20] = 9; /* the mean enum */
             cgp_reader_init(&r, copy, w.size, "GP section");
             CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
             memcpy(copy, w.data, w.size);
             double nanv = NAN;
-            /* header: u32 + f64 + 5 u32 + 2 f64 + 2 u32 = 56 bytes, then 3 u64 sizes, then theta (2) + 2 */
-            memcpy(copy + 56 + 24 + 4 * 8, &nanv, 8); /* S[0] */
+            /* header: u32 + 2 f64 + 5 u32 + 2 f64 + 2 u32 = 64 bytes, then 3 u64 sizes, then theta (2) + 3 */
+            memcpy(copy + 64 + 24 + 5 * 8, &nanv, 8); /* S[0] */
             cgp_reader_init(&r, copy, w.size, "GP section");
             CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
             CHECK(back == NULL);
@@ -671,6 +675,7 @@ TEST(test_serial_round_trip) {
     /* an unfitted GP round-trips as unfitted, with its options */
     cgp_gp_opts o = cgp_gp_opts_default();
     o.noise = 0.5;
+    o.length_scale = 1.0;
     cgp_gp *gp = NULL, *back = NULL;
     cgp_error e;
     cgp_gp_create(&o, &gp, &e);
@@ -690,8 +695,53 @@ TEST(test_serial_round_trip) {
     cgp_writer_free(&w);
 }
 
+/* Unit-free: S and T scaled by s give theta scaled by (s, s^2), U by s, V by s^2, the same confidence, with the
+ * default options (length scale from the data), isotropic and ARD; and inputs near the double range fit. */
+TEST(test_scale_equivariance) {
+    enum { N = 12, D = 3, P = 4 };
+    double S[N * D], T[N * D], X[P * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < P * D; ++i) X[i] = 1.1 * test_normal(&seed_);
+    const double scales[] = {1e-3, 1e-2, 1.0 / 25.4, 1e3, 1e150};
+    for (int ard = 0; ard < 2; ++ard) {
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.ard = ard;
+        cgp_gp *ref = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &ref, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(ref, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+        double th[D + 2], U0[P * D], V0[P];
+        size_t nt = cgp_gp_n_theta(ref, D), nl = ard ? D : 1;
+        CHECK_STATUS(cgp_gp_get_theta(ref, th, nt, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(ref, P, X, U0, V0, 1, &e), CGP_OK, e);
+        for (size_t k = 0; k < sizeof scales / sizeof *scales; ++k) {
+            double sc = scales[k], Ss[N * D], Ts[N * D], Xs[P * D], ths[D + 2], U[P * D], V[P];
+            for (int i = 0; i < N * D; ++i) { Ss[i] = S[i] * sc; Ts[i] = T[i] * sc; }
+            for (int i = 0; i < P * D; ++i) Xs[i] = X[i] * sc;
+            cgp_gp *gp = NULL;
+            CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+            CHECK_STATUS(cgp_gp_fit(gp, N, D, Ss, D, Ts, NULL, 1, &e), CGP_OK, e);
+            CHECK_STATUS(cgp_gp_get_theta(gp, ths, nt, &e), CGP_OK, e);
+            /* theta to the optimiser's own precision (a flat ARD direction moves by ~2e-9 with the last-bit
+             * differences of S / L); the predictions, which are what a user sees, to 1e-9 */
+            for (size_t j = 0; j < nt; ++j) CHECK(rel_err(ths[j], th[j] * (j < nl ? sc : sc * sc)) <= 1e-8);
+            CHECK(rel_err(cgp_gp_noise(gp), cgp_gp_noise(ref) * sc * sc) <= 1e-9);
+            CHECK(rel_err(cgp_gp_length_scale(gp), cgp_gp_length_scale(ref) * sc) <= 1e-12);
+            CHECK_STATUS(cgp_gp_predict(gp, P, Xs, U, V, 1, &e), CGP_OK, e);
+            for (int i = 0; i < P; ++i) {
+                for (int j = 0; j < D; ++j) CHECK(fabs(U[i * D + j] - U0[i * D + j] * sc) <= 1e-9 * sc * (1 + fabs(U0[i * D + j])));
+                /* confidence 1 - V / theta2 is unitless */
+                CHECK(fabs((1 - V[i] / ths[nl]) - (1 - V0[i] / th[nl])) <= 1e-9);
+            }
+            cgp_gp_destroy(gp);
+        }
+        cgp_gp_destroy(ref);
+    }
+}
+
 int main(void) {
     RUN(test_defaults);
+    RUN(test_scale_equivariance);
     RUN(test_fixed_theta_matches_reference);
     RUN(test_nlml_gradient);
     RUN(test_neg_log_prob_gradient);
@@ -705,3 +755,4 @@ int main(void) {
     RUN(test_serial_round_trip);
     return test_summary();
 }
+

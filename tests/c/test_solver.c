@@ -223,6 +223,33 @@ TEST(marker_constraints_met_by_each_method) {
     }
 }
 
+/* The penalty normaliser of cgp.h, g^2 = |dC/dy|^2 at y = U: a distance's by central differences, a position's
+ * as the mean squared row norm of its decode Jacobian. */
+static double distance_grad_sq(const face *f, int a, int b) {
+    double acc = 0, h = 1e-6;
+    for (int q = 0; q < D; ++q) {
+        double yp[D], ym[D], pa[3], pb[3];
+        memcpy(yp, f->U, sizeof yp);
+        memcpy(ym, f->U, sizeof ym);
+        yp[q] += h;
+        ym[q] -= h;
+        decode(f, yp, a, pa);
+        decode(f, yp, b, pb);
+        double dp = dist3(pa, pb);
+        decode(f, ym, a, pa);
+        decode(f, ym, b, pb);
+        double g = (dp - dist3(pa, pb)) / (2 * h);
+        acc += g * g;
+    }
+    return acc;
+}
+static double position_grad_sq(const face *f, int m) {
+    double acc = 0;
+    for (int c = 0; c < 3; ++c)
+        for (int q = 0; q < D; ++q) acc += f->J[(3 * m + c) * D + q] * f->J[(3 * m + c) * D + q];
+    return acc / 3;
+}
+
 /* The objective's gradient against central finite differences. */
 TEST(objective_gradient_matches_finite_differences) {
     face f;
@@ -260,19 +287,20 @@ TEST(objective_gradient_matches_finite_differences) {
     double pa[3], pb[3];
     decode(&f, y, 1, pa);
     decode(&f, y, 9, pb);
-    ref += wts[0] * (dist3(pa, pb) - 7.0) * (dist3(pa, pb) - 7.0);
+    /* each Eq. 7 weight reads relative to the prior: coefficient w / (V g^2) */
+    ref += wts[0] / (f.V * distance_grad_sq(&f, 1, 9)) * (dist3(pa, pb) - 7.0) * (dist3(pa, pb) - 7.0);
     decode(&f, y, 13, pa);
-    ref += wts[1] * (dist3(pa, t) * dist3(pa, t));
+    ref += wts[1] / (f.V * position_grad_sq(&f, 13)) * (dist3(pa, t) * dist3(pa, t));
     for (int q = 0; q < D; ++q)
-        if (f.label[q] == CGP_LABEL_SPEECH) ref += wts[2] * (y[q] - f.x[q]) * (y[q] - f.x[q]);
+        if (f.label[q] == CGP_LABEL_SPEECH) ref += wts[2] / f.V * (y[q] - f.x[q]) * (y[q] - f.x[q]);
     double xa[3], xb[3];
     decode(&f, f.x, 17, xa);
     decode(&f, f.x, 18, xb);
     decode(&f, y, 17, pa);
     decode(&f, y, 18, pb);
     double tr = 1.1 * dist3(xa, xb);
-    ref += wts[3] * (dist3(pa, pb) - tr) * (dist3(pa, pb) - tr);
-    CHECK_NEAR(val, ref, 1e-10);
+    ref += wts[3] / (f.V * distance_grad_sq(&f, 17, 18)) * (dist3(pa, pb) - tr) * (dist3(pa, pb) - tr);
+    CHECK(fabs(val - ref) <= 1e-7 * fabs(ref)); /* the normalisers' differences: ~1e-9 relative */
     cgp_constraints_destroy(c);
     cgp_solver_destroy(s);
 }
@@ -606,12 +634,109 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
     CHECK(succeeded);
 }
 
+/* Unit-free: U, x, the decode offset and every length target scaled by s (V by s^2) scale y and the residuals
+ * by s; weights, iterations, rounds, methods and met flags are unchanged. Each method, each constraint kind. */
+TEST(solve_is_scale_equivariant) {
+    const double scales[] = {1e-3, 1e-2, 1.0 / 25.4, 1e3};
+    const cgp_solver_method methods[] = {CGP_SOLVER_LM, CGP_SOLVER_SLSQP, CGP_SOLVER_HARD};
+    for (int mi = 0; mi < 3; ++mi)
+        for (int kind = 0; kind < 4; ++kind) {
+            face f0;
+            make_face(&f0, 11 + (unsigned long long)kind);
+            double y0[D], t0[3] = {f0.offset[15] + 1.0, f0.offset[16] - 0.5, f0.offset[17] + 0.25};
+            cgp_solve_report r0;
+            memset(&r0, 0, sizeof r0);
+            for (int k = -1; k < 4; ++k) {
+                double sc = k < 0 ? 1.0 : scales[k];
+                face f = f0;
+                for (int i = 0; i < 3 * M; ++i) f.offset[i] *= sc;
+                for (int q = 0; q < D; ++q) { f.U[q] *= sc; f.x[q] *= sc; }
+                f.V *= sc * sc;
+                cgp_solver *s = make_solver(&f, methods[mi], 0, 1);
+                cgp_constraints *c = NULL;
+                cgp_error e;
+                cgp_constraints_create(NULL, &c, &e);
+                double t[3] = {t0[0] * sc, t0[1] * sc, t0[2] * sc};
+                int allowed[R] = {1, 1, 1, 0, 1, 1}; /* marker 5's region may move */
+                if (kind == 0) cgp_constraints_add_marker_distance(c, 1, 3, 1.05, CGP_DISTANCE_RELATIVE, NULL, &e);
+                if (kind == 1) cgp_constraints_add_marker_position(c, 5, t, NULL, &e);
+                if (kind == 2) {
+                    cgp_constraints_add_keep_speech(c, NULL, &e);
+                    cgp_constraints_add_marker_distance(c, 0, 2, 0.95, CGP_DISTANCE_RELATIVE, NULL, &e);
+                }
+                if (kind == 3) {
+                    cgp_constraints_add_regions(c, allowed, R, NULL, &e);
+                    cgp_constraints_add_marker_position(c, 5, t, NULL, &e);
+                }
+                double y[D];
+                cgp_solve_report rep;
+                CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+                if (k < 0) {
+                    memcpy(y0, y, sizeof y);
+                    r0 = rep;
+                } else {
+                    double worst = 0, ynorm = 0;
+                    for (int q = 0; q < D; ++q) {
+                        worst = fmax(worst, fabs(y[q] / sc - y0[q]));
+                        ynorm = fmax(ynorm, fabs(y0[q]));
+                    }
+                    /* a constraint at its Eq. 7 cap conditions the penalised solve at ~1e8: ~1e-8 relative. nlopt's
+                     * SLSQP with equalities (hard mode, for comparison only) follows a path that last-bit input
+                     * differences change: it agrees to its feasibility tolerance, ~1e-6 relative */
+                    CHECK(worst <= (methods[mi] == CGP_SOLVER_HARD ? 1e-5 : 1e-8) * (1 + ynorm));
+                    CHECK(rep.method == r0.method && rep.rounds == r0.rounds && rep.all_met == r0.all_met);
+                    if (methods[mi] == CGP_SOLVER_LM) CHECK(rep.iterations == r0.iterations);
+                    for (int i = 0; i < rep.n_constraints; ++i) {
+                        CHECK(rep.met[i] == r0.met[i] && rep.exact[i] == r0.exact[i]);
+                        CHECK(fabs(rep.weight[i] - r0.weight[i]) <= 1e-9 * r0.weight[i]);
+                        CHECK(fabs(rep.requested[i] / sc - r0.requested[i]) <= 1e-9 * (1e-12 + r0.requested[i]));
+                        CHECK(fabs(rep.tolerance[i] / sc - r0.tolerance[i]) <= 1e-12 * r0.tolerance[i]);
+                    }
+                }
+                cgp_constraints_destroy(c);
+                cgp_solver_destroy(s);
+            }
+        }
+}
+
+/* With the default weight, a lone soft constraint reaches its target within 2 % of the change it asks for,
+ * whatever the GP variance (V from 1e-8 to 1e2 of the fixture's). */
+TEST(soft_constraints_reach_their_targets_at_any_variance) {
+    const double Vs[] = {1e-8, 1e-4, 1.0, 1e2};
+    for (int k = 0; k < 4; ++k)
+        for (int kind = 0; kind < 2; ++kind) {
+            face f;
+            make_face(&f, 21);
+            f.V *= Vs[k];
+            cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+            cgp_constraints *c = NULL;
+            cgp_error e;
+            cgp_constraints_create(NULL, &c, &e);
+            double pu[3], t[3];
+            decode(&f, f.U, 7, pu);
+            for (int i = 0; i < 3; ++i) t[i] = pu[i] + 0.5 * (i + 1);
+            if (kind == 0) cgp_constraints_add_marker_distance(c, 6, 7, 1.05, CGP_DISTANCE_RELATIVE, NULL, &e);
+            else cgp_constraints_add_marker_position(c, 7, t, NULL, &e);
+            double y[D];
+            cgp_solve_report rep;
+            CHECK_STATUS(cgp_solver_solve(s, c, -1, f.U, f.V, f.x, y, &rep, &e), CGP_OK, e);
+            CHECK(rep.requested[0] > 0);
+            CHECK(rep.residual[0] <= 0.02 * rep.requested[0]);
+            CHECK(rep.all_met);
+            cgp_constraints_destroy(c);
+            cgp_solver_destroy(s);
+        }
+}
+
+
 int main(void) {
     RUN(no_constraints_gives_gp_mean_exactly);
     RUN(keep_speech_and_regions_fix_exactly);
     RUN(keep_offset_holds_features_at_x_plus_offset);
     RUN(marker_constraints_met_by_each_method);
     RUN(objective_gradient_matches_finite_differences);
+    RUN(solve_is_scale_equivariant);
+    RUN(soft_constraints_reach_their_targets_at_any_variance);
     RUN(lm_and_slsqp_agree);
     RUN(conflicting_soft_constraints_compromise_by_weight);
     RUN(timeline_blends_the_edit);

@@ -118,6 +118,11 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  *   length-scale(s) (1, or D with ard), magnitude theta2, and the noise variance sigma^2 last if
  *   opts.learn_noise. Gradients are taken with respect to log(theta), the optimiser's variables.
  *
+ * Units: the fit divides S, T (and a given theta) by the length scale L (opts.length_scale), runs on those
+ * unit-free numbers and scales the result back (length-scales x L, theta2, sigma^2 and jitter x L^2), so that
+ * scaling S and T by any s > 0 scales every length output by s (theta, U, sqrt V) and leaves the unitless ones
+ * (confidence, iteration counts, the choice of start) unchanged. No constant below is an absolute length.
+ *
  * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
  * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
  * distance of the rows of S; theta2 starts at mean(Y^2), sigma^2 at opts.noise). Each start gets a short
@@ -137,7 +142,7 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  *   kernel between two typical training frames at >= exp(-2) ~ 0.14: with ~12 edited frames plain maximum
  *   likelihood drives the length-scale to ~0, which turns the model into a constant edit. Set
  *   min_lengthscale_rel = 0 for the paper's unregularised form (a 1e-6 * m floor remains for numerics).
- *   theta2 in [1e-8 s, 1e8 s], sigma^2 (learn_noise) in [1e-8 s, 1e2 s], s = max(mean(Y^2), 1e-12).
+ *   theta2 in [1e-8 s, 1e8 s], sigma^2 (learn_noise) in [1e-8 s, 1e2 s], s = max(mean(Y^2), 1e-12 L^2).
  * Conditioning: Ky is Cholesky-factorised; when that fails or a pivot^2 falls below N * eps * max(diag Ky),
  * a jitter 1e-10 * mean(diag K) (x10 per retry, up to opts.max_jitter * mean(diag K)) is added to the
  * diagonal; if it still fails the call returns CGP_ERR_NOT_POSDEF. The jitter used is part of the noise of
@@ -160,7 +165,11 @@ typedef enum cgp_gp_mean {
 
 typedef struct cgp_gp_opts {
     uint32_t guard;             /* CGP_OPTS_GUARD, set by cgp_gp_opts_default() */
-    double noise;               /* sigma^2 (noise variance), >= 0; default 0.01; the start value if learn_noise */
+    double noise;               /* sigma^2 / L^2 (noise variance relative to the length scale), >= 0; default 4e-6,
+                                 * i.e. 0.01 mm^2 on a face of L = 50 mm; the start value if learn_noise */
+    double length_scale;        /* L, the data's length unit, > 0; 0 (default): from the data (the rows of S'
+                                 * RMS distance from their mean; else their RMS norm; else T's; else 1). An
+                                 * editing session passes its face size (cgp_region_model_length_scale) */
     cgp_gp_mean mean;           /* default CGP_GP_MEAN_IDENTITY */
     int ard;                    /* non-zero: one length-scale per input dimension; default 0 */
     int learn_noise;            /* non-zero: sigma^2 is a hyper-parameter (last in theta); default 0 */
@@ -208,6 +217,9 @@ CGP_API size_t cgp_gp_d_out(const cgp_gp *gp);
 CGP_API double cgp_gp_noise(const cgp_gp *gp);
 /* Diagonal jitter that was added to Ky at the final fit (0 normally; NaN when unfitted or NULL). */
 CGP_API double cgp_gp_jitter(const cgp_gp *gp);
+/* The length scale L the fit used (opts.length_scale or the one taken from the data; 1 for a GP read from a
+ * file written before unit-free constants; NaN when unfitted or NULL). */
+CGP_API double cgp_gp_length_scale(const cgp_gp *gp);
 /* Read-only view of the training inputs S (n x d_in, row-major) of a fitted GP, valid until the next fit or
  * destroy; NULL when unfitted or NULL. */
 CGP_API const double *cgp_gp_train_inputs(const cgp_gp *gp);
@@ -325,6 +337,13 @@ CGP_API cgp_status cgp_region_model_copy(const cgp_region_model *model, cgp_regi
 /* Sizes: markers M, regions R, features d. Any pointer may be NULL. */
 CGP_API cgp_status cgp_region_model_shape(const cgp_region_model *model, size_t *n_markers, size_t *n_regions,
                                           size_t *n_features, cgp_error *err);
+/* The model's length scale L (data units): the RMS distance of the mean face's markers from their centroid
+ * (the face size; for a one-marker or degenerate face the RMS training motion, else 1). Every length constant
+ * of an editing session is relative to it (e.g. the augment threshold 1e-3 L, the GP noise, the solver's
+ * tolerances), so results do not depend on the unit the markers are in. It is derived from the stored means,
+ * so every model file, old or new, has it. */
+CGP_API cgp_status cgp_region_model_length_scale(const cgp_region_model *model, double *length_scale,
+                                                 cgp_error *err);
 /* Facts of region r in [0, R). */
 CGP_API cgp_status cgp_region_model_region(const cgp_region_model *model, size_t r, cgp_region_info *info,
                                            cgp_error *err);
@@ -354,7 +373,8 @@ CGP_API cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *mode
 /* Adds, per region, the directions of the given frames' residual outside the region's current basis:
  * the residuals r_t = (I - P_r P_r^T)(x_{t,r} - E_r) of the n_frames x M x 3 frames are decomposed (principal
  * directions v of sum_t r_t r_t^T) and every direction along which some frame's residual exceeds `threshold`
- * (max_t |r_t . v| > threshold, data units, >= 0; for one frame: the residual's norm) becomes a new unit-norm
+ * (max_t |r_t . v| > threshold, data units, >= 0, e.g. 1e-3 x cgp_region_model_length_scale as the
+ * Python layer's default; for one frame: the residual's norm) becomes a new unit-norm
  * component, orthonormal to the existing ones, appended at the end of that region's block (label expression,
  * score 0). Existing features keep their exact meaning: encode/decode of
  * them is unchanged, only the indices of later regions' features shift (see cgp_region_info). A static region
@@ -393,8 +413,13 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
 /* @@section solver: begin */
 /*
  * Per frame, the solver minimises Eq. 6 over the feature vector y (d values):
- *     L(y) = L_S(y|x) + sum_i w_i |C_i(y)|^2,
+ *     L(y) = L_S(y|x) + sum_i w_i / (V g_i^2) |C_i(y)|^2,
  *     L_S(y|x) = |y - U(x)|^2 / (2 V(x)) + (d/2) log V(x)            (Eq. 3; U, V from the GP)
+ * where w_i is the Eq. 7 weight (unitless) and 1 / (V g_i^2) reads it relative to the prior it competes with:
+ * 1 / V is the curvature of L_S and g_i^2 the squared gradient of C_i with respect to the free features at
+ * the GP mean (its mean over a position's three rows; 1 for the feature kinds). So a weight pulls the same
+ * in any unit and at any GP variance (near the training frames V is tiny and a bare w_i |C_i|^2 would be
+ * dwarfed by the prior): a lone linear constraint keeps 1 / (1 + 2 w_i) of its requested change.
  * on plain arrays (it does not depend on the GP or region-model handles). Markers are decoded through an
  * affine map, markers.reshape(-1) = offset + J y, so marker constraints are affine (positions) or smooth
  * (distances) in y. Constraint kinds (paper section 3.3):
@@ -406,7 +431,8 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  *   MarkerDistance(a, b): C = |p_a(y) - p_b(y)| - target, target absolute or relative to the input frame x
  *   MarkerPosition(m, t) and MarkerTrajectory(m, start, count, T): C = p_m(y) - t (or T[f - start])
  *
- * Weights (Eq. 7, P = opts.penalty = 50). Our reading of the heuristic: w_i starts at u_i * P (u_i the
+ * Weights (Eq. 7, P = opts.penalty = 50). Our reading of the heuristic: w_i (relative to the prior, above)
+ * starts at u_i * P (u_i the
  * user weight); between rounds, each unmet constraint's weight is multiplied by the Eq. 7 factor
  *     g_i = 1 / (1 - q_i),  q_i = min(|C_i|^2 / s_i^2, 1 - 1/cap)   (so P * g_i = P / (1 - |C~_i|^2))
  * with C~_i = C_i / s_i normalised by the constraint's scale s_i (default 2 * its tolerance), and w_i is
@@ -415,7 +441,13 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  * that falls as 1/w, one extra round meets any unmet constraint that the cap allows. Rounds stop when
  * every constraint is met (|C_i| <= tolerance), when no weight changes, or at opts.max_rounds.
  * Conflicting soft constraints all end at their caps, so the compromise is ordered by the user weights;
- * the report lists which were not met. This is never an error.
+ * the report lists which were not met, with the residual and the change each asked for (requested: |C_i| at
+ * the GP mean), so residual / requested is the share that was missed. This is never an error.
+ *
+ * Units: every tolerance is relative to the solver's length scale L (opts.length_scale; by default the face
+ * size of the decode offset, i.e. the region model's mean face, as cgp_region_model_length_scale), and the
+ * iterations' stopping tests compare steps with L + |y|: scaling U, x, the offset, the targets and V (by s^2)
+ * scales y and every residual by s and leaves weights, iterations, met flags and the method unchanged.
  *
  * Exact fixing: a feature held by KeepSpeech / KeepExpression / Regions that no active marker constraint
  * depends on (through a non-zero column of J) is fixed to x exactly rather than penalised (opts.exact_fixing;
@@ -463,9 +495,10 @@ typedef struct cgp_solver_opts {
     double weight_cap;         /* cap of Eq. 7: w_i <= u_i * P * weight_cap (default 1e6), >= 1 */
     int max_rounds;            /* weight-update rounds (default 8), >= 1; 1 = fixed weights u_i * P */
     int max_iterations;        /* per round: LM steps or nlopt evaluations (default 200), >= 1 */
-    double marker_tolerance;   /* met when |C| <= this, marker units (default 0.01, i.e. 0.01 mm) */
-    double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance, this * target) (1e-4) */
-    double feature_tolerance;  /* Keep / Regions residual norm tolerance, feature units (default 1e-8) */
+    double length_scale;       /* L, > 0; 0 (default): the face size of the decode offset (see Units above) */
+    double marker_tolerance;   /* met when |C| <= this * L (default 2e-4: 0.01 mm on a 50 mm face) */
+    double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance L, this * target) (1e-4) */
+    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 2e-10) */
     int exact_fixing;          /* 1 (default): fix Keep / Regions features exactly when no active marker
                                   constraint depends on them, penalise them otherwise; 2 ("priority"): always
                                   fix them, marker constraints then act through the remaining features;
@@ -483,7 +516,7 @@ typedef struct cgp_constraint_params {
     double weight;       /* user weight u_i >= 0 (default 1); 0 disables the constraint */
     int64_t frame_begin; /* first frame the constraint applies to (default 0), >= 0 */
     int64_t frame_end;   /* one past the last (default CGP_FRAME_END: every frame), > frame_begin */
-    double tolerance;    /* met when |C| <= tolerance; 0 = the solver's default for the kind */
+    double tolerance;    /* met when |C| <= tolerance (data units); 0 = the solver's default for the kind */
     double scale;        /* Eq. 7 normalisation scale s_i; 0 = 2 * tolerance */
 } cgp_constraint_params;
 
@@ -497,12 +530,13 @@ typedef struct cgp_solve_report {
     int all_met;              /* 1 when every active constraint is met */
     double blend;             /* Timeline blend in [0, 1] applied to the edit (1 without timelines) */
     double objective;         /* Eq. 6 at the unblended solution y*, with the final weights */
-    double weight[CGP_SOLVER_MAX_CONSTRAINTS];   /* final w_i (0 when inactive or fixed exactly) */
+    double weight[CGP_SOLVER_MAX_CONSTRAINTS];   /* final Eq. 7 weight w_i (0 when inactive or fixed exactly) */
     double residual[CGP_SOLVER_MAX_CONSTRAINTS]; /* |C_i(y*)| (norm over the constraint's components) */
     double tolerance[CGP_SOLVER_MAX_CONSTRAINTS];/* the tolerance each residual was checked against */
     int active[CGP_SOLVER_MAX_CONSTRAINTS];      /* 1 when the constraint applied at this frame */
     int exact[CGP_SOLVER_MAX_CONSTRAINTS];       /* 1 when it was met by fixing features exactly */
     int met[CGP_SOLVER_MAX_CONSTRAINTS];         /* 1 when active and |C_i| <= tolerance (timelines: 1) */
+    double requested[CGP_SOLVER_MAX_CONSTRAINTS];/* |C_i| at the GP mean y = U: the change it asked for */
 } cgp_solve_report;
 
 typedef struct cgp_solver cgp_solver;
@@ -603,8 +637,9 @@ CGP_API cgp_status cgp_solver_solve_sequence(const cgp_solver *solver, const cgp
                                              double *Y_out, cgp_solve_report *reports_or_NULL, int threads,
                                              cgp_error *err);
 /* Evaluates Eq. 6 (every active constraint as a penalty, no exact fixing, timelines ignored) at y:
- * value_out = |y-U|^2/(2V) + (d/2) log V + sum_i w_i |C_i(y)|^2 and grad_out (d, may be NULL) its gradient.
- * weights: one per constraint of the list (NULL = u_i * P). For tests and external optimisers. */
+ * value_out = |y-U|^2/(2V) + (d/2) log V + sum_i w_i / (V g_i^2) |C_i(y)|^2 and grad_out (d, may be NULL)
+ * its gradient, g_i^2 as above (the squared gradient of C_i at y = U). weights: the Eq. 7 weights w_i, one
+ * per constraint of the list (NULL = u_i * P). For tests and external optimisers. */
 CGP_API cgp_status cgp_solver_objective(const cgp_solver *solver, const cgp_constraints *constraints,
                                         int64_t frame, const double *U, double V, const double *x,
                                         const double *weights, const double *y, double *value_out,
