@@ -56,9 +56,10 @@ const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
 void bind_gp(py::module_ &m) {
     py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
         .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,
-                         double min_lengthscale_rel, double max_jitter) {
+                         double min_lengthscale_rel, double max_jitter, double length_scale) {
                  cgp_gp_opts o = cgp_gp_opts_default();
                  o.noise = noise;
+                 o.length_scale = length_scale;
                  o.mean = (cgp_gp_mean)mean;
                  o.ard = ard;
                  o.learn_noise = learn_noise;
@@ -69,7 +70,8 @@ void bind_gp(py::module_ &m) {
                  return new GP(o);
              }),
              py::arg("noise"), py::arg("mean"), py::arg("ard"), py::arg("learn_noise"), py::arg("max_iter"),
-             py::arg("n_starts"), py::arg("min_lengthscale_rel"), py::arg("max_jitter"))
+             py::arg("n_starts"), py::arg("min_lengthscale_rel"), py::arg("max_jitter"), py::arg("length_scale") = 0.0)
+        .def_property_readonly_static("default_noise", [](py::object) { return cgp_gp_opts_default().noise; })
         .def("n_theta", [](const GP &g, size_t d_in) { return cgp_gp_n_theta(g.get(), d_in); })
         .def("fit",
              [](GP &g, const py::object &S_, const py::object &T_, const py::object &theta_, bool optimize) {
@@ -103,6 +105,7 @@ void bind_gp(py::module_ &m) {
         .def_property_readonly("d_out", [](const GP &g) { return cgp_gp_d_out(g.get()); })
         .def_property_readonly("noise", [](const GP &g) { return cgp_gp_noise(g.get()); })
         .def_property_readonly("jitter", [](const GP &g) { return cgp_gp_jitter(g.get()); })
+        .def_property_readonly("length_scale", [](const GP &g) { return cgp_gp_length_scale(g.get()); })
         .def_property_readonly("theta",
                                [](const GP &g) {
                                    g.require_fitted();

@@ -104,6 +104,13 @@ void bind_region_model(py::module_ &m) {
         .def_property_readonly("n_markers", [](const RegionModel &s) { return s.M; })
         .def_property_readonly("n_regions", [](const RegionModel &s) { return s.R; })
         .def_property_readonly("n_features", [](const RegionModel &s) { return s.d; })
+        .def_property_readonly("length_scale",
+                               [](const RegionModel &s) {
+                                   double L = 0;
+                                   cgp_error err;
+                                   check(cgp_region_model_length_scale(s.h.get(), &L, &err), err);
+                                   return L;
+                               })
         .def("encode",
              [](const RegionModel &self, py::handle obj, int threads) {
                  darray x = to_darray(obj, "markers");

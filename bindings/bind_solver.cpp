@@ -57,11 +57,12 @@ py::dict report_dict(const cgp_solve_report &r) {
     d["all_met"] = (bool)r.all_met;
     d["blend"] = r.blend;
     d["objective"] = r.objective;
-    py::array_t<double> w(n), res(n), tol(n);
+    py::array_t<double> w(n), res(n), tol(n), req(n);
     py::array_t<bool> act(n), ex(n), met(n);
     for (size_t i = 0; i < n; ++i) {
         w.mutable_at(i) = r.weight[i];
         res.mutable_at(i) = r.residual[i];
+        req.mutable_at(i) = r.requested[i];
         tol.mutable_at(i) = r.tolerance[i];
         act.mutable_at(i) = r.active[i] != 0;
         ex.mutable_at(i) = r.exact[i] != 0;
@@ -69,6 +70,7 @@ py::dict report_dict(const cgp_solve_report &r) {
     }
     d["weight"] = w;
     d["residual"] = res;
+    d["requested"] = req;
     d["tolerance"] = tol;
     d["active"] = act;
     d["exact"] = ex;
@@ -118,7 +120,7 @@ const char *solver_method_name(cgp_solver_method m) {
 py::dict solve_reports_dict(size_t frames, size_t n_constraints,
                             const std::function<const cgp_solve_report &(size_t)> &at) {
     py::ssize_t F = (py::ssize_t)frames, n = (py::ssize_t)n_constraints;
-    py::array_t<double> w({F, n}), res({F, n}), tol({F, n});
+    py::array_t<double> w({F, n}), res({F, n}), tol({F, n}), req({F, n});
     py::array_t<bool> act({F, n}), ex({F, n}), met({F, n});
     py::array_t<int64_t> iters(F), rounds(F), nfixed(F);
     py::array_t<double> blend(F), obj(F);
@@ -129,6 +131,7 @@ py::dict solve_reports_dict(size_t frames, size_t n_constraints,
         for (py::ssize_t i = 0; i < n; ++i) {
             w.mutable_at(f, i) = r.weight[i];
             res.mutable_at(f, i) = r.residual[i];
+            req.mutable_at(f, i) = r.requested[i];
             tol.mutable_at(f, i) = r.tolerance[i];
             act.mutable_at(f, i) = r.active[i] != 0;
             ex.mutable_at(f, i) = r.exact[i] != 0;
@@ -152,6 +155,7 @@ py::dict solve_reports_dict(size_t frames, size_t n_constraints,
     d["objective"] = obj;
     d["weight"] = w;
     d["residual"] = res;
+    d["requested"] = req;
     d["tolerance"] = tol;
     d["active"] = act;
     d["exact"] = ex;
@@ -245,7 +249,8 @@ void bind_solver(py::module_ &m) {
     py::class_<Solver>(m, "Solver", "The C per-frame solver (cgp_solver) on plain arrays; see cgp.solver.")
         .def(py::init([](py::object offset, py::object J, py::object labels, py::object fregions,
                          py::object mregions, int64_t n_regions, const std::string &method, double penalty,
-                         double weight_cap, int max_rounds, int max_iterations, double marker_tolerance,
+                         double weight_cap, int max_rounds, int max_iterations, double length_scale,
+                         double marker_tolerance,
                          double relative_tolerance, double feature_tolerance, int exact_fixing,
                          bool closed_form_linear, bool precondition) {
                  darray Ja = to_darray(J, "J");
@@ -266,6 +271,7 @@ void bind_solver(py::module_ &m) {
                  o.weight_cap = weight_cap;
                  o.max_rounds = max_rounds;
                  o.max_iterations = max_iterations;
+                 o.length_scale = length_scale;
                  o.marker_tolerance = marker_tolerance;
                  o.relative_tolerance = relative_tolerance;
                  o.feature_tolerance = feature_tolerance;
@@ -287,8 +293,10 @@ void bind_solver(py::module_ &m) {
              py::arg("offset"), py::arg("J"), py::arg("labels"), py::arg("feature_regions"),
              py::arg("marker_regions"), py::arg("n_regions"), py::arg("method") = "lm", py::arg("penalty") = 50.0,
              py::arg("weight_cap") = 1e6, py::arg("max_rounds") = 8, py::arg("max_iterations") = 200,
-             py::arg("marker_tolerance") = 0.01, py::arg("relative_tolerance") = 1e-4,
-             py::arg("feature_tolerance") = 1e-8, py::arg("exact_fixing") = 1,
+             py::arg("length_scale") = 0.0,
+             py::arg("marker_tolerance") = cgp_solver_opts_default().marker_tolerance,
+             py::arg("relative_tolerance") = cgp_solver_opts_default().relative_tolerance,
+             py::arg("feature_tolerance") = cgp_solver_opts_default().feature_tolerance, py::arg("exact_fixing") = 1,
              py::arg("closed_form_linear") = true, py::arg("precondition") = true)
         .def_property_readonly("n_features", [](const Solver &s) { return s.d; })
         .def_property_readonly("n_markers", [](const Solver &s) { return s.M; })

@@ -162,6 +162,8 @@ void bind_style(py::module_ &m) {
                                })
         .def_property_readonly("gp_noise", [](const Style &s) { return cgp_gp_noise(cgp_style_gp(s.get())); })
         .def_property_readonly("gp_jitter", [](const Style &s) { return cgp_gp_jitter(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_length_scale",
+                               [](const Style &s) { return cgp_gp_length_scale(cgp_style_gp(s.get())); })
         .def_property_readonly("gp_train_inputs",
                                [](const Style &s) {
                                    const cgp_gp *g = cgp_style_gp(s.get());

@@ -686,7 +686,14 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         cholmod_dense *Mi = cholmod_l_zeros(n, 1, CHOLMOD_REAL, cm);
         if (!Mi) FAIL(cholmod_status(cm, err, "mass"));
         minv = Mi->x;
-        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? 1.0 / mass[v] : 0.0;
+        /* M normalised by its mean vertex area: L M^-1 L then has the units of L (none) whatever the mesh's
+         * length unit, so k_s and k_b mix the same in mm and in m (a bare M^-1 scales bending by 1/unit^2) */
+        double mbar = 0.0;
+        size_t nm = 0;
+        for (size_t v = 0; v < n; ++v)
+            if (mass[v] > 0) { mbar += mass[v]; ++nm; }
+        mbar = nm ? mbar / (double)nm : 1.0;
+        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? mbar / mass[v] : 0.0;
         MinvL = cholmod_l_copy_sparse(Lap, cm);
         if (!MinvL || !cholmod_l_scale(Mi, CHOLMOD_ROW, MinvL, cm)) {
             cholmod_l_free_dense(&Mi, cm);

@@ -32,7 +32,12 @@ class GaussianProcess:
 
     Parameters
     ----------
-    noise : sigma^2, the noise variance (default 0.01, the paper's); the start value when ``learn_noise``.
+    noise : sigma^2 / L^2, the noise variance relative to the length scale L (default 4e-6: 0.01 mm^2, the
+        paper's, on a face of L = 50 mm); the start value when ``learn_noise``. The fitted sigma^2 in data units
+        is the fitted model's ``gp.noise``.
+    length_scale : L, the data's length unit. None (default): taken from the training inputs (the RMS distance
+        of the rows of S from their mean); ``EditSession`` passes the face size of its region model. The fit
+        runs on S / L and T / L, so scaling the data by s scales every length output by s (unit-free).
     mean : ``"identity"`` (default: regress the edit T - S and add S back; needs D' == D) or ``"zero"``
         (the paper: regress T directly).
     ard : one length-scale per input dimension.
@@ -53,15 +58,19 @@ class GaussianProcess:
     OPENBLAS_NUM_THREADS=1 help there.
     """
 
-    def __init__(self, noise: float = 0.01, mean: str = "identity", ard: bool = False, *,
+    def __init__(self, noise: float | None = None, mean: str = "identity", ard: bool = False, *,
                  learn_noise: bool = False, n_starts: int = 3, min_lengthscale_rel: float = 0.5,
-                 max_jitter: float = 1e-6, threads: int = 0):
+                 max_jitter: float = 1e-6, threads: int = 0, length_scale: float | None = None):
         if mean not in _MEANS:
             raise InvalidArgumentError(f"mean must be 'identity' or 'zero', got {mean!r}")
         for flag, nm in ((ard, "ard"), (learn_noise, "learn_noise")):
             if not isinstance(flag, (bool, np.bool_)):
                 raise TypeError(f"{nm} must be a bool, got {type(flag).__name__}")
+        if noise is None:
+            noise = _cgp.GP.default_noise
         self._noise = _number(noise, "noise", minimum=0, strict=bool(learn_noise))
+        self.length_scale_option = 0.0 if length_scale is None else _number(length_scale, "length_scale", minimum=0,
+                                                                            strict=True)
         self.mean = mean
         self.ard = bool(ard)
         self.learn_noise = bool(learn_noise)
@@ -73,7 +82,7 @@ class GaussianProcess:
 
     def _handle(self, max_iter: int):
         return _cgp.GP(self._noise, _MEANS[self.mean], self.ard, self.learn_noise, max_iter, self.n_starts,
-                       self.min_lengthscale_rel, self.max_jitter)
+                       self.min_lengthscale_rel, self.max_jitter, self.length_scale_option)
 
     def _fitted(self):
         if self._gp is None:
@@ -117,8 +126,14 @@ class GaussianProcess:
 
     @property
     def noise(self) -> float:
-        """sigma^2: the fitted value when learnt, else the one given."""
+        """sigma^2 of the fit in data units (learnt, or the relative noise given times L^2); before a fit, the
+        relative noise given."""
         return float(self._gp.noise) if self._gp is not None else self._noise
+
+    @property
+    def length_scale(self) -> float:
+        """L, the length scale the fit used (the one given, or taken from the training inputs)."""
+        return float(self._fitted().length_scale)
 
     @property
     def jitter(self) -> float:

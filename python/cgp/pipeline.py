@@ -26,8 +26,6 @@ import numpy as np
 from .errors import InvalidArgumentError, StateError
 from .sequence import Sequence
 
-#: Residual (in the data's units, mm for the sample) above which an edited frame adds a basis direction.
-AUGMENT_THRESHOLD = 0.05
 
 
 @dataclass
@@ -249,8 +247,8 @@ class EditSession:
             self._base_model = RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
         return self._base_model
 
-    def learn(self, max_iter: int = 100, *, noise: float = 0.01, mean: str = "identity", ard="auto",
-              augment_threshold: float = AUGMENT_THRESHOLD, **gp_options):
+    def learn(self, max_iter: int = 100, *, noise: float | None = None, mean: str = "identity", ard="auto",
+              augment_threshold: float | None = None, **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
         spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
 
@@ -258,7 +256,11 @@ class EditSession:
         default) fits both and keeps the one with the lower leave-one-out prediction error of the edits, which
         only the held-out frame itself can tell apart. Measured on the built-in sample with a context-dependent
         edit, ARD halved the held-out error with 8-20 recommended key frames, but lost with 4 evenly spaced
-        ones; the leave-one-out error picked the better of the two in those cases."""
+        ones; the leave-one-out error picked the better of the two in those cases.
+
+        Units: the GP's noise (relative, see GaussianProcess) and the augment threshold (default None:
+        1e-3 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
+        the same edit learnt in mm, cm, m or inches gives the same result in its unit."""
         from .gp import GaussianProcess
         from .style import StyleModel
         if not self._edits:
@@ -271,6 +273,7 @@ class EditSession:
         frames = np.array(sorted(self._edits))
         after = np.stack([self._edits[f] for f in frames])
         model = base.augment(after, threshold=augment_threshold)
+        gp_options.setdefault("length_scale", model.length_scale)
         t1 = time.perf_counter()
         S = model.encode(seq.markers[frames])
         T = model.encode(after)

@@ -103,6 +103,10 @@ def speech_scores(features: np.ndarray, feature_regions: np.ndarray, eligible_re
     return scores
 
 
+#: Residual above which an edited frame adds a basis direction, relative to the model's length scale (the
+#: face size): 1e-3, i.e. 0.05 mm on a 50 mm face, the absolute value measured good in millimetres before.
+AUGMENT_THRESHOLD_REL = 1e-3
+
 class RegionModel:
     """A fitted region-based PCA + ICA model. Make one with `RegionModel.fit` or `RegionModel.load`."""
 
@@ -248,11 +252,19 @@ class RegionModel:
 
     # ---- augment ----
 
-    def augment(self, frames, threshold: float = 0.05) -> "RegionModel":
+    @property
+    def length_scale(self) -> float:
+        """The model's length scale L in data units: the RMS distance of its mean face's markers from their
+        centroid (the face size; cgp_region_model_length_scale). Every length constant of an editing session
+        is relative to it, so results do not depend on the unit the markers are in."""
+        return float(self._h.length_scale)
+
+    def augment(self, frames, threshold: float | None = None) -> "RegionModel":
         """A NEW model (self is unchanged) whose regions also span the given frames (K, M, 3).
 
         Per region, the frames' residual outside the current basis is decomposed into principal directions and
-        every direction along which some frame's residual exceeds `threshold` (data units; for one frame, the
+        every direction along which some frame's residual exceeds `threshold` (data units; default None:
+        AUGMENT_THRESHOLD_REL x length_scale, 0.05 mm on a 50 mm face; for one frame, the
         residual's norm) becomes a new unit-norm component appended at the end of that region's block, labelled "expression". Existing
         features keep their exact meaning (their encode/decode is unchanged), so a GP trained on old features
         can be refit after re-encoding; only the indices of later regions shift (see `slices`).
@@ -264,6 +276,8 @@ class RegionModel:
         M = self.n_markers
         if x.ndim != 3 or x.shape[1:] != (M, 3):
             raise InvalidArgumentError(f"frames must have shape (K, {M}, 3) or ({M}, 3), got {x.shape}")
+        if threshold is None:
+            threshold = AUGMENT_THRESHOLD_REL * self.length_scale
         try:
             threshold = float(threshold)
         except (TypeError, ValueError):

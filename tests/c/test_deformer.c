@@ -76,10 +76,13 @@ static void reference(const mesh *g, size_t h, const int64_t *handles, const dou
         double area = 0.5 * sqrt(cx * cx + cy * cy + cz * cz);
         for (int k = 0; k < 3; ++k) M[t[k]] += area / 3.0;
     }
+    /* M divided by its mean vertex area (cgp.h): the deformation does not depend on the length unit */
+    double mbar = 0;
+    for (size_t k = 0; k < n; ++k) mbar += M[k] / (double)n;
     for (size_t i = 0; i < n; ++i)
         for (size_t j = 0; j < n; ++j) {
             double s = 0;
-            for (size_t k = 0; k < n; ++k) s += L[i * n + k] * L[k * n + j] / M[k];
+            for (size_t k = 0; k < n; ++k) s += L[i * n + k] * L[k * n + j] / (M[k] / mbar);
             A[i * n + j] = -ks * L[i * n + j] + kb * s;
         }
     int *is_h = calloc(n, sizeof(int));

@@ -660,7 +660,8 @@ CGP_API cgp_status cgp_solver_eq7_weight(double P, double normalized_residual_sq
  * al. 2008 and by the paper for single-frame editing): the displacements d (n x 3) of a triangle mesh minimise
  *     E(d) = k_s * d^T (-L) d + k_b * d^T L M^-1 L d          (per coordinate)
  * with d fixed at the handle vertices; L is the cotangent Laplacian (rows sum to zero, negative semi-definite),
- * M the lumped mass matrix. Boundaries take natural boundary conditions. With A = k_s(-L) + k_b L M^-1 L the
+ * M the lumped mass matrix divided by its mean vertex area (so that the energy, and the deformation, are the
+ * same whatever the mesh's length unit: with a bare M, bending would weigh 1/unit^2 against stretching). Boundaries take natural boundary conditions. With A = k_s(-L) + k_b L M^-1 L the
  * free displacements solve A_ff d_f = -A_fc d_c; A_ff is factorised once by CHOLMOD in cgp_deformer_create.
  * Because d is linear in the handle offsets d_c, basis mode precomputes W (n x h) with d = W d_c, so a frame is
  * one n x h times h x 3 product. Output vertices are rest + d; handle vertices are written exactly as given.
