@@ -1114,7 +1114,10 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
                 all = 0;
                 double q = (r / fi.scale[B->ci]) * (r / fi.scale[B->ci]);
                 double u = c->items[B->ci].weight * o->penalty;
-                double wn = fmin(B->w * eq7_weight(o->penalty, q, o->weight_cap) / o->penalty, u * o->weight_cap);
+                /* Eq. 7's factor, but no more than the 2 r / tol that brings a residual falling as 1 / w to half
+                 * its tolerance: jumping to the cap made the solve stiff (LM at its iteration limit on distances) */
+                double g = fmin(eq7_weight(o->penalty, q, o->weight_cap) / o->penalty, 2.0 * r / fi.tol[B->ci]);
+                double wn = fmin(B->w * g, u * o->weight_cap);
                 if (wn > B->w) {
                     B->w = wn;
                     changed = 1;

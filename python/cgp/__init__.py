@@ -1,7 +1,7 @@
 """libcgp: learn an animator's editing style from a few edited frames of a facial animation and apply it
 to the rest of the sequence, to other sequences and to other faces (Ma, Le, Deng, SCA 2009)."""
 
-from . import errors
+from . import errors, units
 from ._cgp import __version__
 from .errors import Error
 from .layout import REGIONS, MarkerLayout

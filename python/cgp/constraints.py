@@ -20,6 +20,7 @@ with side "left" or "right" (the subject's own).
 from __future__ import annotations
 
 import json
+import warnings
 import math
 import numbers
 from typing import Any, Iterable, Sequence
@@ -396,11 +397,34 @@ def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
     for i, c in enumerate(constraints):
         if not isinstance(c, Constraint):
             raise TypeError(f"constraints[{i}] is a {type(c).__name__}, not a cgp constraint")
+        if isinstance(c, _Keep) and c._kind not in list(model.labels):
+            # a jaw-exercise take rightly has no speech components: the constraint holds nothing, say so once
+            warnings.warn(f"constraints[{i}] ({type(c).__name__}) holds nothing: the region model has no component "
+                          f"labelled {c._kind!r}; label components with RegionModel.set_labels(...) or the "
+                          "labels property (see cgp.RegionModel)", UserWarning, stacklevel=3)
         try:
             c._add(clist, model, mean_edit)
         except InvalidArgumentError as e:
             raise type(e)(f"constraints[{i}] ({type(c).__name__}): {e}") from None
     return clist
+
+
+def warn_unmet(constraints, reports, units: str = "data units") -> None:
+    """One UserWarning per constraint that some frame could not meet (not one per frame): how many frames,
+    the worst residual in data units and as a share of the change it asked for. A target outside what the
+    region basis can reach is not met whatever the weight."""
+    if not reports:
+        return
+    for i, c in enumerate(constraints):
+        bad = [r for r in reports if r.active[i] and not r.met[i]]
+        if not bad:
+            continue
+        worst = max(bad, key=lambda r: r.residual[i])
+        share = worst.residual[i] / worst.requested[i] if worst.requested[i] > 0 else float("inf")
+        warnings.warn(f"constraints[{i}] ({type(c).__name__}) not met on {len(bad)} of {len(reports)} frames: "
+                      f"worst residual {worst.residual[i]:.3g} {units} ({share:.1%} of the requested change "
+                      f"{worst.requested[i]:.3g}); the region basis cannot reach the target there",
+                      UserWarning, stacklevel=3)
 
 
 def constraints_to_json(constraints: Sequence[Constraint]) -> str:

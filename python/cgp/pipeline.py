@@ -282,10 +282,14 @@ class EditSession:
         for a in choices:
             gp = GaussianProcess(noise=noise, mean=mean, ard=a, **gp_options).fit(S, T, max_iter=max_iter)
             fits.append((loo_error(gp, S, T) if len(choices) > 1 else 0.0, a, gp))
-        loo, chosen_ard, gp = min(fits, key=lambda f: f[0])
+        # ARD only when it predicts the held-out edits measurably better: on a tie (e.g. both at the constant
+        # edit) the isotropic kernel of Eq. 2 is kept, so rounding cannot flip the choice between units
+        loo, chosen_ard, gp = fits[0]
+        if len(fits) > 1 and fits[1][0] < fits[0][0] * (1.0 - 1e-6):
+            loo, chosen_ard, gp = fits[1]
         t2 = time.perf_counter()
         self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
-                                 edited_frames=frames, source_features=model.encode(seq.markers),
+                                 edited_frames=frames, source_features=model.encode(seq.markers), units=seq.units,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
         self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
         return self._style

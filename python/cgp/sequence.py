@@ -7,6 +7,7 @@ import numpy as np
 from ._arrays import check_finite, float_array, positive_number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
+from .units import canonical_unit, unit_factor
 
 
 def _float_array(value, name: str, ndim: int) -> np.ndarray:
@@ -25,7 +26,9 @@ class Sequence:
         sequence (one mesh per frame); faces (m, 3) integer triangles.
     marker_vertices : optional (M,) mesh vertex of each marker; required with a mesh.
     neutral : index of the neutral (rest) frame, used to express motion relative to the face at rest.
-    units : length unit of markers and mesh ("mm", "cm", "m", ...), kept by the file formats; default "mm".
+    units : length unit of markers and mesh: "m", "cm", "mm", "in", "ft" or "dm" (spelled-out names accepted,
+        anything else refused), kept by the file formats; default "mm". Results do not depend on it; it
+        converts where two units meet (`to_units`, a style applied to a take in another unit, glTF's metres).
     """
 
     def __init__(self, markers, layout: MarkerLayout, fps: float, mesh=None, marker_vertices=None,
@@ -43,13 +46,10 @@ class Sequence:
             raise TypeError("neutral must be a frame index")
         if not 0 <= int(neutral) < m.shape[0]:
             raise InvalidArgumentError(f"neutral = {neutral} is outside the {m.shape[0]} frames")
-        if not isinstance(units, str):
-            raise TypeError("units must be a string such as 'mm'")
-        if not units.strip():
-            raise InvalidArgumentError("units must not be empty (e.g. 'mm')")
+        units = canonical_unit(units)
         self.markers = m
         self.layout = layout
-        self.units = units.strip()
+        self.units = units
         self.fps = fps
         self.neutral = int(neutral)
         self.mesh_vertices = None
@@ -121,6 +121,21 @@ class Sequence:
 
     def __len__(self) -> int:
         return self.n_frames
+
+    def to_units(self, units: str) -> "Sequence":
+        """The same sequence with markers and mesh expressed in `units` (a new Sequence; self if already in
+        them). Everything else (layout, fps, faces, neutral, any rig data) is kept."""
+        import copy
+        units = canonical_unit(units)
+        if units == self.units:
+            return self
+        f = unit_factor(self.units, units)
+        out = copy.copy(self)
+        out.markers = self.markers * f
+        if self.mesh_vertices is not None:
+            out.mesh_vertices = self.mesh_vertices * f
+        out.units = units
+        return out
 
     def save(self, path, **options) -> None:
         """Write to `path`, the format chosen by its extension (see cgp.formats.save_sequence)."""

@@ -54,8 +54,11 @@ class SolveReport:
     all_met: bool
     blend: float           # Timeline blend applied to the edit (1 without timelines)
     objective: float       # Eq. 6 at the unblended solution, final weights
-    weight: np.ndarray = field(repr=False)     # final w_i (0 when inactive or met by fixing)
-    residual: np.ndarray = field(repr=False)   # |C_i| at the unblended solution
+    weight: np.ndarray = field(repr=False)     # final Eq. 7 weight w_i, relative to the prior (0 when inactive or
+                                               # met by fixing)
+    residual: np.ndarray = field(repr=False)   # |C_i| at the unblended solution (data units)
+    requested: np.ndarray = field(repr=False)  # |C_i| at the GP mean: the change it asked for (residual /
+                                               # requested is the share missed)
     tolerance: np.ndarray = field(repr=False)
     active: np.ndarray = field(repr=False)
     exact: np.ndarray = field(repr=False)
@@ -126,7 +129,7 @@ def _report(constraints: tuple, d: dict, f: int | None = None) -> SolveReport:
                        rounds=int(pick(d["rounds"])), n_fixed=int(pick(d["n_fixed"])),
                        all_met=bool(pick(d["all_met"])), blend=float(pick(d["blend"])),
                        objective=float(pick(d["objective"])), weight=pick(d["weight"]),
-                       residual=pick(d["residual"]), tolerance=pick(d["tolerance"]), active=pick(d["active"]),
+                       residual=pick(d["residual"]), requested=pick(d["requested"]), tolerance=pick(d["tolerance"]), active=pick(d["active"]),
                        exact=pick(d["exact"]), met=pick(d["met"]))
 
 

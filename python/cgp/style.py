@@ -22,6 +22,7 @@ from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .retarget import Retarget
 from .sequence import Sequence
+from .units import canonical_unit, unit_factor
 
 
 def guard_factor(confidence: np.ndarray) -> np.ndarray:
@@ -36,7 +37,7 @@ class StyleModel:
     """Made by `EditSession.learn`, or `StyleModel.load(path)`."""
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
-                 edited_frames=(), timings=None, source_features=None):
+                 edited_frames=(), timings=None, source_features=None, units: str | None = None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -46,6 +47,8 @@ class StyleModel:
         # the features of the sequence learnt on (F, d): the guard's novelty reference (cgp_style_opts)
         self.source_features = None if source_features is None else np.asarray(source_features, np.float64)
         self.timings = dict(timings or {})
+        # the length unit of the source face (None: a file from before units were kept; no conversion)
+        self.units = None if units is None else canonical_unit(units)
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
         self._lock = threading.Lock()  # a C editor is used by one thread at a time
@@ -63,7 +66,8 @@ class StyleModel:
     def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
-        and the edit re-expressed on the target face."""
+        and the edit re-expressed on the target face. A sequence in another declared unit than the style's is
+        converted to the style's unit first and the result back (markers and mesh)."""
         from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
@@ -72,14 +76,23 @@ class StyleModel:
                 f"the style was learnt on a layout of {len(self.layout)} markers "
                 f"({', '.join(self.layout.names[:3])}, ...); the sequence's layout differs "
                 f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
+        back = 1.0
+        if self.units is not None and sequence.units != self.units:
+            back = unit_factor(self.units, sequence.units)
+            sequence = sequence.to_units(self.units)
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
         mesher = EditSession(sequence).mesh_of
-        return self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
-                                    mesh_fn=mesher)
+        result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
+                                      mesh_fn=mesher)
+        if back != 1.0:
+            result.markers = result.markers * back
+            if result.mesh is not None:
+                result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
+        return result
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
-        from .constraints import Constraint, build_c_list
+        from .constraints import Constraint, build_c_list, warn_unmet
         from .solver import _report
         if isinstance(constraints, Constraint):
             constraints = [constraints]
@@ -98,6 +111,7 @@ class StyleModel:
             editor.set_constraints(clist)
             markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads))
         reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
+        warn_unmet(constraints, reports, sequence.units)
         t1 = time.perf_counter()
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
         mesh = mesh_fn(markers)
@@ -110,8 +124,10 @@ class StyleModel:
     # ---------------------------------------------------------------- the C side
 
     def _layout_json(self) -> str:
-        return json.dumps({"layout": self.layout.to_dict(),
-                           "edited_frames": [int(f) for f in self.edited_frames]})
+        meta = {"layout": self.layout.to_dict(), "edited_frames": [int(f) for f in self.edited_frames]}
+        if self.units is not None:
+            meta["units"] = self.units
+        return json.dumps(meta)
 
     def _c_style(self):
         """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
@@ -159,13 +175,16 @@ class StyleModel:
             meta = json.loads(c.layout_json)
             layout = MarkerLayout.from_dict(meta["layout"])
             edited = meta.get("edited_frames", [])
+            units = meta.get("units")
+            if units is not None:
+                units = canonical_unit(units, f"{where}: units")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
         with tempfile.TemporaryDirectory(prefix="cgp-style-") as tmp:
             rm_path = os.path.join(tmp, "region_model.cgpr")
             c.save_region_model(rm_path)
             model = RegionModel.load(rm_path)
-        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited)
+        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units)
         style._c = c
         return style
 

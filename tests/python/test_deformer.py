@@ -58,6 +58,7 @@ def mass(V, F, kind):
 def reference_deform(V, F, handles, P, stretch=1.0, bend=1.0, mass_kind="barycentric"):
     L = cot_laplacian(V, F)
     M = mass(V, F, mass_kind)
+    M = M / M.mean()  # normalised by the mean vertex area: the same deformation in any length unit
     A = (-stretch * L + bend * (L @ sp.diags(1.0 / M) @ L)).tocsc()
     n = len(V)
     free = np.setdiff1d(np.arange(n), handles)
@@ -286,3 +287,13 @@ def test_bad_input(small):
     with pytest.raises(ValueError, match="out must have shape"):
         d.deform(V[handles], out=np.empty((len(V), 2)))
     np.testing.assert_allclose(d.deform(V[handles]), V, atol=1e-12)  # still usable after the failures
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e-2, 1 / 25.4, 1e3])
+def test_deformation_is_unit_free(small, rng, scale):
+    """The same mesh and handle offsets in another unit deform the same, scaled (mass normalised)."""
+    V, F, handles = small
+    P = V[handles] + 0.1 * rng.standard_normal((len(handles), 3))
+    ref = cgp.ThinShellDeformer(V, F, handles, dtype="float64").deform(P)
+    out = cgp.ThinShellDeformer(V * scale, F, handles, dtype="float64").deform(P * scale)
+    np.testing.assert_allclose(out / scale, ref, rtol=0, atol=1e-9 * np.abs(ref).max())

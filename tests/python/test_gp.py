@@ -12,6 +12,15 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel  # noqa: E402
 
 # ---------------------------------------------------------------- independent numpy reference
 
+
+def GP(*args, **kw):
+    """The references here take sigma^2 absolute (0.01 unless given, as sklearn's alpha): a length scale of 1
+    makes the relative noise exactly that. Unit-free fitting is tested in test_units.py and test_gp.c."""
+    if not args:
+        kw.setdefault("noise", 0.01)
+    kw.setdefault("length_scale", 1.0)
+    return cgp.GaussianProcess(*args, **kw)
+
 def ref_kernel(A, B, ls, mag):
     ls = np.broadcast_to(np.asarray(ls, float), (A.shape[1],))
     d2 = (((A[:, None, :] - B[None, :, :]) / ls) ** 2).sum(-1)
@@ -66,7 +75,7 @@ def fixed_theta(d, ard, learn_noise):
 def test_nlml_and_predict_match_numpy(rng, mean, ard, learn_noise):
     S, T = make_data(rng, n=18, d=4)
     theta = fixed_theta(4, ard, learn_noise)
-    gp = cgp.GaussianProcess(noise=0.01, mean=mean, ard=ard, learn_noise=learn_noise)
+    gp = GP(noise=0.01, mean=mean, ard=ard, learn_noise=learn_noise)
     gp.fit(S, T, theta=theta, optimize=False)
     np.testing.assert_array_equal(gp.theta, theta)
     ls, mag, sig2 = split_theta(theta, 4, ard, learn_noise, 0.01)
@@ -99,15 +108,15 @@ def test_nlml_and_predict_match_numpy(rng, mean, ard, learn_noise):
 def test_mean_edit_is_the_mean_of_the_training_edits(rng, mean):
     S = rng.normal(size=(9, 4))
     T = S + np.array([0.5, -1.0, 0.0, 2.0]) + 0.1 * rng.normal(size=(9, 4))
-    gp = cgp.GaussianProcess(mean=mean).fit(S, T)
+    gp = GP(mean=mean).fit(S, T)
     np.testing.assert_allclose(gp.mean_edit(), (T - S).mean(0), rtol=0, atol=1e-12)
     with pytest.raises(cgp.errors.InvalidArgumentError, match="d_in == d_out"):
-        cgp.GaussianProcess(mean="zero").fit(S, T[:, :2]).mean_edit()
+        GP(mean="zero").fit(S, T[:, :2]).mean_edit()
 
 
 def test_different_output_dimension_with_zero_mean(rng):
     S, T = make_data(rng, n=15, d=3, dout=5)
-    gp = cgp.GaussianProcess(mean="zero").fit(S, T, theta=[1.1, 0.9], optimize=False)
+    gp = GP(mean="zero").fit(S, T, theta=[1.1, 0.9], optimize=False)
     X = rng.normal(size=(4, 3))
     U, V = gp.predict(X)
     Ur, Vr = ref_predict(S, T, X, 1.1, 0.9, 0.01)
@@ -122,7 +131,7 @@ def test_different_output_dimension_with_zero_mean(rng):
 def test_nlml_gradient_finite_differences(rng, mean, ard, learn_noise):
     S, T = make_data(rng, n=16, d=3)
     theta = fixed_theta(3, ard, learn_noise)
-    gp = cgp.GaussianProcess(mean=mean, ard=ard, learn_noise=learn_noise).fit(S, T, theta, optimize=False)
+    gp = GP(mean=mean, ard=ard, learn_noise=learn_noise).fit(S, T, theta, optimize=False)
     f, g = gp.neg_log_marginal_likelihood(eval_gradient=True)
     assert g.shape == theta.shape
     h = 1e-5
@@ -136,7 +145,7 @@ def test_nlml_gradient_finite_differences(rng, mean, ard, learn_noise):
 
 def test_neg_log_prob_gradient_finite_differences(rng):
     S, T = make_data(rng, n=12, d=4)
-    gp = cgp.GaussianProcess().fit(S, T)
+    gp = GP().fit(S, T)
     X = rng.normal(size=(3, 4))
     Y = gp.predict(X)[0] + 0.2 * rng.normal(size=(3, 4))
     L, G = gp.neg_log_prob(Y, X, return_grad=True)
@@ -157,7 +166,7 @@ def test_neg_log_prob_gradient_finite_differences(rng):
 def test_fixed_theta_equals_sklearn(rng, mean):
     S, T = make_data(rng, n=25, d=5)
     ls, mag, noise = 1.7, 0.6, 0.01
-    gp = cgp.GaussianProcess(noise=noise, mean=mean).fit(S, T, theta=[ls, mag], optimize=False)
+    gp = GP(noise=noise, mean=mean).fit(S, T, theta=[ls, mag], optimize=False)
     Y = T - S if mean == "identity" else T
     sk = sk_gp.GaussianProcessRegressor(ConstantKernel(mag) * RBF(ls), alpha=noise, optimizer=None,
                                         normalize_y=False).fit(S, Y)
@@ -182,7 +191,7 @@ def test_fit_no_worse_than_sklearn_optimum(rng, mean, n):
     kernel = ConstantKernel(1.0, (1e-5, 1e5)) * RBF(1.0, (1e-5, 1e5))
     sk = sk_gp.GaussianProcessRegressor(kernel, alpha=0.01, n_restarts_optimizer=4, random_state=0).fit(S, Y)
     sk_nlml = -sk.log_marginal_likelihood_value_
-    gp = cgp.GaussianProcess(noise=0.01, mean=mean, min_lengthscale_rel=0).fit(S, T)
+    gp = GP(noise=0.01, mean=mean, min_lengthscale_rel=0).fit(S, T)
     ours = gp.neg_log_marginal_likelihood()
     assert ours <= sk_nlml + 1e-6
     # and the same objective: our NLML at sklearn's optimum equals -sklearn's value
@@ -196,7 +205,7 @@ def test_fit_with_learnt_noise_no_worse_than_sklearn(rng):
     Y = T - S
     kernel = ConstantKernel(1.0, (1e-5, 1e5)) * RBF(1.0, (1e-5, 1e5)) + WhiteKernel(0.01, (1e-8, 1e2))
     sk = sk_gp.GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=4, random_state=0).fit(S, Y)
-    gp = cgp.GaussianProcess(learn_noise=True, min_lengthscale_rel=0).fit(S, T)
+    gp = GP(learn_noise=True, min_lengthscale_rel=0).fit(S, T)
     assert len(gp.theta) == 3 and gp.noise == gp.theta[2]
     assert gp.neg_log_marginal_likelihood() <= -sk.log_marginal_likelihood_value_ + 1e-6
 
@@ -208,12 +217,12 @@ def test_lengthscale_lower_bound_with_few_frames(rng):
     S = rng.normal(size=(12, 8))
     T = S + 0.5 * rng.normal(size=(12, 8))
     med = np.median(pdist(S))
-    gp = cgp.GaussianProcess().fit(S, T)
+    gp = GP().fit(S, T)
     assert abs(gp.lengthscale - 0.5 * med) <= 1e-9 * med
-    free = cgp.GaussianProcess(min_lengthscale_rel=0).fit(S, T)
+    free = GP(min_lengthscale_rel=0).fit(S, T)
     assert free.lengthscale < 0.45 * med
     assert free.neg_log_marginal_likelihood() <= free.neg_log_marginal_likelihood(gp.theta) + 1e-9
-    tight = cgp.GaussianProcess(min_lengthscale_rel=1.0).fit(S, T)
+    tight = GP(min_lengthscale_rel=1.0).fit(S, T)
     assert abs(tight.lengthscale - med) <= 1e-9 * med
 
 
@@ -229,7 +238,7 @@ def test_real_speech_track_lengthscale_bound(shared_data):
     S = W[frames]
     T = S + 0.2 * np.tanh(S @ np.random.default_rng(1).normal(size=(S.shape[1], S.shape[1])) / 10)
     med = np.median(pdist(S))
-    gp = cgp.GaussianProcess().fit(S, T)
+    gp = GP().fit(S, T)
     assert gp.lengthscale >= 0.5 * med * (1 - 1e-12)
     U, V = gp.predict(W[::25])
     assert np.all(np.isfinite(U)) and np.all(V > 0)
@@ -242,7 +251,7 @@ def test_real_speech_track_lengthscale_bound(shared_data):
 
 def test_single_frame_and_properties(rng):
     S, T = make_data(rng, n=10, d=3)
-    gp = cgp.GaussianProcess().fit(S, T)
+    gp = GP().fit(S, T)
     assert gp.n_train == 10
     np.testing.assert_array_equal(gp.X_train, S)
     u, v = gp.predict(S[2])  # one frame (D,) is M = 1
@@ -254,7 +263,7 @@ def test_single_frame_and_properties(rng):
     assert lp.shape == (1,) and lp[0] == gp.neg_log_prob(T[2:3], S[2:3])[0]
     assert gp.magnitude == gp.theta[1] and gp.lengthscale == gp.theta[0]
     assert gp.noise == 0.01 and gp.jitter == 0.0
-    ard = cgp.GaussianProcess(ard=True).fit(S, T)
+    ard = GP(ard=True).fit(S, T)
     assert ard.theta.shape == (4,) and ard.lengthscale.shape == (3,)
     assert "fitted on 10 frames" in repr(gp)
 
@@ -265,7 +274,7 @@ def test_thread_count_invariance(rng):
     Y = rng.normal(size=(333, 6))
     out = []
     for threads in (1, 2, 3):
-        gp = cgp.GaussianProcess(threads=threads).fit(S, T, theta=[2.0, 0.7], optimize=False)
+        gp = GP(threads=threads).fit(S, T, theta=[2.0, 0.7], optimize=False)
         U, V = gp.predict(X)
         L, G = gp.neg_log_prob(Y, X, return_grad=True)
         out.append((U, V, L, G))
@@ -276,7 +285,7 @@ def test_thread_count_invariance(rng):
 
 def test_fit_returns_self_and_failed_refit_keeps_model(rng):
     S, T = make_data(rng, n=10, d=3)
-    gp = cgp.GaussianProcess()
+    gp = GP()
     assert gp.fit(S, T) is gp
     theta, U = gp.theta.copy(), gp.predict(S)[0]
     bad = S.copy()
@@ -291,28 +300,28 @@ def test_fit_returns_self_and_failed_refit_keeps_model(rng):
 
 def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="mean"):
-        cgp.GaussianProcess(mean="linear")
+        GP(mean="linear")
     with pytest.raises(ValueError, match="noise"):
-        cgp.GaussianProcess(noise=-1)
+        GP(noise=-1)
     with pytest.raises(ValueError, match="noise"):
-        cgp.GaussianProcess(noise=np.nan)
+        GP(noise=np.nan)
     with pytest.raises(ValueError, match="noise"):
-        cgp.GaussianProcess(noise=0, learn_noise=True)
+        GP(noise=0, learn_noise=True)
     with pytest.raises(TypeError, match="noise"):
-        cgp.GaussianProcess(noise="0.1")
+        GP(noise="0.1")
     with pytest.raises(TypeError, match="ard"):
-        cgp.GaussianProcess(ard="yes")
+        GP(ard="yes")
     with pytest.raises(ValueError, match="n_starts"):
-        cgp.GaussianProcess(n_starts=0)
+        GP(n_starts=0)
     with pytest.raises(ValueError, match="min_lengthscale_rel"):
-        cgp.GaussianProcess(min_lengthscale_rel=-0.1)
+        GP(min_lengthscale_rel=-0.1)
     with pytest.raises(TypeError, match="threads"):
-        cgp.GaussianProcess(threads=1.5)
+        GP(threads=1.5)
 
 
 def test_bad_fit_arguments(rng):
     S, T = make_data(rng, n=8, d=3)
-    gp = cgp.GaussianProcess()
+    gp = GP()
     with pytest.raises(ValueError, match="S"):
         gp.fit(S[0], T)
     with pytest.raises(ValueError, match="T"):
@@ -356,7 +365,7 @@ def test_bad_fit_arguments(rng):
 
 
 def test_predict_before_fit_and_bad_predict_arguments(rng):
-    gp = cgp.GaussianProcess()
+    gp = GP()
     S, T = make_data(rng, n=8, d=3)
     for call in (lambda: gp.predict(S), lambda: gp.neg_log_prob(T, S), lambda: gp.theta,
                  lambda: gp.neg_log_marginal_likelihood(), lambda: gp.n_train, lambda: gp.X_train):
@@ -398,10 +407,10 @@ def test_predict_before_fit_and_bad_predict_arguments(rng):
 def test_not_positive_definite():
     S = np.array([[0.0, 0], [0, 0], [1, 0], [1, 0]])
     T = S + 0.1
-    gp = cgp.GaussianProcess(noise=0.0, max_jitter=0.0)
+    gp = GP(noise=0.0, max_jitter=0.0)
     with pytest.raises(errors.NotPositiveDefiniteError, match="positive definite"):
         gp.fit(S, T, theta=[1.0, 1.0], optimize=False)
-    ok = cgp.GaussianProcess(noise=0.0).fit(S, T, theta=[1.0, 1.0], optimize=False)
+    ok = GP(noise=0.0).fit(S, T, theta=[1.0, 1.0], optimize=False)
     assert 0 < ok.jitter <= 1e-6
     U, V = ok.predict(S)
     np.testing.assert_allclose(U, T, atol=1e-4)
@@ -409,14 +418,14 @@ def test_not_positive_definite():
 
 def test_more_starts_never_worse_and_max_iter_is_respected(rng):
     S, T = make_data(rng, n=25, d=4)
-    one = cgp.GaussianProcess(n_starts=1, min_lengthscale_rel=0).fit(S, T)
-    five = cgp.GaussianProcess(n_starts=5, min_lengthscale_rel=0).fit(S, T)
+    one = GP(n_starts=1, min_lengthscale_rel=0).fit(S, T)
+    five = GP(n_starts=5, min_lengthscale_rel=0).fit(S, T)
     assert five.neg_log_marginal_likelihood() <= one.neg_log_marginal_likelihood() + 1e-9
     # one evaluation per run: theta stays at the start (c = 1: the median distance, theta2 = mean(Y^2))
-    first = cgp.GaussianProcess(n_starts=1).fit(S, T, max_iter=1)
+    first = GP(n_starts=1).fit(S, T, max_iter=1)
     Y = T - S
     np.testing.assert_allclose(first.theta, [np.median(pdist(S)), np.mean(Y ** 2)], rtol=1e-12)
     # started from a given theta, one run goes downhill from there
     start = np.array([3.0, 0.5])
-    g = cgp.GaussianProcess(min_lengthscale_rel=0).fit(S, T, theta=start)
+    g = GP(min_lengthscale_rel=0).fit(S, T, theta=start)
     assert g.neg_log_marginal_likelihood() < g.neg_log_marginal_likelihood(start)

@@ -107,8 +107,8 @@ def test_linear_closed_form_equals_normal_equations(setup):
     m = model.layout.index("nose_tip")
     target = model.decode(U)[m] + np.array([1.5, -2.0, 0.5])
     y, rep = cgp.solve_features(model, x, U, V, [cgp.MarkerPosition(m, target)], max_rounds=1)
-    w = rep.weight[0]
     A = model.J[3 * m:3 * m + 3]
+    w = rep.weight[0] / (V * np.sum(A * A) / 3)  # the Eq. 7 weight relative to the prior (cgp.h)
     bvec = model.offset[3 * m:3 * m + 3] - target
     H = np.eye(model.n_features) / V + 2 * w * A.T @ A
     ref = np.linalg.solve(H, U / V - 2 * w * A.T @ bvec)
@@ -157,12 +157,13 @@ def test_keep_with_an_offset(setup, rng):
     target = model.decode(U)[m] + np.array([1.0, -0.5, 0.75])
     y, rep = cgp.solve_features(model, x, U, V, [cgp.KeepSpeech(offset=o), cgp.MarkerPosition(m, target)],
                                 max_rounds=1)
-    wk, wm = rep.weight
     held = speech & np.any(A != 0, axis=0)  # the speech features the marker depends on: penalised
     fixed = speech & ~held                  # the others: fixed at x + o
     free = ~fixed
     ref = np.where(fixed, x + o, 0.0)
     Af = A[:, free]
+    # the Eq. 7 weights relative to the prior: w / (V g^2), g^2 = 1 for a keep, |Af|^2 / 3 for a position
+    wk, wm = rep.weight[0] / V, rep.weight[1] / (V * np.sum(Af * Af) / 3)
     bvec = model.offset[3 * m:3 * m + 3] + A[:, fixed] @ ref[fixed] - target
     S = np.diag(held[free].astype(float))
     H = np.eye(free.sum()) / V + 2 * wk * S + 2 * wm * Af.T @ Af
@@ -199,8 +200,26 @@ def test_regions_leave_other_regions_bit_identical(setup):
     assert rep.exact[0] and rep.all_met
 
 
+def coefficients(model, U, V, w, parts):
+    """The penalty coefficients w_i / (V g_i^2) of cgp.h: g_i^2 the squared gradient of C_i at y = U (a
+    distance's), or the mean squared row norm of a position's decode rows."""
+    P = model.decode(U)
+    out = []
+    for wi, p in zip(w, parts):
+        if p[0] == "dist":
+            dv = P[p[1]] - P[p[2]]
+            Jd = model.J[3 * p[1]:3 * p[1] + 3] - model.J[3 * p[2]:3 * p[2] + 3]
+            g2 = np.sum(((dv / np.linalg.norm(dv)) @ Jd) ** 2)
+        else:
+            g2 = np.sum(model.J[3 * p[1]:3 * p[1] + 3] ** 2) / 3
+        out.append(wi / (V * g2))
+    return out
+
+
 def numpy_objective(model, x, U, V, y, w, parts):
-    """Eq. 6 written out in numpy: parts = list of ('dist', a, b, target) / ('pos', m, t)."""
+    """Eq. 6 written out in numpy: parts = list of ('dist', a, b, target) / ('pos', m, t); w the Eq. 7
+    weights (read relative to the prior, see coefficients)."""
+    w = coefficients(model, U, V, w, parts)
     P = model.decode(y)
     L = np.sum((y - U) ** 2) / (2 * V) + 0.5 * len(y) * np.log(V)
     for wi, p in zip(w, parts):
@@ -212,6 +231,7 @@ def numpy_objective(model, x, U, V, y, w, parts):
 
 
 def numpy_gradient(model, x, U, V, y, w, parts):
+    w = coefficients(model, U, V, w, parts)
     P = model.decode(y)
     g = (y - U) / V
     for wi, p in zip(w, parts):
@@ -282,7 +302,7 @@ def test_lm_and_slsqp_reach_the_same_optimum(setup):
     assert r1.all_met and r2.all_met
     # the result is a stationary point of Eq. 6 with the final weights
     g = numpy_gradient(model, x, U, V, y1, r1.weight, parts)
-    assert np.abs(g).max() <= 1e-7 * r1.weight.max()
+    assert np.abs(g).max() <= 1e-7 * max(coefficients(model, U, V, r1.weight, parts)) * max(1.0, V)
 
 
 def test_conflicting_constraints_compromise_by_weight(setup):

@@ -436,7 +436,9 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  * user weight); between rounds, each unmet constraint's weight is multiplied by the Eq. 7 factor
  *     g_i = 1 / (1 - q_i),  q_i = min(|C_i|^2 / s_i^2, 1 - 1/cap)   (so P * g_i = P / (1 - |C~_i|^2))
  * with C~_i = C_i / s_i normalised by the constraint's scale s_i (default 2 * its tolerance), and w_i is
- * capped at u_i * P * cap (cap = opts.weight_cap). The clamp keeps the factor finite and positive where the
+ * capped at u_i * P * cap (cap = opts.weight_cap); a round's factor is also at most 2 |C_i| / tol_i, what
+ * brings a residual that falls as 1 / w_i to half its tolerance (the clamped factor alone jumps to the cap,
+ * which makes a nonlinear solve stiff). The clamp keeps the factor finite and positive where the
  * literal formula diverges (|C~|^2 -> 1) or turns negative (|C~|^2 > 1). With s = 2 tol and a residual
  * that falls as 1/w, one extra round meets any unmet constraint that the cap allows. Rounds stop when
  * every constraint is met (|C_i| <= tolerance), when no weight changes, or at opts.max_rounds.

@@ -41,8 +41,8 @@ from .obj import mesh_sequence_paths, read_obj, save_mesh_sequence, write_obj
 SEQUENCE_READ_EXTENSIONS = (".npz", ".c3d", ".csv")
 SEQUENCE_WRITE_EXTENSIONS = (".npz", ".c3d", ".csv", ".glb", ".obj")
 
-#: glTF positions are in metres: Sequence.save(".glb") scales by this factor from Sequence.units (1 if unknown).
-METRES_PER_UNIT = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
+#: glTF positions are in metres: Sequence.save(".glb") scales by this factor from Sequence.units.
+from ..units import METRES_PER_UNIT, canonical_unit  # noqa: E402  (one table of units, in cgp.units)
 
 _WEIGHT_OPTIONS = ("rig", "mapping", "fps", "clip", "strict", "mesh", "neutral", "units")
 
@@ -62,7 +62,7 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
     _, W, fps = load_weights(path, rig.names, options.get("mapping"), options.get("fps"), options.get("clip"),
                              options.get("strict", False))
     seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
-    seq.units = str(options.get("units") or getattr(rig, "units", None) or seq.units)
+    seq.units = canonical_unit(options.get("units") or getattr(rig, "units", None) or seq.units)
     return seq
 
 
@@ -132,9 +132,9 @@ def save_sequence(seq: Sequence, path, **options) -> None:
             if "{" not in p and "%" not in p:
                 raise InvalidArgumentError(f"{p}: a mesh sequence writes one OBJ per frame; give a pattern such "
                                            "as 'out/frame_{:04d}.obj'")
-            save_mesh_sequence(p, seq.mesh_vertices, seq.faces, **options)
+            save_mesh_sequence(p, seq.mesh_vertices, seq.faces, units=seq.units, **options)
             return None
-        return write_obj(p, seq.mesh_vertices, seq.faces, **options)
+        return write_obj(p, seq.mesh_vertices, seq.faces, units=seq.units, **options)
     raise InvalidArgumentError(f"{p}: unknown sequence extension '{ext}'; expected one of "
                                f"{list(SEQUENCE_WRITE_EXTENSIONS)}")
 

@@ -97,7 +97,7 @@ def _write(f, V, F, precision, face_lines=None):
     f.write(_face_lines(F) if face_lines is None else face_lines)
 
 
-def write_obj(path, vertices, faces, precision: int = 17) -> None:
+def write_obj(path, vertices, faces, precision: int = 17, units: str | None = None) -> None:
     """Write one triangle mesh (n, 3) + faces (m, 3, 0-based) as OBJ, atomically (temp file + rename), so
     readers never see half a file. precision: significant digits; the default 17 reads back as the same
     float64 values."""
@@ -116,6 +116,8 @@ def write_obj(path, vertices, faces, precision: int = 17) -> None:
         raise InvalidArgumentError(f"F[{bad}] = {F[bad].tolist()} has an index outside [0, {len(V)})")
     with atomic_open(fspath(path), "w", encoding="utf-8") as f:
         f.write("# written by libcgp\n")
+        if units:
+            f.write(f"# units: {units} (OBJ has no unit: the coordinates are written in the sequence's own)\n")
         _write(f, V, F.astype(np.int64), precision)
 
 
@@ -141,7 +143,8 @@ def mesh_sequence_paths(dir_or_pattern, n_frames: int, start: int = 0) -> list[s
     return names
 
 
-def save_mesh_sequence(dir_or_pattern, vertices, faces, start: int = 0, precision: int = 9) -> list[str]:
+def save_mesh_sequence(dir_or_pattern, vertices, faces, start: int = 0, precision: int = 9,
+                       units: str | None = None) -> list[str]:
     """Write a mesh sequence V (F, n, 3) with faces (m, 3) as one OBJ per frame; returns the paths.
 
     dir_or_pattern : a folder (created if missing; files frame_0000.obj, ...) or a file pattern with `{}` or
@@ -158,5 +161,7 @@ def save_mesh_sequence(dir_or_pattern, vertices, faces, start: int = 0, precisio
     for path, frame in zip(paths, V):
         with atomic_open(path, "w", encoding="utf-8") as f:
             f.write("# written by libcgp\n")
+            if units:
+                f.write(f"# units: {units}\n")
             _write(f, frame, F, precision, faces_text)
     return paths

@@ -1,0 +1,128 @@
+"""Results do not depend on the length unit: the whole editing path with the data scaled by s in
+{1e-3, 1e-2, 1/25.4, 1e3} gives lengths scaled by s and the same unitless outputs (issue 13), and declared
+units convert where two of them meet."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp.errors import InvalidArgumentError
+
+SCALES = [1e-3, 1e-2, 1 / 25.4, 1e3]
+
+
+def scaled(seq, s, units=None):
+    mesh = None if not seq.has_mesh else (seq.mesh_vertices * s, seq.faces)
+    return cgp.Sequence(seq.markers * s, seq.layout, seq.fps, mesh=mesh,
+                        marker_vertices=seq.marker_vertices if seq.has_mesh else None, neutral=seq.neutral,
+                        units=units or seq.units)
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return cgp.sample.sequence(seed=0, frames=160)
+
+
+def session_result(seq, s, constraints):
+    e = cgp.EditSession(seq)
+    for f in (10, 60, 120):
+        m = seq.markers[f].copy()
+        m[:6, 1] += 2.0 * s            # a 2 mm brow raise, in the data's unit
+        m[20:24, 0] += 0.7 * s
+        e.edit(f, m)
+    style = e.learn()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = e.apply(constraints)
+    rec = e.recommend_keyframes(3)
+    return style, res, rec
+
+
+@pytest.mark.parametrize("s", SCALES)
+def test_edit_session_is_scale_equivariant(sample, s):
+    cons = [cgp.KeepSpeech(offset="style"), cgp.MouthWidth(scale=1.03)]
+    s0, r0, k0 = session_result(sample, 1.0, cons)
+    s1, r1, k1 = session_result(scaled(sample, s), s, cons)
+    edit = np.abs(r0.markers - sample.markers).max()
+    assert edit > 0.1                      # the edit is there (not lost, as it was in metres)
+    np.testing.assert_allclose(r1.markers / s, r0.markers, rtol=0, atol=1e-9 * edit + 1e-9 * 0)
+    np.testing.assert_allclose(r1.confidence, r0.confidence, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(k1, k0)
+    assert s1.selection["ard"] == s0.selection["ard"]
+    np.testing.assert_allclose(s1.gp.theta[:-1] / s, s0.gp.theta[:-1], rtol=1e-8)
+    np.testing.assert_allclose(r1.report["guard_factor"], r0.report["guard_factor"], atol=1e-9)
+    f0, f1 = r0.report["frames"], r1.report["frames"]
+    assert [f.all_met for f in f1] == [f.all_met for f in f0]
+    np.testing.assert_allclose(r1.mesh / s, r0.mesh, rtol=0, atol=1e-5 * edit)  # float32 meshes
+
+
+@pytest.mark.parametrize("s", SCALES)
+def test_style_apply_and_guard_are_scale_equivariant(sample, s):
+    style0, _, _ = session_result(sample, 1.0, ())
+    style1, _, _ = session_result(scaled(sample, s), s, ())
+    other = cgp.sample.sequence(seed=3, frames=90)
+    a = style0.apply(other)
+    b = style1.apply(scaled(other, s))
+    np.testing.assert_allclose(b.markers / s, a.markers, rtol=0, atol=1e-9 * np.abs(a.markers - other.markers).max())
+    np.testing.assert_allclose(b.confidence, a.confidence, atol=1e-9)
+    np.testing.assert_allclose(b.report["novelty"], a.report["novelty"], atol=1e-9)
+
+
+def test_region_model_and_gp_scale(sample):
+    m0 = cgp.RegionModel.fit(sample.markers, sample.layout)
+    for s in SCALES:
+        m1 = cgp.RegionModel.fit(sample.markers * s, sample.layout)
+        assert m1.length_scale == pytest.approx(m0.length_scale * s, rel=1e-12)
+        x0, x1 = m0.encode(sample.markers[:20]), m1.encode(sample.markers[:20] * s)
+        np.testing.assert_allclose(x1 / s, x0, atol=1e-9 * np.abs(x0).max())
+    # the face size is the RMS distance of the mean face's markers from their centroid
+    mean = sample.markers.mean(0)
+    ref = np.sqrt(((mean - mean.mean(0)) ** 2).sum(1).mean())
+    assert m0.length_scale == pytest.approx(ref, rel=1e-9)
+
+
+def test_declared_units_convert(sample):
+    style, _, _ = session_result(sample, 1.0, ())
+    assert style.units == "mm"
+    other = cgp.sample.sequence(seed=3, frames=60)
+    ref = style.apply(other)
+    in_m = scaled(other, 1e-3, units="m")
+    out = style.apply(in_m)
+    np.testing.assert_allclose(out.markers * 1e3, ref.markers, atol=1e-9 * np.abs(ref.markers).max())
+    # through a file: the unit is kept
+    import tempfile, os
+    with tempfile.TemporaryDirectory() as d:
+        p = os.path.join(d, "s.cgp")
+        style.save(p)
+        back = cgp.StyleModel.load(p)
+        assert back.units == "mm"
+        np.testing.assert_allclose(back.apply(in_m).markers, out.markers, atol=1e-12)
+
+
+def test_units_names():
+    assert cgp.units.canonical_unit("Millimetres") == "mm"
+    assert cgp.units.unit_factor("m", "mm") == 1000.0
+    assert cgp.units.unit_factor("in", "cm") == pytest.approx(2.54)
+    with pytest.raises(InvalidArgumentError, match="m, dm, cm, mm, in, ft"):
+        cgp.units.canonical_unit("furlong")
+    seq = cgp.sample.sequence(seed=0, frames=5)
+    with pytest.raises(InvalidArgumentError, match="not a length unit"):
+        cgp.Sequence(seq.markers, seq.layout, seq.fps, units="cm-like")
+    with pytest.raises(TypeError):
+        cgp.Sequence(seq.markers, seq.layout, seq.fps, units=3)
+    m = seq.to_units("m")
+    np.testing.assert_array_equal(m.markers, seq.markers * 1e-3)
+    assert m.units == "m" and seq.to_units("mm") is seq
+
+
+@pytest.mark.parametrize("s", [1e-3, 1.0, 1e3])
+def test_soft_distance_reaches_its_target(sample, s):
+    """A MouthWidth 5 % wider on unedited frames reaches its target within 2 % of the requested change with
+    the default weight, in any unit."""
+    style, res, _ = session_result(scaled(sample, s), s, [cgp.MouthWidth(scale=1.05)])
+    rep = res.report["frames"]
+    shares = [f.residual[0] / f.requested[0] for f in rep if f.active[0] and f.requested[0] > 0]
+    assert len(shares) > 100 and max(shares) <= 0.02
+    assert all(f.all_met for f in rep)
