@@ -1117,6 +1117,9 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
                 /* Eq. 7's factor, but no more than the 2 r / tol that brings a residual falling as 1 / w to half
                  * its tolerance: jumping to the cap made the solve stiff (LM at its iteration limit on distances) */
                 double g = fmin(eq7_weight(o->penalty, q, o->weight_cap) / o->penalty, 2.0 * r / fi.tol[B->ci]);
+                /* rounded up to a power of two: the weights, and so the solution, do not follow the last digits of
+                 * a residual (which differ between units by rounding) */
+                g = exp2(ceil(log2(g)));
                 double wn = fmin(B->w * g, u * o->weight_cap);
                 if (wn > B->w) {
                     B->w = wn;

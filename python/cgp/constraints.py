@@ -397,7 +397,7 @@ def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
     for i, c in enumerate(constraints):
         if not isinstance(c, Constraint):
             raise TypeError(f"constraints[{i}] is a {type(c).__name__}, not a cgp constraint")
-        if isinstance(c, _Keep) and c._kind not in list(model.labels):
+        if isinstance(c, _Keep) and c._kind not in list(getattr(model, "labels", (c._kind,))):
             # a jaw-exercise take rightly has no speech components: the constraint holds nothing, say so once
             warnings.warn(f"constraints[{i}] ({type(c).__name__}) holds nothing: the region model has no component "
                           f"labelled {c._kind!r}; label components with RegionModel.set_labels(...) or the "

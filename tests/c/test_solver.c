@@ -688,7 +688,7 @@ TEST(solve_is_scale_equivariant) {
                     if (methods[mi] == CGP_SOLVER_LM) CHECK(rep.iterations == r0.iterations);
                     for (int i = 0; i < rep.n_constraints; ++i) {
                         CHECK(rep.met[i] == r0.met[i] && rep.exact[i] == r0.exact[i]);
-                        CHECK(fabs(rep.weight[i] - r0.weight[i]) <= 1e-6 * r0.weight[i]); /* set from residuals */
+                        CHECK(fabs(rep.weight[i] - r0.weight[i]) <= 1e-9 * r0.weight[i]); /* powers of two of P */
                         CHECK(fabs(rep.requested[i] / sc - r0.requested[i]) <= 1e-9 * (1e-12 + r0.requested[i]));
                         CHECK(fabs(rep.tolerance[i] / sc - r0.tolerance[i]) <= 1e-12 * r0.tolerance[i]);
                     }
