@@ -87,7 +87,9 @@ def stabilize(markers, stabilizers=None, reference=0, layout: MarkerLayout | Non
         if ref.shape != (M, 3):
             raise InvalidArgumentError(f"reference must be a frame index or an ({M}, 3) array, got {ref.shape}")
     Q = ref[idx]
-    if np.linalg.matrix_rank(Q - Q.mean(axis=0), tol=1e-9 * max(1.0, np.abs(Q).max())) < 2:
+    Qc = Q - Q.mean(axis=0)
+    spread = np.abs(Qc).max()  # the tolerance is relative to the stabilisers' own spread: unit-free
+    if not spread > 0 or np.linalg.matrix_rank(Qc, tol=1e-9 * spread) < 2:
         raise InvalidArgumentError("stabilizers: the reference positions are collinear; a rotation is undefined")
     T = np.zeros((F, 4, 4))
     aligned = np.empty_like(x)

@@ -739,9 +739,47 @@ TEST(test_scale_equivariance) {
     }
 }
 
+/* A GP section of version 1 (before unit-free constants: no length scales) still reads, with a length scale of
+ * 1 (its noise was sigma^2 itself), and predicts bit-identically to the same model written as version 2. */
+TEST(test_reads_version_1_sections) {
+    enum { N = 9, D = 3, P = 4 };
+    double S[N * D], T[N * D], X[P * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < P * D; ++i) X[i] = test_normal(&seed_);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+    /* v2 = v1 + opts.length_scale at byte 12 and the fit's length scale after theta (2), noise, jitter */
+    const size_t nt = 2, fit_ls = 64 + 24 + 8 * (nt + 2);
+    unsigned char *v1 = malloc(w.size);
+    size_t k = 0;
+    for (size_t i = 0; i < w.size; ++i)
+        if (!((i >= 12 && i < 20) || (i >= fit_ls && i < fit_ls + 8))) v1[k++] = w.data[i];
+    uint32_t one = 1;
+    memcpy(v1, &one, 4);
+    cgp_reader r;
+    cgp_gp *back = NULL;
+    cgp_reader_init(&r, v1, k, "GP section v1");
+    CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+    CHECK(cgp_gp_length_scale(back) == 1.0 && cgp_gp_noise(back) == cgp_gp_noise(gp));
+    double U1[P * D], U2[P * D], V1[P], V2[P];
+    CHECK_STATUS(cgp_gp_predict(gp, P, X, U1, V1, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(back, P, X, U2, V2, 1, &e), CGP_OK, e);
+    CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+    free(v1);
+    cgp_gp_destroy(back);
+    cgp_writer_free(&w);
+    cgp_gp_destroy(gp);
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_scale_equivariance);
+    RUN(test_reads_version_1_sections);
     RUN(test_fixed_theta_matches_reference);
     RUN(test_nlml_gradient);
     RUN(test_neg_log_prob_gradient);

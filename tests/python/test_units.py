@@ -126,3 +126,33 @@ def test_soft_distance_reaches_its_target(sample, s):
     shares = [f.residual[0] / f.requested[0] for f in rep if f.active[0] and f.requested[0] > 0]
     assert len(shares) > 100 and max(shares) <= 0.02
     assert all(f.all_met for f in rep)
+
+
+@pytest.mark.parametrize("s", SCALES)
+def test_stabilize_is_scale_equivariant(sample, s):
+    rng = np.random.default_rng(5)
+    F = 30
+    x = sample.markers[:F].copy()
+    ang = 0.1 * rng.standard_normal((F, 3))
+    moved = np.empty_like(x)
+    for f in range(F):
+        R = _rot(ang[f])
+        moved[f] = x[f] @ R.T + 3.0 * rng.standard_normal(3)
+    a0, T0 = cgp.stabilize(moved, layout=sample.layout)
+    a1, T1 = cgp.stabilize(moved * s, layout=sample.layout)
+    np.testing.assert_allclose(a1 / s, a0, atol=1e-9 * np.abs(a0).max())
+    np.testing.assert_allclose(T1[:, :3, :3], T0[:, :3, :3], atol=1e-12)
+    np.testing.assert_allclose(T1[:, :3, 3] / s, T0[:, :3, 3], atol=1e-9 * np.abs(T0[:, :3, 3]).max())
+    # collinear stabilisers are refused at every scale
+    bad = moved.copy()
+    idx = [sample.layout.index(n) for n in sample.layout.stabilizers]
+    bad[0, idx] = np.linspace(0, 1, len(idx))[:, None] * np.array([1.0, 2.0, 3.0]) * s
+    with pytest.raises(InvalidArgumentError, match="collinear"):
+        cgp.stabilize(bad, layout=sample.layout)
+
+
+def _rot(v):
+    th = np.linalg.norm(v)
+    k = v / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
