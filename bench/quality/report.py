@@ -242,6 +242,29 @@ def write(blob, out: pathlib.Path) -> str:
                        _f(r["from_unconstrained_mm"]), _f(r["from_original_mm"]), _f(r["local_stretch_mm"]),
                        _f(r["rig_residual_mm"]),
                        _f(r["jitter"], 2), _f(r["seconds"], 3)] for r in blob["constraint"]]) + "\n")
+    if blob.get("units"):
+        md.append("## The same in any unit (issue 13)\n")
+        md.append("libcgp default, N = 12 recommended key frames: the same take and edits declared in mm, cm, m "
+                  "and inches (the region model fitted anew in each unit); held-out relative error. Every length "
+                  "constant is relative to the face size, so the rows must be identical.\n")
+        units = list(dict.fromkeys(r["units"] for r in blob["units"]))
+        by = {(r["dataset"], r["style"], r["units"]): r["rel"] for r in blob["units"]}
+        keys = list(dict.fromkeys((r["dataset"], r["style"]) for r in blob["units"]))
+        body = [[d, st] + [_f(by[(d, st, u)]) for u in units] +
+                [f"{max(abs(by[(d, st, u)] - by[(d, st, units[0])]) for u in units):.1e}"] for d, st in keys]
+        md.append(_table(["data", "style"] + units + ["largest difference"], body) + "\n")
+    if blob.get("mid_constraints"):
+        md.append("## Mid-level constraints: requested, achieved, missed (issue 13)\n")
+        md.append("Each constraint alone, default weight, on top of the learnt `sadder` style (N = 12 recommended), "
+                  "on every frame (MarkerPosition: one frame). requested = RMS over frames of the change the "
+                  "constraint asks for (|C| at the GP mean), achieved = RMS of requested - residual, share missed = "
+                  "residual / requested per frame (median and worst); the solver's Eq. 7 weights are read relative "
+                  "to the GP prior's curvature, so the share is the same in mm and in m.\n")
+        md.append(_table(["data", "constraint", "unit", "frames", "requested mm", "achieved mm",
+                          "share missed (median)", "share missed (max)", "frames all met"],
+                         [[r["dataset"], r["constraint"], r["units"], r["frames"], _f(r["requested_mm"]),
+                           _f(r["achieved_mm"]), f"{r['share_missed_median']:.1e}", f"{r['share_missed_max']:.1e}",
+                           _f(r["all_met"], 3)] for r in blob["mid_constraints"]]) + "\n")
     md.append("## Temporal jitter (mean squared second difference / the truth's), N = 12 recommended\n")
     md.append(summary_table(blob, key="jitter") + "\n")
     md.append("## Run time (median seconds per edit: learn + apply for every frame; set-up fits excluded)\n")

@@ -215,6 +215,63 @@ def constraint_experiment(ctx: Context, con_rows: list, n: int = 12, scale: floa
                              jitter=metrics.jitter_ratio(P, P0)))
 
 
+UNITS = {"mm": 1.0, "cm": 0.1, "m": 1e-3, "in": 1 / 25.4}
+
+
+def units_experiment(ctx: Context, unit_rows: list, n: int = 12):
+    """The N = 12 summary of libcgp (default) with the same take and edits declared in m, cm, mm and inches:
+    the relative error must be the same in every unit (issue 13). The region model is fitted anew in each."""
+    ds = ctx.ds
+    keys = ctx.keys[("recommended", n)]
+    held = np.setdiff1d(np.arange(len(ctx.orig)), keys)
+    for sname, sfn in styles.STYLES.items():
+        truth = ctx.rig.markers(sfn(ds.W, ctx.names))
+        constraints = [cgp.KeepSpeech()] if sname == "sadder" else []
+        for unit, f in UNITS.items():
+            seq = ctx.seq.to_units(unit) if unit != ctx.seq.units else ctx.seq
+            r, _, t = libcgp_method.run(seq, keys, truth[keys] * f, constraints, model=None)
+            unit_rows.append(dict(dataset=ds.name, style=sname, units=unit, seconds=t,
+                                  rel=metrics.relative(r.markers[held] / f, truth[held], ctx.orig[held])))
+
+
+#: The mid-level constraints of issue 13, each asked on every frame on top of the learnt "sadder" style.
+def _mid_constraints(layout, orig):
+    return [("MouthWidth(scale=1.05)", cgp.MouthWidth(scale=1.05)),
+            ("MouthHeight(scale=1.2)", cgp.MouthHeight(scale=1.2)),
+            ("EyeOpenness('left', scale=0.8)", cgp.EyeOpenness("left", scale=0.8)),
+            ("BrowHeight('left', scale=1.1)", cgp.BrowHeight("left", scale=1.1))]
+
+
+def _position_constraint(layout, orig, keys, f):
+    """MarkerPosition on the first frame that is not a key: the left mouth corner 1 mm (x f) up from its input."""
+    frame = int(np.setdiff1d(np.arange(len(orig)), keys)[0])
+    m = layout.role("mouth_corner_left")
+    return ("MarkerPosition(mouth corner +1 mm, 1 frame)",
+            cgp.MarkerPosition(m, (orig[frame, m] + np.array([0.0, 1.0, 0.0])) * f, frames=(frame, frame + 1)))
+
+
+def mid_constraint_experiment(ctx: Context, rows: list, n: int = 12):
+    """Each mid-level constraint alone with the default weight on a learnt style (sadder, N = 12 recommended):
+    the change each frame asked for (|C| at the GP mean), what was achieved and the share missed (residual /
+    requested), from the solver's own report; in mm and in m (the shares must agree)."""
+    ds = ctx.ds
+    truth = ctx.rig.markers(styles.sadder(ds.W, ctx.names))
+    keys = ctx.keys[("recommended", n)]
+    for unit, f in (("mm", 1.0), ("m", 1e-3)):
+        seq = ctx.seq.to_units(unit) if unit != ctx.seq.units else ctx.seq
+        for name, c in _mid_constraints(ctx.layout, ctx.orig) + [_position_constraint(ctx.layout, ctx.orig, keys, f)]:
+            r, _, t = libcgp_method.run(seq, keys, truth[keys] * f, [c], model=None)
+            reps = [fr for fr in r.report["frames"] if fr.active[0] and fr.requested[0] > 0]
+            req = np.array([fr.requested[0] for fr in reps]) / f
+            res = np.array([fr.residual[0] for fr in reps]) / f
+            share = res / req
+            rows.append(dict(dataset=ds.name, constraint=name, units=unit, frames=len(reps), seconds=t,
+                             requested_mm=float(np.sqrt(np.mean(req ** 2))),
+                             achieved_mm=float(np.sqrt(np.mean((req - res) ** 2))),
+                             share_missed_median=float(np.median(share)), share_missed_max=float(share.max()),
+                             all_met=float(np.mean([fr.all_met for fr in r.report["frames"]]))))
+
+
 def transfer_experiment(src: Context, dst: Context, tr_rows: list):
     """Styles learnt on one track (recommended key frames) applied to another track of the same performer."""
     for sname, sfn in styles.STYLES.items():
@@ -267,6 +324,7 @@ def main():
     max_frames = int(os.environ.get("CGP_QUALITY_FRAMES", "3300"))
     RESULTS.mkdir(parents=True, exist_ok=True)
     rows, curves, leak_rows, pictures, con_rows, tr_rows = [], {}, [], {}, [], []
+    unit_rows, mid_rows = [], []
     setups = [("ict", "facecap", False), ("ict", "facegood_2_01", False), ("facecap", "facecap", True)]
     ctxs = {}
     for face, motion, mesh in setups:
@@ -280,6 +338,8 @@ def main():
         if face == "ict":
             leak_experiment(ctx, leak_rows, pictures)
         constraint_experiment(ctx, con_rows)
+        units_experiment(ctx, unit_rows)
+        mid_constraint_experiment(ctx, mid_rows)
     dst = Context(data.load("ict", "facegood_2_02", max_frames), with_mesh=False)
     print(f"== transfer {ctxs['ict+facegood_2_01'].ds.name} -> {dst.ds.name} ({len(dst.orig)} frames)", flush=True)
     transfer_experiment(ctxs["ict+facegood_2_01"], dst, tr_rows)
@@ -296,6 +356,7 @@ def main():
                              "keys": {f"{s}_{n}": c.keys[(s, n)].tolist() for s, n in c.keys}}
                          for k, c in list(ctxs.items()) + [(dst.ds.name, dst)]}}
     blob = {"meta": meta, "rows": rows, "leak": leak_rows, "constraint": con_rows, "transfer": tr_rows,
+            "units": unit_rows, "mid_constraints": mid_rows,
             "curves": {f"{a}|{b}": v for (a, b), v in curves.items()}, "pictures": pictures}
     (RESULTS / "quality.json").write_text(json.dumps(blob, separators=(",", ":")))
     from . import report

@@ -185,7 +185,7 @@ def cmd_recommend(args):
 
 def cmd_render(args):
     from . import render
-    seq = _load_sequence(args.sequence)
+    seq = _in_units(_load_sequence(args.sequence), args.units)
     if not seq.has_mesh:
         raise UserError(f"{args.sequence}: rendering needs a sequence with a mesh")
     compare = None
@@ -214,8 +214,19 @@ def _region_ids(seq):
     return np.array([names.index(r) if r in names else -1 for r in seq.layout.regions])
 
 
+def _in_units(seq, units):
+    """The take expressed in --units (markers and mesh converted), or as it is."""
+    from .units import canonical_unit
+    if not units:
+        return seq
+    try:
+        return seq.to_units(canonical_unit(units, "--units"))
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
 def cmd_convert(args):
-    seq = _load_sequence(args.input, args.layout)
+    seq = _in_units(_load_sequence(args.input, args.layout), args.units)
     seq.save(args.output)
     _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")
     return 0
@@ -317,12 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
     p.add_argument("sequence")
     p.add_argument("--compare")
+    p.add_argument("--units", help="express the take in this length unit before rendering (m, cm, mm, in, ft)")
     p.add_argument("-o", "--output", required=True)
 
     p = add("convert", "convert a sequence between formats (.npz .c3d .csv)", cmd_convert)
     p.add_argument("input")
     p.add_argument("output")
     p.add_argument("--layout")
+    p.add_argument("--units", help="write the take in this length unit (m, cm, mm, in, ft; .glb is always "
+                                   "metres), e.g. --units m")
 
     p = add("info", "describe a sequence or style file", cmd_info)
     p.add_argument("file")

@@ -130,3 +130,26 @@ def test_cgp_command_runs_blas_on_one_thread(tmp_path, capsys):
         assert main(["info", str(path)]) == 0
         assert set(blas_threads()) == {1}
     capsys.readouterr()
+
+
+def test_convert_units(files, capsys, tmp_path):
+    """--units writes the take in another unit (the values converted, the unit recorded); an OBJ says its
+    unit; an unknown unit is one line and exit 1, nothing written."""
+    d, seq = files
+    out = tmp_path / "talk_m.npz"
+    assert main(["convert", str(d / "talk.npz"), str(out), "--units", "m"]) == 0
+    back = cgp.load_sequence(out)
+    assert back.units == "m"
+    np.testing.assert_allclose(back.markers, seq.markers * 1e-3, rtol=1e-15)
+    obj = tmp_path / "rest.obj"
+    assert main(["convert", str(d / "talk.npz"), str(obj), "--units", "cm"]) == 0
+    text = obj.read_text()
+    assert "# units: cm" in text
+    v = np.array([[float(t) for t in line.split()[1:4]] for line in text.splitlines() if line.startswith("v ")])
+    np.testing.assert_allclose(v, seq.rest_vertices * 0.1, rtol=1e-12)
+    capsys.readouterr()
+    bad = tmp_path / "bad.npz"
+    assert main(["convert", str(d / "talk.npz"), str(bad), "--units", "furlong"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "furlong" in err[0] and "mm" in err[0]
+    assert not bad.exists()
