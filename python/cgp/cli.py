@@ -26,6 +26,7 @@ EXAMPLES = {
     "convert": "cgp convert take.c3d take.npz --layout layout.json",
     "info": "cgp info sadder.cgp",
     "studio": "cgp studio talk.npz --port 8765",
+    "batch": "cgp batch sadder.cgp takes/*.c3d --layout layout.json --out sadder/ --workers 8",
 }
 
 
@@ -267,6 +268,44 @@ def cmd_studio(args):
     return 0
 
 
+def cmd_batch(args):
+    import contextlib
+    try:
+        from . import batch
+        batch._require_dask()
+    except ImportError as e:
+        raise UserError(str(e)) from None
+    if args.workers is not None and args.scheduler:
+        raise UserError("give --workers (a local cluster) or --scheduler (an existing one), not both")
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    if args.rig and not Path(args.rig).exists():
+        raise UserError(f"{args.rig}: no such rig file")
+    if "://" not in args.style and not Path(args.style).exists():  # before starting a cluster
+        raise UserError(f"{args.style}: no such style file")
+    constraints = _load_constraints(args.constraints)
+    with contextlib.ExitStack() as stack:
+        if args.scheduler:
+            from distributed import Client
+            try:
+                client = stack.enter_context(Client(args.scheduler, timeout="10s"))
+            except (OSError, TimeoutError, ValueError) as e:
+                raise UserError(f"--scheduler {args.scheduler}: cannot connect ({str(e).splitlines()[0]})") from None
+        else:
+            client = stack.enter_context(batch.local_client(args.workers))
+        link = batch.dashboard_link(client)
+        if link:
+            _say(args, f"dashboard: {link}")
+        report = batch.transfer(args.style, args.inputs, args.out, client=client, rig=args.rig,
+                                layout=args.layout, constraints=constraints, output_format=args.format,
+                                overwrite=args.overwrite, progress=not args.quiet)
+    for t in report.takes:
+        if t.status == "failed":  # one line per failed take, naming it once
+            print(f"cgp batch: {t.error if t.input in t.error else f'{t.input}: {t.error}'}", file=sys.stderr)
+    _say(args, f"{report.summary()} -> {args.out} (manifest {report.manifest})")
+    return 0 if report.ok else 1
+
+
 # ------------------------------------------------------------------------------------------------ parser
 
 def build_parser() -> argparse.ArgumentParser:
@@ -334,6 +373,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8765)
     p.add_argument("--folder", action="append", help="a folder the page may open and save files in "
                    "(repeatable; default: the sequence's folder, else the current folder)")
+
+    p = add("batch", "apply a saved style to many takes on Dask, one output per take, resumable", cmd_batch)
+    p.add_argument("style")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="files, globs, folders or fsspec URLs of takes")
+    p.add_argument("--out", required=True, help="output folder (gets manifest.json)")
+    p.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler (e.g. tcp://head:8786)")
+    p.add_argument("--rig", help="rig file for weight-track takes")
+    p.add_argument("--layout", help="marker layout (.json) for takes whose files have no regions")
+    p.add_argument("--constraints", help="constraints (.json) applied on every take")
+    p.add_argument("--format", choices=["npz", "c3d", "csv", "glb"], help="output format (default: the input's)")
+    p.add_argument("--overwrite", action="store_true", help="redo every take and replace existing outputs")
     return parser
 
 

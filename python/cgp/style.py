@@ -60,10 +60,12 @@ class StyleModel:
 
     # ---------------------------------------------------------------- applying
 
-    def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None):
+    def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None,
+              mesh: bool = True):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
-        and the edit re-expressed on the target face."""
+        and the edit re-expressed on the target face. `mesh=False` skips the deformed meshes (result.mesh is
+        None): on a rest-mesh take they cost ~30x the edit itself."""
         from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
@@ -74,7 +76,7 @@ class StyleModel:
                 f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
-        mesher = EditSession(sequence).mesh_of
+        mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
         return self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
                                     mesh_fn=mesher)
 

@@ -108,9 +108,9 @@ def load_npz(path, layout: MarkerLayout | None = None) -> Sequence:
     return seq
 
 
-def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequence:
-    """`seq` with its layout replaced by `layout` (the same marker names, possibly in another order; the
-    markers are reordered to `layout`). Used to assign regions to a sequence read from C3D or CSV."""
+def as_layout(layout) -> MarkerLayout:
+    """A MarkerLayout from a MarkerLayout, a dict (MarkerLayout.to_dict) or the path of a layout JSON file
+    (FileFormatError naming the file when it is not one)."""
     if isinstance(layout, dict):
         layout = MarkerLayout.from_dict(layout)
     elif isinstance(layout, (str, os.PathLike)):
@@ -123,6 +123,13 @@ def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequen
                 raise format_error(lp, str(e)) from None
     if not isinstance(layout, MarkerLayout):
         raise TypeError("layout must be a cgp.MarkerLayout, a dict or the path of a layout JSON file")
+    return layout
+
+
+def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequence:
+    """`seq` with its layout replaced by `layout` (the same marker names, possibly in another order; the
+    markers are reordered to `layout`). Used to assign regions to a sequence read from C3D or CSV."""
+    layout = as_layout(layout)
     names = seq.layout.names
     missing = [n for n in layout.names if n not in names]
     extra = [n for n in names if n not in layout.names]
