@@ -171,21 +171,18 @@ def transfer(style, inputs, out_dir, *, client=None, workers=None, rig=None, lay
 
 
 @contextlib.contextmanager
-def local_client(workers=None, *, dashboard=True):
+def local_client(workers=None):
     """A Client on a new LocalCluster of `workers` worker processes (default: one per core), one thread
-    each, OpenMP and BLAS on one thread (the parallelism is across takes); closed on exit. The dashboard
-    is served on a free port when `dashboard` and bokeh is installed (client.dashboard_link)."""
+    each, OpenMP and BLAS on one thread (the parallelism is across takes); closed on exit. Its dashboard is
+    on a free port (pages need bokeh installed; see dashboard_link)."""
     _require_dask()
     import logging
-    import importlib.util
     from distributed import Client, LocalCluster
     n = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise InvalidArgumentError(f"workers must be None or an int >= 1, got {workers!r}")
     one = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    has_bokeh = importlib.util.find_spec("bokeh") is not None
-    cluster = LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True,
-                           dashboard_address=":0" if dashboard and has_bokeh else None,
+    cluster = LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR, env=one)
     try:
         with Client(cluster) as c:
@@ -484,7 +481,7 @@ def _client_or_local(client, workers):
     if client is not None:
         yield client
         return
-    with local_client(workers, dashboard=False) as c:
+    with local_client(workers) as c:
         yield c
 
 
@@ -510,11 +507,13 @@ def _run(client, job, todo):
             futures[client.submit(_run_take, job.name, take, key=f"cgp-take-{job.token}-{take['index']}",
                                   pure=False)] = take
         for fut in as_completed(list(futures)):
-            take = futures[fut]
+            take = futures.pop(fut)
             try:
                 report = fut.result()
             except Exception as e:  # noqa: BLE001 - e.g. KilledWorker: the take failed, the batch goes on
                 report = TakeReport(take["input"], take["output"], "failed", error=_one_line(e))
+            # released at once: a result kept on a worker that then dies would make Dask run the take again
+            fut.release()
             yield take, report
     finally:
         pending = [f for f in futures if not f.done()]
@@ -566,11 +565,17 @@ class _BatchJob(_WorkerPlugin):
         cj = self.options.constraints_json
         self._constraints = tuple(constraints_from_json(cj)) if cj else ()
 
-    def run(self, take: dict) -> TakeReport:
-        """One take: read, hash, skip when the manifest entry still matches, else load, apply, write."""
+    def run(self, take: dict, ledger=None) -> TakeReport:
+        """One take: read, hash, skip when the manifest entry still matches, else load, apply, write. With a
+        `ledger` (the scheduler's record of this task, which outlives its workers), a take an earlier
+        attempt already published is reported from that record, not written again."""
         t0 = time.perf_counter()
         r = TakeReport(take["input"], take["output"], "failed")
         try:
+            earlier = None if ledger is None else ledger.earlier()
+            if earlier and os.path.isfile(take["output"]) and _file_sha256(take["output"]) == earlier[
+                    "output_sha256"]:
+                return TakeReport(**earlier)
             data = _read_input(take)
             r.input_sha256 = _sha256(data)
             entry = take.get("entry")
@@ -582,10 +587,16 @@ class _BatchJob(_WorkerPlugin):
                 ext = os.path.splitext(take["output"])[1]
                 mesh = ext == ".glb" or seq.is_mesh_sequence
                 result = self._style.apply(seq, self._constraints, threads=1, mesh=mesh)
-                r.output_sha256 = _write_output(_output_sequence(seq, result), take["output"])
-                r.status, r.frames = "done", seq.n_frames
+                r.frames = seq.n_frames
                 r.min_confidence = float(np.min(result.confidence))
                 r.min_novelty = float(np.min(result.report["novelty"]))
+
+                def before_publish(digest):
+                    if ledger is not None:
+                        ledger.note(dataclasses.asdict(dataclasses.replace(
+                            r, status="done", output_sha256=digest, seconds=time.perf_counter() - t0)))
+                r.output_sha256 = _write_output(_output_sequence(seq, result), take["output"], before_publish)
+                r.status = "done"
         except Exception as e:  # noqa: BLE001 - any failure of one take is that take's, reported, not raised
             r.status, r.error = "failed", _one_line(e)
         r.seconds = time.perf_counter() - t0
@@ -602,8 +613,24 @@ class _BatchJob(_WorkerPlugin):
 
 def _run_take(job_name: str, take: dict) -> TakeReport:
     """The Dask task: the take run by this worker's installed _BatchJob."""
-    from distributed import get_worker
-    return get_worker().plugins[job_name].run(take)
+    from distributed import get_client, get_worker
+    worker = get_worker()
+    return worker.plugins[job_name].run(take, _Ledger(get_client(), worker.get_current_task()))
+
+
+class _Ledger:
+    """The scheduler's metadata under this task's key (dropped with the task): an attempt notes the output
+    it is about to publish, so an attempt rerun after its worker died (the result lost with it) finds the
+    output already there and does not write it twice."""
+
+    def __init__(self, client, key):
+        self._client, self._key = client, key
+
+    def earlier(self):
+        return self._client.get_metadata(self._key, default=None)
+
+    def note(self, record: dict) -> None:
+        self._client.set_metadata(self._key, record)
 
 
 def _read_input(take: dict) -> bytes:
@@ -650,14 +677,17 @@ def _output_sequence(seq, result):
                     units=seq.units)
 
 
-def _write_output(seq, path: str) -> str:
-    """Writes `seq` to `path` atomically, read back and checked before the rename; returns its sha256."""
+def _write_output(seq, path: str, before_publish=None) -> str:
+    """Writes `seq` to `path` atomically, read back and checked before the rename; returns its sha256
+    (given to `before_publish` just before the rename)."""
     from .formats import save_sequence
     from .formats._io import atomic_path
     with atomic_path(path) as tmp:
         save_sequence(seq, tmp)
         _verify_output(tmp, seq, path)
         digest = _file_sha256(tmp)
+        if before_publish is not None:
+            before_publish(digest)
     return digest
 
 
