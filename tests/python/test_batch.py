@@ -363,3 +363,27 @@ def test_an_attempt_rerun_after_its_result_was_lost_does_not_write_again(style_p
     (tmp_path / takes[0].name).unlink()
     third = job.run(found[0], ledger)
     assert third.status == "done" and (tmp_path / takes[0].name).exists()
+
+
+def test_weight_tracks_through_a_rig(client, style_path, tmp_path):
+    """rig=: weight-track takes (.npz weights, names, fps) become sequences through the rig on the workers,
+    as cgp.load_sequence(path, rig=rig) does."""
+    face = sample.face(0)
+    (tmp_path / "in").mkdir()
+    for s in (7, 8):
+        perf = sample.performance(s, frames=F)
+        np.savez(tmp_path / "in" / f"weights{s}.npz", weights=perf.weights, names=np.array(face.rig.names),
+                 fps=np.array(30.0))
+    out = tmp_path / "out"
+    report = batch.transfer(style_path, tmp_path / "in", out, client=client, rig=face.rig, progress=False)
+    assert report.done == 2, [t.error for t in report.takes]
+    for s in (7, 8):
+        seq = cgp.load_sequence(tmp_path / "in" / f"weights{s}.npz", rig=face.rig)
+        ref = cgp.StyleModel.load(style_path).apply(seq)
+        got = cgp.load_sequence(out / f"weights{s}.npz")  # a native sequence file of the edited markers
+        assert np.max(np.abs(got.markers - ref.markers)) <= 1e-12
+    same = batch.transfer(style_path, tmp_path / "in", out, client=client, rig=face.rig, progress=False)
+    assert same.skipped == 2
+    # the rig is part of the options' hash: without it nothing is skipped, and the loader says what is missing
+    again = batch.transfer(style_path, tmp_path / "in", out, client=client, progress=False)
+    assert again.failed == 2 and "rig" in again.takes[0].error
