@@ -192,17 +192,21 @@ def local_client(workers=None):
 
 
 def dashboard_link(client) -> str | None:
-    """The Dask dashboard's address of `client`'s scheduler, or None when it serves none."""
+    """The Dask dashboard's address of `client`'s scheduler, or None when it serves none (its pages need
+    bokeh where the scheduler runs)."""
     try:
-        services = client.scheduler_info().get("services", {})
+        if "dashboard" not in client.scheduler_info().get("services", {}):
+            return None
+        if not client.run_on_scheduler(_has_bokeh):
+            return None
     except Exception:  # noqa: BLE001 - a scheduler that cannot say has none to show
         return None
-    if "dashboard" not in services:
-        return None
-    import importlib.util
-    if client.cluster is not None and importlib.util.find_spec("bokeh") is None:
-        return None  # our own LocalCluster serves no pages without bokeh
     return client.dashboard_link
+
+
+def _has_bokeh() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("bokeh") is not None
 
 
 # ------------------------------------------------------------------------------------------------ client side

@@ -2,6 +2,7 @@
 damaged takes reported while the others are done, reruns skip, a killed worker is survived, memory:// inputs,
 the command line's exit codes and messages."""
 import hashlib
+import importlib.util
 import json
 import os
 import signal
@@ -302,6 +303,8 @@ def test_cli_exit_codes_and_messages(client, style_path, tmp_path, capsys):
     assert main(["batch", str(style_path), *map(str, takes), "--out", str(out), "--scheduler", addr]) == 0
     o = capsys.readouterr().out
     assert "2 takes: 2 done, 0 skipped, 0 failed" in o
+    # the dashboard's address when the scheduler serves its pages (they need bokeh)
+    assert ("dashboard: http" in o) == (importlib.util.find_spec("bokeh") is not None)
     assert main(["batch", str(style_path), str(tmp_path / "in"), "--out", str(out), "--scheduler", addr]) == 0
     assert "0 done, 2 skipped" in capsys.readouterr().out
     (tmp_path / "in" / "broken.c3d").write_bytes(b"\x02\x50" + b"\xff" * 30)
