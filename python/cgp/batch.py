@@ -342,8 +342,11 @@ def _plan(found: list[dict], out_dir: str, ext: str | None) -> list[dict]:
             raise InvalidArgumentError(f"{by_name[name]} and {take['input']} would both write "
                                        f"{os.path.join(out_dir, name)}; rename one or run them into separate "
                                        "folders")
+        output = os.path.join(out_dir, name)
+        if take["local"] and os.path.abspath(take["url"]) == output:
+            raise InvalidArgumentError(f"{take['input']}: its output would replace it; give another out_dir")
         by_name[name] = take["input"]
-        take.update(index=i, name=name, output=os.path.join(out_dir, name))
+        take.update(index=i, name=name, output=output)
     return found
 
 

@@ -284,6 +284,8 @@ def test_bad_arguments_raise_before_any_work(style_path, tmp_path):
     sample.sequence(1, frames=F).save(tmp_path / "b" / takes[0].name)
     with pytest.raises(cgp.errors.InvalidArgumentError, match="would both write"):
         batch.transfer(style_path, [takes[0], tmp_path / "b"], tmp_path / "out")
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="would replace it"):
+        batch.transfer(style_path, takes, tmp_path / "in")
     with pytest.raises(cgp.errors.InvalidArgumentError, match="not both"):
         batch.transfer(style_path, takes, tmp_path / "out", client=object(), workers=2)
     (tmp_path / "out").mkdir(exist_ok=True)
