@@ -63,11 +63,13 @@ class StyleModel:
 
     # ---------------------------------------------------------------- applying
 
-    def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None):
+    def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None,
+              mesh: bool = True):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
         and the edit re-expressed on the target face. A sequence in another declared unit than the style's is
-        converted to the style's unit first and the result back (markers and mesh)."""
+        converted to the style's unit first and the result back (markers and mesh). `mesh=False` skips the
+        deformed meshes (result.mesh is None): on a rest-mesh take they cost ~30x the edit itself."""
         from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
@@ -82,7 +84,7 @@ class StyleModel:
             sequence = sequence.to_units(self.units)
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
-        mesher = EditSession(sequence).mesh_of
+        mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
                                       mesh_fn=mesher)
         if back != 1.0:
