@@ -55,11 +55,12 @@ std::unique_ptr<RegionModel> fit(py::handle markers_obj, py::handle regions_obj,
 
 std::unique_ptr<RegionModel> load(const std::string &path) {
     cgp_region_model *out = nullptr;
+    const char *cpath = c_path(path);
     cgp_error e{};
     cgp_status st;
     {
         py::gil_scoped_release nogil;
-        st = cgp_region_model_load(path.c_str(), nullptr, &out, &e);
+        st = cgp_region_model_load(cpath, nullptr, &out, &e);
     }
     check(st, e);
     return std::make_unique<RegionModel>(out);
@@ -85,11 +86,12 @@ void bind_region_model(py::module_ &m) {
         .def_static("load", &load, py::arg("path"))
         .def("save",
              [](const RegionModel &self, const std::string &path) {
+                 const char *cpath = c_path(path);
                  cgp_error e{};
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_region_model_save(self.h.get(), path.c_str(), &e);
+                     st = cgp_region_model_save(self.h.get(), cpath, &e);
                  }
                  check(st, e);
              },

@@ -67,11 +67,12 @@ void bind_style(py::module_ &m) {
             "load",
             [](const std::string &path) {
                 cgp_style *out = nullptr;
+                const char *cpath = c_path(path);
                 cgp_error e{};
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
-                    st = cgp_style_load(path.c_str(), nullptr, &out, &e);
+                    st = cgp_style_load(cpath, nullptr, &out, &e);
                 }
                 check(st, e);
                 return new Style(out);
@@ -95,11 +96,12 @@ void bind_style(py::module_ &m) {
         .def(
             "save",
             [](const Style &s, const std::string &path) {
+                const char *cpath = c_path(path);
                 cgp_error e{};
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
-                    st = cgp_style_save(s.get(), path.c_str(), &e);
+                    st = cgp_style_save(s.get(), cpath, &e);
                 }
                 check(st, e);
             },
@@ -117,8 +119,9 @@ void bind_style(py::module_ &m) {
         .def(
             "save_region_model",
             [](const Style &s, const std::string &path) {
+                const char *cpath = c_path(path);
                 cgp_error e{};
-                check(cgp_region_model_save(cgp_style_region_model(s.get()), path.c_str(), &e), e);
+                check(cgp_region_model_save(cgp_style_region_model(s.get()), cpath, &e), e);
             },
             py::arg("path"), "Writes the style's region model as a stand-alone 'REGM' file (for cgp.RegionModel.load).")
         .def_property_readonly("n_markers", [](const Style &s) { return cgp_style_n_markers(s.get()); })

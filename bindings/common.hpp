@@ -38,6 +38,13 @@ void require_shape(const py::array &a, const char *name, std::initializer_list<p
 [[noreturn]] void value_error(const std::string &msg);
 [[noreturn]] void type_error(const std::string &msg);
 
+// path.c_str() for the C library; ValueError naming `name` when the path holds a NUL byte (C would see it
+// cut short there: another file). Call with the GIL held.
+inline const char *c_path(const std::string &path, const char *name = "path") {
+    if (path.find('\0') != std::string::npos) value_error(std::string(name) + " holds a NUL byte");
+    return path.c_str();
+}
+
 // Holds a C handle and destroys it with its cgp_*_destroy.
 template <class T, void (*Destroy)(T *)> struct handle_deleter {
     void operator()(T *p) const { Destroy(p); }

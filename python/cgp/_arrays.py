@@ -47,3 +47,21 @@ def positive_number(value, name: str) -> float:
     if not np.isfinite(x) or x <= 0:
         raise InvalidArgumentError(f"{name} must be positive and finite, got {x}")
     return x
+
+
+#: The largest coordinate magnitude accepted in edits: its square (1e300) stays finite, so the squared
+#: distances of the GP and the solver cannot overflow to Inf. A floating-point bound, not a length: data in
+#: any unit is many orders of magnitude below it.
+MAX_MAGNITUDE = 1e150
+
+
+def check_magnitude(a: np.ndarray, name: str) -> np.ndarray:
+    """a itself (finite, checked first); InvalidArgumentError naming `name` and the first index whose
+    magnitude is MAX_MAGNITUDE or more."""
+    check_finite(a, name, InvalidArgumentError)
+    big = np.abs(a) >= MAX_MAGNITUDE
+    if big.any():
+        i = [int(k) for k in np.argwhere(big)[0]]
+        raise InvalidArgumentError(f"{name}{i} = {a[tuple(i)]:g} is too large (magnitude >= {MAX_MAGNITUDE:g}; "
+                                   "its square would overflow)")
+    return a

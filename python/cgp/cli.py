@@ -79,8 +79,9 @@ def _load_constraints(path):
     p = Path(path)
     if not p.exists():
         raise UserError(f"{path}: no such constraints file")
+    from .formats._io import read_text
     try:
-        return constraints_from_json(p.read_text())
+        return constraints_from_json(read_text(os.fspath(p)))
     except ValueError as e:
         raise UserError(f"{path}: {e}") from None
 
@@ -93,8 +94,10 @@ def _apply_edits_file(session, path):
     if not p.exists():
         raise UserError(f"{path}: no such edits file")
     if p.suffix.lower() == ".json":
+        from . import _json
+        from .formats._io import read_text
         try:
-            doc = json.loads(p.read_text())
+            doc = _json.loads(read_text(os.fspath(p)))
         except json.JSONDecodeError as e:
             raise UserError(f"{path}: malformed JSON ({e})") from None
         follow = None
@@ -121,12 +124,15 @@ def _apply_edits_file(session, path):
 
 
 def _result_sequence(seq, result):
+    """The edited sequence: the result's markers (and mesh) with the take's layout, rate, neutral frame and
+    units (a cm take stays in cm, and its .glb is scaled to metres from cm)."""
     from .sequence import Sequence
     mesh = None
     if result.mesh is not None:
         mesh = (result.mesh, seq.faces)
     return Sequence(result.markers, seq.layout, seq.fps, mesh=mesh,
-                    marker_vertices=seq.marker_vertices if mesh is not None else None, neutral=seq.neutral)
+                    marker_vertices=seq.marker_vertices if mesh is not None else None, neutral=seq.neutral,
+                    units=seq.units)
 
 
 # ------------------------------------------------------------------------------------------------ commands

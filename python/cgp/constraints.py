@@ -20,6 +20,8 @@ with side "left" or "right" (the subject's own).
 from __future__ import annotations
 
 import json
+
+from . import _json
 import math
 import numbers
 from typing import Any, Iterable, Sequence
@@ -418,7 +420,7 @@ def constraints_from_json(text: str) -> list[Constraint]:
     if not isinstance(text, (str, bytes)):
         raise TypeError(f"text must be a JSON string, got {type(text).__name__}")
     try:
-        doc = json.loads(text)
+        doc = _json.loads(text)
     except json.JSONDecodeError as e:
         raise InvalidArgumentError(f"constraints JSON is malformed: {e}") from None
     if not isinstance(doc, dict):

@@ -5,6 +5,8 @@ handles (L: cotangent Laplacian, M: lumped mass). The free-vertex system is fact
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from . import _cgp
@@ -36,7 +38,10 @@ class ThinShellDeformer:
     supernodal), "simplicial" or "supernodal".
 
     Outputs are float64 unless a float32 `out` array (or dtype="float32" in deform_sequence) is given.
-    One deformer is used by one thread at a time.
+
+    Threads: the C deformer owns its CHOLMOD workspaces and is used by one thread at a time (cgp.h); this
+    class enforces that with a lock around deform and deform_sequence, so a deformer shared by several
+    threads gives the serial results, one call after another (deform_sequence is threaded inside C).
     """
 
     def __init__(self, V, F, handles, stretch=1.0, bend=1.0, mode="auto", dtype="float32", mass="barycentric",
@@ -55,6 +60,7 @@ class ThinShellDeformer:
             raise InvalidArgumentError(f"degenerate_area_tol must be None or >= 0 (got {degenerate_area_tol!r})")
         self._d = _cgp.Deformer(V, F, handles, float(stretch), float(bend), mass_i, mode_i, prec_i, factor_i,
                                 tol, int(threads))
+        self._lock = threading.Lock()  # the C deformer is one thread at a time; the binding releases the GIL
 
     # ---- per frame ----
     def deform(self, handle_positions, out=None):
@@ -62,7 +68,8 @@ class ThinShellDeformer:
 
         `out`, if given, is a C-contiguous (n,3) float64 or float32 array written in place (float32 runs the
         float32 entry point: no conversion of the result)."""
-        return self._d.deform(handle_positions, out)
+        with self._lock:
+            return self._d.deform(handle_positions, out)
 
     def deform_sequence(self, H, out=None, dtype="float64", threads=None):
         """(F,h,3) handle positions -> (F,n,3) vertex positions, threaded; equal frame by frame to `deform`."""
@@ -71,7 +78,8 @@ class ThinShellDeformer:
         if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 0):
             raise InvalidArgumentError(f"threads must be None or an integer >= 0 (got {threads!r})")
         f32 = np.dtype(dtype) == np.float32
-        return self._d.deform_batch(H, out, 0 if threads is None else int(threads), f32)
+        with self._lock:
+            return self._d.deform_batch(H, out, 0 if threads is None else int(threads), f32)
 
     # ---- properties ----
     @property

@@ -15,6 +15,8 @@ per frame in C. `StyleModel.apply` and `EditSession.apply` run this same C code.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from . import _cgp
@@ -32,6 +34,11 @@ class Editor:
     target_neutral: (M, 3) neutral frame of the face being edited (None: the style's own face).
     guard: None (the style's default, on), True or False. dtype: the deformer basis precision;
     float32_output: vertices come back as float32 (the engine path, cgp_deformer_deform_f32).
+
+    Threads: the C editor owns per-frame scratch and is used by one thread at a time (cgp.h); this class
+    enforces that with a lock around every call, so one Editor shared by several threads gives the serial
+    results, one call after another. For parallel work make one Editor per thread, or give edit_sequence
+    the whole sequence (threaded inside C, bit-identical for any thread count).
     """
 
     def __init__(self, style, mesh=None, marker_vertices=None, target_neutral=None, *, guard=None,
@@ -58,6 +65,7 @@ class Editor:
                               -1 if guard is None else int(guard), float(stretch), float(bend),
                               _PRECISIONS[dtype], bool(float32_output), int(threads), method)
         self._constraints = ()
+        self._lock = threading.Lock()  # the C editor is one thread at a time; the binding releases the GIL
 
     @property
     def n_markers(self) -> int:
@@ -81,19 +89,23 @@ class Editor:
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
-        self._c.set_constraints(build_c_list(constraints, self._model, self.style.gp.mean_edit())
-                                if constraints else None)
-        self._constraints = constraints
+        clist = build_c_list(constraints, self._model, self.style.gp.mean_edit()) if constraints else None
+        with self._lock:
+            self._c.set_constraints(clist)
+            self._constraints = constraints
 
     def edit_frame(self, frame: int, markers, mesh: bool = False):
         """(edited markers (M, 3), vertices (n, 3) or None, confidence) for one frame."""
-        return self._c.edit_frame(int(frame), markers, bool(mesh))
+        with self._lock:
+            return self._c.edit_frame(int(frame), markers, bool(mesh))
 
     def edit_sequence(self, markers, first_frame: int = 0, mesh: bool = False, threads: int = 0):
         """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), list of SolveReport or None)."""
         from .solver import _report
-        out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads))
-        reports = [_report(self._constraints, d, f) for f in range(len(out))] if self._constraints else None
+        with self._lock:
+            out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads))
+            constraints = self._constraints
+        reports = [_report(constraints, d, f) for f in range(len(out))] if constraints else None
         return out, verts, conf, reports
 
 

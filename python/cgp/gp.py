@@ -51,6 +51,11 @@ class GaussianProcess:
     the data to convergence (at most ``max_iter`` evaluations). Fitting goes through OpenBLAS, whose thread
     pool is slower than one thread for small N on a busy machine: ``threadpoolctl.threadpool_limits(1)`` or
     OPENBLAS_NUM_THREADS=1 help there.
+
+    Threads: predict, neg_log_prob and the properties read a fitted C handle (const in cgp.h) and may be
+    called from many threads at once. `fit` builds a new C handle and swaps it in when done, so a concurrent
+    predict sees the previous fit or the new one, never a half-fitted one; two concurrent fits of the same
+    object keep whichever ends last.
     """
 
     def __init__(self, noise: float = 0.01, mean: str = "identity", ard: bool = False, *,

@@ -7,6 +7,8 @@ along +z with +y up, as in the ICT data).
 from __future__ import annotations
 
 import json
+
+from . import _json
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -160,7 +162,7 @@ class MarkerLayout:
     @classmethod
     def from_json(cls, text: str) -> "MarkerLayout":
         try:
-            d = json.loads(text)
+            d = _json.loads(text)
         except json.JSONDecodeError as e:
             raise InvalidArgumentError(f"layout JSON is malformed: {e}") from None
         return cls.from_dict(d)

@@ -127,12 +127,21 @@ class EditSession:
         return view
 
     def edit(self, frame: int, markers) -> EditResult:
-        """Record frame `frame` edited to `markers` (M, 3); the 'before' side is the sequence's own frame."""
+        """Record frame `frame` edited to `markers` (M, 3); the 'before' side is the sequence's own frame.
+        Everything is checked and the mesh computed before the edit is recorded: a refused edit (an error)
+        leaves the session unchanged."""
         f = _frame_index(frame, self.sequence.n_frames)
         m = _markers_array(markers, self.sequence.n_markers, "markers")
+        return self._record(f, m)
+
+    def _record(self, f: int, m: np.ndarray) -> EditResult:
+        """Store the edit of frame f once its magnitude is checked and its mesh computed (either may raise)."""
+        from ._arrays import check_magnitude
+        check_magnitude(m, "markers")
+        mesh = self._frame_mesh(f, m)
         self._edits[f] = m.copy()
         self._style = None
-        return EditResult(f, m.copy(), self._frame_mesh(f, m))
+        return EditResult(f, m.copy(), mesh)
 
     def drag(self, frame: int, offsets: Mapping, follow: str | None = None) -> EditResult:
         """Drag markers of a frame by offsets {marker name or index: (dx, dy, dz)}, on top of that frame's
@@ -162,9 +171,7 @@ class EditSession:
                 raise InvalidArgumentError(f"follow={follow!r} needs a sequence with a mesh (the markers follow "
                                            "its thin-shell deformation)")
             current += self._follow_offsets(dragged, follow)
-        self._edits[f] = current
-        self._style = None
-        return EditResult(f, current.copy(), self._frame_mesh(f, current))
+        return self._record(f, current)
 
     def remove(self, frame: int) -> None:
         f = _frame_index(frame, self.sequence.n_frames)
@@ -233,8 +240,15 @@ class EditSession:
         return self._deformer(self.sequence.marker_vertices)
 
     def _frame_mesh(self, f: int, markers: np.ndarray):
+        """The mesh of frame f with `markers` (None without a mesh); NonFiniteError when the deformation
+        overflows the mesh dtype (e.g. float32 past 3.4e38)."""
+        from .errors import NonFiniteError
         mesh = self._meshes(markers[None], np.array([f]))
-        return None if mesh is None else mesh[0]
+        if mesh is None:
+            return None
+        if not np.all(np.isfinite(mesh)):
+            raise NonFiniteError(f"the mesh of frame {f} with these markers is not finite (in {mesh.dtype})")
+        return mesh[0]
 
     # ---------------------------------------------------------------- learning and applying
 

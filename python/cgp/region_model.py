@@ -104,7 +104,12 @@ def speech_scores(features: np.ndarray, feature_regions: np.ndarray, eligible_re
 
 
 class RegionModel:
-    """A fitted region-based PCA + ICA model. Make one with `RegionModel.fit` or `RegionModel.load`."""
+    """A fitted region-based PCA + ICA model. Make one with `RegionModel.fit` or `RegionModel.load`.
+
+    Threads: encode, decode, augment (which returns a new model) and the properties read the C handle (const
+    in cgp.h) and may be called from many threads at once. `set_labels` (and the `labels` setter) modify the
+    model in place: not while another thread uses the same model (documented, not locked).
+    """
 
     def __init__(self, handle, layout: MarkerLayout, region_names, mode: str, fps: float, speech_regions):
         self._h = handle
@@ -381,16 +386,21 @@ class RegionModel:
 
     def save(self, path) -> None:
         """Saves to a versioned, checksummed libcgp file (kind 'REGM'; written atomically)."""
-        self._h.save(os.fspath(path))
+        from .formats._io import fspath
+        self._h.save(fspath(path))
 
     @classmethod
     def load(cls, path) -> "RegionModel":
         """Loads a file written by `save`; damaged, truncated or newer files raise cgp.errors.FileFormatError
         / FileVersionError."""
+        from . import _json
         from .errors import FileFormatError
-        h = _cgp.RegionModel.load(os.fspath(path))
+        from .formats._io import fspath, require_file
+        path = fspath(path)
+        require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
+        h = _cgp.RegionModel.load(path)
         try:
-            meta = json.loads(h.metadata().decode())
+            meta = _json.loads(h.metadata().decode())
             layout = MarkerLayout.from_dict(meta["layout"])
             return cls(h, layout, meta["region_names"], meta["mode"], meta["fps"], meta["speech_regions"])
         except (ValueError, KeyError, TypeError) as e:

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from . import _cgp
+from . import _cgp, _json
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .retarget import Retarget
@@ -33,7 +33,12 @@ def guard_factor(confidence: np.ndarray) -> np.ndarray:
 
 
 class StyleModel:
-    """Made by `EditSession.learn`, or `StyleModel.load(path)`."""
+    """Made by `EditSession.learn`, or `StyleModel.load(path)`.
+
+    Threads: `apply` and `save` may be called from many threads at once: the C style is read-only once made
+    and the C editors it keeps (one per target face) are used under this object's lock, one call after
+    another (each call threaded inside C over frames).
+    """
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
                  edited_frames=(), timings=None, source_features=None):
@@ -135,7 +140,8 @@ class StyleModel:
 
     def save(self, path) -> None:
         """Writes the style with the C library (cgp_style_save: versioned, checksummed, atomic)."""
-        self._c_style().save(os.fspath(path))
+        from .formats._io import fspath
+        self._c_style().save(fspath(path))
 
     def to_bytes(self) -> bytes:
         """The file image `save` writes (cgp_style_save_memory)."""
@@ -145,7 +151,10 @@ class StyleModel:
     def load(cls, path) -> "StyleModel":
         """Reads a file written by `save` (or by any libcgp cgp_style_save); damaged, truncated or newer files
         raise cgp.errors.FileFormatError / FileVersionError."""
-        return cls._from_c(_cgp.Style.load(os.fspath(path)), os.fspath(path))
+        from .formats._io import fspath, require_file
+        path = fspath(path)
+        require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
+        return cls._from_c(_cgp.Style.load(path), path)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "StyleModel":
@@ -156,7 +165,7 @@ class StyleModel:
         from .errors import FileFormatError
         from .region_model import RegionModel
         try:
-            meta = json.loads(c.layout_json)
+            meta = _json.loads(c.layout_json)
             layout = MarkerLayout.from_dict(meta["layout"])
             edited = meta.get("edited_frames", [])
         except (ValueError, KeyError, TypeError) as e:

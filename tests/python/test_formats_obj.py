@@ -78,7 +78,7 @@ def test_errors_name_the_line(tmp_path, text, message):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(FileError, match="cannot read"):
+    with pytest.raises(FileError, match="no such file"):
         cgp.read_obj(tmp_path / "nope.obj")
 
 

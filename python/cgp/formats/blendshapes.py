@@ -21,7 +21,8 @@ import numpy as np
 
 from .._arrays import positive_number
 from ..errors import InvalidArgumentError
-from ._io import np_load, format_error, fspath, require_file
+from .. import _json
+from ._io import np_load, format_error, fspath, read_text, require_file
 from .obj import read_obj
 
 #: ARKit shapes whose names end in Left/Right without being the left/right half of a pair.
@@ -91,10 +92,8 @@ class _Resolver:
 def _load_mapping(mapping) -> dict:
     if isinstance(mapping, (str, os.PathLike)):
         p = fspath(mapping, "mapping")
-        require_file(p)
         try:
-            with open(p, encoding="utf-8") as f:
-                mapping = json.load(f)
+            mapping = _json.loads(read_text(p))
         except json.JSONDecodeError as e:
             raise format_error(p, f"malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
         src = p
@@ -373,7 +372,9 @@ def read_weights_npz(path) -> tuple[list[str], np.ndarray, float | None]:
 def is_arkit_csv(path) -> bool:
     """True when the first non-empty line of a CSV starts with 'Timecode'."""
     try:
-        with open(fspath(path), encoding="utf-8-sig") as f:
+        p = fspath(path)
+        require_file(p)  # before open: a FIFO named .csv would block here
+        with open(p, encoding="utf-8-sig") as f:
             for line in f:
                 if line.strip():
                     return line.split(",", 1)[0].strip().lower() == "timecode"

@@ -177,8 +177,24 @@ def save_c3d(seq: Sequence, path) -> None:
     pts[:3] = np.transpose(seq.markers, (2, 1, 0))
     c["data"]["points"] = pts
     c.add_parameter("POINT", "UNITS", [seq.units])
-    with atomic_path(path) as tmp:
+    with atomic_path(path, verify=lambda tmp: _verify_written(tmp, M, F)) as tmp:
         try:
             c.write(tmp)
         except Exception as e:
             raise format_error(path, f"ezc3d could not write the file ({e})") from None
+
+
+def _verify_written(path: str, n_markers: int, n_frames: int) -> None:
+    """The read-back of a C3D file save_c3d wrote (ezc3d's write does not report a full disk): the header
+    names the C3D format and the markers and frames written, and the file holds all the data it promises."""
+    import struct
+    with open(path, "rb") as f:
+        head = f.read(512)
+    if len(head) < 512 or head[1] != 0x50:
+        raise format_error(path, f"no C3D header ({len(head)} bytes)")
+    words = struct.unpack("<256H", head)  # ezc3d writes Intel (little-endian) files
+    first, last = words[3], words[4]
+    if words[1] != n_markers or (n_frames < 0xFFFF and last - first + 1 != n_frames):
+        raise format_error(path, f"the header has {words[1]} markers and {last - first + 1} frames, "
+                                 f"{n_markers} and {n_frames} were written")
+    _check_length(path, -1.0)  # float storage (POINT:SCALE < 0)

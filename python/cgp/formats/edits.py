@@ -21,7 +21,9 @@ from typing import Mapping
 import numpy as np
 
 from ..layout import MarkerLayout
-from ._io import atomic_open, check_npz_format, format_error, fspath, open_npz
+from .._arrays import MAX_MAGNITUDE
+from ..errors import FileFormatError
+from ._io import atomic_open, check_npz_format, format_error, fspath, open_npz, verify_npz
 
 FORMAT_NAME = "cgp.edits"
 FORMAT_VERSION = 1
@@ -44,7 +46,7 @@ def save_edits(path, edits: Mapping[int, np.ndarray], layout: MarkerLayout) -> N
         if not np.all(np.isfinite(m)):
             raise ValueError(f"edits[{f}] holds NaN or Inf")
         markers[k] = m
-    with atomic_open(path, "wb") as fh:
+    with atomic_open(path, "wb", verify=verify_npz) as fh:
         np.savez(fh, format=np.array(FORMAT_NAME), version=np.array(FORMAT_VERSION, dtype=np.int64),
                  frames=np.array(frames, dtype=np.int64), markers=markers,
                  marker_names=np.array(list(layout.names)))
@@ -58,13 +60,19 @@ def load_edits(path, layout: MarkerLayout | None = None, n_frames: int | None = 
         field, FileVersionError for a file from a newer libcgp.
     """
     path = fspath(path)
-    with open_npz(path) as z:
-        if "frames" not in z.files or "markers" not in z.files:
-            raise format_error(path, "an edits file needs 'frames' (K,) and 'markers' (K, M, 3)")
-        if "format" in z.files:  # the bare older CLI format has none
-            check_npz_format(z, path, FORMAT_NAME, FORMAT_VERSION, "edits file")
-        frames, markers = z["frames"], z["markers"]
-        names = [str(n) for n in z["marker_names"]] if "marker_names" in z.files else None
+    z = open_npz(path)
+    try:
+        with z:
+            if "frames" not in z.files or "markers" not in z.files:
+                raise format_error(path, "an edits file needs 'frames' (K,) and 'markers' (K, M, 3)")
+            if "format" in z.files:  # the bare older CLI format has none
+                check_npz_format(z, path, FORMAT_NAME, FORMAT_VERSION, "edits file")
+            frames, markers = z["frames"], z["markers"]
+            names = [str(n) for n in z["marker_names"]] if "marker_names" in z.files else None
+    except FileFormatError:
+        raise
+    except Exception as e:  # noqa: BLE001 - zipfile (a bad CRC), zlib, numpy header errors of a damaged member
+        raise format_error(path, f"damaged or truncated .npz file ({type(e).__name__}: {e})") from None
     if frames.ndim != 1 or frames.dtype.kind not in "iu":
         raise format_error(path, f"field 'frames' must be integers (K,), got {frames.dtype} {frames.shape}")
     if markers.ndim != 3 or markers.shape[0] != len(frames) or markers.shape[2] != 3 or \
@@ -75,6 +83,9 @@ def load_edits(path, layout: MarkerLayout | None = None, n_frames: int | None = 
         raise format_error(path, "field 'frames' lists a frame twice")
     if not np.all(np.isfinite(markers)):
         raise format_error(path, "field 'markers' holds NaN or Inf")
+    if markers.size and np.abs(markers).max() >= MAX_MAGNITUDE:
+        raise format_error(path, f"field 'markers' holds values of magnitude >= {MAX_MAGNITUDE:g} (their squares "
+                                 "would overflow)")
     if names is not None and len(names) != markers.shape[1]:
         raise format_error(path, f"field 'marker_names' has {len(names)} names for {markers.shape[1]} markers")
     if layout is not None:

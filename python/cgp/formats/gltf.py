@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._arrays import positive_number
-from ..errors import InvalidArgumentError
+from ..errors import FileFormatError, InvalidArgumentError
 from ._io import atomic_path, format_error, fspath, require_file
 from .obj import _check_mesh
 
@@ -152,80 +152,181 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
                    extras={"cgp": {"fps": fps, "frames": int(nF), "encoding": "pca-morph-targets",
                                     "scale": scale, "source_units": units}})
     gltf.set_binary_blob(bytes(blob))
-    with atomic_path(path) as tmp:
+    with atomic_path(path, verify=_verify_glb) as tmp:
         if not gltf.save_binary(tmp):
             raise format_error(path, "pygltflib could not write the file")
     return K
 
 
+_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+_DTYPES = {_FLOAT: np.float32, _UINT: np.uint32, 5123: np.uint16, 5121: np.uint8}
+
+
+def _count(value, what: str, path: str, default=None, minimum: int = 0) -> int:
+    """A glTF integer field: a FileFormatError naming it unless it is an int >= minimum."""
+    if value is None and default is not None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise format_error(path, f"{what} = {value!r} is not an integer >= {minimum}")
+    return value
+
+
+def _item(items, index, what: str, path: str):
+    """items[index] of a glTF array, a FileFormatError naming it when the index is missing or out of range."""
+    n = len(items or [])
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+        raise format_error(path, f"{what} index {index!r} is outside the file's {n} {what}s")
+    return items[index]
+
+
+def _verify_glb(path: str) -> None:
+    """The read-back of a written .glb: the GLB header (magic, version 2) and its total length equal to the
+    file's size (glTF 2.0, 4.4.2)."""
+    import os
+    import struct
+    with open(path, "rb") as f:
+        head = f.read(12)
+    if len(head) < 12:
+        raise format_error(path, f"no GLB header ({len(head)} bytes)")
+    magic, version, length = struct.unpack("<4sII", head)
+    if magic != b"glTF" or version != 2 or length != os.path.getsize(path):
+        raise format_error(path, f"GLB header {magic!r} version {version}, length {length} for a "
+                                 f"{os.path.getsize(path)}-byte file")
+
+
 def _read_accessor(gltf, blob: bytes, index: int, path: str) -> np.ndarray:
-    try:
-        acc = gltf.accessors[index]
-        view = gltf.bufferViews[acc.bufferView]
-    except (IndexError, TypeError):
-        raise format_error(path, f"accessor {index} or its bufferView is missing") from None
-    ncomp = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}.get(acc.type)
-    dtype = {_FLOAT: np.float32, _UINT: np.uint32, 5123: np.uint16, 5121: np.uint8}.get(acc.componentType)
+    """Accessor `index` as an (count, ncomp) array (float64 or int64), its layout checked against glTF 2.0
+    (3.6.2: byteStride a multiple of 4 in [4, 252] and at least the element size; offsets non-negative; the
+    accessor inside its bufferView, the view inside the binary chunk) before a byte is read."""
+    acc = _item(gltf.accessors, index, "accessor", path)
+    where = f"accessor {index}"
+    view = _item(gltf.bufferViews, acc.bufferView, f"{where}: bufferView", path)
+    ncomp = _NCOMP.get(acc.type)
+    dtype = _DTYPES.get(acc.componentType)
     if ncomp is None or dtype is None or acc.sparse is not None or getattr(acc, "normalized", False):
-        raise format_error(path, f"accessor {index}: unsupported type {acc.type}/{acc.componentType}")
-    itemsize = np.dtype(dtype).itemsize * ncomp
-    stride = view.byteStride or itemsize
-    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
-    end = start + stride * (acc.count - 1) + itemsize if acc.count else start
-    if end > len(blob) or end > (view.byteOffset or 0) + view.byteLength:
-        raise format_error(path, f"accessor {index} runs past the end of its buffer (truncated file?)")
-    raw = np.frombuffer(blob, dtype=np.uint8, count=end - start, offset=start) if acc.count else np.zeros(0, np.uint8)
+        raise format_error(path, f"{where}: unsupported type {acc.type}/{acc.componentType}")
+    if view.buffer not in (None, 0):
+        raise format_error(path, f"{where}: bufferView {acc.bufferView} refers to buffer {view.buffer!r}; "
+                                 "only the binary chunk (buffer 0) is read")
+    comp = np.dtype(dtype).itemsize
+    itemsize = comp * ncomp
+    count = _count(acc.count, f"{where}: count", path, minimum=1)
+    acc_offset = _count(acc.byteOffset, f"{where}: byteOffset", path, default=0)
+    view_offset = _count(view.byteOffset, f"bufferView {acc.bufferView}: byteOffset", path, default=0)
+    view_length = _count(view.byteLength, f"bufferView {acc.bufferView}: byteLength", path, minimum=1)
+    if acc_offset % comp:
+        raise format_error(path, f"{where}: byteOffset {acc_offset} is not a multiple of the component size {comp}")
+    stride = itemsize
+    if view.byteStride is not None:
+        stride = _count(view.byteStride, f"bufferView {acc.bufferView}: byteStride", path, minimum=4)
+        if stride > 252 or stride % 4 or stride < itemsize:
+            raise format_error(path, f"bufferView {acc.bufferView}: byteStride {stride} must be a multiple of 4 "
+                                     f"in [4, 252] and at least the element size {itemsize}")
+    if view_offset + view_length > len(blob):
+        raise format_error(path, f"bufferView {acc.bufferView} ({view_length} bytes at {view_offset}) runs past "
+                                 f"the {len(blob)}-byte binary chunk (truncated file?)")
+    need = acc_offset + stride * (count - 1) + itemsize
+    if need > view_length:
+        raise format_error(path, f"{where} ({count} x {itemsize} bytes, stride {stride}, at {acc_offset}) runs "
+                                 f"past its {view_length}-byte bufferView (truncated file?)")
+    start = view_offset + acc_offset
+    raw = np.frombuffer(blob, dtype=np.uint8, count=need - acc_offset, offset=start)
     if stride == itemsize:
-        out = raw.view(dtype).reshape(acc.count, ncomp)
-    else:
-        out = np.lib.stride_tricks.as_strided(raw, (acc.count, itemsize), (stride, 1)).copy().view(dtype)
-        out = out.reshape(acc.count, ncomp)
-    return out.astype(np.float64) if dtype == np.float32 else out.astype(np.int64)
+        out = raw.view(dtype).reshape(count, ncomp)
+    else:  # every row start + itemsize lies inside `raw` (checked above): a copy of the strided rows
+        rows = np.lib.stride_tricks.as_strided(raw, (count, itemsize), (stride, 1), writeable=False)
+        out = np.ascontiguousarray(rows).view(dtype).reshape(count, ncomp)
+    if dtype == np.float32:
+        out = out.astype(np.float64)
+        if not np.all(np.isfinite(out)):
+            bad = int(np.flatnonzero(~np.isfinite(out).all(axis=1))[0])
+            raise format_error(path, f"{where}: element {bad} holds NaN or Inf")
+        return out
+    return out.astype(np.int64)
+
+
+def _weights_animation(gltf, blob: bytes, node, K: int, path: str):
+    """(times (T,), weights (T, K)) of the first weights animation of `node`, or None."""
+    for ai, a in enumerate(gltf.animations or []):
+        for ch in a.channels or []:
+            if ch.target is None or ch.target.path != "weights" or ch.target.node != node:
+                continue
+            s = _item(a.samplers, ch.sampler, f"animation {ai}: sampler", path)
+            times = _read_accessor(gltf, blob, s.input, path).ravel()
+            W = _read_accessor(gltf, blob, s.output, path).ravel()
+            if W.size != times.size * K:
+                raise format_error(path, f"weights animation has {W.size} values for {times.size} keys x "
+                                         f"{K} targets")
+            if np.any(np.diff(times) < 0):
+                raise format_error(path, f"animation {ai}: the key times decrease")
+            return times, W.reshape(times.size, K)
+    return None
 
 
 def load_glb(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read the first mesh's morph-target animation of a .glb -> (V (F, n, 3), faces (m, 3), times (F,)).
 
     The frames are ``base + weights(t_f) @ targets`` at the key times of the first weights animation of
-    the mesh's node; a mesh without one gives one frame with its default weights.
+    the mesh's node; a mesh without one gives one frame with its default weights. Every index, offset and
+    stride is checked before it is used: a damaged or hostile file raises FileFormatError naming the field.
     """
     path = fspath(path)
     require_file(path)
     g = _pygltflib()
     try:
         gltf = g.GLTF2().load_binary(path)
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001 - pygltflib raises whatever its JSON/struct parse hits
         raise format_error(path, f"not a readable .glb file ({e})") from None
     if gltf is None:
         raise format_error(path, "not a readable .glb file")
+    try:
+        return _decode(gltf, path)
+    except FileFormatError:
+        raise
+    except (AttributeError, TypeError, KeyError, ValueError) as e:  # a field of the wrong JSON type (e.g. a string count)
+        raise format_error(path, f"malformed glTF structure ({type(e).__name__}: {e})") from None
+
+
+def _decode(gltf, path: str):
     blob = gltf.binary_blob()
     if blob is None or not gltf.meshes or not gltf.meshes[0].primitives:
         raise format_error(path, "no mesh or binary chunk")
     prim = gltf.meshes[0].primitives[0]
-    if prim.attributes.POSITION is None or prim.indices is None:
+    if prim.attributes is None or prim.attributes.POSITION is None or prim.indices is None:
         raise format_error(path, "the first primitive has no POSITION or indices")
     base = _read_accessor(gltf, blob, prim.attributes.POSITION, path)
-    faces = _read_accessor(gltf, blob, prim.indices, path).reshape(-1, 3)
-    targets = np.stack([_read_accessor(gltf, blob, t["POSITION"], path) for t in (prim.targets or [])]) \
-        if prim.targets else np.zeros((0,) + base.shape)
+    if base.shape[1] != 3:
+        raise format_error(path, f"POSITION has {base.shape[1]} components, expected 3")
+    idx = _read_accessor(gltf, blob, prim.indices, path).ravel()
+    if idx.size % 3:
+        raise format_error(path, f"{idx.size} indices do not make whole triangles")
+    if idx.size and idx.max() >= base.shape[0]:
+        bad = int(np.flatnonzero(idx >= base.shape[0])[0])
+        raise format_error(path, f"index {bad} = {int(idx[bad])} refers to a vertex outside the "
+                                 f"{base.shape[0]} positions")
+    faces = idx.reshape(-1, 3)
+    targets = []
+    for k, t in enumerate(prim.targets or []):
+        if not isinstance(t, dict) or "POSITION" not in t:
+            raise format_error(path, f"morph target {k} has no POSITION")
+        tk = _read_accessor(gltf, blob, t["POSITION"], path)
+        if tk.shape != base.shape:
+            raise format_error(path, f"morph target {k} has {tk.shape[0]} x {tk.shape[1]} values, POSITION "
+                                     f"{base.shape[0]} x 3")
+        targets.append(tk)
+    targets = np.stack(targets) if targets else np.zeros((0,) + base.shape)
     K = targets.shape[0]
     node = next((i for i, nd in enumerate(gltf.nodes or []) if nd.mesh == 0), None)
-    times = None
-    for a in gltf.animations or []:
-        for ch in a.channels:
-            if ch.target.path == "weights" and ch.target.node == node:
-                s = a.samplers[ch.sampler]
-                times = _read_accessor(gltf, blob, s.input, path).ravel()
-                W = _read_accessor(gltf, blob, s.output, path).ravel()
-                if W.size != times.size * K:
-                    raise format_error(path, f"weights animation has {W.size} values for {times.size} keys x "
-                                             f"{K} targets")
-                W = W.reshape(times.size, K)
-                break
-        if times is not None:
-            break
-    if times is None:
-        W = np.array([gltf.meshes[0].weights or [0.0] * K], dtype=np.float64)
+    anim = _weights_animation(gltf, blob, node, K, path)
+    if anim is None:
+        weights = gltf.meshes[0].weights or [0.0] * K
+        W = np.array([weights], dtype=np.float64) if len(weights) == K else None
+        if W is None or not np.all(np.isfinite(W)):
+            raise format_error(path, f"mesh 0: default weights {weights!r} are not {K} finite numbers")
         times = np.zeros(1)
+    else:
+        times, W = anim
     V = base[None] + np.einsum("fk,knc->fnc", W, targets)
+    if not np.all(np.isfinite(V)):
+        raise format_error(path, "the morph targets and weights give non-finite positions")
     return V, faces, times

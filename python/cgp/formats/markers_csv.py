@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import InvalidArgumentError
 from ..layout import MarkerLayout
 from ..sequence import Sequence
-from ._io import atomic_open, format_error, fspath, require_file
+from ._io import atomic_open, format_error, fspath, read_text
 
 _LEAD = {"frame": "frame", "frames": "frame", "index": "frame", "time": "time", "t": "time", "time_s": "time",
          "seconds": "time", "timestamp": "time"}
@@ -81,6 +81,19 @@ def _parse_cells(path, lineno, cells, cols, first_col):
     return vals
 
 
+def _records(reader, path, first_line: int):
+    """The rows of a csv.reader, its csv.Error (a field over csv.field_size_limit(), 128 KiB) a FileFormatError
+    naming the line."""
+    while True:
+        try:
+            rec = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as e:
+            raise format_error(path, f"line {first_line + reader.line_num - 1}: {e}") from None
+        yield rec
+
+
 def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None = None,
                      fps: float | None = None, missing: str = "error", neutral: int = 0) -> Sequence:
     """Read a CSV marker file into a Sequence (regions unassigned unless `layout` is given).
@@ -93,12 +106,7 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     path = fspath(path)
     if missing not in ("error", "interpolate"):
         raise InvalidArgumentError(f"missing must be 'error' or 'interpolate', got {missing!r}")
-    require_file(path)
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as f:
-            text = f.read()
-    except UnicodeDecodeError as e:
-        raise format_error(path, f"not a UTF-8 text file ({e})") from None
+    text = read_text(path)
     lines = text.splitlines()
     meta: dict = {}
     k = 0
@@ -109,7 +117,10 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     if k == len(lines):
         raise format_error(path, "no header line (expected 'frame,name_x,name_y,name_z,...')")
     header_line = k + 1
-    header = [h.strip() for h in next(csv.reader([lines[k]]))]
+    try:
+        header = [h.strip() for h in next(csv.reader([lines[k]]))]
+    except csv.Error as e:  # e.g. a field over csv.field_size_limit() (128 KiB)
+        raise format_error(path, f"line {header_line}: {e}") from None
     lead = _LEAD.get(header[0].lower()) if header else None
     cols = header[1:] if lead else header
     if len(cols) == 0 or len(cols) % 3:
@@ -128,7 +139,7 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     ncol = len(header)
     rows, times = [], []
     reader = csv.reader(io.StringIO("\n".join(lines[k + 1:])))
-    for i, rec in enumerate(reader):
+    for i, rec in enumerate(_records(reader, path, header_line + 1)):
         lineno = header_line + 1 + i
         if not rec or (len(rec) == 1 and not rec[0].strip()):
             continue

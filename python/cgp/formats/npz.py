@@ -25,8 +25,8 @@ import numpy as np
 from ..errors import FileFormatError, InvalidArgumentError
 from ..layout import MarkerLayout
 from ..sequence import Sequence
-from ._io import (atomic_open, check_npz_format, format_error, fspath, np_load, npz_scalar, open_npz,
-                  require_file)
+from ._io import (atomic_open, check_npz_format, format_error, fspath, np_load, npz_scalar, open_npz, read_text,
+                  verify_npz)
 
 FORMAT_NAME = "cgp.sequence"
 FORMAT_VERSION = 1
@@ -48,7 +48,7 @@ def save_npz(seq: Sequence, path, compress: bool = False) -> None:
         fields["mesh_vertices"] = np.asarray(seq.mesh_vertices, dtype=np.float64)
         fields["faces"] = np.asarray(seq.faces, dtype=np.int64)
         fields["marker_vertices"] = np.asarray(seq.marker_vertices, dtype=np.int64)
-    with atomic_open(path, "wb") as f:
+    with atomic_open(path, "wb", verify=verify_npz) as f:
         (np.savez_compressed if compress else np.savez)(f, **fields)
 
 
@@ -61,16 +61,18 @@ def is_sequence_npz(path) -> bool:
         return False
 
 
-def load_npz(path, layout: MarkerLayout | None = None) -> Sequence:
+def load_npz(path, layout: MarkerLayout | None = None, max_member_bytes: int | None = None) -> Sequence:
     """Read a native `.npz` sequence file.
 
     layout : optional MarkerLayout replacing the stored one (same marker names; markers are reordered to its
         order), e.g. to assign regions to a sequence converted from C3D/CSV.
+    max_member_bytes : the decompressed-size cap of a deflated member (default cgp.formats._io's
+        NPZ_MAX_MEMBER_BYTES or $CGP_NPZ_MAX_MEMBER_BYTES).
     Raises FileFormatError naming the file and field for a damaged file or a missing field, FileVersionError
     for a file written by a newer libcgp.
     """
     path = fspath(path)
-    z = open_npz(path)
+    z = open_npz(path, max_member_bytes)
     try:
         with z:
             missing = [k for k in _REQUIRED if k not in z.files]
@@ -115,12 +117,10 @@ def with_layout(seq: Sequence, layout: MarkerLayout, source: str = "") -> Sequen
         layout = MarkerLayout.from_dict(layout)
     elif isinstance(layout, (str, os.PathLike)):
         lp = fspath(layout, "layout")
-        require_file(lp)
-        with open(lp, encoding="utf-8") as f:
-            try:
-                layout = MarkerLayout.from_json(f.read())
-            except InvalidArgumentError as e:
-                raise format_error(lp, str(e)) from None
+        try:
+            layout = MarkerLayout.from_json(read_text(lp))
+        except InvalidArgumentError as e:
+            raise format_error(lp, str(e)) from None
     if not isinstance(layout, MarkerLayout):
         raise TypeError("layout must be a cgp.MarkerLayout, a dict or the path of a layout JSON file")
     names = seq.layout.names

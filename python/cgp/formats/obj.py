@@ -19,7 +19,8 @@ def read_obj(path) -> tuple[np.ndarray, np.ndarray]:
     with k > 3 corners become k - 2 triangles (a fan from the first corner). Texture coordinates, normals,
     groups, materials and lines are ignored. Errors name the file and line (cgp.errors.FileFormatError);
     a file that cannot be opened raises cgp.errors.FileError."""
-    path = os.fspath(path)
+    path = fspath(path)
+    require_file(path)
     try:
         with open(path, "r", encoding="utf-8", errors="replace") as fh:
             lines = fh.readlines()
