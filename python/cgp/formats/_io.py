@@ -135,7 +135,8 @@ def check_written(tmp: str, path: str, verify=None, size: int | None = None) -> 
         try:
             verify(tmp)
         except (FileFormatError, ValueError, OSError, EOFError) as e:
-            raise FileError(f"{path}: cannot write: the file written does not read back ({e}) (disk full?); "
+            why = str(e).replace(f"{tmp}: ", "")
+            raise FileError(f"{path}: cannot write: the file written does not read back ({why}; disk full?); "
                             f"{kept}") from None
 
 
