@@ -49,8 +49,10 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
     app = create_app(sequence_factory(path, mesh, frames), folders, name, hosts=(host, "127.0.0.1", "localhost"))
     # no permessage-deflate: the replies are float arrays, which barely compress, and deflating a 118 KB mesh
     # took 6 ms of the server path's round trip (bench_studio)
+    # timeout_graceful_shutdown: on SIGTERM / Ctrl-C, pages still busy are cut off after 0.5 s (their workers
+    # are daemon threads, see app.PageWorker), so the server stops within a second
     config = uvicorn.Config(app, host=host, port=port, log_level=log_level, ws_max_size=1 << 20,
-                            ws_per_message_deflate=False)
+                            ws_per_message_deflate=False, timeout_graceful_shutdown=0.5)
     server = uvicorn.Server(config)
     if ready is not None:
         orig = server.startup

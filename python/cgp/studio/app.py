@@ -5,6 +5,12 @@ Requests are handled one at a time per page, on the page's own worker thread (al
 libcgp's OpenMP threads are made once per page), so a long "learn and apply" never blocks other pages; its
 progress messages are sent while it runs. A malformed or failing request gets an error reply
 naming the problem; the connection stays open.
+
+The page's messages are read while a request runs, so a page that closes is noticed at once: its session
+leaves the registry (the health endpoint), its queued requests are dropped, and the running one is cancelled
+at its next progress report (cgp.errors.CancelledError; a single C call runs to its end, libcgp has no
+cancel hook on this path). Page workers are daemon threads: a request that never returns cannot keep the
+server process alive once it is told to stop (SIGTERM, Ctrl-C).
 """
 
 from __future__ import annotations
@@ -12,8 +18,9 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import queue
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -23,11 +30,14 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from .. import _json
+from ..errors import CancelledError
 from .protocol import pack
 from .session import Folders, StudioSession
 
 STATIC = Path(__file__).with_name("static")
 MAX_MESSAGE = 1 << 20  # bytes of one request
+MAX_PENDING = 64       # requests read ahead while one runs; past it the page waits (TCP back-pressure)
 log = logging.getLogger("cgp.studio")
 
 
@@ -49,6 +59,39 @@ class Registry:
     def __len__(self):
         with self._lock:
             return len(self.sessions)
+
+
+class PageWorker:
+    """One daemon thread running a page's calls in order (always the same thread, so libcgp's OpenMP threads
+    are made once per page). Unlike a ThreadPoolExecutor's, the thread is not joined at interpreter exit, so
+    a call that never returns cannot keep the server from stopping."""
+
+    def __init__(self):
+        self._calls = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="cgp-studio-page", daemon=True)
+        self._thread.start()
+
+    def submit(self, fn, *args) -> Future:
+        f = Future()
+        self._calls.put((f, fn, args))
+        return f
+
+    def shutdown(self) -> None:
+        """Stop after the calls already submitted (a pending one is cancelled if not started)."""
+        self._calls.put(None)
+
+    def _run(self):
+        while True:
+            call = self._calls.get()
+            if call is None:
+                return
+            f, fn, args = call
+            if not f.set_running_or_notify_cancel():
+                continue
+            try:
+                f.set_result(fn(*args))
+            except BaseException as e:  # noqa: BLE001 - handed to the awaiting coroutine
+                f.set_exception(e)
 
 
 def _local_origin(headers, hosts) -> bool:
@@ -99,19 +142,52 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
         await ws.accept()
         key = id(ws)
         loop = asyncio.get_running_loop()
-        worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cgp-studio-page")
+        worker = PageWorker()
         try:
-            session = await loop.run_in_executor(worker, StudioSession, sequence(), folders, name)
+            session = await asyncio.wrap_future(worker.submit(StudioSession, sequence(), folders, name))
         except Exception as e:  # noqa: BLE001 - reported to the page
-            worker.shutdown(wait=False)
+            worker.shutdown()
             await ws.send_bytes(pack({"id": None, "error": f"cannot open the sequence: {e}"}))
             await ws.close()
             return
+        closed = threading.Event()  # read by the worker thread (progress reports)
+        gone = asyncio.Event()
+        inbox: asyncio.Queue = asyncio.Queue(MAX_PENDING)
         registry.add(key, session)
+
+        async def read():
+            """Read the page's messages ahead, so that a page that closes is noticed while a request runs."""
+            try:
+                while True:
+                    msg = await ws.receive()
+                    if msg["type"] == "websocket.disconnect":
+                        break
+                    await inbox.put(msg)
+            except Exception:  # noqa: BLE001 - the connection broke: the page has gone
+                pass
+            finally:
+                closed.set()
+                gone.set()
+                registry.remove(key)
+
+        async def unless_gone(aw):
+            """(True, the awaitable's result), or (False, None) when the page went first."""
+            fut = asyncio.ensure_future(aw)
+            waiter = asyncio.ensure_future(gone.wait())
+            try:
+                await asyncio.wait({fut, waiter}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                waiter.cancel()
+            if fut.done():
+                return True, fut.result()
+            fut.cancel()  # inbox.get is dropped; a running request stops at its next progress report
+            return False, None
+
+        reader = asyncio.create_task(read())
         try:
             while True:
-                msg = await ws.receive()
-                if msg["type"] == "websocket.disconnect":
+                ok, msg = await unless_gone(inbox.get())
+                if not ok:
                     break
                 text = msg.get("text")
                 rid = None
@@ -121,7 +197,7 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
                     if len(text) > MAX_MESSAGE:
                         raise ValueError(f"request too large ({len(text)} bytes)")
                     try:
-                        req = json.loads(text)
+                        req = _json.loads(text)
                     except json.JSONDecodeError as e:
                         raise ValueError(f"malformed JSON: {e}") from None
                     if not isinstance(req, dict):
@@ -129,11 +205,16 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
                     rid = req.get("id")
 
                     def progress(stage, fraction, rid=rid):
+                        if closed.is_set():
+                            raise CancelledError("the page closed")
                         asyncio.run_coroutine_threadsafe(
                             ws.send_bytes(pack({"id": rid, "progress": {"stage": stage, "fraction": fraction}})),
                             loop)
 
-                    header, bufs = await loop.run_in_executor(worker, session.handle, req, progress)
+                    ok, reply = await unless_gone(asyncio.wrap_future(worker.submit(session.handle, req, progress)))
+                    if not ok:
+                        break
+                    header, bufs = reply
                     header["id"] = rid
                     await ws.send_bytes(pack(header, bufs))
                 except WebSocketDisconnect:
@@ -141,11 +222,11 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
                 except Exception as e:  # noqa: BLE001 - every failure becomes an error reply
                     if not await _send_error(ws, rid, e):
                         break
-        except WebSocketDisconnect:
-            pass
         finally:
+            closed.set()
+            reader.cancel()
             registry.remove(key)
-            worker.shutdown(wait=False)
+            worker.shutdown()
 
     routes = [Route("/", index), Route("/api/health", health), WebSocketRoute("/ws", ws_endpoint)]
     if STATIC.is_dir():
