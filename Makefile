@@ -8,6 +8,8 @@ BUILD     := build
 ASAN      := build-asan
 FUZZB     := build-fuzz
 FUZZ_SECONDS ?= 20
+PY_FUZZ_SECONDS ?= 45
+PY_FUZZ_SEED ?= 1
 BENCHB    := build-bench
 STAMPS    := .stamps
 JOBS      ?= 2
@@ -24,13 +26,14 @@ PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'pyt
 WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
-.PHONY: help setup demo studio test test-c test-asan test-fuzz test-embed test-python bench quality clean
+.PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
 	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
 	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
 	@echo "make bench  run the benchmarks under bench/"
+	@echo "make fuzz   a longer run of the C fuzzers and the Python file-corpus fuzzer (FUZZ_SECONDS, PY_FUZZ_SECONDS)"
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
@@ -110,7 +113,18 @@ test-fuzz: setup
 test-python: setup
 	$(PY) -m pytest tests/python -q
 
-test: test-c test-asan test-fuzz test-embed test-python
+# Mutations of valid files of every format through every cgp.load_* and the CLI, in a child process with a
+# memory and time limit (tests/fuzz/py_corpus.py); fails on a crash, a hang or a non-cgp traceback.
+test-fuzz-py: setup
+	$(PY) tests/fuzz/py_corpus.py --seconds $(PY_FUZZ_SECONDS) --seed $(PY_FUZZ_SEED) --out $(FUZZB)/py-corpus
+
+# The deeper run: each libFuzzer target for 5 minutes, the Python corpus for 10 (PY_FUZZ_SEED=N for another
+# sequence of mutations).
+fuzz: setup
+	$(MAKE) test-fuzz FUZZ_SECONDS=$(if $(filter command line,$(origin FUZZ_SECONDS)),$(FUZZ_SECONDS),300)
+	$(MAKE) test-fuzz-py PY_FUZZ_SECONDS=$(if $(filter command line,$(origin PY_FUZZ_SECONDS)),$(PY_FUZZ_SECONDS),600)
+
+test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON

@@ -381,3 +381,61 @@ def test_csv_cell_over_the_field_limit_is_a_format_error(tmp_path):
     p.write_text("# fps: 30\nframe,a_x,a_y,a_z\n0,\"" + "1" * 200_000 + "\",2,3\n")
     with pytest.raises(FileFormatError, match=r"m.csv: line 3: field larger than field limit"):
         cgp.load_sequence(p)
+
+
+# ------------------------------------------------------------------ C3D files ezc3d crashed on (found by tests/fuzz/py_corpus.py)
+
+def _c3d_bytes(tmp_path, rng):
+    pytest.importorskip("ezc3d")
+    p = tmp_path / "ok.c3d"
+    _seq(rng).save(p)
+    return bytearray(p.read_bytes())
+
+
+def _load_in_child(path):
+    code = ("import cgp\ntry:\n    cgp.load_sequence(%r)\n    print('loaded')\nexcept cgp.errors.Error as e:\n"
+            "    print('refused:', e)\n" % str(path))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, f"the loader crashed (exit {r.returncode}): {r.stderr[-500:]}"
+    return r.stdout
+
+
+@pytest.mark.parametrize("case", ["cut_in_parameters", "description_past_entry", "link_outside", "data_inside_params",
+                                  "parameter_blocks_past_end"])
+def test_c3d_layout_checked_before_ezc3d(tmp_path, rng, case):
+    data = _c3d_bytes(tmp_path, rng)
+    scale = data.find(b"SCALE")
+    if case == "cut_in_parameters":          # ezc3d: SIGSEGV
+        data = data[:521]
+        match = "runs past the"
+    elif case == "description_past_entry":   # ezc3d: SIGSEGV (POINT:SCALE's description length 0 -> 255)
+        data[scale + 5 + 2 + 2 + 4] = 0xFF
+        match = "'SCALE': its description runs past its entry"
+    elif case == "link_outside":
+        data[scale + 5:scale + 7] = (30000).to_bytes(2, "little")
+        match = "'SCALE': its link to the next entry"
+    elif case == "data_inside_params":
+        data[16:18] = (2).to_bytes(2, "little")   # header word 9: the data starts at block 2
+        match = "starts inside the parameter section"
+    else:
+        data[512 + 2] = 200
+        match = "200 blocks"
+    p = tmp_path / "bad.c3d"
+    p.write_bytes(bytes(data))
+    out = _load_in_child(p)
+    assert out.startswith("refused:") and match in out, out
+
+
+def test_c3d_still_reads_ezc3d_files_with_descriptions(tmp_path, rng):
+    """Files with parameter descriptions (written by ezc3d directly) pass the layout check."""
+    ezc3d = pytest.importorskip("ezc3d")
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = np.array([60.0])
+    c["parameters"]["POINT"]["LABELS"]["value"] = ["a", "b"]
+    c.add_parameter("POINT", "UNITS", ["mm"])
+    pts = np.ones((4, 2, 5))
+    pts[:3] = rng.normal(size=(3, 2, 5))
+    c["data"]["points"] = pts
+    c.write(str(tmp_path / "e.c3d"))
+    seq = cgp.load_sequence(tmp_path / "e.c3d")
+    np.testing.assert_allclose(seq.markers, np.transpose(pts[:3], (2, 1, 0)), rtol=1e-6)

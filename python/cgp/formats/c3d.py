@@ -49,33 +49,108 @@ def _strings(group: dict, stem: str, count: int) -> list[str] | None:
     return out[:count]
 
 
-def _check_length(path: str, scale) -> None:
-    """ezc3d silently reads a truncated file as fewer frames: compare the file size with what the raw header
-    (points, analog samples per frame, first/last frame, data start block) promises."""
-    import os
+_MAX_PARAMETERS = 1 << 16  # entries walked in a parameter section (each advances: the walk is bounded anyway)
+
+
+def _check_structure(path: str, size: int) -> None:
+    """Check a C3D file's layout before ezc3d parses it (ezc3d trusts it and crashes, SIGSEGV, on a truncated
+    or shifted file): the 512-byte header, the parameter section inside the file, every parameter entry
+    inside the section with its data inside the entry and each entry advancing, the data section after the
+    parameters, and the file holding all the frames the header promises (ezc3d silently reads a truncated
+    file as fewer frames). C3D's layout: header block, parameter blocks, data blocks, 512 bytes each."""
     import struct
     with open(path, "rb") as f:
         head = f.read(512)
         if len(head) < 512:
             raise format_error(path, f"truncated C3D header ({len(head)} of 512 bytes)")
-        f.seek((head[0] - 1) * 512 + 3 if head[0] >= 1 else 3)
-        proc = f.read(1)
-    big = proc == bytes([86])  # 84 Intel, 85 DEC (little-endian words), 86 MIPS (big-endian)
-    words = struct.unpack((">" if big else "<") + "256H", head)
+        if head[1] != 0x50:
+            raise format_error(path, f"not a C3D file (byte 2 is {head[1]:#x}, expected 0x50)")
+        first_block = head[0]
+        if first_block < 2 or (first_block - 1) * 512 + 4 > size:
+            raise format_error(path, f"the parameter section (block {first_block}) is outside the "
+                                     f"{size}-byte file")
+        f.seek((first_block - 1) * 512)
+        phead = f.read(4)
+        n_blocks = phead[2]
+        start = (first_block - 1) * 512
+        end = start + n_blocks * 512
+        if n_blocks < 1 or end > size:
+            raise format_error(path, f"the parameter section ({n_blocks} blocks at block {first_block}) runs past "
+                                     f"the {size}-byte file")
+        f.seek(start)
+        params = f.read(n_blocks * 512)
+    big = phead[3] == 86  # 84 Intel, 85 DEC (little-endian words), 86 MIPS (big-endian)
+    order = ">" if big else "<"
+    scale = _walk_parameters(path, params, order, dec=phead[3] == 85)
+    words = struct.unpack(order + "256H", head)
     n_points, n_analog, first, last, data_start = words[1], words[2], words[3], words[4], words[8]
+    if data_start and data_start < first_block + n_blocks:
+        raise format_error(path, f"the data section (block {data_start}) starts inside the parameter section "
+                                 f"(blocks {first_block}..{first_block + n_blocks - 1})")
     if last == 0xFFFF or data_start == 0:  # frame count overflows the 16-bit header field: nothing to check
         return
+    if last < first:
+        raise format_error(path, f"the header's last frame {last} is before its first {first}")
     n_frames = last - first + 1
-    try:
-        is_float = float(np.asarray(scale, dtype=np.float64).ravel()[0]) < 0
-    except (TypeError, ValueError, IndexError):
-        is_float = True
-    word = 4 if is_float else 2
+    word = 4 if scale is None or scale < 0 else 2
     need = (data_start - 1) * 512 + n_frames * (4 * n_points + n_analog) * word
-    size = os.path.getsize(path)
     if size < need:
         raise format_error(path, f"truncated: the header promises {n_frames} frames of {n_points} markers "
                                  f"({need} bytes) but the file has {size} bytes")
+
+
+def _walk_parameters(path: str, params: bytes, order: str, dec: bool = False):
+    """Walk the parameter entries of a C3D parameter section (`params`, its 4-byte header first); each entry
+    must lie inside the section and its offset advance. Returns POINT:SCALE (None when absent)."""
+    import struct
+    pos, n = 4, len(params)
+    groups, scale = {}, None
+    for _ in range(_MAX_PARAMETERS):
+        if pos + 2 > n:
+            raise format_error(path, f"parameter entry at byte {pos} of the section runs past its end")
+        nchars = abs(struct.unpack_from("b", params, pos)[0])
+        gid = struct.unpack_from("b", params, pos + 1)[0]
+        if nchars == 0:
+            return scale
+        name_end = pos + 2 + nchars
+        if name_end + 2 > n:
+            raise format_error(path, f"parameter entry at byte {pos} of the section runs past its end")
+        name = params[pos + 2:name_end].decode("latin-1").strip().upper()
+        (offset,) = struct.unpack_from(order + "h", params, name_end)
+        nxt = name_end + offset if offset else n
+        if offset < 0 or (offset and nxt <= name_end) or nxt > n:
+            raise format_error(path, f"parameter '{name}': its link to the next entry ({offset}) points outside "
+                                     "the parameter section")
+        body = name_end + 2
+        if gid < 0:
+            groups[-gid] = name
+            desc = body
+        else:
+            if body + 2 > nxt:
+                raise format_error(path, f"parameter '{name}' is cut short")
+            kind = struct.unpack_from("b", params, body)[0]
+            ndims = params[body + 1]
+            if kind not in (-1, 1, 2, 4) or ndims > 7 or body + 2 + ndims > nxt:
+                raise format_error(path, f"parameter '{name}': type {kind} with {ndims} dimensions is invalid")
+            count = 1
+            for d in params[body + 2:body + 2 + ndims]:
+                count *= d
+            data = body + 2 + ndims
+            desc = data + count * abs(kind)
+            if desc > nxt:
+                raise format_error(path, f"parameter '{name}' holds {count} values of {abs(kind)} bytes, more "
+                                         "than its entry")
+            if groups.get(gid) == "POINT" and name == "SCALE" and kind == 4 and count >= 1:
+                if dec:  # DEC F-float: the sign is the top bit of the second byte (only the sign is used)
+                    scale = -1.0 if params[data + 1] & 0x80 else 1.0
+                else:
+                    (scale,) = struct.unpack_from(order + "f", params, data)
+        if desc >= nxt or desc + 1 + params[desc] > nxt:  # the description: a length byte, then the text
+            raise format_error(path, f"parameter '{name}': its description runs past its entry")
+        if not offset:
+            return scale
+        pos = nxt
+    raise format_error(path, f"more than {_MAX_PARAMETERS} parameters")
 
 
 def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None, missing: str = "error",
@@ -91,8 +166,9 @@ def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None,
     path = fspath(path)
     if missing not in ("error", "interpolate"):
         raise InvalidArgumentError(f"missing must be 'error' or 'interpolate', got {missing!r}")
-    require_file(path)
+    size = require_file(path)
     ezc3d = _ezc3d()
+    _check_structure(path, size)
     try:
         c = ezc3d.c3d(path, extract_forceplat_data=False)
     except Exception as e:
@@ -102,7 +178,6 @@ def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None,
         pts = np.asarray(c["data"]["points"], dtype=np.float64)
     except (KeyError, TypeError):
         raise format_error(path, "C3D file has no POINT group / point data") from None
-    _check_length(path, _param(point, "SCALE"))
     if pts.ndim != 3 or pts.shape[0] < 3:
         raise format_error(path, f"point data has shape {pts.shape}, expected (4, markers, frames)")
     n_markers, n_frames = pts.shape[1], pts.shape[2]
@@ -187,6 +262,7 @@ def save_c3d(seq: Sequence, path) -> None:
 def _verify_written(path: str, n_markers: int, n_frames: int) -> None:
     """The read-back of a C3D file save_c3d wrote (ezc3d's write does not report a full disk): the header
     names the C3D format and the markers and frames written, and the file holds all the data it promises."""
+    import os
     import struct
     with open(path, "rb") as f:
         head = f.read(512)
@@ -197,4 +273,4 @@ def _verify_written(path: str, n_markers: int, n_frames: int) -> None:
     if words[1] != n_markers or (n_frames < 0xFFFF and last - first + 1 != n_frames):
         raise format_error(path, f"the header has {words[1]} markers and {last - first + 1} frames, "
                                  f"{n_markers} and {n_frames} were written")
-    _check_length(path, -1.0)  # float storage (POINT:SCALE < 0)
+    _check_structure(path, os.path.getsize(path))
