@@ -316,3 +316,53 @@ def test_cli_keeps_the_takes_units(tmp_path, command):
         s.learn(max_iter=10, ard=False).save(tmp_path / "s.cgp")
         assert main(["transfer", str(tmp_path / "s.cgp"), str(tmp_path / "take.npz"), "-o", str(out), "-q"]) == 0
     assert cgp.load_sequence(out).units == "cm"
+
+
+# ------------------------------------------------------------------ the CLI: one line, exit 1 (items 8, 9)
+
+@pytest.mark.parametrize("case", ["deep_drags", "deep_constraints", "deep_layout", "bad_crc_edits", "huge_csv_cell",
+                                  "fifo_sequence", "dev_zero_style", "nul_in_output"])
+def test_cli_hostile_inputs_give_one_line(tmp_path, capsys, case):
+    import zipfile
+    from cgp.cli import main
+    sample = cgp.sample.sequence(seed=0, frames=30)
+    take = tmp_path / "take.npz"
+    sample.save(take)
+    drags = tmp_path / "drags.json"
+    drags.write_text('{"5": {"brow_inner_L": [0, 1, 0]}}')
+    out = str(tmp_path / "out.npz")
+    deep = "[" * 200_000 + "]" * 200_000
+    if case == "deep_drags":
+        drags.write_text('{"drags": ' + deep + "}")
+        argv, match = ["edit", str(take), "--edits", str(drags), "-o", out], "nested 200001 levels deep"
+    elif case == "deep_constraints":
+        (tmp_path / "c.json").write_text(deep)
+        argv = ["edit", str(take), "--edits", str(drags), "--constraints", str(tmp_path / "c.json"), "-o", out]
+        match = "nested"
+    elif case == "deep_layout":
+        (tmp_path / "l.json").write_text(deep)
+        argv, match = ["convert", str(take), out, "--layout", str(tmp_path / "l.json")], "nested"
+    elif case == "bad_crc_edits":
+        e = tmp_path / "e.edits.npz"
+        fm.save_edits(e, {4: sample.markers[4] + 0.5}, sample.layout)
+        data = bytearray(e.read_bytes())
+        with zipfile.ZipFile(e) as z:
+            info = z.getinfo("markers.npy")
+        data[info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size - 1] ^= 0xFF
+        e.write_bytes(bytes(data))
+        argv, match = ["edit", str(take), "--edits", str(e), "-o", out], "Bad CRC-32"
+    elif case == "huge_csv_cell":
+        c = tmp_path / "m.csv"
+        c.write_text("# fps: 30\nframe,a_x,a_y,a_z\n0,\"" + "7" * 300_000 + "\",2,3\n")
+        argv, match = ["info", str(c)], "field larger than field limit"
+    elif case == "fifo_sequence":
+        os.mkfifo(tmp_path / "p.npz")
+        argv, match = ["info", str(tmp_path / "p.npz")], "not a regular file (a FIFO)"
+    elif case == "dev_zero_style":
+        (tmp_path / "z.cgp").symlink_to("/dev/zero")
+        argv, match = ["info", str(tmp_path / "z.cgp")], "not a regular file (a device)"
+    else:
+        argv, match = ["convert", str(take), str(tmp_path / "victim") + "\0.npz"], "NUL byte"
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err, err

@@ -20,6 +20,9 @@ pytest.importorskip("websockets", reason="the test client needs websockets")
 
 from cgp.studio.protocol import unpack  # noqa: E402
 
+# the pages are opened without a `with` block (they outlive the helper that opens them)
+pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used as a context manager:DeprecationWarning")
+
 SERVER = textwrap.dedent("""
     import sys, time, pathlib
     from cgp.studio.session import StudioSession
@@ -75,9 +78,8 @@ def _wait(cond, seconds=10.0):
 
 
 def _open_page(studio):
-    from websockets.sync.client import ClientConnection, connect
+    from websockets.sync.client import connect
     ws = connect(f"ws://127.0.0.1:{studio['port']}/ws", origin=studio["url"], open_timeout=30)
-    assert isinstance(ws, ClientConnection)
     ws.send(json.dumps({"id": 1, "op": "state"}))
     header, _ = unpack(ws.recv(timeout=60))
     assert header["id"] == 1
