@@ -42,12 +42,11 @@ class DemoSummary:
 
 
 def _write_png(path: str, image: np.ndarray) -> None:
-    """PNG through a temporary file and a rename, like every other output."""
-    import os
+    """PNG through a temporary file, checked and renamed, like every other output."""
     from PIL import Image
-    tmp = f"{path}.tmp.png"
-    Image.fromarray(image).save(tmp)
-    os.replace(tmp, path)
+    from .formats._io import atomic_path, verify_png
+    with atomic_path(path, verify=verify_png) as tmp:
+        Image.fromarray(image).save(tmp, format="PNG")
 
 
 def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, render: bool = True) -> DemoSummary:

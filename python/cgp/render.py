@@ -36,7 +36,7 @@ from typing import Callable, Optional, Sequence as _Seq, Tuple
 import numpy as np
 
 from .errors import CancelledError, Error, InvalidArgumentError, NonFiniteError
-from .formats._io import publish
+from .formats._io import check_written, publish, verify_mp4, verify_png
 from .layout import REGIONS
 
 __all__ = ["HeadlessGLError", "Renderer", "render_frames", "side_by_side", "region_colors", "REGION_COLORS"]
@@ -892,9 +892,12 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
         if is_mp4:
             writer.close()
             writer = None
+            check_written(tmp_mp4, out, verify_mp4)
             publish(tmp_mp4, out)
             tmp_mp4 = None
             return [out]
+        for tmp, path in zip(written_tmp, png_paths):
+            check_written(tmp, path, verify_png)
         for tmp, path in zip(written_tmp, png_paths):
             publish(tmp, path)
         written_tmp = []

@@ -366,3 +366,22 @@ def test_cli_hostile_inputs_give_one_line(tmp_path, capsys, case):
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and match in err, err
+
+
+def test_png_and_mp4_read_back_checks(tmp_path):
+    """render and the demo check their PNG / MP4 outputs the same way before the rename."""
+    from PIL import Image
+    from cgp.formats._io import check_written, verify_mp4, verify_png
+    p = tmp_path / "a.png"
+    Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(p)
+    verify_png(str(p))
+    cut = tmp_path / "cut.png"
+    cut.write_bytes(p.read_bytes()[:-12])
+    with pytest.raises(FileError, match="out.png: cannot write: .*not a complete PNG"):
+        check_written(str(cut), str(tmp_path / "out.png"), verify_png)
+    mp4 = tmp_path / "a.mp4"
+    mp4.write_bytes(b"\0\0\0\x18ftypisom" + bytes(100))
+    with pytest.raises(FileError, match="not a complete MP4"):
+        check_written(str(mp4), str(tmp_path / "o.mp4"), verify_mp4)
+    mp4.write_bytes(b"\0\0\0\x18ftypisom" + bytes(100) + b"\0\0\0\x08moov")
+    check_written(str(mp4), str(tmp_path / "o.mp4"), verify_mp4)

@@ -171,6 +171,30 @@ def atomic_open(path: str, mode: str = "w", verify=None, **kwargs):
         check_written(tmp, path, size=written)
 
 
+def verify_png(tmp: str) -> None:
+    """The read-back check of a written PNG: the signature first and the IEND chunk last."""
+    with open(tmp, "rb") as f:
+        head = f.read(8)
+        f.seek(max(0, os.path.getsize(tmp) - 12))
+        tail = f.read(12)
+    if head != b"\x89PNG\r\n\x1a\n" or tail[4:8] != b"IEND":
+        raise FileFormatError("not a complete PNG (signature or IEND chunk missing)")
+
+
+def verify_mp4(tmp: str) -> None:
+    """The read-back check of a written MP4: it starts with an ftyp box and holds a moov box (the index)."""
+    with open(tmp, "rb") as f:
+        head = f.read(12)
+        data = f.read(1 << 20) if os.path.getsize(tmp) <= (1 << 20) + 12 else None
+        if data is None:
+            f.seek(-(1 << 20), os.SEEK_END)
+            data = f.read()
+            f.seek(12)
+            data = f.read(1 << 16) + data
+    if head[4:8] != b"ftyp" or b"moov" not in data:
+        raise FileFormatError("not a complete MP4 (ftyp or moov box missing)")
+
+
 def verify_npz(tmp: str) -> None:
     """The read-back check of a written .npz: its zip directory lists at least one .npy member."""
     import zipfile
