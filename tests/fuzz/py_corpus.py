@@ -13,7 +13,8 @@ The seed files are written by libcgp's own writers (and pygltflib / ezc3d throug
 sample; mutations are byte-level (bit flips, interesting bytes, truncation, insertion, duplication, deletion),
 text-level for the text formats (numbers replaced by huge, NaN, negative or malformed values, lines dropped
 or repeated, deep nesting, giant cells) and structure-level for the containers (npz members re-zipped with a
-mutated array so the CRC is right; .glb JSON fields replaced with hostile values, the binary chunk kept).
+mutated array so the CRC is right; libcgp's .cgp / .cgpr containers with their CRC-32 recomputed; .glb JSON
+fields replaced with hostile values, the binary chunk kept).
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def child_main(base_json: str) -> None:
         fn = targets[job["kind"]][job["target"]]
         try:
             res = fn(job["path"])
-            answer = {"status": "ok", "detail": str(res) if res else ""}
+            answer = {"status": "refused" if res == "exit 1" else "ok", "detail": str(res) if res else ""}
         except cgp.errors.Error as e:
             answer = {"status": "refused", "detail": f"{type(e).__name__}: {str(e)[:200]}"}
         except BaseException as e:  # noqa: BLE001 - what the harness is looking for
@@ -316,6 +317,19 @@ def mutate_glb(data: bytes, rnd: random.Random) -> bytes:
     return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
 
 
+CONTAINER_KINDS = {"style.cgp", "model.cgpr"}
+
+
+def mutate_container(data: bytes, rnd: random.Random) -> bytes:
+    """libcgp's container ("CGPF" ... u32 CRC-32 of everything before it, libcgp/src/serial.h): the body
+    mutated and, most of the time, the CRC recomputed so the mutation reaches the section parsers."""
+    import zlib
+    if len(data) < 8 or rnd.random() < 0.2:
+        return mutate_bytes(data, rnd)
+    body = mutate_bytes(data[:-4], rnd)
+    return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
+
+
 def mutate(kind: str, data: bytes, rnd: random.Random) -> bytes:
     try:  # a structure-level mutation needs a parseable input (an earlier mutation may have broken it)
         if kind in NPZ_KINDS:
@@ -326,6 +340,8 @@ def mutate(kind: str, data: bytes, rnd: random.Random) -> bytes:
         return mutate_bytes(data, rnd)
     if kind in TEXT_KINDS:
         return mutate_text(data, rnd, kind)
+    if kind in CONTAINER_KINDS:
+        return mutate_container(data, rnd)
     return mutate_bytes(data, rnd)
 
 
@@ -389,6 +405,8 @@ def main(argv=None) -> int:
     if args.child:
         child_main(args.child)
         return 0
+    import warnings
+    warnings.simplefilter("ignore")  # the mutations' own casts (NaN to int, complex to real)
     t_start = time.monotonic()
     out = os.path.abspath(args.out)
     shutil.rmtree(out, ignore_errors=True)
@@ -412,6 +430,7 @@ def main(argv=None) -> int:
     setup = time.monotonic() - t_start
     deadline = time.monotonic() + args.seconds
     i = 0
+    per_kind = {}
     while time.monotonic() < deadline:
         kind = kinds[i % len(kinds)]
         t = rnd.randrange(_target_count(kind))
@@ -425,6 +444,8 @@ def main(argv=None) -> int:
         r = child.run({"kind": kind, "target": t, "path": path})
         counts["tried"] += 1
         n_targets[(kind, t)] = n_targets.get((kind, t), 0) + 1
+        per_kind.setdefault(kind, {"ok": 0, "refused": 0, "failed": 0})
+        per_kind[kind][r["status"] if r["status"] in ("ok", "refused") else "failed"] += 1
         if r["status"] in ("ok", "refused"):
             counts[r["status"]] += 1
             os.unlink(path)
@@ -436,6 +457,8 @@ def main(argv=None) -> int:
     print(f"py_corpus: {counts['tried']} mutated files through {len(n_targets)} loader/CLI targets in "
           f"{args.seconds:g} s (+{setup:.1f} s seeds): {counts['ok']} read, {counts['refused']} refused with a "
           f"cgp error, {len(failures)} failures (seed {args.seed})")
+    print("  " + ", ".join(f"{k} {v['ok']}/{v['refused']}/{v['failed']}" for k, v in sorted(per_kind.items()))
+          + "  (read/refused/failed)")
     for kind, t, path, r in failures[:20]:
         print(f"  FAIL {r['status']}: {kind} target {t}: {r['detail']}\n    input: {path}")
         if r.get("traceback"):
