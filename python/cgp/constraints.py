@@ -441,7 +441,7 @@ def constraints_from_json(text: str) -> list[Constraint]:
         if not isinstance(d, dict):
             raise InvalidArgumentError(f"{where}: expected an object")
         t = d.get("type")
-        if t not in _SCHEMA:
+        if not isinstance(t, str) or t not in _SCHEMA:
             raise InvalidArgumentError(f"{where}.type: unknown constraint type {t!r} (known: {sorted(_SCHEMA)})")
         required, optional = _SCHEMA[t]
         for f in required:

@@ -165,7 +165,12 @@ class MarkerLayout:
             d = _json.loads(text)
         except json.JSONDecodeError as e:
             raise InvalidArgumentError(f"layout JSON is malformed: {e}") from None
-        return cls.from_dict(d)
+        try:
+            return cls.from_dict(d)
+        except InvalidArgumentError:
+            raise
+        except (TypeError, ValueError, AttributeError) as e:  # a field of the wrong JSON type
+            raise InvalidArgumentError(f"layout JSON: {e}") from None
 
     def with_regions(self, regions: Sequence[str] | Mapping[str, str]) -> "MarkerLayout":
         """A copy with regions assigned: a sequence (one per marker) or a mapping marker name -> region."""

@@ -12,7 +12,7 @@ target that failed, for a regression test. `make test` runs it for a short fixed
 The seed files are written by libcgp's own writers (and pygltflib / ezc3d through them) on the built-in
 sample; mutations are byte-level (bit flips, interesting bytes, truncation, insertion, duplication, deletion),
 text-level for the text formats (numbers replaced by huge, NaN, negative or malformed values, lines dropped
-or repeated, deep nesting, giant cells) and structure-level for the containers (npz members re-zipped with a
+or repeated, deep nesting, giant cells; JSON leaves replaced or dropped) and structure-level for the containers (npz members re-zipped with a
 mutated array so the CRC is right; libcgp's .cgp / .cgpr containers with their CRC-32 recomputed; .glb JSON
 fields replaced with hostile values, the binary chunk kept).
 """
@@ -164,7 +164,7 @@ def make_seeds(folder: str) -> dict:
     with open(p("constraints.json"), "w") as f:
         f.write(cgp.constraints_to_json([cgp.KeepSpeech(), cgp.Timeline(0, 12, ease=2)]))
     with open(p("drags.json"), "w") as f:
-        json.dump({"follow": "region", "drags": {"3": {"brow_inner_L": [0, 2, 0]}, "15": {"jaw": [0, -1, 0]}}},
+        json.dump({"follow": "region", "drags": {"3": {"brow_inner_L": [0, 2, 0]}, "15": {"mouth_corner_L": [0, -1, 0]}}},
                   f)
     base = {"npz": paths["sequence.npz"], "csv": paths["markers.csv"], "drags": paths["drags.json"]}
     return paths, base
@@ -330,12 +330,43 @@ def mutate_container(data: bytes, rnd: random.Random) -> bytes:
     return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
 
 
+def mutate_json(data: bytes, rnd: random.Random) -> bytes:
+    """A parsed JSON document with a leaf replaced by a hostile value, or a key or list item dropped."""
+    doc = json.loads(data)
+    slots = []
+
+    def walk(node):
+        items = list(node.items()) if isinstance(node, dict) else list(enumerate(node)) \
+            if isinstance(node, list) else []
+        for k, v in items:
+            slots.append((node, k))
+            walk(v)
+    walk(doc)
+    for _ in range(rnd.randint(1, 2)):
+        if not slots:
+            break
+        node, k = rnd.choice(slots)
+        if rnd.random() < 0.25:
+            with_key = node if isinstance(node, dict) else None
+            if with_key is not None and k in with_key:
+                del with_key[k]
+            elif isinstance(node, list) and k < len(node):
+                del node[k]
+            slots = []
+            walk(doc)
+        elif (isinstance(node, dict) and k in node) or (isinstance(node, list) and k < len(node)):
+            node[k] = rnd.choice(HOSTILE_JSON_VALUES + (1e160, -1e300, "x" * 10, "", "brow_inner_L", "nan"))
+    return json.dumps(doc).encode()
+
+
 def mutate(kind: str, data: bytes, rnd: random.Random) -> bytes:
     try:  # a structure-level mutation needs a parseable input (an earlier mutation may have broken it)
         if kind in NPZ_KINDS:
             return mutate_npz(data, rnd)
         if kind == "anim.glb":
             return mutate_glb(data, rnd)
+        if kind.endswith(".json") and rnd.random() < 0.6:
+            return mutate_json(data, rnd)
     except Exception:  # noqa: BLE001 - fall back to bytes
         return mutate_bytes(data, rnd)
     if kind in TEXT_KINDS:

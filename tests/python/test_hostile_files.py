@@ -439,3 +439,26 @@ def test_c3d_still_reads_ezc3d_files_with_descriptions(tmp_path, rng):
     c.write(str(tmp_path / "e.c3d"))
     seq = cgp.load_sequence(tmp_path / "e.c3d")
     np.testing.assert_allclose(seq.markers, np.transpose(pts[:3], (2, 1, 0)), rtol=1e-6)
+
+
+# ------------------------------------------------------------------ JSON of the wrong types (found by tests/fuzz/py_corpus.py)
+
+@pytest.mark.parametrize("field,value", [("regions", True), ("names", 7), ("roles", [1, 2]), ("roles", {"jaw": [1]}),
+                                         ("stabilizers", 3)])
+def test_layout_json_fields_of_the_wrong_type(tmp_path, field, value):
+    d = cgp.MarkerLayout.default().to_dict()
+    d[field] = value
+    text = json.dumps(d)
+    with pytest.raises(InvalidArgumentError, match="layout"):
+        cgp.MarkerLayout.from_json(text)
+    p = tmp_path / "layout.json"
+    p.write_text(text)
+    with pytest.raises(FileFormatError, match="layout.json"):
+        fm.with_layout(cgp.sample.sequence(seed=0, frames=5), p)
+
+
+@pytest.mark.parametrize("type_value", [{"a": 1}, ["KeepSpeech"], 3, None])
+def test_constraints_json_type_of_the_wrong_kind(type_value):
+    doc = {"format": "cgp.constraints", "version": 1, "constraints": [{"type": type_value}]}
+    with pytest.raises(InvalidArgumentError, match=r"constraints\[0\].type: unknown constraint type"):
+        cgp.constraints_from_json(json.dumps(doc))
