@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._arrays import check_finite, float_array, positive_number
+from ._arrays import check_finite, check_magnitude, float_array, positive_number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
 
 def _float_array(value, name: str, ndim: int) -> np.ndarray:
-    return check_finite(float_array(value, name, ndim), name)
+    """Finite, and small enough that squared distances stay finite (check_magnitude: the GP, the solver and
+    the region model square coordinates; a take of 1e160 would overflow them to Inf)."""
+    return check_magnitude(check_finite(float_array(value, name, ndim), name), name)
 
 
 class Sequence:

@@ -222,9 +222,9 @@ def test_gp_fit_on_overflowing_inputs_returns():
             print("refused:", e)
         """)
     try:
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=10)
     except subprocess.TimeoutExpired:
-        pytest.fail("cgp_gp_fit did not return within 20 s on inputs of magnitude 1e160")
+        pytest.fail("cgp_gp_fit did not return within 10 s on inputs of magnitude 1e160")
     assert r.returncode == 0 and "refused:" in r.stdout, r.stdout + r.stderr
 
 
@@ -385,3 +385,15 @@ def test_png_and_mp4_read_back_checks(tmp_path):
         check_written(str(mp4), str(tmp_path / "o.mp4"), verify_mp4)
     mp4.write_bytes(b"\0\0\0\x18ftypisom" + bytes(100) + b"\0\0\0\x08moov")
     check_written(str(mp4), str(tmp_path / "o.mp4"), verify_mp4)
+
+
+def test_sequences_of_overflowing_magnitude_refused(tmp_path, rng):
+    """A take of 1e160 would reach the GP fit (item 3) through `cgp edit` or `cgp recommend`: refused when
+    the Sequence is made, so from every file format."""
+    seq = _seq(rng)
+    with pytest.raises(InvalidArgumentError, match=r"markers\[0, 0, 0\] = .* is too large"):
+        cgp.Sequence(np.full_like(seq.markers, 1e160), seq.layout, 30.0)
+    np.savez(tmp_path / "big.npz", format=np.array("cgp.sequence"), version=np.array(1), markers=seq.markers * 1e160,
+             layout=np.array(seq.layout.to_json()), fps=np.array(30.0), units=np.array("mm"), neutral=np.array(0))
+    with pytest.raises(cgp.errors.FileFormatError, match="big.npz: .*too large"):
+        cgp.load_sequence(tmp_path / "big.npz")
