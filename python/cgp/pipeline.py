@@ -243,7 +243,8 @@ class EditSession:
         """The mesh of frame f with `markers` (None without a mesh); NonFiniteError when the deformation
         overflows the mesh dtype (e.g. float32 past 3.4e38)."""
         from .errors import NonFiniteError
-        mesh = self._meshes(markers[None], np.array([f]))
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as an error
+            mesh = self._meshes(markers[None], np.array([f]))
         if mesh is None:
             return None
         if not np.all(np.isfinite(mesh)):
