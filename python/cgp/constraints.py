@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import json
 import warnings
+
+from . import _json
 import math
 import numbers
 from typing import Any, Iterable, Sequence
@@ -442,7 +444,7 @@ def constraints_from_json(text: str) -> list[Constraint]:
     if not isinstance(text, (str, bytes)):
         raise TypeError(f"text must be a JSON string, got {type(text).__name__}")
     try:
-        doc = json.loads(text)
+        doc = _json.loads(text)
     except json.JSONDecodeError as e:
         raise InvalidArgumentError(f"constraints JSON is malformed: {e}") from None
     if not isinstance(doc, dict):
@@ -463,7 +465,7 @@ def constraints_from_json(text: str) -> list[Constraint]:
         if not isinstance(d, dict):
             raise InvalidArgumentError(f"{where}: expected an object")
         t = d.get("type")
-        if t not in _SCHEMA:
+        if not isinstance(t, str) or t not in _SCHEMA:
             raise InvalidArgumentError(f"{where}.type: unknown constraint type {t!r} (known: {sorted(_SCHEMA)})")
         required, optional = _SCHEMA[t]
         for f in required:

@@ -7,6 +7,8 @@ along +z with +y up, as in the ICT data).
 from __future__ import annotations
 
 import json
+
+from . import _json
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -160,10 +162,15 @@ class MarkerLayout:
     @classmethod
     def from_json(cls, text: str) -> "MarkerLayout":
         try:
-            d = json.loads(text)
+            d = _json.loads(text)
         except json.JSONDecodeError as e:
             raise InvalidArgumentError(f"layout JSON is malformed: {e}") from None
-        return cls.from_dict(d)
+        try:
+            return cls.from_dict(d)
+        except InvalidArgumentError:
+            raise
+        except (TypeError, ValueError, AttributeError) as e:  # a field of the wrong JSON type
+            raise InvalidArgumentError(f"layout JSON: {e}") from None
 
     def with_regions(self, regions: Sequence[str] | Mapping[str, str]) -> "MarkerLayout":
         """A copy with regions assigned: a sequence (one per marker) or a mapping marker name -> region."""
