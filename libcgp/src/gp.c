@@ -23,6 +23,9 @@
 /* sigma^2 / L^2: with L the face size (~50 mm on a human face, the editing session's scale) this is the
  * 0.01 mm^2 the paper's setting and every measurement before unit-free constants used. */
 #define GP_DEFAULT_NOISE_REL 4e-6
+/* Data lengths whose squares (the variances, with the 1e8 headroom of the theta2 bound) stay in the double range */
+#define GP_MIN_LENGTH_SCALE 1e-140
+#define GP_MAX_LENGTH_SCALE 1e140
 #define GP_MAX_NONFINITE_EVALS 8 /* fit: consecutive non-finite likelihoods before a run is stopped */
 
 struct cgp_gp {
@@ -890,6 +893,10 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
 
     /* Step 1: divide every length by L (theta: length-scales by L, variances by L^2). */
     const double L = fit_length_scale(gp, n, d_in, S, d_out, T), L2 = L * L;
+    if (!(L >= GP_MIN_LENGTH_SCALE && L <= GP_MAX_LENGTH_SCALE))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "S, T: their length scale %g is outside [%g, %g]: the fitted variances (~L^2) would leave the "
+                        "double range; express the data in another unit", L, GP_MIN_LENGTH_SCALE, GP_MAX_LENGTH_SCALE);
     const size_t nl = gp->opts.ard ? d_in : 1;
     const cgp_allocator *al = &gp->alloc;
     double *Sn = cgp_alloc_array(al, n * d_in, sizeof(double));

@@ -20,15 +20,14 @@ with side "left" or "right" (the subject's own).
 from __future__ import annotations
 
 import json
-import warnings
-
-from . import _json
 import math
 import numbers
+import warnings
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from . import _json
 from ._arrays import check_finite, float_array
 from .errors import InvalidArgumentError, NonFiniteError
 

@@ -702,7 +702,7 @@ TEST(test_scale_equivariance) {
     double S[N * D], T[N * D], X[P * D];
     make_data(N, D, D, S, T);
     for (int i = 0; i < P * D; ++i) X[i] = 1.1 * test_normal(&seed_);
-    const double scales[] = {1e-3, 1e-2, 1.0 / 25.4, 1e3, 1e150};
+    const double scales[] = {1e-3, 1e-2, 1.0 / 25.4, 1e3, 1e100};
     for (int ard = 0; ard < 2; ++ard) {
         cgp_gp_opts o = cgp_gp_opts_default();
         o.ard = ard;
@@ -737,6 +737,18 @@ TEST(test_scale_equivariance) {
         }
         cgp_gp_destroy(ref);
     }
+    /* lengths whose squares leave the double range are refused, promptly, with the range in the message */
+    double Sb[N * D], Tb[N * D];
+    for (int i = 0; i < N * D; ++i) { Sb[i] = S[i] * 1e160; Tb[i] = T[i] * 1e160; }
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    cgp_gp_opts o = cgp_gp_opts_default();
+    cgp_gp_destroy(gp);
+    gp = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, Sb, D, Tb, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "length scale") != NULL && !cgp_gp_is_fitted(gp));
+    cgp_gp_destroy(gp);
 }
 
 /* A GP section of version 1 (before unit-free constants: no length scales) still reads, with a length scale of

@@ -208,9 +208,9 @@ def test_cgp_edit_with_huge_edits_file_fails_fast(tmp_path):
     assert r.stderr.count("\n") == 1 and "magnitude" in r.stderr
 
 
-@pytest.mark.xfail(strict=False, reason="gp.c fix pending in main (issue 21 item 3: the fit loops on "
-                                        "inputs whose squares overflow)")
 def test_gp_fit_on_overflowing_inputs_returns():
+    """Issue 21 item 3: the fit used to spin forever on inputs whose squares overflow; it now runs on data
+    divided by its length scale, and refuses (promptly) only lengths whose variances leave the double range."""
     code = textwrap.dedent("""
         import numpy as np, cgp
         rng = np.random.default_rng(0)
