@@ -1134,6 +1134,10 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     /* y*: the held features at their reference (x, or x + offset), the rest from the solve */
     for (size_t j = 0; j < d; ++j) y[j] = w->ref[j];
     for (int k = 0; k < nf; ++k) y[w->free_idx[k]] = z[k];
+    for (size_t j = 0; j < d; ++j) /* an overflow inside the iterations must not pass as a result */
+        if (!isfinite(y[j]))
+            return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "solver: frame %lld: the solve left feature %zu non-finite "
+                            "(inputs too large for the weights?)", (long long)frame, j);
     /* report */
     rep->iterations = iters;
     rep->rounds = rounds;
