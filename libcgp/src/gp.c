@@ -20,9 +20,9 @@
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
 #define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
-/* sigma^2 / L^2: with L the face size (~50 mm on a human face, the editing session's scale) this is the
+/* sigma^2 / L^2: with L the face size (63 mm on the ICT and facecap faces in mm, the editing session's scale) this is the
  * 0.01 mm^2 the paper's setting and every measurement before unit-free constants used. */
-#define GP_DEFAULT_NOISE_REL 4e-6
+#define GP_DEFAULT_NOISE_REL 2.5e-6
 /* Data lengths whose squares (the variances, with the 1e8 headroom of the theta2 bound) stay in the double range */
 #define GP_MIN_LENGTH_SCALE 1e-140
 #define GP_MAX_LENGTH_SCALE 1e140

@@ -34,9 +34,9 @@ cgp_solver_opts cgp_solver_opts_default(void) {
     opts.max_rounds = 8;
     opts.max_iterations = 200;
     opts.length_scale = 0.0;
-    opts.marker_tolerance = 2e-4;  /* x L: 0.01 mm on a 50 mm face */
+    opts.marker_tolerance = 1.6e-4;  /* x L: 0.01 mm on a 63 mm face, as before in mm */
     opts.relative_tolerance = 1e-4;
-    opts.feature_tolerance = 2e-10; /* x L */
+    opts.feature_tolerance = 1.6e-10; /* x L */
     opts.exact_fixing = 1;
     opts.closed_form_linear = 1;
     opts.precondition = 1;

@@ -32,8 +32,8 @@ class GaussianProcess:
 
     Parameters
     ----------
-    noise : sigma^2 / L^2, the noise variance relative to the length scale L (default 4e-6: 0.01 mm^2, the
-        paper's, on a face of L = 50 mm); the start value when ``learn_noise``. The fitted sigma^2 in data units
+    noise : sigma^2 / L^2, the noise variance relative to the length scale L (default 2.5e-6: 0.01 mm^2, the
+        paper's, on a face of L = 63 mm); the start value when ``learn_noise``. The fitted sigma^2 in data units
         is the fitted model's ``gp.noise``.
     length_scale : L, the data's length unit. None (default): taken from the training inputs (the RMS distance
         of the rows of S from their mean); ``EditSession`` passes the face size of its region model. The fit

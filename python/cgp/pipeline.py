@@ -274,7 +274,7 @@ class EditSession:
         ones; the leave-one-out error picked the better of the two in those cases.
 
         Units: the GP's noise (relative, see GaussianProcess) and the augment threshold (default None:
-        1e-3 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
+        8e-4 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
         the same edit learnt in mm, cm, m or inches gives the same result in its unit."""
         from .gp import GaussianProcess
         from .style import StyleModel

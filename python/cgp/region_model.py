@@ -104,8 +104,9 @@ def speech_scores(features: np.ndarray, feature_regions: np.ndarray, eligible_re
 
 
 #: Residual above which an edited frame adds a basis direction, relative to the model's length scale (the
-#: face size): 1e-3, i.e. 0.05 mm on a 50 mm face, the absolute value measured good in millimetres before.
-AUGMENT_THRESHOLD_REL = 1e-3
+#: face size): 8e-4, i.e. 0.05 mm on a 63 mm face (the ICT and facecap faces of bench/quality), the absolute value
+#: measured good in millimetres before.
+AUGMENT_THRESHOLD_REL = 8e-4
 
 class RegionModel:
     """A fitted region-based PCA + ICA model. Make one with `RegionModel.fit` or `RegionModel.load`.
@@ -269,7 +270,7 @@ class RegionModel:
 
         Per region, the frames' residual outside the current basis is decomposed into principal directions and
         every direction along which some frame's residual exceeds `threshold` (data units; default None:
-        AUGMENT_THRESHOLD_REL x length_scale, 0.05 mm on a 50 mm face; for one frame, the
+        AUGMENT_THRESHOLD_REL x length_scale, 0.05 mm on a 63 mm face; for one frame, the
         residual's norm) becomes a new unit-norm component appended at the end of that region's block, labelled "expression". Existing
         features keep their exact meaning (their encode/decode is unchanged), so a GP trained on old features
         can be refit after re-encoding; only the indices of later regions shift (see `slices`).

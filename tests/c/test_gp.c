@@ -140,7 +140,7 @@ static double rel_err(double a, double b) { return fabs(a - b) / fmax(1e-300, fm
 TEST(test_defaults) {
     cgp_gp_opts o = cgp_gp_opts_default();
     CHECK(o.guard == CGP_OPTS_GUARD);
-    CHECK(o.noise == 4e-6 && o.length_scale == 0.0);
+    CHECK(o.noise == 2.5e-6 && o.length_scale == 0.0);
     CHECK(o.mean == CGP_GP_MEAN_IDENTITY);
     CHECK(o.max_iter == 100);
     CHECK(!o.ard && !o.learn_noise);
@@ -730,8 +730,9 @@ TEST(test_scale_equivariance) {
             CHECK_STATUS(cgp_gp_predict(gp, P, Xs, U, V, 1, &e), CGP_OK, e);
             for (int i = 0; i < P; ++i) {
                 for (int j = 0; j < D; ++j) CHECK(fabs(U[i * D + j] - U0[i * D + j] * sc) <= 1e-9 * sc * (1 + fabs(U0[i * D + j])));
-                /* confidence 1 - V / theta2 is unitless */
-                CHECK(fabs((1 - V[i] / ths[nl]) - (1 - V0[i] / th[nl])) <= 1e-9);
+                /* confidence 1 - V / theta2 is unitless (with ARD, a flat length-scale direction is fixed only
+                 * to the optimiser's tolerance: 1e-8) */
+                CHECK(fabs((1 - V[i] / ths[nl]) - (1 - V0[i] / th[nl])) <= (ard ? 1e-8 : 1e-9));
             }
             cgp_gp_destroy(gp);
         }

@@ -165,8 +165,8 @@ typedef enum cgp_gp_mean {
 
 typedef struct cgp_gp_opts {
     uint32_t guard;             /* CGP_OPTS_GUARD, set by cgp_gp_opts_default() */
-    double noise;               /* sigma^2 / L^2 (noise variance relative to the length scale), >= 0; default 4e-6,
-                                 * i.e. 0.01 mm^2 on a face of L = 50 mm; the start value if learn_noise */
+    double noise;               /* sigma^2 / L^2 (noise variance relative to the length scale), >= 0; default 2.5e-6,
+                                 * i.e. 0.01 mm^2 on a face of L = 63 mm; the start value if learn_noise */
     double length_scale;        /* L, the data's length unit, > 0; 0 (default): from the data (the rows of S'
                                  * RMS distance from their mean; else their RMS norm; else T's; else 1). An
                                  * editing session passes its face size (cgp_region_model_length_scale) */
@@ -339,7 +339,7 @@ CGP_API cgp_status cgp_region_model_shape(const cgp_region_model *model, size_t 
                                           size_t *n_features, cgp_error *err);
 /* The model's length scale L (data units): the RMS distance of the mean face's markers from their centroid
  * (the face size; for a one-marker or degenerate face the RMS training motion, else 1). Every length constant
- * of an editing session is relative to it (e.g. the augment threshold 1e-3 L, the GP noise, the solver's
+ * of an editing session is relative to it (e.g. the augment threshold 8e-4 L, the GP noise, the solver's
  * tolerances), so results do not depend on the unit the markers are in. It is derived from the stored means,
  * so every model file, old or new, has it. */
 CGP_API cgp_status cgp_region_model_length_scale(const cgp_region_model *model, double *length_scale,
@@ -373,7 +373,7 @@ CGP_API cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *mode
 /* Adds, per region, the directions of the given frames' residual outside the region's current basis:
  * the residuals r_t = (I - P_r P_r^T)(x_{t,r} - E_r) of the n_frames x M x 3 frames are decomposed (principal
  * directions v of sum_t r_t r_t^T) and every direction along which some frame's residual exceeds `threshold`
- * (max_t |r_t . v| > threshold, data units, >= 0, e.g. 1e-3 x cgp_region_model_length_scale as the
+ * (max_t |r_t . v| > threshold, data units, >= 0, e.g. 8e-4 x cgp_region_model_length_scale as the
  * Python layer's default; for one frame: the residual's norm) becomes a new unit-norm
  * component, orthonormal to the existing ones, appended at the end of that region's block (label expression,
  * score 0). Existing features keep their exact meaning: encode/decode of
@@ -498,9 +498,9 @@ typedef struct cgp_solver_opts {
     int max_rounds;            /* weight-update rounds (default 8), >= 1; 1 = fixed weights u_i * P */
     int max_iterations;        /* per round: LM steps or nlopt evaluations (default 200), >= 1 */
     double length_scale;       /* L, > 0; 0 (default): the face size of the decode offset (see Units above) */
-    double marker_tolerance;   /* met when |C| <= this * L (default 2e-4: 0.01 mm on a 50 mm face) */
+    double marker_tolerance;   /* met when |C| <= this * L (default 1.6e-4: 0.01 mm on a 63 mm face) */
     double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance L, this * target) (1e-4) */
-    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 2e-10) */
+    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) */
     int exact_fixing;          /* 1 (default): fix Keep / Regions features exactly when no active marker
                                   constraint depends on them, penalise them otherwise; 2 ("priority"): always
                                   fix them, marker constraints then act through the remaining features;
