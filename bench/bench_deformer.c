@@ -7,6 +7,7 @@
  * CGP_BENCH_ONLY=1|2|3: only the 2.5k, 9.4k or 40k case) */
 #define _POSIX_C_SOURCE 200809L
 #include "bench_common.h"
+#include "bench_mesh.h"
 #include "cgp/cgp.h"
 
 #include <math.h>
@@ -21,92 +22,6 @@ void sgemm_(const char *ta, const char *tb, const int *m, const int *n, const in
 void dgemm_(const char *ta, const char *tb, const int *m, const int *n, const int *k, const double *alpha,
             const double *a, const int *lda, const double *b, const int *ldb, const double *beta, double *c,
             const int *ldc, size_t, size_t);
-
-typedef struct mesh {
-    size_t n, m;
-    double *V;
-    int64_t *F;
-    char name[64];
-} mesh;
-
-static mesh grid(size_t nx, size_t ny) {
-    mesh g;
-    g.n = nx * ny;
-    g.m = 2 * (nx - 1) * (ny - 1);
-    g.V = malloc(3 * g.n * sizeof(double));
-    g.F = malloc(3 * g.m * sizeof(int64_t));
-    for (size_t j = 0; j < ny; ++j)
-        for (size_t i = 0; i < nx; ++i) {
-            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1), *v = g.V + 3 * (j * nx + i);
-            v[0] = 15 * x;
-            v[1] = 15 * y;
-            v[2] = 2.0 * sin(3 * x) * cos(2 * y);
-        }
-    size_t f = 0;
-    for (size_t j = 0; j + 1 < ny; ++j)
-        for (size_t i = 0; i + 1 < nx; ++i) {
-            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1, *F = g.F + 3 * f;
-            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
-            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
-            f += 2;
-        }
-    snprintf(g.name, sizeof g.name, "grid %zux%zu", nx, ny);
-    return g;
-}
-
-/* Minimal OBJ reader (v and triangular f lines) for the ICT face. */
-static int read_obj(const char *path, mesh *g) {
-    FILE *fp = fopen(path, "r");
-    if (!fp) return 0;
-    size_t cv = 1024, cf = 1024;
-    g->n = g->m = 0;
-    g->V = malloc(3 * cv * sizeof(double));
-    g->F = malloc(3 * cf * sizeof(int64_t));
-    char line[512];
-    while (fgets(line, sizeof line, fp)) {
-        if (line[0] == 'v' && line[1] == ' ') {
-            if (g->n == cv) g->V = realloc(g->V, 3 * (cv *= 2) * sizeof(double));
-            double *v = g->V + 3 * g->n++;
-            if (sscanf(line + 2, "%lf %lf %lf", v, v + 1, v + 2) != 3) { fclose(fp); return 0; }
-        } else if (line[0] == 'f' && line[1] == ' ') {
-            long long a[3];
-            char *p = line + 2;
-            for (int c = 0; c < 3; ++c) {
-                a[c] = strtoll(p, &p, 10);
-                while (*p && *p != ' ' && *p != '\t') ++p;
-            }
-            if (g->m == cf) g->F = realloc(g->F, 3 * (cf *= 2) * sizeof(int64_t));
-            for (int c = 0; c < 3; ++c) g->F[3 * g->m + c] = a[c] - 1;
-            g->m++;
-        }
-    }
-    fclose(fp);
-    snprintf(g->name, sizeof g->name, "ICT face");
-    return g->n > 0 && g->m > 0;
-}
-
-static int64_t *farthest(const mesh *g, size_t k) {
-    int64_t *h = malloc(k * sizeof *h);
-    double *dist = malloc(g->n * sizeof *dist);
-    h[0] = 0;
-    for (size_t v = 0; v < g->n; ++v) dist[v] = INFINITY;
-    for (size_t q = 0; q < k; ++q) {
-        if (q > 0) {
-            size_t best = 0;
-            for (size_t v = 1; v < g->n; ++v)
-                if (dist[v] > dist[best]) best = v;
-            h[q] = (int64_t)best;
-        }
-        const double *p = g->V + 3 * h[q];
-        for (size_t v = 0; v < g->n; ++v) {
-            const double *x = g->V + 3 * v;
-            double d = sqrt((x[0] - p[0]) * (x[0] - p[0]) + (x[1] - p[1]) * (x[1] - p[1]) + (x[2] - p[2]) * (x[2] - p[2]));
-            if (d < dist[v]) dist[v] = d;
-        }
-    }
-    free(dist);
-    return h;
-}
 
 static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F) {
     double *H = malloc(F * 3 * nh * sizeof(double));

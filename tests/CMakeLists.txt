@@ -22,3 +22,6 @@ set_target_properties(test_api_c99 PROPERTIES C_STANDARD 99 C_EXTENSIONS OFF)
 target_compile_options(test_api_c99 PRIVATE -Wall -Wextra -Wpedantic -Werror)
 target_link_libraries(test_api_c99 PRIVATE cgp::cgp)
 add_test(NAME test_api_c99 COMMAND test_api_c99)
+
+# Licence checks: no GPL-only CHOLMOD module referenced (or run) by libcgp.
+add_subdirectory(licence)

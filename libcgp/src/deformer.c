@@ -25,7 +25,6 @@
 
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
-#define AUTO_SIMPLICIAL_MAX 20000 /* free vertices up to which FACTOR_AUTO solves with simplicial LDL^T */
 
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
@@ -38,7 +37,7 @@ typedef struct slot {
 struct cgp_deformer {
     cgp_allocator alloc;
     size_t n, h, nf, R, npanels;
-    int mode, precision, factor_kind, supernodal_solve, nslots, avx2, avx512;
+    int mode, precision, nslots, avx2, avx512;
     int threads;
     double *V;                  /* n x 3 rest positions */
     int64_t *handles;           /* h */
@@ -533,6 +532,108 @@ static cgp_status build_laplacian(size_t n, const double *V, size_t m, const int
     return CGP_OK;
 }
 
+/* The system of the free vertices, assembled here rather than with CHOLMOD's MatrixOps (cholmod_ssmult,
+ * _scale and _submatrix are GPL-2+; see THIRD-PARTY.md): A = k_s (-L) + k_b L M^-1 L, column by column
+ * (Gustavson's sparse product; L is symmetric, so column k of L is its row k), split into A_ff (upper
+ * triangle, the factorised part) and A_fc (columns in handle order). Entry (i, j) of L M^-1 L is
+ * sum_k L(i,k) minv(k) L(k,j). Each column's pattern is that of A; rows are sorted, as CHOLMOD prefers. */
+typedef struct system_work {
+    const cholmod_sparse *L;
+    const double *minv;         /* n: 1 / mass (0 where the mass is 0) */
+    double ks, kb;
+    double *acc;                /* n, zero between columns */
+    unsigned char *mark;        /* n, zero between columns */
+    int64_t *rows;              /* n: the pattern of the current column */
+} system_work;
+
+/* Column j of A into w->acc at the rows w->rows[0..count); the caller clears them with clear_column. */
+static size_t system_column(system_work *w, size_t j) {
+    const SuiteSparse_long *Lp = w->L->p, *Li = w->L->i;
+    const double *Lx = w->L->x;
+    size_t count = 0;
+    for (SuiteSparse_long p = Lp[j]; p < Lp[j + 1]; ++p) {
+        int64_t i = Li[p];
+        if (!w->mark[i]) w->mark[i] = 1, w->rows[count++] = i;
+        w->acc[i] -= w->ks * Lx[p];
+    }
+    if (w->kb > 0)
+        for (SuiteSparse_long p = Lp[j]; p < Lp[j + 1]; ++p) {
+            int64_t k = Li[p];
+            double lkj = w->kb * w->minv[k] * Lx[p];
+            for (SuiteSparse_long q = Lp[k]; q < Lp[k + 1]; ++q) {
+                int64_t i = Li[q];
+                if (!w->mark[i]) w->mark[i] = 1, w->rows[count++] = i;
+                w->acc[i] += Lx[q] * lkj;
+            }
+        }
+    return count;
+}
+
+static void clear_column(system_work *w, size_t count) {
+    for (size_t r = 0; r < count; ++r) w->acc[w->rows[r]] = 0, w->mark[w->rows[r]] = 0;
+}
+
+/* Copies the free rows of column j (free index <= row_max) into S's column c (pass 1), or counts them (pass 0). */
+static size_t emit_column(system_work *w, size_t j, const int64_t *free_of, int64_t row_max, int fill,
+                          cholmod_sparse *S, size_t c, size_t at) {
+    size_t count = system_column(w, j);
+    if (fill) qsort(w->rows, count, sizeof *w->rows, cmp_i64); /* free_of is increasing over free vertices */
+    SuiteSparse_long *Si = fill ? S->i : NULL;
+    double *Sx = fill ? S->x : NULL;
+    for (size_t r = 0; r < count; ++r) {
+        int64_t i = w->rows[r], q = free_of[i];
+        if (q < 0 || q > row_max) continue;
+        if (fill) Si[at] = (SuiteSparse_long)q, Sx[at] = w->acc[i];
+        ++at;
+    }
+    if (fill) ((SuiteSparse_long *)S->p)[c + 1] = (SuiteSparse_long)at;
+    clear_column(w, count);
+    return at;
+}
+
+/* A_ff (nf x nf, upper triangle, stype 1) into *Affu and A_fc (nf x h) into *Afc. */
+static cgp_status assemble_system(const cholmod_sparse *Lap, const double *mass, double ks, double kb,
+                                  size_t nf, const int64_t *free_vert, const int64_t *free_of, size_t h,
+                                  const int64_t *handles, const cgp_allocator *al, cholmod_sparse **Affu,
+                                  cholmod_sparse **Afc, cholmod_common *cm, cgp_error *err) {
+    const size_t n = Lap->nrow;
+    system_work w = {Lap, NULL, ks, kb, NULL, NULL, NULL};
+    double *minv = cgp_alloc_array(al, n, sizeof *minv);
+    w.acc = cgp_calloc_array(al, n, sizeof *w.acc);
+    w.mark = cgp_calloc_array(al, n, 1);
+    w.rows = cgp_alloc_array(al, n, sizeof *w.rows);
+    cgp_status s = CGP_OK;
+    if (!minv || !w.acc || !w.mark || !w.rows) {
+        s = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (system matrix)");
+        goto out;
+    }
+    for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? 1.0 / mass[v] : 0.0;
+    w.minv = minv;
+    size_t nnz_ff = 0, nnz_fc = 0;
+    for (int fill = 0; fill < 2; ++fill) {
+        if (fill) {
+            *Affu = cholmod_l_allocate_sparse(nf, nf, nnz_ff, 1, 1, 1, CHOLMOD_REAL, cm);
+            *Afc = cholmod_l_allocate_sparse(nf, h, nnz_fc, 1, 1, 0, CHOLMOD_REAL, cm);
+            if (!*Affu || !*Afc) {
+                s = cholmod_status(cm, err, "system matrix");
+                goto out;
+            }
+        }
+        size_t at = 0;
+        for (size_t q = 0; q < nf; ++q) at = emit_column(&w, (size_t)free_vert[q], free_of, (int64_t)q, fill, *Affu, q, at);
+        nnz_ff = at;
+        at = 0;
+        for (size_t k = 0; k < h; ++k) at = emit_column(&w, (size_t)handles[k], free_of, INT64_MAX, fill, *Afc, k, at);
+        nnz_fc = at;
+    }
+out:
+    cgp_free(al, minv);
+    cgp_free(al, w.acc);
+    cgp_free(al, w.mark);
+    cgp_free(al, w.rows);
+    return s;
+}
+
 static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
     d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
     if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
@@ -602,7 +703,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
     d->npanels = (n + d->R - 1) / d->R;
     d->precision = o->precision;
-    d->factor_kind = o->factor;
     d->threads = o->threads;
     d->dropped = dropped;
     d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
@@ -619,9 +719,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 #endif
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
 
-    double *mass = NULL, *minv = NULL;
-    SuiteSparse_long *fset = NULL, *hset = NULL;
-    cholmod_sparse *Lap = NULL, *MinvL = NULL, *LML = NULL, *A = NULL, *Aff = NULL, *Affu = NULL;
+    double *mass = NULL;
+    cholmod_sparse *Lap = NULL, *Affu = NULL;
     cholmod_dense *Bh = NULL, *Xh = NULL;
 #define FAIL(expr)                                                                                       \
     do {                                                                                                 \
@@ -639,10 +738,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
     d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
     mass = cgp_alloc_array(&al, n, sizeof(double));
-    fset = cgp_alloc_array(&al, d->nf, sizeof(SuiteSparse_long));
-    hset = cgp_alloc_array(&al, h, sizeof(SuiteSparse_long));
     if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
-        !d->block_h || !mass || !fset || !hset)
+        !d->block_h || !mass)
         OOM();
     memcpy(d->V, V, 3 * n * sizeof(double));
     memcpy(d->handles, handles, h * sizeof(int64_t));
@@ -650,7 +747,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     for (size_t k = 0; k < h; ++k) {
         d->free_of[handles[k]] = -1;
         memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
-        hset[k] = handles[k];
     }
     {
         size_t q = 0, hk = 0;
@@ -661,7 +757,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
             }
             d->free_of[v] = (int64_t)q;
             d->free_vert[q] = (int64_t)v;
-            fset[q] = (SuiteSparse_long)v;
             ++q;
         }
         for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
@@ -681,45 +776,21 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     s = build_laplacian(n, V, m, F, keep, o->mass, mass, &Lap, cm, err);
     if (s != CGP_OK) goto done;
 
-    /* A = k_s (-L) + k_b L M^-1 L */
-    if (o->bend > 0) {
-        cholmod_dense *Mi = cholmod_l_zeros(n, 1, CHOLMOD_REAL, cm);
-        if (!Mi) FAIL(cholmod_status(cm, err, "mass"));
-        minv = Mi->x;
-        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? 1.0 / mass[v] : 0.0;
-        MinvL = cholmod_l_copy_sparse(Lap, cm);
-        if (!MinvL || !cholmod_l_scale(Mi, CHOLMOD_ROW, MinvL, cm)) {
-            cholmod_l_free_dense(&Mi, cm);
-            FAIL(cholmod_status(cm, err, "M^-1 L"));
-        }
-        cholmod_l_free_dense(&Mi, cm);
-        minv = NULL;
-        LML = cholmod_l_ssmult(Lap, MinvL, 0, 1, 1, cm);
-        if (!LML) FAIL(cholmod_status(cm, err, "L M^-1 L"));
-        double alpha[2] = {-o->stretch, 0}, beta[2] = {o->bend, 0};
-        A = cholmod_l_add(Lap, LML, alpha, beta, 1, 1, cm);
-    } else {
-        double alpha[2] = {-o->stretch, 0}, beta[2] = {0, 0};
-        A = cholmod_l_add(Lap, Lap, alpha, beta, 1, 1, cm);
-    }
-    if (!A) FAIL(cholmod_status(cm, err, "system matrix"));
-    Aff = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, fset, (SuiteSparse_long)d->nf, 1, 1, cm);
-    if (!Aff) FAIL(cholmod_status(cm, err, "A_ff"));
-    Affu = cholmod_l_copy(Aff, 1, 1, cm); /* symmetric, upper part */
-    if (!Affu) FAIL(cholmod_status(cm, err, "A_ff"));
-    d->Afc = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, hset, (SuiteSparse_long)h, 1, 1, cm);
-    if (!d->Afc) FAIL(cholmod_status(cm, err, "A_fc"));
+    /* A = k_s (-L) + k_b L M^-1 L, split into A_ff and A_fc */
+    s = assemble_system(Lap, mass, o->stretch, o->bend, d->nf, d->free_vert, d->free_of, h, handles, &al, &Affu,
+                        &d->Afc, cm, err);
+    if (s != CGP_OK) goto done;
     double t1 = omp_get_wtime();
     d->info.laplacian_seconds = t1 - t0;
 
-    /* factorise once */
-    /* Measured (bench_deformer, 2 cores, OpenBLAS): supernodal factorises 2-5x faster and its h-RHS basis solve
-     * is BLAS-3; for 3-RHS per-frame solves simplicial LDL^T is ~5% faster at 9.4k vertices (and allows
-     * threaded batches) while supernodal wins above ~20k (1.6x at 40k). */
-    int super = d->factor_kind == CGP_DEFORMER_FACTOR_SUPERNODAL ||
-                (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
-                 (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
-    cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
+    /* factorise once, simplicial LDL^T: CHOLMOD's Supernodal module is GPL-2+ (THIRD-PARTY.md) and with
+     * Common->supernodal = CHOLMOD_SIMPLICIAL cholmod_l_analyze, _factorize and _solve never enter it (the
+     * licence tests trap its entry points at run time). Against supernodal LL^T (bench_deformer, 2 cores):
+     * see cgp.h, cgp_deformer_factor. The factor is allocated to its exact size (grow0/grow2 leave room for
+     * CHOLMOD's Modify updates, which are GPL-2+ too and unused). */
+    cm->supernodal = CHOLMOD_SIMPLICIAL;
+    cm->grow0 = 1.0;
+    cm->grow2 = 0;
     /* fill-reducing ordering. Solve mode: the better of AMD and METIS (METIS: 8% less fill on the ICT face,
      * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode: AMD (the factor is
      * used once, for the h right-hand sides). */
@@ -771,16 +842,12 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         d->info.basis_seconds = omp_get_wtime() - t2;
         d->info.basis_bytes = d->npanels * h * d->R * esize;
     }
-    d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
-    d->info.supernodal = d->L->is_super ? 1 : 0;
-    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+    d->info.factor_nnz = (size_t)d->L->nzmax;
+    d->info.supernodal = 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS)
         cholmod_l_free_factor(&d->L, cm); /* W replaces the factor */
-    } else {
-        d->supernodal_solve = d->L->is_super ? 1 : 0;
-        d->info.supernodal = d->supernodal_solve;
-        d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+    else
         d->info.factor_bytes = d->info.factor_nnz * (sizeof(double) + sizeof(SuiteSparse_long));
-    }
     s = alloc_slots(d, err);
     if (s != CGP_OK) goto done;
     d->info.total_bytes = d->info.factor_bytes + d->info.basis_bytes +
@@ -796,16 +863,10 @@ done:
         cholmod_l_free_dense(&Bh, &d->cm);
         cholmod_l_free_dense(&Xh, &d->cm);
         cholmod_l_free_sparse(&Lap, &d->cm);
-        cholmod_l_free_sparse(&MinvL, &d->cm);
-        cholmod_l_free_sparse(&LML, &d->cm);
-        cholmod_l_free_sparse(&A, &d->cm);
-        cholmod_l_free_sparse(&Aff, &d->cm);
         cholmod_l_free_sparse(&Affu, &d->cm);
     }
     cgp_free(&al, keep);
     cgp_free(&al, mass);
-    cgp_free(&al, fset);
-    cgp_free(&al, hset);
     if (s != CGP_OK) {
         cgp_deformer_destroy(d);
         return s;
@@ -1054,7 +1115,6 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
     } else {
         int nt = cgp_thread_count(req, frames);
         if (nt > d->nslots) nt = d->nslots;
-        if (d->supernodal_solve) nt = 1; /* supernodal solves call BLAS: keep them out of parallel regions */
         if (nt == 1) {
             for (size_t f = 0; f < frames && !failed; ++f)
                 failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
