@@ -4,7 +4,8 @@
  * GPL-2+, THIRD-PARTY.md); bench/compare_factor.py runs this program built from libcgp before that change
  * (supernodal LL^T and CHOLMOD MatrixOps) as the peer, alternating runs, and prints the ratios.
  * Usage: bench_deformer_factor [mesh.obj ...]   (default: the ICT face of ../shared/data, else a 97x97 grid)
- * Env: CGP_BENCH_REPS (set-ups per case, default 9); CGP_BENCH_BASIS_OUT=prefix writes each mesh's basis W
+ * Env: CGP_BENCH_REPS (set-ups per case, default 9); CGP_BENCH_THREADS (opts.threads, default 0 = all cores;
+ * pair it with OPENBLAS_NUM_THREADS for the peer, whose supernodal set-up threads through OpenBLAS); CGP_BENCH_BASIS_OUT=prefix writes each mesh's basis W
  * (float64, n x h, row-major) to prefix<k>.bin, for comparing builds. */
 #define _POSIX_C_SOURCE 200809L
 #include "bench_common.h"
@@ -20,12 +21,14 @@
 #define NH 90
 #define FRAMES 300
 
+static int THREADS = 0; /* opts.threads for the set-up (CGP_BENCH_THREADS; 0 = all cores, the default) */
+
 static cgp_deformer *make(const mesh *g, const int64_t *h, int mode, int prec) {
     cgp_deformer_opts o;
     cgp_deformer_opts_default(&o);
     o.mode = mode;
     o.precision = prec;
-    o.threads = 1;
+    o.threads = THREADS;
     cgp_deformer *d = NULL;
     cgp_error e;
     if (cgp_deformer_create(g->n, g->V, g->m, g->F, NH, h, &o, &d, &e) != CGP_OK) {
@@ -82,9 +85,13 @@ static void run(const mesh *g, int reps, const char *basis_out) {
     printf("solve set-up      median %8.1f ms  p99 %8.1f ms  (factor %.1f ms, nnz(L) %zu)\n", s[4].median, s[4].p99,
            s[5].median, nnz_solve);
     printf("solve frame, 1t   median %8.1f us  p99 %8.1f us\n", sf.median, sf.p99);
+    char key[64]; /* the name as one word for the RESULT line */
+    snprintf(key, sizeof key, "%s", g->name);
+    for (char *c = key; *c; ++c)
+        if (*c == ' ') *c = '_';
     printf("RESULT mesh=%s basis_setup_ms=%.3f assembly_ms=%.3f factor_ms=%.3f basis_ms=%.3f solve_setup_ms=%.3f "
            "solve_factor_ms=%.3f nnz_solve=%zu solve_frame_us=%.3f solve_frame_p99_us=%.3f\n",
-           g->name, s[0].median, s[1].median, s[2].median, s[3].median, s[4].median, s[5].median, nnz_solve,
+           key, s[0].median, s[1].median, s[2].median, s[3].median, s[4].median, s[5].median, nnz_solve,
            sf.median, sf.p99);
     if (basis_out) {
         cgp_deformer *b = make(g, h, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64);
@@ -107,8 +114,12 @@ int main(int argc, char **argv) {
     int reps = r ? atoi(r) : 9;
     if (reps < 1) reps = 1;
     const char *basis = getenv("CGP_BENCH_BASIS_OUT");
-    printf("bench_deformer_factor (%s): times of cgp_deformer_create and solve-mode frames; OPENBLAS_NUM_THREADS=%s\n",
-           cgp_version_string(), getenv("OPENBLAS_NUM_THREADS") ? getenv("OPENBLAS_NUM_THREADS") : "(unset)");
+    const char *th = getenv("CGP_BENCH_THREADS");
+    THREADS = th ? atoi(th) : 0;
+    if (THREADS < 0) THREADS = 0;
+    printf("bench_deformer_factor (%s): times of cgp_deformer_create and solve-mode frames; opts.threads %d, "
+           "OPENBLAS_NUM_THREADS=%s\n",
+           cgp_version_string(), THREADS, getenv("OPENBLAS_NUM_THREADS") ? getenv("OPENBLAS_NUM_THREADS") : "(unset)");
     const char *def[] = {"../shared/data/ict/neutral.obj", "../../shared/data/ict/neutral.obj",
                          "/work/shared/data/ict/neutral.obj"};
     int nfiles = argc - 1;

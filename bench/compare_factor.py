@@ -32,7 +32,7 @@ def run(binary, meshes, basis_prefix, env):
     rows = []
     for line in out.splitlines():
         if line.startswith("RESULT "):
-            fields = dict(kv.split("=", 1) for kv in line[7:].replace("mesh=ICT face", "mesh=ICT_face").split())
+            fields = dict(kv.split("=", 1) for kv in line[7:].split())
             rows.append({k: (v if k == "mesh" else float(v)) for k, v in fields.items()})
     return rows
 
@@ -42,17 +42,20 @@ def main():
     ap.add_argument("--peer", required=True)
     ap.add_argument("--new", default=str(HERE.parent / "build-bench" / "bench" / "bench_deformer_factor"))
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=0, help="set-up threads of both (0 = all cores): opts.threads "
+                    "for new, OPENBLAS_NUM_THREADS for the peer's supernodal BLAS")
     ap.add_argument("meshes", nargs="*")
     a = ap.parse_args()
     meshes = a.meshes or [str(HERE.parent.parent / "shared" / "data" / "ict" / "neutral.obj")]
-    env = {"OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
+    ap_threads = a.threads
+    env = {"CGP_BENCH_THREADS": str(ap_threads), "OPENBLAS_NUM_THREADS": str(ap_threads or os.cpu_count())}
     res = {"new": [], "peer": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(a.rounds):
             order = ("new", "peer") if r % 2 == 0 else ("peer", "new")
             for who in order:
                 res[who].append(run(a.new if who == "new" else a.peer, meshes, f"{tmp}/{who}", env))
-        print(f"compare_factor: {a.rounds} rounds, OPENBLAS_NUM_THREADS={env['OPENBLAS_NUM_THREADS']}; "
+        print(f"compare_factor: {a.rounds} rounds, set-up threads {env['OPENBLAS_NUM_THREADS']}; "
               "new = simplicial LDL^T + own assembly, peer = supernodal LL^T + CHOLMOD MatrixOps")
         for k, _ in enumerate(meshes):
             name = res["new"][0][k]["mesh"]

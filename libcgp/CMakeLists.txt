@@ -21,6 +21,10 @@ target_include_directories(cgp
     $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
   PRIVATE src)
 target_compile_definitions(cgp PRIVATE CGP_BUILDING)
+# NGPL: cholmod.h then declares none of CHOLMOD's GPL-2+ modules (Supernodal, MatrixOps, Modify), so calling
+# one of their functions is an implicit declaration, made an error here (THIRD-PARTY.md, tests/licence).
+target_compile_definitions(cgp PRIVATE NGPL)
+target_compile_options(cgp PRIVATE -Werror=implicit-function-declaration)
 if(BUILD_SHARED_LIBS)
   target_compile_definitions(cgp PUBLIC CGP_SHARED)
 endif()

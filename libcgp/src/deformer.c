@@ -634,6 +634,52 @@ out:
     return s;
 }
 
+enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_FAILED = 2, BASIS_OOM = 3 };
+
+/* W_f = A_ff^-1 B for the h columns of B (nf x h), stored into the panels of d->W. The columns are split over
+ * threads in groups of 4, the width of CHOLMOD's simplicial solve kernels, so every column goes through the
+ * same arithmetic for any thread count (bit-identical W). Each thread has its own cholmod_common; the factor
+ * is only read. This is what makes the simplicial basis solve competitive with the BLAS-3 supernodal one. */
+static int basis_solve(cgp_deformer *d, const cholmod_dense *B, int threads) {
+    const size_t h = d->h, nf = d->nf, R = d->R, groups = (h + 3) / 4;
+    int nt = cgp_thread_count(threads, groups), code = BASIS_OK;
+#pragma omp parallel num_threads(nt) reduction(max : code)
+    {
+        int st = BASIS_OK; /* the reduction's private copy of code starts at INT_MIN */
+        size_t t = (size_t)omp_get_thread_num(), nth = (size_t)omp_get_num_threads();
+        size_t c0 = 4 * (groups * t / nth), c1 = 4 * (groups * (t + 1) / nth);
+        if (c1 > h) c1 = h;
+        if (c0 < c1) {
+            cholmod_common ct;
+            setup_common(&ct);
+            cholmod_dense Bv = *B;
+            Bv.ncol = c1 - c0;
+            Bv.nzmax = B->d * (c1 - c0);
+            Bv.x = (double *)B->x + c0 * B->d;
+            cholmod_dense *X = cholmod_l_solve(CHOLMOD_A, d->L, &Bv, &ct);
+            if (!X) {
+                st = ct.status == CHOLMOD_OUT_OF_MEMORY ? BASIS_OOM : BASIS_FAILED;
+            } else {
+                const double *xx = X->x;
+                const size_t ld = X->d, nc = c1 - c0;
+                for (size_t q = 0; q < nf * nc && st == BASIS_OK; ++q)
+                    if (!isfinite(xx[(q % nf) + (q / nf) * ld])) st = BASIS_NONFINITE;
+                for (size_t q = 0; q < nf && st == BASIS_OK; ++q) {
+                    size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
+                    if (d->precision == CGP_DEFORMER_FLOAT32)
+                        for (size_t k = c0; k < c1; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + (k - c0) * ld];
+                    else
+                        for (size_t k = c0; k < c1; ++k) ((double *)d->W)[base + k * R] = xx[q + (k - c0) * ld];
+                }
+                cholmod_l_free_dense(&X, &ct);
+            }
+            cholmod_l_finish(&ct);
+        }
+        code = st;
+    }
+    return code;
+}
+
 static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
     d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
     if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
@@ -721,7 +767,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 
     double *mass = NULL;
     cholmod_sparse *Lap = NULL, *Affu = NULL;
-    cholmod_dense *Bh = NULL, *Xh = NULL;
+    cholmod_dense *Bh = NULL;
 #define FAIL(expr)                                                                                       \
     do {                                                                                                 \
         s = (expr);                                                                                      \
@@ -812,28 +858,20 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     double t2 = omp_get_wtime();
     d->info.factor_seconds = t2 - t1;
 
-    /* basis: W_f = A_ff^-1 (-A_fc), one solve with h right-hand sides; W rows of handles are unit rows */
+    /* basis: W_f = A_ff^-1 (-A_fc), h right-hand sides; W rows of handles are unit rows */
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
         Bh = cholmod_l_sparse_to_dense(d->Afc, cm);
         if (!Bh) FAIL(cholmod_status(cm, err, "basis"));
         double *bx = Bh->x;
         for (size_t q = 0; q < d->nf * h; ++q) bx[q] = -bx[q];
-        Xh = cholmod_l_solve(CHOLMOD_A, d->L, Bh, cm);
-        if (!Xh) FAIL(cholmod_status(cm, err, "basis"));
-        const double *xx = Xh->x;
-        size_t ld = Xh->d;
-        for (size_t q = 0; q < d->nf * h; ++q)
-            if (!isfinite(xx[q])) FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
-        const size_t R = d->R;
-        d->W = cgp_calloc_array(&al, d->npanels * h * R, esize);
+        d->W = cgp_calloc_array(&al, d->npanels * h * d->R, esize);
         if (!d->W) OOM();
-        for (size_t q = 0; q < d->nf; ++q) {
-            size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
-            if (d->precision == CGP_DEFORMER_FLOAT32)
-                for (size_t k = 0; k < h; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + k * ld];
-            else
-                for (size_t k = 0; k < h; ++k) ((double *)d->W)[base + k * R] = xx[q + k * ld];
-        }
+        int code = basis_solve(d, Bh, o->threads);
+        if (code == BASIS_NONFINITE)
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+        if (code == BASIS_OOM) FAIL(cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "basis: CHOLMOD ran out of memory"));
+        if (code != BASIS_OK) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: CHOLMOD solve failed"));
+        const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
             if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
@@ -861,7 +899,6 @@ done:
 #undef OOM
     if (d->cm_started) {
         cholmod_l_free_dense(&Bh, &d->cm);
-        cholmod_l_free_dense(&Xh, &d->cm);
         cholmod_l_free_sparse(&Lap, &d->cm);
         cholmod_l_free_sparse(&Affu, &d->cm);
     }

@@ -31,9 +31,10 @@ class ThinShellDeformer:
     product) or "auto" (basis unless W would exceed 256 MiB). dtype: the basis precision ("float32" default,
     "float64"). mass: "barycentric" (default) or "voronoi". degenerate_area_tol: None (default) makes a
     degenerate triangle an error; a number >= 0 drops triangles of area <= it (see `dropped_faces`).
-    threads: threads for deform/deform_sequence (0 = all cores); results do not depend on it.
-    factor: "auto" (basis mode: supernodal; solve mode: simplicial up to 20000 free vertices, else
-    supernodal), "simplicial" or "supernodal".
+    threads: threads for deform/deform_sequence and for the basis solve at construction (0 = all cores);
+    results do not depend on it.
+    factor: "auto", "simplicial" or "supernodal": all run CHOLMOD's simplicial LDL^T, since its supernodal
+    module is GPL-2+ (THIRD-PARTY.md); "supernodal" is kept so that older code runs, with the same results.
 
     Outputs are float64 unless a float32 `out` array (or dtype="float32" in deform_sequence) is given.
     One deformer is used by one thread at a time.

@@ -651,11 +651,22 @@ typedef enum cgp_deformer_precision {
     CGP_DEFORMER_FLOAT64 = 1
 } cgp_deformer_precision;
 
+/* The factorisation of A_ff. libcgp always uses CHOLMOD's simplicial LDL^T (its Cholesky module, LGPL-2.1+):
+ * CHOLMOD's supernodal LL^T is its Supernodal module, which is GPL-2+, and libcgp uses no GPL-only code
+ * (THIRD-PARTY.md; a test fails if libcgp references, or makes CHOLMOD run, any of it). SUPERNODAL is still
+ * accepted, so code written for earlier versions builds and runs unchanged, and gives the same results (the
+ * basis agrees with the supernodal one to ~1e-11 relative); cgp_deformer_info.supernodal says what ran
+ * (always 0). It is not an error because the choice only ever changed the set-up time, never the result.
+ * Cost against the supernodal factor it replaced (bench/compare_factor.py, both in the same run, 2 shared
+ * cores, 90 handles): basis-mode set-up 2.0x slower on the 9.4k-vertex ICT face (0.36 -> 0.70 s on a busy
+ * machine: factorisation 2.5x, basis solve 2.2x), 1.2x at 40k vertices (factorisation 3.2x, but the basis
+ * solve, threaded over W's columns, 2.2x faster); basis-mode frames unchanged (the same W); solve mode
+ * unchanged up to 20k free vertices (it was simplicial already), factorisation 1.5x slower and frames no
+ * slower (0.92x) at 40k. */
 typedef enum cgp_deformer_factor {
-    CGP_DEFORMER_FACTOR_AUTO = 0,       /* basis mode: supernodal; solve mode: simplicial up to 20000 free
-                                         * vertices, supernodal above (chosen by measurement, bench_deformer) */
-    CGP_DEFORMER_FACTOR_SIMPLICIAL = 1, /* simplicial LDL^T throughout */
-    CGP_DEFORMER_FACTOR_SUPERNODAL = 2  /* supernodal LL^T throughout */
+    CGP_DEFORMER_FACTOR_AUTO = 0,       /* simplicial LDL^T (the only factorisation) */
+    CGP_DEFORMER_FACTOR_SIMPLICIAL = 1, /* simplicial LDL^T */
+    CGP_DEFORMER_FACTOR_SUPERNODAL = 2  /* accepted; runs simplicial LDL^T (see above) */
 } cgp_deformer_factor;
 
 typedef struct cgp_deformer_opts {
@@ -671,8 +682,8 @@ typedef struct cgp_deformer_opts {
      * with degenerate_area_tol >= 0 every triangle of area <= max(tol, that bound) is dropped and counted
      * (cgp_deformer_dropped_faces). */
     double degenerate_area_tol;
-    int threads;                 /* threads for deform / deform_batch (0 = all cores); workspaces are made
-                                  * for this many (CHOLMOD and OpenBLAS thread themselves in create) */
+    int threads;                 /* threads for deform / deform_batch and for the basis solve in create
+                                  * (0 = all cores); workspaces are made for this many */
     const cgp_allocator *allocator; /* NULL = malloc/free */
 } cgp_deformer_opts;
 
@@ -685,7 +696,7 @@ typedef struct cgp_deformer_info {
     size_t factor_bytes;         /* approximate bytes of the factor held (0 in basis mode: freed) */
     size_t basis_bytes;          /* bytes of W (0 in solve mode) */
     size_t total_bytes;          /* approximate bytes held in all (factor, basis, workspaces, copies) */
-    int supernodal;              /* 1 when the factor is supernodal */
+    int supernodal;              /* 1 when the factor is supernodal: always 0 (see cgp_deformer_factor) */
 } cgp_deformer_info;
 
 /* Fills *opts with the defaults listed above. opts must not be NULL. */
@@ -699,6 +710,7 @@ CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
  * component (or a vertex in no face) without any handle; NaN/Inf positions give CGP_ERR_NONFINITE.
  * CGP_ERR_NOT_POSDEF if CHOLMOD still finds A_ff not positive definite (badly shaped meshes). The ordering is
  * the better of AMD and METIS in solve mode, AMD in basis mode, where the factor is freed once W is computed.
+ * Basis mode solves for W's h columns on up to opts.threads threads (W is bit-identical for any count).
  * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy.
  * Thread-safety: creating deformers from several threads at once is safe (no global state is touched). */
 CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
@@ -723,7 +735,7 @@ CGP_API cgp_status cgp_deformer_deform_f32(cgp_deformer *d, const float *handle_
  * `threads` threads (0 = opts.threads, capped at opts.threads' workspaces); results are bit-identical to
  * cgp_deformer_deform frame by frame and for any thread count. Allocates nothing. Basis mode: blocks of 256
  * rows of W stay in cache while all frames pass over them (the whole sequence is one blocked GEMM); solve
- * mode: frames are spread over threads (one thread when the factor is supernodal, whose solves call BLAS). */
+ * mode: frames are spread over threads. */
 CGP_API cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, const double *H, double *out,
                                              int threads, cgp_error *err);
 /* float32 in and out; results equal cgp_deformer_deform_f32 frame by frame. */
