@@ -462,10 +462,56 @@ TEST(allocator_and_failure_injection) {
     free_mesh(&g);
 }
 
+/* The basis solve is split over threads by groups of W's columns: W must be bit-identical for any thread count,
+ * also when the groups split unevenly (13 handles: groups of 4, 4, 4, 1), and must match the solve mode. */
+TEST(basis_same_for_any_thread_count) {
+    mesh g = make_grid(40, 30);
+    enum { H = 13 };
+    int64_t hs[H];
+    for (size_t k = 0; k < H; ++k) hs[k] = (int64_t)((k * 97 + 5) % g.n);
+    double *W[4] = {NULL, NULL, NULL, NULL};
+    const int threads[4] = {1, 2, 3, 0};
+    cgp_error e;
+    for (int q = 0; q < 4; ++q) {
+        cgp_deformer_opts o;
+        cgp_deformer_opts_default(&o);
+        o.mode = CGP_DEFORMER_MODE_BASIS;
+        o.precision = CGP_DEFORMER_FLOAT64;
+        o.threads = threads[q];
+        cgp_deformer *d = NULL;
+        CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, H, hs, &o, &d, &e), CGP_OK, e);
+        if (!d) continue;
+        W[q] = malloc(g.n * H * sizeof(double));
+        CHECK_STATUS(cgp_deformer_basis(d, W[q], &e), CGP_OK, e);
+        cgp_deformer_destroy(d);
+    }
+    for (int q = 1; q < 4; ++q)
+        CHECK(W[0] && W[q] && memcmp(W[0], W[q], g.n * H * sizeof(double)) == 0);
+    /* column k of W is the solve mode's response to a unit offset of handle k along x */
+    cgp_deformer_opts o;
+    cgp_deformer_opts_default(&o);
+    o.mode = CGP_DEFORMER_MODE_SOLVE;
+    cgp_deformer *ds = NULL;
+    CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, H, hs, &o, &ds, &e), CGP_OK, e);
+    double P[3 * H], *out = malloc(3 * g.n * sizeof(double)), worst = 0;
+    for (size_t k = 0; ds && W[0] && k < H; ++k) {
+        for (size_t j = 0; j < H; ++j)
+            for (int c = 0; c < 3; ++c) P[3 * j + c] = g.V[3 * hs[j] + c] + (j == k && c == 0);
+        CHECK_STATUS(cgp_deformer_deform(ds, P, out, &e), CGP_OK, e);
+        for (size_t v = 0; v < g.n; ++v) worst = fmax(worst, fabs(out[3 * v] - g.V[3 * v] - W[0][v * H + k]));
+    }
+    CHECK(worst < 1e-10);
+    cgp_deformer_destroy(ds);
+    for (int q = 0; q < 4; ++q) free(W[q]);
+    free(out);
+    free_mesh(&g);
+}
+
 int main(void) {
     RUN(matches_dense_reference);
     RUN(handles_rest_and_translation);
     RUN(basis_equals_solve_and_threads);
+    RUN(basis_same_for_any_thread_count);
     RUN(voronoi_mass_differs_and_is_valid);
     RUN(bad_input);
     RUN(allocator_and_failure_injection);
