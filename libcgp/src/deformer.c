@@ -634,49 +634,82 @@ out:
     return s;
 }
 
-enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_FAILED = 2, BASIS_OOM = 3 };
+enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2 };
 
-/* W_f = A_ff^-1 B for the h columns of B (nf x h), stored into the panels of d->W. The columns are split over
- * threads in groups of 4, the width of CHOLMOD's simplicial solve kernels, so every column goes through the
- * same arithmetic for any thread count (bit-identical W). Each thread has its own cholmod_common; the factor
- * is only read. This is what makes the simplicial basis solve competitive with the BLAS-3 supernodal one. */
-static int basis_solve(cgp_deformer *d, const cholmod_dense *B, int threads) {
-    const size_t h = d->h, nf = d->nf, R = d->R, groups = (h + 3) / 4;
-    int nt = cgp_thread_count(threads, groups), code = BASIS_OK;
-#pragma omp parallel num_threads(nt) reduction(max : code)
-    {
-        int st = BASIS_OK; /* the reduction's private copy of code starts at INT_MIN */
-        size_t t = (size_t)omp_get_thread_num(), nth = (size_t)omp_get_num_threads();
-        size_t c0 = 4 * (groups * t / nth), c1 = 4 * (groups * (t + 1) / nth);
-        if (c1 > h) c1 = h;
-        if (c0 < c1) {
-            cholmod_common ct;
-            setup_common(&ct);
-            cholmod_dense Bv = *B;
-            Bv.ncol = c1 - c0;
-            Bv.nzmax = B->d * (c1 - c0);
-            Bv.x = (double *)B->x + c0 * B->d;
-            cholmod_dense *X = cholmod_l_solve(CHOLMOD_A, d->L, &Bv, &ct);
-            if (!X) {
-                st = ct.status == CHOLMOD_OUT_OF_MEMORY ? BASIS_OOM : BASIS_FAILED;
-            } else {
-                const double *xx = X->x;
-                const size_t ld = X->d, nc = c1 - c0;
-                for (size_t q = 0; q < nf * nc && st == BASIS_OK; ++q)
-                    if (!isfinite(xx[(q % nf) + (q / nf) * ld])) st = BASIS_NONFINITE;
-                for (size_t q = 0; q < nf && st == BASIS_OK; ++q) {
-                    size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
-                    if (d->precision == CGP_DEFORMER_FLOAT32)
-                        for (size_t k = c0; k < c1; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + (k - c0) * ld];
-                    else
-                        for (size_t k = c0; k < c1; ++k) ((double *)d->W)[base + k * R] = xx[q + (k - c0) * ld];
-                }
-                cholmod_l_free_dense(&X, &ct);
+#define SOLVE_PANEL 16 /* right-hand sides per pass over the factor in the basis solve (a 128-byte row) */
+
+/* Y <- (L D L^T)^-1 Y for CHOLMOD's simplicial LDL^T factor (unit L below the diagonal, D on it), Y being
+ * n x SOLVE_PANEL row-major in the factor's (permuted) order. CHOLMOD's own solve takes 4 right-hand sides
+ * per pass over the factor; a panel of 16 contiguous ones per row streams the factor 4x less often and
+ * vectorises, which is what brings the simplicial basis solve back to the BLAS-3 supernodal one's speed.
+ * Each column goes through the same operations whatever the panel it is in, so W is the same for any
+ * grouping and thread count. */
+static void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
+    const SuiteSparse_long *Lp = L->p, *Li = L->i, *Lnz = L->nz;
+    const double *Lx = L->x;
+    const size_t n = L->n;
+    for (size_t j = 0; j < n; ++j) { /* L z = y, then z / D */
+        double y[SOLVE_PANEL], *yj = Y + j * SOLVE_PANEL;
+        memcpy(y, yj, sizeof y);
+        for (SuiteSparse_long p = Lp[j] + 1; p < Lp[j] + Lnz[j]; ++p) {
+            double l = Lx[p], *yi = Y + (size_t)Li[p] * SOLVE_PANEL;
+            for (int c = 0; c < SOLVE_PANEL; ++c) yi[c] -= l * y[c];
+        }
+        double dj = Lx[Lp[j]];
+        for (int c = 0; c < SOLVE_PANEL; ++c) yj[c] = y[c] / dj;
+    }
+    for (size_t j = n; j-- > 0;) { /* L^T x = z */
+        double x[SOLVE_PANEL], *yj = Y + j * SOLVE_PANEL;
+        memcpy(x, yj, sizeof x);
+        for (SuiteSparse_long p = Lp[j] + 1; p < Lp[j] + Lnz[j]; ++p) {
+            double l = Lx[p];
+            const double *yi = Y + (size_t)Li[p] * SOLVE_PANEL;
+            for (int c = 0; c < SOLVE_PANEL; ++c) x[c] -= l * yi[c];
+        }
+        memcpy(yj, x, sizeof x);
+    }
+}
+
+/* W_f = A_ff^-1 (-A_fc) into the panels of d->W, SOLVE_PANEL columns at a time, the panels spread over up
+ * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
+static int basis_solve(cgp_deformer *d, int threads) {
+    const cholmod_factor *L = d->L;
+    if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_OOM + 1; /* not the factor we asked for */
+    const size_t h = d->h, nf = d->nf, R = d->R, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
+    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    int nt = cgp_thread_count(threads, npan), code = BASIS_OK;
+    size_t *iperm = cgp_alloc_array(&d->alloc, nf, sizeof *iperm);
+    double *Yall = cgp_alloc_array(&d->alloc, (size_t)nt * nf, SOLVE_PANEL * sizeof(double));
+    if (!iperm || !Yall) {
+        cgp_free(&d->alloc, iperm);
+        cgp_free(&d->alloc, Yall);
+        return BASIS_OOM;
+    }
+    for (size_t k = 0; k < nf; ++k) iperm[perm[k]] = k;
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1) reduction(max : code)
+    for (size_t t = 0; t < npan; ++t) {
+        double *Y = Yall + (size_t)omp_get_thread_num() * nf * SOLVE_PANEL;
+        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
+        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
+        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
+            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
+                Y[iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
+        ldlt_solve_panel(L, Y);
+        int st = BASIS_OK; /* (the reduction's private copy of code starts at INT_MIN) */
+        for (size_t k = 0; k < nf; ++k) {
+            const double *y = Y + k * SOLVE_PANEL;
+            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
+            for (size_t c = 0; c < nc; ++c) {
+                if (!isfinite(y[c])) st = BASIS_NONFINITE;
+                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
+                else ((double *)d->W)[base + c * R] = y[c];
             }
-            cholmod_l_finish(&ct);
         }
         code = st;
     }
+    cgp_free(&d->alloc, iperm);
+    cgp_free(&d->alloc, Yall);
     return code;
 }
 
@@ -767,7 +800,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 
     double *mass = NULL;
     cholmod_sparse *Lap = NULL, *Affu = NULL;
-    cholmod_dense *Bh = NULL;
 #define FAIL(expr)                                                                                       \
     do {                                                                                                 \
         s = (expr);                                                                                      \
@@ -860,17 +892,13 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 
     /* basis: W_f = A_ff^-1 (-A_fc), h right-hand sides; W rows of handles are unit rows */
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
-        Bh = cholmod_l_sparse_to_dense(d->Afc, cm);
-        if (!Bh) FAIL(cholmod_status(cm, err, "basis"));
-        double *bx = Bh->x;
-        for (size_t q = 0; q < d->nf * h; ++q) bx[q] = -bx[q];
         d->W = cgp_calloc_array(&al, d->npanels * h * d->R, esize);
         if (!d->W) OOM();
-        int code = basis_solve(d, Bh, o->threads);
+        int code = basis_solve(d, o->threads);
         if (code == BASIS_NONFINITE)
             FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
-        if (code == BASIS_OOM) FAIL(cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "basis: CHOLMOD ran out of memory"));
-        if (code != BASIS_OK) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: CHOLMOD solve failed"));
+        if (code == BASIS_OOM) OOM();
+        if (code != BASIS_OK) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
         const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
@@ -898,7 +926,6 @@ done:
 #undef FAIL
 #undef OOM
     if (d->cm_started) {
-        cholmod_l_free_dense(&Bh, &d->cm);
         cholmod_l_free_sparse(&Lap, &d->cm);
         cholmod_l_free_sparse(&Affu, &d->cm);
     }
