@@ -644,7 +644,7 @@ enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2 };
  * vectorises, which is what brings the simplicial basis solve back to the BLAS-3 supernodal one's speed.
  * Each column goes through the same operations whatever the panel it is in, so W is the same for any
  * grouping and thread count. */
-static void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
+static inline __attribute__((always_inline)) void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
     const SuiteSparse_long *Lp = L->p, *Li = L->i, *Lnz = L->nz;
     const double *Lx = L->x;
     const size_t n = L->n;
@@ -669,6 +669,15 @@ static void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
         memcpy(yj, x, sizeof x);
     }
 }
+
+static void ldlt_solve_panel_generic(const cholmod_factor *L, double *Y) { ldlt_solve_panel(L, Y); }
+#if CGP_DEF_X86
+/* The same code on 256-bit vectors; AVX2 without FMA, so the arithmetic (multiply, then subtract) and W are the
+ * same as the generic path's. */
+__attribute__((target("avx2"))) static void ldlt_solve_panel_avx2(const cholmod_factor *L, double *Y) {
+    ldlt_solve_panel(L, Y);
+}
+#endif
 
 /* W_f = A_ff^-1 (-A_fc) into the panels of d->W, SOLVE_PANEL columns at a time, the panels spread over up
  * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
@@ -695,7 +704,11 @@ static int basis_solve(cgp_deformer *d, int threads) {
         for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
             for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
                 Y[iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
-        ldlt_solve_panel(L, Y);
+#if CGP_DEF_X86
+        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
+        else
+#endif
+            ldlt_solve_panel_generic(L, Y);
         int st = BASIS_OK; /* (the reduction's private copy of code starts at INT_MIN) */
         for (size_t k = 0; k < nf; ++k) {
             const double *y = Y + k * SOLVE_PANEL;
