@@ -641,7 +641,7 @@ enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2 };
 /* Y <- (L D L^T)^-1 Y for CHOLMOD's simplicial LDL^T factor (unit L below the diagonal, D on it), Y being
  * n x SOLVE_PANEL row-major in the factor's (permuted) order. CHOLMOD's own solve takes 4 right-hand sides
  * per pass over the factor; a panel of 16 contiguous ones per row streams the factor 4x less often and
- * vectorises, which is what brings the simplicial basis solve back to the BLAS-3 supernodal one's speed.
+ * vectorises; the forward pass skips the rows still zero (the right-hand sides, -A_fc, are sparse).
  * Each column goes through the same operations whatever the panel it is in, so W is the same for any
  * grouping and thread count. */
 static inline __attribute__((always_inline)) void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
@@ -651,6 +651,9 @@ static inline __attribute__((always_inline)) void ldlt_solve_panel(const cholmod
     for (size_t j = 0; j < n; ++j) { /* L z = y, then z / D */
         double y[SOLVE_PANEL], *yj = Y + j * SOLVE_PANEL;
         memcpy(y, yj, sizeof y);
+        int any = 0;
+        for (int c = 0; c < SOLVE_PANEL; ++c) any |= y[c] != 0;
+        if (!any) continue; /* -A_fc is sparse: most rows stay zero until the backward pass */
         for (SuiteSparse_long p = Lp[j] + 1; p < Lp[j] + Lnz[j]; ++p) {
             double l = Lx[p], *yi = Y + (size_t)Li[p] * SOLVE_PANEL;
             for (int c = 0; c < SOLVE_PANEL; ++c) yi[c] -= l * y[c];
