@@ -25,6 +25,7 @@
 
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
+#define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
@@ -886,9 +887,11 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     cm->grow0 = 1.0;
     cm->grow2 = 0;
     /* fill-reducing ordering. Solve mode: the better of AMD and METIS (METIS: 8% less fill on the ICT face,
-     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode: AMD (the factor is
-     * used once, for the h right-hand sides). */
-    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE ? 2 : 1;
+     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode, where the factor is
+     * used once: AMD alone up to BASIS_METIS_MIN_FREE free vertices, where METIS's analysis costs more than its
+     * smaller factor saves (ICT face), the better of both above (simplicial factorisation at 40k vertices:
+     * 2.6 s with it, 3.7 s with AMD alone; bench_deformer_factor). */
+    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE || d->nf > BASIS_METIS_MIN_FREE ? 2 : 1;
     cm->method[0].ordering = CHOLMOD_AMD;
     cm->method[1].ordering = CHOLMOD_METIS;
     cm->postorder = 1;
