@@ -1,8 +1,8 @@
 /* Deformer benchmark: set-up (Laplacian, factorisation, basis), single-frame latency (median, p99) and a
  * 500-frame batch, for ~2.5k, 9.4k (the real ICT face when ../shared/data is present, else a grid) and 40k
  * vertices with 90 handles; memory. Peers measured in the same run: OpenBLAS sgemm/dgemm on the same basis
- * (what numpy's W @ D calls; one sgemm for a whole sequence), and for solve mode the three factor kinds
- * against each other (bench_deformer.py has scipy's splu as the sparse peer).
+ * (what numpy's W @ D calls; one sgemm for a whole sequence); bench_deformer.py has scipy's splu as the
+ * sparse peer of solve mode, bench/compare_factor.py the supernodal build before issue 17.
  * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions;
  * CGP_BENCH_ONLY=1|2|3: only the 2.5k, 9.4k or 40k case) */
 #define _POSIX_C_SOURCE 200809L
@@ -32,7 +32,7 @@ static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F)
     return H;
 }
 
-/* OpenBLAS worker threads spin for ~0.1 s after a BLAS call (CHOLMOD supernodal set-up); let them sleep so
+/* OpenBLAS worker threads spin for ~0.1 s after a BLAS call; let them sleep so
  * that 2-thread frames are not measured against spinning threads of the same process. */
 static void settle(void) {
     struct timespec ts = {0, 300 * 1000 * 1000};
@@ -105,10 +105,11 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            setup_ms, ib.laplacian_seconds * 1e3, ib.factor_seconds * 1e3, ib.basis_seconds * 1e3,
            ib.basis_bytes / 1e6, ib.total_bytes / 1e6);
 
-    /* solve mode: supernodal vs simplicial */
-    const char *fk_name[3] = {"auto", "simplicial", "supernodal"};
-    double solve_med[3];
-    for (int fk = 0; fk < 3; ++fk) {
+    /* solve mode (simplicial LDL^T, the only factorisation since issue 17: bench_deformer_factor and
+     * compare_factor.py measure it against the supernodal one it replaced) */
+    const char *fk_name[1] = {"auto"};
+    double solve_med[1];
+    for (int fk = 0; fk < 1; ++fk) {
         t0 = bench_now_us();
         cgp_deformer *ds = make(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
         double st = (bench_now_us() - t0) * 1e-3;
@@ -184,8 +185,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            b2f.median, b2f.p99, ps.median, b2f.median / ps.median);
     printf("basis f64 frame, 2 threads       median %8.1f us  p99 %8.1f us | peer dgemm median %8.1f us  ratio %.2f\n",
            b64.median, b64.p99, pd.median, b64.median / pd.median);
-    printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us; simplicial/supernodal solve ratio %.2f\n",
-           solve_med[0], b2.median, solve_med[1] / solve_med[2]);
+    printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us\n", solve_med[0], b2.median);
 
     /* batch of F frames; peer: one sgemm for the whole sequence, (3F x n col-major) = D_all^T (3F x h) * W^T,
      * with D_all^T laid out outside the timed region */

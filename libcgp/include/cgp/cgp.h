@@ -657,12 +657,12 @@ typedef enum cgp_deformer_precision {
  * accepted, so code written for earlier versions builds and runs unchanged, and gives the same results (the
  * basis agrees with the supernodal one to ~1e-11 relative); cgp_deformer_info.supernodal says what ran
  * (always 0). It is not an error because the choice only ever changed the set-up time, never the result.
- * Cost against the supernodal factor it replaced (bench/compare_factor.py, both in the same run, 2 shared
- * cores, 90 handles): basis-mode set-up 2.0x slower on the 9.4k-vertex ICT face (0.36 -> 0.70 s on a busy
- * machine: factorisation 2.5x, basis solve 2.2x), 1.2x at 40k vertices (factorisation 3.2x, but the basis
- * solve, threaded over W's columns, 2.2x faster); basis-mode frames unchanged (the same W); solve mode
- * unchanged up to 20k free vertices (it was simplicial already), factorisation 1.5x slower and frames no
- * slower (0.92x) at 40k. */
+ * Cost against the supernodal factor it replaced (bench/compare_factor.py, both builds alternating in one run,
+ * 2 busy shared cores, 90 handles; bench/results/licence-factor-2core.txt): basis-mode set-up 1.7-2.0x
+ * slower on the 9.4k-vertex ICT face (0.22 s -> 0.38-0.43 s: factorisation 1.7-2.7x, basis solve 1.3-1.9x)
+ * and on the 9.8k sample face, 3-5x at 40k vertices (1.0-1.4 s -> 3.4-4.5 s); basis-mode frames unchanged
+ * (the same W); solve-mode set-up and frames unchanged up to 20k free vertices (simplicial already), at
+ * 40k the factorisation 3x slower and frames the same (0.95-1.02x). */
 typedef enum cgp_deformer_factor {
     CGP_DEFORMER_FACTOR_AUTO = 0,       /* simplicial LDL^T (the only factorisation) */
     CGP_DEFORMER_FACTOR_SIMPLICIAL = 1, /* simplicial LDL^T */
