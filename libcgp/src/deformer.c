@@ -635,7 +635,7 @@ out:
     return s;
 }
 
-enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2 };
+enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2, BASIS_NOT_LDLT = 3 };
 
 #define SOLVE_PANEL 16 /* right-hand sides per pass over the factor in the basis solve (a 128-byte row) */
 
@@ -643,9 +643,14 @@ enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2 };
  * n x SOLVE_PANEL row-major in the factor's (permuted) order. CHOLMOD's own solve takes 4 right-hand sides
  * per pass over the factor; a panel of 16 contiguous ones per row streams the factor 4x less often and
  * vectorises; the forward pass skips the rows still zero (the right-hand sides, -A_fc, are sparse).
- * Each column goes through the same operations whatever the panel it is in, so W is the same for any
- * grouping and thread count. */
-static inline __attribute__((always_inline)) void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
+ * The panels are fixed (columns 16t .. 16t+15) and threads take whole panels, so W is the same bit for bit
+ * for any thread count. */
+#if defined(__GNUC__) || defined(__clang__)
+#  define CGP_DEF_INLINE static inline __attribute__((always_inline)) /* into the AVX2 clone below */
+#else
+#  define CGP_DEF_INLINE static inline
+#endif
+CGP_DEF_INLINE void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
     const SuiteSparse_long *Lp = L->p, *Li = L->i, *Lnz = L->nz;
     const double *Lx = L->x;
     const size_t n = L->n;
@@ -687,7 +692,7 @@ __attribute__((target("avx2"))) static void ldlt_solve_panel_avx2(const cholmod_
  * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
 static int basis_solve(cgp_deformer *d, int threads) {
     const cholmod_factor *L = d->L;
-    if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_OOM + 1; /* not the factor we asked for */
+    if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_NOT_LDLT; /* not the factor asked for */
     const size_t h = d->h, nf = d->nf, R = d->R, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
     const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
     const double *Ax = d->Afc->x;
@@ -880,9 +885,9 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 
     /* factorise once, simplicial LDL^T: CHOLMOD's Supernodal module is GPL-2+ (THIRD-PARTY.md) and with
      * Common->supernodal = CHOLMOD_SIMPLICIAL cholmod_l_analyze, _factorize and _solve never enter it (the
-     * licence tests trap its entry points at run time). Against supernodal LL^T (bench_deformer, 2 cores):
-     * see cgp.h, cgp_deformer_factor. The factor is allocated to its exact size (grow0/grow2 leave room for
-     * CHOLMOD's Modify updates, which are GPL-2+ too and unused). */
+     * licence tests trap its entry points at run time). Its cost against supernodal LL^T
+     * (bench/compare_factor.py): cgp.h, cgp_deformer_factor. The factor is allocated to its exact size
+     * (grow0/grow2 leave room for CHOLMOD's Modify updates, which are GPL-2+ too and unused). */
     cm->supernodal = CHOLMOD_SIMPLICIAL;
     cm->grow0 = 1.0;
     cm->grow2 = 0;
@@ -917,7 +922,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         if (code == BASIS_NONFINITE)
             FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
         if (code == BASIS_OOM) OOM();
-        if (code != BASIS_OK) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
+        if (code == BASIS_NOT_LDLT) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
         const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
