@@ -1,12 +1,13 @@
 /* Deformer benchmark: set-up (Laplacian, factorisation, basis), single-frame latency (median, p99) and a
  * 500-frame batch, for ~2.5k, 9.4k (the real ICT face when ../shared/data is present, else a grid) and 40k
  * vertices with 90 handles; memory. Peers measured in the same run: OpenBLAS sgemm/dgemm on the same basis
- * (what numpy's W @ D calls; one sgemm for a whole sequence), and for solve mode the three factor kinds
- * against each other (bench_deformer.py has scipy's splu as the sparse peer).
+ * (what numpy's W @ D calls; one sgemm for a whole sequence); bench_deformer.py has scipy's splu as the
+ * sparse peer of solve mode, bench/compare_factor.py the supernodal build before issue 17.
  * Usage: bench_deformer [path/to/neutral.obj]   (env CGP_BENCH_QUICK=1: fewer repetitions;
  * CGP_BENCH_ONLY=1|2|3: only the 2.5k, 9.4k or 40k case) */
 #define _POSIX_C_SOURCE 200809L
 #include "bench_common.h"
+#include "bench_mesh.h"
 #include "cgp/cgp.h"
 
 #include <math.h>
@@ -22,92 +23,6 @@ void dgemm_(const char *ta, const char *tb, const int *m, const int *n, const in
             const double *a, const int *lda, const double *b, const int *ldb, const double *beta, double *c,
             const int *ldc, size_t, size_t);
 
-typedef struct mesh {
-    size_t n, m;
-    double *V;
-    int64_t *F;
-    char name[64];
-} mesh;
-
-static mesh grid(size_t nx, size_t ny) {
-    mesh g;
-    g.n = nx * ny;
-    g.m = 2 * (nx - 1) * (ny - 1);
-    g.V = malloc(3 * g.n * sizeof(double));
-    g.F = malloc(3 * g.m * sizeof(int64_t));
-    for (size_t j = 0; j < ny; ++j)
-        for (size_t i = 0; i < nx; ++i) {
-            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1), *v = g.V + 3 * (j * nx + i);
-            v[0] = 15 * x;
-            v[1] = 15 * y;
-            v[2] = 2.0 * sin(3 * x) * cos(2 * y);
-        }
-    size_t f = 0;
-    for (size_t j = 0; j + 1 < ny; ++j)
-        for (size_t i = 0; i + 1 < nx; ++i) {
-            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1, *F = g.F + 3 * f;
-            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
-            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
-            f += 2;
-        }
-    snprintf(g.name, sizeof g.name, "grid %zux%zu", nx, ny);
-    return g;
-}
-
-/* Minimal OBJ reader (v and triangular f lines) for the ICT face. */
-static int read_obj(const char *path, mesh *g) {
-    FILE *fp = fopen(path, "r");
-    if (!fp) return 0;
-    size_t cv = 1024, cf = 1024;
-    g->n = g->m = 0;
-    g->V = malloc(3 * cv * sizeof(double));
-    g->F = malloc(3 * cf * sizeof(int64_t));
-    char line[512];
-    while (fgets(line, sizeof line, fp)) {
-        if (line[0] == 'v' && line[1] == ' ') {
-            if (g->n == cv) g->V = realloc(g->V, 3 * (cv *= 2) * sizeof(double));
-            double *v = g->V + 3 * g->n++;
-            if (sscanf(line + 2, "%lf %lf %lf", v, v + 1, v + 2) != 3) { fclose(fp); return 0; }
-        } else if (line[0] == 'f' && line[1] == ' ') {
-            long long a[3];
-            char *p = line + 2;
-            for (int c = 0; c < 3; ++c) {
-                a[c] = strtoll(p, &p, 10);
-                while (*p && *p != ' ' && *p != '\t') ++p;
-            }
-            if (g->m == cf) g->F = realloc(g->F, 3 * (cf *= 2) * sizeof(int64_t));
-            for (int c = 0; c < 3; ++c) g->F[3 * g->m + c] = a[c] - 1;
-            g->m++;
-        }
-    }
-    fclose(fp);
-    snprintf(g->name, sizeof g->name, "ICT face");
-    return g->n > 0 && g->m > 0;
-}
-
-static int64_t *farthest(const mesh *g, size_t k) {
-    int64_t *h = malloc(k * sizeof *h);
-    double *dist = malloc(g->n * sizeof *dist);
-    h[0] = 0;
-    for (size_t v = 0; v < g->n; ++v) dist[v] = INFINITY;
-    for (size_t q = 0; q < k; ++q) {
-        if (q > 0) {
-            size_t best = 0;
-            for (size_t v = 1; v < g->n; ++v)
-                if (dist[v] > dist[best]) best = v;
-            h[q] = (int64_t)best;
-        }
-        const double *p = g->V + 3 * h[q];
-        for (size_t v = 0; v < g->n; ++v) {
-            const double *x = g->V + 3 * v;
-            double d = sqrt((x[0] - p[0]) * (x[0] - p[0]) + (x[1] - p[1]) * (x[1] - p[1]) + (x[2] - p[2]) * (x[2] - p[2]));
-            if (d < dist[v]) dist[v] = d;
-        }
-    }
-    free(dist);
-    return h;
-}
-
 static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F) {
     double *H = malloc(F * 3 * nh * sizeof(double));
     for (size_t f = 0; f < F; ++f)
@@ -117,7 +32,7 @@ static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F)
     return H;
 }
 
-/* OpenBLAS worker threads spin for ~0.1 s after a BLAS call (CHOLMOD supernodal set-up); let them sleep so
+/* OpenBLAS worker threads spin for ~0.1 s after a BLAS call; let them sleep so
  * that 2-thread frames are not measured against spinning threads of the same process. */
 static void settle(void) {
     struct timespec ts = {0, 300 * 1000 * 1000};
@@ -190,10 +105,11 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            setup_ms, ib.laplacian_seconds * 1e3, ib.factor_seconds * 1e3, ib.basis_seconds * 1e3,
            ib.basis_bytes / 1e6, ib.total_bytes / 1e6);
 
-    /* solve mode: supernodal vs simplicial */
-    const char *fk_name[3] = {"auto", "simplicial", "supernodal"};
-    double solve_med[3];
-    for (int fk = 0; fk < 3; ++fk) {
+    /* solve mode (simplicial LDL^T, the only factorisation since issue 17: bench_deformer_factor and
+     * compare_factor.py measure it against the supernodal one it replaced) */
+    const char *fk_name[1] = {"auto"};
+    double solve_med[1];
+    for (int fk = 0; fk < 1; ++fk) {
         t0 = bench_now_us();
         cgp_deformer *ds = make(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
         double st = (bench_now_us() - t0) * 1e-3;
@@ -269,8 +185,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
            b2f.median, b2f.p99, ps.median, b2f.median / ps.median);
     printf("basis f64 frame, 2 threads       median %8.1f us  p99 %8.1f us | peer dgemm median %8.1f us  ratio %.2f\n",
            b64.median, b64.p99, pd.median, b64.median / pd.median);
-    printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us; simplicial/supernodal solve ratio %.2f\n",
-           solve_med[0], b2.median, solve_med[1] / solve_med[2]);
+    printf("solve frame (auto) vs basis f32 2t: %.1f us vs %.1f us\n", solve_med[0], b2.median);
 
     /* batch of F frames; peer: one sgemm for the whole sequence, (3F x n col-major) = D_all^T (3F x h) * W^T,
      * with D_all^T laid out outside the timed region */

@@ -25,7 +25,7 @@
 
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
-#define AUTO_SIMPLICIAL_MAX 20000 /* free vertices up to which FACTOR_AUTO solves with simplicial LDL^T */
+#define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
@@ -38,7 +38,7 @@ typedef struct slot {
 struct cgp_deformer {
     cgp_allocator alloc;
     size_t n, h, nf, R, npanels;
-    int mode, precision, factor_kind, supernodal_solve, nslots, avx2, avx512;
+    int mode, precision, nslots, avx2, avx512;
     int threads;
     double *V;                  /* n x 3 rest positions */
     int64_t *handles;           /* h */
@@ -533,6 +533,218 @@ static cgp_status build_laplacian(size_t n, const double *V, size_t m, const int
     return CGP_OK;
 }
 
+/* The system of the free vertices, assembled here rather than with CHOLMOD's MatrixOps (cholmod_ssmult,
+ * _scale and _submatrix are GPL-2+; see THIRD-PARTY.md): A = k_s (-L) + k_b L M^-1 L, column by column
+ * (Gustavson's sparse product; L is symmetric, so column k of L is its row k), split into A_ff (upper
+ * triangle, the factorised part) and A_fc (columns in handle order). Entry (i, j) of L M^-1 L is
+ * sum_k L(i,k) minv(k) L(k,j). Each column's pattern is that of A; rows are sorted, as CHOLMOD prefers. */
+typedef struct system_work {
+    const cholmod_sparse *L;
+    const double *minv;         /* n: 1 / mass (0 where the mass is 0) */
+    double ks, kb;
+    double *acc;                /* n, zero between columns */
+    unsigned char *mark;        /* n, zero between columns */
+    int64_t *rows;              /* n: the pattern of the current column */
+} system_work;
+
+/* Column j of A into w->acc at the rows w->rows[0..count); the caller clears them with clear_column. */
+static size_t system_column(system_work *w, size_t j) {
+    const SuiteSparse_long *Lp = w->L->p, *Li = w->L->i;
+    const double *Lx = w->L->x;
+    size_t count = 0;
+    for (SuiteSparse_long p = Lp[j]; p < Lp[j + 1]; ++p) {
+        int64_t i = Li[p];
+        if (!w->mark[i]) w->mark[i] = 1, w->rows[count++] = i;
+        w->acc[i] -= w->ks * Lx[p];
+    }
+    if (w->kb > 0)
+        for (SuiteSparse_long p = Lp[j]; p < Lp[j + 1]; ++p) {
+            int64_t k = Li[p];
+            double lkj = w->kb * w->minv[k] * Lx[p];
+            for (SuiteSparse_long q = Lp[k]; q < Lp[k + 1]; ++q) {
+                int64_t i = Li[q];
+                if (!w->mark[i]) w->mark[i] = 1, w->rows[count++] = i;
+                w->acc[i] += Lx[q] * lkj;
+            }
+        }
+    return count;
+}
+
+static void clear_column(system_work *w, size_t count) {
+    for (size_t r = 0; r < count; ++r) w->acc[w->rows[r]] = 0, w->mark[w->rows[r]] = 0;
+}
+
+/* Copies the free rows of column j (free index <= row_max) into S's column c (pass 1), or counts them (pass 0). */
+static size_t emit_column(system_work *w, size_t j, const int64_t *free_of, int64_t row_max, int fill,
+                          cholmod_sparse *S, size_t c, size_t at) {
+    size_t count = system_column(w, j);
+    if (fill) qsort(w->rows, count, sizeof *w->rows, cmp_i64); /* free_of is increasing over free vertices */
+    SuiteSparse_long *Si = fill ? S->i : NULL;
+    double *Sx = fill ? S->x : NULL;
+    for (size_t r = 0; r < count; ++r) {
+        int64_t i = w->rows[r], q = free_of[i];
+        if (q < 0 || q > row_max) continue;
+        if (fill) Si[at] = (SuiteSparse_long)q, Sx[at] = w->acc[i];
+        ++at;
+    }
+    if (fill) ((SuiteSparse_long *)S->p)[c + 1] = (SuiteSparse_long)at;
+    clear_column(w, count);
+    return at;
+}
+
+/* A_ff (nf x nf, upper triangle, stype 1) into *Affu and A_fc (nf x h) into *Afc. */
+static cgp_status assemble_system(const cholmod_sparse *Lap, const double *mass, double ks, double kb,
+                                  size_t nf, const int64_t *free_vert, const int64_t *free_of, size_t h,
+                                  const int64_t *handles, const cgp_allocator *al, cholmod_sparse **Affu,
+                                  cholmod_sparse **Afc, cholmod_common *cm, cgp_error *err) {
+    const size_t n = Lap->nrow;
+    system_work w = {Lap, NULL, ks, kb, NULL, NULL, NULL};
+    double *minv = cgp_alloc_array(al, n, sizeof *minv);
+    w.acc = cgp_calloc_array(al, n, sizeof *w.acc);
+    w.mark = cgp_calloc_array(al, n, 1);
+    w.rows = cgp_alloc_array(al, n, sizeof *w.rows);
+    cgp_status s = CGP_OK;
+    if (!minv || !w.acc || !w.mark || !w.rows) {
+        s = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (system matrix)");
+        goto out;
+    }
+    /* M normalised by its mean vertex area: L M^-1 L then has the units of L (none) whatever the mesh's length
+     * unit, so k_s and k_b mix the same in mm and in m (a bare M^-1 scales bending by 1/unit^2) */
+    double mbar = 0.0;
+    size_t nm = 0;
+    for (size_t v = 0; v < n; ++v)
+        if (mass[v] > 0) {
+            mbar += mass[v];
+            ++nm;
+        }
+    mbar = nm ? mbar / (double)nm : 1.0;
+    for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? mbar / mass[v] : 0.0;
+    w.minv = minv;
+    size_t nnz_ff = 0, nnz_fc = 0;
+    for (int fill = 0; fill < 2; ++fill) {
+        if (fill) {
+            *Affu = cholmod_l_allocate_sparse(nf, nf, nnz_ff, 1, 1, 1, CHOLMOD_REAL, cm);
+            *Afc = cholmod_l_allocate_sparse(nf, h, nnz_fc, 1, 1, 0, CHOLMOD_REAL, cm);
+            if (!*Affu || !*Afc) {
+                s = cholmod_status(cm, err, "system matrix");
+                goto out;
+            }
+        }
+        size_t at = 0;
+        for (size_t q = 0; q < nf; ++q) at = emit_column(&w, (size_t)free_vert[q], free_of, (int64_t)q, fill, *Affu, q, at);
+        nnz_ff = at;
+        at = 0;
+        for (size_t k = 0; k < h; ++k) at = emit_column(&w, (size_t)handles[k], free_of, INT64_MAX, fill, *Afc, k, at);
+        nnz_fc = at;
+    }
+out:
+    cgp_free(al, minv);
+    cgp_free(al, w.acc);
+    cgp_free(al, w.mark);
+    cgp_free(al, w.rows);
+    return s;
+}
+
+enum { BASIS_OK = 0, BASIS_NONFINITE = 1, BASIS_OOM = 2, BASIS_NOT_LDLT = 3 };
+
+#define SOLVE_PANEL 16 /* right-hand sides per pass over the factor in the basis solve (a 128-byte row) */
+
+/* Y <- (L D L^T)^-1 Y for CHOLMOD's simplicial LDL^T factor (unit L below the diagonal, D on it), Y being
+ * n x SOLVE_PANEL row-major in the factor's (permuted) order. CHOLMOD's own solve takes 4 right-hand sides
+ * per pass over the factor; a panel of 16 contiguous ones per row streams the factor 4x less often and
+ * vectorises; the forward pass skips the rows still zero (the right-hand sides, -A_fc, are sparse).
+ * The panels are fixed (columns 16t .. 16t+15) and threads take whole panels, so W is the same bit for bit
+ * for any thread count. */
+#if defined(__GNUC__) || defined(__clang__)
+#  define CGP_DEF_INLINE static inline __attribute__((always_inline)) /* into the AVX2 clone below */
+#else
+#  define CGP_DEF_INLINE static inline
+#endif
+CGP_DEF_INLINE void ldlt_solve_panel(const cholmod_factor *L, double *Y) {
+    const SuiteSparse_long *Lp = L->p, *Li = L->i, *Lnz = L->nz;
+    const double *Lx = L->x;
+    const size_t n = L->n;
+    for (size_t j = 0; j < n; ++j) { /* L z = y, then z / D */
+        double y[SOLVE_PANEL], *yj = Y + j * SOLVE_PANEL;
+        memcpy(y, yj, sizeof y);
+        int any = 0;
+        for (int c = 0; c < SOLVE_PANEL; ++c) any |= y[c] != 0;
+        if (!any) continue; /* -A_fc is sparse: most rows stay zero until the backward pass */
+        for (SuiteSparse_long p = Lp[j] + 1; p < Lp[j] + Lnz[j]; ++p) {
+            double l = Lx[p], *yi = Y + (size_t)Li[p] * SOLVE_PANEL;
+            for (int c = 0; c < SOLVE_PANEL; ++c) yi[c] -= l * y[c];
+        }
+        double dj = Lx[Lp[j]];
+        for (int c = 0; c < SOLVE_PANEL; ++c) yj[c] = y[c] / dj;
+    }
+    for (size_t j = n; j-- > 0;) { /* L^T x = z */
+        double x[SOLVE_PANEL], *yj = Y + j * SOLVE_PANEL;
+        memcpy(x, yj, sizeof x);
+        for (SuiteSparse_long p = Lp[j] + 1; p < Lp[j] + Lnz[j]; ++p) {
+            double l = Lx[p];
+            const double *yi = Y + (size_t)Li[p] * SOLVE_PANEL;
+            for (int c = 0; c < SOLVE_PANEL; ++c) x[c] -= l * yi[c];
+        }
+        memcpy(yj, x, sizeof x);
+    }
+}
+
+static void ldlt_solve_panel_generic(const cholmod_factor *L, double *Y) { ldlt_solve_panel(L, Y); }
+#if CGP_DEF_X86
+/* The same code on 256-bit vectors; AVX2 without FMA, so the arithmetic (multiply, then subtract) and W are the
+ * same as the generic path's. */
+__attribute__((target("avx2"))) static void ldlt_solve_panel_avx2(const cholmod_factor *L, double *Y) {
+    ldlt_solve_panel(L, Y);
+}
+#endif
+
+/* W_f = A_ff^-1 (-A_fc) into the panels of d->W, SOLVE_PANEL columns at a time, the panels spread over up
+ * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
+static int basis_solve(cgp_deformer *d, int threads) {
+    const cholmod_factor *L = d->L;
+    if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_NOT_LDLT; /* not the factor asked for */
+    const size_t h = d->h, nf = d->nf, R = d->R, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
+    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    int nt = cgp_thread_count(threads, npan), code = BASIS_OK;
+    size_t *iperm = cgp_alloc_array(&d->alloc, nf, sizeof *iperm);
+    double *Yall = cgp_alloc_array(&d->alloc, (size_t)nt * nf, SOLVE_PANEL * sizeof(double));
+    if (!iperm || !Yall) {
+        cgp_free(&d->alloc, iperm);
+        cgp_free(&d->alloc, Yall);
+        return BASIS_OOM;
+    }
+    for (size_t k = 0; k < nf; ++k) iperm[perm[k]] = k;
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1) reduction(max : code)
+    for (size_t t = 0; t < npan; ++t) {
+        double *Y = Yall + (size_t)omp_get_thread_num() * nf * SOLVE_PANEL;
+        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
+        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
+        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
+            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
+                Y[iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
+#if CGP_DEF_X86
+        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
+        else
+#endif
+            ldlt_solve_panel_generic(L, Y);
+        int st = BASIS_OK; /* (the reduction's private copy of code starts at INT_MIN) */
+        for (size_t k = 0; k < nf; ++k) {
+            const double *y = Y + k * SOLVE_PANEL;
+            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
+            for (size_t c = 0; c < nc; ++c) {
+                if (!isfinite(y[c])) st = BASIS_NONFINITE;
+                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
+                else ((double *)d->W)[base + c * R] = y[c];
+            }
+        }
+        code = st;
+    }
+    cgp_free(&d->alloc, iperm);
+    cgp_free(&d->alloc, Yall);
+    return code;
+}
+
 static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
     d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
     if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
@@ -602,7 +814,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
     d->npanels = (n + d->R - 1) / d->R;
     d->precision = o->precision;
-    d->factor_kind = o->factor;
     d->threads = o->threads;
     d->dropped = dropped;
     d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
@@ -619,10 +830,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
 #endif
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
 
-    double *mass = NULL, *minv = NULL;
-    SuiteSparse_long *fset = NULL, *hset = NULL;
-    cholmod_sparse *Lap = NULL, *MinvL = NULL, *LML = NULL, *A = NULL, *Aff = NULL, *Affu = NULL;
-    cholmod_dense *Bh = NULL, *Xh = NULL;
+    double *mass = NULL;
+    cholmod_sparse *Lap = NULL, *Affu = NULL;
 #define FAIL(expr)                                                                                       \
     do {                                                                                                 \
         s = (expr);                                                                                      \
@@ -639,10 +848,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
     d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
     mass = cgp_alloc_array(&al, n, sizeof(double));
-    fset = cgp_alloc_array(&al, d->nf, sizeof(SuiteSparse_long));
-    hset = cgp_alloc_array(&al, h, sizeof(SuiteSparse_long));
     if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
-        !d->block_h || !mass || !fset || !hset)
+        !d->block_h || !mass)
         OOM();
     memcpy(d->V, V, 3 * n * sizeof(double));
     memcpy(d->handles, handles, h * sizeof(int64_t));
@@ -650,7 +857,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     for (size_t k = 0; k < h; ++k) {
         d->free_of[handles[k]] = -1;
         memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
-        hset[k] = handles[k];
     }
     {
         size_t q = 0, hk = 0;
@@ -661,7 +867,6 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
             }
             d->free_of[v] = (int64_t)q;
             d->free_vert[q] = (int64_t)v;
-            fset[q] = (SuiteSparse_long)v;
             ++q;
         }
         for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
@@ -681,56 +886,27 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     s = build_laplacian(n, V, m, F, keep, o->mass, mass, &Lap, cm, err);
     if (s != CGP_OK) goto done;
 
-    /* A = k_s (-L) + k_b L M^-1 L */
-    if (o->bend > 0) {
-        cholmod_dense *Mi = cholmod_l_zeros(n, 1, CHOLMOD_REAL, cm);
-        if (!Mi) FAIL(cholmod_status(cm, err, "mass"));
-        minv = Mi->x;
-        /* M normalised by its mean vertex area: L M^-1 L then has the units of L (none) whatever the mesh's
-         * length unit, so k_s and k_b mix the same in mm and in m (a bare M^-1 scales bending by 1/unit^2) */
-        double mbar = 0.0;
-        size_t nm = 0;
-        for (size_t v = 0; v < n; ++v)
-            if (mass[v] > 0) { mbar += mass[v]; ++nm; }
-        mbar = nm ? mbar / (double)nm : 1.0;
-        for (size_t v = 0; v < n; ++v) minv[v] = mass[v] > 0 ? mbar / mass[v] : 0.0;
-        MinvL = cholmod_l_copy_sparse(Lap, cm);
-        if (!MinvL || !cholmod_l_scale(Mi, CHOLMOD_ROW, MinvL, cm)) {
-            cholmod_l_free_dense(&Mi, cm);
-            FAIL(cholmod_status(cm, err, "M^-1 L"));
-        }
-        cholmod_l_free_dense(&Mi, cm);
-        minv = NULL;
-        LML = cholmod_l_ssmult(Lap, MinvL, 0, 1, 1, cm);
-        if (!LML) FAIL(cholmod_status(cm, err, "L M^-1 L"));
-        double alpha[2] = {-o->stretch, 0}, beta[2] = {o->bend, 0};
-        A = cholmod_l_add(Lap, LML, alpha, beta, 1, 1, cm);
-    } else {
-        double alpha[2] = {-o->stretch, 0}, beta[2] = {0, 0};
-        A = cholmod_l_add(Lap, Lap, alpha, beta, 1, 1, cm);
-    }
-    if (!A) FAIL(cholmod_status(cm, err, "system matrix"));
-    Aff = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, fset, (SuiteSparse_long)d->nf, 1, 1, cm);
-    if (!Aff) FAIL(cholmod_status(cm, err, "A_ff"));
-    Affu = cholmod_l_copy(Aff, 1, 1, cm); /* symmetric, upper part */
-    if (!Affu) FAIL(cholmod_status(cm, err, "A_ff"));
-    d->Afc = cholmod_l_submatrix(A, fset, (SuiteSparse_long)d->nf, hset, (SuiteSparse_long)h, 1, 1, cm);
-    if (!d->Afc) FAIL(cholmod_status(cm, err, "A_fc"));
+    /* A = k_s (-L) + k_b L M^-1 L, split into A_ff and A_fc */
+    s = assemble_system(Lap, mass, o->stretch, o->bend, d->nf, d->free_vert, d->free_of, h, handles, &al, &Affu,
+                        &d->Afc, cm, err);
+    if (s != CGP_OK) goto done;
     double t1 = omp_get_wtime();
     d->info.laplacian_seconds = t1 - t0;
 
-    /* factorise once */
-    /* Measured (bench_deformer, 2 cores, OpenBLAS): supernodal factorises 2-5x faster and its h-RHS basis solve
-     * is BLAS-3; for 3-RHS per-frame solves simplicial LDL^T is ~5% faster at 9.4k vertices (and allows
-     * threaded batches) while supernodal wins above ~20k (1.6x at 40k). */
-    int super = d->factor_kind == CGP_DEFORMER_FACTOR_SUPERNODAL ||
-                (d->factor_kind == CGP_DEFORMER_FACTOR_AUTO &&
-                 (d->mode == CGP_DEFORMER_MODE_BASIS || d->nf > AUTO_SIMPLICIAL_MAX));
-    cm->supernodal = super ? CHOLMOD_SUPERNODAL : CHOLMOD_SIMPLICIAL;
+    /* factorise once, simplicial LDL^T: CHOLMOD's Supernodal module is GPL-2+ (THIRD-PARTY.md) and with
+     * Common->supernodal = CHOLMOD_SIMPLICIAL cholmod_l_analyze, _factorize and _solve never enter it (the
+     * licence tests trap its entry points at run time). Its cost against supernodal LL^T
+     * (bench/compare_factor.py): cgp.h, cgp_deformer_factor. The factor is allocated to its exact size
+     * (grow0/grow2 leave room for CHOLMOD's Modify updates, which are GPL-2+ too and unused). */
+    cm->supernodal = CHOLMOD_SIMPLICIAL;
+    cm->grow0 = 1.0;
+    cm->grow2 = 0;
     /* fill-reducing ordering. Solve mode: the better of AMD and METIS (METIS: 8% less fill on the ICT face,
-     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode: AMD (the factor is
-     * used once, for the h right-hand sides). */
-    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE ? 2 : 1;
+     * 22% at 40k, so faster per-frame solves, for ~50-100 ms more analysis). Basis mode, where the factor is
+     * used once: AMD alone up to BASIS_METIS_MIN_FREE free vertices, where METIS's analysis costs more than its
+     * smaller factor saves (ICT face), the better of both above (simplicial factorisation at 40k vertices:
+     * 2.6 s with it, 3.7 s with AMD alone; bench_deformer_factor). */
+    cm->nmethods = d->mode == CGP_DEFORMER_MODE_SOLVE || d->nf > BASIS_METIS_MIN_FREE ? 2 : 1;
     cm->method[0].ordering = CHOLMOD_AMD;
     cm->method[1].ordering = CHOLMOD_METIS;
     cm->postorder = 1;
@@ -748,28 +924,16 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     double t2 = omp_get_wtime();
     d->info.factor_seconds = t2 - t1;
 
-    /* basis: W_f = A_ff^-1 (-A_fc), one solve with h right-hand sides; W rows of handles are unit rows */
+    /* basis: W_f = A_ff^-1 (-A_fc), h right-hand sides; W rows of handles are unit rows */
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
-        Bh = cholmod_l_sparse_to_dense(d->Afc, cm);
-        if (!Bh) FAIL(cholmod_status(cm, err, "basis"));
-        double *bx = Bh->x;
-        for (size_t q = 0; q < d->nf * h; ++q) bx[q] = -bx[q];
-        Xh = cholmod_l_solve(CHOLMOD_A, d->L, Bh, cm);
-        if (!Xh) FAIL(cholmod_status(cm, err, "basis"));
-        const double *xx = Xh->x;
-        size_t ld = Xh->d;
-        for (size_t q = 0; q < d->nf * h; ++q)
-            if (!isfinite(xx[q])) FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
-        const size_t R = d->R;
-        d->W = cgp_calloc_array(&al, d->npanels * h * R, esize);
+        d->W = cgp_calloc_array(&al, d->npanels * h * d->R, esize);
         if (!d->W) OOM();
-        for (size_t q = 0; q < d->nf; ++q) {
-            size_t i = (size_t)d->free_vert[q], base = (i / R) * h * R + i % R;
-            if (d->precision == CGP_DEFORMER_FLOAT32)
-                for (size_t k = 0; k < h; ++k) ((float *)d->W)[base + k * R] = (float)xx[q + k * ld];
-            else
-                for (size_t k = 0; k < h; ++k) ((double *)d->W)[base + k * R] = xx[q + k * ld];
-        }
+        int code = basis_solve(d, o->threads);
+        if (code == BASIS_NONFINITE)
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+        if (code == BASIS_OOM) OOM();
+        if (code == BASIS_NOT_LDLT) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
+        const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
             if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
@@ -778,16 +942,12 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         d->info.basis_seconds = omp_get_wtime() - t2;
         d->info.basis_bytes = d->npanels * h * d->R * esize;
     }
-    d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
-    d->info.supernodal = d->L->is_super ? 1 : 0;
-    if (d->mode == CGP_DEFORMER_MODE_BASIS) {
+    d->info.factor_nnz = (size_t)d->L->nzmax;
+    d->info.supernodal = 0;
+    if (d->mode == CGP_DEFORMER_MODE_BASIS)
         cholmod_l_free_factor(&d->L, cm); /* W replaces the factor */
-    } else {
-        d->supernodal_solve = d->L->is_super ? 1 : 0;
-        d->info.supernodal = d->supernodal_solve;
-        d->info.factor_nnz = (size_t)(d->L->is_super ? d->L->xsize : d->L->nzmax);
+    else
         d->info.factor_bytes = d->info.factor_nnz * (sizeof(double) + sizeof(SuiteSparse_long));
-    }
     s = alloc_slots(d, err);
     if (s != CGP_OK) goto done;
     d->info.total_bytes = d->info.factor_bytes + d->info.basis_bytes +
@@ -800,19 +960,11 @@ done:
 #undef FAIL
 #undef OOM
     if (d->cm_started) {
-        cholmod_l_free_dense(&Bh, &d->cm);
-        cholmod_l_free_dense(&Xh, &d->cm);
         cholmod_l_free_sparse(&Lap, &d->cm);
-        cholmod_l_free_sparse(&MinvL, &d->cm);
-        cholmod_l_free_sparse(&LML, &d->cm);
-        cholmod_l_free_sparse(&A, &d->cm);
-        cholmod_l_free_sparse(&Aff, &d->cm);
         cholmod_l_free_sparse(&Affu, &d->cm);
     }
     cgp_free(&al, keep);
     cgp_free(&al, mass);
-    cgp_free(&al, fset);
-    cgp_free(&al, hset);
     if (s != CGP_OK) {
         cgp_deformer_destroy(d);
         return s;
@@ -1061,7 +1213,6 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
     } else {
         int nt = cgp_thread_count(req, frames);
         if (nt > d->nslots) nt = d->nslots;
-        if (d->supernodal_solve) nt = 1; /* supernodal solves call BLAS: keep them out of parallel regions */
         if (nt == 1) {
             for (size_t f = 0; f < frames && !failed; ++f)
                 failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
