@@ -251,7 +251,8 @@ void bind_solver(py::module_ &m) {
                          py::object mregions, int64_t n_regions, const std::string &method, double penalty,
                          double weight_cap, int max_rounds, int max_iterations, double length_scale,
                          double marker_tolerance,
-                         double relative_tolerance, double feature_tolerance, int exact_fixing,
+                         double relative_tolerance, double feature_tolerance, double requested_share,
+                         int exact_fixing,
                          bool closed_form_linear, bool precondition) {
                  darray Ja = to_darray(J, "J");
                  require_shape(Ja, "J", {-1, -1});
@@ -275,6 +276,7 @@ void bind_solver(py::module_ &m) {
                  o.marker_tolerance = marker_tolerance;
                  o.relative_tolerance = relative_tolerance;
                  o.feature_tolerance = feature_tolerance;
+                 o.requested_share = requested_share;
                  o.exact_fixing = exact_fixing;
                  o.closed_form_linear = closed_form_linear;
                  o.precondition = precondition;
@@ -296,7 +298,8 @@ void bind_solver(py::module_ &m) {
              py::arg("length_scale") = 0.0,
              py::arg("marker_tolerance") = cgp_solver_opts_default().marker_tolerance,
              py::arg("relative_tolerance") = cgp_solver_opts_default().relative_tolerance,
-             py::arg("feature_tolerance") = cgp_solver_opts_default().feature_tolerance, py::arg("exact_fixing") = 1,
+             py::arg("feature_tolerance") = cgp_solver_opts_default().feature_tolerance,
+             py::arg("requested_share") = cgp_solver_opts_default().requested_share, py::arg("exact_fixing") = 1,
              py::arg("closed_form_linear") = true, py::arg("precondition") = true)
         .def_property_readonly("n_features", [](const Solver &s) { return s.d; })
         .def_property_readonly("n_markers", [](const Solver &s) { return s.M; })

@@ -37,6 +37,7 @@ cgp_solver_opts cgp_solver_opts_default(void) {
     opts.marker_tolerance = 1.6e-4;  /* x L: 0.01 mm on a 63 mm face, as before in mm */
     opts.relative_tolerance = 1e-4;
     opts.feature_tolerance = 1.6e-10; /* x L */
+    opts.requested_share = 0.01;
     opts.exact_fixing = 1;
     opts.closed_form_linear = 1;
     opts.precondition = 1;
@@ -64,6 +65,8 @@ static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
                         o->relative_tolerance);
     if (o->exact_fixing < 0 || o->exact_fixing > 2)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.exact_fixing = %d must be 0, 1 or 2", o->exact_fixing);
+    if (!(isfinite(o->requested_share) && o->requested_share >= 0 && o->requested_share < 1))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.requested_share = %g must be in [0, 1)", o->requested_share);
     if (!(isfinite(o->feature_tolerance) && o->feature_tolerance > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.feature_tolerance = %g must be finite and > 0", o->feature_tolerance);
     return CGP_OK;
@@ -756,6 +759,15 @@ static void init_block_weights(workspace *w, const cgp_constraints *c, const dou
         B->w = weights ? weights[B->ci] : c->items[B->ci].weight * P;
         B->curv = block_curvature(B, w->Uf, w->V);
         fi->requested[B->ci] = block_residual(w, B, w->Uf);
+        /* a marker constraint is met within opts.requested_share of the change it asks for, not only within the
+         * absolute tolerance (which would leave a few % of a small request undone); floored at 1e-3 of the
+         * tolerance so that a nearly met request does not drive its weight to the cap */
+        const cgp_constraint *k = &c->items[B->ci];
+        if (B->kind != BLK_DIAG && k->tolerance <= 0 && w->s->opts.requested_share > 0) {
+            double t = fi->tol[B->ci];
+            fi->tol[B->ci] = fmax(1e-3 * t, fmin(t, w->s->opts.requested_share * fi->requested[B->ci]));
+            if (k->scale <= 0) fi->scale[B->ci] = 2.0 * fi->tol[B->ci];
+        }
     }
 }
 

@@ -9,17 +9,21 @@ From `model` only this protocol is read: ``model.decode_affine()`` -> (offset (3
 ``model.feature_regions`` (d,) ints; ``model.marker_regions`` (M,) ints; ``model.region_names``;
 ``model.layout`` (a `cgp.MarkerLayout`); ``model.n_features``.
 
-Weights (Eq. 7, P = ``penalty`` = 50): w_i starts at weight_i * P; between rounds each unmet constraint's
+Weights (Eq. 7, P = ``penalty`` = 50), read relative to the GP prior: the penalty's coefficient is
+w_i / (V g_i^2), 1/V the prior's curvature and g_i^2 the constraint's squared gradient at the GP mean (cgp.h),
+so a weight pulls the same in any unit and at any variance. w_i starts at weight_i * P; between rounds each unmet constraint's
 weight is multiplied by 1 / (1 - min(|C_i / s_i|^2, 1 - 1/weight_cap)), i.e. Eq. 7's P / (1 - |C~|^2) over P,
 on the residual normalised by s_i = 2 * tolerance_i and clamped where the literal formula diverges (-> 1) or
-turns negative (> 1); w_i <= weight_i * P * weight_cap. Conflicting soft constraints end at their caps, so the
+turns negative (> 1), at most 2 |C_i| / tolerance_i and rounded up to a power of two; w_i <= weight_i * P * weight_cap. Conflicting soft constraints end at their caps, so the
 compromise is ordered by the user weights, and `SolveReport.unmet` lists them; this is never an error.
 
 Methods: "lm" (default; damped Newton / Levenberg-Marquardt), "slsqp" (nlopt SLSQP, as in the paper) and
 "hard" (nlopt SLSQP with every constraint an equality; contradictory constraints raise). Frames whose
 constraints are all linear in y (Keep*, Regions, MarkerPosition) are solved in closed form with "lm"/"slsqp".
 Keyword options (``penalty=50``, ``weight_cap=1e6``, ``max_rounds=8``, ``max_iterations=200``,
-``marker_tolerance=0.01``, ``relative_tolerance=1e-4``, ``feature_tolerance=1e-8``, ``exact_fixing=True``
+``length_scale=0`` (the decode offset's face size L), ``marker_tolerance=1.6e-4`` and ``feature_tolerance=1.6e-10``
+(both x L, so "met" means the same in any unit), ``relative_tolerance=1e-4``, ``requested_share=0.01`` (a marker
+constraint is also met only within 1 % of the change it asks for), ``exact_fixing=True``
 (fix Keep*/Regions features exactly when no marker constraint depends on them; "priority": always fix them,
 marker constraints then act through the remaining features; False: penalise them, plain Eq. 6),
 ``closed_form_linear=True``, ``precondition=True``) are those of the C `cgp_solver_opts`.

@@ -124,7 +124,7 @@ def test_soft_distance_reaches_its_target(sample, s):
     style, res, _ = session_result(scaled(sample, s), s, [cgp.MouthWidth(scale=1.05)])
     rep = res.report["frames"]
     shares = [f.residual[0] / f.requested[0] for f in rep if f.active[0] and f.requested[0] > 0]
-    assert len(shares) > 100 and max(shares) <= 0.02
+    assert len(shares) > 100 and max(shares) <= 0.02 and np.median(shares) <= 0.011
     assert all(f.all_met for f in rep)
 
 
@@ -156,3 +156,55 @@ def _rot(v):
     k = v / th
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+@pytest.mark.parametrize("s", [1e-3, 1.0])
+def test_each_mid_level_constraint_within_two_percent(sample, s):
+    """MouthWidth, MouthHeight, EyeOpenness, BrowHeight and MarkerPosition, each alone with the default weight,
+    reach their targets within 2 % of the requested change on every frame, in mm and in m."""
+    seq = scaled(sample, s)
+    m = seq.layout.index("mouth_corner_L")
+    for c in (cgp.MouthWidth(scale=1.05), cgp.MouthHeight(scale=1.2), cgp.EyeOpenness("left", scale=0.8),
+              cgp.BrowHeight("left", scale=1.1),
+              cgp.MarkerPosition(m, seq.markers[30, m] + np.array([0.0, 1.0, 0.0]) * s, frames=(30, 31))):
+        _, res, _ = session_result(seq, s, [c])
+        reps = [f for f in res.report["frames"] if f.active[0] and f.requested[0] > 0]
+        share = max(f.residual[0] / f.requested[0] for f in reps)
+        assert reps and share <= 0.02, (type(c).__name__, share)
+
+
+def test_keep_speech_without_speech_components_warns(sample):
+    model = cgp.RegionModel.fit(sample.markers, sample.layout)
+    model.set_labels(["expression"] * model.n_features)
+    e = cgp.EditSession(sample, region_model=model)
+    m = sample.markers[20].copy()
+    m[:6, 1] += 2.0
+    e.edit(20, m)
+    e.learn()
+    with pytest.warns(UserWarning, match="KeepSpeech.*'speech'.*set_labels") as rec:
+        e.apply([cgp.KeepSpeech()])
+    assert sum("KeepSpeech" in str(w.message) for w in rec) == 1
+
+
+def test_an_unreachable_target_is_reported_once(sample):
+    """A forehead marker (its region has 2 components) asked 5 mm along the direction its 2 features cannot
+    move it: the basis cannot reach it, all_met is False there, and one UserWarning names the constraint with
+    its residual and share (not one per frame)."""
+    e = cgp.EditSession(sample)
+    m = sample.markers[20].copy()
+    m[:6, 1] += 2.0
+    e.edit(20, m)
+    style = e.learn()
+    rm = style.region_model
+    fore = rm.region_names.index("forehead")
+    k = int(np.flatnonzero(rm.marker_regions == fore)[0])
+    _, J = rm.decode_affine()
+    Jk = J[3 * k:3 * k + 3][:, rm.feature_regions == fore]
+    assert Jk.shape[1] < 3
+    n = np.linalg.svd(Jk)[0][:, -1]   # a direction no combination of the region's features moves marker k
+    far = cgp.MarkerPosition(k, sample.markers[40, k] + 5.0 * n, frames=(40, 45))
+    with pytest.warns(UserWarning, match=r"constraints\[0\] \(MarkerPosition\) not met on 5 of 160 frames") as rec:
+        res = e.apply([far])
+    assert sum("MarkerPosition" in str(w.message) for w in rec) == 1
+    rep = res.report["frames"][40]
+    assert not rep.all_met and rep.residual[0] > 0.1 * rep.requested[0]

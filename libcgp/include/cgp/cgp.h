@@ -501,6 +501,9 @@ typedef struct cgp_solver_opts {
     double marker_tolerance;   /* met when |C| <= this * L (default 1.6e-4: 0.01 mm on a 63 mm face) */
     double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance L, this * target) (1e-4) */
     double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) */
+    double requested_share;    /* marker constraints: also met only within this share of the change they ask
+                                * for (|C| at the GP mean), floored at 1e-3 x the tolerance (default 0.01; 0:
+                                * the absolute tolerance alone); not applied when params.tolerance is given */
     int exact_fixing;          /* 1 (default): fix Keep / Regions features exactly when no active marker
                                   constraint depends on them, penalise them otherwise; 2 ("priority"): always
                                   fix them, marker constraints then act through the remaining features;
