@@ -123,4 +123,5 @@ PYBIND11_MODULE(_cgp, m) {
     cgp_py::bind_deformer(m);
     cgp_py::bind_style(m);
     cgp_py::bind_editor(m);
+    cgp_py::bind_rig(m);
 }

@@ -9,6 +9,7 @@
 #include <initializer_list>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "cgp/cgp.h"
 
@@ -51,6 +52,9 @@ const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg);
 const cgp_region_model *region_model_handle_of(const py::handle &obj, const char *arg);
 const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *arg);
 const cgp_style *style_of(const py::handle &obj);  // bind_style.cpp
+const cgp_rig *rig_handle_of(const py::handle &obj, const char *arg);  // bind_rig.cpp
+// The rig solve's per-frame reports as stacked arrays (rig_residual, rig_iterations, ...): bind_rig.cpp.
+py::dict rig_reports_dict(const std::vector<cgp_rig_report> &r);
 
 // Solver reports (bind_solver.cpp): the method's name, and per-frame reports as a dict of stacked arrays
 // ((F,) per frame, (F, n_constraints) per constraint); at(f) is frame f's report.
@@ -66,5 +70,6 @@ void bind_solver(py::module_ &m);
 void bind_deformer(py::module_ &m);
 void bind_style(py::module_ &m);
 void bind_editor(py::module_ &m);
+void bind_rig(py::module_ &m);
 
 }  // namespace cgp_py

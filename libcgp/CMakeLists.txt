@@ -12,6 +12,7 @@ add_library(cgp
   src/deformer.c
   src/style_file.c
   src/editor.c
+  src/rig.c
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

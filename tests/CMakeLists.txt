@@ -15,6 +15,7 @@ cgp_add_c_test(test_solver)
 cgp_add_c_test(test_deformer)
 cgp_add_c_test(test_style)
 cgp_add_c_test(test_editor)
+cgp_add_c_test(test_rig)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)

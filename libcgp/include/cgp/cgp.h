@@ -954,6 +954,117 @@ CGP_API cgp_status cgp_similarity_fit(size_t n, const double *src, const double 
                                       double *scale, double *translation, cgp_error *err);
 /* @@section editor: end */
 
+/* ================================================================================================ */
+/* The inverse rig (rig.c): blendshape weights from markers                                         */
+/* ================================================================================================ */
+
+/* @@section rig: begin */
+/* A linear blendshape rig seen at its markers: markers(w) = n + sum_k w_k D_k, with K shapes, M markers,
+ * the neutral markers n (M x 3) and the marker-space deltas D_k (M x 3 each), per-shape bounds
+ * lower_k <= w_k <= upper_k (default [0, 1]). Per frame with markers m, cgp_rig_solve_frame returns
+ *     w* = argmin_{lower <= w <= upper}  1/2 |D w - (m - n)|^2 + 1/2 mu s |w - t|^2 + lambda s sum_k w_k
+ *                                        + 1/2 rho s |w|^2
+ * with s = trace(D^T D) / K (the rig's own scale, length^2: every weight of the objective is unit-free),
+ * mu = opts.smooth and t a target (the previous frame's weights for temporal smoothness), lambda =
+ * opts.sparsity (the L1 norm, linear because the weights are bounded below by >= 0; sparsity > 0 on a rig
+ * with a negative lower bound is refused), and rho = the rig's regularisation: 0 unless shapes are linearly
+ * dependent at the markers, then CGP_RIG_RIDGE (the answer is then the unique minimiser of the regularised
+ * problem: equal copies of a shape share its weight).
+ * Method: an exact primal active-set method on the K x K normal equations (free variables solved by a
+ * Cholesky of their block, one released per round: the most violating KKT multiplier; a step blocked by a
+ * bound fixes that shape), warm-started from given weights, within a bounded number of rounds. It ends at
+ * the KKT point: free weights at the minimiser of their block, the gradient g = H w - c >= 0 at lower bounds
+ * and <= 0 at upper bounds (to a tolerance relative to the problem's own scale).
+ * A rig is immutable after create: every call on a const cgp_rig* may run from many threads at once, each
+ * with its own cgp_rig_scratch for the per-frame solve. */
+typedef struct cgp_rig cgp_rig;
+typedef struct cgp_rig_scratch cgp_rig_scratch;
+
+/* The relative Tikhonov weight rho used when shapes are linearly dependent at the markers. */
+#define CGP_RIG_RIDGE 1e-9
+/* A shape is dependent when its squared distance from the span of the shapes before it is below this
+ * fraction of its own squared norm (a relative, unit-free threshold). */
+#define CGP_RIG_DEPENDENT_TOL 1e-10
+/* Frames per chunk of cgp_rig_solve_sequence: each chunk is solved in order (warm starts from the frame
+ * before), chunks in parallel; the chunking does not depend on the thread count. */
+#define CGP_RIG_CHUNK 64
+
+typedef struct cgp_rig_opts {
+    uint32_t guard;                 /* CGP_OPTS_GUARD, set by cgp_rig_opts_default() */
+    int threads;                    /* default threads of cgp_rig_solve_sequence (0 = all cores) */
+    const cgp_allocator *allocator; /* NULL = malloc/free */
+} cgp_rig_opts;
+
+typedef struct cgp_rig_solve_opts {
+    uint32_t guard;     /* CGP_OPTS_GUARD, set by cgp_rig_solve_opts_default() */
+    double smooth;      /* mu >= 0 (default 0): pull toward the target weights */
+    double sparsity;    /* lambda >= 0 (default 0): L1 on the weights */
+    int max_iterations; /* active-set rounds per frame (0 = default 20 K + 100) */
+} cgp_rig_solve_opts;
+
+/* Per-frame facts (optional output). */
+typedef struct cgp_rig_report {
+    double residual;  /* RMS marker residual sqrt(|D w - (m - n)|^2 / M), in the markers' units */
+    int iterations;   /* active-set rounds */
+    int n_free;       /* weights strictly inside their bounds */
+    int n_lower;      /* weights at their lower bound */
+    int n_upper;      /* weights at their upper bound */
+} cgp_rig_report;
+
+/* Defaults as documented on each field. Never fail. */
+CGP_API cgp_rig_opts cgp_rig_opts_default(void);
+CGP_API cgp_rig_solve_opts cgp_rig_solve_opts_default(void);
+
+/* Makes a rig from K >= 1 shapes at M >= 1 markers: deltas K x M x 3 (shape k's marker offsets from the
+ * neutral, contiguous per shape), neutral M x 3, lower / upper K bounds each (NULL: 0 / 1; lower_k <=
+ * upper_k, finite). Copies everything; finds the dependent shapes (cgp_rig_dependent). Errors: INVALID_ARG
+ * (sizes, NULLs, bounds, no shape moving any marker), NONFINITE, UNINITIALIZED_OPTS, OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_rig_create(size_t n_shapes, size_t n_markers, const double *deltas, const double *neutral,
+                                  const double *lower, const double *upper, const cgp_rig_opts *opts,
+                                  cgp_rig **out, cgp_error *err);
+CGP_API void cgp_rig_destroy(cgp_rig *rig);
+
+/* Accessors (NULL rig: 0). */
+CGP_API size_t cgp_rig_n_shapes(const cgp_rig *rig);
+CGP_API size_t cgp_rig_n_markers(const cgp_rig *rig);
+/* The Tikhonov weight in use (rho above: 0 or CGP_RIG_RIDGE) and the scale s. */
+CGP_API double cgp_rig_regularisation(const cgp_rig *rig);
+CGP_API double cgp_rig_scale(const cgp_rig *rig);
+/* The dependent shapes (each lies in the span of the shapes before it at the markers, or moves no marker):
+ * writes up to `capacity` indices (ascending) into `indices` (may be NULL with capacity 0) and returns how
+ * many there are. */
+CGP_API size_t cgp_rig_dependent(const cgp_rig *rig, size_t *indices, size_t capacity);
+
+/* Per-thread workspace of cgp_rig_solve_frame (O(K^2 + M) doubles, from the rig's allocator). */
+CGP_API cgp_status cgp_rig_scratch_create(const cgp_rig *rig, cgp_rig_scratch **out, cgp_error *err);
+CGP_API void cgp_rig_scratch_destroy(cgp_rig_scratch *scratch);
+
+/* The forward rig at the markers: markers_out (frames x M x 3) = n + sum_k w_k D_k for weights
+ * (frames x K). Reentrant; allocates nothing. Errors: INVALID_ARG, NONFINITE. */
+CGP_API cgp_status cgp_rig_markers(const cgp_rig *rig, size_t frames, const double *weights, double *markers_out,
+                                   cgp_error *err);
+
+/* One frame: markers M x 3 -> weights_out K. warm: K weights to start from (clipped into the bounds; NULL:
+ * each weight at its bound nearest 0); target: K weights of the smoothness term (NULL: no smoothness term);
+ * opts NULL = defaults; report may be NULL. `scratch` must come from this rig. Allocates nothing.
+ * Errors: INVALID_ARG, NONFINITE, UNINITIALIZED_OPTS, NO_CONVERGENCE (the round limit; not expected). */
+CGP_API cgp_status cgp_rig_solve_frame(const cgp_rig *rig, cgp_rig_scratch *scratch, const double *markers,
+                                       const double *warm, const double *target, const cgp_rig_solve_opts *opts,
+                                       double *weights_out, cgp_rig_report *report, cgp_error *err);
+
+/* `frames` frames: markers frames x M x 3 -> weights_out frames x K (reports NULL or `frames` entries).
+ * Frames are solved in chunks of CGP_RIG_CHUNK in order, each frame warm-started from the one before in its
+ * chunk, chunks threaded with up to `threads` threads (0 = opts.threads of create): the result is
+ * bit-identical for any thread count. With smooth > 0 a second pass solves every frame again with the
+ * target t_f = the mean of its neighbours' first-pass weights (one neighbour at the ends), so the
+ * smoothing is symmetric in time and still thread-independent. Allocates per call (one scratch per thread,
+ * and frames x K with smooth > 0), never per frame. On a failure the lowest failing frame's error is
+ * returned ("frame N: ..."). */
+CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, const double *markers,
+                                          const cgp_rig_solve_opts *opts, double *weights_out,
+                                          cgp_rig_report *reports, int threads, cgp_error *err);
+/* @@section rig: end */
+
 #ifdef __cplusplus
 }
 #endif

@@ -1,0 +1,176 @@
+// cgp._cgp.InverseRig: thin wrapper over the rig section of cgp.h (the Pythonic class is cgp.Rig).
+#include "common.hpp"
+
+#include <string>
+#include <vector>
+
+namespace cgp_py {
+
+namespace {
+
+using rig_handle = unique_handle<cgp_rig, cgp_rig_destroy>;
+using rig_scratch_handle = unique_handle<cgp_rig_scratch, cgp_rig_scratch_destroy>;
+
+struct InverseRig {
+    rig_handle h;
+    rig_scratch_handle scratch; // for solve_frame (the object is used under the GIL's one-caller rule below)
+    size_t K = 0, M = 0;
+};
+
+cgp_rig_solve_opts solve_opts(double smooth, double sparsity, int max_iterations) {
+    cgp_rig_solve_opts o = cgp_rig_solve_opts_default();
+    o.smooth = smooth;
+    o.sparsity = sparsity;
+    o.max_iterations = max_iterations;
+    return o;
+}
+
+}  // namespace
+
+py::dict rig_reports_dict(const std::vector<cgp_rig_report> &r) {
+    py::ssize_t F = (py::ssize_t)r.size();
+    py::array_t<double> res(F);
+    py::array_t<int> it(F), nf(F), nl(F), nu(F);
+    for (py::ssize_t f = 0; f < F; ++f) {
+        const cgp_rig_report &x = r[(size_t)f];
+        res.mutable_at(f) = x.residual;
+        it.mutable_at(f) = x.iterations;
+        nf.mutable_at(f) = x.n_free;
+        nl.mutable_at(f) = x.n_lower;
+        nu.mutable_at(f) = x.n_upper;
+    }
+    py::dict d;
+    d["rig_residual"] = res;
+    d["rig_iterations"] = it;
+    d["rig_free"] = nf;
+    d["rig_lower"] = nl;
+    d["rig_upper"] = nu;
+    return d;
+}
+
+const cgp_rig *rig_handle_of(const py::handle &obj, const char *arg) {
+    if (!py::isinstance<InverseRig>(obj)) type_error(std::string(arg) + " must be a cgp._cgp.InverseRig");
+    const InverseRig &r = obj.cast<const InverseRig &>();
+    if (!r.h) value_error(std::string(arg) + " holds no rig");
+    return r.h.get();
+}
+
+void bind_rig(py::module_ &m) {
+    py::class_<InverseRig>(m, "InverseRig", "cgp_rig handle (use cgp.Rig.solve_weights)")
+        .def(py::init([](py::handle deltas_, py::handle neutral_, py::handle lower_, py::handle upper_, int threads) {
+                 darray D = to_darray(deltas_, "deltas");
+                 require_shape(D, "deltas", {-1, -1, 3});
+                 py::ssize_t K = D.shape(0), M = D.shape(1);
+                 darray n = to_darray(neutral_, "neutral");
+                 require_shape(n, "neutral", {M, 3});
+                 darray lo = to_darray(lower_, "lower"), hi = to_darray(upper_, "upper");
+                 require_shape(lo, "lower", {K});
+                 require_shape(hi, "upper", {K});
+                 cgp_rig_opts o = cgp_rig_opts_default();
+                 o.threads = threads;
+                 cgp_rig *out = nullptr;
+                 cgp_rig_scratch *s = nullptr;
+                 cgp_error e{};
+                 cgp_status st;
+                 {
+                     py::gil_scoped_release nogil;
+                     st = cgp_rig_create((size_t)K, (size_t)M, D.data(), n.data(), lo.data(), hi.data(), &o, &out, &e);
+                 }
+                 check(st, e);
+                 auto *r = new InverseRig();
+                 r->h.reset(out);
+                 check(cgp_rig_scratch_create(out, &s, &e), e);
+                 r->scratch.reset(s);
+                 r->K = (size_t)K;
+                 r->M = (size_t)M;
+                 return r;
+             }),
+             py::arg("deltas"), py::arg("neutral"), py::arg("lower"), py::arg("upper"), py::arg("threads") = 0)
+        .def_property_readonly("n_shapes", [](const InverseRig &r) { return r.K; })
+        .def_property_readonly("n_markers", [](const InverseRig &r) { return r.M; })
+        .def_property_readonly("scale", [](const InverseRig &r) { return cgp_rig_scale(r.h.get()); })
+        .def_property_readonly("regularisation", [](const InverseRig &r) { return cgp_rig_regularisation(r.h.get()); })
+        .def_property_readonly("dependent",
+                               [](const InverseRig &r) {
+                                   size_t n = cgp_rig_dependent(r.h.get(), nullptr, 0);
+                                   std::vector<size_t> idx(n);
+                                   cgp_rig_dependent(r.h.get(), idx.data(), n);
+                                   return idx;
+                               })
+        .def(
+            "markers",
+            [](const InverseRig &r, py::handle W_) {
+                darray W = to_darray(W_, "weights");
+                require_shape(W, "weights", {-1, (py::ssize_t)r.K});
+                py::array_t<double> out({W.shape(0), (py::ssize_t)r.M, (py::ssize_t)3});
+                double *op = out.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_rig_markers(r.h.get(), (size_t)W.shape(0), W.data(), op, &e);
+                }
+                check(st, e);
+                return out;
+            },
+            py::arg("weights"))
+        .def(
+            "solve",
+            [](const InverseRig &r, py::handle markers_, double smooth, double sparsity, int max_iterations,
+               int threads) {
+                darray x = to_darray(markers_, "markers");
+                require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
+                py::ssize_t F = x.shape(0);
+                if (F == 0) value_error("markers must hold at least one frame");
+                if (threads < 0) value_error("threads must be >= 0");
+                cgp_rig_solve_opts o = solve_opts(smooth, sparsity, max_iterations);
+                py::array_t<double> W({F, (py::ssize_t)r.K});
+                std::vector<cgp_rig_report> reps((size_t)F);
+                double *wp = W.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_rig_solve_sequence(r.h.get(), (size_t)F, x.data(), &o, wp, reps.data(), threads, &e);
+                }
+                check(st, e);
+                return py::make_tuple(W, rig_reports_dict(reps));
+            },
+            py::arg("markers"), py::arg("smooth") = 0.0, py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0,
+            py::arg("threads") = 0)
+        .def(
+            "solve_frame",
+            [](InverseRig &r, py::handle markers_, py::object warm_, py::object target_, double smooth,
+               double sparsity, int max_iterations) {
+                darray x = to_darray(markers_, "markers");
+                require_shape(x, "markers", {(py::ssize_t)r.M, 3});
+                darray warm, target;
+                if (!warm_.is_none()) {
+                    warm = to_darray(warm_, "warm");
+                    require_shape(warm, "warm", {(py::ssize_t)r.K});
+                }
+                if (!target_.is_none()) {
+                    target = to_darray(target_, "target");
+                    require_shape(target, "target", {(py::ssize_t)r.K});
+                }
+                cgp_rig_solve_opts o = solve_opts(smooth, sparsity, max_iterations);
+                py::array_t<double> w((py::ssize_t)r.K);
+                cgp_rig_report rep{};
+                cgp_error e{};
+                // the GIL stays held: it serialises the use of this object's one scratch
+                check(cgp_rig_solve_frame(r.h.get(), r.scratch.get(), x.data(), warm_.is_none() ? nullptr : warm.data(),
+                                          target_.is_none() ? nullptr : target.data(), &o, w.mutable_data(), &rep, &e),
+                      e);
+                py::dict d;
+                d["residual"] = rep.residual;
+                d["iterations"] = rep.iterations;
+                d["n_free"] = rep.n_free;
+                d["n_lower"] = rep.n_lower;
+                d["n_upper"] = rep.n_upper;
+                return py::make_tuple(w, d);
+            },
+            py::arg("markers"), py::arg("warm") = py::none(), py::arg("target") = py::none(), py::arg("smooth") = 0.0,
+            py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0);
+}
+
+}  // namespace cgp_py

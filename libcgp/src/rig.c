@@ -1,0 +1,564 @@
+/* The inverse rig: blendshape weights from markers by bounded least squares on the K x K normal equations
+ * (an exact primal active-set method; see the rig section of cgp.h). */
+#include "internal.h"
+#include "rig_internal.h"
+
+#include <float.h>
+#include <math.h>
+#include <omp.h>
+#include <stdio.h>
+#include <string.h>
+
+enum { FREE = 0, AT_LOWER = -1, AT_UPPER = 1 };
+
+struct cgp_rig {
+    cgp_allocator alloc;
+    size_t K, M;
+    double *D;       /* K x 3M: shape k's marker deltas, contiguous */
+    double *neutral; /* 3M */
+    double *G;       /* K x K: D D^T */
+    double *lower, *upper;
+    double scale;    /* s = trace(G) / K */
+    double rho;      /* relative Tikhonov weight (0 or CGP_RIG_RIDGE) */
+    double wscale;   /* max |bound|, at least 1: the weights' own scale for tolerances */
+    int nonneg;      /* every lower bound >= 0: the L1 term is linear */
+    size_t n_dep;
+    size_t *dep;
+    int threads;
+};
+
+struct cgp_rig_scratch {
+    cgp_allocator alloc;
+    const cgp_rig *rig;
+    double *L;                 /* K x K: Cholesky of the free block */
+    double *c, *w, *z, *t;     /* K */
+    double *b;                 /* 3M */
+    int *state;                /* K */
+    size_t *fidx;              /* K */
+};
+
+cgp_rig_opts cgp_rig_opts_default(void) {
+    cgp_rig_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    return o;
+}
+
+cgp_rig_solve_opts cgp_rig_solve_opts_default(void) {
+    cgp_rig_solve_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    return o;
+}
+
+void cgp_rig_destroy(cgp_rig *r) {
+    if (r == NULL) return;
+    cgp_allocator a = r->alloc;
+    cgp_free(&a, r->D);
+    cgp_free(&a, r->neutral);
+    cgp_free(&a, r->G);
+    cgp_free(&a, r->lower);
+    cgp_free(&a, r->upper);
+    cgp_free(&a, r->dep);
+    cgp_free(&a, r);
+}
+
+/* Greedy Cholesky of the Gram matrix in shape order: shape k is dependent when its squared distance from the
+ * span of the kept shapes before it is below CGP_RIG_DEPENDENT_TOL of its squared norm. */
+static cgp_status find_dependent(cgp_rig *r, cgp_error *err) {
+    size_t K = r->K;
+    double *L = cgp_calloc_array(&r->alloc, K * K, sizeof *L);
+    size_t *kept = cgp_alloc_array(&r->alloc, K, sizeof *kept);
+    r->dep = cgp_alloc_array(&r->alloc, K, sizeof *r->dep);
+    if (!L || !kept || !r->dep) {
+        cgp_free(&r->alloc, L);
+        cgp_free(&r->alloc, kept);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_create: out of memory (dependency check)");
+    }
+    size_t nk = 0;
+    r->n_dep = 0;
+    for (size_t k = 0; k < K; ++k) {
+        /* row nk of L for column k against the kept shapes: L[nk][j] = (G[k][kept_j] - sum_p L[nk][p] L[j][p]) / L[j][j] */
+        double *row = L + nk * K;
+        double rem = r->G[k * K + k];
+        for (size_t j = 0; j < nk; ++j) {
+            double v = r->G[k * K + kept[j]];
+            for (size_t p = 0; p < j; ++p) v -= row[p] * L[j * K + p];
+            row[j] = v / L[j * K + j];
+            rem -= row[j] * row[j];
+        }
+        if (!(r->G[k * K + k] > 0) || rem <= CGP_RIG_DEPENDENT_TOL * r->G[k * K + k]) {
+            r->dep[r->n_dep++] = k;
+            continue;
+        }
+        row[nk] = sqrt(rem);
+        kept[nk++] = k;
+    }
+    cgp_free(&r->alloc, L);
+    cgp_free(&r->alloc, kept);
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
+                          const double *upper, const cgp_rig_opts *opts, cgp_rig **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, deltas, "deltas");
+    CGP_CHECK_NOT_NULL(err, neutral, "neutral");
+    cgp_rig_opts o = cgp_rig_opts_default();
+    if (opts) {
+        CGP_TRY(cgp_check_guard(opts->guard, "opts", err));
+        o = *opts;
+    }
+    if (o.threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads = %d must be >= 0", o.threads);
+    if (K == 0 || M == 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "a rig needs n_shapes >= 1 and n_markers >= 1 (got %zu, %zu)", K, M);
+    if (K > 4096) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_shapes = %zu is above the limit of 4096", K);
+    size_t n3, nd;
+    CGP_TRY(cgp_check_mul(M, 3, &n3, "n_markers", err));
+    CGP_TRY(cgp_check_mul(K, n3, &nd, "deltas", err));
+    CGP_TRY(cgp_check_finite(deltas, nd, "deltas", err));
+    CGP_TRY(cgp_check_finite(neutral, n3, "neutral", err));
+    if (lower) CGP_TRY(cgp_check_finite(lower, K, "lower", err));
+    if (upper) CGP_TRY(cgp_check_finite(upper, K, "upper", err));
+    for (size_t k = 0; k < K; ++k) {
+        double lo = lower ? lower[k] : 0.0, hi = upper ? upper[k] : 1.0;
+        if (!(lo <= hi))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "shape %zu: lower bound %g is above the upper bound %g", k, lo, hi);
+    }
+    cgp_allocator a = cgp_allocator_or_default(o.allocator);
+    cgp_rig *r = cgp_calloc_array(&a, 1, sizeof *r);
+    if (!r) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_create: out of memory");
+    r->alloc = a;
+    r->K = K;
+    r->M = M;
+    r->threads = o.threads;
+    r->D = cgp_alloc_array(&a, nd, sizeof(double));
+    r->neutral = cgp_alloc_array(&a, n3, sizeof(double));
+    r->G = cgp_alloc_array(&a, K * K, sizeof(double));
+    r->lower = cgp_alloc_array(&a, K, sizeof(double));
+    r->upper = cgp_alloc_array(&a, K, sizeof(double));
+    if (!r->D || !r->neutral || !r->G || !r->lower || !r->upper) {
+        cgp_rig_destroy(r);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_create: out of memory");
+    }
+    memcpy(r->D, deltas, nd * sizeof(double));
+    memcpy(r->neutral, neutral, n3 * sizeof(double));
+    r->nonneg = 1;
+    r->wscale = 1.0;
+    for (size_t k = 0; k < K; ++k) {
+        r->lower[k] = lower ? lower[k] : 0.0;
+        r->upper[k] = upper ? upper[k] : 1.0;
+        if (r->lower[k] < 0) r->nonneg = 0;
+        r->wscale = fmax(r->wscale, fmax(fabs(r->lower[k]), fabs(r->upper[k])));
+    }
+    double tr = 0;
+    for (size_t i = 0; i < K; ++i)
+        for (size_t j = 0; j <= i; ++j) {
+            const double *di = r->D + i * n3, *dj = r->D + j * n3;
+            double v = 0;
+            for (size_t p = 0; p < n3; ++p) v += di[p] * dj[p];
+            r->G[i * K + j] = r->G[j * K + i] = v;
+            if (i == j) tr += v;
+        }
+    r->scale = tr / (double)K;
+    if (!(r->scale > 0) || !isfinite(r->scale)) {
+        cgp_rig_destroy(r);
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "deltas: no shape moves any marker (the rig is all zero at the markers)");
+    }
+    cgp_status st = find_dependent(r, err);
+    if (st != CGP_OK) {
+        cgp_rig_destroy(r);
+        return st;
+    }
+    r->rho = r->n_dep ? CGP_RIG_RIDGE : 0.0;
+    *out = r;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+size_t cgp_rig_n_shapes(const cgp_rig *r) { return r ? r->K : 0; }
+size_t cgp_rig_n_markers(const cgp_rig *r) { return r ? r->M : 0; }
+double cgp_rig_regularisation(const cgp_rig *r) { return r ? r->rho : 0.0; }
+double cgp_rig_scale(const cgp_rig *r) { return r ? r->scale : 0.0; }
+
+size_t cgp_rig_dependent(const cgp_rig *r, size_t *indices, size_t capacity) {
+    if (!r) return 0;
+    if (indices)
+        for (size_t i = 0; i < r->n_dep && i < capacity; ++i) indices[i] = r->dep[i];
+    return r->n_dep;
+}
+
+void cgp_rig_scratch_destroy(cgp_rig_scratch *s) {
+    if (s == NULL) return;
+    cgp_allocator a = s->alloc;
+    cgp_free(&a, s->L);
+    cgp_free(&a, s->c);
+    cgp_free(&a, s->w);
+    cgp_free(&a, s->z);
+    cgp_free(&a, s->t);
+    cgp_free(&a, s->b);
+    cgp_free(&a, s->state);
+    cgp_free(&a, s->fidx);
+    cgp_free(&a, s);
+}
+
+cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    cgp_allocator a = r->alloc;
+    cgp_rig_scratch *s = cgp_calloc_array(&a, 1, sizeof *s);
+    if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
+    s->alloc = a;
+    s->rig = r;
+    size_t K = r->K;
+    s->L = cgp_alloc_array(&a, K * K, sizeof(double));
+    s->c = cgp_alloc_array(&a, K, sizeof(double));
+    s->w = cgp_alloc_array(&a, K, sizeof(double));
+    s->z = cgp_alloc_array(&a, K, sizeof(double));
+    s->t = cgp_alloc_array(&a, K, sizeof(double));
+    s->b = cgp_alloc_array(&a, 3 * r->M, sizeof(double));
+    s->state = cgp_alloc_array(&a, K, sizeof(int));
+    s->fidx = cgp_alloc_array(&a, K, sizeof(size_t));
+    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->b || !s->state || !s->fidx) {
+        cgp_rig_scratch_destroy(s);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
+    }
+    *out = s;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_markers(const cgp_rig *r, size_t frames, const double *W, double *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    CGP_CHECK_NOT_NULL(err, W, "weights");
+    CGP_CHECK_NOT_NULL(err, out, "markers_out");
+    size_t n;
+    CGP_TRY(cgp_check_mul(frames, r->K, &n, "weights", err));
+    CGP_TRY(cgp_check_finite(W, n, "weights", err));
+    for (size_t f = 0; f < frames; ++f) cgp_rig_forward(r, W + f * r->K, out + f * 3 * r->M);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+void cgp_rig_forward(const cgp_rig *r, const double *w, double *m) {
+    size_t n3 = 3 * r->M;
+    memcpy(m, r->neutral, n3 * sizeof(double));
+    for (size_t k = 0; k < r->K; ++k) {
+        double wk = w[k];
+        if (wk == 0.0) continue;
+        const double *d = r->D + k * n3;
+        for (size_t p = 0; p < n3; ++p) m[p] += wk * d[p];
+    }
+}
+
+/* ---------------------------------------------------------------- the active-set solve */
+
+/* In-place Cholesky of the leading n x n block (row-major, leading dimension n) of L: lower triangle.
+ * 0 on success, -1 when a pivot is not positive. */
+static int cholesky(double *L, size_t n) {
+    for (size_t j = 0; j < n; ++j) {
+        double *rj = L + j * n;
+        double dg = rj[j];
+        for (size_t p = 0; p < j; ++p) dg -= rj[p] * rj[p];
+        if (!(dg > 0)) return -1;
+        dg = sqrt(dg);
+        rj[j] = dg;
+        for (size_t i = j + 1; i < n; ++i) {
+            double *ri = L + i * n;
+            double v = ri[j];
+            for (size_t p = 0; p < j; ++p) v -= ri[p] * rj[p];
+            ri[j] = v / dg;
+        }
+    }
+    return 0;
+}
+
+static void cholesky_solve(const double *L, size_t n, double *x) {
+    for (size_t i = 0; i < n; ++i) {
+        const double *ri = L + i * n;
+        double v = x[i];
+        for (size_t p = 0; p < i; ++p) v -= ri[p] * x[p];
+        x[i] = v / ri[i];
+    }
+    for (size_t i = n; i-- > 0;) {
+        double v = x[i];
+        for (size_t p = i + 1; p < n; ++p) v -= L[p * n + i] * x[p];
+        x[i] = v / L[i * n + i];
+    }
+}
+
+/* Step 1: the free block's minimiser z (over the free indices, the bound ones held) into s->z. */
+static int solve_free_block(const cgp_rig *r, cgp_rig_scratch *s, double diag, size_t nf) {
+    size_t K = r->K;
+    const double *G = r->G;
+    for (size_t a = 0; a < nf; ++a) {
+        size_t ka = s->fidx[a];
+        const double *Gk = G + ka * K;
+        double v = s->c[ka];
+        for (size_t j = 0; j < K; ++j)
+            if (s->state[j] != FREE) v -= Gk[j] * s->w[j];
+        s->z[a] = v;
+        double *La = s->L + a * nf;
+        for (size_t b2 = 0; b2 <= a; ++b2) La[b2] = Gk[s->fidx[b2]];
+        La[a] += diag;
+    }
+    if (cholesky(s->L, nf) != 0) return -1;
+    cholesky_solve(s->L, nf, s->z);
+    return 0;
+}
+
+cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
+                              const double *target, const cgp_rig_solve_opts *o, double *w_out,
+                              cgp_rig_report *rep, cgp_error *err) {
+    size_t K = r->K, n3 = 3 * r->M;
+    const double *lo = r->lower, *hi = r->upper, *G = r->G;
+    double mu = target ? o->smooth * r->scale : 0.0;
+    double diag = r->rho * r->scale + mu;
+    double l1 = o->sparsity * r->scale;
+    for (size_t p = 0; p < n3; ++p) s->b[p] = markers[p] - r->neutral[p];
+    /* c = D (m - n) + mu t - lambda s 1: the objective is 1/2 w^T H w - c^T w with H = G + diag I */
+    double cmax = 0;
+    for (size_t k = 0; k < K; ++k) {
+        const double *d = r->D + k * n3;
+        double v = 0;
+        for (size_t p = 0; p < n3; ++p) v += d[p] * s->b[p];
+        if (target) v += mu * target[k];
+        v -= l1;
+        s->c[k] = v;
+        cmax = fmax(cmax, fabs(v));
+    }
+    /* KKT tolerance: relative to the gradient's own scale (|H| |w| + |c|) */
+    double tol = 1e-11 * ((r->scale + diag) * r->wscale * (double)K + cmax);
+    for (size_t k = 0; k < K; ++k) {
+        double v = warm ? warm[k] : 0.0;
+        if (lo[k] == hi[k] || v <= lo[k]) {
+            s->state[k] = AT_LOWER;
+            s->w[k] = lo[k];
+        } else if (v >= hi[k]) {
+            s->state[k] = AT_UPPER;
+            s->w[k] = hi[k];
+        } else {
+            s->state[k] = FREE;
+            s->w[k] = v;
+        }
+    }
+    int max_it = o->max_iterations > 0 ? o->max_iterations : (int)(20 * K + 100);
+    int it = 0, done = 0;
+    size_t released = K; /* the shape freed by the last round's KKT step */
+    while (!done && it < max_it) {
+        ++it;
+        size_t nf = 0;
+        for (size_t k = 0; k < K; ++k)
+            if (s->state[k] == FREE) s->fidx[nf++] = k;
+        if (nf > 0 && solve_free_block(r, s, diag, nf) != 0)
+            return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is "
+                                                     "singular (%zu free shapes)", nf);
+        /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
+        double alpha = 1.0;
+        size_t block = K;
+        for (size_t a = 0; a < nf; ++a) {
+            size_t k = s->fidx[a];
+            double wk = s->w[k], zk = s->z[a], t = 1.0;
+            if (zk < lo[k]) t = (wk - lo[k]) / (wk - zk);
+            else if (zk > hi[k]) t = (hi[k] - wk) / (zk - wk);
+            else continue;
+            if (t < alpha) {
+                alpha = t;
+                block = k;
+            }
+        }
+        if (block < K && alpha == 0.0 && block == released) {
+            /* the freed shape cannot move inward: its multiplier's sign was rounding noise; keep it bound */
+            s->state[block] = s->w[block] <= lo[block] ? AT_LOWER : AT_UPPER;
+            done = 1;
+            break;
+        }
+        released = K;
+        if (block < K) {
+            for (size_t a = 0; a < nf; ++a) {
+                size_t k = s->fidx[a];
+                double v = s->w[k] + alpha * (s->z[a] - s->w[k]);
+                if (k == block) v = s->z[a] < lo[k] ? lo[k] : hi[k];
+                if (v <= lo[k]) {
+                    s->state[k] = AT_LOWER;
+                    v = lo[k];
+                } else if (v >= hi[k]) {
+                    s->state[k] = AT_UPPER;
+                    v = hi[k];
+                }
+                s->w[k] = v;
+            }
+            continue;
+        }
+        for (size_t a = 0; a < nf; ++a) s->w[s->fidx[a]] = s->z[a];
+        /* Step 3: KKT at the bound shapes; release the most violating one (scaled by sqrt(H_kk)). */
+        size_t worst = K;
+        double worst_v = 0;
+        for (size_t k = 0; k < K; ++k) {
+            if (s->state[k] == FREE || lo[k] == hi[k]) continue;
+            const double *Gk = G + k * K;
+            double g = diag * s->w[k] - s->c[k];
+            for (size_t j = 0; j < K; ++j) g += Gk[j] * s->w[j];
+            double viol = s->state[k] == AT_LOWER ? -g : g;
+            if (viol <= tol) continue;
+            viol /= sqrt(Gk[k] + diag);
+            if (viol > worst_v) {
+                worst_v = viol;
+                worst = k;
+            }
+        }
+        if (worst == K) done = 1;
+        else {
+            s->state[worst] = FREE;
+            released = worst;
+        }
+    }
+    if (!done)
+        return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "cgp_rig_solve: no KKT point within %d active-set rounds", max_it);
+    memcpy(w_out, s->w, K * sizeof(double));
+    if (rep) {
+        rep->iterations = it;
+        rep->n_free = rep->n_lower = rep->n_upper = 0;
+        for (size_t k = 0; k < K; ++k) {
+            if (s->state[k] == FREE) ++rep->n_free;
+            else if (s->state[k] == AT_LOWER) ++rep->n_lower;
+            else ++rep->n_upper;
+        }
+        for (size_t k = 0; k < K; ++k) { /* b <- b - D w: the residual, computed directly (no cancellation) */
+            double wk = s->w[k];
+            if (wk == 0.0) continue;
+            const double *d = r->D + k * n3;
+            for (size_t p = 0; p < n3; ++p) s->b[p] -= wk * d[p];
+        }
+        double ss = 0;
+        for (size_t p = 0; p < n3; ++p) ss += s->b[p] * s->b[p];
+        rep->residual = sqrt(ss / (double)r->M);
+    }
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_check_solve_opts(const cgp_rig *r, const cgp_rig_solve_opts *in, cgp_rig_solve_opts *o,
+                                    cgp_error *err) {
+    *o = cgp_rig_solve_opts_default();
+    if (in) {
+        CGP_TRY(cgp_check_guard(in->guard, "opts", err));
+        *o = *in;
+    }
+    if (!(o->smooth >= 0) || !isfinite(o->smooth))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.smooth = %g must be finite and >= 0", o->smooth);
+    if (!(o->sparsity >= 0) || !isfinite(o->sparsity))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.sparsity = %g must be finite and >= 0", o->sparsity);
+    if (o->sparsity > 0 && !r->nonneg)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.sparsity > 0 needs every lower bound >= 0 (the L1 term is "
+                                                  "linear only on non-negative weights)");
+    if (o->max_iterations < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_iterations = %d must be >= 0", o->max_iterations);
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_solve_frame(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
+                               const double *target, const cgp_rig_solve_opts *opts, double *w_out,
+                               cgp_rig_report *rep, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    CGP_CHECK_NOT_NULL(err, s, "scratch");
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, w_out, "weights_out");
+    if (s->rig != r) return cgp_fail(err, CGP_ERR_INVALID_ARG, "scratch was made for another rig");
+    cgp_rig_solve_opts o;
+    CGP_TRY(cgp_rig_check_solve_opts(r, opts, &o, err));
+    CGP_TRY(cgp_check_finite(markers, 3 * r->M, "markers", err));
+    if (warm) CGP_TRY(cgp_check_finite(warm, r->K, "warm", err));
+    if (target) CGP_TRY(cgp_check_finite(target, r->K, "target", err));
+    CGP_TRY(cgp_rig_solve_core(r, s, markers, warm, target, &o, w_out, rep, err));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* Pass 1 over chunks of CGP_RIG_CHUNK frames, or (targets != NULL) pass 2 where frame f is pulled toward the
+ * mean of its neighbours in `targets` and warm-started from its own entry there. */
+static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
+                             const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
+                             cgp_error *err) {
+    size_t K = r->K, n3 = 3 * r->M;
+    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    long long bad = -1;
+    cgp_error first;
+    memset(&first, 0, sizeof first);
+#pragma omp parallel for num_threads(nt) schedule(static)
+    for (long long ch = 0; ch < (long long)chunks; ++ch) {
+        cgp_rig_scratch *s = scr[omp_get_thread_num()];
+        cgp_error e;
+        size_t f0 = (size_t)ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
+        for (size_t f = f0; f < f1; ++f) {
+            const double *warm = NULL, *tgt = NULL;
+            if (targets) {
+                const double *prev = targets + (f > 0 ? f - 1 : f + 1) * K;
+                const double *next = targets + (f + 1 < frames ? f + 1 : (f > 0 ? f - 1 : f)) * K;
+                for (size_t k = 0; k < K; ++k) s->t[k] = 0.5 * (prev[k] + next[k]);
+                tgt = s->t;
+                warm = targets + f * K;
+            } else if (f > f0) {
+                warm = W + (f - 1) * K;
+            }
+            cgp_status st = cgp_rig_solve_core(r, s, markers + f * n3, warm, tgt, o, W + f * K, reps ? reps + f : NULL, &e);
+            if (st != CGP_OK) {
+#pragma omp critical(cgp_rig_error)
+                {
+                    if (bad < 0 || (long long)f < bad) {
+                        bad = (long long)f;
+                        first = e;
+                    }
+                }
+                break;
+            }
+        }
+    }
+    if (bad >= 0) return cgp_fail(err, first.status, "frame %lld: %s", bad, first.msg);
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
+                                const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
+                                cgp_error *err) {
+    if (o->smooth > 0 && frames > 1) {
+        cgp_rig_solve_opts o1 = *o;
+        o1.smooth = 0.0;
+        CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, err));
+        return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, err);
+    }
+    return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, err);
+}
+
+cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double *markers,
+                                  const cgp_rig_solve_opts *opts, double *W, cgp_rig_report *reps, int threads,
+                                  cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, W, "weights_out");
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    cgp_rig_solve_opts o;
+    CGP_TRY(cgp_rig_check_solve_opts(r, opts, &o, err));
+    size_t n, nw;
+    CGP_TRY(cgp_check_mul(frames, 3 * r->M, &n, "markers", err));
+    CGP_TRY(cgp_check_mul(frames, r->K, &nw, "weights_out", err));
+    CGP_TRY(cgp_check_finite(markers, n, "markers", err));
+    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    int nt = cgp_thread_count(threads ? threads : r->threads, chunks);
+    cgp_allocator a = r->alloc;
+    cgp_rig_scratch **scr = cgp_calloc_array(&a, (size_t)nt, sizeof *scr);
+    double *pass1 = o.smooth > 0 && frames > 1 ? cgp_alloc_array(&a, nw, sizeof(double)) : NULL;
+    cgp_status st = CGP_OK;
+    if (!scr || (o.smooth > 0 && frames > 1 && !pass1))
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_solve_sequence: out of memory");
+    for (int t = 0; st == CGP_OK && t < nt; ++t) st = cgp_rig_scratch_create(r, &scr[t], err);
+    if (st == CGP_OK) st = cgp_rig_solve_frames(r, scr, nt, frames, markers, &o, pass1, W, reps, err);
+    if (scr)
+        for (int t = 0; t < nt; ++t) cgp_rig_scratch_destroy(scr[t]);
+    cgp_free(&a, scr);
+    cgp_free(&a, pass1);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}

@@ -1,0 +1,21 @@
+/* The inverse rig's internal entry points, shared by rig.c and the editor's weights path (editor.c). */
+#ifndef CGP_RIG_INTERNAL_H
+#define CGP_RIG_INTERNAL_H
+
+#include "cgp/cgp.h"
+
+/* markers m (3M) = n + D^T w, no validation. */
+void cgp_rig_forward(const cgp_rig *rig, const double *w, double *m);
+/* The solve opts validated against the rig (NULL = defaults) into *out. */
+cgp_status cgp_rig_check_solve_opts(const cgp_rig *rig, const cgp_rig_solve_opts *in, cgp_rig_solve_opts *out,
+                                    cgp_error *err);
+/* cgp_rig_solve_frame without validation (opts already checked). */
+cgp_status cgp_rig_solve_core(const cgp_rig *rig, cgp_rig_scratch *s, const double *markers, const double *warm,
+                              const double *target, const cgp_rig_solve_opts *o, double *w_out,
+                              cgp_rig_report *rep, cgp_error *err);
+/* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0). */
+cgp_status cgp_rig_solve_frames(const cgp_rig *rig, cgp_rig_scratch **scratch, int nt, size_t frames,
+                                const double *markers, const cgp_rig_solve_opts *o, double *pass1, double *W,
+                                cgp_rig_report *reps, cgp_error *err);
+
+#endif /* CGP_RIG_INTERNAL_H */
