@@ -47,13 +47,27 @@ class Result:
     = unlike any); report: "frames", per-frame constraint reports (or None without constraints), "timings" in
     seconds, and per frame (F,) "guard_factor" (the share of the predicted edit kept: 1 with the guard off) and
     "novelty" (1 on frames like the sequence the style was learnt on, toward 0 on frames unlike all of it; 1 with
-    the guard off).
+    the guard off). On a sequence made from a weight track (``sequence.rig`` set): weights (F, K), the
+    edited markers solved back to the rig's weights (Rig.solve_weights), and report "rig_residual" (F,), the
+    RMS marker distance those weights leave, in the rig's units.
     """
 
     markers: np.ndarray
     mesh: np.ndarray | None
     confidence: np.ndarray
     report: dict = field(default_factory=dict)
+    weights: np.ndarray | None = None
+
+
+def attach_rig_weights(result: Result, sequence: Sequence, threads: int | None = None) -> Result:
+    """result.weights and result.report["rig_residual"] when `sequence` came from a rig (else unchanged)."""
+    rig = getattr(sequence, "rig", None)
+    if rig is not None and rig.marker_vertices is not None and result.markers.shape[1] == len(rig.marker_vertices):
+        t0 = time.perf_counter()
+        result.weights, rep = rig.solve_weights(result.markers, threads=int(threads or 0), return_report=True)
+        result.report["rig_residual"] = rep["rig_residual"]
+        result.report.setdefault("timings", {})["rig"] = time.perf_counter() - t0
+    return result
 
 
 def _frame_index(frame, n_frames: int, name: str = "frame") -> int:
@@ -306,7 +320,7 @@ class EditSession:
         timings = result.report.setdefault("timings", {})
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
-        return result
+        return attach_rig_weights(result, self.sequence, threads)
 
     def mesh_of(self, markers: np.ndarray) -> np.ndarray | None:
         """The meshes (F, n, 3) of markers (F, M, 3) for the whole sequence (None without a mesh)."""

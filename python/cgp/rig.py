@@ -7,6 +7,8 @@ looks along +z with +y up). Units are those of the neutral mesh (millimetres for
 
 from __future__ import annotations
 
+import threading
+import warnings
 from typing import Mapping, Sequence as _Seq
 
 import numpy as np
@@ -30,12 +32,13 @@ class Rig:
     deltas : array (K, n, 3), shape minus neutral, in the units of `neutral`.
     marker_vertices : optional (M,) integer vertex of each marker (needed by `markers` and `sequence`).
     layout : optional MarkerLayout with M markers (needed by `sequence`).
+    units : length unit of `neutral` and `deltas` ("mm" by default), kept by `save` and by sequences.
 
     The arrays are copied and made read-only; a Rig is immutable and safe to share between threads.
     """
 
     def __init__(self, neutral, faces, names: _Seq[str], deltas, marker_vertices=None,
-                 layout: MarkerLayout | None = None):
+                 layout: MarkerLayout | None = None, units: str = "mm"):
         V = np.array(neutral, dtype=np.float64)
         if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 1:
             raise InvalidArgumentError(f"neutral must have shape (n, 3), got {V.shape}")
@@ -76,6 +79,11 @@ class Rig:
         # the deltas at the marker vertices, flattened (K, M*3): markers() never touches the full mesh
         self._mdeltas = None if mv is None else np.ascontiguousarray(D[:, mv, :].reshape(len(names), -1))
         self._index = {n: k for k, n in enumerate(names)}
+        if not isinstance(units, str) or not units.strip():
+            raise InvalidArgumentError(f"units must be a non-empty string such as 'mm', got {units!r}")
+        self.units = units.strip()
+        self._inverse_rigs: dict = {}  # bounds -> cgp._cgp.InverseRig (immutable C handles)
+        self._inverse_lock = threading.Lock()
 
     # ---- properties ----
     @property
@@ -175,14 +183,97 @@ class Rig:
             W = W[None, :]
         markers = self.markers(W)
         if mesh is None:
-            return Sequence(markers, self._layout, fps, neutral=neutral)
-        if mesh == "rest":
-            return Sequence(markers, self._layout, fps, mesh=(self._neutral, self._faces),
-                            marker_vertices=self._mv, neutral=neutral)
-        if mesh == "frames":
-            return Sequence(markers, self._layout, fps, mesh=(self.mesh(W), self._faces),
-                            marker_vertices=self._mv, neutral=neutral)
-        raise InvalidArgumentError(f"mesh must be 'rest', 'frames' or None, got {mesh!r}")
+            seq = Sequence(markers, self._layout, fps, neutral=neutral, units=self.units)
+        elif mesh == "rest":
+            seq = Sequence(markers, self._layout, fps, mesh=(self._neutral, self._faces),
+                           marker_vertices=self._mv, neutral=neutral, units=self.units)
+        elif mesh == "frames":
+            seq = Sequence(markers, self._layout, fps, mesh=(self.mesh(W), self._faces),
+                           marker_vertices=self._mv, neutral=neutral, units=self.units)
+        else:
+            raise InvalidArgumentError(f"mesh must be 'rest', 'frames' or None, got {mesh!r}")
+        seq.rig, seq.weights = self, W.copy()  # results of edits on it carry weights (see solve_weights)
+        seq.weights.flags.writeable = False
+        return seq
+
+    # ---- the inverse rig (C: the rig section of cgp.h) ----
+    def _bounds(self, bounds) -> tuple[np.ndarray, np.ndarray]:
+        K = self.n_shapes
+        if not isinstance(bounds, (tuple, list)) or len(bounds) != 2:
+            raise InvalidArgumentError("bounds must be a pair (lower, upper) of numbers or (K,) arrays")
+        lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (K,)).copy() for b in bounds)
+        check_finite(lo, "bounds[0]")
+        check_finite(hi, "bounds[1]")
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            raise InvalidArgumentError(f"bounds: shape '{self._names[bad[0]]}' has lower {lo[bad[0]]} > upper "
+                                       f"{hi[bad[0]]}")
+        return lo, hi
+
+    def _inverse(self, bounds=(0.0, 1.0)):
+        """The C inverse rig at the markers for these bounds (made once per bounds, then shared)."""
+        from . import _cgp
+        if self._mv is None:
+            raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
+        lo, hi = self._bounds(bounds)
+        key = (lo.tobytes(), hi.tobytes())
+        with self._inverse_lock:
+            inv = self._inverse_rigs.get(key)
+            if inv is None:
+                M = self._mv.shape[0]
+                inv = _cgp.InverseRig(self._mdeltas.reshape(self.n_shapes, M, 3), self._neutral[self._mv], lo, hi)
+                dep = [self._names[k] for k in inv.dependent]
+                if dep:
+                    warnings.warn(f"rig: shapes {dep} are linearly dependent on earlier shapes at the markers; "
+                                  "their weights are split by a small Tikhonov regularisation", stacklevel=3)
+                self._inverse_rigs[key] = inv
+        return inv
+
+    @property
+    def dependent_shapes(self) -> list[str]:
+        """Names of the shapes that, at the markers, lie in the span of the shapes before them (or move no
+        marker): their weights are not determined by the markers alone (see solve_weights)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return [self._names[k] for k in self._inverse().dependent]
+
+    def solve_weights(self, markers, bounds=(0.0, 1.0), smooth: float = 0.0, sparsity: float = 0.0, *,
+                      threads: int = 0, return_report: bool = False):
+        """The weights that best reproduce markers (F, M, 3) -> (F, K), or (M, 3) -> (K,): per frame the
+        bounded least squares min |markers(w) - m|^2 over lower <= w <= upper (libcgp's C inverse rig, an
+        exact active-set method; frames warm-started from the one before, threaded, the same for any thread
+        count).
+
+        bounds : (lower, upper), numbers or (K,) arrays; default [0, 1].
+        smooth : >= 0, unit-free: each frame pulled toward the mean of its neighbours' weights (one pass;
+            the pull is smooth * s |w - t|^2 / 2 with s the rig's mean squared shape norm at the markers).
+        sparsity : >= 0, unit-free L1 weight (s * sparsity * sum w; needs lower bounds >= 0).
+        return_report : also return a dict of per-frame arrays: rig_residual (RMS marker residual, in the
+            rig's units), rig_iterations, rig_free, rig_lower, rig_upper.
+        Linearly dependent shapes (see dependent_shapes) give a warning once and a defined answer (a tiny
+        Tikhonov term relative to the rig's scale splits their weight).
+        """
+        m = np.asarray(markers, dtype=np.float64)
+        M = 0 if self._mv is None else self._mv.shape[0]
+        single = m.ndim == 2
+        if single:
+            m = m[None]
+        if m.ndim != 3 or m.shape[1:] != (M, 3):
+            raise InvalidArgumentError(f"markers must have shape (F, M={M}, 3) or (M, 3), got {np.shape(markers)}")
+        for name, v in (("smooth", smooth), ("sparsity", sparsity)):
+            if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v < 0:
+                raise InvalidArgumentError(f"{name} must be a finite number >= 0, got {v!r}")
+        W, rep = self._inverse(bounds).solve(m, float(smooth), float(sparsity), 0, int(threads))
+        if single:
+            W = W[0]
+            rep = {k: v[0] for k, v in rep.items()}
+        return (W, rep) if return_report else W
+
+    def save(self, path) -> None:
+        """Write the rig as one versioned .npz (neutral, faces, names, deltas, marker vertices, layout,
+        units), atomically, read back and compared before it replaces `path`. Load with cgp.load_rig(path)."""
+        from .formats.rig_file import save_rig
+        save_rig(self, path)
 
     def __repr__(self) -> str:
         return f"Rig({self.n_shapes} shapes on {self.n_vertices} vertices)"

@@ -52,6 +52,8 @@ class Sequence:
         self.units = units.strip()
         self.fps = fps
         self.neutral = int(neutral)
+        self.rig = None      # the cgp.Rig of a sequence made from a weight track (Rig.sequence), else None
+        self.weights = None  # that track's weights (F, K), in rig.names order
         self.mesh_vertices = None
         self.faces = None
         self.marker_vertices = None

@@ -74,9 +74,11 @@ class StyleModel:
                 f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
+        from .pipeline import attach_rig_weights
         mesher = EditSession(sequence).mesh_of
-        return self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
-                                    mesh_fn=mesher)
+        result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
+                                      mesh_fn=mesher)
+        return attach_rig_weights(result, sequence, threads)
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
         from .constraints import Constraint, build_c_list

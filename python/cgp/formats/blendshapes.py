@@ -489,7 +489,14 @@ def _from_objs(npath, neutral, faces, items):
 
 
 def load_rig(neutral_obj=None, shapes=None, marker_vertices=None, layout=None):
-    """A cgp.Rig from a neutral OBJ plus shapes (see read_shapes for the accepted forms)."""
+    """A cgp.Rig from a rig file (``load_rig("rig.npz")``, written by Rig.save), or from a neutral OBJ plus
+    shapes (see read_shapes for the accepted forms)."""
+    if shapes is None and neutral_obj is not None and str(fspath(neutral_obj, "path")).lower().endswith(".npz"):
+        from .rig_file import read_rig
+        if marker_vertices is not None or layout is not None:
+            raise InvalidArgumentError("load_rig(path.npz) reads the markers and layout from the file; "
+                                       "marker_vertices and layout must not be given")
+        return read_rig(neutral_obj)
     try:
         from ..rig import Rig
     except ImportError:
