@@ -16,7 +16,8 @@ struct cgp_rig {
     size_t K, M;
     double *D;       /* K x 3M: shape k's marker deltas, contiguous */
     double *neutral; /* 3M */
-    double *G;       /* K x K: D D^T */
+    double *G;       /* K x K: D D^T, plus rho s on the diagonal of each dependent shape */
+    double *Lfull;   /* K x K: Cholesky of G + rho s I (every shape free: the cold start), or NULL */
     double *lower, *upper;
     double scale;    /* s = trace(G) / K */
     double rho;      /* relative Tikhonov weight (0 or CGP_RIG_RIDGE) */
@@ -34,7 +35,14 @@ struct cgp_rig_scratch {
     double *c, *w, *z, *t;     /* K */
     double *b;                 /* 3M */
     int *state;                /* K */
-    size_t *fidx;              /* K */
+    size_t *fidx;              /* K: the free shapes in factor order */
+    unsigned char *in_factor;  /* K */
+    unsigned char *viol;       /* K: violates KKT this round */
+    unsigned char *released_mark; /* K: released together in the last round */
+    size_t *bidx;              /* K: the shapes with non-zero weight */
+    size_t nf;                 /* size of the factor */
+    double fdiag;              /* the diagonal term the factor was made with */
+    int valid;                 /* the factor matches fidx[0..nf) (reset by a failed solve) */
 };
 
 cgp_rig_opts cgp_rig_opts_default(void) {
@@ -57,6 +65,7 @@ void cgp_rig_destroy(cgp_rig *r) {
     cgp_free(&a, r->D);
     cgp_free(&a, r->neutral);
     cgp_free(&a, r->G);
+    cgp_free(&a, r->Lfull);
     cgp_free(&a, r->lower);
     cgp_free(&a, r->upper);
     cgp_free(&a, r->dep);
@@ -97,6 +106,29 @@ static cgp_status find_dependent(cgp_rig *r, cgp_error *err) {
     cgp_free(&r->alloc, L);
     cgp_free(&r->alloc, kept);
     return CGP_OK;
+}
+
+static inline double dot(const double *x, const double *y, size_t n);
+
+/* The Cholesky factor of the whole regularised Gram matrix, the cold start's factor (row-major, the same
+ * arithmetic as factor_add). Left NULL when a pivot is not positive (the cold start then builds its own). */
+static void full_factor(cgp_rig *r) {
+    size_t K = r->K;
+    double diag = 0.0;
+    r->Lfull = cgp_alloc_array(&r->alloc, K * K, sizeof(double));
+    if (!r->Lfull) return;
+    for (size_t k = 0; k < K; ++k) {
+        double *row = r->Lfull + k * K;
+        const double *Gk = r->G + k * K;
+        for (size_t j = 0; j < k; ++j) row[j] = (Gk[j] - dot(r->Lfull + j * K, row, j)) / r->Lfull[j * K + j];
+        double d = Gk[k] + diag - dot(row, row, k);
+        if (!(d > 1e-14 * (Gk[k] + diag))) {
+            cgp_free(&r->alloc, r->Lfull);
+            r->Lfull = NULL;
+            return;
+        }
+        row[k] = sqrt(d);
+    }
 }
 
 cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
@@ -172,6 +204,10 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
         return st;
     }
     r->rho = r->n_dep ? CGP_RIG_RIDGE : 0.0;
+    /* Tikhonov on the dependent shapes only: the rest of the solution is untouched (exact), and the
+     * regularised normal matrix is positive definite (every null vector of G has a dependent component) */
+    for (size_t i = 0; i < r->n_dep; ++i) r->G[r->dep[i] * K + r->dep[i]] += r->rho * r->scale;
+    full_factor(r);
     *out = r;
     cgp_ok(err);
     return CGP_OK;
@@ -200,6 +236,10 @@ void cgp_rig_scratch_destroy(cgp_rig_scratch *s) {
     cgp_free(&a, s->b);
     cgp_free(&a, s->state);
     cgp_free(&a, s->fidx);
+    cgp_free(&a, s->in_factor);
+    cgp_free(&a, s->viol);
+    cgp_free(&a, s->released_mark);
+    cgp_free(&a, s->bidx);
     cgp_free(&a, s);
 }
 
@@ -221,7 +261,12 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->b = cgp_alloc_array(&a, 3 * r->M, sizeof(double));
     s->state = cgp_alloc_array(&a, K, sizeof(int));
     s->fidx = cgp_alloc_array(&a, K, sizeof(size_t));
-    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->b || !s->state || !s->fidx) {
+    s->in_factor = cgp_calloc_array(&a, K, 1);
+    s->viol = cgp_calloc_array(&a, K, 1);
+    s->released_mark = cgp_calloc_array(&a, K, 1);
+    s->bidx = cgp_alloc_array(&a, K, sizeof(size_t));
+    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
+        !s->released_mark || !s->bidx) {
         cgp_rig_scratch_destroy(s);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
     }
@@ -255,58 +300,115 @@ void cgp_rig_forward(const cgp_rig *r, const double *w, double *m) {
 
 /* ---------------------------------------------------------------- the active-set solve */
 
-/* In-place Cholesky of the leading n x n block (row-major, leading dimension n) of L: lower triangle.
- * 0 on success, -1 when a pivot is not positive. */
-static int cholesky(double *L, size_t n) {
-    for (size_t j = 0; j < n; ++j) {
-        double *rj = L + j * n;
-        double dg = rj[j];
-        for (size_t p = 0; p < j; ++p) dg -= rj[p] * rj[p];
-        if (!(dg > 0)) return -1;
-        dg = sqrt(dg);
-        rj[j] = dg;
-        for (size_t i = j + 1; i < n; ++i) {
-            double *ri = L + i * n;
-            double v = ri[j];
-            for (size_t p = 0; p < j; ++p) v -= ri[p] * rj[p];
-            ri[j] = v / dg;
+/* x . y with four partial sums (instruction-level parallelism; the order is fixed, so results do not depend
+ * on anything but the inputs). */
+static inline double dot(const double *x, const double *y, size_t n) {
+    double a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+    size_t i = 0;
+    for (; i + 4 <= n; i += 4) {
+        a0 += x[i] * y[i];
+        a1 += x[i + 1] * y[i + 1];
+        a2 += x[i + 2] * y[i + 2];
+        a3 += x[i + 3] * y[i + 3];
+    }
+    for (; i < n; ++i) a0 += x[i] * y[i];
+    return (a0 + a1) + (a2 + a3);
+}
+
+/* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
+ * (O(nf^2) per change instead of a new O(nf^3) factorisation per round), and kept from one frame to the next
+ * in the scratch: a warm start from the previous frame's weights starts from that frame's free set, so a
+ * frame usually costs a few updates. s->fidx[0..nf) lists the free shapes in factor order; L is row-major
+ * with leading dimension K. */
+
+/* Appends shape k: row nf of L from L y = H_F,k, l = sqrt(H_kk - |y|^2). -1 when that is not positive. */
+static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double diag) {
+    size_t K = r->K, nf = s->nf;
+    const double *Gk = r->G + k * K;
+    double *row = s->L + nf * K, d = Gk[k] + diag;
+    for (size_t j = 0; j < nf; ++j) {
+        const double *Lj = s->L + j * K;
+        row[j] = (Gk[s->fidx[j]] - dot(Lj, row, j)) / Lj[j];
+    }
+    d -= dot(row, row, nf);
+    /* relative pivot floor: below it the shape is (numerically) in the span of the free ones */
+    if (!(d > 1e-14 * (Gk[k] + diag))) return -1;
+    row[nf] = sqrt(d);
+    s->fidx[nf] = k;
+    s->in_factor[k] = 1;
+    s->nf = nf + 1;
+    return 0;
+}
+
+/* Removes the shape at factor position q: drop its row, then restore the trailing block by the rank-one
+ * update L' L'^T = L_TT L_TT^T + v v^T with v its old column below the diagonal (Givens rotations). */
+static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
+    size_t K = r->K, nf = s->nf;
+    double *L = s->L, *v = s->z; /* z is free here */
+    s->in_factor[s->fidx[q]] = 0;
+    size_t m = nf - 1 - q;
+    for (size_t i = 0; i < m; ++i) v[i] = L[(q + 1 + i) * K + q];
+    for (size_t i = 0; i < m; ++i) {
+        size_t ri = q + 1 + i; /* trailing row/column i sits at row ri, column ri of L */
+        double lii = L[ri * K + ri];
+        double h = hypot(lii, v[i]), c = h / lii, sn = v[i] / lii;
+        L[ri * K + ri] = h;
+        for (size_t j = i + 1; j < m; ++j) {
+            double *lji = L + (q + 1 + j) * K + ri;
+            *lji = (*lji + sn * v[j]) / c;
+            v[j] = c * v[j] - sn * *lji;
         }
     }
-    return 0;
+    /* shift rows q+1.. up one and columns q+1.. left one */
+    for (size_t i = q; i + 1 < nf; ++i) {
+        const double *src = L + (i + 1) * K;
+        double *dst = L + i * K;
+        for (size_t j = 0; j < q; ++j) dst[j] = src[j];
+        for (size_t j = q; j <= i; ++j) dst[j] = src[j + 1];
+        s->fidx[i] = s->fidx[i + 1];
+    }
+    s->nf = nf - 1;
 }
 
-static void cholesky_solve(const double *L, size_t n, double *x) {
+static void factor_solve(const cgp_rig_scratch *s, size_t K, double *x) {
+    size_t n = s->nf;
+    const double *L = s->L;
     for (size_t i = 0; i < n; ++i) {
-        const double *ri = L + i * n;
-        double v = x[i];
-        for (size_t p = 0; p < i; ++p) v -= ri[p] * x[p];
-        x[i] = v / ri[i];
+        const double *ri = L + i * K;
+        x[i] = (x[i] - dot(ri, x, i)) / ri[i];
     }
-    for (size_t i = n; i-- > 0;) {
-        double v = x[i];
-        for (size_t p = i + 1; p < n; ++p) v -= L[p * n + i] * x[p];
-        x[i] = v / L[i * n + i];
+    for (size_t i = n; i-- > 0;) { /* L^T x = y by rows of L (axpy, contiguous) */
+        const double *ri = L + i * K;
+        double xi = x[i] / ri[i];
+        x[i] = xi;
+        for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
     }
 }
 
-/* Step 1: the free block's minimiser z (over the free indices, the bound ones held) into s->z. */
-static int solve_free_block(const cgp_rig *r, cgp_rig_scratch *s, double diag, size_t nf) {
+/* Brings the factor to the free set of s->state: from scratch (cold start, or a factor made for another
+ * diagonal), else by removing the shapes that left and adding those that joined. */
+static int factor_sync(const cgp_rig *r, cgp_rig_scratch *s, double diag, int reuse) {
     size_t K = r->K;
-    const double *G = r->G;
-    for (size_t a = 0; a < nf; ++a) {
-        size_t ka = s->fidx[a];
-        const double *Gk = G + ka * K;
-        double v = s->c[ka];
-        for (size_t j = 0; j < K; ++j)
-            if (s->state[j] != FREE) v -= Gk[j] * s->w[j];
-        s->z[a] = v;
-        double *La = s->L + a * nf;
-        for (size_t b2 = 0; b2 <= a; ++b2) La[b2] = Gk[s->fidx[b2]];
-        La[a] += diag;
+    if (!reuse || !s->valid || s->fdiag != diag) {
+        s->nf = 0;
+        for (size_t k = 0; k < K; ++k) s->in_factor[k] = 0;
+    } else {
+        for (size_t q = s->nf; q-- > 0;)
+            if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
     }
-    if (cholesky(s->L, nf) != 0) return -1;
-    cholesky_solve(s->L, nf, s->z);
+    s->valid = 0;
+    for (size_t k = 0; k < K; ++k)
+        if (s->state[k] == FREE && !s->in_factor[k] && factor_add(r, s, k, diag) != 0) return -1;
+    s->fdiag = diag;
+    s->valid = 1;
     return 0;
+}
+
+void cgp_rig_scratch_forget(cgp_rig_scratch *s) { s->valid = 0; }
+
+static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
+    s->valid = 0;
+    return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is singular");
 }
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
@@ -315,15 +417,13 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
     size_t K = r->K, n3 = 3 * r->M;
     const double *lo = r->lower, *hi = r->upper, *G = r->G;
     double mu = target ? o->smooth * r->scale : 0.0;
-    double diag = r->rho * r->scale + mu;
+    double diag = mu; /* the dependent shapes' ridge is in G */
     double l1 = o->sparsity * r->scale;
     for (size_t p = 0; p < n3; ++p) s->b[p] = markers[p] - r->neutral[p];
-    /* c = D (m - n) + mu t - lambda s 1: the objective is 1/2 w^T H w - c^T w with H = G + diag I */
+    /* c = D (m - n) + mu t - lambda s 1: the objective is 1/2 w^T H w - c^T w with H = G + mu I */
     double cmax = 0;
     for (size_t k = 0; k < K; ++k) {
-        const double *d = r->D + k * n3;
-        double v = 0;
-        for (size_t p = 0; p < n3; ++p) v += d[p] * s->b[p];
+        double v = dot(r->D + k * n3, s->b, n3);
         if (target) v += mu * target[k];
         v -= l1;
         s->c[k] = v;
@@ -344,17 +444,47 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             s->w[k] = v;
         }
     }
+    memset(s->viol, 0, K);
+    memset(s->released_mark, 0, K);
+    int all_free_start = 0;
+    if (!warm && r->Lfull && diag == 0.0) {
+        /* Cold start: every shape free at its bound nearest 0, with the precomputed factor. The first
+         * round steps toward the unconstrained minimiser, so every shape it would push out of its bounds
+         * is fixed at once (a zero-length step): a projection-like start at the price of one round. */
+        all_free_start = 1;
+        for (size_t k = 0; k < K; ++k)
+            if (lo[k] == hi[k]) all_free_start = 0;
+    }
+    if (all_free_start) {
+        for (size_t k = 0; k < K; ++k) {
+            s->state[k] = FREE;
+            s->fidx[k] = k;
+            s->in_factor[k] = 1;
+        }
+        memcpy(s->L, r->Lfull, K * K * sizeof(double));
+        s->nf = K;
+        s->fdiag = diag;
+        s->valid = 1;
+    } else if (factor_sync(r, s, diag, warm != NULL) != 0) {
+        return singular(s, err);
+    }
     int max_it = o->max_iterations > 0 ? o->max_iterations : (int)(20 * K + 100);
-    int it = 0, done = 0;
-    size_t released = K; /* the shape freed by the last round's KKT step */
+    int it = 0, done = 0, single_release = 0;
+    size_t released = K; /* the shape freed by the last round's KKT step (K: none, K + 1: several) */
     while (!done && it < max_it) {
         ++it;
-        size_t nf = 0;
-        for (size_t k = 0; k < K; ++k)
-            if (s->state[k] == FREE) s->fidx[nf++] = k;
-        if (nf > 0 && solve_free_block(r, s, diag, nf) != 0)
-            return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is "
-                                                     "singular (%zu free shapes)", nf);
+        size_t nf = s->nf, nbz = 0;
+        /* Step 1: the free block's minimiser z with the bound shapes held: H_FF z = c_F - H_FB w_B (only the
+         * bound shapes held at a non-zero value contribute). */
+        for (size_t j = 0; j < K; ++j)
+            if (s->state[j] != FREE && s->w[j] != 0.0) s->bidx[nbz++] = j;
+        for (size_t a = 0; a < nf; ++a) {
+            const double *Gk = G + s->fidx[a] * K;
+            double v = s->c[s->fidx[a]];
+            for (size_t q = 0; q < nbz; ++q) v -= Gk[s->bidx[q]] * s->w[s->bidx[q]];
+            s->z[a] = v;
+        }
+        factor_solve(s, K, s->z);
         /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
         double alpha = 1.0;
         size_t block = K;
@@ -369,54 +499,103 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 block = k;
             }
         }
+        if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
+            /* several were released and one cannot move inward: undo the whole release, then free only the
+             * most violating shape on the next round */
+            for (size_t q = nf; q-- > 0;)
+                if (s->released_mark[s->fidx[q]]) {
+                    size_t k = s->fidx[q];
+                    s->state[k] = s->w[k] <= lo[k] ? AT_LOWER : AT_UPPER;
+                    factor_remove(r, s, q);
+                }
+            for (size_t k = 0; k < K; ++k) s->released_mark[k] = 0;
+            single_release = 1;
+            released = K;
+            continue;
+        }
         if (block < K && alpha == 0.0 && block == released) {
             /* the freed shape cannot move inward: its multiplier's sign was rounding noise; keep it bound */
             s->state[block] = s->w[block] <= lo[block] ? AT_LOWER : AT_UPPER;
+            for (size_t q = s->nf; q-- > 0;)
+                if (s->fidx[q] == block) factor_remove(r, s, q);
             done = 1;
             break;
         }
+        if (released == K + 1)
+            for (size_t k = 0; k < K; ++k) s->released_mark[k] = 0;
         released = K;
         if (block < K) {
             for (size_t a = 0; a < nf; ++a) {
                 size_t k = s->fidx[a];
                 double v = s->w[k] + alpha * (s->z[a] - s->w[k]);
                 if (k == block) v = s->z[a] < lo[k] ? lo[k] : hi[k];
-                if (v <= lo[k]) {
+                /* a shape reaching a bound it moves toward is fixed there; one at a bound moving inward stays */
+                if (v <= lo[k] && s->z[a] < lo[k]) {
                     s->state[k] = AT_LOWER;
                     v = lo[k];
-                } else if (v >= hi[k]) {
+                } else if (v >= hi[k] && s->z[a] > hi[k]) {
                     s->state[k] = AT_UPPER;
                     v = hi[k];
                 }
+                v = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
                 s->w[k] = v;
+            }
+            size_t n_out = 0;
+            for (size_t a = 0; a < nf; ++a) n_out += s->state[s->fidx[a]] != FREE;
+            if (4 * n_out > nf) { /* many left: a new factorisation is cheaper than the downdates */
+                if (factor_sync(r, s, diag, 0) != 0) return singular(s, err);
+            } else {
+                for (size_t q = nf; q-- > 0;)
+                    if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
             }
             continue;
         }
         for (size_t a = 0; a < nf; ++a) s->w[s->fidx[a]] = s->z[a];
-        /* Step 3: KKT at the bound shapes; release the most violating one (scaled by sqrt(H_kk)). */
-        size_t worst = K;
+        /* Step 3: KKT at the bound shapes (g = H w - c over the non-zero weights). Every violating shape is
+         * released at once (fewer rounds than one at a time: the step toward the new block minimiser is still
+         * a descent direction, and a released shape that would leave its bound is caught by step 2); after a
+         * round that released several, a blocked step at alpha = 0 on a just-released shape falls back to
+         * releasing only the most violating one, for which inward motion is guaranteed. */
+        size_t nz = 0, worst = K, n_viol = 0;
+        for (size_t k = 0; k < K; ++k)
+            if (s->w[k] != 0.0) s->bidx[nz++] = k;
         double worst_v = 0;
         for (size_t k = 0; k < K; ++k) {
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
             const double *Gk = G + k * K;
             double g = diag * s->w[k] - s->c[k];
-            for (size_t j = 0; j < K; ++j) g += Gk[j] * s->w[j];
+            for (size_t q = 0; q < nz; ++q) g += Gk[s->bidx[q]] * s->w[s->bidx[q]];
             double viol = s->state[k] == AT_LOWER ? -g : g;
             if (viol <= tol) continue;
+            s->viol[k] = 1;
+            ++n_viol;
             viol /= sqrt(Gk[k] + diag);
             if (viol > worst_v) {
                 worst_v = viol;
                 worst = k;
             }
         }
-        if (worst == K) done = 1;
-        else {
-            s->state[worst] = FREE;
-            released = worst;
+        if (worst == K) {
+            done = 1;
+            break;
         }
+        int many = !single_release && n_viol > 1;
+        for (size_t k = 0; k < K; ++k) {
+            if (!s->viol[k]) continue;
+            s->viol[k] = 0;
+            if (many || k == worst) {
+                s->state[k] = FREE;
+                s->released_mark[k] = (unsigned char)many;
+                if (factor_add(r, s, k, diag) != 0) return singular(s, err);
+            }
+        }
+        released = many ? K + 1 : worst; /* K + 1: several */
+        single_release = 0;
     }
-    if (!done)
+    if (!done) {
+        s->valid = 0;
         return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "cgp_rig_solve: no KKT point within %d active-set rounds", max_it);
+    }
     memcpy(w_out, s->w, K * sizeof(double));
     if (rep) {
         rep->iterations = it;
@@ -491,6 +670,7 @@ static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, si
         cgp_rig_scratch *s = scr[omp_get_thread_num()];
         cgp_error e;
         size_t f0 = (size_t)ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
+        cgp_rig_scratch_forget(s); /* each chunk starts from a fresh factor: thread-count independent */
         for (size_t f = f0; f < f1; ++f) {
             const double *warm = NULL, *tgt = NULL;
             if (targets) {

@@ -225,7 +225,7 @@ class Rig:
                 dep = [self._names[k] for k in inv.dependent]
                 if dep:
                     warnings.warn(f"rig: shapes {dep} are linearly dependent on earlier shapes at the markers; "
-                                  "their weights are split by a small Tikhonov regularisation", stacklevel=3)
+                                  "a small Tikhonov term on them gives their weight to the earlier shapes", stacklevel=3)
                 self._inverse_rigs[key] = inv
         return inv
 
@@ -251,7 +251,7 @@ class Rig:
         return_report : also return a dict of per-frame arrays: rig_residual (RMS marker residual, in the
             rig's units), rig_iterations, rig_free, rig_lower, rig_upper.
         Linearly dependent shapes (see dependent_shapes) give a warning once and a defined answer (a tiny
-        Tikhonov term relative to the rig's scale splits their weight).
+        Tikhonov term on them, relative to the rig's scale: they take only what the earlier shapes cannot).
         """
         m = np.asarray(markers, dtype=np.float64)
         M = 0 if self._mv is None else self._mv.shape[0]

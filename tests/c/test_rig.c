@@ -174,9 +174,13 @@ TEST(dependent_shapes_named_and_regularised) {
     wt[5] = 0.0;
     cgp_rig_markers(rig, 1, wt, m, &e);
     CHECK_STATUS(cgp_rig_solve_frame(rig, s, m, NULL, NULL, NULL, w, NULL, &e), CGP_OK, e);
-    /* the duplicates share the weight equally (the minimum-norm split); the zero shape stays at 0 */
-    CHECK_NEAR(w[2], 0.3, 1e-6);
-    CHECK_NEAR(w[5], 0.3, 1e-6);
+    /* the ridge is on the dependent shapes only: the copy (5) and the combination (9) take ~nothing, the
+     * earlier shapes carry the motion, the zero shape stays at 0 */
+    CHECK_NEAR(w[2], 0.6, 1e-6);
+    CHECK_NEAR(w[5], 0.0, 1e-6);
+    CHECK_NEAR(w[0], 0.3, 1e-6);
+    CHECK_NEAR(w[1], 0.4, 1e-6);
+    CHECK_NEAR(w[9], 0.0, 1e-6);
     CHECK_NEAR(w[11], 0.0, 1e-12);
     double r2 = 0;
     double mm[N3];

@@ -963,13 +963,15 @@ CGP_API cgp_status cgp_similarity_fit(size_t n, const double *src, const double 
  * the neutral markers n (M x 3) and the marker-space deltas D_k (M x 3 each), per-shape bounds
  * lower_k <= w_k <= upper_k (default [0, 1]). Per frame with markers m, cgp_rig_solve_frame returns
  *     w* = argmin_{lower <= w <= upper}  1/2 |D w - (m - n)|^2 + 1/2 mu s |w - t|^2 + lambda s sum_k w_k
- *                                        + 1/2 rho s |w|^2
+ *                                        + 1/2 rho s sum_{k dependent} w_k^2
  * with s = trace(D^T D) / K (the rig's own scale, length^2: every weight of the objective is unit-free),
  * mu = opts.smooth and t a target (the previous frame's weights for temporal smoothness), lambda =
  * opts.sparsity (the L1 norm, linear because the weights are bounded below by >= 0; sparsity > 0 on a rig
  * with a negative lower bound is refused), and rho = the rig's regularisation: 0 unless shapes are linearly
- * dependent at the markers, then CGP_RIG_RIDGE (the answer is then the unique minimiser of the regularised
- * problem: equal copies of a shape share its weight).
+ * dependent at the markers, then CGP_RIG_RIDGE, on the dependent shapes only (cgp_rig_dependent: each lies in
+ * the span of the shapes before it). The answer is then the unique minimiser of the regularised problem: a
+ * dependent shape takes only the weight the earlier shapes cannot (a copy of an earlier shape gets ~0), and
+ * the weights of a rig without dependent shapes are the exact bounded least-squares solution.
  * Method: an exact primal active-set method on the K x K normal equations (free variables solved by a
  * Cholesky of their block, one released per round: the most violating KKT multiplier; a step blocked by a
  * bound fixes that shape), warm-started from given weights, within a bounded number of rounds. It ends at
