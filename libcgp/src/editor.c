@@ -2,6 +2,7 @@
  * delta decode -> back to the target face -> thin-shell mesh), with every buffer preallocated at create.
  * The algorithm is exactly cgp.StyleModel.apply / EditSession.apply of the Python package. */
 #include "internal.h"
+#include "rig_internal.h"
 
 #include <math.h>
 #include <omp.h>
@@ -15,6 +16,8 @@ typedef struct editor_ws {
     double *x, *U, *y;   /* d */
     float *hf;           /* 3M: float32 handle positions */
     cgp_error err;
+    cgp_rig_scratch *rig_scratch; /* the weights path (cgp_editor_set_rig) */
+    double *rig_in, *rig_out;     /* 3M each: the rig's markers of weights_in, the edited markers */
 } editor_ws;
 
 struct cgp_editor {
@@ -39,6 +42,8 @@ struct cgp_editor {
     int vertex_type;
     int n_ws;
     editor_ws *ws;
+    const cgp_rig *rig;          /* NULL: no weights path */
+    cgp_rig_solve_opts rig_opts;
 };
 
 cgp_editor_opts cgp_editor_opts_default(void) {
@@ -144,6 +149,9 @@ void cgp_editor_destroy(cgp_editor *e) {
             cgp_free(&a, w->U);
             cgp_free(&a, w->y);
             cgp_free(&a, w->hf);
+            cgp_rig_scratch_destroy(w->rig_scratch);
+            cgp_free(&a, w->rig_in);
+            cgp_free(&a, w->rig_out);
         }
         cgp_free(&a, e->ws);
     }
@@ -585,6 +593,154 @@ cgp_status cgp_editor_retarget(const cgp_editor *e, double *rotation, double *sc
     if (rotation) memcpy(rotation, e->rot, sizeof e->rot);
     if (scale) *scale = e->scale;
     if (marker_scale) memcpy(marker_scale, e->k, e->M * sizeof(double));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ---------------------------------------------------------------- the weights path (rig section of cgp.h) */
+
+static void free_rig_buffers(cgp_editor *e) {
+    for (int t = 0; t < e->n_ws; ++t) {
+        editor_ws *w = &e->ws[t];
+        cgp_rig_scratch_destroy(w->rig_scratch);
+        cgp_free(&e->alloc, w->rig_in);
+        cgp_free(&e->alloc, w->rig_out);
+        w->rig_scratch = NULL;
+        w->rig_in = w->rig_out = NULL;
+    }
+}
+
+cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_solve_opts *opts, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (rig == NULL) {
+        free_rig_buffers(e);
+        e->rig = NULL;
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    if (cgp_rig_n_markers(rig) != e->M)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "rig has %zu markers, the editor's style %zu", cgp_rig_n_markers(rig),
+                        e->M);
+    cgp_rig_solve_opts o;
+    CGP_TRY(cgp_rig_check_solve_opts(rig, opts, &o, err));
+    o.smooth = 0.0; /* frames are independent here (see the header) */
+    free_rig_buffers(e);
+    e->rig = NULL;
+    cgp_status st = CGP_OK;
+    for (int t = 0; st == CGP_OK && t < e->n_ws; ++t) {
+        editor_ws *w = &e->ws[t];
+        w->rig_in = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
+        w->rig_out = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
+        if (!w->rig_in || !w->rig_out)
+            st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_set_rig: out of memory");
+        if (st == CGP_OK) st = cgp_rig_scratch_create(rig, &w->rig_scratch, err);
+    }
+    if (st != CGP_OK) {
+        free_rig_buffers(e);
+        return st;
+    }
+    e->rig = rig;
+    e->rig_opts = o;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* weights -> the rig's markers -> steps 1-7 -> weights back (cold start: the answer does not depend on the
+ * frames solved before, so frames and sequences agree bit for bit). No validation, no allocation. */
+static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t frame, const double *w_in,
+                                   double *w_out, double *markers_out, double *confidence_out,
+                                   cgp_editor_report *rep, cgp_rig_report *rig_rep) {
+    double *mk = markers_out ? markers_out : w->rig_out;
+    cgp_rig_forward(e->rig, w_in, w->rig_in);
+    CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
+    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, NULL, NULL, &e->rig_opts, w_out, rig_rep, &w->err);
+}
+
+static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,
+                                     const void *vertices_out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (!e->rig) return cgp_fail(err, CGP_ERR_BAD_STATE, "the editor has no rig: call cgp_editor_set_rig first");
+    CGP_CHECK_NOT_NULL(err, w_in, "weights_in");
+    CGP_CHECK_NOT_NULL(err, w_out, "weights_out");
+    if (vertices_out && !e->deformer)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out must be NULL: the editor has no rest mesh");
+    return cgp_check_finite(w_in, n, "weights_in", err);
+}
+
+cgp_status cgp_editor_edit_frame_weights(cgp_editor *e, int64_t frame, const double *weights_in, double *weights_out,
+                                         double *markers_out, void *vertices_out, double *confidence_out,
+                                         cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
+                                         cgp_error *err) {
+    CGP_TRY(check_weights_args(e, weights_in, e && e->rig ? cgp_rig_n_shapes(e->rig) : 0, weights_out, vertices_out,
+                               err));
+    editor_ws *w = &e->ws[0];
+    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_out, markers_out, confidence_out, report_out,
+                                     rig_report_out);
+    if (st != CGP_OK) {
+        copy_error(err, &w->err);
+        return st;
+    }
+    if (vertices_out) CGP_TRY(deform_one(e, w, markers_out ? markers_out : w->rig_out, vertices_out, err));
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, size_t frames,
+                                            const double *weights_in, double *weights_out, double *markers_out,
+                                            void *vertices_out, double *confidence_out,
+                                            cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
+                                            int threads, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (first_frame < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
+    if (frames > (size_t)(INT64_MAX - first_frame))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    if (vertices_out && !markers_out)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out needs markers_out (the mesh follows the edited markers)");
+    if (!e->rig) return cgp_fail(err, CGP_ERR_BAD_STATE, "the editor has no rig: call cgp_editor_set_rig first");
+    size_t K = cgp_rig_n_shapes(e->rig), n, nm;
+    CGP_TRY(cgp_check_mul(frames, K, &n, "weights_in", err));
+    CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
+    if (vertices_out) {
+        size_t nv;
+        CGP_TRY(cgp_check_mul(frames, 3 * e->n_vertices, &nv, "vertices_out", err));
+    }
+    CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
+    int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
+    nt = cgp_thread_count(nt, frames);
+    size_t stride = 3 * e->M;
+    long long bad = -1;
+    cgp_error first_err;
+    memset(&first_err, 0, sizeof first_err);
+#pragma omp parallel for num_threads(nt) schedule(static)
+    for (long long i = 0; i < (long long)frames; ++i) {
+        editor_ws *w = &e->ws[omp_get_thread_num()];
+        cgp_status st = edit_weights_one(e, w, first_frame + i, weights_in + (size_t)i * K, weights_out + (size_t)i * K,
+                                         markers_out ? markers_out + (size_t)i * stride : NULL,
+                                         confidence_out ? confidence_out + i : NULL, reports_out ? reports_out + i : NULL,
+                                         rig_reports_out ? rig_reports_out + i : NULL);
+        if (st != CGP_OK) {
+#pragma omp critical(cgp_editor_error)
+            {
+                if (bad < 0 || i < bad) {
+                    bad = i;
+                    first_err = w->err;
+                }
+            }
+        }
+    }
+    if (bad >= 0) return cgp_fail(err, first_err.status, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg);
+    if (vertices_out) { /* step 8, as cgp_editor_edit_sequence */
+        if (e->vertex_type == CGP_VERTEX_F64) {
+            CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));
+        } else {
+            float *vo = vertices_out;
+            for (size_t i = 0; i < frames; ++i)
+                CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * stride, vo + i * 3 * e->n_vertices, err));
+        }
+    }
     cgp_ok(err);
     return CGP_OK;
 }

@@ -364,6 +364,76 @@ TEST(novelty_guard) {
     cgp_style_destroy(sv);
 }
 
+
+/* The weights path: a rig whose neutral is frame 0's markers and whose shapes are frame differences; each
+ * frame's output equals the public calls chained (forward -> edit_frame -> cold rig solve), sequences equal
+ * frames bit for bit for any thread count, nothing is allocated per frame, and misuse is refused. */
+TEST(weights_path) {
+    enum { KS = 5, FW = 40 };
+    static double D[KS * M * 3], Win[FW * KS], Wout[FW * KS], Wout3[FW * KS], Mout[FW * M * 3], mk[M * 3],
+        ed_m[M * 3], ref[KS], w1[KS], conf[FW];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(7 * k + 5) * M * 3 + j] - markers[j];
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_rig_scratch *rs = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_scratch_create(rig, &rs, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &counting;
+    o.threads = 3;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, Wout, NULL, NULL, NULL, NULL, NULL, &e),
+                 CGP_ERR_BAD_STATE, e);
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, NULL, &e), CGP_OK, e);
+    for (int f = 0; f < FW; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.45 * sin(0.2 * f + k);
+    Win[3] = 1.3; /* outside the bounds: used as given */
+    long before = n_allocs;
+    int same = 1;
+    double dmax = 0;
+    for (int f = 0; f < FW; ++f) {
+        cgp_rig_report rr;
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, f, Win + f * KS, w1, Mout + f * M * 3, NULL, conf + f, NULL,
+                                                   &rr, &e), CGP_OK, e);
+        cgp_rig_markers(rig, 1, Win + f * KS, mk, &e);
+        cgp_editor_edit_frame(ed, f, mk, ed_m, NULL, NULL, NULL, &e);
+        cgp_rig_solve_frame(rig, rs, ed_m, NULL, NULL, NULL, ref, NULL, &e);
+        for (int k = 0; k < KS; ++k) {
+            same &= w1[k] == ref[k];
+            CHECK(w1[k] >= 0 && w1[k] <= 1);
+            dmax = fmax(dmax, fabs(w1[k] - Win[f * KS + k]));
+        }
+        for (int j = 0; j < M * 3; ++j) same &= Mout[f * M * 3 + j] == ed_m[j];
+    }
+    CHECK(same);
+    CHECK(dmax > 1e-3); /* the style did edit the weights */
+    CHECK(n_allocs == before);
+    static double V1[FW * NV * 3];
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout, Mout, V1, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
+    CHECK(n_allocs == before);
+    CHECK(memcmp(Wout, Wout3, sizeof Wout) == 0);
+    for (int k = 0; k < KS; ++k) {
+        cgp_editor_edit_frame_weights(ed, FW - 1, Win + (FW - 1) * KS, w1, NULL, NULL, NULL, NULL, NULL, &e);
+        CHECK(w1[k] == Wout[(FW - 1) * KS + k]);
+    }
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout, NULL, V1, NULL, NULL, NULL, 1, &e),
+                 CGP_ERR_INVALID_ARG, e);
+    Win[7] = NAN;
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout, NULL, NULL, NULL, NULL, NULL, 1, &e),
+                 CGP_ERR_NONFINITE, e);
+    cgp_rig *small = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M - 1, D, markers, NULL, NULL, NULL, &small, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_set_rig(ed, small, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_set_rig(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(small);
+    cgp_rig_scratch_destroy(rs);
+    cgp_rig_destroy(rig);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -372,6 +442,7 @@ int main(void) {
     RUN(sequence_threads_mesh_no_alloc);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
+    RUN(weights_path);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);
     cgp_region_model_destroy(model);

@@ -1065,6 +1065,34 @@ CGP_API cgp_status cgp_rig_solve_frame(const cgp_rig *rig, cgp_rig_scratch *scra
 CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, const double *markers,
                                           const cgp_rig_solve_opts *opts, double *weights_out,
                                           cgp_rig_report *reports, int threads, cgp_error *err);
+
+/* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
+ * frame's weights (K) go through the rig to markers (cgp_rig_markers), through the editor's steps 1-8, and
+ * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity; smooth is not used:
+ * frames are independent, each solve starting cold, so a frame's answer never depends on the frames edited
+ * before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread count).
+ * The rig is BORROWED (it must outlive the editor or the next set_rig) and must have the style's M markers
+ * in the layout's order; the editor's target_neutral should be the rig's neutral markers. NULL removes it.
+ * set_rig allocates the per-thread rig scratch; the frame calls allocate nothing. */
+CGP_API cgp_status cgp_editor_set_rig(cgp_editor *editor, const cgp_rig *rig, const cgp_rig_solve_opts *opts,
+                                      cgp_error *err);
+
+/* One frame: weights_in (K, any values: not clipped) -> weights_out (K, within the rig's bounds).
+ * markers_out (M x 3, the edited markers), vertices_out (as cgp_editor_edit_frame), confidence_out,
+ * report_out and rig_report_out (the solve's residual etc.) may each be NULL. BAD_STATE without a rig. */
+CGP_API cgp_status cgp_editor_edit_frame_weights(cgp_editor *editor, int64_t frame, const double *weights_in,
+                                                 double *weights_out, double *markers_out, void *vertices_out,
+                                                 double *confidence_out, cgp_editor_report *report_out,
+                                                 cgp_rig_report *rig_report_out, cgp_error *err);
+
+/* `frames` frames: weights_in / weights_out frames x K, markers_out NULL or frames x M x 3, vertices_out NULL
+ * or frames x n_vertices x 3 (needs markers_out), confidence_out / reports_out / rig_reports_out NULL or
+ * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing. */
+CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t first_frame, size_t frames,
+                                                    const double *weights_in, double *weights_out,
+                                                    double *markers_out, void *vertices_out, double *confidence_out,
+                                                    cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
+                                                    int threads, cgp_error *err);
 /* @@section rig: end */
 
 #ifdef __cplusplus
