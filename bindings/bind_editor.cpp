@@ -15,7 +15,8 @@ struct Editor {
     editor_handle h;
     py::object style;       // keeps the cgp._cgp.Style alive (the editor borrows it)
     py::object constraints; // keeps the constraint list alive (the editor borrows it)
-    size_t M = 0, n = 0, nc = 0;
+    py::object rig;         // keeps the cgp._cgp.InverseRig alive (the editor borrows it)
+    size_t M = 0, n = 0, nc = 0, K = 0;
     bool f32 = false;
 };
 
@@ -107,6 +108,58 @@ void bind_editor(py::module_ &m) {
                 ed.nc = cgp_constraints_count(c);
             },
             py::arg("constraints"))
+        .def(
+            "set_rig",
+            [](Editor &ed, py::object rig, double sparsity) {
+                const cgp_rig *r = rig.is_none() ? nullptr : rig_handle_of(rig, "rig");
+                cgp_rig_solve_opts o = cgp_rig_solve_opts_default();
+                o.sparsity = sparsity;
+                cgp_error e{};
+                check(cgp_editor_set_rig(ed.h.get(), r, &o, &e), e);
+                ed.rig = rig;
+                ed.K = r ? cgp_rig_n_shapes(r) : 0;
+            },
+            py::arg("rig"), py::arg("sparsity") = 0.0)
+        .def(
+            "edit_sequence_weights",
+            [](Editor &ed, py::handle weights_obj, int64_t first_frame, bool mesh, int threads) {
+                if (ed.K == 0) value_error("the editor has no rig: call set_rig first");
+                darray W = to_darray(weights_obj, "weights");
+                require_shape(W, "weights", {-1, (py::ssize_t)ed.K});
+                py::ssize_t F = W.shape(0);
+                if (F == 0) value_error("weights must hold at least one frame");
+                if (mesh && ed.n == 0) value_error("mesh=True needs an editor made with a rest mesh");
+                if (first_frame < 0) value_error("first_frame must be >= 0");
+                py::array_t<double> Wout({F, (py::ssize_t)ed.K}), out({F, (py::ssize_t)ed.M, (py::ssize_t)3}), conf(F);
+                py::object verts = py::none();
+                void *vp = nullptr;
+                if (mesh) {
+                    if (ed.f32) {
+                        py::array_t<float> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    } else {
+                        py::array_t<double> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+                        vp = v.mutable_data();
+                        verts = v;
+                    }
+                }
+                std::vector<cgp_editor_report> reps((size_t)F);
+                std::vector<cgp_rig_report> rreps((size_t)F);
+                double *wp = Wout.mutable_data(), *op = out.mutable_data(), *cp = conf.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_editor_edit_sequence_weights(ed.h.get(), first_frame, (size_t)F, W.data(), wp, op, vp, cp,
+                                                          reps.data(), rreps.data(), threads, &e);
+                }
+                check(st, e);
+                py::dict d = reports_dict(reps, ed.nc);
+                for (auto item : rig_reports_dict(rreps)) d[item.first] = item.second;
+                return py::make_tuple(Wout, out, verts, conf, d);
+            },
+            py::arg("weights"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0)
         .def_property_readonly("n_markers", [](const Editor &ed) { return ed.M; })
         .def_property_readonly("n_vertices", [](const Editor &ed) { return ed.n; })
         .def_property_readonly("guard", [](const Editor &ed) { return cgp_editor_guard_in_use(ed.h.get()) != 0; })

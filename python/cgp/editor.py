@@ -85,6 +85,30 @@ class Editor:
                                 if constraints else None)
         self._constraints = constraints
 
+    def set_rig(self, rig, bounds=(0.0, 1.0), sparsity: float = 0.0) -> None:
+        """Drive the editor by a cgp.Rig's weights (cgp_editor_set_rig): see edit_weights. None removes it.
+        The rig's markers must be the style's layout; create the editor with target_neutral = the rig's
+        neutral markers when the rig is another face."""
+        from .rig import Rig
+        if rig is None:
+            self._c.set_rig(None)
+            self._rig = None
+            return
+        if not isinstance(rig, Rig):
+            raise TypeError(f"rig must be a cgp.Rig, got {type(rig).__name__}")
+        if rig.layout is not None and rig.layout.names != self.style.layout.names:
+            raise InvalidArgumentError("rig: its marker layout differs from the style's")
+        self._c.set_rig(rig._inverse(bounds), float(sparsity))
+        self._rig = rig
+
+    def edit_weights(self, weights, first_frame: int = 0, mesh: bool = False, threads: int = 0):
+        """Weights (F, K) in -> (edited weights (F, K), edited markers (F, M, 3), vertices or None,
+        confidence (F,), report dict with per-frame rig_residual, guard_factor, ...): the weights through the
+        rig to markers, the edit, and back to weights (cgp_editor_edit_sequence_weights)."""
+        if getattr(self, "_rig", None) is None:
+            raise InvalidArgumentError("edit_weights needs a rig: call set_rig(rig) first")
+        return self._c.edit_sequence_weights(weights, int(first_frame), bool(mesh), int(threads))
+
     def edit_frame(self, frame: int, markers, mesh: bool = False):
         """(edited markers (M, 3), vertices (n, 3) or None, confidence) for one frame."""
         return self._c.edit_frame(int(frame), markers, bool(mesh))

@@ -182,3 +182,24 @@ def test_results_carry_weights():
     assert r2.weights.shape == (60, rig.n_shapes) and r2.report["rig_residual"].shape == (60,)
     plain = cgp.Sequence(seq.markers, seq.layout, seq.fps)
     assert style.apply(plain).weights is None
+
+
+def test_editor_weights_path():
+    """cgp.Editor.edit_weights (C: weights -> rig markers -> edit -> weights) against the chained Python calls."""
+    rig = cgp.sample.face(seed=0).rig
+    W = cgp.sample.performance(seed=0, frames=120).weights
+    seq = rig.sequence(W, 30.0)
+    session = cgp.EditSession(seq)
+    for f in (20, 60, 100):
+        session.drag(f, {"mouth_corner_L": (0, -2, 0), "mouth_corner_R": (0, -2, 0)}, follow="region")
+    style = session.learn()
+    ed = cgp.Editor(style, target_neutral=rig.neutral[rig.marker_vertices])
+    ed.set_rig(rig)
+    Wout, markers, verts, conf, rep = ed.edit_weights(W)
+    m_ref, _, _, _ = ed.edit_sequence(rig.markers(W))
+    np.testing.assert_allclose(markers, m_ref, atol=1e-12)
+    W_ref = rig.solve_weights(m_ref)
+    np.testing.assert_allclose(Wout, W_ref, atol=1e-9)
+    assert verts is None and rep["rig_residual"].shape == (120,)
+    assert np.array_equal(ed.edit_weights(W, threads=1)[0], ed.edit_weights(W, threads=2)[0])
+    assert np.abs(Wout - np.clip(W, 0, 1)).max() > 1e-3
