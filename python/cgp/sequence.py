@@ -54,6 +54,8 @@ class Sequence:
         self.neutral = int(neutral)
         self.rig = None      # the cgp.Rig of a sequence made from a weight track (Rig.sequence), else None
         self.weights = None  # that track's weights (F, K), in rig.names order
+        self.take = None     # a Live Link CSV's text (formats.LiveLinkTake), to write edited weights over it
+        self.mapping = None  # the channel -> shape mapping it was read with
         self.mesh_vertices = None
         self.faces = None
         self.marker_vertices = None

@@ -63,6 +63,10 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
                              options.get("strict", False))
     seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
     seq.units = str(options.get("units") or getattr(rig, "units", None) or seq.units)
+    if _ext(path) == ".csv":  # kept so edited weights can be written over the take (formats.save_weights)
+        from .weight_tracks import read_take
+        seq.take = read_take(path)
+        seq.mapping = options.get("mapping")
     return seq
 
 
@@ -148,4 +152,8 @@ __all__ = [
     "load_rig", "read_shapes", "read_arkit_csv", "write_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
     "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
     "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",
+    "save_rig_glb", "read_take", "write_take", "write_weights_npz", "save_weights", "LiveLinkTake", "read_rig",
 ]
+from .gltf import save_rig_glb  # noqa: E402
+from .rig_file import read_rig  # noqa: E402
+from .weight_tracks import LiveLinkTake, read_take, save_weights, write_take, write_weights_npz  # noqa: E402

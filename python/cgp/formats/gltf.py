@@ -16,6 +16,9 @@ imports at its real size in Blender and three.js). The mesh's default weights ar
 are named ``pca_000`` ... in ``mesh.extras.targetNames`` (what three.js and Blender read). No normals are
 written: Blender recomputes them and three.js's GLTFLoader falls back to flat shading. three.js before r133
 applies at most 8 morph targets at once; keep `max_targets` <= 8 for such players.
+
+A rig animation (`save_rig_glb`) is written without PCA: the rig's neutral mesh, its own shapes as the morph
+targets named by the rig's shape names, and the weight track itself as the animation.
 """
 
 from __future__ import annotations
@@ -108,10 +111,47 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
     scale = positive_number(scale, "scale")
     if scale != 1.0:
         V = V * scale
-    g = _pygltflib()
     base, targets, W = pca_morph_encoding(V, max_targets, tol)
-    nF, K = W.shape
+    K = W.shape[1]
+    _write_morph_glb(path, base, Fc, targets, [f"pca_{k:03d}" for k in range(K)], W, fps, W[int(rest_frame)],
+                     name, {"encoding": "pca-morph-targets", "scale": scale, "source_units": units})
+    return K
 
+
+def save_rig_glb(path, rig, weights, fps: float, name: str = "face", scale: float | None = None,
+                 rest_weights=None) -> int:
+    """Write a blendshape rig animation as a .glb (atomically): the rig's neutral mesh, its own shapes as
+    morph targets named in ``mesh.extras.targetNames`` (rig.names), and `weights` (F, K) as the weights
+    animation, one key per frame at t = f / fps (LINEAR). Positions are scaled to metres from rig.units
+    (or by `scale`). rest_weights : the mesh's default weights (zeros by default: the neutral face).
+    Returns the number of morph targets."""
+    from . import METRES_PER_UNIT
+    from ..rig import Rig
+    path = fspath(path)
+    if not isinstance(rig, Rig):
+        raise TypeError("rig must be a cgp.Rig")
+    W = np.asarray(weights, dtype=np.float64)
+    if W.ndim != 2 or W.shape[1] != rig.n_shapes or W.shape[0] < 1:
+        raise InvalidArgumentError(f"weights must have shape (F >= 1, K={rig.n_shapes}), got {W.shape}")
+    if not np.all(np.isfinite(W)):
+        raise InvalidArgumentError("weights hold NaN or Inf")
+    fps = positive_number(fps, "fps")
+    scale = METRES_PER_UNIT.get(rig.units, 1.0) if scale is None else positive_number(scale, "scale")
+    rest = np.zeros(rig.n_shapes) if rest_weights is None else np.asarray(rest_weights, dtype=np.float64)
+    if rest.shape != (rig.n_shapes,) or not np.all(np.isfinite(rest)):
+        raise InvalidArgumentError(f"rest_weights must be {rig.n_shapes} finite numbers")
+    if rig.faces.shape[0] == 0:
+        raise InvalidArgumentError("rig: a .glb mesh needs at least one triangle")
+    _write_morph_glb(path, rig.neutral * scale, rig.faces, rig.deltas * scale, list(rig.names), W, fps, rest, name,
+                     {"encoding": "rig-morph-targets", "scale": scale, "source_units": rig.units})
+    return rig.n_shapes
+
+
+def _write_morph_glb(path, base, faces, targets, names, W, fps, rest_weights, name, extras) -> None:
+    """The .glb writer shared by save_glb and save_rig_glb: one mesh with morph targets and a weights
+    animation at t = f / fps."""
+    g = _pygltflib()
+    nF, K = W.shape
     blob = bytearray()
     views, accessors = [], []
 
@@ -131,17 +171,16 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
         accessors.append(acc)
         return len(accessors) - 1
 
-    i_idx = add(Fc.astype(np.uint32).reshape(-1), "SCALAR", _ELEMENTS, minmax=False)
-    i_pos = add(base.astype(np.float32), "VEC3", _ARRAY, minmax=True)
-    i_tg = [add(t.astype(np.float32), "VEC3", _ARRAY, minmax=True) for t in targets]
+    i_idx = add(np.asarray(faces).astype(np.uint32).reshape(-1), "SCALAR", _ELEMENTS, minmax=False)
+    i_pos = add(np.asarray(base).astype(np.float32), "VEC3", _ARRAY, minmax=True)
+    i_tg = [add(np.asarray(t).astype(np.float32), "VEC3", _ARRAY, minmax=True) for t in targets]
     times = (np.arange(nF, dtype=np.float64) / fps).astype(np.float32)
     i_t = add(times, "SCALAR", None, minmax=True)
     i_w = add(W.astype(np.float32).reshape(-1), "SCALAR", None)
-    names = [f"pca_{k:03d}" for k in range(K)]
     prim = g.Primitive(attributes=g.Attributes(POSITION=i_pos), indices=i_idx, mode=4,
                        targets=[{"POSITION": i} for i in i_tg])
-    mesh = g.Mesh(name=name, primitives=[prim], weights=[float(x) for x in W[int(rest_frame)]],
-                  extras={"targetNames": names})
+    mesh = g.Mesh(name=name, primitives=[prim], weights=[float(x) for x in rest_weights],
+                  extras={"targetNames": list(names)})
     anim = g.Animation(name=f"{name}_animation",
                        samplers=[g.AnimationSampler(input=i_t, output=i_w, interpolation="LINEAR")],
                        channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0,
@@ -149,13 +188,11 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
     gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="libcgp"), scene=0, scenes=[g.Scene(nodes=[0])],
                    nodes=[g.Node(name=name, mesh=0)], meshes=[mesh], accessors=accessors, bufferViews=views,
                    buffers=[g.Buffer(byteLength=len(blob))], animations=[anim],
-                   extras={"cgp": {"fps": fps, "frames": int(nF), "encoding": "pca-morph-targets",
-                                    "scale": scale, "source_units": units}})
+                   extras={"cgp": dict({"fps": fps, "frames": int(nF)}, **extras)})
     gltf.set_binary_blob(bytes(blob))
     with atomic_path(path) as tmp:
         if not gltf.save_binary(tmp):
             raise format_error(path, "pygltflib could not write the file")
-    return K
 
 
 def _read_accessor(gltf, blob: bytes, index: int, path: str) -> np.ndarray:

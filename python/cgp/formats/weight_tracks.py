@@ -1,0 +1,148 @@
+"""Writing edited weight tracks: a Live Link Face CSV written over its input take (everything the edit did
+not change kept byte for byte), ``.npz`` weight tracks, and `save_weights`, which picks the writer by
+extension (``.csv``, ``.npz``, ``.glb`` with the rig's own morph targets).
+
+A Live Link Face CSV (what the iPhone app records and Unreal's importer reads) is
+``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,...,RightEyeRoll`` with one row per frame.
+`write_take` keeps the input's bytes: its BOM, line endings, header, the Timecode column (start and rate),
+BlendShapeCount, the head and eye pose columns and every cell whose weight the edit left unchanged. An edited
+cell is written with the number of decimals the input uses. Edited rig weights reach the file's channels
+through the pseudo-inverse of the channel -> shape gain matrix (`mapping_matrix`): a channel that drives one
+shape takes that shape's change, one that drives both sides (``BrowInnerUp`` -> ``browInnerUp_L/_R``) takes
+their mean change.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._arrays import positive_number
+from ..errors import InvalidArgumentError
+from ._io import atomic_open, atomic_path, format_error, fspath, np_load
+from .blendshapes import mapping_matrix, read_arkit_csv, write_arkit_csv
+
+
+@dataclass
+class LiveLinkTake:
+    """The text of a Live Link Face CSV: enough to write it back unchanged except for edited cells."""
+
+    path: str
+    bom: bool
+    newline: str
+    trailing_newline: bool
+    header_lines: list       # every line up to and including the header, verbatim
+    rows: list               # per data row: its cells (str), verbatim
+    first: int               # index of the first channel column (2 with BlendShapeCount, else 1)
+    names: list              # channel names (the columns from `first` on)
+    weights: np.ndarray      # (F, C) the channel values
+    fps: float | None
+    decimals: int            # decimals of the input's channel cells (the most used)
+
+
+def read_take(path) -> LiveLinkTake:
+    """Read a Live Link Face / ARKit CSV keeping its text (validated as read_arkit_csv does)."""
+    p = fspath(path)
+    names, W, fps = read_arkit_csv(p)  # the checks and messages naming file, line and column
+    with open(p, "rb") as f:
+        raw = f.read()
+    bom = raw.startswith(b"\xef\xbb\xbf")
+    text = raw[3:].decode("utf-8") if bom else raw.decode("utf-8")
+    newline = "\r\n" if "\r\n" in text else "\n"
+    lines = text.split(newline)
+    trailing = lines[-1] == ""
+    if trailing:
+        lines = lines[:-1]
+    k = 0
+    while not lines[k].strip():
+        k += 1
+    header = [h.strip() for h in lines[k].split(",")]
+    first = 2 if len(header) > 1 and header[1].lower() == "blendshapecount" else 1
+    rows = [ln.split(",") for ln in lines[k + 1:]]
+    if any(not "".join(r).strip() for r in rows):
+        raise format_error(p, "blank lines between the data rows (cannot be written back unchanged)")
+    dec = [len(c.split(".", 1)[1]) if "." in c and "e" not in c.lower() else 0 for r in rows[:50] for c in r[first:]]
+    decimals = int(np.bincount(dec).argmax()) if dec else 8
+    return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps, max(decimals, 1))
+
+
+def _cell(v: float, decimals: int) -> str:
+    s = f"{v:.{decimals}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0.0 else s
+
+
+def write_take(path, take: LiveLinkTake, names, weights, base_weights=None, mapping=None) -> int:
+    """Write `take` with the rig weights (F, K) over `names` in place of `base_weights` (the weights the
+    take was read as; default take.weights mapped onto names). Atomic; returns the number of cells changed."""
+    p = fspath(path)
+    names = [str(n) for n in names]
+    W = np.asarray(weights, dtype=np.float64)
+    F = len(take.rows)
+    if W.shape != (F, len(names)):
+        raise InvalidArgumentError(f"weights must have shape ({F} frames of {take.path}, K={len(names)}), got "
+                                   f"{W.shape}")
+    if not np.all(np.isfinite(W)):
+        raise InvalidArgumentError("weights hold NaN or Inf")
+    G = mapping_matrix(take.names, names, mapping)
+    base = take.weights @ G if base_weights is None else np.asarray(base_weights, dtype=np.float64)
+    if base.shape != W.shape:
+        raise InvalidArgumentError(f"base_weights must have shape {W.shape}, got {base.shape}")
+    delta = (W - base) @ np.linalg.pinv(G)  # channel changes (F, C); zero for channels that drive nothing
+    driven = np.any(G != 0, axis=1)
+    delta[:, ~driven] = 0.0
+    out_rows, changed = [], 0
+    for f, cells in enumerate(take.rows):
+        row = list(cells)
+        for j in np.flatnonzero(delta[f]):
+            row[take.first + j] = _cell(take.weights[f, j] + delta[f, j], take.decimals)
+            changed += 1
+        out_rows.append(",".join(row))
+    text = take.newline.join(take.header_lines + out_rows) + (take.newline if take.trailing_newline else "")
+    data = (b"\xef\xbb\xbf" if take.bom else b"") + text.encode("utf-8")
+    with atomic_open(p, "wb") as fh:
+        fh.write(data)
+    return changed
+
+
+def write_weights_npz(path, names, weights, fps: float) -> None:
+    """Write a weight track .npz (``weights`` (F, K), ``names`` (K,), ``fps``; read by read_weights_npz and
+    cgp.load_sequence(..., rig=)), atomically and verified."""
+    p = fspath(path)
+    names = [str(n) for n in names]
+    W = np.asarray(weights, dtype=np.float64)
+    if W.ndim != 2 or W.shape[1] != len(names) or W.shape[0] < 1:
+        raise InvalidArgumentError(f"weights must have shape (F >= 1, K={len(names)}), got {W.shape}")
+    if not np.all(np.isfinite(W)):
+        raise InvalidArgumentError("weights hold NaN or Inf")
+    fps = positive_number(fps, "fps")
+    # no 'format' field: that marks a native sequence .npz (formats.is_sequence_npz)
+    fields = dict(weights=W, names=np.array(names, dtype=str), fps=np.array(fps))
+    with atomic_path(p) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **fields)
+        with np_load(tmp) as z:
+            if not all(np.array_equal(z[k], v) for k, v in fields.items()):
+                raise format_error(p, "verification failed (disk full or damaged write?)")
+
+
+def save_weights(path, rig, weights, fps: float, take: LiveLinkTake | None = None, base_weights=None,
+                 mapping=None) -> None:
+    """Write edited rig weights (F, K) by extension: ``.csv`` a Live Link Face CSV (over `take` when given,
+    see write_take; else a new one, timecodes from 00:00:00), ``.npz`` a weight track, ``.glb`` the rig's
+    mesh with its own morph targets and the weights as the animation at `fps`."""
+    p = fspath(path)
+    ext = os.path.splitext(p)[1].lower()
+    if ext == ".csv":
+        if take is not None:
+            write_take(p, take, rig.names, weights, base_weights, mapping)
+        else:
+            write_arkit_csv(p, rig.names, weights, fps)
+    elif ext == ".npz":
+        write_weights_npz(p, rig.names, weights, fps)
+    elif ext == ".glb":
+        from .gltf import save_rig_glb
+        save_rig_glb(p, rig, weights, fps)
+    else:
+        raise InvalidArgumentError(f"{p}: unknown weight-track extension '{ext}' (expected .csv, .npz or .glb)")
