@@ -19,12 +19,14 @@ from .errors import Error
 
 EXAMPLES = {
     "demo": "cgp demo --out demo-out",
-    "edit": "cgp edit talk.npz --edits edits.json --constraints keep_speech.json -o edited.npz",
-    "transfer": "cgp transfer sadder.cgp other_take.c3d -o other_take_sadder.npz",
+    "edit": "cgp edit talk.npz --edits edits.json --constraints keep_speech.json -o edited.npz\n"
+            "  cgp edit take.csv --rig rig.npz --edits take.edits.npz -o edited.csv",
+    "transfer": "cgp transfer sadder.cgp other_take.c3d -o other_take_sadder.npz\n"
+                "  cgp transfer sadder.cgp take.csv --rig rig.npz -o take_sadder.csv",
     "recommend": "cgp recommend talk.npz -k 6",
     "render": "cgp render edited.npz --compare talk.npz -o compare.mp4",
-    "convert": "cgp convert take.c3d take.npz --layout layout.json",
-    "info": "cgp info sadder.cgp",
+    "convert": "cgp convert take.c3d take.npz --layout layout.json\n  cgp convert take.csv take.glb --rig rig.npz",
+    "info": "cgp info sadder.cgp\n  cgp info take.csv --rig rig.npz",
     "studio": "cgp studio talk.npz --port 8765",
 }
 
@@ -61,15 +63,76 @@ def _say(args, *parts):
 
 # ------------------------------------------------------------------------------------------------ helpers
 
-def _load_sequence(path, layout=None):
+def _load_sequence(path, layout=None, rig=None):
     """The sequence file, with its layout replaced by a layout JSON file when one is given (cgp.formats
-    reorders the markers to it and checks that the names agree)."""
+    reorders the markers to it and checks that the names agree). A weight track (Live Link Face .csv,
+    weights .npz) is read through `rig` (--rig)."""
     from .formats import load_sequence
     if not Path(path).exists():
         raise UserError(f"{path}: no such file")
     if layout and not Path(layout).exists():
         raise UserError(f"{layout}: no such layout file")
-    return load_sequence(Path(path), **({"layout": layout} if layout else {}))
+    track = _is_weight_track(path)
+    if rig is None:
+        if track:
+            raise UserError(f"{path}: a blendshape weight track; pass --rig RIG (a rig .npz written by Rig.save)")
+        return load_sequence(Path(path), **({"layout": layout} if layout else {}))
+    if not track:
+        raise UserError(f"{path}: --rig reads a weight track (Live Link Face .csv or weights .npz with 'weights' "
+                        "and 'names'); this file is a marker sequence")
+    if layout:
+        raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
+    seq = load_sequence(Path(path), rig=rig)
+    _note_unmatched(path, rig)
+    return seq
+
+
+def _is_weight_track(path) -> bool:
+    from .formats import is_arkit_csv, is_sequence_npz
+    from .formats.blendshapes import read_weights_npz  # noqa: F401 (the reader the check mirrors)
+    ext = Path(path).suffix.lower()
+    if ext == ".csv":
+        return is_arkit_csv(path)
+    if ext == ".npz" and not is_sequence_npz(path):
+        from .formats import _has_weights
+        return _has_weights(str(path))
+    return False
+
+
+def _note_unmatched(path, rig):
+    """The channels of a weight track that drive no shape of the rig, reported once (they pass through a
+    Live Link CSV unchanged); the head and eye pose columns are not shapes and are not listed."""
+    from .formats import ARKIT_POSE_COLUMNS, mapping_matrix
+    from .formats.blendshapes import read_arkit_csv, read_weights_npz
+    names = (read_arkit_csv if Path(path).suffix.lower() == ".csv" else read_weights_npz)(path)[0]
+    G = mapping_matrix(names, rig.names)
+    left = [n for n, row in zip(names, G) if not row.any() and n not in ARKIT_POSE_COLUMNS]
+    if left:
+        print(f"cgp: note: {len(left)} channel(s) of {path} match no shape of the rig and pass through unchanged: "
+              f"{', '.join(left)}", file=sys.stderr)
+
+
+def _load_rig(path):
+    if not path:
+        return None
+    if not Path(path).exists():
+        raise UserError(f"{path}: no such rig file")
+    if Path(path).suffix.lower() != ".npz":
+        raise UserError(f"{path}: a rig file is a .npz written by Rig.save")
+    from .formats import load_rig
+    return load_rig(Path(path))
+
+
+def _save_result(seq, result, out):
+    """A rig take's result as weights (.csv Live Link Face over the input take, .npz weight track, .glb with
+    the rig's own morph targets); anything else, or a marker sequence, as a sequence file."""
+    if seq.rig is not None and Path(out).suffix.lower() in (".csv", ".npz", ".glb"):
+        from .formats import save_weights
+        csv = Path(out).suffix.lower() == ".csv"
+        save_weights(out, seq.rig, result.weights, seq.fps, take=seq.take if csv else None,
+                     base_weights=seq.weights, mapping=seq.mapping)
+        return
+    _result_sequence(seq, result).save(out)
 
 
 def _load_constraints(path):
@@ -141,7 +204,7 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout)
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)
     _apply_edits_file(session, args.edits)
@@ -149,7 +212,7 @@ def cmd_edit(args):
     style = session.learn()
     result = session.apply(constraints, guard=args.guard)
     t1 = time.perf_counter()
-    _result_sequence(seq, result).save(args.output)
+    _save_result(seq, result, args.output)
     if args.style:
         style.save(args.style)
     _say(args, f"edited {seq.n_frames} frames from {len(session.edits)} edits in {1000 * (t1 - t0):.1f} ms "
@@ -162,12 +225,12 @@ def cmd_transfer(args):
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
     style = StyleModel.load(args.style)
-    seq = _load_sequence(args.sequence, args.layout)
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
     result = style.apply(seq, constraints, guard=not args.no_guard)
     t1 = time.perf_counter()
-    _result_sequence(seq, result).save(args.output)
+    _save_result(seq, result, args.output)
     low = int(np.sum(result.confidence < 0.2))
     novel = int(np.sum(result.report["novelty"] < 0.5))
     _say(args, f"transferred {args.style} to {seq.n_frames} frames in {1000 * (t1 - t0):.1f} ms -> {args.output}"
@@ -177,7 +240,7 @@ def cmd_transfer(args):
 
 def cmd_recommend(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout)
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
     frames = EditSession(seq).recommend_keyframes(args.k)
     print(" ".join(str(int(f)) for f in frames))
     return 0
@@ -215,8 +278,14 @@ def _region_ids(seq):
 
 
 def cmd_convert(args):
-    seq = _load_sequence(args.input, args.layout)
-    seq.save(args.output)
+    seq = _load_sequence(args.input, args.layout, _load_rig(args.rig))
+    if seq.rig is not None and Path(args.output).suffix.lower() in (".csv", ".npz", ".glb"):
+        from .formats import save_weights
+        csv = Path(args.output).suffix.lower() == ".csv"
+        save_weights(args.output, seq.rig, seq.weights, seq.fps, take=seq.take if csv else None,
+                     base_weights=seq.weights, mapping=seq.mapping)
+    else:
+        seq.save(args.output)
     _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")
     return 0
 
@@ -233,7 +302,18 @@ def cmd_info(args):
         print(f"  region features: {rm.n_features} ({', '.join(f'{r} {n}' for r, n in rm.n_components.items())})")
         print(f"  GP: theta {np.array2string(np.asarray(style.gp.theta), precision=4)}, noise {style.gp.noise:g}")
         return 0
-    seq = _load_sequence(p)
+    if p.suffix.lower() == ".npz" and not args.rig:
+        from .formats.rig_file import is_rig_file
+        if is_rig_file(p):
+            from .formats import load_rig
+            rig = load_rig(p)
+            print(f"{p}: rig, {rig.n_shapes} shapes on {rig.n_vertices} vertices ({rig.units}), "
+                  f"{0 if rig.marker_vertices is None else len(rig.marker_vertices)} markers")
+            print(f"  shapes: {', '.join(rig.names)}")
+            if rig.marker_vertices is not None and rig.dependent_shapes:
+                print(f"  dependent at the markers: {', '.join(rig.dependent_shapes)}")
+            return 0
+    seq = _load_sequence(p, rig=_load_rig(args.rig))
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
           f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
@@ -241,6 +321,11 @@ def cmd_info(args):
     if seq.has_mesh:
         kind = "per-frame mesh" if seq.is_mesh_sequence else "rest mesh"
         print(f"  {kind}: {seq.mesh_vertices.shape[-2]} vertices, {len(seq.faces)} triangles")
+    if seq.rig is not None:
+        W = seq.weights
+        print(f"  weights: {W.shape[1]} rig shapes, range [{W.min():.3g}, {W.max():.3g}]"
+              + (f"; Live Link take, {len(seq.take.names)} columns, timecode from {seq.take.rows[0][0]}"
+                 if seq.take is not None else ""))
     return 0
 
 
@@ -298,6 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
     p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
     p.add_argument("--style", help="also save the learnt style model (.cgp)")
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
     p.add_argument("--guard", action="store_true", help="shrink edits on frames unlike every edited one")
     p.add_argument("-o", "--output", required=True)
 
@@ -307,12 +393,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constraints")
     p.add_argument("--layout")
     p.add_argument("--no-guard", action="store_true", help="keep full edits even on unfamiliar frames")
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
     p.add_argument("-o", "--output", required=True)
 
     p = add("recommend", "the frames whose editing would most help", cmd_recommend)
     p.add_argument("sequence")
     p.add_argument("-k", type=int, default=6)
     p.add_argument("--layout")
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
 
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
     p.add_argument("sequence")
@@ -323,9 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input")
     p.add_argument("output")
     p.add_argument("--layout")
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then weights")
 
-    p = add("info", "describe a sequence or style file", cmd_info)
+    p = add("info", "describe a sequence, style or rig file", cmd_info)
     p.add_argument("file")
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
 
     p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",
             cmd_studio)

@@ -1,0 +1,99 @@
+"""`cgp ... --rig RIG`: Live Link Face takes edited, transferred, converted, inspected from the command line;
+bad input gives one line naming the file and field, exit 1, and writes nothing."""
+import json
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp import formats as fm
+from cgp.cli import main
+from test_formats_weights import check_glb, live_link_take
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli_rig")
+    rig = cgp.sample.face(seed=0).rig
+    rig.save(d / "rig.npz")
+    live_link_take(d / "take.csv", np.random.default_rng(3), F=90)
+    (d / "edits.json").write_text(json.dumps(
+        {"follow": "region", "drags": {str(f): {"brow_inner_L": [0, 3, 0], "brow_inner_R": [0, 3, 0]}
+                                       for f in (10, 45, 80)}}))
+    return d, rig
+
+
+def test_edit_and_transfer_write_live_link_csv(take, capsys):
+    d, rig = take
+    out = d / "edited.csv"
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
+                 "--style", str(d / "up.cgp"), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "match no shape" in err and "HeadYaw" not in err  # reported once; pose columns are not shapes
+    names, W, fps = fm.read_arkit_csv(out)
+    src_names, W0, fps0 = fm.read_arkit_csv(d / "take.csv")
+    assert names == src_names and fps == fps0
+    j = names.index("BrowInnerUp")
+    assert np.median(W[:, j] - W0[:, j]) > 0.02  # brows up, in weights
+    a = (d / "take.csv").read_text().splitlines()
+    b = out.read_text().splitlines()
+    assert [r.split(",")[0] for r in a] == [r.split(",")[0] for r in b]  # the timecode column as recorded
+    assert [r.split(",")[-9:] for r in a] == [r.split(",")[-9:] for r in b]  # head and eye pose untouched
+    for ext in ("csv", "glb", "npz"):
+        o = d / f"sadder.{ext}"
+        assert main(["transfer", str(d / "up.cgp"), str(d / "take.csv"), "--rig", str(d / "rig.npz"),
+                     "-o", str(o)]) == 0
+        assert o.is_file()
+    rep = check_glb(d / "sadder.glb")[0]
+    assert rep["errors"] == 0 and rep["warnings"] == 0 and rep["three"]["names"] == list(rig.names)
+    assert fm.read_weights_npz(d / "sadder.npz")[0] == list(rig.names)
+
+
+def test_convert_recommend_info(take, capsys):
+    d, rig = take
+    assert main(["convert", str(d / "take.csv"), str(d / "same.csv"), "--rig", str(d / "rig.npz")]) == 0
+    assert (d / "same.csv").read_bytes() == (d / "take.csv").read_bytes()
+    assert main(["convert", str(d / "take.csv"), str(d / "take.glb"), "--rig", str(d / "rig.npz")]) == 0
+    capsys.readouterr()
+    assert main(["recommend", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "-k", "3"]) == 0
+    assert len(capsys.readouterr().out.split()) == 3
+    assert main(["info", str(d / "take.csv"), "--rig", str(d / "rig.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "90 frames" in out and "timecode from 14:02:59:50.250" in out
+    assert main(["info", str(d / "rig.npz")]) == 0
+    assert f"{rig.n_shapes} shapes" in capsys.readouterr().out
+
+
+def test_bad_input_one_line_exit_1_nothing_written(take, capsys, tmp_path):
+    d, rig = take
+    out = tmp_path / "out.csv"
+    # a weight track without --rig: the command-line option is named, not a Python keyword
+    assert main(["edit", str(d / "take.csv"), "--edits", str(d / "edits.json"), "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "--rig" in err and "take.csv" in err and "\n" not in err
+    # a malformed timecode: file, line and field named
+    lines = (d / "take.csv").read_text().splitlines()
+    bad = tmp_path / "bad_tc.csv"
+    bad.write_text("\n".join(lines[:5] + ["xx" + lines[5][2:]] + lines[6:]) + "\n")
+    assert main(["edit", str(bad), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
+                 "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "bad_tc.csv" in err and "line 6" in err and "Timecode" in err and "\n" not in err
+    # a rig whose layout disagrees with the style
+    other = cgp.Rig(rig.neutral, rig.faces, rig.names, rig.deltas, marker_vertices=rig.marker_vertices[:40],
+                    layout=cgp.MarkerLayout(list(rig.layout.names[:40])))
+    other.save(tmp_path / "small_rig.npz")
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
+                 "--style", str(tmp_path / "s.cgp"), "-o", str(tmp_path / "e.csv")]) == 0
+    assert main(["transfer", str(tmp_path / "s.cgp"), str(d / "take.csv"), "--rig", str(tmp_path / "small_rig.npz"),
+                 "-o", str(out)]) == 1
+    assert "layout" in capsys.readouterr().err
+    # a damaged rig file
+    (tmp_path / "broken.npz").write_bytes(b"PK\x03\x04 not really")
+    assert main(["info", str(d / "take.csv"), "--rig", str(tmp_path / "broken.npz")]) == 1
+    assert "broken.npz" in capsys.readouterr().err
+    # --rig on a marker sequence
+    cgp.sample.sequence(0, 20).save(tmp_path / "markers.npz")
+    assert main(["recommend", str(tmp_path / "markers.npz"), "--rig", str(d / "rig.npz")]) == 1
+    assert "marker sequence" in capsys.readouterr().err
+    assert not out.exists()
