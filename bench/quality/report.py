@@ -291,6 +291,8 @@ def write(blob, out: pathlib.Path) -> str:
             body.append([r["dataset"], r["style"], r["N"], SHORT[r["method"]], _f(r["near_mm"]), _f(r["far_mm"]),
                          _f(r["far_mm"] / r["near_mm"], 1) if r["near_mm"] > 0 else "-"])
     md.append(_table(["data", "style", "N", "method", "near mm", "far mm", "far / near"], body) + "\n")
+    from .weight_space import section as weight_space_section
+    md.append(weight_space_section(blob.get("weight_space", [])))
     md.append(expectations(blob))
     md.append(NOTES)
     (out / "quality.md").write_text("\n".join(md))

@@ -17,7 +17,7 @@ import numpy as np
 
 import cgp
 
-from . import data, global_ica, ikemoto, keyframe, libcgp_method, metrics, no_edit, spacetime, styles
+from . import data, global_ica, ikemoto, keyframe, libcgp_method, metrics, no_edit, spacetime, styles, weight_space
 
 RESULTS = data.REPO / "bench" / "results"
 NS = (3, 12, 20, 30)
@@ -266,7 +266,7 @@ def main():
     t_start = time.perf_counter()
     max_frames = int(os.environ.get("CGP_QUALITY_FRAMES", "3300"))
     RESULTS.mkdir(parents=True, exist_ok=True)
-    rows, curves, leak_rows, pictures, con_rows, tr_rows = [], {}, [], {}, [], []
+    rows, curves, leak_rows, pictures, con_rows, tr_rows, ws_rows = [], {}, [], {}, [], [], []
     setups = [("ict", "facecap", False), ("ict", "facegood_2_01", False), ("facecap", "facecap", True)]
     ctxs = {}
     for face, motion, mesh in setups:
@@ -280,6 +280,7 @@ def main():
         if face == "ict":
             leak_experiment(ctx, leak_rows, pictures)
         constraint_experiment(ctx, con_rows)
+        weight_space.experiment(ctx, ws_rows)
     dst = Context(data.load("ict", "facegood_2_02", max_frames), with_mesh=False)
     print(f"== transfer {ctxs['ict+facegood_2_01'].ds.name} -> {dst.ds.name} ({len(dst.orig)} frames)", flush=True)
     transfer_experiment(ctxs["ict+facegood_2_01"], dst, tr_rows)
@@ -296,6 +297,7 @@ def main():
                              "keys": {f"{s}_{n}": c.keys[(s, n)].tolist() for s, n in c.keys}}
                          for k, c in list(ctxs.items()) + [(dst.ds.name, dst)]}}
     blob = {"meta": meta, "rows": rows, "leak": leak_rows, "constraint": con_rows, "transfer": tr_rows,
+            "weight_space": ws_rows,
             "curves": {f"{a}|{b}": v for (a, b), v in curves.items()}, "pictures": pictures}
     (RESULTS / "quality.json").write_text(json.dumps(blob, separators=(",", ":")))
     from . import report
