@@ -104,7 +104,16 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     s.figures["glTF morph targets"] = save_glb(s.files["edited mesh (glTF)"], result.mesh, seq.faces, fps=seq.fps,
                                                scale=0.001, units="mm", tol=1e-4)
     s.files["transferred sequence"] = out / "transferred.npz"
-    Sequence(transferred.markers, seq2.layout, seq2.fps, neutral=seq2.neutral).save(s.files["transferred sequence"])
+    Sequence(transferred.markers, seq2.layout, seq2.fps, mesh=(seq2.rest_vertices, seq2.faces),
+             marker_vertices=seq2.marker_vertices, neutral=seq2.neutral).save(s.files["transferred sequence"])
+    # the sample is a rig take: the edit as rig weights too (solved by the inverse rig), for engines and DCCs
+    from .formats import save_weights
+    s.files["edited take (Live Link CSV)"] = out / "edited_take.csv"
+    save_weights(s.files["edited take (Live Link CSV)"], seq.rig, result.weights, seq.fps)
+    s.files["edited take (glTF, rig targets)"] = out / "edited_take.glb"
+    save_weights(s.files["edited take (glTF, rig targets)"], seq.rig, result.weights, seq.fps)
+    s.files["transferred take (glTF, rig targets)"] = out / "transferred_take.glb"
+    save_weights(s.files["transferred take (glTF, rig targets)"], seq2.rig, transferred.weights, seq2.fps)
     lap("write")
 
     if render:
@@ -131,6 +140,7 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     s.figures["frames / markers / vertices"] = f"{seq.n_frames} / {seq.n_markers} / {face.n_vertices}"
     edit = np.linalg.norm(result.markers - seq.markers, axis=-1)
     s.figures["mean edit (mm)"] = f"{edit.mean():.3f} (max {edit.max():.2f})"
+    s.figures["rig residual of the edited weights (median mm)"] = f"{np.median(result.report['rig_residual']):.3f}"
     s.figures["confidence (median / min)"] = f"{np.median(result.confidence):.3f} / {result.confidence.min():.3f}"
     s.timings["total"] = sum(s.timings.values())
     return s

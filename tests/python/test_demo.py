@@ -25,7 +25,16 @@ def test_every_reported_file_exists_and_loads(demo):
     style = cgp.StyleModel.load(files["style model"])
     assert style.n_edits == 4
     transferred = cgp.load_sequence(files["transferred sequence"])
-    assert transferred.n_frames == 150
+    assert transferred.n_frames == 150 and transferred.has_mesh
+    # the edit as rig weights: a Live Link CSV and .glb files with the rig's own named targets
+    names, W, fps = cgp.formats.read_arkit_csv(files["edited take (Live Link CSV)"])
+    assert W.shape == (150, len(cgp.sample.SHAPES)) and fps == edited.fps
+    from test_formats_weights import check_glb
+    for rep in check_glb(files["edited take (glTF, rig targets)"], files["transferred take (glTF, rig targets)"],
+                         files["edited mesh (glTF)"]):
+        assert rep["errors"] == 0 and rep["warnings"] == 0, rep["messages"]
+        assert rep["three"]["tracks"] == 1
+    assert check_glb(files["edited take (glTF, rig targets)"])[0]["three"]["names"] == list(cgp.sample.SHAPES)
     V, faces, times = cgp.formats.load_glb(files["edited mesh (glTF)"])
     assert V.shape == (150, edited.rest_vertices.shape[0], 3) and len(times) == 150
     np.testing.assert_array_equal(faces, edited.faces)
