@@ -1046,9 +1046,12 @@ CGP_API void cgp_rig_scratch_destroy(cgp_rig_scratch *scratch);
 CGP_API cgp_status cgp_rig_markers(const cgp_rig *rig, size_t frames, const double *weights, double *markers_out,
                                    cgp_error *err);
 
-/* One frame: markers M x 3 -> weights_out K. warm: K weights to start from (clipped into the bounds; NULL:
- * each weight at its bound nearest 0); target: K weights of the smoothness term (NULL: no smoothness term);
- * opts NULL = defaults; report may be NULL. `scratch` must come from this rig. Allocates nothing.
+/* One frame: markers M x 3 -> weights_out K. warm: K weights to start from (clipped into the bounds), e.g.
+ * the previous frame's; the scratch then also reuses that frame's factorisation, so the last bits of the
+ * answer may depend on what the scratch solved before. NULL: a cold start (every shape free at its bound
+ * nearest 0, stepping toward the unconstrained minimiser; history-independent). target: K weights of the
+ * smoothness term (NULL: no smoothness term); opts NULL = defaults; report may be NULL. `scratch` must come
+ * from this rig. Allocates nothing.
  * Errors: INVALID_ARG, NONFINITE, UNINITIALIZED_OPTS, NO_CONVERGENCE (the round limit; not expected). */
 CGP_API cgp_status cgp_rig_solve_frame(const cgp_rig *rig, cgp_rig_scratch *scratch, const double *markers,
                                        const double *warm, const double *target, const cgp_rig_solve_opts *opts,
