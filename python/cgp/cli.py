@@ -63,7 +63,7 @@ def _say(args, *parts):
 
 # ------------------------------------------------------------------------------------------------ helpers
 
-def _load_sequence(path, layout=None, rig=None):
+def _load_sequence(path, layout=None, rig=None, clip=False):
     """The sequence file, with its layout replaced by a layout JSON file when one is given (cgp.formats
     reorders the markers to it and checks that the names agree). A weight track (Live Link Face .csv,
     weights .npz) is read through `rig` (--rig)."""
@@ -82,7 +82,7 @@ def _load_sequence(path, layout=None, rig=None):
                         "and 'names'); this file is a marker sequence")
     if layout:
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
-    seq = load_sequence(Path(path), rig=rig)
+    seq = load_sequence(Path(path), rig=rig, **({"clip": True} if clip else {}))
     _note_unmatched(path, rig)
     return seq
 
@@ -204,7 +204,7 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)
     _apply_edits_file(session, args.edits)
@@ -225,7 +225,7 @@ def cmd_transfer(args):
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
     style = StyleModel.load(args.style)
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
     result = style.apply(seq, constraints, guard=not args.no_guard)
@@ -240,7 +240,7 @@ def cmd_transfer(args):
 
 def cmd_recommend(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig))
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
     frames = EditSession(seq).recommend_keyframes(args.k)
     print(" ".join(str(int(f)) for f in frames))
     return 0
@@ -278,7 +278,7 @@ def _region_ids(seq):
 
 
 def cmd_convert(args):
-    seq = _load_sequence(args.input, args.layout, _load_rig(args.rig))
+    seq = _load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip)
     if seq.rig is not None and Path(args.output).suffix.lower() in (".csv", ".npz", ".glb"):
         from .formats import save_weights
         csv = Path(args.output).suffix.lower() == ".csv"
@@ -313,7 +313,7 @@ def cmd_info(args):
             if rig.marker_vertices is not None and rig.dependent_shapes:
                 print(f"  dependent at the markers: {', '.join(rig.dependent_shapes)}")
             return 0
-    seq = _load_sequence(p, rig=_load_rig(args.rig))
+    seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip)
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
           f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
@@ -383,6 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
     p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
     p.add_argument("--style", help="also save the learnt style model (.cgp)")
+    p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
+                   "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
     p.add_argument("--guard", action="store_true", help="shrink edits on frames unlike every edited one")
     p.add_argument("-o", "--output", required=True)
@@ -393,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constraints")
     p.add_argument("--layout")
     p.add_argument("--no-guard", action="store_true", help="keep full edits even on unfamiliar frames")
+    p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
+                   "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
     p.add_argument("-o", "--output", required=True)
 
@@ -400,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequence")
     p.add_argument("-k", type=int, default=6)
     p.add_argument("--layout")
+    p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
+                   "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
 
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
@@ -411,10 +417,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input")
     p.add_argument("output")
     p.add_argument("--layout")
+    p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
+                   "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then weights")
 
     p = add("info", "describe a sequence, style or rig file", cmd_info)
     p.add_argument("file")
+    p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
+                   "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
 
     p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",

@@ -97,3 +97,17 @@ def test_bad_input_one_line_exit_1_nothing_written(take, capsys, tmp_path):
     assert main(["recommend", str(tmp_path / "markers.npz"), "--rig", str(d / "rig.npz")]) == 1
     assert "marker sequence" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_clip_option(take, tmp_path):
+    d, rig = take
+    lines = (d / "take.csv").read_text().splitlines()
+    j = lines[0].split(",").index("JawOpen")
+    cells = lines[3].split(",")
+    cells[j] = "1.30000000"
+    (tmp_path / "over.csv").write_text("\n".join(lines[:3] + [",".join(cells)] + lines[4:]) + "\n")
+    k = rig.names.index("jawOpen")
+    for flag, want in (([], 1.3), (["--clip"], 1.0)):
+        assert main(["convert", str(tmp_path / "over.csv"), str(tmp_path / "w.npz"), "--rig", str(d / "rig.npz")]
+                    + flag) == 0
+        assert fm.read_weights_npz(tmp_path / "w.npz")[1][2, k] == pytest.approx(want)
