@@ -194,6 +194,11 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
             if (i == j) tr += v;
         }
     r->scale = tr / (double)K;
+    for (size_t i = 0; i < K * K; ++i)
+        if (!isfinite(r->G[i])) {
+            cgp_rig_destroy(r);
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "deltas: too large (their products overflow double precision)");
+        }
     if (!(r->scale > 0) || !isfinite(r->scale)) {
         cgp_rig_destroy(r);
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "deltas: no shape moves any marker (the rig is all zero at the markers)");
@@ -429,6 +434,9 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         s->c[k] = v;
         cmax = fmax(cmax, fabs(v));
     }
+    if (!isfinite(cmax))
+        return cgp_fail(err, CGP_ERR_NONFINITE, "cgp_rig_solve: the normal equations overflow (markers too far "
+                                                "from the rig for double precision)");
     /* KKT tolerance: relative to the gradient's own scale (|H| |w| + |c|) */
     double tol = 1e-11 * ((r->scale + diag) * r->wscale * (double)K + cmax);
     for (size_t k = 0; k < K; ++k) {
@@ -485,6 +493,8 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             s->z[a] = v;
         }
         factor_solve(s, K, s->z);
+        for (size_t a = 0; a < nf; ++a)
+            if (!isfinite(s->z[a])) return singular(s, err);
         /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
         double alpha = 1.0;
         size_t block = K;
@@ -494,7 +504,8 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             if (zk < lo[k]) t = (wk - lo[k]) / (wk - zk);
             else if (zk > hi[k]) t = (hi[k] - wk) / (zk - wk);
             else continue;
-            if (t < alpha) {
+            if (!(t < 1.0)) t = 1.0; /* rounding (z barely outside): still a blocked step, landing on the bound */
+            if (block == K || t < alpha) {
                 alpha = t;
                 block = k;
             }
