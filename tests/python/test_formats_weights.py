@@ -101,3 +101,17 @@ def test_glb_rig_targets_validated(tmp_path):
     r = reports[0]["three"]
     assert r["meshes"] == 1 and r["targets"] == rig.n_shapes and r["names"] == list(rig.names)
     np.testing.assert_allclose(r["times"], np.arange(40) / 25.0, atol=1e-6)
+
+
+def test_new_live_link_csv_has_the_app_layout(tmp_path):
+    """Without an input take, a rig of ARKit shapes is written in the app's full 61-column layout."""
+    rig = cgp.sample.face(seed=0).rig
+    W = cgp.sample.performance(seed=0, frames=90, fps=60.0).weights  # 1.5 s: a second boundary tells the rate
+    p = tmp_path / "new.csv"
+    fm.save_weights(p, rig, W, 60.0)
+    header = p.read_text().splitlines()[0].split(",")
+    assert header == list(LIVE_LINK_COLUMNS)
+    names, C, fps = fm.read_arkit_csv(p)
+    assert fps == 60.0 and C.shape == (90, 61) and np.all(C[:, -9:] == 0)
+    back = cgp.load_sequence(p, rig=rig)  # read back through the rig: the same weights (8 decimals)
+    np.testing.assert_allclose(back.weights, W, atol=1e-8)

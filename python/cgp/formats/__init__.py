@@ -153,7 +153,9 @@ __all__ = [
     "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
     "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",
     "save_rig_glb", "read_take", "write_take", "write_weights_npz", "save_weights", "LiveLinkTake", "read_rig",
+    "write_live_link_csv", "LIVE_LINK_SHAPES",
 ]
 from .gltf import save_rig_glb  # noqa: E402
 from .rig_file import read_rig  # noqa: E402
-from .weight_tracks import LiveLinkTake, read_take, save_weights, write_take, write_weights_npz  # noqa: E402
+from .weight_tracks import (LIVE_LINK_SHAPES, LiveLinkTake, read_take, save_weights, write_live_link_csv,  # noqa: E402
+                            write_take, write_weights_npz)

@@ -25,6 +25,36 @@ from ._io import atomic_open, atomic_path, format_error, fspath, np_load
 from .blendshapes import mapping_matrix, read_arkit_csv, write_arkit_csv
 
 
+#: The 52 blendshape columns of a Live Link Face CSV, in the app's order (the nine ARKIT_POSE_COLUMNS follow).
+LIVE_LINK_SHAPES = (
+    "EyeBlinkLeft", "EyeLookDownLeft", "EyeLookInLeft", "EyeLookOutLeft", "EyeLookUpLeft", "EyeSquintLeft",
+    "EyeWideLeft", "EyeBlinkRight", "EyeLookDownRight", "EyeLookInRight", "EyeLookOutRight", "EyeLookUpRight",
+    "EyeSquintRight", "EyeWideRight", "JawForward", "JawRight", "JawLeft", "JawOpen", "MouthClose", "MouthFunnel",
+    "MouthPucker", "MouthRight", "MouthLeft", "MouthSmileLeft", "MouthSmileRight", "MouthFrownLeft",
+    "MouthFrownRight", "MouthDimpleLeft", "MouthDimpleRight", "MouthStretchLeft", "MouthStretchRight",
+    "MouthRollLower", "MouthRollUpper", "MouthShrugLower", "MouthShrugUpper", "MouthPressLeft", "MouthPressRight",
+    "MouthLowerDownLeft", "MouthLowerDownRight", "MouthUpperUpLeft", "MouthUpperUpRight", "BrowDownLeft",
+    "BrowDownRight", "BrowInnerUp", "BrowOuterUpLeft", "BrowOuterUpRight", "CheekPuff", "CheekSquintLeft",
+    "CheekSquintRight", "NoseSneerLeft", "NoseSneerRight", "TongueOut")
+
+
+def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) -> None:
+    """A new Live Link Face CSV in the app's full layout (Timecode, BlendShapeCount, the 52 shapes, the nine
+    head and eye pose columns) from rig weights (F, K) over `names`: each channel gets its shapes' weights
+    through the pseudo-inverse of the channel -> shape gains (as write_take), channels the rig does not have
+    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second. Atomic."""
+    from .blendshapes import ARKIT_POSE_COLUMNS
+    W = np.asarray(weights, dtype=np.float64)
+    names = [str(n) for n in names]
+    if W.ndim != 2 or W.shape[1] != len(names):
+        raise InvalidArgumentError(f"weights must have shape (F, K={len(names)}), got {W.shape}")
+    G = mapping_matrix(LIVE_LINK_SHAPES, names)
+    C = W @ np.linalg.pinv(G)
+    C[:, ~np.any(G != 0, axis=1)] = 0.0
+    full = np.concatenate([C, np.zeros((W.shape[0], len(ARKIT_POSE_COLUMNS)))], axis=1)
+    write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start, precision=8)
+
+
 @dataclass
 class LiveLinkTake:
     """The text of a Live Link Face CSV: enough to write it back unchanged except for edited cells."""
@@ -130,13 +160,16 @@ def write_weights_npz(path, names, weights, fps: float) -> None:
 def save_weights(path, rig, weights, fps: float, take: LiveLinkTake | None = None, base_weights=None,
                  mapping=None) -> None:
     """Write edited rig weights (F, K) by extension: ``.csv`` a Live Link Face CSV (over `take` when given,
-    see write_take; else a new one, timecodes from 00:00:00), ``.npz`` a weight track, ``.glb`` the rig's
+    see write_take; else a new one, timecodes from 00:00:00, in the app's full layout when every shape of
+    the rig is an ARKit shape, see write_live_link_csv), ``.npz`` a weight track, ``.glb`` the rig's
     mesh with its own morph targets and the weights as the animation at `fps`."""
     p = fspath(path)
     ext = os.path.splitext(p)[1].lower()
     if ext == ".csv":
         if take is not None:
             write_take(p, take, rig.names, weights, base_weights, mapping)
+        elif mapping_matrix(LIVE_LINK_SHAPES, rig.names).any(axis=0).all():
+            write_live_link_csv(p, rig.names, weights, fps)  # every shape is an ARKit one: the app's layout
         else:
             write_arkit_csv(p, rig.names, weights, fps)
     elif ext == ".npz":
