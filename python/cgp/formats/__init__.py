@@ -13,6 +13,12 @@ extension   load_sequence                                      save_sequence
                                                                ``{}`` / ``%d`` pattern (obj.py)
 ==========  ==================================================  =======================================
 
+Rig weights (a sequence read through a rig keeps ``seq.rig``, ``seq.weights`` and, for a Live Link CSV,
+``seq.take``) are written by ``save_weights(path, rig, weights, fps, take=, base_weights=)``: ``.csv`` a Live
+Link Face CSV over its take (weight_tracks.py), ``.npz`` a weight track, ``.glb`` the rig's own morph targets
+(gltf.save_rig_glb). A rig with its markers and layout is one ``.npz`` (rig_file.py: ``Rig.save``,
+``cgp.load_rig(path)``).
+
 Key-frame edits (frames and their edited markers) have a file of their own, ``*.edits.npz``: load_edits /
 save_edits (edits.py; EditSession.save_edits / load_edits, the studio's Save / Load edits, `cgp edit --edits`).
 
