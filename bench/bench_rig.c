@@ -18,11 +18,11 @@ static double *synthetic(int64_t *K, int64_t *M, int64_t *F, double **neutral, d
     *markers = malloc(sizeof(double) * 335 * 90 * 3);
     for (int i = 0; i < 90; ++i)
         for (int c = 0; c < 3; ++c) P[i * 3 + c] = (*neutral)[i * 3 + c] = 50.0 * sin(1.3 * i + 2.1 * c);
-    for (int k = 0; k < 52; ++k) /* a localised field around marker (7k mod 90) */
+    for (int k = 0; k < 52; ++k) /* a localised field (radius ~20 on a 50-wide face) around marker (7k mod 90) */
         for (int i = 0; i < 90; ++i) {
             double d2 = 0;
             for (int c = 0; c < 3; ++c) d2 += pow(P[i * 3 + c] - P[(7 * k % 90) * 3 + c], 2);
-            for (int c = 0; c < 3; ++c) D[(k * 90 + i) * 3 + c] = 5.0 * exp(-d2 / 2000.0) * cos(k + 2.0 * c);
+            for (int c = 0; c < 3; ++c) D[(k * 90 + i) * 3 + c] = 5.0 * exp(-d2 / 400.0) * cos(k + 2.0 * c);
         }
     for (int f = 0; f < 335; ++f)
         for (int p = 0; p < 270; ++p) {
@@ -73,18 +73,21 @@ int main(int argc, char **argv) {
             tw[r * F + f] = bench_now_us() - t0;
             rounds += rep.iterations;
         }
+    long rounds_cold = 0;
     for (int r = 0; r < reps; ++r)
         for (int64_t f = 0; f < F; ++f) {
             double w[4096];
+            cgp_rig_report rep;
             double t0 = bench_now_us();
-            cgp_rig_solve_frame(rig, s, mk + f * M * 3, NULL, NULL, NULL, w, NULL, &e);
+            cgp_rig_solve_frame(rig, s, mk + f * M * 3, NULL, NULL, NULL, w, &rep, &e);
             tc[r * F + f] = bench_now_us() - t0;
+            rounds_cold += rep.iterations;
         }
     bench_stats a = bench_summarise(tw, (size_t)(F * reps)), b = bench_summarise(tc, (size_t)(F * reps));
     printf("C rig_solve_frame K=%lld M=%lld warm  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f)\n",
            (long long)K, (long long)M, a.median, a.p99, a.min, (double)rounds / (double)(F * reps));
-    printf("C rig_solve_frame K=%lld M=%lld cold  median %8.2f us  p99 %8.2f us  min %6.2f\n", (long long)K,
-           (long long)M, b.median, b.p99, b.min);
+    printf("C rig_solve_frame K=%lld M=%lld cold  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f)\n",
+           (long long)K, (long long)M, b.median, b.p99, b.min, (double)rounds_cold / (double)(F * reps));
     cgp_rig_scratch_destroy(s);
     cgp_rig_destroy(rig);
     free(D), free(n), free(mk), free(tw), free(tc), free(W);

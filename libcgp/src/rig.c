@@ -511,18 +511,10 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             }
         }
         if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
-            /* several were released and one cannot move inward: undo the whole release, then free only the
-             * most violating shape on the next round */
-            for (size_t q = nf; q-- > 0;)
-                if (s->released_mark[s->fidx[q]]) {
-                    size_t k = s->fidx[q];
-                    s->state[k] = s->w[k] <= lo[k] ? AT_LOWER : AT_UPPER;
-                    factor_remove(r, s, q);
-                }
-            for (size_t k = 0; k < K; ++k) s->released_mark[k] = 0;
+            /* several were released and some cannot move inward: the zero-length step below fixes those
+             * again and keeps the others free; the next KKT round frees only the most violating shape (for
+             * which inward motion is guaranteed), so the rounds cannot cycle */
             single_release = 1;
-            released = K;
-            continue;
         }
         if (block < K && alpha == 0.0 && block == released) {
             /* the freed shape cannot move inward: its multiplier's sign was rounding noise; keep it bound */
