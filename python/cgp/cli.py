@@ -348,7 +348,11 @@ def cmd_studio(args):
 
     def ready(url):
         print(f"cgp studio: {url} (Ctrl-C to stop)", flush=True)
-    serve(args.sequence, mesh=args.mesh, port=args.port, folders=folders, ready=ready)
+    rig = _load_rig(args.rig)
+    if args.sequence and rig is None and _is_weight_track(args.sequence):
+        raise UserError(f"{args.sequence}: a blendshape weight track; pass --rig RIG (a rig .npz written by Rig.save)")
+    serve(args.sequence, mesh=args.mesh, port=args.port, folders=folders, ready=ready,
+          **({"rig": rig} if rig is not None else {}))
     return 0
 
 
@@ -432,6 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequence", nargs="?", help="sequence file (.npz .c3d .csv); default: the built-in sample")
     p.add_argument("--mesh", help="rest mesh (.obj) for a marker-only sequence; markers attach to the nearest vertex")
     p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--rig", help="blendshape rig (.npz from Rig.save) for a Live Link Face .csv / weights .npz: "
+                   "the page then shows weight curves and exports edited weights (.csv)")
     p.add_argument("--folder", action="append", help="a folder the page may open and save files in "
                    "(repeatable; default: the sequence's folder, else the current folder)")
     return parser

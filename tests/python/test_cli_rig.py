@@ -111,3 +111,12 @@ def test_clip_option(take, tmp_path):
         assert main(["convert", str(tmp_path / "over.csv"), str(tmp_path / "w.npz"), "--rig", str(d / "rig.npz")]
                     + flag) == 0
         assert fm.read_weights_npz(tmp_path / "w.npz")[1][2, k] == pytest.approx(want)
+
+
+def test_studio_needs_the_rig_for_a_take(take, capsys):
+    d, _ = take
+    assert main(["studio", str(d / "take.csv")]) == 1
+    assert "--rig" in capsys.readouterr().err
+    seq = __import__("cgp.studio", fromlist=["sequence_factory"]).sequence_factory(
+        str(d / "take.csv"), rig=cgp.load_rig(d / "rig.npz"))()
+    assert seq.rig is not None and seq.take is not None

@@ -129,6 +129,34 @@ def test_session_keep_speech_modes(seq, tmp_path):
         s.handle({"op": "apply", "constraints": [{"type": "KeepSpeech", "offset": "mean"}]})
 
 
+def test_session_rig_take_weights(tmp_path, rng):
+    """A Live Link take opened through its rig: the scene carries the shape names and input weights, apply
+    the edited weights (as EditSession computes them), and a .csv export writes them over the take."""
+    from test_formats_weights import live_link_take
+    rig = cgp.sample.face(seed=0).rig
+    live_link_take(tmp_path / "take.csv", rng, F=90)
+    take = cgp.load_sequence(tmp_path / "take.csv", rig=rig)
+    s = StudioSession(take, Folders([tmp_path]))
+    h, bufs = s.handle({"op": "scene"})
+    assert h["shape_names"] == list(rig.names)
+    np.testing.assert_allclose(bufs["weights"], take.weights, atol=1e-6)
+    i = take.layout.index("brow_inner_L")
+    for f in (10, 60):
+        s.handle({"op": "drag", "frame": f, "marker": i, "offset": [0, 2, 0], "follow": "region"})
+    h, bufs = s.handle({"op": "apply", "constraints": []})
+    ref = cgp.EditSession(take)
+    for f, m in s.edit_session.edits.items():
+        ref.edit(f, m)
+    np.testing.assert_allclose(bufs["result_weights"], ref.apply([]).weights, atol=1e-5)
+    s.handle({"op": "export", "path": "edited.csv"})
+    names, W, fps = cgp.formats.read_arkit_csv(tmp_path / "edited.csv")
+    assert fps == 60 and W.shape == (90, 61)
+    plain = StudioSession(cgp.Sequence(take.markers, take.layout, take.fps), Folders([tmp_path]))
+    assert "shape_names" not in plain.handle({"op": "scene"})[0]
+    with pytest.raises(InvalidArgumentError, match="rig"):
+        plain.handle({"op": "export", "path": "x.csv"})
+
+
 def test_session_saves_and_loads_edits(seq, tmp_path):
     s = StudioSession(seq, Folders([tmp_path]))
     i = seq.layout.index("brow_inner_R")
@@ -435,6 +463,12 @@ def test_learn_and_apply_changes_other_frames(browser, server, seq):
         assert conf[40] > 0.9 and conf[150] > 0.9
         assert len(rec) == 4 and not set(rec) & {40, 150}
         np.testing.assert_array_equal(rec, ref.recommend_keyframes(4))
+        # a rig take: the edited weights came too, and their curves are drawn under the timeline
+        K = len(seq.rig.names)
+        rw = np.array(page.js("Array.from(__studio.S.resultWeights)")).reshape(FRAMES, K)
+        np.testing.assert_allclose(rw, r.weights, atol=1e-5)
+        assert page.js("document.getElementById('weights-panel').hidden") is False
+        curves = page.page.locator("#wcurves").screenshot()
         # the strip shows the confidence (colours over many columns) and the recommended frames (orange)
         strip = page.page.locator("#strip").screenshot()
         from io import BytesIO
@@ -446,6 +480,9 @@ def test_learn_and_apply_changes_other_frames(browser, server, seq):
         top = img[2]
         orange = (np.abs(top - np.array([0xf0, 0xa0, 0x30])).sum(-1) < 60).sum()
         assert orange >= 4
+        cimg = np.asarray(Image.open(BytesIO(curves)).convert("RGB"), dtype=np.int32)
+        blue = (np.abs(cimg - np.array([0x5a, 0xa0, 0xff])).sum(-1) < 60).sum()  # the first shape's curves
+        assert blue > cimg.shape[1] // 2
         # undo/redo through the buttons
         page.page.click("#undo")
         page.page.wait_for_function("__studio.S.canRedo && !__studio.S.busy")

@@ -239,6 +239,7 @@ function buildScene(msg) {
   S.scene = { ...h, markers: a.markers, rest: a.rest, faces: a.faces, mv: a.marker_vertices, basis: a.basis,
     regions: a.marker_regions };
   S.edits = editsOf(h, a, h.n_markers);
+  buildWeights(h, a);
   S.result = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
   S.frameMeshes = new Map();
   applyState(h);
@@ -573,6 +574,42 @@ function drawStrip() {
   g.fillStyle = "#5aa0ff";
   for (const f of S.edits.keys()) { g.beginPath(); g.moveTo(x(f) - 4, h); g.lineTo(x(f) + 4, h); g.lineTo(x(f), h - 9); g.fill(); }
   g.fillStyle = "#fff"; g.fillRect(x(S.frame) - 1, 0, 2, h);
+  drawWeights();
+}
+
+// A rig take: the weight curves of the selected shapes under the timeline, input (thin, dim) and edited
+// (thick) once a result is there, on a [0, 1] scale with the current frame marked.
+const CURVE_COLORS = ["#5aa0ff", "#f0a030", "#6fd08c", "#e0608a", "#b48cff", "#e8d25a"];
+function buildWeights(h, a) {
+  const names = h.shape_names || [];
+  S.weights = names.length ? a.weights : null;
+  S.shapeNames = names;
+  S.resultWeights = null;
+  $("weights-panel").hidden = !names.length;
+  const sel = $("w-shapes");
+  sel.innerHTML = names.map((n, k) => `<option value="${k}"${k < 2 ? " selected" : ""}>${n}</option>`).join("");
+  sel.onchange = drawWeights;
+}
+function drawWeights() {
+  const cv = $("wcurves"), sc = S.scene;
+  if (!sc || !S.weights || $("weights-panel").hidden) return;
+  const w = cv.clientWidth, h = cv.clientHeight, K = S.shapeNames.length, F = sc.n_frames;
+  if (cv.width !== w) cv.width = w;
+  cv.height = h;
+  const g = cv.getContext("2d"), x = (f) => (f + 0.5) / F * w, y = (v) => h - 2 - Math.max(0, Math.min(1, v)) * (h - 4);
+  g.fillStyle = "#1a1c20"; g.fillRect(0, 0, w, h);
+  const chosen = [...$("w-shapes").selectedOptions].map((o) => parseInt(o.value, 10));
+  chosen.forEach((k, i) => {
+    const color = CURVE_COLORS[i % CURVE_COLORS.length];
+    for (const [W, width, alpha] of [[S.weights, 1, 0.55], [S.resultWeights, 2, 1]]) {
+      if (!W) continue;
+      g.strokeStyle = color; g.globalAlpha = alpha; g.lineWidth = width; g.beginPath();
+      for (let f = 0; f < F; f++) { const v = W[f * K + k]; if (f) g.lineTo(x(f), y(v)); else g.moveTo(x(f), y(v)); }
+      g.stroke();
+    }
+    g.globalAlpha = 1; g.fillStyle = color; g.font = "10px sans-serif"; g.fillText(S.shapeNames[k], 4 + 90 * i, 10);
+  });
+  g.globalAlpha = 1; g.fillStyle = "#fff"; g.fillRect(x(S.frame) - 1, 0, 2, h);
 }
 
 let playTimer = null;
@@ -671,6 +708,7 @@ async function withBusy(fn) {
 function takeResult(m) {
   S.result = new Float32Array(m.arrays.result);
   S.confidence = new Float32Array(m.arrays.confidence);
+  S.resultWeights = m.arrays.result_weights ? new Float32Array(m.arrays.result_weights) : null;
   S.resultVersion = m.header.version;
   if (m.header.recommended) S.recommended = m.header.recommended;
   applyState(m.header);

@@ -21,16 +21,17 @@ def create_app(*args, **kwargs):
     return _create(*args, **kwargs)
 
 
-def sequence_factory(path=None, mesh=None, frames: int = 500):
+def sequence_factory(path=None, mesh=None, frames: int = 500, rig=None):
     """A function returning the studio's sequence: the file at `path` (with `mesh` attached if given), or the
-    built-in sample (`frames` frames) without a path. Loaded when the first page opens."""
+    built-in sample (`frames` frames) without a path; a weight track (Live Link Face CSV, weights .npz) is
+    read through `rig` (a cgp.Rig). Loaded when the first page opens."""
     def make():
         if path is None:
             from .. import sample
             seq = sample.sequence(0, frames)
         else:
             from ..formats import load_sequence
-            seq = load_sequence(path)
+            seq = load_sequence(path, **({"rig": rig} if rig is not None else {}))
         if mesh is not None:
             seq = attach_mesh(seq, mesh)
         return seq
@@ -38,7 +39,7 @@ def sequence_factory(path=None, mesh=None, frames: int = 500):
 
 
 def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", folders=None, frames: int = 500,
-          log_level: str = "warning", ready=None) -> None:
+          log_level: str = "warning", ready=None, rig=None) -> None:
     """Run the studio until interrupted. folders: where the page may read and write files (default: the
     sequence's folder, else the current folder). `ready(url)` is called once the server listens."""
     import uvicorn
@@ -46,7 +47,7 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
     if folders is None:
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
     name = os.path.basename(path) if path else "built-in sample"
-    app = create_app(sequence_factory(path, mesh, frames), folders, name, hosts=(host, "127.0.0.1", "localhost"))
+    app = create_app(sequence_factory(path, mesh, frames, rig), folders, name, hosts=(host, "127.0.0.1", "localhost"))
     # no permessage-deflate: the replies are float arrays, which barely compress, and deflating a 118 KB mesh
     # took 6 ms of the server path's round trip (bench_studio)
     config = uvicorn.Config(app, host=host, port=port, log_level=log_level, ws_max_size=1 << 20,

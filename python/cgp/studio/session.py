@@ -21,7 +21,7 @@ FOLLOW = (None, "region", "face")
 SEQUENCE_EXTENSIONS = (".npz", ".c3d", ".csv")
 EDITS_SUFFIX = ".edits.npz"  # edits files (cgp.formats.edits): told apart from sequence .npz files by name
 STYLE_EXTENSIONS = (".cgp",)
-EXPORT_EXTENSIONS = (".npz", ".glb")
+EXPORT_EXTENSIONS = (".npz", ".glb", ".csv")  # .csv: a rig take's edited weights (Live Link Face)
 MAX_UNDO = 200
 
 
@@ -161,6 +161,9 @@ class StudioSession:
             header["basis"] = d.mode == "basis"
             if d.mode == "basis":
                 bufs["basis"] = np.asarray(d.basis, dtype=np.float32)
+        if seq.rig is not None:  # a rig take: its shape names and input weights (the weight curves)
+            header["shape_names"] = list(seq.rig.names)
+            bufs["weights"] = np.asarray(seq.weights, dtype=np.float32)
         header.update(self._state())
         bufs["edit_markers"] = self._edit_markers()
         return header, bufs
@@ -338,7 +341,7 @@ class StudioSession:
         header = {"op": "apply", "seconds": {"learn": t1 - t0, "apply": t2 - t1},
                   "recommended": [int(f) for f in rec], **self._state()}
         return header, {"result": result.markers.astype(np.float32),
-                        "confidence": np.asarray(result.confidence, dtype=np.float32)}
+                        "confidence": np.asarray(result.confidence, dtype=np.float32), **_weights_bufs(result)}
 
     def op_apply_style(self, msg, progress=None):
         """Apply a saved style (path) or the last learnt one (no path) to the open sequence."""
@@ -364,7 +367,8 @@ class StudioSession:
         # the strip: low where the GP is unsure *or* the frame is unlike the sequence the style was learnt on
         confidence = np.minimum(result.confidence, result.report["novelty"])
         return ({"op": "apply", "recommended": [], **self._state()},
-                {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32)})
+                {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32),
+                 **_weights_bufs(result)})
 
     # ------------------------------------------------------------------ files
 
@@ -422,6 +426,14 @@ class StudioSession:
         seq = self.sequence
         p = self.folders.resolve(msg.get("path"), EXPORT_EXTENSIONS, must_exist=False)
         markers = self.edited_markers()
+        if p.suffix.lower() == ".csv":  # edited rig weights as a Live Link Face CSV (over the input take)
+            if seq.rig is None:
+                raise InvalidArgumentError("a .csv export writes rig weights: open a weight track with a rig")
+            from ..formats import save_weights
+            fresh = self.result is not None and self.result[0] == self.version and self.result[1].weights is not None
+            W = self.result[1].weights if fresh else seq.rig.solve_weights(markers)
+            save_weights(p, seq.rig, W, seq.fps, take=seq.take, base_weights=seq.weights, mapping=seq.mapping)
+            return {"op": "export", "path": str(p)}, {}
         if p.suffix.lower() == ".npz":
             mesh = (seq.mesh_vertices, seq.faces) if seq.has_mesh and not seq.is_mesh_sequence else None
             if seq.is_mesh_sequence:
@@ -460,3 +472,9 @@ def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
                                    "the markers' space and units?")
     return Sequence(sequence.markers, sequence.layout, sequence.fps, mesh=(V, np.asarray(F, dtype=np.int64)),
                     marker_vertices=mv, neutral=sequence.neutral, units=sequence.units)
+
+
+def _weights_bufs(result) -> dict:
+    """The edited rig weights of a result (F, K) float32 when the sequence is a rig take, else nothing."""
+    W = getattr(result, "weights", None)
+    return {} if W is None else {"result_weights": np.asarray(W, dtype=np.float32)}
