@@ -18,8 +18,9 @@ The mesh is one connected, consistently wound (outward +z) manifold sheet with 4
 two eyes), like the ICT face crop. `seed` varies the proportions and the grid size (so a second face has a
 different vertex count and topology but the same marker layout).
 
-The rig's shapes are smooth, localised fields (Gaussian / smoothstep falloff) of the domain coordinates; the
-blinks are made by re-running the slit opening with the upper lid on the lower one, so the lid slides over the
+The rig has Apple's 52 ARKit shapes (so every blendshape channel of a Live Link Face take drives it; the
+performance animates the first 15), smooth, localised fields (Gaussian / smoothstep falloff) of the domain
+coordinates, independent at the 90 markers (the inverse rig recovers their weights exactly); the blinks are made by re-running the slit opening with the upper lid on the lower one, so the lid slides over the
 eyeball surface.
 """
 
@@ -37,9 +38,21 @@ from .rig import Rig
 from .sequence import Sequence
 
 #: The shapes of the sample rig, in the order of its deltas and of `performance(...).weights` columns.
+#: The first _PERFORMED (15) are the performance's shapes; the other 37 complete Apple's 52 ARKit blendshapes (what a Live
+#: Link Face CSV records), each a smooth local field of the face, so every channel of a take drives the rig.
 SHAPES = ("jawOpen", "mouthPucker", "mouthFunnel", "mouthSmile_L", "mouthSmile_R", "mouthFrown_L",
           "mouthFrown_R", "browInnerUp", "browOuterUp_L", "browOuterUp_R", "browDown_L", "browDown_R",
-          "eyeBlink_L", "eyeBlink_R", "cheekPuff")
+          "eyeBlink_L", "eyeBlink_R", "cheekPuff",
+          "eyeLookDown_L", "eyeLookDown_R", "eyeLookIn_L", "eyeLookIn_R", "eyeLookOut_L", "eyeLookOut_R",
+          "eyeLookUp_L", "eyeLookUp_R", "eyeSquint_L", "eyeSquint_R", "eyeWide_L", "eyeWide_R",
+          "jawForward", "jawLeft", "jawRight", "mouthClose", "mouthLeft", "mouthRight",
+          "mouthDimple_L", "mouthDimple_R", "mouthStretch_L", "mouthStretch_R", "mouthRollLower",
+          "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthPress_L", "mouthPress_R",
+          "mouthLowerDown_L", "mouthLowerDown_R", "mouthUpperUp_L", "mouthUpperUp_R", "cheekSquint_L",
+          "cheekSquint_R", "noseSneer_L", "noseSneer_R", "tongueOut")
+
+
+_PERFORMED = 15  # the shapes `performance` animates: SHAPES[:15]
 
 
 def _seed_int(seed) -> int:
@@ -445,7 +458,49 @@ def _rig_deltas(topo, p, V, F, lift):
 
     Wp = sum(_gauss(X0, Y0, s * (mw + 14.0), my + 2.0, 17.0, 16.0) for s in (1.0, -1.0))
     D["cheekPuff"] = 9.0 * Wp[:, None] * N + np.stack([0.0 * Wl, 0.0 * Wl, 1.5 * Wl], 1)
+    _arkit_rest(D, X0, Y0, p, A, open_u, open_l, sideL)
     return np.stack([D[k] for k in SHAPES])
+
+
+def _arkit_rest(D, X0, Y0, p, A, open_u, open_l, sideL):
+    """The other ARKit shapes: smooth Gaussian fields (mm) at their anatomical places; sided ones are
+    mirrored and faded across the midline like the others. A: the jaw's lower-face weight; open_u / open_l:
+    the lips' opening profiles."""
+    def bump(cx, cy, sx, sy, vec, side=None):
+        w = _gauss(X0, Y0, cx, cy, sx, sy)
+        if side is not None:
+            w = w * side
+        return w[:, None] * np.asarray(vec, dtype=np.float64)[None, :]
+
+    my, mw, ey = p["mouth_y"], p["mouth_hw"], p["eye_y"]
+    for S, s in (("L", 1.0), ("R", -1.0)):
+        side = sideL if s > 0 else 1.0 - sideL
+        ex = s * p["eye_x"]
+        D[f"eyeLookDown_{S}"] = bump(ex, ey + 2.0, 10.0, 6.0, (0.0, -4.5, 0.0), side)   # lids follow the gaze
+        D[f"eyeLookUp_{S}"] = bump(ex, ey + 3.0, 10.0, 6.0, (0.0, 4.5, 0.3), side)
+        D[f"eyeLookIn_{S}"] = bump(ex - s * 2.0, ey, 9.0, 6.0, (-s * 4.5, 0.0, 0.0), side)   # toward the nose
+        D[f"eyeLookOut_{S}"] = bump(ex + s * 3.0, ey, 9.0, 6.0, (s * 4.5, 0.0, 0.4), side)
+        D[f"eyeSquint_{S}"] = bump(ex, ey - 6.0, 11.0, 5.0, (0.0, 4.5, 0.5), side)      # lower lid up
+        D[f"eyeWide_{S}"] = bump(ex, ey + 5.0, 11.0, 5.5, (0.0, 5.0, 0.5), side)        # upper lid up
+        D[f"mouthDimple_{S}"] = bump(s * (mw + 2.0), my, 10.0, 9.0, (s * 3.5, 0.0, -3.0), side)
+        D[f"mouthStretch_{S}"] = bump(s * mw, my - 3.0, 12.0, 10.0, (s * 5.0, -2.5, 0.0), side)
+        D[f"mouthPress_{S}"] = bump(s * 0.6 * mw, my, 10.0, 6.0, (0.0, 0.0, -4.5), side)
+        D[f"mouthLowerDown_{S}"] = bump(s * 0.5 * mw, my - 6.0, 11.0, 6.0, (0.0, -5.0, 0.5), side)
+        D[f"mouthUpperUp_{S}"] = bump(s * 0.5 * mw, my + 6.0, 11.0, 6.0, (0.0, 5.0, 0.5), side)
+        D[f"cheekSquint_{S}"] = bump(s * (p["eye_x"] + 4.0), ey - 16.0, 14.0, 10.0, (0.0, 4.5, 1.5), side)
+        D[f"noseSneer_{S}"] = bump(s * 10.0, p["nose_tip_y"] + 10.0, 7.0, 9.0, (0.0, 4.5, 1.0), side)
+    z = np.zeros_like(A)
+    D["jawForward"] = np.stack([z, z, 6.0 * A], 1)
+    D["jawLeft"] = np.stack([6.0 * A, -1.5 * A * (1.0 - sideL) ** 2, z], 1)   # sideways, the far side dropping
+    D["jawRight"] = np.stack([-6.0 * A, -1.5 * A * sideL ** 2, z], 1)
+    D["mouthClose"] = np.stack([z, -4.5 * open_u + 4.5 * open_l, z], 1)   # the lips together
+    D["mouthLeft"] = bump(3.0, my, 22.0, 12.0, (6.0, 0.8, 0.0))
+    D["mouthRight"] = bump(-3.0, my, 22.0, 12.0, (-6.0, 0.8, 0.0))
+    D["mouthRollLower"] = bump(0.0, my - 5.0, 16.0, 5.0, (0.0, 2.5, -4.0))
+    D["mouthRollUpper"] = bump(0.0, my + 4.0, 16.0, 5.0, (0.0, -2.5, -4.0))
+    D["mouthShrugLower"] = bump(0.0, my - 12.0, 18.0, 8.0, (0.0, 4.5, 1.5))
+    D["mouthShrugUpper"] = bump(0.0, my + 6.0, 16.0, 5.0, (0.0, 4.5, 1.0))
+    D["tongueOut"] = bump(0.0, my - 5.0, 12.0, 6.0, (0.0, -3.0, 3.5))      # no tongue: the lower lip gives way
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -493,7 +548,7 @@ class SampleFace:
 
 def face(seed: int = 0) -> SampleFace:
     """The built-in sample face for `seed` (deterministic): about 10k vertices, eye and mouth openings,
-    the default 90-marker layout and the sample rig. Units: millimetres. Different seeds give slightly different
+    the default 90-marker layout and the sample rig (the 52 ARKit shapes of SHAPES). Units: millimetres. Different seeds give slightly different
     proportions and grid sizes (vertex counts), with the same layout and rig shape names."""
     seed = _seed_int(seed)
     p = _params(seed)
@@ -611,10 +666,10 @@ def performance(seed: int = 0, frames: int = 500, fps: float = 30.0) -> Performa
 
     # small low-pass noise (moving average of white noise over ~0.2 s)
     w = max(1, int(round(0.2 * fps)))
-    noise = rng.standard_normal((F + w, K))
+    noise = rng.standard_normal((F + w, _PERFORMED))  # on the performed shapes only (the others stay at 0)
     noise = np.cumsum(noise, axis=0)
     noise = (noise[w:] - noise[:-w]) / np.sqrt(w)
-    Wt += 0.01 * noise
+    Wt[:, :_PERFORMED] += 0.01 * noise
     fade = _smoothstep(t / 0.4)
     Wt = np.clip(Wt * fade[:, None], 0.0, 1.0)
     Wt[0] = 0.0

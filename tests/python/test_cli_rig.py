@@ -29,7 +29,7 @@ def test_edit_and_transfer_write_live_link_csv(take, capsys):
     assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
                  "--style", str(d / "up.cgp"), "-o", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "match no shape" in err and "HeadYaw" not in err  # reported once; pose columns are not shapes
+    assert "match no shape" not in err  # the sample rig has all 52 ARKit shapes; pose columns are not shapes
     names, W, fps = fm.read_arkit_csv(out)
     src_names, W0, fps0 = fm.read_arkit_csv(d / "take.csv")
     assert names == src_names and fps == fps0
@@ -120,3 +120,16 @@ def test_studio_needs_the_rig_for_a_take(take, capsys):
     seq = __import__("cgp.studio", fromlist=["sequence_factory"]).sequence_factory(
         str(d / "take.csv"), rig=cgp.load_rig(d / "rig.npz"))()
     assert seq.rig is not None and seq.take is not None
+
+
+def test_unmatched_channels_reported_once(take, capsys, tmp_path):
+    d, _ = take
+    lines = ["Timecode,BlendShapeCount,JawOpen,FooShape,HeadYaw"]
+    for i, tc in enumerate(__import__("test_formats_rig").timecodes(40, 30)):
+        lines.append(f"{tc},3,{0.01 * i:.8f},0.50000000,0.10000000")
+    (tmp_path / "odd.csv").write_text("\n".join(lines) + "\n")
+    assert main(["info", str(tmp_path / "odd.csv"), "--rig", str(d / "rig.npz")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("match no shape") == 1 and "FooShape" in err and "HeadYaw" not in err
+    assert main(["convert", str(tmp_path / "odd.csv"), str(tmp_path / "odd_out.csv"), "--rig", str(d / "rig.npz")]) == 0
+    assert (tmp_path / "odd_out.csv").read_bytes() == (tmp_path / "odd.csv").read_bytes()

@@ -28,7 +28,9 @@ def test_every_reported_file_exists_and_loads(demo):
     assert transferred.n_frames == 150 and transferred.has_mesh
     # the edit as rig weights: a Live Link CSV and .glb files with the rig's own named targets
     names, W, fps = cgp.formats.read_arkit_csv(files["edited take (Live Link CSV)"])
-    assert W.shape == (150, len(cgp.sample.SHAPES)) and fps == edited.fps
+    # the app's full layout: the 52 shapes (all in the sample rig) and the nine pose columns
+    assert names == list(cgp.formats.LIVE_LINK_SHAPES) + list(cgp.formats.ARKIT_POSE_COLUMNS)
+    assert W.shape == (150, 61) and fps == edited.fps
     from test_formats_weights import check_glb
     for rep in check_glb(files["edited take (glTF, rig targets)"], files["transferred take (glTF, rig targets)"],
                          files["edited mesh (glTF)"]):

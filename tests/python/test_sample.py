@@ -384,3 +384,16 @@ def test_other_seeds_give_valid_faces_markers_and_shapes(seed):
         W = V + f.rig.deltas[k]
         n1 = np.cross(W[F[:, 1]] - W[F[:, 0]], W[F[:, 2]] - W[F[:, 0]])
         assert np.all(np.sum(n0 * n1, 1) > 0), f.rig.names[k]
+
+
+def test_rig_has_the_52_arkit_shapes_independent_at_the_markers(face0):
+    """Every Live Link Face blendshape column maps onto one sample shape, and the inverse rig recovers a
+    weight vector that drives all 52 exactly (no shape is dependent on others at the 90 markers)."""
+    from cgp.formats import LIVE_LINK_SHAPES, mapping_matrix
+    r = face0.rig
+    assert r.n_shapes == 52
+    G = mapping_matrix(LIVE_LINK_SHAPES, r.names)
+    assert (G.sum(axis=1) == 1).all() and (G.sum(axis=0) == 1).all()  # one to one
+    assert r.dependent_shapes == []
+    w = np.linspace(0.1, 0.9, 52)
+    np.testing.assert_allclose(r.solve_weights(r.markers(w)), w, atol=1e-10)

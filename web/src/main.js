@@ -586,6 +586,7 @@ function buildWeights(h, a) {
   S.shapeNames = names;
   S.resultWeights = null;
   $("weights-panel").hidden = !names.length;
+  $("export-csv").hidden = !names.length;
   const sel = $("w-shapes");
   sel.innerHTML = names.map((n, k) => `<option value="${k}"${k < 2 ? " selected" : ""}>${n}</option>`).join("");
   sel.onchange = drawWeights;
@@ -835,6 +836,7 @@ async function main() {
   $("learn").onclick = learnAndApply;
   $("export-npz").onclick = () => fileOp("export", { path: pathWith(".npz") });
   $("export-glb").onclick = () => fileOp("export", { path: pathWith(".glb") });
+  $("export-csv").onclick = () => fileOp("export", { path: pathWith(".csv") });
   $("save-style").onclick = () => fileOp("save_style", { path: pathWith(".cgp") });
   $("load-seq").onclick = () => loadSequence($("seq-files").value);
   $("save-edits").onclick = () => saveEdits();
