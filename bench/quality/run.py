@@ -17,7 +17,7 @@ import numpy as np
 
 import cgp
 
-from . import data, global_ica, ikemoto, keyframe, libcgp_method, metrics, no_edit, spacetime, styles
+from . import data, global_ica, ikemoto, keyframe, libcgp_method, metrics, no_edit, spacetime, styles, weight_space
 
 RESULTS = data.REPO / "bench" / "results"
 NS = (3, 12, 20, 30)
@@ -323,7 +323,7 @@ def main():
     t_start = time.perf_counter()
     max_frames = int(os.environ.get("CGP_QUALITY_FRAMES", "3300"))
     RESULTS.mkdir(parents=True, exist_ok=True)
-    rows, curves, leak_rows, pictures, con_rows, tr_rows = [], {}, [], {}, [], []
+    rows, curves, leak_rows, pictures, con_rows, tr_rows, ws_rows = [], {}, [], {}, [], [], []
     unit_rows, mid_rows = [], []
     setups = [("ict", "facecap", False), ("ict", "facegood_2_01", False), ("facecap", "facecap", True)]
     ctxs = {}
@@ -340,6 +340,7 @@ def main():
         constraint_experiment(ctx, con_rows)
         units_experiment(ctx, unit_rows)
         mid_constraint_experiment(ctx, mid_rows)
+        weight_space.experiment(ctx, ws_rows)
     dst = Context(data.load("ict", "facegood_2_02", max_frames), with_mesh=False)
     print(f"== transfer {ctxs['ict+facegood_2_01'].ds.name} -> {dst.ds.name} ({len(dst.orig)} frames)", flush=True)
     transfer_experiment(ctxs["ict+facegood_2_01"], dst, tr_rows)
@@ -357,6 +358,7 @@ def main():
                          for k, c in list(ctxs.items()) + [(dst.ds.name, dst)]}}
     blob = {"meta": meta, "rows": rows, "leak": leak_rows, "constraint": con_rows, "transfer": tr_rows,
             "units": unit_rows, "mid_constraints": mid_rows,
+            "weight_space": ws_rows,
             "curves": {f"{a}|{b}": v for (a, b), v in curves.items()}, "pictures": pictures}
     (RESULTS / "quality.json").write_text(json.dumps(blob, separators=(",", ":")))
     from . import report

@@ -83,12 +83,13 @@ class StyleModel:
                 f"the style was learnt on a layout of {len(self.layout)} markers "
                 f"({', '.join(self.layout.names[:3])}, ...); the sequence's layout differs "
                 f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
-        back = 1.0
+        back, original = 1.0, sequence
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
             sequence = sequence.to_units(self.units)
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
+        from .pipeline import attach_rig_weights
         mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
                                       mesh_fn=mesher)
@@ -96,7 +97,7 @@ class StyleModel:
             result.markers = result.markers * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
-        return result
+        return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
         from .constraints import Constraint, build_c_list, warn_unmet

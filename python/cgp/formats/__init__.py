@@ -13,6 +13,12 @@ extension   load_sequence                                      save_sequence
                                                                ``{}`` / ``%d`` pattern (obj.py)
 ==========  ==================================================  =======================================
 
+Rig weights (a sequence read through a rig keeps ``seq.rig``, ``seq.weights`` and, for a Live Link CSV,
+``seq.take``) are written by ``save_weights(path, rig, weights, fps, take=, base_weights=)``: ``.csv`` a Live
+Link Face CSV over its take (weight_tracks.py), ``.npz`` a weight track, ``.glb`` the rig's own morph targets
+(gltf.save_rig_glb). A rig with its markers and layout is one ``.npz`` (rig_file.py: ``Rig.save``,
+``cgp.load_rig(path)``).
+
 Key-frame edits (frames and their edited markers) have a file of their own, ``*.edits.npz``: load_edits /
 save_edits (edits.py; EditSession.save_edits / load_edits, the studio's Save / Load edits, `cgp edit --edits`).
 
@@ -63,6 +69,10 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
                              options.get("strict", False))
     seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
     seq.units = canonical_unit(options.get("units") or getattr(rig, "units", None) or seq.units)
+    if _ext(path) == ".csv":  # kept so edited weights can be written over the take (formats.save_weights)
+        from .weight_tracks import read_take
+        seq.take = read_take(path)
+        seq.mapping = options.get("mapping")
     return seq
 
 
@@ -148,4 +158,10 @@ __all__ = [
     "load_rig", "read_shapes", "read_arkit_csv", "write_arkit_csv", "read_weights_npz", "load_weights", "map_weights",
     "mapping_matrix", "canonical_shape_name", "arkit_csv_name", "parse_timecode", "fps_from_timecodes",
     "is_arkit_csv", "ARKIT_POSE_COLUMNS", "atomic_path", "atomic_open",
+    "save_rig_glb", "read_take", "write_take", "write_weights_npz", "save_weights", "LiveLinkTake", "read_rig",
+    "write_live_link_csv", "LIVE_LINK_SHAPES",
 ]
+from .gltf import save_rig_glb  # noqa: E402
+from .rig_file import read_rig  # noqa: E402
+from .weight_tracks import (LIVE_LINK_SHAPES, LiveLinkTake, read_take, save_weights, write_live_link_csv,  # noqa: E402
+                            write_take, write_weights_npz)
