@@ -85,6 +85,18 @@ class Rig:
         self._inverse_rigs: dict = {}  # bounds -> cgp._cgp.InverseRig (immutable C handles)
         self._inverse_lock = threading.Lock()
 
+    def __getstate__(self):
+        # plain data only: the C inverse rigs and their lock are remade on first use where the rig lands (a Dask
+        # worker, another process)
+        state = self.__dict__.copy()
+        state["_inverse_rigs"] = {}
+        del state["_inverse_lock"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._inverse_lock = threading.Lock()
+
     # ---- properties ----
     @property
     def neutral(self) -> np.ndarray:

@@ -203,3 +203,13 @@ def test_editor_weights_path():
     assert verts is None and rep["rig_residual"].shape == (120,)
     assert np.array_equal(ed.edit_weights(W, threads=1)[0], ed.edit_weights(W, threads=2)[0])
     assert np.abs(Wout - np.clip(W, 0, 1)).max() > 1e-3
+
+
+def test_rig_pickles_as_plain_data():
+    """A rig crosses process boundaries (Dask workers): its C inverse rigs and lock are remade on arrival."""
+    import pickle
+    rig = cgp.sample.face(0).rig
+    perf = cgp.sample.performance(2, frames=20)
+    ref = rig.solve_weights(rig.markers(perf.weights))
+    back = pickle.loads(pickle.dumps(rig))
+    np.testing.assert_array_equal(back.solve_weights(back.markers(perf.weights)), ref)

@@ -48,7 +48,8 @@ def test_round_trip_is_bit_identical(learnt, tmp_path):
     np.testing.assert_array_equal(loaded.edited_frames, style.edited_frames)
     np.testing.assert_array_equal(loaded.gp.theta, style.gp.theta)
     np.testing.assert_array_equal(loaded.gp.X_train, style.gp.X_train)
-    assert loaded.gp.magnitude == style.gp.magnitude and loaded.gp.lengthscale == style.gp.lengthscale
+    assert loaded.gp.magnitude == style.gp.magnitude
+    np.testing.assert_array_equal(loaded.gp.lengthscale, style.gp.lengthscale)  # a float, or an array with ARD
     other = sample.sequence(1, frames=F)
     cons = [cgp.KeepSpeech(), cgp.MarkerDistance(3, 40, scale=1.1)]
     for s_ in (seq, other):
