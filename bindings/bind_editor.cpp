@@ -1,4 +1,5 @@
 // cgp._cgp.Editor: thin wrapper over the editor section of cgp.h (the Pythonic class is cgp.Editor).
+#include <optional>
 #include "common.hpp"
 
 #include <cstring>
@@ -40,6 +41,24 @@ py::dict reports_dict(const std::vector<cgp_editor_report> &r, size_t nc) {
 }
 
 }  // namespace
+
+// A Python progress callable behind cgp_editor_set_progress: called with the GIL re-taken; a true return or
+// an exception stops the C call (CGP_ERR_CANCELLED), and the exception is re-raised once the call is back.
+struct PyProgress {
+    py::object fn;
+    std::optional<py::error_already_set> raised;
+    static int call(void *user, double fraction) {
+        auto *p = static_cast<PyProgress *>(user);
+        py::gil_scoped_acquire gil;
+        try {
+            py::object r = p->fn(fraction);
+            return !r.is_none() && r.cast<bool>() ? 1 : 0;
+        } catch (py::error_already_set &e) {
+            p->raised.emplace(std::move(e));
+            return 1;
+        }
+    }
+};
 
 void bind_editor(py::module_ &m) {
     py::class_<Editor>(m, "Editor", "cgp_editor handle (use cgp.Editor)")
@@ -173,8 +192,9 @@ void bind_editor(py::module_ &m) {
                                })
         .def(
             "edit_sequence",
-            [](Editor &ed, py::handle markers_obj, int64_t first_frame, bool mesh, int threads) {
+            [](Editor &ed, py::handle markers_obj, int64_t first_frame, bool mesh, int threads, py::object progress) {
                 darray x = to_darray(markers_obj, "markers");
+                if (!progress.is_none() && !PyCallable_Check(progress.ptr())) type_error("progress must be callable or None");
                 require_shape(x, "markers", {-1, (py::ssize_t)ed.M, 3});
                 py::ssize_t F = x.shape(0);
                 if (F == 0) value_error("markers must hold at least one frame");
@@ -199,15 +219,20 @@ void bind_editor(py::module_ &m) {
                 double *op = out.mutable_data(), *cp = conf.mutable_data();
                 cgp_error e{};
                 cgp_status st;
+                PyProgress pp{progress, std::nullopt};
+                if (!progress.is_none()) check(cgp_editor_set_progress(ed.h.get(), PyProgress::call, &pp, &e), e);
                 {
                     py::gil_scoped_release nogil;
                     st = cgp_editor_edit_sequence(ed.h.get(), first_frame, (size_t)F, x.data(), op, vp, cp,
                                                   reps.data(), threads, &e);
                 }
+                cgp_editor_set_progress(ed.h.get(), nullptr, nullptr, nullptr);
+                if (pp.raised) throw std::move(*pp.raised);
                 check(st, e);
                 return py::make_tuple(out, verts, conf, reports_dict(reps, ed.nc));
             },
-            py::arg("markers"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0)
+            py::arg("markers"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0,
+            py::arg("progress") = py::none())
         .def(
             "edit_frame",
             [](Editor &ed, int64_t frame, py::handle markers_obj, bool mesh) {

@@ -44,7 +44,56 @@ struct cgp_editor {
     editor_ws *ws;
     const cgp_rig *rig;          /* NULL: no weights path */
     cgp_rig_solve_opts rig_opts;
+    cgp_progress_fn progress;    /* NULL: none (cgp_editor_set_progress) */
+    void *progress_user;
 };
+
+/* Sequence calls run their frames in blocks of this many: the progress callback is asked between blocks, on the
+ * calling thread, so a host can cancel a long sequence without any per-frame cost. */
+#define EDITOR_PROGRESS_BLOCK 256
+
+/* One frame i of a sequence call (the markers or the weights path), on workspace w. */
+typedef cgp_status (*editor_frame_fn)(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx);
+
+/* Frames [0, frames) over nt threads, block by block with the progress callback between blocks; on a failure
+ * the lowest failing frame's error, as "frame N: ...". Frames are independent, so the result is bit-identical
+ * for any nt and any block size. */
+static cgp_status run_frames(const cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
+                             const void *ctx, cgp_error *err) {
+    for (size_t b0 = 0; b0 < frames; b0 += EDITOR_PROGRESS_BLOCK) {
+        const size_t b1 = frames - b0 < EDITOR_PROGRESS_BLOCK ? frames : b0 + EDITOR_PROGRESS_BLOCK;
+        long long bad = -1;
+        cgp_error first_err;
+        memset(&first_err, 0, sizeof first_err);
+#pragma omp parallel for num_threads(nt) schedule(static)
+        for (long long i = (long long)b0; i < (long long)b1; ++i) {
+            editor_ws *w = &e->ws[omp_get_thread_num()];
+            if (fn(e, w, (size_t)i, ctx) != CGP_OK) {
+#pragma omp critical(cgp_editor_error)
+                {
+                    if (bad < 0 || i < bad) {
+                        bad = i;
+                        first_err = w->err;
+                    }
+                }
+            }
+        }
+        if (bad >= 0)
+            return cgp_fail(err, first_err.status, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg);
+        if (e->progress && e->progress(e->progress_user, (double)b1 / (double)frames))
+            return cgp_fail(err, CGP_ERR_CANCELLED, "cancelled by the progress callback after %zu of %zu frames", b1,
+                            frames);
+    }
+    return CGP_OK;
+}
+
+cgp_status cgp_editor_set_progress(cgp_editor *e, cgp_progress_fn progress, void *user, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    e->progress = progress;
+    e->progress_user = progress ? user : NULL;
+    cgp_ok(err);
+    return CGP_OK;
+}
 
 cgp_editor_opts cgp_editor_opts_default(void) {
     cgp_editor_opts o;
@@ -522,6 +571,20 @@ cgp_status cgp_editor_edit_frame(cgp_editor *e, int64_t frame, const double *mar
     return CGP_OK;
 }
 
+typedef struct markers_seq {
+    int64_t first_frame;
+    const double *in;
+    double *out, *confidence;
+    cgp_editor_report *reports;
+    size_t stride;
+} markers_seq;
+
+static cgp_status markers_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
+    const markers_seq *c = ctx;
+    return edit_markers(e, w, c->first_frame + (int64_t)i, c->in + i * c->stride, c->out + i * c->stride,
+                        c->confidence ? c->confidence + i : NULL, c->reports ? c->reports + i : NULL);
+}
+
 cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t frames, const double *markers_in,
                                     double *markers_out, void *vertices_out, double *confidence_out,
                                     cgp_editor_report *reports_out, int threads, cgp_error *err) {
@@ -542,34 +605,8 @@ cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t f
     int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
     nt = cgp_thread_count(nt, frames);
     size_t stride = 3 * e->M;
-    long long bad = -1;
-    cgp_error first_err;
-    memset(&first_err, 0, sizeof first_err);
-#pragma omp parallel for num_threads(nt) schedule(static)
-    for (long long i = 0; i < (long long)frames; ++i) {
-        editor_ws *w = &e->ws[omp_get_thread_num()];
-        cgp_status st = edit_markers(e, w, first_frame + i, markers_in + (size_t)i * stride,
-                                     markers_out + (size_t)i * stride, confidence_out ? confidence_out + i : NULL,
-                                     reports_out ? reports_out + i : NULL);
-        if (st != CGP_OK) {
-#pragma omp critical(cgp_editor_error)
-            {
-                if (bad < 0 || i < bad) {
-                    bad = i;
-                    first_err = w->err;
-                }
-            }
-        }
-    }
-    if (bad >= 0) {
-        if (err) {
-            *err = first_err;
-            char msg[CGP_ERROR_MSG_SIZE];
-            if (snprintf(msg, sizeof msg, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg) >= 0)
-                memcpy(err->msg, msg, sizeof msg);
-        }
-        return first_err.status;
-    }
+    const markers_seq ctx = {first_frame, markers_in, markers_out, confidence_out, reports_out, stride};
+    CGP_TRY(run_frames(e, first_frame, frames, nt, markers_frame, &ctx, err));
     if (vertices_out) { /* step 8 */
         if (e->vertex_type == CGP_VERTEX_F64) {
             CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));
@@ -685,6 +722,22 @@ cgp_status cgp_editor_edit_frame_weights(cgp_editor *e, int64_t frame, const dou
     return CGP_OK;
 }
 
+typedef struct weights_seq {
+    int64_t first_frame;
+    const double *in;
+    double *out, *markers, *confidence;
+    cgp_editor_report *reports;
+    cgp_rig_report *rig_reports;
+    size_t K, stride;
+} weights_seq;
+
+static cgp_status weights_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
+    const weights_seq *c = ctx;
+    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, c->out + i * c->K,
+                            c->markers ? c->markers + i * c->stride : NULL, c->confidence ? c->confidence + i : NULL,
+                            c->reports ? c->reports + i : NULL, c->rig_reports ? c->rig_reports + i : NULL);
+}
+
 cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, size_t frames,
                                             const double *weights_in, double *weights_out, double *markers_out,
                                             void *vertices_out, double *confidence_out,
@@ -711,27 +764,9 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
     nt = cgp_thread_count(nt, frames);
     size_t stride = 3 * e->M;
-    long long bad = -1;
-    cgp_error first_err;
-    memset(&first_err, 0, sizeof first_err);
-#pragma omp parallel for num_threads(nt) schedule(static)
-    for (long long i = 0; i < (long long)frames; ++i) {
-        editor_ws *w = &e->ws[omp_get_thread_num()];
-        cgp_status st = edit_weights_one(e, w, first_frame + i, weights_in + (size_t)i * K, weights_out + (size_t)i * K,
-                                         markers_out ? markers_out + (size_t)i * stride : NULL,
-                                         confidence_out ? confidence_out + i : NULL, reports_out ? reports_out + i : NULL,
-                                         rig_reports_out ? rig_reports_out + i : NULL);
-        if (st != CGP_OK) {
-#pragma omp critical(cgp_editor_error)
-            {
-                if (bad < 0 || i < bad) {
-                    bad = i;
-                    first_err = w->err;
-                }
-            }
-        }
-    }
-    if (bad >= 0) return cgp_fail(err, first_err.status, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg);
+    const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
+                             rig_reports_out, K, stride};
+    CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
     if (vertices_out) { /* step 8, as cgp_editor_edit_sequence */
         if (e->vertex_type == CGP_VERTEX_F64) {
             CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));

@@ -123,11 +123,16 @@ class Editor:
         with self._lock:
             return self._c.edit_frame(int(frame), markers, bool(mesh))
 
-    def edit_sequence(self, markers, first_frame: int = 0, mesh: bool = False, threads: int = 0):
-        """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), list of SolveReport or None)."""
+    def edit_sequence(self, markers, first_frame: int = 0, mesh: bool = False, threads: int = 0, progress=None):
+        """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), list of SolveReport or None).
+
+        progress: None, or a callable taking the share of frames done (called between blocks of 256 frames,
+        cgp_editor_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises stops
+        the C call and is re-raised."""
         from .solver import _report
         with self._lock:
-            out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads))
+            out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads),
+                                                        progress)
             constraints = self._constraints
         reports = [_report(constraints, d, f) for f in range(len(out))] if constraints else None
         return out, verts, conf, reports

@@ -328,12 +328,14 @@ class EditSession:
         """The style learnt by the last `learn` (None before, or after a later edit)."""
         return self._style
 
-    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None) -> Result:
-        """Predict and solve every frame with the constraints; edited frames reproduce their edits."""
+    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None, progress=None) -> Result:
+        """Predict and solve every frame with the constraints; edited frames reproduce their edits. progress:
+        None or a callable taking the share of frames edited; a true return or an exception it raises stops the
+        C editor between blocks of frames (cgp.errors.CancelledError, or that exception)."""
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=lambda markers: None)
+                                       retarget=None, mesh_fn=lambda markers: None, progress=progress)
         for f, m in self._edits.items():
             result.markers[f] = m
         # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).

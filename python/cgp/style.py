@@ -69,12 +69,14 @@ class StyleModel:
     # ---------------------------------------------------------------- applying
 
     def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None,
-              mesh: bool = True):
+              mesh: bool = True, progress=None):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
         and the edit re-expressed on the target face. A sequence in another declared unit than the style's is
         converted to the style's unit first and the result back (markers and mesh). `mesh=False` skips the
-        deformed meshes (result.mesh is None): on a rest-mesh take they cost ~30x the edit itself."""
+        deformed meshes (result.mesh is None): on a rest-mesh take they cost ~30x the edit itself. progress:
+        None or a callable taking the share of frames edited (see cgp.Editor.edit_sequence): a true return or an
+        exception it raises stops the C editor between blocks of frames."""
         from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
@@ -92,14 +94,15 @@ class StyleModel:
         from .pipeline import attach_rig_weights
         mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
-                                      mesh_fn=mesher)
+                                      mesh_fn=mesher, progress=progress)
         if back != 1.0:
             result.markers = result.markers * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
-    def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn):
+    def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn,
+                        progress=None):
         from .constraints import Constraint, build_c_list, warn_unmet
         from .solver import _report
         if isinstance(constraints, Constraint):
@@ -117,7 +120,7 @@ class StyleModel:
         with self._lock:
             editor = self._editor(target, bool(guard))
             editor.set_constraints(clist)
-            markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads))
+            markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
         reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
         warn_unmet(constraints, reports, sequence.units)
         t1 = time.perf_counter()

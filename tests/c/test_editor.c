@@ -434,12 +434,48 @@ TEST(weights_path) {
     cgp_rig_destroy(rig);
 }
 
+typedef struct progress_log { int calls, stop_at; double last; int increasing; } progress_log;
+static int log_progress(void *user, double fraction) {
+    progress_log *p = user;
+    if (fraction <= p->last) p->increasing = 0;
+    p->last = fraction;
+    return ++p->calls == p->stop_at;
+}
+
+/* The progress callback runs between blocks of 256 frames with rising fractions ending at 1, changes no bit of
+ * the result, and a non-zero return cancels the call. */
+TEST(sequence_progress_and_cancel) {
+    enum { BIG = 600 };
+    static double big[BIG * M * 3], ref[BIG * M * 3], out[BIG * M * 3];
+    for (int f = 0; f < BIG; ++f) memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
+    cgp_error e;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, ref, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    progress_log log = {0, -1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, out, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(log.calls == 3 && log.increasing && log.last == 1.0);
+    progress_log stop = {0, 1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, out, NULL, NULL, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 1 && strstr(e.msg, "256 of 600") != NULL);
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, out, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK_STATUS(cgp_editor_set_progress(NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_editor_destroy(ed);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
     RUN(frames_match_reference);
     RUN(retarget_similar_face);
     RUN(sequence_threads_mesh_no_alloc);
+    RUN(sequence_progress_and_cancel);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
     RUN(weights_path);

@@ -253,3 +253,28 @@ def test_gp_variants_confidence(opts):
     np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
     assert conf.max() > 0.5
+
+
+def test_apply_progress_and_cancel(learnt):
+    """The C editor reports progress between blocks of 256 frames; a true return cancels, an exception raised
+    by the callback stops the C call and comes back as itself; results are unchanged by watching."""
+    seq, s, style = learnt
+    long = cgp.Sequence(np.concatenate([seq.markers] * 12), seq.layout, seq.fps)
+    ref = style.apply(long, mesh=False)
+    seen = []
+    out = style.apply(long, mesh=False, progress=seen.append)
+    np.testing.assert_array_equal(out.markers, ref.markers)
+    n = long.n_frames
+    assert seen == [min(1.0, k * 256 / n) for k in range(1, -(-n // 256) + 1)]
+    with pytest.raises(cgp.errors.CancelledError, match="256 of"):
+        style.apply(long, mesh=False, progress=lambda f: True)
+
+    class Stop(Exception):
+        pass
+
+    def stop(f):
+        raise Stop("page closed")
+    with pytest.raises(Stop, match="page closed"):
+        s.apply(progress=stop) if seq.n_frames > 256 else style.apply(long, mesh=False, progress=stop)
+    # the editor is usable after a cancelled call
+    np.testing.assert_array_equal(style.apply(long, mesh=False).markers, ref.markers)

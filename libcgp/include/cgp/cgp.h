@@ -969,6 +969,14 @@ CGP_API void cgp_editor_destroy(cgp_editor *editor);
 CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_constraints *constraints,
                                               cgp_error *err);
 
+/* Progress and cancellation of the sequence calls (cgp_editor_edit_sequence and the weights path): frames run
+ * in blocks of 256 and, between blocks, progress(user, frames done / frames) is called on the calling thread;
+ * a non-zero return stops the call with CGP_ERR_CANCELLED (its outputs are then unspecified). NULL: none
+ * (default). The callback never runs concurrently with itself and costs nothing per frame. The setting stays
+ * for later calls until changed. */
+CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn progress, void *user,
+                                           cgp_error *err);
+
 /* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
  * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of
  * opts.vertex_type, or NULL to skip the mesh (must be NULL without a rest mesh); confidence_out and

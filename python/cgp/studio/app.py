@@ -8,8 +8,8 @@ naming the problem; the connection stays open.
 
 The page's messages are read while a request runs, so a page that closes is noticed at once: its session
 leaves the registry (the health endpoint), its queued requests are dropped, and the running one is cancelled
-at its next progress report (cgp.errors.CancelledError; a single C call runs to its end, libcgp has no
-cancel hook on this path). Page workers are daemon threads: a request that never returns cannot keep the
+at its next progress report (cgp.errors.CancelledError), which the C editor asks for between blocks of 256
+frames while it applies a style (cgp_editor_set_progress), so even a long take stops within a block. Page workers are daemon threads: a request that never returns cannot keep the
 server process alive once it is told to stop (SIGTERM, Ctrl-C).
 """
 

@@ -321,7 +321,8 @@ class StudioSession:
 
     def op_apply(self, msg, progress=None):
         """Learn and apply: region model + GP on the editing pairs, then every frame solved with the
-        constraints. Progress is reported by stage (learn, apply, done)."""
+        constraints. Progress is reported by stage (learn, apply, done) and, while applying, per block of 256
+        frames from the C editor (a closed page stops it there: cgp_editor_set_progress)."""
         constraints = _constraints(msg)
         if not self.edit_session.edited_frames:
             raise StateError("edit at least one frame before learning (drag a marker)")
@@ -331,7 +332,8 @@ class StudioSession:
         style = self.edit_session.learn()
         t1 = time.perf_counter()
         progress("applying to every frame", 0.5)
-        result = self.edit_session.apply(constraints)
+        result = self.edit_session.apply(constraints, progress=lambda f: progress("applying to every frame",
+                                                                                   0.5 + 0.45 * f))
         t2 = time.perf_counter()
         self.style = style
         self.result = (self.version, result)
@@ -360,7 +362,8 @@ class StudioSession:
                 raise StateError("loading a style needs StyleModel.load, which this build of cgp does not have "
                                  "yet") from None
         progress("applying the style", 0.3)
-        result = style.apply(self.sequence, constraints)
+        result = style.apply(self.sequence, constraints, progress=lambda f: progress("applying the style",
+                                                                                     0.3 + 0.65 * f))
         self.style = style
         self.result = (self.version, result)
         progress("done", 1.0)
