@@ -208,3 +208,20 @@ def test_an_unreachable_target_is_reported_once(sample):
     assert sum("MarkerPosition" in str(w.message) for w in rec) == 1
     rep = res.report["frames"][40]
     assert not rep.all_met and rep.residual[0] > 0.1 * rep.requested[0]
+
+
+def test_bad_scales_and_units_are_refused(sample):
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises((InvalidArgumentError, TypeError), match="length_scale"):
+            cgp.GaussianProcess(length_scale=bad)
+    with pytest.raises(TypeError, match="length_scale"):
+        cgp.GaussianProcess(length_scale="1")
+    model = cgp.RegionModel.fit(sample.markers[:40], sample.layout)
+    X = model.encode(sample.markers[:3])
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(InvalidArgumentError, match="length_scale"):
+            cgp.solve_features(model, X[0], X[1], 1.0, [cgp.MouthWidth(scale=1.1)], length_scale=bad)
+    with pytest.raises(InvalidArgumentError, match="not a length unit"):
+        sample.to_units("px")
+    with pytest.raises(InvalidArgumentError, match="not a length unit"):
+        cgp.units.unit_factor("mm", "")
