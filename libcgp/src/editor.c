@@ -571,6 +571,39 @@ cgp_status cgp_editor_edit_frame(cgp_editor *e, int64_t frame, const double *mar
     return CGP_OK;
 }
 
+/* The checks both sequence calls share: frame range, thread count and the mesh output's size. */
+static cgp_status check_sequence_args(const cgp_editor *e, int64_t first_frame, size_t frames, int threads,
+                                      const void *vertices_out, cgp_error *err) {
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (first_frame < 0)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
+    if (frames > (size_t)(INT64_MAX - first_frame))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    if (vertices_out) {
+        size_t nv;
+        CGP_TRY(cgp_check_mul(frames, 3 * e->n_vertices, &nv, "vertices_out", err));
+    }
+    return CGP_OK;
+}
+
+/* Threads for a sequence call: the ones asked for (0: all the workspaces made at create), at most one per frame. */
+static int sequence_threads(const cgp_editor *e, int threads, size_t frames) {
+    int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
+    return cgp_thread_count(nt, frames);
+}
+
+/* Step 8 for a whole sequence: the meshes of the edited markers (float64 as one batch, float32 frame by frame). */
+static cgp_status mesh_sequence(cgp_editor *e, size_t frames, const double *markers_out, void *vertices_out, int nt,
+                                cgp_error *err) {
+    if (e->vertex_type == CGP_VERTEX_F64)
+        return cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err);
+    float *vo = vertices_out;
+    for (size_t i = 0; i < frames; ++i)
+        CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * 3 * e->M, vo + i * 3 * e->n_vertices, err));
+    return CGP_OK;
+}
+
 typedef struct markers_seq {
     int64_t first_frame;
     const double *in;
@@ -589,33 +622,14 @@ cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t f
                                     double *markers_out, void *vertices_out, double *confidence_out,
                                     cgp_editor_report *reports_out, int threads, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
-    if (first_frame < 0)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
-    if (frames > (size_t)(INT64_MAX - first_frame))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
-    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    CGP_TRY(check_sequence_args(e, first_frame, frames, threads, vertices_out, err));
     size_t n;
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &n, "markers_in", err));
-    if (vertices_out) {
-        size_t nv;
-        CGP_TRY(cgp_check_mul(frames, 3 * e->n_vertices, &nv, "vertices_out", err));
-    }
     CGP_TRY(check_frame_args(e, markers_in, n, markers_out, vertices_out, err));
-    int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
-    nt = cgp_thread_count(nt, frames);
-    size_t stride = 3 * e->M;
-    const markers_seq ctx = {first_frame, markers_in, markers_out, confidence_out, reports_out, stride};
+    const int nt = sequence_threads(e, threads, frames);
+    const markers_seq ctx = {first_frame, markers_in, markers_out, confidence_out, reports_out, 3 * e->M};
     CGP_TRY(run_frames(e, first_frame, frames, nt, markers_frame, &ctx, err));
-    if (vertices_out) { /* step 8 */
-        if (e->vertex_type == CGP_VERTEX_F64) {
-            CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));
-        } else {
-            float *vo = vertices_out;
-            for (size_t i = 0; i < frames; ++i)
-                CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * stride, vo + i * 3 * e->n_vertices, err));
-        }
-    }
+    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;
 }
@@ -744,38 +758,19 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
                                             cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
                                             int threads, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
-    if (first_frame < 0)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
-    if (frames > (size_t)(INT64_MAX - first_frame))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
-    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    CGP_TRY(check_sequence_args(e, first_frame, frames, threads, vertices_out, err));
     if (vertices_out && !markers_out)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out needs markers_out (the mesh follows the edited markers)");
     if (!e->rig) return cgp_fail(err, CGP_ERR_BAD_STATE, "the editor has no rig: call cgp_editor_set_rig first");
     size_t K = cgp_rig_n_shapes(e->rig), n, nm;
     CGP_TRY(cgp_check_mul(frames, K, &n, "weights_in", err));
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
-    if (vertices_out) {
-        size_t nv;
-        CGP_TRY(cgp_check_mul(frames, 3 * e->n_vertices, &nv, "vertices_out", err));
-    }
     CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
-    int nt = threads == 0 ? e->n_ws : (threads < e->n_ws ? threads : e->n_ws);
-    nt = cgp_thread_count(nt, frames);
-    size_t stride = 3 * e->M;
+    const int nt = sequence_threads(e, threads, frames);
     const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
-                             rig_reports_out, K, stride};
+                             rig_reports_out, K, 3 * e->M};
     CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
-    if (vertices_out) { /* step 8, as cgp_editor_edit_sequence */
-        if (e->vertex_type == CGP_VERTEX_F64) {
-            CGP_TRY(cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err));
-        } else {
-            float *vo = vertices_out;
-            for (size_t i = 0; i < frames; ++i)
-                CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * stride, vo + i * 3 * e->n_vertices, err));
-        }
-    }
+    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;
 }
