@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._extras import MissingExtraError
 from ._threads import one_blas_thread
 from .errors import Error
 
@@ -64,28 +65,103 @@ def _say(args, *parts):
 
 # ------------------------------------------------------------------------------------------------ helpers
 
-def _load_sequence(path, layout=None, rig=None, clip=False):
+def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
     """The sequence file, with its layout replaced by a layout JSON file when one is given (cgp.formats
     reorders the markers to it and checks that the names agree). A weight track (Live Link Face .csv,
-    weights .npz) is read through `rig` (--rig)."""
+    weights .npz) is read through `rig` (--rig). `args` brings the take options (--missing, --input-units,
+    --mesh: _take_options)."""
     from .formats import load_sequence
     if not Path(path).exists():
         raise UserError(f"{path}: no such file")
     if layout and not Path(layout).exists():
         raise UserError(f"{layout}: no such layout file")
     track = _is_weight_track(path)
+    options = _load_options(path, track, args)
+    mesh = getattr(args, "mesh", None)
     if rig is None:
         if track:
             raise UserError(f"{path}: a blendshape weight track; pass --rig RIG (a rig .npz written by Rig.save)")
-        return load_sequence(Path(path), **({"layout": layout} if layout else {}))
+        seq = _read(load_sequence, path, **options, **({"layout": layout} if layout else {}))
+        return _attach_mesh(seq, mesh) if mesh else seq
     if not track:
         raise UserError(f"{path}: --rig reads a weight track (Live Link Face .csv or weights .npz with 'weights' "
                         "and 'names'); this file is a marker sequence")
     if layout:
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
-    seq = load_sequence(Path(path), rig=rig, **({"clip": True} if clip else {}))
+    if mesh:
+        raise UserError("--mesh does not apply to a weight track: the rig holds the mesh")
+    seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
     _note_unmatched(path, rig)
     return seq
+
+
+#: the library's advice (keyword arguments) as the command line's options
+_CLI_ADVICE = (("pass missing='interpolate'", "pass --missing interpolate"),
+               ("pass units='mm' (or the right unit)", "pass --input-units mm (or the right unit)"))
+
+
+def _read(load, path, **options):
+    """load(path, **options), its one-line errors speaking of the command line's options."""
+    from .errors import FileFormatError
+    try:
+        return load(Path(path), **options)
+    except FileFormatError as e:
+        msg = str(e)
+        for python, cli in _CLI_ADVICE:
+            msg = msg.replace(python, cli)
+        raise UserError(msg) from None
+
+
+def _load_options(path, track: bool, args) -> dict:
+    """load_sequence options from --missing and --input-units: gaps and units are properties of a .c3d / marker
+    .csv take (a native .npz records its units and has no gaps); a weight track takes units only."""
+    options = {}
+    ext = Path(path).suffix.lower()
+    missing = getattr(args, "missing", None)
+    units = getattr(args, "input_units", None)
+    takes = ext in (".c3d", ".csv") and not track
+    if missing and missing != "error":
+        if not takes:
+            raise UserError(f"{path}: --missing applies to .c3d and marker .csv takes (this file has no gaps)")
+        options["missing"] = missing
+    if units:
+        from .units import canonical_unit
+        if not (takes or track):
+            raise UserError(f"{path}: --input-units applies to .c3d / .csv takes and weight tracks; a native .npz "
+                            "records its units (use --units on convert/render to change them)")
+        try:
+            options["units"] = canonical_unit(units, "--input-units")
+        except ValueError as e:
+            raise UserError(str(e)) from None
+    return options
+
+
+def _attach_mesh(seq, mesh):
+    """--mesh face.obj: the studio's attach_mesh (each marker on its nearest vertex in the neutral frame)."""
+    from .studio.session import attach_mesh
+    if not Path(mesh).exists():
+        raise UserError(f"{mesh}: no such mesh file")
+    if Path(mesh).suffix.lower() != ".obj":
+        raise UserError(f"{mesh}: --mesh reads a Wavefront .obj")
+    try:
+        return attach_mesh(seq, mesh)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
+def _needs(reads=(), writes=(), render=None):
+    """The optional modules (extras) the files of a command need, checked before anything is read or written:
+    MissingExtraError names the extra in one line (main prints it)."""
+    from ._extras import require_for_path, require_render
+    for p in reads:
+        if p:
+            require_for_path(p, reading=True)
+    for p in writes:
+        if p:
+            require_for_path(p, reading=False)
+    if render:
+        require_render(f"rendering {Path(render).suffix.lower() or render}",
+                       mp4=Path(render).suffix.lower() == ".mp4")
 
 
 def _is_weight_track(path) -> bool:
@@ -124,16 +200,18 @@ def _load_rig(path):
     return load_rig(Path(path))
 
 
-def _save_result(seq, result, out):
+def _save_result(seq, result, out, frames_mesh=False):
     """A rig take's result as weights (.csv Live Link Face over the input take, .npz weight track, .glb with
-    the rig's own morph targets); anything else, or a marker sequence, as a sequence file."""
+    the rig's own morph targets); anything else, or a marker sequence, as a sequence file (a .npz with the
+    rest mesh unless `frames_mesh`: --frames-mesh)."""
     if seq.rig is not None and Path(out).suffix.lower() in (".csv", ".npz", ".glb"):
         from .formats import save_weights
         csv = Path(out).suffix.lower() == ".csv"
         save_weights(out, seq.rig, result.weights, seq.fps, take=seq.take if csv else None,
                      base_weights=seq.weights, mapping=seq.mapping)
         return
-    _result_sequence(seq, result).save(out)
+    compact = Path(out).suffix.lower() == ".npz" and not frames_mesh
+    _result_sequence(seq, result, compact).save(out)
 
 
 def _load_constraints(path):
@@ -187,12 +265,16 @@ def _apply_edits_file(session, path):
         raise UserError(str(e)) from None
 
 
-def _result_sequence(seq, result):
+def _result_sequence(seq, result, compact=False):
     """The edited sequence: the result's markers (and mesh) with the take's layout, rate, neutral frame and
-    units (a cm take stays in cm, and its .glb is scaled to metres from cm)."""
+    units (a cm take stays in cm, and its .glb is scaled to metres from cm). `compact`: the take's rest mesh
+    instead of the per-frame meshes (each frame's mesh follows from its markers: EditSession.mesh_of), so a
+    .npz stays the size of the input."""
     from .sequence import Sequence
     mesh = None
-    if result.mesh is not None:
+    if compact and seq.has_mesh:
+        mesh = (seq.rest_vertices, seq.faces)
+    elif result.mesh is not None:
         mesh = (result.mesh, seq.faces)
     return Sequence(result.markers, seq.layout, seq.fps, mesh=mesh,
                     marker_vertices=seq.marker_vertices if mesh is not None else None, neutral=seq.neutral,
@@ -211,7 +293,8 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
+    _needs(reads=[args.sequence], writes=[args.output])
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)
     _apply_edits_file(session, args.edits)
@@ -219,7 +302,7 @@ def cmd_edit(args):
     style = session.learn()
     result = session.apply(constraints, guard=args.guard)
     t1 = time.perf_counter()
-    _save_result(seq, result, args.output)
+    _save_result(seq, result, args.output, args.frames_mesh)
     if args.style:
         style.save(args.style)
     _say(args, f"edited {seq.n_frames} frames from {len(session.edits)} edits in {1000 * (t1 - t0):.1f} ms "
@@ -231,13 +314,14 @@ def cmd_transfer(args):
     from .style import StyleModel
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
+    _needs(reads=[args.sequence], writes=[args.output])
     style = StyleModel.load(args.style)
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
     result = style.apply(seq, constraints, guard=not args.no_guard)
     t1 = time.perf_counter()
-    _save_result(seq, result, args.output)
+    _save_result(seq, result, args.output, args.frames_mesh)
     low = int(np.sum(result.confidence < 0.2))
     novel = int(np.sum(result.report["novelty"] < 0.5))
     _say(args, f"transferred {args.style} to {seq.n_frames} frames in {1000 * (t1 - t0):.1f} ms -> {args.output}"
@@ -247,20 +331,22 @@ def cmd_transfer(args):
 
 def cmd_recommend(args):
     from .pipeline import EditSession
-    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip)
+    _needs(reads=[args.sequence])
+    seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     frames = EditSession(seq).recommend_keyframes(args.k)
     print(" ".join(str(int(f)) for f in frames))
     return 0
 
 
 def cmd_render(args):
+    _needs(reads=[args.sequence, args.compare], render=args.output)
     from . import render
-    seq = _in_units(_load_sequence(args.sequence), args.units)
+    seq = _in_units(_load_sequence(args.sequence, args=args), args.units)
     if not seq.has_mesh:
-        raise UserError(f"{args.sequence}: rendering needs a sequence with a mesh")
+        raise UserError(f"{args.sequence}: rendering needs a sequence with a mesh (or --mesh face.obj)")
     compare = None
     if args.compare:
-        other = _load_sequence(args.compare)
+        other = _in_units(_load_sequence(args.compare, args=args), args.units)
         if not other.has_mesh or other.n_frames != seq.n_frames:
             raise UserError(f"{args.compare}: --compare needs a mesh sequence with {seq.n_frames} frames")
         compare = (_frames_mesh(other), other.markers)
@@ -296,16 +382,39 @@ def _in_units(seq, units):
 
 
 def cmd_convert(args):
-    seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip), args.units)
-    if seq.rig is not None and Path(args.output).suffix.lower() in (".csv", ".npz", ".glb"):
+    from .formats import SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS
+    for path, exts, what in ((args.input, SEQUENCE_READ_EXTENSIONS, "input"),
+                             (args.output, SEQUENCE_WRITE_EXTENSIONS, "output")):
+        if Path(path).suffix.lower() not in exts:
+            raise UserError(f"{path}: unknown {what} format '{Path(path).suffix}'; expected one of {' '.join(exts)}")
+    _needs(reads=[args.input], writes=[args.output])
+    seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip, args), args.units)
+    ext = Path(args.output).suffix.lower()
+    if seq.rig is not None and ext in (".csv", ".npz", ".glb"):
         from .formats import save_weights
-        csv = Path(args.output).suffix.lower() == ".csv"
+        csv = ext == ".csv"
         save_weights(args.output, seq.rig, seq.weights, seq.fps, take=seq.take if csv else None,
                      base_weights=seq.weights, mapping=seq.mapping)
     else:
-        seq.save(args.output)
+        _animated(seq, args.output, args.frames_mesh).save(args.output)
     _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")
     return 0
+
+
+def _animated(seq, out, frames_mesh=False):
+    """The sequence to write to `out`: with one mesh per frame, deformed from its rest mesh by the markers
+    (EditSession.mesh_of), when the output is an animation (.glb, an .obj pattern) or --frames-mesh asks for
+    it; else as it is."""
+    ext = Path(out).suffix.lower()
+    pattern = ext == ".obj" and ("{" in str(out) or "%" in str(out))
+    if ext in (".glb", ".obj") and not seq.has_mesh:
+        raise UserError(f"{out}: the take has no mesh to write as '{ext}'; give one with --mesh face.obj")
+    if not (ext == ".glb" or pattern or frames_mesh) or not seq.has_mesh or seq.is_mesh_sequence:
+        return seq
+    import copy
+    out_seq = copy.copy(seq)
+    out_seq.mesh_vertices = _frames_mesh(seq)
+    return out_seq
 
 
 def cmd_info(args):
@@ -331,7 +440,8 @@ def cmd_info(args):
             if rig.marker_vertices is not None and rig.dependent_shapes:
                 print(f"  dependent at the markers: {', '.join(rig.dependent_shapes)}")
             return 0
-    seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip)
+    _needs(reads=[args.file])
+    seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip, args=args)
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
           f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
@@ -348,13 +458,11 @@ def cmd_info(args):
 
 
 def cmd_studio(args):
-    import importlib
-    try:
-        for mod in ("starlette", "uvicorn"):
-            importlib.import_module(mod)
-        from .studio import serve
-    except ImportError as e:
-        raise UserError(f"the studio needs the optional packages: pip install 'cgp[studio]' ({e})") from None
+    from ._extras import require
+    for mod in ("starlette", "uvicorn", "websockets"):
+        require(mod, "cgp studio")
+    from .studio import serve
+    _needs(reads=[args.sequence])
     if args.sequence and not Path(args.sequence).exists():
         raise UserError(f"{args.sequence}: no such file")
     if args.mesh and not Path(args.mesh).exists():
@@ -369,7 +477,10 @@ def cmd_studio(args):
     rig = _load_rig(args.rig)
     if args.sequence and rig is None and _is_weight_track(args.sequence):
         raise UserError(f"{args.sequence}: a blendshape weight track; pass --rig RIG (a rig .npz written by Rig.save)")
-    serve(args.sequence, mesh=args.mesh, port=args.port, folders=folders, ready=ready,
+    options = _load_options(args.sequence, _is_weight_track(args.sequence), args) if args.sequence else {}
+    if options.get("missing") or options.get("units"):  # a wrong option is refused now, not when a page opens
+        _load_sequence(args.sequence, rig=rig, args=args)
+    serve(args.sequence, mesh=args.mesh, port=args.port, folders=folders, ready=ready, load_options=options,
           **({"rig": rig} if rig is not None else {}))
     return 0
 
@@ -414,6 +525,28 @@ def cmd_batch(args):
 
 # ------------------------------------------------------------------------------------------------ parser
 
+def _take_options(p, mesh: bool = True):
+    """The options of every command that reads takes: gaps, the unit of a file without one, a face mesh."""
+    p.add_argument("--missing", choices=["error", "interpolate"], default="error",
+                   help="gaps in a .c3d / marker .csv take: 'error' (default) refuses the file naming the marker "
+                        "and frame, 'interpolate' fills each gap linearly in time, e.g. --missing interpolate")
+    p.add_argument("--input-units", metavar="UNIT",
+                   help="the length unit of an input .c3d / .csv take that does not record one (m, cm, mm, in, "
+                        "ft; a marker .csv without '# units:' is otherwise read as mm), e.g. --input-units cm")
+    if mesh:
+        p.add_argument("--mesh", metavar="OBJ",
+                       help="rest mesh (.obj) for a marker-only take, in the markers' space and units; each marker "
+                            "is attached to its nearest vertex in the neutral frame (as cgp studio --mesh), so "
+                            "region drags and mesh outputs work, e.g. --mesh face.obj")
+
+
+def _frames_mesh_option(p):
+    p.add_argument("--frames-mesh", action="store_true",
+                   help="write one mesh per frame into a .npz output (default: the rest mesh and the markers, "
+                        "from which every frame's mesh follows; a few MB instead of ~100 MB), e.g. "
+                        "-o edited.npz --frames-mesh")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
     parser = argparse.ArgumentParser(prog="cgp", description=__doc__.splitlines()[0],
@@ -447,6 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
     p.add_argument("--guard", action="store_true", help="shrink edits on frames unlike every edited one")
+    _take_options(p)
+    _frames_mesh_option(p)
     p.add_argument("-o", "--output", required=True)
 
     p = add("transfer", "apply a saved style to another sequence (same face or another face)", cmd_transfer)
@@ -458,6 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
+    _take_options(p)
+    _frames_mesh_option(p)
     p.add_argument("-o", "--output", required=True)
 
     p = add("recommend", "the frames whose editing would most help", cmd_recommend)
@@ -467,19 +604,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _take_options(p)
 
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
     p.add_argument("sequence")
     p.add_argument("--compare")
-    p.add_argument("--units", help="express the take in this length unit before rendering (m, cm, mm, in, ft)")
+    p.add_argument("--units", help="express the take in this length unit before rendering (m, cm, mm, in, ft), "
+                                   "e.g. --units m")
+    _take_options(p)
     p.add_argument("-o", "--output", required=True)
 
-    p = add("convert", "convert a sequence between formats (.npz .c3d .csv)", cmd_convert)
-    p.add_argument("input")
-    p.add_argument("output")
+    from .formats import SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS
+    p = add("convert", f"convert a sequence between formats: reads {' '.join(SEQUENCE_READ_EXTENSIONS)}, writes "
+            f"{' '.join(SEQUENCE_WRITE_EXTENSIONS)} (a rest-mesh take becomes a .glb / .obj animation deformed "
+            "frame by frame from its markers)", cmd_convert)
+    p.add_argument("input", help=f"input take ({' '.join(SEQUENCE_READ_EXTENSIONS)}; with --rig a Live Link "
+                                 "Face .csv or weights .npz)")
+    p.add_argument("output", help=f"output file ({' '.join(SEQUENCE_WRITE_EXTENSIONS)}; .obj: one rest mesh, or "
+                                  "one per frame with a pattern such as 'out/frame_{:04d}.obj')")
     p.add_argument("--layout")
     p.add_argument("--units", help="write the take in this length unit (m, cm, mm, in, ft; .glb is always "
-                                   "metres), e.g. --units m")
+                                   "metres; the input's own unit is --input-units), e.g. --units m")
+    _take_options(p)
+    _frames_mesh_option(p)
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then weights")
@@ -489,11 +636,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _take_options(p)
 
     p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",
             cmd_studio)
     p.add_argument("sequence", nargs="?", help="sequence file (.npz .c3d .csv); default: the built-in sample")
-    p.add_argument("--mesh", help="rest mesh (.obj) for a marker-only sequence; markers attach to the nearest vertex")
+    _take_options(p, mesh=False)
+    p.add_argument("--mesh", help="rest mesh (.obj) for a marker-only sequence; markers attach to the nearest "
+                                  "vertex, e.g. --mesh face.obj")
     p.add_argument("--port", type=int, default=8765)
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save) for a Live Link Face .csv / weights .npz: "
                    "the page then shows weight curves and exports edited weights (.csv)")
@@ -528,6 +678,10 @@ def main(argv=None) -> int:
         return args.fn(args)
     except UserError as e:
         print(f"cgp {args.command}: {e}", file=sys.stderr)
+        return 1
+    except MissingExtraError as e:
+        msg = str(e).removeprefix(f"cgp {args.command}: ")  # the demo's own check names the command
+        print(f"cgp {args.command}: {msg}", file=sys.stderr)
         return 1
     except (Error, ValueError, TypeError, OSError, KeyError) as e:
         if os.environ.get("CGP_DEBUG"):

@@ -55,7 +55,12 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     from .pipeline import EditSession
     from .sequence import Sequence
 
+    from ._extras import require, require_render
     from .cli import progress_bar
+    # every optional module the outputs need, checked before the first file is written
+    require("pygltflib", "cgp demo: writing .glb")
+    if render:
+        require_render("cgp demo: the video and images (or pass --no-render)")
     progress = progress_bar("render", quiet)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -317,13 +317,11 @@ def _perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.
 # ------------------------------------------------------------------------------------------------- renderer
 
 def _import_moderngl():
+    from ._extras import MissingExtraError, require
     try:
-        import moderngl  # noqa: WPS433 (optional dependency, loaded on first use)
-    except ImportError as exc:
-        raise HeadlessGLError(
-            f"cgp.render needs moderngl for headless OpenGL ({exc}); install it with "
-            "`pip install cgp[render]` (or `pip install moderngl Pillow imageio-ffmpeg`)") from None
-    return moderngl
+        return require("moderngl", "cgp.render (headless OpenGL)")
+    except MissingExtraError as e:  # a HeadlessGLError like every other reason there is no OpenGL
+        raise HeadlessGLError(str(e)) from None
 
 
 def _create_context(backend: str):
@@ -682,11 +680,9 @@ class Renderer:
 
     def _get_font(self):
         if self._font is None:
-            try:
-                from PIL import ImageFont
-            except ImportError as exc:
-                raise ImportError(f"cgp.render needs Pillow to draw text ({exc}); "
-                                  "install it with `pip install cgp[render]`") from None
+            from ._extras import require
+            require("PIL", "cgp.render (drawing text)")
+            from PIL import ImageFont
             self._font_size = max(10, int(round(self.height / 24)))
             try:
                 self._font = ImageFont.load_default(size=self._font_size)   # Pillow >= 10.1, FreeType
@@ -833,13 +829,11 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     if not os.path.isdir(parent):
         raise InvalidArgumentError(f"out: directory {parent!r} does not exist")
 
-    try:
-        from PIL import Image
-        if is_mp4:
-            import imageio_ffmpeg
-    except ImportError as exc:
-        raise ImportError(f"cgp.render.render_frames needs Pillow and, for MP4, imageio-ffmpeg ({exc}); "
-                          "install them with `pip install cgp[render]`") from None
+    from ._extras import require
+    require("PIL", "cgp.render.render_frames")
+    from PIL import Image
+    if is_mp4:
+        imageio_ffmpeg = require("imageio_ffmpeg", "rendering .mp4")
 
     own = renderer is None
     if not own:

@@ -509,9 +509,9 @@ def test_optional_dependencies_missing(tmp_path, rng, monkeypatch):
     monkeypatch.setitem(sys.modules, "ezc3d", None)
     monkeypatch.setitem(sys.modules, "pygltflib", None)
     seq = make_seq(rng, n=10, per_frame=True)
-    with pytest.raises(ImportError, match="pip install ezc3d"):
+    with pytest.raises(ImportError, match=r"needs the 'files' extra: pip install 'cgp\[files\]'"):
         seq.save(tmp_path / "x.c3d")
-    with pytest.raises(ImportError, match="pip install pygltflib"):
+    with pytest.raises(ImportError, match=r"needs the 'files' extra: pip install 'cgp\[files\]'"):
         seq.save(tmp_path / "x.glb")
     assert files_in(tmp_path) == []
 

@@ -19,12 +19,8 @@ from ._io import atomic_path, format_error, fspath, require_file
 
 
 def _ezc3d():
-    try:
-        import ezc3d
-    except ImportError:
-        raise ImportError("reading and writing C3D files needs the 'ezc3d' package: "
-                          "pip install ezc3d (or pip install 'cgp[files]')") from None
-    return ezc3d
+    from .._extras import require
+    return require("ezc3d", "reading and writing .c3d")
 
 
 def _param(group: dict, name: str):

@@ -35,12 +35,8 @@ _ARRAY, _ELEMENTS = 34962, 34963
 
 
 def _pygltflib():
-    try:
-        import pygltflib
-    except ImportError:
-        raise ImportError("writing and reading .glb files needs the 'pygltflib' package: pip install pygltflib "
-                          "(or pip install 'cgp[files]')") from None
-    return pygltflib
+    from .._extras import require
+    return require("pygltflib", "writing and reading .glb")
 
 
 def pca_morph_encoding(vertices, max_targets: int | None = None, tol: float | None = None):
@@ -185,7 +181,9 @@ def _write_morph_glb(path, base, faces, targets, names, W, fps, rest_weights, na
                        samplers=[g.AnimationSampler(input=i_t, output=i_w, interpolation="LINEAR")],
                        channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0,
                                                                                                path="weights"))])
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="libcgp"), scene=0, scenes=[g.Scene(nodes=[0])],
+    # asset.extras.fps: the take's rate where an importer or add-on looks first (Blender keeps its scene at 24
+    # fps unless told; the sampler times alone are right but play at the scene's rate)
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="libcgp", extras={"fps": float(fps)}), scene=0, scenes=[g.Scene(nodes=[0])],
                    nodes=[g.Node(name=name, mesh=0)], meshes=[mesh], accessors=accessors, bufferViews=views,
                    buffers=[g.Buffer(byteLength=len(blob))], animations=[anim],
                    extras={"cgp": dict({"fps": fps, "frames": int(nF)}, **extras)})

@@ -21,17 +21,18 @@ def create_app(*args, **kwargs):
     return _create(*args, **kwargs)
 
 
-def sequence_factory(path=None, mesh=None, frames: int = 500, rig=None):
+def sequence_factory(path=None, mesh=None, frames: int = 500, rig=None, load_options=None):
     """A function returning the studio's sequence: the file at `path` (with `mesh` attached if given), or the
     built-in sample (`frames` frames) without a path; a weight track (Live Link Face CSV, weights .npz) is
-    read through `rig` (a cgp.Rig). Loaded when the first page opens."""
+    read through `rig` (a cgp.Rig). `load_options` go to load_sequence (e.g. missing="interpolate",
+    units="mm" for a .c3d / .csv take). Loaded when the first page opens."""
     def make():
         if path is None:
             from .. import sample
             seq = sample.sequence(0, frames)
         else:
             from ..formats import load_sequence
-            seq = load_sequence(path, **({"rig": rig} if rig is not None else {}))
+            seq = load_sequence(path, **dict(load_options or {}, **({"rig": rig} if rig is not None else {})))
         if mesh is not None:
             seq = attach_mesh(seq, mesh)
         return seq
@@ -39,7 +40,7 @@ def sequence_factory(path=None, mesh=None, frames: int = 500, rig=None):
 
 
 def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", folders=None, frames: int = 500,
-          log_level: str = "warning", ready=None, rig=None) -> None:
+          log_level: str = "warning", ready=None, rig=None, load_options=None) -> None:
     """Run the studio until interrupted. folders: where the page may read and write files (default: the
     sequence's folder, else the current folder). `ready(url)` is called once the server listens."""
     import uvicorn
@@ -47,7 +48,7 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
     if folders is None:
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
     name = os.path.basename(path) if path else "built-in sample"
-    app = create_app(sequence_factory(path, mesh, frames, rig), folders, name, hosts=(host, "127.0.0.1", "localhost"))
+    app = create_app(sequence_factory(path, mesh, frames, rig, load_options), folders, name, hosts=(host, "127.0.0.1", "localhost"))
     # no permessage-deflate: the replies are float arrays, which barely compress, and deflating a 118 KB mesh
     # took 6 ms of the server path's round trip (bench_studio)
     # timeout_graceful_shutdown: on SIGTERM / Ctrl-C, pages still busy are cut off after 0.5 s (their workers
