@@ -404,14 +404,20 @@ def cmd_convert(args):
 def _animated(seq, out, frames_mesh=False):
     """The sequence to write to `out`: with one mesh per frame, deformed from its rest mesh by the markers
     (EditSession.mesh_of), when the output is an animation (.glb, an .obj pattern) or --frames-mesh asks for
-    it; else as it is."""
+    it; a per-frame-mesh take to .npz with its rest mesh only unless --frames-mesh; else as it is."""
     ext = Path(out).suffix.lower()
     pattern = ext == ".obj" and ("{" in str(out) or "%" in str(out))
     if ext in (".glb", ".obj") and not seq.has_mesh:
         raise UserError(f"{out}: the take has no mesh to write as '{ext}'; give one with --mesh face.obj")
+    import copy
+    if ext == ".npz" and seq.is_mesh_sequence and not frames_mesh:  # compact, as every .npz result
+        print(f"cgp: note: {out} gets the rest mesh (frame {seq.neutral}) and the markers; --frames-mesh keeps "
+              "the take's per-frame meshes", file=sys.stderr)
+        out_seq = copy.copy(seq)
+        out_seq.mesh_vertices = seq.rest_vertices
+        return out_seq
     if not (ext == ".glb" or pattern or frames_mesh) or not seq.has_mesh or seq.is_mesh_sequence:
         return seq
-    import copy
     out_seq = copy.copy(seq)
     out_seq.mesh_vertices = _frames_mesh(seq)
     return out_seq
@@ -543,7 +549,8 @@ def _take_options(p, mesh: bool = True):
 def _frames_mesh_option(p):
     p.add_argument("--frames-mesh", action="store_true",
                    help="write one mesh per frame into a .npz output (default: the rest mesh and the markers, "
-                        "from which every frame's mesh follows; a few MB instead of ~100 MB), e.g. "
+                        "from which every frame's mesh follows; a few MB instead of ~100 MB; a per-frame-mesh "
+                        "take keeps its own per-frame detail only with this flag), e.g. "
                         "-o edited.npz --frames-mesh")
 
 

@@ -202,3 +202,48 @@ def test_every_glb_records_its_frame_rate_in_asset_extras(files, tmp_path):
     W[:, 0] = np.linspace(0, 1, 10)
     cgp.formats.save_rig_glb(tmp_path / "rig.glb", rig, W, 60.0)
     assert glb_json(tmp_path / "rig.glb")["asset"]["extras"]["fps"] == 60.0
+
+
+def test_transfer_onto_a_gappy_c3d_take_with_a_mesh(files, capsys):
+    d, seq, m = files
+    edits = d / "t_edits.json"
+    edits.write_text(json.dumps({"follow": "region", "drags": {"12": {"brow_inner_L": [0, 3, 0]},
+                                                               "44": {"brow_inner_L": [0, 3, 0]}}}))
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(edits), "-o", str(d / "t_e.npz"),
+                 "--style", str(d / "up.cgp")]) == 0
+    out = d / "gap_up.npz"
+    argv = ["transfer", str(d / "up.cgp"), str(d / "gap.c3d"), "--layout", str(d / "layout.json"), "-o", str(out)]
+    (d / "layout.json").write_text(seq.layout.to_json())
+    assert main(argv) == 1 and "--missing interpolate" in capsys.readouterr().err
+    assert main(argv + ["--missing", "interpolate", "--mesh", str(d / "face.obj")]) == 0
+    got = cgp.load_sequence(out)
+    assert got.has_mesh and not got.is_mesh_sequence  # compact: the rest mesh from face.obj
+    np.testing.assert_allclose(got.rest_vertices, seq.rest_vertices)
+    # the same as the library on the same interpolated take
+    take = cgp.load_sequence(d / "gap.c3d", missing="interpolate", layout=seq.layout)
+    from cgp.studio import attach_mesh
+    ref = cgp.StyleModel.load(d / "up.cgp").apply(attach_mesh(take, d / "face.obj"), [])
+    np.testing.assert_allclose(got.markers, ref.markers, atol=1e-9)
+
+
+def test_studio_reads_its_take_with_the_options(files):
+    d, seq, m = files
+    from cgp.studio import sequence_factory
+    with pytest.raises(ValueError, match="missing"):
+        sequence_factory(str(d / "gap.c3d"))()
+    s = sequence_factory(str(d / "gap.c3d"), mesh=str(d / "face.obj"), load_options={"missing": "interpolate"})()
+    assert s.has_mesh and np.isfinite(s.markers).all() and s.n_frames == seq.n_frames
+
+
+def test_convert_of_a_mesh_sequence_to_npz_is_compact_unless_asked(files, tmp_path, capsys):
+    d, seq, _ = files
+    frames = cgp.EditSession(seq).mesh_of(seq.markers)
+    cgp.Sequence(seq.markers, seq.layout, seq.fps, mesh=(frames, seq.faces), marker_vertices=seq.marker_vertices,
+                 units=seq.units).save(tmp_path / "frames.npz")
+    assert main(["convert", str(tmp_path / "frames.npz"), str(tmp_path / "c.npz")]) == 0
+    assert "--frames-mesh" in capsys.readouterr().err
+    c = cgp.load_sequence(tmp_path / "c.npz")
+    assert not c.is_mesh_sequence
+    np.testing.assert_array_equal(c.rest_vertices, frames[seq.neutral])
+    assert main(["convert", str(tmp_path / "frames.npz"), str(tmp_path / "f.npz"), "--frames-mesh"]) == 0
+    np.testing.assert_array_equal(cgp.load_sequence(tmp_path / "f.npz").mesh_vertices, frames)

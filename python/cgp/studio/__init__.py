@@ -17,6 +17,8 @@ __all__ = ["serve", "create_app", "StudioSession", "Folders", "attach_mesh", "se
 
 
 def create_app(*args, **kwargs):
+    from .._extras import require
+    require("starlette", "cgp.studio")
     from .app import create_app as _create
     return _create(*args, **kwargs)
 
@@ -43,7 +45,10 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
           log_level: str = "warning", ready=None, rig=None, load_options=None) -> None:
     """Run the studio until interrupted. folders: where the page may read and write files (default: the
     sequence's folder, else the current folder). `ready(url)` is called once the server listens."""
-    import uvicorn
+    from .._extras import require
+    for module in ("starlette", "websockets"):
+        require(module, "cgp studio")
+    uvicorn = require("uvicorn", "cgp studio")
     one_blas_thread()  # see cgp._threads
     if folders is None:
         folders = [os.path.dirname(os.path.abspath(path)) if path else os.getcwd()]
