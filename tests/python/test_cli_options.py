@@ -247,3 +247,32 @@ def test_convert_of_a_mesh_sequence_to_npz_is_compact_unless_asked(files, tmp_pa
     np.testing.assert_array_equal(c.rest_vertices, frames[seq.neutral])
     assert main(["convert", str(tmp_path / "frames.npz"), str(tmp_path / "f.npz"), "--frames-mesh"]) == 0
     np.testing.assert_array_equal(cgp.load_sequence(tmp_path / "f.npz").mesh_vertices, frames)
+
+
+def test_render_a_c3d_take_through_mesh(files, tmp_path):
+    """`cgp render take.c3d --mesh face.obj`: the frames are those of the library's renderer on the take with
+    that mesh attached (the same pixels)."""
+    pytest.importorskip("moderngl")
+    pytest.importorskip("PIL")
+    from PIL import Image
+    d, seq, _ = files
+    short = cgp.Sequence(seq.markers[:4], seq.layout, seq.fps, units=seq.units)
+    short.save(tmp_path / "short.c3d")
+    try:
+        code = main(["render", str(tmp_path / "short.c3d"), "--mesh", str(d / "face.obj"), "-q",
+                     "-o", str(tmp_path / "cli_{:02d}.png")])
+    except cgp.Error as e:  # no headless GL here
+        pytest.skip(str(e))
+    assert code == 0
+    from cgp import render
+    from cgp.studio import attach_mesh
+    take = attach_mesh(cgp.load_sequence(tmp_path / "short.c3d", layout=seq.layout), d / "face.obj")
+    regions = np.array([take.layout.region_names.index(r) if r in take.layout.region_names else -1
+                        for r in take.layout.regions])
+    render.render_frames(cgp.EditSession(take).mesh_of(take.markers), take.faces, take.markers, regions=regions,
+                         fps=take.fps, out=str(tmp_path / "lib_{:02d}.png"), labels=("",))
+    for i in range(4):
+        a = np.asarray(Image.open(tmp_path / f"cli_{i:02d}.png"))
+        b = np.asarray(Image.open(tmp_path / f"lib_{i:02d}.png"))
+        assert a.shape == b.shape and a.std() > 1  # a picture, not a blank frame
+        assert np.abs(a.astype(int) - b.astype(int)).max() <= 1
