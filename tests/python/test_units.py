@@ -225,3 +225,23 @@ def test_bad_scales_and_units_are_refused(sample):
         sample.to_units("px")
     with pytest.raises(InvalidArgumentError, match="not a length unit"):
         cgp.units.unit_factor("mm", "")
+
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "data"
+
+
+def test_a_style_from_before_unit_free_constants_loads_and_behaves_as_it_did():
+    """tests/data/style_before_units.cgp was written by libcgp 0.1.0 at commit 5541772 (absolute constants,
+    GPRC section version 1), with that commit's own package:
+        seq = cgp.sample.sequence(seed=0, frames=60); e = cgp.EditSession(seq)
+        for f in (5, 30, 55): m = seq.markers[f].copy(); m[:6, 1] += 2.0; m[20:24, 0] += 0.7; e.edit(f, m)
+        st = e.learn(ard=False); st.save(...)
+        other = cgp.sample.sequence(seed=3, frames=20); r = st.apply(other)   # saved with its input
+    It loads (no unit recorded, so no conversion) and applies bit-identically to what that version gave."""
+    style = cgp.StyleModel.load(DATA / "style_before_units.cgp")
+    ref = np.load(DATA / "style_before_units_apply.npz")
+    assert style.units is None
+    seq = cgp.Sequence(ref["input"], style.layout, style.fps, units="m")  # a declared unit changes nothing here
+    out = style.apply(seq, mesh=False)
+    np.testing.assert_array_equal(out.markers, ref["markers"])
+    np.testing.assert_array_equal(out.confidence, ref["confidence"])
