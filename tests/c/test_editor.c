@@ -469,6 +469,78 @@ TEST(sequence_progress_and_cancel) {
     cgp_editor_destroy(ed);
 }
 
+/* Unit-free: the same face, edits, mesh and constraints in another unit (x s) give markers and vertices x s and
+ * the same confidence and guard, through the whole C path (region model fit, GP fit, style, editor). */
+static void scaled_run(double sc, double *m_out, double *v_out, double *conf, double *guard_out) {
+    static double mk[F * M * 3], before[NE * M * 3], after[NE * M * 3], V[NV * 3];
+    for (int i = 0; i < F * M * 3; ++i) mk[i] = markers[i] * sc;
+    for (int i = 0; i < NV * 3; ++i) V[i] = Vrest[i] * sc;
+    cgp_error e;
+    cgp_region_model *rm = NULL;
+    cgp_gp *g = NULL;
+    cgp_style *st = NULL;
+    cgp_editor *ed = NULL;
+    size_t dd = 0;
+    CHECK_STATUS(cgp_region_model_fit(mk, F, M, regions, 3, NULL, &rm, &e), CGP_OK, e);
+    cgp_region_model_shape(rm, NULL, NULL, &dd, &e);
+    double S[NE * 64], T[NE * 64];
+    for (int k = 0; k < NE; ++k)
+        for (int j = 0; j < M * 3; ++j) {
+            before[k * M * 3 + j] = mk[(k * 10) * M * 3 + j];
+            after[k * M * 3 + j] = before[k * M * 3 + j] + 0.2 * sc * sin(0.5 * j + k);
+        }
+    cgp_region_model_encode(rm, before, NE, M, S, 1, &e);
+    cgp_region_model_encode(rm, after, NE, M, T, 1, &e);
+    double L = 0;
+    CHECK_STATUS(cgp_region_model_length_scale(rm, &L, &e), CGP_OK, e);
+    cgp_gp_opts go = cgp_gp_opts_default();
+    go.length_scale = L;
+    CHECK_STATUS(cgp_gp_create(&go, &g, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(g, NE, dd, S, dd, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_style_create(rm, g, M, mk, "{}", 30.0, NULL, &st, &e), CGP_OK, e);
+    cgp_editor_opts eo = cgp_editor_opts_default();
+    eo.deformer_precision = CGP_DEFORMER_FLOAT64; /* the default float32 basis rounds at ~1e-7 */
+    CHECK_STATUS(cgp_editor_create(st, NV, V, n_faces, faces, mverts, NULL, &eo, &ed, &e), CGP_OK, e);
+    cgp_constraints *c = NULL;
+    cgp_constraints_create(NULL, &c, &e);
+    double target[3] = {mk[3 * 5] + 0.5 * sc, mk[3 * 5 + 1], mk[3 * 5 + 2]};
+    cgp_constraint_params pp = cgp_constraint_params_default();
+    pp.frame_begin = 3;
+    pp.frame_end = 9;
+    cgp_constraints_add_marker_position(c, 5, target, &pp, &e);
+    cgp_constraints_add_marker_distance(c, 0, 4, 1.05, CGP_DISTANCE_RELATIVE, NULL, &e);
+    CHECK_STATUS(cgp_editor_set_constraints(ed, c, &e), CGP_OK, e);
+    static cgp_editor_report reps[F];
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, F, mk, m_out, v_out, conf, reps, 2, &e), CGP_OK, e);
+    for (int f = 0; f < F; ++f) guard_out[f] = reps[f].guard_factor;
+    cgp_constraints_destroy(c);
+    cgp_editor_destroy(ed);
+    cgp_style_destroy(st);
+    cgp_gp_destroy(g);
+    cgp_region_model_destroy(rm);
+}
+
+TEST(editor_is_scale_equivariant) {
+    static double m0[F * M * 3], v0[F * NV * 3], m1[F * M * 3], v1[F * NV * 3];
+    double c0[F], c1[F], g0[F], g1[F];
+    scaled_run(1.0, m0, v0, c0, g0);
+    const double scales[] = {1e-3, 1e-2, 1.0 / 25.4, 1e3};
+    for (int k = 0; k < 4; ++k) {
+        const double sc = scales[k];
+        scaled_run(sc, m1, v1, c1, g1);
+        double wm = 0, wv = 0, wc = 0, mag = 0;
+        for (int i = 0; i < F * M * 3; ++i) {
+            wm = fmax(wm, fabs(m1[i] / sc - m0[i]));
+            mag = fmax(mag, fabs(m0[i]));
+        }
+        for (int i = 0; i < F * NV * 3; ++i) wv = fmax(wv, fabs(v1[i] / sc - v0[i]));
+        for (int f = 0; f < F; ++f) wc = fmax(wc, fmax(fabs(c1[f] - c0[f]), fabs(g1[f] - g0[f])));
+        CHECK(wm <= 1e-8 * mag);
+        CHECK(wv <= 1e-8 * mag);
+        CHECK(wc <= 1e-9);
+    }
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -476,6 +548,7 @@ int main(void) {
     RUN(retarget_similar_face);
     RUN(sequence_threads_mesh_no_alloc);
     RUN(sequence_progress_and_cancel);
+    RUN(editor_is_scale_equivariant);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
     RUN(weights_path);
