@@ -132,6 +132,14 @@ void bind_gp(py::module_ &m) {
                  check(cgp_gp_mean_edit(g.get(), out.mutable_data(), (size_t)out.shape(0), &err), err);
                  return out;
              })
+        .def("loo_residuals",
+             [](const GP &g) {
+                 g.require_fitted();
+                 darray out({(py::ssize_t)cgp_gp_n(g.get()), (py::ssize_t)cgp_gp_d_out(g.get())});
+                 cgp_error err;
+                 check(cgp_gp_loo_residuals(g.get(), out.mutable_data(), (size_t)out.size(), &err), err);
+                 return out;
+             })
         .def("nlml",
              [](const GP &g, const py::object &theta_, bool want_grad) -> py::object {
                  g.require_fitted();

@@ -166,6 +166,33 @@ cgp_status cgp_gp_edit_moments(const cgp_gp *gp, double *out, size_t len, double
     return CGP_OK;
 }
 
+/* Rasmussen & Williams (2006) Eq. 5.12: the residual of training pair i predicted from the others is
+ * [Ky^-1 Y]_i / [Ky^-1]_ii. [Ky^-1]_ii = |L^-1 e_i|^2, by one forward substitution per i (O(n^3) in all, n is the
+ * number of edited frames); Lt holds L below its diagonal and 1 / L(i, i) on it. */
+cgp_status cgp_gp_loo_residuals(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
+    const size_t n = gp->n, dout = gp->d_out;
+    if (len != n * dout) return cgp_fail(err, CGP_ERR_INVALID_ARG, "out: length %zu, expected n x d_out = %zu", len, n * dout);
+    double *z = cgp_alloc_array(&gp->alloc, n, sizeof *z);
+    if (!z) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_loo_residuals: out of memory (n = %zu)", n);
+    for (size_t i = 0; i < n; ++i) {
+        double kii = 0.0;
+        for (size_t j = i; j < n; ++j) { /* z = L^-1 e_i: zero above i */
+            const double *lj = gp->Lt + j * n;
+            double t = j == i ? 1.0 : 0.0;
+            for (size_t k = i; k < j; ++k) t -= lj[k] * z[k];
+            z[j] = t * lj[j];
+            kii += z[j] * z[j];
+        }
+        for (size_t c = 0; c < dout; ++c) out[i * dout + c] = gp->alpha[i * dout + c] / kii;
+    }
+    cgp_free(&gp->alloc, z);
+    cgp_ok(err);
+    return CGP_OK;
+}
+
 cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
     CGP_CHECK_NOT_NULL(err, theta_out, "theta_out");

@@ -154,6 +154,12 @@ class GaussianProcess:
         """The training inputs S (N, D) (a copy)."""
         return self._fitted().train_inputs
 
+    def loo_residuals(self) -> np.ndarray:
+        """Leave-one-out residuals (N, D') of the training targets at the fitted theta and noise, in closed form
+        (Rasmussen & Williams 2006, Eq. 5.12; cgp_gp_loo_residuals): row i is the regressed target of pair i
+        minus its prediction from the other N - 1."""
+        return self._fitted().loo_residuals()
+
     def mean_edit(self) -> np.ndarray:
         """The mean edit of the training pairs, mean_i (T_i - S_i) (D,) (cgp_gp_mean_edit; needs D' == D)."""
         return self._fitted().mean_edit()

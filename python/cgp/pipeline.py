@@ -310,7 +310,7 @@ class EditSession:
         fits = []
         for a in choices:
             gp = GaussianProcess(noise=noise, mean=mean, ard=a, **gp_options).fit(S, T, max_iter=max_iter)
-            fits.append((loo_error(gp, S, T) if len(choices) > 1 else 0.0, a, gp))
+            fits.append((loo_error(gp) if len(choices) > 1 else 0.0, a, gp))
         # ARD only when it predicts the held-out edits measurably better: on a tie (e.g. both at the constant
         # edit) the isotropic kernel of Eq. 2 is kept, so rounding cannot flip the choice between units
         loo, chosen_ard, gp = fits[0]
@@ -385,20 +385,11 @@ class EditSession:
         return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
 
 
-def loo_error(gp, S: np.ndarray, T: np.ndarray) -> float:
-    """Leave-one-out RMS prediction error of a fitted GP's training targets, in closed form (Rasmussen &
-    Williams 2006, Eq. 5.12): the residual of training pair i predicted from the others is
-    [Ky^-1 Y]_i / [Ky^-1]_ii, with Y the regressed targets (T - S for the identity mean)."""
-    S = np.asarray(S, dtype=np.float64)
-    Y = np.asarray(T, dtype=np.float64) - (S if gp.mean == "identity" else 0.0)
-    if len(S) < 2:
-        return 0.0
-    Z = S / np.asarray(gp.lengthscale, dtype=np.float64)
-    sq = (Z * Z).sum(1)
-    K = gp.magnitude * np.exp(-0.5 * np.maximum(sq[:, None] + sq[None, :] - 2.0 * Z @ Z.T, 0.0))
-    Ki = np.linalg.inv(K + (gp.noise + gp.jitter) * np.eye(len(S)))
-    r = (Ki @ Y) / np.diag(Ki)[:, None]
-    return float(np.sqrt((r * r).sum(1).mean()))
+def loo_error(gp) -> float:
+    """Leave-one-out RMS prediction error of a fitted GP's training targets (the rows' RMS norm of
+    GaussianProcess.loo_residuals, computed in C): what `EditSession.learn` compares to choose the kernel."""
+    r = gp.loo_residuals()
+    return float(np.sqrt((r * r).sum(1).mean())) if len(r) > 1 else 0.0
 
 
 def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitude: float = 1.0,

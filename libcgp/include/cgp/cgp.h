@@ -228,6 +228,13 @@ CGP_API const double *cgp_gp_train_inputs(const cgp_gp *gp);
  * BAD_STATE (unfitted). */
 CGP_API cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
 
+/* Leave-one-out residuals of the training targets in closed form (Rasmussen & Williams 2006, Eq. 5.12): row i
+ * (d_out values) is Y_i minus the prediction of pair i from the other n - 1 at the fitted theta and noise,
+ * [Ky^-1 Y]_i / [Ky^-1]_ii, with Y = T - m(S). out: n x d_out, len = n * d_out. EditSession uses their RMS to
+ * choose the isotropic or the ARD kernel. O(n^3), one O(n) allocation. Errors: INVALID_ARG, BAD_STATE,
+ * OUT_OF_MEMORY. Const, thread-safe. */
+CGP_API cgp_status cgp_gp_loo_residuals(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
+
 /* Copies the fitted theta (cgp_gp_n_theta(gp, d_in) values, natural scale) into theta_out[0..len).
  * Errors: INVALID_ARG (NULL, len != n_theta), BAD_STATE (unfitted). */
 CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err);
