@@ -9,6 +9,14 @@
 #include <stdio.h>
 #include <string.h>
 
+/* CGP_RIG_NO_SIMD: build only the portable kernels (they give the same results bit for bit). */
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && !defined(CGP_RIG_NO_SIMD)
+#  define CGP_RIG_X86 1
+#  include <immintrin.h>
+#else
+#  define CGP_RIG_X86 0
+#endif
+
 enum { FREE = 0, AT_LOWER = -1, AT_UPPER = 1 };
 
 struct cgp_rig {
@@ -26,6 +34,7 @@ struct cgp_rig {
     size_t n_dep;
     size_t *dep;
     int threads;
+    int avx2;        /* the CPU runs the AVX2 kernels (runtime check; same results as the portable ones) */
 };
 
 struct cgp_rig_scratch {
@@ -213,6 +222,10 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
      * regularised normal matrix is positive definite (every null vector of G has a dependent component) */
     for (size_t i = 0; i < r->n_dep; ++i) r->G[r->dep[i] * K + r->dep[i]] += r->rho * r->scale;
     full_factor(r);
+#if CGP_RIG_X86
+    __builtin_cpu_init();
+    r->avx2 = __builtin_cpu_supports("avx2");
+#endif
     *out = r;
     cgp_ok(err);
     return CGP_OK;
@@ -320,6 +333,84 @@ static inline double dot(const double *x, const double *y, size_t n) {
     return (a0 + a1) + (a2 + a3);
 }
 
+/* The two products with the shapes' deltas D (K x 3M) that every frame makes: c = D b (the right-hand side)
+ * and |b - D^T w|^2 (the residual in the report). The AVX2 kernels do the portable ones' arithmetic in the
+ * same order (a 4-lane accumulator is dot()'s four partial sums; multiply then add, no FMA), so the weights
+ * do not depend on the CPU; they win by running four rows of D at once (dot() is bound by its add latency)
+ * and by keeping a block of the residual in registers. */
+#if CGP_RIG_X86
+__attribute__((target("avx2"))) static double dot_finish_avx2(__m256d acc, const double *x, const double *y,
+                                                              size_t i, size_t n) {
+    double a[4];
+    _mm256_storeu_pd(a, acc);
+    for (; i < n; ++i) a[0] += x[i] * y[i];
+    return (a[0] + a[1]) + (a[2] + a[3]);
+}
+
+__attribute__((target("avx2"))) static void products_avx2(const double *D, size_t K, size_t n, const double *b,
+                                                          double *c) {
+    size_t k = 0;
+    for (; k + 4 <= K; k += 4) {
+        const double *x0 = D + k * n, *x1 = x0 + n, *x2 = x1 + n, *x3 = x2 + n;
+        __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0;
+        size_t i = 0;
+        for (; i + 4 <= n; i += 4) {
+            __m256d y = _mm256_loadu_pd(b + i);
+            a0 = _mm256_add_pd(a0, _mm256_mul_pd(_mm256_loadu_pd(x0 + i), y));
+            a1 = _mm256_add_pd(a1, _mm256_mul_pd(_mm256_loadu_pd(x1 + i), y));
+            a2 = _mm256_add_pd(a2, _mm256_mul_pd(_mm256_loadu_pd(x2 + i), y));
+            a3 = _mm256_add_pd(a3, _mm256_mul_pd(_mm256_loadu_pd(x3 + i), y));
+        }
+        c[k] = dot_finish_avx2(a0, x0, b, i, n);
+        c[k + 1] = dot_finish_avx2(a1, x1, b, i, n);
+        c[k + 2] = dot_finish_avx2(a2, x2, b, i, n);
+        c[k + 3] = dot_finish_avx2(a3, x3, b, i, n);
+    }
+    for (; k < K; ++k) c[k] = dot(D + k * n, b, n);
+}
+
+/* |b - sum_q w_q D_idx[q]|^2 with the products subtracted in the order of idx (see residual_ss) */
+__attribute__((target("avx2"))) static double residual_avx2(const double *D, size_t n, const double *b,
+                                                            const size_t *idx, const double *w, size_t nz) {
+    double ss = 0, acc[8];
+    size_t p0 = 0;
+    for (; p0 + 8 <= n; p0 += 8) {
+        __m256d r0 = _mm256_loadu_pd(b + p0), r1 = _mm256_loadu_pd(b + p0 + 4);
+        for (size_t q = 0; q < nz; ++q) {
+            __m256d wk = _mm256_set1_pd(w[idx[q]]);
+            const double *d = D + idx[q] * n + p0;
+            r0 = _mm256_sub_pd(r0, _mm256_mul_pd(wk, _mm256_loadu_pd(d)));
+            r1 = _mm256_sub_pd(r1, _mm256_mul_pd(wk, _mm256_loadu_pd(d + 4)));
+        }
+        _mm256_storeu_pd(acc, r0);
+        _mm256_storeu_pd(acc + 4, r1);
+        for (size_t i = 0; i < 8; ++i) ss += acc[i] * acc[i];
+    }
+    for (; p0 < n; ++p0) {
+        double v = b[p0];
+        for (size_t q = 0; q < nz; ++q) v -= w[idx[q]] * D[idx[q] * n + p0];
+        ss += v * v;
+    }
+    return ss;
+}
+#endif
+
+static void rig_products(const cgp_rig *r, const double *b, double *c) {
+    size_t n3 = 3 * r->M;
+#if CGP_RIG_X86
+    if (r->avx2) {
+        products_avx2(r->D, r->K, n3, b, c);
+        return;
+    }
+#endif
+    for (size_t k = 0; k < r->K; ++k) c[k] = dot(r->D + k * n3, b, n3);
+}
+
+/* y += a x */
+static inline void axpy(double *restrict y, double a, const double *restrict x, size_t n) {
+    for (size_t i = 0; i < n; ++i) y[i] += a * x[i];
+}
+
 /* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
  * (O(nf^2) per change instead of a new O(nf^3) factorisation per round), and kept from one frame to the next
  * in the scratch: a warm start from the previous frame's weights starts from that frame's free set, so a
@@ -416,6 +507,36 @@ static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
     return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is singular");
 }
 
+/* |b - D^T w|^2, the residual computed directly (no cancellation), in blocks of RES_BLOCK coordinates held in
+ * registers while the shapes with a non-zero weight are subtracted in shape order (the same arithmetic per
+ * coordinate as one pass over b per shape, without its load-store chain through memory). */
+enum { RES_BLOCK = 8 };
+static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
+    size_t K = r->K, n3 = 3 * r->M, nz = 0, p0 = 0;
+    for (size_t k = 0; k < K; ++k)
+        if (s->w[k] != 0.0) s->bidx[nz++] = k;
+#if CGP_RIG_X86
+    if (r->avx2) return residual_avx2(r->D, n3, s->b, s->bidx, s->w, nz);
+#endif
+    double ss = 0;
+    for (; p0 + RES_BLOCK <= n3; p0 += RES_BLOCK) {
+        double acc[RES_BLOCK];
+        for (size_t i = 0; i < RES_BLOCK; ++i) acc[i] = s->b[p0 + i];
+        for (size_t q = 0; q < nz; ++q) {
+            double wk = s->w[s->bidx[q]];
+            const double *d = r->D + s->bidx[q] * n3 + p0;
+            for (size_t i = 0; i < RES_BLOCK; ++i) acc[i] -= wk * d[i];
+        }
+        for (size_t i = 0; i < RES_BLOCK; ++i) ss += acc[i] * acc[i];
+    }
+    for (; p0 < n3; ++p0) { /* the last n3 mod RES_BLOCK coordinates */
+        double v = s->b[p0];
+        for (size_t q = 0; q < nz; ++q) v -= s->w[s->bidx[q]] * r->D[s->bidx[q] * n3 + p0];
+        ss += v * v;
+    }
+    return ss;
+}
+
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
                               const double *target, const cgp_rig_solve_opts *o, double *w_out,
                               cgp_rig_report *rep, cgp_error *err) {
@@ -427,8 +548,9 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
     for (size_t p = 0; p < n3; ++p) s->b[p] = markers[p] - r->neutral[p];
     /* c = D (m - n) + mu t - lambda s 1: the objective is 1/2 w^T H w - c^T w with H = G + mu I */
     double cmax = 0;
+    rig_products(r, s->b, s->c);
     for (size_t k = 0; k < K; ++k) {
-        double v = dot(r->D + k * n3, s->b, n3);
+        double v = s->c[k];
         if (target) v += mu * target[k];
         v -= l1;
         s->c[k] = v;
@@ -486,12 +608,11 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
          * bound shapes held at a non-zero value contribute). */
         for (size_t j = 0; j < K; ++j)
             if (s->state[j] != FREE && s->w[j] != 0.0) s->bidx[nbz++] = j;
-        for (size_t a = 0; a < nf; ++a) {
-            const double *Gk = G + s->fidx[a] * K;
-            double v = s->c[s->fidx[a]];
-            for (size_t q = 0; q < nbz; ++q) v -= Gk[s->bidx[q]] * s->w[s->bidx[q]];
-            s->z[a] = v;
-        }
+        /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B:
+         * each entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
+        memcpy(s->t, s->c, K * sizeof(double));
+        for (size_t q = 0; q < nbz; ++q) axpy(s->t, -s->w[s->bidx[q]], G + s->bidx[q] * K, K);
+        for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
         factor_solve(s, K, s->z);
         for (size_t a = 0; a < nf; ++a)
             if (!isfinite(s->z[a])) return singular(s, err);
@@ -563,11 +684,13 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         for (size_t k = 0; k < K; ++k)
             if (s->w[k] != 0.0) s->bidx[nz++] = k;
         double worst_v = 0;
+        /* g = (diag w - c) + G w over the non-zero weights, for every shape at once (axpys, as in step 1) */
+        for (size_t k = 0; k < K; ++k) s->t[k] = diag * s->w[k] - s->c[k];
+        for (size_t q = 0; q < nz; ++q) axpy(s->t, s->w[s->bidx[q]], G + s->bidx[q] * K, K);
         for (size_t k = 0; k < K; ++k) {
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
             const double *Gk = G + k * K;
-            double g = diag * s->w[k] - s->c[k];
-            for (size_t q = 0; q < nz; ++q) g += Gk[s->bidx[q]] * s->w[s->bidx[q]];
+            double g = s->t[k];
             double viol = s->state[k] == AT_LOWER ? -g : g;
             if (viol <= tol) continue;
             s->viol[k] = 1;
@@ -608,15 +731,7 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             else if (s->state[k] == AT_LOWER) ++rep->n_lower;
             else ++rep->n_upper;
         }
-        for (size_t k = 0; k < K; ++k) { /* b <- b - D w: the residual, computed directly (no cancellation) */
-            double wk = s->w[k];
-            if (wk == 0.0) continue;
-            const double *d = r->D + k * n3;
-            for (size_t p = 0; p < n3; ++p) s->b[p] -= wk * d[p];
-        }
-        double ss = 0;
-        for (size_t p = 0; p < n3; ++p) ss += s->b[p] * s->b[p];
-        rep->residual = sqrt(ss / (double)r->M);
+        rep->residual = sqrt(residual_ss(r, s) / (double)r->M);
     }
     return CGP_OK;
 }
