@@ -333,6 +333,11 @@ static inline double dot(const double *x, const double *y, size_t n) {
     return (a0 + a1) + (a2 + a3);
 }
 
+/* y += a x */
+static inline void axpy(double *restrict y, double a, const double *restrict x, size_t n) {
+    for (size_t i = 0; i < n; ++i) y[i] += a * x[i];
+}
+
 /* The two products with the shapes' deltas D (K x 3M) that every frame makes: c = D b (the right-hand side)
  * and |b - D^T w|^2 (the residual in the report). The AVX2 kernels do the portable ones' arithmetic in the
  * same order (a 4-lane accumulator is dot()'s four partial sums; multiply then add, no FMA), so the weights
@@ -369,22 +374,22 @@ __attribute__((target("avx2"))) static void products_avx2(const double *D, size_
     for (; k < K; ++k) c[k] = dot(D + k * n, b, n);
 }
 
-/* |b - sum_q w_q D_idx[q]|^2 with the products subtracted in the order of idx (see residual_ss) */
+/* |b - sum_q w_q D_idx[q]|^2 with the products subtracted in the order of idx (see residual_ss): 32
+ * coordinates at a time, eight independent subtraction chains */
 __attribute__((target("avx2"))) static double residual_avx2(const double *D, size_t n, const double *b,
                                                             const size_t *idx, const double *w, size_t nz) {
-    double ss = 0, acc[8];
+    double ss = 0, acc[32];
     size_t p0 = 0;
-    for (; p0 + 8 <= n; p0 += 8) {
-        __m256d r0 = _mm256_loadu_pd(b + p0), r1 = _mm256_loadu_pd(b + p0 + 4);
+    for (; p0 + 32 <= n; p0 += 32) {
+        __m256d r[8];
+        for (int j = 0; j < 8; ++j) r[j] = _mm256_loadu_pd(b + p0 + 4 * j);
         for (size_t q = 0; q < nz; ++q) {
             __m256d wk = _mm256_set1_pd(w[idx[q]]);
             const double *d = D + idx[q] * n + p0;
-            r0 = _mm256_sub_pd(r0, _mm256_mul_pd(wk, _mm256_loadu_pd(d)));
-            r1 = _mm256_sub_pd(r1, _mm256_mul_pd(wk, _mm256_loadu_pd(d + 4)));
+            for (int j = 0; j < 8; ++j) r[j] = _mm256_sub_pd(r[j], _mm256_mul_pd(wk, _mm256_loadu_pd(d + 4 * j)));
         }
-        _mm256_storeu_pd(acc, r0);
-        _mm256_storeu_pd(acc + 4, r1);
-        for (size_t i = 0; i < 8; ++i) ss += acc[i] * acc[i];
+        for (int j = 0; j < 8; ++j) _mm256_storeu_pd(acc + 4 * j, r[j]);
+        for (size_t i = 0; i < 32; ++i) ss += acc[i] * acc[i];
     }
     for (; p0 < n; ++p0) {
         double v = b[p0];
@@ -393,7 +398,41 @@ __attribute__((target("avx2"))) static double residual_avx2(const double *D, siz
     }
     return ss;
 }
+
+/* y += sum_q a_q G_idx[q] over rows of G (length K), the terms added in the order of q: see gram_rows */
+__attribute__((target("avx2"))) static void gram_rows_avx2(double *y, const double *G, size_t K, const size_t *idx,
+                                                           const double *a, size_t nz) {
+    size_t k0 = 0;
+    for (; k0 + 16 <= K; k0 += 16) {
+        __m256d r[4];
+        for (int j = 0; j < 4; ++j) r[j] = _mm256_loadu_pd(y + k0 + 4 * j);
+        for (size_t q = 0; q < nz; ++q) {
+            __m256d aq = _mm256_set1_pd(a[q]);
+            const double *g = G + idx[q] * K + k0;
+            for (int j = 0; j < 4; ++j) r[j] = _mm256_add_pd(r[j], _mm256_mul_pd(aq, _mm256_loadu_pd(g + 4 * j)));
+        }
+        for (int j = 0; j < 4; ++j) _mm256_storeu_pd(y + k0 + 4 * j, r[j]);
+    }
+    for (; k0 < K; ++k0) {
+        double v = y[k0];
+        for (size_t q = 0; q < nz; ++q) v += a[q] * G[idx[q] * K + k0];
+        y[k0] = v;
+    }
+}
 #endif
+
+/* y += sum_q a_q G_idx[q] (G symmetric: the columns of the shapes in idx), the terms added in the order of q, so
+ * each entry equals a gathered row-times-vector sum; one pass over y per block of entries, not per term. */
+static void gram_rows(const cgp_rig *r, double *y, const size_t *idx, const double *a, size_t nz) {
+    size_t K = r->K;
+#if CGP_RIG_X86
+    if (r->avx2) {
+        gram_rows_avx2(y, r->G, K, idx, a, nz);
+        return;
+    }
+#endif
+    for (size_t q = 0; q < nz; ++q) axpy(y, a[q], r->G + idx[q] * K, K);
+}
 
 static void rig_products(const cgp_rig *r, const double *b, double *c) {
     size_t n3 = 3 * r->M;
@@ -404,11 +443,6 @@ static void rig_products(const cgp_rig *r, const double *b, double *c) {
     }
 #endif
     for (size_t k = 0; k < r->K; ++k) c[k] = dot(r->D + k * n3, b, n3);
-}
-
-/* y += a x */
-static inline void axpy(double *restrict y, double a, const double *restrict x, size_t n) {
-    for (size_t i = 0; i < n; ++i) y[i] += a * x[i];
 }
 
 /* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
@@ -447,11 +481,13 @@ static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
     for (size_t i = 0; i < m; ++i) {
         size_t ri = q + 1 + i; /* trailing row/column i sits at row ri, column ri of L */
         double lii = L[ri * K + ri];
-        double h = hypot(lii, v[i]), c = h / lii, sn = v[i] / lii;
+        /* sqrt, not hypot: l^2 + v^2 is at most the shape's diagonal of G, finite by construction; and one
+         * division per rotation, not one per entry (the divisions bound the downdate's time) */
+        double h = sqrt(lii * lii + v[i] * v[i]), c = h / lii, ic = lii / h, sn = v[i] / lii;
         L[ri * K + ri] = h;
         for (size_t j = i + 1; j < m; ++j) {
             double *lji = L + (q + 1 + j) * K + ri;
-            *lji = (*lji + sn * v[j]) / c;
+            *lji = (*lji + sn * v[j]) * ic;
             v[j] = c * v[j] - sn * *lji;
         }
     }
@@ -611,7 +647,8 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B:
          * each entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
         memcpy(s->t, s->c, K * sizeof(double));
-        for (size_t q = 0; q < nbz; ++q) axpy(s->t, -s->w[s->bidx[q]], G + s->bidx[q] * K, K);
+        for (size_t q = 0; q < nbz; ++q) s->z[q] = -s->w[s->bidx[q]]; /* z: the coefficients, until overwritten */
+        gram_rows(r, s->t, s->bidx, s->z, nbz);
         for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
         factor_solve(s, K, s->z);
         for (size_t a = 0; a < nf; ++a)
@@ -686,7 +723,8 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         double worst_v = 0;
         /* g = (diag w - c) + G w over the non-zero weights, for every shape at once (axpys, as in step 1) */
         for (size_t k = 0; k < K; ++k) s->t[k] = diag * s->w[k] - s->c[k];
-        for (size_t q = 0; q < nz; ++q) axpy(s->t, s->w[s->bidx[q]], G + s->bidx[q] * K, K);
+        for (size_t q = 0; q < nz; ++q) s->z[q] = s->w[s->bidx[q]];
+        gram_rows(r, s->t, s->bidx, s->z, nz);
         for (size_t k = 0; k < K; ++k) {
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
             const double *Gk = G + k * K;
