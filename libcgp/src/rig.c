@@ -445,6 +445,115 @@ static void rig_products(const cgp_rig *r, const double *b, double *c) {
     for (size_t k = 0; k < r->K; ++k) c[k] = dot(r->D + k * n3, b, n3);
 }
 
+/* Triangular solves with the row-major factor L (leading dimension K, rows 0..n), in place on x. They are
+ * the per-round cost (the solve, and factor_add's new row), bound by latency when written row by row: one
+ * row's dot() waits on its adds, and the backward axpys pass x through memory once per row. So four rows go at
+ * once, with each entry's arithmetic and order those of the row-by-row form (the results are the same bit for
+ * bit; the AVX2 clones are the same code on wider vectors, no FMA). */
+#if defined(__GNUC__) || defined(__clang__)
+#  define CGP_RIG_INLINE static inline __attribute__((always_inline)) /* into the AVX2 clones */
+#else
+#  define CGP_RIG_INLINE static inline
+#endif
+
+/* L x = b: x_i = (x_i - dot(L_i, x, i)) / L_ii. Rows i..i+3 from a multiple of 4 share their dots' full
+ * groups [0, i) (four independent chains); each finishes with dot()'s tail, into its first partial sum. */
+CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x) {
+    size_t i = 0;
+    for (; i + 4 <= n; i += 4) {
+        const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
+        double a[4][4] = {{0}};
+        for (size_t j = 0; j < i; j += 4)
+            for (int q = 0; q < 4; ++q)
+                for (int l = 0; l < 4; ++l) a[q][l] += rw[q][j + l] * x[j + l];
+        for (int q = 0; q < 4; ++q) {
+            double a0 = a[q][0];
+            for (size_t j = i; j < i + (size_t)q; ++j) a0 += rw[q][j] * x[j];
+            x[i + q] = (x[i + q] - ((a0 + a[q][1]) + (a[q][2] + a[q][3]))) / rw[q][i + q];
+        }
+    }
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
+}
+
+/* L^T x = y by rows of L: x_i = x_i / L_ii, then x_p -= L_ip x_i for p < i. Four rows at a time: their 4 x 4
+ * corner first, then one pass over x_p subtracting the four products in row order. */
+CGP_RIG_INLINE void backward_body(const double *L, size_t K, size_t n, double *x) {
+    size_t i = n;
+    for (; i >= 4; i -= 4) {
+        const double *r0 = L + (i - 1) * K, *r1 = L + (i - 2) * K, *r2 = L + (i - 3) * K, *r3 = L + (i - 4) * K;
+        double x0 = x[i - 1] / r0[i - 1];
+        double x1 = (x[i - 2] - r0[i - 2] * x0) / r1[i - 2];
+        double x2 = ((x[i - 3] - r0[i - 3] * x0) - r1[i - 3] * x1) / r2[i - 3];
+        double x3 = (((x[i - 4] - r0[i - 4] * x0) - r1[i - 4] * x1) - r2[i - 4] * x2) / r3[i - 4];
+        x[i - 1] = x0;
+        x[i - 2] = x1;
+        x[i - 3] = x2;
+        x[i - 4] = x3;
+        for (size_t p = 0; p + 4 < i; ++p) x[p] = (((x[p] - r0[p] * x0) - r1[p] * x1) - r2[p] * x2) - r3[p] * x3;
+    }
+    for (; i-- > 0;) {
+        const double *ri = L + i * K;
+        double xi = x[i] / ri[i];
+        x[i] = xi;
+        for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
+    }
+}
+
+static void forward_generic(const double *L, size_t K, size_t n, double *x) { forward_body(L, K, n, x); }
+static void backward_generic(const double *L, size_t K, size_t n, double *x) { backward_body(L, K, n, x); }
+#if CGP_RIG_X86
+/* forward_body on 4-lane accumulators (lane l = dot()'s partial sum l), written out: the compiler does not
+ * map the 4 x 4 accumulator array of the portable code onto registers */
+__attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t K, size_t n, double *x) {
+    size_t i = 0;
+    for (; i + 4 <= n; i += 4) {
+        const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
+        __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0;
+        for (size_t j = 0; j < i; j += 4) {
+            __m256d xv = _mm256_loadu_pd(x + j);
+            a0 = _mm256_add_pd(a0, _mm256_mul_pd(_mm256_loadu_pd(rw[0] + j), xv));
+            a1 = _mm256_add_pd(a1, _mm256_mul_pd(_mm256_loadu_pd(rw[1] + j), xv));
+            a2 = _mm256_add_pd(a2, _mm256_mul_pd(_mm256_loadu_pd(rw[2] + j), xv));
+            a3 = _mm256_add_pd(a3, _mm256_mul_pd(_mm256_loadu_pd(rw[3] + j), xv));
+        }
+        double a[4][4];
+        _mm256_storeu_pd(a[0], a0);
+        _mm256_storeu_pd(a[1], a1);
+        _mm256_storeu_pd(a[2], a2);
+        _mm256_storeu_pd(a[3], a3);
+        for (int q = 0; q < 4; ++q) {
+            double s0 = a[q][0];
+            for (size_t j = i; j < i + (size_t)q; ++j) s0 += rw[q][j] * x[j];
+            x[i + q] = (x[i + q] - ((s0 + a[q][1]) + (a[q][2] + a[q][3]))) / rw[q][i + q];
+        }
+    }
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
+}
+__attribute__((target("avx2"))) static void backward_avx2(const double *L, size_t K, size_t n, double *x) {
+    backward_body(L, K, n, x);
+}
+#endif
+
+static void forward_subst(const cgp_rig *r, const double *L, size_t n, double *x) {
+#if CGP_RIG_X86
+    if (r->avx2) {
+        forward_avx2(L, r->K, n, x);
+        return;
+    }
+#endif
+    forward_generic(L, r->K, n, x);
+}
+
+static void backward_subst(const cgp_rig *r, const double *L, size_t n, double *x) {
+#if CGP_RIG_X86
+    if (r->avx2) {
+        backward_avx2(L, r->K, n, x);
+        return;
+    }
+#endif
+    backward_generic(L, r->K, n, x);
+}
+
 /* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
  * (O(nf^2) per change instead of a new O(nf^3) factorisation per round), and kept from one frame to the next
  * in the scratch: a warm start from the previous frame's weights starts from that frame's free set, so a
@@ -456,10 +565,8 @@ static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double dia
     size_t K = r->K, nf = s->nf;
     const double *Gk = r->G + k * K;
     double *row = s->L + nf * K, d = Gk[k] + diag;
-    for (size_t j = 0; j < nf; ++j) {
-        const double *Lj = s->L + j * K;
-        row[j] = (Gk[s->fidx[j]] - dot(Lj, row, j)) / Lj[j];
-    }
+    for (size_t j = 0; j < nf; ++j) row[j] = Gk[s->fidx[j]];
+    forward_subst(r, s->L, nf, row); /* L row = H_F,k */
     d -= dot(row, row, nf);
     /* relative pivot floor: below it the shape is (numerically) in the span of the free ones */
     if (!(d > 1e-14 * (Gk[k] + diag))) return -1;
@@ -502,19 +609,9 @@ static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
     s->nf = nf - 1;
 }
 
-static void factor_solve(const cgp_rig_scratch *s, size_t K, double *x) {
-    size_t n = s->nf;
-    const double *L = s->L;
-    for (size_t i = 0; i < n; ++i) {
-        const double *ri = L + i * K;
-        x[i] = (x[i] - dot(ri, x, i)) / ri[i];
-    }
-    for (size_t i = n; i-- > 0;) { /* L^T x = y by rows of L (axpy, contiguous) */
-        const double *ri = L + i * K;
-        double xi = x[i] / ri[i];
-        x[i] = xi;
-        for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
-    }
+static void factor_solve(const cgp_rig_scratch *s, double *x) {
+    forward_subst(s->rig, s->L, s->nf, x);
+    backward_subst(s->rig, s->L, s->nf, x);
 }
 
 /* Brings the factor to the free set of s->state: from scratch (cold start, or a factor made for another
@@ -650,7 +747,7 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         for (size_t q = 0; q < nbz; ++q) s->z[q] = -s->w[s->bidx[q]]; /* z: the coefficients, until overwritten */
         gram_rows(r, s->t, s->bidx, s->z, nbz);
         for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
-        factor_solve(s, K, s->z);
+        factor_solve(s, s->z);
         for (size_t a = 0; a < nf; ++a)
             if (!isfinite(s->z[a])) return singular(s, err);
         /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
