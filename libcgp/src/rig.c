@@ -42,6 +42,7 @@ struct cgp_rig_scratch {
     const cgp_rig *rig;
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
+    double *u, *v;             /* K: the first round's projection test (projection_descends) */
     double *b;                 /* 3M */
     int *state;                /* K */
     size_t *fidx;              /* K: the free shapes in factor order */
@@ -251,6 +252,8 @@ void cgp_rig_scratch_destroy(cgp_rig_scratch *s) {
     cgp_free(&a, s->w);
     cgp_free(&a, s->z);
     cgp_free(&a, s->t);
+    cgp_free(&a, s->u);
+    cgp_free(&a, s->v);
     cgp_free(&a, s->b);
     cgp_free(&a, s->state);
     cgp_free(&a, s->fidx);
@@ -276,6 +279,8 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->w = cgp_alloc_array(&a, K, sizeof(double));
     s->z = cgp_alloc_array(&a, K, sizeof(double));
     s->t = cgp_alloc_array(&a, K, sizeof(double));
+    s->u = cgp_alloc_array(&a, K, sizeof(double));
+    s->v = cgp_alloc_array(&a, K, sizeof(double));
     s->b = cgp_alloc_array(&a, 3 * r->M, sizeof(double));
     s->state = cgp_alloc_array(&a, K, sizeof(int));
     s->fidx = cgp_alloc_array(&a, K, sizeof(size_t));
@@ -283,7 +288,7 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->viol = cgp_calloc_array(&a, K, 1);
     s->released_mark = cgp_calloc_array(&a, K, 1);
     s->bidx = cgp_alloc_array(&a, K, sizeof(size_t));
-    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
+    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->u || !s->v || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
         !s->released_mark || !s->bidx) {
         cgp_rig_scratch_destroy(s);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
@@ -633,6 +638,17 @@ static int factor_sync(const cgp_rig *r, cgp_rig_scratch *s, double diag, int re
     return 0;
 }
 
+/* Takes the shapes that became bound out of the factor (nf: its size before): by downdates, or by a new
+ * factorisation when many left (cheaper than the downdates then). */
+static int factor_drop_bound(const cgp_rig *r, cgp_rig_scratch *s, size_t nf, double diag) {
+    size_t n_out = 0;
+    for (size_t a = 0; a < nf; ++a) n_out += s->state[s->fidx[a]] != FREE;
+    if (4 * n_out > nf) return factor_sync(r, s, diag, 0);
+    for (size_t q = nf; q-- > 0;)
+        if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
+    return 0;
+}
+
 void cgp_rig_scratch_forget(cgp_rig_scratch *s) { s->valid = 0; }
 
 static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
@@ -668,6 +684,34 @@ static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
         ss += v * v;
     }
     return ss;
+}
+
+/* Whether projecting z (the free block's minimiser) onto the bounds lowers the objective at least as much as
+ * the step of length alpha toward it. With d = z - w on the free block and e = clip(z) - z, and z the free
+ * block's minimiser: f(w + alpha d) - f(w) = (alpha^2 / 2 - alpha) d'Hd and f(z + e) - f(w) = (e'He - d'Hd) / 2,
+ * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (d'Hd = |L^T d|^2; e has few entries). */
+static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alpha, double diag) {
+    size_t K = r->K, nf = s->nf, ne = 0;
+    const double *lo = r->lower, *hi = r->upper;
+    for (size_t a = 0; a < nf; ++a) {
+        size_t k = s->fidx[a];
+        double z = s->z[a], p = z < lo[k] ? lo[k] : (z > hi[k] ? hi[k] : z);
+        if (p != z) {
+            s->bidx[ne] = k;
+            s->u[ne++] = p - z;
+        }
+    }
+    double eHe = 0;
+    for (size_t p = 0; p < ne; ++p) {
+        const double *Gp = r->G + s->bidx[p] * K;
+        double v = diag * s->u[p];
+        for (size_t q = 0; q < ne; ++q) v += Gp[s->bidx[q]] * s->u[q];
+        eHe += s->u[p] * v;
+    }
+    memset(s->v, 0, nf * sizeof(double)); /* v = L^T d, by rows of L */
+    for (size_t i = 0; i < nf; ++i) axpy(s->v, s->z[i] - s->w[s->fidx[i]], s->L + i * K, i + 1);
+    double dHd = dot(s->v, s->v, nf);
+    return eHe <= (1.0 - alpha) * (1.0 - alpha) * dHd;
 }
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
@@ -765,6 +809,27 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 block = k;
             }
         }
+        if (block < K && it == 1 && warm && projection_descends(r, s, alpha, diag)) {
+            /* First round only: project z onto the bounds instead of stepping toward it. A step stops at the
+             * first bound met and fixes one shape a round, and a warm start's z (the previous frame's free
+             * set on this frame's markers) often crosses several; the projection fixes them all at once. It
+             * is taken when its objective is no higher than the step's, so the method stays monotone; a shape
+             * fixed wrongly is released by the KKT step. */
+            for (size_t a = 0; a < nf; ++a) {
+                size_t k = s->fidx[a];
+                double zk = s->z[a];
+                if (zk <= lo[k]) {
+                    s->state[k] = AT_LOWER;
+                    zk = lo[k];
+                } else if (zk >= hi[k]) {
+                    s->state[k] = AT_UPPER;
+                    zk = hi[k];
+                }
+                s->w[k] = zk;
+            }
+            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
+            continue;
+        }
         if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
             /* several were released and some cannot move inward: the zero-length step below fixes those
              * again and keeps the others free; the next KKT round frees only the most violating shape (for
@@ -798,14 +863,7 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 v = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
                 s->w[k] = v;
             }
-            size_t n_out = 0;
-            for (size_t a = 0; a < nf; ++a) n_out += s->state[s->fidx[a]] != FREE;
-            if (4 * n_out > nf) { /* many left: a new factorisation is cheaper than the downdates */
-                if (factor_sync(r, s, diag, 0) != 0) return singular(s, err);
-            } else {
-                for (size_t q = nf; q-- > 0;)
-                    if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
-            }
+            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
             continue;
         }
         for (size_t a = 0; a < nf; ++a) s->w[s->fidx[a]] = s->z[a];
