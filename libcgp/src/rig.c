@@ -453,16 +453,28 @@ static void rig_products(const cgp_rig *r, const double *b, double *c) {
 /* Triangular solves with the row-major factor L (leading dimension K, rows 0..n), in place on x. They are
  * the per-round cost (the solve, and factor_add's new row), bound by latency when written row by row: one
  * row's dot() waits on its adds, and the backward axpys pass x through memory once per row. So four rows go at
- * once, with each entry's arithmetic and order those of the row-by-row form (the results are the same bit for
- * bit; the AVX2 clones are the same code on wider vectors, no FMA). */
+ * once (the backward solve with each entry's arithmetic and order those of the row-by-row form; the AVX2
+ * kernels do the portable code's arithmetic in its order, no FMA, so results do not depend on the CPU). */
 #if defined(__GNUC__) || defined(__clang__)
 #  define CGP_RIG_INLINE static inline __attribute__((always_inline)) /* into the AVX2 clones */
 #else
 #  define CGP_RIG_INLINE static inline
 #endif
 
-/* L x = b: x_i = (x_i - dot(L_i, x, i)) / L_ii. Rows i..i+3 from a multiple of 4 share their dots' full
- * groups [0, i) (four independent chains); each finishes with dot()'s tail, into its first partial sum. */
+/* The 4 x 4 corner of a block of rows i..i+3 of the forward solve, after the block's dots over [0, i) (lane
+ * l of a[q]: row q's partial sum l): each row subtracts its dot, then its products with the block's earlier
+ * x one at a time, so the chain from one x to the next is one multiply, one subtraction and the division
+ * (dot()'s tail and reduction would all be on that chain). */
+CGP_RIG_INLINE void forward_corner(const double *const rw[4], const double a[4][4], size_t i, double *x) {
+    for (int q = 0; q < 4; ++q) {
+        double y = x[i + q] - ((a[q][0] + a[q][1]) + (a[q][2] + a[q][3]));
+        for (size_t j = i; j < i + (size_t)q; ++j) y -= rw[q][j] * x[j];
+        x[i + q] = y / rw[q][i + q];
+    }
+}
+
+/* L x = b: x_i = (x_i - L_i,<i x_<i) / L_ii. Rows i..i+3 from a multiple of 4 take their dots over [0, i)
+ * together (four independent chains of dot()'s four partial sums), then their corner. */
 CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x) {
     size_t i = 0;
     for (; i + 4 <= n; i += 4) {
@@ -471,11 +483,7 @@ CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x)
         for (size_t j = 0; j < i; j += 4)
             for (int q = 0; q < 4; ++q)
                 for (int l = 0; l < 4; ++l) a[q][l] += rw[q][j + l] * x[j + l];
-        for (int q = 0; q < 4; ++q) {
-            double a0 = a[q][0];
-            for (size_t j = i; j < i + (size_t)q; ++j) a0 += rw[q][j] * x[j];
-            x[i + q] = (x[i + q] - ((a0 + a[q][1]) + (a[q][2] + a[q][3]))) / rw[q][i + q];
-        }
+        forward_corner(rw, (const double(*)[4])a, i, x);
     }
     for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
 }
@@ -526,11 +534,7 @@ __attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t
         _mm256_storeu_pd(a[1], a1);
         _mm256_storeu_pd(a[2], a2);
         _mm256_storeu_pd(a[3], a3);
-        for (int q = 0; q < 4; ++q) {
-            double s0 = a[q][0];
-            for (size_t j = i; j < i + (size_t)q; ++j) s0 += rw[q][j] * x[j];
-            x[i + q] = (x[i + q] - ((s0 + a[q][1]) + (a[q][2] + a[q][3]))) / rw[q][i + q];
-        }
+        forward_corner(rw, (const double(*)[4])a, i, x);
     }
     for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
 }
