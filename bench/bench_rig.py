@@ -7,7 +7,9 @@ RMS shape motion so bounds bind and the fit is not exact; a synthetic 52 x 90 ri
 
 Cases, one core:
   C binary   : bench/bench_rig.c (build-bench/bench/bench_rig, built by `make bench`) on the same problem:
-               cgp_rig_solve_frame with no Python in the timed loop, warm-started and cold
+               cgp_rig_solve_frame with no Python in the timed loop, warm-started and cold; with
+               CGP_BENCH_RIG_PEER=path/to/another/bench_rig (e.g. built from an older commit) that one too,
+               right after, with the ratio of the medians
   C sequence : cgp_rig_solve_sequence, threads=1 (warm starts within chunks): total time / frames
   C frame    : cgp_rig_solve_frame per frame through the binding, warm-started from the previous frame
                (median / p99 include the ~1-2 us Python call overhead: an upper bound for the C call)
@@ -29,6 +31,7 @@ import cgp
 
 BINARY = os.environ.get("CGP_BENCH_RIG", str(pathlib.Path(__file__).resolve().parents[1] / "build-bench" / "bench"
                                                / "bench_rig"))
+PEER = os.environ.get("CGP_BENCH_RIG_PEER")  # optional: a peer bench_rig binary, run on the same dump
 DATA = pathlib.Path(os.environ.get("CGP_SHARED_DATA", pathlib.Path(__file__).resolve().parents[2] / "shared" / "data"))
 M = 90
 
@@ -100,6 +103,12 @@ def main():
                 np.ascontiguousarray(markers).tofile(f)
             out = subprocess.run([BINARY, dump], capture_output=True, text=True, check=True).stdout
             print(out.rstrip())
+            if PEER:  # another build of bench_rig (e.g. of an older libcgp) on the same problem, in the same run
+                peer = subprocess.run([PEER, dump], capture_output=True, text=True, check=True).stdout
+                print("\n".join("peer " + line for line in peer.rstrip().splitlines()))
+                med = [float(line.split("median")[1].split()[0]) for line in (out + peer).splitlines() if "median" in line]
+                if len(med) == 4:
+                    print(f"peer/this median: warm x{med[2] / med[0]:.2f}, cold x{med[3] / med[1]:.2f}")
     else:
         print(f"(C binary {BINARY} not built: `make bench` builds it)")
     # C sequence (threads=1)
@@ -109,7 +118,8 @@ def main():
         W_seq, rep = inv.solve(markers, 0.0, 0.0, 0, 1)
         reps.append((time.perf_counter() - t) / Fr)
     seq_us = float(np.median(reps)) * 1e6
-    # C per frame, warm and cold
+    # C per frame, warm and cold, in separate passes: a cold solve replaces the factor the object's scratch keeps
+    # between frames, so one between two warm frames would make the second a warm start without its factor
     warm_t, cold_t = [], []
     for _ in range(3):
         prev = None
@@ -118,6 +128,7 @@ def main():
             w, _ = inv.solve_frame(markers[f], prev)
             warm_t.append(time.perf_counter() - t)
             prev = w
+        for f in range(Fr):
             t = time.perf_counter()
             inv.solve_frame(markers[f])
             cold_t.append(time.perf_counter() - t)
