@@ -42,6 +42,7 @@ struct cgp_rig_scratch {
     const cgp_rig *rig;
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
+    double *dinv;              /* K: 1 / diag(L), for the triangular solves */
     double *u, *v;             /* K: the first round's projection test (projection_descends) */
     double *b;                 /* 3M */
     int *state;                /* K */
@@ -253,6 +254,7 @@ void cgp_rig_scratch_destroy(cgp_rig_scratch *s) {
     cgp_free(&a, s->z);
     cgp_free(&a, s->t);
     cgp_free(&a, s->u);
+    cgp_free(&a, s->dinv);
     cgp_free(&a, s->v);
     cgp_free(&a, s->b);
     cgp_free(&a, s->state);
@@ -280,6 +282,7 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->z = cgp_alloc_array(&a, K, sizeof(double));
     s->t = cgp_alloc_array(&a, K, sizeof(double));
     s->u = cgp_alloc_array(&a, K, sizeof(double));
+    s->dinv = cgp_alloc_array(&a, K, sizeof(double));
     s->v = cgp_alloc_array(&a, K, sizeof(double));
     s->b = cgp_alloc_array(&a, 3 * r->M, sizeof(double));
     s->state = cgp_alloc_array(&a, K, sizeof(int));
@@ -288,7 +291,7 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->viol = cgp_calloc_array(&a, K, 1);
     s->released_mark = cgp_calloc_array(&a, K, 1);
     s->bidx = cgp_alloc_array(&a, K, sizeof(size_t));
-    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->u || !s->v || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
+    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->u || !s->v || !s->dinv || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
         !s->released_mark || !s->bidx) {
         cgp_rig_scratch_destroy(s);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
@@ -463,19 +466,20 @@ static void rig_products(const cgp_rig *r, const double *b, double *c) {
 
 /* The 4 x 4 corner of a block of rows i..i+3 of the forward solve, after the block's dots over [0, i) (lane
  * l of a[q]: row q's partial sum l): each row subtracts its dot, then its products with the block's earlier
- * x one at a time, so the chain from one x to the next is one multiply, one subtraction and the division
- * (dot()'s tail and reduction would all be on that chain). */
-CGP_RIG_INLINE void forward_corner(const double *const rw[4], const double a[4][4], size_t i, double *x) {
+ * x one at a time, so the chain from one x to the next is one multiply, one subtraction and the multiply by
+ * 1 / L_ii (dot()'s tail and reduction, and a division, would all be on that chain). */
+CGP_RIG_INLINE void forward_corner(const double *const rw[4], const double a[4][4], size_t i, double *x,
+                                   const double *dinv) {
     for (int q = 0; q < 4; ++q) {
         double y = x[i + q] - ((a[q][0] + a[q][1]) + (a[q][2] + a[q][3]));
         for (size_t j = i; j < i + (size_t)q; ++j) y -= rw[q][j] * x[j];
-        x[i + q] = y / rw[q][i + q];
+        x[i + q] = y * dinv[i + q];
     }
 }
 
 /* L x = b: x_i = (x_i - L_i,<i x_<i) / L_ii. Rows i..i+3 from a multiple of 4 take their dots over [0, i)
  * together (four independent chains of dot()'s four partial sums), then their corner. */
-CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x) {
+CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x, const double *dinv) {
     size_t i = 0;
     for (; i + 4 <= n; i += 4) {
         const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
@@ -483,21 +487,21 @@ CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x)
         for (size_t j = 0; j < i; j += 4)
             for (int q = 0; q < 4; ++q)
                 for (int l = 0; l < 4; ++l) a[q][l] += rw[q][j + l] * x[j + l];
-        forward_corner(rw, (const double(*)[4])a, i, x);
+        forward_corner(rw, (const double(*)[4])a, i, x, dinv);
     }
-    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) * dinv[i];
 }
 
 /* L^T x = y by rows of L: x_i = x_i / L_ii, then x_p -= L_ip x_i for p < i. Four rows at a time: their 4 x 4
  * corner first, then one pass over x_p subtracting the four products in row order. */
-CGP_RIG_INLINE void backward_body(const double *L, size_t K, size_t n, double *x) {
+CGP_RIG_INLINE void backward_body(const double *L, size_t K, size_t n, double *x, const double *dinv) {
     size_t i = n;
     for (; i >= 4; i -= 4) {
         const double *r0 = L + (i - 1) * K, *r1 = L + (i - 2) * K, *r2 = L + (i - 3) * K, *r3 = L + (i - 4) * K;
-        double x0 = x[i - 1] / r0[i - 1];
-        double x1 = (x[i - 2] - r0[i - 2] * x0) / r1[i - 2];
-        double x2 = ((x[i - 3] - r0[i - 3] * x0) - r1[i - 3] * x1) / r2[i - 3];
-        double x3 = (((x[i - 4] - r0[i - 4] * x0) - r1[i - 4] * x1) - r2[i - 4] * x2) / r3[i - 4];
+        double x0 = x[i - 1] * dinv[i - 1];
+        double x1 = (x[i - 2] - r0[i - 2] * x0) * dinv[i - 2];
+        double x2 = ((x[i - 3] - r0[i - 3] * x0) - r1[i - 3] * x1) * dinv[i - 3];
+        double x3 = (((x[i - 4] - r0[i - 4] * x0) - r1[i - 4] * x1) - r2[i - 4] * x2) * dinv[i - 4];
         x[i - 1] = x0;
         x[i - 2] = x1;
         x[i - 3] = x2;
@@ -506,18 +510,29 @@ CGP_RIG_INLINE void backward_body(const double *L, size_t K, size_t n, double *x
     }
     for (; i-- > 0;) {
         const double *ri = L + i * K;
-        double xi = x[i] / ri[i];
+        double xi = x[i] * dinv[i];
         x[i] = xi;
         for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
     }
 }
 
-static void forward_generic(const double *L, size_t K, size_t n, double *x) { forward_body(L, K, n, x); }
-static void backward_generic(const double *L, size_t K, size_t n, double *x) { backward_body(L, K, n, x); }
+/* dinv = 1 / diag(L) for rows 0..n: the divisions are independent of each other here, off the solves' chains
+ * of dependent operations, which then multiply */
+static void reciprocal_diagonal(const double *L, size_t K, size_t n, double *dinv) {
+    for (size_t i = 0; i < n; ++i) dinv[i] = 1.0 / L[i * K + i];
+}
+
+static void forward_generic(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    forward_body(L, K, n, x, dinv);
+}
+static void backward_generic(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    backward_body(L, K, n, x, dinv);
+}
 #if CGP_RIG_X86
 /* forward_body on 4-lane accumulators (lane l = dot()'s partial sum l), written out: the compiler does not
  * map the 4 x 4 accumulator array of the portable code onto registers */
-__attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t K, size_t n, double *x) {
+__attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t K, size_t n, double *x,
+                                                         const double *dinv) {
     size_t i = 0;
     for (; i + 4 <= n; i += 4) {
         const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
@@ -534,33 +549,34 @@ __attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t
         _mm256_storeu_pd(a[1], a1);
         _mm256_storeu_pd(a[2], a2);
         _mm256_storeu_pd(a[3], a3);
-        forward_corner(rw, (const double(*)[4])a, i, x);
+        forward_corner(rw, (const double(*)[4])a, i, x, dinv);
     }
-    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) / L[i * K + i];
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) * dinv[i];
 }
-__attribute__((target("avx2"))) static void backward_avx2(const double *L, size_t K, size_t n, double *x) {
-    backward_body(L, K, n, x);
+__attribute__((target("avx2"))) static void backward_avx2(const double *L, size_t K, size_t n, double *x,
+                                                          const double *dinv) {
+    backward_body(L, K, n, x, dinv);
 }
 #endif
 
-static void forward_subst(const cgp_rig *r, const double *L, size_t n, double *x) {
+static void forward_subst(const cgp_rig *r, const double *L, size_t n, double *x, const double *dinv) {
 #if CGP_RIG_X86
     if (r->avx2) {
-        forward_avx2(L, r->K, n, x);
+        forward_avx2(L, r->K, n, x, dinv);
         return;
     }
 #endif
-    forward_generic(L, r->K, n, x);
+    forward_generic(L, r->K, n, x, dinv);
 }
 
-static void backward_subst(const cgp_rig *r, const double *L, size_t n, double *x) {
+static void backward_subst(const cgp_rig *r, const double *L, size_t n, double *x, const double *dinv) {
 #if CGP_RIG_X86
     if (r->avx2) {
-        backward_avx2(L, r->K, n, x);
+        backward_avx2(L, r->K, n, x, dinv);
         return;
     }
 #endif
-    backward_generic(L, r->K, n, x);
+    backward_generic(L, r->K, n, x, dinv);
 }
 
 /* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
@@ -575,7 +591,8 @@ static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double dia
     const double *Gk = r->G + k * K;
     double *row = s->L + nf * K, d = Gk[k] + diag;
     for (size_t j = 0; j < nf; ++j) row[j] = Gk[s->fidx[j]];
-    forward_subst(r, s->L, nf, row); /* L row = H_F,k */
+    reciprocal_diagonal(s->L, K, nf, s->dinv);
+    forward_subst(r, s->L, nf, row, s->dinv); /* L row = H_F,k */
     d -= dot(row, row, nf);
     /* relative pivot floor: below it the shape is (numerically) in the span of the free ones */
     if (!(d > 1e-14 * (Gk[k] + diag))) return -1;
@@ -619,8 +636,9 @@ static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
 }
 
 static void factor_solve(const cgp_rig_scratch *s, double *x) {
-    forward_subst(s->rig, s->L, s->nf, x);
-    backward_subst(s->rig, s->L, s->nf, x);
+    reciprocal_diagonal(s->L, s->rig->K, s->nf, s->dinv);
+    forward_subst(s->rig, s->L, s->nf, x, s->dinv);
+    backward_subst(s->rig, s->L, s->nf, x, s->dinv);
 }
 
 /* Brings the factor to the free set of s->state: from scratch (cold start, or a factor made for another
