@@ -684,8 +684,10 @@ static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
 enum { RES_BLOCK = 8 };
 static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
     size_t K = r->K, n3 = 3 * r->M, nz = 0, p0 = 0;
-    for (size_t k = 0; k < K; ++k)
-        if (s->w[k] != 0.0) s->bidx[nz++] = k;
+    for (size_t k = 0; k < K; ++k) {
+        s->bidx[nz] = k;
+        nz += s->w[k] != 0.0;
+    }
 #if CGP_RIG_X86
     if (r->avx2) return residual_avx2(r->D, n3, s->b, s->bidx, s->w, nz);
 #endif
@@ -711,10 +713,20 @@ static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
 /* Whether projecting z (the free block's minimiser) onto the bounds lowers the objective at least as much as
  * the step of length alpha toward it. With d = z - w on the free block and e = clip(z) - z, and z the free
  * block's minimiser: f(w + alpha d) - f(w) = (alpha^2 / 2 - alpha) d'Hd and f(z + e) - f(w) = (e'He - d'Hd) / 2,
- * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (d'Hd = |L^T d|^2; e has few entries). */
+ * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (e has few entries). */
 static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alpha, double diag) {
-    size_t K = r->K, nf = s->nf, ne = 0;
+    size_t K = r->K, nf = s->nf, nz = 0, ne = 0;
     const double *lo = r->lower, *hi = r->upper;
+    /* d'Hd = -d' g_F, g = H w - c the gradient at w (H_FF z = c_F - H_FB w_B, so H_FF d = -g_F) */
+    for (size_t k = 0; k < K; ++k) {
+        s->v[k] = diag * s->w[k] - s->c[k];
+        s->bidx[nz] = k;
+        s->u[nz] = s->w[k];
+        nz += s->w[k] != 0.0;
+    }
+    gram_rows(r, s->v, s->bidx, s->u, nz);
+    double dHd = 0;
+    for (size_t a = 0; a < nf; ++a) dHd -= (s->z[a] - s->w[s->fidx[a]]) * s->v[s->fidx[a]];
     for (size_t a = 0; a < nf; ++a) {
         size_t k = s->fidx[a];
         double z = s->z[a], p = z < lo[k] ? lo[k] : (z > hi[k] ? hi[k] : z);
@@ -730,9 +742,6 @@ static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alph
         for (size_t q = 0; q < ne; ++q) v += Gp[s->bidx[q]] * s->u[q];
         eHe += s->u[p] * v;
     }
-    memset(s->v, 0, nf * sizeof(double)); /* v = L^T d, by rows of L */
-    for (size_t i = 0; i < nf; ++i) axpy(s->v, s->z[i] - s->w[s->fidx[i]], s->L + i * K, i + 1);
-    double dHd = dot(s->v, s->v, nf);
     return eHe <= (1.0 - alpha) * (1.0 - alpha) * dHd;
 }
 
@@ -805,8 +814,10 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         size_t nf = s->nf, nbz = 0;
         /* Step 1: the free block's minimiser z with the bound shapes held: H_FF z = c_F - H_FB w_B (only the
          * bound shapes held at a non-zero value contribute). */
-        for (size_t j = 0; j < K; ++j)
-            if (s->state[j] != FREE && s->w[j] != 0.0) s->bidx[nbz++] = j;
+        for (size_t j = 0; j < K; ++j) { /* branch-free: which shapes pass is unpredictable */
+            s->bidx[nbz] = j;
+            nbz += s->state[j] != FREE && s->w[j] != 0.0;
+        }
         /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B:
          * each entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
         memcpy(s->t, s->c, K * sizeof(double));
@@ -895,8 +906,10 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
          * round that released several, a blocked step at alpha = 0 on a just-released shape falls back to
          * releasing only the most violating one, for which inward motion is guaranteed. */
         size_t nz = 0, worst = K, n_viol = 0;
-        for (size_t k = 0; k < K; ++k)
-            if (s->w[k] != 0.0) s->bidx[nz++] = k;
+        for (size_t k = 0; k < K; ++k) {
+            s->bidx[nz] = k;
+            nz += s->w[k] != 0.0;
+        }
         double worst_v = 0;
         /* g = (diag w - c) + G w over the non-zero weights, for every shape at once (axpys, as in step 1) */
         for (size_t k = 0; k < K; ++k) s->t[k] = diag * s->w[k] - s->c[k];
