@@ -9,6 +9,14 @@
 #include <stdio.h>
 #include <string.h>
 
+/* CGP_RIG_NO_SIMD: build only the portable kernels (they give the same results bit for bit). */
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && !defined(CGP_RIG_NO_SIMD)
+#  define CGP_RIG_X86 1
+#  include <immintrin.h>
+#else
+#  define CGP_RIG_X86 0
+#endif
+
 enum { FREE = 0, AT_LOWER = -1, AT_UPPER = 1 };
 
 struct cgp_rig {
@@ -26,6 +34,7 @@ struct cgp_rig {
     size_t n_dep;
     size_t *dep;
     int threads;
+    int avx2;        /* the CPU runs the AVX2 kernels (runtime check; same results as the portable ones) */
 };
 
 struct cgp_rig_scratch {
@@ -33,6 +42,8 @@ struct cgp_rig_scratch {
     const cgp_rig *rig;
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
+    double *dinv;              /* K: 1 / diag(L), for the triangular solves */
+    double *u, *v;             /* K: the first round's projection test (projection_descends) */
     double *b;                 /* 3M */
     int *state;                /* K */
     size_t *fidx;              /* K: the free shapes in factor order */
@@ -213,6 +224,10 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
      * regularised normal matrix is positive definite (every null vector of G has a dependent component) */
     for (size_t i = 0; i < r->n_dep; ++i) r->G[r->dep[i] * K + r->dep[i]] += r->rho * r->scale;
     full_factor(r);
+#if CGP_RIG_X86
+    __builtin_cpu_init();
+    r->avx2 = __builtin_cpu_supports("avx2");
+#endif
     *out = r;
     cgp_ok(err);
     return CGP_OK;
@@ -238,6 +253,9 @@ void cgp_rig_scratch_destroy(cgp_rig_scratch *s) {
     cgp_free(&a, s->w);
     cgp_free(&a, s->z);
     cgp_free(&a, s->t);
+    cgp_free(&a, s->u);
+    cgp_free(&a, s->dinv);
+    cgp_free(&a, s->v);
     cgp_free(&a, s->b);
     cgp_free(&a, s->state);
     cgp_free(&a, s->fidx);
@@ -263,6 +281,9 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->w = cgp_alloc_array(&a, K, sizeof(double));
     s->z = cgp_alloc_array(&a, K, sizeof(double));
     s->t = cgp_alloc_array(&a, K, sizeof(double));
+    s->u = cgp_alloc_array(&a, K, sizeof(double));
+    s->dinv = cgp_alloc_array(&a, K, sizeof(double));
+    s->v = cgp_alloc_array(&a, K, sizeof(double));
     s->b = cgp_alloc_array(&a, 3 * r->M, sizeof(double));
     s->state = cgp_alloc_array(&a, K, sizeof(int));
     s->fidx = cgp_alloc_array(&a, K, sizeof(size_t));
@@ -270,7 +291,7 @@ cgp_status cgp_rig_scratch_create(const cgp_rig *r, cgp_rig_scratch **out, cgp_e
     s->viol = cgp_calloc_array(&a, K, 1);
     s->released_mark = cgp_calloc_array(&a, K, 1);
     s->bidx = cgp_alloc_array(&a, K, sizeof(size_t));
-    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
+    if (!s->L || !s->c || !s->w || !s->z || !s->t || !s->u || !s->v || !s->dinv || !s->b || !s->state || !s->fidx || !s->in_factor || !s->viol ||
         !s->released_mark || !s->bidx) {
         cgp_rig_scratch_destroy(s);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_scratch_create: out of memory");
@@ -320,6 +341,244 @@ static inline double dot(const double *x, const double *y, size_t n) {
     return (a0 + a1) + (a2 + a3);
 }
 
+/* y += a x */
+static inline void axpy(double *restrict y, double a, const double *restrict x, size_t n) {
+    for (size_t i = 0; i < n; ++i) y[i] += a * x[i];
+}
+
+/* The two products with the shapes' deltas D (K x 3M) that every frame makes: c = D b (the right-hand side)
+ * and |b - D^T w|^2 (the residual in the report). The AVX2 kernels do the portable ones' arithmetic in the
+ * same order (a 4-lane accumulator is dot()'s four partial sums; multiply then add, no FMA), so the weights
+ * do not depend on the CPU; they win by running four rows of D at once (dot() is bound by its add latency)
+ * and by keeping a block of the residual in registers. */
+#if CGP_RIG_X86
+__attribute__((target("avx2"))) static double dot_finish_avx2(__m256d acc, const double *x, const double *y,
+                                                              size_t i, size_t n) {
+    double a[4];
+    _mm256_storeu_pd(a, acc);
+    for (; i < n; ++i) a[0] += x[i] * y[i];
+    return (a[0] + a[1]) + (a[2] + a[3]);
+}
+
+__attribute__((target("avx2"))) static void products_avx2(const double *D, size_t K, size_t n, const double *b,
+                                                          double *c) {
+    size_t k = 0;
+    for (; k + 4 <= K; k += 4) {
+        const double *x0 = D + k * n, *x1 = x0 + n, *x2 = x1 + n, *x3 = x2 + n;
+        __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0;
+        size_t i = 0;
+        for (; i + 4 <= n; i += 4) {
+            __m256d y = _mm256_loadu_pd(b + i);
+            a0 = _mm256_add_pd(a0, _mm256_mul_pd(_mm256_loadu_pd(x0 + i), y));
+            a1 = _mm256_add_pd(a1, _mm256_mul_pd(_mm256_loadu_pd(x1 + i), y));
+            a2 = _mm256_add_pd(a2, _mm256_mul_pd(_mm256_loadu_pd(x2 + i), y));
+            a3 = _mm256_add_pd(a3, _mm256_mul_pd(_mm256_loadu_pd(x3 + i), y));
+        }
+        c[k] = dot_finish_avx2(a0, x0, b, i, n);
+        c[k + 1] = dot_finish_avx2(a1, x1, b, i, n);
+        c[k + 2] = dot_finish_avx2(a2, x2, b, i, n);
+        c[k + 3] = dot_finish_avx2(a3, x3, b, i, n);
+    }
+    for (; k < K; ++k) c[k] = dot(D + k * n, b, n);
+}
+
+/* |b - sum_q w_q D_idx[q]|^2 with the products subtracted in the order of idx (see residual_ss): 32
+ * coordinates at a time, eight independent subtraction chains */
+__attribute__((target("avx2"))) static double residual_avx2(const double *D, size_t n, const double *b,
+                                                            const size_t *idx, const double *w, size_t nz) {
+    double ss = 0, acc[32];
+    size_t p0 = 0;
+    for (; p0 + 32 <= n; p0 += 32) {
+        __m256d r[8];
+        for (int j = 0; j < 8; ++j) r[j] = _mm256_loadu_pd(b + p0 + 4 * j);
+        for (size_t q = 0; q < nz; ++q) {
+            __m256d wk = _mm256_set1_pd(w[idx[q]]);
+            const double *d = D + idx[q] * n + p0;
+            for (int j = 0; j < 8; ++j) r[j] = _mm256_sub_pd(r[j], _mm256_mul_pd(wk, _mm256_loadu_pd(d + 4 * j)));
+        }
+        for (int j = 0; j < 8; ++j) _mm256_storeu_pd(acc + 4 * j, r[j]);
+        for (size_t i = 0; i < 32; ++i) ss += acc[i] * acc[i];
+    }
+    for (; p0 < n; ++p0) {
+        double v = b[p0];
+        for (size_t q = 0; q < nz; ++q) v -= w[idx[q]] * D[idx[q] * n + p0];
+        ss += v * v;
+    }
+    return ss;
+}
+
+/* y += sum_q a_q G_idx[q] over rows of G (length K), the terms added in the order of q: see gram_rows */
+__attribute__((target("avx2"))) static void gram_rows_avx2(double *y, const double *G, size_t K, const size_t *idx,
+                                                           const double *a, size_t nz) {
+    size_t k0 = 0;
+    for (; k0 + 16 <= K; k0 += 16) {
+        __m256d r[4];
+        for (int j = 0; j < 4; ++j) r[j] = _mm256_loadu_pd(y + k0 + 4 * j);
+        for (size_t q = 0; q < nz; ++q) {
+            __m256d aq = _mm256_set1_pd(a[q]);
+            const double *g = G + idx[q] * K + k0;
+            for (int j = 0; j < 4; ++j) r[j] = _mm256_add_pd(r[j], _mm256_mul_pd(aq, _mm256_loadu_pd(g + 4 * j)));
+        }
+        for (int j = 0; j < 4; ++j) _mm256_storeu_pd(y + k0 + 4 * j, r[j]);
+    }
+    for (; k0 < K; ++k0) {
+        double v = y[k0];
+        for (size_t q = 0; q < nz; ++q) v += a[q] * G[idx[q] * K + k0];
+        y[k0] = v;
+    }
+}
+#endif
+
+/* y += sum_q a_q G_idx[q] (G symmetric: the columns of the shapes in idx), the terms added in the order of q, so
+ * each entry equals a gathered row-times-vector sum; one pass over y per block of entries, not per term. */
+static void gram_rows(const cgp_rig *r, double *y, const size_t *idx, const double *a, size_t nz) {
+    size_t K = r->K;
+#if CGP_RIG_X86
+    if (r->avx2) {
+        gram_rows_avx2(y, r->G, K, idx, a, nz);
+        return;
+    }
+#endif
+    for (size_t q = 0; q < nz; ++q) axpy(y, a[q], r->G + idx[q] * K, K);
+}
+
+static void rig_products(const cgp_rig *r, const double *b, double *c) {
+    size_t n3 = 3 * r->M;
+#if CGP_RIG_X86
+    if (r->avx2) {
+        products_avx2(r->D, r->K, n3, b, c);
+        return;
+    }
+#endif
+    for (size_t k = 0; k < r->K; ++k) c[k] = dot(r->D + k * n3, b, n3);
+}
+
+/* Triangular solves with the row-major factor L (leading dimension K, rows 0..n), in place on x. They are
+ * the per-round cost (the solve, and factor_add's new row), bound by latency when written row by row: one
+ * row's dot() waits on its adds, and the backward axpys pass x through memory once per row. So four rows go at
+ * once (the backward solve with each entry's arithmetic and order those of the row-by-row form; the AVX2
+ * kernels do the portable code's arithmetic in its order, no FMA, so results do not depend on the CPU). */
+#if defined(__GNUC__) || defined(__clang__)
+#  define CGP_RIG_INLINE static inline __attribute__((always_inline)) /* into the AVX2 clones */
+#else
+#  define CGP_RIG_INLINE static inline
+#endif
+
+/* The 4 x 4 corner of a block of rows i..i+3 of the forward solve, after the block's dots over [0, i) (lane
+ * l of a[q]: row q's partial sum l): each row subtracts its dot, then its products with the block's earlier
+ * x one at a time, so the chain from one x to the next is one multiply, one subtraction and the multiply by
+ * 1 / L_ii (dot()'s tail and reduction, and a division, would all be on that chain). */
+CGP_RIG_INLINE void forward_corner(const double *const rw[4], const double a[4][4], size_t i, double *x,
+                                   const double *dinv) {
+    for (int q = 0; q < 4; ++q) {
+        double y = x[i + q] - ((a[q][0] + a[q][1]) + (a[q][2] + a[q][3]));
+        for (size_t j = i; j < i + (size_t)q; ++j) y -= rw[q][j] * x[j];
+        x[i + q] = y * dinv[i + q];
+    }
+}
+
+/* L x = b: x_i = (x_i - L_i,<i x_<i) / L_ii. Rows i..i+3 from a multiple of 4 take their dots over [0, i)
+ * together (four independent chains of dot()'s four partial sums), then their corner. */
+CGP_RIG_INLINE void forward_body(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    size_t i = 0;
+    for (; i + 4 <= n; i += 4) {
+        const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
+        double a[4][4] = {{0}};
+        for (size_t j = 0; j < i; j += 4)
+            for (int q = 0; q < 4; ++q)
+                for (int l = 0; l < 4; ++l) a[q][l] += rw[q][j + l] * x[j + l];
+        forward_corner(rw, (const double(*)[4])a, i, x, dinv);
+    }
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) * dinv[i];
+}
+
+/* L^T x = y by rows of L: x_i = x_i / L_ii, then x_p -= L_ip x_i for p < i. Four rows at a time: their 4 x 4
+ * corner first, then one pass over x_p subtracting the four products in row order. */
+CGP_RIG_INLINE void backward_body(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    size_t i = n;
+    for (; i >= 4; i -= 4) {
+        const double *r0 = L + (i - 1) * K, *r1 = L + (i - 2) * K, *r2 = L + (i - 3) * K, *r3 = L + (i - 4) * K;
+        double x0 = x[i - 1] * dinv[i - 1];
+        double x1 = (x[i - 2] - r0[i - 2] * x0) * dinv[i - 2];
+        double x2 = ((x[i - 3] - r0[i - 3] * x0) - r1[i - 3] * x1) * dinv[i - 3];
+        double x3 = (((x[i - 4] - r0[i - 4] * x0) - r1[i - 4] * x1) - r2[i - 4] * x2) * dinv[i - 4];
+        x[i - 1] = x0;
+        x[i - 2] = x1;
+        x[i - 3] = x2;
+        x[i - 4] = x3;
+        for (size_t p = 0; p + 4 < i; ++p) x[p] = (((x[p] - r0[p] * x0) - r1[p] * x1) - r2[p] * x2) - r3[p] * x3;
+    }
+    for (; i-- > 0;) {
+        const double *ri = L + i * K;
+        double xi = x[i] * dinv[i];
+        x[i] = xi;
+        for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
+    }
+}
+
+/* dinv = 1 / diag(L) for rows 0..n: the divisions are independent of each other here, off the solves' chains
+ * of dependent operations, which then multiply */
+static void reciprocal_diagonal(const double *L, size_t K, size_t n, double *dinv) {
+    for (size_t i = 0; i < n; ++i) dinv[i] = 1.0 / L[i * K + i];
+}
+
+static void forward_generic(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    forward_body(L, K, n, x, dinv);
+}
+static void backward_generic(const double *L, size_t K, size_t n, double *x, const double *dinv) {
+    backward_body(L, K, n, x, dinv);
+}
+#if CGP_RIG_X86
+/* forward_body on 4-lane accumulators (lane l = dot()'s partial sum l), written out: the compiler does not
+ * map the 4 x 4 accumulator array of the portable code onto registers */
+__attribute__((target("avx2"))) static void forward_avx2(const double *L, size_t K, size_t n, double *x,
+                                                         const double *dinv) {
+    size_t i = 0;
+    for (; i + 4 <= n; i += 4) {
+        const double *rw[4] = {L + i * K, L + (i + 1) * K, L + (i + 2) * K, L + (i + 3) * K};
+        __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0;
+        for (size_t j = 0; j < i; j += 4) {
+            __m256d xv = _mm256_loadu_pd(x + j);
+            a0 = _mm256_add_pd(a0, _mm256_mul_pd(_mm256_loadu_pd(rw[0] + j), xv));
+            a1 = _mm256_add_pd(a1, _mm256_mul_pd(_mm256_loadu_pd(rw[1] + j), xv));
+            a2 = _mm256_add_pd(a2, _mm256_mul_pd(_mm256_loadu_pd(rw[2] + j), xv));
+            a3 = _mm256_add_pd(a3, _mm256_mul_pd(_mm256_loadu_pd(rw[3] + j), xv));
+        }
+        double a[4][4];
+        _mm256_storeu_pd(a[0], a0);
+        _mm256_storeu_pd(a[1], a1);
+        _mm256_storeu_pd(a[2], a2);
+        _mm256_storeu_pd(a[3], a3);
+        forward_corner(rw, (const double(*)[4])a, i, x, dinv);
+    }
+    for (; i < n; ++i) x[i] = (x[i] - dot(L + i * K, x, i)) * dinv[i];
+}
+__attribute__((target("avx2"))) static void backward_avx2(const double *L, size_t K, size_t n, double *x,
+                                                          const double *dinv) {
+    backward_body(L, K, n, x, dinv);
+}
+#endif
+
+static void forward_subst(const cgp_rig *r, const double *L, size_t n, double *x, const double *dinv) {
+#if CGP_RIG_X86
+    if (r->avx2) {
+        forward_avx2(L, r->K, n, x, dinv);
+        return;
+    }
+#endif
+    forward_generic(L, r->K, n, x, dinv);
+}
+
+static void backward_subst(const cgp_rig *r, const double *L, size_t n, double *x, const double *dinv) {
+#if CGP_RIG_X86
+    if (r->avx2) {
+        backward_avx2(L, r->K, n, x, dinv);
+        return;
+    }
+#endif
+    backward_generic(L, r->K, n, x, dinv);
+}
+
 /* The Cholesky factor L L^T = H_FF of the free block, kept up to date as shapes enter and leave the free set
  * (O(nf^2) per change instead of a new O(nf^3) factorisation per round), and kept from one frame to the next
  * in the scratch: a warm start from the previous frame's weights starts from that frame's free set, so a
@@ -331,10 +590,9 @@ static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double dia
     size_t K = r->K, nf = s->nf;
     const double *Gk = r->G + k * K;
     double *row = s->L + nf * K, d = Gk[k] + diag;
-    for (size_t j = 0; j < nf; ++j) {
-        const double *Lj = s->L + j * K;
-        row[j] = (Gk[s->fidx[j]] - dot(Lj, row, j)) / Lj[j];
-    }
+    for (size_t j = 0; j < nf; ++j) row[j] = Gk[s->fidx[j]];
+    reciprocal_diagonal(s->L, K, nf, s->dinv);
+    forward_subst(r, s->L, nf, row, s->dinv); /* L row = H_F,k */
     d -= dot(row, row, nf);
     /* relative pivot floor: below it the shape is (numerically) in the span of the free ones */
     if (!(d > 1e-14 * (Gk[k] + diag))) return -1;
@@ -356,11 +614,13 @@ static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
     for (size_t i = 0; i < m; ++i) {
         size_t ri = q + 1 + i; /* trailing row/column i sits at row ri, column ri of L */
         double lii = L[ri * K + ri];
-        double h = hypot(lii, v[i]), c = h / lii, sn = v[i] / lii;
+        /* sqrt, not hypot: l^2 + v^2 is at most the shape's diagonal of G, finite by construction; and one
+         * division per rotation, not one per entry (the divisions bound the downdate's time) */
+        double h = sqrt(lii * lii + v[i] * v[i]), c = h / lii, ic = lii / h, sn = v[i] / lii;
         L[ri * K + ri] = h;
         for (size_t j = i + 1; j < m; ++j) {
             double *lji = L + (q + 1 + j) * K + ri;
-            *lji = (*lji + sn * v[j]) / c;
+            *lji = (*lji + sn * v[j]) * ic;
             v[j] = c * v[j] - sn * *lji;
         }
     }
@@ -375,19 +635,10 @@ static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
     s->nf = nf - 1;
 }
 
-static void factor_solve(const cgp_rig_scratch *s, size_t K, double *x) {
-    size_t n = s->nf;
-    const double *L = s->L;
-    for (size_t i = 0; i < n; ++i) {
-        const double *ri = L + i * K;
-        x[i] = (x[i] - dot(ri, x, i)) / ri[i];
-    }
-    for (size_t i = n; i-- > 0;) { /* L^T x = y by rows of L (axpy, contiguous) */
-        const double *ri = L + i * K;
-        double xi = x[i] / ri[i];
-        x[i] = xi;
-        for (size_t p = 0; p < i; ++p) x[p] -= ri[p] * xi;
-    }
+static void factor_solve(const cgp_rig_scratch *s, double *x) {
+    reciprocal_diagonal(s->L, s->rig->K, s->nf, s->dinv);
+    forward_subst(s->rig, s->L, s->nf, x, s->dinv);
+    backward_subst(s->rig, s->L, s->nf, x, s->dinv);
 }
 
 /* Brings the factor to the free set of s->state: from scratch (cold start, or a factor made for another
@@ -409,11 +660,89 @@ static int factor_sync(const cgp_rig *r, cgp_rig_scratch *s, double diag, int re
     return 0;
 }
 
+/* Takes the shapes that became bound out of the factor (nf: its size before): by downdates, or by a new
+ * factorisation when many left (cheaper than the downdates then). */
+static int factor_drop_bound(const cgp_rig *r, cgp_rig_scratch *s, size_t nf, double diag) {
+    size_t n_out = 0;
+    for (size_t a = 0; a < nf; ++a) n_out += s->state[s->fidx[a]] != FREE;
+    if (4 * n_out > nf) return factor_sync(r, s, diag, 0);
+    for (size_t q = nf; q-- > 0;)
+        if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
+    return 0;
+}
+
 void cgp_rig_scratch_forget(cgp_rig_scratch *s) { s->valid = 0; }
 
 static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
     s->valid = 0;
     return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is singular");
+}
+
+/* |b - D^T w|^2, the residual computed directly (no cancellation), in blocks of RES_BLOCK coordinates held in
+ * registers while the shapes with a non-zero weight are subtracted in shape order (the same arithmetic per
+ * coordinate as one pass over b per shape, without its load-store chain through memory). */
+enum { RES_BLOCK = 8 };
+static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
+    size_t K = r->K, n3 = 3 * r->M, nz = 0, p0 = 0;
+    for (size_t k = 0; k < K; ++k) {
+        s->bidx[nz] = k;
+        nz += s->w[k] != 0.0;
+    }
+#if CGP_RIG_X86
+    if (r->avx2) return residual_avx2(r->D, n3, s->b, s->bidx, s->w, nz);
+#endif
+    double ss = 0;
+    for (; p0 + RES_BLOCK <= n3; p0 += RES_BLOCK) {
+        double acc[RES_BLOCK];
+        for (size_t i = 0; i < RES_BLOCK; ++i) acc[i] = s->b[p0 + i];
+        for (size_t q = 0; q < nz; ++q) {
+            double wk = s->w[s->bidx[q]];
+            const double *d = r->D + s->bidx[q] * n3 + p0;
+            for (size_t i = 0; i < RES_BLOCK; ++i) acc[i] -= wk * d[i];
+        }
+        for (size_t i = 0; i < RES_BLOCK; ++i) ss += acc[i] * acc[i];
+    }
+    for (; p0 < n3; ++p0) { /* the last n3 mod RES_BLOCK coordinates */
+        double v = s->b[p0];
+        for (size_t q = 0; q < nz; ++q) v -= s->w[s->bidx[q]] * r->D[s->bidx[q] * n3 + p0];
+        ss += v * v;
+    }
+    return ss;
+}
+
+/* Whether projecting z (the free block's minimiser) onto the bounds lowers the objective at least as much as
+ * the step of length alpha toward it. With d = z - w on the free block and e = clip(z) - z, and z the free
+ * block's minimiser: f(w + alpha d) - f(w) = (alpha^2 / 2 - alpha) d'Hd and f(z + e) - f(w) = (e'He - d'Hd) / 2,
+ * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (e has few entries). */
+static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alpha, double diag) {
+    size_t K = r->K, nf = s->nf, nz = 0, ne = 0;
+    const double *lo = r->lower, *hi = r->upper;
+    /* d'Hd = -d' g_F, g = H w - c the gradient at w (H_FF z = c_F - H_FB w_B, so H_FF d = -g_F) */
+    for (size_t k = 0; k < K; ++k) {
+        s->v[k] = diag * s->w[k] - s->c[k];
+        s->bidx[nz] = k;
+        s->u[nz] = s->w[k];
+        nz += s->w[k] != 0.0;
+    }
+    gram_rows(r, s->v, s->bidx, s->u, nz);
+    double dHd = 0;
+    for (size_t a = 0; a < nf; ++a) dHd -= (s->z[a] - s->w[s->fidx[a]]) * s->v[s->fidx[a]];
+    for (size_t a = 0; a < nf; ++a) {
+        size_t k = s->fidx[a];
+        double z = s->z[a], p = z < lo[k] ? lo[k] : (z > hi[k] ? hi[k] : z);
+        if (p != z) {
+            s->bidx[ne] = k;
+            s->u[ne++] = p - z;
+        }
+    }
+    double eHe = 0;
+    for (size_t p = 0; p < ne; ++p) {
+        const double *Gp = r->G + s->bidx[p] * K;
+        double v = diag * s->u[p];
+        for (size_t q = 0; q < ne; ++q) v += Gp[s->bidx[q]] * s->u[q];
+        eHe += s->u[p] * v;
+    }
+    return eHe <= (1.0 - alpha) * (1.0 - alpha) * dHd;
 }
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
@@ -427,8 +756,9 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
     for (size_t p = 0; p < n3; ++p) s->b[p] = markers[p] - r->neutral[p];
     /* c = D (m - n) + mu t - lambda s 1: the objective is 1/2 w^T H w - c^T w with H = G + mu I */
     double cmax = 0;
+    rig_products(r, s->b, s->c);
     for (size_t k = 0; k < K; ++k) {
-        double v = dot(r->D + k * n3, s->b, n3);
+        double v = s->c[k];
         if (target) v += mu * target[k];
         v -= l1;
         s->c[k] = v;
@@ -484,15 +814,17 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         size_t nf = s->nf, nbz = 0;
         /* Step 1: the free block's minimiser z with the bound shapes held: H_FF z = c_F - H_FB w_B (only the
          * bound shapes held at a non-zero value contribute). */
-        for (size_t j = 0; j < K; ++j)
-            if (s->state[j] != FREE && s->w[j] != 0.0) s->bidx[nbz++] = j;
-        for (size_t a = 0; a < nf; ++a) {
-            const double *Gk = G + s->fidx[a] * K;
-            double v = s->c[s->fidx[a]];
-            for (size_t q = 0; q < nbz; ++q) v -= Gk[s->bidx[q]] * s->w[s->bidx[q]];
-            s->z[a] = v;
+        for (size_t j = 0; j < K; ++j) { /* branch-free: which shapes pass is unpredictable */
+            s->bidx[nbz] = j;
+            nbz += s->state[j] != FREE && s->w[j] != 0.0;
         }
-        factor_solve(s, K, s->z);
+        /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B:
+         * each entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
+        memcpy(s->t, s->c, K * sizeof(double));
+        for (size_t q = 0; q < nbz; ++q) s->z[q] = -s->w[s->bidx[q]]; /* z: the coefficients, until overwritten */
+        gram_rows(r, s->t, s->bidx, s->z, nbz);
+        for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
+        factor_solve(s, s->z);
         for (size_t a = 0; a < nf; ++a)
             if (!isfinite(s->z[a])) return singular(s, err);
         /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
@@ -509,6 +841,27 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 alpha = t;
                 block = k;
             }
+        }
+        if (block < K && it == 1 && warm && projection_descends(r, s, alpha, diag)) {
+            /* First round only: project z onto the bounds instead of stepping toward it. A step stops at the
+             * first bound met and fixes one shape a round, and a warm start's z (the previous frame's free
+             * set on this frame's markers) often crosses several; the projection fixes them all at once. It
+             * is taken when its objective is no higher than the step's, so the method stays monotone; a shape
+             * fixed wrongly is released by the KKT step. */
+            for (size_t a = 0; a < nf; ++a) {
+                size_t k = s->fidx[a];
+                double zk = s->z[a];
+                if (zk <= lo[k]) {
+                    s->state[k] = AT_LOWER;
+                    zk = lo[k];
+                } else if (zk >= hi[k]) {
+                    s->state[k] = AT_UPPER;
+                    zk = hi[k];
+                }
+                s->w[k] = zk;
+            }
+            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
+            continue;
         }
         if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
             /* several were released and some cannot move inward: the zero-length step below fixes those
@@ -543,14 +896,7 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 v = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
                 s->w[k] = v;
             }
-            size_t n_out = 0;
-            for (size_t a = 0; a < nf; ++a) n_out += s->state[s->fidx[a]] != FREE;
-            if (4 * n_out > nf) { /* many left: a new factorisation is cheaper than the downdates */
-                if (factor_sync(r, s, diag, 0) != 0) return singular(s, err);
-            } else {
-                for (size_t q = nf; q-- > 0;)
-                    if (s->state[s->fidx[q]] != FREE) factor_remove(r, s, q);
-            }
+            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
             continue;
         }
         for (size_t a = 0; a < nf; ++a) s->w[s->fidx[a]] = s->z[a];
@@ -560,14 +906,19 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
          * round that released several, a blocked step at alpha = 0 on a just-released shape falls back to
          * releasing only the most violating one, for which inward motion is guaranteed. */
         size_t nz = 0, worst = K, n_viol = 0;
-        for (size_t k = 0; k < K; ++k)
-            if (s->w[k] != 0.0) s->bidx[nz++] = k;
+        for (size_t k = 0; k < K; ++k) {
+            s->bidx[nz] = k;
+            nz += s->w[k] != 0.0;
+        }
         double worst_v = 0;
+        /* g = (diag w - c) + G w over the non-zero weights, for every shape at once (axpys, as in step 1) */
+        for (size_t k = 0; k < K; ++k) s->t[k] = diag * s->w[k] - s->c[k];
+        for (size_t q = 0; q < nz; ++q) s->z[q] = s->w[s->bidx[q]];
+        gram_rows(r, s->t, s->bidx, s->z, nz);
         for (size_t k = 0; k < K; ++k) {
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
             const double *Gk = G + k * K;
-            double g = diag * s->w[k] - s->c[k];
-            for (size_t q = 0; q < nz; ++q) g += Gk[s->bidx[q]] * s->w[s->bidx[q]];
+            double g = s->t[k];
             double viol = s->state[k] == AT_LOWER ? -g : g;
             if (viol <= tol) continue;
             s->viol[k] = 1;
@@ -608,15 +959,7 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
             else if (s->state[k] == AT_LOWER) ++rep->n_lower;
             else ++rep->n_upper;
         }
-        for (size_t k = 0; k < K; ++k) { /* b <- b - D w: the residual, computed directly (no cancellation) */
-            double wk = s->w[k];
-            if (wk == 0.0) continue;
-            const double *d = r->D + k * n3;
-            for (size_t p = 0; p < n3; ++p) s->b[p] -= wk * d[p];
-        }
-        double ss = 0;
-        for (size_t p = 0; p < n3; ++p) ss += s->b[p] * s->b[p];
-        rep->residual = sqrt(ss / (double)r->M);
+        rep->residual = sqrt(residual_ss(r, s) / (double)r->M);
     }
     return CGP_OK;
 }
