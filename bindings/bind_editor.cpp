@@ -42,6 +42,20 @@ py::dict reports_dict(const std::vector<cgp_editor_report> &r, size_t nc) {
 
 }  // namespace
 
+namespace {
+
+// The vertices output of a sequence call: F x n x 3 in the editor's vertex type; *data receives its buffer.
+py::object sequence_vertices(const Editor &ed, py::ssize_t F, void **data) {
+    if (ed.f32) {
+        py::array_t<float> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+        *data = v.mutable_data();
+        return std::move(v);
+    }
+    py::array_t<double> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
+    *data = v.mutable_data();
+    return std::move(v);
+}
+
 // A Python progress callable behind cgp_editor_set_progress: called with the GIL re-taken; a true return or
 // an exception stops the C call (CGP_ERR_CANCELLED), and the exception is re-raised once the call is back.
 struct PyProgress {
@@ -59,6 +73,8 @@ struct PyProgress {
         }
     }
 };
+
+}  // namespace
 
 void bind_editor(py::module_ &m) {
     py::class_<Editor>(m, "Editor", "cgp_editor handle (use cgp.Editor)")
@@ -150,19 +166,8 @@ void bind_editor(py::module_ &m) {
                 if (mesh && ed.n == 0) value_error("mesh=True needs an editor made with a rest mesh");
                 if (first_frame < 0) value_error("first_frame must be >= 0");
                 py::array_t<double> Wout({F, (py::ssize_t)ed.K}), out({F, (py::ssize_t)ed.M, (py::ssize_t)3}), conf(F);
-                py::object verts = py::none();
                 void *vp = nullptr;
-                if (mesh) {
-                    if (ed.f32) {
-                        py::array_t<float> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
-                        vp = v.mutable_data();
-                        verts = v;
-                    } else {
-                        py::array_t<double> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
-                        vp = v.mutable_data();
-                        verts = v;
-                    }
-                }
+                py::object verts = mesh ? sequence_vertices(ed, F, &vp) : py::none();
                 std::vector<cgp_editor_report> reps((size_t)F);
                 std::vector<cgp_rig_report> rreps((size_t)F);
                 double *wp = Wout.mutable_data(), *op = out.mutable_data(), *cp = conf.mutable_data();
@@ -202,19 +207,8 @@ void bind_editor(py::module_ &m) {
                 if (first_frame < 0) value_error("first_frame must be >= 0");
                 py::array_t<double> out({F, (py::ssize_t)ed.M, (py::ssize_t)3});
                 py::array_t<double> conf(F);
-                py::object verts = py::none();
                 void *vp = nullptr;
-                if (mesh) {
-                    if (ed.f32) {
-                        py::array_t<float> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
-                        vp = v.mutable_data();
-                        verts = v;
-                    } else {
-                        py::array_t<double> v({F, (py::ssize_t)ed.n, (py::ssize_t)3});
-                        vp = v.mutable_data();
-                        verts = v;
-                    }
-                }
+                py::object verts = mesh ? sequence_vertices(ed, F, &vp) : py::none();
                 std::vector<cgp_editor_report> reps((size_t)F);
                 double *op = out.mutable_data(), *cp = conf.mutable_data();
                 cgp_error e{};
