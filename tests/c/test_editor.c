@@ -2,6 +2,7 @@
  * decode(x) rather than the editor's J (y - x)), retargeting checked by a face that is an exact similarity
  * transform of the source, thread independence, no allocation per frame, bad input. */
 #include "cgp/cgp.h"
+#include "test_alloc.h"
 #include "test_macros.h"
 
 #include <math.h>
@@ -19,18 +20,7 @@ static double Vrest[NV * 3];
 static int64_t faces[2 * (GW - 1) * (GW - 1) * 3], mverts[M];
 static size_t n_faces;
 
-/* Counting allocator: the editor's and the style's allocations. */
-static long n_allocs = 0;
-static void *count_alloc(void *u, size_t n) {
-    (void)u;
-    ++n_allocs;
-    return malloc(n);
-}
-static void count_free(void *u, void *p) {
-    (void)u;
-    free(p);
-}
-static const cgp_allocator counting = {count_alloc, count_free, NULL};
+/* Counting allocator (test_alloc.h): the editor's and the style's allocations. */
 
 static void make_fixture(void) {
     for (int i = 0; i < M; ++i) regions[i] = i / 4;

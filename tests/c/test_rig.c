@@ -2,6 +2,7 @@
  * scales 1e-3..1e3, exact recovery of in-bound weights, dependent shapes named and regularised, sequence
  * solves bit-identical for any thread count, no allocation per frame, bad input refused. */
 #include "cgp/cgp.h"
+#include "test_alloc.h"
 #include "test_macros.h"
 
 #include <math.h>
@@ -19,17 +20,6 @@ static double urand(void) { /* xorshift64*: [0, 1) */
     return (double)((rng_state * 2685821657736338717ull) >> 11) / 9007199254740992.0;
 }
 
-static long n_allocs = 0;
-static void *count_alloc(void *u, size_t n) {
-    (void)u;
-    ++n_allocs;
-    return malloc(n);
-}
-static void count_free(void *u, void *p) {
-    (void)u;
-    free(p);
-}
-static const cgp_allocator counting = {count_alloc, count_free, NULL};
 
 static void random_rig(double scale, double *D, double *n) {
     for (int i = 0; i < K * N3; ++i) D[i] = scale * (urand() - 0.5);
