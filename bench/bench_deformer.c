@@ -39,23 +39,6 @@ static void settle(void) {
     nanosleep(&ts, NULL);
 }
 
-static cgp_deformer *make(const mesh *g, const int64_t *h, size_t nh, int mode, int prec, int factor,
-                          int threads) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
-    o.mode = mode;
-    o.precision = prec;
-    o.factor = factor;
-    o.threads = threads;
-    cgp_deformer *d = NULL;
-    cgp_error e;
-    if (cgp_deformer_create(g->n, g->V, g->m, g->F, nh, h, &o, &d, &e) != CGP_OK) {
-        fprintf(stderr, "create failed: %s\n", e.msg);
-        exit(1);
-    }
-    return d;
-}
-
 static int REPS = 400;
 static double *times;
 
@@ -95,7 +78,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
 
     /* set-up, basis mode float32 (the default) */
     double t0 = bench_now_us();
-    cgp_deformer *db = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 2);
+    cgp_deformer *db = make_deformer(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 2);
     double setup_ms = (bench_now_us() - t0) * 1e-3;
     settle();
     cgp_deformer_info ib;
@@ -111,7 +94,7 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     double solve_med[1];
     for (int fk = 0; fk < 1; ++fk) {
         t0 = bench_now_us();
-        cgp_deformer *ds = make(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
+        cgp_deformer *ds = make_deformer(g, h, nh, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, fk, 2);
         double st = (bench_now_us() - t0) * 1e-3;
         settle();
         cgp_deformer_info is;
@@ -135,8 +118,8 @@ static void run_case(const mesh *g, size_t nh, size_t F) {
     }
 
     /* single frames, basis mode */
-    cgp_deformer *db1 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 1);
-    cgp_deformer *db64 = make(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
+    cgp_deformer *db1 = make_deformer(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 0, 1);
+    cgp_deformer *db64 = make_deformer(g, h, nh, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, 0, 2);
     settle();
     bench_stats b1 = time_frames(db1, H, nh, F, out);
     bench_stats b2 = time_frames(db, H, nh, F, out);

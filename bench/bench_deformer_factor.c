@@ -23,21 +23,6 @@
 
 static int THREADS = 0; /* opts.threads for the set-up (CGP_BENCH_THREADS; 0 = all cores, the default) */
 
-static cgp_deformer *make(const mesh *g, const int64_t *h, int mode, int prec) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
-    o.mode = mode;
-    o.precision = prec;
-    o.threads = THREADS;
-    cgp_deformer *d = NULL;
-    cgp_error e;
-    if (cgp_deformer_create(g->n, g->V, g->m, g->F, NH, h, &o, &d, &e) != CGP_OK) {
-        fprintf(stderr, "create failed: %s\n", e.msg);
-        exit(1);
-    }
-    return d;
-}
-
 static void run(const mesh *g, int reps, const char *basis_out) {
     int64_t *h = farthest(g, NH);
     double *t[8];
@@ -47,7 +32,7 @@ static void run(const mesh *g, int reps, const char *basis_out) {
     for (int r = 0; r < reps; ++r) {
         cgp_deformer_info i;
         double t0 = bench_now_us();
-        cgp_deformer *d = make(g, h, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32);
+        cgp_deformer *d = make_deformer(g, h, NH, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, CGP_DEFORMER_FACTOR_AUTO, THREADS);
         t[0][r] = (bench_now_us() - t0) * 1e-3;
         cgp_deformer_info_get(d, &i, &e);
         t[1][r] = i.laplacian_seconds * 1e3;
@@ -55,7 +40,7 @@ static void run(const mesh *g, int reps, const char *basis_out) {
         t[3][r] = i.basis_seconds * 1e3;
         cgp_deformer_destroy(d);
         t0 = bench_now_us();
-        d = make(g, h, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64);
+        d = make_deformer(g, h, NH, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, CGP_DEFORMER_FACTOR_AUTO, THREADS);
         t[4][r] = (bench_now_us() - t0) * 1e-3;
         cgp_deformer_info_get(d, &i, &e);
         t[5][r] = i.factor_seconds * 1e3;
@@ -66,7 +51,7 @@ static void run(const mesh *g, int reps, const char *basis_out) {
     for (int q = 0; q < 6; ++q) s[q] = bench_summarise(t[q], (size_t)reps);
 
     /* per frame in solve mode, one thread */
-    cgp_deformer *d = make(g, h, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64);
+    cgp_deformer *d = make_deformer(g, h, NH, CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64, CGP_DEFORMER_FACTOR_AUTO, THREADS);
     double *H = malloc(3 * NH * sizeof(double)), *out = malloc(3 * g->n * sizeof(double));
     double *ft = malloc(FRAMES * sizeof(double));
     for (int f = 0; f < FRAMES + 10; ++f) {
@@ -94,7 +79,7 @@ static void run(const mesh *g, int reps, const char *basis_out) {
            key, s[0].median, s[1].median, s[2].median, s[3].median, s[4].median, s[5].median, nnz_solve,
            sf.median, sf.p99);
     if (basis_out) {
-        cgp_deformer *b = make(g, h, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64);
+        cgp_deformer *b = make_deformer(g, h, NH, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64, CGP_DEFORMER_FACTOR_AUTO, THREADS);
         double *W = malloc(g->n * NH * sizeof(double));
         cgp_deformer_basis(b, W, &e);
         FILE *fp = fopen(basis_out, "wb");

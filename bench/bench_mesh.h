@@ -9,6 +9,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "cgp/cgp.h"
+
 typedef struct mesh {
     size_t n, m;
     double *V;
@@ -97,6 +99,24 @@ static inline int64_t *farthest(const mesh *g, size_t k) {
     }
     free(dist);
     return h;
+}
+
+/* A deformer of g with handles h (nh), exiting with the library's message if it cannot be made. */
+static inline cgp_deformer *make_deformer(const mesh *g, const int64_t *h, size_t nh, int mode, int prec, int factor,
+                                          int threads) {
+    cgp_deformer_opts o;
+    cgp_deformer_opts_default(&o);
+    o.mode = mode;
+    o.precision = prec;
+    o.factor = factor;
+    o.threads = threads;
+    cgp_deformer *d = NULL;
+    cgp_error e;
+    if (cgp_deformer_create(g->n, g->V, g->m, g->F, nh, h, &o, &d, &e) != CGP_OK) {
+        fprintf(stderr, "create failed: %s\n", e.msg);
+        exit(1);
+    }
+    return d;
 }
 
 #endif
