@@ -145,16 +145,43 @@ void bind_editor(py::module_ &m) {
             py::arg("constraints"))
         .def(
             "set_rig",
-            [](Editor &ed, py::object rig, double sparsity) {
+            [](Editor &ed, py::object rig, double sparsity, double smooth) {
                 const cgp_rig *r = rig.is_none() ? nullptr : rig_handle_of(rig, "rig");
                 cgp_rig_solve_opts o = cgp_rig_solve_opts_default();
                 o.sparsity = sparsity;
+                o.smooth = smooth;
                 cgp_error e{};
                 check(cgp_editor_set_rig(ed.h.get(), r, &o, &e), e);
                 ed.rig = rig;
                 ed.K = r ? cgp_rig_n_shapes(r) : 0;
             },
-            py::arg("rig"), py::arg("sparsity") = 0.0)
+            py::arg("rig"), py::arg("sparsity") = 0.0, py::arg("smooth") = 0.0)
+        .def(
+            "edit_frame_weights",
+            [](Editor &ed, int64_t frame, py::handle weights_obj, py::object prev_obj) {
+                if (ed.K == 0) value_error("the editor has no rig: call set_rig first");
+                darray W = to_darray(weights_obj, "weights");
+                require_shape(W, "weights", {(py::ssize_t)ed.K});
+                darray P;
+                if (!prev_obj.is_none()) {
+                    P = to_darray(prev_obj, "prev");
+                    require_shape(P, "prev", {(py::ssize_t)ed.K});
+                }
+                py::array_t<double> Wout((py::ssize_t)ed.K), out({(py::ssize_t)ed.M, (py::ssize_t)3});
+                double conf = 0;
+                cgp_rig_report rr{};
+                cgp_error e{};
+                // the GIL stays held: it serialises the use of the editor's first workspace (as edit_frame)
+                check(cgp_editor_edit_frame_weights_from(ed.h.get(), frame, W.data(),
+                                                         prev_obj.is_none() ? nullptr : P.data(), Wout.mutable_data(),
+                                                         out.mutable_data(), nullptr, &conf, nullptr, &rr, &e),
+                      e);
+                py::dict d;
+                d["rig_residual"] = rr.residual;
+                d["rig_iterations"] = rr.iterations;
+                return py::make_tuple(Wout, out, conf, d);
+            },
+            py::arg("frame"), py::arg("weights"), py::arg("prev") = py::none())
         .def(
             "edit_sequence_weights",
             [](Editor &ed, py::handle weights_obj, int64_t first_frame, bool mesh, int threads) {

@@ -139,6 +139,32 @@ void bind_rig(py::module_ &m) {
             py::arg("markers"), py::arg("smooth") = 0.0, py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0,
             py::arg("threads") = 0)
         .def(
+            "solve_toward",
+            [](const InverseRig &r, py::handle markers_, py::handle prior_, double weight, double sparsity,
+               int threads) {
+                darray x = to_darray(markers_, "markers");
+                require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
+                py::ssize_t F = x.shape(0);
+                if (F == 0) value_error("markers must hold at least one frame");
+                darray p = to_darray(prior_, "prior");
+                require_shape(p, "prior", {F, (py::ssize_t)r.K});
+                if (threads < 0) value_error("threads must be >= 0");
+                cgp_rig_solve_opts o = solve_opts(weight, sparsity, 0);
+                py::array_t<double> W({F, (py::ssize_t)r.K});
+                std::vector<cgp_rig_report> reps((size_t)F);
+                double *wp = W.mutable_data();
+                cgp_error e{};
+                cgp_status st;
+                {
+                    py::gil_scoped_release nogil;
+                    st = cgp_rig_solve_sequence_toward(r.h.get(), (size_t)F, x.data(), p.data(), &o, wp, reps.data(),
+                                                       threads, &e);
+                }
+                check(st, e);
+                return py::make_tuple(W, rig_reports_dict(reps));
+            },
+            py::arg("markers"), py::arg("prior"), py::arg("weight"), py::arg("sparsity") = 0.0, py::arg("threads") = 0)
+        .def(
             "solve_frame",
             [](InverseRig &r, py::handle markers_, py::object warm_, py::object target_, double smooth,
                double sparsity, int max_iterations) {

@@ -674,7 +674,8 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
                         e->M);
     cgp_rig_solve_opts o;
     CGP_TRY(cgp_rig_check_solve_opts(rig, opts, &o, err));
-    o.smooth = 0.0; /* frames are independent here (see the header) */
+    /* smooth is kept: the sequence call couples frames with it, the per-frame call pulls toward the engine's
+     * previous weights (cgp_editor_edit_frame_weights_from) */
     free_rig_buffers(e);
     e->rig = NULL;
     cgp_status st = CGP_OK;
@@ -696,15 +697,19 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
     return CGP_OK;
 }
 
-/* weights -> the rig's markers -> steps 1-7 -> weights back (cold start: the answer does not depend on the
- * frames solved before, so frames and sequences agree bit for bit). No validation, no allocation. */
+/* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off (the
+ * answer does not depend on the frames solved before, so frames and sequences agree bit for bit); else warm
+ * from prev and, with smooth > 0, pulled toward it. No validation, no allocation. */
 static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t frame, const double *w_in,
-                                   double *w_out, double *markers_out, double *confidence_out,
+                                   const double *prev, double *w_out, double *markers_out, double *confidence_out,
                                    cgp_editor_report *rep, cgp_rig_report *rig_rep) {
     double *mk = markers_out ? markers_out : w->rig_out;
     cgp_rig_forward(e->rig, w_in, w->rig_in);
     CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
-    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, NULL, NULL, &e->rig_opts, w_out, rig_rep, &w->err);
+    cgp_rig_solve_opts o = e->rig_opts;
+    if (!prev) o.smooth = 0.0;
+    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, prev, o.smooth > 0 ? prev : NULL, &o, w_out, rig_rep,
+                              &w->err);
 }
 
 static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,
@@ -722,11 +727,21 @@ cgp_status cgp_editor_edit_frame_weights(cgp_editor *e, int64_t frame, const dou
                                          double *markers_out, void *vertices_out, double *confidence_out,
                                          cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
                                          cgp_error *err) {
-    CGP_TRY(check_weights_args(e, weights_in, e && e->rig ? cgp_rig_n_shapes(e->rig) : 0, weights_out, vertices_out,
-                               err));
+    return cgp_editor_edit_frame_weights_from(e, frame, weights_in, NULL, weights_out, markers_out, vertices_out,
+                                              confidence_out, report_out, rig_report_out, err);
+}
+
+cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *e, int64_t frame, const double *weights_in,
+                                              const double *weights_prev, double *weights_out, double *markers_out,
+                                              void *vertices_out, double *confidence_out,
+                                              cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
+                                              cgp_error *err) {
+    size_t K = e && e->rig ? cgp_rig_n_shapes(e->rig) : 0;
+    CGP_TRY(check_weights_args(e, weights_in, K, weights_out, vertices_out, err));
+    if (weights_prev) CGP_TRY(cgp_check_finite(weights_prev, K, "weights_prev", err));
     editor_ws *w = &e->ws[0];
-    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_out, markers_out, confidence_out, report_out,
-                                     rig_report_out);
+    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_prev, weights_out, markers_out, confidence_out,
+                                     report_out, rig_report_out);
     if (st != CGP_OK) {
         copy_error(err, &w->err);
         return st;
@@ -747,9 +762,46 @@ typedef struct weights_seq {
 
 static cgp_status weights_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
     const weights_seq *c = ctx;
-    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, c->out + i * c->K,
+    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, NULL, c->out + i * c->K,
                             c->markers ? c->markers + i * c->stride : NULL, c->confidence ? c->confidence + i : NULL,
                             c->reports ? c->reports + i : NULL, c->rig_reports ? c->rig_reports + i : NULL);
+}
+
+/* Steps 1-7 of one frame of the weights path, the edited markers kept for the sequence's rig solve. */
+static cgp_status weights_markers_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
+    const weights_seq *c = ctx;
+    cgp_rig_forward(e->rig, c->in + i * c->K, w->rig_in);
+    return edit_markers(e, w, c->first_frame + (int64_t)i, w->rig_in, c->markers + i * c->stride,
+                        c->confidence ? c->confidence + i : NULL, c->reports ? c->reports + i : NULL);
+}
+
+/* smooth > 0: every frame's markers edited first (threaded, frames independent), then the weights of the whole
+ * sequence solved as cgp_rig_solve_sequence does (chunked warm starts, the second pass pulling each frame
+ * toward its neighbours' weights): thread-count independent. Allocates per call (the edited markers when
+ * markers_out is NULL, frames x K first-pass weights, nt scratch pointers), never per frame. */
+static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_frame, size_t frames,
+                                               const double *weights_in, double *weights_out, double *markers_out,
+                                               double *confidence_out, cgp_editor_report *reports_out,
+                                               cgp_rig_report *rig_reports_out, int nt, cgp_error *err) {
+    size_t K = cgp_rig_n_shapes(e->rig), n3 = 3 * e->M;
+    double *mk = markers_out ? markers_out : cgp_alloc_array(&e->alloc, frames * n3, sizeof(double));
+    double *pass1 = cgp_alloc_array(&e->alloc, frames * K, sizeof(double));
+    cgp_rig_scratch **scr = cgp_alloc_array(&e->alloc, (size_t)e->n_ws, sizeof *scr);
+    cgp_status st = CGP_OK;
+    if (!mk || !pass1 || !scr) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_edit_sequence_weights: out of memory");
+    if (st == CGP_OK) {
+        const weights_seq ctx = {first_frame, weights_in, weights_out, mk, confidence_out, reports_out, NULL, K, n3};
+        st = run_frames(e, first_frame, frames, nt, weights_markers_frame, &ctx, err);
+    }
+    if (st == CGP_OK) {
+        for (int t = 0; t < e->n_ws; ++t) scr[t] = e->ws[t].rig_scratch;
+        int rt = nt < e->n_ws ? nt : e->n_ws;
+        st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, err);
+    }
+    if (mk != markers_out) cgp_free(&e->alloc, mk);
+    cgp_free(&e->alloc, pass1);
+    cgp_free(&e->alloc, scr);
+    return st;
 }
 
 cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, size_t frames,
@@ -767,9 +819,14 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
     CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
-    const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
-                             rig_reports_out, K, 3 * e->M};
-    CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
+    if (e->rig_opts.smooth > 0 && frames > 1)
+        CGP_TRY(edit_sequence_weights_smooth(e, first_frame, frames, weights_in, weights_out, markers_out,
+                                             confidence_out, reports_out, rig_reports_out, nt, err));
+    else {
+        const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
+                                 rig_reports_out, K, 3 * e->M};
+        CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
+    }
     if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;

@@ -1088,3 +1088,70 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
     if (st == CGP_OK) cgp_ok(err);
     return st;
 }
+
+/* ---------------------------------------------------------------- toward prior weights (the weights-space edit) */
+
+/* Frame f pulled toward its own prior_f (and warm-started from it), in chunks as solve_pass: each chunk starts
+ * from a fresh factor and runs in order, so the result does not depend on the thread count. */
+static cgp_status solve_toward_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames,
+                                    const double *markers, const double *prior, const cgp_rig_solve_opts *o,
+                                    double *W, cgp_rig_report *reps, cgp_error *err) {
+    size_t K = r->K, n3 = 3 * r->M;
+    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    long long bad = -1;
+    cgp_error first;
+    memset(&first, 0, sizeof first);
+#pragma omp parallel for num_threads(nt) schedule(static)
+    for (long long ch = 0; ch < (long long)chunks; ++ch) {
+        cgp_rig_scratch *s = scr[omp_get_thread_num()];
+        cgp_error e;
+        size_t f0 = (size_t)ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
+        cgp_rig_scratch_forget(s);
+        for (size_t f = f0; f < f1; ++f) {
+            const double *p = prior + f * K;
+            cgp_status st = cgp_rig_solve_core(r, s, markers + f * n3, p, p, o, W + f * K, reps ? reps + f : NULL, &e);
+            if (st != CGP_OK) {
+#pragma omp critical(cgp_rig_error)
+                {
+                    if (bad < 0 || (long long)f < bad) {
+                        bad = (long long)f;
+                        first = e;
+                    }
+                }
+                break;
+            }
+        }
+    }
+    if (bad >= 0) return cgp_fail(err, first.status, "frame %lld: %s", bad, first.msg);
+    return CGP_OK;
+}
+
+cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *r, size_t frames, const double *markers, const double *prior,
+                                         const cgp_rig_solve_opts *opts, double *W, cgp_rig_report *reps, int threads,
+                                         cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, prior, "prior");
+    CGP_CHECK_NOT_NULL(err, W, "weights_out");
+    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
+    cgp_rig_solve_opts o;
+    CGP_TRY(cgp_rig_check_solve_opts(r, opts, &o, err));
+    size_t n, nw;
+    CGP_TRY(cgp_check_mul(frames, 3 * r->M, &n, "markers", err));
+    CGP_TRY(cgp_check_mul(frames, r->K, &nw, "prior", err));
+    CGP_TRY(cgp_check_finite(markers, n, "markers", err));
+    CGP_TRY(cgp_check_finite(prior, nw, "prior", err));
+    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    int nt = cgp_thread_count(threads ? threads : r->threads, chunks);
+    cgp_allocator a = r->alloc;
+    cgp_rig_scratch **scr = cgp_calloc_array(&a, (size_t)nt, sizeof *scr);
+    cgp_status st = scr ? CGP_OK : cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_solve_sequence_toward: out of memory");
+    for (int t = 0; st == CGP_OK && t < nt; ++t) st = cgp_rig_scratch_create(r, &scr[t], err);
+    if (st == CGP_OK) st = solve_toward_pass(r, scr, nt, frames, markers, prior, &o, W, reps, err);
+    if (scr)
+        for (int t = 0; t < nt; ++t) cgp_rig_scratch_destroy(scr[t]);
+    cgp_free(&a, scr);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}

@@ -90,7 +90,11 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
     if mesh:
         raise UserError("--mesh does not apply to a weight track: the rig holds the mesh")
-    seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
+    import warnings
+    from .formats.blendshapes import UnmatchedChannelsWarning
+    with warnings.catch_warnings():  # the command line prints its own note on them (below)
+        warnings.simplefilter("ignore", UnmatchedChannelsWarning)
+        seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
     _note_unmatched(path, rig)
     return seq
 

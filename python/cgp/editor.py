@@ -94,10 +94,12 @@ class Editor:
             self._c.set_constraints(clist)
             self._constraints = constraints
 
-    def set_rig(self, rig, bounds=(0.0, 1.0), sparsity: float = 0.0) -> None:
+    def set_rig(self, rig, bounds=(0.0, 1.0), sparsity: float = 0.0, smooth: float = 0.0) -> None:
         """Drive the editor by a cgp.Rig's weights (cgp_editor_set_rig): see edit_weights. None removes it.
         The rig's markers must be the style's layout; create the editor with target_neutral = the rig's
-        neutral markers when the rig is another face."""
+        neutral markers when the rig is another face. sparsity and smooth (>= 0, unit-free) as in
+        Rig.solve_weights: edit_weights couples the frames of a sequence with smooth, edit_frame_weights pulls
+        toward the `prev` weights it is given."""
         from .rig import Rig
         if rig is None:
             self._c.set_rig(None)
@@ -107,7 +109,11 @@ class Editor:
             raise TypeError(f"rig must be a cgp.Rig, got {type(rig).__name__}")
         if rig.layout is not None and rig.layout.names != self.style.layout.names:
             raise InvalidArgumentError("rig: its marker layout differs from the style's")
-        self._c.set_rig(rig._inverse(bounds), float(sparsity))
+        for name, v in (("sparsity", sparsity), ("smooth", smooth)):
+            if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v < 0:
+                raise InvalidArgumentError(f"{name} must be a finite number >= 0, got {v!r}")
+        with self._lock:
+            self._c.set_rig(rig._inverse(bounds), float(sparsity), float(smooth))
         self._rig = rig
 
     def edit_weights(self, weights, first_frame: int = 0, mesh: bool = False, threads: int = 0):
@@ -117,6 +123,16 @@ class Editor:
         if getattr(self, "_rig", None) is None:
             raise InvalidArgumentError("edit_weights needs a rig: call set_rig(rig) first")
         return self._c.edit_sequence_weights(weights, int(first_frame), bool(mesh), int(threads))
+
+    def edit_frame_weights(self, frame: int, weights, prev=None):
+        """One frame of a weight-driven face (cgp_editor_edit_frame_weights_from): weights (K,) -> (edited
+        weights (K,), edited markers (M, 3), confidence, report dict with rig_residual, rig_iterations).
+        prev: the weights this call returned for the previous frame (warm start; with set_rig(smooth > 0)
+        also the smoothness target), or None for an independent frame."""
+        if getattr(self, "_rig", None) is None:
+            raise InvalidArgumentError("edit_frame_weights needs a rig: call set_rig(rig) first")
+        with self._lock:
+            return self._c.edit_frame_weights(int(frame), weights, prev)
 
     def edit_frame(self, frame: int, markers, mesh: bool = False):
         """(edited markers (M, 3), vertices (n, 3) or None, confidence) for one frame."""

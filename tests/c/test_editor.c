@@ -424,6 +424,88 @@ TEST(weights_path) {
     cgp_rig_destroy(rig);
 }
 
+/* The weights path's smooth and sparsity options: the sequence call with smooth > 0 equals the rig's own
+ * sequence solve of the edited markers bit for bit (any thread count); the per-frame call with the engine's
+ * previous weights equals a warm, pulled rig solve (to rounding: the scratch keeps its factor) and allocates
+ * nothing; sparsity reaches the per-frame solve exactly. */
+TEST(weights_path_smooth_sparsity) {
+    enum { KS = 5, FW = 150 };
+    static double D[KS * M * 3], Win[FW * KS], W1[FW * KS], W3[FW * KS], Wref[FW * KS], Mk[FW * M * 3],
+        Med[FW * M * 3], w1[KS], ref[KS];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(7 * k + 5) * M * 3 + j] - markers[j];
+    for (int f = 0; f < FW; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.45 * sin(0.2 * f + k) + 0.05 * sin(2.9 * f * (k + 1));
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_rig_scratch *rs = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_scratch_create(rig, &rs, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &counting;
+    o.threads = 3;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+    so.smooth = 0.3;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W1, Med, NULL, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0);
+    /* the reference: edit the rig's markers frame by frame, then the rig's smoothed sequence solve */
+    CHECK_STATUS(cgp_rig_markers(rig, FW, Win, Mk, &e), CGP_OK, e);
+    static double Mref[FW * M * 3];
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, FW, Mk, Mref, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(Mref, Med, sizeof Med) == 0);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Mref, &so, Wref, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(Wref, W1, sizeof W1) == 0);
+    /* smoothness is on: the unsmoothed solve differs */
+    cgp_rig_solve_opts plain = cgp_rig_solve_opts_default();
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Mref, &plain, Wref, NULL, 2, &e), CGP_OK, e);
+    double diff = 0;
+    for (int i = 0; i < FW * KS; ++i) diff = fmax(diff, fabs(Wref[i] - W1[i]));
+    CHECK(diff > 1e-6);
+    /* per frame with the previous output: warm + pulled toward it, no allocation */
+    long before = n_allocs;
+    double dev = 0;
+    const double *prev = NULL;
+    static double Wf[FW * KS];
+    for (int f = 0; f < FW; ++f) {
+        CHECK_STATUS(cgp_editor_edit_frame_weights_from(ed, f, Win + f * KS, prev, Wf + f * KS, NULL, NULL, NULL, NULL,
+                                                        NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, rs, Mref + f * M * 3, prev, prev, prev ? &so : &plain, ref, NULL, &e),
+                     CGP_OK, e);
+        for (int k = 0; k < KS; ++k) dev = fmax(dev, fabs(Wf[f * KS + k] - ref[k]));
+        prev = Wf + f * KS;
+    }
+    CHECK(n_allocs == before);
+    CHECK(dev < 1e-9);
+    double nanw[KS] = {0, 0, NAN, 0, 0};
+    CHECK_STATUS(cgp_editor_edit_frame_weights_from(ed, 0, Win, nanw, w1, NULL, NULL, NULL, NULL, NULL, &e),
+                 CGP_ERR_NONFINITE, e);
+    /* sparsity: exactly the rig's sparse cold solve */
+    cgp_rig_solve_opts sp = cgp_rig_solve_opts_default();
+    sp.sparsity = 0.05;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &sp, &e), CGP_OK, e);
+    int zeros_sparse = 0, zeros_plain = 0;
+    for (int f = 0; f < FW; ++f) {
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, f, Win + f * KS, w1, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, rs, Mref + f * M * 3, NULL, NULL, &sp, ref, NULL, &e), CGP_OK, e);
+        CHECK(memcmp(w1, ref, sizeof w1) == 0);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, rs, Mref + f * M * 3, NULL, NULL, &plain, ref, NULL, &e), CGP_OK, e);
+        for (int k = 0; k < KS; ++k) {
+            zeros_sparse += w1[k] == 0.0;
+            zeros_plain += ref[k] == 0.0;
+        }
+    }
+    CHECK(zeros_sparse > zeros_plain);
+    sp.sparsity = -1;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &sp, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_scratch_destroy(rs);
+    cgp_rig_destroy(rig);
+}
+
 typedef struct progress_log { int calls, stop_at; double last; int increasing; } progress_log;
 static int log_progress(void *user, double fraction) {
     progress_log *p = user;
@@ -542,6 +624,7 @@ int main(void) {
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
     RUN(weights_path);
+    RUN(weights_path_smooth_sparsity);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);
     cgp_region_model_destroy(model);

@@ -142,6 +142,59 @@ TEST(sparsity_and_smoothness) {
     cgp_rig_destroy(rig);
 }
 
+/* The weights-space solve toward per-frame priors: the KKT point of 1/2 |D w - b|^2 + 1/2 mu s |w - p_f|^2 on
+ * [0, 1] at every frame (checked against the gradient formula), bit-identical for 1 and 3 threads, weight 0 =
+ * the plain solve, and bad priors refused. */
+TEST(solve_toward_prior) {
+    static double D[K * N3], n[N3], Wt[FR * K], Mk[FR * N3], P[FR * K], W1[FR * K], W3[FR * K], W0[FR * K],
+        Wp[FR * K];
+    random_rig(0.01, D, n);
+    cgp_rig *rig = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_rig_create(K, M, D, n, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    for (int i = 0; i < FR * K; ++i) {
+        Wt[i] = 1.2 * urand() - 0.1;
+        P[i] = urand();
+    }
+    CHECK_STATUS(cgp_rig_markers(rig, FR, Wt, Mk, &e), CGP_OK, e);
+    cgp_rig_solve_opts o = cgp_rig_solve_opts_default();
+    o.smooth = 0.2;
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, P, &o, W1, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, P, &o, W3, NULL, 3, &e), CGP_OK, e);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0);
+    double sc = cgp_rig_scale(rig), moved = 0;
+    for (int f = 0; f < FR; ++f) {
+        const double *w = W1 + f * K, *m = Mk + f * N3, *p = P + f * K;
+        double r[N3];
+        for (int q = 0; q < N3; ++q) {
+            r[q] = n[q] - m[q];
+            for (int k = 0; k < K; ++k) r[q] += w[k] * D[k * N3 + q];
+        }
+        for (int k = 0; k < K; ++k) {
+            double g = o.smooth * sc * (w[k] - p[k]);
+            for (int q = 0; q < N3; ++q) g += D[k * N3 + q] * r[q];
+            CHECK(w[k] >= 0 && w[k] <= 1);
+            if (w[k] > 0 && w[k] < 1) CHECK(fabs(g) < 1e-9 * sc);
+            else if (w[k] == 0) CHECK(g > -1e-9 * sc);
+            else CHECK(g < 1e-9 * sc);
+            moved = fmax(moved, fabs(w[k] - Wt[f * K + k]));
+        }
+    }
+    CHECK(moved > 1e-3); /* the prior pulled */
+    o.smooth = 0;
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, P, &o, W0, NULL, 2, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FR, Mk, &o, Wp, NULL, 2, &e), CGP_OK, e);
+    for (int i = 0; i < FR * K; ++i) CHECK_NEAR(W0[i], Wp[i], 1e-9);
+    P[17] = NAN;
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, P, &o, W0, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, NULL, &o, W0, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, 0, Mk, P, &o, W0, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    o.smooth = -1;
+    P[17] = 0.5;
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FR, Mk, P, &o, W0, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_rig_destroy(rig);
+}
+
 TEST(dependent_shapes_named_and_regularised) {
     static double D[K * N3], n[N3], m[N3], w[K], wt[K];
     random_rig(1.0, D, n);
@@ -294,5 +347,6 @@ int main(void) {
     RUN(dependent_shapes_named_and_regularised);
     RUN(sequence_thread_independent_and_allocation_free);
     RUN(bad_input);
+    RUN(solve_toward_prior);
     return test_summary();
 }

@@ -1137,11 +1137,25 @@ CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, con
                                           const cgp_rig_solve_opts *opts, double *weights_out,
                                           cgp_rig_report *reports, int threads, cgp_error *err);
 
+/* The weights-space edit's solve (issue 15): frame f's weights from markers f pulled toward prior_f (frames x
+ * K, e.g. a weight-space GP's prediction): the objective above with target t = prior_f and mu = opts.smooth
+ * (opts.smooth = 0: the plain bounded least squares), each frame warm-started from its prior. The markers fix
+ * the directions the rig's shapes resolve at the markers and the prior the rest (shapes the markers barely
+ * tell apart). Chunked and threaded as cgp_rig_solve_sequence, bit-identical for any thread count; frames do
+ * not depend on each other. Allocates per call (one scratch per thread), never per frame. */
+CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t frames, const double *markers,
+                                                 const double *prior, const cgp_rig_solve_opts *opts,
+                                                 double *weights_out, cgp_rig_report *reports, int threads,
+                                                 cgp_error *err);
+
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
  * frame's weights (K) go through the rig to markers (cgp_rig_markers), through the editor's steps 1-8, and
- * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity; smooth is not used:
- * frames are independent, each solve starting cold, so a frame's answer never depends on the frames edited
- * before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread count).
+ * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity and smooth).
+ * opts.smooth = 0: frames are independent, each solve starting cold, so a frame's answer never depends on the
+ * frames edited before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread
+ * count. opts.smooth > 0 couples frames in time: edit_sequence_weights solves the edited markers of the whole
+ * sequence as cgp_rig_solve_sequence does (each frame pulled toward its neighbours' weights; thread-count
+ * independent), and edit_frame_weights_from pulls the frame toward the previous weights the engine passes.
  * The rig is BORROWED (it must outlive the editor or the next set_rig) and must have the style's M markers
  * in the layout's order; the editor's target_neutral should be the rig's neutral markers. NULL removes it.
  * set_rig allocates the per-thread rig scratch; the frame calls allocate nothing. */
@@ -1156,9 +1170,20 @@ CGP_API cgp_status cgp_editor_edit_frame_weights(cgp_editor *editor, int64_t fra
                                                  double *confidence_out, cgp_editor_report *report_out,
                                                  cgp_rig_report *rig_report_out, cgp_error *err);
 
+/* The same with the engine's previous output weights_prev (K, finite; NULL = cgp_editor_edit_frame_weights):
+ * the solve is warm-started from them (fewer active-set rounds on a smooth take; the scratch keeps its
+ * factorisation, so the last bits may depend on the frames solved before) and, with the rig's opts.smooth
+ * > 0, pulled toward them (mu s |w - weights_prev|^2 / 2: causal temporal smoothness). Allocates nothing. */
+CGP_API cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *editor, int64_t frame, const double *weights_in,
+                                                      const double *weights_prev, double *weights_out,
+                                                      double *markers_out, void *vertices_out,
+                                                      double *confidence_out, cgp_editor_report *report_out,
+                                                      cgp_rig_report *rig_report_out, cgp_error *err);
+
 /* `frames` frames: weights_in / weights_out frames x K, markers_out NULL or frames x M x 3, vertices_out NULL
  * or frames x n_vertices x 3 (needs markers_out), confidence_out / reports_out / rig_reports_out NULL or
- * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing. */
+ * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing per frame (with opts.smooth > 0,
+ * per call: frames x K first-pass weights, and frames x M x 3 edited markers when markers_out is NULL). */
 CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t first_frame, size_t frames,
                                                     const double *weights_in, double *weights_out,
                                                     double *markers_out, void *vertices_out, double *confidence_out,

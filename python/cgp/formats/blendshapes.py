@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from typing import Mapping
 
 import numpy as np
@@ -401,9 +402,32 @@ def load_weights(path, target_names=None, mapping=None, fps: float | None = None
     if rate is None:
         raise InvalidArgumentError(f"{p}: the frame rate cannot be derived from the file; pass fps=")
     if target_names is not None:
+        _warn_unmatched(p, names, target_names, mapping, strict)
         W = map_weights(names, W, target_names, mapping, clip, strict)
         names = [str(t) for t in target_names]
     return names, W, rate
+
+
+class UnmatchedChannelsWarning(UserWarning):
+    """Channels of a weight track that drive no shape of the rig (issued once per file, with the list)."""
+
+
+def unmatched_channels(source_names, target_names, mapping=None) -> list[str]:
+    """The channels of `source_names` that drive no shape of `target_names` (see mapping_matrix), leaving out
+    the head and eye pose columns of a Live Link CSV (not shapes: they pass through it untouched) and the
+    channels a mapping lists under ``_unmapped``."""
+    G = mapping_matrix(source_names, target_names, mapping)
+    skip = set(ARKIT_POSE_COLUMNS) | (_load_mapping(mapping)[1] if mapping is not None else set())
+    return [str(n) for n, row in zip(source_names, G) if not row.any() and str(n) not in skip]
+
+
+def _warn_unmatched(path, names, target_names, mapping, strict) -> None:
+    if strict:
+        return  # mapping_matrix refuses them instead
+    left = unmatched_channels(names, target_names, mapping)
+    if left:
+        warnings.warn(f"{path}: {len(left)} channel(s) match no shape of the rig and are ignored: "
+                      f"{', '.join(left)}", UnmatchedChannelsWarning, stacklevel=3)
 
 
 # ---------------------------------------------------------------- rig shapes
