@@ -1,14 +1,16 @@
 """Weight space (issue 15): which gives better edited rig weights, editing in marker space and solving the
-weights afterwards (libcgp's edit, then Rig.solve_weights: the C inverse rig, bounded least squares), or
-learning and applying the style in weight space directly (a GP from the key frames' input weights to their
-edited weights)? (Both at once, a weight-space GP on top of the marker-space result, learns nothing: the
-marker-space result already reproduces the key frames, so its weights there equal the edited ones up to the
-rig residual.) The truth is the style applied to the weights, so the edited weights are known on every frame.
+weights afterwards, learning and applying the style in weight space directly, or both (the marker-space edit
+solved toward the weight-space prediction as a prior)? Each is the library's own path,
+EditSession.apply(space=...) (cgp.weight_space: the C GP, its closed-form leave-one-out and the C inverse
+rig), and "auto" is the library's choice among the three by the leave-one-out error of the key frames'
+weights. The truth is the style applied to the weights, so the edited weights are known on every frame.
 
 Errors on the held-out frames (those not edited), N = 20 recommended key frames:
   weight rel = RMS(W_pred - W_true) / RMS(W_true - W)    (0 perfect, 1 as bad as not editing)
   marker rel = the same in marker space (the markers of W_pred through the rig; for the marker-space method
                also its own markers before the solve, which the inverse rig can only approach)
+The goal (issue 15): the weight error of the library's choice ("auto") no larger than the marker-space
+edit's own marker error, for every style.
 """
 
 from __future__ import annotations
@@ -19,25 +21,19 @@ import warnings
 import numpy as np
 
 import cgp
+from cgp import weight_space as lib_weight_space
 
 from . import libcgp_method, metrics, styles
 
 N_KEYS = 20
-METHODS = ("marker_solve", "weight_gp")
-LABEL = {"marker_solve": "marker-space edit + inverse rig", "weight_gp": "weight-space GP"}
+METHODS = ("markers", "weights", "both", "auto")
+LABEL = {"markers": "marker-space edit + inverse rig", "weights": "weight-space GP",
+         "both": "markers toward the weight-space GP", "auto": "auto (leave-one-out)"}
 
 
 def _rel(pred, truth, orig) -> float:
     den = float(np.sqrt(np.mean((truth - orig) ** 2)))
     return float(np.sqrt(np.mean((pred - truth) ** 2)) / den) if den > 0 else float("nan")
-
-
-def _gp(S, T, X):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gp = cgp.GaussianProcess(mean="identity").fit(S, T)
-        U, _ = gp.predict(X)
-    return np.clip(U, 0.0, 1.0)
 
 
 def experiment(ctx, rows: list) -> None:
@@ -50,21 +46,29 @@ def experiment(ctx, rows: list) -> None:
         truth = rig.markers(Wt)
         cons = [cgp.KeepSpeech(offset="style")] if sname == "sadder" else []
         t0 = time.perf_counter()
-        result, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], cons, model=ctx.model)
-        Wa = result.weights  # solved by the C inverse rig (EditSession.apply on a rig sequence)
-        t_marker = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        Wb = _gp(W[keys], Wt[keys], W)
-        t_weight = time.perf_counter() - t0
-        preds = {"marker_solve": (Wa, t_marker), "weight_gp": (Wb, t_weight)}
-        for m, (Wp, t) in preds.items():
+        session = cgp.EditSession(ctx.seq, region_model=ctx.model)
+        result, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], cons, session=session)  # space="auto"
+        t_auto = time.perf_counter() - t0
+        chosen = result.report["weight_space"]
+        W_auto, res_auto = result.weights, result.report["rig_residual"]
+        for m in METHODS:
+            t0 = time.perf_counter()
+            if m == "auto":
+                Wp, res, t = W_auto, res_auto, t_auto
+            else:  # the same edit, its weights by the library's path for that space
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    lib_weight_space.edited_weights(session, result, m)
+                Wp, res, t = result.weights, result.report["rig_residual"], time.perf_counter() - t0
             P = rig.markers(Wp)
             row = dict(dataset=ctx.ds.name, style=sname, N=N_KEYS, method=m, seconds=t,
                        weight_rel=_rel(Wp[held], Wt[held], W[held]),
-                       marker_rel=metrics.relative(P[held], truth[held], ctx.orig[held]))
-            if m == "marker_solve":
+                       marker_rel=metrics.relative(P[held], truth[held], ctx.orig[held]),
+                       rig_residual_mm=float(np.sqrt(np.mean(np.asarray(res) ** 2))))
+            if m == "auto":
+                row["chosen"] = chosen["space"]
+                row["loo_error"] = chosen.get("loo_error")
                 row["marker_rel_before_solve"] = metrics.relative(result.markers[held], truth[held], ctx.orig[held])
-                row["rig_residual_mm"] = float(np.sqrt(np.mean(result.report["rig_residual"] ** 2)))
             rows.append(row)
 
 
@@ -75,21 +79,30 @@ def section(rows: list) -> str:
     out = ["## Weight space (issue 15): marker-space edit + inverse rig vs. learning in weight space\n",
            (__doc__.split("\n\n", 1)[1]).strip() + "\n",
            "| data | style | " + " | ".join(f"{LABEL[m]}: weight rel / marker rel" for m in METHODS)
-           + " | marker-space method's own markers (before the solve) | its rig residual mm |",
-           "|" + "---|" * (4 + len(METHODS))]
+           + " | auto chose (leave-one-out weight RMS: markers / weights / both) | marker-space edit's own markers"
+           " (the goal) | goal met |",
+           "|" + "---|" * (5 + len(METHODS))]
     ix = {(r["dataset"], r["style"], r["method"]): r for r in rows}
-    for ds in dict.fromkeys(r["dataset"] for r in rows):
-        for st in dict.fromkeys(r["style"] for r in rows):
-            cells = [f"{ix[(ds, st, m)]['weight_rel']:.3f} / {ix[(ds, st, m)]['marker_rel']:.3f}" for m in METHODS]
-            a = ix[(ds, st, "marker_solve")]
-            out.append(f"| {ds} | {st} | " + " | ".join(cells)
-                       + f" | {a['marker_rel_before_solve']:.3f} | {a['rig_residual_mm']:.3f} |")
+    met = 0
+    pairs = [(ds, st) for ds in dict.fromkeys(r["dataset"] for r in rows) for st in dict.fromkeys(r["style"] for r in rows)]
+    for ds, st in pairs:
+        cells = [f"{ix[(ds, st, m)]['weight_rel']:.3f} / {ix[(ds, st, m)]['marker_rel']:.3f}" for m in METHODS]
+        a = ix[(ds, st, "auto")]
+        loo = a.get("loo_error") or {}
+        why = (f"{a['chosen']} ({loo['markers']:.4f} / {loo['weights']:.4f} / {loo['both']:.4f})" if loo
+               else a["chosen"])
+        ok = a["weight_rel"] <= a["marker_rel_before_solve"]
+        met += ok
+        out.append(f"| {ds} | {st} | " + " | ".join(cells) + f" | {why} | {a['marker_rel_before_solve']:.3f} | "
+                   + ("yes" if ok else "**no**") + " |")
     best = {}
     for r in rows:
         k = (r["dataset"], r["style"])
-        if k not in best or r["weight_rel"] < best[k][1]:
+        if r["method"] != "auto" and (k not in best or r["weight_rel"] < best[k][1]):
             best[k] = (r["method"], r["weight_rel"])
-    wins = {m: sum(1 for v in best.values() if v[0] == m) for m in METHODS}
-    out.append("\nLowest weight error per (data, style): " + ", ".join(f"{LABEL[m]} {n}" for m, n in wins.items())
-               + f" of {len(best)}.\n")
+    wins = {m: sum(1 for v in best.values() if v[0] == m) for m in METHODS[:-1]}
+    picked = sum(1 for (ds, st) in pairs if ix[(ds, st, "auto")]["chosen"] == best[(ds, st)][0])
+    out.append("\nLowest held-out weight error per (data, style): " + ", ".join(f"{LABEL[m]} {n}" for m, n in wins.items())
+               + f" of {len(best)}; auto picked that space in {picked} of {len(pairs)}. Goal (auto's weight error <= the"
+               f" marker-space edit's own marker error) met in {met} of {len(pairs)}.\n")
     return "\n".join(out) + "\n"

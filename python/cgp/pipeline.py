@@ -57,6 +57,11 @@ class Result:
     weights: np.ndarray | None = None
 
 
+def _has_rig(result: Result, sequence: Sequence) -> bool:
+    rig = getattr(sequence, "rig", None)
+    return rig is not None and rig.marker_vertices is not None and result.markers.shape[1] == len(rig.marker_vertices)
+
+
 def attach_rig_weights(result: Result, sequence: Sequence, threads: int | None = None) -> Result:
     """result.weights and result.report["rig_residual"] when `sequence` came from a rig (else unchanged)."""
     rig = getattr(sequence, "rig", None)
@@ -328,10 +333,18 @@ class EditSession:
         """The style learnt by the last `learn` (None before, or after a later edit)."""
         return self._style
 
-    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None, progress=None) -> Result:
+    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None, progress=None,
+              space: str = "auto") -> Result:
         """Predict and solve every frame with the constraints; edited frames reproduce their edits. progress:
         None or a callable taking the share of frames edited; a true return or an exception it raises stops the
-        C editor between blocks of frames (cgp.errors.CancelledError, or that exception)."""
+        C editor between blocks of frames (cgp.errors.CancelledError, or that exception).
+
+        space (a sequence made from a rig's weights only): how result.weights are made, "markers" (the edited
+        markers solved back to weights), "weights" (a GP in weight space), "both" (the markers solved toward
+        the weight-space prediction) or "auto" (default: the lowest leave-one-out error of the key frames'
+        weights); see cgp.weight_space. result.report["weight_space"] says which was used and why."""
+        from .weight_space import check_space
+        check_space(space)
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
@@ -344,6 +357,12 @@ class EditSession:
         timings = result.report.setdefault("timings", {})
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
+        if _has_rig(result, self.sequence):
+            from .weight_space import edited_weights
+            t1 = time.perf_counter()
+            edited_weights(self, result, space, int(threads or 0))
+            timings["rig"] = time.perf_counter() - t1
+            return result
         return attach_rig_weights(result, self.sequence, threads)
 
     def mesh_of(self, markers: np.ndarray) -> np.ndarray | None:
