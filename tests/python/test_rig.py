@@ -171,7 +171,7 @@ def test_results_carry_weights():
     for f in (40, 120, 200):
         session.drag(f, {"brow_inner_L": (0, 3, 0), "brow_inner_R": (0, 3, 0)}, follow="region")
     style = session.learn()
-    result = session.apply()
+    result = session.apply(space="markers")
     assert result.weights.shape == (240, rig.n_shapes)
     np.testing.assert_allclose(result.weights, rig.solve_weights(result.markers), atol=0)
     assert result.report["rig_residual"].shape == (240,)
