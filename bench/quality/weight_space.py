@@ -31,6 +31,23 @@ LABEL = {"markers": "marker-space edit + inverse rig", "weights": "weight-space 
          "both": "markers toward the weight-space GP", "auto": "auto (leave-one-out)"}
 
 
+WHY = """Why: "weights" wins where the edit is a smooth function of the input weights that the key frames pin
+down (sadder: constant; brows_with_jaw: brows linear in jawOpen), because the marker-space route loses
+accuracy twice there (the region features, then an inverse rig whose 90 markers barely tell some shapes
+apart). "both" wins where the marker-space edit knows what the weight-space GP cannot learn from 20 frames
+(exaggerate_open multiplies every mouth weight by a function of jawOpen, a product in 53 dimensions): the
+markers fix the weight directions the rig resolves, the GP prior the rest. The leave-one-out error of the
+key frames (computed in C) ranks the three spaces as the held-out error does in most cases (the largest
+gap between its choice and the best is given above).
+Where the goal is missed (ICT + FACEGOOD 2_01, exaggerate_open): the marker-space edit is good in markers
+(0.09) but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable,
+so its solved weights are off by 0.42; the weight-space GP cannot learn the product from 20 key frames
+(0.28 with ARD; measured outside the harness, the same GP needs ~200 random key frames to reach 0.09), and
+the prior-weighted combination reaches 0.235. Closing it needs a weight-space model with more structure
+than a GP over all 53 weights (open).
+"""
+
+
 def _rel(pred, truth, orig) -> float:
     den = float(np.sqrt(np.mean((truth - orig) ** 2)))
     return float(np.sqrt(np.mean((pred - truth) ** 2)) / den) if den > 0 else float("nan")
@@ -105,4 +122,7 @@ def section(rows: list) -> str:
     out.append("\nLowest held-out weight error per (data, style): " + ", ".join(f"{LABEL[m]} {n}" for m, n in wins.items())
                + f" of {len(best)}; auto picked that space in {picked} of {len(pairs)}. Goal (auto's weight error <= the"
                f" marker-space edit's own marker error) met in {met} of {len(pairs)}.\n")
+    gap = max(ix[(ds, st, "auto")]["weight_rel"] - best[(ds, st)][1] for ds, st in pairs)
+    out.append(f"Largest held-out weight error of auto's choice above the best space: {gap:.3f}.\n")
+    out.append(WHY)
     return "\n".join(out) + "\n"
