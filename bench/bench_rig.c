@@ -65,6 +65,7 @@ int main(int argc, char **argv) {
     double *tw = malloc(sizeof(double) * F * reps), *tc = malloc(sizeof(double) * F * reps);
     double *W = malloc(sizeof(double) * F * K);
     long rounds = 0;
+    int max_rounds = 0, max_rounds_cold = 0;
     for (int r = 0; r < reps; ++r)
         for (int64_t f = 0; f < F; ++f) {
             cgp_rig_report rep;
@@ -72,6 +73,7 @@ int main(int argc, char **argv) {
             cgp_rig_solve_frame(rig, s, mk + f * M * 3, f ? W + (f - 1) * K : NULL, NULL, NULL, W + f * K, &rep, &e);
             tw[r * F + f] = bench_now_us() - t0;
             rounds += rep.iterations;
+            if (rep.iterations > max_rounds) max_rounds = rep.iterations;
         }
     long rounds_cold = 0;
     for (int r = 0; r < reps; ++r)
@@ -82,12 +84,14 @@ int main(int argc, char **argv) {
             cgp_rig_solve_frame(rig, s, mk + f * M * 3, NULL, NULL, NULL, w, &rep, &e);
             tc[r * F + f] = bench_now_us() - t0;
             rounds_cold += rep.iterations;
+            if (rep.iterations > max_rounds_cold) max_rounds_cold = rep.iterations;
         }
     bench_stats a = bench_summarise(tw, (size_t)(F * reps)), b = bench_summarise(tc, (size_t)(F * reps));
-    printf("C rig_solve_frame K=%lld M=%lld warm  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f)\n",
-           (long long)K, (long long)M, a.median, a.p99, a.min, (double)rounds / (double)(F * reps));
-    printf("C rig_solve_frame K=%lld M=%lld cold  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f)\n",
-           (long long)K, (long long)M, b.median, b.p99, b.min, (double)rounds_cold / (double)(F * reps));
+    printf("C rig_solve_frame K=%lld M=%lld warm  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f, max %d)\n",
+           (long long)K, (long long)M, a.median, a.p99, a.min, (double)rounds / (double)(F * reps), max_rounds);
+    printf("C rig_solve_frame K=%lld M=%lld cold  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f, max %d)\n",
+           (long long)K, (long long)M, b.median, b.p99, b.min, (double)rounds_cold / (double)(F * reps),
+           max_rounds_cold);
     cgp_rig_scratch_destroy(s);
     cgp_rig_destroy(rig);
     free(D), free(n), free(mk), free(tw), free(tc), free(W);
