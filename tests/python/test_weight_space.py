@@ -219,3 +219,18 @@ def test_malformed_timecode_and_layout_mismatch(tmp_path):
         ed.set_rig(small)
     with pytest.raises(InvalidArgumentError):
         style.apply(small.sequence(seq.weights, seq.fps))
+
+
+def test_solve_toward_binding_refuses_bad_priors():
+    rig = cgp.sample.face(seed=0).rig
+    W = cgp.sample.performance(seed=0, frames=10).weights
+    inv = rig._inverse()
+    m = rig.markers(W)
+    for bad in (W[:5], W[:, :3], np.where(np.arange(W.size).reshape(W.shape) == 7, np.nan, W)):
+        with pytest.raises(ValueError):
+            inv.solve_toward(m, bad, 1.0)
+    with pytest.raises(ValueError):
+        inv.solve_toward(m, W, -1.0)
+    # a huge pull lands on the (in-bound) prior; none is the plain solve
+    np.testing.assert_allclose(inv.solve_toward(m, np.clip(W, 0, 1) * 0.5, 1e9)[0], np.clip(W, 0, 1) * 0.5, atol=1e-6)
+    np.testing.assert_allclose(inv.solve_toward(m, W * 0, 0.0)[0], rig.solve_weights(m), atol=1e-9)
