@@ -23,7 +23,7 @@ import warnings
 
 import numpy as np
 
-from .errors import InvalidArgumentError
+from .errors import Error, InvalidArgumentError
 
 SPACES = ("auto", "markers", "weights", "both")
 #: mu of the "both" solve: the prior's pull relative to the rig's mean squared shape norm at the markers (unit-
@@ -75,7 +75,16 @@ def edited_weights(session, result, space: str, threads: int = 0) -> None:
     W_in = np.asarray(seq.weights, dtype=np.float64)
     edited = np.stack([session._edits[int(f)] for f in frames])
     W_keys = rig.solve_weights(edited, threads=threads)  # the key frames' edited weights
-    loo_w, ard, gp = _weight_gp(W_in[frames], W_keys)
+    try:
+        loo_w, ard, gp = _weight_gp(W_in[frames], W_keys)
+    except Error as e:
+        if space != "auto":
+            raise
+        # e.g. key frames with identical input weights: no weight-space model, the marker space stands
+        result.weights = W_markers
+        result.report["rig_residual"] = rep["rig_residual"]
+        result.report["weight_space"] = dict(info, note=f"weight-space GP not fitted: {e}")
+        return
     prior = np.clip(gp.predict(W_in)[0], lo, hi)
     info.update(weight_gp_ard=bool(ard))
     candidates = {"markers": lambda: (W_markers, rep),
