@@ -604,34 +604,32 @@ static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double dia
 }
 
 /* Removes the shape at factor position q: drop its row, then restore the trailing block by the rank-one
- * update L' L'^T = L_TT L_TT^T + v v^T with v its old column below the diagonal (Givens rotations). */
+ * update L' L'^T = L_TT L_TT^T + v v^T with v its old column below the diagonal (Givens rotations). Each
+ * rotated entry is written straight to its place in the shrunk factor (one row up, one column left), so the
+ * trailing block is not copied a second time; every column is read only by its own rotation, and its targets
+ * were read by the rotation before, so nothing is overwritten before it is used. */
 static void factor_remove(const cgp_rig *r, cgp_rig_scratch *s, size_t q) {
     size_t K = r->K, nf = s->nf;
     double *L = s->L, *v = s->z; /* z is free here */
     s->in_factor[s->fidx[q]] = 0;
     size_t m = nf - 1 - q;
     for (size_t i = 0; i < m; ++i) v[i] = L[(q + 1 + i) * K + q];
+    /* the columns before q of rows q+1.. move up one row unchanged */
+    for (size_t i = 0; i < m; ++i) memcpy(L + (q + i) * K, L + (q + 1 + i) * K, q * sizeof(double));
     for (size_t i = 0; i < m; ++i) {
-        size_t ri = q + 1 + i; /* trailing row/column i sits at row ri, column ri of L */
+        size_t ri = q + 1 + i; /* trailing row/column i sits at row ri, column ri of L; it moves to ri - 1 */
         double lii = L[ri * K + ri];
         /* sqrt, not hypot: l^2 + v^2 is at most the shape's diagonal of G, finite by construction; and one
          * division per rotation, not one per entry (the divisions bound the downdate's time) */
         double h = sqrt(lii * lii + v[i] * v[i]), c = h / lii, ic = lii / h, sn = v[i] / lii;
-        L[ri * K + ri] = h;
+        L[(ri - 1) * K + ri - 1] = h;
         for (size_t j = i + 1; j < m; ++j) {
-            double *lji = L + (q + 1 + j) * K + ri;
-            *lji = (*lji + sn * v[j]) * ic;
-            v[j] = c * v[j] - sn * *lji;
+            double lji = (L[(q + 1 + j) * K + ri] + sn * v[j]) * ic;
+            L[(q + j) * K + ri - 1] = lji;
+            v[j] = c * v[j] - sn * lji;
         }
     }
-    /* shift rows q+1.. up one and columns q+1.. left one */
-    for (size_t i = q; i + 1 < nf; ++i) {
-        const double *src = L + (i + 1) * K;
-        double *dst = L + i * K;
-        for (size_t j = 0; j < q; ++j) dst[j] = src[j];
-        for (size_t j = q; j <= i; ++j) dst[j] = src[j + 1];
-        s->fidx[i] = s->fidx[i + 1];
-    }
+    for (size_t i = q; i + 1 < nf; ++i) s->fidx[i] = s->fidx[i + 1];
     s->nf = nf - 1;
 }
 
