@@ -6,9 +6,12 @@
  *     E(d) = k_s d^T (-L) d + k_b d^T L M^-1 L d,     d fixed at the handles,
  * so with A = k_s(-L) + k_b L M^-1 L the free part solves A_ff d_f = -A_fc d_c (natural boundary conditions
  * follow from minimising E over all free vertices, boundary ones included). */
+#include "face.h"
 #include "internal.h"
 
+#if !CGP_RUNTIME /* the engine runtime has no CHOLMOD: it loads W from a face file (face.c) */
 #include <cholmod.h>
+#endif
 #include <omp.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -28,8 +31,10 @@
 #define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
 typedef struct slot {
+#if !CGP_RUNTIME
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
     cholmod_dense *B, *X, *Y, *E;
+#endif
     double *D;                  /* h x 3 handle offsets (solve mode) */
     void *Dc;                   /* FRAME_CHUNK x h x 3 offsets in the basis precision (basis mode) */
     int started;
@@ -49,11 +54,14 @@ struct cgp_deformer {
     size_t *block_h;            /* nblocks + 1: first entry of hs_* in each block */
     size_t nblocks;
     size_t dropped;
+#if !CGP_RUNTIME
     /* CHOLMOD */
     cholmod_common cm;
     int cm_started;
     cholmod_factor *L;
     cholmod_sparse *Afc;        /* nf x h, columns in handle order */
+#endif
+    int shared;                 /* 1: V, handles, tables and W belong to another deformer (cgp_deformer_share) */
     slot *slots;
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
@@ -79,6 +87,7 @@ void cgp_deformer_opts_default(cgp_deformer_opts *opts) {
     opts->allocator = NULL;
 }
 
+#if !CGP_RUNTIME
 static cgp_status check_opts(const cgp_deformer_opts *o, cgp_error *err) {
     CGP_TRY(cgp_check_guard(o->guard, "opts", err));
     if (!isfinite(o->stretch) || o->stretch < 0)
@@ -152,6 +161,8 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
     }
     return v;
 }
+
+#endif /* !CGP_RUNTIME: options check and geometry helpers of the set-up */
 
 /* ------------------------------------------------------------------------------------------------ */
 /* basis kernels. W is stored in panels of R rows (R = 32 for float32, 16 for float64): panel t holds     */
@@ -298,6 +309,7 @@ __attribute__((target("avx512f"))) static void panel2_f64_avx512(const double *W
 /* set-up                                                                                           */
 /* ------------------------------------------------------------------------------------------------ */
 
+#if !CGP_RUNTIME
 static cgp_status cholmod_status(cholmod_common *cm, cgp_error *err, const char *what) {
     if (cm->status == CHOLMOD_OUT_OF_MEMORY)
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "%s: CHOLMOD ran out of memory", what);
@@ -311,6 +323,7 @@ static void setup_common(cholmod_common *cm) {
     cm->print = 0;
     cm->error_handler = NULL;
 }
+#endif /* !CGP_RUNTIME */
 
 void cgp_deformer_destroy(cgp_deformer *d) {
     if (!d) return;
@@ -318,6 +331,7 @@ void cgp_deformer_destroy(cgp_deformer *d) {
     if (d->slots) {
         for (int s = 0; s < d->nslots; ++s) {
             slot *sl = &d->slots[s];
+#if !CGP_RUNTIME
             if (sl->started) {
                 cholmod_l_free_dense(&sl->B, &sl->cm);
                 cholmod_l_free_dense(&sl->X, &sl->cm);
@@ -325,15 +339,22 @@ void cgp_deformer_destroy(cgp_deformer *d) {
                 cholmod_l_free_dense(&sl->E, &sl->cm);
                 cholmod_l_finish(&sl->cm);
             }
+#endif
             cgp_free(&a, sl->D);
             cgp_free(&a, sl->Dc);
         }
         cgp_free(&a, d->slots);
     }
+#if !CGP_RUNTIME
     if (d->cm_started) {
         cholmod_l_free_factor(&d->L, &d->cm);
         cholmod_l_free_sparse(&d->Afc, &d->cm);
         cholmod_l_finish(&d->cm);
+    }
+#endif
+    if (d->shared) { /* the arrays belong to the deformer this one shares */
+        cgp_free(&a, d);
+        return;
     }
     cgp_free(&a, d->W);
     cgp_free(&a, d->V);
@@ -347,6 +368,7 @@ void cgp_deformer_destroy(cgp_deformer *d) {
     cgp_free(&a, d);
 }
 
+#if !CGP_RUNTIME /* mesh validation, L, M, A and its factorisation: authoring library only */
 /* Validates the mesh and marks the faces to keep (keep[f] = 1). Topology checks are done on kept faces. */
 static cgp_status validate_mesh(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
                                 const int64_t *handles, const cgp_deformer_opts *o, const cgp_allocator *al,
@@ -745,6 +767,67 @@ static int basis_solve(cgp_deformer *d, int threads) {
     return code;
 }
 
+#endif /* !CGP_RUNTIME */
+
+/* Copies the rest positions and handles into d and builds the index tables every frame uses (free vertices,
+ * handles by vertex, handles per row block). d->n, h, nf and nblocks are set; the handles are distinct and in
+ * range. 0 when out of memory (d owns whatever was allocated). */
+static int alloc_tables(cgp_deformer *d, const double *V, const int64_t *handles) {
+    const cgp_allocator al = d->alloc;
+    const size_t n = d->n, h = d->h;
+    d->V = cgp_alloc_array(&al, 3 * n, sizeof(double));
+    d->handles = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->rest_h = cgp_alloc_array(&al, 3 * h, sizeof(double));
+    d->free_vert = cgp_alloc_array(&al, d->nf, sizeof(int64_t));
+    d->free_of = cgp_alloc_array(&al, n, sizeof(int64_t));
+    d->hs_vert = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
+    d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
+    if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
+        !d->block_h)
+        return 0;
+    memcpy(d->V, V, 3 * n * sizeof(double));
+    memcpy(d->handles, handles, h * sizeof(int64_t));
+    for (size_t v = 0; v < n; ++v) d->free_of[v] = 0;
+    for (size_t k = 0; k < h; ++k) {
+        d->free_of[handles[k]] = -1;
+        memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
+    }
+    {
+        size_t q = 0, hk = 0;
+        for (size_t v = 0; v < n; ++v) {
+            if (d->free_of[v] < 0) {
+                d->hs_vert[hk++] = (int64_t)v;
+                continue;
+            }
+            d->free_of[v] = (int64_t)q;
+            d->free_vert[q] = (int64_t)v;
+            ++q;
+        }
+        for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
+        for (size_t j = 0; j < h; ++j) d->hs_k[j] = -1 - d->free_of[d->hs_vert[j]];
+        size_t j = 0;
+        for (size_t b = 0; b <= d->nblocks; ++b) {
+            size_t r0 = b * BLOCK_ROWS;
+            while (j < h && (size_t)d->hs_vert[j] < r0) ++j;
+            d->block_h[b] = j;
+        }
+        d->block_h[d->nblocks] = h;
+    }
+    return 1;
+}
+
+/* The kernels this CPU runs (all give the same bits). */
+static void detect_simd(cgp_deformer *d) {
+#if CGP_DEF_X86
+    __builtin_cpu_init();
+    d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
+#else
+    (void)d;
+#endif
+}
+
 static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
     d->slots = cgp_calloc_array(&d->alloc, (size_t)d->nslots, sizeof *d->slots);
     if (!d->slots) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
@@ -754,6 +837,7 @@ static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
         sl->Dc = d->mode == CGP_DEFORMER_MODE_BASIS ? cgp_calloc_array(&d->alloc, FRAME_CHUNK * 3 * d->h, sizeof(double))
                                                     : cgp_alloc(&d->alloc, 1);
         if (!sl->D || !sl->Dc) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory (workspaces)");
+#if !CGP_RUNTIME
         if (d->mode == CGP_DEFORMER_MODE_SOLVE) {
             setup_common(&sl->cm);
             sl->started = 1;
@@ -763,10 +847,12 @@ static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
             if (!cholmod_l_solve2(CHOLMOD_A, d->L, sl->B, NULL, &sl->X, NULL, &sl->Y, &sl->E, &sl->cm))
                 return cholmod_status(&sl->cm, err, "workspaces");
         }
+#endif
     }
     return CGP_OK;
 }
 
+#if !CGP_RUNTIME
 cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_t *F, size_t h,
                                const int64_t *handles, const cgp_deformer_opts *opts, cgp_deformer **out,
                                cgp_error *err) {
@@ -823,11 +909,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                                                                                     : CGP_DEFORMER_MODE_SOLVE;
     else
         d->mode = o->mode;
-#if CGP_DEF_X86
-    __builtin_cpu_init();
-    d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-    d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
-#endif
+    detect_simd(d);
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
 
     double *mass = NULL;
@@ -839,46 +921,8 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     } while (0)
 #define OOM() FAIL(cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory"))
 
-    d->V = cgp_alloc_array(&al, 3 * n, sizeof(double));
-    d->handles = cgp_alloc_array(&al, h, sizeof(int64_t));
-    d->rest_h = cgp_alloc_array(&al, 3 * h, sizeof(double));
-    d->free_vert = cgp_alloc_array(&al, d->nf, sizeof(int64_t));
-    d->free_of = cgp_alloc_array(&al, n, sizeof(int64_t));
-    d->hs_vert = cgp_alloc_array(&al, h, sizeof(int64_t));
-    d->hs_k = cgp_alloc_array(&al, h, sizeof(int64_t));
-    d->block_h = cgp_alloc_array(&al, d->nblocks + 1, sizeof(size_t));
     mass = cgp_alloc_array(&al, n, sizeof(double));
-    if (!d->V || !d->handles || !d->rest_h || !d->free_vert || !d->free_of || !d->hs_vert || !d->hs_k ||
-        !d->block_h || !mass)
-        OOM();
-    memcpy(d->V, V, 3 * n * sizeof(double));
-    memcpy(d->handles, handles, h * sizeof(int64_t));
-    for (size_t v = 0; v < n; ++v) d->free_of[v] = 0;
-    for (size_t k = 0; k < h; ++k) {
-        d->free_of[handles[k]] = -1;
-        memcpy(d->rest_h + 3 * k, V + 3 * handles[k], 3 * sizeof(double));
-    }
-    {
-        size_t q = 0, hk = 0;
-        for (size_t v = 0; v < n; ++v) {
-            if (d->free_of[v] < 0) {
-                d->hs_vert[hk++] = (int64_t)v;
-                continue;
-            }
-            d->free_of[v] = (int64_t)q;
-            d->free_vert[q] = (int64_t)v;
-            ++q;
-        }
-        for (size_t k = 0; k < h; ++k) d->free_of[handles[k]] = -1 - (int64_t)k; /* -1-k marks handle k */
-        for (size_t j = 0; j < h; ++j) d->hs_k[j] = -1 - d->free_of[d->hs_vert[j]];
-        size_t j = 0;
-        for (size_t b = 0; b <= d->nblocks; ++b) {
-            size_t r0 = b * BLOCK_ROWS;
-            while (j < h && (size_t)d->hs_vert[j] < r0) ++j;
-            d->block_h[b] = j;
-        }
-        d->block_h[d->nblocks] = h;
-    }
+    if (!alloc_tables(d, V, handles) || !mass) OOM();
 
     setup_common(&d->cm);
     d->cm_started = 1;
@@ -973,15 +1017,18 @@ done:
     cgp_ok(err);
     return CGP_OK;
 }
+#endif /* !CGP_RUNTIME */
 
 /* ------------------------------------------------------------------------------------------------ */
 /* per-frame work                                                                                   */
 /* ------------------------------------------------------------------------------------------------ */
 
+#if !CGP_RUNTIME /* solve mode only */
 /* Handle offsets of one frame, from double (P64) or float (P32) positions. */
 static void frame_offsets(const cgp_deformer *d, const double *P64, const float *P32, double *D) {
     for (size_t q = 0; q < 3 * d->h; ++q) D[q] = (P64 ? P64[q] : (double)P32[q]) - d->rest_h[q];
 }
+#endif
 
 /* Offsets of `count` frames (h x 3 each) in the basis precision into Dc. */
 static void frame_offsets_c(const cgp_deformer *d, const double *P64, const float *P32, size_t count, void *Dc) {
@@ -1107,6 +1154,7 @@ static void basis_block(const cgp_deformer *d, size_t b, int nfr, const void *co
     for (int f = 0; f < nfr; ++f) write_handles(d, b, P64[f], P32[f], o64[f], o32[f]);
 }
 
+#if !CGP_RUNTIME
 /* One frame in solve mode with the workspaces of slot sl. */
 static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const float *P32, double *o64,
                        float *o32) {
@@ -1147,6 +1195,7 @@ static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const
     }
     return 1;
 }
+#endif /* !CGP_RUNTIME */
 
 static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
@@ -1211,6 +1260,9 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
             }
         }
     } else {
+#if CGP_RUNTIME
+        failed = 1; /* unreachable: the runtime only makes basis-mode deformers (from face files) */
+#else
         int nt = cgp_thread_count(req, frames);
         if (nt > d->nslots) nt = d->nslots;
         if (nt == 1) {
@@ -1224,6 +1276,7 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
                                        H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
                                        o32 ? o32 + f * 3 * n : NULL);
         }
+#endif
         if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
     }
     cgp_ok(err);
@@ -1311,5 +1364,192 @@ cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *
                                                                   : (float)((const double *)d->W)[base + k * R];
     }
     cgp_ok(err);
+    return CGP_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ */
+/* the basis in a face file (face.c), and deformers sharing one basis                               */
+/* ------------------------------------------------------------------------------------------------ */
+
+cgp_status cgp_deformer_write_basis(const cgp_deformer *d, cgp_writer *w, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "deformer");
+    if (d->mode != CGP_DEFORMER_MODE_BASIS || !d->W)
+        return cgp_fail(err, CGP_ERR_BAD_STATE, "face: the deformer is in solve mode (a face carries a basis)");
+    cgp_write_u64(w, (uint64_t)d->n);
+    cgp_write_u64(w, (uint64_t)d->h);
+    cgp_write_u32(w, (uint32_t)d->precision);
+    cgp_write_u64(w, (uint64_t)d->dropped);
+    cgp_write_f64s(w, d->V, 3 * d->n);
+    cgp_write_i64s(w, d->handles, d->h);
+    /* W row-major (n x h) in its precision, independent of the in-memory panel layout */
+    const size_t R = d->R, h = d->h;
+    for (size_t i = 0; i < d->n; ++i) {
+        const size_t base = (i / R) * h * R + i % R;
+        if (d->precision == CGP_DEFORMER_FLOAT32)
+            for (size_t k = 0; k < h; ++k) {
+                uint32_t bits;
+                memcpy(&bits, (const float *)d->W + base + k * R, sizeof bits);
+                cgp_write_u32(w, bits);
+            }
+        else
+            for (size_t k = 0; k < h; ++k) cgp_write_f64(w, ((const double *)d->W)[base + k * R]);
+    }
+    return cgp_writer_status(w, err);
+}
+
+static cgp_status basis_fail(cgp_reader *r, cgp_error *err, const char *what) {
+    r->failed = 1;
+    return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: deformer basis %s", r->what ? r->what : "input", what);
+}
+
+static cgp_deformer *new_basis_deformer(const cgp_allocator *al, size_t n, size_t h, int precision, int threads) {
+    cgp_deformer *d = cgp_calloc_array(al, 1, sizeof *d);
+    if (!d) return NULL;
+    d->alloc = *al;
+    d->n = n;
+    d->h = h;
+    d->nf = n - h;
+    d->precision = precision;
+    d->R = precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->npanels = (n + d->R - 1) / d->R;
+    d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
+    d->mode = CGP_DEFORMER_MODE_BASIS;
+    d->threads = threads;
+    d->nslots = cgp_thread_count(threads, (size_t)-1);
+    detect_simd(d);
+    return d;
+}
+
+cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator, int threads, cgp_deformer **out,
+                                   cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
+    const uint64_t n64 = cgp_read_u64(r), h64 = cgp_read_u64(r);
+    const uint32_t precision = cgp_read_u32(r);
+    const uint64_t dropped = cgp_read_u64(r);
+    CGP_TRY(cgp_reader_status(r, err));
+    if (n64 < 3 || h64 < 1 || h64 >= n64 || n64 > INT32_MAX)
+        return basis_fail(r, err, "sizes are inconsistent (need 1 <= handles < vertices < 2^31)");
+    if (precision != CGP_DEFORMER_FLOAT32 && precision != CGP_DEFORMER_FLOAT64)
+        return basis_fail(r, err, "precision is not float32 or float64");
+    const size_t n = (size_t)n64, h = (size_t)h64, esz = precision == CGP_DEFORMER_FLOAT32 ? 4 : 8;
+    /* everything that follows must fit in what is left, before anything is allocated */
+    const size_t left = r->size - r->pos;
+    if (n > left / 24 || h > left / 8 || (left - 24 * n - 8 * h) / esz / h < n)
+        return basis_fail(r, err, "is truncated");
+    cgp_allocator al = cgp_allocator_or_default(allocator);
+    cgp_deformer *d = new_basis_deformer(&al, n, h, (int)precision, threads);
+    if (!d) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "face: out of memory");
+    d->dropped = (size_t)dropped;
+    cgp_status st = CGP_OK;
+    double *V = cgp_alloc_array(&al, 3 * n, sizeof(double));
+    int64_t *handles = cgp_alloc_array(&al, h, sizeof(int64_t));
+    unsigned char *seen = cgp_calloc_array(&al, n, 1);
+    if (!V || !handles || !seen) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "face: out of memory");
+        goto done;
+    }
+    cgp_read_f64s(r, V, 3 * n);
+    cgp_read_i64s(r, handles, h);
+    if ((st = cgp_reader_status(r, err)) != CGP_OK) goto done;
+    for (size_t i = 0; i < 3 * n; ++i)
+        if (!isfinite(V[i])) {
+            st = basis_fail(r, err, "rest positions hold NaN or Inf");
+            goto done;
+        }
+    for (size_t k = 0; k < h; ++k) {
+        if (handles[k] < 0 || (uint64_t)handles[k] >= n64 || seen[handles[k]]) {
+            st = basis_fail(r, err, "handles are out of range or repeated");
+            goto done;
+        }
+        seen[handles[k]] = 1;
+    }
+    d->W = cgp_calloc_array(&al, d->npanels * h * d->R, esz);
+    if (!d->W || !alloc_tables(d, V, handles)) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "face: out of memory (basis of %zu x %zu)", n, h);
+        goto done;
+    }
+    {
+        const size_t R = d->R;
+        for (size_t i = 0; i < n && st == CGP_OK; ++i) {
+            const size_t base = (i / R) * h * R + i % R;
+            const int64_t q = d->free_of[i]; /* -1 - k at handle k: its row must be the unit row e_k */
+            for (size_t k = 0; k < h; ++k) {
+                double v;
+                if (precision == CGP_DEFORMER_FLOAT32) {
+                    uint32_t bits = cgp_read_u32(r);
+                    float f;
+                    memcpy(&f, &bits, sizeof f);
+                    ((float *)d->W)[base + k * R] = f;
+                    v = f;
+                } else {
+                    v = cgp_read_f64(r);
+                    ((double *)d->W)[base + k * R] = v;
+                }
+                if (!isfinite(v)) {
+                    st = basis_fail(r, err, "holds NaN or Inf");
+                    break;
+                }
+                if (q < 0 && v != ((size_t)(-1 - q) == k ? 1.0 : 0.0)) {
+                    st = basis_fail(r, err, "row of a handle is not its unit row");
+                    break;
+                }
+            }
+        }
+        if (st == CGP_OK) st = cgp_reader_status(r, err);
+    }
+    if (st == CGP_OK) st = alloc_slots(d, err);
+    if (st == CGP_OK) {
+        d->info.basis_bytes = d->npanels * h * d->R * esz;
+        d->info.total_bytes = d->info.basis_bytes + n * (3 * sizeof(double) + sizeof(int64_t)) + h * 6 * sizeof(double);
+    }
+done:
+    cgp_free(&al, V);
+    cgp_free(&al, handles);
+    cgp_free(&al, seen);
+    if (st != CGP_OK) {
+        cgp_deformer_destroy(d);
+        return st;
+    }
+    *out = d;
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_rest(const cgp_deformer *d, double *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "deformer");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    memcpy(out, d->V, 3 * d->n * sizeof *out);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_allocator *allocator, cgp_deformer **out,
+                              cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, src, "deformer");
+    if (src->mode != CGP_DEFORMER_MODE_BASIS)
+        return cgp_fail(err, CGP_ERR_BAD_STATE, "deformer: only a basis-mode deformer can be shared");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
+    cgp_allocator al = cgp_allocator_or_default(allocator);
+    cgp_deformer *d = cgp_calloc_array(&al, 1, sizeof *d);
+    if (!d) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
+    *d = *src; /* the read-only arrays, by pointer */
+    d->alloc = al;
+    d->shared = 1;
+#if !CGP_RUNTIME
+    d->cm_started = 0; /* the factor and A_fc stay with src */
+    d->L = NULL;
+    d->Afc = NULL;
+#endif
+    d->threads = threads;
+    d->nslots = cgp_thread_count(threads, (size_t)-1);
+    d->slots = NULL;
+    cgp_status st = alloc_slots(d, err);
+    if (st != CGP_OK) {
+        cgp_deformer_destroy(d);
+        return st;
+    }
+    *out = d;
     return CGP_OK;
 }

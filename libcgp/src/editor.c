@@ -2,6 +2,7 @@
  * delta decode -> back to the target face -> thin-shell mesh), with every buffer preallocated at create.
  * The algorithm is exactly cgp.StyleModel.apply / EditSession.apply of the Python package. */
 #include "internal.h"
+#include "face.h"
 #include "rig_internal.h"
 
 #include <math.h>
@@ -152,19 +153,12 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
     }
     var_s /= (double)n;
     if (!(var_s > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cgp_similarity_fit: the source points all coincide");
-    /* cov = b^T a / n (row-major); LAPACK wants column-major. */
-    double A[9], S[3], Uc[9], VTc[9], work[64];
+    /* cov = b^T a / n = U S V^T (dense.c: portable, the same in the engine runtime) */
+    double A[9], S[3], U[9], Vm[9], VT[9];
+    for (int i = 0; i < 9; ++i) A[i] = cov[i] / (double)n;
+    cgp_svd3(A, U, S, Vm);
     for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) A[r + 3 * c] = cov[3 * r + c] / (double)n;
-    int three = 3, lwork = 64, info = 0;
-    dgesvd_("A", "A", &three, &three, A, &three, S, Uc, &three, VTc, &three, work, &lwork, &info, 1, 1);
-    if (info != 0) return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "cgp_similarity_fit: dgesvd failed (info %d)", info);
-    double U[9], VT[9];
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) {
-            U[3 * r + c] = Uc[r + 3 * c];
-            VT[3 * r + c] = VTc[r + 3 * c];
-        }
+        for (int c = 0; c < 3; ++c) VT[3 * r + c] = Vm[3 * c + r];
     double D[3] = {1.0, 1.0, det3(U) * det3(VT) < 0 ? -1.0 : 1.0};
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) {
@@ -328,9 +322,11 @@ static cgp_status build_solver(cgp_editor *e, const cgp_solver_opts *sopts, cgp_
     return st;
 }
 
-cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
-                             const int64_t *F, const int64_t *marker_vertices, const double *target_neutral,
-                             const cgp_editor_opts *opts, cgp_editor **out, cgp_error *err) {
+/* Both constructors: the mesh is a rest mesh to factorise (V, F, marker_vertices) or a face's basis. */
+static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+                                const int64_t *F, const int64_t *marker_vertices, const cgp_face *face,
+                                const double *target_neutral, const cgp_editor_opts *opts, cgp_editor **out,
+                                cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
     CGP_CHECK_NOT_NULL(err, style, "style");
@@ -358,7 +354,14 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
             return cgp_fail(err, CGP_ERR_INVALID_ARG, "a rest mesh needs n_vertices > 0 and n_faces > 0 (got %zu, %zu)",
                             n_vertices, n_faces);
         CGP_TRY(cgp_check_indices(marker_vertices, M, (int64_t)n_vertices, "marker_vertices", err));
+#if CGP_RUNTIME
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "cgp_editor_create: the engine runtime does not factorise a rest mesh: make a face file with "
+                        "the full library (cgp_face_create, cgp_face_save) and use cgp_face_load and "
+                        "cgp_editor_create_face");
+#endif
     }
+    if (face) CGP_TRY(cgp_face_check_style(face, style, err));
     if (target_neutral) CGP_TRY(cgp_check_finite(target_neutral, 3 * M, "target_neutral", err));
 
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
@@ -397,6 +400,11 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
     }
     if (st == CGP_OK) st = build_solver(e, &o.solver, err);
     if (st == CGP_OK) st = setup_retarget(e, target_neutral, err);
+    if (st == CGP_OK && face) {
+        st = cgp_deformer_share(cgp_face_deformer_const(face), o.threads, o.allocator, &e->deformer, err);
+        if (st == CGP_OK) e->n_vertices = cgp_face_n_vertices(face);
+    }
+#if !CGP_RUNTIME
     if (st == CGP_OK && has_mesh) {
         cgp_deformer_opts dopts;
         cgp_deformer_opts_default(&dopts);
@@ -409,6 +417,7 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
         st = cgp_deformer_create(n_vertices, V, n_faces, F, M, marker_vertices, &dopts, &e->deformer, err);
         if (st == CGP_OK) e->n_vertices = n_vertices;
     }
+#endif
     if (st == CGP_OK) {
         e->n_ws = cgp_thread_count(o.threads, SIZE_MAX);
         e->ws = cgp_calloc_array(&a, (size_t)e->n_ws, sizeof *e->ws);
@@ -432,6 +441,19 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
     *out = e;
     cgp_ok(err);
     return CGP_OK;
+}
+
+cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+                             const int64_t *F, const int64_t *marker_vertices, const double *target_neutral,
+                             const cgp_editor_opts *opts, cgp_editor **out, cgp_error *err) {
+    return editor_create(style, n_vertices, V, n_faces, F, marker_vertices, NULL, target_neutral, opts, out, err);
+}
+
+cgp_status cgp_editor_create_face(const cgp_style *style, const cgp_face *face, const double *target_neutral,
+                                  const cgp_editor_opts *opts, cgp_editor **out, cgp_error *err) {
+    if (out) *out = NULL;
+    CGP_CHECK_NOT_NULL(err, face, "face");
+    return editor_create(style, 0, NULL, 0, NULL, NULL, face, target_neutral, opts, out, err);
 }
 
 cgp_status cgp_editor_set_constraints(cgp_editor *e, const cgp_constraints *c, cgp_error *err) {

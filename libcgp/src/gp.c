@@ -7,7 +7,9 @@
 #ifdef CGP_GP_TRACE
 #include <stdio.h>
 #endif
+#if !CGP_RUNTIME
 #include <nlopt.h>
+#endif
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
@@ -204,6 +206,7 @@ cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp
     return CGP_OK;
 }
 
+#if !CGP_RUNTIME /* the likelihood and the fit are not in the engine runtime (no LAPACK, no nlopt) */
 /* ---- the likelihood (Eq. 1) and its gradient ---- */
 
 /* Everything one likelihood evaluation needs: the data, the layout of theta and N^2 workspaces. */
@@ -227,6 +230,7 @@ typedef struct gp_problem {
     double *best_x;
     int evals;
 } gp_problem;
+#endif /* !CGP_RUNTIME */
 
 /* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0):
  * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
@@ -278,6 +282,7 @@ static inline double gp_exp(double x) {
     return q;
 }
 
+#if !CGP_RUNTIME /* the fit (Eq. 1 and its gradient, LAPACK and nlopt): authoring library only */
 /* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("avx2", "default"))) /* the exp loop vectorises with AVX2 (same bits) */
@@ -1030,6 +1035,8 @@ done:
     cgp_free(al, p.grad_l);
     return st;
 }
+
+#endif /* !CGP_RUNTIME: the fit */
 
 /* ---- prediction (Eq. 3) ---- */
 

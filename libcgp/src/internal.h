@@ -4,6 +4,12 @@
 
 #include "cgp/cgp.h"
 
+/* 1 when compiling the engine runtime (libcgp_runtime: C11 and libm only): the authoring code (fits,
+ * factorisation, nlopt) is left out of the shared sources with #if !CGP_RUNTIME. */
+#ifndef CGP_RUNTIME
+#define CGP_RUNTIME 0
+#endif
+
 #include <math.h>
 #include <stdarg.h>
 #include <stdbool.h>
@@ -60,6 +66,12 @@ cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *wha
 /* The number of threads to use for `tasks` independent tasks when the caller asked for `requested`
  * (0 = all cores). Always >= 1 and <= max(tasks, 1). */
 int cgp_thread_count(int requested, size_t tasks);
+
+/* ---- small dense linear algebra in portable C (dense.c; both libraries, so results agree bit for bit) ---- */
+
+/* SVD of a 3 x 3 matrix A (row-major): A = U diag(S) V^T, S descending and >= 0, U and V orthogonal
+ * (row-major). Reentrant, allocation-free, a bounded number of Jacobi sweeps. */
+void cgp_svd3(const double *A, double *U, double *S, double *V);
 
 /* ---- BLAS / LAPACK (Fortran interface; hidden string-length arguments declared, as gfortran passes them) ---- */
 

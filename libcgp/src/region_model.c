@@ -105,6 +105,7 @@ static int model_finish_layout(cgp_region_model *m) {
     return m->labels && m->scores;
 }
 
+#if !CGP_RUNTIME /* fitting and augmenting (LAPACK): authoring library only */
 /* ---------------------------------------------------------------------------------------------- */
 /* small dense linear algebra (own loops: used inside parallel regions, deterministic)            */
 /* ---------------------------------------------------------------------------------------------- */
@@ -287,6 +288,8 @@ static void canonical_sign(double *B, double *U, double *P_or_null, size_t n, si
     }
 }
 
+#endif /* !CGP_RUNTIME */
+
 /* ---------------------------------------------------------------------------------------------- */
 /* opts, validation                                                                               */
 /* ---------------------------------------------------------------------------------------------- */
@@ -311,6 +314,7 @@ static cgp_status check_model(const cgp_region_model *m, cgp_error *err) {
     return CGP_OK;
 }
 
+#if !CGP_RUNTIME /* fitting and augmenting (LAPACK): authoring library only */
 /* ---------------------------------------------------------------------------------------------- */
 /* fit                                                                                            */
 /* ---------------------------------------------------------------------------------------------- */
@@ -645,6 +649,8 @@ oom:
     return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
 }
 
+#endif /* !CGP_RUNTIME */
+
 /* ---------------------------------------------------------------------------------------------- */
 /* queries                                                                                        */
 /* ---------------------------------------------------------------------------------------------- */
@@ -836,6 +842,7 @@ cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *model, doubl
     return CGP_OK;
 }
 
+#if !CGP_RUNTIME /* fitting and augmenting (LAPACK): authoring library only */
 /* ---------------------------------------------------------------------------------------------- */
 /* augment                                                                                        */
 /* ---------------------------------------------------------------------------------------------- */
@@ -1008,6 +1015,8 @@ fail:
     cgp_free(A, lab), cgp_free(A, sco);
     return st;
 }
+
+#endif /* !CGP_RUNTIME */
 
 /* ---------------------------------------------------------------------------------------------- */
 /* labels, metadata                                                                               */

@@ -3,7 +3,11 @@
  * hard equality constraints. Works on plain arrays (decode offset and Jacobian), not on GP handles. */
 #include "solver_internal.h"
 
+#if CGP_RUNTIME
+typedef void *nlopt_opt; /* the engine runtime has no nlopt: its SLSQP slots stay empty (LM only) */
+#else
 #include <nlopt.h>
+#endif
 #include <omp.h>
 #include <string.h>
 
@@ -48,6 +52,12 @@ static cgp_status check_opts(const cgp_solver_opts *o, cgp_error *err) {
     CGP_TRY(cgp_check_guard(o->guard, "opts", err));
     if (o->method != CGP_SOLVER_LM && o->method != CGP_SOLVER_SLSQP && o->method != CGP_SOLVER_HARD)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.method = %d: use CGP_SOLVER_LM, _SLSQP or _HARD", (int)o->method);
+#if CGP_RUNTIME
+    if (o->method != CGP_SOLVER_LM)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "opts.method = %d: the engine runtime (libcgp_runtime) solves by CGP_SOLVER_LM and the closed "
+                        "form; SLSQP and HARD need the full library", (int)o->method);
+#endif
     if (!(isfinite(o->penalty) && o->penalty > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.penalty = %g must be finite and > 0", o->penalty);
     if (!(isfinite(o->weight_cap) && o->weight_cap >= 1))
@@ -263,9 +273,11 @@ typedef struct workspace {
 
 static void ws_free(const cgp_allocator *a, workspace *w) {
     if (w == NULL) return;
+#if !CGP_RUNTIME
     if (w->slsqp)
         for (size_t n = 0; n <= w->d; ++n)
             if (w->slsqp[n]) nlopt_destroy(w->slsqp[n]);
+#endif
     cgp_free(a, w->slsqp);
     cgp_free(a, w->free_idx);
     cgp_free(a, w->pos_of);
@@ -884,6 +896,7 @@ static int solve_lm(workspace *w, double *z, int max_it) {
     return it;
 }
 
+#if !CGP_RUNTIME /* SLSQP and HARD run nlopt: authoring library only (check_opts refuses them in the runtime) */
 /* ---- nlopt SLSQP (soft, Eq. 6) ---- */
 
 static double slsqp_objective(unsigned n, const double *u, double *grad, void *data) {
@@ -1063,6 +1076,7 @@ static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int 
     if (res == NLOPT_OUT_OF_MEMORY) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "solver: nlopt out of memory");
     return CGP_OK; /* feasibility is checked by the caller */
 }
+#endif /* !CGP_RUNTIME */
 
 /* ---------------------------------------------------------------------------------------------------- */
 /* one frame                                                                                            */
@@ -1110,11 +1124,17 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
                 iters += 1;
             } else if (used == CGP_SOLVER_LM) {
                 iters += solve_lm(w, z, o->max_iterations);
-            } else if (used == CGP_SOLVER_SLSQP) {
-                CGP_TRY(solve_slsqp(w, z, o->max_iterations, &iters, err));
             } else {
-                CGP_TRY(solve_hard(w, z, &fi, o->max_iterations, &iters, err));
-                break;
+#if CGP_RUNTIME
+                return cgp_fail(err, CGP_ERR_INTERNAL, "solver: method %d is not in the engine runtime", (int)used);
+#else
+                if (used == CGP_SOLVER_SLSQP) {
+                    CGP_TRY(solve_slsqp(w, z, o->max_iterations, &iters, err));
+                } else {
+                    CGP_TRY(solve_hard(w, z, &fi, o->max_iterations, &iters, err));
+                    break;
+                }
+#endif
             }
             if (rounds >= o->max_rounds) break;
             /* Eq. 7 weight update for the unmet constraints */

@@ -204,8 +204,11 @@ CGP_API size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in);
  * opts.max_iter counts likelihood evaluations (each with its gradient), per run.
  * The inputs are copied. On failure the handle keeps its previous fit (or stays unfitted). Errors:
  * INVALID_ARG, NONFINITE, NOT_POSDEF, NO_CONVERGENCE (no start gave a finite likelihood), OUT_OF_MEMORY. */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
                               const double *T, const double *theta, int optimize, cgp_error *err);
+#endif
+
 
 /* 1 when gp has been fitted, 0 otherwise (also for NULL). */
 CGP_API int cgp_gp_is_fitted(const cgp_gp *gp);
@@ -244,8 +247,11 @@ CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t 
  * at theta (NULL: the fitted theta; else n_theta positive finite values), with the fitted jitter.
  * grad: NULL or n_theta values, d NLML / d log(theta). Allocates O(N^2) scratch per call; const.
  * Errors: INVALID_ARG, NONFINITE, BAD_STATE, NOT_POSDEF, OUT_OF_MEMORY. */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, double *grad,
                                cgp_error *err);
+#endif
+
 
 /* Predicts m frames X (m x d_in) (Eq. 3): mean_out (m x d_out) and var_out (m), the latent variance V(x).
  * Either output may be NULL (not both). m >= 1. threads: 0 = all cores. Does not allocate when
@@ -330,10 +336,13 @@ CGP_API cgp_region_model_opts cgp_region_model_opts_default(void);
  * On success *out is a new model (free with cgp_region_model_destroy); on failure *out is NULL.
  * PCA per region (dsyevd on the 3m_r x 3m_r covariance), then FastICA per region (threaded over regions
  * for big problems only). Reentrant. */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
                                         const int64_t *marker_regions, size_t n_regions,
                                         const cgp_region_model_opts *opts, cgp_region_model **out,
                                         cgp_error *err);
+#endif
+
 
 /* Frees a model; NULL is fine. */
 CGP_API void cgp_region_model_destroy(cgp_region_model *model);
@@ -386,9 +395,12 @@ CGP_API cgp_status cgp_region_model_decode_jacobian(const cgp_region_model *mode
  * score 0). Existing features keep their exact meaning: encode/decode of
  * them is unchanged, only the indices of later regions' features shift (see cgp_region_info). A static region
  * can gain components this way. added_per_region (R entries) may be NULL. On failure the model is unchanged. */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frames, size_t n_frames,
                                             size_t n_markers, double threshold, int64_t *added_per_region,
                                             cgp_error *err);
+#endif
+
 
 /* Labels (CGP_LABEL_*) and scores (any finite value; the Python layer stores its speech scores) of the d
  * features. Fitted models start with all-expression labels and zero scores. Outputs may be NULL. */
@@ -761,9 +773,12 @@ CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
  * Basis mode solves for W's h columns on up to opts.threads threads (W is bit-identical for any count).
  * opts may be NULL (defaults). On success *out owns everything; free it with cgp_deformer_destroy.
  * Thread-safety: creating deformers from several threads at once is safe (no global state is touched). */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
                                        size_t n_handles, const int64_t *handles, const cgp_deformer_opts *opts,
                                        cgp_deformer **out, cgp_error *err);
+#endif
+
 
 /* Frees a deformer; NULL is accepted. */
 CGP_API void cgp_deformer_destroy(cgp_deformer *d);
@@ -903,7 +918,7 @@ CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
 /* Applies a style to a stream of frames, as cgp.StyleModel.apply does in Python, allocating nothing per
  * frame. Per frame f with input markers m (M x 3):
  *   1. retarget to the style's source face (section 4.2; cgp.retarget documents it): with the target neutral
- *      n_t aligned to the source neutral n_s by a similarity (R, s, t; Umeyama's fit, 3x3 SVD by dgesvd) and
+ *      n_t aligned to the source neutral n_s by a similarity (R, s, t; Umeyama's fit, 3x3 SVD by one-sided Jacobi in portable C) and
  *      per-region scales k_r (RMS radius on the source neutral over that on the aligned target neutral),
  *      source = n_s + k_r s R (m - n_t). Identity when the target neutral is NULL or equal to n_s.
  *   2. x = encode(source) (region PCA+ICA features, section 3.2);
@@ -1165,6 +1180,72 @@ CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t 
                                                     cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
                                                     int threads, cgp_error *err);
 /* @@section rig: end */
+
+/* ================================================================================================ */
+/* Face files: a rest mesh's precomputed deformer basis, for the engine runtime (face.c)            */
+/* ================================================================================================ */
+
+/* @@section face: begin */
+/* A face is a rest mesh with one handle vertex per marker and the thin-shell deformer's precomputed basis W
+ * (n_vertices x n_markers; cgp_deformer, basis mode): everything an editor needs to produce the mesh of a
+ * frame. The authoring library makes one (cgp_face_create factorises the mesh, like cgp_deformer_create)
+ * and saves it; the engine runtime (libcgp_runtime), which has no sparse factorisation, loads it from a
+ * file or from memory and gives it to cgp_editor_create_face. The file is a versioned container with a
+ * CRC-32 (like style files), written atomically after the bytes were loaded back and checked; it records
+ * the style layout's JSON and a fingerprint of the mesh (rest positions, handles, a CRC of the triangles)
+ * so that a face made for another layout or mesh is refused (cgp_face_check_style, cgp_face_check_mesh).
+ * Loading refuses damaged files (CGP_ERR_BAD_FORMAT) and newer ones (CGP_ERR_UNSUPPORTED_VERSION).
+ * A face is read-only once made: many editors (on any threads) may share it; cgp_face_deformer's
+ * deformer is used by one thread at a time. */
+typedef struct cgp_face cgp_face;
+
+#ifndef CGP_RUNTIME_API
+/* Authoring library only. The face of a rest mesh (n_vertices x 3 V, n_faces x 3 F, marker_vertices: the
+ * n_markers handle vertices, in marker order), for a style whose layout JSON is layout_json (NULL or "":
+ * not recorded, not checked). opts: the deformer's (NULL = defaults; mode must be BASIS or AUTO, basis is
+ * used; precision float32 or float64). Errors: those of cgp_deformer_create. */
+CGP_API cgp_status cgp_face_create(size_t n_vertices, const double *V, size_t n_faces, const int64_t *F,
+                                   size_t n_markers, const int64_t *marker_vertices, const char *layout_json,
+                                   const cgp_deformer_opts *opts, cgp_face **out, cgp_error *err);
+/* Authoring library only: writes the face file (atomically, verified before the rename). */
+CGP_API cgp_status cgp_face_save(const cgp_face *face, const char *path, cgp_error *err);
+/* Authoring library only: the file's bytes in a buffer freed with cgp_face_free_buffer. */
+CGP_API cgp_status cgp_face_save_memory(const cgp_face *face, unsigned char **data, size_t *size, cgp_error *err);
+CGP_API void cgp_face_free_buffer(const cgp_face *face, unsigned char *data);
+#endif
+
+/* Loads a face file (path) or its bytes (data, size: an engine's own asset package). allocator: NULL =
+ * malloc/free. Errors: IO, BAD_FORMAT, UNSUPPORTED_VERSION, OUT_OF_MEMORY, INVALID_ARG. */
+CGP_API cgp_status cgp_face_load(const char *path, const cgp_allocator *allocator, cgp_face **out, cgp_error *err);
+CGP_API cgp_status cgp_face_load_memory(const void *data, size_t size, const cgp_allocator *allocator,
+                                        cgp_face **out, cgp_error *err);
+/* Frees a face; NULL is fine. Editors made from it must be destroyed first. */
+CGP_API void cgp_face_destroy(cgp_face *face);
+/* Accessors (NULL face: 0 / NULL). */
+CGP_API size_t cgp_face_n_vertices(const cgp_face *face);
+CGP_API size_t cgp_face_n_markers(const cgp_face *face);
+CGP_API size_t cgp_face_n_faces(const cgp_face *face);
+CGP_API int cgp_face_precision(const cgp_face *face); /* cgp_deformer_precision of W */
+CGP_API const char *cgp_face_layout_json(const cgp_face *face);
+/* The face's own basis-mode deformer (cgp_deformer_deform* on it: one thread at a time; editors made from
+ * the face have their own workspaces and do not use it). */
+CGP_API cgp_deformer *cgp_face_deformer(cgp_face *face);
+/* CGP_ERR_INVALID_ARG unless the face was made for this style: the same marker count and, when both record
+ * one, the same layout JSON. */
+CGP_API cgp_status cgp_face_check_style(const cgp_face *face, const cgp_style *style, cgp_error *err);
+/* CGP_ERR_INVALID_ARG unless the face was made from exactly this mesh: rest positions (bit for bit),
+ * marker vertices and triangles (by CRC). */
+CGP_API cgp_status cgp_face_check_mesh(const cgp_face *face, size_t n_vertices, const double *V, size_t n_faces,
+                                       const int64_t *F, const int64_t *marker_vertices, cgp_error *err);
+
+/* An editor whose mesh comes from a face (cgp_editor_create with that rest mesh gives the same results bit
+ * for bit when the face was made with the same stretch, bend and precision): checks the face against the
+ * style (cgp_face_check_style), then shares its basis (the face must outlive the editor; nothing is
+ * factorised). opts.stretch, bend, deformer_mode and deformer_precision are the face's and are ignored.
+ * This is how the engine runtime makes an editor with a mesh. */
+CGP_API cgp_status cgp_editor_create_face(const cgp_style *style, const cgp_face *face, const double *target_neutral,
+                                          const cgp_editor_opts *opts, cgp_editor **out, cgp_error *err);
+/* @@section face: end */
 
 #ifdef __cplusplus
 }
