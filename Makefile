@@ -11,6 +11,7 @@ FUZZ_SECONDS ?= 20
 PY_FUZZ_SECONDS ?= 45
 PY_FUZZ_SEED ?= 1
 BENCHB    := build-bench
+RUNTIMEB  := build-runtime
 STAMPS    := .stamps
 JOBS      ?= 2
 CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
@@ -26,12 +27,13 @@ PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'pyt
 WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
-.PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
+.PHONY: help setup demo studio test test-c test-runtime test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
 	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
 	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
+	@echo "make test-runtime  the dependency-free engine runtime (libcgp_runtime): build, symbols, size, tests"
 	@echo "make bench  run the benchmarks under bench/"
 	@echo "make fuzz   a longer run of the C fuzzers and the Python file-corpus fuzzer (FUZZ_SECONDS, PY_FUZZ_SECONDS)"
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
@@ -82,6 +84,21 @@ test-c: setup
 	cmake --build $(BUILD) -j $(JOBS)
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 
+# The engine runtime (libcgp_runtime) configured where no dependency can be found (CGP_RUNTIME_ONLY, every
+# find_package disabled), built in its own directory; its tests: undefined symbols beyond libc/libm, the
+# stripped size (<= 200 KB), exports against cgp_runtime.h, and a style and faces written by the full
+# library (make_runtime_fixture, from test-c's build) applied bit for bit.
+test-runtime: test-c
+	@mkdir -p $(RUNTIMEB)/fixture && $(BUILD)/tests/make_runtime_fixture $(CURDIR)/$(RUNTIMEB)/fixture
+	cmake -S . -B $(RUNTIMEB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_TESTS=ON \
+	  -DCGP_WERROR=ON -DCGP_RUNTIME_FIXTURE=$(CURDIR)/$(RUNTIMEB)/fixture --no-warn-unused-cli \
+	  -DCMAKE_DISABLE_FIND_PACKAGE_LAPACK=ON -DCMAKE_DISABLE_FIND_PACKAGE_BLAS=ON \
+	  -DCMAKE_DISABLE_FIND_PACKAGE_NLopt=ON -DCMAKE_DISABLE_FIND_PACKAGE_CHOLMOD=ON \
+	  -DCMAKE_DISABLE_FIND_PACKAGE_OpenMP=ON
+	cmake --build $(RUNTIMEB) -j $(JOBS)
+	ctest --test-dir $(RUNTIMEB) --output-on-failure -V | grep -E '^[0-9]+: [^ET]|tests passed|FAIL'; \
+	  test $${PIPESTATUS[0]} -eq 0
+
 test-asan: setup
 	cmake -S . -B $(ASAN) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Debug -DCGP_BUILD_TESTS=ON -DCGP_SANITIZE=ON
 	cmake --build $(ASAN) -j $(JOBS)
@@ -124,7 +141,7 @@ fuzz: setup
 	$(MAKE) test-fuzz FUZZ_SECONDS=$(if $(filter command line,$(origin FUZZ_SECONDS)),$(FUZZ_SECONDS),300)
 	$(MAKE) test-fuzz-py PY_FUZZ_SECONDS=$(if $(filter command line,$(origin PY_FUZZ_SECONDS)),$(PY_FUZZ_SECONDS),600)
 
-test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python
+test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-python
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
@@ -137,4 +154,4 @@ quality: setup
 	$(PY) -m bench.quality
 
 clean:
-	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)
+	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) $(RUNTIMEB) build-py $(STAMPS)

@@ -26,3 +26,10 @@ add_test(NAME test_api_c99 COMMAND test_api_c99)
 
 # Licence checks: no GPL-only CHOLMOD module referenced (or run) by libcgp.
 add_subdirectory(licence)
+
+# Face files, and the editor on a face against the editor on the same rest mesh (bit for bit).
+cgp_add_c_test(test_face)
+# Writes the style, faces and reference outputs the runtime's tests compare with (make test-runtime).
+add_executable(make_runtime_fixture runtime/make_runtime_fixture.c)
+target_link_libraries(make_runtime_fixture PRIVATE cgp::cgp m)
+target_compile_options(make_runtime_fixture PRIVATE -Wall -Wextra -Wno-unused-function)

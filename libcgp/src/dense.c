@@ -59,6 +59,7 @@ void cgp_svd3(const double *A, double *U, double *S, double *V) {
                 swap_cols(W, j, j + 1);
                 swap_cols(V, j, j + 1);
             }
+    /* below this a singular value is rounding noise of a rank-deficient A: its U column is completed */
     const double tiny = S[0] > 0 ? 1e-14 * S[0] : 0.0;
     for (int i = 0; i < 3; ++i) {
         if (S[i] > tiny && S[i] > 0) {
@@ -69,6 +70,7 @@ void cgp_svd3(const double *A, double *U, double *S, double *V) {
             U[2] = U[3] * U[7] - U[6] * U[4];
             U[5] = U[6] * U[1] - U[0] * U[7];
             U[8] = U[0] * U[4] - U[3] * U[1];
+            S[2] = 0.0;
             continue;
         }
         /* i = 0 (A = 0) or 1: the coordinate axis least aligned with the columns so far, orthogonalised */
