@@ -108,6 +108,46 @@ int main(int argc, char **argv) {
     }
     cgp_style_free_buffer(style, img);
     cgp_style_destroy(style);
+
+    /* Real face files: a 4 x 4 grid sheet with 3 handles, float32 and float64 bases. */
+    {
+        enum { G = 4 };
+        double V[G * G * 3];
+        int64_t Fc[2 * (G - 1) * (G - 1) * 3], handles[3] = {0, 5, 15};
+        size_t nf = 0;
+        for (int r = 0; r < G; ++r)
+            for (int c = 0; c < G; ++c) {
+                V[3 * (r * G + c)] = c;
+                V[3 * (r * G + c) + 1] = r;
+                V[3 * (r * G + c) + 2] = 0.1 * sin(r + c);
+            }
+        for (int r = 0; r + 1 < G; ++r)
+            for (int c = 0; c + 1 < G; ++c) {
+                int64_t a = r * G + c, b = a + 1, cc = a + G, dd = cc + 1, *t = Fc + 3 * nf;
+                t[0] = a, t[1] = b, t[2] = dd, t[3] = a, t[4] = dd, t[5] = cc;
+                nf += 2;
+            }
+        for (int prec = 0; prec < 2; ++prec) {
+            cgp_deformer_opts o;
+            cgp_deformer_opts_default(&o);
+            o.precision = prec;
+            cgp_face *face = NULL;
+            unsigned char *fimg = NULL;
+            size_t fsize = 0;
+            if (cgp_face_create(G * G, V, nf, Fc, 3, handles, "{}", &o, &face, &err) != CGP_OK ||
+                cgp_face_save_memory(face, &fimg, &fsize, &err) != CGP_OK) {
+                fprintf(stderr, "fuzz_seeds: face failed: %s\n", err.msg);
+                bad = 1;
+            } else {
+                cgp_writer fw = {0};
+                fw.data = fimg;
+                fw.size = fsize;
+                bad |= write_seed(argv[1], prec ? "face64" : "face32", 1, &fw);
+            }
+            cgp_face_free_buffer(face, fimg);
+            cgp_face_destroy(face);
+        }
+    }
     cgp_gp_destroy(gp);
     free(S);
     free(T);
