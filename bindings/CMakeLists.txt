@@ -14,6 +14,7 @@ pybind11_add_module(_cgp
   bind_style.cpp
   bind_editor.cpp
   bind_rig.cpp
+  bind_face.cpp
 )
 target_link_libraries(_cgp PRIVATE cgp::cgp)
 target_compile_definitions(_cgp PRIVATE CGP_VERSION_INFO="${PROJECT_VERSION}")

@@ -17,6 +17,7 @@ struct Editor {
     py::object style;       // keeps the cgp._cgp.Style alive (the editor borrows it)
     py::object constraints; // keeps the constraint list alive (the editor borrows it)
     py::object rig;         // keeps the cgp._cgp.InverseRig alive (the editor borrows it)
+    py::object face;        // keeps the cgp._cgp.Face alive (the editor shares its basis)
     size_t M = 0, n = 0, nc = 0, K = 0;
     bool f32 = false;
 };
@@ -79,7 +80,8 @@ struct PyProgress {
 void bind_editor(py::module_ &m) {
     py::class_<Editor>(m, "Editor", "cgp_editor handle (use cgp.Editor)")
         .def(py::init([](py::object style, py::object V_, py::object F_, py::object mv_, py::object tn_, int guard,
-                         double stretch, double bend, int precision, bool f32, int threads, const std::string &method) {
+                         double stretch, double bend, int precision, bool f32, int threads, const std::string &method,
+                         py::object face_) {
                  const cgp_style *s = style_of(style);
                  cgp_editor_opts o = cgp_editor_opts_default();
                  o.use_guard = guard;
@@ -98,6 +100,8 @@ void bind_editor(py::module_ &m) {
                  bool mesh = !V_.is_none();
                  if (mesh != !F_.is_none() || mesh != !mv_.is_none())
                      value_error("V, faces and marker_vertices must be given together (or none of them)");
+                 const cgp_face *fc = face_.is_none() ? nullptr : face_of(face_);
+                 if (fc && mesh) value_error("give either a rest mesh or a face, not both");
                  if (mesh) {
                      V = to_darray(V_, "V");
                      require_shape(V, "V", {-1, 3});
@@ -115,15 +119,19 @@ void bind_editor(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_editor_create(s, mesh ? (size_t)V.shape(0) : 0, mesh ? V.data() : nullptr,
-                                            mesh ? (size_t)F.shape(0) : 0, mesh ? F.data() : nullptr,
-                                            mesh ? mv.data() : nullptr, tn_.is_none() ? nullptr : tn.data(), &o, &out,
-                                            &e);
+                     if (fc)
+                         st = cgp_editor_create_face(s, fc, tn_.is_none() ? nullptr : tn.data(), &o, &out, &e);
+                     else
+                         st = cgp_editor_create(s, mesh ? (size_t)V.shape(0) : 0, mesh ? V.data() : nullptr,
+                                                mesh ? (size_t)F.shape(0) : 0, mesh ? F.data() : nullptr,
+                                                mesh ? mv.data() : nullptr, tn_.is_none() ? nullptr : tn.data(), &o,
+                                                &out, &e);
                  }
                  check(st, e);
                  auto *ed = new Editor();
                  ed->h.reset(out);
                  ed->style = style;
+                 ed->face = face_;
                  ed->M = M;
                  ed->n = cgp_editor_n_vertices(out);
                  ed->f32 = f32;
@@ -132,7 +140,7 @@ void bind_editor(py::module_ &m) {
              py::arg("style"), py::arg("V") = py::none(), py::arg("faces") = py::none(),
              py::arg("marker_vertices") = py::none(), py::arg("target_neutral") = py::none(), py::arg("guard") = -1,
              py::arg("stretch") = 1.0, py::arg("bend") = 1.0, py::arg("precision") = 0, py::arg("float32") = false,
-             py::arg("threads") = 0, py::arg("method") = "lm")
+             py::arg("threads") = 0, py::arg("method") = "lm", py::arg("face") = py::none())
         .def(
             "set_constraints",
             [](Editor &ed, py::object clist) {

@@ -124,4 +124,5 @@ PYBIND11_MODULE(_cgp, m) {
     cgp_py::bind_style(m);
     cgp_py::bind_editor(m);
     cgp_py::bind_rig(m);
+    cgp_py::bind_face(m);
 }

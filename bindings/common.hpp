@@ -60,6 +60,7 @@ const cgp_region_model *region_model_handle_of(const py::handle &obj, const char
 const cgp_constraints *constraints_handle_of(const py::handle &obj, const char *arg);
 const cgp_style *style_of(const py::handle &obj);  // bind_style.cpp
 const cgp_rig *rig_handle_of(const py::handle &obj, const char *arg);  // bind_rig.cpp
+const cgp_face *face_of(const py::handle &obj);  // bind_face.cpp
 // The rig solve's per-frame reports as stacked arrays (rig_residual, rig_iterations, ...): bind_rig.cpp.
 py::dict rig_reports_dict(const std::vector<cgp_rig_report> &r);
 
@@ -78,5 +79,6 @@ void bind_deformer(py::module_ &m);
 void bind_style(py::module_ &m);
 void bind_editor(py::module_ &m);
 void bind_rig(py::module_ &m);
+void bind_face(py::module_ &m);
 
 }  // namespace cgp_py

@@ -37,3 +37,5 @@ from .style import StyleModel
 __all__ += ["EditSession", "EditResult", "Result", "StyleModel"]
 from .editor import Editor
 __all__ += ["Editor"]
+from .face import Face, load_face
+__all__ += ["Face", "load_face"]

@@ -34,6 +34,8 @@ class Editor:
     target_neutral: (M, 3) neutral frame of the face being edited (None: the style's own face).
     guard: None (the style's default, on), True or False. dtype: the deformer basis precision;
     float32_output: vertices come back as float32 (the engine path, cgp_deformer_deform_f32).
+    face: a cgp.Face instead of mesh and marker_vertices (cgp_editor_create_face: the mesh's precomputed basis,
+    nothing factorised; its stretch, bend and dtype are the face's), as the engine runtime makes editors.
 
     Threads: the C editor owns per-frame scratch and is used by one thread at a time (cgp.h); this class
     enforces that with a lock around every call, so one Editor shared by several threads gives the serial
@@ -43,7 +45,7 @@ class Editor:
 
     def __init__(self, style, mesh=None, marker_vertices=None, target_neutral=None, *, guard=None,
                  stretch: float = 1.0, bend: float = 1.0, dtype: str = "float32", float32_output: bool = False,
-                 threads: int = 0, method: str = "lm"):
+                 threads: int = 0, method: str = "lm", face=None):
         from .style import StyleModel
         if not isinstance(style, StyleModel):
             raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
@@ -53,6 +55,12 @@ class Editor:
             raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
         if (mesh is None) != (marker_vertices is None):
             raise InvalidArgumentError("mesh and marker_vertices must be given together")
+        if face is not None:
+            from .face import Face
+            if not isinstance(face, Face):
+                raise TypeError(f"face must be a cgp.Face, got {type(face).__name__}")
+            if mesh is not None:
+                raise InvalidArgumentError("give either mesh and marker_vertices or face, not both")
         V = F = None
         if mesh is not None:
             try:
@@ -63,7 +71,8 @@ class Editor:
         self._model = style.region_model
         self._c = _cgp.Editor(style._c_style(), V, F, marker_vertices, target_neutral,
                               -1 if guard is None else int(guard), float(stretch), float(bend),
-                              _PRECISIONS[dtype], bool(float32_output), int(threads), method)
+                              _PRECISIONS[dtype], bool(float32_output), int(threads), method,
+                              None if face is None else face._c)
         self._constraints = ()
         self._lock = threading.Lock()  # the C editor is one thread at a time; the binding releases the GIL
 

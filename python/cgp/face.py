@@ -1,0 +1,101 @@
+"""Face files: a rest mesh's precomputed thin-shell basis, for the engine runtime (cgp_face of the C library).
+
+    face = cgp.Face((V, faces), marker_vertices, style=style)   # factorises once (the authoring library)
+    face.save("head.cgpf")                                        # what an engine ships beside the style
+    face = cgp.load_face("head.cgpf")
+    ed = cgp.Editor(style, face=face)                             # the mesh from the face: nothing factorised
+
+The engine runtime (libcgp_runtime, C11 + libm only) cannot factorise a mesh; it loads this file
+(cgp_face_load / cgp_face_load_memory) and makes its editor with cgp_editor_create_face. The file records the
+style layout's JSON and a fingerprint of the mesh, so a face made for another layout or mesh is refused.
+A Face is read-only once made: editors on any thread may share it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _cgp
+from .errors import InvalidArgumentError
+
+__all__ = ["Face", "load_face"]
+
+_PRECISIONS = {"float32": 0, "float64": 1}
+
+
+class Face:
+    """The face of a rest mesh: mesh = (V (n, 3), faces (f, 3)), marker_vertices (M,) the handle vertex of
+    each marker, style: the cgp.StyleModel it is for (its layout is recorded and checked; None: not
+    recorded). stretch, bend: the thin shell's k_s, k_b; dtype: the basis precision."""
+
+    def __init__(self, mesh, marker_vertices, *, style=None, stretch: float = 1.0, bend: float = 1.0,
+                 dtype: str = "float32"):
+        if dtype not in _PRECISIONS:
+            raise InvalidArgumentError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+        try:
+            V, F = mesh
+        except (TypeError, ValueError):
+            raise TypeError("mesh must be a (V, faces) pair") from None
+        layout = ""
+        if style is not None:
+            from .style import StyleModel
+            if not isinstance(style, StyleModel):
+                raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
+            layout = style._c_style().layout_json
+        self._c = _cgp.Face.create(V, F, marker_vertices, layout, float(stretch), float(bend), _PRECISIONS[dtype])
+
+    @classmethod
+    def _from_c(cls, c) -> "Face":
+        f = cls.__new__(cls)
+        f._c = c
+        return f
+
+    @property
+    def n_vertices(self) -> int:
+        return self._c.n_vertices
+
+    @property
+    def n_markers(self) -> int:
+        return self._c.n_markers
+
+    @property
+    def n_faces(self) -> int:
+        return self._c.n_faces
+
+    @property
+    def dtype(self) -> str:
+        return "float64" if self._c.precision == 1 else "float32"
+
+    def save(self, path) -> None:
+        """Writes the face file (cgp_face_save: versioned, CRC-checked, verified, atomic)."""
+        from .formats._io import fspath
+        self._c.save(fspath(path))
+
+    def to_bytes(self) -> bytes:
+        return self._c.to_bytes()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "Face":
+        return cls._from_c(_cgp.Face.from_bytes(bytes(data)))
+
+    def check_mesh(self, mesh, marker_vertices) -> None:
+        """Raises cgp.errors.InvalidArgumentError unless the face was made from exactly this mesh."""
+        V, F = mesh
+        self._c.check_mesh(V, F, marker_vertices)
+
+    def check_style(self, style) -> None:
+        """Raises cgp.errors.InvalidArgumentError unless the face was made for this style's layout."""
+        self._c.check_style(style._c_style())
+
+    def deform(self, handle_positions) -> np.ndarray:
+        """(n, 3) vertices with the handles at handle_positions (M, 3), by the face's basis."""
+        return self._c.deform(handle_positions)
+
+
+def load_face(path) -> Face:
+    """Reads a face file; damaged, truncated or newer files raise cgp.errors.FileFormatError /
+    FileVersionError."""
+    from .formats._io import fspath, require_file
+    path = fspath(path)
+    require_file(path)
+    return Face._from_c(_cgp.Face.load(path))
