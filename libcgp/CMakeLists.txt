@@ -46,6 +46,8 @@ endfunction()
 cgp_add_runtime(cgp_runtime STATIC)
 cgp_add_runtime(cgp_runtime_shared SHARED)
 target_compile_definitions(cgp_runtime_shared PUBLIC CGP_SHARED)
+set_target_properties(cgp_runtime PROPERTIES EXPORT_NAME runtime)            # cgp::runtime when installed
+set_target_properties(cgp_runtime_shared PROPERTIES EXPORT_NAME runtime_shared)
 add_library(cgp::runtime ALIAS cgp_runtime)
 add_library(cgp::runtime_shared ALIAS cgp_runtime_shared)
 
