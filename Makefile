@@ -87,7 +87,8 @@ test-c: setup
 # The engine runtime (libcgp_runtime) configured where no dependency can be found (CGP_RUNTIME_ONLY, every
 # find_package disabled), built in its own directory; its tests: undefined symbols beyond libc/libm, the
 # stripped size (<= 200 KB), exports against cgp_runtime.h, and a style and faces written by the full
-# library (make_runtime_fixture, from test-c's build) applied bit for bit.
+# library (make_runtime_fixture, from test-c's build) applied bit for bit; then Python against the runtime
+# loaded with ctypes, bit for bit.
 test-runtime: test-c
 	@mkdir -p $(RUNTIMEB)/fixture && $(BUILD)/tests/make_runtime_fixture $(CURDIR)/$(RUNTIMEB)/fixture
 	cmake -S . -B $(RUNTIMEB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_TESTS=ON \
@@ -98,6 +99,7 @@ test-runtime: test-c
 	cmake --build $(RUNTIMEB) -j $(JOBS)
 	ctest --test-dir $(RUNTIMEB) --output-on-failure -V | grep -E '^[0-9]+: [^ET]|tests passed|FAIL'; \
 	  test $${PIPESTATUS[0]} -eq 0
+	CGP_RUNTIME_LIB=$(CURDIR)/$(RUNTIMEB)/libcgp/libcgp_runtime.so $(PY) -m pytest tests/python/test_runtime_ctypes.py -q
 
 test-asan: setup
 	cmake -S . -B $(ASAN) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Debug -DCGP_BUILD_TESTS=ON -DCGP_SANITIZE=ON
