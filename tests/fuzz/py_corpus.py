@@ -75,6 +75,11 @@ def _child_targets(base):
         if s.layout.names == seq.layout.names:
             s.apply(cgp.Sequence(seq.markers[:6], seq.layout, seq.fps))
 
+    def face_file(path):
+        f = cgp.load_face(path)
+        if f.n_vertices < 100000:
+            f.deform(np.zeros((f.n_markers, 3)))
+
     def layout_json(path):
         fm.with_layout(seq, path)
 
@@ -89,6 +94,7 @@ def _child_targets(base):
                       cli("edit", base["npz"], "--edits", "{path}", "-o", "{out}")],
         "style.cgp": [style, cli("info", "{path}"), cli("transfer", "{path}", base["npz"], "-o", "{out}")],
         "model.cgpr": [region_model],
+        "head.cgpf": [face_file],
         "take.c3d": [lambda p: cgp.load_sequence(p), cli("convert", "{path}", "{out}")],
         "markers.csv": [lambda p: cgp.load_sequence(p), cli("info", "{path}")],
         "livelink.csv": [lambda p: fm.read_arkit_csv(p), lambda p: fm.load_weights(p, fps=30.0)],
@@ -149,6 +155,12 @@ def make_seeds(folder: str) -> dict:
     style = s.learn(max_iter=10, ard=False)
     style.save(p("style.cgp"))
     style.region_model.save(p("model.cgpr"))
+    g = np.arange(5.0)
+    grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    gv = np.c_[grid, 0.1 * np.sin(grid.sum(1))]
+    gf = np.array([[r * 5 + c, r * 5 + c + 1, r * 5 + c + 6] for r in range(4) for c in range(4)] +
+                  [[r * 5 + c, r * 5 + c + 6, r * 5 + c + 5] for r in range(4) for c in range(4)])
+    cgp.Face((gv, gf), [0, 7, 24]).save(p("head.cgpf"))
     small = cgp.Sequence(seq.markers[:8], seq.layout, seq.fps, units="mm")
     small.save(p("take.c3d"))
     small.save(p("markers.csv"))
@@ -497,7 +509,7 @@ def main(argv=None) -> int:
     return 1 if failures else 0
 
 
-_TARGET_COUNTS = {"sequence.npz": 3, "edits.npz": 3, "style.cgp": 3, "model.cgpr": 1, "take.c3d": 2,
+_TARGET_COUNTS = {"sequence.npz": 3, "edits.npz": 3, "style.cgp": 3, "model.cgpr": 1, "head.cgpf": 1, "take.c3d": 2,
                   "markers.csv": 2, "livelink.csv": 2, "anim.glb": 1, "face.obj": 1, "layout.json": 3,
                   "constraints.json": 2, "drags.json": 1}
 
