@@ -1436,7 +1436,7 @@ cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator
     const size_t n = (size_t)n64, h = (size_t)h64, esz = precision == CGP_DEFORMER_FLOAT32 ? 4 : 8;
     /* everything that follows must fit in what is left, before anything is allocated */
     const size_t left = r->size - r->pos;
-    if (n > left / 24 || h > left / 8 || (left - 24 * n - 8 * h) / esz / h < n)
+    if (n > left / 24 || h > left / 8 || 24 * n + 8 * h > left || (left - 24 * n - 8 * h) / esz / h < n)
         return basis_fail(r, err, "is truncated");
     cgp_allocator al = cgp_allocator_or_default(allocator);
     cgp_deformer *d = new_basis_deformer(&al, n, h, (int)precision, threads);
