@@ -17,7 +17,8 @@ CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
 APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
                 libopenblas-dev clang libomp-14-dev \
-                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium
+                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium \
+                libmetis-dev curl xz-utils
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'python/cgp/studio/static/*' 2>/dev/null) \
@@ -26,7 +27,7 @@ PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'pyt
 WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
-.PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
+.PHONY: help setup demo studio wheel test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -37,6 +38,7 @@ help:
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
+	@echo "make wheel  the manylinux wheel into dist/ (bundles an LGPL-only CHOLMOD; see README, THIRD-PARTY.md)"
 
 setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
 
@@ -76,6 +78,11 @@ demo: setup
 
 studio: setup
 	$(VENV)/bin/cgp studio $(SEQ)
+
+# The manylinux wheel into dist/ (packaging/build_wheel.sh): CHOLMOD rebuilt without its GPL modules, scikit-build's
+# build-dir and the downloaded source in CGP_WHEEL_CACHE (default ~/.cache/cgp-wheel), auditwheel repair.
+wheel: setup
+	JOBS=$(JOBS) packaging/build_wheel.sh $(CURDIR)/$(PY)
 
 test-c: setup
 	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
