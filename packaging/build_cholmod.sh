@@ -23,7 +23,7 @@ URL=http://deb.debian.org/debian/pool/main/s/suitesparse/$TARBALL
 SHA256=bb106c43049138c19675cd70322e72ff8e4fd8bdcab3a096307fd78488913faf
 # Built in this order: each one links against those before it.
 LIBS=(SuiteSparse_config AMD CAMD COLAMD CCOLAMD CHOLMOD)
-CONFIG="NGPL sha256=$SHA256 libs=${LIBS[*]} metis=debian"
+CONFIG="v2 NGPL sha256=$SHA256 libs=${LIBS[*]} metis=debian"
 
 if [ -f "$PREFIX/.stamp" ] && [ "$(cat "$PREFIX/.stamp")" = "$CONFIG" ]; then
   exit 0
@@ -44,7 +44,8 @@ fi
 
 SRC=$CACHE/src-$VERSION
 rm -rf "$SRC" && mkdir -p "$SRC"
-tar xJf "$CACHE/$TARBALL" -C "$SRC" --strip-components=1 "${LIBS[@]/#/SuiteSparse-$VERSION/}"
+tar xJf "$CACHE/$TARBALL" -C "$SRC" --strip-components=1 "${LIBS[@]/#/SuiteSparse-$VERSION/}" \
+  "SuiteSparse-$VERSION/LICENSE.txt"
 
 rm -rf "$PREFIX" && mkdir -p "$PREFIX/lib" "$PREFIX/include"
 # SuiteSparse 5's own Makefiles (the build Debian uses), one library at a time; CUDA off; METIS from Debian.
@@ -57,13 +58,14 @@ for lib in "${LIBS[@]}"; do
   make -s -C "$SRC/$lib" -j "$JOBS" library "${MAKEARGS[@]}" >"$SRC/$lib.log" 2>&1 || { tail -30 "$SRC/$lib.log" >&2; exit 1; }
   make -s -C "$SRC/$lib" install "${MAKEARGS[@]}" >>"$SRC/$lib.log" 2>&1 || { tail -30 "$SRC/$lib.log" >&2; exit 1; }
 done
-# The licence texts go with the libraries (the wheel's cgp/licenses/ copies them).
+# The licence texts go with the libraries, one per library file (packaging/wheel_licenses.py copies them into
+# the wheel): PREFIX/licenses/<soname stem>.txt. SuiteSparse_config states its licence in its README.
 mkdir -p "$PREFIX/licenses"
-cp "$SRC/CHOLMOD/Doc/License.txt" "$PREFIX/licenses/CHOLMOD-License.txt"
-for lib in AMD CAMD COLAMD CCOLAMD; do
-  f=$(ls "$SRC/$lib"/Doc/License.txt 2>/dev/null || true)
-  [ -n "$f" ] && cp "$f" "$PREFIX/licenses/$lib-License.txt"
+for lib in AMD CAMD COLAMD CCOLAMD CHOLMOD; do
+  cp "$SRC/$lib/Doc/License.txt" "$PREFIX/licenses/lib$(echo $lib | tr A-Z a-z).txt"
 done
+cp "$SRC/SuiteSparse_config/README.txt" "$PREFIX/licenses/libsuitesparseconfig.txt"
+cp "$SRC/LICENSE.txt" "$PREFIX/licenses/SuiteSparse-LICENSE.txt"
 # cholmod.h without the GPL modules' declarations: a sanity check that NGPL took effect.
 if nm -D --defined-only "$PREFIX/lib/libcholmod.so" | grep -qw cholmod_l_super_numeric; then
   echo "build_cholmod: libcholmod still defines cholmod_l_super_numeric: NGPL did not take effect" >&2

@@ -80,11 +80,14 @@ def main():
         so = original_name(b)
         if os.path.exists(os.path.join(prefix_lib, so)):
             origin = "SuiteSparse 5.12.0 built with -DNGPL (packaging/build_cholmod.sh)"
-            lic = sorted(os.listdir(os.path.join(args.prefix, "licenses")))
-            for f in lic:
+            lic_file = so.split(".so")[0] + ".txt"
+            lic_path = os.path.join(args.prefix, "licenses", lic_file)
+            if not os.path.exists(lic_path):
+                sys.exit(f"wheel_licenses: {lic_path} missing for {b}")
+            for f in (lic_file, "SuiteSparse-LICENSE.txt"):
                 with open(os.path.join(args.prefix, "licenses", f), "rb") as fh:
                     added[f"{LICENSE_DIR}/suitesparse/{f}"] = fh.read()
-            lic_names = ", ".join(f"suitesparse/{f}" for f in lic)
+            lic_names = f"suitesparse/{lic_file} (SuiteSparse as a whole: suitesparse/SuiteSparse-LICENSE.txt)"
         else:
             path = sys_libs.get(so)
             if path is None:
