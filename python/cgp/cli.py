@@ -668,7 +668,61 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constraints", help="constraints (.json) applied on every take")
     p.add_argument("--format", choices=["npz", "c3d", "csv", "glb"], help="output format (default: the input's)")
     p.add_argument("--overwrite", action="store_true", help="redo every take and replace existing outputs")
+    _add_option_examples(sub)
     return parser
+
+
+# What an option's --help lacks: (command or "*", option dest) -> (help if it has none, example). Every
+# argument of every command ends its help with "e.g. ..." (tests/python/test_cli_help.py checks it).
+OPTION_HELP = {
+    ("*", "layout"): ("marker layout (.json) when the take's file has no regions", "--layout layout.json"),
+    ("*", "constraints"): ("constraints (.json, see cgp.constraints_to_json)", "--constraints keep_speech.json"),
+    ("*", "rig"): (None, "--rig rig.npz"),
+    ("*", "clip"): (None, "--rig rig.npz --clip"),
+    ("*", "output"): ("output file; its extension picks the format", "-o edited.npz"),
+    ("*", "sequence"): ("the take (.npz .c3d .csv)", "talk.npz"),
+    ("*", "style"): ("a saved style (.cgp, from cgp edit --style or StyleModel.save)", "sadder.cgp"),
+    ("demo", "out"): (None, "--out demo-out"),
+    ("demo", "seed"): ("seed of the built-in sample (default: 0)", "--seed 3"),
+    ("demo", "frames"): ("frames of the built-in sample (default: 500)", "--frames 200"),
+    ("demo", "no_render"): (None, "cgp demo --no-render (no OpenGL or ffmpeg needed)"),
+    ("edit", "style"): (None, "--style sadder.cgp"),
+    ("edit", "guard"): (None, "--guard"),
+    ("transfer", "no_guard"): (None, "--no-guard"),
+    ("transfer", "sequence"): ("the take to apply the style to (.npz .c3d .csv; same or another face)",
+                               "other_take.c3d"),
+    ("recommend", "k"): ("how many frames to recommend (default: 6)", "-k 4"),
+    ("render", "sequence"): ("the take to render (with a mesh: .npz, or --mesh for a marker-only take)",
+                             "edited.npz"),
+    ("render", "compare"): ("a second take shown beside it (same face and frame count)", "--compare talk.npz"),
+    ("render", "output"): ("output video (.mp4) or image sequence (.png)", "-o compare.mp4"),
+    ("convert", "input"): (None, "take.c3d"),
+    ("convert", "output"): (None, "take.glb"),
+    ("info", "file"): ("a take, style (.cgp) or rig (.npz) file", "sadder.cgp"),
+    ("studio", "sequence"): (None, "talk.npz"),
+    ("studio", "port"): ("port on 127.0.0.1 (default: 8765)", "--port 9000"),
+    ("studio", "folder"): (None, "--folder takes/ --folder edits/"),
+    ("batch", "inputs"): (None, "'takes/*.c3d' s3://studio/day2/"),
+    ("batch", "out"): (None, "--out sadder/"),
+    ("batch", "workers"): (None, "--workers 8"),
+    ("batch", "scheduler"): (None, "--scheduler tcp://head:8786"),
+    ("batch", "layout"): ("marker layout (.json) for takes whose files have no regions", "--layout layout.json"),
+    ("batch", "constraints"): ("constraints (.json) applied on every take", "--constraints keep_speech.json"),
+    ("batch", "format"): (None, "--format glb"),
+    ("batch", "overwrite"): (None, "--overwrite"),
+}
+
+
+def _add_option_examples(sub):
+    """Give each argument of each command a help text ending in an example, from OPTION_HELP."""
+    for name, p in sub.choices.items():
+        for a in p._actions:
+            if a.dest in ("help", "quiet", "fn") or (a.help and "e.g." in a.help):
+                continue
+            text, example = OPTION_HELP.get((name, a.dest)) or OPTION_HELP.get(("*", a.dest), (None, None))
+            if example is None:
+                continue
+            a.help = f"{a.help or text}, e.g. {example}"
 
 
 def main(argv=None) -> int:
