@@ -144,4 +144,4 @@ quality: setup
 	$(PY) -m bench.quality
 
 clean:
-	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)
+	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS) dist
