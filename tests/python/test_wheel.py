@@ -212,6 +212,34 @@ def test_import_loads_only_the_wheels_libraries(base_venv):
     assert any("/cgp.libs/libnlopt-" in l for l in libs), libs
 
 
+def test_bundled_cholmod_deforms_like_the_development_build(base_venv, tmp_path):
+    """The same deformation (solve mode: CHOLMOD's analyse with AMD and METIS, simplicial factorisation and
+    solves) through the wheel's bundled NGPL CHOLMOD and through the development build on the system's
+    CHOLMOD agrees to round-off, and moves the handles where they were asked to go."""
+    import numpy as np
+    import cgp
+
+    venv, work = base_venv
+    seq = cgp.sample.sequence(seed=0, frames=3)
+    V, F, h = seq.mesh_vertices, seq.faces, seq.marker_vertices
+    scale = float(np.ptp(V, axis=0).max())
+    target = V[h] + 0.02 * scale * np.sin(np.arange(h.size * 3, dtype=float)).reshape(-1, 3)
+    np.savez(tmp_path / "in.npz", V=V, F=F, h=h, target=target)
+    code = textwrap.dedent(f"""
+        import numpy as np, cgp
+        z = np.load({str(tmp_path / "in.npz")!r})
+        d = cgp.ThinShellDeformer(z["V"], z["F"], z["h"], mode="solve", dtype="float64")
+        np.save({str(tmp_path / "wheel.npy")!r}, np.asarray(d.deform(z["target"]), dtype=np.float64))
+    """)
+    _python(venv, work, code)
+    from_wheel = np.load(tmp_path / "wheel.npy")
+    dev = np.asarray(cgp.ThinShellDeformer(V, F, h, mode="solve", dtype="float64").deform(target), dtype=np.float64)
+    assert from_wheel.shape == V.shape
+    np.testing.assert_allclose(from_wheel, dev, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(from_wheel[h], target, rtol=0, atol=1e-6 * scale)
+    assert np.abs(from_wheel - V).max() > 1e-3 * scale     # it did move the surface
+
+
 def test_readme_five_line_example_in_a_fresh_venv(base_venv):
     venv, work = base_venv
     code = _readme_five_lines() + textwrap.dedent("""
