@@ -117,6 +117,10 @@ def _policy(tag):
     return next(p for p in policies if p["name"] == tag)
 
 
+def _wheel_policy(wheel):
+    return _policy(re.search(r"manylinux_\d+_\d+", wheel.name).group(0))
+
+
 def test_auditwheel_show_finds_the_wheel_consistent_with_its_tag(wheel):
     r = _run([sys.executable, "-m", "auditwheel", "show", wheel], wheel.parent)
     out = " ".join(r.stdout.split())
@@ -133,8 +137,7 @@ def test_dt_needed_stays_inside_the_policy_or_the_wheel(wheel, tmp_path):
 
     with zipfile.ZipFile(wheel) as zf:
         zf.extractall(tmp_path)
-    tag = re.search(r"manylinux_\d+_\d+_x86_64", wheel.name).group(0).replace("_x86_64", "")
-    allowed = set(_policy(tag)["lib_whitelist"]) | GLIBC_LOADER
+    allowed = set(_wheel_policy(wheel)["lib_whitelist"]) | GLIBC_LOADER
     elves = [p for p in tmp_path.rglob("*.so*") if p.is_file() and p.read_bytes()[:4] == b"\x7fELF"]
     bundled = {p.name for p in elves if p.parent.name == "cgp.libs"}
     assert len(elves) >= 2 and bundled
@@ -181,7 +184,7 @@ def _soname(path):
     return Path(path).name
 
 
-def test_import_loads_only_the_wheels_libraries(base_venv):
+def test_import_loads_only_the_wheels_libraries(wheel, base_venv):
     """In the fresh venv, `import cgp` and a factorisation load CHOLMOD & co. from the wheel: every shared
     library that cgp brings into the process (mapped after the interpreter, its C stdlib modules and numpy)
     is inside the venv or, by its soname, one the manylinux policy lets it take from the system."""
@@ -205,7 +208,7 @@ def test_import_loads_only_the_wheels_libraries(base_venv):
     # the interpreter's own C stdlib modules (lib-dynload, DESTSHARED) that cgp imports are the interpreter's, not cgp's
     stdlib = next(l.split(" ", 1)[1] for l in r.stdout.splitlines() if l.startswith("stdlib "))
     libs = [l for l in r.stdout.splitlines() if l.startswith("/") and not l.startswith(stdlib + "/")]
-    allowed = set(_policy("manylinux_2_34")["lib_whitelist"]) | GLIBC_LOADER
+    allowed = set(_wheel_policy(wheel)["lib_whitelist"]) | GLIBC_LOADER
     foreign = [l for l in libs if not l.startswith(str(venv)) and _soname(l) not in allowed]
     assert not foreign, foreign
     assert any("/cgp.libs/libcholmod-" in l for l in libs), libs
