@@ -1,0 +1,124 @@
+"""Live follow: the face of a marker take follows its empties through cgp's thin-shell deformer.
+
+A depsgraph handler (an empty moved, e.g. grabbed with G) and a frame handler (the playhead moved) put the
+face's mesh where `cgp.EditSession(take).marker_deformer` (every marker a handle, the deformer EditSession
+uses for its meshes) puts it for the empties' current positions; a frame whose empties were moved off the
+take is marked on the timeline ("cgp edit"). The deformer is made once per take (its basis is precomputed:
+one small product per update) and kept in a small cache keyed by the take file.
+"""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from . import scene as sc
+
+_deformers: dict = {}
+_busy = [False]       # a handler's own mesh write must not re-enter it
+last_timing = {}      # seconds of the last follow update (read by the benchmark)
+
+
+def deformer_for(take: sc.FaceTake):
+    key = (take.obj.get(sc.PROP_TAKE), take.sequence.n_markers)
+    d = _deformers.get(key)
+    if d is None:
+        if len(_deformers) >= 4:
+            _deformers.clear()
+        import cgp
+        d = _deformers[key] = cgp.EditSession(take.sequence).marker_deformer
+    return d
+
+
+def empties_positions(take: sc.FaceTake) -> np.ndarray:
+    """The empties' current positions (M, 3) in the face's (the take's) coordinates."""
+    out = np.empty((len(take.empties), 3))
+    for m, e in enumerate(take.empties):
+        out[m] = e.location
+    return out
+
+
+def follow(obj, scene=None) -> bool:
+    """Deform the face of marker take `obj` to its empties; mark the frame when it differs from the take.
+    False when `obj` is not a marker take with a mesh (or its take cannot be read)."""
+    try:
+        take = sc.FaceTake(obj)
+    except (sc.TakeError, OSError, ValueError):
+        return False
+    if take.kind != "markers" or obj.type != 'MESH' or not take.sequence.has_mesh:
+        return False
+    if obj.data.shape_keys is not None:  # result shape keys drive this face: the handler leaves it alone
+        return False
+    t0 = time.perf_counter()
+    H = empties_positions(take)
+    V = deformer_for(take).deform(H)
+    t1 = time.perf_counter()
+    _busy[0] = True
+    try:
+        obj.data.vertices.foreach_set("co", V.astype(np.float32).ravel())
+        obj.data.update()
+        if scene is not None:
+            _mark_frame(scene, take, H)
+    finally:
+        _busy[0] = False
+    last_timing.update(deform=t1 - t0, total=time.perf_counter() - t0)
+    return True
+
+
+def _mark_frame(scene, take: sc.FaceTake, H: np.ndarray):
+    f = scene.frame_current - take.frame_start
+    if not 0 <= f < take.n_frames:
+        return
+    tol = sc.MARKER_TOLERANCE * sc.face_size(take.sequence.markers)
+    if np.linalg.norm(H - take.sequence.markers[f], axis=1).max() > tol:
+        frame = scene.frame_current
+        if not any(tm.name == sc.EDIT_MARKER and tm.frame == frame for tm in scene.timeline_markers):
+            scene.timeline_markers.new(sc.EDIT_MARKER, frame=frame)
+
+
+def _faces_of_updates(depsgraph):
+    faces = set()
+    for u in depsgraph.updates:
+        if not u.is_updated_transform:
+            continue
+        ob = u.id.original if isinstance(u.id, bpy.types.Object) else None
+        if ob is not None and ob.get(sc.PROP_MARKER) and ob.parent is not None:
+            faces.add(ob.parent.name)
+    return faces
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph):
+    if _busy[0]:
+        return
+    for name in _faces_of_updates(depsgraph):
+        obj = bpy.data.objects.get(name)
+        if obj is not None:
+            follow(obj, scene)
+
+
+@persistent
+def on_frame_change(scene, depsgraph=None):
+    if _busy[0]:
+        return
+    for obj in scene.objects:
+        if obj.get(sc.PROP_KIND) == "markers":
+            follow(obj, None)
+
+
+def register():
+    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    if on_frame_change not in bpy.app.handlers.frame_change_post:
+        bpy.app.handlers.frame_change_post.append(on_frame_change)
+
+
+def unregister():
+    for handlers, fn in ((bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
+                         (bpy.app.handlers.frame_change_post, on_frame_change)):
+        while fn in handlers:
+            handlers.remove(fn)
+    _deformers.clear()
