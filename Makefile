@@ -26,6 +26,7 @@ PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'pyt
 WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
+.PHONY: blender-extension test-blender bench-blender
 .PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 
 help:
@@ -33,6 +34,9 @@ help:
 	@echo "make test   set up everything missing, then run every C test (also under ASan+UBSan) and Python test"
 	@echo "make setup  the set-up step both run first (Debian packages, .venv/, build)"
 	@echo "make bench  run the benchmarks under bench/"
+	@echo "make blender-extension  the Blender add-on zip (dist/cgp_blender-*.zip, bundles the cgp wheel)"
+	@echo "make test-blender  the add-on's headless tests in .venv-blender (PyPI bpy 5.0.1, numpy<2)"
+	@echo "make bench-blender  learn, apply and the live follow timed in Blender and in plain Python"
 	@echo "make fuzz   a longer run of the C fuzzers and the Python file-corpus fuzzer (FUZZ_SECONDS, PY_FUZZ_SECONDS)"
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
@@ -124,7 +128,7 @@ fuzz: setup
 	$(MAKE) test-fuzz FUZZ_SECONDS=$(if $(filter command line,$(origin FUZZ_SECONDS)),$(FUZZ_SECONDS),300)
 	$(MAKE) test-fuzz-py PY_FUZZ_SECONDS=$(if $(filter command line,$(origin PY_FUZZ_SECONDS)),$(PY_FUZZ_SECONDS),600)
 
-test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python
+test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python test-blender
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
@@ -136,5 +140,49 @@ bench: setup
 quality: setup
 	$(PY) -m bench.quality
 
+# ---- Blender extension (issue 20): the add-on in blender/cgp_blender/, tested headless with PyPI's bpy ----
+# .venv-blender holds bpy 5.0.1 (CPython 3.11, pins numpy<2) and the cgp wheel the extension bundles: the
+# manylinux one of `make wheel` (dist/) when there is one, else a plain wheel built here (dist-blender/).
+BLENDER_VENV := .venv-blender
+BLENDER_PY   := $(BLENDER_VENV)/bin/python
+BLENDER_BPY  ?= bpy==5.0.1
+CGP_VERSION  := $(shell grep -o 'project.cgp VERSION [0-9.]*' CMakeLists.txt | awk '{print $$3}')
+BLENDER_ZIP  := dist/cgp_blender-$(CGP_VERSION).zip
+
+# bpy is 374 MB: pip's cache keeps it. A machine where it cannot be installed gets a stamp saying why, and
+# test-blender skips with that message.
+$(STAMPS)/blender-venv: | $(STAMPS)/apt
+	@[ -x $(BLENDER_PY) ] || python3 -m venv $(BLENDER_VENV)
+	$(BLENDER_PY) -m pip install -q --upgrade pip
+	@rm -f $(STAMPS)/blender-no-bpy; mkdir -p $(STAMPS)
+	@$(BLENDER_PY) -m pip install -q "$(BLENDER_BPY)" "numpy<2" "pytest>=7" 2>$(STAMPS)/blender-pip.log || \
+	  { echo "bpy could not be installed ($(BLENDER_BPY), see $(STAMPS)/blender-pip.log)" > $(STAMPS)/blender-no-bpy; \
+	    $(BLENDER_PY) -m pip install -q "numpy<2" "pytest>=7"; }
+	@touch $@
+
+$(STAMPS)/blender-wheel: $(PKG_SOURCES) $(STAMPS)/blender-venv
+	@rm -rf dist-blender && mkdir -p dist-blender
+	@if ls dist/cgp-$(CGP_VERSION)-*manylinux*.whl >/dev/null 2>&1; then \
+	  cp "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)" dist-blender/; \
+	else \
+	  CMAKE_BUILD_PARALLEL_LEVEL=$(JOBS) $(BLENDER_PY) -m pip wheel . -q --no-deps -w dist-blender \
+	    -C build-dir=build-blender-wheel; \
+	fi
+	$(BLENDER_PY) -m pip install -q --no-deps --force-reinstall dist-blender/cgp-*.whl
+	@touch $@
+
+blender-extension: $(BLENDER_ZIP)
+
+$(BLENDER_ZIP): $(STAMPS)/blender-wheel $(shell find blender -type f -not -name '*.pyc' 2>/dev/null)
+	$(BLENDER_PY) blender/build_extension.py "$$(ls dist-blender/cgp-*.whl | head -1)" $@
+
+test-blender: $(BLENDER_ZIP)
+	@if [ -f $(STAMPS)/blender-no-bpy ]; then echo "SKIPPED test-blender: $$(cat $(STAMPS)/blender-no-bpy)"; \
+	else CGP_BLENDER_ZIP=$(CURDIR)/$(BLENDER_ZIP) $(BLENDER_PY) -m pytest tests/blender -q; fi
+
+# Learn, apply on 500 frames and the live follow, timed in Blender and in plain Python in the same run.
+bench-blender: $(BLENDER_ZIP)
+	CGP_BLENDER_ZIP=$(CURDIR)/$(BLENDER_ZIP) $(BLENDER_PY) bench/blender/bench_blender.py
+
 clean:
-	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)
+	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS) build-blender-wheel dist-blender

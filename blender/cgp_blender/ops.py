@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 
 import bpy
 import numpy as np
@@ -20,7 +21,7 @@ import cgp
 from . import follow
 from . import scene as sc
 
-_sessions: dict = {}   # face object name -> the cgp.EditSession of its last Learn style (with its style)
+_sessions: dict = {}   # face object (session_uid) -> the cgp.EditSession of its last Learn style (with its style)
 last_timings: dict = {}  # seconds of the last learn / apply (read by the benchmark)
 
 _ERRORS = (cgp.Error, sc.TakeError, ValueError, TypeError, OSError, KeyError)
@@ -44,7 +45,7 @@ def _reported(execute):
 
 
 def style_of(obj):
-    session = _sessions.get(obj.name) if obj is not None else None
+    session = _sessions.get(obj.session_uid) if obj is not None else None
     return None if session is None else session.style
 
 
@@ -56,7 +57,7 @@ def _same_edits(session, edits) -> bool:
 def learnt_session(take, edits):
     """The session learnt by Learn style when the edits are still those it learnt from, else a new one
     with the edits recorded (its style learnt on first use, by EditSession.apply)."""
-    session = _sessions.get(take.obj.name)
+    session = _sessions.get(take.obj.session_uid)
     if session is not None and session.style is not None and session.sequence is take.sequence \
             and _same_edits(session, edits):
         return session
@@ -227,10 +228,20 @@ class CGP_OT_learn_style(_FaceOperator, bpy.types.Operator):
         session = take.session(edits)
         style = session.learn()
         last_timings["learn"] = time.perf_counter() - t0
-        _sessions[take.obj.name] = session
+        _sessions[take.obj.session_uid] = session
         sc.set_timeline_markers(context.scene, sc.EDIT_MARKER, [take.frame_start + f for f in edits])
         self.report({'INFO'}, f"cgp: style learnt from {len(edits)} edited frames")
         return {'FINISHED'}
+
+
+def _warned(op, run):
+    """run() with cgp's warnings (e.g. a constraint the region basis cannot meet) shown as WARNING reports."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = run()
+    for w in caught[:3]:
+        op.report({'WARNING'}, f"cgp: {_one_line(w.message)}")
+    return out
 
 
 def _apply_result(take, result, context, label):
@@ -254,8 +265,8 @@ class CGP_OT_apply_style(_FaceOperator, bpy.types.Operator):
         session = learnt_session(take, edits)
         if session.style is None:
             session.learn()
-            _sessions[take.obj.name] = session
-        result = session.apply(constraints, guard=context.scene.cgp.constraints.guard)
+            _sessions[take.obj.session_uid] = session
+        result = _warned(self, lambda: session.apply(constraints, guard=context.scene.cgp.constraints.guard))
         t1 = time.perf_counter()
         _apply_result(take, result, context, "cgp")
         last_timings["apply"] = {"cgp": t1 - t0, "write": time.perf_counter() - t1}
@@ -300,8 +311,8 @@ class CGP_OT_apply_saved_style(_FaceOperator, bpy.types.Operator):
         take = sc.FaceTake(context.active_object)
         constraints = context.scene.cgp.constraints.constraints(take)
         style = cgp.StyleModel.load(bpy.path.abspath(self.filepath))
-        result = style.apply(take.sequence, constraints, guard=context.scene.cgp.constraints.guard,
-                             mesh=False)
+        result = _warned(self, lambda: style.apply(take.sequence, constraints, mesh=False,
+                                                    guard=context.scene.cgp.constraints.guard))
         _apply_result(take, result, context, "cgp style")
         return {'FINISHED'}
 

@@ -144,9 +144,15 @@ class FaceTake:
         return W
 
     def _rig_edits(self, action) -> dict[int, np.ndarray]:
+        take = self.sequence.weights
         W = self.scene_weights(action)
-        changed = np.flatnonzero(np.abs(W - self.sequence.weights).max(axis=1) > WEIGHT_TOLERANCE)
-        return {int(f): self.rig.markers(W[f]) for f in changed}
+        keyed = np.abs(W - take) > WEIGHT_TOLERANCE
+        edits = {}
+        for f in np.flatnonzero(keyed.any(axis=1)):
+            w = take[f].copy()
+            w[keyed[f]] = W[f][keyed[f]]  # the unchanged shapes keep the take's float64 weights
+            edits[int(f)] = self.rig.markers(w)
+        return edits
 
     def scene_markers(self, action) -> np.ndarray:
         """The empties' positions (F, M, 3) from the take action, in the face's (the take's) coordinates."""

@@ -1,0 +1,366 @@
+"""The Blender extension against cgp in plain Python: a scene is built from the sample take, frames are edited
+by script as an animator would (keyframing shape keys, moving empties), each operator runs, and the action it
+writes is compared with `cgp.EditSession` on the same edits (1e-6)."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+import zipfile
+
+import numpy as np
+import pytest
+
+import bpy
+import cgp
+
+FRAMES = 500
+START = 1  # the Blender frame of take frame 0 (the import operator's default)
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+def import_take(takes, kind="rig", seed=0, **kw):
+    if kind == "rig":
+        assert bpy.ops.cgp.import_take(filepath=takes[f"weights{seed}"], rig_path=takes["rig"], **kw) == {'FINISHED'}
+    else:
+        assert bpy.ops.cgp.import_take(filepath=takes["markers"], **kw) == {'FINISHED'}
+    return bpy.context.active_object
+
+
+def fcurves(action):
+    return [fc for slot in action.slots
+            for fc in (action.layers[0].strips[0].channelbag(slot).fcurves
+                       if action.layers[0].strips[0].channelbag(slot) else [])]
+
+
+def curve_values(fc, n=FRAMES) -> np.ndarray:
+    return np.array([fc.evaluate(float(START + f)) for f in range(n)])
+
+
+def shape_action_weights(obj, names) -> np.ndarray:
+    """The weights (F, K) of the action assigned to the object's shape keys."""
+    action = obj.data.shape_keys.animation_data.action
+    by_path = {fc.data_path: fc for fc in fcurves(action)}
+    return np.stack([curve_values(by_path[f'key_blocks["{n}"].value']) for n in names], axis=1)
+
+
+def empties_of(obj, layout):
+    by = {c["cgp_marker"]: c for c in obj.children}
+    return [by[n] for n in layout.names]
+
+
+def empty_action_markers(obj, layout) -> np.ndarray:
+    """The markers (F, M, 3) of the actions assigned to the face's empties."""
+    out = np.empty((FRAMES, len(layout), 3))
+    for m, e in enumerate(empties_of(obj, layout)):
+        ad = e.animation_data
+        bag = ad.action.layers[0].strips[0].channelbag(ad.action_slot)
+        for fc in bag.fcurves:
+            out[:, m, fc.array_index] = curve_values(fc)
+    return out
+
+
+def confidence_curve(obj) -> np.ndarray:
+    (fc,) = fcurves(obj.animation_data.action)
+    assert fc.data_path == '["cgp_confidence"]'
+    return curve_values(fc)
+
+
+def snapshot():
+    """Everything an operator could have changed, to check that a refused one changed nothing."""
+    state = {"objects": sorted(o.name for o in bpy.data.objects),
+             "actions": sorted(a.name for a in bpy.data.actions),
+             "markers": sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers),
+             "assigned": sorted((o.name, o.animation_data.action.name if o.animation_data and
+                                 o.animation_data.action else "") for o in bpy.data.objects),
+             "props": sorted((o.name, k, str(o[k])) for o in bpy.data.objects for k in o.keys())}
+    for a in bpy.data.actions:
+        for fc in fcurves(a):
+            co = np.empty(2 * len(fc.keyframe_points))
+            fc.keyframe_points.foreach_get("co", co)
+            state[(a.name, fc.data_path, fc.array_index)] = co.tobytes()
+    return state
+
+
+def refused(op, **kw) -> str:
+    """Run an operator that must refuse: its one-line ERROR report, with the scene untouched."""
+    before = snapshot()
+    with pytest.raises(RuntimeError) as err:
+        op(**kw)
+    assert snapshot() == before
+    message = str(err.value).strip()
+    assert message.startswith("Error: cgp: ") and "\n" not in message, message
+    return message
+
+
+def key_shape(obj, name, frame, value):
+    """What an animator does: go to the frame, set the slider, insert a key."""
+    bpy.context.scene.frame_set(frame)
+    kb = obj.data.shape_keys.key_blocks[name]
+    kb.value = value
+    assert kb.keyframe_insert("value", frame=frame)
+
+
+def rig_edits(takes):
+    """Two smiles keyed on a rig take: the Blender frames and values, and the markers cgp sees for them."""
+    rig = cgp.load_rig(takes["rig"])
+    seq = cgp.load_sequence(takes["weights0"], rig=rig)
+    W = seq.weights.copy()
+    frames = {60: 0.9, 250: 0.8}
+    for f, v in frames.items():
+        W[f - START, rig.index("mouthSmile_L")] = np.float32(v)
+        W[f - START, rig.index("mouthSmile_R")] = np.float32(v)
+    return seq, rig, frames, {f - START: rig.markers(W[f - START]) for f in frames}
+
+
+def plain_session(seq, edits):
+    session = cgp.EditSession(seq)
+    for f, m in sorted(edits.items()):
+        session.edit(f, m)
+    return session
+
+
+# ---------------------------------------------------------------------------------------------- the zip
+
+def test_extension_zip_bundles_the_cgp_wheel():
+    path = os.environ.get("CGP_BLENDER_ZIP")
+    if not path:
+        pytest.skip("CGP_BLENDER_ZIP is not set: run make test-blender (it builds the extension zip)")
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+    assert manifest["schema_version"] == "1.0.0" and manifest["type"] == "add-on"
+    assert manifest["id"] == "cgp_blender" and manifest["blender_version_min"] >= "4.2.0"
+    assert manifest["license"] == ["SPDX:MIT"]
+    (wheel,) = manifest["wheels"]
+    assert wheel.startswith("./wheels/cgp-") and wheel.endswith(".whl") and wheel[2:] in names
+    assert {"__init__.py", "ops.py", "scene.py", "follow.py"} <= names
+    with zipfile.ZipFile(path) as z:  # the bundled wheel is the cgp that the tests import
+        import io
+        with zipfile.ZipFile(io.BytesIO(z.read(wheel[2:]))) as w:
+            assert any(n.startswith("cgp/_cgp") and n.endswith(".so") for n in w.namelist())
+            meta = next(n for n in w.namelist() if n.endswith("METADATA"))
+            assert f"Version: {cgp.__version__}" in w.read(meta).decode()
+
+
+def test_cgp_runs_with_numpy_below_2():
+    # bpy pins numpy<2; the cgp extension's pybind11 numpy API is resolved at run time, so one wheel serves both
+    assert int(np.__version__.split(".")[0]) < 2
+    seq = cgp.sample.sequence(0, 40)
+    session = cgp.EditSession(seq)
+    session.drag(20, {"mouth_corner_L": (0.0, -2.0, 0.0)}, follow="region")
+    r = session.apply()
+    assert r.markers.shape == (40, 90, 3) and r.weights.shape == (40, 52)
+    assert np.allclose(r.markers[20], session.edits[20])
+
+
+# ---------------------------------------------------------------------------------------------- import
+
+def test_import_rig_take_as_shape_key_animation(scene, takes):
+    obj = import_take(takes, "rig")
+    rig = cgp.load_rig(takes["rig"])
+    seq = cgp.load_sequence(takes["weights0"], rig=rig)
+    assert len(obj.data.vertices) == rig.n_vertices and len(obj.data.polygons) == len(rig.faces)
+    key_blocks = obj.data.shape_keys.key_blocks
+    assert [kb.name for kb in key_blocks] == ["Basis"] + list(rig.names)
+    co = np.empty(3 * rig.n_vertices, dtype=np.float32)
+    key_blocks["jawOpen"].data.foreach_get("co", co)
+    assert np.allclose(co.reshape(-1, 3), rig.neutral + rig.deltas[rig.index("jawOpen")], atol=1e-4)
+    W = shape_action_weights(obj, rig.names)
+    assert np.abs(W - seq.weights).max() < 1e-6
+    assert scene.render.fps / scene.render.fps_base == pytest.approx(seq.fps)
+    assert (scene.frame_start, scene.frame_end) == (START, START + FRAMES - 1)
+    assert obj.scale[0] == pytest.approx(1e-3)  # millimetres shown in Blender's metres
+
+
+def test_import_sets_a_non_integer_frame_rate(scene, takes, tmp_path):
+    perf = cgp.sample.performance(0, 50)
+    np.savez(tmp_path / "ntsc.npz", weights=perf.weights, names=np.array(perf.names), fps=29.97)
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "ntsc.npz"), rig_path=takes["rig"],
+                                   frame_start=10) == {'FINISHED'}
+    assert (scene.render.fps, scene.render.fps / scene.render.fps_base) == (30, pytest.approx(29.97, rel=1e-7))  # fps_base is float32
+    assert (scene.frame_start, scene.frame_end) == (10, 59)
+
+
+def test_import_marker_take_as_empties_parented_to_the_face(scene, takes):
+    obj = import_take(takes, "markers")
+    seq = cgp.load_sequence(takes["markers"])
+    assert len(obj.data.vertices) == seq.rest_vertices.shape[0]
+    empties = empties_of(obj, seq.layout)
+    assert len(empties) == 90 and all(e.parent == obj and e.type == 'EMPTY' for e in empties)
+    P = empty_action_markers(obj, seq.layout)
+    assert np.abs(P - seq.markers).max() < 1e-6 * np.abs(seq.markers).max() * 10
+    # the face follows the empties from the first frame: the take's frame-0 deformation
+    V = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
+    obj.data.vertices.foreach_get("co", V)
+    ref = cgp.EditSession(seq).marker_deformer.deform(seq.markers[0])
+    assert np.abs(V.reshape(-1, 3) - ref).max() < 1e-5 * np.abs(ref).max()
+
+
+# ---------------------------------------------------------------------------------------------- rig takes
+
+def test_learn_and_apply_on_a_rig_take_match_edit_session(scene, takes):
+    obj = import_take(takes, "rig")
+    seq, rig, frames, edits = rig_edits(takes)
+    for f, v in frames.items():
+        key_shape(obj, "mouthSmile_L", f, v)
+        key_shape(obj, "mouthSmile_R", f, v)
+    assert bpy.ops.cgp.learn_style() == {'FINISHED'}
+    assert sorted(m.frame for m in scene.timeline_markers if m.name == "cgp edit") == sorted(frames)
+    c = scene.cgp.constraints
+    c.keep_speech, c.use_mouth_width, c.mouth_width = 'EXACT', True, 1.05
+    c.use_range, c.range_start, c.range_end, c.ease = True, 20, 400, 10
+    assert bpy.ops.cgp.apply_style() == {'FINISHED'}
+
+    session = plain_session(seq, edits)
+    ref = session.apply([cgp.KeepSpeech(), cgp.Timeline(19, 400, ease=10), cgp.MouthWidth(scale=1.05)])
+    assert obj.data.shape_keys.animation_data.action.name == f"{obj.name} cgp"
+    W = shape_action_weights(obj, rig.names)
+    assert np.abs(W - ref.weights).max() < 1e-6
+    assert np.abs(confidence_curve(obj) - ref.confidence).max() < 1e-6
+    assert np.abs(ref.weights - seq.weights).max() > 0.05  # the style did change the take
+    # the take action keeps the animator's keys: Show take brings it back
+    assert bpy.ops.cgp.show_take() == {'FINISHED'}
+    assert obj.data.shape_keys.animation_data.action.name == f"{obj.name} take"
+
+
+def test_recommend_keyframes_marks_the_timeline(scene, takes):
+    obj = import_take(takes, "rig")
+    seq, rig, frames, edits = rig_edits(takes)
+    key_shape(obj, "mouthSmile_L", 60, 0.9)
+    key_shape(obj, "mouthSmile_R", 60, 0.9)
+    assert bpy.ops.cgp.recommend_keyframes(count=6) == {'FINISHED'}
+    ref = plain_session(seq, {59: edits[59]}).recommend_keyframes(6)
+    got = sorted(m.frame for m in scene.timeline_markers if m.name == "cgp key")
+    assert got == sorted(int(f) + START for f in ref) and 60 not in got
+
+
+def test_saved_style_applies_to_another_object(scene, takes, tmp_path):
+    obj = import_take(takes, "rig")
+    seq, rig, frames, edits = rig_edits(takes)
+    for f, v in frames.items():
+        key_shape(obj, "mouthSmile_L", f, v)
+        key_shape(obj, "mouthSmile_R", f, v)
+    assert bpy.ops.cgp.learn_style() == {'FINISHED'}
+    path = str(tmp_path / "smile.cgp")
+    assert bpy.ops.cgp.save_style(filepath=path) == {'FINISHED'}
+    other = import_take(takes, "rig", seed=1, name="other")
+    assert other != obj
+    scene.cgp.constraints.keep_speech = 'MOTION'
+    assert bpy.ops.cgp.apply_saved_style(filepath=path) == {'FINISHED'}
+    seq1 = cgp.load_sequence(takes["weights1"], rig=rig)
+    ref = cgp.StyleModel.load(path).apply(seq1, [cgp.KeepSpeech(offset="style")], guard=False, mesh=False)
+    assert np.abs(shape_action_weights(other, rig.names) - ref.weights).max() < 1e-6
+    assert np.abs(confidence_curve(other) - ref.confidence).max() < 1e-6
+    # the style saved by the add-on is the one plain Python learns from the same edits
+    mine = plain_session(seq, edits).learn()
+    assert np.allclose(cgp.StyleModel.load(path).gp.theta, mine.gp.theta, rtol=1e-9, atol=0)
+
+
+# ---------------------------------------------------------------------------------------------- marker takes
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_moving_an_empty_makes_the_face_follow_and_marks_the_frame(scene, takes, tmp_path, scale):
+    seq = cgp.load_sequence(takes["markers"])
+    scaled = cgp.Sequence(seq.markers * scale, seq.layout, seq.fps, mesh=(seq.rest_vertices * scale, seq.faces),
+                          marker_vertices=seq.marker_vertices)
+    scaled.save(tmp_path / "scaled.npz")
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "scaled.npz")) == {'FINISHED'}
+    obj = bpy.context.active_object
+    e = empties_of(obj, seq.layout)[seq.layout.index("mouth_corner_L")]
+    scene.frame_set(120)
+    e.location.y -= 3.0 * scale
+    bpy.context.view_layer.update()  # the depsgraph handler runs the deformer
+    H = np.array([x.location for x in empties_of(obj, seq.layout)])
+    V = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
+    obj.data.vertices.foreach_get("co", V)
+    ref = cgp.EditSession(scaled).marker_deformer.deform(H)
+    assert np.abs(V.reshape(-1, 3) - ref).max() < 1e-6 * 20 * scale * 10
+    moved = np.linalg.norm(ref - scaled.rest_vertices, axis=1)
+    assert moved.max() > 2.0 * scale  # the face did follow
+    assert [m.frame for m in scene.timeline_markers if m.name == "cgp edit"] == [120]
+
+
+def test_learn_and_apply_on_a_marker_take_match_edit_session(scene, takes):
+    obj = import_take(takes, "markers")
+    seq = cgp.load_sequence(takes["markers"])
+    edits = {}
+    for f, dy in ((100, -2.0), (300, -2.5)):
+        scene.frame_set(f)
+        for name in ("mouth_corner_L", "mouth_corner_R"):
+            e = empties_of(obj, seq.layout)[seq.layout.index(name)]
+            e.location.y += dy
+            assert e.keyframe_insert("location", frame=f)
+        m = seq.markers[f - START].copy()
+        for name in ("mouth_corner_L", "mouth_corner_R"):
+            i = seq.layout.index(name)
+            m[i] = np.float32(seq.markers[f - START, i] + (0.0, dy, 0.0))  # Blender keeps float32 keys
+        edits[f - START] = m
+    scene.cgp.constraints.keep_expression = True
+    assert bpy.ops.cgp.apply_style() == {'FINISHED'}
+    ref = plain_session(seq, edits).apply([cgp.KeepExpression()])
+    size = np.abs(seq.markers).max()
+    P = empty_action_markers(obj, seq.layout)
+    assert np.abs(P - ref.markers).max() < 1e-6 * size
+    assert np.abs(confidence_curve(obj) - ref.confidence).max() < 1e-6
+    # the face follows the result's empties: EditSession's result mesh at that frame
+    scene.frame_set(START + 200)
+    V = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
+    obj.data.vertices.foreach_get("co", V)
+    assert np.abs(V.reshape(-1, 3) - ref.mesh[200]).max() < 1e-6 * size
+
+
+# ---------------------------------------------------------------------------------------------- bad input
+
+def test_an_object_without_shape_keys_or_markers_is_refused(scene, takes):
+    mesh = bpy.data.meshes.new("plain")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    plain = bpy.data.objects.new("plain", mesh)
+    scene.collection.objects.link(plain)
+    bpy.context.view_layer.objects.active = plain
+    for op in (bpy.ops.cgp.learn_style, bpy.ops.cgp.apply_style, bpy.ops.cgp.recommend_keyframes):
+        assert "has no cgp take" in refused(op)
+    # a face whose shape keys were removed
+    obj = import_take(takes, "rig")
+    obj.shape_key_clear()
+    assert "has no shape keys" in refused(bpy.ops.cgp.learn_style)
+
+
+def test_a_take_whose_layout_does_not_match_the_style_is_refused(scene, takes, tmp_path):
+    obj = import_take(takes, "rig")
+    key_shape(obj, "mouthSmile_L", 60, 0.9)
+    assert bpy.ops.cgp.learn_style() == {'FINISHED'}
+    path = str(tmp_path / "style.cgp")
+    assert bpy.ops.cgp.save_style(filepath=path) == {'FINISHED'}
+    seq = cgp.load_sequence(takes["markers"])
+    keep = 60
+    small = cgp.Sequence(seq.markers[:, :keep], cgp.MarkerLayout(seq.layout.names[:keep], seq.layout.regions[:keep]),
+                         seq.fps)
+    small.save(tmp_path / "small.npz")
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "small.npz")) == {'FINISHED'}
+    assert "layout" in refused(bpy.ops.cgp.apply_saved_style, filepath=path)
+    damaged = tmp_path / "damaged.cgp"
+    damaged.write_bytes(open(path, "rb").read()[:100])
+    refused(bpy.ops.cgp.apply_saved_style, filepath=str(damaged))
+
+
+def test_an_edit_on_a_frame_outside_the_action_is_refused(scene, takes):
+    obj = import_take(takes, "rig")
+    key_shape(obj, "mouthSmile_L", 60, 0.9)
+    key_shape(obj, "jawOpen", START + FRAMES + 20, 0.7)
+    for op in (bpy.ops.cgp.learn_style, bpy.ops.cgp.apply_style):
+        assert "outside the take's frames" in refused(op)
+
+
+def test_bad_requests_are_refused_with_one_line(scene, takes, tmp_path):
+    refused(bpy.ops.cgp.import_take, filepath=str(tmp_path / "missing.npz"))
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    refused(bpy.ops.cgp.import_take, filepath=str(tmp_path / "junk.npz"), rig_path=takes["rig"])
+    obj = import_take(takes, "rig")
+    assert "no edits" in refused(bpy.ops.cgp.learn_style)
+    assert "no learnt style" in refused(bpy.ops.cgp.save_style, filepath=str(tmp_path / "s.cgp"))
+    key_shape(obj, "mouthSmile_L", 60, 0.9)
+    c = scene.cgp.constraints
+    c.use_range, c.range_start, c.range_end = True, 400, 900
+    assert "frame range" in refused(bpy.ops.cgp.apply_style)
