@@ -1,10 +1,13 @@
 """Live follow: the face of a marker take follows its empties through cgp's thin-shell deformer.
 
 A depsgraph handler (an empty moved, e.g. grabbed with G) and a frame handler (the playhead moved) put the
-face's mesh where `cgp.EditSession(take).marker_deformer` (every marker a handle, the deformer EditSession
-uses for its meshes) puts it for the empties' current positions; a frame whose empties were moved off the
-take is marked on the timeline ("cgp edit"). The deformer is made once per take (its basis is precomputed:
-one small product per update) and kept in a small cache keyed by the take file.
+face's mesh where cgp's thin-shell deformer with every marker a handle (EditSession's marker deformer: the
+same mesh, handles and default stiffness) puts it for the empties' current positions; a frame whose empties
+were moved off the take is marked on the timeline ("cgp edit"). The deformer is made once per take (its basis
+is precomputed: one small product per update) and kept in a small cache keyed by the take file. It runs on one
+thread: an update is ~0.1 ms of work, and an OpenMP team on a busy machine (Blender's own threads, other
+processes) made it 16 ms median (bench/results/polyglot-2core/bench_blender-*.txt); results do not depend on
+the thread count.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ def deformer_for(take: sc.FaceTake):
         if len(_deformers) >= 4:
             _deformers.clear()
         import cgp
-        d = _deformers[key] = cgp.EditSession(take.sequence).marker_deformer
+        seq = take.sequence
+        d = _deformers[key] = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices, threads=1)
     return d
 
 
@@ -54,11 +58,12 @@ def follow(obj, scene=None) -> bool:
         return False
     t0 = time.perf_counter()
     H = empties_positions(take)
-    V = deformer_for(take).deform(H)
+    V = np.empty((take.sequence.rest_vertices.shape[0], 3), dtype=np.float32)  # Blender's vertex precision
+    deformer_for(take).deform(H, out=V)
     t1 = time.perf_counter()
     _busy[0] = True
     try:
-        obj.data.vertices.foreach_set("co", V.astype(np.float32).ravel())
+        obj.data.vertices.foreach_set("co", V.ravel())
         obj.data.update()
         if scene is not None:
             _mark_frame(scene, take, H)
