@@ -17,7 +17,8 @@ CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
 APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
                 libopenblas-dev clang libomp-14-dev \
-                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium
+                libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium \
+                libmetis-dev curl xz-utils
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Every file the Python package is built from: a change makes `make setup` reinstall it.
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'python/cgp/studio/static/*' 2>/dev/null) \
@@ -27,7 +28,7 @@ WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/pa
 WEB_OUT     := python/cgp/studio/static/app.js
 
 .PHONY: blender-extension test-blender bench-blender
-.PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
+.PHONY: help setup demo studio wheel test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -41,6 +42,7 @@ help:
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
+	@echo "make wheel  the manylinux wheel into dist/ (bundles an LGPL-only CHOLMOD; see README, THIRD-PARTY.md)"
 
 setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
 
@@ -80,6 +82,11 @@ demo: setup
 
 studio: setup
 	$(VENV)/bin/cgp studio $(SEQ)
+
+# The manylinux wheel into dist/ (packaging/build_wheel.sh): CHOLMOD rebuilt without its GPL modules, scikit-build's
+# build-dir and the downloaded source in CGP_WHEEL_CACHE (default ~/.cache/cgp-wheel), auditwheel repair.
+wheel: setup
+	JOBS=$(JOBS) packaging/build_wheel.sh $(CURDIR)/$(PY)
 
 test-c: setup
 	cmake -S . -B $(BUILD) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCGP_BUILD_TESTS=ON -DCGP_WERROR=ON
@@ -141,8 +148,7 @@ quality: setup
 	$(PY) -m bench.quality
 
 # ---- Blender extension (issue 20): the add-on in blender/cgp_blender/, tested headless with PyPI's bpy ----
-# .venv-blender holds bpy 5.0.1 (CPython 3.11, pins numpy<2) and the cgp wheel the extension bundles: the
-# manylinux one of `make wheel` (dist/) when there is one, else a plain wheel built here (dist-blender/).
+# .venv-blender holds bpy 5.0.1 (CPython 3.11, pins numpy<2) and the cgp wheel the extension bundles.
 BLENDER_VENV := .venv-blender
 BLENDER_PY   := $(BLENDER_VENV)/bin/python
 BLENDER_BPY  ?= bpy==5.0.1
@@ -160,21 +166,17 @@ $(STAMPS)/blender-venv: | $(STAMPS)/apt
 	    $(BLENDER_PY) -m pip install -q "numpy<2" "pytest>=7"; }
 	@touch $@
 
+# The manylinux wheel of `make wheel` (dist/), installed into .venv-blender: the cgp the tests import is the one
+# the zip bundles.
 $(STAMPS)/blender-wheel: $(PKG_SOURCES) $(STAMPS)/blender-venv
-	@rm -rf dist-blender && mkdir -p dist-blender
-	@if ls dist/cgp-$(CGP_VERSION)-*manylinux*.whl >/dev/null 2>&1; then \
-	  cp "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)" dist-blender/; \
-	else \
-	  CMAKE_BUILD_PARALLEL_LEVEL=$(JOBS) $(BLENDER_PY) -m pip wheel . -q --no-deps -w dist-blender \
-	    -C build-dir=build-blender-wheel; \
-	fi
-	$(BLENDER_PY) -m pip install -q --no-deps --force-reinstall dist-blender/cgp-*.whl
+	$(MAKE) wheel
+	$(BLENDER_PY) -m pip install -q --no-deps --force-reinstall "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)"
 	@touch $@
 
 blender-extension: $(BLENDER_ZIP)
 
 $(BLENDER_ZIP): $(STAMPS)/blender-wheel $(shell find blender -type f -not -name '*.pyc' 2>/dev/null)
-	$(BLENDER_PY) blender/build_extension.py "$$(ls dist-blender/cgp-*.whl | head -1)" $@
+	$(BLENDER_PY) blender/build_extension.py "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)" $@
 
 test-blender: $(BLENDER_ZIP)
 	@if [ -f $(STAMPS)/blender-no-bpy ]; then echo "SKIPPED test-blender: $$(cat $(STAMPS)/blender-no-bpy)"; \
@@ -185,4 +187,4 @@ bench-blender: $(BLENDER_ZIP)
 	CGP_BLENDER_ZIP=$(CURDIR)/$(BLENDER_ZIP) $(BLENDER_PY) bench/blender/bench_blender.py
 
 clean:
-	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS) build-blender-wheel dist-blender
+	rm -rf $(BUILD) $(ASAN) $(FUZZB) $(BENCHB) build-py $(STAMPS)
