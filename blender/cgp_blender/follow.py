@@ -54,7 +54,8 @@ def follow(obj, scene=None) -> bool:
         return False
     if take.kind != "markers" or obj.type != 'MESH' or not take.sequence.has_mesh:
         return False
-    if obj.data.shape_keys is not None:  # result shape keys drive this face: the handler leaves it alone
+    cache = obj.modifiers.get(sc.MESH_CACHE)
+    if cache is not None and cache.show_viewport:  # the result's meshes are shown (Show take hides them)
         return False
     t0 = time.perf_counter()
     H = empties_positions(take)

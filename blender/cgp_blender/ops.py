@@ -311,7 +311,7 @@ class CGP_OT_apply_saved_style(_FaceOperator, bpy.types.Operator):
         take = sc.FaceTake(context.active_object)
         constraints = context.scene.cgp.constraints.constraints(take)
         style = cgp.StyleModel.load(bpy.path.abspath(self.filepath))
-        result = _warned(self, lambda: style.apply(take.sequence, constraints, mesh=False,
+        result = _warned(self, lambda: style.apply(take.sequence, constraints, mesh=take.kind == "markers",
                                                     guard=context.scene.cgp.constraints.guard))
         _apply_result(take, result, context, "cgp style")
         return {'FINISHED'}

@@ -377,16 +377,60 @@ def write_result(take: FaceTake, result, label: str):
             write_curve(action, slot, shape_key_path(shape), 0, frames, result.weights[:, k])
         assign(key, action, slot)
     else:
+        cache = None
+        if result.mesh is not None and obj.type == 'MESH':
+            cache = write_pc2(cache_path(obj, label), result.mesh, take.frame_start, take.sequence.fps)
         action, slots = new_action(name, 'OBJECT', [e.name for e in take.empties])
         for m, (e, slot) in enumerate(zip(take.empties, slots)):
             for axis in range(3):
                 write_curve(action, slot, "location", axis, frames, result.markers[:, m, axis])
             assign(e, action, slot)
+        if cache is not None:
+            use_mesh_cache(obj, cache, take.frame_start)
     if old is not None:
         bpy.data.actions.remove(old)
         action.name = name
     write_confidence(obj, frames, result.confidence)
     return action
+
+
+MESH_CACHE = "cgp result"  # the face's Mesh Cache modifier reading a marker take's result meshes
+
+
+def cache_path(obj, label: str) -> str:
+    """Where a result's mesh cache goes: a cgp/ folder next to the saved .blend, else Blender's temp folder."""
+    folder = os.path.join(bpy.path.abspath("//"), "cgp") if bpy.data.filepath else bpy.app.tempdir
+    os.makedirs(folder, exist_ok=True)
+    return os.path.join(folder, bpy.path.clean_name(f"{obj.name}_{label}") + ".pc2")
+
+
+def write_pc2(path: str, meshes: np.ndarray, frame_start: int, fps: float) -> str:
+    """The meshes (F, n, 3) as a PC2 point cache (the format of Blender's Mesh Cache modifier): a 32-byte
+    little-endian header, then float32 frames. Written to a temporary file, its header read back and checked,
+    then renamed over `path`."""
+    F, n, _ = meshes.shape
+    header = np.zeros(1, dtype=[("sig", "S12"), ("version", "<i4"), ("points", "<i4"), ("start", "<f4"),
+                                ("rate", "<f4"), ("samples", "<i4")])
+    header[0] = (b"POINTCACHE2\0", 1, n, float(frame_start), 1.0, F)
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(header.tobytes())
+        f.write(np.ascontiguousarray(meshes, dtype="<f4").tobytes())
+    size = os.path.getsize(tmp)
+    back = np.fromfile(tmp, dtype=header.dtype, count=1)[0]
+    if size != 32 + F * n * 12 or back["points"] != n or back["samples"] != F:
+        os.remove(tmp)
+        raise OSError(f"the mesh cache {tmp} did not read back as written")
+    os.replace(tmp, path)
+    return path
+
+
+def use_mesh_cache(obj, path: str, frame_start: int):
+    mod = obj.modifiers.get(MESH_CACHE) or obj.modifiers.new(MESH_CACHE, 'MESH_CACHE')
+    mod.cache_format = 'PC2'
+    mod.filepath = path
+    mod.frame_start = float(frame_start)
+    mod.show_viewport = mod.show_render = True
 
 
 def write_confidence(obj, frames, confidence):
@@ -412,6 +456,9 @@ def show_take(take: FaceTake):
         slots = {s.identifier: s for s in action.slots}
         for e in take.empties:
             assign(e, action, slots["OB" + e.name])
+        mod = take.obj.modifiers.get(MESH_CACHE)
+        if mod is not None:  # the result's meshes would hide the face following the take's empties
+            mod.show_viewport = mod.show_render = False
 
 
 def set_timeline_markers(scene, label: str, frames):

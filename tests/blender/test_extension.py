@@ -304,11 +304,26 @@ def test_learn_and_apply_on_a_marker_take_match_edit_session(scene, takes):
     P = empty_action_markers(obj, seq.layout)
     assert np.abs(P - ref.markers).max() < 1e-6 * size
     assert np.abs(confidence_curve(obj) - ref.confidence).max() < 1e-6
-    # the face follows the result's empties: EditSession's result mesh at that frame
-    scene.frame_set(START + 200)
+    # the result's meshes are the face's mesh cache: with the base mesh zeroed, the modifier alone shows them
+    mod = obj.modifiers["cgp result"]
+    assert mod.type == 'MESH_CACHE' and mod.cache_format == 'PC2' and mod.show_viewport
+    pc2 = np.fromfile(bpy.path.abspath(mod.filepath), dtype="<f4", offset=32).reshape(ref.mesh.shape)
+    assert np.array_equal(pc2, ref.mesh.astype(np.float32))
+    obj.data.vertices.foreach_set("co", np.zeros(3 * len(obj.data.vertices), dtype=np.float32))
+    obj.data.update()
+    for f in (0, 200, FRAMES - 1):
+        scene.frame_set(START + f)
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        E = np.empty(3 * len(evaluated.vertices), dtype=np.float32)
+        evaluated.vertices.foreach_get("co", E)
+        assert np.abs(E.reshape(-1, 3) - ref.mesh[f]).max() < 1e-6 * size, f
+    # Show take hides the result so the face follows the take's empties again (the edited frame's pose)
+    assert bpy.ops.cgp.show_take() == {'FINISHED'}
+    assert not mod.show_viewport
+    scene.frame_set(100)  # an edited frame: its keyed empties
     V = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
     obj.data.vertices.foreach_get("co", V)
-    assert np.abs(V.reshape(-1, 3) - ref.mesh[200]).max() < 1e-6 * size
+    assert np.abs(V.reshape(-1, 3) - ref.mesh[100 - START]).max() < 1e-6 * size
 
 
 # ---------------------------------------------------------------------------------------------- bad input
