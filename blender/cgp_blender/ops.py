@@ -149,6 +149,8 @@ class CGP_OT_import_take(bpy.types.Operator):
                              description="the rig .npz (cgp Rig.save) of a weight track; empty for a marker take")
     frame_start: IntProperty(name="First frame", default=1, description="the Blender frame of the take's first")
     name: StringProperty(name="Name", default="", description="object name (default: the take file's)")
+    fps: FloatProperty(name="Frame rate", default=0.0, min=0.0,
+                       description="the take's frame rate when its file has none (0: the file's own)")
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -162,12 +164,12 @@ class CGP_OT_import_take(bpy.types.Operator):
         rig = bpy.path.abspath(self.rig_path) if self.rig_path else ""
         if rig and not os.path.isfile(rig):
             raise sc.TakeError(f"rig file '{self.rig_path}' does not exist")
-        sc.load_take(path, rig)  # read (and refuse) before any data-block is made
+        sc.load_take(path, rig, self.fps)  # read (and refuse) before any data-block is made
         name = self.name or os.path.splitext(os.path.basename(path))[0]
         if rig:
-            obj = sc.build_rig_take(context, name, path, rig, self.frame_start)
+            obj = sc.build_rig_take(context, name, path, rig, self.frame_start, self.fps)
         else:
-            obj = sc.build_marker_take(context, name, path, self.frame_start)
+            obj = sc.build_marker_take(context, name, path, self.frame_start, self.fps)
         for o in context.view_layer.objects:
             o.select_set(False)
         obj.select_set(True)

@@ -23,6 +23,7 @@ PROP_KIND = "cgp_kind"            # "rig" (shape-key animation) or "markers" (ma
 PROP_TAKE = "cgp_take"            # absolute path of the take file
 PROP_RIG = "cgp_rig"              # absolute path of the rig file (rig takes)
 PROP_START = "cgp_frame_start"    # the Blender frame of take frame 0
+PROP_FPS = "cgp_fps"              # the frame rate given at import (0: the file's own)
 PROP_TAKE_ACTION = "cgp_take_action"  # the action holding the take and the animator's edits
 PROP_MARKER = "cgp_marker"        # on an empty: its marker name
 PROP_CONFIDENCE = "cgp_confidence"
@@ -62,17 +63,19 @@ def _stamp(path: str):
         raise TakeError(f"the take file {path} is missing (it was imported from there)") from None
 
 
-def load_take(take_path: str, rig_path: str = ""):
-    """(cgp.Sequence, cgp.Rig or None) of a take file (rig takes need the rig file)."""
+def load_take(take_path: str, rig_path: str = "", fps: float = 0.0):
+    """(cgp.Sequence, cgp.Rig or None) of a take file (rig takes need the rig file). fps > 0 is the frame rate
+    of a file that has none (a Live Link CSV without usable timecodes, a marker CSV); 0 takes the file's."""
     take_path = os.path.abspath(bpy.path.abspath(take_path))
     rig_path = os.path.abspath(bpy.path.abspath(rig_path)) if rig_path else ""
-    key = (_stamp(take_path), _stamp(rig_path) if rig_path else None)
+    key = (_stamp(take_path), _stamp(rig_path) if rig_path else None, float(fps))
+    options = {"fps": float(fps)} if fps > 0 else {}
 
     def load():
         if rig_path:
             rig = cgp.load_rig(rig_path)
-            return cgp.load_sequence(take_path, rig=rig), rig
-        return cgp.load_sequence(take_path), None
+            return cgp.load_sequence(take_path, rig=rig, **options), rig
+        return cgp.load_sequence(take_path, **options), None
     return _cached(key, load)
 
 
@@ -88,7 +91,8 @@ class FaceTake:
                             "or marker empties made by Import take)")
         self.obj = obj
         self.kind = kind
-        self.sequence, self.rig = load_take(obj.get(PROP_TAKE, ""), obj.get(PROP_RIG, ""))
+        self.sequence, self.rig = load_take(obj.get(PROP_TAKE, ""), obj.get(PROP_RIG, ""),
+                                            float(obj.get(PROP_FPS, 0.0)))
         self.frame_start = int(obj.get(PROP_START, 1))
         self.n_frames = self.sequence.n_frames
         if kind == "rig":
@@ -297,9 +301,9 @@ def _scale_to_metres(obj, units: str):
     obj.scale = (s, s, s)
 
 
-def build_rig_take(context, name: str, take_path: str, rig_path: str, frame_start: int = 1):
+def build_rig_take(context, name: str, take_path: str, rig_path: str, frame_start: int = 1, fps: float = 0.0):
     """A mesh with the rig's shape keys and the take's weights as their animation (one linear key a frame)."""
-    seq, rig = load_take(take_path, rig_path)
+    seq, rig = load_take(take_path, rig_path, fps)
     obj = _mesh_object(context, name, rig.neutral, rig.faces, rig.units)
     obj.shape_key_add(name="Basis", from_mix=False)
     flat_neutral = rig.neutral
@@ -313,15 +317,15 @@ def build_rig_take(context, name: str, take_path: str, rig_path: str, frame_star
     for k, shape in enumerate(rig.names):
         write_curve(action, slot, shape_key_path(shape), 0, frames, seq.weights[:, k])
     assign(key, action, slot)
-    _tag(obj, "rig", take_path, rig_path, frame_start, action)
+    _tag(obj, "rig", take_path, rig_path, frame_start, action, fps)
     set_scene_timing(context.scene, seq.fps, frame_start, seq.n_frames)
     return obj
 
 
-def build_marker_take(context, name: str, take_path: str, frame_start: int = 1):
+def build_marker_take(context, name: str, take_path: str, frame_start: int = 1, fps: float = 0.0):
     """The face (the take's rest mesh; an empty when the take has no mesh) with one empty per marker parented
     to it, the take's marker positions as the empties' animation (one action, a slot per empty)."""
-    seq, _ = load_take(take_path)
+    seq, _ = load_take(take_path, "", fps)
     if seq.has_mesh:
         obj = _mesh_object(context, name, seq.rest_vertices, seq.faces, seq.units)
     else:
@@ -344,16 +348,17 @@ def build_marker_take(context, name: str, take_path: str, frame_start: int = 1):
         for axis in range(3):
             write_curve(action, slot, "location", axis, frames, seq.markers[:, m, axis])
         assign(e, action, slot)
-    _tag(obj, "markers", take_path, "", frame_start, action)
+    _tag(obj, "markers", take_path, "", frame_start, action, fps)
     set_scene_timing(context.scene, seq.fps, frame_start, seq.n_frames)
     return obj
 
 
-def _tag(obj, kind, take_path, rig_path, frame_start, action):
+def _tag(obj, kind, take_path, rig_path, frame_start, action, fps):
     obj[PROP_KIND] = kind
     obj[PROP_TAKE] = os.path.abspath(bpy.path.abspath(take_path))
     obj[PROP_RIG] = os.path.abspath(bpy.path.abspath(rig_path)) if rig_path else ""
     obj[PROP_START] = int(frame_start)
+    obj[PROP_FPS] = float(fps)
     obj[PROP_TAKE_ACTION] = action.name
 
 

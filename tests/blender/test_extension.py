@@ -379,3 +379,72 @@ def test_bad_requests_are_refused_with_one_line(scene, takes, tmp_path):
     c = scene.cgp.constraints
     c.use_range, c.range_start, c.range_end = True, 400, 900
     assert "frame range" in refused(bpy.ops.cgp.apply_style)
+
+
+INSTALL_SCRIPT = r"""
+import sys, bpy, numpy as np
+zip_path, take, rig = sys.argv[-3:]
+assert bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",
+                                                 enable_on_install=True) == {'FINISHED'}
+import addon_utils
+assert addon_utils.check("bl_ext.user_default.cgp_blender") == (True, True)
+bpy.ops.wm.read_factory_settings(use_empty=True)
+assert bpy.ops.cgp.import_take(filepath=take, rig_path=rig) == {'FINISHED'}
+obj = bpy.context.active_object
+bpy.context.scene.frame_set(60)
+kb = obj.data.shape_keys.key_blocks["mouthSmile_L"]
+kb.value = 0.9
+kb.keyframe_insert("value", frame=60)
+assert bpy.ops.cgp.apply_style() == {'FINISHED'}
+print("INSTALLED", bpy.utils.user_resource('EXTENSIONS'))
+"""
+
+
+def test_the_zip_installs_as_a_blender_extension(takes, tmp_path):
+    """Blender's own installer (Preferences > Install from Disk) takes the zip, installs its cgp wheel and
+    enables the add-on; run in a child process with its own HOME so no user configuration is touched."""
+    import subprocess
+    import sys
+    path = os.environ.get("CGP_BLENDER_ZIP")
+    if not path:
+        pytest.skip("CGP_BLENDER_ZIP is not set: run make test-blender (it builds the extension zip)")
+    env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path / ".config"))
+    out = subprocess.run([sys.executable, "-c", INSTALL_SCRIPT, path, takes["weights0"], takes["rig"]],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "INSTALLED" in out.stdout
+    site = list(tmp_path.glob(".config/blender/*/extensions/.local/lib/python3.*/site-packages"))
+    assert len(site) == 1, list(tmp_path.rglob("site-packages"))
+    assert list((site[0] / "cgp").glob("_cgp*.so"))
+    assert (site[0] / f"cgp-{cgp.__version__}.dist-info").is_dir()
+
+
+def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
+    from cgp.formats import write_arkit_csv
+    rig = cgp.load_rig(takes["rig"])
+    perf = cgp.sample.performance(0, 60)
+    write_arkit_csv(tmp_path / "take.csv", perf.names, perf.weights, 60.0)
+    # cgp cannot derive this file's rate from its timecodes: refused alone, read with the fps option
+    refused(bpy.ops.cgp.import_take, filepath=str(tmp_path / "take.csv"), rig_path=takes["rig"])
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "take.csv"), rig_path=takes["rig"],
+                                   fps=60.0) == {'FINISHED'}
+    obj = bpy.context.active_object
+    ref = cgp.load_sequence(tmp_path / "take.csv", rig=rig, fps=60.0)
+    assert obj["cgp_fps"] == 60.0 and scene.render.fps == 60
+    assert scene.render.fps / scene.render.fps_base == pytest.approx(ref.fps) and scene.frame_end == 60
+    W = np.stack([curve_values(fc, 60) for fc in fcurves(obj.data.shape_keys.animation_data.action)], axis=1)
+    assert np.abs(W - ref.weights).max() < 1e-6
+
+    seq = cgp.sample.sequence(0, 40, mesh=None)
+    seq.save(tmp_path / "markers.csv")
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "markers.csv")) == {'FINISHED'}
+    root = bpy.context.active_object
+    ref = cgp.load_sequence(tmp_path / "markers.csv")
+    assert root.type == 'EMPTY' and len(root.children) == len(ref.layout)  # no mesh: the empties' parent
+    assert scene.frame_end == 40
+    P = np.empty((40, len(ref.layout), 3))
+    for m, e in enumerate(empties_of(root, ref.layout)):
+        bag = e.animation_data.action.layers[0].strips[0].channelbag(e.animation_data.action_slot)
+        for fc in bag.fcurves:
+            P[:, m, fc.array_index] = curve_values(fc, 40)
+    assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
