@@ -3,6 +3,9 @@
 Every operator checks and computes everything with cgp first and writes to the scene last, so a refused
 request leaves the scene untouched; a refusal is one line in self.report({'ERROR'}). Each is one undo step
 (bl_options UNDO). The learnt style lives with the add-on (keyed by the face object) until saved as `.cgp`.
+
+Threads: Blender runs operators, panels and handlers on its main thread; the add-on's caches (here, in
+scene.py and follow.py) are used from there only, one call after another.
 """
 
 from __future__ import annotations

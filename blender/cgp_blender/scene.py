@@ -174,8 +174,8 @@ class FaceTake:
 
     def _marker_edits(self, action) -> dict[int, np.ndarray]:
         take = self.sequence.markers
-        moved = np.linalg.norm(self.scene_markers(action) - take, axis=2) > MARKER_TOLERANCE * face_size(take)
         P = self.scene_markers(action)
+        moved = np.linalg.norm(P - take, axis=2) > MARKER_TOLERANCE * face_size(take)
         edits = {}
         for f in np.flatnonzero(moved.any(axis=1)):
             m = take[f].copy()
@@ -306,11 +306,10 @@ def build_rig_take(context, name: str, take_path: str, rig_path: str, frame_star
     seq, rig = load_take(take_path, rig_path, fps)
     obj = _mesh_object(context, name, rig.neutral, rig.faces, rig.units)
     obj.shape_key_add(name="Basis", from_mix=False)
-    flat_neutral = rig.neutral
     for k, shape in enumerate(rig.names):
         kb = obj.shape_key_add(name=shape, from_mix=False)
         kb.slider_min, kb.slider_max = 0.0, 1.0  # the inverse rig's bounds
-        kb.data.foreach_set("co", np.ascontiguousarray(flat_neutral + rig.deltas[k], dtype=np.float32).ravel())
+        kb.data.foreach_set("co", np.ascontiguousarray(rig.neutral + rig.deltas[k], dtype=np.float32).ravel())
     key = obj.data.shape_keys
     action, (slot,) = new_action(f"{name} take", 'KEY', [key.name])
     frames = frame_start + np.arange(seq.n_frames)
