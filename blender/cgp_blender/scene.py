@@ -125,9 +125,7 @@ class FaceTake:
         action = self.take_action()
         first, last = self.frame_range
         for fc in action_fcurves(action):
-            keys = np.empty(2 * len(fc.keyframe_points))
-            fc.keyframe_points.foreach_get("co", keys)
-            frames = keys[0::2]
+            frames, _ = curve_keys(fc)
             outside = frames[(frames < first - 0.5) | (frames > last + 0.5)]
             if outside.size:
                 raise TakeError(f"{fc.data_path} has a key on frame {outside[0]:g}, outside the take's frames "
@@ -144,7 +142,7 @@ class FaceTake:
         for k, name in enumerate(self.rig.names):
             fc = curves.get(shape_key_path(name))
             if fc is not None:
-                W[:, k] = [fc.evaluate(float(f)) for f in frames]
+                W[:, k] = curve_at_frames(fc, frames)
         return W
 
     def _rig_edits(self, action) -> dict[int, np.ndarray]:
@@ -169,7 +167,7 @@ class FaceTake:
                 continue
             for fc in slot_fcurves(action, slot):
                 if fc.data_path == "location" and 0 <= fc.array_index < 3:
-                    P[:, m, fc.array_index] = [fc.evaluate(float(f)) for f in frames]
+                    P[:, m, fc.array_index] = curve_at_frames(fc, frames)
         return P
 
     def _marker_edits(self, action) -> dict[int, np.ndarray]:
@@ -219,6 +217,23 @@ def _channelbag(action, slot):
     strip = layer.strips[0] if layer.strips else layer.strips.new(type='KEYFRAME')
     bag = strip.channelbag(slot)
     return bag if bag is not None else strip.channelbags.new(slot)
+
+
+def curve_keys(fc) -> tuple[np.ndarray, np.ndarray]:
+    """The frames and values of an F-curve's keys."""
+    co = np.empty(2 * len(fc.keyframe_points))
+    fc.keyframe_points.foreach_get("co", co)
+    return co[0::2], co[1::2]
+
+
+def curve_at_frames(fc, frames: np.ndarray) -> np.ndarray:
+    """The F-curve's values at integer frames. With one key on each of those frames and no F-curve modifier
+    (the layout Import take writes and keying keeps), the values are the keys' own (a curve passes through its
+    keys whatever the interpolation): one bulk read instead of an evaluate call a frame."""
+    x, y = curve_keys(fc)
+    if len(fc.modifiers) == 0 and np.array_equal(x, frames):
+        return y
+    return np.array([fc.evaluate(float(f)) for f in frames])
 
 
 def slot_fcurves(action, slot):
