@@ -388,7 +388,6 @@ assert bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_de
                                                  enable_on_install=True) == {'FINISHED'}
 import addon_utils
 assert addon_utils.check("bl_ext.user_default.cgp_blender") == (True, True)
-bpy.ops.wm.read_factory_settings(use_empty=True)
 assert bpy.ops.cgp.import_take(filepath=take, rig_path=rig) == {'FINISHED'}
 obj = bpy.context.active_object
 bpy.context.scene.frame_set(60)
@@ -448,3 +447,11 @@ def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
         for fc in bag.fcurves:
             P[:, m, fc.array_index] = curve_values(fc, 40)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
+    # the cgp Blender installed from the bundled wheel runs on its own (its vendored libraries, numpy<2)
+    check = ("import sys; sys.path.insert(0, sys.argv[1]); import cgp, numpy; "
+             "assert cgp.__file__.startswith(sys.argv[1]), cgp.__file__; "
+             "s = cgp.sample.sequence(0, 30); e = cgp.EditSession(s); "
+             "e.drag(10, {'mouth_corner_L': (0, -2, 0)}, follow='region'); r = e.apply(); "
+             "print('RAN', numpy.__version__, r.markers.shape)")
+    ran = subprocess.run([sys.executable, "-c", check, str(site[0])], capture_output=True, text=True, timeout=300)
+    assert ran.returncode == 0 and "RAN 1." in ran.stdout, ran.stdout + ran.stderr
