@@ -26,6 +26,7 @@ PROP_START = "cgp_frame_start"    # the Blender frame of take frame 0
 PROP_FPS = "cgp_fps"              # the frame rate given at import (0: the file's own)
 PROP_TAKE_ACTION = "cgp_take_action"  # the action holding the take and the animator's edits
 PROP_MARKER = "cgp_marker"        # on an empty: its marker name
+PROP_SLOT = "cgp_slot"            # on an empty: its slot in the take action (kept when the empty is renamed)
 PROP_CONFIDENCE = "cgp_confidence"
 EDIT_MARKER = "cgp edit"          # timeline markers of the edited frames
 KEY_MARKER = "cgp key"            # timeline markers of recommended key frames
@@ -162,7 +163,7 @@ class FaceTake:
         frames = self.frame_start + np.arange(self.n_frames)
         slots = {s.identifier: s for s in action.slots}
         for m, empty in enumerate(self.empties):
-            slot = slots.get("OB" + empty.name)
+            slot = slots.get(empty.get(PROP_SLOT, ""))
             if slot is None:
                 continue
             for fc in slot_fcurves(action, slot):
@@ -362,6 +363,7 @@ def build_marker_take(context, name: str, take_path: str, frame_start: int = 1, 
         for axis in range(3):
             write_curve(action, slot, "location", axis, frames, seq.markers[:, m, axis])
         assign(e, action, slot)
+        e[PROP_SLOT] = slot.identifier
     _tag(obj, "markers", take_path, "", frame_start, action, fps)
     set_scene_timing(context.scene, seq.fps, frame_start, seq.n_frames)
     return obj
@@ -474,7 +476,7 @@ def show_take(take: FaceTake):
     else:
         slots = {s.identifier: s for s in action.slots}
         for e in take.empties:
-            assign(e, action, slots["OB" + e.name])
+            assign(e, action, slots[e[PROP_SLOT]])
         mod = take.obj.modifiers.get(MESH_CACHE)
         if mod is not None:  # the result's meshes would hide the face following the take's empties
             mod.show_viewport = mod.show_render = False

@@ -285,6 +285,7 @@ def test_moving_an_empty_makes_the_face_follow_and_marks_the_frame(scene, takes,
 def test_learn_and_apply_on_a_marker_take_match_edit_session(scene, takes):
     obj = import_take(takes, "markers")
     seq = cgp.load_sequence(takes["markers"])
+    empties_of(obj, seq.layout)[seq.layout.index("mouth_corner_L")].name = "renamed by the animator"
     edits = {}
     for f, dy in ((100, -2.0), (300, -2.5)):
         scene.frame_set(f)
