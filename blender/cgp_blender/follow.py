@@ -85,25 +85,58 @@ def _mark_frame(scene, take: sc.FaceTake, H: np.ndarray):
             scene.timeline_markers.new(sc.EDIT_MARKER, frame=frame)
 
 
+def mark_shape_edit(obj, scene) -> bool:
+    """Mark the current frame on the timeline when the rig take's shape-key values there differ from the take
+    (a slider moved or keyed). False when `obj` is not a rig take."""
+    try:
+        take = sc.FaceTake(obj)
+    except (sc.TakeError, OSError, ValueError):
+        return False
+    if take.kind != "rig":
+        return False
+    f = scene.frame_current - take.frame_start
+    if not 0 <= f < take.n_frames:
+        return True
+    blocks = obj.data.shape_keys.key_blocks
+    values = np.array([blocks[n].value for n in take.rig.names])
+    if np.abs(values - take.sequence.weights[f]).max() > sc.WEIGHT_TOLERANCE:
+        frame = scene.frame_current
+        if not any(tm.name == sc.EDIT_MARKER and tm.frame == frame for tm in scene.timeline_markers):
+            _busy[0] = True
+            try:
+                scene.timeline_markers.new(sc.EDIT_MARKER, frame=frame)
+            finally:
+                _busy[0] = False
+    return True
+
+
 def _faces_of_updates(depsgraph):
-    faces = set()
+    """(faces whose marker empties moved, faces whose shape keys changed) of a depsgraph update."""
+    moved, keyed = set(), set()
     for u in depsgraph.updates:
-        if not u.is_updated_transform:
-            continue
-        ob = u.id.original if isinstance(u.id, bpy.types.Object) else None
-        if ob is not None and ob.get(sc.PROP_MARKER) and ob.parent is not None:
-            faces.add(ob.parent.name)
-    return faces
+        original = u.id.original
+        if isinstance(original, bpy.types.Object):
+            if u.is_updated_transform and original.get(sc.PROP_MARKER) and original.parent is not None:
+                moved.add(original.parent.name)
+        elif isinstance(original, bpy.types.Key) and original.user is not None:
+            keyed.update(ob.name for ob in bpy.data.objects
+                         if ob.data == original.user and ob.get(sc.PROP_KIND) == "rig")
+    return moved, keyed
 
 
 @persistent
 def on_depsgraph_update(scene, depsgraph):
     if _busy[0]:
         return
-    for name in _faces_of_updates(depsgraph):
+    moved, keyed = _faces_of_updates(depsgraph)
+    for name in moved:
         obj = bpy.data.objects.get(name)
         if obj is not None:
             follow(obj, scene)
+    for name in keyed:
+        obj = bpy.data.objects.get(name)
+        if obj is not None:
+            mark_shape_edit(obj, scene)
 
 
 @persistent

@@ -206,7 +206,9 @@ def test_learn_and_apply_on_a_rig_take_match_edit_session(scene, takes):
     for f, v in frames.items():
         key_shape(obj, "mouthSmile_L", f, v)
         key_shape(obj, "mouthSmile_R", f, v)
-    assert bpy.ops.cgp.learn_style() == {'FINISHED'}
+    bpy.context.view_layer.update()  # the depsgraph handler marks the frame just keyed
+    assert [m.frame for m in scene.timeline_markers if m.name == "cgp edit"] == [250]
+    assert bpy.ops.cgp.learn_style() == {'FINISHED'}  # marks every edited frame
     assert sorted(m.frame for m in scene.timeline_markers if m.name == "cgp edit") == sorted(frames)
     c = scene.cgp.constraints
     c.keep_speech, c.use_mouth_width, c.mouth_width = 'EXACT', True, 1.05
