@@ -1,4 +1,5 @@
-"""Live follow: the face of a marker take follows its empties through cgp's thin-shell deformer.
+"""Live follow: the face of a marker take follows its empties through cgp's thin-shell deformer; an edited
+frame (empties moved off the take, or a rig take's shape keys changed there) is marked on the timeline.
 
 A depsgraph handler (an empty moved, e.g. grabbed with G) and a frame handler (the playhead moved) put the
 face's mesh where cgp's thin-shell deformer with every marker a handle (EditSession's marker deformer: the
