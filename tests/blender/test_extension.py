@@ -85,6 +85,7 @@ def snapshot():
 
 def refused(op, **kw) -> str:
     """Run an operator that must refuse: its one-line ERROR report, with the scene untouched."""
+    bpy.context.view_layer.update()  # the handlers' marks of edits made before belong to those edits
     before = snapshot()
     with pytest.raises(RuntimeError) as err:
         op(**kw)
@@ -419,6 +420,14 @@ def test_the_zip_installs_as_a_blender_extension(takes, tmp_path):
     assert len(site) == 1, list(tmp_path.rglob("site-packages"))
     assert list((site[0] / "cgp").glob("_cgp*.so"))
     assert (site[0] / f"cgp-{cgp.__version__}.dist-info").is_dir()
+    # the cgp Blender installed from the bundled wheel runs on its own (its vendored libraries, numpy<2)
+    check = ("import sys; sys.path.insert(0, sys.argv[1]); import cgp, numpy; "
+             "assert cgp.__file__.startswith(sys.argv[1]), cgp.__file__; "
+             "s = cgp.sample.sequence(0, 30); e = cgp.EditSession(s); "
+             "e.drag(10, {'mouth_corner_L': (0, -2, 0)}, follow='region'); r = e.apply(); "
+             "print('RAN', numpy.__version__, r.markers.shape)")
+    ran = subprocess.run([sys.executable, "-c", check, str(site[0])], capture_output=True, text=True, timeout=300)
+    assert ran.returncode == 0 and "RAN 1." in ran.stdout, ran.stdout + ran.stderr
 
 
 def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
@@ -450,11 +459,3 @@ def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
         for fc in bag.fcurves:
             P[:, m, fc.array_index] = curve_values(fc, 40)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
-    # the cgp Blender installed from the bundled wheel runs on its own (its vendored libraries, numpy<2)
-    check = ("import sys; sys.path.insert(0, sys.argv[1]); import cgp, numpy; "
-             "assert cgp.__file__.startswith(sys.argv[1]), cgp.__file__; "
-             "s = cgp.sample.sequence(0, 30); e = cgp.EditSession(s); "
-             "e.drag(10, {'mouth_corner_L': (0, -2, 0)}, follow='region'); r = e.apply(); "
-             "print('RAN', numpy.__version__, r.markers.shape)")
-    ran = subprocess.run([sys.executable, "-c", check, str(site[0])], capture_output=True, text=True, timeout=300)
-    assert ran.returncode == 0 and "RAN 1." in ran.stdout, ran.stdout + ran.stderr
