@@ -459,3 +459,40 @@ def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
         for fc in bag.fcurves:
             P[:, m, fc.array_index] = curve_values(fc, 40)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
+
+
+def test_the_constraints_panel_gives_the_cgp_constraints(scene, takes, addon):
+    obj = import_take(takes, "rig")
+    take = addon.scene.FaceTake(obj)
+    c = scene.cgp.constraints
+    assert c.constraints(take) == []
+    c.keep_speech, c.keep_expression = 'MOTION', True
+    c.use_regions, c.regions = True, {"mouth", "nose"}
+    c.use_range, c.range_start, c.range_end, c.ease = True, 1, 500, 12
+    c.use_mouth_width, c.mouth_width = True, 1.2
+    c.use_mouth_height, c.mouth_height = True, 0.5
+    c.use_eye_openness, c.eye_openness = True, 0.8
+    expected = [cgp.KeepSpeech(offset="style"), cgp.KeepExpression(), cgp.Regions(["mouth", "nose"]),
+                cgp.Timeline(0, 500, ease=12), cgp.MouthWidth(scale=1.2), cgp.MouthHeight(scale=0.5),
+                cgp.EyeOpenness("left", scale=0.8), cgp.EyeOpenness("right", scale=0.8)]
+    got = c.constraints(take)
+    assert [type(x) for x in got] == [type(x) for x in expected]
+    for g, e in zip(got, expected):  # float32 panel values: compare the numbers to their float32 rounding
+        gd, ed = g.to_dict(), e.to_dict()
+        assert gd.keys() == ed.keys()
+        for k in gd:
+            if isinstance(ed[k], float):
+                assert gd[k] == pytest.approx(ed[k], rel=1e-7), k
+            else:
+                assert gd[k] == ed[k], k
+    c.keep_speech, c.keep_expression, c.use_mouth_width = 'OFF', False, False
+    c.use_range = False
+    key_shape(obj, "mouthSmile_L", 60, 0.9)
+    assert bpy.ops.cgp.apply_style() == {'FINISHED'}
+    seq, rig = cgp.load_sequence(takes["weights0"], rig=cgp.load_rig(takes["rig"])), cgp.load_rig(takes["rig"])
+    W = seq.weights.copy()
+    W[59, rig.index("mouthSmile_L")] = np.float32(0.9)
+    ref = plain_session(seq, {59: rig.markers(W[59])}).apply(
+        [cgp.Regions(["mouth", "nose"]), cgp.MouthHeight(scale=float(np.float32(0.5))),
+         cgp.EyeOpenness("left", scale=float(np.float32(0.8))), cgp.EyeOpenness("right", scale=float(np.float32(0.8)))])
+    assert np.abs(shape_action_weights(obj, rig.names) - ref.weights).max() < 1e-6
