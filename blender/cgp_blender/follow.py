@@ -79,8 +79,7 @@ def _mark_frame(scene, take: sc.FaceTake, H: np.ndarray):
     f = scene.frame_current - take.frame_start
     if not 0 <= f < take.n_frames:
         return
-    tol = sc.MARKER_TOLERANCE * sc.face_size(take.sequence.markers)
-    if np.linalg.norm(H - take.sequence.markers[f], axis=1).max() > tol:
+    if np.linalg.norm(H - take.sequence.markers[f], axis=1).max() > sc.marker_tolerance(take.sequence.markers):
         frame = scene.frame_current
         if not any(tm.name == sc.EDIT_MARKER and tm.frame == frame for tm in scene.timeline_markers):
             scene.timeline_markers.new(sc.EDIT_MARKER, frame=frame)

@@ -249,7 +249,7 @@ def _warned(op, run):
     return out
 
 
-def _apply_result(take, result, context, label):
+def _apply_result(take, result, label):
     sc.write_result(take, result, label)
     if take.kind == "markers":
         follow.follow(take.obj)
@@ -273,7 +273,7 @@ class CGP_OT_apply_style(_FaceOperator, bpy.types.Operator):
             _sessions[take.obj.session_uid] = session
         result = _warned(self, lambda: session.apply(constraints, guard=context.scene.cgp.constraints.guard))
         t1 = time.perf_counter()
-        _apply_result(take, result, context, "cgp")
+        _apply_result(take, result, "cgp")
         last_timings["apply"] = {"cgp": t1 - t0, "write": time.perf_counter() - t1}
         return {'FINISHED'}
 
@@ -318,7 +318,7 @@ class CGP_OT_apply_saved_style(_FaceOperator, bpy.types.Operator):
         style = cgp.StyleModel.load(bpy.path.abspath(self.filepath))
         result = _warned(self, lambda: style.apply(take.sequence, constraints, mesh=take.kind == "markers",
                                                     guard=context.scene.cgp.constraints.guard))
-        _apply_result(take, result, context, "cgp style")
+        _apply_result(take, result, "cgp style")
         return {'FINISHED'}
 
 

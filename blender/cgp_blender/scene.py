@@ -33,7 +33,8 @@ KEY_MARKER = "cgp key"            # timeline markers of recommended key frames
 _SLOT_PREFIX = {"KEY": "KE", "OBJECT": "OB"}
 
 # Edit detection tolerances. Keyframe values are float32 in Blender: a weight (unit-free) that differs from
-# the take by more than this is an edit; a marker that moved by more than this share of the face size is one.
+# the take by more than this is an edit; a marker that moved by more than this share of the face size (or
+# than float32 rounding of the take's coordinates, for a face far from the origin) is one.
 WEIGHT_TOLERANCE = 1e-6
 MARKER_TOLERANCE = 1e-5
 
@@ -174,7 +175,7 @@ class FaceTake:
     def _marker_edits(self, action) -> dict[int, np.ndarray]:
         take = self.sequence.markers
         P = self.scene_markers(action)
-        moved = np.linalg.norm(P - take, axis=2) > MARKER_TOLERANCE * face_size(take)
+        moved = np.linalg.norm(P - take, axis=2) > marker_tolerance(take)
         edits = {}
         for f in np.flatnonzero(moved.any(axis=1)):
             m = take[f].copy()
@@ -188,6 +189,12 @@ class FaceTake:
         for f, m in sorted((self.edits() if edits is None else edits).items()):
             session.edit(f, m)
         return session
+
+
+def marker_tolerance(markers: np.ndarray) -> float:
+    """How far a marker must be from the take's position to count as moved (see MARKER_TOLERANCE)."""
+    rounding = 8 * float(np.finfo(np.float32).eps) * float(np.abs(markers).max())
+    return max(MARKER_TOLERANCE * face_size(markers), rounding)
 
 
 def face_size(markers: np.ndarray) -> float:

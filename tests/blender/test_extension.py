@@ -263,14 +263,17 @@ def test_saved_style_applies_to_another_object(scene, takes, tmp_path):
 
 # ---------------------------------------------------------------------------------------------- marker takes
 
-@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
-def test_moving_an_empty_makes_the_face_follow_and_marks_the_frame(scene, takes, tmp_path, scale):
+@pytest.mark.parametrize("scale, offset", [(1e-3, 0.0), (1.0, 0.0), (1e3, 0.0), (1.0, 5e4)])
+def test_moving_an_empty_makes_the_face_follow_and_marks_the_frame(scene, takes, tmp_path, scale, offset, addon):
+    """Any unit, and a face far from the origin (a capture volume's coordinates: 50 m away in mm)."""
     seq = cgp.load_sequence(takes["markers"])
-    scaled = cgp.Sequence(seq.markers * scale, seq.layout, seq.fps, mesh=(seq.rest_vertices * scale, seq.faces),
-                          marker_vertices=seq.marker_vertices)
+    shift = np.array([offset, 0.0, 0.0])
+    scaled = cgp.Sequence(seq.markers * scale + shift, seq.layout, seq.fps,
+                          mesh=(seq.rest_vertices * scale + shift, seq.faces), marker_vertices=seq.marker_vertices)
     scaled.save(tmp_path / "scaled.npz")
     assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "scaled.npz")) == {'FINISHED'}
     obj = bpy.context.active_object
+    assert addon.scene.FaceTake(obj).edits() == {}  # float32 keys of the take are no edits, at any scale
     e = empties_of(obj, seq.layout)[seq.layout.index("mouth_corner_L")]
     scene.frame_set(120)
     e.location.y -= 3.0 * scale
@@ -279,10 +282,13 @@ def test_moving_an_empty_makes_the_face_follow_and_marks_the_frame(scene, takes,
     V = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
     obj.data.vertices.foreach_get("co", V)
     ref = cgp.EditSession(scaled).marker_deformer.deform(H)
-    assert np.abs(V.reshape(-1, 3) - ref).max() < 1e-6 * 20 * scale * 10
+    assert np.abs(V.reshape(-1, 3) - ref).max() < 2e-4 * scale + 1e-6 * offset  # float32 vertices
     moved = np.linalg.norm(ref - scaled.rest_vertices, axis=1)
     assert moved.max() > 2.0 * scale  # the face did follow
     assert [m.frame for m in scene.timeline_markers if m.name == "cgp edit"] == [120]
+    assert e.keyframe_insert("location", frame=120)
+    edits = addon.scene.FaceTake(obj).edits()
+    assert list(edits) == [119] and np.allclose(edits[119], H, rtol=0, atol=2e-7 * (scale * 200 + offset))
 
 
 def test_learn_and_apply_on_a_marker_take_match_edit_session(scene, takes):
