@@ -167,7 +167,14 @@ $(STAMPS)/blender-venv: | $(STAMPS)/apt
 	@touch $@
 
 # The manylinux wheel of `make wheel` (dist/), installed into .venv-blender: the cgp the tests import is the one
-# the zip bundles.
+# the zip bundles. The zip also bundles ezc3d's wheel (MIT; cgp reads C3D takes with it), from PyPI.
+BLENDER_EXTRA_WHEELS := ezc3d==1.7.2
+$(STAMPS)/blender-extra-wheels: Makefile $(STAMPS)/blender-venv
+	@rm -rf dist/blender-extra
+	$(BLENDER_PY) -m pip download -q --no-deps --only-binary=:all: -d dist/blender-extra $(BLENDER_EXTRA_WHEELS)
+	$(BLENDER_PY) -m pip install -q --no-deps dist/blender-extra/*.whl
+	@touch $@
+
 $(STAMPS)/blender-wheel: $(PKG_SOURCES) $(STAMPS)/blender-venv
 	$(MAKE) wheel
 	$(BLENDER_PY) -m pip install -q --no-deps --force-reinstall "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)"
@@ -175,8 +182,9 @@ $(STAMPS)/blender-wheel: $(PKG_SOURCES) $(STAMPS)/blender-venv
 
 blender-extension: $(BLENDER_ZIP)
 
-$(BLENDER_ZIP): $(STAMPS)/blender-wheel $(shell find blender -type f -not -name '*.pyc' 2>/dev/null)
-	$(BLENDER_PY) blender/build_extension.py "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)" $@
+$(BLENDER_ZIP): $(STAMPS)/blender-wheel $(STAMPS)/blender-extra-wheels $(shell find blender -type f -not -name '*.pyc' 2>/dev/null)
+	$(BLENDER_PY) blender/build_extension.py $@ "$$(ls -t dist/cgp-$(CGP_VERSION)-*manylinux*.whl | head -1)" \
+	  dist/blender-extra/*.whl
 
 test-blender: $(BLENDER_ZIP)
 	@if [ -f $(STAMPS)/blender-no-bpy ]; then echo "SKIPPED test-blender: $$(cat $(STAMPS)/blender-no-bpy)"; \

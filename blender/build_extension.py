@@ -1,7 +1,8 @@
-"""Build the Blender extension zip: blender/cgp_blender/ with the cgp wheel in wheels/ and its name in the
-manifest's `wheels` field. Written to a temporary file, read back and checked, then renamed over the target.
+"""Build the Blender extension zip: blender/cgp_blender/ with the wheels it needs (cgp first, then e.g.
+ezc3d for C3D takes) in wheels/ and their names in the manifest's `wheels` field. Written to a temporary file,
+read back and checked, then renamed over the target.
 
-    python3 blender/build_extension.py WHEEL OUT.zip
+    python3 blender/build_extension.py OUT.zip CGP_WHEEL [OTHER_WHEEL ...]
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import zipfile
 from pathlib import Path
 
 SOURCE = Path(__file__).resolve().parent / "cgp_blender"
-PLACEHOLDER = "@CGP_WHEEL@"
+PLACEHOLDER = '["@WHEELS@"]'
 
 
 def files_of(source: Path):
@@ -22,13 +23,17 @@ def files_of(source: Path):
             yield path
 
 
-def build(wheel: Path, out: Path) -> None:
-    if not wheel.is_file() or not wheel.name.startswith("cgp-") or wheel.suffix != ".whl":
-        raise SystemExit(f"build_extension: {wheel} is not a cgp wheel")
+def build(out: Path, wheels: list[Path]) -> None:
+    if not wheels or not wheels[0].name.startswith("cgp-"):
+        raise SystemExit("build_extension: the first wheel must be cgp's")
+    for wheel in wheels:
+        if not wheel.is_file() or wheel.suffix != ".whl":
+            raise SystemExit(f"build_extension: {wheel} is not a wheel file")
     manifest = (SOURCE / "blender_manifest.toml").read_text()
     if PLACEHOLDER not in manifest:
         raise SystemExit("build_extension: blender_manifest.toml has no wheels placeholder")
-    manifest = manifest.replace(PLACEHOLDER, f"./wheels/{wheel.name}")
+    listed = ", ".join(f'"./wheels/{w.name}"' for w in wheels)
+    manifest = manifest.replace(PLACEHOLDER, f"[{listed}]")
     tmp = out.with_name(out.name + ".tmp")
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -38,7 +43,8 @@ def build(wheel: Path, out: Path) -> None:
                 z.writestr(rel, manifest)
             else:
                 z.write(path, rel)
-        z.write(wheel, f"wheels/{wheel.name}")
+        for wheel in wheels:
+            z.write(wheel, f"wheels/{wheel.name}")
     with zipfile.ZipFile(tmp) as z:  # verify before the rename: readable, manifest valid, wheel listed inside
         if z.testzip() is not None:
             raise SystemExit(f"build_extension: {tmp} is damaged")
@@ -47,10 +53,10 @@ def build(wheel: Path, out: Path) -> None:
         if missing:
             raise SystemExit(f"build_extension: the manifest lists {missing} but the zip lacks them")
     os.replace(tmp, out)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, bundles {wheel.name})")
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, bundles {', '.join(w.name for w in wheels)})")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    if len(sys.argv) < 3:
         raise SystemExit(__doc__)
-    build(Path(sys.argv[1]), Path(sys.argv[2]))
+    build(Path(sys.argv[1]), [Path(a) for a in sys.argv[2:]])

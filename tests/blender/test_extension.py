@@ -134,8 +134,10 @@ def test_extension_zip_bundles_the_cgp_wheel():
     assert manifest["schema_version"] == "1.0.0" and manifest["type"] == "add-on"
     assert manifest["id"] == "cgp_blender" and manifest["blender_version_min"] >= "4.2.0"
     assert manifest["license"] == ["SPDX:MIT"]
-    (wheel,) = manifest["wheels"]
-    assert wheel.startswith("./wheels/cgp-") and wheel.endswith(".whl") and wheel[2:] in names
+    wheel, *others = manifest["wheels"]
+    assert wheel.startswith("./wheels/cgp-") and "manylinux" in wheel and wheel.endswith(".whl")
+    assert [w.split("/")[-1].split("-")[0] for w in others] == ["ezc3d"]  # C3D takes
+    assert all(w[2:] in names for w in manifest["wheels"])
     assert {"__init__.py", "ops.py", "scene.py", "follow.py"} <= names
     with zipfile.ZipFile(path) as z:  # the bundled wheel is the cgp that the tests import
         import io
@@ -502,3 +504,20 @@ def test_the_constraints_panel_gives_the_cgp_constraints(scene, takes, addon):
         [cgp.Regions(["mouth", "nose"]), cgp.MouthHeight(scale=float(np.float32(0.5))),
          cgp.EyeOpenness("left", scale=float(np.float32(0.8))), cgp.EyeOpenness("right", scale=float(np.float32(0.8)))])
     assert np.abs(shape_action_weights(obj, rig.names) - ref.weights).max() < 1e-6
+
+
+def test_import_a_c3d_marker_take(scene, tmp_path):
+    pytest.importorskip("ezc3d", reason="ezc3d (bundled in the extension for C3D takes) is not installed")
+    seq = cgp.sample.sequence(0, 30, mesh=None)
+    seq.save(tmp_path / "take.c3d")
+    assert bpy.ops.cgp.import_take(filepath=str(tmp_path / "take.c3d")) == {'FINISHED'}
+    root = bpy.context.active_object
+    ref = cgp.load_sequence(tmp_path / "take.c3d")  # read by cgp through ezc3d
+    assert scene.frame_end == 30 and scene.render.fps / scene.render.fps_base == pytest.approx(ref.fps)
+    P = np.empty((30, len(ref.layout), 3))
+    for m, e in enumerate(empties_of(root, ref.layout)):
+        bag = e.animation_data.action.layers[0].strips[0].channelbag(e.animation_data.action_slot)
+        for fc in bag.fcurves:
+            P[:, m, fc.array_index] = curve_values(fc, 30)
+    assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
+    assert np.abs(ref.markers - seq.markers).max() < 1e-5 * np.abs(seq.markers).max()  # C3D stores float32
