@@ -249,10 +249,14 @@ def _warned(op, run):
     return out
 
 
-def _apply_result(take, result, label):
+def _apply_and_write(op, take, apply, label):
+    """result = apply() (cgp's warnings reported), written to the scene as the action "<face> <label>"."""
+    result = _warned(op, apply)
+    t = time.perf_counter()
     sc.write_result(take, result, label)
     if take.kind == "markers":
         follow.follow(take.obj)
+    return time.perf_counter() - t
 
 
 class CGP_OT_apply_style(_FaceOperator, bpy.types.Operator):
@@ -264,17 +268,17 @@ class CGP_OT_apply_style(_FaceOperator, bpy.types.Operator):
     @_reported
     def execute(self, context):
         take = sc.FaceTake(context.active_object)
-        constraints = context.scene.cgp.constraints.constraints(take)
+        constraints_panel = context.scene.cgp.constraints
+        constraints = constraints_panel.constraints(take)
         t0 = time.perf_counter()
         edits = take.edits()
         session = learnt_session(take, edits)
         if session.style is None:
             session.learn()
             _sessions[take.obj.session_uid] = session
-        result = _warned(self, lambda: session.apply(constraints, guard=context.scene.cgp.constraints.guard))
-        t1 = time.perf_counter()
-        _apply_result(take, result, "cgp")
-        last_timings["apply"] = {"cgp": t1 - t0, "write": time.perf_counter() - t1}
+        write = _apply_and_write(self, take, lambda: session.apply(constraints, guard=constraints_panel.guard),
+                                 "cgp")
+        last_timings["apply"] = {"cgp": time.perf_counter() - t0 - write, "write": write}
         return {'FINISHED'}
 
 
@@ -316,9 +320,8 @@ class CGP_OT_apply_saved_style(_FaceOperator, bpy.types.Operator):
         take = sc.FaceTake(context.active_object)
         constraints = context.scene.cgp.constraints.constraints(take)
         style = cgp.StyleModel.load(bpy.path.abspath(self.filepath))
-        result = _warned(self, lambda: style.apply(take.sequence, constraints, mesh=take.kind == "markers",
-                                                    guard=context.scene.cgp.constraints.guard))
-        _apply_result(take, result, "cgp style")
+        _apply_and_write(self, take, lambda: style.apply(take.sequence, constraints, mesh=take.kind == "markers",
+                                                         guard=context.scene.cgp.constraints.guard), "cgp style")
         return {'FINISHED'}
 
 

@@ -50,14 +50,14 @@ def empties_of(obj, layout):
     return [by[n] for n in layout.names]
 
 
-def empty_action_markers(obj, layout) -> np.ndarray:
-    """The markers (F, M, 3) of the actions assigned to the face's empties."""
-    out = np.empty((FRAMES, len(layout), 3))
+def empty_action_markers(obj, layout, n=FRAMES) -> np.ndarray:
+    """The markers (n, M, 3) of the actions assigned to the face's empties."""
+    out = np.empty((n, len(layout), 3))
     for m, e in enumerate(empties_of(obj, layout)):
         ad = e.animation_data
         bag = ad.action.layers[0].strips[0].channelbag(ad.action_slot)
         for fc in bag.fcurves:
-            out[:, m, fc.array_index] = curve_values(fc)
+            out[:, m, fc.array_index] = curve_values(fc, n)
     return out
 
 
@@ -461,11 +461,7 @@ def test_import_a_live_link_csv_and_a_marker_csv(scene, takes, tmp_path):
     ref = cgp.load_sequence(tmp_path / "markers.csv")
     assert root.type == 'EMPTY' and len(root.children) == len(ref.layout)  # no mesh: the empties' parent
     assert scene.frame_end == 40
-    P = np.empty((40, len(ref.layout), 3))
-    for m, e in enumerate(empties_of(root, ref.layout)):
-        bag = e.animation_data.action.layers[0].strips[0].channelbag(e.animation_data.action_slot)
-        for fc in bag.fcurves:
-            P[:, m, fc.array_index] = curve_values(fc, 40)
+    P = empty_action_markers(root, ref.layout, 40)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
 
 
@@ -514,10 +510,6 @@ def test_import_a_c3d_marker_take(scene, tmp_path):
     root = bpy.context.active_object
     ref = cgp.load_sequence(tmp_path / "take.c3d")  # read by cgp through ezc3d
     assert scene.frame_end == 30 and scene.render.fps / scene.render.fps_base == pytest.approx(ref.fps)
-    P = np.empty((30, len(ref.layout), 3))
-    for m, e in enumerate(empties_of(root, ref.layout)):
-        bag = e.animation_data.action.layers[0].strips[0].channelbag(e.animation_data.action_slot)
-        for fc in bag.fcurves:
-            P[:, m, fc.array_index] = curve_values(fc, 30)
+    P = empty_action_markers(root, ref.layout, 30)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
     assert np.abs(ref.markers - seq.markers).max() < 1e-5 * np.abs(seq.markers).max()  # C3D stores float32
