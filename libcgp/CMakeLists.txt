@@ -31,5 +31,8 @@ if(BUILD_SHARED_LIBS)
 endif()
 set_target_properties(cgp PROPERTIES C_VISIBILITY_PRESET hidden VERSION ${PROJECT_VERSION}
                                      SOVERSION ${PROJECT_VERSION_MAJOR})
-target_link_libraries(cgp PRIVATE SuiteSparse::CHOLMOD NLopt::nlopt LAPACK::LAPACK OpenMP::OpenMP_C m)
+# Threads: libcgp's own helper threads (threads.c), enabled where OpenMP is (it defines _OPENMP); a build
+# without OpenMP runs every loop on the calling thread or the caller's cgp_parallel_for.
+find_package(Threads REQUIRED)
+target_link_libraries(cgp PRIVATE SuiteSparse::CHOLMOD NLopt::nlopt LAPACK::LAPACK OpenMP::OpenMP_C Threads::Threads m)
 target_compile_options(cgp PRIVATE -Wall -Wextra -Wshadow -Wno-unused-parameter $<$<BOOL:${CGP_WERROR}>:-Werror>)

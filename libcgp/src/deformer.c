@@ -9,7 +9,7 @@
 #include "internal.h"
 
 #include <cholmod.h>
-#include <omp.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -55,6 +55,8 @@ struct cgp_deformer {
     cholmod_factor *L;
     cholmod_sparse *Afc;        /* nf x h, columns in handle order */
     slot *slots;
+    cgp_team *team;             /* nslots - 1 helper threads (NULL: serial), asleep between calls */
+    cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
     cgp_deformer_info info;
@@ -315,6 +317,7 @@ static void setup_common(cholmod_common *cm) {
 void cgp_deformer_destroy(cgp_deformer *d) {
     if (!d) return;
     cgp_allocator a = d->alloc;
+    cgp_team_free(d->team);
     if (d->slots) {
         for (int s = 0; s < d->nslots; ++s) {
             slot *sl = &d->slots[s];
@@ -699,14 +702,54 @@ __attribute__((target("avx2"))) static void ldlt_solve_panel_avx2(const cholmod_
 #endif
 
 /* W_f = A_ff^-1 (-A_fc) into the panels of d->W, SOLVE_PANEL columns at a time, the panels spread over up
- * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
+ * to `threads` lanes (each with its own right-hand-side block; the factor is only read). */
+typedef struct basis_solve_ctx {
+    cgp_deformer *d;
+    const size_t *iperm;
+    double *Yall;
+    atomic_int nonfinite;
+} basis_solve_ctx;
+
+static void basis_solve_panels(void *vctx, int lane, size_t t0, size_t t1) {
+    basis_solve_ctx *cx = vctx;
+    cgp_deformer *d = cx->d;
+    const cholmod_factor *L = d->L;
+    const size_t h = d->h, nf = d->nf, R = d->R;
+    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    double *Y = cx->Yall + (size_t)lane * nf * SOLVE_PANEL;
+    for (size_t t = t0; t < t1; ++t) {
+        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
+        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
+        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
+            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
+                Y[cx->iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
+#if CGP_DEF_X86
+        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
+        else
+#endif
+            ldlt_solve_panel_generic(L, Y);
+        int bad = 0;
+        for (size_t k = 0; k < nf; ++k) {
+            const double *y = Y + k * SOLVE_PANEL;
+            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
+            for (size_t c = 0; c < nc; ++c) {
+                if (!isfinite(y[c])) bad = 1;
+                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
+                else ((double *)d->W)[base + c * R] = y[c];
+            }
+        }
+        if (bad) atomic_store(&cx->nonfinite, 1);
+    }
+}
+
 static int basis_solve(cgp_deformer *d, int threads) {
     const cholmod_factor *L = d->L;
     if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_NOT_LDLT; /* not the factor asked for */
-    const size_t h = d->h, nf = d->nf, R = d->R, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
-    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
-    const double *Ax = d->Afc->x;
-    int nt = cgp_thread_count(threads, npan), code = BASIS_OK;
+    const size_t h = d->h, nf = d->nf, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
+    const SuiteSparse_long *perm = L->Perm;
+    int nt = cgp_thread_count(threads, npan);
+    if (nt > cgp_team_size(d->team) && !d->pf.run) nt = cgp_team_size(d->team);
     size_t *iperm = cgp_alloc_array(&d->alloc, nf, sizeof *iperm);
     double *Yall = cgp_alloc_array(&d->alloc, (size_t)nt * nf, SOLVE_PANEL * sizeof(double));
     if (!iperm || !Yall) {
@@ -715,34 +758,12 @@ static int basis_solve(cgp_deformer *d, int threads) {
         return BASIS_OOM;
     }
     for (size_t k = 0; k < nf; ++k) iperm[perm[k]] = k;
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1) reduction(max : code)
-    for (size_t t = 0; t < npan; ++t) {
-        double *Y = Yall + (size_t)omp_get_thread_num() * nf * SOLVE_PANEL;
-        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
-        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
-        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
-            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
-                Y[iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
-#if CGP_DEF_X86
-        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
-        else
-#endif
-            ldlt_solve_panel_generic(L, Y);
-        int st = BASIS_OK; /* (the reduction's private copy of code starts at INT_MIN) */
-        for (size_t k = 0; k < nf; ++k) {
-            const double *y = Y + k * SOLVE_PANEL;
-            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
-            for (size_t c = 0; c < nc; ++c) {
-                if (!isfinite(y[c])) st = BASIS_NONFINITE;
-                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
-                else ((double *)d->W)[base + c * R] = y[c];
-            }
-        }
-        code = st;
-    }
+    basis_solve_ctx cx = {.d = d, .iperm = iperm, .Yall = Yall};
+    atomic_init(&cx.nonfinite, 0);
+    cgp_parallel_chunks(&d->pf, d->team, nt, npan, 1, basis_solve_panels, &cx);
     cgp_free(&d->alloc, iperm);
     cgp_free(&d->alloc, Yall);
-    return code;
+    return atomic_load(&cx.nonfinite) ? BASIS_NONFINITE : BASIS_OK;
 }
 
 static cgp_status alloc_slots(cgp_deformer *d, cgp_error *err) {
@@ -791,7 +812,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     if (n > (size_t)INT32_MAX || h > (size_t)INT32_MAX)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices and n_handles must be < 2^31");
 
-    double t0 = omp_get_wtime();
+    double t0 = cgp_seconds();
     cgp_allocator al = cgp_allocator_or_default(o->allocator);
     unsigned char *keep = cgp_alloc_array(&al, m, 1);
     if (!keep) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
@@ -829,6 +850,9 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
 #endif
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
+    d->pf = o->parallel_for;
+    /* helpers sleep between calls; a deformer made for one thread has none */
+    d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL;
 
     double *mass = NULL;
     cholmod_sparse *Lap = NULL, *Affu = NULL;
@@ -890,7 +914,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     s = assemble_system(Lap, mass, o->stretch, o->bend, d->nf, d->free_vert, d->free_of, h, handles, &al, &Affu,
                         &d->Afc, cm, err);
     if (s != CGP_OK) goto done;
-    double t1 = omp_get_wtime();
+    double t1 = cgp_seconds();
     d->info.laplacian_seconds = t1 - t0;
 
     /* factorise once, simplicial LDL^T: CHOLMOD's Supernodal module is GPL-2+ (THIRD-PARTY.md) and with
@@ -921,7 +945,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                           (size_t)d->L->minor, (size_t)d->L->n));
         FAIL(cholmod_status(cm, err, "factorise"));
     }
-    double t2 = omp_get_wtime();
+    double t2 = cgp_seconds();
     d->info.factor_seconds = t2 - t1;
 
     /* basis: W_f = A_ff^-1 (-A_fc), h right-hand sides; W rows of handles are unit rows */
@@ -939,7 +963,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
             if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
             else ((double *)d->W)[at] = 1.0;
         }
-        d->info.basis_seconds = omp_get_wtime() - t2;
+        d->info.basis_seconds = cgp_seconds() - t2;
         d->info.basis_bytes = d->npanels * h * d->R * esize;
     }
     d->info.factor_nnz = (size_t)d->L->nzmax;
@@ -1148,6 +1172,70 @@ static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const
     return 1;
 }
 
+/* The work items of deform_any: row blocks (basis mode) or frames (solve mode). */
+typedef struct deform_ctx {
+    cgp_deformer *d;
+    size_t frames;
+    const double *H64;
+    const float *H32;
+    double *o64;
+    float *o32;
+    atomic_int failed;
+} deform_ctx;
+
+/* Row blocks [b0, b1) of one frame, whose offsets are already in slot 0's Dc (read only here). */
+static void deform_blocks_one(void *vctx, int lane, size_t b0, size_t b1) {
+    deform_ctx *cx = vctx;
+    const void *D[1] = {cx->d->slots[0].Dc};
+    double *O64[1] = {cx->o64};
+    float *O32[1] = {cx->o32};
+    for (size_t b = b0; b < b1; ++b) basis_block(cx->d, b, 1, D, &cx->H64, &cx->H32, O64, O32);
+}
+
+/* Row blocks [b0, b1) of every frame: W read once per block and frame chunk, from cache. */
+static void deform_blocks_batch(void *vctx, int lane, size_t b0, size_t b1) {
+    deform_ctx *cx = vctx;
+    const cgp_deformer *d = cx->d;
+    const size_t h = d->h, n = d->n, frames = cx->frames;
+    const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    const double *H64 = cx->H64;
+    const float *H32 = cx->H32;
+    char *Dc = d->slots[lane].Dc;
+    for (size_t b = b0; b < b1; ++b) {
+        for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
+            size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
+            frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
+            for (size_t f = f0; f < f0 + cnt; f += 2) {
+                int nfr = f + 1 < f0 + cnt ? 2 : 1;
+                const void *D[2];
+                const double *P64[2];
+                const float *P32[2];
+                double *O64[2];
+                float *O32[2];
+                for (int q = 0; q < nfr; ++q) {
+                    D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
+                    P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
+                    P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
+                    O64[q] = cx->o64 ? cx->o64 + (f + (size_t)q) * 3 * n : NULL;
+                    O32[q] = cx->o32 ? cx->o32 + (f + (size_t)q) * 3 * n : NULL;
+                }
+                basis_block(d, b, nfr, D, P64, P32, O64, O32);
+            }
+        }
+    }
+}
+
+/* Frames [f0, f1) in solve mode on the lane's CHOLMOD workspaces. */
+static void deform_frames_solve(void *vctx, int lane, size_t f0, size_t f1) {
+    deform_ctx *cx = vctx;
+    cgp_deformer *d = cx->d;
+    const size_t h = d->h, n = d->n;
+    for (size_t f = f0; f < f1; ++f)
+        if (!solve_frame(d, &d->slots[lane], cx->H64 ? cx->H64 + f * 3 * h : NULL, cx->H32 ? cx->H32 + f * 3 * h : NULL,
+                         cx->o64 ? cx->o64 + f * 3 * n : NULL, cx->o32 ? cx->o32 + f * 3 * n : NULL))
+            atomic_store(&cx->failed, 1);
+}
+
 static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, d, "d");
@@ -1166,64 +1254,27 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         return CGP_OK;
     }
     int req = threads > 0 ? threads : d->threads;
-    int failed = 0;
+    deform_ctx cx = {.d = d, .frames = frames, .H64 = H64, .H32 = H32, .o64 = o64, .o32 = o32};
+    atomic_init(&cx.failed, 0);
+    /* batch calls take the caller's parallel-for; a single frame never does (it must not wait for a worker) */
+    const cgp_parallel_for *pf = batch ? &d->pf : NULL;
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
-        const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
         int nt = cgp_thread_count(req, d->nblocks);
         if (nt > d->nslots) nt = d->nslots;
-        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
+        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* waking a helper costs more than it saves */
         if (frames == 1) {
-            const void *D[1] = {d->slots[0].Dc};
-            double *O64[1] = {o64};
-            float *O32[1] = {o32};
             frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
-            if (nt == 1) {
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
-            } else {
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
-            }
+            cgp_parallel_chunks(NULL, d->team, nt, d->nblocks, 1, deform_blocks_one, &cx);
         } else {
-            /* each thread takes whole row blocks (W read once per block and frame chunk, from cache) */
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
-            for (size_t b = 0; b < d->nblocks; ++b) {
-                char *Dc = d->slots[omp_get_thread_num()].Dc;
-                for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
-                    size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
-                    frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
-                    for (size_t f = f0; f < f0 + cnt; f += 2) {
-                        int nfr = f + 1 < f0 + cnt ? 2 : 1;
-                        const void *D[2];
-                        const double *P64[2];
-                        const float *P32[2];
-                        double *O64[2];
-                        float *O32[2];
-                        for (int q = 0; q < nfr; ++q) {
-                            D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
-                            P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
-                            P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
-                            O64[q] = o64 ? o64 + (f + (size_t)q) * 3 * n : NULL;
-                            O32[q] = o32 ? o32 + (f + (size_t)q) * 3 * n : NULL;
-                        }
-                        basis_block(d, b, nfr, D, P64, P32, O64, O32);
-                    }
-                }
-            }
+            cgp_parallel_chunks(pf, d->team, nt, d->nblocks, 1, deform_blocks_batch, &cx);
         }
     } else {
         int nt = cgp_thread_count(req, frames);
         if (nt > d->nslots) nt = d->nslots;
-        if (nt == 1) {
-            for (size_t f = 0; f < frames && !failed; ++f)
-                failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
-                                      o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
-        } else {
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 4) reduction(| : failed)
-            for (size_t f = 0; f < frames; ++f)
-                failed |= !solve_frame(d, &d->slots[omp_get_thread_num()], H64 ? H64 + f * 3 * h : NULL,
-                                       H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
-                                       o32 ? o32 + f * 3 * n : NULL);
-        }
+        cgp_parallel_chunks(pf, d->team, nt, frames, 4, deform_frames_solve, &cx);
+    }
+    int failed = atomic_load(&cx.failed);
+    if (d->mode != CGP_DEFORMER_MODE_BASIS) {
         if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
     }
     cgp_ok(err);

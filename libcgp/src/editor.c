@@ -5,7 +5,7 @@
 #include "rig_internal.h"
 
 #include <math.h>
-#include <omp.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
@@ -16,6 +16,8 @@ typedef struct editor_ws {
     double *x, *U, *y;   /* d */
     float *hf;           /* 3M: float32 handle positions */
     cgp_error err;
+    long long bad;       /* a sequence block's lowest failing frame on this workspace (-1: none), its error: */
+    cgp_error bad_err;
     cgp_rig_scratch *rig_scratch; /* the weights path (cgp_editor_set_rig) */
     double *rig_in, *rig_out;     /* 3M each: the rig's markers of weights_in, the edited markers */
 } editor_ws;
@@ -42,6 +44,8 @@ struct cgp_editor {
     int vertex_type;
     int n_ws;
     editor_ws *ws;
+    cgp_team *team;              /* n_ws - 1 helper threads of the sequence calls, asleep between calls */
+    cgp_parallel_for pf;         /* opts.parallel_for (run NULL: the team) */
     const cgp_rig *rig;          /* NULL: no weights path */
     cgp_rig_solve_opts rig_opts;
     cgp_progress_fn progress;    /* NULL: none (cgp_editor_set_progress) */
@@ -55,31 +59,43 @@ struct cgp_editor {
 /* One frame i of a sequence call (the markers or the weights path), on workspace w. */
 typedef cgp_status (*editor_frame_fn)(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx);
 
-/* Frames [0, frames) over nt threads, block by block with the progress callback between blocks; on a failure
+/* Frames [0, frames) over nt lanes, block by block with the progress callback between blocks; on a failure
  * the lowest failing frame's error, as "frame N: ...". Frames are independent, so the result is bit-identical
- * for any nt and any block size. */
+ * for any nt, any executor and any block size. */
+typedef struct frames_ctx {
+    const cgp_editor *e;
+    editor_frame_fn fn;
+    const void *ctx;
+    size_t b0;
+} frames_ctx;
+
+static void frames_chunk(void *vctx, int lane, size_t i0, size_t i1) {
+    const frames_ctx *cx = vctx;
+    editor_ws *w = &cx->e->ws[lane];
+    for (size_t i = cx->b0 + i0; i < cx->b0 + i1; ++i)
+        if (cx->fn(cx->e, w, i, cx->ctx) != CGP_OK && (w->bad < 0 || (long long)i < w->bad)) {
+            w->bad = (long long)i;
+            w->bad_err = w->err;
+        }
+}
+
 static cgp_status run_frames(const cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
                              const void *ctx, cgp_error *err) {
     for (size_t b0 = 0; b0 < frames; b0 += EDITOR_PROGRESS_BLOCK) {
         const size_t b1 = frames - b0 < EDITOR_PROGRESS_BLOCK ? frames : b0 + EDITOR_PROGRESS_BLOCK;
+        for (int t = 0; t < nt; ++t) e->ws[t].bad = -1;
+        frames_ctx cx = {.e = e, .fn = fn, .ctx = ctx, .b0 = b0};
+        cgp_parallel_chunks(&e->pf, e->team, nt, b1 - b0, 4, frames_chunk, &cx);
         long long bad = -1;
-        cgp_error first_err;
-        memset(&first_err, 0, sizeof first_err);
-#pragma omp parallel for num_threads(nt) schedule(static)
-        for (long long i = (long long)b0; i < (long long)b1; ++i) {
-            editor_ws *w = &e->ws[omp_get_thread_num()];
-            if (fn(e, w, (size_t)i, ctx) != CGP_OK) {
-#pragma omp critical(cgp_editor_error)
-                {
-                    if (bad < 0 || i < bad) {
-                        bad = i;
-                        first_err = w->err;
-                    }
-                }
+        int bt = 0;
+        for (int t = 0; t < nt; ++t)
+            if (e->ws[t].bad >= 0 && (bad < 0 || e->ws[t].bad < bad)) {
+                bad = e->ws[t].bad;
+                bt = t;
             }
-        }
         if (bad >= 0)
-            return cgp_fail(err, first_err.status, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg);
+            return cgp_fail(err, e->ws[bt].bad_err.status, "frame %lld: %s", (long long)(first_frame + bad),
+                            e->ws[bt].bad_err.msg);
         if (e->progress && e->progress(e->progress_user, (double)b1 / (double)frames))
             return cgp_fail(err, CGP_ERR_CANCELLED, "cancelled by the progress callback after %zu of %zu frames", b1,
                             frames);
@@ -188,6 +204,7 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
 void cgp_editor_destroy(cgp_editor *e) {
     if (e == NULL) return;
     cgp_allocator a = e->alloc;
+    cgp_team_free(e->team);
     if (e->ws) {
         for (int t = 0; t < e->n_ws; ++t) {
             editor_ws *w = &e->ws[t];
@@ -406,13 +423,16 @@ cgp_status cgp_editor_create(const cgp_style *style, size_t n_vertices, const do
         dopts.precision = o.deformer_precision;
         dopts.threads = o.threads;
         dopts.allocator = o.allocator;
+        dopts.parallel_for = o.parallel_for;
         st = cgp_deformer_create(n_vertices, V, n_faces, F, M, marker_vertices, &dopts, &e->deformer, err);
         if (st == CGP_OK) e->n_vertices = n_vertices;
     }
     if (st == CGP_OK) {
         e->n_ws = cgp_thread_count(o.threads, SIZE_MAX);
+        e->pf = o.parallel_for;
         e->ws = cgp_calloc_array(&a, (size_t)e->n_ws, sizeof *e->ws);
         if (!e->ws) st = OOM("workspaces");
+        if (st == CGP_OK && e->n_ws > 1) e->team = cgp_team_create(&a, e->n_ws - 1); /* NULL: serial */
         for (int t = 0; st == CGP_OK && t < e->n_ws; ++t) {
             editor_ws *w = &e->ws[t];
             w->src = cgp_alloc_array(&a, 3 * M, sizeof(double));

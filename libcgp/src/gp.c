@@ -8,7 +8,6 @@
 #include <stdio.h>
 #endif
 #include <nlopt.h>
-#include <omp.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -1124,48 +1123,61 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
     return CGP_OK;
 }
 
-/* Runs predict_one (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16
- * (dynamic schedule), so a thread the OS starts late on a busy machine finds less work instead of holding
- * up the others; which thread computes a frame never changes its result. Scratch lives on each thread's stack when
+/* Runs predict_one (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16 that
+ * nobody has started, so a thread the OS starts late on a busy machine finds less work instead of holding
+ * up the others; which lane computes a frame never changes its result. Scratch lives on each lane's stack when
  * n + d_out <= GP_STACK_DOUBLES, else in one allocation per call. */
+typedef struct predict_ctx {
+    const cgp_gp *gp;
+    const double *X, *Y;
+    double *mean_out, *var_out, *ls_out, *grad_y, *heap;
+    size_t per;
+    int need_u, on_stack;
+} predict_ctx;
+
+static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
+    const predict_ctx *cx = vctx;
+    const cgp_gp *gp = cx->gp;
+    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
+    const double half_dout = 0.5 * (double)dout;
+    double local[GP_STACK_DOUBLES];
+    double *base = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
+    double *k = base;
+    for (size_t i = i0; i < i1; ++i) {
+        double *u = cx->mean_out ? cx->mean_out + i * dout : (cx->need_u ? base + n : NULL);
+        double vv = 0;
+        predict_one(gp, cx->X + i * din, u, &vv, k);
+        if (cx->var_out) cx->var_out[i] = vv;
+        if (cx->Y) {
+            /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */
+            const double *y = cx->Y + i * dout;
+            double r2 = 0;
+            const double iv = 1.0 / vv;
+            for (size_t j = 0; j < dout; ++j) {
+                double t = y[j] - u[j];
+                r2 += t * t;
+                if (cx->grad_y) cx->grad_y[i * dout + j] = t * iv;
+            }
+            cx->ls_out[i] = 0.5 * r2 * iv + half_dout * log(vv);
+        }
+    }
+}
+
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
-    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
-    const int nth = cgp_thread_count(threads, m);
+    const size_t n = gp->n, dout = gp->d_out;
+    const int nth = cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t per = n + (need_u && !mean_out ? dout : 0); /* per-thread doubles: k, [u] */
+    const size_t per = n + (need_u && !mean_out ? dout : 0); /* per-lane doubles: k, [u] */
     const int on_stack = n + dout <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
         if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
     }
-    const double half_dout = 0.5 * (double)dout;
-#pragma omp parallel num_threads(nth) if (nth > 1)
-    {
-        double local[GP_STACK_DOUBLES];
-        double *base = on_stack ? local : heap + (size_t)omp_get_thread_num() * per;
-        double *k = base;
-#pragma omp for schedule(dynamic, 16)
-        for (size_t i = 0; i < m; ++i) {
-            double *u = mean_out ? mean_out + i * dout : (need_u ? base + n : NULL);
-            double vv = 0;
-            predict_one(gp, X + i * din, u, &vv, k);
-            if (var_out) var_out[i] = vv;
-            if (Y) {
-                /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */
-                const double *y = Y + i * dout;
-                double r2 = 0;
-                const double iv = 1.0 / vv;
-                for (size_t j = 0; j < dout; ++j) {
-                    double t = y[j] - u[j];
-                    r2 += t * t;
-                    if (grad_y) grad_y[i * dout + j] = t * iv;
-                }
-                ls_out[i] = 0.5 * r2 * iv + half_dout * log(vv);
-            }
-        }
-    }
+    predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
+                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack};
+    cgp_parallel_chunks(NULL, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;
 }

@@ -58,8 +58,31 @@ cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *wha
 /* ---- threads (threads.c) ---- */
 
 /* The number of threads to use for `tasks` independent tasks when the caller asked for `requested`
- * (0 = all cores). Always >= 1 and <= max(tasks, 1). */
+ * (0 = all cores; 1 in a build without threads of its own). Always >= 1 and <= max(tasks, 1). */
 int cgp_thread_count(int requested, size_t tasks);
+/* Online processors (1..1024). */
+int cgp_processor_count(void);
+/* Monotonic wall-clock seconds (for the timings in info structs). */
+double cgp_seconds(void);
+
+/* Work on items [begin, end) as lane `lane` (0 <= lane < lanes): a lane owns its scratch, one call at a time. */
+typedef void (*cgp_lane_fn)(void *ctx, int lane, size_t begin, size_t end);
+
+/* A handle's persistent helper threads (lanes 1..helpers; the caller is lane 0), asleep between calls. NULL when
+ * helpers < 1, in a build without threads, or when no thread could be started (callers then run serially). */
+typedef struct cgp_team cgp_team;
+cgp_team *cgp_team_create(const cgp_allocator *a, int helpers);
+void cgp_team_free(cgp_team *t);
+int cgp_team_size(const cgp_team *t); /* helpers + 1 */
+
+/* THE parallel loop of libcgp: fn over items [0, n) in chunks of `chunk`, claimed dynamically by at most `lanes`
+ * lanes. Executor: pf->run when given (lanes are its items, grain 1); else the team when given; else threads
+ * started for this call and joined before it returns; in a build without threads, the calling thread. The
+ * calling thread always works (lane 0) and helpers only take chunks nobody has started, so a helper the OS has
+ * not scheduled never delays the call. Items must not depend on the lane that computes them: the result is then
+ * bit-identical for any lanes and executor. */
+void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, size_t n, size_t chunk,
+                         cgp_lane_fn fn, void *ctx);
 
 /* ---- BLAS / LAPACK (Fortran interface; hidden string-length arguments declared, as gfortran passes them) ---- */
 

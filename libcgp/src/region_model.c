@@ -315,6 +315,30 @@ static cgp_status check_model(const cgp_region_model *m, cgp_error *err) {
 /* fit                                                                                            */
 /* ---------------------------------------------------------------------------------------------- */
 
+/* FastICA of regions [r0, r1) (section 3.2): regions are independent, scratch laid out per region up front. */
+typedef struct ica_ctx {
+    cgp_region_model *m;
+    double **Z, **Wm, *scr_all;
+    size_t n_frames;
+    uint64_t seed;
+    int max_iter;
+    double tol;
+} ica_ctx;
+
+static void ica_regions(void *vctx, int lane, size_t r0, size_t r1) {
+    const ica_ctx *cx = vctx;
+    for (size_t r = r0; r < r1; ++r) {
+        region *g = &cx->m->reg[r];
+        size_t k = g->k;
+        if (k == 0) continue;
+        size_t at = 0;
+        for (size_t q = 0; q < r; ++q) at += 6 * cx->m->reg[q].k * cx->m->reg[q].k + 3 * cx->m->reg[q].k + 8;
+        uint64_t seed = cx->seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(r + 1));
+        fastica(cx->Z[r], cx->n_frames, k, seed, cx->max_iter, cx->tol, cx->Wm[r], cx->scr_all + at, &g->iters,
+                &g->converged);
+    }
+}
+
 cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
                                 const int64_t *marker_regions, size_t n_regions,
                                 const cgp_region_model_opts *opts, cgp_region_model **out, cgp_error *err) {
@@ -560,18 +584,9 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
         for (size_t r = 0; r < n_regions; ++r) scr_total += 6 * m->reg[r].k * m->reg[r].k + 3 * m->reg[r].k + 8;
         double *scr_all = cgp_alloc_array(A, scr_total, sizeof(double));
         if (!scr_all) goto oom_scratch;
-#pragma omp parallel for num_threads(nth) schedule(dynamic, 1)
-        for (long rr = 0; rr < (long)n_regions; ++rr) {
-            size_t r = (size_t)rr;
-            region *g = &m->reg[r];
-            size_t k = g->k;
-            if (k == 0) continue;
-            size_t at = 0;
-            for (size_t q = 0; q < r; ++q) at += 6 * m->reg[q].k * m->reg[q].k + 3 * m->reg[q].k + 8;
-            uint64_t seed = o.seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(r + 1));
-            fastica(Z[r], n_frames, k, seed, o.ica_max_iter, o.ica_tol, Wm[r], scr_all + at, &g->iters,
-                    &g->converged);
-        }
+        ica_ctx cx = {.m = m, .n_frames = n_frames, .Z = Z, .Wm = Wm, .scr_all = scr_all, .seed = o.seed, .max_iter = o.ica_max_iter,
+                      .tol = o.ica_tol};
+        cgp_parallel_chunks(NULL, NULL, nth, n_regions, 1, ica_regions, &cx);
         cgp_free(A, scr_all);
     }
 
@@ -764,6 +779,24 @@ static void decode_frame(const cgp_region_model *m, const double *y, double *x) 
     }
 }
 
+/* Frames [t0, t1) of encode / decode (each frame independent). */
+typedef struct code_ctx {
+    const cgp_region_model *model;
+    const double *in;
+    double *out;
+    size_t in_stride, out_stride;
+} code_ctx;
+
+static void encode_frames(void *vctx, int lane, size_t t0, size_t t1) {
+    const code_ctx *cx = vctx;
+    for (size_t t = t0; t < t1; ++t) encode_frame(cx->model, cx->in + t * cx->in_stride, cx->out + t * cx->out_stride);
+}
+
+static void decode_frames(void *vctx, int lane, size_t t0, size_t t1) {
+    const code_ctx *cx = vctx;
+    for (size_t t = t0; t < t1; ++t) decode_frame(cx->model, cx->in + t * cx->in_stride, cx->out + t * cx->out_stride);
+}
+
 cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *markers, size_t n_frames,
                                    size_t n_markers, double *features, int threads, cgp_error *err) {
     CGP_TRY(check_model(model, err));
@@ -784,8 +817,8 @@ cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *
         encode_frame(model, markers, features);
     } else {
         int nth = cgp_thread_count(threads, n_frames / 64 + 1);
-#pragma omp parallel for num_threads(nth) schedule(static)
-        for (long t = 0; t < (long)n_frames; ++t) encode_frame(model, markers + (size_t)t * M3, features + (size_t)t * d);
+        code_ctx cx = {.model = model, .in = markers, .out = features, .in_stride = M3, .out_stride = d};
+        cgp_parallel_chunks(NULL, NULL, nth, n_frames, 64, encode_frames, &cx);
     }
     cgp_ok(err);
     return CGP_OK;
@@ -811,8 +844,8 @@ cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *
         decode_frame(model, features, markers);
     } else {
         int nth = cgp_thread_count(threads, n_frames / 64 + 1);
-#pragma omp parallel for num_threads(nth) schedule(static)
-        for (long t = 0; t < (long)n_frames; ++t) decode_frame(model, features + (size_t)t * d, markers + (size_t)t * M3);
+        code_ctx cx = {.model = model, .in = features, .out = markers, .in_stride = d, .out_stride = M3};
+        cgp_parallel_chunks(NULL, NULL, nth, n_frames, 64, decode_frames, &cx);
     }
     cgp_ok(err);
     return CGP_OK;

@@ -5,7 +5,6 @@
 
 #include <float.h>
 #include <math.h>
-#include <omp.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -34,11 +33,14 @@ struct cgp_rig {
     size_t n_dep;
     size_t *dep;
     int threads;
+    cgp_parallel_for pf;       /* opts.parallel_for: executor of solve_sequence (run NULL: libcgp's) */
     int avx2;        /* the CPU runs the AVX2 kernels (runtime check; same results as the portable ones) */
 };
 
 struct cgp_rig_scratch {
     cgp_allocator alloc;
+    long long bad;             /* solve_pass: this lane's lowest failing frame (-1: none) and its error */
+    cgp_error bad_err;
     const cgp_rig *rig;
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
@@ -176,6 +178,7 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
     r->K = K;
     r->M = M;
     r->threads = o.threads;
+    r->pf = o.parallel_for;
     r->D = cgp_alloc_array(&a, nd, sizeof(double));
     r->neutral = cgp_alloc_array(&a, n3, sizeof(double));
     r->G = cgp_alloc_array(&a, K * K, sizeof(double));
@@ -1003,19 +1006,25 @@ cgp_status cgp_rig_solve_frame(const cgp_rig *r, cgp_rig_scratch *s, const doubl
 
 /* Pass 1 over chunks of CGP_RIG_CHUNK frames, or (targets != NULL) pass 2 where frame f is pulled toward the
  * mean of its neighbours in `targets` and warm-started from its own entry there. */
-static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
-                             const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
-                             cgp_error *err) {
-    size_t K = r->K, n3 = 3 * r->M;
-    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
-    long long bad = -1;
-    cgp_error first;
-    memset(&first, 0, sizeof first);
-#pragma omp parallel for num_threads(nt) schedule(static)
-    for (long long ch = 0; ch < (long long)chunks; ++ch) {
-        cgp_rig_scratch *s = scr[omp_get_thread_num()];
+typedef struct pass_ctx {
+    const cgp_rig *r;
+    cgp_rig_scratch **scr;
+    size_t frames;
+    const double *markers, *targets;
+    const cgp_rig_solve_opts *o;
+    double *W;
+    cgp_rig_report *reps;
+} pass_ctx;
+
+static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
+    const pass_ctx *cx = vctx;
+    const cgp_rig *r = cx->r;
+    const size_t K = r->K, n3 = 3 * r->M, frames = cx->frames;
+    const double *targets = cx->targets;
+    cgp_rig_scratch *s = cx->scr[lane];
+    for (size_t ch = c0; ch < c1; ++ch) {
         cgp_error e;
-        size_t f0 = (size_t)ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
+        size_t f0 = ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
         cgp_rig_scratch_forget(s); /* each chunk starts from a fresh factor: thread-count independent */
         for (size_t f = f0; f < f1; ++f) {
             const double *warm = NULL, *tgt = NULL;
@@ -1026,22 +1035,37 @@ static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, si
                 tgt = s->t;
                 warm = targets + f * K;
             } else if (f > f0) {
-                warm = W + (f - 1) * K;
+                warm = cx->W + (f - 1) * K;
             }
-            cgp_status st = cgp_rig_solve_core(r, s, markers + f * n3, warm, tgt, o, W + f * K, reps ? reps + f : NULL, &e);
+            cgp_status st = cgp_rig_solve_core(r, s, cx->markers + f * n3, warm, tgt, cx->o, cx->W + f * K,
+                                               cx->reps ? cx->reps + f : NULL, &e);
             if (st != CGP_OK) {
-#pragma omp critical(cgp_rig_error)
-                {
-                    if (bad < 0 || (long long)f < bad) {
-                        bad = (long long)f;
-                        first = e;
-                    }
+                if (s->bad < 0 || (long long)f < s->bad) {
+                    s->bad = (long long)f;
+                    s->bad_err = e;
                 }
                 break;
             }
         }
     }
-    if (bad >= 0) return cgp_fail(err, first.status, "frame %lld: %s", bad, first.msg);
+}
+
+static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
+                             const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
+                             cgp_error *err) {
+    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
+    pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .targets = targets, .o = o, .W = W,
+                   .reps = reps};
+    cgp_parallel_chunks(&r->pf, NULL, nt, chunks, 1, pass_chunks, &cx);
+    long long bad = -1;
+    int bt = 0;
+    for (int t = 0; t < nt; ++t)
+        if (scr[t]->bad >= 0 && (bad < 0 || scr[t]->bad < bad)) {
+            bad = scr[t]->bad;
+            bt = t;
+        }
+    if (bad >= 0) return cgp_fail(err, scr[bt]->bad_err.status, "frame %lld: %s", bad, scr[bt]->bad_err.msg);
     return CGP_OK;
 }
 

@@ -4,7 +4,6 @@
 #include "solver_internal.h"
 
 #include <nlopt.h>
-#include <omp.h>
 #include <string.h>
 
 struct cgp_solver {
@@ -1266,6 +1265,36 @@ cgp_status cgp_solver_solve(const cgp_solver *s, const cgp_constraints *c, int64
     return st;
 }
 
+/* Frames [f0, f1) of cgp_solver_solve_sequence on the lane's workspace; the lane's lowest failing frame kept. */
+typedef struct seq_ctx {
+    workspace *ws;
+    const cgp_constraints *c;
+    const double *U, *V, *X;
+    double *Y;
+    size_t d;
+    cgp_status *fst;
+    cgp_error *ferr;
+    int64_t *ffirst;
+    cgp_solve_report *reports;
+} seq_ctx;
+
+static void seq_frames(void *vctx, int t, size_t f0, size_t f1) {
+    const seq_ctx *cx = vctx;
+    const size_t d = cx->d;
+    for (size_t f = f0; f < f1; ++f) {
+        cgp_solve_report rep;
+        cgp_error e;
+        cgp_status fs = solve_frame(&cx->ws[t], cx->c, (int64_t)f, cx->U + f * d, cx->V[f], cx->X + f * d,
+                                    cx->Y + f * d, &rep, &e);
+        cx->fst[f] = fs;
+        if (fs != CGP_OK && (cx->ffirst[t] < 0 || (int64_t)f < cx->ffirst[t])) {
+            cx->ffirst[t] = (int64_t)f;
+            cx->ferr[t] = e;
+        }
+        if (cx->reports && fs == CGP_OK) cx->reports[f] = rep;
+    }
+}
+
 cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints *c, size_t frames, const double *U,
                                      const double *V, const double *X, double *Y_out, cgp_solve_report *reports,
                                      int threads, cgp_error *err) {
@@ -1314,20 +1343,9 @@ cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints 
     }
     if (st == CGP_OK) {
         for (int t = 0; t < nt; ++t) ffirst[t] = -1;
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 8)
-        for (long long f = 0; f < (long long)frames; ++f) {
-            int t = omp_get_thread_num();
-            cgp_solve_report rep;
-            cgp_error e;
-            cgp_status fs = solve_frame(&ws[t], c, (int64_t)f, U + (size_t)f * d, V[f], X + (size_t)f * d,
-                                        Y + (size_t)f * d, &rep, &e);
-            fst[f] = fs;
-            if (fs != CGP_OK && (ffirst[t] < 0 || f < ffirst[t])) {
-                ffirst[t] = f;
-                ferr[t] = e;
-            }
-            if (reports && fs == CGP_OK) reports[f] = rep;
-        }
+        seq_ctx cx = {.ws = ws, .c = c, .U = U, .V = V, .X = X, .Y = Y, .d = d, .fst = fst, .ferr = ferr,
+                      .ffirst = ffirst, .reports = reports};
+        cgp_parallel_chunks(NULL, NULL, nt, frames, 8, seq_frames, &cx);
         int64_t worst = -1;
         int wt = -1;
         for (int t = 0; t < nt; ++t)

@@ -1,11 +1,228 @@
-/* Thread-count policy for the batch functions (OpenMP underneath; no global state is changed). */
+/* Every parallel loop of libcgp goes through cgp_parallel_chunks (issue 16): the caller's parallel-for when one
+ * is given, else libcgp's own threads (threaded builds, _OPENMP defined) or a plain loop on the calling thread.
+ *
+ * Why not OpenMP's parallel for: its closing barrier waits for every thread of the team, including one the OS
+ * has not scheduled yet, and libgomp spins after the region (GOMP_SPINCOUNT). Here the calling thread always
+ * works, helpers only claim chunks that nobody has started, and the caller waits only for chunks in progress;
+ * helpers sleep on a condition variable (no spinning) between calls. No global state: a team belongs to one
+ * handle, and the per-call threads belong to one call. */
 #include "internal.h"
 
-#include <omp.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#if defined(_OPENMP)
+#define CGP_OWN_THREADS 1
+#include <pthread.h>
+#else
+#define CGP_OWN_THREADS 0
+#endif
+
+int cgp_processor_count(void) {
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n < 1 ? 1 : n > 1024 ? 1024 : (int)n;
+}
 
 int cgp_thread_count(int requested, size_t tasks) {
-    int n = requested > 0 ? requested : omp_get_num_procs();
+    int n = requested > 0 ? requested : CGP_OWN_THREADS ? cgp_processor_count() : 1;
     if (n < 1) n = 1;
     if (tasks < (size_t)n) n = tasks > 0 ? (int)tasks : 1;
     return n;
+}
+
+double cgp_seconds(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* One call's work: items [0, n) handed out `chunk` at a time from `next`. */
+typedef struct chunk_job {
+    atomic_size_t next;
+    size_t n, chunk;
+    int lanes;
+    cgp_lane_fn fn;
+    void *ctx;
+} chunk_job;
+
+/* Lane `lane` claims chunks until none is left. Which lane computes an item never changes its result (lanes
+ * only own scratch), so the output is the same for any number of lanes and any executor. */
+static void run_lane(chunk_job *job, int lane) {
+    for (;;) {
+        size_t b = atomic_fetch_add_explicit(&job->next, job->chunk, memory_order_relaxed);
+        if (b >= job->n) return;
+        size_t e = job->n - b < job->chunk ? job->n : b + job->chunk;
+        job->fn(job->ctx, lane, b, e);
+    }
+}
+
+/* The caller's parallel-for sees lanes as its items: body(ctx, begin, end) runs lanes [begin, end). */
+static void lanes_body(void *ctx, size_t begin, size_t end) {
+    chunk_job *job = ctx;
+    for (size_t l = begin; l < end && l < (size_t)job->lanes; ++l) run_lane(job, (int)l);
+}
+
+#if CGP_OWN_THREADS
+struct cgp_team {
+    cgp_allocator alloc;
+    int helpers, started;
+    pthread_t *threads;
+    pthread_mutex_t mu;
+    pthread_cond_t wake; /* helpers wait here for a job */
+    pthread_cond_t done; /* the caller waits here for helpers inside the job */
+    unsigned long gen;   /* job number */
+    int open;            /* helpers may still join the current job */
+    int next_lane;       /* lane of the next helper to join */
+    int active;          /* helpers inside the current job */
+    int quit;
+    chunk_job *job;
+};
+
+static void *team_helper(void *arg) {
+    cgp_team *t = arg;
+    unsigned long seen = 0;
+    pthread_mutex_lock(&t->mu);
+    for (;;) {
+        while (!t->quit && !(t->open && t->gen != seen)) pthread_cond_wait(&t->wake, &t->mu);
+        if (t->quit) break;
+        seen = t->gen;
+        if (t->next_lane >= t->job->lanes) continue;
+        int lane = t->next_lane++;
+        chunk_job *job = t->job;
+        ++t->active;
+        pthread_mutex_unlock(&t->mu);
+        run_lane(job, lane);
+        pthread_mutex_lock(&t->mu);
+        if (--t->active == 0 && !t->open) pthread_cond_signal(&t->done);
+    }
+    pthread_mutex_unlock(&t->mu);
+    return NULL;
+}
+
+cgp_team *cgp_team_create(const cgp_allocator *a, int helpers) {
+    if (helpers < 1) return NULL;
+    cgp_allocator al = cgp_allocator_or_default(a);
+    cgp_team *t = cgp_alloc(&al, sizeof *t);
+    if (!t) return NULL;
+    memset(t, 0, sizeof *t);
+    t->alloc = al;
+    t->threads = cgp_calloc_array(&al, (size_t)helpers, sizeof *t->threads);
+    if (!t->threads || pthread_mutex_init(&t->mu, NULL) != 0) {
+        cgp_free(&al, t->threads);
+        cgp_free(&al, t);
+        return NULL;
+    }
+    pthread_cond_init(&t->wake, NULL);
+    pthread_cond_init(&t->done, NULL);
+    for (int i = 0; i < helpers; ++i) {
+        if (pthread_create(&t->threads[i], NULL, team_helper, t) != 0) break;
+        ++t->started;
+    }
+    t->helpers = t->started;
+    if (t->started == 0) {
+        cgp_team_free(t);
+        return NULL;
+    }
+    return t;
+}
+
+void cgp_team_free(cgp_team *t) {
+    if (!t) return;
+    pthread_mutex_lock(&t->mu);
+    t->quit = 1;
+    pthread_cond_broadcast(&t->wake);
+    pthread_mutex_unlock(&t->mu);
+    for (int i = 0; i < t->started; ++i) pthread_join(t->threads[i], NULL);
+    pthread_cond_destroy(&t->wake);
+    pthread_cond_destroy(&t->done);
+    pthread_mutex_destroy(&t->mu);
+    cgp_allocator al = t->alloc;
+    cgp_free(&al, t->threads);
+    cgp_free(&al, t);
+}
+
+int cgp_team_size(const cgp_team *t) { return t ? t->helpers + 1 : 1; }
+
+static void team_run(cgp_team *t, chunk_job *job) {
+    pthread_mutex_lock(&t->mu);
+    t->job = job;
+    ++t->gen;
+    t->open = 1;
+    t->next_lane = 1;
+    pthread_cond_broadcast(&t->wake);
+    pthread_mutex_unlock(&t->mu);
+    run_lane(job, 0);
+    pthread_mutex_lock(&t->mu);
+    t->open = 0; /* a helper that wakes from now on finds the job closed and sleeps again */
+    while (t->active > 0) pthread_cond_wait(&t->done, &t->mu);
+    t->job = NULL;
+    pthread_mutex_unlock(&t->mu);
+}
+
+typedef struct lane_arg {
+    chunk_job *job;
+    int lane;
+} lane_arg;
+
+static void *call_helper(void *arg) {
+    lane_arg *la = arg;
+    run_lane(la->job, la->lane);
+    return NULL;
+}
+
+/* Threads for one call: lanes - 1 helpers beside the caller, joined before returning (nothing left running). */
+static void call_threads_run(chunk_job *job) {
+    enum { MAX_CALL_HELPERS = 63 };
+    pthread_t th[MAX_CALL_HELPERS];
+    lane_arg args[MAX_CALL_HELPERS];
+    int started = 0;
+    for (int l = 1; l < job->lanes && started < MAX_CALL_HELPERS; ++l) {
+        args[started].job = job;
+        args[started].lane = l;
+        if (pthread_create(&th[started], NULL, call_helper, &args[started]) != 0) break; /* fewer lanes: same result */
+        ++started;
+    }
+    run_lane(job, 0);
+    for (int i = 0; i < started; ++i) pthread_join(th[i], NULL);
+}
+#else
+cgp_team *cgp_team_create(const cgp_allocator *a, int helpers) { return NULL; }
+void cgp_team_free(cgp_team *t) {}
+int cgp_team_size(const cgp_team *t) { return 1; }
+#endif
+
+void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, size_t n, size_t chunk,
+                         cgp_lane_fn fn, void *ctx) {
+    if (n == 0) return;
+    if (chunk == 0) chunk = 1;
+    if (lanes < 1) lanes = 1;
+    chunk_job job;
+    atomic_init(&job.next, 0);
+    job.n = n;
+    job.chunk = chunk;
+    job.lanes = lanes;
+    job.fn = fn;
+    job.ctx = ctx;
+    if (pf && pf->run && lanes > 1) {
+        pf->run(pf->user, (size_t)lanes, 1, lanes_body, &job);
+        run_lane(&job, 0); /* a parallel-for that skipped ranges leaves work: finish it here, same bits */
+        return;
+    }
+    if (lanes == 1 || n <= chunk) {
+        run_lane(&job, 0);
+        return;
+    }
+#if CGP_OWN_THREADS
+    if (team) {
+        if (lanes > team->helpers + 1) job.lanes = team->helpers + 1;
+        team_run(team, &job);
+    } else {
+        call_threads_run(&job);
+    }
+#else
+    run_lane(&job, 0);
+#endif
 }

@@ -16,8 +16,8 @@
  *    any work is done; nothing aborts or exits, and a failed call leaves its handle as it was.
  *  - There is no global mutable state. A handle may be used by one thread at a time; functions documented as
  *    "const" on a fitted handle (predict, encode, decode, ...) may be called from many threads at once.
- *  - Threading: functions taking a thread count use at most that many threads (0 = the number of cores, as
- *    OpenMP reports it). Results never depend on the thread count.
+ *  - Threading: functions taking a thread count use at most that many threads (0 = the number of online
+ *    cores). Results never depend on the thread count or the executor (cgp_parallel_for).
  *  - Memory: an optional cgp_allocator in each opts struct serves that object's allocations. CHOLMOD's own
  *    allocations go through SuiteSparse's process-global hooks, which libcgp does not change.
  */
@@ -99,6 +99,24 @@ typedef struct cgp_allocator {
 
 /* Progress and cancellation for long calls: return non-zero to stop (the call returns CGP_ERR_CANCELLED). */
 typedef int (*cgp_progress_fn)(void *user, double fraction_done);
+
+/* Caller-supplied parallel-for (issue 16), for hosts with their own job system. The batch calls take one in
+ * their handle's opts (field `parallel_for`: cgp_deformer_opts, cgp_editor_opts, cgp_rig_opts, cgp_gp_opts,
+ * cgp_region_model_opts, cgp_solver_opts); all-zero (run == NULL) means libcgp's default.
+ * run(user, count, grain, body, body_ctx) must call body(body_ctx, begin, end) on disjoint ranges covering
+ * [0, count) -- in any order, on any threads, concurrently or not -- and return only when every body call has
+ * returned. libcgp passes count = the number of workspaces of the call (at most the handle's `threads`, so set
+ * `threads` to the number of workers you want used) and grain = 1; each body call claims the call's work items
+ * dynamically, so an uneven or late worker only does less. The result is bit-identical whichever executor runs
+ * it and however it splits. body never blocks on another body call; run must not call back into the same handle.
+ * libcgp's default: in a threaded build its own threads, the calling thread always working and helpers only
+ * taking work nobody has started, asleep (not spinning) between calls; in a build without threads, the calling
+ * thread. Per-frame calls never use a caller-supplied parallel-for. */
+typedef void (*cgp_range_fn)(void *body_ctx, size_t begin, size_t end);
+typedef struct cgp_parallel_for {
+    void (*run)(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx);
+    void *user;   /* run == NULL: libcgp's default */
+} cgp_parallel_for;
 
 /* ================================================================================================ */
 /* Gaussian process (gp.c): paper sections 3.4 and 3.5.1                                            */
@@ -731,8 +749,10 @@ typedef struct cgp_deformer_opts {
      * (cgp_deformer_dropped_faces). */
     double degenerate_area_tol;
     int threads;                 /* threads for deform / deform_batch and for the basis solve in create
-                                  * (0 = all cores); workspaces are made for this many */
+                                  * (0 = all cores); workspaces are made for this many, and threads - 1
+                                  * helper threads that sleep between calls */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for; /* executor of deform_batch and of the basis solve (zero: libcgp's own) */
 } cgp_deformer_opts;
 
 /* Set-up timings of cgp_deformer_create, in seconds, and memory held by the deformer, in bytes. */
@@ -939,6 +959,7 @@ typedef struct cgp_editor_opts {
     int threads;                  /* threads of cgp_editor_edit_sequence (0 = all cores); per-thread scratch is
                                    * made for this many at create */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for; /* executor of the sequence calls, also given to the deformer (zero: libcgp's) */
 } cgp_editor_opts;
 
 /* Per-frame facts (optional output). */
@@ -1063,6 +1084,7 @@ typedef struct cgp_rig_opts {
     uint32_t guard;                 /* CGP_OPTS_GUARD, set by cgp_rig_opts_default() */
     int threads;                    /* default threads of cgp_rig_solve_sequence (0 = all cores) */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for;  /* executor of cgp_rig_solve_sequence (zero: threads started per call) */
 } cgp_rig_opts;
 
 typedef struct cgp_rig_solve_opts {
