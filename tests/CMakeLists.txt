@@ -16,6 +16,9 @@ cgp_add_c_test(test_deformer)
 cgp_add_c_test(test_style)
 cgp_add_c_test(test_editor)
 cgp_add_c_test(test_rig)
+cgp_add_c_test(test_threads)  # issue 16: any executor, same bits
+find_package(Threads REQUIRED)
+target_link_libraries(test_threads PRIVATE Threads::Threads)
 
 # The public header, compiled as strict ISO C99 with nothing else.
 add_executable(test_api_c99 c/test_api_c99.c)

@@ -1,0 +1,209 @@
+/* Tests of libcgp's parallel loop (threads.c) through the deformer: the result of every batch call is the
+ * serial result bit for bit whichever executor runs it -- libcgp's own helpers, threads = 1, or a caller's
+ * cgp_parallel_for that runs the ranges in reverse, on pthreads, or hands out uneven pieces (issue 16). */
+#include "cgp/cgp.h"
+#include "test_macros.h"
+
+#include <pthread.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+static double lcg(unsigned long long *s) {
+    *s = *s * 6364136223846793005ull + 1442695040888963407ull;
+    return (double)(*s >> 11) / 9007199254740992.0;
+}
+
+typedef struct mesh {
+    size_t n, m;
+    double *V;
+    int64_t *F;
+} mesh;
+
+static mesh make_grid(size_t nx, size_t ny) {
+    mesh g = {nx * ny, 2 * (nx - 1) * (ny - 1), NULL, NULL};
+    g.V = malloc(3 * g.n * sizeof(double));
+    g.F = malloc(3 * g.m * sizeof(int64_t));
+    unsigned long long st = 11;
+    for (size_t j = 0; j < ny; ++j)
+        for (size_t i = 0; i < nx; ++i) {
+            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1);
+            double *v = g.V + 3 * (j * nx + i);
+            v[0] = x + 0.02 * (lcg(&st) - 0.5);
+            v[1] = y + 0.02 * (lcg(&st) - 0.5);
+            v[2] = 0.2 * sin(3.0 * x) * cos(2.0 * y);
+        }
+    size_t f = 0;
+    for (size_t j = 0; j + 1 < ny; ++j)
+        for (size_t i = 0; i + 1 < nx; ++i) {
+            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1;
+            int64_t *F = g.F + 3 * f;
+            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
+            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
+            f += 2;
+        }
+    return g;
+}
+
+/* ---- executors ---- */
+typedef struct exec_stats {
+    int calls;
+    size_t ranges;
+} exec_stats;
+
+/* One range per item, last first. */
+static void run_reverse(void *user, size_t count, size_t grain, cgp_range_fn body, void *ctx) {
+    (void)grain;
+    exec_stats *s = user;
+    ++s->calls;
+    for (size_t i = count; i-- > 0;) {
+        body(ctx, i, i + 1);
+        ++s->ranges;
+    }
+}
+
+/* Everything as one range [0, count) on the calling thread. */
+static void run_whole(void *user, size_t count, size_t grain, cgp_range_fn body, void *ctx) {
+    (void)grain;
+    exec_stats *s = user;
+    ++s->calls;
+    ++s->ranges;
+    body(ctx, 0, count);
+}
+
+typedef struct pt_arg {
+    cgp_range_fn body;
+    void *ctx;
+    size_t b, e;
+} pt_arg;
+
+static void *pt_main(void *p) {
+    pt_arg *a = p;
+    a->body(a->ctx, a->b, a->e);
+    return NULL;
+}
+
+/* One pthread per item (an engine's workers), joined before returning. */
+static void run_pthreads(void *user, size_t count, size_t grain, cgp_range_fn body, void *ctx) {
+    (void)grain;
+    exec_stats *s = user;
+    ++s->calls;
+    pthread_t th[64];
+    pt_arg args[64];
+    size_t k = count < 64 ? count : 64;
+    for (size_t i = 0; i < k; ++i) {
+        args[i] = (pt_arg){body, ctx, i, i + 1 < k ? i + 1 : count};
+        pthread_create(&th[i], NULL, pt_main, &args[i]);
+        ++s->ranges;
+    }
+    for (size_t i = 0; i < k; ++i) pthread_join(th[i], NULL);
+}
+
+static cgp_deformer *make(const mesh *g, const int64_t *handles, size_t h, int mode, int precision, int threads,
+                          cgp_parallel_for pf) {
+    cgp_deformer_opts o;
+    cgp_deformer_opts_default(&o);
+    o.mode = mode;
+    o.precision = precision;
+    o.threads = threads;
+    o.parallel_for = pf;
+    cgp_deformer *d = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_deformer_create(g->n, g->V, g->m, g->F, h, handles, &o, &d, &e), CGP_OK, e);
+    return d;
+}
+
+/* Batch deform (f64 and f32 outputs) by every executor equals frame-by-frame deform on a serial deformer. */
+static void check_mode(int mode, int precision) {
+    mesh g = make_grid(60, 60); /* 3600 vertices: above the serial threshold in basis mode */
+    enum { H = 40, FR = 37 };
+    int64_t handles[H];
+    for (size_t k = 0; k < H; ++k) handles[k] = (int64_t)((k * 977) % g.n);
+    for (size_t a = 0; a < H; ++a) /* distinct */
+        for (size_t b = 0; b < a; ++b)
+            if (handles[a] == handles[b]) handles[a] = (handles[a] + 1) % (int64_t)g.n, b = (size_t)-1;
+    double *Hp = malloc(FR * 3 * H * sizeof(double));
+    float *Hf = malloc(FR * 3 * H * sizeof(float));
+    unsigned long long st = 5;
+    for (size_t f = 0; f < FR; ++f)
+        for (size_t k = 0; k < H; ++k)
+            for (int c = 0; c < 3; ++c) {
+                double v = g.V[3 * (size_t)handles[k] + c] + 0.05 * (lcg(&st) - 0.5);
+                Hp[(f * H + k) * 3 + c] = v;
+                Hf[(f * H + k) * 3 + c] = (float)v;
+            }
+    const size_t N3 = 3 * g.n;
+    double *ref = malloc(FR * N3 * sizeof(double)), *out = malloc(FR * N3 * sizeof(double));
+    float *ref32 = malloc(FR * N3 * sizeof(float)), *out32 = malloc(FR * N3 * sizeof(float));
+    cgp_parallel_for none = {NULL, NULL};
+    cgp_error e;
+    cgp_deformer *serial = make(&g, handles, H, mode, precision, 1, none);
+    for (size_t f = 0; f < FR; ++f) {
+        CHECK_STATUS(cgp_deformer_deform(serial, Hp + f * 3 * H, ref + f * N3, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_deformer_deform_f32(serial, Hf + f * 3 * H, ref32 + f * N3, &e), CGP_OK, e);
+    }
+    exec_stats sr = {0, 0}, sw = {0, 0}, sp = {0, 0};
+    struct {
+        int threads;
+        cgp_parallel_for pf;
+        exec_stats *stats;
+    } cases[] = {{0, none, NULL},
+                 {3, none, NULL},
+                 {4, {run_reverse, &sr}, &sr},
+                 {2, {run_whole, &sw}, &sw},
+                 {4, {run_pthreads, &sp}, &sp}};
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; ++c) {
+        cgp_deformer *d = make(&g, handles, H, mode, precision, cases[c].threads, cases[c].pf);
+        if (!d) continue;
+        int calls0 = cases[c].stats ? cases[c].stats->calls : 0;
+        memset(out, 0, FR * N3 * sizeof(double));
+        memset(out32, 0, FR * N3 * sizeof(float));
+        CHECK_STATUS(cgp_deformer_deform_batch(d, FR, Hp, out, 0, &e), CGP_OK, e);
+        CHECK(memcmp(out, ref, FR * N3 * sizeof(double)) == 0);
+        CHECK_STATUS(cgp_deformer_deform_batch_f32(d, FR, Hf, out32, 0, &e), CGP_OK, e);
+        CHECK(memcmp(out32, ref32, FR * N3 * sizeof(float)) == 0);
+        /* the caller's executor really ran the batch calls (the test would pass vacuously otherwise) */
+        if (cases[c].stats) CHECK(cases[c].stats->calls >= calls0 + 2);
+        /* single frames (never on the caller's executor): same bits as the serial deformer, many times over */
+        for (int rep = 0; rep < 50; ++rep) {
+            size_t f = (size_t)rep % FR;
+            CHECK_STATUS(cgp_deformer_deform(d, Hp + f * 3 * H, out, &e), CGP_OK, e);
+            CHECK(memcmp(out, ref + f * N3, N3 * sizeof(double)) == 0);
+        }
+        cgp_deformer_destroy(d);
+    }
+    CHECK(sp.ranges > 1); /* the pthread executor did split the work */
+    cgp_deformer_destroy(serial);
+    free(Hp), free(Hf), free(ref), free(out), free(ref32), free(out32), free(g.V), free(g.F);
+}
+
+TEST(basis_f32_any_executor) { check_mode(CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32); }
+TEST(basis_f64_any_executor) { check_mode(CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64); }
+TEST(solve_any_executor) { check_mode(CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64); }
+
+/* Many deformers with helper threads made and destroyed, some never used: nothing hangs or leaks a thread. */
+TEST(teams_come_and_go) {
+    mesh g = make_grid(12, 12);
+    int64_t handles[4] = {0, 11, 132, 143};
+    cgp_parallel_for none = {NULL, NULL};
+    for (int i = 0; i < 40; ++i) {
+        cgp_deformer *d = make(&g, handles, 4, CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT32, 2 + i % 3, none);
+        if (d && i % 2) {
+            double P[12], out[3 * 144];
+            for (int k = 0; k < 4; ++k)
+                for (int c = 0; c < 3; ++c) P[3 * k + c] = g.V[3 * handles[k] + c] + 0.01 * c;
+            cgp_error e;
+            CHECK_STATUS(cgp_deformer_deform(d, P, out, &e), CGP_OK, e);
+        }
+        cgp_deformer_destroy(d);
+    }
+    free(g.V), free(g.F);
+}
+
+int main(void) {
+    RUN(basis_f32_any_executor);
+    RUN(basis_f64_any_executor);
+    RUN(solve_any_executor);
+    RUN(teams_come_and_go);
+    return test_summary();
+}
