@@ -1253,7 +1253,7 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         cgp_ok(err);
         return CGP_OK;
     }
-    int req = threads > 0 ? threads : d->threads;
+    int req = threads > 0 && threads < d->nslots ? threads : d->nslots; /* (workspaces were made for nslots) */
     deform_ctx cx = {.d = d, .frames = frames, .H64 = H64, .H32 = H32, .o64 = o64, .o32 = o32};
     atomic_init(&cx.failed, 0);
     /* batch calls take the caller's parallel-for; a single frame never does (it must not wait for a worker) */

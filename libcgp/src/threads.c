@@ -6,7 +6,14 @@
  * works, helpers only claim chunks that nobody has started, and the caller waits only for chunks in progress;
  * helpers sleep on a condition variable (no spinning) between calls. No global state: a team belongs to one
  * handle, and the per-call threads belong to one call. */
+#if defined(__linux__) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* sched_getaffinity */
+#endif
 #include "internal.h"
+
+#if defined(__linux__)
+#include <sched.h>
+#endif
 
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -22,6 +29,15 @@
 #endif
 
 int cgp_processor_count(void) {
+#if defined(__linux__)
+    /* the cores this process may run on (taskset, cgroups cpusets): one cheap system call, whereas
+     * sysconf(_SC_NPROCESSORS_ONLN) reads a /sys file (~10 us, too slow for a per-frame path) */
+    cpu_set_t set;
+    if (sched_getaffinity(0, sizeof set, &set) == 0) {
+        int c = CPU_COUNT(&set);
+        if (c >= 1) return c;
+    }
+#endif
     long n = sysconf(_SC_NPROCESSORS_ONLN);
     return n < 1 ? 1 : n > 1024 ? 1024 : (int)n;
 }
@@ -66,6 +82,17 @@ static void lanes_body(void *ctx, size_t begin, size_t end) {
 }
 
 #if CGP_OWN_THREADS
+/* Caller's wait for helpers finishing their last chunk: ~20 us of pause instructions at most. */
+#define TEAM_CALLER_SPIN 4000
+
+static inline void cpu_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    __asm__ __volatile__("yield");
+#endif
+}
+
 struct cgp_team {
     cgp_allocator alloc;
     int helpers, started;
@@ -76,7 +103,7 @@ struct cgp_team {
     unsigned long gen;   /* job number */
     int open;            /* helpers may still join the current job */
     int next_lane;       /* lane of the next helper to join */
-    int active;          /* helpers inside the current job */
+    atomic_int active;   /* helpers inside the current job (changed under mu; read without it by the caller) */
     int quit;
     chunk_job *job;
 };
@@ -89,14 +116,15 @@ static void *team_helper(void *arg) {
         while (!t->quit && !(t->open && t->gen != seen)) pthread_cond_wait(&t->wake, &t->mu);
         if (t->quit) break;
         seen = t->gen;
-        if (t->next_lane >= t->job->lanes) continue;
-        int lane = t->next_lane++;
         chunk_job *job = t->job;
-        ++t->active;
+        /* woken late: every chunk is taken already, so joining would only make the caller wait */
+        if (t->next_lane >= job->lanes || atomic_load_explicit(&job->next, memory_order_relaxed) >= job->n) continue;
+        int lane = t->next_lane++;
+        atomic_fetch_add(&t->active, 1);
         pthread_mutex_unlock(&t->mu);
         run_lane(job, lane);
         pthread_mutex_lock(&t->mu);
-        if (--t->active == 0 && !t->open) pthread_cond_signal(&t->done);
+        if (atomic_fetch_sub(&t->active, 1) == 1 && !t->open) pthread_cond_signal(&t->done);
     }
     pthread_mutex_unlock(&t->mu);
     return NULL;
@@ -117,6 +145,7 @@ cgp_team *cgp_team_create(const cgp_allocator *a, int helpers) {
     }
     pthread_cond_init(&t->wake, NULL);
     pthread_cond_init(&t->done, NULL);
+    atomic_init(&t->active, 0);
     for (int i = 0; i < helpers; ++i) {
         if (pthread_create(&t->threads[i], NULL, team_helper, t) != 0) break;
         ++t->started;
@@ -157,9 +186,15 @@ static void team_run(cgp_team *t, chunk_job *job) {
     run_lane(job, 0);
     pthread_mutex_lock(&t->mu);
     t->open = 0; /* a helper that wakes from now on finds the job closed and sleeps again */
-    while (t->active > 0) pthread_cond_wait(&t->done, &t->mu);
-    t->job = NULL;
     pthread_mutex_unlock(&t->mu);
+    /* Helpers still inside the job are running one chunk (a few microseconds): a bounded spin is cheaper than
+     * sleeping and being woken; past it (the helper was preempted mid-chunk) sleep until it signals. */
+    for (int spin = 0; spin < TEAM_CALLER_SPIN && atomic_load(&t->active) > 0; ++spin) cpu_relax();
+    if (atomic_load(&t->active) > 0) {
+        pthread_mutex_lock(&t->mu);
+        while (atomic_load(&t->active) > 0) pthread_cond_wait(&t->done, &t->mu);
+        pthread_mutex_unlock(&t->mu);
+    }
 }
 
 typedef struct lane_arg {

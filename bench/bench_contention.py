@@ -1,0 +1,246 @@
+"""Latency when the other cores are busy, and the batch kernels against the machine's limits (issue 16).
+
+Part 1, per-frame calls, default threads against threads=1, each under four conditions the benchmark makes
+itself: quiet, one busy process (`while True: pass`), one busy process pinned to the last core, two busy
+processes. Calls: the thin-shell deform of one frame (the ICT face, 9.4k vertices, 90 farthest-point
+handles, basis mode, float32, when ../shared/data is present; else the built-in 9.8k-vertex sample face),
+the C editor's frame with 3 constraints and the mesh (built-in sample, 20 edits), GP predict of one frame,
+one constraint solve. Every line: median / p99 in ms over many calls, and the ratios the issue asks for
+(busy median / quiet threads=1 median <= 1.5, busy p99 / quiet threads=1 median <= 3).
+
+Part 2, batch kernels on the same run: 500-frame batch deform against one OpenBLAS sgemm of the same basis
+(numpy float32 matmul), GP predict of 500 frames, the 500-frame apply of bench_pipeline (markers alone, with
+the mesh, with 3 constraints) against markers alone + one sgemm over all frames; and the machine's floors
+measured here: memory bandwidth (copy of 256 MB; of a basis-sized buffer, the cache-resident case) and sgemm
+FLOP/s (2048^3).
+
+The machine is shared: the load average is printed; compare ratios within one run. Env CGP_BENCH_QUICK=1:
+fewer repetitions. Usage: .venv/bin/python bench/bench_contention.py [--part 1|2]"""
+import argparse
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+import cgp
+from cgp import sample
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bench_deformer import ICT, farthest  # noqa: E402
+
+QUICK = os.environ.get("CGP_BENCH_QUICK") == "1"
+CALLS = 600 if QUICK else 3000
+FRAMES = 500
+
+
+def load():
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+class Busy:
+    """`count` busy processes (`while True: pass`), optionally pinned to one core; stopped on exit."""
+
+    def __init__(self, count, pin=None):
+        self.count, self.pin, self.procs = count, pin, []
+
+    def __enter__(self):
+        for _ in range(self.count):
+            p = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            if self.pin is not None:
+                os.sched_setaffinity(p.pid, {self.pin})
+            self.procs.append(p)
+        time.sleep(0.5 if self.count else 0.3)  # let them run (and earlier threads go to sleep)
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            p.kill()
+        for p in self.procs:
+            p.wait()
+
+
+def timed(fn, calls):
+    for r in range(min(50, calls)):
+        fn(r)
+    ts = np.empty(calls)
+    for r in range(calls):
+        t = time.perf_counter()
+        fn(r)
+        ts[r] = time.perf_counter() - t
+    ts = np.sort(ts) * 1e3
+    return float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])
+
+
+def deform_setup():
+    if ICT.exists():
+        V, F = cgp.read_obj(ICT)[:2]
+        name = "ICT face"
+    else:
+        face = sample.face(0)
+        V, F = face.rest_vertices, face.faces
+        name = "sample face (ICT absent)"
+    handles = farthest(V, 90)
+    rng = np.random.default_rng(0)
+    scale = float(np.ptp(V, axis=0).max())
+    H = (V[handles][None] + 0.01 * scale * rng.standard_normal((FRAMES, len(handles), 3))).astype(np.float32)
+    return name, V, F, handles, H
+
+
+def editor_setup():
+    seq = sample.sequence(0, frames=FRAMES)
+    session = cgp.EditSession(seq)
+    wave = 0.8 * np.sin(np.arange(seq.n_markers) * 0.37)[:, None] * np.array([0.4, 1.0, 0.3])
+    for f in np.linspace(0, FRAMES - 1, 20).astype(int):
+        session.edit(int(f), seq.markers[f] + wave)
+    style = session.learn()
+    three = [cgp.KeepSpeech(), cgp.MarkerDistance(10, 20, scale=1.1),
+             cgp.MarkerPosition(5, seq.markers[0, 5] + [0.0, 0.5, 0.0])]
+    return seq, session, style, three
+
+
+def part1():
+    name, V, F, handles, H = deform_setup()
+    seq, _, style, three = editor_setup()
+    model, gp = style.region_model, style.gp
+    X = model.encode(seq.markers)
+    U, Vv = gp.predict(X)
+    calls = {}
+    for threads in (0, 1):
+        d = cgp.ThinShellDeformer(V, F, handles, threads=threads)
+        out = np.empty((len(V), 3), np.float32)
+        ed = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
+        ed.set_constraints(three)
+        calls[threads] = {
+            f"deform frame ({name}, {len(V)} v)": (lambda r, d=d, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
+            "C editor frame, 3 constraints + mesh": (lambda r, ed=ed: ed.edit_frame(r % FRAMES, seq.markers[r % FRAMES],
+                                                                                  mesh=True), CALLS // 2),
+        }
+    gp_threads = gp.threads
+    conditions = [("quiet", Busy(0)), ("one busy process", Busy(1)),
+                  (f"one busy process pinned to core {os.cpu_count() - 1}", Busy(1, pin=os.cpu_count() - 1)),
+                  ("two busy processes", Busy(2))]
+    res = {}
+    for cond, busy in conditions:
+        with busy:
+            lavg = load()
+            for threads in (0, 1):
+                for label, (fn, n) in calls[threads].items():
+                    res[(cond, label, threads)] = timed(fn, n)
+                gp.threads = threads
+                res[(cond, "GP predict of one frame", threads)] = timed(lambda r: gp.predict(X[r % FRAMES][None]),
+                                                                        CALLS)
+                res[(cond, "one solve, 3 constraints (LM)", threads)] = timed(
+                    lambda r: cgp.solve_features(model, X[r % FRAMES], U[r % FRAMES], float(Vv[r % FRAMES]), three,
+                                                 frame=r % FRAMES), CALLS // 2)
+            print(f"[{cond}] load average at start {lavg}", flush=True)
+    gp.threads = gp_threads
+    labels = list(calls[0]) + ["GP predict of one frame", "one solve, 3 constraints (LM)"]
+    print(f"\nPer-frame calls, median / p99 ms ({CALLS} calls; Python call overhead included), load now {load()}")
+    print(f"{'call':40s} {'condition':34s} {'default threads':>18s} {'threads=1':>18s}  "
+          f"busy/quiet1 median  p99/quiet1-median")
+    for label in labels:
+        q1 = res[("quiet", label, 1)][0]
+        for cond, _ in conditions:
+            a, b = res[(cond, label, 0)], res[(cond, label, 1)]
+            print(f"{label:40s} {cond:34s} {a[0]:7.3f} / {a[1]:7.3f}  {b[0]:7.3f} / {b[1]:7.3f}  "
+                  f"{a[0] / q1:8.2f}x            {a[1] / q1:8.2f}x")
+
+
+def floors(nbytes_basis):
+    big = np.ones(256 * 2**20 // 4, np.float32)
+    dst = np.empty_like(big)
+    ts = []
+    for _ in range(5):
+        t = time.perf_counter()
+        np.copyto(dst, big)
+        ts.append(time.perf_counter() - t)
+    dram = 2 * big.nbytes / min(ts)
+    small = np.ones(max(nbytes_basis // 4, 1), np.float32)
+    sdst = np.empty_like(small)
+    ts = []
+    for _ in range(200):
+        t = time.perf_counter()
+        np.copyto(sdst, small)
+        ts.append(time.perf_counter() - t)
+    cache = 2 * small.nbytes / float(np.median(ts))
+    A = np.random.default_rng(1).standard_normal((2048, 2048)).astype(np.float32)
+    A @ A
+    ts = []
+    for _ in range(3):
+        t = time.perf_counter()
+        A @ A
+        ts.append(time.perf_counter() - t)
+    flops = 2 * 2048**3 / min(ts)
+    return dram, cache, flops
+
+
+def part2():
+    name, V, F, handles, H = deform_setup()
+    print(f"\nBatch kernels, quiet machine (load average {load()}), {FRAMES} frames, {name}")
+    d = cgp.ThinShellDeformer(V, F, handles)
+    W = d.basis.astype(np.float32)  # n x h
+    n, h = W.shape
+    rest = V[handles].astype(np.float32)
+    D = np.ascontiguousarray((H - rest[None]).transpose(1, 0, 2).reshape(h, 3 * FRAMES))  # h x 3F
+    seq32 = np.empty((FRAMES, n, 3), np.float32)
+    dram, cache, flops = floors(W.nbytes)
+    reps = 7 if QUICK else 21
+    t_batch = timed(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"), reps)
+    t_gemm = timed(lambda r: W @ D, reps)
+    t_batch1 = timed(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1), reps)
+    gemm_floor = 2.0 * n * h * 3 * FRAMES / flops * 1e3
+    gemv_floor = W.nbytes / cache * 1e3
+    print(f"  machine floors: memory copy {dram / 1e9:.1f} GB/s (256 MB), {cache / 1e9:.1f} GB/s "
+          f"(basis-sized {W.nbytes / 2**20:.1f} MB, cache-resident), sgemm {flops / 1e9:.1f} GFLOP/s (2048^3)")
+    print(f"  500-frame batch deform f32: median {t_batch[0]:.2f} ms ({1e3 * t_batch[0] / FRAMES:.1f} us/frame), "
+          f"threads=1 {t_batch1[0]:.2f} ms | one sgemm W({n}x{h}) @ D({h}x{3 * FRAMES}) {t_gemm[0]:.2f} ms | "
+          f"ratio {t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0) | FLOP floor {gemm_floor:.2f} ms "
+          f"({t_batch[0] / gemm_floor:.1f}x above)")
+    f1 = timed(lambda r: d.deform(H[r % FRAMES], out=seq32[0]), 2000)
+    print(f"  one frame (GEMV of the basis): median {f1[0]:.3f} ms; bandwidth floor (basis bytes / "
+          f"cache-resident copy rate) {gemv_floor:.3f} ms ({f1[0] / gemv_floor:.1f}x above)")
+
+    seq, session, style, three = editor_setup()
+    X = style.region_model.encode(seq.markers)
+    t_gp = timed(lambda r: style.gp.predict(X), 51)
+    t_gp1 = timed(lambda r: (setattr(style.gp, "threads", 1), style.gp.predict(X), setattr(style.gp, "threads", 0)),
+                  51)
+    print(f"  GP predict of 500 frames: median {t_gp[0]:.3f} ms (threads=1 {t_gp1[0]:.3f} ms; target <= 0.1 ms)")
+
+    session.apply()
+    face_basis = None
+    ds = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+    face_basis = ds.basis.astype(np.float32)
+    Dall = np.ones((face_basis.shape[1], 3 * FRAMES), np.float32)
+    reps = 5 if QUICK else 11
+    t_mark = timed(lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
+                                                   mesh_fn=lambda m: None), reps)
+    t_mesh = timed(lambda r: session.apply(), reps)
+    t_three = timed(lambda r: session.apply(three), reps)
+    t_sg = timed(lambda r: face_basis @ Dall, reps)
+    peer = t_mark[0] + t_sg[0]
+    print(f"  apply 500 frames (sample, {len(seq.rest_vertices)} v): markers alone {t_mark[0]:.1f} ms, with mesh "
+          f"{t_mesh[0]:.1f} ms, 3 constraints + mesh {t_three[0]:.1f} ms | one sgemm of the basis over all frames "
+          f"{t_sg[0]:.1f} ms")
+    print(f"    mesh / (markers + sgemm) = {t_mesh[0] / peer:.2f}x (target <= 1.2); 3 constraints add "
+          f"{100 * (t_three[0] / t_mesh[0] - 1):.0f}% (target <= 30%)")
+    print(f"  load average at end {load()}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--part", choices=("1", "2", "all"), default="all")
+    a = ap.parse_args()
+    print(f"bench_contention: {os.cpu_count()} cores, load average {load()}, libcgp {cgp.__version__}")
+    if a.part in ("1", "all"):
+        part1()
+    if a.part in ("2", "all"):
+        part2()
+
+
+if __name__ == "__main__":
+    main()
