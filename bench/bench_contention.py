@@ -108,6 +108,9 @@ def part1():
     model, gp = style.region_model, style.gp
     X = model.encode(seq.markers)
     U, Vv = gp.predict(X)
+    # the C solver and constraint list made once, as the editor holds them (cgp.solve_features makes both per call)
+    from cgp.solver import _make_solver, build_c_list
+    solver, clist = _make_solver(model, "lm", {}), build_c_list(three, model)
     calls = {}
     for threads in (0, 1):
         d = cgp.ThinShellDeformer(V, F, handles, threads=threads)
@@ -134,8 +137,8 @@ def part1():
                 res[(cond, "GP predict of one frame", threads)] = timed(lambda r: gp.predict(X[r % FRAMES][None]),
                                                                         CALLS)
                 res[(cond, "one solve, 3 constraints (LM)", threads)] = timed(
-                    lambda r: cgp.solve_features(model, X[r % FRAMES], U[r % FRAMES], float(Vv[r % FRAMES]), three,
-                                                 frame=r % FRAMES), CALLS // 2)
+                    lambda r: solver.solve(clist, r % FRAMES, U[r % FRAMES], float(Vv[r % FRAMES]), X[r % FRAMES]),
+                    CALLS)
             print(f"[{cond}] load average at start {lavg}", flush=True)
     gp.threads = gp_threads
     labels = list(calls[0]) + ["GP predict of one frame", "one solve, 3 constraints (LM)"]

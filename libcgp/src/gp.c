@@ -13,6 +13,7 @@
 
 #define GP_LOG_2PI 1.8378770664093454836
 #define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
+#define GP_SERIAL_WORK 2e6     /* predict batches below this many multiply-adds (about 1 ms) run on one thread */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
@@ -1166,7 +1167,10 @@ static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
     const size_t n = gp->n, dout = gp->d_out;
-    const int nth = cgp_thread_count(threads, (m + 15) / 16);
+    /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
+     * (bench_contention: 500 frames of a 20-edit style take 0.3 ms on one thread) */
+    const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
+    const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
     const size_t per = n + (need_u && !mean_out ? dout : 0); /* per-lane doubles: k, [u] */
     const int on_stack = n + dout <= GP_STACK_DOUBLES;
