@@ -1181,7 +1181,7 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
                       .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack};
-    cgp_parallel_chunks(NULL, NULL, nth, m, 16, predict_frames, &cx);
+    cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;
 }

@@ -28,6 +28,7 @@ struct cgp_region_model {
     double *scores;          /* d */
     char *meta;
     size_t meta_size;
+    cgp_parallel_for pf;     /* opts.parallel_for of the fit (zero when read from a file) */
 };
 
 /* ---------------------------------------------------------------------------------------------- */
@@ -372,6 +373,7 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
     CGP_TRY(cgp_check_finite(markers, total, "markers", err));
 
     cgp_region_model *m = model_new(&o.allocator, n_markers, n_regions);
+    if (m) m->pf = o.parallel_for;
     if (!m) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model: out of memory");
     cgp_allocator *A = &m->alloc;
     memcpy(m->marker_regions, marker_regions, n_markers * sizeof(int64_t));
@@ -586,7 +588,7 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
         if (!scr_all) goto oom_scratch;
         ica_ctx cx = {.m = m, .n_frames = n_frames, .Z = Z, .Wm = Wm, .scr_all = scr_all, .seed = o.seed, .max_iter = o.ica_max_iter,
                       .tol = o.ica_tol};
-        cgp_parallel_chunks(NULL, NULL, nth, n_regions, 1, ica_regions, &cx);
+        cgp_parallel_chunks(&m->pf, NULL, nth, n_regions, 1, ica_regions, &cx);
         cgp_free(A, scr_all);
     }
 
@@ -818,7 +820,7 @@ cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *
     } else {
         int nth = cgp_thread_count(threads, n_frames / 64 + 1);
         code_ctx cx = {.model = model, .in = markers, .out = features, .in_stride = M3, .out_stride = d};
-        cgp_parallel_chunks(NULL, NULL, nth, n_frames, 64, encode_frames, &cx);
+        cgp_parallel_chunks(&model->pf, NULL, nth, n_frames, 64, encode_frames, &cx);
     }
     cgp_ok(err);
     return CGP_OK;
@@ -845,7 +847,7 @@ cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *
     } else {
         int nth = cgp_thread_count(threads, n_frames / 64 + 1);
         code_ctx cx = {.model = model, .in = features, .out = markers, .in_stride = d, .out_stride = M3};
-        cgp_parallel_chunks(NULL, NULL, nth, n_frames, 64, decode_frames, &cx);
+        cgp_parallel_chunks(&model->pf, NULL, nth, n_frames, 64, decode_frames, &cx);
     }
     cgp_ok(err);
     return CGP_OK;

@@ -1345,7 +1345,7 @@ cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints 
         for (int t = 0; t < nt; ++t) ffirst[t] = -1;
         seq_ctx cx = {.ws = ws, .c = c, .U = U, .V = V, .X = X, .Y = Y, .d = d, .fst = fst, .ferr = ferr,
                       .ffirst = ffirst, .reports = reports};
-        cgp_parallel_chunks(NULL, NULL, nt, frames, 8, seq_frames, &cx);
+        cgp_parallel_chunks(&s->opts.parallel_for, NULL, nt, frames, 8, seq_frames, &cx);
         int64_t worst = -1;
         int wt = -1;
         for (int t = 0; t < nt; ++t)

@@ -198,6 +198,8 @@ typedef struct cgp_gp_opts {
     double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
     int threads;                /* reserved: fit is single-threaded today (>= 0); predict takes its own count */
     cgp_allocator allocator;    /* all-NULL: malloc/free */
+    cgp_parallel_for parallel_for; /* executor of predict / neg_log_prob batches (zero: libcgp's); const calls
+                                    * may call its run from several threads at once */
 } cgp_gp_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -325,6 +327,8 @@ typedef struct cgp_region_model_opts {
     int threads;               /* FastICA threads over regions (0 = all cores), used only for big problems
                                   (frames x sum k_r^2 >= 4e6). Results never depend on it */
     cgp_allocator allocator;   /* all-NULL: malloc/free; only ever called from the calling thread */
+    cgp_parallel_for parallel_for; /* executor of the fit's ICA and of encode / decode batches (zero: libcgp's;
+                                    * a model read from a file has none) */
 } cgp_region_model_opts;
 
 /* Per-region facts of a fitted model. */
@@ -538,6 +542,7 @@ typedef struct cgp_solver_opts {
                                   positive semi-definite part, refreshed after SLSQP's first steps; cuts
                                   SLSQP's evaluations about 4x (default 1). 0: plain SLSQP on y */
     cgp_allocator allocator;   /* serves the solver, its scratch and workspaces; nlopt allocates on its own */
+    cgp_parallel_for parallel_for; /* executor of cgp_solver_solve_sequence (zero: libcgp's) */
 } cgp_solver_opts;
 
 /* Per-constraint parameters of the cgp_constraints_add_* calls; NULL means the defaults. */
@@ -789,8 +794,10 @@ CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_
 CGP_API void cgp_deformer_destroy(cgp_deformer *d);
 
 /* One frame: handle_positions (n_handles x 3, in the order of `handles`, finite) -> vertices_out
- * (n_vertices x 3). Allocates nothing; uses up to opts.threads threads in basis mode (serially for small
- * meshes), one in solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
+ * (n_vertices x 3). Allocates nothing; in basis mode the calling thread works through the row blocks and the
+ * deformer's opts.threads - 1 helper threads take only blocks nobody has started, so a helper the OS has not
+ * scheduled never delays the frame (serially for small meshes; never on opts.parallel_for); one thread in
+ * solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
  * (AVX2, AVX-512 and the portable path agree bit for bit), so results never depend on threads or batching.
  * Solve mode: cholmod_solve2 on preallocated X/Y/E workspaces. No alignment is required of any buffer. */
 CGP_API cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
