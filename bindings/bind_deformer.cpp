@@ -169,7 +169,7 @@ void bind_deformer(py::module_ &m) {
                                    if (cgp_deformer_mode_in_use(s.d.get()) != CGP_DEFORMER_MODE_BASIS)
                                        return py::none();
                                    cgp_error err{};
-                                   if (cgp_deformer_precision_in_use(s.d.get()) == CGP_DEFORMER_FLOAT32) {
+                                   if (cgp_deformer_precision_in_use(s.d.get()) != CGP_DEFORMER_FLOAT64) { /* float16: exact in float32 */
                                        py::array_t<float> out({n, h});
                                        check(cgp_deformer_basis_f32(s.d.get(), out.mutable_data(), &err), err);
                                        return out;

@@ -18,6 +18,7 @@
 #if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && \
     !defined(CGP_DEFORMER_NO_SIMD)
 #  define CGP_DEF_X86 1
+#  include <cpuid.h>
 #  include <immintrin.h>
 #else
 #  define CGP_DEF_X86 0
@@ -38,7 +39,7 @@ typedef struct slot {
 struct cgp_deformer {
     cgp_allocator alloc;
     size_t n, h, nf, R, npanels;
-    int mode, precision, nslots, avx2, avx512;
+    int mode, precision, nslots, avx2, avx512, f16c;
     int threads;
     double *V;                  /* n x 3 rest positions */
     int64_t *handles;           /* h */
@@ -93,7 +94,8 @@ static cgp_status check_opts(const cgp_deformer_opts *o, cgp_error *err) {
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mass = %d is not a cgp_deformer_mass", o->mass);
     if (o->mode < CGP_DEFORMER_MODE_AUTO || o->mode > CGP_DEFORMER_MODE_BASIS)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mode = %d is not a cgp_deformer_mode", o->mode);
-    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64)
+    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64 &&
+        o->precision != CGP_DEFORMER_FLOAT16)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.precision = %d is not a cgp_deformer_precision",
                         o->precision);
     if (o->factor < CGP_DEFORMER_FACTOR_AUTO || o->factor > CGP_DEFORMER_FACTOR_SUPERNODAL)
@@ -166,12 +168,52 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
 #define R64 16
 #define SERIAL_WORK 400000     /* basis products below this many multiply-adds per coordinate run serially */
 #define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
+#define HALF_MAX 65504.0        /* the largest finite IEEE half */
+
+/* float32 arithmetic (offsets, accumulators) for the float32 and float16 bases; float64 for float64 */
+static int f32_math(int precision) { return precision != CGP_DEFORMER_FLOAT64; }
+static size_t basis_elem_size(int precision) {
+    return precision == CGP_DEFORMER_FLOAT64 ? sizeof(double) : precision == CGP_DEFORMER_FLOAT16 ? 2 : sizeof(float);
+}
+
+/* IEEE half <-> float, exactly as F16C's vcvtph2ps / vcvtps2ph (round to nearest even), so the portable and the
+ * F16C kernels read the same basis values. |x| must be <= HALF_MAX (checked when the basis is made). */
+static float half_to_float(uint16_t hv) {
+    uint32_t sign = (uint32_t)(hv & 0x8000u) << 16, e = (hv >> 10) & 0x1fu, m = hv & 0x3ffu, u;
+    if (e == 0) {
+        float f = (float)m * 0x1p-24f; /* zero or subnormal: exact */
+        return sign ? -f : f;
+    }
+    u = e == 31 ? sign | 0x7f800000u | (m << 13) : sign | ((e + 112u) << 23) | (m << 13);
+    float f;
+    memcpy(&f, &u, sizeof f);
+    return f;
+}
+
+static uint16_t half_from_float(float f) {
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    const uint16_t sign = (uint16_t)((u >> 16) & 0x8000u);
+    const float a = fabsf(f);
+    if (!(a < 65520.0f)) return sign | 0x7c00u;                       /* beyond the half range: inf */
+    if (a < 0x1p-14f) return sign | (uint16_t)nearbyintf(a * 0x1p24f); /* subnormal (or the smallest normal) */
+    uint32_t ua = u & 0x7fffffffu;
+    ua += 0xfffu + ((ua >> 13) & 1u); /* round the 13 dropped bits to nearest even */
+    return sign | (uint16_t)((ua >> 13) - (112u << 10));
+}
 
 static void panel_f32_generic(const float *Wt, size_t h, const float *D, float acc[3][R32]) {
     memset(acc, 0, 3 * R32 * sizeof(float));
     for (size_t j = 0; j < h; ++j)
         for (int c = 0; c < 3; ++c)
             for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
+}
+
+static void panel_f16_generic(const uint16_t *Wt, size_t h, const float *D, float acc[3][R32]) {
+    memset(acc, 0, 3 * R32 * sizeof(float));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(half_to_float(Wt[j * R32 + r]), D[3 * j + c], acc[c][r]);
 }
 
 static void panel_f64_generic(const double *Wt, size_t h, const double *D, double acc[3][R64]) {
@@ -190,6 +232,35 @@ __attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, 
         const float *w = Wt + j * R32;
         __m256 w0 = _mm256_loadu_ps(w), w1 = _mm256_loadu_ps(w + 8), w2 = _mm256_loadu_ps(w + 16),
                w3 = _mm256_loadu_ps(w + 24);
+        __m256 b = _mm256_broadcast_ss(D + 3 * j);
+        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
+        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
+        b = _mm256_broadcast_ss(D + 3 * j + 1);
+        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
+        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
+        b = _mm256_broadcast_ss(D + 3 * j + 2);
+        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
+        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+    }
+    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
+    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
+    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
+    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
+    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
+    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
+}
+
+/* The float32 kernel on a half basis: 8 halves widened per load (F16C), then the same FMA sequence. */
+__attribute__((target("avx2,fma,f16c"))) static void panel_f16_avx2(const uint16_t *Wt, size_t h, const float *D,
+                                                                     float acc[3][R32]) {
+    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const uint16_t *w = Wt + j * R32;
+        __m256 w0 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)w)),
+               w1 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 8))),
+               w2 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 16))),
+               w3 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 24)));
         __m256 b = _mm256_broadcast_ss(D + 3 * j);
         x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
         x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
@@ -736,7 +807,9 @@ static void basis_solve_panels(void *vctx, int lane, size_t t0, size_t t1) {
             for (size_t c = 0; c < nc; ++c) {
                 if (!isfinite(y[c])) bad = 1;
                 if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
-                else ((double *)d->W)[base + c * R] = y[c];
+                else if (d->precision == CGP_DEFORMER_FLOAT64) ((double *)d->W)[base + c * R] = y[c];
+                else if (fabs(y[c]) > HALF_MAX) bad = 1;
+                else ((uint16_t *)d->W)[base + c * R] = half_from_float((float)y[c]);
             }
         }
         if (bad) atomic_store(&cx->nonfinite, 1);
@@ -832,13 +905,13 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->n = n;
     d->h = h;
     d->nf = n - h;
-    d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->R = f32_math(o->precision) ? R32 : R64;
     d->npanels = (n + d->R - 1) / d->R;
     d->precision = o->precision;
     d->threads = o->threads;
     d->dropped = dropped;
     d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
-    size_t esize = o->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    size_t esize = basis_elem_size(o->precision);
     if (o->mode == CGP_DEFORMER_MODE_AUTO)
         d->mode = (double)n * (double)h * (double)esize <= (double)AUTO_BASIS_BYTES ? CGP_DEFORMER_MODE_BASIS
                                                                                     : CGP_DEFORMER_MODE_SOLVE;
@@ -848,6 +921,10 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     __builtin_cpu_init();
     d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
     d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
+    {
+        unsigned a, b, c, dx;
+        d->f16c = __get_cpuid(1, &a, &b, &c, &dx) && (c & bit_F16C); /* the half basis's widening loads */
+    }
 #endif
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
     d->pf = o->parallel_for;
@@ -954,14 +1031,18 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         if (!d->W) OOM();
         int code = basis_solve(d, o->threads);
         if (code == BASIS_NONFINITE)
-            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, d->precision == CGP_DEFORMER_FLOAT16
+                                                       ? "basis: the solve gave values beyond the float16 range "
+                                                         "(65504) or non-finite ones; use float32"
+                                                       : "basis: the solve gave non-finite values"));
         if (code == BASIS_OOM) OOM();
         if (code == BASIS_NOT_LDLT) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
         const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
             if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
-            else ((double *)d->W)[at] = 1.0;
+            else if (d->precision == CGP_DEFORMER_FLOAT64) ((double *)d->W)[at] = 1.0;
+            else ((uint16_t *)d->W)[at] = 0x3c00u; /* 1.0 */
         }
         d->info.basis_seconds = cgp_seconds() - t2;
         d->info.basis_bytes = d->npanels * h * d->R * esize;
@@ -1013,7 +1094,7 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
     for (size_t f = 0; f < count; ++f)
         for (size_t q = 0; q < m; ++q) {
             double v = (P64 ? P64[f * m + q] : (double)P32[f * m + q]) - d->rest_h[q];
-            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)Dc)[f * m + q] = (float)v;
+            if (f32_math(d->precision)) ((float *)Dc)[f * m + q] = (float)v;
             else ((double *)Dc)[f * m + q] = v;
         }
 }
@@ -1096,7 +1177,18 @@ static void basis_block(const cgp_deformer *d, size_t b, int nfr, const void *co
     if (p1 > d->npanels) p1 = d->npanels;
     for (size_t p = p0; p < p1; ++p) {
         size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
-        if (d->precision == CGP_DEFORMER_FLOAT32) {
+        if (d->precision == CGP_DEFORMER_FLOAT16) {
+            float acc[2][3][R32];
+            const uint16_t *Wt = (const uint16_t *)d->W + p * h * R;
+            for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                if (d->avx2 && d->f16c) panel_f16_avx2(Wt, h, D[f], acc[f]);
+                else
+#endif
+                    panel_f16_generic(Wt, h, D[f], acc[f]);
+            }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, &acc[f][0][0], NULL, R, o64[f], o32[f]);
+        } else if (d->precision == CGP_DEFORMER_FLOAT32) {
             float acc[2][3][R32];
             const float *Wt = (const float *)d->W + p * h * R;
 #if CGP_DEF_X86
@@ -1197,7 +1289,7 @@ static void deform_blocks_batch(void *vctx, int lane, size_t b0, size_t b1) {
     deform_ctx *cx = vctx;
     const cgp_deformer *d = cx->d;
     const size_t h = d->h, n = d->n, frames = cx->frames;
-    const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    const size_t esz = f32_math(d->precision) ? sizeof(float) : sizeof(double); /* offsets */
     const double *H64 = cx->H64;
     const float *H32 = cx->H32;
     char *Dc = d->slots[lane].Dc;
@@ -1343,8 +1435,9 @@ cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err
     for (size_t i = 0; i < d->n; ++i) {
         size_t base = (i / R) * h * R + i % R;
         for (size_t k = 0; k < h; ++k)
-            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? (double)((const float *)d->W)[base + k * R]
-                                                                  : ((const double *)d->W)[base + k * R];
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32   ? (double)((const float *)d->W)[base + k * R]
+                             : d->precision == CGP_DEFORMER_FLOAT64 ? ((const double *)d->W)[base + k * R]
+                                                                    : (double)half_to_float(((const uint16_t *)d->W)[base + k * R]);
     }
     cgp_ok(err);
     return CGP_OK;
@@ -1358,8 +1451,9 @@ cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *
     for (size_t i = 0; i < d->n; ++i) {
         size_t base = (i / R) * h * R + i % R;
         for (size_t k = 0; k < h; ++k)
-            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? ((const float *)d->W)[base + k * R]
-                                                                  : (float)((const double *)d->W)[base + k * R];
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32   ? ((const float *)d->W)[base + k * R]
+                             : d->precision == CGP_DEFORMER_FLOAT64 ? (float)((const double *)d->W)[base + k * R]
+                                                                    : half_to_float(((const uint16_t *)d->W)[base + k * R]);
     }
     cgp_ok(err);
     return CGP_OK;

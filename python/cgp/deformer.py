@@ -14,7 +14,7 @@ from .errors import InvalidArgumentError, StateError
 
 _MODES = {"auto": 0, "solve": 1, "basis": 2}
 _MODE_NAMES = {1: "solve", 2: "basis"}
-_DTYPES = {"float32": 0, "float64": 1}
+_DTYPES = {"float32": 0, "float64": 1, "float16": 2}
 _MASS = {"barycentric": 0, "voronoi": 1}
 _FACTOR = {"auto": 0, "simplicial": 1, "supernodal": 2}
 
@@ -31,7 +31,7 @@ class ThinShellDeformer:
 
     mode: "solve" (one CHOLMOD solve per frame), "basis" (a precomputed n x h basis; a frame is one small
     product) or "auto" (basis unless W would exceed 256 MiB). dtype: the basis precision ("float32" default,
-    "float64"). mass: "barycentric" (default) or "voronoi". degenerate_area_tol: None (default) makes a
+    "float64"; "float16": half the memory per frame, offsets within ~5e-4 of float32's, see cgp.h). mass: "barycentric" (default) or "voronoi". degenerate_area_tol: None (default) makes a
     degenerate triangle an error; a number >= 0 drops triangles of area <= it (see `dropped_faces`).
     threads: threads for deform/deform_sequence and for the basis solve at construction (0 = all cores);
     results do not depend on it.
@@ -97,7 +97,7 @@ class ThinShellDeformer:
 
     @property
     def dtype(self):
-        return np.dtype(np.float32) if self._d.precision == 0 else np.dtype(np.float64)
+        return np.dtype({0: np.float32, 1: np.float64, 2: np.float16}[self._d.precision])
 
     @property
     def n_vertices(self) -> int:

@@ -24,7 +24,7 @@ from .errors import InvalidArgumentError
 
 __all__ = ["Editor"]
 
-_PRECISIONS = {"float32": 0, "float64": 1}
+_PRECISIONS = {"float32": 0, "float64": 1, "float16": 2}
 
 
 class Editor:
@@ -48,7 +48,7 @@ class Editor:
         if not isinstance(style, StyleModel):
             raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
         if dtype not in _PRECISIONS:
-            raise InvalidArgumentError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+            raise InvalidArgumentError(f"dtype must be 'float32', 'float64' or 'float16', got {dtype!r}")
         if guard not in (None, True, False):
             raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
         if (mesh is None) != (marker_vertices is None):

@@ -719,7 +719,11 @@ typedef enum cgp_deformer_mode {
 
 typedef enum cgp_deformer_precision {
     CGP_DEFORMER_FLOAT32 = 0, /* basis stored and multiplied in float32 (default; ~1e-6 relative error) */
-    CGP_DEFORMER_FLOAT64 = 1
+    CGP_DEFORMER_FLOAT64 = 1,
+    /* basis stored in IEEE half (half float32's memory per frame), multiplied in float32: each vertex offset
+     * differs from float32's by at most 2^-11 sum_j |W_ij| |d_j| + h 2^-25 max_j |d_j| (d: handle offsets),
+     * i.e. ~5e-4 of the offset; a basis entry beyond 65504 is refused at create */
+    CGP_DEFORMER_FLOAT16 = 2
 } cgp_deformer_precision;
 
 /* The factorisation of A_ff. libcgp always uses CHOLMOD's simplicial LDL^T (its Cholesky module, LGPL-2.1+):
