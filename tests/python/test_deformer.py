@@ -270,7 +270,7 @@ def test_bad_input(small):
     with pytest.raises(InvalidArgumentError, match="mass"):
         D(V, F, handles, mass="cotan")
     with pytest.raises(InvalidArgumentError, match="dtype"):
-        D(V, F, handles, dtype="float16")
+        D(V, F, handles, dtype="int8")
     with pytest.raises(InvalidArgumentError, match="stretch"):
         D(V, F, handles, stretch=-1)
     d = D(V, F, handles)
@@ -297,3 +297,22 @@ def test_deformation_is_unit_free(small, rng, scale):
     ref = cgp.ThinShellDeformer(V, F, handles, dtype="float64").deform(P)
     out = cgp.ThinShellDeformer(V * scale, F, handles, dtype="float64").deform(P * scale)
     np.testing.assert_allclose(out / scale, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+
+
+def test_float16_basis_rounds_the_float64_basis():
+    """dtype="float16" (issue 16): the stored basis is the float64 basis rounded to half, and a frame stays
+    within cgp.h's bound 2^-11 sum_j |W_ij| |d_j| (+ float32 arithmetic) of the float64 frame."""
+    V, F = grid(20, 20)
+    handles = np.array([0, 19, 380, 399, 210], dtype=np.int64)
+    D = cgp.ThinShellDeformer
+    d64 = D(V, F, handles, mode="basis", dtype="float64")
+    d16 = D(V, F, handles, mode="basis", dtype="float16")
+    assert d16.dtype == np.float16
+    W, W16 = d64.basis, d16.basis.astype(np.float64)
+    np.testing.assert_array_equal(W16, W.astype(np.float16).astype(np.float64))  # numpy's own rounding
+    rng = np.random.default_rng(4)
+    disp = 0.1 * rng.standard_normal((len(handles), 3))
+    P = V[handles] + disp
+    err = np.abs(d16.deform(P) - d64.deform(P))
+    bound = 2.0**-11 * (np.abs(W) @ np.abs(disp)) + 1e-6 * (np.abs(W) @ np.abs(disp)) + 1e-12
+    assert np.all(err <= bound) and err.max() > 0
