@@ -10,3 +10,4 @@ cgp_add_bench(bench_deformer)
 cgp_add_bench(bench_editor)
 cgp_add_bench(bench_deformer_factor)
 cgp_add_bench(bench_rig)
+cgp_add_bench(bench_contention)  # issue 16: the deformer's frame beside busy processes

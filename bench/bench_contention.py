@@ -114,11 +114,13 @@ def part1():
     calls = {}
     for threads in (0, 1):
         d = cgp.ThinShellDeformer(V, F, handles, threads=threads)
+        d16 = cgp.ThinShellDeformer(V, F, handles, threads=threads, dtype="float16")  # the lighter alternative
         out = np.empty((len(V), 3), np.float32)
         ed = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
         ed.set_constraints(three)
         calls[threads] = {
             f"deform frame ({name}, {len(V)} v)": (lambda r, d=d, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
+            "deform frame, float16 basis": (lambda r, d=d16, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
             "C editor frame, 3 constraints + mesh": (lambda r, ed=ed: ed.edit_frame(r % FRAMES, seq.markers[r % FRAMES],
                                                                                   mesh=True), CALLS // 2),
         }

@@ -28,6 +28,18 @@
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
 #define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
+/* One basis frame runs on the calling thread alone or with the team, whichever has been faster lately: on a
+ * quiet machine the helper halves a memory-bound frame; beside busy cores waking it costs more than it gives
+ * (its wake-up, or its preempting the caller on the same core). Both give the same bits; only the time differs.
+ * Each frame's wall time updates its way's average, a sample counting at most 1.25x the average (so preempted
+ * frames do not swing it: it tracks the typical frame, not the mean); every FRAME_PROBE-th frame runs the other
+ * way to keep its average current. */
+typedef struct frame_policy {
+    double avg_us[2]; /* [0]: alone, [1]: with the team; 0 = not measured yet */
+    unsigned count;
+} frame_policy;
+#define FRAME_PROBE 16
+
 typedef struct slot {
     cholmod_common cm;          /* per-thread CHOLMOD state (solve mode) */
     cholmod_dense *B, *X, *Y, *E;
@@ -58,6 +70,7 @@ struct cgp_deformer {
     slot *slots;
     cgp_team *team;             /* nslots - 1 helper threads (NULL: serial), asleep between calls */
     cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
+    frame_policy policy;        /* one frame alone or with the team: whichever has been faster lately */
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
     cgp_deformer_info info;
@@ -1356,7 +1369,18 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* waking a helper costs more than it saves */
         if (frames == 1) {
             frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
-            cgp_parallel_chunks(NULL, d->team, nt, d->nblocks, 1, deform_blocks_one, &cx);
+            if (nt > 1 && d->team) {
+                frame_policy *fp = &d->policy;
+                int best = fp->avg_us[1] > 0 && fp->avg_us[0] > 0 ? fp->avg_us[1] < fp->avg_us[0] : fp->avg_us[1] == 0;
+                int way = ++fp->count % FRAME_PROBE == 0 ? !best : best;
+                double t0 = cgp_seconds();
+                cgp_parallel_chunks(NULL, way ? d->team : NULL, way ? nt : 1, d->nblocks, 1, deform_blocks_one, &cx);
+                double us = 1e6 * (cgp_seconds() - t0), *avg = &fp->avg_us[way];
+                if (*avg == 0) *avg = us;
+                else *avg += 0.125 * ((us < 1.25 * *avg ? us : 1.25 * *avg) - *avg);
+            } else {
+                cgp_parallel_chunks(NULL, NULL, 1, d->nblocks, 1, deform_blocks_one, &cx);
+            }
         } else {
             cgp_parallel_chunks(pf, d->team, nt, d->nblocks, 1, deform_blocks_batch, &cx);
         }

@@ -800,7 +800,9 @@ CGP_API void cgp_deformer_destroy(cgp_deformer *d);
 /* One frame: handle_positions (n_handles x 3, in the order of `handles`, finite) -> vertices_out
  * (n_vertices x 3). Allocates nothing; in basis mode the calling thread works through the row blocks and the
  * deformer's opts.threads - 1 helper threads take only blocks nobody has started, so a helper the OS has not
- * scheduled never delays the frame (serially for small meshes; never on opts.parallel_for); one thread in
+ * scheduled never delays the frame (serially for small meshes; never on opts.parallel_for). Whether a frame
+ * wakes the helpers at all follows the recent frame times of both ways (beside busy cores one thread is
+ * faster), with every 16th frame trying the other way; the bits are the same either way. One thread in
  * solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
  * (AVX2, AVX-512 and the portable path agree bit for bit), so results never depend on threads or batching.
  * Solve mode: cholmod_solve2 on preallocated X/Y/E workspaces. No alignment is required of any buffer. */

@@ -1,0 +1,114 @@
+/* The deformer's frame under contention, in C (no Python call overhead): float32 and float16 bases, default
+ * threads (the caller and one sleeping helper that only takes row blocks nobody has started) against threads=1,
+ * quiet, beside one busy process, one pinned to the last core, and two. The busy processes are this program's
+ * own children (fork, `for (;;)`), killed by pid after each condition. The ICT face when ../shared/data is
+ * present (argv[1] overrides), else a 97 x 97 grid; 90 farthest-point handles. Env CGP_BENCH_QUICK=1: fewer
+ * frames. Lines: median / p99 in microseconds, and busy / quiet-threads=1 ratios (issue 16: <= 1.5 and <= 3). */
+#define _GNU_SOURCE
+#include <sched.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "bench_common.h"
+#include "bench_mesh.h"
+
+static size_t CALLS = 4000;
+
+static pid_t busy_child(int pin) {
+    pid_t p = fork();
+    if (p == 0) {
+        if (pin >= 0) {
+            cpu_set_t set;
+            CPU_ZERO(&set);
+            CPU_SET(pin, &set);
+            sched_setaffinity(0, sizeof set, &set);
+        }
+        volatile unsigned long x = 0;
+        for (;;) ++x;
+    }
+    return p;
+}
+
+static bench_stats frame_stats(cgp_deformer *d, const float *H, size_t frames, size_t h, float *out, double *t) {
+    cgp_error e;
+    for (size_t r = 0; r < 100; ++r) cgp_deformer_deform_f32(d, H + (r % frames) * 3 * h, out, &e);
+    for (size_t r = 0; r < CALLS; ++r) {
+        double t0 = bench_now_us();
+        cgp_deformer_deform_f32(d, H + (r % frames) * 3 * h, out, &e);
+        t[r] = bench_now_us() - t0;
+    }
+    return bench_summarise(t, CALLS);
+}
+
+int main(int argc, char **argv) {
+    const char *quick = getenv("CGP_BENCH_QUICK");
+    if (quick && quick[0] == '1') CALLS = 800;
+    const char *cands[] = {argc > 1 ? argv[1] : "", "../shared/data/ict/neutral.obj",
+                           "../../shared/data/ict/neutral.obj", "/work/shared/data/ict/neutral.obj"};
+    mesh g;
+    int have = 0;
+    for (size_t q = 0; q < 4 && !have; ++q) have = cands[q][0] && read_obj(cands[q], &g);
+    if (!have) g = grid(97, 97);
+    const size_t nh = 90, frames = 500;
+    int64_t *hs = farthest(&g, nh);
+    float *H = malloc(frames * 3 * nh * sizeof(float)), *out = malloc(3 * g.n * sizeof(float));
+    double *t = malloc(CALLS * sizeof(double));
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    for (size_t i = 0; i < g.n; ++i)
+        for (int c = 0; c < 3; ++c) lo[c] = fmin(lo[c], g.V[3 * i + c]), hi[c] = fmax(hi[c], g.V[3 * i + c]);
+    double scale = fmax(hi[0] - lo[0], fmax(hi[1] - lo[1], hi[2] - lo[2]));
+    unsigned long long st = 1;
+    for (size_t f = 0; f < frames; ++f)
+        for (size_t k = 0; k < nh; ++k)
+            for (int c = 0; c < 3; ++c) {
+                st = st * 6364136223846793005ull + 1442695040888963407ull;
+                H[(f * nh + k) * 3 + c] = (float)(g.V[3 * (size_t)hs[k] + c] +
+                                                   0.01 * scale * ((double)(st >> 11) / 9007199254740992.0 - 0.5));
+            }
+    const int precs[2] = {CGP_DEFORMER_FLOAT32, CGP_DEFORMER_FLOAT16};
+    const char *pname[2] = {"float32", "float16"};
+    cgp_deformer *d[2][2];
+    for (int p = 0; p < 2; ++p)
+        for (int th = 0; th < 2; ++th)
+            d[p][th] = make_deformer(&g, hs, nh, CGP_DEFORMER_MODE_BASIS, precs[p], CGP_DEFORMER_FACTOR_AUTO,
+                                     th == 0 ? 0 : 1);
+    const long ncpu = sysconf(_SC_NPROCESSORS_ONLN);
+    struct {
+        const char *name;
+        int busy, pin;
+    } cond[4] = {{"quiet", 0, -1}, {"one busy process", 1, -1}, {"one busy process, pinned to the last core", 1, 1},
+                 {"two busy processes", 2, -1}};
+    double loadavg[3] = {0, 0, 0};
+    getloadavg(loadavg, 3);
+    printf("bench_contention (C): %s, %zu vertices, %zu handles, %zu calls per line, %ld cores, load %.2f %.2f %.2f\n",
+           have ? "ICT face" : "grid 97x97 (ICT absent)", g.n, nh, CALLS, ncpu, loadavg[0], loadavg[1], loadavg[2]);
+    bench_stats res[4][2][2];
+    for (int c = 0; c < 4; ++c) {
+        pid_t kids[2];
+        for (int k = 0; k < cond[c].busy; ++k) kids[k] = busy_child(cond[c].pin > 0 ? (int)ncpu - 1 : -1);
+        if (cond[c].busy) usleep(300000);
+        for (int p = 0; p < 2; ++p)
+            for (int th = 0; th < 2; ++th) res[c][p][th] = frame_stats(d[p][th], H, frames, nh, out, t);
+        for (int k = 0; k < cond[c].busy; ++k) {
+            kill(kids[k], SIGKILL);
+            waitpid(kids[k], NULL, 0);
+        }
+        getloadavg(loadavg, 3);
+        printf("  [%s done, load %.2f]\n", cond[c].name, loadavg[0]);
+    }
+    for (int p = 0; p < 2; ++p) {
+        double q1 = res[0][p][1].median;
+        for (int c = 0; c < 4; ++c)
+            printf("deform frame %s  %-42s default %7.1f / %8.1f us   threads=1 %7.1f / %8.1f us   "
+                   "default/quiet-1: median %.2fx p99 %.2fx\n",
+                   pname[p], cond[c].name, res[c][p][0].median, res[c][p][0].p99, res[c][p][1].median,
+                   res[c][p][1].p99, res[c][p][0].median / q1, res[c][p][0].p99 / q1);
+    }
+    for (int p = 0; p < 2; ++p)
+        for (int th = 0; th < 2; ++th) cgp_deformer_destroy(d[p][th]);
+    free(hs), free(H), free(out), free(t), free(g.V), free(g.F);
+    return 0;
+}
