@@ -85,13 +85,25 @@ int main(int argc, char **argv) {
     getloadavg(loadavg, 3);
     printf("bench_contention (C): %s, %zu vertices, %zu handles, %zu calls per line, %ld cores, load %.2f %.2f %.2f\n",
            have ? "ICT face" : "grid 97x97 (ICT absent)", g.n, nh, CALLS, ncpu, loadavg[0], loadavg[1], loadavg[2]);
-    bench_stats res[4][2][2];
+    bench_stats res[4][2][2], bat[4][2];
+    float *seq = malloc(frames * 3 * g.n * sizeof(float));
+    double tb[15];
     for (int c = 0; c < 4; ++c) {
         pid_t kids[2];
         for (int k = 0; k < cond[c].busy; ++k) kids[k] = busy_child(cond[c].pin > 0 ? (int)ncpu - 1 : -1);
         if (cond[c].busy) usleep(300000);
         for (int p = 0; p < 2; ++p)
             for (int th = 0; th < 2; ++th) res[c][p][th] = frame_stats(d[p][th], H, frames, nh, out, t);
+        for (int th = 0; th < 2; ++th) { /* the 500-frame batch, float32 basis */
+            cgp_error e;
+            const int reps = CALLS < 1000 ? 5 : 15;
+            for (int r = 0; r < reps; ++r) {
+                double t0 = bench_now_us();
+                cgp_deformer_deform_batch_f32(d[0][th], frames, H, seq, 0, &e);
+                tb[r] = bench_now_us() - t0;
+            }
+            bat[c][th] = bench_summarise(tb, (size_t)reps);
+        }
         for (int k = 0; k < cond[c].busy; ++k) {
             kill(kids[k], SIGKILL);
             waitpid(kids[k], NULL, 0);
@@ -107,6 +119,11 @@ int main(int argc, char **argv) {
                    pname[p], cond[c].name, res[c][p][0].median, res[c][p][0].p99, res[c][p][1].median,
                    res[c][p][1].p99, res[c][p][0].median / q1, res[c][p][0].p99 / q1);
     }
+    for (int c = 0; c < 4; ++c)
+        printf("batch of %zu frames float32  %-42s default %8.2f ms   threads=1 %8.2f ms   default/threads=1 %.2fx\n",
+               frames, cond[c].name, 1e-3 * bat[c][0].median, 1e-3 * bat[c][1].median,
+               bat[c][0].median / bat[c][1].median);
+    free(seq);
     for (int p = 0; p < 2; ++p)
         for (int th = 0; th < 2; ++th) cgp_deformer_destroy(d[p][th]);
     free(hs), free(H), free(out), free(t), free(g.V), free(g.F);

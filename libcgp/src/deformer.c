@@ -1297,17 +1297,21 @@ static void deform_blocks_one(void *vctx, int lane, size_t b0, size_t b1) {
     for (size_t b = b0; b < b1; ++b) basis_block(cx->d, b, 1, D, &cx->H64, &cx->H32, O64, O32);
 }
 
-/* Row blocks [b0, b1) of every frame: W read once per block and frame chunk, from cache. */
-static void deform_blocks_batch(void *vctx, int lane, size_t b0, size_t b1) {
+/* Items [q0, q1) of a batch: item q is row block q / nfc over frame chunk q % nfc (nfc chunks of FRAME_CHUNK
+ * frames), so a lane taking consecutive items keeps the block's W in cache, and an item is short (~50 us at
+ * 9.4k vertices, 90 handles): a helper preempted inside one holds the caller up that little. */
+static void deform_blocks_batch(void *vctx, int lane, size_t q0, size_t q1) {
     deform_ctx *cx = vctx;
     const cgp_deformer *d = cx->d;
-    const size_t h = d->h, n = d->n, frames = cx->frames;
+    const size_t h = d->h, n = d->n, frames = cx->frames, nfc = (frames + FRAME_CHUNK - 1) / FRAME_CHUNK;
     const size_t esz = f32_math(d->precision) ? sizeof(float) : sizeof(double); /* offsets */
     const double *H64 = cx->H64;
     const float *H32 = cx->H32;
     char *Dc = d->slots[lane].Dc;
-    for (size_t b = b0; b < b1; ++b) {
-        for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
+    for (size_t q = q0; q < q1; ++q) {
+        const size_t b = q / nfc;
+        {
+            const size_t f0 = (q % nfc) * FRAME_CHUNK;
             size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
             frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
             for (size_t f = f0; f < f0 + cnt; f += 2) {
@@ -1317,12 +1321,12 @@ static void deform_blocks_batch(void *vctx, int lane, size_t b0, size_t b1) {
                 const float *P32[2];
                 double *O64[2];
                 float *O32[2];
-                for (int q = 0; q < nfr; ++q) {
-                    D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
-                    P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
-                    P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
-                    O64[q] = cx->o64 ? cx->o64 + (f + (size_t)q) * 3 * n : NULL;
-                    O32[q] = cx->o32 ? cx->o32 + (f + (size_t)q) * 3 * n : NULL;
+                for (int k = 0; k < nfr; ++k) {
+                    D[k] = Dc + (f + (size_t)k - f0) * 3 * h * esz;
+                    P64[k] = H64 ? H64 + (f + (size_t)k) * 3 * h : NULL;
+                    P32[k] = H32 ? H32 + (f + (size_t)k) * 3 * h : NULL;
+                    O64[k] = cx->o64 ? cx->o64 + (f + (size_t)k) * 3 * n : NULL;
+                    O32[k] = cx->o32 ? cx->o32 + (f + (size_t)k) * 3 * n : NULL;
                 }
                 basis_block(d, b, nfr, D, P64, P32, O64, O32);
             }
@@ -1382,7 +1386,8 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
                 cgp_parallel_chunks(NULL, NULL, 1, d->nblocks, 1, deform_blocks_one, &cx);
             }
         } else {
-            cgp_parallel_chunks(pf, d->team, nt, d->nblocks, 1, deform_blocks_batch, &cx);
+            const size_t nfc = (frames + FRAME_CHUNK - 1) / FRAME_CHUNK;
+            cgp_parallel_chunks(pf, d->team, nt, d->nblocks * nfc, 1, deform_blocks_batch, &cx);
         }
     } else {
         int nt = cgp_thread_count(req, frames);
