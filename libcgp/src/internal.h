@@ -57,8 +57,8 @@ cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *wha
 
 /* ---- threads (threads.c) ---- */
 
-/* The number of threads to use for `tasks` independent tasks when the caller asked for `requested`
- * (0 = all cores; 1 in a build without threads of its own). Always >= 1 and <= max(tasks, 1). */
+/* The number of threads (lanes, workspaces) to use for `tasks` independent tasks when the caller asked for
+ * `requested` (0 = the cores this process may use). Always >= 1 and <= max(tasks, 1). */
 int cgp_thread_count(int requested, size_t tasks);
 /* Online processors (1..1024). */
 int cgp_processor_count(void);

@@ -43,7 +43,8 @@ int cgp_processor_count(void) {
 }
 
 int cgp_thread_count(int requested, size_t tasks) {
-    int n = requested > 0 ? requested : CGP_OWN_THREADS ? cgp_processor_count() : 1;
+    /* also without threads of its own: workspaces for a caller's parallel-for (serially they are just unused) */
+    int n = requested > 0 ? requested : cgp_processor_count();
     if (n < 1) n = 1;
     if (tasks < (size_t)n) n = tasks > 0 ? (int)tasks : 1;
     return n;

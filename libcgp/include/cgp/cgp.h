@@ -107,7 +107,8 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * [0, count) -- in any order, on any threads, concurrently or not -- and return only when every body call has
  * returned. libcgp passes count = the number of workspaces of the call (at most the handle's `threads`, so set
  * `threads` to the number of workers you want used) and grain = 1; each body call claims the call's work items
- * dynamically, so an uneven or late worker only does less. The result is bit-identical whichever executor runs
+ * dynamically, so an uneven or late worker only does less (threads = 1, or a batch too small to split, runs on
+ * the calling thread without calling run). The result is bit-identical whichever executor runs
  * it and however it splits. body never blocks on another body call; run must not call back into the same handle.
  * libcgp's default: in a threaded build its own threads, the calling thread always working and helpers only
  * taking work nobody has started, asleep (not spinning) between calls; in a build without threads, the calling
