@@ -200,7 +200,43 @@ TEST(teams_come_and_go) {
     free(g.V), free(g.F);
 }
 
+/* GP predict of a batch big enough to split (N = 150 training frames, 4000 queries): any executor, same bits. */
+TEST(gp_predict_any_executor) {
+    enum { N = 150, DI = 12, DO = 12, Q = 4000 };
+    double *S = malloc(N * DI * sizeof(double)), *T = malloc(N * DO * sizeof(double));
+    double *X = malloc(Q * DI * sizeof(double));
+    unsigned long long st = 9;
+    for (size_t i = 0; i < N * DI; ++i) S[i] = lcg(&st) - 0.5;
+    for (size_t i = 0; i < N; ++i)
+        for (size_t j = 0; j < DO; ++j) T[i * DO + j] = S[i * DI + j % DI] + 0.1 * sin(3.0 * S[i * DI + (j + 1) % DI]);
+    for (size_t i = 0; i < Q * DI; ++i) X[i] = lcg(&st) - 0.5;
+    exec_stats sr = {0, 0}, sp = {0, 0};
+    cgp_parallel_for pfs[3] = {{NULL, NULL}, {run_reverse, &sr}, {run_pthreads, &sp}};
+    double *U[3], *V[3];
+    for (int c = 0; c < 3; ++c) {
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.parallel_for = pfs[c];
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, DI, S, DO, T, NULL, 1, &e), CGP_OK, e); /* deterministic: the same fit 3x */
+        U[c] = malloc(Q * DO * sizeof(double));
+        V[c] = malloc(Q * sizeof(double));
+        CHECK_STATUS(cgp_gp_predict(gp, Q, X, U[c], V[c], c == 0 ? 1 : 4, &e), CGP_OK, e);
+        cgp_gp_destroy(gp);
+    }
+    fprintf(stderr, "gp executors: reverse %d calls %zu ranges, pthreads %d calls\n", sr.calls, sr.ranges, sp.calls);
+    CHECK(sr.calls >= 1 && sr.ranges > 1 && sp.calls >= 1); /* the executors really ran the batch */
+    for (int c = 1; c < 3; ++c) {
+        CHECK(memcmp(U[c], U[0], Q * DO * sizeof(double)) == 0);
+        CHECK(memcmp(V[c], V[0], Q * sizeof(double)) == 0);
+    }
+    for (int c = 0; c < 3; ++c) free(U[c]), free(V[c]);
+    free(S), free(T), free(X);
+}
+
 int main(void) {
+    RUN(gp_predict_any_executor);
     RUN(basis_f32_any_executor);
     RUN(basis_f64_any_executor);
     RUN(solve_any_executor);
