@@ -20,18 +20,19 @@ from .errors import InvalidArgumentError
 
 __all__ = ["Face", "load_face"]
 
-_PRECISIONS = {"float32": 0, "float64": 1}
+_PRECISIONS = {"float32": 0, "float64": 1, "float16": 2}
 
 
 class Face:
     """The face of a rest mesh: mesh = (V (n, 3), faces (f, 3)), marker_vertices (M,) the handle vertex of
     each marker, style: the cgp.StyleModel it is for (its layout is recorded and checked; None: not
-    recorded). stretch, bend: the thin shell's k_s, k_b; dtype: the basis precision."""
+    recorded). stretch, bend: the thin shell's k_s, k_b; dtype: the basis precision ("float16" halves the
+    file and the frame's memory traffic, within the bound cgp.h states)."""
 
     def __init__(self, mesh, marker_vertices, *, style=None, stretch: float = 1.0, bend: float = 1.0,
                  dtype: str = "float32"):
         if dtype not in _PRECISIONS:
-            raise InvalidArgumentError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+            raise InvalidArgumentError(f"dtype must be 'float32', 'float64' or 'float16', got {dtype!r}")
         try:
             V, F = mesh
         except (TypeError, ValueError):
@@ -64,7 +65,7 @@ class Face:
 
     @property
     def dtype(self) -> str:
-        return "float64" if self._c.precision == 1 else "float32"
+        return {v: k for k, v in _PRECISIONS.items()}[self._c.precision]
 
     def save(self, path) -> None:
         """Writes the face file (cgp_face_save: versioned, CRC-checked, verified, atomic)."""

@@ -23,7 +23,7 @@ def learnt():
     return seq, s.learn(max_iter=40)
 
 
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("dtype", ["float32", "float64", "float16"])
 def test_face_editor_equals_mesh_editor(learnt, tmp_path, dtype):
     seq, style = learnt
     mesh = (seq.rest_vertices, seq.faces)
@@ -71,7 +71,7 @@ def test_face_checks(learnt, tmp_path):
     with pytest.raises(TypeError, match="cgp.Face"):
         cgp.Editor(style, face="head.cgpf")
     with pytest.raises(errors.InvalidArgumentError):
-        cgp.Face(mesh, seq.marker_vertices, dtype="float16")
+        cgp.Face(mesh, seq.marker_vertices, dtype="int8")
     # damaged, truncated and newer files
     data = bytearray(face.to_bytes())
     bad = bytearray(data)

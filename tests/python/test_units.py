@@ -237,11 +237,14 @@ def test_a_style_from_before_unit_free_constants_loads_and_behaves_as_it_did():
         for f in (5, 30, 55): m = seq.markers[f].copy(); m[:6, 1] += 2.0; m[20:24, 0] += 0.7; e.edit(f, m)
         st = e.learn(ard=False); st.save(...)
         other = cgp.sample.sequence(seed=3, frames=20); r = st.apply(other)   # saved with its input
-    It loads (no unit recorded, so no conversion) and applies bit-identically to what that version gave."""
+    It loads (no unit recorded, so no conversion) and applies as that version did: bit-identically until the
+    similarity fit's 3x3 SVD moved from LAPACK's dgesvd to the portable dense.c (the engine runtime, issue 17),
+    since then within a few ulps of it (measured: 7e-15 on markers of size 50, 2% of the values differ)."""
     style = cgp.StyleModel.load(DATA / "style_before_units.cgp")
     ref = np.load(DATA / "style_before_units_apply.npz")
     assert style.units is None
     seq = cgp.Sequence(ref["input"], style.layout, style.fps, units="m")  # a declared unit changes nothing here
     out = style.apply(seq, mesh=False)
-    np.testing.assert_array_equal(out.markers, ref["markers"])
-    np.testing.assert_array_equal(out.confidence, ref["confidence"])
+    scale = np.abs(ref["markers"]).max()
+    np.testing.assert_allclose(out.markers, ref["markers"], rtol=0, atol=1e-14 * scale)
+    np.testing.assert_allclose(out.confidence, ref["confidence"], rtol=0, atol=1e-14)
