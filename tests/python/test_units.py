@@ -237,11 +237,14 @@ def test_a_style_from_before_unit_free_constants_loads_and_behaves_as_it_did():
         for f in (5, 30, 55): m = seq.markers[f].copy(); m[:6, 1] += 2.0; m[20:24, 0] += 0.7; e.edit(f, m)
         st = e.learn(ard=False); st.save(...)
         other = cgp.sample.sequence(seed=3, frames=20); r = st.apply(other)   # saved with its input
-    It loads (no unit recorded, so no conversion) and applies bit-identically to what that version gave."""
+    It loads (no unit recorded, so no conversion) and applies as that version did: to the last bits of the
+    retarget's similarity, whose 3x3 SVD is portable C since issue 17 (dense.c, for the engine runtime) instead
+    of LAPACK's dgesvd (differences up to ~1e-14 of the face size; everything else is unchanged)."""
     style = cgp.StyleModel.load(DATA / "style_before_units.cgp")
     ref = np.load(DATA / "style_before_units_apply.npz")
     assert style.units is None
     seq = cgp.Sequence(ref["input"], style.layout, style.fps, units="m")  # a declared unit changes nothing here
     out = style.apply(seq, mesh=False)
-    np.testing.assert_array_equal(out.markers, ref["markers"])
-    np.testing.assert_array_equal(out.confidence, ref["confidence"])
+    size = np.ptp(ref["markers"].reshape(-1, 3), axis=0).max()
+    np.testing.assert_allclose(out.markers, ref["markers"], rtol=0, atol=1e-13 * size)
+    np.testing.assert_allclose(out.confidence, ref["confidence"], rtol=1e-13, atol=0)
