@@ -16,3 +16,4 @@ target_link_libraries(bench_runtime PRIVATE cgp::runtime m)
 add_executable(bench_runtime_full bench_runtime.c)
 target_compile_definitions(bench_runtime_full PRIVATE CGP_BENCH_FULL)
 target_link_libraries(bench_runtime_full PRIVATE cgp::cgp m)
+cgp_add_bench(bench_contention)  # issue 16: the deformer's frame beside busy processes

@@ -12,7 +12,7 @@
 #if !CGP_RUNTIME /* the engine runtime has no CHOLMOD: it loads W from a face file (face.c) */
 #include <cholmod.h>
 #endif
-#include <omp.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,6 +21,7 @@
 #if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && \
     !defined(CGP_DEFORMER_NO_SIMD)
 #  define CGP_DEF_X86 1
+#  include <cpuid.h>
 #  include <immintrin.h>
 #else
 #  define CGP_DEF_X86 0
@@ -29,6 +30,18 @@
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
 #define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
+
+/* One basis frame runs on the calling thread alone or with the team, whichever has been faster lately: on a
+ * quiet machine the helper halves a memory-bound frame; beside busy cores waking it costs more than it gives
+ * (its wake-up, or its preempting the caller on the same core). Both give the same bits; only the time differs.
+ * Each frame's wall time updates its way's average, a sample counting at most 1.25x the average (so preempted
+ * frames do not swing it: it tracks the typical frame, not the mean); every FRAME_PROBE-th frame runs the other
+ * way to keep its average current. */
+typedef struct frame_policy {
+    double avg_us[2]; /* [0]: alone, [1]: with the team; 0 = not measured yet */
+    unsigned count;
+} frame_policy;
+#define FRAME_PROBE 16
 
 typedef struct slot {
 #if !CGP_RUNTIME
@@ -43,7 +56,7 @@ typedef struct slot {
 struct cgp_deformer {
     cgp_allocator alloc;
     size_t n, h, nf, R, npanels;
-    int mode, precision, nslots, avx2, avx512;
+    int mode, precision, nslots, avx2, avx512, f16c;
     int threads;
     double *V;                  /* n x 3 rest positions */
     int64_t *handles;           /* h */
@@ -63,6 +76,9 @@ struct cgp_deformer {
 #endif
     int shared;                 /* 1: V, handles, tables and W belong to another deformer (cgp_deformer_share) */
     slot *slots;
+    cgp_team *team;             /* nslots - 1 helper threads (NULL: serial), asleep between calls */
+    cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
+    frame_policy policy;        /* one frame alone or with the team: whichever has been faster lately */
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
     cgp_deformer_info info;
@@ -100,7 +116,8 @@ static cgp_status check_opts(const cgp_deformer_opts *o, cgp_error *err) {
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mass = %d is not a cgp_deformer_mass", o->mass);
     if (o->mode < CGP_DEFORMER_MODE_AUTO || o->mode > CGP_DEFORMER_MODE_BASIS)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.mode = %d is not a cgp_deformer_mode", o->mode);
-    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64)
+    if (o->precision != CGP_DEFORMER_FLOAT32 && o->precision != CGP_DEFORMER_FLOAT64 &&
+        o->precision != CGP_DEFORMER_FLOAT16)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.precision = %d is not a cgp_deformer_precision",
                         o->precision);
     if (o->factor < CGP_DEFORMER_FACTOR_AUTO || o->factor > CGP_DEFORMER_FACTOR_SUPERNODAL)
@@ -175,12 +192,54 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
 #define R64 16
 #define SERIAL_WORK 400000     /* basis products below this many multiply-adds per coordinate run serially */
 #define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
+#define HALF_MAX 65504.0        /* the largest finite IEEE half */
+
+/* float32 arithmetic (offsets, accumulators) for the float32 and float16 bases; float64 for float64 */
+static int f32_math(int precision) { return precision != CGP_DEFORMER_FLOAT64; }
+static size_t basis_elem_size(int precision) {
+    return precision == CGP_DEFORMER_FLOAT64 ? sizeof(double) : precision == CGP_DEFORMER_FLOAT16 ? 2 : sizeof(float);
+}
+
+/* IEEE half <-> float, exactly as F16C's vcvtph2ps / vcvtps2ph (round to nearest even), so the portable and the
+ * F16C kernels read the same basis values. |x| must be <= HALF_MAX (checked when the basis is made). */
+static float half_to_float(uint16_t hv) {
+    uint32_t sign = (uint32_t)(hv & 0x8000u) << 16, e = (hv >> 10) & 0x1fu, m = hv & 0x3ffu, u;
+    if (e == 0) {
+        float f = (float)m * 0x1p-24f; /* zero or subnormal: exact */
+        return sign ? -f : f;
+    }
+    u = e == 31 ? sign | 0x7f800000u | (m << 13) : sign | ((e + 112u) << 23) | (m << 13);
+    float f;
+    memcpy(&f, &u, sizeof f);
+    return f;
+}
+
+#if !CGP_RUNTIME /* the runtime reads half bases, it never makes one */
+static uint16_t half_from_float(float f) {
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    const uint16_t sign = (uint16_t)((u >> 16) & 0x8000u);
+    const float a = fabsf(f);
+    if (!(a < 65520.0f)) return sign | 0x7c00u;                       /* beyond the half range: inf */
+    if (a < 0x1p-14f) return sign | (uint16_t)nearbyintf(a * 0x1p24f); /* subnormal (or the smallest normal) */
+    uint32_t ua = u & 0x7fffffffu;
+    ua += 0xfffu + ((ua >> 13) & 1u); /* round the 13 dropped bits to nearest even */
+    return sign | (uint16_t)((ua >> 13) - (112u << 10));
+}
+#endif
 
 static void panel_f32_generic(const float *Wt, size_t h, const float *D, float acc[3][R32]) {
     memset(acc, 0, 3 * R32 * sizeof(float));
     for (size_t j = 0; j < h; ++j)
         for (int c = 0; c < 3; ++c)
             for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
+}
+
+static void panel_f16_generic(const uint16_t *Wt, size_t h, const float *D, float acc[3][R32]) {
+    memset(acc, 0, 3 * R32 * sizeof(float));
+    for (size_t j = 0; j < h; ++j)
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(half_to_float(Wt[j * R32 + r]), D[3 * j + c], acc[c][r]);
 }
 
 static void panel_f64_generic(const double *Wt, size_t h, const double *D, double acc[3][R64]) {
@@ -199,6 +258,35 @@ __attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, 
         const float *w = Wt + j * R32;
         __m256 w0 = _mm256_loadu_ps(w), w1 = _mm256_loadu_ps(w + 8), w2 = _mm256_loadu_ps(w + 16),
                w3 = _mm256_loadu_ps(w + 24);
+        __m256 b = _mm256_broadcast_ss(D + 3 * j);
+        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
+        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
+        b = _mm256_broadcast_ss(D + 3 * j + 1);
+        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
+        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
+        b = _mm256_broadcast_ss(D + 3 * j + 2);
+        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
+        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+    }
+    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
+    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
+    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
+    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
+    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
+    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
+}
+
+/* The float32 kernel on a half basis: 8 halves widened per load (F16C), then the same FMA sequence. */
+__attribute__((target("avx2,fma,f16c"))) static void panel_f16_avx2(const uint16_t *Wt, size_t h, const float *D,
+                                                                     float acc[3][R32]) {
+    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
+    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    for (size_t j = 0; j < h; ++j) {
+        const uint16_t *w = Wt + j * R32;
+        __m256 w0 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)w)),
+               w1 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 8))),
+               w2 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 16))),
+               w3 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 24)));
         __m256 b = _mm256_broadcast_ss(D + 3 * j);
         x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
         x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
@@ -328,6 +416,7 @@ static void setup_common(cholmod_common *cm) {
 void cgp_deformer_destroy(cgp_deformer *d) {
     if (!d) return;
     cgp_allocator a = d->alloc;
+    cgp_team_free(d->team);
     if (d->slots) {
         for (int s = 0; s < d->nslots; ++s) {
             slot *sl = &d->slots[s];
@@ -721,14 +810,56 @@ __attribute__((target("avx2"))) static void ldlt_solve_panel_avx2(const cholmod_
 #endif
 
 /* W_f = A_ff^-1 (-A_fc) into the panels of d->W, SOLVE_PANEL columns at a time, the panels spread over up
- * to `threads` threads (each with its own right-hand-side block; the factor is only read). */
+ * to `threads` lanes (each with its own right-hand-side block; the factor is only read). */
+typedef struct basis_solve_ctx {
+    cgp_deformer *d;
+    const size_t *iperm;
+    double *Yall;
+    atomic_int nonfinite;
+} basis_solve_ctx;
+
+static void basis_solve_panels(void *vctx, int lane, size_t t0, size_t t1) {
+    basis_solve_ctx *cx = vctx;
+    cgp_deformer *d = cx->d;
+    const cholmod_factor *L = d->L;
+    const size_t h = d->h, nf = d->nf, R = d->R;
+    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
+    const double *Ax = d->Afc->x;
+    double *Y = cx->Yall + (size_t)lane * nf * SOLVE_PANEL;
+    for (size_t t = t0; t < t1; ++t) {
+        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
+        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
+        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
+            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
+                Y[cx->iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
+#if CGP_DEF_X86
+        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
+        else
+#endif
+            ldlt_solve_panel_generic(L, Y);
+        int bad = 0;
+        for (size_t k = 0; k < nf; ++k) {
+            const double *y = Y + k * SOLVE_PANEL;
+            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
+            for (size_t c = 0; c < nc; ++c) {
+                if (!isfinite(y[c])) bad = 1;
+                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
+                else if (d->precision == CGP_DEFORMER_FLOAT64) ((double *)d->W)[base + c * R] = y[c];
+                else if (fabs(y[c]) > HALF_MAX) bad = 1;
+                else ((uint16_t *)d->W)[base + c * R] = half_from_float((float)y[c]);
+            }
+        }
+        if (bad) atomic_store(&cx->nonfinite, 1);
+    }
+}
+
 static int basis_solve(cgp_deformer *d, int threads) {
     const cholmod_factor *L = d->L;
     if (L->is_super || L->is_ll || L->xtype != CHOLMOD_REAL) return BASIS_NOT_LDLT; /* not the factor asked for */
-    const size_t h = d->h, nf = d->nf, R = d->R, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
-    const SuiteSparse_long *perm = L->Perm, *Ap = d->Afc->p, *Ai = d->Afc->i;
-    const double *Ax = d->Afc->x;
-    int nt = cgp_thread_count(threads, npan), code = BASIS_OK;
+    const size_t h = d->h, nf = d->nf, npan = (h + SOLVE_PANEL - 1) / SOLVE_PANEL;
+    const SuiteSparse_long *perm = L->Perm;
+    int nt = cgp_thread_count(threads, npan);
+    if (nt > cgp_team_size(d->team) && !d->pf.run) nt = cgp_team_size(d->team);
     size_t *iperm = cgp_alloc_array(&d->alloc, nf, sizeof *iperm);
     double *Yall = cgp_alloc_array(&d->alloc, (size_t)nt * nf, SOLVE_PANEL * sizeof(double));
     if (!iperm || !Yall) {
@@ -737,34 +868,12 @@ static int basis_solve(cgp_deformer *d, int threads) {
         return BASIS_OOM;
     }
     for (size_t k = 0; k < nf; ++k) iperm[perm[k]] = k;
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1) reduction(max : code)
-    for (size_t t = 0; t < npan; ++t) {
-        double *Y = Yall + (size_t)omp_get_thread_num() * nf * SOLVE_PANEL;
-        const size_t c0 = t * SOLVE_PANEL, nc = h - c0 < SOLVE_PANEL ? h - c0 : SOLVE_PANEL;
-        memset(Y, 0, nf * SOLVE_PANEL * sizeof *Y);
-        for (size_t c = 0; c < nc; ++c) /* -A_fc, rows in the factor's order */
-            for (SuiteSparse_long p = Ap[c0 + c]; p < Ap[c0 + c + 1]; ++p)
-                Y[iperm[Ai[p]] * SOLVE_PANEL + c] = -Ax[p];
-#if CGP_DEF_X86
-        if (d->avx2) ldlt_solve_panel_avx2(L, Y);
-        else
-#endif
-            ldlt_solve_panel_generic(L, Y);
-        int st = BASIS_OK; /* (the reduction's private copy of code starts at INT_MIN) */
-        for (size_t k = 0; k < nf; ++k) {
-            const double *y = Y + k * SOLVE_PANEL;
-            size_t i = (size_t)d->free_vert[perm[k]], base = (i / R) * h * R + i % R + c0 * R;
-            for (size_t c = 0; c < nc; ++c) {
-                if (!isfinite(y[c])) st = BASIS_NONFINITE;
-                if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[base + c * R] = (float)y[c];
-                else ((double *)d->W)[base + c * R] = y[c];
-            }
-        }
-        code = st;
-    }
+    basis_solve_ctx cx = {.d = d, .iperm = iperm, .Yall = Yall};
+    atomic_init(&cx.nonfinite, 0);
+    cgp_parallel_chunks(&d->pf, d->team, nt, npan, 1, basis_solve_panels, &cx);
     cgp_free(&d->alloc, iperm);
     cgp_free(&d->alloc, Yall);
-    return code;
+    return atomic_load(&cx.nonfinite) ? BASIS_NONFINITE : BASIS_OK;
 }
 
 #endif /* !CGP_RUNTIME */
@@ -823,6 +932,10 @@ static void detect_simd(cgp_deformer *d) {
     __builtin_cpu_init();
     d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
     d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
+    {
+        unsigned a, b, c, dx;
+        d->f16c = __get_cpuid(1, &a, &b, &c, &dx) && (c & bit_F16C); /* the half basis's widening loads */
+    }
 #else
     (void)d;
 #endif
@@ -877,7 +990,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     if (n > (size_t)INT32_MAX || h > (size_t)INT32_MAX)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_vertices and n_handles must be < 2^31");
 
-    double t0 = omp_get_wtime();
+    double t0 = cgp_seconds();
     cgp_allocator al = cgp_allocator_or_default(o->allocator);
     unsigned char *keep = cgp_alloc_array(&al, m, 1);
     if (!keep) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "deformer: out of memory");
@@ -897,13 +1010,13 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     d->n = n;
     d->h = h;
     d->nf = n - h;
-    d->R = o->precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->R = f32_math(o->precision) ? R32 : R64;
     d->npanels = (n + d->R - 1) / d->R;
     d->precision = o->precision;
     d->threads = o->threads;
     d->dropped = dropped;
     d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
-    size_t esize = o->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
+    size_t esize = basis_elem_size(o->precision);
     if (o->mode == CGP_DEFORMER_MODE_AUTO)
         d->mode = (double)n * (double)h * (double)esize <= (double)AUTO_BASIS_BYTES ? CGP_DEFORMER_MODE_BASIS
                                                                                     : CGP_DEFORMER_MODE_SOLVE;
@@ -911,6 +1024,9 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         d->mode = o->mode;
     detect_simd(d);
     d->nslots = cgp_thread_count(o->threads, (size_t)-1);
+    d->pf = o->parallel_for;
+    /* helpers sleep between calls; a deformer made for one thread has none */
+    d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL;
 
     double *mass = NULL;
     cholmod_sparse *Lap = NULL, *Affu = NULL;
@@ -934,7 +1050,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
     s = assemble_system(Lap, mass, o->stretch, o->bend, d->nf, d->free_vert, d->free_of, h, handles, &al, &Affu,
                         &d->Afc, cm, err);
     if (s != CGP_OK) goto done;
-    double t1 = omp_get_wtime();
+    double t1 = cgp_seconds();
     d->info.laplacian_seconds = t1 - t0;
 
     /* factorise once, simplicial LDL^T: CHOLMOD's Supernodal module is GPL-2+ (THIRD-PARTY.md) and with
@@ -965,7 +1081,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                           (size_t)d->L->minor, (size_t)d->L->n));
         FAIL(cholmod_status(cm, err, "factorise"));
     }
-    double t2 = omp_get_wtime();
+    double t2 = cgp_seconds();
     d->info.factor_seconds = t2 - t1;
 
     /* basis: W_f = A_ff^-1 (-A_fc), h right-hand sides; W rows of handles are unit rows */
@@ -974,16 +1090,20 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
         if (!d->W) OOM();
         int code = basis_solve(d, o->threads);
         if (code == BASIS_NONFINITE)
-            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, "basis: the solve gave non-finite values"));
+            FAIL(cgp_fail(err, CGP_ERR_NOT_POSDEF, d->precision == CGP_DEFORMER_FLOAT16
+                                                       ? "basis: the solve gave values beyond the float16 range "
+                                                         "(65504) or non-finite ones; use float32"
+                                                       : "basis: the solve gave non-finite values"));
         if (code == BASIS_OOM) OOM();
         if (code == BASIS_NOT_LDLT) FAIL(cgp_fail(err, CGP_ERR_INTERNAL, "basis: the factor is not simplicial LDL^T"));
         const size_t R = d->R;
         for (size_t k = 0; k < h; ++k) {
             size_t i = (size_t)handles[k], at = (i / R) * h * R + k * R + i % R;
             if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)d->W)[at] = 1.0f;
-            else ((double *)d->W)[at] = 1.0;
+            else if (d->precision == CGP_DEFORMER_FLOAT64) ((double *)d->W)[at] = 1.0;
+            else ((uint16_t *)d->W)[at] = 0x3c00u; /* 1.0 */
         }
-        d->info.basis_seconds = omp_get_wtime() - t2;
+        d->info.basis_seconds = cgp_seconds() - t2;
         d->info.basis_bytes = d->npanels * h * d->R * esize;
     }
     d->info.factor_nnz = (size_t)d->L->nzmax;
@@ -1036,7 +1156,7 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
     for (size_t f = 0; f < count; ++f)
         for (size_t q = 0; q < m; ++q) {
             double v = (P64 ? P64[f * m + q] : (double)P32[f * m + q]) - d->rest_h[q];
-            if (d->precision == CGP_DEFORMER_FLOAT32) ((float *)Dc)[f * m + q] = (float)v;
+            if (f32_math(d->precision)) ((float *)Dc)[f * m + q] = (float)v;
             else ((double *)Dc)[f * m + q] = v;
         }
 }
@@ -1119,7 +1239,18 @@ static void basis_block(const cgp_deformer *d, size_t b, int nfr, const void *co
     if (p1 > d->npanels) p1 = d->npanels;
     for (size_t p = p0; p < p1; ++p) {
         size_t i0 = p * R, cnt = n - i0 < R ? n - i0 : R;
-        if (d->precision == CGP_DEFORMER_FLOAT32) {
+        if (d->precision == CGP_DEFORMER_FLOAT16) {
+            float acc[2][3][R32];
+            const uint16_t *Wt = (const uint16_t *)d->W + p * h * R;
+            for (int f = 0; f < nfr; ++f) {
+#if CGP_DEF_X86
+                if (d->avx2 && d->f16c) panel_f16_avx2(Wt, h, D[f], acc[f]);
+                else
+#endif
+                    panel_f16_generic(Wt, h, D[f], acc[f]);
+            }
+            for (int f = 0; f < nfr; ++f) write_rows(d, i0, cnt, &acc[f][0][0], NULL, R, o64[f], o32[f]);
+        } else if (d->precision == CGP_DEFORMER_FLOAT32) {
             float acc[2][3][R32];
             const float *Wt = (const float *)d->W + p * h * R;
 #if CGP_DEF_X86
@@ -1197,6 +1328,76 @@ static int solve_frame(const cgp_deformer *d, slot *sl, const double *P64, const
 }
 #endif /* !CGP_RUNTIME */
 
+/* The work items of deform_any: row blocks (basis mode) or frames (solve mode). */
+typedef struct deform_ctx {
+    cgp_deformer *d;
+    size_t frames;
+    const double *H64;
+    const float *H32;
+    double *o64;
+    float *o32;
+    atomic_int failed;
+} deform_ctx;
+
+/* Row blocks [b0, b1) of one frame, whose offsets are already in slot 0's Dc (read only here). */
+static void deform_blocks_one(void *vctx, int lane, size_t b0, size_t b1) {
+    deform_ctx *cx = vctx;
+    const void *D[1] = {cx->d->slots[0].Dc};
+    double *O64[1] = {cx->o64};
+    float *O32[1] = {cx->o32};
+    for (size_t b = b0; b < b1; ++b) basis_block(cx->d, b, 1, D, &cx->H64, &cx->H32, O64, O32);
+}
+
+/* Items [q0, q1) of a batch: item q is row block q / nfc over frame chunk q % nfc (nfc chunks of FRAME_CHUNK
+ * frames), so a lane taking consecutive items keeps the block's W in cache, and an item is short (~50 us at
+ * 9.4k vertices, 90 handles): a helper preempted inside one holds the caller up that little. */
+static void deform_blocks_batch(void *vctx, int lane, size_t q0, size_t q1) {
+    deform_ctx *cx = vctx;
+    const cgp_deformer *d = cx->d;
+    const size_t h = d->h, n = d->n, frames = cx->frames, nfc = (frames + FRAME_CHUNK - 1) / FRAME_CHUNK;
+    const size_t esz = f32_math(d->precision) ? sizeof(float) : sizeof(double); /* offsets */
+    const double *H64 = cx->H64;
+    const float *H32 = cx->H32;
+    char *Dc = d->slots[lane].Dc;
+    for (size_t q = q0; q < q1; ++q) {
+        const size_t b = q / nfc;
+        {
+            const size_t f0 = (q % nfc) * FRAME_CHUNK;
+            size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
+            frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
+            for (size_t f = f0; f < f0 + cnt; f += 2) {
+                int nfr = f + 1 < f0 + cnt ? 2 : 1;
+                const void *D[2];
+                const double *P64[2];
+                const float *P32[2];
+                double *O64[2];
+                float *O32[2];
+                for (int k = 0; k < nfr; ++k) {
+                    D[k] = Dc + (f + (size_t)k - f0) * 3 * h * esz;
+                    P64[k] = H64 ? H64 + (f + (size_t)k) * 3 * h : NULL;
+                    P32[k] = H32 ? H32 + (f + (size_t)k) * 3 * h : NULL;
+                    O64[k] = cx->o64 ? cx->o64 + (f + (size_t)k) * 3 * n : NULL;
+                    O32[k] = cx->o32 ? cx->o32 + (f + (size_t)k) * 3 * n : NULL;
+                }
+                basis_block(d, b, nfr, D, P64, P32, O64, O32);
+            }
+        }
+    }
+}
+
+#if !CGP_RUNTIME
+/* Frames [f0, f1) in solve mode on the lane's CHOLMOD workspaces. */
+static void deform_frames_solve(void *vctx, int lane, size_t f0, size_t f1) {
+    deform_ctx *cx = vctx;
+    cgp_deformer *d = cx->d;
+    const size_t h = d->h, n = d->n;
+    for (size_t f = f0; f < f1; ++f)
+        if (!solve_frame(d, &d->slots[lane], cx->H64 ? cx->H64 + f * 3 * h : NULL, cx->H32 ? cx->H32 + f * 3 * h : NULL,
+                         cx->o64 ? cx->o64 + f * 3 * n : NULL, cx->o32 ? cx->o32 + f * 3 * n : NULL))
+            atomic_store(&cx->failed, 1);
+}
+#endif
+
 static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, d, "d");
@@ -1214,69 +1415,44 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
         cgp_ok(err);
         return CGP_OK;
     }
-    int req = threads > 0 ? threads : d->threads;
-    int failed = 0;
+    int req = threads > 0 && threads < d->nslots ? threads : d->nslots; /* (workspaces were made for nslots) */
+    deform_ctx cx = {.d = d, .frames = frames, .H64 = H64, .H32 = H32, .o64 = o64, .o32 = o32};
+    atomic_init(&cx.failed, 0);
+    /* batch calls take the caller's parallel-for; a single frame never does (it must not wait for a worker) */
+    const cgp_parallel_for *pf = batch ? &d->pf : NULL;
     if (d->mode == CGP_DEFORMER_MODE_BASIS) {
-        const size_t esz = d->precision == CGP_DEFORMER_FLOAT32 ? sizeof(float) : sizeof(double);
         int nt = cgp_thread_count(req, d->nblocks);
         if (nt > d->nslots) nt = d->nslots;
-        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* a parallel region costs more than it saves */
+        if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* waking a helper costs more than it saves */
         if (frames == 1) {
-            const void *D[1] = {d->slots[0].Dc};
-            double *O64[1] = {o64};
-            float *O32[1] = {o32};
             frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
-            if (nt == 1) {
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
+            if (nt > 1 && d->team) {
+                frame_policy *fp = &d->policy;
+                int best = fp->avg_us[1] > 0 && fp->avg_us[0] > 0 ? fp->avg_us[1] < fp->avg_us[0] : fp->avg_us[1] == 0;
+                int way = ++fp->count % FRAME_PROBE == 0 ? !best : best;
+                double t0 = cgp_seconds();
+                cgp_parallel_chunks(NULL, way ? d->team : NULL, way ? nt : 1, d->nblocks, 1, deform_blocks_one, &cx);
+                double us = 1e6 * (cgp_seconds() - t0), *avg = &fp->avg_us[way];
+                if (*avg == 0) *avg = us;
+                else *avg += 0.125 * ((us < 1.25 * *avg ? us : 1.25 * *avg) - *avg);
             } else {
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
-                for (size_t b = 0; b < d->nblocks; ++b) basis_block(d, b, 1, D, &H64, &H32, O64, O32);
+                cgp_parallel_chunks(NULL, NULL, 1, d->nblocks, 1, deform_blocks_one, &cx);
             }
         } else {
-            /* each thread takes whole row blocks (W read once per block and frame chunk, from cache) */
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
-            for (size_t b = 0; b < d->nblocks; ++b) {
-                char *Dc = d->slots[omp_get_thread_num()].Dc;
-                for (size_t f0 = 0; f0 < frames; f0 += FRAME_CHUNK) {
-                    size_t cnt = frames - f0 < FRAME_CHUNK ? frames - f0 : FRAME_CHUNK;
-                    frame_offsets_c(d, H64 ? H64 + f0 * 3 * h : NULL, H32 ? H32 + f0 * 3 * h : NULL, cnt, Dc);
-                    for (size_t f = f0; f < f0 + cnt; f += 2) {
-                        int nfr = f + 1 < f0 + cnt ? 2 : 1;
-                        const void *D[2];
-                        const double *P64[2];
-                        const float *P32[2];
-                        double *O64[2];
-                        float *O32[2];
-                        for (int q = 0; q < nfr; ++q) {
-                            D[q] = Dc + (f + (size_t)q - f0) * 3 * h * esz;
-                            P64[q] = H64 ? H64 + (f + (size_t)q) * 3 * h : NULL;
-                            P32[q] = H32 ? H32 + (f + (size_t)q) * 3 * h : NULL;
-                            O64[q] = o64 ? o64 + (f + (size_t)q) * 3 * n : NULL;
-                            O32[q] = o32 ? o32 + (f + (size_t)q) * 3 * n : NULL;
-                        }
-                        basis_block(d, b, nfr, D, P64, P32, O64, O32);
-                    }
-                }
-            }
+            const size_t nfc = (frames + FRAME_CHUNK - 1) / FRAME_CHUNK;
+            cgp_parallel_chunks(pf, d->team, nt, d->nblocks * nfc, 1, deform_blocks_batch, &cx);
         }
     } else {
 #if CGP_RUNTIME
-        failed = 1; /* unreachable: the runtime only makes basis-mode deformers (from face files) */
+        atomic_store(&cx.failed, 1); /* unreachable: the runtime only makes basis-mode deformers (from face files) */
 #else
         int nt = cgp_thread_count(req, frames);
         if (nt > d->nslots) nt = d->nslots;
-        if (nt == 1) {
-            for (size_t f = 0; f < frames && !failed; ++f)
-                failed = !solve_frame(d, &d->slots[0], H64 ? H64 + f * 3 * h : NULL, H32 ? H32 + f * 3 * h : NULL,
-                                      o64 ? o64 + f * 3 * n : NULL, o32 ? o32 + f * 3 * n : NULL);
-        } else {
-#pragma omp parallel for num_threads(nt) schedule(dynamic, 4) reduction(| : failed)
-            for (size_t f = 0; f < frames; ++f)
-                failed |= !solve_frame(d, &d->slots[omp_get_thread_num()], H64 ? H64 + f * 3 * h : NULL,
-                                       H32 ? H32 + f * 3 * h : NULL, o64 ? o64 + f * 3 * n : NULL,
-                                       o32 ? o32 + f * 3 * n : NULL);
-        }
+        cgp_parallel_chunks(pf, d->team, nt, frames, 4, deform_frames_solve, &cx);
 #endif
+    }
+    int failed = atomic_load(&cx.failed);
+    if (d->mode != CGP_DEFORMER_MODE_BASIS) {
         if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
     }
     cgp_ok(err);
@@ -1345,8 +1521,9 @@ cgp_status cgp_deformer_basis(const cgp_deformer *d, double *out, cgp_error *err
     for (size_t i = 0; i < d->n; ++i) {
         size_t base = (i / R) * h * R + i % R;
         for (size_t k = 0; k < h; ++k)
-            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? (double)((const float *)d->W)[base + k * R]
-                                                                  : ((const double *)d->W)[base + k * R];
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32   ? (double)((const float *)d->W)[base + k * R]
+                             : d->precision == CGP_DEFORMER_FLOAT64 ? ((const double *)d->W)[base + k * R]
+                                                                    : (double)half_to_float(((const uint16_t *)d->W)[base + k * R]);
     }
     cgp_ok(err);
     return CGP_OK;
@@ -1360,8 +1537,9 @@ cgp_status cgp_deformer_basis_f32(const cgp_deformer *d, float *out, cgp_error *
     for (size_t i = 0; i < d->n; ++i) {
         size_t base = (i / R) * h * R + i % R;
         for (size_t k = 0; k < h; ++k)
-            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32 ? ((const float *)d->W)[base + k * R]
-                                                                  : (float)((const double *)d->W)[base + k * R];
+            out[i * h + k] = d->precision == CGP_DEFORMER_FLOAT32   ? ((const float *)d->W)[base + k * R]
+                             : d->precision == CGP_DEFORMER_FLOAT64 ? (float)((const double *)d->W)[base + k * R]
+                                                                    : half_to_float(((const uint16_t *)d->W)[base + k * R]);
     }
     cgp_ok(err);
     return CGP_OK;
@@ -1391,6 +1569,8 @@ cgp_status cgp_deformer_write_basis(const cgp_deformer *d, cgp_writer *w, cgp_er
                 memcpy(&bits, (const float *)d->W + base + k * R, sizeof bits);
                 cgp_write_u32(w, bits);
             }
+        else if (d->precision == CGP_DEFORMER_FLOAT16)
+            for (size_t k = 0; k < h; ++k) cgp_write_u16(w, ((const uint16_t *)d->W)[base + k * R]);
         else
             for (size_t k = 0; k < h; ++k) cgp_write_f64(w, ((const double *)d->W)[base + k * R]);
     }
@@ -1410,7 +1590,7 @@ static cgp_deformer *new_basis_deformer(const cgp_allocator *al, size_t n, size_
     d->h = h;
     d->nf = n - h;
     d->precision = precision;
-    d->R = precision == CGP_DEFORMER_FLOAT32 ? R32 : R64;
+    d->R = f32_math(precision) ? R32 : R64;
     d->npanels = (n + d->R - 1) / d->R;
     d->nblocks = (n + BLOCK_ROWS - 1) / BLOCK_ROWS;
     d->mode = CGP_DEFORMER_MODE_BASIS;
@@ -1431,9 +1611,9 @@ cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator
     CGP_TRY(cgp_reader_status(r, err));
     if (n64 < 3 || h64 < 1 || h64 >= n64 || n64 > INT32_MAX)
         return basis_fail(r, err, "sizes are inconsistent (need 1 <= handles < vertices < 2^31)");
-    if (precision != CGP_DEFORMER_FLOAT32 && precision != CGP_DEFORMER_FLOAT64)
-        return basis_fail(r, err, "precision is not float32 or float64");
-    const size_t n = (size_t)n64, h = (size_t)h64, esz = precision == CGP_DEFORMER_FLOAT32 ? 4 : 8;
+    if (precision != CGP_DEFORMER_FLOAT32 && precision != CGP_DEFORMER_FLOAT64 && precision != CGP_DEFORMER_FLOAT16)
+        return basis_fail(r, err, "precision is not float32, float64 or float16");
+    const size_t n = (size_t)n64, h = (size_t)h64, esz = basis_elem_size((int)precision);
     /* everything that follows must fit in what is left, before anything is allocated */
     const size_t left = r->size - r->pos;
     if (n > left / 24 || h > left / 8 || 24 * n + 8 * h > left || (left - 24 * n - 8 * h) / esz / h < n)
@@ -1483,6 +1663,10 @@ cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator
                     memcpy(&f, &bits, sizeof f);
                     ((float *)d->W)[base + k * R] = f;
                     v = f;
+                } else if (precision == CGP_DEFORMER_FLOAT16) {
+                    uint16_t bits = cgp_read_u16(r);
+                    ((uint16_t *)d->W)[base + k * R] = bits;
+                    v = half_to_float(bits);
                 } else {
                     v = cgp_read_f64(r);
                     ((double *)d->W)[base + k * R] = v;

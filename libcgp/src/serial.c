@@ -44,6 +44,11 @@ void cgp_write_bytes(cgp_writer *w, const void *bytes, size_t n) {
     w->size += n;
 }
 
+void cgp_write_u16(cgp_writer *w, uint16_t v) {
+    unsigned char b[2] = {(unsigned char)v, (unsigned char)(v >> 8)};
+    cgp_write_bytes(w, b, 2);
+}
+
 void cgp_write_u32(cgp_writer *w, uint32_t v) {
     unsigned char b[4];
     for (int i = 0; i < 4; ++i) b[i] = (unsigned char)(v >> (8 * i));
@@ -103,6 +108,12 @@ static const unsigned char *reader_take(cgp_reader *r, size_t n) {
     const unsigned char *p = r->data + r->pos;
     r->pos += n;
     return p;
+}
+
+uint16_t cgp_read_u16(cgp_reader *r) {
+    const unsigned char *b = reader_take(r, 2);
+    if (!b) return 0;
+    return (uint16_t)(b[0] | (b[1] << 8));
 }
 
 uint32_t cgp_read_u32(cgp_reader *r) {
