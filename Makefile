@@ -27,6 +27,7 @@ WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/pa
 WEB_OUT     := python/cgp/studio/static/app.js
 
 .PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
+.PHONY: test-csharp test-wasm bench-wasm
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -38,7 +39,7 @@ help:
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
 
-setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
+setup: $(STAMPS)/apt $(STAMPS)/apt-bindings $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
 
 # npm ci && npm run build in web/, when a source changed or the bundle is missing.
 $(STAMPS)/web: $(WEB_SOURCES) $(if $(wildcard $(WEB_OUT)),,FORCE) | $(STAMPS)/apt
@@ -124,7 +125,34 @@ fuzz: setup
 	$(MAKE) test-fuzz FUZZ_SECONDS=$(if $(filter command line,$(origin FUZZ_SECONDS)),$(FUZZ_SECONDS),300)
 	$(MAKE) test-fuzz-py PY_FUZZ_SECONDS=$(if $(filter command line,$(origin PY_FUZZ_SECONDS)),$(PY_FUZZ_SECONDS),600)
 
-test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python
+# ---- C# (Mono) and WebAssembly wrappers of the engine runtime (bindings/csharp, bindings/wasm; issue 17) ----
+# Their toolchains, without recommends: Mono's compiler and runtime; clang 14's wasm32-wasi target (wasi-libc,
+# lld, compiler-rt builtins) instead of emscripten (~805 MB with its own LLVM).
+BINDINGS_APT := mono-mcs mono-runtime wasi-libc lld-14 libclang-rt-14-dev-wasm32
+CSB  := build-csharp
+WASMB := build-wasm
+
+$(STAMPS)/apt-bindings: Makefile | $(STAMPS)/apt
+	@missing=$$(for p in $(BINDINGS_APT); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@mkdir -p $(STAMPS) && touch $@
+
+# The native library as a shared object (what Unity's Assets/Plugins/ holds), Cgp.dll, the test driver and
+# the struct-layout probe; then tests/python/test_csharp.py runs the driver against Python's results.
+test-csharp: setup
+	cmake -S . -B $(CSB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DBUILD_SHARED_LIBS=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
+	cmake --build $(CSB) -j $(JOBS)
+	cp -P $(CSB)/libcgp/libcgp.so* $(CSB)/
+	mcs -nologo -warnaserror -optimize+ -target:library -out:$(CSB)/Cgp.dll bindings/csharp/*.cs
+	mcs -nologo -warnaserror -r:$(CSB)/Cgp.dll -out:$(CSB)/CgpTest.exe tests/csharp/CgpTest.cs
+	cc -std=c11 -Wall -Werror -Ilibcgp/include -I$(CSB)/include \
+	  tests/csharp/abi_probe.c -o $(CSB)/abi_probe && $(CSB)/abi_probe > $(CSB)/abi.txt
+	CGP_CSHARP_DIR=$(CURDIR)/$(CSB) $(PY) -m pytest tests/python/test_csharp.py -q
+
+test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON

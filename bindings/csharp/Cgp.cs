@@ -1,0 +1,361 @@
+// libcgp for C# (Unity and other .NET engines): load a learnt editing style (saved by Python's
+// cgp.StyleModel.save or cgp_style_save) and apply it to marker frames, with the optional mesh.
+//
+// Ownership: every native object is held by a SafeHandle (freed by Dispose or, failing that, the finaliser);
+// an Editor keeps its Style alive for as long as it exists, so disposing the Style early is safe.
+// Errors: a failed native call throws CgpException carrying the cgp_status (Status) and cgp_error's message;
+// a wrong managed argument (null, wrong length) throws ArgumentNullException / ArgumentException naming it
+// before any native call; a disposed object throws ObjectDisposedException.
+// Threads: a Style is immutable and may be shared by any number of threads and editors. An Editor is used by
+// one thread at a time (cgp.h); a second thread entering while a call runs gets InvalidOperationException.
+// EditSequence threads internally (threads argument) with results bit-identical for any thread count.
+using System;
+using System.Runtime.InteropServices;
+using System.Threading;
+using Microsoft.Win32.SafeHandles;
+
+namespace Cgp
+{
+    /// <summary>cgp_status: 0 is success, errors are negative.</summary>
+    public enum CgpStatus
+    {
+        Ok = 0,
+        InvalidArg = -1,
+        NonFinite = -2,
+        OutOfMemory = -3,
+        NotPosDef = -4,
+        NoConvergence = -5,
+        Cancelled = -6,
+        UninitializedOpts = -7,
+        BadState = -8,
+        IO = -9,
+        BadFormat = -10,
+        UnsupportedVersion = -11,
+        Internal = -12,
+    }
+
+    /// <summary>The type of the vertices an Editor writes (cgp_vertex_type).</summary>
+    public enum VertexType { Float64 = 0, Float32 = 1 }
+
+    /// <summary>A failed libcgp call: the status and cgp_error's readable message.</summary>
+    public class CgpException : Exception
+    {
+        public CgpStatus Status { get; private set; }
+        public CgpException(CgpStatus status, string message) : base(message) { Status = status; }
+
+        internal static void Check(int status, ref Native.Error err)
+        {
+            if (status == 0) return;
+            int n = 0;
+            while (n < err.msg.Length && err.msg[n] != 0) n++;
+            string msg = System.Text.Encoding.UTF8.GetString(err.msg, 0, n);
+            if (msg.Length == 0) msg = Native.FromUtf8Z(Native.cgp_status_string(status));
+            throw new CgpException((CgpStatus)status, msg);
+        }
+    }
+
+    public sealed class StyleHandle : SafeHandleZeroOrMinusOneIsInvalid
+    {
+        internal StyleHandle() : base(true) { }
+        internal StyleHandle(IntPtr p) : base(true) { SetHandle(p); }
+        protected override bool ReleaseHandle() { Native.cgp_style_destroy(handle); return true; }
+    }
+
+    public sealed class EditorHandle : SafeHandleZeroOrMinusOneIsInvalid
+    {
+        private StyleHandle _style; // AddRef'ed: the style must outlive the editor (cgp_editor_create)
+        internal EditorHandle(IntPtr p, StyleHandle style) : base(true) { SetHandle(p); _style = style; }
+        protected override bool ReleaseHandle()
+        {
+            Native.cgp_editor_destroy(handle);
+            _style.DangerousRelease();
+            return true;
+        }
+    }
+
+    /// <summary>Library facts.</summary>
+    public static class Library
+    {
+        /// <summary>"major.minor.patch" of the loaded native library.</summary>
+        public static string Version { get { return Native.FromUtf8Z(Native.cgp_version_string()); } }
+    }
+
+    /// <summary>A learnt editing style (cgp_style): immutable, shareable across threads.</summary>
+    public sealed class Style : IDisposable
+    {
+        internal readonly StyleHandle Handle;
+        private Style(IntPtr p) { Handle = new StyleHandle(p); }
+
+        /// <summary>Loads a style file (.cgps). Throws CgpException (IO, BadFormat, UnsupportedVersion, ...).</summary>
+        public static Style Load(string path)
+        {
+            if (path == null) throw new ArgumentNullException("path");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_style_load(Native.Utf8Z(path), IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            return new Style(p);
+        }
+
+        /// <summary>Loads a style from the bytes of a style file (an engine's own asset, e.g. a TextAsset's bytes).</summary>
+        public static Style FromBytes(byte[] data)
+        {
+            if (data == null) throw new ArgumentNullException("data");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_style_load_memory(data, (UIntPtr)(ulong)data.LongLength, IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            return new Style(p);
+        }
+
+        /// <summary>Loads a style from `size` bytes at a native address (e.g. a NativeArray's buffer).</summary>
+        public static Style FromMemory(IntPtr data, long size)
+        {
+            if (data == IntPtr.Zero) throw new ArgumentNullException("data");
+            if (size < 0) throw new ArgumentOutOfRangeException("size", "size must be >= 0");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_style_load_memory_ptr(data, (UIntPtr)(ulong)size, IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            return new Style(p);
+        }
+
+        private bool _disposed; // the handle itself stays open while editors made from it live
+
+        internal StyleHandle Live
+        {
+            get { if (_disposed || Handle.IsClosed) throw new ObjectDisposedException("Style"); return Handle; }
+        }
+
+        /// <summary>M, the markers of the style's layout (a frame is M x 3 values).</summary>
+        public int MarkerCount { get { return (int)(ulong)Native.cgp_style_n_markers(Live); } }
+        public double Fps { get { return Native.cgp_style_fps(Live); } }
+        public bool GuardEnabled { get { return Native.cgp_style_guard_enabled(Live) != 0; } }
+        public int SourceFrameCount { get { return (int)(ulong)Native.cgp_style_n_source_frames(Live); } }
+        /// <summary>The marker layout as JSON (names, regions, roles); "" when none was saved.</summary>
+        public string LayoutJson { get { return Native.FromUtf8Z(Native.cgp_style_layout_json(Live)); } }
+
+        /// <summary>The source face's neutral markers, M x 3 row-major (a copy).</summary>
+        public double[] SourceNeutral
+        {
+            get
+            {
+                var h = Live;
+                var a = new double[MarkerCount * 3];
+                Marshal.Copy(Native.cgp_style_source_neutral(h), a, 0, a.Length);
+                return a;
+            }
+        }
+
+        public void Dispose() { _disposed = true; Handle.Dispose(); }
+    }
+
+    /// <summary>Options of an Editor (cgp_editor_opts); unset fields keep the library's defaults.</summary>
+    public sealed class EditorOptions
+    {
+        /// <summary>null: the style's setting; true / false: the confidence guard on / off.</summary>
+        public bool? UseGuard;
+        /// <summary>Threads of EditSequence (0 = all cores); scratch for this many is made at create.</summary>
+        public int Threads;
+        /// <summary>Float32 for engine meshes (then pass float[] vertices), Float64 by default.</summary>
+        public VertexType VertexType = VertexType.Float64;
+        /// <summary>Penalty P of Eq. 7 for constraints (null: the default 50).</summary>
+        public double? Penalty;
+
+        internal Native.EditorOpts ToNative()
+        {
+            var o = Native.cgp_editor_opts_default();
+            o.use_guard = UseGuard.HasValue ? (UseGuard.Value ? 1 : 0) : -1;
+            if (Threads < 0) throw new ArgumentOutOfRangeException("Threads", "Threads must be >= 0");
+            o.threads = Threads;
+            o.vertex_type = (int)VertexType;
+            if (Penalty.HasValue) o.solver.penalty = Penalty.Value;
+            return o;
+        }
+    }
+
+    /// <summary>Applies a style to frames of markers (cgp_editor): retarget, encode, GP, guard, decode, mesh.</summary>
+    public sealed class Editor : IDisposable
+    {
+        private readonly EditorHandle _handle;
+        private readonly int _markers, _vertices;
+        private readonly VertexType _vertexType;
+        private int _busy; // 1 while a call runs: an editor is used by one thread at a time
+
+        /// <summary>An editor for markers only. targetNeutral: M x 3 neutral markers of the face being edited
+        /// (null: the style's own face).</summary>
+        public Editor(Style style, double[] targetNeutral = null, EditorOptions options = null)
+            : this(style, null, null, null, targetNeutral, options) { }
+
+        /// <summary>An editor that also deforms a rest mesh: restVertices n x 3, faces n_faces x 3, markerVertices M
+        /// (the handle vertex of each marker).</summary>
+        public Editor(Style style, double[] restVertices, long[] faces, long[] markerVertices, double[] targetNeutral,
+                      EditorOptions options = null)
+        {
+            if (style == null) throw new ArgumentNullException("style");
+            int m = style.MarkerCount; // throws ObjectDisposedException for a disposed style
+            if (targetNeutral != null && targetNeutral.Length != m * 3)
+                throw new ArgumentException(string.Format("targetNeutral must hold M x 3 = {0} values, not {1}",
+                                                          m * 3, targetNeutral.Length), "targetNeutral");
+            bool mesh = restVertices != null || faces != null || markerVertices != null;
+            if (mesh)
+            {
+                if (restVertices == null) throw new ArgumentNullException("restVertices");
+                if (faces == null) throw new ArgumentNullException("faces");
+                if (markerVertices == null) throw new ArgumentNullException("markerVertices");
+                if (restVertices.Length % 3 != 0)
+                    throw new ArgumentException("restVertices must hold n x 3 values", "restVertices");
+                if (faces.Length % 3 != 0) throw new ArgumentException("faces must hold n_faces x 3 indices", "faces");
+                if (markerVertices.Length != m)
+                    throw new ArgumentException(string.Format("markerVertices must hold M = {0} indices, not {1}", m,
+                                                              markerVertices.Length), "markerVertices");
+            }
+            var opts = (options ?? new EditorOptions()).ToNative();
+            var err = Native.NewError();
+            IntPtr p;
+            bool added = false;
+            style.Handle.DangerousAddRef(ref added);
+            try
+            {
+                int st = Native.cgp_editor_create(style.Handle,
+                                                  (UIntPtr)(ulong)(mesh ? restVertices.Length / 3 : 0), restVertices,
+                                                  (UIntPtr)(ulong)(mesh ? faces.Length / 3 : 0), faces, markerVertices,
+                                                  targetNeutral, ref opts, out p, ref err);
+                CgpException.Check(st, ref err);
+            }
+            catch
+            {
+                if (added) style.Handle.DangerousRelease();
+                throw;
+            }
+            _handle = new EditorHandle(p, style.Handle);
+            _markers = (int)(ulong)Native.cgp_editor_n_markers(_handle);
+            _vertices = (int)(ulong)Native.cgp_editor_n_vertices(_handle);
+            _vertexType = (VertexType)opts.vertex_type;
+        }
+
+        public int MarkerCount { get { return _markers; } }
+        /// <summary>Vertices of the rest mesh (0 for a markers-only editor).</summary>
+        public int VertexCount { get { return _vertices; } }
+        public VertexType VertexType { get { return _vertexType; } }
+        public bool GuardInUse { get { Enter(); try { return Native.cgp_editor_guard_in_use(_handle) != 0; } finally { Leave(); } } }
+
+        /// <summary>One frame: markersIn / markersOut M x 3 (may be the same array); returns the confidence.</summary>
+        public double EditFrame(long frame, double[] markersIn, double[] markersOut)
+        {
+            return EditFrame(frame, markersIn, markersOut, (Array)null);
+        }
+
+        /// <summary>One frame with the mesh: verticesOut n x 3 (double[] or float[] as VertexType says).</summary>
+        public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut)
+        {
+            CheckArray(markersIn, "markersIn", (long)_markers * 3);
+            CheckArray(markersOut, "markersOut", (long)_markers * 3);
+            CheckVertices(verticesOut, 1);
+            var conf = new double[1];
+            using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
+                EditFrame(frame, pin[0], pin[1], pin[2], pin[3]);
+            return conf[0];
+        }
+
+        /// <summary>One frame on native buffers (e.g. NativeArray pointers); lengths as EditFrame's arrays,
+        /// verticesOut and confidenceOut may be IntPtr.Zero. The caller guarantees the sizes.</summary>
+        public void EditFrame(long frame, IntPtr markersIn, IntPtr markersOut, IntPtr verticesOut, IntPtr confidenceOut)
+        {
+            if (markersIn == IntPtr.Zero) throw new ArgumentNullException("markersIn");
+            if (markersOut == IntPtr.Zero) throw new ArgumentNullException("markersOut");
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                int st = Native.cgp_editor_edit_frame(_handle, frame, markersIn, markersOut, verticesOut, confidenceOut,
+                                                      IntPtr.Zero, ref err);
+                CgpException.Check(st, ref err);
+            }
+            finally { Leave(); }
+        }
+
+        /// <summary>`frames` frames: markersIn / markersOut frames x M x 3, confidenceOut null or `frames` values,
+        /// verticesOut null or frames x n x 3 (double[] or float[]); frame i has index firstFrame + i. threads: 0 =
+        /// the editor's EditorOptions.Threads. Bit-identical to EditFrame frame by frame.</summary>
+        public void EditSequence(long firstFrame, int frames, double[] markersIn, double[] markersOut,
+                                 double[] confidenceOut = null, Array verticesOut = null, int threads = 0)
+        {
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            CheckArray(markersIn, "markersIn", (long)frames * _markers * 3);
+            CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
+            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
+            CheckVertices(verticesOut, frames);
+            using (var pin = new Pins(markersIn, markersOut, verticesOut, confidenceOut))
+                EditSequence(firstFrame, frames, pin[0], pin[1], pin[2], pin[3], threads);
+        }
+
+        /// <summary>EditSequence on native buffers (sizes as the array overload; the caller guarantees them).</summary>
+        public void EditSequence(long firstFrame, int frames, IntPtr markersIn, IntPtr markersOut, IntPtr verticesOut,
+                                 IntPtr confidenceOut, int threads = 0)
+        {
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
+            if (markersIn == IntPtr.Zero) throw new ArgumentNullException("markersIn");
+            if (markersOut == IntPtr.Zero) throw new ArgumentNullException("markersOut");
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                int st = Native.cgp_editor_edit_sequence(_handle, firstFrame, (UIntPtr)(ulong)frames, markersIn,
+                                                         markersOut, verticesOut, confidenceOut, IntPtr.Zero, threads,
+                                                         ref err);
+                CgpException.Check(st, ref err);
+            }
+            finally { Leave(); }
+        }
+
+        public void Dispose() { _handle.Dispose(); }
+
+        private void Enter()
+        {
+            if (_handle.IsClosed) throw new ObjectDisposedException("Editor");
+            if (Interlocked.CompareExchange(ref _busy, 1, 0) != 0)
+                throw new InvalidOperationException("an Editor is used by one thread at a time; make one per thread");
+        }
+
+        private void Leave() { Interlocked.Exchange(ref _busy, 0); }
+
+        private static void CheckArray(double[] a, string name, long expected)
+        {
+            if (a == null) throw new ArgumentNullException(name);
+            if (a.LongLength != expected)
+                throw new ArgumentException(string.Format("{0} must hold {1} values, not {2}", name, expected,
+                                                          a.LongLength), name);
+        }
+
+        private void CheckVertices(Array v, long frames)
+        {
+            if (v == null) return;
+            if (_vertices == 0)
+                throw new ArgumentException("verticesOut must be null: this editor has no rest mesh", "verticesOut");
+            Type want = _vertexType == VertexType.Float32 ? typeof(float[]) : typeof(double[]);
+            if (v.GetType() != want)
+                throw new ArgumentException(string.Format("verticesOut must be {0} (the editor's VertexType is {1})",
+                                                          want.Name, _vertexType), "verticesOut");
+            long expected = frames * _vertices * 3;
+            if (v.LongLength != expected)
+                throw new ArgumentException(string.Format("verticesOut must hold {0} values, not {1}", expected,
+                                                          v.LongLength), "verticesOut");
+        }
+
+        // Pins managed arrays for the duration of one native call (null entries give IntPtr.Zero).
+        private sealed class Pins : IDisposable
+        {
+            private readonly GCHandle[] _h;
+            public Pins(params Array[] arrays)
+            {
+                _h = new GCHandle[arrays.Length];
+                for (int i = 0; i < arrays.Length; i++)
+                    if (arrays[i] != null) _h[i] = GCHandle.Alloc(arrays[i], GCHandleType.Pinned);
+            }
+            public IntPtr this[int i] { get { return _h[i].IsAllocated ? _h[i].AddrOfPinnedObject() : IntPtr.Zero; } }
+            public void Dispose() { foreach (var h in _h) if (h.IsAllocated) h.Free(); }
+        }
+    }
+}

@@ -1,0 +1,276 @@
+// The C# binding's test driver, run by tests/python/test_csharp.py (`make test-csharp`):
+//   CgpTest.exe abi <abi_probe output>            struct sizes / offsets agree with the C compiler's
+//   CgpTest.exe apply <style> <markers.bin> <mesh.bin|-> <out.bin> [f32]
+//                                                   the style applied to a sequence, written for Python to compare
+//   CgpTest.exe bad <style> <newer> <damaged>       bad input raises the right exception
+// The binary formats are examples/embed's (CGPM markers, CGPR mesh, CGPO output), read by test_embed.py's helpers.
+using System;
+using System.Collections.Generic;
+using System.IO;
+using System.Runtime.InteropServices;
+using Cgp;
+
+internal static class CgpTest
+{
+    private static int Main(string[] args)
+    {
+        try
+        {
+            if (args.Length == 2 && args[0] == "abi") return Abi(args[1]);
+            if ((args.Length == 5 || args.Length == 6) && args[0] == "apply")
+                return Apply(args[1], args[2], args[3], args[4], args.Length == 6 && args[5] == "f32");
+            if (args.Length == 4 && args[0] == "bad") return Bad(args[1], args[2], args[3]);
+        }
+        catch (Exception e)
+        {
+            Console.Error.WriteLine("CgpTest: " + e);
+            return 1;
+        }
+        Console.Error.WriteLine("usage: CgpTest.exe abi|apply|bad ...");
+        return 2;
+    }
+
+    // ---- abi ----
+    private static int Abi(string probePath)
+    {
+        var c = new Dictionary<string, long>();
+        foreach (var line in File.ReadAllLines(probePath))
+        {
+            var parts = line.Split(' ');
+            c[parts[0]] = long.Parse(parts[1]);
+        }
+        var cs = new Dictionary<string, long>
+        {
+            { "cgp_error", Marshal.SizeOf(typeof(Native.Error)) },
+            { "cgp_error.msg", (long)Marshal.OffsetOf(typeof(Native.Error), "msg") },
+            { "cgp_solver_opts", Marshal.SizeOf(typeof(Native.SolverOpts)) },
+            { "cgp_editor_opts", Marshal.SizeOf(typeof(Native.EditorOpts)) },
+        };
+        foreach (var f in new[] { "penalty", "max_rounds", "length_scale", "exact_fixing", "precondition", "allocator" })
+            cs["cgp_solver_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.SolverOpts), f);
+        foreach (var f in new[] { "use_guard", "solver", "stretch", "bend", "deformer_mode", "vertex_type", "threads",
+                                  "allocator" })
+            cs["cgp_editor_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.EditorOpts), f);
+        int bad = 0;
+        foreach (var kv in c)
+        {
+            long mine;
+            if (!cs.TryGetValue(kv.Key, out mine)) { Console.WriteLine("FAIL {0}: not mirrored in C#", kv.Key); bad++; }
+            else if (mine != kv.Value) { Console.WriteLine("FAIL {0}: C {1}, C# {2}", kv.Key, kv.Value, mine); bad++; }
+            else Console.WriteLine("ok {0} {1}", kv.Key, mine);
+        }
+        // The defaults round-trip through the by-value return: a misplaced field would show here.
+        var o = Native.cgp_editor_opts_default();
+        if (o.guard != Native.OptsGuard || o.solver.guard != Native.OptsGuard || o.use_guard != -1 || o.stretch != 1.0 ||
+            o.bend != 1.0 || o.solver.penalty != 50.0 || o.solver.max_rounds != 8 || o.threads != 0 ||
+            o.vertex_type != 0 || o.allocator != IntPtr.Zero)
+        {
+            Console.WriteLine("FAIL cgp_editor_opts_default: fields not where C put them"); bad++;
+        }
+        else Console.WriteLine("ok cgp_editor_opts_default");
+        return bad == 0 ? 0 : 1;
+    }
+
+    // ---- apply ----
+    private static int Apply(string stylePath, string markersPath, string meshPath, string outPath, bool f32)
+    {
+        int frames, m;
+        double[] neutral, markers;
+        ReadMarkers(markersPath, out frames, out m, out neutral, out markers);
+        double[] V = null;
+        long[] faces = null, markerVertices = null;
+        if (meshPath != "-") ReadMesh(meshPath, out V, out faces, out markerVertices);
+        int n = V == null ? 0 : V.Length / 3;
+
+        using (var fromFile = Style.Load(stylePath))
+        using (var style = Style.FromBytes(File.ReadAllBytes(stylePath)))
+        {
+            Console.WriteLine("libcgp {0}; style: M = {1}, fps = {2}, guard {3}", Library.Version, style.MarkerCount,
+                              style.Fps, style.GuardEnabled);
+            if (style.MarkerCount != m) throw new Exception("marker count of the sequence differs from the style's");
+            var opts = new EditorOptions { VertexType = f32 ? VertexType.Float32 : VertexType.Float64 };
+            using (var editor = new Editor(style, V, faces, markerVertices, neutral, opts))
+            using (var editor2 = new Editor(fromFile, V, faces, markerVertices, neutral, opts))
+            {
+                var outMarkers = new double[markers.Length];
+                var conf = new double[frames];
+                Array verts = n == 0 ? null : (f32 ? (Array)new float[(long)frames * n * 3] : new double[(long)frames * n * 3]);
+                editor.EditSequence(0, frames, markers, outMarkers, conf, verts);
+
+                // Frame by frame on the editor from the file: bit-identical to the sequence (cgp.h's promise).
+                var one = new double[m * 3];
+                var oneOut = new double[m * 3];
+                Array oneVerts = n == 0 ? null : (f32 ? (Array)new float[n * 3] : new double[n * 3]);
+                for (int f = 0; f < frames; f++)
+                {
+                    Array.Copy(markers, (long)f * m * 3, one, 0, m * 3);
+                    double c = editor2.EditFrame(f, one, oneOut, oneVerts);
+                    for (int i = 0; i < m * 3; i++)
+                        if (oneOut[i] != outMarkers[(long)f * m * 3 + i])
+                            throw new Exception(string.Format("frame {0}: EditFrame differs from EditSequence", f));
+                    if (c != conf[f]) throw new Exception(string.Format("frame {0}: confidence differs", f));
+                    if (oneVerts != null)
+                        for (int i = 0; i < n * 3; i++)
+                            if (!oneVerts.GetValue(i).Equals(verts.GetValue((long)f * n * 3 + i)))
+                                throw new Exception(string.Format("frame {0}: EditFrame's mesh differs", f));
+                }
+                WriteOutput(outPath, frames, m, n, outMarkers, conf, verts);
+            }
+        }
+        Console.WriteLine("applied to {0} frames", frames);
+        return 0;
+    }
+
+    // ---- bad input ----
+    private static int _failures;
+
+    private static void Expect<T>(string name, Action action, Func<T, bool> check) where T : Exception
+    {
+        try
+        {
+            action();
+            Console.WriteLine("FAIL {0}: no exception", name); _failures++;
+        }
+        catch (T e)
+        {
+            if (check(e)) Console.WriteLine("ok {0}: {1}: {2}", name, e.GetType().Name, e.Message.Replace('\n', ' '));
+            else { Console.WriteLine("FAIL {0}: {1}: {2}", name, e.GetType().Name, e.Message); _failures++; }
+        }
+        catch (Exception e)
+        {
+            Console.WriteLine("FAIL {0}: unexpected {1}: {2}", name, e.GetType().Name, e.Message); _failures++;
+        }
+    }
+
+    private static Func<CgpException, bool> Status(CgpStatus s, string inMessage = null)
+    {
+        return e => e.Status == s && e.Message.Length > 0 && (inMessage == null || e.Message.Contains(inMessage));
+    }
+
+    private static Func<ArgumentException, bool> Param(string p)
+    {
+        return e => e.ParamName == p;
+    }
+
+    private static int Bad(string stylePath, string newerPath, string damagedPath)
+    {
+        string missing = Path.Combine(Path.GetTempPath(), "cgp-no-such-dir", "missing.cgps");
+        Expect<CgpException>("missing file", () => Style.Load(missing), Status(CgpStatus.IO, "missing.cgps"));
+        Expect<CgpException>("newer file", () => Style.Load(newerPath), Status(CgpStatus.UnsupportedVersion));
+        Expect<CgpException>("damaged file", () => Style.Load(damagedPath), Status(CgpStatus.BadFormat));
+        byte[] good = File.ReadAllBytes(stylePath);
+        var truncated = new byte[good.Length / 2];
+        Array.Copy(good, truncated, truncated.Length);
+        Expect<CgpException>("truncated bytes", () => Style.FromBytes(truncated), Status(CgpStatus.BadFormat));
+        Expect<CgpException>("empty bytes", () => Style.FromBytes(new byte[0]), e => e.Status < 0);
+        Expect<ArgumentNullException>("null path", () => Style.Load(null), Param("path"));
+        Expect<ArgumentNullException>("null bytes", () => Style.FromBytes(null), Param("data"));
+
+        using (var style = Style.FromBytes(good))
+        {
+            int m = style.MarkerCount;
+            Expect<ArgumentNullException>("null style", () => new Editor(null), Param("style"));
+            Expect<ArgumentException>("short target neutral", () => new Editor(style, new double[m * 3 - 1]),
+                                      Param("targetNeutral"));
+            var nanNeutral = style.SourceNeutral;
+            nanNeutral[5] = double.NaN;
+            Expect<CgpException>("NaN target neutral", () => new Editor(style, nanNeutral), Status(CgpStatus.NonFinite));
+            Expect<ArgumentOutOfRangeException>("negative threads",
+                                                () => new Editor(style, null, new EditorOptions { Threads = -1 }),
+                                                Param("Threads"));
+            // A one-triangle mesh whose marker handles point past its vertices.
+            var V = new double[] { 0, 0, 0, 1, 0, 0, 0, 1, 0 };
+            var F = new long[] { 0, 1, 2 };
+            var handles = new long[m];
+            for (int i = 0; i < m; i++) handles[i] = 3 + i;
+            Expect<CgpException>("marker vertex out of range", () => new Editor(style, V, F, handles, null),
+                                 Status(CgpStatus.InvalidArg));
+            Expect<ArgumentException>("short marker vertices", () => new Editor(style, V, F, new long[1], null),
+                                      Param("markerVertices"));
+
+            var editor = new Editor(style, style.SourceNeutral);
+            var x = style.SourceNeutral;
+            var y = new double[m * 3];
+            Expect<ArgumentException>("short markers", () => editor.EditFrame(0, new double[m * 3 - 3], y),
+                                      Param("markersIn"));
+            Expect<ArgumentNullException>("null output", () => editor.EditFrame(0, x, null), Param("markersOut"));
+            Expect<ArgumentException>("vertices without a mesh", () => editor.EditFrame(0, x, y, new double[9]),
+                                      Param("verticesOut"));
+            var nan = (double[])x.Clone();
+            nan[7] = double.PositiveInfinity;
+            Expect<CgpException>("Inf marker", () => editor.EditFrame(0, nan, y), Status(CgpStatus.NonFinite));
+            var seq = new double[2 * m * 3];
+            Array.Copy(x, 0, seq, 0, m * 3);
+            Array.Copy(nan, 0, seq, m * 3, m * 3);
+            Expect<CgpException>("Inf marker in frame 1 of a sequence",
+                                 () => editor.EditSequence(0, 2, seq, new double[seq.Length]),
+                                 Status(CgpStatus.NonFinite, string.Format("[{0}]", m * 3 + 7)));
+            Expect<CgpException>("negative first frame",
+                                 () => editor.EditSequence(-1, 1, x, y), Status(CgpStatus.InvalidArg));
+            Expect<ArgumentException>("short confidence",
+                                      () => editor.EditSequence(0, 1, x, y, new double[2]), Param("confidenceOut"));
+
+            // The editor keeps its style alive: disposing the style first is safe.
+            style.Dispose();
+            Expect<ObjectDisposedException>("disposed style", () => { var unused = style.MarkerCount; }, e => true);
+            double c = editor.EditFrame(0, x, y);
+            if (!(c >= 0 && c <= 1)) { Console.WriteLine("FAIL editor after its style's Dispose: confidence " + c); _failures++; }
+            else Console.WriteLine("ok editor after its style's Dispose");
+            editor.Dispose();
+            editor.Dispose(); // twice is fine
+            Expect<ObjectDisposedException>("disposed editor", () => editor.EditFrame(0, x, y), e => true);
+        }
+        Console.WriteLine(_failures == 0 ? "all bad-input checks passed" : _failures + " bad-input checks failed");
+        return _failures == 0 ? 0 : 1;
+    }
+
+    // ---- files (examples/embed's formats) ----
+    private static void ReadMarkers(string path, out int frames, out int m, out double[] neutral, out double[] markers)
+    {
+        using (var r = new BinaryReader(File.OpenRead(path)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPM") throw new Exception(path + ": not a CGPM file");
+            frames = (int)r.ReadUInt32();
+            m = (int)r.ReadUInt32();
+            bool hasNeutral = r.ReadUInt32() != 0;
+            neutral = hasNeutral ? ReadDoubles(r, m * 3) : null;
+            markers = ReadDoubles(r, frames * m * 3);
+        }
+    }
+
+    private static void ReadMesh(string path, out double[] V, out long[] faces, out long[] markerVertices)
+    {
+        using (var r = new BinaryReader(File.OpenRead(path)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPR") throw new Exception(path + ": not a CGPR file");
+            int n = (int)r.ReadUInt32(), nf = (int)r.ReadUInt32(), nm = (int)r.ReadUInt32();
+            V = ReadDoubles(r, n * 3);
+            faces = new long[nf * 3];
+            for (int i = 0; i < faces.Length; i++) faces[i] = r.ReadInt64();
+            markerVertices = new long[nm];
+            for (int i = 0; i < nm; i++) markerVertices[i] = r.ReadInt64();
+        }
+    }
+
+    private static double[] ReadDoubles(BinaryReader r, int count)
+    {
+        var a = new double[count];
+        for (int i = 0; i < count; i++) a[i] = r.ReadDouble();
+        return a;
+    }
+
+    private static void WriteOutput(string path, int frames, int m, int n, double[] markers, double[] conf, Array verts)
+    {
+        using (var w = new BinaryWriter(File.Create(path)))
+        {
+            w.Write(new[] { 'C', 'G', 'P', 'O' });
+            w.Write((uint)frames);
+            w.Write((uint)m);
+            w.Write((uint)n);
+            foreach (var v in markers) w.Write(v);
+            foreach (var v in conf) w.Write(v);
+            if (verts != null)
+                foreach (var v in verts) w.Write(Convert.ToDouble(v));
+        }
+    }
+}

@@ -1,0 +1,32 @@
+/* Prints the sizes and field offsets of the cgp.h structs that bindings/csharp passes by value, one
+ * "name value" per line, for CgpTest.exe's layout check (the C# mirrors must agree with this compiler). */
+#include <stddef.h>
+#include <stdio.h>
+
+#include "cgp/cgp.h"
+
+#define SIZE(T) printf("%s %zu\n", #T, sizeof(T))
+#define OFF(T, f) printf("%s.%s %zu\n", #T, #f, offsetof(T, f))
+
+int main(void)
+{
+    SIZE(cgp_error);
+    OFF(cgp_error, msg);
+    SIZE(cgp_solver_opts);
+    OFF(cgp_solver_opts, penalty);
+    OFF(cgp_solver_opts, max_rounds);
+    OFF(cgp_solver_opts, length_scale);
+    OFF(cgp_solver_opts, exact_fixing);
+    OFF(cgp_solver_opts, precondition);
+    OFF(cgp_solver_opts, allocator);
+    SIZE(cgp_editor_opts);
+    OFF(cgp_editor_opts, use_guard);
+    OFF(cgp_editor_opts, solver);
+    OFF(cgp_editor_opts, stretch);
+    OFF(cgp_editor_opts, bend);
+    OFF(cgp_editor_opts, deformer_mode);
+    OFF(cgp_editor_opts, vertex_type);
+    OFF(cgp_editor_opts, threads);
+    OFF(cgp_editor_opts, allocator);
+    return 0;
+}

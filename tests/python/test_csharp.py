@@ -1,0 +1,114 @@
+"""The C# binding (bindings/csharp, built and run under Mono by `make test-csharp`): a style saved from Python,
+loaded by C# from a file and from bytes and applied to another face's sequence, must reproduce
+`StyleModel.apply` (markers, confidence, mesh) to 1e-6; its struct mirrors must match the C compiler's; and
+bad input must raise the right exception (CgpException with the cgp_status and message, or the .NET argument
+exceptions naming the argument)."""
+import os
+import pathlib
+import shutil
+import subprocess
+import zlib
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp import sample
+from test_embed import read_output, write_markers, write_mesh
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def csharp_build():
+    """The folder with Cgp.dll, CgpTest.exe, abi.txt and the native library (CGP_CSHARP_DIR, else build-csharp)."""
+    d = pathlib.Path(os.environ.get("CGP_CSHARP_DIR") or REPO / "build-csharp")
+    if shutil.which("mono") is None or not (d / "CgpTest.exe").is_file():
+        pytest.skip(f"the C# binding is not built ({d / 'CgpTest.exe'}) or mono is missing: run `make test-csharp`")
+    return d
+
+
+def run(d, *args):
+    env = dict(os.environ)
+    native = os.environ.get("CGP_CSHARP_NATIVE_DIR") or str(d)
+    env["LD_LIBRARY_PATH"] = native + os.pathsep + env.get("LD_LIBRARY_PATH", "")
+    return subprocess.run(["mono", str(d / "CgpTest.exe"), *map(str, args)], capture_output=True, text=True,
+                          timeout=300, env=env)
+
+
+@pytest.fixture(scope="module")
+def style_file(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("csharp")
+    seq = sample.sequence(0, frames=60)
+    s = cgp.EditSession(seq)
+    for f in range(0, 60, 12):
+        e = seq.markers[f].copy()
+        e[:40, 1] += 0.7
+        e[40:, 0] -= 0.4
+        s.edit(f, e)
+    style = s.learn(max_iter=50)
+    style.save(tmp / "style.cgps")
+    return style, tmp / "style.cgps"
+
+
+def test_struct_layouts_match_the_c_compiler():
+    d = csharp_build()
+    r = run(d, "abi", d / "abi.txt")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout and "ok cgp_editor_opts_default" in r.stdout
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_csharp_applies_a_python_style_like_python(style_file, tmp_path, precision):
+    d = csharp_build()
+    style, path = style_file
+    other = sample.sequence(1, frames=40)  # another face (proportions, mesh), same layout
+    expected = style.apply(other)
+    assert np.abs(expected.markers - other.markers).max() > 0.05  # the style does something
+    write_markers(tmp_path / "markers.bin", other.markers, other.markers[other.neutral])
+    write_mesh(tmp_path / "mesh.bin", other.rest_vertices, other.faces, other.marker_vertices)
+    args = ["apply", path, tmp_path / "markers.bin", tmp_path / "mesh.bin", tmp_path / "out.bin"]
+    r = run(d, *(args + (["f32"] if precision == "f32" else [])))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "applied to 40 frames" in r.stdout
+    markers, conf, verts = read_output(tmp_path / "out.bin")
+    np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+    if precision == "f32":  # Python's result mesh is float32 too
+        np.testing.assert_allclose(verts, expected.mesh, rtol=0, atol=1e-6 * max(1.0, np.abs(expected.mesh).max()))
+    else:
+        deformer = cgp.ThinShellDeformer(other.rest_vertices, other.faces, other.marker_vertices)
+        np.testing.assert_allclose(verts, deformer.deform_sequence(expected.markers, dtype="float64"),
+                                   rtol=0, atol=1e-6)
+
+
+def test_csharp_markers_only_on_the_style_face(style_file, tmp_path):
+    d = csharp_build()
+    style, path = style_file
+    seq = sample.sequence(0, frames=25)
+    expected = style.apply(seq)
+    write_markers(tmp_path / "markers.bin", seq.markers, None)
+    r = run(d, "apply", path, tmp_path / "markers.bin", "-", tmp_path / "out.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    markers, conf, verts = read_output(tmp_path / "out.bin")
+    assert verts.size == 0
+    np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+
+
+def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
+    d = csharp_build()
+    _, path = style_file
+    raw = bytearray(path.read_bytes())
+    newer = bytearray(raw)
+    newer[4] = 9  # container version 9, checksum fixed
+    newer[-4:] = zlib.crc32(bytes(newer[:-4])).to_bytes(4, "little")
+    (tmp_path / "newer.cgps").write_bytes(bytes(newer))
+    damaged = bytearray(raw)
+    damaged[len(damaged) // 2] ^= 0x40  # one flipped bit: the CRC catches it
+    (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
+    r = run(d, "bad", path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("ok ")]
+    assert len(lines) >= 20, r.stdout
+    assert "ok newer file: CgpException" in r.stdout and "ok damaged file: CgpException" in r.stdout
