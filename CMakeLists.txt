@@ -20,6 +20,7 @@ option(CGP_BUILD_FUZZ   "Build libFuzzer targets (needs clang)"  OFF)
 option(CGP_SANITIZE     "Build with AddressSanitizer + UBSan"    OFF)
 option(CGP_WERROR       "Treat warnings as errors"               OFF)
 option(CGP_INSTALL      "Generate the install and export rules"  ${PROJECT_IS_TOP_LEVEL})
+option(CGP_BUILD_WASM   "Build cgp_runtime.wasm (wasm32-wasi toolchain, runtime only)" OFF)
 
 # OpenBLAS, not Debian's reference BLAS (CHOLMOD's supernodal factorisation is ~5x faster with it).
 set(BLA_VENDOR OpenBLAS)
@@ -53,6 +54,9 @@ if(CGP_BUILD_BENCH)
 endif()
 if(CGP_BUILD_PYTHON)
   add_subdirectory(bindings)
+endif()
+if(CGP_BUILD_WASM)
+  add_subdirectory(bindings/wasm)
 endif()
 
 if(CGP_INSTALL AND NOT SKBUILD)

@@ -152,6 +152,15 @@ test-csharp: setup
 	  tests/csharp/abi_probe.c -o $(CSB)/abi_probe && $(CSB)/abi_probe > $(CSB)/abi.txt
 	CGP_CSHARP_DIR=$(CURDIR)/$(CSB) $(PY) -m pytest tests/python/test_csharp.py -q
 
+# The runtime for wasm32-wasi (cmake/wasm32-wasi.cmake): build-wasm/cgp_runtime.wasm, its size, and
+# tests/python/test_wasm.py running bindings/wasm/cgp.mjs under node against Python's results.
+test-wasm: setup
+	cmake -S . -B $(WASMB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_TOOLCHAIN_FILE=cmake/wasm32-wasi.cmake \
+	  -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
+	cmake --build $(WASMB) -j $(JOBS)
+	@echo "$(WASMB)/cgp_runtime.wasm: $$(stat -c %s $(WASMB)/cgp_runtime.wasm) bytes (at most 300 KB = 307200)"
+	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q
+
 test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm
 
 bench: setup
