@@ -1,0 +1,97 @@
+/* The native peer of bench/bench_wasm.mjs (the WebAssembly module under node): the same per-frame loop on the
+ * same style and sequence, markers only, one thread (files written by bench/bench_wasm.py, which runs both in
+ * the same run and prints the ratio):
+ *   bench_wasm STYLE MARKERS
+ * Prints "frame median/p99" of cgp_editor_edit_frame over every frame of REPS passes, and "sequence
+ * median/p99" of cgp_editor_edit_sequence over all frames. Without arguments it says how to run it. */
+#define _POSIX_C_SOURCE 200809L
+#include "bench_common.h"
+#include "cgp/cgp.h"
+
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
+#define REPS 5
+#define SEQ_REPS 7
+
+static unsigned char *read_all(const char *path, size_t *n) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    long size = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    unsigned char *buf = size > 0 ? malloc((size_t)size) : NULL;
+    if (buf && fread(buf, 1, (size_t)size, f) != (size_t)size) {
+        free(buf);
+        buf = NULL;
+    }
+    fclose(f);
+    *n = (size_t)size;
+    return buf;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 3) {
+        printf("bench_wasm: driven by bench/bench_wasm.py (`bench_wasm STYLE MARKERS`, the native peer of the "
+               "WebAssembly module)\n");
+        return 0;
+    }
+    cgp_error err;
+    size_t sn = 0, mn = 0;
+    unsigned char *sb = read_all(argv[1], &sn), *mb = read_all(argv[2], &mn);
+    uint32_t h[3];
+    if (!sb || !mb || mn < 16 || memcmp(mb, "CGPM", 4) != 0) {
+        fprintf(stderr, "bench_wasm: cannot read %s / %s\n", argv[1], argv[2]);
+        return 1;
+    }
+    memcpy(h, mb + 4, 12);
+    size_t F = h[0], M = h[1];
+    const double *markers = (const double *)(mb + 16) + (h[2] ? M * 3 : 0);
+    cgp_style *style = NULL;
+    cgp_editor *ed = NULL;
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.threads = 1;
+    if (cgp_style_load_memory(sb, sn, NULL, &style, &err) != CGP_OK ||
+        cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &err) != CGP_OK) {
+        fprintf(stderr, "bench_wasm: %s\n", err.msg);
+        return 1;
+    }
+    double *out = malloc(F * M * 3 * sizeof *out), *conf = malloc(F * sizeof *conf);
+    double *t = malloc(F * REPS * sizeof *t);
+    for (size_t i = 0; i < 20 && i < F; ++i) /* warm-up */
+        cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out, NULL, conf, NULL, &err);
+    size_t k = 0;
+    for (int r = 0; r < REPS; ++r)
+        for (size_t i = 0; i < F; ++i) {
+            double a = bench_now_us();
+            cgp_status st = cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out + i * M * 3, NULL,
+                                                  conf + i, NULL, &err);
+            t[k++] = bench_now_us() - a;
+            if (st != CGP_OK) {
+                fprintf(stderr, "bench_wasm: frame %zu: %s\n", i, err.msg);
+                return 1;
+            }
+        }
+    bench_stats s = bench_summarise(t, k);
+    printf("native frame  markers only  median %.4f ms  p99 %.4f ms\n", 1e-3 * s.median, 1e-3 * s.p99);
+    double ts[SEQ_REPS];
+    for (int r = 0; r < SEQ_REPS; ++r) {
+        double a = bench_now_us();
+        if (cgp_editor_edit_sequence(ed, 0, F, markers, out, NULL, conf, NULL, 1, &err) != CGP_OK) {
+            fprintf(stderr, "bench_wasm: %s\n", err.msg);
+            return 1;
+        }
+        ts[r] = bench_now_us() - a;
+    }
+    s = bench_summarise(ts, SEQ_REPS);
+    printf("native sequence  %zu frames  median %.3f ms  p99 %.3f ms\n", F, 1e-3 * s.median, 1e-3 * s.p99);
+    cgp_editor_destroy(ed);
+    cgp_style_destroy(style);
+    free(sb);
+    free(mb);
+    free(out);
+    free(conf);
+    free(t);
+    return 0;
+}
