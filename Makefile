@@ -23,7 +23,8 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'python/cgp/studio/static/*' 2>/dev/null) \
                CMakeLists.txt pyproject.toml
 # The studio page: web/ bundled into python/cgp/studio/static/ (git-ignored), rebuilt when a source changed.
-WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
+WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs \
+               bindings/wasm/cgp.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
 .PHONY: help setup demo studio test test-c test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
@@ -159,6 +160,7 @@ test-wasm: setup
 	  -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
 	cmake --build $(WASMB) -j $(JOBS)
 	@echo "$(WASMB)/cgp_runtime.wasm: $$(stat -c %s $(WASMB)/cgp_runtime.wasm) bytes (at most 300 KB = 307200)"
+	mkdir -p python/cgp/studio/static && cp $(WASMB)/cgp_runtime.wasm python/cgp/studio/static/  # the studio's "Preview here"
 	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q
 
 test: test-c test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm

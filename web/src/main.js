@@ -3,6 +3,7 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { MeshoptSimplifier } from "meshoptimizer/simplifier";
+import { instantiate as instantiateCgp } from "../../bindings/wasm/cgp.mjs";
 
 const $ = (id) => document.getElementById(id);
 const REGION_COLOURS = [0xe6554a, 0x4aa3e6, 0x5fc46a, 0xe6c14a, 0xc06ae6, 0x4ae6d2, 0xe68a4a, 0x9aa0aa];
@@ -802,6 +803,48 @@ async function applyStyle(path) {
     setStatus(`style applied to ${S.scene.n_frames} frames`);
   });
 }
+// "Preview here": the style applied in the page by the engine runtime built for WebAssembly
+// (build-wasm/cgp_runtime.wasm, served as /static/cgp_runtime.wasm; bindings/wasm/cgp.mjs), without
+// constraints. One request fetches the style's bytes and the sequence in float64; the apply itself makes no
+// round trip. The result is shown like a server apply's but stays in the page (exports use the server's).
+let cgpRuntime = null;
+const asF64 = (u8) => new Float64Array(u8.buffer, u8.byteOffset, u8.byteLength / 8);
+async function previewStyle(path) {
+  return withBusy(async () => {
+    const t0 = performance.now();
+    cgpRuntime ??= instantiateCgp(fetch("/static/cgp_runtime.wasm").then((r) => {
+      if (!r.ok) throw new Error("the WebAssembly runtime is not built (make test-wasm builds it)");
+      return r;
+    }));
+    const rt = await cgpRuntime.catch((e) => { cgpRuntime = null; throw e; });
+    const m = await conn.request("style_bytes", { path: path || null });
+    const t1 = performance.now();
+    const style = rt.loadStyle(m.arrays.style);
+    let editor = null, r, applyMs;
+    try {
+      editor = style.createEditor({ targetNeutral: asF64(m.arrays.neutral_f64) });
+      const a = performance.now();
+      r = editor.editSequence(asF64(m.arrays.markers_f64));
+      applyMs = performance.now() - a;
+    } finally {
+      editor?.dispose();
+      style.dispose();
+    }
+    S.result = new Float32Array(r.markers);
+    S.confidence = new Float32Array(r.confidence);
+    S.resultWeights = null;
+    S.resultVersion = m.header.version;
+    applyState(m.header);
+    if ($("view-mode").value === "edited") $("view-mode").value = "side";
+    resetView();
+    showFrame(S.frame);
+    $("timings").textContent = `page-side apply (WebAssembly) ${applyMs.toFixed(1)} ms for ${m.header.n_frames} ` +
+      `frames; fetch ${(t1 - t0).toFixed(0)} ms`;
+    setStatus(`style previewed in the page on ${m.header.n_frames} frames (Apply style to export it)`);
+    return { applyMs, fetchMs: t1 - t0, frames: m.header.n_frames, markers: Array.from(r.markers),
+      confidence: Array.from(r.confidence) };
+  });
+}
 
 // ------------------------------------------------------------------------------------------ start
 async function main() {
@@ -842,6 +885,7 @@ async function main() {
   $("save-edits").onclick = () => saveEdits();
   $("load-edits").onclick = () => loadEdits($("edits-files").value);
   $("apply-style").onclick = () => applyStyle($("style-files").value);
+  $("preview-style").onclick = () => previewStyle($("style-files").value);
   window.addEventListener("keydown", (e) => {
     if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
     if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "z") { e.preventDefault(); frameOp(e.shiftKey ? "redo" : "undo"); }
@@ -869,7 +913,7 @@ window.__studio = {
   request: (op, args) => conn.request(op, args).then((m) => ({ header: m.header,
     arrays: Object.fromEntries(Object.entries(m.arrays).map(([k, v]) => [k, Array.from(v)])) })),
   raw: (text) => conn.raw(text),
-  showFrame, learnAndApply, loadSequence, applyStyle,
+  showFrame, learnAndApply, loadSequence, applyStyle, previewStyle,
   exportTo: (path) => fileOp("export", { path }),
   saveEdits, loadEdits,
   saveStyle: (path) => fileOp("save_style", { path }),

@@ -347,20 +347,9 @@ class StudioSession:
 
     def op_apply_style(self, msg, progress=None):
         """Apply a saved style (path) or the last learnt one (no path) to the open sequence."""
-        from ..style import StyleModel
         constraints = _constraints(msg)
-        path = msg.get("path")
         progress = progress or (lambda *a: None)
-        if path is None:
-            if self.style is None:
-                raise StateError("no style yet: learn one, or give the path of a saved style")
-            style = self.style
-        else:
-            try:
-                style = StyleModel.load(self.folders.resolve(path, STYLE_EXTENSIONS, must_exist=True))
-            except ImportError:
-                raise StateError("loading a style needs StyleModel.load, which this build of cgp does not have "
-                                 "yet") from None
+        style = self._style_at(msg.get("path"))
         progress("applying the style", 0.3)
         result = style.apply(self.sequence, constraints, progress=lambda f: progress("applying the style",
                                                                                      0.3 + 0.65 * f))
@@ -372,6 +361,34 @@ class StudioSession:
         return ({"op": "apply", "recommended": [], **self._state()},
                 {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32),
                  **_weights_bufs(result)})
+
+    def _style_at(self, path):
+        """A saved style (path) or the last learnt / loaded one (None)."""
+        from ..style import StyleModel
+        if path is None:
+            if self.style is None:
+                raise StateError("no style yet: learn one, or give the path of a saved style")
+            return self.style
+        try:
+            return StyleModel.load(self.folders.resolve(path, STYLE_EXTENSIONS, must_exist=True))
+        except ImportError:
+            raise StateError("loading a style needs StyleModel.load, which this build of cgp does not have "
+                             "yet") from None
+
+    def op_style_bytes(self, msg):
+        """What the page needs to apply a style itself with the WebAssembly runtime (bindings/wasm), with no
+        server round trip per apply: the style file's bytes (a saved style at path, or the last learnt one),
+        and the open sequence's markers and neutral-frame markers as float64 (sent as their bytes: the wire's
+        arrays are float32), so that the page's result equals the server's `apply_style` without constraints."""
+        style = self._style_at(msg.get("path"))
+        seq = self.sequence
+        if style.units is not None and seq.units != style.units:
+            raise StateError(f"the in-page preview needs the sequence in the style's unit ({style.units}, the "
+                             f"sequence is in {seq.units}): use Apply style")
+        f64 = lambda a: np.ascontiguousarray(a, "<f8").reshape(-1).view(np.uint8)  # noqa: E731
+        return ({"op": "style_bytes", "n_frames": seq.n_frames, "n_markers": seq.n_markers, **self._state()},
+                {"style": np.frombuffer(style.to_bytes(), np.uint8), "markers_f64": f64(seq.markers),
+                 "neutral_f64": f64(seq.markers[seq.neutral])})
 
     # ------------------------------------------------------------------ files
 
