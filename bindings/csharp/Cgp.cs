@@ -61,14 +61,22 @@ namespace Cgp
         protected override bool ReleaseHandle() { Native.cgp_style_destroy(handle); return true; }
     }
 
+    public sealed class RigHandle : SafeHandleZeroOrMinusOneIsInvalid
+    {
+        internal RigHandle(IntPtr p) : base(true) { SetHandle(p); }
+        protected override bool ReleaseHandle() { Native.cgp_rig_destroy(handle); return true; }
+    }
+
     public sealed class EditorHandle : SafeHandleZeroOrMinusOneIsInvalid
     {
         private StyleHandle _style; // AddRef'ed: the style must outlive the editor (cgp_editor_create)
+        internal RigHandle Rig;     // AddRef'ed while set: the editor borrows it (cgp_editor_set_rig)
         internal EditorHandle(IntPtr p, StyleHandle style) : base(true) { SetHandle(p); _style = style; }
         protected override bool ReleaseHandle()
         {
             Native.cgp_editor_destroy(handle);
             _style.DangerousRelease();
+            if (Rig != null) Rig.DangerousRelease();
             return true;
         }
     }
@@ -146,6 +154,49 @@ namespace Cgp
                 return a;
             }
         }
+
+        public void Dispose() { _disposed = true; Handle.Dispose(); }
+    }
+
+    /// <summary>A linear blendshape rig seen at the markers (cgp_rig): markers(w) = neutral + sum_k w_k deltas_k,
+    /// per-shape bounds lower_k &lt;= w_k &lt;= upper_k. Immutable; shareable across threads and editors.</summary>
+    public sealed class Rig : IDisposable
+    {
+        internal readonly RigHandle Handle;
+        private bool _disposed;
+
+        /// <summary>deltas: shapes x M x 3 (each shape's marker offsets from the neutral, contiguous per shape);
+        /// neutral: M x 3; lower / upper: `shapes` bounds each (null: 0 / 1).</summary>
+        public Rig(int shapes, double[] deltas, double[] neutral, double[] lower = null, double[] upper = null)
+        {
+            if (shapes < 1) throw new ArgumentOutOfRangeException("shapes", "shapes must be >= 1");
+            if (neutral == null) throw new ArgumentNullException("neutral");
+            if (deltas == null) throw new ArgumentNullException("deltas");
+            if (neutral.Length == 0 || neutral.Length % 3 != 0)
+                throw new ArgumentException("neutral must hold M x 3 values (M >= 1)", "neutral");
+            long m = neutral.Length / 3;
+            if (deltas.LongLength != shapes * m * 3)
+                throw new ArgumentException(string.Format("deltas must hold shapes x M x 3 = {0} values, not {1}",
+                                                          shapes * m * 3, deltas.LongLength), "deltas");
+            if (lower != null && lower.Length != shapes)
+                throw new ArgumentException("lower must hold one bound per shape", "lower");
+            if (upper != null && upper.Length != shapes)
+                throw new ArgumentException("upper must hold one bound per shape", "upper");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_rig_create((UIntPtr)(ulong)shapes, (UIntPtr)(ulong)m, deltas, neutral, lower, upper,
+                                           IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            Handle = new RigHandle(p);
+        }
+
+        internal RigHandle Live
+        {
+            get { if (_disposed || Handle.IsClosed) throw new ObjectDisposedException("Rig"); return Handle; }
+        }
+
+        public int ShapeCount { get { return (int)(ulong)Native.cgp_rig_n_shapes(Live); } }
+        public int MarkerCount { get { return (int)(ulong)Native.cgp_rig_n_markers(Live); } }
 
         public void Dispose() { _disposed = true; Handle.Dispose(); }
     }
@@ -308,6 +359,108 @@ namespace Cgp
                 CgpException.Check(st, ref err);
             }
             finally { Leave(); }
+        }
+
+        // ---- the weights path: an engine whose face is driven by morph-target weights ----
+
+        private int _shapes; // K of the rig set (0: none)
+
+        /// <summary>Drives the editor by a rig's weights (cgp_editor_set_rig): each frame's weights go through the
+        /// rig to markers, through the edit, and are solved back to weights (bounded least squares, `sparsity`
+        /// an L1 weight >= 0). The rig must have the style's M markers in the layout's order; create the editor
+        /// with targetNeutral = the rig's neutral markers. The editor keeps the rig alive; null removes it.</summary>
+        public void SetRig(Rig rig, double sparsity = 0.0)
+        {
+            if (rig != null && rig.MarkerCount != _markers)
+                throw new ArgumentException(string.Format("rig has {0} markers, the style {1}", rig.MarkerCount,
+                                                          _markers), "rig");
+            var opts = Native.cgp_rig_solve_opts_default();
+            opts.sparsity = sparsity;
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                bool added = false;
+                if (rig != null) rig.Handle.DangerousAddRef(ref added);
+                int st;
+                try
+                {
+                    st = Native.cgp_editor_set_rig(_handle, rig == null ? IntPtr.Zero : rig.Handle.DangerousGetHandle(),
+                                                   ref opts, ref err);
+                }
+                catch
+                {
+                    if (added) rig.Handle.DangerousRelease();
+                    throw;
+                }
+                if (st != 0)
+                {
+                    if (added) rig.Handle.DangerousRelease();
+                    CgpException.Check(st, ref err);
+                }
+                if (_handle.Rig != null) _handle.Rig.DangerousRelease();
+                _handle.Rig = rig == null ? null : rig.Handle;
+                _shapes = rig == null ? 0 : rig.ShapeCount;
+            }
+            finally { Leave(); }
+        }
+
+        /// <summary>One frame of weights: weightsIn K (any values) -> weightsOut K (within the rig's bounds);
+        /// markersOut (M x 3) and verticesOut may be null. Returns the confidence.</summary>
+        public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut = null,
+                                       Array verticesOut = null)
+        {
+            if (_shapes == 0) throw new InvalidOperationException("EditFrameWeights needs a rig: call SetRig first");
+            CheckArray(weightsIn, "weightsIn", _shapes);
+            CheckArray(weightsOut, "weightsOut", _shapes);
+            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)_markers * 3);
+            CheckVertices(verticesOut, 1);
+            var conf = new double[1];
+            var err = Native.NewError();
+            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
+            {
+                Enter();
+                try
+                {
+                    int st = Native.cgp_editor_edit_frame_weights(_handle, frame, pin[0], pin[1], pin[2], pin[3], pin[4],
+                                                                  IntPtr.Zero, IntPtr.Zero, ref err);
+                    CgpException.Check(st, ref err);
+                }
+                finally { Leave(); }
+            }
+            return conf[0];
+        }
+
+        /// <summary>`frames` frames of weights: weightsIn / weightsOut frames x K; markersOut null or frames x M x 3;
+        /// confidenceOut null or `frames` values; verticesOut null or frames x n x 3 (needs markersOut). Threaded
+        /// as EditSequence, bit-identical to EditFrameWeights frame by frame.</summary>
+        public void EditSequenceWeights(long firstFrame, int frames, double[] weightsIn, double[] weightsOut,
+                                        double[] markersOut = null, double[] confidenceOut = null,
+                                        Array verticesOut = null, int threads = 0)
+        {
+            if (_shapes == 0) throw new InvalidOperationException("EditSequenceWeights needs a rig: call SetRig first");
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
+            CheckArray(weightsIn, "weightsIn", (long)frames * _shapes);
+            CheckArray(weightsOut, "weightsOut", (long)frames * _shapes);
+            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
+            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
+            if (verticesOut != null && markersOut == null)
+                throw new ArgumentException("verticesOut needs markersOut", "markersOut");
+            CheckVertices(verticesOut, frames);
+            var err = Native.NewError();
+            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, confidenceOut))
+            {
+                Enter();
+                try
+                {
+                    int st = Native.cgp_editor_edit_sequence_weights(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0],
+                                                                     pin[1], pin[2], pin[3], pin[4], IntPtr.Zero,
+                                                                     IntPtr.Zero, threads, ref err);
+                    CgpException.Check(st, ref err);
+                }
+                finally { Leave(); }
+            }
         }
 
         public void Dispose() { _handle.Dispose(); }

@@ -65,6 +65,15 @@ namespace Cgp
             public IntPtr allocator;
         }
 
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct RigSolveOpts
+        {
+            public uint guard;
+            public double smooth;
+            public double sparsity;
+            public int max_iterations;
+        }
+
         [DllImport(Library)] internal static extern uint cgp_version();
         [DllImport(Library)] internal static extern IntPtr cgp_version_string();
         [DllImport(Library)] internal static extern IntPtr cgp_status_string(int status);
@@ -106,6 +115,30 @@ namespace Cgp
                                                             IntPtr markersIn, IntPtr markersOut, IntPtr verticesOut,
                                                             IntPtr confidenceOut, IntPtr reportsOut, int threads,
                                                             ref Error err);
+
+        // The weights path (the inverse rig, rig.c): morph-target weights in and out.
+        [DllImport(Library)] internal static extern RigSolveOpts cgp_rig_solve_opts_default();
+        [DllImport(Library)]
+        internal static extern int cgp_rig_create(UIntPtr nShapes, UIntPtr nMarkers, double[] deltas, double[] neutral,
+                                                  double[] lower, double[] upper, IntPtr opts, out IntPtr rig,
+                                                  ref Error err);
+        [DllImport(Library)] internal static extern void cgp_rig_destroy(IntPtr rig);
+        [DllImport(Library)] internal static extern UIntPtr cgp_rig_n_shapes(RigHandle rig);
+        [DllImport(Library)] internal static extern UIntPtr cgp_rig_n_markers(RigHandle rig);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_set_rig(EditorHandle editor, IntPtr rig, ref RigSolveOpts opts,
+                                                      ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_edit_frame_weights(EditorHandle editor, long frame, IntPtr weightsIn,
+                                                                 IntPtr weightsOut, IntPtr markersOut,
+                                                                 IntPtr verticesOut, IntPtr confidenceOut,
+                                                                 IntPtr reportOut, IntPtr rigReportOut, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_edit_sequence_weights(EditorHandle editor, long firstFrame,
+                                                                    UIntPtr frames, IntPtr weightsIn, IntPtr weightsOut,
+                                                                    IntPtr markersOut, IntPtr verticesOut,
+                                                                    IntPtr confidenceOut, IntPtr reportsOut,
+                                                                    IntPtr rigReportsOut, int threads, ref Error err);
 
         internal static Error NewError()
         {

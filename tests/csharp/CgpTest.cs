@@ -3,6 +3,8 @@
 //   CgpTest.exe apply <style> <markers.bin> <mesh.bin|-> <out.bin> [f32]
 //                                                   the style applied to a sequence, written for Python to compare
 //   CgpTest.exe bad <style> <newer> <damaged>       bad input raises the right exception
+//   CgpTest.exe weights <style> <rig.bin> <weights.bin> <out.bin>
+//                                                   the weights path (a rig's weights in and out), and its bad input
 // The binary formats are examples/embed's (CGPM markers, CGPR mesh, CGPO output), read by test_embed.py's helpers.
 using System;
 using System.Collections.Generic;
@@ -20,6 +22,7 @@ internal static class CgpTest
             if ((args.Length == 5 || args.Length == 6) && args[0] == "apply")
                 return Apply(args[1], args[2], args[3], args[4], args.Length == 6 && args[5] == "f32");
             if (args.Length == 4 && args[0] == "bad") return Bad(args[1], args[2], args[3]);
+            if (args.Length == 5 && args[0] == "weights") return Weights(args[1], args[2], args[3], args[4]);
         }
         catch (Exception e)
         {
@@ -45,7 +48,10 @@ internal static class CgpTest
             { "cgp_error.msg", (long)Marshal.OffsetOf(typeof(Native.Error), "msg") },
             { "cgp_solver_opts", Marshal.SizeOf(typeof(Native.SolverOpts)) },
             { "cgp_editor_opts", Marshal.SizeOf(typeof(Native.EditorOpts)) },
+            { "cgp_rig_solve_opts", Marshal.SizeOf(typeof(Native.RigSolveOpts)) },
         };
+        foreach (var f in new[] { "smooth", "sparsity", "max_iterations" })
+            cs["cgp_rig_solve_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.RigSolveOpts), f);
         foreach (var f in new[] { "penalty", "max_rounds", "length_scale", "exact_fixing", "precondition", "allocator" })
             cs["cgp_solver_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.SolverOpts), f);
         foreach (var f in new[] { "use_guard", "solver", "stretch", "bend", "deformer_mode", "vertex_type", "threads",
@@ -221,6 +227,81 @@ internal static class CgpTest
             Expect<ObjectDisposedException>("disposed editor", () => editor.EditFrame(0, x, y), e => true);
         }
         Console.WriteLine(_failures == 0 ? "all bad-input checks passed" : _failures + " bad-input checks failed");
+        return _failures == 0 ? 0 : 1;
+    }
+
+    // ---- the weights path ----
+    // rig.bin: "CGPG" | u32 K, M, 0 | neutral M x 3 | deltas K x M x 3 | lower K | upper K (float64)
+    // weights.bin: "CGPW" | u32 F, K, 0 | F x K;  out.bin: "CGPV" | u32 F, K, M | weights F x K | markers F x M x 3 | confidence F
+    private static int Weights(string stylePath, string rigPath, string weightsPath, string outPath)
+    {
+        int K, M, F, K2;
+        double[] neutral, deltas, lower, upper, w;
+        using (var r = new BinaryReader(File.OpenRead(rigPath)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPG") throw new Exception(rigPath + ": not a CGPG file");
+            K = (int)r.ReadUInt32(); M = (int)r.ReadUInt32(); r.ReadUInt32();
+            neutral = ReadDoubles(r, M * 3); deltas = ReadDoubles(r, K * M * 3);
+            lower = ReadDoubles(r, K); upper = ReadDoubles(r, K);
+        }
+        using (var r = new BinaryReader(File.OpenRead(weightsPath)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPW") throw new Exception(weightsPath + ": not a CGPW file");
+            F = (int)r.ReadUInt32(); K2 = (int)r.ReadUInt32(); r.ReadUInt32();
+            w = ReadDoubles(r, F * K2);
+        }
+        if (K2 != K) throw new Exception("the weights' shape count differs from the rig's");
+        using (var style = Style.Load(stylePath))
+        using (var rig = new Rig(K, deltas, neutral, lower, upper))
+        using (var editor = new Editor(style, neutral))
+        {
+            Expect<InvalidOperationException>("weights before SetRig",
+                                              () => editor.EditFrameWeights(0, new double[K], new double[K]), e => true);
+            var shortNeutral = new double[(M - 1) * 3];
+            Array.Copy(neutral, shortNeutral, shortNeutral.Length);
+            var shortDeltas = new double[K * (M - 1) * 3]; // each shape without its last marker
+            for (int k = 0; k < K; k++) Array.Copy(deltas, k * M * 3, shortDeltas, k * (M - 1) * 3, (M - 1) * 3);
+            using (var other = new Rig(K, shortDeltas, shortNeutral))
+                Expect<ArgumentException>("rig of another marker count", () => editor.SetRig(other), Param("rig"));
+            Expect<ArgumentException>("rig with short deltas", () => new Rig(K, new double[3], neutral), Param("deltas"));
+            var badBounds = new double[K];
+            for (int k = 0; k < K; k++) badBounds[k] = -1;
+            Expect<CgpException>("rig with upper < lower", () => new Rig(K, deltas, neutral, null, badBounds),
+                                 Status(CgpStatus.InvalidArg));
+            editor.SetRig(rig);
+            rig.Dispose(); // the editor keeps it alive
+            var nanW = new double[K];
+            nanW[1] = double.NaN;
+            Expect<CgpException>("NaN weight", () => editor.EditFrameWeights(0, nanW, new double[K]),
+                                 Status(CgpStatus.NonFinite));
+            Expect<ArgumentException>("short weights", () => editor.EditFrameWeights(0, new double[K - 1], new double[K]),
+                                      Param("weightsIn"));
+
+            var wOut = new double[F * K];
+            var mOut = new double[F * M * 3];
+            var conf = new double[F];
+            editor.EditSequenceWeights(0, F, w, wOut, mOut, conf);
+            var one = new double[K];
+            var oneOut = new double[K];
+            for (int f = 0; f < F; f++)
+            {
+                Array.Copy(w, f * K, one, 0, K);
+                double c = editor.EditFrameWeights(f, one, oneOut);
+                for (int k = 0; k < K; k++)
+                    if (oneOut[k] != wOut[f * K + k])
+                        throw new Exception(string.Format("frame {0}: EditFrameWeights differs from EditSequenceWeights", f));
+                if (c != conf[f]) throw new Exception(string.Format("frame {0}: confidence differs", f));
+            }
+            using (var o = new BinaryWriter(File.Create(outPath)))
+            {
+                o.Write(new[] { 'C', 'G', 'P', 'V' });
+                o.Write((uint)F); o.Write((uint)K); o.Write((uint)M);
+                foreach (var v in wOut) o.Write(v);
+                foreach (var v in mOut) o.Write(v);
+                foreach (var v in conf) o.Write(v);
+            }
+        }
+        Console.WriteLine("weights path applied to {0} frames", F);
         return _failures == 0 ? 0 : 1;
     }
 

@@ -28,5 +28,9 @@ int main(void)
     OFF(cgp_editor_opts, vertex_type);
     OFF(cgp_editor_opts, threads);
     OFF(cgp_editor_opts, allocator);
+    SIZE(cgp_rig_solve_opts);
+    OFF(cgp_rig_solve_opts, smooth);
+    OFF(cgp_rig_solve_opts, sparsity);
+    OFF(cgp_rig_solve_opts, max_iterations);
     return 0;
 }

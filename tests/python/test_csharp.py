@@ -112,3 +112,45 @@ def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("ok ")]
     assert len(lines) >= 20, r.stdout
     assert "ok newer file: CgpException" in r.stdout and "ok damaged file: CgpException" in r.stdout
+
+
+def test_csharp_weights_path_like_python(style_file, tmp_path):
+    """A rig's weights through C#'s Editor.SetRig / EditSequenceWeights, against cgp.Editor.edit_weights."""
+    import struct
+    d = csharp_build()
+    style, path = style_file
+    seq = sample.sequence(0, frames=2)
+    V, faces, mv = seq.rest_vertices, seq.faces, seq.marker_vertices
+    size = np.sqrt(((V - V.mean(0)) ** 2).sum(1).mean())  # the face's own scale: no absolute length
+    rng = np.random.default_rng(17)
+    K = 8
+    centres = V[mv[rng.choice(len(mv), K, replace=False)]]
+    dirs = rng.standard_normal((K, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    bump = np.exp(-((V[None] - centres[:, None]) ** 2).sum(-1) / (2 * (0.25 * size) ** 2))
+    D = 0.1 * size * bump[..., None] * dirs[:, None, :]
+    rig = cgp.Rig(V, faces, [f"shape{k}" for k in range(K)], D, marker_vertices=mv)
+    t = np.arange(30)[:, None]
+    W = 0.5 + 0.4 * np.sin(0.2 * t + np.arange(K)[None])
+    ed = cgp.Editor(style, target_neutral=V[mv])
+    ed.set_rig(rig)
+    w_ref, m_ref, _, conf_ref, _ = ed.edit_weights(W)
+    assert np.abs(w_ref - W).max() > 1e-3  # the style changed the weights
+    neutral, deltas = V[mv], D[:, mv]
+    with open(tmp_path / "rig.bin", "wb") as f:
+        f.write(b"CGPG" + struct.pack("<III", K, len(mv), 0))
+        for a in (neutral, deltas, np.zeros(K), np.ones(K)):
+            f.write(np.ascontiguousarray(a, "<f8").tobytes())
+    with open(tmp_path / "weights.bin", "wb") as f:
+        f.write(b"CGPW" + struct.pack("<III", len(W), K, 0) + np.ascontiguousarray(W, "<f8").tobytes())
+    r = run(d, "weights", path, tmp_path / "rig.bin", tmp_path / "weights.bin", tmp_path / "out.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout and "weights path applied to 30 frames" in r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 6, r.stdout
+    blob = (tmp_path / "out.bin").read_bytes()
+    assert blob[:4] == b"CGPV"
+    F, K2, M = struct.unpack_from("<III", blob, 4)
+    a = np.frombuffer(blob, "<f8", offset=16)
+    np.testing.assert_allclose(a[:F * K].reshape(F, K), w_ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a[F * K:F * K + F * M * 3].reshape(F, M, 3), m_ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a[F * K + F * M * 3:], conf_ref, rtol=0, atol=1e-6)
