@@ -75,6 +75,7 @@ function wasiShim(module, getMemory) {
 }
 
 async function toModule(source) {
+  source = await source; // a promise of any of the below (e.g. fetch(...))
   if (source instanceof WebAssembly.Module) return source;
   if (typeof Response !== "undefined" && source instanceof Response) {
     return WebAssembly.compile(await source.arrayBuffer());
@@ -85,7 +86,8 @@ async function toModule(source) {
   return WebAssembly.compile(source); // ArrayBuffer or a typed array
 }
 
-/** Instantiates cgp_runtime.wasm (a WebAssembly.Module, its bytes, a fetch Response or a URL). */
+/** Instantiates cgp_runtime.wasm (a WebAssembly.Module, its bytes, a fetch Response, a URL, or a promise of
+ * one of them). */
 export async function instantiate(source) {
   const module = await toModule(source);
   let memory = null;
