@@ -158,7 +158,7 @@ test-csharp: setup
 test-wasm: setup
 	cmake -S . -B $(WASMB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_TOOLCHAIN_FILE=cmake/wasm32-wasi.cmake \
 	  -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
-	cmake --build $(WASMB) -j $(JOBS)
+	cmake --build $(WASMB) -j $(JOBS) --target cgp_runtime_wasm
 	@echo "$(WASMB)/cgp_runtime.wasm: $$(stat -c %s $(WASMB)/cgp_runtime.wasm) bytes (at most 300 KB = 307200)"
 	mkdir -p python/cgp/studio/static && cp $(WASMB)/cgp_runtime.wasm python/cgp/studio/static/  # the studio's "Preview here"
 	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q

@@ -4,6 +4,7 @@
 # emscripten (about 805 MB with its own LLVM): these add a few MB to the clang the project already installs.
 #   cmake -S . -B build-wasm -DCMAKE_TOOLCHAIN_FILE=cmake/wasm32-wasi.cmake -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON
 set(CMAKE_SYSTEM_NAME WASI)
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_LIST_DIR}") # Platform/WASI.cmake
 set(CMAKE_SYSTEM_VERSION 1)
 set(CMAKE_SYSTEM_PROCESSOR wasm32)
 set(triple wasm32-wasi)
@@ -11,9 +12,10 @@ set(triple wasm32-wasi)
 find_program(CGP_WASM_CLANG NAMES clang-14 clang REQUIRED)
 set(CMAKE_C_COMPILER "${CGP_WASM_CLANG}")
 set(CMAKE_C_COMPILER_TARGET ${triple})
-set(CMAKE_C_FLAGS_INIT "-isystem /usr/include/wasm32-wasi")
+# wasi_compat.h declares the two POSIX calls WASI lacks (mkstemp, fchmod; defined failing in wasi_compat.c).
+get_filename_component(CGP_WASI_COMPAT "${CMAKE_CURRENT_LIST_DIR}/../bindings/wasm/wasi_compat.h" ABSOLUTE)
+set(CMAKE_C_FLAGS_INIT "-isystem /usr/include/wasm32-wasi -include ${CGP_WASI_COMPAT}")
 set(CMAKE_EXE_LINKER_FLAGS_INIT "-fuse-ld=lld -L/usr/lib/wasm32-wasi")
-set(CMAKE_EXECUTABLE_SUFFIX ".wasm")
 
 # Static libraries only; nothing from the host.
 set(BUILD_SHARED_LIBS OFF CACHE BOOL "" FORCE)

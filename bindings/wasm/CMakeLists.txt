@@ -8,8 +8,8 @@ if(NOT TARGET cgp_runtime)
   message(FATAL_ERROR "CGP_BUILD_WASM links the engine runtime (target cgp_runtime, -DCGP_RUNTIME_ONLY=ON)")
 endif()
 
-add_executable(cgp_runtime_wasm cgp_wasm.c)
-set_target_properties(cgp_runtime_wasm PROPERTIES OUTPUT_NAME cgp_runtime
+add_executable(cgp_runtime_wasm cgp_wasm.c wasi_compat.c)
+set_target_properties(cgp_runtime_wasm PROPERTIES OUTPUT_NAME cgp_runtime SUFFIX ".wasm"
                                                   RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}")
 target_link_libraries(cgp_runtime_wasm PRIVATE cgp_runtime)
 target_compile_options(cgp_runtime_wasm PRIVATE -Wall -Wextra $<$<BOOL:${CGP_WERROR}>:-Werror>)
