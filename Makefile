@@ -141,12 +141,15 @@ $(STAMPS)/apt-bindings: Makefile | $(STAMPS)/apt
 	fi
 	@mkdir -p $(STAMPS) && touch $@
 
-# The native library as a shared object (what Unity's Assets/Plugins/ holds), Cgp.dll, the test driver and
-# the struct-layout probe; then tests/python/test_csharp.py runs the driver against Python's results.
+# The engine runtime as a shared object (libcgp_runtime.so: what Unity's Assets/Plugins/ holds), Cgp.dll, the
+# test driver, the struct-layout probe and make_face (the authoring library writing face files); then
+# tests/python/test_csharp.py runs the driver against Python's results.
 test-csharp: setup
 	cmake -S . -B $(CSB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DBUILD_SHARED_LIBS=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
-	cmake --build $(CSB) -j $(JOBS)
-	cp -P $(CSB)/libcgp/libcgp.so* $(CSB)/
+	cmake --build $(CSB) -j $(JOBS) --target cgp_runtime_shared cgp
+	cp -P $(CSB)/libcgp/libcgp_runtime.so* $(CSB)/
+	cc -std=c11 -Wall -Werror -Ilibcgp/include -I$(CSB)/include tests/csharp/make_face.c -L$(CSB)/libcgp -lcgp \
+	  -Wl,-rpath,$(CURDIR)/$(CSB)/libcgp -o $(CSB)/make_face
 	mcs -nologo -warnaserror -optimize+ -target:library -out:$(CSB)/Cgp.dll bindings/csharp/*.cs
 	mcs -nologo -warnaserror -r:$(CSB)/Cgp.dll -out:$(CSB)/CgpTest.exe tests/csharp/CgpTest.cs
 	cc -std=c11 -Wall -Werror -Ilibcgp/include -I$(CSB)/include \

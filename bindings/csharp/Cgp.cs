@@ -67,15 +67,28 @@ namespace Cgp
         protected override bool ReleaseHandle() { Native.cgp_rig_destroy(handle); return true; }
     }
 
+    public sealed class FaceHandle : SafeHandleZeroOrMinusOneIsInvalid
+    {
+        internal FaceHandle(IntPtr p) : base(true) { SetHandle(p); }
+        protected override bool ReleaseHandle() { Native.cgp_face_destroy(handle); return true; }
+    }
+
     public sealed class EditorHandle : SafeHandleZeroOrMinusOneIsInvalid
     {
         private StyleHandle _style; // AddRef'ed: the style must outlive the editor (cgp_editor_create)
+        private FaceHandle _face;   // AddRef'ed, or null: the face must outlive it too (cgp_editor_create_face)
         internal RigHandle Rig;     // AddRef'ed while set: the editor borrows it (cgp_editor_set_rig)
-        internal EditorHandle(IntPtr p, StyleHandle style) : base(true) { SetHandle(p); _style = style; }
+        internal EditorHandle(IntPtr p, StyleHandle style, FaceHandle face) : base(true)
+        {
+            SetHandle(p);
+            _style = style;
+            _face = face;
+        }
         protected override bool ReleaseHandle()
         {
             Native.cgp_editor_destroy(handle);
             _style.DangerousRelease();
+            if (_face != null) _face.DangerousRelease();
             if (Rig != null) Rig.DangerousRelease();
             return true;
         }
@@ -201,6 +214,48 @@ namespace Cgp
         public void Dispose() { _disposed = true; Handle.Dispose(); }
     }
 
+    /// <summary>A face file (cgp_face, .cgpf): a rest mesh with its thin-shell deformer's precomputed basis,
+    /// written by the authoring library (cgp_face_save); what an Editor deforms the mesh with in the runtime,
+    /// which never factorises. Read-only; shareable by editors on any threads.</summary>
+    public sealed class Face : IDisposable
+    {
+        internal readonly FaceHandle Handle;
+        private bool _disposed;
+        private Face(IntPtr p) { Handle = new FaceHandle(p); }
+
+        /// <summary>Loads a face file. Throws CgpException (IO, BadFormat, UnsupportedVersion, ...).</summary>
+        public static Face Load(string path)
+        {
+            if (path == null) throw new ArgumentNullException("path");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_face_load(Native.Utf8Z(path), IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            return new Face(p);
+        }
+
+        /// <summary>Loads a face from the bytes of a face file (an engine's own asset).</summary>
+        public static Face FromBytes(byte[] data)
+        {
+            if (data == null) throw new ArgumentNullException("data");
+            var err = Native.NewError();
+            IntPtr p;
+            int st = Native.cgp_face_load_memory(data, (UIntPtr)(ulong)data.LongLength, IntPtr.Zero, out p, ref err);
+            CgpException.Check(st, ref err);
+            return new Face(p);
+        }
+
+        internal FaceHandle Live
+        {
+            get { if (_disposed || Handle.IsClosed) throw new ObjectDisposedException("Face"); return Handle; }
+        }
+
+        public int VertexCount { get { return (int)(ulong)Native.cgp_face_n_vertices(Live); } }
+        public int MarkerCount { get { return (int)(ulong)Native.cgp_face_n_markers(Live); } }
+
+        public void Dispose() { _disposed = true; Handle.Dispose(); }
+    }
+
     /// <summary>Options of an Editor (cgp_editor_opts); unset fields keep the library's defaults.</summary>
     public sealed class EditorOptions
     {
@@ -236,50 +291,39 @@ namespace Cgp
         /// <summary>An editor for markers only. targetNeutral: M x 3 neutral markers of the face being edited
         /// (null: the style's own face).</summary>
         public Editor(Style style, double[] targetNeutral = null, EditorOptions options = null)
-            : this(style, null, null, null, targetNeutral, options) { }
+            : this(style, null, targetNeutral, options) { }
 
-        /// <summary>An editor that also deforms a rest mesh: restVertices n x 3, faces n_faces x 3, markerVertices M
-        /// (the handle vertex of each marker).</summary>
-        public Editor(Style style, double[] restVertices, long[] faces, long[] markerVertices, double[] targetNeutral,
-                      EditorOptions options = null)
+        /// <summary>An editor that also writes the mesh, deformed by a face file's basis (null: markers only).
+        /// The face must have been made for this style's layout (else CgpException InvalidArg).</summary>
+        public Editor(Style style, Face face, double[] targetNeutral, EditorOptions options = null)
         {
             if (style == null) throw new ArgumentNullException("style");
             int m = style.MarkerCount; // throws ObjectDisposedException for a disposed style
+            if (face != null && face.Live == null) throw new ObjectDisposedException("Face");
             if (targetNeutral != null && targetNeutral.Length != m * 3)
                 throw new ArgumentException(string.Format("targetNeutral must hold M x 3 = {0} values, not {1}",
                                                           m * 3, targetNeutral.Length), "targetNeutral");
-            bool mesh = restVertices != null || faces != null || markerVertices != null;
-            if (mesh)
-            {
-                if (restVertices == null) throw new ArgumentNullException("restVertices");
-                if (faces == null) throw new ArgumentNullException("faces");
-                if (markerVertices == null) throw new ArgumentNullException("markerVertices");
-                if (restVertices.Length % 3 != 0)
-                    throw new ArgumentException("restVertices must hold n x 3 values", "restVertices");
-                if (faces.Length % 3 != 0) throw new ArgumentException("faces must hold n_faces x 3 indices", "faces");
-                if (markerVertices.Length != m)
-                    throw new ArgumentException(string.Format("markerVertices must hold M = {0} indices, not {1}", m,
-                                                              markerVertices.Length), "markerVertices");
-            }
             var opts = (options ?? new EditorOptions()).ToNative();
             var err = Native.NewError();
             IntPtr p;
-            bool added = false;
-            style.Handle.DangerousAddRef(ref added);
+            bool styleAdded = false, faceAdded = false;
             try
             {
-                int st = Native.cgp_editor_create(style.Handle,
-                                                  (UIntPtr)(ulong)(mesh ? restVertices.Length / 3 : 0), restVertices,
-                                                  (UIntPtr)(ulong)(mesh ? faces.Length / 3 : 0), faces, markerVertices,
-                                                  targetNeutral, ref opts, out p, ref err);
+                style.Handle.DangerousAddRef(ref styleAdded);
+                if (face != null) face.Handle.DangerousAddRef(ref faceAdded);
+                int st = face == null
+                    ? Native.cgp_editor_create(style.Handle, UIntPtr.Zero, IntPtr.Zero, UIntPtr.Zero, IntPtr.Zero,
+                                               IntPtr.Zero, targetNeutral, ref opts, out p, ref err)
+                    : Native.cgp_editor_create_face(style.Handle, face.Handle, targetNeutral, ref opts, out p, ref err);
                 CgpException.Check(st, ref err);
             }
             catch
             {
-                if (added) style.Handle.DangerousRelease();
+                if (styleAdded) style.Handle.DangerousRelease();
+                if (faceAdded) face.Handle.DangerousRelease();
                 throw;
             }
-            _handle = new EditorHandle(p, style.Handle);
+            _handle = new EditorHandle(p, style.Handle, face == null ? null : face.Handle);
             _markers = (int)(ulong)Native.cgp_editor_n_markers(_handle);
             _vertices = (int)(ulong)Native.cgp_editor_n_vertices(_handle);
             _vertexType = (VertexType)opts.vertex_type;
@@ -486,7 +530,7 @@ namespace Cgp
         {
             if (v == null) return;
             if (_vertices == 0)
-                throw new ArgumentException("verticesOut must be null: this editor has no rest mesh", "verticesOut");
+                throw new ArgumentException("verticesOut must be null: this editor has no face (mesh)", "verticesOut");
             Type want = _vertexType == VertexType.Float32 ? typeof(float[]) : typeof(double[]);
             if (v.GetType() != want)
                 throw new ArgumentException(string.Format("verticesOut must be {0} (the editor's VertexType is {1})",

@@ -9,9 +9,10 @@ namespace Cgp
 {
     internal static class Native
     {
-        // The engine runtime (libcgp_runtime) implements this subset of cgp.h; the full library (libcgp) too.
-        // Mono and Unity resolve "cgp" to libcgp.so / libcgp.dylib / cgp.dll.
-        internal const string Library = "cgp";
+        // The engine runtime (libcgp_runtime: C11 + libm, cgp_runtime.h) implements everything called here.
+        // Mono and Unity resolve "cgp_runtime" to libcgp_runtime.so / libcgp_runtime.dylib / cgp_runtime.dll;
+        // a statically linked player (iOS, WebGL) needs "__Internal" instead.
+        internal const string Library = "cgp_runtime";
 
         internal const uint OptsGuard = 0x43475031u; // CGP_OPTS_GUARD, "CGP1"
         internal const int ErrorMessageSize = 256;   // CGP_ERROR_MSG_SIZE
@@ -94,10 +95,23 @@ namespace Cgp
         [DllImport(Library)] internal static extern int cgp_style_guard_enabled(StyleHandle style);
         [DllImport(Library)] internal static extern UIntPtr cgp_style_n_source_frames(StyleHandle style);
 
+        [DllImport(Library)]
+        internal static extern int cgp_face_load(byte[] utf8Path, IntPtr allocator, out IntPtr face, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_face_load_memory(byte[] data, UIntPtr size, IntPtr allocator, out IntPtr face,
+                                                        ref Error err);
+        [DllImport(Library)] internal static extern void cgp_face_destroy(IntPtr face);
+        [DllImport(Library)] internal static extern UIntPtr cgp_face_n_vertices(FaceHandle face);
+        [DllImport(Library)] internal static extern UIntPtr cgp_face_n_markers(FaceHandle face);
+        [DllImport(Library)] internal static extern int cgp_face_precision(FaceHandle face);
+
         [DllImport(Library)] internal static extern EditorOpts cgp_editor_opts_default();
         [DllImport(Library)]
-        internal static extern int cgp_editor_create(StyleHandle style, UIntPtr nVertices, double[] V, UIntPtr nFaces,
-                                                     long[] F, long[] markerVertices, double[] targetNeutral,
+        internal static extern int cgp_editor_create_face(StyleHandle style, FaceHandle face, double[] targetNeutral,
+                                                          ref EditorOpts opts, out IntPtr editor, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_create(StyleHandle style, UIntPtr nVertices, IntPtr V, UIntPtr nFaces,
+                                                     IntPtr F, IntPtr markerVertices, double[] targetNeutral,
                                                      ref EditorOpts opts, out IntPtr editor, ref Error err);
         [DllImport(Library)] internal static extern void cgp_editor_destroy(IntPtr editor);
         [DllImport(Library)] internal static extern UIntPtr cgp_editor_n_markers(EditorHandle editor);

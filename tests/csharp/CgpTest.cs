@@ -1,11 +1,12 @@
 // The C# binding's test driver, run by tests/python/test_csharp.py (`make test-csharp`):
 //   CgpTest.exe abi <abi_probe output>            struct sizes / offsets agree with the C compiler's
-//   CgpTest.exe apply <style> <markers.bin> <mesh.bin|-> <out.bin> [f32]
+//   CgpTest.exe apply <style> <markers.bin> <face.cgpf|-> <out.bin> [f32]
 //                                                   the style applied to a sequence, written for Python to compare
-//   CgpTest.exe bad <style> <newer> <damaged>       bad input raises the right exception
+//   CgpTest.exe bad <style> <newer> <damaged> <face.cgpf>  bad input raises the right exception
 //   CgpTest.exe weights <style> <rig.bin> <weights.bin> <out.bin>
 //                                                   the weights path (a rig's weights in and out), and its bad input
-// The binary formats are examples/embed's (CGPM markers, CGPR mesh, CGPO output), read by test_embed.py's helpers.
+// The binary formats are examples/embed's (CGPM markers, CGPO output), read by test_embed.py's helpers; face
+// files are written by make_face (the authoring library's cgp_face_save).
 using System;
 using System.Collections.Generic;
 using System.IO;
@@ -21,7 +22,7 @@ internal static class CgpTest
             if (args.Length == 2 && args[0] == "abi") return Abi(args[1]);
             if ((args.Length == 5 || args.Length == 6) && args[0] == "apply")
                 return Apply(args[1], args[2], args[3], args[4], args.Length == 6 && args[5] == "f32");
-            if (args.Length == 4 && args[0] == "bad") return Bad(args[1], args[2], args[3]);
+            if (args.Length == 5 && args[0] == "bad") return Bad(args[1], args[2], args[3], args[4]);
             if (args.Length == 5 && args[0] == "weights") return Weights(args[1], args[2], args[3], args[4]);
         }
         catch (Exception e)
@@ -78,32 +79,32 @@ internal static class CgpTest
     }
 
     // ---- apply ----
-    private static int Apply(string stylePath, string markersPath, string meshPath, string outPath, bool f32)
+    private static int Apply(string stylePath, string markersPath, string facePath, string outPath, bool f32)
     {
         int frames, m;
         double[] neutral, markers;
         ReadMarkers(markersPath, out frames, out m, out neutral, out markers);
-        double[] V = null;
-        long[] faces = null, markerVertices = null;
-        if (meshPath != "-") ReadMesh(meshPath, out V, out faces, out markerVertices);
-        int n = V == null ? 0 : V.Length / 3;
 
         using (var fromFile = Style.Load(stylePath))
         using (var style = Style.FromBytes(File.ReadAllBytes(stylePath)))
+        using (var face = facePath == "-" ? null : Face.FromBytes(File.ReadAllBytes(facePath)))
+        using (var faceFromFile = facePath == "-" ? null : Face.Load(facePath))
         {
-            Console.WriteLine("libcgp {0}; style: M = {1}, fps = {2}, guard {3}", Library.Version, style.MarkerCount,
-                              style.Fps, style.GuardEnabled);
+            Console.WriteLine("libcgp_runtime {0}; style: M = {1}, fps = {2}, guard {3}", Library.Version,
+                              style.MarkerCount, style.Fps, style.GuardEnabled);
             if (style.MarkerCount != m) throw new Exception("marker count of the sequence differs from the style's");
+            int n = face == null ? 0 : face.VertexCount;
             var opts = new EditorOptions { VertexType = f32 ? VertexType.Float32 : VertexType.Float64 };
-            using (var editor = new Editor(style, V, faces, markerVertices, neutral, opts))
-            using (var editor2 = new Editor(fromFile, V, faces, markerVertices, neutral, opts))
+            using (var editor = new Editor(style, face, neutral, opts))
+            using (var editor2 = new Editor(fromFile, faceFromFile, neutral, opts))
             {
+                if (editor.VertexCount != n) throw new Exception("the editor's vertex count differs from the face's");
                 var outMarkers = new double[markers.Length];
                 var conf = new double[frames];
                 Array verts = n == 0 ? null : (f32 ? (Array)new float[(long)frames * n * 3] : new double[(long)frames * n * 3]);
                 editor.EditSequence(0, frames, markers, outMarkers, conf, verts);
 
-                // Frame by frame on the editor from the file: bit-identical to the sequence (cgp.h's promise).
+                // Frame by frame on the editor from the files: bit-identical to the sequence (cgp.h's promise).
                 var one = new double[m * 3];
                 var oneOut = new double[m * 3];
                 Array oneVerts = n == 0 ? null : (f32 ? (Array)new float[n * 3] : new double[n * 3]);
@@ -158,7 +159,7 @@ internal static class CgpTest
         return e => e.ParamName == p;
     }
 
-    private static int Bad(string stylePath, string newerPath, string damagedPath)
+    private static int Bad(string stylePath, string newerPath, string damagedPath, string facePath)
     {
         string missing = Path.Combine(Path.GetTempPath(), "cgp-no-such-dir", "missing.cgps");
         Expect<CgpException>("missing file", () => Style.Load(missing), Status(CgpStatus.IO, "missing.cgps"));
@@ -184,15 +185,31 @@ internal static class CgpTest
             Expect<ArgumentOutOfRangeException>("negative threads",
                                                 () => new Editor(style, null, new EditorOptions { Threads = -1 }),
                                                 Param("Threads"));
-            // A one-triangle mesh whose marker handles point past its vertices.
-            var V = new double[] { 0, 0, 0, 1, 0, 0, 0, 1, 0 };
-            var F = new long[] { 0, 1, 2 };
-            var handles = new long[m];
-            for (int i = 0; i < m; i++) handles[i] = 3 + i;
-            Expect<CgpException>("marker vertex out of range", () => new Editor(style, V, F, handles, null),
-                                 Status(CgpStatus.InvalidArg));
-            Expect<ArgumentException>("short marker vertices", () => new Editor(style, V, F, new long[1], null),
-                                      Param("markerVertices"));
+            // Face files: damaged, truncated, null; a face editor's vertex buffers checked by type and length.
+            byte[] faceBytes = File.ReadAllBytes(facePath);
+            var flipped = (byte[])faceBytes.Clone();
+            flipped[flipped.Length / 2] ^= 0x40;
+            Expect<CgpException>("damaged face", () => Face.FromBytes(flipped), Status(CgpStatus.BadFormat));
+            var cut = new byte[faceBytes.Length - 9];
+            Array.Copy(faceBytes, cut, cut.Length);
+            Expect<CgpException>("truncated face", () => Face.FromBytes(cut), Status(CgpStatus.BadFormat));
+            Expect<CgpException>("style file as a face", () => Face.FromBytes(good), e => e.Status == CgpStatus.BadFormat);
+            Expect<ArgumentNullException>("null face path", () => Face.Load(null), Param("path"));
+            using (var face = Face.FromBytes(faceBytes))
+            using (var meshEditor = new Editor(style, face, null))
+            {
+                var x0 = style.SourceNeutral;
+                var y0 = new double[m * 3];
+                Expect<ArgumentException>("short vertices", () => meshEditor.EditFrame(0, x0, y0, new double[3]),
+                                          Param("verticesOut"));
+                Expect<ArgumentException>("float vertices for a float64 editor",
+                                          () => meshEditor.EditFrame(0, x0, y0, new float[face.VertexCount * 3]),
+                                          Param("verticesOut"));
+                face.Dispose(); // the editor keeps it alive
+                meshEditor.EditFrame(0, x0, y0, new double[meshEditor.VertexCount * 3]);
+                Console.WriteLine("ok face editor after its face's Dispose");
+                Expect<ObjectDisposedException>("disposed face", () => { var unused = face.VertexCount; }, e => true);
+            }
 
             var editor = new Editor(style, style.SourceNeutral);
             var x = style.SourceNeutral;

@@ -27,6 +27,15 @@ def csharp_build():
     return d
 
 
+def make_face(d, style_path, seq, out, precision="float32"):
+    """The face file of seq's rest mesh for the style (make_face: cgp_face_create + cgp_face_save)."""
+    write_mesh(out.with_suffix(".mesh.bin"), seq.rest_vertices, seq.faces, seq.marker_vertices)
+    r = subprocess.run([str(d / "make_face"), str(style_path), str(out.with_suffix(".mesh.bin")), str(out),
+                        precision], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
 def run(d, *args):
     env = dict(os.environ)
     native = os.environ.get("CGP_CSHARP_NATIVE_DIR") or str(d)
@@ -65,20 +74,22 @@ def test_csharp_applies_a_python_style_like_python(style_file, tmp_path, precisi
     expected = style.apply(other)
     assert np.abs(expected.markers - other.markers).max() > 0.05  # the style does something
     write_markers(tmp_path / "markers.bin", other.markers, other.markers[other.neutral])
-    write_mesh(tmp_path / "mesh.bin", other.rest_vertices, other.faces, other.marker_vertices)
-    args = ["apply", path, tmp_path / "markers.bin", tmp_path / "mesh.bin", tmp_path / "out.bin"]
+    # the face's basis in float32, the editor's default (as Python's), whichever the vertices' type
+    face = make_face(d, path, other, tmp_path / "other.cgpf")
+    args = ["apply", path, tmp_path / "markers.bin", face, tmp_path / "out.bin"]
     r = run(d, *(args + (["f32"] if precision == "f32" else [])))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "applied to 40 frames" in r.stdout
     markers, conf, verts = read_output(tmp_path / "out.bin")
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
-    if precision == "f32":  # Python's result mesh is float32 too
-        np.testing.assert_allclose(verts, expected.mesh, rtol=0, atol=1e-6 * max(1.0, np.abs(expected.mesh).max()))
-    else:
-        deformer = cgp.ThinShellDeformer(other.rest_vertices, other.faces, other.marker_vertices)
-        np.testing.assert_allclose(verts, deformer.deform_sequence(expected.markers, dtype="float64"),
-                                   rtol=0, atol=1e-6)
+    # Python's result mesh: float32 vertices of the float32 basis (cgp.ThinShellDeformer's default)
+    deformer = cgp.ThinShellDeformer(other.rest_vertices, other.faces, other.marker_vertices)
+    if precision == "f64":  # float64 output of the float32 basis: the same deformation in float64 to 1e-6
+        reference = deformer.deform_sequence(expected.markers, dtype="float64")
+        np.testing.assert_allclose(verts, reference, rtol=0, atol=1e-6)
+    else:  # float32 output: Python's float32 mesh to float32 rounding
+        np.testing.assert_allclose(verts, expected.mesh, rtol=2e-7, atol=1e-6)
 
 
 def test_csharp_markers_only_on_the_style_face(style_file, tmp_path):
@@ -106,7 +117,8 @@ def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     damaged = bytearray(raw)
     damaged[len(damaged) // 2] ^= 0x40  # one flipped bit: the CRC catches it
     (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
-    r = run(d, "bad", path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps")
+    face = make_face(d, path, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
+    r = run(d, "bad", path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("ok ")]
