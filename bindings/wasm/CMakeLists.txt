@@ -21,7 +21,8 @@ set(CGP_WASM_EXPORTS
   cgp_style_load_memory cgp_style_destroy cgp_style_n_markers cgp_style_fps cgp_style_guard_enabled
   cgp_style_layout_json cgp_style_source_neutral
   cgp_wasm_editor_create cgp_wasm_error_size cgp_wasm_error_msg_offset
-  cgp_editor_destroy cgp_editor_edit_frame cgp_editor_edit_sequence)
+  cgp_face_load_memory cgp_face_destroy cgp_face_n_vertices cgp_face_n_markers
+  cgp_editor_destroy cgp_editor_n_vertices cgp_editor_edit_frame cgp_editor_edit_sequence)
 list(TRANSFORM CGP_WASM_EXPORTS PREPEND "-Wl,--export=")
 target_link_options(cgp_runtime_wasm PRIVATE -mexec-model=reactor ${CGP_WASM_EXPORTS}
                     -Wl,--gc-sections -Wl,--strip-all -Wl,-z,stack-size=1048576)

@@ -3,15 +3,16 @@
 //
 //   import { instantiate } from "./cgp.mjs";
 //   const cgp = await instantiate(await fetch("cgp_runtime.wasm"));       // or the module's bytes
-//   const style = cgp.loadStyle(new Uint8Array(await (await fetch("face.cgps")).arrayBuffer()));
-//   const editor = style.createEditor({ targetNeutral });                 // Float64Array M x 3, optional
-//   const { markers, confidence } = editor.editSequence(frames);          // frames: Float64Array F x M x 3
-//   editor.dispose(); style.dispose();
+//   const style = cgp.loadStyle(new Uint8Array(await (await fetch("sadder.cgps")).arrayBuffer()));
+//   const face = cgp.loadFace(faceBytes);                                 // optional: the mesh (a face file)
+//   const editor = style.createEditor({ targetNeutral, face });           // Float64Array M x 3, optional
+//   const { markers, confidence, vertices } = editor.editSequence(frames); // frames: Float64Array F x M x 3
+//   editor.dispose(); face.dispose(); style.dispose();
 //
 // Errors: a failed runtime call throws CgpError (status: the cgp_status number, statusName, message: the
 // runtime's cgp_error text); a wrong argument (type, length) throws TypeError / RangeError naming it before
 // the call; a disposed object throws Error("... disposed"). Native memory is freed by dispose() (and, as a
-// fallback, when the JavaScript object is garbage-collected); an editor keeps its style alive.
+// fallback, when the JavaScript object is garbage-collected); an editor keeps its style and face alive.
 // The module is a WASI "reactor" that makes no system calls on this path: the few WASI imports it declares
 // are served by a small shim here (stderr to console.error, the clock; the rest report ENOSYS), so no WASI
 // implementation is needed in the browser.
@@ -127,6 +128,24 @@ export class CgpRuntime {
     }
   }
 
+  /** Loads a face file (the rest mesh's precomputed deformer basis, written by the authoring library's
+   * cgp_face_save) from its bytes: what an editor deforms the mesh with. */
+  loadFace(bytes) {
+    if (bytes instanceof ArrayBuffer) bytes = new Uint8Array(bytes);
+    if (!(bytes instanceof Uint8Array)) throw new TypeError("loadFace(bytes): bytes must be a Uint8Array or ArrayBuffer");
+    const x = this._x;
+    const data = this._alloc(Math.max(bytes.length, 1));
+    const out = this._alloc(4);
+    const err = this._alloc(this._errSize);
+    try {
+      this._u8().set(bytes, data);
+      this._check(x.cgp_face_load_memory(data, bytes.length, 0, out, err), err);
+      return new Face(this, this._u32()[out >> 2]);
+    } finally {
+      x.free(data); x.free(out); x.free(err);
+    }
+  }
+
   // ---- memory helpers (views are made afresh after every allocation: a grown memory detaches old ones) ----
   _u8() { return new Uint8Array(this._x.memory.buffer); }
   _u32() { return new Uint32Array(this._x.memory.buffer); }
@@ -146,6 +165,36 @@ export class CgpRuntime {
     if (status === 0) return;
     const message = this._cstring(err + this._errMsg) || STATUS_NAMES[status] || `status ${status}`;
     throw new CgpError(status, message);
+  }
+}
+
+export class Face {
+  constructor(rt, ptr) {
+    this._rt = rt;
+    this._ptr = ptr;
+    this._refs = 1; // this object + one per live editor
+    this._disposed = false;
+    this._token = {};
+    finalizer?.register(this, () => rt._x.cgp_face_destroy(ptr), this._token);
+  }
+  _live() {
+    if (this._disposed) throw new Error("Face: disposed");
+    return this._ptr;
+  }
+  _release() {
+    if (--this._refs === 0) {
+      finalizer?.unregister(this._token);
+      this._rt._x.cgp_face_destroy(this._ptr);
+    }
+  }
+  /** Vertices of the rest mesh. */
+  get vertexCount() { return this._rt._x.cgp_face_n_vertices(this._live()); }
+  get markerCount() { return this._rt._x.cgp_face_n_markers(this._live()); }
+  /** Frees the face (deferred while editors made with it are alive). Calling it twice is fine. */
+  dispose() {
+    if (this._disposed) return;
+    this._disposed = true;
+    this._release();
   }
 }
 
@@ -183,19 +232,27 @@ export class Style {
   }
 
   /** An editor applying this style. targetNeutral: Float64Array M x 3 of the face being edited (omitted:
-   * the style's own face). useGuard: true / false, or omitted for the style's setting. */
-  createEditor({ targetNeutral = null, useGuard = null } = {}) {
+   * the style's own face). face: a Face from cgp.loadFace (omitted: markers only). vertexType: "float32"
+   * (default, as engines and WebGL want) or "float64". useGuard: true / false, or omitted for the style's. */
+  createEditor({ targetNeutral = null, useGuard = null, face = null, vertexType = "float32" } = {}) {
     const rt = this._rt, x = rt._x, m = this.markerCount;
     if (targetNeutral !== null) checkFloat64(targetNeutral, "targetNeutral", m * 3, "M x 3");
+    if (face !== null && !(face instanceof Face)) throw new TypeError("face must be a Face (cgp.loadFace)");
+    if (face !== null && face._rt !== rt) throw new TypeError("face belongs to another instance of the module");
+    if (vertexType !== "float32" && vertexType !== "float64") {
+      throw new TypeError(`vertexType must be "float32" or "float64", not ${JSON.stringify(vertexType)}`);
+    }
     const guard = useGuard === null ? -1 : useGuard ? 1 : 0;
+    const facePtr = face === null ? 0 : face._live();
     const tn = targetNeutral ? rt._alloc(m * 24) : 0;
     const out = rt._alloc(4);
     const err = rt._alloc(rt._errSize);
     try {
       if (tn) rt._f64().set(targetNeutral, tn >> 3);
-      rt._check(x.cgp_wasm_editor_create(this._ptr, tn, guard, out, err), err);
+      rt._check(x.cgp_wasm_editor_create(this._ptr, facePtr, tn, guard, vertexType === "float32" ? 1 : 0, out, err), err);
       this._refs++;
-      return new Editor(this, rt._u32()[out >> 2], m);
+      if (face) face._refs++;
+      return new Editor(this, face, rt._u32()[out >> 2], m, vertexType);
     } finally {
       if (tn) x.free(tn);
       x.free(out); x.free(err);
@@ -218,37 +275,47 @@ function checkFloat64(a, name, length, shape) {
 }
 
 export class Editor {
-  constructor(style, ptr, markers) {
+  constructor(style, face, ptr, markers, vertexType) {
     this._style = style;
+    this._face = face;
     this._rt = style._rt;
     this._ptr = ptr;
     this._m = markers;
-    this._buf = 0;      // one WebAssembly-heap block reused across calls: in, out, confidence, error
+    this._n = this._rt._x.cgp_editor_n_vertices(ptr);
+    this._V = vertexType === "float32" ? Float32Array : Float64Array;
+    this._buf = 0;      // one WebAssembly-heap block reused across calls: in, out, confidence, vertices, error
     this._bufFrames = 0;
     this._disposed = false;
     this._token = {};
     const rt = this._rt;
     const state = { buf: 0 };
     this._state = state;
-    finalizer?.register(this, () => { rt._x.cgp_editor_destroy(ptr); if (state.buf) rt._x.free(state.buf); style._release(); },
-      this._token);
+    finalizer?.register(this, () => {
+      rt._x.cgp_editor_destroy(ptr);
+      if (state.buf) rt._x.free(state.buf);
+      style._release();
+      face?._release();
+    }, this._token);
   }
 
   get markerCount() { return this._m; }
+  /** Vertices of the mesh each frame gives (0 without a face). */
+  get vertexCount() { return this._n; }
 
-  /** One frame: markers Float64Array M x 3 -> { markers (a new Float64Array), confidence }. */
-  editFrame(markers, frame = 0) {
+  /** One frame: markers Float64Array M x 3 -> { markers (a new Float64Array), confidence, vertices (a new
+   * Float32Array / Float64Array n x 3 with a face and mesh !== false, else null) }. */
+  editFrame(markers, frame = 0, { mesh = true } = {}) {
     checkFloat64(markers, "markers", this._m * 3, "M x 3");
     if (!Number.isInteger(frame)) throw new TypeError("frame must be an integer");
-    const r = this._run(markers, 1, (x, ptr, inp, out, conf, err) =>
-      x.cgp_editor_edit_frame(ptr, BigInt(frame), inp, out, 0, conf, 0, err));
-    return { markers: r.markers, confidence: r.confidence[0] };
+    const r = this._run(markers, 1, mesh, (x, ptr, inp, out, verts, conf, err) =>
+      x.cgp_editor_edit_frame(ptr, BigInt(frame), inp, out, verts, conf, 0, err));
+    return { markers: r.markers, confidence: r.confidence[0], vertices: r.vertices };
   }
 
   /** `frames` = markers.length / (M x 3) frames at once; frame i has index firstFrame + i (>= 0).
-   * Returns { markers: Float64Array F x M x 3, confidence: Float64Array F }; equal to editFrame frame by
-   * frame, bit for bit. */
-  editSequence(markers, { firstFrame = 0 } = {}) {
+   * Returns { markers: Float64Array F x M x 3, confidence: Float64Array F, vertices: F x n x 3 or null };
+   * equal to editFrame frame by frame, bit for bit. */
+  editSequence(markers, { firstFrame = 0, mesh = true } = {}) {
     checkFloat64(markers, "markers", null);
     const per = this._m * 3;
     if (markers.length % per !== 0) {
@@ -256,31 +323,38 @@ export class Editor {
     }
     if (!Number.isInteger(firstFrame)) throw new TypeError("firstFrame must be an integer");
     const frames = markers.length / per;
-    return this._run(markers, frames, (x, ptr, inp, out, conf, err) =>
-      x.cgp_editor_edit_sequence(ptr, BigInt(firstFrame), frames, inp, out, 0, conf, 0, 1, err));
+    return this._run(markers, frames, mesh, (x, ptr, inp, out, verts, conf, err) =>
+      x.cgp_editor_edit_sequence(ptr, BigInt(firstFrame), frames, inp, out, verts, conf, 0, 1, err));
   }
 
-  _run(markers, frames, call) {
+  _run(markers, frames, mesh, call) {
     if (this._disposed) throw new Error("Editor: disposed");
     const rt = this._rt, x = rt._x;
-    const n = frames * this._m * 3;
+    const withMesh = mesh !== false && this._n > 0;
+    const n = frames * this._m * 3, nv = withMesh ? frames * this._n * 3 : 0;
+    const vBytes = this._V.BYTES_PER_ELEMENT;
     if (frames > this._bufFrames || !this._buf) {
       if (this._buf) x.free(this._buf);
       this._buf = 0;
       this._bufFrames = 0;
-      this._buf = rt._alloc(Math.max(frames, 1) * (2 * this._m * 3 + 1) * 8 + rt._errSize);
-      this._bufFrames = Math.max(frames, 1);
+      this._state.buf = 0;
+      const f = Math.max(frames, 1);
+      this._buf = rt._alloc(f * ((2 * this._m * 3 + 1) * 8 + this._n * 3 * vBytes) + rt._errSize + 8);
+      this._bufFrames = f;
       this._state.buf = this._buf;
     }
-    const inp = this._buf, out = inp + this._bufFrames * this._m * 24, conf = out + this._bufFrames * this._m * 24;
-    const err = conf + this._bufFrames * 8;
+    const F = this._bufFrames;
+    const inp = this._buf, out = inp + F * this._m * 24, conf = out + F * this._m * 24, verts = conf + F * 8;
+    const err = verts + ((F * this._n * 3 * vBytes + 7) & ~7);
     rt._f64().set(markers, inp >> 3);
-    rt._check(call(x, this._ptr, inp, out, conf, err), err);
+    rt._check(call(x, this._ptr, inp, out, withMesh ? verts : 0, conf, err), err);
     const f64 = rt._f64();
-    return { markers: f64.slice(out >> 3, (out >> 3) + n), confidence: f64.slice(conf >> 3, (conf >> 3) + frames) };
+    const vertices = withMesh
+      ? new this._V(x.memory.buffer, verts, nv).slice() : null;
+    return { markers: f64.slice(out >> 3, (out >> 3) + n), confidence: f64.slice(conf >> 3, (conf >> 3) + frames), vertices };
   }
 
-  /** Frees the editor (and its hold on the style). Calling it twice is fine. */
+  /** Frees the editor (and its hold on the style and face). Calling it twice is fine. */
   dispose() {
     if (this._disposed) return;
     this._disposed = true;
@@ -289,5 +363,6 @@ export class Editor {
     if (this._buf) this._rt._x.free(this._buf);
     this._buf = 0;
     this._style._release();
+    this._face?._release();
   }
 }

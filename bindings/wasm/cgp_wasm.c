@@ -5,14 +5,17 @@
 
 #include "cgp/cgp.h"
 
-/* cgp_editor_create for markers only with the options a page can set: use_guard (-1 the style's, 0, 1).
+/* An editor with the options a page can set: face NULL (markers only) or a loaded face file (the mesh, by
+ * its basis: cgp_editor_create_face), use_guard (-1 the style's, 0, 1), vertex_type (cgp_vertex_type).
  * wasm32-wasi has no threads, so the editor makes scratch for one. */
-CGP_API cgp_status cgp_wasm_editor_create(const cgp_style *style, const double *target_neutral, int use_guard,
-                                          cgp_editor **out, cgp_error *err)
+CGP_API cgp_status cgp_wasm_editor_create(const cgp_style *style, const cgp_face *face, const double *target_neutral,
+                                          int use_guard, int vertex_type, cgp_editor **out, cgp_error *err)
 {
     cgp_editor_opts opts = cgp_editor_opts_default();
     opts.use_guard = use_guard;
+    opts.vertex_type = vertex_type;
     opts.threads = 1;
+    if (face) return cgp_editor_create_face(style, face, target_neutral, &opts, out, err);
     return cgp_editor_create(style, 0, NULL, 0, NULL, NULL, target_neutral, &opts, out, err);
 }
 

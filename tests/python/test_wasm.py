@@ -14,7 +14,7 @@ import pytest
 
 import cgp
 from cgp import sample
-from test_embed import read_output, write_markers
+from test_embed import read_output, write_markers, write_mesh
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DRIVER = REPO / "tests" / "wasm" / "test_wasm.mjs"
@@ -26,6 +26,18 @@ def wasm_module():
     if shutil.which("node") is None or not path.is_file():
         pytest.skip(f"the WebAssembly module is not built ({path}) or node is missing: run `make test-wasm`")
     return path
+
+
+def make_face(style_path, seq, out, precision="float32"):
+    """seq's rest mesh as a face file for the style (make_face, built by `make bindings-native`)."""
+    tool = os.environ.get("CGP_MAKE_FACE") or str(REPO / "build-csharp" / "make_face")
+    if not os.path.isfile(tool):
+        pytest.skip(f"{tool} is not built: run `make test-wasm`")
+    write_mesh(out.with_suffix(".mesh.bin"), seq.rest_vertices, seq.faces, seq.marker_vertices)
+    r = subprocess.run([tool, str(style_path), str(out.with_suffix(".mesh.bin")), str(out), precision],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
 
 
 def node(*args):
@@ -65,9 +77,31 @@ def test_wasm_applies_a_python_style_like_python(style_file, tmp_path, face):
     r = node("apply", module, path, tmp_path / "markers.bin", tmp_path / "out.bin")
     assert r.returncode == 0, r.stdout + r.stderr
     assert f"applied to {len(seq.markers)} frames" in r.stdout
-    markers, conf, _ = read_output(tmp_path / "out.bin")
+    markers, conf, verts = read_output(tmp_path / "out.bin")
+    assert verts.size == 0
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("vertex_type", ["float32", "float64"])
+def test_wasm_mesh_from_a_face_file_like_python(style_file, tmp_path, vertex_type):
+    module = wasm_module()
+    style, path = style_file
+    seq = sample.sequence(1, frames=25)  # another face and mesh
+    expected = style.apply(seq)
+    face = make_face(path, seq, tmp_path / "other.cgpf")  # float32 basis: the editor's default, as Python's
+    write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
+    r = node("apply", module, path, tmp_path / "markers.bin", tmp_path / "out.bin", face, vertex_type)
+    assert r.returncode == 0, r.stdout + r.stderr
+    markers, conf, verts = read_output(tmp_path / "out.bin")
+    np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
+    if vertex_type == "float64":
+        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+        np.testing.assert_allclose(verts, deformer.deform_sequence(expected.markers, dtype="float64"),
+                                   rtol=0, atol=1e-6)
+    else:  # Python's own result mesh is float32
+        np.testing.assert_allclose(verts, expected.mesh, rtol=2e-7, atol=1e-6)
 
 
 def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
@@ -81,7 +115,8 @@ def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     damaged = bytearray(raw)
     damaged[len(damaged) // 2] ^= 0x40
     (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
-    r = node("bad", module, path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps")
+    face = make_face(path, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
+    r = node("bad", module, path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 15, r.stdout

@@ -1,5 +1,5 @@
 // The WebAssembly module's test driver, run by tests/python/test_wasm.py (`make test-wasm`) under node:
-//   node test_wasm.mjs apply <cgp_runtime.wasm> <style.cgps> <markers.bin> <out.bin>
+//   node test_wasm.mjs apply <cgp_runtime.wasm> <style.cgps> <markers.bin> <out.bin> [face.cgpf [float64]]
 //       the style applied through bindings/wasm/cgp.mjs by editSequence, checked bit for bit against
 //       editFrame frame by frame; written in examples/embed's CGPO format for Python to compare
 //   node test_wasm.mjs bad <cgp_runtime.wasm> <style.cgps> <newer.cgps> <damaged.cgps>
@@ -16,31 +16,44 @@ function readMarkers(path) {
   return { frames, m, neutral, markers: all.slice(hasNeutral ? m * 3 : 0) };
 }
 
-function writeOutput(path, frames, m, markers, confidence) {
+function writeOutput(path, frames, m, markers, confidence, vertices) {
   const head = Buffer.alloc(16);
+  const n = vertices ? vertices.length / (3 * frames) : 0;
   head.write("CGPO", 0, "latin1");
-  head.writeUInt32LE(frames, 4); head.writeUInt32LE(m, 8); head.writeUInt32LE(0, 12);
-  writeFileSync(path, Buffer.concat([head, Buffer.from(markers.buffer), Buffer.from(confidence.buffer)]));
+  head.writeUInt32LE(frames, 4); head.writeUInt32LE(m, 8); head.writeUInt32LE(n, 12);
+  const v = vertices ? Buffer.from(Float64Array.from(vertices).buffer) : Buffer.alloc(0);
+  writeFileSync(path, Buffer.concat([head, Buffer.from(markers.buffer), Buffer.from(confidence.buffer), v]));
 }
 
-async function apply(wasmPath, stylePath, markersPath, outPath) {
+async function apply(wasmPath, stylePath, markersPath, outPath, facePath = null, vertexType = "float32") {
   const cgp = await instantiate(readFileSync(wasmPath));
   const { frames, m, neutral, markers } = readMarkers(markersPath);
   const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
-  console.log(`cgp_runtime.wasm ${cgp.version}; style: M = ${style.markerCount}, fps = ${style.fps}`);
+  const face = facePath ? cgp.loadFace(new Uint8Array(readFileSync(facePath))) : null;
+  console.log(`cgp_runtime.wasm ${cgp.version}; style: M = ${style.markerCount}, fps = ${style.fps}` +
+    (face ? `; face: ${face.vertexCount} vertices, ${vertexType}` : ""));
   if (style.markerCount !== m) throw new Error("the sequence's marker count differs from the style's");
-  const editor = style.createEditor({ targetNeutral: neutral });
-  style.dispose(); // the editor keeps it alive
+  const editor = style.createEditor({ targetNeutral: neutral, face, vertexType });
+  style.dispose(); // the editor keeps them alive
+  face?.dispose();
   const seq = editor.editSequence(markers);
+  const n = editor.vertexCount;
   for (let f = 0; f < frames; f++) {
     const one = editor.editFrame(markers.subarray(f * m * 3, (f + 1) * m * 3), f);
     for (let i = 0; i < m * 3; i++) {
       if (!Object.is(one.markers[i], seq.markers[f * m * 3 + i])) throw new Error(`frame ${f}: editFrame differs from editSequence`);
     }
     if (!Object.is(one.confidence, seq.confidence[f])) throw new Error(`frame ${f}: confidence differs`);
+    for (let i = 0; i < n * 3; i++) {
+      if (!Object.is(one.vertices[i], seq.vertices[f * n * 3 + i])) throw new Error(`frame ${f}: editFrame's mesh differs`);
+    }
   }
+  if (face && !(seq.vertices instanceof (vertexType === "float32" ? Float32Array : Float64Array))) {
+    throw new Error("vertices of the wrong type");
+  }
+  if (face && editor.editSequence(markers, { mesh: false }).vertices !== null) throw new Error("mesh: false gave vertices");
   editor.dispose();
-  writeOutput(outPath, frames, m, seq.markers, seq.confidence);
+  writeOutput(outPath, frames, m, seq.markers, seq.confidence, seq.vertices);
   console.log(`applied to ${frames} frames`);
 }
 
@@ -57,7 +70,7 @@ function expect(name, fn, cls, check = () => true) {
 const status = (s, text) => (e) => e.status === s && e.message.length > 0 && (!text || e.message.includes(text));
 const names = (arg) => (e) => e.message.includes(arg);
 
-async function bad(wasmPath, stylePath, newerPath, damagedPath) {
+async function bad(wasmPath, stylePath, newerPath, damagedPath, facePath) {
   const cgp = await instantiate(readFileSync(wasmPath));
   const good = new Uint8Array(readFileSync(stylePath));
   expect("newer file", () => cgp.loadStyle(new Uint8Array(readFileSync(newerPath))), CgpError, status(-11, "newer"));
@@ -66,8 +79,20 @@ async function bad(wasmPath, stylePath, newerPath, damagedPath) {
   expect("empty bytes", () => cgp.loadStyle(new Uint8Array(0)), CgpError, (e) => e.status < 0);
   expect("not bytes", () => cgp.loadStyle("style.cgps"), TypeError, names("bytes"));
 
+  const faceBytes = new Uint8Array(readFileSync(facePath));
+  const flipped = faceBytes.slice();
+  flipped[flipped.length >> 1] ^= 0x40;
+  expect("damaged face", () => cgp.loadFace(flipped), CgpError, status(-10));
+  expect("truncated face", () => cgp.loadFace(faceBytes.slice(0, faceBytes.length - 9)), CgpError, status(-10));
+  expect("style bytes as a face", () => cgp.loadFace(good), CgpError, status(-10));
+
   const style = cgp.loadStyle(good);
   const m = style.markerCount;
+  expect("face of another type", () => style.createEditor({ face: {} }), TypeError, names("face"));
+  expect("bad vertex type", () => style.createEditor({ vertexType: "half" }), TypeError, names("vertexType"));
+  const face = cgp.loadFace(faceBytes);
+  face.dispose();
+  expect("disposed face", () => style.createEditor({ face }), Error, names("disposed"));
   expect("short target neutral", () => style.createEditor({ targetNeutral: new Float64Array(m * 3 - 1) }), RangeError,
     names("targetNeutral"));
   const nanNeutral = style.sourceNeutral;
@@ -101,6 +126,6 @@ async function bad(wasmPath, stylePath, newerPath, damagedPath) {
 }
 
 const [mode, ...args] = process.argv.slice(2);
-if (mode === "apply" && args.length === 4) await apply(...args);
-else if (mode === "bad" && args.length === 4) await bad(...args);
+if (mode === "apply" && args.length >= 4 && args.length <= 6) await apply(...args);
+else if (mode === "bad" && args.length === 5) await bad(...args);
 else { console.error("usage: node test_wasm.mjs apply|bad <cgp_runtime.wasm> ..."); process.exitCode = 2; }
