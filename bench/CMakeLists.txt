@@ -10,4 +10,6 @@ cgp_add_bench(bench_deformer)
 cgp_add_bench(bench_editor)
 cgp_add_bench(bench_deformer_factor)
 cgp_add_bench(bench_rig)
-cgp_add_bench(bench_wasm)
+# The native peer of the WebAssembly module: the same runtime library (cgp::runtime), natively.
+add_executable(bench_wasm bench_wasm.c)
+target_link_libraries(bench_wasm PRIVATE cgp::runtime m)

@@ -1,9 +1,10 @@
 /* The native peer of bench/bench_wasm.mjs (the WebAssembly module under node): the same per-frame loop on the
  * same style and sequence, markers only, one thread (files written by bench/bench_wasm.py, which runs both in
- * the same run and prints the ratio):
- *   bench_wasm STYLE MARKERS
+ * the same run and prints the ratio), linked to the engine runtime (libcgp_runtime) the module is built from:
+ *   bench_wasm STYLE MARKERS [FACE]
  * Prints "frame median/p99" of cgp_editor_edit_frame over every frame of REPS passes, and "sequence
- * median/p99" of cgp_editor_edit_sequence over all frames. Without arguments it says how to run it. */
+ * median/p99" of cgp_editor_edit_sequence over all frames; with a face file, the same with the mesh
+ * (float32 vertices, as the page and engines take them). Without arguments it says how to run it. */
 #define _POSIX_C_SOURCE 200809L
 #include "bench_common.h"
 #include "cgp/cgp.h"
@@ -32,9 +33,9 @@ static unsigned char *read_all(const char *path, size_t *n) {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 3) {
-        printf("bench_wasm: driven by bench/bench_wasm.py (`bench_wasm STYLE MARKERS`, the native peer of the "
-               "WebAssembly module)\n");
+    if (argc != 3 && argc != 4) {
+        printf("bench_wasm: driven by bench/bench_wasm.py (`bench_wasm STYLE MARKERS [FACE]`, the native peer of "
+               "the WebAssembly module)\n");
         return 0;
     }
     cgp_error err;
@@ -49,44 +50,60 @@ int main(int argc, char **argv) {
     size_t F = h[0], M = h[1];
     const double *markers = (const double *)(mb + 16) + (h[2] ? M * 3 : 0);
     cgp_style *style = NULL;
-    cgp_editor *ed = NULL;
-    cgp_editor_opts o = cgp_editor_opts_default();
-    o.threads = 1;
+    cgp_face *face = NULL;
     if (cgp_style_load_memory(sb, sn, NULL, &style, &err) != CGP_OK ||
-        cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &err) != CGP_OK) {
+        (argc == 4 && cgp_face_load(argv[3], NULL, &face, &err) != CGP_OK)) {
         fprintf(stderr, "bench_wasm: %s\n", err.msg);
         return 1;
     }
     double *out = malloc(F * M * 3 * sizeof *out), *conf = malloc(F * sizeof *conf);
     double *t = malloc(F * REPS * sizeof *t);
-    for (size_t i = 0; i < 20 && i < F; ++i) /* warm-up */
-        cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out, NULL, conf, NULL, &err);
-    size_t k = 0;
-    for (int r = 0; r < REPS; ++r)
-        for (size_t i = 0; i < F; ++i) {
-            double a = bench_now_us();
-            cgp_status st = cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out + i * M * 3, NULL,
-                                                  conf + i, NULL, &err);
-            t[k++] = bench_now_us() - a;
-            if (st != CGP_OK) {
-                fprintf(stderr, "bench_wasm: frame %zu: %s\n", i, err.msg);
-                return 1;
-            }
-        }
-    bench_stats s = bench_summarise(t, k);
-    printf("native frame  markers only  median %.4f ms  p99 %.4f ms\n", 1e-3 * s.median, 1e-3 * s.p99);
-    double ts[SEQ_REPS];
-    for (int r = 0; r < SEQ_REPS; ++r) {
-        double a = bench_now_us();
-        if (cgp_editor_edit_sequence(ed, 0, F, markers, out, NULL, conf, NULL, 1, &err) != CGP_OK) {
+    for (int with_mesh = 0; with_mesh <= (face != NULL); ++with_mesh) {
+        cgp_editor_opts o = cgp_editor_opts_default();
+        o.threads = 1;
+        o.vertex_type = CGP_VERTEX_F32;
+        cgp_editor *ed = NULL;
+        cgp_status st = with_mesh ? cgp_editor_create_face(style, face, NULL, &o, &ed, &err)
+                                  : cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &err);
+        if (st != CGP_OK) {
             fprintf(stderr, "bench_wasm: %s\n", err.msg);
             return 1;
         }
-        ts[r] = bench_now_us() - a;
+        size_t n = cgp_editor_n_vertices(ed);
+        float *verts = with_mesh ? malloc(F * n * 3 * sizeof *verts) : NULL;
+        const char *label = with_mesh ? "mesh float32" : "markers only";
+        for (size_t i = 0; i < 20 && i < F; ++i) /* warm-up */
+            cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out, verts, conf, NULL, &err);
+        size_t k = 0;
+        for (int r = 0; r < REPS; ++r)
+            for (size_t i = 0; i < F; ++i) {
+                double a = bench_now_us();
+                st = cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out + i * M * 3,
+                                           verts ? verts + i * n * 3 : NULL, conf + i, NULL, &err);
+                t[k++] = bench_now_us() - a;
+                if (st != CGP_OK) {
+                    fprintf(stderr, "bench_wasm: frame %zu: %s\n", i, err.msg);
+                    return 1;
+                }
+            }
+        bench_stats s = bench_summarise(t, k);
+        printf("native frame  %s  median %.4f ms  p99 %.4f ms\n", label, 1e-3 * s.median, 1e-3 * s.p99);
+        double ts[SEQ_REPS];
+        for (int r = 0; r < SEQ_REPS; ++r) {
+            double a = bench_now_us();
+            if (cgp_editor_edit_sequence(ed, 0, F, markers, out, verts, conf, NULL, 1, &err) != CGP_OK) {
+                fprintf(stderr, "bench_wasm: %s\n", err.msg);
+                return 1;
+            }
+            ts[r] = bench_now_us() - a;
+        }
+        s = bench_summarise(ts, SEQ_REPS);
+        printf("native sequence  %s  %zu frames  median %.3f ms  p99 %.3f ms\n", label, F, 1e-3 * s.median,
+               1e-3 * s.p99);
+        cgp_editor_destroy(ed);
+        free(verts);
     }
-    s = bench_summarise(ts, SEQ_REPS);
-    printf("native sequence  %zu frames  median %.3f ms  p99 %.3f ms\n", F, 1e-3 * s.median, 1e-3 * s.p99);
-    cgp_editor_destroy(ed);
+    cgp_face_destroy(face);
     cgp_style_destroy(style);
     free(sb);
     free(mb);

@@ -1,12 +1,13 @@
 // The WebAssembly module under node, through bindings/wasm/cgp.mjs (what the studio page runs): the loop of
 // bench/bench_wasm.c on the same files, with the wrapper's copies in and out included.
-//   node bench/bench_wasm.mjs <cgp_runtime.wasm> <style.cgps> <markers.bin>
+//   node bench/bench_wasm.mjs <cgp_runtime.wasm> <style.cgps> <markers.bin> [face.cgpf]
 import { readFileSync } from "node:fs";
 import { performance } from "node:perf_hooks";
 import { instantiate } from "../bindings/wasm/cgp.mjs";
 
-const REPS = 5, SEQ_REPS = 7;
-const [wasmPath, stylePath, markersPath] = process.argv.slice(2);
+// The mesh case runs fewer passes: its portable kernel is ~400x slower than native AVX2 (see bench_wasm.py).
+const REPS = 5, SEQ_REPS = 7, MESH_REPS = 1, MESH_SEQ_REPS = 3;
+const [wasmPath, stylePath, markersPath, facePath] = process.argv.slice(2);
 const summarise = (t) => {
   t.sort((a, b) => a - b);
   const n = t.length, median = n % 2 ? t[n >> 1] : 0.5 * (t[n / 2 - 1] + t[n / 2]);
@@ -16,32 +17,37 @@ const summarise = (t) => {
 const t0 = performance.now();
 const cgp = await instantiate(readFileSync(wasmPath));
 const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
-const editor = style.createEditor();
+const face = facePath ? cgp.loadFace(new Uint8Array(readFileSync(facePath))) : null;
 const setupMs = performance.now() - t0;
 const b = readFileSync(markersPath);
 const F = b.readUInt32LE(4), M = b.readUInt32LE(8), skip = b.readUInt32LE(12) ? M * 3 : 0;
 const markers = new Float64Array(b.buffer.slice(b.byteOffset + 16, b.byteOffset + b.length)).slice(skip);
 const per = M * 3;
-for (let i = 0; i < 20 && i < F; i++) editor.editFrame(markers.subarray(i * per, (i + 1) * per), i);
-const t = [];
-for (let r = 0; r < REPS; r++) {
-  for (let i = 0; i < F; i++) {
-    const frame = markers.subarray(i * per, (i + 1) * per);
-    const a = performance.now();
-    editor.editFrame(frame, i);
-    t.push(performance.now() - a);
+for (const withMesh of face ? [false, true] : [false]) {
+  const editor = style.createEditor({ face: withMesh ? face : null, vertexType: "float32" });
+  const label = withMesh ? "mesh float32" : "markers only";
+  for (let i = 0; i < 20 && i < F; i++) editor.editFrame(markers.subarray(i * per, (i + 1) * per), i);
+  const t = [];
+  for (let r = 0; r < (withMesh ? MESH_REPS : REPS); r++) {
+    for (let i = 0; i < F; i++) {
+      const frame = markers.subarray(i * per, (i + 1) * per);
+      const a = performance.now();
+      editor.editFrame(frame, i);
+      t.push(performance.now() - a);
+    }
   }
+  let s = summarise(t);
+  console.log(`wasm frame  ${label}  median ${s.median.toFixed(4)} ms  p99 ${s.p99.toFixed(4)} ms  ` +
+    `(instantiate + load style and face ${setupMs.toFixed(1)} ms)`);
+  const ts = [];
+  for (let r = 0; r < (withMesh ? MESH_SEQ_REPS : SEQ_REPS); r++) {
+    const a = performance.now();
+    editor.editSequence(markers);
+    ts.push(performance.now() - a);
+  }
+  s = summarise(ts);
+  console.log(`wasm sequence  ${label}  ${F} frames  median ${s.median.toFixed(3)} ms  p99 ${s.p99.toFixed(3)} ms`);
+  editor.dispose();
 }
-let s = summarise(t);
-console.log(`wasm frame  markers only  median ${s.median.toFixed(4)} ms  p99 ${s.p99.toFixed(4)} ms  ` +
-  `(instantiate + load style + editor ${setupMs.toFixed(1)} ms)`);
-const ts = [];
-for (let r = 0; r < SEQ_REPS; r++) {
-  const a = performance.now();
-  editor.editSequence(markers);
-  ts.push(performance.now() - a);
-}
-s = summarise(ts);
-console.log(`wasm sequence  ${F} frames  median ${s.median.toFixed(3)} ms  p99 ${s.p99.toFixed(3)} ms`);
-editor.dispose();
+face?.dispose();
 style.dispose();

@@ -1,10 +1,13 @@
 """WebAssembly against native, per frame, in the same run: build-wasm/cgp_runtime.wasm under node through
 bindings/wasm/cgp.mjs (bench/bench_wasm.mjs, the studio page's path, its copies in and out included) against
-the native library running the same loop (bench/bench_wasm.c), markers only, one thread, on the built-in
-sample (500 frames, 90 markers, a style learnt from 20 edited frames). The two alternate over ROUNDS rounds
-so that both see the same machine load; the load average is printed.
+the same runtime natively running the same loop (bench/bench_wasm.c, libcgp_runtime), one thread, on the
+built-in sample (500 frames, 90 markers, a style learnt from 20 edited frames): markers only, and with the
+mesh from a face file (9845 vertices, float32; written by make_face, `make bindings-native`). The two alternate over ROUNDS rounds
+so that both see the same machine load; the load average is printed. The module's mesh frames run the
+runtime's portable basis kernel, one correctly rounded fmaf per multiply-add (so that every kernel gives the
+same bits; wasm32 has no FMA instruction), against AVX2 FMA natively: expect a large ratio there.
 Env: CGP_BENCH_WASM_NATIVE (default build-bench/bench/bench_wasm), CGP_WASM_MODULE (default
-build-wasm/cgp_runtime.wasm)."""
+build-wasm/cgp_runtime.wasm), CGP_MAKE_FACE (default build-csharp/make_face; without it, markers only)."""
 import os
 import pathlib
 import re
@@ -21,8 +24,9 @@ from cgp import sample
 HERE = pathlib.Path(__file__).resolve().parent
 NATIVE = os.environ.get("CGP_BENCH_WASM_NATIVE", str(HERE.parent / "build-bench" / "bench" / "bench_wasm"))
 MODULE = os.environ.get("CGP_WASM_MODULE", str(HERE.parent / "build-wasm" / "cgp_runtime.wasm"))
+MAKE_FACE = os.environ.get("CGP_MAKE_FACE", str(HERE.parent / "build-csharp" / "make_face"))
 FRAMES, EDITS, ROUNDS = 500, 20, 3
-LINE = re.compile(r"(native|wasm) (frame|sequence) .*median ([\d.]+) ms\s+p99 ([\d.]+) ms")
+LINE = re.compile(r"(native|wasm) (frame|sequence)\s+(markers only|mesh float32) .*median ([\d.]+) ms\s+p99 ([\d.]+) ms")
 
 
 def run(cmd):
@@ -50,29 +54,39 @@ def main():
         with open(tmp / "markers.bin", "wb") as fh:
             fh.write(b"CGPM" + struct.pack("<III", FRAMES, seq.n_markers, 0))
             fh.write(np.ascontiguousarray(seq.markers, "<f8").tobytes())
+        face = []
+        if os.path.isfile(MAKE_FACE):
+            with open(tmp / "mesh.bin", "wb") as fh:
+                fh.write(b"CGPR" + struct.pack("<III", len(seq.rest_vertices), len(seq.faces), seq.n_markers))
+                fh.write(np.ascontiguousarray(seq.rest_vertices, "<f8").tobytes())
+                fh.write(np.ascontiguousarray(seq.faces, "<i8").tobytes())
+                fh.write(np.ascontiguousarray(seq.marker_vertices, "<i8").tobytes())
+            run([MAKE_FACE, str(tmp / "style.cgps"), str(tmp / "mesh.bin"), str(tmp / "face.cgpf")])
+            face = [tmp / "face.cgpf"]
+        else:
+            print(f"(no {MAKE_FACE}: markers only; `make bindings-native` builds it)")
         results = {}
         for r in range(ROUNDS):
-            for name, cmd in (("native", [NATIVE, tmp / "style.cgps", tmp / "markers.bin"]),
+            for name, cmd in (("native", [NATIVE, tmp / "style.cgps", tmp / "markers.bin", *face]),
                               ("wasm", ["node", "--no-warnings", HERE / "bench_wasm.mjs", MODULE,
-                                        tmp / "style.cgps", tmp / "markers.bin"])):
+                                        tmp / "style.cgps", tmp / "markers.bin", *face])):
                 out = run([str(c) for c in cmd])
                 for line in out.splitlines():
                     print(f"round {r + 1}: {line}")
                     m = LINE.match(line)
                     if m:
-                        results.setdefault((m.group(1), m.group(2)), []).append((float(m.group(3)), float(m.group(4))))
+                        results.setdefault((m.group(1), m.group(2), m.group(3)), []).append(
+                            (float(m.group(4)), float(m.group(5))))
     print(f"sample: {FRAMES} frames, {seq.n_markers} markers, {EDITS} edits; "
           f"{os.path.getsize(MODULE)} bytes of cgp_runtime.wasm; {os.uname().nodename} load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    for what in ("frame", "sequence"):
-        n = np.median([m for m, _ in results[("native", what)]])
-        w = np.median([m for m, _ in results[("wasm", what)]])
-        n99 = np.median([p for _, p in results[("native", what)]])
-        w99 = np.median([p for _, p in results[("wasm", what)]])
+    for what, label in sorted({k[1:] for k in results}, key=lambda k: (k[1], k[0])):
+        nat, was = results[("native", what, label)], results[("wasm", what, label)]
+        n, w = np.median([m for m, _ in nat]), np.median([m for m, _ in was])
+        n99, w99 = np.median([p for _, p in nat]), np.median([p for _, p in was])
         unit = "per frame" if what == "frame" else f"for {FRAMES} frames"
-        print(f"{what}: wasm median {w:.4f} ms p99 {w99:.4f} ms | native (peer, same run) median {n:.4f} ms "
-              f"p99 {n99:.4f} ms | wasm / native {w / n:.2f}x ({unit}; median of {ROUNDS} rounds)")
-
+        print(f"{what} {label}: wasm median {w:.4f} ms p99 {w99:.4f} ms | native runtime (peer, same run) median "
+              f"{n:.4f} ms p99 {n99:.4f} ms | wasm / native {w / n:.2f}x ({unit}; median of {ROUNDS} rounds)")
 
 if __name__ == "__main__":
     main()
