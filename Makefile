@@ -160,15 +160,13 @@ $(STAMPS)/apt-bindings: Makefile | $(STAMPS)/apt
 	fi
 	@mkdir -p $(STAMPS) && touch $@
 
-# bindings-native: the engine runtime as a shared object (libcgp_runtime.so: what Unity's Assets/Plugins/
-# holds) and make_face (the authoring library writing the tests' face files). test-csharp: Cgp.dll, the test
-# driver and the struct-layout probe; tests/python/test_csharp.py runs the driver against Python's results.
+# bindings-native: the engine runtime alone (CGP_RUNTIME_ONLY) as a shared object (libcgp_runtime.so: what
+# Unity's Assets/Plugins/ holds). test-csharp: Cgp.dll, the test driver and the struct-layout probe;
+# tests/python/test_csharp.py runs the driver against Python's results (styles and faces saved from Python).
 bindings-native: setup
-	cmake -S . -B $(CSB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DBUILD_SHARED_LIBS=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
-	cmake --build $(CSB) -j $(JOBS) --target cgp_runtime_shared cgp
+	cmake -S . -B $(CSB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
+	cmake --build $(CSB) -j $(JOBS) --target cgp_runtime_shared
 	cp -P $(CSB)/libcgp/libcgp_runtime.so* $(CSB)/
-	cc -std=c11 -Wall -Werror -Ilibcgp/include -I$(CSB)/include tests/csharp/make_face.c -L$(CSB)/libcgp -lcgp \
-	  -Wl,-rpath,$(CURDIR)/$(CSB)/libcgp -o $(CSB)/make_face
 
 test-csharp: bindings-native
 	mcs -nologo -warnaserror -optimize+ -target:library -out:$(CSB)/Cgp.dll bindings/csharp/*.cs
@@ -179,14 +177,13 @@ test-csharp: bindings-native
 
 # The runtime for wasm32-wasi (cmake/wasm32-wasi.cmake): build-wasm/cgp_runtime.wasm, its size, and
 # tests/python/test_wasm.py running bindings/wasm/cgp.mjs under node against Python's results.
-test-wasm: bindings-native
+test-wasm: setup
 	cmake -S . -B $(WASMB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_TOOLCHAIN_FILE=cmake/wasm32-wasi.cmake \
 	  -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
 	cmake --build $(WASMB) -j $(JOBS) --target cgp_runtime_wasm
 	@echo "$(WASMB)/cgp_runtime.wasm: $$(stat -c %s $(WASMB)/cgp_runtime.wasm) bytes (at most 300 KB = 307200)"
 	mkdir -p python/cgp/studio/static && cp $(WASMB)/cgp_runtime.wasm python/cgp/studio/static/  # the studio's "Preview here"
-	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm CGP_MAKE_FACE=$(CURDIR)/$(CSB)/make_face \
-	  $(PY) -m pytest tests/python/test_wasm.py -q
+	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q
 
 test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm
 

@@ -2,12 +2,12 @@
 bindings/wasm/cgp.mjs (bench/bench_wasm.mjs, the studio page's path, its copies in and out included) against
 the same runtime natively running the same loop (bench/bench_wasm.c, libcgp_runtime), one thread, on the
 built-in sample (500 frames, 90 markers, a style learnt from 20 edited frames): markers only, and with the
-mesh from a face file (9845 vertices, float32; written by make_face, `make bindings-native`). The two alternate over ROUNDS rounds
+mesh from a face file (9845 vertices, float32 basis; saved from Python, cgp.Face). The two alternate over ROUNDS rounds
 so that both see the same machine load; the load average is printed. The module's mesh frames run the
 runtime's portable basis kernel, one correctly rounded fmaf per multiply-add (so that every kernel gives the
 same bits; wasm32 has no FMA instruction), against AVX2 FMA natively: expect a large ratio there.
 Env: CGP_BENCH_WASM_NATIVE (default build-bench/bench/bench_wasm), CGP_WASM_MODULE (default
-build-wasm/cgp_runtime.wasm), CGP_MAKE_FACE (default build-csharp/make_face; without it, markers only)."""
+build-wasm/cgp_runtime.wasm)."""
 import os
 import pathlib
 import re
@@ -24,7 +24,6 @@ from cgp import sample
 HERE = pathlib.Path(__file__).resolve().parent
 NATIVE = os.environ.get("CGP_BENCH_WASM_NATIVE", str(HERE.parent / "build-bench" / "bench" / "bench_wasm"))
 MODULE = os.environ.get("CGP_WASM_MODULE", str(HERE.parent / "build-wasm" / "cgp_runtime.wasm"))
-MAKE_FACE = os.environ.get("CGP_MAKE_FACE", str(HERE.parent / "build-csharp" / "make_face"))
 FRAMES, EDITS, ROUNDS = 500, 20, 3
 LINE = re.compile(r"(native|wasm) (frame|sequence)\s+(markers only|mesh float32) .*median ([\d.]+) ms\s+p99 ([\d.]+) ms")
 
@@ -54,17 +53,8 @@ def main():
         with open(tmp / "markers.bin", "wb") as fh:
             fh.write(b"CGPM" + struct.pack("<III", FRAMES, seq.n_markers, 0))
             fh.write(np.ascontiguousarray(seq.markers, "<f8").tobytes())
-        face = []
-        if os.path.isfile(MAKE_FACE):
-            with open(tmp / "mesh.bin", "wb") as fh:
-                fh.write(b"CGPR" + struct.pack("<III", len(seq.rest_vertices), len(seq.faces), seq.n_markers))
-                fh.write(np.ascontiguousarray(seq.rest_vertices, "<f8").tobytes())
-                fh.write(np.ascontiguousarray(seq.faces, "<i8").tobytes())
-                fh.write(np.ascontiguousarray(seq.marker_vertices, "<i8").tobytes())
-            run([MAKE_FACE, str(tmp / "style.cgps"), str(tmp / "mesh.bin"), str(tmp / "face.cgpf")])
-            face = [tmp / "face.cgpf"]
-        else:
-            print(f"(no {MAKE_FACE}: markers only; `make bindings-native` builds it)")
+        cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(tmp / "face.cgpf")
+        face = [tmp / "face.cgpf"]
         results = {}
         for r in range(ROUNDS):
             for name, cmd in (("native", [NATIVE, tmp / "style.cgps", tmp / "markers.bin", *face]),

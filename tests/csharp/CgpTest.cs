@@ -6,7 +6,7 @@
 //   CgpTest.exe weights <style> <rig.bin> <weights.bin> <out.bin>
 //                                                   the weights path (a rig's weights in and out), and its bad input
 // The binary formats are examples/embed's (CGPM markers, CGPO output), read by test_embed.py's helpers; face
-// files are written by make_face (the authoring library's cgp_face_save).
+// files are saved from Python (cgp.Face).
 using System;
 using System.Collections.Generic;
 using System.IO;

@@ -1,5 +1,6 @@
 """The C# binding (bindings/csharp, built and run under Mono by `make test-csharp`): a style saved from Python,
-loaded by C# from a file and from bytes and applied to another face's sequence, must reproduce
+loaded by C# from a file and from bytes and applied to another face's sequence (its mesh from a face file
+saved from Python, cgp.Face), must reproduce
 `StyleModel.apply` (markers, confidence, mesh) to 1e-6; its struct mirrors must match the C compiler's; and
 bad input must raise the right exception (CgpException with the cgp_status and message, or the .NET argument
 exceptions naming the argument)."""
@@ -14,7 +15,7 @@ import pytest
 
 import cgp
 from cgp import sample
-from test_embed import read_output, write_markers, write_mesh
+from test_embed import read_output, write_markers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -27,12 +28,10 @@ def csharp_build():
     return d
 
 
-def make_face(d, style_path, seq, out, precision="float32"):
-    """The face file of seq's rest mesh for the style (make_face: cgp_face_create + cgp_face_save)."""
-    write_mesh(out.with_suffix(".mesh.bin"), seq.rest_vertices, seq.faces, seq.marker_vertices)
-    r = subprocess.run([str(d / "make_face"), str(style_path), str(out.with_suffix(".mesh.bin")), str(out),
-                        precision], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+def face_file(style, seq, out):
+    """seq's rest mesh as a face file for the style, saved from Python (cgp.Face: float32 basis, the editor's
+    default, as Python's own meshes)."""
+    cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(out)
     return out
 
 
@@ -75,7 +74,7 @@ def test_csharp_applies_a_python_style_like_python(style_file, tmp_path, precisi
     assert np.abs(expected.markers - other.markers).max() > 0.05  # the style does something
     write_markers(tmp_path / "markers.bin", other.markers, other.markers[other.neutral])
     # the face's basis in float32, the editor's default (as Python's), whichever the vertices' type
-    face = make_face(d, path, other, tmp_path / "other.cgpf")
+    face = face_file(style, other, tmp_path / "other.cgpf")
     args = ["apply", path, tmp_path / "markers.bin", face, tmp_path / "out.bin"]
     r = run(d, *(args + (["f32"] if precision == "f32" else [])))
     assert r.returncode == 0, r.stdout + r.stderr
@@ -108,7 +107,7 @@ def test_csharp_markers_only_on_the_style_face(style_file, tmp_path):
 
 def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     d = csharp_build()
-    _, path = style_file
+    style, path = style_file
     raw = bytearray(path.read_bytes())
     newer = bytearray(raw)
     newer[4] = 9  # container version 9, checksum fixed
@@ -117,7 +116,7 @@ def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     damaged = bytearray(raw)
     damaged[len(damaged) // 2] ^= 0x40  # one flipped bit: the CRC catches it
     (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
-    face = make_face(d, path, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
+    face = face_file(style, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
     r = run(d, "bad", path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout

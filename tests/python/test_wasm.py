@@ -14,7 +14,7 @@ import pytest
 
 import cgp
 from cgp import sample
-from test_embed import read_output, write_markers, write_mesh
+from test_embed import read_output, write_markers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DRIVER = REPO / "tests" / "wasm" / "test_wasm.mjs"
@@ -28,15 +28,10 @@ def wasm_module():
     return path
 
 
-def make_face(style_path, seq, out, precision="float32"):
-    """seq's rest mesh as a face file for the style (make_face, built by `make bindings-native`)."""
-    tool = os.environ.get("CGP_MAKE_FACE") or str(REPO / "build-csharp" / "make_face")
-    if not os.path.isfile(tool):
-        pytest.skip(f"{tool} is not built: run `make test-wasm`")
-    write_mesh(out.with_suffix(".mesh.bin"), seq.rest_vertices, seq.faces, seq.marker_vertices)
-    r = subprocess.run([tool, str(style_path), str(out.with_suffix(".mesh.bin")), str(out), precision],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+def face_file(style, seq, out):
+    """seq's rest mesh as a face file for the style, saved from Python (cgp.Face: float32 basis, the editor's
+    default, as Python's own meshes)."""
+    cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(out)
     return out
 
 
@@ -89,7 +84,7 @@ def test_wasm_mesh_from_a_face_file_like_python(style_file, tmp_path, vertex_typ
     style, path = style_file
     seq = sample.sequence(1, frames=25)  # another face and mesh
     expected = style.apply(seq)
-    face = make_face(path, seq, tmp_path / "other.cgpf")  # float32 basis: the editor's default, as Python's
+    face = face_file(style, seq, tmp_path / "other.cgpf")
     write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
     r = node("apply", module, path, tmp_path / "markers.bin", tmp_path / "out.bin", face, vertex_type)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -106,7 +101,7 @@ def test_wasm_mesh_from_a_face_file_like_python(style_file, tmp_path, vertex_typ
 
 def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     module = wasm_module()
-    _, path = style_file
+    style, path = style_file
     raw = bytearray(path.read_bytes())
     newer = bytearray(raw)
     newer[4] = 9  # container version 9, checksum fixed
@@ -115,7 +110,7 @@ def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     damaged = bytearray(raw)
     damaged[len(damaged) // 2] ^= 0x40
     (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
-    face = make_face(path, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
+    face = face_file(style, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
     r = node("bad", module, path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
