@@ -23,6 +23,7 @@ option(CGP_INSTALL      "Generate the install and export rules"  ${PROJECT_IS_TO
 # Only the engine runtime (libcgp_runtime: C11 + libm), on a machine without LAPACK, nlopt, CHOLMOD or
 # OpenMP: nothing else is configured (make test-runtime).
 option(CGP_RUNTIME_ONLY "Configure and build only the engine runtime" OFF)
+option(CGP_BUILD_WASM   "Build cgp_runtime.wasm (wasm32-wasi toolchain, runtime only)" OFF)
 
 # OpenBLAS, not Debian's reference BLAS (CHOLMOD's supernodal factorisation is ~5x faster with it).
 if(NOT CGP_RUNTIME_ONLY)
@@ -64,6 +65,9 @@ if(CGP_BUILD_BENCH AND NOT CGP_RUNTIME_ONLY)
 endif()
 if(CGP_BUILD_PYTHON AND NOT CGP_RUNTIME_ONLY)
   add_subdirectory(bindings)
+endif()
+if(CGP_BUILD_WASM)
+  add_subdirectory(bindings/wasm)
 endif()
 
 if(CGP_INSTALL AND NOT SKBUILD)

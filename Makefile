@@ -25,11 +25,13 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 PKG_SOURCES := $(shell find libcgp bindings python cmake -type f -not -path 'python/cgp/studio/static/*' 2>/dev/null) \
                CMakeLists.txt pyproject.toml
 # The studio page: web/ bundled into python/cgp/studio/static/ (git-ignored), rebuilt when a source changed.
-WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs
+WEB_SOURCES := $(shell find web/src -type f 2>/dev/null) web/package.json web/package-lock.json web/build.mjs \
+               bindings/wasm/cgp.mjs
 WEB_OUT     := python/cgp/studio/static/app.js
 
 .PHONY: blender-extension test-blender bench-blender
 .PHONY: help setup demo studio wheel test test-c test-runtime test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
+.PHONY: bindings-native test-csharp test-wasm
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -46,7 +48,7 @@ help:
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
 	@echo "make wheel  the manylinux wheel into dist/ (bundles an LGPL-only CHOLMOD; see README, THIRD-PARTY.md)"
 
-setup: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
+setup: $(STAMPS)/apt $(STAMPS)/apt-bindings $(STAMPS)/venv $(STAMPS)/install $(STAMPS)/web
 
 # npm ci && npm run build in web/, when a source changed or the bundle is missing.
 $(STAMPS)/web: $(WEB_SOURCES) $(if $(wildcard $(WEB_OUT)),,FORCE) | $(STAMPS)/apt
@@ -154,7 +156,47 @@ fuzz: setup
 	$(MAKE) test-fuzz FUZZ_SECONDS=$(if $(filter command line,$(origin FUZZ_SECONDS)),$(FUZZ_SECONDS),300)
 	$(MAKE) test-fuzz-py PY_FUZZ_SECONDS=$(if $(filter command line,$(origin PY_FUZZ_SECONDS)),$(PY_FUZZ_SECONDS),600)
 
-test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-python test-blender
+# ---- C# (Mono) and WebAssembly wrappers of the engine runtime (bindings/csharp, bindings/wasm; issue 17) ----
+# Their toolchains, without recommends: Mono's compiler and runtime; clang 14's wasm32-wasi target (wasi-libc,
+# lld, compiler-rt builtins) instead of emscripten (~805 MB with its own LLVM).
+BINDINGS_APT := mono-mcs mono-runtime wasi-libc lld-14 libclang-rt-14-dev-wasm32
+CSB  := build-csharp
+WASMB := build-wasm
+
+$(STAMPS)/apt-bindings: Makefile | $(STAMPS)/apt
+	@missing=$$(for p in $(BINDINGS_APT); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@mkdir -p $(STAMPS) && touch $@
+
+# bindings-native: the engine runtime alone (CGP_RUNTIME_ONLY) as a shared object (libcgp_runtime.so: what
+# Unity's Assets/Plugins/ holds). test-csharp: Cgp.dll, the test driver and the struct-layout probe;
+# tests/python/test_csharp.py runs the driver against Python's results (styles and faces saved from Python).
+bindings-native: setup
+	cmake -S . -B $(CSB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
+	cmake --build $(CSB) -j $(JOBS) --target cgp_runtime_shared
+	cp -P $(CSB)/libcgp/libcgp_runtime.so* $(CSB)/
+
+test-csharp: bindings-native
+	mcs -nologo -warnaserror -optimize+ -target:library -out:$(CSB)/Cgp.dll bindings/csharp/*.cs
+	mcs -nologo -warnaserror -r:$(CSB)/Cgp.dll -out:$(CSB)/CgpTest.exe tests/csharp/CgpTest.cs
+	cc -std=c11 -Wall -Werror -Ilibcgp/include -I$(CSB)/include \
+	  tests/csharp/abi_probe.c -o $(CSB)/abi_probe && $(CSB)/abi_probe > $(CSB)/abi.txt
+	CGP_CSHARP_DIR=$(CURDIR)/$(CSB) $(PY) -m pytest tests/python/test_csharp.py -q
+
+# The runtime for wasm32-wasi (cmake/wasm32-wasi.cmake): build-wasm/cgp_runtime.wasm, its size, and
+# tests/python/test_wasm.py running bindings/wasm/cgp.mjs under node against Python's results.
+test-wasm: setup
+	cmake -S . -B $(WASMB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCMAKE_TOOLCHAIN_FILE=cmake/wasm32-wasi.cmake \
+	  -DCGP_RUNTIME_ONLY=ON -DCGP_BUILD_WASM=ON -DCGP_BUILD_TESTS=OFF -DCGP_INSTALL=OFF
+	cmake --build $(WASMB) -j $(JOBS) --target cgp_runtime_wasm
+	@echo "$(WASMB)/cgp_runtime.wasm: $$(stat -c %s $(WASMB)/cgp_runtime.wasm) bytes (at most 300 KB = 307200)"
+	mkdir -p python/cgp/studio/static && cp $(WASMB)/cgp_runtime.wasm python/cgp/studio/static/  # the studio's "Preview here"
+	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q
+
+test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm test-blender
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON

@@ -10,6 +10,9 @@ cgp_add_bench(bench_deformer)
 cgp_add_bench(bench_editor)
 cgp_add_bench(bench_deformer_factor)
 cgp_add_bench(bench_rig)
+# The native peer of the WebAssembly module: the same runtime library (cgp::runtime), natively.
+add_executable(bench_wasm bench_wasm.c)
+target_link_libraries(bench_wasm PRIVATE cgp::runtime m)
 # The engine runtime against the full library: one source, two binaries (bench/bench_runtime.py runs both).
 add_executable(bench_runtime bench_runtime.c)
 target_link_libraries(bench_runtime PRIVATE cgp::runtime m)
