@@ -17,6 +17,8 @@ struct Editor {
     py::object style;       // keeps the cgp._cgp.Style alive (the editor borrows it)
     py::object constraints; // keeps the constraint list alive (the editor borrows it)
     py::object rig;         // keeps the cgp._cgp.InverseRig alive (the editor borrows it)
+    iarray key_frames;      // the key frames' arrays (the editor borrows them)
+    darray key_markers;
     size_t M = 0, n = 0, nc = 0, K = 0;
     bool f32 = false;
 };
@@ -143,6 +145,26 @@ void bind_editor(py::module_ &m) {
                 ed.nc = cgp_constraints_count(c);
             },
             py::arg("constraints"))
+        .def(
+            "set_key_frames",
+            [](Editor &ed, py::object frames_obj, py::object markers_obj) {
+                // frames None: no key frames; else (K,) strictly increasing with key_markers (K, M, 3)
+                cgp_error e{};
+                if (frames_obj.is_none()) {
+                    check(cgp_editor_set_key_frames(ed.h.get(), 0, nullptr, nullptr, &e), e);
+                    ed.key_frames = iarray();
+                    ed.key_markers = darray();
+                    return;
+                }
+                iarray f = to_iarray(frames_obj, "frames");
+                darray k = to_darray(markers_obj, "key_markers");
+                require_shape(f, "frames", {-1});
+                require_shape(k, "key_markers", {f.shape(0), (py::ssize_t)ed.M, 3});
+                check(cgp_editor_set_key_frames(ed.h.get(), (size_t)f.shape(0), f.data(), k.data(), &e), e);
+                ed.key_frames = f;
+                ed.key_markers = k;
+            },
+            py::arg("frames"), py::arg("key_markers") = py::none())
         .def(
             "set_rig",
             [](Editor &ed, py::object rig, double sparsity) {

@@ -29,13 +29,13 @@ void bind_style(py::module_ &m) {
         .def_static(
             "create",
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
-               bool guard_enabled, py::object source_obj) {
+               py::object guard_obj, py::object source_obj, py::object key_frames_obj, py::object key_markers_obj) {
                 const cgp_region_model *rm = region_model_handle_of(model, "region_model");
                 const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
                 require_shape(neutral, "source_neutral", {-1, 3});
                 cgp_style_opts o = cgp_style_opts_default();
-                o.guard_enabled = guard_enabled ? 1 : 0;
+                if (!guard_obj.is_none()) o.guard_enabled = guard_obj.cast<bool>() ? 1 : 0; // None: the C default
                 darray source;
                 if (!source_obj.is_none()) {
                     source = to_darray(source_obj, "source_features");
@@ -50,6 +50,17 @@ void bind_style(py::module_ &m) {
                                               " columns (the model's features), got " +
                                               std::to_string(source.shape(1)));
                 }
+                iarray key_frames;
+                darray key_markers;
+                if (!key_frames_obj.is_none()) {
+                    key_frames = to_iarray(key_frames_obj, "key_frames");
+                    key_markers = to_darray(key_markers_obj, "key_markers");
+                    require_shape(key_frames, "key_frames", {-1});
+                    require_shape(key_markers, "key_markers", {key_frames.shape(0), neutral.shape(0), 3});
+                    o.key_frames = key_frames.data();
+                    o.key_markers = key_markers.data();
+                    o.n_key_frames = (size_t)key_frames.shape(0);
+                }
                 cgp_style *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
@@ -62,7 +73,8 @@ void bind_style(py::module_ &m) {
                 return new Style(out);
             },
             py::arg("region_model"), py::arg("gp"), py::arg("source_neutral"), py::arg("layout_json"),
-            py::arg("fps"), py::arg("guard_enabled") = true, py::arg("source_features") = py::none())
+            py::arg("fps"), py::arg("guard_enabled") = py::none(), py::arg("source_features") = py::none(),
+            py::arg("key_frames") = py::none(), py::arg("key_markers") = py::none())
         .def_static(
             "load",
             [](const std::string &path) {
@@ -155,6 +167,23 @@ void bind_style(py::module_ &m) {
                                })
         .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
         .def_property_readonly("n_source_frames", [](const Style &s) { return cgp_style_n_source_frames(s.get()); })
+        // The key frames learnt from (copies): frame indices (K,) and their edited markers (K, M, 3).
+        .def_property_readonly("key_frames",
+                               [](const Style &s) {
+                                   size_t K = cgp_style_n_key_frames(s.get());
+                                   py::array_t<int64_t> out((py::ssize_t)K);
+                                   if (K) std::memcpy(out.mutable_data(), cgp_style_key_frames(s.get()),
+                                                      K * sizeof(int64_t));
+                                   return out;
+                               })
+        .def_property_readonly("key_markers",
+                               [](const Style &s) {
+                                   size_t K = cgp_style_n_key_frames(s.get()), M = cgp_style_n_markers(s.get());
+                                   py::array_t<double> out({(py::ssize_t)K, (py::ssize_t)M, (py::ssize_t)3});
+                                   if (K) std::memcpy(out.mutable_data(), cgp_style_key_markers(s.get()),
+                                                      K * M * 3 * sizeof(double));
+                                   return out;
+                               })
         .def_property_readonly("gp_mean_edit",
                                [](const Style &s) {
                                    const cgp_gp *g = cgp_style_gp(s.get());

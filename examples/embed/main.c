@@ -1,16 +1,19 @@
 /* Embedding libcgp in an engine: only <cgp/cgp.h> and the installed library.
  *
  *   embed_example                                    version check only
- *   embed_example STYLE MARKERS MESH OUT [--keep-speech-motion]
+ *   embed_example STYLE MARKERS MESH OUT [--keep-speech-motion] [--key-frames] [--guard=on|off]
  *                                                    edit a sequence frame by frame (optionally keeping the
- *                                                    lips' motion: KeepSpeech shifted by the style's mean edit)
+ *                                                    lips' motion: KeepSpeech shifted by the style's mean edit;
+ *                                                    keeping the style's own key frames exactly, for the
+ *                                                    sequence it was learnt on; overriding the style's guard)
  *
  * STYLE: a style file saved from Python (cgp.StyleModel.save). Input files are raw little-endian binaries
  * (written by tests/python/test_embed.py's helper):
  *   MARKERS: "CGPM" u32 frames F, u32 markers M, u32 has_neutral, [M*3 f64 target neutral], F*M*3 f64 markers
  *   MESH:    "CGPR" u32 vertices n, u32 faces f, u32 markers M, n*3 f64 rest positions, f*3 i64 faces,
  *            M i64 marker (handle) vertices            -- or "-" for markers only
- *   OUT:     "CGPO" u32 F, u32 M, u32 n, F*M*3 f64 edited markers, F f64 confidence, F*n*3 f64 vertices
+ *   OUT:     "CGPO" u32 F, u32 M, u32 n, F*M*3 f64 edited markers, F f64 confidence, F*n*3 f64 vertices,
+ *            F*4 f64 per-frame report (guard_factor, novelty, variance, solver objective)
  * Prints the per-frame latency of cgp_editor_edit_frame (median, p99), mesh included. */
 #define _POSIX_C_SOURCE 200809L
 #include <cgp/cgp.h>
@@ -58,9 +61,17 @@ int main(int argc, char **argv) {
         printf("libcgp %s linked through find_package(cgp)\n", cgp_version_string());
         return 0;
     }
-    int keep_speech_motion = argc == 6 && strcmp(argv[5], "--keep-speech-motion") == 0;
-    if (argc != 5 && !keep_speech_motion) {
-        fprintf(stderr, "usage: %s [STYLE MARKERS MESH|- OUT [--keep-speech-motion]]\n", argv[0]);
+    int keep_speech_motion = 0, key_frames = 0, use_guard = -1, bad_flag = argc < 5;
+    for (int a = 5; a < argc; ++a) {
+        if (strcmp(argv[a], "--keep-speech-motion") == 0) keep_speech_motion = 1;
+        else if (strcmp(argv[a], "--key-frames") == 0) key_frames = 1;
+        else if (strcmp(argv[a], "--guard=on") == 0) use_guard = 1;
+        else if (strcmp(argv[a], "--guard=off") == 0) use_guard = 0;
+        else bad_flag = 1;
+    }
+    if (bad_flag) {
+        fprintf(stderr, "usage: %s [STYLE MARKERS MESH|- OUT [--keep-speech-motion] [--key-frames] [--guard=on|off]]\n",
+                argv[0]);
         return 2;
     }
     int rc = 1;
@@ -70,6 +81,8 @@ int main(int argc, char **argv) {
     cgp_constraints *constraints = NULL;
     double *offset = NULL;
     double *neutral = NULL, *markers = NULL, *V = NULL, *out_m = NULL, *out_v = NULL, *conf = NULL, *lat = NULL;
+    double *facts = NULL; /* F x 4: the per-frame report's numbers */
+    cgp_editor_report report;
     int64_t *faces = NULL, *mverts = NULL;
     FILE *f = NULL;
     uint32_t hm[3], hr[3] = {0, 0, 0};
@@ -114,6 +127,7 @@ int main(int argc, char **argv) {
     size_t n = hr[0];
     cgp_editor_opts opts = cgp_editor_opts_default();
     opts.threads = 1; /* an engine's frame thread */
+    opts.use_guard = use_guard; /* -1: the style's saved flag (the library's one default) */
     double t0 = now();
     if (cgp_editor_create(style, n, V, hr[1], faces, mverts, neutral, &opts, &editor, &err) != CGP_OK) {
         fprintf(stderr, "embed_example: %s\n", err.msg);
@@ -132,16 +146,26 @@ int main(int argc, char **argv) {
             goto done;
         }
     }
+    if (key_frames && cgp_editor_set_key_frames(editor, cgp_style_n_key_frames(style), cgp_style_key_frames(style),
+                                                cgp_style_key_markers(style), &err) != CGP_OK) {
+        fprintf(stderr, "embed_example: key frames: %s\n", err.msg);
+        goto done;
+    }
     out_m = malloc(F * M * 3 * sizeof *out_m);
+    facts = malloc(F * 4 * sizeof *facts);
     conf = malloc(F * sizeof *conf);
     lat = malloc(F * sizeof *lat);
     if (n) out_v = malloc(F * n * 3 * sizeof *out_v);
-    if (!out_m || !conf || !lat || (n && !out_v)) goto done;
+    if (!out_m || !conf || !lat || !facts || (n && !out_v)) goto done;
     for (size_t i = 0; i < F; ++i) { /* the engine's per-frame call */
         double t = now();
         cgp_status st = cgp_editor_edit_frame(editor, (int64_t)i, markers + i * M * 3, out_m + i * M * 3,
-                                              n ? out_v + i * n * 3 : NULL, conf + i, NULL, &err);
+                                              n ? out_v + i * n * 3 : NULL, conf + i, &report, &err);
         lat[i] = now() - t;
+        facts[4 * i + 0] = report.guard_factor;
+        facts[4 * i + 1] = report.novelty;
+        facts[4 * i + 2] = report.variance;
+        facts[4 * i + 3] = report.solve.objective;
         if (st != CGP_OK) {
             fprintf(stderr, "embed_example: frame %zu: %s\n", i, err.msg);
             goto done;
@@ -160,7 +184,8 @@ int main(int argc, char **argv) {
     uint32_t ho[3] = {(uint32_t)F, (uint32_t)M, (uint32_t)n};
     int ok = fwrite("CGPO", 1, 4, f) == 4 && fwrite(ho, sizeof ho, 1, f) == 1 &&
              fwrite(out_m, sizeof *out_m, F * M * 3, f) == F * M * 3 && fwrite(conf, sizeof *conf, F, f) == F &&
-             (n == 0 || fwrite(out_v, sizeof *out_v, F * n * 3, f) == F * n * 3);
+             (n == 0 || fwrite(out_v, sizeof *out_v, F * n * 3, f) == F * n * 3) &&
+             fwrite(facts, sizeof *facts, F * 4, f) == F * 4;
     ok &= fclose(f) == 0;
     f = NULL;
     if (!ok) {
@@ -183,5 +208,6 @@ done:
     free(out_v);
     free(conf);
     free(lat);
+    free(facts);
     return rc;
 }

@@ -46,6 +46,9 @@ struct cgp_editor {
     cgp_rig_solve_opts rig_opts;
     cgp_progress_fn progress;    /* NULL: none (cgp_editor_set_progress) */
     void *progress_user;
+    size_t n_keys;               /* cgp_editor_set_key_frames (0: none); both arrays borrowed */
+    const int64_t *key_frames;   /* n_keys, strictly increasing */
+    const double *key_markers;   /* n_keys x M x 3 */
 };
 
 /* Sequence calls run their frames in blocks of this many: the progress callback is asked between blocks, on the
@@ -450,6 +453,40 @@ cgp_status cgp_editor_set_constraints(cgp_editor *e, const cgp_constraints *c, c
     return CGP_OK;
 }
 
+cgp_status cgp_editor_set_key_frames(cgp_editor *e, size_t n, const int64_t *frames, const double *key_markers,
+                                     cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (n > 0) {
+        CGP_CHECK_NOT_NULL(err, frames, "frames");
+        CGP_CHECK_NOT_NULL(err, key_markers, "key_markers");
+        size_t count;
+        CGP_TRY(cgp_check_mul(n, 3 * e->M, &count, "key_markers", err));
+        for (size_t i = 0; i < n; ++i) {
+            if (frames[i] < 0 || (i > 0 && frames[i] <= frames[i - 1]))
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames[%zu] = %lld: key frames must be >= 0 and strictly "
+                                "increasing", i, (long long)frames[i]);
+        }
+        CGP_TRY(cgp_check_finite(key_markers, count, "key_markers", err));
+    }
+    e->n_keys = n;
+    e->key_frames = n ? frames : NULL;
+    e->key_markers = n ? key_markers : NULL;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+/* The markers of key frame `frame` (cgp_editor_set_key_frames), or NULL when it is not one: a binary search,
+ * bounded by log2(n_keys) steps. */
+static const double *key_markers_of(const cgp_editor *e, int64_t frame) {
+    size_t lo = 0, hi = e->n_keys;
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo) / 2;
+        if (e->key_frames[mid] < frame) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo < e->n_keys && e->key_frames[lo] == frame ? e->key_markers + lo * 3 * e->M : NULL;
+}
+
 /* ---------------------------------------------------------------- frames */
 
 /* Steps 1-7 of the header for one frame (no validation; no allocation). */
@@ -524,6 +561,8 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
             }
         }
     }
+    const double *key = frame >= 0 && e->n_keys ? key_markers_of(e, frame) : NULL;
+    if (key) memcpy(out, key, 3 * M * sizeof(double)); /* step 7b: a key frame keeps its edit exactly */
     if (confidence_out) *confidence_out = conf;
     if (rep) {
         rep->confidence = conf;

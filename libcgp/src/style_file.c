@@ -16,6 +16,9 @@
 #define STYLE_MAX_MARKERS ((uint64_t)1 << 24)
 #define STYLE_NOVELTY CGP_FOURCC('N', 'O', 'V', 'L')
 #define STYLE_NOVELTY_VERSION 1u
+#define STYLE_KEYS CGP_FOURCC('K', 'E', 'Y', 'S')
+#define STYLE_KEYS_VERSION 1u
+#define STYLE_MAX_KEYS ((uint64_t)1 << 24)
 
 struct cgp_style {
     cgp_allocator alloc;
@@ -28,6 +31,9 @@ struct cgp_style {
     double fps;
     int guard_enabled;
     cgp_style_novelty nov; /* the source performance, for the editor's guard (n = 0: none) */
+    size_t n_keys;         /* the key frames learnt from (0: none) */
+    int64_t *key_frames;   /* n_keys, strictly increasing */
+    double *key_markers;   /* n_keys x n_markers x 3, source face */
 };
 
 cgp_style_opts cgp_style_opts_default(void) {
@@ -50,6 +56,8 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_free(&a, (double *)s->nov.scale);
     cgp_free(&a, (double *)s->nov.inv_scale);
     cgp_free(&a, (double *)s->nov.fallback);
+    cgp_free(&a, s->key_frames);
+    cgp_free(&a, s->key_markers);
     cgp_free(&a, s);
 }
 
@@ -187,6 +195,30 @@ static cgp_status make_novelty(cgp_style *s, const double *src, size_t n_src, si
     return CGP_OK;
 }
 
+/* The key frames' checks (create's arguments and a file's section): strictly increasing indices >= 0 and finite
+ * markers. `bad` is INVALID_ARG for arguments, BAD_FORMAT for a file. */
+static cgp_status check_keys(const int64_t *frames, const double *markers, size_t n, size_t n_markers,
+                             const char *what, cgp_status bad, cgp_error *err) {
+    for (size_t i = 0; i < n; ++i) {
+        if (frames[i] < 0 || (i > 0 && frames[i] <= frames[i - 1]))
+            return cgp_fail(err, bad, "%s: key frame %zu (%lld) must be >= 0 and greater than the one before", what,
+                            i, (long long)frames[i]);
+    }
+    if (cgp_check_finite(markers, n * 3 * n_markers, "key_markers", err) != CGP_OK)
+        return bad == CGP_ERR_BAD_FORMAT ? cgp_fail(err, bad, "%s: the key markers hold NaN or Inf", what)
+                                         : CGP_ERR_NONFINITE;
+    return CGP_OK;
+}
+
+/* Room for n key frames of the style (n > 0; the count was checked against SIZE_MAX by the caller). */
+static cgp_status alloc_keys(cgp_style *s, size_t n, cgp_error *err) {
+    s->key_frames = cgp_alloc_array(&s->alloc, n, sizeof(int64_t));
+    s->key_markers = cgp_alloc_array(&s->alloc, n * 3 * s->n_markers, sizeof(double));
+    if (!s->key_frames || !s->key_markers) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "style: out of memory");
+    s->n_keys = n;
+    return CGP_OK;
+}
+
 cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, size_t n_markers,
                             const double *source_neutral, const char *layout_json, double fps,
                             const cgp_style_opts *opts, cgp_style **out, cgp_error *err) {
@@ -213,6 +245,14 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
             return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_source_frames = %zu is too large", o.n_source_frames);
         CGP_TRY(cgp_check_finite(o.source_features, o.n_source_frames * d, "opts.source_features", err));
     }
+    if (o.n_key_frames) {
+        CGP_CHECK_NOT_NULL(err, o.key_frames, "opts.key_frames");
+        CGP_CHECK_NOT_NULL(err, o.key_markers, "opts.key_markers");
+        if (o.n_key_frames > STYLE_MAX_KEYS || o.n_key_frames > SIZE_MAX / (3 * n_markers) / sizeof(double))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_key_frames = %zu is too large", o.n_key_frames);
+        CGP_TRY(check_keys(o.key_frames, o.key_markers, o.n_key_frames, n_markers, "opts.key_frames",
+                           CGP_ERR_INVALID_ARG, err));
+    }
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
@@ -228,6 +268,13 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         else memcpy(s->neutral, source_neutral, 3 * n_markers * sizeof(double));
     }
     if (st == CGP_OK && o.source_features) st = make_novelty(s, o.source_features, o.n_source_frames, d, err);
+    if (st == CGP_OK && o.n_key_frames) {
+        st = alloc_keys(s, o.n_key_frames, err);
+        if (st == CGP_OK) {
+            memcpy(s->key_frames, o.key_frames, o.n_key_frames * sizeof(int64_t));
+            memcpy(s->key_markers, o.key_markers, o.n_key_frames * 3 * n_markers * sizeof(double));
+        }
+    }
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -239,9 +286,9 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
 
 /* The three sections of a style file; the writers hold their payloads (free them with free_parts). */
 typedef struct parts {
-    cgp_writer rm, gp, meta, nov;
-    cgp_section sec[4];
-    size_t n; /* 3, or 4 with the novelty section */
+    cgp_writer rm, gp, meta, nov, keys;
+    cgp_section sec[5];
+    size_t n; /* 3, plus the optional novelty and key-frame sections */
 } parts;
 
 static void free_parts(parts *p) {
@@ -249,6 +296,7 @@ static void free_parts(parts *p) {
     cgp_writer_free(&p->gp);
     cgp_writer_free(&p->meta);
     cgp_writer_free(&p->nov);
+    cgp_writer_free(&p->keys);
 }
 
 static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
@@ -256,6 +304,7 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     cgp_writer_init(&p->gp, &s->alloc);
     cgp_writer_init(&p->meta, &s->alloc);
     cgp_writer_init(&p->nov, &s->alloc);
+    cgp_writer_init(&p->keys, &s->alloc);
     p->n = 3;
     cgp_region_model_write(s->model, &p->rm);
     CGP_TRY(cgp_writer_status(&p->rm, err));
@@ -279,8 +328,14 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
         cgp_write_f64s(&p->nov, s->nov.fallback, s->nov.d);
         cgp_write_f64s(&p->nov, s->nov.features, s->nov.n * s->nov.d);
         CGP_TRY(cgp_writer_status(&p->nov, err));
-        p->sec[3] = (cgp_section){STYLE_NOVELTY, STYLE_NOVELTY_VERSION, p->nov.data, p->nov.size};
-        p->n = 4;
+        p->sec[p->n++] = (cgp_section){STYLE_NOVELTY, STYLE_NOVELTY_VERSION, p->nov.data, p->nov.size};
+    }
+    if (s->n_keys) { /* KEYS v1: n, frames[n] (as u64), markers[n x M x 3] */
+        cgp_write_u64(&p->keys, s->n_keys);
+        for (size_t i = 0; i < s->n_keys; ++i) cgp_write_u64(&p->keys, (uint64_t)s->key_frames[i]);
+        cgp_write_f64s(&p->keys, s->key_markers, s->n_keys * 3 * s->n_markers);
+        CGP_TRY(cgp_writer_status(&p->keys, err));
+        p->sec[p->n++] = (cgp_section){STYLE_KEYS, STYLE_KEYS_VERSION, p->keys.data, p->keys.size};
     }
     return CGP_OK;
 }
@@ -387,6 +442,28 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
     return CGP_OK;
 }
 
+static cgp_status read_keys(cgp_style *s, const cgp_section *sec, cgp_error *err) {
+    cgp_reader r;
+    cgp_reader_init(&r, sec->data, sec->size, "style file section KEYS");
+    uint64_t n = cgp_read_u64(&r);
+    CGP_TRY(cgp_reader_status(&r, err));
+    const uint64_t per_key = sizeof(uint64_t) + 3 * (uint64_t)s->n_markers * sizeof(double);
+    if (n == 0 || n > STYLE_MAX_KEYS || n * per_key != r.size - r.pos)
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section KEYS: %llu key frames do not fit the "
+                        "section's size", (unsigned long long)n);
+    CGP_TRY(alloc_keys(s, (size_t)n, err));
+    for (size_t i = 0; i < s->n_keys; ++i) {
+        uint64_t f = cgp_read_u64(&r);
+        if (f > (uint64_t)INT64_MAX)
+            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section KEYS: key frame %zu is out of range", i);
+        s->key_frames[i] = (int64_t)f;
+    }
+    cgp_read_f64s(&r, s->key_markers, s->n_keys * 3 * s->n_markers);
+    CGP_TRY(cgp_reader_finish(&r, err));
+    return check_keys(s->key_frames, s->key_markers, s->n_keys, s->n_markers, "style file section KEYS",
+                      CGP_ERR_BAD_FORMAT, err);
+}
+
 cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator, cgp_style **out,
                                  cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
@@ -455,6 +532,11 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
         snov = need_section(sec, ns, STYLE_NOVELTY, STYLE_NOVELTY_VERSION, &st, err);
         if (snov) st = read_novelty(s, snov, err);
     }
+    const cgp_section *skeys = st == CGP_OK ? cgp_find_section(sec, ns, STYLE_KEYS) : NULL;
+    if (skeys) { /* optional (files from before it, or learnt without key frames, have none) */
+        skeys = need_section(sec, ns, STYLE_KEYS, STYLE_KEYS_VERSION, &st, err);
+        if (skeys) st = read_keys(s, skeys, err);
+    }
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -491,4 +573,7 @@ const char *cgp_style_layout_json(const cgp_style *s) { return s ? s->layout : N
 double cgp_style_fps(const cgp_style *s) { return s ? s->fps : NAN; }
 int cgp_style_guard_enabled(const cgp_style *s) { return s ? s->guard_enabled : 0; }
 size_t cgp_style_n_source_frames(const cgp_style *s) { return s ? s->nov.n : 0; }
+size_t cgp_style_n_key_frames(const cgp_style *s) { return s ? s->n_keys : 0; }
+const int64_t *cgp_style_key_frames(const cgp_style *s) { return s && s->n_keys ? s->key_frames : NULL; }
+const double *cgp_style_key_markers(const cgp_style *s) { return s && s->n_keys ? s->key_markers : NULL; }
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *s) { return s && s->nov.n ? &s->nov : NULL; }

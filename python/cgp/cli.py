@@ -299,8 +299,8 @@ def cmd_edit(args):
     session = EditSession(seq)
     _apply_edits_file(session, args.edits)
     t0 = time.perf_counter()
-    style = session.learn()
-    result = session.apply(constraints, guard=args.guard)
+    style = session.learn(guard=args.guard)  # the flag the saved style keeps; apply uses the style's
+    result = session.apply(constraints)
     t1 = time.perf_counter()
     _save_result(seq, result, args.output, args.frames_mesh)
     if args.style:
@@ -319,7 +319,7 @@ def cmd_transfer(args):
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
-    result = style.apply(seq, constraints, guard=not args.no_guard)
+    result = style.apply(seq, constraints, guard=args.guard)
     t1 = time.perf_counter()
     _save_result(seq, result, args.output, args.frames_mesh)
     low = int(np.sum(result.confidence < 0.2))
@@ -586,7 +586,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
-    p.add_argument("--guard", action="store_true", help="shrink edits on frames unlike every edited one")
+    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
+                   help="shrink edits on frames unlike every edited one (default: on, the library's default; "
+                        "saved in --style)")
     _take_options(p)
     _frames_mesh_option(p)
     p.add_argument("-o", "--output", required=True)
@@ -596,7 +598,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequence")
     p.add_argument("--constraints")
     p.add_argument("--layout")
-    p.add_argument("--no-guard", action="store_true", help="keep full edits even on unfamiliar frames")
+    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
+                   help="--no-guard keeps full edits even on unfamiliar frames (default: the style's saved flag)")
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")

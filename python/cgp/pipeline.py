@@ -12,7 +12,8 @@ Choices that differ from the paper's literal model, each measured on real face t
 - the GP learns the edit (identity mean), so a frame unlike every edited one keeps its own pose;
 - the prediction is decoded as a delta on the original markers, so what the basis does not represent is kept;
 - the region basis is augmented with the edited frames, so an edit the sequence never shows is representable;
-- `guard` shrinks the predicted edit as the GP variance rises (on by default for transfer).
+- `guard` shrinks the predicted edit as the GP variance rises: on by default, the same default for every path to
+  an edit (the style's saved flag; see cgp.style).
 """
 
 from __future__ import annotations
@@ -277,7 +278,7 @@ class EditSession:
         return self._base_model
 
     def learn(self, max_iter: int = 100, *, noise: float | None = None, mean: str = "identity", ard="auto",
-              augment_threshold: float | None = None, **gp_options):
+              augment_threshold: float | None = None, guard: bool | None = None, **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
         spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
 
@@ -289,11 +290,16 @@ class EditSession:
 
         Units: the GP's noise (relative, see GaussianProcess) and the augment threshold (default None:
         8e-4 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
-        the same edit learnt in mm, cm, m or inches gives the same result in its unit."""
+        the same edit learnt in mm, cm, m or inches gives the same result in its unit.
+
+        guard: the style's saved guard flag (None: the library's default, on; see cgp.style), which
+        `apply(guard=None)` here, StyleModel.apply and an engine's cgp_editor use."""
         from .gp import GaussianProcess
         from .style import StyleModel
         if not self._edits:
             raise StateError("the session has no edits to learn from: edit or drag at least one frame")
+        if guard not in (None, True, False):
+            raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
         if ard not in (True, False, "auto"):
             raise InvalidArgumentError(f"ard must be True, False or 'auto', got {ard!r}")
         seq = self.sequence
@@ -319,6 +325,7 @@ class EditSession:
         t2 = time.perf_counter()
         self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
                                  edited_frames=frames, source_features=model.encode(seq.markers), units=seq.units,
+                                 key_markers=after, guard=guard,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
         self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
         return self._style
@@ -328,17 +335,19 @@ class EditSession:
         """The style learnt by the last `learn` (None before, or after a later edit)."""
         return self._style
 
-    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None, progress=None) -> Result:
-        """Predict and solve every frame with the constraints; edited frames reproduce their edits. progress:
-        None or a callable taking the share of frames edited; a true return or an exception it raises stops the
-        C editor between blocks of frames (cgp.errors.CancelledError, or that exception)."""
+    def apply(self, constraints=(), *, guard: bool | None = None, threads: int | None = None,
+              progress=None) -> Result:
+        """Predict and solve every frame with the constraints; edited frames reproduce their edits exactly (the
+        C editor's key frames: the same as `self.style.apply(self.sequence, key_frames=True)`). guard: None (the
+        style's flag: on unless learnt with guard=False; see cgp.style), True or False. progress: None or a
+        callable taking the share of frames edited; a true return or an exception it raises stops the C editor
+        between blocks of frames (cgp.errors.CancelledError, or that exception)."""
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=lambda markers: None, progress=progress)
-        for f, m in self._edits.items():
-            result.markers[f] = m
-        # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).
+                                       retarget=None, mesh_fn=lambda markers: None, progress=progress,
+                                       key_frames=True)
+        # The mesh once, from the editor's markers (one batch: no per-frame start-up).
         t1 = time.perf_counter()
         result.mesh = self.mesh_of(result.markers)
         timings = result.report.setdefault("timings", {})

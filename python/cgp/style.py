@@ -5,7 +5,18 @@ Applying goes through the C editor (cgp_editor, see cgp.h and `cgp.Editor`): per
 source face (cgp.retarget, the documented Python reference), encode, GP mean and variance, the guard, the
 constrained solve, the delta decode J (y - x) and the edit carried back to the target face. Files are written
 and read by the C library (cgp_style_save / cgp_style_load: container kind 'STYL', sections RMOD, GPRC, META),
-so an engine loads them without Python."""
+so an engine loads them without Python.
+
+The guard (shrinking the predicted edit on frames unlike the edited ones, see cgp_editor step 4) has ONE
+default for every path to an edit -- `StyleModel.apply`, `EditSession.apply`, the studio's "apply" and "apply
+style", `cgp edit` / `cgp apply` and an engine's cgp_editor: `guard=None` everywhere means "the style's own
+flag", which is saved in the style file and defaults to on (cgp_style_opts_default in cgp.h). Pass
+guard=True/False to override it for one call, or `EditSession.learn(guard=...)` to change the saved flag.
+
+Key frames: a style keeps the edited frames it was learnt from (indices and edited markers, the file's KEYS
+section). `apply(..., key_frames=True)` on the style's own face (e.g. its own sequence) returns those frames'
+edits exactly, as `EditSession.apply` does: the C editor's cgp_editor_set_key_frames, which an engine calls
+with cgp_style_key_frames / cgp_style_key_markers."""
 
 from __future__ import annotations
 
@@ -42,13 +53,19 @@ class StyleModel:
     """
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
-                 edited_frames=(), timings=None, source_features=None, units: str | None = None):
+                 edited_frames=(), timings=None, source_features=None, units: str | None = None,
+                 key_markers=None, guard: bool | None = None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
         self.source_neutral = np.asarray(source_neutral, dtype=np.float64)
         self.fps = float(fps)
         self.edited_frames = np.asarray(edited_frames, dtype=np.int64)
+        # the edited markers of those frames (K, M, 3), kept exactly by apply(key_frames=True); None: unknown
+        self.key_markers = None if key_markers is None else np.asarray(key_markers, dtype=np.float64)
+        if guard not in (None, True, False):
+            raise InvalidArgumentError(f"guard must be None (the library's default), True or False, got {guard!r}")
+        self._guard = guard     # the saved guard flag (None: cgp_style_opts_default's)
         # the features of the sequence learnt on (F, d): the guard's novelty reference (cgp_style_opts)
         self.source_features = None if source_features is None else np.asarray(source_features, np.float64)
         self.timings = dict(timings or {})
@@ -57,6 +74,11 @@ class StyleModel:
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
         self._lock = threading.Lock()  # a C editor is used by one thread at a time
+
+    @property
+    def guard(self) -> bool:
+        """The style's guard flag: what `apply(guard=None)` and an engine's cgp_editor use (saved in the file)."""
+        return bool(self._c_style().guard_enabled)
 
     @property
     def n_edits(self) -> int:
@@ -68,15 +90,18 @@ class StyleModel:
 
     # ---------------------------------------------------------------- applying
 
-    def apply(self, sequence: Sequence, constraints=(), *, guard: bool = True, threads: int | None = None,
-              mesh: bool = True, progress=None):
+    def apply(self, sequence: Sequence, constraints=(), *, guard: bool | None = None, threads: int | None = None,
+              mesh: bool = True, progress=None, key_frames: bool = False):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
         and the edit re-expressed on the target face. A sequence in another declared unit than the style's is
         converted to the style's unit first and the result back (markers and mesh). `mesh=False` skips the
         deformed meshes (result.mesh is None): on a rest-mesh take they cost ~30x the edit itself. progress:
         None or a callable taking the share of frames edited (see cgp.Editor.edit_sequence): a true return or an
-        exception it raises stops the C editor between blocks of frames."""
+        exception it raises stops the C editor between blocks of frames. guard: None (the style's flag, see the
+        module's docstring), True or False. key_frames=True: the style's edited frames return their edits
+        exactly (the sequence must be on the style's own face: its neutral equal to the style's source neutral),
+        so applying a style to the sequence it was learnt on equals `EditSession.apply`."""
         from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
@@ -92,17 +117,20 @@ class StyleModel:
         retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
                                     self.region_model.marker_regions)
         from .pipeline import attach_rig_weights
+        if key_frames and not retarget.is_identity:
+            raise InvalidArgumentError("key_frames=True keeps the style's edited frames, which are on its own face: "
+                                       "the sequence's neutral frame differs from the style's source neutral")
         mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
-                                      mesh_fn=mesher, progress=progress)
+                                      mesh_fn=mesher, progress=progress, key_frames=bool(key_frames))
         if back != 1.0:
             result.markers = result.markers * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
-    def _apply_features(self, sequence: Sequence, constraints, *, guard: bool, threads, retarget, mesh_fn,
-                        progress=None):
+    def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, retarget, mesh_fn,
+                        progress=None, key_frames: bool = False):
         from .constraints import Constraint, build_c_list, warn_unmet
         from .solver import _report
         if isinstance(constraints, Constraint):
@@ -112,14 +140,18 @@ class StyleModel:
             threads = 0
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
             raise InvalidArgumentError(f"threads must be None or an int >= 0, got {threads!r}")
+        if guard not in (None, True, False):
+            raise InvalidArgumentError(f"guard must be None (the style's flag), True or False, got {guard!r}")
         _check_frame_ranges(constraints, sequence.n_frames)
+        keys = self._key_frames_in(sequence.n_frames) if key_frames else None
         timings = {}
         t0 = time.perf_counter()
         target = None if retarget is None or retarget.is_identity else retarget.target_neutral
         clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
         with self._lock:
-            editor = self._editor(target, bool(guard))
+            editor = self._editor(target, guard)
             editor.set_constraints(clist)
+            editor.set_key_frames(*keys) if keys is not None else editor.set_key_frames(None)
             markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
         reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
         warn_unmet(constraints, reports, sequence.units)
@@ -132,6 +164,16 @@ class StyleModel:
         return _result(markers, mesh, confidence, {"frames": reports, "timings": timings,
                                                    "guard_factor": d["guard_factor"], "novelty": d["novelty"]})
 
+    def _key_frames_in(self, n_frames: int):
+        """(frames, markers) of the style's key frames inside a sequence of n_frames (for cgp_editor_set_key_frames)."""
+        from .errors import StateError
+        if self.key_markers is None or len(self.key_markers) != len(self.edited_frames):
+            raise StateError("this style does not hold its key frames' edited markers (made without them, or "
+                             "loaded from a file written before they were saved): key_frames=True is not possible")
+        inside = self.edited_frames < n_frames
+        return (np.ascontiguousarray(self.edited_frames[inside]),
+                np.ascontiguousarray(self.key_markers[inside]))
+
     # ---------------------------------------------------------------- the C side
 
     def _layout_json(self) -> str:
@@ -143,18 +185,23 @@ class StyleModel:
     def _c_style(self):
         """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
         if self._c is None:
+            keys = None, None
+            if self.key_markers is not None and len(self.edited_frames):
+                order = np.argsort(self.edited_frames, kind="stable")
+                self.edited_frames, self.key_markers = self.edited_frames[order], self.key_markers[order]
+                keys = self.edited_frames, self.key_markers
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
-                                        self._layout_json(), self.fps, True, self.source_features)
+                                        self._layout_json(), self.fps, self._guard, self.source_features, *keys)
         return self._c
 
-    def _editor(self, target_neutral, guard: bool):
+    def _editor(self, target_neutral, guard):
         key = (None if target_neutral is None else np.ascontiguousarray(target_neutral, np.float64).tobytes(),
                guard)
         ed = self._editors.get(key)
         if ed is None:
             if len(self._editors) >= 8:
                 self._editors.clear()
-            ed = _cgp.Editor(self._c_style(), target_neutral=target_neutral, guard=int(guard))
+            ed = _cgp.Editor(self._c_style(), target_neutral=target_neutral, guard=-1 if guard is None else int(guard))
             self._editors[key] = ed
         return ed
 
@@ -199,7 +246,12 @@ class StyleModel:
             rm_path = os.path.join(tmp, "region_model.cgpr")
             c.save_region_model(rm_path)
             model = RegionModel.load(rm_path)
-        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units)
+        if len(c.key_frames):  # the KEYS section: frames and their edited markers (files before it: the JSON's)
+            edited, key_markers = c.key_frames, c.key_markers
+        else:
+            key_markers = None
+        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
+                    key_markers=key_markers, guard=bool(c.guard_enabled))
         style._c = c
         return style
 

@@ -531,6 +531,100 @@ TEST(editor_is_scale_equivariant) {
     }
 }
 
+/* Key frames (cgp_editor_set_key_frames, the style's KEYS section): on a key frame markers_out is the key's markers
+ * bit for bit (the mesh follows them), confidence and report stay the editor's; other frames are untouched; the
+ * keys survive a save/load; bad lists are refused and leave the previous keys; a sequence call allocates nothing. */
+TEST(key_frames_kept_exactly) {
+    enum { NK = 3 };
+    const int64_t kf[NK] = {5, 20, 41};
+    double km[NK * M * 3];
+    for (int k = 0; k < NK; ++k)
+        for (int j = 0; j < M * 3; ++j) km[k * M * 3 + j] = markers[kf[k] * M * 3 + j] + 0.37 * cos(0.2 * j + k);
+    cgp_error e;
+    cgp_style_opts so = cgp_style_opts_default();
+    so.key_frames = kf;
+    so.key_markers = km;
+    so.n_key_frames = NK;
+    cgp_style *ks = NULL, *loaded = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &ks, &e), CGP_OK, e);
+    if (!ks) return;
+    unsigned char *buf = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_style_save_memory(ks, &buf, &size, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_style_load_memory(buf, size, &counting, &loaded, &e), CGP_OK, e);
+    cgp_style_free_buffer(ks, buf);
+    if (!loaded) return;
+    CHECK(cgp_style_n_key_frames(loaded) == NK && cgp_style_n_key_frames(style) == 0);
+    CHECK(cgp_style_key_frames(style) == NULL && cgp_style_key_markers(style) == NULL);
+    CHECK(memcmp(cgp_style_key_frames(loaded), kf, sizeof kf) == 0);
+    CHECK(memcmp(cgp_style_key_markers(loaded), km, sizeof km) == 0);
+    cgp_editor *ed = NULL, *plain = NULL;
+    cgp_editor_opts eo = cgp_editor_opts_default();
+    eo.allocator = &counting;
+    CHECK_STATUS(cgp_editor_create(loaded, NV, Vrest, n_faces, faces, mverts, NULL, &eo, &ed, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(loaded, NV, Vrest, n_faces, faces, mverts, NULL, &eo, &plain, &e), CGP_OK, e);
+    if (!ed || !plain) return;
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, cgp_style_n_key_frames(loaded), cgp_style_key_frames(loaded),
+                                           cgp_style_key_markers(loaded), &e), CGP_OK, e);
+    static double out[F * M * 3], ref[F * M * 3], vo[F * NV * 3], vref[F * NV * 3];
+    double conf[F], cref[F];
+    cgp_editor_report rep[F], rref[F];
+    long allocs_before = n_allocs;
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, F, markers, out, vo, conf, rep, 2, &e), CGP_OK, e);
+    CHECK(n_allocs == allocs_before);
+    CHECK_STATUS(cgp_editor_edit_sequence(plain, 0, F, markers, ref, vref, cref, rref, 2, &e), CGP_OK, e);
+    for (int f = 0, k = 0; f < F; ++f) {
+        int key = k < NK && kf[k] == f;
+        const double *want = key ? km + k * M * 3 : ref + f * M * 3;
+        CHECK(memcmp(out + f * M * 3, want, M * 3 * sizeof(double)) == 0);
+        CHECK(conf[f] == cref[f] && rep[f].guard_factor == rref[f].guard_factor && rep[f].variance == rref[f].variance);
+        if (key) {
+            double vk[NV * 3];
+            CHECK_STATUS(cgp_editor_edit_frame(ed, f, markers + f * M * 3, out, vk, NULL, NULL, &e), CGP_OK, e);
+            for (int j = 0; j < NV * 3; ++j) CHECK_NEAR(vo[f * NV * 3 + j], vk[j], 1e-12);
+            for (int i = 0; i < M; ++i) /* the mesh follows the key: its handles sit on the key's markers */
+                for (int c = 0; c < 3; ++c) CHECK_NEAR(vk[3 * mverts[i] + c], want[3 * i + c], 1e-5);
+            ++k;
+        } else {
+            CHECK(memcmp(vo + f * NV * 3, vref + f * NV * 3, NV * 3 * sizeof(double)) == 0);
+        }
+    }
+    /* a frame index < 0 is never a key; first_frame shifts the indices */
+    double one[M * 3];
+    CHECK_STATUS(cgp_editor_edit_frame(ed, -1, markers + 5 * M * 3, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, ref + 5 * M * 3, sizeof one) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 20, 1, markers + 20 * M * 3, one, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(one, km + M * 3, sizeof one) == 0);
+    /* bad lists: refused, the previous keys stay */
+    const int64_t unsorted[2] = {7, 3}, negative[1] = {-2};
+    double nan_m[M * 3];
+    memcpy(nan_m, km, sizeof nan_m);
+    nan_m[4] = NAN;
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 2, unsorted, km, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, negative, km, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, kf, nan_m, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, NULL, km, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_set_key_frames(NULL, 0, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 41, markers + 41 * M * 3, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, km + 2 * M * 3, sizeof one) == 0);
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 0, NULL, NULL, &e), CGP_OK, e); /* none again */
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 41, markers + 41 * M * 3, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, ref + 41 * M * 3, sizeof one) == 0);
+    /* the style refuses bad key lists too */
+    cgp_style *bad = NULL;
+    so.key_frames = unsorted;
+    so.n_key_frames = 2;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &bad, &e), CGP_ERR_INVALID_ARG, e);
+    so.key_frames = kf;
+    so.key_markers = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &bad, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(bad == NULL);
+    cgp_editor_destroy(ed);
+    cgp_editor_destroy(plain);
+    cgp_style_destroy(loaded);
+    cgp_style_destroy(ks);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -542,6 +636,7 @@ int main(void) {
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
     RUN(weights_path);
+    RUN(key_frames_kept_exactly);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);
     cgp_region_model_destroy(model);

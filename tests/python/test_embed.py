@@ -39,15 +39,19 @@ def write_mesh(path, V, faces, marker_vertices):
         f.write(np.ascontiguousarray(marker_vertices, "<i8").tobytes())
 
 
-def read_output(path):
+def read_output(path, with_reports=False):
+    """markers (F, M, 3), confidence (F,), vertices (F, n, 3) and, with_reports, the per-frame report (F, 4):
+    guard_factor, novelty, variance, solver objective."""
     blob = pathlib.Path(path).read_bytes()
     assert blob[:4] == b"CGPO"
     F, M, n = struct.unpack_from("<III", blob, 4)
     a = np.frombuffer(blob, "<f8", offset=16)
+    assert a.size == F * M * 3 + F + F * n * 3 + F * 4
     markers = a[: F * M * 3].reshape(F, M, 3)
     conf = a[F * M * 3: F * M * 3 + F]
-    verts = a[F * M * 3 + F:].reshape(F, n, 3)
-    return markers, conf, verts
+    verts = a[F * M * 3 + F: F * M * 3 + F + F * n * 3].reshape(F, n, 3)
+    facts = a[F * M * 3 + F + F * n * 3:].reshape(F, 4)
+    return (markers, conf, verts, facts) if with_reports else (markers, conf, verts)
 
 
 def test_embed_example_reproduces_python(tmp_path):

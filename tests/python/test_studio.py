@@ -533,10 +533,10 @@ def test_export_load_and_bad_messages(browser, server, seq):
         page.page.wait_for_function("__studio.S.result !== null && !__studio.S.busy", timeout=60000)
         res = np.array(page.js("Array.from(__studio.S.result)")).reshape(120, -1, 3)
         assert np.abs(res - other.markers).max() > 0.05
-        # the strip: the lower of the GP confidence and the novelty, as StyleModel.apply reports them
+        # the strip: the editor's own confidence, as StyleModel.apply and "apply" report it (issue 14)
         ref = session.style.apply(other)
         strip = np.array(page.js("Array.from(__studio.S.confidence)"))
-        np.testing.assert_allclose(strip, np.minimum(ref.confidence, ref.report["novelty"]), atol=1e-6)
+        np.testing.assert_array_equal(strip, ref.confidence.astype(np.float32))
         page.shot("other_face_styled.png")
         assert page.errors() == []
     finally:

@@ -73,7 +73,7 @@ def test_file_layout(learnt):
     blob = style.to_bytes()
     magic, version, kind, sections, end = parse(blob)
     assert magic == b"CGPF" and version == 1 and kind == int.from_bytes(b"STYL", "little")
-    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL"]
+    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL", b"KEYS"]
     assert end + 4 == len(blob)
     assert struct.unpack_from("<I", blob, end)[0] == zlib.crc32(blob[:end]) & 0xFFFFFFFF
     # META v1: u64 M, f64 fps, u32 guard, M*3 f64 neutral, u64 length + layout JSON
@@ -94,6 +94,16 @@ def test_file_layout(learnt):
     scale = np.frombuffer(blob, "<f8", d, pos + 16 + 24)
     sd = X[::stride].std(axis=0)
     np.testing.assert_allclose(scale, np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2))), rtol=1e-12)
+    # KEYS v1: u64 n, n u64 frame indices, n*M*3 f64 edited markers (what EditSession.apply keeps exactly)
+    tag, sver, pos, size = sections[4]
+    assert sver == 1
+    (n,) = struct.unpack_from("<Q", blob, pos + 16)
+    assert size == 8 + 8 * n + 8 * n * M * 3
+    frames = np.frombuffer(blob, "<u8", n, pos + 24)
+    keys = np.frombuffer(blob, "<f8", n * M * 3, pos + 24 + 8 * n).reshape(n, M, 3)
+    _, s, _ = learnt
+    np.testing.assert_array_equal(frames, s.edited_frames)
+    np.testing.assert_array_equal(keys, np.stack([s.edits[f] for f in s.edited_frames]))
 
 
 def test_damaged_truncated_newer_refused(learnt, tmp_path):

@@ -843,6 +843,13 @@ typedef struct cgp_style_opts {
      * else 0. See step 4 of the editor. */
     const double *source_features;
     size_t n_source_frames;
+    /* The key frames the style was learnt from (NULL, the default: none): n_key_frames frame indices, strictly
+     * increasing and >= 0, and their edited markers (n_key_frames x M x 3, on the source face), copied and
+     * saved in the file ('KEYS' section). An editor keeps them exactly when told to (cgp_editor_set_key_frames
+     * with cgp_style_key_frames / cgp_style_key_markers), as EditSession.apply does on its own sequence. */
+    const int64_t *key_frames;
+    const double *key_markers;
+    size_t n_key_frames;
 } cgp_style_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -893,6 +900,12 @@ CGP_API int cgp_style_guard_enabled(const cgp_style *style);
 /* Source frames kept for the novelty guard (0: none, e.g. a file written before it; the guard is then the GP
  * variance's alone). */
 CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
+/* The style's key frames (cgp_style_opts.key_frames; 0 / NULL when none, e.g. a file written before them):
+ * their count, their frame indices (strictly increasing) and their edited markers (count x M x 3, source face).
+ * The pointers are valid until cgp_style_destroy. */
+CGP_API size_t cgp_style_n_key_frames(const cgp_style *style);
+CGP_API const int64_t *cgp_style_key_frames(const cgp_style *style);
+CGP_API const double *cgp_style_key_markers(const cgp_style *style);
 /* @@section style: end */
 
 /* ================================================================================================ */
@@ -916,6 +929,7 @@ CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
  *   5. with constraints: y = argmin of Eq. 6 (cgp_solver_solve_with; Eq. 7 weights), else y = U;
  *   6. delta = J (y - x) (the decode Jacobian: decode(y) - decode(x), so detail outside the basis is kept);
  *   7. back to the target face: delta_t = R^T delta / (s k_r); markers_out = m + delta_t;
+ *      7b. on a key frame (cgp_editor_set_key_frames): markers_out = that key's markers, exactly;
  *   8. with a rest mesh: vertices_out = the linear thin-shell deformation of the rest mesh with its handle
  *      vertices (one per marker) at markers_out (cgp_deformer basis mode).
  * An editor is used by one thread at a time; cgp_editor_edit_sequence threads internally. Results of
@@ -983,6 +997,16 @@ CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_cons
  * for later calls until changed. */
 CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn progress, void *user,
                                            cgp_error *err);
+
+/* Key frames kept exactly (step 7b, after step 7): on a frame whose index is one of frames[0..n), markers_out is
+ * key_markers of that key (M x 3, the target face's coordinates) bit for bit, and the mesh (step 8) follows it;
+ * confidence and report stay those of steps 1-7. frames strictly increasing and >= 0; key_markers n x M x 3
+ * finite. Both arrays are BORROWED (they must outlive the editor or the next call), so an engine passes the
+ * style's own (cgp_style_n_key_frames, cgp_style_key_frames, cgp_style_key_markers) when the editor runs on
+ * the style's own face and sequence. n = 0 (arrays may be NULL): none (the default). Allocates nothing; on
+ * failure the previous key frames stay. Errors: INVALID_ARG, NONFINITE. */
+CGP_API cgp_status cgp_editor_set_key_frames(cgp_editor *editor, size_t n, const int64_t *frames,
+                                             const double *key_markers, cgp_error *err);
 
 /* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
  * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of

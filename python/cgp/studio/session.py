@@ -362,15 +362,17 @@ class StudioSession:
                 raise StateError("loading a style needs StyleModel.load, which this build of cgp does not have "
                                  "yet") from None
         progress("applying the style", 0.3)
-        result = style.apply(self.sequence, constraints, progress=lambda f: progress("applying the style",
-                                                                                     0.3 + 0.65 * f))
+        # the style learnt here, on this sequence, keeps its key frames (as "apply" does); another take's does not
+        own = style is self.edit_session.style
+        result = style.apply(self.sequence, constraints, key_frames=own,
+                             progress=lambda f: progress("applying the style", 0.3 + 0.65 * f))
         self.style = style
         self.result = (self.version, result)
         progress("done", 1.0)
-        # the strip: low where the GP is unsure *or* the frame is unlike the sequence the style was learnt on
-        confidence = np.minimum(result.confidence, result.report["novelty"])
+        # the editor's own confidence (cgp_editor_report.confidence), as "apply" sends it
         return ({"op": "apply", "recommended": [], **self._state()},
-                {"result": result.markers.astype(np.float32), "confidence": confidence.astype(np.float32),
+                {"result": result.markers.astype(np.float32),
+                 "confidence": np.asarray(result.confidence, dtype=np.float32),
                  **_weights_bufs(result)})
 
     # ------------------------------------------------------------------ files
