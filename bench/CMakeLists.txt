@@ -10,3 +10,12 @@ cgp_add_bench(bench_deformer)
 cgp_add_bench(bench_editor)
 cgp_add_bench(bench_deformer_factor)
 cgp_add_bench(bench_rig)
+# The GP fit's own L-BFGS against nlopt's NLOPT_LD_LBFGS in the same run: built from libcgp's sources (it calls
+# gp.c's internal cgp_gp_fit_with) and linked with nlopt itself; a benchmark, never shipped or installed.
+get_target_property(_cgp_sources cgp SOURCES)
+get_target_property(_cgp_dir cgp SOURCE_DIR)
+list(TRANSFORM _cgp_sources PREPEND "${_cgp_dir}/")
+add_executable(bench_gp_optimizer bench_gp_optimizer.c ${_cgp_sources})
+target_include_directories(bench_gp_optimizer PRIVATE ${_cgp_dir}/src ${_cgp_dir}/include ${PROJECT_BINARY_DIR}/include)
+target_compile_definitions(bench_gp_optimizer PRIVATE CGP_BUILDING NGPL)
+target_link_libraries(bench_gp_optimizer PRIVATE SuiteSparse::CHOLMOD NLopt::nlopt LAPACK::LAPACK OpenMP::OpenMP_C m)

@@ -5,6 +5,7 @@ add_library(cgp
   src/validate.c
   src/threads.c
   src/gp.c
+  src/lbfgs.c
   src/serial.c
   src/region_model.c
   src/constraints.c

@@ -9,6 +9,7 @@ endfunction()
 
 cgp_add_c_test(test_status)
 cgp_add_c_test(test_gp)
+cgp_add_c_test(test_lbfgs)
 cgp_add_c_test(test_serial)
 cgp_add_c_test(test_region)
 cgp_add_c_test(test_solver)

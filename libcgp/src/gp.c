@@ -2,12 +2,12 @@
  * See the gp section of cgp.h for the model, the bounds and the conventions. */
 #include "gp.h"
 #include "internal.h"
+#include "lbfgs.h"
 
 #include <float.h>
 #ifdef CGP_GP_TRACE
 #include <stdio.h>
 #endif
-#include <nlopt.h>
 #include <omp.h>
 #include <stdlib.h>
 #include <string.h>
@@ -136,6 +136,20 @@ double cgp_gp_noise(const cgp_gp *gp) { return gp && gp->fitted ? gp->noise : NA
 double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : NAN; }
 double cgp_gp_length_scale(const cgp_gp *gp) { return gp && gp->fitted ? gp->length_scale : NAN; }
 const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
+/* theta by name: the one place its layout (length-scales, theta2, sigma^2) is decoded for callers */
+int cgp_gp_is_ard(const cgp_gp *gp) { return gp && gp->opts.ard ? 1 : 0; }
+size_t cgp_gp_n_lengthscales(const cgp_gp *gp) { return gp && gp->fitted ? (gp->opts.ard ? gp->d_in : 1) : 0; }
+double cgp_gp_magnitude(const cgp_gp *gp) { return gp && gp->fitted ? gp->theta2 : NAN; }
+cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "cgp_gp_lengthscales: the GP is not fitted");
+    const size_t nl = gp->opts.ard ? gp->d_in : 1;
+    if (len != nl) return cgp_fail(err, CGP_ERR_INVALID_ARG, "len = %zu must be %zu (cgp_gp_n_lengthscales)", len, nl);
+    memcpy(out, gp->theta, nl * sizeof *out);
+    cgp_ok(err);
+    return CGP_OK;
+}
 
 cgp_status cgp_gp_mean_edit(const cgp_gp *gp, double *out, size_t len, cgp_error *err) {
     return cgp_gp_edit_moments(gp, out, len, NULL, err);
@@ -512,26 +526,27 @@ static double select_kth(double *v, size_t m, size_t k) {
 typedef struct gp_opt_ctx {
     gp_problem *p;
     size_t n_theta;
-    nlopt_opt opt;
     int nonfinite_run; /* consecutive evaluations without a finite likelihood */
 } gp_opt_ctx;
 
-static double nlopt_objective(unsigned nx, const double *x, double *grad, void *data) {
+/* The fit's objective for the minimiser (cgp_gp_minimizer): the NLML and its gradient in log theta. */
+static double fit_objective(const double *x, double *grad, void *data, int *stop) {
     gp_opt_ctx *c = data;
     gp_problem *p = c->p;
+    const size_t nx = c->n_theta;
     double f = HUGE_VAL;
     ++p->evals;
     if (eval_nlml(p, x, -1.0, &f, grad, NULL) != CGP_OK || !isfinite(f)) {
         if (grad)
-            for (unsigned i = 0; i < nx; ++i) grad[i] = 0;
+            for (size_t i = 0; i < nx; ++i) grad[i] = 0;
         /* a flat, infinite objective gives L-BFGS nothing to follow: stop the run rather than let its line
          * search spin (the best finite point so far, if any, is kept) */
-        if (++c->nonfinite_run >= GP_MAX_NONFINITE_EVALS) nlopt_force_stop(c->opt);
+        if (++c->nonfinite_run >= GP_MAX_NONFINITE_EVALS) *stop = 1;
         return HUGE_VAL;
     }
     c->nonfinite_run = 0;
     if (grad)
-        for (unsigned i = 0; i < nx; ++i)
+        for (size_t i = 0; i < nx; ++i)
             if (!isfinite(grad[i])) grad[i] = 0;
     if (f < p->best_f) {
         p->best_f = f;
@@ -555,7 +570,7 @@ static cgp_status check_theta(const double *theta, size_t nt, const char *name, 
  * and tolerance below is unit-free); theta, when given, is in the same units. Arguments are validated by
  * cgp_gp_fit. On success the handle holds the fit in those normalised units (see rescale_fit). */
 static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
-                                 const double *theta, int optimize, cgp_error *err) {
+                                 const double *theta, int optimize, cgp_gp_minimizer minimize, cgp_error *err) {
     const size_t nt = cgp_gp_n_theta(gp, d_in);
     const cgp_allocator *al = &gp->alloc;
     const int ard = gp->opts.ard != 0;
@@ -664,11 +679,6 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
             lb[nl + 1] = log(1e-8 * s2);
             ub[nl + 1] = log(1e2 * s2);
         }
-        nlopt_opt opt = nlopt_create(NLOPT_LD_LBFGS, (unsigned)nt);
-        if (!opt) {
-            st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: nlopt_create failed");
-            goto done;
-        }
         const int starts = theta ? 1 : gp->opts.n_starts;
         const int use_sub = starts > 1 && n > GP_SUBSET_N;
         if (use_sub) {
@@ -678,7 +688,6 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
             const size_t need = m * d_in + m * d_out + 5 * m * m + m * d_out + d_in + nt;
             qbuf = cgp_calloc_array(al, need, sizeof(double));
             if (!qbuf) {
-                nlopt_destroy(opt);
                 st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
                 goto done;
             }
@@ -705,10 +714,8 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
                 }
             }
         }
-        gp_opt_ctx ctx = {&p, nt, opt, 0};
-        nlopt_set_lower_bounds(opt, lb);
-        nlopt_set_upper_bounds(opt, ub);
-        nlopt_set_min_objective(opt, nlopt_objective, &ctx);
+        gp_opt_ctx ctx = {&p, nt, 0};
+        cgp_lbfgs_opts lo = {lb, ub, 1, 0.0, 0.0, 0};
         /* Two phases: with several starts, a coarse L-BFGS run (at most GP_COARSE_EVALS evaluations, on the
          * subset q for large n) from each; then the best point (or the single start) is polished on all the
          * data with tight tolerances, at most opts.max_iter evaluations. */
@@ -740,29 +747,27 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
                 coarse_best = overall_best;
                 overall_best = HUGE_VAL;
             }
-            nlopt_set_maxeval(opt, polish ? gp->opts.max_iter
-                                          : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter
-                                                                                  : GP_COARSE_EVALS));
-            nlopt_set_ftol_rel(opt, polish ? 1e-12 : 1e-4);
-            nlopt_set_xtol_rel(opt, polish ? 1e-10 : 1e-3);
-            double fmin_ = HUGE_VAL;
+            lo.max_evals = polish ? gp->opts.max_iter
+                                  : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter : GP_COARSE_EVALS);
+            lo.ftol_rel = polish ? 1e-12 : 1e-4;
+            lo.xtol_rel = polish ? 1e-10 : 1e-3;
             cur->best_f = HUGE_VAL;
             cur->evals = 0;
             ctx.nonfinite_run = 0;
-            nlopt_result rc_ = nlopt_optimize(opt, x0, &fmin_);
+            cgp_lbfgs_result rr;
+            st = minimize(nt, x0, fit_objective, &ctx, &lo, al, &rr, err);
+            if (st != CGP_OK) goto done;
 #ifdef CGP_GP_TRACE
-            fprintf(stderr, "start %d rc %d evals %d best %.12g ls %g\n", s, (int)rc_, cur->evals, cur->best_f,
-                    exp(cur->best_x[0]));
+            fprintf(stderr, "start %d stop %d evals %d best %.12g ls %g\n", s, (int)rr.reason, cur->evals,
+                    cur->best_f, exp(cur->best_x[0]));
 #endif
-            (void)rc_;
-            /* nlopt may stop with ROUNDOFF_LIMITED or FAILURE after a line-search stall; the best point
-             * evaluated so far is still a valid answer, so keep it whatever the return code. */
+            /* a run may end on a line-search stall or its evaluation budget; the best point evaluated so far
+             * is still a valid answer, so keep it whatever the reason. */
             if (cur->best_f < overall_best) {
                 overall_best = cur->best_f;
                 memcpy(lt, cur->best_x, nt * sizeof *lt);
             }
         }
-        nlopt_destroy(opt);
         if (!isfinite(overall_best)) overall_best = coarse_best;
         if (!isfinite(overall_best)) {
             st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
@@ -896,7 +901,13 @@ static void rescale_fit(cgp_gp *gp, double L, const double *S) {
 
 cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
                       const double *theta, int optimize, cgp_error *err) {
+    return cgp_gp_fit_with(gp, n, d_in, S, d_out, T, theta, optimize, cgp_lbfgs_minimize, err);
+}
+
+cgp_status cgp_gp_fit_with(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                           const double *theta, int optimize, cgp_gp_minimizer minimize, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, minimize, "minimize");
     CGP_CHECK_NOT_NULL(err, S, "S");
     CGP_CHECK_NOT_NULL(err, T, "T");
     if (n == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "S: need at least one training frame (n = 0)");
@@ -944,7 +955,7 @@ cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t
         }
     }
     /* Step 2: the fit on unit-free data; step 3: back to data units. */
-    st = fit_normalised(gp, n, d_in, Sn, d_out, Tn, thn, optimize, err);
+    st = fit_normalised(gp, n, d_in, Sn, d_out, Tn, thn, optimize, minimize, err);
     if (st == CGP_OK) {
         rescale_fit(gp, L, S);
         if (!optimize) { /* keep the caller's theta exactly, not theta / L * L */

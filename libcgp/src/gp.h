@@ -2,6 +2,7 @@
 #ifndef CGP_GP_INTERNAL_H
 #define CGP_GP_INTERNAL_H
 
+#include "lbfgs.h"
 #include "serial.h"
 
 /* Tag and version of the section holding a GP. The payload starts with its own u32 format version (equal to
@@ -23,5 +24,13 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
 /* The training edits e_i = T_i - S_i of a fitted GP with d_in == d_out: their mean (d_out values, as
  * cgp_gp_mean_edit) and mean_i |e_i|^2. */
 cgp_status cgp_gp_edit_moments(const cgp_gp *gp, double *mean, size_t len, double *mean_sq_norm, cgp_error *err);
+
+/* The fit's minimiser: cgp_lbfgs_minimize (lbfgs.c) in cgp_gp_fit. cgp_gp_fit_with takes another with the same
+ * contract, for bench/bench_gp_optimizer.c's same-run comparison with nlopt's L-BFGS (the bench's own code;
+ * libcgp never calls nlopt's L-BFGS). */
+typedef cgp_status (*cgp_gp_minimizer)(size_t n, double *x, cgp_lbfgs_fn fn, void *user, const cgp_lbfgs_opts *opts,
+                                       const cgp_allocator *alloc, cgp_lbfgs_result *result, cgp_error *err);
+cgp_status cgp_gp_fit_with(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                           const double *theta, int optimize, cgp_gp_minimizer minimize, cgp_error *err);
 
 #endif

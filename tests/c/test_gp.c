@@ -789,8 +789,39 @@ TEST(test_reads_version_1_sections) {
     cgp_gp_destroy(gp);
 }
 
+/* theta by name: cgp_gp_lengthscales / cgp_gp_magnitude / cgp_gp_is_ard against the layout of cgp_gp_get_theta
+ * documented in cgp.h (length-scales, theta2, then sigma^2 with learn_noise), iso and ARD, and the refusals. */
+TEST(test_named_theta) {
+    enum { N = 8, DD = 3 };
+    double S[N * DD], T[N * DD];
+    for (int i = 0; i < N * DD; ++i) S[i] = sin(0.7 * i) + 0.1 * i, T[i] = S[i] + 0.2 * cos(1.3 * i);
+    for (int ard = 0; ard <= 1; ++ard) {
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.ard = ard;
+        o.learn_noise = 1;
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        double ls[DD], th[DD + 2];
+        CHECK(cgp_gp_n_lengthscales(gp) == 0 && isnan(cgp_gp_magnitude(gp)) && cgp_gp_is_ard(gp) == ard);
+        CHECK_STATUS(cgp_gp_lengthscales(gp, ls, 1, &e), CGP_ERR_BAD_STATE, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, DD, S, DD, T, NULL, 1, &e), CGP_OK, e);
+        const size_t nl = ard ? DD : 1, nt = cgp_gp_n_theta(gp, DD);
+        CHECK(cgp_gp_n_lengthscales(gp) == nl && nt == nl + 2);
+        CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_lengthscales(gp, ls, nl, &e), CGP_OK, e);
+        for (size_t j = 0; j < nl; ++j) CHECK(ls[j] == th[j]);
+        CHECK(cgp_gp_magnitude(gp) == th[nl] && cgp_gp_noise(gp) == th[nl + 1]);
+        CHECK_STATUS(cgp_gp_lengthscales(gp, ls, nl + 1, &e), CGP_ERR_INVALID_ARG, e);
+        CHECK_STATUS(cgp_gp_lengthscales(gp, NULL, nl, &e), CGP_ERR_INVALID_ARG, e);
+        cgp_gp_destroy(gp);
+    }
+    CHECK(cgp_gp_is_ard(NULL) == 0 && cgp_gp_n_lengthscales(NULL) == 0 && isnan(cgp_gp_magnitude(NULL)));
+}
+
 int main(void) {
     RUN(test_defaults);
+    RUN(test_named_theta);
     RUN(test_scale_equivariance);
     RUN(test_reads_version_1_sections);
     RUN(test_fixed_theta_matches_reference);

@@ -1,5 +1,6 @@
 # Licence checks (THIRD-PARTY.md): libcgp must not use CHOLMOD's GPL-only modules (Supernodal, MatrixOps,
-# Modify, GPU). check_symbols.py derives their function names from CHOLMOD's module headers.
+# Modify, GPU) nor NLopt's LGPL luksan algorithms (L-BFGS). check_symbols.py derives the CHOLMOD names from its
+# module headers.
 find_package(Python3 COMPONENTS Interpreter)
 if(NOT Python3_Interpreter_FOUND)
   message(WARNING "Python 3 not found: the licence symbol tests are skipped")
@@ -30,14 +31,25 @@ if(NOT CGP_SANITIZE AND NOT CGP_BUILD_FUZZ)
   add_dependencies(trap_control cgp_gpl_trap)
   add_test(NAME licence_trap_catches_supernodal COMMAND trap_control supernodal)
   set_tests_properties(licence_trap_catches_supernodal PROPERTIES ENVIRONMENT "${_trap}"
-                       PASS_REGULAR_EXPRESSION "GPL-only CHOLMOD Supernodal function cholmod_l_super_")
+                       PASS_REGULAR_EXPRESSION "forbidden CHOLMOD Supernodal [(]GPL-2[+][)] function cholmod_l_super_")
   add_test(NAME licence_trap_simplicial_control COMMAND trap_control simplicial)
   set_tests_properties(licence_trap_simplicial_control PROPERTIES ENVIRONMENT "${_trap}"
-                       FAIL_REGULAR_EXPRESSION "GPL-only")
-  foreach(t test_deformer test_editor)
+                       FAIL_REGULAR_EXPRESSION "forbidden ")
+  # NLopt: its L-BFGS must be caught (the trap sees nlopt's internal calls), its SLSQP (the solver's) not
+  add_executable(trap_control_nlopt trap_control_nlopt.c)
+  target_link_libraries(trap_control_nlopt PRIVATE NLopt::nlopt m)
+  add_dependencies(trap_control_nlopt cgp_gpl_trap)
+  add_test(NAME licence_trap_catches_nlopt_lbfgs COMMAND trap_control_nlopt lbfgs)
+  set_tests_properties(licence_trap_catches_nlopt_lbfgs PROPERTIES ENVIRONMENT "${_trap}"
+                       PASS_REGULAR_EXPRESSION "forbidden NLopt luksan [(]LGPL-2.1[+][)] function luksan_plis")
+  add_test(NAME licence_trap_nlopt_slsqp_control COMMAND trap_control_nlopt slsqp)
+  set_tests_properties(licence_trap_nlopt_slsqp_control PROPERTIES ENVIRONMENT "${_trap}"
+                       FAIL_REGULAR_EXPRESSION "forbidden ")
+  # test_gp fits GPs (the L-BFGS of gp.c), test_solver runs SLSQP: neither may reach a forbidden function
+  foreach(t test_deformer test_editor test_gp test_solver)
     add_test(NAME licence_trap_${t} COMMAND ${t})
     add_dependencies(${t} cgp_gpl_trap)
     set_tests_properties(licence_trap_${t} PROPERTIES ENVIRONMENT "${_trap};OPENBLAS_NUM_THREADS=1"
-                         FAIL_REGULAR_EXPRESSION "GPL-only")
+                         FAIL_REGULAR_EXPRESSION "forbidden ")
   endforeach()
 endif()

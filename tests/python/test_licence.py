@@ -33,6 +33,21 @@ def test_deformer_reports_simplicial_for_every_factor_request():
             assert d.info["supernodal"] is False, (factor, mode)
 
 
+def test_libcgp_sources_use_no_lgpl_nlopt_algorithm():
+    """NLopt's luksan algorithms are LGPL-2.1+: the GP fit uses libcgp's own L-BFGS (lbfgs.c) and the solver
+    only SLSQP (BSD). No libcgp source or binding names one (the run-time trap in tests/licence catches a call)."""
+    import re
+    luksan = re.compile(r"NLOPT_L[DN]_(LBFGS|VAR1|VAR2|TNEWTON\w*)\b")
+    sources = [p for d in ("libcgp", "bindings") for p in (REPO / d).rglob("*") if p.suffix in (".c", ".h", ".cpp", ".hpp")]
+    assert len(sources) > 10
+    def code(p):  # comments may name the algorithm (to say it is not used); code may not
+        return re.sub(r"//[^\n]*", " ", re.sub(r"/\*.*?\*/", " ", p.read_text(), flags=re.S))
+    offenders = [f"{p.relative_to(REPO)}: {m.group(0)}" for p in sources for m in luksan.finditer(code(p))]
+    assert offenders == []
+    assert luksan.search("nlopt_create(NLOPT_LD_LBFGS, n)")  # the pattern itself catches the old call
+    assert "cgp_lbfgs_minimize" in (REPO / "libcgp" / "src" / "gp.c").read_text()
+
+
 def test_licence_files():
     lic = (REPO / "LICENSE").read_text()
     assert lic.startswith("MIT License")

@@ -123,15 +123,16 @@ typedef int (*cgp_progress_fn)(void *user, double fraction_done);
  * scaling S and T by any s > 0 scales every length output by s (theta, U, sqrt V) and leaves the unitless ones
  * (confidence, iteration counts, the choice of start) unchanged. No constant below is an absolute length.
  *
- * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
+ * Fitting (maximum likelihood, Eq. 1): libcgp's own bound-constrained L-BFGS (lbfgs.c; MIT, replacing nlopt's
+ * LGPL NLOPT_LD_LBFGS, with the same tolerances and a 10-pair memory) in log space with analytic gradients
  * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
  * distance of the rows of S; theta2 starts at mean(Y^2), sigma^2 at opts.noise). Each start gets a short
  * coarse run (at most 5 evaluations; when N > 128, on 128 evenly spaced training frames, which is
  * (N/128)^3 times cheaper); the start that reached the lowest NLML is then polished on all the data to
  * convergence (relative tolerance 1e-12 on the NLML, at most opts.max_iter evaluations). With one start (or a
  * theta given) there is only the polishing run. The result is a local optimum of the full likelihood; the
- * coarse phase only chooses where to polish. L-BFGS rather than Rasmussen's conjugate gradients: nlopt
- * ships it, it handles the bounds natively and it needs few evaluations on these 2..D+2-parameter problems
+ * coarse phase only chooses where to polish. L-BFGS rather than Rasmussen's conjugate gradients: it
+ * handles the bounds (by projection) and it needs few evaluations on these 2..D+2-parameter problems
  * (each evaluation costs one Cholesky factorisation and one inverse of the N x N Ky).
  * The fit runs on the calling thread; its N x N factorisations go through LAPACK/BLAS (OpenBLAS), whose own
  * thread pool is slower than one thread for N below a few hundred on a busy machine: consider
@@ -238,6 +239,16 @@ CGP_API cgp_status cgp_gp_loo_residuals(const cgp_gp *gp, double *out, size_t le
 /* Copies the fitted theta (cgp_gp_n_theta(gp, d_in) values, natural scale) into theta_out[0..len).
  * Errors: INVALID_ARG (NULL, len != n_theta), BAD_STATE (unfitted). */
 CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err);
+
+/* theta by name (what cgp_gp_get_theta holds, decoded here once for every caller): 1 when the GP was made with
+ * opts.ard (one length-scale per input dimension), else 0 (also NULL); the number of length-scales (d_in with
+ * ard, else 1; 0 when unfitted or NULL); the length-scales theta1 into out[0..len) (len must equal that number;
+ * errors INVALID_ARG, BAD_STATE); the magnitude theta2 of Eq. 2 (NaN when unfitted or NULL). sigma^2 is
+ * cgp_gp_noise. */
+CGP_API int cgp_gp_is_ard(const cgp_gp *gp);
+CGP_API size_t cgp_gp_n_lengthscales(const cgp_gp *gp);
+CGP_API cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
+CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
  *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
