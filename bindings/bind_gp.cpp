@@ -44,6 +44,15 @@ struct GP {
 
 }  // namespace
 
+// The length-scales of a fitted GP (1 value, or d_in with ARD), for cgp._cgp.GP and cgp._cgp.Style.
+darray gp_lengthscales_array(const cgp_gp *g) {
+    size_t nl = cgp_gp_n_lengthscales(g);
+    darray out((py::ssize_t)nl);
+    cgp_error err{};
+    check(cgp_gp_lengthscales(g, out.mutable_data(), nl, &err), err);
+    return out;
+}
+
 const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
     if (!py::isinstance<GP>(obj))
         type_error(std::string(arg) + " must be a cgp._cgp.GP, got " +
@@ -106,6 +115,14 @@ void bind_gp(py::module_ &m) {
         .def_property_readonly("noise", [](const GP &g) { return cgp_gp_noise(g.get()); })
         .def_property_readonly("jitter", [](const GP &g) { return cgp_gp_jitter(g.get()); })
         .def_property_readonly("length_scale", [](const GP &g) { return cgp_gp_length_scale(g.get()); })
+        // theta by name (cgp_gp_lengthscales / cgp_gp_magnitude): nothing here decodes its layout
+        .def_property_readonly("lengthscales",
+                               [](const GP &g) {
+                                   g.require_fitted();
+                                   return gp_lengthscales_array(g.get());
+                               })
+        .def_property_readonly("magnitude", [](const GP &g) { return cgp_gp_magnitude(g.get()); })
+        .def_property_readonly("is_ard", [](const GP &g) { return cgp_gp_is_ard(g.get()) != 0; })
         .def_property_readonly("theta",
                                [](const GP &g) {
                                    g.require_fitted();

@@ -77,6 +77,14 @@ const cgp_region_model *region_model_handle_of(const py::handle &obj, const char
     return m;
 }
 
+// For bind_style.cpp: a cgp._cgp.RegionModel holding a copy of `model` (cgp_region_model_copy), e.g. a style's.
+py::object region_model_copy_object(const cgp_region_model *model) {
+    cgp_region_model *out = nullptr;
+    cgp_error e{};
+    check(cgp_region_model_copy(model, &out, &e), e);
+    return py::cast(std::make_unique<RegionModel>(out));
+}
+
 void bind_region_model(py::module_ &m) {
     py::class_<RegionModel>(m, "RegionModel", "Handle of a cgp_region_model (use cgp.RegionModel)")
         .def_static("fit", &fit, py::arg("markers"), py::arg("marker_regions"), py::arg("n_regions"),

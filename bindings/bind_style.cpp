@@ -8,6 +8,9 @@
 
 namespace cgp_py {
 
+py::object region_model_copy_object(const cgp_region_model *model); // bind_region_model.cpp
+darray gp_lengthscales_array(const cgp_gp *g);                      // bind_gp.cpp
+
 namespace {
 using style_handle = unique_handle<cgp_style, cgp_style_destroy>;
 
@@ -149,6 +152,8 @@ void bind_style(py::module_ &m) {
                                                3 * M * sizeof(double));
                                    return a;
                                })
+        // A copy of the style's region model (cgp_region_model_copy), for cgp.StyleModel.region_model after a load.
+        .def("region_model", [](const Style &s) { return region_model_copy_object(cgp_style_region_model(s.get())); })
         // The style's own GP (read-only views for cgp.StyleModel.gp after a load).
         .def_property_readonly("gp_theta",
                                [](const Style &s) {
@@ -159,12 +164,10 @@ void bind_style(py::module_ &m) {
                                    check(cgp_gp_get_theta(g, out.mutable_data(), nt, &e), e);
                                    return out;
                                })
-        .def_property_readonly("gp_ard",
-                               [](const Style &s) {
-                                   const cgp_gp *g = cgp_style_gp(s.get());
-                                   size_t d = cgp_gp_d_in(g);
-                                   return cgp_gp_n_theta(g, d + 1) > cgp_gp_n_theta(g, d);
-                               })
+        .def_property_readonly("gp_ard", [](const Style &s) { return cgp_gp_is_ard(cgp_style_gp(s.get())) != 0; })
+        .def_property_readonly("gp_lengthscales",
+                               [](const Style &s) { return gp_lengthscales_array(cgp_style_gp(s.get())); })
+        .def_property_readonly("gp_magnitude", [](const Style &s) { return cgp_gp_magnitude(cgp_style_gp(s.get())); })
         .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
         .def_property_readonly("n_source_frames", [](const Style &s) { return cgp_style_n_source_frames(s.get()); })
         // The key frames learnt from (copies): frame indices (K,) and their edited markers (K, M, 3).

@@ -51,7 +51,7 @@ class GaussianProcess:
         numerically positive definite (default 1e-6; 0 disables it).
     threads : threads for predict / neg_log_prob (0 = all cores); results do not depend on it.
 
-    The optimiser is nlopt's L-BFGS over log(theta) with analytic gradients and box bounds: a short run (5
+    The optimiser is libcgp's own L-BFGS (lbfgs.c) over log(theta) with analytic gradients and box bounds: a short run (5
     evaluations; on 128 evenly spaced frames when N > 128) from each start, then the best is polished on all
     the data to convergence (at most ``max_iter`` evaluations). Fitting goes through OpenBLAS, whose thread
     pool is slower than one thread for small N on a busy machine: ``threadpoolctl.threadpool_limits(1)`` or
@@ -121,13 +121,13 @@ class GaussianProcess:
     @property
     def lengthscale(self):
         """theta1: a float, or an array (D,) with ard."""
-        th = self.theta
-        return th[: self._fitted().d_in].copy() if self.ard else float(th[0])
+        ls = self._fitted().lengthscales  # cgp_gp_lengthscales: C decodes theta
+        return ls if self.ard else float(ls[0])
 
     @property
     def magnitude(self) -> float:
         """theta2, the kernel's magnitude (prior variance of each output)."""
-        return float(self.theta[self._fitted().d_in if self.ard else 1])
+        return float(self._fitted().magnitude)
 
     @property
     def noise(self) -> float:

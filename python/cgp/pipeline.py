@@ -345,7 +345,7 @@ class EditSession:
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=lambda markers: None, progress=progress,
+                                       mesh_fn=lambda markers: None, progress=progress,
                                        key_frames=True)
         # The mesh once, from the editor's markers (one batch: no per-frame start-up).
         t1 = time.perf_counter()
@@ -360,18 +360,10 @@ class EditSession:
         return self._meshes(markers, slice(None))
 
     def _meshes(self, markers: np.ndarray, frames) -> np.ndarray | None:
-        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames: from a rest mesh, the
-        thin-shell deformation that puts the handles on the markers; for a mesh sequence, each frame's own
-        mesh plus the deformation of the marker edit, so detail the markers never saw is kept."""
-        seq = self.sequence
-        if not seq.has_mesh:
+        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames (see result_meshes)."""
+        if not self.sequence.has_mesh:
             return None
-        d = self.marker_deformer
-        if seq.is_mesh_sequence:
-            rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
-            return (seq.mesh_vertices[frames] + disp).astype(self.mesh_dtype, copy=False)
-        return d.deform_sequence(markers, dtype=self.mesh_dtype)
+        return result_meshes(self.sequence, self.marker_deformer, markers, frames, self.mesh_dtype)
 
     # ---------------------------------------------------------------- key-frame recommendation
 
@@ -392,6 +384,19 @@ class EditSession:
             lengthscale, magnitude, noise = None, 1.0, 0.01
         chosen = list(self._edits) if exclude_edited else []
         return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+
+
+def result_meshes(seq: Sequence, deformer, markers: np.ndarray, frames=slice(None), dtype="float32"):
+    """The one mesh path of results (sessions, transfer, CLI, studio export): meshes (K, n, 3) for edited
+    markers (K, M, 3) of the given frames, with `deformer` the sequence's marker deformer (every marker a handle;
+    built once per face and reused). From a rest mesh, the thin-shell deformation that puts the handles on the
+    markers; for a mesh sequence, each frame's own mesh plus the deformation of the marker edit, so detail the
+    markers never saw is kept."""
+    if seq.is_mesh_sequence:
+        rest_h = seq.rest_vertices[seq.marker_vertices]
+        disp = deformer.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
+        return (seq.mesh_vertices[frames] + disp).astype(dtype, copy=False)
+    return deformer.deform_sequence(markers, dtype=dtype)
 
 
 def loo_error(gp) -> float:

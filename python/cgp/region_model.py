@@ -408,18 +408,23 @@ class RegionModel:
     def load(cls, path) -> "RegionModel":
         """Loads a file written by `save`; damaged, truncated or newer files raise cgp.errors.FileFormatError
         / FileVersionError."""
-        from . import _json
-        from .errors import FileFormatError
         from .formats._io import fspath, require_file
         path = fspath(path)
         require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
-        h = _cgp.RegionModel.load(path)
+        return cls._from_handle(_cgp.RegionModel.load(path), os.fspath(path))
+
+    @classmethod
+    def _from_handle(cls, h, where: str) -> "RegionModel":
+        """The model of a C handle (a loaded file, or a copy of a style's: cgp_region_model_copy), its layout and
+        names read from the model's own metadata."""
+        from . import _json
+        from .errors import FileFormatError
         try:
             meta = _json.loads(h.metadata().decode())
             layout = MarkerLayout.from_dict(meta["layout"])
             return cls(h, layout, meta["region_names"], meta["mode"], meta["fps"], meta["speech_regions"])
         except (ValueError, KeyError, TypeError) as e:
-            raise FileFormatError(f"{os.fspath(path)}: the model's metadata is damaged ({e})") from None
+            raise FileFormatError(f"{where}: the model's metadata is damaged ({e})") from None
 
     def __repr__(self) -> str:
         comps = ", ".join(f"{k}={v}" for k, v in self.n_components.items())

@@ -2,14 +2,15 @@
 needed to apply it to another sequence of the same face or of another face with the same layout.
 
 Applying goes through the C editor (cgp_editor, see cgp.h and `cgp.Editor`): per frame, retarget to the style's
-source face (cgp.retarget, the documented Python reference), encode, GP mean and variance, the guard, the
-constrained solve, the delta decode J (y - x) and the edit carried back to the target face. Files are written
+source face (the C editor's; cgp.retarget documents it and is the tests' reference), encode, GP mean and
+variance, the guard, the constrained solve, the delta decode J (y - x) and the edit carried back to the target
+face; result meshes through cgp.pipeline.result_meshes with the face's deformer kept. Files are written
 and read by the C library (cgp_style_save / cgp_style_load: container kind 'STYL', sections RMOD, GPRC, META),
 so an engine loads them without Python.
 
 The guard (shrinking the predicted edit on frames unlike the edited ones, see cgp_editor step 4) has ONE
 default for every path to an edit -- `StyleModel.apply`, `EditSession.apply`, the studio's "apply" and "apply
-style", `cgp edit` / `cgp apply` and an engine's cgp_editor: `guard=None` everywhere means "the style's own
+style", `cgp edit` / `cgp transfer` and an engine's cgp_editor: `guard=None` everywhere means "the style's own
 flag", which is saved in the style file and defaults to on (cgp_style_opts_default in cgp.h). Pass
 guard=True/False to override it for one call, or `EditSession.learn(guard=...)` to change the saved flag.
 
@@ -20,9 +21,8 @@ with cgp_style_key_frames / cgp_style_key_markers."""
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
-import tempfile
 import threading
 import time
 
@@ -31,17 +31,8 @@ import numpy as np
 from . import _cgp, _json
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
-from .retarget import Retarget
 from .sequence import Sequence
 from .units import canonical_unit, unit_factor
-
-
-def guard_factor(confidence: np.ndarray) -> np.ndarray:
-    """How much of the predicted edit to keep on a frame of the given confidence: the edit shrinks as the GP
-    variance rises. Frames like an edited one (confidence ~1) keep it all; frames unlike every edited one
-    (confidence -> 0) keep none. A smoothstep of confidence, so well-covered frames are barely touched."""
-    c = np.clip(confidence, 0.0, 1.0)
-    return c * c * (3.0 - 2.0 * c)
 
 
 class StyleModel:
@@ -73,6 +64,7 @@ class StyleModel:
         self.units = None if units is None else canonical_unit(units)
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
+        self._deformers = {}    # digest of (rest mesh, faces, marker vertices) -> its marker ThinShellDeformer
         self._lock = threading.Lock()  # a C editor is used by one thread at a time
 
     @property
@@ -83,10 +75,6 @@ class StyleModel:
     @property
     def n_edits(self) -> int:
         return int(self.gp.n_train)
-
-    def confidence(self, V: np.ndarray) -> np.ndarray:
-        """1 at an edited frame's features, toward 0 far from all of them: 1 - V / theta2."""
-        return np.clip(1.0 - np.asarray(V) / self.gp.magnitude, 0.0, 1.0)
 
     # ---------------------------------------------------------------- applying
 
@@ -102,7 +90,6 @@ class StyleModel:
         module's docstring), True or False. key_frames=True: the style's edited frames return their edits
         exactly (the sequence must be on the style's own face: its neutral equal to the style's source neutral),
         so applying a style to the sequence it was learnt on equals `EditSession.apply`."""
-        from .pipeline import EditSession
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
         if sequence.layout.names != self.layout.names:
@@ -114,14 +101,16 @@ class StyleModel:
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
             sequence = sequence.to_units(self.units)
-        retarget = Retarget.between(self.source_neutral, sequence.markers[sequence.neutral],
-                                    self.region_model.marker_regions)
         from .pipeline import attach_rig_weights
-        if key_frames and not retarget.is_identity:
+        # The retarget (similarity fit, per-region scales) is the C editor's, made once per target face and
+        # cached with it; here only whether the face is the style's own (the editor's identity test).
+        neutral = np.ascontiguousarray(sequence.markers[sequence.neutral], dtype=np.float64)
+        target = None if np.array_equal(neutral, self.source_neutral) else neutral
+        if key_frames and target is not None:
             raise InvalidArgumentError("key_frames=True keeps the style's edited frames, which are on its own face: "
                                        "the sequence's neutral frame differs from the style's source neutral")
-        mesher = EditSession(sequence).mesh_of if mesh else (lambda markers: None)
-        result = self._apply_features(sequence, constraints, guard=guard, threads=threads, retarget=retarget,
+        mesher = self._mesher(sequence) if mesh and sequence.has_mesh else (lambda markers: None)
+        result = self._apply_features(sequence, constraints, guard=guard, threads=threads, target_neutral=target,
                                       mesh_fn=mesher, progress=progress, key_frames=bool(key_frames))
         if back != 1.0:
             result.markers = result.markers * back
@@ -129,8 +118,8 @@ class StyleModel:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
-    def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, retarget, mesh_fn,
-                        progress=None, key_frames: bool = False):
+    def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, mesh_fn, target_neutral=None,
+                        progress=None, key_frames: bool = False, retarget=None):
         from .constraints import Constraint, build_c_list, warn_unmet
         from .solver import _report
         if isinstance(constraints, Constraint):
@@ -146,7 +135,9 @@ class StyleModel:
         keys = self._key_frames_in(sequence.n_frames) if key_frames else None
         timings = {}
         t0 = time.perf_counter()
-        target = None if retarget is None or retarget.is_identity else retarget.target_neutral
+        target = target_neutral
+        if retarget is not None and not retarget.is_identity:  # a cgp.retarget.Retarget (the tests' reference)
+            target = retarget.target_neutral
         clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
         with self._lock:
             editor = self._editor(target, guard)
@@ -163,6 +154,23 @@ class StyleModel:
         # the style was learnt on, toward 0 on unlike ones (1 with the guard off)
         return _result(markers, mesh, confidence, {"frames": reports, "timings": timings,
                                                    "guard_factor": d["guard_factor"], "novelty": d["novelty"]})
+
+    def _mesher(self, sequence: Sequence):
+        """markers (F, M, 3) -> result meshes of `sequence` (cgp.pipeline.result_meshes, as EditSession.apply),
+        with the face's marker deformer factorised once and kept (up to 8 faces) rather than per apply."""
+        from .deformer import ThinShellDeformer
+        from .pipeline import result_meshes
+        rest, faces, mv = (np.ascontiguousarray(a) for a in (sequence.rest_vertices, sequence.faces,
+                                                             sequence.marker_vertices))
+        key = hashlib.blake2b(b"".join(a.tobytes() + str(a.shape).encode() for a in (rest, faces, mv)),
+                              digest_size=16).digest()
+        with self._lock:
+            d = self._deformers.get(key)
+            if d is None:
+                if len(self._deformers) >= 8:
+                    self._deformers.clear()
+                d = self._deformers[key] = ThinShellDeformer(rest, faces, mv)
+        return lambda markers: result_meshes(sequence, d, markers)
 
     def _key_frames_in(self, n_frames: int):
         """(frames, markers) of the style's key frames inside a sequence of n_frames (for cgp_editor_set_key_frames)."""
@@ -242,10 +250,7 @@ class StyleModel:
                 units = canonical_unit(units, f"{where}: units")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
-        with tempfile.TemporaryDirectory(prefix="cgp-style-") as tmp:
-            rm_path = os.path.join(tmp, "region_model.cgpr")
-            c.save_region_model(rm_path)
-            model = RegionModel.load(rm_path)
+        model = RegionModel._from_handle(c.region_model(), where)  # a copy of the style's (cgp_region_model_copy)
         if len(c.key_frames):  # the KEYS section: frames and their edited markers (files before it: the JSON's)
             edited, key_markers = c.key_frames, c.key_markers
         else:
@@ -280,12 +285,12 @@ class _StyleGP:
 
     @property
     def lengthscale(self):
-        th = self.theta
-        return th[: self._c.n_features].copy() if self.ard else float(th[0])
+        ls = self._c.gp_lengthscales  # cgp_gp_lengthscales: C decodes theta
+        return ls if self.ard else float(ls[0])
 
     @property
     def magnitude(self) -> float:
-        return float(self.theta[self._c.n_features if self.ard else 1])
+        return float(self._c.gp_magnitude)
 
     @property
     def noise(self) -> float:

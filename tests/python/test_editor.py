@@ -7,7 +7,6 @@ import pytest
 import cgp
 from cgp import sample
 from cgp.retarget import Retarget, similarity_fit
-from cgp.style import guard_factor
 
 F = 60
 
@@ -278,3 +277,10 @@ def test_apply_progress_and_cancel(learnt):
         s.apply(progress=stop) if seq.n_frames > 256 else style.apply(long, mesh=False, progress=stop)
     # the editor is usable after a cancelled call
     np.testing.assert_array_equal(style.apply(long, mesh=False).markers, ref.markers)
+
+
+def guard_factor(confidence):
+    """Reference of the editor's step 4 (cgp.h): the smoothstep g(c) = c^2 (3 - 2c) of the clipped confidence,
+    the share of the predicted edit a frame keeps with the guard on."""
+    c = np.clip(confidence, 0.0, 1.0)
+    return c * c * (3.0 - 2.0 * c)

@@ -186,7 +186,7 @@ def test_style_without_source_frames_keeps_the_plain_guard(learnt):
     out = loaded.apply(seq)
     X = style.region_model.encode(seq.markers)
     U, V = style.gp.predict(X)
-    g = cgp.style.guard_factor(np.clip(1.0 - V / style.gp.magnitude, 0, 1))[:, None]
+    g = guard_factor(np.clip(1.0 - V / style.gp.magnitude, 0, 1))[:, None]
     _, J = style.region_model.decode_affine()
     ref = seq.markers + (g * (U - X) @ J.T).reshape(seq.markers.shape)
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
@@ -206,3 +206,10 @@ def test_report_has_guard_factor_and_novelty(learnt):
     assert far.mean() > 0.5 and np.all(w.report["guard_factor"][far] < 1e-5)
     off = style.apply(wild, guard=False)
     assert np.all(off.report["novelty"] == 1.0) and np.all(off.report["guard_factor"] == 1.0)
+
+
+def guard_factor(confidence):
+    """Reference of the editor's step 4 (cgp.h): the smoothstep g(c) = c^2 (3 - 2c) of the clipped confidence,
+    the share of the predicted edit a frame keeps with the guard on."""
+    c = np.clip(confidence, 0.0, 1.0)
+    return c * c * (3.0 - 2.0 * c)
