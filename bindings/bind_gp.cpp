@@ -20,6 +20,12 @@ struct GP {
         h.reset(p);
     }
 
+    // Wraps an existing handle (a copy: cgp_gp_copy), with the options it was made with.
+    explicit GP(cgp_gp *p) : h(p) {
+        cgp_error err{};
+        check(cgp_gp_get_opts(p, &opts, &err), err);
+    }
+
     const cgp_gp *get() const { return h.get(); }
 
     void require_fitted() const {
@@ -51,6 +57,14 @@ darray gp_lengthscales_array(const cgp_gp *g) {
     cgp_error err{};
     check(cgp_gp_lengthscales(g, out.mutable_data(), nl, &err), err);
     return out;
+}
+
+// For bind_style.cpp: a cgp._cgp.GP holding a copy of `gp` (cgp_gp_copy), e.g. a style's.
+py::object gp_copy_object(const cgp_gp *gp) {
+    cgp_gp *out = nullptr;
+    cgp_error e{};
+    check(cgp_gp_copy(gp, nullptr, &out, &e), e);
+    return py::cast(new GP(out), py::return_value_policy::take_ownership);
 }
 
 const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
@@ -123,6 +137,21 @@ void bind_gp(py::module_ &m) {
                                })
         .def_property_readonly("magnitude", [](const GP &g) { return cgp_gp_magnitude(g.get()); })
         .def_property_readonly("is_ard", [](const GP &g) { return cgp_gp_is_ard(g.get()) != 0; })
+        // the options the handle was made with (cgp_gp_get_opts), for cgp.GaussianProcess of a copied handle
+        .def_property_readonly("options",
+                               [](const GP &g) {
+                                   py::dict d;
+                                   d["noise"] = g.opts.noise;
+                                   d["length_scale"] = g.opts.length_scale;
+                                   d["mean"] = (int)g.opts.mean;
+                                   d["ard"] = g.opts.ard != 0;
+                                   d["learn_noise"] = g.opts.learn_noise != 0;
+                                   d["max_iter"] = g.opts.max_iter;
+                                   d["n_starts"] = g.opts.n_starts;
+                                   d["min_lengthscale_rel"] = g.opts.min_lengthscale_rel;
+                                   d["max_jitter"] = g.opts.max_jitter;
+                                   return d;
+                               })
         .def_property_readonly("theta",
                                [](const GP &g) {
                                    g.require_fitted();

@@ -10,6 +10,7 @@ namespace cgp_py {
 
 py::object region_model_copy_object(const cgp_region_model *model); // bind_region_model.cpp
 darray gp_lengthscales_array(const cgp_gp *g);                      // bind_gp.cpp
+py::object gp_copy_object(const cgp_gp *gp);                        // bind_gp.cpp
 
 namespace {
 using style_handle = unique_handle<cgp_style, cgp_style_destroy>;
@@ -154,7 +155,9 @@ void bind_style(py::module_ &m) {
                                })
         // A copy of the style's region model (cgp_region_model_copy), for cgp.StyleModel.region_model after a load.
         .def("region_model", [](const Style &s) { return region_model_copy_object(cgp_style_region_model(s.get())); })
-        // The style's own GP (read-only views for cgp.StyleModel.gp after a load).
+        // A copy of the style's GP (cgp_gp_copy), for cgp.StyleModel.gp after a load.
+        .def("gp", [](const Style &s) { return gp_copy_object(cgp_style_gp(s.get())); })
+        // The style's own GP (read-only views).
         .def_property_readonly("gp_theta",
                                [](const Style &s) {
                                    const cgp_gp *g = cgp_style_gp(s.get());

@@ -136,6 +136,39 @@ double cgp_gp_noise(const cgp_gp *gp) { return gp && gp->fitted ? gp->noise : NA
 double cgp_gp_jitter(const cgp_gp *gp) { return gp && gp->fitted ? gp->jitter : NAN; }
 double cgp_gp_length_scale(const cgp_gp *gp) { return gp && gp->fitted ? gp->length_scale : NAN; }
 const double *cgp_gp_train_inputs(const cgp_gp *gp) { return gp && gp->fitted ? gp->S : NULL; }
+cgp_status cgp_gp_get_opts(const cgp_gp *gp, cgp_gp_opts *out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = gp->opts;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_gp_copy(const cgp_gp *gp, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    *out = NULL;
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    /* through the serialised form: the copy predicts bit-identically, as a GP read back from a file */
+    cgp_allocator a = cgp_allocator_or_default(allocator);
+    cgp_writer w;
+    cgp_writer_init(&w, &a);
+    cgp_status st = cgp_gp_write(gp, &w, err);
+    if (st == CGP_OK) st = cgp_writer_status(&w, err);
+    if (st == CGP_OK) {
+        cgp_reader r;
+        cgp_reader_init(&r, w.data, w.size, "GP copy");
+        st = cgp_gp_read(&r, &a, out, err);
+        if (st == CGP_OK) st = cgp_reader_finish(&r, err);
+        if (st != CGP_OK) {
+            cgp_gp_destroy(*out);
+            *out = NULL;
+        }
+    }
+    cgp_writer_free(&w);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
+
 /* theta by name: the one place its layout (length-scales, theta2, sigma^2) is decoded for callers */
 int cgp_gp_is_ard(const cgp_gp *gp) { return gp && gp->opts.ard ? 1 : 0; }
 size_t cgp_gp_n_lengthscales(const cgp_gp *gp) { return gp && gp->fitted ? (gp->opts.ard ? gp->d_in : 1) : 0; }

@@ -95,16 +95,7 @@ static cgp_status copy_models(cgp_style *s, const cgp_region_model *model, const
     }
     cgp_writer_free(&w);
     if (st != CGP_OK) return st;
-    cgp_writer_init(&w, &s->alloc);
-    st = cgp_gp_write(gp, &w, err);
-    if (st == CGP_OK) st = cgp_writer_status(&w, err);
-    if (st == CGP_OK) {
-        cgp_reader r;
-        cgp_reader_init(&r, w.data, w.size, "GP copy");
-        st = cgp_gp_read(&r, &s->alloc, &s->gp, err);
-    }
-    cgp_writer_free(&w);
-    return st;
+    return cgp_gp_copy(gp, &s->alloc, &s->gp, err);
 }
 
 static cgp_status set_layout(cgp_style *s, const char *text, size_t len, cgp_error *err) {

@@ -85,6 +85,18 @@ class GaussianProcess:
         self.threads = _number(threads, "threads", minimum=0, integer=True)
         self._gp = None
 
+    @classmethod
+    def _from_handle(cls, h) -> "GaussianProcess":
+        """The GaussianProcess of a fitted C handle (e.g. a loaded style's, copied by cgp_gp_copy), with the
+        options it was made with (cgp_gp_get_opts): the same object a fit gives."""
+        o = h.options
+        mean = {v: k for k, v in _MEANS.items()}[o["mean"]]
+        gp = cls(noise=o["noise"], mean=mean, ard=o["ard"], learn_noise=o["learn_noise"], n_starts=o["n_starts"],
+                 min_lengthscale_rel=o["min_lengthscale_rel"], max_jitter=o["max_jitter"],
+                 length_scale=o["length_scale"] or None)
+        gp._gp = h
+        return gp
+
     def _handle(self, max_iter: int):
         return _cgp.GP(self._noise, _MEANS[self.mean], self.ard, self.learn_noise, max_iter, self.n_starts,
                        self.min_lengthscale_rel, self.max_jitter, self.length_scale_option)

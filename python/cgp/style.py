@@ -255,7 +255,8 @@ class StyleModel:
             edited, key_markers = c.key_frames, c.key_markers
         else:
             key_markers = None
-        style = cls(model, _StyleGP(c), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
+        from .gp import GaussianProcess
+        style = cls(model, GaussianProcess._from_handle(c.gp()), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
                     key_markers=key_markers, guard=bool(c.guard_enabled))
         style._c = c
         return style
@@ -263,63 +264,6 @@ class StyleModel:
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "
                 f"{len(self.layout)} markers)")
-
-
-class _StyleGP:
-    """The read-only GP of a loaded style (the C style's own cgp_gp): what StyleModel and EditSession read of
-    a cgp.GaussianProcess."""
-
-    def __init__(self, c):
-        self._c = c
-
-    def _fitted(self):  # pragma: no cover - a loaded GP is always fitted; kept for protocol parity
-        raise TypeError("a loaded style's GP is read-only")
-
-    @property
-    def theta(self) -> np.ndarray:
-        return self._c.gp_theta
-
-    @property
-    def ard(self) -> bool:
-        return bool(self._c.gp_ard)
-
-    @property
-    def lengthscale(self):
-        ls = self._c.gp_lengthscales  # cgp_gp_lengthscales: C decodes theta
-        return ls if self.ard else float(ls[0])
-
-    @property
-    def magnitude(self) -> float:
-        return float(self._c.gp_magnitude)
-
-    @property
-    def noise(self) -> float:
-        return float(self._c.gp_noise)
-
-    def mean_edit(self) -> np.ndarray:
-        return self._c.gp_mean_edit
-
-    @property
-    def jitter(self) -> float:
-        return float(self._c.gp_jitter)
-
-    @property
-    def n_train(self) -> int:
-        return int(self._c.gp_n)
-
-    @property
-    def X_train(self) -> np.ndarray:
-        return self._c.gp_train_inputs
-
-    def predict(self, X):
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim == 1:
-            U, V = self._c.gp_predict(X[None], 0)
-            return U[0], V[0]
-        return self._c.gp_predict(X, 0)
-
-    def __repr__(self) -> str:
-        return f"GaussianProcess(loaded; {self.n_train} training frames)"
 
 
 def _check_frame_ranges(constraints, n_frames: int) -> None:

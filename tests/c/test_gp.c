@@ -819,9 +819,39 @@ TEST(test_named_theta) {
     CHECK(cgp_gp_is_ard(NULL) == 0 && cgp_gp_n_lengthscales(NULL) == 0 && isnan(cgp_gp_magnitude(NULL)));
 }
 
+/* cgp_gp_copy: an independent handle with the same options that predicts bit-identically; the original may go. */
+TEST(test_copy) {
+    enum { N = 9, DD = 4 };
+    double S[N * DD], T[N * DD], X[3 * DD], U0[3 * DD], U1[3 * DD], V0[3], V1[3];
+    for (int i = 0; i < N * DD; ++i) S[i] = cos(0.9 * i) + 0.05 * i, T[i] = S[i] + 0.3 * sin(0.4 * i);
+    for (int i = 0; i < 3 * DD; ++i) X[i] = 0.5 * sin(1.1 * i);
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.ard = 1;
+    o.n_starts = 2;
+    cgp_gp *gp = NULL, *cp = NULL, *ucp = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_copy(gp, NULL, &ucp, &e), CGP_OK, e); /* unfitted: options only */
+    CHECK(ucp && !cgp_gp_is_fitted(ucp) && cgp_gp_is_ard(ucp));
+    CHECK_STATUS(cgp_gp_fit(gp, N, DD, S, DD, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(gp, 3, X, U0, V0, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_copy(gp, NULL, &cp, &e), CGP_OK, e);
+    cgp_gp_destroy(gp);
+    CHECK_STATUS(cgp_gp_predict(cp, 3, X, U1, V1, 1, &e), CGP_OK, e);
+    CHECK(memcmp(U0, U1, sizeof U0) == 0 && memcmp(V0, V1, sizeof V0) == 0);
+    cgp_gp_opts got;
+    CHECK_STATUS(cgp_gp_get_opts(cp, &got, &e), CGP_OK, e);
+    CHECK(got.ard == 1 && got.n_starts == 2 && got.noise == o.noise && got.mean == o.mean);
+    CHECK_STATUS(cgp_gp_copy(NULL, NULL, &cp, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(cp == NULL);
+    CHECK_STATUS(cgp_gp_get_opts(NULL, &got, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_gp_destroy(ucp);
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_named_theta);
+    RUN(test_copy);
     RUN(test_scale_equivariance);
     RUN(test_reads_version_1_sections);
     RUN(test_fixed_theta_matches_reference);

@@ -213,3 +213,18 @@ def guard_factor(confidence):
     the share of the predicted edit a frame keeps with the guard on."""
     c = np.clip(confidence, 0.0, 1.0)
     return c * c * (3.0 - 2.0 * c)
+
+
+def test_loaded_style_gp_is_a_gaussian_process(learnt):
+    """A loaded style's GP is a cgp.GaussianProcess over a copy of the style's C GP (cgp_gp_copy), with the
+    options it was fitted with: the same numbers as the learnt one, bit for bit."""
+    seq, _, style = learnt
+    loaded = cgp.StyleModel.from_bytes(style.to_bytes())
+    assert isinstance(loaded.gp, cgp.GaussianProcess)
+    X = style.region_model.encode(seq.markers[::7])
+    for a, b in zip(loaded.gp.predict(X), style.gp.predict(X)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(loaded.gp.theta, style.gp.theta)
+    np.testing.assert_array_equal(loaded.gp.loo_residuals(), style.gp.loo_residuals())
+    assert (loaded.gp.ard, loaded.gp.mean, loaded.gp.learn_noise) == (style.gp.ard, style.gp.mean, style.gp.learn_noise)
+    assert loaded.gp.magnitude == style.gp.magnitude and loaded.gp.noise == style.gp.noise

@@ -246,6 +246,11 @@ CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t 
  * errors INVALID_ARG, BAD_STATE); the magnitude theta2 of Eq. 2 (NaN when unfitted or NULL). sigma^2 is
  * cgp_gp_noise. */
 CGP_API int cgp_gp_is_ard(const cgp_gp *gp);
+/* The options the GP was made (or read) with, into *out. Errors: INVALID_ARG (NULL). */
+CGP_API cgp_status cgp_gp_get_opts(const cgp_gp *gp, cgp_gp_opts *out, cgp_error *err);
+/* A deep copy of gp (fitted or not; allocator NULL = malloc/free) that predicts bit-identically, e.g. to keep a
+ * style's GP (cgp_style_gp) beyond the style. *out is NULL on failure. Errors: INVALID_ARG, OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_copy(const cgp_gp *gp, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err);
 CGP_API size_t cgp_gp_n_lengthscales(const cgp_gp *gp);
 CGP_API cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
 CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
