@@ -842,6 +842,7 @@ TEST(test_copy) {
     cgp_gp_opts got;
     CHECK_STATUS(cgp_gp_get_opts(cp, &got, &e), CGP_OK, e);
     CHECK(got.ard == 1 && got.n_starts == 2 && got.noise == o.noise && got.mean == o.mean);
+    cgp_gp_destroy(cp);
     CHECK_STATUS(cgp_gp_copy(NULL, NULL, &cp, &e), CGP_ERR_INVALID_ARG, e);
     CHECK(cp == NULL);
     CHECK_STATUS(cgp_gp_get_opts(NULL, &got, &e), CGP_ERR_INVALID_ARG, e);
