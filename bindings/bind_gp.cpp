@@ -20,6 +20,12 @@ struct GP {
         h.reset(p);
     }
 
+    // Wraps an existing handle (a copy: cgp_gp_copy), with the options it was made with.
+    explicit GP(cgp_gp *p) : h(p) {
+        cgp_error err{};
+        check(cgp_gp_get_opts(p, &opts, &err), err);
+    }
+
     const cgp_gp *get() const { return h.get(); }
 
     void require_fitted() const {
@@ -43,6 +49,23 @@ struct GP {
 };
 
 }  // namespace
+
+// The length-scales of a fitted GP (1 value, or d_in with ARD), for cgp._cgp.GP and cgp._cgp.Style.
+darray gp_lengthscales_array(const cgp_gp *g) {
+    size_t nl = cgp_gp_n_lengthscales(g);
+    darray out((py::ssize_t)nl);
+    cgp_error err{};
+    check(cgp_gp_lengthscales(g, out.mutable_data(), nl, &err), err);
+    return out;
+}
+
+// For bind_style.cpp: a cgp._cgp.GP holding a copy of `gp` (cgp_gp_copy), e.g. a style's.
+py::object gp_copy_object(const cgp_gp *gp) {
+    cgp_gp *out = nullptr;
+    cgp_error e{};
+    check(cgp_gp_copy(gp, nullptr, &out, &e), e);
+    return py::cast(new GP(out), py::return_value_policy::take_ownership);
+}
 
 const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
     if (!py::isinstance<GP>(obj))
@@ -106,6 +129,29 @@ void bind_gp(py::module_ &m) {
         .def_property_readonly("noise", [](const GP &g) { return cgp_gp_noise(g.get()); })
         .def_property_readonly("jitter", [](const GP &g) { return cgp_gp_jitter(g.get()); })
         .def_property_readonly("length_scale", [](const GP &g) { return cgp_gp_length_scale(g.get()); })
+        // theta by name (cgp_gp_lengthscales / cgp_gp_magnitude): nothing here decodes its layout
+        .def_property_readonly("lengthscales",
+                               [](const GP &g) {
+                                   g.require_fitted();
+                                   return gp_lengthscales_array(g.get());
+                               })
+        .def_property_readonly("magnitude", [](const GP &g) { return cgp_gp_magnitude(g.get()); })
+        .def_property_readonly("is_ard", [](const GP &g) { return cgp_gp_is_ard(g.get()) != 0; })
+        // the options the handle was made with (cgp_gp_get_opts), for cgp.GaussianProcess of a copied handle
+        .def_property_readonly("options",
+                               [](const GP &g) {
+                                   py::dict d;
+                                   d["noise"] = g.opts.noise;
+                                   d["length_scale"] = g.opts.length_scale;
+                                   d["mean"] = (int)g.opts.mean;
+                                   d["ard"] = g.opts.ard != 0;
+                                   d["learn_noise"] = g.opts.learn_noise != 0;
+                                   d["max_iter"] = g.opts.max_iter;
+                                   d["n_starts"] = g.opts.n_starts;
+                                   d["min_lengthscale_rel"] = g.opts.min_lengthscale_rel;
+                                   d["max_jitter"] = g.opts.max_jitter;
+                                   return d;
+                               })
         .def_property_readonly("theta",
                                [](const GP &g) {
                                    g.require_fitted();

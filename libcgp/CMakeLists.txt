@@ -9,6 +9,7 @@ set(CGP_RUNTIME_SOURCES
   src/threads.c
   src/dense.c
   src/gp.c
+  src/lbfgs.c
   src/serial.c
   src/region_model.c
   src/constraints.c

@@ -12,7 +12,8 @@ Choices that differ from the paper's literal model, each measured on real face t
 - the GP learns the edit (identity mean), so a frame unlike every edited one keeps its own pose;
 - the prediction is decoded as a delta on the original markers, so what the basis does not represent is kept;
 - the region basis is augmented with the edited frames, so an edit the sequence never shows is representable;
-- `guard` shrinks the predicted edit as the GP variance rises (on by default for transfer).
+- `guard` shrinks the predicted edit as the GP variance rises: on by default, the same default for every path to
+  an edit (the style's saved flag; see cgp.style).
 """
 
 from __future__ import annotations
@@ -282,7 +283,7 @@ class EditSession:
         return self._base_model
 
     def learn(self, max_iter: int = 100, *, noise: float | None = None, mean: str = "identity", ard="auto",
-              augment_threshold: float | None = None, **gp_options):
+              augment_threshold: float | None = None, guard: bool | None = None, **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
         spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
 
@@ -294,11 +295,16 @@ class EditSession:
 
         Units: the GP's noise (relative, see GaussianProcess) and the augment threshold (default None:
         8e-4 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
-        the same edit learnt in mm, cm, m or inches gives the same result in its unit."""
+        the same edit learnt in mm, cm, m or inches gives the same result in its unit.
+
+        guard: the style's saved guard flag (None: the library's default, on; see cgp.style), which
+        `apply(guard=None)` here, StyleModel.apply and an engine's cgp_editor use."""
         from .gp import GaussianProcess
         from .style import StyleModel
         if not self._edits:
             raise StateError("the session has no edits to learn from: edit or drag at least one frame")
+        if guard not in (None, True, False):
+            raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
         if ard not in (True, False, "auto"):
             raise InvalidArgumentError(f"ard must be True, False or 'auto', got {ard!r}")
         seq = self.sequence
@@ -324,6 +330,7 @@ class EditSession:
         t2 = time.perf_counter()
         self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
                                  edited_frames=frames, source_features=model.encode(seq.markers), units=seq.units,
+                                 key_markers=after, guard=guard,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
         self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
         return self._style
@@ -333,25 +340,28 @@ class EditSession:
         """The style learnt by the last `learn` (None before, or after a later edit)."""
         return self._style
 
-    def apply(self, constraints=(), *, guard: bool = False, threads: int | None = None, progress=None,
-              space: str = "auto") -> Result:
-        """Predict and solve every frame with the constraints; edited frames reproduce their edits. progress:
-        None or a callable taking the share of frames edited; a true return or an exception it raises stops the
-        C editor between blocks of frames (cgp.errors.CancelledError, or that exception).
+    def apply(self, constraints=(), *, guard: bool | None = None, threads: int | None = None,
+              progress=None, space: str = "auto") -> Result:
+        """Predict and solve every frame with the constraints; edited frames reproduce their edits exactly (the
+        C editor's key frames: the same as `self.style.apply(self.sequence, key_frames=True)`). guard: None (the
+        style's flag: on unless learnt with guard=False; see cgp.style), True or False. progress: None or a
+        callable taking the share of frames edited; a true return or an exception it raises stops the C editor
+        between blocks of frames (cgp.errors.CancelledError, or that exception).
 
         space (a sequence made from a rig's weights only): how result.weights are made, "markers" (the edited
-        markers solved back to weights), "weights" (a GP in weight space), "both" (the markers solved toward
-        the weight-space prediction) or "auto" (default: the lowest leave-one-out error of the key frames'
-        weights); see cgp.weight_space. result.report["weight_space"] says which was used and why."""
+        markers solved back to weights, as StyleModel.apply and the C editor's weights path do), "weights" (a GP
+        in weight space), "both" (the markers solved toward the weight-space prediction) or "auto" (default: the
+        lowest leave-one-out error of the key frames' weights); see cgp.weight_space.
+        result.report["weight_space"] says which was used and why. Markers, confidence and meshes do not depend
+        on it."""
         from .weight_space import check_space
         check_space(space)
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
-                                       retarget=None, mesh_fn=lambda markers: None, progress=progress)
-        for f, m in self._edits.items():
-            result.markers[f] = m
-        # The mesh once, after the edited frames took their edits (one batch: no per-frame start-up).
+                                       mesh_fn=lambda markers: None, progress=progress,
+                                       key_frames=True)
+        # The mesh once, from the editor's markers (one batch: no per-frame start-up).
         t1 = time.perf_counter()
         result.mesh = self.mesh_of(result.markers)
         timings = result.report.setdefault("timings", {})
@@ -370,18 +380,10 @@ class EditSession:
         return self._meshes(markers, slice(None))
 
     def _meshes(self, markers: np.ndarray, frames) -> np.ndarray | None:
-        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames: from a rest mesh, the
-        thin-shell deformation that puts the handles on the markers; for a mesh sequence, each frame's own
-        mesh plus the deformation of the marker edit, so detail the markers never saw is kept."""
-        seq = self.sequence
-        if not seq.has_mesh:
+        """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames (see result_meshes)."""
+        if not self.sequence.has_mesh:
             return None
-        d = self.marker_deformer
-        if seq.is_mesh_sequence:
-            rest_h = seq.rest_vertices[seq.marker_vertices]
-            disp = d.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
-            return (seq.mesh_vertices[frames] + disp).astype(self.mesh_dtype, copy=False)
-        return d.deform_sequence(markers, dtype=self.mesh_dtype)
+        return result_meshes(self.sequence, self.marker_deformer, markers, frames, self.mesh_dtype)
 
     # ---------------------------------------------------------------- key-frame recommendation
 
@@ -402,6 +404,19 @@ class EditSession:
             lengthscale, magnitude, noise = None, 1.0, 0.01
         chosen = list(self._edits) if exclude_edited else []
         return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+
+
+def result_meshes(seq: Sequence, deformer, markers: np.ndarray, frames=slice(None), dtype="float32"):
+    """The one mesh path of results (sessions, transfer, CLI, studio export): meshes (K, n, 3) for edited
+    markers (K, M, 3) of the given frames, with `deformer` the sequence's marker deformer (every marker a handle;
+    built once per face and reused). From a rest mesh, the thin-shell deformation that puts the handles on the
+    markers; for a mesh sequence, each frame's own mesh plus the deformation of the marker edit, so detail the
+    markers never saw is kept."""
+    if seq.is_mesh_sequence:
+        rest_h = seq.rest_vertices[seq.marker_vertices]
+        disp = deformer.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
+        return (seq.mesh_vertices[frames] + disp).astype(dtype, copy=False)
+    return deformer.deform_sequence(markers, dtype=dtype)
 
 
 def loo_error(gp) -> float:

@@ -73,7 +73,7 @@ def test_file_layout(learnt):
     blob = style.to_bytes()
     magic, version, kind, sections, end = parse(blob)
     assert magic == b"CGPF" and version == 1 and kind == int.from_bytes(b"STYL", "little")
-    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL"]
+    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL", b"KEYS"]
     assert end + 4 == len(blob)
     assert struct.unpack_from("<I", blob, end)[0] == zlib.crc32(blob[:end]) & 0xFFFFFFFF
     # META v1: u64 M, f64 fps, u32 guard, M*3 f64 neutral, u64 length + layout JSON
@@ -94,6 +94,16 @@ def test_file_layout(learnt):
     scale = np.frombuffer(blob, "<f8", d, pos + 16 + 24)
     sd = X[::stride].std(axis=0)
     np.testing.assert_allclose(scale, np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2))), rtol=1e-12)
+    # KEYS v1: u64 n, n u64 frame indices, n*M*3 f64 edited markers (what EditSession.apply keeps exactly)
+    tag, sver, pos, size = sections[4]
+    assert sver == 1
+    (n,) = struct.unpack_from("<Q", blob, pos + 16)
+    assert size == 8 + 8 * n + 8 * n * M * 3
+    frames = np.frombuffer(blob, "<u8", n, pos + 24)
+    keys = np.frombuffer(blob, "<f8", n * M * 3, pos + 24 + 8 * n).reshape(n, M, 3)
+    _, s, _ = learnt
+    np.testing.assert_array_equal(frames, s.edited_frames)
+    np.testing.assert_array_equal(keys, np.stack([s.edits[f] for f in s.edited_frames]))
 
 
 def test_damaged_truncated_newer_refused(learnt, tmp_path):
@@ -176,7 +186,7 @@ def test_style_without_source_frames_keeps_the_plain_guard(learnt):
     out = loaded.apply(seq)
     X = style.region_model.encode(seq.markers)
     U, V = style.gp.predict(X)
-    g = cgp.style.guard_factor(np.clip(1.0 - V / style.gp.magnitude, 0, 1))[:, None]
+    g = guard_factor(np.clip(1.0 - V / style.gp.magnitude, 0, 1))[:, None]
     _, J = style.region_model.decode_affine()
     ref = seq.markers + (g * (U - X) @ J.T).reshape(seq.markers.shape)
     np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
@@ -196,3 +206,25 @@ def test_report_has_guard_factor_and_novelty(learnt):
     assert far.mean() > 0.5 and np.all(w.report["guard_factor"][far] < 1e-5)
     off = style.apply(wild, guard=False)
     assert np.all(off.report["novelty"] == 1.0) and np.all(off.report["guard_factor"] == 1.0)
+
+
+def guard_factor(confidence):
+    """Reference of the editor's step 4 (cgp.h): the smoothstep g(c) = c^2 (3 - 2c) of the clipped confidence,
+    the share of the predicted edit a frame keeps with the guard on."""
+    c = np.clip(confidence, 0.0, 1.0)
+    return c * c * (3.0 - 2.0 * c)
+
+
+def test_loaded_style_gp_is_a_gaussian_process(learnt):
+    """A loaded style's GP is a cgp.GaussianProcess over a copy of the style's C GP (cgp_gp_copy), with the
+    options it was fitted with: the same numbers as the learnt one, bit for bit."""
+    seq, _, style = learnt
+    loaded = cgp.StyleModel.from_bytes(style.to_bytes())
+    assert isinstance(loaded.gp, cgp.GaussianProcess)
+    X = style.region_model.encode(seq.markers[::7])
+    for a, b in zip(loaded.gp.predict(X), style.gp.predict(X)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(loaded.gp.theta, style.gp.theta)
+    np.testing.assert_array_equal(loaded.gp.loo_residuals(), style.gp.loo_residuals())
+    assert (loaded.gp.ard, loaded.gp.mean, loaded.gp.learn_noise) == (style.gp.ard, style.gp.mean, style.gp.learn_noise)
+    assert loaded.gp.magnitude == style.gp.magnitude and loaded.gp.noise == style.gp.noise

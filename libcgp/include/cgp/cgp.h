@@ -142,15 +142,16 @@ typedef struct cgp_parallel_for {
  * scaling S and T by any s > 0 scales every length output by s (theta, U, sqrt V) and leaves the unitless ones
  * (confidence, iteration counts, the choice of start) unchanged. No constant below is an absolute length.
  *
- * Fitting (maximum likelihood, Eq. 1): nlopt's L-BFGS (NLOPT_LD_LBFGS) in log space with analytic gradients
+ * Fitting (maximum likelihood, Eq. 1): libcgp's own bound-constrained L-BFGS (lbfgs.c; MIT, replacing nlopt's
+ * LGPL NLOPT_LD_LBFGS, with the same tolerances and a 10-pair memory) in log space with analytic gradients
  * and box bounds, from opts.n_starts length-scales c * m (c = 1, 2, 0.5, 4, 0.25, ...; m = median pairwise
  * distance of the rows of S; theta2 starts at mean(Y^2), sigma^2 at opts.noise). Each start gets a short
  * coarse run (at most 5 evaluations; when N > 128, on 128 evenly spaced training frames, which is
  * (N/128)^3 times cheaper); the start that reached the lowest NLML is then polished on all the data to
  * convergence (relative tolerance 1e-12 on the NLML, at most opts.max_iter evaluations). With one start (or a
  * theta given) there is only the polishing run. The result is a local optimum of the full likelihood; the
- * coarse phase only chooses where to polish. L-BFGS rather than Rasmussen's conjugate gradients: nlopt
- * ships it, it handles the bounds natively and it needs few evaluations on these 2..D+2-parameter problems
+ * coarse phase only chooses where to polish. L-BFGS rather than Rasmussen's conjugate gradients: it
+ * handles the bounds (by projection) and it needs few evaluations on these 2..D+2-parameter problems
  * (each evaluation costs one Cholesky factorisation and one inverse of the N x N Ky).
  * The fit runs on the calling thread; its N x N factorisations go through LAPACK/BLAS (OpenBLAS), whose own
  * thread pool is slower than one thread for N below a few hundred on a busy machine: consider
@@ -262,6 +263,21 @@ CGP_API cgp_status cgp_gp_loo_residuals(const cgp_gp *gp, double *out, size_t le
 /* Copies the fitted theta (cgp_gp_n_theta(gp, d_in) values, natural scale) into theta_out[0..len).
  * Errors: INVALID_ARG (NULL, len != n_theta), BAD_STATE (unfitted). */
 CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp_error *err);
+
+/* theta by name (what cgp_gp_get_theta holds, decoded here once for every caller): 1 when the GP was made with
+ * opts.ard (one length-scale per input dimension), else 0 (also NULL); the number of length-scales (d_in with
+ * ard, else 1; 0 when unfitted or NULL); the length-scales theta1 into out[0..len) (len must equal that number;
+ * errors INVALID_ARG, BAD_STATE); the magnitude theta2 of Eq. 2 (NaN when unfitted or NULL). sigma^2 is
+ * cgp_gp_noise. */
+CGP_API int cgp_gp_is_ard(const cgp_gp *gp);
+/* The options the GP was made (or read) with, into *out. Errors: INVALID_ARG (NULL). */
+CGP_API cgp_status cgp_gp_get_opts(const cgp_gp *gp, cgp_gp_opts *out, cgp_error *err);
+/* A deep copy of gp (fitted or not; allocator NULL = malloc/free) that predicts bit-identically, e.g. to keep a
+ * style's GP (cgp_style_gp) beyond the style. *out is NULL on failure. Errors: INVALID_ARG, OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_copy(const cgp_gp *gp, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err);
+CGP_API size_t cgp_gp_n_lengthscales(const cgp_gp *gp);
+CGP_API cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
+CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
  *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
@@ -892,6 +908,13 @@ typedef struct cgp_style_opts {
      * else 0. See step 4 of the editor. */
     const double *source_features;
     size_t n_source_frames;
+    /* The key frames the style was learnt from (NULL, the default: none): n_key_frames frame indices, strictly
+     * increasing and >= 0, and their edited markers (n_key_frames x M x 3, on the source face), copied and
+     * saved in the file ('KEYS' section). An editor keeps them exactly when told to (cgp_editor_set_key_frames
+     * with cgp_style_key_frames / cgp_style_key_markers), as EditSession.apply does on its own sequence. */
+    const int64_t *key_frames;
+    const double *key_markers;
+    size_t n_key_frames;
 } cgp_style_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -942,6 +965,12 @@ CGP_API int cgp_style_guard_enabled(const cgp_style *style);
 /* Source frames kept for the novelty guard (0: none, e.g. a file written before it; the guard is then the GP
  * variance's alone). */
 CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
+/* The style's key frames (cgp_style_opts.key_frames; 0 / NULL when none, e.g. a file written before them):
+ * their count, their frame indices (strictly increasing) and their edited markers (count x M x 3, source face).
+ * The pointers are valid until cgp_style_destroy. */
+CGP_API size_t cgp_style_n_key_frames(const cgp_style *style);
+CGP_API const int64_t *cgp_style_key_frames(const cgp_style *style);
+CGP_API const double *cgp_style_key_markers(const cgp_style *style);
 /* @@section style: end */
 
 /* ================================================================================================ */
@@ -965,6 +994,7 @@ CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
  *   5. with constraints: y = argmin of Eq. 6 (cgp_solver_solve_with; Eq. 7 weights), else y = U;
  *   6. delta = J (y - x) (the decode Jacobian: decode(y) - decode(x), so detail outside the basis is kept);
  *   7. back to the target face: delta_t = R^T delta / (s k_r); markers_out = m + delta_t;
+ *      7b. on a key frame (cgp_editor_set_key_frames): markers_out = that key's markers, exactly;
  *   8. with a rest mesh: vertices_out = the linear thin-shell deformation of the rest mesh with its handle
  *      vertices (one per marker) at markers_out (cgp_deformer basis mode).
  * An editor is used by one thread at a time; cgp_editor_edit_sequence threads internally. Results of
@@ -1033,6 +1063,16 @@ CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_cons
  * for later calls until changed. */
 CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn progress, void *user,
                                            cgp_error *err);
+
+/* Key frames kept exactly (step 7b, after step 7): on a frame whose index is one of frames[0..n), markers_out is
+ * key_markers of that key (M x 3, the target face's coordinates) bit for bit, and the mesh (step 8) follows it;
+ * confidence and report stay those of steps 1-7. frames strictly increasing and >= 0; key_markers n x M x 3
+ * finite. Both arrays are BORROWED (they must outlive the editor or the next call), so an engine passes the
+ * style's own (cgp_style_n_key_frames, cgp_style_key_frames, cgp_style_key_markers) when the editor runs on
+ * the style's own face and sequence. n = 0 (arrays may be NULL): none (the default). Allocates nothing; on
+ * failure the previous key frames stay. Errors: INVALID_ARG, NONFINITE. */
+CGP_API cgp_status cgp_editor_set_key_frames(cgp_editor *editor, size_t n, const int64_t *frames,
+                                             const double *key_markers, cgp_error *err);
 
 /* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
  * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of
