@@ -9,7 +9,6 @@ set(CGP_RUNTIME_SOURCES
   src/threads.c
   src/dense.c
   src/gp.c
-  src/lbfgs.c
   src/serial.c
   src/region_model.c
   src/constraints.c
@@ -57,7 +56,9 @@ if(CGP_RUNTIME_ONLY)
 endif()
 
 # ---- the full (authoring) library ----
-add_library(cgp ${CGP_RUNTIME_SOURCES})
+add_library(cgp ${CGP_RUNTIME_SOURCES}
+  src/lbfgs.c  # the GP fit's optimiser (authoring only)
+)
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp
   PUBLIC
