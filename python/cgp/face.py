@@ -23,6 +23,20 @@ __all__ = ["Face", "load_face"]
 _PRECISIONS = {"float32": 0, "float64": 1}
 
 
+def _mesh_pair(mesh):
+    # a bare (n, 3) array also unpacks into three rows: only a 2-sequence is a (V, faces) pair
+    if isinstance(mesh, np.ndarray) or not isinstance(mesh, (tuple, list)) or len(mesh) != 2:
+        raise TypeError(f"mesh must be a (V, faces) pair, got {type(mesh).__name__}")
+    return mesh
+
+
+def _style_of(style):
+    from .style import StyleModel
+    if not isinstance(style, StyleModel):
+        raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
+    return style
+
+
 class Face:
     """The face of a rest mesh: mesh = (V (n, 3), faces (f, 3)), marker_vertices (M,) the handle vertex of
     each marker, style: the cgp.StyleModel it is for (its layout is recorded and checked; None: not
@@ -32,16 +46,8 @@ class Face:
                  dtype: str = "float32"):
         if dtype not in _PRECISIONS:
             raise InvalidArgumentError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
-        try:
-            V, F = mesh
-        except (TypeError, ValueError):
-            raise TypeError("mesh must be a (V, faces) pair") from None
-        layout = ""
-        if style is not None:
-            from .style import StyleModel
-            if not isinstance(style, StyleModel):
-                raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
-            layout = style._c_style().layout_json
+        V, F = _mesh_pair(mesh)
+        layout = "" if style is None else _style_of(style)._c_style().layout_json
         self._c = _cgp.Face.create(V, F, marker_vertices, layout, float(stretch), float(bend), _PRECISIONS[dtype])
 
     @classmethod
@@ -80,12 +86,12 @@ class Face:
 
     def check_mesh(self, mesh, marker_vertices) -> None:
         """Raises cgp.errors.InvalidArgumentError unless the face was made from exactly this mesh."""
-        V, F = mesh
+        V, F = _mesh_pair(mesh)
         self._c.check_mesh(V, F, marker_vertices)
 
     def check_style(self, style) -> None:
         """Raises cgp.errors.InvalidArgumentError unless the face was made for this style's layout."""
-        self._c.check_style(style._c_style())
+        self._c.check_style(_style_of(style)._c_style())
 
     def deform(self, handle_positions) -> np.ndarray:
         """(n, 3) vertices with the handles at handle_positions (M, 3), by the face's basis."""
