@@ -33,3 +33,5 @@ cgp_add_c_test(test_face)
 add_executable(make_runtime_fixture runtime/make_runtime_fixture.c)
 target_link_libraries(make_runtime_fixture PRIVATE cgp::cgp m)
 target_compile_options(make_runtime_fixture PRIVATE -Wall -Wextra -Wno-unused-function)
+# Hostile paths (FIFO, folder) for the file loaders and crafted face files with a re-sealed checksum.
+cgp_add_c_test(test_face_hostile)

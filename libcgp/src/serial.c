@@ -3,6 +3,7 @@
 #include "serial.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -339,8 +340,20 @@ cgp_status cgp_read_file(const char *path, const cgp_allocator *allocator, unsig
     CGP_CHECK_NOT_NULL(err, size, "size");
     *buf = NULL;
     *size = 0;
-    FILE *f = fopen(path, "rb");
-    if (!f) return cgp_fail(err, CGP_ERR_IO, "cannot open '%s': %s", path, strerror(errno));
+    /* O_NONBLOCK: opening a FIFO must not wait for a writer (regular files ignore the flag); only a regular
+     * file has a size to read, a folder or device is refused before anything is allocated */
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) return cgp_fail(err, CGP_ERR_IO, "cannot open '%s': %s", path, strerror(errno));
+    struct stat st;
+    if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+        close(fd);
+        return cgp_fail(err, CGP_ERR_IO, "cannot read '%s': not a regular file", path);
+    }
+    FILE *f = fdopen(fd, "rb");
+    if (!f) {
+        close(fd);
+        return cgp_fail(err, CGP_ERR_IO, "cannot open '%s': %s", path, strerror(errno));
+    }
     cgp_status s = CGP_OK;
     long len = -1;
     if (fseek(f, 0, SEEK_END) == 0) len = ftell(f);

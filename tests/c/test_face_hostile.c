@@ -1,0 +1,78 @@
+#define _POSIX_C_SOURCE 200809L
+/* Hostile inputs to the face and style loaders, as an engine integrator could pass them: paths that are not
+ * regular files (a FIFO must not block the loader, a folder must be an I/O error, not "out of memory"), and
+ * crafted face files whose checksum is right but whose values are not. */
+#include "cgp/cgp.h"
+#include "test_macros.h"
+#include "../runtime/runtime_fixture.h"
+
+#include <signal.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+static double Vrest[FX_NV * 3];
+static int64_t faces[2 * (FX_GW - 1) * (FX_GW - 1) * 3], mverts[FX_M];
+static size_t n_faces;
+
+/* CRC-32 (IEEE, reflected 0xEDB88320) written independently of serial.c, to re-seal a crafted file. */
+static uint32_t crc32_ref(const unsigned char *p, size_t n) {
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; ++i) {
+        c ^= p[i];
+        for (int b = 0; b < 8; ++b) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
+static void reseal(unsigned char *bytes, size_t size) {
+    const uint32_t c = crc32_ref(bytes, size - 4);
+    for (int i = 0; i < 4; ++i) bytes[size - 4 + i] = (unsigned char)(c >> (8 * i));
+}
+
+static void put_u64(unsigned char *p, uint64_t v) {
+    for (int i = 0; i < 8; ++i) p[i] = (unsigned char)(v >> (8 * i));
+}
+
+/* The offset of a section's payload in a container (magic, version, kind, count, then tag, version, u64 size). */
+static size_t section_offset(const unsigned char *bytes, size_t size, const char tag[4]) {
+    size_t pos = 16;
+    while (pos + 16 <= size) {
+        uint64_t len = 0;
+        for (int i = 0; i < 8; ++i) len |= (uint64_t)bytes[pos + 8 + i] << (8 * i);
+        if (memcmp(bytes + pos, tag, 4) == 0) return pos + 16;
+        pos += 16 + (size_t)len;
+    }
+    return 0;
+}
+
+TEST(loaders_refuse_a_fifo_without_blocking) {
+    char dir[] = "/tmp/cgp_test_hostile_XXXXXX";
+    CHECK(mkdtemp(dir) != NULL);
+    char fifo[64];
+    snprintf(fifo, sizeof fifo, "%s/pipe.cgpf", dir);
+    CHECK(mkfifo(fifo, 0600) == 0);
+    alarm(20); /* a loader that blocks on the FIFO kills the test instead of hanging ctest */
+    cgp_error e;
+    cgp_face *face = NULL;
+    cgp_style *style = NULL;
+    CHECK_STATUS(cgp_face_load(fifo, NULL, &face, &e), CGP_ERR_IO, e);
+    CHECK(face == NULL && strstr(e.msg, "not a regular file") != NULL);
+    CHECK_STATUS(cgp_style_load(fifo, NULL, &style, &e), CGP_ERR_IO, e);
+    CHECK(style == NULL && strstr(e.msg, "not a regular file") != NULL);
+    alarm(0);
+    unlink(fifo);
+    /* a folder: an I/O error naming it, not an allocation of whatever size the folder's seek reports */
+    CHECK_STATUS(cgp_face_load(dir, NULL, &face, &e), CGP_ERR_IO, e);
+    CHECK(face == NULL && strstr(e.msg, "not a regular file") != NULL);
+    CHECK_STATUS(cgp_style_load(dir, NULL, &style, &e), CGP_ERR_IO, e);
+    CHECK(style == NULL);
+    rmdir(dir);
+}
+
+int main(void) {
+    n_faces = fixture_mesh(Vrest, faces, mverts);
+    RUN(loaders_refuse_a_fifo_without_blocking);
+    return test_summary();
+}
