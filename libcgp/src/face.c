@@ -192,6 +192,10 @@ cgp_status cgp_face_load_memory(const void *data, size_t size, const cgp_allocat
         cgp_reader_init(&r, sb->data, sb->size, "face file section FBAS");
         st = cgp_deformer_read_basis(&r, &a, 0, &f->deformer, err);
         if (st == CGP_OK) st = cgp_reader_finish(&r, err);
+        /* the basis's count of degenerate triangles left out is reported to users: it cannot exceed F */
+        if (st == CGP_OK && cgp_deformer_dropped_faces(f->deformer) > f->n_faces)
+            st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "face file section FBAS: %zu dropped faces of %zu",
+                          cgp_deformer_dropped_faces(f->deformer), f->n_faces);
     }
     if (st != CGP_OK) {
         cgp_face_destroy(f);

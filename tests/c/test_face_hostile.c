@@ -71,8 +71,38 @@ TEST(loaders_refuse_a_fifo_without_blocking) {
     rmdir(dir);
 }
 
+/* A crafted face file, checksum re-sealed: the dropped-face count of the basis cannot exceed the faces. */
+TEST(crafted_face_dropped_count) {
+    cgp_error e;
+    cgp_face *face = NULL, *back = NULL;
+    CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, NULL, &face, &e), CGP_OK, e);
+    unsigned char *bytes = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_face_save_memory(face, &bytes, &size, &e), CGP_OK, e);
+    const size_t fbas = section_offset(bytes, size, "FBAS");
+    CHECK(fbas > 0);
+    /* FBAS: u64 n, u64 h, u32 precision, u64 dropped */
+    put_u64(bytes + fbas + 20, (uint64_t)n_faces);
+    reseal(bytes, size);
+    CHECK_STATUS(cgp_face_load_memory(bytes, size, NULL, &back, &e), CGP_OK, e); /* all dropped: still a count */
+    CHECK(cgp_deformer_dropped_faces(cgp_face_deformer(back)) == n_faces);
+    cgp_face_destroy(back);
+    back = NULL;
+    put_u64(bytes + fbas + 20, (uint64_t)n_faces + 1);
+    reseal(bytes, size);
+    CHECK_STATUS(cgp_face_load_memory(bytes, size, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+    CHECK(back == NULL);
+    put_u64(bytes + fbas + 20, UINT64_MAX);
+    reseal(bytes, size);
+    CHECK_STATUS(cgp_face_load_memory(bytes, size, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+    CHECK(back == NULL);
+    cgp_face_free_buffer(face, bytes);
+    cgp_face_destroy(face);
+}
+
 int main(void) {
     n_faces = fixture_mesh(Vrest, faces, mverts);
     RUN(loaders_refuse_a_fifo_without_blocking);
+    RUN(crafted_face_dropped_count);
     return test_summary();
 }
