@@ -8,7 +8,7 @@ static_lib=$1 shared_lib=$2 inc=$3 binc=$4
 fail=0
 # libc / libm functions a C11 library may use (anything else, e.g. dgemm_, cholmod_*, nlopt_*, GOMP_*,
 # omp_*, pthread_*, is a dependency the runtime must not have)
-allowed='^(malloc|calloc|realloc|free|memcpy|memmove|memset|memcmp|memchr|strlen|strcmp|strncmp|strchr|strerror|strtoul|strtod|snprintf|vsnprintf|fopen|fclose|fread|fwrite|fseek|ftell|fgets|fflush|ferror|rename|unlink|remove|stat|fchmod|fsync|mkstemp|close|write|read|__errno_location|__stack_chk_fail|abort|qsort|sqrt|exp|exp2|log|log2|pow|fabs|fma|fmaf|fmax|fmin|floor|ceil|sin|cos|atan2|acos|hypot|round|lround|__cpu_indicator_init|__cpu_model|_GLOBAL_OFFSET_TABLE_|__gmon_start__|_ITM_deregisterTMCloneTable|_ITM_registerTMCloneTable|__cxa_finalize)$'
+allowed='^(malloc|calloc|realloc|free|memcpy|memmove|memset|memcmp|memchr|strlen|strcmp|strncmp|strchr|strerror|strtoul|strtod|snprintf|vsnprintf|fopen|fclose|fread|fwrite|fseek|ftell|fgets|fflush|ferror|rename|unlink|remove|stat|fstat|open|fdopen|fchmod|fsync|mkstemp|close|write|read|__errno_location|__stack_chk_fail|abort|qsort|sqrt|exp|exp2|log|log2|pow|fabs|fma|fmaf|fmax|fmin|floor|ceil|sin|cos|atan2|acos|hypot|round|lround|__cpu_indicator_init|__cpu_model|_GLOBAL_OFFSET_TABLE_|__gmon_start__|_ITM_deregisterTMCloneTable|_ITM_registerTMCloneTable|__cxa_finalize)$'
 defined=$(nm --defined-only "$static_lib" 2>/dev/null | awk 'NF==3 {print $3}' | sort -u)
 undefined=$(nm -u "$static_lib" 2>/dev/null | awk '$1 == "U" {print $2}' | sort -u | comm -23 - <(echo "$defined"))
 bad=$(echo "$undefined" | sed 's/@.*//' | grep -Ev "$allowed" | grep -v '^$' || true)
