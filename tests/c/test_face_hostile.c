@@ -6,6 +6,7 @@
 #include "test_macros.h"
 #include "../runtime/runtime_fixture.h"
 
+#include <math.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -100,9 +101,100 @@ TEST(crafted_face_dropped_count) {
     cgp_face_destroy(face);
 }
 
+/* Out of memory at every allocation in turn: loading a face (from memory and from a file) and making an
+ * editor on it fail with CGP_ERR_OUT_OF_MEMORY, leave *out NULL, and free everything they took. */
+static long fail_at = -1, n_calls = 0, n_live = 0;
+static void *failing_alloc(void *u, size_t n) {
+    (void)u;
+    if (n_calls++ == fail_at) return NULL;
+    void *p = malloc(n);
+    if (p) ++n_live;
+    return p;
+}
+static void failing_free(void *u, void *p) {
+    (void)u;
+    if (p) --n_live;
+    free(p);
+}
+static const cgp_allocator failing = {failing_alloc, failing_free, NULL};
+
+static cgp_style *tiny_style(void) {
+    static double markers[FX_F * FX_M * 3];
+    fixture_markers(markers);
+    int64_t regions[FX_M];
+    for (int i = 0; i < FX_M; ++i) regions[i] = i / 4;
+    cgp_error e;
+    cgp_region_model *model = NULL;
+    cgp_gp *gp = NULL;
+    cgp_style *style = NULL;
+    size_t d = 0;
+    enum { NE = 4 };
+    static double S[NE * 64], T[NE * 64], after[NE * FX_M * 3];
+    if (cgp_region_model_fit(markers, FX_F, FX_M, regions, 3, NULL, &model, &e) != CGP_OK) exit(1);
+    cgp_region_model_shape(model, NULL, NULL, &d, &e);
+    for (int k = 0; k < NE; ++k)
+        for (int j = 0; j < FX_M * 3; ++j) after[k * FX_M * 3 + j] = markers[k * 9 * FX_M * 3 + j] + 0.1 * sin(j + k);
+    for (int k = 0; k < NE; ++k) cgp_region_model_encode(model, markers + k * 9 * FX_M * 3, 1, FX_M, S + k * d, 1, &e);
+    cgp_region_model_encode(model, after, NE, FX_M, T, 1, &e);
+    cgp_gp_create(NULL, &gp, &e);
+    if (cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK) exit(1);
+    if (cgp_style_create(model, gp, FX_M, markers, NULL, 30.0, NULL, &style, &e) != CGP_OK) exit(1);
+    cgp_gp_destroy(gp);
+    cgp_region_model_destroy(model);
+    return style;
+}
+
+TEST(face_paths_out_of_memory) {
+    cgp_error e;
+    cgp_face *face = NULL;
+    CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, NULL, &face, &e), CGP_OK, e);
+    unsigned char *bytes = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_face_save_memory(face, &bytes, &size, &e), CGP_OK, e);
+    char path[] = "/tmp/cgp_test_face_oom_XXXXXX";
+    int fd = mkstemp(path);
+    CHECK(fd >= 0 && write(fd, bytes, size) == (ssize_t)size);
+    close(fd);
+    cgp_style *style = tiny_style();
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &failing;
+    o.threads = 2;
+    for (int which = 0; which < 3; ++which) {
+        int done = 0, bad = 0;
+        for (fail_at = 0; fail_at < 10000 && !done; ++fail_at) {
+            n_calls = n_live = 0;
+            cgp_face *f = NULL;
+            cgp_editor *ed = NULL;
+            cgp_status st;
+            if (which == 0) st = cgp_face_load_memory(bytes, size, &failing, &f, &e);
+            else if (which == 1) st = cgp_face_load(path, &failing, &f, &e);
+            else st = cgp_editor_create_face(style, face, NULL, &o, &ed, &e);
+            if (st == CGP_OK) {
+                done = 1;
+                bad |= (which < 2 ? f == NULL : ed == NULL);
+                cgp_face_destroy(f);
+                cgp_editor_destroy(ed);
+            } else {
+                bad |= st != CGP_ERR_OUT_OF_MEMORY || f != NULL || ed != NULL;
+                if (st != CGP_ERR_OUT_OF_MEMORY) fprintf(stderr, "path %d, allocation %ld: %s\n", which, fail_at, e.msg);
+            }
+            if (n_live != 0) fprintf(stderr, "path %d, allocation %ld: %ld blocks left\n", which, fail_at, n_live);
+            bad |= n_live != 0;
+        }
+        /* the allocator was used (each path makes several allocations), so the failures above were real */
+        CHECK(done && !bad && fail_at > 3);
+        printf("path %d: %ld allocations, each failed in turn\n", which, fail_at - 1);
+    }
+    unlink(path);
+    cgp_style_destroy(style);
+    cgp_face_free_buffer(face, bytes);
+    cgp_face_destroy(face);
+}
+
 int main(void) {
     n_faces = fixture_mesh(Vrest, faces, mverts);
     RUN(loaders_refuse_a_fifo_without_blocking);
     RUN(crafted_face_dropped_count);
+    RUN(face_paths_out_of_memory);
     return test_summary();
 }
