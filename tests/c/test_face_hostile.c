@@ -7,6 +7,7 @@
 #include "../runtime/runtime_fixture.h"
 
 #include <math.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -191,10 +192,63 @@ TEST(face_paths_out_of_memory) {
     cgp_face_destroy(face);
 }
 
+/* The documented sharing: one loaded face and style, an editor per thread made and used concurrently (and
+ * cgp_face_check_mesh on the shared face meanwhile); every thread's output equals the single-thread run. */
+enum { N_WORKERS = 4 };
+typedef struct {
+    const cgp_style *style;
+    const cgp_face *face;
+    const double *markers;
+    double *markers_out;
+    double *verts_out;
+    int ok;
+} worker_job;
+
+static void *worker(void *arg) {
+    worker_job *job = arg;
+    cgp_error e;
+    cgp_editor *ed = NULL;
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.threads = 1;
+    job->ok = cgp_editor_create_face(job->style, job->face, NULL, &o, &ed, &e) == CGP_OK &&
+              cgp_face_check_mesh(job->face, FX_NV, Vrest, n_faces, faces, mverts, &e) == CGP_OK &&
+              cgp_editor_edit_sequence(ed, 0, FX_F, job->markers, job->markers_out, job->verts_out, NULL, NULL, 1,
+                                       &e) == CGP_OK;
+    cgp_editor_destroy(ed);
+    return NULL;
+}
+
+TEST(shared_face_across_threads) {
+    static double markers[FX_F * FX_M * 3], ref_m[FX_F * FX_M * 3], out_m[N_WORKERS][FX_F * FX_M * 3];
+    static double ref_v[FX_F * FX_NV * 3], out_v[N_WORKERS][FX_F * FX_NV * 3];
+    fixture_markers(markers);
+    cgp_error e;
+    cgp_face *face = NULL;
+    CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, NULL, &face, &e), CGP_OK, e);
+    cgp_style *style = tiny_style();
+    worker_job ref = {style, face, markers, ref_m, ref_v, 0};
+    worker(&ref);
+    CHECK(ref.ok);
+    worker_job jobs[N_WORKERS];
+    pthread_t tid[N_WORKERS];
+    for (int t = 0; t < N_WORKERS; ++t) {
+        jobs[t] = (worker_job){style, face, markers, out_m[t], out_v[t], 0};
+        CHECK(pthread_create(&tid[t], NULL, worker, &jobs[t]) == 0);
+    }
+    for (int t = 0; t < N_WORKERS; ++t) {
+        pthread_join(tid[t], NULL);
+        CHECK(jobs[t].ok);
+        CHECK(memcmp(out_m[t], ref_m, sizeof ref_m) == 0 && memcmp(out_v[t], ref_v, sizeof ref_v) == 0);
+    }
+    cgp_style_destroy(style);
+    cgp_face_destroy(face);
+}
+
 int main(void) {
     n_faces = fixture_mesh(Vrest, faces, mverts);
     RUN(loaders_refuse_a_fifo_without_blocking);
     RUN(crafted_face_dropped_count);
     RUN(face_paths_out_of_memory);
+    RUN(shared_face_across_threads);
     return test_summary();
 }
