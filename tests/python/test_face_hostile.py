@@ -68,3 +68,31 @@ def test_wrong_argument_types_name_the_argument(tmp_path):
         cgp.load_face(tmp_path)
     with pytest.raises(errors.FileFormatError):
         cgp.Face.from_bytes(b"")
+
+
+def test_glb_write_at_the_file_size_limit_names_the_file(tmp_path):
+    """pygltflib raises the OSError of a full disk itself: it must come out as a FileError naming the file
+    (the CLI prints it as its one line), with the previous file kept."""
+    pytest.importorskip("pygltflib")
+    target = tmp_path / "take.glb"
+    target.write_bytes(b"old")
+    code = textwrap.dedent(f"""
+        import resource, numpy as np
+        from cgp import errors, formats
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+        rng = np.random.default_rng(0)
+        V = rng.normal(size=(30, 400, 3)); F = rng.integers(0, 400, size=(200, 3))
+        try:
+            formats.save_glb({str(target)!r}, V, F, fps=30.0)
+        except errors.FileError as e:
+            print("FileError", e)
+        except OSError as e:
+            print("OSError", e)
+        else:
+            print("saved")
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("FileError") and str(target) in out.stdout, out.stdout
+    assert target.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._arrays import positive_number
-from ..errors import FileFormatError, InvalidArgumentError
+from ..errors import FileError, FileFormatError, InvalidArgumentError
 from ._io import atomic_path, format_error, fspath, require_file
 from .obj import _check_mesh
 
@@ -189,7 +189,11 @@ def _write_morph_glb(path, base, faces, targets, names, W, fps, rest_weights, na
                    extras={"cgp": dict({"fps": fps, "frames": int(nF)}, **extras)})
     gltf.set_binary_blob(bytes(blob))
     with atomic_path(path, verify=_verify_glb) as tmp:
-        if not gltf.save_binary(tmp):
+        try:
+            saved = gltf.save_binary(tmp)
+        except OSError as e:  # pygltflib lets a full disk's error through, naming only the temporary file
+            raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
+        if not saved:
             raise format_error(path, "pygltflib could not write the file")
 
 
