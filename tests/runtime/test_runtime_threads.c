@@ -1,0 +1,69 @@
+/* The runtime starts no threads, so "every thread count it is given acts as 1" (cgp_runtime.h): an editor
+ * asked for thousands of threads takes the memory of one workspace, not one per requested thread (before,
+ * opts.threads = 100000 on the full sample face spent 40 s allocating workspaces), and gives the same bits. */
+#include "cgp/cgp_runtime.h"
+#include "../c/test_macros.h"
+#include "runtime_fixture.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static size_t live_bytes = 0, peak_bytes = 0;
+static void *sized_alloc(void *u, size_t n) {
+    (void)u;
+    size_t *p = malloc(n + sizeof(size_t) * 2);
+    if (!p) return NULL;
+    p[0] = n;
+    live_bytes += n;
+    if (live_bytes > peak_bytes) peak_bytes = live_bytes;
+    return p + 2;
+}
+static void sized_free(void *u, void *q) {
+    (void)u;
+    if (!q) return;
+    size_t *p = (size_t *)q - 2;
+    live_bytes -= p[0];
+    free(p);
+}
+static const cgp_allocator sized = {sized_alloc, sized_free, NULL};
+
+int main(int argc, char **argv) {
+    if (argc < 2) return 77;
+    char path[4096];
+    cgp_error e;
+    cgp_style *style = NULL;
+    cgp_face *face = NULL;
+    snprintf(path, sizeof path, "%s/style.cgps", argv[1]);
+    if (cgp_style_load(path, NULL, &style, &e) != CGP_OK) {
+        printf("SKIP: no fixture in %s (%s)\n", argv[1], e.msg);
+        return 77;
+    }
+    snprintf(path, sizeof path, "%s/face32.cgpf", argv[1]);
+    CHECK_STATUS(cgp_face_load(path, NULL, &face, &e), CGP_OK, e);
+    static double markers[FX_F * FX_M * 3], out1[FX_F * FX_M * 3], outn[FX_F * FX_M * 3];
+    static double v1[FX_F * FX_NV * 3], vn[FX_F * FX_NV * 3];
+    fixture_markers(markers);
+    size_t peak[2] = {0, 0};
+    const int threads[2] = {1, 4096};
+    for (int k = 0; k < 2; ++k) {
+        cgp_editor_opts o = cgp_editor_opts_default();
+        o.allocator = &sized;
+        o.threads = threads[k];
+        cgp_editor *ed = NULL;
+        live_bytes = peak_bytes = 0;
+        CHECK_STATUS(cgp_editor_create_face(style, face, NULL, &o, &ed, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, FX_F, markers, k ? outn : out1, k ? vn : v1, NULL, NULL,
+                                              threads[k], &e),
+                     CGP_OK, e);
+        cgp_editor_destroy(ed);
+        peak[k] = peak_bytes;
+        CHECK(live_bytes == 0);
+    }
+    printf("editor peak bytes: threads=1 %zu, threads=4096 %zu\n", peak[0], peak[1]);
+    CHECK(peak[1] == peak[0]);
+    CHECK(memcmp(out1, outn, sizeof out1) == 0 && memcmp(v1, vn, sizeof v1) == 0);
+    cgp_face_destroy(face);
+    cgp_style_destroy(style);
+    return test_summary();
+}
