@@ -1,6 +1,6 @@
 /* libFuzzer target: the face loader (cgp_face_load_memory) must never crash, leak or read out of bounds,
  * whatever the bytes; a face it accepts must work (accessors, its deformer on one frame, the mesh check,
- * a save that loads back). The first input byte chooses whether the trailing CRC is patched to match. */
+ * a save that loads back, a dropped-triangle count within the mesh's). The first input byte chooses whether the trailing CRC is patched to match. */
 #include "cgp/cgp.h"
 #include "fuzz_input.h"
 
@@ -30,9 +30,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
             free(out);
             free(mv);
         }
+        /* what the loader accepts is consistent: no more dropped triangles than triangles, and it saves */
+        if (cgp_deformer_dropped_faces(cgp_face_deformer(face)) > cgp_face_n_faces(face)) abort();
         unsigned char *img = NULL;
         size_t isz = 0;
-        if (cgp_face_save_memory(face, &img, &isz, &err) == CGP_OK) cgp_face_free_buffer(face, img);
+        if (cgp_face_save_memory(face, &img, &isz, &err) != CGP_OK) abort();
+        cgp_face_free_buffer(face, img);
         cgp_face_destroy(face);
     }
     free(buf);
