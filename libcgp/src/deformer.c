@@ -1729,6 +1729,10 @@ cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_al
     d->threads = threads;
     d->nslots = cgp_thread_count(threads, (size_t)-1);
     d->slots = NULL;
+    /* the team and the frame policy are per handle (src's helpers serve src's calls only) */
+    d->team = NULL;
+    memset(&d->policy, 0, sizeof d->policy);
+    d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL; /* NULL: serial */
     cgp_status st = alloc_slots(d, err);
     if (st != CGP_OK) {
         cgp_deformer_destroy(d);

@@ -87,6 +87,7 @@ int cgp_team_size(const cgp_team *t); /* helpers + 1 */
  * calling thread always works (lane 0) and helpers only take chunks nobody has started, so a helper the OS has
  * not scheduled never delays the call. Items must not depend on the lane that computes them: the result is then
  * bit-identical for any lanes and executor. */
+#define CGP_MAX_LANES 256 /* the most lanes (workspaces) any call or handle makes, whatever threads asks */
 void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, size_t n, size_t chunk,
                          cgp_lane_fn fn, void *ctx);
 

@@ -51,8 +51,11 @@ int cgp_processor_count(void) {
 }
 
 int cgp_thread_count(int requested, size_t tasks) {
-    /* also without threads of its own: workspaces for a caller's parallel-for (serially they are just unused) */
+    /* also without threads of its own: workspaces (lanes) for a caller's parallel-for, serially just unused.
+     * At most CGP_MAX_LANES: one workspace per requested thread, so an absurd count must not allocate for
+     * minutes (threads = 100000 spent 40 s making workspaces before this cap). */
     int n = requested > 0 ? requested : cgp_processor_count();
+    if (n > CGP_MAX_LANES) n = CGP_MAX_LANES;
     if (n < 1) n = 1;
     if (tasks < (size_t)n) n = tasks > 0 ? (int)tasks : 1;
     return n;

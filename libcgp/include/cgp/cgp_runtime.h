@@ -2,11 +2,13 @@
  * libcgp_runtime: the engine runtime's API, the subset of cgp.h that libcgp_runtime implements.
  *
  * libcgp_runtime (CMake target cgp::runtime) is C11 and libm only: no BLAS, LAPACK, CHOLMOD, nlopt or
- * OpenMP, and no threads of its own (every thread count it is given acts as 1). It applies saved styles:
+ * OpenMP, and no threads of its own: batch calls run on the calling thread, or on the caller's parallel-for
+ * (cgp_parallel_for in the opts: an engine's job system), to which a thread count gives that many lanes
+ * (workspaces; threads = 0 means 1, at most 256). It applies saved styles:
  * style files (cgp_style_load, cgp_style_load_memory), face files (cgp_face_load, cgp_face_load_memory),
  * the editor per frame and per sequence (cgp_editor_create for markers only, cgp_editor_create_face for the
  * mesh; retarget, region encode, GP mean and variance, guard, constrained solve by LM and the closed form,
- * delta decode, the mesh by the basis in float32/float64 with the AVX2/AVX-512 kernels and the portable
+ * delta decode, the mesh by the basis in float32/float64/float16 with the AVX2/AVX-512 kernels and the portable
  * ones), the weight path (cgp_rig_*, cgp_editor_*_weights), and the building blocks they use (GP predict,
  * region encode/decode, the solver, the deformer of a face). Results are bit-identical to the full library,
  * which compiles the same functions from the same sources.
