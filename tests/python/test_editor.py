@@ -114,7 +114,10 @@ def test_session_apply_matches_reference(learnt, guard, n_constraints):
     cons = three_constraints(seq)[:n_constraints]
     out = style._apply_features(seq, cons, guard=guard, threads=None, retarget=None, mesh_fn=lambda m: None)
     ref, conf = reference_apply(style, seq, cons, guard, None, training_edits(s, style))
-    np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10)
+    # With the nonlinear MarkerDistance the iterative solves (C and numpy) stop once the constraints are met
+    # within tolerance, so rounding differences (e.g. the learnt style's, when another test limited BLAS to
+    # one thread: seen 3.4e-8) move where they stop: as in test_transfer_matches_reference.
+    np.testing.assert_allclose(out.markers, ref, rtol=0, atol=1e-10 if n_constraints == 0 else 1e-6)
     np.testing.assert_allclose(out.confidence, conf, rtol=0, atol=1e-12)
     assert np.abs(out.markers - seq.markers).max() > 0.05  # the style really edits
     if n_constraints:
