@@ -6,7 +6,7 @@
 #include "rig_internal.h"
 
 #include <math.h>
-#include <omp.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
@@ -17,6 +17,8 @@ typedef struct editor_ws {
     double *x, *U, *y;   /* d */
     float *hf;           /* 3M: float32 handle positions */
     cgp_error err;
+    long long bad;       /* a sequence block's lowest failing frame on this workspace (-1: none), its error: */
+    cgp_error bad_err;
     cgp_rig_scratch *rig_scratch; /* the weights path (cgp_editor_set_rig) */
     double *rig_in, *rig_out;     /* 3M each: the rig's markers of weights_in, the edited markers */
 } editor_ws;
@@ -43,6 +45,8 @@ struct cgp_editor {
     int vertex_type;
     int n_ws;
     editor_ws *ws;
+    cgp_team *team;              /* n_ws - 1 helper threads of the sequence calls, asleep between calls */
+    cgp_parallel_for pf;         /* opts.parallel_for (run NULL: the team) */
     const cgp_rig *rig;          /* NULL: no weights path */
     cgp_rig_solve_opts rig_opts;
     cgp_progress_fn progress;    /* NULL: none (cgp_editor_set_progress) */
@@ -56,31 +60,43 @@ struct cgp_editor {
 /* One frame i of a sequence call (the markers or the weights path), on workspace w. */
 typedef cgp_status (*editor_frame_fn)(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx);
 
-/* Frames [0, frames) over nt threads, block by block with the progress callback between blocks; on a failure
+/* Frames [0, frames) over nt lanes, block by block with the progress callback between blocks; on a failure
  * the lowest failing frame's error, as "frame N: ...". Frames are independent, so the result is bit-identical
- * for any nt and any block size. */
+ * for any nt, any executor and any block size. */
+typedef struct frames_ctx {
+    const cgp_editor *e;
+    editor_frame_fn fn;
+    const void *ctx;
+    size_t b0;
+} frames_ctx;
+
+static void frames_chunk(void *vctx, int lane, size_t i0, size_t i1) {
+    const frames_ctx *cx = vctx;
+    editor_ws *w = &cx->e->ws[lane];
+    for (size_t i = cx->b0 + i0; i < cx->b0 + i1; ++i)
+        if (cx->fn(cx->e, w, i, cx->ctx) != CGP_OK && (w->bad < 0 || (long long)i < w->bad)) {
+            w->bad = (long long)i;
+            w->bad_err = w->err;
+        }
+}
+
 static cgp_status run_frames(const cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
                              const void *ctx, cgp_error *err) {
     for (size_t b0 = 0; b0 < frames; b0 += EDITOR_PROGRESS_BLOCK) {
         const size_t b1 = frames - b0 < EDITOR_PROGRESS_BLOCK ? frames : b0 + EDITOR_PROGRESS_BLOCK;
+        for (int t = 0; t < nt; ++t) e->ws[t].bad = -1;
+        frames_ctx cx = {.e = e, .fn = fn, .ctx = ctx, .b0 = b0};
+        cgp_parallel_chunks(&e->pf, e->team, nt, b1 - b0, 4, frames_chunk, &cx);
         long long bad = -1;
-        cgp_error first_err;
-        memset(&first_err, 0, sizeof first_err);
-#pragma omp parallel for num_threads(nt) schedule(static)
-        for (long long i = (long long)b0; i < (long long)b1; ++i) {
-            editor_ws *w = &e->ws[omp_get_thread_num()];
-            if (fn(e, w, (size_t)i, ctx) != CGP_OK) {
-#pragma omp critical(cgp_editor_error)
-                {
-                    if (bad < 0 || i < bad) {
-                        bad = i;
-                        first_err = w->err;
-                    }
-                }
+        int bt = 0;
+        for (int t = 0; t < nt; ++t)
+            if (e->ws[t].bad >= 0 && (bad < 0 || e->ws[t].bad < bad)) {
+                bad = e->ws[t].bad;
+                bt = t;
             }
-        }
         if (bad >= 0)
-            return cgp_fail(err, first_err.status, "frame %lld: %s", (long long)(first_frame + bad), first_err.msg);
+            return cgp_fail(err, e->ws[bt].bad_err.status, "frame %lld: %s", (long long)(first_frame + bad),
+                            e->ws[bt].bad_err.msg);
         if (e->progress && e->progress(e->progress_user, (double)b1 / (double)frames))
             return cgp_fail(err, CGP_ERR_CANCELLED, "cancelled by the progress callback after %zu of %zu frames", b1,
                             frames);
@@ -182,6 +198,7 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
 void cgp_editor_destroy(cgp_editor *e) {
     if (e == NULL) return;
     cgp_allocator a = e->alloc;
+    cgp_team_free(e->team);
     if (e->ws) {
         for (int t = 0; t < e->n_ws; ++t) {
             editor_ws *w = &e->ws[t];
@@ -414,14 +431,17 @@ static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const
         dopts.precision = o.deformer_precision;
         dopts.threads = o.threads;
         dopts.allocator = o.allocator;
+        dopts.parallel_for = o.parallel_for;
         st = cgp_deformer_create(n_vertices, V, n_faces, F, M, marker_vertices, &dopts, &e->deformer, err);
         if (st == CGP_OK) e->n_vertices = n_vertices;
     }
 #endif
     if (st == CGP_OK) {
         e->n_ws = cgp_thread_count(o.threads, SIZE_MAX);
+        e->pf = o.parallel_for;
         e->ws = cgp_calloc_array(&a, (size_t)e->n_ws, sizeof *e->ws);
         if (!e->ws) st = OOM("workspaces");
+        if (st == CGP_OK && e->n_ws > 1) e->team = cgp_team_create(&a, e->n_ws - 1); /* NULL: serial */
         for (int t = 0; st == CGP_OK && t < e->n_ws; ++t) {
             editor_ws *w = &e->ws[t];
             w->src = cgp_alloc_array(&a, 3 * M, sizeof(double));
@@ -696,7 +716,8 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
                         e->M);
     cgp_rig_solve_opts o;
     CGP_TRY(cgp_rig_check_solve_opts(rig, opts, &o, err));
-    o.smooth = 0.0; /* frames are independent here (see the header) */
+    /* smooth is kept: the sequence call couples frames with it, the per-frame call pulls toward the engine's
+     * previous weights (cgp_editor_edit_frame_weights_from) */
     free_rig_buffers(e);
     e->rig = NULL;
     cgp_status st = CGP_OK;
@@ -718,15 +739,19 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
     return CGP_OK;
 }
 
-/* weights -> the rig's markers -> steps 1-7 -> weights back (cold start: the answer does not depend on the
- * frames solved before, so frames and sequences agree bit for bit). No validation, no allocation. */
+/* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off (the
+ * answer does not depend on the frames solved before, so frames and sequences agree bit for bit); else warm
+ * from prev and, with smooth > 0, pulled toward it. No validation, no allocation. */
 static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t frame, const double *w_in,
-                                   double *w_out, double *markers_out, double *confidence_out,
+                                   const double *prev, double *w_out, double *markers_out, double *confidence_out,
                                    cgp_editor_report *rep, cgp_rig_report *rig_rep) {
     double *mk = markers_out ? markers_out : w->rig_out;
     cgp_rig_forward(e->rig, w_in, w->rig_in);
     CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
-    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, NULL, NULL, &e->rig_opts, w_out, rig_rep, &w->err);
+    cgp_rig_solve_opts o = e->rig_opts;
+    if (!prev) o.smooth = 0.0;
+    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, prev, o.smooth > 0 ? prev : NULL, &o, w_out, rig_rep,
+                              &w->err);
 }
 
 static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,
@@ -744,11 +769,21 @@ cgp_status cgp_editor_edit_frame_weights(cgp_editor *e, int64_t frame, const dou
                                          double *markers_out, void *vertices_out, double *confidence_out,
                                          cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
                                          cgp_error *err) {
-    CGP_TRY(check_weights_args(e, weights_in, e && e->rig ? cgp_rig_n_shapes(e->rig) : 0, weights_out, vertices_out,
-                               err));
+    return cgp_editor_edit_frame_weights_from(e, frame, weights_in, NULL, weights_out, markers_out, vertices_out,
+                                              confidence_out, report_out, rig_report_out, err);
+}
+
+cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *e, int64_t frame, const double *weights_in,
+                                              const double *weights_prev, double *weights_out, double *markers_out,
+                                              void *vertices_out, double *confidence_out,
+                                              cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
+                                              cgp_error *err) {
+    size_t K = e && e->rig ? cgp_rig_n_shapes(e->rig) : 0;
+    CGP_TRY(check_weights_args(e, weights_in, K, weights_out, vertices_out, err));
+    if (weights_prev) CGP_TRY(cgp_check_finite(weights_prev, K, "weights_prev", err));
     editor_ws *w = &e->ws[0];
-    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_out, markers_out, confidence_out, report_out,
-                                     rig_report_out);
+    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_prev, weights_out, markers_out, confidence_out,
+                                     report_out, rig_report_out);
     if (st != CGP_OK) {
         copy_error(err, &w->err);
         return st;
@@ -769,9 +804,46 @@ typedef struct weights_seq {
 
 static cgp_status weights_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
     const weights_seq *c = ctx;
-    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, c->out + i * c->K,
+    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, NULL, c->out + i * c->K,
                             c->markers ? c->markers + i * c->stride : NULL, c->confidence ? c->confidence + i : NULL,
                             c->reports ? c->reports + i : NULL, c->rig_reports ? c->rig_reports + i : NULL);
+}
+
+/* Steps 1-7 of one frame of the weights path, the edited markers kept for the sequence's rig solve. */
+static cgp_status weights_markers_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
+    const weights_seq *c = ctx;
+    cgp_rig_forward(e->rig, c->in + i * c->K, w->rig_in);
+    return edit_markers(e, w, c->first_frame + (int64_t)i, w->rig_in, c->markers + i * c->stride,
+                        c->confidence ? c->confidence + i : NULL, c->reports ? c->reports + i : NULL);
+}
+
+/* smooth > 0: every frame's markers edited first (threaded, frames independent), then the weights of the whole
+ * sequence solved as cgp_rig_solve_sequence does (chunked warm starts, the second pass pulling each frame
+ * toward its neighbours' weights): thread-count independent. Allocates per call (the edited markers when
+ * markers_out is NULL, frames x K first-pass weights, nt scratch pointers), never per frame. */
+static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_frame, size_t frames,
+                                               const double *weights_in, double *weights_out, double *markers_out,
+                                               double *confidence_out, cgp_editor_report *reports_out,
+                                               cgp_rig_report *rig_reports_out, int nt, cgp_error *err) {
+    size_t K = cgp_rig_n_shapes(e->rig), n3 = 3 * e->M;
+    double *mk = markers_out ? markers_out : cgp_alloc_array(&e->alloc, frames * n3, sizeof(double));
+    double *pass1 = cgp_alloc_array(&e->alloc, frames * K, sizeof(double));
+    cgp_rig_scratch **scr = cgp_alloc_array(&e->alloc, (size_t)e->n_ws, sizeof *scr);
+    cgp_status st = CGP_OK;
+    if (!mk || !pass1 || !scr) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_edit_sequence_weights: out of memory");
+    if (st == CGP_OK) {
+        const weights_seq ctx = {first_frame, weights_in, weights_out, mk, confidence_out, reports_out, NULL, K, n3};
+        st = run_frames(e, first_frame, frames, nt, weights_markers_frame, &ctx, err);
+    }
+    if (st == CGP_OK) {
+        for (int t = 0; t < e->n_ws; ++t) scr[t] = e->ws[t].rig_scratch;
+        int rt = nt < e->n_ws ? nt : e->n_ws;
+        st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, err);
+    }
+    if (mk != markers_out) cgp_free(&e->alloc, mk);
+    cgp_free(&e->alloc, pass1);
+    cgp_free(&e->alloc, scr);
+    return st;
 }
 
 cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, size_t frames,
@@ -789,9 +861,14 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
     CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
-    const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
-                             rig_reports_out, K, 3 * e->M};
-    CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
+    if (e->rig_opts.smooth > 0 && frames > 1)
+        CGP_TRY(edit_sequence_weights_smooth(e, first_frame, frames, weights_in, weights_out, markers_out,
+                                             confidence_out, reports_out, rig_reports_out, nt, err));
+    else {
+        const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
+                                 rig_reports_out, K, 3 * e->M};
+        CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
+    }
     if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;

@@ -31,6 +31,7 @@ typedef struct cgp_writer {
 void cgp_writer_init(cgp_writer *w, const cgp_allocator *allocator);
 void cgp_writer_free(cgp_writer *w);
 void cgp_write_bytes(cgp_writer *w, const void *bytes, size_t n);
+void cgp_write_u16(cgp_writer *w, uint16_t v);
 void cgp_write_u32(cgp_writer *w, uint32_t v);
 void cgp_write_u64(cgp_writer *w, uint64_t v);
 void cgp_write_i64(cgp_writer *w, int64_t v);
@@ -51,6 +52,7 @@ typedef struct cgp_reader {
 } cgp_reader;
 
 void cgp_reader_init(cgp_reader *r, const void *data, size_t size, const char *what);
+uint16_t cgp_read_u16(cgp_reader *r);
 uint32_t cgp_read_u32(cgp_reader *r);
 uint64_t cgp_read_u64(cgp_reader *r);
 int64_t cgp_read_i64(cgp_reader *r);

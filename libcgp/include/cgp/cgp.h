@@ -16,8 +16,8 @@
  *    any work is done; nothing aborts or exits, and a failed call leaves its handle as it was.
  *  - There is no global mutable state. A handle may be used by one thread at a time; functions documented as
  *    "const" on a fitted handle (predict, encode, decode, ...) may be called from many threads at once.
- *  - Threading: functions taking a thread count use at most that many threads (0 = the number of cores, as
- *    OpenMP reports it). Results never depend on the thread count.
+ *  - Threading: functions taking a thread count use at most that many threads (0 = the number of online
+ *    cores). Results never depend on the thread count or the executor (cgp_parallel_for).
  *  - Memory: an optional cgp_allocator in each opts struct serves that object's allocations. CHOLMOD's own
  *    allocations go through SuiteSparse's process-global hooks, which libcgp does not change.
  */
@@ -100,6 +100,25 @@ typedef struct cgp_allocator {
 /* Progress and cancellation for long calls: return non-zero to stop (the call returns CGP_ERR_CANCELLED). */
 typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 
+/* Caller-supplied parallel-for (issue 16), for hosts with their own job system. The batch calls take one in
+ * their handle's opts (field `parallel_for`: cgp_deformer_opts, cgp_editor_opts, cgp_rig_opts, cgp_gp_opts,
+ * cgp_region_model_opts, cgp_solver_opts); all-zero (run == NULL) means libcgp's default.
+ * run(user, count, grain, body, body_ctx) must call body(body_ctx, begin, end) on disjoint ranges covering
+ * [0, count) -- in any order, on any threads, concurrently or not -- and return only when every body call has
+ * returned. libcgp passes count = the number of workspaces of the call (at most the handle's `threads`, so set
+ * `threads` to the number of workers you want used) and grain = 1; each body call claims the call's work items
+ * dynamically, so an uneven or late worker only does less (threads = 1, or a batch too small to split, runs on
+ * the calling thread without calling run). The result is bit-identical whichever executor runs
+ * it and however it splits. body never blocks on another body call; run must not call back into the same handle.
+ * libcgp's default: in a threaded build its own threads, the calling thread always working and helpers only
+ * taking work nobody has started, asleep (not spinning) between calls; in a build without threads, the calling
+ * thread. Per-frame calls never use a caller-supplied parallel-for. */
+typedef void (*cgp_range_fn)(void *body_ctx, size_t begin, size_t end);
+typedef struct cgp_parallel_for {
+    void (*run)(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx);
+    void *user;   /* run == NULL: libcgp's default */
+} cgp_parallel_for;
+
 /* ================================================================================================ */
 /* Gaussian process (gp.c): paper sections 3.4 and 3.5.1                                            */
 /* ================================================================================================ */
@@ -180,6 +199,8 @@ typedef struct cgp_gp_opts {
     double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
     int threads;                /* reserved: fit is single-threaded today (>= 0); predict takes its own count */
     cgp_allocator allocator;    /* all-NULL: malloc/free */
+    cgp_parallel_for parallel_for; /* executor of predict / neg_log_prob batches (zero: libcgp's); const calls
+                                    * may call its run from several threads at once */
 } cgp_gp_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -313,6 +334,8 @@ typedef struct cgp_region_model_opts {
     int threads;               /* FastICA threads over regions (0 = all cores), used only for big problems
                                   (frames x sum k_r^2 >= 4e6). Results never depend on it */
     cgp_allocator allocator;   /* all-NULL: malloc/free; only ever called from the calling thread */
+    cgp_parallel_for parallel_for; /* executor of the fit's ICA and of encode / decode batches (zero: libcgp's;
+                                    * a model read from a file has none) */
 } cgp_region_model_opts;
 
 /* Per-region facts of a fitted model. */
@@ -532,6 +555,7 @@ typedef struct cgp_solver_opts {
                                   positive semi-definite part, refreshed after SLSQP's first steps; cuts
                                   SLSQP's evaluations about 4x (default 1). 0: plain SLSQP on y */
     cgp_allocator allocator;   /* serves the solver, its scratch and workspaces; nlopt allocates on its own */
+    cgp_parallel_for parallel_for; /* executor of cgp_solver_solve_sequence (zero: libcgp's) */
 } cgp_solver_opts;
 
 /* Per-constraint parameters of the cgp_constraints_add_* calls; NULL means the defaults. */
@@ -708,7 +732,11 @@ typedef enum cgp_deformer_mode {
 
 typedef enum cgp_deformer_precision {
     CGP_DEFORMER_FLOAT32 = 0, /* basis stored and multiplied in float32 (default; ~1e-6 relative error) */
-    CGP_DEFORMER_FLOAT64 = 1
+    CGP_DEFORMER_FLOAT64 = 1,
+    /* basis stored in IEEE half (half float32's memory per frame), multiplied in float32: each vertex offset
+     * differs from float32's by at most 2^-11 sum_j |W_ij| |d_j| + h 2^-25 max_j |d_j| (d: handle offsets),
+     * i.e. ~5e-4 of the offset; a basis entry beyond 65504 is refused at create */
+    CGP_DEFORMER_FLOAT16 = 2
 } cgp_deformer_precision;
 
 /* The factorisation of A_ff. libcgp always uses CHOLMOD's simplicial LDL^T (its Cholesky module, LGPL-2.1+):
@@ -743,8 +771,10 @@ typedef struct cgp_deformer_opts {
      * (cgp_deformer_dropped_faces). */
     double degenerate_area_tol;
     int threads;                 /* threads for deform / deform_batch and for the basis solve in create
-                                  * (0 = all cores); workspaces are made for this many */
+                                  * (0 = all cores); workspaces are made for this many, and threads - 1
+                                  * helper threads that sleep between calls */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for; /* executor of deform_batch and of the basis solve (zero: libcgp's own) */
 } cgp_deformer_opts;
 
 /* Set-up timings of cgp_deformer_create, in seconds, and memory held by the deformer, in bytes. */
@@ -784,8 +814,12 @@ CGP_API cgp_status cgp_deformer_create(size_t n_vertices, const double *V, size_
 CGP_API void cgp_deformer_destroy(cgp_deformer *d);
 
 /* One frame: handle_positions (n_handles x 3, in the order of `handles`, finite) -> vertices_out
- * (n_vertices x 3). Allocates nothing; uses up to opts.threads threads in basis mode (serially for small
- * meshes), one in solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
+ * (n_vertices x 3). Allocates nothing; in basis mode the calling thread works through the row blocks and the
+ * deformer's opts.threads - 1 helper threads take only blocks nobody has started, so a helper the OS has not
+ * scheduled never delays the frame (serially for small meshes; never on opts.parallel_for). Whether a frame
+ * wakes the helpers at all follows the recent frame times of both ways (beside busy cores one thread is
+ * faster), with every 16th frame trying the other way; the bits are the same either way. One thread in
+ * solve mode. Basis mode: every output element is one fixed FMA sequence over the handles
  * (AVX2, AVX-512 and the portable path agree bit for bit), so results never depend on threads or batching.
  * Solve mode: cholmod_solve2 on preallocated X/Y/E workspaces. No alignment is required of any buffer. */
 CGP_API cgp_status cgp_deformer_deform(cgp_deformer *d, const double *handle_positions, double *vertices_out,
@@ -954,6 +988,7 @@ typedef struct cgp_editor_opts {
     int threads;                  /* threads of cgp_editor_edit_sequence (0 = all cores); per-thread scratch is
                                    * made for this many at create */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for; /* executor of the sequence calls, also given to the deformer (zero: libcgp's) */
 } cgp_editor_opts;
 
 /* Per-frame facts (optional output). */
@@ -1078,6 +1113,7 @@ typedef struct cgp_rig_opts {
     uint32_t guard;                 /* CGP_OPTS_GUARD, set by cgp_rig_opts_default() */
     int threads;                    /* default threads of cgp_rig_solve_sequence (0 = all cores) */
     const cgp_allocator *allocator; /* NULL = malloc/free */
+    cgp_parallel_for parallel_for;  /* executor of cgp_rig_solve_sequence (zero: threads started per call) */
 } cgp_rig_opts;
 
 typedef struct cgp_rig_solve_opts {
@@ -1152,11 +1188,25 @@ CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, con
                                           const cgp_rig_solve_opts *opts, double *weights_out,
                                           cgp_rig_report *reports, int threads, cgp_error *err);
 
+/* The weights-space edit's solve (issue 15): frame f's weights from markers f pulled toward prior_f (frames x
+ * K, e.g. a weight-space GP's prediction): the objective above with target t = prior_f and mu = opts.smooth
+ * (opts.smooth = 0: the plain bounded least squares), each frame warm-started from its prior. The markers fix
+ * the directions the rig's shapes resolve at the markers and the prior the rest (shapes the markers barely
+ * tell apart). Chunked and threaded as cgp_rig_solve_sequence, bit-identical for any thread count; frames do
+ * not depend on each other. Allocates per call (one scratch per thread), never per frame. */
+CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t frames, const double *markers,
+                                                 const double *prior, const cgp_rig_solve_opts *opts,
+                                                 double *weights_out, cgp_rig_report *reports, int threads,
+                                                 cgp_error *err);
+
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
  * frame's weights (K) go through the rig to markers (cgp_rig_markers), through the editor's steps 1-8, and
- * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity; smooth is not used:
- * frames are independent, each solve starting cold, so a frame's answer never depends on the frames edited
- * before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread count).
+ * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity and smooth).
+ * opts.smooth = 0: frames are independent, each solve starting cold, so a frame's answer never depends on the
+ * frames edited before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread
+ * count. opts.smooth > 0 couples frames in time: edit_sequence_weights solves the edited markers of the whole
+ * sequence as cgp_rig_solve_sequence does (each frame pulled toward its neighbours' weights; thread-count
+ * independent), and edit_frame_weights_from pulls the frame toward the previous weights the engine passes.
  * The rig is BORROWED (it must outlive the editor or the next set_rig) and must have the style's M markers
  * in the layout's order; the editor's target_neutral should be the rig's neutral markers. NULL removes it.
  * set_rig allocates the per-thread rig scratch; the frame calls allocate nothing. */
@@ -1171,9 +1221,20 @@ CGP_API cgp_status cgp_editor_edit_frame_weights(cgp_editor *editor, int64_t fra
                                                  double *confidence_out, cgp_editor_report *report_out,
                                                  cgp_rig_report *rig_report_out, cgp_error *err);
 
+/* The same with the engine's previous output weights_prev (K, finite; NULL = cgp_editor_edit_frame_weights):
+ * the solve is warm-started from them (fewer active-set rounds on a smooth take; the scratch keeps its
+ * factorisation, so the last bits may depend on the frames solved before) and, with the rig's opts.smooth
+ * > 0, pulled toward them (mu s |w - weights_prev|^2 / 2: causal temporal smoothness). Allocates nothing. */
+CGP_API cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *editor, int64_t frame, const double *weights_in,
+                                                      const double *weights_prev, double *weights_out,
+                                                      double *markers_out, void *vertices_out,
+                                                      double *confidence_out, cgp_editor_report *report_out,
+                                                      cgp_rig_report *rig_report_out, cgp_error *err);
+
 /* `frames` frames: weights_in / weights_out frames x K, markers_out NULL or frames x M x 3, vertices_out NULL
  * or frames x n_vertices x 3 (needs markers_out), confidence_out / reports_out / rig_reports_out NULL or
- * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing. */
+ * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing per frame (with opts.smooth > 0,
+ * per call: frames x K first-pass weights, and frames x M x 3 edited markers when markers_out is NULL). */
 CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t first_frame, size_t frames,
                                                     const double *weights_in, double *weights_out,
                                                     double *markers_out, void *vertices_out, double *confidence_out,
