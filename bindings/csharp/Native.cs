@@ -31,6 +31,14 @@ namespace Cgp
             public IntPtr alloc, free, user;
         }
 
+        // cgp_parallel_for: an engine's executor for the sequence calls (run NULL: libcgp's own). The wrapper
+        // leaves it zero: the runtime starts no threads, and EditSequence then runs on the calling thread.
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct ParallelFor
+        {
+            public IntPtr run, user;
+        }
+
         [StructLayout(LayoutKind.Sequential)]
         internal struct SolverOpts
         {
@@ -49,6 +57,7 @@ namespace Cgp
             public int closed_form_linear;
             public int precondition;
             public Allocator allocator;
+            public ParallelFor parallel_for;
         }
 
         [StructLayout(LayoutKind.Sequential)]
@@ -64,6 +73,7 @@ namespace Cgp
             public int vertex_type;
             public int threads;
             public IntPtr allocator;
+            public ParallelFor parallel_for;
         }
 
         [StructLayout(LayoutKind.Sequential)]

@@ -53,10 +53,11 @@ internal static class CgpTest
         };
         foreach (var f in new[] { "smooth", "sparsity", "max_iterations" })
             cs["cgp_rig_solve_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.RigSolveOpts), f);
-        foreach (var f in new[] { "penalty", "max_rounds", "length_scale", "exact_fixing", "precondition", "allocator" })
+        foreach (var f in new[] { "penalty", "max_rounds", "length_scale", "exact_fixing", "precondition", "allocator",
+                                  "parallel_for" })
             cs["cgp_solver_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.SolverOpts), f);
         foreach (var f in new[] { "use_guard", "solver", "stretch", "bend", "deformer_mode", "vertex_type", "threads",
-                                  "allocator" })
+                                  "allocator", "parallel_for" })
             cs["cgp_editor_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.EditorOpts), f);
         int bad = 0;
         foreach (var kv in c)

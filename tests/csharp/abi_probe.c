@@ -19,6 +19,7 @@ int main(void)
     OFF(cgp_solver_opts, exact_fixing);
     OFF(cgp_solver_opts, precondition);
     OFF(cgp_solver_opts, allocator);
+    OFF(cgp_solver_opts, parallel_for);
     SIZE(cgp_editor_opts);
     OFF(cgp_editor_opts, use_guard);
     OFF(cgp_editor_opts, solver);
@@ -28,6 +29,7 @@ int main(void)
     OFF(cgp_editor_opts, vertex_type);
     OFF(cgp_editor_opts, threads);
     OFF(cgp_editor_opts, allocator);
+    OFF(cgp_editor_opts, parallel_for);
     SIZE(cgp_rig_solve_opts);
     OFF(cgp_rig_solve_opts, smooth);
     OFF(cgp_rig_solve_opts, sparsity);
