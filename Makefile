@@ -196,7 +196,8 @@ test-wasm: setup
 	mkdir -p python/cgp/studio/static && cp $(WASMB)/cgp_runtime.wasm python/cgp/studio/static/  # the studio's "Preview here"
 	CGP_WASM_MODULE=$(CURDIR)/$(WASMB)/cgp_runtime.wasm $(PY) -m pytest tests/python/test_wasm.py -q
 
-test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-python test-csharp test-wasm test-blender
+# test-wasm before test-python: it puts the module into the studio's static files (the page's preview, the wheel)
+test: test-c test-runtime test-asan test-fuzz test-fuzz-py test-embed test-csharp test-wasm test-python test-blender
 
 bench: setup
 	cmake -S . -B $(BENCHB) $(CMAKE_GEN) -DCMAKE_BUILD_TYPE=Release -DCGP_BUILD_TESTS=OFF -DCGP_BUILD_BENCH=ON
