@@ -14,7 +14,9 @@ set(CMAKE_C_COMPILER "${CGP_WASM_CLANG}")
 set(CMAKE_C_COMPILER_TARGET ${triple})
 # wasi_compat.h declares the two POSIX calls WASI lacks (mkstemp, fchmod; defined failing in wasi_compat.c).
 get_filename_component(CGP_WASI_COMPAT "${CMAKE_CURRENT_LIST_DIR}/../bindings/wasm/wasi_compat.h" ABSOLUTE)
-set(CMAKE_C_FLAGS_INIT "-isystem /usr/include/wasm32-wasi -include ${CGP_WASI_COMPAT}")
+# -msimd128: the portable kernels vectorise (node >= 16 and current browsers run wasm SIMD); -ffp-contract=off:
+# no fusing anywhere, as the native builds (ISO C mode) do not fuse either
+set(CMAKE_C_FLAGS_INIT "-isystem /usr/include/wasm32-wasi -include ${CGP_WASI_COMPAT} -msimd128 -ffp-contract=off")
 set(CMAKE_EXE_LINKER_FLAGS_INIT "-fuse-ld=lld -L/usr/lib/wasm32-wasi")
 
 # Static libraries only; nothing from the host.

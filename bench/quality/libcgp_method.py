@@ -16,8 +16,9 @@ def fit_model(sequence: cgp.Sequence) -> cgp.RegionModel:
         return cgp.RegionModel.fit(sequence.markers, sequence.layout, fps=sequence.fps)
 
 
-def run(sequence, keys, edited, constraints=(), mean="identity", model=None, session=None):
-    """Edit `keys` to `edited`, learn, apply; returns (cgp.Result, style, seconds)."""
+def run(sequence, keys, edited, constraints=(), mean="identity", model=None, session=None, space="auto"):
+    """Edit `keys` to `edited`, learn, apply; returns (cgp.Result, style, seconds). space: how a rig
+    sequence's weights are made (EditSession.apply; "auto" here, the lowest leave-one-out error)."""
     t0 = time.perf_counter()
     s = session if session is not None else cgp.EditSession(sequence, region_model=model)
     for f, m in zip(keys, edited):
@@ -25,5 +26,5 @@ def run(sequence, keys, edited, constraints=(), mean="identity", model=None, ses
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         style = s.learn(mean=mean)
-        result = s.apply(list(constraints))
+        result = s.apply(list(constraints), space=space)
     return result, style, time.perf_counter() - t0

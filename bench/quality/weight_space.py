@@ -64,7 +64,7 @@ def experiment(ctx, rows: list) -> None:
         cons = [cgp.KeepSpeech(offset="style")] if sname == "sadder" else []
         t0 = time.perf_counter()
         session = cgp.EditSession(ctx.seq, region_model=ctx.model)
-        result, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], cons, session=session)  # space="auto"
+        result, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], cons, session=session, space="auto")
         t_auto = time.perf_counter() - t0
         chosen = result.report["weight_space"]
         W_auto, res_auto = result.weights, result.report["rig_residual"]

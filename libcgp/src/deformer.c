@@ -190,6 +190,19 @@ static int64_t uf_find(int64_t *parent, int64_t v) {
 
 #define R32 32
 #define R64 16
+
+/* The portable kernels' multiply-add. wasm32 has no fused multiply-add instruction, so fmaf/fma there are
+ * software routines (~10 ns each: the 9.8k-vertex mesh took 32 ms a frame). The WebAssembly build multiplies
+ * and adds separately instead (-ffp-contract=off keeps them apart; -msimd128 vectorises the loop): within one
+ * float32 rounding per term of the fused result, so its meshes match native to 1e-6 (tests/python/test_wasm.py),
+ * not bit for bit. Every native build keeps the fused, bit-identical sequence. */
+#if defined(__wasm__)
+#define CGP_MADDF(a, b, c) ((a) * (b) + (c))
+#define CGP_MADD(a, b, c) ((a) * (b) + (c))
+#else
+#define CGP_MADDF(a, b, c) fmaf(a, b, c)
+#define CGP_MADD(a, b, c) fma(a, b, c)
+#endif
 #define SERIAL_WORK 400000     /* basis products below this many multiply-adds per coordinate run serially */
 #define FRAME_CHUNK 32          /* frames whose offsets are converted at once in a batch */
 #define HALF_MAX 65504.0        /* the largest finite IEEE half */
@@ -232,21 +245,21 @@ static void panel_f32_generic(const float *Wt, size_t h, const float *D, float a
     memset(acc, 0, 3 * R32 * sizeof(float));
     for (size_t j = 0; j < h; ++j)
         for (int c = 0; c < 3; ++c)
-            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
+            for (int r = 0; r < R32; ++r) acc[c][r] = CGP_MADDF(Wt[j * R32 + r], D[3 * j + c], acc[c][r]);
 }
 
 static void panel_f16_generic(const uint16_t *Wt, size_t h, const float *D, float acc[3][R32]) {
     memset(acc, 0, 3 * R32 * sizeof(float));
     for (size_t j = 0; j < h; ++j)
         for (int c = 0; c < 3; ++c)
-            for (int r = 0; r < R32; ++r) acc[c][r] = fmaf(half_to_float(Wt[j * R32 + r]), D[3 * j + c], acc[c][r]);
+            for (int r = 0; r < R32; ++r) acc[c][r] = CGP_MADDF(half_to_float(Wt[j * R32 + r]), D[3 * j + c], acc[c][r]);
 }
 
 static void panel_f64_generic(const double *Wt, size_t h, const double *D, double acc[3][R64]) {
     memset(acc, 0, 3 * R64 * sizeof(double));
     for (size_t j = 0; j < h; ++j)
         for (int c = 0; c < 3; ++c)
-            for (int r = 0; r < R64; ++r) acc[c][r] = fma(Wt[j * R64 + r], D[3 * j + c], acc[c][r]);
+            for (int r = 0; r < R64; ++r) acc[c][r] = CGP_MADD(Wt[j * R64 + r], D[3 * j + c], acc[c][r]);
 }
 
 #if CGP_DEF_X86

@@ -695,7 +695,7 @@ OPTION_HELP = {
     ("demo", "no_render"): (None, "cgp demo --no-render (no OpenGL or ffmpeg needed)"),
     ("edit", "style"): (None, "--style sadder.cgp"),
     ("edit", "guard"): (None, "--guard"),
-    ("transfer", "no_guard"): (None, "--no-guard"),
+    ("transfer", "guard"): (None, "--no-guard"),
     ("transfer", "sequence"): ("the take to apply the style to (.npz .c3d .csv; same or another face)",
                                "other_take.c3d"),
     ("recommend", "k"): ("how many frames to recommend (default: 6)", "-k 4"),

@@ -341,19 +341,20 @@ class EditSession:
         return self._style
 
     def apply(self, constraints=(), *, guard: bool | None = None, threads: int | None = None,
-              progress=None, space: str = "auto") -> Result:
+              progress=None, space: str = "markers") -> Result:
         """Predict and solve every frame with the constraints; edited frames reproduce their edits exactly (the
         C editor's key frames: the same as `self.style.apply(self.sequence, key_frames=True)`). guard: None (the
         style's flag: on unless learnt with guard=False; see cgp.style), True or False. progress: None or a
         callable taking the share of frames edited; a true return or an exception it raises stops the C editor
         between blocks of frames (cgp.errors.CancelledError, or that exception).
 
-        space (a sequence made from a rig's weights only): how result.weights are made, "markers" (the edited
-        markers solved back to weights, as StyleModel.apply and the C editor's weights path do), "weights" (a GP
-        in weight space), "both" (the markers solved toward the weight-space prediction) or "auto" (default: the
-        lowest leave-one-out error of the key frames' weights); see cgp.weight_space.
-        result.report["weight_space"] says which was used and why. Markers, confidence and meshes do not depend
-        on it."""
+        space (a sequence made from a rig's weights only): how result.weights are made, "markers" (default: the
+        edited markers solved back to weights, as StyleModel.apply and the C editor's weights path do, so the
+        session, a saved style and an engine give the same weights), "weights" (a GP in weight space), "both"
+        (the markers solved toward the weight-space prediction) or "auto" (the lowest leave-one-out error of the
+        key frames' weights; better on 8 of 9 styles in bench/results/quality.md, but a saved style does not
+        carry it yet); see cgp.weight_space. result.report["weight_space"] says which was used and why.
+        Markers, confidence and meshes do not depend on it."""
         from .weight_space import check_space
         check_space(space)
         style = self._style if self._style is not None else self.learn()
