@@ -79,7 +79,7 @@ def test_csharp_applies_a_python_style_like_python(style_file, tmp_path, precisi
     r = run(d, *(args + (["f32"] if precision == "f32" else [])))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "applied to 40 frames" in r.stdout
-    markers, conf, verts = read_output(tmp_path / "out.bin")
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
     # Python's result mesh: float32 vertices of the float32 basis (cgp.ThinShellDeformer's default)
@@ -99,7 +99,7 @@ def test_csharp_markers_only_on_the_style_face(style_file, tmp_path):
     write_markers(tmp_path / "markers.bin", seq.markers, None)
     r = run(d, "apply", path, tmp_path / "markers.bin", "-", tmp_path / "out.bin")
     assert r.returncode == 0, r.stdout + r.stderr
-    markers, conf, verts = read_output(tmp_path / "out.bin")
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
     assert verts.size == 0
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)

@@ -39,19 +39,22 @@ def write_mesh(path, V, faces, marker_vertices):
         f.write(np.ascontiguousarray(marker_vertices, "<i8").tobytes())
 
 
-def read_output(path, with_reports=False):
+def read_output(path, with_reports=False, reports_written=True):
     """markers (F, M, 3), confidence (F,), vertices (F, n, 3) and, with_reports, the per-frame report (F, 4):
-    guard_factor, novelty, variance, solver objective."""
+    guard_factor, novelty, variance, solver objective. reports_written=False: a driver that writes no reports
+    (the C# and WebAssembly test drivers)."""
     blob = pathlib.Path(path).read_bytes()
     assert blob[:4] == b"CGPO"
     F, M, n = struct.unpack_from("<III", blob, 4)
     a = np.frombuffer(blob, "<f8", offset=16)
-    assert a.size == F * M * 3 + F + F * n * 3 + F * 4
+    assert a.size == F * M * 3 + F + F * n * 3 + (F * 4 if reports_written else 0)
+    assert reports_written or not with_reports
     markers = a[: F * M * 3].reshape(F, M, 3)
     conf = a[F * M * 3: F * M * 3 + F]
     verts = a[F * M * 3 + F: F * M * 3 + F + F * n * 3].reshape(F, n, 3)
-    facts = a[F * M * 3 + F + F * n * 3:].reshape(F, 4)
-    return (markers, conf, verts, facts) if with_reports else (markers, conf, verts)
+    if not with_reports:
+        return markers, conf, verts
+    return markers, conf, verts, a[F * M * 3 + F + F * n * 3:].reshape(F, 4)
 
 
 def test_embed_example_reproduces_python(tmp_path):

@@ -72,7 +72,7 @@ def test_wasm_applies_a_python_style_like_python(style_file, tmp_path, face):
     r = node("apply", module, path, tmp_path / "markers.bin", tmp_path / "out.bin")
     assert r.returncode == 0, r.stdout + r.stderr
     assert f"applied to {len(seq.markers)} frames" in r.stdout
-    markers, conf, verts = read_output(tmp_path / "out.bin")
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
     assert verts.size == 0
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
@@ -88,7 +88,7 @@ def test_wasm_mesh_from_a_face_file_like_python(style_file, tmp_path, vertex_typ
     write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
     r = node("apply", module, path, tmp_path / "markers.bin", tmp_path / "out.bin", face, vertex_type)
     assert r.returncode == 0, r.stdout + r.stderr
-    markers, conf, verts = read_output(tmp_path / "out.bin")
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
     np.testing.assert_allclose(markers, expected.markers, rtol=0, atol=1e-6)
     np.testing.assert_allclose(conf, expected.confidence, rtol=0, atol=1e-6)
     if vertex_type == "float64":
