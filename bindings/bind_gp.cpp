@@ -77,6 +77,26 @@ const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
 }
 
 void bind_gp(py::module_ &m) {
+    m.def(
+        "gp_kernel_matrix",
+        [](const py::object &A_, const py::object &B_, const py::object &ell_, double magnitude) {
+            darray A = to_darray(A_, "A"), B = to_darray(B_, "B"), ell = to_darray(ell_, "lengthscales");
+            if (A.ndim() != 2) value_error("A: expected a 2-D array (m, d)");
+            if (B.ndim() != 2) value_error("B: expected a 2-D array (n, d)");
+            if (A.shape(1) != B.shape(1))
+                value_error("B: " + std::to_string(B.shape(1)) + " columns, A has " +
+                                      std::to_string(A.shape(1)));
+            if (ell.ndim() > 1) value_error("lengthscales: expected a scalar or a 1-D array");
+            darray out({A.shape(0), B.shape(0)});
+            cgp_error err;
+            check(cgp_gp_kernel_matrix((size_t)A.shape(0), A.data(), (size_t)B.shape(0), B.data(),
+                                       (size_t)A.shape(1), ell.data(), (size_t)ell.size(), magnitude,
+                                       out.mutable_data(), (size_t)out.size(), &err),
+                  err);
+            return out;
+        },
+        py::arg("A"), py::arg("B"), py::arg("lengthscales"), py::arg("magnitude"),
+        "cgp_gp_kernel_matrix: the Eq. 2 kernel between the rows of A and B (C's exp)");
     py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
         .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,
                          double min_lengthscale_rel, double max_jitter, double length_scale) {

@@ -327,6 +327,49 @@ static inline double gp_exp(double x) {
     return q;
 }
 
+/* The Eq. 2 kernel as a matrix, with the GP's own exp (gp_exp) so that every caller (key-frame recommendation)
+ * scores with the numbers the fit and the prediction use. */
+cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
+                                const double *lengthscales, size_t n_lengthscales, double magnitude, double *out,
+                                size_t len, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, lengthscales, "lengthscales");
+    CGP_CHECK_NOT_NULL(err, out, "out");
+    if (d == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "d: must be >= 1");
+    if (n_lengthscales != 1 && n_lengthscales != d)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "lengthscales: %zu values, expected 1 (isotropic) or d = %zu (ARD)",
+                        n_lengthscales, d);
+    size_t na, nb, nk;
+    cgp_status st;
+    if ((st = cgp_check_mul(m, d, &na, "A", err)) || (st = cgp_check_mul(n, d, &nb, "B", err)) ||
+        (st = cgp_check_mul(m, n, &nk, "out", err)))
+        return st;
+    if (len != nk) return cgp_fail(err, CGP_ERR_INVALID_ARG, "out: length %zu, expected m x n = %zu", len, nk);
+    if (m && !A) return cgp_fail(err, CGP_ERR_INVALID_ARG, "A: NULL with m = %zu rows", m);
+    if (n && !B) return cgp_fail(err, CGP_ERR_INVALID_ARG, "B: NULL with n = %zu rows", n);
+    if ((st = cgp_check_finite(A, na, "A", err)) || (st = cgp_check_finite(B, nb, "B", err))) return st;
+    for (size_t j = 0; j < n_lengthscales; ++j)
+        if (!(lengthscales[j] > 0.0) || !isfinite(lengthscales[j]))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "lengthscales[%zu]: %g, must be positive and finite", j,
+                            lengthscales[j]);
+    if (!(magnitude > 0.0) || !isfinite(magnitude))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "magnitude: %g, must be positive and finite", magnitude);
+    for (size_t a = 0; a < m; ++a) {
+        const double *xa = A + a * d;
+        double *ka = out + a * n;
+        for (size_t b = 0; b < n; ++b) {
+            const double *xb = B + b * d;
+            double r = 0.0;
+            for (size_t j = 0; j < d; ++j) {
+                const double t = (xa[j] - xb[j]) / lengthscales[n_lengthscales == 1 ? 0 : j];
+                r += t * t;
+            }
+            ka[b] = magnitude * gp_exp(-0.5 * r); /* Eq. 2 */
+        }
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
 #if !CGP_RUNTIME /* the fit (Eq. 1 and its gradient, LAPACK and nlopt): authoring library only */
 /* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)

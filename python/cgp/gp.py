@@ -199,3 +199,11 @@ class GaussianProcess:
         state = f"fitted on {self.n_train} frames, theta={np.array2string(self.theta, precision=4)}" \
             if self._gp is not None else "unfitted"
         return f"GaussianProcess(noise={self._noise}, mean={self.mean!r}, ard={self.ard}; {state})"
+
+
+def kernel_matrix(A, B, lengthscales, magnitude: float = 1.0) -> np.ndarray:
+    """The Eq. 2 kernel (m, n) between the rows of A (m, d) and B (n, d), computed in C (cgp_gp_kernel_matrix,
+    the GP's own exp): `lengthscales` one value (isotropic) or d (ARD), e.g. a fitted GP's `lengthscale` and
+    `magnitude`."""
+    ell = np.atleast_1d(np.asarray(lengthscales, dtype=np.float64))
+    return _cgp.gp_kernel_matrix(A, B, ell, float(magnitude))

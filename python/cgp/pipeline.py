@@ -25,6 +25,7 @@ from typing import Mapping
 import numpy as np
 
 from .errors import InvalidArgumentError, StateError
+from .gp import kernel_matrix
 from .sequence import Sequence
 
 
@@ -437,21 +438,14 @@ def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitu
     # Very long sequences: score on an even subsample (the kernel matrix is F x F).
     cand = np.arange(F) if F <= max_frames else np.unique(np.linspace(0, F - 1, max_frames).astype(np.int64))
     Xc = X[cand]
-    sq = (Xc * Xc).sum(1)
-    D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xc @ Xc.T, 0.0)
-    if lengthscale is None:
+    if lengthscale is None:  # the median pairwise distance of the candidates
+        sq = (Xc * Xc).sum(1)
+        D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xc @ Xc.T, 0.0)
         iu = np.triu_indices(len(Xc), 1)
         med = np.median(np.sqrt(D2[iu])) if len(iu[0]) else 1.0
         lengthscale = med if med > 0 else 1.0
     ell = np.atleast_1d(np.asarray(lengthscale, dtype=np.float64))
-    if ell.size > 1:  # ARD: rescale the features
-        Xs = Xc / ell
-        sq = (Xs * Xs).sum(1)
-        D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xs @ Xs.T, 0.0)
-        K = magnitude * np.exp(-0.5 * D2)
-    else:
-        K = magnitude * np.exp(-D2 / (2 * float(ell[0]) ** 2))
-    C = K.copy()  # posterior covariance among candidates
+    C = kernel_matrix(Xc, Xc, ell, magnitude)  # Eq. 2 in C; becomes the posterior covariance among candidates
     pos = {int(f): i for i, f in enumerate(cand)}
 
     def condition(i):
@@ -464,9 +458,7 @@ def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitu
         if f in pos:
             condition(pos[f])
         else:  # an edited frame off the subsample: condition through its own kernel row
-            x = X[f] / (ell if ell.size > 1 else float(ell[0]))
-            xs = Xc / (ell if ell.size > 1 else float(ell[0]))
-            kx = magnitude * np.exp(-0.5 * ((xs - x) ** 2).sum(1))
+            kx = kernel_matrix(Xc, X[f][None], ell, magnitude)[:, 0]
             C -= np.outer(kx, kx) / (magnitude + noise)
     taken = np.zeros(len(cand), dtype=bool)
     for f in chosen:

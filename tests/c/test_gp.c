@@ -849,6 +849,47 @@ TEST(test_copy) {
     cgp_gp_destroy(ucp);
 }
 
+/* cgp_gp_kernel_matrix against Eq. 2 written with libm's exp (the GP's exp is within 2 ulp), iso and ARD, and
+ * every refused argument */
+static void test_kernel_matrix(void) {
+    enum { M = 4, N = 3, D = 2 };
+    const double A[M * D] = {0, 0, 1, 0, 0.3, -2, 5, 5}, B[N * D] = {0, 0, -1, 0.5, 2, 2};
+    const double iso[1] = {0.7}, ard[D] = {0.7, 1.9};
+    double K[M * N];
+    cgp_error e;
+    for (int pass = 0; pass < 2; ++pass) {
+        const double *ell = pass ? ard : iso;
+        CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, ell, pass ? D : 1, 2.5, K, M * N, &e), CGP_OK, e);
+        for (int a = 0; a < M; ++a)
+            for (int b = 0; b < N; ++b) {
+                double r = 0;
+                for (int j = 0; j < D; ++j) {
+                    double t = (A[a * D + j] - B[b * D + j]) / ell[pass ? j : 0];
+                    r += t * t;
+                }
+                CHECK(rel_err(K[a * N + b], 2.5 * exp(-0.5 * r)) <= 1e-14);
+            }
+    }
+    CHECK(K[0] == 2.5); /* identical points: the magnitude exactly */
+    /* bad input: status and no write past out */
+    const double nan_ = NAN, zero = 0.0;
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, iso, 1, 1.0, K, M * N - 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, iso, 3, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, 0, iso, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, &zero, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, &nan_, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, iso, 1, -1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, NULL, N, B, D, iso, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, NULL, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, iso, 1, 1.0, NULL, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(SIZE_MAX, A, 2, B, D, iso, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    double Abad[M * D];
+    memcpy(Abad, A, sizeof A);
+    Abad[3] = INFINITY;
+    CHECK_STATUS(cgp_gp_kernel_matrix(M, Abad, N, B, D, iso, 1, 1.0, K, M * N, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_gp_kernel_matrix(0, NULL, 0, NULL, D, iso, 1, 1.0, K, 0, &e), CGP_OK, e);
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_named_theta);
@@ -866,6 +907,7 @@ int main(void) {
     RUN(test_bad_input);
     RUN(test_alloc_failure);
     RUN(test_serial_round_trip);
+    RUN(test_kernel_matrix);
     return test_summary();
 }
 

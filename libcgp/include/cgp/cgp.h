@@ -278,6 +278,15 @@ CGP_API cgp_status cgp_gp_copy(const cgp_gp *gp, const cgp_allocator *allocator,
 CGP_API size_t cgp_gp_n_lengthscales(const cgp_gp *gp);
 CGP_API cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
 CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
+/* The Eq. 2 kernel between the rows of A (m x d) and of B (n x d), row-major into out[0..m*n):
+ * out[a*n+b] = magnitude exp(-0.5 sum_j ((A[a,j] - B[b,j]) / l_j)^2), with n_lengthscales 1 (isotropic, l_j = l_0)
+ * or d (ARD); the exp is the GP's own (fit and prediction). No GP handle is needed (e.g. a kernel before any fit,
+ * with a median-distance length-scale); pass cgp_gp_lengthscales / cgp_gp_magnitude for a fitted GP's (natural
+ * scale). A and B may alias. O(m n d), no allocation, thread-safe. Errors: INVALID_ARG (sizes, NULL,
+ * non-positive length-scale or magnitude), NONFINITE (A or B). */
+CGP_API cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
+                                        const double *lengthscales, size_t n_lengthscales, double magnitude,
+                                        double *out, size_t len, cgp_error *err);
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
  *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
