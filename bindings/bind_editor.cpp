@@ -333,6 +333,20 @@ void bind_editor(py::module_ &m) {
             return py::make_tuple(R, s, t);
         },
         py::arg("source"), py::arg("target"), "Umeyama similarity (R, s, t) minimising |s R source + t - target|^2.");
+    m.def(
+        "rigid_fit",
+        [](py::handle src_, py::handle dst_) {
+            darray src = to_darray(src_, "source");
+            darray dst = to_darray(dst_, "target");
+            require_shape(src, "source", {-1, 3});
+            require_shape(dst, "target", {src.shape(0), 3});
+            py::array_t<double> R({3, 3}), t(3);
+            cgp_error e{};
+            check(cgp_rigid_fit((size_t)src.shape(0), src.data(), dst.data(), R.mutable_data(), t.mutable_data(), &e),
+                  e);
+            return py::make_tuple(R, t);
+        },
+        py::arg("source"), py::arg("target"), "Kabsch rigid fit (R, t) minimising |R source + t - target|^2.");
 }
 
 }  // namespace cgp_py

@@ -138,14 +138,15 @@ static double det3(const double *A) { /* row-major */
            A[2] * (A[3] * A[7] - A[4] * A[6]);
 }
 
-cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation, double *scale,
-                              double *translation, cgp_error *err) {
+/* Umeyama's fit of dst ~ s R src + t; with_scale 0 fixes s = 1 (the rigid fit, Kabsch's: the rotation is the
+ * same, only s and t differ). `who` names the caller in messages. */
+static cgp_status procrustes_fit(size_t n, const double *src, const double *dst, int with_scale, double *rotation,
+                                 double *scale, double *translation, const char *who, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, src, "src");
     CGP_CHECK_NOT_NULL(err, dst, "dst");
     CGP_CHECK_NOT_NULL(err, rotation, "rotation");
-    CGP_CHECK_NOT_NULL(err, scale, "scale");
     CGP_CHECK_NOT_NULL(err, translation, "translation");
-    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cgp_similarity_fit needs n >= 3 points, got %zu", n);
+    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s needs n >= 3 points, got %zu", who, n);
     if (n > SIZE_MAX / 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n = %zu is too large", n);
     CGP_TRY(cgp_check_finite(src, 3 * n, "src", err));
     CGP_TRY(cgp_check_finite(dst, 3 * n, "dst", err));
@@ -171,7 +172,8 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
             for (int c = 0; c < 3; ++c) cov[3 * r + c] += b[r] * a[c];
     }
     var_s /= (double)n;
-    if (!(var_s > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "cgp_similarity_fit: the source points all coincide");
+    if (with_scale && !(var_s > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s: the source points all coincide", who);
     /* cov = b^T a / n = U S V^T (dense.c: portable, the same in the engine runtime) */
     double A[9], S[3], U[9], Vm[9], VT[9];
     for (int i = 0; i < 9; ++i) A[i] = cov[i] / (double)n;
@@ -185,8 +187,8 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
             for (int k = 0; k < 3; ++k) v += U[3 * r + k] * D[k] * VT[3 * k + c];
             rotation[3 * r + c] = v;
         }
-    double s = (S[0] * D[0] + S[1] * D[1] + S[2] * D[2]) / var_s;
-    *scale = s;
+    const double s = with_scale ? (S[0] * D[0] + S[1] * D[1] + S[2] * D[2]) / var_s : 1.0;
+    if (scale) *scale = s;
     for (int r = 0; r < 3; ++r) {
         double v = 0;
         for (int c = 0; c < 3; ++c) v += rotation[3 * r + c] * mu_s[c];
@@ -194,6 +196,17 @@ cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, do
     }
     cgp_ok(err);
     return CGP_OK;
+}
+
+cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation, double *scale,
+                              double *translation, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, scale, "scale");
+    return procrustes_fit(n, src, dst, 1, rotation, scale, translation, "cgp_similarity_fit", err);
+}
+
+cgp_status cgp_rigid_fit(size_t n, const double *src, const double *dst, double *rotation, double *translation,
+                         cgp_error *err) {
+    return procrustes_fit(n, src, dst, 0, rotation, NULL, translation, "cgp_rigid_fit", err);
 }
 
 /* ---------------------------------------------------------------- create / destroy */

@@ -166,3 +166,9 @@ class Editor:
 def similarity_fit(source, target):
     """(R, s, t) minimising |s R source_i + t - target_i|^2, computed in C (cgp_similarity_fit)."""
     return _cgp.similarity_fit(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64))
+
+
+def rigid_fit(source, target):
+    """(R, t) minimising |R source_i + t - target_i|^2 (Kabsch; R a proper rotation), computed in C
+    (cgp_rigid_fit: the similarity fit's rotation with s = 1)."""
+    return _cgp.rigid_fit(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._arrays import check_finite, float_array
+from .editor import rigid_fit
 from .errors import InvalidArgumentError, NonFiniteError
 from .layout import MarkerLayout
 
@@ -53,14 +54,8 @@ def _stabilizer_indices(stabilizers, layout, n_markers):
 
 
 def kabsch(P: np.ndarray, Q: np.ndarray):
-    """The rotation R and translation t minimising sum |R p_i + t - q_i|^2 (P, Q (n, 3))."""
-    pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    H = (P - pc).T @ (Q - qc)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
-    R = Vt.T @ D @ U.T
-    return R, qc - R @ pc
+    """The rotation R and translation t minimising sum |R p_i + t - q_i|^2 (P, Q (n, 3)): cgp_rigid_fit in C."""
+    return rigid_fit(P, Q)
 
 
 def stabilize(markers, stabilizers=None, reference=0, layout: MarkerLayout | None = None):

@@ -109,6 +109,46 @@ TEST(similarity_fit_recovers_transform) {
     CHECK_STATUS(cgp_similarity_fit(M, same, dst, R, &s, t, &e), CGP_ERR_INVALID_ARG, e);
 }
 
+static double det3_rowmajor(const double *A) {
+    return A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) + A[2] * (A[3] * A[7] - A[4] * A[6]);
+}
+
+/* cgp_rigid_fit: recovers a rotation + translation exactly; a mirrored target still gives a proper rotation;
+ * coincident source points give a rotation and the centroid shift; its rotation is the similarity fit's */
+TEST(rigid_fit_recovers_transform) {
+    const double th = 0.9, cs = cos(th), sn = sin(th);
+    const double R0[9] = {cs, -sn, 0, sn, cs, 0, 0, 0, 1}, t0[3] = {-3, 0.5, 7};
+    double src[M * 3], dst[M * 3];
+    memcpy(src, markers, sizeof src);
+    for (int i = 0; i < M; ++i)
+        for (int r = 0; r < 3; ++r) {
+            double v = 0;
+            for (int c = 0; c < 3; ++c) v += R0[3 * r + c] * src[3 * i + c];
+            dst[3 * i + r] = v + t0[r];
+        }
+    double R[9], t[3], Rs[9], s, ts[3];
+    cgp_error e;
+    CHECK_STATUS(cgp_rigid_fit(M, src, dst, R, t, &e), CGP_OK, e);
+    for (int k = 0; k < 9; ++k) CHECK_NEAR(R[k], R0[k], 1e-12);
+    for (int k = 0; k < 3; ++k) CHECK_NEAR(t[k], t0[k], 1e-11);
+    for (int i = 0; i < M; ++i) dst[3 * i] *= 2.0; /* stretched: the rigid rotation equals the similarity's */
+    CHECK_STATUS(cgp_rigid_fit(M, src, dst, R, t, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_similarity_fit(M, src, dst, Rs, &s, ts, &e), CGP_OK, e);
+    for (int k = 0; k < 9; ++k) CHECK(R[k] == Rs[k]);
+    for (int i = 0; i < M; ++i) dst[3 * i] *= -0.5; /* mirrored: still a proper rotation */
+    CHECK_STATUS(cgp_rigid_fit(M, src, dst, R, t, &e), CGP_OK, e);
+    CHECK_NEAR(det3_rowmajor(R), 1.0, 1e-12);
+    double same[M * 3];
+    for (int k = 0; k < M * 3; ++k) same[k] = 1.0;
+    CHECK_STATUS(cgp_rigid_fit(M, same, dst, R, t, &e), CGP_OK, e);
+    CHECK_NEAR(det3_rowmajor(R), 1.0, 1e-12);
+    CHECK_STATUS(cgp_rigid_fit(2, src, dst, R, t, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_rigid_fit(M, NULL, dst, R, t, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_rigid_fit(M, src, dst, NULL, t, &e), CGP_ERR_INVALID_ARG, e);
+    dst[4] = NAN;
+    CHECK_STATUS(cgp_rigid_fit(M, src, dst, R, t, &e), CGP_ERR_NONFINITE, e);
+}
+
 TEST(frames_match_reference) {
     cgp_error e;
     for (int guard = 0; guard <= 1; ++guard) {
@@ -710,6 +750,7 @@ TEST(key_frames_kept_exactly) {
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
+    RUN(rigid_fit_recovers_transform);
     RUN(frames_match_reference);
     RUN(retarget_similar_face);
     RUN(sequence_threads_mesh_no_alloc);

@@ -6,6 +6,7 @@ import pytest
 import cgp
 from cgp import sample
 from cgp.errors import InvalidArgumentError, NonFiniteError
+from cgp.editor import rigid_fit
 from cgp.gp import kernel_matrix
 from cgp.pipeline import recommend_frames
 
@@ -99,4 +100,58 @@ def test_recommend_keyframes_uses_the_learnt_kernel():
     X = s.style.region_model.encode(seq.markers)
     ref = _recommend_ref(X, 4, [5, 30, 50], gp.lengthscale, gp.magnitude, gp.noise)
     np.testing.assert_array_equal(s.recommend_keyframes(4), ref)
+
+
+# --- the rigid fit (cgp_rigid_fit) behind stabilize ---------------------------------------------------------
+
+def _kabsch_ref(P, Q):
+    """Kabsch in numpy (the Python fit stabilize used before it called C)."""
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd((P - pc).T @ (Q - qc))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d if d != 0 else 1.0]) @ U.T
+    return R, qc - R @ pc
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_rigid_fit_matches_kabsch(scale):
+    rng = np.random.default_rng(11)
+    P = rng.normal(size=(9, 3)) * scale
+    ang = 0.6
+    R0 = np.array([[np.cos(ang), 0, np.sin(ang)], [0, 1, 0], [-np.sin(ang), 0, np.cos(ang)]])
+    Q = P @ R0.T + np.array([1.0, -2.0, 0.5]) * scale + rng.normal(size=P.shape) * 0.05 * scale
+    R, t = rigid_fit(P, Q)
+    Rr, tr = _kabsch_ref(P, Q)
+    np.testing.assert_allclose(R, Rr, atol=1e-12)
+    np.testing.assert_allclose(t, tr, atol=1e-12 * scale)
+    assert abs(np.linalg.det(R) - 1.0) < 1e-12
+    Rm, _ = rigid_fit(P, Q * np.array([-1.0, 1.0, 1.0]))  # a mirror: still a proper rotation
+    np.testing.assert_allclose(Rm, _kabsch_ref(P, Q * np.array([-1.0, 1.0, 1.0]))[0], atol=1e-12)
+
+
+def test_stabilize_matches_the_numpy_reference():
+    seq = sample.sequence(0, frames=40)
+    rng = np.random.default_rng(2)
+    x = seq.markers.copy()
+    for f in range(len(x)):  # a moving head
+        a = 0.05 * np.sin(f / 5)
+        R0 = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        x[f] = x[f] @ R0.T + rng.normal(size=3)
+    idx = [0, 3, 7, 11]
+    aligned, T = cgp.stabilize(x, idx, reference=0)
+    for f in range(len(x)):
+        R, t = _kabsch_ref(x[f, idx], x[0, idx])
+        np.testing.assert_allclose(T[f, :3, :3], R, atol=1e-12)
+        np.testing.assert_allclose(aligned[f], x[f] @ R.T + t, atol=1e-9)
+
+
+def test_rigid_fit_refuses_bad_input():
+    with pytest.raises(InvalidArgumentError, match="n >= 3"):
+        rigid_fit(np.zeros((2, 3)), np.zeros((2, 3)))
+    bad = np.ones((4, 3))
+    bad[2, 1] = np.inf
+    with pytest.raises(NonFiniteError):
+        rigid_fit(bad, np.ones((4, 3)))
+    with pytest.raises(ValueError, match="target"):
+        rigid_fit(np.ones((4, 3)), np.ones((5, 3)))
 

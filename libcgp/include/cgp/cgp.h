@@ -1119,6 +1119,12 @@ CGP_API cgp_status cgp_editor_retarget(const cgp_editor *editor, double *rotatio
  * source points), NONFINITE. Reentrant; allocates nothing. */
 CGP_API cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation,
                                       double *scale, double *translation, cgp_error *err);
+/* The rigid fit (Kabsch; head stabilisation): R (3x3 row-major, a proper rotation), t minimising
+ * sum_i |R src_i + t - dst_i|^2 over n >= 3 points (n x 3 each); the similarity fit with s = 1 (the same
+ * rotation). Coincident source points give a valid rotation and t = mean(dst) - R mean(src). Errors:
+ * INVALID_ARG (n < 3, NULL), NONFINITE. Reentrant; allocates nothing. */
+CGP_API cgp_status cgp_rigid_fit(size_t n, const double *src, const double *dst, double *rotation,
+                                 double *translation, cgp_error *err);
 /* @@section editor: end */
 
 /* ================================================================================================ */
