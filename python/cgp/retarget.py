@@ -21,30 +21,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .editor import similarity_fit as _c_similarity_fit
 from .errors import InvalidArgumentError
 
 
 def similarity_fit(source: np.ndarray, target: np.ndarray):
-    """(R, s, t) minimising |s R source_i + t - target_i|^2 (Umeyama 1991); source, target (N, 3)."""
+    """(R, s, t) minimising |s R source_i + t - target_i|^2 (Umeyama 1991); source, target (N, 3). Computed in
+    C (cgp_similarity_fit, the fit the editor's retarget runs); the numpy formula is the tests' reference."""
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     if source.shape != target.shape or source.ndim != 2 or source.shape[1] != 3 or source.shape[0] < 3:
         raise InvalidArgumentError(f"similarity_fit needs two (N >= 3, 3) point sets, got {source.shape} "
                                    f"and {target.shape}")
-    mu_s, mu_t = source.mean(0), target.mean(0)
-    a, b = source - mu_s, target - mu_t
-    var_s = (a * a).sum() / len(a)
-    if var_s <= 0:
-        raise InvalidArgumentError("similarity_fit: the source points all coincide")
-    cov = b.T @ a / len(a)
-    U, S, Vt = np.linalg.svd(cov)
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1.0
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / var_s)
-    t = mu_t - s * R @ mu_s
-    return R, s, t
+    return _c_similarity_fit(source, target)
 
 
 @dataclass

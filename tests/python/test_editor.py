@@ -6,7 +6,7 @@ import pytest
 
 import cgp
 from cgp import sample
-from cgp.retarget import Retarget, similarity_fit
+from cgp.retarget import Retarget
 
 F = 60
 
@@ -81,14 +81,32 @@ def three_constraints(seq):
             cgp.MarkerPosition(5, seq.markers[0, 5] + [0.0, 0.5, 0.0], frames=(0, 20))]
 
 
+def similarity_fit_ref(source, target):
+    """Umeyama's (R, s, t) in numpy: the reference for cgp_similarity_fit (cgp.retarget.similarity_fit wraps C)."""
+    mu_s, mu_t = source.mean(0), target.mean(0)
+    a, b = source - mu_s, target - mu_t
+    var_s = (a * a).sum() / len(a)
+    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
+    D = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        D[2, 2] = -1.0
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / var_s)
+    return R, s, mu_t - s * R @ mu_s
+
+
 def test_similarity_fit_matches_python(rng):
     src = rng.normal(size=(30, 3))
     dst = 1.7 * src @ np.linalg.qr(rng.normal(size=(3, 3)))[0].T + [1, 2, 3] + 0.01 * rng.normal(size=(30, 3))
     R, s, t = cgp.editor.similarity_fit(src, dst)
-    R0, s0, t0 = similarity_fit(src, dst)
+    R0, s0, t0 = similarity_fit_ref(src, dst)
     np.testing.assert_allclose(R, R0, atol=1e-12)
     assert s == pytest.approx(s0, abs=1e-12)
     np.testing.assert_allclose(t, t0, atol=1e-12)
+    R1, s1, t1 = cgp.retarget.similarity_fit(src, dst)  # the public name wraps the same C fit
+    assert np.array_equal(R1, R) and s1 == s and np.array_equal(t1, t)
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="N >= 3"):
+        cgp.retarget.similarity_fit(src[:2], dst[:2])
     with pytest.raises(cgp.errors.InvalidArgumentError, match="coincide"):
         cgp.editor.similarity_fit(np.ones((5, 3)), dst[:5])
 
@@ -97,6 +115,9 @@ def test_retarget_matches_python(learnt, other_face):
     seq, _, style = learnt
     tgt = other_face.markers[other_face.neutral]
     ref = Retarget.between(style.source_neutral, tgt, style.region_model.marker_regions)
+    R0, s0, _ = similarity_fit_ref(tgt, style.source_neutral)  # the reference's fit against numpy's
+    np.testing.assert_allclose(ref.rotation, R0, atol=1e-10)
+    assert ref.scale == pytest.approx(s0, abs=1e-10)
     R, s, k = cgp.Editor(style, target_neutral=tgt).retarget
     np.testing.assert_allclose(R, ref.rotation, atol=1e-10)
     assert s == pytest.approx(ref.scale, abs=1e-10)
