@@ -232,26 +232,9 @@ class EditSession:
         return d
 
     def _follow_offsets(self, dragged: dict[int, np.ndarray], follow: str) -> np.ndarray:
-        """Marker offsets (M, 3) when the dragged markers move and the others follow the mesh."""
-        seq, lay = self.sequence, self.sequence.layout
-        M = seq.n_markers
-        if follow == "region":
-            regions = {lay.regions[i] for i in dragged}
-            fixed = [i for i in range(M) if i not in dragged and lay.regions[i] not in regions]
-        else:
-            fixed = [lay.index(s) for s in lay.stabilizers if lay.index(s) not in dragged]
-        handle_markers = np.array(sorted(set(dragged) | set(fixed)), dtype=np.int64)
-        mv = seq.marker_vertices
-        d = self._deformer(mv[handle_markers])
-        rest_handles = seq.rest_vertices[mv[handle_markers]]
-        offsets = np.zeros((len(handle_markers), 3))
-        for k, i in enumerate(handle_markers):
-            if i in dragged:
-                offsets[k] = dragged[i]
-        displaced = d.deform(rest_handles + offsets) - seq.rest_vertices
-        out = displaced[mv]
-        out[handle_markers] = offsets  # handles land exactly
-        return out
+        """Marker offsets (M, 3) when the dragged markers move and the others follow the mesh (follow_offsets,
+        with this session's cached deformer of each handle set)."""
+        return follow_offsets(self.sequence, dragged, follow, self._deformer)
 
     @property
     def marker_deformer(self):
@@ -405,6 +388,38 @@ class EditSession:
             lengthscale, magnitude, noise = None, 1.0, 0.01
         chosen = list(self._edits) if exclude_edited else []
         return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+
+
+def follow_handles(layout, dragged, follow: str) -> np.ndarray:
+    """The follow rule of a drag (the one rule of EditSession.drag and the studio's drags): the markers held as
+    thin-shell handles, sorted. follow="region": the dragged markers and every marker of a region none of them
+    is in; "face": the dragged markers and the layout's stabilisers."""
+    dragged = {int(i) for i in dragged}
+    if follow == "region":
+        regions = {layout.regions[i] for i in dragged}
+        fixed = {j for j in range(len(layout)) if layout.regions[j] not in regions}
+    elif follow == "face":
+        fixed = {layout.index(n) for n in layout.stabilizers}
+    else:
+        raise InvalidArgumentError(f"follow must be 'region' or 'face', got {follow!r}")
+    return np.array(sorted(dragged | fixed), dtype=np.int64)
+
+
+def follow_offsets(seq: Sequence, dragged: Mapping[int, np.ndarray], follow: str, deformer_for) -> np.ndarray:
+    """Marker offsets (M, 3) of a drag: the dragged markers move by their offsets, the handles of
+    `follow_handles` stay, and every other marker follows the rest mesh's thin-shell deformation.
+    deformer_for(handle_vertices) gives the deformer of that handle set (EditSession caches one per set; the
+    studio builds a solve-mode one and drops it)."""
+    handle_markers = follow_handles(seq.layout, dragged, follow)
+    mv = seq.marker_vertices
+    offsets = np.zeros((len(handle_markers), 3))
+    for k, i in enumerate(handle_markers):
+        if int(i) in dragged:
+            offsets[k] = dragged[int(i)]
+    displaced = deformer_for(mv[handle_markers]).deform(seq.rest_vertices[mv[handle_markers]] + offsets)
+    out = (displaced - seq.rest_vertices)[mv]
+    out[handle_markers] = offsets  # handles land exactly
+    return out
 
 
 def result_meshes(seq: Sequence, deformer, markers: np.ndarray, frames=slice(None), dtype="float32"):

@@ -155,3 +155,38 @@ def test_rigid_fit_refuses_bad_input():
     with pytest.raises(ValueError, match="target"):
         rigid_fit(np.ones((4, 3)), np.ones((5, 3)))
 
+
+# --- the follow rule of a drag: one implementation for EditSession.drag and the studio ----------------------
+
+def test_follow_rule_is_the_sessions_and_the_studios(tmp_path):
+    from cgp.pipeline import follow_handles
+    from cgp.studio.session import Folders, StudioSession
+    seq = sample.sequence(0, frames=12)
+    lay = seq.layout
+    a, b = lay.index("mouth_corner_L"), lay.index("mouth_corner_R")
+    regions = {lay.regions[a], lay.regions[b]}
+    expect = sorted({a, b} | {j for j in range(len(lay)) if lay.regions[j] not in regions})
+    np.testing.assert_array_equal(follow_handles(lay, {a: 0, b: 0}, "region"), expect)
+    np.testing.assert_array_equal(follow_handles(lay, [a], "face"),
+                                  sorted({a} | {lay.index(n) for n in lay.stabilizers}))
+    with pytest.raises(InvalidArgumentError, match="follow"):
+        follow_handles(lay, [a], "elsewhere")
+    # a drag: handles stay exactly (the dragged ones move by their offsets), the free markers of the dragged
+    # regions follow the mesh
+    s = cgp.EditSession(seq)
+    off = np.array([0.0, -2.0, 0.5])
+    s.drag(4, {"mouth_corner_L": off, "mouth_corner_R": off}, follow="region")
+    moved = s.edit_of(4) - seq.markers[4]
+    held = [j for j in expect if j not in (a, b)]
+    assert np.all(moved[held] == 0.0)
+    np.testing.assert_array_equal(moved[[a, b]], [off, off])
+    free = [j for j in range(len(lay)) if j not in expect]
+    assert free and np.abs(moved[free]).max() > 1e-3 * np.abs(off).max()
+    # the studio's coefficient column is the same rule with a unit offset (its deformer in solve mode)
+    studio = StudioSession(seq, Folders([tmp_path]))
+    unit = cgp.EditSession(seq)
+    unit.drag(4, {"mouth_corner_L": (1.0, 0.0, 0.0)}, follow="region")
+    c = studio.coefficients(a, "region")
+    # float32 deformer outputs, solve mode vs a factorised basis: equal to float32 rounding
+    np.testing.assert_allclose(c, (unit.edit_of(4) - seq.markers[4])[:, 0], rtol=0, atol=1e-6)
+    assert np.all(c[[j for j in follow_handles(lay, [a], "region") if j != a]] == 0.0) and c[a] == 1.0

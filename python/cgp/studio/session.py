@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InvalidArgumentError, StateError
 from ..deformer import ThinShellDeformer
-from ..pipeline import EditSession
+from ..pipeline import EditSession, follow_offsets
 from ..sequence import Sequence
 
 FOLLOW = (None, "region", "face")
@@ -215,24 +215,15 @@ class StudioSession:
         key = (i, follow)
         c = self._coeffs.get(key)
         if c is None:
-            seq, lay = self.sequence, self.sequence.layout
-            M = seq.n_markers
-            c = np.zeros(M)
-            c[i] = 1.0
-            if follow is not None:
-                if follow == "region":
-                    fixed = [j for j in range(M) if lay.regions[j] != lay.regions[i]]
-                else:
-                    fixed = [lay.index(n) for n in lay.stabilizers if lay.index(n) != i]
-                handles = np.array(sorted({i} | set(fixed)), dtype=np.int64)
-                mv = seq.marker_vertices
-                d = ThinShellDeformer(seq.rest_vertices, seq.faces, mv[handles], stretch=self.edit_session._stretch,
-                                      bend=self.edit_session._bend, mode="solve")
-                H = seq.rest_vertices[mv[handles]].copy()
-                H[np.searchsorted(handles, i), 0] += 1.0
-                c = (d.deform(H) - seq.rest_vertices)[mv, 0]
-                c[handles] = 0.0
+            seq, es = self.sequence, self.edit_session
+            if follow is None:
+                c = np.zeros(seq.n_markers)
                 c[i] = 1.0
+            else:  # the session's own follow rule, with a solve-mode deformer dropped afterwards
+                def solve_deformer(handle_vertices):
+                    return ThinShellDeformer(seq.rest_vertices, seq.faces, handle_vertices, stretch=es._stretch,
+                                             bend=es._bend, mode="solve")
+                c = follow_offsets(seq, {i: np.array([1.0, 0.0, 0.0])}, follow, solve_deformer)[:, 0]
             self._coeffs[key] = c
         return c
 
