@@ -363,10 +363,13 @@ def cmd_render(args):
 
 
 def _frames_mesh(seq):
-    from .pipeline import EditSession
+    """Per-frame meshes of a take: its own, or the rest mesh deformed by the markers (the one mesh path of
+    results, pipeline.result_meshes, with the face's marker deformer; no throwaway EditSession)."""
+    from .deformer import ThinShellDeformer
+    from .pipeline import result_meshes
     if seq.is_mesh_sequence:
         return seq.mesh_vertices
-    return EditSession(seq).mesh_of(seq.markers)
+    return result_meshes(seq, ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices), seq.markers)
 
 
 def _region_ids(seq):
