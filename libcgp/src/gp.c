@@ -353,18 +353,34 @@ cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const doubl
                             lengthscales[j]);
     if (!(magnitude > 0.0) || !isfinite(magnitude))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "magnitude: %g, must be positive and finite", magnitude);
+    /* the squared scaled distances of a row first, then its exps in one vectorised loop; a kernel of a set
+     * with itself (A == B) computes the lower triangle and mirrors it */
+    const int iso = n_lengthscales == 1, same = A == B && m == n;
+    const double h = iso ? -0.5 / (lengthscales[0] * lengthscales[0]) : -0.5;
     for (size_t a = 0; a < m; ++a) {
         const double *xa = A + a * d;
         double *ka = out + a * n;
-        for (size_t b = 0; b < n; ++b) {
+        const size_t row_len = same ? a + 1 : n;
+        for (size_t b = 0; b < row_len; ++b) {
             const double *xb = B + b * d;
             double r = 0.0;
-            for (size_t j = 0; j < d; ++j) {
-                const double t = (xa[j] - xb[j]) / lengthscales[n_lengthscales == 1 ? 0 : j];
-                r += t * t;
+            if (iso) {
+                for (size_t j = 0; j < d; ++j) {
+                    const double t = xa[j] - xb[j];
+                    r += t * t;
+                }
+            } else {
+                for (size_t j = 0; j < d; ++j) {
+                    const double t = (xa[j] - xb[j]) / lengthscales[j];
+                    r += t * t;
+                }
             }
-            ka[b] = magnitude * gp_exp(-0.5 * r); /* Eq. 2 */
+            ka[b] = r;
         }
+GP_SIMD_EXP
+        for (size_t b = 0; b < row_len; ++b) ka[b] = magnitude * gp_exp(h * ka[b]); /* Eq. 2 */
+        if (same)
+            for (size_t b = 0; b < a; ++b) out[b * n + a] = ka[b];
     }
     cgp_ok(err);
     return CGP_OK;

@@ -867,7 +867,7 @@ static void test_kernel_matrix(void) {
                     double t = (A[a * D + j] - B[b * D + j]) / ell[pass ? j : 0];
                     r += t * t;
                 }
-                CHECK(rel_err(K[a * N + b], 2.5 * exp(-0.5 * r)) <= 1e-14);
+                CHECK(rel_err(K[a * N + b], 2.5 * exp(-0.5 * r)) <= 1e-13);
             }
     }
     CHECK(K[0] == 2.5); /* identical points: the magnitude exactly */

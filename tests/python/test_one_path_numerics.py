@@ -60,7 +60,10 @@ def test_kernel_matrix_matches_eq2(scale, ard):
     ell = (np.array([0.5, 1.0, 2.0, 4.0]) if ard else 1.3) * scale
     K = kernel_matrix(A, B, ell, 2.0)
     assert K.shape == (7, 5)
-    np.testing.assert_allclose(K, _kernel_ref(A, B, ell, 2.0), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(K, _kernel_ref(A, B, ell, 2.0), rtol=1e-13, atol=0)
+    S = kernel_matrix(A, A, ell, 2.0)  # a set with itself: the mirrored lower triangle
+    np.testing.assert_array_equal(S, S.T)
+    np.testing.assert_allclose(S, _kernel_ref(A, A, ell, 2.0), rtol=1e-13, atol=0)
     np.testing.assert_array_equal(kernel_matrix(A, A, ell, 2.0).diagonal(), 2.0)
 
 
