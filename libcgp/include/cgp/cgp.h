@@ -278,6 +278,15 @@ CGP_API cgp_status cgp_gp_copy(const cgp_gp *gp, const cgp_allocator *allocator,
 CGP_API size_t cgp_gp_n_lengthscales(const cgp_gp *gp);
 CGP_API cgp_status cgp_gp_lengthscales(const cgp_gp *gp, double *out, size_t len, cgp_error *err);
 CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
+/* The Eq. 2 kernel between the rows of A (m x d) and of B (n x d), row-major into out[0..m*n):
+ * out[a*n+b] = magnitude exp(-0.5 sum_j ((A[a,j] - B[b,j]) / l_j)^2), with n_lengthscales 1 (isotropic, l_j = l_0)
+ * or d (ARD); the exp is the GP's own (fit and prediction). No GP handle is needed (e.g. a kernel before any fit,
+ * with a median-distance length-scale); pass cgp_gp_lengthscales / cgp_gp_magnitude for a fitted GP's (natural
+ * scale). A and B may alias. O(m n d), no allocation, thread-safe. Errors: INVALID_ARG (sizes, NULL,
+ * non-positive length-scale or magnitude), NONFINITE (A or B). */
+CGP_API cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
+                                        const double *lengthscales, size_t n_lengthscales, double magnitude,
+                                        double *out, size_t len, cgp_error *err);
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
  *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
@@ -1110,6 +1119,12 @@ CGP_API cgp_status cgp_editor_retarget(const cgp_editor *editor, double *rotatio
  * source points), NONFINITE. Reentrant; allocates nothing. */
 CGP_API cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation,
                                       double *scale, double *translation, cgp_error *err);
+/* The rigid fit (Kabsch; head stabilisation): R (3x3 row-major, a proper rotation), t minimising
+ * sum_i |R src_i + t - dst_i|^2 over n >= 3 points (n x 3 each); the similarity fit with s = 1 (the same
+ * rotation). Coincident source points give a valid rotation and t = mean(dst) - R mean(src). Errors:
+ * INVALID_ARG (n < 3, NULL), NONFINITE. Reentrant; allocates nothing. */
+CGP_API cgp_status cgp_rigid_fit(size_t n, const double *src, const double *dst, double *rotation,
+                                 double *translation, cgp_error *err);
 /* @@section editor: end */
 
 /* ================================================================================================ */
