@@ -1009,6 +1009,7 @@ typedef struct pass_ctx {
     cgp_rig_scratch **scr;
     size_t frames;
     const double *markers, *targets;
+    const double *prior; /* toward-prior pass: frame f pulled toward (and warm-started from) prior_f */
     const cgp_rig_solve_opts *o;
     double *W;
     cgp_rig_report *reps;
@@ -1026,7 +1027,9 @@ static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
         cgp_rig_scratch_forget(s); /* each chunk starts from a fresh factor: thread-count independent */
         for (size_t f = f0; f < f1; ++f) {
             const double *warm = NULL, *tgt = NULL;
-            if (targets) {
+            if (cx->prior) {
+                warm = tgt = cx->prior + f * K;
+            } else if (targets) {
                 const double *prev = targets + (f > 0 ? f - 1 : f + 1) * K;
                 const double *next = targets + (f + 1 < frames ? f + 1 : (f > 0 ? f - 1 : f)) * K;
                 for (size_t k = 0; k < K; ++k) s->t[k] = 0.5 * (prev[k] + next[k]);
@@ -1048,14 +1051,22 @@ static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
     }
 }
 
+static cgp_status run_pass(const pass_ctx *cx, int nt, cgp_error *err);
+
 static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
                              const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
                              cgp_error *err) {
-    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
-    for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
     pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .targets = targets, .o = o, .W = W,
                    .reps = reps};
-    cgp_parallel_chunks(&r->pf, NULL, nt, chunks, 1, pass_chunks, &cx);
+    return run_pass(&cx, nt, err);
+}
+
+/* One pass over chunks of CGP_RIG_CHUNK frames; the first failing frame's error. */
+static cgp_status run_pass(const pass_ctx *cx, int nt, cgp_error *err) {
+    cgp_rig_scratch **scr = cx->scr;
+    size_t chunks = (cx->frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
+    cgp_parallel_chunks(&cx->r->pf, NULL, nt, chunks, 1, pass_chunks, (void *)cx);
     long long bad = -1;
     int bt = 0;
     for (int t = 0; t < nt; ++t)
@@ -1115,57 +1126,12 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
 
 /* Frame f pulled toward its own prior_f (and warm-started from it), in chunks as solve_pass: each chunk starts
  * from a fresh factor and runs in order, so the result does not depend on the thread count. */
-typedef struct toward_ctx {
-    const cgp_rig *r;
-    cgp_rig_scratch **scr;
-    size_t frames;
-    const double *markers, *prior;
-    const cgp_rig_solve_opts *o;
-    double *W;
-    cgp_rig_report *reps;
-} toward_ctx;
-
-static void toward_chunks(void *vctx, int lane, size_t c0, size_t c1) {
-    const toward_ctx *cx = vctx;
-    const cgp_rig *r = cx->r;
-    const size_t K = r->K, n3 = 3 * r->M, frames = cx->frames;
-    cgp_rig_scratch *s = cx->scr[lane];
-    for (size_t ch = c0; ch < c1; ++ch) {
-        cgp_error e;
-        size_t f0 = ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
-        cgp_rig_scratch_forget(s);
-        for (size_t f = f0; f < f1; ++f) {
-            const double *p = cx->prior + f * K;
-            cgp_status st = cgp_rig_solve_core(r, s, cx->markers + f * n3, p, p, cx->o, cx->W + f * K,
-                                               cx->reps ? cx->reps + f : NULL, &e);
-            if (st != CGP_OK) {
-                if (s->bad < 0 || (long long)f < s->bad) {
-                    s->bad = (long long)f;
-                    s->bad_err = e;
-                }
-                break;
-            }
-        }
-    }
-}
-
 static cgp_status solve_toward_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames,
                                     const double *markers, const double *prior, const cgp_rig_solve_opts *o,
                                     double *W, cgp_rig_report *reps, cgp_error *err) {
-    size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
-    for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
-    toward_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .prior = prior, .o = o, .W = W,
-                     .reps = reps};
-    cgp_parallel_chunks(&r->pf, NULL, nt, chunks, 1, toward_chunks, &cx);
-    long long bad = -1;
-    int bt = 0;
-    for (int t = 0; t < nt; ++t)
-        if (scr[t]->bad >= 0 && (bad < 0 || scr[t]->bad < bad)) {
-            bad = scr[t]->bad;
-            bt = t;
-        }
-    if (bad >= 0) return cgp_fail(err, scr[bt]->bad_err.status, "frame %lld: %s", bad, scr[bt]->bad_err.msg);
-    return CGP_OK;
+    pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .prior = prior, .o = o, .W = W,
+                   .reps = reps};
+    return run_pass(&cx, nt, err);
 }
 
 cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *r, size_t frames, const double *markers, const double *prior,
