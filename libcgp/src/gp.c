@@ -1161,6 +1161,111 @@ GP_SIMD_EXP
     }
 }
 
+/* predict_one for GP_GROUP frames at once: the same operations on every element in the same order (so each
+ * frame's result is bit-identical to predict_one's), with the frames as the innermost, vectorised index. One
+ * frame's sums are chains of dependent additions (latency-bound: ~4 cycles a term); GP_GROUP independent frames
+ * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C.
+ * Scratch: xt (d_in * G), k (n * G); u_rows[f] receives frame f's U (may be NULL when only V is needed). */
+#define GP_GROUP 8
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void predict_group(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xt,
+                          double *k) {
+    enum { G = GP_GROUP };
+    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+    const double theta2 = gp->theta2;
+    const double *St = gp->St;
+    const int ard = gp->opts.ard != 0;
+    const double *il = gp->inv_l2;
+    for (size_t j = 0; j < d; ++j)
+        for (size_t f = 0; f < G; ++f) xt[j * G + f] = X[f * d + j];
+    /* squared (scaled) distances: k[i * G + f] for training frame i, each sum over the dimensions in order;
+     * two training frames at a time for two more independent chains */
+    size_t i = 0;
+    for (; i + 2 <= n; i += 2) {
+        double a0[G] = {0}, a1[G] = {0};
+        for (size_t j = 0; j < d; ++j) {
+            const double s0 = St[j * n + i], s1 = St[j * n + i + 1], w = ard ? il[j] : 1.0, *xj = xt + j * G;
+#pragma omp simd
+            for (size_t f = 0; f < G; ++f) {
+                double t0 = xj[f] - s0, t1 = xj[f] - s1;
+                a0[f] += t0 * t0 * w;
+                a1[f] += t1 * t1 * w;
+            }
+        }
+        for (size_t f = 0; f < G; ++f) k[i * G + f] = a0[f], k[(i + 1) * G + f] = a1[f];
+    }
+    if (i < n) {
+        double acc[G] = {0};
+        for (size_t j = 0; j < d; ++j) {
+            const double sj = St[j * n + i], w = ard ? il[j] : 1.0, *xj = xt + j * G;
+#pragma omp simd
+            for (size_t f = 0; f < G; ++f) {
+                double t = xj[f] - sj;
+                acc[f] += t * t * w;
+            }
+        }
+        for (size_t f = 0; f < G; ++f) k[i * G + f] = acc[f];
+    }
+    const double h = ard ? -0.5 : -0.5 * il[0];
+GP_SIMD_EXP
+    for (size_t e = 0; e < n * G; ++e) k[e] = theta2 * gp_exp(h * k[e]); /* Eq. 2 */
+    if (u_rows[0]) {
+        /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order */
+        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
+        const double *al = gp->alpha;
+        size_t j = 0;
+        for (; j + 2 <= dout; j += 2) { /* two outputs at a time: two more independent chains */
+            double a0[G], a1[G];
+            for (size_t f = 0; f < G; ++f) a0[f] = ident ? X[f * d + j] : 0.0, a1[f] = ident ? X[f * d + j + 1] : 0.0;
+            for (size_t r = 0; r < n; ++r) {
+                const double c0 = al[r * dout + j], c1 = al[r * dout + j + 1], *kr = k + r * G;
+#pragma omp simd
+                for (size_t f = 0; f < G; ++f) {
+                    a0[f] += c0 * kr[f];
+                    a1[f] += c1 * kr[f];
+                }
+            }
+            for (size_t f = 0; f < G; ++f) u_rows[f][j] = a0[f], u_rows[f][j + 1] = a1[f];
+        }
+        if (j < dout) {
+            double acc[G];
+            for (size_t f = 0; f < G; ++f) acc[f] = ident ? X[f * d + j] : 0.0;
+            for (size_t r = 0; r < n; ++r) {
+                const double c = al[r * dout + j], *kr = k + r * G;
+#pragma omp simd
+                for (size_t f = 0; f < G; ++f) acc[f] += c * kr[f];
+            }
+            for (size_t f = 0; f < G; ++f) u_rows[f][j] = acc[f];
+        }
+    }
+    /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent) */
+    const double *Lr = gp->Lt;
+    double q[G] = {0};
+    for (i = 0; i < n; ++i) {
+        const double *li = Lr + i * n;
+        double t[G] = {0};
+        for (size_t j = 0; j < i; ++j) {
+            const double l = li[j], *kj = k + j * G;
+#pragma omp simd
+            for (size_t f = 0; f < G; ++f) t[f] += l * kj[f];
+        }
+        const double di = li[i];
+#pragma omp simd
+        for (size_t f = 0; f < G; ++f) {
+            const double w = (k[i * G + f] - t[f]) * di;
+            k[i * G + f] = w;
+            q[f] += w * w;
+        }
+    }
+    const double fl = GP_VAR_FLOOR * theta2;
+    for (size_t f = 0; f < G; ++f) {
+        const double var = theta2 - q[f];
+        v[f] = var > fl ? var : fl;
+    }
+}
+
 static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
     if (!gp->fitted) return cgp_fail(err, CGP_ERR_BAD_STATE, "gp: not fitted (call cgp_gp_fit first)");
@@ -1182,54 +1287,76 @@ typedef struct predict_ctx {
     const double *X, *Y;
     double *mean_out, *var_out, *ls_out, *grad_y, *heap;
     size_t per;
-    int need_u, on_stack;
+    int need_u, on_stack, grouped;
 } predict_ctx;
+
+/* Eq. 3's L_S and its gradient for frame i from its U (u) and V (vv) */
+static void frame_neg_log_prob(const predict_ctx *cx, size_t i, const double *u, double vv) {
+    const size_t dout = cx->gp->d_out;
+    /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */
+    const double *y = cx->Y + i * dout;
+    double r2 = 0;
+    const double iv = 1.0 / vv;
+    for (size_t j = 0; j < dout; ++j) {
+        double t = y[j] - u[j];
+        r2 += t * t;
+        if (cx->grad_y) cx->grad_y[i * dout + j] = t * iv;
+    }
+    cx->ls_out[i] = 0.5 * r2 * iv + 0.5 * (double)dout * log(vv);
+}
 
 static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
     const predict_ctx *cx = vctx;
     const cgp_gp *gp = cx->gp;
     const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
-    const double half_dout = 0.5 * (double)dout;
     double local[GP_STACK_DOUBLES];
     double *base = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
+    size_t i = i0;
+    if (cx->grouped) {
+        /* whole groups of GP_GROUP frames; the rest one by one below, with the same bits */
+        double *xt = base, *k = xt + din * GP_GROUP, *us = k + n * GP_GROUP;
+        for (; i + GP_GROUP <= i1; i += GP_GROUP) {
+            double *rows[GP_GROUP], vg[GP_GROUP];
+            for (size_t f = 0; f < GP_GROUP; ++f)
+                rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
+            predict_group(gp, cx->X + i * din, rows, vg, xt, k);
+            for (size_t f = 0; f < GP_GROUP; ++f) {
+                if (cx->var_out) cx->var_out[i + f] = vg[f];
+                if (cx->Y) frame_neg_log_prob(cx, i + f, rows[f], vg[f]);
+            }
+        }
+    }
     double *k = base;
-    for (size_t i = i0; i < i1; ++i) {
+    for (; i < i1; ++i) {
         double *u = cx->mean_out ? cx->mean_out + i * dout : (cx->need_u ? base + n : NULL);
         double vv = 0;
         predict_one(gp, cx->X + i * din, u, &vv, k);
         if (cx->var_out) cx->var_out[i] = vv;
-        if (cx->Y) {
-            /* Eq. 3: L_S(y|x) = |y - U|^2 / (2V) + (D'/2) log V, gradient (y - U) / V */
-            const double *y = cx->Y + i * dout;
-            double r2 = 0;
-            const double iv = 1.0 / vv;
-            for (size_t j = 0; j < dout; ++j) {
-                double t = y[j] - u[j];
-                r2 += t * t;
-                if (cx->grad_y) cx->grad_y[i * dout + j] = t * iv;
-            }
-            cx->ls_out[i] = 0.5 * r2 * iv + half_dout * log(vv);
-        }
+        if (cx->Y) frame_neg_log_prob(cx, i, u, vv);
     }
 }
 
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
-    const size_t n = gp->n, dout = gp->d_out;
+    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
     /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
      * (bench_contention: 500 frames of a 20-edit style take 0.3 ms on one thread) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t per = n + (need_u && !mean_out ? dout : 0); /* per-lane doubles: k, [u] */
-    const int on_stack = n + dout <= GP_STACK_DOUBLES;
+    const size_t u_scratch = need_u && !mean_out ? dout : 0;
+    /* a call of fewer than GP_GROUP frames (the per-frame call) keeps predict_one's small stack scratch */
+    const int grouped = m >= GP_GROUP;
+    const size_t per = grouped ? GP_GROUP * (din + n + u_scratch) + n + u_scratch : n + u_scratch;
+    const int on_stack = grouped ? per <= GP_STACK_DOUBLES : n + dout <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
         if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
-                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack};
+                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,
+                      .grouped = grouped};
     cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;

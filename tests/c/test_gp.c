@@ -339,19 +339,22 @@ TEST(test_lengthscale_lower_bound) {
     cgp_gp_destroy(gp);
 }
 
-/* Batch prediction is bit-identical for 1, 2 and 3 threads and equals frame-by-frame calls; also with N above
- * the stack-scratch limit. */
+/* Batch prediction is bit-identical for 1, 2 and 3 threads and equals frame-by-frame calls (batches run
+ * GP_GROUP frames side by side, single frames one at a time: the same operations in the same order); also
+ * with N above the stack-scratch limit, and for an isotropic zero-mean model with N not a multiple of 8. */
 TEST(test_thread_invariance) {
     enum { D = 6, M = 301 };
-    static const size_t ns[2] = {40, 1030}; /* the second is above the stack-scratch limit */
-    for (int c = 0; c < 2; ++c) {
+    static const size_t ns[3] = {40, 1030, 37}; /* the second is above the stack-scratch limit */
+    for (int c = 0; c < 3; ++c) {
         size_t N = ns[c];
+        const int ard = c < 2;
         double *S = malloc(N * D * sizeof *S), *T = malloc(N * D * sizeof *T);
         make_data(N, D, D, S, T);
         double X[M * D], Y[M * D];
         for (int i = 0; i < M * D; ++i) X[i] = test_normal(&seed_), Y[i] = test_normal(&seed_);
-        cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 1, 0);
+        cgp_gp *gp = make_gp(ard ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, ard, 0);
         double theta[D + 1] = {1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 0.5};
+        if (!ard) theta[1] = 0.7; /* isotropic: length scale, signal */
         cgp_error e;
         CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
         static double U1[M * D], U2[M * D], U3[M * D], V1[M], V2[M], V3[M], L1[M], L2[M], G1[M * D], G2[M * D];
@@ -370,6 +373,13 @@ TEST(test_thread_invariance) {
         CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L1, G1, 1, &e), CGP_OK, e);
         CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L2, G2, 2, &e), CGP_OK, e);
         CHECK(memcmp(L1, L2, sizeof L1) == 0 && memcmp(G1, G2, sizeof G1) == 0);
+        same = 1;
+        for (int i = 0; i < M; i += 7) {
+            double l, g[D];
+            cgp_gp_neg_log_prob(gp, 1, Y + i * D, X + i * D, &l, g, 1, &e);
+            same &= l == L1[i] && memcmp(g, G1 + i * D, sizeof g) == 0;
+        }
+        CHECK(same);
         /* var only / mean only give the same numbers */
         CHECK_STATUS(cgp_gp_predict(gp, M, X, NULL, V2, 2, &e), CGP_OK, e);
         CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, NULL, 2, &e), CGP_OK, e);
