@@ -1167,6 +1167,15 @@ GP_SIMD_EXP
  * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C.
  * Scratch: xt (d_in * G), k (n * G); u_rows[f] receives frame f's U (may be NULL when only V is needed). */
 #define GP_GROUP 8
+/* the loops over the group's frames: fully unrolled, so that the accumulators stay in registers (GCC keeps
+ * small arrays in memory otherwise, and every addition then waits for a store and a load), then vectorised */
+#if defined(__clang__)
+#define GP_LANES _Pragma("clang loop unroll(full)")
+#elif defined(__GNUC__)
+#define GP_LANES _Pragma("GCC unroll 8")
+#else
+#define GP_LANES
+#endif
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("avx2", "default")))
 #endif
@@ -1187,7 +1196,7 @@ static void predict_group(const cgp_gp *gp, const double *X, double *const *u_ro
         double a0[G] = {0}, a1[G] = {0};
         for (size_t j = 0; j < d; ++j) {
             const double s0 = St[j * n + i], s1 = St[j * n + i + 1], w = ard ? il[j] : 1.0, *xj = xt + j * G;
-#pragma omp simd
+GP_LANES
             for (size_t f = 0; f < G; ++f) {
                 double t0 = xj[f] - s0, t1 = xj[f] - s1;
                 a0[f] += t0 * t0 * w;
@@ -1200,7 +1209,7 @@ static void predict_group(const cgp_gp *gp, const double *X, double *const *u_ro
         double acc[G] = {0};
         for (size_t j = 0; j < d; ++j) {
             const double sj = St[j * n + i], w = ard ? il[j] : 1.0, *xj = xt + j * G;
-#pragma omp simd
+GP_LANES
             for (size_t f = 0; f < G; ++f) {
                 double t = xj[f] - sj;
                 acc[f] += t * t * w;
@@ -1221,7 +1230,7 @@ GP_SIMD_EXP
             for (size_t f = 0; f < G; ++f) a0[f] = ident ? X[f * d + j] : 0.0, a1[f] = ident ? X[f * d + j + 1] : 0.0;
             for (size_t r = 0; r < n; ++r) {
                 const double c0 = al[r * dout + j], c1 = al[r * dout + j + 1], *kr = k + r * G;
-#pragma omp simd
+GP_LANES
                 for (size_t f = 0; f < G; ++f) {
                     a0[f] += c0 * kr[f];
                     a1[f] += c1 * kr[f];
@@ -1234,7 +1243,7 @@ GP_SIMD_EXP
             for (size_t f = 0; f < G; ++f) acc[f] = ident ? X[f * d + j] : 0.0;
             for (size_t r = 0; r < n; ++r) {
                 const double c = al[r * dout + j], *kr = k + r * G;
-#pragma omp simd
+GP_LANES
                 for (size_t f = 0; f < G; ++f) acc[f] += c * kr[f];
             }
             for (size_t f = 0; f < G; ++f) u_rows[f][j] = acc[f];
@@ -1248,11 +1257,11 @@ GP_SIMD_EXP
         double t[G] = {0};
         for (size_t j = 0; j < i; ++j) {
             const double l = li[j], *kj = k + j * G;
-#pragma omp simd
+GP_LANES
             for (size_t f = 0; f < G; ++f) t[f] += l * kj[f];
         }
         const double di = li[i];
-#pragma omp simd
+GP_LANES
         for (size_t f = 0; f < G; ++f) {
             const double w = (k[i * G + f] - t[f]) * di;
             k[i * G + f] = w;
