@@ -1190,12 +1190,14 @@ static void predict_group(const cgp_gp *gp, const double *X, double *const *u_ro
     for (size_t j = 0; j < d; ++j)
         for (size_t f = 0; f < G; ++f) xt[j * G + f] = X[f * d + j];
     /* squared (scaled) distances: k[i * G + f] for training frame i, each sum over the dimensions in order;
-     * two training frames at a time for two more independent chains */
+     * two training frames at a time for two more independent chains (with odd n the last pair repeats its
+     * first frame and the repeat is dropped: one loop, less code in the size-capped runtime) */
     size_t i = 0;
-    for (; i + 2 <= n; i += 2) {
+    for (; i < n; i += 2) {
+        const size_t i1 = i + 1 < n ? i + 1 : i;
         double a0[G] = {0}, a1[G] = {0};
         for (size_t j = 0; j < d; ++j) {
-            const double s0 = St[j * n + i], s1 = St[j * n + i + 1], w = ard ? il[j] : 1.0, *xj = xt + j * G;
+            const double s0 = St[j * n + i], s1 = St[j * n + i1], w = ard ? il[j] : 1.0, *xj = xt + j * G;
 GP_LANES
             for (size_t f = 0; f < G; ++f) {
                 double t0 = xj[f] - s0, t1 = xj[f] - s1;
@@ -1203,19 +1205,7 @@ GP_LANES
                 a1[f] += t1 * t1 * w;
             }
         }
-        for (size_t f = 0; f < G; ++f) k[i * G + f] = a0[f], k[(i + 1) * G + f] = a1[f];
-    }
-    if (i < n) {
-        double acc[G] = {0};
-        for (size_t j = 0; j < d; ++j) {
-            const double sj = St[j * n + i], w = ard ? il[j] : 1.0, *xj = xt + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) {
-                double t = xj[f] - sj;
-                acc[f] += t * t * w;
-            }
-        }
-        for (size_t f = 0; f < G; ++f) k[i * G + f] = acc[f];
+        for (size_t f = 0; f < G; ++f) k[i * G + f] = a0[f], k[i1 * G + f] = a1[f];
     }
     const double h = ard ? -0.5 : -0.5 * il[0];
 GP_SIMD_EXP
@@ -1224,29 +1214,19 @@ GP_SIMD_EXP
         /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order */
         const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
         const double *al = gp->alpha;
-        size_t j = 0;
-        for (; j + 2 <= dout; j += 2) { /* two outputs at a time: two more independent chains */
+        for (size_t j = 0; j < dout; j += 2) { /* two outputs at a time (odd D': the last repeats, as above) */
+            const size_t j1 = j + 1 < dout ? j + 1 : j;
             double a0[G], a1[G];
-            for (size_t f = 0; f < G; ++f) a0[f] = ident ? X[f * d + j] : 0.0, a1[f] = ident ? X[f * d + j + 1] : 0.0;
+            for (size_t f = 0; f < G; ++f) a0[f] = ident ? X[f * d + j] : 0.0, a1[f] = ident ? X[f * d + j1] : 0.0;
             for (size_t r = 0; r < n; ++r) {
-                const double c0 = al[r * dout + j], c1 = al[r * dout + j + 1], *kr = k + r * G;
+                const double c0 = al[r * dout + j], c1 = al[r * dout + j1], *kr = k + r * G;
 GP_LANES
                 for (size_t f = 0; f < G; ++f) {
                     a0[f] += c0 * kr[f];
                     a1[f] += c1 * kr[f];
                 }
             }
-            for (size_t f = 0; f < G; ++f) u_rows[f][j] = a0[f], u_rows[f][j + 1] = a1[f];
-        }
-        if (j < dout) {
-            double acc[G];
-            for (size_t f = 0; f < G; ++f) acc[f] = ident ? X[f * d + j] : 0.0;
-            for (size_t r = 0; r < n; ++r) {
-                const double c = al[r * dout + j], *kr = k + r * G;
-GP_LANES
-                for (size_t f = 0; f < G; ++f) acc[f] += c * kr[f];
-            }
-            for (size_t f = 0; f < G; ++f) u_rows[f][j] = acc[f];
+            for (size_t f = 0; f < G; ++f) u_rows[f][j] = a0[f], u_rows[f][j1] = a1[f];
         }
     }
     /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent) */
