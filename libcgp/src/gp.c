@@ -13,7 +13,7 @@
 
 #define GP_LOG_2PI 1.8378770664093454836
 #define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
-#define GP_SERIAL_WORK 2e6     /* predict batches below this many multiply-adds (about 1 ms) run on one thread */
+#define GP_SERIAL_WORK 4e6     /* predict batches below this many multiply-adds (about 1.3 ms with predict_group) run on one thread */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
@@ -1329,7 +1329,7 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
     const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
     /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
-     * (bench_contention: 500 frames of a 20-edit style take 0.3 ms on one thread) */
+     * (bench_gp: 500 frames at N = 100, D = 27, 5.2e6 of them, take 1.7 ms on one thread and no less on two) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
