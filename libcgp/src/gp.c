@@ -327,6 +327,7 @@ static inline double gp_exp(double x) {
     return q;
 }
 
+#if !CGP_RUNTIME /* key-frame recommendation (authoring library only) */
 /* The Eq. 2 kernel as a matrix, with the GP's own exp (gp_exp) so that every caller (key-frame recommendation)
  * scores with the numbers the fit and the prediction use. */
 cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
@@ -385,6 +386,7 @@ GP_SIMD_EXP
     cgp_ok(err);
     return CGP_OK;
 }
+#endif
 
 #if !CGP_RUNTIME /* the fit (Eq. 1 and its gradient, LAPACK and nlopt): authoring library only */
 /* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */

@@ -284,9 +284,11 @@ CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
  * with a median-distance length-scale); pass cgp_gp_lengthscales / cgp_gp_magnitude for a fitted GP's (natural
  * scale). A and B may alias. O(m n d), no allocation, thread-safe. Errors: INVALID_ARG (sizes, NULL,
  * non-positive length-scale or magnitude), NONFINITE (A or B). */
+#ifndef CGP_RUNTIME_API /* authoring library only (key-frame recommendation; not in libcgp_runtime) */
 CGP_API cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
                                         const double *lengthscales, size_t n_lengthscales, double magnitude,
                                         double *out, size_t len, cgp_error *err);
+#endif
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
  *   D'/2 log|Ky| + 1/2 tr(Y^T Ky^-1 Y) + N D'/2 log(2 pi),
