@@ -4,8 +4,8 @@ the same runtime natively running the same loop (bench/bench_wasm.c, libcgp_runt
 built-in sample (500 frames, 90 markers, a style learnt from 20 edited frames): markers only, and with the
 mesh from a face file (9845 vertices, float32 basis; saved from Python, cgp.Face). The two alternate over ROUNDS rounds
 so that both see the same machine load; the load average is printed. The module's mesh frames run the
-runtime's portable basis kernel, one correctly rounded fmaf per multiply-add (so that every kernel gives the
-same bits; wasm32 has no FMA instruction), against AVX2 FMA natively: expect a large ratio there.
+runtime's portable basis kernel, unfused multiply-adds vectorised by wasm SIMD (wasm32 has no FMA instruction;
+see deformer.c, CGP_MADDF), against AVX2 FMA natively.
 Env: CGP_BENCH_WASM_NATIVE (default build-bench/bench/bench_wasm), CGP_WASM_MODULE (default
 build-wasm/cgp_runtime.wasm)."""
 import os

@@ -20,8 +20,8 @@ int fchmod(int fd, mode_t mode)
     return -1;
 }
 
-/* fmaf, correctly rounded (the runtime's portable float32 basis kernel calls it once per multiply-add, so that
- * every kernel gives the same bits): wasm32 has no fused multiply-add instruction, and wasi-libc's fmaf (musl)
+/* fmaf, correctly rounded, for the runtime's remaining fmaf calls (the basis kernel itself multiplies and adds
+ * unfused in the module, see deformer.c CGP_MADDF): wasm32 has no fused multiply-add instruction, and wasi-libc's fmaf (musl)
  * spends most of its ~10 ns in floating-point-environment calls that wasm (round-to-nearest only, no
  * exception flags) does not need. This is musl's algorithm without them: x*y is exact in double (24 + 24 bits
  * < 53), so rounding xy + z once to double and then to float is correct except when the double result lies
