@@ -127,11 +127,16 @@ def main():
     ap.add_argument("--cholmod-include", default=None)
     ap.add_argument("--expect-violation", default=None, metavar="NAME")
     ap.add_argument("--emit-trap", default=None, metavar="OUT.c")
+    ap.add_argument("--gpl-only", action="store_true",
+                    help="check only the GPL-only modules (for libraries shipped dynamically linked, where LGPL "
+                         "code such as NLopt's luksan inside a bundled libnlopt is allowed)")
     a = ap.parse_args()
     inc = a.cholmod_include or default_include()
     if not inc:
         sys.exit("check_symbols: CHOLMOD headers not found; pass --cholmod-include")
     names = forbidden_names(inc)
+    if a.gpl_only:
+        names = {n: ml for n, ml in names.items() if ml[1].startswith("GPL")}
     if a.emit_trap:
         emit_trap(names, a.emit_trap)
         return 0
@@ -146,7 +151,7 @@ def main():
         used |= {s for s, t in syms.items() if s.startswith("cholmod_") and t == "U"}
         bad += [(path, s) for s in sorted(syms) if s in names]
     print(f"checked {len(a.files)} file(s) against {len(names)} forbidden names "
-          f"({', '.join(m for m, *_ in FORBIDDEN_MODULES)})")
+          f"({', '.join(m for m, lic, *_ in FORBIDDEN_MODULES if not a.gpl_only or lic.startswith('GPL'))})")
     print("CHOLMOD functions called: " + (" ".join(sorted(used)) or "(none)"))
     for path, s in bad:
         module, licence = names[s]

@@ -162,9 +162,17 @@ def test_no_bundled_library_holds_gpl_only_cholmod_code(wheel, tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         zf.extractall(tmp_path)
     files = sorted(str(p) for p in tmp_path.rglob("*.so*") if p.is_file())
-    r = _run([sys.executable, CHECK_SYMBOLS, "--cholmod-include", include, *files], tmp_path, check=False)
+    # --gpl-only: the bundled libnlopt still holds NLopt's LGPL luksan code (shipped as its own shared library,
+    # replaceable; libcgp calls none of it, see THIRD-PARTY.md), which LGPL allows; GPL-only code it does not.
+    r = _run([sys.executable, CHECK_SYMBOLS, "--gpl-only", "--cholmod-include", include, *files], tmp_path,
+             check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"checked \d+ file", r.stdout)
+    # ... and the full check does see that LGPL code in the bundled libnlopt (the check looks at bundled files)
+    nlopt = [f for f in files if "libnlopt" in Path(f).name]
+    if nlopt:
+        r = _run([sys.executable, CHECK_SYMBOLS, "--cholmod-include", include, *nlopt], tmp_path, check=False)
+        assert r.returncode == 1 and "luksan" in r.stdout, r.stdout + r.stderr
     # The control: the same check on Debian's libcholmod.so.3 (all modules) finds the GPL-2+ code.
     if SYSTEM_CHOLMOD.exists():
         r = _run([sys.executable, CHECK_SYMBOLS, "--cholmod-include", include, SYSTEM_CHOLMOD], tmp_path,
