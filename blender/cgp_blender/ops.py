@@ -99,7 +99,7 @@ class CGP_Constraints(bpy.types.PropertyGroup):
     use_eye_openness: BoolProperty(name="Eye openness", default=False)
     eye_openness: FloatProperty(name="Scale", default=1.0, min=0.0, soft_max=2.0,
                                 description="both eyes' openness relative to the input frame's")
-    guard: BoolProperty(name="Guard", default=False,
+    guard: BoolProperty(name="Guard", default=True,  # cgp's one default (the style's saved flag, on): see cgp.style
                         description="shrink the predicted edit on frames unlike every edited one")
 
     def constraints(self, take: sc.FaceTake) -> list:

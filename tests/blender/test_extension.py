@@ -255,7 +255,7 @@ def test_saved_style_applies_to_another_object(scene, takes, tmp_path):
     scene.cgp.constraints.keep_speech = 'MOTION'
     assert bpy.ops.cgp.apply_saved_style(filepath=path) == {'FINISHED'}
     seq1 = cgp.load_sequence(takes["weights1"], rig=rig)
-    ref = cgp.StyleModel.load(path).apply(seq1, [cgp.KeepSpeech(offset="style")], guard=False, mesh=False)
+    ref = cgp.StyleModel.load(path).apply(seq1, [cgp.KeepSpeech(offset="style")], mesh=False)  # guard: the default
     assert np.abs(shape_action_weights(other, rig.names) - ref.weights).max() < 1e-6
     assert np.abs(confidence_curve(other) - ref.confidence).max() < 1e-6
     # the style saved by the add-on is the one plain Python learns from the same edits
