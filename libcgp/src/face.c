@@ -125,28 +125,6 @@ cgp_status cgp_face_check_mesh(const cgp_face *face, size_t n_vertices, const do
 
 /* ---- load (both libraries) ---- */
 
-static const cgp_section *need_section(const cgp_section *sec, size_t n, uint32_t tag, uint32_t max_version,
-                                       cgp_status *st, cgp_error *err) {
-    char name[5];
-    cgp_fourcc_string(tag, name);
-    const cgp_section *s = cgp_find_section(sec, n, tag);
-    if (!s) {
-        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "face file: the '%s' section is missing", name);
-        return NULL;
-    }
-    if (s->version > max_version) {
-        *st = cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION,
-                       "face file: section '%s' has version %u, newer than the %u this libcgp (%s) reads", name,
-                       s->version, max_version, cgp_version_string());
-        return NULL;
-    }
-    if (s->version == 0) {
-        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "face file: section '%s' has version 0", name);
-        return NULL;
-    }
-    return s;
-}
-
 static cgp_status read_meta(cgp_face *f, const cgp_section *sm, cgp_error *err) {
     cgp_reader r;
     cgp_reader_init(&r, sm->data, sm->size, "face file section FMET");
@@ -178,9 +156,9 @@ cgp_status cgp_face_load_memory(const void *data, size_t size, const cgp_allocat
     size_t ns = 0;
     CGP_TRY(cgp_container_parse(data, size, FACE_KIND, sec, CGP_MAX_SECTIONS, &ns, err));
     cgp_status st = CGP_OK;
-    const cgp_section *sm = need_section(sec, ns, FACE_META, FACE_META_VERSION, &st, err);
+    const cgp_section *sm = cgp_need_section(sec, ns, FACE_META, FACE_META_VERSION, "face file", &st, err);
     if (!sm) return st;
-    const cgp_section *sb = need_section(sec, ns, FACE_BASIS, FACE_BASIS_VERSION, &st, err);
+    const cgp_section *sb = cgp_need_section(sec, ns, FACE_BASIS, FACE_BASIS_VERSION, "face file", &st, err);
     if (!sb) return st;
     cgp_allocator a = cgp_allocator_or_default(allocator);
     cgp_face *f = cgp_calloc_array(&a, 1, sizeof *f);

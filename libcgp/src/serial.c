@@ -384,3 +384,25 @@ cgp_status cgp_read_file(const char *path, const cgp_allocator *allocator, unsig
     fclose(f);
     return s;
 }
+
+const cgp_section *cgp_need_section(const cgp_section *sections, size_t n, uint32_t tag, uint32_t max_version,
+                                    const char *what, cgp_status *st, cgp_error *err) {
+    char name[5];
+    cgp_fourcc_string(tag, name);
+    const cgp_section *s = cgp_find_section(sections, n, tag);
+    if (!s) {
+        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: the '%s' section is missing", what, name);
+        return NULL;
+    }
+    if (s->version > max_version) {
+        *st = cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION,
+                       "%s: section '%s' has version %u, newer than the %u this libcgp (%s) reads", what, name,
+                       s->version, max_version, cgp_version_string());
+        return NULL;
+    }
+    if (s->version == 0) {
+        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: section '%s' has version 0", what, name);
+        return NULL;
+    }
+    return s;
+}

@@ -96,5 +96,9 @@ cgp_status cgp_read_file(const char *path, const cgp_allocator *allocator, unsig
                          cgp_error *err);
 /* The first section with this tag, or NULL. */
 const cgp_section *cgp_find_section(const cgp_section *sections, size_t n, uint32_t tag);
+/* The section `tag` of a file of kind `what` ("style file", "face file"), at most max_version: NULL with *st set
+ * (BAD_FORMAT when missing or version 0, UNSUPPORTED_VERSION when newer) otherwise. */
+const cgp_section *cgp_need_section(const cgp_section *sections, size_t n, uint32_t tag, uint32_t max_version,
+                                    const char *what, cgp_status *st, cgp_error *err);
 
 #endif

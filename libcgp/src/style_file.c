@@ -374,28 +374,6 @@ cgp_status cgp_style_save(const cgp_style *s, const char *path, cgp_error *err) 
     return st;
 }
 
-static const cgp_section *need_section(const cgp_section *sec, size_t n, uint32_t tag, uint32_t max_version,
-                                       cgp_status *st, cgp_error *err) {
-    char name[5];
-    cgp_fourcc_string(tag, name);
-    const cgp_section *s = cgp_find_section(sec, n, tag);
-    if (!s) {
-        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file: the '%s' section is missing", name);
-        return NULL;
-    }
-    if (s->version > max_version) {
-        *st = cgp_fail(err, CGP_ERR_UNSUPPORTED_VERSION,
-                       "style file: section '%s' has version %u, newer than the %u this libcgp (%s) reads", name,
-                       s->version, max_version, cgp_version_string());
-        return NULL;
-    }
-    if (s->version == 0) {
-        *st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file: section '%s' has version 0", name);
-        return NULL;
-    }
-    return s;
-}
-
 static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *err) {
     cgp_reader r;
     cgp_reader_init(&r, sec->data, sec->size, "style file section NOVL");
@@ -464,11 +442,12 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
     size_t ns = 0;
     CGP_TRY(cgp_container_parse(data, size, STYLE_KIND, sec, CGP_MAX_SECTIONS, &ns, err));
     cgp_status st = CGP_OK;
-    const cgp_section *srm = need_section(sec, ns, CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, &st, err);
+    const cgp_section *srm =
+        cgp_need_section(sec, ns, CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, "style file", &st, err);
     if (!srm) return st;
-    const cgp_section *sgp = need_section(sec, ns, CGP_GP_SECTION, CGP_GP_SECTION_VERSION, &st, err);
+    const cgp_section *sgp = cgp_need_section(sec, ns, CGP_GP_SECTION, CGP_GP_SECTION_VERSION, "style file", &st, err);
     if (!sgp) return st;
-    const cgp_section *smeta = need_section(sec, ns, STYLE_META, STYLE_META_VERSION, &st, err);
+    const cgp_section *smeta = cgp_need_section(sec, ns, STYLE_META, STYLE_META_VERSION, "style file", &st, err);
     if (!smeta) return st;
 
     cgp_allocator a = cgp_allocator_or_default(allocator);
@@ -520,12 +499,12 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
     if (st == CGP_OK) st = check_parts(s->model, s->gp, s->n_markers, s->fps, "style file", CGP_ERR_BAD_FORMAT, err);
     const cgp_section *snov = st == CGP_OK ? cgp_find_section(sec, ns, STYLE_NOVELTY) : NULL;
     if (snov) { /* optional (files from before it have none: no novelty guard) */
-        snov = need_section(sec, ns, STYLE_NOVELTY, STYLE_NOVELTY_VERSION, &st, err);
+        snov = cgp_need_section(sec, ns, STYLE_NOVELTY, STYLE_NOVELTY_VERSION, "style file", &st, err);
         if (snov) st = read_novelty(s, snov, err);
     }
     const cgp_section *skeys = st == CGP_OK ? cgp_find_section(sec, ns, STYLE_KEYS) : NULL;
     if (skeys) { /* optional (files from before it, or learnt without key frames, have none) */
-        skeys = need_section(sec, ns, STYLE_KEYS, STYLE_KEYS_VERSION, &st, err);
+        skeys = cgp_need_section(sec, ns, STYLE_KEYS, STYLE_KEYS_VERSION, "style file", &st, err);
         if (skeys) st = read_keys(s, skeys, err);
     }
     if (st != CGP_OK) {
