@@ -263,59 +263,59 @@ static void panel_f64_generic(const double *Wt, size_t h, const double *D, doubl
 }
 
 #if CGP_DEF_X86
-__attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, size_t h, const float *D,
-                                                                float acc[3][R32]) {
-    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
-    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
-    for (size_t j = 0; j < h; ++j) {
-        const float *w = Wt + j * R32;
-        __m256 w0 = _mm256_loadu_ps(w), w1 = _mm256_loadu_ps(w + 8), w2 = _mm256_loadu_ps(w + 16),
-               w3 = _mm256_loadu_ps(w + 24);
-        __m256 b = _mm256_broadcast_ss(D + 3 * j);
-        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
-        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
-        b = _mm256_broadcast_ss(D + 3 * j + 1);
-        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
-        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
-        b = _mm256_broadcast_ss(D + 3 * j + 2);
-        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
-        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+/* The float32 panel accumulators of the AVX2 kernels: 3 coordinates x 4 vectors of 8 rows (R32 = 32). */
+typedef struct panel32_avx2 { __m256 v[3][4]; } panel32_avx2;
+
+/* One basis row j of a panel, widened to float32 in w: the FMA sequence the float32 and half kernels share,
+ * so both give the generic kernel's results bit for bit. Inlined and unrolled: the 12 accumulators stay in
+ * registers. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void panel32_avx2_row(panel32_avx2 *a,
+                                                                                       const __m256 w[4],
+                                                                                       const float *d) {
+#pragma GCC unroll 3
+    for (int c = 0; c < 3; ++c) {
+        __m256 b = _mm256_broadcast_ss(d + c);
+#pragma GCC unroll 4
+        for (int r = 0; r < 4; ++r) a->v[c][r] = _mm256_fmadd_ps(w[r], b, a->v[c][r]);
     }
-    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
-    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
-    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
-    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
-    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
-    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
 }
 
-/* The float32 kernel on a half basis: 8 halves widened per load (F16C), then the same FMA sequence. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void panel32_avx2_zero(panel32_avx2 *a) {
+#pragma GCC unroll 12
+    for (int k = 0; k < 12; ++k) a->v[k / 4][k % 4] = _mm256_setzero_ps();
+}
+
+__attribute__((target("avx2,fma"), always_inline)) static inline void panel32_avx2_store(const panel32_avx2 *a,
+                                                                                         float acc[3][R32]) {
+#pragma GCC unroll 12
+    for (int k = 0; k < 12; ++k) _mm256_storeu_ps(acc[k / 4] + 8 * (k % 4), a->v[k / 4][k % 4]);
+}
+
+__attribute__((target("avx2,fma"))) static void panel_f32_avx2(const float *Wt, size_t h, const float *D,
+                                                                float acc[3][R32]) {
+    panel32_avx2 a;
+    panel32_avx2_zero(&a);
+    for (size_t j = 0; j < h; ++j) {
+        const float *row = Wt + j * R32;
+        const __m256 w[4] = {_mm256_loadu_ps(row), _mm256_loadu_ps(row + 8), _mm256_loadu_ps(row + 16),
+                             _mm256_loadu_ps(row + 24)};
+        panel32_avx2_row(&a, w, D + 3 * j);
+    }
+    panel32_avx2_store(&a, acc);
+}
+
+/* The float32 kernel on a half basis: 8 halves widened per load (F16C), then the same row step. */
 __attribute__((target("avx2,fma,f16c"))) static void panel_f16_avx2(const uint16_t *Wt, size_t h, const float *D,
                                                                      float acc[3][R32]) {
-    __m256 x0 = _mm256_setzero_ps(), x1 = x0, x2 = x0, x3 = x0, y0 = x0, y1 = x0, y2 = x0, y3 = x0;
-    __m256 z0 = x0, z1 = x0, z2 = x0, z3 = x0;
+    panel32_avx2 a;
+    panel32_avx2_zero(&a);
     for (size_t j = 0; j < h; ++j) {
-        const uint16_t *w = Wt + j * R32;
-        __m256 w0 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)w)),
-               w1 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 8))),
-               w2 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 16))),
-               w3 = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(w + 24)));
-        __m256 b = _mm256_broadcast_ss(D + 3 * j);
-        x0 = _mm256_fmadd_ps(w0, b, x0); x1 = _mm256_fmadd_ps(w1, b, x1);
-        x2 = _mm256_fmadd_ps(w2, b, x2); x3 = _mm256_fmadd_ps(w3, b, x3);
-        b = _mm256_broadcast_ss(D + 3 * j + 1);
-        y0 = _mm256_fmadd_ps(w0, b, y0); y1 = _mm256_fmadd_ps(w1, b, y1);
-        y2 = _mm256_fmadd_ps(w2, b, y2); y3 = _mm256_fmadd_ps(w3, b, y3);
-        b = _mm256_broadcast_ss(D + 3 * j + 2);
-        z0 = _mm256_fmadd_ps(w0, b, z0); z1 = _mm256_fmadd_ps(w1, b, z1);
-        z2 = _mm256_fmadd_ps(w2, b, z2); z3 = _mm256_fmadd_ps(w3, b, z3);
+        const __m128i *row = (const __m128i *)(Wt + j * R32);
+        const __m256 w[4] = {_mm256_cvtph_ps(_mm_loadu_si128(row)), _mm256_cvtph_ps(_mm_loadu_si128(row + 1)),
+                             _mm256_cvtph_ps(_mm_loadu_si128(row + 2)), _mm256_cvtph_ps(_mm_loadu_si128(row + 3))};
+        panel32_avx2_row(&a, w, D + 3 * j);
     }
-    _mm256_storeu_ps(acc[0], x0); _mm256_storeu_ps(acc[0] + 8, x1);
-    _mm256_storeu_ps(acc[0] + 16, x2); _mm256_storeu_ps(acc[0] + 24, x3);
-    _mm256_storeu_ps(acc[1], y0); _mm256_storeu_ps(acc[1] + 8, y1);
-    _mm256_storeu_ps(acc[1] + 16, y2); _mm256_storeu_ps(acc[1] + 24, y3);
-    _mm256_storeu_ps(acc[2], z0); _mm256_storeu_ps(acc[2] + 8, z1);
-    _mm256_storeu_ps(acc[2] + 16, z2); _mm256_storeu_ps(acc[2] + 24, z3);
+    panel32_avx2_store(&a, acc);
 }
 
 __attribute__((target("avx2,fma"))) static void panel_f64_avx2(const double *Wt, size_t h, const double *D,
