@@ -1,9 +1,13 @@
-/* Timing helpers for the benchmarks: monotonic clock, median / p99 of repeated runs. */
+/* Shared by the benchmarks: monotonic clock, median / p99 of repeated runs, the PRNG of their synthetic data,
+ * and the BLAS / LAPACK prototypes of their peers (libcgp/src/blas.h, the library's own copy). */
 #ifndef CGP_BENCH_COMMON_H
 #define CGP_BENCH_COMMON_H
 
+#include <math.h>
 #include <stdlib.h>
 #include <time.h>
+
+#include "../libcgp/src/blas.h"
 
 static inline double bench_now_us(void) {
     struct timespec ts;
@@ -30,6 +34,21 @@ static inline bench_stats bench_summarise(double *t, size_t n) {
     size_t k = (size_t)(0.99 * (double)(n - 1) + 0.5);
     s.p99 = t[k];
     return s;
+}
+
+/* The benchmarks' PRNG: splitmix64 over a state the caller keeps (each benchmark its own seed, so its data
+ * stay as measured); uniform in [0, 1) with 53 bits, normal by Box-Muller. */
+static inline double bench_uniform(unsigned long long *state) {
+    unsigned long long z = (*state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
+}
+static inline double bench_normal(unsigned long long *state) {
+    double u1 = bench_uniform(state), u2 = bench_uniform(state);
+    if (u1 < 1e-300) u1 = 1e-300;
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
 }
 
 #endif

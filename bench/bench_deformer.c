@@ -16,13 +16,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-void sgemm_(const char *ta, const char *tb, const int *m, const int *n, const int *k, const float *alpha,
-            const float *a, const int *lda, const float *b, const int *ldb, const float *beta, float *c,
-            const int *ldc, size_t, size_t);
-void dgemm_(const char *ta, const char *tb, const int *m, const int *n, const int *k, const double *alpha,
-            const double *a, const int *lda, const double *b, const int *ldb, const double *beta, double *c,
-            const int *ldc, size_t, size_t);
-
 static double *make_frames(const mesh *g, const int64_t *h, size_t nh, size_t F) {
     double *H = malloc(F * 3 * nh * sizeof(double));
     for (size_t f = 0; f < F; ++f)

@@ -19,27 +19,9 @@
 
 enum { D = 27 };
 
-void dgemm_(const char *, const char *, const int *, const int *, const int *, const double *, const double *,
-            const int *, const double *, const int *, const double *, double *, const int *, size_t, size_t);
-void dtrsm_(const char *, const char *, const char *, const char *, const int *, const int *, const double *,
-            const double *, const int *, double *, const int *, size_t, size_t, size_t, size_t);
-void dpotrf_(const char *, const int *, double *, const int *, int *, size_t);
-void dpotrs_(const char *, const int *, const int *, const double *, const int *, double *, const int *, int *,
-             size_t);
-
-static unsigned long long seed = 7;
-static double uniform(void) {
-    unsigned long long z = (seed += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
-}
-static double normal(void) {
-    double u1 = uniform(), u2 = uniform();
-    if (u1 < 1e-300) u1 = 1e-300;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
+static unsigned long long seed = 7; /* bench_common.h's PRNG */
+static double uniform(void) { return bench_uniform(&seed); }
+static double normal(void) { return bench_normal(&seed); }
 
 /* A smooth synthetic edit: T = S + 0.3 tanh(S W) + small noise. */
 static void make_data(size_t n, double *S, double *T, const double *W) {

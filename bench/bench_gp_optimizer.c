@@ -19,19 +19,9 @@
 
 enum { D = 27 };
 
-static unsigned long long seed = 11;
-static double uniform(void) {
-    unsigned long long z = (seed += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
-}
-static double normal(void) {
-    double u1 = uniform(), u2 = uniform();
-    if (u1 < 1e-300) u1 = 1e-300;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
+static unsigned long long seed = 11; /* bench_common.h's PRNG */
+static double uniform(void) { return bench_uniform(&seed); }
+static double normal(void) { return bench_normal(&seed); }
 
 static void make_data(size_t n, double scale, double *S, double *T, const double *W) {
     for (size_t i = 0; i < n * D; ++i) S[i] = normal();

@@ -10,9 +10,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-void dgemv_(const char *trans, const int *m, const int *n, const double *alpha, const double *a, const int *lda,
-            const double *x, const int *incx, const double *beta, double *y, const int *incy, size_t trans_len);
-
 #define M 90
 #define R 6
 static const int region_size[R] = {14, 16, 14, 14, 20, 12}; /* the default layout's regions */
@@ -24,18 +21,9 @@ static double cpu_now_us(void) {
     return (double)ts.tv_sec * 1e6 + (double)ts.tv_nsec * 1e-3;
 }
 
-static unsigned long long rng_state = 42;
-static double uniform(void) {
-    unsigned long long z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
-}
-static double normal(void) {
-    double u1 = uniform() + 1e-300, u2 = uniform();
-    return sqrt(-2 * log(u1)) * cos(6.283185307179586 * u2);
-}
+static unsigned long long rng_state = 42; /* bench_common.h's PRNG */
+static double uniform(void) { return bench_uniform(&rng_state); }
+static double normal(void) { return bench_normal(&rng_state); }
 
 /* Face-like data: each region moves along 10 source directions (a mix of syllable-rate sinusoids and
  * Laplacian noise, decreasing scale) plus 0.01 noise, around a random rest face. */

@@ -17,19 +17,9 @@
 static const int region_sizes[R] = {5, 4, 4, 4, 6, 4};
 static const int region_markers[R] = {14, 16, 14, 14, 20, 12};
 
-static unsigned long long rng_state = 42;
-static double urand(void) {
-    unsigned long long z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
-}
-static double nrand(void) {
-    double u1 = urand(), u2 = urand();
-    if (u1 < 1e-300) u1 = 1e-300;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
+static unsigned long long rng_state = 42; /* bench_common.h's PRNG */
+static double urand(void) { return bench_uniform(&rng_state); }
+static double nrand(void) { return bench_normal(&rng_state); }
 
 static double offset[3 * M], J[3 * M * D];
 static int label[D], fregion[D], mregion[M];

@@ -1,22 +1,24 @@
-/* A counting allocator for the C tests that check "no allocation per frame": n_allocs counts every
- * allocation made through `counting`. One test program per translation unit, so the statics are its own. */
+/* A counting allocator for the C tests that check "no allocation per frame": `counting` is a
+ * cgp_allocation_limit with no limit, and n_allocs its count of allocations made. One test program per
+ * translation unit, so the statics are its own. */
 #ifndef CGP_TEST_ALLOC_H
 #define CGP_TEST_ALLOC_H
 
+#include <stdio.h>
 #include <stdlib.h>
 
 #include "cgp/cgp.h"
 
-static long n_allocs = 0;
-static void *count_alloc(void *u, size_t n) {
-    (void)u;
-    ++n_allocs;
-    return malloc(n);
+static cgp_allocation_limit counting_limit;
+static cgp_allocator counting;
+#define n_allocs ((long)counting_limit.allocations)
+
+__attribute__((constructor)) static void counting_init(void) {
+    cgp_error e;
+    if (cgp_allocator_limit(&counting_limit, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &counting, &e) != CGP_OK) {
+        fprintf(stderr, "test_alloc.h: %s\n", e.msg);
+        exit(1);
+    }
 }
-static void count_free(void *u, void *p) {
-    (void)u;
-    free(p);
-}
-static const cgp_allocator counting = {count_alloc, count_free, NULL};
 
 #endif

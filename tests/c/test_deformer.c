@@ -423,44 +423,29 @@ TEST(bad_input) {
     free_mesh(&g);
 }
 
-/* The opts allocator serves the deformer's own allocations; all are returned at destroy. */
-typedef struct counting {
-    long live, total, fail_after;
-} counting;
-static void *c_alloc(void *u, size_t size) {
-    counting *c = u;
-    if (c->fail_after >= 0 && c->total >= c->fail_after) return NULL;
-    ++c->live;
-    ++c->total;
-    return malloc(size);
-}
-static void c_free(void *u, void *p) {
-    ((counting *)u)->live--;
-    free(p);
-}
-
+/* The opts allocator serves the deformer's own allocations; all are returned at destroy. Every allocation
+ * failing in turn (cgp_allocation_limit) gives OUT_OF_MEMORY and leaks nothing. */
 TEST(allocator_and_failure_injection) {
     mesh g = make_grid(10, 10);
-    counting c = {0, 0, -1};
-    cgp_allocator a = {c_alloc, c_free, &c};
+    cgp_allocation_limit lim;
+    cgp_allocator a;
+    cgp_error e;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
     cgp_deformer_opts o;
     cgp_deformer_opts_default(&o);
     o.allocator = &a;
     cgp_deformer *d = NULL;
-    cgp_error e;
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, NH - 3, HANDLES, &o, &d, &e), CGP_OK, e);
-    CHECK(c.live > 0);
-    long total = c.total;
+    CHECK(lim.live_allocations > 0);
+    size_t total = lim.allocations;
     cgp_deformer_destroy(d);
-    CHECK(c.live == 0);
-    for (long k = 0; k < total; ++k) { /* every allocation failing in turn gives OUT_OF_MEMORY, no leak */
-        counting c2 = {0, 0, k};
-        cgp_allocator a2 = {c_alloc, c_free, &c2};
-        o.allocator = &a2;
+    CHECK(lim.live_allocations == 0);
+    for (size_t k = 0; k < total; ++k) {
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, k, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
         d = NULL;
         cgp_status s = cgp_deformer_create(g.n, g.V, g.m, g.F, NH - 3, HANDLES, &o, &d, &e);
-        CHECK(s == CGP_ERR_OUT_OF_MEMORY && d == NULL);
-        CHECK(c2.live == 0);
+        CHECK(s == CGP_ERR_OUT_OF_MEMORY && e.status == CGP_ERR_OUT_OF_MEMORY && d == NULL && lim.refused > 0);
+        CHECK(lim.live_allocations == 0);
     }
     free_mesh(&g);
 }

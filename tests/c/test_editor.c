@@ -2,6 +2,7 @@
  * decode(x) rather than the editor's J (y - x)), retargeting checked by a face that is an exact similarity
  * transform of the source, thread independence, no allocation per frame, bad input. */
 #include "cgp/cgp.h"
+#include "fixtures.h"
 #include "test_alloc.h"
 #include "test_macros.h"
 
@@ -9,9 +10,10 @@
 #include <stdint.h>
 #include <stdlib.h>
 
-enum { F = 60, M = 12, NE = 6, GW = 6, NV = GW * GW };
-static double markers[F * M * 3];
-static int64_t regions[M];
+enum { F = FIX_F, M = FIX_M, NE = FIX_NE, GW = 6, NV = GW * GW };
+static fixture12 fx; /* the 12-marker scene (fixtures.h) */
+static double *const markers = fx.markers;
+static int64_t *const regions = fx.regions;
 static cgp_region_model *model;
 static cgp_gp *gp;
 static cgp_style *style;
@@ -23,25 +25,11 @@ static size_t n_faces;
 /* Counting allocator (test_alloc.h): the editor's and the style's allocations. */
 
 static void make_fixture(void) {
-    for (int i = 0; i < M; ++i) regions[i] = i / 4;
-    for (int f = 0; f < F; ++f)
-        for (int i = 0; i < M; ++i)
-            for (int c = 0; c < 3; ++c)
-                markers[(f * M + i) * 3 + c] = i + 0.1 * c + sin(0.3 * f * (1 + i % 3) + c) * (1 + 0.2 * i) +
-                                               0.3 * cos(0.11 * f * (c + 1)) + 2.0 * sin(1.7 * i * (c + 1));
+    if (fixture12_make(&fx) != 0) exit(1);
+    model = fx.model;
+    gp = fx.gp;
+    d = fx.d;
     cgp_error e;
-    if (cgp_region_model_fit(markers, F, M, regions, 3, NULL, &model, &e) != CGP_OK) exit(1);
-    cgp_region_model_shape(model, NULL, NULL, &d, &e);
-    double S[NE * 64], T[NE * 64], before[NE * M * 3], after[NE * M * 3];
-    for (int k = 0; k < NE; ++k)
-        for (int j = 0; j < M * 3; ++j) {
-            before[k * M * 3 + j] = markers[(k * 10) * M * 3 + j];
-            after[k * M * 3 + j] = before[k * M * 3 + j] + 0.2 * sin(0.5 * j + k);
-        }
-    cgp_region_model_encode(model, before, NE, M, S, 1, &e);
-    cgp_region_model_encode(model, after, NE, M, T, 1, &e);
-    cgp_gp_create(NULL, &gp, &e);
-    if (cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK) exit(1);
     cgp_style_opts so = cgp_style_opts_default();
     so.allocator = &counting;
     if (cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &style, &e) != CGP_OK) exit(1);
@@ -762,7 +750,6 @@ int main(void) {
     RUN(weights_path_smooth_sparsity);
     RUN(key_frames_kept_exactly);
     cgp_style_destroy(style);
-    cgp_gp_destroy(gp);
-    cgp_region_model_destroy(model);
+    fixture12_free(&fx);
     return test_summary();
 }

@@ -102,23 +102,10 @@ TEST(crafted_face_dropped_count) {
     cgp_face_destroy(face);
 }
 
-/* Out of memory at every allocation in turn: loading a face (from memory and from a file) and making an
- * editor on it fail with CGP_ERR_OUT_OF_MEMORY, leave *out NULL, and free everything they took. */
-static long fail_at = -1, n_calls = 0, n_live = 0;
-static void *failing_alloc(void *u, size_t n) {
-    (void)u;
-    if (n_calls++ == fail_at) return NULL;
-    void *p = malloc(n);
-    if (p) ++n_live;
-    return p;
-}
-static void failing_free(void *u, void *p) {
-    (void)u;
-    if (p) --n_live;
-    free(p);
-}
-static const cgp_allocator failing = {failing_alloc, failing_free, NULL};
-
+/* Out of memory at every allocation in turn (cgp_allocation_limit walked over 0, 1, 2, ...): loading a face
+ * (from memory and from a file), loading a style (memory, file), and making an editor (markers only, with a
+ * rest mesh, on a face) fail with CGP_ERR_OUT_OF_MEMORY and a message, leave *out NULL, and free everything
+ * they took; the first budget that suffices succeeds. */
 static cgp_style *tiny_style(void) {
     static double markers[FX_F * FX_M * 3];
     fixture_markers(markers);
@@ -145,48 +132,72 @@ static cgp_style *tiny_style(void) {
     return style;
 }
 
-TEST(face_paths_out_of_memory) {
+TEST(load_and_create_paths_out_of_memory) {
     cgp_error e;
     cgp_face *face = NULL;
     CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, NULL, &face, &e), CGP_OK, e);
-    unsigned char *bytes = NULL;
-    size_t size = 0;
+    unsigned char *bytes = NULL, *style_bytes = NULL;
+    size_t size = 0, style_size = 0;
     CHECK_STATUS(cgp_face_save_memory(face, &bytes, &size, &e), CGP_OK, e);
-    char path[] = "/tmp/cgp_test_face_oom_XXXXXX";
+    char path[] = "/tmp/cgp_test_face_oom_XXXXXX", style_path[] = "/tmp/cgp_test_style_oom_XXXXXX";
     int fd = mkstemp(path);
     CHECK(fd >= 0 && write(fd, bytes, size) == (ssize_t)size);
     close(fd);
     cgp_style *style = tiny_style();
+    CHECK_STATUS(cgp_style_save_memory(style, &style_bytes, &style_size, &e), CGP_OK, e);
+    fd = mkstemp(style_path);
+    CHECK(fd >= 0 && write(fd, style_bytes, style_size) == (ssize_t)style_size);
+    close(fd);
+    cgp_allocation_limit lim;
+    cgp_allocator limited;
     cgp_editor_opts o = cgp_editor_opts_default();
-    o.allocator = &failing;
+    o.allocator = &limited;
     o.threads = 2;
-    for (int which = 0; which < 3; ++which) {
+    static const char *names[] = {"face_load_memory", "face_load", "editor_create_face", "style_load_memory",
+                                  "style_load", "editor_create (markers)", "editor_create (rest mesh)"};
+    for (int which = 0; which < 7; ++which) {
         int done = 0, bad = 0;
+        size_t fail_at;
         for (fail_at = 0; fail_at < 10000 && !done; ++fail_at) {
-            n_calls = n_live = 0;
+            CHECK_STATUS(cgp_allocator_limit(&lim, NULL, fail_at, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
             cgp_face *f = NULL;
+            cgp_style *s = NULL;
             cgp_editor *ed = NULL;
             cgp_status st;
-            if (which == 0) st = cgp_face_load_memory(bytes, size, &failing, &f, &e);
-            else if (which == 1) st = cgp_face_load(path, &failing, &f, &e);
-            else st = cgp_editor_create_face(style, face, NULL, &o, &ed, &e);
+            e.msg[0] = '\0';
+            switch (which) {
+            case 0: st = cgp_face_load_memory(bytes, size, &limited, &f, &e); break;
+            case 1: st = cgp_face_load(path, &limited, &f, &e); break;
+            case 2: st = cgp_editor_create_face(style, face, NULL, &o, &ed, &e); break;
+            case 3: st = cgp_style_load_memory(style_bytes, style_size, &limited, &s, &e); break;
+            case 4: st = cgp_style_load(style_path, &limited, &s, &e); break;
+            case 5: st = cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e); break;
+            default: st = cgp_editor_create(style, FX_NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e); break;
+            }
             if (st == CGP_OK) {
                 done = 1;
-                bad |= (which < 2 ? f == NULL : ed == NULL);
+                bad |= (which < 2 ? f == NULL : which == 3 || which == 4 ? s == NULL : ed == NULL);
+                bad |= lim.refused != 0;
                 cgp_face_destroy(f);
+                cgp_style_destroy(s);
                 cgp_editor_destroy(ed);
             } else {
-                bad |= st != CGP_ERR_OUT_OF_MEMORY || f != NULL || ed != NULL;
-                if (st != CGP_ERR_OUT_OF_MEMORY) fprintf(stderr, "path %d, allocation %ld: %s\n", which, fail_at, e.msg);
+                int clean = st == CGP_ERR_OUT_OF_MEMORY && e.status == st && e.msg[0] != '\0' && lim.refused > 0 &&
+                            f == NULL && s == NULL && ed == NULL;
+                if (!clean) fprintf(stderr, "%s, allocation %zu: status %d, %s\n", names[which], fail_at, st, e.msg);
+                bad |= !clean;
             }
-            if (n_live != 0) fprintf(stderr, "path %d, allocation %ld: %ld blocks left\n", which, fail_at, n_live);
-            bad |= n_live != 0;
+            if (lim.live_allocations != 0)
+                fprintf(stderr, "%s, allocation %zu: %zu blocks left\n", names[which], fail_at, lim.live_allocations);
+            bad |= lim.live_allocations != 0;
         }
         /* the allocator was used (each path makes several allocations), so the failures above were real */
         CHECK(done && !bad && fail_at > 3);
-        printf("path %d: %ld allocations, each failed in turn\n", which, fail_at - 1);
+        printf("%s: %zu allocations, each failed in turn\n", names[which], fail_at - 1);
     }
     unlink(path);
+    unlink(style_path);
+    cgp_style_free_buffer(style, style_bytes);
     cgp_style_destroy(style);
     cgp_face_free_buffer(face, bytes);
     cgp_face_destroy(face);
@@ -248,7 +259,7 @@ int main(void) {
     n_faces = fixture_mesh(Vrest, faces, mverts);
     RUN(loaders_refuse_a_fifo_without_blocking);
     RUN(crafted_face_dropped_count);
-    RUN(face_paths_out_of_memory);
+    RUN(load_and_create_paths_out_of_memory);
     RUN(shared_face_across_threads);
     return test_summary();
 }

@@ -546,34 +546,17 @@ TEST(test_bad_input) {
 }
 
 /* Allocation failure at every allocation of create and fit: OUT_OF_MEMORY, nothing leaked (ASan checks). */
-typedef struct fail_alloc {
-    int budget, live;
-} fail_alloc;
-static void *fa_alloc(void *user, size_t size) {
-    fail_alloc *f = user;
-    if (f->budget-- <= 0) return NULL;
-    f->live++;
-    return malloc(size);
-}
-static void fa_free(void *user, void *p) {
-    fail_alloc *f = user;
-    f->live--;
-    free(p);
-}
-
 TEST(test_alloc_failure) {
     enum { N = 20, D = 3 };
     double S[N * D], T[N * D];
     make_data(N, D, D, S, T);
     int succeeded = 0;
-    for (int budget = 0; budget < 40 && !succeeded; ++budget) {
-        fail_alloc fa = {budget, 0};
+    for (size_t budget = 0; budget < 40 && !succeeded; ++budget) {
+        cgp_allocation_limit lim;
         cgp_gp_opts o = cgp_gp_opts_default();
-        o.allocator.alloc = fa_alloc;
-        o.allocator.free = fa_free;
-        o.allocator.user = &fa;
-        cgp_gp *gp = NULL;
         cgp_error e;
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, budget, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+        cgp_gp *gp = NULL;
         cgp_status st = cgp_gp_create(&o, &gp, &e);
         if (st == CGP_OK) {
             st = cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e);
@@ -583,9 +566,9 @@ TEST(test_alloc_failure) {
             }
             if (st == CGP_OK) succeeded = 1;
         }
-        CHECK(st == CGP_OK || st == CGP_ERR_OUT_OF_MEMORY);
+        CHECK(st == CGP_OK || (st == CGP_ERR_OUT_OF_MEMORY && lim.refused > 0));
         cgp_gp_destroy(gp);
-        CHECK(fa.live == 0);
+        CHECK(lim.live_allocations == 0);
     }
     CHECK(succeeded);
 }

@@ -320,57 +320,41 @@ TEST(save_load_bit_identical_and_bad_files_refused) {
     cgp_region_model_destroy(m);
 }
 
-static size_t live_allocs = 0;
-static int fail_after = -1;
-static void *count_alloc(void *u, size_t n) {
-    (void)u;
-    if (fail_after == 0) return NULL;
-    if (fail_after > 0) --fail_after;
-    ++live_allocs;
-    return malloc(n);
-}
-static void count_free(void *u, void *p) {
-    (void)u;
-    --live_allocs;
-    free(p);
-}
-
 TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
     double *x = make_data(60, 7);
     cgp_region_model_opts o = cgp_region_model_opts_default();
-    o.allocator.alloc = count_alloc;
-    o.allocator.free = count_free;
-    o.threads = 2; /* the allocator is never called from worker threads */
+    cgp_allocation_limit lim;
     cgp_error e;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+    o.threads = 2; /* the allocator is never called from worker threads */
     cgp_region_model *m = NULL;
     int ok_seen = 0;
-    for (int k = 0; k < 400 && !ok_seen; ++k) {
-        fail_after = k;
+    for (size_t k = 0; k < 400 && !ok_seen; ++k) {
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, k, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
         cgp_status st = cgp_region_model_fit(x, 60, M, regions, R, &o, &m, &e);
-        CHECK(st == CGP_OK || st == CGP_ERR_OUT_OF_MEMORY);
+        CHECK(st == CGP_OK || (st == CGP_ERR_OUT_OF_MEMORY && lim.refused > 0));
         if (st == CGP_OK) {
             ok_seen = 1;
-            CHECK(live_allocs > 0);
+            CHECK(lim.live_allocations > 0);
             cgp_region_model_destroy(m);
         } else {
             CHECK(m == NULL);
         }
-        if (live_allocs != 0) fprintf(stderr, "leak after failing allocation %d\n", k);
-        CHECK(live_allocs == 0);
-        live_allocs = 0;
+        if (lim.live_allocations != 0) fprintf(stderr, "leak after failing allocation %zu\n", k);
+        CHECK(lim.live_allocations == 0);
     }
     CHECK(ok_seen);
     /* augment: every failure leaves the model as it was */
-    fail_after = -1;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
     CHECK_STATUS(cgp_region_model_fit(x, 60, M, regions, R, &o, &m, &e), CGP_OK, e);
     size_t d0, d1;
     cgp_region_model_shape(m, NULL, NULL, &d0, &e);
-    size_t base = live_allocs;
+    size_t base = lim.live_allocations;
     double edit[M * 3];
     for (int i = 0; i < M * 3; ++i) edit[i] = x[i] + 0.5 * (double)(i % 7);
     ok_seen = 0;
-    for (int k = 0; k < 200 && !ok_seen; ++k) {
-        fail_after = k;
+    for (size_t k = 0; k < 200 && !ok_seen; ++k) {
+        lim.max_allocations = lim.allocations + k;
         cgp_status st = cgp_region_model_augment(m, edit, 1, M, 0.01, NULL, &e);
         CHECK(st == CGP_OK || st == CGP_ERR_OUT_OF_MEMORY);
         cgp_region_model_shape(m, NULL, NULL, &d1, &e);
@@ -378,13 +362,12 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
             ok_seen = 1;
             CHECK(d1 > d0);
         } else {
-            CHECK(d1 == d0 && live_allocs == base);
+            CHECK(d1 == d0 && lim.live_allocations == base);
         }
     }
     CHECK(ok_seen);
-    fail_after = -1;
     cgp_region_model_destroy(m);
-    CHECK(live_allocs == 0);
+    CHECK(lim.live_allocations == 0);
     free(x);
 }
 

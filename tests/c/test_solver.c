@@ -590,15 +590,6 @@ TEST(contradictory_hard_constraints_are_an_error) {
     cgp_solver_destroy(s);
 }
 
-/* An allocator that fails after `budget` allocations. */
-typedef struct fail_alloc { int budget, count; } fail_alloc;
-static void *fa_alloc(void *user, size_t size) {
-    fail_alloc *f = user;
-    if (f->count++ >= f->budget) return NULL;
-    return malloc(size);
-}
-static void fa_free(void *user, void *p) { (void)user; free(p); }
-
 TEST(allocation_failures_are_reported_and_leak_nothing) {
     face f;
     make_face(&f, 11);
@@ -608,16 +599,13 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
     for (int k = 0; k < F; ++k) V[k] = f.V;
     int succeeded = 0;
     for (int budget = 0; budget < 400 && !succeeded; ++budget) {
-        fail_alloc fa = {budget, 0};
-        cgp_solver_opts o;
-        o = cgp_solver_opts_default();
-        o.allocator.alloc = fa_alloc;
-        o.allocator.free = fa_free;
-        o.allocator.user = &fa;
+        cgp_allocation_limit lim;
+        cgp_solver_opts o = cgp_solver_opts_default();
+        cgp_error e;
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, (size_t)budget, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
         cgp_allocator ca = o.allocator;
         cgp_solver *s = NULL;
         cgp_constraints *c = NULL;
-        cgp_error e;
         cgp_status st = cgp_solver_create(D, M, f.offset, f.J, f.label, f.fregion, f.mregion, R, &o, &s, &e);
         if (st == CGP_OK) st = cgp_constraints_create(&ca, &c, &e);
         double t[3 * 2] = {1, 2, 3, 4, 5, 6};
@@ -630,6 +618,7 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
         else CHECK(st == CGP_ERR_OUT_OF_MEMORY && e.status == CGP_ERR_OUT_OF_MEMORY);
         cgp_constraints_destroy(c);
         cgp_solver_destroy(s);
+        CHECK(lim.live_allocations == 0);
     }
     CHECK(succeeded);
 }

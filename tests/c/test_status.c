@@ -3,6 +3,7 @@
 #include "../../libcgp/src/internal.h"
 #include "test_macros.h"
 
+#include <stdint.h>
 #include <stdlib.h>
 
 TEST(status_strings_are_distinct_and_never_null) {
@@ -58,17 +59,63 @@ TEST(validation_helpers) {
     CHECK(cgp_alloc_array(NULL, SIZE_MAX / 2, 3) == NULL);
 }
 
-static size_t counting_allocs = 0;
-static void *counting_alloc(void *user, size_t size) { ++*(size_t *)user; return malloc(size); }
-static void counting_free(void *user, void *p) { --*(size_t *)user; free(p); }
+/* The allocation limit: counts, refuses past max_allocations and max_bytes, gives bytes back on free, keeps
+ * alignment, serves through its parent, and checks its input. */
+static size_t parent_calls = 0;
+static void *parent_alloc(void *user, size_t size) { ++*(size_t *)user; return malloc(size); }
+static void parent_free(void *user, void *p) { (void)user; free(p); }
 
-TEST(custom_allocator_is_used) {
-    cgp_allocator a = {counting_alloc, counting_free, &counting_allocs};
-    void *p = cgp_alloc_array(&a, 10, sizeof(double));
-    CHECK(p != NULL);
-    CHECK(counting_allocs == 1);
-    cgp_free(&a, p);
-    CHECK(counting_allocs == 0);
+TEST(allocation_limit) {
+    cgp_error e;
+    cgp_allocation_limit lim;
+    cgp_allocator a;
+    const cgp_allocator parent = {parent_alloc, parent_free, &parent_calls};
+    CHECK_STATUS(cgp_allocator_limit(&lim, &parent, 3, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
+    void *p[4];
+    for (int i = 0; i < 3; ++i) {
+        p[i] = cgp_alloc_array(&a, 10 + i, sizeof(double));
+        CHECK(p[i] != NULL && ((uintptr_t)p[i] % _Alignof(max_align_t)) == 0);
+    }
+    CHECK(parent_calls == 3 && lim.allocations == 3 && lim.live_allocations == 3);
+    CHECK(lim.live_bytes == (10 + 11 + 12) * sizeof(double) && lim.peak_bytes == lim.live_bytes);
+    p[3] = cgp_alloc(&a, 8); /* the fourth is refused, and so is every later one, even after a free */
+    CHECK(p[3] == NULL && lim.refused == 1 && parent_calls == 3);
+    cgp_free(&a, p[0]);
+    CHECK(cgp_alloc(&a, 8) == NULL && lim.refused == 2);
+    CHECK(lim.live_allocations == 2 && lim.live_bytes == (11 + 12) * sizeof(double));
+    cgp_free(&a, p[1]);
+    cgp_free(&a, p[2]);
+    CHECK(lim.live_allocations == 0 && lim.live_bytes == 0 && lim.peak_bytes == 33 * sizeof(double));
+    /* max_allocations = 0: the first allocation already fails */
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, 0, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
+    CHECK(cgp_alloc(&a, 1) == NULL && lim.refused == 1 && lim.allocations == 0);
+    /* a byte budget: live bytes, so a free makes room again */
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, 100, &a, &e), CGP_OK, e);
+    void *x = cgp_alloc(&a, 60), *y = cgp_alloc(&a, 60);
+    CHECK(x != NULL && y == NULL && lim.refused == 1 && lim.allocations == 1);
+    cgp_free(&a, x);
+    y = cgp_alloc(&a, 100);
+    CHECK(y != NULL && lim.live_bytes == 100 && lim.peak_bytes == 100);
+    CHECK(cgp_alloc(&a, 1) == NULL && cgp_alloc(&a, SIZE_MAX) == NULL);
+    cgp_free(&a, y);
+    CHECK(lim.live_bytes == 0 && lim.live_allocations == 0);
+    /* a limit over a limit: the inner one's refusals are its own */
+    cgp_allocation_limit outer;
+    cgp_allocator b;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_allocator_limit(&outer, &a, 1, CGP_NO_LIMIT, &b, &e), CGP_OK, e);
+    x = cgp_alloc(&b, 16);
+    CHECK(x != NULL && cgp_alloc(&b, 16) == NULL && outer.refused == 1 && lim.refused == 0);
+    CHECK(lim.live_allocations == 1);
+    cgp_free(&b, x);
+    CHECK(lim.live_allocations == 0 && outer.live_allocations == 0);
+    /* checked input */
+    CHECK_STATUS(cgp_allocator_limit(NULL, NULL, 1, 1, &a, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "limit") != NULL);
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, 1, 1, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    const cgp_allocator half = {parent_alloc, NULL, NULL};
+    CHECK_STATUS(cgp_allocator_limit(&lim, &half, 1, 1, &a, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "parent") != NULL);
 }
 
 int main(void) {
@@ -76,6 +123,6 @@ int main(void) {
     RUN(version_matches_header);
     RUN(fail_fills_error_and_truncates_safely);
     RUN(validation_helpers);
-    RUN(custom_allocator_is_used);
+    RUN(allocation_limit);
     return test_summary();
 }

@@ -2,47 +2,25 @@
  * that are truncated, damaged or from a newer version refused with a message. */
 #define _POSIX_C_SOURCE 200809L
 #include "cgp/cgp.h"
+#include "fixtures.h"
 #include "test_macros.h"
 
 #include <stdint.h>
 #include <stdlib.h>
 #include <unistd.h>
 
-enum { F = 60, M = 12, NE = 6 };
-static double markers[F * M * 3], after[NE * M * 3];
-static int64_t regions[M];
+enum { F = FIX_F, M = FIX_M, NE = FIX_NE };
+static fixture12 fx; /* the 12-marker scene (fixtures.h) */
+static double *const markers = fx.markers;
 static cgp_region_model *model;
 static cgp_gp *gp;
 static size_t d;
 
 static void make_fixture(void) {
-    for (int i = 0; i < M; ++i) regions[i] = i / 4;
-    for (int f = 0; f < F; ++f)
-        for (int i = 0; i < M; ++i)
-            for (int c = 0; c < 3; ++c)
-                markers[(f * M + i) * 3 + c] = i + 0.1 * c + sin(0.3 * f * (1 + i % 3) + c) * (1 + 0.2 * i) +
-                                               0.3 * cos(0.11 * f * (c + 1));
-    cgp_error e;
-    if (cgp_region_model_fit(markers, F, M, regions, 3, NULL, &model, &e) != CGP_OK) {
-        fprintf(stderr, "fixture: %s\n", e.msg);
-        exit(1);
-    }
-    cgp_region_model_shape(model, NULL, NULL, &d, &e);
-    double *S = malloc(NE * d * sizeof *S), *T = malloc(NE * d * sizeof *T);
-    for (int k = 0; k < NE; ++k)
-        for (int j = 0; j < M * 3; ++j)
-            after[k * M * 3 + j] = markers[(k * 10) * M * 3 + j] + 0.2 * sin(0.5 * j + k);
-    double before[NE * M * 3];
-    for (int k = 0; k < NE; ++k) memcpy(before + k * M * 3, markers + (k * 10) * M * 3, M * 3 * sizeof(double));
-    cgp_region_model_encode(model, before, NE, M, S, 1, &e);
-    cgp_region_model_encode(model, after, NE, M, T, 1, &e);
-    cgp_gp_create(NULL, &gp, &e);
-    if (cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK) {
-        fprintf(stderr, "fixture gp: %s\n", e.msg);
-        exit(1);
-    }
-    free(S);
-    free(T);
+    if (fixture12_make(&fx) != 0) exit(1);
+    model = fx.model;
+    gp = fx.gp;
+    d = fx.d;
 }
 
 static const char *LAYOUT = "{\"layout\": {\"names\": [\"a\", \"b\"]}}";
@@ -221,7 +199,6 @@ int main(void) {
     RUN(create_validates);
     RUN(round_trip);
     RUN(newer_section_version);
-    cgp_gp_destroy(gp);
-    cgp_region_model_destroy(model);
+    fixture12_free(&fx);
     return test_summary();
 }

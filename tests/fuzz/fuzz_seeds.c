@@ -3,6 +3,7 @@
 #include "cgp/cgp.h"
 #include "../../libcgp/src/region_model.h"
 #include "../../libcgp/src/serial.h"
+#include "../c/fixtures.h"
 
 #include <math.h>
 
@@ -45,22 +46,13 @@ int main(int argc, char **argv) {
     }
     cgp_writer_free(&body);
 
-    /* A real region model: 12 markers in 3 regions moving along a few smooth curves over 60 frames. */
-    enum { F = 60, M = 12 };
-    double markers[F * M * 3];
-    int64_t regions[M];
-    for (int i = 0; i < M; ++i) regions[i] = i / 4;
-    for (int f = 0; f < F; ++f)
-        for (int i = 0; i < M; ++i)
-            for (int c = 0; c < 3; ++c)
-                markers[(f * M + i) * 3 + c] = i + 0.1 * c + sin(0.3 * f * (1 + i % 3) + c) * (1 + 0.2 * i) +
-                                               0.3 * cos(0.11 * f * (c + 1));
-    cgp_region_model *model = NULL;
+    /* A real region model: the 12-marker scene of the C tests (tests/c/fixtures.h). */
+    enum { F = FIX_F, M = FIX_M };
+    static fixture12 fx;
+    if (fixture12_make(&fx) != 0) return 1;
+    const double *markers = fx.markers;
+    cgp_region_model *model = fx.model;
     cgp_error err;
-    if (cgp_region_model_fit(markers, F, M, regions, 3, NULL, &model, &err) != CGP_OK) {
-        fprintf(stderr, "fuzz_seeds: region model fit failed: %s\n", err.msg);
-        return 1;
-    }
     cgp_writer rm;
     cgp_writer_init(&rm, NULL);
     cgp_region_model_write(model, &rm);
@@ -71,18 +63,9 @@ int main(int argc, char **argv) {
     cgp_writer_free(&file);
     cgp_writer_free(&rm);
 
-    /* A real style file: that model and a GP fitted on 4 edited frames of it. */
-    size_t d = 0;
-    cgp_region_model_shape(model, NULL, NULL, &d, &err);
-    enum { NE = 4 };
-    double after[NE * M * 3];
-    double *S = malloc(NE * d * sizeof *S), *T = malloc(NE * d * sizeof *T);
-    for (int k = 0; k < NE; ++k)
-        for (int j = 0; j < M * 3; ++j) after[k * M * 3 + j] = markers[k * 15 * M * 3 + j] + 0.2 * sin(j + k);
-    double before[NE * M * 3];
-    for (int k = 0; k < NE; ++k)
-        for (int j = 0; j < M * 3; ++j) before[k * M * 3 + j] = markers[k * 15 * M * 3 + j];
-    cgp_gp *gp = NULL;
+    /* A real style file: that model and the GP fitted on its edited frames. */
+    size_t d = fx.d;
+    cgp_gp *gp = fx.gp;
     cgp_style *style = NULL;
     unsigned char *img = NULL;
     size_t img_size = 0;
@@ -91,10 +74,7 @@ int main(int argc, char **argv) {
     cgp_style_opts so = cgp_style_opts_default();
     so.source_features = Xs;
     so.n_source_frames = F;
-    if (!S || !T || !Xs || cgp_region_model_encode(model, before, NE, M, S, 1, &err) != CGP_OK ||
-        cgp_region_model_encode(model, after, NE, M, T, 1, &err) != CGP_OK ||
-        cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK || cgp_gp_create(NULL, &gp, &err) != CGP_OK ||
-        cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &err) != CGP_OK ||
+    if (!Xs || cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK ||
         cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, &so, &style, &err) != CGP_OK ||
         cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
         fprintf(stderr, "fuzz_seeds: style failed: %s\n", err.msg);
@@ -148,10 +128,7 @@ int main(int argc, char **argv) {
             cgp_face_destroy(face);
         }
     }
-    cgp_gp_destroy(gp);
-    free(S);
-    free(T);
     free(Xs);
-    cgp_region_model_destroy(model);
+    fixture12_free(&fx);
     return bad;
 }

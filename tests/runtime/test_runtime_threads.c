@@ -10,25 +10,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-static size_t live_bytes = 0, peak_bytes = 0;
-static void *sized_alloc(void *u, size_t n) {
-    (void)u;
-    size_t *p = malloc(n + sizeof(size_t) * 2);
-    if (!p) return NULL;
-    p[0] = n;
-    live_bytes += n;
-    if (live_bytes > peak_bytes) peak_bytes = live_bytes;
-    return p + 2;
-}
-static void sized_free(void *u, void *q) {
-    (void)u;
-    if (!q) return;
-    size_t *p = (size_t *)q - 2;
-    live_bytes -= p[0];
-    free(p);
-}
-static const cgp_allocator sized = {sized_alloc, sized_free, NULL};
-
 int main(int argc, char **argv) {
     if (argc < 2) return 77;
     char path[4096];
@@ -48,18 +29,20 @@ int main(int argc, char **argv) {
     size_t peak[2] = {0, 0};
     const int threads[2] = {1, 4096};
     for (int k = 0; k < 2; ++k) {
+        cgp_allocation_limit bytes; /* no limit: its live and peak byte counts */
+        cgp_allocator sized;
+        CHECK_STATUS(cgp_allocator_limit(&bytes, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &sized, &e), CGP_OK, e);
         cgp_editor_opts o = cgp_editor_opts_default();
         o.allocator = &sized;
         o.threads = threads[k];
         cgp_editor *ed = NULL;
-        live_bytes = peak_bytes = 0;
         CHECK_STATUS(cgp_editor_create_face(style, face, NULL, &o, &ed, &e), CGP_OK, e);
         CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, FX_F, markers, k ? outn : out1, k ? vn : v1, NULL, NULL,
                                               threads[k], &e),
                      CGP_OK, e);
         cgp_editor_destroy(ed);
-        peak[k] = peak_bytes;
-        CHECK(live_bytes == 0);
+        peak[k] = bytes.peak_bytes;
+        CHECK(bytes.live_bytes == 0 && bytes.live_allocations == 0);
     }
     printf("editor peak bytes: threads=1 %zu, threads=4096 %zu\n", peak[0], peak[1]);
     CHECK(peak[1] <= 256 * peak[0]);

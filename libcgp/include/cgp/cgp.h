@@ -19,7 +19,8 @@
  *  - Threading: functions taking a thread count use at most that many threads (0 = the number of online
  *    cores). Results never depend on the thread count or the executor (cgp_parallel_for).
  *  - Memory: an optional cgp_allocator in each opts struct serves that object's allocations. CHOLMOD's own
- *    allocations go through SuiteSparse's process-global hooks, which libcgp does not change.
+ *    allocations go through SuiteSparse's process-global hooks, which libcgp does not change. A budget (count
+ *    and/or bytes) is an allocator too: cgp_allocator_limit.
  */
 #ifndef CGP_H
 #define CGP_H
@@ -93,6 +94,34 @@ typedef struct cgp_allocator {
     void (*free)(void *user, void *ptr);
     void *user;
 } cgp_allocator;
+
+/* An allocation limit (as ufbx's allocation_limit / memory_limit): cgp_allocator_limit makes an allocator that
+ * passes allocations to `parent` until max_allocations allocations have been made or an allocation would take
+ * the live bytes above max_bytes; from then on each allocation fails, so the call that asked for it returns
+ * CGP_ERR_OUT_OF_MEMORY with its readable message, takes nothing and leaves its handle as it was. Uses: a
+ * memory budget for a loaded style or face in an engine, and tests that fail every allocation of a call in
+ * turn (max_allocations = 0, 1, 2, ...). The counters live here, in caller-owned memory (no global state):
+ * the struct must outlive every object made with the allocator; the allocator is thread-safe (counters are
+ * updated atomically) when its parent is. Each allocation carries a small header (the size, so that
+ * max_bytes can be kept on free), aligned like the parent's memory. */
+#define CGP_NO_LIMIT SIZE_MAX
+typedef struct cgp_allocation_limit {
+    cgp_allocator parent;       /* serves the allocations let through; all-NULL: malloc/free */
+    size_t max_allocations;     /* allocations allowed in total (0: none); CGP_NO_LIMIT: unlimited */
+    size_t max_bytes;           /* requested bytes allowed live at once; CGP_NO_LIMIT: unlimited */
+    /* (the two limits may be changed between calls, e.g. to fail each allocation of a later call in turn) */
+    /* counters, read-only for the caller */
+    size_t allocations;         /* allocations made (let through and served by the parent) */
+    size_t live_allocations;    /* made and not yet freed */
+    size_t live_bytes;          /* requested bytes of the live allocations */
+    size_t peak_bytes;          /* the largest live_bytes seen */
+    size_t refused;             /* allocations refused by a limit (a parent's own failures are not counted) */
+} cgp_allocation_limit;
+
+/* Fills *limit (parent: NULL or all-NULL = malloc/free; counters zero) and *out, an allocator drawing on it.
+ * CGP_ERR_INVALID_ARG when limit or out is NULL, or the parent has only one of alloc/free set. */
+CGP_API cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_allocator *parent,
+                                       size_t max_allocations, size_t max_bytes, cgp_allocator *out, cgp_error *err);
 
 /* The value of the guard field of every opts struct once filled by its *_opts_default(). */
 #define CGP_OPTS_GUARD 0x43475031u /* "CGP1" */
