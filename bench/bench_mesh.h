@@ -104,8 +104,7 @@ static inline int64_t *farthest(const mesh *g, size_t k) {
 /* A deformer of g with handles h (nh), exiting with the library's message if it cannot be made. */
 static inline cgp_deformer *make_deformer(const mesh *g, const int64_t *h, size_t nh, int mode, int prec, int factor,
                                           int threads) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mode = mode;
     o.precision = prec;
     o.factor = factor;

@@ -117,8 +117,7 @@ void bind_deformer(py::module_ &m) {
                  require_shape(F, "F", {-1, 3});
                  iarray H = to_iarray(h_obj, "handles");
                  require_shape(H, "handles", {-1});
-                 cgp_deformer_opts o;
-                 cgp_deformer_opts_default(&o);
+                 cgp_deformer_opts o = cgp_deformer_opts_default();
                  o.stretch = stretch;
                  o.bend = bend;
                  o.mass = mass;

@@ -32,8 +32,7 @@ void bind_face(py::module_ &m) {
                 require_shape(F, "faces", {-1, 3});
                 iarray mv = to_iarray(mv_, "marker_vertices");
                 require_shape(mv, "marker_vertices", {-1});
-                cgp_deformer_opts o;
-                cgp_deformer_opts_default(&o);
+                cgp_deformer_opts o = cgp_deformer_opts_default();
                 o.stretch = stretch;
                 o.bend = bend;
                 o.precision = precision;

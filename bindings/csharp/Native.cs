@@ -25,12 +25,6 @@ namespace Cgp
             public byte[] msg;
         }
 
-        [StructLayout(LayoutKind.Sequential)]
-        internal struct Allocator
-        {
-            public IntPtr alloc, free, user;
-        }
-
         // cgp_parallel_for: an engine's executor for the sequence calls (run NULL: libcgp's own). The wrapper
         // leaves it zero: the runtime starts no threads, and EditSequence then runs on the calling thread.
         [StructLayout(LayoutKind.Sequential)]
@@ -56,7 +50,7 @@ namespace Cgp
             public int exact_fixing;
             public int closed_form_linear;
             public int precondition;
-            public Allocator allocator;
+            public IntPtr allocator;
             public ParallelFor parallel_for;
         }
 

@@ -88,19 +88,20 @@ struct cgp_deformer {
 /* options                                                                                          */
 /* ------------------------------------------------------------------------------------------------ */
 
-void cgp_deformer_opts_default(cgp_deformer_opts *opts) {
-    if (!opts) return;
-    memset(opts, 0, sizeof *opts);
-    opts->guard = CGP_OPTS_GUARD;
-    opts->stretch = 1.0;
-    opts->bend = 1.0;
-    opts->mass = CGP_DEFORMER_MASS_BARYCENTRIC;
-    opts->mode = CGP_DEFORMER_MODE_AUTO;
-    opts->precision = CGP_DEFORMER_FLOAT32;
-    opts->factor = CGP_DEFORMER_FACTOR_AUTO;
-    opts->degenerate_area_tol = -1.0;
-    opts->threads = 0;
-    opts->allocator = NULL;
+cgp_deformer_opts cgp_deformer_opts_default(void) {
+    cgp_deformer_opts o;
+    memset(&o, 0, sizeof o);
+    o.guard = CGP_OPTS_GUARD;
+    o.stretch = 1.0;
+    o.bend = 1.0;
+    o.mass = CGP_DEFORMER_MASS_BARYCENTRIC;
+    o.mode = CGP_DEFORMER_MODE_AUTO;
+    o.precision = CGP_DEFORMER_FLOAT32;
+    o.factor = CGP_DEFORMER_FACTOR_AUTO;
+    o.degenerate_area_tol = -1.0;
+    o.threads = 0;
+    o.allocator = NULL;
+    return o;
 }
 
 #if !CGP_RUNTIME
@@ -984,8 +985,7 @@ cgp_status cgp_deformer_create(size_t n, const double *V, size_t m, const int64_
                                cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
-    cgp_deformer_opts defaults;
-    cgp_deformer_opts_default(&defaults);
+    const cgp_deformer_opts defaults = cgp_deformer_opts_default();
     const cgp_deformer_opts *o = opts ? opts : &defaults;
     CGP_TRY(check_opts(o, err));
     CGP_CHECK_NOT_NULL(err, V, "V");

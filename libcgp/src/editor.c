@@ -431,6 +431,7 @@ static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const
         e->tgt_neutral = cgp_alloc_array(&a, 3 * M, sizeof(double));
         if (!e->J || !e->jlo || !e->jhi || !e->k || !e->tgt_neutral) st = OOM("arrays");
     }
+    if (!o.solver.allocator) o.solver.allocator = &e->alloc; /* the solver is the editor's: its allocator */
     if (st == CGP_OK) st = build_solver(e, &o.solver, err);
     if (st == CGP_OK) st = setup_retarget(e, target_neutral, err);
     if (st == CGP_OK && face) {
@@ -439,8 +440,7 @@ static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const
     }
 #if !CGP_RUNTIME
     if (st == CGP_OK && has_mesh) {
-        cgp_deformer_opts dopts;
-        cgp_deformer_opts_default(&dopts);
+        cgp_deformer_opts dopts = cgp_deformer_opts_default();
         dopts.stretch = o.stretch;
         dopts.bend = o.bend;
         dopts.mode = o.deformer_mode;

@@ -209,8 +209,7 @@ cgp_status cgp_face_create(size_t n_vertices, const double *V, size_t n_faces, c
                            cgp_face **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     if (opts) {
         CGP_TRY(cgp_check_guard(opts->guard, "opts", err));
         o = *opts;

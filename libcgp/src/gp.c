@@ -94,12 +94,13 @@ cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) 
     *out = NULL;
     cgp_gp_opts o = opts ? *opts : cgp_gp_opts_default();
     CGP_TRY(check_opts(&o, err));
-    cgp_allocator a = cgp_allocator_or_default(&o.allocator);
+    cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_gp *gp = cgp_alloc(&a, sizeof *gp);
     if (!gp) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_create: out of memory");
     memset(gp, 0, sizeof *gp);
     gp->opts = o;
     gp->alloc = a;
+    gp->opts.allocator = &gp->alloc; /* the caller's struct need not outlive the call */
     *out = gp;
     cgp_ok(err);
     return CGP_OK;
@@ -1506,7 +1507,7 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
     o.max_iter = (int)max_iter;
     o.n_starts = (int)n_starts;
     o.threads = (int)threads;
-    if (allocator) o.allocator = *allocator;
+    o.allocator = allocator;
     cgp_error sub;
     if (check_opts(&o, &sub) != CGP_OK) return read_fail(r, err, "options are invalid");
     cgp_gp *gp = NULL;

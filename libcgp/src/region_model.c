@@ -376,7 +376,7 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
     CGP_TRY(cgp_check_indices(marker_regions, n_markers, (int64_t)n_regions, "marker_regions", err));
     CGP_TRY(cgp_check_finite(markers, total, "markers", err));
 
-    cgp_region_model *m = model_new(&o.allocator, n_markers, n_regions);
+    cgp_region_model *m = model_new(o.allocator, n_markers, n_regions);
     if (m) m->pf = o.parallel_for;
     if (!m) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model: out of memory");
     cgp_allocator *A = &m->alloc;

@@ -176,11 +176,12 @@ cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_of
             const double *r = decode_jacobian + 3 * m * d + j;
             if (r[0] != 0.0 || r[d] != 0.0 || r[2 * d] != 0.0) ++total;
         }
-    cgp_allocator a = cgp_allocator_or_default(o.allocator.alloc ? &o.allocator : NULL);
+    cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_solver *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (s == NULL) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_solver_create: out of memory");
     s->alloc = a;
     s->opts = o;
+    s->opts.allocator = &s->alloc; /* the caller's struct need not outlive the call */
     s->d = d;
     s->M = n_markers;
     s->R = n_regions;

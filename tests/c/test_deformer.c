@@ -143,8 +143,7 @@ static void handle_targets(const mesh *g, unsigned long long seed, double *P) {
 }
 
 static cgp_deformer *make(const mesh *g, int mode, int precision, int factor, double ks, double kb) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mode = mode;
     o.precision = precision;
     o.factor = factor;
@@ -306,8 +305,7 @@ TEST(basis_equals_solve_and_threads) {
 
 TEST(voronoi_mass_differs_and_is_valid) {
     mesh g = make_grid(10, 10);
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mass = CGP_DEFORMER_MASS_VORONOI;
     o.mode = CGP_DEFORMER_MODE_SOLVE;
     cgp_deformer *d = NULL;
@@ -338,11 +336,11 @@ TEST(bad_input) {
     cgp_deformer_opts o;
     memset(&o, 0, sizeof o);
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, 3, hh, &o, &d, &e), CGP_ERR_UNINITIALIZED_OPTS, e);
-    cgp_deformer_opts_default(&o);
+    o = cgp_deformer_opts_default();
     o.stretch = -1;
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, 3, hh, &o, &d, &e), CGP_ERR_INVALID_ARG, e);
     CHECK(strstr(e.msg, "stretch") != NULL);
-    cgp_deformer_opts_default(&o);
+    o = cgp_deformer_opts_default();
     o.mode = 7;
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, 3, hh, &o, &d, &e), CGP_ERR_INVALID_ARG, e);
     /* handles out of range, repeated */
@@ -379,7 +377,7 @@ TEST(bad_input) {
     int64_t hd[2] = {0, 3};
     CHECK_STATUS(cgp_deformer_create(5, Vd, 3, Fd, 2, hd, NULL, &d, &e), CGP_ERR_INVALID_ARG, e);
     CHECK(strstr(e.msg, "F[0]") != NULL && strstr(e.msg, "degenerate") != NULL);
-    cgp_deformer_opts_default(&o);
+    o = cgp_deformer_opts_default();
     o.degenerate_area_tol = 0.0; /* drop it */
     CHECK_STATUS(cgp_deformer_create(5, Vd, 3, Fd, 2, hd, &o, &d, &e), CGP_OK, e);
     CHECK(d && cgp_deformer_dropped_faces(d) == 1);
@@ -431,8 +429,7 @@ TEST(allocator_and_failure_injection) {
     cgp_allocator a;
     cgp_error e;
     CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.allocator = &a;
     cgp_deformer *d = NULL;
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, NH - 3, HANDLES, &o, &d, &e), CGP_OK, e);
@@ -461,8 +458,7 @@ TEST(basis_same_for_any_thread_count) {
     const int threads[4] = {1, 2, 3, 0};
     cgp_error e;
     for (int q = 0; q < 4; ++q) {
-        cgp_deformer_opts o;
-        cgp_deformer_opts_default(&o);
+        cgp_deformer_opts o = cgp_deformer_opts_default();
         o.mode = CGP_DEFORMER_MODE_BASIS;
         o.precision = CGP_DEFORMER_FLOAT64;
         o.threads = threads[q];
@@ -476,8 +472,7 @@ TEST(basis_same_for_any_thread_count) {
     for (int q = 1; q < 4; ++q)
         CHECK(W[0] && W[q] && memcmp(W[0], W[q], g.n * H * sizeof(double)) == 0);
     /* column k of W is the solve mode's response to a unit offset of handle k along x */
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mode = CGP_DEFORMER_MODE_SOLVE;
     cgp_deformer *ds = NULL;
     CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, H, hs, &o, &ds, &e), CGP_OK, e);

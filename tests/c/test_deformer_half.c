@@ -14,8 +14,7 @@ static double lcg(unsigned long long *s) {
 
 static cgp_deformer *make(size_t n, const double *V, size_t m, const int64_t *F, size_t h, const int64_t *H,
                           int precision) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mode = CGP_DEFORMER_MODE_BASIS;
     o.precision = precision;
     o.threads = 2;
@@ -113,8 +112,7 @@ TEST(half_basis_within_bound_at_every_scale) {
 }
 
 TEST(bad_precision_refused) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.precision = 3;
     double V[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
     int64_t F[3] = {0, 1, 2}, H[1] = {0};

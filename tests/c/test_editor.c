@@ -253,8 +253,7 @@ TEST(sequence_threads_mesh_no_alloc) {
     CHECK(worst <= 0.0101);
     /* The mesh is the deformer's, with the handles exactly at the edited markers. */
     cgp_deformer *df = NULL;
-    cgp_deformer_opts dopts;
-    cgp_deformer_opts_default(&dopts);
+    cgp_deformer_opts dopts = cgp_deformer_opts_default();
     dopts.mode = CGP_DEFORMER_MODE_BASIS;
     CHECK_STATUS(cgp_deformer_create(NV, Vrest, n_faces, faces, M, mverts, &dopts, &df, &e), CGP_OK, e);
     double vd[NV * 3];

@@ -91,8 +91,7 @@ static void make_style(void) {
 TEST(face_editor_equals_mesh_editor) {
     cgp_error e;
     for (int prec = 0; prec < 2; ++prec) {
-        cgp_deformer_opts dopts;
-        cgp_deformer_opts_default(&dopts);
+        cgp_deformer_opts dopts = cgp_deformer_opts_default();
         dopts.precision = prec ? CGP_DEFORMER_FLOAT64 : CGP_DEFORMER_FLOAT32;
         cgp_face *face = NULL, *back = NULL;
         CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, "{\"m\": 12}", &dopts, &face, &e),
@@ -194,8 +193,7 @@ TEST(face_file_checks) {
     CHECK_STATUS(cgp_editor_create_face(style, other, NULL, NULL, &ed, &e), CGP_ERR_INVALID_ARG, e);
     cgp_face_destroy(other);
     /* solve mode carries no basis */
-    cgp_deformer_opts so;
-    cgp_deformer_opts_default(&so);
+    cgp_deformer_opts so = cgp_deformer_opts_default();
     so.mode = CGP_DEFORMER_MODE_SOLVE;
     CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, &so, &other, &e), CGP_ERR_INVALID_ARG, e);
     cgp_deformer_opts bad;
@@ -212,8 +210,7 @@ TEST(face_unit_free) {
     static double H[FX_M * 3], out1[FX_NV * 3], outs[FX_NV * 3], Vs[FX_NV * 3], Hs[FX_M * 3];
     for (int i = 0; i < FX_M; ++i)
         for (int c = 0; c < 3; ++c) H[3 * i + c] = Vrest[3 * mverts[i] + c] + 0.1 * sin(i + 2.0 * c);
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.precision = CGP_DEFORMER_FLOAT64;
     cgp_face *f1 = NULL;
     CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, &o, &f1, &e), CGP_OK, e);

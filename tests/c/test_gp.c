@@ -553,9 +553,11 @@ TEST(test_alloc_failure) {
     int succeeded = 0;
     for (size_t budget = 0; budget < 40 && !succeeded; ++budget) {
         cgp_allocation_limit lim;
+        cgp_allocator limited;
         cgp_gp_opts o = cgp_gp_opts_default();
         cgp_error e;
-        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, budget, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, budget, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
+        o.allocator = &limited;
         cgp_gp *gp = NULL;
         cgp_status st = cgp_gp_create(&o, &gp, &e);
         if (st == CGP_OK) {

@@ -324,13 +324,15 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
     double *x = make_data(60, 7);
     cgp_region_model_opts o = cgp_region_model_opts_default();
     cgp_allocation_limit lim;
+    cgp_allocator limited;
     cgp_error e;
-    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
+    o.allocator = &limited;
     o.threads = 2; /* the allocator is never called from worker threads */
     cgp_region_model *m = NULL;
     int ok_seen = 0;
     for (size_t k = 0; k < 400 && !ok_seen; ++k) {
-        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, k, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, k, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
         cgp_status st = cgp_region_model_fit(x, 60, M, regions, R, &o, &m, &e);
         CHECK(st == CGP_OK || (st == CGP_ERR_OUT_OF_MEMORY && lim.refused > 0));
         if (st == CGP_OK) {
@@ -345,7 +347,7 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
     }
     CHECK(ok_seen);
     /* augment: every failure leaves the model as it was */
-    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
     CHECK_STATUS(cgp_region_model_fit(x, 60, M, regions, R, &o, &m, &e), CGP_OK, e);
     size_t d0, d1;
     cgp_region_model_shape(m, NULL, NULL, &d0, &e);

@@ -602,12 +602,13 @@ TEST(allocation_failures_are_reported_and_leak_nothing) {
         cgp_allocation_limit lim;
         cgp_solver_opts o = cgp_solver_opts_default();
         cgp_error e;
-        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, (size_t)budget, CGP_NO_LIMIT, &o.allocator, &e), CGP_OK, e);
-        cgp_allocator ca = o.allocator;
+        cgp_allocator limited;
+        CHECK_STATUS(cgp_allocator_limit(&lim, NULL, (size_t)budget, CGP_NO_LIMIT, &limited, &e), CGP_OK, e);
+        o.allocator = &limited;
         cgp_solver *s = NULL;
         cgp_constraints *c = NULL;
         cgp_status st = cgp_solver_create(D, M, f.offset, f.J, f.label, f.fregion, f.mregion, R, &o, &s, &e);
-        if (st == CGP_OK) st = cgp_constraints_create(&ca, &c, &e);
+        if (st == CGP_OK) st = cgp_constraints_create(&limited, &c, &e);
         double t[3 * 2] = {1, 2, 3, 4, 5, 6};
         if (st == CGP_OK) st = cgp_constraints_add_marker_trajectory(c, 3, 1, 2, t, NULL, &e);
         if (st == CGP_OK) st = cgp_constraints_add_marker_distance(c, 0, 1, 1.1, CGP_DISTANCE_RELATIVE, NULL, &e);

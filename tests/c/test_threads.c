@@ -101,8 +101,7 @@ static void run_pthreads(void *user, size_t count, size_t grain, cgp_range_fn bo
 
 static cgp_deformer *make(const mesh *g, const int64_t *handles, size_t h, int mode, int precision, int threads,
                           cgp_parallel_for pf) {
-    cgp_deformer_opts o;
-    cgp_deformer_opts_default(&o);
+    cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mode = mode;
     o.precision = precision;
     o.threads = threads;

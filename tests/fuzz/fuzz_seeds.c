@@ -108,8 +108,7 @@ int main(int argc, char **argv) {
                 nf += 2;
             }
         for (int prec = 0; prec < 2; ++prec) {
-            cgp_deformer_opts o;
-            cgp_deformer_opts_default(&o);
+            cgp_deformer_opts o = cgp_deformer_opts_default();
             o.precision = prec;
             cgp_face *face = NULL;
             unsigned char *fimg = NULL;

@@ -46,8 +46,7 @@ int main(int argc, char **argv) {
         cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK ||
         cgp_style_create(model, gp, FX_M, markers, layout, 30.0, NULL, &style, &e) != CGP_OK)
         goto fail;
-    cgp_deformer_opts dopts;
-    cgp_deformer_opts_default(&dopts);
+    cgp_deformer_opts dopts = cgp_deformer_opts_default();
     if (cgp_face_create(FX_NV, V, nf, F, FX_M, mverts, layout, &dopts, &f32, &e) != CGP_OK) goto fail;
     dopts.precision = CGP_DEFORMER_FLOAT64;
     if (cgp_face_create(FX_NV, V, nf, F, FX_M, mverts, layout, &dopts, &f64, &e) != CGP_OK) goto fail;

@@ -6,8 +6,13 @@
  *  - Every name is prefixed cgp_ (functions, types) or CGP_ (constants).
  *  - Objects are opaque handles made by cgp_<object>_create (or _fit / _load) and freed by
  *    cgp_<object>_destroy, which accepts NULL.
- *  - Options are structs filled by cgp_<object>_opts_default(); a struct that did not come from there is
- *    refused with CGP_ERR_UNINITIALIZED_OPTS (its guard field is checked). Passing NULL means "defaults".
+ *  - Options are structs returned by value from cgp_<object>_opts_default(void); a struct that did not come
+ *    from there is refused with CGP_ERR_UNINITIALIZED_OPTS (its guard field is checked). Passing NULL means
+ *    "defaults". Every opts struct holds its allocator the same way, `const cgp_allocator *allocator`
+ *    (NULL = malloc/free), as the loaders take it: NULL is the common case and needs no struct, one
+ *    allocator can serve many opts, and a struct layout stays a pointer wide whatever cgp_allocator
+ *    grows. The handle copies *allocator when it is made, so the cgp_allocator itself need only live through
+ *    the call (its user data, e.g. a cgp_allocation_limit, as long as the handle).
  *  - Every fallible call returns a cgp_status (CGP_OK == 0, errors < 0) and takes an optional last argument
  *    cgp_error* err; when non-NULL it receives the status and a readable message.
  *  - Output buffers are owned by the caller; their required sizes follow from the documented shapes or a
@@ -228,7 +233,7 @@ typedef struct cgp_gp_opts {
     double min_lengthscale_rel; /* lower length-scale bound / median pairwise distance, >= 0; default 0.5 */
     double max_jitter;          /* largest diagonal jitter / mean(diag K), >= 0 (0: never add); default 1e-6 */
     int threads;                /* reserved: fit is single-threaded today (>= 0); predict takes its own count */
-    cgp_allocator allocator;    /* all-NULL: malloc/free */
+    const cgp_allocator *allocator; /* NULL = malloc/free */
     cgp_parallel_for parallel_for; /* executor of predict / neg_log_prob batches (zero: libcgp's); const calls
                                     * may call its run from several threads at once */
 } cgp_gp_opts;
@@ -299,7 +304,8 @@ CGP_API cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t 
  * errors INVALID_ARG, BAD_STATE); the magnitude theta2 of Eq. 2 (NaN when unfitted or NULL). sigma^2 is
  * cgp_gp_noise. */
 CGP_API int cgp_gp_is_ard(const cgp_gp *gp);
-/* The options the GP was made (or read) with, into *out. Errors: INVALID_ARG (NULL). */
+/* The options the GP was made (or read) with, into *out (allocator: the GP's own copy of it, valid while the GP
+ * lives). Errors: INVALID_ARG (NULL). */
 CGP_API cgp_status cgp_gp_get_opts(const cgp_gp *gp, cgp_gp_opts *out, cgp_error *err);
 /* A deep copy of gp (fitted or not; allocator NULL = malloc/free) that predicts bit-identically, e.g. to keep a
  * style's GP (cgp_style_gp) beyond the style. *out is NULL on failure. Errors: INVALID_ARG, OUT_OF_MEMORY. */
@@ -389,7 +395,7 @@ typedef struct cgp_region_model_opts {
                                   their centroid) does not move and gets 0 components (not an error) */
     int threads;               /* FastICA threads over regions (0 = all cores), used only for big problems
                                   (frames x sum k_r^2 >= 4e6). Results never depend on it */
-    cgp_allocator allocator;   /* all-NULL: malloc/free; only ever called from the calling thread */
+    const cgp_allocator *allocator; /* NULL = malloc/free; only ever called from the calling thread */
     cgp_parallel_for parallel_for; /* executor of the fit's ICA and of encode / decode batches (zero: libcgp's;
                                     * a model read from a file has none) */
 } cgp_region_model_opts;
@@ -610,7 +616,8 @@ typedef struct cgp_solver_opts {
     int precondition;          /* SLSQP: work in variables scaled by the Cholesky factor of the Hessian's
                                   positive semi-definite part, refreshed after SLSQP's first steps; cuts
                                   SLSQP's evaluations about 4x (default 1). 0: plain SLSQP on y */
-    cgp_allocator allocator;   /* serves the solver, its scratch and workspaces; nlopt allocates on its own */
+    const cgp_allocator *allocator; /* NULL = malloc/free (in cgp_editor_opts.solver: NULL = the editor's);
+                                     * serves the solver, its scratch and workspaces; nlopt allocates on its own */
     cgp_parallel_for parallel_for; /* executor of cgp_solver_solve_sequence (zero: libcgp's) */
 } cgp_solver_opts;
 
@@ -845,8 +852,8 @@ typedef struct cgp_deformer_info {
     int supernodal;              /* 1 when the factor is supernodal: always 0 (see cgp_deformer_factor) */
 } cgp_deformer_info;
 
-/* Fills *opts with the defaults listed above. opts must not be NULL. */
-CGP_API void cgp_deformer_opts_default(cgp_deformer_opts *opts);
+/* The defaults listed above, with the guard set. Never fails. */
+CGP_API cgp_deformer_opts cgp_deformer_opts_default(void);
 
 /* Builds L, M and A, validates the mesh and factorises A_ff once (and, in basis mode, computes W).
  *   V: n_vertices x 3 rest positions (finite); F: n_faces x 3 vertex indices in [0, n_vertices), no repeated
@@ -1057,7 +1064,8 @@ typedef struct cgp_editor_opts {
     int vertex_type;              /* cgp_vertex_type of vertices_out (default CGP_VERTEX_F64) */
     int threads;                  /* threads of cgp_editor_edit_sequence (0 = all cores); per-thread scratch is
                                    * made for this many at create */
-    const cgp_allocator *allocator; /* NULL = malloc/free */
+    const cgp_allocator *allocator; /* NULL = malloc/free; serves the editor, its deformer and (unless
+                                     * solver.allocator is set) its solver */
     cgp_parallel_for parallel_for; /* executor of the sequence calls, also given to the deformer (zero: libcgp's) */
 } cgp_editor_opts;
 
