@@ -9,10 +9,25 @@
 // Threads: a Style is immutable and may be shared by any number of threads and editors. An Editor is used by
 // one thread at a time (cgp.h); a second thread entering while a call runs gets InvalidOperationException.
 // EditSequence threads internally (threads argument) with results bit-identical for any thread count.
+// Constraints (ConstraintSet, Constraints.cs) are set per editor; per-frame reports (FrameReport), progress and
+// cancellation (SequenceOptions: IProgress<double>, CancellationToken -> OperationCanceledException) are
+// options of the frame and sequence calls.
 using System;
+using System.Runtime.ExceptionServices;
 using System.Runtime.InteropServices;
 using System.Threading;
 using Microsoft.Win32.SafeHandles;
+
+namespace AOT
+{
+    // Unity's IL2CPP marks managed methods that native code calls back by this attribute's name (Unity's own
+    // AOT.MonoPInvokeCallbackAttribute lives in UnityEngine, which this assembly does not reference).
+    [AttributeUsage(AttributeTargets.Method)]
+    internal sealed class MonoPInvokeCallbackAttribute : Attribute
+    {
+        public MonoPInvokeCallbackAttribute(Type type) { }
+    }
+}
 
 namespace Cgp
 {
@@ -46,11 +61,15 @@ namespace Cgp
         internal static void Check(int status, ref Native.Error err)
         {
             if (status == 0) return;
+            throw new CgpException((CgpStatus)status, MessageOf(status, ref err));
+        }
+
+        internal static string MessageOf(int status, ref Native.Error err)
+        {
             int n = 0;
             while (n < err.msg.Length && err.msg[n] != 0) n++;
             string msg = System.Text.Encoding.UTF8.GetString(err.msg, 0, n);
-            if (msg.Length == 0) msg = Native.FromUtf8Z(Native.cgp_status_string(status));
-            throw new CgpException((CgpStatus)status, msg);
+            return msg.Length == 0 ? Native.FromUtf8Z(Native.cgp_status_string(status)) : msg;
         }
     }
 
@@ -78,6 +97,7 @@ namespace Cgp
         private StyleHandle _style; // AddRef'ed: the style must outlive the editor (cgp_editor_create)
         private FaceHandle _face;   // AddRef'ed, or null: the face must outlive it too (cgp_editor_create_face)
         internal RigHandle Rig;     // AddRef'ed while set: the editor borrows it (cgp_editor_set_rig)
+        internal ConstraintsHandle Constraints; // AddRef'ed while set: borrowed too (cgp_editor_set_constraints)
         internal EditorHandle(IntPtr p, StyleHandle style, FaceHandle face) : base(true)
         {
             SetHandle(p);
@@ -90,6 +110,7 @@ namespace Cgp
             _style.DangerousRelease();
             if (_face != null) _face.DangerousRelease();
             if (Rig != null) Rig.DangerousRelease();
+            if (Constraints != null) Constraints.DangerousRelease();
             return true;
         }
     }
@@ -353,6 +374,36 @@ namespace Cgp
             return conf[0];
         }
 
+        /// <summary>One frame with its report (confidence, guard, variance, novelty, the solver's residuals);
+        /// verticesOut null or n x 3 as EditFrame. Returns the confidence.</summary>
+        public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut,
+                                out FrameReport report)
+        {
+            CheckArray(markersIn, "markersIn", (long)_markers * 3);
+            CheckArray(markersOut, "markersOut", (long)_markers * 3);
+            CheckVertices(verticesOut, 1);
+            var conf = new double[1];
+            IntPtr rep = Marshal.AllocHGlobal(FrameReport.NativeSize);
+            try
+            {
+                using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
+                {
+                    var err = Native.NewError();
+                    Enter();
+                    try
+                    {
+                        int st = Native.cgp_editor_edit_frame(_handle, frame, pin[0], pin[1], pin[2], pin[3], rep,
+                                                              ref err);
+                        CgpException.Check(st, ref err);
+                    }
+                    finally { Leave(); }
+                }
+                report = FrameReport.Read(rep, IntPtr.Zero, 1)[0];
+            }
+            finally { Marshal.FreeHGlobal(rep); }
+            return conf[0];
+        }
+
         /// <summary>One frame on native buffers (e.g. NativeArray pointers); lengths as EditFrame's arrays,
         /// verticesOut and confidenceOut may be IntPtr.Zero. The caller guarantees the sizes.</summary>
         public void EditFrame(long frame, IntPtr markersIn, IntPtr markersOut, IntPtr verticesOut, IntPtr confidenceOut)
@@ -383,6 +434,25 @@ namespace Cgp
             CheckVertices(verticesOut, frames);
             using (var pin = new Pins(markersIn, markersOut, verticesOut, confidenceOut))
                 EditSequence(firstFrame, frames, pin[0], pin[1], pin[2], pin[3], threads);
+        }
+
+        /// <summary>EditSequence with options: per-frame reports (returned; null unless options.Reports),
+        /// progress and cancellation (OperationCanceledException; the outputs are then unspecified), threads.
+        /// confidenceOut and verticesOut may be null.</summary>
+        public FrameReport[] EditSequence(long firstFrame, int frames, double[] markersIn, double[] markersOut,
+                                          double[] confidenceOut, Array verticesOut, SequenceOptions options)
+        {
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            CheckArray(markersIn, "markersIn", (long)frames * _markers * 3);
+            CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
+            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
+            CheckVertices(verticesOut, frames);
+            var o = options ?? new SequenceOptions();
+            if (o.Threads < 0) throw new ArgumentOutOfRangeException("options", "options.Threads must be >= 0");
+            using (var pin = new Pins(markersIn, markersOut, verticesOut, confidenceOut))
+                return Sequence(frames, o, false, (IntPtr reports, IntPtr rigReports, ref Native.Error err) =>
+                    Native.cgp_editor_edit_sequence(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0], pin[1], pin[2],
+                                                    pin[3], reports, o.Threads, ref err));
         }
 
         /// <summary>EditSequence on native buffers (sizes as the array overload; the caller guarantees them).</summary>
@@ -475,6 +545,193 @@ namespace Cgp
             return conf[0];
         }
 
+        /// <summary>EditFrameWeights with the frame's report (FrameReport.Rig: the weight solve's residual).</summary>
+        public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut,
+                                       Array verticesOut, out FrameReport report)
+        {
+            if (_shapes == 0) throw new InvalidOperationException("EditFrameWeights needs a rig: call SetRig first");
+            CheckArray(weightsIn, "weightsIn", _shapes);
+            CheckArray(weightsOut, "weightsOut", _shapes);
+            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)_markers * 3);
+            CheckVertices(verticesOut, 1);
+            var conf = new double[1];
+            IntPtr rep = Marshal.AllocHGlobal(FrameReport.NativeSize + FrameReport.RigNativeSize);
+            try
+            {
+                IntPtr rig = new IntPtr(rep.ToInt64() + FrameReport.NativeSize);
+                using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
+                {
+                    var err = Native.NewError();
+                    Enter();
+                    try
+                    {
+                        int st = Native.cgp_editor_edit_frame_weights(_handle, frame, pin[0], pin[1], pin[2], pin[3],
+                                                                      pin[4], rep, rig, ref err);
+                        CgpException.Check(st, ref err);
+                    }
+                    finally { Leave(); }
+                }
+                report = FrameReport.Read(rep, rig, 1)[0];
+            }
+            finally { Marshal.FreeHGlobal(rep); }
+            return conf[0];
+        }
+
+        /// <summary>EditSequenceWeights with options (reports with FrameReport.Rig, progress, cancellation,
+        /// threads) as EditSequence's; markersOut / confidenceOut / verticesOut may be null.</summary>
+        public FrameReport[] EditSequenceWeights(long firstFrame, int frames, double[] weightsIn, double[] weightsOut,
+                                                 double[] markersOut, double[] confidenceOut, Array verticesOut,
+                                                 SequenceOptions options)
+        {
+            if (_shapes == 0) throw new InvalidOperationException("EditSequenceWeights needs a rig: call SetRig first");
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            CheckArray(weightsIn, "weightsIn", (long)frames * _shapes);
+            CheckArray(weightsOut, "weightsOut", (long)frames * _shapes);
+            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
+            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
+            if (verticesOut != null && markersOut == null)
+                throw new ArgumentException("verticesOut needs markersOut", "markersOut");
+            CheckVertices(verticesOut, frames);
+            var o = options ?? new SequenceOptions();
+            if (o.Threads < 0) throw new ArgumentOutOfRangeException("options", "options.Threads must be >= 0");
+            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, confidenceOut))
+                return Sequence(frames, o, true, (IntPtr reports, IntPtr rigReports, ref Native.Error err) =>
+                    Native.cgp_editor_edit_sequence_weights(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0], pin[1],
+                                                            pin[2], pin[3], pin[4], reports, rigReports, o.Threads,
+                                                            ref err));
+        }
+
+        // ---- constraints ----
+
+        private ConstraintSet _constraints;
+
+        /// <summary>The constraints applied to every later frame (null: none). The set must be of this
+        /// style's layout; the editor keeps it alive and frozen (no Add*) until another set (or null) replaces
+        /// it or the editor is disposed. Throws CgpException (InvalidArg naming the constraint) when a marker or
+        /// region index does not fit the style; the previous set then stays.</summary>
+        public void SetConstraints(ConstraintSet constraints)
+        {
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                bool added = false;
+                if (constraints != null) constraints.Live.DangerousAddRef(ref added);
+                int st;
+                try
+                {
+                    st = Native.cgp_editor_set_constraints(
+                        _handle, constraints == null ? IntPtr.Zero : constraints.Handle.DangerousGetHandle(), ref err);
+                }
+                catch
+                {
+                    if (added) constraints.Handle.DangerousRelease();
+                    throw;
+                }
+                if (st != 0)
+                {
+                    if (added) constraints.Handle.DangerousRelease();
+                    CgpException.Check(st, ref err);
+                }
+                if (constraints != null) Interlocked.Increment(ref constraints.Users);
+                DropConstraints();
+                _constraints = constraints;
+                _handle.Constraints = constraints == null ? null : constraints.Handle;
+            }
+            finally { Leave(); }
+        }
+
+        /// <summary>The set in use (null: none).</summary>
+        public ConstraintSet Constraints { get { return _constraints; } }
+
+        private void DropConstraints()
+        {
+            if (_constraints == null) return;
+            Interlocked.Decrement(ref _constraints.Users);
+            _handle.Constraints.DangerousRelease();
+            _handle.Constraints = null;
+            _constraints = null;
+        }
+
+        // ---- the sequence calls' reports, progress and cancellation ----
+
+        private delegate int SequenceCall(IntPtr reports, IntPtr rigReports, ref Native.Error err);
+
+        private sealed class ProgressState
+        {
+            public IProgress<double> Progress;
+            public CancellationToken Token;
+            public ExceptionDispatchInfo Error; // thrown by Progress.Report: stops the call, rethrown after it
+        }
+
+        // One static callback for every editor (IL2CPP can only call back static methods); its state travels in
+        // the user pointer (a GCHandle), so nothing global is mutable.
+        private static readonly Native.ProgressFn ProgressThunk = OnProgress;
+
+        [AOT.MonoPInvokeCallback(typeof(Native.ProgressFn))]
+        private static int OnProgress(IntPtr user, double fraction)
+        {
+            var state = (ProgressState)GCHandle.FromIntPtr(user).Target;
+            try
+            {
+                if (state.Progress != null) state.Progress.Report(fraction);
+                return state.Token.IsCancellationRequested ? 1 : 0;
+            }
+            catch (Exception e) // never across the native frames
+            {
+                state.Error = ExceptionDispatchInfo.Capture(e);
+                return 1;
+            }
+        }
+
+        private FrameReport[] Sequence(int frames, SequenceOptions o, bool weights, SequenceCall call)
+        {
+            o.Cancellation.ThrowIfCancellationRequested();
+            bool watch = o.Progress != null || o.Cancellation.CanBeCanceled;
+            IntPtr reports = IntPtr.Zero, rigReports = IntPtr.Zero;
+            var state = new ProgressState { Progress = o.Progress, Token = o.Cancellation };
+            GCHandle stateHandle = default(GCHandle);
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                if (o.Reports)
+                {
+                    long per = FrameReport.NativeSize + (weights ? FrameReport.RigNativeSize : 0);
+                    reports = Marshal.AllocHGlobal(new IntPtr(Math.Max(1L, frames * per)));
+                    if (weights) rigReports = new IntPtr(reports.ToInt64() + (long)frames * FrameReport.NativeSize);
+                }
+                if (watch)
+                {
+                    stateHandle = GCHandle.Alloc(state);
+                    CgpException.Check(Native.cgp_editor_set_progress(_handle, ProgressThunk,
+                                                                      GCHandle.ToIntPtr(stateHandle), ref err), ref err);
+                }
+                int st;
+                try { st = call(reports, rigReports, ref err); }
+                finally
+                {
+                    if (watch)
+                    {
+                        var e2 = Native.NewError();
+                        Native.cgp_editor_set_progress(_handle, null, IntPtr.Zero, ref e2);
+                    }
+                }
+                if (state.Error != null) state.Error.Throw();
+                if (st == (int)CgpStatus.Cancelled)
+                    throw new OperationCanceledException(CgpException.MessageOf(st, ref err), o.Cancellation);
+                CgpException.Check(st, ref err);
+                return o.Reports ? FrameReport.Read(reports, rigReports, frames) : null;
+            }
+            finally
+            {
+                Leave();
+                if (stateHandle.IsAllocated) stateHandle.Free();
+                if (reports != IntPtr.Zero) Marshal.FreeHGlobal(reports);
+                GC.KeepAlive(state);
+            }
+        }
+
         /// <summary>`frames` frames of weights: weightsIn / weightsOut frames x K; markersOut null or frames x M x 3;
         /// confidenceOut null or `frames` values; verticesOut null or frames x n x 3 (needs markersOut). Threaded
         /// as EditSequence, bit-identical to EditFrameWeights frame by frame.</summary>
@@ -507,7 +764,13 @@ namespace Cgp
             }
         }
 
-        public void Dispose() { _handle.Dispose(); }
+        public void Dispose()
+        {
+            if (_handle.IsClosed) return;
+            if (_constraints != null) Interlocked.Decrement(ref _constraints.Users); // the handle releases its ref
+            _constraints = null;
+            _handle.Dispose();
+        }
 
         private void Enter()
         {

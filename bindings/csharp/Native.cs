@@ -85,6 +85,65 @@ namespace Cgp
             public int max_iterations;
         }
 
+        internal const int MaxConstraints = 64; // CGP_SOLVER_MAX_CONSTRAINTS
+
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct ConstraintParams
+        {
+            public uint guard;
+            public double weight;
+            public long frame_begin;
+            public long frame_end;
+            public double tolerance;
+            public double scale;
+        }
+
+        // cgp_solve_report and cgp_editor_report: read from native memory with Marshal.PtrToStructure (the
+        // fixed arrays make them non-blittable), never passed by value.
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct SolveReport
+        {
+            public int method;
+            public int iterations;
+            public int rounds;
+            public int n_constraints;
+            public int n_fixed;
+            public int all_met;
+            public double blend;
+            public double objective;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public double[] weight;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public double[] residual;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public double[] tolerance;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public int[] active;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public int[] exact;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public int[] met;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = MaxConstraints)] public double[] requested;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct EditorReport
+        {
+            public double confidence;
+            public double guard_factor;
+            public double variance;
+            public SolveReport solve;
+            public double novelty;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        internal struct RigReport
+        {
+            public double residual;
+            public int iterations;
+            public int n_free;
+            public int n_lower;
+            public int n_upper;
+        }
+
+        // cgp_progress_fn: called between blocks of frames on the calling thread; non-zero stops the call.
+        [UnmanagedFunctionPointer(CallingConvention.Cdecl)]
+        internal delegate int ProgressFn(IntPtr user, double fractionDone);
+
         [DllImport(Library)] internal static extern uint cgp_version();
         [DllImport(Library)] internal static extern IntPtr cgp_version_string();
         [DllImport(Library)] internal static extern IntPtr cgp_status_string(int status);
@@ -163,6 +222,54 @@ namespace Cgp
                                                                     IntPtr markersOut, IntPtr verticesOut,
                                                                     IntPtr confidenceOut, IntPtr reportsOut,
                                                                     IntPtr rigReportsOut, int threads, ref Error err);
+
+        // Constraints (solver.c): a list built once, set on an editor (borrowed while set).
+        [DllImport(Library)] internal static extern ConstraintParams cgp_constraint_params_default();
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_create(IntPtr allocator, out IntPtr constraints, ref Error err);
+        [DllImport(Library)] internal static extern void cgp_constraints_destroy(IntPtr constraints);
+        [DllImport(Library)] internal static extern UIntPtr cgp_constraints_count(ConstraintsHandle constraints);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_keep_speech(ConstraintsHandle c, ref ConstraintParams p,
+                                                                   ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_keep_expression(ConstraintsHandle c, ref ConstraintParams p,
+                                                                       ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_keep_offset(ConstraintsHandle c, int kind, double[] offset,
+                                                                   UIntPtr nFeatures, ref ConstraintParams p,
+                                                                   ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_regions(ConstraintsHandle c, int[] allowed, UIntPtr nRegions,
+                                                               ref ConstraintParams p, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_timeline(ConstraintsHandle c, long start, long end, long ease,
+                                                                ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_marker_distance(ConstraintsHandle c, UIntPtr a, UIntPtr b,
+                                                                       double value, int mode,
+                                                                       ref ConstraintParams p, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_marker_position(ConstraintsHandle c, UIntPtr marker,
+                                                                       double[] target, ref ConstraintParams p,
+                                                                       ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_constraints_add_marker_trajectory(ConstraintsHandle c, UIntPtr marker,
+                                                                         long start, UIntPtr count, double[] targets,
+                                                                         ref ConstraintParams p, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_set_constraints(EditorHandle editor, IntPtr constraints, ref Error err);
+        [DllImport(Library)]
+        internal static extern int cgp_editor_set_progress(EditorHandle editor, ProgressFn progress, IntPtr user,
+                                                           ref Error err);
+        [DllImport(Library)] internal static extern IntPtr cgp_style_gp(StyleHandle style);
+        [DllImport(Library)] internal static extern UIntPtr cgp_gp_d_out(IntPtr gp);
+        [DllImport(Library)]
+        internal static extern int cgp_gp_mean_edit(IntPtr gp, double[] output, UIntPtr len, ref Error err);
+        [DllImport(Library)] internal static extern IntPtr cgp_style_region_model(StyleHandle style);
+        [DllImport(Library)]
+        internal static extern int cgp_region_model_shape(IntPtr model, out UIntPtr nMarkers, out UIntPtr nRegions,
+                                                          out UIntPtr nFeatures, ref Error err);
 
         internal static Error NewError()
         {

@@ -185,7 +185,10 @@ class StyleModel:
     # ---------------------------------------------------------------- the C side
 
     def _layout_json(self) -> str:
-        meta = {"layout": self.layout.to_dict(), "edited_frames": [int(f) for f in self.edited_frames]}
+        meta = {"layout": self.layout.to_dict(), "edited_frames": [int(f) for f in self.edited_frames],
+                # the region model's regions in feature order: what a Regions constraint names, for the engine
+                # wrappers (C#, WebAssembly), which read this JSON and not the Python layout
+                "region_names": list(self.region_model.region_names)}
         if self.units is not None:
             meta["units"] = self.units
         return json.dumps(meta)

@@ -3,14 +3,20 @@
 //   CgpTest.exe apply <style> <markers.bin> <face.cgpf|-> <out.bin> [f32]
 //                                                   the style applied to a sequence, written for Python to compare
 //   CgpTest.exe bad <style> <newer> <damaged> <face.cgpf>  bad input raises the right exception
-//   CgpTest.exe weights <style> <rig.bin> <weights.bin> <out.bin>
+//   CgpTest.exe weights <style> <rig.bin> <weights.bin> <out.bin> [reports.bin]
 //                                                   the weights path (a rig's weights in and out), and its bad input
+//   CgpTest.exe constrained <style> <markers.bin> <face.cgpf|-> <constraints.txt> <out.bin> <reports.bin>
+//                                                   a ConstraintSet (one constraint a line, engine_bindings.py's
+//                                                   text form) applied with per-frame reports
+//   CgpTest.exe cancel <style> <markers.bin>        progress and cancellation of EditSequence
+//   CgpTest.exe badconstraints <style>              bad constraint input raises the right exception
 // The binary formats are examples/embed's (CGPM markers, CGPO output), read by test_embed.py's helpers; face
 // files are saved from Python (cgp.Face).
 using System;
 using System.Collections.Generic;
 using System.IO;
 using System.Runtime.InteropServices;
+using System.Threading;
 using Cgp;
 
 internal static class CgpTest
@@ -23,7 +29,12 @@ internal static class CgpTest
             if ((args.Length == 5 || args.Length == 6) && args[0] == "apply")
                 return Apply(args[1], args[2], args[3], args[4], args.Length == 6 && args[5] == "f32");
             if (args.Length == 5 && args[0] == "bad") return Bad(args[1], args[2], args[3], args[4]);
-            if (args.Length == 5 && args[0] == "weights") return Weights(args[1], args[2], args[3], args[4]);
+            if ((args.Length == 5 || args.Length == 6) && args[0] == "weights")
+                return Weights(args[1], args[2], args[3], args[4], args.Length == 6 ? args[5] : null);
+            if (args.Length == 7 && args[0] == "constrained")
+                return Constrained(args[1], args[2], args[3], args[4], args[5], args[6]);
+            if (args.Length == 3 && args[0] == "cancel") return Cancel(args[1], args[2]);
+            if (args.Length == 2 && args[0] == "badconstraints") return BadConstraints(args[1]);
         }
         catch (Exception e)
         {
@@ -59,6 +70,18 @@ internal static class CgpTest
         foreach (var f in new[] { "use_guard", "solver", "stretch", "bend", "deformer_mode", "vertex_type", "threads",
                                   "allocator", "parallel_for" })
             cs["cgp_editor_opts." + f] = (long)Marshal.OffsetOf(typeof(Native.EditorOpts), f);
+        cs["cgp_constraint_params"] = Marshal.SizeOf(typeof(Native.ConstraintParams));
+        foreach (var f in new[] { "weight", "frame_begin", "frame_end", "tolerance", "scale" })
+            cs["cgp_constraint_params." + f] = (long)Marshal.OffsetOf(typeof(Native.ConstraintParams), f);
+        cs["cgp_solve_report"] = Marshal.SizeOf(typeof(Native.SolveReport));
+        foreach (var f in new[] { "all_met", "blend", "objective", "weight", "residual", "active", "met", "requested" })
+            cs["cgp_solve_report." + f] = (long)Marshal.OffsetOf(typeof(Native.SolveReport), f);
+        cs["cgp_editor_report"] = Marshal.SizeOf(typeof(Native.EditorReport));
+        foreach (var f in new[] { "variance", "solve", "novelty" })
+            cs["cgp_editor_report." + f] = (long)Marshal.OffsetOf(typeof(Native.EditorReport), f);
+        cs["cgp_rig_report"] = Marshal.SizeOf(typeof(Native.RigReport));
+        foreach (var f in new[] { "iterations", "n_upper" })
+            cs["cgp_rig_report." + f] = (long)Marshal.OffsetOf(typeof(Native.RigReport), f);
         int bad = 0;
         foreach (var kv in c)
         {
@@ -251,7 +274,7 @@ internal static class CgpTest
     // ---- the weights path ----
     // rig.bin: "CGPG" | u32 K, M, 0 | neutral M x 3 | deltas K x M x 3 | lower K | upper K (float64)
     // weights.bin: "CGPW" | u32 F, K, 0 | F x K;  out.bin: "CGPV" | u32 F, K, M | weights F x K | markers F x M x 3 | confidence F
-    private static int Weights(string stylePath, string rigPath, string weightsPath, string outPath)
+    private static int Weights(string stylePath, string rigPath, string weightsPath, string outPath, string reportsPath)
     {
         int K, M, F, K2;
         double[] neutral, deltas, lower, upper, w;
@@ -299,6 +322,24 @@ internal static class CgpTest
             var mOut = new double[F * M * 3];
             var conf = new double[F];
             editor.EditSequenceWeights(0, F, w, wOut, mOut, conf);
+            // With reports (the rig's residual per frame): the same numbers, and the reports of EditFrameWeights
+            var wOut2 = new double[F * K];
+            var reports = editor.EditSequenceWeights(0, F, w, wOut2, null, null, null,
+                                                     new SequenceOptions { Reports = true });
+            for (int i = 0; i < wOut.Length; i++)
+                if (wOut2[i] != wOut[i]) throw new Exception("EditSequenceWeights with reports differs");
+            if (reports.Length != F || reports[0].Rig == null) throw new Exception("no rig reports");
+            {
+                FrameReport rep0;
+                var oneOut0 = new double[K];
+                var w0 = new double[K];
+                Array.Copy(w, w0, K);
+                double c0 = editor.EditFrameWeights(0, w0, oneOut0, null, null, out rep0);
+                if (c0 != conf[0] || rep0.Rig.Residual != reports[0].Rig.Residual || rep0.Confidence != c0)
+                    throw new Exception("EditFrameWeights' report differs from the sequence's");
+                Console.WriteLine("ok weights reports: rig residual {0:R}", rep0.Rig.Residual);
+            }
+            if (reportsPath != null) WriteReports(reportsPath, reports);
             var one = new double[K];
             var oneOut = new double[K];
             for (int f = 0; f < F; f++)
@@ -321,6 +362,262 @@ internal static class CgpTest
         }
         Console.WriteLine("weights path applied to {0} frames", F);
         return _failures == 0 ? 0 : 1;
+    }
+
+    // ---- constraints, reports ----
+    // One constraint a line: `Type key=value ...` (engine_bindings.write_constraints_text).
+    private static ConstraintSet ReadConstraints(Style style, string path)
+    {
+        var set = new ConstraintSet(style);
+        foreach (var raw in File.ReadAllLines(path))
+        {
+            var line = raw.Trim();
+            if (line.Length == 0) continue;
+            var words = line.Split(' ');
+            var kv = new Dictionary<string, string>();
+            for (int i = 1; i < words.Length; i++)
+            {
+                int eq = words[i].IndexOf('=');
+                kv[words[i].Substring(0, eq)] = words[i].Substring(eq + 1);
+            }
+            Func<string, double?> num = k => kv.ContainsKey(k) ? (double?)D(kv[k]) : null;
+            double weight = num("weight") ?? 1.0;
+            long begin = 0, end = Frames.End;
+            if (kv.ContainsKey("frames"))
+            {
+                var r = kv["frames"].Split(':');
+                begin = long.Parse(r[0]);
+                end = long.Parse(r[1]);
+            }
+            Side side = kv.ContainsKey("side") && kv["side"] == "right" ? Side.Right : Side.Left;
+            switch (words[0])
+            {
+                case "MouthWidth": set.AddMouthWidth(num("value"), num("scale"), weight, begin, end); break;
+                case "MouthHeight": set.AddMouthHeight(num("value"), num("scale"), weight, begin, end); break;
+                case "EyeOpenness": set.AddEyeOpenness(side, num("value"), num("scale"), weight, begin, end); break;
+                case "BrowHeight": set.AddBrowHeight(side, num("value"), num("scale"), weight, begin, end); break;
+                case "MarkerDistance":
+                    set.AddMarkerDistance(kv["a"], kv["b"], num("value"), num("scale"), weight, begin, end); break;
+                case "KeepSpeech":
+                    set.AddKeepSpeech(kv.ContainsKey("offset") && kv["offset"] == "style", weight, begin, end); break;
+                case "KeepExpression":
+                    set.AddKeepExpression(kv.ContainsKey("offset") && kv["offset"] == "style", weight, begin, end); break;
+                case "Regions": set.AddRegions(kv["regions"].Split(','), weight, begin, end); break;
+                case "Timeline":
+                    set.AddTimeline(long.Parse(kv["start"]), long.Parse(kv["end"]),
+                                    kv.ContainsKey("ease") ? long.Parse(kv["ease"]) : 0);
+                    break;
+                case "MarkerPosition":
+                {
+                    var rows = kv["target"].Split(';');
+                    var t = new List<double>();
+                    foreach (var row in rows) foreach (var v in row.Split(',')) t.Add(D(v));
+                    if (rows.Length == 1) set.AddMarkerPosition(kv["marker"], t.ToArray(), weight, begin, end);
+                    else set.AddMarkerTrajectory(set.MarkerIndex(kv["marker"]), begin, t.ToArray(), weight);
+                    break;
+                }
+                default: throw new Exception("unknown constraint type " + words[0]);
+            }
+        }
+        return set;
+    }
+
+    private static double D(string s) { return double.Parse(s, System.Globalization.CultureInfo.InvariantCulture); }
+
+    private static int Constrained(string stylePath, string markersPath, string facePath, string constraintsPath,
+                                   string outPath, string reportsPath)
+    {
+        int frames, m;
+        double[] neutral, markers;
+        ReadMarkers(markersPath, out frames, out m, out neutral, out markers);
+        using (var style = Style.Load(stylePath))
+        using (var face = facePath == "-" ? null : Face.Load(facePath))
+        using (var set = ReadConstraints(style, constraintsPath))
+        using (var editor = new Editor(style, face, neutral))
+        using (var editor2 = new Editor(style, face, neutral))
+        {
+            Console.WriteLine("constraints: {0} ({1})", set.Count, string.Join(", ", set.Kinds));
+            editor.SetConstraints(set);
+            editor2.SetConstraints(set); // one set, two editors
+            int n = editor.VertexCount;
+            var outMarkers = new double[markers.Length];
+            var conf = new double[frames];
+            var verts = n == 0 ? null : new double[(long)frames * n * 3];
+            var reports = editor.EditSequence(0, frames, markers, outMarkers, conf, verts,
+                                              new SequenceOptions { Reports = true });
+            // frame by frame: bit-identical markers and reports
+            var one = new double[m * 3];
+            var oneOut = new double[m * 3];
+            var oneVerts = n == 0 ? null : new double[n * 3];
+            for (int f = 0; f < frames; f++)
+            {
+                Array.Copy(markers, (long)f * m * 3, one, 0, m * 3);
+                FrameReport r;
+                double c = editor2.EditFrame(f, one, oneOut, oneVerts, out r);
+                for (int i = 0; i < m * 3; i++)
+                    if (oneOut[i] != outMarkers[(long)f * m * 3 + i])
+                        throw new Exception(string.Format("frame {0}: EditFrame differs from EditSequence", f));
+                if (c != conf[f] || r.Confidence != c || r.Solve.Objective != reports[f].Solve.Objective ||
+                    r.Solve.Residual.Length != set.Count)
+                    throw new Exception(string.Format("frame {0}: EditFrame's report differs", f));
+                for (int k = 0; k < set.Count; k++)
+                    if (r.Solve.Residual[k] != reports[f].Solve.Residual[k])
+                        throw new Exception(string.Format("frame {0}: residual {1} differs", f, k));
+            }
+            // no constraints again: the plain apply
+            editor2.SetConstraints(null);
+            var plain = new double[markers.Length];
+            editor2.EditSequence(0, frames, markers, plain);
+            double moved = 0;
+            for (int i = 0; i < plain.Length; i++) moved = Math.Max(moved, Math.Abs(plain[i] - outMarkers[i]));
+            Console.WriteLine("constraints moved the markers by up to {0:R}", moved);
+            WriteOutput(outPath, frames, m, n, outMarkers, conf, verts);
+            WriteReports(reportsPath, reports);
+        }
+        Console.WriteLine("applied with constraints to {0} frames", frames);
+        return 0;
+    }
+
+    private sealed class Recorder : IProgress<double>
+    {
+        public readonly List<double> Seen = new List<double>();
+        public Action OnReport;
+        public void Report(double value)
+        {
+            Seen.Add(value);
+            if (OnReport != null) OnReport();
+        }
+    }
+
+    private static int Cancel(string stylePath, string markersPath)
+    {
+        int frames, m;
+        double[] neutral, markers;
+        ReadMarkers(markersPath, out frames, out m, out neutral, out markers);
+        using (var style = Style.Load(stylePath))
+        using (var editor = new Editor(style, neutral))
+        {
+            var full = new double[markers.Length];
+            var rec = new Recorder();
+            editor.EditSequence(0, frames, markers, full, null, null, new SequenceOptions { Progress = rec });
+            var inv = System.Globalization.CultureInfo.InvariantCulture;
+            Console.WriteLine("progress " + string.Join(" ", rec.Seen.ConvertAll(v => v.ToString("R", inv))));
+
+            // cancelled from the first progress call
+            var cts = new CancellationTokenSource();
+            var rec2 = new Recorder();
+            rec2.OnReport = () => cts.Cancel();
+            var part = new double[markers.Length];
+            for (int i = 0; i < part.Length; i++) part[i] = double.NaN;
+            Expect<OperationCanceledException>("cancelled from progress",
+                () => editor.EditSequence(0, frames, markers, part, null, null,
+                                          new SequenceOptions { Progress = rec2, Cancellation = cts.Token }),
+                e => e.CancellationToken == cts.Token && e.Message.Length > 0);
+            int written = 0;
+            for (int f = 0; f < frames; f++) if (!double.IsNaN(part[(long)f * m * 3])) written++;
+            Console.WriteLine("cancelled after {0} call(s) at {1}; frames written {2}", rec2.Seen.Count,
+                              rec2.Seen.Count > 0 ? rec2.Seen[0].ToString("R", inv) : "-", written);
+            Expect<OperationCanceledException>("cancelled before the call",
+                () => editor.EditSequence(0, frames, markers, part, null, null,
+                                          new SequenceOptions { Cancellation = cts.Token }), e => true);
+            var rec3 = new Recorder();
+            rec3.OnReport = () => { throw new TimeZoneNotFoundException("thrown by the progress handler"); };
+            Expect<TimeZoneNotFoundException>("exception from progress",
+                () => editor.EditSequence(0, frames, markers, part, null, null, new SequenceOptions { Progress = rec3 }),
+                e => rec3.Seen.Count == 1);
+            // after the stops the editor gives what it gave before, with no progress left set
+            var again = new double[markers.Length];
+            editor.EditSequence(0, frames, markers, again);
+            bool same = true;
+            for (int i = 0; i < again.Length; i++) same &= again[i] == full[i];
+            if (same && rec.Seen.Count == rec.Seen.Count) Console.WriteLine("ok editor after cancellation");
+            else { Console.WriteLine("FAIL editor after cancellation"); _failures++; }
+        }
+        return _failures == 0 ? 0 : 1;
+    }
+
+    private static int BadConstraints(string stylePath)
+    {
+        using (var style = Style.Load(stylePath))
+        {
+            int m = style.MarkerCount;
+            Expect<ArgumentNullException>("null style", () => new ConstraintSet(null), Param("style"));
+            var set = new ConstraintSet(style);
+            Expect<ArgumentException>("unknown marker name", () => set.AddMarkerDistance("no_such", "chin_C"), Param("a"));
+            Expect<ArgumentOutOfRangeException>("marker index out of range",
+                                                () => set.AddMarkerPosition(m, new double[3]), Param("marker"));
+            Expect<ArgumentException>("short target", () => set.AddMarkerPosition(0, new double[2]), Param("target"));
+            Expect<ArgumentException>("ragged trajectory", () => set.AddMarkerTrajectory(0, 0, new double[4]),
+                                      Param("targets"));
+            Expect<ArgumentException>("value and scale", () => set.AddMouthWidth(1.0, 1.0), Param("scale"));
+            Expect<ArgumentException>("same marker twice", () => set.AddMarkerDistance(3, 3), Param("b"));
+            Expect<ArgumentException>("unknown region", () => set.AddRegions(new[] { "elbow" }), Param("regions"));
+            Expect<CgpException>("NaN weight", () => set.AddMouthWidth(null, 1.1, double.NaN),
+                                 Status(CgpStatus.NonFinite));
+            Expect<CgpException>("negative weight", () => set.AddMouthHeight(null, 1.1, -1.0),
+                                 Status(CgpStatus.InvalidArg));
+            Expect<CgpException>("empty frame range", () => set.AddEyeOpenness(Side.Left, null, 0.5, 1.0, 5, 5),
+                                 Status(CgpStatus.InvalidArg));
+            Expect<CgpException>("NaN target", () => set.AddMarkerPosition(0, new[] { 0.0, double.NaN, 0.0 }),
+                                 Status(CgpStatus.NonFinite));
+            Expect<CgpException>("timeline end before start", () => set.AddTimeline(10, 5),
+                                 Status(CgpStatus.InvalidArg));
+            if (set.Count != 0) { Console.WriteLine("FAIL failed adds changed the set: {0}", set.Count); _failures++; }
+            else Console.WriteLine("ok failed adds leave the set empty");
+            set.AddMouthWidth(null, 1.2).AddEyeOpenness(Side.Right, null, 0.8);
+            using (var editor = new Editor(style))
+            {
+                editor.SetConstraints(set);
+                Expect<InvalidOperationException>("add while set on an editor", () => set.AddKeepSpeech(), e => true);
+                set.Dispose(); // the editor keeps the list alive
+                var x = style.SourceNeutral;
+                var y = new double[x.Length];
+                FrameReport r;
+                editor.EditFrame(0, x, y, null, out r);
+                if (r.Solve.ConstraintCount == 2) Console.WriteLine("ok editor after its constraints' Dispose");
+                else { Console.WriteLine("FAIL constraint count {0}", r.Solve.ConstraintCount); _failures++; }
+                Expect<ObjectDisposedException>("disposed set", () => { var unused = set.Count; }, e => true);
+                editor.SetConstraints(null);
+                var seq = new double[x.Length];
+                Expect<ArgumentOutOfRangeException>("negative threads",
+                    () => editor.EditSequence(0, 1, x, seq, null, null, new SequenceOptions { Threads = -1 }),
+                    Param("options"));
+            }
+            var other = new ConstraintSet(style);
+            other.AddMarkerPosition(m - 1, new double[3]);
+            using (var editor = new Editor(style))
+            {
+                editor.SetConstraints(other);
+                other.Dispose();
+            }
+            Console.WriteLine("ok a set outlives or dies with its editor");
+        }
+        Console.WriteLine(_failures == 0 ? "all bad-constraint checks passed" : _failures + " bad-constraint checks failed");
+        return _failures == 0 ? 0 : 1;
+    }
+
+    // CGPQ (engine_bindings.read_reports)
+    private static void WriteReports(string path, FrameReport[] reports)
+    {
+        int c = reports.Length == 0 ? 0 : reports[0].Solve.ConstraintCount;
+        using (var w = new BinaryWriter(File.Create(path)))
+        {
+            w.Write(new[] { 'C', 'G', 'P', 'Q' });
+            w.Write((uint)reports.Length); w.Write((uint)c); w.Write(0u);
+            foreach (var r in reports)
+            {
+                var s = r.Solve;
+                foreach (var v in new[] { r.Confidence, r.GuardFactor, r.Variance, r.Novelty, (double)(int)s.Method,
+                                          s.Iterations, s.Rounds, s.AllMet ? 1 : 0, s.Blend, s.Objective,
+                                          r.Rig == null ? double.NaN : r.Rig.Residual,
+                                          r.Rig == null ? -1 : r.Rig.Iterations })
+                    w.Write(v);
+                foreach (var a in new[] { s.Residual, s.Weight, s.Requested, s.Tolerance })
+                    for (int k = 0; k < c; k++) w.Write(a[k]);
+                foreach (var a in new[] { s.Active, s.Met, s.Exact })
+                    for (int k = 0; k < c; k++) w.Write(a[k] ? 1.0 : 0.0);
+            }
+        }
     }
 
     // ---- files (examples/embed's formats) ----

@@ -34,5 +34,27 @@ int main(void)
     OFF(cgp_rig_solve_opts, smooth);
     OFF(cgp_rig_solve_opts, sparsity);
     OFF(cgp_rig_solve_opts, max_iterations);
+    SIZE(cgp_constraint_params);
+    OFF(cgp_constraint_params, weight);
+    OFF(cgp_constraint_params, frame_begin);
+    OFF(cgp_constraint_params, frame_end);
+    OFF(cgp_constraint_params, tolerance);
+    OFF(cgp_constraint_params, scale);
+    SIZE(cgp_solve_report);
+    OFF(cgp_solve_report, all_met);
+    OFF(cgp_solve_report, blend);
+    OFF(cgp_solve_report, objective);
+    OFF(cgp_solve_report, weight);
+    OFF(cgp_solve_report, residual);
+    OFF(cgp_solve_report, active);
+    OFF(cgp_solve_report, met);
+    OFF(cgp_solve_report, requested);
+    SIZE(cgp_editor_report);
+    OFF(cgp_editor_report, variance);
+    OFF(cgp_editor_report, solve);
+    OFF(cgp_editor_report, novelty);
+    SIZE(cgp_rig_report);
+    OFF(cgp_rig_report, iterations);
+    OFF(cgp_rig_report, n_upper);
     return 0;
 }

@@ -8,14 +8,15 @@ import os
 import pathlib
 import shutil
 import subprocess
-import zlib
 
 import numpy as np
 import pytest
 
 import cgp
 from cgp import sample
-from test_embed import read_output, write_markers
+from engine_bindings import (assert_reports_match, assert_weights_match, bad_style_files, cancel_case,
+                             check_cancel_output, constraint_cases, face_file, learn_style, python_reference,
+                             read_output, rig_case, write_constraints_text, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -28,13 +29,6 @@ def csharp_build():
     return d
 
 
-def face_file(style, seq, out):
-    """seq's rest mesh as a face file for the style, saved from Python (cgp.Face: float32 basis, the editor's
-    default, as Python's own meshes)."""
-    cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(out)
-    return out
-
-
 def run(d, *args):
     env = dict(os.environ)
     native = os.environ.get("CGP_CSHARP_NATIVE_DIR") or str(d)
@@ -45,17 +39,7 @@ def run(d, *args):
 
 @pytest.fixture(scope="module")
 def style_file(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("csharp")
-    seq = sample.sequence(0, frames=60)
-    s = cgp.EditSession(seq)
-    for f in range(0, 60, 12):
-        e = seq.markers[f].copy()
-        e[:40, 1] += 0.7
-        e[40:, 0] -= 0.4
-        s.edit(f, e)
-    style = s.learn(max_iter=50)
-    style.save(tmp / "style.cgps")
-    return style, tmp / "style.cgps"
+    return learn_style(tmp_path_factory.mktemp("csharp"))
 
 
 def test_struct_layouts_match_the_c_compiler():
@@ -108,16 +92,9 @@ def test_csharp_markers_only_on_the_style_face(style_file, tmp_path):
 def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     d = csharp_build()
     style, path = style_file
-    raw = bytearray(path.read_bytes())
-    newer = bytearray(raw)
-    newer[4] = 9  # container version 9, checksum fixed
-    newer[-4:] = zlib.crc32(bytes(newer[:-4])).to_bytes(4, "little")
-    (tmp_path / "newer.cgps").write_bytes(bytes(newer))
-    damaged = bytearray(raw)
-    damaged[len(damaged) // 2] ^= 0x40  # one flipped bit: the CRC catches it
-    (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
+    newer, damaged = bad_style_files(path, tmp_path)
     face = face_file(style, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
-    r = run(d, "bad", path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
+    r = run(d, "bad", path, newer, damaged, face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("ok ")]
@@ -126,42 +103,71 @@ def test_csharp_bad_input_raises_the_right_exceptions(style_file, tmp_path):
 
 
 def test_csharp_weights_path_like_python(style_file, tmp_path):
-    """A rig's weights through C#'s Editor.SetRig / EditSequenceWeights, against cgp.Editor.edit_weights."""
-    import struct
+    """A rig's weights through C#'s Editor.SetRig / EditSequenceWeights (with reports: the rig's residual),
+    against cgp.Editor.edit_weights."""
     d = csharp_build()
     style, path = style_file
-    seq = sample.sequence(0, frames=2)
-    V, faces, mv = seq.rest_vertices, seq.faces, seq.marker_vertices
-    size = np.sqrt(((V - V.mean(0)) ** 2).sum(1).mean())  # the face's own scale: no absolute length
-    rng = np.random.default_rng(17)
-    K = 8
-    centres = V[mv[rng.choice(len(mv), K, replace=False)]]
-    dirs = rng.standard_normal((K, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    bump = np.exp(-((V[None] - centres[:, None]) ** 2).sum(-1) / (2 * (0.25 * size) ** 2))
-    D = 0.1 * size * bump[..., None] * dirs[:, None, :]
-    rig = cgp.Rig(V, faces, [f"shape{k}" for k in range(K)], D, marker_vertices=mv)
-    t = np.arange(30)[:, None]
-    W = 0.5 + 0.4 * np.sin(0.2 * t + np.arange(K)[None])
-    ed = cgp.Editor(style, target_neutral=V[mv])
-    ed.set_rig(rig)
-    w_ref, m_ref, _, conf_ref, _ = ed.edit_weights(W)
-    assert np.abs(w_ref - W).max() > 1e-3  # the style changed the weights
-    neutral, deltas = V[mv], D[:, mv]
-    with open(tmp_path / "rig.bin", "wb") as f:
-        f.write(b"CGPG" + struct.pack("<III", K, len(mv), 0))
-        for a in (neutral, deltas, np.zeros(K), np.ones(K)):
-            f.write(np.ascontiguousarray(a, "<f8").tobytes())
-    with open(tmp_path / "weights.bin", "wb") as f:
-        f.write(b"CGPW" + struct.pack("<III", len(W), K, 0) + np.ascontiguousarray(W, "<f8").tobytes())
-    r = run(d, "weights", path, tmp_path / "rig.bin", tmp_path / "weights.bin", tmp_path / "out.bin")
+    rig, weights, reference = rig_case(style, tmp_path)
+    r = run(d, "weights", path, rig, weights, tmp_path / "out.bin", tmp_path / "reports.bin")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout and "weights path applied to 30 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 6, r.stdout
-    blob = (tmp_path / "out.bin").read_bytes()
-    assert blob[:4] == b"CGPV"
-    F, K2, M = struct.unpack_from("<III", blob, 4)
-    a = np.frombuffer(blob, "<f8", offset=16)
-    np.testing.assert_allclose(a[:F * K].reshape(F, K), w_ref, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(a[F * K:F * K + F * M * 3].reshape(F, M, 3), m_ref, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(a[F * K + F * M * 3:], conf_ref, rtol=0, atol=1e-6)
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 7, r.stdout
+    assert_weights_match(tmp_path / "out.bin", tmp_path / "reports.bin", reference)
+
+
+@pytest.mark.parametrize("case", ["markers", "high level"])
+@pytest.mark.parametrize("mesh", [False, True], ids=["markers only", "mesh"])
+def test_csharp_constraints_and_reports_like_python(style_file, tmp_path, case, mesh):
+    """A ConstraintSet (presets by layout role, names, ranges, trajectories, Keep with the style's offset,
+    Regions, Timeline) on another face, with per-frame reports: markers, confidence, guard, variance, novelty
+    and each constraint's residual / weight / met against StyleModel.apply with the same cgp constraints."""
+    d = csharp_build()
+    style, path = style_file
+    seq = sample.sequence(1, frames=40)  # another face
+    constraints = constraint_cases(seq)[case]
+    result, raw = python_reference(style, seq, constraints)
+    plain = style.apply(seq, mesh=False)
+    assert np.abs(result.markers - plain.markers).max() > 1e-3  # the constraints change the result
+    write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
+    write_constraints_text(tmp_path / "constraints.txt", constraints)
+    face = face_file(style, seq, tmp_path / "other.cgpf") if mesh else "-"
+    r = run(d, "constrained", path, tmp_path / "markers.bin", face, tmp_path / "constraints.txt",
+            tmp_path / "out.bin", tmp_path / "reports.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"constraints: {len(constraints)}" in r.stdout and "applied with constraints to 40 frames" in r.stdout
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
+    np.testing.assert_allclose(markers, result.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, result.confidence, rtol=0, atol=1e-6)
+    head, per = assert_reports_match(tmp_path / "reports.bin", result, raw, len(constraints))
+    assert per["active"].any() and per["residual"].max() > 0
+    if mesh:  # the constrained markers deform the mesh as Python's float64 deformation of the same markers
+        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+        np.testing.assert_allclose(verts, deformer.deform_sequence(result.markers, dtype="float64"),
+                                   rtol=0, atol=1e-6)
+    else:
+        assert verts.size == 0
+
+
+def test_csharp_progress_and_cancellation(style_file, tmp_path):
+    """IProgress<double> hears each block of 256 frames; a CancellationToken cancelled in the first callback
+    stops the call there (OperationCanceledException; later frames never written); a token cancelled before
+    the call and an exception in the handler stop it too; the editor then gives its earlier results."""
+    d = csharp_build()
+    _, path = style_file
+    markers = cancel_case(tmp_path)
+    r = run(d, "cancel", path, markers)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout
+    for name in ("cancelled from progress", "cancelled before the call", "exception from progress",
+                 "editor after cancellation"):
+        assert f"ok {name}" in r.stdout, r.stdout
+    check_cancel_output(r.stdout)
+
+
+def test_csharp_bad_constraints_raise_the_right_exceptions(style_file):
+    d = csharp_build()
+    _, path = style_file
+    r = run(d, "badconstraints", path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 17, r.stdout
