@@ -22,7 +22,15 @@ set(CGP_WASM_EXPORTS
   cgp_style_layout_json cgp_style_source_neutral
   cgp_wasm_editor_create cgp_wasm_error_size cgp_wasm_error_msg_offset
   cgp_face_load_memory cgp_face_destroy cgp_face_n_vertices cgp_face_n_markers
-  cgp_editor_destroy cgp_editor_n_vertices cgp_editor_edit_frame cgp_editor_edit_sequence)
+  cgp_editor_destroy cgp_editor_n_vertices cgp_editor_edit_frame cgp_editor_edit_sequence
+  cgp_wasm_editor_set_progress cgp_wasm_editor_set_rig cgp_wasm_constraint_params cgp_wasm_layout
+  cgp_constraints_create cgp_constraints_destroy cgp_constraints_count cgp_constraints_add_keep_speech
+  cgp_constraints_add_keep_expression cgp_constraints_add_keep_offset cgp_constraints_add_regions
+  cgp_constraints_add_timeline cgp_constraints_add_marker_distance cgp_constraints_add_marker_position
+  cgp_constraints_add_marker_trajectory cgp_editor_set_constraints
+  cgp_style_gp cgp_gp_d_out cgp_gp_mean_edit cgp_style_region_model cgp_region_model_shape
+  cgp_rig_create cgp_rig_destroy cgp_rig_n_shapes cgp_rig_n_markers
+  cgp_editor_edit_frame_weights cgp_editor_edit_sequence_weights)
 list(TRANSFORM CGP_WASM_EXPORTS PREPEND "-Wl,--export=")
 target_link_options(cgp_runtime_wasm PRIVATE -mexec-model=reactor ${CGP_WASM_EXPORTS}
                     -Wl,--gc-sections -Wl,--strip-all -Wl,-z,stack-size=1048576)

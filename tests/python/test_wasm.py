@@ -7,14 +7,15 @@ import os
 import pathlib
 import shutil
 import subprocess
-import zlib
 
 import numpy as np
 import pytest
 
 import cgp
 from cgp import sample
-from test_embed import read_output, write_markers
+from engine_bindings import (assert_reports_match, assert_weights_match, bad_style_files, cancel_case,
+                             check_cancel_output, constraint_cases, face_file, face_size, learn_style, python_reference,
+                             read_output, rig_case, write_constraints_json, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DRIVER = REPO / "tests" / "wasm" / "test_wasm.mjs"
@@ -28,13 +29,6 @@ def wasm_module():
     return path
 
 
-def face_file(style, seq, out):
-    """seq's rest mesh as a face file for the style, saved from Python (cgp.Face: float32 basis, the editor's
-    default, as Python's own meshes)."""
-    cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(out)
-    return out
-
-
 def node(*args):
     return subprocess.run(["node", "--no-warnings", str(DRIVER), *map(str, args)], capture_output=True, text=True,
                           timeout=300)
@@ -42,17 +36,7 @@ def node(*args):
 
 @pytest.fixture(scope="module")
 def style_file(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("wasm")
-    seq = sample.sequence(0, frames=60)
-    s = cgp.EditSession(seq)
-    for f in range(0, 60, 12):
-        e = seq.markers[f].copy()
-        e[:40, 1] += 0.7
-        e[40:, 0] -= 0.4
-        s.edit(f, e)
-    style = s.learn(max_iter=50)
-    style.save(tmp / "style.cgps")
-    return style, tmp / "style.cgps"
+    return learn_style(tmp_path_factory.mktemp("wasm"))
 
 
 def test_module_size():
@@ -102,16 +86,79 @@ def test_wasm_mesh_from_a_face_file_like_python(style_file, tmp_path, vertex_typ
 def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     module = wasm_module()
     style, path = style_file
-    raw = bytearray(path.read_bytes())
-    newer = bytearray(raw)
-    newer[4] = 9  # container version 9, checksum fixed
-    newer[-4:] = zlib.crc32(bytes(newer[:-4])).to_bytes(4, "little")
-    (tmp_path / "newer.cgps").write_bytes(bytes(newer))
-    damaged = bytearray(raw)
-    damaged[len(damaged) // 2] ^= 0x40
-    (tmp_path / "damaged.cgps").write_bytes(bytes(damaged))
+    newer, damaged = bad_style_files(path, tmp_path)
     face = face_file(style, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
-    r = node("bad", module, path, tmp_path / "newer.cgps", tmp_path / "damaged.cgps", face)
+    r = node("bad", module, path, newer, damaged, face)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 15, r.stdout
+
+
+@pytest.mark.parametrize("case", ["markers", "high level"])
+@pytest.mark.parametrize("mesh", [False, True], ids=["markers only", "mesh"])
+def test_wasm_constraints_and_reports_like_python(style_file, tmp_path, case, mesh):
+    """editor.setConstraints with the cgp.constraints JSON (what the studio page sends) on another face, with
+    reports: markers, confidence, guard, variance, novelty and each constraint's residual / weight / met
+    against StyleModel.apply with the same constraints, to 1e-6."""
+    module = wasm_module()
+    style, path = style_file
+    seq = sample.sequence(1, frames=40)
+    constraints = constraint_cases(seq)[case]
+    result, raw = python_reference(style, seq, constraints)
+    assert np.abs(result.markers - style.apply(seq, mesh=False).markers).max() > 1e-3
+    write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
+    write_constraints_json(tmp_path / "constraints.json", constraints)
+    face = face_file(style, seq, tmp_path / "other.cgpf") if mesh else "-"
+    r = node("constrained", module, path, tmp_path / "markers.bin", face, tmp_path / "constraints.json",
+             tmp_path / "out.bin", tmp_path / "reports.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"constraints: {len(constraints)}" in r.stdout and "applied with constraints to 40 frames" in r.stdout
+    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
+    np.testing.assert_allclose(markers, result.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, result.confidence, rtol=0, atol=1e-6)
+    _, per = assert_reports_match(tmp_path / "reports.bin", result, raw, len(constraints))
+    assert per["active"].any() and per["residual"].max() > 0
+    if mesh:  # the module's portable float32-basis kernel rounds differently from native's AVX2 one (~2e-8
+        # relative): 1e-6 of the face's size
+        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+        np.testing.assert_allclose(verts, deformer.deform_sequence(result.markers, dtype="float64"),
+                                   rtol=0, atol=1e-6 * face_size(seq.rest_vertices))
+    else:
+        assert verts.size == 0
+
+
+def test_wasm_weights_path_like_python(style_file, tmp_path):
+    """createRig / setRig / editSequenceWeights (with the rig's residual per frame) against
+    cgp.Editor.edit_weights."""
+    module = wasm_module()
+    style, path = style_file
+    rig, weights, reference = rig_case(style, tmp_path)
+    r = node("weights", module, path, rig, weights, tmp_path / "out.bin", tmp_path / "reports.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout and "weights path applied to 30 frames" in r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 5, r.stdout
+    assert_weights_match(tmp_path / "out.bin", tmp_path / "reports.bin", reference)
+
+
+def test_wasm_progress_and_cancellation(style_file, tmp_path):
+    """progress(fraction) hears each block of 256 frames; a true return in the first callback stops the call
+    there (CgpError -6; later frames never written); an AbortSignal aborted in or before the call and an
+    exception in the callback stop it too; the editor then gives its earlier results."""
+    module = wasm_module()
+    _, path = style_file
+    r = node("cancel", module, path, cancel_case(tmp_path))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout
+    for name in ("cancelled from progress", "cancelled by an AbortSignal", "cancelled before the call",
+                 "exception from progress", "editor after cancellation"):
+        assert f"ok {name}" in r.stdout, r.stdout
+    check_cancel_output(r.stdout)
+
+
+def test_wasm_bad_constraints_raise_the_right_exceptions(style_file):
+    module = wasm_module()
+    _, path = style_file
+    r = node("badconstraints", module, path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 19, r.stdout

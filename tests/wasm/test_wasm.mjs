@@ -4,6 +4,12 @@
 //       editFrame frame by frame; written in examples/embed's CGPO format for Python to compare
 //   node test_wasm.mjs bad <cgp_runtime.wasm> <style.cgps> <newer.cgps> <damaged.cgps>
 //       bad input raises the right exception (prints "ok ..." / "FAIL ..."; exit 1 on a failure)
+//   node test_wasm.mjs constrained <wasm> <style> <markers.bin> <face.cgpf|-> <constraints.json> <out.bin> <reports.bin>
+//       editor.setConstraints(the cgp.constraints JSON) applied with reports (engine_bindings.py's CGPQ)
+//   node test_wasm.mjs weights <wasm> <style> <rig.bin> <weights.bin> <out.bin> <reports.bin>
+//       the weights path (createRig, setRig, editSequenceWeights with reports)
+//   node test_wasm.mjs cancel <wasm> <style> <markers.bin>     progress and cancellation
+//   node test_wasm.mjs badconstraints <wasm> <style>            bad constraint input
 import { readFileSync, writeFileSync } from "node:fs";
 import { CgpError, instantiate } from "../../bindings/wasm/cgp.mjs";
 
@@ -125,7 +131,185 @@ async function bad(wasmPath, stylePath, newerPath, damagedPath, facePath) {
   process.exitCode = failures === 0 ? 0 : 1;
 }
 
+// CGPQ (engine_bindings.read_reports)
+function writeReports(path, reports) {
+  const C = reports.length ? reports[0].solve.nConstraints : 0;
+  const head = Buffer.alloc(16);
+  head.write("CGPQ", 0, "latin1");
+  head.writeUInt32LE(reports.length, 4); head.writeUInt32LE(C, 8); head.writeUInt32LE(0, 12);
+  const rows = [];
+  for (const r of reports) {
+    const s = r.solve;
+    const methods = { lm: 0, slsqp: 1, hard: 2, closed_form: 3, none: 4 };
+    rows.push(r.confidence, r.guardFactor, r.variance, r.novelty, methods[s.method], s.iterations, s.rounds,
+      s.allMet ? 1 : 0, s.blend, s.objective, r.rig ? r.rig.residual : NaN, r.rig ? r.rig.iterations : -1);
+    for (const a of [s.residual, s.weight, s.requested, s.tolerance]) rows.push(...a);
+    for (const a of [s.active, s.met, s.exact]) rows.push(...a.map((v) => (v ? 1 : 0)));
+  }
+  writeFileSync(path, Buffer.concat([head, Buffer.from(Float64Array.from(rows).buffer)]));
+}
+
+async function constrained(wasmPath, stylePath, markersPath, facePath, constraintsPath, outPath, reportsPath) {
+  const cgp = await instantiate(readFileSync(wasmPath));
+  const { frames, m, neutral, markers } = readMarkers(markersPath);
+  const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
+  const face = facePath === "-" ? null : cgp.loadFace(new Uint8Array(readFileSync(facePath)));
+  const constraints = JSON.parse(readFileSync(constraintsPath, "utf8")).constraints;
+  const editor = style.createEditor({ targetNeutral: neutral, face, vertexType: "float64" });
+  editor.setConstraints(constraints);
+  console.log(`constraints: ${editor.constraintKinds.length} (${editor.constraintKinds.join(", ")})`);
+  const seq = editor.editSequence(markers, { reports: true });
+  const per = m * 3, n = editor.vertexCount;
+  for (let f = 0; f < frames; f++) {
+    const one = editor.editFrame(markers.subarray(f * per, (f + 1) * per), f, { reports: true });
+    for (let i = 0; i < per; i++) {
+      if (!Object.is(one.markers[i], seq.markers[f * per + i])) throw new Error(`frame ${f}: editFrame differs from editSequence`);
+    }
+    for (let i = 0; i < n * 3; i++) {
+      if (!Object.is(one.vertices[i], seq.vertices[f * n * 3 + i])) throw new Error(`frame ${f}: editFrame's mesh differs`);
+    }
+    const a = one.report.solve, b = seq.reports[f].solve;
+    if (!Object.is(a.objective, b.objective) || !a.residual.every((v, k) => Object.is(v, b.residual[k])) ||
+        !Object.is(one.confidence, seq.confidence[f])) {
+      throw new Error(`frame ${f}: editFrame's report differs`);
+    }
+  }
+  const plain = style.createEditor({ targetNeutral: neutral });
+  plain.setConstraints(constraints);
+  plain.setConstraints(null);
+  const p = plain.editSequence(markers).markers;
+  console.log(`constraints moved the markers by up to ${Math.max(...p.map((v, i) => Math.abs(v - seq.markers[i])))}`);
+  plain.dispose();
+  editor.dispose(); style.dispose(); face?.dispose();
+  writeOutput(outPath, frames, m, seq.markers, seq.confidence, seq.vertices);
+  writeReports(reportsPath, seq.reports);
+  console.log(`applied with constraints to ${frames} frames`);
+}
+
+function readF64File(path, magic) {
+  const b = readFileSync(path);
+  if (b.toString("latin1", 0, 4) !== magic) throw new Error(`${path}: not a ${magic} file`);
+  return { a: b.readUInt32LE(4), b: b.readUInt32LE(8), data: new Float64Array(b.buffer.slice(b.byteOffset + 16, b.byteOffset + b.length)) };
+}
+
+async function weights(wasmPath, stylePath, rigPath, weightsPath, outPath, reportsPath) {
+  const cgp = await instantiate(readFileSync(wasmPath));
+  const rigFile = readF64File(rigPath, "CGPG"), K = rigFile.a, M = rigFile.b, d = rigFile.data;
+  const neutral = d.slice(0, M * 3), deltas = d.slice(M * 3, M * 3 + K * M * 3);
+  const lower = d.slice(M * 3 + K * M * 3, M * 3 + K * M * 3 + K), upper = d.slice(M * 3 + K * M * 3 + K);
+  const wFile = readF64File(weightsPath, "CGPW"), F = wFile.a, w = wFile.data;
+  const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
+  const rig = cgp.createRig({ neutral, deltas, lower, upper });
+  const editor = style.createEditor({ targetNeutral: neutral });
+  expect("weights before setRig", () => editor.editSequenceWeights(w), Error, names("setRig"));
+  editor.setRig(rig);
+  rig.dispose(); // the editor keeps it alive
+  expect("ragged weights", () => editor.editSequenceWeights(w.subarray(1)), RangeError, names("weights"));
+  const nanW = new Float64Array(K);
+  nanW[1] = NaN;
+  expect("NaN weight", () => editor.editFrameWeights(nanW), CgpError, status(-2));
+  expect("disposed rig", () => editor.setRig(rig), Error, names("disposed"));
+  const seq = editor.editSequenceWeights(w, { reports: true });
+  for (let f = 0; f < F; f++) {
+    const one = editor.editFrameWeights(w.subarray(f * K, (f + 1) * K), f, { reports: true });
+    if (!one.weights.every((v, k) => Object.is(v, seq.weights[f * K + k])) || !Object.is(one.confidence, seq.confidence[f]) ||
+        !Object.is(one.report.rig.residual, seq.reports[f].rig.residual)) {
+      throw new Error(`frame ${f}: editFrameWeights differs from editSequenceWeights`);
+    }
+  }
+  editor.setRig(null);
+  expect("weights after setRig(null)", () => editor.editFrameWeights(new Float64Array(K)), Error, names("setRig"));
+  editor.dispose(); style.dispose();
+  const head = Buffer.alloc(16);
+  head.write("CGPV", 0, "latin1");
+  head.writeUInt32LE(F, 4); head.writeUInt32LE(K, 8); head.writeUInt32LE(M, 12);
+  writeFileSync(outPath, Buffer.concat([head, Buffer.from(seq.weights.buffer), Buffer.from(seq.markers.buffer),
+    Buffer.from(seq.confidence.buffer)]));
+  writeReports(reportsPath, seq.reports);
+  console.log(`weights path applied to ${F} frames`);
+  process.exitCode = failures === 0 ? 0 : 1;
+}
+
+async function cancel(wasmPath, stylePath, markersPath) {
+  const cgp = await instantiate(readFileSync(wasmPath));
+  const { frames, m, markers } = readMarkers(markersPath);
+  const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
+  const editor = style.createEditor();
+  const seen = [];
+  const full = editor.editSequence(markers, { progress: (f) => { seen.push(f); } }).markers;
+  console.log(`progress ${seen.join(" ")}`);
+  // The editor's reused heap block holds the call's outputs (after the copied-in frames): filled with NaN
+  // first, the frames a cancelled call never reached stay NaN (a test-only look inside the wrapper).
+  const outArea = () => new Float64Array(editor._rt._x.memory.buffer, editor._buf + markers.length * 8, markers.length);
+  outArea().fill(NaN);
+  const seen2 = [];
+  expect("cancelled from progress", () => editor.editSequence(markers, {
+    progress: (f) => { seen2.push(f); return true; } }), CgpError, status(-6, "256 of"));
+  let written = 0;
+  const out = outArea();
+  for (let f = 0; f < frames; f++) if (!Number.isNaN(out[f * m * 3])) written++;
+  console.log(`cancelled after ${seen2.length} call(s) at ${seen2[0]}; frames written ${written}`);
+  const ac = new AbortController();
+  const seen3 = [];
+  expect("cancelled by an AbortSignal", () => editor.editSequence(markers, {
+    signal: ac.signal, progress: (f) => { seen3.push(f); ac.abort(); } }), CgpError, (e) => e.status === -6 && seen3.length === 1);
+  expect("cancelled before the call", () => editor.editSequence(markers, { signal: ac.signal }), CgpError, status(-6));
+  expect("exception from progress", () => editor.editSequence(markers, {
+    progress: () => { throw new SyntaxError("thrown by the progress callback"); } }), SyntaxError, names("thrown"));
+  expect("progress of another type", () => editor.editSequence(markers, { progress: 5 }), TypeError, names("progress"));
+  const again = editor.editSequence(markers).markers;
+  if (again.every((v, i) => Object.is(v, full[i]))) console.log("ok editor after cancellation");
+  else { console.log("FAIL editor after cancellation"); failures++; }
+  editor.dispose(); style.dispose();
+  process.exitCode = failures === 0 ? 0 : 1;
+}
+
+async function badconstraints(wasmPath, stylePath) {
+  const cgp = await instantiate(readFileSync(wasmPath));
+  const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
+  const m = style.markerCount;
+  const editor = style.createEditor();
+  const set = (list) => () => editor.setConstraints(list);
+  expect("not an array", set({ type: "MouthWidth" }), TypeError, names("array"));
+  expect("unknown type", set([{ type: "MouthWidht" }]), TypeError, names("constraints[0].type"));
+  expect("unknown marker", set([{ type: "MarkerDistance", a: "no_such", b: "chin_C" }]), RangeError, names("constraints[0].a"));
+  expect("marker index out of range", set([{ type: "MarkerPosition", marker: m, target: [0, 0, 0] }]), RangeError,
+    names("constraints[0].marker"));
+  expect("short target", set([{ type: "MarkerPosition", marker: 0, target: [0, 0] }]), TypeError, names("target"));
+  expect("value and scale", set([{ type: "MouthWidth", value: 1, scale: 1 }]), RangeError, names("not both"));
+  expect("bad side", set([{ type: "EyeOpenness", side: "up", scale: 1 }]), RangeError, names("side"));
+  expect("unknown region", set([{ type: "Regions", regions: ["elbow"] }]), RangeError, names("elbow"));
+  expect("weight of another type", set([{ type: "MouthWidth", weight: "1" }]), TypeError, names("weight"));
+  expect("NaN weight", set([{ type: "MouthWidth", weight: NaN }]), CgpError, status(-2, "constraints[0]"));
+  expect("negative weight", set([{ type: "MouthHeight", scale: 1, weight: -1 }]), CgpError, status(-1, "negative"));
+  expect("empty frame range", set([{ type: "MouthWidth", frames: [5, 5] }]), CgpError, status(-1, "empty"));
+  expect("NaN target", set([{ type: "MarkerPosition", marker: 0, target: [0, NaN, 0] }]), CgpError, status(-2));
+  expect("timeline end before start", set([{ type: "Timeline", start: 10, end: 5 }]), CgpError, status(-1));
+  expect("bad frames", set([{ type: "MouthWidth", frames: "all" }]), TypeError, names("frames"));
+  expect("second of two bad", set([{ type: "MouthWidth" }, { type: "KeepSpeech", offset: "mood" }]), TypeError,
+    names("constraints[1].offset"));
+  // a failed set keeps the previous constraints
+  editor.setConstraints([{ type: "MouthWidth", scale: 1.2 }, { type: "EyeOpenness", side: "right", scale: 0.8 }]);
+  expect("bad list after a good one", set([{ type: "MouthWidth", weight: -1 }]), CgpError, status(-1));
+  const r = editor.editFrame(style.sourceNeutral, 0, { reports: true });
+  if (r.report.solve.nConstraints === 2 && editor.constraintKinds.join() === "MouthWidth,EyeOpenness") {
+    console.log("ok the previous constraints stay after a failed set");
+  } else { console.log("FAIL previous constraints: " + r.report.solve.nConstraints); failures++; }
+  editor.setConstraints([]);
+  if (editor.editFrame(style.sourceNeutral, 0, { reports: true }).report.solve.nConstraints === 0) console.log("ok [] clears");
+  else { console.log("FAIL [] clears"); failures++; }
+  editor.dispose();
+  expect("disposed editor", set([]), Error, names("disposed"));
+  style.dispose();
+  console.log(failures === 0 ? "all bad-constraint checks passed" : `${failures} bad-constraint checks failed`);
+  process.exitCode = failures === 0 ? 0 : 1;
+}
+
 const [mode, ...args] = process.argv.slice(2);
 if (mode === "apply" && args.length >= 4 && args.length <= 6) await apply(...args);
 else if (mode === "bad" && args.length === 5) await bad(...args);
+else if (mode === "constrained" && args.length === 7) await constrained(...args);
+else if (mode === "weights" && args.length === 6) await weights(...args);
+else if (mode === "cancel" && args.length === 3) await cancel(...args);
+else if (mode === "badconstraints" && args.length === 2) await badconstraints(...args);
 else { console.error("usage: node test_wasm.mjs apply|bad <cgp_runtime.wasm> ..."); process.exitCode = 2; }
