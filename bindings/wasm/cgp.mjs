@@ -486,6 +486,23 @@ export class Editor {
     this._kinds = list.map((item) => item.type);
   }
 
+  /** Key frames kept exactly (cgp_editor_set_key_frames): "style" for the style's own edited frames (for a
+   * sequence on the style's own face: what Python's StyleModel.apply(key_frames=True) and the studio's Apply
+   * style on the style learnt there do), or null for none. Returns how many there are. */
+  setKeyFrames(keys) {
+    const rt = this._rt, x = rt._x;
+    this._live();
+    if (keys !== null && keys !== "style") throw new TypeError('setKeyFrames(keys): keys must be "style" or null');
+    const s = this._style._live();
+    const n = keys === null ? 0 : x.cgp_style_n_key_frames(s);
+    const err = rt._alloc(rt._errSize);
+    try { // the style's own arrays: borrowed, alive as long as the style, which this editor holds
+      rt._check(x.cgp_editor_set_key_frames(this._ptr, n, n ? x.cgp_style_key_frames(s) : 0,
+        n ? x.cgp_style_key_markers(s) : 0, err), err);
+    } finally { x.free(err); }
+    return n;
+  }
+
   /** The weights path: frames of a rig's weights in and out (editSequenceWeights). rig: a Rig of the
    * style's M markers (cgp.createRig; create the editor with targetNeutral = the rig's neutral), or null to
    * remove it. sparsity / smooth >= 0 as Python's Editor.set_rig. The editor keeps the rig alive. */

@@ -99,6 +99,7 @@ const S = {
   recommended: [], version: 0, canUndo: false, canRedo: false, playing: false, busy: false,
   drag: null, lastDrag: null, timings: { local: [], server: [], serverReply: [], localUpdate: [], render: [] },
   errors: [], ready: false,
+  preview: null, // the in-page preview's { vertices, keyFrames, version } while its result is shown
 };
 
 let conn, renderer, camera, controls, scene3, editedMesh, originalMesh, markerMesh, geomE, geomO;
@@ -241,7 +242,7 @@ function buildScene(msg) {
     regions: a.marker_regions };
   S.edits = editsOf(h, a, h.n_markers);
   buildWeights(h, a);
-  S.result = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
+  S.result = null; S.preview = null; S.confidence = null; S.recommended = []; S.frame = Math.min(S.frame, h.n_frames - 1);
   S.frameMeshes = new Map();
   applyState(h);
   const M = h.n_markers;
@@ -342,8 +343,10 @@ function showFrame(f) {
   S.frame = f;
   shown = new Float32Array(framesMarkers(f));
   setMarkers(shown);
+  const pv = sc.has_mesh ? previewVertices(f) : null;
+  if (pv) setVertices(geomE, pv);
   if (sc.has_mesh && sc.basis) {
-    setVertices(geomE, meshFromMarkers(shown, geomE.attributes.position.array, f));
+    if (!pv) setVertices(geomE, meshFromMarkers(shown, geomE.attributes.position.array, f));
     if ($("view-mode").value !== "edited") setVertices(geomO, meshFromMarkers(originalMarkers(f), geomO.attributes.position.array, f));
   }
   layoutMeshes();
@@ -708,6 +711,7 @@ async function withBusy(fn) {
   }
 }
 function takeResult(m) {
+  S.preview = null;
   S.result = new Float32Array(m.arrays.result);
   S.confidence = new Float32Array(m.arrays.confidence);
   S.resultWeights = m.arrays.result_weights ? new Float32Array(m.arrays.result_weights) : null;
@@ -804,10 +808,13 @@ async function applyStyle(path) {
   });
 }
 // "Preview here": the style applied in the page by the engine runtime built for WebAssembly
-// (build-wasm/cgp_runtime.wasm, served as /static/cgp_runtime.wasm; bindings/wasm/cgp.mjs), without
-// constraints. One request fetches the style's bytes and the sequence in float64; the apply itself makes no
-// round trip. The result is shown like a server apply's but stays in the page (exports use the server's).
+// (build-wasm/cgp_runtime.wasm, served as /static/cgp_runtime.wasm; bindings/wasm/cgp.mjs), with the page's
+// current constraints (the list Apply style sends) and, on a rest-mesh scene, the mesh: the server sends the
+// mesh's face file (its thin-shell basis) once per opened sequence and the runtime deforms every frame in the
+// page. One request per preview fetches the style's bytes and the sequence in float64; the apply itself makes
+// no round trip. The result is shown like a server apply's but stays in the page (exports use the server's).
 let cgpRuntime = null;
+let previewFace = null; // { scene, face }: the runtime's Face of the open scene's mesh, loaded once per scene
 const asF64 = (u8) => new Float64Array(u8.buffer, u8.byteOffset, u8.byteLength / 8);
 async function previewStyle(path) {
   return withBusy(async () => {
@@ -817,13 +824,25 @@ async function previewStyle(path) {
       return r;
     }));
     const rt = await cgpRuntime.catch((e) => { cgpRuntime = null; throw e; });
+    const sc = S.scene;
+    const withMesh = sc.has_mesh && !sc.mesh_sequence; // a mesh sequence's per-frame meshes: markers only
+    if (withMesh && previewFace?.scene !== sc) {
+      previewFace?.face.dispose();
+      previewFace = null;
+      const fm = await conn.request("face_bytes", {});
+      previewFace = { scene: sc, face: rt.loadFace(fm.arrays.face) };
+    }
     const m = await conn.request("style_bytes", { path: path || null });
+    const list = constraints();
     const t1 = performance.now();
     const style = rt.loadStyle(m.arrays.style);
     let editor = null, r, applyMs;
     try {
-      editor = style.createEditor({ targetNeutral: asF64(m.arrays.neutral_f64) });
+      editor = style.createEditor({ targetNeutral: asF64(m.arrays.neutral_f64), face: withMesh ? previewFace.face : null,
+        vertexType: "float32" });
       const a = performance.now();
+      editor.setConstraints(list);
+      if (m.header.key_frames) editor.setKeyFrames("style"); // the style learnt here, as Apply style applies it
       r = editor.editSequence(asF64(m.arrays.markers_f64));
       applyMs = performance.now() - a;
     } finally {
@@ -834,16 +853,27 @@ async function previewStyle(path) {
     S.confidence = new Float32Array(r.confidence);
     S.resultWeights = null;
     S.resultVersion = m.header.version;
+    S.preview = { vertices: r.vertices, keyFrames: !!m.header.key_frames, version: m.header.version };
     applyState(m.header);
     if ($("view-mode").value === "edited") $("view-mode").value = "side";
     resetView();
     showFrame(S.frame);
+    const what = `${list.length} constraint${list.length === 1 ? "" : "s"}${r.vertices ? ", mesh" : ""}`;
     $("timings").textContent = `page-side apply (WebAssembly) ${applyMs.toFixed(1)} ms for ${m.header.n_frames} ` +
-      `frames; fetch ${(t1 - t0).toFixed(0)} ms`;
+      `frames (${what}); fetch ${(t1 - t0).toFixed(0)} ms`;
     setStatus(`style previewed in the page on ${m.header.n_frames} frames (Apply style to export it)`);
     return { applyMs, fetchMs: t1 - t0, frames: m.header.n_frames, markers: Array.from(r.markers),
-      confidence: Array.from(r.confidence) };
+      confidence: Array.from(r.confidence), constraints: list.length, nVertices: editor ? editor.vertexCount : 0,
+      keyFrames: !!m.header.key_frames };
   });
+}
+// The preview's mesh of frame f (the runtime's vertices), while the shown result is that preview's and the
+// frame shows it (an edited frame shows its edit, which the preview's mesh follows only with the key frames).
+function previewVertices(f) {
+  const p = S.preview, n = S.scene.rest ? S.scene.rest.length : 0;
+  if (!p || !p.vertices || p.version !== S.version || S.resultVersion !== p.version) return null;
+  if (S.edits.has(f) && !p.keyFrames) return null;
+  return p.vertices.subarray(f * n, (f + 1) * n);
 }
 
 // ------------------------------------------------------------------------------------------ start
@@ -913,7 +943,7 @@ window.__studio = {
   request: (op, args) => conn.request(op, args).then((m) => ({ header: m.header,
     arrays: Object.fromEntries(Object.entries(m.arrays).map(([k, v]) => [k, Array.from(v)])) })),
   raw: (text) => conn.raw(text),
-  showFrame, learnAndApply, loadSequence, applyStyle, previewStyle,
+  showFrame, learnAndApply, loadSequence, applyStyle, previewStyle, constraints,
   exportTo: (path) => fileOp("export", { path }),
   saveEdits, loadEdits,
   saveStyle: (path) => fileOp("save_style", { path }),
@@ -930,6 +960,9 @@ window.__studio = {
     sharesBuffers: editedMesh ? editedMesh.geometry.attributes.position === geomE.attributes.position : null,
     pixelRatio: renderer.getPixelRatio() }),
   dragIndex: () => (S.lod ? Array.from(S.lod.edited.index.array) : null),
+  // the in-page preview's mesh of frame f (null without one) and the edited mesh the view draws now
+  previewVertices: (f) => { const v = previewVertices(f); return v ? Array.from(v) : null; },
+  shownVertices: () => (geomE ? Array.from(geomE.attributes.position.array) : null),
   markerColour: (j) => regionColour(S.scene.regions[j]),
   hoverTip: () => ($("marker-tip").hidden ? null : $("marker-tip").textContent),
   camera: () => ({ position: camera.position.toArray(), direction: camera.getWorldDirection(new THREE.Vector3()).toArray(),

@@ -122,6 +122,7 @@ class StudioSession:
         self.result = None          # (edit version, cgp.Result) of the last learn-and-apply
         self.version = 0
         self._coeffs: dict[tuple, np.ndarray] = {}
+        self._face_file = None      # the open rest mesh's face file bytes (op_face_bytes), made once
 
     # ------------------------------------------------------------------ dispatch
 
@@ -379,9 +380,29 @@ class StudioSession:
             raise StateError(f"the in-page preview needs the sequence in the style's unit ({style.units}, the "
                              f"sequence is in {seq.units}): use Apply style")
         f64 = lambda a: np.ascontiguousarray(a, "<f8").reshape(-1).view(np.uint8)  # noqa: E731
-        return ({"op": "style_bytes", "n_frames": seq.n_frames, "n_markers": seq.n_markers, **self._state()},
+        # key_frames: the style learnt here keeps its edited frames exactly, as op_apply_style applies it
+        own = style is self.edit_session.style
+        return ({"op": "style_bytes", "n_frames": seq.n_frames, "n_markers": seq.n_markers, "key_frames": own,
+                 **self._state()},
                 {"style": np.frombuffer(style.to_bytes(), np.uint8), "markers_f64": f64(seq.markers),
                  "neutral_f64": f64(seq.markers[seq.neutral])})
+
+    def op_face_bytes(self, msg):
+        """The open rest mesh's face file (cgp.Face: its thin-shell basis, float32 as the server's result
+        meshes), for the page's in-page preview to deform the mesh itself with the WebAssembly runtime. Made
+        once per opened sequence (the factorisation is the cost) and not tied to a style's layout JSON, so
+        every style of this layout uses it. A mesh sequence (its own mesh per frame) has no single face."""
+        from ..face import Face
+        seq = self.sequence
+        if not seq.has_mesh:
+            raise StateError("the open sequence has no mesh: the in-page preview shows its markers")
+        if seq.is_mesh_sequence:
+            raise StateError("a mesh sequence has its own mesh per frame, which one face file cannot carry: the "
+                             "in-page preview shows its markers (Apply style computes the meshes)")
+        if self._face_file is None:
+            self._face_file = Face((seq.rest_vertices, seq.faces), seq.marker_vertices).to_bytes()
+        return ({"op": "face_bytes", "n_vertices": int(len(seq.rest_vertices))},
+                {"face": np.frombuffer(self._face_file, np.uint8)})
 
     # ------------------------------------------------------------------ files
 
