@@ -365,13 +365,8 @@ namespace Cgp
         /// <summary>One frame with the mesh: verticesOut n x 3 (double[] or float[] as VertexType says).</summary>
         public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut)
         {
-            CheckArray(markersIn, "markersIn", (long)_markers * 3);
-            CheckArray(markersOut, "markersOut", (long)_markers * 3);
-            CheckVertices(verticesOut, 1);
-            var conf = new double[1];
-            using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
-                EditFrame(frame, pin[0], pin[1], pin[2], pin[3]);
-            return conf[0];
+            FrameReport unused;
+            return Frame(frame, markersIn, markersOut, verticesOut, false, out unused);
         }
 
         /// <summary>One frame with its report (confidence, guard, variance, novelty, the solver's residuals);
@@ -379,11 +374,17 @@ namespace Cgp
         public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut,
                                 out FrameReport report)
         {
+            return Frame(frame, markersIn, markersOut, verticesOut, true, out report);
+        }
+
+        private double Frame(long frame, double[] markersIn, double[] markersOut, Array verticesOut, bool withReport,
+                             out FrameReport report)
+        {
             CheckArray(markersIn, "markersIn", (long)_markers * 3);
             CheckArray(markersOut, "markersOut", (long)_markers * 3);
             CheckVertices(verticesOut, 1);
             var conf = new double[1];
-            IntPtr rep = Marshal.AllocHGlobal(FrameReport.NativeSize);
+            IntPtr rep = withReport ? Marshal.AllocHGlobal(FrameReport.NativeSize) : IntPtr.Zero;
             try
             {
                 using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
@@ -398,9 +399,9 @@ namespace Cgp
                     }
                     finally { Leave(); }
                 }
-                report = FrameReport.Read(rep, IntPtr.Zero, 1)[0];
+                report = withReport ? FrameReport.Read(rep, IntPtr.Zero, 1)[0] : null;
             }
-            finally { Marshal.FreeHGlobal(rep); }
+            finally { if (withReport) Marshal.FreeHGlobal(rep); }
             return conf[0];
         }
 
@@ -427,13 +428,9 @@ namespace Cgp
         public void EditSequence(long firstFrame, int frames, double[] markersIn, double[] markersOut,
                                  double[] confidenceOut = null, Array verticesOut = null, int threads = 0)
         {
-            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
-            CheckArray(markersIn, "markersIn", (long)frames * _markers * 3);
-            CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
-            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
-            CheckVertices(verticesOut, frames);
-            using (var pin = new Pins(markersIn, markersOut, verticesOut, confidenceOut))
-                EditSequence(firstFrame, frames, pin[0], pin[1], pin[2], pin[3], threads);
+            if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
+            EditSequence(firstFrame, frames, markersIn, markersOut, confidenceOut, verticesOut,
+                         new SequenceOptions { Threads = threads });
         }
 
         /// <summary>EditSequence with options: per-frame reports (returned; null unless options.Reports),
@@ -490,28 +487,11 @@ namespace Cgp
                                                           _markers), "rig");
             var opts = Native.cgp_rig_solve_opts_default();
             opts.sparsity = sparsity;
-            var err = Native.NewError();
             Enter();
             try
             {
-                bool added = false;
-                if (rig != null) rig.Handle.DangerousAddRef(ref added);
-                int st;
-                try
-                {
-                    st = Native.cgp_editor_set_rig(_handle, rig == null ? IntPtr.Zero : rig.Handle.DangerousGetHandle(),
-                                                   ref opts, ref err);
-                }
-                catch
-                {
-                    if (added) rig.Handle.DangerousRelease();
-                    throw;
-                }
-                if (st != 0)
-                {
-                    if (added) rig.Handle.DangerousRelease();
-                    CgpException.Check(st, ref err);
-                }
+                Borrow(rig == null ? null : rig.Live, (IntPtr p, ref Native.Error err) =>
+                    Native.cgp_editor_set_rig(_handle, p, ref opts, ref err));
                 if (_handle.Rig != null) _handle.Rig.DangerousRelease();
                 _handle.Rig = rig == null ? null : rig.Handle;
                 _shapes = rig == null ? 0 : rig.ShapeCount;
@@ -524,30 +504,19 @@ namespace Cgp
         public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut = null,
                                        Array verticesOut = null)
         {
-            if (_shapes == 0) throw new InvalidOperationException("EditFrameWeights needs a rig: call SetRig first");
-            CheckArray(weightsIn, "weightsIn", _shapes);
-            CheckArray(weightsOut, "weightsOut", _shapes);
-            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)_markers * 3);
-            CheckVertices(verticesOut, 1);
-            var conf = new double[1];
-            var err = Native.NewError();
-            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
-            {
-                Enter();
-                try
-                {
-                    int st = Native.cgp_editor_edit_frame_weights(_handle, frame, pin[0], pin[1], pin[2], pin[3], pin[4],
-                                                                  IntPtr.Zero, IntPtr.Zero, ref err);
-                    CgpException.Check(st, ref err);
-                }
-                finally { Leave(); }
-            }
-            return conf[0];
+            FrameReport unused;
+            return FrameWeights(frame, weightsIn, weightsOut, markersOut, verticesOut, false, out unused);
         }
 
         /// <summary>EditFrameWeights with the frame's report (FrameReport.Rig: the weight solve's residual).</summary>
         public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut,
                                        Array verticesOut, out FrameReport report)
+        {
+            return FrameWeights(frame, weightsIn, weightsOut, markersOut, verticesOut, true, out report);
+        }
+
+        private double FrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut,
+                                    Array verticesOut, bool withReport, out FrameReport report)
         {
             if (_shapes == 0) throw new InvalidOperationException("EditFrameWeights needs a rig: call SetRig first");
             CheckArray(weightsIn, "weightsIn", _shapes);
@@ -555,10 +524,10 @@ namespace Cgp
             if (markersOut != null) CheckArray(markersOut, "markersOut", (long)_markers * 3);
             CheckVertices(verticesOut, 1);
             var conf = new double[1];
-            IntPtr rep = Marshal.AllocHGlobal(FrameReport.NativeSize + FrameReport.RigNativeSize);
+            IntPtr rep = withReport ? Marshal.AllocHGlobal(FrameReport.NativeSize + FrameReport.RigNativeSize) : IntPtr.Zero;
             try
             {
-                IntPtr rig = new IntPtr(rep.ToInt64() + FrameReport.NativeSize);
+                IntPtr rig = withReport ? new IntPtr(rep.ToInt64() + FrameReport.NativeSize) : IntPtr.Zero;
                 using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
                 {
                     var err = Native.NewError();
@@ -571,9 +540,9 @@ namespace Cgp
                     }
                     finally { Leave(); }
                 }
-                report = FrameReport.Read(rep, rig, 1)[0];
+                report = withReport ? FrameReport.Read(rep, rig, 1)[0] : null;
             }
-            finally { Marshal.FreeHGlobal(rep); }
+            finally { if (withReport) Marshal.FreeHGlobal(rep); }
             return conf[0];
         }
 
@@ -611,34 +580,40 @@ namespace Cgp
         /// region index does not fit the style; the previous set then stays.</summary>
         public void SetConstraints(ConstraintSet constraints)
         {
-            var err = Native.NewError();
             Enter();
             try
             {
-                bool added = false;
-                if (constraints != null) constraints.Live.DangerousAddRef(ref added);
-                int st;
-                try
-                {
-                    st = Native.cgp_editor_set_constraints(
-                        _handle, constraints == null ? IntPtr.Zero : constraints.Handle.DangerousGetHandle(), ref err);
-                }
-                catch
-                {
-                    if (added) constraints.Handle.DangerousRelease();
-                    throw;
-                }
-                if (st != 0)
-                {
-                    if (added) constraints.Handle.DangerousRelease();
-                    CgpException.Check(st, ref err);
-                }
+                Borrow(constraints == null ? null : constraints.Live, (IntPtr p, ref Native.Error err) =>
+                    Native.cgp_editor_set_constraints(_handle, p, ref err));
                 if (constraints != null) Interlocked.Increment(ref constraints.Users);
                 DropConstraints();
                 _constraints = constraints;
                 _handle.Constraints = constraints == null ? null : constraints.Handle;
             }
             finally { Leave(); }
+        }
+
+        private delegate int BorrowCall(IntPtr handle, ref Native.Error err);
+
+        // Calls `set` with h's pointer (IntPtr.Zero for null) holding a reference on h: kept when the call succeeds
+        // (the editor borrows the object; released when replaced or at the editor's release), dropped when it fails.
+        private static void Borrow(SafeHandle h, BorrowCall set)
+        {
+            var err = Native.NewError();
+            bool added = false;
+            if (h != null) h.DangerousAddRef(ref added);
+            int st;
+            try { st = set(h == null ? IntPtr.Zero : h.DangerousGetHandle(), ref err); }
+            catch
+            {
+                if (added) h.DangerousRelease();
+                throw;
+            }
+            if (st != 0)
+            {
+                if (added) h.DangerousRelease();
+                CgpException.Check(st, ref err);
+            }
         }
 
         /// <summary>The set in use (null: none).</summary>
@@ -739,29 +714,9 @@ namespace Cgp
                                         double[] markersOut = null, double[] confidenceOut = null,
                                         Array verticesOut = null, int threads = 0)
         {
-            if (_shapes == 0) throw new InvalidOperationException("EditSequenceWeights needs a rig: call SetRig first");
-            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
             if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
-            CheckArray(weightsIn, "weightsIn", (long)frames * _shapes);
-            CheckArray(weightsOut, "weightsOut", (long)frames * _shapes);
-            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
-            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
-            if (verticesOut != null && markersOut == null)
-                throw new ArgumentException("verticesOut needs markersOut", "markersOut");
-            CheckVertices(verticesOut, frames);
-            var err = Native.NewError();
-            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, confidenceOut))
-            {
-                Enter();
-                try
-                {
-                    int st = Native.cgp_editor_edit_sequence_weights(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0],
-                                                                     pin[1], pin[2], pin[3], pin[4], IntPtr.Zero,
-                                                                     IntPtr.Zero, threads, ref err);
-                    CgpException.Check(st, ref err);
-                }
-                finally { Leave(); }
-            }
+            EditSequenceWeights(firstFrame, frames, weightsIn, weightsOut, markersOut, confidenceOut, verticesOut,
+                                new SequenceOptions { Threads = threads });
         }
 
         public void Dispose()

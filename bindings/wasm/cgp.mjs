@@ -191,35 +191,23 @@ export class CgpRuntime {
   get version() { return this._cstring(this._x.cgp_version_string()); }
 
   /** Loads a style from the bytes of a .cgps file (Uint8Array or ArrayBuffer). */
-  loadStyle(bytes) {
-    if (bytes instanceof ArrayBuffer) bytes = new Uint8Array(bytes);
-    if (!(bytes instanceof Uint8Array)) throw new TypeError("loadStyle(bytes): bytes must be a Uint8Array or ArrayBuffer");
-    const x = this._x;
-    const data = this._alloc(Math.max(bytes.length, 1));
-    const out = this._alloc(4);
-    const err = this._alloc(this._errSize);
-    try {
-      this._u8().set(bytes, data);
-      this._check(x.cgp_style_load_memory(data, bytes.length, 0, out, err), err);
-      return new Style(this, this._u32()[out >> 2]);
-    } finally {
-      x.free(data); x.free(out); x.free(err);
-    }
-  }
+  loadStyle(bytes) { return new Style(this, this._loadMemory(bytes, "loadStyle", this._x.cgp_style_load_memory)); }
 
   /** Loads a face file (the rest mesh's precomputed deformer basis, written by the authoring library's
    * cgp_face_save) from its bytes: what an editor deforms the mesh with. */
-  loadFace(bytes) {
+  loadFace(bytes) { return new Face(this, this._loadMemory(bytes, "loadFace", this._x.cgp_face_load_memory)); }
+
+  _loadMemory(bytes, what, load) { // cgp_*_load_memory of a file's bytes -> the new object's pointer
     if (bytes instanceof ArrayBuffer) bytes = new Uint8Array(bytes);
-    if (!(bytes instanceof Uint8Array)) throw new TypeError("loadFace(bytes): bytes must be a Uint8Array or ArrayBuffer");
+    if (!(bytes instanceof Uint8Array)) throw new TypeError(`${what}(bytes): bytes must be a Uint8Array or ArrayBuffer`);
     const x = this._x;
     const data = this._alloc(Math.max(bytes.length, 1));
     const out = this._alloc(4);
     const err = this._alloc(this._errSize);
     try {
       this._u8().set(bytes, data);
-      this._check(x.cgp_face_load_memory(data, bytes.length, 0, out, err), err);
-      return new Face(this, this._u32()[out >> 2]);
+      this._check(load(data, bytes.length, 0, out, err), err);
+      return this._u32()[out >> 2];
     } finally {
       x.free(data); x.free(out); x.free(err);
     }
@@ -247,86 +235,53 @@ export class CgpRuntime {
   }
 }
 
-export class Face {
-  constructor(rt, ptr) {
+// A runtime object owned by JavaScript: freed by dispose() once no editor holds it (editors take a reference),
+// or, as a fallback, when garbage-collected.
+class Owned {
+  constructor(rt, ptr, destroy, name) {
     this._rt = rt;
     this._ptr = ptr;
-    this._refs = 1; // this object + one per live editor
+    this._name = name;
+    this._destroy = destroy;
+    this._refs = 1; // this object + one per editor holding it
     this._disposed = false;
     this._token = {};
-    finalizer?.register(this, () => rt._x.cgp_face_destroy(ptr), this._token);
+    finalizer?.register(this, () => destroy(ptr), this._token);
   }
   _live() {
-    if (this._disposed) throw new Error("Face: disposed");
+    if (this._disposed) throw new Error(`${this._name}: disposed`);
     return this._ptr;
   }
   _release() {
     if (--this._refs === 0) {
       finalizer?.unregister(this._token);
-      this._rt._x.cgp_face_destroy(this._ptr);
+      this._destroy(this._ptr);
     }
   }
+  /** Frees it (deferred while editors hold it). Calling it twice is fine. */
+  dispose() {
+    if (this._disposed) return;
+    this._disposed = true;
+    this._release();
+  }
+}
+
+export class Face extends Owned {
+  constructor(rt, ptr) { super(rt, ptr, (p) => rt._x.cgp_face_destroy(p), "Face"); }
   /** Vertices of the rest mesh. */
   get vertexCount() { return this._rt._x.cgp_face_n_vertices(this._live()); }
   get markerCount() { return this._rt._x.cgp_face_n_markers(this._live()); }
-  /** Frees the face (deferred while editors made with it are alive). Calling it twice is fine. */
-  dispose() {
-    if (this._disposed) return;
-    this._disposed = true;
-    this._release();
-  }
 }
 
-export class Rig {
-  constructor(rt, ptr) {
-    this._rt = rt;
-    this._ptr = ptr;
-    this._refs = 1; // this object + one per editor that has it set
-    this._disposed = false;
-    this._token = {};
-    finalizer?.register(this, () => rt._x.cgp_rig_destroy(ptr), this._token);
-  }
-  _live() {
-    if (this._disposed) throw new Error("Rig: disposed");
-    return this._ptr;
-  }
-  _release() {
-    if (--this._refs === 0) {
-      finalizer?.unregister(this._token);
-      this._rt._x.cgp_rig_destroy(this._ptr);
-    }
-  }
+export class Rig extends Owned {
+  constructor(rt, ptr) { super(rt, ptr, (p) => rt._x.cgp_rig_destroy(p), "Rig"); }
   /** K, the rig's shapes (a frame of weights is K numbers). */
   get shapeCount() { return this._rt._x.cgp_rig_n_shapes(this._live()); }
   get markerCount() { return this._rt._x.cgp_rig_n_markers(this._live()); }
-  /** Frees the rig (deferred while editors have it set). Calling it twice is fine. */
-  dispose() {
-    if (this._disposed) return;
-    this._disposed = true;
-    this._release();
-  }
 }
 
-export class Style {
-  constructor(rt, ptr) {
-    this._rt = rt;
-    this._ptr = ptr;
-    this._refs = 1; // this object + one per live editor
-    this._disposed = false;
-    this._token = {};
-    finalizer?.register(this, () => rt._x.cgp_style_destroy(ptr), this._token);
-  }
-
-  _live() {
-    if (this._disposed) throw new Error("Style: disposed");
-    return this._ptr;
-  }
-  _release() {
-    if (--this._refs === 0) {
-      finalizer?.unregister(this._token);
-      this._rt._x.cgp_style_destroy(this._ptr);
-    }
-  }
+export class Style extends Owned {
+  constructor(rt, ptr) { super(rt, ptr, (p) => rt._x.cgp_style_destroy(p), "Style"); }
 
   /** M, the markers of the style's layout (a frame is M x 3 numbers). */
   get markerCount() { return this._rt._x.cgp_style_n_markers(this._live()); }
@@ -405,12 +360,6 @@ export class Style {
     }
   }
 
-  /** Frees the style (deferred while editors made from it are alive). Calling it twice is fine. */
-  dispose() {
-    if (this._disposed) return;
-    this._disposed = true;
-    this._release();
-  }
 }
 
 function checkFloat64(a, name, length, shape) {

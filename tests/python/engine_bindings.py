@@ -168,6 +168,38 @@ def assert_reports_match(path, result, raw, n_constraints, atol=1e-6):
     return head, per
 
 
+def check_constrained_apply(run_driver, style, folder, case, mesh, constraints_form, mesh_atol=1e-6):
+    """One driver's constrained apply of `style` to another sample face (constraint_cases()[case]; with the
+    face file's mesh when `mesh`) against Python's: markers, confidence and every report field to 1e-6, the
+    mesh against Python's float64 deformation of the result's markers to mesh_atol (a length: 1e-6 of the
+    face's size where a driver's kernel rounds otherwise). constraints_form: "text" (C#) or "json" (JS).
+    run_driver(markers.bin, face path or "-", constraints file, out.bin, reports.bin) -> CompletedProcess."""
+    folder = pathlib.Path(folder)
+    seq = sample.sequence(1, frames=40)  # another face, same layout
+    constraints = constraint_cases(seq)[case]
+    result, raw = python_reference(style, seq, constraints)
+    assert np.abs(result.markers - style.apply(seq, mesh=False).markers).max() > 1e-3  # the constraints act
+    write_markers(folder / "markers.bin", seq.markers, seq.markers[seq.neutral])
+    write = write_constraints_text if constraints_form == "text" else write_constraints_json
+    cfile = write(folder / f"constraints.{'txt' if constraints_form == 'text' else 'json'}", constraints)
+    face = face_file(style, seq, folder / "other.cgpf") if mesh else "-"
+    r = run_driver(folder / "markers.bin", face, cfile, folder / "out.bin", folder / "reports.bin")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"constraints: {len(constraints)}" in r.stdout and "applied with constraints to 40 frames" in r.stdout
+    markers, conf, verts = read_output(folder / "out.bin", reports_written=False)
+    np.testing.assert_allclose(markers, result.markers, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(conf, result.confidence, rtol=0, atol=1e-6)
+    _, per = assert_reports_match(folder / "reports.bin", result, raw, len(constraints))
+    assert per["active"].any() and per["residual"].max() > 0
+    if mesh:  # the constrained markers deform the mesh as Python's float64 deformation of the same markers
+        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+        atol = mesh_atol(seq) if callable(mesh_atol) else mesh_atol
+        np.testing.assert_allclose(verts, deformer.deform_sequence(result.markers, dtype="float64"),
+                                   rtol=0, atol=atol)
+    else:
+        assert verts.size == 0
+
+
 # ---- the weights path ----
 
 def rig_case(style, folder, frames=30, shapes=8):

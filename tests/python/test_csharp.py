@@ -14,9 +14,8 @@ import pytest
 
 import cgp
 from cgp import sample
-from engine_bindings import (assert_reports_match, assert_weights_match, bad_style_files, cancel_case,
-                             check_cancel_output, constraint_cases, face_file, learn_style, python_reference,
-                             read_output, rig_case, write_constraints_text, write_markers)
+from engine_bindings import (assert_weights_match, bad_style_files, cancel_case, check_cancel_output,
+                             check_constrained_apply, face_file, learn_style, read_output, rig_case, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -123,29 +122,7 @@ def test_csharp_constraints_and_reports_like_python(style_file, tmp_path, case, 
     and each constraint's residual / weight / met against StyleModel.apply with the same cgp constraints."""
     d = csharp_build()
     style, path = style_file
-    seq = sample.sequence(1, frames=40)  # another face
-    constraints = constraint_cases(seq)[case]
-    result, raw = python_reference(style, seq, constraints)
-    plain = style.apply(seq, mesh=False)
-    assert np.abs(result.markers - plain.markers).max() > 1e-3  # the constraints change the result
-    write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
-    write_constraints_text(tmp_path / "constraints.txt", constraints)
-    face = face_file(style, seq, tmp_path / "other.cgpf") if mesh else "-"
-    r = run(d, "constrained", path, tmp_path / "markers.bin", face, tmp_path / "constraints.txt",
-            tmp_path / "out.bin", tmp_path / "reports.bin")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert f"constraints: {len(constraints)}" in r.stdout and "applied with constraints to 40 frames" in r.stdout
-    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
-    np.testing.assert_allclose(markers, result.markers, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(conf, result.confidence, rtol=0, atol=1e-6)
-    head, per = assert_reports_match(tmp_path / "reports.bin", result, raw, len(constraints))
-    assert per["active"].any() and per["residual"].max() > 0
-    if mesh:  # the constrained markers deform the mesh as Python's float64 deformation of the same markers
-        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
-        np.testing.assert_allclose(verts, deformer.deform_sequence(result.markers, dtype="float64"),
-                                   rtol=0, atol=1e-6)
-    else:
-        assert verts.size == 0
+    check_constrained_apply(lambda *files: run(d, "constrained", path, *files), style, tmp_path, case, mesh, "text")
 
 
 def test_csharp_progress_and_cancellation(style_file, tmp_path):

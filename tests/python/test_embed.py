@@ -58,16 +58,9 @@ def read_output(path, with_reports=False, reports_written=True):
 
 
 def test_embed_example_reproduces_python(tmp_path):
+    from engine_bindings import learn_style  # the style the C# and WebAssembly drivers' tests use too
     exe = example_binary()
-    seq = sample.sequence(0, frames=60)
-    s = cgp.EditSession(seq)
-    for f in range(0, 60, 12):
-        e = seq.markers[f].copy()
-        e[:40, 1] += 0.7
-        e[40:, 0] -= 0.4
-        s.edit(f, e)
-    style = s.learn(max_iter=50)
-    style.save(tmp_path / "style.cgps")
+    style, _ = learn_style(tmp_path)
     other = sample.sequence(1, frames=40)  # another face (other proportions and mesh topology), same layout
     expected = style.apply(other)
     assert np.abs(expected.markers - other.markers).max() > 0.05

@@ -66,17 +66,23 @@ def test_face_bytes_op(tmp_path):
         s2.handle({"op": "face_bytes"})
 
 
-def test_preview_with_constraints_and_mesh_equals_the_server_apply(browser, server):  # noqa: F811
+def _learnt_page(browser, server):  # noqa: F811
+    """A new page on the studio with one edit (frame 20) learnt: (Page, its StudioSession)."""
     if not WASM.is_file():
         pytest.skip(f"{WASM} is missing: `make test-wasm` builds the WebAssembly runtime and copies it there")
     before = set(server["app"].state.registry.sessions)
     page = Page(browser, server)
+    session = _session_of(server, before)
+    page.js("__studio.setFollow(''); __studio.showFrame(20)")
+    page.drag_marker(0, 0, -20)
+    page.page.click("#learn")
+    page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
+    return page, session
+
+
+def test_preview_with_constraints_and_mesh_equals_the_server_apply(browser, server):  # noqa: F811
+    page, session = _learnt_page(browser, server)
     try:
-        session = _session_of(server, before)
-        page.js("__studio.setFollow(''); __studio.showFrame(20)")
-        page.drag_marker(0, 0, -20)
-        page.page.click("#learn")
-        page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
         # the page's constraint panel: mouth width x1.2, the left eye x0.7, only the mouth, eyes and brows move
         page.js("""(() => {
           const on = (id, v) => { document.getElementById(`s-on-${id}`).checked = true;
@@ -118,16 +124,8 @@ def test_preview_with_constraints_and_mesh_equals_the_server_apply(browser, serv
 
 
 def test_preview_in_the_page_equals_the_server_apply(browser, server):  # noqa: F811
-    if not WASM.is_file():
-        pytest.skip(f"{WASM} is missing: `make test-wasm` builds the WebAssembly runtime and copies it there")
-    before = set(server["app"].state.registry.sessions)
-    page = Page(browser, server)
+    page, session = _learnt_page(browser, server)
     try:
-        session = _session_of(server, before)
-        page.js("__studio.setFollow(''); __studio.showFrame(20)")
-        page.drag_marker(0, 0, -20)
-        page.page.click("#learn")
-        page.page.wait_for_function("__studio.S.confidence !== null && !__studio.S.busy", timeout=60000)
         out = page.js("__studio.previewStyle('')")
         assert out is not None, page.js("document.getElementById('status').textContent")
         ref = session.style.apply(session.sequence, mesh=False, key_frames=True)  # as op_apply_style

@@ -13,9 +13,9 @@ import pytest
 
 import cgp
 from cgp import sample
-from engine_bindings import (assert_reports_match, assert_weights_match, bad_style_files, cancel_case,
-                             check_cancel_output, constraint_cases, face_file, face_size, learn_style, python_reference,
-                             read_output, rig_case, write_constraints_json, write_markers)
+from engine_bindings import (assert_weights_match, bad_style_files, cancel_case, check_cancel_output,
+                             check_constrained_apply, face_file, face_size, learn_style, read_output, rig_case,
+                             write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DRIVER = REPO / "tests" / "wasm" / "test_wasm.mjs"
@@ -102,29 +102,10 @@ def test_wasm_constraints_and_reports_like_python(style_file, tmp_path, case, me
     against StyleModel.apply with the same constraints, to 1e-6."""
     module = wasm_module()
     style, path = style_file
-    seq = sample.sequence(1, frames=40)
-    constraints = constraint_cases(seq)[case]
-    result, raw = python_reference(style, seq, constraints)
-    assert np.abs(result.markers - style.apply(seq, mesh=False).markers).max() > 1e-3
-    write_markers(tmp_path / "markers.bin", seq.markers, seq.markers[seq.neutral])
-    write_constraints_json(tmp_path / "constraints.json", constraints)
-    face = face_file(style, seq, tmp_path / "other.cgpf") if mesh else "-"
-    r = node("constrained", module, path, tmp_path / "markers.bin", face, tmp_path / "constraints.json",
-             tmp_path / "out.bin", tmp_path / "reports.bin")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert f"constraints: {len(constraints)}" in r.stdout and "applied with constraints to 40 frames" in r.stdout
-    markers, conf, verts = read_output(tmp_path / "out.bin", reports_written=False)
-    np.testing.assert_allclose(markers, result.markers, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(conf, result.confidence, rtol=0, atol=1e-6)
-    _, per = assert_reports_match(tmp_path / "reports.bin", result, raw, len(constraints))
-    assert per["active"].any() and per["residual"].max() > 0
-    if mesh:  # the module's portable float32-basis kernel rounds differently from native's AVX2 one (~2e-8
-        # relative): 1e-6 of the face's size
-        deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
-        np.testing.assert_allclose(verts, deformer.deform_sequence(result.markers, dtype="float64"),
-                                   rtol=0, atol=1e-6 * face_size(seq.rest_vertices))
-    else:
-        assert verts.size == 0
+    # the module's portable float32-basis kernel rounds differently from native's AVX2 one (~2e-8 relative):
+    # the mesh to 1e-6 of the face's size
+    check_constrained_apply(lambda *files: node("constrained", module, path, *files), style, tmp_path, case, mesh,
+                            "json", mesh_atol=lambda seq: 1e-6 * face_size(seq.rest_vertices))
 
 
 def test_wasm_weights_path_like_python(style_file, tmp_path):
