@@ -42,7 +42,8 @@ namespace Cgp
         private readonly string[] _names;
         private readonly Dictionary<string, string> _roles;
         private readonly string[] _regions;
-        private readonly double[] _meanEdit; // the style's mean edit (offset="style" of KeepSpeech/KeepExpression)
+        private readonly double[] _meanEdit;  // the style's mean edit (offset="style" of KeepSpeech/KeepExpression)
+        private readonly CgpException _meanEditError; // why it has none (thrown by an Add* that needs it)
         private readonly int _features;
         private readonly int _markerCount;
         private readonly List<string> _kinds = new List<string>();
@@ -60,9 +61,8 @@ namespace Cgp
                                                              ref err), ref err);
             _features = (int)(ulong)d;
             int regions = (int)(ulong)r;
-            _meanEdit = new double[_features];
-            IntPtr gp = Native.cgp_style_gp(h);
-            CgpException.Check(Native.cgp_gp_mean_edit(gp, _meanEdit, (UIntPtr)(ulong)_features, ref err), ref err);
+            try { _meanEdit = MeanEdit(h, _features); }
+            catch (CgpException e) { _meanEditError = e; } // only styleOffset needs it
             _markerCount = style.MarkerCount;
             ReadLayout(style.LayoutJson, _markerCount, regions, out _names, out _roles, out _regions);
             IntPtr p;
@@ -267,8 +267,19 @@ namespace Cgp
                 return Add(kind, (ref Native.Error e) => cKind == 0
                     ? Native.cgp_constraints_add_keep_speech(Live, ref p, ref e)
                     : Native.cgp_constraints_add_keep_expression(Live, ref p, ref e));
+            if (_meanEdit == null) throw _meanEditError;
             return Add(kind, (ref Native.Error e) =>
                 Native.cgp_constraints_add_keep_offset(Live, cKind, _meanEdit, (UIntPtr)(ulong)_features, ref p, ref e));
+        }
+
+        // The mean edit of the style's GP (cgp_gp_mean_edit).
+        private static double[] MeanEdit(StyleHandle style, int features)
+        {
+            var m = new double[features];
+            var err = Native.NewError();
+            CgpException.Check(Native.cgp_gp_mean_edit(Native.cgp_style_gp(style), m, (UIntPtr)(ulong)features,
+                                                       ref err), ref err);
+            return m;
         }
 
         private ConstraintSet AddDistance(string kind, int a, int b, double? value, double? scale, double weight,
