@@ -14,6 +14,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 
 def summarise(v):
@@ -44,8 +45,11 @@ def main():
                     name, *vals = line.split()
                     samples[k].setdefault(name, []).extend(float(x) for x in vals)
         load1 = os.getloadavg()
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip() or "?"
     lines.append(f"bench_runtime: {a.rounds} alternating rounds x {a.frames} frames per case and library; "
-                 f"load average {load0[0]:.2f} -> {load1[0]:.2f} (1 min)")
+                 f"load average {load0[0]:.2f} -> {load1[0]:.2f} (1 min); {os.cpu_count()} cores; "
+                 f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; commit {commit}")
     lines.append(f"{'case':<12} {'runtime median':>15} {'p99':>9} {'full median':>12} {'p99':>9} {'ratio':>7}")
     for case in samples["bench_runtime"]:
         rm, rp = summarise(samples["bench_runtime"][case])
