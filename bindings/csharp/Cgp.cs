@@ -9,10 +9,25 @@
 // Threads: a Style is immutable and may be shared by any number of threads and editors. An Editor is used by
 // one thread at a time (cgp.h); a second thread entering while a call runs gets InvalidOperationException.
 // EditSequence threads internally (threads argument) with results bit-identical for any thread count.
+// Constraints (ConstraintSet, Constraints.cs) are set per editor; per-frame reports (FrameReport), progress and
+// cancellation (SequenceOptions: IProgress<double>, CancellationToken -> OperationCanceledException) are
+// options of the frame and sequence calls.
 using System;
+using System.Runtime.ExceptionServices;
 using System.Runtime.InteropServices;
 using System.Threading;
 using Microsoft.Win32.SafeHandles;
+
+namespace AOT
+{
+    // Unity's IL2CPP marks managed methods that native code calls back by this attribute's name (Unity's own
+    // AOT.MonoPInvokeCallbackAttribute lives in UnityEngine, which this assembly does not reference).
+    [AttributeUsage(AttributeTargets.Method)]
+    internal sealed class MonoPInvokeCallbackAttribute : Attribute
+    {
+        public MonoPInvokeCallbackAttribute(Type type) { }
+    }
+}
 
 namespace Cgp
 {
@@ -46,11 +61,15 @@ namespace Cgp
         internal static void Check(int status, ref Native.Error err)
         {
             if (status == 0) return;
+            throw new CgpException((CgpStatus)status, MessageOf(status, ref err));
+        }
+
+        internal static string MessageOf(int status, ref Native.Error err)
+        {
             int n = 0;
             while (n < err.msg.Length && err.msg[n] != 0) n++;
             string msg = System.Text.Encoding.UTF8.GetString(err.msg, 0, n);
-            if (msg.Length == 0) msg = Native.FromUtf8Z(Native.cgp_status_string(status));
-            throw new CgpException((CgpStatus)status, msg);
+            return msg.Length == 0 ? Native.FromUtf8Z(Native.cgp_status_string(status)) : msg;
         }
     }
 
@@ -78,6 +97,7 @@ namespace Cgp
         private StyleHandle _style; // AddRef'ed: the style must outlive the editor (cgp_editor_create)
         private FaceHandle _face;   // AddRef'ed, or null: the face must outlive it too (cgp_editor_create_face)
         internal RigHandle Rig;     // AddRef'ed while set: the editor borrows it (cgp_editor_set_rig)
+        internal ConstraintsHandle Constraints; // AddRef'ed while set: borrowed too (cgp_editor_set_constraints)
         internal EditorHandle(IntPtr p, StyleHandle style, FaceHandle face) : base(true)
         {
             SetHandle(p);
@@ -90,6 +110,7 @@ namespace Cgp
             _style.DangerousRelease();
             if (_face != null) _face.DangerousRelease();
             if (Rig != null) Rig.DangerousRelease();
+            if (Constraints != null) Constraints.DangerousRelease();
             return true;
         }
     }
@@ -344,12 +365,43 @@ namespace Cgp
         /// <summary>One frame with the mesh: verticesOut n x 3 (double[] or float[] as VertexType says).</summary>
         public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut)
         {
+            FrameReport unused;
+            return Frame(frame, markersIn, markersOut, verticesOut, false, out unused);
+        }
+
+        /// <summary>One frame with its report (confidence, guard, variance, novelty, the solver's residuals);
+        /// verticesOut null or n x 3 as EditFrame. Returns the confidence.</summary>
+        public double EditFrame(long frame, double[] markersIn, double[] markersOut, Array verticesOut,
+                                out FrameReport report)
+        {
+            return Frame(frame, markersIn, markersOut, verticesOut, true, out report);
+        }
+
+        private double Frame(long frame, double[] markersIn, double[] markersOut, Array verticesOut, bool withReport,
+                             out FrameReport report)
+        {
             CheckArray(markersIn, "markersIn", (long)_markers * 3);
             CheckArray(markersOut, "markersOut", (long)_markers * 3);
             CheckVertices(verticesOut, 1);
             var conf = new double[1];
-            using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
-                EditFrame(frame, pin[0], pin[1], pin[2], pin[3]);
+            IntPtr rep = withReport ? Marshal.AllocHGlobal(FrameReport.NativeSize) : IntPtr.Zero;
+            try
+            {
+                using (var pin = new Pins(markersIn, markersOut, verticesOut, conf))
+                {
+                    var err = Native.NewError();
+                    Enter();
+                    try
+                    {
+                        int st = Native.cgp_editor_edit_frame(_handle, frame, pin[0], pin[1], pin[2], pin[3], rep,
+                                                              ref err);
+                        CgpException.Check(st, ref err);
+                    }
+                    finally { Leave(); }
+                }
+                report = withReport ? FrameReport.Read(rep, IntPtr.Zero, 1)[0] : null;
+            }
+            finally { if (withReport) Marshal.FreeHGlobal(rep); }
             return conf[0];
         }
 
@@ -376,13 +428,28 @@ namespace Cgp
         public void EditSequence(long firstFrame, int frames, double[] markersIn, double[] markersOut,
                                  double[] confidenceOut = null, Array verticesOut = null, int threads = 0)
         {
+            if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
+            EditSequence(firstFrame, frames, markersIn, markersOut, confidenceOut, verticesOut,
+                         new SequenceOptions { Threads = threads });
+        }
+
+        /// <summary>EditSequence with options: per-frame reports (returned; null unless options.Reports),
+        /// progress and cancellation (OperationCanceledException; the outputs are then unspecified), threads.
+        /// confidenceOut and verticesOut may be null.</summary>
+        public FrameReport[] EditSequence(long firstFrame, int frames, double[] markersIn, double[] markersOut,
+                                          double[] confidenceOut, Array verticesOut, SequenceOptions options)
+        {
             if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
             CheckArray(markersIn, "markersIn", (long)frames * _markers * 3);
             CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
             if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
             CheckVertices(verticesOut, frames);
+            var o = options ?? new SequenceOptions();
+            if (o.Threads < 0) throw new ArgumentOutOfRangeException("options", "options.Threads must be >= 0");
             using (var pin = new Pins(markersIn, markersOut, verticesOut, confidenceOut))
-                EditSequence(firstFrame, frames, pin[0], pin[1], pin[2], pin[3], threads);
+                return Sequence(frames, o, false, (IntPtr reports, IntPtr rigReports, ref Native.Error err) =>
+                    Native.cgp_editor_edit_sequence(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0], pin[1], pin[2],
+                                                    pin[3], reports, o.Threads, ref err));
         }
 
         /// <summary>EditSequence on native buffers (sizes as the array overload; the caller guarantees them).</summary>
@@ -420,28 +487,11 @@ namespace Cgp
                                                           _markers), "rig");
             var opts = Native.cgp_rig_solve_opts_default();
             opts.sparsity = sparsity;
-            var err = Native.NewError();
             Enter();
             try
             {
-                bool added = false;
-                if (rig != null) rig.Handle.DangerousAddRef(ref added);
-                int st;
-                try
-                {
-                    st = Native.cgp_editor_set_rig(_handle, rig == null ? IntPtr.Zero : rig.Handle.DangerousGetHandle(),
-                                                   ref opts, ref err);
-                }
-                catch
-                {
-                    if (added) rig.Handle.DangerousRelease();
-                    throw;
-                }
-                if (st != 0)
-                {
-                    if (added) rig.Handle.DangerousRelease();
-                    CgpException.Check(st, ref err);
-                }
+                Borrow(rig == null ? null : rig.Live, (IntPtr p, ref Native.Error err) =>
+                    Native.cgp_editor_set_rig(_handle, p, ref opts, ref err));
                 if (_handle.Rig != null) _handle.Rig.DangerousRelease();
                 _handle.Rig = rig == null ? null : rig.Handle;
                 _shapes = rig == null ? 0 : rig.ShapeCount;
@@ -454,25 +504,207 @@ namespace Cgp
         public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut = null,
                                        Array verticesOut = null)
         {
+            FrameReport unused;
+            return FrameWeights(frame, weightsIn, weightsOut, markersOut, verticesOut, false, out unused);
+        }
+
+        /// <summary>EditFrameWeights with the frame's report (FrameReport.Rig: the weight solve's residual).</summary>
+        public double EditFrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut,
+                                       Array verticesOut, out FrameReport report)
+        {
+            return FrameWeights(frame, weightsIn, weightsOut, markersOut, verticesOut, true, out report);
+        }
+
+        private double FrameWeights(long frame, double[] weightsIn, double[] weightsOut, double[] markersOut,
+                                    Array verticesOut, bool withReport, out FrameReport report)
+        {
             if (_shapes == 0) throw new InvalidOperationException("EditFrameWeights needs a rig: call SetRig first");
             CheckArray(weightsIn, "weightsIn", _shapes);
             CheckArray(weightsOut, "weightsOut", _shapes);
             if (markersOut != null) CheckArray(markersOut, "markersOut", (long)_markers * 3);
             CheckVertices(verticesOut, 1);
             var conf = new double[1];
-            var err = Native.NewError();
-            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
+            IntPtr rep = withReport ? Marshal.AllocHGlobal(FrameReport.NativeSize + FrameReport.RigNativeSize) : IntPtr.Zero;
+            try
             {
-                Enter();
-                try
+                IntPtr rig = withReport ? new IntPtr(rep.ToInt64() + FrameReport.NativeSize) : IntPtr.Zero;
+                using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, conf))
                 {
-                    int st = Native.cgp_editor_edit_frame_weights(_handle, frame, pin[0], pin[1], pin[2], pin[3], pin[4],
-                                                                  IntPtr.Zero, IntPtr.Zero, ref err);
-                    CgpException.Check(st, ref err);
+                    var err = Native.NewError();
+                    Enter();
+                    try
+                    {
+                        int st = Native.cgp_editor_edit_frame_weights(_handle, frame, pin[0], pin[1], pin[2], pin[3],
+                                                                      pin[4], rep, rig, ref err);
+                        CgpException.Check(st, ref err);
+                    }
+                    finally { Leave(); }
                 }
-                finally { Leave(); }
+                report = withReport ? FrameReport.Read(rep, rig, 1)[0] : null;
             }
+            finally { if (withReport) Marshal.FreeHGlobal(rep); }
             return conf[0];
+        }
+
+        /// <summary>EditSequenceWeights with options (reports with FrameReport.Rig, progress, cancellation,
+        /// threads) as EditSequence's; markersOut / confidenceOut / verticesOut may be null.</summary>
+        public FrameReport[] EditSequenceWeights(long firstFrame, int frames, double[] weightsIn, double[] weightsOut,
+                                                 double[] markersOut, double[] confidenceOut, Array verticesOut,
+                                                 SequenceOptions options)
+        {
+            if (_shapes == 0) throw new InvalidOperationException("EditSequenceWeights needs a rig: call SetRig first");
+            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
+            CheckArray(weightsIn, "weightsIn", (long)frames * _shapes);
+            CheckArray(weightsOut, "weightsOut", (long)frames * _shapes);
+            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
+            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
+            if (verticesOut != null && markersOut == null)
+                throw new ArgumentException("verticesOut needs markersOut", "markersOut");
+            CheckVertices(verticesOut, frames);
+            var o = options ?? new SequenceOptions();
+            if (o.Threads < 0) throw new ArgumentOutOfRangeException("options", "options.Threads must be >= 0");
+            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, confidenceOut))
+                return Sequence(frames, o, true, (IntPtr reports, IntPtr rigReports, ref Native.Error err) =>
+                    Native.cgp_editor_edit_sequence_weights(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0], pin[1],
+                                                            pin[2], pin[3], pin[4], reports, rigReports, o.Threads,
+                                                            ref err));
+        }
+
+        // ---- constraints ----
+
+        private ConstraintSet _constraints;
+
+        /// <summary>The constraints applied to every later frame (null: none). The set must be of this
+        /// style's layout; the editor keeps it alive and frozen (no Add*) until another set (or null) replaces
+        /// it or the editor is disposed. Throws CgpException (InvalidArg naming the constraint) when a marker or
+        /// region index does not fit the style; the previous set then stays.</summary>
+        public void SetConstraints(ConstraintSet constraints)
+        {
+            Enter();
+            try
+            {
+                Borrow(constraints == null ? null : constraints.Live, (IntPtr p, ref Native.Error err) =>
+                    Native.cgp_editor_set_constraints(_handle, p, ref err));
+                if (constraints != null) Interlocked.Increment(ref constraints.Users);
+                DropConstraints();
+                _constraints = constraints;
+                _handle.Constraints = constraints == null ? null : constraints.Handle;
+            }
+            finally { Leave(); }
+        }
+
+        private delegate int BorrowCall(IntPtr handle, ref Native.Error err);
+
+        // Calls `set` with h's pointer (IntPtr.Zero for null) holding a reference on h: kept when the call succeeds
+        // (the editor borrows the object; released when replaced or at the editor's release), dropped when it fails.
+        private static void Borrow(SafeHandle h, BorrowCall set)
+        {
+            var err = Native.NewError();
+            bool added = false;
+            if (h != null) h.DangerousAddRef(ref added);
+            int st;
+            try { st = set(h == null ? IntPtr.Zero : h.DangerousGetHandle(), ref err); }
+            catch
+            {
+                if (added) h.DangerousRelease();
+                throw;
+            }
+            if (st != 0)
+            {
+                if (added) h.DangerousRelease();
+                CgpException.Check(st, ref err);
+            }
+        }
+
+        /// <summary>The set in use (null: none).</summary>
+        public ConstraintSet Constraints { get { return _constraints; } }
+
+        private void DropConstraints()
+        {
+            if (_constraints == null) return;
+            Interlocked.Decrement(ref _constraints.Users);
+            _handle.Constraints.DangerousRelease();
+            _handle.Constraints = null;
+            _constraints = null;
+        }
+
+        // ---- the sequence calls' reports, progress and cancellation ----
+
+        private delegate int SequenceCall(IntPtr reports, IntPtr rigReports, ref Native.Error err);
+
+        private sealed class ProgressState
+        {
+            public IProgress<double> Progress;
+            public CancellationToken Token;
+            public ExceptionDispatchInfo Error; // thrown by Progress.Report: stops the call, rethrown after it
+        }
+
+        // One static callback for every editor (IL2CPP can only call back static methods); its state travels in
+        // the user pointer (a GCHandle), so nothing global is mutable.
+        private static readonly Native.ProgressFn ProgressThunk = OnProgress;
+
+        [AOT.MonoPInvokeCallback(typeof(Native.ProgressFn))]
+        private static int OnProgress(IntPtr user, double fraction)
+        {
+            var state = (ProgressState)GCHandle.FromIntPtr(user).Target;
+            try
+            {
+                if (state.Progress != null) state.Progress.Report(fraction);
+                return state.Token.IsCancellationRequested ? 1 : 0;
+            }
+            catch (Exception e) // never across the native frames
+            {
+                state.Error = ExceptionDispatchInfo.Capture(e);
+                return 1;
+            }
+        }
+
+        private FrameReport[] Sequence(int frames, SequenceOptions o, bool weights, SequenceCall call)
+        {
+            o.Cancellation.ThrowIfCancellationRequested();
+            bool watch = o.Progress != null || o.Cancellation.CanBeCanceled;
+            IntPtr reports = IntPtr.Zero, rigReports = IntPtr.Zero;
+            var state = new ProgressState { Progress = o.Progress, Token = o.Cancellation };
+            GCHandle stateHandle = default(GCHandle);
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                if (o.Reports)
+                {
+                    long per = FrameReport.NativeSize + (weights ? FrameReport.RigNativeSize : 0);
+                    reports = Marshal.AllocHGlobal(new IntPtr(Math.Max(1L, frames * per)));
+                    if (weights) rigReports = new IntPtr(reports.ToInt64() + (long)frames * FrameReport.NativeSize);
+                }
+                if (watch)
+                {
+                    stateHandle = GCHandle.Alloc(state);
+                    CgpException.Check(Native.cgp_editor_set_progress(_handle, ProgressThunk,
+                                                                      GCHandle.ToIntPtr(stateHandle), ref err), ref err);
+                }
+                int st;
+                try { st = call(reports, rigReports, ref err); }
+                finally
+                {
+                    if (watch)
+                    {
+                        var e2 = Native.NewError();
+                        Native.cgp_editor_set_progress(_handle, null, IntPtr.Zero, ref e2);
+                    }
+                }
+                if (state.Error != null) state.Error.Throw();
+                if (st == (int)CgpStatus.Cancelled)
+                    throw new OperationCanceledException(CgpException.MessageOf(st, ref err), o.Cancellation);
+                CgpException.Check(st, ref err);
+                return o.Reports ? FrameReport.Read(reports, rigReports, frames) : null;
+            }
+            finally
+            {
+                Leave();
+                if (stateHandle.IsAllocated) stateHandle.Free();
+                if (reports != IntPtr.Zero) Marshal.FreeHGlobal(reports);
+                GC.KeepAlive(state);
+            }
         }
 
         /// <summary>`frames` frames of weights: weightsIn / weightsOut frames x K; markersOut null or frames x M x 3;
@@ -482,32 +714,18 @@ namespace Cgp
                                         double[] markersOut = null, double[] confidenceOut = null,
                                         Array verticesOut = null, int threads = 0)
         {
-            if (_shapes == 0) throw new InvalidOperationException("EditSequenceWeights needs a rig: call SetRig first");
-            if (frames < 0) throw new ArgumentOutOfRangeException("frames", "frames must be >= 0");
             if (threads < 0) throw new ArgumentOutOfRangeException("threads", "threads must be >= 0");
-            CheckArray(weightsIn, "weightsIn", (long)frames * _shapes);
-            CheckArray(weightsOut, "weightsOut", (long)frames * _shapes);
-            if (markersOut != null) CheckArray(markersOut, "markersOut", (long)frames * _markers * 3);
-            if (confidenceOut != null) CheckArray(confidenceOut, "confidenceOut", frames);
-            if (verticesOut != null && markersOut == null)
-                throw new ArgumentException("verticesOut needs markersOut", "markersOut");
-            CheckVertices(verticesOut, frames);
-            var err = Native.NewError();
-            using (var pin = new Pins(weightsIn, weightsOut, markersOut, verticesOut, confidenceOut))
-            {
-                Enter();
-                try
-                {
-                    int st = Native.cgp_editor_edit_sequence_weights(_handle, firstFrame, (UIntPtr)(ulong)frames, pin[0],
-                                                                     pin[1], pin[2], pin[3], pin[4], IntPtr.Zero,
-                                                                     IntPtr.Zero, threads, ref err);
-                    CgpException.Check(st, ref err);
-                }
-                finally { Leave(); }
-            }
+            EditSequenceWeights(firstFrame, frames, weightsIn, weightsOut, markersOut, confidenceOut, verticesOut,
+                                new SequenceOptions { Threads = threads });
         }
 
-        public void Dispose() { _handle.Dispose(); }
+        public void Dispose()
+        {
+            if (_handle.IsClosed) return;
+            if (_constraints != null) Interlocked.Decrement(ref _constraints.Users); // the handle releases its ref
+            _constraints = null;
+            _handle.Dispose();
+        }
 
         private void Enter()
         {
