@@ -21,6 +21,7 @@ typedef struct editor_ws {
     cgp_error bad_err;
     cgp_rig_scratch *rig_scratch; /* the weights path (cgp_editor_set_rig) */
     double *rig_in, *rig_out;     /* 3M each: the rig's markers of weights_in, the edited markers */
+    double *rig_prior;            /* K: the weight-space GP's prediction (WEIGHTS / BOTH) */
 } editor_ws;
 
 struct cgp_editor {
@@ -49,6 +50,7 @@ struct cgp_editor {
     cgp_parallel_for pf;         /* opts.parallel_for (run NULL: the team) */
     const cgp_rig *rig;          /* NULL: no weights path */
     cgp_rig_solve_opts rig_opts;
+    int weight_space;            /* cgp_editor_set_weight_space (CGP_WEIGHT_SPACE_STYLE: the style's) */
     cgp_progress_fn progress;    /* NULL: none (cgp_editor_set_progress) */
     void *progress_user;
     size_t n_keys;               /* cgp_editor_set_key_frames (0: none); both arrays borrowed */
@@ -228,6 +230,7 @@ void cgp_editor_destroy(cgp_editor *e) {
             cgp_rig_scratch_destroy(w->rig_scratch);
             cgp_free(&a, w->rig_in);
             cgp_free(&a, w->rig_out);
+            cgp_free(&a, w->rig_prior);
         }
         cgp_free(&a, e->ws);
     }
@@ -411,6 +414,7 @@ static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const
     e->use_guard = o.use_guard < 0 ? cgp_style_guard_enabled(style) : o.use_guard;
     e->novelty = e->use_guard ? cgp_style_novelty_of(style) : NULL;
     e->vertex_type = o.vertex_type;
+    e->weight_space = CGP_WEIGHT_SPACE_STYLE;
     cgp_status st = CGP_OK;
     size_t nth = cgp_gp_n_theta(gp, d);
     double theta[4096];
@@ -744,14 +748,47 @@ cgp_status cgp_editor_retarget(const cgp_editor *e, double *rotation, double *sc
 
 /* ---------------------------------------------------------------- the weights path (rig section of cgp.h) */
 
+/* The space in use: the editor's choice, or the style's. */
+static int space_in_use(const cgp_editor *e, int space) {
+    return space == CGP_WEIGHT_SPACE_STYLE ? cgp_style_weight_space(e->style) : space;
+}
+
+/* WEIGHTS and BOTH need the style's weight-space GP, mapping the rig's K weights (rig NULL: not checked yet). */
+static cgp_status check_weight_space_rig(const cgp_editor *e, int space, const cgp_rig *rig, cgp_error *err) {
+    int sp = space_in_use(e, space);
+    if (sp == CGP_WEIGHT_SPACE_MARKERS) return CGP_OK;
+    const cgp_gp *wgp = cgp_style_weight_gp(e->style);
+    if (!wgp)
+        return cgp_fail(err, CGP_ERR_BAD_STATE, "weight space %d needs the style's weight-space GP (a style learnt "
+                                                "on a rig sequence); this style has none", sp);
+    if (rig && cgp_gp_d_in(wgp) != cgp_rig_n_shapes(rig))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "the style's weight-space GP maps %zu shapes, the rig has %zu",
+                        cgp_gp_d_in(wgp), cgp_rig_n_shapes(rig));
+    return CGP_OK;
+}
+
+cgp_status cgp_editor_set_weight_space(cgp_editor *e, int space, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, e, "editor");
+    if (space < CGP_WEIGHT_SPACE_STYLE || space > CGP_WEIGHT_SPACE_BOTH)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "space = %d is not one of CGP_WEIGHT_SPACE_STYLE, _MARKERS, "
+                                                  "_WEIGHTS, _BOTH", space);
+    CGP_TRY(check_weight_space_rig(e, space, e->rig, err));
+    e->weight_space = space;
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+int cgp_editor_weight_space(const cgp_editor *e) { return e ? space_in_use(e, e->weight_space) : -1; }
+
 static void free_rig_buffers(cgp_editor *e) {
     for (int t = 0; t < e->n_ws; ++t) {
         editor_ws *w = &e->ws[t];
         cgp_rig_scratch_destroy(w->rig_scratch);
         cgp_free(&e->alloc, w->rig_in);
         cgp_free(&e->alloc, w->rig_out);
+        cgp_free(&e->alloc, w->rig_prior);
         w->rig_scratch = NULL;
-        w->rig_in = w->rig_out = NULL;
+        w->rig_in = w->rig_out = w->rig_prior = NULL;
     }
 }
 
@@ -768,6 +805,7 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
                         e->M);
     cgp_rig_solve_opts o;
     CGP_TRY(cgp_rig_check_solve_opts(rig, opts, &o, err));
+    CGP_TRY(check_weight_space_rig(e, e->weight_space, rig, err));
     /* smooth is kept: the sequence call couples frames with it, the per-frame call pulls toward the engine's
      * previous weights (cgp_editor_edit_frame_weights_from) */
     free_rig_buffers(e);
@@ -777,7 +815,8 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
         editor_ws *w = &e->ws[t];
         w->rig_in = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
         w->rig_out = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
-        if (!w->rig_in || !w->rig_out)
+        w->rig_prior = cgp_alloc_array(&e->alloc, cgp_rig_n_shapes(rig), sizeof(double));
+        if (!w->rig_in || !w->rig_out || !w->rig_prior)
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_set_rig: out of memory");
         if (st == CGP_OK) st = cgp_rig_scratch_create(rig, &w->rig_scratch, err);
     }
@@ -791,6 +830,37 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
     return CGP_OK;
 }
 
+/* The weight-space GP's prediction at w_in (Eq. 3's mean, identity mean function) clipped into the rig's bounds,
+ * into w->rig_prior. No allocation (one frame: cgp_gp_predict's stack scratch). */
+static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const double *w_in) {
+    const size_t K = cgp_rig_n_shapes(e->rig);
+    const double *lo = cgp_rig_lower(e->rig), *hi = cgp_rig_upper(e->rig);
+    CGP_TRY(cgp_gp_predict(cgp_style_weight_gp(e->style), 1, w_in, w->rig_prior, NULL, 1, &w->err));
+    for (size_t k = 0; k < K; ++k) {
+        double v = w->rig_prior[k];
+        w->rig_prior[k] = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
+    }
+    return CGP_OK;
+}
+
+/* The report of weights not solved from the markers (WEIGHTS): the RMS marker residual of their markers
+ * against the edited markers mk, and where they sit in the bounds. */
+static void prediction_report(const cgp_editor *e, editor_ws *w, const double *mk, const double *wt,
+                              cgp_rig_report *rep) {
+    const size_t K = cgp_rig_n_shapes(e->rig), n3 = 3 * e->M;
+    const double *lo = cgp_rig_lower(e->rig), *hi = cgp_rig_upper(e->rig);
+    cgp_rig_forward(e->rig, wt, w->rig_in);
+    double ss = 0.0;
+    for (size_t p = 0; p < n3; ++p) ss += (w->rig_in[p] - mk[p]) * (w->rig_in[p] - mk[p]);
+    memset(rep, 0, sizeof *rep);
+    rep->residual = sqrt(ss / (double)e->M);
+    for (size_t k = 0; k < K; ++k) {
+        if (wt[k] <= lo[k]) ++rep->n_lower;
+        else if (wt[k] >= hi[k]) ++rep->n_upper;
+        else ++rep->n_free;
+    }
+}
+
 /* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off (the
  * answer does not depend on the frames solved before, so frames and sequences agree bit for bit); else warm
  * from prev and, with smooth > 0, pulled toward it. No validation, no allocation. */
@@ -800,10 +870,25 @@ static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t fr
     double *mk = markers_out ? markers_out : w->rig_out;
     cgp_rig_forward(e->rig, w_in, w->rig_in);
     CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
+    const int space = space_in_use(e, e->weight_space);
+    if (space == CGP_WEIGHT_SPACE_MARKERS) {
+        cgp_rig_solve_opts o = e->rig_opts;
+        if (!prev) o.smooth = 0.0;
+        return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, prev, o.smooth > 0 ? prev : NULL, &o, w_out, rig_rep,
+                                  &w->err);
+    }
+    CGP_TRY(weight_space_prior(e, w, w_in));
+    if (space == CGP_WEIGHT_SPACE_WEIGHTS) {
+        memcpy(w_out, w->rig_prior, cgp_rig_n_shapes(e->rig) * sizeof(double));
+        if (rig_rep) prediction_report(e, w, mk, w_out, rig_rep);
+        return CGP_OK;
+    }
+    /* BOTH: the markers fix the directions the rig resolves, the prior the rest; a fresh factor per frame keeps
+     * the answer independent of the frames solved before */
     cgp_rig_solve_opts o = e->rig_opts;
-    if (!prev) o.smooth = 0.0;
-    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, prev, o.smooth > 0 ? prev : NULL, &o, w_out, rig_rep,
-                              &w->err);
+    o.smooth = cgp_style_weight_prior(e->style);
+    cgp_rig_scratch_forget(w->rig_scratch);
+    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, w->rig_prior, w->rig_prior, &o, w_out, rig_rep, &w->err);
 }
 
 static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,
@@ -913,7 +998,7 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
     CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
-    if (e->rig_opts.smooth > 0 && frames > 1)
+    if (e->rig_opts.smooth > 0 && frames > 1 && space_in_use(e, e->weight_space) == CGP_WEIGHT_SPACE_MARKERS)
         CGP_TRY(edit_sequence_weights_smooth(e, first_frame, frames, weights_in, weights_out, markers_out,
                                              confidence_out, reports_out, rig_reports_out, nt, err));
     else {

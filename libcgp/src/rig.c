@@ -240,6 +240,8 @@ size_t cgp_rig_n_shapes(const cgp_rig *r) { return r ? r->K : 0; }
 size_t cgp_rig_n_markers(const cgp_rig *r) { return r ? r->M : 0; }
 double cgp_rig_regularisation(const cgp_rig *r) { return r ? r->rho : 0.0; }
 double cgp_rig_scale(const cgp_rig *r) { return r ? r->scale : 0.0; }
+const double *cgp_rig_lower(const cgp_rig *r) { return r->lower; }
+const double *cgp_rig_upper(const cgp_rig *r) { return r->upper; }
 
 size_t cgp_rig_dependent(const cgp_rig *r, size_t *indices, size_t capacity) {
     if (!r) return 0;

@@ -13,6 +13,9 @@ cgp_status cgp_rig_check_solve_opts(const cgp_rig *rig, const cgp_rig_solve_opts
 cgp_status cgp_rig_solve_core(const cgp_rig *rig, cgp_rig_scratch *s, const double *markers, const double *warm,
                               const double *target, const cgp_rig_solve_opts *o, double *w_out,
                               cgp_rig_report *rep, cgp_error *err);
+/* The rig's bounds (K each). */
+const double *cgp_rig_lower(const cgp_rig *rig);
+const double *cgp_rig_upper(const cgp_rig *rig);
 /* Drops the factorisation a scratch keeps between frames, so the next solve does not depend on earlier ones. */
 void cgp_rig_scratch_forget(cgp_rig_scratch *s);
 /* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0). */

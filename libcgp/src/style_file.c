@@ -19,6 +19,8 @@
 #define STYLE_KEYS CGP_FOURCC('K', 'E', 'Y', 'S')
 #define STYLE_KEYS_VERSION 1u
 #define STYLE_MAX_KEYS ((uint64_t)1 << 24)
+#define STYLE_WSPACE CGP_FOURCC('W', 'S', 'P', 'C')
+#define STYLE_WSPACE_VERSION 1u
 
 struct cgp_style {
     cgp_allocator alloc;
@@ -34,6 +36,9 @@ struct cgp_style {
     size_t n_keys;         /* the key frames learnt from (0: none) */
     int64_t *key_frames;   /* n_keys, strictly increasing */
     double *key_markers;   /* n_keys x n_markers x 3, source face */
+    cgp_gp *weight_gp;     /* the weight-space model (NULL: none) */
+    int weight_space;      /* CGP_WEIGHT_SPACE_* (MARKERS without weight_gp) */
+    double weight_prior;   /* BOTH's mu */
 };
 
 cgp_style_opts cgp_style_opts_default(void) {
@@ -42,6 +47,8 @@ cgp_style_opts cgp_style_opts_default(void) {
     o.guard = CGP_OPTS_GUARD;
     o.guard_enabled = 1;
     o.allocator = NULL;
+    o.weight_space = CGP_WEIGHT_SPACE_MARKERS;
+    o.weight_prior = CGP_WEIGHT_PRIOR_DEFAULT;
     return o;
 }
 
@@ -50,6 +57,7 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_allocator a = s->alloc;
     cgp_region_model_destroy(s->model);
     cgp_gp_destroy(s->gp);
+    cgp_gp_destroy(s->weight_gp);
     cgp_free(&a, s->neutral);
     cgp_free(&a, s->layout);
     cgp_free(&a, (double *)s->nov.features);
@@ -210,6 +218,25 @@ static cgp_status alloc_keys(cgp_style *s, size_t n, cgp_error *err) {
     return CGP_OK;
 }
 
+/* The weight-space model's checks (create's arguments and a file's WSPC section; `bad` as check_keys). */
+static cgp_status check_weight_space(const cgp_gp *gp, int space, double prior, const char *what, cgp_status bad,
+                                     cgp_error *err) {
+    if (space < CGP_WEIGHT_SPACE_MARKERS || space > CGP_WEIGHT_SPACE_BOTH)
+        return cgp_fail(err, bad, "%s: weight space %d is not CGP_WEIGHT_SPACE_MARKERS, _WEIGHTS or _BOTH", what, space);
+    if (!isfinite(prior) || !(prior > 0))
+        return cgp_fail(err, bad, "%s: weight prior %g must be positive and finite", what, prior);
+    if (!gp) {
+        if (space != CGP_WEIGHT_SPACE_MARKERS)
+            return cgp_fail(err, bad, "%s: weight space %d needs a weight-space GP", what, space);
+        return CGP_OK;
+    }
+    if (!cgp_gp_is_fitted(gp)) return cgp_fail(err, bad, "%s: the weight-space GP is not fitted", what);
+    if (cgp_gp_d_in(gp) != cgp_gp_d_out(gp))
+        return cgp_fail(err, bad, "%s: the weight-space GP maps %zu -> %zu weights (must be K -> K)", what,
+                        cgp_gp_d_in(gp), cgp_gp_d_out(gp));
+    return CGP_OK;
+}
+
 cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, size_t n_markers,
                             const double *source_neutral, const char *layout_json, double fps,
                             const cgp_style_opts *opts, cgp_style **out, cgp_error *err) {
@@ -244,11 +271,15 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         CGP_TRY(check_keys(o.key_frames, o.key_markers, o.n_key_frames, n_markers, "opts.key_frames",
                            CGP_ERR_INVALID_ARG, err));
     }
+    CGP_TRY(check_weight_space(o.weight_gp, o.weight_space, o.weight_prior, "opts.weight_gp", CGP_ERR_INVALID_ARG,
+                               err));
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
     s->alloc = a;
     s->n_markers = n_markers;
+    s->weight_space = o.weight_space;
+    s->weight_prior = o.weight_prior;
     s->fps = fps;
     s->guard_enabled = o.guard_enabled ? 1 : 0;
     cgp_status st = copy_models(s, model, gp, err);
@@ -266,6 +297,7 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
             memcpy(s->key_markers, o.key_markers, o.n_key_frames * 3 * n_markers * sizeof(double));
         }
     }
+    if (st == CGP_OK && o.weight_gp) st = cgp_gp_copy(o.weight_gp, &s->alloc, &s->weight_gp, err);
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -277,9 +309,9 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
 
 /* The three sections of a style file; the writers hold their payloads (free them with free_parts). */
 typedef struct parts {
-    cgp_writer rm, gp, meta, nov, keys;
-    cgp_section sec[5];
-    size_t n; /* 3, plus the optional novelty and key-frame sections */
+    cgp_writer rm, gp, meta, nov, keys, wspace;
+    cgp_section sec[6];
+    size_t n; /* 3, plus the optional novelty, key-frame and weight-space sections */
 } parts;
 
 static void free_parts(parts *p) {
@@ -288,6 +320,7 @@ static void free_parts(parts *p) {
     cgp_writer_free(&p->meta);
     cgp_writer_free(&p->nov);
     cgp_writer_free(&p->keys);
+    cgp_writer_free(&p->wspace);
 }
 
 static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
@@ -296,6 +329,7 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     cgp_writer_init(&p->meta, &s->alloc);
     cgp_writer_init(&p->nov, &s->alloc);
     cgp_writer_init(&p->keys, &s->alloc);
+    cgp_writer_init(&p->wspace, &s->alloc);
     p->n = 3;
     cgp_region_model_write(s->model, &p->rm);
     CGP_TRY(cgp_writer_status(&p->rm, err));
@@ -327,6 +361,13 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
         cgp_write_f64s(&p->keys, s->key_markers, s->n_keys * 3 * s->n_markers);
         CGP_TRY(cgp_writer_status(&p->keys, err));
         p->sec[p->n++] = (cgp_section){STYLE_KEYS, STYLE_KEYS_VERSION, p->keys.data, p->keys.size};
+    }
+    if (s->weight_gp) { /* WSPC v1: space (u32), prior (f64), the GP's payload (as GPRC's) */
+        cgp_write_u32(&p->wspace, (uint32_t)s->weight_space);
+        cgp_write_f64(&p->wspace, s->weight_prior);
+        CGP_TRY(cgp_gp_write(s->weight_gp, &p->wspace, err));
+        CGP_TRY(cgp_writer_status(&p->wspace, err));
+        p->sec[p->n++] = (cgp_section){STYLE_WSPACE, STYLE_WSPACE_VERSION, p->wspace.data, p->wspace.size};
     }
     return CGP_OK;
 }
@@ -433,6 +474,22 @@ static cgp_status read_keys(cgp_style *s, const cgp_section *sec, cgp_error *err
                       CGP_ERR_BAD_FORMAT, err);
 }
 
+static cgp_status read_weight_space(cgp_style *s, const cgp_section *sec, cgp_error *err) {
+    cgp_reader r;
+    cgp_reader_init(&r, sec->data, sec->size, "style file section WSPC");
+    uint32_t space = cgp_read_u32(&r);
+    double prior = cgp_read_f64(&r);
+    CGP_TRY(cgp_reader_status(&r, err));
+    if (space > CGP_WEIGHT_SPACE_BOTH)
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section WSPC: weight space %u is not 0, 1 or 2", space);
+    CGP_TRY(cgp_gp_read(&r, &s->alloc, &s->weight_gp, err));
+    CGP_TRY(cgp_reader_finish(&r, err));
+    s->weight_space = (int)space;
+    s->weight_prior = prior;
+    return check_weight_space(s->weight_gp, s->weight_space, prior, "style file section WSPC", CGP_ERR_BAD_FORMAT,
+                              err);
+}
+
 cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator, cgp_style **out,
                                  cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
@@ -454,6 +511,8 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
     s->alloc = a;
+    s->weight_space = CGP_WEIGHT_SPACE_MARKERS;
+    s->weight_prior = CGP_WEIGHT_PRIOR_DEFAULT;
 
     cgp_reader r;
     cgp_reader_init(&r, srm->data, srm->size, "style file section RMOD");
@@ -507,6 +566,11 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
         skeys = cgp_need_section(sec, ns, STYLE_KEYS, STYLE_KEYS_VERSION, "style file", &st, err);
         if (skeys) st = read_keys(s, skeys, err);
     }
+    const cgp_section *sws = st == CGP_OK ? cgp_find_section(sec, ns, STYLE_WSPACE) : NULL;
+    if (sws) { /* optional (files from before it, or learnt without a rig, have none: the marker space) */
+        sws = cgp_need_section(sec, ns, STYLE_WSPACE, STYLE_WSPACE_VERSION, "style file", &st, err);
+        if (sws) st = read_weight_space(s, sws, err);
+    }
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -547,3 +611,6 @@ size_t cgp_style_n_key_frames(const cgp_style *s) { return s ? s->n_keys : 0; }
 const int64_t *cgp_style_key_frames(const cgp_style *s) { return s && s->n_keys ? s->key_frames : NULL; }
 const double *cgp_style_key_markers(const cgp_style *s) { return s && s->n_keys ? s->key_markers : NULL; }
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *s) { return s && s->nov.n ? &s->nov : NULL; }
+const cgp_gp *cgp_style_weight_gp(const cgp_style *s) { return s ? s->weight_gp : NULL; }
+int cgp_style_weight_space(const cgp_style *s) { return s ? s->weight_space : CGP_WEIGHT_SPACE_MARKERS; }
+double cgp_style_weight_prior(const cgp_style *s) { return s ? s->weight_prior : NAN; }

@@ -546,6 +546,143 @@ TEST(weights_path_smooth_sparsity) {
     cgp_rig_destroy(rig);
 }
 
+/* The weight spaces of the weights path (issue 15): a style carrying a weight-space GP saves and loads it (the
+ * 'WSPC' section; a style without one writes none), WEIGHTS returns that GP's prediction clipped to the rig's
+ * bounds, BOTH the rig solve toward it (cgp_rig_solve_frame with target = warm = the prediction, smooth = the
+ * style's prior weight), frames equal sequences bit for bit for any thread count, nothing is allocated per
+ * frame, and misuse is refused. */
+TEST(weights_path_weight_spaces) {
+    enum { KS = 5, FW = 40, NK = 8 };
+    static double D[KS * M * 3], Win[FW * KS], W1[FW * KS], W3[FW * KS], Mout[FW * M * 3], w1[KS], ref[KS],
+        pred[KS], Sk[NK * KS], Tk[NK * KS], Wb[FW * KS];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(7 * k + 5) * M * 3 + j] - markers[j];
+    for (int f = 0; f < FW; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.45 * sin(0.2 * f + k);
+    for (int i = 0; i < NK; ++i) /* the weight-space edit: shape 1 follows shape 0, shape 4 pushed past 1 */
+        for (int k = 0; k < KS; ++k) {
+            const double *w = Win + (5 * i) * KS;
+            Sk[i * KS + k] = w[k];
+            Tk[i * KS + k] = k == 1 ? w[1] + 0.6 * w[0] : (k == 4 ? w[4] + 0.7 : w[k]);
+        }
+    cgp_error e;
+    cgp_gp_opts go = cgp_gp_opts_default();
+    go.mean = CGP_GP_MEAN_IDENTITY;
+    cgp_gp *wgp = NULL;
+    CHECK_STATUS(cgp_gp_create(&go, &wgp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(wgp, NK, KS, Sk, KS, Tk, NULL, 1, &e), CGP_OK, e);
+    cgp_rig *rig = NULL, *k4 = NULL;
+    cgp_rig_scratch *rs = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_create(KS - 1, M, D, markers, NULL, NULL, NULL, &k4, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_scratch_create(rig, &rs, &e), CGP_OK, e);
+    cgp_style_opts so = cgp_style_opts_default();
+    CHECK(so.weight_gp == NULL && so.weight_space == CGP_WEIGHT_SPACE_MARKERS && so.weight_prior == 1.0);
+    so.weight_space = CGP_WEIGHT_SPACE_BOTH; /* needs a GP */
+    cgp_style *ws = NULL, *back = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &ws, &e), CGP_ERR_INVALID_ARG, e);
+    so.weight_gp = wgp;
+    so.weight_prior = 0.0;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &ws, &e), CGP_ERR_INVALID_ARG, e);
+    so.weight_prior = 0.7;
+    so.weight_space = 3;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &ws, &e), CGP_ERR_INVALID_ARG, e);
+    so.weight_space = CGP_WEIGHT_SPACE_WEIGHTS;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &ws, &e), CGP_OK, e);
+    /* the file round trip: the section is there, bit-identical predictions after the load */
+    unsigned char *buf = NULL, *plain_buf = NULL;
+    size_t size = 0, plain_size = 0;
+    CHECK_STATUS(cgp_style_save_memory(ws, &buf, &size, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_style_save_memory(style, &plain_buf, &plain_size, &e), CGP_OK, e);
+    CHECK(size > plain_size);
+    CHECK_STATUS(cgp_style_load_memory(buf, size, NULL, &back, &e), CGP_OK, e);
+    CHECK(cgp_style_weight_space(back) == CGP_WEIGHT_SPACE_WEIGHTS && cgp_style_weight_prior(back) == 0.7);
+    CHECK(cgp_style_weight_gp(back) != NULL && cgp_gp_d_in(cgp_style_weight_gp(back)) == KS);
+    CHECK(cgp_style_weight_gp(style) == NULL && cgp_style_weight_space(style) == CGP_WEIGHT_SPACE_MARKERS);
+    cgp_style_free_buffer(ws, buf);
+    cgp_style_free_buffer(style, plain_buf);
+
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &counting;
+    o.threads = 3;
+    cgp_editor *ed = NULL, *plain = NULL;
+    CHECK_STATUS(cgp_editor_create(back, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &plain, &e), CGP_OK, e);
+    CHECK(cgp_editor_weight_space(ed) == CGP_WEIGHT_SPACE_WEIGHTS && cgp_editor_weight_space(plain) == 0);
+    CHECK_STATUS(cgp_editor_set_rig(ed, k4, NULL, &e), CGP_ERR_INVALID_ARG, e); /* K disagrees with the GP */
+    CHECK_STATUS(cgp_editor_set_weight_space(plain, CGP_WEIGHT_SPACE_BOTH, &e), CGP_ERR_BAD_STATE, e);
+    CHECK_STATUS(cgp_editor_set_weight_space(plain, 7, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_set_rig(plain, rig, NULL, &e), CGP_OK, e);
+    long before = n_allocs;
+    /* WEIGHTS: the GP's prediction clipped into [0, 1]; the markers are the marker-space edit */
+    int same = 1, clipped = 0;
+    for (int f = 0; f < FW; ++f) {
+        cgp_rig_report rr;
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, f, Win + f * KS, w1, Mout + f * M * 3, NULL, NULL, NULL, &rr,
+                                                   &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(wgp, 1, Win + f * KS, pred, NULL, 1, &e), CGP_OK, e);
+        for (int k = 0; k < KS; ++k) {
+            double c = pred[k] < 0 ? 0 : (pred[k] > 1 ? 1 : pred[k]);
+            same &= w1[k] == c;
+            clipped += pred[k] > 1;
+        }
+        double mk[M * 3], ss = 0;
+        cgp_rig_markers(rig, 1, w1, mk, &e);
+        for (int j = 0; j < M * 3; ++j) ss += (mk[j] - Mout[f * M * 3 + j]) * (mk[j] - Mout[f * M * 3 + j]);
+        CHECK_NEAR(rr.residual, sqrt(ss / M), 1e-12 * (1 + rr.residual));
+        CHECK(rr.n_free + rr.n_lower + rr.n_upper == KS && rr.iterations == 0);
+    }
+    CHECK(same && clipped > 0);
+    static double Mref[FW * M * 3];
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(plain, 0, FW, Win, W1, Mref, NULL, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(Mref, Mout, sizeof Mout) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W1, NULL, NULL, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0);
+    /* BOTH: the KKT point toward the prediction, equal to the rig's own solve toward it */
+    CHECK_STATUS(cgp_editor_set_weight_space(ed, CGP_WEIGHT_SPACE_BOTH, &e), CGP_OK, e);
+    CHECK(cgp_editor_weight_space(ed) == CGP_WEIGHT_SPACE_BOTH);
+    cgp_rig_solve_opts toward = cgp_rig_solve_opts_default();
+    toward.smooth = 0.7;
+    same = 1;
+    double moved = 0;
+    for (int f = FW; f-- > 0;) { /* backwards: nothing carries over from the frame before */
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, f, Win + f * KS, w1, NULL, NULL, NULL, NULL, NULL, &e),
+                     CGP_OK, e);
+        cgp_gp_predict(wgp, 1, Win + f * KS, pred, NULL, 1, &e);
+        for (int k = 0; k < KS; ++k) pred[k] = pred[k] < 0 ? 0 : (pred[k] > 1 ? 1 : pred[k]);
+        cgp_rig_scratch_destroy(rs); /* a fresh factor, as the editor's */
+        CHECK_STATUS(cgp_rig_scratch_create(rig, &rs, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, rs, Mout + f * M * 3, pred, pred, &toward, ref, NULL, &e), CGP_OK, e);
+        for (int k = 0; k < KS; ++k) {
+            same &= w1[k] == ref[k];
+            moved = fmax(moved, fabs(w1[k] - pred[k]));
+        }
+        memcpy(Wb + f * KS, w1, sizeof w1);
+    }
+    CHECK(same && moved > 1e-6);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W1, NULL, NULL, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0 && memcmp(W1, Wb, sizeof W1) == 0);
+    CHECK(n_allocs == before);
+    /* back to the style's choice, then MARKERS: the plain editor's weights */
+    CHECK_STATUS(cgp_editor_set_weight_space(ed, CGP_WEIGHT_SPACE_STYLE, &e), CGP_OK, e);
+    CHECK(cgp_editor_weight_space(ed) == CGP_WEIGHT_SPACE_WEIGHTS);
+    CHECK_STATUS(cgp_editor_set_weight_space(ed, CGP_WEIGHT_SPACE_MARKERS, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W1, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(plain, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0);
+    cgp_editor_destroy(ed);
+    cgp_editor_destroy(plain);
+    cgp_style_destroy(back);
+    cgp_style_destroy(ws);
+    cgp_rig_scratch_destroy(rs);
+    cgp_rig_destroy(rig);
+    cgp_rig_destroy(k4);
+    cgp_gp_destroy(wgp);
+}
+
 typedef struct progress_log { int calls, stop_at; double last; int increasing; } progress_log;
 static int log_progress(void *user, double fraction) {
     progress_log *p = user;
@@ -760,6 +897,7 @@ int main(void) {
     RUN(novelty_guard);
     RUN(weights_path);
     RUN(weights_path_smooth_sparsity);
+    RUN(weights_path_weight_spaces);
     RUN(key_frames_kept_exactly);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);

@@ -926,7 +926,26 @@ typedef struct cgp_style_opts {
     const int64_t *key_frames;
     const double *key_markers;
     size_t n_key_frames;
+    /* The weight-space model of a style learnt on a rig sequence (issue 15; NULL, the default: none): a fitted
+     * GP with identity mean from a frame's input rig weights (K) to its edited weights (K), copied and saved
+     * in the file ('WSPC' section); weight_space, the space an editor's weights path edits in by default
+     * (CGP_WEIGHT_SPACE_*; WEIGHTS and BOTH need weight_gp); weight_prior, BOTH's pull toward the GP's
+     * prediction (mu > 0, finite; unit-free as cgp_rig_solve_opts.smooth). See cgp_editor_set_weight_space. */
+    const cgp_gp *weight_gp;
+    int weight_space;        /* default CGP_WEIGHT_SPACE_MARKERS */
+    double weight_prior;     /* default CGP_WEIGHT_PRIOR_DEFAULT */
 } cgp_style_opts;
+
+/* The spaces of the editor's weights path (cgp_editor_set_weight_space; cgp.weight_space in Python):
+ * MARKERS: the edited markers solved back to weights by the inverse rig (cold start per frame);
+ * WEIGHTS: the style's weight-space GP at the input weights (Eq. 3's mean), clipped to the rig's bounds;
+ * BOTH: the edited markers solved toward that prediction (cgp_rig_solve_frame with target = warm = the
+ * prediction, smooth = the style's weight_prior). STYLE (-1): the style's own choice. */
+#define CGP_WEIGHT_SPACE_STYLE (-1)
+#define CGP_WEIGHT_SPACE_MARKERS 0
+#define CGP_WEIGHT_SPACE_WEIGHTS 1
+#define CGP_WEIGHT_SPACE_BOTH 2
+#define CGP_WEIGHT_PRIOR_DEFAULT 1.0
 
 /* Defaults as documented on each field. Never fails. */
 CGP_API cgp_style_opts cgp_style_opts_default(void);
@@ -982,6 +1001,11 @@ CGP_API size_t cgp_style_n_source_frames(const cgp_style *style);
 CGP_API size_t cgp_style_n_key_frames(const cgp_style *style);
 CGP_API const int64_t *cgp_style_key_frames(const cgp_style *style);
 CGP_API const double *cgp_style_key_markers(const cgp_style *style);
+/* The style's weight-space model (cgp_style_opts.weight_gp; NULL when none, e.g. a file written before it or a
+ * style learnt on markers alone), its space (CGP_WEIGHT_SPACE_MARKERS when none) and BOTH's prior weight. */
+CGP_API const cgp_gp *cgp_style_weight_gp(const cgp_style *style);
+CGP_API int cgp_style_weight_space(const cgp_style *style);
+CGP_API double cgp_style_weight_prior(const cgp_style *style);
 /* @@section style: end */
 
 /* ================================================================================================ */
@@ -1297,6 +1321,15 @@ CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t 
                                                     double *markers_out, void *vertices_out, double *confidence_out,
                                                     cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
                                                     int threads, cgp_error *err);
+/* The space the weights path edits in (CGP_WEIGHT_SPACE_*; STYLE, the default, is the style's own,
+ * cgp_style_weight_space). WEIGHTS and BOTH need the style's weight-space GP (else BAD_STATE) with the rig's
+ * K shapes (checked here and by set_rig: INVALID_ARG). In those spaces markers_out is still the marker-space
+ * edit; weights_prev is only the warm start of MARKERS, and opts.smooth couples frames in MARKERS only (BOTH
+ * already pulls each frame toward its own prediction). Every space is per frame and history-independent:
+ * frame and sequence calls agree bit for bit for any thread count. Allocates nothing. */
+CGP_API cgp_status cgp_editor_set_weight_space(cgp_editor *editor, int space, cgp_error *err);
+/* The space in use (resolved: never STYLE); -1 for a NULL editor. */
+CGP_API int cgp_editor_weight_space(const cgp_editor *editor);
 /* @@section rig: end */
 
 /* ================================================================================================ */
