@@ -187,6 +187,14 @@ void bind_editor(py::module_ &m) {
             },
             py::arg("rig"), py::arg("sparsity") = 0.0, py::arg("smooth") = 0.0)
         .def(
+            "set_weight_space",
+            [](Editor &ed, int space) {
+                cgp_error e{};
+                check(cgp_editor_set_weight_space(ed.h.get(), space, &e), e);
+            },
+            py::arg("space"))
+        .def_property_readonly("weight_space", [](const Editor &ed) { return cgp_editor_weight_space(ed.h.get()); })
+        .def(
             "edit_frame_weights",
             [](Editor &ed, int64_t frame, py::handle weights_obj, py::object prev_obj) {
                 if (ed.K == 0) value_error("the editor has no rig: call set_rig first");
@@ -214,8 +222,9 @@ void bind_editor(py::module_ &m) {
             py::arg("frame"), py::arg("weights"), py::arg("prev") = py::none())
         .def(
             "edit_sequence_weights",
-            [](Editor &ed, py::handle weights_obj, int64_t first_frame, bool mesh, int threads) {
+            [](Editor &ed, py::handle weights_obj, int64_t first_frame, bool mesh, int threads, py::object progress) {
                 if (ed.K == 0) value_error("the editor has no rig: call set_rig first");
+                if (!progress.is_none() && !PyCallable_Check(progress.ptr())) type_error("progress must be callable or None");
                 darray W = to_darray(weights_obj, "weights");
                 require_shape(W, "weights", {-1, (py::ssize_t)ed.K});
                 py::ssize_t F = W.shape(0);
@@ -230,17 +239,22 @@ void bind_editor(py::module_ &m) {
                 double *wp = Wout.mutable_data(), *op = out.mutable_data(), *cp = conf.mutable_data();
                 cgp_error e{};
                 cgp_status st;
+                PyProgress pp{progress, std::nullopt};
+                if (!progress.is_none()) check(cgp_editor_set_progress(ed.h.get(), PyProgress::call, &pp, &e), e);
                 {
                     py::gil_scoped_release nogil;
                     st = cgp_editor_edit_sequence_weights(ed.h.get(), first_frame, (size_t)F, W.data(), wp, op, vp, cp,
                                                           reps.data(), rreps.data(), threads, &e);
                 }
+                cgp_editor_set_progress(ed.h.get(), nullptr, nullptr, nullptr);
+                if (pp.raised) throw std::move(*pp.raised);
                 check(st, e);
                 py::dict d = reports_dict(reps, ed.nc);
                 for (auto item : rig_reports_dict(rreps)) d[item.first] = item.second;
                 return py::make_tuple(Wout, out, verts, conf, d);
             },
-            py::arg("weights"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0)
+            py::arg("weights"), py::arg("first_frame") = 0, py::arg("mesh") = false, py::arg("threads") = 0,
+            py::arg("progress") = py::none())
         .def_property_readonly("n_markers", [](const Editor &ed) { return ed.M; })
         .def_property_readonly("n_vertices", [](const Editor &ed) { return ed.n; })
         .def_property_readonly("guard", [](const Editor &ed) { return cgp_editor_guard_in_use(ed.h.get()) != 0; })

@@ -33,7 +33,8 @@ void bind_style(py::module_ &m) {
         .def_static(
             "create",
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
-               py::object guard_obj, py::object source_obj, py::object key_frames_obj, py::object key_markers_obj) {
+               py::object guard_obj, py::object source_obj, py::object key_frames_obj, py::object key_markers_obj,
+               py::object weight_gp_obj, int weight_space, double weight_prior) {
                 const cgp_region_model *rm = region_model_handle_of(model, "region_model");
                 const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
@@ -65,6 +66,9 @@ void bind_style(py::module_ &m) {
                     o.key_markers = key_markers.data();
                     o.n_key_frames = (size_t)key_frames.shape(0);
                 }
+                if (!weight_gp_obj.is_none()) o.weight_gp = gp_handle_of(weight_gp_obj, "weight_gp");
+                o.weight_space = weight_space;
+                o.weight_prior = weight_prior;
                 cgp_style *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
@@ -78,7 +82,9 @@ void bind_style(py::module_ &m) {
             },
             py::arg("region_model"), py::arg("gp"), py::arg("source_neutral"), py::arg("layout_json"),
             py::arg("fps"), py::arg("guard_enabled") = py::none(), py::arg("source_features") = py::none(),
-            py::arg("key_frames") = py::none(), py::arg("key_markers") = py::none())
+            py::arg("key_frames") = py::none(), py::arg("key_markers") = py::none(),
+            py::arg("weight_gp") = py::none(), py::arg("weight_space") = CGP_WEIGHT_SPACE_MARKERS,
+            py::arg("weight_prior") = CGP_WEIGHT_PRIOR_DEFAULT)
         .def_static(
             "load",
             [](const std::string &path) {
@@ -157,6 +163,14 @@ void bind_style(py::module_ &m) {
         .def("region_model", [](const Style &s) { return region_model_copy_object(cgp_style_region_model(s.get())); })
         // A copy of the style's GP (cgp_gp_copy), for cgp.StyleModel.gp after a load.
         .def("gp", [](const Style &s) { return gp_copy_object(cgp_style_gp(s.get())); })
+        // The weight-space model (issue 15): a copy of its GP (None without one), its space and prior weight.
+        .def("weight_gp",
+             [](const Style &s) -> py::object {
+                 const cgp_gp *g = cgp_style_weight_gp(s.get());
+                 return g ? gp_copy_object(g) : py::none();
+             })
+        .def_property_readonly("weight_space", [](const Style &s) { return cgp_style_weight_space(s.get()); })
+        .def_property_readonly("weight_prior", [](const Style &s) { return cgp_style_weight_prior(s.get()); })
         // The style's own GP (read-only views).
         .def_property_readonly("gp_theta",
                                [](const Style &s) {

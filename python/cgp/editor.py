@@ -121,9 +121,44 @@ class Editor:
         for name, v in (("sparsity", sparsity), ("smooth", smooth)):
             if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v < 0:
                 raise InvalidArgumentError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.weight_space != "markers" and self.style.weight_shapes is not None \
+                and list(rig.names) != self.style.weight_shapes:
+            raise InvalidArgumentError(f"rig: the style edits weights in space {self.weight_space!r} with a model "
+                                       "for another rig's shapes; call set_weight_space('markers') first")
         with self._lock:
             self._c.set_rig(rig._inverse(bounds), float(sparsity), float(smooth))
         self._rig = rig
+
+    def set_key_frames(self, frames=None, markers=None) -> None:
+        """Frames whose edits are returned exactly (cgp_editor_set_key_frames): frame indices (K,) strictly
+        increasing and their edited markers (K, M, 3), e.g. a style's own (`style.edited_frames`,
+        `style.key_markers`) on its own face; None removes them."""
+        with self._lock:
+            if frames is None:
+                self._c.set_key_frames(None)
+            else:
+                self._c.set_key_frames(np.ascontiguousarray(frames, dtype=np.int64),
+                                       np.ascontiguousarray(markers, dtype=np.float64))
+
+    def set_weight_space(self, space: str | None = None) -> None:
+        """The space the weights path edits in (cgp_editor_set_weight_space; see cgp.weight_space): None, the
+        style's saved one (the default), or "markers" / "weights" / "both" ("weights" and "both" need the
+        style's weight-space model, for the rig's shapes)."""
+        from .weight_space import SPACE_CODES
+        if space is not None and space not in SPACE_CODES:
+            raise InvalidArgumentError(f"space must be None or one of {list(SPACE_CODES)}, got {space!r}")
+        rig = getattr(self, "_rig", None)
+        if space not in (None, "markers") and rig is not None and self.style.weight_shapes is not None \
+                and list(rig.names) != self.style.weight_shapes:
+            raise InvalidArgumentError("set_weight_space: the style's weight-space model is for another rig's shapes")
+        with self._lock:
+            self._c.set_weight_space(-1 if space is None else SPACE_CODES[space])
+
+    @property
+    def weight_space(self) -> str:
+        """The space the weights path edits in now ("markers", "weights" or "both")."""
+        from .weight_space import SPACE_CODES
+        return {v: k for k, v in SPACE_CODES.items()}[self._c.weight_space]
 
     def edit_weights(self, weights, first_frame: int = 0, mesh: bool = False, threads: int = 0):
         """Weights (F, K) in -> (edited weights (F, K), edited markers (F, M, 3), vertices or None,

@@ -48,8 +48,8 @@ class Result:
     seconds, and per frame (F,) "guard_factor" (the share of the predicted edit kept: 1 with the guard off) and
     "novelty" (1 on frames like the sequence the style was learnt on, toward 0 on frames unlike all of it; 1 with
     the guard off). On a sequence made from a weight track (``sequence.rig`` set): weights (F, K), the
-    edited markers solved back to the rig's weights (Rig.solve_weights), and report "rig_residual" (F,), the
-    RMS marker distance those weights leave, in the rig's units.
+    edited weights (in the space cgp.weight_space describes; report "weight_space" says which), and report
+    "rig_residual" (F,), the RMS marker distance those weights leave from the edited markers, in the rig's units.
     """
 
     markers: np.ndarray
@@ -57,11 +57,6 @@ class Result:
     confidence: np.ndarray
     report: dict = field(default_factory=dict)
     weights: np.ndarray | None = None
-
-
-def _has_rig(result: Result, sequence: Sequence) -> bool:
-    rig = getattr(sequence, "rig", None)
-    return rig is not None and rig.marker_vertices is not None and result.markers.shape[1] == len(rig.marker_vertices)
 
 
 def attach_rig_weights(result: Result, sequence: Sequence, threads: int | None = None) -> Result:
@@ -267,7 +262,8 @@ class EditSession:
         return self._base_model
 
     def learn(self, max_iter: int = 100, *, noise: float | None = None, mean: str = "identity", ard="auto",
-              augment_threshold: float | None = None, guard: bool | None = None, **gp_options):
+              augment_threshold: float | None = None, guard: bool | None = None, space: str | None = None,
+              **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
         spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
 
@@ -282,7 +278,11 @@ class EditSession:
         the same edit learnt in mm, cm, m or inches gives the same result in its unit.
 
         guard: the style's saved guard flag (None: the library's default, on; see cgp.style), which
-        `apply(guard=None)` here, StyleModel.apply and an engine's cgp_editor use."""
+        `apply(guard=None)` here, StyleModel.apply and an engine's cgp_editor use.
+
+        space (a sequence made from a rig's weights): the space the style's edited weights are made in, saved
+        with it with the weight-space model (None: cgp.weight_space.DEFAULT_SPACE, "auto"; see cgp.weight_space,
+        the one place the default is documented)."""
         from .gp import GaussianProcess
         from .style import StyleModel
         if not self._edits:
@@ -291,6 +291,8 @@ class EditSession:
             raise InvalidArgumentError(f"guard must be None, True or False, got {guard!r}")
         if ard not in (True, False, "auto"):
             raise InvalidArgumentError(f"ard must be True, False or 'auto', got {ard!r}")
+        from .weight_space import check_space
+        check_space(space)
         seq = self.sequence
         t0 = time.perf_counter()
         base = self._fit_region_model()
@@ -317,6 +319,9 @@ class EditSession:
                                  key_markers=after, guard=guard,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
         self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
+        from . import weight_space
+        weight_space.learn(self._style, seq, frames, after, space)
+        self._style.timings["weight_space"] = time.perf_counter() - t2
         return self._style
 
     @property
@@ -325,19 +330,17 @@ class EditSession:
         return self._style
 
     def apply(self, constraints=(), *, guard: bool | None = None, threads: int | None = None,
-              progress=None, space: str = "markers") -> Result:
+              progress=None, space: str | None = None) -> Result:
         """Predict and solve every frame with the constraints; edited frames reproduce their edits exactly (the
         C editor's key frames: the same as `self.style.apply(self.sequence, key_frames=True)`). guard: None (the
         style's flag: on unless learnt with guard=False; see cgp.style), True or False. progress: None or a
         callable taking the share of frames edited; a true return or an exception it raises stops the C editor
         between blocks of frames (cgp.errors.CancelledError, or that exception).
 
-        space (a sequence made from a rig's weights only): how result.weights are made, "markers" (default: the
-        edited markers solved back to weights, as StyleModel.apply and the C editor's weights path do, so the
-        session, a saved style and an engine give the same weights), "weights" (a GP in weight space), "both"
-        (the markers solved toward the weight-space prediction) or "auto" (the lowest leave-one-out error of the
-        key frames' weights; better on 8 of 9 styles in bench/results/quality.md, but a saved style does not
-        carry it yet); see cgp.weight_space. result.report["weight_space"] says which was used and why.
+        space (a sequence made from a rig's weights only): how result.weights are made, None (the style's
+        saved space, chosen by `learn(space=...)`), "markers", "weights", "both" or "auto" for this call; all
+        through the C editor's weights path, as StyleModel.apply and an engine's cgp_editor, so they give the
+        same weights (see cgp.weight_space). result.report["weight_space"] says which was used and why.
         Markers, confidence and meshes do not depend on it."""
         from .weight_space import check_space
         check_space(space)
@@ -345,18 +348,14 @@ class EditSession:
         t0 = time.perf_counter()
         result = style._apply_features(self.sequence, constraints, guard=guard, threads=threads,
                                        mesh_fn=lambda markers: None, progress=progress,
-                                       key_frames=True)
+                                       key_frames=True, space=space)
         # The mesh once, from the editor's markers (one batch: no per-frame start-up).
         t1 = time.perf_counter()
         result.mesh = self.mesh_of(result.markers)
         timings = result.report.setdefault("timings", {})
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
-        if _has_rig(result, self.sequence):
-            from .weight_space import edited_weights
-            t1 = time.perf_counter()
-            edited_weights(self, result, space, int(threads or 0))
-            timings["rig"] = time.perf_counter() - t1
+        if result.weights is not None:
             return result
         return attach_rig_weights(result, self.sequence, threads)
 

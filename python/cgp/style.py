@@ -17,7 +17,11 @@ guard=True/False to override it for one call, or `EditSession.learn(guard=...)` 
 Key frames: a style keeps the edited frames it was learnt from (indices and edited markers, the file's KEYS
 section). `apply(..., key_frames=True)` on the style's own face (e.g. its own sequence) returns those frames'
 edits exactly, as `EditSession.apply` does: the C editor's cgp_editor_set_key_frames, which an engine calls
-with cgp_style_key_frames / cgp_style_key_markers."""
+with cgp_style_key_frames / cgp_style_key_markers.
+
+Rig sequences (issue 15): a style learnt on one keeps a weight-space model (the file's WSPC section) and the
+space its edited weights are made in; `apply` to a rig sequence runs the C editor's weights path in that space
+(cgp.weight_space documents the spaces and the one default)."""
 
 from __future__ import annotations
 
@@ -45,7 +49,8 @@ class StyleModel:
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
-                 key_markers=None, guard: bool | None = None):
+                 key_markers=None, guard: bool | None = None, weight_gp=None, weight_space: str = "markers",
+                 weight_shapes=None, weight_selection=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -60,6 +65,12 @@ class StyleModel:
         # the features of the sequence learnt on (F, d): the guard's novelty reference (cgp_style_opts)
         self.source_features = None if source_features is None else np.asarray(source_features, np.float64)
         self.timings = dict(timings or {})
+        # the weight-space model (cgp.weight_space): GP from input to edited rig weights, the space chosen, the
+        # rig's shape names it maps, and how it was chosen (leave-one-out errors); saved with the style
+        self.weight_gp = weight_gp
+        self.weight_space = weight_space
+        self.weight_shapes = None if weight_shapes is None else [str(n) for n in weight_shapes]
+        self.weight_selection = dict(weight_selection or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
         self.units = None if units is None else canonical_unit(units)
         self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
@@ -72,6 +83,18 @@ class StyleModel:
         """The style's guard flag: what `apply(guard=None)` and an engine's cgp_editor use (saved in the file)."""
         return bool(self._c_style().guard_enabled)
 
+    def _set_weight_space(self, gp, space: str, shapes, selection: dict) -> None:
+        """The weight-space model (cgp.weight_space.learn), before the C style is made."""
+        from .weight_space import SPACE_CODES
+        if space not in SPACE_CODES:
+            raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)}, got {space!r}")
+        with self._lock:
+            self.weight_gp, self.weight_space = gp, space
+            self.weight_shapes = None if gp is None else [str(n) for n in shapes]
+            self.weight_selection = dict(selection)
+            self._c = None
+            self._editors.clear()
+
     @property
     def n_edits(self) -> int:
         return int(self.gp.n_train)
@@ -79,7 +102,7 @@ class StyleModel:
     # ---------------------------------------------------------------- applying
 
     def apply(self, sequence: Sequence, constraints=(), *, guard: bool | None = None, threads: int | None = None,
-              mesh: bool = True, progress=None, key_frames: bool = False):
+              mesh: bool = True, progress=None, key_frames: bool = False, space: str | None = None):
         """Apply the style to another sequence (of this face or of another face with the same layout).
         Motion is carried to the source face relative to the neutral frames (see cgp.retarget), edited there
         and the edit re-expressed on the target face. A sequence in another declared unit than the style's is
@@ -89,9 +112,13 @@ class StyleModel:
         exception it raises stops the C editor between blocks of frames. guard: None (the style's flag, see the
         module's docstring), True or False. key_frames=True: the style's edited frames return their edits
         exactly (the sequence must be on the style's own face: its neutral equal to the style's source neutral),
-        so applying a style to the sequence it was learnt on equals `EditSession.apply`."""
+        so applying a style to the sequence it was learnt on equals `EditSession.apply`. space (rig sequences:
+        how result.weights are made): None, the style's saved space, or "markers" / "weights" / "both" / "auto"
+        for this call (see cgp.weight_space); result.report["weight_space"] says which was used."""
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
+        from .weight_space import check_space
+        check_space(space)
         if sequence.layout.names != self.layout.names:
             raise InvalidArgumentError(
                 f"the style was learnt on a layout of {len(self.layout)} markers "
@@ -111,15 +138,20 @@ class StyleModel:
                                        "the sequence's neutral frame differs from the style's source neutral")
         mesher = self._mesher(sequence) if mesh and sequence.has_mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, target_neutral=target,
-                                      mesh_fn=mesher, progress=progress, key_frames=bool(key_frames))
+                                      mesh_fn=mesher, progress=progress, key_frames=bool(key_frames),
+                                      space=space if back == 1.0 else False)
         if back != 1.0:
             result.markers = result.markers * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
+        if result.weights is not None:
+            return result
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, mesh_fn, target_neutral=None,
-                        progress=None, key_frames: bool = False, retarget=None):
+                        progress=None, key_frames: bool = False, retarget=None, space=False):
+        """The C editor over the sequence. space: False, the markers alone; else (a rig sequence in the style's
+        unit) the weights path in that space (None: the style's; see cgp.weight_space), result.weights set."""
         from .constraints import Constraint, build_c_list, warn_unmet
         from .solver import _report
         if isinstance(constraints, Constraint):
@@ -139,11 +171,29 @@ class StyleModel:
         if retarget is not None and not retarget.is_identity:  # a cgp.retarget.Retarget (the tests' reference)
             target = retarget.target_neutral
         clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
+        from .weight_space import SPACE_CODES, is_rig_sequence, resolve
+        weights, ws_info = None, None
+        if space is not False and is_rig_sequence(sequence):
+            used, note = resolve(self, sequence, space)
+            ws_info = {"space": used, "requested": space, **self.weight_selection}
+            ws_info["requested"] = space
+            if note:
+                ws_info["note"] = note
+            inv = sequence.rig._inverse()
         with self._lock:
             editor = self._editor(target, guard)
             editor.set_constraints(clist)
             editor.set_key_frames(*keys) if keys is not None else editor.set_key_frames(None)
-            markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
+            if ws_info is None:
+                markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
+            else:  # the weights path: weights -> the rig's markers (C) -> the edit -> weights in the chosen space
+                editor.set_rig(inv)
+                try:
+                    editor.set_weight_space(SPACE_CODES[ws_info["space"]])
+                    weights, markers, _, confidence, d = editor.edit_sequence_weights(
+                        np.ascontiguousarray(sequence.weights, dtype=np.float64), 0, False, int(threads), progress)
+                finally:
+                    editor.set_rig(None)
         reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
         warn_unmet(constraints, reports, sequence.units)
         t1 = time.perf_counter()
@@ -152,8 +202,13 @@ class StyleModel:
         timings["mesh"] = time.perf_counter() - t1
         # guard_factor: how much of the predicted edit each frame kept; novelty: 1 on frames like the sequence
         # the style was learnt on, toward 0 on unlike ones (1 with the guard off)
-        return _result(markers, mesh, confidence, {"frames": reports, "timings": timings,
-                                                   "guard_factor": d["guard_factor"], "novelty": d["novelty"]})
+        report = {"frames": reports, "timings": timings, "guard_factor": d["guard_factor"], "novelty": d["novelty"]}
+        if ws_info is not None:
+            report["rig_residual"] = d["rig_residual"]
+            report["weight_space"] = ws_info
+        result = _result(markers, mesh, confidence, report)
+        result.weights = weights
+        return result
 
     def _mesher(self, sequence: Sequence):
         """markers (F, M, 3) -> result meshes of `sequence` (cgp.pipeline.result_meshes, as EditSession.apply),
@@ -188,6 +243,9 @@ class StyleModel:
         meta = {"layout": self.layout.to_dict(), "edited_frames": [int(f) for f in self.edited_frames]}
         if self.units is not None:
             meta["units"] = self.units
+        if self.weight_gp is not None:  # the rig shapes the WSPC section's GP maps, and how its space was chosen
+            meta["weight_shapes"] = self.weight_shapes
+            meta["weight_selection"] = self.weight_selection
         return json.dumps(meta)
 
     def _c_style(self):
@@ -198,8 +256,12 @@ class StyleModel:
                 order = np.argsort(self.edited_frames, kind="stable")
                 self.edited_frames, self.key_markers = self.edited_frames[order], self.key_markers[order]
                 keys = self.edited_frames, self.key_markers
+            from .weight_space import PRIOR_WEIGHT, SPACE_CODES
+            wgp = None if self.weight_gp is None else self.weight_gp._fitted()
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
-                                        self._layout_json(), self.fps, self._guard, self.source_features, *keys)
+                                        self._layout_json(), self.fps, self._guard, self.source_features, *keys,
+                                        weight_gp=wgp, weight_space=SPACE_CODES[self.weight_space],
+                                        weight_prior=PRIOR_WEIGHT)
         return self._c
 
     def _editor(self, target_neutral, guard):
@@ -248,6 +310,10 @@ class StyleModel:
             units = meta.get("units")
             if units is not None:
                 units = canonical_unit(units, f"{where}: units")
+            weight_shapes = meta.get("weight_shapes")
+            weight_selection = meta.get("weight_selection") or {}
+            if weight_shapes is not None and (not isinstance(weight_shapes, list) or not isinstance(weight_selection, dict)):
+                raise TypeError("weight_shapes must be a list and weight_selection an object")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
         model = RegionModel._from_handle(c.region_model(), where)  # a copy of the style's (cgp_region_model_copy)
@@ -256,8 +322,16 @@ class StyleModel:
         else:
             key_markers = None
         from .gp import GaussianProcess
+        from .weight_space import SPACE_CODES
+        wgp = c.weight_gp()
+        if wgp is not None and (weight_shapes is None or len(weight_shapes) != wgp.d_in):
+            raise FileFormatError(f"{where}: the weight-space GP maps {wgp.d_in} weights but the style names "
+                                  f"{'no' if weight_shapes is None else len(weight_shapes)} rig shapes")
         style = cls(model, GaussianProcess._from_handle(c.gp()), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
-                    key_markers=key_markers, guard=bool(c.guard_enabled))
+                    key_markers=key_markers, guard=bool(c.guard_enabled),
+                    weight_gp=None if wgp is None else GaussianProcess._from_handle(wgp),
+                    weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
+                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection)
         style._c = c
         return style
 

@@ -1,20 +1,32 @@
-"""Edited rig weights of an EditSession on a rig sequence (issue 15): in which space to edit.
+"""Edited rig weights on a rig sequence (issue 15): in which space to edit. THE place the default is decided.
 
-- "markers": the marker-space edit (EditSession.apply), its markers solved back to weights by the C inverse
-  rig (bounded least squares, cgp_rig_solve_sequence).
-- "weights": a GP learnt and applied in weight space directly (Eq. 1-3 with the identity mean, the C GP): from
-  the key frames' input weights to their edited weights (the edited markers solved by the inverse rig), the
-  isotropic or the ARD kernel, whichever has the lower leave-one-out error; clipped to the rig's bounds.
-- "both": the marker-space edit's markers solved toward the weight-space prediction as a prior
-  (cgp_rig_solve_sequence_toward with weight PRIOR_WEIGHT): the markers fix the weight directions the rig
-  resolves at the markers, the prior the rest (shapes the markers barely tell apart, e.g. mouthPucker and
-  mouthFunnel at 90 markers).
-- "auto": the one of the three with the lowest leave-one-out error of the key frames' edited weights,
-  computed from the C GP's closed-form leave-one-out residuals (cgp_gp_loo_residuals, Rasmussen & Williams
-  Eq. 5.12): for the weight space directly; for the marker space the style GP's residuals decoded to markers
-  (the region model's decode is affine) and solved by the inverse rig; for "both" those two combined as
-  above. Constraints are left out of the estimate (they act on every frame alike).
-The maths is all in C (GP, leave-one-out, inverse rig); this module only chooses and composes.
+A sequence made from a weight track (``sequence.rig`` and ``sequence.weights`` set, e.g. ``Rig.sequence`` or
+``cgp.load_sequence(..., rig=...)``) gives edited weights ``result.weights`` (F, K). Three ways to make them,
+all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_editor_set_weight_space):
+
+- "markers": the marker-space edit's markers solved back to weights by the C inverse rig (bounded least
+  squares, a cold start per frame).
+- "weights": a GP learnt in weight space (Eq. 1-3, identity mean, the C GP): from the key frames' input
+  weights to their edited weights (the edited markers solved by the inverse rig), isotropic or ARD kernel by
+  the lower leave-one-out error; its prediction at each frame's input weights, clipped to the rig's bounds.
+- "both": the marker-space edit's markers solved toward the weight-space prediction as a prior (weight
+  PRIOR_WEIGHT): the markers fix the weight directions the rig resolves at the markers, the prior the rest
+  (shapes the markers barely tell apart, e.g. mouthPucker and mouthFunnel at 90 markers).
+- "auto": the one of the three with the lowest leave-one-out error of the key frames' edited weights, from the
+  C GP's closed-form leave-one-out residuals (cgp_gp_loo_residuals, Rasmussen & Williams Eq. 5.12): for the
+  weight space directly; for the marker space the style GP's residuals decoded to markers (the region model's
+  decode is affine) and solved by the inverse rig; for "both" those two combined as above. Constraints are
+  left out of the estimate (they act on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers".
+
+The default, everywhere: ``EditSession.learn(space=None)`` on a rig sequence means DEFAULT_SPACE ("auto":
+better than "markers" on 8 of 9 (data, style) pairs of bench/results/quality.md, never worse than the best
+space by more than the table's last line says); learning always fits the weight-space GP when it can, saves
+it with the space chosen in the style file (the 'WSPC' section), and ``EditSession.apply(space=None)``,
+``StyleModel.apply(space=None)``, the studio, the command line and an engine's cgp_editor (its default
+CGP_WEIGHT_SPACE_STYLE) all edit in that saved space, so they give bit-identical weights. Passing a space to
+``apply`` overrides it for that call ("auto": the choice made when learning). A style learnt without a rig
+(or a file from before the section) has no weight-space model: "markers".
+The maths is all in C (GP, leave-one-out, inverse rig, the weights path); this module only chooses.
 """
 
 from __future__ import annotations
@@ -26,6 +38,10 @@ import numpy as np
 from .errors import Error, InvalidArgumentError
 
 SPACES = ("auto", "markers", "weights", "both")
+#: the one default of `space` (see the module doc)
+DEFAULT_SPACE = "auto"
+#: the C editor's codes (CGP_WEIGHT_SPACE_*)
+SPACE_CODES = {"markers": 0, "weights": 1, "both": 2}
 #: mu of the "both" solve: the prior's pull relative to the rig's mean squared shape norm at the markers (unit-
 #: free). Measured on the quality harness's three tracks (bench/quality, 20 key frames): 0.3-3 within 0.01 of
 #: each other in held-out weight error; 1 the best on the hardest case (ICT + FACEGOOD, exaggerate_open).
@@ -34,10 +50,20 @@ PRIOR_WEIGHT = 1.0
 MIN_KEYS_AUTO = 4
 
 
-def check_space(space) -> str:
+def check_space(space, allow_none: bool = True):
+    if space is None and allow_none:
+        return None
     if space not in SPACES:
-        raise InvalidArgumentError(f"space must be one of {list(SPACES)}, got {space!r}")
+        raise InvalidArgumentError(f"space must be one of {list(SPACES)}" + (" or None" if allow_none else "")
+                                   + f", got {space!r}")
     return space
+
+
+def is_rig_sequence(sequence) -> bool:
+    """A sequence made from a rig's weights, with the rig's markers."""
+    rig = getattr(sequence, "rig", None)
+    return (rig is not None and getattr(sequence, "weights", None) is not None and rig.marker_vertices is not None
+            and sequence.markers.shape[1] == len(rig.marker_vertices))
 
 
 def _rms(x) -> float:
@@ -56,62 +82,62 @@ def _weight_gp(S, T):
     return fits[1] if fits[1][0] < fits[0][0] * (1.0 - 1e-6) else fits[0]
 
 
-def edited_weights(session, result, space: str, threads: int = 0) -> None:
-    """Set result.weights (F, K) and result.report["rig_residual"] / ["weight_space"] for a session on a rig
-    sequence (see the module doc); result.markers stays the marker-space edit."""
-    space = check_space(space)
-    seq = session.sequence
-    rig = seq.rig
-    frames = np.array(sorted(session._edits), dtype=np.int64)
+def learn(style, sequence, frames, edited, space, threads: int = 0) -> None:
+    """Give `style` (just learnt on `sequence`'s key `frames` with their `edited` markers) its weight-space model
+    when `sequence` is a rig sequence: the weight GP, the leave-one-out errors of the three spaces and the space
+    chosen (`space`, None = DEFAULT_SPACE; "auto" resolved here). Sets style.weight_* (saved with the style)."""
+    space = check_space(space) or DEFAULT_SPACE
+    if not is_rig_sequence(sequence):
+        return
+    rig = sequence.rig
     inv = rig._inverse()
     lo, hi = rig._bounds((0.0, 1.0))
-    W_markers, rep = rig.solve_weights(result.markers, threads=threads, return_report=True)
-    info = {"space": "markers", "requested": space}
-    if space == "markers" or seq.weights is None or len(frames) == 0 or (space == "auto" and len(frames) < MIN_KEYS_AUTO):
-        result.weights = W_markers
-        result.report["rig_residual"] = rep["rig_residual"]
-        result.report["weight_space"] = info
-        return
-    W_in = np.asarray(seq.weights, dtype=np.float64)
-    edited = np.stack([session._edits[int(f)] for f in frames])
+    W_in = np.asarray(sequence.weights, dtype=np.float64)
     W_keys = rig.solve_weights(edited, threads=threads)  # the key frames' edited weights
+    info = {"requested": space}
     try:
-        loo_w, ard, gp = _weight_gp(W_in[frames], W_keys)
-    except Error as e:
-        if space != "auto":
+        _, ard, gp = _weight_gp(W_in[frames], W_keys)
+    except Error as e:  # e.g. key frames with identical input weights: no weight-space model
+        if space not in ("auto", "markers"):
             raise
-        # e.g. key frames with identical input weights: no weight-space model, the marker space stands
-        result.weights = W_markers
-        result.report["rig_residual"] = rep["rig_residual"]
-        result.report["weight_space"] = dict(info, note=f"weight-space GP not fitted: {e}")
+        style._set_weight_space(None, "markers", list(rig.names), dict(info, note=f"weight-space GP not fitted: {e}"))
         return
-    prior = np.clip(gp.predict(W_in)[0], lo, hi)
-    info.update(weight_gp_ard=bool(ard))
-    candidates = {"markers": lambda: (W_markers, rep),
-                  "weights": lambda: (prior, None),
-                  "both": lambda: inv.solve_toward(result.markers, prior, PRIOR_WEIGHT, 0.0, threads)}
+    info["weight_gp_ard"] = bool(ard)
+    if len(frames) >= MIN_KEYS_AUTO:
+        info["loo_error"] = _loo_errors(style, inv, edited, W_keys, gp, lo, hi, threads)
     if space == "auto":
-        loo = _loo_errors(session, inv, edited, W_keys, gp, lo, hi, threads)
-        info["loo_error"] = loo
-        space = min(SPACES[1:], key=lambda s: (loo[s], SPACES.index(s)))  # ties: the simpler space
-    W, rep2 = candidates[space]()
-    info["space"] = space
-    if rep2 is None:  # the markers these weights leave, against the marker-space edit
-        rep2 = {"rig_residual": np.sqrt(np.mean((rig.markers(W) - result.markers) ** 2, axis=(1, 2)) * 3)}
-    result.weights = W
-    result.report["rig_residual"] = rep2["rig_residual"]
-    result.report["weight_space"] = info
+        loo = info.get("loo_error")
+        space = "markers" if loo is None else min(SPACES[1:], key=lambda s: (loo[s], SPACES.index(s)))
+    style._set_weight_space(gp, space, list(rig.names), info)
 
 
-def _loo_errors(session, inv, edited, W_keys, gp_w, lo, hi, threads) -> dict:
+def _loo_errors(style, inv, edited, W_keys, gp_w, lo, hi, threads) -> dict:
     """RMS leave-one-out error of the key frames' edited weights for each space (see the module doc)."""
-    n = len(W_keys)
     loo_pred_w = np.clip(W_keys - gp_w.loo_residuals(), lo, hi)
-    style = session.style
     r = style.gp.loo_residuals()                        # (n, d): the style GP's, in its feature space
     _, J = style.region_model.decode_affine()           # decode(y) = offset + J y
     loo_markers = edited - (r @ np.asarray(J).T).reshape(edited.shape)
     W_m = inv.solve(loo_markers, 0.0, 0.0, 0, threads)[0]
     W_b = inv.solve_toward(loo_markers, loo_pred_w, PRIOR_WEIGHT, 0.0, threads)[0]
     return {"markers": _rms(W_m - W_keys), "weights": _rms(loo_pred_w - W_keys), "both": _rms(W_b - W_keys),
-            "n_keys": n}
+            "n_keys": int(len(W_keys))}
+
+
+def resolve(style, sequence, space) -> tuple[str, str | None]:
+    """(the space an apply of `style` to rig sequence `sequence` edits in, a note when it is not the one asked
+    for). space None: the style's saved one; "auto": the choice made when learning."""
+    space = check_space(space)
+    rig_names = list(sequence.rig.names)
+    has_model = style.weight_gp is not None and style.weight_shapes == rig_names
+    if space is None:
+        if style.weight_space != "markers" and not has_model:
+            return "markers", ("the style's weight-space model is for another rig's shapes" if style.weight_gp
+                               is not None else "the style has no weight-space model")
+        return style.weight_space, None
+    if space == "auto":
+        return (style.weight_space if has_model else "markers"), None
+    if space != "markers" and not has_model:
+        why = ("its weight-space model is for another rig's shapes" if style.weight_gp is not None else
+               "it has no weight-space model (learnt without a rig, or saved before styles kept one)")
+        raise InvalidArgumentError(f"space={space!r} needs the style's weight-space GP for this rig, but {why}")
+    return space, None

@@ -185,3 +185,114 @@ def test_engine_editor_equals_session_apply(sessions, tmp_path, guard, constrain
     ref = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
     np.testing.assert_allclose(verts, ref.deform_sequence(expected.markers, dtype="float64"), rtol=0, atol=1e-6)
     np.testing.assert_allclose(verts, expected.mesh, rtol=2e-7, atol=1e-6)
+
+
+# ---------------------------------------------------------------- rig sequences (issue 15)
+
+def _rig_session_sample():
+    rig = sample.face(seed=0).rig
+    W = sample.performance(seed=0, frames=160).weights
+    seq = rig.sequence(W, 30.0, mesh=None)  # markers only: the weights are the point here
+    names = list(rig.names)
+    Wt = W.copy()  # brows up with the jaw: a context-dependent weight-space edit
+    for n in ("browInnerUp", "browOuterUp_L", "browOuterUp_R"):
+        Wt[:, names.index(n)] += 0.8 * W[:, names.index("jawOpen")]
+    Wt = np.clip(Wt, 0, 1)
+    s = cgp.EditSession(seq)
+    for f in np.linspace(5, 155, 10).astype(int):
+        s.edit(int(f), rig.markers(Wt[f]))
+    return s
+
+
+def _rig_session_real():
+    s = _real_session()
+    seq = s.sequence
+    r = cgp.EditSession(seq.rig.sequence(seq.weights, seq.fps, mesh=None))
+    for f, m in s.edits.items():
+        r.edit(f, m)
+    return r
+
+
+@pytest.fixture(scope="module")
+def rig_sessions():
+    return {}
+
+
+def _rig_session(rig_sessions, which):
+    if which not in rig_sessions:
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            s = _rig_session_sample() if which == "sample" else _rig_session_real()
+            s.learn(max_iter=50)
+        rig_sessions[which] = s
+    return rig_sessions[which]
+
+
+@pytest.mark.parametrize("which", ["sample", "real"])
+@pytest.mark.parametrize("space", [None, "markers", "weights", "both"])
+def test_rig_weights_one_path(rig_sessions, tmp_path, which, space):
+    """Edited rig weights: EditSession.apply, StyleModel.apply of the saved and loaded style, and the C editor's
+    weights path (cgp.Editor) bit for bit in every space; markers, confidence and reports too."""
+    s = _rig_session(rig_sessions, which)
+    seq = s.sequence
+    style = s.style
+    assert style.weight_gp is not None and style.weight_shapes == list(seq.rig.names)
+    assert style.weight_space in ("markers", "weights", "both")  # "auto" resolved by learn
+    a = s.apply(space=space)
+    used = a.report["weight_space"]["space"]
+    assert used == (style.weight_space if space is None else space)
+    style.save(tmp_path / "rig.cgps")
+    loaded = cgp.StyleModel.load(tmp_path / "rig.cgps")
+    assert loaded.weight_space == style.weight_space and loaded.weight_shapes == style.weight_shapes
+    assert loaded.weight_selection == style.weight_selection
+    b = loaded.apply(seq, space=space, key_frames=True, mesh=False)
+    assert_same(a, b)
+    assert b.report["weight_space"]["space"] == used
+    np.testing.assert_array_equal(a.report["rig_residual"], b.report["rig_residual"])
+    # the engine's calls: a C editor of the loaded style on the rig, in its default (the style's) space
+    ed = cgp.Editor(loaded, target_neutral=None)
+    ed.set_key_frames(loaded.edited_frames, loaded.key_markers)
+    ed.set_rig(seq.rig)
+    if space is not None:
+        ed.set_weight_space(space)
+    assert ed.weight_space == used
+    W, markers, _, conf, rep = ed.edit_weights(seq.weights, threads=3)
+    np.testing.assert_array_equal(W, a.weights)
+    np.testing.assert_array_equal(markers, a.markers)
+    np.testing.assert_array_equal(conf, a.confidence)
+    for f in (0, 7, len(W) - 1):  # per frame (the engine's loop) equals the sequence call
+        np.testing.assert_array_equal(ed.edit_frame_weights(f, seq.weights[f])[0], W[f])
+
+
+def test_rig_default_space_is_the_styles_everywhere(rig_sessions, tmp_path):
+    """One default: learn(space=None) is weight_space.DEFAULT_SPACE ("auto", resolved by leave-one-out) and
+    every apply without a space uses the saved choice; a style learnt with another space keeps that one."""
+    s = _rig_session(rig_sessions, "sample")
+    style = s.style
+    loo = style.weight_selection["loo_error"]
+    assert cgp.weight_space.DEFAULT_SPACE == "auto" and style.weight_selection["requested"] == "auto"
+    assert style.weight_space == min(("markers", "weights", "both"), key=lambda k: loo[k])
+    np.testing.assert_array_equal(s.apply().weights, s.apply(space="auto").weights)
+    s2 = cgp.EditSession(s.sequence)
+    for f, m in s.edits.items():
+        s2.edit(f, m)
+    st2 = s2.learn(max_iter=50, space="both")
+    assert st2.weight_space == "both"
+    st2.save(tmp_path / "both.cgps")
+    back = cgp.StyleModel.load(tmp_path / "both.cgps")
+    ed = cgp.Editor(back)
+    ed.set_rig(s.sequence.rig)
+    assert back.weight_space == "both" and ed.weight_space == "both"
+    np.testing.assert_array_equal(back.apply(s.sequence, key_frames=True, mesh=False).weights,
+                                  s2.apply(space="both").weights)
+    # a style learnt without a rig has no weight-space model: "markers", and asking for more is refused
+    plain = cgp.EditSession(cgp.Sequence(s.sequence.markers, s.sequence.layout, 30.0))
+    for f, m in s.edits.items():
+        plain.edit(f, m)
+    pst = plain.learn(max_iter=50)
+    assert pst.weight_gp is None and pst.weight_space == "markers"
+    r = pst.apply(s.sequence, mesh=False)
+    assert r.report["weight_space"]["space"] == "markers" and r.weights is not None
+    with pytest.raises(cgp.errors.InvalidArgumentError, match="weight-space"):
+        pst.apply(s.sequence, space="weights", mesh=False)

@@ -73,7 +73,8 @@ def test_file_layout(learnt):
     blob = style.to_bytes()
     magic, version, kind, sections, end = parse(blob)
     assert magic == b"CGPF" and version == 1 and kind == int.from_bytes(b"STYL", "little")
-    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL", b"KEYS"]
+    # the sample sequence comes from its rig: the weight-space model follows the key frames (issue 15)
+    assert [t for t, *_ in sections] == [b"RMOD", b"GPRC", b"META", b"NOVL", b"KEYS", b"WSPC"]
     assert end + 4 == len(blob)
     assert struct.unpack_from("<I", blob, end)[0] == zlib.crc32(blob[:end]) & 0xFFFFFFFF
     # META v1: u64 M, f64 fps, u32 guard, M*3 f64 neutral, u64 length + layout JSON
@@ -104,6 +105,47 @@ def test_file_layout(learnt):
     _, s, _ = learnt
     np.testing.assert_array_equal(frames, s.edited_frames)
     np.testing.assert_array_equal(keys, np.stack([s.edits[f] for f in s.edited_frames]))
+    # WSPC v1: u32 space (0 markers, 1 weights, 2 both), f64 prior weight, then a GP payload as GPRC's (its
+    # own u32 version, ..., the training inputs: the key frames' input rig weights)
+    tag, sver, pos, size = sections[5]
+    assert sver == 1
+    space, prior = struct.unpack_from("<Id", blob, pos + 16)
+    assert ["markers", "weights", "both"][space] == style.weight_space and prior == cgp.weight_space.PRIOR_WEIGHT
+    gp_blob = blob[pos + 16 + 12: pos + 16 + size]
+    assert gp_blob[:4] == blob[sections[1][2] + 16: sections[1][2] + 20]  # the GP payload's version, as GPRC's
+    W_keys = np.ascontiguousarray(s.sequence.weights[s.edited_frames])
+    assert W_keys.tobytes() in gp_blob
+
+
+def test_files_without_the_weight_space_section(learnt, tmp_path):
+    """A file from before WSPC (the section dropped, CRC fixed) loads unchanged with the marker space; the
+    markers it gives are the same bits; a damaged or newer WSPC is refused like any section."""
+    seq, s, style = learnt
+    blob = style.to_bytes()
+    _, _, _, sections, end = parse(blob)
+    tag, sver, pos, size = sections[5]
+    assert tag == b"WSPC"
+    body = bytearray(blob[:pos] + blob[pos + 16 + size:end])
+    struct.pack_into("<I", body, 12, len(sections) - 1)
+    old = cgp.StyleModel.from_bytes(with_crc(bytes(body)))
+    assert old.weight_gp is None and old.weight_space == "markers"
+    a, b = old.apply(seq, mesh=False), style.apply(seq, mesh=False, space="markers")
+    np.testing.assert_array_equal(a.markers, b.markers)
+    np.testing.assert_array_equal(a.weights, b.weights)
+    assert a.report["weight_space"]["space"] == "markers"
+    for name, (off, fmt, value, exc, msg) in {
+            "bad space": (pos + 16, "<I", 7, cgp.errors.FileFormatError, "WSPC"),
+            "NaN prior": (pos + 16 + 4, "<d", float("nan"), cgp.errors.FileFormatError, "WSPC"),
+            "zero prior": (pos + 16 + 4, "<d", 0.0, cgp.errors.FileFormatError, "WSPC"),
+            "newer WSPC": (pos + 4, "<I", 2, cgp.errors.FileVersionError, "WSPC")}.items():
+        body = bytearray(blob[:end])
+        struct.pack_into(fmt, body, off, value)
+        with pytest.raises(exc, match=msg):
+            cgp.StyleModel.from_bytes(with_crc(bytes(body)))
+    body = bytearray(blob[:end])
+    body[pos + 16 + size - 8: pos + 16 + size] = struct.pack("<d", float("inf"))  # inside the GP's factor
+    with pytest.raises(cgp.errors.FileFormatError):
+        cgp.StyleModel.from_bytes(with_crc(bytes(body)))
 
 
 def test_damaged_truncated_newer_refused(learnt, tmp_path):
