@@ -1092,20 +1092,29 @@ cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt,
     return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, err);
 }
 
-cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double *markers,
-                                  const cgp_rig_solve_opts *opts, double *W, cgp_rig_report *reps, int threads,
-                                  cgp_error *err) {
+/* The arguments of the sequence solves (cgp_rig_solve_sequence and _toward): handles, counts, opts (into *o)
+ * and the markers' values; *nw = frames x K, the size of the weight arrays. */
+static cgp_status check_sequence_call(const cgp_rig *r, size_t frames, const double *markers, const double *W,
+                                      int threads, const cgp_rig_solve_opts *opts, cgp_rig_solve_opts *o,
+                                      size_t *nw, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, r, "rig");
     CGP_CHECK_NOT_NULL(err, markers, "markers");
     CGP_CHECK_NOT_NULL(err, W, "weights_out");
     if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
     if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
-    cgp_rig_solve_opts o;
-    CGP_TRY(cgp_rig_check_solve_opts(r, opts, &o, err));
-    size_t n, nw;
+    CGP_TRY(cgp_rig_check_solve_opts(r, opts, o, err));
+    size_t n;
     CGP_TRY(cgp_check_mul(frames, 3 * r->M, &n, "markers", err));
-    CGP_TRY(cgp_check_mul(frames, r->K, &nw, "weights_out", err));
-    CGP_TRY(cgp_check_finite(markers, n, "markers", err));
+    CGP_TRY(cgp_check_mul(frames, r->K, nw, "weights_out", err));
+    return cgp_check_finite(markers, n, "markers", err);
+}
+
+cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double *markers,
+                                  const cgp_rig_solve_opts *opts, double *W, cgp_rig_report *reps, int threads,
+                                  cgp_error *err) {
+    cgp_rig_solve_opts o;
+    size_t nw;
+    CGP_TRY(check_sequence_call(r, frames, markers, W, threads, opts, &o, &nw, err));
     size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
     int nt = cgp_thread_count(threads ? threads : r->threads, chunks);
     cgp_allocator a = r->alloc;
@@ -1139,18 +1148,10 @@ static cgp_status solve_toward_pass(const cgp_rig *r, cgp_rig_scratch **scr, int
 cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *r, size_t frames, const double *markers, const double *prior,
                                          const cgp_rig_solve_opts *opts, double *W, cgp_rig_report *reps, int threads,
                                          cgp_error *err) {
-    CGP_CHECK_NOT_NULL(err, r, "rig");
-    CGP_CHECK_NOT_NULL(err, markers, "markers");
     CGP_CHECK_NOT_NULL(err, prior, "prior");
-    CGP_CHECK_NOT_NULL(err, W, "weights_out");
-    if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
-    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
     cgp_rig_solve_opts o;
-    CGP_TRY(cgp_rig_check_solve_opts(r, opts, &o, err));
-    size_t n, nw;
-    CGP_TRY(cgp_check_mul(frames, 3 * r->M, &n, "markers", err));
-    CGP_TRY(cgp_check_mul(frames, r->K, &nw, "prior", err));
-    CGP_TRY(cgp_check_finite(markers, n, "markers", err));
+    size_t nw;
+    CGP_TRY(check_sequence_call(r, frames, markers, W, threads, opts, &o, &nw, err));
     CGP_TRY(cgp_check_finite(prior, nw, "prior", err));
     size_t chunks = (frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
     int nt = cgp_thread_count(threads ? threads : r->threads, chunks);
