@@ -32,6 +32,7 @@ WEB_OUT     := python/cgp/studio/static/app.js
 .PHONY: blender-extension test-blender bench-blender
 .PHONY: help setup demo studio wheel test test-c test-runtime test-asan test-fuzz test-fuzz-py fuzz test-embed test-python bench quality clean
 .PHONY: bindings-native test-csharp test-wasm
+.PHONY: quality-weights
 
 help:
 	@echo "make demo   set up everything missing, then run the main job on the built-in sample"
@@ -44,6 +45,7 @@ help:
 	@echo "make bench-blender  learn, apply and the live follow timed in Blender and in plain Python"
 	@echo "make fuzz   a longer run of the C fuzzers and the Python file-corpus fuzzer (FUZZ_SECONDS, PY_FUZZ_SECONDS)"
 	@echo "make quality  the evaluation against the paper's comparisons (bench/results/quality.md)"
+	@echo "make quality-weights  only its weight-space part (issue 15), into the last run's quality.md"
 	@echo "make studio   the browser editor on the built-in sample (SEQ=file for another sequence)"
 	@echo "make studio the interactive editor in the browser (cgp studio; SEQ=file to open a sequence)"
 	@echo "make wheel  the manylinux wheel into dist/ (bundles an LGPL-only CHOLMOD; see README, THIRD-PARTY.md)"
@@ -208,6 +210,10 @@ bench: setup
 # Quality against the paper's comparisons on the real faces of ../shared/data (issue 8): bench/results/quality.md
 quality: setup
 	$(PY) -m bench.quality
+
+# Only the weight-space experiment of `make quality` (issue 15), into the last run's quality.json / quality.md
+quality-weights: setup
+	$(PY) -m bench.quality --weight-space
 
 # ---- Blender extension (issue 20): the add-on in blender/cgp_blender/, tested headless with PyPI's bpy ----
 # .venv-blender holds bpy 5.0.1 (CPython 3.11, pins numpy<2) and the cgp wheel the extension bundles.

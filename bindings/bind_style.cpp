@@ -34,7 +34,8 @@ void bind_style(py::module_ &m) {
             "create",
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
                py::object guard_obj, py::object source_obj, py::object key_frames_obj, py::object key_markers_obj,
-               py::object weight_gp_obj, int weight_space, double weight_prior) {
+               py::object weight_gp_obj, int weight_space, double weight_prior, int weight_model,
+               double weight_gain_floor) {
                 const cgp_region_model *rm = region_model_handle_of(model, "region_model");
                 const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
@@ -69,6 +70,8 @@ void bind_style(py::module_ &m) {
                 if (!weight_gp_obj.is_none()) o.weight_gp = gp_handle_of(weight_gp_obj, "weight_gp");
                 o.weight_space = weight_space;
                 o.weight_prior = weight_prior;
+                o.weight_model = weight_model;
+                o.weight_gain_floor = weight_gain_floor;
                 cgp_style *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
@@ -84,7 +87,8 @@ void bind_style(py::module_ &m) {
             py::arg("fps"), py::arg("guard_enabled") = py::none(), py::arg("source_features") = py::none(),
             py::arg("key_frames") = py::none(), py::arg("key_markers") = py::none(),
             py::arg("weight_gp") = py::none(), py::arg("weight_space") = CGP_WEIGHT_SPACE_MARKERS,
-            py::arg("weight_prior") = CGP_WEIGHT_PRIOR_DEFAULT)
+            py::arg("weight_prior") = CGP_WEIGHT_PRIOR_DEFAULT, py::arg("weight_model") = CGP_WEIGHT_MODEL_ADDITIVE,
+            py::arg("weight_gain_floor") = CGP_WEIGHT_GAIN_FLOOR_DEFAULT)
         .def_static(
             "load",
             [](const std::string &path) {
@@ -171,6 +175,9 @@ void bind_style(py::module_ &m) {
              })
         .def_property_readonly("weight_space", [](const Style &s) { return cgp_style_weight_space(s.get()); })
         .def_property_readonly("weight_prior", [](const Style &s) { return cgp_style_weight_prior(s.get()); })
+        .def_property_readonly("weight_model", [](const Style &s) { return cgp_style_weight_model(s.get()); })
+        .def_property_readonly("weight_gain_floor",
+                               [](const Style &s) { return cgp_style_weight_gain_floor(s.get()); })
         // The style's own GP (read-only views).
         .def_property_readonly("gp_theta",
                                [](const Style &s) {

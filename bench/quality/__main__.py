@@ -1,12 +1,16 @@
 """`python -m bench.quality` runs every experiment and writes bench/results/quality*; with `--report-only` it
-rewrites quality.md and the PNGs from the last run's bench/results/quality.json without re-running."""
+rewrites quality.md and the PNGs from the last run's bench/results/quality.json without re-running; with
+`--weight-space` it re-runs only the weight-space experiment (issue 15) on the three data sets and rewrites the
+report with those rows in the last run's quality.json (`make quality-weights`)."""
 import json
 import sys
 
-from .run import RESULTS, main
+from .run import RESULTS, main, main_weight_space
 
 if "--report-only" in sys.argv[1:]:
     from . import report
     print(report.write(json.loads((RESULTS / "quality.json").read_text()), RESULTS))
+elif "--weight-space" in sys.argv[1:]:
+    main_weight_space()
 else:
     main()

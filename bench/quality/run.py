@@ -365,3 +365,31 @@ def main():
     summary = report.write(blob, RESULTS)
     print(summary)
     print(f"total {time.perf_counter() - t_start:.0f} s")
+
+
+def main_weight_space():
+    """Only the weight-space experiment (issue 15), its rows replacing those of the last full run's
+    quality.json; quality.md rewritten from it (the other sections unchanged)."""
+    if not data.available():
+        raise SystemExit(f"bench.quality needs the real face data under {data.SHARED} (see its README)")
+    path = RESULTS / "quality.json"
+    if not path.exists():
+        raise SystemExit(f"{path} not found: run the whole harness first (make quality)")
+    np.seterr(all="ignore")
+    t_start = time.perf_counter()
+    max_frames = int(os.environ.get("CGP_QUALITY_FRAMES", "3300"))
+    ws_rows = []
+    for face, motion, mesh in [("ict", "facecap", False), ("ict", "facegood_2_01", False), ("facecap", "facecap", True)]:
+        t0 = time.perf_counter()
+        ctx = Context(data.load(face, motion, max_frames), with_mesh=mesh)
+        print(f"== {ctx.ds.name}: {len(ctx.orig)} frames (set-up {time.perf_counter() - t0:.1f} s)", flush=True)
+        weight_space.experiment(ctx, ws_rows)
+    blob = json.loads(path.read_text())
+    blob["weight_space"] = ws_rows
+    blob["meta"]["weight_space_seconds"] = time.perf_counter() - t_start
+    path.write_text(json.dumps(blob, separators=(",", ":")))
+    from . import report
+    report.write(blob, RESULTS)
+    print(weight_space.section(ws_rows))
+    print(f"total {time.perf_counter() - t_start:.0f} s")
+

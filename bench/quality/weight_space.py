@@ -21,7 +21,6 @@ import warnings
 import numpy as np
 
 import cgp
-from cgp import weight_space as lib_weight_space
 
 from . import libcgp_method, metrics, styles
 
@@ -72,11 +71,11 @@ def experiment(ctx, rows: list) -> None:
             t0 = time.perf_counter()
             if m == "auto":
                 Wp, res, t = W_auto, res_auto, t_auto
-            else:  # the same edit, its weights by the library's path for that space
+            else:  # the same learnt style, its weights by the library's path for that space
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    lib_weight_space.edited_weights(session, result, m)
-                Wp, res, t = result.weights, result.report["rig_residual"], time.perf_counter() - t0
+                    r = session.apply(cons, space=m)
+                Wp, res, t = r.weights, r.report["rig_residual"], time.perf_counter() - t0
             P = rig.markers(Wp)
             row = dict(dataset=ctx.ds.name, style=sname, N=N_KEYS, method=m, seconds=t,
                        weight_rel=_rel(Wp[held], Wt[held], W[held]),

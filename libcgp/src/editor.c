@@ -830,14 +830,18 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
     return CGP_OK;
 }
 
-/* The weight-space GP's prediction at w_in (Eq. 3's mean, identity mean function) clipped into the rig's bounds,
- * into w->rig_prior. No allocation (one frame: cgp_gp_predict's stack scratch). */
+/* The weight-space GP's prediction at w_in (Eq. 3's mean; the edited weights, or with the GAIN model the
+ * relative edit, CGP_WEIGHT_MODEL_*) clipped into the rig's bounds, into w->rig_prior. No allocation (one
+ * frame: cgp_gp_predict's stack scratch). */
 static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const double *w_in) {
     const size_t K = cgp_rig_n_shapes(e->rig);
     const double *lo = cgp_rig_lower(e->rig), *hi = cgp_rig_upper(e->rig);
+    const int gain = cgp_style_weight_model(e->style) == CGP_WEIGHT_MODEL_GAIN;
+    const double f = cgp_style_weight_gain_floor(e->style);
     CGP_TRY(cgp_gp_predict(cgp_style_weight_gp(e->style), 1, w_in, w->rig_prior, NULL, 1, &w->err));
     for (size_t k = 0; k < K; ++k) {
         double v = w->rig_prior[k];
+        if (gain) v = w_in[k] + fmax(fabs(w_in[k]), f) * v;
         w->rig_prior[k] = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
     }
     return CGP_OK;

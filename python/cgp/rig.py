@@ -84,6 +84,7 @@ class Rig:
         self.units = units.strip()
         self._inverse_rigs: dict = {}  # bounds -> cgp._cgp.InverseRig (immutable C handles)
         self._inverse_lock = threading.Lock()
+        self._dependent_warned = False  # the dependent-shapes warning is given once per rig
 
     def __getstate__(self):
         # plain data only: the C inverse rigs and their lock are remade on first use where the rig lands (a Dask
@@ -174,11 +175,13 @@ class Rig:
 
     def markers(self, weights) -> np.ndarray:
         """The mesh at the marker vertices: (M, 3) for weights (K,), (F, M, 3) for a track (F, K).
-        Computes only the marker vertices (cheap for long tracks)."""
+        Computes only the marker vertices (cheap for long tracks), with the C forward rig (cgp_rig_markers):
+        the markers the C editor's weights path edits, bit for bit."""
         if self._mv is None:
             raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
         W = self.weights(weights)
-        return (W @ self._mdeltas).reshape(W.shape[:-1] + (self._mv.shape[0], 3)) + self._neutral[self._mv]
+        out = self._inverse(warn=False).markers(np.ascontiguousarray(W.reshape(-1, self.n_shapes)))
+        return out[0] if W.ndim == 1 else out
 
     def sequence(self, weights, fps: float, mesh: str | None = "rest", neutral: int = 0) -> Sequence:
         """A cgp.Sequence driven by a weight track (F, K) at `fps` frames per second.
@@ -222,8 +225,9 @@ class Rig:
                                        f"{hi[bad[0]]}")
         return lo, hi
 
-    def _inverse(self, bounds=(0.0, 1.0)):
-        """The C inverse rig at the markers for these bounds (made once per bounds, then shared)."""
+    def _inverse(self, bounds=(0.0, 1.0), warn: bool = True):
+        """The C inverse rig at the markers for these bounds (made once per bounds, then shared). warn: give
+        the dependent-shapes warning (once per rig) if it was not given yet (False: the forward rig only)."""
         from . import _cgp
         if self._mv is None:
             raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
@@ -234,11 +238,14 @@ class Rig:
             if inv is None:
                 M = self._mv.shape[0]
                 inv = _cgp.InverseRig(self._mdeltas.reshape(self.n_shapes, M, 3), self._neutral[self._mv], lo, hi)
-                dep = [self._names[k] for k in inv.dependent]
-                if dep:
-                    warnings.warn(f"rig: shapes {dep} are linearly dependent on earlier shapes at the markers; "
-                                  "a small Tikhonov term on them gives their weight to the earlier shapes", stacklevel=3)
                 self._inverse_rigs[key] = inv
+            give = warn and not getattr(self, "_dependent_warned", False)
+            if give:
+                self._dependent_warned = True
+        dep = [self._names[k] for k in inv.dependent] if give else []
+        if dep:
+            warnings.warn(f"rig: shapes {dep} are linearly dependent on earlier shapes at the markers; "
+                          "a small Tikhonov term on them gives their weight to the earlier shapes", stacklevel=3)
         return inv
 
     @property

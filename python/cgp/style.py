@@ -50,7 +50,7 @@ class StyleModel:
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
                  key_markers=None, guard: bool | None = None, weight_gp=None, weight_space: str = "markers",
-                 weight_shapes=None, weight_selection=None):
+                 weight_shapes=None, weight_selection=None, weight_model: str = "additive"):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -69,6 +69,7 @@ class StyleModel:
         # rig's shape names it maps, and how it was chosen (leave-one-out errors); saved with the style
         self.weight_gp = weight_gp
         self.weight_space = weight_space
+        self.weight_model = weight_model
         self.weight_shapes = None if weight_shapes is None else [str(n) for n in weight_shapes]
         self.weight_selection = dict(weight_selection or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
@@ -83,13 +84,14 @@ class StyleModel:
         """The style's guard flag: what `apply(guard=None)` and an engine's cgp_editor use (saved in the file)."""
         return bool(self._c_style().guard_enabled)
 
-    def _set_weight_space(self, gp, space: str, shapes, selection: dict) -> None:
-        """The weight-space model (cgp.weight_space.learn), before the C style is made."""
-        from .weight_space import SPACE_CODES
-        if space not in SPACE_CODES:
-            raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)}, got {space!r}")
+    def _set_weight_space(self, gp, space: str, shapes, selection: dict, model: str = "additive") -> None:
+        """The weight-space model (cgp.weight_space.learn); the C style is remade on next use."""
+        from .weight_space import MODEL_CODES, SPACE_CODES
+        if space not in SPACE_CODES or model not in MODEL_CODES:
+            raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)} and model one of "
+                                       f"{list(MODEL_CODES)}, got {space!r}, {model!r}")
         with self._lock:
-            self.weight_gp, self.weight_space = gp, space
+            self.weight_gp, self.weight_space, self.weight_model = gp, space, model
             self.weight_shapes = None if gp is None else [str(n) for n in shapes]
             self.weight_selection = dict(selection)
             self._c = None
@@ -256,12 +258,13 @@ class StyleModel:
                 order = np.argsort(self.edited_frames, kind="stable")
                 self.edited_frames, self.key_markers = self.edited_frames[order], self.key_markers[order]
                 keys = self.edited_frames, self.key_markers
-            from .weight_space import PRIOR_WEIGHT, SPACE_CODES
+            from .weight_space import GAIN_FLOOR, MODEL_CODES, PRIOR_WEIGHT, SPACE_CODES
             wgp = None if self.weight_gp is None else self.weight_gp._fitted()
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
                                         self._layout_json(), self.fps, self._guard, self.source_features, *keys,
                                         weight_gp=wgp, weight_space=SPACE_CODES[self.weight_space],
-                                        weight_prior=PRIOR_WEIGHT)
+                                        weight_prior=PRIOR_WEIGHT, weight_model=MODEL_CODES[self.weight_model],
+                                        weight_gain_floor=GAIN_FLOOR)
         return self._c
 
     def _editor(self, target_neutral, guard):
@@ -322,7 +325,7 @@ class StyleModel:
         else:
             key_markers = None
         from .gp import GaussianProcess
-        from .weight_space import SPACE_CODES
+        from .weight_space import MODEL_CODES, SPACE_CODES
         wgp = c.weight_gp()
         if wgp is not None and (weight_shapes is None or len(weight_shapes) != wgp.d_in):
             raise FileFormatError(f"{where}: the weight-space GP maps {wgp.d_in} weights but the style names "
@@ -331,7 +334,8 @@ class StyleModel:
                     key_markers=key_markers, guard=bool(c.guard_enabled),
                     weight_gp=None if wgp is None else GaussianProcess._from_handle(wgp),
                     weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
-                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection)
+                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection,
+                    weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model])
         style._c = c
         return style
 

@@ -6,17 +6,22 @@ all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_ed
 
 - "markers": the marker-space edit's markers solved back to weights by the C inverse rig (bounded least
   squares, a cold start per frame).
-- "weights": a GP learnt in weight space (Eq. 1-3, identity mean, the C GP): from the key frames' input
-  weights to their edited weights (the edited markers solved by the inverse rig), isotropic or ARD kernel by
-  the lower leave-one-out error; its prediction at each frame's input weights, clipped to the rig's bounds.
+- "weights": a GP learnt in weight space (Eq. 1-3, the C GP) on the key frames' input weights w and their edited
+  weights w' (the edited markers solved by the inverse rig), isotropic or ARD kernel by the lower leave-one-out
+  error; its prediction at each frame's input weights, clipped to the rig's bounds. Two parametrisations
+  (CGP_WEIGHT_MODEL_*), chosen by leave-one-out with the space: "additive", the GP of w' with the identity mean
+  function; "gain", the GP of the relative edit (w' - w) / max(|w|, GAIN_FLOOR) with the zero mean function,
+  w' = w + max(|w|, GAIN_FLOOR) U(w): a style that scales weights by a function of a few inputs (e.g. the mouth
+  by the jaw) is smooth in them as a gain, a product of two inputs as an edit.
 - "both": the marker-space edit's markers solved toward the weight-space prediction as a prior (weight
   PRIOR_WEIGHT): the markers fix the weight directions the rig resolves at the markers, the prior the rest
   (shapes the markers barely tell apart, e.g. mouthPucker and mouthFunnel at 90 markers).
 - "auto": the one of the three with the lowest leave-one-out error of the key frames' edited weights, from the
   C GP's closed-form leave-one-out residuals (cgp_gp_loo_residuals, Rasmussen & Williams Eq. 5.12): for the
   weight space directly; for the marker space the style GP's residuals decoded to markers (the region model's
-  decode is affine) and solved by the inverse rig; for "both" those two combined as above. Constraints are
-  left out of the estimate (they act on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers".
+  decode is affine) and solved by the inverse rig; for "both" those two combined as above; each of "weights"
+  and "both" with either parametrisation (five candidates). Constraints are left out of the estimate (they act
+  on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers".
 
 The default, everywhere: ``EditSession.learn(space=None)`` on a rig sequence means DEFAULT_SPACE ("auto":
 better than "markers" on 8 of 9 (data, style) pairs of bench/results/quality.md, never worse than the best
@@ -42,6 +47,11 @@ SPACES = ("auto", "markers", "weights", "both")
 DEFAULT_SPACE = "auto"
 #: the C editor's codes (CGP_WEIGHT_SPACE_*)
 SPACE_CODES = {"markers": 0, "weights": 1, "both": 2}
+#: the weight-space GP's parametrisations (CGP_WEIGHT_MODEL_*)
+MODEL_CODES = {"additive": 0, "gain": 1}
+#: the gain model's floor f (a weight: rig weights are unit-free, and 0.05 of the default [0, 1] range keeps
+#: the relative edit of a weight near 0, where it is undefined, an additive edit of that scale)
+GAIN_FLOOR = 0.05
 #: mu of the "both" solve: the prior's pull relative to the rig's mean squared shape norm at the markers (unit-
 #: free). Measured on the quality harness's three tracks (bench/quality, 20 key frames): 0.3-3 within 0.01 of
 #: each other in held-out weight error; 1 the best on the hardest case (ICT + FACEGOOD, exaggerate_open).
@@ -70,23 +80,43 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if np.size(x) else 0.0
 
 
-def _weight_gp(S, T):
-    """The weight-space GP (identity mean), isotropic or ARD by leave-one-out as EditSession.learn."""
+def _weight_gp(S, T, mean="identity"):
+    """The weight-space GP, isotropic or ARD by leave-one-out as EditSession.learn."""
     from .gp import GaussianProcess
     fits = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for ard in (False, True):
-            gp = GaussianProcess(mean="identity", ard=ard).fit(S, T)
+            gp = GaussianProcess(mean=mean, ard=ard).fit(S, T)
             fits.append((_rms(gp.loo_residuals()), ard, gp))
     return fits[1] if fits[1][0] < fits[0][0] * (1.0 - 1e-6) else fits[0]
 
 
-def learn(style, sequence, frames, edited, space, threads: int = 0) -> None:
+def gain_scale(W):
+    """max(|w|, GAIN_FLOOR): the gain model's scale of each weight (as the C editor's)."""
+    return np.maximum(np.abs(W), GAIN_FLOOR)
+
+
+def _fit_models(W_in_keys, W_keys):
+    """{model: (ard, gp, LOO-predicted edited weights before clipping)} for the two parametrisations."""
+    out = {}
+    _, ard, gp = _weight_gp(W_in_keys, W_keys, "identity")
+    out["additive"] = (ard, gp, W_keys - gp.loo_residuals())
+    sc = gain_scale(W_in_keys)
+    R = (W_keys - W_in_keys) / sc
+    _, ard, gp = _weight_gp(W_in_keys, R, "zero")
+    out["gain"] = (ard, gp, W_in_keys + sc * (R - gp.loo_residuals()))
+    return out
+
+
+def learn(style, sequence, frames, edited, space, threads: int = 0, model: str | None = None) -> None:
     """Give `style` (just learnt on `sequence`'s key `frames` with their `edited` markers) its weight-space model
-    when `sequence` is a rig sequence: the weight GP, the leave-one-out errors of the three spaces and the space
-    chosen (`space`, None = DEFAULT_SPACE; "auto" resolved here). Sets style.weight_* (saved with the style)."""
+    when `sequence` is a rig sequence: the weight GP, the leave-one-out errors of the spaces and models and the
+    space and model chosen (`space`, None = DEFAULT_SPACE; "auto" resolved here; `model` None: the lower
+    leave-one-out error for that space, or "additive" / "gain"). Sets style.weight_* (saved with the style)."""
     space = check_space(space) or DEFAULT_SPACE
+    if model is not None and model not in MODEL_CODES:
+        raise InvalidArgumentError(f"model must be None or one of {list(MODEL_CODES)}, got {model!r}")
     if not is_rig_sequence(sequence):
         return
     rig = sequence.rig
@@ -96,31 +126,47 @@ def learn(style, sequence, frames, edited, space, threads: int = 0) -> None:
     W_keys = rig.solve_weights(edited, threads=threads)  # the key frames' edited weights
     info = {"requested": space}
     try:
-        _, ard, gp = _weight_gp(W_in[frames], W_keys)
+        fits = _fit_models(W_in[frames], W_keys)
     except Error as e:  # e.g. key frames with identical input weights: no weight-space model
         if space not in ("auto", "markers"):
             raise
         style._set_weight_space(None, "markers", list(rig.names), dict(info, note=f"weight-space GP not fitted: {e}"))
         return
-    info["weight_gp_ard"] = bool(ard)
+    models = [model] if model is not None else list(MODEL_CODES)
+    loo = None
     if len(frames) >= MIN_KEYS_AUTO:
-        info["loo_error"] = _loo_errors(style, inv, edited, W_keys, gp, lo, hi, threads)
-    if space == "auto":
-        loo = info.get("loo_error")
-        space = "markers" if loo is None else min(SPACES[1:], key=lambda s: (loo[s], SPACES.index(s)))
-    style._set_weight_space(gp, space, list(rig.names), info)
+        loo = _loo_errors(style, inv, edited, W_keys, fits, lo, hi, threads)
+        info["loo_error"] = loo
+    # the candidates (space, model) in order of simplicity (ties: the earlier)
+    cands = [("markers", None)] + [(sp, m) for sp in ("weights", "both") for m in models]
+    if space != "auto":
+        cands = [c for c in cands if c[0] == space] or [("markers", None)]
+    if loo is None:
+        space, chosen = ("markers", None) if space == "auto" else cands[0]
+    else:
+        space, chosen = min(cands, key=lambda c: loo[c[0] if c[1] is None else f"{c[0]}_{c[1]}"])
+    if chosen is None:  # the marker space: keep the model whose weight-space prediction is better, for overrides
+        chosen = models[0] if loo is None else min(models, key=lambda m: loo[f"weights_{m}"])
+    ard, gp, _ = fits[chosen]
+    info.update(weight_model=chosen, weight_gp_ard=bool(ard))
+    style._set_weight_space(gp, space, list(rig.names), info, model=chosen)
 
 
-def _loo_errors(style, inv, edited, W_keys, gp_w, lo, hi, threads) -> dict:
-    """RMS leave-one-out error of the key frames' edited weights for each space (see the module doc)."""
-    loo_pred_w = np.clip(W_keys - gp_w.loo_residuals(), lo, hi)
+def _loo_errors(style, inv, edited, W_keys, fits, lo, hi, threads) -> dict:
+    """RMS leave-one-out error of the key frames' edited weights for each space and model (see the module
+    doc): "markers", "weights_<model>", "both_<model>", and "weights" / "both" for the better model."""
     r = style.gp.loo_residuals()                        # (n, d): the style GP's, in its feature space
     _, J = style.region_model.decode_affine()           # decode(y) = offset + J y
     loo_markers = edited - (r @ np.asarray(J).T).reshape(edited.shape)
     W_m = inv.solve(loo_markers, 0.0, 0.0, 0, threads)[0]
-    W_b = inv.solve_toward(loo_markers, loo_pred_w, PRIOR_WEIGHT, 0.0, threads)[0]
-    return {"markers": _rms(W_m - W_keys), "weights": _rms(loo_pred_w - W_keys), "both": _rms(W_b - W_keys),
-            "n_keys": int(len(W_keys))}
+    out = {"markers": _rms(W_m - W_keys), "n_keys": int(len(W_keys))}
+    for m, (_, _, pred) in fits.items():
+        loo_pred_w = np.clip(pred, lo, hi)
+        W_b = inv.solve_toward(loo_markers, loo_pred_w, PRIOR_WEIGHT, 0.0, threads)[0]
+        out[f"weights_{m}"], out[f"both_{m}"] = _rms(loo_pred_w - W_keys), _rms(W_b - W_keys)
+    for sp in ("weights", "both"):
+        out[sp] = min(out[f"{sp}_{m}"] for m in fits)
+    return out
 
 
 def resolve(style, sequence, space) -> tuple[str, str | None]:

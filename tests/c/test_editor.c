@@ -666,6 +666,56 @@ TEST(weights_path_weight_spaces) {
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
     CHECK(memcmp(W1, W3, sizeof W1) == 0 && memcmp(W1, Wb, sizeof W1) == 0);
     CHECK(n_allocs == before);
+    /* the GAIN model: w' = w + max(|w|, f) U(w), U a zero-mean GP of the relative edit, then clipped */
+    {
+        cgp_gp_opts gz = cgp_gp_opts_default();
+        gz.mean = CGP_GP_MEAN_ZERO;
+        static double Rk[NK * KS];
+        const double f = 0.2;
+        for (int i = 0; i < NK * KS; ++i) Rk[i] = (Tk[i] - Sk[i]) / fmax(fabs(Sk[i]), f);
+        cgp_gp *ggp = NULL;
+        CHECK_STATUS(cgp_gp_create(&gz, &ggp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(ggp, NK, KS, Sk, KS, Rk, NULL, 1, &e), CGP_OK, e);
+        cgp_style_opts go2 = cgp_style_opts_default();
+        CHECK(go2.weight_model == CGP_WEIGHT_MODEL_ADDITIVE && go2.weight_gain_floor == CGP_WEIGHT_GAIN_FLOOR_DEFAULT);
+        go2.weight_gp = ggp;
+        go2.weight_space = CGP_WEIGHT_SPACE_WEIGHTS;
+        go2.weight_model = 2;
+        cgp_style *gs = NULL, *gback = NULL;
+        CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &go2, &gs, &e), CGP_ERR_INVALID_ARG, e);
+        go2.weight_model = CGP_WEIGHT_MODEL_GAIN;
+        go2.weight_gain_floor = -1;
+        CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &go2, &gs, &e), CGP_ERR_INVALID_ARG, e);
+        go2.weight_gain_floor = f;
+        CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &go2, &gs, &e), CGP_OK, e);
+        unsigned char *gb = NULL;
+        size_t gsize = 0;
+        CHECK_STATUS(cgp_style_save_memory(gs, &gb, &gsize, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_style_load_memory(gb, gsize, NULL, &gback, &e), CGP_OK, e);
+        cgp_style_free_buffer(gs, gb);
+        CHECK(cgp_style_weight_model(gback) == CGP_WEIGHT_MODEL_GAIN && cgp_style_weight_gain_floor(gback) == f);
+        cgp_editor *ged = NULL;
+        CHECK_STATUS(cgp_editor_create(gback, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ged, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_set_rig(ged, rig, NULL, &e), CGP_OK, e);
+        int gsame = 1;
+        double gmax = 0;
+        for (int fr = 0; fr < FW; ++fr) {
+            const double *wi = Win + fr * KS;
+            CHECK_STATUS(cgp_editor_edit_frame_weights(ged, fr, wi, w1, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+            cgp_gp_predict(ggp, 1, wi, pred, NULL, 1, &e);
+            for (int k = 0; k < KS; ++k) {
+                double v = wi[k] + fmax(fabs(wi[k]), f) * pred[k];
+                v = v < 0 ? 0 : (v > 1 ? 1 : v);
+                gsame &= w1[k] == v;
+                gmax = fmax(gmax, fabs(w1[k] - wi[k]));
+            }
+        }
+        CHECK(gsame && gmax > 0.1);
+        cgp_editor_destroy(ged);
+        cgp_style_destroy(gback);
+        cgp_style_destroy(gs);
+        cgp_gp_destroy(ggp);
+    }
     /* back to the style's choice, then MARKERS: the plain editor's weights */
     CHECK_STATUS(cgp_editor_set_weight_space(ed, CGP_WEIGHT_SPACE_STYLE, &e), CGP_OK, e);
     CHECK(cgp_editor_weight_space(ed) == CGP_WEIGHT_SPACE_WEIGHTS);

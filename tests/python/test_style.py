@@ -105,13 +105,15 @@ def test_file_layout(learnt):
     _, s, _ = learnt
     np.testing.assert_array_equal(frames, s.edited_frames)
     np.testing.assert_array_equal(keys, np.stack([s.edits[f] for f in s.edited_frames]))
-    # WSPC v1: u32 space (0 markers, 1 weights, 2 both), f64 prior weight, then a GP payload as GPRC's (its
-    # own u32 version, ..., the training inputs: the key frames' input rig weights)
+    # WSPC v1: u32 space (0 markers, 1 weights, 2 both), f64 prior weight, u32 model (0 additive, 1 gain), f64
+    # gain floor, then a GP payload as GPRC's (its own u32 version, ..., the training inputs: the key frames'
+    # input rig weights)
     tag, sver, pos, size = sections[5]
     assert sver == 1
-    space, prior = struct.unpack_from("<Id", blob, pos + 16)
+    space, prior, model, floor = struct.unpack_from("<IdId", blob, pos + 16)
     assert ["markers", "weights", "both"][space] == style.weight_space and prior == cgp.weight_space.PRIOR_WEIGHT
-    gp_blob = blob[pos + 16 + 12: pos + 16 + size]
+    assert ["additive", "gain"][model] == style.weight_model and floor == cgp.weight_space.GAIN_FLOOR
+    gp_blob = blob[pos + 16 + 24: pos + 16 + size]
     assert gp_blob[:4] == blob[sections[1][2] + 16: sections[1][2] + 20]  # the GP payload's version, as GPRC's
     W_keys = np.ascontiguousarray(s.sequence.weights[s.edited_frames])
     assert W_keys.tobytes() in gp_blob
@@ -137,6 +139,8 @@ def test_files_without_the_weight_space_section(learnt, tmp_path):
             "bad space": (pos + 16, "<I", 7, cgp.errors.FileFormatError, "WSPC"),
             "NaN prior": (pos + 16 + 4, "<d", float("nan"), cgp.errors.FileFormatError, "WSPC"),
             "zero prior": (pos + 16 + 4, "<d", 0.0, cgp.errors.FileFormatError, "WSPC"),
+            "bad model": (pos + 16 + 12, "<I", 5, cgp.errors.FileFormatError, "WSPC"),
+            "NaN floor": (pos + 16 + 16, "<d", float("nan"), cgp.errors.FileFormatError, "WSPC"),
             "newer WSPC": (pos + 4, "<I", 2, cgp.errors.FileVersionError, "WSPC")}.items():
         body = bytearray(blob[:end])
         struct.pack_into(fmt, body, off, value)

@@ -16,6 +16,27 @@ def _kernel(A, B, ls, mag):
     return mag * np.exp(-0.5 * np.sum(d * d, axis=-1))
 
 
+def _numpy_weight_gp(model, ard, S, Wk):
+    """Eq. 3's mean in numpy for the weight-space GP of `model` (cgp.weight_space): predict(X, train rows) ->
+    edited weights before clipping, with the C fit's hyper-parameters."""
+    floor = cgp.weight_space.GAIN_FLOOR
+    if model == "additive":
+        T, mean = Wk, "identity"
+    else:
+        T, mean = (Wk - S) / np.maximum(np.abs(S), floor), "zero"
+    gp = cgp.GaussianProcess(mean=mean, ard=ard).fit(S, T)
+    th, d = gp.theta, S.shape[1]
+    ls, mag = (th[:d], th[d]) if ard else (th[0], th[1])
+
+    def predict(X, rows=slice(None)):
+        Sr, Tr = S[rows], T[rows]
+        Ky = _kernel(Sr, Sr, ls, mag) + (gp.noise + gp.jitter) * np.eye(len(Sr))
+        if model == "additive":
+            return X + _kernel(X, Sr, ls, mag) @ np.linalg.solve(Ky, Tr - Sr)
+        return X + np.maximum(np.abs(X), floor) * (_kernel(X, Sr, ls, mag) @ np.linalg.solve(Ky, Tr))
+    return predict
+
+
 @pytest.fixture(scope="module")
 def rig_session():
     rig = cgp.sample.face(seed=0).rig
@@ -58,13 +79,8 @@ def test_weights_space_is_the_gp_formula(rig_session):
     assert info["space"] == "weights"
     Wk = rig.solve_weights(np.stack([session._edits[int(f)] for f in keys]))
     np.testing.assert_allclose(Wk, Wt[keys], atol=1e-8)  # the rig's own edit: the key weights are exact
-    gp = cgp.GaussianProcess(mean="identity", ard=info["weight_gp_ard"]).fit(W[keys], Wk)
-    th = gp.theta
-    d = W.shape[1]
-    ls, mag = (th[:d], th[d]) if info["weight_gp_ard"] else (th[0], th[1])
-    Ky = _kernel(W[keys], W[keys], ls, mag) + (gp.noise + gp.jitter) * np.eye(len(keys))
-    U = W + _kernel(W, W[keys], ls, mag) @ np.linalg.solve(Ky, Wk - W[keys])
-    np.testing.assert_allclose(r.weights, np.clip(U, 0, 1), atol=1e-7)
+    predict = _numpy_weight_gp(info["weight_model"], info["weight_gp_ard"], W[keys], Wk)
+    np.testing.assert_allclose(r.weights, np.clip(predict(W), 0, 1), atol=1e-7)
     # rig_residual: the markers these weights leave against the marker-space edit
     res = np.sqrt(np.sum((rig.markers(r.weights) - r.markers) ** 2, axis=2).mean(axis=1))
     np.testing.assert_allclose(r.report["rig_residual"], res, rtol=1e-9)
@@ -93,19 +109,16 @@ def test_auto_takes_the_lowest_leave_one_out_error(rig_session):
     loo = info["loo_error"]
     assert info["space"] == min(("markers", "weights", "both"), key=lambda k: loo[k])
     np.testing.assert_array_equal(results["auto"].weights, results[info["space"]].weights)
-    # the weights-space leave-one-out against refits without each key (same hyper-parameters, numpy)
-    Wk = Wt[keys]
-    ard = info["weight_gp_ard"]
-    gp = cgp.GaussianProcess(mean="identity", ard=ard).fit(W[keys], rig.solve_weights(rig.markers(Wk)))
-    th, d = gp.theta, W.shape[1]
-    ls, mag = (th[:d], th[d]) if ard else (th[0], th[1])
-    err = []
-    for i in range(len(keys)):
-        o = np.delete(np.arange(len(keys)), i)
-        Ky = _kernel(W[keys[o]], W[keys[o]], ls, mag) + (gp.noise + gp.jitter) * np.eye(len(o))
-        u = W[keys[i]] + _kernel(W[keys[i]][None], W[keys[o]], ls, mag)[0] @ np.linalg.solve(Ky, Wk[o] - W[keys[o]])
-        err.append(np.clip(u, 0, 1) - Wk[i])
-    assert loo["weights"] == pytest.approx(float(np.sqrt(np.mean(np.square(err)))), rel=1e-5, abs=1e-12)
+    assert loo["weights"] == min(loo["weights_additive"], loo["weights_gain"])
+    assert loo["both"] == min(loo["both_additive"], loo["both_gain"])
+    # the weights-space leave-one-out of the chosen model against refits without each key (same hyper-
+    # parameters, numpy)
+    model = info["weight_model"]
+    Wk = rig.solve_weights(rig.markers(Wt[keys]))
+    predict = _numpy_weight_gp(model, info["weight_gp_ard"], W[keys], Wk)
+    err = [np.clip(predict(W[keys[i]][None], np.delete(np.arange(len(keys)), i))[0], 0, 1) - Wk[i]
+           for i in range(len(keys))]
+    assert loo[f"weights_{model}"] == pytest.approx(float(np.sqrt(np.mean(np.square(err)))), rel=1e-5, abs=1e-12)
     # the held-out truth agrees with the choice here: it is at least as good as the marker space
     held = np.setdiff1d(np.arange(len(W)), keys)
     e = {s: np.sqrt(np.mean((results[s].weights[held] - Wt[held]) ** 2)) for s in ("markers", "weights", "both")}

@@ -930,15 +930,20 @@ typedef struct cgp_style_opts {
      * GP with identity mean from a frame's input rig weights (K) to its edited weights (K), copied and saved
      * in the file ('WSPC' section); weight_space, the space an editor's weights path edits in by default
      * (CGP_WEIGHT_SPACE_*; WEIGHTS and BOTH need weight_gp); weight_prior, BOTH's pull toward the GP's
-     * prediction (mu > 0, finite; unit-free as cgp_rig_solve_opts.smooth). See cgp_editor_set_weight_space. */
+     * prediction (mu > 0, finite; unit-free as cgp_rig_solve_opts.smooth); weight_model, what the GP predicts
+     * (CGP_WEIGHT_MODEL_*), with weight_gain_floor (> 0, finite: a weight, e.g. 0.05 of a [0, 1] range) for
+     * GAIN. See cgp_editor_set_weight_space. */
     const cgp_gp *weight_gp;
     int weight_space;        /* default CGP_WEIGHT_SPACE_MARKERS */
     double weight_prior;     /* default CGP_WEIGHT_PRIOR_DEFAULT */
+    int weight_model;        /* default CGP_WEIGHT_MODEL_ADDITIVE */
+    double weight_gain_floor; /* default CGP_WEIGHT_GAIN_FLOOR_DEFAULT */
 } cgp_style_opts;
 
 /* The spaces of the editor's weights path (cgp_editor_set_weight_space; cgp.weight_space in Python):
  * MARKERS: the edited markers solved back to weights by the inverse rig (cold start per frame);
- * WEIGHTS: the style's weight-space GP at the input weights (Eq. 3's mean), clipped to the rig's bounds;
+ * WEIGHTS: the style's weight-space GP at the input weights (Eq. 3's mean; CGP_WEIGHT_MODEL_*), clipped to the
+ * rig's bounds;
  * BOTH: the edited markers solved toward that prediction (cgp_rig_solve_frame with target = warm = the
  * prediction, smooth = the style's weight_prior). STYLE (-1): the style's own choice. */
 #define CGP_WEIGHT_SPACE_STYLE (-1)
@@ -946,6 +951,14 @@ typedef struct cgp_style_opts {
 #define CGP_WEIGHT_SPACE_WEIGHTS 1
 #define CGP_WEIGHT_SPACE_BOTH 2
 #define CGP_WEIGHT_PRIOR_DEFAULT 1.0
+/* What the weight-space GP predicts at input weights w (K), into the edited weights w' (then clipped):
+ * ADDITIVE: w' = U(w), the GP's mean with the identity mean function (the edited weights themselves);
+ * GAIN: w'_k = w_k + max(|w_k|, f) U_k(w), U the GP's mean of the relative edit (w'_k - w_k) / max(|w_k|, f)
+ * (zero mean function: no edit away from the key frames), f = weight_gain_floor: a multiplicative edit where
+ * the weight is well away from 0, an additive one of scale f near it (where the ratio is undefined). */
+#define CGP_WEIGHT_MODEL_ADDITIVE 0
+#define CGP_WEIGHT_MODEL_GAIN 1
+#define CGP_WEIGHT_GAIN_FLOOR_DEFAULT 0.05
 
 /* Defaults as documented on each field. Never fails. */
 CGP_API cgp_style_opts cgp_style_opts_default(void);
@@ -1006,6 +1019,9 @@ CGP_API const double *cgp_style_key_markers(const cgp_style *style);
 CGP_API const cgp_gp *cgp_style_weight_gp(const cgp_style *style);
 CGP_API int cgp_style_weight_space(const cgp_style *style);
 CGP_API double cgp_style_weight_prior(const cgp_style *style);
+/* The weight-space model's parametrisation (CGP_WEIGHT_MODEL_*) and GAIN's floor f. */
+CGP_API int cgp_style_weight_model(const cgp_style *style);
+CGP_API double cgp_style_weight_gain_floor(const cgp_style *style);
 /* @@section style: end */
 
 /* ================================================================================================ */
