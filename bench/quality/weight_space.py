@@ -1,8 +1,9 @@
 """Weight space (issue 15): which gives better edited rig weights, editing in marker space and solving the
 weights afterwards, learning and applying the style in weight space directly, or both (the marker-space edit
-solved toward the weight-space prediction as a prior)? Each is the library's own path,
-EditSession.apply(space=...) (cgp.weight_space: the C GP, its closed-form leave-one-out and the C inverse
-rig), and "auto" is the library's choice among the three by the leave-one-out error of the key frames'
+solved toward the weight-space prediction as a prior), with the weight-space GP additive or a gain? Each is
+the library's own path, EditSession.apply(space=...) on a style learnt with that space and model
+(cgp.weight_space: the C GP, its closed-form leave-one-out, the C inverse rig and the C editor's weights
+path), and "auto" is the library's choice among the five by the leave-one-out error of the key frames'
 weights. The truth is the style applied to the weights, so the edited weights are known on every frame.
 
 Errors on the held-out frames (those not edited), N = 20 recommended key frames:
@@ -22,28 +23,35 @@ import numpy as np
 
 import cgp
 
+from cgp import weight_space as lib_weight_space
+
 from . import libcgp_method, metrics, styles
 
 N_KEYS = 20
-METHODS = ("markers", "weights", "both", "auto")
-LABEL = {"markers": "marker-space edit + inverse rig", "weights": "weight-space GP",
-         "both": "markers toward the weight-space GP", "auto": "auto (leave-one-out)"}
+METHODS = ("markers", "weights_additive", "weights_gain", "both_additive", "both_gain", "auto")
+LABEL = {"markers": "marker-space edit + inverse rig", "weights_additive": "weight-space GP, additive",
+         "weights_gain": "weight-space GP, gain", "both_additive": "markers toward the additive GP",
+         "both_gain": "markers toward the gain GP", "auto": "auto (leave-one-out)"}
 
 
-WHY = """Why: "weights" wins where the edit is a smooth function of the input weights that the key frames pin
-down (sadder: constant; brows_with_jaw: brows linear in jawOpen), because the marker-space route loses
-accuracy twice there (the region features, then an inverse rig whose 90 markers barely tell some shapes
-apart). "both" wins where the marker-space edit knows what the weight-space GP cannot learn from 20 frames
-(exaggerate_open multiplies every mouth weight by a function of jawOpen, a product in 53 dimensions): the
-markers fix the weight directions the rig resolves, the GP prior the rest. The leave-one-out error of the
-key frames (computed in C) ranks the three spaces as the held-out error does in most cases (the largest
-gap between its choice and the best is given above).
+WHY = """Why: the additive weight-space GP wins where the edit is a smooth function of the input weights that
+the key frames pin down (sadder: constant; brows_with_jaw: brows linear in jawOpen), because the marker-space
+route loses accuracy twice there (the region features, then an inverse rig whose 90 markers barely tell some
+shapes apart). The gain GP (the relative edit (w' - w) / max(|w|, 0.05), zero mean: cgp.weight_space) wins on
+exaggerate_open where the mouth opens often (ICT + Face Cap, Face Cap): every mouth weight times a function of
+jawOpen is, as a gain, a function of jawOpen alone; it loses on additive edits (sadder), and the leave-one-out
+error of the key frames (computed in C) tells the two apart there. "both" (the markers toward a GP prior)
+wins where the marker-space edit knows what the weight-space GP cannot learn from 20 frames.
 Where the goal is missed (ICT + FACEGOOD 2_01, exaggerate_open): the marker-space edit is good in markers
 (0.09) but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable,
-so its solved weights are off by 0.42; the weight-space GP cannot learn the product from 20 key frames
-(0.28 with ARD; measured outside the harness, the same GP needs ~200 random key frames to reach 0.09), and
-the prior-weighted combination reaches 0.235. Closing it needs a weight-space model with more structure
-than a GP over all 53 weights (open).
+so its solved weights are off by 0.42; the additive GP cannot learn the product from 20 key frames (0.28),
+and the markers toward it reach 0.234 (auto's choice). The gain GP does not close it either: 0.31 alone and
+0.26 toward it with the floor 0.05 (floor 0.02: 0.36 / 0.29; 0.1: 0.30 / 0.23; 0.2: 0.27 / 0.24; the floor
+0.05 is the best for auto over the 9 pairs): on this speech track most mouth weights sit at or near 0 in
+most frames, where w' = w (1 + g(jaw)) has a relative edit of 0 (or, below the floor, w g / f) whatever the
+jaw, so a shape's gain is a function of the jaw and of its own activity (a product again) and the ratios of
+near-zero weights, which carry no information, weigh as much as the others in the fit. Closing it needs a
+per-sample noise in that fit (a heteroscedastic GP) or more key frames (open).
 """
 
 
@@ -67,14 +75,19 @@ def experiment(ctx, rows: list) -> None:
         t_auto = time.perf_counter() - t0
         chosen = result.report["weight_space"]
         W_auto, res_auto = result.weights, result.report["rig_residual"]
+        frames = np.array(sorted(session.edits))
+        edited = np.stack([session.edits[int(f)] for f in frames])
         for m in METHODS:
             t0 = time.perf_counter()
             if m == "auto":
                 Wp, res, t = W_auto, res_auto, t_auto
-            else:  # the same learnt style, its weights by the library's path for that space
+            else:  # the same learnt style with that space and model, its weights by the library's path
+                space, _, model = m.partition("_")
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    r = session.apply(cons, space=m)
+                    if model:
+                        lib_weight_space.learn(session.style, ctx.seq, frames, edited, space, model=model)
+                    r = session.apply(cons, space=space)
                 Wp, res, t = r.weights, r.report["rig_residual"], time.perf_counter() - t0
             P = rig.markers(Wp)
             row = dict(dataset=ctx.ds.name, style=sname, N=N_KEYS, method=m, seconds=t,
@@ -82,7 +95,8 @@ def experiment(ctx, rows: list) -> None:
                        marker_rel=metrics.relative(P[held], truth[held], ctx.orig[held]),
                        rig_residual_mm=float(np.sqrt(np.mean(np.asarray(res) ** 2))))
             if m == "auto":
-                row["chosen"] = chosen["space"]
+                row["chosen"] = chosen["space"] + ("" if chosen["space"] == "markers" else
+                                                   f" ({chosen.get('weight_model')})")
                 row["loo_error"] = chosen.get("loo_error")
                 row["marker_rel_before_solve"] = metrics.relative(result.markers[held], truth[held], ctx.orig[held])
             rows.append(row)
@@ -95,7 +109,7 @@ def section(rows: list) -> str:
     out = ["## Weight space (issue 15): marker-space edit + inverse rig vs. learning in weight space\n",
            (__doc__.split("\n\n", 1)[1]).strip() + "\n",
            "| data | style | " + " | ".join(f"{LABEL[m]}: weight rel / marker rel" for m in METHODS)
-           + " | auto chose (leave-one-out weight RMS: markers / weights / both) | marker-space edit's own markers"
+           + " | auto chose (leave-one-out weight RMS, in the columns' order) | marker-space edit's own markers"
            " (the goal) | goal met |",
            "|" + "---|" * (5 + len(METHODS))]
     ix = {(r["dataset"], r["style"], r["method"]): r for r in rows}
@@ -105,8 +119,8 @@ def section(rows: list) -> str:
         cells = [f"{ix[(ds, st, m)]['weight_rel']:.3f} / {ix[(ds, st, m)]['marker_rel']:.3f}" for m in METHODS]
         a = ix[(ds, st, "auto")]
         loo = a.get("loo_error") or {}
-        why = (f"{a['chosen']} ({loo['markers']:.4f} / {loo['weights']:.4f} / {loo['both']:.4f})" if loo
-               else a["chosen"])
+        why = (f"{a['chosen']} (" + " / ".join(f"{loo[k]:.4f}" for k in METHODS[:-1] if k in loo) + ")"
+               if loo else a["chosen"])
         ok = a["weight_rel"] <= a["marker_rel_before_solve"]
         met += ok
         out.append(f"| {ds} | {st} | " + " | ".join(cells) + f" | {why} | {a['marker_rel_before_solve']:.3f} | "
@@ -117,7 +131,10 @@ def section(rows: list) -> str:
         if r["method"] != "auto" and (k not in best or r["weight_rel"] < best[k][1]):
             best[k] = (r["method"], r["weight_rel"])
     wins = {m: sum(1 for v in best.values() if v[0] == m) for m in METHODS[:-1]}
-    picked = sum(1 for (ds, st) in pairs if ix[(ds, st, "auto")]["chosen"] == best[(ds, st)][0])
+    def _method(chosen):  # "both (gain)" -> "both_gain"
+        sp, _, rest = chosen.partition(" (")
+        return sp if not rest else f"{sp}_{rest.rstrip(')')}"
+    picked = sum(1 for (ds, st) in pairs if _method(ix[(ds, st, "auto")]["chosen"]) == best[(ds, st)][0])
     out.append("\nLowest held-out weight error per (data, style): " + ", ".join(f"{LABEL[m]} {n}" for m, n in wins.items())
                + f" of {len(best)}; auto picked that space in {picked} of {len(pairs)}. Goal (auto's weight error <= the"
                f" marker-space edit's own marker error) met in {met} of {len(pairs)}.\n")

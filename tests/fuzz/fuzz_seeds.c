@@ -91,10 +91,13 @@ int main(int argc, char **argv) {
     cgp_style_opts so = cgp_style_opts_default();
     so.source_features = Xs;
     so.n_source_frames = F;
+    /* and a weight-space model (any K -> K GP; here the style's own), so the seed holds WSPC as well */
+    so.weight_space = CGP_WEIGHT_SPACE_BOTH;
+    so.weight_model = CGP_WEIGHT_MODEL_GAIN;
     if (!S || !T || !Xs || cgp_region_model_encode(model, before, NE, M, S, 1, &err) != CGP_OK ||
         cgp_region_model_encode(model, after, NE, M, T, 1, &err) != CGP_OK ||
         cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK || cgp_gp_create(NULL, &gp, &err) != CGP_OK ||
-        cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &err) != CGP_OK ||
+        cgp_gp_fit(gp, NE, d, S, d, T, NULL, 1, &err) != CGP_OK || !(so.weight_gp = gp) ||
         cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, &so, &style, &err) != CGP_OK ||
         cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
         fprintf(stderr, "fuzz_seeds: style failed: %s\n", err.msg);
