@@ -189,9 +189,9 @@ class StyleModel:
             if ws_info is None:
                 markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
             else:  # the weights path: weights -> the rig's markers (C) -> the edit -> weights in the chosen space
+                editor.set_weight_space(SPACE_CODES[ws_info["space"]])  # before the rig: it checks the shapes
                 editor.set_rig(inv)
                 try:
-                    editor.set_weight_space(SPACE_CODES[ws_info["space"]])
                     weights, markers, _, confidence, d = editor.edit_sequence_weights(
                         np.ascontiguousarray(sequence.weights, dtype=np.float64), 0, False, int(threads), progress)
                 finally:
