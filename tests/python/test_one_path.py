@@ -296,3 +296,23 @@ def test_rig_default_space_is_the_styles_everywhere(rig_sessions, tmp_path):
     assert r.report["weight_space"]["space"] == "markers" and r.weights is not None
     with pytest.raises(cgp.errors.InvalidArgumentError, match="weight-space"):
         pst.apply(s.sequence, space="weights", mesh=False)
+
+
+def test_rig_studio_apply_equals_session(rig_sessions, tmp_path):
+    """The studio's "apply" and "apply style" on a rig take give the session's weights bit for bit (the style's
+    saved space), and send them to the page."""
+    pytest.importorskip("starlette", reason="the studio needs starlette (pip install 'cgp[studio]')")
+    from cgp.studio import Folders, StudioSession
+    s = _rig_session(rig_sessions, "sample")
+    studio = StudioSession(s.sequence, Folders([tmp_path]))
+    for f, m in s.edits.items():
+        studio.edit_session.edit(f, m)
+    _, a = studio.handle({"op": "apply", "constraints": []})
+    ra = studio.result[1]
+    _, b = studio.handle({"op": "apply_style", "constraints": []})
+    rb = studio.result[1]
+    expected = s.apply()
+    for r in (ra, rb):
+        assert r.report["weight_space"]["space"] == expected.report["weight_space"]["space"]
+        np.testing.assert_array_equal(r.weights, expected.weights)
+    np.testing.assert_array_equal(a["result_weights"], expected.weights.astype(np.float32))
