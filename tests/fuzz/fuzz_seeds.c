@@ -74,6 +74,10 @@ int main(int argc, char **argv) {
     cgp_style_opts so = cgp_style_opts_default();
     so.source_features = Xs;
     so.n_source_frames = F;
+    /* and a weight-space model (any K -> K GP; here the style's own), so the seed holds WSPC as well */
+    so.weight_space = CGP_WEIGHT_SPACE_BOTH;
+    so.weight_model = CGP_WEIGHT_MODEL_GAIN;
+    so.weight_gp = gp;
     if (!Xs || cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK ||
         cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, &so, &style, &err) != CGP_OK ||
         cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
