@@ -173,7 +173,7 @@ void bind_solver(py::module_ &m) {
                  cgp_constraint_kind k;
                  if (kind == "speech") k = CGP_CONSTRAINT_KEEP_SPEECH;
                  else if (kind == "expression") k = CGP_CONSTRAINT_KEEP_EXPRESSION;
-                 else throw py::value_error("kind must be 'speech' or 'expression', got '" + kind + "'");
+                 else value_error("kind must be 'speech' or 'expression', got '" + kind + "'");
                  cgp_constraint_params p = make_params(weight, fb, fe, tol, scale);
                  cgp_error err;
                  if (offset_.is_none()) { /* Eq. 5 as written */

@@ -31,7 +31,12 @@ void raise_error(const cgp_error &err) {
     throw py::error_already_set();
 }
 
-void value_error(const std::string &msg) { throw py::value_error(msg); }
+// A shape or value the binding refuses is cgp.errors.InvalidArgumentError (a ValueError), the class C's
+// CGP_ERR_INVALID_ARG maps to, so Python sees one exception type per fault whichever layer checked it.
+void value_error(const std::string &msg) {
+    PyErr_SetString(error_class(CGP_ERR_INVALID_ARG).ptr(), msg.c_str());
+    throw py::error_already_set();
+}
 void type_error(const std::string &msg) { throw py::type_error(msg); }
 
 template <class A> static A convert(const py::handle &obj, const char *name, const char *what) {

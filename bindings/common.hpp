@@ -36,7 +36,7 @@ iarray to_iarray(const py::handle &obj, const char *name);
 
 // ValueError naming `name` unless a.ndim() is one of the allowed and each dim matches (-1 = any).
 void require_shape(const py::array &a, const char *name, std::initializer_list<py::ssize_t> shape);
-[[noreturn]] void value_error(const std::string &msg);
+[[noreturn]] void value_error(const std::string &msg);  // raises cgp.errors.InvalidArgumentError
 [[noreturn]] void type_error(const std::string &msg);
 
 // path.c_str() for the C library; ValueError naming `name` when the path holds a NUL byte (C would see it

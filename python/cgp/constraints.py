@@ -28,7 +28,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from . import _json
-from ._arrays import check_finite, float_array
+from ._arrays import check_finite, float_array, number
 from .errors import InvalidArgumentError, NonFiniteError
 
 __all__ = ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions", "MarkerDistance", "MouthWidth",
@@ -40,14 +40,7 @@ JSON_VERSION = 1
 
 
 def _check_weight(weight: Any, where: str = "weight") -> float:
-    if isinstance(weight, bool) or not isinstance(weight, numbers.Real):
-        raise TypeError(f"{where} must be a number, got {type(weight).__name__}")
-    w = float(weight)
-    if not math.isfinite(w):
-        raise NonFiniteError(f"{where} is {w}; it must be finite")
-    if w < 0:
-        raise InvalidArgumentError(f"{where} = {w} is negative; weights must be >= 0")
-    return w
+    return number(weight, where, minimum=0)
 
 
 def _check_int(v: Any, where: str) -> int:
@@ -340,16 +333,10 @@ class MarkerPosition(Constraint):
 
     def __init__(self, marker, target, weight: float = 1.0, frames=None):
         self.marker = _check_marker(marker, "marker")
-        try:
-            t = np.asarray(target, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise TypeError("target must be a numeric array of shape (3,) or (F', 3)") from None
+        t = float_array(target, "target")
         if not (t.shape == (3,) or (t.ndim == 2 and t.shape[1] == 3 and t.shape[0] >= 1)):
             raise InvalidArgumentError(f"target must have shape (3,) or (F', 3), got {t.shape}")
-        if not np.all(np.isfinite(t)):
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(t))[0])
-            raise NonFiniteError(f"target{list(bad)} is {t[bad]}; targets must be finite")
-        self.target = t
+        self.target = check_finite(t, "target")
         if t.ndim == 2 and frames is not None and not isinstance(frames, (tuple, list)):
             frames = (_check_int(frames, "frames"), _check_int(frames, "frames") + t.shape[0])
         super().__init__(weight, frames)

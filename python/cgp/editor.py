@@ -20,6 +20,7 @@ import threading
 import numpy as np
 
 from . import _cgp
+from ._arrays import number
 from .errors import InvalidArgumentError
 
 __all__ = ["Editor"]
@@ -118,9 +119,7 @@ class Editor:
             raise TypeError(f"rig must be a cgp.Rig, got {type(rig).__name__}")
         if rig.layout is not None and rig.layout.names != self.style.layout.names:
             raise InvalidArgumentError("rig: its marker layout differs from the style's")
-        for name, v in (("sparsity", sparsity), ("smooth", smooth)):
-            if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v < 0:
-                raise InvalidArgumentError(f"{name} must be a finite number >= 0, got {v!r}")
+        sparsity, smooth = number(sparsity, "sparsity", minimum=0), number(smooth, "smooth", minimum=0)
         with self._lock:
             self._c.set_rig(rig._inverse(bounds), float(sparsity), float(smooth))
         self._rig = rig

@@ -6,22 +6,13 @@ from __future__ import annotations
 import numpy as np
 
 from . import _cgp
+from ._arrays import number
 from .errors import InvalidArgumentError, StateError
 
 _MEANS = {"zero": 0, "identity": 1}
 
 
-def _number(value, name: str, *, minimum=None, strict=False, integer=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__}")
-    if integer and not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
-    v = int(value) if integer else float(value)
-    if not integer and not np.isfinite(v):
-        raise InvalidArgumentError(f"{name} must be finite, got {v}")
-    if minimum is not None and (v <= minimum if strict else v < minimum):
-        raise InvalidArgumentError(f"{name} must be {'>' if strict else '>='} {minimum}, got {v}")
-    return v
+_number = number
 
 
 class GaussianProcess:

@@ -24,7 +24,8 @@ from typing import Mapping
 
 import numpy as np
 
-from .errors import InvalidArgumentError, StateError
+from ._arrays import array, check_magnitude
+from .errors import InvalidArgumentError, NonFiniteError, StateError
 from .gp import kernel_matrix
 from .sequence import Sequence
 
@@ -85,15 +86,7 @@ def _frame_index(frame, n_frames: int, name: str = "frame") -> int:
 
 
 def _markers_array(markers, n_markers: int, name: str) -> np.ndarray:
-    try:
-        m = np.asarray(markers, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric (M, 3) array") from None
-    if m.shape != (n_markers, 3):
-        raise InvalidArgumentError(f"{name} must have shape ({n_markers}, 3), got {m.shape}")
-    if not np.all(np.isfinite(m)):
-        raise InvalidArgumentError(f"{name} holds NaN or Inf")
-    return m
+    return array(markers, name, (n_markers, 3))
 
 
 class EditSession:
@@ -155,7 +148,6 @@ class EditSession:
 
     def _record(self, f: int, m: np.ndarray) -> EditResult:
         """Store the edit of frame f once its magnitude is checked and its mesh computed (either may raise)."""
-        from ._arrays import check_magnitude
         check_magnitude(m, "markers")
         mesh = self._frame_mesh(f, m)
         self._edits[f] = m.copy()
@@ -177,10 +169,7 @@ class EditSession:
         dragged = {}
         for key, off in offsets.items():
             i = seq.layout.index(key)
-            o = np.asarray(off, dtype=np.float64)
-            if o.shape != (3,) or not np.all(np.isfinite(o)):
-                raise InvalidArgumentError(f"offsets[{key!r}] must be 3 finite numbers, got {off!r}")
-            dragged[i] = o
+            dragged[i] = array(off, f"offsets[{key!r}]", (3,))
         current = self._edits.get(f, seq.markers[f]).copy()
         if follow is None:
             for i, o in dragged.items():
@@ -244,7 +233,6 @@ class EditSession:
     def _frame_mesh(self, f: int, markers: np.ndarray):
         """The mesh of frame f with `markers` (None without a mesh); NonFiniteError when the deformation
         overflows the mesh dtype (e.g. float32 past 3.4e38)."""
-        from .errors import NonFiniteError
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as an error
             mesh = self._meshes(markers[None], np.array([f]))
         if mesh is None:

@@ -46,7 +46,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from .errors import InvalidArgumentError, NonFiniteError
+from ._arrays import array, faces_array
+from .errors import InvalidArgumentError
 from .layout import REGIONS, MarkerLayout
 
 _DEFAULT_COUNTS = {"forehead": 14, "eyes": 16, "left_cheek": 14, "right_cheek": 14, "mouth": 20, "nose": 12}
@@ -76,19 +77,8 @@ class PlacedMarkers(NamedTuple):
 # ------------------------------------------------------------------------------------------------------
 
 def _check_mesh(V, faces):
-    if isinstance(V, (str, bytes)) or V is None:
-        raise TypeError("V must be a numeric array (n, 3)")
-    V = np.asarray(V, dtype=np.float64)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 3:
-        raise InvalidArgumentError(f"V must have shape (n >= 3, 3), got {V.shape}")
-    if not np.all(np.isfinite(V)):
-        raise NonFiniteError(f"V{[int(i) for i in np.argwhere(~np.isfinite(V))[0]]} is not finite")
-    F = np.asarray(faces)
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] < 1 or not np.issubdtype(F.dtype, np.integer):
-        raise InvalidArgumentError(f"faces must be an integer array (m >= 1, 3), got {F.dtype} {F.shape}")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise InvalidArgumentError(f"faces index vertices outside [0, {V.shape[0]})")
-    return V, F.astype(np.int64)
+    V = array(V, "V", (None, 3), min_rows=3)
+    return V, faces_array(faces, "faces", V.shape[0])
 
 
 def _vertex_areas(V, F):
@@ -239,9 +229,7 @@ def regions_from_landmarks(V, faces, landmarks):
 
 
 def _frame_rotation(frame):
-    Rf = np.asarray(frame, dtype=np.float64)
-    if Rf.shape != (3, 3) or not np.all(np.isfinite(Rf)):
-        raise InvalidArgumentError(f"frame must be a finite (3, 3) rotation, got shape {Rf.shape}")
+    Rf = array(frame, "frame", (3, 3))
     if not np.allclose(Rf @ Rf.T, np.eye(3), atol=1e-6) or np.linalg.det(Rf) < 0:
         raise InvalidArgumentError("frame must be a proper rotation (orthonormal rows, determinant +1)")
     return Rf

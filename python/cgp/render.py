@@ -35,7 +35,8 @@ from typing import Callable, Optional, Sequence as _Seq, Tuple
 
 import numpy as np
 
-from .errors import CancelledError, Error, InvalidArgumentError, NonFiniteError
+from ._arrays import check_finite, number
+from .errors import CancelledError, Error, InvalidArgumentError
 from .formats._io import check_written, publish, verify_mp4, verify_png
 from .layout import REGIONS
 
@@ -200,11 +201,7 @@ def _as_float_array(x, name: str, shape_desc: str, ndim: int, last: Optional[int
         raise TypeError(f"{name}: expected a numeric array of shape {shape_desc}, got dtype {a.dtype}")
     if a.ndim != ndim or (last is not None and a.shape[-1] != last):
         raise InvalidArgumentError(f"{name}: expected shape {shape_desc}, got {a.shape}")
-    a = np.ascontiguousarray(a, dtype=np.float32)
-    if not np.isfinite(a).all():
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise NonFiniteError(f"{name}: holds NaN or Inf (first at index {tuple(int(i) for i in bad)})")
-    return a
+    return check_finite(np.ascontiguousarray(a, dtype=np.float32), name)
 
 
 def _check_faces(faces) -> np.ndarray:
@@ -236,8 +233,7 @@ def _colors_uint8(colors, name: str, count: int) -> np.ndarray:
         if c.size and (c.min() < 0 or c.max() > 255):
             raise InvalidArgumentError(f"{name}: integer colours must be in 0..255")
         return np.ascontiguousarray(c, dtype=np.uint8)
-    if not np.isfinite(c).all():
-        raise NonFiniteError(f"{name}: holds NaN or Inf")
+    check_finite(c, name)
     if c.size and (c.min() < 0 or c.max() > 1):
         raise InvalidArgumentError(f"{name}: float colours must be in [0, 1] (use uint8 for 0..255)")
     return np.ascontiguousarray(np.round(c * 255.0), dtype=np.uint8)
@@ -396,15 +392,7 @@ class Renderer:
 
     @staticmethod
     def _check_real(val, name, lo, hi) -> float:
-        try:
-            x = float(val)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name}: expected a number, got {type(val).__name__}") from None
-        if not np.isfinite(x):
-            raise NonFiniteError(f"{name}: must be finite, got {x}")
-        if not lo <= x <= hi:
-            raise InvalidArgumentError(f"{name}: expected a value in [{lo}, {hi}], got {x}")
-        return x
+        return number(val, name, minimum=lo, maximum=hi)
 
     def _setup_gl(self, antialias: str) -> None:
         moderngl = _import_moderngl()

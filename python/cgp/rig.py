@@ -13,7 +13,7 @@ from typing import Mapping, Sequence as _Seq
 
 import numpy as np
 
-from ._arrays import check_finite
+from ._arrays import array, check_finite, faces_array, float_array, number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .sequence import Sequence
@@ -39,15 +39,8 @@ class Rig:
 
     def __init__(self, neutral, faces, names: _Seq[str], deltas, marker_vertices=None,
                  layout: MarkerLayout | None = None, units: str = "mm"):
-        V = np.array(neutral, dtype=np.float64)
-        if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 1:
-            raise InvalidArgumentError(f"neutral must have shape (n, 3), got {V.shape}")
-        check_finite(V, "neutral")
-        F = np.array(faces)
-        if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
-            raise InvalidArgumentError(f"faces must be an integer array (m, 3), got {F.dtype} {F.shape}")
-        if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
-            raise InvalidArgumentError(f"faces index vertices outside [0, {V.shape[0]})")
+        V = array(neutral, "neutral", (None, 3), min_rows=1).copy()
+        F = np.array(faces_array(faces, "faces", V.shape[0], min_rows=0))
         if isinstance(names, str):
             raise TypeError("names must be a sequence of shape names, not a single string")
         names = tuple(str(n) for n in names)
@@ -156,12 +149,7 @@ class Rig:
             for k, t in tracks.items():
                 W[..., k] = t
         else:
-            if isinstance(weights, (str, bytes)) or weights is None:
-                raise TypeError("weights must be a numeric array or a mapping shape name -> weight")
-            try:
-                W = np.asarray(weights, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise TypeError("weights must be a numeric array or a mapping shape name -> weight") from None
+            W = float_array(weights, "weights (a numeric array or a mapping shape name -> weight)")
             if W.ndim not in (1, 2) or W.shape[-1] != K:
                 raise InvalidArgumentError(f"weights must have shape (K={K},) or (F, K={K}), got {W.shape}")
         return check_finite(W, "weights")
@@ -272,9 +260,7 @@ class Rig:
             m = m[None]
         if m.ndim != 3 or m.shape[1:] != (M, 3):
             raise InvalidArgumentError(f"markers must have shape (F, M={M}, 3) or (M, 3), got {np.shape(markers)}")
-        for name, v in (("smooth", smooth), ("sparsity", sparsity)):
-            if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v < 0:
-                raise InvalidArgumentError(f"{name} must be a finite number >= 0, got {v!r}")
+        smooth, sparsity = number(smooth, "smooth", minimum=0), number(sparsity, "sparsity", minimum=0)
         W, rep = self._inverse(bounds).solve(m, float(smooth), float(sparsity), 0, int(threads))
         if single:
             W = W[0]

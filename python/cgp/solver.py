@@ -38,6 +38,7 @@ from typing import Sequence
 import numpy as np
 
 from . import _cgp
+from ._arrays import array
 from .constraints import Constraint, build_c_list
 from .errors import InvalidArgumentError
 
@@ -108,15 +109,10 @@ def _make_solver(model, method: str, opts: dict):
 
 
 def _array(a, name: str, shape: tuple) -> np.ndarray:
-    """float64 C-contiguous array of the given shape (-1: any), InvalidArgumentError naming `name`."""
-    try:
-        arr = np.ascontiguousarray(a, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array") from None
-    if arr.ndim != len(shape) or any(w >= 0 and g != w for g, w in zip(arr.shape, shape)):
-        want = "(" + ", ".join("*" if w < 0 else str(w) for w in shape) + ("," if len(shape) == 1 else "") + ")"
-        raise InvalidArgumentError(f"{name} must have shape {want}, got {arr.shape}")
-    return arr
+    """float64 C-contiguous array of the given shape (-1: any), InvalidArgumentError naming `name`; the
+    finiteness is C's check (NonFiniteError)."""
+    want = tuple(None if w < 0 else w for w in shape)
+    return np.ascontiguousarray(array(a, name, want, finite=False))
 
 
 def _check_constraints(constraints) -> tuple:

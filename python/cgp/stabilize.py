@@ -11,19 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._arrays import check_finite, float_array
+from ._arrays import array
 from .editor import rigid_fit
-from .errors import InvalidArgumentError, NonFiniteError
+from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 
 
 def _markers(markers, name):
     if hasattr(markers, "markers") and not isinstance(markers, np.ndarray):
         markers = markers.markers
-    a = float_array(markers, name)
-    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1:
-        raise InvalidArgumentError(f"{name} must have shape (F, M, 3), got {a.shape}")
-    return check_finite(a, name)
+    return array(markers, name, (None, None, 3), min_rows=1)
 
 
 def _stabilizer_indices(stabilizers, layout, n_markers):
@@ -104,15 +101,9 @@ def unstabilize(aligned, transforms):
     if isinstance(transforms, tuple):
         if len(transforms) != 2:
             raise InvalidArgumentError("transforms: expected (R (F, 3, 3), t (F, 3)) or an (F, 4, 4) array")
-        R = np.asarray(transforms[0], dtype=np.float64)
-        t = np.asarray(transforms[1], dtype=np.float64)
+        R = array(transforms[0], "transforms[0] (R)", (F, 3, 3))
+        t = array(transforms[1], "transforms[1] (t)", (F, 3))
     else:
-        T = np.asarray(transforms, dtype=np.float64)
-        if T.shape != (F, 4, 4):
-            raise InvalidArgumentError(f"transforms must have shape ({F}, 4, 4), got {T.shape}")
+        T = array(transforms, "transforms", (F, 4, 4))
         R, t = T[:, :3, :3], T[:, :3, 3]
-    if R.shape != (F, 3, 3) or t.shape != (F, 3):
-        raise InvalidArgumentError(f"transforms: R must be ({F}, 3, 3) and t ({F}, 3), got {R.shape}, {t.shape}")
-    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
-        raise NonFiniteError("transforms hold NaN or Inf")
     return np.einsum("fmj,fjk->fmk", a - t[:, None, :], R)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import cgp
-from cgp.errors import FileError, FileFormatError, InvalidArgumentError
+from cgp.errors import FileError, FileFormatError, InvalidArgumentError, NonFiniteError
 
 
 def write(tmp_path, text, name="m.obj"):
@@ -52,9 +52,9 @@ def test_round_trip_and_atomic_write(tmp_path, rng):
     assert sorted(os.listdir(tmp_path)) == ["out.obj"]  # no temporary left behind
     with pytest.raises(FileError):
         cgp.write_obj(tmp_path / "missing-dir" / "x.obj", V, F)
-    with pytest.raises(InvalidArgumentError, match=r"F\[0\]"):
+    with pytest.raises(InvalidArgumentError, match=r"^faces\[0\]"):
         cgp.write_obj(p, V, [[0, 1, 20]])
-    with pytest.raises(ValueError, match=r"V\[3\]"):
+    with pytest.raises(NonFiniteError, match=r"^vertices\[3, 1\]"):
         V3 = V.copy()
         V3[3, 1] = np.nan
         cgp.write_obj(p, V3, F)

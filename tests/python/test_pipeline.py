@@ -237,7 +237,7 @@ def test_bad_input_is_refused_with_clear_errors(face, perf):
         session.edit(40, seq.markers[0])
     bad = seq.markers[3].copy()
     bad[4, 1] = np.nan
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(cgp.errors.NonFiniteError, match=r"^markers\[4, 1\] is not finite"):  # as C raises
         session.edit(3, bad)
     with pytest.raises(ValueError, match="unknown marker"):
         session.drag(3, {"no_such_marker": (0, 1, 0)})

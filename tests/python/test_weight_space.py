@@ -7,7 +7,7 @@ import pytest
 
 import cgp
 from cgp import formats as fm
-from cgp.errors import InvalidArgumentError
+from cgp.errors import InvalidArgumentError, NonFiniteError
 from test_formats_weights import live_link_take
 
 
@@ -150,8 +150,9 @@ def test_editor_smooth_and_sparsity():
     w_sparse = ed.edit_frame_weights(5, W[5])[0]
     np.testing.assert_allclose(w_sparse, rig.solve_weights(m_ref[5], sparsity=0.05), atol=1e-9)
     assert np.count_nonzero(w_sparse) < np.count_nonzero(rig.solve_weights(m_ref[5]))
-    for bad in (dict(smooth=-1.0), dict(sparsity=float("nan")), dict(smooth=True)):
-        with pytest.raises(InvalidArgumentError):
+    for bad, error in ((dict(smooth=-1.0), InvalidArgumentError), (dict(sparsity=float("nan")), NonFiniteError),
+                       (dict(smooth=True), TypeError)):  # cgp._arrays.number: the types C raises
+        with pytest.raises(error, match="^" + next(iter(bad))):
             ed.set_rig(rig, **bad)
     with pytest.raises(ValueError):
         ed.edit_frame_weights(0, W[0], np.full(rig.n_shapes, np.nan))

@@ -20,7 +20,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .._arrays import positive_number
+from .._arrays import array, positive_number
 from ..errors import InvalidArgumentError
 from .. import _json
 from ._io import np_load, format_error, fspath, read_text, require_file
@@ -174,12 +174,8 @@ def map_weights(source_names, weights, target_names, mapping=None, clip: bool | 
     """Weights (F, S) over `source_names` -> (F, T) over `target_names`: ``W @ G`` with G from
     `mapping_matrix`; clipped to [0, 1] when `clip` (default: clip when a mapping is given, as in
     ``ICT weight = clip(sum gain * w, 0, 1)``)."""
-    W = np.asarray(weights, dtype=np.float64)
     src = [str(s) for s in source_names]
-    if W.ndim != 2 or W.shape[1] != len(src):
-        raise InvalidArgumentError(f"weights must have shape (F, S={len(src)}), got {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise InvalidArgumentError(f"weights{list(np.argwhere(~np.isfinite(W))[0])} is not finite")
+    W = array(weights, "weights", (None, len(src)))
     out = W @ mapping_matrix(src, target_names, mapping, strict)
     if clip is None:
         clip = mapping is not None
@@ -321,11 +317,7 @@ def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precis
     from ._io import atomic_open
     p = fspath(path)
     names = [str(n) for n in names]
-    W = np.asarray(weights, dtype=np.float64)
-    if W.ndim != 2 or W.shape[1] != len(names):
-        raise InvalidArgumentError(f"weights must have shape (F, K={len(names)}), got {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise InvalidArgumentError(f"weights{list(np.argwhere(~np.isfinite(W))[0])} is not finite")
+    W = array(weights, "weights", (None, len(names)))
     fps = positive_number(fps, "fps")
     cols = [arkit_csv_name(n) if n not in ARKIT_POSE_COLUMNS else n for n in names]
     if len(set(cols)) != len(cols):

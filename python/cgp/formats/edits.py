@@ -21,7 +21,7 @@ from typing import Mapping
 import numpy as np
 
 from ..layout import MarkerLayout
-from .._arrays import MAX_MAGNITUDE
+from .._arrays import MAX_MAGNITUDE, array
 from ..errors import FileFormatError
 from ._io import atomic_open, check_npz_format, format_error, fspath, open_npz, verify_npz
 
@@ -40,12 +40,7 @@ def save_edits(path, edits: Mapping[int, np.ndarray], layout: MarkerLayout) -> N
     M = len(layout)
     markers = np.zeros((len(frames), M, 3))
     for k, f in enumerate(frames):
-        m = np.asarray(edits[f], dtype=np.float64)
-        if m.shape != (M, 3):
-            raise ValueError(f"edits[{f}] must have shape ({M}, 3), got {m.shape}")
-        if not np.all(np.isfinite(m)):
-            raise ValueError(f"edits[{f}] holds NaN or Inf")
-        markers[k] = m
+        markers[k] = array(edits[f], f"edits[{f}]", (M, 3))
     with atomic_open(path, "wb", verify=verify_npz) as fh:
         np.savez(fh, format=np.array(FORMAT_NAME), version=np.array(FORMAT_VERSION, dtype=np.int64),
                  frames=np.array(frames, dtype=np.int64), markers=markers,

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._arrays import positive_number
+from .._arrays import array, number, positive_number
 from ..errors import FileError, FileFormatError, InvalidArgumentError
 from ._io import atomic_path, format_error, fspath, require_file
 from .obj import _check_mesh
@@ -102,8 +102,8 @@ def save_glb(path, vertices, faces, fps: float = 30.0, rest_frame: int = 0, max_
         raise InvalidArgumentError(f"rest_frame = {rest_frame} is outside the {V.shape[0]} frames")
     if max_targets is not None and int(max_targets) < 1:
         raise InvalidArgumentError(f"max_targets must be >= 1, got {max_targets}")
-    if tol is not None and not (np.isfinite(tol) and tol >= 0):
-        raise InvalidArgumentError(f"tol must be finite and >= 0, got {tol}")
+    if tol is not None:
+        tol = number(tol, "tol", minimum=0)
     scale = positive_number(scale, "scale")
     if scale != 1.0:
         V = V * scale
@@ -126,16 +126,10 @@ def save_rig_glb(path, rig, weights, fps: float, name: str = "face", scale: floa
     path = fspath(path)
     if not isinstance(rig, Rig):
         raise TypeError("rig must be a cgp.Rig")
-    W = np.asarray(weights, dtype=np.float64)
-    if W.ndim != 2 or W.shape[1] != rig.n_shapes or W.shape[0] < 1:
-        raise InvalidArgumentError(f"weights must have shape (F >= 1, K={rig.n_shapes}), got {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise InvalidArgumentError("weights hold NaN or Inf")
+    W = array(weights, "weights", (None, rig.n_shapes), min_rows=1)
     fps = positive_number(fps, "fps")
     scale = METRES_PER_UNIT.get(rig.units, 1.0) if scale is None else positive_number(scale, "scale")
-    rest = np.zeros(rig.n_shapes) if rest_weights is None else np.asarray(rest_weights, dtype=np.float64)
-    if rest.shape != (rig.n_shapes,) or not np.all(np.isfinite(rest)):
-        raise InvalidArgumentError(f"rest_weights must be {rig.n_shapes} finite numbers")
+    rest = np.zeros(rig.n_shapes) if rest_weights is None else array(rest_weights, "rest_weights", (rig.n_shapes,))
     if rig.faces.shape[0] == 0:
         raise InvalidArgumentError("rig: a .glb mesh needs at least one triangle")
     _write_morph_glb(path, rig.neutral * scale, rig.faces, rig.deltas * scale, list(rig.names), W, fps, rest, name,

@@ -8,7 +8,8 @@ import os
 
 import numpy as np
 
-from ..errors import FileError, FileFormatError, InvalidArgumentError, NonFiniteError
+from ..errors import FileError, FileFormatError, InvalidArgumentError
+from .._arrays import array, check_finite, faces_array, float_array
 from ._io import atomic_open, format_error, fspath, require_file
 
 
@@ -76,16 +77,9 @@ def read_obj(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_mesh(V, faces, name="vertices"):
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(faces)
-    if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
-        raise InvalidArgumentError(f"faces must be an integer array (m, 3), got {F.dtype} {F.shape}")
-    n = V.shape[-2] if V.ndim >= 2 else 0
-    if F.size and (F.min() < 0 or F.max() >= n):
-        raise InvalidArgumentError(f"faces index vertices outside [0, {n})")
-    if not np.all(np.isfinite(V)):
-        raise NonFiniteError(f"{name}{list(np.argwhere(~np.isfinite(V))[0])} is not finite")
-    return V, F.astype(np.int64)
+    V = float_array(V, name)
+    F = faces_array(faces, "faces", V.shape[-2] if V.ndim >= 2 else 0, min_rows=0)
+    return check_finite(V, name), F
 
 
 def _face_lines(F) -> str:
@@ -102,19 +96,11 @@ def write_obj(path, vertices, faces, precision: int = 17, units: str | None = No
     """Write one triangle mesh (n, 3) + faces (m, 3, 0-based) as OBJ, atomically (temp file + rename), so
     readers never see half a file. precision: significant digits; the default 17 reads back as the same
     float64 values."""
-    V = np.asarray(vertices)
+    V = array(vertices, "vertices", (None, 3))
     F = np.asarray(faces)
-    if V.ndim != 2 or V.shape[1] != 3 or V.dtype.kind not in "fiu":
-        raise InvalidArgumentError(f"V must be a numeric array of shape (n, 3), got {V.dtype} {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or (F.size and F.dtype.kind not in "iu"):
-        raise InvalidArgumentError(f"F must be an integer array of shape (m, 3), got {F.dtype} {F.shape}")
-    V = V.astype(np.float64, copy=False)
-    if not np.isfinite(V).all():
-        bad = int(np.flatnonzero(~np.isfinite(V).all(axis=1))[0])
-        raise NonFiniteError(f"V[{bad}] is not finite")
-    if F.size and (F.min() < 0 or F.max() >= len(V)):
-        bad = int(np.flatnonzero(((F < 0) | (F >= len(V))).any(axis=1))[0])
-        raise InvalidArgumentError(f"F[{bad}] = {F[bad].tolist()} has an index outside [0, {len(V)})")
+    if F.size == 0:  # a point cloud: no faces, of whatever dtype an empty list gives
+        F = np.zeros((0, 3), np.int64)
+    F = faces_array(F, "faces", len(V), min_rows=0)
     with atomic_open(fspath(path), "w", encoding="utf-8") as f:
         f.write("# written by libcgp\n")
         if units:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._arrays import positive_number
+from .._arrays import array, positive_number
 from ..errors import InvalidArgumentError
 from ._io import atomic_open, atomic_path, format_error, fspath, np_load
 from .blendshapes import mapping_matrix, read_arkit_csv, write_arkit_csv
@@ -108,17 +108,9 @@ def write_take(path, take: LiveLinkTake, names, weights, base_weights=None, mapp
     take was read as; default take.weights mapped onto names). Atomic; returns the number of cells changed."""
     p = fspath(path)
     names = [str(n) for n in names]
-    W = np.asarray(weights, dtype=np.float64)
-    F = len(take.rows)
-    if W.shape != (F, len(names)):
-        raise InvalidArgumentError(f"weights must have shape ({F} frames of {take.path}, K={len(names)}), got "
-                                   f"{W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise InvalidArgumentError("weights hold NaN or Inf")
+    W = array(weights, "weights", (len(take.rows), len(names)))
     G = mapping_matrix(take.names, names, mapping)
-    base = take.weights @ G if base_weights is None else np.asarray(base_weights, dtype=np.float64)
-    if base.shape != W.shape:
-        raise InvalidArgumentError(f"base_weights must have shape {W.shape}, got {base.shape}")
+    base = take.weights @ G if base_weights is None else array(base_weights, "base_weights", W.shape)
     delta = (W - base) @ np.linalg.pinv(G)  # channel changes (F, C); zero for channels that drive nothing
     driven = np.any(G != 0, axis=1)
     delta[:, ~driven] = 0.0
@@ -141,11 +133,7 @@ def write_weights_npz(path, names, weights, fps: float) -> None:
     cgp.load_sequence(..., rig=)), atomically and verified."""
     p = fspath(path)
     names = [str(n) for n in names]
-    W = np.asarray(weights, dtype=np.float64)
-    if W.ndim != 2 or W.shape[1] != len(names) or W.shape[0] < 1:
-        raise InvalidArgumentError(f"weights must have shape (F >= 1, K={len(names)}), got {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise InvalidArgumentError("weights hold NaN or Inf")
+    W = array(weights, "weights", (None, len(names)), min_rows=1)
     fps = positive_number(fps, "fps")
     # no 'format' field: that marks a native sequence .npz (formats.is_sequence_npz)
     fields = dict(weights=W, names=np.array(names, dtype=str), fps=np.array(fps))

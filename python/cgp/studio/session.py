@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._arrays import array
 from ..errors import InvalidArgumentError, StateError
 from ..deformer import ThinShellDeformer
 from ..pipeline import EditSession, follow_offsets
@@ -81,10 +82,7 @@ def _vec3(msg: dict, key: str) -> np.ndarray:
     if not isinstance(v, list) or len(v) != 3 or not all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         raise InvalidArgumentError(f"{key} must be a list of 3 numbers")
-    a = np.asarray(v, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise InvalidArgumentError(f"{key} holds NaN or Inf")
-    return a
+    return array(v, key, (3,))
 
 
 def _follow(msg: dict):
