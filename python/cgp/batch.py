@@ -37,7 +37,16 @@ import uuid
 
 import numpy as np
 
+from .constraints import Constraint, constraints_from_json, constraints_to_json
 from .errors import Error, FileError, FileFormatError, FileVersionError, InvalidArgumentError
+from .formats import load_glb, load_rig, load_sequence, save_sequence
+from .formats._io import atomic_open, atomic_path
+from .formats.npz import as_layout
+from .layout import MarkerLayout
+from .progress import counting_bar
+from .rig import Rig
+from .sequence import Sequence
+from .style import StyleModel
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "cgp-batch-manifest"
@@ -225,7 +234,6 @@ def _sha256(data: bytes) -> str:
 
 def _style_bytes(style) -> bytes:
     """The style file's image: a StyleModel's (cgp_style_save_memory), or a file's bytes, checked by loading."""
-    from .style import StyleModel
     if isinstance(style, StyleModel):
         return style.to_bytes()
     if not isinstance(style, (str, os.PathLike)):
@@ -361,8 +369,6 @@ class _Options:
 
     @classmethod
     def make(cls, layout, rig, constraints, ext):
-        from .constraints import Constraint, constraints_to_json
-        from .formats.npz import as_layout
         lay = None if layout is None else as_layout(layout).to_dict()
         rig = _as_rig(rig)
         if isinstance(constraints, Constraint):
@@ -375,11 +381,9 @@ class _Options:
 
 
 def _as_rig(rig):
-    from .rig import Rig
     if rig is None or isinstance(rig, Rig):
         return rig
     if isinstance(rig, (str, os.PathLike)):
-        from .formats import load_rig
         p = os.fspath(rig)
         if not os.path.isfile(p):
             raise FileError(f"{p}: no such rig file")
@@ -459,7 +463,6 @@ class _Manifest:
     def flush(self, throttle: bool = False) -> None:
         if not self._dirty or (throttle and time.monotonic() - self._written < _MANIFEST_FLUSH_SECONDS):
             return
-        from .formats._io import atomic_open
         doc = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "takes": self._takes}
         with atomic_open(self.path, "w", encoding="utf-8") as f:
             json.dump(doc, f, indent=1, sort_keys=True)
@@ -493,13 +496,7 @@ def _client_or_local(client, workers):
 
 
 def _progress_bar(total: int, progress: bool):
-    if not progress:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, unit="take", desc="batch", disable=None, leave=False)
+    return counting_bar(total, "batch", "take", enabled=progress)
 
 
 def _run(client, job, todo):
@@ -566,8 +563,6 @@ class _BatchJob(_WorkerPlugin):
         return state
 
     def setup(self, worker=None):
-        from .constraints import constraints_from_json
-        from .style import StyleModel
         self._style = StyleModel.from_bytes(self.style_bytes)
         cj = self.options.constraints_json
         self._constraints = tuple(constraints_from_json(cj)) if cj else ()
@@ -653,10 +648,8 @@ def _read_input(take: dict) -> bytes:
 
 def _load_take(take: dict, data: bytes, options: _Options):
     """The take as a cgp.Sequence: local files in place, others from their bytes in a temporary folder."""
-    from .formats import load_sequence
     kw = {}
     if options.layout is not None:
-        from .layout import MarkerLayout
         kw["layout"] = MarkerLayout.from_dict(options.layout)
     if options.rig is not None:
         kw["rig"] = options.rig
@@ -674,7 +667,6 @@ def _load_take(take: dict, data: bytes, options: _Options):
 
 def _output_sequence(seq, result):
     """The edited take: its markers, with the deformed meshes when they were made, else its rest mesh."""
-    from .sequence import Sequence
     mesh, mv = None, None
     if result.mesh is not None:
         mesh, mv = (result.mesh, seq.faces), seq.marker_vertices
@@ -687,8 +679,6 @@ def _output_sequence(seq, result):
 def _write_output(seq, path: str, before_publish=None) -> str:
     """Writes `seq` to `path` atomically, read back and checked before the rename; returns its sha256
     (given to `before_publish` just before the rename)."""
-    from .formats import save_sequence
-    from .formats._io import atomic_path
     with atomic_path(path) as tmp:
         save_sequence(seq, tmp)
         _verify_output(tmp, seq, path)
@@ -699,7 +689,6 @@ def _write_output(seq, path: str, before_publish=None) -> str:
 
 
 def _verify_output(tmp: str, seq, path: str) -> None:
-    from .formats import load_glb, load_sequence
     if path.lower().endswith(".glb"):
         frames = load_glb(tmp)[0].shape[0]
         if frames != seq.n_frames:

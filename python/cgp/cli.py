@@ -6,17 +6,37 @@ Exit codes: 0 success, 1 a user error (one line naming the file and field), 2 ba
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
 import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ._extras import MissingExtraError
+from . import __version__, _json, batch, render
+from ._extras import MissingExtraError, require, require_for_path, require_render
 from ._threads import one_blas_thread
-from .errors import Error
+from .constraints import constraints_from_json
+from .deformer import ThinShellDeformer
+from .demo import run_demo
+from .errors import Error, FileFormatError
+from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights, is_arkit_csv,
+                      is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
+from .formats._io import read_text
+from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
+from .formats.rig_file import is_rig_file
+from .pipeline import EditSession
+from .progress import progress_bar
+from .results import result_meshes
+from .sequence import Sequence
+from .studio import serve
+from .studio.session import attach_mesh
+from .style import StyleModel
+from .units import canonical_unit
 
 EXAMPLES = {
     "demo": "cgp demo --out demo-out",
@@ -37,27 +57,6 @@ class UserError(Exception):
     """A problem with the user's files or arguments: printed as one line, exit code 1."""
 
 
-def progress_bar(desc: str, quiet: bool = False):
-    """A progress(done, total) callback drawing a tqdm bar on a terminal; None when quiet, when stderr is
-    not a terminal or without tqdm (the work then runs silently)."""
-    if quiet or not sys.stderr.isatty():
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    state = {}
-
-    def update(done, total):
-        bar = state.get("bar")
-        if bar is None:
-            bar = state["bar"] = tqdm(total=total, desc=desc, leave=False, unit="frame")
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
-    return update
-
-
 def _say(args, *parts):
     if not getattr(args, "quiet", False):
         print(*parts)
@@ -70,7 +69,6 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
     reorders the markers to it and checks that the names agree). A weight track (Live Link Face .csv,
     weights .npz) is read through `rig` (--rig). `args` brings the take options (--missing, --input-units,
     --mesh: _take_options)."""
-    from .formats import load_sequence
     if not Path(path).exists():
         raise UserError(f"{path}: no such file")
     if layout and not Path(layout).exists():
@@ -90,8 +88,6 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
     if mesh:
         raise UserError("--mesh does not apply to a weight track: the rig holds the mesh")
-    import warnings
-    from .formats.blendshapes import UnmatchedChannelsWarning
     with warnings.catch_warnings():  # the command line prints its own note on them (below)
         warnings.simplefilter("ignore", UnmatchedChannelsWarning)
         seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
@@ -106,7 +102,6 @@ _CLI_ADVICE = (("pass missing='interpolate'", "pass --missing interpolate"),
 
 def _read(load, path, **options):
     """load(path, **options), its one-line errors speaking of the command line's options."""
-    from .errors import FileFormatError
     try:
         return load(Path(path), **options)
     except FileFormatError as e:
@@ -129,7 +124,6 @@ def _load_options(path, track: bool, args) -> dict:
             raise UserError(f"{path}: --missing applies to .c3d and marker .csv takes (this file has no gaps)")
         options["missing"] = missing
     if units:
-        from .units import canonical_unit
         if not (takes or track):
             raise UserError(f"{path}: --input-units applies to .c3d / .csv takes and weight tracks; a native .npz "
                             "records its units (use --units on convert/render to change them)")
@@ -142,7 +136,6 @@ def _load_options(path, track: bool, args) -> dict:
 
 def _attach_mesh(seq, mesh):
     """--mesh face.obj: the studio's attach_mesh (each marker on its nearest vertex in the neutral frame)."""
-    from .studio.session import attach_mesh
     if not Path(mesh).exists():
         raise UserError(f"{mesh}: no such mesh file")
     if Path(mesh).suffix.lower() != ".obj":
@@ -156,7 +149,6 @@ def _attach_mesh(seq, mesh):
 def _needs(reads=(), writes=(), render=None):
     """The optional modules (extras) the files of a command need, checked before anything is read or written:
     MissingExtraError names the extra in one line (main prints it)."""
-    from ._extras import require_for_path, require_render
     for p in reads:
         if p:
             require_for_path(p, reading=True)
@@ -169,13 +161,10 @@ def _needs(reads=(), writes=(), render=None):
 
 
 def _is_weight_track(path) -> bool:
-    from .formats import is_arkit_csv, is_sequence_npz
-    from .formats.blendshapes import read_weights_npz  # noqa: F401 (the reader the check mirrors)
     ext = Path(path).suffix.lower()
     if ext == ".csv":
         return is_arkit_csv(path)
     if ext == ".npz" and not is_sequence_npz(path):
-        from .formats import _has_weights
         return _has_weights(str(path))
     return False
 
@@ -183,8 +172,6 @@ def _is_weight_track(path) -> bool:
 def _note_unmatched(path, rig):
     """The channels of a weight track that drive no shape of the rig, reported once (they pass through a
     Live Link CSV unchanged); the head and eye pose columns are not shapes and are not listed."""
-    from .formats import ARKIT_POSE_COLUMNS, mapping_matrix
-    from .formats.blendshapes import read_arkit_csv, read_weights_npz
     names = (read_arkit_csv if Path(path).suffix.lower() == ".csv" else read_weights_npz)(path)[0]
     G = mapping_matrix(names, rig.names)
     left = [n for n, row in zip(names, G) if not row.any() and n not in ARKIT_POSE_COLUMNS]
@@ -200,7 +187,6 @@ def _load_rig(path):
         raise UserError(f"{path}: no such rig file")
     if Path(path).suffix.lower() != ".npz":
         raise UserError(f"{path}: a rig file is a .npz written by Rig.save")
-    from .formats import load_rig
     return load_rig(Path(path))
 
 
@@ -209,7 +195,6 @@ def _save_result(seq, result, out, frames_mesh=False):
     the rig's own morph targets); anything else, or a marker sequence, as a sequence file (a .npz with the
     rest mesh unless `frames_mesh`: --frames-mesh)."""
     if seq.rig is not None and Path(out).suffix.lower() in (".csv", ".npz", ".glb"):
-        from .formats import save_weights
         csv = Path(out).suffix.lower() == ".csv"
         save_weights(out, seq.rig, result.weights, seq.fps, take=seq.take if csv else None,
                      base_weights=seq.weights, mapping=seq.mapping)
@@ -219,13 +204,11 @@ def _save_result(seq, result, out, frames_mesh=False):
 
 
 def _load_constraints(path):
-    from .constraints import constraints_from_json
     if not path:
         return []
     p = Path(path)
     if not p.exists():
         raise UserError(f"{path}: no such constraints file")
-    from .formats._io import read_text
     try:
         return constraints_from_json(read_text(os.fspath(p)))
     except ValueError as e:
@@ -240,8 +223,6 @@ def _apply_edits_file(session, path):
     if not p.exists():
         raise UserError(f"{path}: no such edits file")
     if p.suffix.lower() == ".json":
-        from . import _json
-        from .formats._io import read_text
         try:
             doc = _json.loads(read_text(os.fspath(p)))
         except json.JSONDecodeError as e:
@@ -274,7 +255,6 @@ def _result_sequence(seq, result, compact=False):
     units (a cm take stays in cm, and its .glb is scaled to metres from cm). `compact`: the take's rest mesh
     instead of the per-frame meshes (each frame's mesh follows from its markers: EditSession.mesh_of), so a
     .npz stays the size of the input."""
-    from .sequence import Sequence
     mesh = None
     if compact and seq.has_mesh:
         mesh = (seq.rest_vertices, seq.faces)
@@ -288,7 +268,6 @@ def _result_sequence(seq, result, compact=False):
 # ------------------------------------------------------------------------------------------------ commands
 
 def cmd_demo(args):
-    from .demo import run_demo
     summary = run_demo(Path(args.out), seed=args.seed, frames=args.frames, quiet=args.quiet,
                        render=not args.no_render)
     _say(args, summary.text())
@@ -296,7 +275,6 @@ def cmd_demo(args):
 
 
 def cmd_edit(args):
-    from .pipeline import EditSession
     _needs(reads=[args.sequence], writes=[args.output])
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
@@ -315,7 +293,6 @@ def cmd_edit(args):
 
 
 def cmd_transfer(args):
-    from .style import StyleModel
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
     _needs(reads=[args.sequence], writes=[args.output])
@@ -334,7 +311,6 @@ def cmd_transfer(args):
 
 
 def cmd_recommend(args):
-    from .pipeline import EditSession
     _needs(reads=[args.sequence])
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     frames = EditSession(seq).recommend_keyframes(args.k)
@@ -344,7 +320,6 @@ def cmd_recommend(args):
 
 def cmd_render(args):
     _needs(reads=[args.sequence, args.compare], render=args.output)
-    from . import render
     seq = _in_units(_load_sequence(args.sequence, args=args), args.units)
     if not seq.has_mesh:
         raise UserError(f"{args.sequence}: rendering needs a sequence with a mesh (or --mesh face.obj)")
@@ -365,8 +340,6 @@ def cmd_render(args):
 def _frames_mesh(seq):
     """Per-frame meshes of a take: its own, or the rest mesh deformed by the markers (the one mesh path of
     results, pipeline.result_meshes, with the face's marker deformer; no throwaway EditSession)."""
-    from .deformer import ThinShellDeformer
-    from .pipeline import result_meshes
     if seq.is_mesh_sequence:
         return seq.mesh_vertices
     return result_meshes(seq, ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices), seq.markers)
@@ -379,7 +352,6 @@ def _region_ids(seq):
 
 def _in_units(seq, units):
     """The take expressed in --units (markers and mesh converted), or as it is."""
-    from .units import canonical_unit
     if not units:
         return seq
     try:
@@ -389,7 +361,6 @@ def _in_units(seq, units):
 
 
 def cmd_convert(args):
-    from .formats import SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS
     for path, exts, what in ((args.input, SEQUENCE_READ_EXTENSIONS, "input"),
                              (args.output, SEQUENCE_WRITE_EXTENSIONS, "output")):
         if Path(path).suffix.lower() not in exts:
@@ -398,7 +369,6 @@ def cmd_convert(args):
     seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip, args), args.units)
     ext = Path(args.output).suffix.lower()
     if seq.rig is not None and ext in (".csv", ".npz", ".glb"):
-        from .formats import save_weights
         csv = ext == ".csv"
         save_weights(args.output, seq.rig, seq.weights, seq.fps, take=seq.take if csv else None,
                      base_weights=seq.weights, mapping=seq.mapping)
@@ -416,7 +386,6 @@ def _animated(seq, out, frames_mesh=False):
     pattern = ext == ".obj" and ("{" in str(out) or "%" in str(out))
     if ext in (".glb", ".obj") and not seq.has_mesh:
         raise UserError(f"{out}: the take has no mesh to write as '{ext}'; give one with --mesh face.obj")
-    import copy
     if ext == ".npz" and seq.is_mesh_sequence and not frames_mesh:  # compact, as every .npz result
         print(f"cgp: note: {out} gets the rest mesh (frame {seq.neutral}) and the markers; --frames-mesh keeps "
               "the take's per-frame meshes", file=sys.stderr)
@@ -435,7 +404,6 @@ def cmd_info(args):
     if not p.exists():
         raise UserError(f"{args.file}: no such file")
     if p.suffix.lower() == ".cgp":
-        from .style import StyleModel
         style = StyleModel.load(p)
         rm = style.region_model
         print(f"{p}: style model, {style.n_edits} editing pairs, {len(style.layout)} markers")
@@ -443,9 +411,7 @@ def cmd_info(args):
         print(f"  GP: theta {np.array2string(np.asarray(style.gp.theta), precision=4)}, noise {style.gp.noise:g}")
         return 0
     if p.suffix.lower() == ".npz" and not args.rig:
-        from .formats.rig_file import is_rig_file
         if is_rig_file(p):
-            from .formats import load_rig
             rig = load_rig(p)
             print(f"{p}: rig, {rig.n_shapes} shapes on {rig.n_vertices} vertices ({rig.units}), "
                   f"{0 if rig.marker_vertices is None else len(rig.marker_vertices)} markers")
@@ -471,10 +437,8 @@ def cmd_info(args):
 
 
 def cmd_studio(args):
-    from ._extras import require
     for mod in ("starlette", "uvicorn", "websockets"):
         require(mod, "cgp studio")
-    from .studio import serve
     _needs(reads=[args.sequence])
     if args.sequence and not Path(args.sequence).exists():
         raise UserError(f"{args.sequence}: no such file")
@@ -499,9 +463,7 @@ def cmd_studio(args):
 
 
 def cmd_batch(args):
-    import contextlib
     try:
-        from . import batch
         batch._require_dask()
     except ImportError as e:
         raise UserError(str(e)) from None
@@ -562,7 +524,6 @@ def _frames_mesh_option(p):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
     parser = argparse.ArgumentParser(prog="cgp", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES.values()))
@@ -631,7 +592,6 @@ def build_parser() -> argparse.ArgumentParser:
     _take_options(p)
     p.add_argument("-o", "--output", required=True)
 
-    from .formats import SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS
     p = add("convert", f"convert a sequence between formats: reads {' '.join(SEQUENCE_READ_EXTENSIONS)}, writes "
             f"{' '.join(SEQUENCE_WRITE_EXTENSIONS)} (a rest-mesh take becomes a .glb / .obj animation deformed "
             "frame by frame from its markers)", cmd_convert)

@@ -27,7 +27,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from . import _json
+from . import _cgp, _json
 from ._arrays import check_finite, float_array, number
 from .errors import InvalidArgumentError, NonFiniteError
 
@@ -380,7 +380,6 @@ _SCHEMA = {
 def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
     """The C constraint list (cgp._cgp.Constraints) for `constraints` on `model` (one C entry each).
     mean_edit: the style's mean edit (d,), for KeepSpeech / KeepExpression with offset="style"."""
-    from . import _cgp
     clist = _cgp.Constraints()
     for i, c in enumerate(constraints):
         if not isinstance(c, Constraint):

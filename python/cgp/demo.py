@@ -14,6 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+from . import render as rendering
+from . import sample
+from ._extras import require, require_render
+from .constraints import KeepSpeech
+from .formats import save_glb, save_weights
+from .formats._io import atomic_path, verify_png
+from .pipeline import EditSession
+from .progress import progress_bar
+from .sequence import Sequence
+
 #: The scripted drag, in mm: (marker, offset).
 SADDER_DRAG = {
     "brow_inner_L": (0.0, 3.0, 0.0), "brow_inner_R": (0.0, 3.0, 0.0),
@@ -44,19 +54,11 @@ class DemoSummary:
 def _write_png(path: str, image: np.ndarray) -> None:
     """PNG through a temporary file, checked and renamed, like every other output."""
     from PIL import Image
-    from .formats._io import atomic_path, verify_png
     with atomic_path(path, verify=verify_png) as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
 
 
 def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, render: bool = True) -> DemoSummary:
-    from . import sample
-    from .constraints import KeepSpeech
-    from .pipeline import EditSession
-    from .sequence import Sequence
-
-    from ._extras import require, require_render
-    from .cli import progress_bar
     # every optional module the outputs need, checked before the first file is written
     require("pygltflib", "cgp demo: writing .glb")
     if render:
@@ -101,7 +103,6 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     edited.save(s.files["edited sequence"])
     s.files["style model"] = out / "sadder.cgp"
     style.save(s.files["style model"])
-    from .formats import save_glb
     s.files["edited mesh (glTF)"] = out / "edited.glb"
     # glTF is in metres; PCA morph targets to 1e-4 relative residual keep the file small (the mesh is a
     # linear function of the 90 markers, so the animation has low rank).
@@ -111,7 +112,6 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     Sequence(transferred.markers, seq2.layout, seq2.fps, mesh=(seq2.rest_vertices, seq2.faces),
              marker_vertices=seq2.marker_vertices, neutral=seq2.neutral).save(s.files["transferred sequence"])
     # the sample is a rig take: the edit as rig weights too (solved by the inverse rig), for engines and DCCs
-    from .formats import save_weights
     s.files["edited take (Live Link CSV)"] = out / "edited_take.csv"
     save_weights(s.files["edited take (Live Link CSV)"], seq.rig, result.weights, seq.fps)
     s.files["edited take (glTF, rig targets)"] = out / "edited_take.glb"
@@ -121,7 +121,6 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     lap("write")
 
     if render:
-        from . import render as rendering
         original_mesh = session.mesh_of(seq.markers)
         regions = np.array([seq.layout.region_names.index(r) for r in seq.layout.regions])
         s.files["side-by-side video"] = out / "side_by_side.mp4"

@@ -21,7 +21,12 @@ import numpy as np
 
 from . import _cgp
 from ._arrays import number
+from .constraints import Constraint, build_c_list
 from .errors import InvalidArgumentError
+from .face import Face
+from .rig import Rig
+from .solver import _report
+from .style import StyleModel
 
 __all__ = ["Editor"]
 
@@ -47,7 +52,6 @@ class Editor:
     def __init__(self, style, mesh=None, marker_vertices=None, target_neutral=None, *, guard=None,
                  stretch: float = 1.0, bend: float = 1.0, dtype: str = "float32", float32_output: bool = False,
                  threads: int = 0, method: str = "lm", face=None):
-        from .style import StyleModel
         if not isinstance(style, StyleModel):
             raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
         if dtype not in _PRECISIONS:
@@ -57,7 +61,6 @@ class Editor:
         if (mesh is None) != (marker_vertices is None):
             raise InvalidArgumentError("mesh and marker_vertices must be given together")
         if face is not None:
-            from .face import Face
             if not isinstance(face, Face):
                 raise TypeError(f"face must be a cgp.Face, got {type(face).__name__}")
             if mesh is not None:
@@ -95,7 +98,6 @@ class Editor:
         return self._c.retarget
 
     def set_constraints(self, constraints=()) -> None:
-        from .constraints import Constraint, build_c_list
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
@@ -110,7 +112,6 @@ class Editor:
         neutral markers when the rig is another face. sparsity and smooth (>= 0, unit-free) as in
         Rig.solve_weights: edit_weights couples the frames of a sequence with smooth, edit_frame_weights pulls
         toward the `prev` weights it is given."""
-        from .rig import Rig
         if rig is None:
             self._c.set_rig(None)
             self._rig = None
@@ -153,7 +154,6 @@ class Editor:
         progress: None, or a callable taking the share of frames done (called between blocks of 256 frames,
         cgp_editor_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises stops
         the C call and is re-raised."""
-        from .solver import _report
         with self._lock:
             out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads),
                                                         progress)

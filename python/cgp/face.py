@@ -17,6 +17,8 @@ import numpy as np
 
 from . import _cgp
 from .errors import InvalidArgumentError
+from .formats._io import fspath, require_file
+from .style import StyleModel
 
 __all__ = ["Face", "load_face"]
 
@@ -31,7 +33,6 @@ def _mesh_pair(mesh):
 
 
 def _style_of(style):
-    from .style import StyleModel
     if not isinstance(style, StyleModel):
         raise TypeError(f"style must be a cgp.StyleModel, got {type(style).__name__}")
     return style
@@ -75,7 +76,6 @@ class Face:
 
     def save(self, path) -> None:
         """Writes the face file (cgp_face_save: versioned, CRC-checked, verified, atomic)."""
-        from .formats._io import fspath
         self._c.save(fspath(path))
 
     def to_bytes(self) -> bytes:
@@ -102,7 +102,6 @@ class Face:
 def load_face(path) -> Face:
     """Reads a face file; damaged, truncated or newer files raise cgp.errors.FileFormatError /
     FileVersionError."""
-    from .formats._io import fspath, require_file
     path = fspath(path)
     require_file(path)
     return Face._from_c(_cgp.Face.load(path))

@@ -19,61 +19,21 @@ Choices that differ from the paper's literal model, each measured on real face t
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
 
 from ._arrays import array, check_magnitude
+from .deformer import ThinShellDeformer
 from .errors import InvalidArgumentError, NonFiniteError, StateError
-from .gp import kernel_matrix
+from .formats import edits as edits_file
+from .gp import GaussianProcess, kernel_matrix
+from .region_model import RegionModel
+from .results import EditResult, Result, _has_rig, attach_rig_weights, result_meshes  # noqa: F401 (re-exported)
 from .sequence import Sequence
+from .style import StyleModel
+from .weight_space import check_space, edited_weights
 
-
-
-@dataclass
-class EditResult:
-    """One edited frame: its markers (M, 3) and, when the sequence has a mesh, its mesh vertices (n, 3)."""
-
-    frame: int
-    markers: np.ndarray
-    mesh: np.ndarray | None = None
-
-
-@dataclass
-class Result:
-    """A whole edited sequence.
-
-    markers (F, M, 3); mesh (F, n, 3) or None; confidence (F,) in [0, 1] (1 = like an edited frame, toward 0
-    = unlike any); report: "frames", per-frame constraint reports (or None without constraints), "timings" in
-    seconds, and per frame (F,) "guard_factor" (the share of the predicted edit kept: 1 with the guard off) and
-    "novelty" (1 on frames like the sequence the style was learnt on, toward 0 on frames unlike all of it; 1 with
-    the guard off). On a sequence made from a weight track (``sequence.rig`` set): weights (F, K), the
-    edited markers solved back to the rig's weights (Rig.solve_weights), and report "rig_residual" (F,), the
-    RMS marker distance those weights leave, in the rig's units.
-    """
-
-    markers: np.ndarray
-    mesh: np.ndarray | None
-    confidence: np.ndarray
-    report: dict = field(default_factory=dict)
-    weights: np.ndarray | None = None
-
-
-def _has_rig(result: Result, sequence: Sequence) -> bool:
-    rig = getattr(sequence, "rig", None)
-    return rig is not None and rig.marker_vertices is not None and result.markers.shape[1] == len(rig.marker_vertices)
-
-
-def attach_rig_weights(result: Result, sequence: Sequence, threads: int | None = None) -> Result:
-    """result.weights and result.report["rig_residual"] when `sequence` came from a rig (else unchanged)."""
-    rig = getattr(sequence, "rig", None)
-    if rig is not None and rig.marker_vertices is not None and result.markers.shape[1] == len(rig.marker_vertices):
-        t0 = time.perf_counter()
-        result.weights, rep = rig.solve_weights(result.markers, threads=int(threads or 0), return_report=True)
-        result.report["rig_residual"] = rep["rig_residual"]
-        result.report.setdefault("timings", {})["rig"] = time.perf_counter() - t0
-    return result
 
 
 def _frame_index(frame, n_frames: int, name: str = "frame") -> int:
@@ -191,17 +151,15 @@ class EditSession:
     def save_edits(self, path) -> None:
         """Write the edits to an edits file (cgp.formats.edits, atomically): `load_edits`, the studio's
         "Load edits" and `cgp edit --edits` read it back."""
-        from .formats.edits import save_edits
         if not self._edits:
             raise StateError("no edits to save: edit or drag a frame first")
-        save_edits(path, self._edits, self.sequence.layout)
+        edits_file.save_edits(path, self._edits, self.sequence.layout)
 
     def load_edits(self, path, replace: bool = True) -> list[int]:
         """Record the edits of an edits file (checked against this sequence's layout and frames before any is
         recorded); replace=True first drops the current edits, False keeps those of other frames. Returns
         the frames read."""
-        from .formats.edits import load_edits
-        edits = load_edits(path, self.sequence.layout, self.sequence.n_frames)
+        edits = edits_file.load_edits(path, self.sequence.layout, self.sequence.n_frames)
         if replace:
             self._edits.clear()
         self._edits.update(edits)
@@ -211,7 +169,6 @@ class EditSession:
     # ---------------------------------------------------------------- deformation helpers
 
     def _deformer(self, handles: np.ndarray):
-        from .deformer import ThinShellDeformer
         key = tuple(int(h) for h in handles)
         d = self._deformers.get(key)
         if d is None:
@@ -245,7 +202,6 @@ class EditSession:
 
     def _fit_region_model(self):
         """The region model of the unedited sequence: the one given, else fitted once and kept."""
-        from .region_model import RegionModel
         seq = self.sequence
         if not seq.layout.has_regions:
             raise InvalidArgumentError("the sequence's marker layout has no regions assigned: give a layout "
@@ -271,8 +227,6 @@ class EditSession:
 
         guard: the style's saved guard flag (None: the library's default, on; see cgp.style), which
         `apply(guard=None)` here, StyleModel.apply and an engine's cgp_editor use."""
-        from .gp import GaussianProcess
-        from .style import StyleModel
         if not self._edits:
             raise StateError("the session has no edits to learn from: edit or drag at least one frame")
         if guard not in (None, True, False):
@@ -327,7 +281,6 @@ class EditSession:
         key frames' weights; better on 8 of 9 styles in bench/results/quality.md, but a saved style does not
         carry it yet); see cgp.weight_space. result.report["weight_space"] says which was used and why.
         Markers, confidence and meshes do not depend on it."""
-        from .weight_space import check_space
         check_space(space)
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
@@ -341,7 +294,6 @@ class EditSession:
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         if _has_rig(result, self.sequence):
-            from .weight_space import edited_weights
             t1 = time.perf_counter()
             edited_weights(self, result, space, int(threads or 0))
             timings["rig"] = time.perf_counter() - t1
@@ -409,19 +361,6 @@ def follow_offsets(seq: Sequence, dragged: Mapping[int, np.ndarray], follow: str
     out = (displaced - seq.rest_vertices)[mv]
     out[handle_markers] = offsets  # handles land exactly
     return out
-
-
-def result_meshes(seq: Sequence, deformer, markers: np.ndarray, frames=slice(None), dtype="float32"):
-    """The one mesh path of results (sessions, transfer, CLI, studio export): meshes (K, n, 3) for edited
-    markers (K, M, 3) of the given frames, with `deformer` the sequence's marker deformer (every marker a handle;
-    built once per face and reused). From a rest mesh, the thin-shell deformation that puts the handles on the
-    markers; for a mesh sequence, each frame's own mesh plus the deformation of the marker edit, so detail the
-    markers never saw is kept."""
-    if seq.is_mesh_sequence:
-        rest_h = seq.rest_vertices[seq.marker_vertices]
-        disp = deformer.deform_sequence(rest_h[None] + (markers - seq.markers[frames])) - seq.rest_vertices[None]
-        return (seq.mesh_vertices[frames] + disp).astype(dtype, copy=False)
-    return deformer.deform_sequence(markers, dtype=dtype)
 
 
 def loo_error(gp) -> float:

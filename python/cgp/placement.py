@@ -46,6 +46,7 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
+from . import sample
 from ._arrays import array, faces_array
 from .errors import InvalidArgumentError
 from .layout import REGIONS, MarkerLayout
@@ -367,7 +368,6 @@ def _hungarian(C):
 @functools.lru_cache(maxsize=1)
 def _template():
     """Default-layout marker positions on the sample face (seed 0), as a read-only (90, 3) array."""
-    from . import sample
     f = sample.face(0)
     m = f.markers.copy()
     m.flags.writeable = False

@@ -38,9 +38,10 @@ from typing import Mapping
 
 import numpy as np
 
-from . import _cgp
+from . import _cgp, _json
 from ._arrays import float_array, positive_number
-from .errors import InvalidArgumentError
+from .errors import FileFormatError, InvalidArgumentError
+from .formats._io import fspath, require_file
 from .layout import MarkerLayout
 
 SPEECH = "speech"
@@ -401,14 +402,12 @@ class RegionModel:
 
     def save(self, path) -> None:
         """Saves to a versioned, checksummed libcgp file (kind 'REGM'; written atomically)."""
-        from .formats._io import fspath
         self._h.save(fspath(path))
 
     @classmethod
     def load(cls, path) -> "RegionModel":
         """Loads a file written by `save`; damaged, truncated or newer files raise cgp.errors.FileFormatError
         / FileVersionError."""
-        from .formats._io import fspath, require_file
         path = fspath(path)
         require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
         return cls._from_handle(_cgp.RegionModel.load(path), os.fspath(path))
@@ -417,8 +416,6 @@ class RegionModel:
     def _from_handle(cls, h, where: str) -> "RegionModel":
         """The model of a C handle (a loaded file, or a copy of a style's: cgp_region_model_copy), its layout and
         names read from the model's own metadata."""
-        from . import _json
-        from .errors import FileFormatError
         try:
             meta = _json.loads(h.metadata().decode())
             layout = MarkerLayout.from_dict(meta["layout"])

@@ -36,6 +36,7 @@ from typing import Callable, Optional, Sequence as _Seq, Tuple
 import numpy as np
 
 from ._arrays import check_finite, number
+from ._extras import MissingExtraError, require
 from .errors import CancelledError, Error, InvalidArgumentError
 from .formats._io import check_written, publish, verify_mp4, verify_png
 from .layout import REGIONS
@@ -313,7 +314,6 @@ def _perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.
 # ------------------------------------------------------------------------------------------------- renderer
 
 def _import_moderngl():
-    from ._extras import MissingExtraError, require
     try:
         return require("moderngl", "cgp.render (headless OpenGL)")
     except MissingExtraError as e:  # a HeadlessGLError like every other reason there is no OpenGL
@@ -668,7 +668,6 @@ class Renderer:
 
     def _get_font(self):
         if self._font is None:
-            from ._extras import require
             require("PIL", "cgp.render (drawing text)")
             from PIL import ImageFont
             self._font_size = max(10, int(round(self.height / 24)))
@@ -817,7 +816,6 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     if not os.path.isdir(parent):
         raise InvalidArgumentError(f"out: directory {parent!r} does not exist")
 
-    from ._extras import require
     require("PIL", "cgp.render.render_frames")
     from PIL import Image
     if is_mp4:

@@ -13,6 +13,7 @@ from typing import Mapping, Sequence as _Seq
 
 import numpy as np
 
+from . import _cgp
 from ._arrays import array, check_finite, faces_array, float_array, number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
@@ -212,7 +213,6 @@ class Rig:
 
     def _inverse(self, bounds=(0.0, 1.0)):
         """The C inverse rig at the markers for these bounds (made once per bounds, then shared)."""
-        from . import _cgp
         if self._mv is None:
             raise InvalidArgumentError("this rig has no marker_vertices; pass them to Rig(...)")
         lo, hi = self._bounds(bounds)

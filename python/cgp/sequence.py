@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from ._arrays import check_finite, check_magnitude, float_array, positive_number
@@ -131,7 +133,6 @@ class Sequence:
     def to_units(self, units: str) -> "Sequence":
         """The same sequence with markers and mesh expressed in `units` (a new Sequence; self if already in
         them). Everything else (layout, fps, faces, neutral, any rig data) is kept."""
-        import copy
         units = canonical_unit(units)
         if units == self.units:
             return self

@@ -29,9 +29,16 @@ import time
 import numpy as np
 
 from . import _cgp, _json
-from .errors import InvalidArgumentError
+from .constraints import Constraint, build_c_list, warn_unmet
+from .deformer import ThinShellDeformer
+from .errors import FileFormatError, InvalidArgumentError, StateError
+from .formats._io import fspath, require_file
+from .gp import GaussianProcess
 from .layout import MarkerLayout
+from .region_model import RegionModel
+from .results import Result, attach_rig_weights, result_meshes
 from .sequence import Sequence
+from .solver import _report
 from .units import canonical_unit, unit_factor
 
 
@@ -101,7 +108,6 @@ class StyleModel:
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
             sequence = sequence.to_units(self.units)
-        from .pipeline import attach_rig_weights
         # The retarget (similarity fit, per-region scales) is the C editor's, made once per target face and
         # cached with it; here only whether the face is the style's own (the editor's identity test).
         neutral = np.ascontiguousarray(sequence.markers[sequence.neutral], dtype=np.float64)
@@ -120,8 +126,6 @@ class StyleModel:
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, mesh_fn, target_neutral=None,
                         progress=None, key_frames: bool = False, retarget=None):
-        from .constraints import Constraint, build_c_list, warn_unmet
-        from .solver import _report
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
@@ -152,14 +156,12 @@ class StyleModel:
         timings["mesh"] = time.perf_counter() - t1
         # guard_factor: how much of the predicted edit each frame kept; novelty: 1 on frames like the sequence
         # the style was learnt on, toward 0 on unlike ones (1 with the guard off)
-        return _result(markers, mesh, confidence, {"frames": reports, "timings": timings,
+        return Result(markers, mesh, confidence, {"frames": reports, "timings": timings,
                                                    "guard_factor": d["guard_factor"], "novelty": d["novelty"]})
 
     def _mesher(self, sequence: Sequence):
         """markers (F, M, 3) -> result meshes of `sequence` (cgp.pipeline.result_meshes, as EditSession.apply),
         with the face's marker deformer factorised once and kept (up to 8 faces) rather than per apply."""
-        from .deformer import ThinShellDeformer
-        from .pipeline import result_meshes
         rest, faces, mv = (np.ascontiguousarray(a) for a in (sequence.rest_vertices, sequence.faces,
                                                              sequence.marker_vertices))
         key = hashlib.blake2b(b"".join(a.tobytes() + str(a.shape).encode() for a in (rest, faces, mv)),
@@ -174,7 +176,6 @@ class StyleModel:
 
     def _key_frames_in(self, n_frames: int):
         """(frames, markers) of the style's key frames inside a sequence of n_frames (for cgp_editor_set_key_frames)."""
-        from .errors import StateError
         if self.key_markers is None or len(self.key_markers) != len(self.edited_frames):
             raise StateError("this style does not hold its key frames' edited markers (made without them, or "
                              "loaded from a file written before they were saved): key_frames=True is not possible")
@@ -217,7 +218,6 @@ class StyleModel:
 
     def save(self, path) -> None:
         """Writes the style with the C library (cgp_style_save: versioned, checksummed, atomic)."""
-        from .formats._io import fspath
         self._c_style().save(fspath(path))
 
     def to_bytes(self) -> bytes:
@@ -228,7 +228,6 @@ class StyleModel:
     def load(cls, path) -> "StyleModel":
         """Reads a file written by `save` (or by any libcgp cgp_style_save); damaged, truncated or newer files
         raise cgp.errors.FileFormatError / FileVersionError."""
-        from .formats._io import fspath, require_file
         path = fspath(path)
         require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
         return cls._from_c(_cgp.Style.load(path), path)
@@ -239,8 +238,6 @@ class StyleModel:
 
     @classmethod
     def _from_c(cls, c, where: str) -> "StyleModel":
-        from .errors import FileFormatError
-        from .region_model import RegionModel
         try:
             meta = _json.loads(c.layout_json)
             layout = MarkerLayout.from_dict(meta["layout"])
@@ -255,7 +252,6 @@ class StyleModel:
             edited, key_markers = c.key_frames, c.key_markers
         else:
             key_markers = None
-        from .gp import GaussianProcess
         style = cls(model, GaussianProcess._from_handle(c.gp()), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
                     key_markers=key_markers, guard=bool(c.guard_enabled))
         style._c = c
@@ -278,8 +274,3 @@ def _check_frame_ranges(constraints, n_frames: int) -> None:
         if rng is not None and rng[1] > n_frames:
             raise InvalidArgumentError(f"constraints[{i}] ({type(c).__name__}) covers frames {rng[0]}..{rng[1]} "
                                        f"but the sequence has {n_frames} frames")
-
-
-def _result(markers, mesh, confidence, report):
-    from .pipeline import Result
-    return Result(markers, mesh, confidence, report)

@@ -70,14 +70,12 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
     seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
     seq.units = canonical_unit(options.get("units") or getattr(rig, "units", None) or seq.units)
     if _ext(path) == ".csv":  # kept so edited weights can be written over the take (formats.save_weights)
-        from .weight_tracks import read_take
         seq.take = read_take(path)
         seq.mapping = options.get("mapping")
     return seq
 
 
 def _has_weights(path: str) -> bool:
-    import numpy as np
     try:
         with np_load(path) as z:
             return "weights" in z.files and "names" in z.files

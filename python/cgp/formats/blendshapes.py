@@ -21,10 +21,12 @@ from typing import Mapping
 import numpy as np
 
 from .._arrays import array, positive_number
-from ..errors import InvalidArgumentError
 from .. import _json
-from ._io import np_load, format_error, fspath, read_text, require_file
+from ..errors import InvalidArgumentError
+from ..rig import Rig
+from ._io import atomic_open, format_error, fspath, np_load, read_text, require_file
 from .obj import read_obj
+from .rig_file import read_rig
 
 #: ARKit shapes whose names end in Left/Right without being the left/right half of a pair.
 _NOT_SIDES = {"jawLeft", "jawRight", "mouthLeft", "mouthRight"}
@@ -314,7 +316,6 @@ def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precis
     """Write a weight track (F, K) as a Live Link Face style CSV (atomically): header
     ``Timecode,BlendShapeCount,<names in Live Link spelling>`` (see arkit_csv_name), one row per frame with a
     ``HH:MM:SS:FF.fff`` timecode at round(fps) timecode frames per second, starting `start` seconds in."""
-    from ._io import atomic_open
     p = fspath(path)
     names = [str(n) for n in names]
     W = array(weights, "weights", (None, len(names)))
@@ -509,14 +510,9 @@ def load_rig(neutral_obj=None, shapes=None, marker_vertices=None, layout=None):
     """A cgp.Rig from a rig file (``load_rig("rig.npz")``, written by Rig.save), or from a neutral OBJ plus
     shapes (see read_shapes for the accepted forms)."""
     if shapes is None and neutral_obj is not None and str(fspath(neutral_obj, "path")).lower().endswith(".npz"):
-        from .rig_file import read_rig
         if marker_vertices is not None or layout is not None:
             raise InvalidArgumentError("load_rig(path.npz) reads the markers and layout from the file; "
                                        "marker_vertices and layout must not be given")
         return read_rig(neutral_obj)
-    try:
-        from ..rig import Rig
-    except ImportError:
-        raise ImportError("cgp.load_rig needs cgp.rig (the Rig class), which this build does not have") from None
     neutral, faces, names, deltas = read_shapes(neutral_obj, shapes)
     return Rig(neutral, faces, names, deltas, marker_vertices=marker_vertices, layout=layout)

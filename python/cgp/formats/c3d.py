@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._extras import require
 from ..errors import InvalidArgumentError
 from ..layout import REGIONS, MarkerLayout
 from ..sequence import Sequence
 from ._io import atomic_path, format_error, fspath, require_file
+from .npz import with_layout
 
 
 def _ezc3d():
-    from .._extras import require
     return require("ezc3d", "reading and writing .c3d")
 
 
@@ -225,7 +226,6 @@ def load_c3d(path, layout: MarkerLayout | None = None, units: str | None = None,
     except (InvalidArgumentError, TypeError) as e:
         raise format_error(path, f"POINT:LABELS: {e}") from None
     if layout is not None:
-        from .npz import with_layout
         seq = with_layout(seq, layout, path)
     return seq
 

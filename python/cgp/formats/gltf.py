@@ -26,7 +26,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._arrays import array, number, positive_number
+from .._extras import require
 from ..errors import FileError, FileFormatError, InvalidArgumentError
+from ..rig import Rig
+from ..units import METRES_PER_UNIT
 from ._io import atomic_path, format_error, fspath, require_file
 from .obj import _check_mesh
 
@@ -35,7 +38,6 @@ _ARRAY, _ELEMENTS = 34962, 34963
 
 
 def _pygltflib():
-    from .._extras import require
     return require("pygltflib", "writing and reading .glb")
 
 
@@ -121,8 +123,6 @@ def save_rig_glb(path, rig, weights, fps: float, name: str = "face", scale: floa
     animation, one key per frame at t = f / fps (LINEAR). Positions are scaled to metres from rig.units
     (or by `scale`). rest_weights : the mesh's default weights (zeros by default: the neutral face).
     Returns the number of morph targets."""
-    from . import METRES_PER_UNIT
-    from ..rig import Rig
     path = fspath(path)
     if not isinstance(rig, Rig):
         raise TypeError("rig must be a cgp.Rig")

@@ -25,6 +25,7 @@ from ..errors import InvalidArgumentError
 from ..layout import MarkerLayout
 from ..sequence import Sequence
 from ._io import atomic_open, format_error, fspath, read_text
+from .npz import with_layout
 
 _LEAD = {"frame": "frame", "frames": "frame", "index": "frame", "time": "time", "t": "time", "time_s": "time",
          "seconds": "time", "timestamp": "time"}
@@ -212,7 +213,6 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     except (InvalidArgumentError, TypeError) as e:
         raise format_error(path, f"line {header_line}: {e}") from None
     if layout is not None:
-        from .npz import with_layout
         seq = with_layout(seq, layout, path)
     return seq
 

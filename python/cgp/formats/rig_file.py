@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InvalidArgumentError
+from ..layout import MarkerLayout
+from ..rig import Rig
 from ._io import atomic_path, check_npz_format, format_error, fspath, np_load, npz_scalar, open_npz
 
 FORMAT_NAME = "cgp.rig"
@@ -41,7 +43,6 @@ def _fields(rig) -> dict:
 def save_rig(rig, path) -> None:
     """Write `rig` (a cgp.Rig) atomically; the temporary file is read back and compared field by field
     before it replaces `path`."""
-    from ..rig import Rig
     if not isinstance(rig, Rig):
         raise TypeError("rig must be a cgp.Rig")
     p = fspath(path)
@@ -59,8 +60,6 @@ def save_rig(rig, path) -> None:
 
 def read_rig(path):
     """Read a rig file -> cgp.Rig. FileFormatError naming the file and field; FileVersionError when newer."""
-    from ..layout import MarkerLayout
-    from ..rig import Rig
     p = fspath(path)
     with open_npz(p) as z:
         if "format" not in z.files:

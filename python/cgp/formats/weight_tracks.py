@@ -22,7 +22,8 @@ import numpy as np
 from .._arrays import array, positive_number
 from ..errors import InvalidArgumentError
 from ._io import atomic_open, atomic_path, format_error, fspath, np_load
-from .blendshapes import mapping_matrix, read_arkit_csv, write_arkit_csv
+from .blendshapes import ARKIT_POSE_COLUMNS, mapping_matrix, read_arkit_csv, write_arkit_csv
+from .gltf import save_rig_glb
 
 
 #: The 52 blendshape columns of a Live Link Face CSV, in the app's order (the nine ARKIT_POSE_COLUMNS follow).
@@ -43,7 +44,6 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     head and eye pose columns) from rig weights (F, K) over `names`: each channel gets its shapes' weights
     through the pseudo-inverse of the channel -> shape gains (as write_take), channels the rig does not have
     and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second. Atomic."""
-    from .blendshapes import ARKIT_POSE_COLUMNS
     W = np.asarray(weights, dtype=np.float64)
     names = [str(n) for n in names]
     if W.ndim != 2 or W.shape[1] != len(names):
@@ -163,7 +163,6 @@ def save_weights(path, rig, weights, fps: float, take: LiveLinkTake | None = Non
     elif ext == ".npz":
         write_weights_npz(p, rig.names, weights, fps)
     elif ext == ".glb":
-        from .gltf import save_rig_glb
         save_rig_glb(p, rig, weights, fps)
     else:
         raise InvalidArgumentError(f"{p}: unknown weight-track extension '{ext}' (expected .csv, .npz or .glb)")

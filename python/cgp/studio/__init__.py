@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import os
 
+from .. import sample
+from .._extras import require
 from .._threads import one_blas_thread
+from ..formats import load_sequence
 from .session import Folders, StudioSession, attach_mesh
 
 __all__ = ["serve", "create_app", "StudioSession", "Folders", "attach_mesh", "sequence_factory"]
 
 
 def create_app(*args, **kwargs):
-    from .._extras import require
     require("starlette", "cgp.studio")
     from .app import create_app as _create
     return _create(*args, **kwargs)
@@ -30,10 +32,8 @@ def sequence_factory(path=None, mesh=None, frames: int = 500, rig=None, load_opt
     units="mm" for a .c3d / .csv take). Loaded when the first page opens."""
     def make():
         if path is None:
-            from .. import sample
             seq = sample.sequence(0, frames)
         else:
-            from ..formats import load_sequence
             seq = load_sequence(path, **dict(load_options or {}, **({"rig": rig} if rig is not None else {})))
         if mesh is not None:
             seq = attach_mesh(seq, mesh)
@@ -45,7 +45,6 @@ def serve(path=None, *, mesh=None, port: int = 8765, host: str = "127.0.0.1", fo
           log_level: str = "warning", ready=None, rig=None, load_options=None) -> None:
     """Run the studio until interrupted. folders: where the page may read and write files (default: the
     sequence's folder, else the current folder). `ready(url)` is called once the server listens."""
-    from .._extras import require
     for module in ("starlette", "websockets"):
         require(module, "cgp studio")
     uvicorn = require("uvicorn", "cgp studio")

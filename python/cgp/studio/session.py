@@ -13,10 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from .._arrays import array
-from ..errors import InvalidArgumentError, StateError
+from ..constraints import constraints_from_json, JSON_FORMAT, JSON_VERSION
 from ..deformer import ThinShellDeformer
+from ..errors import InvalidArgumentError, StateError
+from ..formats import load_sequence, read_obj, save_weights
+from ..formats.edits import load_edits
 from ..pipeline import EditSession, follow_offsets
 from ..sequence import Sequence
+from ..style import StyleModel
 
 FOLLOW = (None, "region", "face")
 SEQUENCE_EXTENSIONS = (".npz", ".c3d", ".csv")
@@ -93,7 +97,6 @@ def _follow(msg: dict):
 
 
 def _constraints(msg: dict):
-    from ..constraints import JSON_FORMAT, JSON_VERSION, constraints_from_json
     items = msg.get("constraints", [])
     if not isinstance(items, list):
         raise InvalidArgumentError("constraints must be a list of constraint objects")
@@ -355,7 +358,6 @@ class StudioSession:
 
     def _style_at(self, path):
         """A saved style (path) or the last learnt / loaded one (None)."""
-        from ..style import StyleModel
         if path is None:
             if self.style is None:
                 raise StateError("no style yet: learn one, or give the path of a saved style")
@@ -409,7 +411,6 @@ class StudioSession:
     def op_load_edits(self, msg):
         """The edits of an edits file, each frame's as one undoable edit; other edited frames are kept.
         The whole file is checked (layout, frames) before anything changes."""
-        from ..formats.edits import load_edits
         p = self._edits_path(msg, must_exist=True)
         edits = load_edits(p, self.sequence.layout, self.sequence.n_frames)
         for f, m in edits.items():
@@ -440,7 +441,6 @@ class StudioSession:
         if p.suffix.lower() == ".csv":  # edited rig weights as a Live Link Face CSV (over the input take)
             if seq.rig is None:
                 raise InvalidArgumentError("a .csv export writes rig weights: open a weight track with a rig")
-            from ..formats import save_weights
             fresh = self.result is not None and self.result[0] == self.version and self.result[1].weights is not None
             W = self.result[1].weights if fresh else seq.rig.solve_weights(markers)
             save_weights(p, seq.rig, W, seq.fps, take=seq.take, base_weights=seq.weights, mapping=seq.mapping)
@@ -462,7 +462,6 @@ class StudioSession:
 
     def op_load(self, msg):
         """Open another sequence (its edits start empty; the last style is kept for 'apply style')."""
-        from ..formats import load_sequence
         p = self.folders.resolve(msg.get("path"), SEQUENCE_EXTENSIONS, must_exist=True)
         seq = load_sequence(p)
         self._open(seq, p.name)
@@ -472,7 +471,6 @@ class StudioSession:
 def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
     """`cgp studio --mesh face.obj`: put a rest mesh under a marker sequence; each marker is attached to the
     mesh vertex nearest to it in the neutral frame (so the mesh must be in the markers' space and units)."""
-    from ..formats import read_obj
     V, F = read_obj(mesh_path)[:2]
     V = np.asarray(V, dtype=np.float64)
     m0 = sequence.markers[sequence.neutral]
