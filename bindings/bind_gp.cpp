@@ -26,7 +26,16 @@ struct GP {
         check(cgp_gp_get_opts(p, &opts, &err), err);
     }
 
-    const cgp_gp *get() const { return h.get(); }
+    // A read-only view of a GP another object owns (a style's; kept alive by py::keep_alive where the view
+    // is made): every call but fit, which raises StateError.
+    const cgp_gp *view = nullptr;
+    struct borrowed {};
+    GP(const cgp_gp *p, borrowed) : view(p) {
+        cgp_error err{};
+        check(cgp_gp_get_opts(p, &opts, &err), err);
+    }
+
+    const cgp_gp *get() const { return h ? h.get() : view; }
 
     void require_fitted() const {
         if (!cgp_gp_is_fitted(get())) {
@@ -50,7 +59,7 @@ struct GP {
 
 }  // namespace
 
-// The length-scales of a fitted GP (1 value, or d_in with ARD), for cgp._cgp.GP and cgp._cgp.Style.
+// The length-scales of a fitted GP (1 value, or d_in with ARD).
 darray gp_lengthscales_array(const cgp_gp *g) {
     size_t nl = cgp_gp_n_lengthscales(g);
     darray out((py::ssize_t)nl);
@@ -59,12 +68,10 @@ darray gp_lengthscales_array(const cgp_gp *g) {
     return out;
 }
 
-// For bind_style.cpp: a cgp._cgp.GP holding a copy of `gp` (cgp_gp_copy), e.g. a style's.
-py::object gp_copy_object(const cgp_gp *gp) {
-    cgp_gp *out = nullptr;
-    cgp_error e{};
-    check(cgp_gp_copy(gp, nullptr, &out, &e), e);
-    return py::cast(new GP(out), py::return_value_policy::take_ownership);
+// For bind_style.cpp: a cgp._cgp.GP viewing `gp` (borrowed, read-only; the caller keeps the owner alive),
+// e.g. a style's cgp_style_gp.
+py::object gp_view_object(const cgp_gp *gp) {
+    return py::cast(new GP(gp, GP::borrowed{}), py::return_value_policy::take_ownership);
 }
 
 const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
@@ -118,6 +125,12 @@ void bind_gp(py::module_ &m) {
         .def("n_theta", [](const GP &g, size_t d_in) { return cgp_gp_n_theta(g.get(), d_in); })
         .def("fit",
              [](GP &g, const py::object &S_, const py::object &T_, const py::object &theta_, bool optimize) {
+                 if (!g.h) {
+                     cgp_error e{};
+                     e.status = CGP_ERR_BAD_STATE;
+                     snprintf(e.msg, sizeof e.msg, "fit: this GP is a read-only view of a style's (fit a new one)");
+                     raise_error(e);
+                 }
                  darray S = to_darray(S_, "S"), T = to_darray(T_, "T");
                  require_shape(S, "S", {-1, -1});
                  require_shape(T, "T", {-1, -1});
@@ -142,6 +155,15 @@ void bind_gp(py::module_ &m) {
                  check(st, err);
              },
              py::arg("S"), py::arg("T"), py::arg("theta") = py::none(), py::arg("optimize") = true)
+        .def_property_readonly("is_view", [](const GP &g) { return !g.h; })
+        // An owned copy (cgp_gp_copy), e.g. of a view, to keep or refit.
+        .def("copy",
+             [](const GP &g) {
+                 cgp_gp *out = nullptr;
+                 cgp_error e{};
+                 check(cgp_gp_copy(g.get(), nullptr, &out, &e), e);
+                 return new GP(out);
+             })
         .def_property_readonly("fitted", [](const GP &g) { return cgp_gp_is_fitted(g.get()) != 0; })
         .def_property_readonly("n", [](const GP &g) { return cgp_gp_n(g.get()); })
         .def_property_readonly("d_in", [](const GP &g) { return cgp_gp_d_in(g.get()); })

@@ -9,14 +9,30 @@ namespace {
 
 using model_ptr = unique_handle<cgp_region_model, cgp_region_model_destroy>;
 
+// Owns its cgp_region_model, or is a read-only view of one another object owns (a style's: the Python object
+// that returns the view keeps that owner alive, py::keep_alive). The view's mutators raise StateError.
 struct RegionModel {
     model_ptr h;
+    const cgp_region_model *view = nullptr;
     size_t M = 0, R = 0, d = 0;
 
     explicit RegionModel(cgp_region_model *p) : h(p) { refresh(); }
+    struct borrowed {};
+    RegionModel(const cgp_region_model *p, borrowed) : view(p) { refresh(); }
+    const cgp_region_model *get() const { return h ? h.get() : view; }
+    cgp_region_model *mutable_model(const char *what) {
+        if (!h) {
+            cgp_error e{};
+            e.status = CGP_ERR_BAD_STATE;
+            snprintf(e.msg, sizeof e.msg,
+                     "%s: this region model is a read-only view of a style's (copy it to change it)", what);
+            raise_error(e);
+        }
+        return h.get();
+    }
     void refresh() {
         cgp_error e{};
-        check(cgp_region_model_shape(h.get(), &M, &R, &d, &e), e);
+        check(cgp_region_model_shape(get(), &M, &R, &d, &e), e);
     }
 };
 
@@ -72,17 +88,15 @@ const cgp_region_model *region_model_handle_of(const py::handle &obj, const char
     if (!py::isinstance<RegionModel>(obj))
         type_error(std::string(arg) + " must be a cgp._cgp.RegionModel, got " +
                    std::string(py::str(py::type::of(obj).attr("__name__"))));
-    const cgp_region_model *m = obj.cast<const RegionModel &>().h.get();
+    const cgp_region_model *m = obj.cast<const RegionModel &>().get();
     if (m == nullptr) value_error(std::string(arg) + " holds no region model");
     return m;
 }
 
-// For bind_style.cpp: a cgp._cgp.RegionModel holding a copy of `model` (cgp_region_model_copy), e.g. a style's.
-py::object region_model_copy_object(const cgp_region_model *model) {
-    cgp_region_model *out = nullptr;
-    cgp_error e{};
-    check(cgp_region_model_copy(model, &out, &e), e);
-    return py::cast(std::make_unique<RegionModel>(out));
+// For bind_style.cpp: a cgp._cgp.RegionModel viewing `model` (borrowed, read-only; the caller keeps the owner
+// alive), e.g. a style's cgp_style_region_model.
+py::object region_model_view_object(const cgp_region_model *model) {
+    return py::cast(std::make_unique<RegionModel>(model, RegionModel::borrowed{}));
 }
 
 void bind_region_model(py::module_ &m) {
@@ -99,16 +113,17 @@ void bind_region_model(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_region_model_save(self.h.get(), cpath, &e);
+                     st = cgp_region_model_save(self.get(), cpath, &e);
                  }
                  check(st, e);
              },
              py::arg("path"))
+        .def_property_readonly("is_view", [](const RegionModel &s) { return !s.h; })
         .def("copy",
              [](const RegionModel &self) {
                  cgp_region_model *out = nullptr;
                  cgp_error e{};
-                 check(cgp_region_model_copy(self.h.get(), &out, &e), e);
+                 check(cgp_region_model_copy(self.get(), &out, &e), e);
                  return std::make_unique<RegionModel>(out);
              })
         .def_property_readonly("n_markers", [](const RegionModel &s) { return s.M; })
@@ -118,7 +133,7 @@ void bind_region_model(py::module_ &m) {
                                [](const RegionModel &s) {
                                    double L = 0;
                                    cgp_error err;
-                                   check(cgp_region_model_length_scale(s.h.get(), &L, &err), err);
+                                   check(cgp_region_model_length_scale(s.get(), &L, &err), err);
                                    return L;
                                })
         .def("encode",
@@ -130,7 +145,7 @@ void bind_region_model(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_region_model_encode(self.h.get(), x.data(), (size_t)x.shape(0), (size_t)x.shape(1),
+                     st = cgp_region_model_encode(self.get(), x.data(), (size_t)x.shape(0), (size_t)x.shape(1),
                                                   y.mutable_data(), threads, &e);
                  }
                  check(st, e);
@@ -146,7 +161,7 @@ void bind_region_model(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_region_model_decode(self.h.get(), y.data(), (size_t)y.shape(0), (size_t)y.shape(1),
+                     st = cgp_region_model_decode(self.get(), y.data(), (size_t)y.shape(0), (size_t)y.shape(1),
                                                   x.mutable_data(), threads, &e);
                  }
                  check(st, e);
@@ -158,11 +173,12 @@ void bind_region_model(py::module_ &m) {
                  darray off({(py::ssize_t)(3 * self.M)});
                  darray J({(py::ssize_t)(3 * self.M), (py::ssize_t)self.d});
                  cgp_error e{};
-                 check(cgp_region_model_decode_jacobian(self.h.get(), J.mutable_data(), off.mutable_data(), &e), e);
+                 check(cgp_region_model_decode_jacobian(self.get(), J.mutable_data(), off.mutable_data(), &e), e);
                  return py::make_tuple(off, J);
              })
         .def("augment",
              [](RegionModel &self, py::handle obj, double threshold) {
+                 cgp_region_model *model = self.mutable_model("augment");  // raises with the GIL held
                  darray x = to_darray(obj, "frames");
                  require_shape(x, "frames", {-1, (py::ssize_t)self.M, 3});
                  iarray added({(py::ssize_t)self.R});
@@ -170,7 +186,7 @@ void bind_region_model(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release nogil;
-                     st = cgp_region_model_augment(self.h.get(), x.data(), (size_t)x.shape(0), (size_t)x.shape(1),
+                     st = cgp_region_model_augment(model, x.data(), (size_t)x.shape(0), (size_t)x.shape(1),
                                                    threshold, added.mutable_data(), &e);
                  }
                  check(st, e);
@@ -183,7 +199,7 @@ void bind_region_model(py::module_ &m) {
                  py::array_t<int32_t> lab({(py::ssize_t)self.d});
                  darray sc({(py::ssize_t)self.d});
                  cgp_error e{};
-                 check(cgp_region_model_labels(self.h.get(), lab.mutable_data(), sc.mutable_data(), self.d, &e), e);
+                 check(cgp_region_model_labels(self.get(), lab.mutable_data(), sc.mutable_data(), self.d, &e), e);
                  return py::make_tuple(lab, sc);
              })
         .def("set_labels",
@@ -204,7 +220,8 @@ void bind_region_model(py::module_ &m) {
                      require_shape(sc, "scores", {(py::ssize_t)self.d});
                  }
                  cgp_error e{};
-                 check(cgp_region_model_set_labels(self.h.get(), labels.is_none() ? nullptr : lab.data(),
+                 cgp_region_model *model = self.mutable_model("set_labels");
+                 check(cgp_region_model_set_labels(model, labels.is_none() ? nullptr : lab.data(),
                                                    scores.is_none() ? nullptr : sc.data(), self.d, &e),
                        e);
              },
@@ -213,7 +230,7 @@ void bind_region_model(py::module_ &m) {
              [](const RegionModel &self, size_t r) {
                  cgp_region_info info{};
                  cgp_error e{};
-                 check(cgp_region_model_region(self.h.get(), r, &info, &e), e);
+                 check(cgp_region_model_region(self.get(), r, &info, &e), e);
                  py::dict d;
                  d["n_markers"] = info.n_markers;
                  d["n_components"] = info.n_components;
@@ -230,14 +247,14 @@ void bind_region_model(py::module_ &m) {
              [](const RegionModel &self) {
                  iarray out({(py::ssize_t)self.M});
                  cgp_error e{};
-                 check(cgp_region_model_regions(self.h.get(), out.mutable_data(), self.M, nullptr, 0, &e), e);
+                 check(cgp_region_model_regions(self.get(), out.mutable_data(), self.M, nullptr, 0, &e), e);
                  return out;
              })
         .def("feature_regions",
              [](const RegionModel &self) {
                  iarray out({(py::ssize_t)self.d});
                  cgp_error e{};
-                 check(cgp_region_model_regions(self.h.get(), nullptr, 0, out.mutable_data(), self.d, &e), e);
+                 check(cgp_region_model_regions(self.get(), nullptr, 0, out.mutable_data(), self.d, &e), e);
                  return out;
              })
         .def("metadata",
@@ -245,14 +262,14 @@ void bind_region_model(py::module_ &m) {
                  const char *data = nullptr;
                  size_t size = 0;
                  cgp_error e{};
-                 check(cgp_region_model_metadata(self.h.get(), &data, &size, &e), e);
+                 check(cgp_region_model_metadata(self.get(), &data, &size, &e), e);
                  return py::bytes(data, size);
              })
         .def("set_metadata",
              [](RegionModel &self, py::bytes data) {
                  std::string s = data;
                  cgp_error e{};
-                 check(cgp_region_model_set_metadata(self.h.get(), s.data(), s.size(), &e), e);
+                 check(cgp_region_model_set_metadata(self.mutable_model("set_metadata"), s.data(), s.size(), &e), e);
              },
              py::arg("data"));
 }

@@ -8,9 +8,8 @@
 
 namespace cgp_py {
 
-py::object region_model_copy_object(const cgp_region_model *model); // bind_region_model.cpp
-darray gp_lengthscales_array(const cgp_gp *g);                      // bind_gp.cpp
-py::object gp_copy_object(const cgp_gp *gp);                        // bind_gp.cpp
+py::object region_model_view_object(const cgp_region_model *model); // bind_region_model.cpp
+py::object gp_view_object(const cgp_gp *gp);                        // bind_gp.cpp
 
 namespace {
 using style_handle = unique_handle<cgp_style, cgp_style_destroy>;
@@ -153,25 +152,12 @@ void bind_style(py::module_ &m) {
                                                3 * M * sizeof(double));
                                    return a;
                                })
-        // A copy of the style's region model (cgp_region_model_copy), for cgp.StyleModel.region_model after a load.
-        .def("region_model", [](const Style &s) { return region_model_copy_object(cgp_style_region_model(s.get())); })
-        // A copy of the style's GP (cgp_gp_copy), for cgp.StyleModel.gp after a load.
-        .def("gp", [](const Style &s) { return gp_copy_object(cgp_style_gp(s.get())); })
-        // The style's own GP (read-only views).
-        .def_property_readonly("gp_theta",
-                               [](const Style &s) {
-                                   const cgp_gp *g = cgp_style_gp(s.get());
-                                   size_t nt = cgp_gp_n_theta(g, cgp_gp_d_in(g));
-                                   py::array_t<double> out(nt);
-                                   cgp_error e{};
-                                   check(cgp_gp_get_theta(g, out.mutable_data(), nt, &e), e);
-                                   return out;
-                               })
-        .def_property_readonly("gp_ard", [](const Style &s) { return cgp_gp_is_ard(cgp_style_gp(s.get())) != 0; })
-        .def_property_readonly("gp_lengthscales",
-                               [](const Style &s) { return gp_lengthscales_array(cgp_style_gp(s.get())); })
-        .def_property_readonly("gp_magnitude", [](const Style &s) { return cgp_gp_magnitude(cgp_style_gp(s.get())); })
-        .def_property_readonly("gp_n", [](const Style &s) { return cgp_gp_n(cgp_style_gp(s.get())); })
+        // Read-only views of the style's own region model and GP (cgp_style_region_model / cgp_style_gp: borrowed,
+        // not copied); keep_alive<0, 1> keeps this Style alive as long as a view is, the pointers' lifetime.
+        .def("region_model_view",
+             [](const Style &s) { return region_model_view_object(cgp_style_region_model(s.get())); },
+             py::keep_alive<0, 1>())
+        .def("gp_view", [](const Style &s) { return gp_view_object(cgp_style_gp(s.get())); }, py::keep_alive<0, 1>())
         .def_property_readonly("n_source_frames", [](const Style &s) { return cgp_style_n_source_frames(s.get()); })
         // The key frames learnt from (copies): frame indices (K,) and their edited markers (K, M, 3).
         .def_property_readonly("key_frames",

@@ -24,8 +24,8 @@ from .constraints import constraints_from_json
 from .deformer import ThinShellDeformer
 from .demo import run_demo
 from .errors import Error, FileFormatError
-from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights, is_arkit_csv,
-                      is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
+from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
+                      is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
 from .formats._io import read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file

@@ -88,6 +88,22 @@ class GaussianProcess:
         gp._gp = h
         return gp
 
+    def copy(self) -> "GaussianProcess":
+        """An independent GaussianProcess with the same options and fit (cgp_gp_copy when fitted), e.g. of a
+        style's read-only view to refit."""
+        gp = GaussianProcess._from_handle(self._gp.copy()) if self._gp is not None else None
+        if gp is None:
+            gp = GaussianProcess(self._noise, self.mean, self.ard, learn_noise=self.learn_noise,
+                                 n_starts=self.n_starts, min_lengthscale_rel=self.min_lengthscale_rel,
+                                 max_jitter=self.max_jitter, length_scale=self.length_scale_option or None)
+        gp.threads = self.threads
+        return gp
+
+    @property
+    def is_view(self) -> bool:
+        """True for a style's GP (StyleModel.gp): a read-only view of the C style's own, borrowed, not copied."""
+        return self._gp is not None and bool(self._gp.is_view)
+
     def _handle(self, max_iter: int):
         return _cgp.GP(self._noise, _MEANS[self.mean], self.ard, self.learn_noise, max_iter, self.n_starts,
                        self.min_lengthscale_rel, self.max_jitter, self.length_scale_option)
@@ -110,6 +126,9 @@ class GaussianProcess:
         max_iter = _number(max_iter, "max_iter", minimum=1, integer=True)
         if theta is None and not optimize:
             raise InvalidArgumentError("theta must be given when optimize=False")
+        if self._gp is not None and self._gp.is_view:
+            raise StateError("fit: this GaussianProcess is a read-only view of a style's GP (StyleModel.gp); "
+                             "fit a new cgp.GaussianProcess, or a copy()")
         h = self._handle(max_iter)
         h.fit(S, T, theta, bool(optimize))
         self._gp = h

@@ -114,7 +114,8 @@ class RegionModel:
 
     Threads: encode, decode, augment (which returns a new model) and the properties read the C handle (const
     in cgp.h) and may be called from many threads at once. `set_labels` (and the `labels` setter) modify the
-    model in place: not while another thread uses the same model (documented, not locked).
+    model in place: not while another thread uses the same model (documented, not locked), and never on a
+    style's model (`is_view`: a read-only view of the style's own; StateError).
     """
 
     def __init__(self, handle, layout: MarkerLayout, region_names, mode: str, fps: float, speech_regions):
@@ -217,6 +218,18 @@ class RegionModel:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise InvalidArgumentError(f"components[{i}] ({names[i]}) = {v!r} must be an integer >= 0")
         return np.array(seq, dtype=np.int64)
+
+    def copy(self) -> "RegionModel":
+        """An independent model equal to this one (cgp_region_model_copy), e.g. of a style's read-only view to
+        relabel."""
+        return RegionModel(self._h.copy(), self._layout, self._region_names, self._mode, self._fps,
+                           self._speech_regions)
+
+    @property
+    def is_view(self) -> bool:
+        """True for a style's model (StyleModel.region_model): a read-only view of the C style's own, borrowed,
+        not copied; set_labels raises StateError on it (copy() first)."""
+        return bool(self._h.is_view)
 
     def _label_from(self, training: np.ndarray):
         y = self._h.encode(training)

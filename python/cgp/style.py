@@ -45,14 +45,20 @@ from .units import canonical_unit, unit_factor
 class StyleModel:
     """Made by `EditSession.learn`, or `StyleModel.load(path)`.
 
+    `region_model` and `gp` are read-only views of the C style's own models (cgp_style_region_model /
+    cgp_style_gp, borrowed, not copied): what apply, save and an engine use, read in place. Each view keeps the
+    C style alive as long as it is referenced; its mutators (RegionModel.set_labels, the labels setter) raise
+    StateError: a style does not change once made. GaussianProcess.fit on the view fits a new GP of its own.
+
     Threads: `apply` and `save` may be called from many threads at once: the C style is read-only once made
     and the C editors it keeps (one per target face) are used under this object's lock, one call after
-    another (each call threaded inside C over frames).
+    another (each call threaded inside C over frames). The views' reads (encode, decode, predict, ...) are
+    const in C and safe from any thread.
     """
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
-                 key_markers=None, guard: bool | None = None):
+                 key_markers=None, guard: bool | None = None, _c_style=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -69,10 +75,16 @@ class StyleModel:
         self.timings = dict(timings or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
         self.units = None if units is None else canonical_unit(units)
-        self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
+        self._c = _c_style      # the cgp._cgp.Style: the loaded one, or made here from region_model and gp
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
         self._deformers = {}    # digest of (rest mesh, faces, marker vertices) -> its marker ThinShellDeformer
         self._lock = threading.Lock()  # a C editor is used by one thread at a time
+        if _c_style is None:  # the C style copies the given models once (cgp_style_create); then the views
+            threads = getattr(gp, "threads", 0)
+            c = self._c_style()
+            self.region_model = RegionModel._from_handle(c.region_model_view(), "the style")
+            self.gp = GaussianProcess._from_handle(c.gp_view())
+            self.gp.threads = threads
 
     @property
     def guard(self) -> bool:
@@ -192,7 +204,7 @@ class StyleModel:
         return json.dumps(meta)
 
     def _c_style(self):
-        """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
+        """The C style (cgp_style) of this model, made once (by __init__: a copy of the given region model and GP)."""
         if self._c is None:
             keys = None, None
             if self.key_markers is not None and len(self.edited_frames):
@@ -247,15 +259,15 @@ class StyleModel:
                 units = canonical_unit(units, f"{where}: units")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
-        model = RegionModel._from_handle(c.region_model(), where)  # a copy of the style's (cgp_region_model_copy)
+        # read-only views of the style's own models (cgp_style_region_model / cgp_style_gp, borrowed, not
+        # copied): each keeps the C style alive; the editors read the same memory
+        model = RegionModel._from_handle(c.region_model_view(), where)
         if len(c.key_frames):  # the KEYS section: frames and their edited markers (files before it: the JSON's)
             edited, key_markers = c.key_frames, c.key_markers
         else:
             key_markers = None
-        style = cls(model, GaussianProcess._from_handle(c.gp()), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
-                    key_markers=key_markers, guard=bool(c.guard_enabled))
-        style._c = c
-        return style
+        return cls(model, GaussianProcess._from_handle(c.gp_view()), layout, c.source_neutral, fps=c.fps,
+                   edited_frames=edited, units=units, key_markers=key_markers, guard=bool(c.guard_enabled), _c_style=c)
 
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "

@@ -962,7 +962,13 @@ CGP_API cgp_status cgp_style_load_memory(const void *data, size_t size, const cg
                                          cgp_style **out, cgp_error *err);
 
 /* Accessors of a style (NULL style: NULL / 0 / NaN). The pointers are valid until cgp_style_destroy; the
- * models are the style's own (do not destroy or modify them). */
+ * models are the style's own (do not destroy or modify them).
+ * cgp_style_region_model / cgp_style_gp: borrowed views, not copies (cgp_region_model_copy / cgp_gp_copy make
+ * one). Lifetime: valid while the style lives; a style is never modified after create/load, so they never
+ * change. Threads: only the const functions of their sections may be called on them (encode, decode,
+ * predict, ...), from any number of threads at once and concurrently with editors made from the style; the
+ * mutators (cgp_region_model_augment, *_set_labels, *_set_metadata, cgp_gp_fit) must not be (the pointers
+ * are const: a cast away of const is undefined behaviour). Python: cgp.StyleModel.region_model / .gp. */
 CGP_API const cgp_region_model *cgp_style_region_model(const cgp_style *style);
 CGP_API const cgp_gp *cgp_style_gp(const cgp_style *style);
 CGP_API size_t cgp_style_n_markers(const cgp_style *style);
