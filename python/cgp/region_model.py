@@ -38,9 +38,10 @@ from typing import Mapping
 
 import numpy as np
 
-from . import _cgp
+from . import _cgp, _json
 from ._arrays import float_array, positive_number
-from .errors import InvalidArgumentError
+from .errors import FileFormatError, InvalidArgumentError
+from .formats._io import fspath, require_file
 from .layout import MarkerLayout
 
 SPEECH = "speech"
@@ -113,7 +114,8 @@ class RegionModel:
 
     Threads: encode, decode, augment (which returns a new model) and the properties read the C handle (const
     in cgp.h) and may be called from many threads at once. `set_labels` (and the `labels` setter) modify the
-    model in place: not while another thread uses the same model (documented, not locked).
+    model in place: not while another thread uses the same model (documented, not locked), and never on a
+    style's model (`is_view`: a read-only view of the style's own; StateError).
     """
 
     def __init__(self, handle, layout: MarkerLayout, region_names, mode: str, fps: float, speech_regions):
@@ -216,6 +218,18 @@ class RegionModel:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise InvalidArgumentError(f"components[{i}] ({names[i]}) = {v!r} must be an integer >= 0")
         return np.array(seq, dtype=np.int64)
+
+    def copy(self) -> "RegionModel":
+        """An independent model equal to this one (cgp_region_model_copy), e.g. of a style's read-only view to
+        relabel."""
+        return RegionModel(self._h.copy(), self._layout, self._region_names, self._mode, self._fps,
+                           self._speech_regions)
+
+    @property
+    def is_view(self) -> bool:
+        """True for a style's model (StyleModel.region_model): a read-only view of the C style's own, borrowed,
+        not copied; set_labels raises StateError on it (copy() first)."""
+        return bool(self._h.is_view)
 
     def _label_from(self, training: np.ndarray):
         y = self._h.encode(training)
@@ -401,14 +415,12 @@ class RegionModel:
 
     def save(self, path) -> None:
         """Saves to a versioned, checksummed libcgp file (kind 'REGM'; written atomically)."""
-        from .formats._io import fspath
         self._h.save(fspath(path))
 
     @classmethod
     def load(cls, path) -> "RegionModel":
         """Loads a file written by `save`; damaged, truncated or newer files raise cgp.errors.FileFormatError
         / FileVersionError."""
-        from .formats._io import fspath, require_file
         path = fspath(path)
         require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
         return cls._from_handle(_cgp.RegionModel.load(path), os.fspath(path))
@@ -417,8 +429,6 @@ class RegionModel:
     def _from_handle(cls, h, where: str) -> "RegionModel":
         """The model of a C handle (a loaded file, or a copy of a style's: cgp_region_model_copy), its layout and
         names read from the model's own metadata."""
-        from . import _json
-        from .errors import FileFormatError
         try:
             meta = _json.loads(h.metadata().decode())
             layout = MarkerLayout.from_dict(meta["layout"])

@@ -33,24 +33,38 @@ import time
 import numpy as np
 
 from . import _cgp, _json
-from .errors import InvalidArgumentError
+from .constraints import Constraint, build_c_list, warn_unmet
+from .deformer import ThinShellDeformer
+from .errors import FileFormatError, InvalidArgumentError, StateError
+from .formats._io import fspath, require_file
+from .gp import GaussianProcess
 from .layout import MarkerLayout
+from .region_model import RegionModel
+from .results import Result, attach_rig_weights, result_meshes
 from .sequence import Sequence
+from .solver import _report
 from .units import canonical_unit, unit_factor
 
 
 class StyleModel:
     """Made by `EditSession.learn`, or `StyleModel.load(path)`.
 
+    `region_model` and `gp` are read-only views of the C style's own models (cgp_style_region_model /
+    cgp_style_gp, borrowed, not copied): what apply, save and an engine use, read in place. Each view keeps the
+    C style alive as long as it is referenced; its mutators (RegionModel.set_labels, the labels setter) raise
+    StateError: a style does not change once made. GaussianProcess.fit on the view fits a new GP of its own.
+
     Threads: `apply` and `save` may be called from many threads at once: the C style is read-only once made
     and the C editors it keeps (one per target face) are used under this object's lock, one call after
-    another (each call threaded inside C over frames).
+    another (each call threaded inside C over frames). The views' reads (encode, decode, predict, ...) are
+    const in C and safe from any thread.
     """
 
     def __init__(self, region_model, gp, layout: MarkerLayout, source_neutral, *, fps: float = 30.0,
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
                  key_markers=None, guard: bool | None = None, weight_gp=None, weight_space: str = "markers",
-                 weight_shapes=None, weight_selection=None, weight_model: str = "additive"):
+                 weight_shapes=None, weight_selection=None, weight_model: str = "additive",
+                 _c_style=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -74,10 +88,16 @@ class StyleModel:
         self.weight_selection = dict(weight_selection or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
         self.units = None if units is None else canonical_unit(units)
-        self._c = None          # the cgp._cgp.Style (made on first use; the loaded one after load)
+        self._c = _c_style      # the cgp._cgp.Style: the loaded one, or made here from region_model and gp
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
         self._deformers = {}    # digest of (rest mesh, faces, marker vertices) -> its marker ThinShellDeformer
         self._lock = threading.Lock()  # a C editor is used by one thread at a time
+        if _c_style is None:  # the C style copies the given models once (cgp_style_create); then the views
+            threads = getattr(gp, "threads", 0)
+            c = self._c_style()
+            self.region_model = RegionModel._from_handle(c.region_model_view(), "the style")
+            self.gp = GaussianProcess._from_handle(c.gp_view())
+            self.gp.threads = threads
 
     @property
     def guard(self) -> bool:
@@ -130,7 +150,6 @@ class StyleModel:
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
             sequence = sequence.to_units(self.units)
-        from .pipeline import attach_rig_weights
         # The retarget (similarity fit, per-region scales) is the C editor's, made once per target face and
         # cached with it; here only whether the face is the style's own (the editor's identity test).
         neutral = np.ascontiguousarray(sequence.markers[sequence.neutral], dtype=np.float64)
@@ -154,8 +173,6 @@ class StyleModel:
                         progress=None, key_frames: bool = False, retarget=None, space=False):
         """The C editor over the sequence. space: False, the markers alone; else (a rig sequence in the style's
         unit) the weights path in that space (None: the style's; see cgp.weight_space), result.weights set."""
-        from .constraints import Constraint, build_c_list, warn_unmet
-        from .solver import _report
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
@@ -208,15 +225,13 @@ class StyleModel:
         if ws_info is not None:
             report["rig_residual"] = d["rig_residual"]
             report["weight_space"] = ws_info
-        result = _result(markers, mesh, confidence, report)
+        result = Result(markers, mesh, confidence, report)
         result.weights = weights
         return result
 
     def _mesher(self, sequence: Sequence):
         """markers (F, M, 3) -> result meshes of `sequence` (cgp.pipeline.result_meshes, as EditSession.apply),
         with the face's marker deformer factorised once and kept (up to 8 faces) rather than per apply."""
-        from .deformer import ThinShellDeformer
-        from .pipeline import result_meshes
         rest, faces, mv = (np.ascontiguousarray(a) for a in (sequence.rest_vertices, sequence.faces,
                                                              sequence.marker_vertices))
         key = hashlib.blake2b(b"".join(a.tobytes() + str(a.shape).encode() for a in (rest, faces, mv)),
@@ -231,7 +246,6 @@ class StyleModel:
 
     def _key_frames_in(self, n_frames: int):
         """(frames, markers) of the style's key frames inside a sequence of n_frames (for cgp_editor_set_key_frames)."""
-        from .errors import StateError
         if self.key_markers is None or len(self.key_markers) != len(self.edited_frames):
             raise StateError("this style does not hold its key frames' edited markers (made without them, or "
                              "loaded from a file written before they were saved): key_frames=True is not possible")
@@ -254,7 +268,7 @@ class StyleModel:
         return json.dumps(meta)
 
     def _c_style(self):
-        """The C style (cgp_style) of this model, made once (a copy of the region model and GP)."""
+        """The C style (cgp_style) of this model, made once (by __init__: a copy of the given region model and GP)."""
         if self._c is None:
             keys = None, None
             if self.key_markers is not None and len(self.edited_frames):
@@ -285,7 +299,6 @@ class StyleModel:
 
     def save(self, path) -> None:
         """Writes the style with the C library (cgp_style_save: versioned, checksummed, atomic)."""
-        from .formats._io import fspath
         self._c_style().save(fspath(path))
 
     def to_bytes(self) -> bytes:
@@ -296,7 +309,6 @@ class StyleModel:
     def load(cls, path) -> "StyleModel":
         """Reads a file written by `save` (or by any libcgp cgp_style_save); damaged, truncated or newer files
         raise cgp.errors.FileFormatError / FileVersionError."""
-        from .formats._io import fspath, require_file
         path = fspath(path)
         require_file(path)  # before the C loader opens it: a FIFO would block, a device never end
         return cls._from_c(_cgp.Style.load(path), path)
@@ -307,8 +319,6 @@ class StyleModel:
 
     @classmethod
     def _from_c(cls, c, where: str) -> "StyleModel":
-        from .errors import FileFormatError
-        from .region_model import RegionModel
         try:
             meta = _json.loads(c.layout_json)
             layout = MarkerLayout.from_dict(meta["layout"])
@@ -322,25 +332,24 @@ class StyleModel:
                 raise TypeError("weight_shapes must be a list and weight_selection an object")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None
-        model = RegionModel._from_handle(c.region_model(), where)  # a copy of the style's (cgp_region_model_copy)
+        # read-only views of the style's own models (cgp_style_region_model / cgp_style_gp, borrowed, not
+        # copied): each keeps the C style alive; the editors read the same memory
+        model = RegionModel._from_handle(c.region_model_view(), where)
         if len(c.key_frames):  # the KEYS section: frames and their edited markers (files before it: the JSON's)
             edited, key_markers = c.key_frames, c.key_markers
         else:
             key_markers = None
-        from .gp import GaussianProcess
         from .weight_space import MODEL_CODES, SPACE_CODES
-        wgp = c.weight_gp()
+        wgp = c.weight_gp_view()
         if wgp is not None and (weight_shapes is None or len(weight_shapes) != wgp.d_in):
             raise FileFormatError(f"{where}: the weight-space GP maps {wgp.d_in} weights but the style names "
                                   f"{'no' if weight_shapes is None else len(weight_shapes)} rig shapes")
-        style = cls(model, GaussianProcess._from_handle(c.gp()), layout, c.source_neutral, fps=c.fps, edited_frames=edited, units=units,
-                    key_markers=key_markers, guard=bool(c.guard_enabled),
-                    weight_gp=None if wgp is None else GaussianProcess._from_handle(wgp),
-                    weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
-                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection,
-                    weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model])
-        style._c = c
-        return style
+        return cls(model, GaussianProcess._from_handle(c.gp_view()), layout, c.source_neutral, fps=c.fps,
+                   edited_frames=edited, units=units, key_markers=key_markers, guard=bool(c.guard_enabled),
+                   weight_gp=None if wgp is None else GaussianProcess._from_handle(wgp),
+                   weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
+                   weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection,
+                   weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model], _c_style=c)
 
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "
@@ -359,8 +368,3 @@ def _check_frame_ranges(constraints, n_frames: int) -> None:
         if rng is not None and rng[1] > n_frames:
             raise InvalidArgumentError(f"constraints[{i}] ({type(c).__name__}) covers frames {rng[0]}..{rng[1]} "
                                        f"but the sequence has {n_frames} frames")
-
-
-def _result(markers, mesh, confidence, report):
-    from .pipeline import Result
-    return Result(markers, mesh, confidence, report)

@@ -12,10 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InvalidArgumentError, StateError
+from .._arrays import array
+from ..constraints import constraints_from_json, JSON_FORMAT, JSON_VERSION
 from ..deformer import ThinShellDeformer
+from ..errors import InvalidArgumentError, StateError
+from ..formats import load_sequence, read_obj, save_weights
+from ..formats.edits import load_edits
 from ..pipeline import EditSession, follow_offsets
 from ..sequence import Sequence
+from ..style import StyleModel
 
 FOLLOW = (None, "region", "face")
 SEQUENCE_EXTENSIONS = (".npz", ".c3d", ".csv")
@@ -81,10 +86,7 @@ def _vec3(msg: dict, key: str) -> np.ndarray:
     if not isinstance(v, list) or len(v) != 3 or not all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         raise InvalidArgumentError(f"{key} must be a list of 3 numbers")
-    a = np.asarray(v, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise InvalidArgumentError(f"{key} holds NaN or Inf")
-    return a
+    return array(v, key, (3,))
 
 
 def _follow(msg: dict):
@@ -95,7 +97,6 @@ def _follow(msg: dict):
 
 
 def _constraints(msg: dict):
-    from ..constraints import JSON_FORMAT, JSON_VERSION, constraints_from_json
     items = msg.get("constraints", [])
     if not isinstance(items, list):
         raise InvalidArgumentError("constraints must be a list of constraint objects")
@@ -358,7 +359,6 @@ class StudioSession:
 
     def _style_at(self, path):
         """A saved style (path) or the last learnt / loaded one (None)."""
-        from ..style import StyleModel
         if path is None:
             if self.style is None:
                 raise StateError("no style yet: learn one, or give the path of a saved style")
@@ -432,7 +432,6 @@ class StudioSession:
     def op_load_edits(self, msg):
         """The edits of an edits file, each frame's as one undoable edit; other edited frames are kept.
         The whole file is checked (layout, frames) before anything changes."""
-        from ..formats.edits import load_edits
         p = self._edits_path(msg, must_exist=True)
         edits = load_edits(p, self.sequence.layout, self.sequence.n_frames)
         for f, m in edits.items():
@@ -463,7 +462,6 @@ class StudioSession:
         if p.suffix.lower() == ".csv":  # edited rig weights as a Live Link Face CSV (over the input take)
             if seq.rig is None:
                 raise InvalidArgumentError("a .csv export writes rig weights: open a weight track with a rig")
-            from ..formats import save_weights
             fresh = self.result is not None and self.result[0] == self.version and self.result[1].weights is not None
             W = self.result[1].weights if fresh else seq.rig.solve_weights(markers)
             save_weights(p, seq.rig, W, seq.fps, take=seq.take, base_weights=seq.weights, mapping=seq.mapping)
@@ -485,7 +483,6 @@ class StudioSession:
 
     def op_load(self, msg):
         """Open another sequence (its edits start empty; the last style is kept for 'apply style')."""
-        from ..formats import load_sequence
         p = self.folders.resolve(msg.get("path"), SEQUENCE_EXTENSIONS, must_exist=True)
         seq = load_sequence(p)
         self._open(seq, p.name)
@@ -495,7 +492,6 @@ class StudioSession:
 def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
     """`cgp studio --mesh face.obj`: put a rest mesh under a marker sequence; each marker is attached to the
     mesh vertex nearest to it in the neutral frame (so the mesh must be in the markers' space and units)."""
-    from ..formats import read_obj
     V, F = read_obj(mesh_path)[:2]
     V = np.asarray(V, dtype=np.float64)
     m0 = sequence.markers[sequence.neutral]
