@@ -8,6 +8,7 @@ typedef void *nlopt_opt; /* the engine runtime has no nlopt: its SLSQP slots sta
 #else
 #include <nlopt.h>
 #endif
+#include <float.h>
 #include <string.h>
 
 struct cgp_solver {
@@ -253,14 +254,17 @@ typedef struct workspace {
     size_t d, nc;
     /* per frame */
     int nf, nb;
+    int nn;                 /* LM / closed form: the first nn free variables are coupled (order_coupled_first) */
     int *free_idx, *pos_of; /* d each */
+    int *perm;              /* d: scratch of order_coupled_first */
+    double *sep_num, *sep_den; /* d each: scratch of solve_separable */
     unsigned char *fixed, *touched, *mark;
     double *G; /* d: scratch of evaluate */
     double *Uf, V;
     block blocks[CGP_SOLVER_MAX_CONSTRAINTS];
     int *col_pool;
     double *A_pool, *b_pool;
-    double *z, *zt, *g, *H, *Hc, *step, *tmp3; /* tmp3: 3 x d */
+    double *z, *zt, *g, *gt, *H, *Hc, *step, *tmp3; /* tmp3: 3 x d; gt: the LM trial's gradient */
     double *Lpre, *z0, *zz;                    /* SLSQP preconditioning */
     double *cres;                               /* residual per constraint */
     double *ybuf;                               /* d: the result before it is copied out */
@@ -280,6 +284,9 @@ static void ws_free(const cgp_allocator *a, workspace *w) {
     cgp_free(a, w->slsqp);
     cgp_free(a, w->free_idx);
     cgp_free(a, w->pos_of);
+    cgp_free(a, w->perm);
+    cgp_free(a, w->sep_num);
+    cgp_free(a, w->sep_den);
     cgp_free(a, w->fixed);
     cgp_free(a, w->touched);
     cgp_free(a, w->mark);
@@ -291,6 +298,7 @@ static void ws_free(const cgp_allocator *a, workspace *w) {
     cgp_free(a, w->z);
     cgp_free(a, w->zt);
     cgp_free(a, w->g);
+    cgp_free(a, w->gt);
     cgp_free(a, w->H);
     cgp_free(a, w->Hc);
     cgp_free(a, w->step);
@@ -314,6 +322,9 @@ static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_erro
     w->slsqp = cgp_calloc_array(a, d + 1, sizeof(nlopt_opt));
     w->free_idx = cgp_alloc_array(a, d, sizeof(int));
     w->pos_of = cgp_alloc_array(a, d, sizeof(int));
+    w->perm = cgp_alloc_array(a, d, sizeof(int));
+    w->sep_num = cgp_alloc_array(a, d, sizeof(double));
+    w->sep_den = cgp_alloc_array(a, d, sizeof(double));
     w->fixed = cgp_alloc_array(a, d, 1);
     w->touched = cgp_alloc_array(a, d, 1);
     w->mark = cgp_alloc_array(a, d, 1);
@@ -325,6 +336,7 @@ static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_erro
     w->z = cgp_alloc_array(a, d, sizeof(double));
     w->zt = cgp_alloc_array(a, d, sizeof(double));
     w->g = cgp_alloc_array(a, d, sizeof(double));
+    w->gt = cgp_alloc_array(a, d, sizeof(double));
     w->H = cgp_alloc_array(a, d * d, sizeof(double));
     w->Hc = cgp_alloc_array(a, d * d, sizeof(double));
     w->step = cgp_alloc_array(a, d, sizeof(double));
@@ -335,7 +347,7 @@ static cgp_status ws_init(const cgp_solver *s, size_t nc, workspace *w, cgp_erro
     w->cres = cgp_alloc_array(a, n, sizeof(double));
     w->ybuf = cgp_alloc_array(a, d, sizeof(double));
     w->ref = cgp_alloc_array(a, d, sizeof(double));
-    if (!w->ref || !w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
+    if (!w->gt || !w->perm || !w->sep_num || !w->sep_den || !w->ref || !w->slsqp || !w->free_idx || !w->pos_of || !w->fixed || !w->touched || !w->mark || !w->G || !w->Uf || !w->col_pool || !w->A_pool ||
         !w->b_pool || !w->z || !w->zt || !w->g || !w->H || !w->Hc || !w->step || !w->tmp3 || !w->Lpre || !w->z0 ||
         !w->zz || !w->cres || !w->ybuf) {
         ws_free(a, w);
@@ -583,6 +595,7 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
             ++w->nf;
         }
     }
+    w->nn = w->nf;
     w->V = V;
     /* blocks */
     int nb = 0;
@@ -671,10 +684,12 @@ static void setup_frame(workspace *w, const cgp_constraints *c, int64_t frame, c
 /* ---------------------------------------------------------------------------------------------------- */
 /* objective, gradient, Hessian (Eq. 6 over the free variables; the Eq. 3 constant (d/2) log V left out)  */
 
-/* hess: 0 none, 1 Gauss-Newton, 2 full (adds the distance curvature), 3 full where positive semi-definite
- * (curvature of distances with C >= 0 only). H is nf x nf, full storage. */
-static double evaluate(workspace *w, const double *z, double *g, double *H, int hess) {
-    int nf = w->nf;
+/* Over the first n_eval free variables (nf: all of them; nn: the coupled ones, see order_coupled_first, whose
+ * terms do not involve the others). hess: 0 none, 1 Gauss-Newton, 2 full (adds the distance curvature), 3 full
+ * where positive semi-definite (curvature of distances with C >= 0 only). H is n_eval x n_eval, full storage, of
+ * which only the lower triangle is filled (all that cholesky reads). */
+static double evaluate(workspace *w, int n_eval, const double *z, double *g, double *H, int hess) {
+    const int nf = n_eval;
     double iv = 1.0 / w->V, L = 0.0;
     if (g) memset(g, 0, (size_t)nf * sizeof(double));
     if (H) memset(H, 0, (size_t)nf * (size_t)nf * sizeof(double));
@@ -691,6 +706,7 @@ static double evaluate(workspace *w, const double *z, double *g, double *H, int 
         if (B->kind == BLK_DIAG) {
             for (int q = 0; q < nc; ++q) {
                 int k = B->cols[q];
+                if (k >= nf) continue; /* a separable variable (solve_separable) */
                 double r = z[k] + B->b[q];
                 L += wt * r * r;
                 if (g) g[k] += tw * r;
@@ -705,16 +721,27 @@ static double evaluate(workspace *w, const double *z, double *g, double *H, int 
             for (int q = 0; q < nc; ++q) acc += Ar[q] * z[B->cols[q]];
             r[row] = acc;
         }
+        /* a marker block's columns increase (setup_frame, order_coupled_first), so p <= q is the lower triangle;
+         * mostly they are a region's features in a row, and its Hessian rows are then contiguous */
+        const int contiguous = nc > 0 && B->cols[nc - 1] - B->cols[0] == nc - 1;
         if (B->kind == BLK_LINEAR) { /* C = A z + b */
             L += wt * (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
             if (g)
                 for (int q = 0; q < nc; ++q)
                     g[B->cols[q]] += tw * (B->A[q] * r[0] + B->A[nc + q] * r[1] + B->A[2 * nc + q] * r[2]);
-            if (H)
-                for (int q = 0; q < nc; ++q)
-                    for (int p = 0; p < nc; ++p)
-                        H[(size_t)B->cols[q] * (size_t)nf + (size_t)B->cols[p]] +=
-                            tw * (B->A[q] * B->A[p] + B->A[nc + q] * B->A[nc + p] + B->A[2 * nc + q] * B->A[2 * nc + p]);
+            if (H) {
+                const double *A0 = B->A, *A1 = B->A + nc, *A2 = B->A + 2 * nc;
+                for (int q = 0; q < nc; ++q) {
+                    double *Hq = H + (size_t)B->cols[q] * (size_t)nf + (size_t)(contiguous ? B->cols[0] : 0); /* [p] or [cols[p]] */
+                    const double a0 = A0[q], a1 = A1[q], a2 = A2[q];
+                    if (contiguous) {
+#pragma omp simd
+                        for (int p = 0; p <= q; ++p) Hq[p] += tw * (a0 * A0[p] + a1 * A1[p] + a2 * A2[p]);
+                    } else {
+                        for (int p = 0; p <= q; ++p) Hq[B->cols[p]] += tw * (a0 * A0[p] + a1 * A1[p] + a2 * A2[p]);
+                    }
+                }
+            }
         } else { /* C = |A z + b| - target */
             double dist = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
             double C = dist - B->target;
@@ -727,12 +754,19 @@ static double evaluate(workspace *w, const double *z, double *g, double *H, int 
                 for (int q = 0; q < nc; ++q) g[B->cols[q]] += tw * C * G[q];
             if (H) {
                 double curv = (hess == 2 || (hess == 3 && C > 0)) ? tw * C / dist : 0.0; /* 3: PSD part only */
-                for (int q = 0; q < nc; ++q)
-                    for (int p = 0; p < nc; ++p) {
-                        double AtA = B->A[q] * B->A[p] + B->A[nc + q] * B->A[nc + p] + B->A[2 * nc + q] * B->A[2 * nc + p];
-                        H[(size_t)B->cols[q] * (size_t)nf + (size_t)B->cols[p]] +=
-                            tw * G[q] * G[p] + curv * (AtA - G[q] * G[p]);
+                const double *A0 = B->A, *A1 = B->A + nc, *A2 = B->A + 2 * nc;
+                for (int q = 0; q < nc; ++q) {
+                    double *Hq = H + (size_t)B->cols[q] * (size_t)nf + (size_t)(contiguous ? B->cols[0] : 0); /* [p] or [cols[p]] */
+                    const double a0 = A0[q], a1 = A1[q], a2 = A2[q], twg = tw * G[q], gq = G[q];
+                    if (contiguous) {
+#pragma omp simd
+                        for (int p = 0; p <= q; ++p)
+                            Hq[p] += twg * G[p] + curv * ((a0 * A0[p] + a1 * A1[p] + a2 * A2[p]) - gq * G[p]);
+                    } else {
+                        for (int p = 0; p <= q; ++p)
+                            Hq[B->cols[p]] += twg * G[p] + curv * ((a0 * A0[p] + a1 * A1[p] + a2 * A2[p]) - gq * G[p]);
                     }
+                }
             }
         }
     }
@@ -782,6 +816,64 @@ static void init_block_weights(workspace *w, const cgp_constraints *c, const dou
     }
 }
 
+/* Eq. 6 is separable in the free variables no marker constraint touches: each meets only the prior (Eq. 3) and
+ * the diagonal keep penalties, so its minimum has a closed form (solve_separable) and the Newton / LM solve
+ * needs only the coupled ones (a few regions' features: its Cholesky shrinks with the cube of their share).
+ * Renumbers the free variables so that the coupled ones come first, each group in feature order, and sets nn
+ * to their count. */
+static void order_coupled_first(workspace *w) {
+    const int nf = w->nf;
+    unsigned char *coupled = w->mark; /* setup_frame's scratch, free again */
+    memset(coupled, 0, (size_t)nf);
+    for (int bi = 0; bi < w->nb; ++bi) {
+        const block *B = &w->blocks[bi];
+        if (B->kind != BLK_DIAG)
+            for (int q = 0; q < B->ncols; ++q) coupled[B->cols[q]] = 1;
+    }
+    int nn = 0;
+    for (int k = 0; k < nf; ++k)
+        if (coupled[k]) w->perm[k] = nn++;
+    w->nn = nn;
+    if (nn == nf) return; /* all coupled: the numbering stays */
+    for (int k = 0, next = nn; k < nf; ++k)
+        if (!coupled[k]) w->perm[k] = next++;
+    double *uf = w->sep_num;
+    for (int k = 0; k < nf; ++k) {
+        uf[w->perm[k]] = w->Uf[k];
+        w->pos_of[w->free_idx[k]] = w->perm[k];
+    }
+    memcpy(w->Uf, uf, (size_t)nf * sizeof(double));
+    for (size_t j = 0; j < w->d; ++j)
+        if (w->pos_of[j] >= 0) w->free_idx[w->pos_of[j]] = (int)j;
+    for (int bi = 0; bi < w->nb; ++bi) {
+        block *B = &w->blocks[bi];
+        for (int q = 0; q < B->ncols; ++q) B->cols[q] = w->perm[B->cols[q]];
+    }
+}
+
+/* The minimum of Eq. 6 over each separable free variable (positions nn .. nf - 1, see order_coupled_first) at
+ * the current weights: the prior (z - U)^2 / 2V and the keep penalties wt (z + b)^2 make a quadratic in z alone,
+ * least at (U / V - sum 2 wt b) / (1 / V + sum 2 wt); U itself where no penalty holds it. */
+static void solve_separable(workspace *w, double *z) {
+    const int nn = w->nn, nf = w->nf;
+    if (nn == nf) return;
+    double *num = w->sep_num, *den = w->sep_den;
+    for (int k = nn; k < nf; ++k) num[k] = den[k] = 0.0;
+    for (int bi = 0; bi < w->nb; ++bi) {
+        const block *B = &w->blocks[bi];
+        if (B->kind != BLK_DIAG) continue;
+        const double tw = 2.0 * B->w * B->curv;
+        for (int q = 0; q < B->ncols; ++q) {
+            const int k = B->cols[q];
+            if (k < nn) continue;
+            num[k] -= tw * B->b[q];
+            den[k] += tw;
+        }
+    }
+    const double iv = 1.0 / w->V;
+    for (int k = nn; k < nf; ++k) z[k] = den[k] > 0 ? (w->Uf[k] * iv + num[k]) / (iv + den[k]) : w->Uf[k];
+}
+
 /* In-place Cholesky of the n x n matrix A (lower triangle used, full storage). 0 on success. */
 static int cholesky(double *A, int n) {
     for (int j = 0; j < n; ++j) {
@@ -820,14 +912,17 @@ static void back_subst(const double *L, int n, double *b) {
 
 static double inf_norm(const double *v, int n) {
     double m = 0;
-    for (int i = 0; i < n; ++i) m = fmax(m, fabs(v[i]));
+    for (int i = 0; i < n; ++i) {
+        const double a = fabs(v[i]);
+        m = a > m ? a : m; /* not fmax: a libm call in this inner loop */
+    }
     return m;
 }
 
 /* One exact Newton step from z (all blocks linear: the objective is quadratic, so this is the minimum). */
 static int solve_closed_form(workspace *w, double *z) {
-    int nf = w->nf;
-    evaluate(w, z, w->g, w->Hc, 1);
+    int nf = w->nn;
+    evaluate(w, nf, z, w->g, w->Hc, 1);
     if (cholesky(w->Hc, nf) != 0) return -1;
     for (int k = 0; k < nf; ++k) w->step[k] = -w->g[k];
     forward_subst(w->Hc, nf, w->step);
@@ -839,22 +934,32 @@ static int solve_closed_form(workspace *w, double *z) {
 /* Damped Newton from z on the exact Hessian; where that is not positive definite, the Hessian with only the
  * positive semi-definite curvature (Gauss-Newton-like), then a Levenberg-Marquardt shift. A backtracking line
  * search guards large first steps; tiny Newton steps are taken without a decrease test (the objective's
- * rounding hides them). Returns the number of Newton steps. */
+ * rounding hides them). Converged when the Newton step is below 1e-9 of the length scale or when the decrease
+ * it predicts, g^T H^-1 g / 2, is below the rounding of the objective itself (with the Eq. 7 weights near their
+ * cap the gradient is a difference of large terms, and its rounding alone gives steps above the first test that
+ * no line search can take). The full step, nearly always accepted, is evaluated with its gradient and Hessian
+ * (into the buffers then swapped), so an accepted step costs one evaluation. Returns the number of Newton
+ * steps. */
 static int solve_lm(workspace *w, double *z, int max_it) {
-    int nf = w->nf, it = 0;
+    int nf = w->nn, it = 0;
     double lambda = 0.0;
-    double L = evaluate(w, z, w->g, w->H, 2);
+    double *g = w->g, *H = w->H, *gt = w->gt, *Ht = w->Hc; /* Hc: the factor, free again once a step is solved */
+    double L = evaluate(w, nf, z, g, H, 2);
     int mode = 2;
     while (it < max_it) {
         ++it;
         double diag_max = 0;
-        for (int k = 0; k < nf; ++k) diag_max = fmax(diag_max, w->H[(size_t)k * (size_t)nf + (size_t)k]);
-        memcpy(w->Hc, w->H, (size_t)nf * (size_t)nf * sizeof(double));
-        for (int k = 0; k < nf; ++k) w->Hc[(size_t)k * (size_t)nf + (size_t)k] += lambda * diag_max;
-        if (cholesky(w->Hc, nf) != 0) {
+        for (int k = 0; k < nf; ++k) {
+            const double hk = H[(size_t)k * (size_t)nf + (size_t)k];
+            diag_max = hk > diag_max ? hk : diag_max;
+        }
+        double *Hc = Ht;
+        memcpy(Hc, H, (size_t)nf * (size_t)nf * sizeof(double));
+        for (int k = 0; k < nf; ++k) Hc[(size_t)k * (size_t)nf + (size_t)k] += lambda * diag_max;
+        if (cholesky(Hc, nf) != 0) {
             if (mode == 2) { /* indefinite: drop the negative curvature */
                 mode = 3;
-                evaluate(w, z, w->g, w->H, 3);
+                evaluate(w, nf, z, g, H, 3);
                 --it;
                 continue;
             }
@@ -862,29 +967,38 @@ static int solve_lm(workspace *w, double *z, int max_it) {
             if (lambda > 1e8) break;
             continue;
         }
-        for (int k = 0; k < nf; ++k) w->step[k] = -w->g[k];
-        forward_subst(w->Hc, nf, w->step);
-        back_subst(w->Hc, nf, w->step);
+        double gs = 0.0;
+        for (int k = 0; k < nf; ++k) w->step[k] = -g[k];
+        forward_subst(Hc, nf, w->step);
+        for (int k = 0; k < nf; ++k) gs += w->step[k] * w->step[k]; /* |L^-1 g|^2 = g^T (Hc)^-1 g */
+        back_subst(Hc, nf, w->step);
         double sn = inf_norm(w->step, nf), zn = inf_norm(z, nf);
-        if (sn <= 1e-9 * (w->s->L + zn) && lambda == 0.0) { /* converged: take the last Newton step */
-            for (int k = 0; k < nf; ++k) z[k] += w->step[k];
+        if (lambda == 0.0 && (sn <= 1e-9 * (w->s->L + zn) || 0.5 * gs <= 8.0 * DBL_EPSILON * fabs(L))) {
+            for (int k = 0; k < nf; ++k) z[k] += w->step[k]; /* converged: take the last Newton step */
             break;
         }
         double alpha = 1.0, Lt = L;
-        int accepted = 0;
+        int accepted = -1;
         for (int ls = 0; ls < 12; ++ls, alpha *= 0.5) { /* backtracking on the Newton direction */
             for (int k = 0; k < nf; ++k) w->zt[k] = z[k] + alpha * w->step[k];
-            Lt = evaluate(w, w->zt, NULL, NULL, 0);
+            Lt = ls == 0 ? evaluate(w, nf, w->zt, gt, Ht, 2) : evaluate(w, nf, w->zt, NULL, NULL, 0);
             if (Lt <= L) {
-                accepted = 1;
+                accepted = ls;
                 break;
             }
         }
-        if (accepted) {
+        if (accepted >= 0) {
             memcpy(z, w->zt, (size_t)nf * sizeof(double));
             L = Lt;
             mode = 2;
-            L = evaluate(w, z, w->g, w->H, 2);
+            if (accepted == 0) { /* the full step's gradient and Hessian are at hand */
+                double *t = g;
+                g = gt, gt = t;
+                t = H;
+                H = Ht, Ht = t;
+            } else {
+                L = evaluate(w, nf, z, g, H, 2);
+            }
             lambda = lambda > 1e-10 ? lambda * 0.1 : 0.0;
         } else {
             if (sn <= 1e-12 * (w->s->L + zn)) break; /* rounding-limited at the optimum */
@@ -910,7 +1024,7 @@ static double slsqp_objective(unsigned n, const double *u, double *grad, void *d
     } else {
         memcpy(z, u, n * sizeof(double));
     }
-    double L = evaluate(w, z, grad ? w->g : NULL, NULL, 0);
+    double L = evaluate(w, nf, z, grad ? w->g : NULL, NULL, 0);
     if (grad) {
         memcpy(grad, w->g, n * sizeof(double));
         if (o->precondition) forward_subst(w->Lpre, nf, grad); /* dL/du = L^-1 dL/dz */
@@ -946,7 +1060,7 @@ static cgp_status solve_slsqp(workspace *w, double *z, int max_it, int *iters, c
     for (int stage = 0; stage < stages && used < max_it; ++stage) {
         if (o->precondition) {
             memcpy(w->z0, z, (size_t)nf * sizeof(double));
-            evaluate(w, z, NULL, w->Lpre, 3); /* positive definite: I/V + PSD terms */
+            evaluate(w, nf, z, NULL, w->Lpre, 3); /* positive definite: I/V + PSD terms */
             if (cholesky(w->Lpre, nf) != 0)
                 return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: singular Hessian for the SLSQP scaling");
             memset(u, 0, (size_t)nf * sizeof(double));
@@ -1106,23 +1220,27 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     frame_info fi;
     setup_frame(w, c, frame, U, V, x, 1, &fi);
     int nf = w->nf;
+    cgp_solver_method used = o->method;
+    if (o->method != CGP_SOLVER_HARD && fi.all_linear && o->closed_form_linear) used = CGP_SOLVER_CLOSED_FORM;
+    /* LM and the closed form solve the coupled variables; SLSQP and HARD keep every free variable in nlopt */
+    if (used == CGP_SOLVER_LM || used == CGP_SOLVER_CLOSED_FORM) order_coupled_first(w);
     double *z = w->z;
     memcpy(z, w->Uf, (size_t)nf * sizeof(double)); /* warm start from the GP mean */
     init_block_weights(w, c, NULL, &fi);
     int rounds = 0, iters = 0;
     w->n_evals = 0;
     if (w->nb > 0 && nf > 0) {
-        cgp_solver_method used = o->method;
-        if (o->method != CGP_SOLVER_HARD && fi.all_linear && o->closed_form_linear) used = CGP_SOLVER_CLOSED_FORM;
         rep->method = used;
         for (;;) {
             ++rounds;
             if (used == CGP_SOLVER_CLOSED_FORM) {
-                if (solve_closed_form(w, z) < 0)
+                solve_separable(w, z);
+                if (w->nn > 0 && solve_closed_form(w, z) < 0)
                     return cgp_fail(err, CGP_ERR_NOT_POSDEF, "solver: frame %lld: singular normal equations", (long long)frame);
                 iters += 1;
             } else if (used == CGP_SOLVER_LM) {
-                iters += solve_lm(w, z, o->max_iterations);
+                solve_separable(w, z);
+                iters += w->nn > 0 ? solve_lm(w, z, o->max_iterations) : 1;
             } else {
 #if CGP_RUNTIME
                 return cgp_fail(err, CGP_ERR_INTERNAL, "solver: method %d is not in the engine runtime", (int)used);
@@ -1173,7 +1291,7 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
     rep->iterations = iters;
     rep->rounds = rounds;
     rep->n_fixed = fi.n_fixed;
-    double obj = w->nb > 0 || nf > 0 ? evaluate(w, z, NULL, NULL, 0) : 0.0;
+    double obj = w->nb > 0 || nf > 0 ? evaluate(w, nf, z, NULL, NULL, 0) : 0.0;
     for (size_t j = 0; j < d; ++j)
         if (w->fixed[j]) obj += 0.5 * (w->ref[j] - U[j]) * (w->ref[j] - U[j]) / V;
     rep->objective = obj + 0.5 * (double)d * log(V);
@@ -1410,7 +1528,7 @@ cgp_status cgp_solver_objective(const cgp_solver *s, const cgp_constraints *c, i
     frame_info fi;
     setup_frame(&w, c, frame, U, V, x, 0, &fi);
     init_block_weights(&w, c, weights, &fi);
-    double L = evaluate(&w, y, grad_out ? w.g : NULL, NULL, 0); /* nothing fixed: z = y */
+    double L = evaluate(&w, w.nf, y, grad_out ? w.g : NULL, NULL, 0); /* nothing fixed: z = y */
     *value_out = L + 0.5 * (double)s->d * log(V);
     if (grad_out) memcpy(grad_out, w.g, s->d * sizeof(double));
     ws_free(&s->alloc, &w);

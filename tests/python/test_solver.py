@@ -292,6 +292,45 @@ def test_same_optimum_as_scipy_slsqp(setup, method):
     assert rep.objective == pytest.approx(res.fun, rel=1e-10)
 
 
+def test_lm_on_the_coupled_features_is_the_full_optimum(rng):
+    """LM solves only the features a marker constraint couples (here the mouth's and the nose's regions) and the
+    rest in closed form (the prior and KeepSpeech's diagonal penalty, which exact_fixing=False keeps soft on every
+    speech feature): on several frames, the result with the final Eq. 7 weights is scipy's minimum of Eq. 6 over
+    all d features, and its objective is no worse."""
+    model = AffineModel(rng)
+    gp = FakeGP(rng, model.n_features)
+    L = model.layout
+    a, b, m = L.role("mouth_corner_left"), L.role("mouth_corner_right"), L.index("nose_tip")
+    speech = model.labels == "speech"
+    regions = {model.marker_regions[a], model.marker_regions[m]}
+    assert (~np.isin(model.feature_regions, list(regions)) & speech).any()  # speech features outside the coupled
+    for _ in range(4):
+        x = rng.normal(size=model.n_features)
+        U, V = gp.predict(x)
+        U, V = U[0], float(V[0])
+        Px = model.decode(x)
+        t = model.decode(U)[m] + np.array([0.6, -0.4, 0.2])
+        cons = [cgp.KeepSpeech(weight=0.2), cgp.MouthWidth(scale=1.15), cgp.MarkerPosition("nose_tip", t)]
+        parts = [("dist", a, b, 1.15 * dist(Px, a, b)), ("pos", m, t)]
+        y, rep = cgp.solve_features(model, x, U, V, cons, method="lm", exact_fixing=False)
+        assert rep.method == "lm" and rep.n_fixed == 0
+        w = rep.weight
+
+        def objective(v):  # Eq. 6: numpy_objective's marker terms plus KeepSpeech's w / V (y_s - x_s)^2
+            return numpy_objective(model, x, U, V, v, w[1:], parts) + w[0] / V * np.sum((v - x)[speech] ** 2)
+
+        def gradient(v):
+            return numpy_gradient(model, x, U, V, v, w[1:], parts) + 2 * w[0] / V * np.where(speech, v - x, 0.0)
+
+        res = minimize(objective, U, jac=gradient, method="SLSQP", options={"ftol": 1e-15, "maxiter": 1000})
+        assert rep.objective <= res.fun + 1e-10 * abs(res.fun)
+        assert rep.objective == pytest.approx(objective(y), rel=1e-12)
+        np.testing.assert_allclose(y, res.x, rtol=0, atol=1e-6)
+        # the features no constraint touches stay at the GP mean exactly
+        untouched = ~np.isin(model.feature_regions, list(regions)) & ~speech
+        assert untouched.any() and np.array_equal(y[untouched], U[untouched])
+
+
 def test_lm_and_slsqp_reach_the_same_optimum(setup):
     model, gp, x, U, V = setup
     cons, parts = three_constraints(model, x, U)
