@@ -35,7 +35,8 @@ struct cgp_gp {
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
     double *Y;      /* n x d_out regressed targets T - m(S) */
-    double *St;     /* d_in x n: S transposed, for the vectorised cross-kernel loop */
+    double *St;     /* d_in x n + n: the cross-kernel tables of prepare_predict (S transposed and scaled, then the
+                     * training inputs' scaled squared norms) */
     double *alpha;  /* n x d_out: Ky^-1 Y */
     double *Lt;     /* n x n row-major: L(i, j) for j < i, L the lower Cholesky factor of Ky; the diagonal holds
                      * 1 / L(i, i); zero above */
@@ -306,25 +307,50 @@ static inline double gp_exp(double x) {
     memcpy(&ki, &kd, sizeof ki);
     kd -= shifter;
     const double r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10; /* fdlibm split */
-    double q = 1.0 / 6227020800.0;
-    q = q * r + 1.0 / 479001600.0;
-    q = q * r + 1.0 / 39916800.0;
-    q = q * r + 1.0 / 3628800.0;
-    q = q * r + 1.0 / 362880.0;
-    q = q * r + 1.0 / 40320.0;
-    q = q * r + 1.0 / 5040.0;
-    q = q * r + 1.0 / 720.0;
-    q = q * r + 1.0 / 120.0;
-    q = q * r + 1.0 / 24.0;
-    q = q * r + 1.0 / 6.0;
-    q = q * r + 0.5;
-    q = q * r + 1.0;
-    q = q * r + 1.0;
+    /* the degree-13 Taylor polynomial of e^r, |r| <= ln2 / 2, by Estrin's scheme: a dependency chain of 8
+     * operations instead of Horner's 26, so that the vectorised loops calling this run at the adders' throughput
+     * rather than their latency */
+    const double r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
+    const double p01 = 1.0 + r, p23 = 0.5 + r * (1.0 / 6.0), p45 = 1.0 / 24.0 + r * (1.0 / 120.0),
+                 p67 = 1.0 / 720.0 + r * (1.0 / 5040.0), p89 = 1.0 / 40320.0 + r * (1.0 / 362880.0),
+                 p1011 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), p1213 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
+    const double q03 = p01 + r2 * p23, q47 = p45 + r2 * p67, q811 = p89 + r2 * p1011;
+    double q = (q03 + r4 * q47) + r8 * (q811 + r4 * p1213);
     uint64_t qi;
     memcpy(&qi, &q, sizeof qi);
     qi += ki << 52;
     memcpy(&q, &qi, sizeof q);
     return q;
+}
+
+/* min(x, 0) without a branch (as gp_exp's clamp), so that the exp loops stay vectorised: the expanded exponent
+ * of prepare_predict can round a hair above 0 at a training input, where k must not exceed theta2 */
+static inline double gp_nonpositive(double x) {
+    uint64_t xb;
+    memcpy(&xb, &x, sizeof xb);
+    xb &= ~((uint64_t)0 - (uint64_t)(x > 0.0));
+    memcpy(&x, &xb, sizeof x);
+    return x;
+}
+
+/* The cross-kernel tables of predict (Eq. 2 between a frame x and the training inputs s_i), from S and inv_l2:
+ * with h_j = -1/(2 l_j^2), the exponent sum_j h_j (x_j - s_ij)^2 = sum_j h_j x_j^2 + sum_j h_j s_ij^2 +
+ * sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms: two flops per term instead of four,
+ * and no per-frame re-work of the training side. St (d_in x n) receives -2 h_j s_ij = s_ij / l_j^2, St + d_in n
+ * (n) the norms sum_j h_j s_ij^2. The expansion loses against the plain form only where |x - s|^2 is under
+ * ~1e-16 of |x|^2 + |s|^2, far below what changes the kernel. */
+static void prepare_predict(cgp_gp *gp) {
+    const size_t n = gp->n, d = gp->d_in;
+    double *sq = gp->St + d * n;
+    for (size_t i = 0; i < n; ++i) {
+        double acc = 0.0;
+        for (size_t j = 0; j < d; ++j) {
+            const double sij = gp->S[i * d + j], il = gp->inv_l2[j];
+            gp->St[j * n + i] = sij * il;
+            acc += (-0.5 * il) * (sij * sij);
+        }
+        sq[i] = acc;
+    }
 }
 
 #if !CGP_RUNTIME /* key-frame recommendation (authoring library only) */
@@ -683,7 +709,7 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw.St = cgp_alloc_array(al, n * d_in, sizeof(double));
+    nw.St = cgp_alloc_array(al, n * d_in + n, sizeof(double));
     nw.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     nw.Lt = cgp_calloc_array(al, n * n, sizeof(double));
     Awork = cgp_calloc_array(al, n * n, sizeof(double));
@@ -893,13 +919,11 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
     nw.d_out = d_out;
     nw.n_theta = nt;
     nw.fitted = 1;
-    /* prediction layouts: alpha row-major, L by columns, S transposed */
+    /* prediction layouts: alpha row-major, L by columns (the cross-kernel tables once in data units: cgp_gp_fit) */
     for (size_t i = 0; i < n; ++i)
         for (size_t j = 0; j < d_out; ++j) nw.alpha[i * d_out + j] = acm[j * n + i];
     for (size_t i = 0; i < n; ++i)
         for (size_t j = 0; j <= i; ++j) nw.Lt[i * n + j] = i == j ? 1.0 / Awork[i * n + i] : Awork[i * n + j];
-    for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < d_in; ++j) nw.St[j * n + i] = S[i * d_in + j];
 
     free_fit(al, gp);
     gp->S = nw.S;
@@ -971,13 +995,11 @@ static double fit_length_scale(const cgp_gp *gp, size_t n, size_t d_in, const do
 }
 
 /* Turns a fit made on S / L, T / L into the same model in data units: lengths x L, variances x L^2, so that
- * prediction needs no rescaling. S and its transpose are taken from the caller's data as given. */
+ * prediction needs no rescaling. S is taken from the caller's data as given. */
 static void rescale_fit(cgp_gp *gp, double L, const double *S) {
     const size_t n = gp->n, d_in = gp->d_in, d_out = gp->d_out, nl = gp->opts.ard ? d_in : 1;
     const double L2 = L * L;
     memcpy(gp->S, S, n * d_in * sizeof(double));
-    for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < d_in; ++j) gp->St[j * n + i] = S[i * d_in + j];
     for (size_t i = 0; i < n * d_out; ++i) {
         gp->Y[i] *= L;     /* Y = T - m(S) */
         gp->alpha[i] /= L; /* Ky^-1 Y: Ky ~ L^2, Y ~ L */
@@ -1061,6 +1083,7 @@ cgp_status cgp_gp_fit_with(cgp_gp *gp, size_t n, size_t d_in, const double *S, s
             gp->theta2 = theta[nl];
             if (gp->opts.learn_noise) gp->noise = theta[nl + 1];
         }
+        prepare_predict(gp);
     }
 done:
     cgp_free(al, Sn);
@@ -1144,8 +1167,9 @@ done:
 /* ---- prediction (Eq. 3) ---- */
 
 /* U(x) into u (d_out, may be NULL) and V(x) into *v for one frame; k is n doubles of scratch. Every frame goes
- * through this same code, so batches are bit-identical for any thread count. The `omp simd` loops run
- * across training frames or output columns, never along a sum, so vectorising them reorders nothing. */
+ * through this code or predict_group, which does the same operations on every element in the same order, so
+ * batches are bit-identical to single frames and for any thread count. The `omp simd` loops run across
+ * training frames or output columns, never along a sum, so vectorising them reorders nothing. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 /* An AVX2 clone chosen at load time; it only widens the element-wise loops (no FMA contraction), so both
  * clones give the same bits. */
@@ -1154,35 +1178,29 @@ __attribute__((target_clones("avx2", "default")))
 static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const double theta2 = gp->theta2;
-    const double *St = gp->St;
-    const int ard = gp->opts.ard != 0;
-    const double *il = gp->inv_l2;
-    /* squared (scaled) distances to the training frames, GP_BLOCK frames at a time in registers; each sum
-     * runs over the dimensions in order */
+    const double *St = gp->St, *sq = gp->St + d * n, *il = gp->inv_l2;
+    /* Eq. 2's exponent by the tables of prepare_predict: |x|^2_h, then per training frame its norm and the
+     * product, GP_BLOCK frames at a time in registers; each sum runs over the dimensions in order */
+    double xh = 0.0;
+    for (size_t j = 0; j < d; ++j) xh += (-0.5 * il[j]) * (x[j] * x[j]);
     size_t i0 = 0;
     for (; i0 + GP_BLOCK <= n; i0 += GP_BLOCK) {
-        double acc[GP_BLOCK] = {0};
+        double acc[GP_BLOCK];
+        for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = sq[i0 + b] + xh;
         for (size_t j = 0; j < d; ++j) {
-            const double xj = x[j], w = ard ? il[j] : 1.0, *sj = St + j * n + i0;
+            const double xj = x[j], *sj = St + j * n + i0;
 #pragma omp simd
-            for (size_t b = 0; b < GP_BLOCK; ++b) {
-                double t = xj - sj[b];
-                acc[b] += t * t * w;
-            }
+            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += xj * sj[b];
         }
         for (size_t b = 0; b < GP_BLOCK; ++b) k[i0 + b] = acc[b];
     }
     for (size_t i = i0; i < n; ++i) {
-        double r = 0;
-        for (size_t j = 0; j < d; ++j) {
-            double t = x[j] - St[j * n + i];
-            r += t * t * (ard ? il[j] : 1.0);
-        }
+        double r = sq[i] + xh;
+        for (size_t j = 0; j < d; ++j) r += x[j] * St[j * n + i];
         k[i] = r;
     }
-    const double h = ard ? -0.5 : -0.5 * il[0];
 GP_SIMD_EXP
-    for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(h * k[i]); /* Eq. 2 */
+    for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(gp_nonpositive(k[i])); /* Eq. 2 */
     if (u) {
         /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
         const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
@@ -1205,14 +1223,20 @@ GP_SIMD_EXP
         }
     }
     if (v) {
-        /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent) */
+        /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); each row's sum in
+         * two halves, even and odd columns (two independent chains), added at the end */
         const double *Lr = gp->Lt;
         double q = 0;
         for (size_t i = 0; i < n; ++i) {
             const double *li = Lr + i * n;
-            double t = 0;
-            for (size_t j = 0; j < i; ++j) t += li[j] * k[j];
-            const double w = (k[i] - t) * li[i]; /* li[i] = 1 / L(i, i) */
+            double t0 = 0, t1 = 0;
+            size_t j = 0;
+            for (; j + 1 < i; j += 2) {
+                t0 += li[j] * k[j];
+                t1 += li[j + 1] * k[j + 1];
+            }
+            if (j < i) t0 += li[j] * k[j];
+            const double w = (k[i] - (t0 + t1)) * li[i]; /* li[i] = 1 / L(i, i) */
             k[i] = w;
             q += w * w;
         }
@@ -1225,7 +1249,8 @@ GP_SIMD_EXP
 /* predict_one for GP_GROUP frames at once: the same operations on every element in the same order (so each
  * frame's result is bit-identical to predict_one's), with the frames as the innermost, vectorised index. One
  * frame's sums are chains of dependent additions (latency-bound: ~4 cycles a term); GP_GROUP independent frames
- * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C.
+ * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C: four
+ * training frames (or outputs) by GP_GROUP frames in registers.
  * Scratch: xt (d_in * G), k (n * G); u_rows[f] receives frame f's U (may be NULL when only V is needed). */
 #define GP_GROUP 8
 /* the loops over the group's frames: fully unrolled, so that the accumulators stay in registers (GCC keeps
@@ -1247,66 +1272,91 @@ static void predict_group(const cgp_gp *gp, const double *X, double *const *u_ro
     enum { G = GP_GROUP };
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const double theta2 = gp->theta2;
-    const double *St = gp->St;
-    const int ard = gp->opts.ard != 0;
-    const double *il = gp->inv_l2;
-    for (size_t j = 0; j < d; ++j)
-        for (size_t f = 0; f < G; ++f) xt[j * G + f] = X[f * d + j];
-    /* squared (scaled) distances: k[i * G + f] for training frame i, each sum over the dimensions in order;
-     * two training frames at a time for two more independent chains (with odd n the last pair repeats its
-     * first frame and the repeat is dropped: one loop, less code in the size-capped runtime) */
-    size_t i = 0;
-    for (; i < n; i += 2) {
-        const size_t i1 = i + 1 < n ? i + 1 : i;
-        double a0[G] = {0}, a1[G] = {0};
+    const double *St = gp->St, *sq = gp->St + d * n, *il = gp->inv_l2;
+    double xh[G] = {0};
+    for (size_t j = 0; j < d; ++j) {
+        const double hj = -0.5 * il[j];
+        for (size_t f = 0; f < G; ++f) {
+            const double xj = X[f * d + j];
+            xt[j * G + f] = xj;
+            xh[f] += hj * (xj * xj);
+        }
+    }
+    /* Eq. 2's exponents k[i * G + f], four training frames at a time (with n not a multiple of 4 the last block
+     * repeats its last frame and the repeats are dropped: one loop, less code in the size-capped runtime) */
+    for (size_t i = 0; i < n; i += 4) {
+        const size_t i1 = i + 1 < n ? i + 1 : n - 1, i2 = i + 2 < n ? i + 2 : n - 1, i3 = i + 3 < n ? i + 3 : n - 1;
+        double a0[G], a1[G], a2[G], a3[G];
+        for (size_t f = 0; f < G; ++f)
+            a0[f] = sq[i] + xh[f], a1[f] = sq[i1] + xh[f], a2[f] = sq[i2] + xh[f], a3[f] = sq[i3] + xh[f];
         for (size_t j = 0; j < d; ++j) {
-            const double s0 = St[j * n + i], s1 = St[j * n + i1], w = ard ? il[j] : 1.0, *xj = xt + j * G;
+            const double *sj = St + j * n, s0 = sj[i], s1 = sj[i1], s2 = sj[i2], s3 = sj[i3], *xj = xt + j * G;
 GP_LANES
             for (size_t f = 0; f < G; ++f) {
-                double t0 = xj[f] - s0, t1 = xj[f] - s1;
-                a0[f] += t0 * t0 * w;
-                a1[f] += t1 * t1 * w;
+                a0[f] += xj[f] * s0;
+                a1[f] += xj[f] * s1;
+                a2[f] += xj[f] * s2;
+                a3[f] += xj[f] * s3;
             }
         }
-        for (size_t f = 0; f < G; ++f) k[i * G + f] = a0[f], k[i1 * G + f] = a1[f];
+        for (size_t f = 0; f < G; ++f)
+            k[i3 * G + f] = a3[f], k[i2 * G + f] = a2[f], k[i1 * G + f] = a1[f], k[i * G + f] = a0[f];
     }
-    const double h = ard ? -0.5 : -0.5 * il[0];
 GP_SIMD_EXP
-    for (size_t e = 0; e < n * G; ++e) k[e] = theta2 * gp_exp(h * k[e]); /* Eq. 2 */
+    for (size_t e = 0; e < n * G; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
     if (u_rows[0]) {
-        /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order */
+        /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order; four outputs at a time (D' not a multiple
+         * of 4: the last block repeats, as above) */
         const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
         const double *al = gp->alpha;
-        for (size_t j = 0; j < dout; j += 2) { /* two outputs at a time (odd D': the last repeats, as above) */
-            const size_t j1 = j + 1 < dout ? j + 1 : j;
-            double a0[G], a1[G];
-            for (size_t f = 0; f < G; ++f) a0[f] = ident ? X[f * d + j] : 0.0, a1[f] = ident ? X[f * d + j1] : 0.0;
+        for (size_t j = 0; j < dout; j += 4) {
+            const size_t j1 = j + 1 < dout ? j + 1 : dout - 1, j2 = j + 2 < dout ? j + 2 : dout - 1,
+                         j3 = j + 3 < dout ? j + 3 : dout - 1;
+            double a0[G], a1[G], a2[G], a3[G];
+            for (size_t f = 0; f < G; ++f) {
+                const double *xf = X + f * d;
+                a0[f] = ident ? xf[j] : 0.0, a1[f] = ident ? xf[j1] : 0.0;
+                a2[f] = ident ? xf[j2] : 0.0, a3[f] = ident ? xf[j3] : 0.0;
+            }
             for (size_t r = 0; r < n; ++r) {
-                const double c0 = al[r * dout + j], c1 = al[r * dout + j1], *kr = k + r * G;
+                const double *ar = al + r * dout, c0 = ar[j], c1 = ar[j1], c2 = ar[j2], c3 = ar[j3], *kr = k + r * G;
 GP_LANES
                 for (size_t f = 0; f < G; ++f) {
                     a0[f] += c0 * kr[f];
                     a1[f] += c1 * kr[f];
+                    a2[f] += c2 * kr[f];
+                    a3[f] += c3 * kr[f];
                 }
             }
-            for (size_t f = 0; f < G; ++f) u_rows[f][j] = a0[f], u_rows[f][j1] = a1[f];
+            for (size_t f = 0; f < G; ++f)
+                u_rows[f][j3] = a3[f], u_rows[f][j2] = a2[f], u_rows[f][j1] = a1[f], u_rows[f][j] = a0[f];
         }
     }
-    /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent) */
+    /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); as predict_one, each
+     * row's sum in an even and an odd half */
     const double *Lr = gp->Lt;
     double q[G] = {0};
-    for (i = 0; i < n; ++i) {
+    for (size_t i = 0; i < n; ++i) {
         const double *li = Lr + i * n;
-        double t[G] = {0};
-        for (size_t j = 0; j < i; ++j) {
-            const double l = li[j], *kj = k + j * G;
+        double t0[G] = {0}, t1[G] = {0};
+        size_t j = 0;
+        for (; j + 1 < i; j += 2) {
+            const double l0 = li[j], l1 = li[j + 1], *kj = k + j * G;
 GP_LANES
-            for (size_t f = 0; f < G; ++f) t[f] += l * kj[f];
+            for (size_t f = 0; f < G; ++f) {
+                t0[f] += l0 * kj[f];
+                t1[f] += l1 * kj[G + f];
+            }
+        }
+        if (j < i) {
+            const double l0 = li[j], *kj = k + j * G;
+GP_LANES
+            for (size_t f = 0; f < G; ++f) t0[f] += l0 * kj[f];
         }
         const double di = li[i];
 GP_LANES
         for (size_t f = 0; f < G; ++f) {
-            const double w = (k[i * G + f] - t[f]) * di;
+            const double w = (k[i * G + f] - (t0[f] + t1[f])) * di;
             k[i * G + f] = w;
             q[f] += w * w;
         }
@@ -1538,7 +1588,7 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         const cgp_allocator *al = &gp->alloc;
         gp->S = cgp_alloc_array(al, a, sizeof(double));
         gp->Y = cgp_alloc_array(al, b, sizeof(double));
-        gp->St = cgp_alloc_array(al, a, sizeof(double));
+        gp->St = cgp_alloc_array(al, a + n, sizeof(double));
         gp->alpha = cgp_alloc_array(al, b, sizeof(double));
         gp->Lt = cgp_calloc_array(al, n * n, sizeof(double));
         gp->theta = cgp_alloc_array(al, nt, sizeof(double));
@@ -1573,13 +1623,12 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         const size_t nl = o.ard ? d_in : 1;
         for (size_t j = 0; j < d_in; ++j)
             gp->inv_l2[j] = 1.0 / (gp->theta[o.ard ? j : 0] * gp->theta[o.ard ? j : 0]);
-        for (size_t i = 0; i < n; ++i)
-            for (size_t j = 0; j < d_in; ++j) gp->St[j * n + i] = gp->S[i * d_in + j];
         gp->theta2 = gp->theta[nl];
         gp->n = n;
         gp->d_in = d_in;
         gp->d_out = d_out;
         gp->n_theta = nt;
+        prepare_predict(gp);
         gp->fitted = 1;
     }
     *out = gp;
