@@ -36,12 +36,22 @@
  * (its wake-up, or its preempting the caller on the same core). Both give the same bits; only the time differs.
  * Each frame's wall time updates its way's average, a sample counting at most 1.25x the average (so preempted
  * frames do not swing it: it tracks the typical frame, not the mean); every FRAME_PROBE-th frame runs the other
- * way to keep its average current. */
+ * way to keep its average current.
+ * The tail is tracked apart: a frame slower than FRAME_STALL x the typical alone frame is a stall (a helper
+ * preempted inside its chunk makes the caller wait for the OS to run it again: a millisecond, against 0.1 ms).
+ * Its rate per way is an average over the last ~32 frames of that way; while the team's exceeds FRAME_STALL_MAX
+ * (1 in 128, so that its stalls stay out of the p99), frames run alone and the team is probed only every
+ * FRAME_PROBE_SLOW-th frame (after one stall, ~44 probes to come back). Measured on 2 cores beside one busy process (bench_contention): the editor's frame
+ * p99 was 5x the quiet median with the team chosen by averages alone. */
 typedef struct frame_policy {
-    double avg_us[2]; /* [0]: alone, [1]: with the team; 0 = not measured yet */
+    double avg_us[2];   /* [0]: alone, [1]: with the team; 0 = not measured yet */
+    double stall_rate[2];
     unsigned count;
 } frame_policy;
 #define FRAME_PROBE 16
+#define FRAME_PROBE_SLOW 64
+#define FRAME_STALL 3.0
+#define FRAME_STALL_MAX (1.0 / 128.0)
 
 typedef struct slot {
 #if !CGP_RUNTIME
@@ -1441,11 +1451,15 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
             frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
             if (nt > 1 && d->team) {
                 frame_policy *fp = &d->policy;
+                const int team_stalls = fp->stall_rate[1] > FRAME_STALL_MAX;
                 int best = fp->avg_us[1] > 0 && fp->avg_us[0] > 0 ? fp->avg_us[1] < fp->avg_us[0] : fp->avg_us[1] == 0;
-                int way = ++fp->count % FRAME_PROBE == 0 ? !best : best;
+                if (team_stalls) best = 0;
+                int way = ++fp->count % (team_stalls ? FRAME_PROBE_SLOW : FRAME_PROBE) == 0 ? !best : best;
                 double t0 = cgp_seconds();
                 cgp_parallel_chunks(NULL, way ? d->team : NULL, way ? nt : 1, d->nblocks, 1, deform_blocks_one, &cx);
                 double us = 1e6 * (cgp_seconds() - t0), *avg = &fp->avg_us[way];
+                const double typical = fp->avg_us[0] > 0 ? fp->avg_us[0] : *avg;
+                if (typical > 0) fp->stall_rate[way] += (1.0 / 32.0) * ((us > FRAME_STALL * typical) - fp->stall_rate[way]);
                 if (*avg == 0) *avg = us;
                 else *avg += 0.125 * ((us < 1.25 * *avg ? us : 1.25 * *avg) - *avg);
             } else {
