@@ -750,35 +750,30 @@ cgp_status cgp_editor_retarget(const cgp_editor *e, double *rotation, double *sc
 
 /* The space in use: the editor's choice, or the style's. */
 static int space_in_use(const cgp_editor *e, int space) {
-    return space == CGP_WEIGHT_SPACE_STYLE ? cgp_style_weight_space(e->style) : space;
+    return space == CGP_WEIGHT_SPACE_STYLE ? cgp_style_weights_of(e->style)->space : space;
 }
 
-/* WEIGHTS and BOTH need the style's weight-space GP, mapping the rig's K weights (rig NULL: not checked yet). */
-static cgp_status check_weight_space_rig(const cgp_editor *e, int space, const cgp_rig *rig, cgp_error *err) {
-    int sp = space_in_use(e, space);
-    if (sp == CGP_WEIGHT_SPACE_MARKERS) return CGP_OK;
-    const cgp_gp *wgp = cgp_style_weight_gp(e->style);
-    if (!wgp)
-        return cgp_fail(err, CGP_ERR_BAD_STATE, "weight space %d needs the style's weight-space GP (a style learnt "
-                                                "on a rig sequence); this style has none", sp);
-    if (rig && cgp_gp_d_in(wgp) != cgp_rig_n_shapes(rig))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "the style's weight-space GP maps %zu shapes, the rig has %zu",
-                        cgp_gp_d_in(wgp), cgp_rig_n_shapes(rig));
-    return CGP_OK;
-}
-
+/* WEIGHTS and BOTH need the style's weight-space GP, mapping the rig's K weights (no rig: checked by set_rig,
+ * which calls this with the rig it is given). */
 cgp_status cgp_editor_set_weight_space(cgp_editor *e, int space, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
     if (space < CGP_WEIGHT_SPACE_STYLE || space > CGP_WEIGHT_SPACE_BOTH)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "space = %d is not one of CGP_WEIGHT_SPACE_STYLE, _MARKERS, "
-                                                  "_WEIGHTS, _BOTH", space);
-    CGP_TRY(check_weight_space_rig(e, space, e->rig, err));
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "space %d: not a CGP_WEIGHT_SPACE_*", space);
+    int sp = space_in_use(e, space);
+    const cgp_gp *wgp = cgp_style_weights_of(e->style)->gp;
+    if (sp != CGP_WEIGHT_SPACE_MARKERS && !wgp)
+        return cgp_fail(err, CGP_ERR_BAD_STATE, "space %d: the style has no weight GP", sp);
+    if (sp != CGP_WEIGHT_SPACE_MARKERS && e->rig && cgp_gp_d_in(wgp) != cgp_rig_n_shapes(e->rig))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "rig: %zu shapes, the style's %zu", cgp_rig_n_shapes(e->rig),
+                        cgp_gp_d_in(wgp));
     e->weight_space = space;
     cgp_ok(err);
     return CGP_OK;
 }
 
+#if !CGP_RUNTIME
 int cgp_editor_weight_space(const cgp_editor *e) { return e ? space_in_use(e, e->weight_space) : -1; }
+#endif
 
 static void free_rig_buffers(cgp_editor *e) {
     for (int t = 0; t < e->n_ws; ++t) {
@@ -805,7 +800,13 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
                         e->M);
     cgp_rig_solve_opts o;
     CGP_TRY(cgp_rig_check_solve_opts(rig, opts, &o, err));
-    CGP_TRY(check_weight_space_rig(e, e->weight_space, rig, err));
+    {   /* the space's model against this rig (the editor's rig for the check only) */
+        const cgp_rig *had = e->rig;
+        e->rig = rig;
+        cgp_status st = cgp_editor_set_weight_space(e, e->weight_space, err);
+        e->rig = had;
+        if (st != CGP_OK) return st;
+    }
     /* smooth is kept: the sequence call couples frames with it, the per-frame call pulls toward the engine's
      * previous weights (cgp_editor_edit_frame_weights_from) */
     free_rig_buffers(e);
@@ -835,34 +836,16 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
  * frame: cgp_gp_predict's stack scratch). */
 static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const double *w_in) {
     const size_t K = cgp_rig_n_shapes(e->rig);
-    const double *lo = cgp_rig_lower(e->rig), *hi = cgp_rig_upper(e->rig);
-    const int gain = cgp_style_weight_model(e->style) == CGP_WEIGHT_MODEL_GAIN;
-    const double f = cgp_style_weight_gain_floor(e->style);
-    CGP_TRY(cgp_gp_predict(cgp_style_weight_gp(e->style), 1, w_in, w->rig_prior, NULL, 1, &w->err));
-    for (size_t k = 0; k < K; ++k) {
-        double v = w->rig_prior[k];
-        if (gain) v = w_in[k] + fmax(fabs(w_in[k]), f) * v;
-        w->rig_prior[k] = v < lo[k] ? lo[k] : (v > hi[k] ? hi[k] : v);
-    }
+    const double *x = w_in;
+    double *u = w->rig_prior;
+    const cgp_style_weights *ws = cgp_style_weights_of(e->style);
+    const int gain = ws->model == CGP_WEIGHT_MODEL_GAIN;
+    const double f = ws->gain_floor;
+    CGP_TRY(cgp_gp_predict(ws->gp, 1, x, u, NULL, 1, &w->err));
+    if (gain)
+        for (size_t k = 0; k < K; ++k) u[k] = x[k] + fmax(fabs(x[k]), f) * u[k];
+    cgp_rig_clip_report(e->rig, w->rig_scratch, u, NULL, NULL);
     return CGP_OK;
-}
-
-/* The report of weights not solved from the markers (WEIGHTS): the RMS marker residual of their markers
- * against the edited markers mk, and where they sit in the bounds. */
-static void prediction_report(const cgp_editor *e, editor_ws *w, const double *mk, const double *wt,
-                              cgp_rig_report *rep) {
-    const size_t K = cgp_rig_n_shapes(e->rig), n3 = 3 * e->M;
-    const double *lo = cgp_rig_lower(e->rig), *hi = cgp_rig_upper(e->rig);
-    cgp_rig_forward(e->rig, wt, w->rig_in);
-    double ss = 0.0;
-    for (size_t p = 0; p < n3; ++p) ss += (w->rig_in[p] - mk[p]) * (w->rig_in[p] - mk[p]);
-    memset(rep, 0, sizeof *rep);
-    rep->residual = sqrt(ss / (double)e->M);
-    for (size_t k = 0; k < K; ++k) {
-        if (wt[k] <= lo[k]) ++rep->n_lower;
-        else if (wt[k] >= hi[k]) ++rep->n_upper;
-        else ++rep->n_free;
-    }
 }
 
 /* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off (the
@@ -875,24 +858,25 @@ static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t fr
     cgp_rig_forward(e->rig, w_in, w->rig_in);
     CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
     const int space = space_in_use(e, e->weight_space);
-    if (space == CGP_WEIGHT_SPACE_MARKERS) {
-        cgp_rig_solve_opts o = e->rig_opts;
-        if (!prev) o.smooth = 0.0;
-        return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, prev, o.smooth > 0 ? prev : NULL, &o, w_out, rig_rep,
-                                  &w->err);
-    }
-    CGP_TRY(weight_space_prior(e, w, w_in));
-    if (space == CGP_WEIGHT_SPACE_WEIGHTS) {
-        memcpy(w_out, w->rig_prior, cgp_rig_n_shapes(e->rig) * sizeof(double));
-        if (rig_rep) prediction_report(e, w, mk, w_out, rig_rep);
-        return CGP_OK;
-    }
-    /* BOTH: the markers fix the directions the rig resolves, the prior the rest; a fresh factor per frame keeps
-     * the answer independent of the frames solved before */
     cgp_rig_solve_opts o = e->rig_opts;
-    o.smooth = cgp_style_weight_prior(e->style);
-    cgp_rig_scratch_forget(w->rig_scratch);
-    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, w->rig_prior, w->rig_prior, &o, w_out, rig_rep, &w->err);
+    const double *warm = prev, *target = NULL;
+    if (space == CGP_WEIGHT_SPACE_MARKERS) {
+        if (!prev) o.smooth = 0.0;
+        if (o.smooth > 0) target = prev;
+    } else {
+        CGP_TRY(weight_space_prior(e, w, w_in));
+        if (space == CGP_WEIGHT_SPACE_WEIGHTS) {
+            memcpy(w_out, w->rig_prior, cgp_rig_n_shapes(e->rig) * sizeof(double));
+            if (rig_rep) cgp_rig_clip_report(e->rig, w->rig_scratch, w_out, mk, rig_rep);
+            return CGP_OK;
+        }
+        /* BOTH: the markers fix the directions the rig resolves, the prior the rest; a fresh factor per frame
+         * keeps the answer independent of the frames solved before */
+        o.smooth = cgp_style_weights_of(e->style)->prior;
+        warm = target = w->rig_prior;
+        cgp_rig_scratch_forget(w->rig_scratch);
+    }
+    return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, warm, target, &o, w_out, rig_rep, &w->err);
 }
 
 static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,

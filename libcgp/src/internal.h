@@ -146,6 +146,13 @@ typedef struct cgp_style_novelty {
 
 /* NULL when the style has no source performance (made without one, or a file from before it). */
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *style);
+/* The weight-space model of a style (cgp_style_opts.weight_*), for the editor's weights path. */
+typedef struct cgp_style_weights {
+    const cgp_gp *gp; /* NULL: none */
+    int space, model;
+    double prior, gain_floor;
+} cgp_style_weights;
+const cgp_style_weights *cgp_style_weights_of(const cgp_style *style);
 /* min over the source frames of the scaled RMS distance to x (d values). */
 double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x);
 

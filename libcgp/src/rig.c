@@ -240,8 +240,7 @@ size_t cgp_rig_n_shapes(const cgp_rig *r) { return r ? r->K : 0; }
 size_t cgp_rig_n_markers(const cgp_rig *r) { return r ? r->M : 0; }
 double cgp_rig_regularisation(const cgp_rig *r) { return r ? r->rho : 0.0; }
 double cgp_rig_scale(const cgp_rig *r) { return r ? r->scale : 0.0; }
-const double *cgp_rig_lower(const cgp_rig *r) { return r->lower; }
-const double *cgp_rig_upper(const cgp_rig *r) { return r->upper; }
+
 
 size_t cgp_rig_dependent(const cgp_rig *r, size_t *indices, size_t capacity) {
     if (!r) return 0;
@@ -676,6 +675,26 @@ static int factor_drop_bound(const cgp_rig *r, cgp_rig_scratch *s, size_t nf, do
 
 void cgp_rig_scratch_forget(cgp_rig_scratch *s) { s->valid = 0; }
 
+static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s);
+
+void cgp_rig_clip_report(const cgp_rig *r, cgp_rig_scratch *s, double *w, const double *markers,
+                         cgp_rig_report *rep) {
+    const size_t K = r->K;
+    for (size_t k = 0; k < K; ++k) w[k] = w[k] < r->lower[k] ? r->lower[k] : (w[k] > r->upper[k] ? r->upper[k] : w[k]);
+    if (!rep) return;
+    memset(rep, 0, sizeof *rep);
+    for (size_t k = 0; k < K; ++k) {
+        if (w[k] <= r->lower[k]) ++rep->n_lower;
+        else if (w[k] >= r->upper[k]) ++rep->n_upper;
+        else ++rep->n_free;
+    }
+    if (markers) { /* else the scratch's own: the solve just made */
+        for (size_t p = 0; p < 3 * r->M; ++p) s->b[p] = markers[p] - r->neutral[p];
+        memcpy(s->w, w, K * sizeof(double));
+    }
+    rep->residual = sqrt(residual_ss(r, s) / (double)r->M);
+}
+
 static cgp_status singular(cgp_rig_scratch *s, cgp_error *err) {
     s->valid = 0;
     return cgp_fail(err, CGP_ERR_NOT_POSDEF, "cgp_rig_solve: the free block of the normal equations is singular");
@@ -955,14 +974,8 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
     }
     memcpy(w_out, s->w, K * sizeof(double));
     if (rep) {
+        cgp_rig_clip_report(r, s, s->w, NULL, rep); /* s->b and s->w are this solve's; the clip leaves w */
         rep->iterations = it;
-        rep->n_free = rep->n_lower = rep->n_upper = 0;
-        for (size_t k = 0; k < K; ++k) {
-            if (s->state[k] == FREE) ++rep->n_free;
-            else if (s->state[k] == AT_LOWER) ++rep->n_lower;
-            else ++rep->n_upper;
-        }
-        rep->residual = sqrt(residual_ss(r, s) / (double)r->M);
     }
     return CGP_OK;
 }
@@ -1133,6 +1146,7 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
     return st;
 }
 
+#if !CGP_RUNTIME /* authoring library only (see cgp.h) */
 /* ---------------------------------------------------------------- toward prior weights (the weights-space edit) */
 
 /* Frame f pulled toward its own prior_f (and warm-started from it), in chunks as solve_pass: each chunk starts
@@ -1166,3 +1180,4 @@ cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *r, size_t frames, const 
     if (st == CGP_OK) cgp_ok(err);
     return st;
 }
+#endif /* !CGP_RUNTIME */

@@ -13,9 +13,11 @@ cgp_status cgp_rig_check_solve_opts(const cgp_rig *rig, const cgp_rig_solve_opts
 cgp_status cgp_rig_solve_core(const cgp_rig *rig, cgp_rig_scratch *s, const double *markers, const double *warm,
                               const double *target, const cgp_rig_solve_opts *o, double *w_out,
                               cgp_rig_report *rep, cgp_error *err);
-/* The rig's bounds (K each). */
-const double *cgp_rig_lower(const cgp_rig *rig);
-const double *cgp_rig_upper(const cgp_rig *rig);
+/* Clips w (K) into the rig's bounds; with rep, also the report of w at markers (3M): the RMS marker residual as
+ * cgp_rig_report's and where w sits in the bounds (iterations 0), on the scratch's buffers (its factor kept);
+ * markers NULL: w is the scratch's own (the solve that just ended, whose report this then is). */
+void cgp_rig_clip_report(const cgp_rig *rig, cgp_rig_scratch *s, double *w, const double *markers,
+                         cgp_rig_report *rep);
 /* Drops the factorisation a scratch keeps between frames, so the next solve does not depend on earlier ones. */
 void cgp_rig_scratch_forget(cgp_rig_scratch *s);
 /* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0). */

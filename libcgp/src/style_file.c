@@ -37,10 +37,7 @@ struct cgp_style {
     int64_t *key_frames;   /* n_keys, strictly increasing */
     double *key_markers;   /* n_keys x n_markers x 3, source face */
     cgp_gp *weight_gp;     /* the weight-space model (NULL: none) */
-    int weight_space;      /* CGP_WEIGHT_SPACE_* (MARKERS without weight_gp) */
-    double weight_prior;   /* BOTH's mu */
-    int weight_model;      /* CGP_WEIGHT_MODEL_* */
-    double weight_gain_floor;
+    cgp_style_weights ws;  /* it, its space (MARKERS without one), model, BOTH's mu and the gain floor */
 };
 
 cgp_style_opts cgp_style_opts_default(void) {
@@ -222,26 +219,18 @@ static cgp_status alloc_keys(cgp_style *s, size_t n, cgp_error *err) {
     return CGP_OK;
 }
 
-/* The weight-space model's checks (create's arguments and a file's WSPC section; `bad` as check_keys). */
+/* The weight-space model's checks (create's arguments and a file's WSPC section; `bad` as check_keys): the
+ * codes and numbers in range, and a fitted K -> K GP where the space needs one. One message for all (the
+ * engine runtime carries every string). */
 static cgp_status check_weight_space(const cgp_gp *gp, int space, double prior, int model, double floor_w,
                                      const char *what, cgp_status bad, cgp_error *err) {
-    if (space < CGP_WEIGHT_SPACE_MARKERS || space > CGP_WEIGHT_SPACE_BOTH)
-        return cgp_fail(err, bad, "%s: weight space %d is not CGP_WEIGHT_SPACE_MARKERS, _WEIGHTS or _BOTH", what, space);
-    if (!isfinite(prior) || !(prior > 0))
-        return cgp_fail(err, bad, "%s: weight prior %g must be positive and finite", what, prior);
-    if (model != CGP_WEIGHT_MODEL_ADDITIVE && model != CGP_WEIGHT_MODEL_GAIN)
-        return cgp_fail(err, bad, "%s: weight model %d is not CGP_WEIGHT_MODEL_ADDITIVE or _GAIN", what, model);
-    if (!isfinite(floor_w) || !(floor_w > 0))
-        return cgp_fail(err, bad, "%s: weight gain floor %g must be positive and finite", what, floor_w);
-    if (!gp) {
-        if (space != CGP_WEIGHT_SPACE_MARKERS)
-            return cgp_fail(err, bad, "%s: weight space %d needs a weight-space GP", what, space);
-        return CGP_OK;
-    }
-    if (!cgp_gp_is_fitted(gp)) return cgp_fail(err, bad, "%s: the weight-space GP is not fitted", what);
-    if (cgp_gp_d_in(gp) != cgp_gp_d_out(gp))
-        return cgp_fail(err, bad, "%s: the weight-space GP maps %zu -> %zu weights (must be K -> K)", what,
-                        cgp_gp_d_in(gp), cgp_gp_d_out(gp));
+    int ok = space >= CGP_WEIGHT_SPACE_MARKERS && space <= CGP_WEIGHT_SPACE_BOTH && (model == CGP_WEIGHT_MODEL_ADDITIVE ||
+             model == CGP_WEIGHT_MODEL_GAIN) && isfinite(prior) && prior > 0 && isfinite(floor_w) && floor_w > 0;
+    if (gp) ok = ok && cgp_gp_is_fitted(gp) && cgp_gp_d_in(gp) == cgp_gp_d_out(gp);
+    else ok = ok && space == CGP_WEIGHT_SPACE_MARKERS;
+    if (!ok)
+        return cgp_fail(err, bad, "%s: bad weight space %d / model %d / prior %g / floor %g / GP", what, space,
+                        model, prior, floor_w);
     return CGP_OK;
 }
 
@@ -279,17 +268,19 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         CGP_TRY(check_keys(o.key_frames, o.key_markers, o.n_key_frames, n_markers, "opts.key_frames",
                            CGP_ERR_INVALID_ARG, err));
     }
+#if CGP_RUNTIME /* the runtime fits no GP: a weight-space style comes from a file */
+    if (o.weight_gp || o.weight_space != CGP_WEIGHT_SPACE_MARKERS)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.weight_gp: not in the runtime");
+#else
     CGP_TRY(check_weight_space(o.weight_gp, o.weight_space, o.weight_prior, o.weight_model, o.weight_gain_floor,
                                "opts.weight_gp", CGP_ERR_INVALID_ARG, err));
+#endif
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
     s->alloc = a;
     s->n_markers = n_markers;
-    s->weight_space = o.weight_space;
-    s->weight_prior = o.weight_prior;
-    s->weight_model = o.weight_model;
-    s->weight_gain_floor = o.weight_gain_floor;
+    s->ws = (cgp_style_weights){NULL, o.weight_space, o.weight_model, o.weight_prior, o.weight_gain_floor};
     s->fps = fps;
     s->guard_enabled = o.guard_enabled ? 1 : 0;
     cgp_status st = copy_models(s, model, gp, err);
@@ -307,7 +298,10 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
             memcpy(s->key_markers, o.key_markers, o.n_key_frames * 3 * n_markers * sizeof(double));
         }
     }
+#if !CGP_RUNTIME
     if (st == CGP_OK && o.weight_gp) st = cgp_gp_copy(o.weight_gp, &s->alloc, &s->weight_gp, err);
+    s->ws.gp = s->weight_gp;
+#endif
     if (st != CGP_OK) {
         cgp_style_destroy(s);
         return st;
@@ -372,15 +366,17 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
         CGP_TRY(cgp_writer_status(&p->keys, err));
         p->sec[p->n++] = (cgp_section){STYLE_KEYS, STYLE_KEYS_VERSION, p->keys.data, p->keys.size};
     }
+#if !CGP_RUNTIME /* a runtime style never has one (see cgp_style_create) */
     if (s->weight_gp) { /* WSPC v1: space (u32), prior (f64), model (u32), gain floor (f64), the GP (as GPRC's) */
-        cgp_write_u32(&p->wspace, (uint32_t)s->weight_space);
-        cgp_write_f64(&p->wspace, s->weight_prior);
-        cgp_write_u32(&p->wspace, (uint32_t)s->weight_model);
-        cgp_write_f64(&p->wspace, s->weight_gain_floor);
+        cgp_write_u32(&p->wspace, (uint32_t)s->ws.space);
+        cgp_write_f64(&p->wspace, s->ws.prior);
+        cgp_write_u32(&p->wspace, (uint32_t)s->ws.model);
+        cgp_write_f64(&p->wspace, s->ws.gain_floor);
         CGP_TRY(cgp_gp_write(s->weight_gp, &p->wspace, err));
         CGP_TRY(cgp_writer_status(&p->wspace, err));
         p->sec[p->n++] = (cgp_section){STYLE_WSPACE, STYLE_WSPACE_VERSION, p->wspace.data, p->wspace.size};
     }
+#endif
     return CGP_OK;
 }
 
@@ -494,17 +490,12 @@ static cgp_status read_weight_space(cgp_style *s, const cgp_section *sec, cgp_er
     uint32_t model = cgp_read_u32(&r);
     double floor_w = cgp_read_f64(&r);
     CGP_TRY(cgp_reader_status(&r, err));
-    if (space > CGP_WEIGHT_SPACE_BOTH || model > CGP_WEIGHT_MODEL_GAIN)
-        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section WSPC: weight space %u (0, 1 or 2) or model %u "
-                        "(0 or 1) out of range", space, model);
+    if (space > CGP_WEIGHT_SPACE_BOTH || model > CGP_WEIGHT_MODEL_GAIN) space = model = 99; /* refused below */
     CGP_TRY(cgp_gp_read(&r, &s->alloc, &s->weight_gp, err));
     CGP_TRY(cgp_reader_finish(&r, err));
-    s->weight_space = (int)space;
-    s->weight_prior = prior;
-    s->weight_model = (int)model;
-    s->weight_gain_floor = floor_w;
-    return check_weight_space(s->weight_gp, s->weight_space, prior, s->weight_model, floor_w,
-                              "style file section WSPC", CGP_ERR_BAD_FORMAT, err);
+    s->ws = (cgp_style_weights){s->weight_gp, (int)space, (int)model, prior, floor_w};
+    return check_weight_space(s->weight_gp, s->ws.space, prior, s->ws.model, floor_w, "style file section WSPC",
+                              CGP_ERR_BAD_FORMAT, err);
 }
 
 cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator, cgp_style **out,
@@ -528,10 +519,8 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
     cgp_style *s = cgp_calloc_array(&a, 1, sizeof *s);
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
     s->alloc = a;
-    s->weight_space = CGP_WEIGHT_SPACE_MARKERS;
-    s->weight_prior = CGP_WEIGHT_PRIOR_DEFAULT;
-    s->weight_model = CGP_WEIGHT_MODEL_ADDITIVE;
-    s->weight_gain_floor = CGP_WEIGHT_GAIN_FLOOR_DEFAULT;
+    s->ws = (cgp_style_weights){NULL, CGP_WEIGHT_SPACE_MARKERS, CGP_WEIGHT_MODEL_ADDITIVE, CGP_WEIGHT_PRIOR_DEFAULT,
+                                CGP_WEIGHT_GAIN_FLOOR_DEFAULT};
 
     cgp_reader r;
     cgp_reader_init(&r, srm->data, srm->size, "style file section RMOD");
@@ -630,8 +619,11 @@ size_t cgp_style_n_key_frames(const cgp_style *s) { return s ? s->n_keys : 0; }
 const int64_t *cgp_style_key_frames(const cgp_style *s) { return s && s->n_keys ? s->key_frames : NULL; }
 const double *cgp_style_key_markers(const cgp_style *s) { return s && s->n_keys ? s->key_markers : NULL; }
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *s) { return s && s->nov.n ? &s->nov : NULL; }
+const cgp_style_weights *cgp_style_weights_of(const cgp_style *s) { return &s->ws; }
+#if !CGP_RUNTIME /* authoring library only (see cgp.h) */
 const cgp_gp *cgp_style_weight_gp(const cgp_style *s) { return s ? s->weight_gp : NULL; }
-int cgp_style_weight_space(const cgp_style *s) { return s ? s->weight_space : CGP_WEIGHT_SPACE_MARKERS; }
-double cgp_style_weight_prior(const cgp_style *s) { return s ? s->weight_prior : NAN; }
-int cgp_style_weight_model(const cgp_style *s) { return s ? s->weight_model : CGP_WEIGHT_MODEL_ADDITIVE; }
-double cgp_style_weight_gain_floor(const cgp_style *s) { return s ? s->weight_gain_floor : NAN; }
+int cgp_style_weight_space(const cgp_style *s) { return s ? s->ws.space : CGP_WEIGHT_SPACE_MARKERS; }
+double cgp_style_weight_prior(const cgp_style *s) { return s ? s->ws.prior : NAN; }
+int cgp_style_weight_model(const cgp_style *s) { return s ? s->ws.model : CGP_WEIGHT_MODEL_ADDITIVE; }
+double cgp_style_weight_gain_floor(const cgp_style *s) { return s ? s->ws.gain_floor : NAN; }
+#endif

@@ -1015,13 +1015,16 @@ CGP_API size_t cgp_style_n_key_frames(const cgp_style *style);
 CGP_API const int64_t *cgp_style_key_frames(const cgp_style *style);
 CGP_API const double *cgp_style_key_markers(const cgp_style *style);
 /* The style's weight-space model (cgp_style_opts.weight_gp; NULL when none, e.g. a file written before it or a
- * style learnt on markers alone), its space (CGP_WEIGHT_SPACE_MARKERS when none) and BOTH's prior weight. */
+ * style learnt on markers alone), its space (CGP_WEIGHT_SPACE_MARKERS when none), BOTH's prior weight, the
+ * parametrisation (CGP_WEIGHT_MODEL_*) and GAIN's floor f. Authoring library only: an engine's editor uses
+ * them as saved (cgp_editor_set_weight_space chooses the space), the runtime carries no accessor for them. */
+#ifndef CGP_RUNTIME_API
 CGP_API const cgp_gp *cgp_style_weight_gp(const cgp_style *style);
 CGP_API int cgp_style_weight_space(const cgp_style *style);
 CGP_API double cgp_style_weight_prior(const cgp_style *style);
-/* The weight-space model's parametrisation (CGP_WEIGHT_MODEL_*) and GAIN's floor f. */
 CGP_API int cgp_style_weight_model(const cgp_style *style);
 CGP_API double cgp_style_weight_gain_floor(const cgp_style *style);
+#endif
 /* @@section style: end */
 
 /* ================================================================================================ */
@@ -1291,10 +1294,13 @@ CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, con
  * the directions the rig's shapes resolve at the markers and the prior the rest (shapes the markers barely
  * tell apart). Chunked and threaded as cgp_rig_solve_sequence, bit-identical for any thread count; frames do
  * not depend on each other. Allocates per call (one scratch per thread), never per frame. */
+#ifndef CGP_RUNTIME_API /* authoring library only (the leave-one-out choice of the space; an engine's editor
+                        * solves BOTH per frame) */
 CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t frames, const double *markers,
                                                  const double *prior, const cgp_rig_solve_opts *opts,
                                                  double *weights_out, cgp_rig_report *reports, int threads,
                                                  cgp_error *err);
+#endif
 
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
  * frame's weights (K) go through the rig to markers (cgp_rig_markers), through the editor's steps 1-8, and
@@ -1344,8 +1350,11 @@ CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t 
  * already pulls each frame toward its own prediction). Every space is per frame and history-independent:
  * frame and sequence calls agree bit for bit for any thread count. Allocates nothing. */
 CGP_API cgp_status cgp_editor_set_weight_space(cgp_editor *editor, int space, cgp_error *err);
-/* The space in use (resolved: never STYLE); -1 for a NULL editor. */
+/* The space in use (resolved: never STYLE); -1 for a NULL editor. Authoring library only (an engine has set
+ * it, or it is cgp_style_weight_space). */
+#ifndef CGP_RUNTIME_API
 CGP_API int cgp_editor_weight_space(const cgp_editor *editor);
+#endif
 /* @@section rig: end */
 
 /* ================================================================================================ */
