@@ -86,12 +86,26 @@ int main(int argc, char **argv) {
             rounds_cold += rep.iterations;
             if (rep.iterations > max_rounds_cold) max_rounds_cold = rep.iterations;
         }
+    /* each frame's fastest of the repeats: the solve's own cost with the machine's preemptions (which dominate
+     * the p99 of all samples on a loaded shared machine) filtered out */
+    double *fw = malloc(sizeof(double) * F), *fc = malloc(sizeof(double) * F);
+    for (int64_t f = 0; f < F; ++f) {
+        fw[f] = tw[f], fc[f] = tc[f];
+        for (int r = 1; r < reps; ++r) {
+            if (tw[r * F + f] < fw[f]) fw[f] = tw[r * F + f];
+            if (tc[r * F + f] < fc[f]) fc[f] = tc[r * F + f];
+        }
+    }
+    bench_stats mw = bench_summarise(fw, (size_t)F), mc = bench_summarise(fc, (size_t)F);
     bench_stats a = bench_summarise(tw, (size_t)(F * reps)), b = bench_summarise(tc, (size_t)(F * reps));
     printf("C rig_solve_frame K=%lld M=%lld warm  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f, max %d)\n",
            (long long)K, (long long)M, a.median, a.p99, a.min, (double)rounds / (double)(F * reps), max_rounds);
     printf("C rig_solve_frame K=%lld M=%lld cold  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f, max %d)\n",
            (long long)K, (long long)M, b.median, b.p99, b.min, (double)rounds_cold / (double)(F * reps),
            max_rounds_cold);
+    printf("C rig_solve_frame per-frame fastest of %d: warm median %8.2f us  p99 %8.2f us; cold median %8.2f us  p99 %8.2f us\n",
+           reps, mw.median, mw.p99, mc.median, mc.p99);
+    free(fw), free(fc);
     cgp_rig_scratch_destroy(s);
     cgp_rig_destroy(rig);
     free(D), free(n), free(mk), free(tw), free(tc), free(W);

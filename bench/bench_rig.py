@@ -7,7 +7,9 @@ RMS shape motion so bounds bind and the fit is not exact; a synthetic 52 x 90 ri
 
 Cases, one core:
   C binary   : bench/bench_rig.c (build-bench/bench/bench_rig, built by `make bench`) on the same problem:
-               cgp_rig_solve_frame with no Python in the timed loop, warm-started and cold; with
+               cgp_rig_solve_frame with no Python in the timed loop, warm-started and cold, over 5 repeats
+               (and each frame's fastest of the 5: the solve's own cost with the shared machine's preemptions,
+               which dominate the p99 of all samples under load, filtered out); with
                CGP_BENCH_RIG_PEER=path/to/another/bench_rig (e.g. built from an older commit) that one too,
                right after, with the ratio of the medians
   C sequence : cgp_rig_solve_sequence, threads=1 (warm starts within chunks): total time / frames

@@ -83,7 +83,8 @@ def test_weights_space_is_the_gp_formula(rig_session):
     np.testing.assert_allclose(r.weights, np.clip(predict(W), 0, 1), atol=1e-7)
     # rig_residual: the markers these weights leave against the marker-space edit
     res = np.sqrt(np.sum((rig.markers(r.weights) - r.markers) ** 2, axis=2).mean(axis=1))
-    np.testing.assert_allclose(r.report["rig_residual"], res, rtol=1e-9)
+    # (computed directly as |b - D^T w| in C: equal to rounding, ~1e-16 of the markers' scale, near 0 too)
+    np.testing.assert_allclose(r.report["rig_residual"], res, rtol=1e-9, atol=1e-13 * np.abs(r.markers).max())
 
 
 def test_both_space_is_the_kkt_point_toward_the_prior(rig_session):
