@@ -108,7 +108,8 @@ def main():
             if PEER:  # another build of bench_rig (e.g. of an older libcgp) on the same problem, in the same run
                 peer = subprocess.run([PEER, dump], capture_output=True, text=True, check=True).stdout
                 print("\n".join("peer " + line for line in peer.rstrip().splitlines()))
-                med = [float(line.split("median")[1].split()[0]) for line in (out + peer).splitlines() if "median" in line]
+                med = [float(line.split("median")[1].split()[0]) for line in (out + peer).splitlines()
+                       if "median" in line and "fastest" not in line]
                 if len(med) == 4:
                     print(f"peer/this median: warm x{med[2] / med[0]:.2f}, cold x{med[3] / med[1]:.2f}")
     else:
