@@ -26,6 +26,7 @@ from .errors import InvalidArgumentError
 from .face import Face
 from .rig import Rig
 from .solver import _report
+from .weight_space import SPACE_CODES
 from .style import StyleModel
 
 __all__ = ["Editor"]
@@ -144,7 +145,6 @@ class Editor:
         """The space the weights path edits in (cgp_editor_set_weight_space; see cgp.weight_space): None, the
         style's saved one (the default), or "markers" / "weights" / "both" ("weights" and "both" need the
         style's weight-space model, for the rig's shapes)."""
-        from .weight_space import SPACE_CODES
         if space is not None and space not in SPACE_CODES:
             raise InvalidArgumentError(f"space must be None or one of {list(SPACE_CODES)}, got {space!r}")
         rig = getattr(self, "_rig", None)
@@ -157,7 +157,6 @@ class Editor:
     @property
     def weight_space(self) -> str:
         """The space the weights path edits in now ("markers", "weights" or "both")."""
-        from .weight_space import SPACE_CODES
         return {v: k for k, v in SPACE_CODES.items()}[self._c.weight_space]
 
     def edit_weights(self, weights, first_frame: int = 0, mesh: bool = False, threads: int = 0):

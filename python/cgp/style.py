@@ -44,6 +44,8 @@ from .results import Result, attach_rig_weights, result_meshes
 from .sequence import Sequence
 from .solver import _report
 from .units import canonical_unit, unit_factor
+from .weight_space import (GAIN_FLOOR, MODEL_CODES, PRIOR_WEIGHT, SPACE_CODES, check_space, is_rig_sequence,
+                           resolve)
 
 
 class StyleModel:
@@ -106,7 +108,6 @@ class StyleModel:
 
     def _set_weight_space(self, gp, space: str, shapes, selection: dict, model: str = "additive") -> None:
         """The weight-space model (cgp.weight_space.learn); the C style is remade on next use."""
-        from .weight_space import MODEL_CODES, SPACE_CODES
         if space not in SPACE_CODES or model not in MODEL_CODES:
             raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)} and model one of "
                                        f"{list(MODEL_CODES)}, got {space!r}, {model!r}")
@@ -139,7 +140,6 @@ class StyleModel:
         for this call (see cgp.weight_space); result.report["weight_space"] says which was used."""
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
-        from .weight_space import check_space
         check_space(space)
         if sequence.layout.names != self.layout.names:
             raise InvalidArgumentError(
@@ -190,7 +190,6 @@ class StyleModel:
         if retarget is not None and not retarget.is_identity:  # a cgp.retarget.Retarget (the tests' reference)
             target = retarget.target_neutral
         clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
-        from .weight_space import SPACE_CODES, is_rig_sequence, resolve
         weights, ws_info = None, None
         if space is not False and is_rig_sequence(sequence):
             used, note = resolve(self, sequence, space)
@@ -275,7 +274,6 @@ class StyleModel:
                 order = np.argsort(self.edited_frames, kind="stable")
                 self.edited_frames, self.key_markers = self.edited_frames[order], self.key_markers[order]
                 keys = self.edited_frames, self.key_markers
-            from .weight_space import GAIN_FLOOR, MODEL_CODES, PRIOR_WEIGHT, SPACE_CODES
             wgp = None if self.weight_gp is None else self.weight_gp._fitted()
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
                                         self._layout_json(), self.fps, self._guard, self.source_features, *keys,
@@ -339,7 +337,6 @@ class StyleModel:
             edited, key_markers = c.key_frames, c.key_markers
         else:
             key_markers = None
-        from .weight_space import MODEL_CODES, SPACE_CODES
         wgp = c.weight_gp_view()
         if wgp is not None and (weight_shapes is None or len(weight_shapes) != wgp.d_in):
             raise FileFormatError(f"{where}: the weight-space GP maps {wgp.d_in} weights but the style names "

@@ -41,6 +41,7 @@ import warnings
 import numpy as np
 
 from .errors import Error, InvalidArgumentError
+from .gp import GaussianProcess
 
 SPACES = ("auto", "markers", "weights", "both")
 #: the one default of `space` (see the module doc)
@@ -82,7 +83,6 @@ def _rms(x) -> float:
 
 def _weight_gp(S, T, mean="identity"):
     """The weight-space GP, isotropic or ARD by leave-one-out as EditSession.learn."""
-    from .gp import GaussianProcess
     fits = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

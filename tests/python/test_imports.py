@@ -29,7 +29,6 @@ LAZY_PACKAGE_IMPORTS = {
     "cgp.sequence": {"cgp.formats"},            # Sequence.save delegates to the formats, which import Sequence
     "cgp.rig": {"cgp.formats.rig_file"},        # Rig.save likewise: rig_file (and gltf, blendshapes) import Rig
     "cgp.studio": {"cgp.studio.app"},           # app imports starlette, an optional extra checked first
-    "cgp.weight_space": {"cgp.gp"},             # no cycle; left for the weight-space work in progress there
 }
 
 

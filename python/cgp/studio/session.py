@@ -16,6 +16,7 @@ from .._arrays import array
 from ..constraints import constraints_from_json, JSON_FORMAT, JSON_VERSION
 from ..deformer import ThinShellDeformer
 from ..errors import InvalidArgumentError, StateError
+from ..face import Face
 from ..formats import load_sequence, read_obj, save_weights
 from ..formats.edits import load_edits
 from ..pipeline import EditSession, follow_offsets
@@ -392,7 +393,6 @@ class StudioSession:
         meshes), for the page's in-page preview to deform the mesh itself with the WebAssembly runtime. Made
         once per opened sequence (the factorisation is the cost) and not tied to a style's layout JSON, so
         every style of this layout uses it. A mesh sequence (its own mesh per frame) has no single face."""
-        from ..face import Face
         seq = self.sequence
         if not seq.has_mesh:
             raise StateError("the open sequence has no mesh: the in-page preview shows its markers")
