@@ -576,7 +576,7 @@ namespace Cgp
 
         /// <summary>The constraints applied to every later frame (null: none). The set must be of this
         /// style's layout; the editor keeps it alive and frozen (no Add*) until another set (or null) replaces
-        /// it or the editor is disposed. Throws CgpException (InvalidArg naming the constraint) when a marker or
+        /// it or the editor is disposed (an editor left to the finaliser leaves the set frozen). Throws CgpException (InvalidArg naming the constraint) when a marker or
         /// region index does not fit the style; the previous set then stays.</summary>
         public void SetConstraints(ConstraintSet constraints)
         {
