@@ -33,9 +33,9 @@ static unsigned char *read_all(const char *path, size_t *n) {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 3 && argc != 4) {
-        printf("bench_wasm: driven by bench/bench_wasm.py (`bench_wasm STYLE MARKERS [FACE]`, the native peer of "
-               "the WebAssembly module)\n");
+    if (argc != 3 && argc != 4 && argc != 7) {
+        printf("bench_wasm: driven by bench/bench_wasm.py (`bench_wasm STYLE MARKERS [FACE [X Y Z]]`, the native "
+               "peer of the WebAssembly module; X Y Z: marker 44's target of the 3-constraint case)\n");
         return 0;
     }
     cgp_error err;
@@ -52,26 +52,44 @@ int main(int argc, char **argv) {
     cgp_style *style = NULL;
     cgp_face *face = NULL;
     if (cgp_style_load_memory(sb, sn, NULL, &style, &err) != CGP_OK ||
-        (argc == 4 && cgp_face_load(argv[3], NULL, &face, &err) != CGP_OK)) {
+        (argc >= 4 && cgp_face_load(argv[3], NULL, &face, &err) != CGP_OK)) {
         fprintf(stderr, "bench_wasm: %s\n", err.msg);
         return 1;
     }
     double *out = malloc(F * M * 3 * sizeof *out), *conf = malloc(F * sizeof *conf);
     double *t = malloc(F * REPS * sizeof *t);
-    for (int with_mesh = 0; with_mesh <= (face != NULL); ++with_mesh) {
+    /* bench_runtime's 3 constraints (a marker position, a relative distance, KeepSpeech), the target given by
+     * bench_wasm.py so that both sides solve the same problem (bench_wasm.mjs builds the same list) */
+    cgp_constraints *c3 = NULL;
+    if (argc == 7) {
+        cgp_constraint_params p = cgp_constraint_params_default();
+        double target[3] = {strtod(argv[4], NULL), strtod(argv[5], NULL), strtod(argv[6], NULL)};
+        if (cgp_constraints_create(NULL, &c3, &err) != CGP_OK ||
+            cgp_constraints_add_marker_position(c3, 44, target, &p, &err) != CGP_OK ||
+            cgp_constraints_add_marker_distance(c3, 3, 77, 1.1, CGP_DISTANCE_RELATIVE, &p, &err) != CGP_OK ||
+            cgp_constraints_add_keep_speech(c3, &p, &err) != CGP_OK) {
+            fprintf(stderr, "bench_wasm: %s\n", err.msg);
+            return 1;
+        }
+    }
+    /* cases: markers only, markers with the 3 constraints (argc 7), the mesh (a face file) */
+    for (int kase = 0; kase < 3; ++kase) {
+        const int with_mesh = kase == 2;
+        if ((kase == 1 && !c3) || (with_mesh && !face)) continue;
         cgp_editor_opts o = cgp_editor_opts_default();
         o.threads = 1;
         o.vertex_type = CGP_VERTEX_F32;
         cgp_editor *ed = NULL;
         cgp_status st = with_mesh ? cgp_editor_create_face(style, face, NULL, &o, &ed, &err)
                                   : cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &err);
+        if (st == CGP_OK && kase == 1) st = cgp_editor_set_constraints(ed, c3, &err);
         if (st != CGP_OK) {
             fprintf(stderr, "bench_wasm: %s\n", err.msg);
             return 1;
         }
         size_t n = cgp_editor_n_vertices(ed);
         float *verts = with_mesh ? malloc(F * n * 3 * sizeof *verts) : NULL;
-        const char *label = with_mesh ? "mesh float32" : "markers only";
+        const char *label = with_mesh ? "mesh float32" : kase == 1 ? "markers 3c" : "markers only";
         for (size_t i = 0; i < 20 && i < F; ++i) /* warm-up */
             cgp_editor_edit_frame(ed, (int64_t)i, markers + i * M * 3, out, verts, conf, NULL, &err);
         size_t k = 0;
@@ -103,6 +121,7 @@ int main(int argc, char **argv) {
         cgp_editor_destroy(ed);
         free(verts);
     }
+    cgp_constraints_destroy(c3);
     cgp_face_destroy(face);
     cgp_style_destroy(style);
     free(sb);

@@ -7,7 +7,10 @@ import { instantiate } from "../bindings/wasm/cgp.mjs";
 
 // The mesh case runs fewer passes: its portable kernel is ~400x slower than native AVX2 (see bench_wasm.py).
 const REPS = 5, SEQ_REPS = 7, MESH_REPS = 1, MESH_SEQ_REPS = 3;
-const [wasmPath, stylePath, markersPath, facePath] = process.argv.slice(2);
+const [wasmPath, stylePath, markersPath, facePath, ...target] = process.argv.slice(2);
+// bench_wasm.c's 3 constraints: marker 44 at the target, markers 3-77 at 1.1 x their input distance, KeepSpeech
+const THREE = target.length === 3 ? [{ type: "MarkerPosition", marker: 44, target: target.map(Number) },
+  { type: "MarkerDistance", a: 3, b: 77, scale: 1.1 }, { type: "KeepSpeech" }] : null;
 const summarise = (t) => {
   t.sort((a, b) => a - b);
   const n = t.length, median = n % 2 ? t[n >> 1] : 0.5 * (t[n / 2 - 1] + t[n / 2]);
@@ -23,9 +26,11 @@ const b = readFileSync(markersPath);
 const F = b.readUInt32LE(4), M = b.readUInt32LE(8), skip = b.readUInt32LE(12) ? M * 3 : 0;
 const markers = new Float64Array(b.buffer.slice(b.byteOffset + 16, b.byteOffset + b.length)).slice(skip);
 const per = M * 3;
-for (const withMesh of face ? [false, true] : [false]) {
+for (const kase of ["markers only", ...(THREE ? ["markers 3c"] : []), ...(face ? ["mesh float32"] : [])]) {
+  const withMesh = kase === "mesh float32";
   const editor = style.createEditor({ face: withMesh ? face : null, vertexType: "float32" });
-  const label = withMesh ? "mesh float32" : "markers only";
+  if (kase === "markers 3c") editor.setConstraints(THREE);
+  const label = kase;
   for (let i = 0; i < 20 && i < F; i++) editor.editFrame(markers.subarray(i * per, (i + 1) * per), i);
   const t = [];
   for (let r = 0; r < (withMesh ? MESH_REPS : REPS); r++) {

@@ -2,7 +2,9 @@
 bindings/wasm/cgp.mjs (bench/bench_wasm.mjs, the studio page's path, its copies in and out included) against
 the same runtime natively running the same loop (bench/bench_wasm.c, libcgp_runtime), one thread, on the
 built-in sample (500 frames, 90 markers, a style learnt from 20 edited frames): markers only, and with the
-mesh from a face file (9845 vertices, float32 basis; saved from Python, cgp.Face). The two alternate over ROUNDS rounds
+mesh from a face file (9845 vertices, float32 basis; saved from Python, cgp.Face), and markers with
+bench_runtime's 3 constraints (a marker position, a relative distance, KeepSpeech; cgp.mjs's setConstraints
+against cgp_editor_set_constraints). The two alternate over ROUNDS rounds
 so that both see the same machine load; the load average is printed. The module's mesh frames run the
 runtime's portable basis kernel, unfused multiply-adds vectorised by wasm SIMD (wasm32 has no FMA instruction;
 see deformer.c, CGP_MADDF), against AVX2 FMA natively.
@@ -25,7 +27,8 @@ HERE = pathlib.Path(__file__).resolve().parent
 NATIVE = os.environ.get("CGP_BENCH_WASM_NATIVE", str(HERE.parent / "build-bench" / "bench" / "bench_wasm"))
 MODULE = os.environ.get("CGP_WASM_MODULE", str(HERE.parent / "build-wasm" / "cgp_runtime.wasm"))
 FRAMES, EDITS, ROUNDS = 500, 20, 3
-LINE = re.compile(r"(native|wasm) (frame|sequence)\s+(markers only|mesh float32) .*median ([\d.]+) ms\s+p99 ([\d.]+) ms")
+LINE = re.compile(r"(native|wasm) (frame|sequence)\s+(markers only|markers 3c|mesh float32) .*median ([\d.]+) ms\s+p99 "
+                  r"([\d.]+) ms")
 
 
 def run(cmd):
@@ -54,7 +57,11 @@ def main():
             fh.write(b"CGPM" + struct.pack("<III", FRAMES, seq.n_markers, 0))
             fh.write(np.ascontiguousarray(seq.markers, "<f8").tobytes())
         cgp.Face((seq.rest_vertices, seq.faces), seq.marker_vertices, style=style).save(tmp / "face.cgpf")
-        face = [tmp / "face.cgpf"]
+        # the 3-constraint case's marker target: marker 44 of frame 0 moved by 1% of the face's size (unit-free)
+        m0 = seq.markers[0]
+        size = float(np.sqrt(((m0 - m0.mean(0)) ** 2).sum(1).mean()))
+        target = m0[44] + 0.01 * size * np.array([1.0, 0.0, -0.7])
+        face = [tmp / "face.cgpf", *(repr(float(v)) for v in target)]
         results = {}
         for r in range(ROUNDS):
             for name, cmd in (("native", [NATIVE, tmp / "style.cgps", tmp / "markers.bin", *face]),
