@@ -291,9 +291,13 @@ export class Style extends Owned {
   get layoutJson() { return this._rt._cstring(this._rt._x.cgp_style_layout_json(this._live())); }
   /** The layout's marker names, roles and the region model's regions (from layoutJson; empty when the style
    * was saved without a layout). */
-  get layout() {
+  get layout() { this._live(); return this._layout(); }
+
+  // The getters' bodies without the disposed check: an editor keeps its style's native object alive after the
+  // Style's dispose(), and its setConstraints still reads the layout, mean edit and regions through them.
+  _layout() {
     if (!this._layoutCache) {
-      const text = this.layoutJson;
+      const text = this._rt._cstring(this._rt._x.cgp_style_layout_json(this._ptr));
       let meta = {};
       try { meta = text ? JSON.parse(text) : {}; } catch { meta = {}; }
       const lay = meta && typeof meta.layout === "object" && meta.layout ? meta.layout : (meta || {});
@@ -305,9 +309,11 @@ export class Style extends Owned {
   }
 
   /** The style's mean edit (its GP's mean over the editing pairs; the offset of KeepSpeech({offset: "style"})). */
-  get meanEdit() {
+  get meanEdit() { this._live(); return this._meanEdit(); }
+
+  _meanEdit() {
     const rt = this._rt, x = rt._x;
-    const gp = x.cgp_style_gp(this._live());
+    const gp = x.cgp_style_gp(this._ptr);
     const d = x.cgp_gp_d_out(gp);
     const out = rt._alloc(Math.max(d, 1) * 8), err = rt._alloc(rt._errSize);
     try {
@@ -317,11 +323,13 @@ export class Style extends Owned {
   }
 
   /** R, the regions of the style's region model. */
-  get regionCount() {
+  get regionCount() { this._live(); return this._regionCount(); }
+
+  _regionCount() {
     const rt = this._rt, x = rt._x;
     const out = rt._alloc(4), err = rt._alloc(rt._errSize);
     try {
-      rt._check(x.cgp_region_model_shape(x.cgp_style_region_model(this._live()), 0, out, 0, err), err);
+      rt._check(x.cgp_region_model_shape(x.cgp_style_region_model(this._ptr), 0, out, 0, err), err);
       return rt._u32()[out >> 2];
     } finally { x.free(out); x.free(err); }
   }
@@ -421,7 +429,7 @@ export class Editor {
       if (list.length) {
         rt._check(x.cgp_constraints_create(0, out, err), err);
         c = rt._u32()[out >> 2];
-        list.forEach((item, i) => addConstraint(this._style, c, item, `constraints[${i}]`, err));
+        list.forEach((item, i) => addConstraint(this._style, this._m, c, item, `constraints[${i}]`, err));
       }
       rt._check(x.cgp_editor_set_constraints(this._ptr, c, err), err);
     } catch (e) {
@@ -442,7 +450,7 @@ export class Editor {
     const rt = this._rt, x = rt._x;
     this._live();
     if (keys !== null && keys !== "style") throw new TypeError('setKeyFrames(keys): keys must be "style" or null');
-    const s = this._style._live();
+    const s = this._style._ptr; // alive while this editor is, whether or not the Style was disposed
     const n = keys === null ? 0 : x.cgp_style_n_key_frames(s);
     const err = rt._alloc(rt._errSize);
     try { // the style's own arrays: borrowed, alive as long as the style, which this editor holds
@@ -571,11 +579,11 @@ export class Editor {
     const token = watch ? rt._nextToken++ : 0;
     const st = { progress, signal, error: null };
     let status;
-    if (watch) {
-      rt._progress.set(token, st);
-      rt._check(x.cgp_wasm_editor_set_progress(this._ptr, token, b.err), b.err);
-    }
     try {
+      if (watch) {
+        rt._progress.set(token, st);
+        rt._check(x.cgp_wasm_editor_set_progress(this._ptr, token, b.err), b.err);
+      }
       status = call(x, this._ptr, b);
     } finally {
       if (watch) {
@@ -613,25 +621,26 @@ export class Editor {
 
 // ---- constraints: the cgp.constraints JSON objects onto the runtime's list ----
 
-function markerIndex(style, m, where) {
-  const M = style.markerCount;
+function markerIndex(style, M, m, where) {
   if (Number.isInteger(m)) {
     if (m < 0 || m >= M) throw new RangeError(`${where} = ${m} is not a marker index in [0, ${M})`);
     return m;
   }
   if (typeof m !== "string") throw new TypeError(`${where} must be a marker name or index`);
-  const i = style.layout.names.indexOf(m);
-  if (i < 0) throw new RangeError(`${where}: unknown marker '${m}' (the style's layout has ${style.layout.names.length} names)`);
+  const names = style._layout().names;
+  const i = names.indexOf(m);
+  if (i < 0) throw new RangeError(`${where}: unknown marker '${m}' (the style's layout has ${names.length} names)`);
   return i;
 }
 
-function roleIndex(style, role, where) {
-  const name = style.layout.roles[role];
+function roleIndex(style, M, role, where) {
+  const roles = style._layout().roles;
+  const name = roles[role];
   if (name === undefined) {
-    const known = Object.keys(style.layout.roles).sort();
+    const known = Object.keys(roles).sort();
     throw new RangeError(`${where}: the marker layout has no role '${role}' (it defines: ${known.join(", ") || "none"})`);
   }
-  return markerIndex(style, name, where);
+  return markerIndex(style, M, name, where);
 }
 
 function frameRange(frames, where) {
@@ -649,7 +658,7 @@ function numberOr(v, fallback, where) {
   return v;
 }
 
-function addConstraint(style, c, item, where, err) {
+function addConstraint(style, M, c, item, where, err) {
   const rt = style._rt, x = rt._x;
   if (item === null || typeof item !== "object") throw new TypeError(`${where} must be a constraint object`);
   const type = item.type;
@@ -668,7 +677,7 @@ function addConstraint(style, c, item, where, err) {
           : x.cgp_constraints_add_keep_expression(c, params, err);
       } else {
         let o;
-        if (offset === "style") o = style.meanEdit;
+        if (offset === "style") o = style._meanEdit();
         else if (Array.isArray(offset) || offset instanceof Float64Array) o = Float64Array.from(offset);
         else throw new TypeError(`${where}.offset must be null, "style" or an array of feature values`);
         status = x.cgp_constraints_add_keep_offset(c, KIND[type], put(o), o.length, params, err);
@@ -676,8 +685,8 @@ function addConstraint(style, c, item, where, err) {
     } else if (type === "Regions") {
       const regions = typeof item.regions === "string" ? [item.regions] : item.regions;
       if (!Array.isArray(regions)) throw new TypeError(`${where}.regions must be an array of region names`);
-      const names = style.layout.regionNames;
-      const R = style.regionCount;
+      const names = style._layout().regionNames;
+      const R = style._regionCount();
       if (!names || names.length !== R) {
         throw new RangeError(`${where}: this style file does not name its ${R} regions (saved before region_names; ` +
           "re-save it from Python)");
@@ -700,21 +709,21 @@ function addConstraint(style, c, item, where, err) {
     } else if (type === "MarkerDistance" || type in ROLE_PAIRS) {
       let a, b;
       if (type === "MarkerDistance") {
-        a = markerIndex(style, item.a, `${where}.a`);
-        b = markerIndex(style, item.b, `${where}.b`);
+        a = markerIndex(style, M, item.a, `${where}.a`);
+        b = markerIndex(style, M, item.b, `${where}.b`);
       } else {
         const side = item.side;
         if ((type === "EyeOpenness" || type === "BrowHeight") && side !== "left" && side !== "right") {
           throw new RangeError(`${where}.side must be "left" or "right", not ${JSON.stringify(side)}`);
         }
-        [a, b] = ROLE_PAIRS[type](side).map((r) => roleIndex(style, r, where));
+        [a, b] = ROLE_PAIRS[type](side).map((r) => roleIndex(style, M, r, where));
       }
       if (a === b) throw new RangeError(`${where}: both ends are marker ${a}`);
       const value = numberOr(item.value, null, `${where}.value`), scale = numberOr(item.scale, null, `${where}.scale`);
       if (value !== null && scale !== null) throw new RangeError(`${where}: give value (absolute) or scale (relative), not both`);
       status = x.cgp_constraints_add_marker_distance(c, a, b, value ?? scale ?? 1, value !== null ? 0 : 1, params, err);
     } else if (type === "MarkerPosition") {
-      const m = markerIndex(style, item.marker, `${where}.marker`);
+      const m = markerIndex(style, M, item.marker, `${where}.marker`);
       const t = item.target;
       const rows = Array.isArray(t) && t.length && Array.isArray(t[0]);
       const flat = rows ? t.flat() : Array.isArray(t) || t instanceof Float64Array ? Array.from(t) : null;

@@ -268,6 +268,7 @@ async function badconstraints(wasmPath, stylePath) {
   const cgp = await instantiate(readFileSync(wasmPath));
   const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
   const m = style.markerCount;
+  const x0 = style.sourceNeutral;
   const editor = style.createEditor();
   const set = (list) => () => editor.setConstraints(list);
   expect("not an array", set({ type: "MouthWidth" }), TypeError, names("array"));
@@ -298,9 +299,17 @@ async function badconstraints(wasmPath, stylePath) {
   editor.setConstraints([]);
   if (editor.editFrame(style.sourceNeutral, 0, { reports: true }).report.solve.nConstraints === 0) console.log("ok [] clears");
   else { console.log("FAIL [] clears"); failures++; }
+  // an editor keeps its style: after the Style's dispose() it still sets constraints by name, role and offset
+  const e2 = style.createEditor();
+  style.dispose();
+  e2.setConstraints([{ type: "MouthWidth", scale: 1.1 }, { type: "KeepSpeech", offset: "style" },
+    { type: "MarkerPosition", marker: "chin_C", target: [0, 0, 0], weight: 0.1 }]);
+  if (e2.setKeyFrames("style") >= 0 && e2.editFrame(x0, 0, { reports: true }).report.solve.nConstraints === 3) {
+    console.log("ok constraints after the style's dispose");
+  } else { console.log("FAIL constraints after the style's dispose"); failures++; }
+  e2.dispose();
   editor.dispose();
   expect("disposed editor", set([]), Error, names("disposed"));
-  style.dispose();
   console.log(failures === 0 ? "all bad-constraint checks passed" : `${failures} bad-constraint checks failed`);
   process.exitCode = failures === 0 ? 0 : 1;
 }
