@@ -373,7 +373,8 @@ class StudioSession:
         """What the page needs to apply a style itself with the WebAssembly runtime (bindings/wasm), with no
         server round trip per apply: the style file's bytes (a saved style at path, or the last learnt one),
         and the open sequence's markers and neutral-frame markers as float64 (sent as their bytes: the wire's
-        arrays are float32), so that the page's result equals the server's `apply_style` without constraints."""
+        arrays are float32), so that the page's result equals the server's `apply_style` (the page applies its own
+        constraint list, the one it sends with apply_style, and the style's key frames when key_frames says so)."""
         style = self._style_at(msg.get("path"))
         seq = self.sequence
         if style.units is not None and seq.units != style.units:
