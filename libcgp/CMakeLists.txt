@@ -20,6 +20,15 @@ set(CGP_RUNTIME_SOURCES
   src/rig.c
 )
 
+# Code that runs once per asset (loading, checking, set-up) is built for size in the runtime: -Os there keeps
+# the library under 200 KB stripped with its unwind tables (engines' crash handlers walk them), while the
+# per-frame code (gp, solver, deformer, editor, rig, dense, threads, region_model) stays at -O2. -Os changes no
+# result: the same ISO C11 arithmetic, no contraction, no -ffast-math.
+set(CGP_RUNTIME_COLD_SOURCES src/status.c src/alloc.c src/validate.c src/serial.c src/constraints.c src/face.c
+                             src/style_file.c)
+set_source_files_properties(${CGP_RUNTIME_COLD_SOURCES} PROPERTIES
+  COMPILE_OPTIONS "$<$<AND:$<CONFIG:Release>,$<BOOL:$<TARGET_PROPERTY:CGP_IS_RUNTIME>>>:-Os>")
+
 # ---- the engine runtime: static (cgp_runtime) and shared (cgp_runtime_shared), both libcgp_runtime.* ----
 function(cgp_add_runtime target kind)
   add_library(${target} ${kind} ${CGP_RUNTIME_SOURCES})
@@ -39,7 +48,7 @@ function(cgp_add_runtime target kind)
                          -Wno-unused-parameter -Wno-unknown-pragmas
                          # thread counts read only by the (ignored) #pragma omp lines
                          -Wno-unused-variable -Wno-unused-but-set-variable $<$<BOOL:${CGP_WERROR}>:-Werror>)
-  set_target_properties(${target} PROPERTIES C_VISIBILITY_PRESET hidden OUTPUT_NAME cgp_runtime
+  set_target_properties(${target} PROPERTIES CGP_IS_RUNTIME ON C_VISIBILITY_PRESET hidden OUTPUT_NAME cgp_runtime
                                              VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
   target_link_libraries(${target} PRIVATE m)
 endfunction()
