@@ -106,24 +106,26 @@ py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object
 
 }  // namespace
 
+cgp_deformer_opts deformer_opts(double stretch, double bend, int precision) {
+    cgp_deformer_opts o;
+    cgp_deformer_opts_default(&o);
+    o.stretch = stretch;
+    o.bend = bend;
+    o.precision = precision;
+    return o;
+}
+
 void bind_deformer(py::module_ &m) {
     py::class_<Deformer>(m, "Deformer", "Linear thin-shell deformer (C: cgp_deformer); use cgp.ThinShellDeformer.")
         .def(py::init([](const py::handle &V_obj, const py::handle &F_obj, const py::handle &h_obj, double stretch,
                          double bend, int mass, int mode, int precision, int factor, double degenerate_area_tol,
                          int threads) {
-                 darray V = to_darray(V_obj, "V");
-                 require_shape(V, "V", {-1, 3});
-                 iarray F = to_iarray(F_obj, "F");
-                 require_shape(F, "F", {-1, 3});
-                 iarray H = to_iarray(h_obj, "handles");
-                 require_shape(H, "handles", {-1});
-                 cgp_deformer_opts o;
-                 cgp_deformer_opts_default(&o);
-                 o.stretch = stretch;
-                 o.bend = bend;
+                 mesh_arrays mesh = to_mesh_arrays(V_obj, "V", F_obj, "F", h_obj, "handles");
+                 const darray &V = mesh.vertices;
+                 const iarray &F = mesh.faces, &H = mesh.handles;
+                 cgp_deformer_opts o = deformer_opts(stretch, bend, precision);
                  o.mass = mass;
                  o.mode = mode;
-                 o.precision = precision;
                  o.factor = factor;
                  o.degenerate_area_tol = degenerate_area_tol;
                  o.threads = threads;

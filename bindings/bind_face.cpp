@@ -26,17 +26,10 @@ void bind_face(py::module_ &m) {
             "create",
             [](py::handle V_, py::handle F_, py::handle mv_, const std::string &layout_json, double stretch,
                double bend, int precision) {
-                darray V = to_darray(V_, "V");
-                require_shape(V, "V", {-1, 3});
-                iarray F = to_iarray(F_, "faces");
-                require_shape(F, "faces", {-1, 3});
-                iarray mv = to_iarray(mv_, "marker_vertices");
-                require_shape(mv, "marker_vertices", {-1});
-                cgp_deformer_opts o;
-                cgp_deformer_opts_default(&o);
-                o.stretch = stretch;
-                o.bend = bend;
-                o.precision = precision;
+                mesh_arrays mesh = to_mesh_arrays(V_, "V", F_, "faces", mv_, "marker_vertices");
+                const darray &V = mesh.vertices;
+                const iarray &F = mesh.faces, &mv = mesh.handles;
+                const cgp_deformer_opts o = deformer_opts(stretch, bend, precision);
                 cgp_face *out = nullptr;
                 cgp_error e{};
                 cgp_status st;

@@ -104,6 +104,22 @@ void bind_gp(py::module_ &m) {
         },
         py::arg("A"), py::arg("B"), py::arg("lengthscales"), py::arg("magnitude"),
         "cgp_gp_kernel_matrix: the Eq. 2 kernel between the rows of A and B (C's exp)");
+    m.def(
+        "gp_median_distance",
+        [](const py::object &X_) {
+            darray X = to_darray(X_, "X");
+            require_shape(X, "X", {-1, -1});
+            double med = 0;
+            cgp_error err{};
+            cgp_status st;
+            {
+                py::gil_scoped_release nogil;
+                st = cgp_gp_median_distance((size_t)X.shape(0), X.data(), (size_t)X.shape(1), nullptr, &med, &err);
+            }
+            check(st, err);
+            return med;
+        },
+        py::arg("X"), "cgp_gp_median_distance: the median distance between the rows of X (1 when undefined)");
     py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
         .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,
                          double min_lengthscale_rel, double max_jitter, double length_scale) {

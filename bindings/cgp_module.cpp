@@ -106,6 +106,15 @@ void require_shape(const py::array &a, const char *name, std::initializer_list<p
     }
 }
 
+mesh_arrays to_mesh_arrays(const py::handle &vertices, const char *vertices_name, const py::handle &faces,
+                           const char *faces_name, const py::handle &handles, const char *handles_name) {
+    mesh_arrays m{to_darray(vertices, vertices_name), to_iarray(faces, faces_name), to_iarray(handles, handles_name)};
+    require_shape(m.vertices, vertices_name, {-1, 3});
+    require_shape(m.faces, faces_name, {-1, 3});
+    require_shape(m.handles, handles_name, {-1});
+    return m;
+}
+
 void bind_core(py::module_ &m) {
     m.def("version", &cgp_version, "The C library's version as (major << 16) | (minor << 8) | patch.");
     m.def("version_string", &cgp_version_string, "The C library's version string.");

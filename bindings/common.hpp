@@ -36,6 +36,17 @@ iarray to_iarray(const py::handle &obj, const char *name);
 
 // ValueError naming `name` unless a.ndim() is one of the allowed and each dim matches (-1 = any).
 void require_shape(const py::array &a, const char *name, std::initializer_list<py::ssize_t> shape);
+
+// A triangle mesh and its handle vertices as C takes them (cgp_deformer_create, cgp_face_create): vertices (n, 3)
+// float64, triangles (m, 3) and handle vertex indices (h,) int64, each converted and checked under its name.
+struct mesh_arrays {
+    darray vertices;
+    iarray faces, handles;
+};
+mesh_arrays to_mesh_arrays(const py::handle &vertices, const char *vertices_name, const py::handle &faces,
+                           const char *faces_name, const py::handle &handles, const char *handles_name);
+// The thin-shell options both take, from their shared arguments (the rest at cgp_deformer_opts_default's).
+cgp_deformer_opts deformer_opts(double stretch, double bend, int precision);  // bind_deformer.cpp
 [[noreturn]] void value_error(const std::string &msg);  // raises cgp.errors.InvalidArgumentError
 [[noreturn]] void type_error(const std::string &msg);
 

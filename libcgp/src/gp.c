@@ -620,6 +620,56 @@ static double select_kth(double *v, size_t m, size_t k) {
     return v[k];
 }
 
+/* The median distance from np squared pairwise distances (reorders dist): the square root of their median, the
+ * mean of the two middle ones' roots for an even count (as numpy.median of the distances); 1 when there are
+ * none or they are all 0 (rows that coincide), so a length-scale taken from it is always usable. */
+static double median_of_squared_distances(double *dist, size_t np) {
+    double med = 0;
+    if (np > 0) {
+        med = select_kth(dist, np, np / 2);
+        if (np % 2 == 0) {
+            double lo = dist[0];
+            for (size_t i = 1; i < np / 2; ++i)
+                if (dist[i] > lo) lo = dist[i];
+            med = 0.5 * (sqrt(lo) + sqrt(med));
+        } else {
+            med = sqrt(med);
+        }
+    }
+    return (med > 0 && isfinite(med)) ? med : 1.0;
+}
+
+cgp_status cgp_gp_median_distance(size_t n, const double *X, size_t d, const cgp_allocator *allocator,
+                                  double *median, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, median, "median");
+    *median = NAN;
+    if (d == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "d: must be >= 1");
+    size_t nx, np = 0;
+    cgp_status st;
+    if ((st = cgp_check_mul(n, d, &nx, "X", err))) return st;
+    if (n > 1 && (st = cgp_check_mul(n, n - 1, &np, "the row pairs", err))) return st;
+    np /= 2; /* n (n - 1) / 2 pairs */
+    if (n && !X) return cgp_fail(err, CGP_ERR_INVALID_ARG, "X: NULL with n = %zu rows", n);
+    if ((st = cgp_check_finite(X, nx, "X", err))) return st;
+    cgp_allocator a = cgp_allocator_or_default(allocator);
+    double *dist = np ? cgp_alloc_array(&a, np, sizeof *dist) : NULL;
+    if (np && !dist)
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_median_distance: out of memory (%zu pairs)", np);
+    size_t k = 0;
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < i; ++j) {
+            double r = 0;
+            for (size_t c = 0; c < d; ++c) {
+                double t = X[i * d + c] - X[j * d + c];
+                r += t * t;
+            }
+            dist[k++] = r;
+        }
+    *median = median_of_squared_distances(dist, np);
+    cgp_free(&a, dist);
+    return CGP_OK;
+}
+
 typedef struct gp_opt_ctx {
     gp_problem *p;
     size_t n_theta;
@@ -727,20 +777,7 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
             dist[np++] = r;
         }
     }
-    double med = 0;
-    if (np > 0) {
-        /* median of the squared distances = square of the median distance */
-        med = select_kth(dist, np, np / 2);
-        if (np % 2 == 0) {
-            double lo = dist[0];
-            for (size_t i = 1; i < np / 2; ++i)
-                if (dist[i] > lo) lo = dist[i];
-            med = 0.5 * (sqrt(lo) + sqrt(med));
-        } else {
-            med = sqrt(med);
-        }
-    }
-    if (!(med > 0) || !isfinite(med)) med = 1.0;
+    double med = median_of_squared_distances(dist, np);
     double s2 = 0;
     for (size_t i = 0; i < n * d_out; ++i) s2 += Y[i] * Y[i];
     s2 /= (double)(n * d_out);

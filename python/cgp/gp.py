@@ -217,3 +217,9 @@ def kernel_matrix(A, B, lengthscales, magnitude: float = 1.0) -> np.ndarray:
     `magnitude`."""
     ell = np.atleast_1d(np.asarray(lengthscales, dtype=np.float64))
     return _cgp.gp_kernel_matrix(A, B, ell, float(magnitude))
+
+
+def median_distance(X) -> float:
+    """The median Euclidean distance between the rows of X (n, d), computed in C (cgp_gp_median_distance: the
+    unit cgp_gp_fit starts its length-scale search from); 1.0 when n < 2 or all rows coincide."""
+    return float(_cgp.gp_median_distance(np.ascontiguousarray(X, dtype=np.float64)))

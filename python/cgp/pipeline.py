@@ -27,7 +27,7 @@ from ._arrays import array, check_magnitude
 from .deformer import ThinShellDeformer
 from .errors import InvalidArgumentError, NonFiniteError, StateError
 from .formats import edits as edits_file
-from .gp import GaussianProcess, kernel_matrix
+from .gp import GaussianProcess, kernel_matrix, median_distance
 from .region_model import RegionModel
 from .results import EditResult, Result, _has_rig, attach_rig_weights, result_meshes  # noqa: F401 (re-exported)
 from .sequence import Sequence
@@ -381,12 +381,8 @@ def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitu
     # Very long sequences: score on an even subsample (the kernel matrix is F x F).
     cand = np.arange(F) if F <= max_frames else np.unique(np.linspace(0, F - 1, max_frames).astype(np.int64))
     Xc = X[cand]
-    if lengthscale is None:  # the median pairwise distance of the candidates
-        sq = (Xc * Xc).sum(1)
-        D2 = np.maximum(sq[:, None] + sq[None, :] - 2 * Xc @ Xc.T, 0.0)
-        iu = np.triu_indices(len(Xc), 1)
-        med = np.median(np.sqrt(D2[iu])) if len(iu[0]) else 1.0
-        lengthscale = med if med > 0 else 1.0
+    if lengthscale is None:  # the median pairwise distance of the candidates (C's, as the GP fit's)
+        lengthscale = median_distance(Xc)
     ell = np.atleast_1d(np.asarray(lengthscale, dtype=np.float64))
     C = kernel_matrix(Xc, Xc, ell, magnitude)  # Eq. 2 in C; becomes the posterior covariance among candidates
     pos = {int(f): i for i, f in enumerate(cand)}

@@ -293,20 +293,15 @@ TEST(test_fit_optimum) {
     }
 }
 
-/* Few training frames, outputs unrelated to inputs: plain ML wants a tiny length-scale; the default bound
- * stops it at 0.5 x the median pairwise distance, and min_lengthscale_rel = 0 lets it go below. */
-TEST(test_lengthscale_lower_bound) {
-    enum { N = 12, D = 6 };
-    double S[N * D], T[N * D];
-    for (int i = 0; i < N * D; ++i) S[i] = test_normal(&seed_);
-    for (int i = 0; i < N * D; ++i) T[i] = S[i] + 0.5 * test_normal(&seed_);
-    /* median pairwise distance, computed here by sorting */
-    double dist[N * (N - 1) / 2];
+/* The median pairwise distance of the n rows of X (n x d), computed here by sorting (n <= 16): the reference
+ * for the GP's start length-scale and for cgp_gp_median_distance. */
+static double reference_median_distance(const double *X, int n, int d) {
+    double dist[16 * 15 / 2];
     int np = 0;
-    for (int a = 0; a < N; ++a)
+    for (int a = 0; a < n; ++a)
         for (int b = 0; b < a; ++b) {
             double r = 0;
-            for (int j = 0; j < D; ++j) r += (S[a * D + j] - S[b * D + j]) * (S[a * D + j] - S[b * D + j]);
+            for (int j = 0; j < d; ++j) r += (X[a * d + j] - X[b * d + j]) * (X[a * d + j] - X[b * d + j]);
             dist[np++] = sqrt(r);
         }
     for (int i = 0; i < np; ++i)
@@ -316,7 +311,17 @@ TEST(test_lengthscale_lower_bound) {
                 dist[i] = dist[j];
                 dist[j] = t;
             }
-    double med = (np % 2) ? dist[np / 2] : 0.5 * (dist[np / 2 - 1] + dist[np / 2]);
+    return (np % 2) ? dist[np / 2] : 0.5 * (dist[np / 2 - 1] + dist[np / 2]);
+}
+
+/* Few training frames, outputs unrelated to inputs: plain ML wants a tiny length-scale; the default bound
+ * stops it at 0.5 x the median pairwise distance, and min_lengthscale_rel = 0 lets it go below. */
+TEST(test_lengthscale_lower_bound) {
+    enum { N = 12, D = 6 };
+    double S[N * D], T[N * D];
+    for (int i = 0; i < N * D; ++i) S[i] = test_normal(&seed_);
+    for (int i = 0; i < N * D; ++i) T[i] = S[i] + 0.5 * test_normal(&seed_);
+    const double med = reference_median_distance(S, N, D);
     cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
     cgp_error e;
     double th[2], th0[2];
@@ -859,6 +864,30 @@ TEST(test_copy) {
     cgp_gp_destroy(ucp);
 }
 
+/* cgp_gp_median_distance against the median of the pairwise distances written out (odd and even pair counts),
+ * its fallbacks (one row, coinciding rows: 1) and every refused argument */
+static void test_median_distance(void) {
+    enum { D = 3, NMAX = 7 };
+    double X[NMAX * D], med = 0;
+    cgp_error e;
+    for (int i = 0; i < NMAX * D; ++i) X[i] = sin(1.7 * i + 0.3) * 40.0 + (i % 5);
+    for (int n = 2; n <= NMAX; ++n) { /* 1, 3, 6, 10, 15, 21 pairs: odd and even counts */
+        CHECK_STATUS(cgp_gp_median_distance((size_t)n, X, D, NULL, &med, &e), CGP_OK, e);
+        CHECK(rel_err(med, reference_median_distance(X, n, D)) <= 1e-15);
+    }
+    CHECK_STATUS(cgp_gp_median_distance(1, X, D, NULL, &med, &e), CGP_OK, e);
+    CHECK(med == 1.0);
+    const double same[2 * D] = {1, 2, 3, 1, 2, 3};
+    CHECK_STATUS(cgp_gp_median_distance(2, same, D, NULL, &med, &e), CGP_OK, e);
+    CHECK(med == 1.0);
+    double bad[2 * D] = {1, 2, 3, 1, NAN, 3};
+    CHECK_STATUS(cgp_gp_median_distance(2, bad, D, NULL, &med, &e), CGP_ERR_NONFINITE, e);
+    CHECK_STATUS(cgp_gp_median_distance(2, X, 0, NULL, &med, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_median_distance(2, NULL, D, NULL, &med, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_median_distance(2, X, D, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_gp_median_distance(SIZE_MAX, X, D, NULL, &med, &e), CGP_ERR_INVALID_ARG, e);
+}
+
 /* cgp_gp_kernel_matrix against Eq. 2 written with libm's exp (the GP's exp is within 2 ulp), iso and ARD, and
  * every refused argument */
 static void test_kernel_matrix(void) {
@@ -918,6 +947,7 @@ int main(void) {
     RUN(test_alloc_failure);
     RUN(test_serial_round_trip);
     RUN(test_kernel_matrix);
+    RUN(test_median_distance);
     return test_summary();
 }
 

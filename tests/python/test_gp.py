@@ -447,3 +447,15 @@ def test_loo_residuals_equal_refits_without_each_pair(rng, mean, ard):
         U, _ = other.predict(S[i:i + 1])
         Y = T[i] - (S[i] if mean == "identity" else 0.0)
         np.testing.assert_allclose(r[i], Y - (U[0] - (S[i] if mean == "identity" else 0.0)), atol=1e-10)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("n", [1, 2, 7, 8, 40])
+def test_median_distance_is_numpys_median_of_the_pairwise_distances(rng, scale, n):
+    from cgp.gp import median_distance
+    X = rng.normal(size=(n, 5)) * scale
+    want = float(np.median(pdist(X))) if n > 1 else 1.0
+    assert median_distance(X) == pytest.approx(want, rel=1e-14)
+    assert median_distance(np.repeat(X[:1], 3, axis=0)) == 1.0  # coinciding rows: the fallback
+    with pytest.raises(cgp.errors.NonFiniteError, match="^X"):
+        median_distance(np.where(np.eye(max(n, 2), 5) > 0, np.nan, 1.0))

@@ -288,6 +288,13 @@ CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
 CGP_API cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
                                         const double *lengthscales, size_t n_lengthscales, double magnitude,
                                         double *out, size_t len, cgp_error *err);
+/* The median Euclidean distance between the rows of X (n x d, row-major), over its n (n - 1) / 2 pairs (for an
+ * even count the mean of the middle two): the length-scale unit cgp_gp_fit starts its search from, and the
+ * length-scale of a kernel before any fit (key-frame recommendation). 1 when n < 2 or every row is the same.
+ * Allocates the pairs' n (n - 1) / 2 doubles (allocator NULL: malloc/free); O(n^2 d), thread-safe.
+ * Errors: INVALID_ARG (NULL, d = 0, sizes overflowing), NONFINITE (X), OUT_OF_MEMORY. */
+CGP_API cgp_status cgp_gp_median_distance(size_t n, const double *X, size_t d, const cgp_allocator *allocator,
+                                          double *median, cgp_error *err);
 #endif
 
 /* Negative log marginal likelihood (Eq. 1) of the training data of a fitted GP, summed over output columns:
