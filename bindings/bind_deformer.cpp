@@ -120,9 +120,7 @@ void bind_deformer(py::module_ &m) {
         .def(py::init([](const py::handle &V_obj, const py::handle &F_obj, const py::handle &h_obj, double stretch,
                          double bend, int mass, int mode, int precision, int factor, double degenerate_area_tol,
                          int threads) {
-                 mesh_arrays mesh = to_mesh_arrays(V_obj, "V", F_obj, "F", h_obj, "handles");
-                 const darray &V = mesh.vertices;
-                 const iarray &F = mesh.faces, &H = mesh.handles;
+                 const mesh_arrays mesh = to_mesh_arrays(V_obj, "V", F_obj, "F", h_obj, "handles");
                  cgp_deformer_opts o = deformer_opts(stretch, bend, precision);
                  o.mass = mass;
                  o.mode = mode;
@@ -134,8 +132,9 @@ void bind_deformer(py::module_ &m) {
                  cgp_status s;
                  {
                      py::gil_scoped_release nogil;
-                     s = cgp_deformer_create((size_t)V.shape(0), V.data(), (size_t)F.shape(0), F.data(),
-                                             (size_t)H.shape(0), H.data(), &o, &d, &err);
+                     s = cgp_deformer_create((size_t)mesh.vertices.shape(0), mesh.vertices.data(),
+                                             (size_t)mesh.faces.shape(0), mesh.faces.data(),
+                                             (size_t)mesh.handles.shape(0), mesh.handles.data(), &o, &d, &err);
                  }
                  check(s, err);
                  auto self = new Deformer();

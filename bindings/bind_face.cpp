@@ -26,17 +26,16 @@ void bind_face(py::module_ &m) {
             "create",
             [](py::handle V_, py::handle F_, py::handle mv_, const std::string &layout_json, double stretch,
                double bend, int precision) {
-                mesh_arrays mesh = to_mesh_arrays(V_, "V", F_, "faces", mv_, "marker_vertices");
-                const darray &V = mesh.vertices;
-                const iarray &F = mesh.faces, &mv = mesh.handles;
+                const mesh_arrays mesh = to_mesh_arrays(V_, "V", F_, "faces", mv_, "marker_vertices");
                 const cgp_deformer_opts o = deformer_opts(stretch, bend, precision);
                 cgp_face *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
-                    st = cgp_face_create((size_t)V.shape(0), V.data(), (size_t)F.shape(0), F.data(),
-                                         (size_t)mv.shape(0), mv.data(), layout_json.c_str(), &o, &out, &e);
+                    st = cgp_face_create((size_t)mesh.vertices.shape(0), mesh.vertices.data(),
+                                         (size_t)mesh.faces.shape(0), mesh.faces.data(), (size_t)mesh.handles.shape(0),
+                                         mesh.handles.data(), layout_json.c_str(), &o, &out, &e);
                 }
                 check(st, e);
                 return new Face(out);
