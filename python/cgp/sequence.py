@@ -6,7 +6,7 @@ import copy
 
 import numpy as np
 
-from ._arrays import check_finite, check_magnitude, float_array, positive_number
+from ._arrays import check_finite, check_magnitude, faces_array, float_array, positive_number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .units import canonical_unit, unit_factor
@@ -78,13 +78,8 @@ class Sequence:
                 raise InvalidArgumentError(f"mesh vertices must be (n, 3) or (F, n, 3), got {verts.shape}")
             if verts.shape[-1] != 3:
                 raise InvalidArgumentError(f"mesh vertices must have 3 coordinates, got shape {verts.shape}")
-            faces = np.asarray(mesh[1])
-            if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
-                raise InvalidArgumentError(f"mesh faces must be an integer array (m, 3), got {faces.dtype} "
-                                           f"{faces.shape}")
             n = verts.shape[-2]
-            if faces.size and (faces.min() < 0 or faces.max() >= n):
-                raise InvalidArgumentError(f"mesh faces index vertices outside [0, {n})")
+            faces = faces_array(mesh[1], "mesh faces", n, min_rows=0)
             if marker_vertices is None:
                 raise InvalidArgumentError("marker_vertices (the mesh vertex of each marker) is required with a mesh")
             mv = np.asarray(marker_vertices)
@@ -94,7 +89,7 @@ class Sequence:
             if mv.min() < 0 or mv.max() >= n:
                 raise InvalidArgumentError(f"marker_vertices index vertices outside [0, {n})")
             self.mesh_vertices = verts
-            self.faces = faces.astype(np.int64)
+            self.faces = faces.copy()  # not the caller's array
             self.marker_vertices = mv.astype(np.int64)
         elif marker_vertices is not None:
             raise InvalidArgumentError("marker_vertices given without a mesh")
