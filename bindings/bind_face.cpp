@@ -26,23 +26,16 @@ void bind_face(py::module_ &m) {
             "create",
             [](py::handle V_, py::handle F_, py::handle mv_, const std::string &layout_json, double stretch,
                double bend, int precision) {
-                darray V = to_darray(V_, "V");
-                require_shape(V, "V", {-1, 3});
-                iarray F = to_iarray(F_, "faces");
-                require_shape(F, "faces", {-1, 3});
-                iarray mv = to_iarray(mv_, "marker_vertices");
-                require_shape(mv, "marker_vertices", {-1});
-                cgp_deformer_opts o = cgp_deformer_opts_default();
-                o.stretch = stretch;
-                o.bend = bend;
-                o.precision = precision;
+                const mesh_arrays mesh = to_mesh_arrays(V_, "V", F_, "faces", mv_, "marker_vertices");
+                const cgp_deformer_opts o = deformer_opts(stretch, bend, precision);
                 cgp_face *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
-                    st = cgp_face_create((size_t)V.shape(0), V.data(), (size_t)F.shape(0), F.data(),
-                                         (size_t)mv.shape(0), mv.data(), layout_json.c_str(), &o, &out, &e);
+                    st = cgp_face_create((size_t)mesh.vertices.shape(0), mesh.vertices.data(),
+                                         (size_t)mesh.faces.shape(0), mesh.faces.data(), (size_t)mesh.handles.shape(0),
+                                         mesh.handles.data(), layout_json.c_str(), &o, &out, &e);
                 }
                 check(st, e);
                 return new Face(out);
