@@ -58,6 +58,7 @@ endif()
 # ---- the full (authoring) library ----
 add_library(cgp ${CGP_RUNTIME_SOURCES}
   src/lbfgs.c  # the GP fit's optimiser (authoring only)
+  src/ica.c    # the region model fit's FastICA (authoring only)
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

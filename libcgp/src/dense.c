@@ -96,3 +96,43 @@ void cgp_svd3(const double *A, double *U, double *S, double *V) {
         S[i] = 0.0;
     }
 }
+
+#if !CGP_RUNTIME /* the fit's numerics (region_model.c's FastICA, ica.c): authoring library only */
+/* Cyclic Jacobi, at most 100 sweeps, stopping when the off-diagonal mass is <= 1e-30 of the diagonal's. */
+void cgp_jacobi_eig(double *A, size_t n, double *w, double *V) {
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < n; ++j) V[i * n + j] = (i == j);
+    for (int sweep = 0; sweep < 100; ++sweep) {
+        double off = 0, diag = 0;
+        for (size_t i = 0; i < n; ++i) {
+            diag += A[i * n + i] * A[i * n + i];
+            for (size_t j = i + 1; j < n; ++j) off += A[i * n + j] * A[i * n + j];
+        }
+        if (off <= 1e-30 * diag || off == 0) break;
+        for (size_t p = 0; p < n; ++p)
+            for (size_t q = p + 1; q < n; ++q) {
+                double apq = A[p * n + q];
+                if (apq == 0) continue;
+                double theta = (A[q * n + q] - A[p * n + p]) / (2 * apq);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1));
+                double c = 1 / sqrt(t * t + 1), s = t * c;
+                for (size_t k = 0; k < n; ++k) { /* columns p, q */
+                    double akp = A[k * n + p], akq = A[k * n + q];
+                    A[k * n + p] = c * akp - s * akq;
+                    A[k * n + q] = s * akp + c * akq;
+                }
+                for (size_t k = 0; k < n; ++k) { /* rows p, q */
+                    double apk = A[p * n + k], aqk = A[q * n + k];
+                    A[p * n + k] = c * apk - s * aqk;
+                    A[q * n + k] = s * apk + c * aqk;
+                }
+                for (size_t k = 0; k < n; ++k) {
+                    double vkp = V[k * n + p], vkq = V[k * n + q];
+                    V[k * n + p] = c * vkp - s * vkq;
+                    V[k * n + q] = s * vkp + c * vkq;
+                }
+            }
+    }
+    for (size_t i = 0; i < n; ++i) w[i] = A[i * n + i];
+}
+#endif

@@ -96,6 +96,10 @@ void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, 
 /* SVD of a 3 x 3 matrix A (row-major): A = U diag(S) V^T, S descending and >= 0, U and V orthogonal
  * (row-major). Reentrant, allocation-free, a bounded number of Jacobi sweeps. */
 void cgp_svd3(const double *A, double *U, double *S, double *V);
+/* Eigen-decomposition of a symmetric n x n matrix A (row-major; destroyed) by cyclic Jacobi rotations:
+ * eigenvalues (unsorted) in w, eigenvectors in the columns of V (row-major). Reentrant, allocation-free;
+ * authoring library only (FastICA's symmetric decorrelation). */
+void cgp_jacobi_eig(double *A, size_t n, double *w, double *V);
 
 /* ---- BLAS / LAPACK prototypes (blas.h; also used by bench/) ---- */
 #include "blas.h"

@@ -1,6 +1,7 @@
 /* Region-based PCA + ICA face model (paper section 3.2): per-region mean, PCA basis and FastICA mixing,
  * physically scaled features, affine decode with a constant Jacobian, augmentation, labels, save/load. */
 #include "region_model.h"
+#include "ica.h"
 
 #include <float.h>
 #include <string.h>
@@ -107,173 +108,6 @@ static int model_finish_layout(cgp_region_model *m) {
 }
 
 #if !CGP_RUNTIME /* fitting and augmenting (LAPACK): authoring library only */
-/* ---------------------------------------------------------------------------------------------- */
-/* small dense linear algebra (own loops: used inside parallel regions, deterministic)            */
-/* ---------------------------------------------------------------------------------------------- */
-
-/* Cyclic Jacobi eigen-decomposition of a symmetric n x n matrix A (row-major, destroyed): eigenvalues in w,
- * eigenvectors in the columns of V (row-major). */
-static void jacobi_eig(double *A, size_t n, double *w, double *V) {
-    for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < n; ++j) V[i * n + j] = (i == j);
-    for (int sweep = 0; sweep < 100; ++sweep) {
-        double off = 0, diag = 0;
-        for (size_t i = 0; i < n; ++i) {
-            diag += A[i * n + i] * A[i * n + i];
-            for (size_t j = i + 1; j < n; ++j) off += A[i * n + j] * A[i * n + j];
-        }
-        if (off <= 1e-30 * diag || off == 0) break;
-        for (size_t p = 0; p < n; ++p)
-            for (size_t q = p + 1; q < n; ++q) {
-                double apq = A[p * n + q];
-                if (apq == 0) continue;
-                double theta = (A[q * n + q] - A[p * n + p]) / (2 * apq);
-                double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1));
-                double c = 1 / sqrt(t * t + 1), s = t * c;
-                for (size_t k = 0; k < n; ++k) { /* columns p, q */
-                    double akp = A[k * n + p], akq = A[k * n + q];
-                    A[k * n + p] = c * akp - s * akq;
-                    A[k * n + q] = s * akp + c * akq;
-                }
-                for (size_t k = 0; k < n; ++k) { /* rows p, q */
-                    double apk = A[p * n + k], aqk = A[q * n + k];
-                    A[p * n + k] = c * apk - s * aqk;
-                    A[q * n + k] = s * apk + c * aqk;
-                }
-                for (size_t k = 0; k < n; ++k) {
-                    double vkp = V[k * n + p], vkq = V[k * n + q];
-                    V[k * n + p] = c * vkp - s * vkq;
-                    V[k * n + q] = s * vkp + c * vkq;
-                }
-            }
-    }
-    for (size_t i = 0; i < n; ++i) w[i] = A[i * n + i];
-}
-
-/* Symmetric decorrelation W <- (W W^T)^{-1/2} W (k x k); scratch holds 4 k^2 + k doubles. */
-static void sym_decorrelate(double *W, size_t k, double *scratch) {
-    double *M = scratch, *V = M + k * k, *T = V + k * k, *W2 = T + k * k, *w = W2 + k * k;
-    for (size_t i = 0; i < k; ++i)
-        for (size_t j = 0; j < k; ++j) {
-            double s = 0;
-            for (size_t l = 0; l < k; ++l) s += W[i * k + l] * W[j * k + l];
-            M[i * k + j] = s;
-        }
-    jacobi_eig(M, k, w, V);
-    for (size_t i = 0; i < k; ++i) w[i] = 1.0 / sqrt(fmax(w[i], DBL_MIN));
-    /* T = V diag(w) V^T */
-    for (size_t i = 0; i < k; ++i)
-        for (size_t j = 0; j < k; ++j) {
-            double s = 0;
-            for (size_t l = 0; l < k; ++l) s += V[i * k + l] * w[l] * V[j * k + l];
-            T[i * k + j] = s;
-        }
-    for (size_t i = 0; i < k; ++i)
-        for (size_t j = 0; j < k; ++j) {
-            double s = 0;
-            for (size_t l = 0; l < k; ++l) s += T[i * k + l] * W[l * k + j];
-            W2[i * k + j] = s;
-        }
-    memcpy(W, W2, k * k * sizeof(double));
-}
-
-static uint64_t splitmix64(uint64_t *s) {
-    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-}
-
-static double gauss(uint64_t *s) {
-    double u1 = ((double)(splitmix64(s) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    double u2 = (double)(splitmix64(s) >> 11) * (1.0 / 9007199254740992.0);
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
-
-/* tanh through one exp (glibc's tanh is several times slower; the error is a few ulps). */
-static inline double fast_tanh(double x) {
-    double e = exp(-2.0 * fabs(x));
-    double t = (1.0 - e) / (1.0 + e);
-    return x < 0 ? -t : t;
-}
-
-/* Symmetric FastICA with logcosh (g = tanh) on whitened data Z (F columns of k contiguous values), from a
- * random start. W (k x k) receives the unmixing matrix (rows orthonormal); scratch: 6 k^2 + 3 k doubles.
- * damped: Hyvarinen's stabilised variant, W <- W + mu (W_fixed_point - W) with the rows' signs aligned and
- * mu halved (down to 0.05) whenever a step is not 10 % smaller than the one before. Returns the last step's
- * max_i | |<w_i new, w_i old>| - 1 |. */
-static double fastica_start(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol,
-                            int damped, double *W, double *scratch, int *iters, int *converged) {
-    double *W1 = scratch, *GZ = W1 + k * k, *gp = GZ + k * k, *u = gp + k, *dec = u + k;
-    uint64_t st = seed;
-    for (size_t i = 0; i < k * k; ++i) W[i] = gauss(&st);
-    sym_decorrelate(W, k, dec);
-    *iters = 0;
-    *converged = 0;
-    double last = INFINITY, mu = 1.0;
-    for (int it = 0; it < max_iter; ++it) {
-        memset(GZ, 0, k * k * sizeof(double));
-        memset(gp, 0, k * sizeof(double));
-        for (size_t t = 0; t < F; ++t) {
-            const double *z = Z + t * k;
-            for (size_t a = 0; a < k; ++a) {
-                double s = 0;
-                const double *wa = W + a * k;
-                for (size_t b = 0; b < k; ++b) s += wa[b] * z[b];
-                u[a] = fast_tanh(s);
-            }
-            for (size_t a = 0; a < k; ++a) {
-                double g = u[a];
-                gp[a] += 1.0 - g * g;
-                double *ga = GZ + a * k;
-                for (size_t b = 0; b < k; ++b) ga[b] += g * z[b];
-            }
-        }
-        double invF = 1.0 / (double)F;
-        for (size_t a = 0; a < k; ++a)
-            for (size_t b = 0; b < k; ++b) W1[a * k + b] = GZ[a * k + b] * invF - gp[a] * invF * W[a * k + b];
-        sym_decorrelate(W1, k, dec);
-        if (damped) {
-            for (size_t a = 0; a < k; ++a) {
-                double s = 0;
-                for (size_t b = 0; b < k; ++b) s += W1[a * k + b] * W[a * k + b];
-                double sg = s < 0 ? -1.0 : 1.0;
-                for (size_t b = 0; b < k; ++b)
-                    W1[a * k + b] = W[a * k + b] + mu * (sg * W1[a * k + b] - W[a * k + b]);
-            }
-            sym_decorrelate(W1, k, dec);
-        }
-        double lim = 0;
-        for (size_t a = 0; a < k; ++a) {
-            double s = 0;
-            for (size_t b = 0; b < k; ++b) s += W1[a * k + b] * W[a * k + b];
-            lim = fmax(lim, fabs(fabs(s) - 1.0));
-        }
-        memcpy(W, W1, k * k * sizeof(double));
-        *iters = it + 1;
-        if (damped && lim > 0.9 * last) mu = fmax(0.5 * mu, 0.05);
-        last = lim;
-        if (lim < tol) {
-            *converged = 1;
-            break;
-        }
-    }
-    return last;
-}
-
-/* FastICA: the plain fixed-point iteration first; from some starts it never converges (on the built-in
- * sample's nose region 8 of 20 random starts wander at a step of ~0.04 for good, for seed 2 98 of 100, in
- * numpy as in scikit-learn's algorithm), and then the stabilised variant from the same start, which
- * converged from all 100 there (median 6 iterations). Regions that converge plainly are unchanged by the
- * fallback. If neither converges, the run whose last step was smaller is kept (re-run: no extra memory). */
-static void fastica(const double *Z, size_t F, size_t k, uint64_t seed, int max_iter, double tol, double *W,
-                    double *scratch, int *iters, int *converged) {
-    double plain = fastica_start(Z, F, k, seed, max_iter, tol, 0, W, scratch, iters, converged);
-    if (*converged) return;
-    double damped = fastica_start(Z, F, k, seed, max_iter, tol, 1, W, scratch, iters, converged);
-    if (!*converged && plain < damped) fastica_start(Z, F, k, seed, max_iter, tol, 0, W, scratch, iters, converged);
-}
-
 /* Flips column j of the n x k matrices so the largest-magnitude entry of B's column is positive; the
  * matching row of U flips too. */
 static void canonical_sign(double *B, double *U, double *P_or_null, size_t n, size_t k, size_t j) {
@@ -320,10 +154,321 @@ static cgp_status check_model(const cgp_region_model *m, cgp_error *err) {
 /* fit                                                                                            */
 /* ---------------------------------------------------------------------------------------------- */
 
+/* The fit in named steps (section 3.2): per region, PCA of the centred markers (pca_region), whitened PCA
+ * coordinates Z (whiten_region), FastICA of Z over regions in parallel (ica_regions), then the physically
+ * scaled decode / encode matrices B, U ordered by energy (assemble_region). Scratch comes from two blocks:
+ * fit_scratch (sizes known from the layout) before the PCA, ica_scratch (sizes from the chosen k_r) after. */
+
+typedef struct fit_scratch {
+    double *X;          /* n_frames x nmax: one region's centred coordinates */
+    double *C;          /* nmax x nmax: its covariance, then eigenvectors (LAPACK, column-major) */
+    double *ev;         /* nmax eigenvalues, ascending */
+    double *work;       /* dsyevd workspace */
+    int *iwork;
+    int lwork, liwork;
+    double *lam;        /* region r's k_r PCA variances at lam + 3 * (markers before r) */
+    double *Pfull;      /* region r's PCA basis, column-major n_r x k_r, at Pfull + sum of earlier n_q^2 */
+    int64_t *idx;       /* nmax / 3: one region's marker indices, and */
+    double *mean;       /* nmax: its mean, until the region's own arrays exist */
+    size_t *count;      /* markers per region */
+    size_t *lam_at, *P_at; /* offsets into lam and Pfull per region */
+    void *block;
+} fit_scratch;
+
+typedef struct ica_scratch {
+    double **Z, **Wm;   /* per region: whitened coordinates (F x k_r) and unmixing matrix (k_r x k_r) */
+    double *scr_all;    /* FastICA scratch of every region, laid out up front (no allocation on workers) */
+    size_t *scr_at;
+    double *nrm;        /* assemble: the components' energies and order (max k_r each) */
+    size_t *ord;
+    void *block;
+} ica_scratch;
+
+/* Carves `count` items of `size` bytes (aligned for doubles) from *at; NULL-safe for the sizing pass. */
+static void *carve(unsigned char *base, size_t *at, size_t count, size_t size) {
+    size_t off = (*at + 15) & ~(size_t)15;
+    *at = off + count * size;
+    return base ? base + off : NULL;
+}
+
+static cgp_status check_fit_args(const double *markers, size_t n_frames, size_t n_markers,
+                                 const int64_t *marker_regions, size_t n_regions, const cgp_region_model_opts *o,
+                                 cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, markers, "markers");
+    CGP_CHECK_NOT_NULL(err, marker_regions, "marker_regions");
+    CGP_TRY(cgp_check_guard(o->guard, "opts", err));
+    if (n_frames < 2)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 2 frames to fit, got %zu", n_frames);
+    if (n_markers == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 1 marker");
+    if (n_regions == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions must be >= 1");
+    if (n_regions > n_markers)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions = %zu exceeds the %zu markers", n_regions,
+                        n_markers);
+    if (!(o->variance > 0 && o->variance <= 1))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.variance = %g must be in (0, 1]", o->variance);
+    if (o->ica_algorithm != CGP_ICA_SYMMETRIC_LOGCOSH)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_algorithm = %d is unknown", o->ica_algorithm);
+    if (o->ica_max_iter < 1)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_max_iter = %d must be >= 1", o->ica_max_iter);
+    if (!(o->ica_tol > 0) || !isfinite(o->ica_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_tol = %g must be positive and finite", o->ica_tol);
+    if (!(o->static_tol >= 0) || !isfinite(o->static_tol))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.static_tol = %g must be >= 0 and finite", o->static_tol);
+    size_t total;
+    CGP_TRY(cgp_check_mul(n_frames, n_markers, &total, "markers", err));
+    CGP_TRY(cgp_check_mul(total, 3, &total, "markers", err));
+    CGP_TRY(cgp_check_indices(marker_regions, n_markers, (int64_t)n_regions, "marker_regions", err));
+    return cgp_check_finite(markers, total, "markers", err);
+}
+
+/* Every region has markers, and opts.components (if given) asks for no more than a region can have. */
+static cgp_status check_region_counts(const size_t *count, size_t n_frames, size_t n_regions,
+                                      const int64_t *components, cgp_error *err) {
+    for (size_t r = 0; r < n_regions; ++r)
+        if (count[r] == 0)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "region %zu has no markers (marker_regions never names it)",
+                            r);
+    if (components)
+        for (size_t r = 0; r < n_regions; ++r) {
+            int64_t k = components[r];
+            const char *why = NULL;
+            size_t lim = 0;
+            if (k < -1) why = "must be >= 0 or -1 (by variance)";
+            else if (k > (int64_t)(3 * count[r])) why = "exceeds 3 x the region's markers", lim = 3 * count[r];
+            else if (k > (int64_t)(n_frames - 1)) why = "exceeds the frames - 1", lim = n_frames - 1;
+            if (why)
+                return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.components[%zu] = %lld %s (%zu)", r, (long long)k,
+                                why, lim);
+        }
+    return CGP_OK;
+}
+
+/* Face size for the static test: RMS distance of the first frame's markers from their centroid. */
+static double first_frame_size(const double *markers, size_t n_markers) {
+    double cen[3] = {0, 0, 0}, s = 0;
+    for (size_t i = 0; i < n_markers; ++i)
+        for (int c = 0; c < 3; ++c) cen[c] += markers[3 * i + c] / (double)n_markers;
+    for (size_t i = 0; i < n_markers; ++i)
+        for (int c = 0; c < 3; ++c) s += (markers[3 * i + c] - cen[c]) * (markers[3 * i + c] - cen[c]);
+    return sqrt(s / (double)n_markers);
+}
+
+/* One block for the PCA stage: LAPACK's workspace query first, then everything carved from one allocation. */
+static int fit_scratch_alloc(const cgp_allocator *A, const int64_t *marker_regions, size_t n_frames,
+                             size_t n_markers, size_t n_regions, fit_scratch *ws) {
+    memset(ws, 0, sizeof *ws);
+    size_t *count = cgp_calloc_array(A, n_regions, sizeof(size_t)); /* sizes the block: its own allocation */
+    if (!count) return 0;
+    for (size_t i = 0; i < n_markers; ++i) count[marker_regions[i]]++;
+    size_t nmax = 0, sum_n2 = 0;
+    for (size_t r = 0; r < n_regions; ++r) {
+        nmax = count[r] * 3 > nmax ? count[r] * 3 : nmax;
+        sum_n2 += 9 * count[r] * count[r];
+    }
+    int nn = (int)nmax, lwork = -1, liwork = -1, info = 0, iw = 0;
+    double wq = 0, dummy = 0;
+    dsyevd_("V", "U", &nn, &dummy, &nn, &dummy, &wq, &lwork, &iw, &liwork, &info, 1, 1);
+    ws->lwork = (int)wq + 1;
+    ws->liwork = iw + 1;
+    unsigned char *base = NULL;
+    for (int pass = 0; pass < 2; ++pass) { /* sizing, then carving */
+        size_t at = 0;
+        ws->X = carve(base, &at, n_frames * nmax, sizeof(double));
+        ws->C = carve(base, &at, nmax * nmax, sizeof(double));
+        ws->ev = carve(base, &at, nmax, sizeof(double));
+        ws->work = carve(base, &at, (size_t)ws->lwork, sizeof(double));
+        ws->lam = carve(base, &at, 3 * n_markers, sizeof(double));
+        ws->Pfull = carve(base, &at, sum_n2, sizeof(double));
+        ws->idx = carve(base, &at, nmax / 3, sizeof(int64_t));
+        ws->mean = carve(base, &at, nmax, sizeof(double));
+        ws->lam_at = carve(base, &at, n_regions, sizeof(size_t));
+        ws->P_at = carve(base, &at, n_regions, sizeof(size_t));
+        ws->iwork = carve(base, &at, (size_t)ws->liwork, sizeof(int));
+        if (pass == 0) {
+            base = cgp_alloc(A, at);
+            if (!base) {
+                cgp_free(A, count);
+                return 0;
+            }
+        }
+    }
+    ws->block = base;
+    ws->count = count;
+    for (size_t r = 0, l = 0, p = 0; r < n_regions; ++r) {
+        ws->lam_at[r] = l;
+        ws->P_at[r] = p;
+        l += 3 * count[r];
+        p += 9 * count[r] * count[r];
+    }
+    return 1;
+}
+
+static void fit_scratch_free(const cgp_allocator *A, fit_scratch *ws) {
+    cgp_free(A, ws->block);
+    cgp_free(A, ws->count);
+    memset(ws, 0, sizeof *ws);
+}
+
+/* Region g's centred coordinates into X (n_frames x n), copying runs of consecutive markers (a layout's
+ * regions usually are one or a few runs). mean: computed into it when compute_mean, else subtracted. */
+static void gather_region(const double *markers, size_t n_frames, size_t n_markers, const int64_t *idx, size_t mr,
+                          double *mean, int compute_mean, double *X) {
+    size_t n = 3 * mr;
+    if (compute_mean) memset(mean, 0, n * sizeof(double));
+    for (size_t t = 0; t < n_frames; ++t) {
+        const double *src = markers + t * n_markers * 3;
+        double *dst = X + t * n;
+        for (size_t i = 0; i < mr;) {
+            size_t j = i + 1;
+            while (j < mr && idx[j] == idx[j - 1] + 1) ++j;
+            memcpy(dst + 3 * i, src + 3 * (size_t)idx[i], 3 * (j - i) * sizeof(double));
+            i = j;
+        }
+        if (compute_mean)
+            for (size_t i = 0; i < n; ++i) mean[i] += dst[i];
+    }
+    if (compute_mean)
+        for (size_t i = 0; i < n; ++i) mean[i] /= (double)n_frames;
+    for (size_t t = 0; t < n_frames; ++t)
+        for (size_t i = 0; i < n; ++i) X[t * n + i] -= mean[i];
+}
+
+/* PCA of region r: its markers' covariance and eigen-decomposition, the component count k_r (opts.components,
+ * else the share opts.variance of the variance; 0 for a static region), the region's arrays (model-owned) with
+ * idx and mean, and its PCA variances and basis (deterministic signs) into the scratch. */
+static cgp_status pca_region(cgp_region_model *m, size_t r, const double *markers, size_t n_frames,
+                             const cgp_region_model_opts *o, double face_size, fit_scratch *ws, cgp_error *err) {
+    const cgp_allocator *A = &m->alloc;
+    region *g = &m->reg[r];
+    size_t mr = ws->count[r], n = 3 * mr;
+    /* the region's arrays need k, known only after the eigen-decomposition: idx and mean wait in the scratch */
+    int64_t *idx = ws->idx;
+    double *mean = ws->mean;
+    for (size_t i = 0, j = 0; i < m->M; ++i)
+        if ((size_t)m->marker_regions[i] == r) idx[j++] = (int64_t)i;
+    double *X = ws->X, *C = ws->C, *ev = ws->ev;
+    gather_region(markers, n_frames, m->M, idx, mr, mean, 1, X);
+    /* covariance (column-major n x n, upper): C = X^T X / F with X viewed as n x F column-major, in chunks of
+     * CHUNK frames: small calls keep OpenBLAS single-threaded (its threads fight the ICA threads and cost more
+     * than they save at these sizes); the chunking is fixed, so results do not depend on any thread count. */
+    int ni = (int)n, info = 0;
+    double alpha = 1.0 / (double)n_frames;
+    for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
+        int kc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
+        double beta = t0 == 0 ? 0.0 : 1.0;
+        dsyrk_("U", "N", &ni, &kc, &alpha, X + t0 * n, &ni, &beta, C, &ni, 1, 1);
+    }
+    double tv = 0;
+    for (size_t i = 0; i < n; ++i) tv += C[i * n + i];
+    dsyevd_("V", "U", &ni, C, &ni, ev, ws->work, &ws->lwork, ws->iwork, &ws->liwork, &info, 1, 1);
+    if (info != 0)
+        return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "PCA of region %zu: dsyevd failed (info %d)", r, info);
+    /* eigenvalues descending: index i <-> ev[n-1-i] */
+    double lmax = fmax(ev[n - 1], 0.0);
+    size_t rank = 0;
+    for (size_t i = 0; i < n; ++i)
+        if (ev[n - 1 - i] > 1e-12 * lmax && ev[n - 1 - i] > 0) rank++;
+    int is_static = sqrt(fmax(tv, 0.0) / (double)mr) <= o->static_tol * face_size || rank == 0;
+    size_t k = 0;
+    int64_t fixed = o->components ? o->components[r] : -1;
+    if (is_static) {
+        k = 0;
+    } else if (fixed >= 0) {
+        k = (size_t)fixed;
+        if (k > rank)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                            "opts.components[%zu] = %zu, but region %zu moves in only %zu independent directions "
+                            "in the training frames",
+                            r, k, r, rank);
+    } else {
+        double tot = 0, cum = 0;
+        for (size_t i = 0; i < rank; ++i) tot += ev[n - 1 - i];
+        while (k < rank) {
+            cum += ev[n - 1 - k];
+            ++k;
+            if (cum >= o->variance * tot * (1 - 1e-12)) break;
+        }
+    }
+    if (!region_alloc(A, g, mr, k)) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
+    memcpy(g->idx, idx, mr * sizeof(int64_t));
+    memcpy(g->mean, mean, n * sizeof(double));
+    g->k_fit = k;
+    g->total_var = fmax(tv, 0.0);
+    double kept = 0;
+    for (size_t i = 0; i < k; ++i) kept += fmax(ev[n - 1 - i], 0.0);
+    g->explained = tv > 0 && !is_static ? fmin(1.0, kept / tv) : 1.0;
+    g->converged = 1;
+    double *lam = ws->lam + ws->lam_at[r], *Pfull = ws->Pfull + ws->P_at[r]; /* column-major n x k */
+    for (size_t j = 0; j < k; ++j) {
+        lam[j] = ev[n - 1 - j];
+        const double *v = C + (n - 1 - j) * n;
+        /* deterministic eigenvector sign: largest-magnitude entry positive */
+        size_t best = 0;
+        for (size_t i = 1; i < n; ++i)
+            if (fabs(v[i]) > fabs(v[best])) best = i;
+        double sg = v[best] < 0 ? -1.0 : 1.0;
+        for (size_t i = 0; i < n; ++i) Pfull[j * n + i] = sg * v[i];
+    }
+    return CGP_OK;
+}
+
+/* One block for the ICA and assembly stages, sized by the k_r the PCA chose. */
+static int ica_scratch_alloc(const cgp_region_model *m, size_t n_frames, ica_scratch *is) {
+    memset(is, 0, sizeof *is);
+    size_t R = m->R, kmax = 0;
+    unsigned char *base = NULL;
+    for (int pass = 0; pass < 2; ++pass) {
+        size_t at = 0, scr = 0;
+        is->Z = carve(base, &at, R, sizeof(double *));
+        is->Wm = carve(base, &at, R, sizeof(double *));
+        is->scr_at = carve(base, &at, R, sizeof(size_t));
+        for (size_t r = 0; r < R; ++r) {
+            size_t k = m->reg[r].k;
+            kmax = k > kmax ? k : kmax;
+            double *Z = carve(base, &at, n_frames * k, sizeof(double));
+            double *W = carve(base, &at, k * k, sizeof(double));
+            if (base) {
+                is->Z[r] = k ? Z : NULL;
+                is->Wm[r] = k ? W : NULL;
+                is->scr_at[r] = scr;
+            }
+            scr += CGP_FASTICA_SCRATCH(k) + 8;
+        }
+        is->scr_all = carve(base, &at, scr, sizeof(double));
+        is->nrm = carve(base, &at, kmax, sizeof(double));
+        is->ord = carve(base, &at, kmax, sizeof(size_t));
+        if (pass == 0 && !(base = cgp_alloc(&m->alloc, at))) return 0;
+    }
+    is->block = base;
+    return 1;
+}
+
+/* Z_r (k x F column-major) = P^T X of region r's centred coordinates (gathered again: same bits as the PCA's),
+ * rows whitened by 1 / sqrt(lambda). */
+static void whiten_region(const cgp_region_model *m, size_t r, const double *markers, size_t n_frames,
+                          fit_scratch *ws, ica_scratch *is) {
+    const region *g = &m->reg[r];
+    size_t k = g->k, n = g->n;
+    if (k == 0) return;
+    double *X = ws->X, *Z = is->Z[r];
+    const double *lam = ws->lam + ws->lam_at[r], *Pfull = ws->Pfull + ws->P_at[r];
+    gather_region(markers, n_frames, m->M, g->idx, g->m, g->mean, 0, X);
+    int ki = (int)k, ni = (int)n;
+    double one = 1.0, zero = 0.0;
+    for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
+        int fc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
+        dgemm_("T", "N", &ki, &fc, &ni, &one, Pfull, &ni, X + t0 * n, &ni, &zero, Z + t0 * k, &ki, 1, 1);
+    }
+    for (size_t j = 0; j < k; ++j) {
+        double isl = 1.0 / sqrt(lam[j]);
+        for (size_t t = 0; t < n_frames; ++t) Z[t * k + j] *= isl;
+    }
+}
+
 /* FastICA of regions [r0, r1) (section 3.2): regions are independent, scratch laid out per region up front. */
 typedef struct ica_ctx {
     cgp_region_model *m;
-    double **Z, **Wm, *scr_all;
+    const ica_scratch *is;
     size_t n_frames;
     uint64_t seed;
     int max_iter;
@@ -336,12 +481,62 @@ static void ica_regions(void *vctx, int lane, size_t r0, size_t r1) {
         region *g = &cx->m->reg[r];
         size_t k = g->k;
         if (k == 0) continue;
-        size_t at = 0;
-        for (size_t q = 0; q < r; ++q) at += 6 * cx->m->reg[q].k * cx->m->reg[q].k + 3 * cx->m->reg[q].k + 8;
         uint64_t seed = cx->seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(r + 1));
-        fastica(cx->Z[r], cx->n_frames, k, seed, cx->max_iter, cx->tol, cx->Wm[r], cx->scr_all + at, &g->iters,
-                &g->converged);
+        cgp_fastica(cx->is->Z[r], cx->n_frames, k, seed, cx->max_iter, cx->tol, cx->is->Wm[r],
+                    cx->is->scr_all + cx->is->scr_at[r], &g->iters, &g->converged);
     }
+}
+
+static void ica_all_regions(cgp_region_model *m, size_t n_frames, const cgp_region_model_opts *o,
+                            const ica_scratch *is) {
+    /* Threads only pay off for big problems: waking a second thread on a loaded machine costs milliseconds,
+     * more than the whole ICA of a 5000-frame, 90-marker face (about 1e6 work units). */
+    double ica_work = 0;
+    for (size_t r = 0; r < m->R; ++r) ica_work += (double)n_frames * (double)(m->reg[r].k * m->reg[r].k);
+    int nth = ica_work < 4e6 ? 1 : cgp_thread_count(o->threads, m->R);
+    ica_ctx cx = {.m = m, .is = is, .n_frames = n_frames, .seed = o->seed, .max_iter = o->ica_max_iter,
+                  .tol = o->ica_tol};
+    cgp_parallel_chunks(&m->pf, NULL, nth, m->R, 1, ica_regions, &cx);
+}
+
+/* B, U, P of region r (section 3.2): physical scale, components ordered by energy, canonical sign. */
+static void assemble_region(cgp_region_model *m, size_t r, const fit_scratch *ws, const ica_scratch *is) {
+    region *g = &m->reg[r];
+    size_t k = g->k, n = g->n;
+    if (k == 0) return;
+    const double *W = is->Wm[r], *l = ws->lam + ws->lam_at[r], *Pc = ws->Pfull + ws->P_at[r];
+    double *nrm = is->nrm;
+    size_t *ord = is->ord;
+    for (size_t j = 0; j < k; ++j) {
+        double s = 0;
+        for (size_t i = 0; i < k; ++i) s += l[i] * W[j * k + i] * W[j * k + i];
+        nrm[j] = sqrt(s);
+        ord[j] = j;
+    }
+    for (size_t a = 1; a < k; ++a) { /* insertion sort by decreasing energy (stable) */
+        size_t v = ord[a], b = a;
+        while (b > 0 && nrm[ord[b - 1]] < nrm[v]) {
+            ord[b] = ord[b - 1];
+            --b;
+        }
+        ord[b] = v;
+    }
+    for (size_t jj = 0; jj < k; ++jj) {
+        size_t j = ord[jj];
+        for (size_t i = 0; i < n; ++i) {
+            double b = 0, u = 0;
+            for (size_t q = 0; q < k; ++q) {
+                double p = Pc[q * n + i];
+                b += p * sqrt(l[q]) * W[j * k + q];
+                u += W[j * k + q] / sqrt(l[q]) * p;
+            }
+            g->B[i * k + jj] = b / nrm[j];
+            g->U[jj * n + i] = u * nrm[j];
+        }
+        canonical_sign(g->B, g->U, NULL, n, k, jj);
+    }
+    for (size_t i = 0; i < n; ++i)
+        for (size_t q = 0; q < k; ++q) g->P[i * k + q] = Pc[q * n + i];
 }
 
 cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
@@ -349,321 +544,41 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
                                 const cgp_region_model_opts *opts, cgp_region_model **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
-    CGP_CHECK_NOT_NULL(err, markers, "markers");
-    CGP_CHECK_NOT_NULL(err, marker_regions, "marker_regions");
     cgp_region_model_opts o = opts ? *opts : cgp_region_model_opts_default();
-    CGP_TRY(cgp_check_guard(o.guard, "opts", err));
-    if (n_frames < 2)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 2 frames to fit, got %zu", n_frames);
-    if (n_markers == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "markers: need at least 1 marker");
-    if (n_regions == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions must be >= 1");
-    if (n_regions > n_markers)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "n_regions = %zu exceeds the %zu markers", n_regions,
-                        n_markers);
-    if (!(o.variance > 0 && o.variance <= 1))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.variance = %g must be in (0, 1]", o.variance);
-    if (o.ica_algorithm != CGP_ICA_SYMMETRIC_LOGCOSH)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_algorithm = %d is unknown", o.ica_algorithm);
-    if (o.ica_max_iter < 1)
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_max_iter = %d must be >= 1", o.ica_max_iter);
-    if (!(o.ica_tol > 0) || !isfinite(o.ica_tol))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.ica_tol = %g must be positive and finite", o.ica_tol);
-    if (!(o.static_tol >= 0) || !isfinite(o.static_tol))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.static_tol = %g must be >= 0 and finite", o.static_tol);
-    size_t total;
-    CGP_TRY(cgp_check_mul(n_frames, n_markers, &total, "markers", err));
-    CGP_TRY(cgp_check_mul(total, 3, &total, "markers", err));
-    CGP_TRY(cgp_check_indices(marker_regions, n_markers, (int64_t)n_regions, "marker_regions", err));
-    CGP_TRY(cgp_check_finite(markers, total, "markers", err));
-
+    CGP_TRY(check_fit_args(markers, n_frames, n_markers, marker_regions, n_regions, &o, err));
     cgp_region_model *m = model_new(o.allocator, n_markers, n_regions);
-    if (m) m->pf = o.parallel_for;
     if (!m) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model: out of memory");
-    cgp_allocator *A = &m->alloc;
+    m->pf = o.parallel_for;
+    const cgp_allocator *A = &m->alloc;
     memcpy(m->marker_regions, marker_regions, n_markers * sizeof(int64_t));
-    size_t *count = cgp_calloc_array(A, n_regions, sizeof(size_t));
-    if (!count) goto oom;
-    for (size_t i = 0; i < n_markers; ++i) count[marker_regions[i]]++;
-    for (size_t r = 0; r < n_regions; ++r)
-        if (count[r] == 0) {
-            cgp_free(A, count);
-            cgp_region_model_destroy(m);
-            return cgp_fail(err, CGP_ERR_INVALID_ARG, "region %zu has no markers (marker_regions never names it)",
-                            r);
-        }
-    if (o.components)
-        for (size_t r = 0; r < n_regions; ++r) {
-            int64_t k = o.components[r];
-            const char *why = NULL;
-            size_t lim = 0;
-            if (k < -1) why = "must be >= 0 or -1 (by variance)";
-            else if (k > (int64_t)(3 * count[r])) why = "exceeds 3 x the region's markers", lim = 3 * count[r];
-            else if (k > (int64_t)(n_frames - 1)) why = "exceeds the frames - 1", lim = n_frames - 1;
-            if (why) {
-                cgp_free(A, count);
-                cgp_region_model_destroy(m);
-                return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.components[%zu] = %lld %s (%zu)", r,
-                                (long long)k, why, lim);
-            }
-        }
-    size_t nmax = 0;
-    for (size_t r = 0; r < n_regions; ++r) nmax = count[r] * 3 > nmax ? count[r] * 3 : nmax;
-
-    /* Face size for the static test: RMS distance of the first frame's markers from their centroid. */
-    double face_size = 0;
-    {
-        double cen[3] = {0, 0, 0};
-        for (size_t i = 0; i < n_markers; ++i)
-            for (int c = 0; c < 3; ++c) cen[c] += markers[3 * i + c] / (double)n_markers;
-        for (size_t i = 0; i < n_markers; ++i)
-            for (int c = 0; c < 3; ++c) face_size += (markers[3 * i + c] - cen[c]) * (markers[3 * i + c] - cen[c]);
-        face_size = sqrt(face_size / (double)n_markers);
+    fit_scratch ws;
+    ica_scratch is;
+    memset(&is, 0, sizeof is);
+    cgp_status st = CGP_OK;
+    if (!fit_scratch_alloc(A, marker_regions, n_frames, n_markers, n_regions, &ws)) {
+        cgp_region_model_destroy(m);
+        return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
     }
-
-    /* Per-region scratch for the PCA stage (sequential, BLAS/LAPACK). */
-    double *X = cgp_alloc_array(A, n_frames * nmax, sizeof(double));
-    double *C = cgp_alloc_array(A, nmax * nmax, sizeof(double));
-    double *ev = cgp_alloc_array(A, nmax, sizeof(double));
-    double **Z = cgp_calloc_array(A, n_regions, sizeof(double *));
-    double **lam = cgp_calloc_array(A, n_regions, sizeof(double *));
-    double **Pfull = cgp_calloc_array(A, n_regions, sizeof(double *));
-    double **Wm = cgp_calloc_array(A, n_regions, sizeof(double *));
-    double *work = NULL;
-    int *iwork = NULL;
-    if (!X || !C || !ev || !Z || !lam || !Pfull || !Wm) goto oom_scratch;
-    {
-        int nn = (int)nmax, lwork = -1, liwork = -1, info = 0, iw = 0;
-        double wq = 0;
-        dsyevd_("V", "U", &nn, C, &nn, ev, &wq, &lwork, &iw, &liwork, &info, 1, 1);
-        lwork = (int)wq + 1;
-        liwork = iw + 1;
-        work = cgp_alloc_array(A, (size_t)lwork, sizeof(double));
-        iwork = cgp_alloc_array(A, (size_t)liwork, sizeof(int));
-        if (!work || !iwork) goto oom_scratch;
-        for (size_t r = 0; r < n_regions; ++r) {
-            region *g = &m->reg[r];
-            size_t mr = count[r], n = 3 * mr;
-            /* gather the region's markers */
-            int64_t *idx = cgp_alloc_array(A, mr, sizeof(int64_t));
-            if (!idx) goto oom_scratch;
-            for (size_t i = 0, j = 0; i < n_markers; ++i)
-                if ((size_t)marker_regions[i] == r) idx[j++] = (int64_t)i;
-            double *mean = cgp_calloc_array(A, n, sizeof(double));
-            if (!mean) {
-                cgp_free(A, idx);
-                goto oom_scratch;
-            }
-            /* copy runs of consecutive markers (a layout's regions usually are one or a few runs) */
-            for (size_t t = 0; t < n_frames; ++t) {
-                const double *src = markers + t * n_markers * 3;
-                double *dst = X + t * n;
-                for (size_t i = 0; i < mr;) {
-                    size_t j = i + 1;
-                    while (j < mr && idx[j] == idx[j - 1] + 1) ++j;
-                    memcpy(dst + 3 * i, src + 3 * (size_t)idx[i], 3 * (j - i) * sizeof(double));
-                    i = j;
-                }
-                for (size_t i = 0; i < n; ++i) mean[i] += dst[i];
-            }
-            for (size_t i = 0; i < n; ++i) mean[i] /= (double)n_frames;
-            for (size_t t = 0; t < n_frames; ++t)
-                for (size_t i = 0; i < n; ++i) X[t * n + i] -= mean[i];
-            /* covariance (column-major n x n, upper): C = X^T X / F with X viewed as n x F column-major */
-            /* In chunks of CHUNK frames: small calls keep OpenBLAS single-threaded (its threads fight the
-             * ICA threads and cost more than they save at these sizes); the chunking is fixed, so results
-             * do not depend on any thread count. */
-            int ni = (int)n;
-            double alpha = 1.0 / (double)n_frames;
-            for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
-                int kc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
-                double beta = t0 == 0 ? 0.0 : 1.0;
-                dsyrk_("U", "N", &ni, &kc, &alpha, X + t0 * n, &ni, &beta, C, &ni, 1, 1);
-            }
-            double tv = 0;
-            for (size_t i = 0; i < n; ++i) tv += C[i * n + i];
-            dsyevd_("V", "U", &ni, C, &ni, ev, work, &lwork, iwork, &liwork, &info, 1, 1);
-            if (info != 0) {
-                cgp_free(A, idx);
-                cgp_free(A, mean);
-                cgp_free(A, count);
-                cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
-                for (size_t q = 0; q < n_regions; ++q) {
-                    cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
-                }
-                cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
-                cgp_region_model_destroy(m);
-                return cgp_fail(err, CGP_ERR_NO_CONVERGENCE, "PCA of region %zu: dsyevd failed (info %d)", r,
-                                info);
-            }
-            /* eigenvalues descending: index i <-> ev[n-1-i] */
-            double lmax = fmax(ev[n - 1], 0.0);
-            size_t rank = 0;
-            for (size_t i = 0; i < n; ++i)
-                if (ev[n - 1 - i] > 1e-12 * lmax && ev[n - 1 - i] > 0) rank++;
-            int is_static = sqrt(fmax(tv, 0.0) / (double)mr) <= o.static_tol * face_size || rank == 0;
-            size_t k = 0;
-            int64_t fixed = o.components ? o.components[r] : -1;
-            if (is_static) {
-                k = 0;
-            } else if (fixed >= 0) {
-                k = (size_t)fixed;
-                if (k > rank) {
-                    cgp_free(A, idx);
-                    cgp_free(A, mean);
-                    cgp_free(A, count);
-                    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
-                    for (size_t q = 0; q < n_regions; ++q) {
-                        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
-                    }
-                    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
-                    cgp_region_model_destroy(m);
-                    return cgp_fail(err, CGP_ERR_INVALID_ARG,
-                                    "opts.components[%zu] = %zu, but region %zu moves in only %zu independent "
-                                    "directions in the training frames",
-                                    r, k, r, rank);
-                }
-            } else {
-                double tot = 0, cum = 0;
-                for (size_t i = 0; i < rank; ++i) tot += ev[n - 1 - i];
-                while (k < rank) {
-                    cum += ev[n - 1 - k];
-                    ++k;
-                    if (cum >= o.variance * tot * (1 - 1e-12)) break;
-                }
-            }
-            region_free(A, g); /* nothing yet */
-            if (!region_alloc(A, g, mr, k)) {
-                cgp_free(A, idx);
-                cgp_free(A, mean);
-                goto oom_scratch;
-            }
-            memcpy(g->idx, idx, mr * sizeof(int64_t));
-            memcpy(g->mean, mean, n * sizeof(double));
-            cgp_free(A, idx);
-            cgp_free(A, mean);
-            g->k_fit = k;
-            g->total_var = fmax(tv, 0.0);
-            double kept = 0;
-            for (size_t i = 0; i < k; ++i) kept += fmax(ev[n - 1 - i], 0.0);
-            g->explained = tv > 0 && !is_static ? fmin(1.0, kept / tv) : 1.0;
-            g->converged = 1;
-            if (k == 0) continue;
-            lam[r] = cgp_alloc_array(A, k, sizeof(double));
-            Pfull[r] = cgp_alloc_array(A, n * k, sizeof(double)); /* column-major n x k */
-            Z[r] = cgp_alloc_array(A, n_frames * k, sizeof(double));
-            Wm[r] = cgp_alloc_array(A, k * k, sizeof(double));
-            if (!lam[r] || !Pfull[r] || !Z[r] || !Wm[r]) goto oom_scratch;
-            for (size_t j = 0; j < k; ++j) {
-                lam[r][j] = ev[n - 1 - j];
-                const double *v = C + (n - 1 - j) * n;
-                /* deterministic eigenvector sign: largest-magnitude entry positive */
-                size_t best = 0;
-                for (size_t i = 1; i < n; ++i)
-                    if (fabs(v[i]) > fabs(v[best])) best = i;
-                double sg = v[best] < 0 ? -1.0 : 1.0;
-                for (size_t i = 0; i < n; ++i) Pfull[r][j * n + i] = sg * v[i];
-            }
-            /* Z (k x F column-major) = P^T X; then whiten rows by 1/sqrt(lambda) */
-            int ki = (int)k;
-            double one = 1.0, zero = 0.0;
-            for (size_t t0 = 0; t0 < n_frames; t0 += CHUNK) {
-                int fc = (int)(n_frames - t0 < CHUNK ? n_frames - t0 : CHUNK);
-                dgemm_("T", "N", &ki, &fc, &ni, &one, Pfull[r], &ni, X + t0 * n, &ni, &zero, Z[r] + t0 * k, &ki,
-                       1, 1);
-            }
-            for (size_t j = 0; j < k; ++j) {
-                double isl = 1.0 / sqrt(lam[r][j]);
-                for (size_t t = 0; t < n_frames; ++t) Z[r][t * k + j] *= isl;
-            }
-        }
+    st = check_region_counts(ws.count, n_frames, n_regions, o.components, err);
+    double face_size = first_frame_size(markers, n_markers);
+    for (size_t r = 0; st == CGP_OK && r < n_regions; ++r) st = pca_region(m, r, markers, n_frames, &o, face_size, &ws, err);
+    if (st == CGP_OK && !ica_scratch_alloc(m, n_frames, &is))
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
+    if (st == CGP_OK) {
+        for (size_t r = 0; r < n_regions; ++r) whiten_region(m, r, markers, n_frames, &ws, &is);
+        ica_all_regions(m, n_frames, &o, &is);
+        for (size_t r = 0; r < n_regions; ++r) assemble_region(m, r, &ws, &is);
+        if (!model_finish_layout(m)) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
     }
-
-    /* ICA stage: regions are independent, own loops only (no BLAS in the parallel region). */
-    {
-        /* Threads only pay off for big problems: waking a second thread on a loaded machine costs
-         * milliseconds, more than the whole ICA of a 5000-frame, 90-marker face (about 1e6 work units). */
-        double ica_work = 0;
-        for (size_t r = 0; r < n_regions; ++r) ica_work += (double)n_frames * (double)(m->reg[r].k * m->reg[r].k);
-        int nth = ica_work < 4e6 ? 1 : cgp_thread_count(o.threads, n_regions);
-        /* scratch for every region allocated up front: the allocator is never called from worker threads */
-        size_t scr_total = 0;
-        for (size_t r = 0; r < n_regions; ++r) scr_total += 6 * m->reg[r].k * m->reg[r].k + 3 * m->reg[r].k + 8;
-        double *scr_all = cgp_alloc_array(A, scr_total, sizeof(double));
-        if (!scr_all) goto oom_scratch;
-        ica_ctx cx = {.m = m, .n_frames = n_frames, .Z = Z, .Wm = Wm, .scr_all = scr_all, .seed = o.seed, .max_iter = o.ica_max_iter,
-                      .tol = o.ica_tol};
-        cgp_parallel_chunks(&m->pf, NULL, nth, n_regions, 1, ica_regions, &cx);
-        cgp_free(A, scr_all);
+    cgp_free(A, is.block);
+    fit_scratch_free(A, &ws);
+    if (st != CGP_OK) {
+        cgp_region_model_destroy(m);
+        return st;
     }
-
-    /* Assemble B, U, P per region (section 3.2), physical scale, order by energy, canonical sign. */
-    for (size_t r = 0; r < n_regions; ++r) {
-        region *g = &m->reg[r];
-        size_t k = g->k, n = g->n;
-        if (k == 0) continue;
-        const double *W = Wm[r], *l = lam[r], *Pc = Pfull[r];
-        double *nrm = cgp_alloc_array(A, k, sizeof(double));
-        size_t *ord = cgp_alloc_array(A, k, sizeof(size_t));
-        if (!nrm || !ord) {
-            cgp_free(A, nrm);
-            cgp_free(A, ord);
-            goto oom_scratch;
-        }
-        for (size_t j = 0; j < k; ++j) {
-            double s = 0;
-            for (size_t i = 0; i < k; ++i) s += l[i] * W[j * k + i] * W[j * k + i];
-            nrm[j] = sqrt(s);
-            ord[j] = j;
-        }
-        for (size_t a = 1; a < k; ++a) { /* insertion sort by decreasing energy (stable) */
-            size_t v = ord[a], b = a;
-            while (b > 0 && nrm[ord[b - 1]] < nrm[v]) {
-                ord[b] = ord[b - 1];
-                --b;
-            }
-            ord[b] = v;
-        }
-        for (size_t jj = 0; jj < k; ++jj) {
-            size_t j = ord[jj];
-            for (size_t i = 0; i < n; ++i) {
-                double b = 0, u = 0;
-                for (size_t q = 0; q < k; ++q) {
-                    double p = Pc[q * n + i];
-                    b += p * sqrt(l[q]) * W[j * k + q];
-                    u += W[j * k + q] / sqrt(l[q]) * p;
-                }
-                g->B[i * k + jj] = b / nrm[j];
-                g->U[jj * n + i] = u * nrm[j];
-            }
-            canonical_sign(g->B, g->U, NULL, n, k, jj);
-        }
-        for (size_t i = 0; i < n; ++i)
-            for (size_t q = 0; q < k; ++q) g->P[i * k + q] = Pc[q * n + i];
-        cgp_free(A, nrm);
-        cgp_free(A, ord);
-    }
-    if (!model_finish_layout(m)) goto oom_scratch;
-
-    cgp_free(A, count);
-    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
-    for (size_t q = 0; q < n_regions; ++q) {
-        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
-    }
-    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
     *out = m;
     cgp_ok(err);
     return CGP_OK;
-
-oom_scratch:
-    cgp_free(A, X), cgp_free(A, C), cgp_free(A, ev), cgp_free(A, work), cgp_free(A, iwork);
-    for (size_t q = 0; Z && lam && Pfull && Wm && q < n_regions; ++q) {
-        cgp_free(A, Z[q]), cgp_free(A, lam[q]), cgp_free(A, Pfull[q]), cgp_free(A, Wm[q]);
-    }
-    cgp_free(A, Z), cgp_free(A, lam), cgp_free(A, Pfull), cgp_free(A, Wm);
-oom:
-    cgp_free(A, count);
-    cgp_region_model_destroy(m);
-    return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
 }
 
 #endif /* !CGP_RUNTIME */
