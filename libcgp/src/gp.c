@@ -664,57 +664,72 @@ static cgp_status check_theta(const double *theta, size_t nt, const char *name, 
 
 /* ---- fit ---- */
 
-/* The maximum-likelihood fit proper, on data already divided by the length scale L (so that every constant
- * and tolerance below is unit-free); theta, when given, is in the same units. Arguments are validated by
- * cgp_gp_fit. On success the handle holds the fit in those normalised units (see rescale_fit). */
-static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
-                                 const double *theta, int optimize, cgp_gp_minimizer minimize, cgp_error *err) {
-    const size_t nt = cgp_gp_n_theta(gp, d_in);
-    const cgp_allocator *al = &gp->alloc;
-    const int ard = gp->opts.ard != 0;
-    const size_t nl = ard ? d_in : 1;
-    cgp_gp nw;
-    memset(&nw, 0, sizeof nw);
-    gp_problem p, q; /* q: the row subset the coarse runs use when n > GP_SUBSET_N */
-    memset(&p, 0, sizeof p);
-    memset(&q, 0, sizeof q);
-    double *qbuf = NULL;
-    double *D2 = NULL, *Ycm = NULL, *Awork = NULL, *acm = NULL, *dist = NULL;
-    double *lt = NULL, *lb = NULL, *ub = NULL, *x0 = NULL;
-    cgp_status st = CGP_OK;
+/* The fit in named steps: the workspace (fit_ws_alloc, one block), the regressed targets and the model arrays
+ * (fit_model_alloc), the squared distances and their median (distance_median), the likelihood problem on all
+ * frames (problem_init) and on an evenly spaced subset for the coarse runs (subset_problem), the multi-start
+ * search (optimise_theta), and the final factorisation stored in the handle (store_fit). */
 
-    nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw.St = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
-    nw.Lt = cgp_calloc_array(al, n * n, sizeof(double));
-    Awork = cgp_calloc_array(al, n * n, sizeof(double));
-    acm = cgp_alloc_array(al, n * d_out, sizeof(double));
-    nw.theta = cgp_alloc_array(al, nt, sizeof(double));
-    nw.inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
-    nw.Y = cgp_alloc_array(al, n * d_out, sizeof(double));
-    double *Y = nw.Y;
-    D2 = cgp_calloc_array(al, n * n, sizeof(double));
-    Ycm = cgp_alloc_array(al, n * d_out, sizeof(double));
-    p.Kf = cgp_calloc_array(al, n * n, sizeof(double));
-    p.W = cgp_calloc_array(al, n * n, sizeof(double));
-    p.Li = n <= GP_SMALL_INV ? cgp_calloc_array(al, n * n, sizeof(double)) : NULL;
-    p.grad_l = cgp_alloc_array(al, d_in, sizeof(double));
-    p.best_x = cgp_alloc_array(al, nt, sizeof(double));
-    lt = cgp_alloc_array(al, 4 * nt, sizeof(double));
-    dist = cgp_alloc_array(al, n * (n - 1) / 2 + 1, sizeof(double));
-    if (!nw.S || !nw.St || !nw.alpha || !nw.Lt || !Awork || !acm || !nw.theta || !nw.inv_l2 || !Y || !D2 ||
-        !Ycm || !p.Kf || !p.W || (n <= GP_SMALL_INV && !p.Li) || !p.grad_l || !p.best_x || !lt || !dist) {
-        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
-        goto done;
+typedef struct fit_ws {
+    double *D2, *Ycm, *A, *alpha_cm, *Kf, *W, *Li, *grad_l, *best_x, *dist;
+    double *lt, *lb, *ub, *x0; /* nt each: the chosen log theta, bounds, a start */
+    double *sub;               /* the subset problem's arrays (NULL without one) */
+    void *block;
+} fit_ws;
+
+/* Doubles of the subset problem of m frames (see subset_problem). */
+static size_t subset_doubles(size_t m, size_t d_in, size_t d_out, size_t nt) {
+    return m * d_in + m * d_out + 5 * m * m + m * d_out + d_in + nt;
+}
+
+/* Everything the fit needs beyond the model, zeroed, from one allocation. */
+static int fit_ws_alloc(const cgp_allocator *al, size_t n, size_t d_in, size_t d_out, size_t nt, int with_subset,
+                        fit_ws *w) {
+    memset(w, 0, sizeof *w);
+    const size_t nn = n * n, m = GP_SUBSET_N;
+    const size_t sizes[] = {nn, n * d_out, nn, n * d_out, nn, nn, n <= GP_SMALL_INV ? nn : 0, d_in, nt,
+                            n * (n - 1) / 2 + 1, 4 * nt, with_subset ? subset_doubles(m, d_in, d_out, nt) : 0};
+    double **dst[] = {&w->D2, &w->Ycm, &w->A, &w->alpha_cm, &w->Kf, &w->W, &w->Li, &w->grad_l, &w->best_x,
+                      &w->dist, &w->lt, &w->sub};
+    size_t total = 0;
+    for (size_t i = 0; i < sizeof sizes / sizeof sizes[0]; ++i) {
+        if (sizes[i] > (SIZE_MAX / sizeof(double)) - total) return 0;
+        total += sizes[i];
     }
-    lb = lt + nt;
-    ub = lt + 2 * nt;
-    x0 = lt + 3 * nt;
+    double *base = cgp_calloc_array(al, total, sizeof(double));
+    if (!base) return 0;
+    w->block = base;
+    for (size_t i = 0, at = 0; i < sizeof sizes / sizeof sizes[0]; ++i) {
+        *dst[i] = sizes[i] ? base + at : NULL;
+        at += sizes[i];
+    }
+    w->lb = w->lt + nt;
+    w->ub = w->lt + 2 * nt;
+    w->x0 = w->lt + 3 * nt;
+    return 1;
+}
 
-    memcpy(nw.S, S, n * d_in * sizeof(double));
-    for (size_t i = 0; i < n * d_out; ++i) Y[i] = T[i] - (gp->opts.mean == CGP_GP_MEAN_IDENTITY ? S[i] : 0.0);
+/* The arrays the fitted handle will own (swapped in by store_fit), with S and the regressed targets
+ * Y = T - m(S) filled in. */
+static int fit_model_alloc(const cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                           size_t nt, cgp_gp *nw) {
+    const cgp_allocator *al = &gp->alloc;
+    memset(nw, 0, sizeof *nw);
+    nw->S = cgp_alloc_array(al, n * d_in, sizeof(double));
+    nw->St = cgp_alloc_array(al, n * d_in, sizeof(double));
+    nw->alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
+    nw->Lt = cgp_calloc_array(al, n * n, sizeof(double));
+    nw->theta = cgp_alloc_array(al, nt, sizeof(double));
+    nw->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
+    nw->Y = cgp_alloc_array(al, n * d_out, sizeof(double));
+    if (!nw->S || !nw->St || !nw->alpha || !nw->Lt || !nw->theta || !nw->inv_l2 || !nw->Y) return 0;
+    memcpy(nw->S, S, n * d_in * sizeof(double));
+    for (size_t i = 0; i < n * d_out; ++i) nw->Y[i] = T[i] - (gp->opts.mean == CGP_GP_MEAN_IDENTITY ? S[i] : 0.0);
+    return 1;
+}
 
-    /* squared distances and their median (the length-scale unit m) */
+/* Squared distances of the rows of S (lower triangle of D2) and the median distance (the length-scale unit;
+ * 1 when there is none). dist: n (n - 1) / 2 doubles of scratch. */
+static double distance_median(const double *S, size_t n, size_t d_in, double *D2, double *dist) {
     size_t np = 0;
     for (size_t a = 0; a < n; ++a) {
         D2[a * n + a] = 0;
@@ -741,200 +756,219 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
             med = sqrt(med);
         }
     }
-    if (!(med > 0) || !isfinite(med)) med = 1.0;
+    return med > 0 && isfinite(med) ? med : 1.0;
+}
+
+/* The mean squared regressed target (floored at 1e-12): the scale of theta2's bounds and start. */
+static double target_power(const double *Y, size_t count) {
     double s2 = 0;
-    for (size_t i = 0; i < n * d_out; ++i) s2 += Y[i] * Y[i];
-    s2 /= (double)(n * d_out);
-    if (!(s2 > 1e-12)) s2 = 1e-12;
+    for (size_t i = 0; i < count; ++i) s2 += Y[i] * Y[i];
+    s2 /= (double)count;
+    return s2 > 1e-12 ? s2 : 1e-12;
+}
 
-    p.n = n;
-    p.d_in = d_in;
-    p.d_out = d_out;
-    p.n_l = nl;
-    p.learn_noise = gp->opts.learn_noise != 0;
-    p.noise_fixed = gp->opts.noise;
-    p.max_jitter = gp->opts.max_jitter;
-    p.S = nw.S;
+static void problem_init(const cgp_gp *gp, const cgp_gp *nw, size_t n, size_t d_in, size_t d_out, fit_ws *w,
+                         gp_problem *p) {
+    const int ard = gp->opts.ard != 0;
+    memset(p, 0, sizeof *p);
+    p->n = n;
+    p->d_in = d_in;
+    p->d_out = d_out;
+    p->n_l = ard ? d_in : 1;
+    p->learn_noise = gp->opts.learn_noise != 0;
+    p->noise_fixed = gp->opts.noise;
+    p->max_jitter = gp->opts.max_jitter;
+    p->S = nw->S;
     for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < d_out; ++j) Ycm[j * n + i] = Y[i * d_out + j];
-    p.Ycm = Ycm;
-    p.D2 = ard ? NULL : D2;
-    p.A = Awork;
-    p.alpha = acm;
+        for (size_t j = 0; j < d_out; ++j) w->Ycm[j * n + i] = nw->Y[i * d_out + j];
+    p->Ycm = w->Ycm;
+    p->D2 = ard ? NULL : w->D2;
+    p->A = w->A;
+    p->alpha = w->alpha_cm;
+    p->Kf = w->Kf;
+    p->W = w->W;
+    p->Li = w->Li;
+    p->grad_l = w->grad_l;
+    p->best_x = w->best_x;
+}
 
-    if (!optimize) {
-        for (size_t i = 0; i < nt; ++i) lt[i] = log(theta[i]);
-    } else {
-        /* bounds in log space (see cgp.h) */
-        double lmin = gp->opts.min_lengthscale_rel > 1e-6 ? gp->opts.min_lengthscale_rel : 1e-6;
-        for (size_t j = 0; j < nl; ++j) {
-            lb[j] = log(lmin * med);
-            ub[j] = log(1e3 * med);
+/* GP_SUBSET_N evenly spaced training frames for the coarse runs (cheaper by (n / GP_SUBSET_N)^3); the
+ * polishing run uses all of them. */
+static void subset_problem(const gp_problem *p, const double *D2, double *buf, int ard, gp_problem *q) {
+    const size_t m = GP_SUBSET_N, n = p->n, d_in = p->d_in, d_out = p->d_out;
+    double *Sq = buf, *Yq = Sq + m * d_in, *D2q = Yq + m * d_out;
+    *q = *p;
+    q->n = m;
+    q->S = Sq;
+    q->Ycm = Yq;
+    q->D2 = ard ? NULL : D2q;
+    q->Kf = D2q + m * m;
+    q->A = q->Kf + m * m;
+    q->W = q->A + m * m;
+    q->Li = m <= GP_SMALL_INV ? q->W + m * m : NULL;
+    q->alpha = q->W + 2 * m * m;
+    q->grad_l = q->alpha + m * d_out;
+    q->best_x = q->grad_l + d_in;
+    for (size_t i = 0; i < m; ++i) {
+        const size_t r = i * n / m;
+        memcpy(Sq + i * d_in, p->S + r * d_in, d_in * sizeof(double));
+        for (size_t j = 0; j < d_out; ++j) Yq[j * m + i] = p->Ycm[j * n + r];
+        for (size_t k = 0; k <= i; ++k) {
+            const size_t c = k * n / m;
+            D2q[i * m + k] = D2[r * n + c];
         }
-        lb[nl] = log(1e-8 * s2);
-        ub[nl] = log(1e8 * s2);
-        if (p.learn_noise) {
-            lb[nl + 1] = log(1e-8 * s2);
-            ub[nl + 1] = log(1e2 * s2);
-        }
-        const int starts = theta ? 1 : gp->opts.n_starts;
-        const int use_sub = starts > 1 && n > GP_SUBSET_N;
-        if (use_sub) {
-            /* GP_SUBSET_N evenly spaced training frames for the coarse runs (cheaper by (n / GP_SUBSET_N)^3);
-             * the polishing run uses all of them */
-            const size_t m = GP_SUBSET_N;
-            const size_t need = m * d_in + m * d_out + 5 * m * m + m * d_out + d_in + nt;
-            qbuf = cgp_calloc_array(al, need, sizeof(double));
-            if (!qbuf) {
-                st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
-                goto done;
-            }
-            double *b = qbuf, *Sq = b, *Yq = Sq + m * d_in, *D2q = Yq + m * d_out;
-            q = p;
-            q.n = m;
-            q.S = Sq;
-            q.Ycm = Yq;
-            q.D2 = ard ? NULL : D2q;
-            q.Kf = D2q + m * m;
-            q.A = q.Kf + m * m;
-            q.W = q.A + m * m;
-            q.Li = m <= GP_SMALL_INV ? q.W + m * m : NULL;
-            q.alpha = q.W + 2 * m * m;
-            q.grad_l = q.alpha + m * d_out;
-            q.best_x = q.grad_l + d_in;
-            for (size_t i = 0; i < m; ++i) {
-                const size_t r = i * n / m;
-                memcpy(Sq + i * d_in, nw.S + r * d_in, d_in * sizeof(double));
-                for (size_t j = 0; j < d_out; ++j) Yq[j * m + i] = Y[r * d_out + j];
-                for (size_t k = 0; k <= i; ++k) {
-                    const size_t c = k * n / m;
-                    D2q[i * m + k] = D2[r * n + c];
-                }
-            }
-        }
-        gp_opt_ctx ctx = {&p, nt, 0};
-        cgp_lbfgs_opts lo = {lb, ub, 1, 0.0, 0.0, 0};
-        /* Two phases: with several starts, a coarse L-BFGS run (at most GP_COARSE_EVALS evaluations, on the
-         * subset q for large n) from each; then the best point (or the single start) is polished on all the
-         * data with tight tolerances, at most opts.max_iter evaluations. */
-        double overall_best = HUGE_VAL, coarse_best = HUGE_VAL;
-        for (int s = 0; s <= starts; ++s) {
-            const int polish = s == starts;
-            if (polish) {
-                if (starts > 1 && !isfinite(overall_best)) break;
-                memcpy(x0, lt, nt * sizeof *x0);
+    }
+}
+
+/* The maximum-likelihood search (Eq. 1) in log theta within bounds scaled by the median distance med and
+ * the target power s2. Two phases: with several starts, a coarse L-BFGS run (at most GP_COARSE_EVALS
+ * evaluations, on the subset q when given) from each; then the best point (or the single start) is polished
+ * on all the data with tight tolerances, at most opts.max_iter evaluations. The answer goes to w->lt. */
+static cgp_status optimise_theta(const cgp_gp *gp, gp_problem *p, gp_problem *q, const double *theta, double med,
+                                 double s2, size_t nt, fit_ws *w, cgp_gp_minimizer minimize, cgp_error *err) {
+    const size_t nl = p->n_l;
+    double *lt = w->lt, *lb = w->lb, *ub = w->ub, *x0 = w->x0;
+    double lmin = gp->opts.min_lengthscale_rel > 1e-6 ? gp->opts.min_lengthscale_rel : 1e-6;
+    for (size_t j = 0; j < nl; ++j) { /* bounds in log space (see cgp.h) */
+        lb[j] = log(lmin * med);
+        ub[j] = log(1e3 * med);
+    }
+    lb[nl] = log(1e-8 * s2);
+    ub[nl] = log(1e8 * s2);
+    if (p->learn_noise) {
+        lb[nl + 1] = log(1e-8 * s2);
+        ub[nl + 1] = log(1e2 * s2);
+    }
+    const int starts = theta ? 1 : gp->opts.n_starts;
+    gp_opt_ctx ctx = {p, nt, 0};
+    cgp_lbfgs_opts lo = {lb, ub, 1, 0.0, 0.0, 0};
+    double overall_best = HUGE_VAL, coarse_best = HUGE_VAL;
+    for (int s = 0; s <= starts; ++s) {
+        const int polish = s == starts;
+        if (polish) {
+            if (starts > 1 && !isfinite(overall_best)) break;
+            memcpy(x0, lt, nt * sizeof *x0);
+        } else {
+            if (theta) {
+                for (size_t i = 0; i < nt; ++i) x0[i] = log(theta[i]);
             } else {
-                if (theta) {
-                    for (size_t i = 0; i < nt; ++i) x0[i] = log(theta[i]);
-                } else {
-                    /* length-scale multiples 1, 2, 0.5, 4, 0.25, ... of the median distance */
-                    double c = (s == 0) ? 1.0 : ((s % 2) ? pow(2.0, (s + 1) / 2) : pow(0.5, s / 2));
-                    for (size_t j = 0; j < nl; ++j) x0[j] = log(c * med);
-                    x0[nl] = log(s2);
-                    if (p.learn_noise) x0[nl + 1] = log(gp->opts.noise);
-                }
-                for (size_t i = 0; i < nt; ++i) x0[i] = fmin(fmax(x0[i], lb[i]), ub[i]);
-                if (starts == 1) { /* a single start goes straight to the tight run */
-                    memcpy(lt, x0, nt * sizeof *lt);
-                    continue;
-                }
+                /* length-scale multiples 1, 2, 0.5, 4, 0.25, ... of the median distance */
+                double c = (s == 0) ? 1.0 : ((s % 2) ? pow(2.0, (s + 1) / 2) : pow(0.5, s / 2));
+                for (size_t j = 0; j < nl; ++j) x0[j] = log(c * med);
+                x0[nl] = log(s2);
+                if (p->learn_noise) x0[nl + 1] = log(gp->opts.noise);
             }
-            gp_problem *cur = (polish || !use_sub) ? &p : &q;
-            ctx.p = cur;
-            if (polish) { /* the polished point replaces the coarse one (kept if polishing finds nothing finite) */
-                coarse_best = overall_best;
-                overall_best = HUGE_VAL;
+            for (size_t i = 0; i < nt; ++i) x0[i] = fmin(fmax(x0[i], lb[i]), ub[i]);
+            if (starts == 1) { /* a single start goes straight to the tight run */
+                memcpy(lt, x0, nt * sizeof *lt);
+                continue;
             }
-            lo.max_evals = polish ? gp->opts.max_iter
-                                  : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter : GP_COARSE_EVALS);
-            lo.ftol_rel = polish ? 1e-12 : 1e-4;
-            lo.xtol_rel = polish ? 1e-10 : 1e-3;
-            cur->best_f = HUGE_VAL;
-            cur->evals = 0;
-            ctx.nonfinite_run = 0;
-            cgp_lbfgs_result rr;
-            st = minimize(nt, x0, fit_objective, &ctx, &lo, al, &rr, err);
-            if (st != CGP_OK) goto done;
+        }
+        gp_problem *cur = (polish || !q) ? p : q;
+        ctx.p = cur;
+        if (polish) { /* the polished point replaces the coarse one (kept if polishing finds nothing finite) */
+            coarse_best = overall_best;
+            overall_best = HUGE_VAL;
+        }
+        lo.max_evals = polish ? gp->opts.max_iter
+                              : (gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter : GP_COARSE_EVALS);
+        lo.ftol_rel = polish ? 1e-12 : 1e-4;
+        lo.xtol_rel = polish ? 1e-10 : 1e-3;
+        cur->best_f = HUGE_VAL;
+        cur->evals = 0;
+        ctx.nonfinite_run = 0;
+        cgp_lbfgs_result rr;
+        CGP_TRY(minimize(nt, x0, fit_objective, &ctx, &lo, &gp->alloc, &rr, err));
 #ifdef CGP_GP_TRACE
-            fprintf(stderr, "start %d stop %d evals %d best %.12g ls %g\n", s, (int)rr.reason, cur->evals,
-                    cur->best_f, exp(cur->best_x[0]));
+        fprintf(stderr, "start %d stop %d evals %d best %.12g ls %g\n", s, (int)rr.reason, cur->evals, cur->best_f,
+                exp(cur->best_x[0]));
 #endif
-            /* a run may end on a line-search stall or its evaluation budget; the best point evaluated so far
-             * is still a valid answer, so keep it whatever the reason. */
-            if (cur->best_f < overall_best) {
-                overall_best = cur->best_f;
-                memcpy(lt, cur->best_x, nt * sizeof *lt);
-            }
-        }
-        if (!isfinite(overall_best)) overall_best = coarse_best;
-        if (!isfinite(overall_best)) {
-            st = cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
-                          "cgp_gp_fit: no start gave a finite likelihood (check the scale of S and T)");
-            goto done;
+        /* a run may end on a line-search stall or its evaluation budget; the best point evaluated so far is
+         * still a valid answer, so keep it whatever the reason. */
+        if (cur->best_f < overall_best) {
+            overall_best = cur->best_f;
+            memcpy(lt, cur->best_x, nt * sizeof *lt);
         }
     }
+    if (!isfinite(overall_best)) overall_best = coarse_best;
+    if (!isfinite(overall_best))
+        return cgp_fail(err, CGP_ERR_NO_CONVERGENCE,
+                        "cgp_gp_fit: no start gave a finite likelihood (check the scale of S and T)");
+    return CGP_OK;
+}
 
-    /* final factorisation and alpha at the chosen theta */
-    {
-        double f = 0;
-        st = eval_nlml(&p, lt, -1.0, &f, NULL, err);
-        if (st != CGP_OK) goto done;
-        if (!isfinite(f)) {
-            st = cgp_fail(err, CGP_ERR_NOT_POSDEF, "theta: the likelihood is not finite");
-            goto done;
-        }
-    }
-    for (size_t i = 0; i < nt; ++i) nw.theta[i] = optimize ? exp(lt[i]) : theta[i];
-    for (size_t j = 0; j < d_in; ++j) nw.inv_l2[j] = 1.0 / (nw.theta[ard ? j : 0] * nw.theta[ard ? j : 0]);
-    nw.theta2 = nw.theta[nl];
-    nw.noise = p.learn_noise ? nw.theta[nl + 1] : gp->opts.noise;
-    nw.jitter = p.jitter;
-    nw.n = n;
-    nw.d_in = d_in;
-    nw.d_out = d_out;
-    nw.n_theta = nt;
-    nw.fitted = 1;
-    /* prediction layouts: alpha row-major, L by columns, S transposed */
+/* The fit at the chosen theta into nw (prediction layouts: alpha row-major, L by columns, S transposed), then
+ * swapped into the handle (its previous fit freed). p: evaluated at theta, so its factor and alpha are current. */
+static void store_fit(cgp_gp *gp, cgp_gp *nw, const gp_problem *p, const double *theta_nat, const double *S) {
+    const size_t n = p->n, d_in = p->d_in, d_out = p->d_out, nl = p->n_l, nt = cgp_gp_n_theta(gp, d_in);
+    const int ard = gp->opts.ard != 0;
+    for (size_t i = 0; i < nt; ++i) nw->theta[i] = theta_nat[i];
+    for (size_t j = 0; j < d_in; ++j) nw->inv_l2[j] = 1.0 / (nw->theta[ard ? j : 0] * nw->theta[ard ? j : 0]);
+    nw->theta2 = nw->theta[nl];
+    nw->noise = p->learn_noise ? nw->theta[nl + 1] : gp->opts.noise;
+    nw->jitter = p->jitter;
     for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < d_out; ++j) nw.alpha[i * d_out + j] = acm[j * n + i];
+        for (size_t j = 0; j < d_out; ++j) nw->alpha[i * d_out + j] = p->alpha[j * n + i];
     for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j <= i; ++j) nw.Lt[i * n + j] = i == j ? 1.0 / Awork[i * n + i] : Awork[i * n + j];
+        for (size_t j = 0; j <= i; ++j) nw->Lt[i * n + j] = i == j ? 1.0 / p->A[i * n + i] : p->A[i * n + j];
     for (size_t i = 0; i < n; ++i)
-        for (size_t j = 0; j < d_in; ++j) nw.St[j * n + i] = S[i * d_in + j];
-
-    free_fit(al, gp);
-    gp->S = nw.S;
-    gp->Y = nw.Y;
-    gp->St = nw.St;
-    gp->alpha = nw.alpha;
-    gp->Lt = nw.Lt;
-    gp->theta = nw.theta;
-    gp->inv_l2 = nw.inv_l2;
-    gp->n = nw.n;
-    gp->d_in = nw.d_in;
-    gp->d_out = nw.d_out;
-    gp->n_theta = nw.n_theta;
-    gp->theta2 = nw.theta2;
-    gp->noise = nw.noise;
-    gp->jitter = nw.jitter;
+        for (size_t j = 0; j < d_in; ++j) nw->St[j * n + i] = S[i * d_in + j];
+    free_fit(&gp->alloc, gp);
+    gp->S = nw->S;
+    gp->Y = nw->Y;
+    gp->St = nw->St;
+    gp->alpha = nw->alpha;
+    gp->Lt = nw->Lt;
+    gp->theta = nw->theta;
+    gp->inv_l2 = nw->inv_l2;
+    gp->n = n;
+    gp->d_in = d_in;
+    gp->d_out = d_out;
+    gp->n_theta = nt;
+    gp->theta2 = nw->theta2;
+    gp->noise = nw->noise;
+    gp->jitter = nw->jitter;
     gp->fitted = 1;
-    memset(&nw, 0, sizeof nw);
-    cgp_ok(err);
+    memset(nw, 0, sizeof *nw);
+}
 
+/* The maximum-likelihood fit proper, on data already divided by the length scale L (so that every constant
+ * and tolerance below is unit-free); theta, when given, is in the same units. Arguments are validated by
+ * cgp_gp_fit. On success the handle holds the fit in those normalised units (see rescale_fit). */
+static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,
+                                 const double *theta, int optimize, cgp_gp_minimizer minimize, cgp_error *err) {
+    const size_t nt = cgp_gp_n_theta(gp, d_in);
+    const int use_subset = optimize && (theta ? 1 : gp->opts.n_starts) > 1 && n > GP_SUBSET_N;
+    cgp_gp nw;
+    fit_ws w;
+    memset(&nw, 0, sizeof nw); /* free_fit below frees whatever fit_model_alloc got */
+    cgp_status st = CGP_OK;
+    if (!fit_ws_alloc(&gp->alloc, n, d_in, d_out, nt, use_subset, &w) ||
+        !fit_model_alloc(gp, n, d_in, S, d_out, T, nt, &nw)) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_fit: out of memory (n = %zu)", n);
+        goto done;
+    }
+    double med = distance_median(S, n, d_in, w.D2, w.dist), s2 = target_power(nw.Y, n * d_out);
+    gp_problem p, q;
+    problem_init(gp, &nw, n, d_in, d_out, &w, &p);
+    if (use_subset) subset_problem(&p, w.D2, w.sub, gp->opts.ard != 0, &q);
+    if (!optimize) {
+        for (size_t i = 0; i < nt; ++i) w.lt[i] = log(theta[i]);
+    } else {
+        st = optimise_theta(gp, &p, use_subset ? &q : NULL, theta, med, s2, nt, &w, minimize, err);
+        if (st != CGP_OK) goto done;
+    }
+    /* final factorisation and alpha at the chosen theta */
+    double f = 0;
+    st = eval_nlml(&p, w.lt, -1.0, &f, NULL, err);
+    if (st == CGP_OK && !isfinite(f)) st = cgp_fail(err, CGP_ERR_NOT_POSDEF, "theta: the likelihood is not finite");
+    if (st != CGP_OK) goto done;
+    for (size_t i = 0; i < nt; ++i) w.x0[i] = optimize ? exp(w.lt[i]) : theta[i]; /* x0: free by now */
+    store_fit(gp, &nw, &p, w.x0, S);
+    cgp_ok(err);
 done:
-    free_fit(al, &nw);
-    cgp_free(al, D2);
-    cgp_free(al, Ycm);
-    cgp_free(al, Awork);
-    cgp_free(al, acm);
-    cgp_free(al, p.Kf);
-    cgp_free(al, p.W);
-    cgp_free(al, p.Li);
-    cgp_free(al, p.grad_l);
-    cgp_free(al, p.best_x);
-    cgp_free(al, qbuf);
-    cgp_free(al, lt);
-    cgp_free(al, dist);
+    free_fit(&gp->alloc, &nw);
+    cgp_free(&gp->alloc, w.block);
     return st;
 }
 
