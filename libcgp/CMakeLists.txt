@@ -16,6 +16,7 @@ set(CGP_RUNTIME_SOURCES
   src/deformer.c
   src/face.c
   src/style_file.c
+  src/novelty.c
   src/editor.c
   src/rig.c
 )

@@ -1,5 +1,6 @@
 /* Small dense linear algebra in portable C, shared by libcgp and the engine runtime (libcgp_runtime), so
- * that both give the same bits and the runtime needs no LAPACK. */
+ * that both give the same bits and the runtime needs no LAPACK: the 3 x 3 SVD, the similarity / rigid fit
+ * (Umeyama) built on it, and (authoring library only) the cyclic Jacobi eigen-decomposition. */
 #include "internal.h"
 
 #include <string.h>
@@ -95,6 +96,84 @@ void cgp_svd3(const double *A, double *U, double *S, double *V) {
         for (int r = 0; r < 3; ++r) U[3 * r + i] = e[r] / best_len;
         S[i] = 0.0;
     }
+}
+
+/* ---- the similarity and rigid fits (Umeyama 1991; editor.c's retargeting, cgp.h's public calls) ---- */
+
+static double det3(const double *A) { /* row-major */
+    return A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
+           A[2] * (A[3] * A[7] - A[4] * A[6]);
+}
+
+/* Umeyama's fit of dst ~ s R src + t; with_scale 0 fixes s = 1 (the rigid fit, Kabsch's: the rotation is the
+ * same, only s and t differ). `who` names the caller in messages. */
+static cgp_status procrustes_fit(size_t n, const double *src, const double *dst, int with_scale, double *rotation,
+                                 double *scale, double *translation, const char *who, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, src, "src");
+    CGP_CHECK_NOT_NULL(err, dst, "dst");
+    CGP_CHECK_NOT_NULL(err, rotation, "rotation");
+    CGP_CHECK_NOT_NULL(err, translation, "translation");
+    if (n < 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s needs n >= 3 points, got %zu", who, n);
+    if (n > SIZE_MAX / 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n = %zu is too large", n);
+    CGP_TRY(cgp_check_finite(src, 3 * n, "src", err));
+    CGP_TRY(cgp_check_finite(dst, 3 * n, "dst", err));
+    double mu_s[3] = {0, 0, 0}, mu_t[3] = {0, 0, 0};
+    for (size_t i = 0; i < n; ++i)
+        for (int c = 0; c < 3; ++c) {
+            mu_s[c] += src[3 * i + c];
+            mu_t[c] += dst[3 * i + c];
+        }
+    for (int c = 0; c < 3; ++c) {
+        mu_s[c] /= (double)n;
+        mu_t[c] /= (double)n;
+    }
+    double var_s = 0, cov[9] = {0};
+    for (size_t i = 0; i < n; ++i) {
+        double a[3], b[3];
+        for (int c = 0; c < 3; ++c) {
+            a[c] = src[3 * i + c] - mu_s[c];
+            b[c] = dst[3 * i + c] - mu_t[c];
+            var_s += a[c] * a[c];
+        }
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) cov[3 * r + c] += b[r] * a[c];
+    }
+    var_s /= (double)n;
+    if (with_scale && !(var_s > 0))
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s: the source points all coincide", who);
+    /* cov = b^T a / n = U S V^T (dense.c: portable, the same in the engine runtime) */
+    double A[9], S[3], U[9], Vm[9], VT[9];
+    for (int i = 0; i < 9; ++i) A[i] = cov[i] / (double)n;
+    cgp_svd3(A, U, S, Vm);
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) VT[3 * r + c] = Vm[3 * c + r];
+    double D[3] = {1.0, 1.0, det3(U) * det3(VT) < 0 ? -1.0 : 1.0};
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            double v = 0;
+            for (int k = 0; k < 3; ++k) v += U[3 * r + k] * D[k] * VT[3 * k + c];
+            rotation[3 * r + c] = v;
+        }
+    const double s = with_scale ? (S[0] * D[0] + S[1] * D[1] + S[2] * D[2]) / var_s : 1.0;
+    if (scale) *scale = s;
+    for (int r = 0; r < 3; ++r) {
+        double v = 0;
+        for (int c = 0; c < 3; ++c) v += rotation[3 * r + c] * mu_s[c];
+        translation[r] = mu_t[r] - s * v;
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_similarity_fit(size_t n, const double *src, const double *dst, double *rotation, double *scale,
+                              double *translation, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, scale, "scale");
+    return procrustes_fit(n, src, dst, 1, rotation, scale, translation, "cgp_similarity_fit", err);
+}
+
+cgp_status cgp_rigid_fit(size_t n, const double *src, const double *dst, double *rotation, double *translation,
+                         cgp_error *err) {
+    return procrustes_fit(n, src, dst, 0, rotation, NULL, translation, "cgp_rigid_fit", err);
 }
 
 #if !CGP_RUNTIME /* the fit's numerics (region_model.c's FastICA, ica.c): authoring library only */

@@ -104,7 +104,7 @@ void cgp_jacobi_eig(double *A, size_t n, double *w, double *V);
 /* ---- BLAS / LAPACK prototypes (blas.h; also used by bench/) ---- */
 #include "blas.h"
 
-/* ---- style novelty (style_file.c, read by editor.c) ---- */
+/* ---- style novelty (novelty.c: built by style_file.c, read by editor.c) ---- */
 
 /* The source performance a style was learnt on, for the editor's novelty guard. */
 typedef struct cgp_style_novelty {
@@ -120,5 +120,9 @@ typedef struct cgp_style_novelty {
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *style);
 /* min over the source frames of the scaled RMS distance to x (d values). */
 double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x);
+/* Builds *out (its arrays from a) from n_src x d source features at fps and the style's fitted GP (its mean
+ * edit is the fallback). Errors: OUT_OF_MEMORY, the GP's. */
+cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
+                             const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err);
 
 #endif /* CGP_INTERNAL_H */
