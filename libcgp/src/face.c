@@ -241,7 +241,20 @@ cgp_status cgp_face_create(size_t n_vertices, const double *V, size_t n_faces, c
     return CGP_OK;
 }
 
-static cgp_status face_bytes(const cgp_face *f, cgp_writer *w, cgp_error *err) {
+/* The bytes must load back (every check of the loader) before anyone sees them. */
+static cgp_status verify_face(const void *obj, const unsigned char *data, size_t size, cgp_error *err) {
+    const cgp_face *f = obj;
+    cgp_face *back = NULL;
+    cgp_error sub;
+    if (cgp_face_load_memory(data, size, &f->alloc, &back, &sub) != CGP_OK)
+        return cgp_fail(err, CGP_ERR_INTERNAL, "face: the written file does not load back (%s)", sub.msg);
+    cgp_face_destroy(back);
+    return CGP_OK;
+}
+
+/* The face's META and BASIS sections through serial.c's one save path (to memory, or to path atomically). */
+static cgp_status save_face(const cgp_face *f, const char *path, unsigned char **data, size_t *size,
+                            cgp_error *err) {
     cgp_writer meta, basis;
     cgp_writer_init(&meta, &f->alloc);
     cgp_writer_init(&basis, &f->alloc);
@@ -257,22 +270,12 @@ static cgp_status face_bytes(const cgp_face *f, cgp_writer *w, cgp_error *err) {
     if (st == CGP_OK) {
         cgp_section sec[2] = {{FACE_META, FACE_META_VERSION, meta.data, meta.size},
                               {FACE_BASIS, FACE_BASIS_VERSION, basis.data, basis.size}};
-        cgp_container_write(w, FACE_KIND, sec, 2);
-        st = cgp_writer_status(w, err);
+        st = cgp_container_save(&f->alloc, FACE_KIND, sec, 2, verify_face, f, path, data, size, err);
     }
     cgp_writer_free(&meta);
     cgp_writer_free(&basis);
+    if (st == CGP_OK) cgp_ok(err);
     return st;
-}
-
-/* The bytes must load back (every check of the loader) before anyone sees them. */
-static cgp_status verify_bytes(const cgp_face *f, const unsigned char *data, size_t size, cgp_error *err) {
-    cgp_face *back = NULL;
-    cgp_error sub;
-    if (cgp_face_load_memory(data, size, &f->alloc, &back, &sub) != CGP_OK)
-        return cgp_fail(err, CGP_ERR_INTERNAL, "face: the written file does not load back (%s)", sub.msg);
-    cgp_face_destroy(back);
-    return CGP_OK;
 }
 
 cgp_status cgp_face_save_memory(const cgp_face *face, unsigned char **data, size_t *size, cgp_error *err) {
@@ -281,18 +284,7 @@ cgp_status cgp_face_save_memory(const cgp_face *face, unsigned char **data, size
     CGP_CHECK_NOT_NULL(err, size, "size");
     *data = NULL;
     *size = 0;
-    cgp_writer w;
-    cgp_writer_init(&w, &face->alloc);
-    cgp_status st = face_bytes(face, &w, err);
-    if (st == CGP_OK) st = verify_bytes(face, w.data, w.size, err);
-    if (st != CGP_OK) {
-        cgp_writer_free(&w);
-        return st;
-    }
-    *data = w.data;
-    *size = w.size;
-    cgp_ok(err);
-    return CGP_OK;
+    return save_face(face, NULL, data, size, err);
 }
 
 void cgp_face_free_buffer(const cgp_face *face, unsigned char *data) {
@@ -302,18 +294,7 @@ void cgp_face_free_buffer(const cgp_face *face, unsigned char *data) {
 cgp_status cgp_face_save(const cgp_face *face, const char *path, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, face, "face");
     CGP_CHECK_NOT_NULL(err, path, "path");
-    unsigned char *data = NULL;
-    size_t size = 0;
-    CGP_TRY(cgp_face_save_memory(face, &data, &size, err)); /* serialised and verified */
-    /* the verified bytes as one section-less blob would lose the container; write the same sections again
-     * (deterministic: identical bytes) through the atomic writer */
-    cgp_section sec[CGP_MAX_SECTIONS];
-    size_t ns = 0;
-    cgp_status st = cgp_container_parse(data, size, FACE_KIND, sec, CGP_MAX_SECTIONS, &ns, err);
-    if (st == CGP_OK) st = cgp_container_write_file(path, FACE_KIND, sec, ns, err);
-    cgp_face_free_buffer(face, data);
-    if (st == CGP_OK) cgp_ok(err);
-    return st;
+    return save_face(face, path, NULL, NULL, err);
 }
 
 #endif /* !CGP_RUNTIME */

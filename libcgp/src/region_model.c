@@ -1157,6 +1157,36 @@ oom:
     return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model load: out of memory");
 }
 
+/* A region model file's bytes into a new model: container, section RMOD, every check of the reader. */
+static cgp_status load_model_bytes(const unsigned char *buf, size_t size, const char *what,
+                                   const cgp_allocator *allocator, cgp_region_model **out, cgp_error *err) {
+    cgp_section sec[CGP_MAX_SECTIONS];
+    size_t ns = 0;
+    CGP_TRY(cgp_container_parse(buf, size, CGP_REGION_MODEL_KIND, sec, CGP_MAX_SECTIONS, &ns, err));
+    const cgp_section *s = cgp_find_section(sec, ns, CGP_REGION_MODEL_TAG);
+    if (!s) return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: no region model section 'RMOD'", what);
+    cgp_reader r;
+    cgp_reader_init(&r, s->data, s->size, "region model section RMOD");
+    CGP_TRY(cgp_region_model_read(&r, s->version, allocator, out, err));
+    cgp_status st = cgp_reader_finish(&r, err);
+    if (st != CGP_OK) {
+        cgp_region_model_destroy(*out);
+        *out = NULL;
+    }
+    return st;
+}
+
+/* The bytes must load back (every check of the loader) before the file is published. */
+static cgp_status verify_model(const void *obj, const unsigned char *data, size_t size, cgp_error *err) {
+    const cgp_region_model *m = obj;
+    cgp_region_model *back = NULL;
+    cgp_error sub;
+    if (load_model_bytes(data, size, "region model", &m->alloc, &back, &sub) != CGP_OK)
+        return cgp_fail(err, CGP_ERR_INTERNAL, "region model: the written file does not load back (%s)", sub.msg);
+    cgp_region_model_destroy(back);
+    return CGP_OK;
+}
+
 cgp_status cgp_region_model_save(const cgp_region_model *model, const char *path, cgp_error *err) {
     CGP_TRY(check_model(model, err));
     CGP_CHECK_NOT_NULL(err, path, "path");
@@ -1166,7 +1196,8 @@ cgp_status cgp_region_model_save(const cgp_region_model *model, const char *path
     cgp_status st = cgp_writer_status(&w, err);
     if (st == CGP_OK) {
         cgp_section s = {CGP_REGION_MODEL_TAG, CGP_REGION_MODEL_VERSION, w.data, w.size};
-        st = cgp_container_write_file(path, CGP_REGION_MODEL_KIND, &s, 1, err);
+        st = cgp_container_save(&model->alloc, CGP_REGION_MODEL_KIND, &s, 1, verify_model, model, path, NULL, NULL,
+                                err);
     }
     cgp_writer_free(&w);
     if (st == CGP_OK) cgp_ok(err);
@@ -1181,26 +1212,7 @@ cgp_status cgp_region_model_load(const char *path, const cgp_allocator *allocato
     unsigned char *buf = NULL;
     size_t size = 0;
     CGP_TRY(cgp_read_file(path, allocator, &buf, &size, err));
-    cgp_section sec[CGP_MAX_SECTIONS];
-    size_t ns = 0;
-    cgp_status st = cgp_container_parse(buf, size, CGP_REGION_MODEL_KIND, sec, CGP_MAX_SECTIONS, &ns, err);
-    if (st == CGP_OK) {
-        const cgp_section *s = cgp_find_section(sec, ns, CGP_REGION_MODEL_TAG);
-        if (!s) {
-            st = cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: no region model section 'RMOD'", path);
-        } else {
-            cgp_reader r;
-            cgp_reader_init(&r, s->data, s->size, "region model section RMOD");
-            st = cgp_region_model_read(&r, s->version, allocator, out, err);
-            if (st == CGP_OK) {
-                st = cgp_reader_finish(&r, err);
-                if (st != CGP_OK) {
-                    cgp_region_model_destroy(*out);
-                    *out = NULL;
-                }
-            }
-        }
-    }
+    cgp_status st = load_model_bytes(buf, size, path, allocator, out, err);
     cgp_free(allocator, buf);
     if (st == CGP_OK) cgp_ok(err);
     return st;

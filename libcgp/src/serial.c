@@ -302,44 +302,60 @@ static mode_t published_mode(const char *path) {
     return 0666 & ~mask;
 }
 
-cgp_status cgp_container_write_file(const char *path, uint32_t kind, const cgp_section *sections, size_t n,
-                                    cgp_error *err) {
-    CGP_CHECK_NOT_NULL(err, path, "path");
-    if (n > CGP_MAX_SECTIONS) return cgp_fail(err, CGP_ERR_INVALID_ARG, "too many sections (%zu)", n);
-    cgp_writer w;
-    cgp_writer_init(&w, NULL);
-    cgp_container_write(&w, kind, sections, n);
-    cgp_status s = cgp_writer_status(&w, err);
-    if (s != CGP_OK) { cgp_writer_free(&w); return s; }
-
+/* bytes to path atomically: a temp file beside it (mkstemp), written in full, given the published mode,
+ * fsync'd and renamed over path; on any failure the temp file is removed and path is untouched. */
+static cgp_status write_file_atomic(const cgp_allocator *a, const char *path, const unsigned char *bytes,
+                                    size_t size, cgp_error *err) {
     size_t plen = strlen(path);
-    char *tmp = malloc(plen + 16);
-    if (!tmp) { cgp_writer_free(&w); return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "out of memory"); }
+    if (plen > SIZE_MAX - 16) return cgp_fail(err, CGP_ERR_INVALID_ARG, "path is too long");
+    char *tmp = cgp_alloc(a, plen + 16);
+    if (!tmp) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "out of memory");
     memcpy(tmp, path, plen);
     memcpy(tmp + plen, ".tmp.XXXXXX", 12);
     int fd = mkstemp(tmp);
     if (fd < 0) {
-        s = cgp_fail(err, CGP_ERR_IO, "cannot create a temporary file beside '%s': %s", path, strerror(errno));
-        free(tmp);
-        cgp_writer_free(&w);
+        cgp_status s = cgp_fail(err, CGP_ERR_IO, "cannot create a temporary file beside '%s': %s", path, strerror(errno));
+        cgp_free(a, tmp);
         return s;
     }
     size_t done = 0;
-    while (done < w.size) {
-        ssize_t k = write(fd, w.data + done, w.size - done);
+    while (done < size) {
+        ssize_t k = write(fd, bytes + done, size - done);
         if (k < 0 && errno == EINTR) continue;
         if (k <= 0) break;
         done += (size_t)k;
     }
-    int ok = done == w.size && fchmod(fd, published_mode(path)) == 0 && fsync(fd) == 0;
+    int ok = done == size && fchmod(fd, published_mode(path)) == 0 && fsync(fd) == 0;
     int saved_errno = errno;
     if (close(fd) != 0) ok = 0;
     if (ok && rename(tmp, path) != 0) { ok = 0; saved_errno = errno; }
+    cgp_status s = CGP_OK;
     if (!ok) {
         unlink(tmp);
         s = cgp_fail(err, CGP_ERR_IO, "cannot write '%s': %s", path, strerror(saved_errno));
     }
-    free(tmp);
+    cgp_free(a, tmp);
+    return s;
+}
+
+cgp_status cgp_container_save(const cgp_allocator *a, uint32_t kind, const cgp_section *sections, size_t n,
+                              cgp_verify_fn verify, const void *obj, const char *path, unsigned char **data,
+                              size_t *size, cgp_error *err) {
+    if (n > CGP_MAX_SECTIONS) return cgp_fail(err, CGP_ERR_INVALID_ARG, "too many sections (%zu)", n);
+    if (!path && (!data || !size)) return cgp_fail(err, CGP_ERR_INTERNAL, "cgp_container_save: nowhere to save");
+    if (data) *data = NULL;
+    if (size) *size = 0;
+    cgp_writer w;
+    cgp_writer_init(&w, a);
+    cgp_container_write(&w, kind, sections, n);
+    cgp_status s = cgp_writer_status(&w, err);
+    if (s == CGP_OK && verify) s = verify(obj, w.data, w.size, err); /* before anyone sees the bytes */
+    if (s == CGP_OK && path) s = write_file_atomic(a, path, w.data, w.size, err);
+    if (s == CGP_OK && !path) {
+        *data = w.data; /* handed out: the caller frees them with a */
+        *size = w.size;
+        return CGP_OK;
+    }
     cgp_writer_free(&w);
     return s;
 }

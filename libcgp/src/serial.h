@@ -83,9 +83,16 @@ uint32_t cgp_crc32(const void *data, size_t n);
 /* "ABCD" rendering of a fourcc for messages (out must hold 5 bytes). */
 void cgp_fourcc_string(uint32_t tag, char out[5]);
 
-/* Writes the sections as one file of the given kind, atomically (temp file + rename). */
-cgp_status cgp_container_write_file(const char *path, uint32_t kind, const cgp_section *sections, size_t n,
-                                    cgp_error *err);
+/* Checks bytes about to be published: they load back through every check of the kind's loader (obj: the
+ * object being saved, e.g. for its allocator). CGP_ERR_INTERNAL with the loader's message otherwise. */
+typedef cgp_status (*cgp_verify_fn)(const void *obj, const unsigned char *data, size_t size, cgp_error *err);
+/* The one save path of libcgp's files (styles, faces, region models): the sections as a container of `kind`
+ * (allocator a), verified by verify (obj passed on) before anyone sees them, then either handed out (path
+ * NULL: *data, *size, allocated with a) or written to path atomically (a temp file beside it, fsync, rename:
+ * on any failure the existing file is untouched). */
+cgp_status cgp_container_save(const cgp_allocator *a, uint32_t kind, const cgp_section *sections, size_t n,
+                              cgp_verify_fn verify, const void *obj, const char *path, unsigned char **data,
+                              size_t *size, cgp_error *err);
 /* Serialises the container to a buffer (w must be initialised). */
 void cgp_container_write(cgp_writer *w, uint32_t kind, const cgp_section *sections, size_t n);
 /* Parses a container held in memory; sections point into buf. Checks magic, version, kind, lengths, CRC. */

@@ -257,29 +257,35 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     return CGP_OK;
 }
 
+/* The bytes must load back (every check of cgp_style_load_memory) before anyone sees them. */
+static cgp_status verify_style(const void *obj, const unsigned char *data, size_t size, cgp_error *err) {
+    const cgp_style *s = obj;
+    cgp_style *back = NULL;
+    cgp_error sub;
+    if (cgp_style_load_memory(data, size, &s->alloc, &back, &sub) != CGP_OK)
+        return cgp_fail(err, CGP_ERR_INTERNAL, "style: the written file does not load back (%s)", sub.msg);
+    cgp_style_destroy(back);
+    return CGP_OK;
+}
+
+/* The style's sections through serial.c's one save path (to memory, or to path atomically). */
+static cgp_status save_style(const cgp_style *s, const char *path, unsigned char **data, size_t *size,
+                             cgp_error *err) {
+    parts p;
+    cgp_status st = build_parts(s, &p, err);
+    if (st == CGP_OK) st = cgp_container_save(&s->alloc, STYLE_KIND, p.sec, p.n, verify_style, s, path, data, size, err);
+    free_parts(&p);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
+
 cgp_status cgp_style_save_memory(const cgp_style *s, unsigned char **data, size_t *size, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, s, "style");
     CGP_CHECK_NOT_NULL(err, data, "data");
     CGP_CHECK_NOT_NULL(err, size, "size");
     *data = NULL;
     *size = 0;
-    parts p;
-    cgp_status st = build_parts(s, &p, err);
-    cgp_writer w;
-    cgp_writer_init(&w, &s->alloc);
-    if (st == CGP_OK) {
-        cgp_container_write(&w, STYLE_KIND, p.sec, p.n);
-        st = cgp_writer_status(&w, err);
-    }
-    free_parts(&p);
-    if (st != CGP_OK) {
-        cgp_writer_free(&w);
-        return st;
-    }
-    *data = w.data;
-    *size = w.size;
-    cgp_ok(err);
-    return CGP_OK;
+    return save_style(s, NULL, data, size, err);
 }
 
 void cgp_style_free_buffer(const cgp_style *s, unsigned char *data) {
@@ -291,13 +297,7 @@ void cgp_style_free_buffer(const cgp_style *s, unsigned char *data) {
 cgp_status cgp_style_save(const cgp_style *s, const char *path, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, s, "style");
     CGP_CHECK_NOT_NULL(err, path, "path");
-    parts p;
-    cgp_status st = build_parts(s, &p, err);
-    /* The container writer does the atomic temp file + fsync + rename. */
-    if (st == CGP_OK) st = cgp_container_write_file(path, STYLE_KIND, p.sec, p.n, err);
-    free_parts(&p);
-    if (st == CGP_OK) cgp_ok(err);
-    return st;
+    return save_style(s, path, NULL, NULL, err);
 }
 
 static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *err) {

@@ -119,6 +119,11 @@ TEST(counts_from_files_are_bounded_by_the_bytes_left) {
     cgp_writer_free(&w);
 }
 
+static cgp_status refuse_all(const void *obj, const unsigned char *data, size_t size, cgp_error *err) {
+    (void)obj, (void)data, (void)size;
+    return cgp_fail(err, CGP_ERR_INTERNAL, "refused by the test's verifier");
+}
+
 TEST(atomic_file_write_and_read) {
     char dir[] = "/tmp/cgp_serial_XXXXXX";
     CHECK(mkdtemp(dir) != NULL);
@@ -127,11 +132,11 @@ TEST(atomic_file_write_and_read) {
     unsigned char payload[5] = {1, 2, 3, 4, 5};
     cgp_section s = {CGP_FOURCC('D', 'A', 'T', 'A'), 1, payload, 5};
     cgp_error e;
-    CHECK_STATUS(cgp_container_write_file(path, KIND, &s, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s, 1, NULL, NULL, path, NULL, NULL, &e), CGP_OK, e);
     struct stat st;
     CHECK(stat(path, &st) == 0 && (st.st_mode & 0777) == (0666 & ~current_umask()));
     chmod(path, 0640); /* a rewrite keeps the mode of the file it replaces */
-    CHECK_STATUS(cgp_container_write_file(path, KIND, &s, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s, 1, NULL, NULL, path, NULL, NULL, &e), CGP_OK, e);
     CHECK(stat(path, &st) == 0 && (st.st_mode & 0777) == 0640);
     unsigned char *buf = NULL;
     size_t size = 0;
@@ -140,11 +145,30 @@ TEST(atomic_file_write_and_read) {
     size_t n;
     CHECK_STATUS(cgp_container_parse(buf, size, KIND, out, 2, &n, &e), CGP_OK, e);
     CHECK(n == 1 && out[0].size == 5 && memcmp(out[0].data, payload, 5) == 0);
+    /* to memory: the same bytes as the file */
+    unsigned char *mem = NULL;
+    size_t mem_size = 0;
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s, 1, NULL, NULL, NULL, &mem, &mem_size, &e), CGP_OK, e);
+    CHECK(mem && mem_size == size && memcmp(mem, buf, size) == 0);
+    cgp_free(NULL, mem);
+    /* bytes the verifier refuses are neither handed out nor written: the existing file stays as it was */
+    unsigned char other[3] = {9, 9, 9};
+    cgp_section s2 = {CGP_FOURCC('D', 'A', 'T', 'A'), 1, other, 3};
+    mem = (unsigned char *)1;
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s2, 1, refuse_all, NULL, NULL, &mem, &mem_size, &e),
+                 CGP_ERR_INTERNAL, e);
+    CHECK(mem == NULL && mem_size == 0 && strstr(e.msg, "refused") != NULL);
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s2, 1, refuse_all, NULL, path, NULL, NULL, &e), CGP_ERR_INTERNAL, e);
+    unsigned char *again = NULL;
+    size_t again_size = 0;
+    CHECK_STATUS(cgp_read_file(path, NULL, &again, &again_size, &e), CGP_OK, e);
+    CHECK(again_size == size && memcmp(again, buf, size) == 0);
+    cgp_free(NULL, again);
     cgp_free(NULL, buf);
     /* a failing write (directory does not exist) reports CGP_ERR_IO and leaves nothing behind */
     char bad[300];
     snprintf(bad, sizeof bad, "%s/missing/model.bin", dir);
-    CHECK_STATUS(cgp_container_write_file(bad, KIND, &s, 1, &e), CGP_ERR_IO, e);
+    CHECK_STATUS(cgp_container_save(NULL, KIND, &s, 1, NULL, NULL, bad, NULL, NULL, &e), CGP_ERR_IO, e);
     CHECK_STATUS(cgp_read_file(bad, NULL, &buf, &size, &e), CGP_ERR_IO, e);
     unlink(path);
     rmdir(dir);
