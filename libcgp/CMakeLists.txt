@@ -16,6 +16,7 @@ set(CGP_RUNTIME_SOURCES
   src/deformer.c
   src/face.c
   src/style_file.c
+  src/novelty.c
   src/editor.c
   src/rig.c
 )
@@ -67,6 +68,7 @@ endif()
 # ---- the full (authoring) library ----
 add_library(cgp ${CGP_RUNTIME_SOURCES}
   src/lbfgs.c  # the GP fit's optimiser (authoring only)
+  src/ica.c    # the region model fit's FastICA (authoring only)
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

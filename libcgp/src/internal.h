@@ -96,11 +96,15 @@ void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, 
 /* SVD of a 3 x 3 matrix A (row-major): A = U diag(S) V^T, S descending and >= 0, U and V orthogonal
  * (row-major). Reentrant, allocation-free, a bounded number of Jacobi sweeps. */
 void cgp_svd3(const double *A, double *U, double *S, double *V);
+/* Eigen-decomposition of a symmetric n x n matrix A (row-major; destroyed) by cyclic Jacobi rotations:
+ * eigenvalues (unsorted) in w, eigenvectors in the columns of V (row-major). Reentrant, allocation-free;
+ * authoring library only (FastICA's symmetric decorrelation). */
+void cgp_jacobi_eig(double *A, size_t n, double *w, double *V);
 
 /* ---- BLAS / LAPACK prototypes (blas.h; also used by bench/) ---- */
 #include "blas.h"
 
-/* ---- style novelty (style_file.c, read by editor.c) ---- */
+/* ---- style novelty (novelty.c: built by style_file.c, read by editor.c) ---- */
 
 /* The source performance a style was learnt on, for the editor's novelty guard. */
 typedef struct cgp_style_novelty {
@@ -123,5 +127,9 @@ typedef struct cgp_style_weights {
 const cgp_style_weights *cgp_style_weights_of(const cgp_style *style);
 /* min over the source frames of the scaled RMS distance to x (d values). */
 double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x);
+/* Builds *out (its arrays from a) from n_src x d source features at fps and the style's fitted GP (its mean
+ * edit is the fallback). Errors: OUT_OF_MEMORY, the GP's. */
+cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
+                             const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err);
 
 #endif /* CGP_INTERNAL_H */
