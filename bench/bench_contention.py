@@ -215,6 +215,19 @@ def part2():
     t_gp1 = timed(lambda r: (setattr(style.gp, "threads", 1), style.gp.predict(X), setattr(style.gp, "threads", 0)),
                   51)
     print(f"  GP predict of 500 frames: median {t_gp[0]:.3f} ms (threads=1 {t_gp1[0]:.3f} ms; target <= 0.1 ms)")
+    # its floor: the multiply-adds of Eq. 2's exponents (n x d_in), Eq. 3's mean (n x d_out) and the forward
+    # substitution (n^2 / 2) per frame, at one core's float64 GEMM rate measured here (exp not counted)
+    n_tr, d_in, d_out = style.gp.n_train, X.shape[1], style.gp.predict(X[:1])[0].shape[1]
+    gp_flops = 2.0 * FRAMES * n_tr * (d_in + d_out + n_tr / 2)
+    from threadpoolctl import threadpool_limits
+    A64 = np.random.default_rng(2).standard_normal((1024, 1024))
+    with threadpool_limits(1, "blas"):
+        A64 @ A64
+        dg = timed(lambda r: A64 @ A64, 5)[0]
+    dgemm1 = 2 * 1024**3 / (dg * 1e-3)
+    print(f"    floor: {gp_flops / 1e6:.2f} MFLOP (N = {n_tr}, D = {d_in}, D' = {d_out}) at one core's dgemm "
+          f"{dgemm1 / 1e9:.1f} GFLOP/s (1024^3) = {gp_flops / dgemm1 * 1e3:.3f} ms; threads=1 is "
+          f"{t_gp1[0] / (gp_flops / dgemm1 * 1e3):.2f}x the floor")
 
     session.apply()
     face_basis = None
