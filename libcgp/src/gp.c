@@ -1263,9 +1263,13 @@ GP_SIMD_EXP
 #define GP_LANES
 #endif
 /* optimize("O2"): GCC 12 at -O3 (the Release builds: the wheel, the runtime) turns the unrolled lane loops into
- * permute-heavy code 2.9x slower than at -O2 (500 frames, N = 20, D = 37: 0.50 against 0.17 ms); same bits. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+ * permute-heavy code 2.9x slower than at -O2 (500 frames, N = 20, D = 37: 0.50 against 0.17 ms); same bits.
+ * The engine runtime (200 KB stripped at most) keeps only the portable copy: its editor predicts one frame at a
+ * time (predict_one), so only a caller's own batch predict runs this there. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
 __attribute__((target_clones("avx2", "default"), optimize("O2")))
+#elif defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("O2")))
 #endif
 static void predict_group(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xt,
                           double *k) {
