@@ -35,8 +35,8 @@ struct cgp_gp {
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
     double *Y;      /* n x d_out regressed targets T - m(S) */
-    double *St;     /* d_in x n + n: the cross-kernel tables of prepare_predict (S transposed and scaled, then the
-                     * training inputs' scaled squared norms) */
+    double *St;     /* d_in x n + n + d_in: the cross-kernel tables of prepare_predict (S centred, transposed and
+                     * scaled; the training inputs' scaled squared norms; their centre) */
     double *alpha;  /* n x d_out: Ky^-1 Y */
     double *Lt;     /* n x n row-major: L(i, j) for j < i, L the lower Cholesky factor of Ky; the diagonal holds
                      * 1 / L(i, i); zero above */
@@ -336,16 +336,23 @@ static inline double gp_nonpositive(double x) {
 /* The cross-kernel tables of predict (Eq. 2 between a frame x and the training inputs s_i), from S and inv_l2:
  * with h_j = -1/(2 l_j^2), the exponent sum_j h_j (x_j - s_ij)^2 = sum_j h_j x_j^2 + sum_j h_j s_ij^2 +
  * sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms: two flops per term instead of four,
- * and no per-frame re-work of the training side. St (d_in x n) receives -2 h_j s_ij = s_ij / l_j^2, St + d_in n
- * (n) the norms sum_j h_j s_ij^2. The expansion loses against the plain form only where |x - s|^2 is under
- * ~1e-16 of |x|^2 + |s|^2, far below what changes the kernel. */
+ * and no per-frame re-work of the training side. The expansion rounds relative to |x|^2 + |s|^2, so both are
+ * taken from the training inputs' centre c (the kernel depends on x - s only): St (d_in x n) receives
+ * -2 h_j (s_ij - c_j) = (s_ij - c_j) / l_j^2, St + d_in n (n) the norms sum_j h_j (s_ij - c_j)^2, and
+ * St + d_in n + n (d_in) the centre; its error is then ~1e-16 of the data's own spread over the length scale,
+ * not of the data's distance from the origin. */
 static void prepare_predict(cgp_gp *gp) {
     const size_t n = gp->n, d = gp->d_in;
-    double *sq = gp->St + d * n;
+    double *sq = gp->St + d * n, *c = sq + n;
+    for (size_t j = 0; j < d; ++j) {
+        double m = 0.0;
+        for (size_t i = 0; i < n; ++i) m += gp->S[i * d + j];
+        c[j] = m / (double)n;
+    }
     for (size_t i = 0; i < n; ++i) {
         double acc = 0.0;
         for (size_t j = 0; j < d; ++j) {
-            const double sij = gp->S[i * d + j], il = gp->inv_l2[j];
+            const double sij = gp->S[i * d + j] - c[j], il = gp->inv_l2[j];
             gp->St[j * n + i] = sij * il;
             acc += (-0.5 * il) * (sij * sij);
         }
@@ -709,7 +716,7 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
     cgp_status st = CGP_OK;
 
     nw.S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw.St = cgp_alloc_array(al, n * d_in + n, sizeof(double));
+    nw.St = cgp_alloc_array(al, n * d_in + n + d_in, sizeof(double));
     nw.alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     nw.Lt = cgp_calloc_array(al, n * n, sizeof(double));
     Awork = cgp_calloc_array(al, n * n, sizeof(double));
@@ -1178,17 +1185,21 @@ __attribute__((target_clones("avx2", "default")))
 static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *il = gp->inv_l2;
-    /* Eq. 2's exponent by the tables of prepare_predict: |x|^2_h, then per training frame its norm and the
-     * product, GP_BLOCK frames at a time in registers; each sum runs over the dimensions in order */
+    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
+    /* Eq. 2's exponent by the tables of prepare_predict: |x - c|^2_h, then per training frame its norm and the
+     * product, GP_BLOCK frames at a time in registers; each sum runs over the dimensions in order (x - c formed
+     * again in each: d subtractions, no scratch) */
     double xh = 0.0;
-    for (size_t j = 0; j < d; ++j) xh += (-0.5 * il[j]) * (x[j] * x[j]);
+    for (size_t j = 0; j < d; ++j) {
+        const double xc = x[j] - c[j];
+        xh += (-0.5 * il[j]) * (xc * xc);
+    }
     size_t i0 = 0;
     for (; i0 + GP_BLOCK <= n; i0 += GP_BLOCK) {
         double acc[GP_BLOCK];
         for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = sq[i0 + b] + xh;
         for (size_t j = 0; j < d; ++j) {
-            const double xj = x[j], *sj = St + j * n + i0;
+            const double xj = x[j] - c[j], *sj = St + j * n + i0;
 #pragma omp simd
             for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += xj * sj[b];
         }
@@ -1196,7 +1207,7 @@ static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v,
     }
     for (size_t i = i0; i < n; ++i) {
         double r = sq[i] + xh;
-        for (size_t j = 0; j < d; ++j) r += x[j] * St[j * n + i];
+        for (size_t j = 0; j < d; ++j) r += (x[j] - c[j]) * St[j * n + i];
         k[i] = r;
     }
 GP_SIMD_EXP
@@ -1276,12 +1287,12 @@ static void predict_group(const cgp_gp *gp, const double *X, double *const *u_ro
     enum { G = GP_GROUP };
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *il = gp->inv_l2;
+    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
     double xh[G] = {0};
-    for (size_t j = 0; j < d; ++j) {
+    for (size_t j = 0; j < d; ++j) { /* xt: the frames centred (prepare_predict), transposed */
         const double hj = -0.5 * il[j];
         for (size_t f = 0; f < G; ++f) {
-            const double xj = X[f * d + j];
+            const double xj = X[f * d + j] - c[j];
             xt[j * G + f] = xj;
             xh[f] += hj * (xj * xj);
         }
@@ -1592,7 +1603,7 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         const cgp_allocator *al = &gp->alloc;
         gp->S = cgp_alloc_array(al, a, sizeof(double));
         gp->Y = cgp_alloc_array(al, b, sizeof(double));
-        gp->St = cgp_alloc_array(al, a + n, sizeof(double));
+        gp->St = cgp_alloc_array(al, a + n + d_in, sizeof(double));
         gp->alpha = cgp_alloc_array(al, b, sizeof(double));
         gp->Lt = cgp_calloc_array(al, n * n, sizeof(double));
         gp->theta = cgp_alloc_array(al, nt, sizeof(double));

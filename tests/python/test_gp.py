@@ -104,6 +104,25 @@ def test_nlml_and_predict_match_numpy(rng, mean, ard, learn_noise):
     np.testing.assert_allclose(L, Lr, rtol=1e-10)
 
 
+@pytest.mark.parametrize("ard", [False, True])
+def test_predict_far_from_the_origin(rng, ard):
+    """Eq. 2 depends on x - s only, and predict expands |x - s|^2 about the training inputs' centre: data 1e5
+    length scales away from the origin predict as the same data at the origin (numpy on the differences), where an
+    expansion about the origin would lose ~1e-6 of every kernel value to rounding."""
+    S, T = make_data(rng, n=18, d=4)
+    X = S[:7] + 0.4 * rng.normal(size=(7, 4))
+    theta = fixed_theta(4, ard, False)
+    ls, mag, sig2 = split_theta(theta, 4, ard, False, 0.01)
+    Ur, Vr = ref_predict(S, T, X, ls, mag, sig2)
+    c = 1e5 * np.array([1.0, -2.0, 0.5, 3.0])
+    gp = GP(noise=0.01, mean="zero", ard=ard).fit(S + c, T, theta=theta, optimize=False)
+    U, V = gp.predict(X + c)
+    np.testing.assert_allclose(U, Ur, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(V, Vr, rtol=1e-8)
+    u, v = gp.predict((X + c)[3])  # the single-frame path: the same bits as the batch
+    assert np.array_equal(u[0], U[3]) and v[0] == V[3]
+
+
 @pytest.mark.parametrize("mean", ["identity", "zero"])
 def test_mean_edit_is_the_mean_of_the_training_edits(rng, mean):
     S = rng.normal(size=(9, 4))
