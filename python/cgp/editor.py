@@ -154,12 +154,12 @@ class Editor:
         progress: None, or a callable taking the share of frames done (called between blocks of 256 frames,
         cgp_editor_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises stops
         the C call and is re-raised."""
-        from .solver import _report
+        from .solver import _reports
         with self._lock:
             out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads),
                                                         progress)
             constraints = self._constraints
-        reports = [_report(constraints, d, f) for f in range(len(out))] if constraints else None
+        reports = _reports(constraints, d, len(out)) if constraints else None
         return out, verts, conf, reports
 
 

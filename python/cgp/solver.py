@@ -137,6 +137,20 @@ def _report(constraints: tuple, d: dict, f: int | None = None) -> SolveReport:
                        exact=pick(d["exact"]), met=pick(d["met"]))
 
 
+def _reports(constraints: tuple, d: dict, n: int) -> list:
+    """`_report` for frames 0..n-1 of a sequence call's dict, the scalar columns turned into Python values once
+    (per frame, the numpy indexing and conversions took ~35 us: more than the C solve of the frame)."""
+    method, iterations, rounds, n_fixed, all_met, blend, objective = (
+        list(d["method"]), d["iterations"].tolist(), d["rounds"].tolist(), d["n_fixed"].tolist(),
+        d["all_met"].tolist(), d["blend"].tolist(), d["objective"].tolist())
+    weight, residual, requested, tolerance, active, exact, met = (
+        d["weight"], d["residual"], d["requested"], d["tolerance"], d["active"], d["exact"], d["met"])
+    return [SolveReport(constraints=constraints, method=method[f], iterations=iterations[f], rounds=rounds[f],
+                        n_fixed=n_fixed[f], all_met=all_met[f], blend=blend[f], objective=objective[f],
+                        weight=weight[f], residual=residual[f], requested=requested[f], tolerance=tolerance[f],
+                        active=active[f], exact=exact[f], met=met[f]) for f in range(n)]
+
+
 def solve_features(model, x, U, V, constraints: Sequence[Constraint] = (), frame: int | None = None,
                    method: str = "lm", **opts):
     """Edited features y (d,) for input features x (d,), GP mean U (d,) and variance V (scalar > 0).
@@ -181,7 +195,7 @@ def solve_features_sequence(model, X, U, V, constraints: Sequence[Constraint] = 
     solver = _make_solver(model, method, opts)
     clist = build_c_list(constraints, model)
     Y, d = solver.solve_sequence(clist, U, V, X, int(threads))
-    return Y, [_report(constraints, d, f) for f in range(Y.shape[0])]
+    return Y, _reports(constraints, d, Y.shape[0])
 
 
 def solve(gp, model, x, constraints: Sequence[Constraint] = (), frame: int | None = None, **kw):

@@ -121,7 +121,7 @@ class StyleModel:
     def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, mesh_fn, target_neutral=None,
                         progress=None, key_frames: bool = False, retarget=None):
         from .constraints import Constraint, build_c_list, warn_unmet
-        from .solver import _report
+        from .solver import _reports
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
@@ -144,7 +144,7 @@ class StyleModel:
             editor.set_constraints(clist)
             editor.set_key_frames(*keys) if keys is not None else editor.set_key_frames(None)
             markers, _, confidence, d = editor.edit_sequence(sequence.markers, 0, False, int(threads), progress)
-        reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
+        reports = _reports(constraints, d, sequence.n_frames) if constraints else None
         warn_unmet(constraints, reports, sequence.units)
         t1 = time.perf_counter()
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
