@@ -517,8 +517,11 @@ CGP_API cgp_status cgp_region_model_load(const char *path, const cgp_allocator *
  *
  * Units: every tolerance is relative to the solver's length scale L (opts.length_scale; by default the face
  * size of the decode offset, i.e. the region model's mean face, as cgp_region_model_length_scale), and the
- * iterations' stopping tests compare steps with L + |y|: scaling U, x, the offset, the targets and V (by s^2)
+ * iterations' stopping tests compare steps with L + |y| (and the decrease a step predicts with the rounding of
+ * Eq. 6's value, which is unitless): scaling U, x, the offset, the targets and V (by s^2)
  * scales y and every residual by s and leaves weights, iterations, met flags and the method unchanged.
+ * LM and the closed form solve only the features some marker constraint depends on; the others meet only the
+ * prior and diagonal keep penalties, and take their exact minimum in closed form (the same optimum).
  *
  * Exact fixing: a feature held by KeepSpeech / KeepExpression / Regions that no active marker constraint
  * depends on (through a non-zero column of J) is fixed to x exactly rather than penalised (opts.exact_fixing;
