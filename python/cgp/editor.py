@@ -25,7 +25,7 @@ from .constraints import Constraint, build_c_list
 from .errors import InvalidArgumentError
 from .face import Face
 from .rig import Rig
-from .solver import _report
+from .solver import _reports
 from .weight_space import SPACE_CODES
 from .style import StyleModel
 
@@ -192,7 +192,7 @@ class Editor:
             out, verts, conf, d = self._c.edit_sequence(markers, int(first_frame), bool(mesh), int(threads),
                                                         progress)
             constraints = self._constraints
-        reports = [_report(constraints, d, f) for f in range(len(out))] if constraints else None
+        reports = _reports(constraints, d, len(out)) if constraints else None
         return out, verts, conf, reports
 
 

@@ -42,7 +42,7 @@ from .layout import MarkerLayout
 from .region_model import RegionModel
 from .results import Result, attach_rig_weights, result_meshes
 from .sequence import Sequence
-from .solver import _report
+from .solver import _reports
 from .units import canonical_unit, unit_factor
 from .weight_space import (GAIN_FLOOR, MODEL_CODES, PRIOR_WEIGHT, SPACE_CODES, check_space, is_rig_sequence,
                            resolve)
@@ -212,7 +212,7 @@ class StyleModel:
                         np.ascontiguousarray(sequence.weights, dtype=np.float64), 0, False, int(threads), progress)
                 finally:
                     editor.set_rig(None)
-        reports = [_report(constraints, d, f) for f in range(sequence.n_frames)] if constraints else None
+        reports = _reports(constraints, d, sequence.n_frames) if constraints else None
         warn_unmet(constraints, reports, sequence.units)
         t1 = time.perf_counter()
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
