@@ -69,6 +69,19 @@ const char *cgp_face_layout_json(const cgp_face *face) { return face ? face->lay
 cgp_deformer *cgp_face_deformer(cgp_face *face) { return face ? face->deformer : NULL; }
 const cgp_deformer *cgp_face_deformer_const(const cgp_face *face) { return face ? face->deformer : NULL; }
 
+/* A style's layout JSON also holds what differs between styles of one layout (its edited frames, region
+ * names, weight shapes): only the "layout" members are compared, so one face serves every style of its marker
+ * layout; texts without that member (or that are not one well-formed object) are compared whole. */
+static int same_marker_layout(const char *face_json, size_t face_len, const char *style_json) {
+    const size_t style_len = strlen(style_json);
+    const char *fv = NULL, *sv = NULL;
+    size_t fn = 0, sn = 0;
+    if (cgp_json_top_member(face_json, face_len, "layout", &fv, &fn) &&
+        cgp_json_top_member(style_json, style_len, "layout", &sv, &sn))
+        return fn == sn && memcmp(fv, sv, fn) == 0;
+    return face_len == style_len && memcmp(face_json, style_json, face_len) == 0;
+}
+
 cgp_status cgp_face_check_style(const cgp_face *face, const cgp_style *style, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, face, "face");
     CGP_CHECK_NOT_NULL(err, style, "style");
@@ -77,7 +90,7 @@ cgp_status cgp_face_check_style(const cgp_face *face, const cgp_style *style, cg
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "face: the face file has %zu markers, the style %zu: it was made for "
                                                    "another layout", fm, sm);
     const char *sl = cgp_style_layout_json(style);
-    if (face->layout_len > 0 && sl && sl[0] != '\0' && strcmp(face->layout, sl) != 0)
+    if (face->layout_len > 0 && sl && sl[0] != '\0' && !same_marker_layout(face->layout, face->layout_len, sl))
         return cgp_fail(err, CGP_ERR_INVALID_ARG,
                         "face: the face file's marker layout differs from the style's (made for another layout)");
     cgp_ok(err);

@@ -10,6 +10,103 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+/* ---------------------------------------------------------------- JSON member scan */
+
+static int json_space(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }
+
+static size_t json_skip_space(const char *t, size_t n, size_t i) {
+    while (i < n && json_space(t[i])) i++;
+    return i;
+}
+
+/* t[i] is '"': the index just past the closing quote, or 0 when unterminated (or a raw control byte). */
+static size_t json_skip_string(const char *t, size_t n, size_t i) {
+    for (i++; i < n; i++) {
+        const unsigned char c = (unsigned char)t[i];
+        if (c == '"') return i + 1;
+        if (c < 0x20) return 0;
+        if (c == '\\' && ++i >= n) return 0; /* the escaped byte is skipped whatever it is */
+    }
+    return 0;
+}
+
+/* One value from t[i]: the index just past it, or 0 when malformed. Nesting is tracked as a bit stack
+ * (1: object, 0: array) of at most CGP_JSON_MAX_DEPTH levels, so every byte is visited once. */
+static size_t json_skip_value(const char *t, size_t n, size_t i) {
+    uint64_t kinds = 0;
+    int depth = 0;
+    while (i < n) {
+        const char c = t[i];
+        if (c == '"') {
+            if (!(i = json_skip_string(t, n, i))) return 0;
+        } else if (c == '{' || c == '[') {
+            if (depth == CGP_JSON_MAX_DEPTH) return 0;
+            kinds = (kinds << 1) | (c == '{');
+            depth++;
+            i++;
+        } else if (c == '}' || c == ']') {
+            if (depth == 0 || (int)(kinds & 1u) != (c == '}')) return 0;
+            kinds >>= 1;
+            depth--;
+            i++;
+        } else if (depth > 0 && (c == ',' || c == ':' || json_space(c))) {
+            i++; /* structure inside a container: its well-formedness is not needed to find the value's end */
+        } else {
+            const size_t start = i; /* a number, true, false or null */
+            while (i < n && !json_space(t[i]) && t[i] != ',' && t[i] != ']' && t[i] != '}' && t[i] != ':' &&
+                   t[i] != '"' && t[i] != '{' && t[i] != '[')
+                i++;
+            if (i == start) return 0;
+        }
+        if (depth == 0) return i;
+    }
+    return 0;
+}
+
+int cgp_json_top_member(const char *text, size_t len, const char *key, const char **value, size_t *value_len) {
+    if (!text || !key || !value || !value_len) return 0;
+    const size_t klen = strlen(key);
+    size_t i = json_skip_space(text, len, 0), found_at = 0, found_len = 0;
+    int found = 0;
+    if (i >= len || text[i] != '{') return 0;
+    i = json_skip_space(text, len, i + 1);
+    if (i < len && text[i] == '}') {
+        i++;
+    } else {
+        for (;;) { /* each pass consumes at least the key's two quotes: bounded by len */
+            if (i >= len || text[i] != '"') return 0;
+            const size_t key_start = i + 1, key_end = json_skip_string(text, len, i);
+            if (!key_end) return 0;
+            const int is_key = key_end - 1 - key_start == klen && memcmp(text + key_start, key, klen) == 0;
+            i = json_skip_space(text, len, key_end);
+            if (i >= len || text[i] != ':') return 0;
+            const size_t v_start = json_skip_space(text, len, i + 1);
+            const size_t v_end = v_start < len ? json_skip_value(text, len, v_start) : 0;
+            if (!v_end) return 0;
+            if (is_key) {
+                if (found) return 0; /* a repeated key: which one counts is the reader's choice, refuse both */
+                found = 1;
+                found_at = v_start;
+                found_len = v_end - v_start;
+            }
+            i = json_skip_space(text, len, v_end);
+            if (i < len && text[i] == ',') {
+                i = json_skip_space(text, len, i + 1);
+                continue;
+            }
+            if (i < len && text[i] == '}') {
+                i++;
+                break;
+            }
+            return 0;
+        }
+    }
+    if (json_skip_space(text, len, i) != len || !found) return 0;
+    *value = text + found_at;
+    *value_len = found_len;
+    return 1;
+}
+
 /* ---------------------------------------------------------------- writer */
 
 void cgp_writer_init(cgp_writer *w, const cgp_allocator *allocator) {

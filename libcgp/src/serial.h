@@ -71,6 +71,15 @@ cgp_status cgp_reader_status(const cgp_reader *r, cgp_error *err);
 /* CGP_ERR_BAD_FORMAT unless every byte was consumed (trailing garbage means a damaged section). */
 cgp_status cgp_reader_finish(const cgp_reader *r, cgp_error *err);
 
+/* ---- JSON member scan (no allocation, one bounded pass) ---- */
+/* The bytes of the value of the top-level member `key` of the JSON object in text[0, len): 1 with *value and
+ * *value_len set when text is one well-formed object (nesting at most CGP_JSON_MAX_DEPTH, strings with their
+ * escapes, nothing after it) holding `key` exactly once (compared as raw bytes, unescaped keys only); 0
+ * otherwise (not an object, malformed, too deep, key absent or repeated): the caller then compares the whole
+ * texts. Never reads past len. */
+#define CGP_JSON_MAX_DEPTH 64
+int cgp_json_top_member(const char *text, size_t len, const char *key, const char **value, size_t *value_len);
+
 /* ---- container ---- */
 typedef struct cgp_section {
     uint32_t tag;

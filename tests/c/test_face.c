@@ -4,6 +4,7 @@
  * against the style and the mesh, and damaged, newer or truncated files are refused. */
 #include "cgp/cgp.h"
 #include "test_macros.h"
+#include "../../libcgp/src/serial.h" /* CGP_JSON_MAX_DEPTH */
 #include "../runtime/runtime_fixture.h"
 
 #include <stdint.h>
@@ -204,6 +205,68 @@ TEST(face_file_checks) {
     cgp_face_destroy(face);
 }
 
+/* One face serves every style of its marker layout: only the "layout" members of the JSON texts are compared
+ * (a style's JSON also holds its edited frames and region names); another layout is refused; texts that are
+ * not one well-formed object are compared whole. */
+static cgp_status check_pair(const char *face_json, const char *style_json, cgp_error *e) {
+    cgp_face *f = NULL;
+    cgp_style *s = NULL;
+    cgp_status st = cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, face_json, NULL, &f, e);
+    if (st == CGP_OK) st = cgp_style_create(model, gp, FX_M, markers, style_json, 30.0, NULL, &s, e);
+    if (st == CGP_OK) {
+        cgp_editor *ed = NULL;
+        st = cgp_editor_create_face(s, f, NULL, NULL, &ed, e);
+        if ((st == CGP_OK) != (ed != NULL)) st = CGP_ERR_INTERNAL;
+        cgp_editor_destroy(ed);
+    }
+    cgp_style_destroy(s);
+    cgp_face_destroy(f);
+    return st;
+}
+
+TEST(face_matches_every_style_of_its_layout) {
+    cgp_error e;
+    const char *a = "{\"layout\": {\"name\": \"rig12\", \"markers\": [\"a\", \"b\"]}, \"edited_frames\": [0, 8], "
+                    "\"region_names\": [\"mouth\", \"eyes\"]}";
+    const char *b = "{\"layout\": {\"name\": \"rig12\", \"markers\": [\"a\", \"b\"]}, \"edited_frames\": [3, 5, 40], "
+                    "\"region_names\": [\"r0\", \"r1\", \"r2\"], \"units\": \"cm\"}";
+    const char *other = "{\"layout\": {\"name\": \"rig12\", \"markers\": [\"a\", \"c\"]}, \"edited_frames\": [0, 8], "
+                        "\"region_names\": [\"mouth\", \"eyes\"]}";
+    CHECK_STATUS(check_pair(a, a, &e), CGP_OK, e);
+    CHECK_STATUS(check_pair(a, b, &e), CGP_OK, e);
+    CHECK_STATUS(check_pair(b, a, &e), CGP_OK, e);
+    CHECK_STATUS(check_pair("{\"layout\": {\"name\": \"rig12\", \"markers\": [\"a\", \"b\"]}}", b, &e), CGP_OK, e);
+    CHECK_STATUS(check_pair(a, other, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "marker layout differs from the style's") != NULL);
+    /* braces, brackets and escaped quotes inside strings are not structure */
+    const char *tricky = "{\"region_names\": [\"}{\\\"layout\\\": 1\"], \"layout\": {\"n\": \"x}\\\"]\"}}";
+    CHECK_STATUS(check_pair(tricky, "{\"layout\": {\"n\": \"x}\\\"]\"}, \"edited_frames\": []}", &e), CGP_OK, e);
+    CHECK_STATUS(check_pair(tricky, "{\"layout\": {\"n\": \"x}\"}}", &e), CGP_ERR_INVALID_ARG, e);
+    /* hostile texts: compared whole (equal: accepted; different: refused), never read past their end */
+    const char *hostile[] = {"{\"layout\": {\"n\": 1}", "{\"layout\": \"unterminated}", "{\"layout\": {\"n\": 1}} x",
+                             "{\"layout\": 1, \"layout\": 2}", "{\"layout\" {\"n\": 1}}", "[\"layout\", 1]",
+                             "{\"layout\": [1}]}", "{\"layout\": }", "{\"layout\": 1,}", "\"layout\"", "{"};
+    for (size_t i = 0; i < sizeof hostile / sizeof *hostile; ++i) {
+        CHECK_STATUS(check_pair(hostile[i], hostile[i], &e), CGP_OK, e);
+        CHECK_STATUS(check_pair(hostile[i], a, &e), CGP_ERR_INVALID_ARG, e);
+        CHECK_STATUS(check_pair(a, hostile[i], &e), CGP_ERR_INVALID_ARG, e);
+    }
+    /* nesting deeper than the scanner follows: whole-text comparison; within it: the member */
+    static char deep[2 * 200 + 64], deep2[2 * 200 + 64];
+    for (int depth = 10; depth <= 200; depth += 190) {
+        size_t n = 0;
+        n += (size_t)sprintf(deep + n, "{\"layout\": ");
+        for (int k = 0; k < depth; ++k) deep[n++] = '[';
+        for (int k = 0; k < depth; ++k) deep[n++] = ']';
+        sprintf(deep + n, ", \"edited_frames\": [1]}");
+        memcpy(deep2, deep, sizeof deep);
+        char *tail = strstr(deep2, "[1]");
+        tail[1] = '2';
+        CHECK_STATUS(check_pair(deep, deep, &e), CGP_OK, e);
+        CHECK_STATUS(check_pair(deep, deep2, &e), depth <= CGP_JSON_MAX_DEPTH ? CGP_OK : CGP_ERR_INVALID_ARG, e);
+    }
+}
+
 /* Unit-free: the face of the mesh in another unit deforms to the same shape in that unit. */
 TEST(face_unit_free) {
     cgp_error e;
@@ -234,6 +297,7 @@ int main(void) {
     RUN(svd3);
     RUN(face_editor_equals_mesh_editor);
     RUN(face_file_checks);
+    RUN(face_matches_every_style_of_its_layout);
     RUN(face_unit_free);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);

@@ -150,6 +150,36 @@ TEST(atomic_file_write_and_read) {
     rmdir(dir);
 }
 
+/* The top-level member scan of face.c's layout match: the exact value bytes, or 0 for anything else. */
+static int member_is(const char *text, const char *want) {
+    const char *v = NULL;
+    size_t n = 0;
+    if (!cgp_json_top_member(text, strlen(text), "layout", &v, &n)) return want == NULL;
+    return want && n == strlen(want) && memcmp(v, want, n) == 0 && v >= text && v + n <= text + strlen(text);
+}
+
+TEST(json_top_member_scan) {
+    CHECK(member_is("{\"layout\": {\"a\": [1, 2]}, \"x\": 3}", "{\"a\": [1, 2]}"));
+    CHECK(member_is(" {\"x\": {\"layout\": 5}, \"layout\" :\t-1.5e3 } \n", "-1.5e3"));
+    CHECK(member_is("{\"s\": \"\\\\\", \"layout\": \"a\\\"}b\"}", "\"a\\\"}b\""));
+    CHECK(member_is("{\"la\\u0079out\": 1}", NULL)); /* escaped keys are not unescaped: whole-text compare */
+    CHECK(member_is("{}", NULL));
+    CHECK(member_is("{\"layout\": null}", "null"));
+    const char *bad[] = {"", " ", "{", "}", "{\"layout\"", "{\"layout\":", "{\"layout\": [}", "{\"layout\": {]}",
+                         "{\"layout\": 1 2}", "{\"layout\": 1}}", "{\"layout\": 1} {}", "{\"layout\": \"\n\"}",
+                         "{\"layout\": 1, \"layout\": 1}", "{layout: 1}", "{\"layout\": 1,}", "{,}",
+                         "{\"layout\": \"\\", "[{\"layout\": 1}]", "{\"a\": ]}"};
+    for (size_t i = 0; i < sizeof bad / sizeof *bad; ++i) CHECK(member_is(bad[i], NULL));
+    /* a text cut anywhere never yields a member reaching past the cut */
+    const char *full = "{\"region_names\": [\"{\", \"}\"], \"layout\": {\"m\": [\"a\\\"\", {\"b\": [[]]}]}}";
+    for (size_t cut = 0; cut < strlen(full); ++cut) {
+        const char *v = NULL;
+        size_t n = 0;
+        CHECK(!cgp_json_top_member(full, cut, "layout", &v, &n));
+    }
+    CHECK(!cgp_json_top_member(NULL, 3, "layout", &(const char *){NULL}, &(size_t){0}));
+}
+
 int main(void) {
     RUN(crc32_matches_the_standard_check_value);
     RUN(round_trip_in_memory);
@@ -157,5 +187,6 @@ int main(void) {
     RUN(newer_version_is_refused_with_its_own_status);
     RUN(counts_from_files_are_bounded_by_the_bytes_left);
     RUN(atomic_file_write_and_read);
+    RUN(json_top_member_scan);
     return test_summary();
 }
