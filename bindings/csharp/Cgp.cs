@@ -52,6 +52,12 @@ namespace Cgp
     /// <summary>The type of the vertices an Editor writes (cgp_vertex_type).</summary>
     public enum VertexType { Float64 = 0, Float32 = 1 }
 
+    /// <summary>The space the weights path edits in (CGP_WEIGHT_SPACE_*; Python's Editor weight_space / StyleModel
+    /// .apply(space=...)): Style, the style's own choice; Markers, the edited markers solved back to weights by the
+    /// rig; Weights, the style's weight-space GP at the input weights; Both, the markers solved toward that
+    /// prediction. Weights and Both need a style learnt on a rig take (its weight-space model).</summary>
+    public enum WeightSpace { Style = -1, Markers = 0, Weights = 1, Both = 2 }
+
     /// <summary>A failed libcgp call: the status and cgp_error's readable message.</summary>
     public class CgpException : Exception
     {
@@ -495,6 +501,25 @@ namespace Cgp
                 if (_handle.Rig != null) _handle.Rig.DangerousRelease();
                 _handle.Rig = rig == null ? null : rig.Handle;
                 _shapes = rig == null ? 0 : rig.ShapeCount;
+            }
+            finally { Leave(); }
+        }
+
+        /// <summary>The space EditFrameWeights / EditSequenceWeights edit in (cgp_editor_set_weight_space; the
+        /// default, WeightSpace.Style, is the style's saved choice). Weights and Both throw CgpException
+        /// (BadState) for a style without a weight-space model and (InvalidArg) for a rig of another shape count
+        /// than the style's; the editor keeps its previous space then. Markers output stays the marker-space
+        /// edit in every space. Before or after SetRig (which checks the rig against it).</summary>
+        public void SetWeightSpace(WeightSpace space)
+        {
+            if (!Enum.IsDefined(typeof(WeightSpace), space))
+                throw new ArgumentOutOfRangeException("space", space, "not a WeightSpace");
+            var err = Native.NewError();
+            Enter();
+            try
+            {
+                int st = Native.cgp_editor_set_weight_space(_handle, (int)space, ref err);
+                CgpException.Check(st, ref err);
             }
             finally { Leave(); }
         }

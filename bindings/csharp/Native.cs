@@ -206,6 +206,8 @@ namespace Cgp
         internal static extern int cgp_editor_set_rig(EditorHandle editor, IntPtr rig, ref RigSolveOpts opts,
                                                       ref Error err);
         [DllImport(Library)]
+        internal static extern int cgp_editor_set_weight_space(EditorHandle editor, int space, ref Error err);
+        [DllImport(Library)]
         internal static extern int cgp_editor_edit_frame_weights(EditorHandle editor, long frame, IntPtr weightsIn,
                                                                  IntPtr weightsOut, IntPtr markersOut,
                                                                  IntPtr verticesOut, IntPtr confidenceOut,

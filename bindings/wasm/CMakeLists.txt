@@ -30,7 +30,7 @@ set(CGP_WASM_EXPORTS
   cgp_constraints_add_marker_trajectory cgp_editor_set_constraints
   cgp_style_gp cgp_gp_d_out cgp_gp_mean_edit cgp_style_region_model cgp_region_model_shape
   cgp_rig_create cgp_rig_destroy cgp_rig_n_shapes cgp_rig_n_markers
-  cgp_editor_edit_frame_weights cgp_editor_edit_sequence_weights
+  cgp_editor_edit_frame_weights cgp_editor_edit_sequence_weights cgp_editor_set_weight_space
   cgp_editor_set_key_frames cgp_style_n_key_frames cgp_style_key_frames cgp_style_key_markers)
 list(TRANSFORM CGP_WASM_EXPORTS PREPEND "-Wl,--export=")
 target_link_options(cgp_runtime_wasm PRIVATE -mexec-model=reactor ${CGP_WASM_EXPORTS}

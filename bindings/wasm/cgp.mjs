@@ -15,7 +15,7 @@
 // Sequence calls take { reports: true } (per-frame confidence, guard, variance, novelty and the solver's
 // residuals, weights, met flags), progress(fractionDone) (a true return cancels) and an AbortSignal `signal`;
 // a cancelled call throws CgpError with status -6 ("cancelled"). The weights path: cgp.createRig({ neutral,
-// deltas, lower, upper }), editor.setRig(rig), editor.editSequenceWeights(weights).
+// deltas, lower, upper }), editor.setRig(rig), editor.setWeightSpace("weights"), editor.editSequenceWeights(weights).
 //
 // Errors: a failed runtime call throws CgpError (status: the cgp_status number, statusName, message: the
 // runtime's cgp_error text); a wrong argument (type, length) throws TypeError / RangeError naming it before
@@ -30,6 +30,9 @@ const STATUS_NAMES = {
   [-5]: "no convergence", [-6]: "cancelled", [-7]: "uninitialized options", [-8]: "bad state", [-9]: "I/O error",
   [-10]: "bad format", [-11]: "unsupported version", [-12]: "internal error",
 };
+
+// CGP_WEIGHT_SPACE_* of cgp.h by the names Python uses (cgp.weight_space)
+const WEIGHT_SPACES = Object.freeze({ style: -1, markers: 0, weights: 1, both: 2 });
 
 export class CgpError extends Error {
   constructor(status, message) {
@@ -479,6 +482,25 @@ export class Editor {
     this._state.rig?._release();
     this._state.rig = rig;
     this._k = rig ? rig.shapeCount : 0;
+  }
+
+  /** The space editFrameWeights / editSequenceWeights edit in (cgp_editor_set_weight_space; Python's
+   * Editor.set_weight_space and StyleModel.apply(space=...)): "style" or null, the style's saved choice (the
+   * default); "markers", the edited markers solved back to weights by the rig; "weights", the style's
+   * weight-space GP at the input weights; "both", the markers solved toward that prediction. "weights" and
+   * "both" need a style learnt on a rig take (CgpError status -8, bad state, otherwise) with the rig's shape count
+   * (checked here and by setRig); on an error the editor keeps its previous space. */
+  setWeightSpace(space = null) {
+    const rt = this._rt, x = rt._x;
+    this._live();
+    const known = typeof space === "string" && Object.hasOwn(WEIGHT_SPACES, space);
+    if (space !== null && !known) {
+      throw new RangeError(`space must be one of ${Object.keys(WEIGHT_SPACES).join(", ")} or null, not ${String(space)}`);
+    }
+    const err = rt._alloc(rt._errSize);
+    try {
+      rt._check(x.cgp_editor_set_weight_space(this._ptr, known ? WEIGHT_SPACES[space] : -1, err), err);
+    } finally { x.free(err); }
   }
 
   /** One frame: markers Float64Array M x 3 -> { markers (a new Float64Array), confidence, vertices (a new

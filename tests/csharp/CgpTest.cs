@@ -31,6 +31,8 @@ internal static class CgpTest
             if (args.Length == 5 && args[0] == "bad") return Bad(args[1], args[2], args[3], args[4]);
             if ((args.Length == 5 || args.Length == 6) && args[0] == "weights")
                 return Weights(args[1], args[2], args[3], args[4], args.Length == 6 ? args[5] : null);
+            if (args.Length == 6 && args[0] == "weightspace")
+                return WeightSpaces(args[1], args[2], args[3], args[4], args[5]);
             if (args.Length == 7 && args[0] == "constrained")
                 return Constrained(args[1], args[2], args[3], args[4], args[5], args[6]);
             if (args.Length == 3 && args[0] == "cancel") return Cancel(args[1], args[2]);
@@ -43,6 +45,70 @@ internal static class CgpTest
         }
         Console.Error.WriteLine("usage: CgpTest.exe abi|apply|bad ...");
         return 2;
+    }
+
+    // ---- weightspace: Editor.SetWeightSpace in every space, against Python's StyleModel.apply(space=...) ----
+    // Writes outPrefix.<space>.bin (CGPV: F, K, M | weights F x K) for style, markers, weights and both.
+    private static int WeightSpaces(string stylePath, string markerStylePath, string rigPath, string weightsPath,
+                                    string outPrefix)
+    {
+        int K, M, F;
+        double[] neutral, deltas, lower, upper, w;
+        using (var r = new BinaryReader(File.OpenRead(rigPath)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPG") throw new Exception(rigPath + ": not a CGPG file");
+            K = (int)r.ReadUInt32(); M = (int)r.ReadUInt32(); r.ReadUInt32();
+            neutral = ReadDoubles(r, M * 3); deltas = ReadDoubles(r, K * M * 3);
+            lower = ReadDoubles(r, K); upper = ReadDoubles(r, K);
+        }
+        using (var r = new BinaryReader(File.OpenRead(weightsPath)))
+        {
+            if (new string(r.ReadChars(4)) != "CGPW") throw new Exception(weightsPath + ": not a CGPW file");
+            F = (int)r.ReadUInt32(); if ((int)r.ReadUInt32() != K) throw new Exception("weights: not K shapes");
+            r.ReadUInt32();
+            w = ReadDoubles(r, F * K);
+        }
+        using (var style = Style.Load(stylePath))
+        using (var rig = new Rig(K, deltas, neutral, lower, upper))
+        using (var editor = new Editor(style))
+        {
+            Expect<ArgumentOutOfRangeException>("space 7", () => editor.SetWeightSpace((WeightSpace)7),
+                                                e => e.ParamName == "space");
+            editor.SetRig(rig);
+            foreach (var space in new[] { WeightSpace.Style, WeightSpace.Markers, WeightSpace.Weights, WeightSpace.Both })
+            {
+                editor.SetWeightSpace(space);
+                var wOut = new double[F * K];
+                editor.EditSequenceWeights(0, F, w, wOut, null, null);
+                var one = new double[K];
+                var oneOut = new double[K];
+                for (int f = 0; f < F; f++) // every space is per frame: the frame call gives the same bits
+                {
+                    Array.Copy(w, f * K, one, 0, K);
+                    editor.EditFrameWeights(f, one, oneOut);
+                    for (int k = 0; k < K; k++)
+                        if (oneOut[k] != wOut[f * K + k])
+                            throw new Exception(string.Format("{0}: frame {1} differs from the sequence", space, f));
+                }
+                using (var o = new BinaryWriter(File.Create(outPrefix + "." + space.ToString().ToLowerInvariant() + ".bin")))
+                {
+                    o.Write(System.Text.Encoding.ASCII.GetBytes("CGPV"));
+                    o.Write((uint)F); o.Write((uint)K); o.Write((uint)M);
+                    foreach (var v in wOut) o.Write(v);
+                }
+            }
+        }
+        using (var markerStyle = Style.Load(markerStylePath)) // learnt on markers alone: no weight-space model
+        using (var rig = new Rig(K, deltas, neutral, lower, upper))
+        using (var editor = new Editor(markerStyle))
+        {
+            editor.SetRig(rig);
+            Expect<CgpException>("weights space without a weight-space model",
+                                 () => editor.SetWeightSpace(WeightSpace.Weights), Status(CgpStatus.BadState));
+            editor.SetWeightSpace(WeightSpace.Markers);
+        }
+        Console.WriteLine("weight spaces applied to {0} frames", F);
+        return _failures == 0 ? 0 : 1;
     }
 
     // ---- abi ----

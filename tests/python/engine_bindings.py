@@ -14,6 +14,7 @@ weights "CGPW" | u32 F, K, 0 | F x K."""
 import json
 import pathlib
 import struct
+import warnings
 import zlib
 
 import numpy as np
@@ -249,6 +250,58 @@ def assert_weights_match(out_path, reports_path, reference, atol=1e-6):
     np.testing.assert_allclose(head[:, 1], report["guard_factor"], rtol=0, atol=atol)
     np.testing.assert_allclose(head[:, 10], report["rig_residual"], rtol=1e-9, atol=atol)
     assert np.all(head[:, 11] >= 1)  # the active-set solve ran on every frame
+
+
+# ---- the weights path's spaces (Editor.SetWeightSpace / setWeightSpace) ----
+
+WEIGHT_SPACE_NAMES = ("style", "markers", "weights", "both")
+
+
+def weight_space_case(folder, frames=90):
+    """A style learnt on a rig take of the sample face (edits made in weight space: brows up as the jaw opens,
+    so the style carries a weight-space GP), saved to folder/rig_style.cgps; the rig at the markers and the take's
+    weights as rig.bin / weights.bin (the CGPG / CGPW files of rig_case); with Python's
+    StyleModel.apply(sequence, space=s).weights for each of WEIGHT_SPACE_NAMES ("style": space=None):
+    (style_path, rig_path, weights_path, {space: weights F x K})."""
+    folder = pathlib.Path(folder)
+    rig = sample.face(seed=0).rig
+    W = sample.performance(seed=0, frames=frames).weights
+    seq = rig.sequence(W, 30.0)
+    session = cgp.EditSession(seq)
+    names = list(rig.names)
+    Wt = W.copy()
+    for n in ("browInnerUp", "browOuterUp_L", "browOuterUp_R"):
+        Wt[:, names.index(n)] += 0.8 * W[:, names.index("jawOpen")]
+    Wt = np.clip(Wt, 0, 1)
+    for f in np.linspace(3, frames - 3, 8).astype(int):
+        session.edit(int(f), rig.markers(Wt[f]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        style = session.learn()
+        refs = {s: style.apply(seq, space=None if s == "style" else s, mesh=False).weights for s in WEIGHT_SPACE_NAMES}
+    assert style.weight_gp is not None
+    assert np.abs(refs["weights"] - refs["markers"]).max() > 1e-3  # the spaces differ: the test can tell them apart
+    style.save(folder / "rig_style.cgps")
+    K, mv = rig.n_shapes, rig.marker_vertices
+    neutral = rig._neutral[mv]  # what Rig._inverse() gives the C inverse rig
+    deltas = rig._mdeltas.reshape(K, len(mv), 3)
+    with open(folder / "rig.bin", "wb") as f:
+        f.write(b"CGPG" + struct.pack("<III", K, len(mv), 0))
+        for a in (neutral, deltas, np.zeros(K), np.ones(K)):  # the bounds of Rig._inverse()'s default
+            f.write(np.ascontiguousarray(a, "<f8").tobytes())
+    with open(folder / "weights.bin", "wb") as f:
+        f.write(b"CGPW" + struct.pack("<III", len(W), K, 0) + np.ascontiguousarray(W, "<f8").tobytes())
+    return folder / "rig_style.cgps", folder / "rig.bin", folder / "weights.bin", refs
+
+
+def assert_weight_spaces_match(out_prefix, refs, atol=1e-6):
+    """A driver's out_prefix.<space>.bin (CGPV head, weights F x K) against weight_space_case's references."""
+    for space in WEIGHT_SPACE_NAMES:
+        blob = pathlib.Path(f"{out_prefix}.{space}.bin").read_bytes()
+        assert blob[:4] == b"CGPV"
+        F, K, _ = struct.unpack_from("<III", blob, 4)
+        got = np.frombuffer(blob, "<f8", offset=16).reshape(F, K)
+        np.testing.assert_allclose(got, refs[space], rtol=0, atol=atol, err_msg=f"space {space}")
 
 
 # ---- cancellation ----

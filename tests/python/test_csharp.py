@@ -14,8 +14,9 @@ import pytest
 
 import cgp
 from cgp import sample
-from engine_bindings import (assert_weights_match, bad_style_files, cancel_case, check_cancel_output,
-                             check_constrained_apply, face_file, learn_style, read_output, rig_case, write_markers)
+from engine_bindings import (assert_weight_spaces_match, assert_weights_match, bad_style_files, cancel_case,
+                             check_cancel_output, check_constrained_apply, face_file, learn_style, read_output,
+                             rig_case, weight_space_case, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -148,3 +149,20 @@ def test_csharp_bad_constraints_raise_the_right_exceptions(style_file):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 17, r.stdout
+
+
+@pytest.fixture(scope="module")
+def rig_style_case(tmp_path_factory):
+    return weight_space_case(tmp_path_factory.mktemp("weight_space"))
+
+
+def test_csharp_weight_spaces_like_python(style_file, rig_style_case, tmp_path):
+    """Editor.SetWeightSpace in each space (the style's, markers, weights, both) on a rig take, against
+    StyleModel.apply(space=...).weights; bad spaces and a style without a weight-space model refused."""
+    d = csharp_build()
+    style_path, rig, weights, refs = rig_style_case
+    r = run(d, "weightspace", style_path, style_file[1], rig, weights, tmp_path / "ws")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout and "weight spaces applied to 90 frames" in r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 2, r.stdout
+    assert_weight_spaces_match(tmp_path / "ws", refs)

@@ -100,3 +100,25 @@ def test_face_unit_free(learnt, scale):
     a = cgp.Face((V, seq.faces), seq.marker_vertices, dtype="float64").deform(H)
     b = cgp.Face((V * scale, seq.faces), seq.marker_vertices, dtype="float64").deform(H * scale)
     np.testing.assert_allclose(b / scale, a, rtol=1e-9, atol=1e-9 * np.abs(V).max())
+
+
+def test_one_face_serves_every_style_of_its_layout(learnt, tmp_path):
+    """A face saved for style A works with style B of the same marker layout (other edited frames, so another
+    layout JSON as a whole): the engine ships one face with several styles; B on the face equals B on the mesh."""
+    seq, style_a = learnt
+    s = cgp.EditSession(seq)
+    for f in (5, 17, 33):
+        s.edit(f, seq.markers[f] * 1.01 + 0.02 * np.cos(np.arange(seq.n_markers))[:, None])
+    style_b = s.learn(max_iter=40)
+    assert list(style_b.edited_frames) != list(style_a.edited_frames)
+    assert style_b._c_style().layout_json != style_a._c_style().layout_json
+    mesh = (seq.rest_vertices, seq.faces)
+    cgp.Face(mesh, seq.marker_vertices, style=style_a).save(tmp_path / "head.cgpf")
+    face = cgp.load_face(tmp_path / "head.cgpf")
+    face.check_style(style_b)
+    ef = cgp.Editor(style_b, face=face)
+    em = cgp.Editor(style_b, mesh=mesh, marker_vertices=seq.marker_vertices)
+    m1, v1, _, _ = ef.edit_sequence(seq.markers, mesh=True)
+    m2, v2, _, _ = em.edit_sequence(seq.markers, mesh=True)
+    assert np.array_equal(m1, m2) and np.array_equal(v1, v2)
+    assert not np.allclose(m1, cgp.Editor(style_a, face=face).edit_sequence(seq.markers)[0])

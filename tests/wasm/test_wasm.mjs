@@ -230,6 +230,47 @@ async function weights(wasmPath, stylePath, rigPath, weightsPath, outPath, repor
   process.exitCode = failures === 0 ? 0 : 1;
 }
 
+// editor.setWeightSpace in every space against Python's StyleModel.apply(space=...): outPrefix.<space>.bin
+// (CGPV: F, K, M | weights F x K) for style, markers, weights and both.
+async function weightspace(wasmPath, stylePath, markerStylePath, rigPath, weightsPath, outPrefix) {
+  const cgp = await instantiate(readFileSync(wasmPath));
+  const rigFile = readF64File(rigPath, "CGPG"), K = rigFile.a, M = rigFile.b, d = rigFile.data;
+  const neutral = d.slice(0, M * 3), deltas = d.slice(M * 3, M * 3 + K * M * 3);
+  const lower = d.slice(M * 3 + K * M * 3, M * 3 + K * M * 3 + K), upper = d.slice(M * 3 + K * M * 3 + K);
+  const wFile = readF64File(weightsPath, "CGPW"), F = wFile.a, w = wFile.data;
+  const rig = cgp.createRig({ neutral, deltas, lower, upper });
+  const style = cgp.loadStyle(new Uint8Array(readFileSync(stylePath)));
+  const editor = style.createEditor();
+  expect("space 'mesh'", () => editor.setWeightSpace("mesh"), RangeError, names("space"));
+  expect("space 1", () => editor.setWeightSpace(1), RangeError, names("space"));
+  expect("space 'toString'", () => editor.setWeightSpace("toString"), RangeError, names("space"));
+  editor.setRig(rig);
+  for (const space of ["style", "markers", "weights", "both"]) {
+    editor.setWeightSpace(space);
+    const seq = editor.editSequenceWeights(w);
+    for (let f = 0; f < F; f++) { // every space is per frame: the frame call gives the same bits
+      const one = editor.editFrameWeights(w.subarray(f * K, (f + 1) * K), f);
+      if (!one.weights.every((v, k) => Object.is(v, seq.weights[f * K + k]))) {
+        throw new Error(`${space}: frame ${f} differs from editSequenceWeights`);
+      }
+    }
+    const head = Buffer.alloc(16);
+    head.write("CGPV", 0, "latin1");
+    head.writeUInt32LE(F, 4); head.writeUInt32LE(K, 8); head.writeUInt32LE(M, 12);
+    writeFileSync(`${outPrefix}.${space}.bin`, Buffer.concat([head, Buffer.from(seq.weights.buffer)]));
+  }
+  editor.setWeightSpace(null);
+  editor.dispose(); style.dispose();
+  const markerStyle = cgp.loadStyle(new Uint8Array(readFileSync(markerStylePath)));
+  const e2 = markerStyle.createEditor();
+  e2.setRig(rig);
+  expect("weights space without a weight-space model", () => e2.setWeightSpace("weights"), CgpError, status(-8));
+  e2.setWeightSpace("markers");
+  e2.dispose(); markerStyle.dispose(); rig.dispose();
+  console.log(`weight spaces applied to ${F} frames`);
+  process.exitCode = failures === 0 ? 0 : 1;
+}
+
 async function cancel(wasmPath, stylePath, markersPath) {
   const cgp = await instantiate(readFileSync(wasmPath));
   const { frames, m, markers } = readMarkers(markersPath);
@@ -319,6 +360,7 @@ if (mode === "apply" && args.length >= 4 && args.length <= 6) await apply(...arg
 else if (mode === "bad" && args.length === 5) await bad(...args);
 else if (mode === "constrained" && args.length === 7) await constrained(...args);
 else if (mode === "weights" && args.length === 6) await weights(...args);
+else if (mode === "weightspace" && args.length === 6) await weightspace(...args);
 else if (mode === "cancel" && args.length === 3) await cancel(...args);
 else if (mode === "badconstraints" && args.length === 2) await badconstraints(...args);
 else { console.error("usage: node test_wasm.mjs apply|bad <cgp_runtime.wasm> ..."); process.exitCode = 2; }
