@@ -31,8 +31,8 @@ internal static class CgpTest
             if (args.Length == 5 && args[0] == "bad") return Bad(args[1], args[2], args[3], args[4]);
             if ((args.Length == 5 || args.Length == 6) && args[0] == "weights")
                 return Weights(args[1], args[2], args[3], args[4], args.Length == 6 ? args[5] : null);
-            if (args.Length == 6 && args[0] == "weightspace")
-                return WeightSpaces(args[1], args[2], args[3], args[4], args[5]);
+            if (args.Length == 5 && args[0] == "weightspace")
+                return WeightSpaces(args[1], args[2], args[3], args[4]);
             if (args.Length == 7 && args[0] == "constrained")
                 return Constrained(args[1], args[2], args[3], args[4], args[5], args[6]);
             if (args.Length == 3 && args[0] == "cancel") return Cancel(args[1], args[2]);
@@ -49,8 +49,7 @@ internal static class CgpTest
 
     // ---- weightspace: Editor.SetWeightSpace in every space, against Python's StyleModel.apply(space=...) ----
     // Writes outPrefix.<space>.bin (CGPV: F, K, M | weights F x K) for style, markers, weights and both.
-    private static int WeightSpaces(string stylePath, string markerStylePath, string rigPath, string weightsPath,
-                                    string outPrefix)
+    private static int WeightSpaces(string stylePath, string rigPath, string weightsPath, string outPrefix)
     {
         int K, M, F;
         double[] neutral, deltas, lower, upper, w;
@@ -98,14 +97,20 @@ internal static class CgpTest
                 }
             }
         }
-        using (var markerStyle = Style.Load(markerStylePath)) // learnt on markers alone: no weight-space model
-        using (var rig = new Rig(K, deltas, neutral, lower, upper))
-        using (var editor = new Editor(markerStyle))
+        // a rig of K - 1 shapes: refused by SetRig in the weights space, and the weights space refused with it set
+        var shortDeltas = new double[(K - 1) * M * 3];
+        Array.Copy(deltas, shortDeltas, shortDeltas.Length);
+        using (var style = Style.Load(stylePath))
+        using (var shortRig = new Rig(K - 1, shortDeltas, neutral))
+        using (var editor = new Editor(style))
         {
-            editor.SetRig(rig);
-            Expect<CgpException>("weights space without a weight-space model",
-                                 () => editor.SetWeightSpace(WeightSpace.Weights), Status(CgpStatus.BadState));
+            editor.SetWeightSpace(WeightSpace.Weights);
+            Expect<CgpException>("rig of K - 1 shapes in the weights space", () => editor.SetRig(shortRig),
+                                 Status(CgpStatus.InvalidArg, "shapes"));
             editor.SetWeightSpace(WeightSpace.Markers);
+            editor.SetRig(shortRig);
+            Expect<CgpException>("weights space with a rig of K - 1 shapes",
+                                 () => editor.SetWeightSpace(WeightSpace.Both), Status(CgpStatus.InvalidArg, "shapes"));
         }
         Console.WriteLine("weight spaces applied to {0} frames", F);
         return _failures == 0 ? 0 : 1;

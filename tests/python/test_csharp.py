@@ -156,13 +156,13 @@ def rig_style_case(tmp_path_factory):
     return weight_space_case(tmp_path_factory.mktemp("weight_space"))
 
 
-def test_csharp_weight_spaces_like_python(style_file, rig_style_case, tmp_path):
+def test_csharp_weight_spaces_like_python(rig_style_case, tmp_path):
     """Editor.SetWeightSpace in each space (the style's, markers, weights, both) on a rig take, against
-    StyleModel.apply(space=...).weights; bad spaces and a style without a weight-space model refused."""
+    StyleModel.apply(space=...).weights; bad spaces and a rig of another shape count refused."""
     d = csharp_build()
     style_path, rig, weights, refs = rig_style_case
-    r = run(d, "weightspace", style_path, style_file[1], rig, weights, tmp_path / "ws")
+    r = run(d, "weightspace", style_path, rig, weights, tmp_path / "ws")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout and "weight spaces applied to 90 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 2, r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 3, r.stdout
     assert_weight_spaces_match(tmp_path / "ws", refs)

@@ -232,7 +232,7 @@ async function weights(wasmPath, stylePath, rigPath, weightsPath, outPath, repor
 
 // editor.setWeightSpace in every space against Python's StyleModel.apply(space=...): outPrefix.<space>.bin
 // (CGPV: F, K, M | weights F x K) for style, markers, weights and both.
-async function weightspace(wasmPath, stylePath, markerStylePath, rigPath, weightsPath, outPrefix) {
+async function weightspace(wasmPath, stylePath, rigPath, weightsPath, outPrefix) {
   const cgp = await instantiate(readFileSync(wasmPath));
   const rigFile = readF64File(rigPath, "CGPG"), K = rigFile.a, M = rigFile.b, d = rigFile.data;
   const neutral = d.slice(0, M * 3), deltas = d.slice(M * 3, M * 3 + K * M * 3);
@@ -260,13 +260,16 @@ async function weightspace(wasmPath, stylePath, markerStylePath, rigPath, weight
     writeFileSync(`${outPrefix}.${space}.bin`, Buffer.concat([head, Buffer.from(seq.weights.buffer)]));
   }
   editor.setWeightSpace(null);
-  editor.dispose(); style.dispose();
-  const markerStyle = cgp.loadStyle(new Uint8Array(readFileSync(markerStylePath)));
-  const e2 = markerStyle.createEditor();
-  e2.setRig(rig);
-  expect("weights space without a weight-space model", () => e2.setWeightSpace("weights"), CgpError, status(-8));
+  editor.dispose();
+  // a rig of K - 1 shapes: refused by setRig in the weights space, and the weights space refused with it set
+  const shortRig = cgp.createRig({ neutral, deltas: deltas.slice(0, (K - 1) * M * 3) });
+  const e2 = style.createEditor();
+  e2.setWeightSpace("weights");
+  expect("rig of K - 1 shapes in the weights space", () => e2.setRig(shortRig), CgpError, status(-1, "shapes"));
   e2.setWeightSpace("markers");
-  e2.dispose(); markerStyle.dispose(); rig.dispose();
+  e2.setRig(shortRig);
+  expect("weights space with a rig of K - 1 shapes", () => e2.setWeightSpace("both"), CgpError, status(-1, "shapes"));
+  e2.dispose(); style.dispose(); shortRig.dispose(); rig.dispose();
   console.log(`weight spaces applied to ${F} frames`);
   process.exitCode = failures === 0 ? 0 : 1;
 }
@@ -360,7 +363,7 @@ if (mode === "apply" && args.length >= 4 && args.length <= 6) await apply(...arg
 else if (mode === "bad" && args.length === 5) await bad(...args);
 else if (mode === "constrained" && args.length === 7) await constrained(...args);
 else if (mode === "weights" && args.length === 6) await weights(...args);
-else if (mode === "weightspace" && args.length === 6) await weightspace(...args);
+else if (mode === "weightspace" && args.length === 5) await weightspace(...args);
 else if (mode === "cancel" && args.length === 3) await cancel(...args);
 else if (mode === "badconstraints" && args.length === 2) await badconstraints(...args);
 else { console.error("usage: node test_wasm.mjs apply|bad <cgp_runtime.wasm> ..."); process.exitCode = 2; }
