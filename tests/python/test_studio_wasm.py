@@ -37,6 +37,21 @@ def test_style_bytes_op(tmp_path):
     np.testing.assert_array_equal(arrays["neutral_f64"].view("<f8").reshape(-1, 3), seq.markers[seq.neutral])
     again = cgp.StyleModel.from_bytes(bytes(arrays["style"]))
     np.testing.assert_allclose(again.apply(seq).markers, s.style.apply(seq).markers, rtol=0, atol=1e-12)
+    # a rig take (the sample is one): the rig at the markers and the take's weights, for the page's weights path
+    rig, mv = seq.rig, seq.rig.marker_vertices
+    f64 = lambda name: arrays[name].view("<f8")  # noqa: E731
+    np.testing.assert_array_equal(f64("rig_neutral_f64"), rig.neutral[mv].ravel())
+    np.testing.assert_array_equal(f64("rig_deltas_f64"), rig.deltas[:, mv].ravel())
+    np.testing.assert_array_equal(f64("rig_lower_f64"), np.zeros(rig.n_shapes))
+    np.testing.assert_array_equal(f64("rig_upper_f64"), np.ones(rig.n_shapes))
+    np.testing.assert_array_equal(f64("weights_f64"), seq.weights.ravel())
+    assert header["weight_space"] == s.style.apply(seq, mesh=False).report["weight_space"]["space"]
+    markers_only = cgp.Sequence(seq.markers, seq.layout, seq.fps, neutral=seq.neutral)
+    s2 = StudioSession(markers_only, Folders([tmp_path]), "markers")
+    s2.edit_session.edit(10, e)
+    s2.handle({"op": "apply", "constraints": []})
+    h2, a2 = s2.handle({"op": "style_bytes"})
+    assert "weight_space" not in h2 and "weights_f64" not in a2
 
 
 def test_face_bytes_op(tmp_path):
@@ -64,6 +79,20 @@ def test_face_bytes_op(tmp_path):
     s2 = StudioSession(markers_only, Folders([tmp_path]), "markers")
     with pytest.raises(StateError, match="no mesh"):
         s2.handle({"op": "face_bytes"})
+
+
+def _check_preview_weights(page, session, out, ref):
+    """On a rig take (the studio's sample is one) the preview runs the weights path: its result weights, those
+    the page shows (S.resultWeights, float32), are the server's Apply style's to 1e-6, in the same space."""
+    seq = session.sequence
+    assert seq.rig is not None and ref.weights is not None, "the studio's sample is expected to be a rig take"
+    K = len(seq.rig.names)
+    assert out["weightSpace"] == ref.report["weight_space"]["space"]
+    W = np.array(out["weights"]).reshape(seq.n_frames, K)
+    assert np.abs(W - seq.weights).max() > 1e-3  # the style changed the weights
+    np.testing.assert_allclose(W, ref.weights, rtol=0, atol=1e-6)
+    shown = np.array(page.js("Array.from(__studio.S.resultWeights)")).reshape(seq.n_frames, K)
+    np.testing.assert_allclose(shown, ref.weights, rtol=0, atol=1e-6)
 
 
 def _learnt_page(browser, server):  # noqa: F811
@@ -106,6 +135,7 @@ def test_preview_with_constraints_and_mesh_equals_the_server_apply(browser, serv
         assert np.abs(markers - plain.markers).max() > 1e-3  # the constraints moved something
         np.testing.assert_allclose(markers, ref.markers, rtol=0, atol=1e-6)
         np.testing.assert_allclose(out["confidence"], ref.confidence, rtol=0, atol=1e-6)
+        _check_preview_weights(page, session, out, ref)
         # the mesh: the page's runtime (float32 basis of the face file) against the server's result meshes, to
         # 1e-6 of the face's size (float32 vertices)
         V = session.sequence.rest_vertices
@@ -134,6 +164,8 @@ def test_preview_in_the_page_equals_the_server_apply(browser, server):  # noqa: 
         assert np.abs(markers - session.sequence.markers).max() > 1e-3  # the style moved something
         np.testing.assert_allclose(markers, ref.markers, rtol=0, atol=1e-6)
         np.testing.assert_allclose(out["confidence"], ref.confidence, rtol=0, atol=1e-6)
+        session.handle({"op": "apply_style", "path": None, "constraints": []})  # the server's Apply style
+        _check_preview_weights(page, session, out, session.result[1])
         print(f"page-side apply (WebAssembly, chromium): {out['applyMs']:.1f} ms for {FRAMES} frames")
         assert "page-side apply" in page.js("document.getElementById('timings').textContent")
         assert page.errors() == []

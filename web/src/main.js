@@ -813,6 +813,8 @@ async function applyStyle(path) {
 // mesh's face file (its thin-shell basis) once per opened sequence and the runtime deforms every frame in the
 // page. One request per preview fetches the style's bytes and the sequence in float64; the apply itself makes
 // no round trip. The result is shown like a server apply's but stays in the page (exports use the server's).
+// On a rig take the page runs the weights path as Apply style does (the take's weights through the rig at the
+// markers, the edit, and back in the style's weight space), so the preview has result weights too.
 let cgpRuntime = null;
 let previewFace = null; // { scene, face }: the runtime's Face of the open scene's mesh, loaded once per scene
 const asF64 = (u8) => new Float64Array(u8.buffer, u8.byteOffset, u8.byteLength / 8);
@@ -836,22 +838,31 @@ async function previewStyle(path) {
     const list = constraints();
     const t1 = performance.now();
     const style = rt.loadStyle(m.arrays.style);
-    let editor = null, r, applyMs;
+    let editor = null, rig = null, r, applyMs;
     try {
       editor = style.createEditor({ targetNeutral: asF64(m.arrays.neutral_f64), face: withMesh ? previewFace.face : null,
         vertexType: "float32" });
       const a = performance.now();
       editor.setConstraints(list);
       if (m.header.key_frames) editor.setKeyFrames("style"); // the style learnt here, as Apply style applies it
-      r = editor.editSequence(asF64(m.arrays.markers_f64));
+      if (m.arrays.weights_f64) { // a rig take: its weights through the rig, the edit and back (Apply style's path)
+        rig = rt.createRig({ neutral: asF64(m.arrays.rig_neutral_f64), deltas: asF64(m.arrays.rig_deltas_f64),
+          lower: asF64(m.arrays.rig_lower_f64), upper: asF64(m.arrays.rig_upper_f64) });
+        editor.setWeightSpace(m.header.weight_space);
+        editor.setRig(rig);
+        r = editor.editSequenceWeights(asF64(m.arrays.weights_f64), { mesh: withMesh });
+      } else {
+        r = editor.editSequence(asF64(m.arrays.markers_f64));
+      }
       applyMs = performance.now() - a;
     } finally {
       editor?.dispose();
+      rig?.dispose();
       style.dispose();
     }
     S.result = new Float32Array(r.markers);
     S.confidence = new Float32Array(r.confidence);
-    S.resultWeights = null;
+    S.resultWeights = r.weights ? new Float32Array(r.weights) : null;
     S.resultVersion = m.header.version;
     S.preview = { vertices: r.vertices, keyFrames: !!m.header.key_frames, version: m.header.version };
     applyState(m.header);
@@ -864,7 +875,8 @@ async function previewStyle(path) {
     setStatus(`style previewed in the page on ${m.header.n_frames} frames (Apply style to export it)`);
     return { applyMs, fetchMs: t1 - t0, frames: m.header.n_frames, markers: Array.from(r.markers),
       confidence: Array.from(r.confidence), constraints: list.length, nVertices: editor ? editor.vertexCount : 0,
-      keyFrames: !!m.header.key_frames };
+      keyFrames: !!m.header.key_frames, weights: r.weights ? Array.from(r.weights) : null,
+      weightSpace: m.header.weight_space ?? null };
   });
 }
 // The preview's mesh of frame f (the runtime's vertices), while the shown result is that preview's and the

@@ -22,6 +22,7 @@ from ..formats.edits import load_edits
 from ..pipeline import EditSession, follow_offsets
 from ..sequence import Sequence
 from ..style import StyleModel
+from ..weight_space import is_rig_sequence, resolve as resolve_weight_space
 
 FOLLOW = (None, "region", "face")
 SEQUENCE_EXTENSIONS = (".npz", ".c3d", ".csv")
@@ -384,10 +385,14 @@ class StudioSession:
         f64 = lambda a: np.ascontiguousarray(a, "<f8").reshape(-1).view(np.uint8)  # noqa: E731
         # key_frames: the style learnt here keeps its edited frames exactly, as op_apply_style applies it
         own = style is self.edit_session.style
-        return ({"op": "style_bytes", "n_frames": seq.n_frames, "n_markers": seq.n_markers, "key_frames": own,
-                 **self._state()},
-                {"style": np.frombuffer(style.to_bytes(), np.uint8), "markers_f64": f64(seq.markers),
-                 "neutral_f64": f64(seq.markers[seq.neutral])})
+        header = {"op": "style_bytes", "n_frames": seq.n_frames, "n_markers": seq.n_markers, "key_frames": own,
+                  **self._state()}
+        arrays = {"style": np.frombuffer(style.to_bytes(), np.uint8), "markers_f64": f64(seq.markers),
+                  "neutral_f64": f64(seq.markers[seq.neutral])}
+        if is_rig_sequence(seq):  # a rig take: the page runs the weights path as StyleModel.apply does
+            header["weight_space"] = resolve_weight_space(style, seq, None)[0]
+            arrays.update(_rig_at_markers_f64(seq))
+        return header, arrays
 
     def op_face_bytes(self, msg):
         """The open rest mesh's face file (cgp.Face: its thin-shell basis, float32 as the server's result
@@ -503,6 +508,17 @@ def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
                                    "the markers' space and units?")
     return Sequence(sequence.markers, sequence.layout, sequence.fps, mesh=(V, np.asarray(F, dtype=np.int64)),
                     marker_vertices=mv, neutral=sequence.neutral, units=sequence.units)
+
+
+def _rig_at_markers_f64(seq) -> dict:
+    """A rig take's rig at the markers and its input weights, as float64 bytes for the page's runtime
+    (createRig({neutral, deltas, lower, upper}), editSequenceWeights): what StyleModel.apply's weights path gives
+    the C inverse rig (Rig._inverse(): the default bounds [0, 1])."""
+    rig, mv = seq.rig, seq.rig.marker_vertices
+    lower, upper = rig._bounds((0.0, 1.0))
+    f64 = lambda a: np.ascontiguousarray(a, "<f8").reshape(-1).view(np.uint8)  # noqa: E731
+    return {"rig_neutral_f64": f64(rig.neutral[mv]), "rig_deltas_f64": f64(rig.deltas[:, mv]),
+            "rig_lower_f64": f64(lower), "rig_upper_f64": f64(upper), "weights_f64": f64(seq.weights)}
 
 
 def _weights_bufs(result) -> dict:
