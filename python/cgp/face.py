@@ -40,8 +40,8 @@ def _style_of(style):
 
 class Face:
     """The face of a rest mesh: mesh = (V (n, 3), faces (f, 3)), marker_vertices (M,) the handle vertex of
-    each marker, style: the cgp.StyleModel it is for (its layout is recorded and checked; None: not
-    recorded). stretch, bend: the thin shell's k_s, k_b; dtype: the basis precision ("float16" halves the
+    each marker, style: a cgp.StyleModel of the marker layout it is for (the layout is recorded and checked: every
+    style of that layout, whatever its edited frames or regions, accepts the face; None: not recorded). stretch, bend: the thin shell's k_s, k_b; dtype: the basis precision ("float16" halves the
     file and the frame's memory traffic, within the bound cgp.h states)."""
 
     def __init__(self, mesh, marker_vertices, *, style=None, stretch: float = 1.0, bend: float = 1.0,

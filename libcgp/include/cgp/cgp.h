@@ -1449,8 +1449,10 @@ CGP_API const char *cgp_face_layout_json(const cgp_face *face);
 /* The face's own basis-mode deformer (cgp_deformer_deform* on it: one thread at a time; editors made from
  * the face have their own workspaces and do not use it). */
 CGP_API cgp_deformer *cgp_face_deformer(cgp_face *face);
-/* CGP_ERR_INVALID_ARG unless the face was made for this style: the same marker count and, when both record
- * one, the same layout JSON. */
+/* CGP_ERR_INVALID_ARG unless the face was made for this style's marker layout: the same marker count and, when
+ * both record a layout JSON, the same bytes of its top-level "layout" member (a style's JSON also holds its
+ * edited frames and region names, so one face serves every style of the layout); texts without that member,
+ * or that are not one well-formed object, are compared whole. Bounded, allocation-free. */
 CGP_API cgp_status cgp_face_check_style(const cgp_face *face, const cgp_style *style, cgp_error *err);
 /* CGP_ERR_INVALID_ARG unless the face was made from exactly this mesh: rest positions (bit for bit),
  * marker vertices and triangles (by CRC). */
