@@ -70,18 +70,8 @@ static inline int test_summary(void) {
     return test_failures_ == 0 ? 0 : 1;
 }
 
-/* Deterministic pseudo-random numbers for test data (splitmix64). */
-static inline double test_uniform(unsigned long long *state) {
-    unsigned long long z = (*state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
-}
-static inline double test_normal(unsigned long long *state) {
-    double u1 = test_uniform(state), u2 = test_uniform(state);
-    if (u1 < 1e-300) u1 = 1e-300;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
+#include "splitmix.h" /* the PRNG of the tests' and benchmarks' data */
+static inline double test_uniform(unsigned long long *state) { return splitmix_uniform(state); }
+static inline double test_normal(unsigned long long *state) { return splitmix_normal(state); }
 
 #endif
