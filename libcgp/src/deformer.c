@@ -88,6 +88,8 @@ struct cgp_deformer {
     slot *slots;
     cgp_team *team;             /* nslots - 1 helper threads (NULL: serial), asleep between calls */
     cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
+    cgp_progress_fn progress;   /* of the batch calls, between blocks (NULL: none; cgp_deformer_set_progress) */
+    void *progress_user;
     frame_policy policy;        /* one frame alone or with the team: whichever has been faster lately */
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
@@ -1421,23 +1423,11 @@ static void deform_frames_solve(void *vctx, int lane, size_t f0, size_t f1) {
 }
 #endif
 
-static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+/* Frames [0, frames) of validated input, all at once (the whole call, or one progress block of a batch). */
+#define DEFORMER_PROGRESS_BLOCK 256 /* frames per progress block of the batch calls */
+
+static cgp_status deform_run(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
-    CGP_CHECK_NOT_NULL(err, d, "d");
-    CGP_CHECK_NOT_NULL(err, (H64 ? (const void *)H64 : (const void *)H32), batch ? "H" : "handle_positions");
-    CGP_CHECK_NOT_NULL(err, (o64 ? (void *)o64 : (void *)o32), batch ? "out" : "vertices_out");
-    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
-    const size_t h = d->h, n = d->n;
-    size_t total;
-    CGP_TRY(cgp_check_mul(frames, 3 * h, &total, batch ? "H" : "handle_positions", err));
-    size_t tmp;
-    CGP_TRY(cgp_check_mul(frames, 3 * n, &tmp, batch ? "out" : "vertices_out", err));
-    if (H64) CGP_TRY(cgp_check_finite(H64, total, batch ? "H" : "handle_positions", err));
-    else CGP_TRY(cgp_check_finite_f(H32, total, batch ? "H" : "handle_positions", err));
-    if (frames == 0) {
-        cgp_ok(err);
-        return CGP_OK;
-    }
     int req = threads > 0 && threads < d->nslots ? threads : d->nslots; /* (workspaces were made for nslots) */
     deform_ctx cx = {.d = d, .frames = frames, .H64 = H64, .H32 = H32, .o64 = o64, .o32 = o32};
     atomic_init(&cx.failed, 0);
@@ -1482,6 +1472,46 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
     if (d->mode != CGP_DEFORMER_MODE_BASIS) {
         if (failed) return cgp_fail(err, CGP_ERR_INTERNAL, "deform: CHOLMOD solve failed");
     }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+                             float *o32, int threads, int batch, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    CGP_CHECK_NOT_NULL(err, (H64 ? (const void *)H64 : (const void *)H32), batch ? "H" : "handle_positions");
+    CGP_CHECK_NOT_NULL(err, (o64 ? (void *)o64 : (void *)o32), batch ? "out" : "vertices_out");
+    if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads must be >= 0 (got %d)", threads);
+    const size_t h = d->h, n = d->n;
+    size_t total;
+    CGP_TRY(cgp_check_mul(frames, 3 * h, &total, batch ? "H" : "handle_positions", err));
+    size_t tmp;
+    CGP_TRY(cgp_check_mul(frames, 3 * n, &tmp, batch ? "out" : "vertices_out", err));
+    if (H64) CGP_TRY(cgp_check_finite(H64, total, batch ? "H" : "handle_positions", err));
+    else CGP_TRY(cgp_check_finite_f(H32, total, batch ? "H" : "handle_positions", err));
+    if (frames == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    if (!batch || !d->progress) return deform_run(d, frames, H64, H32, o64, o32, threads, batch, err);
+    /* Blocks of DEFORMER_PROGRESS_BLOCK frames with the callback between them; frames are independent, so the
+     * result is bit-identical to one run. */
+    for (size_t b0 = 0; b0 < frames; b0 += DEFORMER_PROGRESS_BLOCK) {
+        const size_t nb = frames - b0 < DEFORMER_PROGRESS_BLOCK ? frames - b0 : DEFORMER_PROGRESS_BLOCK;
+        CGP_TRY(deform_run(d, nb, H64 ? H64 + b0 * 3 * h : NULL, H32 ? H32 + b0 * 3 * h : NULL,
+                           o64 ? o64 + b0 * 3 * n : NULL, o32 ? o32 + b0 * 3 * n : NULL, threads, batch, err));
+        if (d->progress(d->progress_user, (double)(b0 + nb) / (double)frames))
+            return cgp_fail(err, CGP_ERR_CANCELLED, "deform_batch: cancelled by the progress callback after %zu of %zu frames",
+                            b0 + nb, frames);
+    }
+    cgp_ok(err);
+    return CGP_OK;
+}
+
+cgp_status cgp_deformer_set_progress(cgp_deformer *d, cgp_progress_fn progress, void *user, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, d, "d");
+    d->progress = progress;
+    d->progress_user = progress ? user : NULL;
     cgp_ok(err);
     return CGP_OK;
 }

@@ -31,6 +31,8 @@
 struct cgp_gp {
     cgp_gp_opts opts;
     cgp_allocator alloc;
+    cgp_progress_fn progress; /* of cgp_gp_fit, between likelihood evaluations (NULL: none; cgp_gp_set_progress) */
+    void *progress_user;
     int fitted;
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
@@ -708,6 +710,11 @@ typedef struct gp_opt_ctx {
     gp_problem *p;
     size_t n_theta;
     int nonfinite_run; /* consecutive evaluations without a finite likelihood */
+    /* progress: evaluations done / the fit's evaluation budget (every run's max_evals), asked after each */
+    cgp_progress_fn progress;
+    void *progress_user;
+    double evals_before, evals_total; /* budget of the finished runs; of all runs */
+    int cancelled;
 } gp_opt_ctx;
 
 /* The fit's objective for the minimiser (cgp_gp_minimizer): the NLML and its gradient in log theta. */
@@ -732,6 +739,13 @@ static double fit_objective(const double *x, double *grad, void *data, int *stop
     if (f < p->best_f) {
         p->best_f = f;
         memcpy(p->best_x, x, nx * sizeof *x);
+    }
+    if (c->progress) { /* after the evaluation's bookkeeping: a cancel keeps nothing of the run anyway */
+        double done = fmin(c->evals_before + (double)p->evals, c->evals_total);
+        if (c->progress(c->progress_user, done / c->evals_total)) {
+            c->cancelled = 1;
+            *stop = 1;
+        }
     }
     return f;
 }
@@ -910,7 +924,11 @@ static cgp_status optimise_theta(const cgp_gp *gp, gp_problem *p, gp_problem *q,
         ub[nl + 1] = log(1e2 * s2);
     }
     const int starts = theta ? 1 : gp->opts.n_starts;
-    gp_opt_ctx ctx = {p, nt, 0};
+    gp_opt_ctx ctx = {p, nt, 0, gp->progress, gp->progress_user, 0.0, 0.0, 0};
+    {   /* the evaluation budget of every run below: `starts` coarse runs (when more than one), then the polish */
+        const int coarse = gp->opts.max_iter < GP_COARSE_EVALS ? gp->opts.max_iter : GP_COARSE_EVALS;
+        ctx.evals_total = (starts > 1 ? (double)starts * coarse : 0.0) + gp->opts.max_iter;
+    }
     cgp_lbfgs_opts lo = {lb, ub, 1, 0.0, 0.0, 0};
     double overall_best = HUGE_VAL, coarse_best = HUGE_VAL;
     for (int s = 0; s <= starts; ++s) {
@@ -949,6 +967,11 @@ static cgp_status optimise_theta(const cgp_gp *gp, gp_problem *p, gp_problem *q,
         ctx.nonfinite_run = 0;
         cgp_lbfgs_result rr;
         CGP_TRY(minimize(nt, x0, fit_objective, &ctx, &lo, &gp->alloc, &rr, err));
+        if (ctx.cancelled)
+            return cgp_fail(err, CGP_ERR_CANCELLED,
+                            "cgp_gp_fit: cancelled by the progress callback after %.0f of at most %.0f likelihood "
+                            "evaluations", ctx.evals_before + cur->evals, ctx.evals_total);
+        ctx.evals_before += lo.max_evals;
 #ifdef CGP_GP_TRACE
         fprintf(stderr, "start %d stop %d evals %d best %.12g ls %g\n", s, (int)rr.reason, cur->evals, cur->best_f,
                 exp(cur->best_x[0]));
@@ -1033,6 +1056,10 @@ static cgp_status fit_normalised(cgp_gp *gp, size_t n, size_t d_in, const double
     if (st == CGP_OK && !isfinite(f)) st = cgp_fail(err, CGP_ERR_NOT_POSDEF, "theta: the likelihood is not finite");
     if (st != CGP_OK) goto done;
     for (size_t i = 0; i < nt; ++i) w.x0[i] = optimize ? exp(w.lt[i]) : theta[i]; /* x0: free by now */
+    if (gp->progress && gp->progress(gp->progress_user, 1.0)) { /* the last chance to keep the previous fit */
+        st = cgp_fail(err, CGP_ERR_CANCELLED, "cgp_gp_fit: cancelled by the progress callback at the end");
+        goto done;
+    }
     store_fit(gp, &nw, &p, w.x0);
     cgp_ok(err);
 done:
@@ -1096,6 +1123,14 @@ static void rescale_fit(cgp_gp *gp, double L, const double *S) {
     gp->noise *= L2;
     gp->jitter *= L2;
     gp->length_scale = L;
+}
+
+cgp_status cgp_gp_set_progress(cgp_gp *gp, cgp_progress_fn progress, void *user, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, gp, "gp");
+    gp->progress = progress;
+    gp->progress_user = progress ? user : NULL;
+    cgp_ok(err);
+    return CGP_OK;
 }
 
 cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out, const double *T,

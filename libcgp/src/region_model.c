@@ -539,6 +539,16 @@ static void assemble_region(cgp_region_model *m, size_t r, const fit_scratch *ws
         for (size_t q = 0; q < k; ++q) g->P[i * k + q] = Pc[q * n + i];
 }
 
+/* The fit's progress callback (opts.progress) after a stage; CGP_ERR_CANCELLED when it asks to stop. */
+static cgp_status fit_progress(const cgp_region_model_opts *o, double fraction, const char *stage,
+                               size_t region_index, cgp_error *err) {
+    if (!o->progress || !o->progress(o->progress_user, fraction)) return CGP_OK;
+    if (region_index != SIZE_MAX)
+        return cgp_fail(err, CGP_ERR_CANCELLED, "region model fit: cancelled by the progress callback after %s %zu",
+                        stage, region_index);
+    return cgp_fail(err, CGP_ERR_CANCELLED, "region model fit: cancelled by the progress callback after %s", stage);
+}
+
 cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n_markers,
                                 const int64_t *marker_regions, size_t n_regions,
                                 const cgp_region_model_opts *opts, cgp_region_model **out, cgp_error *err) {
@@ -561,14 +571,23 @@ cgp_status cgp_region_model_fit(const double *markers, size_t n_frames, size_t n
     }
     st = check_region_counts(ws.count, n_frames, n_regions, o.components, err);
     double face_size = first_frame_size(markers, n_markers);
-    for (size_t r = 0; st == CGP_OK && r < n_regions; ++r) st = pca_region(m, r, markers, n_frames, &o, face_size, &ws, err);
+    /* progress by stages: the PCA of each region, the ICA of all regions, the assembly (n_regions + 2) */
+    const double stages = (double)n_regions + 2.0;
+    for (size_t r = 0; st == CGP_OK && r < n_regions; ++r) {
+        st = pca_region(m, r, markers, n_frames, &o, face_size, &ws, err);
+        if (st == CGP_OK) st = fit_progress(&o, (double)(r + 1) / stages, "the PCA of region", r, err);
+    }
     if (st == CGP_OK && !ica_scratch_alloc(m, n_frames, &is))
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
     if (st == CGP_OK) {
         for (size_t r = 0; r < n_regions; ++r) whiten_region(m, r, markers, n_frames, &ws, &is);
         ica_all_regions(m, n_frames, &o, &is);
+        st = fit_progress(&o, (stages - 1.0) / stages, "the ICA of all regions", SIZE_MAX, err);
+    }
+    if (st == CGP_OK) {
         for (size_t r = 0; r < n_regions; ++r) assemble_region(m, r, &ws, &is);
         if (!model_finish_layout(m)) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "region model fit: out of memory");
+        else st = fit_progress(&o, 1.0, "the assembly", SIZE_MAX, err);
     }
     cgp_free(A, is.block);
     fit_scratch_free(A, &ws);

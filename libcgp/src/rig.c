@@ -34,6 +34,8 @@ struct cgp_rig {
     size_t *dep;
     int threads;
     cgp_parallel_for pf;       /* opts.parallel_for: executor of solve_sequence (run NULL: libcgp's) */
+    cgp_progress_fn progress;  /* of the public sequence solves, between blocks (NULL: none) */
+    void *progress_user;
     int avx2;        /* the CPU runs the AVX2 kernels (runtime check; same results as the portable ones) */
 };
 
@@ -1028,7 +1030,19 @@ typedef struct pass_ctx {
     const cgp_rig_solve_opts *o;
     double *W;
     cgp_rig_report *reps;
+    size_t c0;            /* the block's first chunk */
+    const struct rig_progress *pg; /* NULL: the whole pass at once, no callback */
 } pass_ctx;
+
+/* Progress of a public sequence solve: work units (frames of every pass) done before this pass, and in all. */
+typedef struct rig_progress {
+    cgp_progress_fn fn;
+    void *user;
+    size_t done, total;
+} rig_progress;
+
+/* Chunks per progress block: about 256 frames between callbacks. */
+#define RIG_PROGRESS_CHUNKS ((256 + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK)
 
 static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
     const pass_ctx *cx = vctx;
@@ -1036,7 +1050,7 @@ static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
     const size_t K = r->K, n3 = 3 * r->M, frames = cx->frames;
     const double *targets = cx->targets;
     cgp_rig_scratch *s = cx->scr[lane];
-    for (size_t ch = c0; ch < c1; ++ch) {
+    for (size_t ch = cx->c0 + c0; ch < cx->c0 + c1; ++ch) {
         cgp_error e;
         size_t f0 = ch * CGP_RIG_CHUNK, f1 = f0 + CGP_RIG_CHUNK < frames ? f0 + CGP_RIG_CHUNK : frames;
         cgp_rig_scratch_forget(s); /* each chunk starts from a fresh factor: thread-count independent */
@@ -1066,22 +1080,21 @@ static void pass_chunks(void *vctx, int lane, size_t c0, size_t c1) {
     }
 }
 
-static cgp_status run_pass(const pass_ctx *cx, int nt, cgp_error *err);
+static cgp_status run_pass(pass_ctx *cx, int nt, cgp_error *err);
 
 static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
                              const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
-                             cgp_error *err) {
+                             rig_progress *pg, cgp_error *err) {
     pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .targets = targets, .o = o, .W = W,
-                   .reps = reps};
+                   .reps = reps, .pg = pg};
     return run_pass(&cx, nt, err);
 }
 
-/* One pass over chunks of CGP_RIG_CHUNK frames; the first failing frame's error. */
-static cgp_status run_pass(const pass_ctx *cx, int nt, cgp_error *err) {
+/* Chunks [cx->c0, cx->c0 + n) of a pass; the first failing frame's error. */
+static cgp_status run_chunks(const pass_ctx *cx, size_t n, int nt, cgp_error *err) {
     cgp_rig_scratch **scr = cx->scr;
-    size_t chunks = (cx->frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
     for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
-    cgp_parallel_chunks(&cx->r->pf, NULL, nt, chunks, 1, pass_chunks, (void *)cx);
+    cgp_parallel_chunks(&cx->r->pf, NULL, nt, n, 1, pass_chunks, (void *)cx);
     long long bad = -1;
     int bt = 0;
     for (int t = 0; t < nt; ++t)
@@ -1093,16 +1106,53 @@ static cgp_status run_pass(const pass_ctx *cx, int nt, cgp_error *err) {
     return CGP_OK;
 }
 
-cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
-                                const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
-                                cgp_error *err) {
+/* One pass over chunks of CGP_RIG_CHUNK frames: all at once, or (with progress) in blocks of
+ * RIG_PROGRESS_CHUNKS chunks with the callback between them. Chunks are independent (each starts from a fresh
+ * factor), so the blocks change no result. */
+static cgp_status run_pass(pass_ctx *cx, int nt, cgp_error *err) {
+    const size_t chunks = (cx->frames + CGP_RIG_CHUNK - 1) / CGP_RIG_CHUNK;
+    rig_progress *pg = (rig_progress *)cx->pg;
+    if (!pg) return run_chunks(cx, chunks, nt, err);
+    for (size_t c0 = 0; c0 < chunks; c0 += RIG_PROGRESS_CHUNKS) {
+        const size_t n = chunks - c0 < RIG_PROGRESS_CHUNKS ? chunks - c0 : RIG_PROGRESS_CHUNKS;
+        cx->c0 = c0;
+        CGP_TRY(run_chunks(cx, n, nt, err));
+        const size_t f1 = (c0 + n) * CGP_RIG_CHUNK < cx->frames ? (c0 + n) * CGP_RIG_CHUNK : cx->frames;
+        if (pg->fn(pg->user, (double)(pg->done + f1) / (double)pg->total))
+            return cgp_fail(err, CGP_ERR_CANCELLED,
+                            "rig sequence solve: cancelled by the progress callback after %zu of %zu frames%s", f1,
+                            cx->frames, pg->total > cx->frames ? " of a pass" : "");
+    }
+    pg->done += cx->frames;
+    return CGP_OK;
+}
+
+/* Both passes (smooth > 0: pass 1 without smoothing into pass1, then pass 2 toward its neighbours). */
+static cgp_status solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
+                               const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
+                               rig_progress *pg, cgp_error *err) {
     if (o->smooth > 0 && frames > 1) {
         cgp_rig_solve_opts o1 = *o;
         o1.smooth = 0.0;
-        CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, err));
-        return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, err);
+        if (pg) pg->total = 2 * frames;
+        CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, pg, err));
+        return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, pg, err);
     }
-    return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, err);
+    return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, pg, err);
+}
+
+cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
+                                const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
+                                cgp_error *err) {
+    return solve_frames(r, scr, nt, frames, markers, o, pass1, W, reps, NULL, err);
+}
+
+cgp_status cgp_rig_set_progress(cgp_rig *r, cgp_progress_fn progress, void *user, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, r, "rig");
+    r->progress = progress;
+    r->progress_user = progress ? user : NULL;
+    cgp_ok(err);
+    return CGP_OK;
 }
 
 /* The arguments of the sequence solves (cgp_rig_solve_sequence and _toward): handles, counts, opts (into *o)
@@ -1137,7 +1187,8 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
     if (!scr || (o.smooth > 0 && frames > 1 && !pass1))
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_solve_sequence: out of memory");
     for (int t = 0; st == CGP_OK && t < nt; ++t) st = cgp_rig_scratch_create(r, &scr[t], err);
-    if (st == CGP_OK) st = cgp_rig_solve_frames(r, scr, nt, frames, markers, &o, pass1, W, reps, err);
+    rig_progress pg = {.fn = r->progress, .user = r->progress_user, .done = 0, .total = frames};
+    if (st == CGP_OK) st = solve_frames(r, scr, nt, frames, markers, &o, pass1, W, reps, r->progress ? &pg : NULL, err);
     if (scr)
         for (int t = 0; t < nt; ++t) cgp_rig_scratch_destroy(scr[t]);
     cgp_free(&a, scr);
@@ -1154,8 +1205,9 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
 static cgp_status solve_toward_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames,
                                     const double *markers, const double *prior, const cgp_rig_solve_opts *o,
                                     double *W, cgp_rig_report *reps, cgp_error *err) {
+    rig_progress pg = {.fn = r->progress, .user = r->progress_user, .done = 0, .total = frames};
     pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .prior = prior, .o = o, .W = W,
-                   .reps = reps};
+                   .reps = reps, .pg = r->progress ? &pg : NULL};
     return run_pass(&cx, nt, err);
 }
 

@@ -14,6 +14,8 @@ typedef void *nlopt_opt; /* the engine runtime has no nlopt: its SLSQP slots sta
 struct cgp_solver {
     cgp_allocator alloc;
     cgp_solver_opts opts;
+    cgp_progress_fn progress; /* of cgp_solver_solve_sequence, between blocks (NULL: none) */
+    void *progress_user;
     size_t d, M, R;
     double L;           /* length scale: opts.length_scale or the decode offset's face size */
     double *offset;     /* 3M */
@@ -1415,12 +1417,16 @@ typedef struct seq_ctx {
     cgp_error *ferr;
     int64_t *ffirst;
     cgp_solve_report *reports;
+    size_t b0; /* the block's first frame */
 } seq_ctx;
+
+/* Frames per progress block of cgp_solver_solve_sequence. */
+#define SOLVER_PROGRESS_BLOCK 256
 
 static void seq_frames(void *vctx, int t, size_t f0, size_t f1) {
     const seq_ctx *cx = vctx;
     const size_t d = cx->d;
-    for (size_t f = f0; f < f1; ++f) {
+    for (size_t f = cx->b0 + f0; f < cx->b0 + f1; ++f) {
         cgp_solve_report rep;
         cgp_error e;
         cgp_status fs = solve_frame(&cx->ws[t], cx->c, (int64_t)f, cx->U + f * d, cx->V[f], cx->X + f * d,
@@ -1432,6 +1438,14 @@ static void seq_frames(void *vctx, int t, size_t f0, size_t f1) {
         }
         if (cx->reports && fs == CGP_OK) cx->reports[f] = rep;
     }
+}
+
+cgp_status cgp_solver_set_progress(cgp_solver *s, cgp_progress_fn progress, void *user, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, s, "solver");
+    s->progress = progress;
+    s->progress_user = progress ? user : NULL;
+    cgp_ok(err);
+    return CGP_OK;
 }
 
 cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints *c, size_t frames, const double *U,
@@ -1482,17 +1496,28 @@ cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints 
     }
     if (st == CGP_OK) {
         for (int t = 0; t < nt; ++t) ffirst[t] = -1;
-        seq_ctx cx = {.ws = ws, .c = c, .U = U, .V = V, .X = X, .Y = Y, .d = d, .fst = fst, .ferr = ferr,
-                      .ffirst = ffirst, .reports = reports};
-        cgp_parallel_chunks(&s->opts.parallel_for, NULL, nt, frames, 8, seq_frames, &cx);
-        int64_t worst = -1;
-        int wt = -1;
-        for (int t = 0; t < nt; ++t)
-            if (ffirst[t] >= 0 && (worst < 0 || ffirst[t] < worst)) { worst = ffirst[t]; wt = t; }
-        if (wt >= 0) {
-            st = ferr[wt].status;
-            if (err) *err = ferr[wt];
-        } else {
+        /* blocks of SOLVER_PROGRESS_BLOCK frames with the callback between them (frames are independent: the
+         * blocks change no result); the whole sequence at once without a callback */
+        const size_t per_block = s->progress ? SOLVER_PROGRESS_BLOCK : frames;
+        for (size_t b0 = 0; b0 < frames && st == CGP_OK; b0 += per_block) {
+            const size_t nb = frames - b0 < per_block ? frames - b0 : per_block;
+            seq_ctx cx = {.ws = ws, .c = c, .U = U, .V = V, .X = X, .Y = Y, .d = d, .fst = fst, .ferr = ferr,
+                          .ffirst = ffirst, .reports = reports, .b0 = b0};
+            cgp_parallel_chunks(&s->opts.parallel_for, NULL, nt, nb, 8, seq_frames, &cx);
+            int64_t worst = -1;
+            int wt = -1;
+            for (int t = 0; t < nt; ++t)
+                if (ffirst[t] >= 0 && (worst < 0 || ffirst[t] < worst)) { worst = ffirst[t]; wt = t; }
+            if (wt >= 0) {
+                st = ferr[wt].status;
+                if (err) *err = ferr[wt];
+            } else if (s->progress && s->progress(s->progress_user, (double)(b0 + nb) / (double)frames)) {
+                st = cgp_fail(err, CGP_ERR_CANCELLED,
+                              "solve_sequence: cancelled by the progress callback after %zu of %zu frames", b0 + nb,
+                              frames);
+            }
+        }
+        if (st == CGP_OK) {
             memcpy(Y_out, Y, n * sizeof(double));
             cgp_ok(err);
         }

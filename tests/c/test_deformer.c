@@ -1,6 +1,7 @@
 /* Tests of the linear thin-shell deformer (deformer.c) against an independent dense solve of the same energy. */
 #include "cgp/cgp.h"
 #include "test_macros.h"
+#include "test_progress.h"
 
 #include <stdint.h>
 #include <stdlib.h>
@@ -322,6 +323,62 @@ TEST(voronoi_mass_differs_and_is_valid) {
     free_mesh(&g);
 }
 
+/* The batch calls' progress: blocks of 256 frames, rising fractions ending at 1, no bit of the result changed
+ * (any thread count, both modes), and a cancel at the first call leaves every frame after the block untouched. */
+TEST(batch_progress_and_cancel) {
+    enum { BIG = 600 };
+    mesh g = make_grid(10, 10);
+    const size_t N = (size_t)BIG * 3 * g.n;
+    double *H = malloc((size_t)BIG * 3 * NH * sizeof(double)), *ref = malloc(N * sizeof(double)),
+           *out = malloc(N * sizeof(double));
+    float *H32 = malloc((size_t)BIG * 3 * NH * sizeof(float)), *r32 = malloc(N * sizeof(float)),
+          *o32 = malloc(N * sizeof(float));
+    for (int f = 0; f < BIG; ++f) handle_targets(&g, (unsigned long long)f + 1, H + (size_t)f * 3 * NH);
+    for (size_t q = 0; q < (size_t)BIG * 3 * NH; ++q) H32[q] = (float)H[q];
+    const cgp_deformer_mode modes[2] = {CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_MODE_SOLVE};
+    for (int mi = 0; mi < 2; ++mi) {
+        cgp_deformer_opts o = cgp_deformer_opts_default();
+        o.mode = modes[mi];
+        cgp_deformer *d = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_deformer_create(g.n, g.V, g.m, g.F, NH, HANDLES, &o, &d, &e), CGP_OK, e);
+        if (!d) continue;
+        CHECK_STATUS(cgp_deformer_deform_batch(d, BIG, H, ref, 2, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_deformer_deform_batch_f32(d, BIG, H32, r32, 2, &e), CGP_OK, e);
+        for (int threads = 1; threads <= 2; ++threads) {
+            progress_log log = progress_log_make(-1);
+            CHECK_STATUS(cgp_deformer_set_progress(d, progress_log_call, &log, &e), CGP_OK, e);
+            CHECK_STATUS(cgp_deformer_deform_batch(d, BIG, H, out, threads, &e), CGP_OK, e);
+            CHECK(memcmp(out, ref, N * sizeof(double)) == 0);
+            CHECK(log.calls == 3 && log.increasing && log.last == 1.0);
+            CHECK_STATUS(cgp_deformer_deform_batch_f32(d, BIG, H32, o32, threads, &e), CGP_OK, e);
+            CHECK(memcmp(o32, r32, N * sizeof(float)) == 0);
+            CHECK(log.calls == 6);
+        }
+        progress_log stop = progress_log_make(1);
+        CHECK_STATUS(cgp_deformer_set_progress(d, progress_log_call, &stop, &e), CGP_OK, e);
+        for (size_t q = 0; q < N; ++q) out[q] = -7.0;
+        CHECK_STATUS(cgp_deformer_deform_batch(d, BIG, H, out, 2, &e), CGP_ERR_CANCELLED, e);
+        CHECK(stop.calls == 1 && strstr(e.msg, "256 of 600") != NULL);
+        const size_t done = (size_t)256 * 3 * g.n;
+        CHECK(memcmp(out, ref, done * sizeof(double)) == 0);
+        int untouched = 1;
+        for (size_t q = done; q < N; ++q) untouched &= out[q] == -7.0;
+        CHECK(untouched);
+        /* a single frame never reports */
+        CHECK_STATUS(cgp_deformer_deform(d, H, out, &e), CGP_OK, e);
+        CHECK(stop.calls == 1);
+        CHECK_STATUS(cgp_deformer_set_progress(d, NULL, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_deformer_deform_batch(d, BIG, H, out, 1, &e), CGP_OK, e);
+        CHECK(memcmp(out, ref, N * sizeof(double)) == 0);
+        cgp_deformer_destroy(d);
+    }
+    cgp_error e;
+    CHECK_STATUS(cgp_deformer_set_progress(NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    free(H); free(ref); free(out); free(H32); free(r32); free(o32);
+    free_mesh(&g);
+}
+
 TEST(bad_input) {
     mesh g = make_grid(6, 6);
     cgp_deformer *d = NULL;
@@ -497,6 +554,7 @@ int main(void) {
     RUN(basis_same_for_any_thread_count);
     RUN(voronoi_mass_differs_and_is_valid);
     RUN(bad_input);
+    RUN(batch_progress_and_cancel);
     RUN(allocator_and_failure_injection);
     return test_summary();
 }

@@ -131,7 +131,18 @@ CGP_API cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_al
 /* The value of the guard field of every opts struct once filled by its *_opts_default(). */
 #define CGP_OPTS_GUARD 0x43475031u /* "CGP1" */
 
-/* Progress and cancellation for long calls: return non-zero to stop (the call returns CGP_ERR_CANCELLED). */
+/* Progress and cancellation for long calls: return non-zero to stop (the call returns CGP_ERR_CANCELLED with a
+ * message saying how far it got). One contract for every producer: fraction_done is work done / total (frames
+ * of a sequence call, stages or optimiser iterations of a fit), rising to exactly 1 on a call that completes;
+ * it is called on the calling thread between blocks of work (never concurrently with itself, never per frame),
+ * and blocks change no result (bit-identical with or without a callback, for any thread count). What the outputs
+ * hold after a cancel is stated at each producer.
+ * One convention: a setter on the handle doing the work, cgp_<handle>_set_progress(handle, fn, user, err)
+ * (cgp_editor_set_progress, cgp_deformer_set_progress, cgp_solver_set_progress, cgp_rig_set_progress,
+ * cgp_gp_set_progress), because the receiver of progress is usually per call (a UI's bar, a job's cancel flag)
+ * while opts are fixed when the handle is made; the setting stays until changed and, like any non-const call,
+ * must not be changed while another call runs on the handle. The one call without a handle before it,
+ * cgp_region_model_fit, takes it in its opts (cgp_region_model_opts.progress / progress_user). */
 typedef int (*cgp_progress_fn)(void *user, double fraction_done);
 
 /* Caller-supplied parallel-for (issue 16), for hosts with their own job system. The batch calls take one in
@@ -263,6 +274,12 @@ CGP_API size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in);
 #ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
 CGP_API cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
                               const double *T, const double *theta, int optimize, cgp_error *err);
+/* Progress and cancellation of cgp_gp_fit (the contract of cgp_progress_fn): after each likelihood evaluation,
+ * progress(user, evaluations done / the fit's evaluation budget) on the calling thread (the budget: every run's
+ * max_iter as above; a run that converges early skips the rest of its share), then 1 once the fit is complete.
+ * A non-zero return stops the fit with CGP_ERR_CANCELLED and the handle keeps its previous fit (or stays
+ * unfitted). Evaluations are whole blocks, so the callback changes no result. NULL: none (default). */
+CGP_API cgp_status cgp_gp_set_progress(cgp_gp *gp, cgp_progress_fn progress, void *user, cgp_error *err);
 #endif
 
 
@@ -405,6 +422,12 @@ typedef struct cgp_region_model_opts {
     const cgp_allocator *allocator; /* NULL = malloc/free; only ever called from the calling thread */
     cgp_parallel_for parallel_for; /* executor of the fit's ICA and of encode / decode batches (zero: libcgp's;
                                     * a model read from a file has none) */
+    /* Progress and cancellation of cgp_region_model_fit (the contract of cgp_progress_fn; here in the opts, the
+     * fit being the call that makes the handle): stages done / stages (the PCA of each region, the ICA of all
+     * regions, the assembly), on the calling thread between stages; a non-zero return stops the fit with
+     * CGP_ERR_CANCELLED and *out NULL. NULL: none (default). The model is the same with or without it. */
+    cgp_progress_fn progress;
+    void *progress_user;
 } cgp_region_model_opts;
 
 /* Per-region facts of a fitted model. */
@@ -757,6 +780,13 @@ CGP_API cgp_status cgp_solver_solve_sequence(const cgp_solver *solver, const cgp
                                              size_t frames, const double *U, const double *V, const double *X,
                                              double *Y_out, cgp_solve_report *reports_or_NULL, int threads,
                                              cgp_error *err);
+/* Progress and cancellation of cgp_solver_solve_sequence (the contract of cgp_progress_fn): with a callback the
+ * frames run in blocks of 256 and progress(user, frames done / frames) is called between blocks on the calling
+ * thread; a non-zero return stops the call with CGP_ERR_CANCELLED, Y_out untouched (it is written only when
+ * every frame succeeded) and reports_or_NULL filled for the finished blocks only. NULL: none (default). Set it
+ * before the sequence calls, not while one runs; concurrent sequence calls on one solver share the callback,
+ * which must then be thread-safe. */
+CGP_API cgp_status cgp_solver_set_progress(cgp_solver *solver, cgp_progress_fn progress, void *user, cgp_error *err);
 /* Evaluates Eq. 6 (every active constraint as a penalty, no exact fixing, timelines ignored) at y:
  * value_out = |y-U|^2/(2V) + (d/2) log V + sum_i w_i / (V g_i^2) |C_i(y)|^2 and grad_out (d, may be NULL)
  * its gradient, g_i^2 as above (the squared gradient of C_i at y = U). weights: the Eq. 7 weights w_i, one
@@ -911,6 +941,12 @@ CGP_API cgp_status cgp_deformer_deform_batch(cgp_deformer *d, size_t frames, con
 /* float32 in and out; results equal cgp_deformer_deform_f32 frame by frame. */
 CGP_API cgp_status cgp_deformer_deform_batch_f32(cgp_deformer *d, size_t frames, const float *H, float *out,
                                                  int threads, cgp_error *err);
+/* Progress and cancellation of the batch calls (the contract of cgp_progress_fn): frames run in blocks of 256 and,
+ * between blocks, progress(user, frames done / frames) is called on the calling thread; a non-zero return stops
+ * the call with CGP_ERR_CANCELLED, the frames of the finished blocks written and every later output frame
+ * untouched. The blocks change no result (bit-identical with or without a callback). NULL: none (default).
+ * Single-frame calls never call it. The setting stays for later calls until changed. */
+CGP_API cgp_status cgp_deformer_set_progress(cgp_deformer *d, cgp_progress_fn progress, void *user, cgp_error *err);
 
 /* Accessors (d must not be NULL). */
 CGP_API size_t cgp_deformer_n_vertices(const cgp_deformer *d);
@@ -1353,6 +1389,14 @@ CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t fram
                                                  const double *prior, const cgp_rig_solve_opts *opts,
                                                  double *weights_out, cgp_rig_report *reports, int threads,
                                                  cgp_error *err);
+/* Progress and cancellation of cgp_rig_solve_sequence and _toward (the contract of cgp_progress_fn): frames run
+ * in blocks of 256 (4 chunks) and progress(user, frames done / frames) is called between blocks on the calling
+ * thread; with smooth > 0 both passes count (done / 2 frames). A non-zero return stops the call with
+ * CGP_ERR_CANCELLED: weights_out and reports hold the frames of the final pass's finished blocks, every later
+ * frame untouched (with smooth > 0, a cancel during the first pass leaves them all untouched). The blocks change
+ * no result (chunks are independent). NULL: none (default). Not used by the editor's weights path (which has
+ * cgp_editor_set_progress). Set it before the sequence calls, not while one runs. */
+CGP_API cgp_status cgp_rig_set_progress(cgp_rig *rig, cgp_progress_fn progress, void *user, cgp_error *err);
 #endif
 
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
