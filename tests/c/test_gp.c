@@ -3,6 +3,7 @@
 #include "cgp/cgp.h"
 #include "../../libcgp/src/gp.h"
 #include "test_macros.h"
+#include "test_progress.h"
 
 #include <stdlib.h>
 
@@ -455,6 +456,50 @@ TEST(test_conditioning) {
 }
 
 /* Every bad-input case returns its status with a message and leaves the handle as it was. */
+/* The fit's progress: after each likelihood evaluation, rising fractions ending at 1 once fitted, the same theta
+ * bit for bit with a callback; a cancel at the first call returns CANCELLED and keeps the previous fit. */
+TEST(test_fit_progress_and_cancel) {
+    enum { N = 40, DI = 3 };
+    double S[N * DI], T[N * DI], S2[N * DI], T2[N * DI], ref[8], th[8], th2[8];
+    make_data(N, DI, DI, S, T);
+    make_data(N, DI, DI, S2, T2);
+    cgp_gp *a = make_gp(CGP_GP_MEAN_IDENTITY, 1, 1), *b = make_gp(CGP_GP_MEAN_IDENTITY, 1, 1);
+    CHECK(a && b);
+    if (!a || !b) return;
+    cgp_error e;
+    const size_t nt = cgp_gp_n_theta(a, DI);
+    CHECK_STATUS(cgp_gp_fit(a, N, DI, S, DI, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_get_theta(a, ref, nt, &e), CGP_OK, e);
+    progress_log log = progress_log_make(-1);
+    CHECK_STATUS(cgp_gp_set_progress(b, progress_log_call, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(b, N, DI, S, DI, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_get_theta(b, th, nt, &e), CGP_OK, e);
+    CHECK(memcmp(ref, th, nt * sizeof(double)) == 0);
+    CHECK(log.calls >= 3 && log.increasing && log.last == 1.0);
+    /* cancelled at once: the handle keeps the fit it had */
+    progress_log stop = progress_log_make(1);
+    CHECK_STATUS(cgp_gp_set_progress(b, progress_log_call, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(b, N, DI, S2, DI, T2, NULL, 1, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 1 && stop.last < 1.0 && strstr(e.msg, "cancelled") != NULL);
+    CHECK(cgp_gp_is_fitted(b));
+    CHECK_STATUS(cgp_gp_get_theta(b, th2, nt, &e), CGP_OK, e);
+    CHECK(memcmp(th2, ref, nt * sizeof(double)) == 0);
+    /* fixed theta: no evaluations, one call at the end; cancelling there keeps the previous fit too */
+    progress_log fixed = progress_log_make(-1);
+    CHECK_STATUS(cgp_gp_set_progress(b, progress_log_call, &fixed, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(b, N, DI, S, DI, T, ref, 0, &e), CGP_OK, e);
+    CHECK(fixed.calls == 1 && fixed.last == 1.0);
+    cgp_gp *c = make_gp(CGP_GP_MEAN_IDENTITY, 1, 1);
+    progress_log late = progress_log_make(1);
+    CHECK_STATUS(cgp_gp_set_progress(c, progress_log_call, &late, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(c, N, DI, S, DI, T, ref, 0, &e), CGP_ERR_CANCELLED, e);
+    CHECK(!cgp_gp_is_fitted(c));
+    CHECK_STATUS(cgp_gp_set_progress(NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_gp_destroy(a);
+    cgp_gp_destroy(b);
+    cgp_gp_destroy(c);
+}
+
 TEST(test_bad_input) {
     enum { N = 5, D = 2 };
     double S[N * D], T[N * D], T3[N * 3], theta[2] = {1, 1}, bad[2] = {1, -1}, nanv[2] = {1, NAN};
@@ -933,6 +978,7 @@ int main(void) {
     RUN(test_serial_round_trip);
     RUN(test_kernel_matrix);
     RUN(test_median_distance);
+    RUN(test_fit_progress_and_cancel);
     return test_summary();
 }
 

@@ -4,6 +4,7 @@
 #include "cgp/cgp.h"
 #include "../../libcgp/src/region_model.h"
 #include "test_macros.h"
+#include "test_progress.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -373,6 +374,39 @@ TEST(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks) {
     free(x);
 }
 
+/* The fit's progress by stages (the PCA of each region, the ICA, the assembly): R + 2 rising calls ending at 1,
+ * the same model bit for bit; a cancel at any stage returns CANCELLED and no model. */
+TEST(fit_progress_and_cancel) {
+    double *x = make_data(F, 11);
+    cgp_region_model *ref = fit_default(x), *m = NULL;
+    cgp_error e;
+    cgp_region_model_opts o = cgp_region_model_opts_default();
+    progress_log log = progress_log_make(-1);
+    o.progress = progress_log_call;
+    o.progress_user = &log;
+    CHECK_STATUS(cgp_region_model_fit(x, F, M, regions, R, &o, &m, &e), CGP_OK, e);
+    CHECK(log.calls == R + 2 && log.increasing && log.last == 1.0);
+    size_t d = 0, d2 = 0;
+    cgp_region_model_shape(ref, NULL, NULL, &d, &e);
+    cgp_region_model_shape(m, NULL, NULL, &d2, &e);
+    CHECK(d == d2 && d > 0);
+    double *f1 = malloc(F * d * sizeof(double)), *f2 = malloc(F * d * sizeof(double));
+    CHECK_STATUS(cgp_region_model_encode(ref, x, F, M, f1, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_region_model_encode(m, x, F, M, f2, 1, &e), CGP_OK, e);
+    CHECK(memcmp(f1, f2, F * d * sizeof(double)) == 0);
+    cgp_region_model_destroy(m);
+    for (int at = 1; at <= R + 2; ++at) {
+        progress_log stop = progress_log_make(at);
+        o.progress_user = &stop;
+        m = (cgp_region_model *)&e; /* must come back NULL */
+        CHECK_STATUS(cgp_region_model_fit(x, F, M, regions, R, &o, &m, &e), CGP_ERR_CANCELLED, e);
+        CHECK(m == NULL && stop.calls == at && strstr(e.msg, "cancelled") != NULL);
+    }
+    free(f1); free(f2);
+    cgp_region_model_destroy(ref);
+    free(x);
+}
+
 TEST(bad_input_is_refused_with_a_message) {
     double *x = make_data(F, 8);
     cgp_region_model *m = NULL;
@@ -490,5 +524,6 @@ int main(void) {
     RUN(section_parser_survives_every_truncation_and_corruption_of_a_valid_payload);
     RUN(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks);
     RUN(bad_input_is_refused_with_a_message);
+    RUN(fit_progress_and_cancel);
     return test_summary();
 }

@@ -4,6 +4,7 @@
 #include "cgp/cgp.h"
 #include "test_alloc.h"
 #include "test_macros.h"
+#include "test_progress.h"
 
 #include <math.h>
 #include <stdint.h>
@@ -234,6 +235,61 @@ TEST(dependent_shapes_named_and_regularised) {
     cgp_rig_destroy(rig);
 }
 
+/* The sequence solves' progress: blocks of 256 frames (both passes with smooth > 0), rising fractions ending at
+ * 1, the same bits with and without a callback for any thread count, and a cancel at the first call leaves the
+ * frames after the first block untouched. */
+TEST(sequence_progress_and_cancel) {
+    enum { BIG = 600 };
+    static double D[K * N3], n[N3], Wt[BIG * K], Mk[BIG * N3], ref[BIG * K], W[BIG * K];
+    random_rig(1.0, D, n);
+    cgp_rig *rig = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_rig_create(K, M, D, n, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    if (!rig) return;
+    for (int f = 0; f < BIG; ++f)
+        for (int k = 0; k < K; ++k) Wt[f * K + k] = 0.5 + 0.7 * sin(0.05 * f * (k + 1) + k);
+    CHECK_STATUS(cgp_rig_markers(rig, BIG, Wt, Mk, &e), CGP_OK, e);
+    cgp_rig_solve_opts o = cgp_rig_solve_opts_default();
+    o.sparsity = 0.001;
+    for (int smooth = 0; smooth <= 1; ++smooth) {
+        o.smooth = smooth ? 0.2 : 0.0;
+        CHECK_STATUS(cgp_rig_solve_sequence(rig, BIG, Mk, &o, ref, NULL, 2, &e), CGP_OK, e);
+        for (int threads = 1; threads <= 3; threads += 2) {
+            progress_log log = progress_log_make(-1);
+            CHECK_STATUS(cgp_rig_set_progress(rig, progress_log_call, &log, &e), CGP_OK, e);
+            CHECK_STATUS(cgp_rig_solve_sequence(rig, BIG, Mk, &o, W, NULL, threads, &e), CGP_OK, e);
+            CHECK(memcmp(W, ref, sizeof W) == 0);
+            CHECK(log.calls == (smooth ? 6 : 3) && log.increasing && log.last == 1.0);
+            CHECK_STATUS(cgp_rig_set_progress(rig, NULL, NULL, &e), CGP_OK, e);
+        }
+        progress_log stop = progress_log_make(1);
+        CHECK_STATUS(cgp_rig_set_progress(rig, progress_log_call, &stop, &e), CGP_OK, e);
+        for (int q = 0; q < BIG * K; ++q) W[q] = -7.0;
+        CHECK_STATUS(cgp_rig_solve_sequence(rig, BIG, Mk, &o, W, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+        CHECK(stop.calls == 1 && strstr(e.msg, "256 of 600") != NULL);
+        const int done = smooth ? 0 : 256 * K; /* smooth: cancelled in the first pass, nothing final yet */
+        CHECK(memcmp(W, ref, sizeof(double) * (size_t)done) == 0);
+        int untouched = 1;
+        for (int q = done; q < BIG * K; ++q) untouched &= W[q] == -7.0;
+        CHECK(untouched);
+        CHECK_STATUS(cgp_rig_set_progress(rig, NULL, NULL, &e), CGP_OK, e);
+    }
+    /* toward prior weights: the same blocks */
+    o.smooth = 0.1;
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, BIG, Mk, Wt, &o, ref, NULL, 2, &e), CGP_OK, e);
+    progress_log log = progress_log_make(-1);
+    CHECK_STATUS(cgp_rig_set_progress(rig, progress_log_call, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, BIG, Mk, Wt, &o, W, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(W, ref, sizeof W) == 0);
+    CHECK(log.calls == 3 && log.increasing && log.last == 1.0);
+    progress_log stop = progress_log_make(2);
+    CHECK_STATUS(cgp_rig_set_progress(rig, progress_log_call, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, BIG, Mk, Wt, &o, W, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 2 && strstr(e.msg, "512 of 600") != NULL);
+    CHECK_STATUS(cgp_rig_set_progress(NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_rig_destroy(rig);
+}
+
 TEST(sequence_thread_independent_and_allocation_free) {
     static double D[K * N3], n[N3], Wt[FR * K], Mk[FR * N3], W1[FR * K], W2[FR * K], W3[FR * K], w[K];
     random_rig(1.0, D, n);
@@ -348,5 +404,6 @@ int main(void) {
     RUN(sequence_thread_independent_and_allocation_free);
     RUN(bad_input);
     RUN(solve_toward_prior);
+    RUN(sequence_progress_and_cancel);
     return test_summary();
 }

@@ -1,6 +1,7 @@
 /* Tests of the constraint lists and the soft-constrained solver on a small random block-structured face. */
 #include "cgp/cgp.h"
 #include "test_macros.h"
+#include "test_progress.h"
 
 #include <stdlib.h>
 
@@ -461,6 +462,60 @@ TEST(sequence_is_thread_invariant_and_matches_single_frames) {
     free(U); free(X); free(Y1); free(Y2);
 }
 
+/* solve_sequence's progress: blocks of 256 frames, rising fractions ending at 1, the same bits with and without
+ * a callback for any thread count, and a cancel at the first call leaves Y_out untouched. */
+TEST(sequence_progress_and_cancel) {
+    face f;
+    make_face(&f, 8);
+    enum { F = 600 };
+    double *U = malloc(sizeof(double) * F * D), *X = malloc(sizeof(double) * F * D), *V = malloc(sizeof(double) * F);
+    double *Y1 = malloc(sizeof(double) * F * D), *Y2 = malloc(sizeof(double) * F * D);
+    unsigned long long st = 9;
+    for (int fr = 0; fr < F; ++fr) {
+        for (int q = 0; q < D; ++q) {
+            X[fr * D + q] = f.x[q] + 0.1 * test_normal(&st);
+            U[fr * D + q] = X[fr * D + q] + 0.3 * test_normal(&st);
+        }
+        V[fr] = 0.2 + 0.1 * test_uniform(&st);
+    }
+    cgp_solver *s = make_solver(&f, CGP_SOLVER_LM, 0, 1);
+    cgp_constraints *c = NULL;
+    cgp_error e;
+    cgp_constraints_create(NULL, &c, &e);
+    cgp_constraint_params p = cgp_constraint_params_default();
+    p.frame_begin = 250; /* across the first block boundary */
+    p.frame_end = 300;
+    cgp_constraints_add_marker_distance(c, 16, 18, 6.0, CGP_DISTANCE_ABSOLUTE, &p, &e);
+    cgp_constraints_add_keep_speech(c, NULL, &e);
+    cgp_solve_report *r1 = malloc(sizeof *r1 * F), *r2 = malloc(sizeof *r2 * F);
+    CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y1, r1, 2, &e), CGP_OK, e);
+    for (int threads = 1; threads <= 2; ++threads) {
+        progress_log log = progress_log_make(-1);
+        CHECK_STATUS(cgp_solver_set_progress(s, progress_log_call, &log, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, r2, threads, &e), CGP_OK, e);
+        CHECK(memcmp(Y1, Y2, sizeof(double) * F * D) == 0);
+        CHECK(log.calls == 3 && log.increasing && log.last == 1.0);
+        int same = 1;
+        for (int fr = 0; fr < F; ++fr) same &= r1[fr].iterations == r2[fr].iterations && r1[fr].objective == r2[fr].objective;
+        CHECK(same);
+    }
+    progress_log stop = progress_log_make(1);
+    CHECK_STATUS(cgp_solver_set_progress(s, progress_log_call, &stop, &e), CGP_OK, e);
+    for (int q = 0; q < F * D; ++q) Y2[q] = -7.0;
+    CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 1 && strstr(e.msg, "256 of 600") != NULL);
+    int untouched = 1;
+    for (int q = 0; q < F * D; ++q) untouched &= Y2[q] == -7.0;
+    CHECK(untouched);
+    CHECK_STATUS(cgp_solver_set_progress(s, NULL, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(Y1, Y2, sizeof(double) * F * D) == 0);
+    CHECK_STATUS(cgp_solver_set_progress(NULL, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    cgp_constraints_destroy(c);
+    cgp_solver_destroy(s);
+    free(U); free(X); free(V); free(Y1); free(Y2); free(r1); free(r2);
+}
+
 TEST(eq7_weight_edges) {
     cgp_error e;
     double w;
@@ -733,6 +788,7 @@ int main(void) {
     RUN(sequence_is_thread_invariant_and_matches_single_frames);
     RUN(eq7_weight_edges);
     RUN(bad_input);
+    RUN(sequence_progress_and_cancel);
     RUN(contradictory_hard_constraints_are_an_error);
     RUN(allocation_failures_are_reported_and_leak_nothing);
     return test_summary();
