@@ -64,7 +64,9 @@ py::array deform(Deformer &self, const py::handle &P_obj, const py::object &out_
 }
 
 py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object &out_obj, int threads,
-                       bool f32) {
+                       bool f32, const py::object &progress) {
+    PyProgress pp{progress, std::nullopt};
+    const cgp_progress_fn pfn = PyProgress::fn_of(progress);
     const py::ssize_t n = (py::ssize_t)self.n, h = (py::ssize_t)self.h;
     if (threads < 0) value_error("threads must be >= 0");
     py::array probe = py::array::ensure(H_obj);
@@ -91,15 +93,20 @@ py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object
         float *o = static_cast<float *>(out.mutable_data());
         py::gil_scoped_release nogil;
         std::lock_guard<std::mutex> lock(self.mu);
+        cgp_deformer_set_progress(self.d.get(), pfn, &pp, nullptr);
         s = cgp_deformer_deform_batch_f32(self.d.get(), (size_t)F, H.data(), o, threads, &err);
+        cgp_deformer_set_progress(self.d.get(), nullptr, nullptr, nullptr);
     } else {
         darray H = to_darray(H_obj, "H");
         require_shape(H, "H", {F, h, 3});
         double *o = static_cast<double *>(out.mutable_data());
         py::gil_scoped_release nogil;
         std::lock_guard<std::mutex> lock(self.mu);
+        cgp_deformer_set_progress(self.d.get(), pfn, &pp, nullptr);
         s = cgp_deformer_deform_batch(self.d.get(), (size_t)F, H.data(), o, threads, &err);
+        cgp_deformer_set_progress(self.d.get(), nullptr, nullptr, nullptr);
     }
+    pp.rethrow();
     check(s, err);
     return out;
 }
@@ -148,7 +155,9 @@ void bind_deformer(py::module_ &m) {
         .def("deform", &deform, py::arg("handle_positions"), py::arg("out") = py::none(),
              "One frame: (h,3) handle positions -> (n,3) vertices (float64, or the dtype of `out`).")
         .def("deform_batch", &deform_batch, py::arg("H"), py::arg("out") = py::none(), py::arg("threads") = 0,
-             py::arg("float32") = false, "Frames (F,h,3) -> (F,n,3).")
+             py::arg("float32") = false, py::arg("progress") = py::none(),
+             "Frames (F,h,3) -> (F,n,3). progress(fraction) between blocks of 256 frames; a true return or an "
+             "exception stops (CancelledError / the exception), frames after the last finished block untouched.")
         .def_property_readonly("n_vertices", [](const Deformer &s) { return s.n; })
         .def_property_readonly("n_handles", [](const Deformer &s) { return s.h; })
         .def_property_readonly("mode", [](const Deformer &s) { return cgp_deformer_mode_in_use(s.d.get()); })

@@ -59,24 +59,6 @@ py::object sequence_vertices(const Editor &ed, py::ssize_t F, void **data) {
     return std::move(v);
 }
 
-// A Python progress callable behind cgp_editor_set_progress: called with the GIL re-taken; a true return or
-// an exception stops the C call (CGP_ERR_CANCELLED), and the exception is re-raised once the call is back.
-struct PyProgress {
-    py::object fn;
-    std::optional<py::error_already_set> raised;
-    static int call(void *user, double fraction) {
-        auto *p = static_cast<PyProgress *>(user);
-        py::gil_scoped_acquire gil;
-        try {
-            py::object r = p->fn(fraction);
-            return !r.is_none() && r.cast<bool>() ? 1 : 0;
-        } catch (py::error_already_set &e) {
-            p->raised.emplace(std::move(e));
-            return 1;
-        }
-    }
-};
-
 }  // namespace
 
 void bind_editor(py::module_ &m) {

@@ -140,7 +140,10 @@ void bind_gp(py::module_ &m) {
         .def_property_readonly_static("default_noise", [](py::object) { return cgp_gp_opts_default().noise; })
         .def("n_theta", [](const GP &g, size_t d_in) { return cgp_gp_n_theta(g.get(), d_in); })
         .def("fit",
-             [](GP &g, const py::object &S_, const py::object &T_, const py::object &theta_, bool optimize) {
+             [](GP &g, const py::object &S_, const py::object &T_, const py::object &theta_, bool optimize,
+                const py::object &progress) {
+                 const cgp_progress_fn pfn = PyProgress::fn_of(progress);
+                 PyProgress pp{progress, std::nullopt};
                  if (!g.h) {
                      cgp_error e{};
                      e.status = CGP_ERR_BAD_STATE;
@@ -166,11 +169,15 @@ void bind_gp(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release rel;
+                     cgp_gp_set_progress(g.h.get(), pfn, &pp, nullptr);
                      st = cgp_gp_fit(g.h.get(), n, d, S.data(), dout, T.data(), thp, optimize ? 1 : 0, &err);
+                     cgp_gp_set_progress(g.h.get(), nullptr, nullptr, nullptr);
                  }
+                 pp.rethrow();
                  check(st, err);
              },
-             py::arg("S"), py::arg("T"), py::arg("theta") = py::none(), py::arg("optimize") = true)
+             py::arg("S"), py::arg("T"), py::arg("theta") = py::none(), py::arg("optimize") = true,
+             py::arg("progress") = py::none())
         .def_property_readonly("is_view", [](const GP &g) { return !g.h; })
         // An owned copy (cgp_gp_copy), e.g. of a view, to keep or refit.
         .def("copy",

@@ -38,7 +38,8 @@ struct RegionModel {
 
 std::unique_ptr<RegionModel> fit(py::handle markers_obj, py::handle regions_obj, size_t n_regions, double variance,
                                  py::object components, uint64_t seed, int max_iter, double tol, double static_tol,
-                                 int threads) {
+                                 int threads, py::object progress) {
+    PyProgress pp{progress, std::nullopt};
     darray markers = to_darray(markers_obj, "markers");
     require_shape(markers, "markers", {-1, -1, 3});
     iarray regions = to_iarray(regions_obj, "marker_regions");
@@ -51,6 +52,8 @@ std::unique_ptr<RegionModel> fit(py::handle markers_obj, py::handle regions_obj,
     o.ica_tol = tol;
     o.static_tol = static_tol;
     o.threads = threads;
+    o.progress = PyProgress::fn_of(progress);
+    o.progress_user = &pp;
     if (!components.is_none()) {
         iarray c = to_iarray(components, "components");
         require_shape(c, "components", {(py::ssize_t)n_regions});
@@ -65,6 +68,7 @@ std::unique_ptr<RegionModel> fit(py::handle markers_obj, py::handle regions_obj,
         st = cgp_region_model_fit(markers.data(), (size_t)markers.shape(0), (size_t)markers.shape(1), regions.data(),
                                   n_regions, &o, &out, &e);
     }
+    pp.rethrow();
     check(st, e);
     return std::make_unique<RegionModel>(out);
 }
@@ -104,7 +108,7 @@ void bind_region_model(py::module_ &m) {
         .def_static("fit", &fit, py::arg("markers"), py::arg("marker_regions"), py::arg("n_regions"),
                     py::arg("variance") = 0.95, py::arg("components") = py::none(), py::arg("seed") = 0,
                     py::arg("max_iter") = 200, py::arg("tol") = 1e-4, py::arg("static_tol") = 1e-6,
-                    py::arg("threads") = 0)
+                    py::arg("threads") = 0, py::arg("progress") = py::none())
         .def_static("load", &load, py::arg("path"))
         .def("save",
              [](const RegionModel &self, const std::string &path) {

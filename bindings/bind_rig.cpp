@@ -1,6 +1,8 @@
 // cgp._cgp.InverseRig: thin wrapper over the rig section of cgp.h (the Pythonic class is cgp.Rig).
 #include "common.hpp"
 
+#include <mutex>
+
 #include <string>
 #include <vector>
 
@@ -15,6 +17,9 @@ struct InverseRig {
     rig_handle h;
     rig_scratch_handle scratch; // for solve_frame (the object is used under the GIL's one-caller rule below)
     size_t K = 0, M = 0;
+    // The sequence solves set the handle's progress callback for their call, so they run one at a time on a
+    // rig (each is threaded inside); shared_ptr keeps the struct movable.
+    std::shared_ptr<std::mutex> seq = std::make_shared<std::mutex>();
 };
 
 cgp_rig_solve_opts solve_opts(double smooth, double sparsity, int max_iterations) {
@@ -117,7 +122,9 @@ void bind_rig(py::module_ &m) {
         .def(
             "solve",
             [](const InverseRig &r, py::handle markers_, double smooth, double sparsity, int max_iterations,
-               int threads) {
+               int threads, py::object progress) {
+                const cgp_progress_fn pfn = PyProgress::fn_of(progress);
+                PyProgress pp{progress, std::nullopt};
                 darray x = to_darray(markers_, "markers");
                 require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
                 py::ssize_t F = x.shape(0);
@@ -131,17 +138,23 @@ void bind_rig(py::module_ &m) {
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
+                    std::lock_guard<std::mutex> lock(*r.seq);
+                    cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
                     st = cgp_rig_solve_sequence(r.h.get(), (size_t)F, x.data(), &o, wp, reps.data(), threads, &e);
+                    cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);
                 }
+                pp.rethrow();
                 check(st, e);
                 return py::make_tuple(W, rig_reports_dict(reps));
             },
             py::arg("markers"), py::arg("smooth") = 0.0, py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0,
-            py::arg("threads") = 0)
+            py::arg("threads") = 0, py::arg("progress") = py::none())
         .def(
             "solve_toward",
             [](const InverseRig &r, py::handle markers_, py::handle prior_, double weight, double sparsity,
-               int threads) {
+               int threads, py::object progress) {
+                const cgp_progress_fn pfn = PyProgress::fn_of(progress);
+                PyProgress pp{progress, std::nullopt};
                 darray x = to_darray(markers_, "markers");
                 require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
                 py::ssize_t F = x.shape(0);
@@ -157,13 +170,18 @@ void bind_rig(py::module_ &m) {
                 cgp_status st;
                 {
                     py::gil_scoped_release nogil;
+                    std::lock_guard<std::mutex> lock(*r.seq);
+                    cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
                     st = cgp_rig_solve_sequence_toward(r.h.get(), (size_t)F, x.data(), p.data(), &o, wp, reps.data(),
                                                        threads, &e);
+                    cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);
                 }
+                pp.rethrow();
                 check(st, e);
                 return py::make_tuple(W, rig_reports_dict(reps));
             },
-            py::arg("markers"), py::arg("prior"), py::arg("weight"), py::arg("sparsity") = 0.0, py::arg("threads") = 0)
+            py::arg("markers"), py::arg("prior"), py::arg("weight"), py::arg("sparsity") = 0.0, py::arg("threads") = 0,
+            py::arg("progress") = py::none())
         .def(
             "solve_frame",
             [](InverseRig &r, py::handle markers_, py::object warm_, py::object target_, double smooth,

@@ -1,6 +1,8 @@
 // Bindings of the constraint lists and the soft-constrained solver (section `solver` of cgp.h).
 #include "common.hpp"
 
+#include <mutex>
+
 #include <cmath>
 #include <cstring>
 #include <string>
@@ -81,6 +83,9 @@ py::dict report_dict(const cgp_solve_report &r) {
 struct Solver {
     solver_handle h;
     size_t d = 0, M = 0, R = 0;
+    // solve_sequence sets the handle's progress callback for its call, so sequence calls run one at a time on
+    // a solver (each is threaded inside); shared_ptr keeps the struct movable.
+    std::shared_ptr<std::mutex> seq = std::make_shared<std::mutex>();
 };
 
 std::vector<int> to_int_vector(const py::handle &obj, const char *name, size_t n) {
@@ -322,7 +327,10 @@ void bind_solver(py::module_ &m) {
              },
              py::arg("constraints"), py::arg("frame"), py::arg("U"), py::arg("V"), py::arg("x"))
         .def("solve_sequence",
-             [](const Solver &s, const Constraints &c, py::object U, py::object V, py::object X, int threads) {
+             [](const Solver &s, const Constraints &c, py::object U, py::object V, py::object X, int threads,
+                py::object progress) {
+                 const cgp_progress_fn pfn = PyProgress::fn_of(progress);
+                 PyProgress pp{progress, std::nullopt};
                  darray Ua = to_darray(U, "U"), Xa = to_darray(X, "X"), Va = to_darray(V, "V");
                  require_shape(Xa, "X", {-1, (py::ssize_t)s.d});
                  py::ssize_t F = Xa.shape(0);
@@ -334,9 +342,13 @@ void bind_solver(py::module_ &m) {
                  cgp_status st;
                  {
                      py::gil_scoped_release release;
+                     std::lock_guard<std::mutex> lock(*s.seq);
+                     cgp_solver_set_progress(s.h.get(), pfn, &pp, nullptr);
                      st = cgp_solver_solve_sequence(s.h.get(), c.h.get(), (size_t)F, Ua.data(), Va.data(), Xa.data(),
                                                     Y.mutable_data(), reps.data(), threads, &err);
+                     cgp_solver_set_progress(s.h.get(), nullptr, nullptr, nullptr);
                  }
+                 pp.rethrow();
                  check(st, err);
                  size_t n = cgp_constraints_count(c.h.get());
                  py::dict d = solve_reports_dict((size_t)F, n, [&](size_t f) -> const cgp_solve_report & {
@@ -344,7 +356,8 @@ void bind_solver(py::module_ &m) {
                  });
                  return py::make_tuple(Y, d);
              },
-             py::arg("constraints"), py::arg("U"), py::arg("V"), py::arg("X"), py::arg("threads") = 0)
+             py::arg("constraints"), py::arg("U"), py::arg("V"), py::arg("X"), py::arg("threads") = 0,
+             py::arg("progress") = py::none())
         .def("objective",
              [](const Solver &s, const Constraints &c, int64_t frame, py::object U, double V, py::object x,
                 py::object weights, py::object y) {

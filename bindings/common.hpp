@@ -8,6 +8,7 @@
 #include <functional>
 #include <initializer_list>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -93,3 +94,35 @@ void bind_rig(py::module_ &m);
 void bind_face(py::module_ &m);
 
 }  // namespace cgp_py
+
+// A Python progress callable behind a cgp_<handle>_set_progress (or cgp_region_model_opts.progress): called
+// with the GIL re-taken; a true return or an exception stops the C call (CGP_ERR_CANCELLED), and the exception
+// is re-raised by rethrow() once the call is back (before check(), so the caller sees their own exception).
+struct PyProgress {
+    py::object fn;
+    std::optional<py::error_already_set> raised;
+    static int call(void *user, double fraction) {
+        auto *p = static_cast<PyProgress *>(user);
+        py::gil_scoped_acquire gil;
+        try {
+            py::object r = p->fn(fraction);
+            return !r.is_none() && r.cast<bool>() ? 1 : 0;
+        } catch (py::error_already_set &e) {
+            p->raised.emplace(std::move(e));
+            return 1;
+        }
+    }
+    // The C callback for `progress` (None: no callback); a non-callable is a TypeError naming the argument.
+    static cgp_progress_fn fn_of(const py::object &progress) {
+        if (progress.is_none()) return nullptr;
+        if (!PyCallable_Check(progress.ptr())) throw py::type_error("progress must be callable or None");
+        return PyProgress::call;
+    }
+    void rethrow() {
+        if (raised) {
+            auto e = std::move(*raised);
+            raised.reset();
+            throw std::move(e);
+        }
+    }
+};

@@ -72,15 +72,19 @@ class ThinShellDeformer:
         with self._lock:
             return self._d.deform(handle_positions, out)
 
-    def deform_sequence(self, H, out=None, dtype="float64", threads=None):
-        """(F,h,3) handle positions -> (F,n,3) vertex positions, threaded; equal frame by frame to `deform`."""
+    def deform_sequence(self, H, out=None, dtype="float64", threads=None, progress=None):
+        """(F,h,3) handle positions -> (F,n,3) vertex positions, threaded; equal frame by frame to `deform`.
+
+        progress: None, or a callable taking the share of frames done, called between blocks of 256 frames
+        (cgp_deformer_set_progress); a true return raises cgp.errors.CancelledError and an exception it raises
+        propagates, either way with the frames after the last finished block of `out` untouched."""
         if dtype not in ("float32", "float64", np.float32, np.float64):
             raise InvalidArgumentError(f"dtype must be 'float32' or 'float64' (got {dtype!r})")
         if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 0):
             raise InvalidArgumentError(f"threads must be None or an integer >= 0 (got {threads!r})")
         f32 = np.dtype(dtype) == np.float32
         with self._lock:
-            return self._d.deform_batch(H, out, 0 if threads is None else int(threads), f32)
+            return self._d.deform_batch(H, out, 0 if threads is None else int(threads), f32, progress)
 
     # ---- properties ----
     @property

@@ -115,12 +115,15 @@ class GaussianProcess:
 
     # ------------------------------------------------------------------ fitting
 
-    def fit(self, S, T, theta=None, optimize: bool = True, max_iter: int = 100) -> "GaussianProcess":
+    def fit(self, S, T, theta=None, optimize: bool = True, max_iter: int = 100, progress=None) -> "GaussianProcess":
         """Fit to before features S (N, D) and after features T (N, D').
 
         theta: None, or the hyper-parameters (see ``theta``) to use as they are (``optimize=False``) or to
         start a single optimisation from (``optimize=True``). max_iter: likelihood evaluations per start.
-        Returns self. A failed fit leaves a previous fit in place."""
+        progress: None, or a callable taking the share of the likelihood-evaluation budget used, called after
+        each evaluation and with 1 at the end (cgp_gp_set_progress); a true return raises
+        cgp.errors.CancelledError, an exception it raises propagates.
+        Returns self. A failed or cancelled fit leaves a previous fit in place."""
         if not isinstance(optimize, (bool, np.bool_)):
             raise TypeError(f"optimize must be a bool, got {type(optimize).__name__}")
         max_iter = _number(max_iter, "max_iter", minimum=1, integer=True)
@@ -130,7 +133,7 @@ class GaussianProcess:
             raise StateError("fit: this GaussianProcess is a read-only view of a style's GP (StyleModel.gp); "
                              "fit a new cgp.GaussianProcess, or a copy()")
         h = self._handle(max_iter)
-        h.fit(S, T, theta, bool(optimize))
+        h.fit(S, T, theta, bool(optimize), progress)
         self._gp = h
         return self
 

@@ -25,9 +25,10 @@ import numpy as np
 
 from ._arrays import array, check_magnitude
 from .deformer import ThinShellDeformer
-from .errors import InvalidArgumentError, NonFiniteError, StateError
+from .errors import CancelledError, InvalidArgumentError, NonFiniteError, StateError
 from .formats import edits as edits_file
 from .gp import GaussianProcess, kernel_matrix, median_distance
+from .progress import sub_progress
 from .region_model import RegionModel
 from .results import EditResult, Result, _has_rig, attach_rig_weights, result_meshes  # noqa: F401 (re-exported)
 from .sequence import Sequence
@@ -201,19 +202,19 @@ class EditSession:
 
     # ---------------------------------------------------------------- learning and applying
 
-    def _fit_region_model(self):
+    def _fit_region_model(self, progress=None):
         """The region model of the unedited sequence: the one given, else fitted once and kept."""
         seq = self.sequence
         if not seq.layout.has_regions:
             raise InvalidArgumentError("the sequence's marker layout has no regions assigned: give a layout "
                                        "with regions (e.g. MarkerLayout.with_regions or --layout)")
         if self._base_model is None:
-            self._base_model = RegionModel.fit(seq.markers, seq.layout, fps=seq.fps)
+            self._base_model = RegionModel.fit(seq.markers, seq.layout, fps=seq.fps, progress=progress)
         return self._base_model
 
     def learn(self, max_iter: int = 100, *, noise: float | None = None, mean: str = "identity", ard="auto",
               augment_threshold: float | None = None, guard: bool | None = None, space: str | None = None,
-              **gp_options):
+              progress=None, **gp_options):
         """Fit the style: the region model (or reuse the given one), augmented with the edited frames so it
         spans the edits, then the GP (Eq. 1-3) from the before to the after features of the editing pairs.
 
@@ -232,7 +233,15 @@ class EditSession:
 
         space (a sequence made from a rig's weights): the space the style's edited weights are made in, saved
         with it with the weight-space model (None: cgp.weight_space.DEFAULT_SPACE, "auto"; see cgp.weight_space,
-        the one place the default is documented)."""
+        the one place the default is documented).
+
+        progress: None, or a callable taking the share of the learning done, by stage: the region model fit
+        (to 0.2, when not already made), then the GP fit(s) (to 0.9, split between the ARD choices, each by its
+        likelihood evaluations), then the weight-space model (1.0). A true return raises
+        cgp.errors.CancelledError and an exception it raises propagates; either way the session keeps the
+        style it had."""
+        if progress is not None and not callable(progress):
+            raise InvalidArgumentError(f"progress must be None or callable, got {type(progress).__name__}")
         if not self._edits:
             raise StateError("the session has no edits to learn from: edit or drag at least one frame")
         if guard not in (None, True, False):
@@ -242,7 +251,7 @@ class EditSession:
         check_space(space)
         seq = self.sequence
         t0 = time.perf_counter()
-        base = self._fit_region_model()
+        base = self._fit_region_model(sub_progress(progress, 0.0, 0.2))
         frames = np.array(sorted(self._edits))
         after = np.stack([self._edits[f] for f in frames])
         model = base.augment(after, threshold=augment_threshold)
@@ -252,8 +261,10 @@ class EditSession:
         T = model.encode(after)
         choices = (False, True) if ard == "auto" else (ard,)
         fits = []
-        for a in choices:
-            gp = GaussianProcess(noise=noise, mean=mean, ard=a, **gp_options).fit(S, T, max_iter=max_iter)
+        for i, a in enumerate(choices):
+            share = 0.7 / len(choices)
+            gp = GaussianProcess(noise=noise, mean=mean, ard=a, **gp_options).fit(
+                S, T, max_iter=max_iter, progress=sub_progress(progress, 0.2 + i * share, 0.2 + (i + 1) * share))
             fits.append((loo_error(gp) if len(choices) > 1 else 0.0, a, gp))
         # ARD only when it predicts the held-out edits measurably better: on a tie (e.g. both at the constant
         # edit) the isotropic kernel of Eq. 2 is kept, so rounding cannot flip the choice between units
@@ -261,13 +272,16 @@ class EditSession:
         if len(fits) > 1 and fits[1][0] < fits[0][0] * (1.0 - 1e-6):
             loo, chosen_ard, gp = fits[1]
         t2 = time.perf_counter()
-        self._style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
+        style = StyleModel(model, gp, seq.layout, seq.markers[seq.neutral], fps=seq.fps,
                                  edited_frames=frames, source_features=model.encode(seq.markers), units=seq.units,
                                  key_markers=after, guard=guard,
                                  timings={"region_model": t1 - t0, "gp": t2 - t1})
-        self._style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
-        weight_space.learn(self._style, seq, frames, after, space)
-        self._style.timings["weight_space"] = time.perf_counter() - t2
+        style.selection = {"ard": chosen_ard, "loo_error": {str(a): f for f, a, _ in fits}}
+        weight_space.learn(style, seq, frames, after, space)
+        style.timings["weight_space"] = time.perf_counter() - t2
+        if progress is not None and progress(1.0):
+            raise CancelledError("learn: cancelled by the progress callback at the end")
+        self._style = style
         return self._style
 
     @property

@@ -38,3 +38,25 @@ def counting_bar(total: int, desc: str, unit: str, enabled: bool = True):
     disabled or without tqdm; tqdm hides it when stderr is not a terminal (disable=None)."""
     tqdm = _tqdm() if enabled else None
     return None if tqdm is None else tqdm(total=total, unit=unit, desc=desc, disable=None, leave=False)
+
+
+def sub_progress(progress, start: float, end: float):
+    """progress(fraction) for one stage of a longer call: the stage's fractions 0..1 reported as
+    start..end of the whole (None when progress is None). What progress returns is passed back, so a true
+    return still cancels the stage."""
+    if progress is None:
+        return None
+    if not (0.0 <= start <= end <= 1.0):
+        raise ValueError(f"sub_progress: need 0 <= start <= end <= 1, got {start}, {end}")
+    return lambda fraction: progress(start + (end - start) * fraction)
+
+
+def fraction_to_bar(bar, total: int):
+    """progress(fraction) driving a progress_bar callback bar(done, total) (None when bar is None): the
+    one adapter from the library's fractions to the CLI's frame counts."""
+    if bar is None:
+        return None
+
+    def update(fraction):
+        bar(int(round(fraction * total)), total)
+    return update

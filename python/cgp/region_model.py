@@ -131,7 +131,7 @@ class RegionModel:
     @classmethod
     def fit(cls, markers, layout: MarkerLayout, variance: float = 0.95, components=None, seed: int = 0,
             mode: str = "regions", fps: float = 30.0, speech_regions=None, max_iter: int = 200,
-            tol: float = 1e-4, static_tol: float = 1e-6, threads: int = 0) -> "RegionModel":
+            tol: float = 1e-4, static_tol: float = 1e-6, threads: int = 0, progress=None) -> "RegionModel":
         """Fits the model to training markers (F, M, 3) (F >= 2) in the marker order of `layout`.
 
         components: None (keep >= `variance` per region), an int (the same count in every region), a dict
@@ -141,6 +141,9 @@ class RegionModel:
         comparison). fps: the frame rate of `markers`, used by the speech labels. speech_regions: the regions
         whose components may be speech (default ("mouth",), or ("global",) in global mode). A region that does
         not move (RMS motion <= static_tol x the face size) gets no components and a warning; `augment` can give it some.
+        progress: None, or a callable taking the share of fit stages done (each region's PCA, the ICA, the
+        assembly; cgp_region_model_opts.progress); a true return raises cgp.errors.CancelledError, an
+        exception it raises propagates.
         """
         if not isinstance(layout, MarkerLayout):
             raise TypeError("layout must be a cgp.MarkerLayout")
@@ -175,7 +178,7 @@ class RegionModel:
                 raise InvalidArgumentError(f"speech_regions: unknown region '{s}'; the model has {list(names)}")
         h = _cgp.RegionModel.fit(x, marker_regions, len(names), variance=variance, components=comps,
                                  seed=int(seed), max_iter=int(max_iter), tol=float(tol),
-                                 static_tol=float(static_tol), threads=int(threads))
+                                 static_tol=float(static_tol), threads=int(threads), progress=progress)
         model = cls(h, layout, names, mode, fps, speech_regions)
         for r, name in enumerate(names):
             info = h.region_info(r)

@@ -245,7 +245,7 @@ class Rig:
             return [self._names[k] for k in self._inverse().dependent]
 
     def solve_weights(self, markers, bounds=(0.0, 1.0), smooth: float = 0.0, sparsity: float = 0.0, *,
-                      threads: int = 0, return_report: bool = False):
+                      threads: int = 0, return_report: bool = False, progress=None):
         """The weights that best reproduce markers (F, M, 3) -> (F, K), or (M, 3) -> (K,): per frame the
         bounded least squares min |markers(w) - m|^2 over lower <= w <= upper (libcgp's C inverse rig, an
         exact active-set method; frames warm-started from the one before, threaded, the same for any thread
@@ -259,6 +259,9 @@ class Rig:
             rig's units), rig_iterations, rig_free, rig_lower, rig_upper.
         Linearly dependent shapes (see dependent_shapes) give a warning once and a defined answer (a tiny
         Tikhonov term on them, relative to the rig's scale: they take only what the earlier shapes cannot).
+        progress : None, or a callable taking the share of frames solved (both passes with smooth > 0), called
+            between blocks of 256 frames (cgp_rig_set_progress); a true return raises
+            cgp.errors.CancelledError, an exception it raises propagates.
         """
         m = np.asarray(markers, dtype=np.float64)
         M = 0 if self._mv is None else self._mv.shape[0]
@@ -268,7 +271,7 @@ class Rig:
         if m.ndim != 3 or m.shape[1:] != (M, 3):
             raise InvalidArgumentError(f"markers must have shape (F, M={M}, 3) or (M, 3), got {np.shape(markers)}")
         smooth, sparsity = number(smooth, "smooth", minimum=0), number(sparsity, "sparsity", minimum=0)
-        W, rep = self._inverse(bounds).solve(m, float(smooth), float(sparsity), 0, int(threads))
+        W, rep = self._inverse(bounds).solve(m, float(smooth), float(sparsity), 0, int(threads), progress)
         if single:
             W = W[0]
             rep = {k: v[0] for k, v in rep.items()}

@@ -175,10 +175,12 @@ def solve_features(model, x, U, V, constraints: Sequence[Constraint] = (), frame
 
 
 def solve_features_sequence(model, X, U, V, constraints: Sequence[Constraint] = (), threads: int | None = None,
-                            method: str = "lm", **opts):
+                            method: str = "lm", progress=None, **opts):
     """Edited features Y (F, d) for inputs X (F, d), GP means U (F, d) and variances V (F,). Frames are
     solved independently over `threads` threads (None: all cores); the result does not depend on it.
-    Returns (Y, list of SolveReport)."""
+    progress: None, or a callable taking the share of frames solved, called between blocks of 256 frames
+    (cgp_solver_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises
+    propagates. Returns (Y, list of SolveReport)."""
     constraints = _check_constraints(constraints)
     if threads is None:
         threads = 0
@@ -190,7 +192,7 @@ def solve_features_sequence(model, X, U, V, constraints: Sequence[Constraint] = 
     V = _array(np.asarray(V, dtype=np.float64).reshape(-1), "V", (X.shape[0],))
     solver = _make_solver(model, method, opts)
     clist = build_c_list(constraints, model)
-    Y, d = solver.solve_sequence(clist, U, V, X, int(threads))
+    Y, d = solver.solve_sequence(clist, U, V, X, int(threads), progress)
     return Y, _reports(constraints, d, Y.shape[0])
 
 
@@ -204,7 +206,8 @@ def solve(gp, model, x, constraints: Sequence[Constraint] = (), frame: int | Non
 
 
 def solve_sequence(gp, model, X, constraints: Sequence[Constraint] = (), threads: int | None = None, **kw):
-    """Every frame of X (F, d): U, V = gp.predict(X) then `solve_features_sequence`. Returns (Y, reports)."""
+    """Every frame of X (F, d): U, V = gp.predict(X) then `solve_features_sequence` (progress=... there).
+    Returns (Y, reports)."""
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2:
         raise InvalidArgumentError(f"X must have shape (F, d), got {X.shape}")

@@ -1376,6 +1376,14 @@ CGP_API cgp_status cgp_rig_solve_frame(const cgp_rig *rig, cgp_rig_scratch *scra
 CGP_API cgp_status cgp_rig_solve_sequence(const cgp_rig *rig, size_t frames, const double *markers,
                                           const cgp_rig_solve_opts *opts, double *weights_out,
                                           cgp_rig_report *reports, int threads, cgp_error *err);
+/* Progress and cancellation of cgp_rig_solve_sequence and cgp_rig_solve_sequence_toward (the contract of cgp_progress_fn): frames run
+ * in blocks of 256 (4 chunks) and progress(user, frames done / frames) is called between blocks on the calling
+ * thread; with smooth > 0 both passes count (done / 2 frames). A non-zero return stops the call with
+ * CGP_ERR_CANCELLED: weights_out and reports hold the frames of the final pass's finished blocks, every later
+ * frame untouched (with smooth > 0, a cancel during the first pass leaves them all untouched). The blocks change
+ * no result (chunks are independent). NULL: none (default). Not used by the editor's weights path (which has
+ * cgp_editor_set_progress). Set it before the sequence calls, not while one runs. */
+CGP_API cgp_status cgp_rig_set_progress(cgp_rig *rig, cgp_progress_fn progress, void *user, cgp_error *err);
 
 /* The weights-space edit's solve (issue 15): frame f's weights from markers f pulled toward prior_f (frames x
  * K, e.g. a weight-space GP's prediction): the objective above with target t = prior_f and mu = opts.smooth
@@ -1389,14 +1397,6 @@ CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t fram
                                                  const double *prior, const cgp_rig_solve_opts *opts,
                                                  double *weights_out, cgp_rig_report *reports, int threads,
                                                  cgp_error *err);
-/* Progress and cancellation of cgp_rig_solve_sequence and _toward (the contract of cgp_progress_fn): frames run
- * in blocks of 256 (4 chunks) and progress(user, frames done / frames) is called between blocks on the calling
- * thread; with smooth > 0 both passes count (done / 2 frames). A non-zero return stops the call with
- * CGP_ERR_CANCELLED: weights_out and reports hold the frames of the final pass's finished blocks, every later
- * frame untouched (with smooth > 0, a cancel during the first pass leaves them all untouched). The blocks change
- * no result (chunks are independent). NULL: none (default). Not used by the editor's weights path (which has
- * cgp_editor_set_progress). Set it before the sequence calls, not while one runs. */
-CGP_API cgp_status cgp_rig_set_progress(cgp_rig *rig, cgp_progress_fn progress, void *user, cgp_error *err);
 #endif
 
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
