@@ -741,8 +741,9 @@ static double fit_objective(const double *x, double *grad, void *data, int *stop
         memcpy(p->best_x, x, nx * sizeof *x);
     }
     if (c->progress) { /* after the evaluation's bookkeeping: a cancel keeps nothing of the run anyway */
+        /* of evals_total + 1: the final factorisation is the last step, reported as exactly 1 */
         double done = fmin(c->evals_before + (double)p->evals, c->evals_total);
-        if (c->progress(c->progress_user, done / c->evals_total)) {
+        if (c->progress(c->progress_user, done / (c->evals_total + 1.0))) {
             c->cancelled = 1;
             *stop = 1;
         }

@@ -275,8 +275,9 @@ CGP_API size_t cgp_gp_n_theta(const cgp_gp *gp, size_t d_in);
 CGP_API cgp_status cgp_gp_fit(cgp_gp *gp, size_t n, size_t d_in, const double *S, size_t d_out,
                               const double *T, const double *theta, int optimize, cgp_error *err);
 /* Progress and cancellation of cgp_gp_fit (the contract of cgp_progress_fn): after each likelihood evaluation,
- * progress(user, evaluations done / the fit's evaluation budget) on the calling thread (the budget: every run's
- * max_iter as above; a run that converges early skips the rest of its share), then 1 once the fit is complete.
+ * progress(user, evaluations done / (the fit's evaluation budget + 1)) on the calling thread (the budget: every
+ * run's max_iter as above; a run that converges early skips the rest of its share), then 1 once the final
+ * factorisation is done (the "+ 1"), so the fractions strictly rise.
  * A non-zero return stops the fit with CGP_ERR_CANCELLED and the handle keeps its previous fit (or stays
  * unfitted). Evaluations are whole blocks, so the callback changes no result. NULL: none (default). */
 CGP_API cgp_status cgp_gp_set_progress(cgp_gp *gp, cgp_progress_fn progress, void *user, cgp_error *err);
