@@ -30,7 +30,7 @@ from .formats._io import read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
 from .pipeline import EditSession
-from .progress import progress_bar
+from .progress import fraction_to_bar, progress_bar
 from .results import result_meshes
 from .sequence import Sequence
 from .studio import serve
@@ -281,8 +281,10 @@ def cmd_edit(args):
     session = EditSession(seq)
     _apply_edits_file(session, args.edits)
     t0 = time.perf_counter()
-    style = session.learn(guard=args.guard)  # the flag the saved style keeps; apply uses the style's
-    result = session.apply(constraints)
+    # the flag the saved style keeps; apply uses the style's
+    style = session.learn(guard=args.guard, progress=fraction_to_bar(progress_bar("learn", args.quiet, "%"), 100))
+    result = session.apply(constraints,
+                           progress=fraction_to_bar(progress_bar("edit", args.quiet), seq.n_frames))
     t1 = time.perf_counter()
     _save_result(seq, result, args.output, args.frames_mesh)
     if args.style:
@@ -300,7 +302,8 @@ def cmd_transfer(args):
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
-    result = style.apply(seq, constraints, guard=args.guard)
+    result = style.apply(seq, constraints, guard=args.guard,
+                         progress=fraction_to_bar(progress_bar("transfer", args.quiet), seq.n_frames))
     t1 = time.perf_counter()
     _save_result(seq, result, args.output, args.frames_mesh)
     low = int(np.sum(result.confidence < 0.2))
@@ -337,12 +340,14 @@ def cmd_render(args):
     return 0
 
 
-def _frames_mesh(seq):
+def _frames_mesh(seq, quiet=True):
     """Per-frame meshes of a take: its own, or the rest mesh deformed by the markers (the one mesh path of
-    results, pipeline.result_meshes, with the face's marker deformer; no throwaway EditSession)."""
+    results, pipeline.result_meshes, with the face's marker deformer; no throwaway EditSession), with a
+    "deform" bar unless quiet."""
     if seq.is_mesh_sequence:
         return seq.mesh_vertices
-    return result_meshes(seq, ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices), seq.markers)
+    return result_meshes(seq, ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices), seq.markers,
+                         progress=fraction_to_bar(progress_bar("deform", quiet), seq.n_frames))
 
 
 def _region_ids(seq):
@@ -373,12 +378,12 @@ def cmd_convert(args):
         save_weights(args.output, seq.rig, seq.weights, seq.fps, take=seq.take if csv else None,
                      base_weights=seq.weights, mapping=seq.mapping)
     else:
-        _animated(seq, args.output, args.frames_mesh).save(args.output)
+        _animated(seq, args.output, args.frames_mesh, quiet=args.quiet).save(args.output)
     _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")
     return 0
 
 
-def _animated(seq, out, frames_mesh=False):
+def _animated(seq, out, frames_mesh=False, quiet=True):
     """The sequence to write to `out`: with one mesh per frame, deformed from its rest mesh by the markers
     (EditSession.mesh_of), when the output is an animation (.glb, an .obj pattern) or --frames-mesh asks for
     it; a per-frame-mesh take to .npz with its rest mesh only unless --frames-mesh; else as it is."""
@@ -395,7 +400,7 @@ def _animated(seq, out, frames_mesh=False):
     if not (ext == ".glb" or pattern or frames_mesh) or not seq.has_mesh or seq.is_mesh_sequence:
         return seq
     out_seq = copy.copy(seq)
-    out_seq.mesh_vertices = _frames_mesh(seq)
+    out_seq.mesh_vertices = _frames_mesh(seq, quiet)
     return out_seq
 
 

@@ -133,3 +133,70 @@ def test_learn_progress_and_cancel(learnt):
     with pytest.raises(Stop):
         s.learn(max_iter=60, progress=raising)
     assert s.style is kept
+
+
+class FakeTqdm:
+    """Records what the CLI's bars are asked to draw."""
+    made = []
+
+    def __init__(self, total, desc, leave, unit):
+        self.total, self.desc, self.unit, self.n, self.closed, self.steps = total, desc, unit, 0, False, []
+        FakeTqdm.made.append(self)
+
+    def update(self, k):
+        self.n += k
+        self.steps.append(self.n)
+
+    def close(self):
+        self.closed = True
+
+
+def test_cli_bars_follow_the_c_progress(tmp_path, monkeypatch):
+    import sys
+
+    import cgp.progress
+    from cgp.cli import main
+    monkeypatch.setattr(cgp.progress, "_tqdm", lambda: FakeTqdm)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    FakeTqdm.made = []
+    seq = sample.sequence(0, 300)
+    seq.save(tmp_path / "talk.npz")
+    (tmp_path / "edits.json").write_text(
+        '{"follow": "region", "drags": {"10": {"brow_inner_L": [0, 3, 0]}, "200": {"brow_inner_L": [0, 3, 0]}}}')
+    assert main(["edit", str(tmp_path / "talk.npz"), "--edits", str(tmp_path / "edits.json"),
+                 "-o", str(tmp_path / "out.npz")]) == 0
+    bars = {b.desc: b for b in FakeTqdm.made}
+    learn, edit = bars["learn"], bars["edit"]
+    assert learn.total == 100 and learn.unit == "%" and learn.n == 100 and learn.closed
+    assert len(learn.steps) > 3 and learn.steps == sorted(learn.steps)
+    assert edit.total == 300 and edit.steps == [256, 300] and edit.closed  # the C editor's blocks
+    FakeTqdm.made = []
+    assert main(["convert", str(tmp_path / "talk.npz"), str(tmp_path / "talk.glb")]) == 0
+    deform = {b.desc: b for b in FakeTqdm.made}["deform"]
+    assert deform.total == 300 and deform.steps == [256, 300] and deform.closed  # the C deformer's blocks
+    FakeTqdm.made = []
+    assert main(["convert", "-q", str(tmp_path / "talk.npz"), str(tmp_path / "quiet.glb")]) == 0
+    assert FakeTqdm.made == []
+
+
+def test_studio_apply_reports_within_learning_and_applying(tmp_path):
+    pytest.importorskip("starlette", reason="the studio needs starlette (pip install 'cgp[studio]')")
+    from cgp.studio import Folders, StudioSession
+    seq = sample.sequence(0, 300)
+    s = StudioSession(seq, Folders([tmp_path]))
+    i = seq.layout.index("brow_inner_L")
+    for f in (10, 200):
+        s.handle({"op": "drag", "frame": f, "marker": i, "offset": [0, 2, 0], "follow": "region"})
+    seen = []
+    s.handle({"op": "apply", "constraints": []}, lambda stage, fraction: seen.append((stage, fraction)))
+    learning = [f for st, f in seen if st == "learning the style"]
+    applying = [f for st, f in seen if st == "applying to every frame"]
+    assert len(learning) > 5 and learning == sorted(learning) and learning[-1] == pytest.approx(0.5)
+    assert applying == pytest.approx([0.5, 0.5 + 0.45 * 256 / 300, 0.95])  # the editor's blocks of frames
+    assert seen[-1] == ("done", 1.0)
+
+    def close_during_learning(stage, fraction):
+        if stage == "learning the style" and fraction > 0.1:
+            raise CancelledError("the page closed")
+    with pytest.raises(CancelledError, match="page closed"):
+        s.handle({"op": "apply", "constraints": []}, close_during_learning)

@@ -315,15 +315,17 @@ class StudioSession:
 
     def op_apply(self, msg, progress=None):
         """Learn and apply: region model + GP on the editing pairs, then every frame solved with the
-        constraints. Progress is reported by stage (learn, apply, done) and, while applying, per block of 256
-        frames from the C editor (a closed page stops it there: cgp_editor_set_progress)."""
+        constraints. Progress is reported by stage (learn, apply, done) and within each: while learning, from the
+        C fits (each region's PCA and the ICA, then every likelihood evaluation of the GP: EditSession.learn's
+        progress), while applying, per block of 256 frames from the C editor; a closed page stops either at its
+        next report (cgp_region_model_opts.progress, cgp_gp_set_progress, cgp_editor_set_progress)."""
         constraints = _constraints(msg)
         if not self.edit_session.edited_frames:
             raise StateError("edit at least one frame before learning (drag a marker)")
         progress = progress or (lambda *a: None)
         t0 = time.perf_counter()
         progress("learning the style", 0.05)
-        style = self.edit_session.learn()
+        style = self.edit_session.learn(progress=lambda f: progress("learning the style", 0.05 + 0.45 * f))
         t1 = time.perf_counter()
         progress("applying to every frame", 0.5)
         result = self.edit_session.apply(constraints, progress=lambda f: progress("applying to every frame",
