@@ -1423,9 +1423,9 @@ static void deform_frames_solve(void *vctx, int lane, size_t f0, size_t f1) {
 }
 #endif
 
-/* Frames [0, frames) of validated input, all at once (the whole call, or one progress block of a batch). */
 #define DEFORMER_PROGRESS_BLOCK 256 /* frames per progress block of the batch calls */
 
+/* Frames [0, frames) of validated input, all at once (the whole call, or one progress block of a batch). */
 static cgp_status deform_run(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
     int req = threads > 0 && threads < d->nslots ? threads : d->nslots; /* (workspaces were made for nslots) */
@@ -1789,6 +1789,8 @@ cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_al
     /* the team and the frame policy are per handle (src's helpers serve src's calls only) */
     d->team = NULL;
     memset(&d->policy, 0, sizeof d->policy);
+    d->progress = NULL; /* so is the progress callback (src's receiver is not this handle's) */
+    d->progress_user = NULL;
     d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL; /* NULL: serial */
     cgp_status st = alloc_slots(d, err);
     if (st != CGP_OK) {
