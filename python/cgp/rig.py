@@ -261,7 +261,8 @@ class Rig:
         Tikhonov term on them, relative to the rig's scale: they take only what the earlier shapes cannot).
         progress : None, or a callable taking the share of frames solved (both passes with smooth > 0), called
             between blocks of 256 frames (cgp_rig_set_progress); a true return raises
-            cgp.errors.CancelledError, an exception it raises propagates.
+            cgp.errors.CancelledError, an exception it raises propagates. (The callback is set on the C rig
+            for the call, so sequence solves of one rig's bounds from several threads run one at a time.)
         """
         m = np.asarray(markers, dtype=np.float64)
         M = 0 if self._mv is None else self._mv.shape[0]
