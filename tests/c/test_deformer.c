@@ -1,50 +1,12 @@
 /* Tests of the linear thin-shell deformer (deformer.c) against an independent dense solve of the same energy. */
 #include "cgp/cgp.h"
 #include "test_macros.h"
+#include "grid_mesh.h"
 #include "test_progress.h"
 
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-
-/* A wavy nx x ny grid in [0,1]^2 (z = bump), two triangles per cell with alternating diagonals. */
-typedef struct mesh {
-    size_t n, m;
-    double *V;
-    int64_t *F;
-} mesh;
-
-static mesh make_grid(size_t nx, size_t ny) {
-    mesh g;
-    g.n = nx * ny;
-    g.m = 2 * (nx - 1) * (ny - 1);
-    g.V = malloc(3 * g.n * sizeof(double));
-    g.F = malloc(3 * g.m * sizeof(int64_t));
-    unsigned long long st = 7;
-    for (size_t j = 0; j < ny; ++j)
-        for (size_t i = 0; i < nx; ++i) {
-            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1);
-            double *v = g.V + 3 * (j * nx + i);
-            v[0] = x + 0.02 * (test_uniform(&st) - 0.5);
-            v[1] = y + 0.02 * (test_uniform(&st) - 0.5);
-            v[2] = 0.2 * sin(3.0 * x) * cos(2.0 * y);
-        }
-    size_t f = 0;
-    for (size_t j = 0; j + 1 < ny; ++j)
-        for (size_t i = 0; i + 1 < nx; ++i) {
-            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1;
-            int64_t *F = g.F + 3 * f;
-            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
-            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
-            f += 2;
-        }
-    return g;
-}
-
-static void free_mesh(mesh *g) {
-    free(g->V);
-    free(g->F);
-}
 
 /* Independent reference: dense L (cotangent), barycentric M, A = ks(-L) + kb L M^-1 L, and a dense
  * Gaussian elimination of A_ff d_f = -A_fc d_c; returns rest + d. */
@@ -164,7 +126,7 @@ static double max_abs_diff(const double *a, const double *b, size_t n) {
 }
 
 TEST(matches_dense_reference) {
-    mesh g = make_grid(10, 10);
+    mesh g = make_grid(10, 10, 7);
     double P[3 * NH], *ref = malloc(3 * g.n * sizeof(double)), *out = malloc(3 * g.n * sizeof(double));
     handle_targets(&g, 3, P);
     const double ks[3] = {1.0, 0.0, 2.0}, kb[3] = {1.0, 1.0, 0.0};
@@ -194,7 +156,7 @@ TEST(matches_dense_reference) {
 }
 
 TEST(handles_rest_and_translation) {
-    mesh g = make_grid(12, 9);
+    mesh g = make_grid(12, 9, 7);
     double P[3 * NH], *out = malloc(3 * g.n * sizeof(double));
     const int modes[3][2] = {{CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOAT64},
                              {CGP_DEFORMER_MODE_BASIS, CGP_DEFORMER_FLOAT64},
@@ -233,7 +195,7 @@ TEST(handles_rest_and_translation) {
 }
 
 TEST(basis_equals_solve_and_threads) {
-    mesh g = make_grid(40, 30); /* > one row block */
+    mesh g = make_grid(40, 30, 7); /* > one row block */
     const size_t F = 7;
     double *H = malloc(F * 3 * NH * sizeof(double));
     for (size_t f = 0; f < F; ++f) handle_targets(&g, 100 + f, H + f * 3 * NH);
@@ -305,7 +267,7 @@ TEST(basis_equals_solve_and_threads) {
 }
 
 TEST(voronoi_mass_differs_and_is_valid) {
-    mesh g = make_grid(10, 10);
+    mesh g = make_grid(10, 10, 7);
     cgp_deformer_opts o = cgp_deformer_opts_default();
     o.mass = CGP_DEFORMER_MASS_VORONOI;
     o.mode = CGP_DEFORMER_MODE_SOLVE;
@@ -327,7 +289,7 @@ TEST(voronoi_mass_differs_and_is_valid) {
  * (any thread count, both modes), and a cancel at the first call leaves every frame after the block untouched. */
 TEST(batch_progress_and_cancel) {
     enum { BIG = 600 };
-    mesh g = make_grid(10, 10);
+    mesh g = make_grid(10, 10, 7);
     const size_t N = (size_t)BIG * 3 * g.n;
     double *H = malloc((size_t)BIG * 3 * NH * sizeof(double)), *ref = malloc(N * sizeof(double)),
            *out = malloc(N * sizeof(double));
@@ -380,7 +342,7 @@ TEST(batch_progress_and_cancel) {
 }
 
 TEST(bad_input) {
-    mesh g = make_grid(6, 6);
+    mesh g = make_grid(6, 6, 7);
     cgp_deformer *d = NULL;
     cgp_error e;
     int64_t hh[3] = {0, 5, 35};
@@ -481,7 +443,7 @@ TEST(bad_input) {
 /* The opts allocator serves the deformer's own allocations; all are returned at destroy. Every allocation
  * failing in turn (cgp_allocation_limit) gives OUT_OF_MEMORY and leaks nothing. */
 TEST(allocator_and_failure_injection) {
-    mesh g = make_grid(10, 10);
+    mesh g = make_grid(10, 10, 7);
     cgp_allocation_limit lim;
     cgp_allocator a;
     cgp_error e;
@@ -507,7 +469,7 @@ TEST(allocator_and_failure_injection) {
 /* The basis solve is split over threads by groups of W's columns: W must be bit-identical for any thread count,
  * also when the groups split unevenly (13 handles: groups of 4, 4, 4, 1), and must match the solve mode. */
 TEST(basis_same_for_any_thread_count) {
-    mesh g = make_grid(40, 30);
+    mesh g = make_grid(40, 30, 7);
     enum { H = 13 };
     int64_t hs[H];
     for (size_t k = 0; k < H; ++k) hs[k] = (int64_t)((k * 97 + 5) % g.n);

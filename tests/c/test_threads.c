@@ -3,6 +3,7 @@
  * cgp_parallel_for that runs the ranges in reverse, on pthreads, or hands out uneven pieces (issue 16). */
 #include "cgp/cgp.h"
 #include "test_macros.h"
+#include "grid_mesh.h"
 
 #include <pthread.h>
 #include <stdint.h>
@@ -12,37 +13,6 @@
 static double lcg(unsigned long long *s) {
     *s = *s * 6364136223846793005ull + 1442695040888963407ull;
     return (double)(*s >> 11) / 9007199254740992.0;
-}
-
-typedef struct mesh {
-    size_t n, m;
-    double *V;
-    int64_t *F;
-} mesh;
-
-static mesh make_grid(size_t nx, size_t ny) {
-    mesh g = {nx * ny, 2 * (nx - 1) * (ny - 1), NULL, NULL};
-    g.V = malloc(3 * g.n * sizeof(double));
-    g.F = malloc(3 * g.m * sizeof(int64_t));
-    unsigned long long st = 11;
-    for (size_t j = 0; j < ny; ++j)
-        for (size_t i = 0; i < nx; ++i) {
-            double x = (double)i / (double)(nx - 1), y = (double)j / (double)(ny - 1);
-            double *v = g.V + 3 * (j * nx + i);
-            v[0] = x + 0.02 * (lcg(&st) - 0.5);
-            v[1] = y + 0.02 * (lcg(&st) - 0.5);
-            v[2] = 0.2 * sin(3.0 * x) * cos(2.0 * y);
-        }
-    size_t f = 0;
-    for (size_t j = 0; j + 1 < ny; ++j)
-        for (size_t i = 0; i + 1 < nx; ++i) {
-            int64_t a = (int64_t)(j * nx + i), b = a + 1, c = a + (int64_t)nx, d = c + 1;
-            int64_t *F = g.F + 3 * f;
-            if ((i + j) % 2) { F[0] = a; F[1] = b; F[2] = d; F[3] = a; F[4] = d; F[5] = c; }
-            else { F[0] = a; F[1] = b; F[2] = c; F[3] = b; F[4] = d; F[5] = c; }
-            f += 2;
-        }
-    return g;
 }
 
 /* ---- executors ---- */
@@ -114,7 +84,7 @@ static cgp_deformer *make(const mesh *g, const int64_t *handles, size_t h, int m
 
 /* Batch deform (f64 and f32 outputs) by every executor equals frame-by-frame deform on a serial deformer. */
 static void check_mode(int mode, int precision) {
-    mesh g = make_grid(60, 60); /* 3600 vertices: above the serial threshold in basis mode */
+    mesh g = make_grid(60, 60, 11); /* 3600 vertices: above the serial threshold in basis mode */
     enum { H = 40, FR = 37 };
     int64_t handles[H];
     for (size_t k = 0; k < H; ++k) handles[k] = (int64_t)((k * 977) % g.n);
@@ -182,7 +152,7 @@ TEST(solve_any_executor) { check_mode(CGP_DEFORMER_MODE_SOLVE, CGP_DEFORMER_FLOA
 
 /* Many deformers with helper threads made and destroyed, some never used: nothing hangs or leaks a thread. */
 TEST(teams_come_and_go) {
-    mesh g = make_grid(12, 12);
+    mesh g = make_grid(12, 12, 11);
     int64_t handles[4] = {0, 11, 132, 143};
     cgp_parallel_for none = {NULL, NULL};
     for (int i = 0; i < 40; ++i) {
