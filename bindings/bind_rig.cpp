@@ -60,6 +60,30 @@ const cgp_rig *rig_handle_of(const py::handle &obj, const char *arg) {
     return r.h.get();
 }
 
+// A sequence solve of rig r (solve: fills F x K weights and F reports) with the GIL released, under the rig's
+// per-object lock because the progress callback lives on the C handle, set for this call only; then raises
+// what the callback raised, else the C error. pfn: PyProgress::fn_of(progress), checked by the caller first.
+template <class Solve>
+static py::tuple solve_sequence_call(const InverseRig &r, py::ssize_t F, cgp_progress_fn pfn, const py::object &progress,
+                                     Solve solve) {
+    PyProgress pp{progress, std::nullopt};
+    py::array_t<double> W({F, (py::ssize_t)r.K});
+    std::vector<cgp_rig_report> reps((size_t)F);
+    double *wp = W.mutable_data();
+    cgp_error e{};
+    cgp_status st;
+    {
+        py::gil_scoped_release nogil;
+        std::lock_guard<std::mutex> lock(*r.seq);
+        cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
+        st = solve(wp, reps.data(), &e);
+        cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);
+    }
+    pp.rethrow();
+    check(st, e);
+    return py::make_tuple(W, rig_reports_dict(reps));
+}
+
 void bind_rig(py::module_ &m) {
     py::class_<InverseRig>(m, "InverseRig", "cgp_rig handle (use cgp.Rig.solve_weights)")
         .def(py::init([](py::handle deltas_, py::handle neutral_, py::handle lower_, py::handle upper_, int threads) {
@@ -124,28 +148,15 @@ void bind_rig(py::module_ &m) {
             [](const InverseRig &r, py::handle markers_, double smooth, double sparsity, int max_iterations,
                int threads, py::object progress) {
                 const cgp_progress_fn pfn = PyProgress::fn_of(progress);
-                PyProgress pp{progress, std::nullopt};
                 darray x = to_darray(markers_, "markers");
                 require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
                 py::ssize_t F = x.shape(0);
                 if (F == 0) value_error("markers must hold at least one frame");
                 if (threads < 0) value_error("threads must be >= 0");
-                cgp_rig_solve_opts o = solve_opts(smooth, sparsity, max_iterations);
-                py::array_t<double> W({F, (py::ssize_t)r.K});
-                std::vector<cgp_rig_report> reps((size_t)F);
-                double *wp = W.mutable_data();
-                cgp_error e{};
-                cgp_status st;
-                {
-                    py::gil_scoped_release nogil;
-                    std::lock_guard<std::mutex> lock(*r.seq);
-                    cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
-                    st = cgp_rig_solve_sequence(r.h.get(), (size_t)F, x.data(), &o, wp, reps.data(), threads, &e);
-                    cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);
-                }
-                pp.rethrow();
-                check(st, e);
-                return py::make_tuple(W, rig_reports_dict(reps));
+                const cgp_rig_solve_opts o = solve_opts(smooth, sparsity, max_iterations);
+                return solve_sequence_call(r, F, pfn, progress, [&](double *W, cgp_rig_report *reps, cgp_error *e) {
+                    return cgp_rig_solve_sequence(r.h.get(), (size_t)F, x.data(), &o, W, reps, threads, e);
+                });
             },
             py::arg("markers"), py::arg("smooth") = 0.0, py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0,
             py::arg("threads") = 0, py::arg("progress") = py::none())
@@ -154,7 +165,6 @@ void bind_rig(py::module_ &m) {
             [](const InverseRig &r, py::handle markers_, py::handle prior_, double weight, double sparsity,
                int threads, py::object progress) {
                 const cgp_progress_fn pfn = PyProgress::fn_of(progress);
-                PyProgress pp{progress, std::nullopt};
                 darray x = to_darray(markers_, "markers");
                 require_shape(x, "markers", {-1, (py::ssize_t)r.M, 3});
                 py::ssize_t F = x.shape(0);
@@ -162,23 +172,11 @@ void bind_rig(py::module_ &m) {
                 darray p = to_darray(prior_, "prior");
                 require_shape(p, "prior", {F, (py::ssize_t)r.K});
                 if (threads < 0) value_error("threads must be >= 0");
-                cgp_rig_solve_opts o = solve_opts(weight, sparsity, 0);
-                py::array_t<double> W({F, (py::ssize_t)r.K});
-                std::vector<cgp_rig_report> reps((size_t)F);
-                double *wp = W.mutable_data();
-                cgp_error e{};
-                cgp_status st;
-                {
-                    py::gil_scoped_release nogil;
-                    std::lock_guard<std::mutex> lock(*r.seq);
-                    cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
-                    st = cgp_rig_solve_sequence_toward(r.h.get(), (size_t)F, x.data(), p.data(), &o, wp, reps.data(),
-                                                       threads, &e);
-                    cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);
-                }
-                pp.rethrow();
-                check(st, e);
-                return py::make_tuple(W, rig_reports_dict(reps));
+                const cgp_rig_solve_opts o = solve_opts(weight, sparsity, 0);
+                return solve_sequence_call(r, F, pfn, progress, [&](double *W, cgp_rig_report *reps, cgp_error *e) {
+                    return cgp_rig_solve_sequence_toward(r.h.get(), (size_t)F, x.data(), p.data(), &o, W, reps, threads,
+                                                         e);
+                });
             },
             py::arg("markers"), py::arg("prior"), py::arg("weight"), py::arg("sparsity") = 0.0, py::arg("threads") = 0,
             py::arg("progress") = py::none())
