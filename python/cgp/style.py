@@ -66,7 +66,7 @@ class StyleModel:
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
                  key_markers=None, guard: bool | None = None, weight_gp=None, weight_space: str = "markers",
                  weight_shapes=None, weight_selection=None, weight_model: str = "additive",
-                 _c_style=None):
+                 weight_prior: float = PRIOR_WEIGHT, _c_style=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -86,6 +86,7 @@ class StyleModel:
         self.weight_gp = weight_gp
         self.weight_space = weight_space
         self.weight_model = weight_model
+        self.weight_prior = float(weight_prior)  # mu of the "both" space (cgp.weight_space.PRIOR_WEIGHTS)
         self.weight_shapes = None if weight_shapes is None else [str(n) for n in weight_shapes]
         self.weight_selection = dict(weight_selection or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
@@ -106,13 +107,17 @@ class StyleModel:
         """The style's guard flag: what `apply(guard=None)` and an engine's cgp_editor use (saved in the file)."""
         return bool(self._c_style().guard_enabled)
 
-    def _set_weight_space(self, gp, space: str, shapes, selection: dict, model: str = "additive") -> None:
+    def _set_weight_space(self, gp, space: str, shapes, selection: dict, model: str = "additive",
+                          prior: float = PRIOR_WEIGHT) -> None:
         """The weight-space model (cgp.weight_space.learn); the C style is remade on next use."""
         if space not in SPACE_CODES or model not in MODEL_CODES:
             raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)} and model one of "
                                        f"{list(MODEL_CODES)}, got {space!r}, {model!r}")
+        if not (np.isfinite(prior) and prior > 0):
+            raise InvalidArgumentError(f"prior (the 'both' space's weight) must be finite and > 0, got {prior!r}")
         with self._lock:
             self.weight_gp, self.weight_space, self.weight_model = gp, space, model
+            self.weight_prior = float(prior)
             self.weight_shapes = None if gp is None else [str(n) for n in shapes]
             self.weight_selection = dict(selection)
             self._c = None
@@ -278,7 +283,7 @@ class StyleModel:
             self._c = _cgp.Style.create(self.region_model._h, self.gp._fitted(), self.source_neutral,
                                         self._layout_json(), self.fps, self._guard, self.source_features, *keys,
                                         weight_gp=wgp, weight_space=SPACE_CODES[self.weight_space],
-                                        weight_prior=PRIOR_WEIGHT, weight_model=MODEL_CODES[self.weight_model],
+                                        weight_prior=self.weight_prior, weight_model=MODEL_CODES[self.weight_model],
                                         weight_gain_floor=GAIN_FLOOR)
         return self._c
 
@@ -346,7 +351,8 @@ class StyleModel:
                    weight_gp=None if wgp is None else GaussianProcess._from_handle(wgp),
                    weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection,
-                   weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model], _c_style=c)
+                   weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model],
+                   weight_prior=float(c.weight_prior), _c_style=c)
 
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "

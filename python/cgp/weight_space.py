@@ -13,9 +13,11 @@ all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_ed
   function; "gain", the GP of the relative edit (w' - w) / max(|w|, GAIN_FLOOR) with the zero mean function,
   w' = w + max(|w|, GAIN_FLOOR) U(w): a style that scales weights by a function of a few inputs (e.g. the mouth
   by the jaw) is smooth in them as a gain, a product of two inputs as an edit.
-- "both": the marker-space edit's markers solved toward the weight-space prediction as a prior (weight
-  PRIOR_WEIGHT): the markers fix the weight directions the rig resolves at the markers, the prior the rest
-  (shapes the markers barely tell apart, e.g. mouthPucker and mouthFunnel at 90 markers).
+- "both": the marker-space edit's markers solved toward the weight-space prediction as a prior (weight mu,
+  chosen from PRIOR_WEIGHTS by the same leave-one-out error, PRIOR_WEIGHT without one): the markers fix the
+  weight directions the rig resolves at the markers, the prior the rest (shapes the markers barely tell
+  apart, e.g. mouthPucker and mouthFunnel at 90 markers); how hard to pull depends on how good the prior is
+  against how good the edited markers are, which only the key frames can tell.
 - "auto": the one of the three with the lowest leave-one-out error of the key frames' edited weights, from the
   C GP's closed-form leave-one-out residuals (cgp_gp_loo_residuals, Rasmussen & Williams Eq. 5.12): for the
   weight space directly; for the marker space the style GP's residuals decoded to markers (the region model's
@@ -54,9 +56,14 @@ MODEL_CODES = {"additive": 0, "gain": 1}
 #: the relative edit of a weight near 0, where it is undefined, an additive edit of that scale)
 GAIN_FLOOR = 0.05
 #: mu of the "both" solve: the prior's pull relative to the rig's mean squared shape norm at the markers (unit-
-#: free). Measured on the quality harness's three tracks (bench/quality, 20 key frames): 0.3-3 within 0.01 of
-#: each other in held-out weight error; 1 the best on the hardest case (ICT + FACEGOOD, exaggerate_open).
+#: free); the default when there is no leave-one-out estimate (fewer than MIN_KEYS_AUTO key frames) and the C
+#: default (CGP_WEIGHT_PRIOR_DEFAULT). 1 is the best on the hardest case of the quality harness (ICT +
+#: FACEGOOD, exaggerate_open).
 PRIOR_WEIGHT = 1.0
+#: the mu "both" chooses from by leave-one-out (per parametrisation; ties: the earlier, PRIOR_WEIGHT first).
+#: Measured (bench/quality, 20 key frames, 9 (data, style) pairs): picks 3 on Face Cap brows_with_jaw (held-out
+#: weight error 0.101 -> 0.079), 1 elsewhere or a space without the prior; never worse held out than mu = 1.
+PRIOR_WEIGHTS = (PRIOR_WEIGHT, 0.1, 0.3, 3.0, 10.0)
 #: fewer key frames than this: no leave-one-out estimate worth the name, "auto" keeps the marker space
 MIN_KEYS_AUTO = 4
 
@@ -148,22 +155,28 @@ def learn(style, sequence, frames, edited, space, threads: int = 0, model: str |
     if chosen is None:  # the marker space: keep the model whose weight-space prediction is better, for overrides
         chosen = models[0] if loo is None else min(models, key=lambda m: loo[f"weights_{m}"])
     ard, gp, _ = fits[chosen]
-    info.update(weight_model=chosen, weight_gp_ard=bool(ard))
-    style._set_weight_space(gp, space, list(rig.names), info, model=chosen)
+    prior = PRIOR_WEIGHT if loo is None else loo["prior_weight"][chosen]
+    info.update(weight_model=chosen, weight_gp_ard=bool(ard), weight_prior=prior)
+    style._set_weight_space(gp, space, list(rig.names), info, model=chosen, prior=prior)
 
 
 def _loo_errors(style, inv, edited, W_keys, fits, lo, hi, threads) -> dict:
     """RMS leave-one-out error of the key frames' edited weights for each space and model (see the module
-    doc): "markers", "weights_<model>", "both_<model>", and "weights" / "both" for the better model."""
+    doc): "markers", "weights_<model>", "both_<model>" (at the best mu of PRIOR_WEIGHTS, in "prior_weight";
+    every mu's in "both_<model>_by_prior"), and "weights" / "both" for the better model."""
     r = style.gp.loo_residuals()                        # (n, d): the style GP's, in its feature space
     _, J = style.region_model.decode_affine()           # decode(y) = offset + J y
     loo_markers = edited - (r @ np.asarray(J).T).reshape(edited.shape)
     W_m = inv.solve(loo_markers, 0.0, 0.0, 0, threads)[0]
-    out = {"markers": _rms(W_m - W_keys), "n_keys": int(len(W_keys))}
+    out = {"markers": _rms(W_m - W_keys), "n_keys": int(len(W_keys)), "prior_weight": {}}
     for m, (_, _, pred) in fits.items():
         loo_pred_w = np.clip(pred, lo, hi)
-        W_b = inv.solve_toward(loo_markers, loo_pred_w, PRIOR_WEIGHT, 0.0, threads)[0]
-        out[f"weights_{m}"], out[f"both_{m}"] = _rms(loo_pred_w - W_keys), _rms(W_b - W_keys)
+        out[f"weights_{m}"] = _rms(loo_pred_w - W_keys)
+        by_mu = {mu: _rms(inv.solve_toward(loo_markers, loo_pred_w, mu, 0.0, threads)[0] - W_keys)
+                 for mu in PRIOR_WEIGHTS}
+        mu = min(by_mu, key=by_mu.get)  # dicts keep PRIOR_WEIGHTS' order: ties go to the earlier
+        out[f"both_{m}"], out["prior_weight"][m] = by_mu[mu], mu
+        out[f"both_{m}_by_prior"] = {str(k): v for k, v in by_mu.items()}
     for sp in ("weights", "both"):
         out[sp] = min(out[f"{sp}_{m}"] for m in fits)
     return out

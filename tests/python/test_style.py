@@ -111,7 +111,7 @@ def test_file_layout(learnt):
     tag, sver, pos, size = sections[5]
     assert sver == 1
     space, prior, model, floor = struct.unpack_from("<IdId", blob, pos + 16)
-    assert ["markers", "weights", "both"][space] == style.weight_space and prior == cgp.weight_space.PRIOR_WEIGHT
+    assert ["markers", "weights", "both"][space] == style.weight_space and prior == style.weight_prior
     assert ["additive", "gain"][model] == style.weight_model and floor == cgp.weight_space.GAIN_FLOOR
     gp_blob = blob[pos + 16 + 24: pos + 16 + size]
     assert gp_blob[:4] == blob[sections[1][2] + 16: sections[1][2] + 20]  # the GP payload's version, as GPRC's

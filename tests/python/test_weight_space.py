@@ -91,7 +91,7 @@ def test_both_space_is_the_kkt_point_toward_the_prior(rig_session):
     rig, W, Wt, keys, session, results = rig_session
     r, prior = results["both"], results["weights"].weights
     inv = rig._inverse()
-    mu, s = cgp.weight_space.PRIOR_WEIGHT, inv.scale
+    mu, s = session.style.weight_prior, inv.scale
     M = len(rig.marker_vertices)
     D = rig.markers(np.eye(rig.n_shapes)).reshape(rig.n_shapes, -1) - rig.neutral[rig.marker_vertices].reshape(1, -1)
     b = r.markers.reshape(len(W), -1) - rig.neutral[rig.marker_vertices].reshape(1, -1)
@@ -124,6 +124,40 @@ def test_auto_takes_the_lowest_leave_one_out_error(rig_session):
     held = np.setdiff1d(np.arange(len(W)), keys)
     e = {s: np.sqrt(np.mean((results[s].weights[held] - Wt[held]) ** 2)) for s in ("markers", "weights", "both")}
     assert e[info["space"]] <= e["markers"]
+
+
+def test_both_prior_weight_is_chosen_by_leave_one_out(rig_session, tmp_path):
+    """mu of the "both" space: the PRIOR_WEIGHTS entry with the lowest leave-one-out error of the key frames'
+    weights (recomputed here from the style GP's residuals and the inverse rig), saved in the style and used by
+    the C weights path (the KKT test above checks the solve at style.weight_prior)."""
+    rig, W, Wt, keys, session, results = rig_session
+    info, style = results["auto"].report["weight_space"], session.style
+    loo, model = info["loo_error"], info["weight_model"]
+    by_mu = {float(k): v for k, v in loo[f"both_{model}_by_prior"].items()}
+    assert list(by_mu) == list(cgp.weight_space.PRIOR_WEIGHTS)
+    assert style.weight_prior == info["weight_prior"] == loo["prior_weight"][model] == min(by_mu, key=by_mu.get)
+    assert loo[f"both_{model}"] == by_mu[style.weight_prior]
+    # one mu recomputed independently: the LOO markers decoded from the style GP's residuals, solved toward
+    # the weight GP's clipped LOO prediction
+    frames = np.array(sorted(session.edits))
+    edited = np.stack([session.edits[int(f)] for f in frames])
+    _, J = style.region_model.decode_affine()
+    loo_markers = edited - (style.gp.loo_residuals() @ np.asarray(J).T).reshape(edited.shape)
+    Wk = rig.solve_weights(edited)
+    predict = _numpy_weight_gp(model, info["weight_gp_ard"], W[frames], Wk)
+    loo_w = np.stack([np.clip(predict(W[frames[i]][None], np.delete(np.arange(len(frames)), i))[0], 0, 1)
+                      for i in range(len(frames))])
+    mu = cgp.weight_space.PRIOR_WEIGHTS[-1]
+    Wb = rig._inverse().solve_toward(loo_markers, loo_w, mu, 0.0)[0]
+    assert by_mu[mu] == pytest.approx(float(np.sqrt(np.mean((Wb - Wk) ** 2))), rel=1e-4, abs=1e-10)
+    # saved and loaded with the style (WSPC's prior field), and the loaded style's "both" weights identical
+    style.save(tmp_path / "s.cgp")
+    back = cgp.StyleModel.load(tmp_path / "s.cgp")
+    assert back.weight_prior == style.weight_prior
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = back.apply(session.sequence, space="both", key_frames=True)
+    np.testing.assert_array_equal(again.weights, results["both"].weights)
 
 
 def test_space_refused_and_ignored_without_a_rig(rig_session):
