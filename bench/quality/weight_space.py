@@ -43,15 +43,28 @@ jawOpen is, as a gain, a function of jawOpen alone; it loses on additive edits (
 error of the key frames (computed in C) tells the two apart there. "both" (the markers toward a GP prior)
 wins where the marker-space edit knows what the weight-space GP cannot learn from 20 frames.
 Where the goal is missed (ICT + FACEGOOD 2_01, exaggerate_open): the marker-space edit is good in markers
-(0.09) but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable,
-so its solved weights are off by 0.42; the additive GP cannot learn the product from 20 key frames (0.28),
-and the markers toward it reach 0.234 (auto's choice). The gain GP does not close it either: 0.31 alone and
-0.26 toward it with the floor 0.05 (floor 0.02: 0.36 / 0.29; 0.1: 0.30 / 0.23; 0.2: 0.27 / 0.24; the floor
-0.05 is the best for auto over the 9 pairs): on this speech track most mouth weights sit at or near 0 in
-most frames, where w' = w (1 + g(jaw)) has a relative edit of 0 (or, below the floor, w g / f) whatever the
-jaw, so a shape's gain is a function of the jaw and of its own activity (a product again) and the ratios of
-near-zero weights, which carry no information, weigh as much as the others in the fit. Closing it needs a
-per-sample noise in that fit (a heteroscedastic GP) or more key frames (open).
+(0.09) but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable
+(the rig's 10 smallest singular values at the markers are 0.3-1.5% of its largest), so its solved weights are
+off by 0.42; the additive GP cannot learn the product from 20 key frames (0.28), and the markers toward it
+reach 0.234 (auto's choice). The key frames' edited weights are exact (the truth markers solved back: 2e-15),
+so the loss is all generalisation: 81% of the error sits on frames with jawOpen in [0.05, 0.3), the
+smoothstep's onset. Measured and not adopted (bench/quality/weight_space_ideas.py, `python -m bench.quality
+--weight-space-ideas`, results in quality_weight_space_ideas.md; held-out weight rel on this pair, leave-one-
+out weight RMS in brackets, auto's 0.0108): a heteroscedastic gain GP (per-sample noise large where |w| is
+tiny; floor 0.001-0.05) 0.239-0.342 (0.0146-0.0156), and it breaks the additive styles (sadder 0.21-0.93);
+the gain with the floor 0.02 / 0.1 / 0.2: 0.36 / 0.30 / 0.27 alone, 0.29 / 0.23 / 0.24 toward the markers
+(0.05 is the best for auto over the 9 pairs); additive or gain per shape by leave-one-out 0.287 (0.0116); the
+marker-space edit's weights plus a GP of their leave-one-out residual 0.394 (0.0180); the region features as
+GP inputs beside the weights 0.295 (0.0135); the markers toward the mean of the two GPs 0.230 (0.0106); per
+shape prior weights from each shape's leave-one-out error 0.227-0.254 (0.0105-0.0109) and a marker misfit
+counted only in the region model's decode span 0.229 (0.0109) (both with scipy's BVLS on every 7th held-out
+frame, where auto scores 0.228); the markers toward the input weights (no edit where the rig cannot tell)
+0.42-0.62 (measured by hand with Rig._inverse().solve_toward, mu 0.1-10). With the truth's own markers toward the additive GP: 0.15 (mu 0.1) / 0.19 (mu 1), so the
+prior, not only the marker-space edit, limits it. More key frames narrow it without closing it: 30
+recommended key frames give 0.203 against a marker-space 0.069 (30 evenly spaced: 0.273 against 0.232).
+Kept: the prior weight mu of "both" chosen by leave-one-out from cgp.weight_space.PRIOR_WEIGHTS (Face Cap
+brows_with_jaw 0.101 -> 0.079; the others unchanged). Open: this pair needs a model of the edit that 20 key
+frames of speech pin down, e.g. a gain shared across shapes, which is a style-specific assumption.
 """
 
 
