@@ -47,7 +47,7 @@ struct cgp_rig_scratch {
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
     double *dinv;              /* K: 1 / diag(L), for the triangular solves */
-    double *u, *v;             /* K: the first round's projection test (projection_descends) */
+    double *u, *v;             /* K: the primal-dual phase's point (pdas_phase); v unused */
     double *b;                 /* 3M */
     int *state;                /* K */
     size_t *fidx;              /* K: the free shapes in factor order */
@@ -734,39 +734,83 @@ static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
     return ss;
 }
 
-/* Whether projecting z (the free block's minimiser) onto the bounds lowers the objective at least as much as
- * the step of length alpha toward it. With d = z - w on the free block and e = clip(z) - z, and z the free
- * block's minimiser: f(w + alpha d) - f(w) = (alpha^2 / 2 - alpha) d'Hd and f(z + e) - f(w) = (e'He - d'Hd) / 2,
- * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (e has few entries). */
-static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alpha, double diag) {
-    size_t K = r->K, nf = s->nf, nz = 0, ne = 0;
-    const double *lo = r->lower, *hi = r->upper;
-    /* d'Hd = -d' g_F, g = H w - c the gradient at w (H_FF z = c_F - H_FB w_B, so H_FF d = -g_F) */
-    for (size_t k = 0; k < K; ++k) {
-        s->v[k] = diag * s->w[k] - s->c[k];
-        s->bidx[nz] = k;
-        s->u[nz] = s->w[k];
-        nz += s->w[k] != 0.0;
+/* Step 1 of a round: z (s->z[0..nf), in factor order) = the free block's minimiser with the bound shapes held,
+ * H_FF z = c_F - H_FB w_B (only the bound shapes held at a non-zero value contribute); s->t = c - H_:B w_B.
+ * -1 when z is not finite (a singular block). */
+static int free_block_minimiser(const cgp_rig *r, cgp_rig_scratch *s) {
+    size_t K = r->K, nf = s->nf, nbz = 0;
+    for (size_t j = 0; j < K; ++j) { /* branch-free: which shapes pass is unpredictable */
+        s->bidx[nbz] = j;
+        nbz += s->state[j] != FREE && s->w[j] != 0.0;
     }
-    gram_rows(r, s->v, s->bidx, s->u, nz);
-    double dHd = 0;
-    for (size_t a = 0; a < nf; ++a) dHd -= (s->z[a] - s->w[s->fidx[a]]) * s->v[s->fidx[a]];
-    for (size_t a = 0; a < nf; ++a) {
-        size_t k = s->fidx[a];
-        double z = s->z[a], p = z < lo[k] ? lo[k] : (z > hi[k] ? hi[k] : z);
-        if (p != z) {
-            s->bidx[ne] = k;
-            s->u[ne++] = p - z;
+    /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B: each
+     * entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
+    memcpy(s->t, s->c, K * sizeof(double));
+    for (size_t q = 0; q < nbz; ++q) s->z[q] = -s->w[s->bidx[q]]; /* z: the coefficients, until overwritten */
+    gram_rows(r, s->t, s->bidx, s->z, nbz);
+    for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
+    factor_solve(s, s->z);
+    for (size_t a = 0; a < nf; ++a)
+        if (!isfinite(s->z[a])) return -1;
+    return 0;
+}
+
+/* Rounds of the primal-dual phase before the primal method takes over (it converged within 4 on every frame of
+ * the benchmark's real take; more would only lengthen the frames where it cycles). */
+enum { PDAS_ROUNDS = 6 };
+
+/* The primal-dual active-set phase (Hintermueller, Ito and Kunisch 2002; a semismooth Newton method on the
+ * KKT conditions): each round solves the free block, then, all at once, fixes every free shape whose minimiser
+ * left its bounds at that bound and frees every bound shape whose multiplier (the gradient at the minimiser
+ * with the bound shapes held, -g at a lower bound, g at an upper) is negative. The primal method below changes
+ * one bound per blocked step, and a frame whose active set moved by several shapes took it up to 13 rounds;
+ * this phase usually needs two or three. It is neither monotone nor sure to converge (it can cycle), so it runs
+ * at most PDAS_ROUNDS rounds and leaves a feasible point (free weights inside their bounds, the newly freed at
+ * theirs) for the primal method to finish from. Returns 1 at a KKT point (no change: the minimiser inside the
+ * bounds, every multiplier >= -tol; s->w is the answer), 0 to go on with the primal method, -1 singular. */
+static int pdas_phase(const cgp_rig *r, cgp_rig_scratch *s, double diag, double tol, int *it, int max_it) {
+    const size_t K = r->K;
+    const double *lo = r->lower, *hi = r->upper;
+    double *x = s->u; /* the minimiser on the free shapes and the held values elsewhere (maybe out of bounds) */
+    for (int round = 0; round < PDAS_ROUNDS && *it < max_it; ++round) {
+        ++*it;
+        if (free_block_minimiser(r, s) != 0) return -1;
+        const size_t nf = s->nf;
+        memcpy(x, s->w, K * sizeof(double));
+        for (size_t a = 0; a < nf; ++a) x[s->fidx[a]] = s->z[a];
+        int changed = 0;
+        for (size_t k = 0; k < K; ++k) { /* the multipliers, before any state below changes */
+            if (s->state[k] == FREE || lo[k] == hi[k]) continue;
+            double g = (diag * x[k] - s->c[k]) + dot(r->G + k * K, x, K);
+            if ((s->state[k] == AT_LOWER ? -g : g) > tol) {
+                s->state[k] = FREE;
+                s->viol[k] = 1; /* to enter the factor after the shapes leaving it are out */
+                changed = 1;
+            }
+        }
+        for (size_t a = 0; a < nf; ++a) {
+            size_t k = s->fidx[a];
+            double zk = s->z[a];
+            if (zk < lo[k]) {
+                s->state[k] = AT_LOWER;
+                zk = lo[k];
+                changed = 1;
+            } else if (zk > hi[k]) {
+                s->state[k] = AT_UPPER;
+                zk = hi[k];
+                changed = 1;
+            }
+            s->w[k] = zk;
+        }
+        if (!changed) return 1;
+        if (factor_drop_bound(r, s, nf, diag) != 0) return -1;
+        for (size_t k = 0; k < K; ++k) {
+            if (!s->viol[k]) continue;
+            s->viol[k] = 0;
+            if (!s->in_factor[k] && factor_add(r, s, k, diag) != 0) return -1;
         }
     }
-    double eHe = 0;
-    for (size_t p = 0; p < ne; ++p) {
-        const double *Gp = r->G + s->bidx[p] * K;
-        double v = diag * s->u[p];
-        for (size_t q = 0; q < ne; ++q) v += Gp[s->bidx[q]] * s->u[q];
-        eHe += s->u[p] * v;
-    }
-    return eHe <= (1.0 - alpha) * (1.0 - alpha) * dHd;
+    return 0;
 }
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
@@ -831,26 +875,15 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
         return singular(s, err);
     }
     int max_it = o->max_iterations > 0 ? o->max_iterations : (int)(20 * K + 100);
-    int it = 0, done = 0, single_release = 0;
+    int it = 0, single_release = 0;
+    int done = pdas_phase(r, s, diag, tol, &it, max_it);
+    if (done < 0) return singular(s, err);
     size_t released = K; /* the shape freed by the last round's KKT step (K: none, K + 1: several) */
     while (!done && it < max_it) {
         ++it;
-        size_t nf = s->nf, nbz = 0;
-        /* Step 1: the free block's minimiser z with the bound shapes held: H_FF z = c_F - H_FB w_B (only the
-         * bound shapes held at a non-zero value contribute). */
-        for (size_t j = 0; j < K; ++j) { /* branch-free: which shapes pass is unpredictable */
-            s->bidx[nbz] = j;
-            nbz += s->state[j] != FREE && s->w[j] != 0.0;
-        }
-        /* t = c - G_:B w_B for every shape, as axpys over contiguous rows of G (symmetric), in the order of B:
-         * each entry sums in the same order as a gathered row-times-vector, but the loop vectorises */
-        memcpy(s->t, s->c, K * sizeof(double));
-        for (size_t q = 0; q < nbz; ++q) s->z[q] = -s->w[s->bidx[q]]; /* z: the coefficients, until overwritten */
-        gram_rows(r, s->t, s->bidx, s->z, nbz);
-        for (size_t a = 0; a < nf; ++a) s->z[a] = s->t[s->fidx[a]];
-        factor_solve(s, s->z);
-        for (size_t a = 0; a < nf; ++a)
-            if (!isfinite(s->z[a])) return singular(s, err);
+        size_t nf = s->nf;
+        /* Step 1: the free block's minimiser z with the bound shapes held. */
+        if (free_block_minimiser(r, s) != 0) return singular(s, err);
         /* Step 2: the longest feasible step from w toward z; a bound met on the way fixes that shape. */
         double alpha = 1.0;
         size_t block = K;
@@ -865,27 +898,6 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 alpha = t;
                 block = k;
             }
-        }
-        if (block < K && it == 1 && warm && projection_descends(r, s, alpha, diag)) {
-            /* First round only: project z onto the bounds instead of stepping toward it. A step stops at the
-             * first bound met and fixes one shape a round, and a warm start's z (the previous frame's free
-             * set on this frame's markers) often crosses several; the projection fixes them all at once. It
-             * is taken when its objective is no higher than the step's, so the method stays monotone; a shape
-             * fixed wrongly is released by the KKT step. */
-            for (size_t a = 0; a < nf; ++a) {
-                size_t k = s->fidx[a];
-                double zk = s->z[a];
-                if (zk <= lo[k]) {
-                    s->state[k] = AT_LOWER;
-                    zk = lo[k];
-                } else if (zk >= hi[k]) {
-                    s->state[k] = AT_UPPER;
-                    zk = hi[k];
-                }
-                s->w[k] = zk;
-            }
-            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
-            continue;
         }
         if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
             /* several were released and some cannot move inward: the zero-length step below fixes those
