@@ -37,6 +37,7 @@ struct cgp_rig {
     cgp_progress_fn progress;  /* of the public sequence solves, between blocks (NULL: none) */
     void *progress_user;
     int avx2;        /* the CPU runs the AVX2 kernels (runtime check; same results as the portable ones) */
+    int pdas;        /* well-conditioned at the markers: solves start with the primal-dual phase (pdas_phase) */
 };
 
 struct cgp_rig_scratch {
@@ -47,7 +48,7 @@ struct cgp_rig_scratch {
     double *L;                 /* K x K: Cholesky of the free block */
     double *c, *w, *z, *t;     /* K */
     double *dinv;              /* K: 1 / diag(L), for the triangular solves */
-    double *u, *v;             /* K: the primal-dual phase's point (pdas_phase); v unused */
+    double *u, *v;             /* K: the first round's projection test (projection_descends), pdas_phase's point */
     double *b;                 /* 3M */
     int *state;                /* K */
     size_t *fidx;              /* K: the free shapes in factor order */
@@ -87,6 +88,12 @@ void cgp_rig_destroy(cgp_rig *r) {
     cgp_free(&a, r);
 }
 
+/* The primal-dual phase runs on rigs whose every kept shape has more than this fraction of its squared norm
+ * outside the span of the kept shapes before it (a relative, unit-free measure of conditioning at the markers:
+ * 7e-3 on the real ARKit rig of the benchmark, 5e-8 on its synthetic one, where the phase cycles on most frames
+ * and the primal method alone is faster). */
+#define RIG_PDAS_MIN_PIVOT 1e-5 /* (a dependent shape that moves markers counts as 0; one that moves none is apart) */
+
 /* Greedy Cholesky of the Gram matrix in shape order: shape k is dependent when its squared distance from the
  * span of the kept shapes before it is below CGP_RIG_DEPENDENT_TOL of its squared norm. */
 static cgp_status find_dependent(cgp_rig *r, cgp_error *err) {
@@ -100,6 +107,7 @@ static cgp_status find_dependent(cgp_rig *r, cgp_error *err) {
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_create: out of memory (dependency check)");
     }
     size_t nk = 0;
+    double min_pivot = 1.0; /* the least fraction of a kept shape's squared norm outside the kept ones before it */
     r->n_dep = 0;
     for (size_t k = 0; k < K; ++k) {
         /* row nk of L for column k against the kept shapes: L[nk][j] = (G[k][kept_j] - sum_p L[nk][p] L[j][p]) / L[j][j] */
@@ -113,37 +121,35 @@ static cgp_status find_dependent(cgp_rig *r, cgp_error *err) {
         }
         if (!(r->G[k * K + k] > 0) || rem <= CGP_RIG_DEPENDENT_TOL * r->G[k * K + k]) {
             r->dep[r->n_dep++] = k;
+            if (r->G[k * K + k] > 0) min_pivot = 0.0; /* in the others' span: ill-conditioned but for the ridge */
             continue;
         }
         row[nk] = sqrt(rem);
         kept[nk++] = k;
+        if (rem < min_pivot * r->G[k * K + k]) min_pivot = rem / r->G[k * K + k];
     }
+    r->pdas = min_pivot > RIG_PDAS_MIN_PIVOT;
     cgp_free(&r->alloc, L);
     cgp_free(&r->alloc, kept);
     return CGP_OK;
 }
 
-static inline double dot(const double *x, const double *y, size_t n);
+static int factor_add(const cgp_rig *r, cgp_rig_scratch *s, size_t k, double diag);
 
-/* The Cholesky factor of the whole regularised Gram matrix, the cold start's factor (row-major, the same
- * arithmetic as factor_add). Left NULL when a pivot is not positive (the cold start then builds its own). */
+/* The Cholesky factor of the whole regularised Gram matrix, the cold start's factor: every shape added to the
+ * factor of a scratch in turn (the solve's own arithmetic). Left NULL when a pivot is not positive, or without
+ * the memory (the cold start then builds its own). */
 static void full_factor(cgp_rig *r) {
-    size_t K = r->K;
-    double diag = 0.0;
-    r->Lfull = cgp_alloc_array(&r->alloc, K * K, sizeof(double));
-    if (!r->Lfull) return;
-    for (size_t k = 0; k < K; ++k) {
-        double *row = r->Lfull + k * K;
-        const double *Gk = r->G + k * K;
-        for (size_t j = 0; j < k; ++j) row[j] = (Gk[j] - dot(r->Lfull + j * K, row, j)) / r->Lfull[j * K + j];
-        double d = Gk[k] + diag - dot(row, row, k);
-        if (!(d > 1e-14 * (Gk[k] + diag))) {
-            cgp_free(&r->alloc, r->Lfull);
-            r->Lfull = NULL;
-            return;
-        }
-        row[k] = sqrt(d);
+    cgp_rig_scratch *s = NULL;
+    if (cgp_rig_scratch_create(r, &s, NULL) != CGP_OK) return;
+    size_t k = 0;
+    s->nf = 0;
+    while (k < r->K && factor_add(r, s, k, 0.0) == 0) ++k;
+    if (k == r->K) {
+        r->Lfull = s->L;
+        s->L = NULL;
     }
+    cgp_rig_scratch_destroy(s);
 }
 
 cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
@@ -228,11 +234,11 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
     /* Tikhonov on the dependent shapes only: the rest of the solution is untouched (exact), and the
      * regularised normal matrix is positive definite (every null vector of G has a dependent component) */
     for (size_t i = 0; i < r->n_dep; ++i) r->G[r->dep[i] * K + r->dep[i]] += r->rho * r->scale;
-    full_factor(r);
 #if CGP_RIG_X86
     __builtin_cpu_init();
     r->avx2 = __builtin_cpu_supports("avx2");
 #endif
+    full_factor(r);
     *out = r;
     cgp_ok(err);
     return CGP_OK;
@@ -734,9 +740,54 @@ static double residual_ss(const cgp_rig *r, cgp_rig_scratch *s) {
     return ss;
 }
 
+/* g = H x - c = (diag x - c) + G x, the terms of G x over the shapes with a non-zero x added in shape order (axpys
+ * over contiguous rows of G, for every shape at once); coef (K) holds those x meanwhile, s->bidx their shapes. */
+static void gradient_at(const cgp_rig *r, cgp_rig_scratch *s, const double *x, double diag, double *g, double *coef) {
+    size_t nz = 0;
+    for (size_t k = 0; k < r->K; ++k) {
+        g[k] = diag * x[k] - s->c[k];
+        s->bidx[nz] = k;
+        coef[nz] = x[k];
+        nz += x[k] != 0.0;
+    }
+    gram_rows(r, g, s->bidx, coef, nz);
+}
+
+/* Whether projecting z (the free block's minimiser) onto the bounds lowers the objective at least as much as
+ * the step of length alpha toward it. With d = z - w on the free block and e = clip(z) - z, and z the free
+ * block's minimiser: f(w + alpha d) - f(w) = (alpha^2 / 2 - alpha) d'Hd and f(z + e) - f(w) = (e'He - d'Hd) / 2,
+ * so the projection is no worse when e'He <= (1 - alpha)^2 d'Hd (e has few entries). */
+static int projection_descends(const cgp_rig *r, cgp_rig_scratch *s, double alpha, double diag) {
+    size_t K = r->K, nf = s->nf, ne = 0;
+    const double *lo = r->lower, *hi = r->upper;
+    /* d'Hd = -d' g_F, g = H w - c the gradient at w (H_FF z = c_F - H_FB w_B, so H_FF d = -g_F) */
+    gradient_at(r, s, s->w, diag, s->v, s->u);
+    double dHd = 0;
+    for (size_t a = 0; a < nf; ++a) dHd -= (s->z[a] - s->w[s->fidx[a]]) * s->v[s->fidx[a]];
+    for (size_t a = 0; a < nf; ++a) {
+        size_t k = s->fidx[a];
+        double z = s->z[a], p = z < lo[k] ? lo[k] : (z > hi[k] ? hi[k] : z);
+        if (p != z) {
+            s->bidx[ne] = k;
+            s->u[ne++] = p - z;
+        }
+    }
+    double eHe = 0;
+    for (size_t p = 0; p < ne; ++p) {
+        const double *Gp = r->G + s->bidx[p] * K;
+        double v = diag * s->u[p];
+        for (size_t q = 0; q < ne; ++q) v += Gp[s->bidx[q]] * s->u[q];
+        eHe += s->u[p] * v;
+    }
+    return eHe <= (1.0 - alpha) * (1.0 - alpha) * dHd;
+}
+
 /* Step 1 of a round: z (s->z[0..nf), in factor order) = the free block's minimiser with the bound shapes held,
  * H_FF z = c_F - H_FB w_B (only the bound shapes held at a non-zero value contribute); s->t = c - H_:B w_B.
  * -1 when z is not finite (a singular block). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline)) /* one copy for both methods (the engine runtime's size) */
+#endif
 static int free_block_minimiser(const cgp_rig *r, cgp_rig_scratch *s) {
     size_t K = r->K, nf = s->nf, nbz = 0;
     for (size_t j = 0; j < K; ++j) { /* branch-free: which shapes pass is unpredictable */
@@ -755,54 +806,56 @@ static int free_block_minimiser(const cgp_rig *r, cgp_rig_scratch *s) {
     return 0;
 }
 
-/* Rounds of the primal-dual phase before the primal method takes over (it converged within 4 on every frame of
- * the benchmark's real take; more would only lengthen the frames where it cycles). */
-enum { PDAS_ROUNDS = 6 };
+/* The primal-dual phase's limits: rounds, shapes changed in one round (more: it is far from the answer, and
+ * each change costs a factor update), rounds that change no fewer shapes than the round before. On the
+ * benchmark's real take it converged on every frame, within 5 rounds and 11 changes; on an ill-conditioned
+ * synthetic rig it mostly cycles, and these limits keep what it costs there small. */
+enum { PDAS_ROUNDS = 6, PDAS_NO_PROGRESS = 1 };
+#define PDAS_MAX_CHANGES(K) ((K) / 4 + 1)
 
-/* The primal-dual active-set phase (Hintermueller, Ito and Kunisch 2002; a semismooth Newton method on the
- * KKT conditions): each round solves the free block, then, all at once, fixes every free shape whose minimiser
- * left its bounds at that bound and frees every bound shape whose multiplier (the gradient at the minimiser
- * with the bound shapes held, -g at a lower bound, g at an upper) is negative. The primal method below changes
- * one bound per blocked step, and a frame whose active set moved by several shapes took it up to 13 rounds;
- * this phase usually needs two or three. It is neither monotone nor sure to converge (it can cycle), so it runs
- * at most PDAS_ROUNDS rounds and leaves a feasible point (free weights inside their bounds, the newly freed at
- * theirs) for the primal method to finish from. Returns 1 at a KKT point (no change: the minimiser inside the
- * bounds, every multiplier >= -tol; s->w is the answer), 0 to go on with the primal method, -1 singular. */
+/* The primal-dual active-set phase (Hintermueller, Ito and Kunisch 2002: a semismooth Newton method on the KKT
+ * conditions). Each round solves the free block, then at once fixes every free shape whose minimiser left its
+ * bounds at that bound and frees every bound shape whose multiplier (-g at a lower bound, g at an upper, g the
+ * gradient there) is negative. The primal method changes one bound per blocked step: a frame whose active set
+ * moved by several shapes took it up to 13 rounds, this phase two or three. It is neither monotone nor sure to
+ * converge (it cycles on ill-conditioned rigs), so it gives up at the limits above and the primal method then
+ * solves from the frame's start. Returns 1 at a KKT point (no change: the minimiser inside the bounds, every multiplier
+ * >= -tol; s->w is the answer), 0 when it gave up, -1 when a factor is singular. */
 static int pdas_phase(const cgp_rig *r, cgp_rig_scratch *s, double diag, double tol, int *it, int max_it) {
     const size_t K = r->K;
     const double *lo = r->lower, *hi = r->upper;
-    double *x = s->u; /* the minimiser on the free shapes and the held values elsewhere (maybe out of bounds) */
+    double *x = s->u; /* the minimiser on the free shapes, the held values elsewhere (maybe out of bounds) */
+    size_t last_changes = K + 1;
+    int no_progress = 0;
     for (int round = 0; round < PDAS_ROUNDS && *it < max_it; ++round) {
         ++*it;
         if (free_block_minimiser(r, s) != 0) return -1;
         const size_t nf = s->nf;
         memcpy(x, s->w, K * sizeof(double));
         for (size_t a = 0; a < nf; ++a) x[s->fidx[a]] = s->z[a];
-        int changed = 0;
+        size_t changes = 0;
         for (size_t k = 0; k < K; ++k) { /* the multipliers, before any state below changes */
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
-            double g = (diag * x[k] - s->c[k]) + dot(r->G + k * K, x, K);
+            double g = (diag * x[k] - s->c[k]) + dot(r->G + k * K, x, K); /* the bound shapes' rows only */
             if ((s->state[k] == AT_LOWER ? -g : g) > tol) {
                 s->state[k] = FREE;
-                s->viol[k] = 1; /* to enter the factor after the shapes leaving it are out */
-                changed = 1;
+                s->viol[k] = 1; /* enters the factor once the shapes leaving it are out */
+                ++changes;
             }
         }
         for (size_t a = 0; a < nf; ++a) {
             size_t k = s->fidx[a];
             double zk = s->z[a];
-            if (zk < lo[k]) {
-                s->state[k] = AT_LOWER;
-                zk = lo[k];
-                changed = 1;
-            } else if (zk > hi[k]) {
-                s->state[k] = AT_UPPER;
-                zk = hi[k];
-                changed = 1;
+            if (zk < lo[k] || zk > hi[k]) {
+                s->state[k] = zk < lo[k] ? AT_LOWER : AT_UPPER;
+                zk = zk < lo[k] ? lo[k] : hi[k];
+                ++changes;
             }
             s->w[k] = zk;
         }
-        if (!changed) return 1;
+        if (changes == 0) return 1;
+        if (changes > PDAS_MAX_CHANGES(K) || (changes >= last_changes && ++no_progress > PDAS_NO_PROGRESS)) return 0;
+        last_changes = changes;
         if (factor_drop_bound(r, s, nf, diag) != 0) return -1;
         for (size_t k = 0; k < K; ++k) {
             if (!s->viol[k]) continue;
@@ -812,6 +865,55 @@ static int pdas_phase(const cgp_rig *r, cgp_rig_scratch *s, double diag, double 
     }
     return 0;
 }
+
+/* Whether a solve starts cold with every shape free (at its bound nearest 0) and the precomputed factor: the
+ * first round then steps toward the unconstrained minimiser, so every shape it would push out of its bounds is
+ * fixed at once. */
+static int all_free_start(const cgp_rig *r, const double *warm, double diag) {
+    if (warm || !r->Lfull || diag != 0.0) return 0;
+    for (size_t k = 0; k < r->K; ++k)
+        if (r->lower[k] == r->upper[k]) return 0;
+    return 1;
+}
+
+/* The start's weights and states: warm clipped into the bounds (NULL: each at its bound nearest 0), every shape
+ * free with all_free. */
+static void start_weights(const cgp_rig *r, cgp_rig_scratch *s, const double *warm, int all_free) {
+    const double *lo = r->lower, *hi = r->upper;
+    for (size_t k = 0; k < r->K; ++k) {
+        double v = warm ? warm[k] : 0.0;
+        if (lo[k] == hi[k] || v <= lo[k]) {
+            s->state[k] = AT_LOWER;
+            s->w[k] = lo[k];
+        } else if (v >= hi[k]) {
+            s->state[k] = AT_UPPER;
+            s->w[k] = hi[k];
+        } else {
+            s->state[k] = FREE;
+            s->w[k] = v;
+        }
+        if (all_free) s->state[k] = FREE;
+    }
+    memset(s->viol, 0, r->K);
+    memset(s->released_mark, 0, r->K);
+}
+
+/* The start of a solve: its weights and the factor of their free block. -1 when a pivot is not positive. */
+static int solve_start(const cgp_rig *r, cgp_rig_scratch *s, const double *warm, double diag, int all_free) {
+    const size_t K = r->K;
+    start_weights(r, s, warm, all_free);
+    if (!all_free) return factor_sync(r, s, diag, warm != NULL);
+    for (size_t k = 0; k < K; ++k) {
+        s->fidx[k] = k;
+        s->in_factor[k] = 1;
+    }
+    memcpy(s->L, r->Lfull, K * K * sizeof(double));
+    s->nf = K;
+    s->fdiag = diag;
+    s->valid = 1;
+    return 0;
+}
+
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
                               const double *target, const cgp_rig_solve_opts *o, double *w_out,
@@ -837,47 +939,19 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                                                 "from the rig for double precision)");
     /* KKT tolerance: relative to the gradient's own scale (|H| |w| + |c|) */
     double tol = 1e-11 * ((r->scale + diag) * r->wscale * (double)K + cmax);
-    for (size_t k = 0; k < K; ++k) {
-        double v = warm ? warm[k] : 0.0;
-        if (lo[k] == hi[k] || v <= lo[k]) {
-            s->state[k] = AT_LOWER;
-            s->w[k] = lo[k];
-        } else if (v >= hi[k]) {
-            s->state[k] = AT_UPPER;
-            s->w[k] = hi[k];
-        } else {
-            s->state[k] = FREE;
-            s->w[k] = v;
-        }
-    }
-    memset(s->viol, 0, K);
-    memset(s->released_mark, 0, K);
-    int all_free_start = 0;
-    if (!warm && r->Lfull && diag == 0.0) {
-        /* Cold start: every shape free at its bound nearest 0, with the precomputed factor. The first
-         * round steps toward the unconstrained minimiser, so every shape it would push out of its bounds
-         * is fixed at once (a zero-length step): a projection-like start at the price of one round. */
-        all_free_start = 1;
-        for (size_t k = 0; k < K; ++k)
-            if (lo[k] == hi[k]) all_free_start = 0;
-    }
-    if (all_free_start) {
-        for (size_t k = 0; k < K; ++k) {
-            s->state[k] = FREE;
-            s->fidx[k] = k;
-            s->in_factor[k] = 1;
-        }
-        memcpy(s->L, r->Lfull, K * K * sizeof(double));
-        s->nf = K;
-        s->fdiag = diag;
-        s->valid = 1;
-    } else if (factor_sync(r, s, diag, warm != NULL) != 0) {
-        return singular(s, err);
-    }
+    const int all_free = all_free_start(r, warm, diag);
     int max_it = o->max_iterations > 0 ? o->max_iterations : (int)(20 * K + 100);
-    int it = 0, single_release = 0;
-    int done = pdas_phase(r, s, diag, tol, &it, max_it);
-    if (done < 0) return singular(s, err);
+    int it = 0, single_release = 0, done = 0;
+    /* the primal-dual phase from a warm start's free set (a cold start's first primal round already fixes every
+     * shape the unconstrained minimiser pushes out of its bounds, and it was no faster there); when it gives up,
+     * the primal method from the start */
+    for (int pdas = r->pdas && !all_free; !done; pdas = 0) {
+        if (solve_start(r, s, warm, diag, all_free) != 0) return singular(s, err);
+        if (!pdas) break;
+        done = pdas_phase(r, s, diag, tol, &it, max_it);
+        if (done < 0) return singular(s, err);
+    }
+    const int first = it + 1; /* the primal method's first round */
     size_t released = K; /* the shape freed by the last round's KKT step (K: none, K + 1: several) */
     while (!done && it < max_it) {
         ++it;
@@ -898,6 +972,27 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
                 alpha = t;
                 block = k;
             }
+        }
+        if (block < K && it == first && warm && projection_descends(r, s, alpha, diag)) {
+            /* First round only: project z onto the bounds instead of stepping toward it. A step stops at the
+             * first bound met and fixes one shape a round, and a warm start's z (the previous frame's free
+             * set on this frame's markers) often crosses several; the projection fixes them all at once. It
+             * is taken when its objective is no higher than the step's, so the method stays monotone; a shape
+             * fixed wrongly is released by the KKT step. */
+            for (size_t a = 0; a < nf; ++a) {
+                size_t k = s->fidx[a];
+                double zk = s->z[a];
+                if (zk <= lo[k]) {
+                    s->state[k] = AT_LOWER;
+                    zk = lo[k];
+                } else if (zk >= hi[k]) {
+                    s->state[k] = AT_UPPER;
+                    zk = hi[k];
+                }
+                s->w[k] = zk;
+            }
+            if (factor_drop_bound(r, s, nf, diag) != 0) return singular(s, err);
+            continue;
         }
         if (block < K && alpha == 0.0 && released == K + 1 && s->released_mark[block]) {
             /* several were released and some cannot move inward: the zero-length step below fixes those
@@ -941,16 +1036,9 @@ cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double
          * a descent direction, and a released shape that would leave its bound is caught by step 2); after a
          * round that released several, a blocked step at alpha = 0 on a just-released shape falls back to
          * releasing only the most violating one, for which inward motion is guaranteed. */
-        size_t nz = 0, worst = K, n_viol = 0;
-        for (size_t k = 0; k < K; ++k) {
-            s->bidx[nz] = k;
-            nz += s->w[k] != 0.0;
-        }
+        size_t worst = K, n_viol = 0;
         double worst_v = 0;
-        /* g = (diag w - c) + G w over the non-zero weights, for every shape at once (axpys, as in step 1) */
-        for (size_t k = 0; k < K; ++k) s->t[k] = diag * s->w[k] - s->c[k];
-        for (size_t q = 0; q < nz; ++q) s->z[q] = s->w[s->bidx[q]];
-        gram_rows(r, s->t, s->bidx, s->z, nz);
+        gradient_at(r, s, s->w, diag, s->t, s->z);
         for (size_t k = 0; k < K; ++k) {
             if (s->state[k] == FREE || lo[k] == hi[k]) continue;
             const double *Gk = G + k * K;

@@ -173,7 +173,9 @@ def test_results_carry_weights():
     style = session.learn()
     result = session.apply(space="markers")
     assert result.weights.shape == (240, rig.n_shapes)
-    np.testing.assert_allclose(result.weights, rig.solve_weights(result.markers), atol=0)
+    # the apply solves each frame cold, solve_weights warm-starts from the frame before: the same KKT point, to
+    # rounding (a weight of ~1e-10 may differ in its last bits, so an absolute floor far below any weight's use)
+    np.testing.assert_allclose(result.weights, rig.solve_weights(result.markers), rtol=1e-7, atol=1e-12)
     assert result.report["rig_residual"].shape == (240,)
     # unedited frames far from the edits solve back near their input weights
     assert np.abs(result.weights - np.clip(W, 0, 1)).mean() < 0.1
