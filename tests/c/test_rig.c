@@ -80,6 +80,50 @@ TEST(kkt_at_every_scale) {
     }
 }
 
+/* Warm starts near the answer (a smooth take: the primal-dual phase finds the active set) and far from it (a
+ * jump to other weights every 8th frame, warm-started from the frame before: the phase gives up and the primal
+ * method solves from the start), on a well-conditioned rig of 40 shapes: the KKT conditions every frame, and
+ * the cold start's answer. */
+TEST(warm_starts_near_and_far) {
+    enum { K2 = 40, M2 = 40, N2 = 3 * M2, F2 = 64 };
+    static double D[K2 * N2], n[N2], m[N2], wt[K2], w[F2][K2], wc[K2], r[N2];
+    for (int i = 0; i < K2 * N2; ++i) D[i] = urand() - 0.5;
+    for (int i = 0; i < N2; ++i) n[i] = urand() - 0.5;
+    cgp_rig *rig = NULL;
+    cgp_rig_scratch *s = NULL, *sc = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_rig_create(K2, M2, D, n, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_scratch_create(rig, &s, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_rig_scratch_create(rig, &sc, &e), CGP_OK, e);
+    double g2 = 0;
+    for (int i = 0; i < K2 * N2; ++i) g2 += D[i] * D[i];
+    for (int f = 0; f < F2; ++f) {
+        for (int k = 0; k < K2; ++k) /* about a third below 0 and a sixth above 1 */
+            wt[k] = f % 8 == 7 ? 2.0 * urand() - 0.6 : 0.5 + 0.9 * sin(0.15 * f + 0.7 * k);
+        CHECK_STATUS(cgp_rig_markers(rig, 1, wt, m, &e), CGP_OK, e);
+        for (int p = 0; p < N2; ++p) m[p] += 0.05 * (urand() - 0.5);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, s, m, f ? w[f - 1] : NULL, NULL, NULL, w[f], NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_rig_solve_frame(rig, sc, m, NULL, NULL, NULL, wc, NULL, &e), CGP_OK, e);
+        for (int p = 0; p < N2; ++p) {
+            double v = n[p] - m[p];
+            for (int k = 0; k < K2; ++k) v += w[f][k] * D[k * N2 + p];
+            r[p] = v;
+        }
+        for (int k = 0; k < K2; ++k) {
+            double g = 0, tol = 1e-9 * g2 / K2;
+            for (int p = 0; p < N2; ++p) g += D[k * N2 + p] * r[p];
+            CHECK(w[f][k] >= 0.0 && w[f][k] <= 1.0);
+            if (w[f][k] > 0.0 && w[f][k] < 1.0) CHECK(fabs(g) <= tol);
+            else if (w[f][k] == 0.0) CHECK(g >= -tol);
+            else CHECK(g <= tol);
+            CHECK_NEAR(w[f][k], wc[k], 1e-9);
+        }
+    }
+    cgp_rig_scratch_destroy(sc);
+    cgp_rig_scratch_destroy(s);
+    cgp_rig_destroy(rig);
+}
+
 TEST(recovers_inbound_weights_exactly) {
     static double D[K * N3], n[N3], m[N3], wt[K], w[K];
     random_rig(2.0, D, n);
@@ -399,6 +443,7 @@ TEST(bad_input) {
 int main(void) {
     RUN(kkt_at_every_scale);
     RUN(recovers_inbound_weights_exactly);
+    RUN(warm_starts_near_and_far);
     RUN(sparsity_and_smoothness);
     RUN(dependent_shapes_named_and_regularised);
     RUN(sequence_thread_independent_and_allocation_free);
