@@ -808,8 +808,8 @@ static int free_block_minimiser(const cgp_rig *r, cgp_rig_scratch *s) {
 
 /* The primal-dual phase's limits: rounds, shapes changed in one round (more: it is far from the answer, and
  * each change costs a factor update), rounds that change no fewer shapes than the round before. On the
- * benchmark's real take it converged on every frame, within 5 rounds and 11 changes; on an ill-conditioned
- * synthetic rig it mostly cycles, and these limits keep what it costs there small. */
+ * benchmark's real take it converged on every frame within 5 rounds; on an ill-conditioned rig it mostly cycles
+ * (which RIG_PDAS_MIN_PIVOT keeps it off), and these limits keep what a cycling frame costs small. */
 enum { PDAS_ROUNDS = 6, PDAS_NO_PROGRESS = 1 };
 #define PDAS_MAX_CHANGES(K) ((K) / 4 + 1)
 
@@ -819,8 +819,8 @@ enum { PDAS_ROUNDS = 6, PDAS_NO_PROGRESS = 1 };
  * gradient there) is negative. The primal method changes one bound per blocked step: a frame whose active set
  * moved by several shapes took it up to 13 rounds, this phase two or three. It is neither monotone nor sure to
  * converge (it cycles on ill-conditioned rigs), so it gives up at the limits above and the primal method then
- * solves from the frame's start. Returns 1 at a KKT point (no change: the minimiser inside the bounds, every multiplier
- * >= -tol; s->w is the answer), 0 when it gave up, -1 when a factor is singular. */
+ * solves from the frame's start. Returns 1 at a KKT point (no change: the minimiser inside the bounds, every
+ * multiplier >= -tol; s->w is the answer), 0 when it gave up, -1 when a factor is singular. */
 static int pdas_phase(const cgp_rig *r, cgp_rig_scratch *s, double diag, double tol, int *it, int max_it) {
     const size_t K = r->K;
     const double *lo = r->lower, *hi = r->upper;
@@ -913,7 +913,6 @@ static int solve_start(const cgp_rig *r, cgp_rig_scratch *s, const double *warm,
     s->valid = 1;
     return 0;
 }
-
 
 cgp_status cgp_rig_solve_core(const cgp_rig *r, cgp_rig_scratch *s, const double *markers, const double *warm,
                               const double *target, const cgp_rig_solve_opts *o, double *w_out,
