@@ -4,6 +4,7 @@ function(cgp_add_bench name)
   target_link_libraries(${name} PRIVATE cgp::cgp m)
 endfunction()
 cgp_add_bench(bench_gp)
+cgp_add_bench(bench_gp_predict)  # issue 16: predict of 500 frames at the style model's shape, C alone
 cgp_add_bench(bench_region)
 cgp_add_bench(bench_solver)
 cgp_add_bench(bench_deformer)

@@ -12,13 +12,12 @@
 #include <string.h>
 
 #define GP_LOG_2PI 1.8378770664093454836
-#define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
+#define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when a lane's fits in this many doubles */
 #define GP_SERIAL_WORK 4e6     /* predict batches below this many multiply-adds (about 1.3 ms with predict_group) run on one thread */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
-#define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
 /* sigma^2 / L^2: with L the face size (63 mm on the ICT and facecap faces in mm, the editing session's scale) this is the
  * 0.01 mm^2 the paper's setting and every measurement before unit-free constants used. */
@@ -37,8 +36,7 @@ struct cgp_gp {
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
     double *Y;      /* n x d_out regressed targets T - m(S) */
-    double *St;     /* d_in x n + n + d_in: the cross-kernel tables of prepare_predict (S centred, transposed and
-                     * scaled; the training inputs' scaled squared norms; their centre) */
+    double *tables; /* predict's tables (prepare_predict; predict_table_doubles of them, layout in gp_tables) */
     double *alpha;  /* n x d_out: Ky^-1 Y */
     double *Lt;     /* n x n row-major: L(i, j) for j < i, L the lower Cholesky factor of Ky; the diagonal holds
                      * 1 / L(i, i); zero above */
@@ -112,12 +110,12 @@ cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) 
 static void free_fit(const cgp_allocator *a, cgp_gp *g) {
     cgp_free(a, g->S);
     cgp_free(a, g->Y);
-    cgp_free(a, g->St);
+    cgp_free(a, g->tables);
     cgp_free(a, g->alpha);
     cgp_free(a, g->Lt);
     cgp_free(a, g->theta);
     cgp_free(a, g->inv_l2);
-    g->S = g->Y = g->St = g->alpha = g->Lt = g->theta = g->inv_l2 = NULL;
+    g->S = g->Y = g->tables = g->alpha = g->Lt = g->theta = g->inv_l2 = NULL;
 }
 
 void cgp_gp_destroy(cgp_gp *gp) {
@@ -336,30 +334,93 @@ static inline double gp_nonpositive(double x) {
     return x;
 }
 
-/* The cross-kernel tables of predict (Eq. 2 between a frame x and the training inputs s_i), from S and inv_l2:
- * with h_j = -1/(2 l_j^2), the exponent sum_j h_j (x_j - s_ij)^2 = sum_j h_j x_j^2 + sum_j h_j s_ij^2 +
- * sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms: two flops per term instead of four,
- * and no per-frame re-work of the training side. The expansion rounds relative to |x|^2 + |s|^2, so both are
- * taken from the training inputs' centre c (the kernel depends on x - s only): St (d_in x n) receives
- * -2 h_j (s_ij - c_j) = (s_ij - c_j) / l_j^2, St + d_in n (n) the norms sum_j h_j (s_ij - c_j)^2, and
- * St + d_in n + n (d_in) the centre; its error is then ~1e-16 of the data's own spread over the length scale,
- * not of the data's distance from the origin. */
+/* Predict's tables, made once per model (at the fit and at a read) so that a frame re-does nothing of the
+ * training side; one allocation of predict_table_doubles(n, d_in, d_out), as gp_tables lays it out. The
+ * training-side dimensions are padded with zeros to a multiple of 4 (n4, o4), so that predict's kernels run in
+ * whole four-wide vectors along them. */
+typedef struct gp_tables {
+    const double *cross;  /* d_in x n4: (s_ij - c_j) / l_j^2, row j for training frame i (the expansion below) */
+    const double *sq;     /* n4: sum_j h_j (s_ij - c_j)^2, h_j = -1 / (2 l_j^2) */
+    const double *centre; /* d_in: c, the training inputs' mean */
+    const double *h;      /* d_in: h_j */
+    const double *alpha;  /* n x o4: Ky^-1 Y, row-major */
+    const double *linv;   /* n x n4: column j of L^-1 (L the Cholesky factor of Ky) at j * n4, zero above the
+                           * diagonal */
+    size_t n4, o4;
+} gp_tables;
+
+static size_t round4(size_t x) { return (x + 3) & ~(size_t)3; }
+
+/* the tables' size in doubles; SIZE_MAX when it overflows (the allocation then fails) */
+static size_t predict_table_doubles(size_t n, size_t d_in, size_t d_out) {
+    const size_t n4 = round4(n), o4 = round4(d_out), parts[4][2] = {{d_in, n4}, {n, o4}, {n, n4}, {1, n4}};
+    size_t total = 2 * d_in;
+    for (int p = 0; p < 4; ++p) {
+        if (parts[p][0] != 0 && parts[p][1] > SIZE_MAX / parts[p][0]) return SIZE_MAX;
+        const size_t s = parts[p][0] * parts[p][1];
+        if (s > SIZE_MAX - total) return SIZE_MAX;
+        total += s;
+    }
+    return total;
+}
+
+static gp_tables tables_of(const cgp_gp *gp) {
+    gp_tables t;
+    t.n4 = round4(gp->n);
+    t.o4 = round4(gp->d_out);
+    t.cross = gp->tables;
+    t.sq = t.cross + gp->d_in * t.n4;
+    t.centre = t.sq + t.n4;
+    t.h = t.centre + gp->d_in;
+    t.alpha = t.h + gp->d_in;
+    t.linv = t.alpha + gp->n * t.o4;
+    return t;
+}
+
+/* Fills the tables from S, inv_l2, alpha and Lt.
+ * Cross kernel (Eq. 2 between a frame x and the training inputs s_i): the exponent sum_j h_j (x_j - s_ij)^2 =
+ * sum_j h_j x_j^2 + sum_j h_j s_ij^2 + sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms:
+ * two flops per term instead of four, and no per-frame re-work of the training side. The expansion rounds
+ * relative to |x|^2 + |s|^2, so both are taken from the training inputs' centre c (the kernel depends on x - s
+ * only); its error is then ~1e-16 of the data's own spread over the length scale, not of the data's distance
+ * from the origin.
+ * Variance (Eq. 3): V = k(x,x) - |L^-1 k*|^2 with L^-1 formed here, column by column by forward substitution
+ * on the unit vectors, so that per frame it is a product (independent sums, vectorised along the rows) rather
+ * than a substitution (each row waiting for the previous one). */
 static void prepare_predict(cgp_gp *gp) {
-    const size_t n = gp->n, d = gp->d_in;
-    double *sq = gp->St + d * n, *c = sq + n;
+    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+    const gp_tables t = tables_of(gp);
+    double *cross = gp->tables, *sq = cross + d * t.n4, *c = sq + t.n4, *h = c + d, *al = h + d, *li = al + n * t.o4;
     for (size_t j = 0; j < d; ++j) {
         double m = 0.0;
         for (size_t i = 0; i < n; ++i) m += gp->S[i * d + j];
         c[j] = m / (double)n;
+        h[j] = -0.5 * gp->inv_l2[j];
     }
+    memset(cross, 0, d * t.n4 * sizeof *cross);
+    memset(sq, 0, t.n4 * sizeof *sq);
     for (size_t i = 0; i < n; ++i) {
         double acc = 0.0;
         for (size_t j = 0; j < d; ++j) {
-            const double sij = gp->S[i * d + j] - c[j], il = gp->inv_l2[j];
-            gp->St[j * n + i] = sij * il;
-            acc += (-0.5 * il) * (sij * sij);
+            const double sij = gp->S[i * d + j] - c[j];
+            cross[j * t.n4 + i] = sij * gp->inv_l2[j];
+            acc += h[j] * (sij * sij);
         }
         sq[i] = acc;
+    }
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < t.o4; ++j) al[i * t.o4 + j] = j < dout ? gp->alpha[i * dout + j] : 0.0;
+    /* Lt holds L(i, m) below the diagonal and 1 / L(i, i) on it */
+    memset(li, 0, n * t.n4 * sizeof *li);
+    for (size_t j = 0; j < n; ++j) {
+        double *w = li + j * t.n4;
+        w[j] = gp->Lt[j * n + j];
+        for (size_t i = j + 1; i < n; ++i) {
+            const double *Li = gp->Lt + i * n;
+            double s = 0.0;
+            for (size_t m = j; m < i; ++m) s += Li[m] * w[m];
+            w[i] = -s * Li[i];
+        }
     }
 }
 
@@ -813,13 +874,13 @@ static int fit_model_alloc(const cgp_gp *gp, size_t n, size_t d_in, const double
     const cgp_allocator *al = &gp->alloc;
     memset(nw, 0, sizeof *nw);
     nw->S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw->St = cgp_alloc_array(al, n * d_in + n + d_in, sizeof(double)); /* + norms, centre (prepare_predict) */
+    nw->tables = cgp_alloc_array(al, predict_table_doubles(n, d_in, d_out), sizeof(double));
     nw->alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     nw->Lt = cgp_calloc_array(al, n * n, sizeof(double));
     nw->theta = cgp_alloc_array(al, nt, sizeof(double));
     nw->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
     nw->Y = cgp_alloc_array(al, n * d_out, sizeof(double));
-    if (!nw->S || !nw->St || !nw->alpha || !nw->Lt || !nw->theta || !nw->inv_l2 || !nw->Y) return 0;
+    if (!nw->S || !nw->tables || !nw->alpha || !nw->Lt || !nw->theta || !nw->inv_l2 || !nw->Y) return 0;
     memcpy(nw->S, S, n * d_in * sizeof(double));
     for (size_t i = 0; i < n * d_out; ++i) nw->Y[i] = T[i] - (gp->opts.mean == CGP_GP_MEAN_IDENTITY ? S[i] : 0.0);
     return 1;
@@ -1009,7 +1070,7 @@ static void store_fit(cgp_gp *gp, cgp_gp *nw, const gp_problem *p, const double 
     free_fit(&gp->alloc, gp);
     gp->S = nw->S;
     gp->Y = nw->Y;
-    gp->St = nw->St;
+    gp->tables = nw->tables;
     gp->alpha = nw->alpha;
     gp->Lt = nw->Lt;
     gp->theta = nw->theta;
@@ -1282,215 +1343,248 @@ done:
 
 /* ---- prediction (Eq. 3) ---- */
 
-/* U(x) into u (d_out, may be NULL) and V(x) into *v for one frame; k is n doubles of scratch. Every frame goes
- * through this code or predict_group, which does the same operations on every element in the same order, so
- * batches are bit-identical to single frames and for any thread count. The `omp simd` loops run across
- * training frames or output columns, never along a sum, so vectorising them reorders nothing. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
-/* An AVX2 clone chosen at load time; it only widens the element-wise loops (no FMA contraction), so both
- * clones give the same bits. */
-__attribute__((target_clones("avx2", "default")))
+/* Four-wide vectors for predict's kernels: GNU C vector extensions where the compiler has them (GCC, clang;
+ * plain IEEE operations lane by lane, lowered to AVX, SSE2, NEON or wasm SIMD, whichever the target has), else a
+ * struct of four doubles with the same operations. Either gives the same bits. */
+#if defined(__GNUC__)
+typedef double gp_v4 __attribute__((vector_size(32)));
+typedef double gp_v4u __attribute__((vector_size(32), aligned(8), may_alias)); /* unaligned loads and stores */
+#define V4_LOAD(p) ((gp_v4) * (const gp_v4u *)(const void *)(p))
+#define V4_STORE(p, a) (*(gp_v4u *)(void *)(p) = (a))
+#define V4_SET1(s) ((gp_v4){(s), (s), (s), (s)})
+#define V4_ADD(a, b) ((a) + (b))
+#define V4_SUB(a, b) ((a) - (b))
+#define V4_MUL(a, b) ((a) * (b))
+#define V4_LANE(a, l) ((a)[l])
+#else
+typedef struct gp_v4 {
+    double e[4];
+} gp_v4;
+static gp_v4 gp_v4_load(const double *p) {
+    gp_v4 r;
+    memcpy(r.e, p, sizeof r.e);
+    return r;
+}
+static gp_v4 gp_v4_set1(double s) {
+    gp_v4 r = {{s, s, s, s}};
+    return r;
+}
+static gp_v4 gp_v4_add(gp_v4 a, gp_v4 b) {
+    for (int l = 0; l < 4; ++l) a.e[l] += b.e[l];
+    return a;
+}
+static gp_v4 gp_v4_sub(gp_v4 a, gp_v4 b) {
+    for (int l = 0; l < 4; ++l) a.e[l] -= b.e[l];
+    return a;
+}
+static gp_v4 gp_v4_mul(gp_v4 a, gp_v4 b) {
+    for (int l = 0; l < 4; ++l) a.e[l] *= b.e[l];
+    return a;
+}
+#define V4_LOAD(p) gp_v4_load(p)
+#define V4_STORE(p, a) memcpy((p), (a).e, sizeof(a).e)
+#define V4_SET1(s) gp_v4_set1(s)
+#define V4_ADD(a, b) gp_v4_add((a), (b))
+#define V4_SUB(a, b) gp_v4_sub((a), (b))
+#define V4_MUL(a, b) gp_v4_mul((a), (b))
+#define V4_LANE(a, l) ((a).e[l])
 #endif
-static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
-    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
-    const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
-    /* Eq. 2's exponent by the tables of prepare_predict: |x - c|^2_h, then per training frame its norm and the
-     * product, GP_BLOCK frames at a time in registers; each sum runs over the dimensions in order (x - c formed
-     * again in each: d subtractions, no scratch) */
-    double xh = 0.0;
+/* the small fixed loops of the kernels (frames of a block, vectors of a chunk): unrolled, so that their
+ * accumulators stay in registers */
+#if defined(__clang__)
+#define GP_UNROLL _Pragma("clang loop unroll(full)")
+#elif defined(__GNUC__)
+#define GP_UNROLL _Pragma("GCC unroll 8")
+#else
+#define GP_UNROLL
+#endif
+#if defined(__GNUC__)
+#define GP_INLINE __attribute__((always_inline)) inline
+#else
+#define GP_INLINE inline
+#endif
+
+/* Predict runs in blocks of GP_BLOCK_FRAMES frames (the batch) or one frame (a batch's last few, the per-frame
+ * call, the engine runtime). Every frame's numbers come from its own data by the same operations in the same
+ * order whatever the block, the thread or the executor: the kernels vectorise along the training side (training
+ * frames, outputs, rows of L^-1), never across frames or along a sum, and a block only shares the tables' loads
+ * between its frames. Sums run in order, except |x - c|^2_h and |L^-1 k*|^2, which run in four lanes (fixed
+ * by the index modulo 4) added as (0 + 1) + (2 + 3) at the end. */
+#define GP_BLOCK_FRAMES 4
+
+/* Eq. 2's exponents of F frames against training frames i0 .. i0 + 4 NV (table columns): E(f, i) = sq_i + xh_f +
+ * sum_j xc(f, j) cross(j, i), the sum over j in order. */
+static GP_INLINE void exponents_chunk(const gp_tables *t, size_t d, const int F, const int NV, size_t i0,
+                                      const double *xc, const double *xh, double *E) {
+    gp_v4 acc[GP_BLOCK_FRAMES][4];
+GP_UNROLL
+    for (int f = 0; f < F; ++f)
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(V4_LOAD(t->sq + i0 + 4 * v), V4_SET1(xh[f]));
     for (size_t j = 0; j < d; ++j) {
-        const double xc = x[j] - c[j];
-        xh += (-0.5 * il[j]) * (xc * xc);
-    }
-    size_t i0 = 0;
-    for (; i0 + GP_BLOCK <= n; i0 += GP_BLOCK) {
-        double acc[GP_BLOCK];
-        for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = sq[i0 + b] + xh;
-        for (size_t j = 0; j < d; ++j) {
-            const double xj = x[j] - c[j], *sj = St + j * n + i0;
-#pragma omp simd
-            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += xj * sj[b];
-        }
-        for (size_t b = 0; b < GP_BLOCK; ++b) k[i0 + b] = acc[b];
-    }
-    for (size_t i = i0; i < n; ++i) {
-        double r = sq[i] + xh;
-        for (size_t j = 0; j < d; ++j) r += (x[j] - c[j]) * St[j * n + i];
-        k[i] = r;
-    }
-GP_SIMD_EXP
-    for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(gp_nonpositive(k[i])); /* Eq. 2 */
-    if (u) {
-        /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
-        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
-        const double *al = gp->alpha;
-        size_t j0 = 0;
-        for (; j0 + GP_BLOCK <= dout; j0 += GP_BLOCK) {
-            double acc[GP_BLOCK];
-            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = ident ? x[j0 + b] : 0.0;
-            for (size_t i = 0; i < n; ++i) {
-                const double ki = k[i], *ai = al + i * dout + j0;
-#pragma omp simd
-                for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += ai[b] * ki;
-            }
-            for (size_t b = 0; b < GP_BLOCK; ++b) u[j0 + b] = acc[b];
-        }
-        for (size_t j = j0; j < dout; ++j) {
-            double t = ident ? x[j] : 0.0;
-            for (size_t i = 0; i < n; ++i) t += al[i * dout + j] * k[i];
-            u[j] = t;
+        const double *row = t->cross + j * t->n4 + i0;
+        gp_v4 s[4];
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) s[v] = V4_LOAD(row + 4 * v);
+GP_UNROLL
+        for (int f = 0; f < F; ++f) {
+            const gp_v4 b = V4_SET1(xc[f * d + j]);
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(b, s[v]));
         }
     }
-    if (v) {
-        /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); each row's sum in
-         * two halves, even and odd columns (two independent chains), added at the end */
-        const double *Lr = gp->Lt;
-        double q = 0;
-        for (size_t i = 0; i < n; ++i) {
-            const double *li = Lr + i * n;
-            double t0 = 0, t1 = 0;
-            size_t j = 0;
-            for (; j + 1 < i; j += 2) {
-                t0 += li[j] * k[j];
-                t1 += li[j + 1] * k[j + 1];
-            }
-            if (j < i) t0 += li[j] * k[j];
-            const double w = (k[i] - (t0 + t1)) * li[i]; /* li[i] = 1 / L(i, i) */
-            k[i] = w;
-            q += w * w;
+GP_UNROLL
+    for (int f = 0; f < F; ++f)
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) V4_STORE(E + f * t->n4 + i0 + 4 * v, acc[f][v]);
+}
+
+/* Eq. 3's mean, outputs j0 .. j0 + 4 NV of F frames: U(f, j) = m(x_f)_j + sum_i alpha(i, j) k(f, i), the sum
+ * over i in order. Outputs past d_out (the padding of o4) are computed and dropped. */
+static GP_INLINE void mean_chunk(const cgp_gp *gp, const gp_tables *t, const int F, const int NV, size_t j0,
+                                 const double *X, const double *k, double *const *u_rows) {
+    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+    const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY, whole = j0 + 4 * (size_t)NV <= dout;
+    gp_v4 acc[GP_BLOCK_FRAMES][4];
+GP_UNROLL
+    for (int f = 0; f < F; ++f) {
+        const double *x = X + f * d + j0;
+        if (whole) {
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) acc[f][v] = ident ? V4_LOAD(x + 4 * v) : V4_SET1(0.0);
+        } else { /* the last outputs: x's last values (identity mean), zeros past them */
+            double part[16];
+            for (size_t j = 0; j < 4 * (size_t)NV; ++j) part[j] = ident && j < dout - j0 ? x[j] : 0.0;
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) acc[f][v] = V4_LOAD(part + 4 * v);
         }
-        double var = theta2 - q;
-        double fl = GP_VAR_FLOOR * theta2;
-        *v = var > fl ? var : fl;
+    }
+    for (size_t i = 0; i < n; ++i) {
+        const double *row = t->alpha + i * t->o4 + j0;
+        gp_v4 a[4];
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) a[v] = V4_LOAD(row + 4 * v);
+GP_UNROLL
+        for (int f = 0; f < F; ++f) {
+            const gp_v4 b = V4_SET1(k[f * t->n4 + i]);
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(a[v], b));
+        }
+    }
+GP_UNROLL
+    for (int f = 0; f < F; ++f) {
+        if (whole) {
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) V4_STORE(u_rows[f] + j0 + 4 * v, acc[f][v]);
+        } else {
+            double part[16];
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) V4_STORE(part + 4 * v, acc[f][v]);
+            memcpy(u_rows[f] + j0, part, (dout - j0) * sizeof *part);
+        }
     }
 }
 
-/* predict_one for GP_GROUP frames at once: the same operations on every element in the same order (so each
- * frame's result is bit-identical to predict_one's), with the frames as the innermost, vectorised index. One
- * frame's sums are chains of dependent additions (latency-bound: ~4 cycles a term); GP_GROUP independent frames
- * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C: four
- * training frames (or outputs) by GP_GROUP frames in registers.
- * Scratch: xt (d_in * G), k (n * G); u_rows[f] receives frame f's U (may be NULL when only V is needed). */
-#define GP_GROUP 8
-/* the loops over the group's frames: fully unrolled, so that the accumulators stay in registers (GCC keeps
- * small arrays in memory otherwise, and every addition then waits for a store and a load), then vectorised */
-#if defined(__clang__)
-#define GP_LANES _Pragma("clang loop unroll(full)")
-#elif defined(__GNUC__)
-#define GP_LANES _Pragma("GCC unroll 8")
-#else
-#define GP_LANES
-#endif
-/* optimize("O2"): GCC 12 at -O3 (the Release builds: the wheel, the runtime) turns the unrolled lane loops into
- * permute-heavy code 2.9x slower than at -O2 (500 frames, N = 20, D = 37: 0.50 against 0.17 ms); same bits.
- * The engine runtime (200 KB stripped at most) keeps only the portable copy: its editor predicts one frame at a
- * time (predict_one), so only a caller's own batch predict runs this there. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
-__attribute__((target_clones("avx2", "default"), optimize("O2")))
-#elif defined(__GNUC__) && !defined(__clang__)
-__attribute__((optimize("O2")))
-#endif
-static void predict_group(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xt,
-                          double *k) {
-    enum { G = GP_GROUP };
-    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+/* Rows i0 .. i0 + 4 NV of w = L^-1 k* for F frames (columns j < min(n, i0 + 4 NV) in order; the zeros above the
+ * diagonal add +0), and their squares into the frames' four-lane sums q. */
+static GP_INLINE void variance_chunk(const gp_tables *t, size_t n, const int F, const int NV, size_t i0,
+                                     const double *k, gp_v4 *q) {
+    gp_v4 acc[GP_BLOCK_FRAMES][4];
+GP_UNROLL
+    for (int f = 0; f < F; ++f)
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) acc[f][v] = V4_SET1(0.0);
+    const size_t jend = i0 + 4 * (size_t)NV < n ? i0 + 4 * (size_t)NV : n;
+    for (size_t j = 0; j < jend; ++j) {
+        const double *col = t->linv + j * t->n4 + i0;
+        gp_v4 l[4];
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) l[v] = V4_LOAD(col + 4 * v);
+GP_UNROLL
+        for (int f = 0; f < F; ++f) {
+            const gp_v4 b = V4_SET1(k[f * t->n4 + j]);
+GP_UNROLL
+            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(l[v], b));
+        }
+    }
+GP_UNROLL
+    for (int f = 0; f < F; ++f)
+GP_UNROLL
+        for (int v = 0; v < NV; ++v) q[f] = V4_ADD(q[f], V4_MUL(acc[f][v], acc[f][v]));
+}
+
+/* the four lanes of a sum, added as (0 + 1) + (2 + 3) (a macro: vector arguments would change the ABI) */
+#define HSUM4(a) ((V4_LANE(a, 0) + V4_LANE(a, 1)) + (V4_LANE(a, 2) + V4_LANE(a, 3)))
+
+/* U (u_rows[f], d_out each; u_rows NULL: not wanted) and V (v[f]; v NULL: not wanted) of F frames X (F x d_in)
+ * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in), k (F n4). */
+static GP_INLINE void predict_block(const cgp_gp *gp, const int F, const int NV, const double *X,
+                                    double *const *u_rows, double *v, double *xc, double *k) {
+    const size_t n = gp->n, d = gp->d_in, d4 = d & ~(size_t)3;
+    const gp_tables t = tables_of(gp);
+    /* the frames centred, and |x - c|^2_h (Eq. 2's own term of the expansion) */
+    double xh[GP_BLOCK_FRAMES];
+GP_UNROLL
+    for (int f = 0; f < F; ++f) {
+        const double *x = X + f * d;
+        double *xcf = xc + f * d;
+        gp_v4 acc = V4_SET1(0.0);
+        for (size_t j = 0; j < d4; j += 4) {
+            const gp_v4 e = V4_SUB(V4_LOAD(x + j), V4_LOAD(t.centre + j));
+            V4_STORE(xcf + j, e);
+            acc = V4_ADD(acc, V4_MUL(V4_LOAD(t.h + j), V4_MUL(e, e)));
+        }
+        double s = HSUM4(acc);
+        for (size_t j = d4; j < d; ++j) {
+            xcf[j] = x[j] - t.centre[j];
+            s += t.h[j] * (xcf[j] * xcf[j]);
+        }
+        xh[f] = s;
+    }
+    size_t i0 = 0;
+    for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) exponents_chunk(&t, d, F, NV, i0, xc, xh, k);
+    for (; i0 < t.n4; i0 += 4) exponents_chunk(&t, d, F, 1, i0, xc, xh, k);
     const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
-    double xh[G] = {0};
-    for (size_t j = 0; j < d; ++j) { /* xt: the frames centred (prepare_predict), transposed */
-        const double hj = -0.5 * il[j];
-        for (size_t f = 0; f < G; ++f) {
-            const double xj = X[f * d + j] - c[j];
-            xt[j * G + f] = xj;
-            xh[f] += hj * (xj * xj);
-        }
-    }
-    /* Eq. 2's exponents k[i * G + f], four training frames at a time (with n not a multiple of 4 the last block
-     * repeats its last frame and the repeats are dropped: one loop, less code in the size-capped runtime) */
-    for (size_t i = 0; i < n; i += 4) {
-        const size_t i1 = i + 1 < n ? i + 1 : n - 1, i2 = i + 2 < n ? i + 2 : n - 1, i3 = i + 3 < n ? i + 3 : n - 1;
-        double a0[G], a1[G], a2[G], a3[G];
-        for (size_t f = 0; f < G; ++f)
-            a0[f] = sq[i] + xh[f], a1[f] = sq[i1] + xh[f], a2[f] = sq[i2] + xh[f], a3[f] = sq[i3] + xh[f];
-        for (size_t j = 0; j < d; ++j) {
-            const double *sj = St + j * n, s0 = sj[i], s1 = sj[i1], s2 = sj[i2], s3 = sj[i3], *xj = xt + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) {
-                a0[f] += xj[f] * s0;
-                a1[f] += xj[f] * s1;
-                a2[f] += xj[f] * s2;
-                a3[f] += xj[f] * s3;
-            }
-        }
-        for (size_t f = 0; f < G; ++f)
-            k[i3 * G + f] = a3[f], k[i2 * G + f] = a2[f], k[i1 * G + f] = a1[f], k[i * G + f] = a0[f];
-    }
 GP_SIMD_EXP
-    for (size_t e = 0; e < n * G; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
-    if (u_rows[0]) {
-        /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order; four outputs at a time (D' not a multiple
-         * of 4: the last block repeats, as above) */
-        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
-        const double *al = gp->alpha;
-        for (size_t j = 0; j < dout; j += 4) {
-            const size_t j1 = j + 1 < dout ? j + 1 : dout - 1, j2 = j + 2 < dout ? j + 2 : dout - 1,
-                         j3 = j + 3 < dout ? j + 3 : dout - 1;
-            double a0[G], a1[G], a2[G], a3[G];
-            for (size_t f = 0; f < G; ++f) {
-                const double *xf = X + f * d;
-                a0[f] = ident ? xf[j] : 0.0, a1[f] = ident ? xf[j1] : 0.0;
-                a2[f] = ident ? xf[j2] : 0.0, a3[f] = ident ? xf[j3] : 0.0;
-            }
-            for (size_t r = 0; r < n; ++r) {
-                const double *ar = al + r * dout, c0 = ar[j], c1 = ar[j1], c2 = ar[j2], c3 = ar[j3], *kr = k + r * G;
-GP_LANES
-                for (size_t f = 0; f < G; ++f) {
-                    a0[f] += c0 * kr[f];
-                    a1[f] += c1 * kr[f];
-                    a2[f] += c2 * kr[f];
-                    a3[f] += c3 * kr[f];
-                }
-            }
-            for (size_t f = 0; f < G; ++f)
-                u_rows[f][j3] = a3[f], u_rows[f][j2] = a2[f], u_rows[f][j1] = a1[f], u_rows[f][j] = a0[f];
-        }
+    for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
+    if (u_rows) {
+        size_t j0 = 0;
+        for (; j0 + 4 * (size_t)NV <= t.o4; j0 += 4 * (size_t)NV) mean_chunk(gp, &t, F, NV, j0, X, k, u_rows);
+        for (; j0 < t.o4; j0 += 4) mean_chunk(gp, &t, F, 1, j0, X, k, u_rows);
     }
-    /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); as predict_one, each
-     * row's sum in an even and an odd half */
-    const double *Lr = gp->Lt;
-    double q[G] = {0};
-    for (size_t i = 0; i < n; ++i) {
-        const double *li = Lr + i * n;
-        double t0[G] = {0}, t1[G] = {0};
-        size_t j = 0;
-        for (; j + 1 < i; j += 2) {
-            const double l0 = li[j], l1 = li[j + 1], *kj = k + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) {
-                t0[f] += l0 * kj[f];
-                t1[f] += l1 * kj[G + f];
-            }
+    if (v) {
+        gp_v4 q[GP_BLOCK_FRAMES];
+GP_UNROLL
+        for (int f = 0; f < F; ++f) q[f] = V4_SET1(0.0);
+        i0 = 0;
+        for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) variance_chunk(&t, n, F, NV, i0, k, q);
+        for (; i0 < t.n4; i0 += 4) variance_chunk(&t, n, F, 1, i0, k, q);
+        const double fl = GP_VAR_FLOOR * theta2;
+GP_UNROLL
+        for (int f = 0; f < F; ++f) {
+            const double var = theta2 - HSUM4(q[f]); /* Eq. 3, latent */
+            v[f] = var > fl ? var : fl;
         }
-        if (j < i) {
-            const double l0 = li[j], *kj = k + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) t0[f] += l0 * kj[f];
-        }
-        const double di = li[i];
-GP_LANES
-        for (size_t f = 0; f < G; ++f) {
-            const double w = (k[i * G + f] - (t0[f] + t1[f])) * di;
-            k[i * G + f] = w;
-            q[f] += w * w;
-        }
-    }
-    const double fl = GP_VAR_FLOOR * theta2;
-    for (size_t f = 0; f < G; ++f) {
-        const double var = theta2 - q[f];
-        v[f] = var > fl ? var : fl;
     }
 }
+
+/* The two instantiations. On x86-64 GCC also builds an AVX2 clone, chosen at load time: it only widens the
+ * vectors (no FMA contraction), so both clones give the same bits. The engine runtime (200 KB stripped at most)
+ * keeps only the one-frame kernel, portable: its editor predicts a frame at a time. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
+#define GP_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define GP_CLONES
+#endif
+GP_CLONES static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *xc, double *k) {
+    predict_block(gp, 1, 4, x, u ? &u : NULL, v, xc, k);
+}
+#if !CGP_RUNTIME
+GP_CLONES static void predict_four(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xc,
+                                   double *k) {
+    predict_block(gp, GP_BLOCK_FRAMES, 2, X, u_rows, v, xc, k);
+}
+#endif
 
 static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");
@@ -1504,16 +1598,16 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
     return CGP_OK;
 }
 
-/* Runs predict_one (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16 that
+/* Runs predict_block (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16 that
  * nobody has started, so a thread the OS starts late on a busy machine finds less work instead of holding
  * up the others; which lane computes a frame never changes its result. Scratch lives on each lane's stack when
- * n + d_out <= GP_STACK_DOUBLES, else in one allocation per call. */
+ * it fits in GP_STACK_DOUBLES, else in one allocation per call. */
 typedef struct predict_ctx {
     const cgp_gp *gp;
     const double *X, *Y;
     double *mean_out, *var_out, *ls_out, *grad_y, *heap;
     size_t per;
-    int need_u, on_stack, grouped;
+    int need_u, on_stack;
 } predict_ctx;
 
 /* Eq. 3's L_S and its gradient for frame i from its U (u) and V (vv) */
@@ -1531,58 +1625,55 @@ static void frame_neg_log_prob(const predict_ctx *cx, size_t i, const double *u,
     cx->ls_out[i] = 0.5 * r2 * iv + 0.5 * (double)dout * log(vv);
 }
 
+/* scratch of one lane: xc and k of a block, and its U rows when the caller wants no mean (neg_log_prob) */
+static size_t predict_scratch_doubles(const cgp_gp *gp, int need_u, int mean_out) {
+    return GP_BLOCK_FRAMES * (gp->d_in + round4(gp->n) + (need_u && !mean_out ? gp->d_out : 0));
+}
+
 static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
     const predict_ctx *cx = vctx;
     const cgp_gp *gp = cx->gp;
-    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
+    const size_t din = gp->d_in, dout = gp->d_out;
     double local[GP_STACK_DOUBLES];
-    double *base = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
-    size_t i = i0;
-    if (cx->grouped) {
-        /* whole groups of GP_GROUP frames; the rest one by one below, with the same bits */
-        double *xt = base, *k = xt + din * GP_GROUP, *us = k + n * GP_GROUP;
-        for (; i + GP_GROUP <= i1; i += GP_GROUP) {
-            double *rows[GP_GROUP], vg[GP_GROUP];
-            for (size_t f = 0; f < GP_GROUP; ++f)
-                rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
-            predict_group(gp, cx->X + i * din, rows, vg, xt, k);
-            for (size_t f = 0; f < GP_GROUP; ++f) {
-                if (cx->var_out) cx->var_out[i + f] = vg[f];
-                if (cx->Y) frame_neg_log_prob(cx, i + f, rows[f], vg[f]);
-            }
+    double *xc = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
+    double *k = xc + GP_BLOCK_FRAMES * din, *us = k + GP_BLOCK_FRAMES * round4(gp->n);
+    for (size_t i = i0; i < i1;) {
+        const size_t nf = CGP_RUNTIME || i1 - i < GP_BLOCK_FRAMES ? 1 : GP_BLOCK_FRAMES;
+        double *rows[GP_BLOCK_FRAMES], vb[GP_BLOCK_FRAMES];
+        for (size_t f = 0; f < nf; ++f)
+            rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
+        double *vp = cx->var_out || cx->Y ? vb : NULL;
+        if (nf == 1)
+            predict_one(gp, cx->X + i * din, rows[0], vp, xc, k);
+#if !CGP_RUNTIME
+        else
+            predict_four(gp, cx->X + i * din, rows[0] ? rows : NULL, vp, xc, k);
+#endif
+        for (size_t f = 0; f < nf; ++f) {
+            if (cx->var_out) cx->var_out[i + f] = vb[f];
+            if (cx->Y) frame_neg_log_prob(cx, i + f, rows[f], vb[f]);
         }
-    }
-    double *k = base;
-    for (; i < i1; ++i) {
-        double *u = cx->mean_out ? cx->mean_out + i * dout : (cx->need_u ? base + n : NULL);
-        double vv = 0;
-        predict_one(gp, cx->X + i * din, u, &vv, k);
-        if (cx->var_out) cx->var_out[i] = vv;
-        if (cx->Y) frame_neg_log_prob(cx, i, u, vv);
+        i += nf;
     }
 }
 
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
-    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
+    const size_t n = gp->n;
     /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
      * (bench_gp: 500 frames at N = 100, D = 27, 5.2e6 of them, take 1.7 ms on one thread and no less on two) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t u_scratch = need_u && !mean_out ? dout : 0;
-    /* a call of fewer than GP_GROUP frames (the per-frame call) keeps predict_one's small stack scratch */
-    const int grouped = m >= GP_GROUP;
-    const size_t per = grouped ? GP_GROUP * (din + n + u_scratch) + n + u_scratch : n + u_scratch;
-    const int on_stack = grouped ? per <= GP_STACK_DOUBLES : n + dout <= GP_STACK_DOUBLES;
+    const size_t per = predict_scratch_doubles(gp, need_u, mean_out != NULL);
+    const int on_stack = per <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
         if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
-                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,
-                      .grouped = grouped};
+                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack};
     cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;
@@ -1712,12 +1803,12 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         const cgp_allocator *al = &gp->alloc;
         gp->S = cgp_alloc_array(al, a, sizeof(double));
         gp->Y = cgp_alloc_array(al, b, sizeof(double));
-        gp->St = cgp_alloc_array(al, a + n + d_in, sizeof(double));
+        gp->tables = cgp_alloc_array(al, predict_table_doubles(n, d_in, d_out), sizeof(double));
         gp->alpha = cgp_alloc_array(al, b, sizeof(double));
         gp->Lt = cgp_calloc_array(al, n * n, sizeof(double));
         gp->theta = cgp_alloc_array(al, nt, sizeof(double));
         gp->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
-        if (!gp->S || !gp->Y || !gp->St || !gp->alpha || !gp->Lt || !gp->theta || !gp->inv_l2) {
+        if (!gp->S || !gp->Y || !gp->tables || !gp->alpha || !gp->Lt || !gp->theta || !gp->inv_l2) {
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_read: out of memory (n = %zu)", n);
             goto fail;
         }
