@@ -2,18 +2,48 @@
 #include "internal.h"
 
 #include <stdint.h>
+#include <string.h>
+
+/* A value is non-finite when its exponent bits are all set. The scan runs in blocks with no early exit inside,
+ * so that it vectorises (a test and branch per element took 10% of a 500-frame GP predict, 18,500 values), and
+ * only a block found bad is searched again for the first bad index. */
+#define FINITE_BLOCK 512
 
 cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_error *err) {
-    for (size_t i = 0; i < n; ++i)
-        if (!isfinite(x[i]))
-            return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
+    const uint64_t exp_bits = 0x7ff0000000000000u;
+    for (size_t b0 = 0; b0 < n; b0 += FINITE_BLOCK) {
+        const size_t b1 = n - b0 < FINITE_BLOCK ? n : b0 + FINITE_BLOCK;
+        int bad = 0;
+#pragma omp simd reduction(| : bad)
+        for (size_t i = b0; i < b1; ++i) {
+            uint64_t bits;
+            memcpy(&bits, x + i, sizeof bits);
+            bad |= (bits & exp_bits) == exp_bits;
+        }
+        if (bad)
+            for (size_t i = b0; i < b1; ++i)
+                if (!isfinite(x[i]))
+                    return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
+    }
     return CGP_OK;
 }
 
 cgp_status cgp_check_finite_f(const float *x, size_t n, const char *name, cgp_error *err) {
-    for (size_t i = 0; i < n; ++i)
-        if (!isfinite(x[i]))
-            return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
+    const uint32_t exp_bits = 0x7f800000u;
+    for (size_t b0 = 0; b0 < n; b0 += FINITE_BLOCK) {
+        const size_t b1 = n - b0 < FINITE_BLOCK ? n : b0 + FINITE_BLOCK;
+        int bad = 0;
+#pragma omp simd reduction(| : bad)
+        for (size_t i = b0; i < b1; ++i) {
+            uint32_t bits;
+            memcpy(&bits, x + i, sizeof bits);
+            bad |= (bits & exp_bits) == exp_bits;
+        }
+        if (bad)
+            for (size_t i = b0; i < b1; ++i)
+                if (!isfinite(x[i]))
+                    return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
+    }
     return CGP_OK;
 }
 
