@@ -12,7 +12,7 @@
 #include <string.h>
 
 #define GP_LOG_2PI 1.8378770664093454836
-#define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when a lane's fits in this many doubles */
+#define GP_STACK_DOUBLES 1027 /* predict's stack scratch: one frame's when N + D' <= 1024 (round4(N) + D') */
 #define GP_SERIAL_WORK 4e6     /* predict batches below this many multiply-adds (about 1.3 ms with predict_group) run on one thread */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
@@ -1413,9 +1413,10 @@ static gp_v4 gp_v4_mul(gp_v4 a, gp_v4 b) {
 #define GP_BLOCK_FRAMES 4
 
 /* Eq. 2's exponents of F frames against training frames i0 .. i0 + 4 NV (table columns): E(f, i) = sq_i + xh_f +
- * sum_j xc(f, j) cross(j, i), the sum over j in order. */
+ * sum_j xc(f, j) cross(j, i), the sum over j in order, xc = X - c (from the scratch xc of predict_block, or for
+ * one frame formed here: the same values). */
 static GP_INLINE void exponents_chunk(const gp_tables *t, size_t d, const int F, const int NV, size_t i0,
-                                      const double *xc, const double *xh, double *E) {
+                                      const double *X, const double *xc, const double *xh, double *E) {
     gp_v4 acc[GP_BLOCK_FRAMES][4];
 GP_UNROLL
     for (int f = 0; f < F; ++f)
@@ -1428,7 +1429,8 @@ GP_UNROLL
         for (int v = 0; v < NV; ++v) s[v] = V4_LOAD(row + 4 * v);
 GP_UNROLL
         for (int f = 0; f < F; ++f) {
-            const gp_v4 b = V4_SET1(xc[f * d + j]);
+            const double xcj = F == 1 ? X[j] - t->centre[j] : xc[f * d + j];
+            const gp_v4 b = V4_SET1(xcj);
 GP_UNROLL
             for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(b, s[v]));
         }
@@ -1440,7 +1442,7 @@ GP_UNROLL
 }
 
 /* Eq. 3's mean, outputs j0 .. j0 + 4 NV of F frames: U(f, j) = m(x_f)_j + sum_i alpha(i, j) k(f, i), the sum
- * over i in order. Outputs past d_out (the padding of o4) are computed and dropped. */
+ * over i in order. A chunk past d_out (only when d_out < 4) goes through a buffer, its extra outputs dropped. */
 static GP_INLINE void mean_chunk(const cgp_gp *gp, const gp_tables *t, const int F, const int NV, size_t j0,
                                  const double *X, const double *k, double *const *u_rows) {
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
@@ -1517,7 +1519,8 @@ GP_UNROLL
 #define HSUM4(a) ((V4_LANE(a, 0) + V4_LANE(a, 1)) + (V4_LANE(a, 2) + V4_LANE(a, 3)))
 
 /* U (u_rows[f], d_out each; u_rows NULL: not wanted) and V (v[f]; v NULL: not wanted) of F frames X (F x d_in)
- * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in), k (F n4). */
+ * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in; none for one
+ * frame), k (F n4). */
 static GP_INLINE void predict_block(const cgp_gp *gp, const int F, const int NV, const double *X,
                                     double *const *u_rows, double *v, double *xc, double *k) {
     const size_t n = gp->n, d = gp->d_in, d4 = d & ~(size_t)3;
@@ -1527,30 +1530,40 @@ static GP_INLINE void predict_block(const cgp_gp *gp, const int F, const int NV,
 GP_UNROLL
     for (int f = 0; f < F; ++f) {
         const double *x = X + f * d;
-        double *xcf = xc + f * d;
+        double *xcf = F > 1 ? xc + f * d : NULL;
         gp_v4 acc = V4_SET1(0.0);
         for (size_t j = 0; j < d4; j += 4) {
             const gp_v4 e = V4_SUB(V4_LOAD(x + j), V4_LOAD(t.centre + j));
-            V4_STORE(xcf + j, e);
+            if (F > 1) V4_STORE(xcf + j, e);
             acc = V4_ADD(acc, V4_MUL(V4_LOAD(t.h + j), V4_MUL(e, e)));
         }
         double s = HSUM4(acc);
         for (size_t j = d4; j < d; ++j) {
-            xcf[j] = x[j] - t.centre[j];
-            s += t.h[j] * (xcf[j] * xcf[j]);
+            const double e = x[j] - t.centre[j];
+            if (F > 1) xcf[j] = e;
+            s += t.h[j] * (e * e);
         }
         xh[f] = s;
     }
     size_t i0 = 0;
-    for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) exponents_chunk(&t, d, F, NV, i0, xc, xh, k);
-    for (; i0 < t.n4; i0 += 4) exponents_chunk(&t, d, F, 1, i0, xc, xh, k);
+    for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) exponents_chunk(&t, d, F, NV, i0, X, xc, xh, k);
+    for (; i0 < t.n4; i0 += 4) exponents_chunk(&t, d, F, 1, i0, X, xc, xh, k);
     const double theta2 = gp->theta2;
 GP_SIMD_EXP
     for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
     if (u_rows) {
+        /* whole chunks, then one more ending at d_out and overlapping the one before: its shared outputs are
+         * computed twice by the same operations (the same bits), and no chunk reads X or writes U past d_out
+         * (a partial chunk through a buffer cost 10% of a batch); only d_out < 4 takes mean_chunk's buffer */
+        const size_t dout = gp->d_out, w = 4 * (size_t)NV;
         size_t j0 = 0;
-        for (; j0 + 4 * (size_t)NV <= t.o4; j0 += 4 * (size_t)NV) mean_chunk(gp, &t, F, NV, j0, X, k, u_rows);
-        for (; j0 < t.o4; j0 += 4) mean_chunk(gp, &t, F, 1, j0, X, k, u_rows);
+        if (dout >= w) {
+            for (; j0 + w <= dout; j0 += w) mean_chunk(gp, &t, F, NV, j0, X, k, u_rows);
+            if (j0 < dout) mean_chunk(gp, &t, F, NV, dout - w, X, k, u_rows);
+        } else {
+            for (; j0 + 4 <= dout; j0 += 4) mean_chunk(gp, &t, F, 1, j0, X, k, u_rows);
+            if (j0 < dout) mean_chunk(gp, &t, F, 1, dout >= 4 ? dout - 4 : 0, X, k, u_rows);
+        }
     }
     if (v) {
         gp_v4 q[GP_BLOCK_FRAMES];
@@ -1576,8 +1589,8 @@ GP_UNROLL
 #else
 #define GP_CLONES
 #endif
-GP_CLONES static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *xc, double *k) {
-    predict_block(gp, 1, 4, x, u ? &u : NULL, v, xc, k);
+GP_CLONES static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
+    predict_block(gp, 1, 4, x, u ? &u : NULL, v, NULL, k);
 }
 #if !CGP_RUNTIME
 GP_CLONES static void predict_four(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xc,
@@ -1607,7 +1620,7 @@ typedef struct predict_ctx {
     const double *X, *Y;
     double *mean_out, *var_out, *ls_out, *grad_y, *heap;
     size_t per;
-    int need_u, on_stack;
+    int need_u, on_stack, blocks; /* blocks: GP_BLOCK_FRAMES frames at a time where a chunk has them */
 } predict_ctx;
 
 /* Eq. 3's L_S and its gradient for frame i from its U (u) and V (vv) */
@@ -1625,9 +1638,10 @@ static void frame_neg_log_prob(const predict_ctx *cx, size_t i, const double *u,
     cx->ls_out[i] = 0.5 * r2 * iv + 0.5 * (double)dout * log(vv);
 }
 
-/* scratch of one lane: xc and k of a block, and its U rows when the caller wants no mean (neg_log_prob) */
-static size_t predict_scratch_doubles(const cgp_gp *gp, int need_u, int mean_out) {
-    return GP_BLOCK_FRAMES * (gp->d_in + round4(gp->n) + (need_u && !mean_out ? gp->d_out : 0));
+/* scratch of one lane for `frames` at a time: k, the U rows when the caller wants no mean (neg_log_prob), and
+ * for a block xc */
+static size_t predict_scratch_doubles(const cgp_gp *gp, size_t frames, int u_scratch) {
+    return frames * (round4(gp->n) + (u_scratch ? gp->d_out : 0) + (frames > 1 ? gp->d_in : 0));
 }
 
 static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
@@ -1635,16 +1649,17 @@ static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
     const cgp_gp *gp = cx->gp;
     const size_t din = gp->d_in, dout = gp->d_out;
     double local[GP_STACK_DOUBLES];
-    double *xc = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
-    double *k = xc + GP_BLOCK_FRAMES * din, *us = k + GP_BLOCK_FRAMES * round4(gp->n);
+    const size_t frames = cx->blocks ? GP_BLOCK_FRAMES : 1;
+    double *k = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per, *us = k + frames * round4(gp->n);
+    double *xc = us + (cx->need_u && !cx->mean_out ? frames * dout : 0);
     for (size_t i = i0; i < i1;) {
-        const size_t nf = CGP_RUNTIME || i1 - i < GP_BLOCK_FRAMES ? 1 : GP_BLOCK_FRAMES;
+        const size_t nf = cx->blocks && i1 - i >= GP_BLOCK_FRAMES ? GP_BLOCK_FRAMES : 1;
         double *rows[GP_BLOCK_FRAMES], vb[GP_BLOCK_FRAMES];
         for (size_t f = 0; f < nf; ++f)
             rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
         double *vp = cx->var_out || cx->Y ? vb : NULL;
         if (nf == 1)
-            predict_one(gp, cx->X + i * din, rows[0], vp, xc, k);
+            predict_one(gp, cx->X + i * din, rows[0], vp, k);
 #if !CGP_RUNTIME
         else
             predict_four(gp, cx->X + i * din, rows[0] ? rows : NULL, vp, xc, k);
@@ -1665,7 +1680,9 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t per = predict_scratch_doubles(gp, need_u, mean_out != NULL);
+    /* blocks of frames for a batch (the engine runtime keeps only the one-frame kernel) */
+    const int blocks = !CGP_RUNTIME && m >= GP_BLOCK_FRAMES;
+    const size_t per = predict_scratch_doubles(gp, blocks ? GP_BLOCK_FRAMES : 1, need_u && !mean_out);
     const int on_stack = per <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
@@ -1673,7 +1690,8 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
         if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
-                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack};
+                      .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,
+                      .blocks = blocks};
     cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;

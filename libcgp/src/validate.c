@@ -4,23 +4,30 @@
 #include <stdint.h>
 #include <string.h>
 
-/* A value is non-finite when its exponent bits are all set. The scan runs in blocks with no early exit inside,
- * so that it vectorises (a test and branch per element took 10% of a 500-frame GP predict, 18,500 values), and
+/* A value is non-finite when its exponent bits are all set, i.e. when adding one to its exponent field carries
+ * into the sign bit. The scan ORs those sums in blocks with no early exit inside, integer operations only, so
+ * that it vectorises (a test and branch per element took 10% of a 500-frame GP predict, 18,500 values), and
  * only a block found bad is searched again for the first bad index. */
 #define FINITE_BLOCK 512
+/* x86-64 GCC: an AVX2 clone as well, chosen at load time (twice the values per instruction) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
+#define FINITE_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define FINITE_CLONES
+#endif
 
-cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_error *err) {
+FINITE_CLONES cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_error *err) {
     const uint64_t exp_bits = 0x7ff0000000000000u;
     for (size_t b0 = 0; b0 < n; b0 += FINITE_BLOCK) {
         const size_t b1 = n - b0 < FINITE_BLOCK ? n : b0 + FINITE_BLOCK;
-        int bad = 0;
-#pragma omp simd reduction(| : bad)
+        uint64_t carry = 0;
+#pragma omp simd reduction(| : carry)
         for (size_t i = b0; i < b1; ++i) {
             uint64_t bits;
             memcpy(&bits, x + i, sizeof bits);
-            bad |= (bits & exp_bits) == exp_bits;
+            carry |= (bits & exp_bits) + ((uint64_t)1 << 52);
         }
-        if (bad)
+        if (carry >> 63)
             for (size_t i = b0; i < b1; ++i)
                 if (!isfinite(x[i]))
                     return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
@@ -28,18 +35,18 @@ cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_err
     return CGP_OK;
 }
 
-cgp_status cgp_check_finite_f(const float *x, size_t n, const char *name, cgp_error *err) {
+FINITE_CLONES cgp_status cgp_check_finite_f(const float *x, size_t n, const char *name, cgp_error *err) {
     const uint32_t exp_bits = 0x7f800000u;
     for (size_t b0 = 0; b0 < n; b0 += FINITE_BLOCK) {
         const size_t b1 = n - b0 < FINITE_BLOCK ? n : b0 + FINITE_BLOCK;
-        int bad = 0;
-#pragma omp simd reduction(| : bad)
+        uint32_t carry = 0;
+#pragma omp simd reduction(| : carry)
         for (size_t i = b0; i < b1; ++i) {
             uint32_t bits;
             memcpy(&bits, x + i, sizeof bits);
-            bad |= (bits & exp_bits) == exp_bits;
+            carry |= (bits & exp_bits) + ((uint32_t)1 << 23);
         }
-        if (bad)
+        if (carry >> 31)
             for (size_t i = b0; i < b1; ++i)
                 if (!isfinite(x[i]))
                     return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");

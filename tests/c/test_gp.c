@@ -396,6 +396,53 @@ TEST(test_thread_invariance) {
     }
 }
 
+/* Predict's kernels at the shapes their edges come from: N not a multiple of 4 (padded tables), d_out below 4
+ * (the buffered chunk), between 4 and 8 and above 16 (the chunk overlapping its neighbour, in the four-frame
+ * and the one-frame kernel), d_in != d_out with the zero mean, frames in blocks of 4 and a remainder; against
+ * the naive reference, and single frames, batches and threads bit-identical. */
+TEST(test_predict_shapes) {
+    static const struct {
+        size_t n, d, dout;
+        int ident;
+    } shapes[] = {{13, 7, 5, 0}, {9, 3, 2, 0}, {20, 37, 37, 1}, {6, 5, 5, 1}, {17, 19, 19, 1}, {4, 2, 9, 0},
+                  {3, 1, 1, 1}, {11, 4, 23, 0}};
+    enum { M = 11 };
+    for (size_t c = 0; c < sizeof shapes / sizeof *shapes; ++c) {
+        const size_t n = shapes[c].n, d = shapes[c].d, dout = shapes[c].dout;
+        double *S = malloc(n * d * sizeof *S), *T = malloc(n * dout * sizeof *T), *X = malloc(M * d * sizeof *X);
+        double *U = malloc(M * dout * sizeof *U), *U2 = malloc(M * dout * sizeof *U2), V[M], V2[M];
+        double *u = malloc(dout * sizeof *u);
+        make_data(n, d, dout, S, T);
+        for (size_t i = 0; i < M * d; ++i) X[i] = 0.8 * test_normal(&seed_);
+        cgp_gp *gp = make_gp(shapes[c].ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+        ref_model m = {n, d, dout, 0, shapes[c].ident, {1.3}, 0.9, 0.01, S, T};
+        const double theta[2] = {1.3, 0.9};
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, n, d, S, dout, T, theta, 0, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U, V, 1, &e), CGP_OK, e);
+        double worst_u = 0, worst_v = 0;
+        int same = 1;
+        for (size_t i = 0; i < M; ++i) {
+            double v, vr;
+            ref_predict(&m, X + i * d, u, &vr);
+            for (size_t j = 0; j < dout; ++j) worst_u = fmax(worst_u, fabs(U[i * dout + j] - u[j]));
+            worst_v = fmax(worst_v, rel_err(V[i], vr));
+            cgp_gp_predict(gp, 1, X + i * d, u, &v, 1, &e);
+            same &= memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i];
+        }
+        CHECK(worst_u <= 1e-10);
+        CHECK(worst_v <= 1e-10);
+        CHECK(same);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
+        if (worst_u > 1e-10 || worst_v > 1e-10 || !same)
+            fprintf(stderr, "  shape n=%zu d=%zu d'=%zu: U off by %g, V by %g, same %d\n", n, d, dout, worst_u, worst_v,
+                    same);
+        cgp_gp_destroy(gp);
+        free(S), free(T), free(X), free(U), free(U2), free(u);
+    }
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -971,6 +1018,7 @@ int main(void) {
     RUN(test_fit_optimum);
     RUN(test_lengthscale_lower_bound);
     RUN(test_thread_invariance);
+    RUN(test_predict_shapes);
     RUN(test_properties);
     RUN(test_conditioning);
     RUN(test_bad_input);

@@ -362,8 +362,9 @@ CGP_API cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *va
 
 
 /* Predicts m frames X (m x d_in) (Eq. 3): mean_out (m x d_out) and var_out (m), the latent variance V(x).
- * Either output may be NULL (not both). m >= 1. threads: 0 = all cores. Does not allocate when
- * N + D' <= 1024 (stack scratch); otherwise one allocation per call. Const, thread-safe.
+ * Either output may be NULL (not both) and neither may overlap X. m >= 1. threads: 0 = all cores. Does not
+ * allocate for up to 3 frames when N + D' <= 1024, nor for more when 4 (N + d_in + D') <= 1024 (stack
+ * scratch); otherwise one allocation per call. Const, thread-safe.
  * Errors: INVALID_ARG (NULL, m = 0), NONFINITE (X), BAD_STATE (unfitted), OUT_OF_MEMORY. */
 CGP_API cgp_status cgp_gp_predict(const cgp_gp *gp, size_t m, const double *X, double *mean_out,
                                   double *var_out, int threads, cgp_error *err);
