@@ -26,6 +26,12 @@
 #define GP_MIN_LENGTH_SCALE 1e-140
 #define GP_MAX_LENGTH_SCALE 1e140
 #define GP_MAX_NONFINITE_EVALS 8 /* fit: consecutive non-finite likelihoods before a run is stopped */
+/* predict's kernels also in a copy for AVX2 (x86-64, GCC; not in the size-capped engine runtime) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !CGP_RUNTIME
+#define GP_HAVE_AVX2 1
+#else
+#define GP_HAVE_AVX2 0
+#endif
 
 struct cgp_gp {
     cgp_gp_opts opts;
@@ -44,6 +50,7 @@ struct cgp_gp {
     double *inv_l2; /* d_in values 1/l_j^2 (the same value repeated when isotropic) */
     double theta2, noise, jitter;
     double length_scale; /* L of the fit: theta, noise and jitter are in data units, the fit ran on data / L */
+    int predict_avx2;    /* predict runs its AVX2 kernels (the CPU has them; prepare_predict) */
 };
 
 /* ---- options, create, destroy, accessors ---- */
@@ -390,6 +397,10 @@ static gp_tables tables_of(const cgp_gp *gp) {
 static void prepare_predict(cgp_gp *gp) {
     const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
     const gp_tables t = tables_of(gp);
+#if GP_HAVE_AVX2
+    __builtin_cpu_init();
+    gp->predict_avx2 = __builtin_cpu_supports("avx2");
+#endif
     double *cross = gp->tables, *sq = cross + d * t.n4, *c = sq + t.n4, *h = c + d, *al = h + d, *li = al + n * t.o4;
     for (size_t j = 0; j < d; ++j) {
         double m = 0.0;
@@ -1343,52 +1354,6 @@ done:
 
 /* ---- prediction (Eq. 3) ---- */
 
-/* Four-wide vectors for predict's kernels: GNU C vector extensions where the compiler has them (GCC, clang;
- * plain IEEE operations lane by lane, lowered to AVX, SSE2, NEON or wasm SIMD, whichever the target has), else a
- * struct of four doubles with the same operations. Either gives the same bits. */
-#if defined(__GNUC__)
-typedef double gp_v4 __attribute__((vector_size(32)));
-typedef double gp_v4u __attribute__((vector_size(32), aligned(8), may_alias)); /* unaligned loads and stores */
-#define V4_LOAD(p) ((gp_v4) * (const gp_v4u *)(const void *)(p))
-#define V4_STORE(p, a) (*(gp_v4u *)(void *)(p) = (a))
-#define V4_SET1(s) ((gp_v4){(s), (s), (s), (s)})
-#define V4_ADD(a, b) ((a) + (b))
-#define V4_SUB(a, b) ((a) - (b))
-#define V4_MUL(a, b) ((a) * (b))
-#define V4_LANE(a, l) ((a)[l])
-#else
-typedef struct gp_v4 {
-    double e[4];
-} gp_v4;
-static gp_v4 gp_v4_load(const double *p) {
-    gp_v4 r;
-    memcpy(r.e, p, sizeof r.e);
-    return r;
-}
-static gp_v4 gp_v4_set1(double s) {
-    gp_v4 r = {{s, s, s, s}};
-    return r;
-}
-static gp_v4 gp_v4_add(gp_v4 a, gp_v4 b) {
-    for (int l = 0; l < 4; ++l) a.e[l] += b.e[l];
-    return a;
-}
-static gp_v4 gp_v4_sub(gp_v4 a, gp_v4 b) {
-    for (int l = 0; l < 4; ++l) a.e[l] -= b.e[l];
-    return a;
-}
-static gp_v4 gp_v4_mul(gp_v4 a, gp_v4 b) {
-    for (int l = 0; l < 4; ++l) a.e[l] *= b.e[l];
-    return a;
-}
-#define V4_LOAD(p) gp_v4_load(p)
-#define V4_STORE(p, a) memcpy((p), (a).e, sizeof(a).e)
-#define V4_SET1(s) gp_v4_set1(s)
-#define V4_ADD(a, b) gp_v4_add((a), (b))
-#define V4_SUB(a, b) gp_v4_sub((a), (b))
-#define V4_MUL(a, b) gp_v4_mul((a), (b))
-#define V4_LANE(a, l) ((a).e[l])
-#endif
 /* the small fixed loops of the kernels (frames of a block, vectors of a chunk): unrolled, so that their
  * accumulators stay in registers */
 #if defined(__clang__)
@@ -1412,192 +1377,51 @@ static gp_v4 gp_v4_mul(gp_v4 a, gp_v4 b) {
  * by the index modulo 4) added as (0 + 1) + (2 + 3) at the end. */
 #define GP_BLOCK_FRAMES 4
 
-/* Eq. 2's exponents of F frames against training frames i0 .. i0 + 4 NV (table columns): E(f, i) = sq_i + xh_f +
- * sum_j xc(f, j) cross(j, i), the sum over j in order, xc = X - c (from the scratch xc of predict_block, or for
- * one frame formed here: the same values). */
-static GP_INLINE void exponents_chunk(const gp_tables *t, size_t d, const int F, const int NV, size_t i0,
-                                      const double *X, const double *xc, const double *xh, double *E) {
-    gp_v4 acc[GP_BLOCK_FRAMES][4];
-GP_UNROLL
-    for (int f = 0; f < F; ++f)
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(V4_LOAD(t->sq + i0 + 4 * v), V4_SET1(xh[f]));
-    for (size_t j = 0; j < d; ++j) {
-        const double *row = t->cross + j * t->n4 + i0;
-        gp_v4 s[4];
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) s[v] = V4_LOAD(row + 4 * v);
-GP_UNROLL
-        for (int f = 0; f < F; ++f) {
-            const double xcj = F == 1 ? X[j] - t->centre[j] : xc[f * d + j];
-            const gp_v4 b = V4_SET1(xcj);
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(b, s[v]));
-        }
-    }
-GP_UNROLL
-    for (int f = 0; f < F; ++f)
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) V4_STORE(E + f * t->n4 + i0 + 4 * v, acc[f][v]);
-}
-
-/* Eq. 3's mean, outputs j0 .. j0 + 4 NV of F frames: U(f, j) = m(x_f)_j + sum_i alpha(i, j) k(f, i), the sum
- * over i in order. A chunk past d_out (only when d_out < 4) goes through a buffer, its extra outputs dropped. */
-static GP_INLINE void mean_chunk(const cgp_gp *gp, const gp_tables *t, const int F, const int NV, size_t j0,
-                                 const double *X, const double *k, double *const *u_rows) {
-    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
-    const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY, whole = j0 + 4 * (size_t)NV <= dout;
-    gp_v4 acc[GP_BLOCK_FRAMES][4];
-GP_UNROLL
-    for (int f = 0; f < F; ++f) {
-        const double *x = X + f * d + j0;
-        if (whole) {
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) acc[f][v] = ident ? V4_LOAD(x + 4 * v) : V4_SET1(0.0);
-        } else { /* the last outputs: x's last values (identity mean), zeros past them */
-            double part[16];
-            for (size_t j = 0; j < 4 * (size_t)NV; ++j) part[j] = ident && j < dout - j0 ? x[j] : 0.0;
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) acc[f][v] = V4_LOAD(part + 4 * v);
-        }
-    }
-    for (size_t i = 0; i < n; ++i) {
-        const double *row = t->alpha + i * t->o4 + j0;
-        gp_v4 a[4];
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) a[v] = V4_LOAD(row + 4 * v);
-GP_UNROLL
-        for (int f = 0; f < F; ++f) {
-            const gp_v4 b = V4_SET1(k[f * t->n4 + i]);
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(a[v], b));
-        }
-    }
-GP_UNROLL
-    for (int f = 0; f < F; ++f) {
-        if (whole) {
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) V4_STORE(u_rows[f] + j0 + 4 * v, acc[f][v]);
-        } else {
-            double part[16];
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) V4_STORE(part + 4 * v, acc[f][v]);
-            memcpy(u_rows[f] + j0, part, (dout - j0) * sizeof *part);
-        }
-    }
-}
-
-/* Rows i0 .. i0 + 4 NV of w = L^-1 k* for F frames (columns j < min(n, i0 + 4 NV) in order; the zeros above the
- * diagonal add +0), and their squares into the frames' four-lane sums q. */
-static GP_INLINE void variance_chunk(const gp_tables *t, size_t n, const int F, const int NV, size_t i0,
-                                     const double *k, gp_v4 *q) {
-    gp_v4 acc[GP_BLOCK_FRAMES][4];
-GP_UNROLL
-    for (int f = 0; f < F; ++f)
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) acc[f][v] = V4_SET1(0.0);
-    const size_t jend = i0 + 4 * (size_t)NV < n ? i0 + 4 * (size_t)NV : n;
-    for (size_t j = 0; j < jend; ++j) {
-        const double *col = t->linv + j * t->n4 + i0;
-        gp_v4 l[4];
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) l[v] = V4_LOAD(col + 4 * v);
-GP_UNROLL
-        for (int f = 0; f < F; ++f) {
-            const gp_v4 b = V4_SET1(k[f * t->n4 + j]);
-GP_UNROLL
-            for (int v = 0; v < NV; ++v) acc[f][v] = V4_ADD(acc[f][v], V4_MUL(l[v], b));
-        }
-    }
-GP_UNROLL
-    for (int f = 0; f < F; ++f)
-GP_UNROLL
-        for (int v = 0; v < NV; ++v) q[f] = V4_ADD(q[f], V4_MUL(acc[f][v], acc[f][v]));
-}
-
-/* the four lanes of a sum, added as (0 + 1) + (2 + 3) (a macro: vector arguments would change the ABI) */
-#define HSUM4(a) ((V4_LANE(a, 0) + V4_LANE(a, 1)) + (V4_LANE(a, 2) + V4_LANE(a, 3)))
-
-/* U (u_rows[f], d_out each; u_rows NULL: not wanted) and V (v[f]; v NULL: not wanted) of F frames X (F x d_in)
- * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in; none for one
- * frame), k (F n4). */
-static GP_INLINE void predict_block(const cgp_gp *gp, const int F, const int NV, const double *X,
-                                    double *const *u_rows, double *v, double *xc, double *k) {
-    const size_t n = gp->n, d = gp->d_in, d4 = d & ~(size_t)3;
-    const gp_tables t = tables_of(gp);
-    /* the frames centred, and |x - c|^2_h (Eq. 2's own term of the expansion) */
-    double xh[GP_BLOCK_FRAMES];
-GP_UNROLL
-    for (int f = 0; f < F; ++f) {
-        const double *x = X + f * d;
-        double *xcf = F > 1 ? xc + f * d : NULL;
-        gp_v4 acc = V4_SET1(0.0);
-        for (size_t j = 0; j < d4; j += 4) {
-            const gp_v4 e = V4_SUB(V4_LOAD(x + j), V4_LOAD(t.centre + j));
-            if (F > 1) V4_STORE(xcf + j, e);
-            acc = V4_ADD(acc, V4_MUL(V4_LOAD(t.h + j), V4_MUL(e, e)));
-        }
-        double s = HSUM4(acc);
-        for (size_t j = d4; j < d; ++j) {
-            const double e = x[j] - t.centre[j];
-            if (F > 1) xcf[j] = e;
-            s += t.h[j] * (e * e);
-        }
-        xh[f] = s;
-    }
-    size_t i0 = 0;
-    for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) exponents_chunk(&t, d, F, NV, i0, X, xc, xh, k);
-    for (; i0 < t.n4; i0 += 4) exponents_chunk(&t, d, F, 1, i0, X, xc, xh, k);
-    const double theta2 = gp->theta2;
-GP_SIMD_EXP
-    for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
-    if (u_rows) {
-        /* whole chunks, then one more ending at d_out and overlapping the one before: its shared outputs are
-         * computed twice by the same operations (the same bits), and no chunk reads X or writes U past d_out
-         * (a partial chunk through a buffer cost 10% of a batch); only d_out < 4 takes mean_chunk's buffer */
-        const size_t dout = gp->d_out, w = 4 * (size_t)NV;
-        size_t j0 = 0;
-        if (dout >= w) {
-            for (; j0 + w <= dout; j0 += w) mean_chunk(gp, &t, F, NV, j0, X, k, u_rows);
-            if (j0 < dout) mean_chunk(gp, &t, F, NV, dout - w, X, k, u_rows);
-        } else {
-            for (; j0 + 4 <= dout; j0 += 4) mean_chunk(gp, &t, F, 1, j0, X, k, u_rows);
-            if (j0 < dout) mean_chunk(gp, &t, F, 1, dout >= 4 ? dout - 4 : 0, X, k, u_rows);
-        }
-    }
-    if (v) {
-        gp_v4 q[GP_BLOCK_FRAMES];
-GP_UNROLL
-        for (int f = 0; f < F; ++f) q[f] = V4_SET1(0.0);
-        i0 = 0;
-        for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) variance_chunk(&t, n, F, NV, i0, k, q);
-        for (; i0 < t.n4; i0 += 4) variance_chunk(&t, n, F, 1, i0, k, q);
-        const double fl = GP_VAR_FLOOR * theta2;
-GP_UNROLL
-        for (int f = 0; f < F; ++f) {
-            const double var = theta2 - HSUM4(q[f]); /* Eq. 3, latent */
-            v[f] = var > fl ? var : fl;
-        }
-    }
-}
-
-/* The two instantiations. On x86-64 GCC also builds an AVX2 clone, chosen at load time: it only widens the
- * vectors (no FMA contraction), so both clones give the same bits. The engine runtime (200 KB stripped at most)
- * keeps only the one-frame kernel, portable: its editor predicts a frame at a time. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
-#define GP_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define GP_CLONES
+/* The kernels, in gp_predict_kernel.h: on x86-64 with GCC a copy compiled for AVX2 as well as the portable one,
+ * chosen per model at prepare_predict (cpuid); both give the same bits (no FMA contraction in either). The
+ * engine runtime (200 KB stripped at most) keeps only the portable one-frame kernel: its editor predicts a frame
+ * at a time. */
+#if GP_HAVE_AVX2
+#pragma GCC push_options
+#pragma GCC target("avx2")
+#define GP_WIDE 1
+#define GP_K(name) name##_avx2
+#include "gp_predict_kernel.h"
+#undef GP_K
+#undef GP_WIDE
+#pragma GCC pop_options
 #endif
-GP_CLONES static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
-    predict_block(gp, 1, 4, x, u ? &u : NULL, v, NULL, k);
+#define GP_WIDE 0
+#define GP_K(name) name##_portable
+#include "gp_predict_kernel.h"
+#undef GP_K
+#undef GP_WIDE
+
+static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
+#if GP_HAVE_AVX2
+    if (gp->predict_avx2) {
+        predict_one_avx2(gp, x, u, v, k);
+        return;
+    }
+#endif
+    predict_one_portable(gp, x, u, v, k);
 }
 #if !CGP_RUNTIME
-GP_CLONES static void predict_four(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xc,
-                                   double *k) {
-    predict_block(gp, GP_BLOCK_FRAMES, 2, X, u_rows, v, xc, k);
+static void predict_four(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xc,
+                         double *k) {
+#if GP_HAVE_AVX2
+    if (gp->predict_avx2) {
+        predict_four_avx2(gp, X, u_rows, v, xc, k);
+        return;
+    }
+#endif
+    predict_four_portable(gp, X, u_rows, v, xc, k);
 }
 #endif
+
+void cgp_gp_use_portable_predict(cgp_gp *gp) {
+    if (gp) gp->predict_avx2 = 0;
+}
 
 static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, gp, "gp");

@@ -25,6 +25,10 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
  * cgp_gp_mean_edit) and mean_i |e_i|^2. */
 cgp_status cgp_gp_edit_moments(const cgp_gp *gp, double *mean, size_t len, double *mean_sq_norm, cgp_error *err);
 
+/* Makes predict run its portable kernels on this model even where the CPU would take the AVX2 copy (tests:
+ * both copies give the same bits). Not thread-safe with a predict on the same model. */
+void cgp_gp_use_portable_predict(cgp_gp *gp);
+
 /* The fit's minimiser: cgp_lbfgs_minimize (lbfgs.c) in cgp_gp_fit. cgp_gp_fit_with takes another with the same
  * contract, for bench/bench_gp_optimizer.c's same-run comparison with nlopt's L-BFGS (the bench's own code;
  * libcgp never calls nlopt's L-BFGS). */

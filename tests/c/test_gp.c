@@ -399,7 +399,7 @@ TEST(test_thread_invariance) {
 /* Predict's kernels at the shapes their edges come from: N not a multiple of 4 (padded tables), d_out below 4
  * (the buffered chunk), between 4 and 8 and above 16 (the chunk overlapping its neighbour, in the four-frame
  * and the one-frame kernel), d_in != d_out with the zero mean, frames in blocks of 4 and a remainder; against
- * the naive reference, and single frames, batches and threads bit-identical. */
+ * the naive reference, and single frames, batches, threads and the portable and AVX2 kernels bit-identical. */
 TEST(test_predict_shapes) {
     static const struct {
         size_t n, d, dout;
@@ -435,6 +435,18 @@ TEST(test_predict_shapes) {
         CHECK(same);
         CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
         CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
+        /* the portable kernels (what a CPU without AVX2 and the engine runtime run): the same bits */
+        cgp_gp *port = NULL;
+        CHECK_STATUS(cgp_gp_copy(gp, NULL, &port, &e), CGP_OK, e);
+        cgp_gp_use_portable_predict(port);
+        CHECK_STATUS(cgp_gp_predict(port, M, X, U2, V2, 1, &e), CGP_OK, e);
+        CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
+        for (size_t i = 0; i < M; i += 5) {
+            double v;
+            cgp_gp_predict(port, 1, X + i * d, u, &v, 1, &e);
+            CHECK(memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i]);
+        }
+        cgp_gp_destroy(port);
         if (worst_u > 1e-10 || worst_v > 1e-10 || !same)
             fprintf(stderr, "  shape n=%zu d=%zu d'=%zu: U off by %g, V by %g, same %d\n", n, d, dout, worst_u, worst_v,
                     same);
