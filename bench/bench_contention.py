@@ -75,6 +75,25 @@ def timed(fn, calls):
     return float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])
 
 
+def timed_pair(fa, fb, calls):
+    """timed() of two calls alternating call by call: (median, p99) in ms of each."""
+    for r in range(min(50, calls)):
+        fa(r), fb(r)
+    ta, tb = np.empty(calls), np.empty(calls)
+    for r in range(calls):
+        t = time.perf_counter()
+        fa(r)
+        ta[r] = time.perf_counter() - t
+        t = time.perf_counter()
+        fb(r)
+        tb[r] = time.perf_counter() - t
+    out = []
+    for ts in (ta, tb):
+        ts = np.sort(ts) * 1e3
+        out.append((float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])))
+    return out
+
+
 def deform_setup():
     if ICT.exists():
         V, F = cgp.read_obj(ICT)[:2]
@@ -211,10 +230,12 @@ def part2():
 
     seq, session, style, three = editor_setup()
     X = style.region_model.encode(seq.markers)
-    t_gp = timed(lambda r: style.gp.predict(X), 51)
-    t_gp1 = timed(lambda r: (setattr(style.gp, "threads", 1), style.gp.predict(X), setattr(style.gp, "threads", 0)),
-                  51)
-    print(f"  GP predict of 500 frames: median {t_gp[0]:.3f} ms (threads=1 {t_gp1[0]:.3f} ms; target <= 0.1 ms)")
+    # 0.1 ms a call: 201 calls each, alternating, so that both see the same minutes
+    gp = style.gp
+    t_gp, t_gp1 = timed_pair(lambda r: gp.predict(X),
+                             lambda r: (setattr(gp, "threads", 1), gp.predict(X), setattr(gp, "threads", 0)), 201)
+    print(f"  GP predict of 500 frames: median {t_gp[0]:.3f} ms, p99 {t_gp[1]:.3f} (threads=1 {t_gp1[0]:.3f} / "
+          f"{t_gp1[1]:.3f} ms; target <= 0.1 ms)")
     # its floor: the multiply-adds of Eq. 2's exponents (n x d_in), Eq. 3's mean (n x d_out) and the forward
     # substitution (n^2 / 2) per frame, at one core's float64 GEMM rate measured here (exp not counted)
     n_tr, d_in, d_out = style.gp.n_train, X.shape[1], style.gp.predict(X[:1])[0].shape[1]

@@ -1482,9 +1482,12 @@ static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
         for (size_t f = 0; f < nf; ++f)
             rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
         double *vp = cx->var_out || cx->Y ? vb : NULL;
+#if CGP_RUNTIME
+        (void)xc;
+        predict_one(gp, cx->X + i * din, rows[0], vp, k);
+#else
         if (nf == 1)
             predict_one(gp, cx->X + i * din, rows[0], vp, k);
-#if !CGP_RUNTIME
         else
             predict_four(gp, cx->X + i * din, rows[0] ? rows : NULL, vp, xc, k);
 #endif
