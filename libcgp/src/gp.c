@@ -13,7 +13,7 @@
 
 #define GP_LOG_2PI 1.8378770664093454836
 #define GP_STACK_DOUBLES 1027 /* predict's stack scratch: one frame's when N + D' <= 1024 (round4(N) + D') */
-#define GP_SERIAL_WORK 4e6     /* predict batches below this many multiply-adds (about 1.3 ms with predict_group) run on one thread */
+#define GP_SERIAL_WORK 1.2e7   /* predict batches below this many multiply-adds (about 1 ms on one thread) run on one */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
@@ -1502,8 +1502,10 @@ static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
     const size_t n = gp->n;
-    /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
-     * (bench_gp: 500 frames at N = 100, D = 27, 5.2e6 of them, take 1.7 ms on one thread and no less on two) */
+    /* a helper thread costs ~50-100 us to start and join on a quiet machine, and a time slice when the OS runs
+     * something else on its core; below ~1 ms of work one thread is faster (bench_gp_predict, ~90 ns per 1000
+     * of these: 500 frames at N = 100, D = 27, 5.2e6 of them, 0.45 ms on one thread and 0.72 on two at load 8;
+     * at N = 300, D = 37, 3.4e7: 3.1 against 7.9 ms) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
