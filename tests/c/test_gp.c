@@ -413,7 +413,9 @@ TEST(test_predict_shapes) {
         double *U = malloc(M * dout * sizeof *U), *U2 = malloc(M * dout * sizeof *U2), V[M], V2[M];
         double *u = malloc(dout * sizeof *u);
         make_data(n, d, dout, S, T);
-        for (size_t i = 0; i < M * d; ++i) X[i] = 0.8 * test_normal(&seed_);
+        /* odd frames anywhere, even frames near a training input (k* large: V's cancellation) */
+        for (size_t i = 0; i < M * d; ++i)
+            X[i] = (i / d) % 2 ? 0.8 * test_normal(&seed_) : S[((i / d) % n) * d + i % d] + 0.2 * test_normal(&seed_);
         cgp_gp *gp = make_gp(shapes[c].ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
         ref_model m = {n, d, dout, 0, shapes[c].ident, {1.3}, 0.9, 0.01, S, T};
         const double theta[2] = {1.3, 0.9};
@@ -430,8 +432,8 @@ TEST(test_predict_shapes) {
             cgp_gp_predict(gp, 1, X + i * d, u, &v, 1, &e);
             same &= memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i];
         }
-        CHECK(worst_u <= 1e-10);
-        CHECK(worst_v <= 1e-10);
+        CHECK(worst_u <= 1e-12);
+        CHECK(worst_v <= 1e-12);
         CHECK(same);
         CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
         CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
@@ -447,7 +449,7 @@ TEST(test_predict_shapes) {
             CHECK(memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i]);
         }
         cgp_gp_destroy(port);
-        if (worst_u > 1e-10 || worst_v > 1e-10 || !same)
+        if (worst_u > 1e-12 || worst_v > 1e-12 || !same)
             fprintf(stderr, "  shape n=%zu d=%zu d'=%zu: U off by %g, V by %g, same %d\n", n, d, dout, worst_u, worst_v,
                     same);
         cgp_gp_destroy(gp);
