@@ -286,7 +286,8 @@ typedef struct gp_problem {
 } gp_problem;
 #endif /* !CGP_RUNTIME */
 
-/* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0):
+/* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0;
+ * gp_exp_core takes x already in [-708, 0], as predict's kernels clamp it with their vectors' min and max):
  * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
  * 2^k through the exponent bits. Within 2 ulp of libm's exp; plain IEEE operations only, so it vectorises
  * under `omp simd` and gives the same bits in every vector width. */
@@ -299,16 +300,7 @@ typedef struct gp_problem {
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
-static inline double gp_exp(double x) {
-    {   /* x = max(x, -708) without a branch, so that the loops calling this vectorise */
-        const double lo = -708.0;
-        uint64_t xb, lb;
-        memcpy(&xb, &x, sizeof xb);
-        memcpy(&lb, &lo, sizeof lb);
-        const uint64_t m = (uint64_t)0 - (uint64_t)(x < lo);
-        xb = (xb & ~m) | (lb & m);
-        memcpy(&x, &xb, sizeof x);
-    }
+static inline double gp_exp_core(double x) { /* x in [-708, 0] */
     const double shifter = 0x1.8p52;
     double kd = x * 1.4426950408889634 + shifter;
     uint64_t ki;
@@ -330,16 +322,23 @@ static inline double gp_exp(double x) {
     memcpy(&q, &qi, sizeof q);
     return q;
 }
-
-/* min(x, 0) without a branch (as gp_exp's clamp), so that the exp loops stay vectorised: the expanded exponent
- * of prepare_predict can round a hair above 0 at a training input, where k must not exceed theta2 */
-static inline double gp_nonpositive(double x) {
-    uint64_t xb;
-    memcpy(&xb, &x, sizeof xb);
-    xb &= ~((uint64_t)0 - (uint64_t)(x > 0.0));
-    memcpy(&x, &xb, sizeof x);
-    return x;
+#if !CGP_RUNTIME /* the fit's and cgp_gp_kernel_matrix's exp: any x <= 0 */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline double gp_exp(double x) {
+    {   /* x = max(x, -708) without a branch, so that the loops calling this vectorise */
+        const double lo = -708.0;
+        uint64_t xb, lb;
+        memcpy(&xb, &x, sizeof xb);
+        memcpy(&lb, &lo, sizeof lb);
+        const uint64_t m = (uint64_t)0 - (uint64_t)(x < lo);
+        xb = (xb & ~m) | (lb & m);
+        memcpy(&x, &xb, sizeof x);
+    }
+    return gp_exp_core(x);
 }
+#endif
 
 /* Predict's tables, made once per model (at the fit and at a read) so that a frame re-does nothing of the
  * training side; one allocation of predict_table_doubles(n, d_in, d_out), as gp_tables lays it out. The

@@ -4,7 +4,7 @@
  * 32-byte vector there is expanded element by element). Without GNU C vector extensions, a struct of four
  * doubles. All are plain IEEE operations lane by lane, so every copy gives the same bits; HSUM4 adds a
  * vector's lanes as (0 + 1) + (2 + 3) in each. Needs gp_tables,
- * gp_exp, gp_nonpositive, GP_BLOCK_FRAMES, GP_UNROLL, GP_INLINE, GP_SIMD_EXP and GP_VAR_FLOOR from gp.c. */
+ * gp_exp_core, GP_BLOCK_FRAMES, GP_UNROLL, GP_INLINE, GP_SIMD_EXP and GP_VAR_FLOOR from gp.c. */
 
 #if defined(__GNUC__) && GP_WIDE
 typedef double GP_K(v4) __attribute__((vector_size(32)));
@@ -17,6 +17,9 @@ typedef double GP_K(v4u) __attribute__((vector_size(32), aligned(8), may_alias))
 #define V4_SUB(a, b) ((a) - (b))
 #define V4_MUL(a, b) ((a) * (b))
 #define HSUM4(a) (((a)[0] + (a)[1]) + ((a)[2] + (a)[3]))
+/* max(-708, min(0, a)) lane by lane (vminpd(b, a) = b < a ? b : a, vmaxpd likewise) */
+#define V4_CLAMP_EXPONENT(a) \
+    __builtin_ia32_maxpd256(V4_SET1(-708.0), __builtin_ia32_minpd256(V4_SET1(0.0), (a)))
 #elif defined(__GNUC__)
 typedef double GP_K(v2) __attribute__((vector_size(16)));
 typedef double GP_K(v2u) __attribute__((vector_size(16), aligned(8), may_alias));
@@ -55,6 +58,28 @@ static GP_INLINE gp_v4 GP_K(v4_mul)(gp_v4 a, gp_v4 b) {
 #define V4_SUB(a, b) GP_K(v4_sub)((a), (b))
 #define V4_MUL(a, b) GP_K(v4_mul)((a), (b))
 #define HSUM4(a) (((a).lo[0] + (a).lo[1]) + ((a).hi[0] + (a).hi[1]))
+/* max(-708, min(0, a)) lane by lane: SSE2's minpd / maxpd (b < a ? b : a, b > a ? b : a) on x86, else a
+ * compare and a bit select */
+#if defined(__x86_64__) || (defined(__i386__) && defined(__SSE2__))
+static GP_INLINE GP_K(v2) GP_K(clamp2)(GP_K(v2) a) {
+    const GP_K(v2) lo = {-708.0, -708.0}, zero = {0.0, 0.0};
+    return __builtin_ia32_maxpd(lo, __builtin_ia32_minpd(zero, a));
+}
+#else
+typedef long long GP_K(v2i) __attribute__((vector_size(16)));
+static GP_INLINE GP_K(v2) GP_K(clamp2)(GP_K(v2) a) {
+    const GP_K(v2) lo = {-708.0, -708.0};
+    const GP_K(v2i) pos = (GP_K(v2i))(a > 0.0), low = (GP_K(v2i))(a < lo);
+    GP_K(v2i) bits = (GP_K(v2i))a & ~pos;
+    bits = (bits & ~low) | ((GP_K(v2i))lo & low);
+    return (GP_K(v2))bits;
+}
+#endif
+static GP_INLINE gp_v4 GP_K(v4_clamp_exponent)(gp_v4 a) {
+    gp_v4 r = {GP_K(clamp2)(a.lo), GP_K(clamp2)(a.hi)};
+    return r;
+}
+#define V4_CLAMP_EXPONENT(a) GP_K(v4_clamp_exponent)(a)
 #else
 typedef struct GP_K(v4) {
     double e[4];
@@ -88,11 +113,20 @@ static gp_v4 GP_K(v4_mul)(gp_v4 a, gp_v4 b) {
 #define V4_SUB(a, b) GP_K(v4_sub)((a), (b))
 #define V4_MUL(a, b) GP_K(v4_mul)((a), (b))
 #define HSUM4(a) (((a).e[0] + (a).e[1]) + ((a).e[2] + (a).e[3]))
+static gp_v4 GP_K(v4_clamp_exponent)(gp_v4 a) { /* max(-708, min(0, a)) lane by lane */
+    for (int l = 0; l < 4; ++l) {
+        const double x = 0.0 < a.e[l] ? 0.0 : a.e[l];
+        a.e[l] = -708.0 > x ? -708.0 : x;
+    }
+    return a;
+}
+#define V4_CLAMP_EXPONENT(a) GP_K(v4_clamp_exponent)(a)
 #endif
 
 /* Eq. 2's exponents of F frames against training frames i0 .. i0 + 4 NV (table columns): E(f, i) = sq_i + xh_f +
- * sum_j xc(f, j) cross(j, i), the sum over j in order, xc = X - c (from the scratch xc of GP_K(predict_block), or for
- * one frame formed here: the same values). */
+ * sum_j xc(f, j) cross(j, i), the sum over j in order, xc = X - c (from the scratch xc of predict_block, or for
+ * one frame formed here: the same values), stored clamped to [-708, 0] for gp_exp_core (the expansion can round
+ * a hair above 0 at a training input, where k must not exceed theta2). */
 static GP_INLINE void GP_K(exponents_chunk)(const gp_tables *t, size_t d, const int F, const int NV, size_t i0,
                                       const double *X, const double *xc, const double *xh, double *E) {
     gp_v4 acc[GP_BLOCK_FRAMES][4];
@@ -116,7 +150,7 @@ GP_UNROLL
 GP_UNROLL
     for (int f = 0; f < F; ++f)
 GP_UNROLL
-        for (int v = 0; v < NV; ++v) V4_STORE(E + f * t->n4 + i0 + 4 * v, acc[f][v]);
+        for (int v = 0; v < NV; ++v) V4_STORE(E + f * t->n4 + i0 + 4 * v, V4_CLAMP_EXPONENT(acc[f][v]));
 }
 
 /* Eq. 3's mean, outputs j0 .. j0 + 4 NV of F frames: U(f, j) = m(x_f)_j + sum_i alpha(i, j) k(f, i), the sum
@@ -226,7 +260,7 @@ GP_UNROLL
     for (; i0 < t.n4; i0 += 4) GP_K(exponents_chunk)(&t, d, F, 1, i0, X, xc, xh, k);
     const double theta2 = gp->theta2;
 GP_SIMD_EXP
-    for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
+    for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp_core(k[e]); /* Eq. 2 */
     if (u_rows) {
         /* whole chunks, then one more ending at d_out and overlapping the one before: its shared outputs are
          * computed twice by the same operations (the same bits), and no chunk reads X or writes U past d_out
@@ -276,3 +310,4 @@ static void GP_K(predict_four)(const cgp_gp *gp, const double *X, double *const 
 #undef V4_SUB
 #undef V4_MUL
 #undef HSUM4
+#undef V4_CLAMP_EXPONENT
