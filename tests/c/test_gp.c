@@ -457,6 +457,36 @@ TEST(test_predict_shapes) {
     }
 }
 
+/* Non-finite frames are refused naming the first bad value, wherever it falls in cgp_check_finite's blocks of
+ * 512 (first block, past it, the very last value, NaN and Inf), and nothing is written. */
+TEST(test_predict_nonfinite_index) {
+    enum { N = 6, D = 3, M = 400 }; /* 1200 values: three blocks */
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    const double theta[2] = {1.0, 1.0};
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    static double X[M * D], U[M * D], V[M];
+    static const struct {
+        size_t first, second;
+        double bad;
+        const char *msg;
+    } cases[] = {{7, 1100, NAN, "X[7] is NaN"}, {600, 1100, INFINITY, "X[600] is Inf"},
+                 {1199, 1199, -INFINITY, "X[1199] is Inf"}, {511, 512, NAN, "X[511] is NaN"}};
+    for (size_t c = 0; c < sizeof cases / sizeof *cases; ++c) {
+        for (size_t i = 0; i < M * D; ++i) X[i] = 0.1 * (double)(i % 7);
+        X[cases[c].second] = NAN; /* a later bad value (or the same) */
+        X[cases[c].first] = cases[c].bad;
+        V[0] = -1.0;
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U, V, 1, &e), CGP_ERR_NONFINITE, e);
+        CHECK(strstr(e.msg, cases[c].msg) != NULL);
+        if (!strstr(e.msg, cases[c].msg)) fprintf(stderr, "  got \"%s\", want \"%s\"\n", e.msg, cases[c].msg);
+        CHECK(V[0] == -1.0);
+    }
+    cgp_gp_destroy(gp);
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -1033,6 +1063,7 @@ int main(void) {
     RUN(test_lengthscale_lower_bound);
     RUN(test_thread_invariance);
     RUN(test_predict_shapes);
+    RUN(test_predict_nonfinite_index);
     RUN(test_properties);
     RUN(test_conditioning);
     RUN(test_bad_input);
