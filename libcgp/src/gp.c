@@ -12,13 +12,12 @@
 #include <string.h>
 
 #define GP_LOG_2PI 1.8378770664093454836
-#define GP_STACK_DOUBLES 1024 /* predict uses stack scratch when N + D' <= this */
-#define GP_SERIAL_WORK 4e6     /* predict batches below this many multiply-adds (about 1.3 ms with predict_group) run on one thread */
+#define GP_STACK_DOUBLES 1027 /* predict's stack scratch: one frame's when N + D' <= 1024 (round4(N) + D') */
+#define GP_SERIAL_WORK 1.2e7   /* predict batches below this many multiply-adds (about 1 ms on one thread) run on one */
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
 #define GP_SMALL_INV 48       /* likelihood gradient: Ky^-1 by plain loops up to this n, dpotri above */
-#define GP_BLOCK 8           /* predict: training frames / outputs per register block */
 #define GP_COARSE_EVALS 5    /* evaluations of each start's coarse run (see cgp_gp_fit) */
 /* sigma^2 / L^2: with L the face size (63 mm on the ICT and facecap faces in mm, the editing session's scale) this is the
  * 0.01 mm^2 the paper's setting and every measurement before unit-free constants used. */
@@ -27,6 +26,12 @@
 #define GP_MIN_LENGTH_SCALE 1e-140
 #define GP_MAX_LENGTH_SCALE 1e140
 #define GP_MAX_NONFINITE_EVALS 8 /* fit: consecutive non-finite likelihoods before a run is stopped */
+/* predict's kernels also in a copy for AVX2 (x86-64, GCC; not in the size-capped engine runtime) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !CGP_RUNTIME
+#define GP_HAVE_AVX2 1
+#else
+#define GP_HAVE_AVX2 0
+#endif
 
 struct cgp_gp {
     cgp_gp_opts opts;
@@ -37,8 +42,7 @@ struct cgp_gp {
     size_t n, d_in, d_out, n_theta;
     double *S;      /* n x d_in training inputs */
     double *Y;      /* n x d_out regressed targets T - m(S) */
-    double *St;     /* d_in x n + n + d_in: the cross-kernel tables of prepare_predict (S centred, transposed and
-                     * scaled; the training inputs' scaled squared norms; their centre) */
+    double *tables; /* predict's tables (prepare_predict; predict_table_doubles of them, layout in gp_tables) */
     double *alpha;  /* n x d_out: Ky^-1 Y */
     double *Lt;     /* n x n row-major: L(i, j) for j < i, L the lower Cholesky factor of Ky; the diagonal holds
                      * 1 / L(i, i); zero above */
@@ -46,6 +50,7 @@ struct cgp_gp {
     double *inv_l2; /* d_in values 1/l_j^2 (the same value repeated when isotropic) */
     double theta2, noise, jitter;
     double length_scale; /* L of the fit: theta, noise and jitter are in data units, the fit ran on data / L */
+    int predict_avx2;    /* predict runs its AVX2 kernels (the CPU has them; prepare_predict) */
 };
 
 /* ---- options, create, destroy, accessors ---- */
@@ -112,12 +117,12 @@ cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) 
 static void free_fit(const cgp_allocator *a, cgp_gp *g) {
     cgp_free(a, g->S);
     cgp_free(a, g->Y);
-    cgp_free(a, g->St);
+    cgp_free(a, g->tables);
     cgp_free(a, g->alpha);
     cgp_free(a, g->Lt);
     cgp_free(a, g->theta);
     cgp_free(a, g->inv_l2);
-    g->S = g->Y = g->St = g->alpha = g->Lt = g->theta = g->inv_l2 = NULL;
+    g->S = g->Y = g->tables = g->alpha = g->Lt = g->theta = g->inv_l2 = NULL;
 }
 
 void cgp_gp_destroy(cgp_gp *gp) {
@@ -281,7 +286,8 @@ typedef struct gp_problem {
 } gp_problem;
 #endif /* !CGP_RUNTIME */
 
-/* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0):
+/* exp(x) for the kernel (x <= 0; arguments below -708 give exp(-708) ~ 3e-308 instead of a subnormal or 0;
+ * gp_exp_core takes x already in [-708, 0], as predict's kernels clamp it with their vectors' min and max):
  * x = k ln2 + r with |r| <= ln2/2, exp(r) by its Taylor series to degree 13 (truncation < 1e-17), scaled by
  * 2^k through the exponent bits. Within 2 ulp of libm's exp; plain IEEE operations only, so it vectorises
  * under `omp simd` and gives the same bits in every vector width. */
@@ -294,16 +300,7 @@ typedef struct gp_problem {
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
-static inline double gp_exp(double x) {
-    {   /* x = max(x, -708) without a branch, so that the loops calling this vectorise */
-        const double lo = -708.0;
-        uint64_t xb, lb;
-        memcpy(&xb, &x, sizeof xb);
-        memcpy(&lb, &lo, sizeof lb);
-        const uint64_t m = (uint64_t)0 - (uint64_t)(x < lo);
-        xb = (xb & ~m) | (lb & m);
-        memcpy(&x, &xb, sizeof x);
-    }
+static inline double gp_exp_core(double x) { /* x in [-708, 0] */
     const double shifter = 0x1.8p52;
     double kd = x * 1.4426950408889634 + shifter;
     uint64_t ki;
@@ -325,41 +322,115 @@ static inline double gp_exp(double x) {
     memcpy(&q, &qi, sizeof q);
     return q;
 }
+#if !CGP_RUNTIME /* the fit's and cgp_gp_kernel_matrix's exp: any x <= 0 */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline double gp_exp(double x) {
+    {   /* x = max(x, -708) without a branch, so that the loops calling this vectorise */
+        const double lo = -708.0;
+        uint64_t xb, lb;
+        memcpy(&xb, &x, sizeof xb);
+        memcpy(&lb, &lo, sizeof lb);
+        const uint64_t m = (uint64_t)0 - (uint64_t)(x < lo);
+        xb = (xb & ~m) | (lb & m);
+        memcpy(&x, &xb, sizeof x);
+    }
+    return gp_exp_core(x);
+}
+#endif
 
-/* min(x, 0) without a branch (as gp_exp's clamp), so that the exp loops stay vectorised: the expanded exponent
- * of prepare_predict can round a hair above 0 at a training input, where k must not exceed theta2 */
-static inline double gp_nonpositive(double x) {
-    uint64_t xb;
-    memcpy(&xb, &x, sizeof xb);
-    xb &= ~((uint64_t)0 - (uint64_t)(x > 0.0));
-    memcpy(&x, &xb, sizeof x);
-    return x;
+/* Predict's tables, made once per model (at the fit and at a read) so that a frame re-does nothing of the
+ * training side; one allocation of predict_table_doubles(n, d_in, d_out), as gp_tables lays it out. The
+ * training-side dimensions are padded with zeros to a multiple of 4 (n4, o4), so that predict's kernels run in
+ * whole four-wide vectors along them. */
+typedef struct gp_tables {
+    const double *cross;  /* d_in x n4: (s_ij - c_j) / l_j^2, row j for training frame i (the expansion below) */
+    const double *sq;     /* n4: sum_j h_j (s_ij - c_j)^2, h_j = -1 / (2 l_j^2) */
+    const double *centre; /* d_in: c, the training inputs' mean */
+    const double *h;      /* d_in: h_j */
+    const double *alpha;  /* n x o4: Ky^-1 Y, row-major */
+    const double *linv;   /* n x n4: column j of L^-1 (L the Cholesky factor of Ky) at j * n4, zero above the
+                           * diagonal */
+    size_t n4, o4;
+} gp_tables;
+
+static size_t round4(size_t x) { return (x + 3) & ~(size_t)3; }
+
+/* the tables' size in doubles; SIZE_MAX when it overflows (the allocation then fails) */
+static size_t predict_table_doubles(size_t n, size_t d_in, size_t d_out) {
+    const size_t n4 = round4(n), o4 = round4(d_out), parts[4][2] = {{d_in, n4}, {n, o4}, {n, n4}, {1, n4}};
+    size_t total = 2 * d_in;
+    for (int p = 0; p < 4; ++p) {
+        if (parts[p][0] != 0 && parts[p][1] > SIZE_MAX / parts[p][0]) return SIZE_MAX;
+        const size_t s = parts[p][0] * parts[p][1];
+        if (s > SIZE_MAX - total) return SIZE_MAX;
+        total += s;
+    }
+    return total;
 }
 
-/* The cross-kernel tables of predict (Eq. 2 between a frame x and the training inputs s_i), from S and inv_l2:
- * with h_j = -1/(2 l_j^2), the exponent sum_j h_j (x_j - s_ij)^2 = sum_j h_j x_j^2 + sum_j h_j s_ij^2 +
- * sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms: two flops per term instead of four,
- * and no per-frame re-work of the training side. The expansion rounds relative to |x|^2 + |s|^2, so both are
- * taken from the training inputs' centre c (the kernel depends on x - s only): St (d_in x n) receives
- * -2 h_j (s_ij - c_j) = (s_ij - c_j) / l_j^2, St + d_in n (n) the norms sum_j h_j (s_ij - c_j)^2, and
- * St + d_in n + n (d_in) the centre; its error is then ~1e-16 of the data's own spread over the length scale,
- * not of the data's distance from the origin. */
+static gp_tables tables_of(const cgp_gp *gp) {
+    gp_tables t;
+    t.n4 = round4(gp->n);
+    t.o4 = round4(gp->d_out);
+    t.cross = gp->tables;
+    t.sq = t.cross + gp->d_in * t.n4;
+    t.centre = t.sq + t.n4;
+    t.h = t.centre + gp->d_in;
+    t.alpha = t.h + gp->d_in;
+    t.linv = t.alpha + gp->n * t.o4;
+    return t;
+}
+
+/* Fills the tables from S, inv_l2, alpha and Lt.
+ * Cross kernel (Eq. 2 between a frame x and the training inputs s_i): the exponent sum_j h_j (x_j - s_ij)^2 =
+ * sum_j h_j x_j^2 + sum_j h_j s_ij^2 + sum_j x_j (-2 h_j s_ij), a product with a fixed matrix plus two norms:
+ * two flops per term instead of four, and no per-frame re-work of the training side. The expansion rounds
+ * relative to |x|^2 + |s|^2, so both are taken from the training inputs' centre c (the kernel depends on x - s
+ * only); its error is then ~1e-16 of the data's own spread over the length scale, not of the data's distance
+ * from the origin.
+ * Variance (Eq. 3): V = k(x,x) - |L^-1 k*|^2 with L^-1 formed here, column by column by forward substitution
+ * on the unit vectors, so that per frame it is a product (independent sums, vectorised along the rows) rather
+ * than a substitution (each row waiting for the previous one). */
 static void prepare_predict(cgp_gp *gp) {
-    const size_t n = gp->n, d = gp->d_in;
-    double *sq = gp->St + d * n, *c = sq + n;
+    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
+    const gp_tables t = tables_of(gp);
+#if GP_HAVE_AVX2
+    __builtin_cpu_init();
+    gp->predict_avx2 = __builtin_cpu_supports("avx2");
+#endif
+    double *cross = gp->tables, *sq = cross + d * t.n4, *c = sq + t.n4, *h = c + d, *al = h + d, *li = al + n * t.o4;
     for (size_t j = 0; j < d; ++j) {
         double m = 0.0;
         for (size_t i = 0; i < n; ++i) m += gp->S[i * d + j];
         c[j] = m / (double)n;
+        h[j] = -0.5 * gp->inv_l2[j];
     }
+    memset(cross, 0, d * t.n4 * sizeof *cross);
+    memset(sq, 0, t.n4 * sizeof *sq);
     for (size_t i = 0; i < n; ++i) {
         double acc = 0.0;
         for (size_t j = 0; j < d; ++j) {
-            const double sij = gp->S[i * d + j] - c[j], il = gp->inv_l2[j];
-            gp->St[j * n + i] = sij * il;
-            acc += (-0.5 * il) * (sij * sij);
+            const double sij = gp->S[i * d + j] - c[j];
+            cross[j * t.n4 + i] = sij * gp->inv_l2[j];
+            acc += h[j] * (sij * sij);
         }
         sq[i] = acc;
+    }
+    for (size_t i = 0; i < n; ++i)
+        for (size_t j = 0; j < t.o4; ++j) al[i * t.o4 + j] = j < dout ? gp->alpha[i * dout + j] : 0.0;
+    /* Lt holds L(i, m) below the diagonal and 1 / L(i, i) on it */
+    memset(li, 0, n * t.n4 * sizeof *li);
+    for (size_t j = 0; j < n; ++j) {
+        double *w = li + j * t.n4;
+        w[j] = gp->Lt[j * n + j];
+        for (size_t i = j + 1; i < n; ++i) {
+            const double *Li = gp->Lt + i * n;
+            double s = 0.0;
+            for (size_t m = j; m < i; ++m) s += Li[m] * w[m];
+            w[i] = -s * Li[i];
+        }
     }
 }
 
@@ -813,13 +884,13 @@ static int fit_model_alloc(const cgp_gp *gp, size_t n, size_t d_in, const double
     const cgp_allocator *al = &gp->alloc;
     memset(nw, 0, sizeof *nw);
     nw->S = cgp_alloc_array(al, n * d_in, sizeof(double));
-    nw->St = cgp_alloc_array(al, n * d_in + n + d_in, sizeof(double)); /* + norms, centre (prepare_predict) */
+    nw->tables = cgp_alloc_array(al, predict_table_doubles(n, d_in, d_out), sizeof(double));
     nw->alpha = cgp_alloc_array(al, n * d_out, sizeof(double));
     nw->Lt = cgp_calloc_array(al, n * n, sizeof(double));
     nw->theta = cgp_alloc_array(al, nt, sizeof(double));
     nw->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
     nw->Y = cgp_alloc_array(al, n * d_out, sizeof(double));
-    if (!nw->S || !nw->St || !nw->alpha || !nw->Lt || !nw->theta || !nw->inv_l2 || !nw->Y) return 0;
+    if (!nw->S || !nw->tables || !nw->alpha || !nw->Lt || !nw->theta || !nw->inv_l2 || !nw->Y) return 0;
     memcpy(nw->S, S, n * d_in * sizeof(double));
     for (size_t i = 0; i < n * d_out; ++i) nw->Y[i] = T[i] - (gp->opts.mean == CGP_GP_MEAN_IDENTITY ? S[i] : 0.0);
     return 1;
@@ -1009,7 +1080,7 @@ static void store_fit(cgp_gp *gp, cgp_gp *nw, const gp_problem *p, const double 
     free_fit(&gp->alloc, gp);
     gp->S = nw->S;
     gp->Y = nw->Y;
-    gp->St = nw->St;
+    gp->tables = nw->tables;
     gp->alpha = nw->alpha;
     gp->Lt = nw->Lt;
     gp->theta = nw->theta;
@@ -1282,214 +1353,73 @@ done:
 
 /* ---- prediction (Eq. 3) ---- */
 
-/* U(x) into u (d_out, may be NULL) and V(x) into *v for one frame; k is n doubles of scratch. Every frame goes
- * through this code or predict_group, which does the same operations on every element in the same order, so
- * batches are bit-identical to single frames and for any thread count. The `omp simd` loops run across
- * training frames or output columns, never along a sum, so vectorising them reorders nothing. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
-/* An AVX2 clone chosen at load time; it only widens the element-wise loops (no FMA contraction), so both
- * clones give the same bits. */
-__attribute__((target_clones("avx2", "default")))
-#endif
-static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
-    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
-    const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
-    /* Eq. 2's exponent by the tables of prepare_predict: |x - c|^2_h, then per training frame its norm and the
-     * product, GP_BLOCK frames at a time in registers; each sum runs over the dimensions in order (x - c formed
-     * again in each: d subtractions, no scratch) */
-    double xh = 0.0;
-    for (size_t j = 0; j < d; ++j) {
-        const double xc = x[j] - c[j];
-        xh += (-0.5 * il[j]) * (xc * xc);
-    }
-    size_t i0 = 0;
-    for (; i0 + GP_BLOCK <= n; i0 += GP_BLOCK) {
-        double acc[GP_BLOCK];
-        for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = sq[i0 + b] + xh;
-        for (size_t j = 0; j < d; ++j) {
-            const double xj = x[j] - c[j], *sj = St + j * n + i0;
-#pragma omp simd
-            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += xj * sj[b];
-        }
-        for (size_t b = 0; b < GP_BLOCK; ++b) k[i0 + b] = acc[b];
-    }
-    for (size_t i = i0; i < n; ++i) {
-        double r = sq[i] + xh;
-        for (size_t j = 0; j < d; ++j) r += (x[j] - c[j]) * St[j * n + i];
-        k[i] = r;
-    }
-GP_SIMD_EXP
-    for (size_t i = 0; i < n; ++i) k[i] = theta2 * gp_exp(gp_nonpositive(k[i])); /* Eq. 2 */
-    if (u) {
-        /* Eq. 3: U(x) = m(x) + alpha^T k*, GP_BLOCK outputs at a time; each sum runs over i in order */
-        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
-        const double *al = gp->alpha;
-        size_t j0 = 0;
-        for (; j0 + GP_BLOCK <= dout; j0 += GP_BLOCK) {
-            double acc[GP_BLOCK];
-            for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] = ident ? x[j0 + b] : 0.0;
-            for (size_t i = 0; i < n; ++i) {
-                const double ki = k[i], *ai = al + i * dout + j0;
-#pragma omp simd
-                for (size_t b = 0; b < GP_BLOCK; ++b) acc[b] += ai[b] * ki;
-            }
-            for (size_t b = 0; b < GP_BLOCK; ++b) u[j0 + b] = acc[b];
-        }
-        for (size_t j = j0; j < dout; ++j) {
-            double t = ident ? x[j] : 0.0;
-            for (size_t i = 0; i < n; ++i) t += al[i * dout + j] * k[i];
-            u[j] = t;
-        }
-    }
-    if (v) {
-        /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); each row's sum in
-         * two halves, even and odd columns (two independent chains), added at the end */
-        const double *Lr = gp->Lt;
-        double q = 0;
-        for (size_t i = 0; i < n; ++i) {
-            const double *li = Lr + i * n;
-            double t0 = 0, t1 = 0;
-            size_t j = 0;
-            for (; j + 1 < i; j += 2) {
-                t0 += li[j] * k[j];
-                t1 += li[j + 1] * k[j + 1];
-            }
-            if (j < i) t0 += li[j] * k[j];
-            const double w = (k[i] - (t0 + t1)) * li[i]; /* li[i] = 1 / L(i, i) */
-            k[i] = w;
-            q += w * w;
-        }
-        double var = theta2 - q;
-        double fl = GP_VAR_FLOOR * theta2;
-        *v = var > fl ? var : fl;
-    }
-}
-
-/* predict_one for GP_GROUP frames at once: the same operations on every element in the same order (so each
- * frame's result is bit-identical to predict_one's), with the frames as the innermost, vectorised index. One
- * frame's sums are chains of dependent additions (latency-bound: ~4 cycles a term); GP_GROUP independent frames
- * side by side fill the vector lanes and the adder pipeline instead, a small blocked GEMM in portable C: four
- * training frames (or outputs) by GP_GROUP frames in registers.
- * Scratch: xt (d_in * G), k (n * G); u_rows[f] receives frame f's U (may be NULL when only V is needed). */
-#define GP_GROUP 8
-/* the loops over the group's frames: fully unrolled, so that the accumulators stay in registers (GCC keeps
- * small arrays in memory otherwise, and every addition then waits for a store and a load), then vectorised */
+/* the small fixed loops of the kernels (frames of a block, vectors of a chunk): unrolled, so that their
+ * accumulators stay in registers */
 #if defined(__clang__)
-#define GP_LANES _Pragma("clang loop unroll(full)")
+#define GP_UNROLL _Pragma("clang loop unroll(full)")
 #elif defined(__GNUC__)
-#define GP_LANES _Pragma("GCC unroll 8")
+#define GP_UNROLL _Pragma("GCC unroll 8")
 #else
-#define GP_LANES
+#define GP_UNROLL
 #endif
-/* optimize("O2"): GCC 12 at -O3 (the Release builds: the wheel, the runtime) turns the unrolled lane loops into
- * permute-heavy code 2.9x slower than at -O2 (500 frames, N = 20, D = 37: 0.50 against 0.17 ms); same bits.
- * The engine runtime (200 KB stripped at most) keeps only the portable copy: its editor predicts one frame at a
- * time (predict_one), so only a caller's own batch predict runs this there. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__) && !CGP_RUNTIME
-__attribute__((target_clones("avx2", "default"), optimize("O2")))
-#elif defined(__GNUC__) && !defined(__clang__)
-__attribute__((optimize("O2")))
+#if defined(__GNUC__)
+#define GP_INLINE __attribute__((always_inline)) inline
+#else
+#define GP_INLINE inline
 #endif
-static void predict_group(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xt,
-                          double *k) {
-    enum { G = GP_GROUP };
-    const size_t n = gp->n, d = gp->d_in, dout = gp->d_out;
-    const double theta2 = gp->theta2;
-    const double *St = gp->St, *sq = gp->St + d * n, *c = sq + n, *il = gp->inv_l2;
-    double xh[G] = {0};
-    for (size_t j = 0; j < d; ++j) { /* xt: the frames centred (prepare_predict), transposed */
-        const double hj = -0.5 * il[j];
-        for (size_t f = 0; f < G; ++f) {
-            const double xj = X[f * d + j] - c[j];
-            xt[j * G + f] = xj;
-            xh[f] += hj * (xj * xj);
-        }
+
+/* Predict runs in blocks of GP_BLOCK_FRAMES frames (the batch) or one frame (a batch's last few, the per-frame
+ * call, the engine runtime). Every frame's numbers come from its own data by the same operations in the same
+ * order whatever the block, the thread or the executor: the kernels vectorise along the training side (training
+ * frames, outputs, rows of L^-1), never across frames or along a sum, and a block only shares the tables' loads
+ * between its frames. Sums run in order, except |x - c|^2_h and |L^-1 k*|^2, which run in four lanes (fixed
+ * by the index modulo 4) added as (0 + 1) + (2 + 3) at the end. */
+#define GP_BLOCK_FRAMES 4
+
+/* The kernels, in gp_predict_kernel.h: on x86-64 with GCC a copy compiled for AVX2 as well as the portable one,
+ * chosen per model at prepare_predict (cpuid); both give the same bits (no FMA contraction in either). The
+ * engine runtime (200 KB stripped at most) keeps only the portable one-frame kernel: its editor predicts a frame
+ * at a time. */
+#if GP_HAVE_AVX2
+#pragma GCC push_options
+#pragma GCC target("avx2")
+#define GP_WIDE 1
+#define GP_K(name) name##_avx2
+#include "gp_predict_kernel.h"
+#undef GP_K
+#undef GP_WIDE
+#pragma GCC pop_options
+#endif
+#define GP_WIDE 0
+#define GP_K(name) name##_portable
+#include "gp_predict_kernel.h"
+#undef GP_K
+#undef GP_WIDE
+
+static void predict_one(const cgp_gp *gp, const double *x, double *u, double *v, double *k) {
+#if GP_HAVE_AVX2
+    if (gp->predict_avx2) {
+        predict_one_avx2(gp, x, u, v, k);
+        return;
     }
-    /* Eq. 2's exponents k[i * G + f], four training frames at a time (with n not a multiple of 4 the last block
-     * repeats its last frame and the repeats are dropped: one loop, less code in the size-capped runtime) */
-    for (size_t i = 0; i < n; i += 4) {
-        const size_t i1 = i + 1 < n ? i + 1 : n - 1, i2 = i + 2 < n ? i + 2 : n - 1, i3 = i + 3 < n ? i + 3 : n - 1;
-        double a0[G], a1[G], a2[G], a3[G];
-        for (size_t f = 0; f < G; ++f)
-            a0[f] = sq[i] + xh[f], a1[f] = sq[i1] + xh[f], a2[f] = sq[i2] + xh[f], a3[f] = sq[i3] + xh[f];
-        for (size_t j = 0; j < d; ++j) {
-            const double *sj = St + j * n, s0 = sj[i], s1 = sj[i1], s2 = sj[i2], s3 = sj[i3], *xj = xt + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) {
-                a0[f] += xj[f] * s0;
-                a1[f] += xj[f] * s1;
-                a2[f] += xj[f] * s2;
-                a3[f] += xj[f] * s3;
-            }
-        }
-        for (size_t f = 0; f < G; ++f)
-            k[i3 * G + f] = a3[f], k[i2 * G + f] = a2[f], k[i1 * G + f] = a1[f], k[i * G + f] = a0[f];
+#endif
+    predict_one_portable(gp, x, u, v, k);
+}
+#if !CGP_RUNTIME
+static void predict_four(const cgp_gp *gp, const double *X, double *const *u_rows, double *v, double *xc,
+                         double *k) {
+#if GP_HAVE_AVX2
+    if (gp->predict_avx2) {
+        predict_four_avx2(gp, X, u_rows, v, xc, k);
+        return;
     }
-GP_SIMD_EXP
-    for (size_t e = 0; e < n * G; ++e) k[e] = theta2 * gp_exp(gp_nonpositive(k[e])); /* Eq. 2 */
-    if (u_rows[0]) {
-        /* Eq. 3: U(x) = m(x) + alpha^T k*, each sum over i in order; four outputs at a time (D' not a multiple
-         * of 4: the last block repeats, as above) */
-        const int ident = gp->opts.mean == CGP_GP_MEAN_IDENTITY;
-        const double *al = gp->alpha;
-        for (size_t j = 0; j < dout; j += 4) {
-            const size_t j1 = j + 1 < dout ? j + 1 : dout - 1, j2 = j + 2 < dout ? j + 2 : dout - 1,
-                         j3 = j + 3 < dout ? j + 3 : dout - 1;
-            double a0[G], a1[G], a2[G], a3[G];
-            for (size_t f = 0; f < G; ++f) {
-                const double *xf = X + f * d;
-                a0[f] = ident ? xf[j] : 0.0, a1[f] = ident ? xf[j1] : 0.0;
-                a2[f] = ident ? xf[j2] : 0.0, a3[f] = ident ? xf[j3] : 0.0;
-            }
-            for (size_t r = 0; r < n; ++r) {
-                const double *ar = al + r * dout, c0 = ar[j], c1 = ar[j1], c2 = ar[j2], c3 = ar[j3], *kr = k + r * G;
-GP_LANES
-                for (size_t f = 0; f < G; ++f) {
-                    a0[f] += c0 * kr[f];
-                    a1[f] += c1 * kr[f];
-                    a2[f] += c2 * kr[f];
-                    a3[f] += c3 * kr[f];
-                }
-            }
-            for (size_t f = 0; f < G; ++f)
-                u_rows[f][j3] = a3[f], u_rows[f][j2] = a2[f], u_rows[f][j1] = a1[f], u_rows[f][j] = a0[f];
-        }
-    }
-    /* w = L^-1 k* by forward substitution (in place), V = k(x,x) - |w|^2 (Eq. 3, latent); as predict_one, each
-     * row's sum in an even and an odd half */
-    const double *Lr = gp->Lt;
-    double q[G] = {0};
-    for (size_t i = 0; i < n; ++i) {
-        const double *li = Lr + i * n;
-        double t0[G] = {0}, t1[G] = {0};
-        size_t j = 0;
-        for (; j + 1 < i; j += 2) {
-            const double l0 = li[j], l1 = li[j + 1], *kj = k + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) {
-                t0[f] += l0 * kj[f];
-                t1[f] += l1 * kj[G + f];
-            }
-        }
-        if (j < i) {
-            const double l0 = li[j], *kj = k + j * G;
-GP_LANES
-            for (size_t f = 0; f < G; ++f) t0[f] += l0 * kj[f];
-        }
-        const double di = li[i];
-GP_LANES
-        for (size_t f = 0; f < G; ++f) {
-            const double w = (k[i * G + f] - (t0[f] + t1[f])) * di;
-            k[i * G + f] = w;
-            q[f] += w * w;
-        }
-    }
-    const double fl = GP_VAR_FLOOR * theta2;
-    for (size_t f = 0; f < G; ++f) {
-        const double var = theta2 - q[f];
-        v[f] = var > fl ? var : fl;
-    }
+#endif
+    predict_four_portable(gp, X, u_rows, v, xc, k);
+}
+#endif
+
+void cgp_gp_use_portable_predict(cgp_gp *gp) {
+    if (gp) gp->predict_avx2 = 0;
 }
 
 static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X, cgp_error *err) {
@@ -1504,16 +1434,16 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
     return CGP_OK;
 }
 
-/* Runs predict_one (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16 that
+/* Runs predict_block (and optionally L_S) over m frames, threaded. Frames are handed out in chunks of 16 that
  * nobody has started, so a thread the OS starts late on a busy machine finds less work instead of holding
  * up the others; which lane computes a frame never changes its result. Scratch lives on each lane's stack when
- * n + d_out <= GP_STACK_DOUBLES, else in one allocation per call. */
+ * it fits in GP_STACK_DOUBLES, else in one allocation per call. */
 typedef struct predict_ctx {
     const cgp_gp *gp;
     const double *X, *Y;
     double *mean_out, *var_out, *ls_out, *grad_y, *heap;
     size_t per;
-    int need_u, on_stack, grouped;
+    int need_u, on_stack, blocks; /* blocks: GP_BLOCK_FRAMES frames at a time where a chunk has them */
 } predict_ctx;
 
 /* Eq. 3's L_S and its gradient for frame i from its U (u) and V (vv) */
@@ -1531,50 +1461,57 @@ static void frame_neg_log_prob(const predict_ctx *cx, size_t i, const double *u,
     cx->ls_out[i] = 0.5 * r2 * iv + 0.5 * (double)dout * log(vv);
 }
 
+/* scratch of one lane for `frames` at a time: k, the U rows when the caller wants no mean (neg_log_prob), and
+ * for a block xc */
+static size_t predict_scratch_doubles(const cgp_gp *gp, size_t frames, int u_scratch) {
+    return frames * (round4(gp->n) + (u_scratch ? gp->d_out : 0) + (frames > 1 ? gp->d_in : 0));
+}
+
 static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
     const predict_ctx *cx = vctx;
     const cgp_gp *gp = cx->gp;
-    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
+    const size_t din = gp->d_in, dout = gp->d_out;
     double local[GP_STACK_DOUBLES];
-    double *base = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per;
-    size_t i = i0;
-    if (cx->grouped) {
-        /* whole groups of GP_GROUP frames; the rest one by one below, with the same bits */
-        double *xt = base, *k = xt + din * GP_GROUP, *us = k + n * GP_GROUP;
-        for (; i + GP_GROUP <= i1; i += GP_GROUP) {
-            double *rows[GP_GROUP], vg[GP_GROUP];
-            for (size_t f = 0; f < GP_GROUP; ++f)
-                rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
-            predict_group(gp, cx->X + i * din, rows, vg, xt, k);
-            for (size_t f = 0; f < GP_GROUP; ++f) {
-                if (cx->var_out) cx->var_out[i + f] = vg[f];
-                if (cx->Y) frame_neg_log_prob(cx, i + f, rows[f], vg[f]);
-            }
+    const size_t frames = cx->blocks ? GP_BLOCK_FRAMES : 1;
+    double *k = cx->on_stack ? local : cx->heap + (size_t)lane * cx->per, *us = k + frames * round4(gp->n);
+    double *xc = us + (cx->need_u && !cx->mean_out ? frames * dout : 0);
+    for (size_t i = i0; i < i1;) {
+        const size_t nf = cx->blocks && i1 - i >= GP_BLOCK_FRAMES ? GP_BLOCK_FRAMES : 1;
+        double *rows[GP_BLOCK_FRAMES], vb[GP_BLOCK_FRAMES];
+        for (size_t f = 0; f < nf; ++f)
+            rows[f] = cx->mean_out ? cx->mean_out + (i + f) * dout : (cx->need_u ? us + f * dout : NULL);
+        double *vp = cx->var_out || cx->Y ? vb : NULL;
+#if CGP_RUNTIME
+        (void)xc;
+        predict_one(gp, cx->X + i * din, rows[0], vp, k);
+#else
+        if (nf == 1)
+            predict_one(gp, cx->X + i * din, rows[0], vp, k);
+        else
+            predict_four(gp, cx->X + i * din, rows[0] ? rows : NULL, vp, xc, k);
+#endif
+        for (size_t f = 0; f < nf; ++f) {
+            if (cx->var_out) cx->var_out[i + f] = vb[f];
+            if (cx->Y) frame_neg_log_prob(cx, i + f, rows[f], vb[f]);
         }
-    }
-    double *k = base;
-    for (; i < i1; ++i) {
-        double *u = cx->mean_out ? cx->mean_out + i * dout : (cx->need_u ? base + n : NULL);
-        double vv = 0;
-        predict_one(gp, cx->X + i * din, u, &vv, k);
-        if (cx->var_out) cx->var_out[i] = vv;
-        if (cx->Y) frame_neg_log_prob(cx, i, u, vv);
+        i += nf;
     }
 }
 
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
-    const size_t n = gp->n, din = gp->d_in, dout = gp->d_out;
-    /* a helper thread costs ~50-100 us to start and join; below ~1 ms of work one thread is faster
-     * (bench_gp: 500 frames at N = 100, D = 27, 5.2e6 of them, take 1.7 ms on one thread and no less on two) */
+    const size_t n = gp->n;
+    /* a helper thread costs ~50-100 us to start and join on a quiet machine, and a time slice when the OS runs
+     * something else on its core; below ~1 ms of work one thread is faster (bench_gp_predict, ~90 ns per 1000
+     * of these: 500 frames at N = 100, D = 27, 5.2e6 of them, 0.45 ms on one thread and 0.72 on two at load 8;
+     * at N = 300, D = 37, 3.4e7: 3.1 against 7.9 ms) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
     const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
     const int need_u = mean_out != NULL || Y != NULL;
-    const size_t u_scratch = need_u && !mean_out ? dout : 0;
-    /* a call of fewer than GP_GROUP frames (the per-frame call) keeps predict_one's small stack scratch */
-    const int grouped = m >= GP_GROUP;
-    const size_t per = grouped ? GP_GROUP * (din + n + u_scratch) + n + u_scratch : n + u_scratch;
-    const int on_stack = grouped ? per <= GP_STACK_DOUBLES : n + dout <= GP_STACK_DOUBLES;
+    /* blocks of frames for a batch (the engine runtime keeps only the one-frame kernel) */
+    const int blocks = !CGP_RUNTIME && m >= GP_BLOCK_FRAMES;
+    const size_t per = predict_scratch_doubles(gp, blocks ? GP_BLOCK_FRAMES : 1, need_u && !mean_out);
+    const int on_stack = per <= GP_STACK_DOUBLES;
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
@@ -1582,7 +1519,7 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
                       .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,
-                      .grouped = grouped};
+                      .blocks = blocks};
     cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
     cgp_free(&gp->alloc, heap);
     return CGP_OK;
@@ -1712,12 +1649,12 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         const cgp_allocator *al = &gp->alloc;
         gp->S = cgp_alloc_array(al, a, sizeof(double));
         gp->Y = cgp_alloc_array(al, b, sizeof(double));
-        gp->St = cgp_alloc_array(al, a + n + d_in, sizeof(double));
+        gp->tables = cgp_alloc_array(al, predict_table_doubles(n, d_in, d_out), sizeof(double));
         gp->alpha = cgp_alloc_array(al, b, sizeof(double));
         gp->Lt = cgp_calloc_array(al, n * n, sizeof(double));
         gp->theta = cgp_alloc_array(al, nt, sizeof(double));
         gp->inv_l2 = cgp_alloc_array(al, d_in, sizeof(double));
-        if (!gp->S || !gp->Y || !gp->St || !gp->alpha || !gp->Lt || !gp->theta || !gp->inv_l2) {
+        if (!gp->S || !gp->Y || !gp->tables || !gp->alpha || !gp->Lt || !gp->theta || !gp->inv_l2) {
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_read: out of memory (n = %zu)", n);
             goto fail;
         }

@@ -396,6 +396,97 @@ TEST(test_thread_invariance) {
     }
 }
 
+/* Predict's kernels at the shapes their edges come from: N not a multiple of 4 (padded tables), d_out below 4
+ * (the buffered chunk), between 4 and 8 and above 16 (the chunk overlapping its neighbour, in the four-frame
+ * and the one-frame kernel), d_in != d_out with the zero mean, frames in blocks of 4 and a remainder; against
+ * the naive reference, and single frames, batches, threads and the portable and AVX2 kernels bit-identical. */
+TEST(test_predict_shapes) {
+    static const struct {
+        size_t n, d, dout;
+        int ident;
+    } shapes[] = {{13, 7, 5, 0}, {9, 3, 2, 0}, {20, 37, 37, 1}, {6, 5, 5, 1}, {17, 19, 19, 1}, {4, 2, 9, 0},
+                  {3, 1, 1, 1}, {11, 4, 23, 0}};
+    enum { M = 11 };
+    for (size_t c = 0; c < sizeof shapes / sizeof *shapes; ++c) {
+        const size_t n = shapes[c].n, d = shapes[c].d, dout = shapes[c].dout;
+        double *S = malloc(n * d * sizeof *S), *T = malloc(n * dout * sizeof *T), *X = malloc(M * d * sizeof *X);
+        double *U = malloc(M * dout * sizeof *U), *U2 = malloc(M * dout * sizeof *U2), V[M], V2[M];
+        double *u = malloc(dout * sizeof *u);
+        make_data(n, d, dout, S, T);
+        /* odd frames anywhere, even frames near a training input (k* large: V's cancellation) */
+        for (size_t i = 0; i < M * d; ++i)
+            X[i] = (i / d) % 2 ? 0.8 * test_normal(&seed_) : S[((i / d) % n) * d + i % d] + 0.2 * test_normal(&seed_);
+        cgp_gp *gp = make_gp(shapes[c].ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+        ref_model m = {n, d, dout, 0, shapes[c].ident, {1.3}, 0.9, 0.01, S, T};
+        const double theta[2] = {1.3, 0.9};
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, n, d, S, dout, T, theta, 0, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U, V, 1, &e), CGP_OK, e);
+        double worst_u = 0, worst_v = 0;
+        int same = 1;
+        for (size_t i = 0; i < M; ++i) {
+            double v, vr;
+            ref_predict(&m, X + i * d, u, &vr);
+            for (size_t j = 0; j < dout; ++j) worst_u = fmax(worst_u, fabs(U[i * dout + j] - u[j]));
+            worst_v = fmax(worst_v, rel_err(V[i], vr));
+            cgp_gp_predict(gp, 1, X + i * d, u, &v, 1, &e);
+            same &= memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i];
+        }
+        CHECK(worst_u <= 1e-12);
+        CHECK(worst_v <= 1e-12);
+        CHECK(same);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
+        /* the portable kernels (what a CPU without AVX2 and the engine runtime run): the same bits */
+        cgp_gp *port = NULL;
+        CHECK_STATUS(cgp_gp_copy(gp, NULL, &port, &e), CGP_OK, e);
+        cgp_gp_use_portable_predict(port);
+        CHECK_STATUS(cgp_gp_predict(port, M, X, U2, V2, 1, &e), CGP_OK, e);
+        CHECK(memcmp(U, U2, M * dout * sizeof *U) == 0 && memcmp(V, V2, sizeof V) == 0);
+        for (size_t i = 0; i < M; i += 5) {
+            double v;
+            cgp_gp_predict(port, 1, X + i * d, u, &v, 1, &e);
+            CHECK(memcmp(u, U + i * dout, dout * sizeof *u) == 0 && v == V[i]);
+        }
+        cgp_gp_destroy(port);
+        if (worst_u > 1e-12 || worst_v > 1e-12 || !same)
+            fprintf(stderr, "  shape n=%zu d=%zu d'=%zu: U off by %g, V by %g, same %d\n", n, d, dout, worst_u, worst_v,
+                    same);
+        cgp_gp_destroy(gp);
+        free(S), free(T), free(X), free(U), free(U2), free(u);
+    }
+}
+
+/* Non-finite frames are refused naming the first bad value, wherever it falls in cgp_check_finite's blocks of
+ * 512 (first block, past it, the very last value, NaN and Inf), and nothing is written. */
+TEST(test_predict_nonfinite_index) {
+    enum { N = 6, D = 3, M = 400 }; /* 1200 values: three blocks */
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    const double theta[2] = {1.0, 1.0};
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    static double X[M * D], U[M * D], V[M];
+    static const struct {
+        size_t first, second;
+        double bad;
+        const char *msg;
+    } cases[] = {{7, 1100, NAN, "X[7] is NaN"}, {600, 1100, INFINITY, "X[600] is Inf"},
+                 {1199, 1199, -INFINITY, "X[1199] is Inf"}, {511, 512, NAN, "X[511] is NaN"}};
+    for (size_t c = 0; c < sizeof cases / sizeof *cases; ++c) {
+        for (size_t i = 0; i < M * D; ++i) X[i] = 0.1 * (double)(i % 7);
+        X[cases[c].second] = NAN; /* a later bad value (or the same) */
+        X[cases[c].first] = cases[c].bad;
+        V[0] = -1.0;
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U, V, 1, &e), CGP_ERR_NONFINITE, e);
+        CHECK(strstr(e.msg, cases[c].msg) != NULL);
+        if (!strstr(e.msg, cases[c].msg)) fprintf(stderr, "  got \"%s\", want \"%s\"\n", e.msg, cases[c].msg);
+        CHECK(V[0] == -1.0);
+    }
+    cgp_gp_destroy(gp);
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -971,6 +1062,8 @@ int main(void) {
     RUN(test_fit_optimum);
     RUN(test_lengthscale_lower_bound);
     RUN(test_thread_invariance);
+    RUN(test_predict_shapes);
+    RUN(test_predict_nonfinite_index);
     RUN(test_properties);
     RUN(test_conditioning);
     RUN(test_bad_input);
