@@ -115,3 +115,28 @@ def test_new_live_link_csv_has_the_app_layout(tmp_path):
     assert fps == 60.0 and C.shape == (90, 61) and np.all(C[:, -9:] == 0)
     back = cgp.load_sequence(p, rig=rig)  # read back through the rig: the same weights (8 decimals)
     np.testing.assert_allclose(back.weights, W, atol=1e-8)
+
+
+@pytest.mark.parametrize("style", ["trimmed", "exponent"])
+def test_live_link_edit_keeps_precision_of_trimmed_cells(tmp_path, rng, style):
+    """A take whose cells are not the app's fixed 8 decimals (zeros written "0", trailing zeros trimmed, or
+    exponents as %.8g writes them) gets its edited cells written at least as precisely as its most precise
+    cell: a mostly-neutral take once had its edits rounded to one decimal (the most common count of "0")."""
+    rig = cgp.sample.face(seed=0).rig
+    names = LIVE_LINK_COLUMNS[2:]
+    F = 90
+    W = np.clip(rng.uniform(-2.0, 0.8, size=(F, len(names))), 0, 1)  # most cells exactly 0
+    W[:, -9:] = rng.uniform(-0.5, 0.5, size=(F, 9))
+    cell = (lambda v: f"{v:.8f}".rstrip("0").rstrip(".") if v else "0") if style == "trimmed" else \
+        (lambda v: f"{v:.8g}")
+    lines = [",".join(LIVE_LINK_COLUMNS)]
+    for tc, row in zip(timecodes(F, 60, start=(14, 2, 59, 50.25)), W):
+        lines.append(",".join([tc, str(len(names))] + [cell(v) for v in row]))
+    src = tmp_path / "take.csv"
+    src.write_text("\n".join(lines) + "\n")
+    seq = cgp.load_sequence(src, rig=rig)
+    delta = np.round(rng.uniform(-0.05, 0.05, size=seq.weights.shape), 6)  # six decimals of edit
+    out = tmp_path / "edited.csv"
+    fm.save_weights(out, rig, seq.weights + delta, seq.fps, take=seq.take, base_weights=seq.weights)
+    back = cgp.load_sequence(out, rig=rig)
+    np.testing.assert_allclose(back.weights - seq.weights, delta, atol=1e-7)

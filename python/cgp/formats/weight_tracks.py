@@ -6,7 +6,7 @@ A Live Link Face CSV (what the iPhone app records and Unreal's importer reads) i
 ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,...,RightEyeRoll`` with one row per frame.
 `write_take` keeps the input's bytes: its BOM, line endings, header, the Timecode column (start and rate),
 BlendShapeCount, the head and eye pose columns and every cell whose weight the edit left unchanged. An edited
-cell is written with the number of decimals the input uses. Edited rig weights reach the file's channels
+cell is written with the most decimals any cell of the input uses. Edited rig weights reach the file's channels
 through the pseudo-inverse of the channel -> shape gain matrix (`mapping_matrix`): a channel that drives one
 shape takes that shape's change, one that drives both sides (``BrowInnerUp`` -> ``browInnerUp_L/_R``) takes
 their mean change.
@@ -69,7 +69,7 @@ class LiveLinkTake:
     names: list              # channel names (the columns from `first` on)
     weights: np.ndarray      # (F, C) the channel values
     fps: float | None
-    decimals: int            # decimals of the input's channel cells (the most used)
+    decimals: int            # decimals of the input's channel cells (the most any cell uses: _cell_decimals)
 
 
 def read_take(path) -> LiveLinkTake:
@@ -93,9 +93,34 @@ def read_take(path) -> LiveLinkTake:
     rows = [ln.split(",") for ln in lines[k + 1:]]
     if any(not "".join(r).strip() for r in rows):
         raise format_error(p, "blank lines between the data rows (cannot be written back unchanged)")
-    dec = [len(c.split(".", 1)[1]) if "." in c and "e" not in c.lower() else 0 for r in rows[:50] for c in r[first:]]
-    decimals = int(np.bincount(dec).argmax()) if dec else 8
-    return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps, max(decimals, 1))
+    return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps,
+                        _cell_decimals(rows, first))
+
+
+#: decimals of edited cells when the input's cells tell none (all integers): the app's own 8
+_APP_DECIMALS = 8
+#: at most this many decimals (beyond it a float64 weight in [0, 1] has no more digits)
+_MAX_DECIMALS = 16
+
+
+def _cell_decimals(rows, first: int) -> int:
+    """The decimals to write edited cells with: the most any channel cell of the take uses, so that an edit
+    is written at least as precisely as the input was recorded. The app writes a fixed 8; other tools trim
+    trailing zeros ("0", "0.5", "0.12345678") or use exponents ("1.5e-05"): the most decimals, not the most
+    common count, keeps their precision (a near-neutral take is mostly "0" cells). An exponent cell needs
+    its mantissa's decimals plus the exponent's."""
+    most = 0
+    for r in rows:
+        for c in r[first:]:
+            mant, e, exp = c.lower().partition("e")
+            d = len(mant.split(".", 1)[1]) if "." in mant else 0
+            if e:
+                try:
+                    d -= int(exp)
+                except ValueError:
+                    continue  # read_arkit_csv has accepted every cell as a number; this is no exponent form
+            most = max(most, d)
+    return min(most, _MAX_DECIMALS) if most > 0 else _APP_DECIMALS
 
 
 def _cell(v: float, decimals: int) -> str:
