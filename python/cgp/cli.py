@@ -23,12 +23,13 @@ from ._threads import one_blas_thread
 from .constraints import constraints_from_json
 from .deformer import ThinShellDeformer
 from .demo import run_demo
-from .errors import Error, FileFormatError
+from .errors import Error, FileFormatError, InvalidArgumentError
 from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
                       is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
 from .formats._io import read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
+from .formats.weight_tracks import read_take
 from .pipeline import EditSession
 from .progress import fraction_to_bar, progress_bar
 from .results import result_meshes
@@ -88,6 +89,11 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
     if mesh:
         raise UserError("--mesh does not apply to a weight track: the rig holds the mesh")
+    units = options.get("units")
+    if units is not None and units != canonical_unit(rig.units):
+        # the markers are the rig's, in its unit: another unit would relabel them without scaling them
+        raise UserError(f"{path}: --input-units {units} disagrees with the rig {getattr(args, 'rig', '')}, whose "
+                        f"shapes are in {rig.units} (a weight track has no unit of its own; drop --input-units)")
     with warnings.catch_warnings():  # the command line prints its own note on them (below)
         warnings.simplefilter("ignore", UnmatchedChannelsWarning)
         seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
@@ -97,14 +103,15 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
 
 #: the library's advice (keyword arguments) as the command line's options
 _CLI_ADVICE = (("pass missing='interpolate'", "pass --missing interpolate"),
-               ("pass units='mm' (or the right unit)", "pass --input-units mm (or the right unit)"))
+               ("pass units='mm' (or the right unit)", "pass --input-units mm (or the right unit)"),
+               ("pass fps=", "pass --fps RATE"))
 
 
 def _read(load, path, **options):
     """load(path, **options), its one-line errors speaking of the command line's options."""
     try:
         return load(Path(path), **options)
-    except FileFormatError as e:
+    except (FileFormatError, InvalidArgumentError) as e:
         msg = str(e)
         for python, cli in _CLI_ADVICE:
             msg = msg.replace(python, cli)
@@ -123,6 +130,14 @@ def _load_options(path, track: bool, args) -> dict:
         if not takes:
             raise UserError(f"{path}: --missing applies to .c3d and marker .csv takes (this file has no gaps)")
         options["missing"] = missing
+    fps = getattr(args, "fps", None)
+    if fps is not None:
+        if not track:
+            raise UserError(f"{path}: --fps applies to weight tracks (a Live Link Face .csv or weights .npz "
+                            "read with --rig); a marker take records its rate")
+        if not (np.isfinite(fps) and fps > 0):
+            raise UserError(f"--fps must be a positive frame rate, got {fps:g}")
+        options["fps"] = float(fps)
     if units:
         if not (takes or track):
             raise UserError(f"{path}: --input-units applies to .c3d / .csv takes and weight tracks; a native .npz "
@@ -187,7 +202,11 @@ def _load_rig(path):
         raise UserError(f"{path}: no such rig file")
     if Path(path).suffix.lower() != ".npz":
         raise UserError(f"{path}: a rig file is a .npz written by Rig.save")
-    return load_rig(Path(path))
+    rig = _read(load_rig, path)
+    if rig.marker_vertices is None or rig.layout is None:
+        raise UserError(f"{path}: the rig has no markers (fields 'marker_vertices' and 'layout'); save it from "
+                        "Rig(..., marker_vertices=, layout=) to edit takes through it")
+    return rig
 
 
 def _save_result(seq, result, out, frames_mesh=False):
@@ -300,6 +319,11 @@ def cmd_transfer(args):
     _needs(reads=[args.sequence], writes=[args.output])
     style = StyleModel.load(args.style)
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
+    if seq.layout.names != style.layout.names:
+        via = f" read through {args.rig}" if seq.rig is not None else ""
+        raise UserError(f"{args.style}: the style was learnt on a layout of {len(style.layout)} markers; "
+                        f"{args.sequence}{via} has {seq.n_markers}"
+                        + ("" if seq.n_markers != len(style.layout) else " with other names or in another order"))
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
     result = style.apply(seq, constraints, guard=args.guard,
@@ -425,6 +449,8 @@ def cmd_info(args):
                 print(f"  dependent at the markers: {', '.join(rig.dependent_shapes)}")
             return 0
     _needs(reads=[args.file])
+    if not args.rig and _is_weight_track(p):
+        return _info_weight_track(p)
     seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip, args=args)
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
@@ -438,6 +464,28 @@ def cmd_info(args):
         print(f"  weights: {W.shape[1]} rig shapes, range [{W.min():.3g}, {W.max():.3g}]"
               + (f"; Live Link take, {len(seq.take.names)} columns, timecode from {seq.take.rows[0][0]}"
                  if seq.take is not None else ""))
+    return 0
+
+
+def _info_weight_track(p):
+    """A weight track on its own (no --rig): what a TD checks before choosing a rig (frames, rate, timecode,
+    channels and their range); reading it through a rig is what edits it."""
+    csv = p.suffix.lower() == ".csv"
+    names, W, fps = _read(read_arkit_csv if csv else read_weights_npz, p)
+    pose = [n for n in names if n in ARKIT_POSE_COLUMNS]
+    shapes = [n for n in names if n not in ARKIT_POSE_COLUMNS]
+    rate = f"at {fps:g} fps ({len(W) / fps:.2f} s)" if fps else "(frame rate not recorded: --fps RATE)"
+    kind = "Live Link Face CSV" if csv else "weight track .npz"
+    print(f"{p}: {kind}, {len(W)} frames {rate}, {len(shapes)} shape channels"
+          + (f" + {len(pose)} head/eye pose columns" if pose else ""))
+    if csv:
+        rows = read_take(p).rows
+        print(f"  timecode: {rows[0][0]} to {rows[-1][0]}")
+    S = W[:, [names.index(n) for n in shapes]]
+    print(f"  shape weights: range [{S.min():.3g}, {S.max():.3g}]"
+          + (f", {int(np.sum((S < 0) | (S > 1)))} values outside [0, 1]" if np.any((S < 0) | (S > 1)) else ""))
+    print(f"  channels: {', '.join(shapes)}")
+    print("  to edit it: --rig RIG (a rig .npz written by Rig.save; `cgp demo` writes the sample's as rig.npz)")
     return 0
 
 
@@ -520,6 +568,13 @@ def _take_options(p, mesh: bool = True):
                             "region drags and mesh outputs work, e.g. --mesh face.obj")
 
 
+def _fps_option(p):
+    p.add_argument("--fps", type=float, metavar="RATE",
+                   help="with --rig: the frame rate of a weight track whose timecodes do not tell it (one row, or "
+                        "HH:MM:SS:FF codes within one second) or that has none (a weights .npz without 'fps'); "
+                        "overrides the file's, e.g. --fps 60")
+
+
 def _frames_mesh_option(p):
     p.add_argument("--frames-mesh", action="store_true",
                    help="write one mesh per frame into a .npz output (default: the rest mesh and the markers, "
@@ -559,6 +614,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
+    _fps_option(p)
     p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
                    help="shrink edits on frames unlike every edited one (default: on, the library's default; "
                         "saved in --style)")
@@ -576,6 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
+    _fps_option(p)
     _take_options(p)
     _frames_mesh_option(p)
     p.add_argument("-o", "--output", required=True)
@@ -587,6 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _fps_option(p)
     _take_options(p)
 
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
@@ -612,12 +670,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then weights")
+    _fps_option(p)
 
     p = add("info", "describe a sequence, style or rig file", cmd_info)
     p.add_argument("file")
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _fps_option(p)
     _take_options(p)
 
     p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",

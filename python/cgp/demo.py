@@ -43,11 +43,19 @@ class DemoSummary:
         for k, v in self.figures.items():
             lines.append(f"  {k}: {v}")
         lines.append("  timings:")
+        w = max(map(len, self.timings), default=0)
         for k, v in self.timings.items():
-            lines.append(f"    {k:<22s} {1000 * v:9.1f} ms")
+            lines.append(f"    {k:<{w}s} {1000 * v:9.1f} ms")
         lines.append("  files:")
+        w = max(map(len, self.files), default=0)
         for k, v in self.files.items():
-            lines.append(f"    {k:<22s} {v}")
+            lines.append(f"    {k:<{w}s} {v}")
+        if "sample rig" in self.files:
+            lines.append("  the same from the command line, e.g.:")
+            lines.append(f"    cgp edit {self.files['input take (Live Link CSV)']} --rig {self.files['sample rig']} "
+                         f"--edits {self.files['key-frame edits']} -o edited.csv")
+            lines.append(f"    cgp transfer {self.files['style model']} {self.files['input take (Live Link CSV)']} "
+                         f"--rig {self.files['sample rig']} -o take_sadder.glb")
         return "\n".join(lines)
 
 
@@ -111,7 +119,15 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     s.files["transferred sequence"] = out / "transferred.npz"
     Sequence(transferred.markers, seq2.layout, seq2.fps, mesh=(seq2.rest_vertices, seq2.faces),
              marker_vertices=seq2.marker_vertices, neutral=seq2.neutral).save(s.files["transferred sequence"])
-    # the sample is a rig take: the edit as rig weights too (solved by the inverse rig), for engines and DCCs
+    # the sample is a rig take: its rig, its take as the iPhone app writes it and the key-frame edits, so that
+    # every `--rig` command of the README runs on the demo's folder (cgp edit take.csv --rig rig.npz ...)
+    s.files["sample rig"] = out / "rig.npz"
+    face.rig.save(s.files["sample rig"])
+    s.files["input take (Live Link CSV)"] = out / "take.csv"
+    save_weights(s.files["input take (Live Link CSV)"], seq.rig, seq.weights, seq.fps)
+    s.files["key-frame edits"] = out / "take.edits.npz"
+    session.save_edits(s.files["key-frame edits"])
+    # the edit as rig weights too (solved by the inverse rig), for engines and DCCs
     s.files["edited take (Live Link CSV)"] = out / "edited_take.csv"
     save_weights(s.files["edited take (Live Link CSV)"], seq.rig, result.weights, seq.fps)
     s.files["edited take (glTF, rig targets)"] = out / "edited_take.glb"

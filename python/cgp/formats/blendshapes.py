@@ -393,7 +393,9 @@ def load_weights(path, target_names=None, mapping=None, fps: float | None = None
     if fps is not None:
         rate = float(fps)
     if rate is None:
-        raise InvalidArgumentError(f"{p}: the frame rate cannot be derived from the file; pass fps=")
+        field = ("Timecode: the frame rate cannot be derived from the timecodes (one time only, or HH:MM:SS:FF "
+                 "codes within one second)" if ext != ".npz" else "field 'fps' is missing")
+        raise InvalidArgumentError(f"{p}: {field}; pass fps=")
     if target_names is not None:
         _warn_unmatched(p, names, target_names, mapping, strict)
         W = map_weights(names, W, target_names, mapping, clip, strict)
