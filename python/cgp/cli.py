@@ -248,11 +248,16 @@ def _apply_edits_file(session, path):
             raise UserError(f"{path}: malformed JSON ({e})") from None
         follow = None
         drags = doc
-        if isinstance(doc, dict) and "drags" in doc:
+        if isinstance(doc, dict) and ("drags" in doc or "weights" in doc):
             follow = doc.get("follow")
-            drags = doc["drags"]
+            drags = doc.get("drags", {})
+            if "weights" in doc:
+                _apply_weight_edits(session, path, doc["weights"])
+                if not drags:
+                    return
         if not isinstance(drags, dict) or not drags:
-            raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}}")
+            raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}} or "
+                            "{\"weights\": {frame: {shape: weight}}}")
         for frame, offsets in drags.items():
             try:
                 f = int(frame)
@@ -267,6 +272,44 @@ def _apply_edits_file(session, path):
         session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
     except ValueError as e:
         raise UserError(str(e)) from None
+
+
+def _apply_weight_edits(session, path, frames):
+    """"weights": {frame: {shape: weight}} of an edits .json, for a take read through --rig: each frame's weights
+    are the take's with the named shapes (a rig shape or a Live Link channel name, e.g. "BrowInnerUp" or
+    "browInnerUp") set, and its edit is the rig's markers at those weights (as the Blender add-on reads keyed
+    shape keys): an edit made in weights, as a TD thinks of it, learnt like any other."""
+    seq = session.sequence
+    if seq.rig is None:
+        raise UserError(f"{path}: 'weights' edits need a take read through --rig RIG")
+    if not isinstance(frames, dict) or not frames:
+        raise UserError(f"{path}: 'weights' must be an object {{frame: {{shape: weight}}}}")
+    rig = seq.rig
+    for frame, shapes in frames.items():
+        try:
+            f = int(frame)
+        except ValueError:
+            raise UserError(f"{path}: weights: frame key {frame!r} is not an integer") from None
+        if not 0 <= f < seq.n_frames:
+            raise UserError(f"{path}: weights: frame {f} is outside the take's {seq.n_frames} frames")
+        if not isinstance(shapes, dict) or not shapes:
+            raise UserError(f"{path}: weights: frame {f}: expected an object {{shape: weight}}")
+        w = np.array(seq.weights[f], dtype=np.float64)
+        for name, value in shapes.items():
+            gains = mapping_matrix([str(name)], rig.names)[0]
+            if not gains.any():
+                raise UserError(f"{path}: weights: frame {f}: '{name}' matches no shape of the rig "
+                                f"(cgp info RIG lists its {rig.n_shapes} shapes)")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise UserError(f"{path}: weights: frame {f}: '{name}' = {value!r} is not a finite number")
+            if not 0.0 <= value <= 1.0:
+                raise UserError(f"{path}: weights: frame {f}: '{name}' = {value:g} is outside the rig's bounds "
+                                "[0, 1]")
+            w[gains != 0] = value * gains[gains != 0]
+        try:
+            session.edit(f, rig.markers(w))
+        except (ValueError, TypeError) as e:
+            raise UserError(f"{path}: weights: frame {f}: {e}") from None
 
 
 def _result_sequence(seq, result, compact=False):
@@ -454,8 +497,11 @@ def cmd_info(args):
     seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip, args=args)
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
-          f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
+          f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}, lengths in {seq.units}")
     print(f"  regions: {', '.join(f'{r} {len(lay.region_indices(r))}' for r in lay.region_names) or 'unassigned'}")
+    # the names an edits .json drags by ({"drags": {frame: {marker: [dx, dy, dz]}}})
+    groups = [(r, [lay.names[i] for i in lay.region_indices(r)]) for r in lay.region_names] or [("", lay.names)]
+    print("  markers: " + "; ".join(f"{r}: {', '.join(n)}" if r else ", ".join(n) for r, n in groups))
     if seq.has_mesh:
         kind = "per-frame mesh" if seq.is_mesh_sequence else "rest mesh"
         print(f"  {kind}: {seq.mesh_vertices.shape[-2]} vertices, {len(seq.faces)} triangles")

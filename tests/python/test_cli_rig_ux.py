@@ -135,3 +135,56 @@ def test_demo_folder_runs_the_readme_rig_commands(tmp_path, capsys):
                  "--edits", str(f["key-frame edits"]), "-o", str(out), "-q"]) == 0
     W = cgp.load_sequence(out, rig=rig).weights
     assert np.abs(W - take.weights).max() > 0.05  # the demo's four key-frame edits reached the weights
+
+
+def test_edits_json_in_weights(take, capsys, tmp_path):
+    """A TD edits weights, not marker offsets in mm: {"weights": {frame: {shape: weight}}} in the edits .json
+    (Live Link or rig spelling); each key frame's result is those weights, the rest follow the learnt style."""
+    d, rig = take
+    k = rig.names.index("browInnerUp")
+    (tmp_path / "w.json").write_text(json.dumps(
+        {"weights": {str(f): {"BrowInnerUp": 0.7, "mouthFrown_L": 0.3} for f in (10, 45, 80)}}))
+    out = tmp_path / "edited.csv"
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(tmp_path / "w.json"),
+                 "-o", str(out), "-q"]) == 0
+    before = cgp.load_sequence(d / "take.csv", rig=rig).weights
+    after = cgp.load_sequence(out, rig=rig).weights
+    for f in (10, 45, 80):
+        assert after[f, k] == pytest.approx(0.7, abs=0.02)
+        assert after[f, rig.names.index("mouthFrown_L")] == pytest.approx(0.3, abs=0.02)
+    others = np.setdiff1d(np.arange(len(before)), [10, 45, 80])
+    assert np.median(after[others, k] - before[others, k]) > 0.2  # the style reached the other frames
+    # the session's edits are the rig's markers at those weights (what the Blender add-on records)
+    w = before[45].copy()
+    w[k] = 0.7
+    w[rig.names.index("mouthFrown_L")] = 0.3
+    session = cgp.EditSession(cgp.load_sequence(d / "take.csv", rig=rig))
+    from cgp.cli import _apply_edits_file
+    _apply_edits_file(session, tmp_path / "w.json")
+    np.testing.assert_array_equal(session.edits[45], rig.markers(w))
+    # bad weights: one line naming the file, frame and shape; nothing written
+    for bad, words in (({"10": {"BrowInnerUpp": 0.5}}, ("BrowInnerUpp", "matches no shape")),
+                       ({"10": {"JawOpen": 1.5}}, ("JawOpen", "outside", "[0, 1]")),
+                       ({"10": {"JawOpen": "x"}}, ("JawOpen", "not a finite number")),
+                       ({"999": {"JawOpen": 0.5}}, ("999", "outside the take"))):
+        (tmp_path / "bad.json").write_text(json.dumps({"weights": bad}))
+        o = tmp_path / "bad_out.csv"
+        assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(tmp_path / "bad.json"),
+                     "-o", str(o), "-q"]) == 1
+        err = one_line(capsys)
+        assert "bad.json" in err and all(w in err for w in words), err
+        assert not o.exists()
+    # weights on a marker take: --rig is named
+    cgp.sample.sequence(0, 20).save(tmp_path / "markers.npz")
+    assert main(["edit", str(tmp_path / "markers.npz"), "--edits", str(tmp_path / "w.json"), "-o",
+                 str(tmp_path / "m.npz"), "-q"]) == 1
+    assert "--rig" in one_line(capsys)
+
+
+def test_info_lists_the_marker_names_drags_use(take, capsys):
+    d, rig = take
+    assert main(["info", str(d / "take.csv"), "--rig", str(d / "rig.npz")]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("markers:"))
+    assert all(n in line for n in rig.layout.names) and "forehead: brow_inner_L" in line
+    assert "lengths in mm" in out
