@@ -188,3 +188,23 @@ def test_info_lists_the_marker_names_drags_use(take, capsys):
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("markers:"))
     assert all(n in line for n in rig.layout.names) and "forehead: brow_inner_L" in line
     assert "lengths in mm" in out
+
+
+def test_timecodes_out_of_order_are_refused(take, capsys, tmp_path):
+    """Two rows swapped (a bad merge of two takes) were read in file order, rc 0: the animation jumped back.
+    Now one line naming the file, line and field; a take crossing midnight still reads."""
+    d, rig = take
+    lines = (d / "take.csv").read_text().splitlines()
+    swapped = lines[:20] + [lines[21], lines[20]] + lines[22:]
+    (tmp_path / "swapped.csv").write_text("\n".join(swapped) + "\n")
+    out = tmp_path / "out.csv"
+    assert main(["convert", str(tmp_path / "swapped.csv"), str(out), "--rig", str(d / "rig.npz")]) == 1
+    err = one_line(capsys)
+    assert "swapped.csv" in err and "line 22" in err and "Timecode" in err and "out of order" in err
+    assert not out.exists()
+    # midnight: 23:59:59:30 .. 00:00:00:xx at 60 fps
+    codes = [f"23:59:59:{f:02d}.000" for f in range(30, 60)] + [f"00:00:00:{f:02d}.000" for f in range(60)]
+    body = [c + "," + ln.split(",", 1)[1] for c, ln in zip(codes, lines[1:])]
+    (tmp_path / "midnight.csv").write_text("\n".join([lines[0]] + body) + "\n")
+    names, W, fps = fm.read_arkit_csv(tmp_path / "midnight.csv")
+    assert len(W) == 90 and fps == 60  # midnight is the take's only second boundary: it tells the rate

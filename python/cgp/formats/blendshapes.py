@@ -202,6 +202,12 @@ def parse_timecode(tc: str):
     return None
 
 
+def _across_midnight(seconds: np.ndarray) -> np.ndarray:
+    """Seconds of the day made to run on past midnight (a take recorded across it: 23:59:59 -> 00:00:00)."""
+    back = np.diff(seconds) < -12 * 3600
+    return seconds + 24 * 3600 * np.concatenate([[0], np.cumsum(back)])
+
+
 def fps_from_timecodes(codes) -> float | None:
     """The frame rate of rows stamped with timecodes, or None when they do not tell (fewer than two rows or,
     for ``HH:MM:SS:FF`` codes, no second boundary to reveal the timecode rate).
@@ -215,11 +221,11 @@ def fps_from_timecodes(codes) -> float | None:
     if len(parsed) < 2 or any(p is None for p in parsed):
         return None
     if all(p[1] is None for p in parsed):
-        t = np.array([p[0] for p in parsed], dtype=np.float64)
+        t = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
     else:
         if any(p[1] is None for p in parsed):
             return None
-        s = np.array([p[0] for p in parsed], dtype=np.float64)
+        s = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
         f = np.array([p[1] for p in parsed], dtype=np.float64)
         same = np.diff(s) == 0
         step = np.diff(f)[same]
@@ -245,6 +251,16 @@ def fps_from_timecodes(codes) -> float | None:
     if abs(fps - round(fps)) <= 1e-4 * fps:
         fps = float(round(fps))
     return fps
+
+
+def _earlier(tc, prev) -> bool:
+    """True when timecode `tc` comes before `prev` (parse_timecode's pairs), a take crossing midnight aside
+    (23:59:59 -> 00:00:00 runs on). Equal codes are not earlier: a repeated row is the recorder's, kept."""
+    if (tc[1] is None) != (prev[1] is None):
+        return False  # two timecode forms: the rate check (fps_from_timecodes) decides
+    if prev[0] >= 23 * 3600 and tc[0] < 3600:
+        return False
+    return (tc[0], tc[1] or 0.0) < (prev[0], prev[1] or 0.0)
 
 
 def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
@@ -291,6 +307,9 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
         if tc is None:
             raise format_error(path, f"line {lineno}, column 1 (Timecode): {cells[0]!r} is not a timecode "
                                      "like 01:02:03:04.567")
+        if codes and _earlier(tc, codes[-1]):
+            raise format_error(path, f"line {lineno}, column 1 (Timecode): {cells[0].strip()!r} is earlier than "
+                                     "the row before it (rows out of order)")
         try:
             vals = np.array(cells[first:], dtype=np.float64)  # fast path; the loop below explains a failure
             if not np.all(np.isfinite(vals)):
