@@ -98,7 +98,18 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
         warnings.simplefilter("ignore", UnmatchedChannelsWarning)
         seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
     _note_unmatched(path, rig)
+    _note_out_of_bounds(path, seq, clip)
     return seq
+
+
+def _note_out_of_bounds(path, seq, clip):
+    """Input weights outside the rig's [0, 1], kept as recorded unless --clip: said once, with the first."""
+    out = (seq.weights < 0) | (seq.weights > 1)
+    if clip or not out.any():
+        return
+    f, k = (int(i) for i in np.argwhere(out)[0])
+    print(f"cgp: note: {int(out.sum())} weight(s) of {path} are outside [0, 1] (first: frame {f}, "
+          f"{seq.rig.names[k]} = {seq.weights[f, k]:g}), kept as recorded; --clip clips them", file=sys.stderr)
 
 
 #: the library's advice (keyword arguments) as the command line's options

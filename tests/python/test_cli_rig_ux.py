@@ -208,3 +208,20 @@ def test_timecodes_out_of_order_are_refused(take, capsys, tmp_path):
     (tmp_path / "midnight.csv").write_text("\n".join([lines[0]] + body) + "\n")
     names, W, fps = fm.read_arkit_csv(tmp_path / "midnight.csv")
     assert len(W) == 90 and fps == 60  # midnight is the take's only second boundary: it tells the rate
+
+
+def test_weights_outside_the_bounds_are_noted(take, capsys, tmp_path):
+    """Kept unless --clip (the issue), but no longer silently: one note naming the file, frame and shape."""
+    d, rig = take
+    lines = (d / "take.csv").read_text().splitlines()
+    j = lines[0].split(",").index("JawOpen")
+    cells = lines[8].split(",")
+    cells[j] = "1.40000000"
+    (tmp_path / "over.csv").write_text("\n".join(lines[:8] + [",".join(cells)] + lines[9:]) + "\n")
+    assert main(["info", str(tmp_path / "over.csv"), "--rig", str(d / "rig.npz")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("outside [0, 1]") == 1 and "over.csv" in err and "frame 7, jawOpen = 1.4" in err
+    assert main(["info", str(tmp_path / "over.csv"), "--rig", str(d / "rig.npz"), "--clip"]) == 0
+    assert "outside" not in capsys.readouterr().err
+    assert main(["info", str(d / "take.csv"), "--rig", str(d / "rig.npz")]) == 0
+    assert "outside" not in capsys.readouterr().err
