@@ -140,3 +140,19 @@ def test_live_link_edit_keeps_precision_of_trimmed_cells(tmp_path, rng, style):
     fm.save_weights(out, rig, seq.weights + delta, seq.fps, take=seq.take, base_weights=seq.weights)
     back = cgp.load_sequence(out, rig=rig)
     np.testing.assert_allclose(back.weights - seq.weights, delta, atol=1e-7)
+
+
+def test_new_live_link_csv_cells_as_the_app_writes_them(tmp_path):
+    """The app writes every cell with 8 fixed decimals ("0.11733060"); a new take wrote "%.8g" (exponents
+    such as "1.821852e-05", which the app never writes)."""
+    import re
+    rig = cgp.sample.face(seed=0).rig
+    W = cgp.sample.performance(seed=0, frames=90, fps=60.0).weights
+    W[3, 0] = 1.8e-5
+    W[4, 1] = -1e-12  # rounds to zero: written "0.00000000", not "-0.00000000"
+    p = tmp_path / "new.csv"
+    fm.save_weights(p, rig, W, 60.0)
+    cells = [c for ln in p.read_text().splitlines()[1:] for c in ln.split(",")[2:]]
+    odd = [c for c in cells if not re.fullmatch(r"\d\.\d{8}", c)]
+    assert not odd, odd[:5]
+    np.testing.assert_allclose(cgp.load_sequence(p, rig=rig).weights, W, atol=5.1e-9)

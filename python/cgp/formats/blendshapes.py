@@ -331,10 +331,12 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
     return names, np.array(rows), fps_from_timecodes(codes)
 
 
-def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precision: int = 9) -> None:
+def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precision: int = 9,
+                    decimals: int | None = None) -> None:
     """Write a weight track (F, K) as a Live Link Face style CSV (atomically): header
     ``Timecode,BlendShapeCount,<names in Live Link spelling>`` (see arkit_csv_name), one row per frame with a
-    ``HH:MM:SS:FF.fff`` timecode at round(fps) timecode frames per second, starting `start` seconds in."""
+    ``HH:MM:SS:FF.fff`` timecode at round(fps) timecode frames per second, starting `start` seconds in. Cells
+    have `precision` significant digits, or with `decimals` that many fixed decimals (as the app writes)."""
     p = fspath(path)
     names = [str(n) for n in names]
     W = array(weights, "weights", (None, len(names)))
@@ -343,7 +345,9 @@ def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precis
     if len(set(cols)) != len(cols):
         raise InvalidArgumentError("names: two shapes have the same Live Link spelling")
     rate = max(1, round(fps))
-    fmt = ",".join([f"%.{precision}g"] * len(names))
+    if decimals is not None:
+        W = np.where(np.abs(W) < 0.5 * 10.0 ** -decimals, 0.0, W)  # no "-0.00000000"
+    fmt = ",".join([f"%.{precision}g" if decimals is None else f"%.{decimals}f"] * len(names))
     with atomic_open(p, "w", encoding="utf-8", newline="") as f:
         f.write("Timecode,BlendShapeCount," + ",".join(cols) + "\n")
         for i, row in enumerate(W):

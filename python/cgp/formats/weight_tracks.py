@@ -43,7 +43,8 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     """A new Live Link Face CSV in the app's full layout (Timecode, BlendShapeCount, the 52 shapes, the nine
     head and eye pose columns) from rig weights (F, K) over `names`: each channel gets its shapes' weights
     through the pseudo-inverse of the channel -> shape gains (as write_take), channels the rig does not have
-    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second. Atomic."""
+    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second; cells with the
+    app's fixed 8 decimals. Atomic."""
     W = np.asarray(weights, dtype=np.float64)
     names = [str(n) for n in names]
     if W.ndim != 2 or W.shape[1] != len(names):
@@ -52,7 +53,8 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     C = W @ np.linalg.pinv(G)
     C[:, ~np.any(G != 0, axis=1)] = 0.0
     full = np.concatenate([C, np.zeros((W.shape[0], len(ARKIT_POSE_COLUMNS)))], axis=1)
-    write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start, precision=8)
+    write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start,
+                    decimals=_APP_DECIMALS)  # the app's fixed 8 decimals, never exponents
 
 
 @dataclass
