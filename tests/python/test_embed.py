@@ -113,3 +113,33 @@ def test_embed_example_refuses_bad_input(tmp_path):
     run = subprocess.run([exe, str(tmp_path / "bad.cgps"), str(tmp_path / "m.bin"), "-", str(tmp_path / "o.bin")],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode != 0 and "bad.cgps" in run.stderr
+
+
+def test_embed_example_weights_path_reproduces_python(tmp_path):
+    """An engine whose face is driven by morph-target weights (--rig: its shapes at the marker vertices):
+    cgp_editor_set_rig + cgp_editor_edit_frame_weights frame by frame give cgp.Editor.edit_weights' weights,
+    markers and confidence to 1e-6; a rig of another marker count is refused naming the file."""
+    from engine_bindings import learn_style, rig_case
+    exe = example_binary()
+    style, path = learn_style(tmp_path)
+    rig, weights, (w_ref, m_ref, conf_ref, _) = rig_case(style, tmp_path)
+    run = subprocess.run([exe, str(path), str(weights), "-", str(tmp_path / "out.bin"), f"--rig={rig}"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "weights in and out" in run.stdout and "p99" in run.stdout
+    blob = (tmp_path / "out.bin").read_bytes()
+    assert blob[:4] == b"CGPV"
+    F, K, M = struct.unpack_from("<III", blob, 4)
+    a = np.frombuffer(blob, "<f8", offset=16)
+    assert a.size == F * K + F * M * 3 + F
+    np.testing.assert_allclose(a[:F * K].reshape(F, K), w_ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a[F * K:F * K + F * M * 3].reshape(F, M, 3), m_ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a[F * K + F * M * 3:], conf_ref, rtol=0, atol=1e-6)
+    # a rig at another number of markers
+    raw = bytearray(pathlib.Path(rig).read_bytes())
+    struct.pack_into("<I", raw, 8, M - 1)
+    (tmp_path / "small.bin").write_bytes(bytes(raw))
+    small = tmp_path / "small.bin"
+    run = subprocess.run([exe, str(path), str(weights), "-", str(tmp_path / "o2.bin"), f"--rig={small}"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode != 0 and "small.bin" in run.stderr and not (tmp_path / "o2.bin").exists()
