@@ -39,7 +39,8 @@ import numpy as np
 
 from .constraints import Constraint, constraints_from_json, constraints_to_json
 from .errors import Error, FileError, FileFormatError, FileVersionError, InvalidArgumentError
-from .formats import load_glb, load_rig, load_sequence, save_sequence
+from .formats import load_glb, load_rig, load_sequence, save_sequence, save_weights
+from .formats.blendshapes import read_arkit_csv, read_weights_npz
 from .formats._io import atomic_open, atomic_path
 from .formats.npz import as_layout
 from .layout import MarkerLayout
@@ -587,7 +588,8 @@ class _BatchJob(_WorkerPlugin):
             else:
                 seq = _load_take(take, data, self.options)
                 ext = os.path.splitext(take["output"])[1]
-                mesh = ext == ".glb" or seq.is_mesh_sequence
+                weights_out = seq.rig is not None and ext.lower() in WEIGHT_OUTPUTS
+                mesh = not weights_out and (ext == ".glb" or seq.is_mesh_sequence)
                 result = self._style.apply(seq, self._constraints, threads=1, mesh=mesh)
                 r.frames = seq.n_frames
                 r.min_confidence = float(np.min(result.confidence))
@@ -597,7 +599,10 @@ class _BatchJob(_WorkerPlugin):
                     if ledger is not None:
                         ledger.note(dataclasses.asdict(dataclasses.replace(
                             r, status="done", output_sha256=digest, seconds=time.perf_counter() - t0)))
-                r.output_sha256 = _write_output(_output_sequence(seq, result), take["output"], before_publish)
+                if weights_out:
+                    r.output_sha256 = _write_weights_output(seq, result, take["output"], before_publish)
+                else:
+                    r.output_sha256 = _write_output(_output_sequence(seq, result), take["output"], before_publish)
                 r.status = "done"
         except Exception as e:  # noqa: BLE001 - any failure of one take is that take's, reported, not raised
             r.status, r.error = "failed", _one_line(e)
@@ -682,6 +687,36 @@ def _write_output(seq, path: str, before_publish=None) -> str:
     with atomic_path(path) as tmp:
         save_sequence(seq, tmp)
         _verify_output(tmp, seq, path)
+        digest = _file_sha256(tmp)
+        if before_publish is not None:
+            before_publish(digest)
+    return digest
+
+
+#: the outputs of a rig take (read through `rig`) that hold its edited weights, as `cgp transfer --rig` writes
+#: them: a Live Link CSV over the take, a weights .npz, a .glb with the rig's own morph targets
+WEIGHT_OUTPUTS = (".csv", ".npz", ".glb")
+
+
+def _write_weights_output(seq, result, path: str, before_publish=None) -> str:
+    """A rig take's edited weights written to `path` (formats.save_weights, a .csv over the input take so its
+    timecode, pose columns and unedited cells stay its bytes), atomically, read back and checked before the
+    rename; returns its sha256 (given to `before_publish` just before the rename)."""
+    ext = os.path.splitext(path)[1].lower()
+    with atomic_path(path) as tmp:
+        save_weights(tmp, seq.rig, result.weights, seq.fps, take=seq.take if ext == ".csv" else None,
+                     base_weights=seq.weights, mapping=getattr(seq, "mapping", None))
+        if ext == ".glb":
+            frames = load_glb(tmp)[0].shape[0]
+        elif ext == ".npz":
+            names, W, _ = read_weights_npz(tmp)
+            if names != list(seq.rig.names) or not np.array_equal(W, result.weights):
+                raise FileError(f"{path}: the written file does not read back as the weights written")
+            frames = W.shape[0]
+        else:
+            frames = read_arkit_csv(tmp)[1].shape[0]
+        if frames != seq.n_frames:
+            raise FileError(f"{path}: the written file has {frames} frames, not {seq.n_frames}")
         digest = _file_sha256(tmp)
         if before_publish is not None:
             before_publish(digest)

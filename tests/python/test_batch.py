@@ -385,10 +385,39 @@ def test_weight_tracks_through_a_rig(client, style_path, tmp_path):
     for s in (7, 8):
         seq = cgp.load_sequence(tmp_path / "in" / f"weights{s}.npz", rig=face.rig)
         ref = cgp.StyleModel.load(style_path).apply(seq)
-        got = cgp.load_sequence(out / f"weights{s}.npz")  # a native sequence file of the edited markers
-        assert np.max(np.abs(got.markers - ref.markers)) <= 1e-12
+        names, got, fps = cgp.formats.read_weights_npz(out / f"weights{s}.npz")  # the edited weights, as
+        assert names == list(face.rig.names) and fps == 30.0       # `cgp transfer --rig -o x.npz` writes
+        assert np.max(np.abs(got - ref.weights)) <= 1e-12
     same = batch.transfer(style_path, tmp_path / "in", out, client=client, rig=face.rig, progress=False)
     assert same.skipped == 2
     # the rig is part of the options' hash: without it nothing is skipped, and the loader says what is missing
     again = batch.transfer(style_path, tmp_path / "in", out, client=client, progress=False)
     assert again.failed == 2 and "rig" in again.takes[0].error
+
+
+def test_live_link_takes_give_live_link_csvs(client, style_path, tmp_path):
+    """A day of Live Link Face takes through a rig: each output is the edited take as a Live Link CSV over
+    its input (timecode and pose columns its bytes), byte for byte what `cgp transfer --rig -o x.csv` writes;
+    .glb outputs carry the rig's own morph targets. (They were marker CSVs named like the take.)"""
+    from test_formats_weights import live_link_take
+    from cgp.cli import main
+    face = sample.face(0)
+    face.rig.save(tmp_path / "rig.npz")
+    (tmp_path / "in").mkdir()
+    for s in (1, 2):
+        live_link_take(tmp_path / "in" / f"take{s}.csv", np.random.default_rng(s), F=F)
+    out = tmp_path / "out"
+    report = batch.transfer(style_path, tmp_path / "in", out, client=client, rig=face.rig, progress=False)
+    assert report.done == 2, [t.error for t in report.takes]
+    for s in (1, 2):
+        assert main(["transfer", str(style_path), str(tmp_path / "in" / f"take{s}.csv"), "--rig",
+                     str(tmp_path / "rig.npz"), "-o", str(tmp_path / f"ref{s}.csv"), "-q"]) == 0
+        assert (out / f"take{s}.csv").read_bytes() == (tmp_path / f"ref{s}.csv").read_bytes()
+        a = (tmp_path / "in" / f"take{s}.csv").read_text().splitlines()
+        b = (out / f"take{s}.csv").read_text().splitlines()
+        assert [r.split(",")[0] for r in a] == [r.split(",")[0] for r in b] and a != b
+    glb = batch.transfer(style_path, tmp_path / "in", tmp_path / "glb", client=client, rig=face.rig,
+                         output_format="glb", progress=False)
+    assert glb.done == 2
+    V, _, times = cgp.formats.load_glb(tmp_path / "glb" / "take1.glb")
+    assert V.shape == (F, face.rig.n_vertices, 3) and len(times) == F
