@@ -270,10 +270,7 @@ def _apply_edits_file(session, path):
             raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}} or "
                             "{\"weights\": {frame: {shape: weight}}}")
         for frame, offsets in drags.items():
-            try:
-                f = int(frame)
-            except ValueError:
-                raise UserError(f"{path}: frame key {frame!r} is not an integer") from None
+            f = _frame_of(session.sequence, path, frame, "frame key")
             try:
                 session.drag(f, offsets, follow=follow)
             except (ValueError, TypeError) as e:
@@ -283,6 +280,26 @@ def _apply_edits_file(session, path):
         session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
     except ValueError as e:
         raise UserError(str(e)) from None
+
+
+def _frame_of(seq, path, key, what) -> int:
+    """An edits .json's frame key: the take's row from 0, or for a Live Link take one of its Timecode cells
+    as written (e.g. "14:23:10:56.484", as the TD finds the frame in Sequencer or the app)."""
+    try:
+        return int(key)
+    except ValueError:
+        pass
+    take = getattr(seq, "take", None)
+    if take is not None and ":" in str(key):
+        rows = [i for i, r in enumerate(take.rows) if r[0].strip() == str(key).strip()]
+        if len(rows) == 1:
+            return rows[0]
+        if rows:
+            raise UserError(f"{path}: {what} {key!r}: {len(rows)} rows of {take.path} have this timecode; "
+                            "give the row number")
+        raise UserError(f"{path}: {what} {key!r} is no Timecode of {take.path} (from {take.rows[0][0]} to "
+                        f"{take.rows[-1][0]})")
+    raise UserError(f"{path}: {what} {key!r} is not an integer" + (" or a Timecode of the take" if take else ""))
 
 
 def _apply_weight_edits(session, path, frames):
@@ -297,10 +314,7 @@ def _apply_weight_edits(session, path, frames):
         raise UserError(f"{path}: 'weights' must be an object {{frame: {{shape: weight}}}}")
     rig = seq.rig
     for frame, shapes in frames.items():
-        try:
-            f = int(frame)
-        except ValueError:
-            raise UserError(f"{path}: weights: frame key {frame!r} is not an integer") from None
+        f = _frame_of(seq, path, frame, "weights: frame key")
         if not 0 <= f < seq.n_frames:
             raise UserError(f"{path}: weights: frame {f} is outside the take's {seq.n_frames} frames")
         if not isinstance(shapes, dict) or not shapes:

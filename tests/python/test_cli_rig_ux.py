@@ -225,3 +225,24 @@ def test_weights_outside_the_bounds_are_noted(take, capsys, tmp_path):
     assert "outside" not in capsys.readouterr().err
     assert main(["info", str(d / "take.csv"), "--rig", str(d / "rig.npz")]) == 0
     assert "outside" not in capsys.readouterr().err
+
+
+def test_edits_by_timecode(take, capsys, tmp_path):
+    """A TD finds the frame to fix by its timecode (Sequencer, the app); the edits .json may name it so."""
+    d, rig = take
+    rows = (d / "take.csv").read_text().splitlines()[1:]
+    tc = rows[45].split(",")[0]
+    by_tc, by_row = tmp_path / "tc.json", tmp_path / "row.json"
+    by_tc.write_text(json.dumps({"weights": {tc: {"JawOpen": 0.6}}, "drags": {tc: {"brow_inner_L": [0, 1, 0]}}}))
+    by_row.write_text(json.dumps({"weights": {"45": {"JawOpen": 0.6}}, "drags": {"45": {"brow_inner_L": [0, 1, 0]}}}))
+    from cgp.cli import _apply_edits_file
+    a, b = (cgp.EditSession(cgp.load_sequence(d / "take.csv", rig=rig)) for _ in range(2))
+    _apply_edits_file(a, by_tc)
+    _apply_edits_file(b, by_row)
+    assert a.edited_frames == b.edited_frames == [45]
+    np.testing.assert_array_equal(a.edits[45], b.edits[45])
+    (tmp_path / "bad.json").write_text(json.dumps({"weights": {"23:00:00:00.000": {"JawOpen": 0.6}}}))
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(tmp_path / "bad.json"),
+                 "-o", str(tmp_path / "o.csv"), "-q"]) == 1
+    err = one_line(capsys)
+    assert "bad.json" in err and "23:00:00:00.000" in err and "no Timecode" in err and rows[0].split(",")[0] in err
