@@ -678,7 +678,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("edit", "learn a style from edited frames of a sequence and apply it to the whole sequence", cmd_edit)
     p.add_argument("sequence")
     p.add_argument("--edits", required=True,
-                   help="drags (.json) or an edits file (.edits.npz, e.g. saved by the studio)")
+                   help="key frames: a .json of drags {\"drags\": {frame: {marker: [dx, dy, dz]}}} (cgp info lists "
+                        "the markers) and/or, with --rig, of weights {\"weights\": {frame: {shape: weight}}} (frame: "
+                        "the row from 0 or a Live Link Timecode), or an edits file (.edits.npz, e.g. saved by the "
+                        "studio)")
     p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
     p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
     p.add_argument("--style", help="also save the learnt style model (.cgp)")
