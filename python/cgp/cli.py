@@ -93,7 +93,8 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
     if units is not None and units != canonical_unit(rig.units):
         # the markers are the rig's, in its unit: another unit would relabel them without scaling them
         raise UserError(f"{path}: --input-units {units} disagrees with the rig {getattr(args, 'rig', '')}, whose "
-                        f"shapes are in {rig.units} (a weight track has no unit of its own; drop --input-units)")
+                        f"shapes are in {rig.units} (a weight track has no unit of its own: drop --input-units, or "
+                        "save the rig with Rig(..., units=) when its unit is wrong)")
     with warnings.catch_warnings():  # the command line prints its own note on them (below)
         warnings.simplefilter("ignore", UnmatchedChannelsWarning)
         seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
@@ -103,13 +104,14 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
 
 
 def _note_out_of_bounds(path, seq, clip):
-    """Input weights outside the rig's [0, 1], kept as recorded unless --clip: said once, with the first."""
+    """Input weights outside the rig's [0, 1], read as recorded unless --clip: said once, with the first."""
     out = (seq.weights < 0) | (seq.weights > 1)
     if clip or not out.any():
         return
     f, k = (int(i) for i in np.argwhere(out)[0])
     print(f"cgp: note: {int(out.sum())} weight(s) of {path} are outside [0, 1] (first: frame {f}, "
-          f"{seq.rig.names[k]} = {seq.weights[f, k]:g}), kept as recorded; --clip clips them", file=sys.stderr)
+          f"{seq.rig.names[k]} = {seq.weights[f, k]:g}): read as recorded (--clip clips them); edited weights "
+          "are solved within [0, 1]", file=sys.stderr)
 
 
 #: the library's advice (keyword arguments) as the command line's options
