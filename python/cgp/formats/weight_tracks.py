@@ -15,6 +15,7 @@ their mean change.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,23 +106,21 @@ _APP_DECIMALS = 8
 _MAX_DECIMALS = 16
 
 
+_DECIMALS = re.compile(r"\.(\d+)")
+_EXPONENT = re.compile(r"\d(?:\.(\d*))?[eE]([-+]?\d+)")
+
+
 def _cell_decimals(rows, first: int) -> int:
     """The decimals to write edited cells with: the most any channel cell of the take uses, so that an edit
     is written at least as precisely as the input was recorded. The app writes a fixed 8; other tools trim
     trailing zeros ("0", "0.5", "0.12345678") or use exponents ("1.5e-05"): the most decimals, not the most
     common count, keeps their precision (a near-neutral take is mostly "0" cells). An exponent cell needs
     its mantissa's decimals plus the exponent's."""
-    most = 0
-    for r in rows:
-        for c in r[first:]:
-            mant, e, exp = c.lower().partition("e")
-            d = len(mant.split(".", 1)[1]) if "." in mant else 0
-            if e:
-                try:
-                    d -= int(exp)
-                except ValueError:
-                    continue  # read_arkit_csv has accepted every cell as a number; this is no exponent form
-            most = max(most, d)
+    text = ",".join(",".join(r[first:]) for r in rows)  # the channel cells only (the Timecode has decimals too)
+    most = max(map(len, _DECIMALS.findall(text)), default=0)  # one regex pass: a long take costs ~ its parse
+    if "e" in text or "E" in text:  # exponent cells (rare): their mantissa's decimals plus the exponent's
+        for mant, exp in _EXPONENT.findall(text):
+            most = max(most, len(mant) - int(exp))
     return min(most, _MAX_DECIMALS) if most > 0 else _APP_DECIMALS
 
 
