@@ -6,6 +6,13 @@ run alternately, ROUNDS times each, every run timing FRAMES frames of cgp_editor
 (markers, 3 constraints, the weights path, 3 constraints + float32 mesh, the mesh alone). Printed: median and p99 per
 case and binary, and the runtime / full ratio of the medians, with the load average.
 
+The full library's process links OpenBLAS (pthread build), whose worker threads, started when it loads, spin
+(sched_yield) for ~0.1 s before they sleep: the first ~0.1 s of every run, that is most of a run's timed frames,
+with the other core busy. On the quiet 2-core machine that made the full library's editor frame 20-35% slower
+than the runtime's, though it runs fewer instructions (callgrind: 788 M against 836 M for the five cases). The
+full binary therefore runs as an engine is told to run it (README, Threads: OPENBLAS_NUM_THREADS=1), and once
+more with OpenBLAS's default threads, printed apart ("full, OpenBLAS default") to show that cost.
+
     python bench/bench_runtime.py [--build build-bench] [--rounds 6] [--frames 300] [--out FILE]
 """
 import argparse
@@ -30,17 +37,23 @@ def main():
     ap.add_argument("--out")
     a = ap.parse_args()
     bins = {k: os.path.join(a.build, "bench", k) for k in ("bench_runtime", "bench_runtime_full")}
+    quiet_blas = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    runs = {"bench_runtime": (bins["bench_runtime"], quiet_blas),
+            "bench_runtime_full": (bins["bench_runtime_full"], quiet_blas),
+            "full_blas_default": (bins["bench_runtime_full"], {k: v for k, v in os.environ.items()
+                                                               if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")})}
     for b in bins.values():
         if not os.access(b, os.X_OK):
             sys.exit(f"bench_runtime.py: {b} is missing (make bench, or cmake --build {a.build})")
     lines = []
     with tempfile.TemporaryDirectory(prefix="cgp-bench-runtime-") as d:
         subprocess.run([bins["bench_runtime_full"], "make", d], check=True)
-        samples = {k: {} for k in bins}
+        samples = {k: {} for k in runs}
         load0 = os.getloadavg()
         for _ in range(a.rounds):
-            for k, b in bins.items():
-                out = subprocess.run([b, "run", d, str(a.frames)], check=True, capture_output=True, text=True).stdout
+            for k, (b, env) in runs.items():
+                out = subprocess.run([b, "run", d, str(a.frames)], check=True, capture_output=True, text=True,
+                                     env=env).stdout
                 for line in out.splitlines():
                     name, *vals = line.split()
                     samples[k].setdefault(name, []).extend(float(x) for x in vals)
@@ -50,11 +63,16 @@ def main():
     lines.append(f"bench_runtime: {a.rounds} alternating rounds x {a.frames} frames per case and library; "
                  f"load average {load0[0]:.2f} -> {load1[0]:.2f} (1 min); {os.cpu_count()} cores; "
                  f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; commit {commit}")
-    lines.append(f"{'case':<12} {'runtime median':>15} {'p99':>9} {'full median':>12} {'p99':>9} {'ratio':>7}")
+    lines.append("both with OPENBLAS_NUM_THREADS=1 (README, Threads); last columns: the full library with OpenBLAS's "
+                 "default threads (its workers spin ~0.1 s after they start)")
+    lines.append(f"{'case':<12} {'runtime median':>15} {'p99':>9} {'full median':>12} {'p99':>9} {'ratio':>7}"
+                 f"   {'full, OpenBLAS default':>22} {'p99':>9} {'ratio':>7}")
     for case in samples["bench_runtime"]:
         rm, rp = summarise(samples["bench_runtime"][case])
         fm, fp = summarise(samples["bench_runtime_full"][case])
-        lines.append(f"{case:<12} {rm:>12.1f} us {rp:>6.0f} us {fm:>9.1f} us {fp:>6.0f} us {rm / fm:>7.2f}")
+        bm, bp = summarise(samples["full_blas_default"][case])
+        lines.append(f"{case:<12} {rm:>12.1f} us {rp:>6.0f} us {fm:>9.1f} us {fp:>6.0f} us {rm / fm:>7.2f}"
+                     f"   {bm:>19.1f} us {bp:>6.0f} us {rm / bm:>7.2f}")
     text = "\n".join(lines)
     print(text)
     if a.out:

@@ -31,27 +31,8 @@
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
 #define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
-/* One basis frame runs on the calling thread alone or with the team, whichever has been faster lately: on a
- * quiet machine the helper halves a memory-bound frame; beside busy cores waking it costs more than it gives
- * (its wake-up, or its preempting the caller on the same core). Both give the same bits; only the time differs.
- * Each frame's wall time updates its way's average, a sample counting at most 1.25x the average (so preempted
- * frames do not swing it: it tracks the typical frame, not the mean); every FRAME_PROBE-th frame runs the other
- * way to keep its average current.
- * The tail is tracked apart: a frame slower than FRAME_STALL x the typical alone frame is a stall (a helper
- * preempted inside its chunk makes the caller wait for the OS to run it again: a millisecond, against 0.1 ms).
- * Its rate per way is an average over the last ~32 frames of that way; while the team's exceeds FRAME_STALL_MAX
- * (1 in 128, so that its stalls stay out of the p99), frames run alone and the team is probed only every
- * FRAME_PROBE_SLOW-th frame (after one stall, ~44 probes to come back). Measured on 2 cores beside one busy process (bench_contention): the editor's frame
- * p99 was 5x the quiet median with the team chosen by averages alone. */
-typedef struct frame_policy {
-    double avg_us[2];   /* [0]: alone, [1]: with the team; 0 = not measured yet */
-    double stall_rate[2];
-    unsigned count;
-} frame_policy;
-#define FRAME_PROBE 16
-#define FRAME_PROBE_SLOW 64
-#define FRAME_STALL 3.0
-#define FRAME_STALL_MAX (1.0 / 128.0)
+/* One basis frame runs on the calling thread alone or with the team, whichever has been faster lately
+ * (cgp_frame_policy, threads.c: the rule and why). */
 
 typedef struct slot {
 #if !CGP_RUNTIME
@@ -90,7 +71,9 @@ struct cgp_deformer {
     cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
     cgp_progress_fn progress;   /* of the batch calls, between blocks (NULL: none; cgp_deformer_set_progress) */
     void *progress_user;
-    frame_policy policy;        /* one frame alone or with the team: whichever has been faster lately */
+#if !CGP_RUNTIME
+    cgp_frame_policy policy;    /* one frame alone or with the team: whichever has been faster lately */
+#endif
     /* basis: panels of R rows, npanels * h * R elements (see the kernels) */
     void *W;
     cgp_deformer_info info;
@@ -1439,22 +1422,15 @@ static cgp_status deform_run(cgp_deformer *d, size_t frames, const double *H64, 
         if ((double)frames * (double)d->n * (double)d->h < SERIAL_WORK) nt = 1; /* waking a helper costs more than it saves */
         if (frames == 1) {
             frame_offsets_c(d, H64, H32, 1, d->slots[0].Dc);
+#if !CGP_RUNTIME
             if (nt > 1 && d->team) {
-                frame_policy *fp = &d->policy;
-                const int team_stalls = fp->stall_rate[1] > FRAME_STALL_MAX;
-                int best = fp->avg_us[1] > 0 && fp->avg_us[0] > 0 ? fp->avg_us[1] < fp->avg_us[0] : fp->avg_us[1] == 0;
-                if (team_stalls) best = 0;
-                int way = ++fp->count % (team_stalls ? FRAME_PROBE_SLOW : FRAME_PROBE) == 0 ? !best : best;
-                double t0 = cgp_seconds();
+                const int way = cgp_frame_policy_choose(&d->policy);
+                const double t0 = cgp_seconds();
                 cgp_parallel_chunks(NULL, way ? d->team : NULL, way ? nt : 1, d->nblocks, 1, deform_blocks_one, &cx);
-                double us = 1e6 * (cgp_seconds() - t0), *avg = &fp->avg_us[way];
-                const double typical = fp->avg_us[0] > 0 ? fp->avg_us[0] : *avg;
-                if (typical > 0) fp->stall_rate[way] += (1.0 / 32.0) * ((us > FRAME_STALL * typical) - fp->stall_rate[way]);
-                if (*avg == 0) *avg = us;
-                else *avg += 0.125 * ((us < 1.25 * *avg ? us : 1.25 * *avg) - *avg);
-            } else {
+                cgp_frame_policy_record(&d->policy, way, 1e6 * (cgp_seconds() - t0));
+            } else
+#endif
                 cgp_parallel_chunks(NULL, NULL, 1, d->nblocks, 1, deform_blocks_one, &cx);
-            }
         } else {
             const size_t nfc = (frames + FRAME_CHUNK - 1) / FRAME_CHUNK;
             cgp_parallel_chunks(pf, d->team, nt, d->nblocks * nfc, 1, deform_blocks_batch, &cx);
@@ -1788,7 +1764,9 @@ cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_al
     d->slots = NULL;
     /* the team and the frame policy are per handle (src's helpers serve src's calls only) */
     d->team = NULL;
+#if !CGP_RUNTIME
     memset(&d->policy, 0, sizeof d->policy);
+#endif
     d->progress = NULL; /* so is the progress callback (src's receiver is not this handle's) */
     d->progress_user = NULL;
     d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL; /* NULL: serial */

@@ -615,14 +615,24 @@ static int sequence_threads(const cgp_editor *e, int threads, size_t frames) {
     return cgp_thread_count(nt, frames);
 }
 
-/* Step 8 for a whole sequence: the meshes of the edited markers (float64 as one batch, float32 frame by frame). */
+/* Step 8 for a whole sequence: the meshes of the edited markers as one batch (row blocks over frames: each block of
+ * the basis read once for many frames, not once per frame). float32 vertices: the markers rounded to float first,
+ * as the frame call does, so that every frame equals cgp_editor_edit_frame's bit for bit; that copy is the call's
+ * one allocation (never per frame), and without memory the frames go one by one (the same bits). */
 static cgp_status mesh_sequence(cgp_editor *e, size_t frames, const double *markers_out, void *vertices_out, int nt,
                                 cgp_error *err) {
     if (e->vertex_type == CGP_VERTEX_F64)
         return cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err);
-    float *vo = vertices_out;
+    const size_t m3 = 3 * e->M;
+    float *vo = vertices_out, *hf = cgp_alloc_array(&e->alloc, frames * m3, sizeof(float));
+    if (hf) {
+        for (size_t r = 0; r < frames * m3; ++r) hf[r] = (float)markers_out[r];
+        cgp_status st = cgp_deformer_deform_batch_f32(e->deformer, frames, hf, vo, nt, err);
+        cgp_free(&e->alloc, hf);
+        return st;
+    }
     for (size_t i = 0; i < frames; ++i)
-        CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * 3 * e->M, vo + i * 3 * e->n_vertices, err));
+        CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * m3, vo + i * 3 * e->n_vertices, err));
     return CGP_OK;
 }
 

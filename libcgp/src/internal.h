@@ -91,6 +91,25 @@ int cgp_team_size(const cgp_team *t); /* helpers + 1 */
 void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, size_t n, size_t chunk,
                          cgp_lane_fn fn, void *ctx);
 
+/* One frame alone or with the handle's team, whichever has been faster lately (threads.c; the deformer's frame).
+ * The caller asks cgp_frame_policy_choose which way to run (0: alone, 1: with the team), times the frame and
+ * gives the wall time to cgp_frame_policy_record. No clock inside: the tests drive it with made-up timings. Both
+ * ways give the same bits; only the time differs. A zeroed struct is the initial state. Full library only (the
+ * engine runtime has no team). */
+typedef struct cgp_frame_policy {
+    double avg_us[2];     /* [0]: alone, [1]: with the team; 0 = not measured yet */
+    double stall_rate[2]; /* share of recent frames of that way slower than CGP_FRAME_STALL x the typical alone frame */
+    unsigned count;       /* frames chosen so far */
+} cgp_frame_policy;
+#define CGP_FRAME_PROBE 16              /* every 16th frame runs the other way (its average kept current) */
+#define CGP_FRAME_PROBE_SLOW 64         /* while the team stalls: the team tried every 64th frame only */
+#define CGP_FRAME_STALL 3.0             /* a frame slower than 3x the typical alone frame is a stall */
+#define CGP_FRAME_STALL_MAX (1.0 / 128) /* the team's stall rate above which frames run alone */
+#if !CGP_RUNTIME
+int cgp_frame_policy_choose(cgp_frame_policy *fp);
+void cgp_frame_policy_record(cgp_frame_policy *fp, int way, double us);
+#endif
+
 /* ---- small dense linear algebra in portable C (dense.c; both libraries, so results agree bit for bit) ---- */
 
 /* SVD of a 3 x 3 matrix A (row-major): A = U diag(S) V^T, S descending and >= 0, U and V orthogonal

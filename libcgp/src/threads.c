@@ -277,3 +277,35 @@ void cgp_parallel_chunks(const cgp_parallel_for *pf, cgp_team *team, int lanes, 
     run_lane(&job, 0);
 #endif
 }
+
+#if !CGP_RUNTIME
+/* One frame alone or with the team, whichever has been faster lately: on a quiet machine the helper halves a
+ * memory-bound frame; beside busy cores waking it costs more than it gives (its wake-up, or its preempting the
+ * caller on the same core). Each frame's wall time updates its way's average, a sample counting at most 1.25x
+ * the average (so preempted frames do not swing it: it tracks the typical frame, not the mean); every
+ * CGP_FRAME_PROBE-th frame runs the other way to keep its average current.
+ * The tail is tracked apart: a frame slower than CGP_FRAME_STALL x the typical alone frame is a stall (a helper
+ * preempted inside its chunk makes the caller wait for the OS to run it again: a millisecond, against 0.1 ms).
+ * Its rate per way is an average over the last ~32 frames of that way; while the team's exceeds
+ * CGP_FRAME_STALL_MAX (1 in 128, so that its stalls stay out of the p99), frames run alone and the team is tried
+ * only every CGP_FRAME_PROBE_SLOW-th frame (after one stall, 44 good probes to come back: (31/32)^44 / 32 <
+ * 1/128). Measured on 2 cores beside one busy process (bench_contention): the editor's frame p99 was 5x the
+ * quiet median with the team chosen by averages alone. tests/c/test_threads.c drives it with made-up timings. */
+int cgp_frame_policy_choose(cgp_frame_policy *fp) {
+    const int team_stalls = fp->stall_rate[1] > CGP_FRAME_STALL_MAX;
+    int best = fp->avg_us[1] > 0 && fp->avg_us[0] > 0 ? fp->avg_us[1] < fp->avg_us[0] : fp->avg_us[1] == 0;
+    if (team_stalls) best = 0;
+    return ++fp->count % (team_stalls ? CGP_FRAME_PROBE_SLOW : CGP_FRAME_PROBE) == 0 ? !best : best;
+}
+
+void cgp_frame_policy_record(cgp_frame_policy *fp, int way, double us) {
+    way = way != 0;
+    if (!(us >= 0)) us = 0; /* a clock that went back (or NaN) counts as a fast frame, never as a stall */
+    double *avg = &fp->avg_us[way];
+    const double typical = fp->avg_us[0] > 0 ? fp->avg_us[0] : *avg;
+    if (typical > 0)
+        fp->stall_rate[way] += (1.0 / 32.0) * ((us > CGP_FRAME_STALL * typical) - fp->stall_rate[way]);
+    if (*avg == 0) *avg = us;
+    else *avg += 0.125 * ((us < 1.25 * *avg ? us : 1.25 * *avg) - *avg);
+}
+#endif

@@ -301,6 +301,19 @@ TEST(float32_and_create_errors) {
         double md = 0;
         for (int k = 0; k < NV * 3; ++k) md = fmax(md, fabs(v[k] - v64[k]));
         CHECK(md < 1e-4);
+        /* the sequence's float32 meshes (one batch over frames) equal the frame calls' bit for bit, any threads */
+        enum { SF = 5 };
+        static float vs[SF][NV * 3], vf[SF][NV * 3];
+        static double ms[SF][M * 3], mf[M * 3];
+        for (int f = 0; f < SF; ++f) {
+            CHECK_STATUS(cgp_editor_edit_frame(ed, f, markers + f * M * 3, mf, vf[f], NULL, NULL, &e), CGP_OK, e);
+        }
+        for (int threads = 1; threads <= 2; ++threads) {
+            memset(vs, 0, sizeof vs);
+            CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, SF, markers, &ms[0][0], &vs[0][0], NULL, NULL, threads, &e),
+                         CGP_OK, e);
+            CHECK(memcmp(vs, vf, sizeof vs) == 0);
+        }
         cgp_editor_destroy(e64);
         cgp_editor_destroy(ed);
     }

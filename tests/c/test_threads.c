@@ -2,6 +2,7 @@
  * serial result bit for bit whichever executor runs it -- libcgp's own helpers, threads = 1, or a caller's
  * cgp_parallel_for that runs the ranges in reverse, on pthreads, or hands out uneven pieces (issue 16). */
 #include "cgp/cgp.h"
+#include "../../libcgp/src/internal.h" /* cgp_frame_policy: the deformer frame's team-or-alone rule */
 #include "test_macros.h"
 #include "grid_mesh.h"
 
@@ -204,11 +205,81 @@ TEST(gp_predict_any_executor) {
     free(S), free(T), free(X);
 }
 
+/* The deformer frame's policy (cgp_frame_policy, threads.c) driven by made-up timings, no clock: the faster way
+ * wins with a probe of the other every 16th frame; one team frame over 3x the typical alone frame (a stall) sends
+ * frames alone with the team tried only every 64th; 44 stall-free team probes bring it back, 43 do not. */
+static int run_policy(cgp_frame_policy *fp, int frames, double alone_us, double team_us, int *team_frames) {
+    int last = -1;
+    *team_frames = 0;
+    for (int f = 0; f < frames; ++f) {
+        last = cgp_frame_policy_choose(fp);
+        *team_frames += last;
+        cgp_frame_policy_record(fp, last, last ? team_us : alone_us);
+    }
+    return last;
+}
+
+TEST(frame_policy_stall_rule) {
+    cgp_frame_policy fp;
+    memset(&fp, 0, sizeof fp);
+    int team;
+    /* warm-up: the team is tried first (unmeasured), alone on the 16th frame; then the faster way, the team */
+    run_policy(&fp, 64, 100.0, 60.0, &team);
+    CHECK(fp.avg_us[0] == 100.0 && fp.avg_us[1] == 60.0);
+    run_policy(&fp, 128, 100.0, 60.0, &team);
+    CHECK(team == 128 - 128 / CGP_FRAME_PROBE); /* every 16th frame probes alone */
+    /* the team slower on average: alone wins, the team probed every 16th frame */
+    cgp_frame_policy slow = fp;
+    run_policy(&slow, 256, 100.0, 200.0, &team); /* 200 < 3 x 100: slower, not a stall */
+    CHECK(slow.stall_rate[1] == 0.0);
+    run_policy(&slow, 128, 100.0, 200.0, &team);
+    CHECK(team == 128 / CGP_FRAME_PROBE);
+    /* one stall of the team (2 ms against a typical 0.1 ms alone) */
+    CHECK(cgp_frame_policy_choose(&fp) == 1);
+    cgp_frame_policy_record(&fp, 1, 2000.0);
+    CHECK(fp.stall_rate[1] > CGP_FRAME_STALL_MAX);
+    /* frames now run alone; the team only on every 64th frame */
+    const unsigned c0 = fp.count;
+    int probes = 0;
+    for (int f = 0; f < 43 * CGP_FRAME_PROBE_SLOW; ++f) {
+        int way = cgp_frame_policy_choose(&fp);
+        CHECK(way == (fp.count % CGP_FRAME_PROBE_SLOW == 0));
+        probes += way;
+        cgp_frame_policy_record(&fp, way, way ? 60.0 : 100.0);
+    }
+    CHECK(probes == (int)((c0 + 43 * CGP_FRAME_PROBE_SLOW) / CGP_FRAME_PROBE_SLOW - c0 / CGP_FRAME_PROBE_SLOW));
+    CHECK(probes == 43);
+    CHECK(fp.stall_rate[1] > CGP_FRAME_STALL_MAX); /* 43 good probes: still above 1 in 128 */
+    /* the 44th good probe takes the rate under 1 in 128: the team is back, probed alone every 16th frame */
+    int way = -1;
+    while (way != 1) {
+        way = cgp_frame_policy_choose(&fp);
+        cgp_frame_policy_record(&fp, way, way ? 60.0 : 100.0);
+    }
+    CHECK(fp.stall_rate[1] < CGP_FRAME_STALL_MAX);
+    run_policy(&fp, 128, 100.0, 60.0, &team);
+    CHECK(team == 128 - 128 / CGP_FRAME_PROBE);
+    /* stalls of frames run alone never exclude the team; a stall needs > 3x: exactly 3x is not one */
+    cgp_frame_policy q;
+    memset(&q, 0, sizeof q);
+    run_policy(&q, 64, 100.0, 60.0, &team);
+    cgp_frame_policy_record(&q, 1, 300.0);
+    CHECK(q.stall_rate[1] == 0.0);
+    cgp_frame_policy_record(&q, 0, 5000.0);
+    CHECK(q.stall_rate[1] == 0.0 && q.stall_rate[0] > 0);
+    CHECK(q.avg_us[0] == 100.0 + 0.125 * (125.0 - 100.0)); /* a slow sample counts at most 1.25x the average */
+    /* a clock that goes back, or NaN: a fast frame, never a stall or a NaN average */
+    cgp_frame_policy_record(&q, 1, -5.0);
+    cgp_frame_policy_record(&q, 1, NAN);
+    CHECK(q.stall_rate[1] == 0.0 && isfinite(q.avg_us[1]));
+}
+
 int main(void) {
     RUN(gp_predict_any_executor);
     RUN(basis_f32_any_executor);
     RUN(basis_f64_any_executor);
     RUN(solve_any_executor);
     RUN(teams_come_and_go);
+    RUN(frame_policy_stall_rule);
     return test_summary();
 }
