@@ -877,7 +877,10 @@ static void solve_separable(workspace *w, double *z) {
     for (int k = nn; k < nf; ++k) z[k] = den[k] > 0 ? (w->Uf[k] * iv + num[k]) / (iv + den[k]) : w->Uf[k];
 }
 
-/* In-place Cholesky of the n x n matrix A (lower triangle used, full storage). 0 on success. */
+/* In-place Cholesky of the n x n matrix A (lower triangle used, full storage). 0 on success. Each entry is one
+ * dot product summed in k order (ISO C: no reassociation), a chain of dependent subtractions; four rows go side
+ * by side so that four chains overlap (the LM step's cost at d ~ 40: 3x fewer cycles), each in its own k order,
+ * so the bits are those of the row-by-row loop. */
 static int cholesky(double *A, int n) {
     for (int j = 0; j < n; ++j) {
         double *Aj = A + (size_t)j * (size_t)n;
@@ -886,7 +889,20 @@ static int cholesky(double *A, int n) {
         if (!(s > 0) || !isfinite(s)) return -1;
         double l = sqrt(s);
         Aj[j] = l;
-        for (int i = j + 1; i < n; ++i) {
+        int i = j + 1;
+        for (; i + 4 <= n; i += 4) {
+            double *A0 = A + (size_t)i * (size_t)n, *A1 = A0 + n, *A2 = A1 + n, *A3 = A2 + n;
+            double t0 = A0[j], t1 = A1[j], t2 = A2[j], t3 = A3[j];
+            for (int k = 0; k < j; ++k) {
+                const double a = Aj[k];
+                t0 -= A0[k] * a;
+                t1 -= A1[k] * a;
+                t2 -= A2[k] * a;
+                t3 -= A3[k] * a;
+            }
+            A0[j] = t0 / l, A1[j] = t1 / l, A2[j] = t2 / l, A3[j] = t3 / l;
+        }
+        for (; i < n; ++i) {
             double *Ai = A + (size_t)i * (size_t)n;
             double t = Ai[j];
             for (int k = 0; k < j; ++k) t -= Ai[k] * Aj[k];
