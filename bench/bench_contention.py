@@ -235,17 +235,39 @@ def part2():
     face_basis = ds.basis.astype(np.float32)
     Dall = np.ones((face_basis.shape[1], 3 * FRAMES), np.float32)
     reps = 5 if QUICK else 11
-    t_mark = timed(lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
-                                                   mesh_fn=lambda m: None), reps)
-    t_mesh = timed(lambda r: session.apply(), reps)
-    t_three = timed(lambda r: session.apply(three), reps)
-    t_sg = timed(lambda r: face_basis @ Dall, reps)
-    peer = t_mark[0] + t_sg[0]
-    print(f"  apply 500 frames (sample, {len(seq.rest_vertices)} v): markers alone {t_mark[0]:.1f} ms, with mesh "
-          f"{t_mesh[0]:.1f} ms, 3 constraints + mesh {t_three[0]:.1f} ms | one sgemm of the basis over all frames "
-          f"{t_sg[0]:.1f} ms")
-    print(f"    mesh / (markers + sgemm) = {t_mesh[0] / peer:.2f}x (target <= 1.2); 3 constraints add "
-          f"{100 * (t_three[0] / t_mesh[0] - 1):.0f}% (target <= 30%)")
+    markers_out = session.apply().markers
+    # EditSession.apply on this rig take = the C editor's weights path (the markers edit, then each frame's rig
+    # weights solved from the edited markers, rig.c) + the meshes (one batch deform of the edited markers); the
+    # pieces timed apart, interleaved with the whole, so that the ratios come from one stretch of the run
+    pieces = {
+        "mark": lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
+                                                mesh_fn=lambda m: None),
+        "nomesh": lambda r: style._apply_features(seq, [], guard=None, threads=None, mesh_fn=lambda m: None,
+                                                  key_frames=True, space=None),
+        "meshonly": lambda r: session.mesh_of(markers_out),
+        "mesh": lambda r: session.apply(),
+        "three": lambda r: session.apply(three),
+        "sg": lambda r: face_basis @ Dall,
+    }
+    samples = {k: [] for k in pieces}
+    for k, fn in pieces.items():
+        fn(0)
+    for _ in range(reps):
+        for k, fn in pieces.items():
+            t = time.perf_counter()
+            fn(0)
+            samples[k].append(1e3 * (time.perf_counter() - t))
+    med = {k: float(np.median(v)) for k, v in samples.items()}
+    peer = med["mark"] + med["sg"]
+    print(f"  apply 500 frames (sample, {len(seq.rest_vertices)} v; medians of {reps}, interleaved): markers alone "
+          f"{med['mark']:.1f} ms, with mesh {med['mesh']:.1f} ms, 3 constraints + mesh {med['three']:.1f} ms | one "
+          f"sgemm of the basis over all frames {med['sg']:.1f} ms")
+    print(f"    mesh / (markers + sgemm) = {med['mesh'] / peer:.2f}x (target <= 1.2); 3 constraints add "
+          f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%)")
+    print(f"    where the mesh apply goes: the edit of this rig take without the mesh (markers + rig weights) "
+          f"{med['nomesh']:.1f} ms (markers alone {med['mark']:.1f}: the rig weights {med['nomesh'] - med['mark']:.1f}), "
+          f"the meshes {med['meshonly']:.1f} ms = {med['meshonly'] / med['sg']:.2f}x the sgemm; "
+          f"mesh apply / (its edit without the mesh + sgemm) = {med['mesh'] / (med['nomesh'] + med['sg']):.2f}x")
     print(f"  load average at end {load()}")
 
 

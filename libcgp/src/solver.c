@@ -1021,6 +1021,14 @@ static int solve_lm(workspace *w, double *z, int max_it) {
             lambda = lambda > 1e-10 ? lambda * 0.1 : 0.0;
         } else {
             if (sn <= 1e-12 * (w->s->L + zn)) break; /* rounding-limited at the optimum */
+            if (lambda == 0.0 && 0.5 * gs <= 64.0 * DBL_EPSILON * fabs(L)) {
+                /* The undamped Newton step failed only because the decrease it predicts (0.5 g^T H^-1 g) is
+                 * within the rounding of L itself: no line search can see it, and damping then spent up to
+                 * ~30 more iterations in that noise (the 1% of frames that made one solve's p99 3.8x its
+                 * median, bench_contention). Take the step and stop, as the converged test above does. */
+                for (int k = 0; k < nf; ++k) z[k] += w->step[k];
+                break;
+            }
             lambda = lambda == 0 ? 1e-6 : lambda * 10;
             if (lambda > 1e8) break;
         }
