@@ -249,6 +249,10 @@ def part2():
         "three": lambda r: session.apply(three),
         "sg": lambda r: face_basis @ Dall,
     }
+    try:
+        pieces["nomesh"](0)
+    except TypeError:  # a peer build older than the weights path of sessions (no `space`): the whole apply only
+        del pieces["nomesh"]
     samples = {k: [] for k in pieces}
     for k, fn in pieces.items():
         fn(0)
@@ -264,10 +268,11 @@ def part2():
           f"sgemm of the basis over all frames {med['sg']:.1f} ms")
     print(f"    mesh / (markers + sgemm) = {med['mesh'] / peer:.2f}x (target <= 1.2); 3 constraints add "
           f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%)")
-    print(f"    where the mesh apply goes: the edit of this rig take without the mesh (markers + rig weights) "
-          f"{med['nomesh']:.1f} ms (markers alone {med['mark']:.1f}: the rig weights {med['nomesh'] - med['mark']:.1f}), "
-          f"the meshes {med['meshonly']:.1f} ms = {med['meshonly'] / med['sg']:.2f}x the sgemm; "
-          f"mesh apply / (its edit without the mesh + sgemm) = {med['mesh'] / (med['nomesh'] + med['sg']):.2f}x")
+    if "nomesh" in med:
+        print(f"    where the mesh apply goes: the edit of this rig take without the mesh (markers + rig weights) "
+              f"{med['nomesh']:.1f} ms (markers alone {med['mark']:.1f}: the rig weights {med['nomesh'] - med['mark']:.1f}), "
+              f"the meshes {med['meshonly']:.1f} ms = {med['meshonly'] / med['sg']:.2f}x the sgemm; "
+              f"mesh apply / (its edit without the mesh + sgemm) = {med['mesh'] / (med['nomesh'] + med['sg']):.2f}x")
     print(f"  load average at end {load()}")
 
 

@@ -18,6 +18,7 @@ Choices that differ from the paper's literal model, each measured on real face t
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Mapping
 
@@ -78,6 +79,7 @@ class EditSession:
         self.mesh_dtype = mesh_dtype  # of result meshes: float32 halves the memory traffic of a sequence
         self._style = None
         self._features = None  # cache: (model id, X) of the unedited sequence
+        self._last_meshes = None  # the last whole-sequence meshes, written over by the next when nobody kept them
 
     # ---------------------------------------------------------------- editing
 
@@ -326,7 +328,26 @@ class EditSession:
         """Meshes (K, n, 3) for edited markers (K, M, 3) of the given frames (see result_meshes)."""
         if not self.sequence.has_mesh:
             return None
-        return result_meshes(self.sequence, self.marker_deformer, markers, frames, self.mesh_dtype)
+        whole = isinstance(frames, slice) and frames == slice(None) and not self.sequence.is_mesh_sequence
+        out = self._spare_meshes(len(markers)) if whole else None
+        meshes = result_meshes(self.sequence, self.marker_deformer, markers, frames, self.mesh_dtype, out=out)
+        if whole:
+            self._last_meshes = meshes
+        return meshes
+
+    def _spare_meshes(self, n_frames: int):
+        """The previous whole-sequence meshes to write the next into, when nothing but this session refers to
+        them any more (the result that held them was dropped, as in a drag's apply after apply): a fresh array
+        of a 500-frame, 10k-vertex take is 59 MB of new pages, whose first touch cost as much as a third of the
+        meshes' deform (bench_contention part 2). Anything still holding them (a result, a view, a buffer
+        export) adds a reference, and then they are left alone and a new array is made."""
+        spare, self._last_meshes = self._last_meshes, None
+        n = len(self.sequence.rest_vertices)
+        if (spare is None or spare.shape != (n_frames, n, 3) or spare.dtype != np.dtype(self.mesh_dtype)
+                or not spare.flags.c_contiguous or not spare.flags.writeable or spare.base is not None):
+            return None
+        probe = np.empty(0)  # a local referred to once, as `spare` now is: its count is the "nobody else" count
+        return spare if sys.getrefcount(spare) <= sys.getrefcount(probe) else None
 
     # ---------------------------------------------------------------- key-frame recommendation
 

@@ -56,15 +56,16 @@ def attach_rig_weights(result: Result, sequence, threads: int | None = None) -> 
     return result
 
 
-def result_meshes(seq, deformer, markers: np.ndarray, frames=slice(None), dtype="float32", progress=None):
+def result_meshes(seq, deformer, markers: np.ndarray, frames=slice(None), dtype="float32", progress=None, out=None):
     """The one mesh path of results (sessions, transfer, CLI, studio export): meshes (K, n, 3) for edited
     markers (K, M, 3) of the given frames, with `deformer` the sequence's marker deformer (every marker a handle;
     built once per face and reused). From a rest mesh, the thin-shell deformation that puts the handles on the
     markers; for a mesh sequence, each frame's own mesh plus the deformation of the marker edit, so detail the
-    markers never saw is kept. progress: as ThinShellDeformer.deform_sequence's (the share of frames deformed)."""
+    markers never saw is kept. progress: as ThinShellDeformer.deform_sequence's (the share of frames deformed).
+    out: None, or a C-contiguous (K, n, 3) array of `dtype` the rest-mesh meshes are written into (returned)."""
     if seq.is_mesh_sequence:
         rest_h = seq.rest_vertices[seq.marker_vertices]
         disp = deformer.deform_sequence(rest_h[None] + (markers - seq.markers[frames]),
                                         progress=progress) - seq.rest_vertices[None]
         return (seq.mesh_vertices[frames] + disp).astype(dtype, copy=False)
-    return deformer.deform_sequence(markers, dtype=dtype, progress=progress)
+    return deformer.deform_sequence(markers, out=out, dtype=dtype, progress=progress)

@@ -217,6 +217,38 @@ def test_mesh_output_follows_the_edited_markers(face, perf):
     np.testing.assert_allclose(result.mesh[:, seq.marker_vertices], result.markers, atol=1e-4)
 
 
+def test_apply_writes_meshes_only_into_an_array_nobody_holds(face, perf):
+    """EditSession.apply writes the next whole-sequence meshes into the last ones when nothing outside the
+    session refers to them (no 59 MB of new pages per apply in a drag); a held result, or a view of it, keeps
+    its meshes, and every mesh equals a fresh deform of its markers."""
+    seq, truth, session = make_session(face, perf, sadder, EVEN20[:6], mesh="rest")
+    deformer = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
+    three = [cgp.KeepSpeech(), cgp.MouthWidth(scale=1.1)]
+
+    def address(a):
+        return a.__array_interface__["data"][0]
+
+    first = session.apply()
+    kept = first.mesh.copy()
+    second = session.apply(three)  # `first` is held: a new array
+    assert address(second.mesh) != address(first.mesh)
+    np.testing.assert_array_equal(first.mesh, kept)
+    np.testing.assert_array_equal(second.mesh, deformer.deform_sequence(second.markers, dtype="float32"))
+    where = address(second.mesh)
+    del second
+    third = session.apply()  # `second` was dropped: written into its array
+    assert address(third.mesh) == where
+    np.testing.assert_array_equal(third.mesh, kept)
+    view = third.mesh[3]
+    before = view.copy()
+    where = address(third.mesh)
+    del third
+    fourth = session.apply(three)  # a view of `third`'s meshes is alive: left alone
+    assert address(fourth.mesh) != where
+    np.testing.assert_array_equal(view, before)
+    np.testing.assert_array_equal(fourth.mesh, deformer.deform_sequence(fourth.markers, dtype="float32"))
+
+
 def test_regions_constraint_leaves_other_regions_untouched(face, perf):
     seq, truth, session = make_session(face, perf, sadder, EVEN20)
     result = session.apply([cgp.Regions(["forehead"])])
