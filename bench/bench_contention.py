@@ -248,7 +248,9 @@ def part2():
         "mesh": lambda r: session.apply(),
         "three": lambda r: session.apply(three),
         "sg": lambda r: face_basis @ Dall,
+        "sg_out": lambda r: np.matmul(face_basis, Dall, out=sg_out),  # into one array kept across calls
     }
+    sg_out = np.empty((face_basis.shape[0], Dall.shape[1]), np.float32)
     try:
         pieces["nomesh"](0)
     except TypeError:  # a peer build older than the weights path of sessions (no `space`): the whole apply only
@@ -267,7 +269,9 @@ def part2():
           f"{med['mark']:.1f} ms, with mesh {med['mesh']:.1f} ms, 3 constraints + mesh {med['three']:.1f} ms | one "
           f"sgemm of the basis over all frames {med['sg']:.1f} ms")
     print(f"    mesh / (markers + sgemm) = {med['mesh'] / peer:.2f}x (target <= 1.2); 3 constraints add "
-          f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%)")
+          f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%); with the sgemm writing into a kept array "
+          f"({med['sg_out']:.1f} ms, as the session now does with meshes nobody holds): "
+          f"{med['mesh'] / (med['mark'] + med['sg_out']):.2f}x")
     if "nomesh" in med:
         print(f"    where the mesh apply goes: the edit of this rig take without the mesh (markers + rig weights) "
               f"{med['nomesh']:.1f} ms (markers alone {med['mark']:.1f}: the rig weights {med['nomesh'] - med['mark']:.1f}), "
