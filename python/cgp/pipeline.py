@@ -303,7 +303,11 @@ class EditSession:
         saved space, chosen by `learn(space=...)`), "markers", "weights", "both" or "auto" for this call; all
         through the C editor's weights path, as StyleModel.apply and an engine's cgp_editor, so they give the
         same weights (see cgp.weight_space). result.report["weight_space"] says which was used and why.
-        Markers, confidence and meshes do not depend on it."""
+        Markers, confidence and meshes do not depend on it.
+
+        result.mesh (F, n, 3) may be the previous apply's mesh array written over, when nothing outside the
+        session still refers to it (the previous result dropped, as in a drag); a result or view you keep is
+        never written into."""
         check_space(space)
         style = self._style if self._style is not None else self.learn()
         t0 = time.perf_counter()
