@@ -1280,11 +1280,16 @@ CGP_API cgp_status cgp_rigid_fit(size_t n, const double *src, const double *dst,
  * the span of the shapes before it). The answer is then the unique minimiser of the regularised problem: a
  * dependent shape takes only the weight the earlier shapes cannot (a copy of an earlier shape gets ~0), and
  * the weights of a rig without dependent shapes are the exact bounded least-squares solution.
- * Method: an exact primal active-set method on the K x K normal equations (free variables solved by a
- * Cholesky of their block, one released per round: the most violating KKT multiplier; a step blocked by a
- * bound fixes that shape), warm-started from given weights, within a bounded number of rounds. It ends at
- * the KKT point: free weights at the minimiser of their block, the gradient g = H w - c >= 0 at lower bounds
- * and <= 0 at upper bounds (to a tolerance relative to the problem's own scale).
+ * Method: active sets on the K x K normal equations, the free weights solved by an updated Cholesky factor
+ * of their block, within a bounded number of rounds. On a rig well-conditioned at the markers, a solve first
+ * runs a primal-dual active-set phase (at most 6 rounds: every free shape whose block minimiser leaves its
+ * bounds is fixed, every bound shape with a wrong-signed multiplier freed, at once) unless it starts cold
+ * from every shape free (no warm weights, smooth 0, no shape with equal bounds: each frame on its own, as the
+ * editor's markers path). If the phase does not converge, or does not run, an exact primal active-set method
+ * solves from the frame's start (a step blocked by a bound fixes that shape; the shapes violating KKT are
+ * released together, falling back to the most violating one when one of them cannot move inward). Both
+ * end at the KKT point: free weights at the minimiser of their block, the gradient g = H w - c >= 0 at lower
+ * bounds and <= 0 at upper bounds (to a tolerance relative to the problem's own scale).
  * A rig is immutable after create: every call on a const cgp_rig* may run from many threads at once, each
  * with its own cgp_rig_scratch for the per-frame solve. */
 typedef struct cgp_rig cgp_rig;
