@@ -76,6 +76,7 @@ int main(int argc, char **argv) {
             if (rep.iterations > max_rounds) max_rounds = rep.iterations;
         }
     long rounds_cold = 0;
+    int *cold_rounds = malloc(sizeof(int) * F), *cold_bound = malloc(sizeof(int) * F);
     for (int r = 0; r < reps; ++r)
         for (int64_t f = 0; f < F; ++f) {
             double w[4096];
@@ -84,6 +85,8 @@ int main(int argc, char **argv) {
             cgp_rig_solve_frame(rig, s, mk + f * M * 3, NULL, NULL, NULL, w, &rep, &e);
             tc[r * F + f] = bench_now_us() - t0;
             rounds_cold += rep.iterations;
+            cold_rounds[f] = rep.iterations;
+            cold_bound[f] = (int)(rep.n_lower + rep.n_upper);
             if (rep.iterations > max_rounds_cold) max_rounds_cold = rep.iterations;
         }
     /* each frame's fastest of the repeats: the solve's own cost with the machine's preemptions (which dominate
@@ -96,6 +99,8 @@ int main(int argc, char **argv) {
             if (tc[r * F + f] < fc[f]) fc[f] = tc[r * F + f];
         }
     }
+    double *fc_frame = malloc(sizeof(double) * F); /* fc in frame order (bench_summarise sorts) */
+    for (int64_t f = 0; f < F; ++f) fc_frame[f] = fc[f];
     bench_stats mw = bench_summarise(fw, (size_t)F), mc = bench_summarise(fc, (size_t)F);
     bench_stats a = bench_summarise(tw, (size_t)(F * reps)), b = bench_summarise(tc, (size_t)(F * reps));
     printf("C rig_solve_frame K=%lld M=%lld warm  median %8.2f us  p99 %8.2f us  min %6.2f  (mean rounds %.2f, max %d)\n",
@@ -105,7 +110,23 @@ int main(int argc, char **argv) {
            max_rounds_cold);
     printf("C rig_solve_frame per-frame fastest of %d: warm median %8.2f us  p99 %8.2f us; cold median %8.2f us  p99 %8.2f us\n",
            reps, mw.median, mw.p99, mc.median, mc.p99);
-    free(fw), free(fc);
+    /* where the cold tail comes from: each frame's fastest cold solve by its active-set rounds, and the frames
+     * at or above the p99 */
+    printf("cold per-frame fastest of %d by rounds:", reps);
+    for (int n = 1; n <= max_rounds_cold; ++n) {
+        int count = 0;
+        double sum = 0;
+        for (int64_t f = 0; f < F; ++f)
+            if (cold_rounds[f] == n) ++count, sum += fc_frame[f];
+        if (count) printf("  %d: %d frames, mean %.2f us", n, count, sum / count);
+    }
+    printf("\ncold tail (fastest of %d >= its p99):", reps);
+    for (int64_t f = 0; f < F; ++f)
+        if (fc_frame[f] >= mc.p99)
+            printf("  frame %lld %.2f us, %d rounds, %d at a bound", (long long)f, fc_frame[f], cold_rounds[f],
+                   cold_bound[f]);
+    printf("\n");
+    free(fw), free(fc), free(fc_frame), free(cold_rounds), free(cold_bound);
     cgp_rig_scratch_destroy(s);
     cgp_rig_destroy(rig);
     free(D), free(n), free(mk), free(tw), free(tc), free(W);
