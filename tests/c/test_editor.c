@@ -755,6 +755,71 @@ TEST(sequence_progress_and_cancel) {
     cgp_editor_destroy(ed);
 }
 
+/* A progress callback that calls back into its own editor (attack pass 6): every non-const call is refused
+ * with CGP_ERR_BAD_STATE while the sequence runs (before: set_rig(NULL) freed the rig buffers of the running
+ * call and the next block crashed), the running call finishes with the same bits as without the callback. */
+typedef struct reentry_probe {
+    cgp_editor *ed;
+    const cgp_rig *rig;
+    const double *frame_in;
+    int calls, refused, asked;
+} reentry_probe;
+static int reenter_editor(void *user, double fraction) {
+    (void)fraction;
+    reentry_probe *p = user;
+    static double out[3 * M];
+    cgp_error e;
+    cgp_status st[8];
+    int n = 0;
+    st[n++] = cgp_editor_set_rig(p->ed, NULL, NULL, &e);
+    st[n++] = cgp_editor_set_rig(p->ed, p->rig, NULL, &e);
+    st[n++] = cgp_editor_set_progress(p->ed, NULL, NULL, &e);
+    st[n++] = cgp_editor_set_weight_space(p->ed, CGP_WEIGHT_SPACE_MARKERS, &e);
+    st[n++] = cgp_editor_set_key_frames(p->ed, 0, NULL, NULL, &e);
+    st[n++] = cgp_editor_set_constraints(p->ed, NULL, &e);
+    st[n++] = cgp_editor_edit_frame(p->ed, 0, p->frame_in, out, NULL, NULL, NULL, &e);
+    st[n++] = cgp_editor_edit_sequence(p->ed, 0, 1, p->frame_in, out, NULL, NULL, NULL, 1, &e);
+    p->asked += n;
+    for (int i = 0; i < n; ++i) p->refused += st[i] == CGP_ERR_BAD_STATE;
+    if (!strstr(e.msg, "progress callback")) p->refused = -1000;
+    p->calls++;
+    return 0;
+}
+
+TEST(progress_callback_reentering_the_editor_is_refused) {
+    enum { KS = 4, BIG = 600 };
+    static double D[KS * M * 3], Win[BIG * KS], ref[BIG * KS], out[BIG * KS], big[BIG * M * 3], mref[BIG * M * 3];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < BIG; ++f) {
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+        memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
+    }
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed || !rig) return;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, ref, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mref, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    reentry_probe p = {ed, rig, markers, 0, 0, 0};
+    CHECK_STATUS(cgp_editor_set_progress(ed, reenter_editor, &p, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(p.calls == 3 && p.refused == p.asked && p.asked == 24);
+    static double mout[BIG * M * 3];
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(mref, mout, sizeof mref) == 0);
+    CHECK(p.calls == 6 && p.refused == p.asked);
+    /* after the call the editor takes calls again */
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_set_rig(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 /* Unit-free: the same face, edits, mesh and constraints in another unit (x s) give markers and vertices x s and
  * the same confidence and guard, through the whole C path (region model fit, GP fit, style, editor). */
 static void scaled_run(double sc, double *m_out, double *v_out, double *conf, double *guard_out) {
@@ -929,6 +994,7 @@ int main(void) {
     RUN(retarget_similar_face);
     RUN(sequence_threads_mesh_no_alloc);
     RUN(sequence_progress_and_cancel);
+    RUN(progress_callback_reentering_the_editor_is_refused);
     RUN(editor_is_scale_equivariant);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);

@@ -1204,7 +1204,8 @@ CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_cons
  * in blocks of 256 and, between blocks, progress(user, frames done / frames) is called on the calling thread;
  * a non-zero return stops the call with CGP_ERR_CANCELLED (its outputs are then unspecified). NULL: none
  * (default). The callback never runs concurrently with itself and costs nothing per frame. The setting stays
- * for later calls until changed. */
+ * for later calls until changed. From inside the callback the editor's non-const calls (the setters, the frame
+ * and sequence calls) return CGP_ERR_BAD_STATE and change nothing; cgp_editor_destroy must not be called. */
 CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn progress, void *user,
                                            cgp_error *err);
 
