@@ -17,7 +17,7 @@ using deformer_ptr = unique_handle<cgp_deformer, cgp_deformer_destroy>;
 struct Deformer {
     deformer_ptr d;
     size_t n = 0, h = 0;
-    std::mutex mu;
+    handle_mutex mu;
 };
 
 // A caller-supplied output array: C-contiguous, writable, float32 or float64, of the given shape.
@@ -48,15 +48,17 @@ py::array deform(Deformer &self, const py::handle &P_obj, const py::object &out_
         farray P = to_farray(P_obj, "handle_positions");
         require_shape(P, "handle_positions", {h, 3});
         float *o = static_cast<float *>(out.mutable_data());
+        refuse_reentry(self.mu, "Deformer");
         py::gil_scoped_release nogil;
-        std::lock_guard<std::mutex> lock(self.mu);
+        handle_lock lock(self.mu);
         s = cgp_deformer_deform_f32(self.d.get(), P.data(), o, &err);
     } else {
         darray P = to_darray(P_obj, "handle_positions");
         require_shape(P, "handle_positions", {h, 3});
         double *o = static_cast<double *>(out.mutable_data());
+        refuse_reentry(self.mu, "Deformer");
         py::gil_scoped_release nogil;
-        std::lock_guard<std::mutex> lock(self.mu);
+        handle_lock lock(self.mu);
         s = cgp_deformer_deform(self.d.get(), P.data(), o, &err);
     }
     check(s, err);
@@ -91,8 +93,9 @@ py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object
         farray H = to_farray(H_obj, "H");
         require_shape(H, "H", {F, h, 3});
         float *o = static_cast<float *>(out.mutable_data());
+        refuse_reentry(self.mu, "Deformer");
         py::gil_scoped_release nogil;
-        std::lock_guard<std::mutex> lock(self.mu);
+        handle_lock lock(self.mu);
         cgp_deformer_set_progress(self.d.get(), pfn, &pp, nullptr);
         s = cgp_deformer_deform_batch_f32(self.d.get(), (size_t)F, H.data(), o, threads, &err);
         cgp_deformer_set_progress(self.d.get(), nullptr, nullptr, nullptr);
@@ -100,8 +103,9 @@ py::array deform_batch(Deformer &self, const py::handle &H_obj, const py::object
         darray H = to_darray(H_obj, "H");
         require_shape(H, "H", {F, h, 3});
         double *o = static_cast<double *>(out.mutable_data());
+        refuse_reentry(self.mu, "Deformer");
         py::gil_scoped_release nogil;
-        std::lock_guard<std::mutex> lock(self.mu);
+        handle_lock lock(self.mu);
         cgp_deformer_set_progress(self.d.get(), pfn, &pp, nullptr);
         s = cgp_deformer_deform_batch(self.d.get(), (size_t)F, H.data(), o, threads, &err);
         cgp_deformer_set_progress(self.d.get(), nullptr, nullptr, nullptr);

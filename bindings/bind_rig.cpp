@@ -19,7 +19,7 @@ struct InverseRig {
     size_t K = 0, M = 0;
     // The sequence solves set the handle's progress callback for their call, so they run one at a time on a
     // rig (each is threaded inside); shared_ptr keeps the struct movable.
-    std::shared_ptr<std::mutex> seq = std::make_shared<std::mutex>();
+    std::shared_ptr<handle_mutex> seq = std::make_shared<handle_mutex>();
 };
 
 cgp_rig_solve_opts solve_opts(double smooth, double sparsity, int max_iterations) {
@@ -72,9 +72,10 @@ static py::tuple solve_sequence_call(const InverseRig &r, py::ssize_t F, cgp_pro
     double *wp = W.mutable_data();
     cgp_error e{};
     cgp_status st;
+    refuse_reentry(*r.seq, "InverseRig");
     {
         py::gil_scoped_release nogil;
-        std::lock_guard<std::mutex> lock(*r.seq);
+        handle_lock lock(*r.seq);
         cgp_rig_set_progress(r.h.get(), pfn, &pp, nullptr);
         st = solve(wp, reps.data(), &e);
         cgp_rig_set_progress(r.h.get(), nullptr, nullptr, nullptr);

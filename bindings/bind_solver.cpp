@@ -85,7 +85,7 @@ struct Solver {
     size_t d = 0, M = 0, R = 0;
     // solve_sequence sets the handle's progress callback for its call, so sequence calls run one at a time on
     // a solver (each is threaded inside); shared_ptr keeps the struct movable.
-    std::shared_ptr<std::mutex> seq = std::make_shared<std::mutex>();
+    std::shared_ptr<handle_mutex> seq = std::make_shared<handle_mutex>();
 };
 
 std::vector<int> to_int_vector(const py::handle &obj, const char *name, size_t n) {
@@ -340,9 +340,10 @@ void bind_solver(py::module_ &m) {
                  std::vector<cgp_solve_report> reps((size_t)F);
                  cgp_error err;
                  cgp_status st;
+                 refuse_reentry(*s.seq, "Solver");
                  {
                      py::gil_scoped_release release;
-                     std::lock_guard<std::mutex> lock(*s.seq);
+                     handle_lock lock(*s.seq);
                      cgp_solver_set_progress(s.h.get(), pfn, &pp, nullptr);
                      st = cgp_solver_solve_sequence(s.h.get(), c.h.get(), (size_t)F, Ua.data(), Va.data(), Xa.data(),
                                                     Y.mutable_data(), reps.data(), threads, &err);

@@ -5,11 +5,15 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <atomic>
+#include <cstdio>
 #include <functional>
 #include <initializer_list>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "cgp/cgp.h"
@@ -94,6 +98,37 @@ void bind_rig(py::module_ &m);
 void bind_face(py::module_ &m);
 
 }  // namespace cgp_py
+
+// The mutex of a C handle whose calls the binding makes with the GIL released (one call at a time on the
+// handle). A plain std::mutex deadlocks when the thread holding it locks again, which is what a progress
+// callback calling back into the object of the running call does: refuse_reentry (GIL held, before releasing
+// it) raises cgp.errors.StateError there instead; other threads wait in handle_lock as on a mutex.
+struct handle_mutex {
+    std::mutex mu;
+    std::atomic<std::thread::id> owner{};  // the thread inside, else id() (only it can see its own id here)
+};
+inline void refuse_reentry(const handle_mutex &m, const char *what) {
+    if (m.owner.load() == std::this_thread::get_id()) {
+        cgp_error e{};
+        e.status = CGP_ERR_BAD_STATE;
+        snprintf(e.msg, sizeof e.msg, "%s: called from inside one of its own running calls (its progress "
+                 "callback?); use another %s there", what, what);
+        cgp_py::raise_error(e);
+    }
+}
+struct handle_lock {
+    handle_mutex &m;
+    explicit handle_lock(handle_mutex &m_) : m(m_) {
+        m.mu.lock();
+        m.owner.store(std::this_thread::get_id());
+    }
+    ~handle_lock() {
+        m.owner.store(std::thread::id());
+        m.mu.unlock();
+    }
+    handle_lock(const handle_lock &) = delete;
+    handle_lock &operator=(const handle_lock &) = delete;
+};
 
 // A Python progress callable behind a cgp_<handle>_set_progress (or cgp_region_model_opts.progress): called
 // with the GIL re-taken; a true return or an exception stops the C call (CGP_ERR_CANCELLED), and the exception

@@ -5,11 +5,10 @@ handles (L: cotangent Laplacian, M: lumped mass). The free-vertex system is fact
 """
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from . import _cgp
+from ._handle_lock import HandleLock
 from .errors import InvalidArgumentError, StateError
 
 _MODES = {"auto": 0, "solve": 1, "basis": 2}
@@ -61,7 +60,7 @@ class ThinShellDeformer:
             raise InvalidArgumentError(f"degenerate_area_tol must be None or >= 0 (got {degenerate_area_tol!r})")
         self._d = _cgp.Deformer(V, F, handles, float(stretch), float(bend), mass_i, mode_i, prec_i, factor_i,
                                 tol, int(threads))
-        self._lock = threading.Lock()  # the C deformer is one thread at a time; the binding releases the GIL
+        self._lock = HandleLock("ThinShellDeformer")  # the C deformer is one thread at a time (GIL released)
 
     # ---- per frame ----
     def deform(self, handle_positions, out=None):

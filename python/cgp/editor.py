@@ -15,11 +15,10 @@ per frame in C. `StyleModel.apply` and `EditSession.apply` run this same C code.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from . import _cgp
+from ._handle_lock import HandleLock
 from ._arrays import number
 from .constraints import Constraint, build_c_list
 from .errors import InvalidArgumentError
@@ -79,7 +78,7 @@ class Editor:
                               _PRECISIONS[dtype], bool(float32_output), int(threads), method,
                               None if face is None else face._c)
         self._constraints = ()
-        self._lock = threading.Lock()  # the C editor is one thread at a time; the binding releases the GIL
+        self._lock = HandleLock("Editor")  # the C editor is one thread at a time; the binding releases the GIL
 
     @property
     def n_markers(self) -> int:
@@ -114,8 +113,9 @@ class Editor:
         Rig.solve_weights: edit_weights couples the frames of a sequence with smooth, edit_frame_weights pulls
         toward the `prev` weights it is given."""
         if rig is None:
-            self._c.set_rig(None)
-            self._rig = None
+            with self._lock:
+                self._c.set_rig(None)
+                self._rig = None
             return
         if not isinstance(rig, Rig):
             raise TypeError(f"rig must be a cgp.Rig, got {type(rig).__name__}")
@@ -165,7 +165,8 @@ class Editor:
         rig to markers, the edit, and back to weights (cgp_editor_edit_sequence_weights)."""
         if getattr(self, "_rig", None) is None:
             raise InvalidArgumentError("edit_weights needs a rig: call set_rig(rig) first")
-        return self._c.edit_sequence_weights(weights, int(first_frame), bool(mesh), int(threads))
+        with self._lock:
+            return self._c.edit_sequence_weights(weights, int(first_frame), bool(mesh), int(threads))
 
     def edit_frame_weights(self, frame: int, weights, prev=None):
         """One frame of a weight-driven face (cgp_editor_edit_frame_weights_from): weights (K,) -> (edited

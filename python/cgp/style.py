@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import threading
 import time
 
 import numpy as np
 
 from . import _cgp, _json
+from ._handle_lock import HandleLock
 from .constraints import Constraint, build_c_list, warn_unmet
 from .deformer import ThinShellDeformer
 from .errors import FileFormatError, InvalidArgumentError, StateError
@@ -93,7 +93,7 @@ class StyleModel:
         self._c = _c_style      # the cgp._cgp.Style: the loaded one, or made here from region_model and gp
         self._editors = {}      # (target neutral bytes or None, guard) -> cgp._cgp.Editor
         self._deformers = {}    # digest of (rest mesh, faces, marker vertices) -> its marker ThinShellDeformer
-        self._lock = threading.Lock()  # a C editor is used by one thread at a time
+        self._lock = HandleLock("StyleModel")  # a C editor is used by one thread at a time
         if _c_style is None:  # the C style copies the given models once (cgp_style_create); then the views
             threads = getattr(gp, "threads", 0)
             c = self._c_style()
