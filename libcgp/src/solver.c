@@ -1197,6 +1197,18 @@ static cgp_status solve_hard(workspace *w, double *z, const frame_info *fi, int 
 /* ---------------------------------------------------------------------------------------------------- */
 /* one frame                                                                                            */
 
+/* The report's "met" (the rounds above keep fi.tol): a penalised Keep / Regions constraint cannot reach its
+ * 1.6e-10 L tolerance (it keeps ~1 / (1 + 2 w) of the change; beside a marker constraint that pulls on its
+ * features it moves them a little even when it asked for no change), which reported 2e-8 mm residuals as
+ * "not met on N of M frames". So the verdict holds its features to what a marker constraint is held to,
+ * opts.marker_tolerance L (0.01 mm on a 63 mm face: relative to the data's scale). Not with a given
+ * tolerance, nor for HARD (equalities). */
+static double verdict_tolerance(const cgp_solver *s, const cgp_constraint *k, double tol) {
+    const cgp_solver_opts *o = &s->opts;
+    if (!is_feature_kind(k->kind) || k->tolerance > 0 || o->method == CGP_SOLVER_HARD) return tol;
+    return fmax(tol, o->marker_tolerance * s->L);
+}
+
 static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t frame, const double *U, double V,
                               const double *x, double *y, cgp_solve_report *rep, cgp_error *err) {
     const cgp_solver *s = w->s;
@@ -1316,7 +1328,8 @@ static cgp_status solve_frame(workspace *w, const cgp_constraints *c, int64_t fr
         const block *B = &w->blocks[fi.block_of[i]];
         rep->weight[i] = B->w;
         rep->residual[i] = block_residual(w, B, z);
-        rep->met[i] = rep->residual[i] <= fi.tol[i];
+        rep->tolerance[i] = verdict_tolerance(s, &c->items[i], fi.tol[i]);
+        rep->met[i] = rep->residual[i] <= rep->tolerance[i];
         if (!rep->met[i]) rep->all_met = 0;
     }
     if (o->method == CGP_SOLVER_HARD && !rep->all_met) {

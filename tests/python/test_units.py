@@ -248,3 +248,34 @@ def test_a_style_from_before_unit_free_constants_loads_and_behaves_as_it_did():
     size = np.ptp(ref["markers"].reshape(-1, 3), axis=0).max()
     np.testing.assert_allclose(out.markers, ref["markers"], rtol=0, atol=1e-13 * size)
     np.testing.assert_allclose(out.confidence, ref["confidence"], rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("s", [1e-3, 1.0, 1e3])
+def test_a_penalised_keep_is_met_within_the_marker_tolerance(sample, s):
+    """Attack pass 6: KeepSpeech beside MouthWidth (so penalised, not fixed) left its speech features ~3e-5 mm
+    from where it holds them, yet was reported "not met on 160 of 160 frames" against its absolute 1.6e-10 L
+    tolerance. The verdict now holds them to the marker tolerance 1.6e-4 L, in any unit; a keep too weak to hold
+    is still reported."""
+    seq = scaled(sample, s)
+    e = cgp.EditSession(seq)
+    for f in (10, 60, 120):
+        m = seq.markers[f].copy()
+        m[:6, 1] += 2.0 * s
+        m[20:24, 0] += 0.7 * s
+        e.edit(f, m)
+    style = e.learn()
+    L = style.region_model.length_scale
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "not met" warning
+        res = e.apply([cgp.KeepSpeech(), cgp.MouthWidth(scale=1.1)])
+    frames = res.report["frames"]
+    res0 = np.array([r.residual[0] for r in frames])
+    tol = np.array([r.tolerance[0] for r in frames])
+    assert all(r.active[0] and r.met[0] and not r.exact[0] for r in frames)
+    assert (res0 > 1e-10 * 63 * s).any()        # above the old absolute 1.6e-10 L: these were "not met"
+    assert (tol == tol[0]).all() and 1.6e-4 * 30 * s < tol[0] < 1.6e-4 * 100 * s   # 1.6e-4 L, L ~ the face
+    assert res0.max() < 0.05 * tol[0]
+    np.testing.assert_allclose(tol[0], 1.6e-4 * L, rtol=1e-12)
+    weak = cgp.KeepSpeech(weight=1e-9, offset="style")          # at its cap it holds almost nothing
+    with pytest.warns(UserWarning, match=r"constraints\[0\] \(KeepSpeech\) not met on"):
+        e.apply([weak, cgp.MouthWidth(scale=1.1)])

@@ -638,7 +638,9 @@ typedef struct cgp_solver_opts {
     double length_scale;       /* L, > 0; 0 (default): the face size of the decode offset (see Units above) */
     double marker_tolerance;   /* met when |C| <= this * L (default 1.6e-4: 0.01 mm on a 63 mm face) */
     double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance L, this * target) (1e-4) */
-    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) */
+    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) of the rounds;
+                                * the report calls a penalised one met within marker_tolerance L, as a marker
+                                * constraint (not in HARD mode, nor with params.tolerance) */
     double requested_share;    /* marker constraints: also met only within this share of the change they ask
                                 * for (|C| at the GP mean), floored at 1e-3 x the tolerance (default 0.01; 0:
                                 * the absolute tolerance alone); not applied when params.tolerance is given */
