@@ -366,6 +366,11 @@ cgp_status cgp_container_parse(const unsigned char *buf, size_t size, uint32_t k
         sections[i].data = r.data + r.pos;
         sections[i].size = (size_t)len;
         r.pos += (size_t)len;
+        for (uint32_t j = 0; j < i; ++j) /* which copy counts would be the reader's choice: refuse both */
+            if (sections[j].tag == sections[i].tag) {
+                cgp_fourcc_string(sections[i].tag, got);
+                return cgp_fail(err, CGP_ERR_BAD_FORMAT, "section '%s' appears twice (sections %u and %u)", got, j, i);
+            }
     }
     if (r.pos != r.size)
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "file has %zu unexpected bytes after its sections", r.size - r.pos);

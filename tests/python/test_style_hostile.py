@@ -1,0 +1,113 @@
+"""Attack pass 6 on the style file's WSPC section (the weight-space model) and the container around it: a
+section present twice, every truncation of the section, oversized counts and NaN inside its GP payload. Each
+file is re-sealed with a valid CRC (so only the crafted part is wrong) and must be refused with one
+FileFormatError naming the section, never load, crash or hang."""
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+import cgp
+from cgp import sample
+from cgp.errors import FileFormatError
+
+
+def parse(blob):
+    """An independent reader of the container layout (serial.h): 16-byte header, then per section a
+    4-byte tag, u32 version, u64 size and the payload; a CRC32 of everything before it last."""
+    n = struct.unpack_from("<I", blob, 12)[0]
+    pos, sections = 16, []
+    for _ in range(n):
+        tag, ver, size = struct.unpack_from("<4sIQ", blob, pos)
+        sections.append((tag, ver, pos, size))
+        pos += 16 + size
+    return sections, pos
+
+
+def assemble(header, sections):
+    """header (16 bytes, its count fixed here) + (tag, version, payload) sections, CRC appended."""
+    body = bytearray(header)
+    struct.pack_into("<I", body, 12, len(sections))
+    for tag, ver, payload in sections:
+        body += struct.pack("<4sIQ", tag, ver, len(payload)) + payload
+    return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)) & 0xFFFFFFFF)
+
+
+@pytest.fixture(scope="module")
+def blob():
+    seq = sample.sequence(0, frames=40)
+    s = cgp.EditSession(seq)
+    for f in (0, 13, 26, 39):
+        e = seq.markers[f].copy()
+        e[:30, 1] += 0.8
+        s.edit(f, e)
+    data = s.learn(max_iter=40).to_bytes()
+    sections, end = parse(data)
+    assert [t for t, *_ in sections][-1] == b"WSPC" and end + 4 == len(data)
+    return data
+
+
+def pieces(data):
+    sections, _ = parse(data)
+    return data[:16], [(t, v, data[p + 16:p + 16 + n]) for t, v, p, n in sections]
+
+
+def test_the_reassembled_file_loads(blob):
+    header, secs = pieces(blob)
+    assert assemble(header, secs) == blob  # the crafting below changes only what each case says
+    cgp.StyleModel.from_bytes(blob)
+
+
+@pytest.mark.parametrize("which", [b"WSPC", b"KEYS", b"NOVL", b"META", b"GPRC", b"RMOD"])
+def test_a_section_present_twice_is_refused(blob, which):
+    """Before: the first copy was used and the second ignored (a reader choosing the last would load another
+    style from the same bytes)."""
+    header, secs = pieces(blob)
+    i = [t for t, _, _ in secs].index(which)
+    for twin in (secs[i], (which, secs[i][1], secs[i][2][:-8] + b"\0" * 8)):
+        with pytest.raises(FileFormatError, match=f"'{which.decode()}' appears twice"):
+            cgp.StyleModel.from_bytes(assemble(header, secs + [twin]))
+
+
+def test_every_truncation_of_the_weight_space_section_is_refused(blob):
+    header, secs = pieces(blob)
+    tag, ver, payload = secs[-1]
+    step = max(1, len(payload) // 300)  # every byte of the fixed head, then ~300 cuts through the GP payload
+    for cut in sorted(set(range(0, 40)) | set(range(0, len(payload), step))):
+        with pytest.raises(FileFormatError, match="WSPC"):
+            cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload[:cut])]))
+    # and one byte too many
+    with pytest.raises(FileFormatError, match="WSPC"):
+        cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload + b"\0")]))
+
+
+def test_oversized_counts_and_nan_in_the_weight_space_gp_are_refused(blob):
+    """Every u64 of the GP payload (after WSPC's 24-byte head) set to a huge count, and every f64 word to NaN in
+    turn: refused or (where the word is not a count) loaded, never a crash, a hang or a huge allocation."""
+    header, secs = pieces(blob)
+    tag, ver, payload = secs[-1]
+    gp = payload[24:]
+    loaded = refused = 0
+    for off in range(0, min(len(gp) - 8, 256), 4):
+        for value in (struct.pack("<Q", 1 << 62), struct.pack("<Q", 0xFFFFFFFFFFFFFFFF), struct.pack("<d", np.nan)):
+            p = bytearray(payload)
+            p[24 + off:24 + off + 8] = value
+            try:
+                cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, bytes(p))]))
+                loaded += 1
+            except FileFormatError as e:
+                assert "WSPC" in str(e), e
+                refused += 1
+    assert refused > 0
+
+
+def test_a_weight_space_gp_for_other_shapes_is_refused(blob):
+    """The weights GP maps the rig's K weights to K weights: a file whose WSPC holds another square GP (the
+    style's own, features -> features) is refused by the shapes the style names, with both counts."""
+    header, secs = pieces(blob)
+    tags = [t for t, _, _ in secs]
+    gprc = secs[tags.index(b"GPRC")][2]
+    tag, ver, payload = secs[-1]
+    with pytest.raises(FileFormatError, match=r"weight-space GP maps \d+ weights but the style names \d+ rig"):
+        cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload[:24] + gprc)]))
