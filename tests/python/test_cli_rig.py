@@ -133,3 +133,44 @@ def test_unmatched_channels_reported_once(take, capsys, tmp_path):
     assert err.count("match no shape") == 1 and "FooShape" in err and "HeadYaw" not in err
     assert main(["convert", str(tmp_path / "odd.csv"), str(tmp_path / "odd_out.csv"), "--rig", str(d / "rig.npz")]) == 0
     assert (tmp_path / "odd_out.csv").read_bytes() == (tmp_path / "odd.csv").read_bytes()
+
+
+def test_malformed_live_link_csv_one_line_exit_1_nothing_written(take, capsys, tmp_path):
+    """Attack pass 6: each command with --rig on a crafted Live Link CSV. Before: old-Mac CR line endings were
+    read as 90 frames by the parser but as no row by the writer-back (`info` raised IndexError, `edit` failed
+    on a shape mismatch), mixed endings or a U+2028 inside a row likewise disagreed, and "0_5" was read as the
+    weight 5 (Python's float accepts digit underscores). Now CR-only files work (and are written back with CR),
+    the others give one line naming the file (and line / column), exit 1, no output file."""
+    import re
+    d, rig = take
+    text = (d / "take.csv").read_text()
+    lines = text.splitlines()
+    cells = lines[4].split(",")
+    cases = {
+        "mixed.csv": ("\r\n".join(lines[:10]) + "\n" + "\n".join(lines[10:]) + "\n", "line endings"),
+        "sep.csv": ("\n".join(lines[:4] + [lines[4] + "\u2028" + lines[5]] + lines[6:]) + "\n", "line endings|fields"),
+        "underscore.csv": ("\n".join(lines[:4] + [",".join(cells[:7] + ["0_5"] + cells[8:])] + lines[5:]) + "\n",
+                           r"line 5, column 8 .*'0_5' is not a number"),
+    }
+    out = tmp_path / "out.csv"
+    for name, (body, msg) in cases.items():
+        p = tmp_path / name
+        p.write_bytes(body.encode())
+        for cmd in (["edit", str(p), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"), "-o", str(out)],
+                    ["convert", str(p), str(tmp_path / "out.glb"), "--rig", str(d / "rig.npz")],
+                    ["info", str(p), "--rig", str(d / "rig.npz")],
+                    ["recommend", str(p), "--rig", str(d / "rig.npz"), "-k", "2"]):
+            assert main(cmd) == 1, (name, cmd[0])
+            err = capsys.readouterr().err.strip()
+            assert "\n" not in err and name in err and re.search(msg, err), (name, cmd[0], err)
+            assert not out.exists() and not (tmp_path / "out.glb").exists()
+    cr = tmp_path / "cr.csv"
+    cr.write_bytes(text.replace("\n", "\r").encode())
+    assert main(["info", str(cr), "--rig", str(d / "rig.npz")]) == 0
+    assert "90 frames" in capsys.readouterr().out
+    assert main(["edit", str(cr), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"), "-o", str(out)]) == 0
+    b = out.read_bytes()
+    assert b"\n" not in b and b.count(b"\r") == 91
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
+                 "-o", str(tmp_path / "lf.csv")]) == 0
+    assert b.replace(b"\r", b"\n") == (tmp_path / "lf.csv").read_bytes()  # the same edit, CR kept

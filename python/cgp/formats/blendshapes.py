@@ -293,12 +293,14 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
                                      "like 01:02:03:04.567")
         try:
             vals = np.array(cells[first:], dtype=np.float64)  # fast path; the loop below explains a failure
-            if not np.all(np.isfinite(vals)):
+            if not np.all(np.isfinite(vals)) or "_" in line:  # float() reads "0_5" as 5: not a CSV number
                 raise ValueError
         except ValueError:
             vals = np.empty(len(names))
             for j, cell in enumerate(cells[first:]):
                 try:
+                    if "_" in cell:
+                        raise ValueError
                     vals[j] = float(cell)
                 except ValueError:
                     raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): {cell!r} "

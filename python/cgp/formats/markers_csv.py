@@ -73,6 +73,8 @@ def _parse_cells(path, lineno, cells, cols, first_col):
             vals[j] = np.nan
             continue
         try:
+            if "_" in cell:  # float() reads "0_5" as 5: not a CSV number
+                raise ValueError
             vals[j] = float(cell)
         except ValueError:
             raise format_error(path, f"line {lineno}, column {j + first_col} ({cols[j]}): {cell!r} is not a "

@@ -80,11 +80,14 @@ def read_take(path) -> LiveLinkTake:
         raw = f.read()
     bom = raw.startswith(b"\xef\xbb\xbf")
     text = raw[3:].decode("utf-8") if bom else raw.decode("utf-8")
-    newline = "\r\n" if "\r\n" in text else "\n"
+    newline = "\r\n" if "\r\n" in text else "\r" if "\r" in text and "\n" not in text else "\n"
     lines = text.split(newline)
     trailing = lines[-1] == ""
     if trailing:
         lines = lines[:-1]
+    if lines != text.splitlines():  # the rows read_arkit_csv parsed, or the text written back would differ
+        raise format_error(p, "mixed or unusual line endings (cannot be written back unchanged); save the file "
+                              "with one kind of line ending")
     k = 0
     while not lines[k].strip():
         k += 1
