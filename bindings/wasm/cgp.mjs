@@ -561,7 +561,17 @@ export class Editor {
 
   _live() {
     if (this._disposed) throw new Error("Editor: disposed");
+    this._notReentered();
     return this._ptr;
+  }
+
+  // From inside its own progress callback the editor takes no call: an edit would overwrite (or free) the
+  // running call's input and output block, a setter change what it uses, dispose free it (status -8, as C's).
+  _notReentered() {
+    if (this._running) {
+      throw new CgpError(-8, "Editor: called from its own progress callback while a sequence call runs on it " +
+                             "(use another editor)");
+    }
   }
 
   _needRig(what) {
@@ -606,7 +616,8 @@ export class Editor {
         rt._progress.set(token, st);
         rt._check(x.cgp_wasm_editor_set_progress(this._ptr, token, b.err), b.err);
       }
-      status = call(x, this._ptr, b);
+      this._running = true;
+      try { status = call(x, this._ptr, b); } finally { this._running = false; }
     } finally {
       if (watch) {
         x.cgp_wasm_editor_set_progress(this._ptr, 0, b.err2);
@@ -627,6 +638,7 @@ export class Editor {
   /** Frees the editor (and its hold on the style, face, rig and constraints). Calling it twice is fine. */
   dispose() {
     if (this._disposed) return;
+    this._notReentered();
     this._disposed = true;
     finalizer?.unregister(this._token);
     this._rt._x.cgp_editor_destroy(this._ptr);

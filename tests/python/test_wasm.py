@@ -131,7 +131,8 @@ def test_wasm_progress_and_cancellation(style_file, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     for name in ("cancelled from progress", "cancelled by an AbortSignal", "cancelled before the call",
-                 "exception from progress", "editor after cancellation"):
+                 "exception from progress", "editor after cancellation",
+                 "progress callback re-entering the editor refused"):
         assert f"ok {name}" in r.stdout, r.stdout
     check_cancel_output(r.stdout)
 

@@ -301,6 +301,25 @@ async function cancel(wasmPath, stylePath, markersPath) {
   expect("exception from progress", () => editor.editSequence(markers, {
     progress: () => { throw new SyntaxError("thrown by the progress callback"); } }), SyntaxError, names("thrown"));
   expect("progress of another type", () => editor.editSequence(markers, { progress: 5 }), TypeError, names("progress"));
+  // A callback calling back into its own editor (attack pass 6): before, editFrame there wrote its input over
+  // the running call's input block (the later blocks edited the wrong frames) and dispose freed the editor
+  // under the call; now every call is refused with CgpError -8 and the running call's result is unchanged.
+  const verdicts = [];
+  const reentered = editor.editSequence(markers, { progress: () => {
+    const calls = { editFrame: () => editor.editFrame(markers.subarray(markers.length - m * 3)),
+      editSequence: () => editor.editSequence(markers.subarray(markers.length - 2 * m * 3)),
+      setConstraints: () => editor.setConstraints([]), setKeyFrames: () => editor.setKeyFrames(null),
+      setWeightSpace: () => editor.setWeightSpace(null), setRig: () => editor.setRig(null),
+      dispose: () => editor.dispose() };
+    for (const [what, fn] of Object.entries(calls)) {
+      try { fn(); verdicts.push(`${what}: not refused`); } catch (e) {
+        verdicts.push(e instanceof CgpError && e.status === -8 && /progress callback/.test(e.message) ? "refused" : `${what}: ${e}`);
+      }
+    }
+  } }).markers;
+  const allRefused = verdicts.length === 7 * Math.ceil(frames / 256) && verdicts.every((v) => v === "refused");
+  if (allRefused && reentered.every((v, i) => Object.is(v, full[i]))) console.log("ok progress callback re-entering the editor refused");
+  else { console.log(`FAIL progress callback re-entering the editor: ${verdicts.filter((v) => v !== "refused").join("; ")}`); failures++; }
   const again = editor.editSequence(markers).markers;
   if (again.every((v, i) => Object.is(v, full[i]))) console.log("ok editor after cancellation");
   else { console.log("FAIL editor after cancellation"); failures++; }
