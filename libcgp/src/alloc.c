@@ -42,6 +42,8 @@ void cgp_free(const cgp_allocator *a, void *ptr) {
 #define LIMIT_HEADER \
     ((sizeof(size_t) + _Alignof(max_align_t) - 1) / _Alignof(max_align_t) * _Alignof(max_align_t))
 
+#define LIMIT_MAX_NESTING 64
+
 static size_t atomic_get(size_t *p) { return __atomic_load_n(p, __ATOMIC_SEQ_CST); }
 static void atomic_sub(size_t *p, size_t v) { __atomic_fetch_sub(p, v, __ATOMIC_SEQ_CST); }
 
@@ -101,6 +103,19 @@ cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_allocator 
     CGP_CHECK_NOT_NULL(err, out, "out");
     if (parent && (parent->alloc == NULL) != (parent->free == NULL))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: alloc and free must both be set or both be NULL");
+    /* a parent drawing on this limit itself (directly or through limits over it) would recurse without end on
+     * the first allocation: refused (the chain of limits is walked, at most LIMIT_MAX_NESTING deep) */
+    const cgp_allocator *up = parent;
+    for (int depth = 0; up && up->alloc == limited_alloc; ++depth) {
+        const cgp_allocation_limit *of = up->user;
+        if (of == limit)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: draws on this limit itself (an allocator made by "
+                            "cgp_allocator_limit with the same limit): its allocations would never end");
+        if (depth == LIMIT_MAX_NESTING)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: more than %d limits over one another",
+                            LIMIT_MAX_NESTING);
+        up = &of->parent;
+    }
     memset(limit, 0, sizeof *limit);
     limit->parent = cgp_allocator_or_default(parent);
     limit->max_allocations = max_allocations;

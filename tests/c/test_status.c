@@ -116,6 +116,28 @@ TEST(allocation_limit) {
     const cgp_allocator half = {parent_alloc, NULL, NULL};
     CHECK_STATUS(cgp_allocator_limit(&lim, &half, 1, 1, &a, &e), CGP_ERR_INVALID_ARG, e);
     CHECK(strstr(e.msg, "parent") != NULL);
+    /* attack pass 6: a parent drawing on the same limit (directly, or through a limit over it) recursed without
+     * end on the first allocation (a stack overflow); refused, and the limit is left as it was */
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, 5, CGP_NO_LIMIT, &a, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_allocator_limit(&lim, &a, 5, CGP_NO_LIMIT, &b, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "this limit itself") != NULL && lim.max_allocations == 5);
+    CHECK_STATUS(cgp_allocator_limit(&lim, &a, 5, CGP_NO_LIMIT, &a, &e), CGP_ERR_INVALID_ARG, e); /* out = parent */
+    CHECK_STATUS(cgp_allocator_limit(&outer, &a, 5, CGP_NO_LIMIT, &b, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_allocator_limit(&lim, &b, 5, CGP_NO_LIMIT, &a, &e), CGP_ERR_INVALID_ARG, e); /* a cycle */
+    x = cgp_alloc(&b, 8); /* both still work as made */
+    CHECK(x != NULL && outer.live_allocations == 1 && lim.live_allocations == 1);
+    cgp_free(&b, x);
+    static cgp_allocation_limit chain[70];
+    static cgp_allocator links[70];
+    CHECK_STATUS(cgp_allocator_limit(&chain[0], NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &links[0], &e), CGP_OK, e);
+    int made = 1;
+    while (made < 70 && cgp_allocator_limit(&chain[made], &links[made - 1], CGP_NO_LIMIT, CGP_NO_LIMIT, &links[made],
+                                            NULL) == CGP_OK)
+        ++made;
+    CHECK(made == 65); /* 64 limits over chain[0], then refused */
+    x = cgp_alloc(&links[64], 8);
+    CHECK(x != NULL && chain[0].live_allocations == 1);
+    cgp_free(&links[64], x);
 }
 
 int main(void) {

@@ -124,7 +124,8 @@ typedef struct cgp_allocation_limit {
 } cgp_allocation_limit;
 
 /* Fills *limit (parent: NULL or all-NULL = malloc/free; counters zero) and *out, an allocator drawing on it.
- * CGP_ERR_INVALID_ARG when limit or out is NULL, or the parent has only one of alloc/free set. */
+ * CGP_ERR_INVALID_ARG when limit or out is NULL, the parent has only one of alloc/free set, or the parent draws
+ * on this same limit (directly or through limits over it: a cycle) or on more than 64 limits over one another. */
 CGP_API cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_allocator *parent,
                                        size_t max_allocations, size_t max_bytes, cgp_allocator *out, cgp_error *err);
 
