@@ -77,6 +77,9 @@ int cgp_json_top_member(const char *text, size_t len, const char *key, const cha
             if (i >= len || text[i] != '"') return 0;
             const size_t key_start = i + 1, key_end = json_skip_string(text, len, i);
             if (!key_end) return 0;
+            /* an escaped key may spell `key` ("la\u0079out"): a JSON reader would take the last of the two, this
+             * scan the plain one; not unescaped here, so no member (the callers then compare the texts whole) */
+            if (memchr(text + key_start, '\\', key_end - 1 - key_start)) return 0;
             const int is_key = key_end - 1 - key_start == klen && memcmp(text + key_start, key, klen) == 0;
             i = json_skip_space(text, len, key_end);
             if (i >= len || text[i] != ':') return 0;

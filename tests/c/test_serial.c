@@ -187,6 +187,10 @@ TEST(json_top_member_scan) {
     CHECK(member_is(" {\"x\": {\"layout\": 5}, \"layout\" :\t-1.5e3 } \n", "-1.5e3"));
     CHECK(member_is("{\"s\": \"\\\\\", \"layout\": \"a\\\"}b\"}", "\"a\\\"}b\""));
     CHECK(member_is("{\"la\\u0079out\": 1}", NULL)); /* escaped keys are not unescaped: whole-text compare */
+    /* attack pass 6: beside the plain key, an escaped twin (which a JSON reader takes, being the last) made the
+     * scan answer the plain one's value */
+    CHECK(member_is("{\"layout\": 1, \"la\\u0079out\": 2}", NULL));
+    CHECK(member_is("{\"la\\u0079out\": 2, \"layout\": 1}", NULL));
     CHECK(member_is("{}", NULL));
     CHECK(member_is("{\"layout\": null}", "null"));
     const char *bad[] = {"", " ", "{", "}", "{\"layout\"", "{\"layout\":", "{\"layout\": [}", "{\"layout\": {]}",
