@@ -108,11 +108,8 @@ cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_allocator 
     const cgp_allocator *up = parent;
     for (int depth = 0; up && up->alloc == limited_alloc; ++depth) {
         const cgp_allocation_limit *of = up->user;
-        if (of == limit)
-            return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: draws on this limit itself (an allocator made by "
-                            "cgp_allocator_limit with the same limit): its allocations would never end");
-        if (depth == LIMIT_MAX_NESTING)
-            return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: more than %d limits over one another",
+        if (of == limit || depth == LIMIT_MAX_NESTING)
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "parent: draws on this limit itself, or on %d limits",
                             LIMIT_MAX_NESTING);
         up = &of->parent;
     }

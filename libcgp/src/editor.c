@@ -117,16 +117,15 @@ static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, 
 
 /* A call on the editor from its own progress callback would change (set_rig(NULL): free) what the running
  * sequence call uses, or share its workspaces: refused with a status, for every non-const entry point. */
-static cgp_status not_reentered(const cgp_editor *e, const char *call, cgp_error *err) {
+static cgp_status not_reentered(const cgp_editor *e, cgp_error *err) {
     if (e->in_progress)
-        return cgp_fail(err, CGP_ERR_BAD_STATE, "%s: called from the editor's progress callback while a sequence "
-                        "call runs on it (use another editor)", call);
+        return cgp_fail(err, CGP_ERR_BAD_STATE, "editor: called from its own progress callback");
     return CGP_OK;
 }
 
 cgp_status cgp_editor_set_progress(cgp_editor *e, cgp_progress_fn progress, void *user, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_set_progress", err));
+    CGP_TRY(not_reentered(e, err));
     e->progress = progress;
     e->progress_user = progress ? user : NULL;
     cgp_ok(err);
@@ -438,7 +437,7 @@ cgp_status cgp_editor_create_face(const cgp_style *style, const cgp_face *face, 
 
 cgp_status cgp_editor_set_constraints(cgp_editor *e, const cgp_constraints *c, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_set_constraints", err));
+    CGP_TRY(not_reentered(e, err));
     if (c == NULL || cgp_constraints_count(c) == 0) {
         e->constraints = NULL;
         cgp_ok(err);
@@ -456,7 +455,7 @@ cgp_status cgp_editor_set_constraints(cgp_editor *e, const cgp_constraints *c, c
 cgp_status cgp_editor_set_key_frames(cgp_editor *e, size_t n, const int64_t *frames, const double *key_markers,
                                      cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_set_key_frames", err));
+    CGP_TRY(not_reentered(e, err));
     if (n > 0) {
         CGP_CHECK_NOT_NULL(err, frames, "frames");
         CGP_CHECK_NOT_NULL(err, key_markers, "key_markers");
@@ -600,7 +599,7 @@ cgp_status cgp_editor_edit_frame(cgp_editor *e, int64_t frame, const double *mar
                                  void *vertices_out, double *confidence_out, cgp_editor_report *report_out,
                                  cgp_error *err) {
     CGP_TRY(check_frame_args(e, markers_in, e ? 3 * e->M : 0, markers_out, vertices_out, err));
-    CGP_TRY(not_reentered(e, "cgp_editor_edit_frame", err));
+    CGP_TRY(not_reentered(e, err));
     editor_ws *w = &e->ws[0];
     cgp_status st = edit_markers(e, w, frame, markers_in, markers_out, confidence_out, report_out);
     if (st != CGP_OK) {
@@ -663,7 +662,7 @@ cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t f
                                     double *markers_out, void *vertices_out, double *confidence_out,
                                     cgp_editor_report *reports_out, int threads, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_edit_sequence", err));
+    CGP_TRY(not_reentered(e, err));
     CGP_TRY(check_sequence_args(e, first_frame, frames, threads, vertices_out, err));
     size_t n;
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &n, "markers_in", err));
@@ -701,7 +700,7 @@ static int space_in_use(const cgp_editor *e, int space) {
  * which calls this with the rig it is given). */
 cgp_status cgp_editor_set_weight_space(cgp_editor *e, int space, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_set_weight_space", err));
+    CGP_TRY(not_reentered(e, err));
     if (space < CGP_WEIGHT_SPACE_STYLE || space > CGP_WEIGHT_SPACE_BOTH)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "space %d: not a CGP_WEIGHT_SPACE_*", space);
     int sp = space_in_use(e, space);
@@ -734,7 +733,7 @@ static void free_rig_buffers(cgp_editor *e) {
 
 cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_solve_opts *opts, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_set_rig", err));
+    CGP_TRY(not_reentered(e, err));
     if (rig == NULL) {
         free_rig_buffers(e);
         e->rig = NULL;
@@ -851,7 +850,7 @@ cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *e, int64_t frame, cons
                                               cgp_error *err) {
     size_t K = e && e->rig ? cgp_rig_n_shapes(e->rig) : 0;
     CGP_TRY(check_weights_args(e, weights_in, K, weights_out, vertices_out, err));
-    CGP_TRY(not_reentered(e, "cgp_editor_edit_frame_weights", err));
+    CGP_TRY(not_reentered(e, err));
     if (weights_prev) CGP_TRY(cgp_check_finite(weights_prev, K, "weights_prev", err));
     editor_ws *w = &e->ws[0];
     cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_prev, weights_out, markers_out, confidence_out,
@@ -924,7 +923,7 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
                                             cgp_editor_report *reports_out, cgp_rig_report *rig_reports_out,
                                             int threads, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
-    CGP_TRY(not_reentered(e, "cgp_editor_edit_sequence_weights", err));
+    CGP_TRY(not_reentered(e, err));
     CGP_TRY(check_sequence_args(e, first_frame, frames, threads, vertices_out, err));
     if (vertices_out && !markers_out)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out needs markers_out (the mesh follows the edited markers)");
