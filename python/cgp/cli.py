@@ -23,12 +23,13 @@ from ._threads import one_blas_thread
 from .constraints import constraints_from_json
 from .deformer import ThinShellDeformer
 from .demo import run_demo
-from .errors import Error, FileFormatError
+from .errors import Error, FileFormatError, InvalidArgumentError
 from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
                       is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
 from .formats._io import read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
+from .formats.weight_tracks import read_take
 from .pipeline import EditSession
 from .progress import fraction_to_bar, progress_bar
 from .results import result_meshes
@@ -88,23 +89,42 @@ def _load_sequence(path, layout=None, rig=None, clip=False, args=None):
         raise UserError("--layout does not apply to a weight track: the rig file holds the layout")
     if mesh:
         raise UserError("--mesh does not apply to a weight track: the rig holds the mesh")
+    units = options.get("units")
+    if units is not None and units != canonical_unit(rig.units):
+        # the markers are the rig's, in its unit: another unit would relabel them without scaling them
+        raise UserError(f"{path}: --input-units {units} disagrees with the rig {getattr(args, 'rig', '')}, whose "
+                        f"shapes are in {rig.units} (a weight track has no unit of its own: drop --input-units, or "
+                        "save the rig with Rig(..., units=) when its unit is wrong)")
     with warnings.catch_warnings():  # the command line prints its own note on them (below)
         warnings.simplefilter("ignore", UnmatchedChannelsWarning)
         seq = _read(load_sequence, path, rig=rig, **options, **({"clip": True} if clip else {}))
     _note_unmatched(path, rig)
+    _note_out_of_bounds(path, seq, clip)
     return seq
+
+
+def _note_out_of_bounds(path, seq, clip):
+    """Input weights outside the rig's [0, 1], read as recorded unless --clip: said once, with the first."""
+    out = (seq.weights < 0) | (seq.weights > 1)
+    if clip or not out.any():
+        return
+    f, k = (int(i) for i in np.argwhere(out)[0])
+    print(f"cgp: note: {int(out.sum())} weight(s) of {path} are outside [0, 1] (first: frame {f}, "
+          f"{seq.rig.names[k]} = {seq.weights[f, k]:g}): read as recorded (--clip clips them); edited weights "
+          "are solved within [0, 1]", file=sys.stderr)
 
 
 #: the library's advice (keyword arguments) as the command line's options
 _CLI_ADVICE = (("pass missing='interpolate'", "pass --missing interpolate"),
-               ("pass units='mm' (or the right unit)", "pass --input-units mm (or the right unit)"))
+               ("pass units='mm' (or the right unit)", "pass --input-units mm (or the right unit)"),
+               ("pass fps=", "pass --fps RATE"))
 
 
 def _read(load, path, **options):
     """load(path, **options), its one-line errors speaking of the command line's options."""
     try:
         return load(Path(path), **options)
-    except FileFormatError as e:
+    except (FileFormatError, InvalidArgumentError) as e:
         msg = str(e)
         for python, cli in _CLI_ADVICE:
             msg = msg.replace(python, cli)
@@ -123,6 +143,14 @@ def _load_options(path, track: bool, args) -> dict:
         if not takes:
             raise UserError(f"{path}: --missing applies to .c3d and marker .csv takes (this file has no gaps)")
         options["missing"] = missing
+    fps = getattr(args, "fps", None)
+    if fps is not None:
+        if not track:
+            raise UserError(f"{path}: --fps applies to weight tracks (a Live Link Face .csv or weights .npz "
+                            "read with --rig); a marker take records its rate")
+        if not (np.isfinite(fps) and fps > 0):
+            raise UserError(f"--fps must be a positive frame rate, got {fps:g}")
+        options["fps"] = float(fps)
     if units:
         if not (takes or track):
             raise UserError(f"{path}: --input-units applies to .c3d / .csv takes and weight tracks; a native .npz "
@@ -187,7 +215,11 @@ def _load_rig(path):
         raise UserError(f"{path}: no such rig file")
     if Path(path).suffix.lower() != ".npz":
         raise UserError(f"{path}: a rig file is a .npz written by Rig.save")
-    return load_rig(Path(path))
+    rig = _read(load_rig, path)
+    if rig.marker_vertices is None or rig.layout is None:
+        raise UserError(f"{path}: the rig has no markers (fields 'marker_vertices' and 'layout'); save it from "
+                        "Rig(..., marker_vertices=, layout=) to edit takes through it")
+    return rig
 
 
 def _save_result(seq, result, out, frames_mesh=False):
@@ -229,16 +261,18 @@ def _apply_edits_file(session, path):
             raise UserError(f"{path}: malformed JSON ({e})") from None
         follow = None
         drags = doc
-        if isinstance(doc, dict) and "drags" in doc:
+        if isinstance(doc, dict) and ("drags" in doc or "weights" in doc):
             follow = doc.get("follow")
-            drags = doc["drags"]
+            drags = doc.get("drags", {})
+            if "weights" in doc:
+                _apply_weight_edits(session, path, doc["weights"])
+                if not drags:
+                    return
         if not isinstance(drags, dict) or not drags:
-            raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}}")
+            raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}} or "
+                            "{\"weights\": {frame: {shape: weight}}}")
         for frame, offsets in drags.items():
-            try:
-                f = int(frame)
-            except ValueError:
-                raise UserError(f"{path}: frame key {frame!r} is not an integer") from None
+            f = _frame_of(session.sequence, path, frame, "frame key")
             try:
                 session.drag(f, offsets, follow=follow)
             except (ValueError, TypeError) as e:
@@ -248,6 +282,61 @@ def _apply_edits_file(session, path):
         session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
     except ValueError as e:
         raise UserError(str(e)) from None
+
+
+def _frame_of(seq, path, key, what) -> int:
+    """An edits .json's frame key: the take's row from 0, or for a Live Link take one of its Timecode cells
+    as written (e.g. "14:23:10:56.484", as the TD finds the frame in Sequencer or the app)."""
+    try:
+        return int(key)
+    except ValueError:
+        pass
+    take = getattr(seq, "take", None)
+    if take is not None and ":" in str(key):
+        rows = [i for i, r in enumerate(take.rows) if r[0].strip() == str(key).strip()]
+        if len(rows) == 1:
+            return rows[0]
+        if rows:
+            raise UserError(f"{path}: {what} {key!r}: {len(rows)} rows of {take.path} have this timecode; "
+                            "give the row number")
+        raise UserError(f"{path}: {what} {key!r} is no Timecode of {take.path} (from {take.rows[0][0]} to "
+                        f"{take.rows[-1][0]})")
+    raise UserError(f"{path}: {what} {key!r} is not an integer" + (" or a Timecode of the take" if take else ""))
+
+
+def _apply_weight_edits(session, path, frames):
+    """"weights": {frame: {shape: weight}} of an edits .json, for a take read through --rig: each frame's weights
+    are the take's with the named shapes (a rig shape or a Live Link channel name, e.g. "BrowInnerUp" or
+    "browInnerUp") set, and its edit is the rig's markers at those weights (as the Blender add-on reads keyed
+    shape keys): an edit made in weights, as a TD thinks of it, learnt like any other."""
+    seq = session.sequence
+    if seq.rig is None:
+        raise UserError(f"{path}: 'weights' edits need a take read through --rig RIG")
+    if not isinstance(frames, dict) or not frames:
+        raise UserError(f"{path}: 'weights' must be an object {{frame: {{shape: weight}}}}")
+    rig = seq.rig
+    for frame, shapes in frames.items():
+        f = _frame_of(seq, path, frame, "weights: frame key")
+        if not 0 <= f < seq.n_frames:
+            raise UserError(f"{path}: weights: frame {f} is outside the take's {seq.n_frames} frames")
+        if not isinstance(shapes, dict) or not shapes:
+            raise UserError(f"{path}: weights: frame {f}: expected an object {{shape: weight}}")
+        w = np.array(seq.weights[f], dtype=np.float64)
+        for name, value in shapes.items():
+            gains = mapping_matrix([str(name)], rig.names)[0]
+            if not gains.any():
+                raise UserError(f"{path}: weights: frame {f}: '{name}' matches no shape of the rig "
+                                f"(cgp info RIG lists its {rig.n_shapes} shapes)")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise UserError(f"{path}: weights: frame {f}: '{name}' = {value!r} is not a finite number")
+            if not 0.0 <= value <= 1.0:
+                raise UserError(f"{path}: weights: frame {f}: '{name}' = {value:g} is outside the rig's bounds "
+                                "[0, 1]")
+            w[gains != 0] = value * gains[gains != 0]
+        try:
+            session.edit(f, rig.markers(w))
+        except (ValueError, TypeError) as e:
+            raise UserError(f"{path}: weights: frame {f}: {e}") from None
 
 
 def _result_sequence(seq, result, compact=False):
@@ -300,6 +389,11 @@ def cmd_transfer(args):
     _needs(reads=[args.sequence], writes=[args.output])
     style = StyleModel.load(args.style)
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
+    if seq.layout.names != style.layout.names:
+        via = f" read through {args.rig}" if seq.rig is not None else ""
+        raise UserError(f"{args.style}: the style was learnt on a layout of {len(style.layout)} markers; "
+                        f"{args.sequence}{via} has {seq.n_markers}"
+                        + ("" if seq.n_markers != len(style.layout) else " with other names or in another order"))
     constraints = _load_constraints(args.constraints)
     t0 = time.perf_counter()
     result = style.apply(seq, constraints, guard=args.guard,
@@ -425,11 +519,16 @@ def cmd_info(args):
                 print(f"  dependent at the markers: {', '.join(rig.dependent_shapes)}")
             return 0
     _needs(reads=[args.file])
+    if not args.rig and _is_weight_track(p):
+        return _info_weight_track(p)
     seq = _load_sequence(p, rig=_load_rig(args.rig), clip=args.clip, args=args)
     lay = seq.layout
     print(f"{p}: {seq.n_frames} frames x {seq.n_markers} markers at {seq.fps:g} fps"
-          f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}")
+          f" ({seq.n_frames / seq.fps:.2f} s), neutral frame {seq.neutral}, lengths in {seq.units}")
     print(f"  regions: {', '.join(f'{r} {len(lay.region_indices(r))}' for r in lay.region_names) or 'unassigned'}")
+    # the names an edits .json drags by ({"drags": {frame: {marker: [dx, dy, dz]}}})
+    groups = [(r, [lay.names[i] for i in lay.region_indices(r)]) for r in lay.region_names] or [("", lay.names)]
+    print("  markers: " + "; ".join(f"{r}: {', '.join(n)}" if r else ", ".join(n) for r, n in groups))
     if seq.has_mesh:
         kind = "per-frame mesh" if seq.is_mesh_sequence else "rest mesh"
         print(f"  {kind}: {seq.mesh_vertices.shape[-2]} vertices, {len(seq.faces)} triangles")
@@ -438,6 +537,28 @@ def cmd_info(args):
         print(f"  weights: {W.shape[1]} rig shapes, range [{W.min():.3g}, {W.max():.3g}]"
               + (f"; Live Link take, {len(seq.take.names)} columns, timecode from {seq.take.rows[0][0]}"
                  if seq.take is not None else ""))
+    return 0
+
+
+def _info_weight_track(p):
+    """A weight track on its own (no --rig): what a TD checks before choosing a rig (frames, rate, timecode,
+    channels and their range); reading it through a rig is what edits it."""
+    csv = p.suffix.lower() == ".csv"
+    names, W, fps = _read(read_arkit_csv if csv else read_weights_npz, p)
+    pose = [n for n in names if n in ARKIT_POSE_COLUMNS]
+    shapes = [n for n in names if n not in ARKIT_POSE_COLUMNS]
+    rate = f"at {fps:g} fps ({len(W) / fps:.2f} s)" if fps else "(frame rate not recorded: --fps RATE)"
+    kind = "Live Link Face CSV" if csv else "weight track .npz"
+    print(f"{p}: {kind}, {len(W)} frames {rate}, {len(shapes)} shape channels"
+          + (f" + {len(pose)} head/eye pose columns" if pose else ""))
+    if csv:
+        rows = read_take(p).rows
+        print(f"  timecode: {rows[0][0]} to {rows[-1][0]}")
+    S = W[:, [names.index(n) for n in shapes]]
+    print(f"  shape weights: range [{S.min():.3g}, {S.max():.3g}]"
+          + (f", {int(np.sum((S < 0) | (S > 1)))} values outside [0, 1]" if np.any((S < 0) | (S > 1)) else ""))
+    print(f"  channels: {', '.join(shapes)}")
+    print("  to edit it: --rig RIG (a rig .npz written by Rig.save; `cgp demo` writes the sample's as rig.npz)")
     return 0
 
 
@@ -520,6 +641,13 @@ def _take_options(p, mesh: bool = True):
                             "region drags and mesh outputs work, e.g. --mesh face.obj")
 
 
+def _fps_option(p):
+    p.add_argument("--fps", type=float, metavar="RATE",
+                   help="with --rig: the frame rate of a weight track whose timecodes do not tell it (one row, or "
+                        "HH:MM:SS:FF codes within one second) or that has none (a weights .npz without 'fps'); "
+                        "overrides the file's, e.g. --fps 60")
+
+
 def _frames_mesh_option(p):
     p.add_argument("--frames-mesh", action="store_true",
                    help="write one mesh per frame into a .npz output (default: the rest mesh and the markers, "
@@ -552,13 +680,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("edit", "learn a style from edited frames of a sequence and apply it to the whole sequence", cmd_edit)
     p.add_argument("sequence")
     p.add_argument("--edits", required=True,
-                   help="drags (.json) or an edits file (.edits.npz, e.g. saved by the studio)")
+                   help="key frames: a .json of drags {\"drags\": {frame: {marker: [dx, dy, dz]}}} (cgp info lists "
+                        "the markers) and/or, with --rig, of weights {\"weights\": {frame: {shape: weight}}} (frame: "
+                        "the row from 0 or a Live Link Timecode), or an edits file (.edits.npz, e.g. saved by the "
+                        "studio)")
     p.add_argument("--constraints", help="constraints (.json, see cgp.constraints_to_json)")
     p.add_argument("--layout", help="marker layout (.json) when the sequence file has no regions")
     p.add_argument("--style", help="also save the learnt style model (.cgp)")
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
+    _fps_option(p)
     p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
                    help="shrink edits on frames unlike every edited one (default: on, the library's default; "
                         "saved in --style)")
@@ -576,6 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then edited weights")
+    _fps_option(p)
     _take_options(p)
     _frames_mesh_option(p)
     p.add_argument("-o", "--output", required=True)
@@ -587,6 +720,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _fps_option(p)
     _take_options(p)
 
     p = add("render", "render a mesh sequence (optionally side by side with another) to .mp4 or .png", cmd_render)
@@ -612,12 +746,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it" + "; .csv/.npz/.glb outputs are then weights")
+    _fps_option(p)
 
     p = add("info", "describe a sequence, style or rig file", cmd_info)
     p.add_argument("file")
     p.add_argument("--clip", action="store_true", help="with --rig: clip input weights into [0, 1] (default: "
                    "kept as recorded)")
     p.add_argument("--rig", help="blendshape rig (.npz from Rig.save): read a Live Link Face .csv / weights .npz through it")
+    _fps_option(p)
     _take_options(p)
 
     p = add("studio", "the interactive editor in the browser, on 127.0.0.1 (the built-in sample without SEQ)",

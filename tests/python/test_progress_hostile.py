@@ -84,7 +84,7 @@ CASES = {
         try:
             c.edit_sequence_weights(W, 0, False, 2, lambda f: c.set_rig(None))
         except StateError as e:
-            assert "cgp_editor_set_rig" in str(e) and "progress callback" in str(e), e
+            assert str(e).startswith("editor: called from its own progress callback"), e
         else:
             raise AssertionError("set_rig(None) from the callback was not refused")
         expect_state_error(lambda cb: c.edit_sequence(seq.markers, 0, False, 2, cb),

@@ -6,7 +6,7 @@ A Live Link Face CSV (what the iPhone app records and Unreal's importer reads) i
 ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,...,RightEyeRoll`` with one row per frame.
 `write_take` keeps the input's bytes: its BOM, line endings, header, the Timecode column (start and rate),
 BlendShapeCount, the head and eye pose columns and every cell whose weight the edit left unchanged. An edited
-cell is written with the number of decimals the input uses. Edited rig weights reach the file's channels
+cell is written with the most decimals any cell of the input uses. Edited rig weights reach the file's channels
 through the pseudo-inverse of the channel -> shape gain matrix (`mapping_matrix`): a channel that drives one
 shape takes that shape's change, one that drives both sides (``BrowInnerUp`` -> ``browInnerUp_L/_R``) takes
 their mean change.
@@ -15,6 +15,7 @@ their mean change.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,8 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     """A new Live Link Face CSV in the app's full layout (Timecode, BlendShapeCount, the 52 shapes, the nine
     head and eye pose columns) from rig weights (F, K) over `names`: each channel gets its shapes' weights
     through the pseudo-inverse of the channel -> shape gains (as write_take), channels the rig does not have
-    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second. Atomic."""
+    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second; cells with the
+    app's fixed 8 decimals. Atomic."""
     W = np.asarray(weights, dtype=np.float64)
     names = [str(n) for n in names]
     if W.ndim != 2 or W.shape[1] != len(names):
@@ -52,7 +54,8 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     C = W @ np.linalg.pinv(G)
     C[:, ~np.any(G != 0, axis=1)] = 0.0
     full = np.concatenate([C, np.zeros((W.shape[0], len(ARKIT_POSE_COLUMNS)))], axis=1)
-    write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start, precision=8)
+    write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start,
+                    decimals=_APP_DECIMALS)  # the app's fixed 8 decimals, never exponents
 
 
 @dataclass
@@ -69,7 +72,7 @@ class LiveLinkTake:
     names: list              # channel names (the columns from `first` on)
     weights: np.ndarray      # (F, C) the channel values
     fps: float | None
-    decimals: int            # decimals of the input's channel cells (the most used)
+    decimals: int            # decimals of the input's channel cells (the most any cell uses: _cell_decimals)
 
 
 def read_take(path) -> LiveLinkTake:
@@ -96,9 +99,32 @@ def read_take(path) -> LiveLinkTake:
     rows = [ln.split(",") for ln in lines[k + 1:]]
     if any(not "".join(r).strip() for r in rows):
         raise format_error(p, "blank lines between the data rows (cannot be written back unchanged)")
-    dec = [len(c.split(".", 1)[1]) if "." in c and "e" not in c.lower() else 0 for r in rows[:50] for c in r[first:]]
-    decimals = int(np.bincount(dec).argmax()) if dec else 8
-    return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps, max(decimals, 1))
+    return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps,
+                        _cell_decimals(rows, first))
+
+
+#: decimals of edited cells when the input's cells tell none (all integers): the app's own 8
+_APP_DECIMALS = 8
+#: at most this many decimals (beyond it a float64 weight in [0, 1] has no more digits)
+_MAX_DECIMALS = 16
+
+
+_DECIMALS = re.compile(r"\.(\d+)")
+_EXPONENT = re.compile(r"\d(?:\.(\d*))?[eE]([-+]?\d+)")
+
+
+def _cell_decimals(rows, first: int) -> int:
+    """The decimals to write edited cells with: the most any channel cell of the take uses, so that an edit
+    is written at least as precisely as the input was recorded. The app writes a fixed 8; other tools trim
+    trailing zeros ("0", "0.5", "0.12345678") or use exponents ("1.5e-05"): the most decimals, not the most
+    common count, keeps their precision (a near-neutral take is mostly "0" cells). An exponent cell needs
+    its mantissa's decimals plus the exponent's."""
+    text = ",".join(",".join(r[first:]) for r in rows)  # the channel cells only (the Timecode has decimals too)
+    most = max(map(len, _DECIMALS.findall(text)), default=0)  # one regex pass: a long take costs ~ its parse
+    if "e" in text or "E" in text:  # exponent cells (rare): their mantissa's decimals plus the exponent's
+        for mant, exp in _EXPONENT.findall(text):
+            most = max(most, len(mant) - int(exp))
+    return min(most, _MAX_DECIMALS) if most > 0 else _APP_DECIMALS
 
 
 def _cell(v: float, decimals: int) -> str:
