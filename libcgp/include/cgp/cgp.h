@@ -124,7 +124,8 @@ typedef struct cgp_allocation_limit {
 } cgp_allocation_limit;
 
 /* Fills *limit (parent: NULL or all-NULL = malloc/free; counters zero) and *out, an allocator drawing on it.
- * CGP_ERR_INVALID_ARG when limit or out is NULL, or the parent has only one of alloc/free set. */
+ * CGP_ERR_INVALID_ARG when limit or out is NULL, the parent has only one of alloc/free set, or the parent draws
+ * on this same limit (directly or through limits over it: a cycle) or on more than 64 limits over one another. */
 CGP_API cgp_status cgp_allocator_limit(cgp_allocation_limit *limit, const cgp_allocator *parent,
                                        size_t max_allocations, size_t max_bytes, cgp_allocator *out, cgp_error *err);
 
@@ -639,7 +640,9 @@ typedef struct cgp_solver_opts {
     double length_scale;       /* L, > 0; 0 (default): the face size of the decode offset (see Units above) */
     double marker_tolerance;   /* met when |C| <= this * L (default 1.6e-4: 0.01 mm on a 63 mm face) */
     double relative_tolerance; /* distances: met when |C| <= max(marker_tolerance L, this * target) (1e-4) */
-    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) */
+    double feature_tolerance;  /* Keep / Regions residual norm tolerance, x L (default 1.6e-10) of the rounds;
+                                * the report calls a penalised one met within marker_tolerance L, as a marker
+                                * constraint (not in HARD mode, nor with params.tolerance) */
     double requested_share;    /* marker constraints: also met only within this share of the change they ask
                                 * for (|C| at the GP mean), floored at 1e-3 x the tolerance (default 0.01; 0:
                                 * the absolute tolerance alone); not applied when params.tolerance is given */
@@ -1205,7 +1208,8 @@ CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_cons
  * in blocks of 256 and, between blocks, progress(user, frames done / frames) is called on the calling thread;
  * a non-zero return stops the call with CGP_ERR_CANCELLED (its outputs are then unspecified). NULL: none
  * (default). The callback never runs concurrently with itself and costs nothing per frame. The setting stays
- * for later calls until changed. */
+ * for later calls until changed. From inside the callback the editor's non-const calls (the setters, the frame
+ * and sequence calls) return CGP_ERR_BAD_STATE and change nothing; cgp_editor_destroy must not be called. */
 CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn progress, void *user,
                                            cgp_error *err);
 
