@@ -1,10 +1,12 @@
 """Latency when the other cores are busy, and the batch kernels against the machine's limits (issue 16).
 
-Part 1, per-frame calls, default threads against threads=1, each under four conditions the benchmark makes
+Part 1, per-frame calls, default threads against threads=1, each under five conditions the benchmark makes
 itself: quiet, one busy process (`while True: pass`), one busy process pinned to the last core, two busy
-processes. Calls: the thin-shell deform of one frame (the ICT face, 9.4k vertices, 90 farthest-point
+processes, and quiet again (the base of the ratios is the lower of the two quiet threads=1 medians: the first
+condition also pays for warming up). Calls: the thin-shell deform of one frame (the ICT face, 9.4k vertices, 90 farthest-point
 handles, basis mode, float32, when ../shared/data is present; else the built-in 9.8k-vertex sample face),
-the C editor's frame with 3 constraints and the mesh (built-in sample, 20 edits), GP predict of one frame,
+the C editor's frame with 3 constraints and the mesh, with the markers alone and through the rig's weights
+(built-in sample, 20 edits), GP predict of one frame,
 one constraint solve. Every line: median / p99 in ms over many calls, and the ratios the issue asks for
 (busy median / quiet threads=1 median <= 1.5, busy p99 / quiet threads=1 median <= 3).
 
@@ -137,16 +139,24 @@ def part1():
         out = np.empty((len(V), 3), np.float32)
         ed = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
         ed.set_constraints(three)
+        ed_plain = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
+        ed_rig = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
+        ed_rig.set_rig(seq.rig)  # the engine's morph-target face: weights in, edited weights out (issue 15)
         calls[threads] = {
             f"deform frame ({name}, {len(V)} v)": (lambda r, d=d, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
             "deform frame, float16 basis": (lambda r, d=d16, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
             "C editor frame, 3 constraints + mesh": (lambda r, ed=ed: ed.edit_frame(r % FRAMES, seq.markers[r % FRAMES],
                                                                                   mesh=True), CALLS // 2),
+            "C editor frame, markers only": (lambda r, ed=ed_plain: ed.edit_frame(r % FRAMES,
+                                                                                 seq.markers[r % FRAMES]), CALLS),
+            "C editor frame, rig weights": (lambda r, ed=ed_rig: ed.edit_frame_weights(r % FRAMES,
+                                                                                      seq.weights[r % FRAMES]),
+                                            CALLS),
         }
     gp_threads = gp.threads
     conditions = [("quiet", Busy(0)), ("one busy process", Busy(1)),
                   (f"one busy process pinned to core {os.cpu_count() - 1}", Busy(1, pin=os.cpu_count() - 1)),
-                  ("two busy processes", Busy(2))]
+                  ("two busy processes", Busy(2)), ("quiet, again", Busy(0))]
     res = {}
     for cond, busy in conditions:
         with busy:
@@ -167,7 +177,8 @@ def part1():
     print(f"{'call':40s} {'condition':34s} {'default threads':>18s} {'threads=1':>18s}  "
           f"busy/quiet1 median  p99/quiet1-median")
     for label in labels:
-        q1 = res[("quiet", label, 1)][0]
+        # the base: the lower of the two quiet threads=1 medians (the first condition also pays for warming up)
+        q1 = min(res[("quiet", label, 1)][0], res[("quiet, again", label, 1)][0])
         for cond, _ in conditions:
             a, b = res[(cond, label, 0)], res[(cond, label, 1)]
             print(f"{label:40s} {cond:34s} {a[0]:7.3f} / {a[1]:7.3f}  {b[0]:7.3f} / {b[1]:7.3f}  "
