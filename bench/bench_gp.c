@@ -10,6 +10,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include "cgp/cgp.h"
 #include "bench_common.h"
+#include "gp_blas_peer.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -37,67 +38,6 @@ static void make_data(size_t n, double *S, double *T, const double *W) {
 static void line(const char *name, bench_stats a, bench_stats peer, const char *peer_name) {
     printf("%-26s median %10.2f us  p99 %10.2f us | %-22s median %10.2f us  p99 %10.2f us | ratio %6.2f\n", name,
            a.median, a.p99, peer_name, peer.median, peer.p99, a.median / peer.median);
-}
-
-/* The BLAS peer's state: K^-1 Y and the factor, rebuilt here from the training data. */
-typedef struct peer {
-    int n;
-    double ls, th2;
-    const double *S;
-    double *L, *alpha, *Ks, *Xs, *Sq, *tmp;
-} peer;
-
-static void peer_init(peer *p, int n, const double *S, const double *T, double ls, double th2, double noise,
-                      int mmax) {
-    p->n = n;
-    p->ls = ls;
-    p->th2 = th2;
-    p->S = S;
-    p->L = malloc(sizeof(double) * n * n);
-    p->alpha = malloc(sizeof(double) * n * D);
-    p->Ks = malloc(sizeof(double) * n * mmax);
-    p->Sq = malloc(sizeof(double) * n);
-    p->tmp = malloc(sizeof(double) * mmax);
-    for (int a = 0; a < n; ++a) {
-        double s = 0;
-        for (int j = 0; j < D; ++j) s += S[a * D + j] * S[a * D + j];
-        p->Sq[a] = s;
-        for (int b = 0; b < n; ++b) {
-            double r = 0;
-            for (int j = 0; j < D; ++j) r += (S[a * D + j] - S[b * D + j]) * (S[a * D + j] - S[b * D + j]);
-            p->L[a * n + b] = th2 * exp(-0.5 * r / (ls * ls)) + (a == b ? noise : 0);
-        }
-    }
-    int info, d = D;
-    dpotrf_("L", &n, p->L, &n, &info, 1);
-    for (int i = 0; i < n; ++i)
-        for (int j = 0; j < D; ++j) p->alpha[j * n + i] = T[i * D + j] - S[i * D + j];
-    dpotrs_("L", &n, &d, p->L, &n, p->alpha, &n, &info, 1);
-}
-
-/* Eq. 3 for m frames X (m x D, row-major): U (m x D), V (m). Column-major BLAS on the transposed views. */
-static void peer_predict(peer *p, int m, const double *X, double *U, double *V) {
-    const int n = p->n, d = D;
-    const double m2 = -2.0, zero = 0.0, one = 1.0;
-    /* Ks (n x m, col-major) = -2 S X^T, then the kernel */
-    dgemm_("T", "N", &n, &m, &d, &m2, p->S, &d, X, &d, &zero, p->Ks, &n, 1, 1);
-    for (int i = 0; i < m; ++i) {
-        double xq = 0;
-        for (int j = 0; j < D; ++j) xq += X[i * D + j] * X[i * D + j];
-        double *k = p->Ks + (size_t)i * n;
-        for (int a = 0; a < n; ++a) k[a] = p->th2 * exp(-0.5 * (k[a] + xq + p->Sq[a]) / (p->ls * p->ls));
-    }
-    /* U^T (D x m) = alpha^T Ks + X^T */
-    for (int i = 0; i < m * D; ++i) U[i] = X[i];
-    dgemm_("T", "N", &d, &m, &n, &one, p->alpha, &n, p->Ks, &n, &one, U, &d, 1, 1);
-    /* V = th2 - |L^-1 k|^2 */
-    dtrsm_("L", "L", "N", "N", &n, &m, &one, p->L, &n, p->Ks, &n, 1, 1, 1, 1);
-    for (int i = 0; i < m; ++i) {
-        double q = 0;
-        const double *k = p->Ks + (size_t)i * n;
-        for (int a = 0; a < n; ++a) q += k[a] * k[a];
-        V[i] = p->th2 - q;
-    }
 }
 
 int main(int argc, char **argv) {
@@ -145,12 +85,12 @@ int main(int argc, char **argv) {
             double *X = malloc(sizeof(double) * M * D), *U = malloc(sizeof(double) * M * D);
             double *V = malloc(sizeof(double) * M);
             for (int i = 0; i < M * D; ++i) X[i] = normal();
-            peer p;
-            peer_init(&p, n, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);
+            gp_peer p;
+            gp_peer_init(&p, n, D, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);
             /* sanity: the peer agrees with libcgp */
             double *U2 = malloc(sizeof(double) * M * D), *V2 = malloc(sizeof(double) * M), md = 0;
             cgp_gp_predict(gp, M, X, U, V, 1, &e);
-            peer_predict(&p, M, X, U2, V2);
+            gp_peer_predict(&p, M, X, U2, V2);
             for (int i = 0; i < M * D; ++i) md = fmax(md, fabs(U[i] - U2[i]));
             for (int i = 0; i < M; ++i) md = fmax(md, fabs(V[i] - V2[i]));
             if (md > 1e-8) fprintf(stderr, "warning: BLAS peer differs from libcgp by %g\n", md);
@@ -161,7 +101,7 @@ int main(int argc, char **argv) {
                 cgp_gp_predict(gp, 1, x, U, V, 1, &e);
                 times[r] = bench_now_us() - t0;
                 t0 = bench_now_us();
-                peer_predict(&p, 1, x, U2, V2);
+                gp_peer_predict(&p, 1, x, U2, V2);
                 ptimes[r] = bench_now_us() - t0;
             }
             snprintf(name, sizeof name, "predict 1 frame N=%d", n);
@@ -172,7 +112,7 @@ int main(int argc, char **argv) {
                     cgp_gp_predict(gp, M, X, U, V, th_, &e);
                     times[r] = bench_now_us() - t0;
                     t0 = bench_now_us();
-                    peer_predict(&p, M, X, U2, V2);
+                    gp_peer_predict(&p, M, X, U2, V2);
                     ptimes[r] = bench_now_us() - t0;
                 }
                 snprintf(name, sizeof name, "predict 500 N=%d %dthr", n, th_);
@@ -183,11 +123,7 @@ int main(int argc, char **argv) {
             free(V);
             free(U2);
             free(V2);
-            free(p.L);
-            free(p.alpha);
-            free(p.Ks);
-            free(p.Sq);
-            free(p.tmp);
+            gp_peer_free(&p);
         }
         cgp_gp_destroy(gp);
         free(S);

@@ -11,6 +11,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include "cgp/cgp.h"
 #include "bench_common.h"
+#include "gp_blas_peer.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -19,59 +20,6 @@
 #include <unistd.h>
 
 static unsigned long long seed = 11; /* bench_common.h's PRNG */
-
-/* The BLAS peer of Eq. 2-3 (column-major views of the row-major arrays). */
-typedef struct peer {
-    int n, d;
-    double ls, th2;
-    const double *S;
-    double *L, *alpha, *Ks, *Sq;
-} peer;
-
-static void peer_init(peer *p, int n, int d, const double *S, const double *T, double ls, double th2, double noise,
-                      int mmax) {
-    p->n = n, p->d = d, p->ls = ls, p->th2 = th2, p->S = S;
-    p->L = malloc(sizeof(double) * n * n);
-    p->alpha = malloc(sizeof(double) * n * d);
-    p->Ks = malloc(sizeof(double) * n * mmax);
-    p->Sq = malloc(sizeof(double) * n);
-    for (int a = 0; a < n; ++a) {
-        double s = 0;
-        for (int j = 0; j < d; ++j) s += S[a * d + j] * S[a * d + j];
-        p->Sq[a] = s;
-        for (int b = 0; b < n; ++b) {
-            double r = 0;
-            for (int j = 0; j < d; ++j) r += (S[a * d + j] - S[b * d + j]) * (S[a * d + j] - S[b * d + j]);
-            p->L[a * n + b] = th2 * exp(-0.5 * r / (ls * ls)) + (a == b ? noise : 0);
-        }
-    }
-    int info;
-    dpotrf_("L", &n, p->L, &n, &info, 1);
-    for (int i = 0; i < n; ++i)
-        for (int j = 0; j < d; ++j) p->alpha[j * n + i] = T[i * d + j] - S[i * d + j];
-    dpotrs_("L", &n, &d, p->L, &n, p->alpha, &n, &info, 1);
-}
-
-static void peer_predict(peer *p, int m, const double *X, double *U, double *V) {
-    const int n = p->n, d = p->d;
-    const double m2 = -2.0, zero = 0.0, one = 1.0, h = -0.5 / (p->ls * p->ls);
-    dgemm_("T", "N", &n, &m, &d, &m2, p->S, &d, X, &d, &zero, p->Ks, &n, 1, 1);
-    for (int i = 0; i < m; ++i) {
-        double xq = 0;
-        for (int j = 0; j < d; ++j) xq += X[i * d + j] * X[i * d + j];
-        double *k = p->Ks + (size_t)i * n;
-        for (int a = 0; a < n; ++a) k[a] = p->th2 * exp(h * (k[a] + xq + p->Sq[a]));
-    }
-    memcpy(U, X, sizeof(double) * (size_t)m * d);
-    dgemm_("T", "N", &d, &m, &n, &one, p->alpha, &n, p->Ks, &n, &one, U, &d, 1, 1);
-    dtrsm_("L", "L", "N", "N", &n, &m, &one, p->L, &n, p->Ks, &n, 1, 1, 1, 1);
-    for (int i = 0; i < m; ++i) {
-        double q = 0;
-        const double *k = p->Ks + (size_t)i * n;
-        for (int a = 0; a < n; ++a) q += k[a] * k[a];
-        V[i] = p->th2 - q;
-    }
-}
 
 static void line(const char *name, bench_stats a, bench_stats peer_, const char *peer_name) {
     printf("  %-30s median %8.2f us  p99 %8.2f us | %-16s median %8.2f us  p99 %8.2f us | ratio %5.2f\n", name,
@@ -104,10 +52,10 @@ int main(int argc, char **argv) {
     }
     double th[2];
     cgp_gp_get_theta(gp, th, 2, &e);
-    peer p;
-    peer_init(&p, n, d, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);
+    gp_peer p;
+    gp_peer_init(&p, n, d, S, T, th[0], th[1], cgp_gp_noise(gp) + cgp_gp_jitter(gp), M);
     cgp_gp_predict(gp, (size_t)M, X, U, V, 1, &e);
-    peer_predict(&p, M, X, U2, V2);
+    gp_peer_predict(&p, M, X, U2, V2);
     double du = 0, dv = 0, su = 0;
     for (int i = 0; i < M * d; ++i) du = fmax(du, fabs(U[i] - U2[i])), su = fmax(su, fabs(U2[i]));
     for (int i = 0; i < M; ++i) dv = fmax(dv, fabs(V[i] - V2[i]) / th[1]);
@@ -153,7 +101,7 @@ int main(int argc, char **argv) {
                            cases[c].mean ? U : NULL, V, cases[c].threads, &e);
             ta[r] = bench_now_us() - t0;
             t0 = bench_now_us();
-            peer_predict(&p, cases[c].frames, X, U2, V2);
+            gp_peer_predict(&p, cases[c].frames, X, U2, V2);
             tb[r] = bench_now_us() - t0;
         }
         bench_stats a = bench_summarise(ta, R), b = bench_summarise(tb, R);
@@ -163,6 +111,6 @@ int main(int argc, char **argv) {
     }
     cgp_gp_destroy(gp);
     free(S), free(T), free(X), free(U), free(V), free(U2), free(V2), free(A), free(C), free(ta), free(tb);
-    free(p.L), free(p.alpha), free(p.Ks), free(p.Sq);
+    gp_peer_free(&p);
     return 0;
 }

@@ -11,16 +11,21 @@ from cgp.cli import main
 from test_formats_weights import check_glb, live_link_take
 
 
-@pytest.fixture(scope="module")
-def take(tmp_path_factory):
-    d = tmp_path_factory.mktemp("cli_rig")
+def write_take(d, seed):
+    """In folder d: the sample face's rig.npz, a 90-frame Live Link take.csv and edits.json (a brow drag on three
+    frames); returns (d, rig). Shared with test_cli_rig_ux."""
     rig = cgp.sample.face(seed=0).rig
     rig.save(d / "rig.npz")
-    live_link_take(d / "take.csv", np.random.default_rng(3), F=90)
+    live_link_take(d / "take.csv", np.random.default_rng(seed), F=90)
     (d / "edits.json").write_text(json.dumps(
         {"follow": "region", "drags": {str(f): {"brow_inner_L": [0, 3, 0], "brow_inner_R": [0, 3, 0]}
                                        for f in (10, 45, 80)}}))
     return d, rig
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    return write_take(tmp_path_factory.mktemp("cli_rig"), 3)
 
 
 def test_edit_and_transfer_write_live_link_csv(take, capsys):

@@ -10,19 +10,12 @@ import cgp
 from cgp import formats as fm
 from cgp.cli import main
 from cgp.demo import run_demo
-from test_formats_weights import live_link_take
+from test_cli_rig import write_take
 
 
 @pytest.fixture(scope="module")
 def take(tmp_path_factory):
-    d = tmp_path_factory.mktemp("cli_rig_ux")
-    rig = cgp.sample.face(seed=0).rig
-    rig.save(d / "rig.npz")
-    live_link_take(d / "take.csv", np.random.default_rng(5), F=90)
-    (d / "edits.json").write_text(json.dumps(
-        {"follow": "region", "drags": {str(f): {"brow_inner_L": [0, 3, 0], "brow_inner_R": [0, 3, 0]}
-                                       for f in (10, 45, 80)}}))
-    return d, rig
+    return write_take(tmp_path_factory.mktemp("cli_rig_ux"), 5)
 
 
 def one_line(capsys):
