@@ -56,6 +56,27 @@ def test_matches_scipy_bvls(rng, scale):
     np.testing.assert_allclose(rig.solve_weights(m[3]), W[3], atol=1e-12)
 
 
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_cold_start_with_many_shapes_leaving_matches_scipy(rng, scale):
+    """Cold starts whose first round fixes many shapes at once (the unconstrained minimiser makes at least 6
+    negative: the tail of a cold solve, one factor downdate per shape) give scipy's BVLS answer; a sequence
+    (warm starts) too."""
+    K, M = 40, 30
+    rig = random_rig(rng, K=K, M=M, scale=scale, n=60)
+    inv = rig._inverse()
+    A = rig.deltas[:, rig.marker_vertices, :].reshape(K, -1).T
+    W_true = rng.uniform(-1.0, 1.2, size=(12, K))
+    m = rig.markers(W_true) + 0.05 * scale * rng.normal(size=(12, M, 3))
+    for f in range(12):
+        unconstrained = np.linalg.lstsq(A, (m[f] - rig.neutral[rig.marker_vertices]).ravel(), rcond=None)[0]
+        assert (unconstrained < 0).sum() >= 6  # the rebuild's case, checked independently of the C code
+        w = inv.solve_frame(m[f], None, None, 0.0)[0]
+        np.testing.assert_allclose(w, reference(rig, m[f], 0.0, 1.0), atol=1e-8, rtol=0)
+    W = rig.solve_weights(m)
+    for f in range(12):
+        np.testing.assert_allclose(W[f], reference(rig, m[f], 0.0, 1.0), atol=1e-8, rtol=0)
+
+
 def test_smooth_and_sparsity_match_scipy(rng):
     rig = random_rig(rng, K=8, M=12, scale=3.0)
     W_true = rng.uniform(0, 0.8, size=(30, 8))
