@@ -280,9 +280,19 @@ def part2():
         "mesh": lambda r: session.apply(),
         "three": lambda r: session.apply(three),
         "sg": lambda r: face_basis @ Dall,
+        # the weights path's own pieces (the C editor alone, no Python around it): the markers edit of the rig's
+        # markers, and the whole weights path (forward rig, the edit, each frame's inverse rig solve)
+        "ed_mark": lambda r: ed_w.edit_sequence(rig_markers),
+        "ed_w": lambda r: ed_w.edit_weights(seq.weights),
         "sg_out": lambda r: np.matmul(face_basis, Dall, out=sg_out),  # into one array kept across calls
     }
     sg_out = np.empty((face_basis.shape[0], Dall.shape[1]), np.float32)
+    ed_w = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices)
+    try:
+        ed_w.set_rig(seq.rig)
+        rig_markers = seq.rig.markers(seq.weights)
+    except AttributeError:  # a peer build without the editor's weights path
+        del pieces["ed_mark"], pieces["ed_w"]
     try:
         pieces["nomesh"](0)
     except TypeError:  # a peer build older than the weights path of sessions (no `space`): the whole apply only
@@ -309,6 +319,15 @@ def part2():
               f"{med['nomesh']:.1f} ms (markers alone {med['mark']:.1f}: the rig weights {med['nomesh'] - med['mark']:.1f}), "
               f"the meshes {med['meshonly']:.1f} ms = {med['meshonly'] / med['sg']:.2f}x the sgemm; "
               f"mesh apply / (its edit without the mesh + sgemm) = {med['mesh'] / (med['nomesh'] + med['sg']):.2f}x")
+    if "ed_w" in med:
+        print(f"    the C editor's weights path alone (cgp.Editor, default threads): edit_weights {med['ed_w']:.1f} ms "
+              f"= edit_sequence of the rig's markers {med['ed_mark']:.1f} + forward rig and inverse solves "
+              f"{med['ed_w'] - med['ed_mark']:.1f} ({1e3 * (med['ed_w'] - med['ed_mark']) / FRAMES:.1f} us/frame)")
+    print(f"  RATIOS (with mesh, medians of this run): against the issue's peer (markers alone + sgemm) "
+          f"{med['mesh'] / peer:.2f}x (target <= 1.2)"
+          + (f"; against this rig take's own edit without the mesh (markers + rig weights) + sgemm "
+             f"{med['mesh'] / (med['nomesh'] + med['sg']):.2f}x; the meshes alone / sgemm "
+             f"{med['meshonly'] / med['sg']:.2f}x (target <= 1.0)" if "nomesh" in med else ""))
     print(f"  load average at end {load()}")
 
 
