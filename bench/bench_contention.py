@@ -323,6 +323,19 @@ def part2():
         print(f"    the C editor's weights path alone (cgp.Editor, default threads): edit_weights {med['ed_w']:.1f} ms "
               f"= edit_sequence of the rig's markers {med['ed_mark']:.1f} + forward rig and inverse solves "
               f"{med['ed_w'] - med['ed_mark']:.1f} ({1e3 * (med['ed_w'] - med['ed_mark']) / FRAMES:.1f} us/frame)")
+    if "ed_w" in med:
+        # CPU time on one thread: what the weights path costs the machine, little moved by the other processes'
+        # load (wall-clock medians above are); alternating the two calls, medians of 15
+        cpu = {"ed_w": [], "ed_mark": []}
+        for _ in range(15):
+            for k, fn in (("ed_w", lambda: ed_w.edit_weights(seq.weights, threads=1)),
+                          ("ed_mark", lambda: ed_w.edit_sequence(rig_markers, threads=1))):
+                t = time.process_time()
+                fn()
+                cpu[k].append(1e6 * (time.process_time() - t) / FRAMES)
+        cw, cm = (float(np.median(cpu[k])) for k in ("ed_w", "ed_mark"))
+        print(f"    threads=1 CPU time per frame: edit_weights {cw:.1f} us = the markers edit {cm:.1f} + forward rig "
+              f"and inverse solve {cw - cm:.1f} us")
     print(f"  RATIOS (with mesh, medians of this run): against the issue's peer (markers alone + sgemm) "
           f"{med['mesh'] / peer:.2f}x (target <= 1.2)"
           + (f"; against this rig take's own edit without the mesh (markers + rig weights) + sgemm "
