@@ -1158,18 +1158,68 @@ static void frame_offsets(const cgp_deformer *d, const double *P64, const float 
 }
 #endif
 
-/* Offsets of `count` frames (h x 3 each) in the basis precision into Dc. */
+/* Offsets of `count` frames (h x 3 each) in the basis precision into Dc: position - rest in double, rounded
+ * once to the basis precision. The four input/output type pairs are separate loops so that each one
+ * vectorises (a batch item converts FRAME_CHUNK frames; with the type tests inside the loop the scalar
+ * conversion was ~10% of a 9.4k-vertex batch). */
 static void frame_offsets_c(const cgp_deformer *d, const double *P64, const float *P32, size_t count, void *Dc) {
     const size_t m = 3 * d->h;
-    for (size_t f = 0; f < count; ++f)
-        for (size_t q = 0; q < m; ++q) {
-            double v = (P64 ? P64[f * m + q] : (double)P32[f * m + q]) - d->rest_h[q];
-            if (f32_math(d->precision)) ((float *)Dc)[f * m + q] = (float)v;
-            else ((double *)Dc)[f * m + q] = v;
+    const double *rest = d->rest_h;
+    for (size_t f = 0; f < count; ++f) {
+        const double *p64 = P64 ? P64 + f * m : NULL;
+        const float *p32 = P32 ? P32 + f * m : NULL;
+        if (f32_math(d->precision)) {
+            float *o = (float *)Dc + f * m;
+            if (p64)
+#pragma omp simd
+                for (size_t q = 0; q < m; ++q) o[q] = (float)(p64[q] - rest[q]);
+            else
+#pragma omp simd
+                for (size_t q = 0; q < m; ++q) o[q] = (float)((double)p32[q] - rest[q]);
+        } else {
+            double *o = (double *)Dc + f * m;
+            if (p64)
+#pragma omp simd
+                for (size_t q = 0; q < m; ++q) o[q] = p64[q] - rest[q];
+            else
+#pragma omp simd
+                for (size_t q = 0; q < m; ++q) o[q] = (double)p32[q] - rest[q];
         }
+    }
 }
 
 #if CGP_DEF_X86
+/* float32 accumulators, 8 rows a step: x, y, z are interleaved as floats with in-lane shuffles (exact), each
+ * lane of 4 rows giving (x0 y0 z0 x1) (y1 z1 x2 y2) (z2 x3 y3 z3); each group of 4 is then widened, added to V
+ * in double and rounded as the scalar loop does. A third of the shuffles of the double-domain interleave
+ * below, none crossing lanes: the write was ~15% of a float32 batch. Returns the rows done. */
+__attribute__((target("avx2,fma"))) static size_t write_rows8_f32acc_avx2(const double *V, size_t cnt,
+                                                                           const float *a32, size_t R, double *o64,
+                                                                           float *o32) {
+    size_t r = 0;
+    for (; r + 8 <= cnt; r += 8) {
+        const __m256 X = _mm256_loadu_ps(a32 + r), Y = _mm256_loadu_ps(a32 + R + r),
+                     Z = _mm256_loadu_ps(a32 + 2 * R + r);
+        const __m256 xy_lo = _mm256_unpacklo_ps(X, Y); /* x0 y0 x1 y1 per lane */
+        const __m256 xy_hi = _mm256_unpackhi_ps(X, Y); /* x2 y2 x3 y3 */
+        const __m256 g0 = _mm256_blend_ps(_mm256_permute_ps(xy_lo, _MM_SHUFFLE(2, 0, 1, 0)),
+                                          _mm256_permute_ps(Z, _MM_SHUFFLE(0, 0, 0, 0)), 0x44);
+        const __m256 g1 = _mm256_blend_ps(_mm256_shuffle_ps(xy_lo, xy_hi, _MM_SHUFFLE(1, 0, 3, 3)), Z, 0x22);
+        const __m256 g2 = _mm256_blend_ps(_mm256_permute_ps(xy_hi, _MM_SHUFFLE(3, 3, 2, 3)),
+                                          _mm256_permute_ps(Z, _MM_SHUFFLE(3, 0, 0, 2)), 0x99);
+        const __m128 grp[6] = {_mm256_castps256_ps128(g0), _mm256_castps256_ps128(g1), _mm256_castps256_ps128(g2),
+                               _mm256_extractf128_ps(g0, 1), _mm256_extractf128_ps(g1, 1),
+                               _mm256_extractf128_ps(g2, 1)};
+        const double *v = V + 3 * r;
+        for (int k = 0; k < 6; ++k) {
+            const __m256d q = _mm256_add_pd(_mm256_loadu_pd(v + 4 * k), _mm256_cvtps_pd(grp[k]));
+            if (o64) _mm256_storeu_pd(o64 + 3 * r + 4 * k, q);
+            else _mm_storeu_ps(o32 + 3 * r + 4 * k, _mm256_cvtpd_ps(q));
+        }
+    }
+    return r;
+}
+
 /* out rows r..r+3 = V + acc, interleaving x, y, z with permutes: the same double arithmetic as the scalar loop. */
 __attribute__((target("avx2,fma"))) static size_t write_rows_avx2(const double *V, size_t cnt, const float *a32,
                                                                    const double *a64, size_t R, double *o64,
@@ -1216,8 +1266,13 @@ static void write_rows(const cgp_deformer *d, size_t i0, size_t cnt, const float
     const double *V = d->V + 3 * i0;
     size_t r0 = 0;
 #if CGP_DEF_X86
-    if (d->avx2)
-        r0 = write_rows_avx2(V, cnt, a32, a64, R, o64 ? o64 + 3 * i0 : NULL, o32 ? o32 + 3 * i0 : NULL);
+    if (d->avx2) {
+        double *p64 = o64 ? o64 + 3 * i0 : NULL;
+        float *p32 = o32 ? o32 + 3 * i0 : NULL;
+        if (a32) r0 = write_rows8_f32acc_avx2(V, cnt, a32, R, p64, p32);
+        r0 += write_rows_avx2(V + 3 * r0, cnt - r0, a32 ? a32 + r0 : NULL, a64, R, p64 ? p64 + 3 * r0 : NULL,
+                              p32 ? p32 + 3 * r0 : NULL);
+    }
 #endif
     for (size_t r = r0; r < cnt; ++r)
         for (int c = 0; c < 3; ++c) {
