@@ -1188,7 +1188,7 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
     }
 }
 
-#if CGP_DEF_X86
+#if CGP_DEF_X86 && !CGP_RUNTIME /* full library only: the runtime stays within its 200 KB (it uses the 4-row path) */
 /* float32 accumulators, 8 rows a step: x, y, z are interleaved as floats with in-lane shuffles (exact), each
  * lane of 4 rows giving (x0 y0 z0 x1) (y1 z1 x2 y2) (z2 x3 y3 z3); each group of 4 is then widened, added to V
  * in double and rounded as the scalar loop does. A third of the shuffles of the double-domain interleave
@@ -1219,7 +1219,9 @@ __attribute__((target("avx2,fma"))) static size_t write_rows8_f32acc_avx2(const 
     }
     return r;
 }
+#endif
 
+#if CGP_DEF_X86
 /* out rows r..r+3 = V + acc, interleaving x, y, z with permutes: the same double arithmetic as the scalar loop. */
 __attribute__((target("avx2,fma"))) static size_t write_rows_avx2(const double *V, size_t cnt, const float *a32,
                                                                    const double *a64, size_t R, double *o64,
@@ -1269,7 +1271,9 @@ static void write_rows(const cgp_deformer *d, size_t i0, size_t cnt, const float
     if (d->avx2) {
         double *p64 = o64 ? o64 + 3 * i0 : NULL;
         float *p32 = o32 ? o32 + 3 * i0 : NULL;
+#if !CGP_RUNTIME
         if (a32) r0 = write_rows8_f32acc_avx2(V, cnt, a32, R, p64, p32);
+#endif
         r0 += write_rows_avx2(V + 3 * r0, cnt - r0, a32 ? a32 + r0 : NULL, a64, R, p64 ? p64 + 3 * r0 : NULL,
                               p32 ? p32 + 3 * r0 : NULL);
     }
