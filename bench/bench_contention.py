@@ -77,15 +77,19 @@ def timed(fn, calls):
     return float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])
 
 
-def timed_pair(fa, fb, calls):
-    """timed() of two calls alternating call by call: (median, p99) in ms of each."""
+def timed_pair(fa, fb, calls, gap=0.0):
+    """timed() of two calls alternating call by call: (median, p99) in ms of each. gap: seconds slept before
+    each timed call (untimed), so that threads still spinning after the other call (OpenBLAS's spin for ~0.1 s
+    after each call) do not take the cores from this one."""
     for r in range(min(50, calls)):
         fa(r), fb(r)
     ta, tb = np.empty(calls), np.empty(calls)
     for r in range(calls):
+        time.sleep(gap)
         t = time.perf_counter()
         fa(r)
         ta[r] = time.perf_counter() - t
+        time.sleep(gap)
         t = time.perf_counter()
         fb(r)
         tb[r] = time.perf_counter() - t
@@ -224,17 +228,40 @@ def part2():
     seq32 = np.empty((FRAMES, n, 3), np.float32)
     dram, cache, flops = floors(W.nbytes)
     reps = 7 if QUICK else 21
-    t_batch = timed(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"), reps)
-    t_gemm = timed(lambda r: W @ D, reps)
-    t_batch1 = timed(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1), reps)
+    from threadpoolctl import threadpool_limits
+    G = np.empty((n, 3 * FRAMES), np.float32)
+    # batch and sgemm alternate call by call, so that both see the same minutes of this shared machine; then
+    # both on one thread (OpenBLAS limited by threadpoolctl): kernel efficiency apart from the threading split
+    (t_batch, t_gemm) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
+                                   lambda r: W @ D, reps, gap=0.2)
+    t_gemm_kept = timed(lambda r: np.matmul(W, D, out=G), reps)  # numpy's out= path: slower here, not the peer
+    with threadpool_limits(1, "blas"):
+        (t_batch1, t_gemm1) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1),
+                                         lambda r: W @ D, reps, gap=0.2)
+        # and their CPU time (process_time): on a loaded machine the wall time of one thread includes the
+        # minutes it waited for a core, its CPU time does not (cache sharing still counts)
+        cpu = {"batch": [], "sgemm": []}
+        for _ in range(reps):
+            for k, fn in (("batch", lambda: d.deform_sequence(H, out=seq32, dtype="float32", threads=1)),
+                          ("sgemm", lambda: W @ D)):
+                c = time.process_time()
+                fn()
+                cpu[k].append(1e3 * (time.process_time() - c))
+        c_batch1, c_gemm1 = (float(np.median(cpu[k])) for k in ("batch", "sgemm"))
     gemm_floor = 2.0 * n * h * 3 * FRAMES / flops * 1e3
     gemv_floor = W.nbytes / cache * 1e3
     print(f"  machine floors: memory copy {dram / 1e9:.1f} GB/s (256 MB), {cache / 1e9:.1f} GB/s "
           f"(basis-sized {W.nbytes / 2**20:.1f} MB, cache-resident), sgemm {flops / 1e9:.1f} GFLOP/s (2048^3)")
-    print(f"  500-frame batch deform f32: median {t_batch[0]:.2f} ms ({1e3 * t_batch[0] / FRAMES:.1f} us/frame), "
-          f"threads=1 {t_batch1[0]:.2f} ms | one sgemm W({n}x{h}) @ D({h}x{3 * FRAMES}) {t_gemm[0]:.2f} ms | "
-          f"ratio {t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0) | FLOP floor {gemm_floor:.2f} ms "
+    print(f"  500-frame batch deform f32 (out= kept): median {t_batch[0]:.2f} ms ({1e3 * t_batch[0] / FRAMES:.1f} "
+          f"us/frame), p99 {t_batch[1]:.2f} | one sgemm W({n}x{h}) @ D({h}x{3 * FRAMES}) {t_gemm[0]:.2f} ms, p99 "
+          f"{t_gemm[1]:.2f} (alternating with the batch; np.matmul(out=) {t_gemm_kept[0]:.2f}, after it) | ratio "
+          f"{t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0; to the faster sgemm "
+          f"{t_batch[0] / min(t_gemm[0], t_gemm_kept[0]):.2f}x) | FLOP floor {gemm_floor:.2f} ms "
           f"({t_batch[0] / gemm_floor:.1f}x above)")
+    print(f"    one thread each (threads=1, OpenBLAS 1 thread): batch {t_batch1[0]:.2f} ms, sgemm {t_gemm1[0]:.2f} ms, "
+          f"ratio {t_batch1[0] / t_gemm1[0]:.2f}x; the batch's 2-thread speed-up {t_batch1[0] / t_batch[0]:.2f}x, "
+          f"the sgemm's {t_gemm1[0] / t_gemm[0]:.2f}x; CPU time on one thread: batch {c_batch1:.2f} ms, sgemm "
+          f"{c_gemm1:.2f} ms, ratio {c_batch1 / c_gemm1:.2f}x")
     f1 = timed(lambda r: d.deform(H[r % FRAMES], out=seq32[0]), 2000)
     print(f"  one frame (GEMV of the basis): median {f1[0]:.3f} ms; bandwidth floor (basis bytes / "
           f"cache-resident copy rate) {gemv_floor:.3f} ms ({f1[0] / gemv_floor:.1f}x above)")
@@ -251,7 +278,6 @@ def part2():
     # substitution (n^2 / 2) per frame, at one core's float64 GEMM rate measured here (exp not counted)
     n_tr, d_in, d_out = style.gp.n_train, X.shape[1], style.gp.predict(X[:1])[0].shape[1]
     gp_flops = 2.0 * FRAMES * n_tr * (d_in + d_out + n_tr / 2)
-    from threadpoolctl import threadpool_limits
     A64 = np.random.default_rng(2).standard_normal((1024, 1024))
     with threadpool_limits(1, "blas"):
         A64 @ A64
