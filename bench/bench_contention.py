@@ -106,7 +106,7 @@ def deform_setup():
         name = "ICT face"
     else:
         face = sample.face(0)
-        V, F = face.rest_vertices, face.faces
+        V, F = face.vertices, face.faces
         name = "sample face (ICT absent)"
     handles = farthest(V, 90)
     rng = np.random.default_rng(0)
