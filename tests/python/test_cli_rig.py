@@ -23,6 +23,15 @@ def write_take(d, seed):
     return d, rig
 
 
+def with_cell(src, dst, line, column, text):
+    """dst: the Live Link take src with the cell of `column` on (0-based) `line` set to `text`; returns dst."""
+    lines = src.read_text().splitlines()
+    cells = lines[line].split(",")
+    cells[lines[0].split(",").index(column)] = text
+    dst.write_text("\n".join(lines[:line] + [",".join(cells)] + lines[line + 1:]) + "\n")
+    return dst
+
+
 @pytest.fixture(scope="module")
 def take(tmp_path_factory):
     return write_take(tmp_path_factory.mktemp("cli_rig"), 3)
@@ -106,11 +115,7 @@ def test_bad_input_one_line_exit_1_nothing_written(take, capsys, tmp_path):
 
 def test_clip_option(take, tmp_path):
     d, rig = take
-    lines = (d / "take.csv").read_text().splitlines()
-    j = lines[0].split(",").index("JawOpen")
-    cells = lines[3].split(",")
-    cells[j] = "1.30000000"
-    (tmp_path / "over.csv").write_text("\n".join(lines[:3] + [",".join(cells)] + lines[4:]) + "\n")
+    with_cell(d / "take.csv", tmp_path / "over.csv", 3, "JawOpen", "1.30000000")
     k = rig.names.index("jawOpen")
     for flag, want in (([], 1.3), (["--clip"], 1.0)):
         assert main(["convert", str(tmp_path / "over.csv"), str(tmp_path / "w.npz"), "--rig", str(d / "rig.npz")]

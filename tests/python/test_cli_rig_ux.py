@@ -10,7 +10,7 @@ import cgp
 from cgp import formats as fm
 from cgp.cli import main
 from cgp.demo import run_demo
-from test_cli_rig import write_take
+from test_cli_rig import with_cell, write_take
 
 
 @pytest.fixture(scope="module")
@@ -206,11 +206,7 @@ def test_timecodes_out_of_order_are_refused(take, capsys, tmp_path):
 def test_weights_outside_the_bounds_are_noted(take, capsys, tmp_path):
     """Kept unless --clip (the issue), but no longer silently: one note naming the file, frame and shape."""
     d, rig = take
-    lines = (d / "take.csv").read_text().splitlines()
-    j = lines[0].split(",").index("JawOpen")
-    cells = lines[8].split(",")
-    cells[j] = "1.40000000"
-    (tmp_path / "over.csv").write_text("\n".join(lines[:8] + [",".join(cells)] + lines[9:]) + "\n")
+    with_cell(d / "take.csv", tmp_path / "over.csv", 8, "JawOpen", "1.40000000")
     assert main(["info", str(tmp_path / "over.csv"), "--rig", str(d / "rig.npz")]) == 0
     err = capsys.readouterr().err
     assert err.count("outside [0, 1]") == 1 and "over.csv" in err and "frame 7, jawOpen = 1.4" in err
