@@ -318,6 +318,14 @@ def cancel_case(folder):
     return pathlib.Path(folder) / "long.bin"
 
 
+def check_driver_run(r, min_ok, says=None):
+    """A driver's run (subprocess result) passed: exit 0, no FAIL line, at least min_ok "ok ..." lines and, when
+    given, the text `says` in its output."""
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "FAIL" not in r.stdout and (says is None or says in r.stdout), r.stdout
+    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= min_ok, r.stdout
+
+
 def check_cancel_output(stdout):
     """The drivers print `progress f1 f2 ...` for an uncancelled run and `cancelled after n call(s) at f;
     frames written w` for the run cancelled in its first callback: the first stops after one block."""

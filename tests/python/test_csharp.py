@@ -15,8 +15,8 @@ import pytest
 import cgp
 from cgp import sample
 from engine_bindings import (assert_weight_spaces_match, assert_weights_match, bad_style_files, cancel_case,
-                             check_cancel_output, check_constrained_apply, face_file, learn_style, read_output,
-                             rig_case, weight_space_case, write_markers)
+                             check_cancel_output, check_constrained_apply, check_driver_run, face_file, learn_style,
+                             read_output, rig_case, weight_space_case, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -109,9 +109,7 @@ def test_csharp_weights_path_like_python(style_file, tmp_path):
     style, path = style_file
     rig, weights, reference = rig_case(style, tmp_path)
     r = run(d, "weights", path, rig, weights, tmp_path / "out.bin", tmp_path / "reports.bin")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout and "weights path applied to 30 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 7, r.stdout
+    check_driver_run(r, 7, says="weights path applied to 30 frames")
     assert_weights_match(tmp_path / "out.bin", tmp_path / "reports.bin", reference)
 
 
@@ -146,9 +144,7 @@ def test_csharp_bad_constraints_raise_the_right_exceptions(style_file):
     d = csharp_build()
     _, path = style_file
     r = run(d, "badconstraints", path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 17, r.stdout
+    check_driver_run(r, 17)
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +158,5 @@ def test_csharp_weight_spaces_like_python(rig_style_case, tmp_path):
     d = csharp_build()
     style_path, rig, weights, refs = rig_style_case
     r = run(d, "weightspace", style_path, rig, weights, tmp_path / "ws")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout and "weight spaces applied to 90 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 3, r.stdout
+    check_driver_run(r, 3, says="weight spaces applied to 90 frames")
     assert_weight_spaces_match(tmp_path / "ws", refs)

@@ -14,8 +14,8 @@ import pytest
 import cgp
 from cgp import sample
 from engine_bindings import (assert_weight_spaces_match, assert_weights_match, bad_style_files, cancel_case,
-                             check_cancel_output, check_constrained_apply, face_file, face_size, learn_style,
-                             read_output, rig_case, weight_space_case, write_markers)
+                             check_cancel_output, check_constrained_apply, check_driver_run, face_file, face_size,
+                             learn_style, read_output, rig_case, weight_space_case, write_markers)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DRIVER = REPO / "tests" / "wasm" / "test_wasm.mjs"
@@ -89,9 +89,7 @@ def test_wasm_bad_input_raises_the_right_exceptions(style_file, tmp_path):
     newer, damaged = bad_style_files(path, tmp_path)
     face = face_file(style, sample.sequence(0, frames=1), tmp_path / "own.cgpf")
     r = node("bad", module, path, newer, damaged, face)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 15, r.stdout
+    check_driver_run(r, 15)
 
 
 @pytest.mark.parametrize("case", ["markers", "high level"])
@@ -115,9 +113,7 @@ def test_wasm_weights_path_like_python(style_file, tmp_path):
     style, path = style_file
     rig, weights, reference = rig_case(style, tmp_path)
     r = node("weights", module, path, rig, weights, tmp_path / "out.bin", tmp_path / "reports.bin")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout and "weights path applied to 30 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 5, r.stdout
+    check_driver_run(r, 5, says="weights path applied to 30 frames")
     assert_weights_match(tmp_path / "out.bin", tmp_path / "reports.bin", reference)
 
 
@@ -141,9 +137,7 @@ def test_wasm_bad_constraints_raise_the_right_exceptions(style_file):
     module = wasm_module()
     _, path = style_file
     r = node("badconstraints", module, path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 19, r.stdout
+    check_driver_run(r, 19)
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +151,5 @@ def test_wasm_weight_spaces_like_python(rig_style_case, tmp_path):
     module = wasm_module()
     style_path, rig, weights, refs = rig_style_case
     r = node("weightspace", module, style_path, rig, weights, tmp_path / "ws")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "FAIL" not in r.stdout and "weight spaces applied to 90 frames" in r.stdout
-    assert sum(ln.startswith("ok ") for ln in r.stdout.splitlines()) >= 5, r.stdout
+    check_driver_run(r, 5, says="weight spaces applied to 90 frames")
     assert_weight_spaces_match(tmp_path / "ws", refs)
