@@ -294,9 +294,10 @@ def part2():
     Dall = np.ones((face_basis.shape[1], 3 * FRAMES), np.float32)
     reps = 5 if QUICK else 11
     markers_out = session.apply().markers
-    # EditSession.apply on this rig take = the C editor's weights path (the markers edit, then each frame's rig
-    # weights solved from the edited markers, rig.c) + the meshes (one batch deform of the edited markers); the
-    # pieces timed apart, interleaved with the whole, so that the ratios come from one stretch of the run
+    # EditSession.apply on this rig take = the C editor's weights path (the markers edit, then the rig weights
+    # solved from the edited markers as cgp_rig_solve_sequence does: warm starts within chunks, rig.c) + the
+    # meshes (one batch deform of the edited markers); the pieces timed apart, interleaved with the whole, so
+    # that the ratios come from one stretch of the run
     pieces = {
         "mark": lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
                                                 mesh_fn=lambda m: None),

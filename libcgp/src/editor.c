@@ -66,33 +66,44 @@ struct cgp_editor {
 /* One frame i of a sequence call (the markers or the weights path), on workspace w. */
 typedef cgp_status (*editor_frame_fn)(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx);
 
-/* Frames [0, frames) over nt lanes, block by block with the progress callback between blocks; on a failure
- * the lowest failing frame's error, as "frame N: ...". Frames are independent, so the result is bit-identical
- * for any nt, any executor and any block size. */
+/* Frames [0, frames) over nt lanes in runs of `run` frames (1: every frame on its own; CGP_RIG_CHUNK: the
+ * weights path's chunks, each run in order on one lane), block by block with the progress callback between
+ * blocks; on a failure the lowest failing frame's error, as "frame N: ..." (a run stops at its failing frame:
+ * the frames after it start from it). Runs are independent and start where the thread count does not move
+ * them, so the result is bit-identical for any nt, any executor and any block size. */
 typedef struct frames_ctx {
     const cgp_editor *e;
     editor_frame_fn fn;
     const void *ctx;
-    size_t b0;
+    size_t b0, b1, run;
 } frames_ctx;
 
-static void frames_chunk(void *vctx, int lane, size_t i0, size_t i1) {
+static void frames_chunk(void *vctx, int lane, size_t r0, size_t r1) {
     const frames_ctx *cx = vctx;
     editor_ws *w = &cx->e->ws[lane];
-    for (size_t i = cx->b0 + i0; i < cx->b0 + i1; ++i)
-        if (cx->fn(cx->e, w, i, cx->ctx) != CGP_OK && (w->bad < 0 || (long long)i < w->bad)) {
-            w->bad = (long long)i;
-            w->bad_err = w->err;
-        }
+    for (size_t r = r0; r < r1; ++r) {
+        const size_t i0 = cx->b0 + r * cx->run, i1 = i0 + cx->run < cx->b1 ? i0 + cx->run : cx->b1;
+        for (size_t i = i0; i < i1; ++i)
+            if (cx->fn(cx->e, w, i, cx->ctx) != CGP_OK) {
+                if (w->bad < 0 || (long long)i < w->bad) {
+                    w->bad = (long long)i;
+                    w->bad_err = w->err;
+                }
+                if (cx->run > 1) break;
+            }
+    }
 }
 
-static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
-                             const void *ctx, cgp_error *err) {
+/* a progress block is a whole number of rig chunks: a block boundary never cuts a chunk */
+_Static_assert(EDITOR_PROGRESS_BLOCK % CGP_RIG_CHUNK == 0, "progress blocks of whole rig chunks");
+
+static cgp_status run_frames_in_runs(cgp_editor *e, int64_t first_frame, size_t frames, size_t run, int nt,
+                                     editor_frame_fn fn, const void *ctx, cgp_error *err) {
     for (size_t b0 = 0; b0 < frames; b0 += EDITOR_PROGRESS_BLOCK) {
         const size_t b1 = frames - b0 < EDITOR_PROGRESS_BLOCK ? frames : b0 + EDITOR_PROGRESS_BLOCK;
         for (int t = 0; t < nt; ++t) e->ws[t].bad = -1;
-        frames_ctx cx = {.e = e, .fn = fn, .ctx = ctx, .b0 = b0};
-        cgp_parallel_chunks(&e->pf, e->team, nt, b1 - b0, 4, frames_chunk, &cx);
+        frames_ctx cx = {.e = e, .fn = fn, .ctx = ctx, .b0 = b0, .b1 = b1, .run = run};
+        cgp_parallel_chunks(&e->pf, e->team, nt, (b1 - b0 + run - 1) / run, run == 1 ? 4 : 1, frames_chunk, &cx);
         long long bad = -1;
         int bt = 0;
         for (int t = 0; t < nt; ++t)
@@ -113,6 +124,11 @@ static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, 
         }
     }
     return CGP_OK;
+}
+
+static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
+                             const void *ctx, cgp_error *err) {
+    return run_frames_in_runs(e, first_frame, frames, 1, nt, fn, ctx, err);
 }
 
 /* A call on the editor from its own progress callback would change (set_rig(NULL): free) what the running
@@ -803,12 +819,14 @@ static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const do
     return CGP_OK;
 }
 
-/* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off (the
- * answer does not depend on the frames solved before, so frames and sequences agree bit for bit); else warm
- * from prev and, with smooth > 0, pulled toward it. No validation, no allocation. */
+/* weights -> the rig's markers -> steps 1-7 -> weights back. prev NULL: a cold start with smoothness off;
+ * else warm from prev and, with smooth > 0, pulled toward it ("both": warm from the prior instead). fresh: the
+ * rig solve starts from a fresh factor (a chunk's first frame; a frame call in "both", so that its answer does
+ * not depend on the frames solved before); else from the factor the solve before left, as the rig's own
+ * sequence solves do within a chunk. No validation, no allocation. */
 static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t frame, const double *w_in,
-                                   const double *prev, double *w_out, double *markers_out, double *confidence_out,
-                                   cgp_editor_report *rep, cgp_rig_report *rig_rep) {
+                                   const double *prev, int fresh, double *w_out, double *markers_out,
+                                   double *confidence_out, cgp_editor_report *rep, cgp_rig_report *rig_rep) {
     double *mk = markers_out ? markers_out : w->rig_out;
     cgp_rig_forward(e->rig, w_in, w->rig_in);
     CGP_TRY(edit_markers(e, w, frame, w->rig_in, mk, confidence_out, rep));
@@ -825,12 +843,11 @@ static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t fr
             if (rig_rep) cgp_rig_clip_report(e->rig, w->rig_scratch, w_out, mk, rig_rep);
             return CGP_OK;
         }
-        /* BOTH: the markers fix the directions the rig resolves, the prior the rest; a fresh factor per frame
-         * keeps the answer independent of the frames solved before */
+        /* BOTH: the markers fix the directions the rig resolves, the prior the rest */
         o.smooth = cgp_style_weights_of(e->style)->prior;
         warm = target = w->rig_prior;
-        cgp_rig_scratch_forget(w->rig_scratch);
     }
+    if (fresh) cgp_rig_scratch_forget(w->rig_scratch);
     return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, warm, target, &o, w_out, rig_rep, &w->err);
 }
 
@@ -863,8 +880,9 @@ cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *e, int64_t frame, cons
     CGP_TRY(not_reentered(e, err));
     if (weights_prev) CGP_TRY(cgp_check_finite(weights_prev, K, "weights_prev", err));
     editor_ws *w = &e->ws[0];
-    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_prev, weights_out, markers_out, confidence_out,
-                                     report_out, rig_report_out);
+    const int fresh = !weights_prev || space_in_use(e, e->weight_space) == CGP_WEIGHT_SPACE_BOTH;
+    cgp_status st = edit_weights_one(e, w, frame, weights_in, weights_prev, fresh, weights_out, markers_out,
+                                     confidence_out, report_out, rig_report_out);
     if (st != CGP_OK) {
         copy_error(err, &w->err);
         return st;
@@ -883,11 +901,17 @@ typedef struct weights_seq {
     size_t K, stride;
 } weights_seq;
 
+/* Frame i of a sequence, in chunks of CGP_RIG_CHUNK frames run in order (run_frames_in_runs): a chunk's first
+ * frame starts cold from a fresh factor, each later one warm from the frame before it (the markers space) or
+ * from its prior ("both") with the factor the solve before left. That is what cgp_rig_solve_sequence (and
+ * _toward) do with the edited markers, so the weights equal theirs bit for bit, for any thread count. */
 static cgp_status weights_frame(const cgp_editor *e, editor_ws *w, size_t i, const void *ctx) {
     const weights_seq *c = ctx;
-    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, NULL, c->out + i * c->K,
-                            c->markers ? c->markers + i * c->stride : NULL, c->confidence ? c->confidence + i : NULL,
-                            c->reports ? c->reports + i : NULL, c->rig_reports ? c->rig_reports + i : NULL);
+    const int fresh = i % CGP_RIG_CHUNK == 0;
+    return edit_weights_one(e, w, c->first_frame + (int64_t)i, c->in + i * c->K, fresh ? NULL : c->out + (i - 1) * c->K,
+                            fresh, c->out + i * c->K, c->markers ? c->markers + i * c->stride : NULL,
+                            c->confidence ? c->confidence + i : NULL, c->reports ? c->reports + i : NULL,
+                            c->rig_reports ? c->rig_reports + i : NULL);
 }
 
 /* Steps 1-7 of one frame of the weights path, the edited markers kept for the sequence's rig solve. */
@@ -949,7 +973,7 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     else {
         const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
                                  rig_reports_out, K, 3 * e->M};
-        CGP_TRY(run_frames(e, first_frame, frames, nt, weights_frame, &ctx, err));
+        CGP_TRY(run_frames_in_runs(e, first_frame, frames, CGP_RIG_CHUNK, nt, weights_frame, &ctx, err));
     }
     if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);

@@ -162,7 +162,8 @@ class Editor:
     def edit_weights(self, weights, first_frame: int = 0, mesh: bool = False, threads: int = 0):
         """Weights (F, K) in -> (edited weights (F, K), edited markers (F, M, 3), vertices or None,
         confidence (F,), report dict with per-frame rig_residual, guard_factor, ...): the weights through the
-        rig to markers, the edit, and back to weights (cgp_editor_edit_sequence_weights)."""
+        rig to markers, the edit, and back to weights (cgp_editor_edit_sequence_weights): the weights equal
+        ``rig.solve_weights(edited markers)`` bit for bit (warm starts in chunks of frames), for any threads."""
         if getattr(self, "_rig", None) is None:
             raise InvalidArgumentError("edit_weights needs a rig: call set_rig(rig) first")
         with self._lock:
@@ -172,7 +173,8 @@ class Editor:
         """One frame of a weight-driven face (cgp_editor_edit_frame_weights_from): weights (K,) -> (edited
         weights (K,), edited markers (M, 3), confidence, report dict with rig_residual, rig_iterations).
         prev: the weights this call returned for the previous frame (warm start; with set_rig(smooth > 0)
-        also the smoothness target), or None for an independent frame."""
+        also the smoothness target), or None for an independent frame (a cold start: the sequence call's
+        answer within the solver's KKT tolerance)."""
         if getattr(self, "_rig", None) is None:
             raise InvalidArgumentError("edit_frame_weights needs a rig: call set_rig(rig) first")
         with self._lock:

@@ -5,7 +5,7 @@ A sequence made from a weight track (``sequence.rig`` and ``sequence.weights`` s
 all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_editor_set_weight_space):
 
 - "markers": the marker-space edit's markers solved back to weights by the C inverse rig (bounded least
-  squares, a cold start per frame).
+  squares, as ``Rig.solve_weights``: warm starts from frame to frame in chunks of 64 frames).
 - "weights": a GP learnt in weight space (Eq. 1-3, the C GP) on the key frames' input weights w and their edited
   weights w' (the edited markers solved by the inverse rig), isotropic or ARD kernel by the lower leave-one-out
   error; its prediction at each frame's input weights, clipped to the rig's bounds. Two parametrisations
@@ -30,7 +30,8 @@ better than "markers" on 8 of 9 (data, style) pairs of bench/results/quality.md,
 space by more than the table's last line says); learning always fits the weight-space GP when it can, saves
 it with the space chosen in the style file (the 'WSPC' section), and ``EditSession.apply(space=None)``,
 ``StyleModel.apply(space=None)``, the studio, the command line and an engine's cgp_editor (its default
-CGP_WEIGHT_SPACE_STYLE) all edit in that saved space, so they give bit-identical weights. Passing a space to
+CGP_WEIGHT_SPACE_STYLE) all edit in that saved space, so their sequence calls give bit-identical weights (an
+engine's frame-by-frame calls reach the same KKT points: cgp.h, cgp_editor_set_rig). Passing a space to
 ``apply`` overrides it for that call ("auto": the choice made when learning). A style learnt without a rig
 (or a file from before the section) has no weight-space model: "markers".
 The maths is all in C (GP, leave-one-out, inverse rig, the weights path); this module only chooses.

@@ -396,10 +396,11 @@ TEST(novelty_guard) {
 
 
 /* The weights path: a rig whose neutral is frame 0's markers and whose shapes are frame differences; each
- * frame's output equals the public calls chained (forward -> edit_frame -> cold rig solve), sequences equal
- * frames bit for bit for any thread count, nothing is allocated per frame, and misuse is refused. */
+ * frame's output equals the public calls chained (forward -> edit_frame -> cold rig solve), a sequence equals
+ * the rig's sequence solve of its edited markers bit for bit for any thread count and the frames to rounding,
+ * nothing is allocated per frame, and misuse is refused. */
 TEST(weights_path) {
-    enum { KS = 5, FW = 40 };
+    enum { KS = 5, FW = 150 }; /* three rig chunks (CGP_RIG_CHUNK) */
     static double D[KS * M * 3], Win[FW * KS], Wout[FW * KS], Wout3[FW * KS], Mout[FW * M * 3], mk[M * 3],
         ed_m[M * 3], ref[KS], w1[KS], conf[FW];
     for (int k = 0; k < KS; ++k)
@@ -445,10 +446,19 @@ TEST(weights_path) {
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
     CHECK(n_allocs == before);
     CHECK(memcmp(Wout, Wout3, sizeof Wout) == 0);
-    for (int k = 0; k < KS; ++k) {
-        cgp_editor_edit_frame_weights(ed, FW - 1, Win + (FW - 1) * KS, w1, NULL, NULL, NULL, NULL, NULL, &e);
-        CHECK(w1[k] == Wout[(FW - 1) * KS + k]);
+    /* the sequence's weights are the rig's sequence solve of its edited markers (warm starts within chunks),
+     * bit for bit; its first frame starts cold as a frame call does, and every frame reaches the frame call's
+     * KKT point (the same answer up to the solver's rounding) */
+    static double Wseq[FW * KS], Wframe[FW * KS];
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Mout, NULL, Wseq, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(Wseq, Wout, sizeof Wout) == 0);
+    double dframe = 0;
+    for (int f = 0; f < FW; ++f) {
+        cgp_editor_edit_frame_weights(ed, f, Win + f * KS, Wframe + f * KS, NULL, NULL, NULL, NULL, NULL, &e);
+        for (int k = 0; k < KS; ++k) dframe = fmax(dframe, fabs(Wframe[f * KS + k] - Wout[f * KS + k]));
     }
+    CHECK(memcmp(Wframe, Wout, KS * sizeof(double)) == 0);
+    CHECK(dframe < 1e-12);
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, Wout, NULL, V1, NULL, NULL, NULL, 1, &e),
                  CGP_ERR_INVALID_ARG, e);
     Win[7] = NAN;
@@ -664,7 +674,19 @@ TEST(weights_path_weight_spaces) {
     CHECK(same && moved > 1e-6);
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W1, NULL, NULL, NULL, NULL, NULL, 1, &e), CGP_OK, e);
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK, e);
-    CHECK(memcmp(W1, W3, sizeof W1) == 0 && memcmp(W1, Wb, sizeof W1) == 0);
+    CHECK(memcmp(W1, W3, sizeof W1) == 0);
+    /* the sequence: the rig's sequence solve toward the priors (a chunk keeps its factor from frame to frame),
+     * bit for bit; the frames above reach the same KKT points */
+    {
+        static double P[FW * KS], Wt[FW * KS];
+        cgp_gp_predict(wgp, FW, Win, P, NULL, 1, &e);
+        for (int i = 0; i < FW * KS; ++i) P[i] = P[i] < 0 ? 0 : (P[i] > 1 ? 1 : P[i]);
+        CHECK_STATUS(cgp_rig_solve_sequence_toward(rig, FW, Mout, P, &toward, Wt, NULL, 2, &e), CGP_OK, e);
+        CHECK(memcmp(W1, Wt, sizeof W1) == 0);
+        double d = 0;
+        for (int i = 0; i < FW * KS; ++i) d = fmax(d, fabs(W1[i] - Wb[i]));
+        CHECK(d < 1e-12 && memcmp(W1, Wb, KS * sizeof(double)) == 0);
+    }
     CHECK(n_allocs == before);
     /* the GAIN model: w' = w + max(|w|, f) U(w), U a zero-mean GP of the relative edit, then clipped */
     {

@@ -81,12 +81,14 @@ internal static class CgpTest
                 editor.EditSequenceWeights(0, F, w, wOut, null, null);
                 var one = new double[K];
                 var oneOut = new double[K];
-                for (int f = 0; f < F; f++) // every space is per frame: the frame call gives the same bits
+                // a frame call starts cold and reaches the KKT point the sequence's warm starts reach: frame 0
+                // (the chunk's cold start) bit for bit, the others within the solver's KKT tolerance
+                for (int f = 0; f < F; f++)
                 {
                     Array.Copy(w, f * K, one, 0, K);
                     editor.EditFrameWeights(f, one, oneOut);
                     for (int k = 0; k < K; k++)
-                        if (oneOut[k] != wOut[f * K + k])
+                        if (f == 0 ? oneOut[k] != wOut[k] : Math.Abs(oneOut[k] - wOut[f * K + k]) > 1e-8)
                             throw new Exception(string.Format("{0}: frame {1} differs from the sequence", space, f));
                 }
                 using (var o = new BinaryWriter(File.Create(outPrefix + "." + space.ToString().ToLowerInvariant() + ".bin")))

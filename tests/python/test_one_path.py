@@ -261,8 +261,11 @@ def test_rig_weights_one_path(rig_sessions, tmp_path, which, space):
     np.testing.assert_array_equal(W, a.weights)
     np.testing.assert_array_equal(markers, a.markers)
     np.testing.assert_array_equal(conf, a.confidence)
-    for f in (0, 7, len(W) - 1):  # per frame (the engine's loop) equals the sequence call
-        np.testing.assert_array_equal(ed.edit_frame_weights(f, seq.weights[f])[0], W[f])
+    # per frame (the engine's loop, each frame cold) reaches the sequence call's KKT points: a chunk's first
+    # frame bit for bit, the others (warm-started in the sequence) within the solver's KKT tolerance
+    np.testing.assert_array_equal(ed.edit_frame_weights(0, seq.weights[0])[0], W[0])
+    for f in (7, len(W) - 1):
+        np.testing.assert_allclose(ed.edit_frame_weights(f, seq.weights[f])[0], W[f], rtol=0, atol=1e-8)
 
 
 def test_rig_default_space_is_the_styles_everywhere(rig_sessions, tmp_path):

@@ -221,8 +221,8 @@ def test_editor_weights_path():
     Wout, markers, verts, conf, rep = ed.edit_weights(W)
     m_ref, _, _, _ = ed.edit_sequence(rig.markers(W))
     np.testing.assert_allclose(markers, m_ref, atol=1e-12)
-    W_ref = rig.solve_weights(m_ref)
-    np.testing.assert_allclose(Wout, W_ref, atol=1e-9)
+    np.testing.assert_array_equal(Wout, rig.solve_weights(markers))  # the rig's own sequence solve, bit for bit
+    np.testing.assert_allclose(Wout, rig.solve_weights(m_ref), rtol=0, atol=1e-9)
     assert verts is None and rep["rig_residual"].shape == (120,)
     assert np.array_equal(ed.edit_weights(W, threads=1)[0], ed.edit_weights(W, threads=2)[0])
     assert np.abs(Wout - np.clip(W, 0, 1)).max() > 1e-3

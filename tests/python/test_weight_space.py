@@ -63,9 +63,12 @@ def rig_session():
 def test_markers_space_is_the_inverse_rig_of_the_edit(rig_session):
     rig, W, Wt, keys, session, results = rig_session
     r = results["markers"]
-    inv = rig._inverse()  # the C editor's weights path: a cold rig solve per frame, bit for bit
-    np.testing.assert_array_equal(r.weights, np.stack([inv.solve_frame(m, None, None, 0.0)[0] for m in r.markers]))
-    np.testing.assert_allclose(r.weights, rig.solve_weights(r.markers), rtol=0, atol=1e-8)  # warm starts: rounding
+    # the C editor's weights path: the rig's sequence solve of the edited markers (warm starts in chunks), bit
+    # for bit; a cold solve per frame reaches the same KKT points (within the solver's KKT tolerance)
+    np.testing.assert_array_equal(r.weights, rig.solve_weights(r.markers))
+    inv = rig._inverse()
+    np.testing.assert_allclose(r.weights, np.stack([inv.solve_frame(m, None, None, 0.0)[0] for m in r.markers]),
+                               rtol=0, atol=1e-8)  # near-degenerate bounds: the KKT tolerance
     assert r.report["weight_space"]["space"] == "markers"
     for s in ("weights", "both", "auto"):  # the markers are the marker-space edit whatever the space
         np.testing.assert_array_equal(results[s].markers, r.markers)

@@ -31,6 +31,10 @@ function writeOutput(path, frames, m, markers, confidence, vertices) {
   writeFileSync(path, Buffer.concat([head, Buffer.from(markers.buffer), Buffer.from(confidence.buffer), v]));
 }
 
+// A frame call starts cold and reaches the KKT point of the sequence's warm starts (cgp.h, cgp_editor_set_rig):
+// frame 0 (the chunk's cold start) bit for bit, the others within the solver's KKT tolerance.
+const sameKkt = (f, a, b) => (f === 0 ? Object.is(a, b) : Math.abs(a - b) <= 1e-8 * (1 + Math.abs(b)));
+
 async function apply(wasmPath, stylePath, markersPath, outPath, facePath = null, vertexType = "float32") {
   const cgp = await instantiate(readFileSync(wasmPath));
   const { frames, m, neutral, markers } = readMarkers(markersPath);
@@ -210,10 +214,11 @@ async function weights(wasmPath, stylePath, rigPath, weightsPath, outPath, repor
   expect("NaN weight", () => editor.editFrameWeights(nanW), CgpError, status(-2));
   expect("disposed rig", () => editor.setRig(rig), Error, names("disposed"));
   const seq = editor.editSequenceWeights(w, { reports: true });
+  // the marker-space edit is per frame: its confidence exact
   for (let f = 0; f < F; f++) {
     const one = editor.editFrameWeights(w.subarray(f * K, (f + 1) * K), f, { reports: true });
-    if (!one.weights.every((v, k) => Object.is(v, seq.weights[f * K + k])) || !Object.is(one.confidence, seq.confidence[f]) ||
-        !Object.is(one.report.rig.residual, seq.reports[f].rig.residual)) {
+    if (!one.weights.every((v, k) => sameKkt(f, v, seq.weights[f * K + k])) || !Object.is(one.confidence, seq.confidence[f]) ||
+        !sameKkt(f, one.report.rig.residual, seq.reports[f].rig.residual)) {
       throw new Error(`frame ${f}: editFrameWeights differs from editSequenceWeights`);
     }
   }
@@ -248,9 +253,9 @@ async function weightspace(wasmPath, stylePath, rigPath, weightsPath, outPrefix)
   for (const space of ["style", "markers", "weights", "both"]) {
     editor.setWeightSpace(space);
     const seq = editor.editSequenceWeights(w);
-    for (let f = 0; f < F; f++) { // every space is per frame: the frame call gives the same bits
+    for (let f = 0; f < F; f++) {
       const one = editor.editFrameWeights(w.subarray(f * K, (f + 1) * K), f);
-      if (!one.weights.every((v, k) => Object.is(v, seq.weights[f * K + k]))) {
+      if (!one.weights.every((v, k) => sameKkt(f, v, seq.weights[f * K + k]))) {
         throw new Error(`${space}: frame ${f} differs from editSequenceWeights`);
       }
     }

@@ -1413,11 +1413,15 @@ CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t fram
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a
  * frame's weights (K) go through the rig to markers (cgp_rig_markers), through the editor's steps 1-8, and
  * the edited markers are solved back to weights (cgp_rig_solve_frame with opts' sparsity and smooth).
- * opts.smooth = 0: frames are independent, each solve starting cold, so a frame's answer never depends on the
- * frames edited before it and edit_sequence_weights equals edit_frame_weights bit for bit for any thread
- * count. opts.smooth > 0 couples frames in time: edit_sequence_weights solves the edited markers of the whole
- * sequence as cgp_rig_solve_sequence does (each frame pulled toward its neighbours' weights; thread-count
- * independent), and edit_frame_weights_from pulls the frame toward the previous weights the engine passes.
+ * edit_sequence_weights solves the edited markers of the whole sequence as cgp_rig_solve_sequence does, and
+ * equals it bit for bit for any thread count: chunks of CGP_RIG_CHUNK frames, each frame warm-started from
+ * the one before it in its chunk (a warm start is 3-4x cheaper than a cold one on a real take), and with
+ * opts.smooth > 0 a second pass pulling each frame toward its neighbours' weights. edit_frame_weights starts
+ * cold, so a frame's answer never depends on the frames edited before it; with opts.smooth = 0 it reaches the
+ * same KKT point as the sequence (the first frame of each chunk bit for bit, the others within the solver's
+ * KKT tolerance: ~1e-15 on a well-conditioned rig, up to ~1e-9 where a bound is nearly degenerate).
+ * edit_frame_weights_from warm-starts from the previous weights the engine passes and, with opts.smooth > 0,
+ * pulls the frame toward them.
  * The rig is BORROWED (it must outlive the editor or the next set_rig) and must have the style's M markers
  * in the layout's order; the editor's target_neutral should be the rig's neutral markers. NULL removes it.
  * set_rig allocates the per-thread rig scratch; the frame calls allocate nothing. */
@@ -1444,8 +1448,9 @@ CGP_API cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *editor, int64_
 
 /* `frames` frames: weights_in / weights_out frames x K, markers_out NULL or frames x M x 3, vertices_out NULL
  * or frames x n_vertices x 3 (needs markers_out), confidence_out / reports_out / rig_reports_out NULL or
- * `frames` entries. Threaded as cgp_editor_edit_sequence; allocates nothing per frame (with opts.smooth > 0,
- * per call: frames x K first-pass weights, and frames x M x 3 edited markers when markers_out is NULL). */
+ * `frames` entries. Threaded as cgp_editor_edit_sequence, by chunks of CGP_RIG_CHUNK frames (each chunk in
+ * order on one thread); allocates nothing per frame (with opts.smooth > 0, per call: frames x K first-pass
+ * weights, and frames x M x 3 edited markers when markers_out is NULL). */
 CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t first_frame, size_t frames,
                                                     const double *weights_in, double *weights_out,
                                                     double *markers_out, void *vertices_out, double *confidence_out,
@@ -1455,8 +1460,10 @@ CGP_API cgp_status cgp_editor_edit_sequence_weights(cgp_editor *editor, int64_t 
  * cgp_style_weight_space). WEIGHTS and BOTH need the style's weight-space GP (else BAD_STATE) with the rig's
  * K shapes (checked here and by set_rig: INVALID_ARG). In those spaces markers_out is still the marker-space
  * edit; weights_prev is only the warm start of MARKERS, and opts.smooth couples frames in MARKERS only (BOTH
- * already pulls each frame toward its own prediction). Every space is per frame and history-independent:
- * frame and sequence calls agree bit for bit for any thread count. Allocates nothing. */
+ * already pulls each frame toward its own prediction). A frame call is history-independent in every space;
+ * a sequence in BOTH equals cgp_rig_solve_sequence_toward of its edited markers and priors (each chunk keeps
+ * its factor from frame to frame) bit for bit for any thread count, and its frames reach the frame calls'
+ * KKT points. WEIGHTS: frames and sequences agree bit for bit. Allocates nothing. */
 CGP_API cgp_status cgp_editor_set_weight_space(cgp_editor *editor, int space, cgp_error *err);
 /* The space in use (resolved: never STYLE); -1 for a NULL editor. Authoring library only (an engine has set
  * it, or it is cgp_style_weight_space). */
