@@ -299,8 +299,13 @@ def part2():
     # meshes (one batch deform of the edited markers); the pieces timed apart, interleaved with the whole, so
     # that the ratios come from one stretch of the run
     pieces = {
-        "mark": lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
-                                                mesh_fn=lambda m: None),
+        # the markers alone with the apply's own settings (the style's guard flag, on; the key frames kept),
+        # the issue's peer; and with the guard off, as bench_pipeline's row from before issue 14 made the guard
+        # the default everywhere
+        "mark": lambda r: style._apply_features(seq, [], guard=None, threads=None, retarget=None,
+                                                mesh_fn=lambda m: None, key_frames=True),
+        "mark_noguard": lambda r: style._apply_features(seq, [], guard=False, threads=None, retarget=None,
+                                                        mesh_fn=lambda m: None),
         "nomesh": lambda r: style._apply_features(seq, [], guard=None, threads=None, mesh_fn=lambda m: None,
                                                   key_frames=True, space=None),
         "meshonly": lambda r: session.mesh_of(markers_out),
@@ -335,8 +340,9 @@ def part2():
     med = {k: float(np.median(v)) for k, v in samples.items()}
     peer = med["mark"] + med["sg"]
     print(f"  apply 500 frames (sample, {len(seq.rest_vertices)} v; medians of {reps}, interleaved): markers alone "
-          f"{med['mark']:.1f} ms, with mesh {med['mesh']:.1f} ms, 3 constraints + mesh {med['three']:.1f} ms | one "
-          f"sgemm of the basis over all frames {med['sg']:.1f} ms")
+          f"{med['mark']:.1f} ms (the apply's settings: guard on, key frames kept; guard off "
+          f"{med['mark_noguard']:.1f}), with mesh {med['mesh']:.1f} ms, 3 constraints + mesh {med['three']:.1f} ms | "
+          f"one sgemm of the basis over all frames {med['sg']:.1f} ms")
     print(f"    mesh / (markers + sgemm) = {med['mesh'] / peer:.2f}x (target <= 1.2); 3 constraints add "
           f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%); with the sgemm writing into a kept array "
           f"({med['sg_out']:.1f} ms, as the session now does with meshes nobody holds): "
@@ -364,7 +370,8 @@ def part2():
         print(f"    threads=1 CPU time per frame: edit_weights {cw:.1f} us = the markers edit {cm:.1f} + forward rig "
               f"and inverse solve {cw - cm:.1f} us")
     print(f"  RATIOS (with mesh, medians of this run): against the issue's peer (markers alone + sgemm) "
-          f"{med['mesh'] / peer:.2f}x (target <= 1.2)"
+          f"{med['mesh'] / peer:.2f}x (target <= 1.2; with the guard-off markers "
+          f"{med['mesh'] / (med['mark_noguard'] + med['sg']):.2f}x)"
           + (f"; against this rig take's own edit without the mesh (markers + rig weights) + sgemm "
              f"{med['mesh'] / (med['nomesh'] + med['sg']):.2f}x; the meshes alone / sgemm "
              f"{med['meshonly'] / med['sg']:.2f}x (target <= 1.0)" if "nomesh" in med else ""))

@@ -50,7 +50,12 @@ def main():
     style = session.learn()
     rows["apply, 0 constraints, mesh"] = median_ms(lambda: session.apply())
     rows["apply, 3 constraints, mesh"] = median_ms(lambda: session.apply(three))
+    # the markers alone with the apply's settings (the style's guard, on since issue 14; the key frames kept),
+    # and with the guard off as this row was measured before issue 14
     rows["markers only, 0 constraints"] = median_ms(
+        lambda: style._apply_features(seq, [], guard=None, threads=None, retarget=None, mesh_fn=lambda m: None,
+                                      key_frames=True))
+    rows["markers only, 0 constraints, guard off"] = median_ms(
         lambda: style._apply_features(seq, [], guard=False, threads=None, retarget=None, mesh_fn=lambda m: None))
 
     def one_more_edit():
