@@ -2,8 +2,10 @@
 misses the goal (ICT + FACEGOOD 2_01, exaggerate_open), on every pair, and not adopted. Not library code:
 prototypes in numpy on the library's own pieces (its weight-space GP fits and their hyper-parameters, its style
 GP's leave-one-out residuals, its C inverse rig), so that the numbers behind bench/results/quality.md's
-"Why" paragraph can be re-run: `python -m bench.quality --weight-space-ideas` (about a minute), which writes
-bench/results/quality_weight_space_ideas.md.
+"Why" paragraph can be re-run: `python -m bench.quality --weight-space-ideas` (about 1.5 minutes), which writes
+bench/results/quality_weight_space_ideas.md; its second table (session 7: the GP's inputs, outputs and
+hyper-parameters) comes from weight_space_ideas_gp.py, with checks of its one candidate that passes the rule on
+other key-frame sets.
 
 Each idea gives held-out weight rel (as bench/quality/weight_space.py: RMS(W_pred - W_true) / RMS(W_true - W)
 on the frames not edited, N = 20 recommended key frames, predictions clipped to [0, 1]) and, in brackets, the
@@ -34,9 +36,15 @@ import numpy as np
 
 import cgp
 
-from . import libcgp_method, styles
+from . import libcgp_method, styles, weight_space_ideas_gp
 
 N_KEYS = 20
+#: the pair where "auto" misses the goal
+HARD = ("ict+facegood_2_01", "exaggerate_open")
+#: the numbers of key frames the adopted-or-not candidate is also checked at on HARD
+OTHER_N = (12, 30)
+#: random key-frame sets per data set for the same check
+N_RANDOM_KEY_SETS = 5
 IDEAS = ("library", "hetero(0.05,0.01)", "hetero(0.01,0.01)", "hetero(0.001,0.01)", "hetero(0.001,0.1)",
          "per-shape", "stacked", "features in", "both(avg)", "library 1/7", "per-shape mu(1)", "per-shape mu(10)",
          "span-J")
@@ -75,35 +83,49 @@ def _hetero(gp, S, R, noise, X):
     return loo, Ks @ alpha
 
 
-def pair(ctx, sname, sfn) -> dict:
-    rig, W = ctx.rig, ctx.ds.W
-    keys = ctx.keys[("recommended", N_KEYS)]
-    held = np.setdiff1d(np.arange(len(W)), keys)
-    Wt = sfn(W, ctx.names)
-    truth = rig.markers(Wt)
-    cons = [cgp.KeepSpeech(offset="style")] if sname == "sadder" else []
-    session = cgp.EditSession(ctx.seq, region_model=ctx.model)
-    auto, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], cons, session=session, space="auto")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        Mm = session.apply(cons, space="markers").markers
-    style, inv = session.style, rig._inverse()
-    frames = np.array(sorted(session.edits))
-    edited = np.stack([session.edits[int(f)] for f in frames])
-    _, J = style.region_model.decode_affine()
-    loo_m = edited - (style.gp.loo_residuals() @ np.asarray(J).T).reshape(edited.shape)
-    Wk = rig.solve_weights(edited)
-    S = W[frames]
-    den = _rms(Wt[held] - W[held])
+class Setup:
+    """One (data, style) pair: the library's "auto" on N_KEYS recommended key frames and the pieces the ideas
+    are built from (the marker-space edit's markers, the key frames' leave-one-out markers and edited weights)."""
 
-    def rel(P):
-        return _rms(np.clip(P[held], 0, 1) - Wt[held]) / den
+    def __init__(self, ctx, sname, sfn, keys=None):
+        rig, W = ctx.rig, ctx.ds.W
+        keys = ctx.keys[("recommended", N_KEYS)] if keys is None else keys
+        self.rig, self.W, self.names, self.X = rig, W, ctx.names, ctx.X
+        self.held = np.setdiff1d(np.arange(len(W)), keys)
+        self.Wt = sfn(W, ctx.names)
+        truth = rig.markers(self.Wt)
+        self.cons = [cgp.KeepSpeech(offset="style")] if sname == "sadder" else []
+        session = cgp.EditSession(ctx.seq, region_model=ctx.model)
+        self.auto, _, _ = libcgp_method.run(ctx.seq, keys, truth[keys], self.cons, session=session, space="auto")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.Mm = session.apply(self.cons, space="markers").markers
+        self.style, self.inv = session.style, rig._inverse()
+        self.frames = np.array(sorted(session.edits))
+        self.edited = np.stack([session.edits[int(f)] for f in self.frames])
+        _, self.J = self.style.region_model.decode_affine()
+        self.loo_m = self.edited - (self.style.gp.loo_residuals() @ np.asarray(self.J).T).reshape(self.edited.shape)
+        self.Wk = rig.solve_weights(self.edited)
+        self.S = W[self.frames]
+        self.den = _rms(self.Wt[self.held] - W[self.held])
+        ws = self.auto.report["weight_space"]
+        self.auto_rel, self.auto_loo = self.rel(self.auto.weights), ws["loo_error"].get(ws["space"])
+        if ws["space"] != "markers":  # the chosen candidate's own error (space and model)
+            self.auto_loo = ws["loo_error"][f"{ws['space']}_{ws['weight_model']}"]
 
-    def loo_err(P_keys):
-        return _rms(np.clip(P_keys, 0, 1) - Wk)
+    def rel(self, P):
+        """Held-out weight rel of a prediction on all frames (clipped to [0, 1])."""
+        return _rms(np.clip(P[self.held], 0, 1) - self.Wt[self.held]) / self.den
 
-    out = {"library": (rel(auto.weights), auto.report["weight_space"]["loo_error"].get(
-        auto.report["weight_space"]["space"]))}
+    def loo_err(self, P_keys):
+        """Leave-one-out weight RMS of a prediction of the key frames' edited weights (clipped)."""
+        return _rms(np.clip(P_keys, 0, 1) - self.Wk)
+
+
+def pair(p: Setup) -> dict:
+    rig, inv, W, Wt, held, Wk, Mm, loo_m, J = p.rig, p.inv, p.W, p.Wt, p.held, p.Wk, p.Mm, p.loo_m, p.J
+    auto, frames, S, rel, loo_err = p.auto, p.frames, p.S, p.rel, p.loo_err
+    out = {"library": (p.auto_rel, p.auto_loo)}
     gpa = _fit(S, Wk, "identity")
     Pa, La = gpa.predict(W)[0], Wk - gpa.loo_residuals()
     sc = np.maximum(np.abs(S), 0.05)
@@ -122,7 +144,7 @@ def pair(ctx, sname, sfn) -> dict:
     Wm, Wm_loo = inv.solve(Mm)[0], inv.solve(loo_m)[0]
     gr = _fit(S, Wk - Wm_loo, "zero")
     out["stacked"] = (rel(Wm + gr.predict(W)[0]), loo_err(Wk - gr.loo_residuals()))
-    X = ctx.X
+    X = p.X
     Z = np.c_[X / _rms(X), W / _rms(W)]
     gz = _fit(Z[frames], R, "zero")
     out["features in"] = (rel(W + np.maximum(np.abs(W), 0.05) * gz.predict(Z)[0]),
@@ -165,11 +187,23 @@ def _bvls_ideas(out, rig, inv, W, Wt, sub, Wk, Mm, loo_m, Pa, La, auto, J):
 
 def main(data_mod, run_mod, results) -> None:
     t0 = time.perf_counter()
-    rows = []
+    rows, rows_gp, bins, span, by_n, random_rows = [], [], [], "", [], []
+    rng = np.random.default_rng(7)
     for face, motion in [("ict", "facecap"), ("ict", "facegood_2_01"), ("facecap", "facecap")]:
         ctx = run_mod.Context(data_mod.load(face, motion, 3300), with_mesh=False)
+        random_keys = [np.sort(rng.choice(len(ctx.ds.W), N_KEYS, replace=False)) for _ in range(N_RANDOM_KEY_SETS)]
         for sname, sfn in styles.STYLES.items():
-            rows.append((ctx.ds.name, sname, pair(ctx, sname, sfn)))
+            p = Setup(ctx, sname, sfn)
+            rows.append((ctx.ds.name, sname, pair(p)))
+            rows_gp.append((ctx.ds.name, sname, (p.auto_rel, p.auto_loo), weight_space_ideas_gp.pair(p)))
+            if (ctx.ds.name, sname) == HARD:
+                bins = weight_space_ideas_gp.jaw_bins(p, p.auto.weights)
+                span = weight_space_ideas_gp.span_notes(p)
+                by_n = [(n, (q.auto_rel, weight_space_ideas_gp.auto_pca_in(q)))
+                        for n, q in ((n, Setup(ctx, sname, sfn, ctx.keys[("recommended", n)])) for n in OTHER_N)]
+            for keys in random_keys:
+                q = Setup(ctx, sname, sfn, keys)
+                random_rows.append((ctx.ds.name, sname, q.auto_rel, weight_space_ideas_gp.auto_pca_in(q)))
             print(ctx.ds.name, sname, flush=True)
     lines = ["# Weight space (issue 15): alternatives measured and not adopted\n",
              (__doc__.split("\n\n", 1)[1]).strip() + "\n",
@@ -178,9 +212,24 @@ def main(data_mod, run_mod, results) -> None:
         lines.append(f"| {ds} | {st} | " + " | ".join(
             f"{out[k][0]:.3f} ({out[k][1]:.4f})" if out[k][1] is not None else f"{out[k][0]:.3f}" for k in IDEAS)
             + " |")
+    lines += ["\n## The weight-space GP's inputs, outputs and hyper-parameters (session 7)\n",
+              (weight_space_ideas_gp.__doc__.split("\n\n", 1)[1]).strip() + "\n",
+              weight_space_ideas_gp.table(rows_gp),
+              f"\n{HARD[0]} {HARD[1]}, the library's auto: held-out frames and share of its squared weight error by"
+              " jawOpen in (-, 0.01], (0.01, 0.05], (0.05, 0.1], (0.1, 0.2], (0.2, 0.3], (0.3, 0.5], (0.5, -): "
+              + ", ".join(f"{n} / {sh:.2f}" for n, sh in bins) + ". For \"span\": " + span
+              + ". The library's auto / auto+pca-in with other numbers of recommended key frames: "
+              + ", ".join(f"N = {n}: {a:.3f} / {b:.3f}" for n, (a, b) in by_n) + ".",
+              f"\nThe library's auto / auto+pca-in on {N_RANDOM_KEY_SETS} random sets of {N_KEYS} key frames per data"
+              " set (seed 7), every style: they differ in "
+              f"{sum(abs(a - b) > 5e-4 for *_, a, b in random_rows)} of {len(random_rows)}: "
+              + (", ".join(f"{ds} {st} {a:.3f} -> {b:.3f}" for ds, st, a, b in random_rows if abs(a - b) > 5e-4)
+                 or "none") + "."]
     lines.append(f"\n{time.perf_counter() - t0:.0f} s.\n")
     text = "\n".join(lines)
     (results / "quality_weight_space_ideas.md").write_text(text)
     (results / "quality_weight_space_ideas.json").write_text(json.dumps(
-        [{"dataset": ds, "style": st, **{k: list(v) for k, v in out.items()}} for ds, st, out in rows]))
+        [{"dataset": ds, "style": st, **{k: list(v) for k, v in out.items()}} for ds, st, out in rows]
+        + [{"dataset": ds, "style": st, "part": "gp", **{k: list(v) for k, v in out.items()}}
+           for ds, st, _, out in rows_gp]))
     print(text)
