@@ -59,11 +59,27 @@ GP inputs beside the weights 0.295 (0.0135); the markers toward the mean of the 
 shape prior weights from each shape's leave-one-out error 0.227-0.254 (0.0105-0.0109) and a marker misfit
 counted only in the region model's decode span 0.229 (0.0109) (both with scipy's BVLS on every 7th held-out
 frame, where auto scores 0.228); the markers toward the input weights (no edit where the rig cannot tell)
-0.42-0.62 (measured by hand with Rig._inverse().solve_toward, mu 0.1-10). With the truth's own markers toward the additive GP: 0.15 (mu 0.1) / 0.19 (mu 1), so the
-prior, not only the marker-space edit, limits it. More key frames narrow it without closing it: 30
+0.42-0.62 (measured by hand with Rig._inverse().solve_toward, mu 0.1-10). With the truth's own markers toward
+the additive GP: 0.15 (mu 0.1) / 0.19 (mu 1), so the prior, not only the marker-space edit, limits it. More
+key frames narrow it without closing it: 30
 recommended key frames give 0.203 against a marker-space 0.069 (30 evenly spaced: 0.273 against 0.232).
+The weight-space GP itself (the ideas file's second table; the better of the idea alone and the markers toward
+it, by leave-one-out): its input the take's input weights in their principal directions (all frames, no
+labels; 99% of the variance, 7 of 53 dimensions here, or d by leave-one-out) 0.229 (0.0097), with the gain 0.249
+(an isotropic kernel is blind to the rotation: the change is ARD along the principal directions). It is the one
+idea that passes the adoption rule on the 20 recommended key frames (auto with it 0.229 here, the 8 other pairs
+unchanged; N = 12: 0.494 -> 0.489, N = 30: unchanged) but not on random key sets (5 per data set: this pair
+0.014-0.048 better in 3, ICT + Face Cap brows_with_jaw 0.206 -> 0.318 in one), so not adopted. The key edits in
+their own principal directions, one GP each: 0.260 additive, 0.340 gain at the lowest leave-one-out error of
+all (0.0090: its leave-one-out error misleads); hyper-parameters by leave-one-out instead of the evidence 0.267
+/ 0.257 (and ICT + Face Cap brows_with_jaw 0.163); the length-scale bound 0.1 instead of 0.5 (the ARD fits sit
+at it for jawOpen and the lip shapes) 0.244; each shape its own hyper-parameters 0.260 (0.0102, so auto would
+take it); an SE plus linear kernel 0.281; the input frame's markers as the input 0.325; the markers toward the
+additive GP with the weights kept in the span of the take's motion and the key edits 0.233: at the markers the
+rig is still ill-conditioned in that span (smallest / largest singular value 0.020; 0.0028 over all shapes),
+and the marker-space edit's markers solved in it stay 0.43 off where the truth's give 0.004.
 Kept: the prior weight mu of "both" chosen by leave-one-out from cgp.weight_space.PRIOR_WEIGHTS (Face Cap
-brows_with_jaw 0.101 -> 0.079; the others unchanged). Open: this pair needs a model of the edit that 20 key
+brows_with_jaw 0.102 -> 0.080; the others unchanged). Open: this pair needs a model of the edit that 20 key
 frames of speech pin down, e.g. a gain shared across shapes, which is a style-specific assumption.
 """
 

@@ -62,7 +62,7 @@ GAIN_FLOOR = 0.05
 PRIOR_WEIGHT = 1.0
 #: the mu "both" chooses from by leave-one-out (per parametrisation; ties: the earlier, PRIOR_WEIGHT first).
 #: Measured (bench/quality, 20 key frames, 9 (data, style) pairs): picks 3 on Face Cap brows_with_jaw (held-out
-#: weight error 0.101 -> 0.079), 1 elsewhere or a space without the prior; never worse held out than mu = 1.
+#: weight error 0.102 -> 0.080), 1 elsewhere or a space without the prior; never worse held out than mu = 1.
 PRIOR_WEIGHTS = (PRIOR_WEIGHT, 0.1, 0.3, 3.0, 10.0)
 #: fewer key frames than this: no leave-one-out estimate worth the name, "auto" keeps the marker space
 MIN_KEYS_AUTO = 4
