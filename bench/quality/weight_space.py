@@ -48,7 +48,7 @@ Where the goal is missed (ICT + FACEGOOD 2_01, exaggerate_open): the marker-spac
 off by 0.42; the additive GP cannot learn the product from 20 key frames (0.28), and the markers toward it
 reach 0.234 (auto's choice). The key frames' edited weights are exact (the truth markers solved back: 2e-15),
 so the loss is all generalisation: 81% of the error sits on frames with jawOpen in [0.05, 0.3), the
-smoothstep's onset. Measured and not adopted (bench/quality/weight_space_ideas.py, `python -m bench.quality
+smoothstep's onset, and 79% on mouthPucker, mouthLowerDown_L/R, mouthUpperUp_L/R and mouthFunnel. Measured and not adopted (bench/quality/weight_space_ideas.py, `python -m bench.quality
 --weight-space-ideas`, results in quality_weight_space_ideas.md; held-out weight rel on this pair, leave-one-
 out weight RMS in brackets, auto's 0.0108): a heteroscedastic gain GP (per-sample noise large where |w| is
 tiny; floor 0.001-0.05) 0.239-0.342 (0.0146-0.0156), and it breaks the additive styles (sadder 0.21-0.93);

@@ -187,7 +187,7 @@ def _bvls_ideas(out, rig, inv, W, Wt, sub, Wk, Mm, loo_m, Pa, La, auto, J):
 
 def main(data_mod, run_mod, results) -> None:
     t0 = time.perf_counter()
-    rows, rows_gp, bins, span, by_n, random_rows = [], [], [], "", [], []
+    rows, rows_gp, bins, shapes, span, by_n, random_rows = [], [], [], [], "", [], []
     rng = np.random.default_rng(7)
     for face, motion in [("ict", "facecap"), ("ict", "facegood_2_01"), ("facecap", "facecap")]:
         ctx = run_mod.Context(data_mod.load(face, motion, 3300), with_mesh=False)
@@ -198,6 +198,7 @@ def main(data_mod, run_mod, results) -> None:
             rows_gp.append((ctx.ds.name, sname, (p.auto_rel, p.auto_loo), weight_space_ideas_gp.pair(p)))
             if (ctx.ds.name, sname) == HARD:
                 bins = weight_space_ideas_gp.jaw_bins(p, p.auto.weights)
+                shapes = weight_space_ideas_gp.shape_shares(p, p.auto.weights)
                 span = weight_space_ideas_gp.span_notes(p)
                 by_n = [(n, (q.auto_rel, weight_space_ideas_gp.auto_pca_in(q)))
                         for n, q in ((n, Setup(ctx, sname, sfn, ctx.keys[("recommended", n)])) for n in OTHER_N)]
@@ -217,7 +218,8 @@ def main(data_mod, run_mod, results) -> None:
               weight_space_ideas_gp.table(rows_gp),
               f"\n{HARD[0]} {HARD[1]}, the library's auto: held-out frames and share of its squared weight error by"
               " jawOpen in (-, 0.01], (0.01, 0.05], (0.05, 0.1], (0.1, 0.2], (0.2, 0.3], (0.3, 0.5], (0.5, -): "
-              + ", ".join(f"{n} / {sh:.2f}" for n, sh in bins) + ". For \"span\": " + span
+              + ", ".join(f"{n} / {sh:.2f}" for n, sh in bins) + "; by shape: "
+              + ", ".join(f"{nm} {sh:.2f}" for nm, sh in shapes) + ". For \"span\": " + span
               + ". The library's auto / auto+pca-in with other numbers of recommended key frames: "
               + ", ".join(f"N = {n}: {a:.3f} / {b:.3f}" for n, (a, b) in by_n) + ".",
               f"\nThe library's auto / auto+pca-in on {N_RANDOM_KEY_SETS} random sets of {N_KEYS} key frames per data"

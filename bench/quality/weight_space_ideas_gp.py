@@ -256,6 +256,12 @@ def jaw_bins(p, P, bins=((-1, 0.01), (0.01, 0.05), (0.05, 0.1), (0.1, 0.2), (0.2
     return [(int(m.sum()), float(e2[m].sum() / e2.sum())) for m in ((jaw > lo) & (jaw <= hi) for lo, hi in bins)]
 
 
+def shape_shares(p, P, top=6):
+    """The shapes with the largest shares of prediction P's held-out squared weight error: [(name, share)]."""
+    e2 = np.sum((np.clip(P[p.held], 0, 1) - p.Wt[p.held]) ** 2, 0)
+    return [(p.names[k], float(e2[k] / e2.sum())) for k in np.argsort(-e2)[:top]]
+
+
 def span_notes(p) -> str:
     """Why "span" cannot help: the rig at the markers restricted to the span is still ill-conditioned, and the
     marker-space edit's markers solved in it (ridge 1e-4, from the input weights) stay far off, while the truth's
