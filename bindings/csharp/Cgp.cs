@@ -7,7 +7,8 @@
 // a wrong managed argument (null, wrong length) throws ArgumentNullException / ArgumentException naming it
 // before any native call; a disposed object throws ObjectDisposedException.
 // Threads: a Style is immutable and may be shared by any number of threads and editors. An Editor is used by
-// one thread at a time (cgp.h); a second thread entering while a call runs gets InvalidOperationException.
+// one call at a time (cgp.h); a call on an Editor while another call on it is running (from that call's progress
+// handler, or from another thread) gets InvalidOperationException saying which.
 // EditSequence threads internally (threads argument) with results bit-identical for any thread count.
 // Constraints (ConstraintSet, Constraints.cs) are set per editor; per-frame reports (FrameReport), progress and
 // cancellation (SequenceOptions: IProgress<double>, CancellationToken -> OperationCanceledException) are
@@ -313,7 +314,8 @@ namespace Cgp
         private readonly EditorHandle _handle;
         private readonly int _markers, _vertices;
         private readonly VertexType _vertexType;
-        private int _busy; // 1 while a call runs: an editor is used by one thread at a time
+        private int _busy;  // 1 while a call runs: the C editor's scratch serves one call at a time
+        private int _owner; // the managed thread id of the running call (0: none), to say who re-entered
 
         /// <summary>An editor for markers only. targetNeutral: M x 3 neutral markers of the face being edited
         /// (null: the style's own face).</summary>
@@ -755,11 +757,25 @@ namespace Cgp
         private void Enter()
         {
             if (_handle.IsClosed) throw new ObjectDisposedException("Editor");
+            int me = Environment.CurrentManagedThreadId;
             if (Interlocked.CompareExchange(ref _busy, 1, 0) != 0)
-                throw new InvalidOperationException("an Editor is used by one thread at a time; make one per thread");
+            {
+                // the same words as the C editor's refusal ("called from its own progress callback"), plus the
+                // other case a managed host has: a second thread
+                if (Volatile.Read(ref _owner) == me)
+                    throw new InvalidOperationException("Editor: called while another call on this Editor was " +
+                        "running on the same thread (from its progress handler); call it after that call returns");
+                throw new InvalidOperationException("Editor: called from another thread while a call on this " +
+                    "Editor was running; an Editor runs one call at a time: make one Editor per thread");
+            }
+            Volatile.Write(ref _owner, me);
         }
 
-        private void Leave() { Interlocked.Exchange(ref _busy, 0); }
+        private void Leave()
+        {
+            Volatile.Write(ref _owner, 0);
+            Interlocked.Exchange(ref _busy, 0);
+        }
 
         private static void CheckArray(double[] a, string name, long expected)
         {

@@ -596,6 +596,14 @@ internal static class CgpTest
             Expect<TimeZoneNotFoundException>("exception from progress",
                 () => editor.EditSequence(0, frames, markers, part, null, null, new SequenceOptions { Progress = rec3 }),
                 e => rec3.Seen.Count == 1);
+            // a call on the editor from its own progress handler: refused, saying what happened
+            var rec4 = new Recorder();
+            var one = new double[m * 3];
+            rec4.OnReport = () => editor.EditFrame(0, neutral, one);
+            Expect<InvalidOperationException>("re-entered from progress",
+                () => editor.EditSequence(0, frames, markers, part, null, null, new SequenceOptions { Progress = rec4 }),
+                e => rec4.Seen.Count == 1 && e.Message.Contains("while another call on this Editor was running")
+                     && e.Message.Contains("progress handler") && !e.Message.Contains("another thread"));
             // after the stops the editor gives what it gave before, with no progress left set
             var again = new double[markers.Length];
             editor.EditSequence(0, frames, markers, again);

@@ -127,7 +127,8 @@ def test_csharp_constraints_and_reports_like_python(style_file, tmp_path, case, 
 def test_csharp_progress_and_cancellation(style_file, tmp_path):
     """IProgress<double> hears each block of 256 frames; a CancellationToken cancelled in the first callback
     stops the call there (OperationCanceledException; later frames never written); a token cancelled before
-    the call and an exception in the handler stop it too; the editor then gives its earlier results."""
+    the call and an exception in the handler stop it too; a call on the editor from its own handler is refused
+    with a message saying so (not "one thread at a time"); the editor then gives its earlier results."""
     d = csharp_build()
     _, path = style_file
     markers = cancel_case(tmp_path)
@@ -135,7 +136,7 @@ def test_csharp_progress_and_cancellation(style_file, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "FAIL" not in r.stdout
     for name in ("cancelled from progress", "cancelled before the call", "exception from progress",
-                 "editor after cancellation"):
+                 "re-entered from progress", "editor after cancellation"):
         assert f"ok {name}" in r.stdout, r.stdout
     check_cancel_output(r.stdout)
 
