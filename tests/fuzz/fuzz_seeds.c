@@ -9,6 +9,7 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 static int write_seed(const char *dir, const char *name, unsigned char mode, const cgp_writer *w) {
     char path[1024];
@@ -18,6 +19,42 @@ static int write_seed(const char *dir, const char *name, unsigned char mode, con
     fputc(mode, f);
     fwrite(w->data, 1, w->size, f);
     return fclose(f) != 0;
+}
+
+/* Seeds of a style file with one section present twice (the copy appended after the last section, CRC valid),
+ * one per section of `img`: the reader refuses them ("appears twice"), so the fuzzer starts from the refusal
+ * path and mutates around it (a mutated copy, a copy moved, a third copy). Fails when the reader accepts one. */
+static int write_duplicate_section_seeds(const char *dir, const unsigned char *img, size_t size) {
+    enum { STYLE_SECTIONS_MAX = 32 };
+    cgp_section sec[STYLE_SECTIONS_MAX + 1];
+    size_t n = 0;
+    cgp_error err;
+    if (cgp_container_parse(img, size, CGP_FOURCC('S', 'T', 'Y', 'L'), sec, STYLE_SECTIONS_MAX, &n, &err) != CGP_OK) {
+        fprintf(stderr, "fuzz_seeds: the style does not parse: %s\n", err.msg);
+        return 1;
+    }
+    int bad = 0;
+    for (size_t i = 0; i < n; ++i) {
+        sec[n] = sec[i];
+        cgp_writer file;
+        cgp_writer_init(&file, NULL);
+        cgp_container_write(&file, CGP_FOURCC('S', 'T', 'Y', 'L'), sec, n + 1);
+        cgp_style *style = NULL;
+        const cgp_status st = cgp_style_load_memory(file.data, file.size, NULL, &style, &err);
+        char tag[5], name[32];
+        for (int k = 0; k < 4; ++k) tag[k] = (char)(sec[i].tag >> (8 * k));
+        tag[4] = 0;
+        if (st != CGP_ERR_BAD_FORMAT || !strstr(err.msg, "appears twice")) {
+            fprintf(stderr, "fuzz_seeds: a style with section '%s' twice was not refused as such (status %d: %s)\n",
+                    tag, (int)st, st == CGP_OK ? "loaded" : err.msg);
+            cgp_style_destroy(style);
+            bad = 1;
+        }
+        snprintf(name, sizeof name, "style_twice_%s", tag);
+        bad |= write_seed(dir, name, 1, &file);
+        cgp_writer_free(&file);
+    }
+    return bad;
 }
 
 int main(int argc, char **argv) {
@@ -89,6 +126,7 @@ int main(int argc, char **argv) {
         sw.size = img_size;
         bad |= write_seed(argv[1], "style", 1, &sw);
         bad |= write_seed(argv[1], "style_nocrc", 0, &sw);
+        bad |= write_duplicate_section_seeds(argv[1], img, img_size);
     }
     cgp_style_free_buffer(style, img);
     cgp_style_destroy(style);
