@@ -330,6 +330,23 @@ void bind_editor(py::module_ &m) {
         },
         py::arg("source"), py::arg("target"), "Umeyama similarity (R, s, t) minimising |s R source + t - target|^2.");
     m.def(
+        "check_edits",
+        [](py::handle face_, py::handle frames_, py::handle edited_) {
+            darray face = to_darray(face_, "face");
+            iarray frames = to_iarray(frames_, "frames");
+            darray edited = to_darray(edited_, "edited");
+            require_shape(face, "face", {-1, 3});
+            require_shape(frames, "frames", {-1});
+            require_shape(edited, "edited", {frames.shape(0), face.shape(0), 3});
+            cgp_error e{};
+            check(cgp_check_edits((size_t)face.shape(0), face.data(), (size_t)frames.shape(0), frames.data(),
+                                  edited.data(), &e),
+                  e);
+        },
+        py::arg("face"), py::arg("frames"), py::arg("edited"),
+        "cgp_check_edits: InvalidArgumentError naming the frame and marker when an edited marker (K, M, 3) lies "
+        "more than 100 face sizes from the face (M, 3).");
+    m.def(
         "rigid_fit",
         [](py::handle src_, py::handle dst_) {
             darray src = to_darray(src_, "source");

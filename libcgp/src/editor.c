@@ -467,6 +467,8 @@ cgp_status cgp_editor_set_key_frames(cgp_editor *e, size_t n, const int64_t *fra
                                 "increasing", i, (long long)frames[i]);
         }
         CGP_TRY(cgp_check_finite(key_markers, count, "key_markers", err));
+        CGP_TRY(cgp_check_edit_reach(e->identity ? e->src_neutral : e->tgt_neutral, e->M, key_markers, n, frames,
+                                     "key ", CGP_ERR_INVALID_ARG, err));
     }
     e->n_keys = n;
     e->key_frames = n ? frames : NULL;

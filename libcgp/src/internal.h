@@ -61,6 +61,17 @@ cgp_status cgp_check_indices(const int64_t *idx, size_t n, int64_t bound, const 
 /* CGP_ERR_INVALID_ARG when count * size overflows size_t (stores the product otherwise). */
 cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *what, cgp_error *err);
 
+/* How far from the face an edited marker may lie, in units of the face's size (the diagonal of its markers'
+ * bounding box): a drag of 3e9 (a typo, or metres taken for millimetres twice) is refused, any real edit of
+ * a face is well inside. Unit-free: the scale is the face's own. */
+#define CGP_EDIT_REACH 100.0
+/* `bad` (INVALID_ARG for arguments, BAD_FORMAT for a file) as "<what>frame <F>, marker <i> is ..." with the
+ * edit's frame frames[k] (k when frames is NULL), when a marker of edits[k] (n_edits x M x 3) lies farther than
+ * CGP_EDIT_REACH face sizes from the bounding box of `face` (M x 3). A face of size 0 (one point) has no
+ * scale to measure by: nothing is refused. Both arrays finite (checked before). */
+cgp_status cgp_check_edit_reach(const double *face, size_t M, const double *edits, size_t n_edits,
+                                const int64_t *frames, const char *what, cgp_status bad, cgp_error *err);
+
 /* ---- threads (threads.c) ---- */
 
 /* The number of threads (lanes, workspaces) to use for `tasks` independent tasks when the caller asked for

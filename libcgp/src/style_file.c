@@ -121,10 +121,11 @@ static cgp_status make_novelty(cgp_style *s, const double *src, size_t n_src, si
     return cgp_novelty_build(&s->alloc, src, n_src, d, s->fps, s->gp, &s->nov, err);
 }
 
-/* The key frames' checks (create's arguments and a file's section): strictly increasing indices >= 0 and finite
- * markers. `bad` is INVALID_ARG for arguments, BAD_FORMAT for a file. */
+/* The key frames' checks (create's arguments and a file's section): strictly increasing indices >= 0, finite
+ * markers, none absurdly far from the source neutral (cgp_check_edit_reach). `bad` is INVALID_ARG for
+ * arguments, BAD_FORMAT for a file. */
 static cgp_status check_keys(const int64_t *frames, const double *markers, size_t n, size_t n_markers,
-                             const char *what, cgp_status bad, cgp_error *err) {
+                             const double *neutral, const char *what, cgp_status bad, cgp_error *err) {
     for (size_t i = 0; i < n; ++i) {
         if (frames[i] < 0 || (i > 0 && frames[i] <= frames[i - 1]))
             return cgp_fail(err, bad, "%s: key frame %zu (%lld) must be >= 0 and greater than the one before", what,
@@ -133,7 +134,9 @@ static cgp_status check_keys(const int64_t *frames, const double *markers, size_
     if (cgp_check_finite(markers, n * 3 * n_markers, "key_markers", err) != CGP_OK)
         return bad == CGP_ERR_BAD_FORMAT ? cgp_fail(err, bad, "%s: the key markers hold NaN or Inf", what)
                                          : CGP_ERR_NONFINITE;
-    return CGP_OK;
+    char prefix[64]; /* "<what>: key frame F, marker i is ..." */
+    snprintf(prefix, sizeof prefix, "%s: key ", what);
+    return cgp_check_edit_reach(neutral, n_markers, markers, n, frames, prefix, bad, err);
 }
 
 /* Room for n key frames of the style (n > 0; the count was checked against SIZE_MAX by the caller). */
@@ -191,8 +194,8 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         CGP_CHECK_NOT_NULL(err, o.key_markers, "opts.key_markers");
         if (o.n_key_frames > STYLE_MAX_KEYS || o.n_key_frames > SIZE_MAX / (3 * n_markers) / sizeof(double))
             return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.n_key_frames = %zu is too large", o.n_key_frames);
-        CGP_TRY(check_keys(o.key_frames, o.key_markers, o.n_key_frames, n_markers, "opts.key_frames",
-                           CGP_ERR_INVALID_ARG, err));
+        CGP_TRY(check_keys(o.key_frames, o.key_markers, o.n_key_frames, n_markers, source_neutral,
+                           "opts.key_frames", CGP_ERR_INVALID_ARG, err));
     }
 #if CGP_RUNTIME /* the runtime fits no GP: a weight-space style comes from a file */
     if (o.weight_gp || o.weight_space != CGP_WEIGHT_SPACE_MARKERS)
@@ -404,8 +407,8 @@ static cgp_status read_keys(cgp_style *s, const cgp_section *sec, cgp_error *err
     }
     cgp_read_f64s(&r, s->key_markers, s->n_keys * 3 * s->n_markers);
     CGP_TRY(cgp_reader_finish(&r, err));
-    return check_keys(s->key_frames, s->key_markers, s->n_keys, s->n_markers, "style file section KEYS",
-                      CGP_ERR_BAD_FORMAT, err);
+    return check_keys(s->key_frames, s->key_markers, s->n_keys, s->n_markers, s->neutral,
+                      "style file section KEYS", CGP_ERR_BAD_FORMAT, err);
 }
 
 static cgp_status read_weight_space(cgp_style *s, const cgp_section *sec, cgp_error *err) {

@@ -75,3 +75,59 @@ cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *wha
     *out = count * size;
     return CGP_OK;
 }
+
+/* The bounding box lo/hi (3 each) of M points and its diagonal. */
+static double bounding_box(const double *p, size_t M, double *lo, double *hi) {
+    for (int c = 0; c < 3; ++c) lo[c] = hi[c] = M ? p[c] : 0.0;
+    for (size_t i = 1; i < M; ++i)
+        for (int c = 0; c < 3; ++c) {
+            lo[c] = fmin(lo[c], p[3 * i + c]);
+            hi[c] = fmax(hi[c], p[3 * i + c]);
+        }
+    return sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                (hi[2] - lo[2]) * (hi[2] - lo[2]));
+}
+
+cgp_status cgp_check_edit_reach(const double *face, size_t M, const double *edits, size_t n_edits,
+                                const int64_t *frames, const char *what, cgp_status bad, cgp_error *err) {
+    double lo[3], hi[3];
+    const double size = bounding_box(face, M, lo, hi), reach = CGP_EDIT_REACH * size;
+    if (!(size > 0)) return CGP_OK;
+    for (size_t k = 0; k < n_edits; ++k)
+        for (size_t i = 0; i < M; ++i) {
+            const double *x = edits + 3 * (k * M + i);
+            double d2 = 0;
+            for (int c = 0; c < 3; ++c) { /* distance to the box: 0 inside it along c */
+                const double out = fmax(fmax(lo[c] - x[c], x[c] - hi[c]), 0.0);
+                d2 += out * out;
+            }
+            if (d2 > reach * reach)
+                return cgp_fail(err, bad,
+                                "%sframe %lld, marker %zu is %.3g from the face, more than %g times its size "
+                                "(%.3g, the diagonal of its markers' bounding box): an edit that far is a "
+                                "mistake (a drag in the wrong units?)",
+                                what, (long long)(frames ? frames[k] : (int64_t)k), i, sqrt(d2), CGP_EDIT_REACH,
+                                size);
+        }
+    return CGP_OK;
+}
+
+#if !CGP_RUNTIME /* authoring library only (an engine's key frames are checked by cgp_editor_set_key_frames) */
+cgp_status cgp_check_edits(size_t n_markers, const double *face, size_t n_edits, const int64_t *frames,
+                           const double *edited, cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, face, "face");
+    if (n_edits == 0) {
+        cgp_ok(err);
+        return CGP_OK;
+    }
+    CGP_CHECK_NOT_NULL(err, edited, "edited");
+    size_t per = 0, count = 0;
+    CGP_TRY(cgp_check_mul(n_markers, 3, &per, "face", err));
+    CGP_TRY(cgp_check_mul(n_edits, per, &count, "edited", err));
+    CGP_TRY(cgp_check_finite(face, per, "face", err));
+    CGP_TRY(cgp_check_finite(edited, count, "edited", err));
+    CGP_TRY(cgp_check_edit_reach(face, n_markers, edited, n_edits, frames, "", CGP_ERR_INVALID_ARG, err));
+    cgp_ok(err);
+    return CGP_OK;
+}
+#endif

@@ -18,12 +18,14 @@ Choices that differ from the paper's literal model, each measured on real face t
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from typing import Mapping
 
 import numpy as np
 
+from . import _cgp
 from ._arrays import array, check_magnitude
 from .deformer import ThinShellDeformer
 from .errors import CancelledError, InvalidArgumentError, NonFiniteError, StateError
@@ -50,6 +52,22 @@ def _frame_index(frame, n_frames: int, name: str = "frame") -> int:
 
 def _markers_array(markers, n_markers: int, name: str) -> np.ndarray:
     return array(markers, name, (n_markers, 3))
+
+
+def check_edit_reach(seq: Sequence, frame: int, markers: np.ndarray) -> None:
+    """Refuse an edit of `frame` whose markers lie absurdly far from the face (cgp_check_edits: more than 100
+    times the face's size, the diagonal of the frame's own markers' bounding box, from that box; a drag of
+    3e9 mm, say), naming the frame and the marker. The C editor and the style make the same check of their
+    key frames; here it runs before an edit is recorded, so the session never holds one."""
+    try:
+        _cgp.check_edits(seq.markers[frame], np.array([frame], dtype=np.int64), markers[None])
+    except InvalidArgumentError as e:
+        i = re.search(r"marker (\d+) is", str(e))
+        if i is None:
+            raise
+        k = int(i.group(1))
+        raise InvalidArgumentError(str(e).replace(f"marker {k} is", f"marker {k} ({seq.layout.names[k]!r}) is",
+                                                  1)) from None
 
 
 class EditSession:
@@ -105,14 +123,18 @@ class EditSession:
     def edit(self, frame: int, markers) -> EditResult:
         """Record frame `frame` edited to `markers` (M, 3); the 'before' side is the sequence's own frame.
         Everything is checked and the mesh computed before the edit is recorded: a refused edit (an error)
-        leaves the session unchanged."""
+        leaves the session unchanged. A marker more than 100 times the face's size away from the face (a drag
+        in the wrong units, a typo) is refused, naming the frame and marker (check_edit_reach); so are drags
+        and edits files that put one there."""
         f = _frame_index(frame, self.sequence.n_frames)
         m = _markers_array(markers, self.sequence.n_markers, "markers")
         return self._record(f, m)
 
     def _record(self, f: int, m: np.ndarray) -> EditResult:
-        """Store the edit of frame f once its magnitude is checked and its mesh computed (either may raise)."""
+        """Store the edit of frame f once its magnitude and reach are checked and its mesh computed (any may
+        raise)."""
         check_magnitude(m, "markers")
+        check_edit_reach(self.sequence, f, m)
         mesh = self._frame_mesh(f, m)
         self._edits[f] = m.copy()
         self._style = None
@@ -164,6 +186,11 @@ class EditSession:
         recorded); replace=True first drops the current edits, False keeps those of other frames. Returns
         the frames read."""
         edits = edits_file.load_edits(path, self.sequence.layout, self.sequence.n_frames)
+        for f, m in edits.items():
+            try:
+                check_edit_reach(self.sequence, f, m)
+            except InvalidArgumentError as e:
+                raise InvalidArgumentError(f"{path}: {e}") from None
         if replace:
             self._edits.clear()
         self._edits.update(edits)
@@ -320,6 +347,7 @@ class EditSession:
         timings = result.report.setdefault("timings", {})
         timings["mesh"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
+        result.sequence = self.sequence  # what result.save writes it with (layout, rate, take, rig)
         if result.weights is not None:
             return result
         return attach_rig_weights(result, self.sequence, threads)

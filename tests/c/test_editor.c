@@ -999,6 +999,78 @@ TEST(key_frames_kept_exactly) {
     cgp_style_destroy(ks);
 }
 
+/* The reach check of edits (cgp_check_edits; the editor's key frames, the style's keys): a marker farther than 100
+ * face sizes (the face's bounding-box diagonal, computed here independently) from the face's box is refused with
+ * the frame and marker named, at 99.9 sizes it is kept, along an axis and off a corner (the distance is to the box,
+ * not per axis), for a face scaled by 1e-3..1e3 (unit-free); a face of one point refuses nothing. */
+TEST(edits_far_from_the_face_refused) {
+    cgp_error e;
+    for (int si = 0; si < 3; ++si) {
+        const double s = si == 0 ? 1e-3 : si == 1 ? 1.0 : 1e3;
+        double face[M * 3], lo[3], hi[3];
+        for (int j = 0; j < M * 3; ++j) face[j] = s * markers[j];
+        for (int c = 0; c < 3; ++c) lo[c] = hi[c] = face[c];
+        for (int i = 1; i < M; ++i)
+            for (int c = 0; c < 3; ++c) {
+                if (face[3 * i + c] < lo[c]) lo[c] = face[3 * i + c];
+                if (face[3 * i + c] > hi[c]) hi[c] = face[3 * i + c];
+            }
+        const double diag = sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                                 (hi[2] - lo[2]) * (hi[2] - lo[2]));
+        const int64_t frame[1] = {7};
+        for (int corner = 0; corner < 2; ++corner)
+            for (int far = 0; far < 2; ++far) {
+                double ed[M * 3];
+                memcpy(ed, face, sizeof ed);
+                const double dist = (far ? 100.1 : 99.9) * diag, a = corner ? dist / sqrt(2.0) : dist;
+                ed[3 * 2 + 0] = hi[0] + a; /* marker 2: off the box's +x face, or off its (+x, +y) edge */
+                if (corner) ed[3 * 2 + 1] = hi[1] + a;
+                CHECK_STATUS(cgp_check_edits(M, face, 1, frame, ed, &e), far ? CGP_ERR_INVALID_ARG : CGP_OK, e);
+                if (far) CHECK(strstr(e.msg, "frame 7, marker 2 is") && strstr(e.msg, "100 times its size"));
+            }
+        /* within the box's span any offset of a real edit passes */
+        double near[2 * M * 3];
+        for (int j = 0; j < 2 * M * 3; ++j) near[j] = face[j % (M * 3)] + 3.0 * diag * sin(0.7 * j);
+        CHECK_STATUS(cgp_check_edits(M, face, 2, NULL, near, &e), CGP_OK, e);
+        near[M * 3 + 3 * 5 + 2] = hi[2] + 101 * diag; /* the second edit (frames NULL: named 1), marker 5 */
+        CHECK_STATUS(cgp_check_edits(M, face, 2, NULL, near, &e), CGP_ERR_INVALID_ARG, e);
+        CHECK(strstr(e.msg, "frame 1, marker 5 is") != NULL);
+    }
+    double point[M * 3], distant[M * 3];
+    for (int j = 0; j < M * 3; ++j) point[j] = 4.0, distant[j] = 3e9;
+    CHECK_STATUS(cgp_check_edits(M, point, 1, NULL, distant, &e), CGP_OK, e); /* no size to measure by */
+    CHECK_STATUS(cgp_check_edits(M, NULL, 1, NULL, distant, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_check_edits(M, markers, 1, NULL, NULL, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_check_edits(M, markers, 0, NULL, NULL, &e), CGP_OK, e);
+    distant[7] = NAN;
+    CHECK_STATUS(cgp_check_edits(M, markers, 1, NULL, distant, &e), CGP_ERR_NONFINITE, e);
+
+    /* the editor's key frames (face: the style's source neutral, markers frame 0) and the style's keys */
+    double km[2 * M * 3];
+    memcpy(km, markers + 5 * M * 3, M * 3 * sizeof(double));
+    memcpy(km + M * 3, markers + 20 * M * 3, M * 3 * sizeof(double));
+    km[M * 3 + 3 * 4 + 1] += 3e9;
+    const int64_t kf[2] = {5, 20};
+    cgp_editor *ed = NULL;
+    cgp_editor_opts eo = cgp_editor_opts_default();
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &eo, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, kf, km, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 2, kf, km, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "key frame 20, marker 4 is") != NULL);
+    double one[M * 3]; /* refused: the previous key (frame 5) stays */
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 5, markers + 5 * M * 3, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, km, sizeof one) == 0);
+    cgp_editor_destroy(ed);
+    cgp_style_opts so = cgp_style_opts_default();
+    so.key_frames = kf;
+    so.key_markers = km;
+    so.n_key_frames = 2;
+    cgp_style *bad = NULL;
+    CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &so, &bad, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(bad == NULL && strstr(e.msg, "opts.key_frames: key frame 20, marker 4 is") != NULL);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1015,6 +1087,7 @@ int main(void) {
     RUN(weights_path_smooth_sparsity);
     RUN(weights_path_weight_spaces);
     RUN(key_frames_kept_exactly);
+    RUN(edits_far_from_the_face_refused);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();

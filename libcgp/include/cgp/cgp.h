@@ -1219,9 +1219,24 @@ CGP_API cgp_status cgp_editor_set_progress(cgp_editor *editor, cgp_progress_fn p
  * finite. Both arrays are BORROWED (they must outlive the editor or the next call), so an engine passes the
  * style's own (cgp_style_n_key_frames, cgp_style_key_frames, cgp_style_key_markers) when the editor runs on
  * the style's own face and sequence. n = 0 (arrays may be NULL): none (the default). Allocates nothing; on
- * failure the previous key frames stay. Errors: INVALID_ARG, NONFINITE. */
+ * failure the previous key frames stay. Errors: INVALID_ARG (also a key marker farther than 100 face sizes
+ * from the face: cgp_check_edits), NONFINITE. */
 CGP_API cgp_status cgp_editor_set_key_frames(cgp_editor *editor, size_t n, const int64_t *frames,
                                              const double *key_markers, cgp_error *err);
+
+/* The check every edit passes (key frames here, a style's key frames in cgp_style_create and its file, and
+ * an authoring tool's edits through this function before it records them): an edited marker may lie at most
+ * 100 times the face's size (the diagonal of the bounding box of the face's markers) from that box, so a drag
+ * of 3e9 (a typo, a unit mistaken twice) is refused rather than learnt. The face is the editor's target
+ * neutral (the style's source neutral for an identity editor) for cgp_editor_set_key_frames and the style's
+ * neutral for its keys. A face of size 0 (all markers at one point) refuses nothing. */
+#ifndef CGP_RUNTIME_API /* authoring library only (not in libcgp_runtime) */
+/* face: n_markers x 3 (e.g. the edited frame's own markers); edited: n_edits x n_markers x 3; frames: the
+ * n_edits frame numbers named by the message (NULL: 0, 1, ...). Errors: INVALID_ARG "frame F, marker i is D
+ * from the face, more than 100 times its size (S, ...)", NONFINITE. Reentrant; allocates nothing. */
+CGP_API cgp_status cgp_check_edits(size_t n_markers, const double *face, size_t n_edits, const int64_t *frames,
+                                   const double *edited, cgp_error *err);
+#endif
 
 /* One frame, steps 1-8 above. frame: the frame index (for constraints with a frame range and timelines;
  * < 0: none). markers_in, markers_out: M x 3 (may be the same buffer); vertices_out: n_vertices x 3 of
