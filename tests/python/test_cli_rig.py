@@ -149,7 +149,8 @@ def test_malformed_live_link_csv_one_line_exit_1_nothing_written(take, capsys, t
     """Attack pass 6: each command with --rig on a crafted Live Link CSV. Before: old-Mac CR line endings were
     read as 90 frames by the parser but as no row by the writer-back (`info` raised IndexError, `edit` failed
     on a shape mismatch), mixed endings or a U+2028 inside a row likewise disagreed, and "0_5" was read as the
-    weight 5 (Python's float accepts digit underscores). Now CR-only files work (and are written back with CR),
+    weight 5 (Python's float accepts digit underscores); a row's BlendShapeCount was never compared with the
+    columns. Now CR-only files work (and are written back with CR),
     the others give one line naming the file (and line / column), exit 1, no output file."""
     import re
     d, rig = take
@@ -161,6 +162,8 @@ def test_malformed_live_link_csv_one_line_exit_1_nothing_written(take, capsys, t
         "sep.csv": ("\n".join(lines[:4] + [lines[4] + "\u2028" + lines[5]] + lines[6:]) + "\n", "line endings|fields"),
         "underscore.csv": ("\n".join(lines[:4] + [",".join(cells[:7] + ["0_5"] + cells[8:])] + lines[5:]) + "\n",
                            r"line 5, column 8 .*'0_5' is not a number"),
+        "count.csv": ("\n".join(lines[:4] + [",".join(cells[:1] + ["52"] + cells[2:])] + lines[5:]) + "\n",
+                      r"line 5, column 2 \(BlendShapeCount\): 52 blend shapes, but the header has \d+ value columns"),
     }
     out = tmp_path / "out.csv"
     for name, (body, msg) in cases.items():

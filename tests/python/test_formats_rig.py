@@ -111,6 +111,13 @@ def test_timecode_parsing():
      r"line 2, column 4 \(JawOpen\): 'x' is not a number"),
     ("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n1 o'clock,2,0.1,0.3\n", "line 2, column 1 \\(Timecode\\)"),
     ("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n", "no data rows"),
+    # the app writes the number of columns after BlendShapeCount (61 in its layout): a row that disagrees
+    ("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n01:00:00:00.000,2,0.1,0.2\n01:00:00:01.000,61,0.1,0.2\n",
+     r"line 3, column 2 \(BlendShapeCount\): 61 blend shapes, but the header has 2 value columns after it"),
+    ("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n01:00:00:00.000,2.5,0.1,0.2\n",
+     r"line 2, column 2 \(BlendShapeCount\): '2.5' is not a count"),
+    ("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n01:00:00:00.000,,0.1,0.2\n",
+     r"line 2, column 2 \(BlendShapeCount\): '' is not a count"),
     ("", "empty file"),
 ])
 def test_arkit_csv_malformed(tmp_path, body, match):
@@ -118,6 +125,27 @@ def test_arkit_csv_malformed(tmp_path, body, match):
     p.write_text(body)
     with pytest.raises(FileFormatError, match="take.csv: " + match):
         fm.read_arkit_csv(p)
+
+
+def test_arkit_csv_blend_shape_count_as_the_app_writes_it(tmp_path, rng):
+    """61 value columns with BlendShapeCount 61 on every row (the app's own layout) read; " 61" and "061" are
+    the same count; 52 (the shapes without the nine rotations) is refused, naming the first row."""
+    p = tmp_path / "take.csv"
+    W = rng.uniform(size=(6, 61))
+    write_live_link(p, W, timecodes(6, 60))
+    names, got, _ = fm.read_arkit_csv(p)
+    assert names == LIVE_LINK_COLUMNS[2:] and np.array_equal(got, W)
+    lines = p.read_text().splitlines()
+    for cell, ok in ((" 61", True), ("061", True), ("52", False), ("-61", False), ("6_1", False)):
+        rows = [ln.split(",") for ln in lines[1:]]
+        for r in rows:
+            r[1] = cell
+        p.write_text("\n".join([lines[0]] + [",".join(r) for r in rows]) + "\n")
+        if ok:
+            assert np.array_equal(fm.read_arkit_csv(p)[1], W)
+        else:
+            with pytest.raises(FileFormatError, match=r"take.csv: line 2, column 2 \(BlendShapeCount\)"):
+                fm.read_arkit_csv(p)
 
 
 def test_arkit_csv_truncated(tmp_path, rng):

@@ -267,9 +267,14 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
     """Read a Live Link Face / ARKit CSV -> (names, weights (F, K), fps).
 
     The header is ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,...,RightEyeRoll``: the
-    names are every column after Timecode (and BlendShapeCount, which is skipped when present), in file
-    order, spelt as in the file (the last nine are head and eye rotations; see ARKIT_POSE_COLUMNS). fps is
-    derived from the timecodes (see fps_from_timecodes), None when they do not tell.
+    names are every column after Timecode (and BlendShapeCount, when present), in file order, spelt as in
+    the file (the last nine are head and eye rotations; see ARKIT_POSE_COLUMNS). fps is derived from the
+    timecodes (see fps_from_timecodes), None when they do not tell.
+
+    BlendShapeCount, when the header has it, is checked on every row: the app writes the number of value
+    columns after it (61: the 52 shapes and the nine rotations), so a row whose count differs (a column added
+    or dropped by a tool that did not update it, a value pasted in the wrong column) is refused, naming the
+    line and the field.
     """
     path = fspath(path)
     require_file(path)
@@ -294,6 +299,7 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
     dup = [n for n in names if names.count(n) > 1]
     if dup:
         raise format_error(path, f"line {k + 1}: column '{dup[0]}' appears twice")
+    count = str(len(names))  # the BlendShapeCount every row must carry (when the header has the column)
     codes, rows = [], []
     for lineno in range(k + 2, len(lines) + 1):
         line = lines[lineno - 1]
@@ -326,11 +332,24 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
                                              "is not a number") from None
                 if not np.isfinite(vals[j]):
                     raise format_error(path, f"line {lineno}, column {first + j + 1} ({names[j]}): not finite")
+        if first == 2 and cells[1] != count:  # the exact text is the fast path; the check explains the rest
+            _check_blend_shape_count(path, lineno, cells[1], len(names))
         codes.append(tc)
         rows.append(vals)
     if not rows:
         raise format_error(path, "no data rows after the header")
     return names, np.array(rows), fps_from_timecodes(codes)
+
+
+def _check_blend_shape_count(path, lineno: int, cell: str, n_values: int) -> None:
+    """A row's BlendShapeCount cell must be the integer n_values (the columns after it), as the app writes."""
+    text = cell.strip()
+    if not re.fullmatch(r"[+]?\d+", text):
+        raise format_error(path, f"line {lineno}, column 2 (BlendShapeCount): {cell!r} is not a count of blend "
+                                 "shapes")
+    if int(text) != n_values:
+        raise format_error(path, f"line {lineno}, column 2 (BlendShapeCount): {int(text)} blend shapes, but the "
+                                 f"header has {n_values} value columns after it (a column added or dropped?)")
 
 
 def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precision: int = 9,
