@@ -115,6 +115,11 @@ int main(int argc, char **argv) {
     so.weight_space = CGP_WEIGHT_SPACE_BOTH;
     so.weight_model = CGP_WEIGHT_MODEL_GAIN;
     so.weight_gp = gp;
+    /* and two key frames (their own markers), so it holds KEYS too */
+    const int64_t key_frames[2] = {1, 5};
+    so.key_frames = key_frames;
+    so.key_markers = markers + M * 3; /* frames 1 and 2's markers, any finite ones near the face do */
+    so.n_key_frames = 2;
     if (!Xs || cgp_region_model_encode(model, markers, F, M, Xs, 1, &err) != CGP_OK ||
         cgp_style_create(model, gp, M, markers, "{\"layout\": {}}", 30.0, &so, &style, &err) != CGP_OK ||
         cgp_style_save_memory(style, &img, &img_size, &err) != CGP_OK) {
