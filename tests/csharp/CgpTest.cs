@@ -598,8 +598,9 @@ internal static class CgpTest
                 e => rec3.Seen.Count == 1);
             // a call on the editor from its own progress handler: refused, saying what happened
             var rec4 = new Recorder();
-            var one = new double[m * 3];
-            rec4.OnReport = () => editor.EditFrame(0, neutral, one);
+            var first = new double[m * 3];
+            Array.Copy(markers, first, first.Length);
+            rec4.OnReport = () => editor.EditFrame(0, first, new double[m * 3]);
             Expect<InvalidOperationException>("re-entered from progress",
                 () => editor.EditSequence(0, frames, markers, part, null, null, new SequenceOptions { Progress = rec4 }),
                 e => rec4.Seen.Count == 1 && e.Message.Contains("while another call on this Editor was running")
