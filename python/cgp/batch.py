@@ -39,14 +39,14 @@ import numpy as np
 
 from .constraints import Constraint, constraints_from_json, constraints_to_json
 from .errors import Error, FileError, FileFormatError, FileVersionError, InvalidArgumentError
-from .formats import load_glb, load_rig, load_sequence, save_sequence, save_weights
+from .formats import (WEIGHT_EXTENSIONS, load_glb, load_rig, load_sequence, result_sequence, save_result,
+                      save_sequence)
 from .formats.blendshapes import read_arkit_csv, read_weights_npz
 from .formats._io import atomic_open, atomic_path
 from .formats.npz import as_layout
 from .layout import MarkerLayout
 from .progress import counting_bar
 from .rig import Rig
-from .sequence import Sequence
 from .style import StyleModel
 
 MANIFEST_NAME = "manifest.json"
@@ -602,7 +602,7 @@ class _BatchJob(_WorkerPlugin):
                 if weights_out:
                     r.output_sha256 = _write_weights_output(seq, result, take["output"], before_publish)
                 else:
-                    r.output_sha256 = _write_output(_output_sequence(seq, result), take["output"], before_publish)
+                    r.output_sha256 = _write_output(result_sequence(seq, result), take["output"], before_publish)
                 r.status = "done"
         except Exception as e:  # noqa: BLE001 - any failure of one take is that take's, reported, not raised
             r.status, r.error = "failed", _one_line(e)
@@ -670,17 +670,6 @@ def _load_take(take: dict, data: bytes, options: _Options):
             raise type(e)(str(e).replace(path, take["input"])) from None
 
 
-def _output_sequence(seq, result):
-    """The edited take: its markers, with the deformed meshes when they were made, else its rest mesh."""
-    mesh, mv = None, None
-    if result.mesh is not None:
-        mesh, mv = (result.mesh, seq.faces), seq.marker_vertices
-    elif seq.has_mesh:
-        mesh, mv = (seq.rest_vertices, seq.faces), seq.marker_vertices
-    return Sequence(result.markers, seq.layout, seq.fps, mesh=mesh, marker_vertices=mv, neutral=seq.neutral,
-                    units=seq.units)
-
-
 def _write_output(seq, path: str, before_publish=None) -> str:
     """Writes `seq` to `path` atomically, read back and checked before the rename; returns its sha256
     (given to `before_publish` just before the rename)."""
@@ -695,7 +684,7 @@ def _write_output(seq, path: str, before_publish=None) -> str:
 
 #: the outputs of a rig take (read through `rig`) that hold its edited weights, as `cgp transfer --rig` writes
 #: them: a Live Link CSV over the take, a weights .npz, a .glb with the rig's own morph targets
-WEIGHT_OUTPUTS = (".csv", ".npz", ".glb")
+WEIGHT_OUTPUTS = WEIGHT_EXTENSIONS
 
 
 def _write_weights_output(seq, result, path: str, before_publish=None) -> str:
@@ -704,8 +693,7 @@ def _write_weights_output(seq, result, path: str, before_publish=None) -> str:
     rename; returns its sha256 (given to `before_publish` just before the rename)."""
     ext = os.path.splitext(path)[1].lower()
     with atomic_path(path) as tmp:
-        save_weights(tmp, seq.rig, result.weights, seq.fps, take=seq.take if ext == ".csv" else None,
-                     base_weights=seq.weights, mapping=getattr(seq, "mapping", None))
+        save_result(result, tmp, sequence=seq, weights=True)  # as Result.save and `cgp transfer --rig`
         if ext == ".glb":
             frames = load_glb(tmp)[0].shape[0]
         elif ext == ".npz":

@@ -25,7 +25,8 @@ from .deformer import ThinShellDeformer
 from .demo import run_demo
 from .errors import Error, FileFormatError, InvalidArgumentError
 from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
-                      is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_weights)
+                      is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_result,
+                      writes_weights)
 from .formats._io import read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
@@ -33,7 +34,6 @@ from .formats.weight_tracks import read_take
 from .pipeline import EditSession
 from .progress import fraction_to_bar, progress_bar
 from .results import result_meshes
-from .sequence import Sequence
 from .studio import serve
 from .studio.session import attach_mesh
 from .style import StyleModel
@@ -223,16 +223,10 @@ def _load_rig(path):
 
 
 def _save_result(seq, result, out, frames_mesh=False):
-    """A rig take's result as weights (.csv Live Link Face over the input take, .npz weight track, .glb with
-    the rig's own morph targets); anything else, or a marker sequence, as a sequence file (a .npz with the
-    rest mesh unless `frames_mesh`: --frames-mesh)."""
-    if seq.rig is not None and Path(out).suffix.lower() in (".csv", ".npz", ".glb"):
-        csv = Path(out).suffix.lower() == ".csv"
-        save_weights(out, seq.rig, result.weights, seq.fps, take=seq.take if csv else None,
-                     base_weights=seq.weights, mapping=seq.mapping)
-        return
-    compact = Path(out).suffix.lower() == ".npz" and not frames_mesh
-    _result_sequence(seq, result, compact).save(out)
+    """A result as `edit` / `transfer` write it: cgp.formats.save_result (Result.save), weights of a rig take
+    (.csv over the input take, .npz, .glb), else the edited sequence (a .npz with the rest mesh unless
+    `frames_mesh`: --frames-mesh)."""
+    save_result(result, out, sequence=seq, frames_mesh=frames_mesh)
 
 
 def _load_constraints(path):
@@ -337,21 +331,6 @@ def _apply_weight_edits(session, path, frames):
             session.edit(f, rig.markers(w))
         except (ValueError, TypeError) as e:
             raise UserError(f"{path}: weights: frame {f}: {e}") from None
-
-
-def _result_sequence(seq, result, compact=False):
-    """The edited sequence: the result's markers (and mesh) with the take's layout, rate, neutral frame and
-    units (a cm take stays in cm, and its .glb is scaled to metres from cm). `compact`: the take's rest mesh
-    instead of the per-frame meshes (each frame's mesh follows from its markers: EditSession.mesh_of), so a
-    .npz stays the size of the input."""
-    mesh = None
-    if compact and seq.has_mesh:
-        mesh = (seq.rest_vertices, seq.faces)
-    elif result.mesh is not None:
-        mesh = (result.mesh, seq.faces)
-    return Sequence(result.markers, seq.layout, seq.fps, mesh=mesh,
-                    marker_vertices=seq.marker_vertices if mesh is not None else None, neutral=seq.neutral,
-                    units=seq.units)
 
 
 # ------------------------------------------------------------------------------------------------ commands
@@ -466,11 +445,8 @@ def cmd_convert(args):
             raise UserError(f"{path}: unknown {what} format '{Path(path).suffix}'; expected one of {' '.join(exts)}")
     _needs(reads=[args.input], writes=[args.output])
     seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip, args), args.units)
-    ext = Path(args.output).suffix.lower()
-    if seq.rig is not None and ext in (".csv", ".npz", ".glb"):
-        csv = ext == ".csv"
-        save_weights(args.output, seq.rig, seq.weights, seq.fps, take=seq.take if csv else None,
-                     base_weights=seq.weights, mapping=seq.mapping)
+    if writes_weights(seq, args.output):
+        seq.save(args.output)  # the weights: a .csv over the take, as Sequence.save
     else:
         _animated(seq, args.output, args.frames_mesh, quiet=args.quiet).save(args.output)
     _say(args, f"{args.input} ({seq.n_frames} frames, {seq.n_markers} markers) -> {args.output}")

@@ -31,6 +31,7 @@ class Result:
     the guard off). On a sequence made from a weight track (``sequence.rig`` set): weights (F, K), the
     edited weights (in the space cgp.weight_space describes; report "weight_space" says which), and report
     "rig_residual" (F,), the RMS marker distance those weights leave from the edited markers, in the rig's units.
+    sequence: the cgp.Sequence it was made from (set by EditSession.apply and StyleModel.apply), for `save`.
     """
 
     markers: np.ndarray
@@ -38,6 +39,17 @@ class Result:
     confidence: np.ndarray
     report: dict = field(default_factory=dict)
     weights: np.ndarray | None = None
+    sequence: object = field(default=None, repr=False, compare=False)
+
+    def save(self, path, weights: bool | None = None, frames_mesh: bool = False, **options) -> None:
+        """Write the result by extension, as `cgp edit` / `cgp transfer` do (cgp.formats.save_result): for a
+        sequence read from a weight track with ``rig=``, its edited weights (``.csv`` a Live Link Face CSV over
+        the input take, ``.npz`` a weight track, ``.glb`` the rig's morph targets), as Sequence.save writes the
+        sequence's; otherwise, or with weights=False, the edited sequence (``.npz`` markers with the rest mesh,
+        or the per-frame meshes with frames_mesh=True; ``.glb`` the mesh animation; ``.c3d`` / ``.csv``
+        markers; an ``.obj`` pattern one mesh per frame)."""
+        from .formats import save_result  # formats imports the sequence module; results stays import-free
+        save_result(self, path, weights=weights, frames_mesh=frames_mesh, **options)
 
 
 def _has_rig(result: Result, sequence) -> bool:

@@ -59,7 +59,9 @@ class Sequence:
         self.rig = None      # the cgp.Rig of a sequence made from a weight track (Rig.sequence), else None
         self.weights = None  # that track's weights (F, K), in rig.names order
         self.take = None     # a Live Link CSV's text (formats.LiveLinkTake), to write edited weights over it
+        self.timecode = None  # that CSV's (start seconds, timecode rate), for a new CSV (formats.save_weights)
         self.mapping = None  # the channel -> shape mapping it was read with
+        self.weights_path = None  # the weight-track file (Live Link .csv, weights .npz) it was read from
         self.mesh_vertices = None
         self.faces = None
         self.marker_vertices = None
@@ -139,10 +141,17 @@ class Sequence:
         out.units = units
         return out
 
-    def save(self, path, **options) -> None:
-        """Write to `path`, the format chosen by its extension (see cgp.formats.save_sequence)."""
+    def save(self, path, weights: bool | None = None, **options) -> None:
+        """Write to `path`, the format chosen by its extension (see cgp.formats.save_sequence).
+
+        A sequence read from a weight track with ``rig=`` (a Live Link Face CSV or a weights .npz) writes its
+        weights, as `cgp convert --rig` does: ``.csv`` a Live Link Face CSV (over the take it was read from:
+        its timecode, BlendShapeCount and head and eye columns kept), ``.npz`` a weight track, ``.glb`` the
+        rig's own morph targets. ``weights=False`` writes the markers (and mesh) formats instead (a marker
+        CSV, a native sequence .npz, a mesh animation .glb); ``weights=True`` writes weights of any sequence
+        with a rig (e.g. the built-in sample's)."""
         from .formats import save_sequence
-        save_sequence(self, path, **options)
+        save_sequence(self, path, weights=weights, **options)
 
     def __repr__(self) -> str:
         mesh = ""

@@ -170,6 +170,7 @@ class StyleModel:
             result.markers = result.markers * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
+        result.sequence = original  # what result.save writes it with (layout, rate, take, rig)
         if result.weights is not None:
             return result
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's

@@ -27,6 +27,7 @@ def test_module_imports_first_in_a_fresh_interpreter(module):
 # broke cycles are gone). module -> the modules it still imports inside a function.
 LAZY_PACKAGE_IMPORTS = {
     "cgp.sequence": {"cgp.formats"},            # Sequence.save delegates to the formats, which import Sequence
+    "cgp.results": {"cgp.formats"},             # Result.save likewise (results imports no other module of cgp)
     "cgp.rig": {"cgp.formats.rig_file"},        # Rig.save likewise: rig_file (and gltf, blendshapes) import Rig
     "cgp.studio": {"cgp.studio.app"},           # app imports starlette, an optional extra checked first
 }

@@ -208,6 +208,46 @@ def _across_midnight(seconds: np.ndarray) -> np.ndarray:
     return seconds + 24 * 3600 * np.concatenate([[0], np.cumsum(back)])
 
 
+def _parsed(codes) -> list:
+    return [c if isinstance(c, tuple) else parse_timecode(c) for c in codes]
+
+
+def _timecode_rate(parsed) -> int | None:
+    """The timecode rate R of ``HH:MM:SS:FF`` codes (parse_timecode's pairs): from a second boundary, where
+    the frame number wraps (R = last + step - first); None when no boundary tells it (or the codes mix forms,
+    or a frame number reaches R)."""
+    if len(parsed) < 2 or any(p is None or p[1] is None for p in parsed):
+        return None
+    s = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
+    f = np.array([p[1] for p in parsed], dtype=np.float64)
+    step = np.diff(f)[np.diff(s) == 0]
+    step = step[step > 0]
+    wraps = np.flatnonzero(np.diff(s) == 1)
+    if step.size == 0 or wraps.size == 0:
+        return None
+    R = round(float(np.median(f[wraps] + float(np.median(step)) - f[wraps + 1])))
+    if R < 1 or np.any(f >= R + 1e-6):
+        return None
+    return int(R)
+
+
+def timecode_start(codes, fps: float | None = None) -> tuple[float, int | None]:
+    """(start, rate) of rows stamped with timecodes: the first row's time in seconds of the day and, for
+    ``HH:MM:SS:FF`` codes, the timecode rate (frames per timecode second, see fps_from_timecodes; when the
+    codes do not tell it, round(fps)). rate is None for ``HH:MM:SS.sss`` codes (and when neither tells it).
+    A writer given them (save_weights' `timecode`) stamps its rows from the same time at the same rate."""
+    parsed = _parsed(codes)
+    if not parsed or parsed[0] is None:
+        raise InvalidArgumentError("timecode_start: the first row has no timecode")
+    whole, frame = parsed[0]
+    if frame is None:
+        return float(whole), None
+    rate = _timecode_rate(parsed)
+    if rate is None and fps is not None:
+        rate = max(1, round(fps))
+    return float(whole) + (frame / rate if rate else 0.0), rate
+
+
 def fps_from_timecodes(codes) -> float | None:
     """The frame rate of rows stamped with timecodes, or None when they do not tell (fewer than two rows or,
     for ``HH:MM:SS:FF`` codes, no second boundary to reveal the timecode rate).
@@ -217,30 +257,17 @@ def fps_from_timecodes(codes) -> float | None:
     median step (or of their whole span when no row is dropped or repeated), snapped to an integer when
     within 0.01 %.
     """
-    parsed = [c if isinstance(c, tuple) else parse_timecode(c) for c in codes]
+    parsed = _parsed(codes)
     if len(parsed) < 2 or any(p is None for p in parsed):
         return None
     if all(p[1] is None for p in parsed):
         t = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
     else:
-        if any(p[1] is None for p in parsed):
+        R = _timecode_rate(parsed)
+        if R is None:
             return None
         s = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
-        f = np.array([p[1] for p in parsed], dtype=np.float64)
-        same = np.diff(s) == 0
-        step = np.diff(f)[same]
-        step = step[step > 0]
-        if step.size == 0:
-            return None
-        d = float(np.median(step))
-        wraps = np.flatnonzero(np.diff(s) == 1)
-        if wraps.size == 0:
-            return None
-        R = float(np.median(f[wraps] + d - f[wraps + 1]))
-        R = float(round(R))
-        if R < 1 or np.any(f >= R + 1e-6):
-            return None
-        t = s + f / R
+        t = s + np.array([p[1] for p in parsed], dtype=np.float64) / R
     dt = np.diff(t)
     if not np.any(dt > 0):
         return None
@@ -264,7 +291,14 @@ def _earlier(tc, prev) -> bool:
 
 
 def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
-    """Read a Live Link Face / ARKit CSV -> (names, weights (F, K), fps).
+    """Read a Live Link Face / ARKit CSV -> (names, weights (F, K), fps); see read_arkit_rows."""
+    names, W, fps, _ = read_arkit_rows(path)
+    return names, W, fps
+
+
+def read_arkit_rows(path) -> tuple[list[str], np.ndarray, float | None, list]:
+    """Read a Live Link Face / ARKit CSV -> (names, weights (F, K), fps, timecodes (F,) as parse_timecode's
+    pairs, for timecode_start).
 
     The header is ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,...,RightEyeRoll``: the
     names are every column after Timecode (and BlendShapeCount, when present), in file order, spelt as in
@@ -338,7 +372,7 @@ def read_arkit_csv(path) -> tuple[list[str], np.ndarray, float | None]:
         rows.append(vals)
     if not rows:
         raise format_error(path, "no data rows after the header")
-    return names, np.array(rows), fps_from_timecodes(codes)
+    return names, np.array(rows), fps_from_timecodes(codes), codes
 
 
 def _check_blend_shape_count(path, lineno: int, cell: str, n_values: int) -> None:
@@ -353,11 +387,12 @@ def _check_blend_shape_count(path, lineno: int, cell: str, n_values: int) -> Non
 
 
 def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precision: int = 9,
-                    decimals: int | None = None) -> None:
+                    decimals: int | None = None, rate: int | None = None) -> None:
     """Write a weight track (F, K) as a Live Link Face style CSV (atomically): header
     ``Timecode,BlendShapeCount,<names in Live Link spelling>`` (see arkit_csv_name), one row per frame with a
-    ``HH:MM:SS:FF.fff`` timecode at round(fps) timecode frames per second, starting `start` seconds in. Cells
-    have `precision` significant digits, or with `decimals` that many fixed decimals (as the app writes)."""
+    ``HH:MM:SS:FF.fff`` timecode at `rate` timecode frames per second (default round(fps)), starting `start`
+    seconds into the day (timecode_start gives both for a take read from a file). Cells have `precision`
+    significant digits, or with `decimals` that many fixed decimals (as the app writes)."""
     p = fspath(path)
     names = [str(n) for n in names]
     W = array(weights, "weights", (None, len(names)))
@@ -365,19 +400,27 @@ def write_arkit_csv(path, names, weights, fps: float, start: float = 0.0, precis
     cols = [arkit_csv_name(n) if n not in ARKIT_POSE_COLUMNS else n for n in names]
     if len(set(cols)) != len(cols):
         raise InvalidArgumentError("names: two shapes have the same Live Link spelling")
-    rate = max(1, round(fps))
+    if rate is None:
+        rate = max(1, round(fps))
+    elif isinstance(rate, bool) or not isinstance(rate, (int, np.integer)) or rate < 1:
+        raise InvalidArgumentError(f"rate must be a whole number of timecode frames per second >= 1, got {rate!r}")
+    start = float(start)
+    if not np.isfinite(start) or start < 0:
+        raise InvalidArgumentError(f"start must be a time of day in seconds >= 0, got {start!r}")
     if decimals is not None:
         W = np.where(np.abs(W) < 0.5 * 10.0 ** -decimals, 0.0, W)  # no "-0.00000000"
     fmt = ",".join([f"%.{precision}g" if decimals is None else f"%.{decimals}f"] * len(names))
     with atomic_open(p, "w", encoding="utf-8", newline="") as f:
         f.write("Timecode,BlendShapeCount," + ",".join(cols) + "\n")
         for i, row in enumerate(W):
-            t = start + i / fps
-            whole = int(np.floor(t + 1e-9))
-            frame = (t - whole) * rate
+            # in thousandths of a timecode frame (the .fff written), so a time a rounding error below a whole
+            # second is written as that second's frame 0, never as frame -0.000 or 60.000 of the one before
+            ticks = round((start + i / fps) * rate * 1000)
+            whole, milli = divmod(ticks, rate * 1000)
             h, rem = divmod(whole, 3600)
             m, sec = divmod(rem, 60)
-            f.write(f"{h:02d}:{m:02d}:{sec:02d}:{frame:06.3f},{len(names)}," + fmt % tuple(row.tolist()) + "\n")
+            f.write(f"{h:02d}:{m:02d}:{sec:02d}:{milli / 1000:06.3f},{len(names)}," + fmt % tuple(row.tolist())
+                    + "\n")
 
 
 def read_weights_npz(path) -> tuple[list[str], np.ndarray, float | None]:

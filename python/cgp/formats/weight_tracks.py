@@ -23,7 +23,7 @@ import numpy as np
 from .._arrays import array, positive_number
 from ..errors import InvalidArgumentError
 from ._io import atomic_open, atomic_path, format_error, fspath, np_load
-from .blendshapes import ARKIT_POSE_COLUMNS, mapping_matrix, read_arkit_csv, write_arkit_csv
+from .blendshapes import ARKIT_POSE_COLUMNS, mapping_matrix, read_arkit_rows, timecode_start, write_arkit_csv
 from .gltf import save_rig_glb
 
 
@@ -40,12 +40,12 @@ LIVE_LINK_SHAPES = (
     "CheekSquintRight", "NoseSneerLeft", "NoseSneerRight", "TongueOut")
 
 
-def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) -> None:
+def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0, rate: int | None = None) -> None:
     """A new Live Link Face CSV in the app's full layout (Timecode, BlendShapeCount, the 52 shapes, the nine
     head and eye pose columns) from rig weights (F, K) over `names`: each channel gets its shapes' weights
     through the pseudo-inverse of the channel -> shape gains (as write_take), channels the rig does not have
-    and the pose columns 0; timecodes from `start` seconds at round(fps) frames per second; cells with the
-    app's fixed 8 decimals. Atomic."""
+    and the pose columns 0; timecodes from `start` seconds at `rate` timecode frames per second (default
+    round(fps)); cells with the app's fixed 8 decimals. Atomic."""
     W = np.asarray(weights, dtype=np.float64)
     names = [str(n) for n in names]
     if W.ndim != 2 or W.shape[1] != len(names):
@@ -55,7 +55,7 @@ def write_live_link_csv(path, names, weights, fps: float, start: float = 0.0) ->
     C[:, ~np.any(G != 0, axis=1)] = 0.0
     full = np.concatenate([C, np.zeros((W.shape[0], len(ARKIT_POSE_COLUMNS)))], axis=1)
     write_arkit_csv(path, list(LIVE_LINK_SHAPES) + list(ARKIT_POSE_COLUMNS), full, fps, start=start,
-                    decimals=_APP_DECIMALS)  # the app's fixed 8 decimals, never exponents
+                    decimals=_APP_DECIMALS, rate=rate)  # the app's fixed 8 decimals, never exponents
 
 
 @dataclass
@@ -73,12 +73,19 @@ class LiveLinkTake:
     weights: np.ndarray      # (F, C) the channel values
     fps: float | None
     decimals: int            # decimals of the input's channel cells (the most any cell uses: _cell_decimals)
+    start: float = 0.0       # the first row's time of day in seconds, and
+    rate: int | None = None  # the timecode rate (timecode_start): a new file written from the take keeps both
+
+    @property
+    def timecode(self) -> tuple[float, int | None]:
+        """(start, rate): save_weights' `timecode` for a new CSV stamped as this take was."""
+        return self.start, self.rate
 
 
 def read_take(path) -> LiveLinkTake:
     """Read a Live Link Face / ARKit CSV keeping its text (validated as read_arkit_csv does)."""
     p = fspath(path)
-    names, W, fps = read_arkit_csv(p)  # the checks and messages naming file, line and column
+    names, W, fps, codes = read_arkit_rows(p)  # the checks and messages naming file, line and column
     with open(p, "rb") as f:
         raw = f.read()
     bom = raw.startswith(b"\xef\xbb\xbf")
@@ -99,8 +106,9 @@ def read_take(path) -> LiveLinkTake:
     rows = [ln.split(",") for ln in lines[k + 1:]]
     if any(not "".join(r).strip() for r in rows):
         raise format_error(p, "blank lines between the data rows (cannot be written back unchanged)")
+    start, rate = timecode_start(codes, fps)
     return LiveLinkTake(p, bom, newline, trailing, lines[:k + 1], rows, first, names, W, fps,
-                        _cell_decimals(rows, first))
+                        _cell_decimals(rows, first), start, rate)
 
 
 #: decimals of edited cells when the input's cells tell none (all integers): the app's own 8
@@ -175,20 +183,26 @@ def write_weights_npz(path, names, weights, fps: float) -> None:
 
 
 def save_weights(path, rig, weights, fps: float, take: LiveLinkTake | None = None, base_weights=None,
-                 mapping=None) -> None:
+                 mapping=None, timecode=None) -> None:
     """Write edited rig weights (F, K) by extension: ``.csv`` a Live Link Face CSV (over `take` when given,
-    see write_take; else a new one, timecodes from 00:00:00, in the app's full layout when every shape of
-    the rig is an ARKit shape, see write_live_link_csv), ``.npz`` a weight track, ``.glb`` the rig's
-    mesh with its own morph targets and the weights as the animation at `fps`."""
+    see write_take, so its timecodes are the take's own bytes; else a new one, in the app's full layout when
+    every shape of the rig is an ARKit shape, see write_live_link_csv), ``.npz`` a weight track, ``.glb`` the
+    rig's mesh with its own morph targets and the weights as the animation at `fps`.
+
+    timecode: (start seconds, timecode rate) of a new CSV's first row (without `take`, whose rows keep their
+    own codes); default (0, None): 00:00:00:00 at round(fps). A sequence read from a Live Link CSV has its
+    take's as ``seq.timecode`` (LiveLinkTake.timecode); Sequence.save and Result.save pass it, so a new file
+    keeps the take's start and rate."""
     p = fspath(path)
     ext = os.path.splitext(p)[1].lower()
     if ext == ".csv":
+        start, rate = timecode if timecode is not None else (0.0, None)
         if take is not None:
-            write_take(p, take, rig.names, weights, base_weights, mapping)
-        elif mapping_matrix(LIVE_LINK_SHAPES, rig.names).any(axis=0).all():
-            write_live_link_csv(p, rig.names, weights, fps)  # every shape is an ARKit one: the app's layout
+            write_take(p, take, rig.names, weights, base_weights, mapping)  # the take's rows keep their codes
+        elif mapping_matrix(LIVE_LINK_SHAPES, rig.names).any(axis=0).all():  # every shape an ARKit one
+            write_live_link_csv(p, rig.names, weights, fps, start=start, rate=rate)  # the app's layout
         else:
-            write_arkit_csv(p, rig.names, weights, fps)
+            write_arkit_csv(p, rig.names, weights, fps, start=start, rate=rate)
     elif ext == ".npz":
         write_weights_npz(p, rig.names, weights, fps)
     elif ext == ".glb":

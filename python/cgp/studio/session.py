@@ -472,7 +472,8 @@ class StudioSession:
                 raise InvalidArgumentError("a .csv export writes rig weights: open a weight track with a rig")
             fresh = self.result is not None and self.result[0] == self.version and self.result[1].weights is not None
             W = self.result[1].weights if fresh else seq.rig.solve_weights(markers)
-            save_weights(p, seq.rig, W, seq.fps, take=seq.take, base_weights=seq.weights, mapping=seq.mapping)
+            save_weights(p, seq.rig, W, seq.fps, take=seq.take, base_weights=seq.weights, mapping=seq.mapping,
+                         timecode=seq.timecode)
             return {"op": "export", "path": str(p)}, {}
         if p.suffix.lower() == ".npz":
             mesh = (seq.mesh_vertices, seq.faces) if seq.has_mesh and not seq.is_mesh_sequence else None
