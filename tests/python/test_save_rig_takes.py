@@ -174,3 +174,16 @@ def test_result_save_of_a_marker_take_and_without_a_sequence(tmp_path):
         lone.save(tmp_path / "x.npz")
     cgp.formats.save_result(lone, tmp_path / "x.npz", sequence=seq)
     assert np.array_equal(cgp.load_sequence(tmp_path / "x.npz").markers, result.markers)
+
+
+def test_a_take_within_one_second_keeps_its_start_at_the_given_rate(tmp_path, rig):
+    """Codes within one second do not tell the timecode rate: fps= gives it, for the start's frame too."""
+    src = tmp_path / "short.csv"
+    codes = timecodes(20, 60, start=(9, 0, 0, 10.0))
+    W = np.random.default_rng(2).uniform(0, 1, size=(20, 61))
+    src.write_text("\n".join([",".join(LIVE_LINK_COLUMNS)] + [",".join([tc, "61"] + [f"{v:.8f}" for v in row])
+                                                             for tc, row in zip(codes, W)]) + "\n")
+    seq = cgp.load_sequence(src, rig=rig, fps=60)
+    assert seq.timecode == (32400 + 10 / 60, 60)
+    fm.save_weights(tmp_path / "out.csv", rig, seq.weights, seq.fps, timecode=seq.timecode)
+    assert column(tmp_path / "out.csv") == codes

@@ -77,7 +77,8 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
     seq.mapping = options.get("mapping")
     if _ext(path) == ".csv":  # kept so edited weights can be written over the take (formats.save_weights)
         seq.take = read_take(path)
-        seq.timecode = seq.take.timecode
+        # at the sequence's rate, which fps= gives when the codes do not tell it (one row, or within a second)
+        seq.timecode = timecode_start([row[0] for row in seq.take.rows], seq.fps)
     return seq
 
 
