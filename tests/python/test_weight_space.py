@@ -216,6 +216,7 @@ def _take_with(tmp_path, name, header_extra=(), row_extra=(), over=None):
     out = [",".join(head + list(header_extra))]
     for i, line in enumerate(lines[1:]):
         cells = line.split(",") + list(row_extra)
+        cells[1] = str(len(head) - 2 + len(header_extra))  # BlendShapeCount: the columns after it, as the app
         if over and i == over[0]:
             cells[head.index(over[1])] = over[2]
         out.append(",".join(cells))
