@@ -70,6 +70,18 @@ def check_edit_reach(seq: Sequence, frame: int, markers: np.ndarray) -> None:
                                                   1)) from None
 
 
+def read_edits_file(path, seq: Sequence) -> dict[int, np.ndarray]:
+    """The edits of an edits file for `seq` (cgp.formats.edits: its layout and frames checked), each also
+    checked for its reach (check_edit_reach, the message naming the file), all before any is recorded."""
+    edits = edits_file.load_edits(path, seq.layout, seq.n_frames)
+    for f, m in edits.items():
+        try:
+            check_edit_reach(seq, f, m)
+        except InvalidArgumentError as e:
+            raise InvalidArgumentError(f"{path}: {e}") from None
+    return edits
+
+
 class EditSession:
     """Key-frame editing of one sequence, and learning its editing style.
 
@@ -182,15 +194,10 @@ class EditSession:
         edits_file.save_edits(path, self._edits, self.sequence.layout)
 
     def load_edits(self, path, replace: bool = True) -> list[int]:
-        """Record the edits of an edits file (checked against this sequence's layout and frames before any is
-        recorded); replace=True first drops the current edits, False keeps those of other frames. Returns
+        """Record the edits of an edits file (checked against this sequence's layout, frames and the reach of
+        each edit before any is recorded: read_edits_file); replace=True first drops the current edits, False keeps those of other frames. Returns
         the frames read."""
-        edits = edits_file.load_edits(path, self.sequence.layout, self.sequence.n_frames)
-        for f, m in edits.items():
-            try:
-                check_edit_reach(self.sequence, f, m)
-            except InvalidArgumentError as e:
-                raise InvalidArgumentError(f"{path}: {e}") from None
+        edits = read_edits_file(path, self.sequence)
         if replace:
             self._edits.clear()
         self._edits.update(edits)

@@ -3,7 +3,6 @@ drag, an edits file (EditSession.load_edits, `cgp edit --edits`), the studio's d
 and a style file's keys. The limit is 100 times the face's size (its markers' bounding-box diagonal, computed
 here with numpy) from that box: unit-free, so the same edit is refused or kept at any scale."""
 import json
-import os
 import struct
 import subprocess
 import sys
@@ -73,14 +72,20 @@ def test_cli_edit_with_a_far_drag_fails_in_one_line_and_writes_nothing(seq, tmp_
     assert "100 times its size" in r.stderr and not out.exists()
 
 
-def test_studio_drag_far_from_the_face_is_refused(seq):
+def test_studio_drag_and_load_edits_far_from_the_face_are_refused(seq, tmp_path):
     pytest.importorskip("starlette")
     from cgp.studio.session import Folders, StudioSession
-    s = StudioSession(seq, Folders([os.getcwd()]))
+    s = StudioSession(seq, Folders([tmp_path]))
     i = seq.layout.index("brow_inner_L")
     with pytest.raises(InvalidArgumentError, match=rf"frame 10, marker {i} \('brow_inner_L'\).*100 times"):
         s.handle({"op": "drag", "frame": 10, "marker": i, "offset": [0, 3e9, 0], "follow": None})
     assert s.edit_session.edited_frames == [] and s.undo_stack == []
+    far = seq.markers[30].copy()
+    far[i, 1] += 3e9
+    cgp.save_edits(tmp_path / "keys.edits.npz", {4: seq.markers[4] + 0.5, 30: far}, seq.layout)
+    with pytest.raises(InvalidArgumentError, match=rf"keys.edits.npz: frame 30, marker {i}"):
+        s.handle({"op": "load_edits", "path": "keys.edits.npz"})
+    assert s.edit_session.edited_frames == [] and s.undo_stack == []  # frame 4 was not recorded either
 
 
 @pytest.fixture(scope="module")

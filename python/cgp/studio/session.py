@@ -18,8 +18,7 @@ from ..deformer import ThinShellDeformer
 from ..errors import InvalidArgumentError, StateError
 from ..face import Face
 from ..formats import load_sequence, read_obj, save_weights
-from ..formats.edits import load_edits
-from ..pipeline import EditSession, follow_offsets
+from ..pipeline import EditSession, follow_offsets, read_edits_file
 from ..sequence import Sequence
 from ..style import StyleModel
 from ..weight_space import is_rig_sequence, resolve as resolve_weight_space
@@ -441,7 +440,7 @@ class StudioSession:
         """The edits of an edits file, each frame's as one undoable edit; other edited frames are kept.
         The whole file is checked (layout, frames) before anything changes."""
         p = self._edits_path(msg, must_exist=True)
-        edits = load_edits(p, self.sequence.layout, self.sequence.n_frames)
+        edits = read_edits_file(p, self.sequence)  # every edit checked (layout, frames, reach) before any
         for f, m in edits.items():
             self._record(f, m)
         return self._edits_reply("load_edits", p, list(edits))
