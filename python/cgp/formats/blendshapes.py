@@ -220,6 +220,8 @@ def _timecode_rate(parsed) -> int | None:
         return None
     s = _across_midnight(np.array([p[0] for p in parsed], dtype=np.float64))
     f = np.array([p[1] for p in parsed], dtype=np.float64)
+    if not np.all(np.isfinite(f)):  # a frame number of 400 digits: no rate (and no inf - inf below)
+        return None
     step = np.diff(f)[np.diff(s) == 0]
     step = step[step > 0]
     wraps = np.flatnonzero(np.diff(s) == 1)
