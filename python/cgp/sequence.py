@@ -68,7 +68,7 @@ class Sequence:
         if mesh is not None:
             if not isinstance(mesh, (tuple, list)) or len(mesh) != 2:
                 raise TypeError("mesh must be a pair (vertices, faces)")
-            verts = np.asarray(mesh[0], dtype=np.float64)
+            verts = float_array(mesh[0], "mesh vertices")  # TypeError for text, not numpy's ValueError
             if verts.ndim == 2:
                 verts = _float_array(verts, "mesh vertices", 2)
             elif verts.ndim == 3:

@@ -576,3 +576,19 @@ def test_edits_round_trip_and_bad_files(tmp_path, rng):
     # the older bare format of the CLI (frames + markers) still reads
     np.savez(tmp_path / "bare.npz", frames=np.array([17]), markers=s.edits[17][None])
     assert list(fm.load_edits(tmp_path / "bare.npz", seq.layout, seq.n_frames)) == [17]
+
+
+def test_a_sequence_npz_whose_mesh_is_text_is_a_format_error(tmp_path):
+    """Found by the Python corpus fuzzer (seed 7): a mesh_vertices member holding strings raised numpy's
+    ValueError from Sequence (not a cgp error); now TypeError there, FileFormatError from the file."""
+    seq = cgp.sample.sequence(0, frames=5)
+    with pytest.raises(TypeError, match="mesh vertices must be a numeric array"):
+        cgp.Sequence(seq.markers, seq.layout, seq.fps, mesh=(np.full((4, 3), "cgp.sequence"), seq.faces),
+                     marker_vertices=seq.marker_vertices)
+    seq.save(tmp_path / "s.npz")
+    with np.load(tmp_path / "s.npz") as z:
+        fields = {k: z[k] for k in z.files}
+    fields["mesh_vertices"] = np.full(fields["mesh_vertices"].shape, "cgp.sequence")
+    np.savez(tmp_path / "bad.npz", **fields)
+    with pytest.raises(FileFormatError, match="bad.npz: inconsistent fields: mesh vertices"):
+        cgp.load_sequence(tmp_path / "bad.npz")
