@@ -226,7 +226,8 @@ def _save_result(seq, result, out, frames_mesh=False):
     """A result as `edit` / `transfer` write it: cgp.formats.save_result (Result.save), weights of a rig take
     (.csv over the input take, .npz, .glb), else the edited sequence (a .npz with the rest mesh unless
     `frames_mesh`: --frames-mesh)."""
-    save_result(result, out, sequence=seq, frames_mesh=frames_mesh)
+    # --frames-mesh is about meshes: a weights output (a rig take's .npz) has none, and ignores it as before
+    save_result(result, out, sequence=seq, frames_mesh=frames_mesh and not writes_weights(seq, out))
 
 
 def _load_constraints(path):

@@ -187,3 +187,14 @@ def test_malformed_live_link_csv_one_line_exit_1_nothing_written(take, capsys, t
     assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
                  "-o", str(tmp_path / "lf.csv")]) == 0
     assert b.replace(b"\r", b"\n") == (tmp_path / "lf.csv").read_bytes()  # the same edit, CR kept
+
+
+def test_frames_mesh_on_a_weights_output_is_ignored(take, tmp_path):
+    """--frames-mesh is about meshes: a rig take's .npz output is its weight track with or without it (the
+    CLI's writer is Result.save's, which refuses the flag for weights when asked in Python)."""
+    d, rig = take
+    out = tmp_path / "w.npz"
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "edits.json"),
+                 "-o", str(out), "--frames-mesh"]) == 0
+    names, W, fps = fm.read_weights_npz(out)
+    assert names == list(rig.names) and W.shape == (90, rig.n_shapes) and fps == 60
