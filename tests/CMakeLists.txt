@@ -19,6 +19,7 @@ cgp_add_c_test(test_editor)
 cgp_add_c_test(test_rig)
 cgp_add_c_test(test_threads)  # issue 16: any executor, same bits
 cgp_add_c_test(test_deformer_half)  # issue 16: the float16 basis within its bound
+cgp_add_c_test(test_novelty)  # the guard's distance against a plain reference
 find_package(Threads REQUIRED)
 target_link_libraries(test_threads PRIVATE Threads::Threads)
 

@@ -388,6 +388,20 @@ TEST(novelty_guard) {
     CHECK_STATUS(cgp_editor_edit_frame(nov, 25, far, out2, NULL, &c2, &r2, &e), CGP_OK, e);
     CHECK(r2.novelty < 1e-3 && r2.guard_factor < 1e-5);
     for (int j = 0; j < M * 3; ++j) CHECK_NEAR(out2[j], far[j], 1e-3);
+    /* part way out, the style as made and as loaded give the same novelty and edit, bit for bit */
+    cgp_editor *made = NULL;
+    CHECK_STATUS(cgp_editor_create(sv, 0, NULL, 0, NULL, NULL, NULL, &o, &made, &e), CGP_OK, e);
+    int between = 0, same = 1;
+    for (double k = 1.1; k < 4.0; k += 0.15) {
+        cgp_editor_report rm;
+        for (int j = 0; j < M * 3; ++j) far[j] = markers[j] + k * (m[j] - markers[j]);
+        CHECK_STATUS(cgp_editor_edit_frame(nov, 25, far, out2, NULL, NULL, &r2, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_frame(made, 25, far, out1, NULL, NULL, &rm, &e), CGP_OK, e);
+        same &= rm.novelty == r2.novelty && memcmp(out1, out2, sizeof out1) == 0;
+        between += r2.novelty > 0.01 && r2.novelty < 0.99;
+    }
+    CHECK(same && between > 0);
+    cgp_editor_destroy(made);
     cgp_editor_destroy(plain);
     cgp_editor_destroy(nov);
     cgp_style_destroy(back);
