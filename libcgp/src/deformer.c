@@ -1192,7 +1192,10 @@ static void frame_offsets_c(const cgp_deformer *d, const double *P64, const floa
 /* float32 accumulators, 8 rows a step: x, y, z are interleaved as floats with in-lane shuffles (exact), each
  * lane of 4 rows giving (x0 y0 z0 x1) (y1 z1 x2 y2) (z2 x3 y3 z3); each group of 4 is then widened, added to V
  * in double and rounded as the scalar loop does. A third of the shuffles of the double-domain interleave
- * below, none crossing lanes: the write was ~15% of a float32 batch. Returns the rows done. */
+ * below, none crossing lanes: the write was ~15% of a float32 batch. Ordinary stores: streaming ones (an
+ * aligned middle with _mm256_stream_ps) were measured 7-15% slower at every batch size from 2 to 2000 frames
+ * (session 7, branch h16nt): the batch writes ~1 GB/s, so its write costs arithmetic in the core, not memory
+ * traffic. Returns the rows done. */
 __attribute__((target("avx2,fma"))) static size_t write_rows8_f32acc_avx2(const double *V, size_t cnt,
                                                                            const float *a32, size_t R, double *o64,
                                                                            float *o32) {
