@@ -17,7 +17,7 @@ JOBS      ?= 2
 CMAKE_GEN := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
 APT_PACKAGES := build-essential cmake ninja-build pkg-config libsuitesparse-dev libnlopt-dev \
-                libopenblas-dev clang libomp-14-dev \
+                libopenblas-dev clang libomp-14-dev libclang-rt-14-dev \
                 libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri chromium \
                 libmetis-dev curl xz-utils
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
