@@ -943,7 +943,10 @@ static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_fram
     if (st == CGP_OK) {
         for (int t = 0; t < e->n_ws; ++t) scr[t] = e->ws[t].rig_scratch;
         int rt = nt < e->n_ws ? nt : e->n_ws;
-        st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, err);
+        /* on the editor's executor and team (not threads started per pass), frames numbered as the call's */
+        const cgp_rig_exec ex = {.pf = &e->pf, .team = e->team, .first_frame = first_frame};
+        st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, &ex,
+                                  err);
     }
     if (mk != markers_out) cgp_free(&e->alloc, mk);
     cgp_free(&e->alloc, pass1);

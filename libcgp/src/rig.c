@@ -1131,6 +1131,7 @@ typedef struct pass_ctx {
     cgp_rig_report *reps;
     size_t c0;            /* the block's first chunk */
     const struct rig_progress *pg; /* NULL: the whole pass at once, no callback */
+    cgp_rig_exec ex;      /* the executor, and the frame number of frame 0 in messages */
 } pass_ctx;
 
 /* Progress of a public sequence solve: work units (frames of every pass) done before this pass, and in all. */
@@ -1183,9 +1184,9 @@ static cgp_status run_pass(pass_ctx *cx, int nt, cgp_error *err);
 
 static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
                              const cgp_rig_solve_opts *o, const double *targets, double *W, cgp_rig_report *reps,
-                             rig_progress *pg, cgp_error *err) {
+                             rig_progress *pg, const cgp_rig_exec *ex, cgp_error *err) {
     pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .targets = targets, .o = o, .W = W,
-                   .reps = reps, .pg = pg};
+                   .reps = reps, .pg = pg, .ex = *ex};
     return run_pass(&cx, nt, err);
 }
 
@@ -1193,7 +1194,7 @@ static cgp_status solve_pass(const cgp_rig *r, cgp_rig_scratch **scr, int nt, si
 static cgp_status run_chunks(const pass_ctx *cx, size_t n, int nt, cgp_error *err) {
     cgp_rig_scratch **scr = cx->scr;
     for (int t = 0; t < nt; ++t) scr[t]->bad = -1;
-    cgp_parallel_chunks(&cx->r->pf, NULL, nt, n, 1, pass_chunks, (void *)cx);
+    cgp_parallel_chunks(cx->ex.pf, cx->ex.team, nt, n, 1, pass_chunks, (void *)cx);
     long long bad = -1;
     int bt = 0;
     for (int t = 0; t < nt; ++t)
@@ -1201,7 +1202,9 @@ static cgp_status run_chunks(const pass_ctx *cx, size_t n, int nt, cgp_error *er
             bad = scr[t]->bad;
             bt = t;
         }
-    if (bad >= 0) return cgp_fail(err, scr[bt]->bad_err.status, "frame %lld: %s", bad, scr[bt]->bad_err.msg);
+    if (bad >= 0)
+        return cgp_fail(err, scr[bt]->bad_err.status, "frame %lld: %s", (long long)cx->ex.first_frame + bad,
+                        scr[bt]->bad_err.msg);
     return CGP_OK;
 }
 
@@ -1229,21 +1232,21 @@ static cgp_status run_pass(pass_ctx *cx, int nt, cgp_error *err) {
 /* Both passes (smooth > 0: pass 1 without smoothing into pass1, then pass 2 toward its neighbours). */
 static cgp_status solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
                                const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
-                               rig_progress *pg, cgp_error *err) {
+                               rig_progress *pg, const cgp_rig_exec *ex, cgp_error *err) {
     if (o->smooth > 0 && frames > 1) {
         cgp_rig_solve_opts o1 = *o;
         o1.smooth = 0.0;
         if (pg) pg->total = 2 * frames;
-        CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, pg, err));
-        return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, pg, err);
+        CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, pg, ex, err));
+        return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, pg, ex, err);
     }
-    return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, pg, err);
+    return solve_pass(r, scr, nt, frames, markers, o, NULL, W, reps, pg, ex, err);
 }
 
 cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, size_t frames, const double *markers,
                                 const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
-                                cgp_error *err) {
-    return solve_frames(r, scr, nt, frames, markers, o, pass1, W, reps, NULL, err);
+                                const cgp_rig_exec *ex, cgp_error *err) {
+    return solve_frames(r, scr, nt, frames, markers, o, pass1, W, reps, NULL, ex, err);
 }
 
 cgp_status cgp_rig_set_progress(cgp_rig *r, cgp_progress_fn progress, void *user, cgp_error *err) {
@@ -1287,7 +1290,9 @@ cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double 
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_rig_solve_sequence: out of memory");
     for (int t = 0; st == CGP_OK && t < nt; ++t) st = cgp_rig_scratch_create(r, &scr[t], err);
     rig_progress pg = {.fn = r->progress, .user = r->progress_user, .done = 0, .total = frames};
-    if (st == CGP_OK) st = solve_frames(r, scr, nt, frames, markers, &o, pass1, W, reps, r->progress ? &pg : NULL, err);
+    const cgp_rig_exec own = {.pf = &r->pf, .team = NULL, .first_frame = 0};
+    if (st == CGP_OK)
+        st = solve_frames(r, scr, nt, frames, markers, &o, pass1, W, reps, r->progress ? &pg : NULL, &own, err);
     if (scr)
         for (int t = 0; t < nt; ++t) cgp_rig_scratch_destroy(scr[t]);
     cgp_free(&a, scr);
@@ -1306,7 +1311,7 @@ static cgp_status solve_toward_pass(const cgp_rig *r, cgp_rig_scratch **scr, int
                                     double *W, cgp_rig_report *reps, cgp_error *err) {
     rig_progress pg = {.fn = r->progress, .user = r->progress_user, .done = 0, .total = frames};
     pass_ctx cx = {.r = r, .scr = scr, .frames = frames, .markers = markers, .prior = prior, .o = o, .W = W,
-                   .reps = reps, .pg = r->progress ? &pg : NULL};
+                   .reps = reps, .pg = r->progress ? &pg : NULL, .ex = {.pf = &r->pf, .team = NULL, .first_frame = 0}};
     return run_pass(&cx, nt, err);
 }
 

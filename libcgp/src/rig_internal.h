@@ -20,9 +20,18 @@ void cgp_rig_clip_report(const cgp_rig *rig, cgp_rig_scratch *s, double *w, cons
                          cgp_rig_report *rep);
 /* Drops the factorisation a scratch keeps between frames, so the next solve does not depend on earlier ones. */
 void cgp_rig_scratch_forget(cgp_rig_scratch *s);
-/* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0). */
+/* Where a caller's sequence solve runs: the executor and team of its parallel loops (as cgp_parallel_chunks takes
+ * them: the editor's, not the rig's own), and the number of its frame 0 in a failure's "frame N: ..." (the
+ * caller's frame index). */
+typedef struct cgp_rig_exec {
+    const cgp_parallel_for *pf;
+    struct cgp_team *team;
+    int64_t first_frame;
+} cgp_rig_exec;
+/* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0), run
+ * as ex says. */
 cgp_status cgp_rig_solve_frames(const cgp_rig *rig, cgp_rig_scratch **scratch, int nt, size_t frames,
                                 const double *markers, const cgp_rig_solve_opts *o, double *pass1, double *W,
-                                cgp_rig_report *reps, cgp_error *err);
+                                cgp_rig_report *reps, const cgp_rig_exec *ex, cgp_error *err);
 
 #endif /* CGP_RIG_INTERNAL_H */

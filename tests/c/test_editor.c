@@ -555,6 +555,63 @@ TEST(weights_path_smooth_sparsity) {
     cgp_rig_scratch_destroy(rs);
     cgp_rig_destroy(rig);
 }
+/* A caller's parallel-for that counts its calls and runs the lanes one by one in reverse order. */
+typedef struct counted_pf { long calls; } counted_pf;
+static void counted_pf_run(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx) {
+    (void)grain;
+    ++((counted_pf *)user)->calls;
+    for (size_t i = count; i-- > 0;) body(body_ctx, i, i + 1);
+}
+
+/* Attack pass 7: the smooth weights path's rig passes (edit_sequence_weights_smooth) ran on the rig's executor
+ * (threads started per pass) instead of the editor's opts.parallel_for, and a failing frame there was named by
+ * its index from 0 ("frame 8" for the call's frame 508) where every other failure of the call names
+ * first_frame + i. Here both passes go through the editor's executor (2 blocks of 256 frames + 2 rig passes),
+ * never the rig's, with the rig's sequence solve's weights bit for bit, and the failure names the call's frame. */
+TEST(weights_path_smooth_uses_the_editors_executor_and_frame_numbers) {
+    enum { KS = 5, FW = 300, FIRST = 500 };
+    static double D[KS * M * 3], Win[FW * KS], W[FW * KS], Wref[FW * KS], Med[FW * M * 3];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(7 * k + 5) * M * 3 + j] - markers[j];
+    for (int f = 0; f < FW; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.45 * sin(0.2 * f + k) + 0.05 * sin(2.9 * f * (k + 1));
+    cgp_error e;
+    counted_pf rig_pf = {0}, ed_pf = {0};
+    cgp_rig_opts ro = cgp_rig_opts_default();
+    ro.parallel_for.run = counted_pf_run;
+    ro.parallel_for.user = &rig_pf;
+    cgp_rig *rig = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, &ro, &rig, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.threads = 2;
+    o.parallel_for.run = counted_pf_run;
+    o.parallel_for.user = &ed_pf;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e), CGP_OK, e);
+    cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+    so.smooth = 0.3;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, FIRST, FW, Win, W, Med, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(rig_pf.calls == 0);
+    CHECK(ed_pf.calls == 4);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Med, &so, Wref, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(W, Wref, sizeof W) == 0);
+    /* one active-set round: frames fail in the second pass; the rig names its lowest failing frame from 0 */
+    so.max_iterations = 1;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, FIRST, FW, Win, W, Med, NULL, NULL, NULL, NULL, 2, &e),
+                 CGP_ERR_NO_CONVERGENCE, e);
+    char msg[sizeof e.msg];
+    memcpy(msg, e.msg, sizeof msg);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Med, &so, Wref, NULL, 1, &e), CGP_ERR_NO_CONVERGENCE, e);
+    long long bad = -1, named = -1;
+    CHECK(sscanf(e.msg, "frame %lld:", &bad) == 1 && sscanf(msg, "frame %lld:", &named) == 1);
+    CHECK(bad >= 0 && named == FIRST + bad);
+    CHECK(strcmp(strchr(msg, ':'), strchr(e.msg, ':')) == 0);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 
 /* The weight spaces of the weights path (issue 15): a style carrying a weight-space GP saves and loads it (the
  * 'WSPC' section; a style without one writes none), WEIGHTS returns that GP's prediction clipped to the rig's
@@ -1035,6 +1092,7 @@ int main(void) {
     RUN(novelty_guard);
     RUN(weights_path);
     RUN(weights_path_smooth_sparsity);
+    RUN(weights_path_smooth_uses_the_editors_executor_and_frame_numbers);
     RUN(weights_path_weight_spaces);
     RUN(key_frames_kept_exactly);
     cgp_style_destroy(style);
