@@ -17,9 +17,10 @@ typedef double GP_K(v4u) __attribute__((vector_size(32), aligned(8), may_alias))
 #define V4_SUB(a, b) ((a) - (b))
 #define V4_MUL(a, b) ((a) * (b))
 #define HSUM4(a) (((a)[0] + (a)[1]) + ((a)[2] + (a)[3]))
-/* max(-708, min(0, a)) lane by lane (vminpd(b, a) = b < a ? b : a, vmaxpd likewise) */
+/* min(0, max(a, -708)) lane by lane (vmaxpd(a, b) = a > b ? a : b, vminpd likewise), NaN to -708: the
+ * expansion gives inf - inf only for a frame so far from every training input that k is 0 */
 #define V4_CLAMP_EXPONENT(a) \
-    __builtin_ia32_maxpd256(V4_SET1(-708.0), __builtin_ia32_minpd256(V4_SET1(0.0), (a)))
+    __builtin_ia32_minpd256(V4_SET1(0.0), __builtin_ia32_maxpd256((a), V4_SET1(-708.0)))
 #elif defined(__GNUC__)
 typedef double GP_K(v2) __attribute__((vector_size(16)));
 typedef double GP_K(v2u) __attribute__((vector_size(16), aligned(8), may_alias));
@@ -58,18 +59,18 @@ static GP_INLINE gp_v4 GP_K(v4_mul)(gp_v4 a, gp_v4 b) {
 #define V4_SUB(a, b) GP_K(v4_sub)((a), (b))
 #define V4_MUL(a, b) GP_K(v4_mul)((a), (b))
 #define HSUM4(a) (((a).lo[0] + (a).lo[1]) + ((a).hi[0] + (a).hi[1]))
-/* max(-708, min(0, a)) lane by lane: SSE2's minpd / maxpd (b < a ? b : a, b > a ? b : a) on x86, else a
- * compare and a bit select */
+/* min(0, max(a, -708)) lane by lane, NaN to -708 (as the AVX2 copy): SSE2's maxpd / minpd (a > b ? a : b,
+ * b < a ? b : a) on x86, else a compare and a bit select */
 #if defined(__x86_64__) || (defined(__i386__) && defined(__SSE2__))
 static GP_INLINE GP_K(v2) GP_K(clamp2)(GP_K(v2) a) {
     const GP_K(v2) lo = {-708.0, -708.0}, zero = {0.0, 0.0};
-    return __builtin_ia32_maxpd(lo, __builtin_ia32_minpd(zero, a));
+    return __builtin_ia32_minpd(zero, __builtin_ia32_maxpd(a, lo));
 }
 #else
 typedef long long GP_K(v2i) __attribute__((vector_size(16)));
 static GP_INLINE GP_K(v2) GP_K(clamp2)(GP_K(v2) a) {
     const GP_K(v2) lo = {-708.0, -708.0};
-    const GP_K(v2i) pos = (GP_K(v2i))(a > 0.0), low = (GP_K(v2i))(a < lo);
+    const GP_K(v2i) pos = (GP_K(v2i))(a > 0.0), low = ~(GP_K(v2i))(a >= lo); /* NaN: low */
     GP_K(v2i) bits = (GP_K(v2i))a & ~pos;
     bits = (bits & ~low) | ((GP_K(v2i))lo & low);
     return (GP_K(v2))bits;
@@ -113,10 +114,10 @@ static gp_v4 GP_K(v4_mul)(gp_v4 a, gp_v4 b) {
 #define V4_SUB(a, b) GP_K(v4_sub)((a), (b))
 #define V4_MUL(a, b) GP_K(v4_mul)((a), (b))
 #define HSUM4(a) (((a).e[0] + (a).e[1]) + ((a).e[2] + (a).e[3]))
-static gp_v4 GP_K(v4_clamp_exponent)(gp_v4 a) { /* max(-708, min(0, a)) lane by lane */
+static gp_v4 GP_K(v4_clamp_exponent)(gp_v4 a) { /* min(0, max(a, -708)) lane by lane, NaN to -708 */
     for (int l = 0; l < 4; ++l) {
         const double x = 0.0 < a.e[l] ? 0.0 : a.e[l];
-        a.e[l] = -708.0 > x ? -708.0 : x;
+        a.e[l] = x >= -708.0 ? x : -708.0;
     }
     return a;
 }

@@ -487,6 +487,60 @@ TEST(test_predict_nonfinite_index) {
     cgp_gp_destroy(gp);
 }
 
+/* Attack pass 7: a frame so far from every training input that Eq. 2's expansion overflows (|x - c|^2 h = -inf
+ * beside x_j cross_j = +inf: inf - inf) got a NaN exponent, which the clamp to [-708, 0] passed on, so predict
+ * returned U = NaN (and V floored) with CGP_OK for finite X. k there is 0: U = m(x), V = theta2, as the naive
+ * reference (|x - s|^2 = inf, exp(-inf) = 0) says, in the block and one-frame kernels, AVX2 and portable, for
+ * odd sizes, with the huge frames among ordinary ones and a block's tail. */
+TEST(test_predict_far_beyond_double_range) {
+    static const struct {
+        size_t n, d;
+    } shapes[] = {{1, 1}, {2, 3}, {3, 1}, {5, 3}, {17, 37}};
+    enum { MF = 7 };
+    for (size_t c = 0; c < sizeof shapes / sizeof *shapes; ++c)
+        for (int ident = 0; ident < 2; ++ident) {
+            const size_t n = shapes[c].n, d = shapes[c].d;
+            double *S = malloc(n * d * sizeof *S), *T = malloc(n * d * sizeof *T), *X = malloc(MF * d * sizeof *X);
+            double *U = malloc(MF * d * sizeof *U), *u = malloc(d * sizeof *u), V[MF], v;
+            make_data(n, d, d, S, T);
+            /* frames 1, 4, 6 all coordinates +-1.7e308 (a block's second, the next block's first, the tail), frame
+             * 3 one coordinate only, the others ordinary */
+            for (size_t f = 0; f < MF; ++f)
+                for (size_t j = 0; j < d; ++j) {
+                    const int huge = f == 1 || f == 4 || f == 6 || (f == 3 && j == d / 2);
+                    X[f * d + j] = huge ? (j % 2 ? -1.7e308 : 1.7e308) : 0.5 * test_normal(&seed_);
+                }
+            cgp_gp *gp = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+            const double theta[2] = {0.05, 0.9}; /* |cross| ~ 1 / l: x_j cross_j overflows */
+            ref_model m = {n, d, d, 0, ident, {0.05}, 0.9, 0.01, S, T};
+            cgp_error e;
+            CHECK_STATUS(cgp_gp_fit(gp, n, d, S, d, T, theta, 0, &e), CGP_OK, e);
+            cgp_gp *port = NULL;
+            CHECK_STATUS(cgp_gp_copy(gp, NULL, &port, &e), CGP_OK, e);
+            cgp_gp_use_portable_predict(port);
+            for (int which = 0; which < 2; ++which) {
+                cgp_gp *g = which ? port : gp;
+                CHECK_STATUS(cgp_gp_predict(g, MF, X, U, V, 1, &e), CGP_OK, e);
+                int ok = 1;
+                for (size_t f = 0; f < MF; ++f) {
+                    double ur[64], vr;
+                    ref_predict(&m, X + f * d, ur, &vr);
+                    for (size_t j = 0; j < d; ++j)
+                        ok &= isfinite(U[f * d + j]) && fabs(U[f * d + j] - ur[j]) <= 1e-12 * (1 + fabs(ur[j]));
+                    ok &= rel_err(V[f], vr) <= 1e-9 || fabs(V[f] - vr) <= 1e-12 * m.th2;
+                    CHECK_STATUS(cgp_gp_predict(g, 1, X + f * d, u, &v, 1, &e), CGP_OK, e);
+                    ok &= memcmp(u, U + f * d, d * sizeof *u) == 0 && v == V[f];
+                }
+                CHECK(ok);
+                if (!ok) fprintf(stderr, "  n=%zu d=%zu ident=%d %s: U[1*d] = %g, V[1] = %g\n", n, d, ident,
+                                 which ? "portable" : "default", U[d], V[1]);
+            }
+            cgp_gp_destroy(port);
+            cgp_gp_destroy(gp);
+            free(S), free(T), free(X), free(U), free(u);
+        }
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -1064,6 +1118,7 @@ int main(void) {
     RUN(test_thread_invariance);
     RUN(test_predict_shapes);
     RUN(test_predict_nonfinite_index);
+    RUN(test_predict_far_beyond_double_range);
     RUN(test_properties);
     RUN(test_conditioning);
     RUN(test_bad_input);
