@@ -1581,6 +1581,21 @@ cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
     return cgp_writer_status(w, err);
 }
 
+/* A read model's tables are finite (the fit's always are: it refuses lengths whose squares leave the double range),
+ * else predict would return NaN from finite frames: 1 / l^2 overflowing (an inf times a zero offset), the inputs'
+ * centre overflowing, L^-1 overflowing from a tiny pivot. sq may be -inf (a length scale far below the inputs'
+ * spread): that only makes k 0, as for a far frame. */
+static int predict_tables_finite(const cgp_gp *gp) {
+    const gp_tables t = tables_of(gp);
+    const size_t d = gp->d_in, n = gp->n;
+    const struct { const double *p; size_t len; } parts[] = {
+        {gp->inv_l2, d}, {t.cross, d * t.n4}, {t.centre, 2 * d} /* centre and h */,
+        {t.alpha, n * (t.o4 + t.n4)} /* alpha and linv */};
+    for (size_t i = 0; i < sizeof parts / sizeof *parts; ++i)
+        if (cgp_check_finite(parts[i].p, parts[i].len, "", NULL) != CGP_OK) return 0;
+    return 1;
+}
+
 static cgp_status read_fail(cgp_reader *r, cgp_error *err, const char *what) {
     r->failed = 1;
     return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: Gaussian process %s", r->what ? r->what : "input", what);
@@ -1690,6 +1705,11 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         gp->d_out = d_out;
         gp->n_theta = nt;
         prepare_predict(gp);
+        if (!predict_tables_finite(gp)) {
+            st = read_fail(r, err, "holds values whose predict tables leave the double range (a length scale "
+                                   "too small for its inputs, or inputs near the double's limit)");
+            goto fail;
+        }
         gp->fitted = 1;
     }
     *out = gp;

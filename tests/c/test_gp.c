@@ -541,6 +541,57 @@ TEST(test_predict_far_beyond_double_range) {
         }
 }
 
+/* Attack pass 7: a GP section whose values are finite but whose predict tables are not (theta_1 = 1e-200: 1 / l^2
+ * overflows, an inf times a zero offset; two inputs at 1.7e308: their centre overflows; a pivot's 1 / L_ii at
+ * 1e300 in two rows: L^-1 overflows) loaded, and predict returned NaN from finite frames (the editor then failed in the rig
+ * solve, "the free block of the normal equations is singular"). The fit refuses such a model; the reader now
+ * does too, and the undamaged section and a huge length scale (1 / l^2 = 0: a flat kernel) still load. */
+TEST(test_read_refuses_tables_out_of_range) {
+    enum { N = 4, D = 3 };
+    double S[N * D], T[N * D], X[D] = {0.1, -0.2, 0.3}, U[D], V;
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    const double theta[2] = {1.3, 0.9};
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+    /* the section's layout (cgp_gp_write): version, noise, length scale, 5 u32, 2 f64, 2 u32, n, d_in, d_out, then
+     * theta (2), noise, jitter, length scale, S (N D), Y (N D), alpha (N D), L's lower triangle by rows */
+    const size_t th_at = 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8, s_at = th_at + 5 * 8,
+                 l_at = s_at + 3 * N * D * 8, l11_at = l_at + 2 * 8, l22_at = l_at + 5 * 8; /* 1 / L11, 1 / L22 */
+    static const struct {
+        size_t at[2];
+        double v;
+        cgp_status want;
+    } cases[] = {{{0, 0}, 0, CGP_OK},
+                 {{th_at, th_at}, 1e-200, CGP_ERR_BAD_FORMAT},
+                 {{s_at, s_at + D * 8}, 1.7e308, CGP_ERR_BAD_FORMAT},
+                 {{l11_at, l22_at}, 1e300, CGP_ERR_BAD_FORMAT},
+                 {{th_at, th_at}, 1e200, CGP_OK}};
+    unsigned char *copy = malloc(w.size);
+    for (size_t c = 0; c < sizeof cases / sizeof *cases; ++c) {
+        memcpy(copy, w.data, w.size);
+        if (cases[c].at[0])
+            for (int k = 0; k < 2; ++k) memcpy(copy + cases[c].at[k], &cases[c].v, 8);
+        cgp_reader r;
+        cgp_reader_init(&r, copy, w.size, "GP section");
+        cgp_gp *back = NULL;
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), cases[c].want, e);
+        if (back) {
+            CHECK_STATUS(cgp_gp_predict(back, 1, X, U, &V, 1, &e), CGP_OK, e);
+            CHECK(isfinite(U[0]) && isfinite(U[1]) && isfinite(U[2]) && isfinite(V));
+        } else {
+            CHECK(strstr(e.msg, "predict tables") != NULL);
+        }
+        cgp_gp_destroy(back);
+    }
+    free(copy);
+    cgp_writer_free(&w);
+    cgp_gp_destroy(gp);
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -1124,6 +1175,7 @@ int main(void) {
     RUN(test_bad_input);
     RUN(test_alloc_failure);
     RUN(test_serial_round_trip);
+    RUN(test_read_refuses_tables_out_of_range);
     RUN(test_kernel_matrix);
     RUN(test_median_distance);
     RUN(test_fit_progress_and_cancel);
