@@ -542,9 +542,9 @@ TEST(test_predict_far_beyond_double_range) {
 }
 
 /* Attack pass 7: a GP section whose values are finite but whose predict tables are not (theta_1 = 1e-200: 1 / l^2
- * overflows, an inf times a zero offset; two inputs at 1.7e308: their centre overflows; a pivot's 1 / L_ii at
- * 1e300 in two rows: L^-1 overflows) loaded, and predict returned NaN from finite frames (the editor then failed in the rig
- * solve, "the free block of the normal equations is singular"). The fit refuses such a model; the reader now
+ * overflows, an inf times a zero offset; two inputs at 1.7e308: their centre overflows; 1 / L_ii at 1e300 in two
+ * rows: L^-1 overflows) loaded, and predict returned NaN from finite frames (a style's editor then failed in the
+ * rig solve, "the free block of the normal equations is singular"). The fit refuses such a model; the reader now
  * does too, and the undamaged section and a huge length scale (1 / l^2 = 0: a flat kernel) still load. */
 TEST(test_read_refuses_tables_out_of_range) {
     enum { N = 4, D = 3 };
