@@ -561,7 +561,7 @@ TEST(test_read_refuses_tables_out_of_range) {
      * theta (2), noise, jitter, length scale, S (N D), Y (N D), alpha (N D), L's lower triangle by rows */
     const size_t th_at = 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8, s_at = th_at + 5 * 8,
                  l_at = s_at + 3 * N * D * 8, l11_at = l_at + 2 * 8, l22_at = l_at + 5 * 8; /* 1 / L11, 1 / L22 */
-    static const struct {
+    const struct {
         size_t at[2];
         double v;
         cgp_status want;
