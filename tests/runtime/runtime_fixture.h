@@ -12,7 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-enum { FX_F = 48, FX_M = 12, FX_GW = 12, FX_NV = FX_GW * FX_GW, FX_KS = 5 };
+enum { FX_F = 48, FX_M = 12, FX_GW = 12, FX_NV = FX_GW * FX_GW, FX_KS = 5, FX_FL = 150 };
 
 /* Input performance: FX_F frames of FX_M markers. */
 static void fixture_markers(double *m) {
@@ -65,6 +65,8 @@ typedef struct fixture_out {
     double verts_f64[FX_F * FX_NV * 3];        /* the mesh (float64 face), frame by frame */
     double conf[FX_F];
     double weights[FX_F * FX_KS];              /* the weights path */
+    double weights_chunked[FX_FL * FX_KS];     /* its warm starts over three rig chunks (CGP_RIG_CHUNK) */
+    double weights_smooth[FX_FL * FX_KS];      /* and with smooth > 0 (the rig's two passes) */
     double markers_retarget[FX_F * FX_M * 3];  /* another face's neutral (retarget, SVD) */
     double sim[13];                            /* cgp_similarity_fit: R, s, t */
 } fixture_out;
@@ -79,7 +81,7 @@ typedef struct fixture_out {
 
 /* Applies the style with both faces, every path; 0 on success. */
 static int fixture_apply(const cgp_style *style, const cgp_face *face32, const cgp_face *face64, fixture_out *o) {
-    static double m[FX_F * FX_M * 3], tgt[FX_M * 3], D[FX_KS * FX_M * 3], Win[FX_F * FX_KS];
+    static double m[FX_F * FX_M * 3], tgt[FX_M * 3], D[FX_KS * FX_M * 3], Win[FX_F * FX_KS], Wl[FX_FL * FX_KS];
     cgp_error e;
     cgp_editor *ed = NULL, *ed64 = NULL, *edr = NULL;
     cgp_constraints *c = NULL;
@@ -108,6 +110,13 @@ static int fixture_apply(const cgp_style *style, const cgp_face *face32, const c
     FX_TRY(cgp_editor_set_constraints(ed64, NULL, &e));
     FX_TRY(cgp_editor_set_rig(ed64, rig, NULL, &e));
     FX_TRY(cgp_editor_edit_sequence_weights(ed64, 0, FX_F, Win, o->weights, NULL, NULL, NULL, NULL, NULL, 1, &e));
+    for (int f = 0; f < FX_FL; ++f)
+        for (int k = 0; k < FX_KS; ++k) Wl[f * FX_KS + k] = 0.5 + 0.45 * sin(0.2 * f + k) + 0.05 * sin(2.9 * f * (k + 1));
+    FX_TRY(cgp_editor_edit_sequence_weights(ed64, 7, FX_FL, Wl, o->weights_chunked, NULL, NULL, NULL, NULL, NULL, 1, &e));
+    cgp_rig_solve_opts smooth = cgp_rig_solve_opts_default();
+    smooth.smooth = 0.3;
+    FX_TRY(cgp_editor_set_rig(ed64, rig, &smooth, &e));
+    FX_TRY(cgp_editor_edit_sequence_weights(ed64, 7, FX_FL, Wl, o->weights_smooth, NULL, NULL, NULL, NULL, NULL, 1, &e));
     /* retarget to a rotated, scaled copy of the source neutral with a small per-marker change */
     const double *src = cgp_style_source_neutral(style);
     const double ang = 0.3, cs = cos(ang), sn = sin(ang);

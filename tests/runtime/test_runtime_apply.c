@@ -104,6 +104,8 @@ int main(int argc, char **argv) {
         {"vertices float64", out.verts_f64, r->verts_f64, sizeof out.verts_f64, 8},
         {"confidence", out.conf, r->conf, sizeof out.conf, 8},
         {"weights", out.weights, r->weights, sizeof out.weights, 8},
+        {"weights, 3 rig chunks", out.weights_chunked, r->weights_chunked, sizeof out.weights_chunked, 8},
+        {"weights, smooth", out.weights_smooth, r->weights_smooth, sizeof out.weights_smooth, 8},
         {"markers, retargeted", out.markers_retarget, r->markers_retarget, sizeof out.markers_retarget, 8},
         {"similarity fit", out.sim, r->sim, sizeof out.sim, 8},
     };
