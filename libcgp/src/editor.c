@@ -97,8 +97,17 @@ static void frames_chunk(void *vctx, int lane, size_t r0, size_t r1) {
 /* a progress block is a whole number of rig chunks: a block boundary never cuts a chunk */
 _Static_assert(EDITOR_PROGRESS_BLOCK % CGP_RIG_CHUNK == 0, "progress blocks of whole rig chunks");
 
-static cgp_status run_frames_in_runs(cgp_editor *e, int64_t first_frame, size_t frames, size_t run, int nt,
-                                     editor_frame_fn fn, const void *ctx, cgp_error *err) {
+/* The host's progress callback, on the calling thread, the editor's calls refused while it runs. */
+static int ask_progress(cgp_editor *e, double fraction) {
+    e->in_progress = 1;
+    const int stop = e->progress(e->progress_user, fraction);
+    e->in_progress = 0;
+    return stop;
+}
+
+/* units: the call's work in frames' worth, for progress (frames; more when the rig's passes follow) */
+static cgp_status run_frames_in_runs(cgp_editor *e, int64_t first_frame, size_t frames, size_t run, size_t units,
+                                     int nt, editor_frame_fn fn, const void *ctx, cgp_error *err) {
     for (size_t b0 = 0; b0 < frames; b0 += EDITOR_PROGRESS_BLOCK) {
         const size_t b1 = frames - b0 < EDITOR_PROGRESS_BLOCK ? frames : b0 + EDITOR_PROGRESS_BLOCK;
         for (int t = 0; t < nt; ++t) e->ws[t].bad = -1;
@@ -114,21 +123,16 @@ static cgp_status run_frames_in_runs(cgp_editor *e, int64_t first_frame, size_t 
         if (bad >= 0)
             return cgp_fail(err, e->ws[bt].bad_err.status, "frame %lld: %s", (long long)(first_frame + bad),
                             e->ws[bt].bad_err.msg);
-        if (e->progress) {
-            e->in_progress = 1;
-            const int stop = e->progress(e->progress_user, (double)b1 / (double)frames);
-            e->in_progress = 0;
-            if (stop)
-                return cgp_fail(err, CGP_ERR_CANCELLED, "cancelled by the progress callback after %zu of %zu frames",
-                                b1, frames);
-        }
+        if (e->progress && ask_progress(e, (double)b1 / (double)units))
+            return cgp_fail(err, CGP_ERR_CANCELLED, "cancelled by the progress callback after %zu of %zu frames", b1,
+                            frames);
     }
     return CGP_OK;
 }
 
 static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
                              const void *ctx, cgp_error *err) {
-    return run_frames_in_runs(e, first_frame, frames, 1, nt, fn, ctx, err);
+    return run_frames_in_runs(e, first_frame, frames, 1, frames, nt, fn, ctx, err);
 }
 
 /* A call on the editor from its own progress callback would change (set_rig(NULL): free) what the running
@@ -922,6 +926,9 @@ static cgp_status weights_markers_frame(const cgp_editor *e, editor_ws *w, size_
                         c->confidence ? c->confidence + i : NULL, c->reports ? c->reports + i : NULL);
 }
 
+/* ask_progress for the rig's passes of a smooth sequence (user: the editor) */
+static int rig_pass_progress(void *user, double fraction) { return ask_progress(user, fraction); }
+
 /* smooth > 0: every frame's markers edited first (threaded, frames independent), then the weights of the whole
  * sequence solved as cgp_rig_solve_sequence does (chunked warm starts, the second pass pulling each frame
  * toward its neighbours' weights): thread-count independent. Allocates per call (the edited markers when
@@ -938,13 +945,17 @@ static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_fram
     if (!mk || !pass1 || !scr) st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_edit_sequence_weights: out of memory");
     if (st == CGP_OK) {
         const weights_seq ctx = {first_frame, weights_in, weights_out, mk, confidence_out, reports_out, NULL, K, n3};
-        st = run_frames(e, first_frame, frames, nt, weights_markers_frame, &ctx, err);
+        /* progress: this pass is a third of the call's work, the rig's two passes the rest */
+        st = run_frames_in_runs(e, first_frame, frames, 1, 3 * frames, nt, weights_markers_frame, &ctx, err);
     }
     if (st == CGP_OK) {
         for (int t = 0; t < e->n_ws; ++t) scr[t] = e->ws[t].rig_scratch;
         int rt = nt < e->n_ws ? nt : e->n_ws;
-        /* on the editor's executor and team (not threads started per pass), frames numbered as the call's */
-        const cgp_rig_exec ex = {.pf = &e->pf, .team = e->team, .first_frame = first_frame};
+        /* on the editor's executor and team (not threads started per pass), frames numbered as the call's, with
+         * the editor's progress callback between blocks (cancellable) */
+        const cgp_rig_exec ex = {.pf = &e->pf, .team = e->team, .first_frame = first_frame,
+                                 .progress = e->progress ? rig_pass_progress : NULL, .progress_user = e,
+                                 .units_before = frames};
         st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, &ex,
                                   err);
     }
@@ -976,7 +987,7 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     else {
         const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
                                  rig_reports_out, K, 3 * e->M};
-        CGP_TRY(run_frames_in_runs(e, first_frame, frames, CGP_RIG_CHUNK, nt, weights_frame, &ctx, err));
+        CGP_TRY(run_frames_in_runs(e, first_frame, frames, CGP_RIG_CHUNK, frames, nt, weights_frame, &ctx, err));
     }
     if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
     cgp_ok(err);

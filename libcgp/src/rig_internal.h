@@ -21,12 +21,17 @@ void cgp_rig_clip_report(const cgp_rig *rig, cgp_rig_scratch *s, double *w, cons
 /* Drops the factorisation a scratch keeps between frames, so the next solve does not depend on earlier ones. */
 void cgp_rig_scratch_forget(cgp_rig_scratch *s);
 /* Where a caller's sequence solve runs: the executor and team of its parallel loops (as cgp_parallel_chunks takes
- * them: the editor's, not the rig's own), and the number of its frame 0 in a failure's "frame N: ..." (the
- * caller's frame index). */
+ * them: the editor's, not the rig's own), the number of its frame 0 in a failure's "frame N: ..." (the
+ * caller's frame index), and its progress callback (NULL: none), asked between blocks of ~256 frames with
+ * (units_before + frames solved) / (units_before + frames x passes): units_before is the caller's work done
+ * before the solve (the editor's markers pass). */
 typedef struct cgp_rig_exec {
     const cgp_parallel_for *pf;
     struct cgp_team *team;
     int64_t first_frame;
+    cgp_progress_fn progress;
+    void *progress_user;
+    size_t units_before;
 } cgp_rig_exec;
 /* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0), run
  * as ex says. */

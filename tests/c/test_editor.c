@@ -912,6 +912,48 @@ TEST(progress_callback_reentering_the_editor_is_refused) {
     cgp_rig_destroy(rig);
 }
 
+/* Attack pass 7: the smooth weights path called the progress callback only in its markers pass (reaching 1
+ * there), then ran the rig's two passes with no callback: nothing could cancel them. Now every pass reports
+ * (a third of the work each), rising to exactly 1, the editor refusing calls from the callback throughout, with
+ * the same bits as without it; a cancel during a rig pass stops the call. */
+TEST(weights_path_smooth_progress_covers_the_rig_passes) {
+    enum { KS = 4, BIG = 300 };
+    static double D[KS * M * 3], Win[BIG * KS], ref[BIG * KS], out[BIG * KS];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < BIG; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed || !rig) return;
+    cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+    so.smooth = 0.3;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, ref, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    /* 300 frames: 2 blocks of the markers pass, 2 of each rig pass (4 chunks of 64 frames a block) */
+    progress_log log = {0, -1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(log.calls == 6 && log.increasing && log.last == 1.0);
+    progress_log stop = {0, 3, 0.0, 1}; /* the first rig pass's first block */
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e),
+                 CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 3 && fabs(stop.last - 556.0 / 900.0) < 1e-15);
+    reentry_probe p = {ed, rig, markers, 0, 0, 0};
+    CHECK_STATUS(cgp_editor_set_progress(ed, reenter_editor, &p, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(p.calls == 6 && p.refused == p.asked && p.asked == 48);
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 /* Unit-free: the same face, edits, mesh and constraints in another unit (x s) give markers and vertices x s and
  * the same confidence and guard, through the whole C path (region model fit, GP fit, style, editor). */
 static void scaled_run(double sc, double *m_out, double *v_out, double *conf, double *guard_out) {
@@ -1087,6 +1129,7 @@ int main(void) {
     RUN(sequence_threads_mesh_no_alloc);
     RUN(sequence_progress_and_cancel);
     RUN(progress_callback_reentering_the_editor_is_refused);
+    RUN(weights_path_smooth_progress_covers_the_rig_passes);
     RUN(editor_is_scale_equivariant);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
