@@ -111,3 +111,25 @@ def test_a_weight_space_gp_for_other_shapes_is_refused(blob):
     tag, ver, payload = secs[-1]
     with pytest.raises(FileFormatError, match=r"weight-space GP maps \d+ weights but the style names \d+ rig"):
         cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload[:24] + gprc)]))
+
+
+@pytest.mark.parametrize("which", [b"GPRC", b"WSPC"])
+def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
+    """Attack pass 7: theta_1 = 1e-200 in a style's GP (its 1 / l^2 overflows) loaded, predicted NaN, and
+    StyleModel.apply then failed in the rig solve with "the free block of the normal equations is singular". It
+    is refused at the load, naming the section; a length scale of 1e200 (a flat kernel) still loads."""
+    header, secs = pieces(blob)
+    i = [t for t, *_ in secs].index(which)
+    tag, ver, payload = secs[i]
+    head = 24 if which == b"WSPC" else 0
+    at = head + 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8  # cgp_gp_write: the fixed head, then theta
+    assert 1e-3 < struct.unpack_from("<d", payload, at)[0] < 1e6
+    for value, refused in ((1e-200, True), (1e200, False)):
+        p = bytearray(payload)
+        struct.pack_into("<d", p, at, value)
+        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+        if refused:
+            with pytest.raises(FileFormatError, match=f"{which.decode()}.*predict tables"):
+                cgp.StyleModel.from_bytes(data)
+        else:
+            cgp.StyleModel.from_bytes(data)
