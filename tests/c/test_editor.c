@@ -569,6 +569,63 @@ TEST(weights_path_smooth_sparsity) {
     cgp_rig_scratch_destroy(rs);
     cgp_rig_destroy(rig);
 }
+/* A caller's parallel-for that counts its calls and runs the lanes one by one in reverse order. */
+typedef struct counted_pf { long calls; } counted_pf;
+static void counted_pf_run(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx) {
+    (void)grain;
+    ++((counted_pf *)user)->calls;
+    for (size_t i = count; i-- > 0;) body(body_ctx, i, i + 1);
+}
+
+/* Attack pass 7: the smooth weights path's rig passes (edit_sequence_weights_smooth) ran on the rig's executor
+ * (threads started per pass) instead of the editor's opts.parallel_for, and a failing frame there was named by
+ * its index from 0 ("frame 8" for the call's frame 508) where every other failure of the call names
+ * first_frame + i. Here both passes go through the editor's executor (2 blocks of 256 frames + 2 rig passes),
+ * never the rig's, with the rig's sequence solve's weights bit for bit, and the failure names the call's frame. */
+TEST(weights_path_smooth_uses_the_editors_executor_and_frame_numbers) {
+    enum { KS = 5, FW = 300, FIRST = 500 };
+    static double D[KS * M * 3], Win[FW * KS], W[FW * KS], Wref[FW * KS], Med[FW * M * 3];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(7 * k + 5) * M * 3 + j] - markers[j];
+    for (int f = 0; f < FW; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.45 * sin(0.2 * f + k) + 0.05 * sin(2.9 * f * (k + 1));
+    cgp_error e;
+    counted_pf rig_pf = {0}, ed_pf = {0};
+    cgp_rig_opts ro = cgp_rig_opts_default();
+    ro.parallel_for.run = counted_pf_run;
+    ro.parallel_for.user = &rig_pf;
+    cgp_rig *rig = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, &ro, &rig, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.threads = 2;
+    o.parallel_for.run = counted_pf_run;
+    o.parallel_for.user = &ed_pf;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e), CGP_OK, e);
+    cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+    so.smooth = 0.3;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, FIRST, FW, Win, W, Med, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(rig_pf.calls == 0);
+    CHECK(ed_pf.calls == 4);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Med, &so, Wref, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(W, Wref, sizeof W) == 0);
+    /* one active-set round: frames fail in the second pass; the rig names its lowest failing frame from 0 */
+    so.max_iterations = 1;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, FIRST, FW, Win, W, Med, NULL, NULL, NULL, NULL, 2, &e),
+                 CGP_ERR_NO_CONVERGENCE, e);
+    char msg[sizeof e.msg];
+    memcpy(msg, e.msg, sizeof msg);
+    CHECK_STATUS(cgp_rig_solve_sequence(rig, FW, Med, &so, Wref, NULL, 1, &e), CGP_ERR_NO_CONVERGENCE, e);
+    long long bad = -1, named = -1;
+    CHECK(sscanf(e.msg, "frame %lld:", &bad) == 1 && sscanf(msg, "frame %lld:", &named) == 1);
+    CHECK(bad >= 0 && named == FIRST + bad);
+    CHECK(strcmp(strchr(msg, ':'), strchr(e.msg, ':')) == 0);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 
 /* The weight spaces of the weights path (issue 15): a style carrying a weight-space GP saves and loads it (the
  * 'WSPC' section; a style without one writes none), WEIGHTS returns that GP's prediction clipped to the rig's
@@ -869,6 +926,48 @@ TEST(progress_callback_reentering_the_editor_is_refused) {
     cgp_rig_destroy(rig);
 }
 
+/* Attack pass 7: the smooth weights path called the progress callback only in its markers pass (reaching 1
+ * there), then ran the rig's two passes with no callback: nothing could cancel them. Now every pass reports
+ * (a third of the work each), rising to exactly 1, the editor refusing calls from the callback throughout, with
+ * the same bits as without it; a cancel during a rig pass stops the call. */
+TEST(weights_path_smooth_progress_covers_the_rig_passes) {
+    enum { KS = 4, BIG = 300 };
+    static double D[KS * M * 3], Win[BIG * KS], ref[BIG * KS], out[BIG * KS];
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < BIG; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed || !rig) return;
+    cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+    so.smooth = 0.3;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, ref, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    /* 300 frames: 2 blocks of the markers pass, 2 of each rig pass (4 chunks of 64 frames a block) */
+    progress_log log = {0, -1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(log.calls == 6 && log.increasing && log.last == 1.0);
+    progress_log stop = {0, 3, 0.0, 1}; /* the first rig pass's first block */
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e),
+                 CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 3 && fabs(stop.last - 556.0 / 900.0) < 1e-15);
+    reentry_probe p = {ed, rig, markers, 0, 0, 0};
+    CHECK_STATUS(cgp_editor_set_progress(ed, reenter_editor, &p, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, out, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(ref, out, sizeof ref) == 0);
+    CHECK(p.calls == 6 && p.refused == p.asked && p.asked == 48);
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 /* Unit-free: the same face, edits, mesh and constraints in another unit (x s) give markers and vertices x s and
  * the same confidence and guard, through the whole C path (region model fit, GP fit, style, editor). */
 static void scaled_run(double sc, double *m_out, double *v_out, double *conf, double *guard_out) {
@@ -1116,11 +1215,13 @@ int main(void) {
     RUN(sequence_threads_mesh_no_alloc);
     RUN(sequence_progress_and_cancel);
     RUN(progress_callback_reentering_the_editor_is_refused);
+    RUN(weights_path_smooth_progress_covers_the_rig_passes);
     RUN(editor_is_scale_equivariant);
     RUN(float32_and_create_errors);
     RUN(novelty_guard);
     RUN(weights_path);
     RUN(weights_path_smooth_sparsity);
+    RUN(weights_path_smooth_uses_the_editors_executor_and_frame_numbers);
     RUN(weights_path_weight_spaces);
     RUN(key_frames_kept_exactly);
     RUN(edits_far_from_the_face_refused);

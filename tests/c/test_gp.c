@@ -487,6 +487,111 @@ TEST(test_predict_nonfinite_index) {
     cgp_gp_destroy(gp);
 }
 
+/* Attack pass 7: a frame so far from every training input that Eq. 2's expansion overflows (|x - c|^2 h = -inf
+ * beside x_j cross_j = +inf: inf - inf) got a NaN exponent, which the clamp to [-708, 0] passed on, so predict
+ * returned U = NaN (and V floored) with CGP_OK for finite X. k there is 0: U = m(x), V = theta2, as the naive
+ * reference (|x - s|^2 = inf, exp(-inf) = 0) says, in the block and one-frame kernels, AVX2 and portable, for
+ * odd sizes, with the huge frames among ordinary ones and a block's tail. */
+TEST(test_predict_far_beyond_double_range) {
+    static const struct {
+        size_t n, d;
+    } shapes[] = {{1, 1}, {2, 3}, {3, 1}, {5, 3}, {17, 37}};
+    enum { MF = 7 };
+    for (size_t c = 0; c < sizeof shapes / sizeof *shapes; ++c)
+        for (int ident = 0; ident < 2; ++ident) {
+            const size_t n = shapes[c].n, d = shapes[c].d;
+            double *S = malloc(n * d * sizeof *S), *T = malloc(n * d * sizeof *T), *X = malloc(MF * d * sizeof *X);
+            double *U = malloc(MF * d * sizeof *U), *u = malloc(d * sizeof *u), V[MF], v;
+            make_data(n, d, d, S, T);
+            /* frames 1, 4, 6 all coordinates +-1.7e308 (a block's second, the next block's first, the tail), frame
+             * 3 one coordinate only, the others ordinary */
+            for (size_t f = 0; f < MF; ++f)
+                for (size_t j = 0; j < d; ++j) {
+                    const int huge = f == 1 || f == 4 || f == 6 || (f == 3 && j == d / 2);
+                    X[f * d + j] = huge ? (j % 2 ? -1.7e308 : 1.7e308) : 0.5 * test_normal(&seed_);
+                }
+            cgp_gp *gp = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+            const double theta[2] = {0.05, 0.9}; /* |cross| ~ 1 / l: x_j cross_j overflows */
+            ref_model m = {n, d, d, 0, ident, {0.05}, 0.9, 0.01, S, T};
+            cgp_error e;
+            CHECK_STATUS(cgp_gp_fit(gp, n, d, S, d, T, theta, 0, &e), CGP_OK, e);
+            cgp_gp *port = NULL;
+            CHECK_STATUS(cgp_gp_copy(gp, NULL, &port, &e), CGP_OK, e);
+            cgp_gp_use_portable_predict(port);
+            for (int which = 0; which < 2; ++which) {
+                cgp_gp *g = which ? port : gp;
+                CHECK_STATUS(cgp_gp_predict(g, MF, X, U, V, 1, &e), CGP_OK, e);
+                int ok = 1;
+                for (size_t f = 0; f < MF; ++f) {
+                    double ur[64], vr;
+                    ref_predict(&m, X + f * d, ur, &vr);
+                    for (size_t j = 0; j < d; ++j)
+                        ok &= isfinite(U[f * d + j]) && fabs(U[f * d + j] - ur[j]) <= 1e-12 * (1 + fabs(ur[j]));
+                    ok &= rel_err(V[f], vr) <= 1e-9 || fabs(V[f] - vr) <= 1e-12 * m.th2;
+                    CHECK_STATUS(cgp_gp_predict(g, 1, X + f * d, u, &v, 1, &e), CGP_OK, e);
+                    ok &= memcmp(u, U + f * d, d * sizeof *u) == 0 && v == V[f];
+                }
+                CHECK(ok);
+                if (!ok) fprintf(stderr, "  n=%zu d=%zu ident=%d %s: U[1*d] = %g, V[1] = %g\n", n, d, ident,
+                                 which ? "portable" : "default", U[d], V[1]);
+            }
+            cgp_gp_destroy(port);
+            cgp_gp_destroy(gp);
+            free(S), free(T), free(X), free(U), free(u);
+        }
+}
+
+/* Attack pass 7: a GP section whose values are finite but whose predict tables are not (theta_1 = 1e-200: 1 / l^2
+ * overflows, an inf times a zero offset; two inputs at 1.7e308: their centre overflows; 1 / L_ii at 1e300 in two
+ * rows: L^-1 overflows) loaded, and predict returned NaN from finite frames (a style's editor then failed in the
+ * rig solve, "the free block of the normal equations is singular"). The fit refuses such a model; the reader now
+ * does too, and the undamaged section and a huge length scale (1 / l^2 = 0: a flat kernel) still load. */
+TEST(test_read_refuses_tables_out_of_range) {
+    enum { N = 4, D = 3 };
+    double S[N * D], T[N * D], X[D] = {0.1, -0.2, 0.3}, U[D], V;
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = make_gp(CGP_GP_MEAN_IDENTITY, 0, 0);
+    const double theta[2] = {1.3, 0.9};
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+    /* the section's layout (cgp_gp_write): version, noise, length scale, 5 u32, 2 f64, 2 u32, n, d_in, d_out, then
+     * theta (2), noise, jitter, length scale, S (N D), Y (N D), alpha (N D), L's lower triangle by rows */
+    const size_t th_at = 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8, s_at = th_at + 5 * 8,
+                 l_at = s_at + 3 * N * D * 8, l11_at = l_at + 2 * 8, l22_at = l_at + 5 * 8; /* 1 / L11, 1 / L22 */
+    const struct {
+        size_t at[2];
+        double v;
+        cgp_status want;
+    } cases[] = {{{0, 0}, 0, CGP_OK},
+                 {{th_at, th_at}, 1e-200, CGP_ERR_BAD_FORMAT},
+                 {{s_at, s_at + D * 8}, 1.7e308, CGP_ERR_BAD_FORMAT},
+                 {{l11_at, l22_at}, 1e300, CGP_ERR_BAD_FORMAT},
+                 {{th_at, th_at}, 1e200, CGP_OK}};
+    unsigned char *copy = malloc(w.size);
+    for (size_t c = 0; c < sizeof cases / sizeof *cases; ++c) {
+        memcpy(copy, w.data, w.size);
+        if (cases[c].at[0])
+            for (int k = 0; k < 2; ++k) memcpy(copy + cases[c].at[k], &cases[c].v, 8);
+        cgp_reader r;
+        cgp_reader_init(&r, copy, w.size, "GP section");
+        cgp_gp *back = NULL;
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), cases[c].want, e);
+        if (back) {
+            CHECK_STATUS(cgp_gp_predict(back, 1, X, U, &V, 1, &e), CGP_OK, e);
+            CHECK(isfinite(U[0]) && isfinite(U[1]) && isfinite(U[2]) && isfinite(V));
+        } else {
+            CHECK(strstr(e.msg, "predict tables") != NULL);
+        }
+        cgp_gp_destroy(back);
+    }
+    free(copy);
+    cgp_writer_free(&w);
+    cgp_gp_destroy(gp);
+}
+
 /* The GP reproduces its training targets when the noise is small, and the identity mean returns x far away. */
 TEST(test_properties) {
     enum { N = 8, D = 3 };
@@ -1064,11 +1169,13 @@ int main(void) {
     RUN(test_thread_invariance);
     RUN(test_predict_shapes);
     RUN(test_predict_nonfinite_index);
+    RUN(test_predict_far_beyond_double_range);
     RUN(test_properties);
     RUN(test_conditioning);
     RUN(test_bad_input);
     RUN(test_alloc_failure);
     RUN(test_serial_round_trip);
+    RUN(test_read_refuses_tables_out_of_range);
     RUN(test_kernel_matrix);
     RUN(test_median_distance);
     RUN(test_fit_progress_and_cancel);
