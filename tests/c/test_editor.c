@@ -892,21 +892,27 @@ static int reenter_editor(void *user, double fraction) {
     return 0;
 }
 
+/* The progress tests' fixture: a rig of ks shapes made of marker differences (shape k: frame 5k + 3 minus
+ * frame 0), `frames` smooth weights for it in Win, and a markers-only editor of the style. 0 on a failure. */
+static int progress_rig_fixture(int ks, int frames, double *D, double *Win, cgp_rig **rig, cgp_editor **ed) {
+    for (int k = 0; k < ks; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < frames; ++f)
+        for (int k = 0; k < ks; ++k) Win[f * ks + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+    cgp_error e;
+    CHECK_STATUS(cgp_rig_create((size_t)ks, M, D, markers, NULL, NULL, NULL, rig, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, ed, &e), CGP_OK, e);
+    return *ed && *rig;
+}
+
 TEST(progress_callback_reentering_the_editor_is_refused) {
     enum { KS = 4, BIG = 600 };
     static double D[KS * M * 3], Win[BIG * KS], ref[BIG * KS], out[BIG * KS], big[BIG * M * 3], mref[BIG * M * 3];
-    for (int k = 0; k < KS; ++k)
-        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
-    for (int f = 0; f < BIG; ++f) {
-        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
-        memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
-    }
+    for (int f = 0; f < BIG; ++f) memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
     cgp_error e;
     cgp_rig *rig = NULL;
     cgp_editor *ed = NULL;
-    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
-    if (!ed || !rig) return;
+    if (!progress_rig_fixture(KS, BIG, D, Win, &rig, &ed)) return;
     CHECK_STATUS(cgp_editor_set_rig(ed, rig, NULL, &e), CGP_OK, e);
     CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, ref, NULL, NULL, NULL, NULL, NULL, 2, &e), CGP_OK, e);
     CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mref, NULL, NULL, NULL, 2, &e), CGP_OK, e);
@@ -933,16 +939,10 @@ TEST(progress_callback_reentering_the_editor_is_refused) {
 TEST(weights_path_smooth_progress_covers_the_rig_passes) {
     enum { KS = 4, BIG = 300 };
     static double D[KS * M * 3], Win[BIG * KS], ref[BIG * KS], out[BIG * KS];
-    for (int k = 0; k < KS; ++k)
-        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
-    for (int f = 0; f < BIG; ++f)
-        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
     cgp_error e;
     cgp_rig *rig = NULL;
     cgp_editor *ed = NULL;
-    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
-    if (!ed || !rig) return;
+    if (!progress_rig_fixture(KS, BIG, D, Win, &rig, &ed)) return;
     cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
     so.smooth = 0.3;
     CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
