@@ -157,36 +157,41 @@ def part1():
                                                                                       seq.weights[r % FRAMES]),
                                             CALLS),
         }
-    gp_threads = gp.threads
     conditions = [("quiet", Busy(0)), ("one busy process", Busy(1)),
                   (f"one busy process pinned to core {os.cpu_count() - 1}", Busy(1, pin=os.cpu_count() - 1)),
                   ("two busy processes", Busy(2)), ("quiet, again", Busy(0))]
     res = {}
+    fitted = gp._fitted()  # the C model gp.predict calls, with the thread count as an argument
+
+    def predict_with(threads):
+        return lambda r: fitted.predict(X[r % FRAMES][None], threads)
+
+    def solve(r):  # no thread count: the two columns time the same call (what the run's noise alone gives)
+        return solver.solve(clist, r % FRAMES, U[r % FRAMES], float(Vv[r % FRAMES]), X[r % FRAMES])
+
     for cond, busy in conditions:
         with busy:
             lavg = load()
-            for threads in (0, 1):
-                for label, (fn, n) in calls[threads].items():
-                    res[(cond, label, threads)] = timed(fn, n)
-                gp.threads = threads
-                res[(cond, "GP predict of one frame", threads)] = timed(lambda r: gp.predict(X[r % FRAMES][None]),
-                                                                        CALLS)
-                res[(cond, "one solve, 3 constraints (LM)", threads)] = timed(
-                    lambda r: solver.solve(clist, r % FRAMES, U[r % FRAMES], float(Vv[r % FRAMES]), X[r % FRAMES]),
-                    CALLS)
+            # default threads and threads=1 alternate call by call: measured one after the other, the second
+            # half of a condition ran up to 2x faster than the first on this shared machine (session 7), the
+            # same call included
+            pairs = {label: (calls[0][label][0], calls[1][label][0], calls[0][label][1]) for label in calls[0]}
+            pairs["GP predict of one frame"] = (predict_with(0), predict_with(1), CALLS)
+            pairs["one solve, 3 constraints (LM)"] = (solve, solve, CALLS)
+            for label, (fa, fb, n) in pairs.items():
+                res[(cond, label, 0)], res[(cond, label, 1)] = timed_pair(fa, fb, n)
             print(f"[{cond}] load average at start {lavg}", flush=True)
-    gp.threads = gp_threads
     labels = list(calls[0]) + ["GP predict of one frame", "one solve, 3 constraints (LM)"]
     print(f"\nPer-frame calls, median / p99 ms ({CALLS} calls; Python call overhead included), load now {load()}")
     print(f"{'call':40s} {'condition':34s} {'default threads':>18s} {'threads=1':>18s}  "
-          f"busy/quiet1 median  p99/quiet1-median")
+          f"busy/quiet1 median  p99/quiet1-median  default/threads=1 (same condition) median  p99")
     for label in labels:
         # the base: the lower of the two quiet threads=1 medians (the first condition also pays for warming up)
         q1 = min(res[("quiet", label, 1)][0], res[("quiet, again", label, 1)][0])
         for cond, _ in conditions:
             a, b = res[(cond, label, 0)], res[(cond, label, 1)]
             print(f"{label:40s} {cond:34s} {a[0]:7.3f} / {a[1]:7.3f}  {b[0]:7.3f} / {b[1]:7.3f}  "
-                  f"{a[0] / q1:8.2f}x            {a[1] / q1:8.2f}x")
+                  f"{a[0] / q1:8.2f}x            {a[1] / q1:8.2f}x            {a[0] / b[0]:8.2f}x  {a[1] / b[1]:6.2f}x")
 
 
 def floors(nbytes_basis):
