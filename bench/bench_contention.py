@@ -239,7 +239,9 @@ def part2():
     # both on one thread (OpenBLAS limited by threadpoolctl): kernel efficiency apart from the threading split
     (t_batch, t_gemm) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
                                    lambda r: W @ D, reps, gap=0.2)
-    t_gemm_kept = timed(lambda r: np.matmul(W, D, out=G), reps)  # numpy's out= path: slower here, not the peer
+    # and against numpy's out= path, which allocates nothing either (the peer above pays its output's page faults)
+    (t_batch_k, t_gemm_kept) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
+                                          lambda r: np.matmul(W, D, out=G), reps, gap=0.2)
     with threadpool_limits(1, "blas"):
         (t_batch1, t_gemm1) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1),
                                          lambda r: W @ D, reps, gap=0.2)
@@ -259,9 +261,9 @@ def part2():
           f"(basis-sized {W.nbytes / 2**20:.1f} MB, cache-resident), sgemm {flops / 1e9:.1f} GFLOP/s (2048^3)")
     print(f"  500-frame batch deform f32 (out= kept): median {t_batch[0]:.2f} ms ({1e3 * t_batch[0] / FRAMES:.1f} "
           f"us/frame), p99 {t_batch[1]:.2f} | one sgemm W({n}x{h}) @ D({h}x{3 * FRAMES}) {t_gemm[0]:.2f} ms, p99 "
-          f"{t_gemm[1]:.2f} (alternating with the batch; np.matmul(out=) {t_gemm_kept[0]:.2f}, after it) | ratio "
-          f"{t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0; to the faster sgemm "
-          f"{t_batch[0] / min(t_gemm[0], t_gemm_kept[0]):.2f}x) | FLOP floor {gemm_floor:.2f} ms "
+          f"{t_gemm[1]:.2f} (alternating with the batch) | ratio {t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0) | "
+          f"against np.matmul(out=) alternating: batch {t_batch_k[0]:.2f}, sgemm {t_gemm_kept[0]:.2f} ms, ratio "
+          f"{t_batch_k[0] / t_gemm_kept[0]:.2f}x | FLOP floor {gemm_floor:.2f} ms "
           f"({t_batch[0] / gemm_floor:.1f}x above)")
     print(f"    one thread each (threads=1, OpenBLAS 1 thread): batch {t_batch1[0]:.2f} ms, sgemm {t_gemm1[0]:.2f} ms, "
           f"ratio {t_batch1[0] / t_gemm1[0]:.2f}x; the batch's 2-thread speed-up {t_batch1[0] / t_batch[0]:.2f}x, "
