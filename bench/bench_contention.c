@@ -1,6 +1,8 @@
-/* The deformer's frame under contention, in C (no Python call overhead): float32 and float16 bases, default
+/* The deformer's frame and the GP predict of one frame under contention, in C (no Python call overhead, which
+ * is most of a 2 us call's time and of its tail in bench_contention.py): float32 and float16 bases, default
  * threads (the caller and one sleeping helper that only takes row blocks nobody has started) against threads=1,
- * quiet, beside one busy process, one pinned to the last core, and two. The busy processes are this program's
+ * quiet, beside one busy process, one pinned to the last core, and two. The GP has the style model's shape
+ * (N = 20 key frames, D = D' = 37, as bench_gp_predict); its two thread counts alternate call by call. The busy processes are this program's
  * own children (fork, `for (;;)`), killed by pid after each condition. The ICT face when ../shared/data is
  * present (argv[1] overrides), else a 97 x 97 grid; 90 farthest-point handles. Env CGP_BENCH_QUICK=1: fewer
  * frames. Lines: median / p99 in microseconds, and busy / quiet-threads=1 ratios (issue 16: <= 1.5 and <= 3). */
@@ -43,6 +45,26 @@ static bench_stats frame_stats(cgp_deformer *d, const float *H, size_t frames, s
     return bench_summarise(t, CALLS);
 }
 
+/* GP predict of one frame, default threads and threads=1 alternating call by call (both see the same
+ * moments of the machine): stats of each in g[0], g[1]. */
+static void gp_stats(const cgp_gp *gp, const double *X, size_t frames, size_t d, double *t, double *t1,
+                     bench_stats g[2]) {
+    double U[64], V;
+    cgp_error e;
+    for (size_t r = 0; r < 100; ++r) cgp_gp_predict(gp, 1, X + (r % frames) * d, U, &V, (int)(r & 1), &e);
+    for (size_t r = 0; r < CALLS; ++r) {
+        const double *x = X + (r % frames) * d;
+        double t0 = bench_now_us();
+        cgp_gp_predict(gp, 1, x, U, &V, 0, &e);
+        double ta = bench_now_us();
+        cgp_gp_predict(gp, 1, x, U, &V, 1, &e);
+        t1[r] = bench_now_us() - ta;
+        t[r] = ta - t0;
+    }
+    g[0] = bench_summarise(t, CALLS);
+    g[1] = bench_summarise(t1, CALLS);
+}
+
 int main(int argc, char **argv) {
     const char *quick = getenv("CGP_BENCH_QUICK");
     if (quick && quick[0] == '1') CALLS = 800;
@@ -75,6 +97,21 @@ int main(int argc, char **argv) {
         for (int th = 0; th < 2; ++th)
             d[p][th] = make_deformer(&g, hs, nh, CGP_DEFORMER_MODE_BASIS, precs[p], CGP_DEFORMER_FACTOR_AUTO,
                                      th == 0 ? 0 : 1);
+    /* the GP: 20 "before" frames of unit normals, "after" a smooth edit of them (bench_gp_predict's data) */
+    const size_t gn = 20, gd = 37;
+    unsigned long long gs = 11;
+    double *S = malloc(gn * gd * sizeof(double)), *T = malloc(gn * gd * sizeof(double));
+    double *GX = malloc(frames * gd * sizeof(double)), *t1 = malloc(CALLS * sizeof(double));
+    for (size_t i = 0; i < gn * gd; ++i) S[i] = bench_normal(&gs);
+    for (size_t i = 0; i < gn * gd; ++i) T[i] = S[i] + 0.3 * tanh(S[i] + 0.5 * S[(i + 1) % (gn * gd)]);
+    for (size_t i = 0; i < frames * gd; ++i) GX[i] = bench_normal(&gs);
+    cgp_gp *gp = NULL;
+    cgp_error ge;
+    if (cgp_gp_create(NULL, &gp, &ge) != CGP_OK || cgp_gp_fit(gp, gn, gd, S, gd, T, NULL, 1, &ge) != CGP_OK) {
+        fprintf(stderr, "GP fit failed: %s\n", ge.msg);
+        return 1;
+    }
+    bench_stats gres[4][2];
     const long ncpu = sysconf(_SC_NPROCESSORS_ONLN);
     struct {
         const char *name;
@@ -104,6 +141,7 @@ int main(int argc, char **argv) {
             }
             bat[c][th] = bench_summarise(tb, (size_t)reps);
         }
+        gp_stats(gp, GX, frames, gd, t, t1, gres[c]);
         for (int k = 0; k < cond[c].busy; ++k) {
             kill(kids[k], SIGKILL);
             waitpid(kids[k], NULL, 0);
@@ -120,12 +158,19 @@ int main(int argc, char **argv) {
                    res[c][p][1].p99, res[c][p][0].median / q1, res[c][p][0].p99 / q1);
     }
     for (int c = 0; c < 4; ++c)
+        printf("GP predict of one frame (N %zu, D %zu)  %-38s default %7.2f / %8.2f us   threads=1 %7.2f / %8.2f us   "
+               "default/quiet-1: median %.2fx p99 %.2fx\n",
+               gn, gd, cond[c].name, gres[c][0].median, gres[c][0].p99, gres[c][1].median, gres[c][1].p99,
+               gres[c][0].median / gres[0][1].median, gres[c][0].p99 / gres[0][1].median);
+    for (int c = 0; c < 4; ++c)
         printf("batch of %zu frames float32  %-42s default %8.2f ms   threads=1 %8.2f ms   default/threads=1 %.2fx\n",
                frames, cond[c].name, 1e-3 * bat[c][0].median, 1e-3 * bat[c][1].median,
                bat[c][0].median / bat[c][1].median);
     free(seq);
     for (int p = 0; p < 2; ++p)
         for (int th = 0; th < 2; ++th) cgp_deformer_destroy(d[p][th]);
+    cgp_gp_destroy(gp);
+    free(S), free(T), free(GX), free(t1);
     free(hs), free(H), free(out), free(t), free(g.V), free(g.F);
     return 0;
 }

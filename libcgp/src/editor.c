@@ -22,6 +22,7 @@ typedef struct editor_ws {
     cgp_rig_scratch *rig_scratch; /* the weights path (cgp_editor_set_rig) */
     double *rig_in, *rig_out;     /* 3M each: the rig's markers of weights_in, the edited markers */
     double *rig_prior;            /* K: the weight-space GP's prediction (WEIGHTS / BOTH) */
+    size_t novelty_hint;          /* the guard's nearest source frame of this workspace's last frame (speed only) */
 } editor_ws;
 
 struct cgp_editor {
@@ -541,7 +542,7 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
         double c = conf;
         if (e->novelty) {
             const cgp_style_novelty *nv = e->novelty;
-            double over = cgp_style_novelty_distance(nv, w->x) - nv->radius;
+            double over = cgp_style_novelty_distance(nv, w->x, &w->novelty_hint) - nv->radius;
             if (over > 0) cn = exp(-over * over / (2.0 * nv->radius * nv->radius));
             if (cn < c) c = cn;
             b = nv->fallback;

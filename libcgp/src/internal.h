@@ -144,7 +144,10 @@ typedef struct cgp_style_novelty {
     const double *inv_scale; /* d: 1 / s_j (what the distance multiplies by) */
     const double *fallback;  /* d: what the guard shrinks toward (the mean training edit, or zeros) */
     double radius;           /* R: the source's own largest nearest-neighbour distance (one second apart) */
+    const double *blocks;    /* the features again, CGP_NOVELTY_LANES frames side by side: block b's feature j of
+                                lane l at (b d + j) LANES + l, the last block padded with the last frame */
 } cgp_style_novelty;
+#define CGP_NOVELTY_LANES 4
 
 /* NULL when the style has no source performance (made without one, or a file from before it). */
 const cgp_style_novelty *cgp_style_novelty_of(const cgp_style *style);
@@ -155,11 +158,15 @@ typedef struct cgp_style_weights {
     double prior, gain_floor;
 } cgp_style_weights;
 const cgp_style_weights *cgp_style_weights_of(const cgp_style *style);
-/* min over the source frames of the scaled RMS distance to x (d values). */
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x);
+/* min over the source frames of the scaled RMS distance to x (d values). *hint: in, a source frame to try
+ * first (any value; the nearest frame of the caller's previous frame makes the search several times faster
+ * on a take); out, the nearest frame. The distance does not depend on *hint, bit for bit. */
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, size_t *hint);
 /* Builds *out (its arrays from a) from n_src x d source features at fps and the style's fitted GP (its mean
  * edit is the fallback). Errors: OUT_OF_MEMORY, the GP's. */
 cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
                              const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err);
+/* Fills nv->blocks (from a) from nv->features: the last step of a build and of a read. Errors: OUT_OF_MEMORY. */
+cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv, cgp_error *err);
 
 #endif /* CGP_INTERNAL_H */

@@ -6,27 +6,101 @@
 #include <math.h>
 #include <string.h>
 
-/* The smallest sum_j ((x_j - row_j) inv_j)^2 over rows [0, n) except [skip_lo, skip_hi); a row stops early
- * once it is beaten. INFINITY when every row is skipped. */
-static inline double nearest_sq(const double *x, const double *rows, size_t n, size_t d, const double *inv,
-                                size_t skip_lo, size_t skip_hi) {
-    double best = INFINITY;
-    for (size_t f = 0; f < n; ++f) {
-        if (f >= skip_lo && f < skip_hi) continue;
-        const double *row = rows + f * d;
-        double acc = 0.0;
-        size_t j = 0;
-        for (; j < d && acc < best; ++j) {
-            double t = (x[j] - row[j]) * inv[j];
-            acc += t * t;
-        }
-        if (j == d && acc < best) best = acc;
+/* Row f's sum_j ((x_j - row_j) inv_j)^2 when it is below *best (then *best and *arg become it and f). The
+ * terms are added in order j = 0, 1, ... and the sum is compared with *best every 4 terms: a row stops once it
+ * is beaten (the partial sums only grow, so the minimum found is the exact one), and checking in steps of 4
+ * makes the usual outcome, beaten within the first few terms, a branch the CPU predicts. */
+static inline void try_row(const double *x, const double *row, size_t d, const double *inv, size_t f,
+                           double *best, size_t *arg) {
+    double acc = 0.0;
+    size_t j = 0;
+    for (; j + 4 <= d; j += 4) {
+        double t0 = (x[j] - row[j]) * inv[j], t1 = (x[j + 1] - row[j + 1]) * inv[j + 1];
+        double t2 = (x[j + 2] - row[j + 2]) * inv[j + 2], t3 = (x[j + 3] - row[j + 3]) * inv[j + 3];
+        acc += t0 * t0;
+        acc += t1 * t1;
+        acc += t2 * t2;
+        acc += t3 * t3;
+        if (!(acc < *best)) return;
     }
+    for (; j < d; ++j) {
+        double t = (x[j] - row[j]) * inv[j];
+        acc += t * t;
+    }
+    if (acc < *best) *best = acc, *arg = f;
+}
+
+/* The smallest sum over rows [0, n) except [skip_lo, skip_hi), and its row in *arg (unchanged when every row
+ * is skipped: INFINITY). Row *arg is tried first: a near row found first (the previous frame's nearest, for
+ * a take's next frame) beats most rows within their first features. The value does not depend on *arg: each
+ * row's sum is added in the same order whichever is tried first, and the minimum of the same sums is one. */
+static inline double nearest_sq(const double *x, const double *rows, size_t n, size_t d, const double *inv,
+                                size_t skip_lo, size_t skip_hi, size_t *arg) {
+    double best = INFINITY;
+    const size_t first = *arg < n && !(*arg >= skip_lo && *arg < skip_hi) ? *arg : n;
+    if (first < n) try_row(x, rows + first * d, d, inv, first, &best, arg);
+    for (size_t f = 0; f < n; ++f)
+        if (f != first && !(f >= skip_lo && f < skip_hi)) try_row(x, rows + f * d, d, inv, f, &best, arg);
     return best;
 }
 
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x) {
-    return sqrt(nearest_sq(x, nv->features, nv->n, nv->d, nv->inv_scale, 0, 0) / (double)nv->d);
+/* Lanes [0, LANES) of block q's sums, features [j0, j1) added to acc in order. */
+static inline void add_block_terms(const double *x, const double *q, const double *inv, size_t j0, size_t j1,
+                                   double *acc) {
+    for (size_t j = j0; j < j1; ++j) {
+        const double xj = x[j], ij = inv[j];
+        const double *qj = q + j * CGP_NOVELTY_LANES;
+#pragma omp simd
+        for (int l = 0; l < CGP_NOVELTY_LANES; ++l) {
+            double t = (xj - qj[l]) * ij;
+            acc[l] += t * t;
+        }
+    }
+}
+
+/* The search: the hint frame and the one after it first (a take's next frame is often near the next source
+ * frame: the style applied to its own take), then every frame, four side by side (nv->blocks), a block left as
+ * soon as all four are beaten: after its first 4 features, then every 8. Each frame's sum adds its terms in
+ * the order j = 0, 1, ... whichever way it is reached, so the minimum is the same bits as a plain scan's. */
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, size_t *hint) {
+    const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES;
+    const double *inv = nv->inv_scale;
+    double best = INFINITY;
+    size_t arg = *hint < n ? *hint : 0;
+    const size_t first = arg, second = first + 1 < n ? first + 1 : 0;
+    try_row(x, nv->features + first * d, d, inv, first, &best, &arg);
+    if (second != first) try_row(x, nv->features + second * d, d, inv, second, &best, &arg);
+    for (size_t b = 0; b * L < n; ++b) {
+        const double *q = nv->blocks + b * d * L;
+        double acc[CGP_NOVELTY_LANES] = {0};
+        size_t j = 0;
+        int beaten = 0;
+        for (size_t step = 4; j + step <= d && !beaten; j += step, step = 8) {
+            add_block_terms(x, q, inv, j, j + step, acc);
+            beaten = 1;
+            for (size_t l = 0; l < L; ++l) beaten &= !(acc[l] < best);
+        }
+        if (beaten) continue;
+        add_block_terms(x, q, inv, j, d, acc);
+        for (size_t l = 0; l < L && b * L + l < n; ++l)
+            if (acc[l] < best) best = acc[l], arg = b * L + l;
+    }
+    *hint = arg;
+    return sqrt(best / (double)d);
+}
+
+/* cold (here and the build): once per style, so built for size (the engine runtime's budget) */
+__attribute__((cold)) cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv,
+                                                          cgp_error *err) {
+    const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES, nb = (n + L - 1) / L;
+    double *B = cgp_alloc_array(a, nb * L * d, sizeof(double));
+    if (!B) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "the style's novelty guard: out of memory");
+    for (size_t f = 0; f < nb * L; ++f) {
+        const double *row = nv->features + (f < n ? f : n - 1) * d; /* padding: the last frame again */
+        for (size_t j = 0; j < d; ++j) B[((f / L) * d + j) * L + f % L] = row[j];
+    }
+    nv->blocks = B;
+    return CGP_OK;
 }
 
 /* The novelty data from a source performance (n_src x d features at fps; section 4.2's transfer) and the GP:
@@ -34,7 +108,7 @@ double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x) 
  * the radius R = the largest distance from a kept frame to its nearest kept frame at least one second away
  * (how far apart the source's own content gets), and the fallback the guard shrinks toward: the mean
  * training edit when the edits are nearly constant (|mean|^2 >= 0.9 mean |e_i|^2), else none. */
-cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
+__attribute__((cold)) cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
                              const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err) {
     size_t stride = (n_src + CGP_STYLE_MAX_SOURCE - 1) / CGP_STYLE_MAX_SOURCE, n = (n_src + stride - 1) / stride;
     double *F = cgp_alloc_array(a, n * d, sizeof(double));
@@ -64,8 +138,9 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
     size_t gap = (size_t)ceil(fps / (double)stride);
     if (gap >= n) gap = 1;
     double R2 = 0.0; /* in squared sums: R = sqrt(R2 / d) */
+    size_t arg = 0; /* the previous frame's nearest first: near this frame's too */
     for (size_t f = 0; f < n; ++f) {
-        double best = nearest_sq(F + f * d, F, n, d, inv, f + 1 > gap ? f + 1 - gap : 0, f + gap);
+        double best = nearest_sq(F + f * d, F, n, d, inv, f + 1 > gap ? f + 1 - gap : 0, f + gap, &arg);
         if (isfinite(best) && best > R2) R2 = best;
     }
     double R = sqrt(R2 / (double)d);
@@ -81,6 +156,11 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
         cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
         return st;
     }
-    *out = (cgp_style_novelty){n, d, F, sc, inv, fb, R};
-    return CGP_OK;
+    *out = (cgp_style_novelty){n, d, F, sc, inv, fb, R, NULL};
+    st = cgp_novelty_make_blocks(a, out, err);
+    if (st != CGP_OK) {
+        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
+        *out = (cgp_style_novelty){0};
+    }
+    return st;
 }

@@ -65,6 +65,7 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_free(&a, (double *)s->nov.scale);
     cgp_free(&a, (double *)s->nov.inv_scale);
     cgp_free(&a, (double *)s->nov.fallback);
+    cgp_free(&a, (double *)s->nov.blocks);
     cgp_free(&a, s->key_frames);
     cgp_free(&a, s->key_markers);
     cgp_free(&a, s);
@@ -373,7 +374,7 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
         cgp_free(&s->alloc, sc), cgp_free(&s->alloc, fb), cgp_free(&s->alloc, inv), cgp_free(&s->alloc, F);
         return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
     }
-    s->nov = (cgp_style_novelty){(size_t)n, (size_t)d, F, sc, inv, fb, R};
+    s->nov = (cgp_style_novelty){(size_t)n, (size_t)d, F, sc, inv, fb, R, NULL};
     cgp_read_f64s(&r, sc, (size_t)d);
     cgp_read_f64s(&r, fb, (size_t)d);
     cgp_read_f64s(&r, F, (size_t)(n * d));
@@ -386,7 +387,7 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
             return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive", j);
         inv[j] = 1.0 / sc[j];
     }
-    return CGP_OK;
+    return cgp_novelty_make_blocks(&s->alloc, &s->nov, err);
 }
 
 static cgp_status read_keys(cgp_style *s, const cgp_section *sec, cgp_error *err) {

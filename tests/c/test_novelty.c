@@ -1,5 +1,6 @@
 /* Tests of the guard's novelty distance (novelty.c): its early-exit search gives the plain frame-by-frame
- * minimum bit for bit, for any frame and feature count; a kept frame is at 0, NaN is near no frame. */
+ * minimum bit for bit, for any frame and feature count and whichever frame it is told to try first (the hint),
+ * and hands back the nearest frame as the next hint; a kept frame is at 0, NaN is near no frame. */
 #include "cgp/cgp.h"
 #include "../../libcgp/src/internal.h" /* cgp_style_novelty, cgp_style_novelty_distance */
 #include "test_macros.h"
@@ -7,7 +8,8 @@
 #include <stdlib.h>
 
 /* The reference: min over frames of the scaled squared distance, each frame's features summed in order. */
-static double reference_distance(const double *rows, size_t n, size_t d, const double *inv, const double *x) {
+static double reference_distance(const double *rows, size_t n, size_t d, const double *inv, const double *x,
+                                 size_t *nearest) {
     double best = INFINITY;
     for (size_t f = 0; f < n; ++f) {
         double acc = 0.0;
@@ -15,7 +17,7 @@ static double reference_distance(const double *rows, size_t n, size_t d, const d
             double t = (x[j] - rows[f * d + j]) * inv[j];
             acc += t * t;
         }
-        if (acc < best) best = acc;
+        if (acc < best) best = acc, *nearest = f;
     }
     return sqrt(best / (double)d);
 }
@@ -34,21 +36,38 @@ TEST(distance_is_the_frame_by_frame_minimum) {
             }
             for (size_t f = 0; f < n; ++f)
                 for (size_t j = 0; j < d; ++j) rows[f * d + j] = test_normal(&seed) * sc[j];
-            cgp_style_novelty nv = {n, d, rows, sc, inv, fb, 1.0};
-            int same = 1;
+            cgp_style_novelty nv = {n, d, rows, sc, inv, fb, 1.0, NULL};
+            const cgp_allocator a = cgp_allocator_or_default(NULL);
+            cgp_error e;
+            CHECK(cgp_novelty_make_blocks(&a, &nv, &e) == CGP_OK);
+            int same = 1, found = 1;
+            size_t walk = 0; /* the hint handed on from trial to trial, as the editor's frames do */
             for (int trial = 0; trial < 20; ++trial) {
                 for (size_t j = 0; j < d; ++j) x[j] = (1.0 + 0.2 * trial) * test_normal(&seed) * sc[j];
-                same &= cgp_style_novelty_distance(&nv, x) == reference_distance(rows, n, d, inv, x);
+                size_t nearest = n;
+                const double ref = reference_distance(rows, n, d, inv, x, &nearest);
+                /* hints: none useful (0), a random frame, out of range, the nearest itself, the last answer */
+                size_t hints[5] = {0, (size_t)(test_uniform(&seed) * (double)n) % n, n + 3, nearest, walk};
+                for (int h = 0; h < 5; ++h) {
+                    same &= cgp_style_novelty_distance(&nv, x, &hints[h]) == ref;
+                    size_t one = 0;
+                    found &= hints[h] < n && reference_distance(rows + hints[h] * d, 1, d, inv, x, &one) == ref;
+                }
+                same &= cgp_style_novelty_distance(&nv, x, &walk) == ref;
             }
             CHECK(same);
+            CHECK(found); /* the hint handed back is a nearest frame (ties: any of them) */
             /* a kept frame itself is at distance 0 exactly; far values scale the distance, NaN gives no frame */
             const size_t f = n / 2;
             for (size_t j = 0; j < d; ++j) x[j] = rows[f * d + j];
-            CHECK(cgp_style_novelty_distance(&nv, x) == 0.0);
+            size_t hint = 0;
+            CHECK(cgp_style_novelty_distance(&nv, x, &hint) == 0.0);
             for (size_t j = 0; j < d; ++j) x[j] = 1e150 * sc[j];
-            CHECK(cgp_style_novelty_distance(&nv, x) == reference_distance(rows, n, d, inv, x));
+            CHECK(cgp_style_novelty_distance(&nv, x, &hint) == reference_distance(rows, n, d, inv, x, &(size_t){0}));
             x[d - 1] = NAN;
-            CHECK(isinf(cgp_style_novelty_distance(&nv, x)));
+            hint = f;
+            CHECK(isinf(cgp_style_novelty_distance(&nv, x, &hint))); /* the hint frame too: NaN is near none */
+            cgp_free(&a, (double *)nv.blocks);
             free(rows);
         }
 }
