@@ -34,15 +34,24 @@ static pid_t busy_child(int pin) {
     return p;
 }
 
-static bench_stats frame_stats(cgp_deformer *d, const float *H, size_t frames, size_t h, float *out, double *t) {
+/* The deformer's frame on d[0] (default threads) and d[1] (threads=1) alternating call by call, so that both
+ * see the same moments of this shared machine (timed one after the other, a condition's second half ran up to
+ * 2x faster than its first: session 7): stats of each in res[0], res[1]. */
+static void frame_stats(cgp_deformer *const d[2], const float *H, size_t frames, size_t h, float *out, double *t,
+                        double *t1, bench_stats res[2]) {
     cgp_error e;
-    for (size_t r = 0; r < 100; ++r) cgp_deformer_deform_f32(d, H + (r % frames) * 3 * h, out, &e);
+    for (size_t r = 0; r < 100; ++r) cgp_deformer_deform_f32(d[r & 1], H + (r % frames) * 3 * h, out, &e);
     for (size_t r = 0; r < CALLS; ++r) {
+        const float *hr = H + (r % frames) * 3 * h;
         double t0 = bench_now_us();
-        cgp_deformer_deform_f32(d, H + (r % frames) * 3 * h, out, &e);
-        t[r] = bench_now_us() - t0;
+        cgp_deformer_deform_f32(d[0], hr, out, &e);
+        double ta = bench_now_us();
+        cgp_deformer_deform_f32(d[1], hr, out, &e);
+        t1[r] = bench_now_us() - ta;
+        t[r] = ta - t0;
     }
-    return bench_summarise(t, CALLS);
+    res[0] = bench_summarise(t, CALLS);
+    res[1] = bench_summarise(t1, CALLS);
 }
 
 /* GP predict of one frame, default threads and threads=1 alternating call by call (both see the same
@@ -129,8 +138,7 @@ int main(int argc, char **argv) {
         pid_t kids[2];
         for (int k = 0; k < cond[c].busy; ++k) kids[k] = busy_child(cond[c].pin > 0 ? (int)ncpu - 1 : -1);
         if (cond[c].busy) usleep(300000);
-        for (int p = 0; p < 2; ++p)
-            for (int th = 0; th < 2; ++th) res[c][p][th] = frame_stats(d[p][th], H, frames, nh, out, t);
+        for (int p = 0; p < 2; ++p) frame_stats(d[p], H, frames, nh, out, t, t1, res[c][p]);
         for (int th = 0; th < 2; ++th) { /* the 500-frame batch, float32 basis */
             cgp_error e;
             const int reps = CALLS < 1000 ? 5 : 15;
