@@ -1525,8 +1525,8 @@ static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, 
     CGP_TRY(cgp_check_mul(frames, 3 * h, &total, batch ? "H" : "handle_positions", err));
     size_t tmp;
     CGP_TRY(cgp_check_mul(frames, 3 * n, &tmp, batch ? "out" : "vertices_out", err));
-    if (H64) CGP_TRY(cgp_check_finite(H64, total, batch ? "H" : "handle_positions", err));
-    else CGP_TRY(cgp_check_finite_f(H32, total, batch ? "H" : "handle_positions", err));
+    if (H64) CGP_TRY(cgp_check_finite_rows(H64, frames, h, 3, 0, batch ? "H" : "handle_positions", "handle", err));
+    else CGP_TRY(cgp_check_finite_rows_f(H32, frames, h, 3, 0, batch ? "H" : "handle_positions", "handle", err));
     if (frames == 0) {
         cgp_ok(err);
         return CGP_OK;
@@ -1695,7 +1695,7 @@ static cgp_deformer *new_basis_deformer(const cgp_allocator *al, size_t n, size_
     return d;
 }
 
-cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator, int threads, cgp_deformer **out,
+CGP_COLD cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator, int threads, cgp_deformer **out,
                                    cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;

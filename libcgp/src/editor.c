@@ -319,7 +319,7 @@ static cgp_status build_solver(cgp_editor *e, const cgp_solver_opts *sopts, cgp_
 }
 
 /* Both constructors: the mesh is a rest mesh to factorise (V, F, marker_vertices) or a face's basis. */
-static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+CGP_COLD static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
                                 const int64_t *F, const int64_t *marker_vertices, const cgp_face *face,
                                 const double *target_neutral, const cgp_editor_opts *opts, cgp_editor **out,
                                 cgp_error *err) {
@@ -596,14 +596,15 @@ static cgp_status edit_markers(const cgp_editor *e, editor_ws *w, int64_t frame,
     return CGP_OK;
 }
 
-static cgp_status check_frame_args(const cgp_editor *e, const double *in, size_t n_in, const double *out,
-                                   const void *vertices_out, cgp_error *err) {
+/* rows frames of markers_in from frame `first` (a NaN is named by frame and marker) */
+static cgp_status check_frame_args(const cgp_editor *e, const double *in, size_t rows, int64_t first,
+                                   const double *out, const void *vertices_out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
     CGP_CHECK_NOT_NULL(err, in, "markers_in");
     CGP_CHECK_NOT_NULL(err, out, "markers_out");
     if (vertices_out && !e->deformer)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out must be NULL: the editor has no rest mesh");
-    return cgp_check_finite(in, n_in, "markers_in", err);
+    return cgp_check_finite_rows(in, rows, e->M, 3, first, "markers_in", "marker", err);
 }
 
 static void copy_error(cgp_error *dst, const cgp_error *src) {
@@ -621,7 +622,7 @@ static cgp_status deform_one(cgp_editor *e, editor_ws *w, const double *markers,
 cgp_status cgp_editor_edit_frame(cgp_editor *e, int64_t frame, const double *markers_in, double *markers_out,
                                  void *vertices_out, double *confidence_out, cgp_editor_report *report_out,
                                  cgp_error *err) {
-    CGP_TRY(check_frame_args(e, markers_in, e ? 3 * e->M : 0, markers_out, vertices_out, err));
+    CGP_TRY(check_frame_args(e, markers_in, 1, frame, markers_out, vertices_out, err));
     CGP_TRY(not_reentered(e, err));
     editor_ws *w = &e->ws[0];
     cgp_status st = edit_markers(e, w, frame, markers_in, markers_out, confidence_out, report_out);
@@ -699,7 +700,7 @@ cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t f
     CGP_TRY(check_sequence_args(e, first_frame, frames, threads, vertices_out, err));
     size_t n;
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &n, "markers_in", err));
-    CGP_TRY(check_frame_args(e, markers_in, n, markers_out, vertices_out, err));
+    CGP_TRY(check_frame_args(e, markers_in, frames, first_frame, markers_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
     const markers_seq ctx = {first_frame, markers_in, markers_out, confidence_out, reports_out, 3 * e->M};
     CGP_TRY(run_frames(e, first_frame, frames, nt, markers_frame, &ctx, err));
@@ -858,15 +859,16 @@ static cgp_status edit_weights_one(const cgp_editor *e, editor_ws *w, int64_t fr
     return cgp_rig_solve_core(e->rig, w->rig_scratch, mk, warm, target, &o, w_out, rig_rep, &w->err);
 }
 
-static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t n, const double *w_out,
-                                     const void *vertices_out, cgp_error *err) {
+/* rows frames of weights_in from frame `first` (a NaN is named by frame and shape) */
+static cgp_status check_weights_args(const cgp_editor *e, const double *w_in, size_t rows, int64_t first,
+                                     const double *w_out, const void *vertices_out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, e, "editor");
     if (!e->rig) return cgp_fail(err, CGP_ERR_BAD_STATE, "the editor has no rig: call cgp_editor_set_rig first");
     CGP_CHECK_NOT_NULL(err, w_in, "weights_in");
     CGP_CHECK_NOT_NULL(err, w_out, "weights_out");
     if (vertices_out && !e->deformer)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "vertices_out must be NULL: the editor has no rest mesh");
-    return cgp_check_finite(w_in, n, "weights_in", err);
+    return cgp_check_finite_rows(w_in, rows, cgp_rig_n_shapes(e->rig), 1, first, "weights_in", "shape", err);
 }
 
 cgp_status cgp_editor_edit_frame_weights(cgp_editor *e, int64_t frame, const double *weights_in, double *weights_out,
@@ -883,7 +885,7 @@ cgp_status cgp_editor_edit_frame_weights_from(cgp_editor *e, int64_t frame, cons
                                               cgp_editor_report *report_out, cgp_rig_report *rig_report_out,
                                               cgp_error *err) {
     size_t K = e && e->rig ? cgp_rig_n_shapes(e->rig) : 0;
-    CGP_TRY(check_weights_args(e, weights_in, K, weights_out, vertices_out, err));
+    CGP_TRY(check_weights_args(e, weights_in, 1, frame, weights_out, vertices_out, err));
     CGP_TRY(not_reentered(e, err));
     if (weights_prev) CGP_TRY(cgp_check_finite(weights_prev, K, "weights_prev", err));
     editor_ws *w = &e->ws[0];
@@ -982,7 +984,7 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     size_t K = cgp_rig_n_shapes(e->rig), n, nm;
     CGP_TRY(cgp_check_mul(frames, K, &n, "weights_in", err));
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
-    CGP_TRY(check_weights_args(e, weights_in, n, weights_out, vertices_out, err));
+    CGP_TRY(check_weights_args(e, weights_in, frames, first_frame, weights_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
     if (e->rig_opts.smooth > 0 && frames > 1 && space_in_use(e, e->weight_space) == CGP_WEIGHT_SPACE_MARKERS)
         CGP_TRY(edit_sequence_weights_smooth(e, first_frame, frames, weights_in, weights_out, markers_out,

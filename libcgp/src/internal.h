@@ -15,6 +15,15 @@
 #include <stdbool.h>
 #include <stddef.h>
 
+/* Once-per-asset code (creating and reading handles) in the per-frame sources: built for size (GCC and Clang
+ * optimise a cold function for size), which keeps the engine runtime under its 200 KB. The same ISO C
+ * arithmetic, so the same results. */
+#if defined(__GNUC__)
+#define CGP_COLD __attribute__((cold))
+#else
+#define CGP_COLD
+#endif
+
 /* ---- errors (status.c) ---- */
 
 /* Fills err (if non-NULL) with status and a printf-style message; returns status so callers can
@@ -54,6 +63,13 @@ cgp_allocator cgp_allocator_or_default(const cgp_allocator *a);
 /* CGP_ERR_NONFINITE naming the array and the first bad element when x[0..n) has a NaN or Inf. */
 cgp_status cgp_check_finite(const double *x, size_t n, const char *name, cgp_error *err);
 cgp_status cgp_check_finite_f(const float *x, size_t n, const char *name, cgp_error *err);
+/* The same of rows x items x per values (a take's markers: items M, per 3; a weight track: items K, per 1),
+ * a bad value also named by its frame (rows numbered from `first`; none for one row) and item:
+ * "weights_in[352] is NaN (frame 6, shape 40)". rows * items * per must not overflow. */
+cgp_status cgp_check_finite_rows(const double *x, size_t rows, size_t items, size_t per, int64_t first,
+                                 const char *name, const char *item_what, cgp_error *err);
+cgp_status cgp_check_finite_rows_f(const float *x, size_t rows, size_t items, size_t per, int64_t first,
+                                   const char *name, const char *item_what, cgp_error *err);
 /* CGP_ERR_UNINITIALIZED_OPTS unless guard == CGP_OPTS_GUARD. */
 cgp_status cgp_check_guard(uint32_t guard, const char *name, cgp_error *err);
 /* CGP_ERR_INVALID_ARG unless 0 <= idx[i] < bound for all i. */

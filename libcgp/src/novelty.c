@@ -10,7 +10,7 @@
  * terms are added in order j = 0, 1, ... and the sum is compared with *best every 4 terms: a row stops once it
  * is beaten (the partial sums only grow, so the minimum found is the exact one), and checking in steps of 4
  * makes the usual outcome, beaten within the first few terms, a branch the CPU predicts. */
-static inline void try_row(const double *x, const double *row, size_t d, const double *inv, size_t f,
+__attribute__((noinline)) static void try_row(const double *x, const double *row, size_t d, const double *inv, size_t f,
                            double *best, size_t *arg) {
     double acc = 0.0;
     size_t j = 0;
@@ -60,8 +60,9 @@ static inline void add_block_terms(const double *x, const double *q, const doubl
 
 /* The search: the hint frame and the one after it first (a take's next frame is often near the next source
  * frame: the style applied to its own take), then every frame, four side by side (nv->blocks), a block left as
- * soon as all four are beaten: after its first 4 features, then every 8. Each frame's sum adds its terms in
- * the order j = 0, 1, ... whichever way it is reached, so the minimum is the same bits as a plain scan's. */
+ * soon as all four are beaten: after its first 4 features, then every 8 (a check after every feature took
+ * twice as long: it stops the lanes' loop from running ahead). Each frame's sum adds its terms in the order
+ * j = 0, 1, ... whichever way it is reached, so the minimum is the same bits as a plain scan's. */
 double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, size_t *hint) {
     const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES;
     const double *inv = nv->inv_scale;
@@ -90,7 +91,7 @@ double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, 
 }
 
 /* cold (here and the build): once per style, so built for size (the engine runtime's budget) */
-__attribute__((cold)) cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv,
+CGP_COLD cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv,
                                                           cgp_error *err) {
     const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES, nb = (n + L - 1) / L;
     double *B = cgp_alloc_array(a, nb * L * d, sizeof(double));
@@ -108,7 +109,7 @@ __attribute__((cold)) cgp_status cgp_novelty_make_blocks(const cgp_allocator *a,
  * the radius R = the largest distance from a kept frame to its nearest kept frame at least one second away
  * (how far apart the source's own content gets), and the fallback the guard shrinks toward: the mean
  * training edit when the edits are nearly constant (|mean|^2 >= 0.9 mean |e_i|^2), else none. */
-__attribute__((cold)) cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
+CGP_COLD cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
                              const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err) {
     size_t stride = (n_src + CGP_STYLE_MAX_SOURCE - 1) / CGP_STYLE_MAX_SOURCE, n = (n_src + stride - 1) / stride;
     double *F = cgp_alloc_array(a, n * d, sizeof(double));

@@ -218,7 +218,7 @@ static cgp_status check_fit_args(const double *markers, size_t n_frames, size_t 
     CGP_TRY(cgp_check_mul(n_frames, n_markers, &total, "markers", err));
     CGP_TRY(cgp_check_mul(total, 3, &total, "markers", err));
     CGP_TRY(cgp_check_indices(marker_regions, n_markers, (int64_t)n_regions, "marker_regions", err));
-    return cgp_check_finite(markers, total, "markers", err);
+    return cgp_check_finite_rows(markers, n_frames, n_markers, 3, 0, "markers", "marker", err);
 }
 
 /* Every region has markers, and opts.components (if given) asks for no more than a region can have. */
@@ -753,7 +753,7 @@ cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *
                         n_markers);
     size_t total;
     CGP_TRY(cgp_check_mul(n_frames, 3 * n_markers, &total, "markers", err));
-    CGP_TRY(cgp_check_finite(markers, total, "markers", err));
+    CGP_TRY(cgp_check_finite_rows(markers, n_frames, n_markers, 3, 0, "markers", "marker", err));
     size_t M3 = 3 * model->M, d = model->d;
     if (n_frames == 1) {
         encode_frame(model, markers, features);
@@ -1085,7 +1085,7 @@ static int all_finite(const double *x, size_t n) {
     return 1;
 }
 
-cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_allocator *allocator,
+CGP_COLD cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_allocator *allocator,
                                  cgp_region_model **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;

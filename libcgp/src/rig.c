@@ -152,7 +152,7 @@ static void full_factor(cgp_rig *r) {
     cgp_rig_scratch_destroy(s);
 }
 
-cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
+CGP_COLD cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
                           const double *upper, const cgp_rig_opts *opts, cgp_rig **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
@@ -319,7 +319,7 @@ cgp_status cgp_rig_markers(const cgp_rig *r, size_t frames, const double *W, dou
     CGP_CHECK_NOT_NULL(err, out, "markers_out");
     size_t n;
     CGP_TRY(cgp_check_mul(frames, r->K, &n, "weights", err));
-    CGP_TRY(cgp_check_finite(W, n, "weights", err));
+    CGP_TRY(cgp_check_finite_rows(W, frames, r->K, 1, 0, "weights", "shape", err));
     for (size_t f = 0; f < frames; ++f) cgp_rig_forward(r, W + f * r->K, out + f * 3 * r->M);
     cgp_ok(err);
     return CGP_OK;
@@ -1273,7 +1273,7 @@ static cgp_status check_sequence_call(const cgp_rig *r, size_t frames, const dou
     size_t n;
     CGP_TRY(cgp_check_mul(frames, 3 * r->M, &n, "markers", err));
     CGP_TRY(cgp_check_mul(frames, r->K, nw, "weights_out", err));
-    return cgp_check_finite(markers, n, "markers", err);
+    return cgp_check_finite_rows(markers, frames, r->M, 3, 0, "markers", "marker", err);
 }
 
 cgp_status cgp_rig_solve_sequence(const cgp_rig *r, size_t frames, const double *markers,

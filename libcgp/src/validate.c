@@ -2,6 +2,7 @@
 #include "internal.h"
 
 #include <stdint.h>
+#include <stdio.h>
 #include <string.h>
 
 /* A value is non-finite when its exponent bits are all set, i.e. when adding one to its exponent field carries
@@ -52,6 +53,34 @@ FINITE_CLONES cgp_status cgp_check_finite_f(const float *x, size_t n, const char
                     return cgp_fail(err, CGP_ERR_NONFINITE, "%s[%zu] is %s", name, i, isnan(x[i]) ? "NaN" : "Inf");
     }
     return CGP_OK;
+}
+
+/* cgp_check_finite(_f) of rows x items x per values; on a bad one, its frame and item appended to the message:
+ * " (frame 6, shape 40)", " (frame 4, marker 41, y)"; rows numbered from `first`, none named for one row (its
+ * caller's frame is the one). */
+static cgp_status finite_rows(const void *x, int f32, size_t rows, size_t items, size_t per, int64_t first,
+                              const char *name, const char *item_what, cgp_error *err) {
+    const size_t n = rows * items * per; /* the caller has checked the product (cgp_check_mul) */
+    cgp_status st = f32 ? cgp_check_finite_f(x, n, name, err) : cgp_check_finite(x, n, name, err);
+    if (st == CGP_OK || !err) return st;
+    size_t i = 0;
+    while (i < n && (f32 ? isfinite(((const float *)x)[i]) : isfinite(((const double *)x)[i]))) ++i;
+    char frame[32] = "";
+    if (rows > 1) snprintf(frame, sizeof frame, "frame %lld, ", (long long)(first + (int64_t)(i / (items * per))));
+    const size_t used = strlen(err->msg);
+    snprintf(err->msg + used, sizeof err->msg - used, " (%s%s %zu%s%.1s)", frame, item_what, (i / per) % items,
+             per == 3 ? ", " : "", per == 3 ? "xyz" + i % 3 : "");
+    return st;
+}
+
+cgp_status cgp_check_finite_rows(const double *x, size_t rows, size_t items, size_t per, int64_t first,
+                                 const char *name, const char *item_what, cgp_error *err) {
+    return finite_rows(x, 0, rows, items, per, first, name, item_what, err);
+}
+
+cgp_status cgp_check_finite_rows_f(const float *x, size_t rows, size_t items, size_t per, int64_t first,
+                                   const char *name, const char *item_what, cgp_error *err) {
+    return finite_rows(x, 1, rows, items, per, first, name, item_what, err);
 }
 
 cgp_status cgp_check_guard(uint32_t guard, const char *name, cgp_error *err) {

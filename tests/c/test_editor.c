@@ -968,6 +968,32 @@ TEST(weights_path_smooth_progress_covers_the_rig_passes) {
     cgp_rig_destroy(rig);
 }
 
+/* A NaN in an engine's input is named by frame and item, not only by its flat index (what a C caller has to
+ * divide back): the weights of a sequence from frame 10 and of one frame, a frame's markers. */
+TEST(nonfinite_input_named_by_frame_and_item) {
+    enum { KS = 4, FR = 8 };
+    static double D[KS * M * 3], Win[FR * KS], out[FR * KS], mk[M * 3], mout[M * 3];
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    cgp_editor *ed = NULL;
+    if (!progress_rig_fixture(KS, FR, D, Win, &rig, &ed)) return;
+    CHECK_STATUS(cgp_editor_set_rig(ed, rig, NULL, &e), CGP_OK, e);
+    Win[5 * KS + 2] = NAN;
+    CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 10, FR, Win, out, NULL, NULL, NULL, NULL, NULL, 1, &e),
+                 CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "weights_in[22] is NaN (frame 15, shape 2)") != NULL);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 7, Win + 5 * KS, out, NULL, NULL, NULL, NULL, NULL, &e),
+                 CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "weights_in[2] is NaN (shape 2)") != NULL);
+    memcpy(mk, markers, sizeof mk);
+    mk[3 * 4 + 1] = INFINITY;
+    CHECK_STATUS(cgp_editor_edit_frame(ed, 3, mk, mout, NULL, NULL, NULL, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "markers_in[13] is Inf (marker 4, y)") != NULL);
+    CHECK_STATUS(cgp_editor_set_rig(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 /* Unit-free: the same face, edits, mesh and constraints in another unit (x s) give markers and vertices x s and
  * the same confidence and guard, through the whole C path (region model fit, GP fit, style, editor). */
 static void scaled_run(double sc, double *m_out, double *v_out, double *conf, double *guard_out) {
@@ -1225,6 +1251,7 @@ int main(void) {
     RUN(weights_path_weight_spaces);
     RUN(key_frames_kept_exactly);
     RUN(edits_far_from_the_face_refused);
+    RUN(nonfinite_input_named_by_frame_and_item);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();

@@ -387,7 +387,7 @@ internal static class CgpTest
             var nanW = new double[K];
             nanW[1] = double.NaN;
             Expect<CgpException>("NaN weight", () => editor.EditFrameWeights(0, nanW, new double[K]),
-                                 Status(CgpStatus.NonFinite));
+                                 Status(CgpStatus.NonFinite, "weights_in[1] is NaN (shape 1)"));
             Expect<ArgumentException>("short weights", () => editor.EditFrameWeights(0, new double[K - 1], new double[K]),
                                       Param("weightsIn"));
 
