@@ -341,6 +341,10 @@ def part2():
         fn(0)
     for _ in range(reps):
         for k, fn in pieces.items():
+            # 0.2 s before each: the sgemm peers leave OpenBLAS's threads spinning for ~0.1 s after them, which
+            # took the cores from the piece timed next (the meshes measured 0.95-1.38x the sgemm interleaved
+            # without the gap, 1.00x with it: session 8)
+            time.sleep(0.2)
             t = time.perf_counter()
             fn(0)
             samples[k].append(1e3 * (time.perf_counter() - t))
