@@ -2,7 +2,9 @@
  * is most of a 2 us call's time and of its tail in bench_contention.py): float32 and float16 bases, default
  * threads (the caller and one sleeping helper that only takes row blocks nobody has started) against threads=1,
  * quiet, beside one busy process, one pinned to the last core, and two. The GP has the style model's shape
- * (N = 20 key frames, D = D' = 37, as bench_gp_predict); its two thread counts alternate call by call. The busy processes are this program's
+ * (N = 20 key frames, D = D' = 37, as bench_gp_predict); the two thread counts alternate call by call (env
+ * CGP_BENCH_SEQ=1: the deformer's one after the other instead, the default's helper then kept warm by its own
+ * calls: quiet 48.8 against 62.7 us alternating, threads=1 71.6 and 77.2, session 8). The busy processes are this program's
  * own children (fork, `for (;;)`), killed by pid after each condition. The ICT face when ../shared/data is
  * present (argv[1] overrides), else a 97 x 97 grid; 90 farthest-point handles. Env CGP_BENCH_QUICK=1: fewer
  * frames. Lines: median / p99 in microseconds, and busy / quiet-threads=1 ratios (issue 16: <= 1.5 and <= 3). */
@@ -41,6 +43,18 @@ static void frame_stats(cgp_deformer *const d[2], const float *H, size_t frames,
                         double *t1, bench_stats res[2]) {
     cgp_error e;
     for (size_t r = 0; r < 100; ++r) cgp_deformer_deform_f32(d[r & 1], H + (r % frames) * 3 * h, out, &e);
+    if (getenv("CGP_BENCH_SEQ")) {
+        for (size_t r = 0; r < CALLS; ++r) {
+            double t0 = bench_now_us();
+            cgp_deformer_deform_f32(d[0], H + (r % frames) * 3 * h, out, &e);
+            t[r] = bench_now_us() - t0;
+        }
+        for (size_t r = 0; r < CALLS; ++r) {
+            double t0 = bench_now_us();
+            cgp_deformer_deform_f32(d[1], H + (r % frames) * 3 * h, out, &e);
+            t1[r] = bench_now_us() - t0;
+        }
+    } else
     for (size_t r = 0; r < CALLS; ++r) {
         const float *hr = H + (r % frames) * 3 * h;
         double t0 = bench_now_us();
