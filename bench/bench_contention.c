@@ -179,6 +179,26 @@ int main(int argc, char **argv) {
                    pname[p], cond[c].name, res[c][p][0].median, res[c][p][0].p99, res[c][p][1].median,
                    res[c][p][1].p99, res[c][p][0].median / q1, res[c][p][0].p99 / q1);
     }
+    /* spaced like an engine's frames (one call every 16 ms, the process asleep between): the cost an engine sees
+     * when its own work runs between the calls. On this VM the basis no longer sits in the caches then. */
+    {
+        enum { SPACED = 150 };
+        double ts[4][SPACED];
+        cgp_error e;
+        for (size_t r = 0; r < SPACED; ++r)
+            for (int k = 0; k < 4; ++k) {
+                usleep(16000);
+                double t0 = bench_now_us();
+                cgp_deformer_deform_f32(d[k / 2][k % 2], H + (r % frames) * 3 * nh, out, &e);
+                ts[k][r] = bench_now_us() - t0;
+            }
+        for (int p = 0; p < 2; ++p) {
+            bench_stats a = bench_summarise(ts[2 * p], SPACED), b = bench_summarise(ts[2 * p + 1], SPACED);
+            printf("deform frame %s  one call every 16 ms (asleep between)    default %7.1f / %8.1f us   threads=1 "
+                   "%7.1f / %8.1f us   (back to back, quiet: threads=1 %.1f us)\n",
+                   pname[p], a.median, a.p99, b.median, b.p99, res[0][p][1].median);
+        }
+    }
     for (int c = 0; c < 4; ++c)
         printf("GP predict of one frame (N %zu, D %zu)  %-38s default %7.2f / %8.2f us   threads=1 %7.2f / %8.2f us   "
                "default/quiet-1: median %.2fx p99 %.2fx\n",
