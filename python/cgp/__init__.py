@@ -22,10 +22,10 @@ __all__ += ["sample", "Rig", "place_markers", "PlacedMarkers"]
 from .constraints import (BrowHeight, Constraint, EyeOpenness, KeepExpression, KeepSpeech, MarkerDistance,
                           MarkerPosition, MouthHeight, MouthWidth, Regions, Timeline, constraints_from_json,
                           constraints_to_json)
-from .solver import SolveReport, solve, solve_features, solve_features_sequence, solve_sequence
+from .solver import SolveReport, SolveReports, solve, solve_features, solve_features_sequence, solve_sequence
 __all__ += ["Constraint", "KeepSpeech", "KeepExpression", "Timeline", "Regions", "MarkerDistance", "MouthWidth",
             "MouthHeight", "EyeOpenness", "BrowHeight", "MarkerPosition", "constraints_to_json",
-            "constraints_from_json", "SolveReport", "solve", "solve_sequence", "solve_features",
+            "constraints_from_json", "SolveReport", "SolveReports", "solve", "solve_sequence", "solve_features",
             "solve_features_sequence"]
 from .deformer import ThinShellDeformer
 from .formats import read_obj, write_obj

@@ -399,18 +399,25 @@ def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
 def warn_unmet(constraints, reports, units: str = "data units") -> None:
     """One UserWarning per constraint that some frame could not meet (not one per frame): how many frames,
     the worst residual in data units and as a share of the change it asked for. A target outside what the
-    region basis can reach is not met whatever the weight."""
+    region basis can reach is not met whatever the weight. reports: a sequence call's SolveReports (its
+    columns read at once) or a list of SolveReport."""
     if not reports:
         return
+    if hasattr(reports, "column"):
+        active, met, residual, requested = (reports.column(k) for k in ("active", "met", "residual", "requested"))
+    else:
+        active, met, residual, requested = (np.array([getattr(r, k) for r in reports])
+                                            for k in ("active", "met", "residual", "requested"))
     for i, c in enumerate(constraints):
-        bad = [r for r in reports if r.active[i] and not r.met[i]]
-        if not bad:
+        bad = np.flatnonzero(np.asarray(active[:, i], bool) & ~np.asarray(met[:, i], bool))
+        if bad.size == 0:
             continue
-        worst = max(bad, key=lambda r: r.residual[i])
-        share = worst.residual[i] / worst.requested[i] if worst.requested[i] > 0 else float("inf")
-        warnings.warn(f"constraints[{i}] ({type(c).__name__}) not met on {len(bad)} of {len(reports)} frames: "
-                      f"worst residual {worst.residual[i]:.3g} {units} ({share:.1%} of the requested change "
-                      f"{worst.requested[i]:.3g}); the region basis cannot reach the target there",
+        w = bad[np.argmax(residual[bad, i])]  # the first of the worst, as max() over the frames in order
+        res, req = float(residual[w, i]), float(requested[w, i])
+        share = res / req if req > 0 else float("inf")
+        warnings.warn(f"constraints[{i}] ({type(c).__name__}) not met on {bad.size} of {len(reports)} frames: "
+                      f"worst residual {res:.3g} {units} ({share:.1%} of the requested change "
+                      f"{req:.3g}); the region basis cannot reach the target there",
                       UserWarning, stacklevel=3)
 
 

@@ -186,7 +186,8 @@ class Editor:
             return self._c.edit_frame(int(frame), markers, bool(mesh))
 
     def edit_sequence(self, markers, first_frame: int = 0, mesh: bool = False, threads: int = 0, progress=None):
-        """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), list of SolveReport or None).
+        """(markers (F, M, 3), vertices (F, n, 3) or None, confidence (F,), SolveReports (a SolveReport per
+        frame, made when read) or None).
 
         progress: None, or a callable taking the share of frames done (called between blocks of 256 frames,
         cgp_editor_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises stops

@@ -32,6 +32,7 @@ marker constraints then act through the remaining features; False: penalise them
 from __future__ import annotations
 
 import numbers
+from collections import abc as _abc
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -133,18 +134,45 @@ def _report(constraints: tuple, d: dict, f: int | None = None) -> SolveReport:
                        exact=pick(d["exact"]), met=pick(d["met"]))
 
 
-def _reports(constraints: tuple, d: dict, n: int) -> list:
-    """`_report` for frames 0..n-1 of a sequence call's dict, the scalar columns turned into Python values once
-    (per frame, the numpy indexing and conversions took ~35 us: more than the C solve of the frame)."""
-    method, iterations, rounds, n_fixed, all_met, blend, objective = (
-        list(d["method"]), d["iterations"].tolist(), d["rounds"].tolist(), d["n_fixed"].tolist(),
-        d["all_met"].tolist(), d["blend"].tolist(), d["objective"].tolist())
-    weight, residual, requested, tolerance, active, exact, met = (
-        d["weight"], d["residual"], d["requested"], d["tolerance"], d["active"], d["exact"], d["met"])
-    return [SolveReport(constraints=constraints, method=method[f], iterations=iterations[f], rounds=rounds[f],
-                        n_fixed=n_fixed[f], all_met=all_met[f], blend=blend[f], objective=objective[f],
-                        weight=weight[f], residual=residual[f], requested=requested[f], tolerance=tolerance[f],
-                        active=active[f], exact=exact[f], met=met[f]) for f in range(n)]
+class SolveReports(_abc.Sequence):
+    """The per-frame SolveReports of a sequence call, made when a frame's is read (a list of 500 took ~5 ms
+    of a 500-frame apply with constraints, as long as the C solves): indexing, slicing, len and iteration as
+    a list's. The per-constraint columns for every frame at once, (F, C) arrays in constraint order: `active`,
+    `met`, `residual`, `requested` (what warn_unmet reads), from `column(name)`."""
+
+    __slots__ = ("_constraints", "_d", "_n")
+
+    def __init__(self, constraints: tuple, d: dict, n: int):
+        self._constraints, self._d, self._n = constraints, d, n
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, f):
+        if isinstance(f, slice):
+            return [self[i] for i in range(*f.indices(self._n))]
+        if isinstance(f, bool) or not isinstance(f, (numbers.Integral, np.integer)):
+            raise TypeError(f"report index must be an int or a slice, got {type(f).__name__}")
+        i = int(f) + (self._n if f < 0 else 0)
+        if not 0 <= i < self._n:
+            raise IndexError(f"frame {int(f)} out of range for {self._n} reports")
+        return _report(self._constraints, self._d, i)
+
+    def column(self, name: str) -> np.ndarray:
+        return np.asarray(self._d[name])
+
+    def __eq__(self, other):
+        return (isinstance(other, (SolveReports, list, tuple)) and len(self) == len(other)
+                and all(a == b for a, b in zip(self, other)))
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return f"SolveReports({self._n} frames, {len(self._constraints)} constraints)"
+
+
+def _reports(constraints: tuple, d: dict, n: int) -> SolveReports:
+    return SolveReports(constraints, d, n)
 
 
 def solve_features(model, x, U, V, constraints: Sequence[Constraint] = (), frame: int | None = None,
@@ -180,7 +208,7 @@ def solve_features_sequence(model, X, U, V, constraints: Sequence[Constraint] = 
     solved independently over `threads` threads (None: all cores); the result does not depend on it.
     progress: None, or a callable taking the share of frames solved, called between blocks of 256 frames
     (cgp_solver_set_progress); a true return raises cgp.errors.CancelledError, an exception it raises
-    propagates. Returns (Y, list of SolveReport)."""
+    propagates. Returns (Y, SolveReports: a SolveReport per frame, made when read)."""
     constraints = _check_constraints(constraints)
     if threads is None:
         threads = 0

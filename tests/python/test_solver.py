@@ -467,3 +467,39 @@ def test_eq7_weight_edges():
         _cgp.solver_eq7_weight(50, np.nan, 1e6)
     with pytest.raises(cgp.errors.InvalidArgumentError):
         _cgp.solver_eq7_weight(50, -0.1, 1e6)
+
+
+def test_sequence_reports_are_made_when_read_and_equal_the_frame_solves(setup, rng):
+    """solve_features_sequence's SolveReports (made per frame when read, session 8: a list of 500 took as long
+    as the C solves) index, slice, count and iterate as a list, each frame's equal to solve_features of that
+    frame alone; warn_unmet reads their columns and warns as it does from a list."""
+    model, gp, x, _, _ = setup
+    X = x + 0.2 * rng.normal(size=(12, x.size))
+    U, V = gp.predict(X)
+    p3 = model.decode(x)[3]  # two targets for one marker: neither can be met
+    cons = [cgp.MouthWidth(scale=1.5), cgp.MarkerPosition(3, p3 + [5.0, 0.0, 0.0]),
+            cgp.MarkerPosition(3, p3 - [5.0, 0.0, 0.0])]
+    Y, reps = cgp.solve_features_sequence(model, X, U, V, cons)
+    assert isinstance(reps, cgp.SolveReports) and len(reps) == 12
+    assert [r.iterations for r in reps] == [reps[f].iterations for f in range(12)]
+    assert reps[-1].objective == reps[11].objective and [r.objective for r in reps[2:5]] == \
+        [reps[f].objective for f in (2, 3, 4)]
+    with pytest.raises(IndexError):
+        reps[12]
+    with pytest.raises(TypeError):
+        reps[1.0]
+    for f in (0, 7):
+        y, alone = cgp.solve_features(model, X[f], U[f], V[f], cons, frame=f)
+        np.testing.assert_array_equal(Y[f], y)
+        assert (reps[f].method, reps[f].iterations, reps[f].objective) == (alone.method, alone.iterations,
+                                                                         alone.objective)
+        for k in ("residual", "requested", "active", "met", "weight"):
+            np.testing.assert_array_equal(getattr(reps[f], k), getattr(alone, k))
+    np.testing.assert_array_equal(reps.column("met"), np.array([r.met for r in reps]))
+    from cgp.constraints import warn_unmet
+    with pytest.warns(UserWarning) as lazy:
+        warn_unmet(cons, reps, "mm")
+    with pytest.warns(UserWarning) as listed:
+        warn_unmet(cons, list(reps), "mm")
+    assert [str(w.message) for w in lazy] == [str(w.message) for w in listed]
+    assert any("constraints[1] (MarkerPosition) not met on 12 of 12 frames" in str(w.message) for w in lazy)
