@@ -380,12 +380,18 @@ def part2():
         cw, cm = (float(np.median(cpu[k])) for k in ("ed_w", "ed_mark"))
         print(f"    threads=1 CPU time per frame: edit_weights {cw:.1f} us = the markers edit {cm:.1f} + forward rig "
               f"and inverse solve {cw - cm:.1f} us")
-    print(f"  RATIOS (with mesh, medians of this run): against the issue's peer (markers alone + sgemm) "
-          f"{med['mesh'] / peer:.2f}x (target <= 1.2; with the guard-off markers "
-          f"{med['mesh'] / (med['mark_noguard'] + med['sg']):.2f}x)"
-          + (f"; against this rig take's own edit without the mesh (markers + rig weights) + sgemm "
-             f"{med['mesh'] / (med['nomesh'] + med['sg']):.2f}x; the meshes alone / sgemm "
-             f"{med['meshonly'] / med['sg']:.2f}x (target <= 1.0)" if "nomesh" in med else ""))
+    # the peer's sgemm writing into a kept array, as the session's meshes are: after the 0.2 s gaps the allocating
+    # sgemm pays its 59 MB of first-touch page faults each call (24-91 ms measured), which no longer says
+    # anything about the kernels
+    kept = med["mark"] + med["sg_out"]
+    print(f"  RATIOS (with mesh, medians of this run): against the issue's peer, markers alone + one sgemm into a "
+          f"kept array {med['mesh'] / kept:.2f}x (target <= 1.2; with the guard-off markers "
+          f"{med['mesh'] / (med['mark_noguard'] + med['sg_out']):.2f}x; the sgemm allocating its output "
+          f"{med['mesh'] / peer:.2f}x)"
+          + (f"; against this rig take's own edit without the mesh (markers + rig weights) + that sgemm "
+             f"{med['mesh'] / (med['nomesh'] + med['sg_out']):.2f}x; the meshes alone / that sgemm "
+             f"{med['meshonly'] / med['sg_out']:.2f}x (target <= 1.0); 3 constraints add "
+             f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%)" if "nomesh" in med else ""))
     print(f"  load average at end {load()}")
 
 
