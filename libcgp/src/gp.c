@@ -5,6 +5,7 @@
 #include "lbfgs.h"
 
 #include <float.h>
+#include <stdatomic.h>
 #ifdef CGP_GP_TRACE
 #include <stdio.h>
 #endif
@@ -14,6 +15,9 @@
 #define GP_LOG_2PI 1.8378770664093454836
 #define GP_STACK_DOUBLES 1027 /* predict's stack scratch: one frame's when N + D' <= 1024 (round4(N) + D') */
 #define GP_SERIAL_WORK 1.2e7   /* predict batches below this many multiply-adds (about 1 ms on one thread) run on one */
+/* ... unless the handle's team is free: its helper sleeps between calls, so waking it costs a few us, not a
+ * thread's start (see predict_batch) */
+#define GP_TEAM_WORK 2e5
 #define GP_VAR_FLOOR 1e-12   /* V(x) >= GP_VAR_FLOOR * theta2 */
 #define GP_JITTER_START 1e-10
 #define GP_SUBSET_N 128      /* fit: coarse runs use this many evenly spaced frames when n is larger */
@@ -51,6 +55,11 @@ struct cgp_gp {
     double theta2, noise, jitter;
     double length_scale; /* L of the fit: theta, noise and jitter are in data units, the fit ran on data / L */
     int predict_avx2;    /* predict runs its AVX2 kernels (the CPU has them; prepare_predict) */
+    /* batch predicts' helper threads, asleep between calls: made at the first batch worth splitting, used by one
+     * call at a time (team_busy; a call that finds it busy runs as if there were none: it never waits) */
+    _Atomic(cgp_team *) team;
+    atomic_flag team_busy;
+    cgp_frame_policy policy; /* a batch alone or with the team, by its time per frame lately (held with team_busy) */
 };
 
 /* ---- options, create, destroy, accessors ---- */
@@ -106,6 +115,8 @@ cgp_status cgp_gp_create(const cgp_gp_opts *opts, cgp_gp **out, cgp_error *err) 
     cgp_gp *gp = cgp_alloc(&a, sizeof *gp);
     if (!gp) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_gp_create: out of memory");
     memset(gp, 0, sizeof *gp);
+    atomic_init(&gp->team, NULL);
+    atomic_flag_clear(&gp->team_busy);
     gp->opts = o;
     gp->alloc = a;
     gp->opts.allocator = &gp->alloc; /* the caller's struct need not outlive the call */
@@ -128,6 +139,7 @@ static void free_fit(const cgp_allocator *a, cgp_gp *g) {
 void cgp_gp_destroy(cgp_gp *gp) {
     if (!gp) return;
     cgp_allocator a = gp->alloc;
+    cgp_team_free(atomic_load(&gp->team));
     free_fit(&a, gp);
     cgp_free(&a, gp);
 }
@@ -1498,6 +1510,28 @@ static void predict_frames(void *vctx, int lane, size_t i0, size_t i1) {
     }
 }
 
+#if !CGP_RUNTIME
+/* The handle's team for a batch of m frames, made on first use (NULL: none, a one-core machine; or busy with
+ * another call, which then runs as if there were none rather than wait), and in *nth its lanes. The team, its
+ * flag and the policy are the handle's only mutable state, the team set atomically and the policy changed only
+ * by the call holding the flag: predict stays const and thread-safe. The caller releases it (team_busy). */
+static cgp_team *take_team(const cgp_gp *gp, int threads, size_t m, int *nth) {
+    cgp_gp *g = (cgp_gp *)gp;
+    const int lanes = cgp_thread_count(threads, (m + 15) / 16);
+    if (lanes < 2) return NULL;
+    cgp_team *t = atomic_load_explicit(&g->team, memory_order_acquire);
+    if (!t) {
+        cgp_team *mine = cgp_team_create(&g->alloc, cgp_thread_count(0, SIZE_MAX) - 1);
+        if (!mine) return NULL;
+        if (!atomic_compare_exchange_strong(&g->team, &t, mine)) cgp_team_free(mine); /* another call made it */
+        else t = mine;
+    }
+    if (atomic_flag_test_and_set_explicit(&g->team_busy, memory_order_acquire)) return NULL;
+    *nth = lanes < cgp_team_size(t) ? lanes : cgp_team_size(t);
+    return t;
+}
+#endif
+
 static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, const double *Y, double *mean_out,
                                 double *var_out, double *ls_out, double *grad_y, int threads, cgp_error *err) {
     const size_t n = gp->n;
@@ -1506,7 +1540,24 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
      * of these: 500 frames at N = 100, D = 27, 5.2e6 of them, 0.45 ms on one thread and 0.72 on two at load 8;
      * at N = 300, D = 37, 3.4e7: 3.1 against 7.9 ms) */
     const double work = (double)m * (double)n * (double)(gp->d_in + gp->d_out + n / 2);
-    const int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
+    int nth = work < GP_SERIAL_WORK ? 1 : cgp_thread_count(threads, (m + 15) / 16);
+    /* smaller batches on the handle's sleeping team instead, the way whichever of alone and with the team has
+     * been faster per frame lately (cgp_frame_policy, as the deformer's frame: beside a busy core the team is
+     * slower and stalls, and then batches run alone) */
+    cgp_team *team = NULL;
+    int way = 0;
+    double t0 = 0.0;
+#if !CGP_RUNTIME
+    if (nth == 1 && work >= GP_TEAM_WORK && threads != 1 && !gp->opts.parallel_for.run && m > 16) {
+        int lanes = 1;
+        team = take_team(gp, threads, m, &lanes);
+        if (team) {
+            way = cgp_frame_policy_choose(&((cgp_gp *)gp)->policy);
+            nth = way ? lanes : 1;
+            t0 = cgp_seconds();
+        }
+    }
+#endif
     const int need_u = mean_out != NULL || Y != NULL;
     /* blocks of frames for a batch (the engine runtime keeps only the one-frame kernel) */
     const int blocks = !CGP_RUNTIME && m >= GP_BLOCK_FRAMES;
@@ -1520,7 +1571,13 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
                       .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,
                       .blocks = blocks};
-    cgp_parallel_chunks(&gp->opts.parallel_for, NULL, nth, m, 16, predict_frames, &cx);
+    cgp_parallel_chunks(&gp->opts.parallel_for, way ? team : NULL, nth, m, 16, predict_frames, &cx);
+#if !CGP_RUNTIME
+    if (team) {
+        cgp_frame_policy_record(&((cgp_gp *)gp)->policy, way, 1e6 * (cgp_seconds() - t0) / (double)m);
+        atomic_flag_clear_explicit(&((cgp_gp *)gp)->team_busy, memory_order_release);
+    }
+#endif
     cgp_free(&gp->alloc, heap);
     return CGP_OK;
 }

@@ -205,6 +205,54 @@ TEST(gp_predict_any_executor) {
     free(S), free(T), free(X);
 }
 
+/* The GP's own team (batches too small for threads started per call, session 8): one call at a time takes it,
+ * a call finding it busy runs as if it had none, and the policy moves batches between alone and the team. Four
+ * pthreads predicting on one handle at once, 60 calls each (both ways probed), every result the threads = 1
+ * batch's bits. */
+typedef struct gp_race {
+    const cgp_gp *gp;
+    const double *X, *U1, *V1;
+    size_t m, d_out;
+    int same, ok;
+} gp_race;
+
+static void *gp_racer(void *arg) {
+    gp_race *r = arg;
+    double *U = malloc(r->m * r->d_out * sizeof(double)), *V = malloc(r->m * sizeof(double));
+    for (int k = 0; k < 60; ++k) {
+        cgp_error e;
+        r->ok &= cgp_gp_predict(r->gp, r->m, r->X, U, V, 0, &e) == CGP_OK;
+        r->same &= memcmp(U, r->U1, r->m * r->d_out * sizeof(double)) == 0 && memcmp(V, r->V1, r->m * sizeof(double)) == 0;
+    }
+    free(U), free(V);
+    return NULL;
+}
+
+TEST(gp_team_shared_by_concurrent_calls) {
+    enum { N = 20, D = 37, Q = 300 }; /* the style model's shape: 300 x 20 x 84 multiply-adds, under 1.2e7 */
+    double *S = malloc(N * D * sizeof(double)), *T = malloc(N * D * sizeof(double));
+    double *X = malloc(Q * D * sizeof(double)), *U1 = malloc(Q * D * sizeof(double)), V1[Q];
+    unsigned long long st = 5;
+    for (size_t i = 0; i < N * D; ++i) S[i] = lcg(&st) - 0.5;
+    for (size_t i = 0; i < N * D; ++i) T[i] = S[i] + 0.2 * sin(4.0 * S[(i + 1) % (N * D)]);
+    for (size_t i = 0; i < Q * D; ++i) X[i] = lcg(&st) - 0.5;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 1, &e), CGP_OK, e);
+    gp_race r[4];
+    pthread_t th[4];
+    for (int k = 0; k < 4; ++k) {
+        r[k] = (gp_race){gp, X, U1, V1, Q, D, 1, 1};
+        CHECK(pthread_create(&th[k], NULL, gp_racer, &r[k]) == 0);
+    }
+    for (int k = 0; k < 4; ++k) pthread_join(th[k], NULL);
+    for (int k = 0; k < 4; ++k) CHECK(r[k].ok && r[k].same);
+    cgp_gp_destroy(gp); /* with its team's helper joined */
+    free(S), free(T), free(X), free(U1);
+}
+
 /* The deformer frame's policy (cgp_frame_policy, threads.c) driven by made-up timings, no clock: the faster way
  * wins with a probe of the other every 16th frame; one team frame over 3x the typical alone frame (a stall) sends
  * frames alone with the team tried only every 64th; 44 stall-free team probes bring it back, 43 do not. */
@@ -276,6 +324,7 @@ TEST(frame_policy_stall_rule) {
 
 int main(void) {
     RUN(gp_predict_any_executor);
+    RUN(gp_team_shared_by_concurrent_calls);
     RUN(basis_f32_any_executor);
     RUN(basis_f64_any_executor);
     RUN(solve_any_executor);

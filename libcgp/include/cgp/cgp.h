@@ -363,7 +363,10 @@ CGP_API cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *va
 
 
 /* Predicts m frames X (m x d_in) (Eq. 3): mean_out (m x d_out) and var_out (m), the latent variance V(x).
- * Either output may be NULL (not both) and neither may overlap X. m >= 1. threads: 0 = all cores. Does not
+ * Either output may be NULL (not both) and neither may overlap X. m >= 1. threads: 0 = all cores: a batch from
+ * about 20 us of work runs on the handle's own helper thread(s) too (made at the first such batch, asleep
+ * between calls, joined by cgp_gp_destroy), one call at a time and only while that has been faster lately; a
+ * concurrent call runs without them rather than wait; larger batches (about 1 ms) start their own. Does not
  * allocate for up to 3 frames when N + D' <= 1024, nor for more when 4 (N + d_in + D') <= 1024 (stack
  * scratch); otherwise one allocation per call. Const, thread-safe.
  * Errors: INVALID_ARG (NULL, m = 0), NONFINITE (X), BAD_STATE (unfitted), OUT_OF_MEMORY. */
