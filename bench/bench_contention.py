@@ -277,6 +277,10 @@ def part2():
     X = style.region_model.encode(seq.markers)
     # 0.1 ms a call: 201 calls each, alternating, so that both see the same minutes
     gp = style.gp
+    # after the learn's last BLAS call, OpenBLAS's threads spin ~0.1 s on the other core: the GP's own team
+    # (batches of this size, session 8) then measures slower and its policy runs the batch alone, as it should
+    # beside a busy core; this line is the quiet machine's
+    time.sleep(0.3)
     t_gp, t_gp1 = timed_pair(lambda r: gp.predict(X),
                              lambda r: (setattr(gp, "threads", 1), gp.predict(X), setattr(gp, "threads", 0)), 201)
     print(f"  GP predict of 500 frames: median {t_gp[0]:.3f} ms, p99 {t_gp[1]:.3f} (threads=1 {t_gp1[0]:.3f} / "
