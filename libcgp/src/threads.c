@@ -122,7 +122,13 @@ struct cgp_team {
     atomic_int active;   /* helpers inside the current job (changed under mu; read without it by the caller) */
     int quit;
     chunk_job *job;
+    pid_t pid;           /* the process whose threads these are (see team_forked) */
 };
+
+/* A child of fork() has none of its parent's helper threads, and the team's mutex may have been held by one
+ * of them at the fork: such a child must not touch the team's locks or join its threads (a join would wait
+ * forever). There it runs every chunk on the caller and frees only the memory. */
+static int team_forked(const cgp_team *t) { return getpid() != t->pid; }
 
 static void *team_helper(void *arg) {
     cgp_team *t = arg;
@@ -153,6 +159,7 @@ cgp_team *cgp_team_create(const cgp_allocator *a, int helpers) {
     if (!t) return NULL;
     memset(t, 0, sizeof *t);
     t->alloc = al;
+    t->pid = getpid();
     t->threads = cgp_calloc_array(&al, (size_t)helpers, sizeof *t->threads);
     if (!t->threads || pthread_mutex_init(&t->mu, NULL) != 0) {
         cgp_free(&al, t->threads);
@@ -176,6 +183,12 @@ cgp_team *cgp_team_create(const cgp_allocator *a, int helpers) {
 
 void cgp_team_free(cgp_team *t) {
     if (!t) return;
+    if (team_forked(t)) { /* the parent's threads and locks are not this process's to join or destroy */
+        cgp_allocator al = t->alloc;
+        cgp_free(&al, t->threads);
+        cgp_free(&al, t);
+        return;
+    }
     pthread_mutex_lock(&t->mu);
     t->quit = 1;
     pthread_cond_broadcast(&t->wake);
@@ -192,6 +205,10 @@ void cgp_team_free(cgp_team *t) {
 int cgp_team_size(const cgp_team *t) { return t ? t->helpers + 1 : 1; }
 
 static void team_run(cgp_team *t, chunk_job *job) {
+    if (team_forked(t)) {
+        run_lane(job, 0);
+        return;
+    }
     pthread_mutex_lock(&t->mu);
     t->job = job;
     ++t->gen;

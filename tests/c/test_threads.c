@@ -7,6 +7,8 @@
 #include "grid_mesh.h"
 
 #include <pthread.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -253,6 +255,46 @@ TEST(gp_team_shared_by_concurrent_calls) {
     free(S), free(T), free(X), free(U1);
 }
 
+/* A child of fork() inherits handles whose teams' threads stayed in the parent (Python's multiprocessing forks
+ * by default on Linux): there a team call runs every chunk on the caller, with the same bits, and destroying the
+ * handle frees it without joining threads that do not exist (that join waited forever). The child is killed
+ * by alarm() after 20 s, so a hang fails the test instead of stopping it. */
+TEST(teams_after_fork) {
+    enum { N = 20, D = 37, Q = 300 };
+    double *S = malloc(N * D * sizeof(double)), *T = malloc(N * D * sizeof(double));
+    double *X = malloc(Q * D * sizeof(double)), *U1 = malloc(Q * D * sizeof(double)), V1[Q];
+    unsigned long long st = 6;
+    for (size_t i = 0; i < N * D; ++i) S[i] = lcg(&st) - 0.5;
+    for (size_t i = 0; i < N * D; ++i) T[i] = S[i] + 0.2 * sin(4.0 * S[(i + 1) % (N * D)]);
+    for (size_t i = 0; i < Q * D; ++i) X[i] = lcg(&st) - 0.5;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 1, &e), CGP_OK, e);
+    for (int k = 0; k < 40; ++k) CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 0, &e), CGP_OK, e); /* team made */
+    fflush(NULL);
+    pid_t child = fork();
+    if (child == 0) {
+        alarm(20);
+        double *U = malloc(Q * D * sizeof(double)), V[Q];
+        int same = 1;
+        for (int k = 0; k < 40; ++k) {
+            cgp_error ce;
+            same &= cgp_gp_predict(gp, Q, X, U, V, 0, &ce) == CGP_OK;
+            same &= memcmp(U, U1, Q * D * sizeof(double)) == 0 && memcmp(V, V1, sizeof V) == 0;
+        }
+        cgp_gp_destroy(gp);
+        _exit(same ? 0 : 1);
+    }
+    CHECK(child > 0);
+    int status = -1;
+    if (child > 0) waitpid(child, &status, 0);
+    CHECK(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    cgp_gp_destroy(gp); /* the parent's team: its helpers joined as usual */
+    free(S), free(T), free(X), free(U1);
+}
+
 /* The deformer frame's policy (cgp_frame_policy, threads.c) driven by made-up timings, no clock: the faster way
  * wins with a probe of the other every 16th frame; one team frame over 3x the typical alone frame (a stall) sends
  * frames alone with the team tried only every 64th; 44 stall-free team probes bring it back, 43 do not. */
@@ -325,6 +367,7 @@ TEST(frame_policy_stall_rule) {
 int main(void) {
     RUN(gp_predict_any_executor);
     RUN(gp_team_shared_by_concurrent_calls);
+    RUN(teams_after_fork);
     RUN(basis_f32_any_executor);
     RUN(basis_f64_any_executor);
     RUN(solve_any_executor);

@@ -282,3 +282,34 @@ def test_bad_input_is_refused_with_clear_errors(face, perf):
     small = cgp.MarkerLayout(["a", "b", "c"], ["mouth"] * 3)
     with pytest.raises(ValueError, match="layout"):
         style.apply(cgp.Sequence(np.zeros((5, 3, 3)), small, 30))
+
+
+def test_a_forked_child_applies_and_frees_what_its_parent_made():
+    """Python's multiprocessing forks by default on Linux: a child inherits sessions, styles and editors whose
+    helper threads stayed in the parent. It applies with the same bits and frees them (that free used to wait
+    forever to join the parent's threads). The child gets 60 s before the test calls it hung."""
+    import os
+    import signal
+
+    seq = cgp.sample.sequence(0, frames=300)
+    session = cgp.EditSession(seq)
+    for f in (10, 150, 290):
+        session.edit(f, seq.markers[f] + 0.5)
+    style = session.learn()
+    ref = session.apply()  # the teams (deformer, editor, GP) made and used here
+    style.gp.predict(style.region_model.encode(seq.markers))
+    pid = os.fork()
+    if pid == 0:  # the child: report by exit code only
+        code = 1
+        try:
+            signal.alarm(60)
+            out = session.apply()
+            same = np.array_equal(out.markers, ref.markers) and np.array_equal(out.mesh, ref.mesh)
+            del out, session, style
+            import gc
+            gc.collect()
+            code = 0 if same else 2
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
