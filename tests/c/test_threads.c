@@ -230,29 +230,41 @@ static void *gp_racer(void *arg) {
     return NULL;
 }
 
-TEST(gp_team_shared_by_concurrent_calls) {
-    enum { N = 20, D = 37, Q = 300 }; /* the style model's shape: 300 x 20 x 84 multiply-adds, under 1.2e7 */
-    double *S = malloc(N * D * sizeof(double)), *T = malloc(N * D * sizeof(double));
-    double *X = malloc(Q * D * sizeof(double)), *U1 = malloc(Q * D * sizeof(double)), V1[Q];
-    unsigned long long st = 5;
-    for (size_t i = 0; i < N * D; ++i) S[i] = lcg(&st) - 0.5;
-    for (size_t i = 0; i < N * D; ++i) T[i] = S[i] + 0.2 * sin(4.0 * S[(i + 1) % (N * D)]);
-    for (size_t i = 0; i < Q * D; ++i) X[i] = lcg(&st) - 0.5;
-    cgp_gp *gp = NULL;
+/* A GP of the style model's shape (20 key frames, D = D' = 37) and Q = 300 frames to predict (300 x 20 x 84
+ * multiply-adds: the GP's team, under the 1.2e7 that starts threads per call), with the threads = 1 batch in
+ * U1, V1. NULL when the fit fails (checked). */
+enum { TEAM_N = 20, TEAM_D = 37, TEAM_Q = 300 };
+typedef struct team_gp {
+    cgp_gp *gp;
+    double S[TEAM_N * TEAM_D], T[TEAM_N * TEAM_D], X[TEAM_Q * TEAM_D], U1[TEAM_Q * TEAM_D], V1[TEAM_Q];
+} team_gp;
+
+static cgp_gp *team_gp_make(team_gp *g, unsigned long long seed) {
+    const size_t nd = TEAM_N * TEAM_D;
+    for (size_t i = 0; i < nd; ++i) g->S[i] = lcg(&seed) - 0.5;
+    for (size_t i = 0; i < nd; ++i) g->T[i] = g->S[i] + 0.2 * sin(4.0 * g->S[(i + 1) % nd]);
+    for (size_t i = 0; i < TEAM_Q * TEAM_D; ++i) g->X[i] = lcg(&seed) - 0.5;
+    g->gp = NULL;
     cgp_error e;
-    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_create(NULL, &g->gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(g->gp, TEAM_N, TEAM_D, g->S, TEAM_D, g->T, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(g->gp, TEAM_Q, g->X, g->U1, g->V1, 1, &e), CGP_OK, e);
+    return g->gp;
+}
+
+TEST(gp_team_shared_by_concurrent_calls) {
+    static team_gp g;
+    cgp_gp *gp = team_gp_make(&g, 5);
+    if (!gp) return;
     gp_race r[4];
     pthread_t th[4];
     for (int k = 0; k < 4; ++k) {
-        r[k] = (gp_race){gp, X, U1, V1, Q, D, 1, 1};
+        r[k] = (gp_race){gp, g.X, g.U1, g.V1, TEAM_Q, TEAM_D, 1, 1};
         CHECK(pthread_create(&th[k], NULL, gp_racer, &r[k]) == 0);
     }
     for (int k = 0; k < 4; ++k) pthread_join(th[k], NULL);
     for (int k = 0; k < 4; ++k) CHECK(r[k].ok && r[k].same);
     cgp_gp_destroy(gp); /* with its team's helper joined */
-    free(S), free(T), free(X), free(U1);
 }
 
 /* A child of fork() inherits handles whose teams' threads stayed in the parent (Python's multiprocessing forks
@@ -260,19 +272,14 @@ TEST(gp_team_shared_by_concurrent_calls) {
  * handle frees it without joining threads that do not exist (that join waited forever). The child is killed
  * by alarm() after 20 s, so a hang fails the test instead of stopping it. */
 TEST(teams_after_fork) {
-    enum { N = 20, D = 37, Q = 300 };
-    double *S = malloc(N * D * sizeof(double)), *T = malloc(N * D * sizeof(double));
-    double *X = malloc(Q * D * sizeof(double)), *U1 = malloc(Q * D * sizeof(double)), V1[Q];
-    unsigned long long st = 6;
-    for (size_t i = 0; i < N * D; ++i) S[i] = lcg(&st) - 0.5;
-    for (size_t i = 0; i < N * D; ++i) T[i] = S[i] + 0.2 * sin(4.0 * S[(i + 1) % (N * D)]);
-    for (size_t i = 0; i < Q * D; ++i) X[i] = lcg(&st) - 0.5;
-    cgp_gp *gp = NULL;
+    static team_gp g;
+    cgp_gp *gp = team_gp_make(&g, 6);
+    if (!gp) return;
+    enum { Q = TEAM_Q, D = TEAM_D };
+    static double U0[TEAM_Q * TEAM_D], V0[TEAM_Q];
     cgp_error e;
-    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 1, &e), CGP_OK, e);
-    for (int k = 0; k < 40; ++k) CHECK_STATUS(cgp_gp_predict(gp, Q, X, U1, V1, 0, &e), CGP_OK, e); /* team made */
+    for (int k = 0; k < 40; ++k) CHECK_STATUS(cgp_gp_predict(gp, Q, g.X, U0, V0, 0, &e), CGP_OK, e); /* team made */
+    CHECK(memcmp(U0, g.U1, sizeof U0) == 0 && memcmp(V0, g.V1, sizeof V0) == 0);
     fflush(NULL);
     pid_t child = fork();
     if (child == 0) {
@@ -281,8 +288,8 @@ TEST(teams_after_fork) {
         int same = 1;
         for (int k = 0; k < 40; ++k) {
             cgp_error ce;
-            same &= cgp_gp_predict(gp, Q, X, U, V, 0, &ce) == CGP_OK;
-            same &= memcmp(U, U1, Q * D * sizeof(double)) == 0 && memcmp(V, V1, sizeof V) == 0;
+            same &= cgp_gp_predict(gp, Q, g.X, U, V, 0, &ce) == CGP_OK;
+            same &= memcmp(U, g.U1, Q * D * sizeof(double)) == 0 && memcmp(V, g.V1, sizeof V) == 0;
         }
         cgp_gp_destroy(gp);
         _exit(same ? 0 : 1);
@@ -292,7 +299,6 @@ TEST(teams_after_fork) {
     if (child > 0) waitpid(child, &status, 0);
     CHECK(WIFEXITED(status) && WEXITSTATUS(status) == 0);
     cgp_gp_destroy(gp); /* the parent's team: its helpers joined as usual */
-    free(S), free(T), free(X), free(U1);
 }
 
 /* The deformer frame's policy (cgp_frame_policy, threads.c) driven by made-up timings, no clock: the faster way
