@@ -161,12 +161,6 @@ class SolveReports(_abc.Sequence):
     def column(self, name: str) -> np.ndarray:
         return np.asarray(self._d[name])
 
-    def __eq__(self, other):
-        return (isinstance(other, (SolveReports, list, tuple)) and len(self) == len(other)
-                and all(a == b for a, b in zip(self, other)))
-
-    __hash__ = None
-
     def __repr__(self) -> str:
         return f"SolveReports({self._n} frames, {len(self._constraints)} constraints)"
 
