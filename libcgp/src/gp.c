@@ -1566,7 +1566,10 @@ static cgp_status predict_batch(const cgp_gp *gp, size_t m, const double *X, con
     double *heap = NULL;
     if (!on_stack) {
         heap = cgp_alloc_array(&gp->alloc, (size_t)nth * per, sizeof(double));
-        if (!heap) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
+        if (!heap) {
+            if (team) atomic_flag_clear_explicit(&((cgp_gp *)gp)->team_busy, memory_order_release);
+            return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "predict: out of memory (n = %zu)", n);
+        }
     }
     predict_ctx cx = {.gp = gp, .X = X, .Y = Y, .mean_out = mean_out, .var_out = var_out, .ls_out = ls_out,
                       .grad_y = grad_y, .heap = heap, .per = per, .need_u = need_u, .on_stack = on_stack,

@@ -368,7 +368,8 @@ CGP_API cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *va
  * between calls, joined by cgp_gp_destroy), one call at a time and only while that has been faster lately; a
  * concurrent call runs without them rather than wait; larger batches (about 1 ms) start their own. Does not
  * allocate for up to 3 frames when N + D' <= 1024, nor for more when 4 (N + d_in + D') <= 1024 (stack
- * scratch); otherwise one allocation per call. Const, thread-safe.
+ * scratch); otherwise one allocation per call; and the team once, at the first batch that uses it. Const,
+ * thread-safe.
  * Errors: INVALID_ARG (NULL, m = 0), NONFINITE (X), BAD_STATE (unfitted), OUT_OF_MEMORY. */
 CGP_API cgp_status cgp_gp_predict(const cgp_gp *gp, size_t m, const double *X, double *mean_out,
                                   double *var_out, int threads, cgp_error *err);
