@@ -1695,7 +1695,8 @@ static cgp_deformer *new_basis_deformer(const cgp_allocator *al, size_t n, size_
     return d;
 }
 
-CGP_COLD cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator, int threads, cgp_deformer **out,
+CGP_COLD
+cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator, int threads, cgp_deformer **out,
                                    cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;

@@ -319,7 +319,8 @@ static cgp_status build_solver(cgp_editor *e, const cgp_solver_opts *sopts, cgp_
 }
 
 /* Both constructors: the mesh is a rest mesh to factorise (V, F, marker_vertices) or a face's basis. */
-CGP_COLD static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
+CGP_COLD
+static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const double *V, size_t n_faces,
                                 const int64_t *F, const int64_t *marker_vertices, const cgp_face *face,
                                 const double *target_neutral, const cgp_editor_opts *opts, cgp_editor **out,
                                 cgp_error *err) {

@@ -1661,7 +1661,8 @@ static cgp_status read_fail(cgp_reader *r, cgp_error *err, const char *what) {
     return cgp_fail(err, CGP_ERR_BAD_FORMAT, "%s: Gaussian process %s", r->what ? r->what : "input", what);
 }
 
-CGP_COLD cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err) {
+CGP_COLD
+cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
     CGP_CHECK_NOT_NULL(err, r, "r");

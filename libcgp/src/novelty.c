@@ -91,8 +91,8 @@ double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, 
 }
 
 /* cold (here and the build): once per style, so built for size (the engine runtime's budget) */
-CGP_COLD cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv,
-                                                          cgp_error *err) {
+CGP_COLD
+cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_novelty *nv, cgp_error *err) {
     const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES, nb = (n + L - 1) / L;
     double *B = cgp_alloc_array(a, nb * L * d, sizeof(double));
     if (!B) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "the style's novelty guard: out of memory");
@@ -109,7 +109,8 @@ CGP_COLD cgp_status cgp_novelty_make_blocks(const cgp_allocator *a, cgp_style_no
  * the radius R = the largest distance from a kept frame to its nearest kept frame at least one second away
  * (how far apart the source's own content gets), and the fallback the guard shrinks toward: the mean
  * training edit when the edits are nearly constant (|mean|^2 >= 0.9 mean |e_i|^2), else none. */
-CGP_COLD cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
+CGP_COLD
+cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n_src, size_t d, double fps,
                              const cgp_gp *gp, cgp_style_novelty *out, cgp_error *err) {
     size_t stride = (n_src + CGP_STYLE_MAX_SOURCE - 1) / CGP_STYLE_MAX_SOURCE, n = (n_src + stride - 1) / stride;
     double *F = cgp_alloc_array(a, n * d, sizeof(double));

@@ -1085,7 +1085,8 @@ static int all_finite(const double *x, size_t n) {
     return 1;
 }
 
-CGP_COLD cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_allocator *allocator,
+CGP_COLD
+cgp_status cgp_region_model_read(cgp_reader *rd, uint32_t version, const cgp_allocator *allocator,
                                  cgp_region_model **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;

@@ -152,7 +152,8 @@ static void full_factor(cgp_rig *r) {
     cgp_rig_scratch_destroy(s);
 }
 
-CGP_COLD cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
+CGP_COLD
+cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double *neutral, const double *lower,
                           const double *upper, const cgp_rig_opts *opts, cgp_rig **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;

@@ -137,7 +137,8 @@ void cgp_solver_destroy(cgp_solver *s) {
     cgp_free(&a, s);
 }
 
-CGP_COLD cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_offset, const double *decode_jacobian,
+CGP_COLD
+cgp_status cgp_solver_create(size_t d, size_t n_markers, const double *decode_offset, const double *decode_jacobian,
                              const int *feature_label, const int *feature_region, const int *marker_region,
                              size_t n_regions, const cgp_solver_opts *opts, cgp_solver **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
