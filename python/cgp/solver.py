@@ -140,10 +140,25 @@ class SolveReports(_abc.Sequence):
     a list's. The per-constraint columns for every frame at once, (F, C) arrays in constraint order: `active`,
     `met`, `residual`, `requested` (what warn_unmet reads), from `column(name)`."""
 
-    __slots__ = ("_constraints", "_d", "_n")
+    __slots__ = ("_constraints", "_d", "_n", "_scalars")
 
     def __init__(self, constraints: tuple, d: dict, n: int):
-        self._constraints, self._d, self._n = constraints, d, n
+        self._constraints, self._d, self._n, self._scalars = constraints, d, n, None
+
+    def _frame(self, f: int) -> SolveReport:
+        """Frame f's report, the scalar columns turned into Python values once, at the first read (per frame,
+        the numpy indexing and conversions took ~35 us: more than the C solve of the frame)."""
+        d = self._d
+        if self._scalars is None:
+            self._scalars = (list(d["method"]), d["iterations"].tolist(), d["rounds"].tolist(),
+                             d["n_fixed"].tolist(), d["all_met"].tolist(), d["blend"].tolist(),
+                             d["objective"].tolist())
+        method, iterations, rounds, n_fixed, all_met, blend, objective = self._scalars
+        return SolveReport(constraints=self._constraints, method=method[f], iterations=iterations[f],
+                           rounds=rounds[f], n_fixed=n_fixed[f], all_met=all_met[f], blend=blend[f],
+                           objective=objective[f], weight=d["weight"][f], residual=d["residual"][f],
+                           requested=d["requested"][f], tolerance=d["tolerance"][f], active=d["active"][f],
+                           exact=d["exact"][f], met=d["met"][f])
 
     def __len__(self) -> int:
         return self._n
@@ -156,7 +171,7 @@ class SolveReports(_abc.Sequence):
         i = int(f) + (self._n if f < 0 else 0)
         if not 0 <= i < self._n:
             raise IndexError(f"frame {int(f)} out of range for {self._n} reports")
-        return _report(self._constraints, self._d, i)
+        return self._frame(i)
 
     def column(self, name: str) -> np.ndarray:
         return np.asarray(self._d[name])
