@@ -36,33 +36,36 @@ static pid_t busy_child(int pin) {
     return p;
 }
 
+/* The deformer's frame on d, CALLS calls one after the other, into t. */
+static void frames_in_a_row(cgp_deformer *d, const float *H, size_t frames, size_t h, float *out, double *t) {
+    cgp_error e;
+    for (size_t r = 0; r < CALLS; ++r) {
+        double t0 = bench_now_us();
+        cgp_deformer_deform_f32(d, H + (r % frames) * 3 * h, out, &e);
+        t[r] = bench_now_us() - t0;
+    }
+}
+
 /* The deformer's frame on d[0] (default threads) and d[1] (threads=1) alternating call by call, so that both
  * see the same moments of this shared machine (timed one after the other, a condition's second half ran up to
- * 2x faster than its first: session 7): stats of each in res[0], res[1]. */
+ * 2x faster than its first: session 7; CGP_BENCH_SEQ=1 times them so anyway): stats of each in res[0], res[1]. */
 static void frame_stats(cgp_deformer *const d[2], const float *H, size_t frames, size_t h, float *out, double *t,
                         double *t1, bench_stats res[2]) {
     cgp_error e;
     for (size_t r = 0; r < 100; ++r) cgp_deformer_deform_f32(d[r & 1], H + (r % frames) * 3 * h, out, &e);
     if (getenv("CGP_BENCH_SEQ")) {
+        frames_in_a_row(d[0], H, frames, h, out, t);
+        frames_in_a_row(d[1], H, frames, h, out, t1);
+    } else {
         for (size_t r = 0; r < CALLS; ++r) {
+            const float *hr = H + (r % frames) * 3 * h;
             double t0 = bench_now_us();
-            cgp_deformer_deform_f32(d[0], H + (r % frames) * 3 * h, out, &e);
-            t[r] = bench_now_us() - t0;
+            cgp_deformer_deform_f32(d[0], hr, out, &e);
+            double ta = bench_now_us();
+            cgp_deformer_deform_f32(d[1], hr, out, &e);
+            t1[r] = bench_now_us() - ta;
+            t[r] = ta - t0;
         }
-        for (size_t r = 0; r < CALLS; ++r) {
-            double t0 = bench_now_us();
-            cgp_deformer_deform_f32(d[1], H + (r % frames) * 3 * h, out, &e);
-            t1[r] = bench_now_us() - t0;
-        }
-    } else
-    for (size_t r = 0; r < CALLS; ++r) {
-        const float *hr = H + (r % frames) * 3 * h;
-        double t0 = bench_now_us();
-        cgp_deformer_deform_f32(d[0], hr, out, &e);
-        double ta = bench_now_us();
-        cgp_deformer_deform_f32(d[1], hr, out, &e);
-        t1[r] = bench_now_us() - ta;
-        t[r] = ta - t0;
     }
     res[0] = bench_summarise(t, CALLS);
     res[1] = bench_summarise(t1, CALLS);
