@@ -124,14 +124,13 @@ def _check_constraints(constraints) -> tuple:
     return tuple(constraints)
 
 
-def _report(constraints: tuple, d: dict, f: int | None = None) -> SolveReport:
-    pick = (lambda a: a) if f is None else (lambda a: a[f])
-    return SolveReport(constraints=constraints, method=pick(d["method"]), iterations=int(pick(d["iterations"])),
-                       rounds=int(pick(d["rounds"])), n_fixed=int(pick(d["n_fixed"])),
-                       all_met=bool(pick(d["all_met"])), blend=float(pick(d["blend"])),
-                       objective=float(pick(d["objective"])), weight=pick(d["weight"]),
-                       residual=pick(d["residual"]), requested=pick(d["requested"]), tolerance=pick(d["tolerance"]), active=pick(d["active"]),
-                       exact=pick(d["exact"]), met=pick(d["met"]))
+def _report(constraints: tuple, d: dict) -> SolveReport:
+    """The SolveReport of a one-frame solve's dict (sequence calls: SolveReports)."""
+    return SolveReport(constraints=constraints, method=d["method"], iterations=int(d["iterations"]),
+                       rounds=int(d["rounds"]), n_fixed=int(d["n_fixed"]), all_met=bool(d["all_met"]),
+                       blend=float(d["blend"]), objective=float(d["objective"]), weight=d["weight"],
+                       residual=d["residual"], requested=d["requested"], tolerance=d["tolerance"],
+                       active=d["active"], exact=d["exact"], met=d["met"])
 
 
 class SolveReports(_abc.Sequence):
