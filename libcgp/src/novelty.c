@@ -30,20 +30,6 @@ __attribute__((noinline)) static void try_row(const double *x, const double *row
     if (acc < *best) *best = acc, *arg = f;
 }
 
-/* The smallest sum over rows [0, n) except [skip_lo, skip_hi), and its row in *arg (unchanged when every row
- * is skipped: INFINITY). Row *arg is tried first: a near row found first (the previous frame's nearest, for
- * a take's next frame) beats most rows within their first features. The value does not depend on *arg: each
- * row's sum is added in the same order whichever is tried first, and the minimum of the same sums is one. */
-static inline double nearest_sq(const double *x, const double *rows, size_t n, size_t d, const double *inv,
-                                size_t skip_lo, size_t skip_hi, size_t *arg) {
-    double best = INFINITY;
-    const size_t first = *arg < n && !(*arg >= skip_lo && *arg < skip_hi) ? *arg : n;
-    if (first < n) try_row(x, rows + first * d, d, inv, first, &best, arg);
-    for (size_t f = 0; f < n; ++f)
-        if (f != first && !(f >= skip_lo && f < skip_hi)) try_row(x, rows + f * d, d, inv, f, &best, arg);
-    return best;
-}
-
 /* Lanes [0, LANES) of block q's sums, features [j0, j1) added to acc in order. */
 static inline void add_block_terms(const double *x, const double *q, const double *inv, size_t j0, size_t j1,
                                    double *acc) {
@@ -58,19 +44,24 @@ static inline void add_block_terms(const double *x, const double *q, const doubl
     }
 }
 
-/* The search: the hint frame and the one after it first (a take's next frame is often near the next source
+/* The smallest sum over the source frames outside [skip_lo, skip_hi) (the build's frames near the one it
+ * measures; an engine's search skips none), and its frame in *hint (unchanged when every frame is skipped:
+ * INFINITY). The hint frame and the one after it first (a take's next frame is often near the next source
  * frame: the style applied to its own take), then every frame, four side by side (nv->blocks), a block left as
  * soon as all four are beaten: after its first 4 features, then every 8 (a check after every feature took
  * twice as long: it stops the lanes' loop from running ahead). Each frame's sum adds its terms in the order
- * j = 0, 1, ... whichever way it is reached, so the minimum is the same bits as a plain scan's. */
-double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, size_t *hint) {
+ * j = 0, 1, ... whichever way it is reached, so the minimum is the same bits as a plain scan's, whatever the
+ * hint. A skipped frame only ever keeps a block from being left early: it is never taken. */
+static double nearest_sq(const cgp_style_novelty *nv, const double *x, size_t skip_lo, size_t skip_hi,
+                         size_t *hint) {
     const size_t n = nv->n, d = nv->d, L = CGP_NOVELTY_LANES;
     const double *inv = nv->inv_scale;
     double best = INFINITY;
-    size_t arg = *hint < n ? *hint : 0;
-    const size_t first = arg, second = first + 1 < n ? first + 1 : 0;
-    try_row(x, nv->features + first * d, d, inv, first, &best, &arg);
-    if (second != first) try_row(x, nv->features + second * d, d, inv, second, &best, &arg);
+    size_t arg = *hint;
+    const size_t first = *hint < n ? *hint : 0, second = first + 1 < n ? first + 1 : 0;
+    if (!(first >= skip_lo && first < skip_hi)) try_row(x, nv->features + first * d, d, inv, first, &best, &arg);
+    if (second != first && !(second >= skip_lo && second < skip_hi))
+        try_row(x, nv->features + second * d, d, inv, second, &best, &arg);
     for (size_t b = 0; b * L < n; ++b) {
         const double *q = nv->blocks + b * d * L;
         double acc[CGP_NOVELTY_LANES] = {0};
@@ -83,11 +74,15 @@ double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, 
         }
         if (beaten) continue;
         add_block_terms(x, q, inv, j, d, acc);
-        for (size_t l = 0; l < L && b * L + l < n; ++l)
-            if (acc[l] < best) best = acc[l], arg = b * L + l;
+        for (size_t l = 0, f = b * L; l < L && f < n; ++l, ++f)
+            if (acc[l] < best && !(f >= skip_lo && f < skip_hi)) best = acc[l], arg = f;
     }
     *hint = arg;
-    return sqrt(best / (double)d);
+    return best;
+}
+
+double cgp_style_novelty_distance(const cgp_style_novelty *nv, const double *x, size_t *hint) {
+    return sqrt(nearest_sq(nv, x, 0, 0, hint) / (double)nv->d);
 }
 
 /* cold (here and the build): once per style, so built for size (the engine runtime's budget) */
@@ -136,33 +131,29 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
         if (sc[j] < floor_s) sc[j] = floor_s;
         inv[j] = 1.0 / sc[j];
     }
-    /* frames at least one second apart, in kept rows; a short source compares every other frame */
+    cgp_style_novelty nv = {n, d, F, sc, inv, fb, 0.0, NULL};
+    cgp_status st = cgp_novelty_make_blocks(a, &nv, err);
+    double msq = 0.0;
+    if (st == CGP_OK) st = cgp_gp_edit_moments(gp, fb, d, &msq, err);
+    if (st != CGP_OK) {
+        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv), cgp_free(a, (void *)nv.blocks);
+        return st;
+    }
+    double mn = 0.0;
+    for (size_t j = 0; j < d; ++j) mn += fb[j] * fb[j];
+    if (!(mn >= 0.9 * msq)) memset(fb, 0, d * sizeof(double));
+    /* frames at least one second apart, in kept rows (the guard's own search, the frames near f skipped); a
+     * short source compares every other frame */
     size_t gap = (size_t)ceil(fps / (double)stride);
     if (gap >= n) gap = 1;
     double R2 = 0.0; /* in squared sums: R = sqrt(R2 / d) */
-    size_t arg = 0; /* the previous frame's nearest first: near this frame's too */
+    size_t hint = 0; /* the previous frame's nearest first: near this frame's too */
     for (size_t f = 0; f < n; ++f) {
-        double best = nearest_sq(F + f * d, F, n, d, inv, f + 1 > gap ? f + 1 - gap : 0, f + gap, &arg);
+        double best = nearest_sq(&nv, F + f * d, f + 1 > gap ? f + 1 - gap : 0, f + gap, &hint);
         if (isfinite(best) && best > R2) R2 = best;
     }
-    double R = sqrt(R2 / (double)d);
-    if (!(R > 1e-6)) R = 1e-6;
-    double msq = 0.0;
-    cgp_status st = cgp_gp_edit_moments(gp, fb, d, &msq, err);
-    if (st == CGP_OK) {
-        double mn = 0.0;
-        for (size_t j = 0; j < d; ++j) mn += fb[j] * fb[j];
-        if (!(mn >= 0.9 * msq)) memset(fb, 0, d * sizeof(double));
-    }
-    if (st != CGP_OK) {
-        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
-        return st;
-    }
-    *out = (cgp_style_novelty){n, d, F, sc, inv, fb, R, NULL};
-    st = cgp_novelty_make_blocks(a, out, err);
-    if (st != CGP_OK) {
-        cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
-        *out = (cgp_style_novelty){0};
-    }
-    return st;
+    nv.radius = sqrt(R2 / (double)d);
+    if (!(nv.radius > 1e-6)) nv.radius = 1e-6;
+    *out = nv;
+    return CGP_OK;
 }

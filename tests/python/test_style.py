@@ -95,6 +95,15 @@ def test_file_layout(learnt):
     scale = np.frombuffer(blob, "<f8", d, pos + 16 + 24)
     sd = X[::stride].std(axis=0)
     np.testing.assert_allclose(scale, np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2))), rtol=1e-12)
+    # the radius: the largest distance from a kept frame to its nearest kept frame at least one second away
+    # (the build runs the guard's own search with the frames near each skipped: novelty.c), in numpy
+    scaled = rows / scale
+    dist = np.sqrt(((scaled[:, None, :] - scaled[None, :, :]) ** 2).mean(-1))
+    gap = int(np.ceil(style.fps / stride))
+    gap = 1 if gap >= n else gap
+    near = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) < gap
+    nearest = np.where(near, np.inf, dist).min(axis=1)  # inf: a frame with no other a second away
+    assert radius == pytest.approx(max(float(nearest[np.isfinite(nearest)].max()), 1e-6), rel=1e-12)
     # KEYS v1: u64 n, n u64 frame indices, n*M*3 f64 edited markers (what EditSession.apply keeps exactly)
     tag, sver, pos, size = sections[4]
     assert sver == 1
