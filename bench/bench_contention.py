@@ -77,10 +77,10 @@ def timed(fn, calls):
     return float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])
 
 
-def timed_pair(fa, fb, calls, gap=0.0):
+def timed_pair(fa, fb, calls, gap=0.0, ratios=False):
     """timed() of two calls alternating call by call: (median, p99) in ms of each. gap: seconds slept before
     each timed call (untimed), so that threads still spinning after the other call (OpenBLAS's spin for ~0.1 s
-    after each call) do not take the cores from this one."""
+    after each call) do not take the cores from this one. ratios: also paired() of the a/b call ratios."""
     for r in range(min(50, calls)):
         fa(r), fb(r)
     ta, tb = np.empty(calls), np.empty(calls)
@@ -97,7 +97,21 @@ def timed_pair(fa, fb, calls, gap=0.0):
     for ts in (ta, tb):
         ts = np.sort(ts) * 1e3
         out.append((float(np.median(ts)), float(ts[min(calls - 1, int(0.99 * calls))])))
+    if ratios:
+        out.append(paired(ta / tb))
     return out
+
+
+def paired(r):
+    """Median and quartiles of call-by-call ratios (each call against the peer call next to it): a drift of
+    the machine's speed over the run (up to 2x from one minute to the next here) moves both calls of a pair
+    alike, so it cancels in their ratio but not always in the ratio of two medians."""
+    q1, med, q3 = np.percentile(np.asarray(r, float), [25, 50, 75])
+    return float(med), float(q1), float(q3)
+
+
+def fmt_paired(p):
+    return f"{p[0]:.2f}x (quartiles {p[1]:.2f}-{p[2]:.2f})"
 
 
 def deform_setup():
@@ -237,11 +251,11 @@ def part2():
     G = np.empty((n, 3 * FRAMES), np.float32)
     # batch and sgemm alternate call by call, so that both see the same minutes of this shared machine; then
     # both on one thread (OpenBLAS limited by threadpoolctl): kernel efficiency apart from the threading split
-    (t_batch, t_gemm) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
-                                   lambda r: W @ D, reps, gap=0.2)
+    (t_batch, t_gemm, r_gemm) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
+                                           lambda r: W @ D, reps, gap=0.2, ratios=True)
     # and against numpy's out= path, which allocates nothing either (the peer above pays its output's page faults)
-    (t_batch_k, t_gemm_kept) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
-                                          lambda r: np.matmul(W, D, out=G), reps, gap=0.2)
+    (t_batch_k, t_gemm_kept, r_kept) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32"),
+                                                  lambda r: np.matmul(W, D, out=G), reps, gap=0.2, ratios=True)
     with threadpool_limits(1, "blas"):
         (t_batch1, t_gemm1) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1),
                                          lambda r: W @ D, reps, gap=0.2)
@@ -261,9 +275,10 @@ def part2():
           f"(basis-sized {W.nbytes / 2**20:.1f} MB, cache-resident), sgemm {flops / 1e9:.1f} GFLOP/s (2048^3)")
     print(f"  500-frame batch deform f32 (out= kept): median {t_batch[0]:.2f} ms ({1e3 * t_batch[0] / FRAMES:.1f} "
           f"us/frame), p99 {t_batch[1]:.2f} | one sgemm W({n}x{h}) @ D({h}x{3 * FRAMES}) {t_gemm[0]:.2f} ms, p99 "
-          f"{t_gemm[1]:.2f} (alternating with the batch) | ratio {t_batch[0] / t_gemm[0]:.2f}x (target <= 1.0) | "
-          f"against np.matmul(out=) alternating: batch {t_batch_k[0]:.2f}, sgemm {t_gemm_kept[0]:.2f} ms, ratio "
-          f"{t_batch_k[0] / t_gemm_kept[0]:.2f}x | FLOP floor {gemm_floor:.2f} ms "
+          f"{t_gemm[1]:.2f} (alternating with the batch) | ratio {t_batch[0] / t_gemm[0]:.2f}x, call by call "
+          f"{fmt_paired(r_gemm)} (target <= 1.0) | against np.matmul(out=) alternating: batch {t_batch_k[0]:.2f}, "
+          f"sgemm {t_gemm_kept[0]:.2f} ms, ratio {t_batch_k[0] / t_gemm_kept[0]:.2f}x, call by call "
+          f"{fmt_paired(r_kept)} | FLOP floor {gemm_floor:.2f} ms "
           f"({t_batch[0] / gemm_floor:.1f}x above)")
     print(f"    one thread each (threads=1, OpenBLAS 1 thread): batch {t_batch1[0]:.2f} ms, sgemm {t_gemm1[0]:.2f} ms, "
           f"ratio {t_batch1[0] / t_gemm1[0]:.2f}x; the batch's 2-thread speed-up {t_batch1[0] / t_batch[0]:.2f}x, "
@@ -303,7 +318,7 @@ def part2():
     ds = cgp.ThinShellDeformer(seq.rest_vertices, seq.faces, seq.marker_vertices)
     face_basis = ds.basis.astype(np.float32)
     Dall = np.ones((face_basis.shape[1], 3 * FRAMES), np.float32)
-    reps = 5 if QUICK else 11
+    reps = 5 if QUICK else 15
     markers_out = session.apply().markers
     # EditSession.apply on this rig take = the C editor's weights path (the markers edit, then the rig weights
     # solved from the edited markers as cgp_rig_solve_sequence does: warm starts within chunks, rig.c) + the
@@ -320,6 +335,9 @@ def part2():
         "nomesh": lambda r: style._apply_features(seq, [], guard=None, threads=None, mesh_fn=lambda m: None,
                                                   key_frames=True, space=None),
         "meshonly": lambda r: session.mesh_of(markers_out),
+        # the peer's sgemm into one array kept across calls, timed between the meshes and the whole apply so
+        # that the call-by-call ratios below pair neighbours
+        "sg_out": lambda r: np.matmul(face_basis, Dall, out=sg_out),
         "mesh": lambda r: session.apply(),
         "three": lambda r: session.apply(three),
         "sg": lambda r: face_basis @ Dall,
@@ -327,7 +345,6 @@ def part2():
         # markers, and the whole weights path (forward rig, the edit, each frame's inverse rig solve)
         "ed_mark": lambda r: ed_w.edit_sequence(rig_markers),
         "ed_w": lambda r: ed_w.edit_weights(seq.weights),
-        "sg_out": lambda r: np.matmul(face_basis, Dall, out=sg_out),  # into one array kept across calls
     }
     sg_out = np.empty((face_basis.shape[0], Dall.shape[1]), np.float32)
     ed_w = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices)
@@ -353,6 +370,10 @@ def part2():
             fn(0)
             samples[k].append(1e3 * (time.perf_counter() - t))
     med = {k: float(np.median(v)) for k, v in samples.items()}
+    sa = {k: np.asarray(v) for k, v in samples.items()}
+    pair_apply = paired(sa["mesh"] / (sa["mark"] + sa["sg_out"]))
+    pair_mesh = paired(sa["meshonly"] / sa["sg_out"])
+    pair_three = paired(100 * (sa["three"] / sa["mesh"] - 1))
     peer = med["mark"] + med["sg"]
     print(f"  apply 500 frames (sample, {len(seq.rest_vertices)} v; medians of {reps}, interleaved): markers alone "
           f"{med['mark']:.1f} ms (the apply's settings: guard on, key frames kept; guard off "
@@ -396,6 +417,10 @@ def part2():
              f"{med['mesh'] / (med['nomesh'] + med['sg_out']):.2f}x; the meshes alone / that sgemm "
              f"{med['meshonly'] / med['sg_out']:.2f}x (target <= 1.0); 3 constraints add "
              f"{100 * (med['three'] / med['mesh'] - 1):.0f}% (target <= 30%)" if "nomesh" in med else ""))
+    print(f"  RATIOS call by call (each piece against its neighbours of the same round, medians of {reps} rounds): "
+          f"apply / (markers alone + sgemm into a kept array) {fmt_paired(pair_apply)} (target <= 1.2); the "
+          f"meshes alone / that sgemm {fmt_paired(pair_mesh)}; 3 constraints add {pair_three[0]:.0f}% (quartiles "
+          f"{pair_three[1]:.0f}-{pair_three[2]:.0f}%; target <= 30%)")
     print(f"  load average at end {load()}")
 
 
