@@ -259,15 +259,16 @@ def part2():
     with threadpool_limits(1, "blas"):
         (t_batch1, t_gemm1) = timed_pair(lambda r: d.deform_sequence(H, out=seq32, dtype="float32", threads=1),
                                          lambda r: W @ D, reps, gap=0.2)
-        # and their CPU time (process_time): on a loaded machine the wall time of one thread includes the
+        # and their CPU time (thread_time: the calling thread's alone, so threads of OpenBLAS still spinning
+        # after an earlier call do not count): on a loaded machine the wall time of one thread includes the
         # minutes it waited for a core, its CPU time does not (cache sharing still counts)
         cpu = {"batch": [], "sgemm": []}
         for _ in range(reps):
             for k, fn in (("batch", lambda: d.deform_sequence(H, out=seq32, dtype="float32", threads=1)),
                           ("sgemm", lambda: W @ D)):
-                c = time.process_time()
+                c = time.thread_time()
                 fn()
-                cpu[k].append(1e3 * (time.process_time() - c))
+                cpu[k].append(1e3 * (time.thread_time() - c))
         c_batch1, c_gemm1 = (float(np.median(cpu[k])) for k in ("batch", "sgemm"))
     gemm_floor = 2.0 * n * h * 3 * FRAMES / flops * 1e3
     gemv_floor = W.nbytes / cache * 1e3
@@ -394,14 +395,16 @@ def part2():
               f"{med['ed_w'] - med['ed_mark']:.1f} ({1e3 * (med['ed_w'] - med['ed_mark']) / FRAMES:.1f} us/frame)")
     if "ed_w" in med:
         # CPU time on one thread: what the weights path costs the machine, little moved by the other processes'
-        # load (wall-clock medians above are); alternating the two calls, medians of 15
+        # load (wall-clock medians above are); alternating the two calls, medians of 15. thread_time, not
+        # process_time: the latter also counted OpenBLAS's threads spinning after the sgemm timed before
+        # (15.8 us a frame for the rig part in session 8's runs, 8 us on the calling thread)
         cpu = {"ed_w": [], "ed_mark": []}
         for _ in range(15):
             for k, fn in (("ed_w", lambda: ed_w.edit_weights(seq.weights, threads=1)),
                           ("ed_mark", lambda: ed_w.edit_sequence(rig_markers, threads=1))):
-                t = time.process_time()
+                t = time.thread_time()
                 fn()
-                cpu[k].append(1e6 * (time.process_time() - t) / FRAMES)
+                cpu[k].append(1e6 * (time.thread_time() - t) / FRAMES)
         cw, cm = (float(np.median(cpu[k])) for k in ("ed_w", "ed_mark"))
         print(f"    threads=1 CPU time per frame: edit_weights {cw:.1f} us = the markers edit {cm:.1f} + forward rig "
               f"and inverse solve {cw - cm:.1f} us")
