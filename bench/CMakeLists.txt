@@ -21,6 +21,7 @@ add_executable(bench_runtime_full bench_runtime.c)
 target_compile_definitions(bench_runtime_full PRIVATE CGP_BENCH_FULL)
 target_link_libraries(bench_runtime_full PRIVATE cgp::cgp m)
 cgp_add_bench(bench_contention)  # issue 16: the deformer's frame beside busy processes
+cgp_add_bench(bench_sparse_basis)  # issue 16: a sparsified basis measured against the dense ones (prototype)
 # The GP fit's own L-BFGS against nlopt's NLOPT_LD_LBFGS in the same run: built from libcgp's sources (it calls
 # gp.c's internal cgp_gp_fit_with) and linked with nlopt itself; a benchmark, never shipped or installed.
 get_target_property(_cgp_sources cgp SOURCES)
