@@ -160,6 +160,8 @@ def part1():
         ed_plain = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
         ed_rig = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
         ed_rig.set_rig(seq.rig)  # the engine's morph-target face: weights in, edited weights out (issue 15)
+        ed_rig_warm = cgp.Editor(style, (seq.rest_vertices, seq.faces), seq.marker_vertices, threads=threads)
+        ed_rig_warm.set_rig(seq.rig)
         calls[threads] = {
             f"deform frame ({name}, {len(V)} v)": (lambda r, d=d, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
             "deform frame, float16 basis": (lambda r, d=d16, out=out: d.deform(H[r % FRAMES], out=out), CALLS),
@@ -170,6 +172,10 @@ def part1():
             "C editor frame, rig weights": (lambda r, ed=ed_rig: ed.edit_frame_weights(r % FRAMES,
                                                                                       seq.weights[r % FRAMES]),
                                             CALLS),
+            # as an engine plays a take: each frame warm-started from the weights it got for the one before
+            "C editor frame, rig weights, warm": (lambda r, ed=ed_rig_warm, last=[None]: last.__setitem__(
+                0, ed.edit_frame_weights(r % FRAMES, seq.weights[r % FRAMES],
+                                         last[0] if r % FRAMES else None)[0]), CALLS),
         }
     conditions = [("quiet", Busy(0)), ("one busy process", Busy(1)),
                   (f"one busy process pinned to core {os.cpu_count() - 1}", Busy(1, pin=os.cpu_count() - 1)),
