@@ -94,20 +94,13 @@ static void gp_stats(const cgp_gp *gp, const double *X, size_t frames, size_t d,
 int main(int argc, char **argv) {
     const char *quick = getenv("CGP_BENCH_QUICK");
     if (quick && quick[0] == '1') CALLS = 800;
-    const char *cands[] = {argc > 1 ? argv[1] : "", "../shared/data/ict/neutral.obj",
-                           "../../shared/data/ict/neutral.obj", "/work/shared/data/ict/neutral.obj"};
     mesh g;
-    int have = 0;
-    for (size_t q = 0; q < 4 && !have; ++q) have = cands[q][0] && read_obj(cands[q], &g);
-    if (!have) g = grid(97, 97);
+    const int have = ict_or_grid(argc > 1 ? argv[1] : NULL, &g, 97, 97);
     const size_t nh = 90, frames = 500;
     int64_t *hs = farthest(&g, nh);
     float *H = malloc(frames * 3 * nh * sizeof(float)), *out = malloc(3 * g.n * sizeof(float));
     double *t = malloc(CALLS * sizeof(double));
-    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
-    for (size_t i = 0; i < g.n; ++i)
-        for (int c = 0; c < 3; ++c) lo[c] = fmin(lo[c], g.V[3 * i + c]), hi[c] = fmax(hi[c], g.V[3 * i + c]);
-    double scale = fmax(hi[0] - lo[0], fmax(hi[1] - lo[1], hi[2] - lo[2]));
+    const double scale = mesh_scale(&g);
     unsigned long long st = 1;
     for (size_t f = 0; f < frames; ++f)
         for (size_t k = 0; k < nh; ++k)

@@ -78,6 +78,25 @@ static inline int read_obj(const char *path, mesh *g) {
     return g->n > 0 && g->m > 0;
 }
 
+/* The ICT face: `path` when given (non-empty), else ../shared's from the usual working directories; else the
+ * nx x ny grid. Returns 1 when a face file was read. */
+static inline int ict_or_grid(const char *path, mesh *g, size_t nx, size_t ny) {
+    const char *cands[] = {path ? path : "", "../shared/data/ict/neutral.obj", "../../shared/data/ict/neutral.obj",
+                           "/work/shared/data/ict/neutral.obj"};
+    for (size_t q = 0; q < sizeof cands / sizeof *cands; ++q)
+        if (cands[q][0] && read_obj(cands[q], g)) return 1;
+    *g = grid(nx, ny);
+    return 0;
+}
+
+/* The largest side of g's bounding box: the scale the benchmarks' offsets are relative to. */
+static inline double mesh_scale(const mesh *g) {
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    for (size_t i = 0; i < g->n; ++i)
+        for (int c = 0; c < 3; ++c) lo[c] = fmin(lo[c], g->V[3 * i + c]), hi[c] = fmax(hi[c], g->V[3 * i + c]);
+    return fmax(hi[0] - lo[0], fmax(hi[1] - lo[1], hi[2] - lo[2]));
+}
+
 static inline int64_t *farthest(const mesh *g, size_t k) {
     int64_t *h = malloc(k * sizeof *h);
     double *dist = malloc(g->n * sizeof *dist);

@@ -104,18 +104,11 @@ int main(int argc, char **argv) {
         printf("bench_sparse_basis: skipped (the prototype kernel needs AVX2, FMA and F16C)\n");
         return 0;
     }
-    const char *cands[] = {argc > 1 ? argv[1] : "", "../shared/data/ict/neutral.obj",
-                           "../../shared/data/ict/neutral.obj", "/work/shared/data/ict/neutral.obj"};
     mesh g;
-    int have = 0;
-    for (size_t q = 0; q < 4 && !have; ++q) have = cands[q][0] && read_obj(cands[q], &g);
-    if (!have) g = grid(97, 97);
+    const int have = ict_or_grid(argc > 1 ? argv[1] : NULL, &g, 97, 97);
     const size_t nh = 90, frames = 500, n = g.n;
     int64_t *hs = farthest(&g, nh);
-    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
-    for (size_t i = 0; i < n; ++i)
-        for (int c = 0; c < 3; ++c) lo[c] = fmin(lo[c], g.V[3 * i + c]), hi[c] = fmax(hi[c], g.V[3 * i + c]);
-    const double scale = fmax(hi[0] - lo[0], fmax(hi[1] - lo[1], hi[2] - lo[2]));
+    const double scale = mesh_scale(&g);
     float *H = malloc(frames * 3 * nh * sizeof(float)), *rest = malloc(3 * n * sizeof(float));
     float *rest_h = malloc(3 * nh * sizeof(float)), *off = malloc(3 * nh * sizeof(float));
     float *ref = malloc(3 * n * sizeof(float)), *out = malloc(3 * n * sizeof(float));
