@@ -383,9 +383,10 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
         cgp_check_finite(F, (size_t)(n * d), "features", err) != CGP_OK)
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: NaN or Inf");
     for (size_t j = 0; j < d; ++j) {
-        if (!(sc[j] > 0))
-            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive", j);
         inv[j] = 1.0 / sc[j];
+        if (!(sc[j] > 0) || !isfinite(inv[j])) /* a denormal s_j: 1 / s_j = inf, every frame infinitely far */
+            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive with a "
+                            "finite reciprocal", j);
     }
     return cgp_novelty_make_blocks(&s->alloc, &s->nov, err);
 }

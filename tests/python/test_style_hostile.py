@@ -133,3 +133,23 @@ def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
                 cgp.StyleModel.from_bytes(data)
         else:
             cgp.StyleModel.from_bytes(data)
+
+
+def test_a_novelty_scale_whose_reciprocal_overflows_is_refused(blob):
+    """Attack pass 9: a NOVL scale s_j of 1e-310 (positive, finite, denormal) loaded with 1 / s_j = inf, so every
+    term (x_j - row_j) / s_j was inf or NaN: the guard found every frame, the source's own included, infinitely
+    far (novelty 0, the whole edit shrunk away). It is refused at the load naming the scale; 1e-300 (a
+    reciprocal of 1e300) and 1e300 still load."""
+    header, secs = pieces(blob)
+    i = [t for t, *_ in secs].index(b"NOVL")
+    tag, ver, payload = secs[i]
+    n, d, _ = struct.unpack_from("<QQd", payload, 0)
+    for value, refused in ((1e-310, True), (5e-324, True), (1e-300, False), (1e300, False)):
+        p = bytearray(payload)
+        struct.pack_into("<d", p, 24 + 8 * (d - 1), value)  # the last feature's scale
+        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+        if refused:
+            with pytest.raises(FileFormatError, match=f"NOVL: scale {d - 1} "):
+                cgp.StyleModel.from_bytes(data)
+        else:
+            cgp.StyleModel.from_bytes(data)
