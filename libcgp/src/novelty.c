@@ -135,6 +135,11 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
     for (size_t j = 0; j < d; ++j) {
         if (sc[j] < floor_s) sc[j] = floor_s;
         inv[j] = 1.0 / sc[j];
+        if (!isfinite(sc[j])) { /* a spread (or the scales' mean square) beyond the double range: 1 / s_j = 0 */
+            cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.source_features: feature %zu's spread overflows "
+                            "(values beyond ~1e150)", j);
+        }
     }
     /* frames at least one second apart, in kept rows; a short source compares every other frame */
     size_t gap = (size_t)ceil(fps / (double)stride);

@@ -153,3 +153,22 @@ def test_a_novelty_scale_whose_reciprocal_overflows_is_refused(blob):
                 cgp.StyleModel.from_bytes(data)
         else:
             cgp.StyleModel.from_bytes(data)
+
+
+def test_source_features_whose_spread_overflows_are_refused(blob):
+    """Attack pass 9: finite source features near 1e200 (or whose scales' mean square overflows, near 1e160)
+    made a style whose novelty scales were inf (1 / s_j = 0: every frame at distance 0, the guard never
+    acting), and saving it failed with "the written file does not load back". The create refuses them, naming
+    the argument; 1e150 (far from every take, but finite scales) is still a style that saves and loads."""
+    style = cgp.StyleModel.from_bytes(blob)
+    X = style.region_model.encode(sample.sequence(0, frames=40).markers)
+
+    def make(src):
+        return cgp.StyleModel(style.region_model, style.gp, style.layout, style.source_neutral, fps=style.fps,
+                              source_features=src)
+
+    for big in (1e200, 1e160):
+        with pytest.raises(cgp.errors.InvalidArgumentError, match="source_features.*overflow"):
+            make(X * big)
+    m = make(X * 1e150)
+    cgp.StyleModel.from_bytes(m.to_bytes())
