@@ -1240,8 +1240,8 @@ cgp_status cgp_gp_fit_with(cgp_gp *gp, size_t n, size_t d_in, const double *S, s
     CGP_TRY(cgp_check_mul(n, d_in, &tmp, "S", err));
     CGP_TRY(cgp_check_mul(n, d_out, &tmp, "T", err));
     CGP_TRY(cgp_check_mul(n, n * sizeof(double), &tmp, "kernel matrix", err));
-    CGP_TRY(cgp_check_finite(S, n * d_in, "S", err));
-    CGP_TRY(cgp_check_finite(T, n * d_out, "T", err));
+    CGP_TRY(cgp_check_finite_rows(S, n, d_in, 1, 0, "S", "feature", err));
+    CGP_TRY(cgp_check_finite_rows(T, n, d_out, 1, 0, "T", "feature", err));
     const size_t nt = cgp_gp_n_theta(gp, d_in);
     if (theta) CGP_TRY(check_theta(theta, nt, "theta", err));
     else if (!optimize)
@@ -1442,7 +1442,7 @@ static cgp_status check_predict_args(const cgp_gp *gp, size_t m, const double *X
     size_t tmp;
     CGP_TRY(cgp_check_mul(m, gp->d_in, &tmp, "X", err));
     CGP_TRY(cgp_check_mul(m, gp->d_out, &tmp, "output", err));
-    CGP_TRY(cgp_check_finite(X, m * gp->d_in, "X", err));
+    CGP_TRY(cgp_check_finite_rows(X, m, gp->d_in, 1, 0, "X", "feature", err));
     return CGP_OK;
 }
 
@@ -1600,7 +1600,7 @@ cgp_status cgp_gp_neg_log_prob(const cgp_gp *gp, size_t m, const double *Y, cons
     CGP_TRY(check_predict_args(gp, m, X, err));
     CGP_CHECK_NOT_NULL(err, Y, "Y");
     CGP_CHECK_NOT_NULL(err, out, "out");
-    CGP_TRY(cgp_check_finite(Y, m * gp->d_out, "Y", err));
+    CGP_TRY(cgp_check_finite_rows(Y, m, gp->d_out, 1, 0, "Y", "feature", err));
     CGP_TRY(predict_batch(gp, m, X, Y, NULL, NULL, out, grad_y, threads, err));
     cgp_ok(err);
     return CGP_OK;

@@ -780,7 +780,7 @@ cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *
                         n_features);
     size_t total;
     CGP_TRY(cgp_check_mul(n_frames, n_features, &total, "features", err));
-    CGP_TRY(cgp_check_finite(features, total, "features", err));
+    CGP_TRY(cgp_check_finite_rows(features, n_frames, n_features, 1, 0, "features", "feature", err));
     size_t M3 = 3 * model->M, d = model->d;
     if (n_frames == 1) {
         decode_frame(model, features, markers);
@@ -829,7 +829,7 @@ cgp_status cgp_region_model_augment(cgp_region_model *model, const double *frame
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "threshold = %g must be >= 0 and finite", threshold);
     size_t total;
     CGP_TRY(cgp_check_mul(n_frames, 3 * n_markers, &total, "frames", err));
-    CGP_TRY(cgp_check_finite(frames, total, "frames", err));
+    CGP_TRY(cgp_check_finite_rows(frames, n_frames, n_markers, 3, 0, "frames", "marker", err));
     cgp_allocator *A = &model->alloc;
     size_t R = model->R;
     region *nr = cgp_calloc_array(A, R, sizeof(region));

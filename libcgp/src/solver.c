@@ -1500,8 +1500,8 @@ cgp_status cgp_solver_solve_sequence(const cgp_solver *s, const cgp_constraints 
     size_t d = s->d, n;
     CGP_TRY(cgp_check_mul(frames, d, &n, "U", err));
     if (frames > (size_t)INT64_MAX / 2) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
-    CGP_TRY(cgp_check_finite(U, n, "U", err));
-    CGP_TRY(cgp_check_finite(X, n, "X", err));
+    CGP_TRY(cgp_check_finite_rows(U, frames, d, 1, 0, "U", "feature", err));
+    CGP_TRY(cgp_check_finite_rows(X, frames, d, 1, 0, "X", "feature", err));
     CGP_TRY(cgp_check_finite(V, frames, "V", err));
     for (size_t f = 0; f < frames; ++f)
         if (!(V[f] > 0)) return cgp_fail(err, CGP_ERR_INVALID_ARG, "V[%zu] = %g must be > 0 (a GP variance)", f, V[f]);

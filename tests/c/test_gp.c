@@ -458,7 +458,8 @@ TEST(test_predict_shapes) {
 }
 
 /* Non-finite frames are refused naming the first bad value, wherever it falls in cgp_check_finite's blocks of
- * 512 (first block, past it, the very last value, NaN and Inf), and nothing is written. */
+ * 512 (first block, past it, the very last value, NaN and Inf), by flat index and by frame and feature (attack
+ * pass 9: the GP's X, Y, S and T, like the editor's and rig's takes), and nothing is written. */
 TEST(test_predict_nonfinite_index) {
     enum { N = 6, D = 3, M = 400 }; /* 1200 values: three blocks */
     double S[N * D], T[N * D];
@@ -472,8 +473,10 @@ TEST(test_predict_nonfinite_index) {
         size_t first, second;
         double bad;
         const char *msg;
-    } cases[] = {{7, 1100, NAN, "X[7] is NaN"}, {600, 1100, INFINITY, "X[600] is Inf"},
-                 {1199, 1199, -INFINITY, "X[1199] is Inf"}, {511, 512, NAN, "X[511] is NaN"}};
+    } cases[] = {{7, 1100, NAN, "X[7] is NaN (frame 2, feature 1)"},
+                 {600, 1100, INFINITY, "X[600] is Inf (frame 200, feature 0)"},
+                 {1199, 1199, -INFINITY, "X[1199] is Inf (frame 399, feature 2)"},
+                 {511, 512, NAN, "X[511] is NaN (frame 170, feature 1)"}};
     for (size_t c = 0; c < sizeof cases / sizeof *cases; ++c) {
         for (size_t i = 0; i < M * D; ++i) X[i] = 0.1 * (double)(i % 7);
         X[cases[c].second] = NAN; /* a later bad value (or the same) */
@@ -484,6 +487,19 @@ TEST(test_predict_nonfinite_index) {
         if (!strstr(e.msg, cases[c].msg)) fprintf(stderr, "  got \"%s\", want \"%s\"\n", e.msg, cases[c].msg);
         CHECK(V[0] == -1.0);
     }
+    /* neg_log_prob's Y and fit's S and T (N x D): frame and feature too */
+    static double Y[M * D], L[M];
+    for (size_t i = 0; i < M * D; ++i) X[i] = Y[i] = 0.1 * (double)(i % 7);
+    Y[3 * 250 + 2] = NAN;
+    CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "Y[752] is NaN (frame 250, feature 2)") != NULL);
+    S[3 * 4 + 1] = INFINITY;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "S[13] is Inf (frame 4, feature 1)") != NULL);
+    S[3 * 4 + 1] = 0.5;
+    T[3 * 5 + 2] = NAN;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "T[17] is NaN (frame 5, feature 2)") != NULL);
     cgp_gp_destroy(gp);
 }
 

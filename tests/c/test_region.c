@@ -451,6 +451,15 @@ TEST(bad_input_is_refused_with_a_message) {
     double yy[32] = {0};
     yy[0] = inf;
     CHECK_STATUS(cgp_region_model_decode(m, yy, 1, d, out, 0, &e), CGP_ERR_NONFINITE, e);
+    /* a take's features and augment's frames: by frame and item as well as flat index (attack pass 9) */
+    static double y3[3 * 32], out3[3 * M * 3];
+    y3[2 * d + 1] = NAN;
+    CHECK_STATUS(cgp_region_model_decode(m, y3, 3, d, out3, 0, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "(frame 2, feature 1)") != NULL);
+    x[3 * M * 3 + 3 * 5 + 2] = INFINITY;
+    CHECK_STATUS(cgp_region_model_augment(m, x, 4, M, 0.1, NULL, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "(frame 3, marker 5, z)") != NULL);
+    x[3 * M * 3 + 3 * 5 + 2] = 0.5;
     CHECK_STATUS(cgp_region_model_augment(m, x, 1, M, -1.0, NULL, &e), CGP_ERR_INVALID_ARG, e);
     CHECK_STATUS(cgp_region_model_augment(m, x, 0, M, 0.1, NULL, &e), CGP_ERR_INVALID_ARG, e);
     int32_t lab[32] = {0};

@@ -435,6 +435,17 @@ TEST(sequence_is_thread_invariant_and_matches_single_frames) {
         CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y1, reps, 1, &e), CGP_OK, e);
         CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 2, &e), CGP_OK, e);
         CHECK(memcmp(Y1, Y2, sizeof(double) * F * D) == 0);
+        /* a NaN in U or X named by frame and feature as well as flat index (attack pass 9) */
+        const double u0 = U[7 * D + 3];
+        U[7 * D + 3] = NAN;
+        CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+        CHECK(strstr(e.msg, "(frame 7, feature 3)") != NULL);
+        U[7 * D + 3] = u0;
+        const double x0 = X[(F - 1) * D + D - 1];
+        X[(F - 1) * D + D - 1] = INFINITY;
+        CHECK_STATUS(cgp_solver_solve_sequence(s, c, F, U, V, X, Y2, NULL, 1, &e), CGP_ERR_NONFINITE, e);
+        CHECK(strstr(e.msg, "is Inf (frame") != NULL && strstr(e.msg, ", feature") != NULL);
+        X[(F - 1) * D + D - 1] = x0;
         cgp_solver_scratch *sc = NULL;
         CHECK_STATUS(cgp_solver_scratch_create(s, &sc, &e), CGP_OK, e);
         for (int fr = 0; fr < F; fr += 7) {
