@@ -74,7 +74,8 @@ cgp_status cgp_check_finite_rows_f(const float *x, size_t rows, size_t items, si
 cgp_status cgp_check_guard(uint32_t guard, const char *name, cgp_error *err);
 /* CGP_ERR_INVALID_ARG unless 0 <= idx[i] < bound for all i. */
 cgp_status cgp_check_indices(const int64_t *idx, size_t n, int64_t bound, const char *name, cgp_error *err);
-/* CGP_ERR_INVALID_ARG when count * size overflows size_t (stores the product otherwise). */
+/* CGP_ERR_INVALID_ARG when count * size overflows size_t, or would as bytes of 8-byte values (above
+ * SIZE_MAX / 8: no array of it fits an address space); stores the product otherwise. */
 cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *what, cgp_error *err);
 
 /* How far from the face an edited marker may lie, in units of the face's size (the diagonal of its markers'

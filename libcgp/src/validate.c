@@ -99,7 +99,8 @@ cgp_status cgp_check_indices(const int64_t *idx, size_t n, int64_t bound, const 
 }
 
 cgp_status cgp_check_mul(size_t count, size_t size, size_t *out, const char *what, cgp_error *err) {
-    if (size != 0 && count > SIZE_MAX / size)
+    /* as bytes of 8-byte values too: a count that fits size_t but whose array does not (2^59 frames x 24) */
+    if (size != 0 && count > SIZE_MAX / sizeof(double) / size)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s: size %zu x %zu overflows", what, count, size);
     *out = count * size;
     return CGP_OK;

@@ -500,6 +500,12 @@ TEST(test_predict_nonfinite_index) {
     T[3 * 5 + 2] = NAN;
     CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_ERR_NONFINITE, e);
     CHECK(strstr(e.msg, "T[17] is NaN (frame 5, feature 2)") != NULL);
+    /* attack pass 9: m x D values that fit size_t but not as bytes (2^61 x 3 doubles) are a size error, not a
+     * scan past X (it found "X[1200] is NaN" beyond the array, or crashed) */
+    T[3 * 5 + 2] = 0.5;
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_predict(gp, (size_t)1 << 61, X, U, V, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "overflows") != NULL);
     cgp_gp_destroy(gp);
 }
 

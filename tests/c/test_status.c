@@ -56,6 +56,11 @@ TEST(validation_helpers) {
     CHECK_STATUS(cgp_check_guard(CGP_OPTS_GUARD, "opts", &e), CGP_OK, e);
     size_t prod;
     CHECK_STATUS(cgp_check_mul(SIZE_MAX / 2, 3, &prod, "buffer", &e), CGP_ERR_INVALID_ARG, e);
+    /* attack pass 9: a count whose values fit size_t but whose bytes do not (2^59 frames x 24 values: an array
+     * no address space holds) is refused too; it passed, and the finite scan read on past the caller's array */
+    CHECK_STATUS(cgp_check_mul((size_t)1 << 59, 24, &prod, "markers", &e), CGP_ERR_INVALID_ARG, e);
+    CHECK_STATUS(cgp_check_mul(SIZE_MAX / 8, 1, &prod, "markers", &e), CGP_OK, e);
+    CHECK_STATUS(cgp_check_mul(SIZE_MAX / 8 + 1, 1, &prod, "markers", &e), CGP_ERR_INVALID_ARG, e);
     CHECK(cgp_alloc_array(NULL, SIZE_MAX / 2, 3) == NULL);
 }
 
