@@ -173,6 +173,10 @@ class SolveReports(_abc.Sequence):
         return self._frame(i)
 
     def column(self, name: str) -> np.ndarray:
+        if not isinstance(name, str):
+            raise TypeError(f"column name must be a str, got {type(name).__name__}")
+        if name not in self._d:
+            raise InvalidArgumentError(f"column name must be one of {sorted(self._d)}, got {name!r}")
         return np.asarray(self._d[name])
 
     def __repr__(self) -> str:

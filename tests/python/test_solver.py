@@ -503,3 +503,19 @@ def test_sequence_reports_are_made_when_read_and_equal_the_frame_solves(setup, r
         warn_unmet(cons, list(reps), "mm")
     assert [str(w.message) for w in lazy] == [str(w.message) for w in listed]
     assert any("constraints[1] (MarkerPosition) not met on 12 of 12 frames" in str(w.message) for w in lazy)
+
+
+def test_sequence_reports_column_names_checked(setup, rng):
+    """Attack pass 9: SolveReports.column of a name it does not have raised a bare KeyError('bogus') (and
+    KeyError(3) for a number), naming neither the argument nor the columns there are."""
+    model, gp, x, _, _ = setup
+    X = x + 0.2 * rng.normal(size=(4, x.size))
+    U, V = gp.predict(X)
+    _, reps = cgp.solve_features_sequence(model, X, U, V, [cgp.MouthWidth(scale=1.5)])
+    with pytest.raises(cgp.errors.InvalidArgumentError, match=r"column name must be one of .*'met'.*got 'bogus'"):
+        reps.column("bogus")
+    with pytest.raises(TypeError, match="column name must be a str, got int"):
+        reps.column(3)
+    for name in ("active", "met", "residual", "requested", "weight", "tolerance", "exact", "method", "iterations",
+                 "rounds", "n_fixed", "all_met", "blend", "objective"):
+        assert len(reps.column(name)) == 4
