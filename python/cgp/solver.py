@@ -137,7 +137,7 @@ class SolveReports(_abc.Sequence):
     """The per-frame SolveReports of a sequence call, made when a frame's is read (a list of 500 took ~5 ms
     of a 500-frame apply with constraints, as long as the C solves): indexing, slicing, len and iteration as
     a list's. The per-constraint columns for every frame at once, (F, C) arrays in constraint order: `active`,
-    `met`, `residual`, `requested` (what warn_unmet reads), from `column(name)`."""
+    `met`, `residual`, `requested` (what warn_unmet reads), from `column(name)` (read-only views)."""
 
     __slots__ = ("_constraints", "_d", "_n", "_scalars")
 
@@ -177,7 +177,9 @@ class SolveReports(_abc.Sequence):
             raise TypeError(f"column name must be a str, got {type(name).__name__}")
         if name not in self._d:
             raise InvalidArgumentError(f"column name must be one of {sorted(self._d)}, got {name!r}")
-        return np.asarray(self._d[name])
+        col = np.asarray(self._d[name]).view()  # read-only: the frames' reports share its memory
+        col.flags.writeable = False
+        return col
 
     def __repr__(self) -> str:
         return f"SolveReports({self._n} frames, {len(self._constraints)} constraints)"

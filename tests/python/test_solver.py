@@ -519,3 +519,20 @@ def test_sequence_reports_column_names_checked(setup, rng):
     for name in ("active", "met", "residual", "requested", "weight", "tolerance", "exact", "method", "iterations",
                  "rounds", "n_fixed", "all_met", "blend", "objective"):
         assert len(reps.column(name)) == 4
+
+
+def test_sequence_reports_columns_are_read_only(setup, rng):
+    """Attack pass 9: SolveReports.column handed out the reports' own (F, C) array, so a caller writing to it
+    (col[:] = 0, col &= mask) silently changed every frame's SolveReport and what warn_unmet reads afterwards.
+    A column is a read-only view; the frames' reports keep their values."""
+    model, gp, x, _, _ = setup
+    X = x + 0.2 * rng.normal(size=(4, x.size))
+    U, V = gp.predict(X)
+    _, reps = cgp.solve_features_sequence(model, X, U, V, [cgp.MouthWidth(scale=1.5)])
+    before = [r.residual.copy() for r in reps]
+    for name in ("residual", "met", "active", "requested", "iterations"):
+        col = reps.column(name)
+        with pytest.raises(ValueError, match="read-only"):
+            col[...] = 0
+    for r, b in zip(reps, before):
+        np.testing.assert_array_equal(r.residual, b)
