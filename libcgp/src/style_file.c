@@ -365,8 +365,10 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: %llu frames x %llu features do not fit "
                         "the model (%zu features) or the section's size", (unsigned long long)n,
                         (unsigned long long)d, dm);
-    if (!isfinite(R) || !(R > 0))
-        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive", R);
+    /* the guard divides by 2 R^2: finite and nonzero, or over^2 / (2 R^2) is inf / inf or 0 / 0 = NaN */
+    if (!(R > 0) || !isfinite(2.0 * R * R) || !(2.0 * R * R > 0))
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive, 2 R^2 "
+                        "finite and nonzero", R);
     double *sc = cgp_alloc_array(&s->alloc, d, sizeof(double)), *fb = cgp_alloc_array(&s->alloc, d, sizeof(double));
     double *inv = cgp_alloc_array(&s->alloc, d, sizeof(double));
     double *F = cgp_alloc_array(&s->alloc, (size_t)(n * d), sizeof(double));

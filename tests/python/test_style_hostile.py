@@ -172,3 +172,26 @@ def test_source_features_whose_spread_overflows_are_refused(blob):
             make(X * big)
     m = make(X * 1e150)
     cgp.StyleModel.from_bytes(m.to_bytes())
+
+
+def test_a_novelty_radius_whose_square_overflows_is_refused(blob):
+    """Attack pass 9: a NOVL radius of 1e200 (finite, positive) loaded, and the guard's exp(-over^2 / (2 R^2))
+    was inf / inf = NaN on a frame at an infinite distance (a scale of 1e-300 beside it): every such frame's
+    report said novelty NaN and the guard left its edit whole, where R = 1e150 shrinks it away. A radius whose
+    2 R^2 overflows or underflows to 0 (1e-300: 0 / 0 the same way) is refused at the load."""
+    header, secs = pieces(blob)
+    i = [t for t, *_ in secs].index(b"NOVL")
+    tag, ver, payload = secs[i]
+    seq = sample.sequence(0, frames=20)
+    for value, refused in ((1e200, True), (1e155, True), (1e-300, True), (-1.0, True), (0.0, True), (1e150, False),
+                           (1e-150, False)):
+        p = bytearray(payload)
+        struct.pack_into("<d", p, 16, value)  # the radius
+        struct.pack_into("<d", p, 24, 1e-300)  # the first feature's scale: distances beyond the double range
+        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+        if refused:
+            with pytest.raises(FileFormatError, match="NOVL: radius .* must be positive"):
+                cgp.StyleModel.from_bytes(data)
+        else:
+            r = cgp.StyleModel.from_bytes(data).apply(seq, mesh=False)
+            assert not np.isnan(r.report["novelty"]).any() and not np.isnan(r.report["guard_factor"]).any()
