@@ -130,6 +130,11 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
     for (size_t j = 0; j < d; ++j) {
         if (sc[j] < floor_s) sc[j] = floor_s;
         inv[j] = 1.0 / sc[j];
+        if (!isfinite(sc[j])) { /* a spread (or the scales' mean square) beyond the double range: 1 / s_j = 0 */
+            cgp_free(a, F), cgp_free(a, sc), cgp_free(a, fb), cgp_free(a, inv);
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.source_features: feature %zu's spread overflows "
+                            "(values beyond ~1e150)", j);
+        }
     }
     cgp_style_novelty nv = {n, d, F, sc, inv, fb, 0.0, NULL};
     cgp_status st = cgp_novelty_make_blocks(a, &nv, err);

@@ -365,8 +365,10 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: %llu frames x %llu features do not fit "
                         "the model (%zu features) or the section's size", (unsigned long long)n,
                         (unsigned long long)d, dm);
-    if (!isfinite(R) || !(R > 0))
-        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive", R);
+    /* the guard divides by 2 R^2: finite and nonzero, or over^2 / (2 R^2) is inf / inf or 0 / 0 = NaN */
+    if (!(R > 0) || !isfinite(2.0 * R * R) || !(2.0 * R * R > 0))
+        return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: radius %g must be positive, 2 R^2 "
+                        "finite and nonzero", R);
     double *sc = cgp_alloc_array(&s->alloc, d, sizeof(double)), *fb = cgp_alloc_array(&s->alloc, d, sizeof(double));
     double *inv = cgp_alloc_array(&s->alloc, d, sizeof(double));
     double *F = cgp_alloc_array(&s->alloc, (size_t)(n * d), sizeof(double));
@@ -383,9 +385,10 @@ static cgp_status read_novelty(cgp_style *s, const cgp_section *sec, cgp_error *
         cgp_check_finite(F, (size_t)(n * d), "features", err) != CGP_OK)
         return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: NaN or Inf");
     for (size_t j = 0; j < d; ++j) {
-        if (!(sc[j] > 0))
-            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive", j);
         inv[j] = 1.0 / sc[j];
+        if (!(sc[j] > 0) || !isfinite(inv[j])) /* a denormal s_j: 1 / s_j = inf, every frame infinitely far */
+            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section NOVL: scale %zu is not positive with a "
+                            "finite reciprocal", j);
     }
     return cgp_novelty_make_blocks(&s->alloc, &s->nov, err);
 }

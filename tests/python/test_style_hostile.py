@@ -133,3 +133,65 @@ def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
                 cgp.StyleModel.from_bytes(data)
         else:
             cgp.StyleModel.from_bytes(data)
+
+
+def test_a_novelty_scale_whose_reciprocal_overflows_is_refused(blob):
+    """Attack pass 9: a NOVL scale s_j of 1e-310 (positive, finite, denormal) loaded with 1 / s_j = inf, so every
+    term (x_j - row_j) / s_j was inf or NaN: the guard found every frame, the source's own included, infinitely
+    far (novelty 0, the whole edit shrunk away). It is refused at the load naming the scale; 1e-300 (a
+    reciprocal of 1e300) and 1e300 still load."""
+    header, secs = pieces(blob)
+    i = [t for t, *_ in secs].index(b"NOVL")
+    tag, ver, payload = secs[i]
+    n, d, _ = struct.unpack_from("<QQd", payload, 0)
+    for value, refused in ((1e-310, True), (5e-324, True), (1e-300, False), (1e300, False)):
+        p = bytearray(payload)
+        struct.pack_into("<d", p, 24 + 8 * (d - 1), value)  # the last feature's scale
+        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+        if refused:
+            with pytest.raises(FileFormatError, match=f"NOVL: scale {d - 1} "):
+                cgp.StyleModel.from_bytes(data)
+        else:
+            cgp.StyleModel.from_bytes(data)
+
+
+def test_source_features_whose_spread_overflows_are_refused(blob):
+    """Attack pass 9: finite source features near 1e200 (or whose scales' mean square overflows, near 1e160)
+    made a style whose novelty scales were inf (1 / s_j = 0: every frame at distance 0, the guard never
+    acting), and saving it failed with "the written file does not load back". The create refuses them, naming
+    the argument; 1e150 (far from every take, but finite scales) is still a style that saves and loads."""
+    style = cgp.StyleModel.from_bytes(blob)
+    X = style.region_model.encode(sample.sequence(0, frames=40).markers)
+
+    def make(src):
+        return cgp.StyleModel(style.region_model, style.gp, style.layout, style.source_neutral, fps=style.fps,
+                              source_features=src)
+
+    for big in (1e200, 1e160):
+        with pytest.raises(cgp.errors.InvalidArgumentError, match="source_features.*overflow"):
+            make(X * big)
+    m = make(X * 1e150)
+    cgp.StyleModel.from_bytes(m.to_bytes())
+
+
+def test_a_novelty_radius_whose_square_overflows_is_refused(blob):
+    """Attack pass 9: a NOVL radius of 1e200 (finite, positive) loaded, and the guard's exp(-over^2 / (2 R^2))
+    was inf / inf = NaN on a frame at an infinite distance (a scale of 1e-300 beside it): every such frame's
+    report said novelty NaN and the guard left its edit whole, where R = 1e150 shrinks it away. A radius whose
+    2 R^2 overflows or underflows to 0 (1e-300: 0 / 0 the same way) is refused at the load."""
+    header, secs = pieces(blob)
+    i = [t for t, *_ in secs].index(b"NOVL")
+    tag, ver, payload = secs[i]
+    seq = sample.sequence(0, frames=20)
+    for value, refused in ((1e200, True), (1e155, True), (1e-300, True), (-1.0, True), (0.0, True), (1e150, False),
+                           (1e-150, False)):
+        p = bytearray(payload)
+        struct.pack_into("<d", p, 16, value)  # the radius
+        struct.pack_into("<d", p, 24, 1e-300)  # the first feature's scale: distances beyond the double range
+        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+        if refused:
+            with pytest.raises(FileFormatError, match="NOVL: radius .* must be positive"):
+                cgp.StyleModel.from_bytes(data)
+        else:
+            r = cgp.StyleModel.from_bytes(data).apply(seq, mesh=False)
+            assert not np.isnan(r.report["novelty"]).any() and not np.isnan(r.report["guard_factor"]).any()
