@@ -32,6 +32,7 @@ marker constraints then act through the remaining features; False: penalise them
 from __future__ import annotations
 
 import numbers
+import operator
 from collections import abc as _abc
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -165,11 +166,15 @@ class SolveReports(_abc.Sequence):
     def __getitem__(self, f):
         if isinstance(f, slice):
             return [self[i] for i in range(*f.indices(self._n))]
-        if isinstance(f, bool) or not isinstance(f, (numbers.Integral, np.integer)):
-            raise TypeError(f"report index must be an int or a slice, got {type(f).__name__}")
-        i = int(f) + (self._n if f < 0 else 0)
+        try:  # as a list: anything with __index__ (ints, numpy integers, 0-d integer arrays), never a bool
+            if isinstance(f, (bool, np.bool_)):
+                raise TypeError
+            k = operator.index(f)
+        except TypeError:
+            raise TypeError(f"report index must be an int or a slice, got {type(f).__name__}") from None
+        i = k + (self._n if k < 0 else 0)
         if not 0 <= i < self._n:
-            raise IndexError(f"frame {int(f)} out of range for {self._n} reports")
+            raise IndexError(f"frame {k} out of range for {self._n} reports")
         return self._frame(i)
 
     def column(self, name: str) -> np.ndarray:

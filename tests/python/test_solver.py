@@ -536,3 +536,24 @@ def test_sequence_reports_columns_are_read_only(setup, rng):
             col[...] = 0
     for r, b in zip(reps, before):
         np.testing.assert_array_equal(r.residual, b)
+
+
+def test_sequence_reports_index_as_a_list_does(setup, rng):
+    """SolveReports takes every index a list takes (anything with __index__: ints, numpy integers, 0-d integer
+    arrays; a 0-d array raised TypeError, attack pass 9's note) and refuses what a list refuses (bools here too,
+    floats, 1-d arrays), with the same IndexError range."""
+    model, gp, x, _, _ = setup
+    X = x + 0.2 * rng.normal(size=(5, x.size))
+    U, V = gp.predict(X)
+    _, reps = cgp.solve_features_sequence(model, X, U, V, [cgp.MouthWidth(scale=1.5)])
+    listed = list(reps)
+    for i in (3, np.int64(3), np.uint8(3), np.array(3), np.array(-2, dtype=np.int32), -5):
+        assert reps[i].objective == listed[i].objective
+    for bad in (True, np.bool_(False), 1.0, np.float64(2.0), np.array([1]), "1", None):
+        with pytest.raises(TypeError, match="report index must be an int or a slice"):
+            reps[bad]
+    for out in (5, -6, np.array(9)):
+        with pytest.raises(IndexError):
+            reps[out]
+        with pytest.raises(IndexError):
+            listed[out]
