@@ -788,12 +788,12 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
         if (st != CGP_OK) return st;
     }
     /* smooth is kept: the sequence call couples frames with it, the per-frame call pulls toward the engine's
-     * previous weights (cgp_editor_edit_frame_weights_from) */
-    free_rig_buffers(e);
-    e->rig = NULL;
-    cgp_status st = CGP_OK;
+     * previous weights (cgp_editor_edit_frame_weights_from). The new buffers are made aside (in copies of the
+     * workspaces) and swapped in only when all exist: out of memory leaves the editor's rig as it was. */
+    editor_ws *nw = cgp_calloc_array(&e->alloc, (size_t)e->n_ws, sizeof *nw);
+    cgp_status st = nw ? CGP_OK : cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_set_rig: out of memory");
     for (int t = 0; st == CGP_OK && t < e->n_ws; ++t) {
-        editor_ws *w = &e->ws[t];
+        editor_ws *w = &nw[t];
         w->rig_in = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
         w->rig_out = cgp_alloc_array(&e->alloc, 3 * e->M, sizeof(double));
         w->rig_prior = cgp_alloc_array(&e->alloc, cgp_rig_n_shapes(rig), sizeof(double));
@@ -801,10 +801,23 @@ cgp_status cgp_editor_set_rig(cgp_editor *e, const cgp_rig *rig, const cgp_rig_s
             st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_editor_set_rig: out of memory");
         if (st == CGP_OK) st = cgp_rig_scratch_create(rig, &w->rig_scratch, err);
     }
-    if (st != CGP_OK) {
-        free_rig_buffers(e);
-        return st;
-    }
+    if (nw)
+        for (int t = 0; t < e->n_ws; ++t) { /* swap: the old buffers (or, on a failure, the new) into nw */
+            editor_ws *w = &e->ws[t], old = *w;
+            if (st == CGP_OK) {
+                w->rig_scratch = nw[t].rig_scratch;
+                w->rig_in = nw[t].rig_in;
+                w->rig_out = nw[t].rig_out;
+                w->rig_prior = nw[t].rig_prior;
+                nw[t] = old;
+            }
+            cgp_rig_scratch_destroy(nw[t].rig_scratch);
+            cgp_free(&e->alloc, nw[t].rig_in);
+            cgp_free(&e->alloc, nw[t].rig_out);
+            cgp_free(&e->alloc, nw[t].rig_prior);
+        }
+    cgp_free(&e->alloc, nw);
+    if (st != CGP_OK) return st;
     e->rig = rig;
     e->rig_opts = o;
     cgp_ok(err);

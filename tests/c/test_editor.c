@@ -1232,6 +1232,48 @@ TEST(edits_far_from_the_face_refused) {
     CHECK(bad == NULL && strstr(e.msg, "opts.key_frames: key frame 20, marker 4 is") != NULL);
 }
 
+/* Attack pass 11: set_rig out of memory dropped the editor's rig (it freed the old buffers first and left rig
+ * NULL), so the weights calls then said "no rig"; now the new buffers are made aside and a failure leaves the
+ * old rig in place, as cgp_allocation_limit promises ("leaves its handle as it was"), with nothing leaked. */
+TEST(set_rig_out_of_memory_keeps_the_old_rig) {
+    enum { KS = 4, KB = 3 };
+    static double D[KS * M * 3], Win[KS], ref[KS], out[KS];
+    cgp_error e;
+    cgp_rig *ra = NULL, *rb = NULL;
+    cgp_editor *ed0 = NULL, *ed = NULL;
+    if (!progress_rig_fixture(KS, 1, D, Win, &ra, &ed0)) return;
+    cgp_editor_destroy(ed0);
+    CHECK_STATUS(cgp_rig_create(KB, M, D, markers, NULL, NULL, NULL, &rb, &e), CGP_OK, e);
+    cgp_allocation_limit lim;
+    cgp_allocator al;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &al, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &al;
+    o.threads = 2;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_set_rig(ed, ra, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, ref, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+    const size_t live = lim.live_allocations;
+    int failures = 0;
+    for (size_t k = 0; k < 100; ++k) {
+        lim.max_allocations = lim.allocations + k;
+        cgp_status st = cgp_editor_set_rig(ed, rb, NULL, &e);
+        lim.max_allocations = CGP_NO_LIMIT;
+        if (st == CGP_OK) break;
+        ++failures;
+        CHECK(st == CGP_ERR_OUT_OF_MEMORY && lim.live_allocations == live);
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, out, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+        CHECK(memcmp(ref, out, sizeof ref) == 0);
+    }
+    CHECK(failures > 3);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, out, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    CHECK(lim.live_allocations == 0);
+    cgp_rig_destroy(ra);
+    cgp_rig_destroy(rb);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1252,6 +1294,7 @@ int main(void) {
     RUN(key_frames_kept_exactly);
     RUN(edits_far_from_the_face_refused);
     RUN(nonfinite_input_named_by_frame_and_item);
+    RUN(set_rig_out_of_memory_keeps_the_old_rig);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();
