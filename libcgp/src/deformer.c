@@ -1803,8 +1803,8 @@ cgp_status cgp_deformer_rest(const cgp_deformer *d, double *out, cgp_error *err)
     return CGP_OK;
 }
 
-cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_allocator *allocator, cgp_deformer **out,
-                              cgp_error *err) {
+cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_allocator *allocator,
+                              const cgp_parallel_for *pf, cgp_deformer **out, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, out, "out");
     *out = NULL;
     CGP_CHECK_NOT_NULL(err, src, "deformer");
@@ -1830,7 +1830,8 @@ cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_al
 #if !CGP_RUNTIME
     memset(&d->policy, 0, sizeof d->policy);
 #endif
-    d->progress = NULL; /* so is the progress callback (src's receiver is not this handle's) */
+    d->pf = *pf;        /* so is the batch executor (this handle's caller's, not src's) */
+    d->progress = NULL; /* and the progress callback (src's receiver is not this handle's) */
     d->progress_user = NULL;
     d->team = d->nslots > 1 ? cgp_team_create(&d->alloc, d->nslots - 1) : NULL; /* NULL: serial */
     cgp_status st = alloc_slots(d, err);

@@ -400,7 +400,8 @@ static cgp_status editor_create(const cgp_style *style, size_t n_vertices, const
     if (st == CGP_OK) st = build_solver(e, &o.solver, err);
     if (st == CGP_OK) st = setup_retarget(e, target_neutral, err);
     if (st == CGP_OK && face) {
-        st = cgp_deformer_share(cgp_face_deformer_const(face), o.threads, o.allocator, &e->deformer, err);
+        st = cgp_deformer_share(cgp_face_deformer_const(face), o.threads, o.allocator, &o.parallel_for,
+                                &e->deformer, err);
         if (st == CGP_OK) e->n_vertices = cgp_face_n_vertices(face);
     }
 #if !CGP_RUNTIME

@@ -15,9 +15,9 @@ cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator
 /* Copies the rest positions (n_vertices x 3). */
 cgp_status cgp_deformer_rest(const cgp_deformer *d, double *out, cgp_error *err);
 /* A deformer using src's basis and tables (read-only, by pointer: src must outlive it) with its own
- * workspaces for `threads` threads. */
-cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_allocator *allocator, cgp_deformer **out,
-                              cgp_error *err);
+ * workspaces for `threads` threads and its own batch executor *pf (run NULL: libcgp's). */
+cgp_status cgp_deformer_share(const cgp_deformer *src, int threads, const cgp_allocator *allocator,
+                              const cgp_parallel_for *pf, cgp_deformer **out, cgp_error *err);
 
 /* The face's deformer, read-only (editors share its basis). */
 const cgp_deformer *cgp_face_deformer_const(const cgp_face *face);

@@ -6,6 +6,7 @@
 #include "test_macros.h"
 #include "../../libcgp/src/serial.h" /* CGP_JSON_MAX_DEPTH */
 #include "../runtime/runtime_fixture.h"
+#include "grid_mesh.h"
 
 #include <stdint.h>
 #include <stdlib.h>
@@ -292,6 +293,51 @@ TEST(face_unit_free) {
     cgp_face_destroy(f1);
 }
 
+/* Attack pass 11: an editor made on a face ran its sequence meshes (step 8, the deformer's batch) on libcgp's own
+ * threads, not on opts.parallel_for, which cgp.h says is "also given to the deformer": the shared deformer kept
+ * the face's (zero) executor. The mesh step now goes through the caller's executor as it does for an editor on
+ * the rest mesh, with the same bits. */
+typedef struct counted_pf { long calls; } counted_pf;
+static void counted_pf_run(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx) {
+    (void)grain;
+    ++((counted_pf *)user)->calls;
+    for (size_t i = count; i-- > 0;) body(body_ctx, i, i + 1);
+}
+TEST(face_editor_mesh_step_uses_the_callers_executor) {
+    enum { GN = 40 }; /* a mesh big enough for the batch to split over lanes */
+    mesh g = make_grid(GN, GN, 11);
+    int64_t mv[FX_M];
+    for (int i = 0; i < FX_M; ++i) mv[i] = 131 * i + 7;
+    cgp_error e;
+    cgp_face *face = NULL;
+    CHECK_STATUS(cgp_face_create(g.n, g.V, g.m, g.F, FX_M, mv, "{\"m\": 12}", NULL, &face, &e), CGP_OK, e);
+    static double m1[FX_F * FX_M * 3], v1[FX_F * GN * GN * 3], m2[FX_F * FX_M * 3], v2[FX_F * GN * GN * 3];
+    long mesh_calls[2] = {0, 0};
+    for (int on_face = 0; face && on_face < 2; ++on_face) {
+        counted_pf p = {0};
+        cgp_editor_opts o = cgp_editor_opts_default();
+        o.vertex_type = CGP_VERTEX_F64;
+        o.threads = 2;
+        o.parallel_for.run = counted_pf_run;
+        o.parallel_for.user = &p;
+        cgp_editor *ed = NULL;
+        if (on_face) CHECK_STATUS(cgp_editor_create_face(style, face, NULL, &o, &ed, &e), CGP_OK, e);
+        else CHECK_STATUS(cgp_editor_create(style, g.n, g.V, g.m, g.F, mv, NULL, &o, &ed, &e), CGP_OK, e);
+        if (!ed) continue;
+        CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, FX_F, markers, on_face ? m2 : m1, NULL, NULL, NULL, 2, &e), CGP_OK, e);
+        const long markers_only = p.calls;
+        CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, FX_F, markers, on_face ? m2 : m1, on_face ? v2 : v1, NULL, NULL,
+                                              2, &e), CGP_OK, e);
+        mesh_calls[on_face] = p.calls - 2 * markers_only;
+        cgp_editor_destroy(ed);
+    }
+    CHECK(mesh_calls[0] > 0 && mesh_calls[1] == mesh_calls[0]);
+    CHECK(memcmp(m1, m2, sizeof m1) == 0 && memcmp(v1, v2, sizeof v1) == 0);
+    cgp_face_destroy(face);
+    free(g.V);
+    free(g.F);
+}
+
 int main(void) {
     make_style();
     RUN(svd3);
@@ -299,6 +345,7 @@ int main(void) {
     RUN(face_file_checks);
     RUN(face_matches_every_style_of_its_layout);
     RUN(face_unit_free);
+    RUN(face_editor_mesh_step_uses_the_callers_executor);
     cgp_style_destroy(style);
     cgp_gp_destroy(gp);
     cgp_region_model_destroy(model);
