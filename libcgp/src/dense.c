@@ -117,28 +117,49 @@ static cgp_status procrustes_fit(size_t n, const double *src, const double *dst,
     if (n > SIZE_MAX / 3) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n = %zu is too large", n);
     CGP_TRY(cgp_check_finite(src, 3 * n, "src", err));
     CGP_TRY(cgp_check_finite(dst, 3 * n, "dst", err));
-    double mu_s[3] = {0, 0, 0}, mu_t[3] = {0, 0, 0};
-    for (size_t i = 0; i < n; ++i)
-        for (int c = 0; c < 3; ++c) {
-            mu_s[c] += src[3 * i + c];
-            mu_t[c] += dst[3 * i + c];
+    /* Pass 0 on the points as given; pass 1 (only when pass 0's variance or covariance leaves 2^+-400 or
+     * 2^+-200, where the SVD's squares overflow or underflow: coordinates beyond ~1e60 or spreads below ~1e-60,
+     * e.g. a unit mistaken) on src x ps and dst x pt, powers of two scaling the largest coordinate to (1/2, 1]
+     * (exact), s and t scaled back below. */
+    double ps = 1.0, pt = 1.0, mu_s[3], mu_t[3], var_s, cov[9];
+    for (int pass = 0; pass < 2; ++pass) {
+        if (pass) {
+            double ms = 0, mt = 0;
+            for (size_t i = 0; i < 3 * n; ++i) {
+                ms = fmax(ms, fabs(src[i]));
+                mt = fmax(mt, fabs(dst[i]));
+            }
+            ps = ms > 0 ? exp2(-fmax(-1023.0, ceil(log2(ms)))) : 1.0;
+            pt = mt > 0 ? exp2(-fmax(-1023.0, ceil(log2(mt)))) : 1.0;
         }
-    for (int c = 0; c < 3; ++c) {
-        mu_s[c] /= (double)n;
-        mu_t[c] /= (double)n;
-    }
-    double var_s = 0, cov[9] = {0};
-    for (size_t i = 0; i < n; ++i) {
-        double a[3], b[3];
+        var_s = 0;
+        for (int c = 0; c < 9; ++c) cov[c] = 0;
+        for (int c = 0; c < 3; ++c) mu_s[c] = mu_t[c] = 0;
+        for (size_t i = 0; i < n; ++i)
+            for (int c = 0; c < 3; ++c) {
+                mu_s[c] += ps * src[3 * i + c];
+                mu_t[c] += pt * dst[3 * i + c];
+            }
         for (int c = 0; c < 3; ++c) {
-            a[c] = src[3 * i + c] - mu_s[c];
-            b[c] = dst[3 * i + c] - mu_t[c];
-            var_s += a[c] * a[c];
+            mu_s[c] /= (double)n;
+            mu_t[c] /= (double)n;
         }
-        for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) cov[3 * r + c] += b[r] * a[c];
+        double big = 0;
+        for (size_t i = 0; i < n; ++i) {
+            double a[3], b[3];
+            for (int c = 0; c < 3; ++c) {
+                a[c] = ps * src[3 * i + c] - mu_s[c];
+                b[c] = pt * dst[3 * i + c] - mu_t[c];
+                var_s += a[c] * a[c];
+            }
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) big = fmax(big, fabs(cov[3 * r + c] += b[r] * a[c]));
+        }
+        var_s /= (double)n;
+        big /= (double)n; /* max |A| (below): cgp_svd3 squares its entries' products */
+        if (big <= 0x1p200 && (big == 0 || big >= 0x1p-200) && var_s <= 0x1p400 && (var_s == 0 || var_s >= 0x1p-400))
+            break;
     }
-    var_s /= (double)n;
     if (with_scale && !(var_s > 0))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s: the source points all coincide", who);
     /* cov = b^T a / n = U S V^T (dense.c: portable, the same in the engine runtime) */
@@ -154,13 +175,15 @@ static cgp_status procrustes_fit(size_t n, const double *src, const double *dst,
             for (int k = 0; k < 3; ++k) v += U[3 * r + k] * D[k] * VT[3 * k + c];
             rotation[3 * r + c] = v;
         }
-    const double s = with_scale ? (S[0] * D[0] + S[1] * D[1] + S[2] * D[2]) / var_s : 1.0;
-    if (scale) *scale = s;
+    const double tr = S[0] * D[0] + S[1] * D[1] + S[2] * D[2], s = with_scale ? tr / var_s * ps / pt : 1.0;
     for (int r = 0; r < 3; ++r) {
         double v = 0;
-        for (int c = 0; c < 3; ++c) v += rotation[3 * r + c] * mu_s[c];
-        translation[r] = mu_t[r] - s * v;
+        for (int c = 0; c < 3; ++c) v += rotation[3 * r + c] * mu_s[c] / ps;
+        translation[r] = mu_t[r] / pt - s * v;
+        if (!isfinite(translation[r]) || !isfinite(s) || (tr > 0 && !(s > 0)))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "%s: the fit's scale or translation is beyond double range", who);
     }
+    if (scale) *scale = s;
     cgp_ok(err);
     return CGP_OK;
 }

@@ -1274,6 +1274,47 @@ TEST(set_rig_out_of_memory_keeps_the_old_rig) {
     cgp_rig_destroy(rb);
 }
 
+/* Attack pass 11: the similarity fit (and so the editor's retarget) was right only for coordinates within about
+ * 1e+-60 of 1: its SVD squares products of the covariance's entries, so a target face in a unit 1e80 times the
+ * style's gave a scale 1.6x off (a wrong retarget, CGP_OK), and from ~1e155 the variance overflowed, s = 0, and
+ * edit_frame returned CGP_OK with every marker NaN. Now any finite scale fits (a second pass on points scaled by
+ * powers of two), the editor's frames are the unit face's times the scale, and an unrepresentable fit is refused. */
+TEST(similarity_fit_and_retarget_over_the_double_range) {
+    const double scales[] = {1e-300, 1e-200, 1e-80, 1e80, 1e160, 1e300};
+    double R[9], s, t[3], src[M * 3], dst[M * 3];
+    cgp_error e;
+    memcpy(src, markers, sizeof src);
+    for (int k = 0; k < 6; ++k) {
+        for (int j = 0; j < M * 3; ++j) dst[j] = scales[k] * src[j];
+        CHECK_STATUS(cgp_similarity_fit(M, src, dst, R, &s, t, &e), CGP_OK, e);
+        CHECK_NEAR(s / scales[k], 1.0, 1e-12);
+        for (int i = 0; i < 9; ++i) CHECK_NEAR(R[i], i % 4 == 0, 1e-12);
+        for (int i = 0; i < 3; ++i) CHECK(fabs(t[i]) <= 1e-12 * scales[k]);
+        CHECK_STATUS(cgp_rigid_fit(M, dst, dst, R, t, &e), CGP_OK, e);
+        for (int i = 0; i < 9; ++i) CHECK_NEAR(R[i], i % 4 == 0, 1e-12);
+    }
+    /* a scale beyond the double range is refused, not returned as inf or 0 */
+    for (int j = 0; j < M * 3; ++j) dst[j] = 1e300 * src[j], src[j] *= 1e-300;
+    CHECK_STATUS(cgp_similarity_fit(M, src, dst, R, &s, t, &e), CGP_ERR_INVALID_ARG, e);
+    /* the editor: a target face in a unit 10^k times the style's edits as the style's own face, times 10^k */
+    const double *n = cgp_style_source_neutral(style);
+    double ref[M * 3], tn[M * 3], in[M * 3], out[M * 3], conf_ref = -1, conf;
+    cgp_editor *e1 = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &e1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(e1, 7, markers + 7 * M * 3, ref, NULL, &conf_ref, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(e1);
+    for (int k = 0; k < 6; ++k) {
+        for (int j = 0; j < M * 3; ++j) tn[j] = scales[k] * n[j], in[j] = scales[k] * markers[7 * M * 3 + j];
+        cgp_editor *ed = NULL;
+        CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, tn, NULL, &ed, &e), CGP_OK, e);
+        if (!ed) continue;
+        CHECK_STATUS(cgp_editor_edit_frame(ed, 7, in, out, NULL, &conf, NULL, &e), CGP_OK, e);
+        CHECK_NEAR(conf, conf_ref, 1e-9);
+        for (int j = 0; j < M * 3; ++j) CHECK_NEAR(out[j] / scales[k], ref[j], 1e-9 * (1 + fabs(ref[j])));
+        cgp_editor_destroy(ed);
+    }
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1295,6 +1336,7 @@ int main(void) {
     RUN(edits_far_from_the_face_refused);
     RUN(nonfinite_input_named_by_frame_and_item);
     RUN(set_rig_out_of_memory_keeps_the_old_rig);
+    RUN(similarity_fit_and_retarget_over_the_double_range);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();
