@@ -131,11 +131,6 @@ static cgp_status run_frames_in_runs(cgp_editor *e, int64_t first_frame, size_t 
     return CGP_OK;
 }
 
-static cgp_status run_frames(cgp_editor *e, int64_t first_frame, size_t frames, int nt, editor_frame_fn fn,
-                             const void *ctx, cgp_error *err) {
-    return run_frames_in_runs(e, first_frame, frames, 1, frames, nt, fn, ctx, err);
-}
-
 /* A call on the editor from its own progress callback would change (set_rig(NULL): free) what the running
  * sequence call uses, or share its workspaces: refused with a status, for every non-const entry point. */
 static cgp_status not_reentered(const cgp_editor *e, cgp_error *err) {
@@ -663,8 +658,8 @@ static int sequence_threads(const cgp_editor *e, int threads, size_t frames) {
  * the basis read once for many frames, not once per frame). float32 vertices: the markers rounded to float first,
  * as the frame call does, so that every frame equals cgp_editor_edit_frame's bit for bit; that copy is the call's
  * one allocation (never per frame), and without memory the frames go one by one (the same bits). */
-static cgp_status mesh_sequence(cgp_editor *e, size_t frames, const double *markers_out, void *vertices_out, int nt,
-                                cgp_error *err) {
+static cgp_status mesh_frames(cgp_editor *e, size_t frames, const double *markers_out, void *vertices_out, int nt,
+                              cgp_error *err) {
     if (e->vertex_type == CGP_VERTEX_F64)
         return cgp_deformer_deform_batch(e->deformer, frames, markers_out, vertices_out, nt, err);
     const size_t m3 = 3 * e->M;
@@ -678,6 +673,27 @@ static cgp_status mesh_sequence(cgp_editor *e, size_t frames, const double *mark
     for (size_t i = 0; i < frames; ++i)
         CGP_TRY(deform_one(e, &e->ws[0], markers_out + i * m3, vo + i * 3 * e->n_vertices, err));
     return CGP_OK;
+}
+
+/* The mesh step as the last pass of the call's progress: the deformer's blocks (frames meshed / frames) become
+ * (before + frames meshed) / units on the editor's callback, the editor's calls refused meanwhile. */
+typedef struct mesh_progress {
+    cgp_editor *e;
+    size_t before, frames, units;
+} mesh_progress;
+static int mesh_pass_progress(void *user, double fraction) {
+    const mesh_progress *p = user;
+    return ask_progress(p->e, ((double)p->before + fraction * (double)p->frames) / (double)p->units);
+}
+
+static cgp_status mesh_sequence(cgp_editor *e, size_t frames, const double *markers_out, void *vertices_out, int nt,
+                                size_t before, cgp_error *err) {
+    mesh_progress mp = {e, before, frames, before + frames};
+    cgp_error ignored;
+    if (e->progress) cgp_deformer_set_progress(e->deformer, mesh_pass_progress, &mp, &ignored);
+    const cgp_status st = mesh_frames(e, frames, markers_out, vertices_out, nt, err);
+    cgp_deformer_set_progress(e->deformer, NULL, NULL, &ignored);
+    return st;
 }
 
 typedef struct markers_seq {
@@ -705,8 +721,10 @@ cgp_status cgp_editor_edit_sequence(cgp_editor *e, int64_t first_frame, size_t f
     CGP_TRY(check_frame_args(e, markers_in, frames, first_frame, markers_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
     const markers_seq ctx = {first_frame, markers_in, markers_out, confidence_out, reports_out, 3 * e->M};
-    CGP_TRY(run_frames(e, first_frame, frames, nt, markers_frame, &ctx, err));
-    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
+    /* progress: with a mesh, its step is a second pass of `frames` units */
+    CGP_TRY(run_frames_in_runs(e, first_frame, frames, 1, vertices_out ? 2 * frames : frames, nt, markers_frame, &ctx,
+                               err));
+    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, frames, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;
 }
@@ -956,7 +974,8 @@ static int rig_pass_progress(void *user, double fraction) { return ask_progress(
 static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_frame, size_t frames,
                                                const double *weights_in, double *weights_out, double *markers_out,
                                                double *confidence_out, cgp_editor_report *reports_out,
-                                               cgp_rig_report *rig_reports_out, int nt, cgp_error *err) {
+                                               cgp_rig_report *rig_reports_out, int nt, size_t mesh_units,
+                                               cgp_error *err) {
     size_t K = cgp_rig_n_shapes(e->rig), n3 = 3 * e->M;
     double *mk = markers_out ? markers_out : cgp_alloc_array(&e->alloc, frames * n3, sizeof(double));
     double *pass1 = cgp_alloc_array(&e->alloc, frames * K, sizeof(double));
@@ -966,7 +985,8 @@ static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_fram
     if (st == CGP_OK) {
         const weights_seq ctx = {first_frame, weights_in, weights_out, mk, confidence_out, reports_out, NULL, K, n3};
         /* progress: this pass is a third of the call's work, the rig's two passes the rest */
-        st = run_frames_in_runs(e, first_frame, frames, 1, 3 * frames, nt, weights_markers_frame, &ctx, err);
+        st = run_frames_in_runs(e, first_frame, frames, 1, 3 * frames + mesh_units, nt, weights_markers_frame, &ctx,
+                                err);
     }
     if (st == CGP_OK) {
         for (int t = 0; t < e->n_ws; ++t) scr[t] = e->ws[t].rig_scratch;
@@ -975,7 +995,7 @@ static cgp_status edit_sequence_weights_smooth(cgp_editor *e, int64_t first_fram
          * the editor's progress callback between blocks (cancellable) */
         const cgp_rig_exec ex = {.pf = &e->pf, .team = e->team, .first_frame = first_frame,
                                  .progress = e->progress ? rig_pass_progress : NULL, .progress_user = e,
-                                 .units_before = frames};
+                                 .units_before = frames, .units_after = mesh_units};
         st = cgp_rig_solve_frames(e->rig, scr, rt, frames, mk, &e->rig_opts, pass1, weights_out, rig_reports_out, &ex,
                                   err);
     }
@@ -1001,15 +1021,19 @@ cgp_status cgp_editor_edit_sequence_weights(cgp_editor *e, int64_t first_frame, 
     CGP_TRY(cgp_check_mul(frames, 3 * e->M, &nm, "markers_out", err));
     CGP_TRY(check_weights_args(e, weights_in, frames, first_frame, weights_out, vertices_out, err));
     const int nt = sequence_threads(e, threads, frames);
-    if (e->rig_opts.smooth > 0 && frames > 1 && space_in_use(e, e->weight_space) == CGP_WEIGHT_SPACE_MARKERS)
+    const size_t mesh_units = vertices_out ? frames : 0; /* progress: the mesh step, one more pass */
+    size_t before = frames;
+    if (e->rig_opts.smooth > 0 && frames > 1 && space_in_use(e, e->weight_space) == CGP_WEIGHT_SPACE_MARKERS) {
         CGP_TRY(edit_sequence_weights_smooth(e, first_frame, frames, weights_in, weights_out, markers_out,
-                                             confidence_out, reports_out, rig_reports_out, nt, err));
-    else {
+                                             confidence_out, reports_out, rig_reports_out, nt, mesh_units, err));
+        before = 3 * frames;
+    } else {
         const weights_seq ctx = {first_frame, weights_in, weights_out, markers_out, confidence_out, reports_out,
                                  rig_reports_out, K, 3 * e->M};
-        CGP_TRY(run_frames_in_runs(e, first_frame, frames, CGP_RIG_CHUNK, frames, nt, weights_frame, &ctx, err));
+        CGP_TRY(run_frames_in_runs(e, first_frame, frames, CGP_RIG_CHUNK, frames + mesh_units, nt, weights_frame, &ctx,
+                                   err));
     }
-    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, err)); /* step 8 */
+    if (vertices_out) CGP_TRY(mesh_sequence(e, frames, markers_out, vertices_out, nt, before, err)); /* step 8 */
     cgp_ok(err);
     return CGP_OK;
 }

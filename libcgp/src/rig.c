@@ -1237,7 +1237,7 @@ static cgp_status solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, 
     if (o->smooth > 0 && frames > 1) {
         cgp_rig_solve_opts o1 = *o;
         o1.smooth = 0.0;
-        if (pg) pg->total = pg->done + 2 * frames;
+        if (pg) pg->total += frames; /* the second pass */
         CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, pg, ex, err));
         return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, pg, ex, err);
     }
@@ -1248,7 +1248,7 @@ cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt,
                                 const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
                                 const cgp_rig_exec *ex, cgp_error *err) {
     rig_progress pg = {.fn = ex->progress, .user = ex->progress_user, .done = ex->units_before,
-                       .total = ex->units_before + frames};
+                       .total = ex->units_before + frames + ex->units_after};
     return solve_frames(r, scr, nt, frames, markers, o, pass1, W, reps, ex->progress ? &pg : NULL, ex, err);
 }
 

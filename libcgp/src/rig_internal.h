@@ -23,15 +23,15 @@ void cgp_rig_scratch_forget(cgp_rig_scratch *s);
 /* Where a caller's sequence solve runs: the executor and team of its parallel loops (as cgp_parallel_chunks takes
  * them: the editor's, not the rig's own), the number of its frame 0 in a failure's "frame N: ..." (the
  * caller's frame index), and its progress callback (NULL: none), asked between blocks of ~256 frames with
- * (units_before + frames solved) / (units_before + frames x passes): units_before is the caller's work done
- * before the solve (the editor's markers pass). */
+ * (units_before + frames solved) / (units_before + frames x passes + units_after): units_before is the caller's
+ * work done before the solve (the editor's markers pass), units_after its work after it (the mesh step). */
 typedef struct cgp_rig_exec {
     const cgp_parallel_for *pf;
     struct cgp_team *team;
     int64_t first_frame;
     cgp_progress_fn progress;
     void *progress_user;
-    size_t units_before;
+    size_t units_before, units_after;
 } cgp_rig_exec;
 /* cgp_rig_solve_sequence's work on caller-made scratches (nt of them; pass1: frames x K when o->smooth > 0), run
  * as ex says. */

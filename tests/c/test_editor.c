@@ -1315,6 +1315,67 @@ TEST(similarity_fit_and_retarget_over_the_double_range) {
     }
 }
 
+/* Attack pass 11: with vertices_out, the sequence calls reached progress 1 before the mesh step (step 8) and then
+ * meshed every frame with no callback: on a 10k-vertex face 99% of the call ran after "1.0", and nothing could
+ * cancel it. Now the mesh step is one more pass of the fraction, asked between its blocks (reentry still
+ * refused), cancellable there, with the same bits as without a callback; the weights path likewise. */
+TEST(sequence_progress_covers_the_mesh_step) {
+    enum { BIG = 300, KS = 4 };
+    static double big[BIG * M * 3], mref[BIG * M * 3], mout[BIG * M * 3], vref[BIG * NV * 3], vout[BIG * NV * 3],
+        D[KS * M * 3], Win[BIG * KS], wref[BIG * KS], wout[BIG * KS];
+    for (int f = 0; f < BIG; ++f) memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < BIG; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.vertex_type = CGP_VERTEX_F64;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    if (!ed || !rig) return;
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mref, vref, NULL, NULL, 2, &e), CGP_OK, e);
+    progress_log log = {0, -1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(mref, mout, sizeof mref) == 0 && memcmp(vref, vout, sizeof vref) == 0);
+    CHECK(log.calls == 4 && log.increasing && log.last == 1.0); /* 2 blocks of markers, 2 of meshes */
+    progress_log stop = {0, 3, 0.0, 1}; /* the mesh step's first block */
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 3 && fabs(stop.last - 556.0 / 600.0) < 1e-15);
+    reentry_probe p = {ed, rig, markers, 0, 0, 0};
+    CHECK_STATUS(cgp_editor_set_progress(ed, reenter_editor, &p, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(vref, vout, sizeof vref) == 0);
+    CHECK(p.calls == 4 && p.refused == p.asked && p.asked == 32);
+    /* the weights path, without and with the rig's smooth passes: the mesh is the last pass */
+    for (int smooth = 0; smooth < 2; ++smooth) {
+        cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+        so.smooth = smooth ? 0.3 : 0.0;
+        CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wref, mref, vref, NULL, NULL, NULL, 2, &e),
+                     CGP_OK, e);
+        progress_log lw = {0, -1, 0.0, 1};
+        CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &lw, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wout, mout, vout, NULL, NULL, NULL, 2, &e),
+                     CGP_OK, e);
+        CHECK(memcmp(wref, wout, sizeof wref) == 0 && memcmp(vref, vout, sizeof vref) == 0);
+        CHECK(lw.calls == (smooth ? 8 : 4) && lw.increasing && lw.last == 1.0);
+        progress_log sw = {0, smooth ? 7 : 3, 0.0, 1};
+        CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &sw, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wout, mout, vout, NULL, NULL, NULL, 2, &e),
+                     CGP_ERR_CANCELLED, e);
+        CHECK(fabs(sw.last - (smooth ? 1156.0 / 1200.0 : 556.0 / 600.0)) < 1e-15);
+    }
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1337,6 +1398,7 @@ int main(void) {
     RUN(nonfinite_input_named_by_frame_and_item);
     RUN(set_rig_out_of_memory_keeps_the_old_rig);
     RUN(similarity_fit_and_retarget_over_the_double_range);
+    RUN(sequence_progress_covers_the_mesh_step);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();

@@ -1212,7 +1212,8 @@ CGP_API cgp_status cgp_editor_set_constraints(cgp_editor *editor, const cgp_cons
  * in blocks of 256 and, between blocks, progress(user, frames done / frames) is called on the calling thread;
  * a non-zero return stops the call with CGP_ERR_CANCELLED (its outputs are then unspecified); the weights path
  * with the rig's smooth > 0 also asks between the blocks of its two rig passes, each pass a third of the
- * fraction (work done / total, every frame counted once per pass). NULL: none
+ * fraction (work done / total, every frame counted once per pass), and with vertices_out the mesh step (step 8)
+ * is one more such pass, asked between its blocks too. NULL: none
  * (default). The callback never runs concurrently with itself and costs nothing per frame. The setting stays
  * for later calls until changed. From inside the callback the editor's non-const calls (the setters, the frame
  * and sequence calls) return CGP_ERR_BAD_STATE and change nothing; cgp_editor_destroy must not be called. */
