@@ -638,8 +638,9 @@ static cgp_status check_sequence_args(const cgp_editor *e, int64_t first_frame, 
     if (frames == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames must be > 0");
     if (first_frame < 0)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "first_frame = %lld must be >= 0", (long long)first_frame);
-    if (frames > (size_t)(INT64_MAX - first_frame))
-        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu is too large", frames);
+    if (frames - 1 > (size_t)(INT64_MAX - first_frame)) /* the last frame, first_frame + frames - 1, an int64 */
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "frames = %zu from first_frame = %lld runs past frame INT64_MAX",
+                        frames, (long long)first_frame);
     if (threads < 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "threads = %d must be >= 0", threads);
     if (vertices_out) {
         size_t nv;

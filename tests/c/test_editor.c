@@ -1376,6 +1376,31 @@ TEST(sequence_progress_covers_the_mesh_step) {
     cgp_rig_destroy(rig);
 }
 
+/* Attack pass 11: frame INT64_MAX is a frame for edit_frame and set_key_frames, but a sequence could not reach it:
+ * edit_sequence(INT64_MAX - 1, 2) was refused ("frames = 2 is too large"; the check allowed the last frame only up to
+ * INT64_MAX - 1), so a key frame there was never kept by a sequence. Now the sequence ends at INT64_MAX as the frame
+ * calls do, and one running past it is refused with a message naming both arguments. */
+TEST(sequence_reaches_frame_int64_max) {
+    static double in[2 * M * 3], out[2 * M * 3], one[M * 3], key[M * 3];
+    memcpy(in, markers, sizeof in);
+    for (int j = 0; j < M * 3; ++j) key[j] = markers[5 * M * 3 + j];
+    const int64_t kf = INT64_MAX;
+    cgp_error e;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, &kf, key, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX - 1, 2, in, out, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(ed, INT64_MAX - 1, in, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, out, sizeof one) == 0);
+    CHECK(memcmp(key, out + M * 3, sizeof key) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX, 1, in, out, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(key, out, sizeof key) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX, 2, in, out, NULL, NULL, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "runs past frame INT64_MAX") != NULL);
+    cgp_editor_destroy(ed);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1399,6 +1424,7 @@ int main(void) {
     RUN(set_rig_out_of_memory_keeps_the_old_rig);
     RUN(similarity_fit_and_retarget_over_the_double_range);
     RUN(sequence_progress_covers_the_mesh_step);
+    RUN(sequence_reaches_frame_int64_max);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();
