@@ -29,6 +29,8 @@
 
 #define BLOCK_ROWS 256          /* rows per work item: 92 KB of float32 W at h = 90 (in L2) */
 #define AUTO_BASIS_BYTES (256u * 1024u * 1024u)
+#define DEFORM_BIG 1e20 /* handle offsets and rest positions beyond this make deform_any check its output
+                        * (with weights <= 1e6 and h < 1e12 handles, float32 sums stay below 3.4e38) */
 #define BASIS_METIS_MIN_FREE 20000 /* free vertices above which basis mode also tries METIS (see create) */
 
 /* One basis frame runs on the calling thread alone or with the team, whichever has been faster lately
@@ -66,6 +68,8 @@ struct cgp_deformer {
     cholmod_sparse *Afc;        /* nf x h, columns in handle order */
 #endif
     int shared;                 /* 1: V, handles, tables and W belong to another deformer (cgp_deformer_share) */
+    int huge;                   /* 1: a rest position beyond DEFORM_BIG or a basis weight beyond 1e6 (a unit
+                                 * mistaken, a damaged face): every call checks its output (deform_any) */
     slot *slots;
     cgp_team *team;             /* nslots - 1 helper threads (NULL: serial), asleep between calls */
     cgp_parallel_for pf;        /* the caller's parallel-for of the batch calls (run NULL: the team) */
@@ -905,6 +909,7 @@ static int alloc_tables(cgp_deformer *d, const double *V, const int64_t *handles
         !d->block_h)
         return 0;
     memcpy(d->V, V, 3 * n * sizeof(double));
+    for (size_t i = 0; i < 3 * n; ++i) d->huge |= !(fabs(V[i]) <= DEFORM_BIG);
     memcpy(d->handles, handles, h * sizeof(int64_t));
     for (size_t v = 0; v < n; ++v) d->free_of[v] = 0;
     for (size_t k = 0; k < h; ++k) {
@@ -1514,8 +1519,35 @@ static cgp_status deform_run(cgp_deformer *d, size_t frames, const double *H64, 
     return CGP_OK;
 }
 
+/* 1 when a frame's handle lies beyond DEFORM_BIG from its rest position: 3 h compares a frame. */
+static int offsets_huge(const cgp_deformer *d, size_t frames, const double *H64, const float *H32) {
+    const size_t m = 3 * d->h;
+    for (size_t f = 0; f < frames; ++f)
+        for (size_t q = 0; q < m; ++q)
+            if (!(fabs((H64 ? H64[f * m + q] : (double)H32[f * m + q]) - d->rest_h[q]) <= DEFORM_BIG)) return 1;
+    return 0;
+}
+
+static cgp_status deform_checked(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+                                 float *o32, int threads, int batch, cgp_error *err);
+
+/* Offsets or rest positions beyond DEFORM_BIG (a unit mistaken; float32 ends at 3.4e38, and the basis's float32 and
+ * float16 kernels accumulate in float32) can overflow: such a call checks its output and refuses a non-finite
+ * vertex (CGP_ERR_NONFINITE) rather than return it as CGP_OK. Ordinary frames pay the 3 h compares only. */
 static cgp_status deform_any(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
                              float *o32, int threads, int batch, cgp_error *err) {
+    CGP_TRY(deform_checked(d, frames, H64, H32, o64, o32, threads, batch, err));
+    if (d->huge || offsets_huge(d, frames, H64, H32))
+        for (size_t i = 0; i < frames * 3 * d->n; ++i)
+            if (!isfinite(o64 ? o64[i] : (double)o32[i]))
+                return cgp_fail(err, CGP_ERR_NONFINITE, "deform: frame %zu, vertex %zu overflows: its handles or rest "
+                                "positions are too far out for the deformer's %s arithmetic", i / (3 * d->n),
+                                i % (3 * d->n) / 3, d->precision == CGP_DEFORMER_FLOAT64 ? "float64" : "float32");
+    return CGP_OK;
+}
+
+static cgp_status deform_checked(cgp_deformer *d, size_t frames, const double *H64, const float *H32, double *o64,
+                                 float *o32, int threads, int batch, cgp_error *err) {
     CGP_CHECK_NOT_NULL(err, d, "d");
     CGP_CHECK_NOT_NULL(err, (H64 ? (const void *)H64 : (const void *)H32), batch ? "H" : "handle_positions");
     CGP_CHECK_NOT_NULL(err, (o64 ? (void *)o64 : (void *)o32), batch ? "out" : "vertices_out");
@@ -1771,6 +1803,7 @@ cgp_status cgp_deformer_read_basis(cgp_reader *r, const cgp_allocator *allocator
                     st = basis_fail(r, err, "holds NaN or Inf");
                     break;
                 }
+                d->huge |= !(fabs(v) <= 1e6);
                 if (q < 0 && v != ((size_t)(-1 - q) == k ? 1.0 : 0.0)) {
                     st = basis_fail(r, err, "row of a handle is not its unit row");
                     break;

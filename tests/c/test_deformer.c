@@ -509,6 +509,49 @@ TEST(basis_same_for_any_thread_count) {
     free_mesh(&g);
 }
 
+/* Attack pass 11: a float32 (or float16) basis rounds the handle offsets to float32 and accumulates in float32,
+ * so handles more than 3.4e38 from their rest positions (a mesh in a unit 1e39 times too large) gave CGP_OK with
+ * every vertex Inf / NaN; a face file with a weight or rest position near 1e306 (CRC fixed) did the same with
+ * ordinary handles. Such calls now check their output and refuse an overflow (CGP_ERR_NONFINITE), naming the
+ * frame and vertex; ordinary frames give the same bits as before. */
+TEST(overflowing_frames_are_refused) {
+    mesh g = make_grid(8, 8, 77);
+    int64_t handles[6] = {0, 9, 20, 35, 50, 63};
+    double *Vs = malloc(3 * g.n * sizeof(double)), H[6 * 3], out[64 * 3], out2[2 * 64 * 3], H2[2 * 6 * 3];
+    float Hf[6 * 3], outf[64 * 3];
+    for (int prec = 0; prec < 3; ++prec)
+        for (int big = 0; big < 2; ++big) {
+            const double sc = big ? 1e39 : 1e30; /* 1e30: checked, and finite */
+            for (size_t i = 0; i < 3 * g.n; ++i) Vs[i] = sc * g.V[i];
+            cgp_deformer_opts o = cgp_deformer_opts_default();
+            o.mode = CGP_DEFORMER_MODE_BASIS;
+            o.precision = prec == 0 ? CGP_DEFORMER_FLOAT32 : prec == 1 ? CGP_DEFORMER_FLOAT64 : CGP_DEFORMER_FLOAT16;
+            cgp_deformer *d = NULL;
+            cgp_error e;
+            CHECK_STATUS(cgp_deformer_create(g.n, Vs, g.m, g.F, 6, handles, &o, &d, &e), CGP_OK, e);
+            if (!d) continue;
+            for (int k = 0; k < 6; ++k)
+                for (int c = 0; c < 3; ++c) H[3 * k + c] = Vs[3 * handles[k] + c] + sc * (0.6 + 0.2 * sin(k + c));
+            memcpy(H2, H, sizeof H);
+            memcpy(H2 + 18, H, sizeof H);
+            const cgp_status want = big && prec != 1 ? CGP_ERR_NONFINITE : CGP_OK;
+            CHECK_STATUS(cgp_deformer_deform(d, H, out, &e), want, e);
+            if (want != CGP_OK) CHECK(strstr(e.msg, "frame 0, vertex") != NULL && strstr(e.msg, "float32") != NULL);
+            CHECK_STATUS(cgp_deformer_deform_batch(d, 2, H2, out2, 1, &e), want, e);
+            if (want == CGP_OK) {
+                for (size_t i = 0; i < 3 * g.n; ++i) CHECK(isfinite(out[i]) && out2[i] == out[i]);
+            }
+            /* float32 handles and vertices: 1e39 is beyond float32 itself, whatever the basis (refused as input) */
+            for (int q = 0; q < 18; ++q) Hf[q] = (float)H[q];
+            CHECK_STATUS(cgp_deformer_deform_f32(d, Hf, outf, &e), big ? CGP_ERR_NONFINITE : CGP_OK, e);
+            for (size_t i = 0; !big && i < 3 * g.n; ++i) CHECK(isfinite(outf[i]));
+            cgp_deformer_destroy(d);
+        }
+    free(Vs);
+    free(g.V);
+    free(g.F);
+}
+
 int main(void) {
     RUN(matches_dense_reference);
     RUN(handles_rest_and_translation);
@@ -518,5 +561,6 @@ int main(void) {
     RUN(bad_input);
     RUN(batch_progress_and_cancel);
     RUN(allocator_and_failure_injection);
+    RUN(overflowing_frames_are_refused);
     return test_summary();
 }

@@ -255,11 +255,55 @@ TEST(shared_face_across_threads) {
     cgp_face_destroy(face);
 }
 
+/* Attack pass 11: a float64 face whose checksum is right but one basis weight is -1.5e308 (finite, so it loaded)
+ * deformed ordinary handles to Inf / NaN vertices with CGP_OK, through the face's deformer and an editor on it.
+ * Now a face holding such values has every call check its output: CGP_ERR_NONFINITE, naming the vertex. */
+TEST(crafted_face_huge_weight_refused_per_call) {
+    cgp_error e;
+    cgp_deformer_opts o = cgp_deformer_opts_default();
+    o.precision = CGP_DEFORMER_FLOAT64;
+    cgp_face *face = NULL, *bad = NULL;
+    CHECK_STATUS(cgp_face_create(FX_NV, Vrest, n_faces, faces, FX_M, mverts, NULL, &o, &face, &e), CGP_OK, e);
+    if (!face) return;
+    static double W[FX_NV * FX_M];
+    CHECK_STATUS(cgp_deformer_basis(cgp_face_deformer(face), W, &e), CGP_OK, e);
+    unsigned char *bytes = NULL;
+    size_t size = 0;
+    CHECK_STATUS(cgp_face_save_memory(face, &bytes, &size, &e), CGP_OK, e);
+    /* the largest weight below 1: its 8 bytes found in the file (stored as is) and made -1.5e308 */
+    size_t best = 0;
+    double wbest = 0.0;
+    for (size_t i = 0; i < FX_NV * FX_M; ++i)
+        if (fabs(W[i]) > wbest && fabs(W[i]) < 1.0) best = i, wbest = fabs(W[i]);
+    size_t at = SIZE_MAX;
+    for (size_t p = 0; p + 8 <= size; ++p) /* the last copy: the basis section's (not a metadata value) */
+        if (memcmp(bytes + p, &W[best], 8) == 0) at = p;
+    CHECK(at != SIZE_MAX);
+    if (at != SIZE_MAX) {
+        const double huge = -1.5e308;
+        memcpy(bytes + at, &huge, 8);
+        reseal(bytes, size);
+        CHECK_STATUS(cgp_face_load_memory(bytes, size, NULL, &bad, &e), CGP_OK, e);
+    }
+    if (bad) {
+        double H[FX_M * 3], out[FX_NV * 3];
+        for (int k = 0; k < FX_M; ++k)
+            for (int c = 0; c < 3; ++c) H[3 * k + c] = Vrest[3 * mverts[k] + c] + 2.0 + 0.3 * c; /* offsets >= 2: W H overflows */
+        CHECK_STATUS(cgp_deformer_deform(cgp_face_deformer(bad), H, out, &e), CGP_ERR_NONFINITE, e);
+        CHECK(strstr(e.msg, "overflows") != NULL);
+        CHECK_STATUS(cgp_deformer_deform(cgp_face_deformer(face), H, out, &e), CGP_OK, e);
+    }
+    cgp_face_destroy(bad);
+    cgp_face_free_buffer(face, bytes);
+    cgp_face_destroy(face);
+}
+
 int main(void) {
     n_faces = fixture_mesh(Vrest, faces, mverts);
     RUN(loaders_refuse_a_fifo_without_blocking);
     RUN(crafted_face_dropped_count);
     RUN(load_and_create_paths_out_of_memory);
     RUN(shared_face_across_threads);
+    RUN(crafted_face_huge_weight_refused_per_call);
     return test_summary();
 }
