@@ -322,6 +322,8 @@ cgp_status cgp_rig_markers(const cgp_rig *r, size_t frames, const double *W, dou
     CGP_TRY(cgp_check_mul(frames, r->K, &n, "weights", err));
     CGP_TRY(cgp_check_finite_rows(W, frames, r->K, 1, 0, "weights", "shape", err));
     for (size_t f = 0; f < frames; ++f) cgp_rig_forward(r, W + f * r->K, out + f * 3 * r->M);
+    /* finite weights far beyond the bounds (1e308) overflow a marker: NONFINITE, not Inf returned as CGP_OK */
+    CGP_TRY(cgp_check_finite_rows(out, frames, r->M, 3, 0, "markers_out", "marker", err));
     cgp_ok(err);
     return CGP_OK;
 }

@@ -440,6 +440,26 @@ TEST(bad_input) {
     cgp_rig_scratch_destroy(NULL);
 }
 
+/* Attack pass 11: cgp_rig_markers took finite weights far beyond the bounds (1e308, which it accepts: the forward
+ * rig is not clipped) and returned CGP_OK with Inf markers; now the overflow is CGP_ERR_NONFINITE naming the frame
+ * and marker, and weights of 1e300 (no overflow) still go through. */
+TEST(markers_overflow_refused) {
+    static double D[K * N3], n[N3], W[2 * K], Mk[2 * N3];
+    random_rig(1.0, D, n);
+    cgp_rig *rig = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_rig_create(K, M, D, n, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    if (!rig) return;
+    for (int i = 0; i < 2 * K; ++i) W[i] = 0.5;
+    W[K + 3] = 1e300;
+    CHECK_STATUS(cgp_rig_markers(rig, 2, W, Mk, &e), CGP_OK, e);
+    for (int i = 0; i < 2 * N3; ++i) CHECK(isfinite(Mk[i]));
+    for (int k = 0; k < K; ++k) W[K + k] = 1.7e308; /* D in [-0.5, 0.5]: some marker's sum is beyond DBL_MAX */
+    CHECK_STATUS(cgp_rig_markers(rig, 2, W, Mk, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "markers_out") != NULL && strstr(e.msg, "frame 1, marker") != NULL);
+    cgp_rig_destroy(rig);
+}
+
 int main(void) {
     RUN(kkt_at_every_scale);
     RUN(recovers_inbound_weights_exactly);
@@ -450,5 +470,6 @@ int main(void) {
     RUN(bad_input);
     RUN(solve_toward_prior);
     RUN(sequence_progress_and_cancel);
+    RUN(markers_overflow_refused);
     return test_summary();
 }
