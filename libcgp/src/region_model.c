@@ -739,6 +739,17 @@ static void decode_frames(void *vctx, int lane, size_t t0, size_t t1) {
     for (size_t t = t0; t < t1; ++t) decode_frame(cx->model, cx->in + t * cx->in_stride, cx->out + t * cx->out_stride);
 }
 
+/* Finite inputs near the double range (1e308) can overflow the projections: an output holding Inf or NaN is
+ * refused (CGP_ERR_NONFINITE), never returned as CGP_OK. */
+static cgp_status check_coded(const double *out, size_t n_frames, size_t per, const char *call, const char *what,
+                              cgp_error *err) {
+    for (size_t i = 0; i < n_frames * per; ++i)
+        if (!isfinite(out[i]))
+            return cgp_fail(err, CGP_ERR_NONFINITE, "%s: frame %zu overflows double precision (%s %zu is %s)", call,
+                            i / per, what, i % per, isnan(out[i]) ? "NaN" : "Inf");
+    return CGP_OK;
+}
+
 cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *markers, size_t n_frames,
                                    size_t n_markers, double *features, int threads, cgp_error *err) {
     CGP_TRY(check_model(model, err));
@@ -762,6 +773,7 @@ cgp_status cgp_region_model_encode(const cgp_region_model *model, const double *
         code_ctx cx = {.model = model, .in = markers, .out = features, .in_stride = M3, .out_stride = d};
         cgp_parallel_chunks(&model->pf, NULL, nth, n_frames, 64, encode_frames, &cx);
     }
+    CGP_TRY(check_coded(features, n_frames, d, "encode", "feature", err));
     cgp_ok(err);
     return CGP_OK;
 }
@@ -789,6 +801,7 @@ cgp_status cgp_region_model_decode(const cgp_region_model *model, const double *
         code_ctx cx = {.model = model, .in = features, .out = markers, .in_stride = d, .out_stride = M3};
         cgp_parallel_chunks(&model->pf, NULL, nth, n_frames, 64, decode_frames, &cx);
     }
+    CGP_TRY(check_coded(markers, n_frames, M3, "decode", "coordinate", err));
     cgp_ok(err);
     return CGP_OK;
 }

@@ -523,6 +523,42 @@ TEST(section_parser_survives_every_truncation_and_corruption_of_a_valid_payload)
     cgp_region_model_destroy(m);
 }
 
+/* Attack pass 11: encode took finite markers near the double range (every coordinate + 1.7e308, which pass its
+ * finite check) and returned CGP_OK with Inf features (the centred projection overflows); decode likewise for
+ * features near 1.7e308. Both now refuse an overflowing frame with CGP_ERR_NONFINITE naming it; 1e300 still
+ * encodes. */
+TEST(encode_decode_overflow_refused) {
+    double *x = make_data(F, 9);
+    cgp_region_model *m = fit_default(x);
+    cgp_error e;
+    size_t d = 0;
+    CHECK_STATUS(cgp_region_model_shape(m, NULL, NULL, &d, &e), CGP_OK, e);
+    double in[2 * M * 3], feat[2 * 3 * M], out[2 * M * 3];
+    for (int j = 0; j < 2 * M * 3; ++j) in[j] = x[j] + 1e300;
+    CHECK_STATUS(cgp_region_model_encode(m, in, 2, M, feat, 1, &e), CGP_OK, e);
+    for (size_t j = 0; j < 2 * d; ++j) CHECK(isfinite(feat[j]));
+    for (int j = M * 3; j < 2 * M * 3; ++j) in[j] = x[j] + 1.7e308;
+    CHECK_STATUS(cgp_region_model_encode(m, in, 2, M, feat, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "encode: frame 1 overflows") != NULL);
+    CHECK_STATUS(cgp_region_model_encode(m, in + M * 3, 1, M, feat, 1, &e), CGP_ERR_NONFINITE, e);
+    /* frame 1's features: 1.7e308 signed along the decode row with the largest |row|_1 (> 1.06: beyond DBL_MAX) */
+    static double J[M * 3 * 3 * M];
+    CHECK_STATUS(cgp_region_model_decode_jacobian(m, J, NULL, &e), CGP_OK, e);
+    size_t best = 0;
+    double l1best = 0;
+    for (size_t r = 0; r < 3 * M; ++r) {
+        double l1 = 0;
+        for (size_t j = 0; j < d; ++j) l1 += fabs(J[r * d + j]);
+        if (l1 > l1best) best = r, l1best = l1;
+    }
+    CHECK(l1best > 1.06);
+    for (size_t j = 0; j < 2 * d; ++j) feat[j] = j < d ? 0.0 : (J[best * d + j - d] < 0 ? -1.7e308 : 1.7e308);
+    CHECK_STATUS(cgp_region_model_decode(m, feat, 2, d, out, 1, &e), CGP_ERR_NONFINITE, e);
+    CHECK(strstr(e.msg, "decode: frame 1 overflows") != NULL);
+    cgp_region_model_destroy(m);
+    free(x);
+}
+
 int main(void) {
     RUN(exact_low_rank_data_round_trips_and_counts_match_the_rank);
     RUN(jacobian_matches_finite_differences_and_offset_is_decode_of_zero);
@@ -534,5 +570,6 @@ int main(void) {
     RUN(allocator_is_used_and_every_allocation_failure_is_reported_without_leaks);
     RUN(bad_input_is_refused_with_a_message);
     RUN(fit_progress_and_cancel);
+    RUN(encode_decode_overflow_refused);
     return test_summary();
 }
