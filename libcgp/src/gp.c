@@ -1653,6 +1653,13 @@ static int predict_tables_finite(const cgp_gp *gp) {
         {t.alpha, n * (t.o4 + t.n4)} /* alpha and linv */};
     for (size_t i = 0; i < sizeof parts / sizeof *parts; ++i)
         if (cgp_check_finite(parts[i].p, parts[i].len, "", NULL) != CGP_OK) return 0;
+    /* the mean's sum over training frames, theta2 sum_i e_i alpha_i with e_i <= 1, stays in range for every
+     * frame (a magnitude theta2 of 2e307 made predict return CGP_OK with an Inf mean) */
+    for (size_t j = 0; j < gp->d_out; ++j) {
+        double s = 0.0;
+        for (size_t i = 0; i < n; ++i) s += fabs(gp->alpha[i * gp->d_out + j]);
+        if (!(gp->theta2 * s <= 0x1p1000)) return 0;
+    }
     return 1;
 }
 
@@ -1768,7 +1775,8 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
         prepare_predict(gp);
         if (!predict_tables_finite(gp)) {
             st = read_fail(r, err, "holds values whose predict tables leave the double range (a length scale "
-                                   "too small for its inputs, or inputs near the double's limit)");
+                                   "too small for its inputs, inputs near the double's limit, or a magnitude whose "
+                                   "predictions overflow)");
             goto fail;
         }
         gp->fitted = 1;

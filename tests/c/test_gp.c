@@ -1177,6 +1177,44 @@ static void test_kernel_matrix(void) {
     CHECK_STATUS(cgp_gp_kernel_matrix(0, NULL, 0, NULL, D, iso, 1, 1.0, K, 0, &e), CGP_OK, e);
 }
 
+/* Attack pass 11: a GP section (in a CRC-valid style file) whose magnitude theta2 was made 2e307 read back (every
+ * value finite, every predict table finite) and predict then returned CGP_OK with an Inf mean, so the editor's
+ * frames came out Inf. The read now refuses a magnitude whose predictions overflow (theta2 sum_i |alpha_i|). */
+TEST(test_read_refuses_overflowing_magnitude) {
+    enum { N = 9, D = 3 };
+    double S[N * D], T[N * D];
+    make_data(N, D, D, S, T);
+    cgp_gp *gp = NULL, *back = NULL;
+    cgp_error e;
+    CHECK_STATUS(cgp_gp_create(NULL, &gp, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+    double th[4];
+    CHECK_STATUS(cgp_gp_get_theta(gp, th, 2, &e), CGP_OK, e); /* (length-scale, theta2) */
+    cgp_writer w;
+    cgp_writer_init(&w, NULL);
+    CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+    size_t at = SIZE_MAX;
+    for (size_t p = 0; p + 8 <= w.size && at == SIZE_MAX; ++p)
+        if (memcmp(w.data + p, &th[1], 8) == 0) at = p;
+    CHECK(at != SIZE_MAX);
+    if (at != SIZE_MAX) {
+        const double huge = 2e307;
+        memcpy(w.data + at, &huge, 8);
+        cgp_reader r;
+        cgp_reader_init(&r, w.data, w.size, "GP section");
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+        CHECK(back == NULL && strstr(e.msg, "magnitude") != NULL);
+        if (back) { /* before: it read, and predicted an Inf mean with CGP_OK */
+            double x[D] = {0.1, 0.2, 0.3}, u[D], v;
+            CHECK_STATUS(cgp_gp_predict(back, 1, x, u, &v, 1, &e), CGP_OK, e);
+            for (int j = 0; j < D; ++j) CHECK(isfinite(u[j]));
+        }
+    }
+    cgp_gp_destroy(back);
+    cgp_writer_free(&w);
+    cgp_gp_destroy(gp);
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_named_theta);
@@ -1197,6 +1235,7 @@ int main(void) {
     RUN(test_bad_input);
     RUN(test_alloc_failure);
     RUN(test_serial_round_trip);
+    RUN(test_read_refuses_overflowing_magnitude);
     RUN(test_read_refuses_tables_out_of_range);
     RUN(test_kernel_matrix);
     RUN(test_median_distance);
