@@ -322,6 +322,8 @@ cgp_status cgp_rig_markers(const cgp_rig *r, size_t frames, const double *W, dou
     CGP_TRY(cgp_check_mul(frames, r->K, &n, "weights", err));
     CGP_TRY(cgp_check_finite_rows(W, frames, r->K, 1, 0, "weights", "shape", err));
     for (size_t f = 0; f < frames; ++f) cgp_rig_forward(r, W + f * r->K, out + f * 3 * r->M);
+    /* finite weights far beyond the bounds (1e308) overflow a marker: NONFINITE, not Inf returned as CGP_OK */
+    CGP_TRY(cgp_check_finite_rows(out, frames, r->M, 3, 0, "markers_out", "marker", err));
     cgp_ok(err);
     return CGP_OK;
 }
@@ -1237,7 +1239,7 @@ static cgp_status solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt, 
     if (o->smooth > 0 && frames > 1) {
         cgp_rig_solve_opts o1 = *o;
         o1.smooth = 0.0;
-        if (pg) pg->total = pg->done + 2 * frames;
+        if (pg) pg->total += frames; /* the second pass */
         CGP_TRY(solve_pass(r, scr, nt, frames, markers, &o1, NULL, pass1, NULL, pg, ex, err));
         return solve_pass(r, scr, nt, frames, markers, o, pass1, W, reps, pg, ex, err);
     }
@@ -1248,7 +1250,7 @@ cgp_status cgp_rig_solve_frames(const cgp_rig *r, cgp_rig_scratch **scr, int nt,
                                 const cgp_rig_solve_opts *o, double *pass1, double *W, cgp_rig_report *reps,
                                 const cgp_rig_exec *ex, cgp_error *err) {
     rig_progress pg = {.fn = ex->progress, .user = ex->progress_user, .done = ex->units_before,
-                       .total = ex->units_before + frames};
+                       .total = ex->units_before + frames + ex->units_after};
     return solve_frames(r, scr, nt, frames, markers, o, pass1, W, reps, ex->progress ? &pg : NULL, ex, err);
 }
 

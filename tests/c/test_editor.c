@@ -1232,6 +1232,175 @@ TEST(edits_far_from_the_face_refused) {
     CHECK(bad == NULL && strstr(e.msg, "opts.key_frames: key frame 20, marker 4 is") != NULL);
 }
 
+/* Attack pass 11: set_rig out of memory dropped the editor's rig (it freed the old buffers first and left rig
+ * NULL), so the weights calls then said "no rig"; now the new buffers are made aside and a failure leaves the
+ * old rig in place, as cgp_allocation_limit promises ("leaves its handle as it was"), with nothing leaked. */
+TEST(set_rig_out_of_memory_keeps_the_old_rig) {
+    enum { KS = 4, KB = 3 };
+    static double D[KS * M * 3], Win[KS], ref[KS], out[KS];
+    cgp_error e;
+    cgp_rig *ra = NULL, *rb = NULL;
+    cgp_editor *ed0 = NULL, *ed = NULL;
+    if (!progress_rig_fixture(KS, 1, D, Win, &ra, &ed0)) return;
+    cgp_editor_destroy(ed0);
+    CHECK_STATUS(cgp_rig_create(KB, M, D, markers, NULL, NULL, NULL, &rb, &e), CGP_OK, e);
+    cgp_allocation_limit lim;
+    cgp_allocator al;
+    CHECK_STATUS(cgp_allocator_limit(&lim, NULL, CGP_NO_LIMIT, CGP_NO_LIMIT, &al, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.allocator = &al;
+    o.threads = 2;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, &o, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_set_rig(ed, ra, NULL, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, ref, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+    const size_t live = lim.live_allocations;
+    int failures = 0;
+    for (size_t k = 0; k < 100; ++k) {
+        lim.max_allocations = lim.allocations + k;
+        cgp_status st = cgp_editor_set_rig(ed, rb, NULL, &e);
+        lim.max_allocations = CGP_NO_LIMIT;
+        if (st == CGP_OK) break;
+        ++failures;
+        CHECK(st == CGP_ERR_OUT_OF_MEMORY && lim.live_allocations == live);
+        CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, out, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+        CHECK(memcmp(ref, out, sizeof ref) == 0);
+    }
+    CHECK(failures > 3);
+    CHECK_STATUS(cgp_editor_edit_frame_weights(ed, 0, Win, out, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    CHECK(lim.live_allocations == 0);
+    cgp_rig_destroy(ra);
+    cgp_rig_destroy(rb);
+}
+
+/* Attack pass 11: the similarity fit (and so the editor's retarget) was right only for coordinates within about
+ * 1e+-60 of 1: its SVD squares products of the covariance's entries, so a target face in a unit 1e80 times the
+ * style's gave a scale 1.6x off (a wrong retarget, CGP_OK), and from ~1e155 the variance overflowed, s = 0, and
+ * edit_frame returned CGP_OK with every marker NaN. Now any finite scale fits (a second pass on points scaled by
+ * powers of two), the editor's frames are the unit face's times the scale, and an unrepresentable fit is refused. */
+TEST(similarity_fit_and_retarget_over_the_double_range) {
+    const double scales[] = {1e-300, 1e-200, 1e-80, 1e80, 1e160, 1e300};
+    double R[9], s, t[3], src[M * 3], dst[M * 3];
+    cgp_error e;
+    memcpy(src, markers, sizeof src);
+    for (int k = 0; k < 6; ++k) {
+        for (int j = 0; j < M * 3; ++j) dst[j] = scales[k] * src[j];
+        CHECK_STATUS(cgp_similarity_fit(M, src, dst, R, &s, t, &e), CGP_OK, e);
+        CHECK_NEAR(s / scales[k], 1.0, 1e-12);
+        for (int i = 0; i < 9; ++i) CHECK_NEAR(R[i], i % 4 == 0, 1e-12);
+        for (int i = 0; i < 3; ++i) CHECK(fabs(t[i]) <= 1e-12 * scales[k]);
+        CHECK_STATUS(cgp_rigid_fit(M, dst, dst, R, t, &e), CGP_OK, e);
+        for (int i = 0; i < 9; ++i) CHECK_NEAR(R[i], i % 4 == 0, 1e-12);
+    }
+    /* a scale beyond the double range is refused, not returned as inf or 0 */
+    for (int j = 0; j < M * 3; ++j) dst[j] = 1e300 * src[j], src[j] *= 1e-300;
+    CHECK_STATUS(cgp_similarity_fit(M, src, dst, R, &s, t, &e), CGP_ERR_INVALID_ARG, e);
+    /* the editor: a target face in a unit 10^k times the style's edits as the style's own face, times 10^k */
+    const double *n = cgp_style_source_neutral(style);
+    double ref[M * 3], tn[M * 3], in[M * 3], out[M * 3], conf_ref = -1, conf;
+    cgp_editor *e1 = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &e1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(e1, 7, markers + 7 * M * 3, ref, NULL, &conf_ref, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(e1);
+    for (int k = 0; k < 6; ++k) {
+        for (int j = 0; j < M * 3; ++j) tn[j] = scales[k] * n[j], in[j] = scales[k] * markers[7 * M * 3 + j];
+        cgp_editor *ed = NULL;
+        CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, tn, NULL, &ed, &e), CGP_OK, e);
+        if (!ed) continue;
+        CHECK_STATUS(cgp_editor_edit_frame(ed, 7, in, out, NULL, &conf, NULL, &e), CGP_OK, e);
+        CHECK_NEAR(conf, conf_ref, 1e-9);
+        for (int j = 0; j < M * 3; ++j) CHECK_NEAR(out[j] / scales[k], ref[j], 1e-9 * (1 + fabs(ref[j])));
+        cgp_editor_destroy(ed);
+    }
+}
+
+/* Attack pass 11: with vertices_out, the sequence calls reached progress 1 before the mesh step (step 8) and then
+ * meshed every frame with no callback: on a 10k-vertex face 99% of the call ran after "1.0", and nothing could
+ * cancel it. Now the mesh step is one more pass of the fraction, asked between its blocks (reentry still
+ * refused), cancellable there, with the same bits as without a callback; the weights path likewise. */
+TEST(sequence_progress_covers_the_mesh_step) {
+    enum { BIG = 300, KS = 4 };
+    static double big[BIG * M * 3], mref[BIG * M * 3], mout[BIG * M * 3], vref[BIG * NV * 3], vout[BIG * NV * 3],
+        D[KS * M * 3], Win[BIG * KS], wref[BIG * KS], wout[BIG * KS];
+    for (int f = 0; f < BIG; ++f) memcpy(big + f * M * 3, markers + (f % F) * M * 3, M * 3 * sizeof(double));
+    for (int k = 0; k < KS; ++k)
+        for (int j = 0; j < M * 3; ++j) D[k * M * 3 + j] = markers[(5 * k + 3) * M * 3 + j] - markers[j];
+    for (int f = 0; f < BIG; ++f)
+        for (int k = 0; k < KS; ++k) Win[f * KS + k] = 0.5 + 0.4 * sin(0.05 * f + k);
+    cgp_error e;
+    cgp_rig *rig = NULL;
+    CHECK_STATUS(cgp_rig_create(KS, M, D, markers, NULL, NULL, NULL, &rig, &e), CGP_OK, e);
+    cgp_editor_opts o = cgp_editor_opts_default();
+    o.vertex_type = CGP_VERTEX_F64;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, NV, Vrest, n_faces, faces, mverts, NULL, &o, &ed, &e), CGP_OK, e);
+    if (!ed || !rig) return;
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mref, vref, NULL, NULL, 2, &e), CGP_OK, e);
+    progress_log log = {0, -1, 0.0, 1};
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &log, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(mref, mout, sizeof mref) == 0 && memcmp(vref, vout, sizeof vref) == 0);
+    CHECK(log.calls == 4 && log.increasing && log.last == 1.0); /* 2 blocks of markers, 2 of meshes */
+    progress_log stop = {0, 3, 0.0, 1}; /* the mesh step's first block */
+    CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &stop, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_ERR_CANCELLED, e);
+    CHECK(stop.calls == 3 && fabs(stop.last - 556.0 / 600.0) < 1e-15);
+    reentry_probe p = {ed, rig, markers, 0, 0, 0};
+    CHECK_STATUS(cgp_editor_set_progress(ed, reenter_editor, &p, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, 0, BIG, big, mout, vout, NULL, NULL, 2, &e), CGP_OK, e);
+    CHECK(memcmp(vref, vout, sizeof vref) == 0);
+    CHECK(p.calls == 4 && p.refused == p.asked && p.asked == 32);
+    /* the weights path, without and with the rig's smooth passes: the mesh is the last pass */
+    for (int smooth = 0; smooth < 2; ++smooth) {
+        cgp_rig_solve_opts so = cgp_rig_solve_opts_default();
+        so.smooth = smooth ? 0.3 : 0.0;
+        CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_set_rig(ed, rig, &so, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wref, mref, vref, NULL, NULL, NULL, 2, &e),
+                     CGP_OK, e);
+        progress_log lw = {0, -1, 0.0, 1};
+        CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &lw, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wout, mout, vout, NULL, NULL, NULL, 2, &e),
+                     CGP_OK, e);
+        CHECK(memcmp(wref, wout, sizeof wref) == 0 && memcmp(vref, vout, sizeof vref) == 0);
+        CHECK(lw.calls == (smooth ? 8 : 4) && lw.increasing && lw.last == 1.0);
+        progress_log sw = {0, smooth ? 7 : 3, 0.0, 1};
+        CHECK_STATUS(cgp_editor_set_progress(ed, log_progress, &sw, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(ed, 0, BIG, Win, wout, mout, vout, NULL, NULL, NULL, 2, &e),
+                     CGP_ERR_CANCELLED, e);
+        CHECK(fabs(sw.last - (smooth ? 1156.0 / 1200.0 : 556.0 / 600.0)) < 1e-15);
+    }
+    CHECK_STATUS(cgp_editor_set_progress(ed, NULL, NULL, &e), CGP_OK, e);
+    cgp_editor_destroy(ed);
+    cgp_rig_destroy(rig);
+}
+
+/* Attack pass 11: frame INT64_MAX is a frame for edit_frame and set_key_frames, but a sequence could not reach it:
+ * edit_sequence(INT64_MAX - 1, 2) was refused ("frames = 2 is too large"; the check allowed the last frame only up to
+ * INT64_MAX - 1), so a key frame there was never kept by a sequence. Now the sequence ends at INT64_MAX as the frame
+ * calls do, and one running past it is refused with a message naming both arguments. */
+TEST(sequence_reaches_frame_int64_max) {
+    static double in[2 * M * 3], out[2 * M * 3], one[M * 3], key[M * 3];
+    memcpy(in, markers, sizeof in);
+    for (int j = 0; j < M * 3; ++j) key[j] = markers[5 * M * 3 + j];
+    const int64_t kf = INT64_MAX;
+    cgp_error e;
+    cgp_editor *ed = NULL;
+    CHECK_STATUS(cgp_editor_create(style, 0, NULL, 0, NULL, NULL, NULL, NULL, &ed, &e), CGP_OK, e);
+    if (!ed) return;
+    CHECK_STATUS(cgp_editor_set_key_frames(ed, 1, &kf, key, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX - 1, 2, in, out, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_editor_edit_frame(ed, INT64_MAX - 1, in, one, NULL, NULL, NULL, &e), CGP_OK, e);
+    CHECK(memcmp(one, out, sizeof one) == 0);
+    CHECK(memcmp(key, out + M * 3, sizeof key) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX, 1, in, out, NULL, NULL, NULL, 1, &e), CGP_OK, e);
+    CHECK(memcmp(key, out, sizeof key) == 0);
+    CHECK_STATUS(cgp_editor_edit_sequence(ed, INT64_MAX, 2, in, out, NULL, NULL, NULL, 1, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "runs past frame INT64_MAX") != NULL);
+    cgp_editor_destroy(ed);
+}
+
 int main(void) {
     make_fixture();
     RUN(similarity_fit_recovers_transform);
@@ -1252,6 +1421,10 @@ int main(void) {
     RUN(key_frames_kept_exactly);
     RUN(edits_far_from_the_face_refused);
     RUN(nonfinite_input_named_by_frame_and_item);
+    RUN(set_rig_out_of_memory_keeps_the_old_rig);
+    RUN(similarity_fit_and_retarget_over_the_double_range);
+    RUN(sequence_progress_covers_the_mesh_step);
+    RUN(sequence_reaches_frame_int64_max);
     cgp_style_destroy(style);
     fixture12_free(&fx);
     return test_summary();
