@@ -342,6 +342,25 @@ def test_edits_file_with_bad_crc_is_a_format_error(tmp_path, rng):
         fm.load_edits(bad)
 
 
+def test_rig_file_with_bad_crc_is_a_format_error(tmp_path, rng, capsys):
+    # attack 10: a rig .npz with one damaged byte escaped read_rig as a bare zipfile.BadZipFile or zlib.error (its members
+    # are decompressed lazily, after open_npz's checks), a traceback from `cgp ... --rig`
+    from cgp.cli import main
+    n = 4000  # members larger than the read of their .npy header (a small one fails in open_npz's checks)
+    neutral = rng.normal(size=(n, 3))
+    rig = cgp.Rig(neutral, rng.integers(0, n, size=(6, 3)), ["jawOpen", "eyeBlink_L"],
+                  rng.normal(size=(2, n, 3)))
+    rig.save(tmp_path / "rig.npz")
+    for member in ("deltas.npy", "neutral.npy"):
+        bad = _crc_damaged(tmp_path / "rig.npz", tmp_path / "bad.npz", member)
+        with pytest.raises(FileFormatError, match=r"bad.npz: damaged .npz member"):
+            cgp.load_rig(bad)
+        (tmp_path / "take.csv").write_text("Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.5\n")
+        assert main(["info", str(tmp_path / "take.csv"), "--rig", str(bad)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "bad.npz: damaged" in err[-1], err
+
+
 def test_edits_with_overflowing_magnitudes_refused(tmp_path, rng):
     """The attack's markers x 1e160 (which made `cgp edit` spin in the GP fit) are refused when read."""
     seq = _seq(rng)

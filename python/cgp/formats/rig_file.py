@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidArgumentError
+from ..errors import FileError, FileFormatError, InvalidArgumentError
 from ..layout import MarkerLayout
 from ..rig import Rig
 from ._io import atomic_path, check_npz_format, format_error, fspath, np_load, npz_scalar, open_npz
@@ -61,18 +61,23 @@ def save_rig(rig, path) -> None:
 def read_rig(path):
     """Read a rig file -> cgp.Rig. FileFormatError naming the file and field; FileVersionError when newer."""
     p = fspath(path)
-    with open_npz(p) as z:
-        if "format" not in z.files:
-            raise format_error(p, "field 'format' is missing (not a cgp rig file; write one with Rig.save)")
-        check_npz_format(z, p, FORMAT_NAME, FORMAT_VERSION, "rig file")
-        for key in ("neutral", "faces", "names", "deltas", "units"):
-            if key not in z.files:
-                raise format_error(p, f"field '{key}' is missing")
-        neutral, faces, deltas = z["neutral"], z["faces"], z["deltas"]
-        names = z["names"]
-        units = npz_scalar(z, "units", p, str)
-        mv = z["marker_vertices"] if "marker_vertices" in z.files else None
-        layout = npz_scalar(z, "layout", p, str) if "layout" in z.files else None
+    try:
+        with open_npz(p) as z:
+            if "format" not in z.files:
+                raise format_error(p, "field 'format' is missing (not a cgp rig file; write one with Rig.save)")
+            check_npz_format(z, p, FORMAT_NAME, FORMAT_VERSION, "rig file")
+            for key in ("neutral", "faces", "names", "deltas", "units"):
+                if key not in z.files:
+                    raise format_error(p, f"field '{key}' is missing")
+            neutral, faces, deltas = z["neutral"], z["faces"], z["deltas"]
+            names = z["names"]
+            units = npz_scalar(z, "units", p, str)
+            mv = z["marker_vertices"] if "marker_vertices" in z.files else None
+            layout = npz_scalar(z, "layout", p, str) if "layout" in z.files else None
+    except (FileError, FileFormatError, InvalidArgumentError):
+        raise
+    except Exception as e:  # noqa: BLE001 - zipfile (a bad CRC), zlib, numpy header errors of a damaged member
+        raise format_error(p, f"damaged .npz member ({type(e).__name__}: {e})") from None
     if neutral.dtype.kind != "f" or neutral.ndim != 2 or neutral.shape[1] != 3:
         raise format_error(p, f"field 'neutral' must be floats (n, 3), got {neutral.dtype} {neutral.shape}")
     if faces.dtype.kind not in "iu" or faces.ndim != 2 or faces.shape[1] != 3:
