@@ -27,7 +27,7 @@ from .errors import Error, FileFormatError, InvalidArgumentError
 from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
                       is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_result,
                       writes_weights)
-from .formats._io import read_text
+from .formats._io import fspath, read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
 from .formats.weight_tracks import read_take
@@ -230,6 +230,21 @@ def _save_result(seq, result, out, frames_mesh=False):
     save_result(result, out, sequence=seq, frames_mesh=frames_mesh and not writes_weights(seq, out))
 
 
+def _check_outputs(*outputs):
+    """The output files of a command, checked before anything is read or computed: each (option, path) names a
+    file in an existing folder, not a folder; so a command that writes two files (edit -o and --style) does not
+    write the first and then fail on the second."""
+    for option, path in outputs:
+        if not path:
+            continue
+        p = fspath(path, option)  # a NUL byte refused by name, before os.path sees it
+        if os.path.isdir(p):
+            raise UserError(f"{p}: {option} is a folder; give a file name")
+        folder = os.path.dirname(os.path.abspath(p))
+        if not os.path.isdir(folder):
+            raise UserError(f"{p}: the folder {folder} of {option} does not exist")
+
+
 def _load_constraints(path):
     if not path:
         return []
@@ -345,6 +360,7 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     _needs(reads=[args.sequence], writes=[args.output])
+    _check_outputs(("-o", args.output), ("--style", args.style))
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)

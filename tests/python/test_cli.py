@@ -107,6 +107,24 @@ def test_user_errors_exit_1_with_one_line_naming_the_file(files, capsys):
     assert not (d / "x.npz").exists()  # a failed run writes nothing
 
 
+@pytest.mark.parametrize("style", ["no_such_folder/up.cgp", "a_folder"])
+def test_edit_with_an_unwritable_style_writes_no_output(files, tmp_path, capsys, style):
+    # attack 10: `cgp edit -o OUT --style STYLE` wrote OUT, then failed on STYLE (a missing folder, a folder):
+    # exit 1 with the edited take written anyway, or an existing OUT replaced
+    d, _ = files
+    (tmp_path / "a_folder").mkdir()
+    out = tmp_path / "out.npz"
+    argv = ["edit", str(d / "talk.npz"), "--edits", str(d / "edits.json"), "--style", str(tmp_path / style)]
+    assert main(argv + ["-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and style in err[0] and "--style" in err[0], err
+    assert not out.exists()
+    out.write_bytes(b"kept")
+    assert main(argv + ["-o", str(out)]) == 1
+    assert out.read_bytes() == b"kept"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_folder", "out.npz"]
+
+
 def test_bad_usage_exits_2(capsys):
     assert main(["edit"]) == 2
     assert main([]) == 2
