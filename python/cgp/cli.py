@@ -230,10 +230,12 @@ def _save_result(seq, result, out, frames_mesh=False):
     save_result(result, out, sequence=seq, frames_mesh=frames_mesh and not writes_weights(seq, out))
 
 
-def _check_outputs(*outputs):
+def _check_outputs(*outputs, inputs=()):
     """The output files of a command, checked before anything is read or computed: each (option, path) names a
     file in an existing folder, not a folder; so a command that writes two files (edit -o and --style) does not
-    write the first and then fail on the second."""
+    write the first and then fail on the second. No output may be one of the command's `inputs` (the take, its
+    edits, rig, ... would be replaced by the result) or another output (the second would replace the first)."""
+    seen = {}
     for option, path in outputs:
         if not path:
             continue
@@ -243,6 +245,20 @@ def _check_outputs(*outputs):
         folder = os.path.dirname(os.path.abspath(p))
         if not os.path.isdir(folder):
             raise UserError(f"{p}: the folder {folder} of {option} does not exist")
+        real = os.path.realpath(p)
+        if real in seen:
+            raise UserError(f"{p}: {option} and {seen[real]} name the same file; give each its own")
+        seen[real] = option
+        for what, src in inputs:
+            if src and os.path.exists(src) and os.path.exists(p) and os.path.samefile(src, p):
+                raise UserError(f"{p}: {option} is the {what} file; write the result to another file")
+
+
+def _inputs_of(args):
+    """(what, path) of every file a take command reads, for _check_outputs."""
+    return [(what, getattr(args, dest, None)) for what, dest in (
+        ("input", "sequence"), ("input", "input"), ("edits", "edits"),
+        ("constraints", "constraints"), ("layout", "layout"), ("--rig", "rig"), ("--mesh", "mesh"))]
 
 
 def _load_constraints(path):
@@ -360,7 +376,7 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     _needs(reads=[args.sequence], writes=[args.output])
-    _check_outputs(("-o", args.output), ("--style", args.style))
+    _check_outputs(("-o", args.output), ("--style", args.style), inputs=_inputs_of(args))
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)
@@ -383,6 +399,7 @@ def cmd_transfer(args):
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
     _needs(reads=[args.sequence], writes=[args.output])
+    _check_outputs(("-o", args.output), inputs=[("style", args.style)] + _inputs_of(args))
     style = StyleModel.load(args.style)
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     if seq.layout.names != style.layout.names:
@@ -461,6 +478,7 @@ def cmd_convert(args):
         if Path(path).suffix.lower() not in exts:
             raise UserError(f"{path}: unknown {what} format '{Path(path).suffix}'; expected one of {' '.join(exts)}")
     _needs(reads=[args.input], writes=[args.output])
+    _check_outputs(("the output", args.output), inputs=_inputs_of(args))
     seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip, args), args.units)
     if writes_weights(seq, args.output):
         seq.save(args.output)  # the weights: a .csv over the take, as Sequence.save

@@ -125,6 +125,30 @@ def test_edit_with_an_unwritable_style_writes_no_output(files, tmp_path, capsys,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_folder", "out.npz"]
 
 
+def test_outputs_naming_an_input_or_each_other_are_refused(files, tmp_path, capsys):
+    # attack 10: `cgp edit take.npz -o take.npz` replaced the take with its edit (a rerun then edited the
+    # edit), `-o x.npz --style x.npz` wrote the result and then the style over it (exit 0, no result), and
+    # `cgp convert take.csv rig.npz --rig rig.npz` replaced the rig: no command compared its outputs with its
+    # inputs (cgp.batch refuses an output that would replace its input)
+    d, _ = files
+    take = tmp_path / "take.npz"
+    take.write_bytes((d / "talk.npz").read_bytes())
+    (tmp_path / "link.npz").symlink_to(take)
+    before = take.read_bytes()
+    edit = ["edit", str(take), "--edits", str(d / "edits.json")]
+    for argv, what in ((edit + ["-o", str(take)], "-o is the input"),
+                       (edit + ["-o", str(tmp_path / "link.npz")], "-o is the input"),
+                       (edit + ["-o", str(tmp_path / "x.npz"), "--style", str(tmp_path / "x.npz")],
+                        "name the same file"),
+                       (["convert", str(take), str(take)], "the output is the input"),
+                       (["convert", str(take), str(tmp_path / "link.npz")], "the output is the input")):
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
+    assert take.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.npz", "take.npz"]
+
+
 def test_bad_usage_exits_2(capsys):
     assert main(["edit"]) == 2
     assert main([]) == 2

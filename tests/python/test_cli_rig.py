@@ -198,3 +198,15 @@ def test_frames_mesh_on_a_weights_output_is_ignored(take, tmp_path):
                  "-o", str(out), "--frames-mesh"]) == 0
     names, W, fps = fm.read_weights_npz(out)
     assert names == list(rig.names) and W.shape == (90, rig.n_shapes) and fps == 60
+
+
+def test_output_naming_the_rig_or_the_take_is_refused(take, capsys):
+    # attack 10: `cgp convert take.csv rig.npz --rig rig.npz` replaced the rig by the take's weights, and
+    # `-o take.csv` the take by itself converted: outputs were never compared with the inputs
+    d, _ = take
+    before = {n: (d / n).read_bytes() for n in ("rig.npz", "take.csv")}
+    for out, what in (("rig.npz", "is the --rig file"), ("take.csv", "is the input file")):
+        assert main(["convert", str(d / "take.csv"), str(d / out), "--rig", str(d / "rig.npz")]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
+    assert {n: (d / n).read_bytes() for n in before} == before
