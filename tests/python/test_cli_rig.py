@@ -210,3 +210,18 @@ def test_output_naming_the_rig_or_the_take_is_refused(take, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and what in err[0], err
     assert {n: (d / n).read_bytes() for n in before} == before
+
+
+@pytest.mark.parametrize("value", ["1e300", "-1e308"])
+def test_huge_finite_weight_refused_naming_the_file_and_shape(take, capsys, value):
+    # attack 10: a Live Link cell of 1e300 (finite, so the CSV reader took it) was refused as
+    # "markers[4, 33, 1] = -7.6e+298 is too large" (or "... is not finite"): an array the user never gave,
+    # neither the file nor the weight; cgp.load_sequence raised the same
+    d, rig = take
+    bad = with_cell(d / "take.csv", d / "huge.csv", 5, "JawOpen", value)
+    with pytest.raises(cgp.errors.FileFormatError, match=r"huge.csv: frame 4: weight jawOpen = .* too large"):
+        cgp.load_sequence(bad, rig=rig)
+    assert main(["convert", str(bad), str(d / "huge_out.npz"), "--rig", str(d / "rig.npz")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "huge.csv: frame 4: weight jawOpen" in err[0], err
+    assert not (d / "huge_out.npz").exists()

@@ -34,9 +34,11 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from ..errors import InvalidArgumentError
 from ..sequence import Sequence
-from ._io import np_load, atomic_open, atomic_path, fspath
+from ._io import np_load, atomic_open, atomic_path, format_error, fspath
 from .blendshapes import (ARKIT_POSE_COLUMNS, arkit_csv_name, canonical_shape_name, fps_from_timecodes,
                           is_arkit_csv, load_rig, load_weights, map_weights, mapping_matrix, parse_timecode,
                           read_arkit_csv, read_arkit_rows, read_shapes, read_weights_npz, timecode_start,
@@ -71,7 +73,15 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
                                    "into a sequence")
     _, W, fps = load_weights(path, rig.names, options.get("mapping"), options.get("fps"), options.get("clip"),
                              options.get("strict", False))
-    seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
+    try:
+        seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
+    except InvalidArgumentError as e:
+        if "markers[" not in str(e) or not np.isfinite(W).all():
+            raise
+        # a finite but huge weight (1e300) whose markers overflow: name the file and the weight, not the array
+        f, k = (int(i) for i in np.unravel_index(np.argmax(np.abs(W)), W.shape))
+        raise format_error(path, f"frame {f}: weight {rig.names[k]} = {W[f, k]:g} is too large for the rig (its "
+                                 "markers overflow)") from None
     seq.units = canonical_unit(options.get("units") or getattr(rig, "units", None) or seq.units)
     seq.weights_path = path  # its .csv / .npz / .glb outputs are weights (writes_weights)
     seq.mapping = options.get("mapping")
