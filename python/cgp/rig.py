@@ -18,6 +18,7 @@ from ._arrays import array, check_finite, faces_array, float_array, number
 from .errors import InvalidArgumentError
 from .layout import MarkerLayout
 from .sequence import Sequence
+from .units import canonical_unit
 
 
 
@@ -75,6 +76,7 @@ class Rig:
         self._index = {n: k for k, n in enumerate(names)}
         if not isinstance(units, str) or not units.strip():
             raise InvalidArgumentError(f"units must be a non-empty string such as 'mm', got {units!r}")
+        canonical_unit(units, "units")  # refused here, not by the first sequence made from the rig
         self.units = units.strip()
         self._inverse_rigs: dict = {}  # bounds -> cgp._cgp.InverseRig (immutable C handles)
         self._inverse_lock = threading.Lock()

@@ -184,6 +184,20 @@ def test_rig_file_refusals(tmp_path, rng):
     assert p.read_bytes() == before
 
 
+def test_rig_units_checked_where_given(tmp_path, rng):
+    # attack 10: Rig(units="furlong") was accepted (any non-empty string), saved and loaded; the first
+    # sequence made from it then failed with "units = 'furlong' is not a length unit", naming neither the rig
+    # nor its file (`cgp --rig` said it without the file)
+    rig = random_rig(rng)
+    with pytest.raises(InvalidArgumentError, match="units = 'furlong' is not a length unit"):
+        cgp.Rig(rig.neutral, rig.faces, rig.names, rig.deltas, units="furlong")
+    assert cgp.Rig(rig.neutral, rig.faces, rig.names, rig.deltas, units="millimetres").units == "millimetres"
+    rig.save(tmp_path / "rig.npz")
+    np.savez(tmp_path / "bad.npz", **dict(np.load(tmp_path / "rig.npz"), units=np.array("furlong")))
+    with pytest.raises(FileFormatError, match=r"bad.npz: units = 'furlong'"):
+        cgp.load_rig(tmp_path / "bad.npz")
+
+
 def test_results_carry_weights():
     rig = cgp.sample.face(seed=0).rig
     W = cgp.sample.performance(seed=0, frames=240).weights
