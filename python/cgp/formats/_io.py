@@ -106,7 +106,12 @@ def atomic_path(path: str, verify=None):
         raise FileError(f"{path}: cannot create a temporary file in {folder}: {e.strerror or e}") from None
     os.close(fd)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except FileError:
+            raise
+        except OSError as e:  # the writer's own open/write of tmp (np.savez on a full disk): name the target
+            raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
         check_written(tmp, path, verify)
         try:
             publish(tmp, path)
