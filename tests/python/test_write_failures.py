@@ -44,3 +44,40 @@ def test_a_full_disk_during_np_savez_names_the_file(tmp_path, rng, monkeypatch, 
     with pytest.raises(FileError, match=f"{name}: cannot write: No space left on device"):
         write(p)
     assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]
+
+
+def _damaged_write(real):
+    def savez(file, *args, **kwargs):  # the archive reaches the file with one byte of its largest member flipped
+        real(file, *args, **kwargs)
+        import zipfile
+        file.flush()
+        with zipfile.ZipFile(file.name) as z:
+            info = max(z.infolist(), key=lambda i: i.compress_size)
+        start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+        with open(file.name, "r+b") as f:
+            f.seek(start + info.compress_size - 1)
+            b = f.read(1)
+            f.seek(start + info.compress_size - 1)
+            f.write(bytes([b[0] ^ 0xFF]))
+    return savez
+
+
+@pytest.mark.parametrize("name", ["rig.npz", "weights.npz", "seq.npz", "e.edits.npz"])
+def test_a_damaged_npz_write_is_caught_before_the_rename(tmp_path, rng, monkeypatch, name):
+    # attack 10: a sequence or edits .npz written with a damaged member (a bad CRC) passed verify_npz, which
+    # read only the zip directory, and replaced the existing file; Rig.save's and write_weights_npz's own
+    # read-backs, inside the block, raised a FileFormatError naming the temporary file ('.rig.npz.x1y2.tmp.npz:
+    # damaged .npz member'), or for a member larger than its header's read a bare zipfile.BadZipFile (a
+    # traceback from the CLI), instead of check_written's FileError naming the target
+    seq = cgp.sample.sequence(0, 8)
+    all_writers = dict(writers(rng), **{"seq.npz": lambda p: seq.save(p),
+                                        "e.edits.npz": lambda p: fm.save_edits(p, {2: seq.markers[2] + 1.0},
+                                                                               seq.layout)})
+    write = all_writers[name]
+    p = tmp_path / name
+    p.write_bytes(b"old")
+    monkeypatch.setattr(np, "savez", _damaged_write(np.savez))
+    monkeypatch.setattr(np, "savez_compressed", _damaged_write(np.savez_compressed))
+    with pytest.raises(FileError, match=f"{name}: cannot write: the file written does not read back"):
+        write(p)
+    assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]

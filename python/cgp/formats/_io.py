@@ -139,7 +139,7 @@ def check_written(tmp: str, path: str, verify=None, size: int | None = None) -> 
     if verify is not None:
         try:
             verify(tmp)
-        except (FileFormatError, ValueError, OSError, EOFError) as e:
+        except Exception as e:  # noqa: BLE001 - any failure to read it back (zipfile's BadZipFile, zlib.error)
             why = str(e).replace(f"{tmp}: ", "")
             raise FileError(f"{path}: cannot write: the file written does not read back ({why}; disk full?); "
                             f"{kept}") from None
@@ -201,11 +201,15 @@ def verify_mp4(tmp: str) -> None:
 
 
 def verify_npz(tmp: str) -> None:
-    """The read-back check of a written .npz: its zip directory lists at least one .npy member."""
+    """The read-back check of a written .npz: its zip directory lists at least one .npy member and every
+    member's data matches its CRC."""
     import zipfile
     with zipfile.ZipFile(tmp) as zf:
         if not any(n.endswith(".npy") for n in zf.namelist()):
             raise FileFormatError("no .npy member")
+        bad = zf.testzip()  # every member's data read back against its CRC, not only the directory
+        if bad is not None:
+            raise FileFormatError(f"member '{bad}' is damaged (bad CRC)")
 
 
 def npz_member_cap(max_member_bytes: int | None = None) -> int:

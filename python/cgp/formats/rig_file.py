@@ -49,13 +49,15 @@ def save_rig(rig, path) -> None:
     if not p.lower().endswith(".npz"):
         raise InvalidArgumentError(f"{p}: a rig file must end in .npz")
     fields = _fields(rig)
-    with atomic_path(p) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **fields)
-        with np_load(tmp) as z:  # verify before publishing
+
+    def verify(tmp):  # before publishing; a damaged member (bad CRC) is check_written's FileError too
+        with np_load(tmp) as z:
             for k, v in fields.items():
                 if k not in z.files or z[k].shape != v.shape or not np.array_equal(z[k], v):
-                    raise format_error(p, f"verification failed on field '{k}' (disk full or damaged write?)")
+                    raise FileFormatError(f"field '{k}' is not what was written")
+    with atomic_path(p, verify=verify) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **fields)
 
 
 def read_rig(path):

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._arrays import array, positive_number
-from ..errors import InvalidArgumentError
+from ..errors import FileFormatError, InvalidArgumentError
 from ._io import atomic_open, atomic_path, format_error, fspath, np_load
 from .blendshapes import ARKIT_POSE_COLUMNS, mapping_matrix, read_arkit_rows, timecode_start, write_arkit_csv
 from .gltf import save_rig_glb
@@ -174,12 +174,14 @@ def write_weights_npz(path, names, weights, fps: float) -> None:
     fps = positive_number(fps, "fps")
     # no 'format' field: that marks a native sequence .npz (formats.is_sequence_npz)
     fields = dict(weights=W, names=np.array(names, dtype=str), fps=np.array(fps))
-    with atomic_path(p) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **fields)
+
+    def verify(tmp):  # before publishing; a damaged member (bad CRC) is check_written's FileError too
         with np_load(tmp) as z:
             if not all(np.array_equal(z[k], v) for k, v in fields.items()):
-                raise format_error(p, "verification failed (disk full or damaged write?)")
+                raise FileFormatError("the weights, names or fps are not what was written")
+    with atomic_path(p, verify=verify) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **fields)
 
 
 def save_weights(path, rig, weights, fps: float, take: LiveLinkTake | None = None, base_weights=None,
