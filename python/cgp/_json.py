@@ -32,12 +32,13 @@ def depth(text: str) -> tuple[int, int]:
     return max(int(level[k]), 0), k
 
 
-def loads(text, max_depth: int = MAX_JSON_DEPTH):
-    """json.loads, refusing a document nested deeper than `max_depth` (json.JSONDecodeError)."""
+def loads(text, max_depth: int = MAX_JSON_DEPTH, **kwargs):
+    """json.loads (`kwargs` passed on, e.g. object_pairs_hook), refusing a document nested deeper than
+    `max_depth` (json.JSONDecodeError)."""
     if isinstance(text, (bytes, bytearray)):
         text = bytes(text).decode("utf-8")
     d, at = depth(text)
     if d > max_depth:
         raise json.JSONDecodeError(f"nested {d} levels deep, more than the {max_depth} accepted", text,
                                    at)
-    return json.loads(text)
+    return json.loads(text, **kwargs)

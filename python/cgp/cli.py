@@ -282,9 +282,11 @@ def _apply_edits_file(session, path):
         raise UserError(f"{path}: no such edits file")
     if p.suffix.lower() == ".json":
         try:
-            doc = _json.loads(read_text(os.fspath(p)))
+            doc = _json.loads(read_text(os.fspath(p)), object_pairs_hook=_unique_keys)
         except json.JSONDecodeError as e:
             raise UserError(f"{path}: malformed JSON ({e})") from None
+        except _DuplicateKey as e:
+            raise UserError(f"{path}: {e}") from None
         follow = None
         drags = doc
         if isinstance(doc, dict) and ("drags" in doc or "weights" in doc):
@@ -297,8 +299,10 @@ def _apply_edits_file(session, path):
         if not isinstance(drags, dict) or not drags:
             raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}} or "
                             "{\"weights\": {frame: {shape: weight}}}")
+        seen = {}
         for frame, offsets in drags.items():
             f = _frame_of(session.sequence, path, frame, "frame key")
+            _once(seen, f, frame, path, "drags")
             try:
                 session.drag(f, offsets, follow=follow)
             except (ValueError, TypeError) as e:
@@ -308,6 +312,27 @@ def _apply_edits_file(session, path):
         session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
     except ValueError as e:
         raise UserError(str(e)) from None
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs):
+    """object_pairs_hook of an edits .json: a key given twice in one object is refused (json keeps the last,
+    silently dropping the other frame's or marker's edit)."""
+    keys = [k for k, _ in pairs]
+    for k in keys:
+        if keys.count(k) > 1:
+            raise _DuplicateKey(f"key {k!r} appears twice in one object; give each frame, marker or shape once")
+    return dict(pairs)
+
+
+def _once(seen, f, key, path, what):
+    """A frame named by two keys of one object ("5" and "05", a row and its Timecode) is refused too."""
+    if f in seen:
+        raise UserError(f"{path}: {what}: frame {f} is given twice ({seen[f]!r} and {key!r}); give it once")
+    seen[f] = key
 
 
 def _frame_of(seq, path, key, what) -> int:
@@ -341,8 +366,10 @@ def _apply_weight_edits(session, path, frames):
     if not isinstance(frames, dict) or not frames:
         raise UserError(f"{path}: 'weights' must be an object {{frame: {{shape: weight}}}}")
     rig = seq.rig
+    seen = {}
     for frame, shapes in frames.items():
         f = _frame_of(seq, path, frame, "weights: frame key")
+        _once(seen, f, frame, path, "weights")
         if not 0 <= f < seq.n_frames:
             raise UserError(f"{path}: weights: frame {f} is outside the take's {seq.n_frames} frames")
         if not isinstance(shapes, dict) or not shapes:

@@ -149,6 +149,26 @@ def test_outputs_naming_an_input_or_each_other_are_refused(files, tmp_path, caps
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link.npz", "take.npz"]
 
 
+@pytest.mark.parametrize("text, what", [
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0]}, "5": {"brow_inner_L": [0, 2, 0]}}}', "key '5' appears twice"),
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0], "brow_inner_L": [0, 2, 0]}}}',
+     "key 'brow_inner_L' appears twice"),
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0]}, "05": {"brow_inner_L": [0, 2, 0]}}}',
+     "frame 5 is given twice ('5' and '05')"),
+])
+def test_an_edits_json_naming_a_frame_or_marker_twice_is_refused(files, tmp_path, capsys, text, what):
+    # attack 10: a frame given twice in an edits .json lost one of its drags silently when the keys were equal
+    # (json keeps the last: the frame moved by 2) and added both when they were spelled differently ("5" and
+    # "05": moved by 3), exit 0 either way
+    d, _ = files
+    (tmp_path / "dup.json").write_text(text)
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(tmp_path / "dup.json"), "-o",
+                 str(tmp_path / "x.npz")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dup.json" in err[0] and what in err[0], err
+    assert not (tmp_path / "x.npz").exists()
+
+
 def test_bad_usage_exits_2(capsys):
     assert main(["edit"]) == 2
     assert main([]) == 2

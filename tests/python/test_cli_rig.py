@@ -225,3 +225,16 @@ def test_huge_finite_weight_refused_naming_the_file_and_shape(take, capsys, valu
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "huge.csv: frame 4: weight jawOpen" in err[0], err
     assert not (d / "huge_out.npz").exists()
+
+
+def test_a_weights_frame_given_by_row_and_by_timecode_is_refused(take, capsys):
+    # attack 10: {"weights": {"5": ..., "<row 5's Timecode>": ...}} edited frame 5 twice, the second silently
+    # replacing the first
+    d, _ = take
+    code = (d / "take.csv").read_text().splitlines()[6].split(",")[0]
+    (d / "twice.json").write_text(json.dumps({"weights": {"5": {"BrowInnerUp": 0.5}, code: {"BrowInnerUp": 0.7}}}))
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "twice.json"),
+                 "-o", str(d / "twice.csv")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"weights: frame 5 is given twice ('5' and '{code}')" in err[0], err
+    assert not (d / "twice.csv").exists()
