@@ -19,6 +19,7 @@ from . import sample
 from ._extras import require, require_render
 from .constraints import KeepSpeech
 from .formats import save_glb, save_weights
+from .errors import FileError
 from .formats._io import atomic_path, verify_png
 from .pipeline import EditSession
 from .progress import progress_bar
@@ -73,7 +74,8 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
         require_render("cgp demo: the video and images (or pass --no-render)")
     progress = progress_bar("render", quiet)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise FileError(f"{out}: the demo's output folder is a file; give a folder (--out DIR)")
     s = DemoSummary(out)
     t = time.perf_counter()
 
@@ -107,6 +109,10 @@ def run_demo(out: Path, seed: int = 0, frames: int = 500, quiet: bool = False, r
     # per-frame animation goes into the .glb), so the file stays small.
     edited = Sequence(result.markers, seq.layout, seq.fps, mesh=(seq.rest_vertices, seq.faces),
                       marker_vertices=seq.marker_vertices, neutral=seq.neutral)
+    try:  # made only now, once everything above succeeded: a refused argument leaves no empty folder behind
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise FileError(f"{out}: cannot create the demo's output folder: {e.strerror or e}") from None
     s.files["edited sequence"] = out / "edited.npz"
     edited.save(s.files["edited sequence"])
     s.files["style model"] = out / "sadder.cgp"

@@ -76,3 +76,19 @@ def test_summary_reports_timings_for_each_step(demo):
         assert "render" in summary.timings
     text = summary.text()
     assert "timings:" in text and "files:" in text
+
+
+@pytest.mark.parametrize("frames", [0, 1])
+def test_a_refused_demo_leaves_no_folder(tmp_path, capsys, frames):
+    # attack 10: `cgp demo --frames 0 --out a/b` exited 1 after making a/b (an empty folder left behind: the
+    # folder was made before anything was checked or computed), and `--out FILE` said only "[Errno 17] File
+    # exists"
+    from cgp.cli import main
+    assert main(["demo", "--frames", str(frames), "--out", str(tmp_path / "a" / "b"), "--no-render", "-q"]) == 1
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "f").write_bytes(b"x")
+    assert main(["demo", "--out", str(tmp_path / "f"), "--no-render", "-q"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "output folder is a file" in err[0], err
+    assert (tmp_path / "f").read_bytes() == b"x"
