@@ -143,8 +143,9 @@ def transfer(style, inputs, out_dir, *, client=None, workers=None, rig=None, lay
     style_sha = _sha256(style_bytes)
     ext = _output_extension(output_format)
     options = _Options.make(layout, rig, constraints, ext)
-    out_dir = _out_folder(out_dir)
+    out_dir = _out_folder(out_dir, create=False)
     takes = _plan(_expand_inputs(inputs), out_dir, ext)
+    _out_folder(out_dir)  # made once the inputs are known good: a refused batch leaves no empty folder behind
     reports: list[TakeReport | None] = [None] * len(takes)
     with _folder_lock(out_dir):
         manifest = _Manifest.open(out_dir, overwrite)
@@ -266,7 +267,7 @@ def _output_extension(output_format) -> str | None:
     return "." + f
 
 
-def _out_folder(out_dir) -> str:
+def _out_folder(out_dir, create: bool = True) -> str:
     if not isinstance(out_dir, (str, os.PathLike)):
         raise TypeError(f"out_dir must be a folder path, got {type(out_dir).__name__}")
     p = os.fspath(out_dir)
@@ -275,6 +276,8 @@ def _out_folder(out_dir) -> str:
     p = os.path.abspath(p.removeprefix("file://"))
     if os.path.exists(p) and not os.path.isdir(p):
         raise FileError(f"{p}: out_dir is a file, not a folder")
+    if not create:
+        return p
     try:
         os.makedirs(p, exist_ok=True)
     except OSError as e:

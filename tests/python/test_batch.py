@@ -298,6 +298,19 @@ def test_bad_arguments_raise_before_any_work(style_path, tmp_path):
         batch.transfer(style_path, takes, tmp_path / "out")
 
 
+def test_a_refused_batch_leaves_no_output_folder(style_path, tmp_path):
+    # attack 10: a batch refused for its inputs (a missing file, a glob matching nothing, two takes writing one
+    # name) had already made out_dir (and its parents): an empty folder left behind by a run that did nothing
+    takes = write_takes(tmp_path / "in", seeds=(1,))
+    (tmp_path / "b").mkdir()
+    sample.sequence(1, frames=F).save(tmp_path / "b" / takes[0].name)
+    out = tmp_path / "new" / "out"
+    for inputs in (tmp_path / "missing.npz", str(tmp_path / "in" / "*.c3d"), [takes[0], tmp_path / "b"]):
+        with pytest.raises(cgp.errors.InvalidArgumentError):
+            batch.transfer(style_path, inputs, out)
+        assert not (tmp_path / "new").exists()
+
+
 def test_cli_exit_codes_and_messages(client, style_path, tmp_path, capsys):
     takes = write_takes(tmp_path / "in", seeds=(0, 1))
     addr = client.scheduler.address
