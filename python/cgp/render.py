@@ -37,7 +37,7 @@ import numpy as np
 
 from ._arrays import check_finite, number
 from ._extras import MissingExtraError, require
-from .errors import CancelledError, Error, InvalidArgumentError
+from .errors import CancelledError, Error, FileError, InvalidArgumentError
 from .formats._io import check_written, publish, verify_mp4, verify_png
 from .layout import REGIONS
 
@@ -815,6 +815,8 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
     parent = os.path.dirname(out if is_mp4 else png_paths[0]) or "."
     if not os.path.isdir(parent):
         raise InvalidArgumentError(f"out: directory {parent!r} does not exist")
+    if is_mp4 and os.path.isdir(out):  # before rendering every frame, not at the final rename
+        raise InvalidArgumentError(f"out: {out!r} is a folder, not a .mp4 file")
 
     require("PIL", "cgp.render.render_frames")
     from PIL import Image
@@ -873,13 +875,19 @@ def render_frames(V, faces, markers=None, compare: Optional[Tuple] = None, regio
             writer.close()
             writer = None
             check_written(tmp_mp4, out, verify_mp4)
-            publish(tmp_mp4, out)
+            try:
+                publish(tmp_mp4, out)
+            except OSError as e:  # name the output, not the temporary file
+                raise FileError(f"{out}: cannot write: {e.strerror or e}") from None
             tmp_mp4 = None
             return [out]
         for tmp, path in zip(written_tmp, png_paths):
             check_written(tmp, path, verify_png)
         for tmp, path in zip(written_tmp, png_paths):
-            publish(tmp, path)
+            try:
+                publish(tmp, path)
+            except OSError as e:
+                raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
         written_tmp = []
         return list(png_paths)
     finally:

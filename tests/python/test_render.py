@@ -342,6 +342,27 @@ def test_cancel_leaves_nothing(mesh, tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+def test_mp4_onto_a_folder_or_a_failed_rename_names_the_output(mesh, tmp_path, monkeypatch):
+    # attack 10: `render_frames(out="v.mp4")` with v.mp4 a folder rendered every frame and then failed at the
+    # rename with "[Errno 21] Is a directory: '/.../.tmp-bm0hqo4m.mp4' -> 'v.mp4'" (the temporary file's name;
+    # `cgp render` printed that); any failed rename said the same
+    pytest.importorskip("imageio_ffmpeg")
+    Vs = sequence(mesh, 2)[0]
+    (tmp_path / "v.mp4").mkdir()
+    frames = []
+    with pytest.raises(InvalidArgumentError, match="v.mp4' is a folder"):
+        render.render_frames(Vs, mesh[1], out=str(tmp_path / "v.mp4"), width=64, height=48,
+                             progress=lambda i, n: frames.append(i))
+    assert frames == []  # refused before rendering
+    def no_space(a, b):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "replace", no_space)
+    for out in ("x.mp4", "f_{:02d}.png"):
+        with pytest.raises(cgp.errors.FileError, match=r"(x.mp4|f_00.png): cannot write: No space left"):
+            render.render_frames(Vs, mesh[1], out=str(tmp_path / out), width=64, height=48)
+    assert os.listdir(tmp_path) == ["v.mp4"]
+
+
 def test_bad_input(mesh, renderer, tmp_path):
     V, F = mesh
     with pytest.raises(InvalidArgumentError, match="vertices"):
