@@ -259,6 +259,12 @@ def test_csv_without_lead_column_and_with_time(tmp_path):
     ("# only a comment\n", "no header"),
     ("frame,a_x,a_y,a_z,a_x,a_y,a_z\n0,1,2,3,4,5,6\n", "appears twice"),
     ("frame,a_x,a_y,a_z\n0,1,,3\n", "marker 'a' has an empty"),
+    # attack 10: the frame (or, with '# fps:', the time) column was never read, so rows out of order or
+    # repeated were taken in file order, silently moving frames in time
+    ("frame,a_x,a_y,a_z\n1,1,2,3\n0,1,2,3\n2,1,2,3\n", r"line 4, column 1 \(frame\): 0 does not follow 1"),
+    ("frame,a_x,a_y,a_z\n0,1,2,3\n0,1,2,3\n", r"line 4, column 1 \(frame\): 0 does not follow 0"),
+    ("frame,a_x,a_y,a_z\n0,1,2,3\n1.5,1,2,3\n", r"line 4, column 1 \(frame\): '1.5' is not a frame number"),
+    ("time,a_x,a_y,a_z\n0.1,1,2,3\n0.0,1,2,3\n", r"line 4, column 1 \(time\): 0 does not follow 0.1"),
 ])
 def test_csv_malformed(tmp_path, body, match):
     p = tmp_path / "bad.csv"

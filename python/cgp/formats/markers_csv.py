@@ -140,7 +140,7 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
                                      f"got {','.join(trio)}")
         names.append(stems[0])
     ncol = len(header)
-    rows, times = [], []
+    rows, times, leads = [], [], []  # leads: (line, frame number or time) of each row, checked for order below
     reader = csv.reader(io.StringIO("\n".join(lines[k + 1:])))
     for i, rec in enumerate(_records(reader, path, header_line + 1)):
         lineno = header_line + 1 + i
@@ -163,9 +163,23 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
                 times.append(float(rec[0]))
             except ValueError:
                 raise format_error(path, f"line {lineno}, column 1 (time): {rec[0]!r} is not a number") from None
+            leads.append((lineno, times[-1]))
+        elif lead == "frame":
+            try:
+                number = float(rec[0])
+                if not number.is_integer():
+                    raise ValueError
+            except ValueError:
+                raise format_error(path, f"line {lineno}, column 1 (frame): {rec[0]!r} is not a frame "
+                                         "number") from None
+            leads.append((lineno, number))
         rows.append(vals)
     if not rows:
         raise format_error(path, "no data rows after the header")
+    for (_, a), (line, b) in zip(leads, leads[1:]):
+        if not b > a:  # rows are read in file order: one out of order or repeated would move a frame in time
+            raise format_error(path, f"line {line}, column 1 ({lead}): {b:g} does not follow {a:g} on the row "
+                                     "before it (rows out of order or repeated)")
     if "frames" in meta:
         try:
             expected = int(meta["frames"])
