@@ -265,6 +265,9 @@ def test_csv_without_lead_column_and_with_time(tmp_path):
     ("frame,a_x,a_y,a_z\n0,1,2,3\n0,1,2,3\n", r"line 4, column 1 \(frame\): 0 does not follow 0"),
     ("frame,a_x,a_y,a_z\n0,1,2,3\n1.5,1,2,3\n", r"line 4, column 1 \(frame\): '1.5' is not a frame number"),
     ("time,a_x,a_y,a_z\n0.1,1,2,3\n0.0,1,2,3\n", r"line 4, column 1 \(time\): 0 does not follow 0.1"),
+    # attack 10: of two '# units:' (or '# fps:') lines the last won silently: the take read in metres, 1000x
+    ("# units: mm\n# units: m\nframe,a_x,a_y,a_z\n0,1,2,3\n", r"line 3: '# units: m' contradicts '# units: mm'"),
+    ("# fps: 60\nframe,a_x,a_y,a_z\n0,1,2,3\n", r"line 2: '# fps: 60' contradicts '# fps: 30'"),
 ])
 def test_csv_malformed(tmp_path, body, match):
     p = tmp_path / "bad.csv"

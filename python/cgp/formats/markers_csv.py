@@ -115,7 +115,12 @@ def load_markers_csv(path, layout: MarkerLayout | None = None, units: str | None
     k = 0
     while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
         if lines[k].lstrip().startswith("#"):
+            before = dict(meta)
             _comment(lines[k], meta)
+            for key, value in meta.items():  # the last of two would win silently ('# units: m' after 'mm')
+                if key in before and before[key] != value:
+                    raise format_error(path, f"line {k + 1}: '# {key}: {value}' contradicts '# {key}: "
+                                             f"{before[key]}' above it")
         k += 1
     if k == len(lines):
         raise format_error(path, "no header line (expected 'frame,name_x,name_y,name_z,...')")
