@@ -238,6 +238,29 @@ def test_weights_npz(tmp_path, rng):
         fm.read_weights_npz(p)
 
 
+@pytest.mark.parametrize("case, match", [
+    ("empty", r"field 'weights' has shape \(0, 3\); expected \(F >= 1, 3\)"),
+    ("duplicate", "field 'names': channel 'jawOpen' appears twice"),
+    ("complex", "field 'weights' must be numbers, got complex128"),
+    ("strings", "field 'weights' must be numbers, got <U"),
+    ("nan", r"field 'weights'\[2, 1\] is not finite"),
+])
+def test_weights_npz_refusals_name_the_file_and_field(tmp_path, rng, case, match):
+    # attack 10: a weight track of 0 frames was read (then "zero-size array to reduction operation minimum"
+    # from cgp info, "markers must have shape (F >= 1, ...)" from load_sequence: neither naming the file), two
+    # columns of one channel were both mapped onto its shape, complex weights lost their imaginary part and
+    # string weights were parsed; a NaN was named as "'weights'[np.int64(2), np.int64(1)]"
+    W = rng.uniform(size=(6, 3))
+    names = np.array(["jawOpen", "eyeBlink_L", "x"])
+    fields = {"empty": dict(weights=W[:0], names=names), "duplicate": dict(weights=W, names=names[[0, 1, 0]]),
+              "complex": dict(weights=W + 0j, names=names), "strings": dict(weights=W.astype(str), names=names),
+              "nan": dict(weights=np.where(np.arange(18).reshape(6, 3) == 7, np.nan, W), names=names)}[case]
+    p = tmp_path / "track.npz"
+    np.savez(p, fps=np.array(30.0), **fields)
+    with pytest.raises(FileFormatError, match="track.npz: " + match):
+        fm.read_weights_npz(p)
+
+
 # ------------------------------------------------------------------ rig shapes
 
 def _tiny_rig(tmp_path, rng):

@@ -435,18 +435,25 @@ def read_weights_npz(path) -> tuple[list[str], np.ndarray, float | None]:
                 if key not in z.files:
                     raise format_error(path, f"field '{key}' is missing (a weight track needs 'weights' and "
                                              "'names')")
-            W = np.asarray(z["weights"], dtype=np.float64)
+            W = z["weights"]
             names = [str(n) for n in z["names"]]
             fps = float(z["fps"]) if "fps" in z.files else None
     except Exception as e:
         if isinstance(e, InvalidArgumentError):
             raise
         raise format_error(path, f"not a readable weight-track .npz ({e})") from None
-    if W.ndim != 2 or W.shape[1] != len(names):
-        raise format_error(path, f"field 'weights' has shape {W.shape}; expected (F, {len(names)}) to match "
+    if W.dtype.kind not in "biuf":  # complex (the imaginary parts were dropped), strings: not weights
+        raise format_error(path, f"field 'weights' must be numbers, got {W.dtype}")
+    W = np.asarray(W, dtype=np.float64)
+    if W.ndim != 2 or W.shape[1] != len(names) or W.shape[0] == 0:
+        raise format_error(path, f"field 'weights' has shape {W.shape}; expected (F >= 1, {len(names)}) to match "
                                  "'names'")
+    dup = next((n for i, n in enumerate(names) if n in names[:i]), None)
+    if dup is not None:  # two columns for one channel: which one drives the shape?
+        raise format_error(path, f"field 'names': channel '{dup}' appears twice")
     if not np.all(np.isfinite(W)):
-        raise format_error(path, f"field 'weights'{list(np.argwhere(~np.isfinite(W))[0])} is not finite")
+        raise format_error(path, f"field 'weights'{[int(i) for i in np.argwhere(~np.isfinite(W))[0]]} is not "
+                                 "finite")
     if fps is not None and (not np.isfinite(fps) or fps <= 0):
         raise format_error(path, f"field 'fps' = {fps} is not a positive frame rate")
     return names, W, fps
