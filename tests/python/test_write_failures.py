@@ -81,3 +81,21 @@ def test_a_damaged_npz_write_is_caught_before_the_rename(tmp_path, rng, monkeypa
     with pytest.raises(FileError, match=f"{name}: cannot write: the file written does not read back"):
         write(p)
     assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]
+
+
+@pytest.mark.parametrize("ext", ["c3d", "glb"])
+def test_values_beyond_float32_are_refused_not_written_as_inf(tmp_path, ext):
+    # attack 10: markers of 1e38..1e150 pass the sequence's checks, but C3D and glTF store float32: save_c3d
+    # wrote them as inf (the file then read back as "marker 'brow_inner_L' is missing at frame 0 (3099 gaps)",
+    # its read-back check looking at the header only), save_glb failed inside pygltflib with "Out of range
+    # float values are not JSON compliant", a ValueError naming no file
+    pytest.importorskip("ezc3d" if ext == "c3d" else "pygltflib")
+    seq = cgp.sample.sequence(0, 4)
+    p = tmp_path / f"big.{ext}"
+    p.write_bytes(b"old")
+    with pytest.raises(cgp.errors.InvalidArgumentError, match=f"big.{ext}: .* is beyond the float32 range"):
+        if ext == "c3d":
+            cgp.Sequence(seq.markers * 1e37, seq.layout, seq.fps).save(p)
+        else:
+            fm.save_glb(p, seq.rest_vertices[None] * 1e37, seq.faces)
+    assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [p.name]

@@ -123,6 +123,17 @@ def atomic_path(path: str, verify=None):
         raise
 
 
+def check_float32(path, a, what: str, fmt: str) -> None:
+    """An InvalidArgumentError naming `path` when a value of `a` is beyond float32 (|x| > 3.4e38): a format
+    storing float32 (C3D, glTF) would write it as inf, a file that does not hold the data."""
+    import numpy as np
+    big = np.abs(np.asarray(a)) > np.finfo(np.float32).max
+    if big.any():
+        at = [int(i) for i in np.argwhere(big)[0]]
+        raise InvalidArgumentError(f"{path}: {what}{at} = {np.asarray(a)[tuple(at)]:g} is beyond the float32 range "
+                                   f"of {fmt} (|x| <= 3.4e+38); write it in a larger unit, or as .npz or .csv")
+
+
 def check_written(tmp: str, path: str, verify=None, size: int | None = None) -> None:
     """A FileError naming `path` unless the finished temporary file `tmp` holds what the writer meant: not
     empty, `size` bytes when given, and `verify(tmp)` passes (a format's read-back of its own header). Some

@@ -16,7 +16,7 @@ from .._extras import require
 from ..errors import InvalidArgumentError
 from ..layout import REGIONS, MarkerLayout
 from ..sequence import Sequence
-from ._io import atomic_path, format_error, fspath, require_file
+from ._io import atomic_path, check_float32, format_error, fspath, require_file
 from .npz import with_layout
 
 
@@ -236,6 +236,7 @@ def save_c3d(seq: Sequence, path) -> None:
     if not isinstance(seq, Sequence):
         raise TypeError("seq must be a cgp.Sequence")
     path = fspath(path)
+    check_float32(path, seq.markers, "markers", "C3D")
     ezc3d = _ezc3d()
     c = ezc3d.c3d()
     point = c["parameters"]["POINT"]

@@ -30,7 +30,7 @@ from .._extras import require
 from ..errors import FileError, FileFormatError, InvalidArgumentError
 from ..rig import Rig
 from ..units import METRES_PER_UNIT
-from ._io import atomic_path, format_error, fspath, require_file
+from ._io import atomic_path, check_float32, format_error, fspath, require_file
 from .obj import _check_mesh
 
 _FLOAT, _UINT = 5126, 5125
@@ -140,6 +140,8 @@ def save_rig_glb(path, rig, weights, fps: float, name: str = "face", scale: floa
 def _write_morph_glb(path, base, faces, targets, names, W, fps, rest_weights, name, extras) -> None:
     """The .glb writer shared by save_glb and save_rig_glb: one mesh with morph targets and a weights
     animation at t = f / fps."""
+    for a, what in ((base, "positions"), (targets, "morph targets"), (W, "weights")):
+        check_float32(path, a, what, "glTF")
     g = _pygltflib()
     nF, K = W.shape
     blob = bytearray()
