@@ -41,6 +41,7 @@ from .gp import GaussianProcess
 from .layout import MarkerLayout
 from .region_model import RegionModel
 from .results import Result, attach_rig_weights, result_meshes
+from .rig import Rig
 from .sequence import Sequence
 from .solver import _reports
 from .units import canonical_unit, unit_factor
@@ -155,6 +156,10 @@ class StyleModel:
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
             sequence = sequence.to_units(self.units)
+            if is_rig_sequence(sequence):  # its rig in the style's unit too, so the weights path applies as is
+                rig = sequence.rig
+                sequence.rig = Rig(rig.neutral / back, rig.faces, rig.names, rig.deltas / back,
+                                   marker_vertices=rig.marker_vertices, layout=rig.layout, units=self.units)
         # The retarget (similarity fit, per-region scales) is the C editor's, made once per target face and
         # cached with it; here only whether the face is the style's own (the editor's identity test).
         neutral = np.ascontiguousarray(sequence.markers[sequence.neutral], dtype=np.float64)
@@ -165,9 +170,11 @@ class StyleModel:
         mesher = self._mesher(sequence) if mesh and sequence.has_mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, target_neutral=target,
                                       mesh_fn=mesher, progress=progress, key_frames=bool(key_frames),
-                                      space=space if back == 1.0 else False)
+                                      space=space)
         if back != 1.0:
             result.markers = result.markers * back
+            if "rig_residual" in result.report:  # a length, as attach_rig_weights gives it: the take's unit
+                result.report["rig_residual"] = result.report["rig_residual"] * back
             if result.mesh is not None:
                 result.mesh = (result.mesh * back).astype(result.mesh.dtype, copy=False)
         result.sequence = original  # what result.save writes it with (layout, rate, take, rig)

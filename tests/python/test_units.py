@@ -279,3 +279,28 @@ def test_a_penalised_keep_is_met_within_the_marker_tolerance(sample, s):
     weak = cgp.KeepSpeech(weight=1e-9, offset="style")          # at its cap it holds almost nothing
     with pytest.warns(UserWarning, match=r"constraints\[0\] \(KeepSpeech\) not met on"):
         e.apply([weak, cgp.MouthWidth(scale=1.1)])
+
+
+@pytest.mark.parametrize("space", ["weights", "both"])
+def test_rig_take_in_another_unit_gets_the_same_weights(space):
+    # attack 10: a style applied to a rig take declared in another unit than its own ran the weights path with
+    # space=False: the requested (or the style's saved) weight space was dropped for re-solving the markers,
+    # so the same take as a rig in metres got weights up to 0.6 away from the take in mm (and no
+    # report["weight_space"])
+    rig = cgp.sample.face(seed=0).rig
+    W = np.random.default_rng(0).uniform(0, 0.6, size=(30, rig.n_shapes))
+    seq = rig.sequence(W, 30.0)
+    session = cgp.EditSession(seq)
+    for f in (4, 15, 26):
+        e = seq.markers[f].copy()
+        e[:20, 1] += 2.0
+        session.edit(f, e)
+    style = session.learn()
+    in_m = cgp.Rig(rig.neutral * 1e-3, rig.faces, rig.names, rig.deltas * 1e-3, marker_vertices=rig.marker_vertices,
+                   layout=rig.layout, units="m")
+    a = style.apply(rig.sequence(W, 30.0), space=space)
+    b = style.apply(in_m.sequence(W, 30.0), space=space)
+    assert b.report["weight_space"]["space"] == space
+    np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.markers * 1e3, a.markers, rtol=1e-9, atol=1e-9 * np.abs(a.markers).max())
+    np.testing.assert_allclose(b.report["rig_residual"] * 1e3, a.report["rig_residual"], rtol=1e-6, atol=1e-12)
