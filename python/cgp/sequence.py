@@ -129,7 +129,7 @@ class Sequence:
 
     def to_units(self, units: str) -> "Sequence":
         """The same sequence with markers and mesh expressed in `units` (a new Sequence; self if already in
-        them). Everything else (layout, fps, faces, neutral, any rig data) is kept."""
+        them), a rig take's rig (seq.rig) too; everything else (layout, fps, faces, neutral, weights) is kept."""
         units = canonical_unit(units)
         if units == self.units:
             return self
@@ -139,6 +139,10 @@ class Sequence:
         if self.mesh_vertices is not None:
             out.mesh_vertices = self.mesh_vertices * f
         out.units = units
+        rig = getattr(self, "rig", None)
+        if rig is not None:  # a rig take's rig follows: its markers and the rig's shapes stay in one unit
+            out.rig = type(rig)(rig.neutral * f, rig.faces, rig.names, rig.deltas * f,  # cgp.Rig (imports this)
+                                marker_vertices=rig.marker_vertices, layout=rig.layout, units=units)
         return out
 
     def save(self, path, weights: bool | None = None, **options) -> None:

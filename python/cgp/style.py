@@ -41,7 +41,6 @@ from .gp import GaussianProcess
 from .layout import MarkerLayout
 from .region_model import RegionModel
 from .results import Result, attach_rig_weights, result_meshes
-from .rig import Rig
 from .sequence import Sequence
 from .solver import _reports
 from .units import canonical_unit, unit_factor
@@ -155,11 +154,7 @@ class StyleModel:
         back, original = 1.0, sequence
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)
-            sequence = sequence.to_units(self.units)
-            if is_rig_sequence(sequence):  # its rig in the style's unit too, so the weights path applies as is
-                rig = sequence.rig
-                sequence.rig = Rig(rig.neutral / back, rig.faces, rig.names, rig.deltas / back,
-                                   marker_vertices=rig.marker_vertices, layout=rig.layout, units=self.units)
+            sequence = sequence.to_units(self.units)  # its rig too, so the weights path applies as is
         # The retarget (similarity fit, per-region scales) is the C editor's, made once per target face and
         # cached with it; here only whether the face is the style's own (the editor's identity test).
         neutral = np.ascontiguousarray(sequence.markers[sequence.neutral], dtype=np.float64)

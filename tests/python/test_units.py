@@ -304,3 +304,24 @@ def test_rig_take_in_another_unit_gets_the_same_weights(space):
     np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.markers * 1e3, a.markers, rtol=1e-9, atol=1e-9 * np.abs(a.markers).max())
     np.testing.assert_allclose(b.report["rig_residual"] * 1e3, a.report["rig_residual"], rtol=1e-6, atol=1e-12)
+
+
+def test_to_units_of_a_rig_take_converts_its_rig():
+    # attack 10: seq.to_units("m") of a rig take kept its rig in mm beside markers in m, so an EditSession on
+    # it solved metre markers with millimetre shapes: weights up to 1.0 away from the take in mm
+    rig = cgp.sample.face(seed=0).rig
+    W = np.random.default_rng(1).uniform(0, 0.6, size=(30, rig.n_shapes))
+
+    def edited(seq, s):
+        session = cgp.EditSession(seq)
+        for f in (4, 15, 26):
+            e = seq.markers[f].copy()
+            e[:20, 1] += 2.0 * s
+            session.edit(f, e)
+        session.learn()
+        return session.apply()
+    in_m = rig.sequence(W, 30.0).to_units("m")
+    assert in_m.rig.units == "m" and np.array_equal(in_m.rig.deltas, rig.deltas * 1e-3)
+    np.testing.assert_array_equal(in_m.weights, W)
+    a, b = edited(rig.sequence(W, 30.0), 1.0), edited(in_m, 1e-3)
+    np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-6)
