@@ -27,7 +27,7 @@ from .errors import Error, FileFormatError, InvalidArgumentError
 from .formats import (ARKIT_POSE_COLUMNS, SEQUENCE_READ_EXTENSIONS, SEQUENCE_WRITE_EXTENSIONS, _has_weights,
                       is_arkit_csv, is_sequence_npz, load_rig, load_sequence, mapping_matrix, save_result,
                       writes_weights)
-from .formats._io import read_text
+from .formats._io import fspath, read_text
 from .formats.blendshapes import UnmatchedChannelsWarning, read_arkit_csv, read_weights_npz
 from .formats.rig_file import is_rig_file
 from .formats.weight_tracks import read_take
@@ -230,6 +230,37 @@ def _save_result(seq, result, out, frames_mesh=False):
     save_result(result, out, sequence=seq, frames_mesh=frames_mesh and not writes_weights(seq, out))
 
 
+def _check_outputs(*outputs, inputs=()):
+    """The output files of a command, checked before anything is read or computed: each (option, path) names a
+    file in an existing folder, not a folder; so a command that writes two files (edit -o and --style) does not
+    write the first and then fail on the second. No output may be one of the command's `inputs` (the take, its
+    edits, rig, ... would be replaced by the result) or another output (the second would replace the first)."""
+    seen = {}
+    for option, path in outputs:
+        if not path:
+            continue
+        p = fspath(path, option)  # a NUL byte refused by name, before os.path sees it
+        if os.path.isdir(p):
+            raise UserError(f"{p}: {option} is a folder; give a file name")
+        folder = os.path.dirname(os.path.abspath(p))
+        if not os.path.isdir(folder):
+            raise UserError(f"{p}: the folder {folder} of {option} does not exist")
+        real = os.path.realpath(p)
+        if real in seen:
+            raise UserError(f"{p}: {option} and {seen[real]} name the same file; give each its own")
+        seen[real] = option
+        for what, src in inputs:
+            if src and os.path.exists(src) and os.path.exists(p) and os.path.samefile(src, p):
+                raise UserError(f"{p}: {option} is the {what} file; write the result to another file")
+
+
+def _inputs_of(args):
+    """(what, path) of every file a take command reads, for _check_outputs."""
+    return [(what, getattr(args, dest, None)) for what, dest in (
+        ("input", "sequence"), ("input", "input"), ("edits", "edits"),
+        ("constraints", "constraints"), ("layout", "layout"), ("--rig", "rig"), ("--mesh", "mesh"))]
+
+
 def _load_constraints(path):
     if not path:
         return []
@@ -251,9 +282,11 @@ def _apply_edits_file(session, path):
         raise UserError(f"{path}: no such edits file")
     if p.suffix.lower() == ".json":
         try:
-            doc = _json.loads(read_text(os.fspath(p)))
+            doc = _json.loads(read_text(os.fspath(p)), object_pairs_hook=_unique_keys)
         except json.JSONDecodeError as e:
             raise UserError(f"{path}: malformed JSON ({e})") from None
+        except _DuplicateKey as e:
+            raise UserError(f"{path}: {e}") from None
         follow = None
         drags = doc
         if isinstance(doc, dict) and ("drags" in doc or "weights" in doc):
@@ -266,8 +299,10 @@ def _apply_edits_file(session, path):
         if not isinstance(drags, dict) or not drags:
             raise UserError(f"{path}: expected an object {{frame: {{marker: [dx, dy, dz]}}}} or "
                             "{\"weights\": {frame: {shape: weight}}}")
+        seen = {}
         for frame, offsets in drags.items():
             f = _frame_of(session.sequence, path, frame, "frame key")
+            _once(seen, f, frame, path, "drags")
             try:
                 session.drag(f, offsets, follow=follow)
             except (ValueError, TypeError) as e:
@@ -277,6 +312,27 @@ def _apply_edits_file(session, path):
         session.load_edits(p, replace=False)  # an edits file (cgp.formats.edits), e.g. saved by the studio
     except ValueError as e:
         raise UserError(str(e)) from None
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs):
+    """object_pairs_hook of an edits .json: a key given twice in one object is refused (json keeps the last,
+    silently dropping the other frame's or marker's edit)."""
+    keys = [k for k, _ in pairs]
+    for k in keys:
+        if keys.count(k) > 1:
+            raise _DuplicateKey(f"key {k!r} appears twice in one object; give each frame, marker or shape once")
+    return dict(pairs)
+
+
+def _once(seen, f, key, path, what):
+    """A frame named by two keys of one object ("5" and "05", a row and its Timecode) is refused too."""
+    if f in seen:
+        raise UserError(f"{path}: {what}: frame {f} is given twice ({seen[f]!r} and {key!r}); give it once")
+    seen[f] = key
 
 
 def _frame_of(seq, path, key, what) -> int:
@@ -310,8 +366,10 @@ def _apply_weight_edits(session, path, frames):
     if not isinstance(frames, dict) or not frames:
         raise UserError(f"{path}: 'weights' must be an object {{frame: {{shape: weight}}}}")
     rig = seq.rig
+    seen = {}
     for frame, shapes in frames.items():
         f = _frame_of(seq, path, frame, "weights: frame key")
+        _once(seen, f, frame, path, "weights")
         if not 0 <= f < seq.n_frames:
             raise UserError(f"{path}: weights: frame {f} is outside the take's {seq.n_frames} frames")
         if not isinstance(shapes, dict) or not shapes:
@@ -345,6 +403,7 @@ def cmd_demo(args):
 
 def cmd_edit(args):
     _needs(reads=[args.sequence], writes=[args.output])
+    _check_outputs(("-o", args.output), ("--style", args.style), inputs=_inputs_of(args))
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     constraints = _load_constraints(args.constraints)
     session = EditSession(seq)
@@ -367,6 +426,7 @@ def cmd_transfer(args):
     if not Path(args.style).exists():
         raise UserError(f"{args.style}: no such style file")
     _needs(reads=[args.sequence], writes=[args.output])
+    _check_outputs(("-o", args.output), inputs=[("style", args.style)] + _inputs_of(args))
     style = StyleModel.load(args.style)
     seq = _load_sequence(args.sequence, args.layout, _load_rig(args.rig), args.clip, args)
     if seq.layout.names != style.layout.names:
@@ -445,6 +505,7 @@ def cmd_convert(args):
         if Path(path).suffix.lower() not in exts:
             raise UserError(f"{path}: unknown {what} format '{Path(path).suffix}'; expected one of {' '.join(exts)}")
     _needs(reads=[args.input], writes=[args.output])
+    _check_outputs(("the output", args.output), inputs=_inputs_of(args))
     seq = _in_units(_load_sequence(args.input, args.layout, _load_rig(args.rig), args.clip, args), args.units)
     if writes_weights(seq, args.output):
         seq.save(args.output)  # the weights: a .csv over the take, as Sequence.save

@@ -107,6 +107,68 @@ def test_user_errors_exit_1_with_one_line_naming_the_file(files, capsys):
     assert not (d / "x.npz").exists()  # a failed run writes nothing
 
 
+@pytest.mark.parametrize("style", ["no_such_folder/up.cgp", "a_folder"])
+def test_edit_with_an_unwritable_style_writes_no_output(files, tmp_path, capsys, style):
+    # attack 10: `cgp edit -o OUT --style STYLE` wrote OUT, then failed on STYLE (a missing folder, a folder):
+    # exit 1 with the edited take written anyway, or an existing OUT replaced
+    d, _ = files
+    (tmp_path / "a_folder").mkdir()
+    out = tmp_path / "out.npz"
+    argv = ["edit", str(d / "talk.npz"), "--edits", str(d / "edits.json"), "--style", str(tmp_path / style)]
+    assert main(argv + ["-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and style in err[0] and "--style" in err[0], err
+    assert not out.exists()
+    out.write_bytes(b"kept")
+    assert main(argv + ["-o", str(out)]) == 1
+    assert out.read_bytes() == b"kept"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_folder", "out.npz"]
+
+
+def test_outputs_naming_an_input_or_each_other_are_refused(files, tmp_path, capsys):
+    # attack 10: `cgp edit take.npz -o take.npz` replaced the take with its edit (a rerun then edited the
+    # edit), `-o x.npz --style x.npz` wrote the result and then the style over it (exit 0, no result), and
+    # `cgp convert take.csv rig.npz --rig rig.npz` replaced the rig: no command compared its outputs with its
+    # inputs (cgp.batch refuses an output that would replace its input)
+    d, _ = files
+    take = tmp_path / "take.npz"
+    take.write_bytes((d / "talk.npz").read_bytes())
+    (tmp_path / "link.npz").symlink_to(take)
+    before = take.read_bytes()
+    edit = ["edit", str(take), "--edits", str(d / "edits.json")]
+    for argv, what in ((edit + ["-o", str(take)], "-o is the input"),
+                       (edit + ["-o", str(tmp_path / "link.npz")], "-o is the input"),
+                       (edit + ["-o", str(tmp_path / "x.npz"), "--style", str(tmp_path / "x.npz")],
+                        "name the same file"),
+                       (["convert", str(take), str(take)], "the output is the input"),
+                       (["convert", str(take), str(tmp_path / "link.npz")], "the output is the input")):
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
+    assert take.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.npz", "take.npz"]
+
+
+@pytest.mark.parametrize("text, what", [
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0]}, "5": {"brow_inner_L": [0, 2, 0]}}}', "key '5' appears twice"),
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0], "brow_inner_L": [0, 2, 0]}}}',
+     "key 'brow_inner_L' appears twice"),
+    ('{"drags": {"5": {"brow_inner_L": [0, 1, 0]}, "05": {"brow_inner_L": [0, 2, 0]}}}',
+     "frame 5 is given twice ('5' and '05')"),
+])
+def test_an_edits_json_naming_a_frame_or_marker_twice_is_refused(files, tmp_path, capsys, text, what):
+    # attack 10: a frame given twice in an edits .json lost one of its drags silently when the keys were equal
+    # (json keeps the last: the frame moved by 2) and added both when they were spelled differently ("5" and
+    # "05": moved by 3), exit 0 either way
+    d, _ = files
+    (tmp_path / "dup.json").write_text(text)
+    assert main(["edit", str(d / "talk.npz"), "--edits", str(tmp_path / "dup.json"), "-o",
+                 str(tmp_path / "x.npz")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dup.json" in err[0] and what in err[0], err
+    assert not (tmp_path / "x.npz").exists()
+
+
 def test_bad_usage_exits_2(capsys):
     assert main(["edit"]) == 2
     assert main([]) == 2

@@ -198,3 +198,43 @@ def test_frames_mesh_on_a_weights_output_is_ignored(take, tmp_path):
                  "-o", str(out), "--frames-mesh"]) == 0
     names, W, fps = fm.read_weights_npz(out)
     assert names == list(rig.names) and W.shape == (90, rig.n_shapes) and fps == 60
+
+
+def test_output_naming_the_rig_or_the_take_is_refused(take, capsys):
+    # attack 10: `cgp convert take.csv rig.npz --rig rig.npz` replaced the rig by the take's weights, and
+    # `-o take.csv` the take by itself converted: outputs were never compared with the inputs
+    d, _ = take
+    before = {n: (d / n).read_bytes() for n in ("rig.npz", "take.csv")}
+    for out, what in (("rig.npz", "is the --rig file"), ("take.csv", "is the input file")):
+        assert main(["convert", str(d / "take.csv"), str(d / out), "--rig", str(d / "rig.npz")]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
+    assert {n: (d / n).read_bytes() for n in before} == before
+
+
+@pytest.mark.parametrize("value", ["1e300", "-1e308"])
+def test_huge_finite_weight_refused_naming_the_file_and_shape(take, capsys, value):
+    # attack 10: a Live Link cell of 1e300 (finite, so the CSV reader took it) was refused as
+    # "markers[4, 33, 1] = -7.6e+298 is too large" (or "... is not finite"): an array the user never gave,
+    # neither the file nor the weight; cgp.load_sequence raised the same
+    d, rig = take
+    bad = with_cell(d / "take.csv", d / "huge.csv", 5, "JawOpen", value)
+    with pytest.raises(cgp.errors.FileFormatError, match=r"huge.csv: frame 4: weight jawOpen = .* too large"):
+        cgp.load_sequence(bad, rig=rig)
+    assert main(["convert", str(bad), str(d / "huge_out.npz"), "--rig", str(d / "rig.npz")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "huge.csv: frame 4: weight jawOpen" in err[0], err
+    assert not (d / "huge_out.npz").exists()
+
+
+def test_a_weights_frame_given_by_row_and_by_timecode_is_refused(take, capsys):
+    # attack 10: {"weights": {"5": ..., "<row 5's Timecode>": ...}} edited frame 5 twice, the second silently
+    # replacing the first
+    d, _ = take
+    code = (d / "take.csv").read_text().splitlines()[6].split(",")[0]
+    (d / "twice.json").write_text(json.dumps({"weights": {"5": {"BrowInnerUp": 0.5}, code: {"BrowInnerUp": 0.7}}}))
+    assert main(["edit", str(d / "take.csv"), "--rig", str(d / "rig.npz"), "--edits", str(d / "twice.json"),
+                 "-o", str(d / "twice.csv")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"weights: frame 5 is given twice ('5' and '{code}')" in err[0], err
+    assert not (d / "twice.csv").exists()

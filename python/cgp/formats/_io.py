@@ -106,7 +106,12 @@ def atomic_path(path: str, verify=None):
         raise FileError(f"{path}: cannot create a temporary file in {folder}: {e.strerror or e}") from None
     os.close(fd)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except FileError:
+            raise
+        except OSError as e:  # the writer's own open/write of tmp (np.savez on a full disk): name the target
+            raise FileError(f"{path}: cannot write: {e.strerror or e}") from None
         check_written(tmp, path, verify)
         try:
             publish(tmp, path)
@@ -116,6 +121,17 @@ def atomic_path(path: str, verify=None):
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def check_float32(path, a, what: str, fmt: str) -> None:
+    """An InvalidArgumentError naming `path` when a value of `a` is beyond float32 (|x| > 3.4e38): a format
+    storing float32 (C3D, glTF) would write it as inf, a file that does not hold the data."""
+    import numpy as np
+    big = np.abs(np.asarray(a)) > np.finfo(np.float32).max
+    if big.any():
+        at = [int(i) for i in np.argwhere(big)[0]]
+        raise InvalidArgumentError(f"{path}: {what}{at} = {np.asarray(a)[tuple(at)]:g} is beyond the float32 range "
+                                   f"of {fmt} (|x| <= 3.4e+38); write it in a larger unit, or as .npz or .csv")
 
 
 def check_written(tmp: str, path: str, verify=None, size: int | None = None) -> None:
@@ -134,7 +150,7 @@ def check_written(tmp: str, path: str, verify=None, size: int | None = None) -> 
     if verify is not None:
         try:
             verify(tmp)
-        except (FileFormatError, ValueError, OSError, EOFError) as e:
+        except Exception as e:  # noqa: BLE001 - any failure to read it back (zipfile's BadZipFile, zlib.error)
             why = str(e).replace(f"{tmp}: ", "")
             raise FileError(f"{path}: cannot write: the file written does not read back ({why}; disk full?); "
                             f"{kept}") from None
@@ -196,11 +212,15 @@ def verify_mp4(tmp: str) -> None:
 
 
 def verify_npz(tmp: str) -> None:
-    """The read-back check of a written .npz: its zip directory lists at least one .npy member."""
+    """The read-back check of a written .npz: its zip directory lists at least one .npy member and every
+    member's data matches its CRC."""
     import zipfile
     with zipfile.ZipFile(tmp) as zf:
         if not any(n.endswith(".npy") for n in zf.namelist()):
             raise FileFormatError("no .npy member")
+        bad = zf.testzip()  # every member's data read back against its CRC, not only the directory
+        if bad is not None:
+            raise FileFormatError(f"member '{bad}' is damaged (bad CRC)")
 
 
 def npz_member_cap(max_member_bytes: int | None = None) -> int:
