@@ -19,6 +19,7 @@ with side "left" or "right" (the subject's own).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import numbers
@@ -394,6 +395,21 @@ def build_c_list(constraints: Sequence[Constraint], model, mean_edit=None):
         except InvalidArgumentError as e:
             raise type(e)(f"constraints[{i}] ({type(c).__name__}): {e}") from None
     return clist
+
+
+def in_units(constraints, factor: float) -> tuple:
+    """The constraints with their absolute lengths (MarkerDistance value, MarkerPosition target) multiplied by
+    factor (copies; the others as they are): a take's constraints carried into a style's unit."""
+    out = []
+    for c in constraints:
+        if isinstance(c, MarkerDistance) and c.value is not None:
+            c = copy.copy(c)
+            c.value = c.value * factor
+        elif isinstance(c, MarkerPosition):
+            c = copy.copy(c)
+            c.target = c.target * factor
+        out.append(c)
+    return tuple(out)
 
 
 def warn_unmet(constraints, reports, units: str = "data units") -> None:

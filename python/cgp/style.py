@@ -33,7 +33,7 @@ import numpy as np
 
 from . import _cgp, _json
 from ._handle_lock import HandleLock
-from .constraints import Constraint, build_c_list, warn_unmet
+from .constraints import Constraint, build_c_list, in_units, warn_unmet
 from .deformer import ThinShellDeformer
 from .errors import FileFormatError, InvalidArgumentError, StateError
 from .formats._io import fspath, require_file
@@ -165,7 +165,7 @@ class StyleModel:
         mesher = self._mesher(sequence) if mesh and sequence.has_mesh else (lambda markers: None)
         result = self._apply_features(sequence, constraints, guard=guard, threads=threads, target_neutral=target,
                                       mesh_fn=mesher, progress=progress, key_frames=bool(key_frames),
-                                      space=space)
+                                      space=space, lengths=back, units=original.units)
         if back != 1.0:
             result.markers = result.markers * back
             if "rig_residual" in result.report:  # a length, as attach_rig_weights gives it: the take's unit
@@ -178,12 +178,16 @@ class StyleModel:
         return attach_rig_weights(result, original, threads)  # in the take's own unit, the rig's
 
     def _apply_features(self, sequence: Sequence, constraints, *, guard, threads, mesh_fn, target_neutral=None,
-                        progress=None, key_frames: bool = False, retarget=None, space=False):
+                        progress=None, key_frames: bool = False, retarget=None, space=False, lengths=1.0,
+                        units=None):
         """The C editor over the sequence. space: False, the markers alone; else (a rig sequence in the style's
-        unit) the weights path in that space (None: the style's; see cgp.weight_space), result.weights set."""
+        unit) the weights path in that space (None: the style's; see cgp.weight_space), result.weights set.
+        lengths: the take's unit per style unit (apply's `back`): the constraints' absolute lengths are in the
+        take's unit (`units`) and are solved in the style's, and the reports' lengths come back in the take's."""
         if isinstance(constraints, Constraint):
             constraints = [constraints]
         constraints = tuple(constraints or ())
+        solved = in_units(constraints, 1.0 / lengths) if lengths != 1.0 else constraints
         if threads is None:
             threads = 0
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
@@ -197,7 +201,7 @@ class StyleModel:
         target = target_neutral
         if retarget is not None and not retarget.is_identity:  # a cgp.retarget.Retarget (the tests' reference)
             target = retarget.target_neutral
-        clist = build_c_list(constraints, self.region_model, self.gp.mean_edit()) if constraints else None
+        clist = build_c_list(solved, self.region_model, self.gp.mean_edit()) if constraints else None
         weights, ws_info = None, None
         if space is not False and is_rig_sequence(sequence):
             used, note = resolve(self, sequence, space)
@@ -220,8 +224,11 @@ class StyleModel:
                         np.ascontiguousarray(sequence.weights, dtype=np.float64), 0, False, int(threads), progress)
                 finally:
                     editor.set_rig(None)
+        if constraints and lengths != 1.0:
+            for k in ("residual", "requested", "tolerance"):
+                d[k] = d[k] * lengths
         reports = _reports(constraints, d, sequence.n_frames) if constraints else None
-        warn_unmet(constraints, reports, sequence.units)
+        warn_unmet(constraints, reports, units or sequence.units)
         t1 = time.perf_counter()
         timings["edit"] = t1 - t0  # retarget, encode, GP, guard, solve, delta decode (C editor)
         mesh = mesh_fn(markers)

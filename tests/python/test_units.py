@@ -325,3 +325,29 @@ def test_to_units_of_a_rig_take_converts_its_rig():
     np.testing.assert_array_equal(in_m.weights, W)
     a, b = edited(rig.sequence(W, 30.0), 1.0), edited(in_m, 1e-3)
     np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-6)
+
+
+def test_style_in_mm_on_take_in_m_reads_constraint_targets_in_the_takes_unit(sample):
+    """A style learnt in mm applied to a take declared in m: MarkerPosition / MarkerDistance targets are in the
+    take's unit (m), as the markers are; they were handed to the solver unconverted (a 0.02 m target read as
+    0.02 mm, results 36 m off) and the reports' lengths came back in mm."""
+    style, _, _ = session_result(sample, 1.0, ())
+    lay, f = sample.layout, 30
+    dist = float(np.linalg.norm(sample.markers[40, 0] - sample.markers[40, 5]))
+
+    def cons(s):
+        return [cgp.MarkerPosition(lay.names[60], (sample.markers[f, 60] + [0, 1.5, 0]) * s, frames=f),
+                cgp.MarkerDistance(lay.names[0], lay.names[5], value=1.1 * dist * s, frames=40),
+                cgp.MouthWidth(scale=1.03), cgp.KeepSpeech(offset="style")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = style.apply(sample, cons(1.0), mesh=False)
+        b = style.apply(sample.to_units("m"), cons(1e-3), mesh=False)
+    edit = np.abs(a.markers - sample.markers).max()
+    np.testing.assert_allclose(b.markers * 1e3, a.markers, rtol=0, atol=1e-9 * edit)
+    np.testing.assert_allclose(b.confidence, a.confidence, atol=1e-12)
+    ra, rb = a.report["frames"], b.report["frames"]
+    assert [r.all_met for r in rb] == [r.all_met for r in ra]
+    for k in ("residual", "requested", "tolerance"):
+        np.testing.assert_allclose(rb.column(k) * 1e3, ra.column(k), rtol=1e-6, atol=1e-9 * edit)
+    assert b.report["frames"][f].constraints[0].target == pytest.approx(cons(1e-3)[0].target)  # the user's own
