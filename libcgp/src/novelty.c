@@ -148,9 +148,10 @@ cgp_status cgp_novelty_build(const cgp_allocator *a, const double *src, size_t n
     for (size_t j = 0; j < d; ++j) mn += fb[j] * fb[j];
     if (!(mn >= 0.9 * msq)) memset(fb, 0, d * sizeof(double));
     /* frames at least one second apart, in kept rows (the guard's own search, the frames near f skipped); a
-     * short source compares every other frame */
+     * source shorter than a second compares its frames farthest apart (not its neighbours: R fell to the
+     * frame-to-frame step as the rate rose past the take's length, the guard shrinking familiar content) */
     size_t gap = (size_t)ceil(fps / (double)stride);
-    if (gap >= n) gap = 1;
+    if (gap >= n) gap = n > 1 ? n - 1 : 1;
     double R2 = 0.0; /* in squared sums: R = sqrt(R2 / d) */
     size_t hint = 0; /* the previous frame's nearest first: near this frame's too */
     for (size_t f = 0; f < n; ++f) {

@@ -351,3 +351,27 @@ def test_style_in_mm_on_take_in_m_reads_constraint_targets_in_the_takes_unit(sam
     for k in ("residual", "requested", "tolerance"):
         np.testing.assert_allclose(rb.column(k) * 1e3, ra.column(k), rtol=1e-6, atol=1e-9 * edit)
     assert b.report["frames"][f].constraints[0].target == pytest.approx(cons(1e-3)[0].target)  # the user's own
+
+
+def test_guard_radius_of_a_source_shorter_than_a_second(sample):
+    """The guard's radius compares source frames one second apart; a take shorter than that (120 frames at
+    1000 fps) compared neighbouring frames instead, so its radius fell to the frame-to-frame step: the same
+    frames at 121 fps shrank a transfer's edit to 2 % where at 119 fps they kept it whole. Past the take's
+    length the rate now changes nothing (the frames farthest apart)."""
+    other = cgp.sample.sequence(1, frames=60)
+
+    def guard_at(fps):
+        sq = cgp.Sequence(sample.markers[:120], sample.layout, fps, units=sample.units)
+        e = cgp.EditSession(sq)
+        for f in (10, 60, 100):
+            m = sq.markers[f].copy()
+            m[:6, 1] += 2.0
+            e.edit(f, m)
+        r = e.learn().apply(other, mesh=False)
+        return r.report["novelty"], r.report["guard_factor"]
+
+    n119, g119 = guard_at(119.0)
+    for fps in (121.0, 1000.0):
+        n, g = guard_at(fps)
+        np.testing.assert_allclose(n, n119, atol=1e-12)
+        np.testing.assert_allclose(g, g119, atol=1e-12)
