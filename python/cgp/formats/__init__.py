@@ -76,7 +76,7 @@ def _weights_sequence(path: str, options: dict) -> Sequence:
     try:
         seq = rig.sequence(W, fps, mesh=options.get("mesh", "rest"), neutral=options.get("neutral", 0))
     except InvalidArgumentError as e:
-        if "markers[" not in str(e) or not np.isfinite(W).all():
+        if not ("markers[" in str(e) or "markers_out[" in str(e)) or not np.isfinite(W).all():
             raise
         # a finite but huge weight (1e300) whose markers overflow: name the file and the weight, not the array
         f, k = (int(i) for i in np.unravel_index(np.argmax(np.abs(W)), W.shape))
