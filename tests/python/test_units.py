@@ -325,3 +325,53 @@ def test_to_units_of_a_rig_take_converts_its_rig():
     np.testing.assert_array_equal(in_m.weights, W)
     a, b = edited(rig.sequence(W, 30.0), 1.0), edited(in_m, 1e-3)
     np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-6)
+
+
+def test_style_in_mm_on_take_in_m_reads_constraint_targets_in_the_takes_unit(sample):
+    """A style learnt in mm applied to a take declared in m: MarkerPosition / MarkerDistance targets are in the
+    take's unit (m), as the markers are; they were handed to the solver unconverted (a 0.02 m target read as
+    0.02 mm, results 36 m off) and the reports' lengths came back in mm."""
+    style, _, _ = session_result(sample, 1.0, ())
+    lay, f = sample.layout, 30
+    dist = float(np.linalg.norm(sample.markers[40, 0] - sample.markers[40, 5]))
+
+    def cons(s):
+        return [cgp.MarkerPosition(lay.names[60], (sample.markers[f, 60] + [0, 1.5, 0]) * s, frames=f),
+                cgp.MarkerDistance(lay.names[0], lay.names[5], value=1.1 * dist * s, frames=40),
+                cgp.MouthWidth(scale=1.03), cgp.KeepSpeech(offset="style")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = style.apply(sample, cons(1.0), mesh=False)
+        b = style.apply(sample.to_units("m"), cons(1e-3), mesh=False)
+    edit = np.abs(a.markers - sample.markers).max()
+    np.testing.assert_allclose(b.markers * 1e3, a.markers, rtol=0, atol=1e-9 * edit)
+    np.testing.assert_allclose(b.confidence, a.confidence, atol=1e-12)
+    ra, rb = a.report["frames"], b.report["frames"]
+    assert [r.all_met for r in rb] == [r.all_met for r in ra]
+    for k in ("residual", "requested", "tolerance"):
+        np.testing.assert_allclose(rb.column(k) * 1e3, ra.column(k), rtol=1e-6, atol=1e-9 * edit)
+    assert b.report["frames"][f].constraints[0].target == pytest.approx(cons(1e-3)[0].target)  # the user's own
+
+
+def test_guard_radius_of_a_source_shorter_than_a_second(sample):
+    """The guard's radius compares source frames one second apart; a take shorter than that (120 frames at
+    1000 fps) compared neighbouring frames instead, so its radius fell to the frame-to-frame step: the same
+    frames at 121 fps shrank a transfer's edit to 2 % where at 119 fps they kept it whole. Past the take's
+    length the rate now changes nothing (the frames farthest apart)."""
+    other = cgp.sample.sequence(1, frames=60)
+
+    def guard_at(fps):
+        sq = cgp.Sequence(sample.markers[:120], sample.layout, fps, units=sample.units)
+        e = cgp.EditSession(sq)
+        for f in (10, 60, 100):
+            m = sq.markers[f].copy()
+            m[:6, 1] += 2.0
+            e.edit(f, m)
+        r = e.learn().apply(other, mesh=False)
+        return r.report["novelty"], r.report["guard_factor"]
+
+    n119, g119 = guard_at(119.0)
+    for fps in (121.0, 1000.0):
+        n, g = guard_at(fps)
+        np.testing.assert_allclose(n, n119, atol=1e-12)
+        np.testing.assert_allclose(g, g119, atol=1e-12)
