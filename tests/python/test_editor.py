@@ -37,7 +37,7 @@ def novelty_reference(style):
     s = np.maximum(sd, 0.01 * np.sqrt(np.mean(sd ** 2)))
     D = np.sqrt((((F[:, None, :] - F[None, :, :]) / s) ** 2).mean(-1))
     gap = int(np.ceil(style.fps / stride))
-    gap = 1 if gap >= len(F) else gap
+    gap = (len(F) - 1 if len(F) > 1 else 1) if gap >= len(F) else gap  # shorter than a second: farthest apart
     idx = np.arange(len(F))
     D[np.abs(idx[:, None] - idx[None, :]) < gap] = np.inf
     R = max(float(D.min(axis=1).max()), 1e-6)

@@ -100,7 +100,7 @@ def test_file_layout(learnt):
     scaled = rows / scale
     dist = np.sqrt(((scaled[:, None, :] - scaled[None, :, :]) ** 2).mean(-1))
     gap = int(np.ceil(style.fps / stride))
-    gap = 1 if gap >= n else gap
+    gap = (n - 1 if n > 1 else 1) if gap >= n else gap  # a source shorter than a second: farthest apart
     near = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) < gap
     nearest = np.where(near, np.inf, dist).min(axis=1)  # inf: a frame with no other a second away
     assert radius == pytest.approx(max(float(nearest[np.isfinite(nearest)].max()), 1e-6), rel=1e-12)
