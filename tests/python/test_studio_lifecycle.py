@@ -119,3 +119,20 @@ def test_sigterm_stops_the_server_within_a_second(studio, busy):
     assert proc.returncode in (0, -signal.SIGTERM, 128 + signal.SIGTERM), proc.stderr.read()
     if ws is not None:
         ws.close()
+
+
+@pytest.mark.parametrize("rid", ["NaN", "Infinity", "[1, -Infinity]"])
+def test_request_id_that_is_not_json_gets_an_error_and_the_page_stays(studio, rid):
+    """Python's JSON reader takes NaN and Infinity, but the reply echoing such an id could not be written
+    (the wire's JSON has none), and neither could its error reply: the page got no answer and its connection
+    died. The id is refused with an error naming it (id null) and the page goes on."""
+    ws = _open_page(studio)
+    try:
+        ws.send('{"id": %s, "op": "state"}' % rid)
+        header, _ = unpack(ws.recv(timeout=30))
+        assert header["id"] is None and "id must be" in header["error"]
+        ws.send(json.dumps({"id": 2, "op": "state"}))
+        header, _ = unpack(ws.recv(timeout=30))
+        assert header["id"] == 2 and header["op"] == "state"
+    finally:
+        ws.close()

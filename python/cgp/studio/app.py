@@ -203,6 +203,12 @@ def create_app(make_sequence, folders, name: str = "sequence", hosts=("127.0.0.1
                     if not isinstance(req, dict):
                         raise ValueError("a request must be a JSON object {id, op, ...}")
                     rid = req.get("id")
+                    try:  # the id is echoed in every reply, whose JSON allows no NaN or Infinity
+                        json.dumps(rid, allow_nan=False)
+                    except ValueError:
+                        rid = None
+                        raise ValueError("id must be a number, a string or null (NaN and Infinity are not "
+                                         "JSON)") from None
 
                     def progress(stage, fraction, rid=rid):
                         if closed.is_set():
