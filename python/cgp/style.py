@@ -129,6 +129,14 @@ class StyleModel:
 
     # ---------------------------------------------------------------- applying
 
+    def _check_layout(self, sequence) -> None:
+        """Refuses a sequence of another layout (apply, and the studio's style_bytes for the in-page apply)."""
+        if sequence.layout.names != self.layout.names:
+            raise InvalidArgumentError(
+                f"the style was learnt on a layout of {len(self.layout)} markers "
+                f"({', '.join(self.layout.names[:3])}, ...); the sequence's layout differs "
+                f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
+
     def apply(self, sequence: Sequence, constraints=(), *, guard: bool | None = None, threads: int | None = None,
               mesh: bool = True, progress=None, key_frames: bool = False, space: str | None = None):
         """Apply the style to another sequence (of this face or of another face with the same layout).
@@ -146,11 +154,7 @@ class StyleModel:
         if not isinstance(sequence, Sequence):
             raise TypeError("sequence must be a cgp.Sequence")
         check_space(space)
-        if sequence.layout.names != self.layout.names:
-            raise InvalidArgumentError(
-                f"the style was learnt on a layout of {len(self.layout)} markers "
-                f"({', '.join(self.layout.names[:3])}, ...); the sequence's layout differs "
-                f"({len(sequence.layout)} markers: {', '.join(sequence.layout.names[:3])}, ...)")
+        self._check_layout(sequence)
         back, original = 1.0, sequence
         if self.units is not None and sequence.units != self.units:
             back = unit_factor(self.units, sequence.units)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import cgp
-from cgp.errors import StateError
+from cgp.errors import InvalidArgumentError, StateError
 
 pytest.importorskip("starlette", reason="the studio needs starlette (pip install 'cgp[studio]')")
 from cgp.studio import Folders, StudioSession  # noqa: E402
@@ -52,6 +52,29 @@ def test_style_bytes_op(tmp_path):
     s2.handle({"op": "apply", "constraints": []})
     h2, a2 = s2.handle({"op": "style_bytes"})
     assert "weight_space" not in h2 and "weights_f64" not in a2
+
+
+
+def test_style_bytes_refuses_another_layout_as_apply_style_does(tmp_path):
+    """A style learnt on one take, then another take of another layout opened: Apply style refused it, but
+    style_bytes sent the style with the new take's markers, so the in-page preview showed a result the server
+    refuses (the runtime only sees the marker count). Both now refuse it with the same message."""
+    seq = cgp.sample.sequence(0, 20)
+    lay = seq.layout
+    other = cgp.Sequence(seq.markers.copy(), cgp.MarkerLayout([n + "_x" for n in lay.names], list(lay.regions)),
+                         seq.fps, units=seq.units)
+    other.save(tmp_path / "other.npz")
+    s = StudioSession(seq, Folders([tmp_path]), "sample")
+    e = seq.markers[3].copy()
+    e[0, 0] += 0.5
+    s.edit_session.edit(3, e)
+    s.handle({"op": "apply", "constraints": []})
+    s.handle({"op": "load", "path": "other.npz"})
+    with pytest.raises(InvalidArgumentError, match="layout differs") as refused:
+        s.handle({"op": "apply_style"})
+    with pytest.raises(InvalidArgumentError, match="layout differs") as also:
+        s.handle({"op": "style_bytes"})
+    assert str(also.value) == str(refused.value)
 
 
 def test_face_bytes_op(tmp_path):

@@ -380,6 +380,7 @@ class StudioSession:
         constraint list, the one it sends with apply_style, and the style's key frames when key_frames says so)."""
         style = self._style_at(msg.get("path"))
         seq = self.sequence
+        style._check_layout(seq)  # as apply_style refuses it: the page must not preview what Apply refuses
         if style.units is not None and seq.units != style.units:
             raise StateError(f"the in-page preview needs the sequence in the style's unit ({style.units}, the "
                              f"sequence is in {seq.units}): use Apply style")
