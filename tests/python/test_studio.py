@@ -218,6 +218,25 @@ def test_session_refuses_files_outside_the_folders(seq, tmp_path):
     assert not list(tmp_path.glob("*.npz"))
 
 
+
+def test_files_lists_only_what_the_page_may_open(seq, tmp_path):
+    """A symlink in the folder to a take outside it was listed among the sequences (its name shown, every
+    open refused as outside); the listing now shows what `load` would open, a symlink inside still listed."""
+    inside = tmp_path / "in"
+    inside.mkdir()
+    seq.save(tmp_path / "secret.npz")
+    seq.save(inside / "take.npz")
+    os.symlink(tmp_path / "secret.npz", inside / "escape.npz")
+    os.symlink(inside / "take.npz", inside / "alias.npz")
+    s = StudioSession(seq, Folders([inside]))
+    with pytest.raises(PermissionError, match="outside"):
+        s.handle({"op": "load", "path": "escape.npz"})
+    listed = s.handle({"op": "files"})[0]["sequences"]
+    assert listed == [str(inside / "alias.npz"), str(inside / "take.npz")]
+    for p in listed:
+        s.handle({"op": "load", "path": p})
+
+
 # ------------------------------------------------------------------------------------------ the real page
 
 @pytest.fixture(scope="module")

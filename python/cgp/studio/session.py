@@ -51,7 +51,7 @@ class Folders:
         if not p.is_absolute():
             p = self.roots[0] / p
         real = Path(os.path.realpath(p))
-        if not any(real == r or r in real.parents for r in self.roots):
+        if not self._inside(real):
             raise PermissionError(f"path {path!r} is outside the folders opened in the studio "
                                   f"({', '.join(str(r) for r in self.roots)})")
         if real.suffix.lower() not in extensions:
@@ -62,11 +62,17 @@ class Folders:
             raise InvalidArgumentError(f"path {path!r}: folder {real.parent} does not exist")
         return real
 
+    def _inside(self, real: Path) -> bool:
+        return any(real == r or r in real.parents for r in self.roots)
+
     def listing(self, extensions) -> list[str]:
+        """The files of the folders with these extensions, as `resolve` would open them (a symlink to a file
+        outside the folders is not listed: the page could not open it)."""
         out = []
         for r in self.roots:
             for entry in sorted(r.iterdir()):
-                if entry.is_file() and entry.suffix.lower() in extensions:
+                if entry.is_file() and entry.suffix.lower() in extensions and \
+                        self._inside(Path(os.path.realpath(entry))):
                     out.append(str(entry))
         return out
 
