@@ -219,6 +219,28 @@ def test_session_refuses_files_outside_the_folders(seq, tmp_path):
 
 
 
+def test_failed_load_leaves_the_open_take_and_its_edits(seq, tmp_path):
+    """A take whose mesh the thin-shell deformer refuses (degenerate triangles) loads as a file, but its scene
+    reply failed after the session had switched to it: the page kept showing the old take while the server
+    held the new one with the old take's edits and undo gone, and every scene request failing. Load now
+    changes nothing unless the new take opens completely."""
+    V = seq.rest_vertices.copy()
+    V[:, 1:] = 0.0  # every triangle of zero area
+    cgp.Sequence(seq.markers, seq.layout, seq.fps, mesh=(V, seq.faces), marker_vertices=seq.marker_vertices,
+                 units=seq.units).save(tmp_path / "flat.npz")
+    s = StudioSession(seq, Folders([tmp_path]), "sample")
+    s.handle({"op": "drag", "frame": 4, "marker": 0, "offset": [0.5, 0.0, 0.0], "follow": "region"})
+    edit = s.edit_session.edit_of(4).copy()
+    with pytest.raises(InvalidArgumentError, match="degenerate"):
+        s.handle({"op": "load", "path": "flat.npz"})
+    assert s.sequence is seq and s.name == "sample"
+    header, _ = s.handle({"op": "scene"})
+    assert header["name"] == "sample" and header["edited"] == [4] and header["can_undo"]
+    np.testing.assert_array_equal(s.edit_session.edit_of(4), edit)
+    s.handle({"op": "undo"})
+    assert s.edit_session.edited_frames == []
+
+
 def test_files_lists_only_what_the_page_may_open(seq, tmp_path):
     """A symlink in the folder to a take outside it was listed among the sequences (its name shown, every
     open refused as outside); the listing now shows what `load` would open, a symlink inside still listed."""

@@ -500,8 +500,14 @@ class StudioSession:
         """Open another sequence (its edits start empty; the last style is kept for 'apply style')."""
         p = self.folders.resolve(msg.get("path"), SEQUENCE_EXTENSIONS, must_exist=True)
         seq = load_sequence(p)
-        self._open(seq, p.name)
-        return self.op_scene()
+        before = dict(self.__dict__)
+        try:  # the scene reply builds the new take's deformer, which may refuse its mesh: then nothing changed
+            self._open(seq, p.name)
+            return self.op_scene()
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            raise
 
 
 def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
