@@ -51,7 +51,7 @@ class Folders:
         if not p.is_absolute():
             p = self.roots[0] / p
         real = Path(os.path.realpath(p))
-        if not any(real == r or r in real.parents for r in self.roots):
+        if not self._inside(real):
             raise PermissionError(f"path {path!r} is outside the folders opened in the studio "
                                   f"({', '.join(str(r) for r in self.roots)})")
         if real.suffix.lower() not in extensions:
@@ -62,11 +62,17 @@ class Folders:
             raise InvalidArgumentError(f"path {path!r}: folder {real.parent} does not exist")
         return real
 
+    def _inside(self, real: Path) -> bool:
+        return any(real == r or r in real.parents for r in self.roots)
+
     def listing(self, extensions) -> list[str]:
+        """The files of the folders with these extensions, as `resolve` would open them (a symlink to a file
+        outside the folders is not listed: the page could not open it)."""
         out = []
         for r in self.roots:
             for entry in sorted(r.iterdir()):
-                if entry.is_file() and entry.suffix.lower() in extensions:
+                if entry.is_file() and entry.suffix.lower() in extensions and \
+                        self._inside(Path(os.path.realpath(entry))):
                     out.append(str(entry))
         return out
 
@@ -380,6 +386,7 @@ class StudioSession:
         constraint list, the one it sends with apply_style, and the style's key frames when key_frames says so)."""
         style = self._style_at(msg.get("path"))
         seq = self.sequence
+        style._check_layout(seq)  # as apply_style refuses it: the page must not preview what Apply refuses
         if style.units is not None and seq.units != style.units:
             raise StateError(f"the in-page preview needs the sequence in the style's unit ({style.units}, the "
                              f"sequence is in {seq.units}): use Apply style")
@@ -493,8 +500,14 @@ class StudioSession:
         """Open another sequence (its edits start empty; the last style is kept for 'apply style')."""
         p = self.folders.resolve(msg.get("path"), SEQUENCE_EXTENSIONS, must_exist=True)
         seq = load_sequence(p)
-        self._open(seq, p.name)
-        return self.op_scene()
+        before = dict(self.__dict__)
+        try:  # the scene reply builds the new take's deformer, which may refuse its mesh: then nothing changed
+            self._open(seq, p.name)
+            return self.op_scene()
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            raise
 
 
 def attach_mesh(sequence: Sequence, mesh_path) -> Sequence:
