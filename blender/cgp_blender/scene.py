@@ -18,6 +18,8 @@ import bpy
 import numpy as np
 
 import cgp
+from cgp.errors import FileFormatError
+from cgp.formats import atomic_open
 
 PROP_KIND = "cgp_kind"            # "rig" (shape-key animation) or "markers" (marker empties)
 PROP_TAKE = "cgp_take"            # absolute path of the take file
@@ -434,23 +436,28 @@ def cache_path(obj, label: str) -> str:
 
 def write_pc2(path: str, meshes: np.ndarray, frame_start: int, fps: float) -> str:
     """The meshes (F, n, 3) as a PC2 point cache (the format of Blender's Mesh Cache modifier): a 32-byte
-    little-endian header, then float32 frames. Written to a temporary file, its header read back and checked,
-    then renamed over `path`."""
+    little-endian header, then float32 frames. Written through cgp's atomic writer (cgp.formats.atomic_open: a
+    temporary file in the same folder, removed on any failure, an existing cache left untouched) and renamed
+    over `path` only once every byte, header and frames, reads back as written."""
     F, n, _ = meshes.shape
     header = np.zeros(1, dtype=[("sig", "S12"), ("version", "<i4"), ("points", "<i4"), ("start", "<f4"),
                                 ("rate", "<f4"), ("samples", "<i4")])
     header[0] = (b"POINTCACHE2\0", 1, n, float(frame_start), 1.0, F)
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(header.tobytes())
-        f.write(np.ascontiguousarray(meshes, dtype="<f4").tobytes())
-    size = os.path.getsize(tmp)
-    back = np.fromfile(tmp, dtype=header.dtype, count=1)[0]
-    if size != 32 + F * n * 12 or back["points"] != n or back["samples"] != F:
-        os.remove(tmp)
-        raise OSError(f"the mesh cache {tmp} did not read back as written")
-    os.replace(tmp, path)
+    head, frames = header.tobytes(), np.ascontiguousarray(meshes, dtype="<f4").tobytes()
+
+    def verify(tmp: str) -> None:
+        if _pc2_readback(tmp) != head + frames:
+            raise FileFormatError(f"the mesh cache {path} did not read back as written")
+
+    with atomic_open(path, "wb", verify=verify) as f:
+        f.write(head)
+        f.write(frames)
     return path
+
+
+def _pc2_readback(tmp: str) -> bytes:
+    with open(tmp, "rb") as f:
+        return f.read()
 
 
 def use_mesh_cache(obj, path: str, frame_start: int):

@@ -513,3 +513,21 @@ def test_import_a_c3d_marker_take(scene, tmp_path):
     P = empty_action_markers(root, ref.layout, 30)
     assert np.abs(P - ref.markers).max() < 1e-6 * np.abs(ref.markers).max()
     assert np.abs(ref.markers - seq.markers).max() < 1e-5 * np.abs(seq.markers).max()  # C3D stores float32
+
+
+def test_mesh_cache_replaces_the_old_one_only_when_every_byte_reads_back(addon, tmp_path, monkeypatch):
+    """write_pc2 goes through cgp's atomic writer: the cache reads back header and frames before the rename,
+    and a write that does not (here a damaged read-back) leaves the existing cache as it was and no temporary
+    file behind (it checked the size and header only, and left its .tmp when the write failed)."""
+    meshes = np.arange(2 * 5 * 3, dtype=np.float32).reshape(2, 5, 3) * 0.25
+    path = str(tmp_path / "face.pc2")
+    addon.scene.write_pc2(path, meshes, 1, 30.0)
+    head = np.fromfile(path, dtype=np.uint8, count=32).tobytes()
+    assert head[:12] == b"POINTCACHE2\0" and np.frombuffer(head[16:20], "<i4")[0] == 5
+    assert np.array_equal(np.fromfile(path, dtype="<f4", offset=32).reshape(2, 5, 3), meshes)
+    before = open(path, "rb").read()
+    monkeypatch.setattr(addon.scene, "_pc2_readback", lambda tmp: b"damaged")
+    with pytest.raises(cgp.errors.Error, match="face.pc2"):
+        addon.scene.write_pc2(path, meshes + 1.0, 1, 30.0)
+    assert open(path, "rb").read() == before
+    assert os.listdir(tmp_path) == ["face.pc2"]
