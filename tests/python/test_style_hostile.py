@@ -53,6 +53,24 @@ def pieces(data):
     return data[:16], [(t, v, data[p + 16:p + 16 + n]) for t, v, p, n in sections]
 
 
+def with_doubles(header, secs, i, values):
+    """The style file with section i's payload holding each (offset, value) float64 of `values`."""
+    tag, ver, payload = secs[i]
+    p = bytearray(payload)
+    for at, value in values:
+        struct.pack_into("<d", p, at, value)
+    return assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
+
+
+def loads_or_refused(data, refused: bool, match: str):
+    """StyleModel.from_bytes(data): refused with a FileFormatError matching `match`, or loaded (returned)."""
+    if refused:
+        with pytest.raises(FileFormatError, match=match):
+            cgp.StyleModel.from_bytes(data)
+        return None
+    return cgp.StyleModel.from_bytes(data)
+
+
 def test_the_reassembled_file_loads(blob):
     header, secs = pieces(blob)
     assert assemble(header, secs) == blob  # the crafting below changes only what each case says
@@ -120,19 +138,12 @@ def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
     is refused at the load, naming the section; a length scale of 1e200 (a flat kernel) still loads."""
     header, secs = pieces(blob)
     i = [t for t, *_ in secs].index(which)
-    tag, ver, payload = secs[i]
+    payload = secs[i][2]
     head = 24 if which == b"WSPC" else 0
     at = head + 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8  # cgp_gp_write: the fixed head, then theta
     assert 1e-3 < struct.unpack_from("<d", payload, at)[0] < 1e6
     for value, refused in ((1e-200, True), (1e200, False)):
-        p = bytearray(payload)
-        struct.pack_into("<d", p, at, value)
-        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
-        if refused:
-            with pytest.raises(FileFormatError, match=f"{which.decode()}.*predict tables"):
-                cgp.StyleModel.from_bytes(data)
-        else:
-            cgp.StyleModel.from_bytes(data)
+        loads_or_refused(with_doubles(header, secs, i, [(at, value)]), refused, f"{which.decode()}.*predict tables")
 
 
 def test_a_novelty_scale_whose_reciprocal_overflows_is_refused(blob):
@@ -142,17 +153,11 @@ def test_a_novelty_scale_whose_reciprocal_overflows_is_refused(blob):
     reciprocal of 1e300) and 1e300 still load."""
     header, secs = pieces(blob)
     i = [t for t, *_ in secs].index(b"NOVL")
-    tag, ver, payload = secs[i]
-    n, d, _ = struct.unpack_from("<QQd", payload, 0)
+    payload = secs[i][2]
+    d = struct.unpack_from("<QQd", payload, 0)[1]
     for value, refused in ((1e-310, True), (5e-324, True), (1e-300, False), (1e300, False)):
-        p = bytearray(payload)
-        struct.pack_into("<d", p, 24 + 8 * (d - 1), value)  # the last feature's scale
-        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
-        if refused:
-            with pytest.raises(FileFormatError, match=f"NOVL: scale {d - 1} "):
-                cgp.StyleModel.from_bytes(data)
-        else:
-            cgp.StyleModel.from_bytes(data)
+        # the last feature's scale
+        loads_or_refused(with_doubles(header, secs, i, [(24 + 8 * (d - 1), value)]), refused, f"NOVL: scale {d - 1} ")
 
 
 def test_source_features_whose_spread_overflows_are_refused(blob):
@@ -181,17 +186,12 @@ def test_a_novelty_radius_whose_square_overflows_is_refused(blob):
     2 R^2 overflows or underflows to 0 (1e-300: 0 / 0 the same way) is refused at the load."""
     header, secs = pieces(blob)
     i = [t for t, *_ in secs].index(b"NOVL")
-    tag, ver, payload = secs[i]
     seq = sample.sequence(0, frames=20)
     for value, refused in ((1e200, True), (1e155, True), (1e-300, True), (-1.0, True), (0.0, True), (1e150, False),
                            (1e-150, False)):
-        p = bytearray(payload)
-        struct.pack_into("<d", p, 16, value)  # the radius
-        struct.pack_into("<d", p, 24, 1e-300)  # the first feature's scale: distances beyond the double range
-        data = assemble(header, secs[:i] + [(tag, ver, bytes(p))] + secs[i + 1:])
-        if refused:
-            with pytest.raises(FileFormatError, match="NOVL: radius .* must be positive"):
-                cgp.StyleModel.from_bytes(data)
-        else:
-            r = cgp.StyleModel.from_bytes(data).apply(seq, mesh=False)
+        # the radius, and the first feature's scale 1e-300: distances beyond the double range
+        style = loads_or_refused(with_doubles(header, secs, i, [(16, value), (24, 1e-300)]), refused,
+                                 "NOVL: radius .* must be positive")
+        if style is not None:
+            r = style.apply(seq, mesh=False)
             assert not np.isnan(r.report["novelty"]).any() and not np.isnan(r.report["guard_factor"]).any()

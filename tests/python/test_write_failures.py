@@ -23,6 +23,18 @@ def writers(rng):
             "weights.npz": lambda p: fm.write_weights_npz(p, rig.names, W, 30.0)}
 
 
+def fails_keeping_the_old_file(tmp_path, monkeypatch, name, write, broken, match):
+    """write(path) with numpy's savez and savez_compressed replaced by broken(real): one FileError matching
+    `match`, the existing file as it was, nothing else left in the folder."""
+    p = tmp_path / name
+    p.write_bytes(b"old")
+    monkeypatch.setattr(np, "savez", broken(np.savez))
+    monkeypatch.setattr(np, "savez_compressed", broken(np.savez_compressed))
+    with pytest.raises(FileError, match=match):
+        write(p)
+    assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]
+
+
 def _full_disk(real):
     def savez(file, *args, **kwargs):  # half the archive reaches the file, then the disk is full
         real(file, *args, **kwargs)
@@ -36,14 +48,8 @@ def test_a_full_disk_during_np_savez_names_the_file(tmp_path, rng, monkeypatch, 
     # attack 10: Rig.save and write_weights_npz write with np.savez inside atomic_path, which removed the
     # temporary file but let the bare OSError through: "[Errno 28] No space left on device" naming no file
     # (from the CLI: "cgp convert: [Errno 28] ..."), where every other writer says "PATH: cannot write: ..."
-    write = writers(rng)[name]
-    p = tmp_path / name
-    p.write_bytes(b"old")
-    monkeypatch.setattr(np, "savez", _full_disk(np.savez))
-    monkeypatch.setattr(np, "savez_compressed", _full_disk(np.savez_compressed))
-    with pytest.raises(FileError, match=f"{name}: cannot write: No space left on device"):
-        write(p)
-    assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]
+    fails_keeping_the_old_file(tmp_path, monkeypatch, name, writers(rng)[name], _full_disk,
+                               f"{name}: cannot write: No space left on device")
 
 
 def _damaged_write(real):
@@ -73,14 +79,8 @@ def test_a_damaged_npz_write_is_caught_before_the_rename(tmp_path, rng, monkeypa
     all_writers = dict(writers(rng), **{"seq.npz": lambda p: seq.save(p),
                                         "e.edits.npz": lambda p: fm.save_edits(p, {2: seq.markers[2] + 1.0},
                                                                                seq.layout)})
-    write = all_writers[name]
-    p = tmp_path / name
-    p.write_bytes(b"old")
-    monkeypatch.setattr(np, "savez", _damaged_write(np.savez))
-    monkeypatch.setattr(np, "savez_compressed", _damaged_write(np.savez_compressed))
-    with pytest.raises(FileError, match=f"{name}: cannot write: the file written does not read back"):
-        write(p)
-    assert p.read_bytes() == b"old" and os.listdir(tmp_path) == [name]
+    fails_keeping_the_old_file(tmp_path, monkeypatch, name, all_writers[name], _damaged_write,
+                               f"{name}: cannot write: the file written does not read back")
 
 
 @pytest.mark.parametrize("ext", ["c3d", "glb"])
