@@ -4,6 +4,7 @@
 #include "cgp/cgp.h"
 #include "fixtures.h"
 #include "test_alloc.h"
+#include "test_executor.h" /* counted_pf: a caller's parallel-for */
 #include "test_macros.h"
 
 #include <math.h>
@@ -568,13 +569,6 @@ TEST(weights_path_smooth_sparsity) {
     cgp_editor_destroy(ed);
     cgp_rig_scratch_destroy(rs);
     cgp_rig_destroy(rig);
-}
-/* A caller's parallel-for that counts its calls and runs the lanes one by one in reverse order. */
-typedef struct counted_pf { long calls; } counted_pf;
-static void counted_pf_run(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx) {
-    (void)grain;
-    ++((counted_pf *)user)->calls;
-    for (size_t i = count; i-- > 0;) body(body_ctx, i, i + 1);
 }
 
 /* Attack pass 7: the smooth weights path's rig passes (edit_sequence_weights_smooth) ran on the rig's executor

@@ -7,6 +7,7 @@
 #include "../../libcgp/src/serial.h" /* CGP_JSON_MAX_DEPTH */
 #include "../runtime/runtime_fixture.h"
 #include "grid_mesh.h"
+#include "test_executor.h" /* counted_pf: a caller's parallel-for */
 
 #include <stdint.h>
 #include <stdlib.h>
@@ -297,12 +298,6 @@ TEST(face_unit_free) {
  * threads, not on opts.parallel_for, which cgp.h says is "also given to the deformer": the shared deformer kept
  * the face's (zero) executor. The mesh step now goes through the caller's executor as it does for an editor on
  * the rest mesh, with the same bits. */
-typedef struct counted_pf { long calls; } counted_pf;
-static void counted_pf_run(void *user, size_t count, size_t grain, cgp_range_fn body, void *body_ctx) {
-    (void)grain;
-    ++((counted_pf *)user)->calls;
-    for (size_t i = count; i-- > 0;) body(body_ctx, i, i + 1);
-}
 TEST(face_editor_mesh_step_uses_the_callers_executor) {
     enum { GN = 40 }; /* a mesh big enough for the batch to split over lanes */
     mesh g = make_grid(GN, GN, 11);
