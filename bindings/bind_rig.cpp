@@ -214,6 +214,42 @@ void bind_rig(py::module_ &m) {
             },
             py::arg("markers"), py::arg("warm") = py::none(), py::arg("target") = py::none(), py::arg("smooth") = 0.0,
             py::arg("sparsity") = 0.0, py::arg("max_iterations") = 0);
+    // The low-rank weight models' factorisation (cgp_weight_factor): (latent (n, rank), loadings (K, rank),
+    // determined (n,) bool).
+    m.def(
+        "weight_factor",
+        [](py::handle w_in_, py::handle w_ed_, py::handle lower_, py::handle upper_, int model, size_t rank) {
+            darray w_in = to_darray(w_in_, "weights_in");
+            require_shape(w_in, "weights_in", {-1, -1});
+            const py::ssize_t n = w_in.shape(0), K = w_in.shape(1);
+            darray w_ed = to_darray(w_ed_, "weights_edited");
+            require_shape(w_ed, "weights_edited", {n, K});
+            darray lo, hi;
+            if (!lower_.is_none()) {
+                lo = to_darray(lower_, "lower");
+                require_shape(lo, "lower", {K});
+            }
+            if (!upper_.is_none()) {
+                hi = to_darray(upper_, "upper");
+                require_shape(hi, "upper", {K});
+            }
+            py::array_t<double> U({n, (py::ssize_t)rank}), A({K, (py::ssize_t)rank});
+            py::array_t<bool> det(n);
+            std::vector<unsigned char> d8((size_t)n);
+            cgp_error e{};
+            cgp_status st;
+            {
+                py::gil_scoped_release nogil;
+                st = cgp_weight_factor((size_t)n, (size_t)K, w_in.data(), w_ed.data(), lower_.is_none() ? nullptr : lo.data(),
+                                       upper_.is_none() ? nullptr : hi.data(), model, rank, U.mutable_data(),
+                                       A.mutable_data(), d8.data(), &e);
+            }
+            check(st, e);
+            for (py::ssize_t i = 0; i < n; ++i) det.mutable_at(i) = d8[(size_t)i] != 0;
+            return py::make_tuple(U, A, det);
+        },
+        py::arg("weights_in"), py::arg("weights_edited"), py::arg("lower"), py::arg("upper"), py::arg("model"),
+        py::arg("rank"));
 }
 
 }  // namespace cgp_py

@@ -34,7 +34,7 @@ void bind_style(py::module_ &m) {
             [](py::handle model, py::handle gp, py::handle neutral_obj, const std::string &layout_json, double fps,
                py::object guard_obj, py::object source_obj, py::object key_frames_obj, py::object key_markers_obj,
                py::object weight_gp_obj, int weight_space, double weight_prior, int weight_model,
-               double weight_gain_floor) {
+               double weight_gain_floor, py::object weight_inputs_obj, py::object weight_loadings_obj) {
                 const cgp_region_model *rm = region_model_handle_of(model, "region_model");
                 const cgp_gp *g = gp_handle_of(gp, "gp");
                 darray neutral = to_darray(neutral_obj, "source_neutral");
@@ -71,6 +71,24 @@ void bind_style(py::module_ &m) {
                 o.weight_prior = weight_prior;
                 o.weight_model = weight_model;
                 o.weight_gain_floor = weight_gain_floor;
+                iarray inputs64;
+                std::vector<uint32_t> inputs;
+                darray loadings;
+                if (!weight_inputs_obj.is_none()) { // the LOWRANK models' inputs and loadings (K, rank)
+                    inputs64 = to_iarray(weight_inputs_obj, "weight_inputs");
+                    require_shape(inputs64, "weight_inputs", {-1});
+                    for (py::ssize_t j = 0; j < inputs64.shape(0); ++j) {
+                        const int64_t v = inputs64.at(j);
+                        if (v < 0 || v > (int64_t)UINT32_MAX) value_error("weight_inputs must be shape indices >= 0");
+                        inputs.push_back((uint32_t)v);
+                    }
+                    loadings = to_darray(weight_loadings_obj, "weight_loadings");
+                    require_shape(loadings, "weight_loadings", {-1, -1});
+                    o.weight_inputs = inputs.data();
+                    o.weight_n_inputs = inputs.size();
+                    o.weight_loadings = loadings.data();
+                    o.weight_n_shapes = (size_t)loadings.shape(0);
+                }
                 cgp_style *out = nullptr;
                 cgp_error e{};
                 cgp_status st;
@@ -87,7 +105,8 @@ void bind_style(py::module_ &m) {
             py::arg("key_frames") = py::none(), py::arg("key_markers") = py::none(),
             py::arg("weight_gp") = py::none(), py::arg("weight_space") = CGP_WEIGHT_SPACE_MARKERS,
             py::arg("weight_prior") = CGP_WEIGHT_PRIOR_DEFAULT, py::arg("weight_model") = CGP_WEIGHT_MODEL_ADDITIVE,
-            py::arg("weight_gain_floor") = CGP_WEIGHT_GAIN_FLOOR_DEFAULT)
+            py::arg("weight_gain_floor") = CGP_WEIGHT_GAIN_FLOOR_DEFAULT, py::arg("weight_inputs") = py::none(),
+            py::arg("weight_loadings") = py::none())
         .def_static(
             "load",
             [](const std::string &path) {
@@ -180,6 +199,24 @@ void bind_style(py::module_ &m) {
         .def_property_readonly("weight_model", [](const Style &s) { return cgp_style_weight_model(s.get()); })
         .def_property_readonly("weight_gain_floor",
                                [](const Style &s) { return cgp_style_weight_gain_floor(s.get()); })
+        // the LOWRANK models' input shapes (d,) and loadings (K, rank); None for the other models
+        .def_property_readonly("weight_inputs",
+                               [](const Style &s) -> py::object {
+                                   size_t n = 0;
+                                   const uint32_t *p = cgp_style_weight_inputs(s.get(), &n);
+                                   if (!p) return py::none();
+                                   py::array_t<int64_t> out((py::ssize_t)n);
+                                   for (size_t j = 0; j < n; ++j) out.mutable_at((py::ssize_t)j) = p[j];
+                                   return out;
+                               })
+        .def_property_readonly("weight_loadings", [](const Style &s) -> py::object {
+            size_t K = 0, r = 0;
+            const double *p = cgp_style_weight_loadings(s.get(), &K, &r);
+            if (!p) return py::none();
+            py::array_t<double> out({(py::ssize_t)K, (py::ssize_t)r});
+            std::memcpy(out.mutable_data(), p, K * r * sizeof(double));
+            return out;
+        })
         .def_property_readonly("n_source_frames", [](const Style &s) { return cgp_style_n_source_frames(s.get()); })
         // The key frames learnt from (copies): frame indices (K,) and their edited markers (K, M, 3).
         .def_property_readonly("key_frames",

@@ -69,6 +69,7 @@ endif()
 add_library(cgp ${CGP_RUNTIME_SOURCES}
   src/lbfgs.c  # the GP fit's optimiser (authoring only)
   src/ica.c    # the region model fit's FastICA (authoring only)
+  src/weight_model.c # the low-rank weight models' factorisation (authoring only)
 )
 add_library(cgp::cgp ALIAS cgp)
 target_include_directories(cgp

@@ -1,9 +1,10 @@
 """Weight space (issue 15): which gives better edited rig weights, editing in marker space and solving the
 weights afterwards, learning and applying the style in weight space directly, or both (the marker-space edit
-solved toward the weight-space prediction as a prior), with the weight-space GP additive or a gain? Each is
-the library's own path, EditSession.apply(space=...) on a style learnt with that space and model
-(cgp.weight_space: the C GP, its closed-form leave-one-out, the C inverse rig and the C editor's weights
-path), and "auto" is the library's choice among the five by the leave-one-out error of the key frames'
+solved toward the weight-space prediction as a prior), with the weight-space model additive, a gain, or one of
+the two low-rank models (one shared curve of a few input weights times per-shape loadings)? Each is the
+library's own path, EditSession.apply(space=...) on a style learnt with that space and model
+(cgp.weight_space: the C GP, its leave-one-out, the C factorisation, the C inverse rig and the C editor's
+weights path), and "auto" is the library's choice among the nine by the leave-one-out error of the key frames'
 weights. The truth is the style applied to the weights, so the edited weights are known on every frame.
 
 Errors on the held-out frames (those not edited), N = 20 recommended key frames:
@@ -28,10 +29,13 @@ from cgp import weight_space as lib_weight_space
 from . import libcgp_method, metrics, styles
 
 N_KEYS = 20
-METHODS = ("markers", "weights_additive", "weights_gain", "both_additive", "both_gain", "auto")
+METHODS = ("markers", "weights_additive", "weights_gain", "weights_lowrank_additive", "weights_lowrank_gain",
+           "both_additive", "both_gain", "both_lowrank_additive", "both_lowrank_gain", "auto")
 LABEL = {"markers": "marker-space edit + inverse rig", "weights_additive": "weight-space GP, additive",
-         "weights_gain": "weight-space GP, gain", "both_additive": "markers toward the additive GP",
-         "both_gain": "markers toward the gain GP", "auto": "auto (leave-one-out)"}
+         "weights_gain": "weight-space GP, gain", "weights_lowrank_additive": "low-rank, additive",
+         "weights_lowrank_gain": "low-rank, gain", "both_additive": "markers toward the additive GP",
+         "both_gain": "markers toward the gain GP", "both_lowrank_additive": "markers toward the low-rank additive",
+         "both_lowrank_gain": "markers toward the low-rank gain", "auto": "auto (leave-one-out)"}
 
 
 WHY = """Why: the additive weight-space GP wins where the edit is a smooth function of the input weights that
@@ -114,8 +118,14 @@ def experiment(ctx, rows: list) -> None:
                 space, _, model = m.partition("_")
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    if model:
-                        lib_weight_space.learn(session.style, ctx.seq, frames, edited, space, model=model)
+                    try:
+                        if model:
+                            lib_weight_space.learn(session.style, ctx.seq, frames, edited, space, model=model)
+                    except cgp.errors.InvalidArgumentError:  # a low-rank model these key frames cannot pin
+                        rows.append(dict(dataset=ctx.ds.name, style=sname, N=N_KEYS, method=m, seconds=0.0,
+                                         weight_rel=float("nan"), marker_rel=float("nan"),
+                                         rig_residual_mm=float("nan")))
+                        continue
                     r = session.apply(cons, space=space)
                 Wp, res, t = r.weights, r.report["rig_residual"], time.perf_counter() - t0
             P = rig.markers(Wp)
@@ -145,7 +155,8 @@ def section(rows: list) -> str:
     met = 0
     pairs = [(ds, st) for ds in dict.fromkeys(r["dataset"] for r in rows) for st in dict.fromkeys(r["style"] for r in rows)]
     for ds, st in pairs:
-        cells = [f"{ix[(ds, st, m)]['weight_rel']:.3f} / {ix[(ds, st, m)]['marker_rel']:.3f}" for m in METHODS]
+        cells = [("-" if np.isnan(ix[(ds, st, m)]["weight_rel"]) else
+                  f"{ix[(ds, st, m)]['weight_rel']:.3f} / {ix[(ds, st, m)]['marker_rel']:.3f}") for m in METHODS]
         a = ix[(ds, st, "auto")]
         loo = a.get("loo_error") or {}
         why = (f"{a['chosen']} (" + " / ".join(f"{loo[k]:.4f}" for k in METHODS[:-1] if k in loo) + ")"
@@ -157,7 +168,7 @@ def section(rows: list) -> str:
     best = {}
     for r in rows:
         k = (r["dataset"], r["style"])
-        if r["method"] != "auto" and (k not in best or r["weight_rel"] < best[k][1]):
+        if r["method"] != "auto" and not np.isnan(r["weight_rel"]) and (k not in best or r["weight_rel"] < best[k][1]):
             best[k] = (r["method"], r["weight_rel"])
     wins = {m: sum(1 for v in best.values() if v[0] == m) for m in METHODS[:-1]}
     def _method(chosen):  # "both (gain)" -> "both_gain"

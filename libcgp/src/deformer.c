@@ -21,7 +21,6 @@
 #if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__)) && \
     !defined(CGP_DEFORMER_NO_SIMD)
 #  define CGP_DEF_X86 1
-#  include <cpuid.h>
 #  include <immintrin.h>
 #else
 #  define CGP_DEF_X86 0
@@ -943,13 +942,10 @@ static int alloc_tables(cgp_deformer *d, const double *V, const int64_t *handles
 /* The kernels this CPU runs (all give the same bits). */
 static void detect_simd(cgp_deformer *d) {
 #if CGP_DEF_X86
-    __builtin_cpu_init();
-    d->avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-    d->avx512 = d->avx2 && __builtin_cpu_supports("avx512f");
-    {
-        unsigned a, b, c, dx;
-        d->f16c = __get_cpuid(1, &a, &b, &c, &dx) && (c & bit_F16C); /* the half basis's widening loads */
-    }
+    const unsigned simd = cgp_cpu_simd();
+    d->avx2 = (simd & CGP_CPU_AVX2) && (simd & CGP_CPU_FMA);
+    d->avx512 = d->avx2 && (simd & CGP_CPU_AVX512F);
+    d->f16c = (simd & CGP_CPU_F16C) != 0; /* the half basis's widening loads */
 #else
     (void)d;
 #endif

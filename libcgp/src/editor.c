@@ -759,12 +759,12 @@ cgp_status cgp_editor_set_weight_space(cgp_editor *e, int space, cgp_error *err)
     if (space < CGP_WEIGHT_SPACE_STYLE || space > CGP_WEIGHT_SPACE_BOTH)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "space %d: not a CGP_WEIGHT_SPACE_*", space);
     int sp = space_in_use(e, space);
-    const cgp_gp *wgp = cgp_style_weights_of(e->style)->gp;
-    if (sp != CGP_WEIGHT_SPACE_MARKERS && !wgp)
+    const cgp_style_weights *ws = cgp_style_weights_of(e->style);
+    if (sp != CGP_WEIGHT_SPACE_MARKERS && !ws->gp)
         return cgp_fail(err, CGP_ERR_BAD_STATE, "space %d: the style has no weight GP", sp);
-    if (sp != CGP_WEIGHT_SPACE_MARKERS && e->rig && cgp_gp_d_in(wgp) != cgp_rig_n_shapes(e->rig))
+    if (sp != CGP_WEIGHT_SPACE_MARKERS && e->rig && cgp_style_weights_shapes(ws) != cgp_rig_n_shapes(e->rig))
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "rig: %zu shapes, the style's %zu", cgp_rig_n_shapes(e->rig),
-                        cgp_gp_d_in(wgp));
+                        cgp_style_weights_shapes(ws));
     e->weight_space = space;
     cgp_ok(err);
     return CGP_OK;
@@ -852,11 +852,24 @@ static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const do
     const double *x = w_in;
     double *u = w->rig_prior;
     const cgp_style_weights *ws = cgp_style_weights_of(e->style);
-    const int gain = ws->model == CGP_WEIGHT_MODEL_GAIN;
-    const double f = ws->gain_floor;
-    CGP_TRY(cgp_gp_predict(ws->gp, 1, x, u, NULL, 1, &w->err));
-    if (gain)
-        for (size_t k = 0; k < K; ++k) u[k] = x[k] + fmax(fabs(x[k]), f) * u[k];
+    if (ws->n_inputs) { /* LOWRANK: r latent curves of a few input weights, times each shape's loadings */
+        double in[CGP_WEIGHT_MAX_INPUTS], lat[CGP_WEIGHT_MAX_RANK];
+        const size_t r = cgp_gp_d_out(ws->gp);
+        for (size_t j = 0; j < ws->n_inputs; ++j) in[j] = x[ws->inputs[j]];
+        CGP_TRY(cgp_gp_predict(ws->gp, 1, in, lat, NULL, 1, &w->err));
+        const int gain = ws->model == CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+        for (size_t k = 0; k < K; ++k) {
+            double edit = 0;
+            for (size_t j = 0; j < r; ++j) edit += ws->loadings[k * r + j] * lat[j];
+            u[k] = x[k] + (gain ? x[k] : 1.0) * edit;
+        }
+    } else {
+        const int gain = ws->model == CGP_WEIGHT_MODEL_GAIN;
+        const double f = ws->gain_floor;
+        CGP_TRY(cgp_gp_predict(ws->gp, 1, x, u, NULL, 1, &w->err));
+        if (gain)
+            for (size_t k = 0; k < K; ++k) u[k] = x[k] + fmax(fabs(x[k]), f) * u[k];
+    }
     cgp_rig_clip_report(e->rig, w->rig_scratch, u, NULL, NULL);
     return CGP_OK;
 }

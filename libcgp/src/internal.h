@@ -24,6 +24,16 @@
 #define CGP_COLD
 #endif
 
+/* ---- the CPU (threads.c) ---- */
+/* The SIMD this CPU and its OS run, CGP_CPU_* bits, from CPUID and XGETBV (the OS saves the YMM / ZMM
+ * registers): what libgcc's __builtin_cpu_supports tells, without its CPU-model tables, which cost the engine
+ * runtime 4.5 KB. 0 off x86 (or with a compiler without <cpuid.h>). */
+#define CGP_CPU_AVX2 1u
+#define CGP_CPU_FMA 2u
+#define CGP_CPU_AVX512F 4u
+#define CGP_CPU_F16C 8u
+unsigned cgp_cpu_simd(void);
+
 /* ---- errors (status.c) ---- */
 
 /* Fills err (if non-NULL) with status and a printf-style message; returns status so callers can
@@ -173,7 +183,14 @@ typedef struct cgp_style_weights {
     const cgp_gp *gp; /* NULL: none */
     int space, model;
     double prior, gain_floor;
+    /* LOWRANK models (else NULL / 0): the GP's inputs (n_inputs indices into the n_shapes rig weights) and the
+     * loadings (n_shapes x rank, rank = the GP's d_out) */
+    const uint32_t *inputs;
+    const double *loadings;
+    size_t n_inputs, n_shapes;
 } cgp_style_weights;
+/* The rig shapes a style's weight-space model maps (0: none). */
+size_t cgp_style_weights_shapes(const cgp_style_weights *ws);
 const cgp_style_weights *cgp_style_weights_of(const cgp_style *style);
 /* min over the source frames of the scaled RMS distance to x (d values). *hint: in, a source frame to try
  * first (any value; the nearest frame of the caller's previous frame makes the search several times faster

@@ -236,8 +236,7 @@ cgp_status cgp_rig_create(size_t K, size_t M, const double *deltas, const double
      * regularised normal matrix is positive definite (every null vector of G has a dependent component) */
     for (size_t i = 0; i < r->n_dep; ++i) r->G[r->dep[i] * K + r->dep[i]] += r->rho * r->scale;
 #if CGP_RIG_X86
-    __builtin_cpu_init();
-    r->avx2 = __builtin_cpu_supports("avx2");
+    r->avx2 = (cgp_cpu_simd() & CGP_CPU_AVX2) != 0;
 #endif
     full_factor(r);
     *out = r;

@@ -20,7 +20,7 @@
 #define STYLE_KEYS_VERSION 1u
 #define STYLE_MAX_KEYS ((uint64_t)1 << 24)
 #define STYLE_WSPACE CGP_FOURCC('W', 'S', 'P', 'C')
-#define STYLE_WSPACE_VERSION 1u
+#define STYLE_WSPACE_VERSION 2u /* 2: the LOWRANK models' inputs and loadings */
 
 struct cgp_style {
     cgp_allocator alloc;
@@ -38,7 +38,18 @@ struct cgp_style {
     double *key_markers;   /* n_keys x n_markers x 3, source face */
     cgp_gp *weight_gp;     /* the weight-space model (NULL: none) */
     cgp_style_weights ws;  /* it, its space (MARKERS without one), model, BOTH's mu and the gain floor */
+    uint32_t *weight_inputs;  /* LOWRANK models: ws.n_inputs (else NULL) */
+    double *weight_loadings;  /* LOWRANK models: ws.n_shapes x rank (else NULL) */
 };
+
+static int is_lowrank(int model) {
+    return model == CGP_WEIGHT_MODEL_LOWRANK_ADDITIVE || model == CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+}
+
+size_t cgp_style_weights_shapes(const cgp_style_weights *ws) {
+    if (!ws->gp) return 0;
+    return is_lowrank(ws->model) ? ws->n_shapes : cgp_gp_d_in(ws->gp);
+}
 
 cgp_style_opts cgp_style_opts_default(void) {
     cgp_style_opts o;
@@ -59,6 +70,8 @@ void cgp_style_destroy(cgp_style *s) {
     cgp_region_model_destroy(s->model);
     cgp_gp_destroy(s->gp);
     cgp_gp_destroy(s->weight_gp);
+    cgp_free(&a, s->weight_inputs);
+    cgp_free(&a, s->weight_loadings);
     cgp_free(&a, s->neutral);
     cgp_free(&a, s->layout);
     cgp_free(&a, (double *)s->nov.features);
@@ -150,17 +163,42 @@ static cgp_status alloc_keys(cgp_style *s, size_t n, cgp_error *err) {
 }
 
 /* The weight-space model's checks (create's arguments and a file's WSPC section; `bad` as check_keys): the
- * codes and numbers in range, and a fitted K -> K GP where the space needs one. One message for all (the
- * engine runtime carries every string). */
+ * codes and numbers in range, and a fitted GP of the model's shape where the space needs one: K -> K, or for
+ * the LOWRANK models n_inputs -> rank with inputs strictly increasing below K and finite loadings (K x rank).
+ * One message for all (the engine runtime carries every string). */
 static cgp_status check_weight_space(const cgp_gp *gp, int space, double prior, int model, double floor_w,
+                                     const uint32_t *inputs, size_t n_inputs, const double *loadings, size_t K,
                                      const char *what, cgp_status bad, cgp_error *err) {
-    int ok = space >= CGP_WEIGHT_SPACE_MARKERS && space <= CGP_WEIGHT_SPACE_BOTH && (model == CGP_WEIGHT_MODEL_ADDITIVE ||
-             model == CGP_WEIGHT_MODEL_GAIN) && isfinite(prior) && prior > 0 && isfinite(floor_w) && floor_w > 0;
-    if (gp) ok = ok && cgp_gp_is_fitted(gp) && cgp_gp_d_in(gp) == cgp_gp_d_out(gp);
-    else ok = ok && space == CGP_WEIGHT_SPACE_MARKERS;
+    int ok = space >= CGP_WEIGHT_SPACE_MARKERS && space <= CGP_WEIGHT_SPACE_BOTH && model >= CGP_WEIGHT_MODEL_ADDITIVE &&
+             model <= CGP_WEIGHT_MODEL_LOWRANK_GAIN && isfinite(prior) && prior > 0 && isfinite(floor_w) && floor_w > 0;
+    if (!gp) ok = ok && space == CGP_WEIGHT_SPACE_MARKERS;
+    else if (!is_lowrank(model)) ok = ok && cgp_gp_is_fitted(gp) && cgp_gp_d_in(gp) == cgp_gp_d_out(gp) && !n_inputs;
+    else {
+        const size_t r = cgp_gp_d_out(gp);
+        ok = ok && cgp_gp_is_fitted(gp) && inputs && loadings && n_inputs >= 1 && n_inputs <= CGP_WEIGHT_MAX_INPUTS &&
+             cgp_gp_d_in(gp) == n_inputs && r >= 1 && r <= CGP_WEIGHT_MAX_RANK && K >= 1 && K <= SIZE_MAX / 8 / r;
+        for (size_t j = 0; ok && j < n_inputs; ++j) ok = inputs[j] < K && (j == 0 || inputs[j] > inputs[j - 1]);
+        for (size_t i = 0; ok && i < K * r; ++i) ok = isfinite(loadings[i]);
+    }
     if (!ok)
-        return cgp_fail(err, bad, "%s: bad weight space %d / model %d / prior %g / floor %g / GP", what, space,
-                        model, prior, floor_w);
+        return cgp_fail(err, bad, "%s: bad weight space %d / model %d / prior %g / floor %g / GP / inputs / loadings",
+                        what, space, model, prior, floor_w);
+    return CGP_OK;
+}
+
+/* s->ws's LOWRANK arrays, copied into the style's own (n_inputs 0: none). */
+static cgp_status set_weight_arrays(cgp_style *s, const uint32_t *inputs, size_t n_inputs, const double *loadings,
+                                    size_t K, size_t r, cgp_error *err) {
+    if (!n_inputs) return CGP_OK;
+    s->weight_inputs = cgp_alloc_array(&s->alloc, n_inputs, sizeof(uint32_t));
+    s->weight_loadings = cgp_alloc_array(&s->alloc, K * r, sizeof(double));
+    if (!s->weight_inputs || !s->weight_loadings) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "style: out of memory");
+    if (inputs) memcpy(s->weight_inputs, inputs, n_inputs * sizeof(uint32_t));
+    if (loadings) memcpy(s->weight_loadings, loadings, K * r * sizeof(double));
+    s->ws.inputs = s->weight_inputs;
+    s->ws.loadings = s->weight_loadings;
+    s->ws.n_inputs = n_inputs;
+    s->ws.n_shapes = K;
     return CGP_OK;
 }
 
@@ -203,6 +241,7 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.weight_gp: not in the runtime");
 #else
     CGP_TRY(check_weight_space(o.weight_gp, o.weight_space, o.weight_prior, o.weight_model, o.weight_gain_floor,
+                               o.weight_inputs, o.weight_n_inputs, o.weight_loadings, o.weight_n_shapes,
                                "opts.weight_gp", CGP_ERR_INVALID_ARG, err));
 #endif
     cgp_allocator a = cgp_allocator_or_default(o.allocator);
@@ -210,7 +249,7 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_create: out of memory");
     s->alloc = a;
     s->n_markers = n_markers;
-    s->ws = (cgp_style_weights){NULL, o.weight_space, o.weight_model, o.weight_prior, o.weight_gain_floor};
+    s->ws = (cgp_style_weights){NULL, o.weight_space, o.weight_model, o.weight_prior, o.weight_gain_floor, NULL, NULL, 0, 0};
     s->fps = fps;
     s->guard_enabled = o.guard_enabled ? 1 : 0;
     cgp_status st = copy_models(s, model, gp, err);
@@ -231,6 +270,9 @@ cgp_status cgp_style_create(const cgp_region_model *model, const cgp_gp *gp, siz
 #if !CGP_RUNTIME
     if (st == CGP_OK && o.weight_gp) st = cgp_gp_copy(o.weight_gp, &s->alloc, &s->weight_gp, err);
     s->ws.gp = s->weight_gp;
+    if (st == CGP_OK && o.weight_gp && is_lowrank(o.weight_model))
+        st = set_weight_arrays(s, o.weight_inputs, o.weight_n_inputs, o.weight_loadings, o.weight_n_shapes,
+                               cgp_gp_d_out(o.weight_gp), err);
 #endif
     if (st != CGP_OK) {
         cgp_style_destroy(s);
@@ -297,14 +339,25 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
         p->sec[p->n++] = (cgp_section){STYLE_KEYS, STYLE_KEYS_VERSION, p->keys.data, p->keys.size};
     }
 #if !CGP_RUNTIME /* a runtime style never has one (see cgp_style_create) */
-    if (s->weight_gp) { /* WSPC v1: space (u32), prior (f64), model (u32), gain floor (f64), the GP (as GPRC's) */
+    if (s->weight_gp) { /* WSPC v1: space (u32), prior (f64), model (u32), gain floor (f64), the GP (as GPRC's);
+                          * v2 (the LOWRANK models only, so other styles still load in older libcgp): after the
+                          * floor K (u64), rank (u32), n_inputs (u32), inputs[n_inputs] (u32), loadings[K x rank]
+                          * (f64) */
+        const int lowrank = is_lowrank(s->ws.model);
         cgp_write_u32(&p->wspace, (uint32_t)s->ws.space);
         cgp_write_f64(&p->wspace, s->ws.prior);
         cgp_write_u32(&p->wspace, (uint32_t)s->ws.model);
         cgp_write_f64(&p->wspace, s->ws.gain_floor);
+        if (lowrank) {
+            cgp_write_u64(&p->wspace, s->ws.n_shapes);
+            cgp_write_u32(&p->wspace, (uint32_t)cgp_gp_d_out(s->weight_gp));
+            cgp_write_u32(&p->wspace, (uint32_t)s->ws.n_inputs);
+            for (size_t j = 0; j < s->ws.n_inputs; ++j) cgp_write_u32(&p->wspace, s->ws.inputs[j]);
+            cgp_write_f64s(&p->wspace, s->ws.loadings, s->ws.n_shapes * cgp_gp_d_out(s->weight_gp));
+        }
         CGP_TRY(cgp_gp_write(s->weight_gp, &p->wspace, err));
         CGP_TRY(cgp_writer_status(&p->wspace, err));
-        p->sec[p->n++] = (cgp_section){STYLE_WSPACE, STYLE_WSPACE_VERSION, p->wspace.data, p->wspace.size};
+        p->sec[p->n++] = (cgp_section){STYLE_WSPACE, lowrank ? 2u : 1u, p->wspace.data, p->wspace.size};
     }
 #endif
     return CGP_OK;
@@ -423,12 +476,31 @@ static cgp_status read_weight_space(cgp_style *s, const cgp_section *sec, cgp_er
     uint32_t model = cgp_read_u32(&r);
     double floor_w = cgp_read_f64(&r);
     CGP_TRY(cgp_reader_status(&r, err));
-    if (space > CGP_WEIGHT_SPACE_BOTH || model > CGP_WEIGHT_MODEL_GAIN) space = model = 99; /* refused below */
+    if (space > CGP_WEIGHT_SPACE_BOTH || model > CGP_WEIGHT_MODEL_LOWRANK_GAIN) space = model = 99; /* refused below */
+    const int lowrank = is_lowrank((int)model);
+    if (lowrank != (sec->version >= 2)) model = 99; /* a v1 section has no low-rank model, a v2 only those */
+    uint64_t K = 0;
+    uint32_t n_in = 0, rank = 0;
+    if (lowrank) {
+        K = cgp_read_u64(&r);
+        rank = cgp_read_u32(&r);
+        n_in = cgp_read_u32(&r);
+        CGP_TRY(cgp_reader_status(&r, err));
+        if (n_in == 0 || n_in > CGP_WEIGHT_MAX_INPUTS || rank == 0 || rank > CGP_WEIGHT_MAX_RANK || K == 0 ||
+            K > sec->size / 8 / rank)
+            return cgp_fail(err, CGP_ERR_BAD_FORMAT, "style file section WSPC: %u inputs, rank %u, %llu shapes",
+                            n_in, rank, (unsigned long long)K);
+        CGP_TRY(set_weight_arrays(s, NULL, n_in, NULL, (size_t)K, rank, err));
+        for (uint32_t j = 0; j < n_in; ++j) s->weight_inputs[j] = cgp_read_u32(&r);
+        cgp_read_f64s(&r, s->weight_loadings, (size_t)K * rank);
+    }
     CGP_TRY(cgp_gp_read(&r, &s->alloc, &s->weight_gp, err));
     CGP_TRY(cgp_reader_finish(&r, err));
-    s->ws = (cgp_style_weights){s->weight_gp, (int)space, (int)model, prior, floor_w};
-    return check_weight_space(s->weight_gp, s->ws.space, prior, s->ws.model, floor_w, "style file section WSPC",
-                              CGP_ERR_BAD_FORMAT, err);
+    if (lowrank && cgp_gp_d_out(s->weight_gp) != rank) model = 99; /* refused below */
+    s->ws = (cgp_style_weights){s->weight_gp, (int)space, (int)model, prior, floor_w, s->weight_inputs, s->weight_loadings,
+                                n_in, (size_t)K};
+    return check_weight_space(s->weight_gp, s->ws.space, prior, s->ws.model, floor_w, s->weight_inputs, n_in,
+                              s->weight_loadings, (size_t)K, "style file section WSPC", CGP_ERR_BAD_FORMAT, err);
 }
 
 cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_allocator *allocator, cgp_style **out,
@@ -453,7 +525,7 @@ cgp_status cgp_style_load_memory(const void *data, size_t size, const cgp_alloca
     if (!s) return cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_style_load: out of memory");
     s->alloc = a;
     s->ws = (cgp_style_weights){NULL, CGP_WEIGHT_SPACE_MARKERS, CGP_WEIGHT_MODEL_ADDITIVE, CGP_WEIGHT_PRIOR_DEFAULT,
-                                CGP_WEIGHT_GAIN_FLOOR_DEFAULT};
+                                CGP_WEIGHT_GAIN_FLOOR_DEFAULT, NULL, NULL, 0, 0};
 
     cgp_reader r;
     cgp_reader_init(&r, srm->data, srm->size, "style file section RMOD");
@@ -559,4 +631,14 @@ int cgp_style_weight_space(const cgp_style *s) { return s ? s->ws.space : CGP_WE
 double cgp_style_weight_prior(const cgp_style *s) { return s ? s->ws.prior : NAN; }
 int cgp_style_weight_model(const cgp_style *s) { return s ? s->ws.model : CGP_WEIGHT_MODEL_ADDITIVE; }
 double cgp_style_weight_gain_floor(const cgp_style *s) { return s ? s->ws.gain_floor : NAN; }
+const uint32_t *cgp_style_weight_inputs(const cgp_style *s, size_t *n_out) {
+    if (n_out) *n_out = s ? s->ws.n_inputs : 0;
+    return s ? s->weight_inputs : NULL;
+}
+const double *cgp_style_weight_loadings(const cgp_style *s, size_t *K_out, size_t *rank_out) {
+    const int has = s && s->weight_loadings;
+    if (K_out) *K_out = has ? s->ws.n_shapes : 0;
+    if (rank_out) *rank_out = has ? cgp_gp_d_out(s->weight_gp) : 0;
+    return has ? s->weight_loadings : NULL;
+}
 #endif

@@ -23,6 +23,28 @@
 #include <unistd.h>
 #endif
 
+#if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+#include <cpuid.h>
+unsigned cgp_cpu_simd(void) {
+    unsigned a, b, c, d, out = 0;
+    if (!__get_cpuid(1, &a, &b, &c, &d)) return 0;
+    if (c & bit_F16C) out |= CGP_CPU_F16C;
+    const unsigned fma = c & bit_FMA;
+    if (!(c & bit_OSXSAVE) || !(c & bit_AVX)) return out;
+    unsigned lo, hi;
+    __asm__ volatile("xgetbv" : "=a"(lo), "=d"(hi) : "c"(0));
+    if ((lo & 6u) != 6u) return out; /* the OS saves XMM and YMM */
+    if (fma) out |= CGP_CPU_FMA;
+    if (__get_cpuid_max(0, NULL) < 7) return out;
+    __cpuid_count(7, 0, a, b, c, d);
+    if (b & bit_AVX2) out |= CGP_CPU_AVX2;
+    if ((b & bit_AVX512F) && (lo & 0xe0u) == 0xe0u) out |= CGP_CPU_AVX512F; /* and the opmask, ZMM state */
+    return out;
+}
+#else
+unsigned cgp_cpu_simd(void) { return 0; }
+#endif
+
 #if defined(_OPENMP)
 #define CGP_OWN_THREADS 1
 #include <pthread.h>

@@ -66,7 +66,7 @@ class StyleModel:
                  edited_frames=(), timings=None, source_features=None, units: str | None = None,
                  key_markers=None, guard: bool | None = None, weight_gp=None, weight_space: str = "markers",
                  weight_shapes=None, weight_selection=None, weight_model: str = "additive",
-                 weight_prior: float = PRIOR_WEIGHT, _c_style=None):
+                 weight_prior: float = PRIOR_WEIGHT, weight_inputs=None, weight_loadings=None, _c_style=None):
         self.region_model = region_model
         self.gp = gp
         self.layout = layout
@@ -87,6 +87,9 @@ class StyleModel:
         self.weight_space = weight_space
         self.weight_model = weight_model
         self.weight_prior = float(weight_prior)  # mu of the "both" space (cgp.weight_space.PRIOR_WEIGHTS)
+        # the low-rank models (cgp.weight_space): the GP's input shapes (d,) and the loadings (K, rank); else None
+        self.weight_inputs = None if weight_inputs is None else np.asarray(weight_inputs, dtype=np.int64)
+        self.weight_loadings = None if weight_loadings is None else np.asarray(weight_loadings, dtype=np.float64)
         self.weight_shapes = None if weight_shapes is None else [str(n) for n in weight_shapes]
         self.weight_selection = dict(weight_selection or {})
         # the length unit of the source face (None: a file from before units were kept; no conversion)
@@ -108,8 +111,9 @@ class StyleModel:
         return bool(self._c_style().guard_enabled)
 
     def _set_weight_space(self, gp, space: str, shapes, selection: dict, model: str = "additive",
-                          prior: float = PRIOR_WEIGHT) -> None:
-        """The weight-space model (cgp.weight_space.learn); the C style is remade on next use."""
+                          prior: float = PRIOR_WEIGHT, inputs=None, loadings=None) -> None:
+        """The weight-space model (cgp.weight_space.learn; `inputs` and `loadings` for the low-rank models); the C
+        style is remade on next use."""
         if space not in SPACE_CODES or model not in MODEL_CODES:
             raise InvalidArgumentError(f"weight space must be one of {list(SPACE_CODES)} and model one of "
                                        f"{list(MODEL_CODES)}, got {space!r}, {model!r}")
@@ -118,6 +122,8 @@ class StyleModel:
         with self._lock:
             self.weight_gp, self.weight_space, self.weight_model = gp, space, model
             self.weight_prior = float(prior)
+            self.weight_inputs = None if inputs is None else np.asarray(inputs, dtype=np.int64)
+            self.weight_loadings = None if loadings is None else np.asarray(loadings, dtype=np.float64)
             self.weight_shapes = None if gp is None else [str(n) for n in shapes]
             self.weight_selection = dict(selection)
             self._c = None
@@ -298,7 +304,8 @@ class StyleModel:
                                         self._layout_json(), self.fps, self._guard, self.source_features, *keys,
                                         weight_gp=wgp, weight_space=SPACE_CODES[self.weight_space],
                                         weight_prior=self.weight_prior, weight_model=MODEL_CODES[self.weight_model],
-                                        weight_gain_floor=GAIN_FLOOR)
+                                        weight_gain_floor=GAIN_FLOOR, weight_inputs=self.weight_inputs,
+                                        weight_loadings=self.weight_loadings)
         return self._c
 
     def _editor(self, target_neutral, guard):
@@ -357,8 +364,10 @@ class StyleModel:
         else:
             key_markers = None
         wgp = c.weight_gp_view()
-        if wgp is not None and (weight_shapes is None or len(weight_shapes) != wgp.d_in):
-            raise FileFormatError(f"{where}: the weight-space GP maps {wgp.d_in} weights but the style names "
+        loadings = c.weight_loadings  # (K, rank) for the low-rank models, else None
+        n_mapped = None if wgp is None else (wgp.d_in if loadings is None else len(loadings))
+        if wgp is not None and (weight_shapes is None or len(weight_shapes) != n_mapped):
+            raise FileFormatError(f"{where}: the weight-space model maps {n_mapped} weights but the style names "
                                   f"{'no' if weight_shapes is None else len(weight_shapes)} rig shapes")
         return cls(model, GaussianProcess._from_handle(c.gp_view()), layout, c.source_neutral, fps=c.fps,
                    edited_frames=edited, units=units, key_markers=key_markers, guard=bool(c.guard_enabled),
@@ -366,7 +375,8 @@ class StyleModel:
                    weight_space={v: k for k, v in SPACE_CODES.items()}[c.weight_space],
                    weight_shapes=weight_shapes if wgp is not None else None, weight_selection=weight_selection,
                    weight_model={v: k for k, v in MODEL_CODES.items()}[c.weight_model],
-                   weight_prior=float(c.weight_prior), _c_style=c)
+                   weight_prior=float(c.weight_prior), weight_inputs=c.weight_inputs, weight_loadings=loadings,
+                   _c_style=c)
 
     def __repr__(self) -> str:
         return (f"StyleModel({self.n_edits} edits, {self.region_model.n_features} features, "

@@ -12,7 +12,14 @@ all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_ed
   (CGP_WEIGHT_MODEL_*), chosen by leave-one-out with the space: "additive", the GP of w' with the identity mean
   function; "gain", the GP of the relative edit (w' - w) / max(|w|, GAIN_FLOOR) with the zero mean function,
   w' = w + max(|w|, GAIN_FLOOR) U(w): a style that scales weights by a function of a few inputs (e.g. the mouth
-  by the jaw) is smooth in them as a gain, a product of two inputs as an edit.
+  by the jaw) is smooth in them as a gain, a product of two inputs as an edit. And two low-rank ones
+  (CGP_WEIGHT_MODEL_LOWRANK_*): the key frames' edits of all K shapes factorised in C (cgp_weight_factor) as
+  one shared latent curve times per-shape loadings, "lowrank_additive" (w' = w + A u) or "lowrank_gain"
+  (w' = w + w A u), an edited weight at its bound counted as censored; the curve u a zero-mean GP with the
+  Matern 5/2 kernel (LOWRANK_KERNEL) of the few input weights (at most LOWRANK_MAX_INPUTS) that lower its
+  leave-one-out error most, chosen greedily. A style is usually a few such curves (the mouth scaled by the
+  jaw's opening; the brows raised with it; a constant frown), which 20 key frames pin down where one GP per
+  shape cannot: on ICT + FACEGOOD exaggerate_open the held-out weight error drops from 0.23 to 0.09.
 - "both": the marker-space edit's markers solved toward the weight-space prediction as a prior (weight mu,
   chosen from PRIOR_WEIGHTS by the same leave-one-out error, PRIOR_WEIGHT without one): the markers fix the
   weight directions the rig resolves at the markers, the prior the rest (shapes the markers barely tell
@@ -22,7 +29,9 @@ all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_ed
   C GP's closed-form leave-one-out residuals (cgp_gp_loo_residuals, Rasmussen & Williams Eq. 5.12): for the
   weight space directly; for the marker space the style GP's residuals decoded to markers (the region model's
   decode is affine) and solved by the inverse rig; for "both" those two combined as above; each of "weights"
-  and "both" with either parametrisation (five candidates). Constraints are left out of the estimate (they act
+  and "both" with any of the four parametrisations (nine candidates). The low-rank models' estimate is a
+  nested leave-one-out (factorisation, choice of inputs and fit redone without each key frame): a closed-form
+  one would not count the choice of inputs, and picked them where they then failed. Constraints are left out of the estimate (they act
   on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers".
 
 The default, everywhere: ``EditSession.learn(space=None)`` on a rig sequence means DEFAULT_SPACE ("auto":
@@ -52,7 +61,17 @@ DEFAULT_SPACE = "auto"
 #: the C editor's codes (CGP_WEIGHT_SPACE_*)
 SPACE_CODES = {"markers": 0, "weights": 1, "both": 2}
 #: the weight-space GP's parametrisations (CGP_WEIGHT_MODEL_*)
-MODEL_CODES = {"additive": 0, "gain": 1}
+MODEL_CODES = {"additive": 0, "gain": 1, "lowrank_additive": 2, "lowrank_gain": 3}
+LOWRANK_MODELS = ("lowrank_additive", "lowrank_gain")
+#: the low-rank models' rank: one shared curve (rank 2 was worse held out on every pair of bench/quality)
+LOWRANK_RANK = 1
+#: at most this many input weights feed a low-rank model's GP, each one lowering its leave-one-out error by at
+#: least LOWRANK_MIN_GAIN (relative)
+LOWRANK_MAX_INPUTS = 4
+LOWRANK_MIN_GAIN = 0.03
+#: the low-rank curve's kernel: an animator's curve often has a sharp onset (a smoothstep of the jaw), which the
+#: squared exponential rings around (held-out 0.14 against 0.08 on ICT + FACEGOOD exaggerate_open)
+LOWRANK_KERNEL = "matern52"
 #: the gain model's floor f (a weight: rig weights are unit-free, and 0.05 of the default [0, 1] range keeps
 #: the relative edit of a weight near 0, where it is undefined, an additive edit of that scale)
 GAIN_FLOOR = 0.05
@@ -105,8 +124,82 @@ def gain_scale(W):
     return np.maximum(np.abs(W), GAIN_FLOOR)
 
 
-def _fit_models(W_in_keys, W_keys):
-    """{model: (ard, gp, LOO-predicted edited weights before clipping)} for the two parametrisations."""
+class LowRankModel:
+    """A low-rank weight model (CGP_WEIGHT_MODEL_LOWRANK_*): the GP `gp` of the input weights `inputs` (d,
+    increasing) to one latent value per rank, and the loadings (K, rank). `predict` is the C editor's formula
+    (editor.c, weight_space_prior), for choosing only: edited weights are made in C."""
+
+    def __init__(self, model: str, inputs, loadings, gp):
+        self.model, self.inputs, self.loadings, self.gp = model, np.asarray(inputs, np.int64), loadings, gp
+
+    def predict(self, W):
+        W = np.asarray(W, dtype=np.float64)
+        edit = self.gp.predict(W[:, self.inputs])[0] @ self.loadings.T
+        return W + (W * edit if self.model == "lowrank_gain" else edit)
+
+
+def _lowrank_gp(X, U):
+    from .gp import GaussianProcess as _GP
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _GP(mean="zero", kernel=LOWRANK_KERNEL).fit(X, U)
+
+
+def lowrank_fit(W_in, W_edited, lo, hi, model: str):
+    """The low-rank model `model` of key frames (input weights W_in, edited W_edited, both (n, K); the rig's
+    bounds lo, hi (K,)), or None when nothing can be learnt (too few key frames pinned, no edit, no input that
+    helps). The inputs are chosen greedily by the leave-one-out error of the key frames' edited weights."""
+    from . import _cgp
+    U, A, det = _cgp.weight_factor(W_in, W_edited, lo, hi, MODEL_CODES[model], LOWRANK_RANK)
+    if det.sum() < MIN_KEYS_AUTO or not np.any(U[det]):
+        return None
+    S, Ud, Wd = W_in[det], U[det], W_edited[det]
+    phi = S if model == "lowrank_gain" else np.ones_like(S)
+
+    def score(cols):
+        gp = _lowrank_gp(S[:, cols], Ud)
+        pred = S + phi * ((Ud - gp.loo_residuals()) @ A.T)
+        return _rms(np.clip(pred, lo, hi) - Wd)
+
+    best, chosen = _rms(np.clip(S, lo, hi) - Wd), []
+    candidates = [c for c in range(S.shape[1]) if np.ptp(S[:, c]) > 0]
+    for _ in range(LOWRANK_MAX_INPUTS):
+        trials = []
+        for c in candidates:
+            if c in chosen:
+                continue
+            try:
+                trials.append((score(sorted(chosen + [c])), c))
+            except Error:  # e.g. a kernel matrix that will not factorise: not a candidate
+                continue
+        if not trials:
+            break
+        err, c = min(trials)
+        if not err < best * (1.0 - LOWRANK_MIN_GAIN):
+            break
+        chosen.append(c)
+        best = err
+    if not chosen:
+        return None
+    cols = sorted(chosen)
+    return LowRankModel(model, cols, A, _lowrank_gp(S[:, cols], Ud))
+
+
+def _lowrank_loo(W_in, W_edited, lo, hi, model: str):
+    """Each key frame's edited weights predicted by the model learnt from the others (nested leave-one-out:
+    the factorisation and the choice of inputs too), unclipped; None when the model cannot be learnt."""
+    out = np.empty_like(W_edited)
+    for i in range(len(W_in)):
+        keep = np.arange(len(W_in)) != i
+        m = lowrank_fit(W_in[keep], W_edited[keep], lo, hi, model)
+        out[i] = W_in[i] if m is None else m.predict(W_in[i:i + 1])[0]
+    return out
+
+
+def _fit_models(W_in_keys, W_keys, lo=None, hi=None, models=None):
+    """{model: (ard, gp, LOO-predicted edited weights before clipping)} for the parametrisations (`models`, None:
+    all; the low-rank ones need the bounds and have a LowRankModel for gp, and are left out where they cannot
+    be learnt)."""
     out = {}
     _, ard, gp = _weight_gp(W_in_keys, W_keys, "identity")
     out["additive"] = (ard, gp, W_keys - gp.loo_residuals())
@@ -114,6 +207,16 @@ def _fit_models(W_in_keys, W_keys):
     R = (W_keys - W_in_keys) / sc
     _, ard, gp = _weight_gp(W_in_keys, R, "zero")
     out["gain"] = (ard, gp, W_in_keys + sc * (R - gp.loo_residuals()))
+    if lo is not None and len(W_in_keys) > MIN_KEYS_AUTO:
+        for m in LOWRANK_MODELS:
+            if models is not None and m not in models:
+                continue
+            try:
+                lr = lowrank_fit(W_in_keys, W_keys, lo, hi, m)
+                if lr is not None:
+                    out[m] = (False, lr, _lowrank_loo(W_in_keys, W_keys, lo, hi, m))
+            except Error:  # the low-rank models are extra candidates: one that cannot be fitted is left out
+                continue
     return out
 
 
@@ -134,13 +237,16 @@ def learn(style, sequence, frames, edited, space, threads: int = 0, model: str |
     W_keys = rig.solve_weights(edited, threads=threads)  # the key frames' edited weights
     info = {"requested": space}
     try:
-        fits = _fit_models(W_in[frames], W_keys)
+        fits = _fit_models(W_in[frames], W_keys, lo, hi, None if model is None else [model])
     except Error as e:  # e.g. key frames with identical input weights: no weight-space model
         if space not in ("auto", "markers"):
             raise
         style._set_weight_space(None, "markers", list(rig.names), dict(info, note=f"weight-space GP not fitted: {e}"))
         return
-    models = [model] if model is not None else list(MODEL_CODES)
+    if model is not None and model not in fits:
+        raise InvalidArgumentError(f"model={model!r} cannot be learnt from these key frames (too few of them pin "
+                                   "its curve, or no input weight explains it)")
+    models = [model] if model is not None else [m for m in MODEL_CODES if m in fits]
     loo = None
     if len(frames) >= MIN_KEYS_AUTO:
         loo = _loo_errors(style, inv, edited, W_keys, fits, lo, hi, threads)
@@ -158,7 +264,12 @@ def learn(style, sequence, frames, edited, space, threads: int = 0, model: str |
     ard, gp, _ = fits[chosen]
     prior = PRIOR_WEIGHT if loo is None else loo["prior_weight"][chosen]
     info.update(weight_model=chosen, weight_gp_ard=bool(ard), weight_prior=prior)
-    style._set_weight_space(gp, space, list(rig.names), info, model=chosen, prior=prior)
+    if isinstance(gp, LowRankModel):
+        info["weight_inputs"] = [str(rig.names[i]) for i in gp.inputs]
+        style._set_weight_space(gp.gp, space, list(rig.names), info, model=chosen, prior=prior, inputs=gp.inputs,
+                                loadings=gp.loadings)
+    else:
+        style._set_weight_space(gp, space, list(rig.names), info, model=chosen, prior=prior)
 
 
 def _loo_errors(style, inv, edited, W_keys, fits, lo, hi, threads) -> dict:

@@ -767,7 +767,7 @@ TEST(weights_path_weight_spaces) {
         CHECK(go2.weight_model == CGP_WEIGHT_MODEL_ADDITIVE && go2.weight_gain_floor == CGP_WEIGHT_GAIN_FLOOR_DEFAULT);
         go2.weight_gp = ggp;
         go2.weight_space = CGP_WEIGHT_SPACE_WEIGHTS;
-        go2.weight_model = 2;
+        go2.weight_model = 4; /* no such model */
         cgp_style *gs = NULL, *gback = NULL;
         CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &go2, &gs, &e), CGP_ERR_INVALID_ARG, e);
         go2.weight_model = CGP_WEIGHT_MODEL_GAIN;
@@ -802,6 +802,99 @@ TEST(weights_path_weight_spaces) {
         cgp_style_destroy(gback);
         cgp_style_destroy(gs);
         cgp_gp_destroy(ggp);
+    }
+    /* the LOWRANK_GAIN model: the key edits factorised (cgp_weight_factor) into one curve of shape 0's weight
+     * times per-shape loadings, w' = w + w (A u(w_0)), then clipped; WSPC v2 round trip; misuse refused */
+    {
+        static double Ug[NK], Ag[KS], Ek[NK * KS];
+        unsigned char det[NK];
+        for (int i = 0; i < NK; ++i) /* every shape x (1 + 0.5 w_0), shape 3 not at all */
+            for (int k = 0; k < KS; ++k) Ek[i * KS + k] = Sk[i * KS + k] * (k == 3 ? 1.0 : 1.0 + 0.5 * Sk[i * KS]);
+        CHECK_STATUS(cgp_weight_factor(NK, KS, Sk, Ek, NULL, NULL, CGP_WEIGHT_MODEL_GAIN, 1, Ug, Ag, det, &e),
+                     CGP_ERR_INVALID_ARG, e);
+        CHECK_STATUS(cgp_weight_factor(NK, KS, Sk, Ek, NULL, NULL, CGP_WEIGHT_MODEL_LOWRANK_GAIN, 0, Ug, Ag, det, &e),
+                     CGP_ERR_INVALID_ARG, e);
+        CHECK_STATUS(cgp_weight_factor(NK, KS, Sk, Ek, NULL, NULL, CGP_WEIGHT_MODEL_LOWRANK_GAIN, 1, Ug, Ag, det, &e),
+                     CGP_OK, e);
+        double ferr = 0;
+        for (int i = 0; i < NK; ++i) {
+            CHECK(det[i]);
+            ferr = fmax(ferr, fabs(Ug[i] - 0.5 * Sk[i * KS]));
+        }
+        for (int k = 0; k < KS; ++k) ferr = fmax(ferr, fabs(Ag[k] - (k == 3 ? 0.0 : 1.0)));
+        CHECK(ferr < 1e-10);
+        static double X0[NK];
+        for (int i = 0; i < NK; ++i) X0[i] = Sk[i * KS];
+        cgp_gp_opts gz = cgp_gp_opts_default();
+        gz.mean = CGP_GP_MEAN_ZERO;
+        cgp_gp *lgp = NULL;
+        CHECK_STATUS(cgp_gp_create(&gz, &lgp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(lgp, NK, 1, X0, 1, Ug, NULL, 1, &e), CGP_OK, e);
+        cgp_style_opts lo = cgp_style_opts_default();
+        const uint32_t inputs[1] = {0}, bad_inputs[2] = {1, 1};
+        lo.weight_gp = lgp;
+        lo.weight_space = CGP_WEIGHT_SPACE_WEIGHTS;
+        lo.weight_model = CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+        cgp_style *ls = NULL, *lback = NULL;
+        CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &lo, &ls, &e), CGP_ERR_INVALID_ARG, e);
+        lo.weight_inputs = inputs;
+        lo.weight_n_inputs = 1;
+        lo.weight_loadings = Ag;
+        lo.weight_n_shapes = KS;
+        const size_t n_in_bad[3] = {2, 1, 1};
+        const uint32_t out_of_range[1] = {KS};
+        const uint32_t *in_bad[3] = {bad_inputs, out_of_range, inputs};
+        for (int t = 0; t < 3; ++t) { /* inputs not increasing (and the GP's d_in 1), index >= K, NaN loading */
+            cgp_style_opts b = lo;
+            b.weight_inputs = in_bad[t];
+            b.weight_n_inputs = n_in_bad[t];
+            double nan_load[KS];
+            memcpy(nan_load, Ag, sizeof nan_load);
+            nan_load[2] = NAN;
+            if (t == 2) b.weight_loadings = nan_load;
+            CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &b, &ls, &e), CGP_ERR_INVALID_ARG, e);
+        }
+        CHECK_STATUS(cgp_style_create(model, gp, M, markers, "{}", 30.0, &lo, &ls, &e), CGP_OK, e);
+        unsigned char *lb = NULL;
+        size_t lsize = 0;
+        CHECK_STATUS(cgp_style_save_memory(ls, &lb, &lsize, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_style_load_memory(lb, lsize, NULL, &lback, &e), CGP_OK, e);
+        cgp_style_free_buffer(ls, lb);
+        size_t nin = 0, Kl = 0, rl = 0;
+        const uint32_t *in_back = cgp_style_weight_inputs(lback, &nin);
+        const double *A_back = cgp_style_weight_loadings(lback, &Kl, &rl);
+        CHECK(cgp_style_weight_model(lback) == CGP_WEIGHT_MODEL_LOWRANK_GAIN && nin == 1 && in_back[0] == 0);
+        CHECK(Kl == KS && rl == 1 && memcmp(A_back, Ag, sizeof Ag) == 0);
+        CHECK(cgp_style_weight_inputs(style, &nin) == NULL && nin == 0);
+        cgp_editor *led = NULL;
+        CHECK_STATUS(cgp_editor_create(lback, NV, Vrest, n_faces, faces, mverts, NULL, &o, &led, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_editor_set_rig(led, k4, NULL, &e), CGP_ERR_INVALID_ARG, e); /* K disagrees */
+        CHECK_STATUS(cgp_editor_set_rig(led, rig, NULL, &e), CGP_OK, e);
+        long lbefore = n_allocs;
+        int lsame = 1;
+        double lmax = 0;
+        for (int fr = 0; fr < FW; ++fr) {
+            const double *wi = Win + fr * KS;
+            double u = 0;
+            CHECK_STATUS(cgp_editor_edit_frame_weights(led, fr, wi, w1, NULL, NULL, NULL, NULL, NULL, &e), CGP_OK, e);
+            cgp_gp_predict(lgp, 1, wi, &u, NULL, 1, &e); /* the GP reads w_0 only: wi's first value */
+            for (int k = 0; k < KS; ++k) {
+                double v = wi[k] + wi[k] * (Ag[k] * u);
+                v = v < 0 ? 0 : (v > 1 ? 1 : v);
+                lsame &= w1[k] == v;
+                lmax = fmax(lmax, fabs(w1[k] - wi[k]));
+            }
+        }
+        CHECK(lsame && lmax > 0.05 && n_allocs == lbefore);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(led, 0, FW, Win, W1, NULL, NULL, NULL, NULL, NULL, 1, &e), CGP_OK,
+                     e);
+        CHECK_STATUS(cgp_editor_edit_sequence_weights(led, 0, FW, Win, W3, NULL, NULL, NULL, NULL, NULL, 3, &e), CGP_OK,
+                     e);
+        CHECK(memcmp(W1, W3, sizeof W1) == 0);
+        cgp_editor_destroy(led);
+        cgp_style_destroy(lback);
+        cgp_style_destroy(ls);
+        cgp_gp_destroy(lgp);
     }
     /* back to the style's choice, then MARKERS: the plain editor's weights */
     CHECK_STATUS(cgp_editor_set_weight_space(ed, CGP_WEIGHT_SPACE_STYLE, &e), CGP_OK, e);

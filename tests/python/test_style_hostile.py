@@ -127,7 +127,7 @@ def test_a_weight_space_gp_for_other_shapes_is_refused(blob):
     tags = [t for t, _, _ in secs]
     gprc = secs[tags.index(b"GPRC")][2]
     tag, ver, payload = secs[-1]
-    with pytest.raises(FileFormatError, match=r"weight-space GP maps \d+ weights but the style names \d+ rig"):
+    with pytest.raises(FileFormatError, match=r"weight-space model maps \d+ weights but the style names \d+ rig"):
         cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload[:24] + gprc)]))
 
 

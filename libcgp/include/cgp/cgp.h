@@ -1029,6 +1029,15 @@ typedef struct cgp_style_opts {
     double weight_prior;     /* default CGP_WEIGHT_PRIOR_DEFAULT */
     int weight_model;        /* default CGP_WEIGHT_MODEL_ADDITIVE */
     double weight_gain_floor; /* default CGP_WEIGHT_GAIN_FLOOR_DEFAULT */
+    /* The LOWRANK models only (NULL / 0 otherwise, the default): the GP reads weight_n_inputs of the K =
+     * weight_n_shapes input weights (weight_inputs: strictly increasing indices < K, at most
+     * CGP_WEIGHT_MAX_INPUTS) and predicts r = its d_out latent values (at most CGP_WEIGHT_MAX_RANK);
+     * weight_loadings (K x r, finite) turns them into the edit of every shape. See CGP_WEIGHT_MODEL_LOWRANK_*
+     * and cgp_weight_factor. */
+    const uint32_t *weight_inputs;
+    size_t weight_n_inputs;
+    const double *weight_loadings;
+    size_t weight_n_shapes;
 } cgp_style_opts;
 
 /* The spaces of the editor's weights path (cgp_editor_set_weight_space; cgp.weight_space in Python):
@@ -1050,6 +1059,18 @@ typedef struct cgp_style_opts {
 #define CGP_WEIGHT_MODEL_ADDITIVE 0
 #define CGP_WEIGHT_MODEL_GAIN 1
 #define CGP_WEIGHT_GAIN_FLOOR_DEFAULT 0.05
+/* The low-rank models: an animator's edit of K shapes is usually a few shared curves (a constant offset of a
+ * group of shapes; the mouth scaled by how far the jaw is open), which 20 key frames can pin down where one GP
+ * per shape cannot. The GP (zero mean) maps the weights w[i_1..i_d] of a few input shapes (cgp_style_opts.
+ * weight_inputs) to r latent values u, and with the loadings A (K x r):
+ * LOWRANK_ADDITIVE: w'_k = w_k + sum_j A_kj u_j(w);
+ * LOWRANK_GAIN:     w'_k = w_k + w_k sum_j A_kj u_j(w) (a weight at 0 stays there).
+ * The factorisation of the key frames' edits into u and A is cgp_weight_factor's; which inputs, which rank and
+ * which kernel are chosen by leave-one-out in Python (cgp.weight_space). */
+#define CGP_WEIGHT_MODEL_LOWRANK_ADDITIVE 2
+#define CGP_WEIGHT_MODEL_LOWRANK_GAIN 3
+#define CGP_WEIGHT_MAX_RANK 4
+#define CGP_WEIGHT_MAX_INPUTS 16
 
 /* Defaults as documented on each field. Never fails. */
 CGP_API cgp_style_opts cgp_style_opts_default(void);
@@ -1121,6 +1142,10 @@ CGP_API int cgp_style_weight_space(const cgp_style *style);
 CGP_API double cgp_style_weight_prior(const cgp_style *style);
 CGP_API int cgp_style_weight_model(const cgp_style *style);
 CGP_API double cgp_style_weight_gain_floor(const cgp_style *style);
+/* The LOWRANK models' input shapes (*n_out of them; NULL and 0 for the other models) and loadings (*K_out x
+ * *rank_out, row-major; NULL for the other models). Valid until cgp_style_destroy. */
+CGP_API const uint32_t *cgp_style_weight_inputs(const cgp_style *style, size_t *n_out);
+CGP_API const double *cgp_style_weight_loadings(const cgp_style *style, size_t *K_out, size_t *rank_out);
 #endif
 /* @@section style: end */
 
@@ -1430,6 +1455,21 @@ CGP_API cgp_status cgp_rig_solve_sequence_toward(const cgp_rig *rig, size_t fram
                                                  const double *prior, const cgp_rig_solve_opts *opts,
                                                  double *weights_out, cgp_rig_report *reports, int threads,
                                                  cgp_error *err);
+
+/* The low-rank models' factorisation (CGP_WEIGHT_MODEL_LOWRANK_*; weight_model.c): the n key frames' edits
+ * D = weights_edited - weights_in (n x K each) as D ~ P o (U A^T), P = 1 (LOWRANK_ADDITIVE) or weights_in
+ * (LOWRANK_GAIN), U (n x rank: the latent values a GP then learns from the input weights) and A (K x rank, each
+ * column scaled so that its largest |entry| is 1 and positive), by alternating least squares (at most 200
+ * rounds, from the leading singular vectors of D). An edited weight at its bound (lower / upper: K values
+ * each, or NULL for [0, 1]) after a change is censored, not observed: the edit wanted at least that much (a
+ * clipped key frame would otherwise bend the learnt curve). determined_out (n, may be NULL): 1 where a key
+ * frame's latent values are pinned by observed entries, 0 where nothing observed depends on them (e.g. every
+ * loaded shape censored or, for LOWRANK_GAIN, at 0); such rows of U are 0 and should not train the GP.
+ * 1 <= rank <= CGP_WEIGHT_MAX_RANK, rank <= min(n, K); all inputs finite. Allocates per call. */
+CGP_API cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const double *weights_edited,
+                                     const double *lower, const double *upper, int model, size_t rank,
+                                     double *latent_out, double *loadings_out, unsigned char *determined_out,
+                                     cgp_error *err);
 #endif
 
 /* The editor's weights path: for an engine whose face is driven by morph-target weights. With a rig set, a

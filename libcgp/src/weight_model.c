@@ -1,0 +1,252 @@
+/* The low-rank weight models' factorisation (issue 15; CGP_WEIGHT_MODEL_LOWRANK_*): the key frames' edits of
+ * K rig shapes as a few shared latent curves times per-shape loadings, D ~ P o (U A^T). Authoring library only:
+ * an engine applies the saved model (editor.c, weight_space_prior); only learning factorises. */
+#include "internal.h"
+
+#include <math.h>
+#include <string.h>
+
+#define FACTOR_MAX_ROUNDS 5000 /* ALS converges linearly, slowly where shapes barely move: bounded anyway */
+#define SUBSPACE_ROUNDS 60
+
+/* x (r values) = N^-1 b for a small symmetric positive semi-definite N (r x r, overwritten), with a ridge of
+ * 1e-12 of its mean diagonal so that a direction nothing observed pins stays 0. 0 when N is 0 (x = 0). */
+static int solve_small(size_t r, double *N, const double *b, double *x) {
+    double tr = 0;
+    for (size_t j = 0; j < r; ++j) tr += N[j * r + j];
+    if (!(tr > 0)) {
+        for (size_t j = 0; j < r; ++j) x[j] = 0;
+        return 0;
+    }
+    for (size_t j = 0; j < r; ++j) N[j * r + j] += 1e-12 * tr / (double)r;
+    for (size_t j = 0; j < r; ++j) { /* Cholesky, lower, in place */
+        for (size_t k = 0; k < j; ++k) {
+            double t = N[j * r + k];
+            for (size_t m = 0; m < k; ++m) t -= N[j * r + m] * N[k * r + m];
+            N[j * r + k] = t / N[k * r + k];
+        }
+        double t = N[j * r + j];
+        for (size_t m = 0; m < j; ++m) t -= N[j * r + m] * N[j * r + m];
+        N[j * r + j] = sqrt(t > 0 ? t : 1e-300);
+    }
+    for (size_t j = 0; j < r; ++j) {
+        double t = b[j];
+        for (size_t m = 0; m < j; ++m) t -= N[j * r + m] * x[m];
+        x[j] = t / N[j * r + j];
+    }
+    for (size_t j = r; j-- > 0;) {
+        double t = x[j];
+        for (size_t m = j + 1; m < r; ++m) t -= N[m * r + j] * x[m];
+        x[j] = t / N[j * r + j];
+    }
+    return 1;
+}
+
+/* Q (K x r, row-major) = the leading r eigenvectors of G = D^T D (K x K) by subspace iteration from the r
+ * unit vectors of G's largest diagonal entries (the most edited shapes): deterministic, no LAPACK. */
+static void leading_directions(size_t K, size_t r, const double *G, double *Q, double *T) {
+    memset(Q, 0, K * r * sizeof *Q);
+    for (size_t j = 0; j < r; ++j) { /* e_k for the j-th largest diagonal entry not yet taken */
+        size_t best = K;
+        for (size_t k = 0; k < K; ++k) {
+            int taken = 0;
+            for (size_t m = 0; m < j; ++m) taken |= Q[k * r + m] != 0;
+            if (!taken && (best == K || G[k * K + k] > G[best * K + best])) best = k;
+        }
+        if (best < K) Q[best * r + j] = 1;
+    }
+    for (int round = 0; round < SUBSPACE_ROUNDS; ++round) {
+        for (size_t k = 0; k < K; ++k) /* T = G Q */
+            for (size_t j = 0; j < r; ++j) {
+                double t = 0;
+                for (size_t m = 0; m < K; ++m) t += G[k * K + m] * Q[m * r + j];
+                T[k * r + j] = t;
+            }
+        for (size_t j = 0; j < r; ++j) { /* Gram-Schmidt, twice for the last bits of orthogonality */
+            for (int pass = 0; pass < 2; ++pass)
+                for (size_t m = 0; m < j; ++m) {
+                    double dot = 0;
+                    for (size_t k = 0; k < K; ++k) dot += T[k * r + j] * T[k * r + m];
+                    for (size_t k = 0; k < K; ++k) T[k * r + j] -= dot * T[k * r + m];
+                }
+            double nrm = 0;
+            for (size_t k = 0; k < K; ++k) nrm += T[k * r + j] * T[k * r + j];
+            nrm = sqrt(nrm);
+            for (size_t k = 0; k < K; ++k) T[k * r + j] = nrm > 0 ? T[k * r + j] / nrm : 0;
+        }
+        memcpy(Q, T, K * r * sizeof *Q);
+    }
+}
+
+typedef struct factor_problem {
+    size_t n, K, r;
+    const double *D, *P; /* n x K: the edits and their multipliers (P NULL: 1) */
+    const unsigned char *observed; /* n x K */
+} factor_problem;
+
+static double multiplier(const factor_problem *p, size_t i, size_t k) { return p->P ? p->P[i * p->K + k] : 1.0; }
+
+/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys). */
+static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b) {
+    const size_t r = p->r;
+    memset(N, 0, r * r * sizeof *N);
+    memset(b, 0, r * sizeof *b);
+    for (size_t k = 0; k < p->K; ++k) {
+        if (!p->observed[i * p->K + k]) continue;
+        const double f = multiplier(p, i, k), d = p->D[i * p->K + k];
+        for (size_t a = 0; a < r; ++a) {
+            b[a] += f * d * A[k * r + a];
+            for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * A[k * r + a] * A[k * r + c];
+        }
+    }
+    return solve_small(r, N, b, u);
+}
+
+static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b) {
+    const size_t r = p->r;
+    memset(N, 0, r * r * sizeof *N);
+    memset(b, 0, r * sizeof *b);
+    for (size_t i = 0; i < p->n; ++i) {
+        if (!p->observed[i * p->K + k]) continue;
+        const double f = multiplier(p, i, k), d = p->D[i * p->K + k];
+        for (size_t a = 0; a < r; ++a) {
+            b[a] += f * d * U[i * r + a];
+            for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * U[i * r + a] * U[i * r + c];
+        }
+    }
+    solve_small(r, N, b, a_row);
+}
+
+static double residual_sq(const factor_problem *p, const double *U, const double *A) {
+    double s = 0;
+    for (size_t i = 0; i < p->n; ++i)
+        for (size_t k = 0; k < p->K; ++k) {
+            if (!p->observed[i * p->K + k]) continue;
+            double m = 0;
+            for (size_t a = 0; a < p->r; ++a) m += U[i * p->r + a] * A[k * p->r + a];
+            double e = p->D[i * p->K + k] - multiplier(p, i, k) * m;
+            s += e * e;
+        }
+    return s;
+}
+
+/* Each column of A scaled so that its largest |entry| (the first of equals) is 1, U inversely: the product is
+ * unchanged and the factors are unique up to the rotation within a rank > 1. */
+static void normalise(size_t n, size_t K, size_t r, double *U, double *A) {
+    for (size_t j = 0; j < r; ++j) {
+        size_t best = 0;
+        for (size_t k = 1; k < K; ++k)
+            if (fabs(A[k * r + j]) > fabs(A[best * r + j])) best = k;
+        const double s = A[best * r + j];
+        if (s == 0) continue;
+        for (size_t k = 0; k < K; ++k) A[k * r + j] /= s;
+        for (size_t i = 0; i < n; ++i) U[i * r + j] *= s;
+    }
+}
+
+static cgp_status check_factor_args(size_t n, size_t K, const double *w_in, const double *w_ed, const double *lo,
+                                    const double *hi, int model, size_t rank, const double *U, const double *A,
+                                    cgp_error *err) {
+    CGP_CHECK_NOT_NULL(err, w_in, "weights_in");
+    CGP_CHECK_NOT_NULL(err, w_ed, "weights_edited");
+    CGP_CHECK_NOT_NULL(err, U, "latent_out");
+    CGP_CHECK_NOT_NULL(err, A, "loadings_out");
+    if (model != CGP_WEIGHT_MODEL_LOWRANK_ADDITIVE && model != CGP_WEIGHT_MODEL_LOWRANK_GAIN)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "model %d: not a CGP_WEIGHT_MODEL_LOWRANK_*", model);
+    if (n == 0 || K == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "n = %zu, K = %zu: both must be > 0", n, K);
+    if (rank < 1 || rank > CGP_WEIGHT_MAX_RANK || rank > n || rank > K)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG, "rank %zu: must be in [1, min(%d, n = %zu, K = %zu)]", rank,
+                        CGP_WEIGHT_MAX_RANK, n, K);
+    size_t nk = 0;
+    CGP_TRY(cgp_check_mul(n, K, &nk, "n x K", err));
+    CGP_TRY(cgp_check_mul(K, K, &nk, "K x K", err));
+    CGP_TRY(cgp_check_finite_rows(w_in, n, K, 1, 0, "weights_in", "shape", err));
+    CGP_TRY(cgp_check_finite_rows(w_ed, n, K, 1, 0, "weights_edited", "shape", err));
+    if (lo) CGP_TRY(cgp_check_finite(lo, K, "lower", err));
+    if (hi) CGP_TRY(cgp_check_finite(hi, K, "upper", err));
+    for (size_t k = 0; k < K; ++k)
+        if (!((lo ? lo[k] : 0.0) < (hi ? hi[k] : 1.0)))
+            return cgp_fail(err, CGP_ERR_INVALID_ARG, "shape %zu: lower bound %g is not below the upper %g", k,
+                            lo ? lo[k] : 0.0, hi ? hi[k] : 1.0);
+    return CGP_OK;
+}
+
+/* An entry is observed unless the edit moved it onto a bound (censored: it wanted at least that much). */
+static void observed_entries(size_t n, size_t K, const double *w_in, const double *w_ed, const double *lo,
+                             const double *hi, double *D, unsigned char *obs) {
+    for (size_t i = 0; i < n; ++i)
+        for (size_t k = 0; k < K; ++k) {
+            const double l = lo ? lo[k] : 0.0, h = hi ? hi[k] : 1.0, tol = 1e-9 * (h - l);
+            const double e = w_ed[i * K + k], d = e - w_in[i * K + k];
+            D[i * K + k] = d;
+            obs[i * K + k] = (e > l + tol && e < h - tol) || fabs(d) <= tol;
+        }
+}
+
+cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const double *weights_edited,
+                             const double *lower, const double *upper, int model, size_t rank, double *latent_out,
+                             double *loadings_out, unsigned char *determined_out, cgp_error *err) {
+    CGP_TRY(check_factor_args(n, K, weights_in, weights_edited, lower, upper, model, rank, latent_out, loadings_out,
+                              err));
+    const size_t r = rank;
+    cgp_allocator a = cgp_allocator_or_default(NULL);
+    double *D = cgp_alloc_array(&a, n * K, sizeof *D);
+    double *G = cgp_alloc_array(&a, K * K, sizeof *G);
+    double *T = cgp_alloc_array(&a, K * r, sizeof *T);
+    unsigned char *obs = cgp_alloc_array(&a, n * K, 1);
+    cgp_status st = CGP_OK;
+    if (!D || !G || !T || !obs) {
+        st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_weight_factor: out of memory");
+        goto done;
+    }
+    observed_entries(n, K, weights_in, weights_edited, lower, upper, D, obs);
+    factor_problem p = {n, K, r, D, model == CGP_WEIGHT_MODEL_LOWRANK_GAIN ? weights_in : NULL, obs};
+    /* the start: the leading directions of the observed edits (the multiplier's zeros left out) */
+    for (size_t k = 0; k < K; ++k)
+        for (size_t m = 0; m <= k; ++m) {
+            double t = 0;
+            for (size_t i = 0; i < n; ++i) {
+                const int ok = obs[i * K + k] && obs[i * K + m] && multiplier(&p, i, k) != 0 && multiplier(&p, i, m) != 0;
+                if (ok) t += D[i * K + k] * D[i * K + m];
+            }
+            G[k * K + m] = G[m * K + k] = t;
+        }
+    leading_directions(K, r, G, loadings_out, T);
+    double N[CGP_WEIGHT_MAX_RANK * CGP_WEIGHT_MAX_RANK], b[CGP_WEIGHT_MAX_RANK];
+    double prev = INFINITY, total = 0;
+    for (size_t i = 0; i < n * K; ++i) total += obs[i] ? D[i] * D[i] : 0.0;
+    for (int round = 0; round < FACTOR_MAX_ROUNDS; ++round) {
+        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b);
+        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b);
+        const double res = residual_sq(&p, latent_out, loadings_out);
+        /* converged: no progress (ALS never increases it but by rounding), or exact to rounding */
+        if (!(res < prev * (1 - 1e-12)) || res <= 1e-28 * total) break;
+        prev = res;
+    }
+    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b); /* U matches A */
+    normalise(n, K, r, latent_out, loadings_out);
+    if (determined_out) { /* a key frame's u is pinned when every latent direction meets an observed entry */
+        double top = 0;
+        for (size_t i = 0; i < n; ++i) {
+            double info = INFINITY;
+            for (size_t j = 0; j < r; ++j) {
+                double t = 0;
+                for (size_t k = 0; k < K; ++k) {
+                    const double f = multiplier(&p, i, k) * loadings_out[k * r + j];
+                    if (obs[i * K + k]) t += f * f;
+                }
+                info = fmin(info, t);
+            }
+            D[i] = info; /* D is no longer needed: row i's information */
+            top = fmax(top, info);
+        }
+        for (size_t i = 0; i < n; ++i) determined_out[i] = top > 0 && D[i] > 1e-6 * top;
+    }
+done:
+    cgp_free(&a, D);
+    cgp_free(&a, G);
+    cgp_free(&a, T);
+    cgp_free(&a, obs);
+    if (st == CGP_OK) cgp_ok(err);
+    return st;
+}
