@@ -78,6 +78,7 @@ cgp_gp_opts cgp_gp_opts_default(void) {
     o.min_lengthscale_rel = 0.5;
     o.max_jitter = 1e-6;
     o.threads = 0;
+    o.kernel = CGP_GP_KERNEL_SE;
     return o;
 }
 
@@ -103,6 +104,9 @@ static cgp_status check_opts(const cgp_gp_opts *o, cgp_error *err) {
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.max_jitter must be in [0, 1], got %g", o->max_jitter);
     if (o->threads < 0)
         return cgp_fail(err, CGP_ERR_INVALID_ARG, "opts.threads must be >= 0, got %d", o->threads);
+    if ((unsigned)o->kernel > CGP_GP_KERNEL_MATERN52) /* also a negative one */
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "opts.kernel must be CGP_GP_KERNEL_SE (0) or CGP_GP_KERNEL_MATERN52 (1), got %d", o->kernel);
     return CGP_OK;
 }
 
@@ -279,12 +283,14 @@ cgp_status cgp_gp_get_theta(const cgp_gp *gp, double *theta_out, size_t len, cgp
 typedef struct gp_problem {
     size_t n, d_in, d_out, n_l; /* n_l: number of length-scales */
     int learn_noise;
+    int kernel;         /* CGP_GP_KERNEL_* */
     double noise_fixed; /* sigma^2 when not learnt */
     double max_jitter;  /* relative */
     const double *S;    /* n x d_in */
     const double *Ycm;  /* n x d_out regressed targets, column-major */
     const double *D2;   /* n x n squared distances (isotropic only; NULL with ard) */
-    double *Kf;         /* n x n kernel without noise, row-major lower */
+    double *Kf;         /* n x n kernel without noise, row-major lower; with the Matern kernel its strict upper
+                         * triangle holds the pairs' length-scale derivative factors (matern_dk_row) */
     double *A;          /* n x n Ky, then its factor (row-major lower) */
     double *W;          /* n x n workspace for the gradient */
     double *Li;         /* n x n workspace for small_inverse (n <= GP_SMALL_INV only, else NULL) */
@@ -351,6 +357,24 @@ static inline double gp_exp(double x) {
     return gp_exp_core(x);
 }
 #endif
+
+/* Matern 5/2 (cgp.h) of r^2 = sum_j (a_j - b_j)^2 / l_j^2 at magnitude theta2: (theta2 e^-a) (1 + a + a^2 / 3),
+ * a = sqrt(5 r^2); and, when dk is not NULL, the factor of its length-scale derivative, d k / d log l_j = dk (a_j -
+ * b_j)^2 / l_j^2 (isotropic: times r^2): (theta2 e^-a) 5/3 (1 + a). a stops at 708 (a NaN a too: 0 * inf, a zero
+ * 1 / l^2 times an infinite offset), where gp_exp stops: the kernel stays at ~5e-303 theta2 beyond, as the SE's at
+ * e^-708 theta2, rather than its polynomial growing to inf against an exp held at e^-708. Predict's copy
+ * (gp_predict_kernel.h) computes the same operations. Plain IEEE operations (sqrt is correctly rounded), so the
+ * same bits in any vector width. */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline double gp_matern52(double r2, double theta2, double *dk) {
+    double a = sqrt(5.0 * r2);
+    a = a < 708.0 ? a : 708.0;
+    const double te = theta2 * gp_exp_core(-a);
+    if (dk) *dk = te * ((5.0 / 3.0) * (1.0 + a));
+    return te * (1.0 + a + a * a / 3.0);
+}
 
 /* Predict's tables, made once per model (at the fit and at a read) so that a frame re-does nothing of the
  * training side; one allocation of predict_table_doubles(n, d_in, d_out), as gp_tables lays it out. The
@@ -447,11 +471,21 @@ static void prepare_predict(cgp_gp *gp) {
 }
 
 #if !CGP_RUNTIME /* key-frame recommendation (authoring library only) */
-/* The Eq. 2 kernel as a matrix, with the GP's own exp (gp_exp) so that every caller (key-frame recommendation)
- * scores with the numbers the fit and the prediction use. */
+/* The Eq. 2 kernel (or the Matern one) as a matrix, with the GP's own exp (gp_exp) so that every caller
+ * (key-frame recommendation) scores with the numbers the fit and the prediction use. */
 cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
                                 const double *lengthscales, size_t n_lengthscales, double magnitude, double *out,
                                 size_t len, cgp_error *err) {
+    return cgp_gp_kernel_matrix_ex(CGP_GP_KERNEL_SE, m, A, n, B, d, lengthscales, n_lengthscales, magnitude, out,
+                                   len, err);
+}
+
+cgp_status cgp_gp_kernel_matrix_ex(int kernel, size_t m, const double *A, size_t n, const double *B, size_t d,
+                                   const double *lengthscales, size_t n_lengthscales, double magnitude, double *out,
+                                   size_t len, cgp_error *err) {
+    if ((unsigned)kernel > CGP_GP_KERNEL_MATERN52)
+        return cgp_fail(err, CGP_ERR_INVALID_ARG,
+                        "kernel must be CGP_GP_KERNEL_SE (0) or CGP_GP_KERNEL_MATERN52 (1), got %d", kernel);
     CGP_CHECK_NOT_NULL(err, lengthscales, "lengthscales");
     CGP_CHECK_NOT_NULL(err, out, "out");
     if (d == 0) return cgp_fail(err, CGP_ERR_INVALID_ARG, "d: must be >= 1");
@@ -497,8 +531,14 @@ cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const doubl
             }
             ka[b] = r;
         }
+        if (kernel == CGP_GP_KERNEL_SE) {
 GP_SIMD_EXP
-        for (size_t b = 0; b < row_len; ++b) ka[b] = magnitude * gp_exp(h * ka[b]); /* Eq. 2 */
+            for (size_t b = 0; b < row_len; ++b) ka[b] = magnitude * gp_exp(h * ka[b]); /* Eq. 2 */
+        } else { /* r^2 = -2 h ka: ka / l^2 when isotropic, ka itself (h = -1/2) with ARD */
+            const double s2 = -2.0 * h;
+GP_SIMD_EXP
+            for (size_t b = 0; b < row_len; ++b) ka[b] = gp_matern52(s2 * ka[b], magnitude, NULL);
+        }
         if (same)
             for (size_t b = 0; b < a; ++b) out[b * n + a] = ka[b];
     }
@@ -508,14 +548,56 @@ GP_SIMD_EXP
 #endif
 
 #if !CGP_RUNTIME /* the fit (Eq. 1 and its gradient, LAPACK and nlopt): authoring library only */
-/* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2). */
+/* Row a's derivative factors (pairs b < a, gp_problem.Kf): in row n - 1 - a past its diagonal, columns n - a ..
+ * n - 1, so that each row of pairs is contiguous; the strict upper triangle holds exactly these a values per row. */
+static double *matern_dk_row(double *Kf, size_t n, size_t a) { return Kf + (n - 1 - a) * n + (n - a); }
+
+/* The Matern kernel's Kf (gp_problem): per row the pairs' r^2 first, then their kernels and derivative factors
+ * in one loop (sqrt and gp_exp vectorise with the same bits). */
+static void build_kernel_matern(gp_problem *p, const double *lt, double theta2) {
+    const size_t n = p->n, d = p->d_in;
+    double *il = p->grad_l; /* borrow as 1/l^2 scratch (ARD), as the SE's */
+    const double s = exp(-2.0 * lt[0]);
+    if (!p->D2)
+        for (size_t j = 0; j < d; ++j) il[j] = exp(-2.0 * lt[j]);
+    for (size_t a = 0; a < n; ++a) {
+        double *ka = p->Kf + a * n, *ga = matern_dk_row(p->Kf, n, a);
+        if (p->D2) {
+            const double *d2 = p->D2 + a * n;
+            for (size_t b = 0; b < a; ++b) ka[b] = s * d2[b];
+        } else {
+            const double *sa = p->S + a * d;
+            for (size_t b = 0; b < a; ++b) {
+                const double *sb = p->S + b * d;
+                double r = 0;
+                for (size_t j = 0; j < d; ++j) {
+                    double t = sa[j] - sb[j];
+                    r += t * t * il[j];
+                }
+                ka[b] = r;
+            }
+        }
+GP_SIMD_EXP
+        for (size_t b = 0; b < a; ++b) {
+            double g;
+            ka[b] = gp_matern52(ka[b], theta2, &g);
+            ga[b] = g;
+        }
+        ka[a] = theta2; /* r = 0 */
+    }
+}
+
+/* Kf = theta2 exp(-0.5 * scaled squared distance), lower triangle incl. diagonal (Eq. 2); or the Matern kernel,
+ * with its length-scale derivative's factors above the diagonal. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("avx2", "default"))) /* the exp loop vectorises with AVX2 (same bits) */
 #endif
 static void build_kernel(gp_problem *p, const double *lt) {
     const size_t n = p->n, d = p->d_in;
     const double theta2 = exp(lt[p->n_l]);
-    if (p->D2) {
+    if (p->kernel == CGP_GP_KERNEL_MATERN52) {
+        build_kernel_matern(p, lt, theta2);
+    } else if (p->D2) {
         const double s = exp(-2.0 * lt[0]);
         const double h = -0.5 * s;
         for (size_t a = 0; a < n; ++a) {
@@ -675,20 +757,23 @@ static cgp_status eval_nlml(gp_problem *p, const double *lt, double fixed_jitter
     double g_mag = 0, g_noise = 0, g_iso = 0;
     for (size_t j = 0; j < nl; ++j) p->grad_l[j] = 0;
     const double *D2 = p->D2;
+    const int matern = p->kernel == CGP_GP_KERNEL_MATERN52;
     for (size_t a = 0; a < n; ++a) {
-        const double *wa = p->W + a * n, *ka = p->Kf + a * n;
+        const double *wa = p->W + a * n, *ka = p->Kf + a * n, *ga = matern ? matern_dk_row(p->Kf, n, a) : NULL;
         g_noise += wa[a];
         g_mag += wa[a] * ka[a];
         for (size_t b = 0; b < a; ++b) {
             double wk = 2.0 * wa[b] * ka[b];
             g_mag += wk;
+            /* d k / d log l = (this factor) x (a_j - b_j)^2 / l_j^2: k itself for the SE */
+            const double wl = ga ? 2.0 * wa[b] * ga[b] : wk;
             if (D2) {
-                g_iso += wk * D2[a * n + b];
+                g_iso += wl * D2[a * n + b];
             } else {
                 const double *sa = p->S + a * p->d_in, *sb = p->S + b * p->d_in;
                 for (size_t j = 0; j < nl; ++j) {
                     double t = sa[j] - sb[j];
-                    p->grad_l[j] += wk * t * t;
+                    p->grad_l[j] += wl * t * t;
                 }
             }
         }
@@ -945,6 +1030,7 @@ static void problem_init(const cgp_gp *gp, const cgp_gp *nw, size_t n, size_t d_
     p->n_l = ard ? d_in : 1;
     p->learn_noise = gp->opts.learn_noise != 0;
     p->noise_fixed = gp->opts.noise;
+    p->kernel = gp->opts.kernel;
     p->max_jitter = gp->opts.max_jitter;
     p->S = nw->S;
     for (size_t i = 0; i < n; ++i)
@@ -1335,6 +1421,7 @@ cgp_status cgp_gp_nlml(const cgp_gp *gp, const double *theta, double *value, dou
     p.n_l = ard ? d_in : 1;
     p.learn_noise = gp->opts.learn_noise != 0;
     p.noise_fixed = gp->noise;
+    p.kernel = gp->opts.kernel;
     p.max_jitter = gp->opts.max_jitter;
     p.S = gp->S;
     for (size_t i = 0; i < n; ++i)
@@ -1376,8 +1463,17 @@ done:
 #endif
 #if defined(__GNUC__)
 #define GP_INLINE __attribute__((always_inline)) inline
+#define GP_NOINLINE __attribute__((noinline))
 #else
 #define GP_INLINE inline
+#define GP_NOINLINE
+#endif
+/* The Matern kernel's passes over k* (gp_predict_kernel.h): out of line, and cold in the engine runtime, so built for
+ * size there (the library must stay within its 200 KB; the SE, the default, stays the path it is optimised for) */
+#if CGP_RUNTIME
+#define GP_MATERN_K CGP_COLD GP_NOINLINE
+#else
+#define GP_MATERN_K GP_NOINLINE
 #endif
 
 /* Predict runs in blocks of GP_BLOCK_FRAMES frames (the batch) or one frame (a batch's last few, the per-frame
@@ -1623,6 +1719,7 @@ cgp_status cgp_gp_write(const cgp_gp *gp, cgp_writer *w, cgp_error *err) {
     cgp_write_f64(w, o->min_lengthscale_rel);
     cgp_write_f64(w, o->max_jitter);
     cgp_write_u32(w, (uint32_t)o->threads);
+    cgp_write_u32(w, (uint32_t)o->kernel); /* version 3 */
     cgp_write_u32(w, gp->fitted ? 1u : 0u);
     if (gp->fitted) {
         const size_t n = gp->n;
@@ -1689,8 +1786,14 @@ cgp_status cgp_gp_read(cgp_reader *r, const cgp_allocator *allocator, cgp_gp **o
     uint32_t max_iter = cgp_read_u32(r), n_starts = cgp_read_u32(r);
     o.min_lengthscale_rel = cgp_read_f64(r);
     o.max_jitter = cgp_read_f64(r);
-    uint32_t threads = cgp_read_u32(r), fitted = cgp_read_u32(r);
+    uint32_t threads = cgp_read_u32(r);
+    /* versions 1 and 2 (before the Matern kernel) are the SE's */
+    const uint32_t kernel = version >= 3 ? cgp_read_u32(r) : (uint32_t)CGP_GP_KERNEL_SE;
+    uint32_t fitted = cgp_read_u32(r);
     CGP_TRY(cgp_reader_status(r, err));
+    if (kernel > CGP_GP_KERNEL_MATERN52) /* a libcgp with more kernels would have written a newer version */
+        return read_fail(r, err, "kernel is unknown (a damaged file)");
+    o.kernel = (int)kernel;
     if (mean > 1 || ard > 1 || ln > 1 || fitted > 1 || max_iter > INT32_MAX || n_starts > INT32_MAX ||
         threads > INT32_MAX)
         return read_fail(r, err, "options are out of range");

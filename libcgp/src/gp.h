@@ -8,8 +8,9 @@
 /* Tag and version of the section holding a GP. The payload starts with its own u32 format version (equal to
  * CGP_GP_SECTION_VERSION), so cgp_gp_read needs nothing from the container. */
 #define CGP_GP_SECTION CGP_FOURCC('G', 'P', 'R', 'C')
-/* 2: opts.length_scale and the fit's length scale (version 1 files read with a length scale of 1) */
-#define CGP_GP_SECTION_VERSION 2u
+/* 2: opts.length_scale and the fit's length scale (version 1 files read with a length scale of 1)
+ * 3: opts.kernel, a u32 after opts.threads (versions 1 and 2 read as CGP_GP_KERNEL_SE) */
+#define CGP_GP_SECTION_VERSION 3u
 
 /* Appends the GP as a section payload: options, and when fitted the training data, theta, noise, jitter,
  * the Cholesky factor and Ky^-1 Y, so that a model read back predicts bit-identically.

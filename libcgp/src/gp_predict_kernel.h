@@ -4,7 +4,7 @@
  * 32-byte vector there is expanded element by element). Without GNU C vector extensions, a struct of four
  * doubles. All are plain IEEE operations lane by lane, so every copy gives the same bits; HSUM4 adds a
  * vector's lanes as (0 + 1) + (2 + 3) in each. Needs gp_tables,
- * gp_exp_core, GP_BLOCK_FRAMES, GP_UNROLL, GP_INLINE, GP_SIMD_EXP and GP_VAR_FLOOR from gp.c. */
+ * gp_exp_core, round4, GP_BLOCK_FRAMES, GP_UNROLL, GP_INLINE, GP_MATERN_K, GP_SIMD_EXP and GP_VAR_FLOOR from gp.c. */
 
 #if defined(__GNUC__) && GP_WIDE
 typedef double GP_K(v4) __attribute__((vector_size(32)));
@@ -229,13 +229,27 @@ GP_UNROLL
 }
 
 
-/* U (u_rows[f], d_out each; u_rows NULL: not wanted) and V (v[f]; v NULL: not wanted) of F frames X (F x d_in)
- * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in; none for one
- * frame), k (F n4). */
-static GP_INLINE void GP_K(predict_block)(const cgp_gp *gp, const int F, const int NV, const double *X,
-                                    double *const *u_rows, double *v, double *xc, double *k) {
-    const size_t n = gp->n, d = gp->d_in, d4 = d & ~(size_t)3;
-    const gp_tables t = tables_of(gp);
+/* k[e] = theta2 exp(k[e]) for e < count (a multiple of 4), the exponents already in [-708, 0] (gp_exp_core). The
+ * engine runtime takes them in pairs, its vectors' width: one vectorised body and no code for a scalar remainder,
+ * which keeps the library within its size (the same operations, so the same bits). */
+static GP_INLINE void GP_K(exp_row)(double *k, size_t count, double theta2) {
+#if CGP_RUNTIME
+    for (size_t e = 0; e < count; e += 2) {
+        k[e] = theta2 * gp_exp_core(k[e]);
+        k[e + 1] = theta2 * gp_exp_core(k[e + 1]);
+    }
+#else
+GP_SIMD_EXP
+    for (size_t e = 0; e < count; ++e) k[e] = theta2 * gp_exp_core(k[e]);
+#endif
+}
+
+/* Eq. 2's exponents of F frames X (F x d_in) into k (F n4), NV vectors per register chunk; xc: scratch (F d_in;
+ * none for one frame). */
+static GP_INLINE void GP_K(se_exponents)(const cgp_gp *gp, const gp_tables *tp, const int F, const int NV,
+                                        const double *X, double *xc, double *k) {
+    const size_t d = gp->d_in, d4 = d & ~(size_t)3;
+    const gp_tables t = *tp; /* a local copy, as predict_block's was: the same code */
     /* the frames centred, and |x - c|^2_h (Eq. 2's own term of the expansion) */
     double xh[GP_BLOCK_FRAMES];
 GP_UNROLL
@@ -259,9 +273,46 @@ GP_UNROLL
     size_t i0 = 0;
     for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) GP_K(exponents_chunk)(&t, d, F, NV, i0, X, xc, xh, k);
     for (; i0 < t.n4; i0 += 4) GP_K(exponents_chunk)(&t, d, F, 1, i0, X, xc, xh, k);
+}
+
+/* The Matern kernel's k* of F frames X (F x d_in) in k (frame f's at f n4), in two passes around predict_block's
+ * exp loop, the SE's (so that the engine runtime holds one copy of gp_exp_core's code): before it, k = -a with
+ * a = min(sqrt(5 r^2), 708) (the padding 0); after it, k = theta2 e^-a times 1 + a + a^2 / 3, a again from r^2:
+ * gp_matern52's operations (gp.c), r^2 summed as the fit's ARD kernel does, in plain scalar loops. */
+static GP_MATERN_K void GP_K(matern_pass)(const cgp_gp *gp, const int F, const double *X, double *k, int after) {
+    const size_t n = gp->n, d = gp->d_in, n4 = round4(n);
+    for (int f = 0; f < F; ++f) {
+        double *kf = k + (size_t)f * n4;
+        for (size_t i = 0; i < n; ++i) {
+            const double *s = gp->S + i * d, *x = X + (size_t)f * d;
+            double r2 = 0.0;
+            for (size_t j = 0; j < d; ++j) {
+                const double t = x[j] - s[j];
+                r2 += t * t * gp->inv_l2[j];
+            }
+            double a = sqrt(5.0 * r2);
+            a = a < 708.0 ? a : 708.0;
+            kf[i] = after ? kf[i] * (1.0 + a + a * a / 3.0) : -a;
+        }
+        for (size_t i = n; i < n4 && !after; ++i) kf[i] = 0.0;
+    }
+}
+
+/* U (u_rows[f], d_out each; u_rows NULL: not wanted) and V (v[f]; v NULL: not wanted) of F frames X (F x d_in)
+ * by Eq. 2-3, NV vectors (4 NV training frames or outputs) per register chunk. Scratch: xc (F d_in; none for one
+ * frame), k (F n4). */
+static GP_INLINE void GP_K(predict_block)(const cgp_gp *gp, const int F, const int NV, const double *X,
+                                    double *const *u_rows, double *v, double *xc, double *k) {
+    const size_t n = gp->n;
+    const gp_tables t = tables_of(gp);
     const double theta2 = gp->theta2;
-GP_SIMD_EXP
-    for (size_t e = 0; e < (size_t)F * t.n4; ++e) k[e] = theta2 * gp_exp_core(k[e]); /* Eq. 2 */
+    const int matern = gp->opts.kernel == CGP_GP_KERNEL_MATERN52;
+    if (matern)
+        GP_K(matern_pass)(gp, F, X, k, 0);
+    else
+        GP_K(se_exponents)(gp, &t, F, NV, X, xc, k);
+    GP_K(exp_row)(k, (size_t)F * t.n4, theta2); /* Eq. 2 */
+    if (matern) GP_K(matern_pass)(gp, F, X, k, 1); /* the mean and variance below are the SE's */
     if (u_rows) {
         /* whole chunks, then one more ending at d_out and overlapping the one before: its shared outputs are
          * computed twice by the same operations (the same bits), and no chunk reads X or writes U past d_out
@@ -280,7 +331,7 @@ GP_SIMD_EXP
         gp_v4 q[GP_BLOCK_FRAMES];
 GP_UNROLL
         for (int f = 0; f < F; ++f) q[f] = V4_SET1(0.0);
-        i0 = 0;
+        size_t i0 = 0;
         for (; i0 + 4 * (size_t)NV <= t.n4; i0 += 4 * (size_t)NV) GP_K(variance_chunk)(&t, n, F, NV, i0, k, q);
         for (; i0 < t.n4; i0 += 4) GP_K(variance_chunk)(&t, n, F, 1, i0, k, q);
         const double fl = GP_VAR_FLOOR * theta2;

@@ -1,5 +1,6 @@
 /* Tests of the Gaussian process (gp.c): Eq. 1-3 against a naive reference written here, analytic gradients
- * against central finite differences, thread-count invariance, the length-scale bound, bad input. */
+ * against central finite differences, thread-count invariance, the length-scale bound, bad input; the same for the
+ * Matern 5/2 kernel (opts.kernel), its serialisation and older sections read as the SE. */
 #include "cgp/cgp.h"
 #include "../../libcgp/src/gp.h"
 #include "test_macros.h"
@@ -8,15 +9,22 @@
 #include <stdlib.h>
 
 #define LOG2PI 1.8378770664093454836
+/* cgp_gp_write's header (section version 3): version, noise, length scale, 5 u32 (mean, ard, learn_noise, max_iter,
+ * n_starts), 2 f64 (min_lengthscale_rel, max_jitter), threads, kernel (at GP_KERNEL_AT), fitted; then n, d_in,
+ * d_out (u64), theta, noise, jitter, the fit's length scale, S, Y, alpha, L's lower triangle by rows */
+#define GP_KERNEL_AT (4 + 8 + 8 + 5 * 4 + 2 * 8 + 4)
+#define GP_HEADER_BYTES (GP_KERNEL_AT + 4 + 4)
 
 /* ---- naive reference: dense kernel, Cholesky by the textbook loops ---- */
 
-static double ref_k(const double *a, const double *b, size_t d, const double *ls, int ard, double th2) {
+static double ref_k(const double *a, const double *b, size_t d, const double *ls, int ard, double th2, int matern) {
     double r = 0;
     for (size_t j = 0; j < d; ++j) {
         double l = ard ? ls[j] : ls[0];
         r += (a[j] - b[j]) * (a[j] - b[j]) / (l * l);
     }
+    if (matern) /* cgp.h: theta2 (1 + sqrt5 r + 5/3 r^2) exp(-sqrt5 r), r here the squared distance */
+        return th2 * (1 + sqrt(5 * r) + 5.0 / 3.0 * r) * exp(-sqrt(5 * r));
     return th2 * exp(-0.5 * r); /* Eq. 2 */
 }
 
@@ -52,6 +60,7 @@ typedef struct ref_model {
     int ard, ident;
     double ls[64], th2, noise;
     const double *S, *T;
+    int matern; /* the Matern 5/2 kernel (0, the default of an initialiser: the SE) */
 } ref_model;
 
 static double ref_nlml(const ref_model *m) {
@@ -59,7 +68,7 @@ static double ref_nlml(const ref_model *m) {
     double *K = malloc(n * n * sizeof *K), *y = malloc(n * sizeof *y);
     for (size_t a = 0; a < n; ++a)
         for (size_t b = 0; b < n; ++b)
-            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2) +
+            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2, m->matern) +
                            (a == b ? m->noise : 0);
     if (!ref_chol(K, n)) return NAN;
     double logdet = 0;
@@ -85,10 +94,10 @@ static void ref_predict(const ref_model *m, const double *x, double *u, double *
     double *K = malloc(n * n * sizeof *K), *ks = malloc(n * sizeof *ks), *t = malloc(n * sizeof *t);
     for (size_t a = 0; a < n; ++a)
         for (size_t b = 0; b < n; ++b)
-            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2) +
+            K[a * n + b] = ref_k(m->S + a * m->d, m->S + b * m->d, m->d, m->ls, m->ard, m->th2, m->matern) +
                            (a == b ? m->noise : 0);
     ref_chol(K, n);
-    for (size_t i = 0; i < n; ++i) ks[i] = ref_k(x, m->S + i * m->d, m->d, m->ls, m->ard, m->th2);
+    for (size_t i = 0; i < n; ++i) ks[i] = ref_k(x, m->S + i * m->d, m->d, m->ls, m->ard, m->th2, m->matern);
     for (size_t j = 0; j < m->dout; ++j) {
         for (size_t i = 0; i < n; ++i) t[i] = m->T[i * m->dout + j] - (m->ident ? m->S[i * m->d + j] : 0);
         ref_solve(K, n, t);
@@ -136,6 +145,8 @@ static cgp_gp *make_gp(cgp_gp_mean mean, int ard, int learn_noise) {
 
 static double rel_err(double a, double b) { return fabs(a - b) / fmax(1e-300, fmax(fabs(a), fabs(b))); }
 
+static cgp_gp *make_matern_gp(cgp_gp_mean mean, int ard, int learn_noise); /* make_gp's, with the Matern kernel */
+
 /* ---- tests ---- */
 
 TEST(test_defaults) {
@@ -169,7 +180,7 @@ TEST(test_fixed_theta_matches_reference) {
     for (int variant = 0; variant < 4; ++variant) {
         int ard = variant & 1, ident = (variant >> 1) & 1;
         cgp_gp *gp = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, ard, 0);
-        ref_model m = {N, D, D, ard, ident, {0}, 0.7, 0.01, S, T};
+        ref_model m = {N, D, D, ard, ident, {0}, 0.7, 0.01, S, T, 0};
         double theta[D + 1];
         size_t nl = ard ? D : 1;
         for (size_t j = 0; j < nl; ++j) theta[j] = m.ls[j] = 1.1 + 0.3 * (double)j;
@@ -407,7 +418,10 @@ TEST(test_predict_shapes) {
     } shapes[] = {{13, 7, 5, 0}, {9, 3, 2, 0}, {20, 37, 37, 1}, {6, 5, 5, 1}, {17, 19, 19, 1}, {4, 2, 9, 0},
                   {3, 1, 1, 1}, {11, 4, 23, 0}};
     enum { M = 11 };
-    for (size_t c = 0; c < sizeof shapes / sizeof *shapes; ++c) {
+    for (size_t cc = 0; cc < 2 * sizeof shapes / sizeof *shapes; ++cc) {
+        /* each shape with the SE kernel, then with the Matern one (its own k*, the same mean and variance code) */
+        const size_t c = cc % (sizeof shapes / sizeof *shapes);
+        const int matern = cc >= sizeof shapes / sizeof *shapes;
         const size_t n = shapes[c].n, d = shapes[c].d, dout = shapes[c].dout;
         double *S = malloc(n * d * sizeof *S), *T = malloc(n * dout * sizeof *T), *X = malloc(M * d * sizeof *X);
         double *U = malloc(M * dout * sizeof *U), *U2 = malloc(M * dout * sizeof *U2), V[M], V2[M];
@@ -416,8 +430,8 @@ TEST(test_predict_shapes) {
         /* odd frames anywhere, even frames near a training input (k* large: V's cancellation) */
         for (size_t i = 0; i < M * d; ++i)
             X[i] = (i / d) % 2 ? 0.8 * test_normal(&seed_) : S[((i / d) % n) * d + i % d] + 0.2 * test_normal(&seed_);
-        cgp_gp *gp = make_gp(shapes[c].ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
-        ref_model m = {n, d, dout, 0, shapes[c].ident, {1.3}, 0.9, 0.01, S, T};
+        cgp_gp *gp = (matern ? make_matern_gp : make_gp)(shapes[c].ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+        ref_model m = {n, d, dout, 0, shapes[c].ident, {1.3}, 0.9, 0.01, S, T, matern};
         const double theta[2] = {1.3, 0.9};
         cgp_error e;
         CHECK_STATUS(cgp_gp_fit(gp, n, d, S, dout, T, theta, 0, &e), CGP_OK, e);
@@ -450,8 +464,8 @@ TEST(test_predict_shapes) {
         }
         cgp_gp_destroy(port);
         if (worst_u > 1e-12 || worst_v > 1e-12 || !same)
-            fprintf(stderr, "  shape n=%zu d=%zu d'=%zu: U off by %g, V by %g, same %d\n", n, d, dout, worst_u, worst_v,
-                    same);
+            fprintf(stderr, "  shape n=%zu d=%zu d'=%zu%s: U off by %g, V by %g, same %d\n", n, d, dout,
+                    matern ? " (Matern)" : "", worst_u, worst_v, same);
         cgp_gp_destroy(gp);
         free(S), free(T), free(X), free(U), free(U2), free(u);
     }
@@ -534,7 +548,7 @@ TEST(test_predict_far_beyond_double_range) {
                 }
             cgp_gp *gp = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
             const double theta[2] = {0.05, 0.9}; /* |cross| ~ 1 / l: x_j cross_j overflows */
-            ref_model m = {n, d, d, 0, ident, {0.05}, 0.9, 0.01, S, T};
+            ref_model m = {n, d, d, 0, ident, {0.05}, 0.9, 0.01, S, T, 0};
             cgp_error e;
             CHECK_STATUS(cgp_gp_fit(gp, n, d, S, d, T, theta, 0, &e), CGP_OK, e);
             cgp_gp *port = NULL;
@@ -579,9 +593,9 @@ TEST(test_read_refuses_tables_out_of_range) {
     cgp_writer w;
     cgp_writer_init(&w, NULL);
     CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
-    /* the section's layout (cgp_gp_write): version, noise, length scale, 5 u32, 2 f64, 2 u32, n, d_in, d_out, then
-     * theta (2), noise, jitter, length scale, S (N D), Y (N D), alpha (N D), L's lower triangle by rows */
-    const size_t th_at = 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8, s_at = th_at + 5 * 8,
+    /* the section's layout (GP_HEADER_BYTES): the header, n, d_in, d_out, then theta (2), noise, jitter, length
+     * scale, S (N D), Y (N D), alpha (N D), L's lower triangle by rows */
+    const size_t th_at = GP_HEADER_BYTES + 3 * 8, s_at = th_at + 5 * 8,
                  l_at = s_at + 3 * N * D * 8, l11_at = l_at + 2 * 8, l22_at = l_at + 5 * 8; /* 1 / L11, 1 / L22 */
     const struct {
         size_t at[2];
@@ -923,8 +937,8 @@ TEST(test_serial_round_trip) {
             CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
             memcpy(copy, w.data, w.size);
             double nanv = NAN;
-            /* header: u32 + 2 f64 + 5 u32 + 2 f64 + 2 u32 = 64 bytes, then 3 u64 sizes, then theta (2) + 3 */
-            memcpy(copy + 64 + 24 + 5 * 8, &nanv, 8); /* S[0] */
+            /* the header, then 3 u64 sizes, then theta (2) + 3 */
+            memcpy(copy + GP_HEADER_BYTES + 24 + 5 * 8, &nanv, 8); /* S[0] */
             cgp_reader_init(&r, copy, w.size, "GP section");
             CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
             CHECK(back == NULL);
@@ -1015,8 +1029,24 @@ TEST(test_scale_equivariance) {
     cgp_gp_destroy(gp);
 }
 
+/* The section of w (version 3, nt hyper-parameters) as version 2 wrote it (no kernel: the u32 at GP_KERNEL_AT) or
+ * as version 1 (neither the length scale at byte 12 nor the fit's after theta, noise and jitter), into out;
+ * returns its size. */
+static size_t older_gp_section(const cgp_writer *w, size_t nt, uint32_t version, unsigned char *out) {
+    const size_t fit_ls = GP_HEADER_BYTES + 24 + 8 * (nt + 2);
+    size_t k = 0;
+    for (size_t i = 0; i < w->size; ++i) {
+        const int kernel = i >= GP_KERNEL_AT && i < GP_KERNEL_AT + 4;
+        const int lengths = (i >= 12 && i < 20) || (i >= fit_ls && i < fit_ls + 8);
+        if (!kernel && !(version == 1 && lengths)) out[k++] = w->data[i];
+    }
+    memcpy(out, &version, 4);
+    return k;
+}
+
 /* A GP section of version 1 (before unit-free constants: no length scales) still reads, with a length scale of
- * 1 (its noise was sigma^2 itself), and predicts bit-identically to the same model written as version 2. */
+ * 1 (its noise was sigma^2 itself), and one of version 2 (before the Matern kernel) as it was written; both as the
+ * SE kernel, predicting bit-identically to the same model written as version 3. */
 TEST(test_reads_version_1_sections) {
     enum { N = 9, D = 3, P = 4 };
     double S[N * D], T[N * D], X[P * D];
@@ -1028,26 +1058,26 @@ TEST(test_reads_version_1_sections) {
     cgp_writer w;
     cgp_writer_init(&w, NULL);
     CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
-    /* v2 = v1 + opts.length_scale at byte 12 and the fit's length scale after theta (2), noise, jitter */
-    const size_t nt = 2, fit_ls = 64 + 24 + 8 * (nt + 2);
-    unsigned char *v1 = malloc(w.size);
-    size_t k = 0;
-    for (size_t i = 0; i < w.size; ++i)
-        if (!((i >= 12 && i < 20) || (i >= fit_ls && i < fit_ls + 8))) v1[k++] = w.data[i];
-    uint32_t one = 1;
-    memcpy(v1, &one, 4);
-    cgp_reader r;
-    cgp_gp *back = NULL;
-    cgp_reader_init(&r, v1, k, "GP section v1");
-    CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
-    CHECK(cgp_gp_length_scale(back) == 1.0 && cgp_gp_noise(back) == cgp_gp_noise(gp));
-    double U1[P * D], U2[P * D], V1[P], V2[P];
-    CHECK_STATUS(cgp_gp_predict(gp, P, X, U1, V1, 1, &e), CGP_OK, e);
-    CHECK_STATUS(cgp_gp_predict(back, P, X, U2, V2, 1, &e), CGP_OK, e);
-    CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
-    free(v1);
-    cgp_gp_destroy(back);
+    unsigned char *old = malloc(w.size);
+    for (uint32_t version = 1; version <= 2; ++version) {
+        const size_t k = older_gp_section(&w, 2, version, old);
+        cgp_reader r;
+        cgp_gp *back = NULL;
+        cgp_reader_init(&r, old, k, version == 1 ? "GP section v1" : "GP section v2");
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+        CHECK(cgp_gp_length_scale(back) == (version == 1 ? 1.0 : cgp_gp_length_scale(gp)) &&
+              cgp_gp_noise(back) == cgp_gp_noise(gp));
+        cgp_gp_opts o;
+        CHECK_STATUS(cgp_gp_get_opts(back, &o, &e), CGP_OK, e);
+        CHECK(o.kernel == CGP_GP_KERNEL_SE);
+        double U1[P * D], U2[P * D], V1[P], V2[P];
+        CHECK_STATUS(cgp_gp_predict(gp, P, X, U1, V1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(back, P, X, U2, V2, 1, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        cgp_gp_destroy(back);
+    }
+    free(old);
     cgp_writer_free(&w);
     cgp_gp_destroy(gp);
 }
@@ -1215,6 +1245,380 @@ TEST(test_read_refuses_overflowing_magnitude) {
     cgp_gp_destroy(gp);
 }
 
+/* ---- the Matern 5/2 kernel (opts.kernel) ---- */
+
+static cgp_gp *make_matern_gp(cgp_gp_mean mean, int ard, int learn_noise) {
+    cgp_gp_opts o = cgp_gp_opts_default();
+    o.noise = 0.01;
+    o.length_scale = 1.0;
+    o.mean = mean;
+    o.ard = ard;
+    o.learn_noise = learn_noise;
+    o.kernel = CGP_GP_KERNEL_MATERN52;
+    cgp_gp *gp = NULL;
+    cgp_error e;
+    if (cgp_gp_create(&o, &gp, &e) != CGP_OK) return NULL;
+    return gp;
+}
+
+/* Eq. 1 and Eq. 3 with the Matern kernel at fixed theta against the naive reference (its kernel written with
+ * libm), iso and ARD, both means; and an SE model of the same theta predicts differently (the option is used). */
+TEST(test_matern_matches_reference) {
+    enum { N = 14, D = 4, P = 6 };
+    double S[N * D], T[N * D], X[P * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < P * D; ++i) X[i] = i < D ? S[i] : 1.2 * test_normal(&seed_); /* frame 0 on a training input */
+    for (int variant = 0; variant < 4; ++variant) {
+        int ard = variant & 1, ident = (variant >> 1) & 1;
+        cgp_gp *gp = make_matern_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, ard, 0);
+        ref_model m = {N, D, D, ard, ident, {0}, 0.7, 0.01, S, T, 1};
+        double theta[D + 1];
+        size_t nl = ard ? D : 1;
+        for (size_t j = 0; j < nl; ++j) theta[j] = m.ls[j] = 1.1 + 0.3 * (double)j;
+        theta[nl] = m.th2;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+        double f = 0;
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, NULL, &e), CGP_OK, e);
+        CHECK(rel_err(f, ref_nlml(&m)) <= 1e-10);
+        double U[P * D], V[P], Use[P * D], Vse[P];
+        CHECK_STATUS(cgp_gp_predict(gp, P, X, U, V, 1, &e), CGP_OK, e);
+        for (int i = 0; i < P; ++i) {
+            double u[D], v;
+            ref_predict(&m, X + i * D, u, &v);
+            for (int j = 0; j < D; ++j) CHECK_NEAR(U[i * D + j], u[j], 1e-10);
+            CHECK(rel_err(V[i], v) <= 1e-9);
+        }
+        cgp_gp *se = make_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, ard, 0);
+        CHECK_STATUS(cgp_gp_fit(se, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(se, P, X, Use, Vse, 1, &e), CGP_OK, e);
+        CHECK(fabs(Use[D] - U[D]) > 1e-6 && fabs(Vse[1] - V[1]) > 1e-6);
+        cgp_gp_destroy(se);
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* d NLML / d log theta of the Matern kernel against central differences: iso, ARD and learnt noise, at n = 12 (Ky^-1
+ * by the small-n loops) and 70 (dpotri). */
+TEST(test_matern_nlml_gradient) {
+    enum { NMAX = 70, D = 3, DO = 2 };
+    double S[NMAX * D], T[NMAX * DO];
+    for (int variant = 0; variant < 6; ++variant) {
+        const size_t N = variant < 3 ? 12 : 70;
+        make_data(N, D, DO, S, T);
+        int ard = variant % 3 == 1, ln = variant % 3 == 2;
+        cgp_gp *gp = make_matern_gp(CGP_GP_MEAN_ZERO, ard, ln);
+        size_t nt = cgp_gp_n_theta(gp, D);
+        double theta[8] = {0}, g[8], tp[8];
+        for (size_t i = 0; i < nt; ++i) theta[i] = 0.8 + 0.25 * (double)i;
+        if (ln) theta[nt - 1] = 0.05;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, DO, T, theta, 0, &e), CGP_OK, e);
+        double f;
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
+        for (size_t i = 0; i < nt; ++i) {
+            const double h = 1e-5;
+            double fp, fm;
+            memcpy(tp, theta, sizeof tp);
+            tp[i] = theta[i] * exp(h);
+            cgp_gp_nlml(gp, tp, &fp, NULL, &e);
+            tp[i] = theta[i] * exp(-h);
+            cgp_gp_nlml(gp, tp, &fm, NULL, &e);
+            double fd = (fp - fm) / (2 * h);
+            CHECK(fabs(g[i] - fd) <= 1e-6 * fmax(1.0, fabs(fd)));
+            if (!(fabs(g[i] - fd) <= 1e-6 * fmax(1.0, fabs(fd))))
+                fprintf(stderr, "  variant %d theta[%zu]: analytic %.10g, central differences %.10g\n", variant, i,
+                        g[i], fd);
+        }
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* A Matern fit (multi-start; at N = 160 the coarse runs use the 128-frame subset): its gradient vanishes and no
+ * perturbation is better; predictions bit-identical for 1 and 2 threads, batch and single frames, the portable
+ * and AVX2 kernels, mean only and variance only. */
+TEST(test_matern_fit_and_threads) {
+    enum { NMAX = 160, D = 5, M = 45 };
+    static double S[NMAX * D], T[NMAX * D];
+    double X[M * D];
+    for (int variant = 0; variant < 3; ++variant) {
+        const size_t N = variant < 2 ? 30 : 160;
+        make_data(N, D, D, S, T);
+        for (int i = 0; i < M * D; ++i) X[i] = test_normal(&seed_);
+        cgp_gp_opts o = cgp_gp_opts_default();
+        o.kernel = CGP_GP_KERNEL_MATERN52;
+        o.ard = variant == 1;
+        o.min_lengthscale_rel = 0;
+        o.max_iter = 200;
+        cgp_gp *gp = NULL;
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+        size_t nt = cgp_gp_n_theta(gp, D);
+        double th[8], g[8], f, tp[8];
+        CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
+        for (size_t i = 0; i < nt; ++i) {
+            CHECK(fabs(g[i]) <= 1e-3 * fmax(1.0, fabs(f)));
+            for (int sgn = -1; sgn <= 1; sgn += 2) {
+                memcpy(tp, th, sizeof tp);
+                tp[i] *= exp(0.05 * sgn);
+                double fp;
+                CHECK_STATUS(cgp_gp_nlml(gp, tp, &fp, NULL, &e), CGP_OK, e);
+                CHECK(fp >= f - 1e-9);
+            }
+        }
+        static double U1[M * D], U2[M * D], V1[M], V2[M];
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U1, V1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        int same = 1;
+        for (int i = 0; i < M; ++i) {
+            double u[D], v;
+            cgp_gp_predict(gp, 1, X + i * D, u, &v, 1, &e);
+            same &= memcmp(u, U1 + i * D, sizeof u) == 0 && v == V1[i];
+        }
+        CHECK(same);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, NULL, V2, 2, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, NULL, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        cgp_gp *port = NULL;
+        CHECK_STATUS(cgp_gp_copy(gp, NULL, &port, &e), CGP_OK, e);
+        cgp_gp_use_portable_predict(port);
+        CHECK_STATUS(cgp_gp_predict(port, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        /* neg_log_prob: the same bits for 1 and 2 threads */
+        static double Y[M * D], L1[M], L2[M], G1[M * D], G2[M * D];
+        for (int i = 0; i < M * D; ++i) Y[i] = U1[i] + 0.1 * test_normal(&seed_);
+        CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L1, G1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_neg_log_prob(gp, M, Y, X, L2, G2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(L1, L2, sizeof L1) == 0 && memcmp(G1, G2, sizeof G1) == 0);
+        cgp_gp_destroy(port);
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* A frame far beyond the double range: the Matern kernel stays at its value at a = sqrt5 r = 708 (~5e-303 theta2,
+ * as the SE's at e^-708 theta2) rather than its polynomial (inf) times the exp held at e^-708: U = m(x) to ~1e-300,
+ * V = theta2, finite. And a frame on a training input against the reference. */
+TEST(test_matern_far_frames) {
+    enum { N = 5, D = 3 };
+    double S[N * D], T[N * D], X[2 * D] = {1.7e308, -1.7e308, 1.7e308}, U[2 * D], V[2];
+    make_data(N, D, D, S, T);
+    memcpy(X + D, S, D * sizeof *S);
+    const double theta[2] = {0.05, 0.9};
+    for (int ident = 0; ident < 2; ++ident) {
+        cgp_gp *gp = make_matern_gp(ident ? CGP_GP_MEAN_IDENTITY : CGP_GP_MEAN_ZERO, 0, 0);
+        cgp_error e;
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, theta, 0, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_predict(gp, 2, X, U, V, 1, &e), CGP_OK, e);
+        for (int j = 0; j < D; ++j) CHECK(isfinite(U[j]) && fabs(U[j] - (ident ? X[j] : 0.0)) <= 1e-290);
+        CHECK(V[0] == 0.9);
+        ref_model m = {N, D, D, 0, ident, {0.05}, 0.9, 0.01, S, T, 1};
+        double u[D], v;
+        ref_predict(&m, X + D, u, &v);
+        for (int j = 0; j < D; ++j) CHECK_NEAR(U[D + j], u[j], 1e-12);
+        CHECK(rel_err(V[1], v) <= 1e-9);
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* The kernel option is checked, kept by cgp_gp_get_opts and cgp_gp_copy, written and read back (bit-identical
+ * predictions; every truncation refused); a section of version 2 (before the option) reads as the SE; an unknown
+ * kernel id is refused as damage, naming it. */
+TEST(test_matern_options_and_serialisation) {
+    enum { N = 9, D = 3, M = 7 };
+    double S[N * D], T[N * D], X[M * D];
+    make_data(N, D, D, S, T);
+    for (int i = 0; i < M * D; ++i) X[i] = test_normal(&seed_);
+    cgp_gp_opts o = cgp_gp_opts_default();
+    CHECK(o.kernel == CGP_GP_KERNEL_SE);
+    cgp_gp *gp = NULL, *back = NULL;
+    cgp_error e;
+    const int bad[3] = {2, -1, 1000};
+    for (int i = 0; i < 3; ++i) {
+        o.kernel = bad[i];
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_ERR_INVALID_ARG, e);
+        CHECK(gp == NULL && strstr(e.msg, "opts.kernel") != NULL);
+    }
+    for (int ard = 0; ard < 2; ++ard) {
+        o = cgp_gp_opts_default();
+        o.kernel = CGP_GP_KERNEL_MATERN52;
+        o.ard = ard;
+        o.learn_noise = ard;
+        o.n_starts = 2;
+        CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
+        cgp_gp_opts got;
+        CHECK_STATUS(cgp_gp_get_opts(gp, &got, &e), CGP_OK, e);
+        CHECK(got.kernel == CGP_GP_KERNEL_MATERN52);
+        double U1[M * D], U2[M * D], V1[M], V2[M];
+        CHECK_STATUS(cgp_gp_predict(gp, M, X, U1, V1, 1, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_copy(gp, NULL, &back, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_get_opts(back, &got, &e), CGP_OK, e);
+        CHECK(got.kernel == CGP_GP_KERNEL_MATERN52);
+        CHECK_STATUS(cgp_gp_predict(back, M, X, U2, V2, 2, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        cgp_gp_destroy(back);
+        back = NULL;
+
+        cgp_writer w;
+        cgp_writer_init(&w, NULL);
+        CHECK_STATUS(cgp_gp_write(gp, &w, &e), CGP_OK, e);
+        uint32_t word;
+        memcpy(&word, w.data, 4);
+        CHECK(word == CGP_GP_SECTION_VERSION && CGP_GP_SECTION_VERSION == 3);
+        memcpy(&word, w.data + GP_KERNEL_AT, 4);
+        CHECK(word == CGP_GP_KERNEL_MATERN52);
+        cgp_reader r;
+        cgp_reader_init(&r, w.data, w.size, "GP section");
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_get_opts(back, &got, &e), CGP_OK, e);
+        CHECK(got.kernel == CGP_GP_KERNEL_MATERN52);
+        CHECK_STATUS(cgp_gp_predict(back, M, X, U2, V2, 1, &e), CGP_OK, e);
+        CHECK(memcmp(U1, U2, sizeof U1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+        double f1, f2, g1[8], g2[8];
+        const size_t nt = cgp_gp_n_theta(gp, D);
+        cgp_gp_nlml(gp, NULL, &f1, g1, &e);
+        CHECK_STATUS(cgp_gp_nlml(back, NULL, &f2, g2, &e), CGP_OK, e);
+        CHECK(f1 == f2 && memcmp(g1, g2, nt * sizeof *g1) == 0);
+        cgp_gp_destroy(back);
+        back = NULL;
+        int refused = 1;
+        for (size_t len = 0; len < w.size; ++len) {
+            cgp_reader_init(&r, w.data, len, "GP section");
+            refused &= cgp_gp_read(&r, NULL, &back, &e) == CGP_ERR_BAD_FORMAT && back == NULL;
+            cgp_gp_destroy(back);
+            back = NULL;
+        }
+        CHECK(refused);
+
+        /* version 2 had no kernel: the same model's section without it reads as the SE */
+        unsigned char *copy = malloc(w.size);
+        const size_t k = older_gp_section(&w, nt, 2, copy);
+        cgp_reader_init(&r, copy, k, "GP section v2");
+        CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_reader_finish(&r, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_get_opts(back, &got, &e), CGP_OK, e);
+        CHECK(got.kernel == CGP_GP_KERNEL_SE);
+        cgp_gp_destroy(back);
+        back = NULL;
+
+        /* unknown kernel ids */
+        const uint32_t ids[3] = {2, 7, 0xffffffffu};
+        for (int i = 0; i < 3; ++i) {
+            memcpy(copy, w.data, w.size);
+            memcpy(copy + GP_KERNEL_AT, &ids[i], 4);
+            cgp_reader_init(&r, copy, w.size, "GP section");
+            CHECK_STATUS(cgp_gp_read(&r, NULL, &back, &e), CGP_ERR_BAD_FORMAT, e);
+            CHECK(back == NULL && strstr(e.msg, "kernel") != NULL && strstr(e.msg, "GP section") != NULL);
+        }
+        CHECK(strstr(e.msg, "kernel is unknown") != NULL);
+        free(copy);
+        cgp_writer_free(&w);
+        cgp_gp_destroy(gp);
+    }
+}
+
+/* cgp_gp_kernel_matrix_ex with the Matern kernel against its formula written with libm, iso and ARD; the SE through
+ * it is cgp_gp_kernel_matrix bit for bit; an unknown kernel is refused; a Matern GP's training kernel is the one its
+ * fit factorised (its predictions at the training inputs, noise-free, reproduce the targets). */
+TEST(test_matern_kernel_matrix) {
+    enum { M = 4, N = 3, D = 2 };
+    const double A[M * D] = {0, 0, 1, 0, 0.3, -2, 5, 5}, B[N * D] = {0, 0, -1, 0.5, 2, 2};
+    const double iso[1] = {0.7}, ard[D] = {0.7, 1.9};
+    double K[M * N], K2[M * N];
+    cgp_error e;
+    for (int pass = 0; pass < 2; ++pass) {
+        const double *ell = pass ? ard : iso;
+        const size_t nl = pass ? D : 1;
+        CHECK_STATUS(cgp_gp_kernel_matrix_ex(CGP_GP_KERNEL_MATERN52, M, A, N, B, D, ell, nl, 2.5, K, M * N, &e),
+                     CGP_OK, e);
+        for (int a = 0; a < M; ++a)
+            for (int b = 0; b < N; ++b) {
+                double r2 = 0;
+                for (int j = 0; j < D; ++j) {
+                    double t = (A[a * D + j] - B[b * D + j]) / ell[pass ? j : 0];
+                    r2 += t * t;
+                }
+                const double r = sqrt(r2);
+                CHECK(rel_err(K[a * N + b], 2.5 * (1 + sqrt(5.0) * r + 5.0 / 3.0 * r2) * exp(-sqrt(5.0) * r)) <= 1e-13);
+            }
+        CHECK(K[0] == 2.5);
+        CHECK_STATUS(cgp_gp_kernel_matrix_ex(CGP_GP_KERNEL_SE, M, A, N, B, D, ell, nl, 2.5, K, M * N, &e), CGP_OK, e);
+        CHECK_STATUS(cgp_gp_kernel_matrix(M, A, N, B, D, ell, nl, 2.5, K2, M * N, &e), CGP_OK, e);
+        CHECK(memcmp(K, K2, sizeof K) == 0);
+        /* a set with itself: the mirrored lower triangle */
+        double KA[M * M];
+        CHECK_STATUS(cgp_gp_kernel_matrix_ex(CGP_GP_KERNEL_MATERN52, M, A, M, A, D, ell, nl, 1.0, KA, M * M, &e),
+                     CGP_OK, e);
+        for (int a = 0; a < M; ++a)
+            for (int b = 0; b < M; ++b) CHECK(KA[a * M + b] == KA[b * M + a] && (a != b || KA[a * M + a] == 1.0));
+    }
+    CHECK_STATUS(cgp_gp_kernel_matrix_ex(2, M, A, N, B, D, iso, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+    CHECK(strstr(e.msg, "kernel") != NULL);
+    CHECK_STATUS(cgp_gp_kernel_matrix_ex(-1, M, A, N, B, D, iso, 1, 1.0, K, M * N, &e), CGP_ERR_INVALID_ARG, e);
+}
+
+/* The first likelihood each run of a fit evaluates, and where (test_matern_subset_runs): the minimiser of
+ * cgp_gp_fit_with, recording before it runs libcgp's own. */
+static struct {
+    int runs;
+    double x[4][8], f[4];
+} seen_;
+static cgp_status recording_minimizer(size_t n, double *x, cgp_lbfgs_fn fn, void *user, const cgp_lbfgs_opts *opts,
+                                      const cgp_allocator *alloc, cgp_lbfgs_result *result, cgp_error *err) {
+    if (seen_.runs < 4 && n <= 8) {
+        double g[8];
+        int stop = 0;
+        memcpy(seen_.x[seen_.runs], x, n * sizeof *x);
+        seen_.f[seen_.runs++] = fn(x, g, user, &stop);
+    }
+    return cgp_lbfgs_minimize(n, x, fn, user, opts, alloc, result, err);
+}
+
+/* With N > 128 a fit's coarse runs (one per start) evaluate the likelihood on 128 evenly spaced frames, and those
+ * must be the Matern kernel's too: each run's first value is a Matern GP's NLML on those frames at that theta (not
+ * the SE's), and the polishing run's is the whole data's. */
+TEST(test_matern_subset_runs) {
+    enum { N = 160, D = 3, SUB = 128 };
+    static double S[N * D], T[N * D], Ss[SUB * D], Ts[SUB * D];
+    make_data(N, D, D, S, T);
+    for (size_t i = 0; i < SUB; ++i) {
+        memcpy(Ss + i * D, S + (i * N / SUB) * D, D * sizeof *S);
+        memcpy(Ts + i * D, T + (i * N / SUB) * D, D * sizeof *T);
+    }
+    for (int ard = 0; ard < 2; ++ard) {
+        cgp_gp *gp = make_matern_gp(CGP_GP_MEAN_IDENTITY, ard, 0), *sub = make_matern_gp(CGP_GP_MEAN_IDENTITY, ard, 0);
+        cgp_gp *se = make_gp(CGP_GP_MEAN_IDENTITY, ard, 0);
+        cgp_error e;
+        memset(&seen_, 0, sizeof seen_);
+        CHECK_STATUS(cgp_gp_fit_with(gp, N, D, S, D, T, NULL, 1, recording_minimizer, &e), CGP_OK, e);
+        CHECK(seen_.runs == 4); /* 3 coarse runs (n_starts), then the polish */
+        const size_t nt = cgp_gp_n_theta(gp, D);
+        for (int run = 0; run < seen_.runs; ++run) {
+            double th[8], f, fse;
+            for (size_t i = 0; i < nt; ++i) th[i] = exp(seen_.x[run][i]);
+            const int polish = run == 3;
+            CHECK_STATUS(cgp_gp_fit(sub, polish ? N : SUB, D, polish ? S : Ss, D, polish ? T : Ts, th, 0, &e), CGP_OK,
+                         e);
+            CHECK_STATUS(cgp_gp_nlml(sub, NULL, &f, NULL, &e), CGP_OK, e);
+            CHECK(rel_err(seen_.f[run], f) <= 1e-10);
+            if (!(rel_err(seen_.f[run], f) <= 1e-10))
+                fprintf(stderr, "  ard %d run %d: the fit saw %.12g, the Matern NLML there is %.12g\n", ard, run,
+                        seen_.f[run], f);
+            CHECK_STATUS(cgp_gp_fit(se, polish ? N : SUB, D, polish ? S : Ss, D, polish ? T : Ts, th, 0, &e), CGP_OK,
+                         e);
+            CHECK_STATUS(cgp_gp_nlml(se, NULL, &fse, NULL, &e), CGP_OK, e);
+            CHECK(rel_err(fse, f) > 1e-6); /* the two kernels' likelihoods differ here */
+        }
+        cgp_gp_destroy(gp);
+        cgp_gp_destroy(sub);
+        cgp_gp_destroy(se);
+    }
+}
+
 int main(void) {
     RUN(test_defaults);
     RUN(test_named_theta);
@@ -1240,6 +1644,13 @@ int main(void) {
     RUN(test_kernel_matrix);
     RUN(test_median_distance);
     RUN(test_fit_progress_and_cancel);
+    RUN(test_matern_matches_reference);
+    RUN(test_matern_nlml_gradient);
+    RUN(test_matern_fit_and_threads);
+    RUN(test_matern_subset_runs);
+    RUN(test_matern_far_frames);
+    RUN(test_matern_options_and_serialisation);
+    RUN(test_matern_kernel_matrix);
     return test_summary();
 }
 

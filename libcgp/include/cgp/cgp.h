@@ -174,7 +174,16 @@ typedef struct cgp_parallel_for {
  * sharing one set of hyper-parameters (paper section 3.4).
  *
  * Kernel (Eq. 2): k(a,b) = theta2 * exp(-|a-b|^2 / (2 theta1^2)); with opts.ard one length-scale per input
- * dimension, k(a,b) = theta2 * exp(-sum_j (a_j-b_j)^2 / (2 l_j^2)).
+ * dimension, k(a,b) = theta2 * exp(-sum_j (a_j-b_j)^2 / (2 l_j^2)). In both, r^2 = sum_j (a_j-b_j)^2 / l_j^2
+ * (one l for all j when isotropic) and this squared exponential (CGP_GP_KERNEL_SE) is k = theta2 exp(-r^2/2).
+ * opts.kernel = CGP_GP_KERNEL_MATERN52 takes the Matern 5/2 kernel instead,
+ *   k(a,b) = theta2 (1 + sqrt5 r + 5/3 r^2) exp(-sqrt5 r),
+ * with the same r, the same theta layout (length-scale(s), theta2, optional sigma^2), the same bounds and
+ * starts. It is a less smooth prior (its samples are twice differentiable, the SE's infinitely), so it
+ * interpolates functions with sharp onsets (e.g. a smoothstep of one input) far better than the SE from ~20
+ * samples, where the SE's smoothness makes it ring or over-smooth. The SE stays the default: it is the
+ * paper's Eq. 2. Everything below (fit, prediction, L_S, the leave-one-out residuals, serialisation) holds
+ * for either kernel; k(x,x) = theta2 in both.
  * Mean: CGP_GP_MEAN_ZERO is the paper's model (T regressed directly); CGP_GP_MEAN_IDENTITY (the default)
  * regresses the edit T - S and adds S back (needs D' == D), so a frame unlike every training frame keeps its
  * own pose.  Below, Y = T - m(S) is the regressed target and Ky = K + (sigma^2 + jitter) I.
@@ -229,6 +238,10 @@ typedef enum cgp_gp_mean {
     CGP_GP_MEAN_IDENTITY = 1 /* default: regress T - S, add S back (D' == D) */
 } cgp_gp_mean;
 
+/* opts.kernel: the covariance function (see the kernel paragraph above) */
+#define CGP_GP_KERNEL_SE 0       /* squared exponential, the paper's Eq. 2 (default) */
+#define CGP_GP_KERNEL_MATERN52 1 /* Matern 5/2 */
+
 typedef struct cgp_gp_opts {
     uint32_t guard;             /* CGP_OPTS_GUARD, set by cgp_gp_opts_default() */
     double noise;               /* sigma^2 / L^2 (noise variance relative to the length scale), >= 0; default 2.5e-6,
@@ -248,6 +261,8 @@ typedef struct cgp_gp_opts {
     const cgp_allocator *allocator; /* NULL = malloc/free */
     cgp_parallel_for parallel_for; /* executor of predict / neg_log_prob batches (zero: libcgp's); const calls
                                     * may call its run from several threads at once */
+    int kernel;                 /* CGP_GP_KERNEL_*; default CGP_GP_KERNEL_SE (last: earlier fields keep their
+                                 * offsets) */
 } cgp_gp_opts;
 
 /* Defaults as documented on each field. Never fails. */
@@ -342,6 +357,12 @@ CGP_API double cgp_gp_magnitude(const cgp_gp *gp);
 CGP_API cgp_status cgp_gp_kernel_matrix(size_t m, const double *A, size_t n, const double *B, size_t d,
                                         const double *lengthscales, size_t n_lengthscales, double magnitude,
                                         double *out, size_t len, cgp_error *err);
+/* cgp_gp_kernel_matrix for either kernel (kernel: CGP_GP_KERNEL_*, as a GP's cgp_gp_opts.kernel; other values
+ * are INVALID_ARG): out[a*n+b] = k(A[a], B[b]) with k and r as in the kernel paragraph above, computed as the
+ * fit and prediction compute it. cgp_gp_kernel_matrix is this with CGP_GP_KERNEL_SE. */
+CGP_API cgp_status cgp_gp_kernel_matrix_ex(int kernel, size_t m, const double *A, size_t n, const double *B, size_t d,
+                                           const double *lengthscales, size_t n_lengthscales, double magnitude,
+                                           double *out, size_t len, cgp_error *err);
 /* The median Euclidean distance between the rows of X (n x d, row-major), over its n (n - 1) / 2 pairs (for an
  * even count the mean of the middle two): the length-scale unit cgp_gp_fit starts its search from, and the
  * length-scale of a kernel before any fit (key-frame recommendation). 1 when n < 2 or every row is the same.
