@@ -1,6 +1,7 @@
 /* Full library: fits the style of tests/runtime/runtime_fixture.h, makes its faces (float32 and float64)
  * and two that do not match it, saves them into DIR, and writes what the full library gives for every path
- * (ref.bin) and for bad input (bad.bin). test_runtime_apply compares libcgp_runtime against these. */
+ * (ref.bin) and for bad input (bad.bin); and the same style with the Matern kernel (style_matern.cgps,
+ * ref_matern.bin). test_runtime_apply compares libcgp_runtime against these. */
 #include "cgp/cgp.h" /* the full API (the fixture itself uses only the runtime subset) */
 #include "runtime_fixture.h"
 
@@ -86,6 +87,25 @@ int main(int argc, char **argv) {
         fprintf(stderr, "make_runtime_fixture: cannot write into %s\n", dir);
         return 1;
     }
+    /* the same edits learnt with the Matern kernel: its style and what it gives (ref_matern.bin) */
+    cgp_gp_opts mo = cgp_gp_opts_default();
+    mo.kernel = CGP_GP_KERNEL_MATERN52;
+    cgp_gp *mgp = NULL;
+    cgp_style *ms = NULL, *lms = NULL;
+    static fixture_matern_out mref;
+    if (cgp_gp_create(&mo, &mgp, &e) != CGP_OK || cgp_gp_fit(mgp, NE, d, S, d, T, NULL, 1, &e) != CGP_OK ||
+        cgp_style_create(model, mgp, FX_M, markers, layout, 30.0, NULL, &ms, &e) != CGP_OK)
+        goto fail;
+    snprintf(path, sizeof path, "%s/style_matern.cgps", dir);
+    if (cgp_style_save(ms, path, &e) != CGP_OK || cgp_style_load(path, NULL, &lms, &e) != CGP_OK) goto fail;
+    if (fixture_apply_matern(lms, l32, &mref)) return 1;
+    if (write_file(dir, "ref_matern.bin", &mref, sizeof mref)) {
+        fprintf(stderr, "make_runtime_fixture: cannot write into %s\n", dir);
+        return 1;
+    }
+    cgp_style_destroy(lms);
+    cgp_style_destroy(ms);
+    cgp_gp_destroy(mgp);
     cgp_style_destroy(ls);
     cgp_face_destroy(l32);
     cgp_face_destroy(l64);

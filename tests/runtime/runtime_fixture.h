@@ -140,6 +140,34 @@ fail:
 }
 
 
+/* A style whose GP has the Matern kernel (make_runtime_fixture's style_matern.cgps), frame by frame through the
+ * float32 face: the runtime's Matern predict (one frame at a time, as its editor runs) against the full library's. */
+typedef struct fixture_matern_out {
+    double markers[FX_F * FX_M * 3];
+    float verts[FX_F * FX_NV * 3];
+    double conf[FX_F];
+} fixture_matern_out;
+
+static int fixture_apply_matern(const cgp_style *style, const cgp_face *face32, fixture_matern_out *o) {
+    static double m[FX_F * FX_M * 3];
+    cgp_error e;
+    cgp_editor *ed = NULL;
+    int rc = 1;
+    memset(o, 0, sizeof *o);
+    fixture_markers(m);
+    cgp_editor_opts eo = cgp_editor_opts_default();
+    eo.vertex_type = CGP_VERTEX_F32;
+    eo.threads = 1;
+    FX_TRY(cgp_editor_create_face(style, face32, NULL, &eo, &ed, &e));
+    for (int f = 0; f < FX_F; ++f)
+        FX_TRY(cgp_editor_edit_frame(ed, f, m + f * FX_M * 3, o->markers + f * FX_M * 3,
+                                     o->verts + (size_t)f * FX_NV * 3, o->conf + f, NULL, &e));
+    rc = 0;
+fail:
+    cgp_editor_destroy(ed);
+    return rc;
+}
+
 /* Bad input through the runtime's entry points: statuses and messages, which must equal the full library's. */
 enum { FX_BAD = 10 };
 typedef struct fixture_bad {

@@ -122,6 +122,29 @@ int main(int argc, char **argv) {
     for (size_t i = 0; i < sizeof m / sizeof m[0]; ++i) moved = fmax(moved, fabs(out.markers_c3[i] - m[i]));
     CHECK(moved > 1e-3);
 
+    /* a style with the Matern kernel: the runtime's Matern predict, bit for bit, and not the SE's numbers */
+    size_t mref_size = 0, ms_size = 0;
+    unsigned char *mref = read_all(dir, "ref_matern.bin", &mref_size), *ms_bytes = read_all(dir, "style_matern.cgps", &ms_size);
+    CHECK(mref && ms_bytes && mref_size == sizeof(fixture_matern_out));
+    if (mref && ms_bytes && mref_size == sizeof(fixture_matern_out)) {
+        cgp_style *ms = NULL;
+        static fixture_matern_out mout;
+        CHECK(cgp_style_load_memory(ms_bytes, ms_size, NULL, &ms, &e) == CGP_OK);
+        CHECK(ms && fixture_apply_matern(ms, f32, &mout) == 0);
+        const fixture_matern_out *mr = (const fixture_matern_out *)mref;
+        int nd = count_diff(mout.markers, mr->markers, sizeof mout.markers, 8) +
+                 count_diff(mout.verts, mr->verts, sizeof mout.verts, 4) + count_diff(mout.conf, mr->conf, sizeof mout.conf, 8);
+        printf("%-26s %6zu values, %d differ from the full library\n", "Matern style, per frame",
+               sizeof mout.markers / 8 + sizeof mout.verts / 4 + FX_F, nd);
+        CHECK(nd == 0);
+        static fixture_matern_out se; /* the SE style on the same path */
+        CHECK(fixture_apply_matern(style, f32, &se) == 0);
+        CHECK(count_diff(mout.markers, se.markers, sizeof mout.markers, 8) > 0);
+        cgp_style_destroy(ms);
+    }
+    free(mref);
+    free(ms_bytes);
+
     /* bad input: the full library's statuses and messages */
     static fixture_bad bad;
     fixture_bad_calls(style, f32, &bad);
