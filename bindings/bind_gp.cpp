@@ -86,7 +86,7 @@ const cgp_gp *gp_handle_of(const py::handle &obj, const char *arg) {
 void bind_gp(py::module_ &m) {
     m.def(
         "gp_kernel_matrix",
-        [](const py::object &A_, const py::object &B_, const py::object &ell_, double magnitude) {
+        [](const py::object &A_, const py::object &B_, const py::object &ell_, double magnitude, int kernel) {
             darray A = to_darray(A_, "A"), B = to_darray(B_, "B"), ell = to_darray(ell_, "lengthscales");
             if (A.ndim() != 2) value_error("A: expected a 2-D array (m, d)");
             if (B.ndim() != 2) value_error("B: expected a 2-D array (n, d)");
@@ -96,14 +96,14 @@ void bind_gp(py::module_ &m) {
             if (ell.ndim() > 1) value_error("lengthscales: expected a scalar or a 1-D array");
             darray out({A.shape(0), B.shape(0)});
             cgp_error err;
-            check(cgp_gp_kernel_matrix((size_t)A.shape(0), A.data(), (size_t)B.shape(0), B.data(),
-                                       (size_t)A.shape(1), ell.data(), (size_t)ell.size(), magnitude,
-                                       out.mutable_data(), (size_t)out.size(), &err),
+            check(cgp_gp_kernel_matrix_ex(kernel, (size_t)A.shape(0), A.data(), (size_t)B.shape(0), B.data(),
+                                          (size_t)A.shape(1), ell.data(), (size_t)ell.size(), magnitude,
+                                          out.mutable_data(), (size_t)out.size(), &err),
                   err);
             return out;
         },
-        py::arg("A"), py::arg("B"), py::arg("lengthscales"), py::arg("magnitude"),
-        "cgp_gp_kernel_matrix: the Eq. 2 kernel between the rows of A and B (C's exp)");
+        py::arg("A"), py::arg("B"), py::arg("lengthscales"), py::arg("magnitude"), py::arg("kernel") = CGP_GP_KERNEL_SE,
+        "cgp_gp_kernel_matrix_ex: the GP's kernel (CGP_GP_KERNEL_*) between the rows of A and B (C's exp)");
     m.def(
         "gp_median_distance",
         [](const py::object &X_) {
@@ -122,7 +122,7 @@ void bind_gp(py::module_ &m) {
         py::arg("X"), "cgp_gp_median_distance: the median distance between the rows of X (1 when undefined)");
     py::class_<GP>(m, "GP", "cgp_gp handle (use cgp.GaussianProcess)")
         .def(py::init([](double noise, int mean, bool ard, bool learn_noise, int max_iter, int n_starts,
-                         double min_lengthscale_rel, double max_jitter, double length_scale) {
+                         double min_lengthscale_rel, double max_jitter, double length_scale, int kernel) {
                  cgp_gp_opts o = cgp_gp_opts_default();
                  o.noise = noise;
                  o.length_scale = length_scale;
@@ -133,10 +133,12 @@ void bind_gp(py::module_ &m) {
                  o.n_starts = n_starts;
                  o.min_lengthscale_rel = min_lengthscale_rel;
                  o.max_jitter = max_jitter;
+                 o.kernel = kernel;
                  return new GP(o);
              }),
              py::arg("noise"), py::arg("mean"), py::arg("ard"), py::arg("learn_noise"), py::arg("max_iter"),
-             py::arg("n_starts"), py::arg("min_lengthscale_rel"), py::arg("max_jitter"), py::arg("length_scale") = 0.0)
+             py::arg("n_starts"), py::arg("min_lengthscale_rel"), py::arg("max_jitter"), py::arg("length_scale") = 0.0,
+             py::arg("kernel") = CGP_GP_KERNEL_SE)
         .def_property_readonly_static("default_noise", [](py::object) { return cgp_gp_opts_default().noise; })
         .def("n_theta", [](const GP &g, size_t d_in) { return cgp_gp_n_theta(g.get(), d_in); })
         .def("fit",
@@ -215,6 +217,7 @@ void bind_gp(py::module_ &m) {
                                    d["n_starts"] = g.opts.n_starts;
                                    d["min_lengthscale_rel"] = g.opts.min_lengthscale_rel;
                                    d["max_jitter"] = g.opts.max_jitter;
+                                   d["kernel"] = g.opts.kernel;
                                    return d;
                                })
         .def_property_readonly("theta",

@@ -10,16 +10,26 @@ from ._arrays import number
 from .errors import InvalidArgumentError, StateError
 
 _MEANS = {"zero": 0, "identity": 1}
+# cgp_gp_opts.kernel (CGP_GP_KERNEL_SE, CGP_GP_KERNEL_MATERN52 in cgp.h)
+_KERNELS = {"se": 0, "matern52": 1}
+
+
+def _kernel_code(kernel) -> int:
+    if not isinstance(kernel, str) or kernel not in _KERNELS:
+        raise InvalidArgumentError(f"kernel must be one of {', '.join(repr(k) for k in _KERNELS)}, got {kernel!r}")
+    return _KERNELS[kernel]
 
 
 _number = number
 
 
 class GaussianProcess:
-    """Multi-output GP regression with the squared-exponential kernel of Eq. 2.
+    """Multi-output GP regression with the squared-exponential kernel of Eq. 2 (or the Matérn 5/2 kernel).
 
     ``k(a, b) = theta2 * exp(-|a - b|^2 / (2 theta1^2))`` (with ``ard=True`` one length-scale per input
     dimension), noise variance ``noise`` (sigma^2), all output columns sharing the hyper-parameters.
+    With ``kernel="matern52"``, ``k(a, b) = theta2 (1 + sqrt5 r + 5/3 r^2) exp(-sqrt5 r)`` with the same scaled
+    distance r (``r^2 = sum_j (a_j - b_j)^2 / l_j^2``), the same theta and the same bounds.
 
     Parameters
     ----------
@@ -41,6 +51,9 @@ class GaussianProcess:
     max_jitter : largest diagonal jitter, relative to mean(diag K), tried when K + sigma^2 I is not
         numerically positive definite (default 1e-6; 0 disables it).
     threads : threads for predict / neg_log_prob (0 = all cores); results do not depend on it.
+    kernel : ``"se"`` (default: the squared exponential, the paper's Eq. 2) or ``"matern52"`` (Matérn 5/2: a
+        less smooth prior, twice differentiable, which interpolates functions with sharp onsets, e.g. a
+        smoothstep of one input, far better than the SE from ~20 samples). Saved with the model.
 
     The optimiser is libcgp's own L-BFGS (lbfgs.c) over log(theta) with analytic gradients and box bounds: a short run (5
     evaluations; on 128 evenly spaced frames when N > 128) from each start, then the best is polished on all
@@ -56,7 +69,9 @@ class GaussianProcess:
 
     def __init__(self, noise: float | None = None, mean: str = "identity", ard: bool = False, *,
                  learn_noise: bool = False, n_starts: int = 3, min_lengthscale_rel: float = 0.5,
-                 max_jitter: float = 1e-6, threads: int = 0, length_scale: float | None = None):
+                 max_jitter: float = 1e-6, threads: int = 0, length_scale: float | None = None,
+                 kernel: str = "se"):
+        self._kernel_code = _kernel_code(kernel)
         if mean not in _MEANS:
             raise InvalidArgumentError(f"mean must be 'identity' or 'zero', got {mean!r}")
         for flag, nm in ((ard, "ard"), (learn_noise, "learn_noise")):
@@ -82,9 +97,10 @@ class GaussianProcess:
         options it was made with (cgp_gp_get_opts): the same object a fit gives."""
         o = h.options
         mean = {v: k for k, v in _MEANS.items()}[o["mean"]]
+        kernel = {v: k for k, v in _KERNELS.items()}[o["kernel"]]
         gp = cls(noise=o["noise"], mean=mean, ard=o["ard"], learn_noise=o["learn_noise"], n_starts=o["n_starts"],
                  min_lengthscale_rel=o["min_lengthscale_rel"], max_jitter=o["max_jitter"],
-                 length_scale=o["length_scale"] or None)
+                 length_scale=o["length_scale"] or None, kernel=kernel)
         gp._gp = h
         return gp
 
@@ -95,9 +111,16 @@ class GaussianProcess:
         if gp is None:
             gp = GaussianProcess(self._noise, self.mean, self.ard, learn_noise=self.learn_noise,
                                  n_starts=self.n_starts, min_lengthscale_rel=self.min_lengthscale_rel,
-                                 max_jitter=self.max_jitter, length_scale=self.length_scale_option or None)
+                                 max_jitter=self.max_jitter, length_scale=self.length_scale_option or None,
+                                 kernel=self.kernel)
         gp.threads = self.threads
         return gp
+
+    @property
+    def kernel(self) -> str:
+        """The covariance function: ``"se"`` (Eq. 2) or ``"matern52"`` (cgp_gp_opts.kernel; a loaded style's
+        GP reports the one it was fitted with)."""
+        return {v: k for k, v in _KERNELS.items()}[self._kernel_code]
 
     @property
     def is_view(self) -> bool:
@@ -106,7 +129,7 @@ class GaussianProcess:
 
     def _handle(self, max_iter: int):
         return _cgp.GP(self._noise, _MEANS[self.mean], self.ard, self.learn_noise, max_iter, self.n_starts,
-                       self.min_lengthscale_rel, self.max_jitter, self.length_scale_option)
+                       self.min_lengthscale_rel, self.max_jitter, self.length_scale_option, self._kernel_code)
 
     def _fitted(self):
         if self._gp is None:
@@ -211,15 +234,17 @@ class GaussianProcess:
     def __repr__(self) -> str:
         state = f"fitted on {self.n_train} frames, theta={np.array2string(self.theta, precision=4)}" \
             if self._gp is not None else "unfitted"
-        return f"GaussianProcess(noise={self._noise}, mean={self.mean!r}, ard={self.ard}; {state})"
+        kernel = f", kernel={self.kernel!r}" if self.kernel != "se" else ""
+        return f"GaussianProcess(noise={self._noise}, mean={self.mean!r}, ard={self.ard}{kernel}; {state})"
 
 
-def kernel_matrix(A, B, lengthscales, magnitude: float = 1.0) -> np.ndarray:
-    """The Eq. 2 kernel (m, n) between the rows of A (m, d) and B (n, d), computed in C (cgp_gp_kernel_matrix,
+def kernel_matrix(A, B, lengthscales, magnitude: float = 1.0, kernel: str = "se") -> np.ndarray:
+    """The Eq. 2 kernel (m, n) between the rows of A (m, d) and B (n, d), computed in C (cgp_gp_kernel_matrix_ex,
     the GP's own exp): `lengthscales` one value (isotropic) or d (ARD), e.g. a fitted GP's `lengthscale` and
-    `magnitude`."""
+    `magnitude`; `kernel` as GaussianProcess's (``"se"`` or ``"matern52"``, e.g. a fitted GP's `kernel`)."""
+    code = _kernel_code(kernel)
     ell = np.atleast_1d(np.asarray(lengthscales, dtype=np.float64))
-    return _cgp.gp_kernel_matrix(A, B, ell, float(magnitude))
+    return _cgp.gp_kernel_matrix(A, B, ell, float(magnitude), code)
 
 
 def median_distance(X) -> float:

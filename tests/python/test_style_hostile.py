@@ -140,7 +140,8 @@ def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
     i = [t for t, *_ in secs].index(which)
     payload = secs[i][2]
     head = 24 if which == b"WSPC" else 0
-    at = head + 4 + 8 + 8 + 5 * 4 + 2 * 8 + 2 * 4 + 3 * 8  # cgp_gp_write: the fixed head, then theta
+    # cgp_gp_write: the fixed head (its last 3 u32: threads, kernel, fitted), n, d_in, d_out, then theta
+    at = head + 4 + 8 + 8 + 5 * 4 + 2 * 8 + 3 * 4 + 3 * 8
     assert 1e-3 < struct.unpack_from("<d", payload, at)[0] < 1e6
     for value, refused in ((1e-200, True), (1e200, False)):
         loads_or_refused(with_doubles(header, secs, i, [(at, value)]), refused, f"{which.decode()}.*predict tables")
