@@ -260,6 +260,9 @@ class EditSession:
         edit, ARD halved the held-out error with 8-20 recommended key frames, but lost with 4 evenly spaced
         ones; the leave-one-out error picked the better of the two in those cases.
 
+        gp_options: further cgp.GaussianProcess options for every fit, e.g. kernel="matern52" (a less smooth
+        prior than Eq. 2's, for edits that switch on sharply; see GaussianProcess) or n_starts.
+
         Units: the GP's noise (relative, see GaussianProcess) and the augment threshold (default None:
         8e-4 of the region model's length scale) are relative to the face size (RegionModel.length_scale), so
         the same edit learnt in mm, cm, m or inches gives the same result in its unit.
@@ -393,8 +396,9 @@ class EditSession:
     def recommend_keyframes(self, k: int, *, exclude_edited: bool = True) -> np.ndarray:
         """The k frames whose editing would most help: greedy maximisation of the total reduction of GP
         posterior variance over the whole sequence (coverage of feature space weighted by how many frames
-        each choice explains), given the frames already edited. Uses the learnt GP's kernel when there is
-        one, else the kernel with the median-distance length-scale. Returns frame indices in choice order."""
+        each choice explains), given the frames already edited. Uses the learnt GP's kernel (its kind, SE or
+        Matérn, and its hyper-parameters) when there is one, else the SE kernel with the median-distance
+        length-scale. Returns frame indices in choice order."""
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise InvalidArgumentError(f"k must be a positive integer, got {k!r}")
         seq = self.sequence
@@ -402,11 +406,11 @@ class EditSession:
         X = model.encode(seq.markers)
         if self._style is not None:
             gp = self._style.gp
-            lengthscale, magnitude, noise = gp.lengthscale, gp.magnitude, gp.noise
+            lengthscale, magnitude, noise, kernel = gp.lengthscale, gp.magnitude, gp.noise, gp.kernel
         else:
-            lengthscale, magnitude, noise = None, 1.0, 0.01
+            lengthscale, magnitude, noise, kernel = None, 1.0, 0.01, "se"
         chosen = list(self._edits) if exclude_edited else []
-        return recommend_frames(X, k, chosen, lengthscale, magnitude, noise)
+        return recommend_frames(X, k, chosen, lengthscale, magnitude, noise, kernel=kernel)
 
 
 def follow_handles(layout, dragged, follow: str) -> np.ndarray:
@@ -449,8 +453,9 @@ def loo_error(gp) -> float:
 
 
 def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitude: float = 1.0,
-                     noise: float = 0.01, max_frames: int = 4000) -> np.ndarray:
-    """Greedy total-variance-reduction selection of k rows of X (F, d) given rows already `chosen`."""
+                     noise: float = 0.01, max_frames: int = 4000, kernel: str = "se") -> np.ndarray:
+    """Greedy total-variance-reduction selection of k rows of X (F, d) given rows already `chosen`, under the
+    GP prior of `kernel` ("se" or "matern52", cgp.gp.kernel_matrix)."""
     X = np.asarray(X, dtype=np.float64)
     F = len(X)
     k = min(int(k), F - len(set(chosen)))
@@ -462,7 +467,7 @@ def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitu
     if lengthscale is None:  # the median pairwise distance of the candidates (C's, as the GP fit's)
         lengthscale = median_distance(Xc)
     ell = np.atleast_1d(np.asarray(lengthscale, dtype=np.float64))
-    C = kernel_matrix(Xc, Xc, ell, magnitude)  # Eq. 2 in C; becomes the posterior covariance among candidates
+    C = kernel_matrix(Xc, Xc, ell, magnitude, kernel)  # Eq. 2 in C; becomes the posterior covariance among candidates
     pos = {int(f): i for i, f in enumerate(cand)}
 
     def condition(i):
@@ -475,7 +480,7 @@ def recommend_frames(X: np.ndarray, k: int, chosen=(), lengthscale=None, magnitu
         if f in pos:
             condition(pos[f])
         else:  # an edited frame off the subsample: condition through its own kernel row
-            kx = kernel_matrix(Xc, X[f][None], ell, magnitude)[:, 0]
+            kx = kernel_matrix(Xc, X[f][None], ell, magnitude, kernel)[:, 0]
             C -= np.outer(kx, kx) / (magnitude + noise)
     taken = np.zeros(len(cand), dtype=bool)
     for f in chosen:
