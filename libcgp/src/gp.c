@@ -340,7 +340,7 @@ static inline double gp_exp_core(double x) { /* x in [-708, 0] */
     memcpy(&q, &qi, sizeof q);
     return q;
 }
-#if !CGP_RUNTIME /* the fit's and cgp_gp_kernel_matrix's exp: any x <= 0 */
+#if !CGP_RUNTIME /* the fit's and cgp_gp_kernel_matrix's kernels (predict's are in gp_predict_kernel.h) */
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
@@ -356,7 +356,6 @@ static inline double gp_exp(double x) {
     }
     return gp_exp_core(x);
 }
-#endif
 
 /* Matern 5/2 (cgp.h) of r^2 = sum_j (a_j - b_j)^2 / l_j^2 at magnitude theta2: (theta2 e^-a) (1 + a + a^2 / 3),
  * a = sqrt(5 r^2); and, when dk is not NULL, the factor of its length-scale derivative, d k / d log l_j = dk (a_j -
@@ -375,6 +374,7 @@ static inline double gp_matern52(double r2, double theta2, double *dk) {
     if (dk) *dk = te * ((5.0 / 3.0) * (1.0 + a));
     return te * (1.0 + a + a * a / 3.0);
 }
+#endif
 
 /* Predict's tables, made once per model (at the fit and at a read) so that a frame re-does nothing of the
  * training side; one allocation of predict_table_doubles(n, d_in, d_out), as gp_tables lays it out. The
