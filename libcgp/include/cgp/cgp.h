@@ -182,8 +182,9 @@ typedef struct cgp_parallel_for {
  * starts. It is a less smooth prior (its samples are twice differentiable, the SE's infinitely), so it
  * interpolates functions with sharp onsets (e.g. a smoothstep of one input) far better than the SE from ~20
  * samples, where the SE's smoothness makes it ring or over-smooth. The SE stays the default: it is the
- * paper's Eq. 2. Everything below (fit, prediction, L_S, the leave-one-out residuals, serialisation) holds
- * for either kernel; k(x,x) = theta2 in both.
+ * paper's Eq. 2. Everything below (fit, prediction, L_S, the leave-one-out residuals) holds for either
+ * kernel; k(x,x) = theta2 in both. A saved GP (a style file's) keeps its kernel; one saved before the option
+ * existed reads as the SE (its GP section is version 2; this libcgp writes 3, which older ones refuse).
  * Mean: CGP_GP_MEAN_ZERO is the paper's model (T regressed directly); CGP_GP_MEAN_IDENTITY (the default)
  * regresses the edit T - S and adds S back (needs D' == D), so a frame unlike every training frame keeps its
  * own pose.  Below, Y = T - m(S) is the regressed target and Ky = K + (sigma^2 + jitter) I.
