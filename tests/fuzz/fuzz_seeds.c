@@ -136,6 +136,40 @@ int main(int argc, char **argv) {
     cgp_style_free_buffer(style, img);
     cgp_style_destroy(style);
 
+    /* A style with a LOWRANK_GAIN weight-space model, so a seed holds a WSPC v2 section (inputs, loadings) */
+    {
+        const double X1[6] = {0.0, 0.1, 0.25, 0.4, 0.7, 0.9}, U1[6] = {0.0, 0.05, 0.3, 0.6, 0.8, 0.8};
+        const double loads[3] = {1.0, 0.0, -0.5};
+        const uint32_t inputs[1] = {1};
+        cgp_gp_opts go = cgp_gp_opts_default();
+        go.mean = CGP_GP_MEAN_ZERO;
+        cgp_gp *lgp = NULL;
+        cgp_style *ls = NULL;
+        unsigned char *limg = NULL;
+        size_t lsize = 0;
+        cgp_style_opts lo = cgp_style_opts_default();
+        lo.weight_space = CGP_WEIGHT_SPACE_WEIGHTS;
+        lo.weight_model = CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+        lo.weight_inputs = inputs;
+        lo.weight_n_inputs = 1;
+        lo.weight_loadings = loads;
+        lo.weight_n_shapes = 3;
+        if (cgp_gp_create(&go, &lgp, &err) != CGP_OK || cgp_gp_fit(lgp, 6, 1, X1, 1, U1, NULL, 1, &err) != CGP_OK ||
+            (lo.weight_gp = lgp, cgp_style_create(model, gp, M, markers, "{}", 30.0, &lo, &ls, &err)) != CGP_OK ||
+            cgp_style_save_memory(ls, &limg, &lsize, &err) != CGP_OK) {
+            fprintf(stderr, "fuzz_seeds: low-rank style failed: %s\n", err.msg);
+            bad = 1;
+        } else {
+            cgp_writer lw = {0};
+            lw.data = limg;
+            lw.size = lsize;
+            bad |= write_seed(argv[1], "style_lowrank", 1, &lw);
+        }
+        cgp_style_free_buffer(ls, limg);
+        cgp_style_destroy(ls);
+        cgp_gp_destroy(lgp);
+    }
+
     /* Real face files: a 4 x 4 grid sheet with 3 handles, float32 and float64 bases. */
     {
         enum { G = 4 };
