@@ -327,3 +327,14 @@ def test_key_frame_recommendation_scores_with_the_styles_kernel(matern_style, mo
     monkeypatch.setattr(pipeline, "kernel_matrix", lambda *a: seen.append(a[4]) or real(*a))
     frames = s.recommend_keyframes(3)
     assert len(frames) == 3 and seen and set(seen) == {"matern52"}
+
+
+def test_neg_log_prob_is_eq3_on_the_matern_prediction(rng):
+    S, T = make_data(rng, n=15, d=3)
+    gp = GP(ard=True).fit(S, T)
+    X = rng.normal(size=(9, 3))
+    Y = X + 0.1 * rng.normal(size=X.shape)
+    U, V = gp.predict(X)
+    L, G = gp.neg_log_prob(Y, X, return_grad=True)
+    np.testing.assert_allclose(L, ((Y - U) ** 2).sum(1) / (2 * V) + 1.5 * np.log(V), rtol=1e-12)
+    np.testing.assert_allclose(G, (Y - U) / V[:, None], rtol=1e-12)
