@@ -52,6 +52,7 @@ import warnings
 
 import numpy as np
 
+from . import _cgp
 from .errors import Error, InvalidArgumentError
 from .gp import GaussianProcess
 
@@ -139,17 +140,15 @@ class LowRankModel:
 
 
 def _lowrank_gp(X, U):
-    from .gp import GaussianProcess as _GP
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return _GP(mean="zero", kernel=LOWRANK_KERNEL).fit(X, U)
+        return GaussianProcess(mean="zero", kernel=LOWRANK_KERNEL).fit(X, U)
 
 
 def lowrank_fit(W_in, W_edited, lo, hi, model: str):
     """The low-rank model `model` of key frames (input weights W_in, edited W_edited, both (n, K); the rig's
     bounds lo, hi (K,)), or None when nothing can be learnt (too few key frames pinned, no edit, no input that
     helps). The inputs are chosen greedily by the leave-one-out error of the key frames' edited weights."""
-    from . import _cgp
     U, A, det = _cgp.weight_factor(W_in, W_edited, lo, hi, MODEL_CODES[model], LOWRANK_RANK)
     if det.sum() < MIN_KEYS_AUTO or not np.any(U[det]):
         return None

@@ -150,7 +150,7 @@ def test_files_without_the_weight_space_section(learnt, tmp_path):
             "zero prior": (pos + 16 + 4, "<d", 0.0, cgp.errors.FileFormatError, "WSPC"),
             "bad model": (pos + 16 + 12, "<I", 5, cgp.errors.FileFormatError, "WSPC"),
             "NaN floor": (pos + 16 + 16, "<d", float("nan"), cgp.errors.FileFormatError, "WSPC"),
-            "newer WSPC": (pos + 4, "<I", 2, cgp.errors.FileVersionError, "WSPC")}.items():
+            "newer WSPC": (pos + 4, "<I", 3, cgp.errors.FileVersionError, "WSPC")}.items():
         body = bytearray(blob[:end])
         struct.pack_into(fmt, body, off, value)
         with pytest.raises(exc, match=msg):

@@ -16,6 +16,45 @@ def _kernel(A, B, ls, mag):
     return mag * np.exp(-0.5 * np.sum(d * d, axis=-1))
 
 
+def _matern52(A, B, ls, mag):
+    a = np.sqrt(5.0) * np.sqrt(np.sum(((A[:, None, :] - B[None, :, :]) / ls) ** 2, axis=-1))
+    return mag * (1 + a + a * a / 3) * np.exp(-a)
+
+
+def _numpy_lowrank(style, S, Wk, X):
+    """The low-rank model's edited weights at X (before clipping) in numpy: the latent curve's training targets
+    from the C factorisation of the key frames (S, Wk), Eq. 3's mean with the Matern 5/2 kernel at the fitted
+    hyper-parameters, the loadings and the model's formula (cgp.h, CGP_WEIGHT_MODEL_LOWRANK_*)."""
+    from cgp import _cgp
+    model = style.weight_model
+    U, A, det = _cgp.weight_factor(S, Wk, np.zeros(S.shape[1]), np.ones(S.shape[1]),
+                                   cgp.weight_space.MODEL_CODES[model], cgp.weight_space.LOWRANK_RANK)
+    np.testing.assert_array_equal(A, style.weight_loadings)
+    gp, cols = style.weight_gp, style.weight_inputs
+    Xt = S[det][:, cols]
+    np.testing.assert_array_equal(gp.X_train, Xt)
+    ls, mag = gp.lengthscale, gp.magnitude
+    Ky = _matern52(Xt, Xt, ls, mag) + (gp.noise + gp.jitter) * np.eye(len(Xt))
+    u = _matern52(X[:, cols], Xt, ls, mag) @ np.linalg.solve(Ky, U[det])
+    edit = u @ A.T
+    return X + (X * edit if model == "lowrank_gain" else edit)
+
+
+def _loo_prediction(model, S, Wk, K):
+    """Each key frame's edited weights predicted without it (clipped): the per-shape models in numpy at the
+    fit's hyper-parameters; a low-rank one learnt anew without the key (its leave-one-out is nested)."""
+    out = []
+    for i in range(len(S)):
+        keep = np.arange(len(S)) != i
+        if model in cgp.weight_space.LOWRANK_MODELS:
+            m = cgp.weight_space.lowrank_fit(S[keep], Wk[keep], np.zeros(K), np.ones(K), model)
+            out.append(S[i] if m is None else m.predict(S[i][None])[0])
+        else:
+            ard = cgp.weight_space._fit_models(S, Wk, models=[])[model][0]
+            out.append(_numpy_weight_gp(model, ard, S, Wk)(S[i][None], np.flatnonzero(keep))[0])
+    return np.clip(np.stack(out), 0, 1)
+
+
 def _numpy_weight_gp(model, ard, S, Wk):
     """Eq. 3's mean in numpy for the weight-space GP of `model` (cgp.weight_space): predict(X, train rows) ->
     edited weights before clipping, with the C fit's hyper-parameters."""
@@ -82,8 +121,12 @@ def test_weights_space_is_the_gp_formula(rig_session):
     assert info["space"] == "weights"
     Wk = rig.solve_weights(np.stack([session._edits[int(f)] for f in keys]))
     np.testing.assert_allclose(Wk, Wt[keys], atol=1e-8)  # the rig's own edit: the key weights are exact
-    predict = _numpy_weight_gp(info["weight_model"], info["weight_gp_ard"], W[keys], Wk)
-    np.testing.assert_allclose(r.weights, np.clip(predict(W), 0, 1), atol=1e-7)
+    if info["weight_model"] in cgp.weight_space.LOWRANK_MODELS:  # brows += 0.8 jaw: one shared curve
+        np.testing.assert_allclose(r.weights, np.clip(_numpy_lowrank(session.style, W[keys], Wk, W), 0, 1),
+                                   rtol=0, atol=1e-9)
+    else:
+        predict = _numpy_weight_gp(info["weight_model"], info["weight_gp_ard"], W[keys], Wk)
+        np.testing.assert_allclose(r.weights, np.clip(predict(W), 0, 1), atol=1e-7)
     # rig_residual: the markers these weights leave against the marker-space edit
     res = np.sqrt(np.sum((rig.markers(r.weights) - r.markers) ** 2, axis=2).mean(axis=1))
     # (computed directly as |b - D^T w| in C: equal to rounding, ~1e-16 of the markers' scale, near 0 too)
@@ -113,16 +156,17 @@ def test_auto_takes_the_lowest_leave_one_out_error(rig_session):
     loo = info["loo_error"]
     assert info["space"] == min(("markers", "weights", "both"), key=lambda k: loo[k])
     np.testing.assert_array_equal(results["auto"].weights, results[info["space"]].weights)
-    assert loo["weights"] == min(loo["weights_additive"], loo["weights_gain"])
-    assert loo["both"] == min(loo["both_additive"], loo["both_gain"])
-    # the weights-space leave-one-out of the chosen model against refits without each key (same hyper-
-    # parameters, numpy)
-    model = info["weight_model"]
+    models = [m for m in cgp.weight_space.MODEL_CODES if f"weights_{m}" in loo]
+    assert {"additive", "gain"} <= set(models)
+    assert loo["weights"] == min(loo[f"weights_{m}"] for m in models)
+    assert loo["both"] == min(loo[f"both_{m}"] for m in models)
+    # the weights-space leave-one-out of each model: the per-shape ones against numpy refits without each key
+    # (same hyper-parameters), the low-rank ones against the model learnt anew without each key (nested)
     Wk = rig.solve_weights(rig.markers(Wt[keys]))
-    predict = _numpy_weight_gp(model, info["weight_gp_ard"], W[keys], Wk)
-    err = [np.clip(predict(W[keys[i]][None], np.delete(np.arange(len(keys)), i))[0], 0, 1) - Wk[i]
-           for i in range(len(keys))]
-    assert loo[f"weights_{model}"] == pytest.approx(float(np.sqrt(np.mean(np.square(err)))), rel=1e-5, abs=1e-12)
+    for model in models:
+        err = _loo_prediction(model, W[keys], Wk, rig.n_shapes) - Wk
+        assert loo[f"weights_{model}"] == pytest.approx(float(np.sqrt(np.mean(np.square(err)))), rel=1e-5,
+                                                        abs=1e-12), model
     # the held-out truth agrees with the choice here: it is at least as good as the marker space
     held = np.setdiff1d(np.arange(len(W)), keys)
     e = {s: np.sqrt(np.mean((results[s].weights[held] - Wt[held]) ** 2)) for s in ("markers", "weights", "both")}
@@ -147,9 +191,7 @@ def test_both_prior_weight_is_chosen_by_leave_one_out(rig_session, tmp_path):
     _, J = style.region_model.decode_affine()
     loo_markers = edited - (style.gp.loo_residuals() @ np.asarray(J).T).reshape(edited.shape)
     Wk = rig.solve_weights(edited)
-    predict = _numpy_weight_gp(model, info["weight_gp_ard"], W[frames], Wk)
-    loo_w = np.stack([np.clip(predict(W[frames[i]][None], np.delete(np.arange(len(frames)), i))[0], 0, 1)
-                      for i in range(len(frames))])
+    loo_w = _loo_prediction(model, W[frames], Wk, rig.n_shapes)
     mu = cgp.weight_space.PRIOR_WEIGHTS[-1]
     Wb = rig._inverse().solve_toward(loo_markers, loo_w, mu, 0.0)[0]
     assert by_mu[mu] == pytest.approx(float(np.sqrt(np.mean((Wb - Wk) ** 2))), rel=1e-4, abs=1e-10)
