@@ -38,53 +38,28 @@ LABEL = {"markers": "marker-space edit + inverse rig", "weights_additive": "weig
          "both_lowrank_gain": "markers toward the low-rank gain", "auto": "auto (leave-one-out)"}
 
 
-WHY = """Why: the additive weight-space GP wins where the edit is a smooth function of the input weights that
-the key frames pin down (sadder: constant; brows_with_jaw: brows linear in jawOpen), because the marker-space
-route loses accuracy twice there (the region features, then an inverse rig whose 90 markers barely tell some
-shapes apart). The gain GP (the relative edit (w' - w) / max(|w|, 0.05), zero mean: cgp.weight_space) wins on
-exaggerate_open where the mouth opens often (ICT + Face Cap, Face Cap): every mouth weight times a function of
-jawOpen is, as a gain, a function of jawOpen alone; it loses on additive edits (sadder), and the leave-one-out
-error of the key frames (computed in C) tells the two apart there. "both" (the markers toward a GP prior)
-wins where the marker-space edit knows what the weight-space GP cannot learn from 20 frames.
-Where the goal is missed (ICT + FACEGOOD 2_01, exaggerate_open): the marker-space edit is good in markers
-(0.09) but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable
-(the rig's 10 smallest singular values at the markers are 0.3-1.5% of its largest), so its solved weights are
-off by 0.42; the additive GP cannot learn the product from 20 key frames (0.28), and the markers toward it
-reach 0.234 (auto's choice). The key frames' edited weights are exact (the truth markers solved back: 2e-15),
-so the loss is all generalisation: 81% of the error sits on frames with jawOpen in [0.05, 0.3), the
-smoothstep's onset, and 79% on mouthPucker, mouthLowerDown_L/R, mouthUpperUp_L/R and mouthFunnel. Measured and not adopted (bench/quality/weight_space_ideas.py, `python -m bench.quality
---weight-space-ideas`, results in quality_weight_space_ideas.md; held-out weight rel on this pair, leave-one-
-out weight RMS in brackets, auto's 0.0108): a heteroscedastic gain GP (per-sample noise large where |w| is
-tiny; floor 0.001-0.05) 0.239-0.342 (0.0146-0.0156), and it breaks the additive styles (sadder 0.21-0.93);
-the gain with the floor 0.02 / 0.1 / 0.2: 0.36 / 0.30 / 0.27 alone, 0.29 / 0.23 / 0.24 toward the markers
-(0.05 is the best for auto over the 9 pairs); additive or gain per shape by leave-one-out 0.287 (0.0116); the
-marker-space edit's weights plus a GP of their leave-one-out residual 0.394 (0.0180); the region features as
-GP inputs beside the weights 0.295 (0.0135); the markers toward the mean of the two GPs 0.230 (0.0106); per
-shape prior weights from each shape's leave-one-out error 0.227-0.254 (0.0105-0.0109) and a marker misfit
-counted only in the region model's decode span 0.229 (0.0109) (both with scipy's BVLS on every 7th held-out
-frame, where auto scores 0.228); the markers toward the input weights (no edit where the rig cannot tell)
-0.42-0.62 (measured by hand with Rig._inverse().solve_toward, mu 0.1-10). With the truth's own markers toward
-the additive GP: 0.15 (mu 0.1) / 0.19 (mu 1), so the prior, not only the marker-space edit, limits it. More
-key frames narrow it without closing it: 30
-recommended key frames give 0.203 against a marker-space 0.069 (30 evenly spaced: 0.273 against 0.232).
-The weight-space GP itself (the ideas file's second table; the better of the idea alone and the markers toward
-it, by leave-one-out): its input the take's input weights in their principal directions (all frames, no
-labels; 99% of the variance, 7 of 53 dimensions here, or d by leave-one-out) 0.229 (0.0097), with the gain 0.249
-(an isotropic kernel is blind to the rotation: the change is ARD along the principal directions). It is the one
-idea that passes the adoption rule on the 20 recommended key frames (auto with it 0.229 here, the 8 other pairs
-unchanged; N = 12: 0.494 -> 0.489, N = 30: unchanged) but not on random key sets (5 per data set: this pair
-0.014-0.048 better in 3, ICT + Face Cap brows_with_jaw 0.206 -> 0.318 in one), so not adopted. The key edits in
-their own principal directions, one GP each: 0.260 additive, 0.340 gain at the lowest leave-one-out error of
-all (0.0090: its leave-one-out error misleads); hyper-parameters by leave-one-out instead of the evidence 0.267
-/ 0.257 (and ICT + Face Cap brows_with_jaw 0.163); the length-scale bound 0.1 instead of 0.5 (the ARD fits sit
-at it for jawOpen and the lip shapes) 0.244; each shape its own hyper-parameters 0.260 (0.0102, so auto would
-take it); an SE plus linear kernel 0.281; the input frame's markers as the input 0.325; the markers toward the
-additive GP with the weights kept in the span of the take's motion and the key edits 0.233: at the markers the
-rig is still ill-conditioned in that span (smallest / largest singular value 0.020; 0.0028 over all shapes),
-and the marker-space edit's markers solved in it stay 0.43 off where the truth's give 0.004.
-Kept: the prior weight mu of "both" chosen by leave-one-out from cgp.weight_space.PRIOR_WEIGHTS (Face Cap
-brows_with_jaw 0.102 -> 0.080; the others unchanged). Open: this pair needs a model of the edit that 20 key
-frames of speech pin down, e.g. a gain shared across shapes, which is a style-specific assumption.
+WHY = """Why: a style's edit of the K rig shapes is, on all three styles, one shared curve: a constant offset
+of a few shapes (sadder), the brows raised with the jaw (brows_with_jaw), every mouth shape scaled by a
+smoothstep of the jaw's opening (exaggerate_open). The low-rank models learn exactly that from the key frames:
+the C factorisation (cgp_weight_factor) finds the curve's value on each key frame and each shape's loading, and
+one GP (Matern 5/2) learns the curve from the input weights that lower its leave-one-out error most (jawOpen
+here). One GP per shape (the additive and gain models) must learn the same curve K times, each from the few
+key frames where that shape moves. The additive low-rank model is exact on the additive styles (0.000); the
+gain low-rank model wins on exaggerate_open, where the per-shape models stopped at 0.13-0.31.
+ICT + FACEGOOD 2_01 exaggerate_open, the pair the goal was missed on until this model (auto 0.234 then, the
+ideas measured against it in quality_weight_space_ideas.md): the marker-space edit is good in markers (0.09)
+but at these 90 markers mouthPucker, mouthFunnel and mouthLowerDown_L/R are nearly interchangeable, so its
+solved weights are 0.42 off; the low-rank gain learns the smoothstep from the 6 key frames at its onset. Three
+things make it work together (a numpy prototype on this pair, the low-rank gain alone, held-out weight rel):
+(1) one curve for all shapes; (2) an edited weight clipped at its bound counted as censored (two of the 20 key
+frames clip at 1 and would bend the curve); (3) the Matern 5/2 kernel. With the squared exponential and no
+censoring 0.096, Matern alone 0.094, censoring alone 0.138 (the squared exponential rings around the onset the
+censoring leaves sharp; no length-scale of it does better than 0.10), both 0.076. Its auto
+estimate is a nested leave-one-out (the factorisation and the choice of inputs redone without each key frame):
+the closed-form one, blind to the choice of inputs, picked it on ICT + Face Cap exaggerate_open where it then
+lost (0.224 against the gain GP's 0.133). The rest of this pair's error is information the key frames do not
+hold: mouthPress_L/R and mouthRollUpper/Lower are 0 on every key frame with the jaw open, so nothing can learn
+that the edit scales them too; left unedited with every other shape exact, the error would be 0.076.
 """
 
 

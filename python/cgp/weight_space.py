@@ -31,11 +31,12 @@ all run by the C editor's weights path (cgp_editor_edit_sequence_weights, cgp_ed
   decode is affine) and solved by the inverse rig; for "both" those two combined as above; each of "weights"
   and "both" with any of the four parametrisations (nine candidates). The low-rank models' estimate is a
   nested leave-one-out (factorisation, choice of inputs and fit redone without each key frame): a closed-form
-  one would not count the choice of inputs, and picked them where they then failed. Constraints are left out of the estimate (they act
-  on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers".
+  one would not count the choice of inputs, and picked them where they then failed. Constraints are left out
+  of the estimate (they act on every frame alike). Fewer than MIN_KEYS_AUTO key frames: "markers"; the
+  low-rank models need more than MIN_KEYS_AUTO.
 
 The default, everywhere: ``EditSession.learn(space=None)`` on a rig sequence means DEFAULT_SPACE ("auto":
-better than "markers" on 8 of 9 (data, style) pairs of bench/results/quality.md, never worse than the best
+better than "markers" on 9 of 9 (data, style) pairs of bench/results/quality.md, never worse than the best
 space by more than the table's last line says); learning always fits the weight-space GP when it can, saves
 it with the space chosen in the style file (the 'WSPC' section), and ``EditSession.apply(space=None)``,
 ``StyleModel.apply(space=None)``, the studio, the command line and an engine's cgp_editor (its default

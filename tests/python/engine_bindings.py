@@ -257,12 +257,12 @@ def assert_weights_match(out_path, reports_path, reference, atol=1e-6):
 WEIGHT_SPACE_NAMES = ("style", "markers", "weights", "both")
 
 
-def weight_space_case(folder, frames=90):
+def weight_space_case(folder, frames=90, model=None):
     """A style learnt on a rig take of the sample face (edits made in weight space: brows up as the jaw opens,
-    so the style carries a weight-space GP), saved to folder/rig_style.cgps; the rig at the markers and the take's
-    weights as rig.bin / weights.bin (the CGPG / CGPW files of rig_case); with Python's
-    StyleModel.apply(sequence, space=s).weights for each of WEIGHT_SPACE_NAMES ("style": space=None):
-    (style_path, rig_path, weights_path, {space: weights F x K})."""
+    so the style carries a weight-space model: the low-rank additive one auto chooses, or `model` when given),
+    saved to folder/rig_style.cgps; the rig at the markers and the take's weights as rig.bin / weights.bin (the
+    CGPG / CGPW files of rig_case); with Python's StyleModel.apply(sequence, space=s).weights for each of
+    WEIGHT_SPACE_NAMES ("style": space=None): (style_path, rig_path, weights_path, {space: weights F x K})."""
     folder = pathlib.Path(folder)
     rig = sample.face(seed=0).rig
     W = sample.performance(seed=0, frames=frames).weights
@@ -278,8 +278,14 @@ def weight_space_case(folder, frames=90):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         style = session.learn()
+        if model is not None:
+            frames_ = np.array(sorted(session.edits))
+            cgp.weight_space.learn(style, seq, frames_, np.stack([session.edits[f] for f in frames_]), "auto",
+                                   model=model)
         refs = {s: style.apply(seq, space=None if s == "style" else s, mesh=False).weights for s in WEIGHT_SPACE_NAMES}
     assert style.weight_gp is not None
+    # the engines apply what was asked: the low-rank model by default (issue 15), else the one given
+    assert style.weight_model == (model or "lowrank_additive"), style.weight_model
     assert np.abs(refs["weights"] - refs["markers"]).max() > 1e-3  # the spaces differ: the test can tell them apart
     style.save(folder / "rig_style.cgps")
     K, mv = rig.n_shapes, rig.marker_vertices

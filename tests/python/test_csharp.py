@@ -148,9 +148,9 @@ def test_csharp_bad_constraints_raise_the_right_exceptions(style_file):
     check_driver_run(r, 17)
 
 
-@pytest.fixture(scope="module")
-def rig_style_case(tmp_path_factory):
-    return weight_space_case(tmp_path_factory.mktemp("weight_space"))
+@pytest.fixture(scope="module", params=[None, "gain"], ids=["low-rank", "gain"])
+def rig_style_case(tmp_path_factory, request):
+    return weight_space_case(tmp_path_factory.mktemp("weight_space"), model=request.param)
 
 
 def test_csharp_weight_spaces_like_python(rig_style_case, tmp_path):

@@ -140,9 +140,9 @@ def test_wasm_bad_constraints_raise_the_right_exceptions(style_file):
     check_driver_run(r, 19)
 
 
-@pytest.fixture(scope="module")
-def rig_style_case(tmp_path_factory):
-    return weight_space_case(tmp_path_factory.mktemp("weight_space"))
+@pytest.fixture(scope="module", params=[None, "gain"], ids=["low-rank", "gain"])
+def rig_style_case(tmp_path_factory, request):
+    return weight_space_case(tmp_path_factory.mktemp("weight_space"), model=request.param)
 
 
 def test_wasm_weight_spaces_like_python(rig_style_case, tmp_path):
