@@ -42,24 +42,34 @@ static int solve_small(size_t r, double *N, const double *b, double *x) {
     return 1;
 }
 
-/* Q (K x r, row-major) = the leading r eigenvectors of G = D^T D (K x K) by subspace iteration from the r
- * unit vectors of G's largest diagonal entries (the most edited shapes): deterministic, no LAPACK. */
-static void leading_directions(size_t K, size_t r, const double *G, double *Q, double *T) {
+/* Q (K x r, row-major) = the leading r right singular vectors of Dm (n x K: the observed edits the model can
+ * explain, others 0) by subspace iteration on Dm^T Dm, applied as Dm^T (Dm Q) (never K x K), from the unit
+ * vectors of the r most edited shapes: deterministic, no LAPACK. T: K x r, Y: n x r scratch. */
+static void leading_directions(size_t n, size_t K, size_t r, const double *Dm, double *Q, double *T, double *Y) {
     memset(Q, 0, K * r * sizeof *Q);
-    for (size_t j = 0; j < r; ++j) { /* e_k for the j-th largest diagonal entry not yet taken */
+    for (size_t j = 0; j < r; ++j) { /* e_k for the j-th largest column norm not yet taken */
         size_t best = K;
+        double best_sq = -1;
         for (size_t k = 0; k < K; ++k) {
             int taken = 0;
             for (size_t m = 0; m < j; ++m) taken |= Q[k * r + m] != 0;
-            if (!taken && (best == K || G[k * K + k] > G[best * K + best])) best = k;
+            double sq = 0;
+            for (size_t i = 0; i < n; ++i) sq += Dm[i * K + k] * Dm[i * K + k];
+            if (!taken && sq > best_sq) best = k, best_sq = sq;
         }
         if (best < K) Q[best * r + j] = 1;
     }
     for (int round = 0; round < SUBSPACE_ROUNDS; ++round) {
-        for (size_t k = 0; k < K; ++k) /* T = G Q */
+        for (size_t i = 0; i < n; ++i) /* Y = Dm Q */
             for (size_t j = 0; j < r; ++j) {
                 double t = 0;
-                for (size_t m = 0; m < K; ++m) t += G[k * K + m] * Q[m * r + j];
+                for (size_t k = 0; k < K; ++k) t += Dm[i * K + k] * Q[k * r + j];
+                Y[i * r + j] = t;
+            }
+        for (size_t k = 0; k < K; ++k) /* T = Dm^T Y */
+            for (size_t j = 0; j < r; ++j) {
+                double t = 0;
+                for (size_t i = 0; i < n; ++i) t += Dm[i * K + k] * Y[i * r + j];
                 T[k * r + j] = t;
             }
         for (size_t j = 0; j < r; ++j) { /* Gram-Schmidt, twice for the last bits of orthogonality */
@@ -159,7 +169,6 @@ static cgp_status check_factor_args(size_t n, size_t K, const double *w_in, cons
                         CGP_WEIGHT_MAX_RANK, n, K);
     size_t nk = 0;
     CGP_TRY(cgp_check_mul(n, K, &nk, "n x K", err));
-    CGP_TRY(cgp_check_mul(K, K, &nk, "K x K", err));
     CGP_TRY(cgp_check_finite_rows(w_in, n, K, 1, 0, "weights_in", "shape", err));
     CGP_TRY(cgp_check_finite_rows(w_ed, n, K, 1, 0, "weights_edited", "shape", err));
     if (lo) CGP_TRY(cgp_check_finite(lo, K, "lower", err));
@@ -191,27 +200,20 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     const size_t r = rank;
     cgp_allocator a = cgp_allocator_or_default(NULL);
     double *D = cgp_alloc_array(&a, n * K, sizeof *D);
-    double *G = cgp_alloc_array(&a, K * K, sizeof *G);
+    double *Dm = cgp_alloc_array(&a, n * K, sizeof *Dm);
     double *T = cgp_alloc_array(&a, K * r, sizeof *T);
+    double *Y = cgp_alloc_array(&a, n * r, sizeof *Y);
     unsigned char *obs = cgp_alloc_array(&a, n * K, 1);
     cgp_status st = CGP_OK;
-    if (!D || !G || !T || !obs) {
+    if (!D || !Dm || !T || !Y || !obs) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_weight_factor: out of memory");
         goto done;
     }
     observed_entries(n, K, weights_in, weights_edited, lower, upper, D, obs);
     factor_problem p = {n, K, r, D, model == CGP_WEIGHT_MODEL_LOWRANK_GAIN ? weights_in : NULL, obs};
     /* the start: the leading directions of the observed edits (the multiplier's zeros left out) */
-    for (size_t k = 0; k < K; ++k)
-        for (size_t m = 0; m <= k; ++m) {
-            double t = 0;
-            for (size_t i = 0; i < n; ++i) {
-                const int ok = obs[i * K + k] && obs[i * K + m] && multiplier(&p, i, k) != 0 && multiplier(&p, i, m) != 0;
-                if (ok) t += D[i * K + k] * D[i * K + m];
-            }
-            G[k * K + m] = G[m * K + k] = t;
-        }
-    leading_directions(K, r, G, loadings_out, T);
+    for (size_t i = 0; i < n * K; ++i) Dm[i] = obs[i] && multiplier(&p, i / K, i % K) != 0 ? D[i] : 0.0;
+    leading_directions(n, K, r, Dm, loadings_out, T, Y);
     double N[CGP_WEIGHT_MAX_RANK * CGP_WEIGHT_MAX_RANK], b[CGP_WEIGHT_MAX_RANK];
     double prev = INFINITY, total = 0;
     for (size_t i = 0; i < n * K; ++i) total += obs[i] ? D[i] * D[i] : 0.0;
@@ -244,8 +246,9 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     }
 done:
     cgp_free(&a, D);
-    cgp_free(&a, G);
+    cgp_free(&a, Dm);
     cgp_free(&a, T);
+    cgp_free(&a, Y);
     cgp_free(&a, obs);
     if (st == CGP_OK) cgp_ok(err);
     return st;
