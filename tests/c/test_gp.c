@@ -213,16 +213,16 @@ TEST(test_fixed_theta_matches_reference) {
     }
 }
 
-/* d NLML / d log theta against central differences, for iso, ard and learnt noise. */
+/* d NLML / d log theta against central differences, for iso, ard and learnt noise, both kernels. */
 TEST(test_nlml_gradient) {
     enum { NMAX = 70, D = 3, DO = 2 };
     double S[NMAX * D], T[NMAX * DO];
     /* 12: Ky^-1 by the library's small-n loops; 70: by LAPACK's dpotri */
-    for (int variant = 0; variant < 6; ++variant) {
-        const size_t N = variant < 3 ? 12 : 70;
+    for (int variant = 0; variant < 12; ++variant) {
+        const size_t N = variant % 6 < 3 ? 12 : 70;
         make_data(N, D, DO, S, T);
         int ard = variant % 3 == 1, ln = variant % 3 == 2;
-        cgp_gp *gp = make_gp(CGP_GP_MEAN_ZERO, ard, ln);
+        cgp_gp *gp = variant < 6 ? make_gp(CGP_GP_MEAN_ZERO, ard, ln) : make_matern_gp(CGP_GP_MEAN_ZERO, ard, ln);
         size_t nt = cgp_gp_n_theta(gp, D);
         double theta[8] = {0}, g[8], tp[8];
         for (size_t i = 0; i < nt; ++i) theta[i] = 0.8 + 0.25 * (double)i;
@@ -269,6 +269,26 @@ TEST(test_neg_log_prob_gradient) {
     cgp_gp_destroy(gp);
 }
 
+/* A fitted GP's theta is a local optimum of the NLML: its gradient vanishes and no 5% step of one coordinate
+ * is better. */
+static void check_fit_is_an_optimum(const cgp_gp *gp, size_t D) {
+    cgp_error e;
+    size_t nt = cgp_gp_n_theta(gp, D);
+    double th[8], g[8], f, tp[8];
+    CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
+    CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
+    for (size_t i = 0; i < nt; ++i) {
+        CHECK(fabs(g[i]) <= 1e-3 * fmax(1.0, fabs(f)));
+        for (int sgn = -1; sgn <= 1; sgn += 2) {
+            memcpy(tp, th, sizeof tp);
+            tp[i] *= exp(0.05 * sgn);
+            double fp;
+            CHECK_STATUS(cgp_gp_nlml(gp, tp, &fp, NULL, &e), CGP_OK, e);
+            CHECK(fp >= f - 1e-9);
+        }
+    }
+}
+
 /* After fit: the optimum is no worse than the starts and than perturbations around it, and its gradient
  * vanishes on the free coordinates. */
 TEST(test_fit_optimum) {
@@ -287,20 +307,7 @@ TEST(test_fit_optimum) {
         cgp_error e;
         CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
         CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
-        size_t nt = cgp_gp_n_theta(gp, D);
-        double th[8], g[8], f, tp[8];
-        CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
-        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
-        for (size_t i = 0; i < nt; ++i) {
-            CHECK(fabs(g[i]) <= 1e-3 * fmax(1.0, fabs(f)));
-            for (int sgn = -1; sgn <= 1; sgn += 2) {
-                memcpy(tp, th, sizeof tp);
-                tp[i] *= exp(0.05 * sgn);
-                double fp;
-                CHECK_STATUS(cgp_gp_nlml(gp, tp, &fp, NULL, &e), CGP_OK, e);
-                CHECK(fp >= f - 1e-9);
-            }
-        }
+        check_fit_is_an_optimum(gp, D);
         cgp_gp_destroy(gp);
     }
 }
@@ -1298,42 +1305,6 @@ TEST(test_matern_matches_reference) {
     }
 }
 
-/* d NLML / d log theta of the Matern kernel against central differences: iso, ARD and learnt noise, at n = 12 (Ky^-1
- * by the small-n loops) and 70 (dpotri). */
-TEST(test_matern_nlml_gradient) {
-    enum { NMAX = 70, D = 3, DO = 2 };
-    double S[NMAX * D], T[NMAX * DO];
-    for (int variant = 0; variant < 6; ++variant) {
-        const size_t N = variant < 3 ? 12 : 70;
-        make_data(N, D, DO, S, T);
-        int ard = variant % 3 == 1, ln = variant % 3 == 2;
-        cgp_gp *gp = make_matern_gp(CGP_GP_MEAN_ZERO, ard, ln);
-        size_t nt = cgp_gp_n_theta(gp, D);
-        double theta[8] = {0}, g[8], tp[8];
-        for (size_t i = 0; i < nt; ++i) theta[i] = 0.8 + 0.25 * (double)i;
-        if (ln) theta[nt - 1] = 0.05;
-        cgp_error e;
-        CHECK_STATUS(cgp_gp_fit(gp, N, D, S, DO, T, theta, 0, &e), CGP_OK, e);
-        double f;
-        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
-        for (size_t i = 0; i < nt; ++i) {
-            const double h = 1e-5;
-            double fp, fm;
-            memcpy(tp, theta, sizeof tp);
-            tp[i] = theta[i] * exp(h);
-            cgp_gp_nlml(gp, tp, &fp, NULL, &e);
-            tp[i] = theta[i] * exp(-h);
-            cgp_gp_nlml(gp, tp, &fm, NULL, &e);
-            double fd = (fp - fm) / (2 * h);
-            CHECK(fabs(g[i] - fd) <= 1e-6 * fmax(1.0, fabs(fd)));
-            if (!(fabs(g[i] - fd) <= 1e-6 * fmax(1.0, fabs(fd))))
-                fprintf(stderr, "  variant %d theta[%zu]: analytic %.10g, central differences %.10g\n", variant, i,
-                        g[i], fd);
-        }
-        cgp_gp_destroy(gp);
-    }
-}
-
 /* A Matern fit (multi-start; at N = 160 the coarse runs use the 128-frame subset): its gradient vanishes and no
  * perturbation is better; predictions bit-identical for 1 and 2 threads, batch and single frames, the portable
  * and AVX2 kernels, mean only and variance only. */
@@ -1354,20 +1325,7 @@ TEST(test_matern_fit_and_threads) {
         cgp_error e;
         CHECK_STATUS(cgp_gp_create(&o, &gp, &e), CGP_OK, e);
         CHECK_STATUS(cgp_gp_fit(gp, N, D, S, D, T, NULL, 1, &e), CGP_OK, e);
-        size_t nt = cgp_gp_n_theta(gp, D);
-        double th[8], g[8], f, tp[8];
-        CHECK_STATUS(cgp_gp_get_theta(gp, th, nt, &e), CGP_OK, e);
-        CHECK_STATUS(cgp_gp_nlml(gp, NULL, &f, g, &e), CGP_OK, e);
-        for (size_t i = 0; i < nt; ++i) {
-            CHECK(fabs(g[i]) <= 1e-3 * fmax(1.0, fabs(f)));
-            for (int sgn = -1; sgn <= 1; sgn += 2) {
-                memcpy(tp, th, sizeof tp);
-                tp[i] *= exp(0.05 * sgn);
-                double fp;
-                CHECK_STATUS(cgp_gp_nlml(gp, tp, &fp, NULL, &e), CGP_OK, e);
-                CHECK(fp >= f - 1e-9);
-            }
-        }
+        check_fit_is_an_optimum(gp, D);
         static double U1[M * D], U2[M * D], V1[M], V2[M];
         CHECK_STATUS(cgp_gp_predict(gp, M, X, U1, V1, 1, &e), CGP_OK, e);
         CHECK_STATUS(cgp_gp_predict(gp, M, X, U2, V2, 2, &e), CGP_OK, e);
@@ -1645,7 +1603,6 @@ int main(void) {
     RUN(test_median_distance);
     RUN(test_fit_progress_and_cancel);
     RUN(test_matern_matches_reference);
-    RUN(test_matern_nlml_gradient);
     RUN(test_matern_fit_and_threads);
     RUN(test_matern_subset_runs);
     RUN(test_matern_far_frames);

@@ -450,19 +450,20 @@ def test_more_starts_never_worse_and_max_iter_is_respected(rng):
     assert g.neg_log_marginal_likelihood() < g.neg_log_marginal_likelihood(start)
 
 
+@pytest.mark.parametrize("kernel", ["se", "matern52"])
 @pytest.mark.parametrize("mean,ard", [("identity", False), ("identity", True), ("zero", False)])
-def test_loo_residuals_equal_refits_without_each_pair(rng, mean, ard):
+def test_loo_residuals_equal_refits_without_each_pair(rng, mean, ard, kernel):
     """cgp_gp_loo_residuals against an independent reference: for each i, a GP fitted at the same theta and
     noise on the other N - 1 pairs, predicting pair i."""
     S = rng.normal(size=(9, 3))
     T = S + 0.3 * np.sin(S) + 0.05 * rng.normal(size=S.shape)
-    gp = GP(mean=mean, ard=ard).fit(S, T)
+    gp = GP(mean=mean, ard=ard, kernel=kernel).fit(S, T)
     assert gp.jitter == 0.0
     r = gp.loo_residuals()
     for i in range(len(S)):
         keep = np.arange(len(S)) != i
-        other = GP(noise=gp.noise, mean=mean, ard=ard, max_jitter=0.0).fit(S[keep], T[keep], theta=gp.theta,
-                                                                         optimize=False)
+        other = GP(noise=gp.noise, mean=mean, ard=ard, kernel=kernel, max_jitter=0.0).fit(
+            S[keep], T[keep], theta=gp.theta, optimize=False)
         U, _ = other.predict(S[i:i + 1])
         Y = T[i] - (S[i] if mean == "identity" else 0.0)
         np.testing.assert_allclose(r[i], Y - (U[0] - (S[i] if mean == "identity" else 0.0)), atol=1e-10)

@@ -13,6 +13,7 @@ from cgp.gp import kernel_matrix
 
 sk_gp = pytest.importorskip("sklearn.gaussian_process")
 from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel  # noqa: E402
+from test_style_hostile import small_style  # noqa: E402
 
 
 def GP(**kw):
@@ -146,22 +147,6 @@ def test_kernel_matrix_equals_the_formula(rng, ard):
     np.testing.assert_allclose(gp.predict(S)[0], T, atol=1e-6)  # noise-free: interpolates
 
 
-@pytest.mark.parametrize("mean,ard", [("identity", False), ("identity", True), ("zero", False)])
-def test_loo_residuals_equal_refits_without_each_pair(rng, mean, ard):
-    S = rng.normal(size=(9, 3))
-    T = S + 0.3 * np.sin(S) + 0.05 * rng.normal(size=S.shape)
-    gp = GP(mean=mean, ard=ard).fit(S, T)
-    assert gp.jitter == 0.0 and gp.kernel == "matern52"
-    r = gp.loo_residuals()
-    for i in range(len(S)):
-        keep = np.arange(len(S)) != i
-        other = GP(noise=gp.noise, mean=mean, ard=ard, max_jitter=0.0).fit(S[keep], T[keep], theta=gp.theta,
-                                                                         optimize=False)
-        U, _ = other.predict(S[i:i + 1])
-        Y = T[i] - (S[i] if mean == "identity" else 0.0)
-        np.testing.assert_allclose(r[i], Y - (U[0] - (S[i] if mean == "identity" else 0.0)), atol=1e-10)
-
-
 # ---------------------------------------------------------------- options, copies, style files
 
 def test_kernel_option_round_trips_through_c(rng):
@@ -179,13 +164,7 @@ def test_kernel_option_round_trips_through_c(rng):
 
 @pytest.fixture(scope="module")
 def matern_style():
-    seq = sample.sequence(0, frames=40)
-    s = cgp.EditSession(seq)
-    for f in (0, 13, 26, 39):
-        e = seq.markers[f].copy()
-        e[:30, 1] += 0.8
-        s.edit(f, e)
-    return seq, s.learn(max_iter=40, ard=False, kernel="matern52")
+    return small_style(ard=False, kernel="matern52")
 
 
 def test_style_file_keeps_the_kernel_and_the_predictions_bit_for_bit(matern_style):

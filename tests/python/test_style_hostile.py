@@ -34,15 +34,20 @@ def assemble(header, sections):
     return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)) & 0xFFFFFFFF)
 
 
-@pytest.fixture(scope="module")
-def blob():
+def small_style(**learn_options):
+    """The sample's 40 frames with 4 key frames edited (30 markers up) and learnt: (sequence, style)."""
     seq = sample.sequence(0, frames=40)
     s = cgp.EditSession(seq)
     for f in (0, 13, 26, 39):
         e = seq.markers[f].copy()
         e[:30, 1] += 0.8
         s.edit(f, e)
-    data = s.learn(max_iter=40).to_bytes()
+    return seq, s.learn(max_iter=40, **learn_options)
+
+
+@pytest.fixture(scope="module")
+def blob():
+    data = small_style()[1].to_bytes()
     sections, end = parse(data)
     assert [t for t, *_ in sections][-1] == b"WSPC" and end + 4 == len(data)
     return data
