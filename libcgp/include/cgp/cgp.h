@@ -1040,7 +1040,8 @@ typedef struct cgp_style_opts {
     const double *key_markers;
     size_t n_key_frames;
     /* The weight-space model of a style learnt on a rig sequence (issue 15; NULL, the default: none): a fitted
-     * GP with identity mean from a frame's input rig weights (K) to its edited weights (K), copied and saved
+     * GP from a frame's input rig weights (K) to its edited weights (K) or their relative edit (the per-shape
+     * models), or from a few of its weights to the latent curves of a LOWRANK model (below), copied and saved
      * in the file ('WSPC' section); weight_space, the space an editor's weights path edits in by default
      * (CGP_WEIGHT_SPACE_*; WEIGHTS and BOTH need weight_gp); weight_prior, BOTH's pull toward the GP's
      * prediction (mu > 0, finite; unit-free as cgp_rig_solve_opts.smooth); weight_model, what the GP predicts
