@@ -192,6 +192,15 @@ static void observed_entries(size_t n, size_t K, const double *w_in, const doubl
         }
 }
 
+/* e with max |x_i| = m 2^e, m in [0.5, 1) (0 when every x_i is 0). */
+static int max_exponent(const double *x, size_t count) {
+    double m = 0;
+    for (size_t i = 0; i < count; ++i) m = fmax(m, fabs(x[i]));
+    int e = 0;
+    if (m > 0) frexp(m, &e);
+    return e;
+}
+
 cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const double *weights_edited,
                              const double *lower, const double *upper, int model, size_t rank, double *latent_out,
                              double *loadings_out, unsigned char *determined_out, cgp_error *err) {
@@ -204,13 +213,21 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     double *T = cgp_alloc_array(&a, K * r, sizeof *T);
     double *Y = cgp_alloc_array(&a, n * r, sizeof *Y);
     unsigned char *obs = cgp_alloc_array(&a, n * K, 1);
+    const int gain = model == CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+    double *P = gain ? cgp_alloc_array(&a, n * K, sizeof *P) : NULL;
     cgp_status st = CGP_OK;
-    if (!D || !Dm || !T || !Y || !obs) {
+    if (!D || !Dm || !T || !Y || !obs || (gain && !P)) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_weight_factor: out of memory");
         goto done;
     }
     observed_entries(n, K, weights_in, weights_edited, lower, upper, D, obs);
-    factor_problem p = {n, K, r, D, model == CGP_WEIGHT_MODEL_LOWRANK_GAIN ? weights_in : NULL, obs};
+    /* unit-free: D and P scaled by powers of two to a largest |entry| in [0.5, 1) (exact), U scaled back at the
+     * end; the start's subspace iteration squares D twice and under/overflowed beyond ~1e+-77 (A = 0) */
+    const int eD = max_exponent(D, n * K), eP = gain ? max_exponent(weights_in, n * K) : 0;
+    for (size_t i = 0; i < n * K; ++i) D[i] = ldexp(D[i], -eD);
+    if (gain)
+        for (size_t i = 0; i < n * K; ++i) P[i] = ldexp(weights_in[i], -eP);
+    factor_problem p = {n, K, r, D, P, obs};
     /* the start: the leading directions of the observed edits (the multiplier's zeros left out) */
     for (size_t i = 0; i < n * K; ++i) Dm[i] = obs[i] && multiplier(&p, i / K, i % K) != 0 ? D[i] : 0.0;
     leading_directions(n, K, r, Dm, loadings_out, T, Y);
@@ -227,6 +244,12 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     }
     for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b); /* U matches A */
     normalise(n, K, r, latent_out, loadings_out);
+    for (size_t i = 0; i < n * r; ++i) latent_out[i] = ldexp(latent_out[i], eD - eP);
+    for (size_t i = 0; i < n * r; ++i)
+        if (!isfinite(latent_out[i])) { /* a gain of edits ~1e300 on weights ~1e-300 */
+            st = cgp_fail(err, CGP_ERR_NONFINITE, "cgp_weight_factor: the latent values overflow");
+            goto done;
+        }
     if (determined_out) { /* a key frame's u is pinned when every latent direction meets an observed entry */
         double top = 0;
         for (size_t i = 0; i < n; ++i) {
@@ -250,6 +273,7 @@ done:
     cgp_free(&a, T);
     cgp_free(&a, Y);
     cgp_free(&a, obs);
+    cgp_free(&a, P);
     if (st == CGP_OK) cgp_ok(err);
     return st;
 }

@@ -65,6 +65,25 @@ def test_factor_reaches_the_least_squares_optimum(gain, scale):
     assert obs.sum() < obs.size  # some entries were censored (at 0 or 1)
 
 
+@pytest.mark.parametrize("gain", [False, True])
+@pytest.mark.parametrize("scale", [2.0 ** -300, 1e-100, 1e100, 2.0 ** 300])
+def test_factor_is_unit_free_at_extreme_scales(gain, scale):
+    """Weights and bounds of any magnitude factorise as at 1 (the start's subspace iteration squares the edits
+    twice: unscaled, edits below ~1e-77 or above ~1e77 gave A = U = 0, nothing determined, no error)."""
+    rng = np.random.default_rng(1)
+    W = rng.uniform(0.05, 0.6, (15, 7))
+    a = np.array([0.3, -1.0, 0.5, 0.0, 0.8, 0.2, -0.4])
+    E = W + (W if gain else 1.0) * np.outer(np.sin(3 * W[:, 2]), a) * 0.3
+    lo, hi = np.full(7, -1.0), np.full(7, 2.0)
+    U1, A1, det1 = _cgp.weight_factor(W, E, lo, hi, GAIN if gain else ADD, 1)
+    U, A, det = _cgp.weight_factor(W * scale, E * scale, lo * scale, hi * scale, GAIN if gain else ADD, 1)
+    assert det.all() and (det == det1).all()
+    np.testing.assert_allclose(A, A1, rtol=1e-12)
+    np.testing.assert_allclose(U, U1 * (1.0 if gain else scale), rtol=1e-12)
+    if np.log2(scale) % 1 == 0:  # a power of two: the same bits
+        assert (A == A1).all() and (U == U1 * (1.0 if gain else scale)).all()
+
+
 def test_factor_censors_edits_that_hit_a_bound():
     """A gain of 2 on weights near 0.7 clips at 1: counted as observed, the clipped frames would pull the
     curve down; censored, the curve is the unclipped one exactly."""
