@@ -10,15 +10,16 @@
 #define SUBSPACE_ROUNDS 60
 
 /* x (r values) = N^-1 b for a small symmetric positive semi-definite N (r x r, overwritten), with a ridge of
- * 1e-12 of its mean diagonal so that a direction nothing observed pins stays 0. 0 when N is 0 (x = 0). */
-static int solve_small(size_t r, double *N, const double *b, double *x) {
+ * 1e-12 of its mean diagonal so that a direction nothing observed pins stays 0, plus `floor` (see
+ * ridge_floor). 0 when N is 0 (x = 0). */
+static int solve_small(size_t r, double *N, const double *b, double *x, double floor) {
     double tr = 0;
     for (size_t j = 0; j < r; ++j) tr += N[j * r + j];
     if (!(tr > 0)) {
         for (size_t j = 0; j < r; ++j) x[j] = 0;
         return 0;
     }
-    for (size_t j = 0; j < r; ++j) N[j * r + j] += 1e-12 * tr / (double)r;
+    for (size_t j = 0; j < r; ++j) N[j * r + j] += 1e-12 * tr / (double)r + floor;
     for (size_t j = 0; j < r; ++j) { /* Cholesky, lower, in place */
         for (size_t k = 0; k < j; ++k) {
             double t = N[j * r + k];
@@ -96,8 +97,21 @@ typedef struct factor_problem {
 
 static double multiplier(const factor_problem *p, size_t i, size_t k) { return p->P ? p->P[i * p->K + k] : 1.0; }
 
-/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys). */
-static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b) {
+/* 1e-16 (rounding, squared: a bias of 1e-12 where multipliers are 0.01) of the largest normal matrix's mean
+ * diagonal any row could have (|multiplier| <= 1 once scaled): rows of `count` x r. A shape whose every observed entry has a multiplier of ~0 where the latent values are not
+ * (a weight at 0 on the edited keys, its rounding noise of 1e-16 where nothing was edited) got a loading of
+ * noise / noise, often the largest, which normalise made 1: a shape never edited was then edited wildly
+ * wherever its weight is not 0. Relative to the whole factor, such a row stays ~0. */
+static double ridge_floor(const double *X, size_t count, size_t r) {
+    double s = 0;
+    for (size_t i = 0; i < count * r; ++i) s += X[i] * X[i];
+    return 1e-16 * s / (double)r;
+}
+
+/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys); floor: ridge_floor of
+ * the other factor. */
+static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b,
+                      double floor) {
     const size_t r = p->r;
     memset(N, 0, r * r * sizeof *N);
     memset(b, 0, r * sizeof *b);
@@ -109,10 +123,11 @@ static int update_key(const factor_problem *p, const double *A, size_t i, double
             for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * A[k * r + a] * A[k * r + c];
         }
     }
-    return solve_small(r, N, b, u);
+    return solve_small(r, N, b, u, floor);
 }
 
-static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b) {
+static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b,
+                         double floor) {
     const size_t r = p->r;
     memset(N, 0, r * r * sizeof *N);
     memset(b, 0, r * sizeof *b);
@@ -124,7 +139,7 @@ static void update_shape(const factor_problem *p, const double *U, size_t k, dou
             for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * U[i * r + a] * U[i * r + c];
         }
     }
-    solve_small(r, N, b, a_row);
+    solve_small(r, N, b, a_row, floor);
 }
 
 static double residual_sq(const factor_problem *p, const double *U, const double *A) {
@@ -235,14 +250,17 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     double prev = INFINITY, total = 0;
     for (size_t i = 0; i < n * K; ++i) total += obs[i] ? D[i] * D[i] : 0.0;
     for (int round = 0; round < FACTOR_MAX_ROUNDS; ++round) {
-        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b);
-        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b);
+        const double fa = ridge_floor(loadings_out, K, r);
+        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa);
+        const double fu = ridge_floor(latent_out, n, r);
+        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b, fu);
         const double res = residual_sq(&p, latent_out, loadings_out);
         /* converged: no progress (ALS never increases it but by rounding), or exact to rounding */
         if (!(res < prev * (1 - 1e-12)) || res <= 1e-28 * total) break;
         prev = res;
     }
-    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b); /* U matches A */
+    const double fa = ridge_floor(loadings_out, K, r);
+    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa); /* U matches A */
     normalise(n, K, r, latent_out, loadings_out);
     for (size_t i = 0; i < n * r; ++i) latent_out[i] = ldexp(latent_out[i], eD - eP);
     for (size_t i = 0; i < n * r; ++i)

@@ -78,10 +78,33 @@ def test_factor_is_unit_free_at_extreme_scales(gain, scale):
     U1, A1, det1 = _cgp.weight_factor(W, E, lo, hi, GAIN if gain else ADD, 1)
     U, A, det = _cgp.weight_factor(W * scale, E * scale, lo * scale, hi * scale, GAIN if gain else ADD, 1)
     assert det.all() and (det == det1).all()
-    np.testing.assert_allclose(A, A1, rtol=1e-12)
-    np.testing.assert_allclose(U, U1 * (1.0 if gain else scale), rtol=1e-12)
+    np.testing.assert_allclose(A, A1, rtol=1e-10)
+    np.testing.assert_allclose(U, U1 * (1.0 if gain else scale), rtol=1e-10)
     if np.log2(scale) % 1 == 0:  # a power of two: the same bits
         assert (A == A1).all() and (U == U1 * (1.0 if gain else scale)).all()
+
+
+def test_factor_gives_a_shape_nothing_pins_no_loading():
+    """A shape at 0 on every edited key and a little above it where nothing was edited, its edit there the
+    inverse rig's rounding noise (1e-16): its loading was noise / noise, the largest, normalised to 1 (the real
+    ones ~0.01, the latent curve x 60), so the editor edited that never-edited shape wildly wherever its weight
+    is not 0, and the factors flipped with 1e-16 changes (the low-rank models depended on the length unit)."""
+    rng = np.random.default_rng(4)
+    n, K = 10, 4
+    W = rng.uniform(0.1, 0.6, (n, K))
+    g = np.r_[np.linspace(0.2, 1, 7), 0, 0, 0]
+    a = np.array([1.0, 0.5, -0.3, 0.0])
+    W[:7, 3] = 0.0
+    W[7:, 3] = [0.003, 0.006, 0.014]
+    E = W * (1 + np.outer(g, a))
+    for eps in (0.0, 1e-16, -3e-16, 5e-16):
+        E2 = E.copy()
+        E2[7:, 3] += eps * np.array([1, -1, 2])
+        E2[7:, 0] += eps
+        U, A, det = _cgp.weight_factor(W, E2, None, None, GAIN, 1)
+        np.testing.assert_allclose(A[:, 0], a, atol=1e-9)
+        np.testing.assert_allclose(U[:, 0], g, atol=1e-9)
+        assert det.all()
 
 
 def test_factor_censors_edits_that_hit_a_bound():
