@@ -226,7 +226,7 @@ def learn(style, sequence, frames, edited, space, threads: int = 0, model: str |
     space and model chosen (`space`, None = DEFAULT_SPACE; "auto" resolved here; `model` None: the lower
     leave-one-out error for that space, or "additive" / "gain"). Sets style.weight_* (saved with the style)."""
     space = check_space(space) or DEFAULT_SPACE
-    if model is not None and model not in MODEL_CODES:
+    if model is not None and not (isinstance(model, str) and model in MODEL_CODES):  # (a list is unhashable)
         raise InvalidArgumentError(f"model must be None or one of {list(MODEL_CODES)}, got {model!r}")
     if not is_rig_sequence(sequence):
         return

@@ -284,3 +284,14 @@ def test_a_damaged_low_rank_section_is_refused(gain_session):
     for b in bad:
         with pytest.raises(cgp.errors.FileFormatError, match="WSPC"):
             cgp.StyleModel.from_bytes(b)
+
+
+@pytest.mark.parametrize("bad", ["nope", 3, ["gain"], {"gain": 1}, b"gain"])
+def test_learn_refuses_a_bad_model_naming_it(gain_session, bad):
+    """model= of cgp.weight_space.learn: anything but None or a model's name is an InvalidArgumentError naming
+    `model` (a list was a bare TypeError 'unhashable type', from the dict lookup)."""
+    rig, W, Wt, keys, session = gain_session
+    frames = np.array(sorted(session.edits))
+    with pytest.raises(InvalidArgumentError, match="model must be None or one of"):
+        ws.learn(session.style, session.sequence, frames, np.stack([session.edits[f] for f in frames]), "weights",
+                 model=bad)
