@@ -861,7 +861,10 @@ static cgp_status weight_space_prior(const cgp_editor *e, editor_ws *w, const do
         for (size_t k = 0; k < K; ++k) {
             double edit = 0;
             for (size_t j = 0; j < r; ++j) edit += ws->loadings[k * r + j] * lat[j];
-            u[k] = x[k] + (gain ? x[k] : 1.0) * edit;
+            /* finite loadings and latent values can still overflow: a weight at 0 stays there (not 0 x Inf),
+             * and an edit of Inf - Inf is refused (the clip would pass a NaN on) */
+            u[k] = x[k] + (gain ? (x[k] != 0 ? x[k] * edit : 0.0) : edit);
+            if (isnan(u[k])) return cgp_fail(&w->err, CGP_ERR_NONFINITE, "weight space: the edit overflows");
         }
     } else {
         const int gain = ws->model == CGP_WEIGHT_MODEL_GAIN;

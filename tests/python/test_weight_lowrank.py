@@ -295,3 +295,41 @@ def test_learn_refuses_a_bad_model_naming_it(gain_session, bad):
     with pytest.raises(InvalidArgumentError, match="model must be None or one of"):
         ws.learn(session.style, session.sequence, frames, np.stack([session.edits[f] for f in frames]), "weights",
                  model=bad)
+
+
+@pytest.mark.parametrize("model", ["lowrank_gain", "lowrank_additive"])
+def test_an_overflowing_low_rank_edit_is_never_nan(gain_session, model):
+    """Finite but huge loadings (cgp_style_create takes any finite ones; a file's are only checked finite):
+    the edit A u overflows to +-Inf, and w + w (A u) at a weight of 0 (or +Inf - Inf over a rank) was NaN,
+    which the clip let through and the editor returned as OK. A weight at 0 stays there (the model's
+    definition); the rest are clipped into the bounds."""
+    rig, W, Wt, keys, session = gain_session
+    style = session.style
+    cols = [0]
+    X = W[keys][:, cols]
+    gp = cgp.GaussianProcess(mean="zero", kernel="matern52").fit(X, np.full((len(X), 1), 5.0))
+    A = np.where(np.arange(rig.n_shapes) % 2 == 0, 1e308, -1e308)[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        style._set_weight_space(gp, "weights", list(rig.names), {}, model=model, inputs=cols, loadings=A)
+    ed = cgp.Editor(style, target_neutral=rig.neutral[rig.marker_vertices])
+    ed.set_rig(rig)
+    ed.set_weight_space("weights")
+    for f in keys[:5]:
+        x = W[f].copy()
+        x[1::3] = 0.0
+        w = ed.edit_frame_weights(int(f), x)[0]
+        assert np.isfinite(w).all() and (w >= 0).all() and (w <= 1).all()
+        if model == "lowrank_gain":
+            assert (w[x == 0] == 0).all()
+    # rank 2, the two terms +Inf and -Inf: refused, naming the overflow
+    gp2 = cgp.GaussianProcess(mean="zero", kernel="matern52").fit(X, np.tile([5.0, -5.0], (len(X), 1)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        style._set_weight_space(gp2, "weights", list(rig.names), {}, model=model, inputs=cols,
+                                loadings=np.full((rig.n_shapes, 2), 1e308))
+    ed = cgp.Editor(style, target_neutral=rig.neutral[rig.marker_vertices])
+    ed.set_rig(rig)
+    ed.set_weight_space("weights")
+    with pytest.raises(NonFiniteError, match="overflows"):
+        ed.edit_frame_weights(int(keys[0]), W[keys[0]] + 0.01)
