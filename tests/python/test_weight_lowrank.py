@@ -333,3 +333,28 @@ def test_an_overflowing_low_rank_edit_is_never_nan(gain_session, model):
     ed.set_weight_space("weights")
     with pytest.raises(NonFiniteError, match="overflows"):
         ed.edit_frame_weights(int(keys[0]), W[keys[0]] + 0.01)
+
+
+def test_the_low_rank_models_do_not_depend_on_the_length_unit(gain_session):
+    """The rig in m and in km (markers x 1e-3, x 1e3): the key frames' edited weights differ by the inverse
+    rig's rounding (~1e-14), and the low-rank models (factors, inputs, nested leave-one-out) must not. A shape
+    pinned by nothing but that rounding took the largest loading, so U and A flipped sign with the unit."""
+    rig = gain_session[0]
+    W = cgp.sample.performance(seed=0, frames=120).weights
+    Wt = _exaggerate_open(W, list(rig.names))
+    keys = [3, 10, 20, 33, 41, 55, 60, 72, 80, 95, 101, 115]  # mouthFrown_R: 0 where the jaw opens
+    K = rig.n_shapes
+    lo, hi = np.zeros(K), np.ones(K)
+    fits = []
+    for s in (1.0, 1e-3, 1e3):
+        r = cgp.Rig(rig.neutral * s, rig.faces, rig.names, rig.deltas * s, marker_vertices=rig.marker_vertices,
+                    layout=rig.layout)
+        Wk = r.solve_weights(r.markers(Wt[keys]))
+        U, A, det = _cgp.weight_factor(W[keys], Wk, lo, hi, GAIN, 1)
+        m = ws.lowrank_fit(W[keys], Wk, lo, hi, "lowrank_gain")
+        fits.append((U, A, det, list(m.inputs), ws._lowrank_loo(W[keys], Wk, lo, hi, "lowrank_gain")))
+    for U, A, det, inputs, loo in fits[1:]:
+        assert (det == fits[0][2]).all() and inputs == fits[0][3]
+        np.testing.assert_allclose(A, fits[0][1], atol=1e-9)
+        np.testing.assert_allclose(U, fits[0][0], atol=1e-9)
+        np.testing.assert_allclose(loo, fits[0][4], atol=1e-7)
