@@ -352,7 +352,7 @@ class StyleModel:
                 units = canonical_unit(units, f"{where}: units")
             weight_shapes = meta.get("weight_shapes")
             weight_selection = meta.get("weight_selection") or {}
-            if weight_shapes is not None and (not isinstance(weight_shapes, list) or not isinstance(weight_selection, dict)):
+            if not isinstance(weight_selection, dict) or (weight_shapes is not None and not isinstance(weight_shapes, list)):
                 raise TypeError("weight_shapes must be a list and weight_selection an object")
         except (ValueError, KeyError, TypeError) as e:
             raise FileFormatError(f"{where}: the style's layout JSON is damaged ({e})") from None

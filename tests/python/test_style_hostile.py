@@ -136,6 +136,29 @@ def test_a_weight_space_gp_for_other_shapes_is_refused(blob):
         cgp.StyleModel.from_bytes(assemble(header, secs[:-1] + [(tag, ver, payload[:24] + gprc)]))
 
 
+@pytest.mark.parametrize("selection", [[1, 2], "x", 5])
+def test_a_weight_selection_that_is_not_an_object_is_refused(blob, selection):
+    """META's JSON weight_selection (how the weight space was chosen) must be an object: checked only with
+    weight_shapes, so a file without a weight-space model raised a bare TypeError / ValueError from dict()."""
+    import json
+    header, secs = pieces(blob)
+    tags = [t for t, _, _ in secs]
+    i = tags.index(b"META")
+    tag, ver, payload = secs[i]
+    M = struct.unpack_from("<Q", payload, 0)[0]
+    at = 20 + 24 * M
+    n = struct.unpack_from("<Q", payload, at)[0]
+    meta = json.loads(payload[at + 8:at + 8 + n])
+    meta.pop("weight_shapes", None)
+    meta["weight_selection"] = selection
+    js = json.dumps(meta).encode()
+    p = payload[:at] + struct.pack("<Q", len(js)) + js + payload[at + 8 + n:]
+    kept = [sec for sec in secs if sec[0] != b"WSPC"]
+    kept[[t for t, _, _ in kept].index(b"META")] = (tag, ver, p)
+    with pytest.raises(FileFormatError, match="JSON is damaged"):
+        cgp.StyleModel.from_bytes(assemble(header, kept))
+
+
 @pytest.mark.parametrize("which", [b"GPRC", b"WSPC"])
 def test_a_length_scale_whose_square_underflows_is_refused(blob, which):
     """Attack pass 7: theta_1 = 1e-200 in a style's GP (its 1 / l^2 overflows) loaded, predicted NaN, and
