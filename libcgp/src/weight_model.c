@@ -10,15 +10,16 @@
 #define SUBSPACE_ROUNDS 60
 
 /* x (r values) = N^-1 b for a small symmetric positive semi-definite N (r x r, overwritten), with a ridge of
- * 1e-12 of its mean diagonal so that a direction nothing observed pins stays 0. 0 when N is 0 (x = 0). */
-static int solve_small(size_t r, double *N, const double *b, double *x) {
+ * 1e-12 of its mean diagonal so that a direction nothing observed pins stays 0, plus `floor` (see
+ * ridge_floor). 0 when N is 0 (x = 0). */
+static int solve_small(size_t r, double *N, const double *b, double *x, double floor) {
     double tr = 0;
     for (size_t j = 0; j < r; ++j) tr += N[j * r + j];
     if (!(tr > 0)) {
         for (size_t j = 0; j < r; ++j) x[j] = 0;
         return 0;
     }
-    for (size_t j = 0; j < r; ++j) N[j * r + j] += 1e-12 * tr / (double)r;
+    for (size_t j = 0; j < r; ++j) N[j * r + j] += 1e-12 * tr / (double)r + floor;
     for (size_t j = 0; j < r; ++j) { /* Cholesky, lower, in place */
         for (size_t k = 0; k < j; ++k) {
             double t = N[j * r + k];
@@ -96,8 +97,21 @@ typedef struct factor_problem {
 
 static double multiplier(const factor_problem *p, size_t i, size_t k) { return p->P ? p->P[i * p->K + k] : 1.0; }
 
-/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys). */
-static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b) {
+/* 1e-16 (rounding, squared: a bias of 1e-12 where multipliers are 0.01) of the largest normal matrix's mean
+ * diagonal any row could have (|multiplier| <= 1 once scaled): rows of `count` x r. A shape whose every observed entry has a multiplier of ~0 where the latent values are not
+ * (a weight at 0 on the edited keys, its rounding noise of 1e-16 where nothing was edited) got a loading of
+ * noise / noise, often the largest, which normalise made 1: a shape never edited was then edited wildly
+ * wherever its weight is not 0. Relative to the whole factor, such a row stays ~0. */
+static double ridge_floor(const double *X, size_t count, size_t r) {
+    double s = 0;
+    for (size_t i = 0; i < count * r; ++i) s += X[i] * X[i];
+    return 1e-16 * s / (double)r;
+}
+
+/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys); floor: ridge_floor of
+ * the other factor. */
+static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b,
+                      double floor) {
     const size_t r = p->r;
     memset(N, 0, r * r * sizeof *N);
     memset(b, 0, r * sizeof *b);
@@ -109,10 +123,11 @@ static int update_key(const factor_problem *p, const double *A, size_t i, double
             for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * A[k * r + a] * A[k * r + c];
         }
     }
-    return solve_small(r, N, b, u);
+    return solve_small(r, N, b, u, floor);
 }
 
-static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b) {
+static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b,
+                         double floor) {
     const size_t r = p->r;
     memset(N, 0, r * r * sizeof *N);
     memset(b, 0, r * sizeof *b);
@@ -124,7 +139,7 @@ static void update_shape(const factor_problem *p, const double *U, size_t k, dou
             for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * U[i * r + a] * U[i * r + c];
         }
     }
-    solve_small(r, N, b, a_row);
+    solve_small(r, N, b, a_row, floor);
 }
 
 static double residual_sq(const factor_problem *p, const double *U, const double *A) {
@@ -192,6 +207,15 @@ static void observed_entries(size_t n, size_t K, const double *w_in, const doubl
         }
 }
 
+/* e with max |x_i| = m 2^e, m in [0.5, 1) (0 when every x_i is 0). */
+static int max_exponent(const double *x, size_t count) {
+    double m = 0;
+    for (size_t i = 0; i < count; ++i) m = fmax(m, fabs(x[i]));
+    int e = 0;
+    if (m > 0) frexp(m, &e);
+    return e;
+}
+
 cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const double *weights_edited,
                              const double *lower, const double *upper, int model, size_t rank, double *latent_out,
                              double *loadings_out, unsigned char *determined_out, cgp_error *err) {
@@ -204,13 +228,21 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     double *T = cgp_alloc_array(&a, K * r, sizeof *T);
     double *Y = cgp_alloc_array(&a, n * r, sizeof *Y);
     unsigned char *obs = cgp_alloc_array(&a, n * K, 1);
+    const int gain = model == CGP_WEIGHT_MODEL_LOWRANK_GAIN;
+    double *P = gain ? cgp_alloc_array(&a, n * K, sizeof *P) : NULL;
     cgp_status st = CGP_OK;
-    if (!D || !Dm || !T || !Y || !obs) {
+    if (!D || !Dm || !T || !Y || !obs || (gain && !P)) {
         st = cgp_fail(err, CGP_ERR_OUT_OF_MEMORY, "cgp_weight_factor: out of memory");
         goto done;
     }
     observed_entries(n, K, weights_in, weights_edited, lower, upper, D, obs);
-    factor_problem p = {n, K, r, D, model == CGP_WEIGHT_MODEL_LOWRANK_GAIN ? weights_in : NULL, obs};
+    /* unit-free: D and P scaled by powers of two to a largest |entry| in [0.5, 1) (exact), U scaled back at the
+     * end; the start's subspace iteration squares D twice and under/overflowed beyond ~1e+-77 (A = 0) */
+    const int eD = max_exponent(D, n * K), eP = gain ? max_exponent(weights_in, n * K) : 0;
+    for (size_t i = 0; i < n * K; ++i) D[i] = ldexp(D[i], -eD);
+    if (gain)
+        for (size_t i = 0; i < n * K; ++i) P[i] = ldexp(weights_in[i], -eP);
+    factor_problem p = {n, K, r, D, P, obs};
     /* the start: the leading directions of the observed edits (the multiplier's zeros left out) */
     for (size_t i = 0; i < n * K; ++i) Dm[i] = obs[i] && multiplier(&p, i / K, i % K) != 0 ? D[i] : 0.0;
     leading_directions(n, K, r, Dm, loadings_out, T, Y);
@@ -218,15 +250,24 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     double prev = INFINITY, total = 0;
     for (size_t i = 0; i < n * K; ++i) total += obs[i] ? D[i] * D[i] : 0.0;
     for (int round = 0; round < FACTOR_MAX_ROUNDS; ++round) {
-        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b);
-        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b);
+        const double fa = ridge_floor(loadings_out, K, r);
+        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa);
+        const double fu = ridge_floor(latent_out, n, r);
+        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b, fu);
         const double res = residual_sq(&p, latent_out, loadings_out);
         /* converged: no progress (ALS never increases it but by rounding), or exact to rounding */
         if (!(res < prev * (1 - 1e-12)) || res <= 1e-28 * total) break;
         prev = res;
     }
-    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b); /* U matches A */
+    const double fa = ridge_floor(loadings_out, K, r);
+    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa); /* U matches A */
     normalise(n, K, r, latent_out, loadings_out);
+    for (size_t i = 0; i < n * r; ++i) latent_out[i] = ldexp(latent_out[i], eD - eP);
+    for (size_t i = 0; i < n * r; ++i)
+        if (!isfinite(latent_out[i])) { /* a gain of edits ~1e300 on weights ~1e-300 */
+            st = cgp_fail(err, CGP_ERR_NONFINITE, "cgp_weight_factor: the latent values overflow");
+            goto done;
+        }
     if (determined_out) { /* a key frame's u is pinned when every latent direction meets an observed entry */
         double top = 0;
         for (size_t i = 0; i < n; ++i) {
@@ -250,6 +291,7 @@ done:
     cgp_free(&a, T);
     cgp_free(&a, Y);
     cgp_free(&a, obs);
+    cgp_free(&a, P);
     if (st == CGP_OK) cgp_ok(err);
     return st;
 }

@@ -65,6 +65,48 @@ def test_factor_reaches_the_least_squares_optimum(gain, scale):
     assert obs.sum() < obs.size  # some entries were censored (at 0 or 1)
 
 
+@pytest.mark.parametrize("gain", [False, True])
+@pytest.mark.parametrize("scale", [2.0 ** -300, 1e-100, 1e100, 2.0 ** 300])
+def test_factor_is_unit_free_at_extreme_scales(gain, scale):
+    """Weights and bounds of any magnitude factorise as at 1 (the start's subspace iteration squares the edits
+    twice: unscaled, edits below ~1e-77 or above ~1e77 gave A = U = 0, nothing determined, no error)."""
+    rng = np.random.default_rng(1)
+    W = rng.uniform(0.05, 0.6, (15, 7))
+    a = np.array([0.3, -1.0, 0.5, 0.0, 0.8, 0.2, -0.4])
+    E = W + (W if gain else 1.0) * np.outer(np.sin(3 * W[:, 2]), a) * 0.3
+    lo, hi = np.full(7, -1.0), np.full(7, 2.0)
+    U1, A1, det1 = _cgp.weight_factor(W, E, lo, hi, GAIN if gain else ADD, 1)
+    U, A, det = _cgp.weight_factor(W * scale, E * scale, lo * scale, hi * scale, GAIN if gain else ADD, 1)
+    assert det.all() and (det == det1).all()
+    np.testing.assert_allclose(A, A1, rtol=1e-10)
+    np.testing.assert_allclose(U, U1 * (1.0 if gain else scale), rtol=1e-10)
+    if np.log2(scale) % 1 == 0:  # a power of two: the same bits
+        assert (A == A1).all() and (U == U1 * (1.0 if gain else scale)).all()
+
+
+def test_factor_gives_a_shape_nothing_pins_no_loading():
+    """A shape at 0 on every edited key and a little above it where nothing was edited, its edit there the
+    inverse rig's rounding noise (1e-16): its loading was noise / noise, the largest, normalised to 1 (the real
+    ones ~0.01, the latent curve x 60), so the editor edited that never-edited shape wildly wherever its weight
+    is not 0, and the factors flipped with 1e-16 changes (the low-rank models depended on the length unit)."""
+    rng = np.random.default_rng(4)
+    n, K = 10, 4
+    W = rng.uniform(0.1, 0.6, (n, K))
+    g = np.r_[np.linspace(0.2, 1, 7), 0, 0, 0]
+    a = np.array([1.0, 0.5, -0.3, 0.0])
+    W[:7, 3] = 0.0
+    W[7:, 3] = [0.003, 0.006, 0.014]
+    E = W * (1 + np.outer(g, a))
+    for eps in (0.0, 1e-16, -3e-16, 5e-16):
+        E2 = E.copy()
+        E2[7:, 3] += eps * np.array([1, -1, 2])
+        E2[7:, 0] += eps
+        U, A, det = _cgp.weight_factor(W, E2, None, None, GAIN, 1)
+        np.testing.assert_allclose(A[:, 0], a, atol=1e-9)
+        np.testing.assert_allclose(U[:, 0], g, atol=1e-9)
+        assert det.all()
+
+
 def test_factor_censors_edits_that_hit_a_bound():
     """A gain of 2 on weights near 0.7 clips at 1: counted as observed, the clipped frames would pull the
     curve down; censored, the curve is the unclipped one exactly."""
@@ -242,3 +284,77 @@ def test_a_damaged_low_rank_section_is_refused(gain_session):
     for b in bad:
         with pytest.raises(cgp.errors.FileFormatError, match="WSPC"):
             cgp.StyleModel.from_bytes(b)
+
+
+@pytest.mark.parametrize("bad", ["nope", 3, ["gain"], {"gain": 1}, b"gain"])
+def test_learn_refuses_a_bad_model_naming_it(gain_session, bad):
+    """model= of cgp.weight_space.learn: anything but None or a model's name is an InvalidArgumentError naming
+    `model` (a list was a bare TypeError 'unhashable type', from the dict lookup)."""
+    rig, W, Wt, keys, session = gain_session
+    frames = np.array(sorted(session.edits))
+    with pytest.raises(InvalidArgumentError, match="model must be None or one of"):
+        ws.learn(session.style, session.sequence, frames, np.stack([session.edits[f] for f in frames]), "weights",
+                 model=bad)
+
+
+@pytest.mark.parametrize("model", ["lowrank_gain", "lowrank_additive"])
+def test_an_overflowing_low_rank_edit_is_never_nan(gain_session, model):
+    """Finite but huge loadings (cgp_style_create takes any finite ones; a file's are only checked finite):
+    the edit A u overflows to +-Inf, and w + w (A u) at a weight of 0 (or +Inf - Inf over a rank) was NaN,
+    which the clip let through and the editor returned as OK. A weight at 0 stays there (the model's
+    definition); the rest are clipped into the bounds."""
+    rig, W, Wt, keys, session = gain_session
+    style = session.style
+    cols = [0]
+    X = W[keys][:, cols]
+    gp = cgp.GaussianProcess(mean="zero", kernel="matern52").fit(X, np.full((len(X), 1), 5.0))
+    A = np.where(np.arange(rig.n_shapes) % 2 == 0, 1e308, -1e308)[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        style._set_weight_space(gp, "weights", list(rig.names), {}, model=model, inputs=cols, loadings=A)
+    ed = cgp.Editor(style, target_neutral=rig.neutral[rig.marker_vertices])
+    ed.set_rig(rig)
+    ed.set_weight_space("weights")
+    for f in keys[:5]:
+        x = W[f].copy()
+        x[1::3] = 0.0
+        w = ed.edit_frame_weights(int(f), x)[0]
+        assert np.isfinite(w).all() and (w >= 0).all() and (w <= 1).all()
+        if model == "lowrank_gain":
+            assert (w[x == 0] == 0).all()
+    # rank 2, the two terms +Inf and -Inf: refused, naming the overflow
+    gp2 = cgp.GaussianProcess(mean="zero", kernel="matern52").fit(X, np.tile([5.0, -5.0], (len(X), 1)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        style._set_weight_space(gp2, "weights", list(rig.names), {}, model=model, inputs=cols,
+                                loadings=np.full((rig.n_shapes, 2), 1e308))
+    ed = cgp.Editor(style, target_neutral=rig.neutral[rig.marker_vertices])
+    ed.set_rig(rig)
+    ed.set_weight_space("weights")
+    with pytest.raises(NonFiniteError, match="overflows"):
+        ed.edit_frame_weights(int(keys[0]), W[keys[0]] + 0.01)
+
+
+def test_the_low_rank_models_do_not_depend_on_the_length_unit(gain_session):
+    """The rig in m and in km (markers x 1e-3, x 1e3): the key frames' edited weights differ by the inverse
+    rig's rounding (~1e-14), and the low-rank models (factors, inputs, nested leave-one-out) must not. A shape
+    pinned by nothing but that rounding took the largest loading, so U and A flipped sign with the unit."""
+    rig = gain_session[0]
+    W = cgp.sample.performance(seed=0, frames=120).weights
+    Wt = _exaggerate_open(W, list(rig.names))
+    keys = [3, 10, 20, 33, 41, 55, 60, 72, 80, 95, 101, 115]  # mouthFrown_R: 0 where the jaw opens
+    K = rig.n_shapes
+    lo, hi = np.zeros(K), np.ones(K)
+    fits = []
+    for s in (1.0, 1e-3, 1e3):
+        r = cgp.Rig(rig.neutral * s, rig.faces, rig.names, rig.deltas * s, marker_vertices=rig.marker_vertices,
+                    layout=rig.layout)
+        Wk = r.solve_weights(r.markers(Wt[keys]))
+        U, A, det = _cgp.weight_factor(W[keys], Wk, lo, hi, GAIN, 1)
+        m = ws.lowrank_fit(W[keys], Wk, lo, hi, "lowrank_gain")
+        fits.append((U, A, det, list(m.inputs), ws._lowrank_loo(W[keys], Wk, lo, hi, "lowrank_gain")))
+    for U, A, det, inputs, loo in fits[1:]:
+        assert (det == fits[0][2]).all() and inputs == fits[0][3]
+        np.testing.assert_allclose(A, fits[0][1], atol=1e-9)
+        np.testing.assert_allclose(U, fits[0][0], atol=1e-9)
+        np.testing.assert_allclose(loo, fits[0][4], atol=1e-7)
