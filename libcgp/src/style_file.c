@@ -340,7 +340,8 @@ static cgp_status build_parts(const cgp_style *s, parts *p, cgp_error *err) {
     }
 #if !CGP_RUNTIME /* a runtime style never has one (see cgp_style_create) */
     if (s->weight_gp) { /* WSPC v1: space (u32), prior (f64), model (u32), gain floor (f64), the GP (as GPRC's);
-                          * v2 (the LOWRANK models only, so other styles still load in older libcgp): after the
+                          * v2 (the LOWRANK models only; the others keep v1's bytes, though their GP is now a
+                          * version-3 GP section, which libcgp before the kernel option refuses): after the
                           * floor K (u64), rank (u32), n_inputs (u32), inputs[n_inputs] (u32), loadings[K x rank]
                           * (f64) */
         const int lowrank = is_lowrank(s->ws.model);
