@@ -130,17 +130,22 @@ static void make_data(size_t n, size_t d, size_t dout, double *S, double *T) {
 }
 
 /* The references take sigma^2 = 0.01 absolute: a length scale of 1 makes opts.noise exactly that. */
-static cgp_gp *make_gp(cgp_gp_mean mean, int ard, int learn_noise) {
+static cgp_gp *make_gp_kernel(cgp_gp_mean mean, int ard, int learn_noise, int kernel) {
     cgp_gp_opts o = cgp_gp_opts_default();
     o.noise = 0.01;
     o.length_scale = 1.0;
     o.mean = mean;
     o.ard = ard;
     o.learn_noise = learn_noise;
+    o.kernel = kernel;
     cgp_gp *gp = NULL;
     cgp_error e;
     if (cgp_gp_create(&o, &gp, &e) != CGP_OK) return NULL;
     return gp;
+}
+
+static cgp_gp *make_gp(cgp_gp_mean mean, int ard, int learn_noise) {
+    return make_gp_kernel(mean, ard, learn_noise, CGP_GP_KERNEL_SE);
 }
 
 static double rel_err(double a, double b) { return fabs(a - b) / fmax(1e-300, fmax(fabs(a), fabs(b))); }
@@ -1255,17 +1260,7 @@ TEST(test_read_refuses_overflowing_magnitude) {
 /* ---- the Matern 5/2 kernel (opts.kernel) ---- */
 
 static cgp_gp *make_matern_gp(cgp_gp_mean mean, int ard, int learn_noise) {
-    cgp_gp_opts o = cgp_gp_opts_default();
-    o.noise = 0.01;
-    o.length_scale = 1.0;
-    o.mean = mean;
-    o.ard = ard;
-    o.learn_noise = learn_noise;
-    o.kernel = CGP_GP_KERNEL_MATERN52;
-    cgp_gp *gp = NULL;
-    cgp_error e;
-    if (cgp_gp_create(&o, &gp, &e) != CGP_OK) return NULL;
-    return gp;
+    return make_gp_kernel(mean, ard, learn_noise, CGP_GP_KERNEL_MATERN52);
 }
 
 /* Eq. 1 and Eq. 3 with the Matern kernel at fixed theta against the naive reference (its kernel written with
