@@ -108,38 +108,23 @@ static double ridge_floor(const double *X, size_t count, size_t r) {
     return 1e-16 * s / (double)r;
 }
 
-/* One half-round: row i of U from A (over shapes), or row k of A from U (over keys); floor: ridge_floor of
- * the other factor. */
-static int update_key(const factor_problem *p, const double *A, size_t i, double *u, double *N, double *b,
-                      double floor) {
-    const size_t r = p->r;
+/* One half-round's row: by_key, row `fixed` of U from A (over the shapes); else row `fixed` of A from U (over
+ * the keys). floor: ridge_floor of the other factor. */
+static void update_row(const factor_problem *p, int by_key, size_t fixed, const double *other, double *out,
+                       double *N, double *b, double floor) {
+    const size_t r = p->r, count = by_key ? p->K : p->n;
     memset(N, 0, r * r * sizeof *N);
     memset(b, 0, r * sizeof *b);
-    for (size_t k = 0; k < p->K; ++k) {
+    for (size_t j = 0; j < count; ++j) {
+        const size_t i = by_key ? fixed : j, k = by_key ? j : fixed;
         if (!p->observed[i * p->K + k]) continue;
-        const double f = multiplier(p, i, k), d = p->D[i * p->K + k];
+        const double f = multiplier(p, i, k), d = p->D[i * p->K + k], *o = other + j * r;
         for (size_t a = 0; a < r; ++a) {
-            b[a] += f * d * A[k * r + a];
-            for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * A[k * r + a] * A[k * r + c];
+            b[a] += f * d * o[a];
+            for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * o[a] * o[c];
         }
     }
-    return solve_small(r, N, b, u, floor);
-}
-
-static void update_shape(const factor_problem *p, const double *U, size_t k, double *a_row, double *N, double *b,
-                         double floor) {
-    const size_t r = p->r;
-    memset(N, 0, r * r * sizeof *N);
-    memset(b, 0, r * sizeof *b);
-    for (size_t i = 0; i < p->n; ++i) {
-        if (!p->observed[i * p->K + k]) continue;
-        const double f = multiplier(p, i, k), d = p->D[i * p->K + k];
-        for (size_t a = 0; a < r; ++a) {
-            b[a] += f * d * U[i * r + a];
-            for (size_t c = 0; c < r; ++c) N[a * r + c] += f * f * U[i * r + a] * U[i * r + c];
-        }
-    }
-    solve_small(r, N, b, a_row, floor);
+    solve_small(r, N, b, out, floor);
 }
 
 static double residual_sq(const factor_problem *p, const double *U, const double *A) {
@@ -251,16 +236,16 @@ cgp_status cgp_weight_factor(size_t n, size_t K, const double *weights_in, const
     for (size_t i = 0; i < n * K; ++i) total += obs[i] ? D[i] * D[i] : 0.0;
     for (int round = 0; round < FACTOR_MAX_ROUNDS; ++round) {
         const double fa = ridge_floor(loadings_out, K, r);
-        for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa);
+        for (size_t i = 0; i < n; ++i) update_row(&p, 1, i, loadings_out, latent_out + i * r, N, b, fa);
         const double fu = ridge_floor(latent_out, n, r);
-        for (size_t k = 0; k < K; ++k) update_shape(&p, latent_out, k, loadings_out + k * r, N, b, fu);
+        for (size_t k = 0; k < K; ++k) update_row(&p, 0, k, latent_out, loadings_out + k * r, N, b, fu);
         const double res = residual_sq(&p, latent_out, loadings_out);
         /* converged: no progress (ALS never increases it but by rounding), or exact to rounding */
         if (!(res < prev * (1 - 1e-12)) || res <= 1e-28 * total) break;
         prev = res;
     }
     const double fa = ridge_floor(loadings_out, K, r);
-    for (size_t i = 0; i < n; ++i) update_key(&p, loadings_out, i, latent_out + i * r, N, b, fa); /* U matches A */
+    for (size_t i = 0; i < n; ++i) update_row(&p, 1, i, loadings_out, latent_out + i * r, N, b, fa); /* U matches A */
     normalise(n, K, r, latent_out, loadings_out);
     for (size_t i = 0; i < n * r; ++i) latent_out[i] = ldexp(latent_out[i], eD - eP);
     for (size_t i = 0; i < n * r; ++i)
