@@ -159,9 +159,9 @@ def lowrank_fit(W_in, W_edited, lo, hi, model: str):
     def score(cols):
         gp = _lowrank_gp(S[:, cols], Ud)
         pred = S + phi * ((Ud - gp.loo_residuals()) @ A.T)
-        return _rms(np.clip(pred, lo, hi) - Wd)
+        return _rms(np.clip(pred, lo, hi) - Wd), gp
 
-    best, chosen = _rms(np.clip(S, lo, hi) - Wd), []
+    best, chosen, best_gp = _rms(np.clip(S, lo, hi) - Wd), [], None
     candidates = [c for c in range(S.shape[1]) if np.ptp(S[:, c]) > 0]
     for _ in range(LOWRANK_MAX_INPUTS):
         trials = []
@@ -169,20 +169,19 @@ def lowrank_fit(W_in, W_edited, lo, hi, model: str):
             if c in chosen:
                 continue
             try:
-                trials.append((score(sorted(chosen + [c])), c))
+                trials.append((*score(sorted(chosen + [c])), c))
             except Error:  # e.g. a kernel matrix that will not factorise: not a candidate
                 continue
         if not trials:
             break
-        err, c = min(trials)
+        err, gp, c = min(trials, key=lambda t: (t[0], t[2]))
         if not err < best * (1.0 - LOWRANK_MIN_GAIN):
             break
         chosen.append(c)
-        best = err
+        best, best_gp = err, gp
     if not chosen:
         return None
-    cols = sorted(chosen)
-    return LowRankModel(model, cols, A, _lowrank_gp(S[:, cols], Ud))
+    return LowRankModel(model, sorted(chosen), A, best_gp)  # the winning trial's fit, on the sorted inputs
 
 
 def _lowrank_loo(W_in, W_edited, lo, hi, model: str):
